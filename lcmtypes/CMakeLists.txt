@@ -1,0 +1,1 @@
+# LCM message types: filled in by the lcmtypes work (see docs/channels.md).

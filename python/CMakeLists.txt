@@ -1,0 +1,6 @@
+# workcell._core: the robot model core for Python, numpy in and out.
+pybind11_add_module(_core bindings/core_module.cpp)
+target_link_libraries(_core PRIVATE workcell_core)
+set_target_properties(_core PROPERTIES
+  LIBRARY_OUTPUT_DIRECTORY ${WORKCELL_PYTHON_OUT}
+  BUILD_RPATH "$<TARGET_FILE_DIR:workcell_core>")
