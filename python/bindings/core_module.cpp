@@ -1,0 +1,257 @@
+// workcell._core: the robot model core for Python. numpy in, numpy out; every input is checked
+// (size, finiteness) and a bad one raises ValueError naming the argument.
+#include <pybind11/eigen.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include "workcell/core/collision.hpp"
+#include "workcell/core/dynamics.hpp"
+#include "workcell/core/inverse_kinematics.hpp"
+#include "workcell/core/kinematics.hpp"
+#include "workcell/core/model.hpp"
+
+namespace py = pybind11;
+using namespace workcell::core;
+
+namespace {
+
+using Vector = Eigen::VectorXd;
+using Matrix4 = Eigen::Matrix4d;
+using Vector6 = Eigen::Matrix<double, 6, 1>;
+
+Eigen::Isometry3d to_isometry(const Matrix4& T, const char* what) {
+  if (!T.allFinite()) throw ModelError(std::string(what) + ": the pose has non-finite entries");
+  const Eigen::Matrix3d R = T.topLeftCorner<3, 3>();
+  if (!(R.transpose() * R).isIdentity(1e-6) || R.determinant() < 0 || !T.row(3).isApprox(Eigen::RowVector4d(0, 0, 0, 1))) {
+    throw ModelError(std::string(what) + ": not a rigid transform (4x4 with a rotation block and last row 0 0 0 1)");
+  }
+  Eigen::Isometry3d iso;
+  iso.matrix() = T;
+  return iso;
+}
+
+// A model with its workspace and IK solver: the convenient unit for Python callers.
+class Robot {
+ public:
+  explicit Robot(RobotModel model) : model_(std::move(model)), data_(model_), ik_(model_) {}
+
+  const RobotModel& model() const { return model_; }
+
+  int frame_index(const py::object& frame) const {
+    if (py::isinstance<py::str>(frame)) return model_.frame_id(frame.cast<std::string>());
+    const int i = frame.cast<int>();
+    if (i < 0 || i >= static_cast<int>(model_.frames.size())) throw ModelError("frame index " + std::to_string(i) + " out of range");
+    return i;
+  }
+
+  void fk(const Vector& q) {
+    check_joint_vector(model_, q, "q");
+    forward_kinematics(model_, data_, q);
+  }
+
+  Matrix4 frame_pose_of(const Vector& q, const py::object& frame) {
+    const int f = frame_index(frame);
+    fk(q);
+    return frame_pose(model_, data_, f).matrix();
+  }
+
+  std::vector<Matrix4> link_poses(const Vector& q) {
+    fk(q);
+    std::vector<Matrix4> out;
+    for (int i = 0; i <= model_.dof(); ++i) out.push_back(link_pose(data_, i).matrix());
+    return out;
+  }
+
+  Eigen::MatrixXd frame_jacobian_of(const Vector& q, const py::object& frame) {
+    const int f = frame_index(frame);
+    fk(q);
+    Eigen::MatrixXd J(6, model_.dof());
+    frame_jacobian(model_, data_, f, J);
+    return J;
+  }
+
+  Eigen::MatrixXd point_jacobian_of(const Vector& q, int link, const Eigen::Vector3d& point) {
+    if (link < 0 || link > model_.dof()) throw ModelError("link index " + std::to_string(link) + " out of range");
+    if (!point.allFinite()) throw ModelError("point: not finite");
+    fk(q);
+    Eigen::MatrixXd J(6, model_.dof());
+    point_jacobian(model_, data_, link, point, J);
+    return J;
+  }
+
+  Vector rnea_of(const Vector& q, const Vector& qd, const Vector& qdd) {
+    check_joint_vector(model_, q, "q");
+    check_joint_vector(model_, qd, "qd");
+    check_joint_vector(model_, qdd, "qdd");
+    Vector tau(model_.dof());
+    rnea(model_, data_, q, qd, qdd, tau);
+    return tau;
+  }
+
+  Eigen::MatrixXd mass_matrix_of(const Vector& q) {
+    check_joint_vector(model_, q, "q");
+    Eigen::MatrixXd M(model_.dof(), model_.dof());
+    mass_matrix(model_, data_, q, M);
+    return M;
+  }
+
+  Vector gravity_of(const Vector& q) {
+    check_joint_vector(model_, q, "q");
+    Vector g(model_.dof());
+    gravity_torque(model_, data_, q, g);
+    return g;
+  }
+
+  Vector coriolis_of(const Vector& q, const Vector& qd) {
+    check_joint_vector(model_, q, "q");
+    check_joint_vector(model_, qd, "qd");
+    Vector c(model_.dof());
+    coriolis_torque(model_, data_, q, qd, c);
+    return c;
+  }
+
+  Vector motor_torque_of(const Vector& q, const Vector& qd, const Vector& qdd, const Vector6& f_ext) {
+    check_joint_vector(model_, q, "q");
+    check_joint_vector(model_, qd, "qd");
+    check_joint_vector(model_, qdd, "qdd");
+    if (!f_ext.allFinite()) throw ModelError("f_ext: not finite");
+    Vector tau(model_.dof());
+    motor_torque(model_, data_, q, qd, qdd, f_ext, tau);
+    return tau;
+  }
+
+  std::vector<Vector> ik_all(const Matrix4& T) {
+    std::vector<Vector> out;
+    for (const IkSolution& s : ik_.solve_all(to_isometry(T, "target"))) out.emplace_back(s.q);
+    return out;
+  }
+
+  std::optional<Vector> ik_nearest(const Matrix4& T, const Vector& seed) {
+    VectorJ q;
+    if (!ik_.solve_nearest(to_isometry(T, "target"), seed, q)) return std::nullopt;
+    return Vector(q);
+  }
+
+  std::vector<DistanceResult> distances(const Vector& q, const std::vector<Obstacle>& obstacles) {
+    for (const Obstacle& o : obstacles) check_obstacle(o);
+    fk(q);
+    std::vector<DistanceResult> out;
+    for (int c = 0; c < static_cast<int>(model_.collision.size()); ++c) {
+      for (const Obstacle& o : obstacles) out.push_back(capsule_distance(model_, data_, c, o));
+    }
+    return out;
+  }
+
+  py::tuple distance_gradient(const Vector& q, int capsule, const Obstacle& obstacle) {
+    if (capsule < 0 || capsule >= static_cast<int>(model_.collision.size())) {
+      throw ModelError("capsule index " + std::to_string(capsule) + " out of range");
+    }
+    check_obstacle(obstacle);
+    fk(q);
+    Vector grad(model_.dof());
+    const DistanceResult r = capsule_distance_gradient(model_, data_, capsule, obstacle, grad);
+    return py::make_tuple(r, grad);
+  }
+
+ private:
+  RobotModel model_;
+  RobotData data_;
+  AnalyticIk ik_;
+};
+
+}  // namespace
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "workcell robot model core: kinematics, dynamics, IK and collision distances (C++).";
+  py::register_exception<ModelError>(m, "ModelError", PyExc_ValueError);
+
+  py::class_<Capsule>(m, "Capsule")
+      .def_readonly("name", &Capsule::name)
+      .def_readonly("link", &Capsule::link)
+      .def_readonly("a", &Capsule::a)
+      .def_readonly("b", &Capsule::b)
+      .def_readonly("radius", &Capsule::radius);
+
+  py::class_<RobotModel>(m, "RobotModel")
+      .def_static("load", &load_robot_model, py::arg("urdf"), py::arg("drivetrain_yaml"), py::arg("collision_yaml"),
+                  py::arg("tool_frame") = "tcp", "Load a robot; raises ModelError (a ValueError) naming file, line and field.")
+      .def_static("load_default", &load_default_robot_model, "The project's LR Mate 200iD/7L (model/).")
+      .def_property_readonly("name", [](const RobotModel& r) { return r.name; })
+      .def_property_readonly("dof", &RobotModel::dof)
+      .def_property_readonly("joint_names", [](const RobotModel& r) {
+        std::vector<std::string> v;
+        for (const auto& j : r.joints) v.push_back(j.name);
+        return v;
+      })
+      .def_property_readonly("link_names", [](const RobotModel& r) { return r.link_names; })
+      .def_property_readonly("frame_names", [](const RobotModel& r) {
+        std::vector<std::string> v;
+        for (const auto& f : r.frames) v.push_back(f.name);
+        return v;
+      })
+      .def_property_readonly("tool_frame", [](const RobotModel& r) { return r.frames[r.tool_frame].name; })
+      .def_property_readonly("lower_limits", [](const RobotModel& r) { return Vector(r.lower_limits()); })
+      .def_property_readonly("upper_limits", [](const RobotModel& r) { return Vector(r.upper_limits()); })
+      .def_property_readonly("velocity_limits", [](const RobotModel& r) { return Vector(r.velocity_limits()); })
+      .def_property_readonly("gravity", [](const RobotModel& r) { return Eigen::Vector3d(r.gravity); })
+      .def_property_readonly("gear_ratio", [](const RobotModel& r) { return Vector(r.drive.gear_ratio); })
+      .def_property_readonly("motor_torque_limit", [](const RobotModel& r) { return Vector(r.drive.motor_torque_limit); })
+      .def_property_readonly("encoder_counts_per_rev", [](const RobotModel& r) { return r.drive.encoder_counts_per_rev; })
+      .def_property_readonly("capsules", [](const RobotModel& r) { return r.collision; })
+      .def("frame_id", &RobotModel::frame_id);
+
+  py::enum_<ShapeType>(m, "ShapeType")
+      .value("SPHERE", ShapeType::kSphere)
+      .value("CAPSULE", ShapeType::kCapsule)
+      .value("BOX", ShapeType::kBox)
+      .value("PLANE", ShapeType::kPlane);
+
+  py::class_<Obstacle>(m, "Obstacle")
+      .def(py::init<>())
+      .def_readwrite("type", &Obstacle::type)
+      .def_property(
+          "pose", [](const Obstacle& o) { return Matrix4(o.pose.matrix()); },
+          [](Obstacle& o, const Matrix4& T) { o.pose = to_isometry(T, "Obstacle.pose"); })
+      .def_readwrite("radius", &Obstacle::radius)
+      .def_readwrite("half_length", &Obstacle::half_length)
+      .def_readwrite("half_extents", &Obstacle::half_extents)
+      .def_static("sphere", [](const Eigen::Vector3d& c, double r) {
+        Obstacle o; o.type = ShapeType::kSphere; o.pose.translation() = c; o.radius = r; check_obstacle(o); return o; })
+      .def_static("capsule", [](const Matrix4& T, double half_length, double r) {
+        Obstacle o; o.type = ShapeType::kCapsule; o.pose = to_isometry(T, "pose"); o.half_length = half_length; o.radius = r;
+        check_obstacle(o); return o; })
+      .def_static("box", [](const Matrix4& T, const Eigen::Vector3d& half_extents) {
+        Obstacle o; o.type = ShapeType::kBox; o.pose = to_isometry(T, "pose"); o.half_extents = half_extents;
+        check_obstacle(o); return o; })
+      .def_static("plane", [](const Matrix4& T) {
+        Obstacle o; o.type = ShapeType::kPlane; o.pose = to_isometry(T, "pose"); check_obstacle(o); return o; });
+
+  py::class_<DistanceResult>(m, "DistanceResult")
+      .def_readonly("distance", &DistanceResult::distance)
+      .def_readonly("point_on_robot", &DistanceResult::point_on_robot)
+      .def_readonly("point_on_obstacle", &DistanceResult::point_on_obstacle)
+      .def_readonly("normal", &DistanceResult::normal);
+
+  py::class_<Robot>(m, "Robot", "A robot model with its own workspace. Not thread-safe: one per thread.")
+      .def(py::init<RobotModel>(), py::arg("model"))
+      .def(py::init([] { return Robot(load_default_robot_model()); }))
+      .def_property_readonly("model", &Robot::model, py::return_value_policy::reference_internal)
+      .def("frame_pose", &Robot::frame_pose_of, py::arg("q"), py::arg("frame") = py::str("tcp"),
+           "4x4 pose of a frame (name or index) in base_link.")
+      .def("link_poses", &Robot::link_poses, py::arg("q"))
+      .def("frame_jacobian", &Robot::frame_jacobian_of, py::arg("q"), py::arg("frame") = py::str("tcp"),
+           "6 x dof geometric Jacobian of the frame origin: rows linear, then angular, base frame.")
+      .def("point_jacobian", &Robot::point_jacobian_of, py::arg("q"), py::arg("link"), py::arg("point"))
+      .def("rnea", &Robot::rnea_of, py::arg("q"), py::arg("qd"), py::arg("qdd"), "Inverse dynamics M qdd + C qd + G.")
+      .def("mass_matrix", &Robot::mass_matrix_of, py::arg("q"))
+      .def("gravity_torque", &Robot::gravity_of, py::arg("q"))
+      .def("coriolis_torque", &Robot::coriolis_of, py::arg("q"), py::arg("qd"))
+      .def("motor_torque", &Robot::motor_torque_of, py::arg("q"), py::arg("qd"), py::arg("qdd"),
+           py::arg("f_ext") = Vector6::Zero(), "Motor torques of eqs. (2.3)-(2.4).")
+      .def("ik_all", &Robot::ik_all, py::arg("target"), "Every IK solution within the limits for a 4x4 tool pose.")
+      .def("ik_nearest", &Robot::ik_nearest, py::arg("target"), py::arg("seed"), "Solution nearest the seed, or None.")
+      .def("distances", &Robot::distances, py::arg("q"), py::arg("obstacles"),
+           "Signed distances, capsule-major: result[c * len(obstacles) + o].")
+      .def("distance_gradient", &Robot::distance_gradient, py::arg("q"), py::arg("capsule"), py::arg("obstacle"),
+           "(DistanceResult, d distance / dq).");
+}
