@@ -33,7 +33,9 @@ Eigen::Isometry3d to_isometry(const Matrix4& T, const char* what) {
 // A model with its workspace and IK solver: the convenient unit for Python callers.
 class Robot {
  public:
-  explicit Robot(RobotModel model) : model_(std::move(model)), data_(model_), ik_(model_) {}
+  // The model lives on the heap so that data_ and ik_, which refer to it, survive moves of Robot.
+  explicit Robot(RobotModel model)
+      : owned_(std::make_shared<const RobotModel>(std::move(model))), model_(*owned_), data_(model_), ik_(model_) {}
 
   const RobotModel& model() const { return model_; }
 
@@ -154,7 +156,8 @@ class Robot {
   }
 
  private:
-  RobotModel model_;
+  std::shared_ptr<const RobotModel> owned_;
+  const RobotModel& model_;
   RobotData data_;
   AnalyticIk ik_;
 };

@@ -19,6 +19,7 @@ struct IkSolution {
 // of this family (axes and offsets are checked at construction).
 class AnalyticIk {
  public:
+  // Keeps a reference to `model`, which must outlive the solver.
   explicit AnalyticIk(const RobotModel& model);
 
   // All solutions within the joint limits (including the 2*pi turns of joints 4 and 6 that fit)
