@@ -1,0 +1,60 @@
+"""Contract tests across processes: the demo end to end, and messages between two processes on
+the live LCM bus (UDP multicast, ttl=0, so nothing leaves this host)."""
+import os
+import subprocess
+import sys
+import textwrap
+import time
+import uuid
+
+import lcm
+import pytest
+
+import workcell
+from workcell import lcmtypes
+
+URL = "udpm://239.255.76.67:7667?ttl=0"
+ENV = dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR)
+
+
+def test_demo_runs_and_meets_every_figure():
+    out = subprocess.run([sys.executable, "-m", "workcell.demo"], capture_output=True, text=True, env=ENV, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "all steps met their figures" in out.stdout
+    assert "not built yet" in out.stdout  # the demo says what it does not do
+
+
+def test_status_from_another_process_decodes_and_bad_packets_are_refused():
+    channel = "TEST_DSA_STATUS_" + uuid.uuid4().hex[:8]
+    publisher = textwrap.dedent(f"""
+        import time, lcm
+        import workcell
+        from workcell import lcmtypes
+        bus = lcm.LCM("{URL}")
+        for seq in range(20):
+            s = lcmtypes.dsa_status_t()
+            s.utime, s.seq = int(time.time() * 1e6), seq
+            bus.publish("{channel}", s.encode())
+            bus.publish("{channel}", b"\\x00" * 5)              # truncated garbage
+            bus.publish("{channel}", lcmtypes.wrench_t().encode())  # a foreign type
+            time.sleep(0.01)
+    """)
+    bus = lcm.LCM(URL)
+    good, refused = [], []
+
+    def handle(_, data):
+        try:
+            good.append(lcmtypes.decode(data, lcmtypes.dsa_status_t))
+        except ValueError as error:
+            refused.append(str(error))
+
+    bus.subscribe(channel, handle)
+    proc = subprocess.Popen([sys.executable, "-c", publisher], env=ENV)
+    deadline = time.monotonic() + 20
+    while (len(good) < 20 or len(refused) < 40) and time.monotonic() < deadline:
+        bus.handle_timeout(50)
+    proc.wait(timeout=20)
+    assert proc.returncode == 0
+    assert [s.seq for s in good] == list(range(20))
+    assert any("unknown fingerprint" in r for r in refused)
+    assert any("expected dsa_status_t, got a wrench_t" in r for r in refused)
