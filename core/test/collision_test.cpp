@@ -9,8 +9,10 @@
 #include <atomic>
 #include <cmath>
 #include <functional>
+#include <iomanip>
 #include <limits>
 #include <random>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -220,16 +222,29 @@ double convex_minimum(const std::function<double(double)>& f, int samples = 4001
   return std::min({best_f, f1, f2, f(lo), f(hi)});
 }
 
-// Every contact must satisfy: unit normal; point_on_robot - point_on_obstacle = distance * normal
-// (so their separation is |distance|); point_on_obstacle on the obstacle's surface;
-// point_on_robot on the capsule's surface.
-void expect_consistent_contact(const DistanceResult& r, const Vector3d& a, const Vector3d& b, double radius,
-                               const Obstacle& o) {
+// Every contact must satisfy: unit normal; point_on_obstacle on the obstacle's surface;
+// point_on_robot on the capsule's surface; moving the capsule along the normal does not bring it
+// closer. When the shapes are apart, also point_on_robot - point_on_obstacle = distance * normal
+// (so their separation is the distance) and the distance grows at unit rate along the normal.
+void expect_consistent_contact(Probe& probe, const DistanceResult& r, const Vector3d& a, const Vector3d& b,
+                               double radius, const Obstacle& o) {
   EXPECT_NEAR(r.normal.norm(), 1.0, 1e-12);
-  EXPECT_LT((r.point_on_robot - r.point_on_obstacle - r.distance * r.normal).norm(), 1e-12);
-  EXPECT_NEAR((r.point_on_robot - r.point_on_obstacle).norm(), std::abs(r.distance), 1e-12);
   EXPECT_NEAR(obstacle_sdf(r.point_on_obstacle, o), 0.0, 1e-12);
   EXPECT_NEAR(point_segment_distance(r.point_on_robot, a, b), radius, 1e-12);
+  const double eps = 1e-6;
+  const double moved = probe.distance(a + eps * r.normal, b + eps * r.normal, radius, o).distance;
+  EXPECT_GE(moved, r.distance - 1e-12);
+  if (r.distance > 0.0) {
+    EXPECT_LT((r.point_on_robot - r.point_on_obstacle - r.distance * r.normal).norm(), 1e-12);
+    EXPECT_NEAR((r.point_on_robot - r.point_on_obstacle).norm(), r.distance, 1e-12);
+    EXPECT_NEAR(moved - r.distance, eps, 1e-9);
+  }
+}
+
+std::string scientific(double x) {
+  std::ostringstream s;
+  s << std::scientific << std::setprecision(1) << x;
+  return s.str();
 }
 
 void expect_vector_near(const Vector3d& actual, const Vector3d& expected, double tol) {
@@ -249,7 +264,7 @@ TEST(CollisionSphere, BesideTheAxis) {
   expect_vector_near(r.normal, {0, -1, 0}, 1e-15);
   expect_vector_near(r.point_on_robot, {0.5, 0.1, 0}, 1e-15);
   expect_vector_near(r.point_on_obstacle, {0.5, 0.3, 0}, 1e-15);
-  expect_consistent_contact(r, a, b, 0.1, o);
+  expect_consistent_contact(p, r, a, b, 0.1, o);
 }
 
 TEST(CollisionSphere, BeyondAnEndpointAndPenetrating) {
@@ -265,7 +280,7 @@ TEST(CollisionSphere, BeyondAnEndpointAndPenetrating) {
   r = p.distance(a, b, 0.1, o);
   EXPECT_NEAR(r.distance, 0.05 - 0.3, 1e-15);
   expect_vector_near(r.normal, {0, 0, -1}, 1e-15);
-  expect_consistent_contact(r, a, b, 0.1, o);
+  expect_consistent_contact(p, r, a, b, 0.1, o);
 }
 
 TEST(CollisionSphere, CentreOnTheAxisStillHasAUnitNormal) {
@@ -276,7 +291,7 @@ TEST(CollisionSphere, CentreOnTheAxisStillHasAUnitNormal) {
   EXPECT_NEAR(r.distance, -0.15, 1e-15);
   EXPECT_NEAR(r.normal.norm(), 1.0, 1e-15);
   EXPECT_NEAR(r.normal.dot((b - a).normalized()), 0.0, 1e-15);  // perpendicular: a shortest way out
-  expect_consistent_contact(r, a, b, 0.1, o);
+  expect_consistent_contact(p, r, a, b, 0.1, o);
   // Two concentric spheres: still a unit normal, full overlap.
   const DistanceResult s = p.distance(Vector3d(1, 2, 3), Vector3d(1, 2, 3), 0.1, sphere({1, 2, 3}, 0.05));
   EXPECT_NEAR(s.distance, -0.15, 1e-15);
@@ -307,7 +322,7 @@ TEST(CollisionCapsule, CrossedAxes) {
   expect_vector_near(r.normal, {0, 0, -1}, 1e-15);
   expect_vector_near(r.point_on_robot, {0.5, 0, 0.1}, 1e-15);
   expect_vector_near(r.point_on_obstacle, {0.5, 0, 0.35}, 1e-15);
-  expect_consistent_contact(r, a, b, 0.1, o);
+  expect_consistent_contact(p, r, a, b, 0.1, o);
 }
 
 TEST(CollisionCapsule, IntersectingAxesUseTheCommonPerpendicular) {
@@ -317,7 +332,7 @@ TEST(CollisionCapsule, IntersectingAxesUseTheCommonPerpendicular) {
   const DistanceResult r = p.distance(a, b, 0.1, o);
   EXPECT_NEAR(r.distance, -0.15, 1e-15);
   EXPECT_NEAR(std::abs(r.normal.z()), 1.0, 1e-15);  // perpendicular to both axes
-  expect_consistent_contact(r, a, b, 0.1, o);
+  expect_consistent_contact(p, r, a, b, 0.1, o);
 }
 
 TEST(CollisionCapsule, ParallelOverlapTakesTheMiddleOfTheOverlap) {
@@ -369,7 +384,7 @@ TEST(CollisionBox, AboveAFaceAndOffAnEdge) {
   EXPECT_NEAR(r.distance, 0.5, 1e-15);
   expect_vector_near(r.normal, {0, 0, 1}, 1e-15);
   EXPECT_NEAR(r.point_on_obstacle.z(), 0.4, 1e-15);
-  expect_consistent_contact(r, {-1, 0, 1}, {1, 0, 1}, 0.1, o);
+  expect_consistent_contact(p, r, {-1, 0, 1}, {1, 0, 1}, 0.1, o);
   // A vertical segment off the (+x, +y) edge: distance to the edge (0.2, 0.3, z).
   r = p.distance({0.5, 0.7, -2}, {0.5, 0.7, 2}, 0.1, o);
   EXPECT_NEAR(r.distance, std::hypot(0.3, 0.4) - 0.1, 1e-15);
@@ -390,18 +405,20 @@ TEST(CollisionBox, RotatedBoxCornerTowardsTheSegment) {
   const DistanceResult r = p.distance({0.5, 0, -1}, {0.5, 0, 1}, 0.05, o);
   EXPECT_NEAR(r.distance, 0.5 - 0.1 * std::sqrt(2.0) - 0.05, 1e-15);
   expect_vector_near(r.normal, {1, 0, 0}, 1e-15);
-  expect_consistent_contact(r, {0.5, 0, -1}, {0.5, 0, 1}, 0.05, o);
+  expect_consistent_contact(p, r, {0.5, 0, -1}, {0.5, 0, 1}, 0.05, o);
 }
 
 TEST(CollisionBox, SegmentThroughTheBox) {
   Probe p;
   const Obstacle o = box({0, 0, 0}, Matrix3d::Identity(), {0.2, 0.3, 0.4});
   // Through the middle along x: the deepest point is the centre, 0.2 m from the x faces.
+  // No translation changes that depth to first order; the normal is some direction
+  // perpendicular to the axis, so that point_on_robot is on the capsule's surface.
   DistanceResult r = p.distance({-1, 0, 0}, {1, 0, 0}, 0.1, o);
   EXPECT_NEAR(r.distance, -0.2 - 0.1, 1e-15);
-  EXPECT_NEAR(std::abs(r.normal.x()), 1.0, 1e-15);
+  EXPECT_NEAR(r.normal.x(), 0.0, 1e-15);
   EXPECT_NEAR(std::abs(r.point_on_obstacle.x()), 0.2, 1e-15);
-  expect_consistent_contact(r, {-1, 0, 0}, {1, 0, 0}, 0.1, o);
+  expect_consistent_contact(p, r, {-1, 0, 0}, {1, 0, 0}, 0.1, o);
   // Along x, 0.05 m inside the +y face: the y face is the nearest way out all along.
   r = p.distance({-1, 0.25, 0.1}, {1, 0.25, 0.1}, 0.1, o);
   EXPECT_NEAR(r.distance, -0.05 - 0.1, 1e-15);
@@ -411,6 +428,13 @@ TEST(CollisionBox, SegmentThroughTheBox) {
   // Diagonally through, from outside to outside, and with only one end inside.
   r = p.distance({-1, -1, -1}, {1, 1, 1}, 0.1, o);
   EXPECT_NEAR(r.distance, -0.2 - 0.1, 1e-15);  // the centre is the deepest point on the segment
+  expect_consistent_contact(p, r, {-1, -1, -1}, {1, 1, 1}, 0.1, o);
+  // Diagonally across the ridge between the +x and +y faces, 0.05 m deep: the normal is the blend
+  // of the two face normals, perpendicular to the axis, pointing out towards that edge.
+  r = p.distance({0.15 - 0.5, 0.25 + 0.5, 0}, {0.15 + 0.5, 0.25 - 0.5, 0}, 0.1, o);
+  EXPECT_NEAR(r.distance, -0.05 - 0.1, 1e-15);
+  expect_vector_near(r.normal, Vector3d(1, 1, 0).normalized(), 1e-15);
+  expect_consistent_contact(p, r, {0.15 - 0.5, 0.25 + 0.5, 0}, {0.15 + 0.5, 0.25 - 0.5, 0}, 0.1, o);
   r = p.distance({0, 0, 0.3}, {0, 0, 1}, 0.1, o);
   EXPECT_NEAR(r.distance, -0.1 - 0.1, 1e-15);
   expect_vector_near(r.normal, {0, 0, 1}, 1e-15);
@@ -455,7 +479,7 @@ TEST(CollisionPlane, FloorAndTiltedWall) {
   r = p.distance({0, -0.4, 0}, {0, 0.3, 0}, 0.05, wall);
   EXPECT_NEAR(r.distance, -0.2 - 0.05, 1e-15);
   expect_vector_near(r.normal, {0, -1, 0}, 1e-15);
-  expect_consistent_contact(r, {0, -0.4, 0}, {0, 0.3, 0}, 0.05, wall);
+  expect_consistent_contact(p, r, {0, -0.4, 0}, {0, 0.3, 0}, 0.05, wall);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -474,8 +498,8 @@ TEST(CollisionReference, SegmentBoxMatchesDenseSearch) {
     const double radius = 0.05;
     const DistanceResult r = p.distance(a, b, radius, o);
     const double reference = convex_minimum([&](double t) { return box_sdf(a + t * (b - a), o); });
-    EXPECT_NEAR(r.distance + radius, reference, 1e-10) << "trial " << trial;
-    expect_consistent_contact(r, a, b, radius, o);
+    EXPECT_NEAR(r.distance + radius, reference, 1e-12) << "trial " << trial;
+    expect_consistent_contact(p, r, a, b, radius, o);
     if (reference < 0.0) ++penetrating;
   }
   // The random boxes must exercise both regimes.
@@ -493,8 +517,8 @@ TEST(CollisionReference, SegmentSegmentMatchesDenseSearch) {
     const DistanceResult r = p.distance(a, b, 0.05, o);
     const double reference =
         convex_minimum([&](double s) { return point_segment_distance(a + s * (b - a), q0, q1); });
-    EXPECT_NEAR(r.distance + 0.05 + o.radius, reference, 1e-10) << what;
-    expect_consistent_contact(r, a, b, 0.05, o);
+    EXPECT_NEAR(r.distance + 0.05 + o.radius, reference, 1e-12) << what;
+    expect_consistent_contact(p, r, a, b, 0.05, o);
   };
   for (int trial = 0; trial < 400; ++trial) {
     const Vector3d a = random_vector(rng, -0.5, 0.5), b = random_vector(rng, -0.5, 0.5);
@@ -514,7 +538,13 @@ TEST(CollisionReference, SegmentSegmentMatchesDenseSearch) {
       const double along = std::uniform_real_distribution<double>(-0.5, 1.5)(rng);
       const Vector3d centre = a + along * (b - a) + std::uniform_real_distribution<double>(0.0, 0.2)(rng) * w;
       check(a, b, capsule(centre, axis, 0.1 + length(rng), 0.03),
-            "angle " + std::to_string(angle) + " trial " + std::to_string(trial));
+            "angle " + scientific(angle) + " trial " + std::to_string(trial));
+      // Crossing the robot's axis at a tiny angle, just above or below it: the closest pair is
+      // interior to both segments, the hardest case for the closed-form stationary point.
+      const Vector3d above = std::uniform_real_distribution<double>(-1e-3, 1e-3)(rng) * w.cross(u);
+      const Vector3d on_axis = a + std::uniform_real_distribution<double>(0.2, 0.8)(rng) * (b - a);
+      check(a, b, capsule(on_axis + above, axis, 0.1 + length(rng), 0.03),
+            "crossing, angle " + scientific(angle) + " trial " + std::to_string(trial));
     }
   }
 }
@@ -524,6 +554,7 @@ TEST(CollisionReference, RobotContactsAreConsistent) {
   const RobotModel& m = robot();
   RobotData d(m);
   std::mt19937 rng(99);
+  Probe p;  // replays each robot capsule's base-frame segment for the shift check
   for (int trial = 0; trial < 50; ++trial) {
     Eigen::VectorXd q(m.dof());
     for (int i = 0; i < m.dof(); ++i) {
@@ -541,10 +572,10 @@ TEST(CollisionReference, RobotContactsAreConsistent) {
       const Vector3d b = d.link_rotation[cap.link] * cap.b + d.link_position[cap.link];
       for (const Obstacle& o : obstacles) {
         const DistanceResult r = capsule_distance(m, d, c, o);
-        expect_consistent_contact(r, a, b, cap.radius, o);
+        expect_consistent_contact(p, r, a, b, cap.radius, o);
         // The reported distance is the true one: the minimum of the obstacle's SDF along the axis.
         const double reference = convex_minimum([&](double t) { return obstacle_sdf(a + t * (b - a), o); });
-        EXPECT_NEAR(r.distance, reference - cap.radius, 1e-10) << "capsule " << cap.name;
+        EXPECT_NEAR(r.distance, reference - cap.radius, 1e-12) << "capsule " << cap.name;
       }
     }
   }
@@ -704,7 +735,7 @@ TEST(CollisionGradient, RidgeInsideABoxBlendsTheFaces) {
   Eigen::VectorXd gradient(m.dof());
   const DistanceResult r = capsule_distance_gradient(m, d, c, slab, gradient);
   EXPECT_NEAR(r.distance, -0.02 - cap.radius, 1e-12);
-  EXPECT_NEAR(std::abs(r.normal.z()), 1.0, 1e-12);
+  EXPECT_NEAR(r.normal.dot((b - a).normalized()), 0.0, 1e-12);
   EXPECT_LT(gradient.cwiseAbs().maxCoeff(), 1e-12);
 }
 
