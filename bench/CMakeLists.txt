@@ -1,1 +1,37 @@
-# Benchmarks (bench/README.md).
+# Benchmarks (bench/README.md). bench_core times the robot model core against Pinocchio on the
+# same URDF in the same run; bench_core_python.py (run by `tools/workcell bench` after it) does the
+# same through workcell._core and pinocchio's Python bindings.
+
+# Pinocchio comes from the `pin` wheel (cmeel): its CMake package, Boost, urdfdom and coal live
+# under <site-packages>/cmeel.prefix, which tools/workcell puts on CMAKE_PREFIX_PATH. CMake's
+# FindBoost warns about every Boost newer than it knows; the warning is noise here.
+set(Boost_NO_WARN_NEW_VERSIONS ON)
+find_package(pinocchio CONFIG QUIET)
+
+add_executable(bench_core bench_core.cpp)
+target_link_libraries(bench_core PRIVATE workcell_core)
+target_compile_options(bench_core PRIVATE -O3)
+set(_bench_rpath "$<TARGET_FILE_DIR:workcell_core>")
+
+if(pinocchio_FOUND)
+  message(STATUS "bench_core: comparing against Pinocchio ${pinocchio_VERSION} (${pinocchio_DIR})")
+  # Pinocchio's headers stay in their own translation unit, behind a header of plain double
+  # arrays: whatever Eigen and Boost they pull in never meets workcell's, and the slow, memory-
+  # hungry compile (about a minute and 3 GB) is one file that changes rarely.
+  add_library(bench_pinocchio_reference STATIC pinocchio_reference.cpp)
+  target_link_libraries(bench_pinocchio_reference PRIVATE pinocchio::pinocchio_parsers)
+  target_compile_options(bench_pinocchio_reference PRIVATE -O3)
+  # Pinocchio's algorithms run from libpinocchio_default.so as the wheel ships them (what a Pinocchio
+  # user gets). Instantiating them here instead (-UPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION) was
+  # measured: the same times within 3%.
+  target_link_libraries(bench_core PRIVATE bench_pinocchio_reference)
+  target_compile_definitions(bench_core PRIVATE WORKCELL_BENCH_HAVE_PINOCCHIO)
+  list(APPEND _bench_rpath "$<TARGET_FILE_DIR:pinocchio::pinocchio_default>")
+else()
+  message(WARNING "bench_core: Pinocchio not found (pinocchioConfig.cmake); the benchmark will run "
+                  "without its reference columns. Install requirements.txt into .venv and configure "
+                  "with -DCMAKE_PREFIX_PATH=\"<site-packages>;<site-packages>/cmeel.prefix\".")
+endif()
+
+# Runs from the build tree without LD_LIBRARY_PATH.
+set_target_properties(bench_core PROPERTIES BUILD_RPATH "${_bench_rpath}")
