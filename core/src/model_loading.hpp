@@ -13,6 +13,7 @@ struct UrdfLinkPlacement {
   std::string link;
   int body;
   Eigen::Isometry3d placement;
+  Inertia inertia;  // the link's own, in the body frame
 };
 
 // Fills name, links, link_names, joints and frames of `model` from a URDF file.

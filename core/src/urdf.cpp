@@ -186,8 +186,9 @@ void read_urdf(const std::string& path, RobotModel& model, std::vector<UrdfLinkP
   while (!stack.empty()) {
     const Pending at = stack.back();
     stack.pop_back();
-    accumulate(model.links[at.body], transformed(reader.inertial(links[at.link]), at.placement));
-    placements.push_back({at.link, at.body, at.placement});
+    const Inertia own = transformed(reader.inertial(links[at.link]), at.placement);
+    accumulate(model.links[at.body], own);
+    placements.push_back({at.link, at.body, at.placement, own});
     auto range = children.equal_range(at.link);
     for (auto it = range.first; it != range.second; ++it) {
       const JointRef& ref = it->second;
@@ -236,7 +237,7 @@ void read_urdf(const std::string& path, RobotModel& model, std::vector<UrdfLinkP
   if (model.dof() == 0) reader.fail(robot, "the robot has no revolute or continuous joint");
 
   model.frames.clear();
-  for (const auto& p : placements) model.frames.push_back({p.link, p.body, p.placement});
+  for (const auto& p : placements) model.frames.push_back({p.link, p.body, p.placement, p.inertia});
 }
 
 }  // namespace workcell::core

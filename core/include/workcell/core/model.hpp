@@ -53,6 +53,9 @@ struct Frame {
   std::string name;
   int link = 0;  // index into RobotModel::links
   Eigen::Isometry3d placement = Eigen::Isometry3d::Identity();  // in the link frame
+  // The URDF link's own inertia, in the frame of `link` (its share of links[link]); lets a
+  // consumer split a merged body again, e.g. the emulator at the F/T sensor.
+  Inertia inertia;
 };
 
 // The indirect drive train of eqs. (2.1)–(2.2), one entry per joint (diagonal matrices).
