@@ -34,6 +34,8 @@ set(WORKCELL_LCM_TYPES
   grasp_candidate_t
   grasp_candidate_list_t
   skill_model_t
+  sim_clock_t
+  external_wrench_t
 )
 
 set(_lcm_files "")

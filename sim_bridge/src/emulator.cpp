@@ -1,0 +1,132 @@
+#include "emulator.hpp"
+
+#include "workcell/core/kinematics.hpp"
+
+namespace workcell::sim {
+
+namespace {
+
+DsaConfig dsa_config(const Scene& scene, const core::RobotModel& model) {
+  DsaConfig c;
+  c.num_axes = model.dof();
+  c.watchdog_cycles = scene.watchdog_cycles;
+  c.torque_limit = Eigen::VectorXd(model.drive.motor_torque_limit);
+  c.counts_per_rev = model.drive.encoder_counts_per_rev;
+  c.cycle_time = Emulator::kCycleMicros * 1e-6;
+  return c;
+}
+
+}  // namespace
+
+Emulator::Emulator(Scene scene, core::RobotModel model, uint32_t seed, int64_t start_utime)
+    : scene_(std::move(scene)),
+      model_(std::move(model)),
+      physics_(std::make_unique<CellPhysics>(scene_, model_)),
+      drive_(model_.drive),
+      dsa_(dsa_config(scene_, model_)),
+      ft_(scene_.ft_sensor, seed),
+      gripper_(scene_.gripper),
+      data_(std::make_unique<core::RobotData>(model_)),
+      utime_(start_utime) {
+  const int n = model_.dof();
+  tau_link_ = Eigen::VectorXd::Zero(n);
+  braked_.assign(n, true);
+  if (scene_.has_robot) {
+    physics_->joint_state(q_, qd_);
+    drive_.reset(q_);
+  } else {
+    q_ = qd_ = Eigen::VectorXd::Zero(n);
+  }
+  dsa_.fill_status(utime_, cycle_, drive_.motor_position(), status_);
+  ft_.measure(Wrench{}, utime_, cycle_, wrench_);
+}
+
+void Emulator::set_operator_wrench(const external_wrench_t& w) {
+  operator_frame_ = model_.frame_id(w.frame);  // throws for an unknown frame: the caller reports it
+  operator_ = w;
+  operator_until_ = w.duration > 0 ? utime_ + static_cast<int64_t>(w.duration * 1e6) : 0;
+}
+
+void Emulator::tick() {
+  const int n = model_.dof();
+  dsa_.update(pending_dsa_ ? &*pending_dsa_ : nullptr, cycle_);
+  pending_dsa_.reset();
+  for (int i = 0; i < n; ++i) braked_[i] = dsa_.brake_engaged(i);
+
+  if (scene_.has_robot) {
+    if (operator_ && operator_until_ != 0 && utime_ >= operator_until_) operator_.reset();
+    const int substeps = std::max(1, scene_.physics.substeps);
+    const double dt = kCycleMicros * 1e-6 / substeps;
+    for (int s = 0; s < substeps; ++s) {
+      physics_->joint_state(q_, qd_);
+      if (operator_) {
+        core::forward_kinematics(model_, *data_, q_);
+        const Eigen::Vector3d point = core::frame_pose(model_, *data_, operator_frame_).translation();
+        Wrench w;
+        w.force = Eigen::Vector3d(operator_->force[0], operator_->force[1], operator_->force[2]);
+        w.torque = Eigen::Vector3d(operator_->torque[0], operator_->torque[1], operator_->torque[2]);
+        physics_->set_operator_wrench(w, point);
+      } else {
+        physics_->set_operator_wrench(Wrench{}, Eigen::Vector3d::Zero());
+      }
+      drive_.link_torque(q_, qd_, tau_link_);
+      physics_->set_joint_torque(tau_link_);
+      drive_.step(dt, dsa_.applied_torque(), braked_, q_, qd_);
+      physics_->step(dt);
+    }
+    gripper_.update(kCycleMicros * 1e-6, *physics_);
+  } else {
+    physics_->step(kCycleMicros * 1e-6);
+  }
+  ++cycle_;
+  utime_ += kCycleMicros;
+  dsa_.fill_status(utime_, cycle_, drive_.motor_position(), status_);
+  ft_.measure(scene_.has_robot ? physics_->take_sensor_wrench() : Wrench{}, utime_, cycle_, wrench_);
+}
+
+bool Emulator::known_obstacles(int64_t seq, obstacle_list_t& out) const {
+  out.utime = utime_;
+  out.seq = seq;
+  out.frame = "base_link";
+  out.obstacles.clear();
+  for (const SceneObject& o : scene_.objects) {
+    if (!o.obstacle) continue;
+    obstacle_t m;
+    m.utime = utime_;
+    m.id = o.name;
+    Eigen::Isometry3d pose = physics_->object_pose(o.name);
+    Eigen::Vector3d half_extents = o.shape.half_extents;
+    if (o.shape.kind == ShapeKind::kMesh) {  // a mesh obstacle is published as its bounding box
+      Eigen::Vector3f lo = Eigen::Vector3f::Constant(1e9f), hi = -lo;
+      for (const auto& v : o.shape.mesh.vertices) {
+        lo = lo.cwiseMin(v);
+        hi = hi.cwiseMax(v);
+      }
+      half_extents = (0.5f * (hi - lo)).cast<double>();
+      pose = pose * Eigen::Translation3d((0.5f * (hi + lo)).cast<double>());
+    }
+    for (int i = 0; i < 3; ++i) m.pose.position[i] = pose.translation()[i];
+    const Eigen::Quaterniond q(pose.linear());
+    m.pose.utime = utime_;
+    m.pose.orientation[0] = q.w();
+    m.pose.orientation[1] = q.x();
+    m.pose.orientation[2] = q.y();
+    m.pose.orientation[3] = q.z();
+    m.radius = o.shape.radius;
+    m.half_length = o.shape.half_length;
+    for (int i = 0; i < 3; ++i) m.half_extents[i] = half_extents[i];
+    switch (o.shape.kind) {
+      case ShapeKind::kSphere: m.shape = obstacle_t::SHAPE_SPHERE; break;
+      case ShapeKind::kCapsule: m.shape = obstacle_t::SHAPE_CAPSULE; break;
+      case ShapeKind::kCylinder: m.shape = obstacle_t::SHAPE_CYLINDER; break;
+      case ShapeKind::kPlane: m.shape = obstacle_t::SHAPE_PLANE; break;
+      case ShapeKind::kBox:
+      case ShapeKind::kMesh: m.shape = obstacle_t::SHAPE_BOX; break;
+    }
+    out.obstacles.push_back(m);
+  }
+  out.num_obstacles = static_cast<int32_t>(out.obstacles.size());
+  return !out.obstacles.empty();
+}
+
+}  // namespace workcell::sim

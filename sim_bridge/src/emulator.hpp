@@ -1,0 +1,77 @@
+// The emulated cell without its transport: scene physics, drive train, servo amplifier, F/T
+// sensor and gripper, advanced one 1 ms servo cycle per tick(). The LCM process (main.cpp) and
+// the tests feed it decoded commands and read the messages it fills, so every behaviour can be
+// tested in lockstep on simulated time.
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <random>
+
+#include "drive_train.hpp"
+#include "dsa.hpp"
+#include "ft_sensor.hpp"
+#include "gripper.hpp"
+#include "physics.hpp"
+#include "scene.hpp"
+#include "workcell/external_wrench_t.hpp"
+#include "workcell/obstacle_list_t.hpp"
+#include "workcell/core/model.hpp"
+
+namespace workcell::sim {
+
+class Emulator {
+ public:
+  static constexpr int64_t kCycleMicros = 1000;
+
+  Emulator(Scene scene, core::RobotModel model, uint32_t seed, int64_t start_utime = 0);
+
+  // Inputs, consumed by the next tick(): the latest of each wins.
+  void set_dsa_command(const dsa_command_t& c) { pending_dsa_ = c; }
+  void set_gripper_command(const gripper_command_t& c) { gripper_.command(c); }
+  void set_operator_wrench(const external_wrench_t& w);
+
+  // One servo cycle: the amplifier applies the pending command (or notes its absence), the drive
+  // train and the multibody advance by the scene's substeps, the sensors sample.
+  void tick();
+
+  int64_t cycle() const { return cycle_; }  // seq of the latest status
+  int64_t utime() const { return utime_; }  // simulated time of the latest status
+  bool has_robot() const { return scene_.has_robot; }
+
+  const dsa_status_t& dsa_status() const { return status_; }
+  const wrench_t& wrench() const { return wrench_; }
+  void gripper_status(int64_t seq, gripper_status_t& out) const { gripper_.fill_status(utime_, seq, *physics_, out); }
+  // The scene's objects marked `obstacle: true`, at their current poses; false when there are none.
+  bool known_obstacles(int64_t seq, obstacle_list_t& out) const;
+
+  const Scene& scene() const { return scene_; }
+  const core::RobotModel& model() const { return model_; }
+  CellPhysics& physics() { return *physics_; }
+  const FlexibleDriveTrain& drive_train() const { return drive_; }
+  const ServoAmplifier& amplifier() const { return dsa_; }
+  const Gripper& gripper() const { return gripper_; }
+
+ private:
+  Scene scene_;
+  core::RobotModel model_;
+  std::unique_ptr<CellPhysics> physics_;
+  FlexibleDriveTrain drive_;
+  ServoAmplifier dsa_;
+  ForceTorqueSensor ft_;
+  Gripper gripper_;
+  std::unique_ptr<core::RobotData> data_;
+
+  std::optional<dsa_command_t> pending_dsa_;
+  std::optional<external_wrench_t> operator_;
+  int64_t operator_until_ = 0;  // utime; 0 = until replaced
+  int operator_frame_ = -1;
+
+  int64_t cycle_ = 0, utime_ = 0;
+  dsa_status_t status_;
+  wrench_t wrench_;
+  Eigen::VectorXd q_, qd_, tau_link_;
+  std::vector<bool> braked_;
+};
+
+}  // namespace workcell::sim

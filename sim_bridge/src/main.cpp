@@ -1,0 +1,281 @@
+// sim_bridge: the emulated hardware of the cell on LCM. One tick per 1 ms servo cycle; each tick
+// publishes DSA_STATUS, FT_WRENCH and SIM_CLOCK, and at their rates GRIPPER_STATUS, the scene's
+// known OBSTACLES and the cameras. Time is kept in one of three ways (--mode):
+//   realtime  paced to the wall clock (absolute deadlines, late ticks counted, no catch-up)
+//   lockstep  each tick waits for the DSA_COMMAND answering the previous status (as an EtherCAT
+//             master and its drives stay in step); deterministic, faster than real time
+//   freerun   no controller: ticks as fast as possible on simulated time
+#include <lcm/lcm-cpp.hpp>
+#include <sched.h>
+#include <sys/mman.h>
+#include <sys/select.h>
+
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstring>
+#include <iostream>
+#include <map>
+#include <sstream>
+#include <string>
+#include <thread>
+
+#include "emulator.hpp"
+#include "workcell/sim_clock_t.hpp"
+
+using namespace workcell;
+using namespace workcell::sim;
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+void on_signal(int) { g_stop = true; }
+
+struct Options {
+  std::string scene;
+  std::string mode = "lockstep";
+  double duration = 0.0;  // s of simulated time; 0 = until stopped
+  uint32_t seed = 1;
+  std::string lcm_url = "udpm://239.255.76.67:7667?ttl=0";
+  int lockstep_timeout_ms = 100;
+  int64_t start_utime = 0;
+};
+
+void usage(std::ostream& out) {
+  out << "usage: sim_bridge --scene FILE [--mode realtime|lockstep|freerun] [--duration S] [--seed N]\n"
+         "                  [--lcm-url URL] [--lockstep-timeout-ms MS] [--start-utime US]\n"
+         "Emulates the cell's hardware (DSA, F/T sensor, gripper, cameras) on LCM; see docs/scenes.md.\n"
+         "  --mode       realtime: 1 kHz on the wall clock; lockstep (default): each tick waits for the\n"
+         "               controller's DSA_COMMAND (at most --lockstep-timeout-ms, default 100, then it\n"
+         "               advances without one); freerun: as fast as possible (default for scenes without a robot)\n"
+         "  --duration   simulated seconds to run (default: until SIGINT/SIGTERM)\n"
+         "  --seed       seed of every noise source (default 1)\n"
+         "  --lcm-url    default udpm://239.255.76.67:7667?ttl=0 (nothing leaves the host)\n";
+}
+
+Options parse(int argc, char** argv) {
+  Options o;
+  bool mode_given = false;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value");
+      return argv[++i];
+    };
+    if (a == "--scene") o.scene = value();
+    else if (a == "--mode") { o.mode = value(); mode_given = true; }
+    else if (a == "--duration") o.duration = std::stod(value());
+    else if (a == "--seed") o.seed = static_cast<uint32_t>(std::stoul(value()));
+    else if (a == "--lcm-url") o.lcm_url = value();
+    else if (a == "--lockstep-timeout-ms") o.lockstep_timeout_ms = std::stoi(value());
+    else if (a == "--start-utime") o.start_utime = std::stoll(value());
+    else if (a == "-h" || a == "--help") { usage(std::cout); std::exit(0); }
+    else throw std::invalid_argument("unknown argument '" + a + "'");
+  }
+  if (o.scene.empty()) throw std::invalid_argument("--scene is required");
+  if (o.mode != "realtime" && o.mode != "lockstep" && o.mode != "freerun") {
+    throw std::invalid_argument("--mode must be realtime, lockstep or freerun, got '" + o.mode + "'");
+  }
+  (void)mode_given;
+  return o;
+}
+
+// Receives the command channels. Packets are decoded here, on the receive side; a packet that is
+// truncated, of another type, or of an implausible size is counted and dropped, never fatal.
+class Inbox {
+ public:
+  Inbox(lcm::LCM& lcm, Emulator& emulator) : emulator_(emulator) {
+    lcm.subscribe("DSA_COMMAND", &Inbox::on_dsa, this);
+    lcm.subscribe("GRIPPER_COMMAND", &Inbox::on_gripper, this);
+    lcm.subscribe("OPERATOR_WRENCH", &Inbox::on_wrench, this);
+  }
+
+  int64_t last_command_answer = -1;  // status_seq of the latest DSA command
+  std::map<std::string, int64_t> rejected;
+
+  void report(std::ostream& out) const {
+    for (const auto& [channel, count] : rejected) out << "sim_bridge: rejected " << count << " packets on " << channel << "\n";
+  }
+
+ private:
+  template <class Msg>
+  bool decode(const lcm::ReceiveBuffer* rbuf, const std::string& channel, Msg& msg, size_t max_size) {
+    // The generated decoders size arrays from the packet's count fields before checking them, so
+    // an absurd packet could allocate without bound: refuse implausible sizes first.
+    bool ok = rbuf->data_size <= max_size;
+    if (ok) {
+      try {
+        ok = msg.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) == static_cast<int>(rbuf->data_size);
+      } catch (const std::exception&) {
+        ok = false;
+      }
+    }
+    if (!ok && rejected[channel]++ == 0) {
+      std::cerr << "sim_bridge: dropped an undecodable packet on " << channel << " (" << rbuf->data_size
+                << " bytes); further ones are counted\n";
+    }
+    return ok;
+  }
+
+  void on_dsa(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    dsa_command_t c;
+    if (!decode(rbuf, channel, c, 4096)) return;
+    last_command_answer = c.status_seq;
+    emulator_.set_dsa_command(c);  // the amplifier itself validates sizes and values (alarms)
+  }
+  void on_gripper(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    gripper_command_t c;
+    if (decode(rbuf, channel, c, 256)) emulator_.set_gripper_command(c);
+  }
+  void on_wrench(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    external_wrench_t w;
+    if (!decode(rbuf, channel, w, 1024)) return;
+    bool finite = std::isfinite(w.duration);
+    for (int i = 0; i < 3; ++i) finite = finite && std::isfinite(w.force[i]) && std::isfinite(w.torque[i]);
+    try {
+      if (!finite) throw std::invalid_argument("non-finite value");
+      emulator_.set_operator_wrench(w);
+    } catch (const std::exception& e) {
+      if (rejected[channel]++ == 0) std::cerr << "sim_bridge: rejected an operator wrench: " << e.what() << "\n";
+    }
+  }
+
+  Emulator& emulator_;
+};
+
+// Waits up to `timeout_us` for LCM traffic and handles what arrived; returns false on timeout.
+bool handle_for(lcm::LCM& lcm, int64_t timeout_us) {
+  const int fd = lcm.getFileno();
+  fd_set fds;
+  FD_ZERO(&fds);
+  FD_SET(fd, &fds);
+  timeval tv{static_cast<time_t>(timeout_us / 1000000), static_cast<suseconds_t>(timeout_us % 1000000)};
+  if (select(fd + 1, &fds, nullptr, nullptr, &tv) <= 0) return false;
+  lcm.handle();
+  return true;
+}
+
+void try_realtime_policy() {
+  sched_param p{};
+  p.sched_priority = 80;
+  if (sched_setscheduler(0, SCHED_FIFO, &p) != 0) {
+    std::cerr << "sim_bridge: warning: SCHED_FIFO refused (" << std::strerror(errno) << "); running with normal priority\n";
+  }
+  if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
+    std::cerr << "sim_bridge: warning: mlockall refused (" << std::strerror(errno) << ")\n";
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options opt;
+  try {
+    opt = parse(argc, argv);
+  } catch (const std::exception& e) {
+    std::cerr << "sim_bridge: " << e.what() << "\n";
+    usage(std::cerr);
+    return 2;
+  }
+  std::unique_ptr<Emulator> emulator;
+  try {
+    Scene scene = load_scene(opt.scene);
+    core::RobotModel model = core::load_robot_model(scene.robot.urdf, scene.robot.drivetrain, scene.robot.collision,
+                                                    scene.robot.tool_frame);
+    if (!scene.has_robot && opt.mode == "lockstep") opt.mode = "freerun";  // nothing to be in step with
+    emulator = std::make_unique<Emulator>(std::move(scene), std::move(model), opt.seed, opt.start_utime);
+  } catch (const std::exception& e) {
+    std::cerr << "sim_bridge: " << e.what() << "\n";
+    return 1;
+  }
+  lcm::LCM lcm(opt.lcm_url);
+  if (!lcm.good()) {
+    std::cerr << "sim_bridge: cannot open LCM at " << opt.lcm_url << " (try tools/workcell doctor)\n";
+    return 1;
+  }
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  Inbox inbox(lcm, *emulator);
+
+  const int8_t mode = opt.mode == "realtime" ? sim_clock_t::MODE_REALTIME
+                      : opt.mode == "lockstep" ? sim_clock_t::MODE_LOCKSTEP
+                                               : sim_clock_t::MODE_FREERUN;
+  if (mode == sim_clock_t::MODE_REALTIME) try_realtime_policy();
+  std::cerr << "sim_bridge: scene '" << emulator->scene().name << "', mode " << opt.mode << ", seed " << opt.seed << "\n";
+
+  const int64_t end_cycle = opt.duration > 0 ? static_cast<int64_t>(opt.duration * 1e6 / Emulator::kCycleMicros) : -1;
+  sim_clock_t clock{};
+  clock.mode = mode;
+  gripper_status_t gripper;
+  obstacle_list_t obstacles;
+  int64_t gripper_seq = 0, obstacle_seq = 0;
+  const auto wall_start = std::chrono::steady_clock::now();
+  auto rate_window_start = wall_start;
+  int64_t rate_window_cycle = 0;
+  auto deadline = wall_start;
+
+  auto publish = [&]() {
+    const Emulator& e = *emulator;
+    if (e.has_robot()) {
+      lcm.publish("DSA_STATUS", &e.dsa_status());
+      lcm.publish("FT_WRENCH", &e.wrench());
+      if (e.cycle() % 10 == 0) {
+        e.gripper_status(gripper_seq++, gripper);
+        lcm.publish("GRIPPER_STATUS", &gripper);
+      }
+    }
+    if (e.cycle() % 100 == 0 && e.known_obstacles(obstacle_seq, obstacles)) {
+      ++obstacle_seq;
+      lcm.publish("OBSTACLES", &obstacles);
+    }
+    clock.utime = e.utime();
+    clock.seq = e.cycle();
+    lcm.publish("SIM_CLOCK", &clock);
+  };
+
+  publish();  // the status of cycle 0: the master answers it
+  while (!g_stop && (end_cycle < 0 || emulator->cycle() < end_cycle)) {
+    if (mode == sim_clock_t::MODE_LOCKSTEP) {
+      const auto wait_until = std::chrono::steady_clock::now() + std::chrono::milliseconds(opt.lockstep_timeout_ms);
+      while (!g_stop && inbox.last_command_answer < emulator->cycle()) {
+        const auto left = std::chrono::duration_cast<std::chrono::microseconds>(wait_until - std::chrono::steady_clock::now()).count();
+        if (left <= 0) {
+          ++clock.missed_commands;
+          break;
+        }
+        handle_for(lcm, left);
+      }
+    } else if (mode == sim_clock_t::MODE_REALTIME) {
+      deadline += std::chrono::microseconds(Emulator::kCycleMicros);
+      for (;;) {  // handle traffic until the deadline, never past it
+        const auto left = std::chrono::duration_cast<std::chrono::microseconds>(deadline - std::chrono::steady_clock::now()).count();
+        if (left <= 0 || !handle_for(lcm, left)) break;
+      }
+      const auto now = std::chrono::steady_clock::now();
+      if (now - deadline > std::chrono::microseconds(Emulator::kCycleMicros)) {
+        ++clock.late_cycles;
+        deadline = now;  // skip ahead instead of catching up with a burst of ticks
+      }
+    } else {
+      while (handle_for(lcm, 0)) {
+      }
+    }
+    if (g_stop) break;
+    emulator->tick();
+    const auto now = std::chrono::steady_clock::now();
+    const double window = std::chrono::duration<double>(now - rate_window_start).count();
+    if (window >= 1.0) {
+      clock.real_time_factor = (emulator->cycle() - rate_window_cycle) * Emulator::kCycleMicros * 1e-6 / window;
+      rate_window_start = now;
+      rate_window_cycle = emulator->cycle();
+    }
+    publish();
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  const double simulated = emulator->cycle() * Emulator::kCycleMicros * 1e-6;
+  std::cerr << "sim_bridge: stopped after " << emulator->cycle() << " ticks (" << simulated << " s simulated, " << wall
+            << " s wall, real-time factor " << (wall > 0 ? simulated / wall : 0.0) << "), late ticks " << clock.late_cycles
+            << ", ticks without a command " << clock.missed_commands << "\n";
+  inbox.report(std::cerr);
+  return 0;
+}

@@ -1,0 +1,679 @@
+// Bullet side of the emulator. Bullet's multibody links live in their centre-of-mass frames with
+// principal axes, while the core's links live in joint frames: every conversion between the two
+// goes through LinkFrames below. Debian's Bullet is single precision; the drive train (motor side)
+// is integrated in double outside Bullet.
+#include "physics.hpp"
+
+#include <btBulletDynamicsCommon.h>
+#include <BulletDynamics/Featherstone/btMultiBody.h>
+#include <BulletDynamics/Featherstone/btMultiBodyConstraintSolver.h>
+#include <BulletDynamics/Featherstone/btMultiBodyDynamicsWorld.h>
+#include <BulletDynamics/Featherstone/btMultiBodyJointLimitConstraint.h>
+#include <BulletDynamics/Featherstone/btMultiBodyJointMotor.h>
+#include <BulletDynamics/Featherstone/btMultiBodyLinkCollider.h>
+#include <BulletCollision/CollisionShapes/btTriangleMesh.h>
+
+#include <Eigen/Eigenvalues>
+
+#include <cmath>
+#include <map>
+#include <stdexcept>
+
+#include "workcell/core/dynamics.hpp"
+#include "workcell/core/kinematics.hpp"
+
+namespace workcell::sim {
+
+namespace {
+
+btVector3 bt(const Eigen::Vector3d& v) { return btVector3(btScalar(v.x()), btScalar(v.y()), btScalar(v.z())); }
+Eigen::Vector3d eig(const btVector3& v) { return Eigen::Vector3d(v.x(), v.y(), v.z()); }
+
+btMatrix3x3 bt(const Eigen::Matrix3d& R) {
+  return btMatrix3x3(btScalar(R(0, 0)), btScalar(R(0, 1)), btScalar(R(0, 2)), btScalar(R(1, 0)), btScalar(R(1, 1)),
+                     btScalar(R(1, 2)), btScalar(R(2, 0)), btScalar(R(2, 1)), btScalar(R(2, 2)));
+}
+Eigen::Matrix3d eig(const btMatrix3x3& m) {
+  Eigen::Matrix3d R;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) R(r, c) = m[r][c];
+  return R;
+}
+btTransform bt(const Eigen::Isometry3d& T) { return btTransform(bt(Eigen::Matrix3d(T.linear())), bt(Eigen::Vector3d(T.translation()))); }
+Eigen::Isometry3d eig(const btTransform& t) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = eig(t.getBasis());
+  T.translation() = eig(t.getOrigin());
+  return T;
+}
+btQuaternion bt_quaternion(const Eigen::Matrix3d& R) {
+  const Eigen::Quaterniond q(R);
+  return btQuaternion(btScalar(q.x()), btScalar(q.y()), btScalar(q.z()), btScalar(q.w()));
+}
+
+// A body's inertia in its principal frame: Bullet wants a diagonal inertia at the centre of mass.
+struct Principal {
+  double mass = 0.0;
+  Eigen::Vector3d diagonal = Eigen::Vector3d::Zero();
+  Eigen::Isometry3d com_frame = Eigen::Isometry3d::Identity();  // principal frame in the body frame
+};
+
+Principal principal(const core::Inertia& in) {
+  Principal p;
+  p.mass = in.mass;
+  p.com_frame.translation() = in.com;
+  if (in.mass <= 0.0) return p;
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig_solver(in.rotational);
+  Eigen::Matrix3d V = eig_solver.eigenvectors();
+  if (V.determinant() < 0) V.col(2) *= -1.0;
+  p.com_frame.linear() = V;
+  p.diagonal = eig_solver.eigenvalues().cwiseMax(1e-9);  // Bullet needs a positive inertia
+  return p;
+}
+
+core::Inertia sum_inertias(const std::vector<core::Inertia>& parts) {
+  core::Inertia total;
+  for (const core::Inertia& b : parts) {
+    const double m = total.mass + b.mass;
+    if (m <= 0.0) continue;
+    const Eigen::Vector3d c = (total.mass * total.com + b.mass * b.com) / m;
+    auto shifted = [&c](const core::Inertia& x) {
+      const Eigen::Vector3d d = x.com - c;
+      return Eigen::Matrix3d(x.rotational + x.mass * (d.squaredNorm() * Eigen::Matrix3d::Identity() - d * d.transpose()));
+    };
+    total.rotational = shifted(total) + shifted(b);
+    total.com = c;
+    total.mass = m;
+  }
+  return total;
+}
+
+// Bullet collision shape for a scene shape (owned by the caller's list).
+btCollisionShape* make_shape(const Shape& s, double margin, std::vector<std::unique_ptr<btCollisionShape>>& owned,
+                             std::vector<std::unique_ptr<btTriangleMesh>>& meshes, bool movable) {
+  btCollisionShape* shape = nullptr;
+  switch (s.kind) {
+    case ShapeKind::kBox:
+      shape = new btBoxShape(bt(s.half_extents));
+      break;
+    case ShapeKind::kSphere:
+      shape = new btSphereShape(btScalar(s.radius));
+      break;
+    case ShapeKind::kCylinder:
+      shape = new btCylinderShapeZ(btVector3(btScalar(s.radius), btScalar(s.radius), btScalar(s.half_length)));
+      break;
+    case ShapeKind::kCapsule:
+      shape = new btCapsuleShapeZ(btScalar(s.radius), btScalar(2.0 * s.half_length));
+      break;
+    case ShapeKind::kPlane:
+      shape = new btStaticPlaneShape(btVector3(0, 0, 1), 0);
+      break;
+    case ShapeKind::kMesh: {
+      if (movable) {  // Bullet collides moving meshes as their convex hull
+        auto* hull = new btConvexHullShape();
+        for (const auto& v : s.mesh.vertices) hull->addPoint(btVector3(v.x(), v.y(), v.z()), false);
+        hull->recalcLocalAabb();
+        shape = hull;
+      } else {
+        auto mesh = std::make_unique<btTriangleMesh>();
+        for (const auto& t : s.mesh.triangles) {
+          const auto& a = s.mesh.vertices[t[0]];
+          const auto& b = s.mesh.vertices[t[1]];
+          const auto& c = s.mesh.vertices[t[2]];
+          mesh->addTriangle(btVector3(a.x(), a.y(), a.z()), btVector3(b.x(), b.y(), b.z()), btVector3(c.x(), c.y(), c.z()));
+        }
+        shape = new btBvhTriangleMeshShape(mesh.get(), true);
+        meshes.push_back(std::move(mesh));
+      }
+      break;
+    }
+  }
+  shape->setMargin(btScalar(margin));
+  owned.emplace_back(shape);
+  return shape;
+}
+
+constexpr int kFingerCount = 2;
+const Eigen::Vector3f kRobotColor(0.95f, 0.8f, 0.1f);  // FANUC yellow
+const Eigen::Vector3f kToolColor(0.3f, 0.3f, 0.35f);
+
+}  // namespace
+
+struct CellPhysics::Impl {
+  const Scene& scene;
+  const core::RobotModel& model;
+  int n = 0;  // arm joints
+
+  std::unique_ptr<btDefaultCollisionConfiguration> config;
+  std::unique_ptr<btCollisionDispatcher> dispatcher;
+  std::unique_ptr<btDbvtBroadphase> broadphase;
+  std::unique_ptr<btMultiBodyConstraintSolver> solver;
+  std::unique_ptr<btMultiBodyDynamicsWorld> world;
+  std::vector<std::unique_ptr<btCollisionShape>> shapes;
+  std::vector<std::unique_ptr<btTriangleMesh>> meshes;
+  std::vector<std::unique_ptr<btCollisionObject>> objects;  // rigid bodies and link colliders
+  std::vector<std::unique_ptr<btMotionState>> motion_states;
+  std::vector<std::unique_ptr<btMultiBodyConstraint>> constraints;
+  std::unique_ptr<btMultiBody> arm;
+  std::vector<btMultiBodyJointMotor*> joint_friction;
+  std::vector<btMultiBodyJointMotor*> finger_servo;
+  std::map<std::string, btRigidBody*> bodies_by_name;
+
+  // Link frames: Bullet's link index -> the core's link frame in Bullet's COM frame.
+  std::vector<Eigen::Isometry3d> com_to_link;  // per Bullet link (0..n-1 arm, n tool, n+1.. fingers)
+  Eigen::Isometry3d base_com_to_link = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d tool_com_to_sensor = Eigen::Isometry3d::Identity();  // sensor frame in tool COM frame
+  int tool_link = -1;
+  bool has_gripper = false;
+  double finger_force_limit = 0.0;
+  double finger_target = 0.0, finger_speed_cmd = 0.0;
+
+  // Sensor averaging.
+  Wrench sensor_sum;
+  int sensor_samples = 0;
+  double payload_mass = 0.0;
+  Eigen::Vector3d payload_com = Eigen::Vector3d::Zero();
+
+  // Operator wrench (world), applied every step.
+  Wrench operator_wrench;
+  Eigen::Vector3d operator_point = Eigen::Vector3d::Zero();
+
+  Eigen::VectorXd tau;
+  double last_dt = 0.001;
+
+  // The tool body (everything beyond the sensor) in link n's frame, for its Newton-Euler balance.
+  core::Inertia tool_in_link;
+  std::unique_ptr<core::RobotData> data;
+  Eigen::MatrixXd jacobian;
+
+  // Linear and angular velocity of the tool's centre of mass (world), from the core's kinematics.
+  void tool_velocity(Eigen::Vector3d& v, Eigen::Vector3d& w) {
+    Eigen::VectorXd q(n), qd(n);
+    for (int i = 0; i < n; ++i) {
+      q[i] = arm->getJointPos(i);
+      qd[i] = arm->getJointVel(i);
+    }
+    core::forward_kinematics(model, *data, q);
+    const Eigen::Vector3d com = data->link_rotation[n] * tool_in_link.com + data->link_position[n];
+    core::point_jacobian(model, *data, n, com, jacobian);
+    const Eigen::Matrix<double, 6, 1> twist = jacobian * qd;
+    v = twist.head<3>();
+    w = twist.tail<3>();
+  }
+
+  // Render views: shapes fixed to Bullet links (index -1 = base) or to rigid bodies.
+  struct ShapeOnLink {
+    int link;                       // Bullet link, -1 base
+    Eigen::Isometry3d in_com;       // shape pose in the link's COM frame
+    Shape shape;
+    Eigen::Vector3f color;
+  };
+  std::vector<ShapeOnLink> robot_shapes;
+
+  Impl(const Scene& s, const core::RobotModel& m) : scene(s), model(m) {}
+
+  Eigen::Isometry3d link_world(int link) const {  // COM frame of a Bullet link (or base)
+    return eig(link < 0 ? arm->getBaseWorldTransform() : arm->getLink(link).m_cachedWorldTransform);
+  }
+
+  void build_world() {
+    config = std::make_unique<btDefaultCollisionConfiguration>();
+    dispatcher = std::make_unique<btCollisionDispatcher>(config.get());
+    broadphase = std::make_unique<btDbvtBroadphase>();
+    solver = std::make_unique<btMultiBodyConstraintSolver>();
+    world = std::make_unique<btMultiBodyDynamicsWorld>(dispatcher.get(), broadphase.get(), solver.get(), config.get());
+    world->setGravity(bt(scene.physics.gravity));
+    btContactSolverInfo& info = world->getSolverInfo();
+    info.m_numIterations = scene.physics.solver_iterations;
+    info.m_erp = info.m_erp2 = btScalar(scene.physics.contact_erp);
+    info.m_globalCfm = btScalar(scene.physics.contact_cfm);
+    info.m_splitImpulse = true;
+  }
+
+  void add_objects() {
+    for (const SceneObject& o : scene.objects) {
+      btCollisionShape* shape = make_shape(o.shape, scene.physics.collision_margin, shapes, meshes, o.movable);
+      btVector3 inertia(0, 0, 0);
+      const double mass = o.movable ? o.mass : 0.0;
+      if (mass > 0.0) shape->calculateLocalInertia(btScalar(mass), inertia);
+      auto state = std::make_unique<btDefaultMotionState>(bt(o.pose));
+      btRigidBody::btRigidBodyConstructionInfo ci(btScalar(mass), state.get(), shape, inertia);
+      ci.m_friction = btScalar(o.friction);
+      ci.m_restitution = btScalar(o.restitution);
+      auto body = std::make_unique<btRigidBody>(ci);
+      body->setActivationState(DISABLE_DEACTIVATION);
+      world->addRigidBody(body.get());
+      bodies_by_name[o.name] = body.get();
+      motion_states.push_back(std::move(state));
+      objects.push_back(std::move(body));
+    }
+  }
+
+  void add_collider(int link, const std::vector<std::pair<Eigen::Isometry3d, Shape>>& parts, double friction) {
+    if (parts.empty()) return;
+    auto* compound = new btCompoundShape();
+    shapes.emplace_back(compound);
+    for (const auto& [pose, s] : parts) {
+      compound->addChildShape(bt(pose), make_shape(s, scene.physics.collision_margin, shapes, meshes, true));
+    }
+    auto col = std::make_unique<btMultiBodyLinkCollider>(arm.get(), link);
+    col->setCollisionShape(compound);
+    col->setFriction(btScalar(friction));
+    col->setWorldTransform(arm->getBaseWorldTransform());
+    // Robot links do not collide with each other (the controller keeps them apart), only with the world.
+    world->addCollisionObject(col.get(), btBroadphaseProxy::CharacterFilter, btBroadphaseProxy::AllFilter & ~btBroadphaseProxy::CharacterFilter);
+    if (link < 0) arm->setBaseCollider(col.get()); else arm->getLink(link).m_collider = col.get();
+    objects.push_back(std::move(col));
+  }
+
+  static Shape capsule_between(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double r, Eigen::Isometry3d& pose) {
+    Shape s;
+    const Eigen::Vector3d d = b - a;
+    pose = Eigen::Isometry3d::Identity();
+    pose.translation() = 0.5 * (a + b);
+    if (d.norm() < 1e-9) {
+      s.kind = ShapeKind::kSphere;
+      s.radius = r;
+      return s;
+    }
+    pose.linear() = Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), d.normalized()).toRotationMatrix();
+    s.kind = ShapeKind::kCapsule;
+    s.radius = r;
+    s.half_length = 0.5 * d.norm();
+    return s;
+  }
+
+  void build_arm() {
+    n = model.dof();
+    const std::vector<std::string> distal_names = default_sensor_distal_links();
+    auto is_distal = [&](const std::string& name) {
+      return std::find(distal_names.begin(), distal_names.end(), name) != distal_names.end();
+    };
+    // Split link n's merged inertia at the sensor: proximal stays on the link, distal joins the tool.
+    std::vector<core::Inertia> proximal, distal;
+    for (const core::Frame& f : model.frames) {
+      if (f.link != n) continue;
+      (is_distal(f.name) ? distal : proximal).push_back(f.inertia);
+    }
+    const int sensor_frame = model.frame_id(scene.ft_sensor.frame);
+    const int tcp_frame = model.frame_id(scene.robot.tool_frame);
+    const Eigen::Isometry3d link_to_sensor = model.frames[sensor_frame].placement;
+    const Eigen::Isometry3d link_to_tcp = model.frames[tcp_frame].placement;
+    if (scene.payload.mass > 0.0) {
+      core::Inertia p;
+      p.mass = scene.payload.mass;
+      p.com = link_to_tcp * scene.payload.com;
+      p.rotational = link_to_tcp.linear() * scene.payload.inertia * link_to_tcp.linear().transpose();
+      distal.push_back(p);
+    }
+    has_gripper = scene.gripper.present;
+    const double finger_mass = 0.02;
+    const int num_links = n + 1 + (has_gripper ? kFingerCount : 0);
+    tool_link = n;
+
+    std::vector<Principal> body(num_links);
+    for (int i = 0; i < n - 1; ++i) body[i] = principal(model.links[i + 1]);
+    body[n - 1] = principal(sum_inertias(proximal));
+    core::Inertia tool_inertia = sum_inertias(distal);
+    if (has_gripper) {  // the URDF's gripper mass includes its fingers, which get their own links
+      const double scale = std::max(tool_inertia.mass - kFingerCount * finger_mass, 1e-3) / std::max(tool_inertia.mass, 1e-9);
+      tool_inertia.mass *= scale;
+      tool_inertia.rotational *= scale;
+    }
+    body[n] = principal(tool_inertia);
+    if (body[n].mass <= 0.0) {  // a bare flange: a token tool so the sensor joint exists
+      body[n].mass = 1e-3;
+      body[n].diagonal = Eigen::Vector3d::Constant(1e-7);
+    }
+    tool_in_link = tool_inertia;
+    data = std::make_unique<core::RobotData>(model);
+    jacobian = Eigen::MatrixXd::Zero(6, n);
+    payload_mass = tool_inertia.mass;
+    payload_com = link_to_sensor.inverse() * tool_inertia.com;
+
+    const Principal base = principal(model.links[0]);
+    arm = std::make_unique<btMultiBody>(num_links, btScalar(std::max(base.mass, 1.0)), bt(Eigen::Vector3d(base.diagonal.cwiseMax(1e-3))),
+                                        true, false);
+    base_com_to_link = base.com_frame.inverse();
+    arm->setBaseWorldTransform(bt(Eigen::Isometry3d(scene.robot.base_pose * base.com_frame)));
+    arm->setLinearDamping(0);
+    arm->setAngularDamping(0);
+    arm->setUseGyroTerm(true);
+    arm->setMaxCoordinateVelocity(btScalar(1000));
+    arm->setMaxAppliedImpulse(btScalar(1e6));
+    arm->setHasSelfCollision(false);
+
+    com_to_link.assign(num_links, Eigen::Isometry3d::Identity());
+    Eigen::Isometry3d parent_com = base.com_frame;  // parent's COM frame in the parent's link frame
+    for (int i = 0; i < n; ++i) {
+      const core::Joint& j = model.joints[i];
+      const Principal& p = body[i];
+      const Eigen::Matrix3d R0 = j.origin_rotation;  // child link frame in parent link frame at q = 0
+      // rotParentToThis maps parent-COM coordinates to this-COM coordinates at q = 0.
+      const Eigen::Matrix3d rot = p.com_frame.linear().transpose() * R0.transpose() * parent_com.linear();
+      const Eigen::Vector3d axis = p.com_frame.linear().transpose() * j.axis;
+      const Eigen::Vector3d parent_to_pivot = parent_com.linear().transpose() * (j.origin_translation - parent_com.translation());
+      const Eigen::Vector3d pivot_to_com = p.com_frame.linear().transpose() * p.com_frame.translation();
+      arm->setupRevolute(i, btScalar(p.mass), bt(p.diagonal), i - 1, bt_quaternion(rot), bt(axis), bt(parent_to_pivot),
+                         bt(pivot_to_com), true);
+      com_to_link[i] = p.com_frame.inverse();
+      parent_com = p.com_frame;
+    }
+    // The tool hangs from the last link through the sensor: a fixed joint whose reaction is the
+    // F/T measurement. Its pivot is the sensor frame.
+    {
+      const Principal& p = body[n];
+      const Eigen::Isometry3d sensor_to_com = link_to_sensor.inverse() * p.com_frame;  // tool COM in sensor frame
+      const Eigen::Matrix3d rot = sensor_to_com.linear().transpose() * link_to_sensor.linear().transpose() * parent_com.linear();
+      const Eigen::Vector3d parent_to_pivot = parent_com.linear().transpose() * (link_to_sensor.translation() - parent_com.translation());
+      const Eigen::Vector3d pivot_to_com = sensor_to_com.linear().transpose() * sensor_to_com.translation();
+      arm->setupFixed(n, btScalar(p.mass), bt(p.diagonal), n - 1, bt_quaternion(rot), bt(parent_to_pivot), bt(pivot_to_com), true);
+      com_to_link[n] = p.com_frame.inverse();  // tool "link frame" = link n's frame
+      tool_com_to_sensor = p.com_frame.inverse() * link_to_sensor;
+    }
+    // Fingers: prismatic along the tcp's y axis, one each side, at the tcp; q = half the opening.
+    if (has_gripper) {
+      const Principal& tool = body[n];
+      const Eigen::Isometry3d tool_com_to_tcp = tool.com_frame.inverse() * link_to_tcp;
+      for (int f = 0; f < kFingerCount; ++f) {
+        const double side = f == 0 ? 1.0 : -1.0;
+        const Eigen::Vector3d axis_tcp(0, side, 0);
+        const Eigen::Vector3d half(0.004, 0.005, 0.012);  // finger pad: 8 x 10 x 24 mm
+        const Eigen::Vector3d diag(finger_mass / 3 * (half.y() * half.y() + half.z() * half.z()),
+                                   finger_mass / 3 * (half.x() * half.x() + half.z() * half.z()),
+                                   finger_mass / 3 * (half.x() * half.x() + half.y() * half.y()));
+        // Finger COM frame = tcp axes, offset outward by its half thickness so q = 0 means closed.
+        const Eigen::Matrix3d rot = tool_com_to_tcp.linear().transpose();
+        const Eigen::Vector3d pivot = tool_com_to_tcp * Eigen::Vector3d(0, side * 0.0, -0.012);
+        const Eigen::Vector3d pivot_to_com(0, side * half.y(), 0);
+        arm->setupPrismatic(n + 1 + f, btScalar(finger_mass), bt(diag), n, bt_quaternion(rot), bt(axis_tcp), bt(pivot),
+                            bt(pivot_to_com), true);
+        com_to_link[n + 1 + f] = Eigen::Isometry3d::Identity();
+      }
+    }
+    arm->finalizeMultiDof();
+    world->addMultiBody(arm.get());
+
+    // Collision shapes: the model's capsules for the arm. The last link's capsule is the
+    // conservative envelope of the whole tool that planners keep clear; contact physics needs the
+    // real outline instead: the sensor puck, the gripper body short of the finger pads, the pads.
+    std::map<int, std::vector<std::pair<Eigen::Isometry3d, Shape>>> parts;
+    for (const core::Capsule& c : model.collision) {
+      if (c.link == n) continue;
+      const int bl = c.link == 0 ? -1 : c.link - 1;  // Bullet link index
+      const Eigen::Isometry3d link_in_com = bl < 0 ? base.com_frame.inverse() : com_to_link[bl];
+      Eigen::Isometry3d pose;
+      Shape s = capsule_between(c.a, c.b, c.radius, pose);
+      parts[bl].push_back({link_in_com * pose, s});
+    }
+    {
+      Shape puck;  // the Mini45: 45 mm diameter, 15.7 mm thick, between flange and tool
+      puck.kind = ShapeKind::kCylinder;
+      puck.radius = 0.0225;
+      puck.half_length = 0.5 * link_to_sensor.translation().norm();
+      Eigen::Isometry3d puck_pose = link_to_sensor;
+      puck_pose.translation() *= 0.5;
+      parts[n].push_back({com_to_link[n] * puck_pose, puck});
+      if (has_gripper) {
+        const double start = link_to_sensor.translation().norm(), end = link_to_tcp.translation().norm() - 0.026;
+        Shape body;
+        body.kind = ShapeKind::kBox;
+        body.half_extents = Eigen::Vector3d(0.02, 0.03, 0.5 * (end - start));  // in the sensor frame: z out
+        const Eigen::Isometry3d body_pose = link_to_sensor * Eigen::Translation3d(0, 0, 0.5 * (end - start));
+        parts[n].push_back({com_to_link[n] * body_pose, body});
+      }
+    }
+    if (scene.payload.shape) {
+      parts[n].push_back({com_to_link[n] * link_to_tcp * scene.payload.shape_pose, *scene.payload.shape});
+    }
+    if (has_gripper) {
+      Shape pad;
+      pad.kind = ShapeKind::kBox;
+      pad.half_extents = Eigen::Vector3d(0.004, 0.005, 0.012);
+      for (int f = 0; f < kFingerCount; ++f) parts[n + 1 + f].push_back({Eigen::Isometry3d::Identity(), pad});
+    }
+    for (auto& [link, list] : parts) {
+      add_collider(link, list, link > n ? scene.gripper.finger_friction : 0.5);
+      for (const auto& [pose, s] : list) robot_shapes.push_back({link, pose, s, link >= n ? kToolColor : kRobotColor});
+    }
+
+    // Link-side Coulomb friction F_lc: a velocity motor with target 0 whose impulse is bounded by
+    // F_lc dt — Bullet resolves stiction implicitly this way. Hardware stops a little beyond the limits.
+    for (int i = 0; i < n; ++i) {
+      auto* m = new btMultiBodyJointMotor(arm.get(), i, 0, 0);
+      joint_friction.push_back(m);
+      constraints.emplace_back(m);
+      world->addMultiBodyConstraint(m);
+      const double stop = 2.0 * M_PI / 180.0;
+      auto* lim = new btMultiBodyJointLimitConstraint(arm.get(), i, btScalar(model.joints[i].lower - stop),
+                                                      btScalar(model.joints[i].upper + stop));
+      constraints.emplace_back(lim);
+      world->addMultiBodyConstraint(lim);
+    }
+    if (has_gripper) {
+      for (int f = 0; f < kFingerCount; ++f) {
+        const int link = n + 1 + f;
+        auto* servo = new btMultiBodyJointMotor(arm.get(), link, 0, 0);
+        finger_servo.push_back(servo);
+        constraints.emplace_back(servo);
+        world->addMultiBodyConstraint(servo);
+        auto* lim = new btMultiBodyJointLimitConstraint(arm.get(), link, 0, btScalar(scene.gripper.max_width / 2));
+        constraints.emplace_back(lim);
+        world->addMultiBodyConstraint(lim);
+      }
+    }
+    if (has_gripper) {  // fingers start open, where the last shutdown left them
+      for (int f = 0; f < kFingerCount; ++f) arm->setJointPos(n + 1 + f, btScalar(scene.gripper.max_width / 2));
+      finger_target = scene.gripper.max_width / 2;
+    }
+    tau = Eigen::VectorXd::Zero(n);
+    refresh_kinematics();
+  }
+
+  void refresh_kinematics() {
+    btAlignedObjectArray<btQuaternion> scratch_q;
+    btAlignedObjectArray<btVector3> scratch_m;
+    arm->forwardKinematics(scratch_q, scratch_m);
+    arm->updateCollisionObjectWorldTransforms(scratch_q, scratch_m);
+  }
+};
+
+CellPhysics::CellPhysics(const Scene& scene, const core::RobotModel& model) : impl_(std::make_unique<Impl>(scene, model)) {
+  impl_->build_world();
+  impl_->add_objects();
+  if (scene.has_robot) {
+    impl_->build_arm();
+    Eigen::VectorXd q = Eigen::VectorXd::Zero(model.dof());
+    for (int i = 0; i < model.dof() && i < static_cast<int>(scene.robot.initial_joints.size()); ++i) q[i] = scene.robot.initial_joints[i];
+    set_joint_state(q, Eigen::VectorXd::Zero(model.dof()));
+  }
+}
+
+CellPhysics::~CellPhysics() {
+  auto& w = *impl_->world;
+  for (auto& c : impl_->constraints) w.removeMultiBodyConstraint(c.get());
+  if (impl_->arm) w.removeMultiBody(impl_->arm.get());
+  for (auto& o : impl_->objects) {
+    if (auto* rb = btRigidBody::upcast(o.get())) w.removeRigidBody(rb); else w.removeCollisionObject(o.get());
+  }
+}
+
+int CellPhysics::dof() const { return impl_->n; }
+bool CellPhysics::has_robot() const { return impl_->arm != nullptr; }
+
+void CellPhysics::joint_state(Eigen::VectorXd& q, Eigen::VectorXd& qd) const {
+  const int n = impl_->n;
+  q.resize(n);
+  qd.resize(n);
+  for (int i = 0; i < n; ++i) {
+    q[i] = impl_->arm->getJointPos(i);
+    qd[i] = impl_->arm->getJointVel(i);
+  }
+}
+
+void CellPhysics::set_joint_state(const Eigen::VectorXd& q, const Eigen::VectorXd& qd) {
+  for (int i = 0; i < impl_->n; ++i) {
+    impl_->arm->setJointPos(i, btScalar(q[i]));
+    impl_->arm->setJointVel(i, btScalar(qd[i]));
+  }
+  impl_->refresh_kinematics();
+}
+
+void CellPhysics::set_joint_torque(const Eigen::VectorXd& tau) { impl_->tau = tau; }
+
+void CellPhysics::set_operator_wrench(const Wrench& w, const Eigen::Vector3d& point) {
+  impl_->operator_wrench = w;
+  impl_->operator_point = point;
+}
+
+void CellPhysics::command_fingers(double width, double speed, double force) {
+  impl_->finger_target = std::clamp(width, 0.0, impl_->scene.gripper.max_width) / 2.0;
+  impl_->finger_speed_cmd = std::abs(speed) / 2.0;
+  impl_->finger_force_limit = std::max(force, 0.0);
+}
+
+double CellPhysics::finger_width() const {
+  if (!impl_->has_gripper) return 0.0;
+  return impl_->arm->getJointPos(impl_->n + 1) + impl_->arm->getJointPos(impl_->n + 2);
+}
+
+double CellPhysics::finger_speed() const {
+  if (!impl_->has_gripper) return 0.0;
+  return impl_->arm->getJointVel(impl_->n + 1) + impl_->arm->getJointVel(impl_->n + 2);
+}
+
+double CellPhysics::finger_force() const {
+  if (!impl_->has_gripper || impl_->last_dt <= 0) return 0.0;
+  double f = 0.0;
+  for (auto* s : impl_->finger_servo) f += std::abs(s->getAppliedImpulse(0)) / impl_->last_dt;
+  return f / kFingerCount;
+}
+
+void CellPhysics::step(double dt) {
+  Impl& m = *impl_;
+  m.last_dt = dt;
+  if (m.arm) {
+    m.arm->clearForcesAndTorques();
+    for (int i = 0; i < m.n; ++i) {
+      m.arm->addJointTorque(i, btScalar(m.tau[i]));
+      m.joint_friction[i]->setMaxAppliedImpulse(btScalar(m.model.drive.link_coulomb[i] * dt));
+    }
+    if (m.operator_wrench.force.squaredNorm() > 0 || m.operator_wrench.torque.squaredNorm() > 0) {
+      const Eigen::Vector3d com = eig(m.arm->getLink(m.tool_link).m_cachedWorldTransform.getOrigin());
+      m.arm->addLinkForce(m.tool_link, bt(m.operator_wrench.force));
+      m.arm->addLinkTorque(m.tool_link, bt(Eigen::Vector3d(m.operator_wrench.torque + (m.operator_point - com).cross(m.operator_wrench.force))));
+    }
+    if (m.has_gripper) {
+      // The LECP6 moves at the commanded speed until it meets the target or an object, then pushes
+      // with at most the commanded force. Near the target it slows to land without overshoot.
+      for (int f = 0; f < kFingerCount; ++f) {
+        const double q = m.arm->getJointPos(m.n + 1 + f);
+        const double error = m.finger_target - q;
+        const double v = std::clamp(error / (4 * dt), -m.finger_speed_cmd, m.finger_speed_cmd);
+        m.finger_servo[f]->setVelocityTarget(btScalar(v));
+        m.finger_servo[f]->setMaxAppliedImpulse(btScalar(m.finger_force_limit * dt));
+      }
+    }
+  }
+  Eigen::Vector3d v0, w0;
+  if (m.arm) m.tool_velocity(v0, w0);
+  m.world->stepSimulation(btScalar(dt), 0, btScalar(dt));
+  if (m.arm) {
+    // Eq. (3.14) without bias and noise: the wrench the tool exerts on the sensor, from the tool's
+    // Newton-Euler balance. External forces (contacts from the solver, the operator) and gravity
+    // act on it, minus what accelerates it. Bullet's own joint feedback double counts when
+    // constraints are active, so it is not used.
+    Eigen::Vector3d v1, w1;
+    m.tool_velocity(v1, w1);
+    const Eigen::Vector3d a = (v1 - v0) / dt, alpha = (w1 - w0) / dt;
+    const Eigen::Matrix3d R = m.data->link_rotation[m.n];
+    const Eigen::Vector3d com = R * m.tool_in_link.com + m.data->link_position[m.n];
+    const Eigen::Matrix3d I = R * m.tool_in_link.rotational * R.transpose();
+    const Eigen::Isometry3d sensor = m.link_world(m.tool_link) * m.tool_com_to_sensor;
+    const Eigen::Vector3d o = sensor.translation();
+    const Eigen::Vector3d g = m.scene.physics.gravity;
+    Eigen::Vector3d force = m.tool_in_link.mass * (g - a);
+    Eigen::Vector3d torque = (com - o).cross(force) - (I * alpha + w1.cross(I * w1));
+    const int last = m.arm->getNumLinks();
+    for (int link = m.tool_link; link < last; ++link) {
+      const btMultibodyLink& l = m.arm->getLink(link);
+      const Eigen::Vector3d p = eig(l.m_cachedWorldTransform.getOrigin());
+      const Eigen::Vector3d f = eig(l.m_appliedConstraintForce);
+      force += f;
+      torque += eig(l.m_appliedConstraintTorque) + (p - o).cross(f);
+      if (link > m.tool_link) {  // fingers: weight and the tool's acceleration
+        const Eigen::Vector3d fw = l.m_mass * (g - a);
+        force += fw;
+        torque += (p - o).cross(fw);
+      }
+    }
+    force += m.operator_wrench.force;
+    torque += m.operator_wrench.torque + (m.operator_point - o).cross(m.operator_wrench.force);
+    m.sensor_sum.force += sensor.linear().transpose() * force;
+    m.sensor_sum.torque += sensor.linear().transpose() * torque;
+    ++m.sensor_samples;
+  }
+}
+
+Wrench CellPhysics::take_sensor_wrench() {
+  Impl& m = *impl_;
+  Wrench w;
+  if (m.sensor_samples > 0) {
+    w.force = m.sensor_sum.force / m.sensor_samples;
+    w.torque = m.sensor_sum.torque / m.sensor_samples;
+  }
+  m.sensor_sum = Wrench{};
+  m.sensor_samples = 0;
+  return w;
+}
+
+double CellPhysics::sensor_payload_mass() const { return impl_->payload_mass; }
+Eigen::Vector3d CellPhysics::sensor_payload_com() const { return impl_->payload_com; }
+
+Eigen::Isometry3d CellPhysics::object_pose(const std::string& name) const {
+  auto it = impl_->bodies_by_name.find(name);
+  if (it == impl_->bodies_by_name.end()) throw std::invalid_argument("no scene object named '" + name + "'");
+  return eig(it->second->getWorldTransform());
+}
+
+Eigen::Isometry3d CellPhysics::sensor_pose() const { return impl_->link_world(impl_->tool_link) * impl_->tool_com_to_sensor; }
+
+void CellPhysics::bodies(std::vector<BodyView>& out) const {
+  out.clear();
+  const Impl& m = *impl_;
+  for (const auto& s : m.robot_shapes) out.push_back({m.link_world(s.link) * s.in_com, &s.shape, s.color});
+  for (size_t i = 0; i < m.scene.objects.size(); ++i) {
+    const SceneObject& o = m.scene.objects[i];
+    out.push_back({eig(m.bodies_by_name.at(o.name)->getWorldTransform()), &o.shape, o.color});
+  }
+}
+
+int CellPhysics::robot_contacts() const {
+  int count = 0;
+  btDispatcher* dispatcher = impl_->world->getDispatcher();
+  for (int i = 0; i < dispatcher->getNumManifolds(); ++i) {
+    const btPersistentManifold* mf = dispatcher->getManifoldByIndexInternal(i);
+    if (btMultiBodyLinkCollider::upcast(mf->getBody0()) || btMultiBodyLinkCollider::upcast(mf->getBody1())) {
+      count += mf->getNumContacts();
+    }
+  }
+  return count;
+}
+
+double CellPhysics::arm_energy() const {
+  const Impl& m = *impl_;
+  double potential = 0.0;
+  for (int i = 0; i < m.arm->getNumLinks(); ++i) {
+    const btMultibodyLink& link = m.arm->getLink(i);
+    potential -= link.m_mass * m.scene.physics.gravity.dot(eig(link.m_cachedWorldTransform.getOrigin()));
+  }
+  // Kinetic energy from the core's mass matrix (the two models are the same arm; see physics_test).
+  Eigen::VectorXd q, qd;
+  joint_state(q, qd);
+  core::RobotData data(m.model);
+  Eigen::MatrixXd M(m.n, m.n);
+  core::mass_matrix(m.model, data, q, M);
+  return 0.5 * qd.dot(M * qd) + potential;
+}
+
+}  // namespace workcell::sim

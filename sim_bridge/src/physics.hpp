@@ -1,0 +1,85 @@
+// The link side of the emulated cell: a Bullet multibody (Featherstone) of the robot built from the
+// core's robot model, its tool and gripper fingers, and the scene's objects, with contacts.
+// Bullet is private to this file pair: callers see Eigen types only.
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "scene.hpp"
+#include "workcell/core/model.hpp"
+
+namespace workcell::sim {
+
+struct Wrench {
+  Eigen::Vector3d force = Eigen::Vector3d::Zero();
+  Eigen::Vector3d torque = Eigen::Vector3d::Zero();
+};
+
+class CellPhysics {
+ public:
+  // Links of the URDF that hang beyond the F/T sensor (measured by it), the rest of link 6 being
+  // on the robot side.
+  static std::vector<std::string> default_sensor_distal_links() { return {"gripper", "handle"}; }
+
+  CellPhysics(const Scene& scene, const core::RobotModel& model);
+  ~CellPhysics();
+  CellPhysics(const CellPhysics&) = delete;
+  CellPhysics& operator=(const CellPhysics&) = delete;
+
+  int dof() const;
+  bool has_robot() const;
+
+  // Joint positions and velocities of the arm (load side), rad and rad/s.
+  void joint_state(Eigen::VectorXd& q, Eigen::VectorXd& qd) const;
+  void set_joint_state(const Eigen::VectorXd& q, const Eigen::VectorXd& qd);
+
+  // Torques on the arm's joints for the next step (the gears' torque, eq. 2.1's right side).
+  void set_joint_torque(const Eigen::VectorXd& tau);
+
+  // A wrench applied by the operator at a point of the tool (world frame), held until changed.
+  void set_operator_wrench(const Wrench& wrench_world, const Eigen::Vector3d& point_world);
+
+  // Gripper fingers: each finger's servo moves at `speed` towards width/2 and pushes with at most
+  // `force` (the LECP6 pushing step).
+  void command_fingers(double width, double speed, double force);
+  double finger_width() const;  // m, opening between the fingers
+  double finger_speed() const;  // m/s, opening rate
+  double finger_force() const;  // N, magnitude of the force the finger servos apply
+
+  // Advances the world by dt.
+  void step(double dt);
+
+  // The wrench the tool (everything distal to the sensor, incl. payload) exerts on the F/T sensor,
+  // in the sensor frame, averaged over the steps since the last call (an anti-alias filter).
+  Wrench take_sensor_wrench();
+  // Truth for tests: mass and centre of mass (sensor frame) of what the sensor carries.
+  double sensor_payload_mass() const;
+  Eigen::Vector3d sensor_payload_com() const;
+
+  Eigen::Isometry3d object_pose(const std::string& name) const;
+  Eigen::Isometry3d sensor_pose() const;
+  // World poses of the robot's bodies (base, links 1..6, tool, fingers) with their shapes, for cameras.
+  struct BodyView {
+    Eigen::Isometry3d pose;
+    const Shape* shape;  // in the body frame given by pose
+    Eigen::Vector3f color;
+  };
+  void bodies(std::vector<BodyView>& out) const;
+
+  // Contact points between the robot (arm, tool, fingers) and the scene in the last step.
+  int robot_contacts() const;
+
+  // Total mechanical energy of the arm (kinetic + potential), J; for the energy test.
+  double arm_energy() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace workcell::sim

@@ -1,0 +1,154 @@
+// A scene of the emulated cell, as read from a scene file (YAML; format in docs/scenes.md).
+// Plain data: the loader fills it and checks it, the physics, the devices and the renderer read it.
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+
+#include <array>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace workcell::sim {
+
+// Thrown for every problem in a scene file; the message names the file, line and field.
+class SceneError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+enum class ShapeKind { kBox, kSphere, kCylinder, kCapsule, kPlane, kMesh };
+
+struct TriangleMesh {
+  std::vector<Eigen::Vector3f> vertices;       // in the object frame, metres
+  std::vector<std::array<int, 3>> triangles;   // counter-clockwise seen from outside
+};
+
+struct Shape {
+  ShapeKind kind = ShapeKind::kBox;
+  Eigen::Vector3d half_extents = Eigen::Vector3d::Zero();  // box
+  double radius = 0.0;                                      // sphere, cylinder, capsule
+  double half_length = 0.0;                                 // cylinder, capsule: along the object's z
+  std::string mesh_file;                                    // mesh: OBJ path, resolved against the scene file
+  TriangleMesh mesh;                                        // mesh: loaded triangles
+};
+
+struct SceneObject {
+  std::string name;
+  Shape shape;
+  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();  // object frame in the world (= base_link)
+  bool movable = false;       // false: static (infinite mass)
+  double mass = 0.0;          // kg, movable objects only
+  double friction = 0.5;      // Coulomb coefficient
+  double restitution = 0.0;
+  Eigen::Vector3f color{0.6f, 0.6f, 0.6f};  // RGB 0..1, for the cameras
+  bool obstacle = false;      // published on OBSTACLES as known geometry
+};
+
+struct CameraSpec {
+  std::string name;               // also the channel prefix, e.g. "KINECT" -> KINECT_RGB, KINECT_DEPTH...
+  enum class Kind { kKinect, kStereo } kind = Kind::kKinect;
+  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();  // optical frame (x right, y down, z forward) in the world
+  int width = 320, height = 240;
+  double fx = 0, fy = 0, cx = 0, cy = 0;  // pixels; 0 = derived from the field of view
+  double horizontal_fov_deg = 57.0;
+  double rate_hz = 30.0;
+  double min_range = 0.5, max_range = 4.0;  // metres
+  // Depth noise: sigma(z) = noise_a + noise_b * z^2 (metres), the usual structured-light model.
+  double noise_a = 0.0015, noise_b = 0.0019;
+  double edge_dropout = 0.5;  // probability that a pixel on a depth discontinuity reads 0
+  bool compress = true;       // JPEG RGB, PNG depth
+  int jpeg_quality = 90;
+  bool publish_point_cloud = true;
+};
+
+// The scripted human the Kinect tracks (20-joint skeleton): a base position and a periodic motion.
+struct HumanSpec {
+  bool present = false;
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();  // hip centre on the floor, world
+  double heading = 0.0;                                 // rad about z
+  std::string motion = "wave";                          // wave | walk | reach | still
+  double period = 4.0;                                  // s
+  double skeleton_noise = 0.01;                         // m, per joint
+  double latency = 0.1;                                 // s, as the thesis measures for the Kinect
+};
+
+struct ForceSensorSpec {
+  std::string frame = "ft_sensor";
+  Eigen::Vector3d force_range{145.0, 145.0, 290.0};  // N (Mini45 SI-145-5)
+  Eigen::Vector3d torque_range{5.0, 5.0, 5.0};       // N·m
+  Eigen::Vector3d bias_force = Eigen::Vector3d::Zero();   // F_B of (3.14)
+  Eigen::Vector3d bias_torque = Eigen::Vector3d::Zero();
+  double noise_force = 0.06, noise_torque = 0.0015;  // standard deviation, N and N·m (F_N of 3.14)
+};
+
+struct GripperSpec {
+  bool present = true;
+  double max_width = 0.048;    // m, stroke
+  double max_speed = 0.1;      // m/s
+  double min_force = 11.0, max_force = 28.0;  // N
+  double finger_friction = 1.0;
+};
+
+struct PayloadSpec {  // carried by the tool beyond the URDF's tool (e.g. a peg), in the tcp frame
+  double mass = 0.0;
+  Eigen::Vector3d com = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d inertia = Eigen::Matrix3d::Zero();  // about the com
+  std::optional<Shape> shape;  // collision shape of the payload (e.g. the peg cylinder)
+  Eigen::Isometry3d shape_pose = Eigen::Isometry3d::Identity();  // in the tcp frame
+};
+
+// The free human demonstration device (HDD, Fig. 5.3): an F/T sensor between a handle and a tool,
+// with motion-capture markers, moved by a scripted demonstrator over LCM.
+struct DemonstrationDeviceSpec {
+  bool present = false;
+  double mass = 0.6;
+  Eigen::Vector3d com{0.0, 0.0, 0.06};     // in the device frame
+  std::optional<Shape> tool_shape;         // contact shape of its tool (peg, grinder)
+  Eigen::Isometry3d tool_pose = Eigen::Isometry3d::Identity();
+  std::vector<Eigen::Vector3d> markers;    // LED positions in the device frame
+  double mocap_rate_hz = 960.0;
+  double mocap_noise = 0.0002;             // m
+  Eigen::Isometry3d initial_pose = Eigen::Isometry3d::Identity();
+};
+
+struct PhysicsSpec {
+  double time_step = 0.001;           // s: one servo cycle
+  int substeps = 1;                   // Bullet steps per servo cycle
+  double collision_margin = 0.0005;   // m; Bullet's default 0.04 is far too coarse for mm clearances
+  double contact_erp = 0.2;           // error reduction of contacts
+  double contact_cfm = 0.0;
+  int solver_iterations = 50;
+  Eigen::Vector3d gravity{0.0, 0.0, -9.81};
+};
+
+struct RobotSpec {
+  std::string urdf, drivetrain, collision;  // resolved paths; default: the project's model/
+  std::string tool_frame = "tcp";
+  Eigen::Isometry3d base_pose = Eigen::Isometry3d::Identity();  // base_link in the world
+  std::vector<double> initial_joints;  // rad, load side
+  bool brakes_engaged_at_start = true;
+};
+
+struct Scene {
+  std::string file;  // where it was read from
+  std::string name, description;
+  bool has_robot = true;  // false: camera-only or demonstrator-only scene (free-running)
+  RobotSpec robot;
+  ForceSensorSpec ft_sensor;
+  GripperSpec gripper;
+  PayloadSpec payload;
+  PhysicsSpec physics;
+  std::vector<SceneObject> objects;
+  std::vector<CameraSpec> cameras;
+  HumanSpec human;
+  DemonstrationDeviceSpec hdd;
+  // DSA behaviour.
+  int watchdog_cycles = 4;  // cycles without a command before the amplifier trips
+};
+
+// Reads and checks a scene file; throws SceneError naming file, line and field.
+Scene load_scene(const std::string& path);
+
+}  // namespace workcell::sim

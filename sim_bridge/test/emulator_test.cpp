@@ -1,0 +1,208 @@
+// The emulator in lockstep on simulated time: drive-train dynamics, the amplifier's contract
+// through the whole loop, the gripper, and determinism.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "emulator.hpp"
+#include "workcell/core/dynamics.hpp"
+#include "workcell/core/kinematics.hpp"
+
+using namespace workcell;
+using namespace workcell::sim;
+
+namespace {
+
+Scene scene(bool gripper = false) {
+  Scene s;
+  s.name = "test";
+  s.robot.initial_joints = {0.0, 0.2, -0.3, 0.0, -1.0, 0.0};
+  s.gripper.present = gripper;
+  s.physics.substeps = 4;
+  return s;
+}
+
+core::RobotModel model() { return core::load_default_robot_model(); }
+
+dsa_command_t command(const Emulator& e, const Eigen::VectorXd& torque, bool release = true) {
+  dsa_command_t c;
+  c.status_seq = e.cycle();
+  c.num_axes = 6;
+  c.mode = dsa_command_t::MODE_TORQUE;
+  c.motor_torque.assign(torque.data(), torque.data() + 6);
+  c.motor_current.assign(6, 0.0);
+  c.servo_on = true;
+  c.brake_release.assign(6, release);
+  c.alarm_reset = false;
+  return c;
+}
+
+Eigen::VectorXd joint_angles(const Emulator& e) {
+  Eigen::VectorXd q(6);
+  for (int i = 0; i < 6; ++i) q[i] = e.dsa_status().motor_position[i] / e.model().drive.gear_ratio[i];
+  return q;
+}
+
+}  // namespace
+
+// A torque step on joint 1's motor (all other motors braked, no friction or damping, no gravity)
+// rings at the two-mass natural frequency w^2 = K_J (1/(N^2 J_m) + 1/J_l), J_l = M_11(q).
+TEST(Emulator, TwoMassStepResponseRingsAtTheNaturalFrequency) {
+  Scene s = scene();
+  s.physics.gravity.setZero();
+  core::RobotModel m = model();
+  for (auto* v : {&m.drive.joint_damping, &m.drive.link_viscous, &m.drive.link_coulomb, &m.drive.motor_viscous, &m.drive.motor_coulomb}) v->setZero();
+  Emulator e(s, m, 1);
+  core::RobotData d(m);
+  Eigen::MatrixXd M(6, 6);
+  Eigen::VectorXd q0(6);
+  for (int i = 0; i < 6; ++i) q0[i] = s.robot.initial_joints[i];
+  core::mass_matrix(m, d, q0, M);
+  const double w_expected = e.drive_train().natural_frequency(0, M(0, 0));
+
+  Eigen::VectorXd torque = Eigen::VectorXd::Zero(6);
+  torque[0] = 0.5;
+  std::vector<double> deflection;
+  for (int k = 0; k < 400; ++k) {
+    dsa_command_t c = command(e, torque, false);
+    c.brake_release[0] = true;
+    e.set_dsa_command(c);
+    e.tick();
+    Eigen::VectorXd q, qd;
+    e.physics().joint_state(q, qd);
+    deflection.push_back(e.drive_train().motor_position()[0] / m.drive.gear_ratio[0] - q[0]);
+  }
+  // The deflection oscillates about its mean; count the period from upward mean crossings.
+  double mean = 0.0;
+  for (double x : deflection) mean += x;
+  mean /= deflection.size();
+  std::vector<double> crossings;
+  for (size_t k = 1; k < deflection.size(); ++k) {
+    if (deflection[k - 1] < mean && deflection[k] >= mean) {
+      crossings.push_back((k - 1) + (mean - deflection[k - 1]) / (deflection[k] - deflection[k - 1]));
+    }
+  }
+  ASSERT_GE(crossings.size(), 4u);
+  const double period = (crossings.back() - crossings.front()) / (crossings.size() - 1) * 1e-3;
+  const double w_measured = 2 * M_PI / period;
+  EXPECT_NEAR(w_measured / w_expected, 1.0, 0.02) << "measured " << w_measured << " rad/s, expected " << w_expected;
+}
+
+TEST(Emulator, WatchdogTripsWhenTheMasterGoesQuiet) {
+  Scene s = scene();
+  s.watchdog_cycles = 4;
+  Emulator e(s, model(), 1);
+  for (int k = 0; k < 10; ++k) {
+    e.set_dsa_command(command(e, Eigen::VectorXd::Zero(6)));
+    e.tick();
+  }
+  EXPECT_EQ(e.dsa_status().servo_state, dsa_status_t::SERVO_ON);
+  for (int k = 0; k < 4; ++k) e.tick();
+  EXPECT_EQ(e.dsa_status().servo_state, dsa_status_t::SERVO_ON) << "tripped before the 5th silent cycle";
+  e.tick();
+  EXPECT_EQ(e.dsa_status().servo_state, dsa_status_t::SERVO_ALARM);
+  EXPECT_TRUE(e.dsa_status().alarm & dsa_status_t::ALARM_WATCHDOG);
+  for (int i = 0; i < 6; ++i) EXPECT_FALSE(e.dsa_status().brake_released[i]);
+  // Latched: commands alone do not restart it.
+  for (int k = 0; k < 5; ++k) {
+    e.set_dsa_command(command(e, Eigen::VectorXd::Zero(6)));
+    e.tick();
+  }
+  EXPECT_EQ(e.dsa_status().servo_state, dsa_status_t::SERVO_ALARM);
+}
+
+TEST(Emulator, NanCommandIsRejectedNotIntegrated) {
+  Emulator e(scene(), model(), 1);
+  Eigen::VectorXd torque = Eigen::VectorXd::Zero(6);
+  torque[1] = std::nan("");
+  e.set_dsa_command(command(e, torque));
+  e.tick();
+  EXPECT_TRUE(e.dsa_status().alarm & dsa_status_t::ALARM_BAD_COMMAND);
+  for (int i = 0; i < 6; ++i) EXPECT_EQ(e.dsa_status().motor_torque_applied[i], 0.0);
+  for (int i = 0; i < 6; ++i) EXPECT_TRUE(std::isfinite(e.drive_train().motor_position()[i]));
+}
+
+TEST(Emulator, BrakedArmHoldsAgainstGravity) {
+  Emulator e(scene(), model(), 1);
+  const Eigen::VectorXd q0 = joint_angles(e);
+  for (int k = 0; k < 500; ++k) e.tick();  // no master at all: servo off, brakes on
+  Eigen::VectorXd q, qd;
+  e.physics().joint_state(q, qd);
+  EXPECT_LT((q - q0).cwiseAbs().maxCoeff(), 5e-3);  // only the gears' compliance gives way
+  EXPECT_LT(qd.norm(), 1e-2);
+}
+
+// Two runs with the same scene, seed and command stream publish bit-identical messages.
+TEST(Emulator, LockstepRunsAreDeterministic) {
+  auto run = [] {
+    Scene s = scene(true);
+    s.ft_sensor.noise_force = 0.1;
+    Emulator e(s, model(), 7);
+    std::vector<uint8_t> bytes;
+    for (int k = 0; k < 300; ++k) {
+      Eigen::VectorXd torque = Eigen::VectorXd::Constant(6, 0.05 * std::sin(0.01 * k));
+      e.set_dsa_command(command(e, torque));
+      e.tick();
+      for (const auto* msg : {static_cast<const void*>(&e.dsa_status()), static_cast<const void*>(&e.wrench())}) {
+        (void)msg;
+      }
+      std::vector<uint8_t> a(e.dsa_status().getEncodedSize()), b(e.wrench().getEncodedSize());
+      e.dsa_status().encode(a.data(), 0, static_cast<int>(a.size()));
+      e.wrench().encode(b.data(), 0, static_cast<int>(b.size()));
+      bytes.insert(bytes.end(), a.begin(), a.end());
+      bytes.insert(bytes.end(), b.begin(), b.end());
+    }
+    return bytes;
+  };
+  const auto first = run(), second = run();
+  ASSERT_EQ(first.size(), second.size());
+  EXPECT_TRUE(first == second);
+}
+
+// The gripper closing on a 30 mm box stops at 30 mm and pushes with the commanded force.
+TEST(Emulator, GripperClosesOnA30mmBox) {
+  Scene s = scene(true);
+  const core::RobotModel m = model();
+  core::RobotData d(m);
+  Eigen::VectorXd q0(6);
+  for (int i = 0; i < 6; ++i) q0[i] = s.robot.initial_joints[i];
+  core::forward_kinematics(m, d, q0);
+  const Eigen::Isometry3d tcp = core::frame_pose(m, d, m.tool_frame);
+  SceneObject box;
+  box.name = "box";
+  box.shape.kind = ShapeKind::kBox;
+  box.shape.half_extents = Eigen::Vector3d(0.01, 0.015, 0.01);  // 30 mm between the fingers (tcp y)
+  box.pose = tcp * Eigen::Translation3d(0, 0, -0.012);            // centred on the finger pads
+  box.friction = 0.8;
+  s.objects.push_back(box);
+  Emulator e(s, m, 1);
+  gripper_command_t c{};
+  c.seq = 1;
+  c.action = gripper_command_t::ACTION_HOME;
+  e.set_gripper_command(c);
+  for (int k = 0; k < 800; ++k) e.tick();
+  gripper_status_t st;
+  e.gripper_status(0, st);
+  EXPECT_TRUE(st.homed);
+  EXPECT_NEAR(st.width, 0.048, 1e-3);
+  c.seq = 2;
+  c.action = gripper_command_t::ACTION_EXECUTE;
+  c.mode = 3;
+  c.width = 0.0;
+  c.speed = 0.05;
+  c.force = 20.0;
+  e.set_gripper_command(c);
+  for (int k = 0; k < 1500; ++k) e.tick();
+  e.gripper_status(1, st);
+  EXPECT_TRUE(st.grasped);
+  EXPECT_FALSE(st.moving);
+  EXPECT_NEAR(st.width, 0.030, 0.0015);
+  EXPECT_NEAR(st.force, 20.0, 2.0);
+  EXPECT_EQ(st.alarm, gripper_status_t::ALARM_NONE) << st.alarm_text;
+  // Out-of-range force is refused with an alarm.
+  c.seq = 3;
+  c.force = 50.0;
+  e.set_gripper_command(c);
+  e.gripper_status(2, st);
+  EXPECT_TRUE(st.alarm & gripper_status_t::ALARM_BAD_COMMAND);
+}
