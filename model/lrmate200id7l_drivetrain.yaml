@@ -9,8 +9,11 @@
 # [N m] at the motor; motor_torque_limit [N m] peak at the motor; encoder_counts_per_rev [-].
 gear_ratio:             [120.0, 120.0, 100.0, 80.0, 80.0, 50.0]
 motor_inertia:          [1.3e-4, 1.3e-4, 5.0e-5, 1.2e-5, 1.2e-5, 1.2e-5]
-joint_stiffness:        [6.0e4, 6.0e4, 3.0e4, 1.0e4, 1.0e4, 6.0e3]
-joint_damping:          [30.0, 30.0, 15.0, 4.0, 4.0, 2.0]
+# Joint stiffness follows the reducer sizes such an arm carries: cycloid reducers on J1-J2,
+# harmonic drives of falling size on J3-J6 (about 2e4 down to 3e3 N m/rad). The wrist's modes lie
+# at 150-250 Hz with the tool mounted, which the emulator resolves with 0.5 ms physics steps.
+joint_stiffness:        [6.0e4, 6.0e4, 2.0e4, 6.0e3, 6.0e3, 3.0e3]
+joint_damping:          [30.0, 30.0, 12.0, 3.0, 3.0, 1.0]
 link_viscous:           [1.5, 1.5, 0.8, 0.3, 0.3, 0.2]
 link_coulomb:           [2.0, 2.0, 1.2, 0.5, 0.5, 0.3]
 motor_viscous:          [1.0e-4, 1.0e-4, 6.0e-5, 2.0e-5, 2.0e-5, 2.0e-5]

@@ -89,7 +89,7 @@ TEST(ModelErrors, DriveTrainWrongJointCount) {
 }
 
 TEST(ModelErrors, DriveTrainNan) {
-  const std::string text = replaced(read_file(kDrive), "[6.0e4, 6.0e4, 3.0e4", "[.nan, 6.0e4, 3.0e4");
+  const std::string text = replaced(read_file(kDrive), "[6.0e4, 6.0e4, 2.0e4", "[.nan, 6.0e4, 2.0e4");
   expect_load_error(kUrdf, write_temp("nan.yaml", text), kCollision, {"nan.yaml:", "joint_stiffness[0]", "finite"});
 }
 

@@ -115,11 +115,11 @@ struct DemonstrationDeviceSpec {
 
 struct PhysicsSpec {
   double time_step = 0.001;           // s: one servo cycle
-  int substeps = 1;                   // Bullet steps per servo cycle
+  int substeps = 2;                   // Bullet steps per servo cycle: the stiff wrist gears need 0.5 ms
   double collision_margin = 0.0005;   // m; Bullet's default 0.04 is far too coarse for mm clearances
   double contact_erp = 0.2;           // error reduction of contacts
   double contact_cfm = 0.0;
-  int solver_iterations = 50;
+  int solver_iterations = 10;         // contact-rich scenes (peg-hole) raise it
   Eigen::Vector3d gravity{0.0, 0.0, -9.81};
 };
 

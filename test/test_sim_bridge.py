@@ -1,0 +1,132 @@
+"""sim_bridge as a process on LCM, driven by a minimal master in lockstep: deterministic runs,
+the amplifier's watchdog, bad and foreign packets, clean shutdown. Each test has its own LCM port,
+so tests cannot hear each other."""
+import os
+import random
+import signal
+import subprocess
+import time
+
+import lcm
+import pytest
+
+import workcell
+from workcell import lcmtypes
+
+BINARY = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
+SCENES = os.path.join(os.path.dirname(__file__), "..", "sim_bridge", "scenes")
+
+
+def url():
+    return f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
+
+
+def start(lcm_url, *args):
+    return subprocess.Popen([BINARY, "--lcm-url", lcm_url, *args], stderr=subprocess.PIPE, text=True)
+
+
+class Master:
+    """Answers each DSA_STATUS with a command, as rt_controller will; records what it hears."""
+
+    def __init__(self, lcm_url, torque=0.0, servo_on=True):
+        self.bus = lcm.LCM(lcm_url)
+        self.torque, self.servo_on = torque, servo_on
+        self.silent = False
+        self.statuses, self.raw = [], []
+        self.bus.subscribe("DSA_STATUS", self._on_status)
+
+    def command(self, status_seq):
+        c = lcmtypes.dsa_command_t()
+        c.status_seq, c.seq, c.num_axes = status_seq, status_seq, 6
+        c.mode = lcmtypes.dsa_command_t.MODE_TORQUE
+        c.motor_torque = [self.torque] * 6
+        c.motor_current = [0.0] * 6
+        c.servo_on = self.servo_on
+        c.brake_release = [False] * 6
+        return c
+
+    def _on_status(self, _, data):
+        status = lcmtypes.decode(data, lcmtypes.dsa_status_t)
+        self.statuses.append(status)
+        self.raw.append(bytes(data))
+        if not self.silent:
+            self.bus.publish("DSA_COMMAND", self.command(status.seq).encode())
+
+    def run_until(self, predicate, timeout=30.0):
+        deadline = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < deadline:
+            self.bus.handle_timeout(50)
+        return predicate()
+
+
+def finish(proc):
+    _, err = proc.communicate(timeout=30)
+    return proc.returncode, err
+
+
+@pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
+def test_lockstep_runs_are_bit_identical():
+    runs = []
+    for _ in range(2):
+        u = url()
+        master = Master(u, torque=0.0)
+        proc = start(u, "--scene", os.path.join(SCENES, "empty_cell.yaml"), "--mode", "lockstep",
+                     "--duration", "0.5", "--seed", "3", "--lockstep-timeout-ms", "2000")
+        master.run_until(lambda: proc.poll() is not None, timeout=60)
+        rc, err = finish(proc)
+        assert rc == 0, err
+        assert "ticks without a command 0" in err, err
+        runs.append(master.raw)
+    assert len(runs[0]) == 501 and runs[0] == runs[1]
+
+
+@pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
+def test_watchdog_trips_when_the_master_stops_and_bad_packets_are_counted():
+    u = url()
+    master = Master(u)
+    proc = start(u, "--scene", os.path.join(SCENES, "empty_cell.yaml"), "--mode", "lockstep",
+                 "--lockstep-timeout-ms", "20")
+    try:
+        assert master.run_until(lambda: len(master.statuses) > 50)
+        assert master.statuses[-1].servo_state == lcmtypes.dsa_status_t.SERVO_ON
+        # Garbage and a foreign type on the command channel: dropped, counted, not fatal.
+        master.bus.publish("DSA_COMMAND", b"\x01\x02\x03")
+        master.bus.publish("DSA_COMMAND", lcmtypes.wrench_t().encode())
+        master.silent = True
+        alarm = lcmtypes.dsa_status_t.ALARM_WATCHDOG
+        assert master.run_until(lambda: master.statuses[-1].alarm & alarm, timeout=20)
+        tripped = master.statuses[-1]
+        assert tripped.servo_state == lcmtypes.dsa_status_t.SERVO_ALARM
+        assert not any(tripped.brake_released)
+        assert proc.poll() is None  # still running
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        rc, err = finish(proc)
+    assert rc == 0, err
+    assert "rejected 2 packets on DSA_COMMAND" in err, err
+
+
+@pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
+def test_nan_command_raises_bad_command_alarm():
+    u = url()
+    master = Master(u)
+    proc = start(u, "--scene", os.path.join(SCENES, "empty_cell.yaml"), "--mode", "lockstep", "--duration", "0.2")
+    master.torque = float("nan")
+    master.run_until(lambda: proc.poll() is not None, timeout=30)
+    rc, err = finish(proc)
+    assert rc == 0, err
+    last = master.statuses[-1]
+    assert last.alarm & lcmtypes.dsa_status_t.ALARM_BAD_COMMAND
+    assert "axis 1" in last.alarm_text
+    assert all(t == 0.0 for t in last.motor_torque_applied)
+
+
+@pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
+def test_bad_scene_and_arguments_are_reported(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nrobot:\n  initial_joints: [0, 0, 0]\n")
+    out = subprocess.run([BINARY, "--scene", str(bad)], capture_output=True, text=True, timeout=30)
+    assert out.returncode == 1
+    assert "bad.yaml:" in out.stderr and "initial_joints" in out.stderr
+    out = subprocess.run([BINARY, "--scene", str(bad), "--mode", "fast"], capture_output=True, text=True, timeout=30)
+    assert out.returncode == 2 and "--mode" in out.stderr
