@@ -36,6 +36,8 @@ set(WORKCELL_LCM_TYPES
   skill_model_t
   sim_clock_t
   external_wrench_t
+  hdd_command_t
+  mocap_t
 )
 
 set(_lcm_files "")

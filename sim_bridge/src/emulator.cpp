@@ -1,5 +1,7 @@
 #include "emulator.hpp"
 
+#include <Eigen/SVD>
+
 #include "workcell/core/kinematics.hpp"
 
 namespace workcell::sim {
@@ -25,6 +27,12 @@ Emulator::Emulator(Scene scene, core::RobotModel model, uint32_t seed, int64_t s
       drive_(model_.drive),
       dsa_(dsa_config(scene_, model_)),
       ft_(scene_.ft_sensor, seed),
+      hdd_ft_([this] {
+        ForceSensorSpec spec = scene_.ft_sensor;
+        spec.frame = "hdd";
+        return spec;
+      }(), seed + 1),
+      mocap_rng_(seed + 2),
       gripper_(scene_.gripper),
       data_(std::make_unique<core::RobotData>(model_)),
       utime_(start_utime) {
@@ -39,6 +47,57 @@ Emulator::Emulator(Scene scene, core::RobotModel model, uint32_t seed, int64_t s
   }
   dsa_.fill_status(utime_, cycle_, drive_.motor_position(), status_);
   ft_.measure(Wrench{}, utime_, cycle_, wrench_);
+  hdd_ft_.measure(Wrench{}, utime_, cycle_, hdd_wrench_);
+}
+
+void Emulator::set_hdd_command(const hdd_command_t& c) {
+  Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
+  target.translation() = Eigen::Vector3d(c.target.position[0], c.target.position[1], c.target.position[2]);
+  Eigen::Quaterniond q(c.target.orientation[0], c.target.orientation[1], c.target.orientation[2], c.target.orientation[3]);
+  if (!target.translation().allFinite() || !q.coeffs().allFinite() || q.norm() < 1e-6 || !std::isfinite(c.stiffness_linear) ||
+      !std::isfinite(c.stiffness_angular) || c.stiffness_linear < 0 || c.stiffness_angular < 0) {
+    throw std::invalid_argument("HDD command with a non-finite or degenerate pose or a negative stiffness");
+  }
+  target.linear() = q.normalized().toRotationMatrix();
+  physics_->command_hdd(target, c.stiffness_linear, c.stiffness_angular);
+}
+
+void Emulator::hdd_mocap(int64_t seq, mocap_t& out) {
+  const Eigen::Isometry3d T = physics_->hdd_pose();
+  const auto& markers = scene_.hdd.markers;
+  const int n = static_cast<int>(markers.size());
+  std::normal_distribution<double> noise(0.0, scene_.hdd.mocap_noise);
+  out.utime = utime_;
+  out.seq = seq;
+  out.body = "hdd";
+  out.num_markers = n;
+  out.positions.assign(n, std::vector<double>(3));
+  out.visible.assign(n, true);  // occlusion is not modelled: the LEDs face every camera
+  Eigen::Matrix3Xd measured(3, n), local(3, n);
+  for (int i = 0; i < n; ++i) {
+    local.col(i) = markers[i];
+    measured.col(i) = T * markers[i] + Eigen::Vector3d(noise(mocap_rng_), noise(mocap_rng_), noise(mocap_rng_));
+    for (int k = 0; k < 3; ++k) out.positions[i][k] = measured(k, i);
+  }
+  // The rigid-body fit the capture system reports: least squares (Kabsch) of the known marker
+  // layout onto the measured markers.
+  const Eigen::Vector3d mean_local = local.rowwise().mean(), mean_measured = measured.rowwise().mean();
+  const Eigen::Matrix3d H = (local.colwise() - mean_local) * (measured.colwise() - mean_measured).transpose();
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+  D(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
+  const Eigen::Matrix3d R = svd.matrixV() * D * svd.matrixU().transpose();
+  const Eigen::Vector3d p = mean_measured - R * mean_local;
+  double residual = 0.0;
+  for (int i = 0; i < n; ++i) residual += (R * local.col(i) + p - measured.col(i)).squaredNorm();
+  out.fit_residual = n > 0 ? std::sqrt(residual / n) : 0.0;
+  const Eigen::Quaterniond q(R);
+  out.body_pose.utime = utime_;
+  for (int k = 0; k < 3; ++k) out.body_pose.position[k] = p[k];
+  out.body_pose.orientation[0] = q.w();
+  out.body_pose.orientation[1] = q.x();
+  out.body_pose.orientation[2] = q.y();
+  out.body_pose.orientation[3] = q.z();
 }
 
 void Emulator::set_operator_wrench(const external_wrench_t& w) {
@@ -76,12 +135,14 @@ void Emulator::tick() {
     }
     gripper_.update(kCycleMicros * 1e-6, *physics_);
   } else {
-    physics_->step(kCycleMicros * 1e-6);
+    const int substeps = std::max(1, scene_.physics.substeps);
+    for (int s = 0; s < substeps; ++s) physics_->step(kCycleMicros * 1e-6 / substeps);
   }
   ++cycle_;
   utime_ += kCycleMicros;
   dsa_.fill_status(utime_, cycle_, drive_.motor_position(), status_);
   ft_.measure(scene_.has_robot ? physics_->take_sensor_wrench() : Wrench{}, utime_, cycle_, wrench_);
+  if (physics_->has_hdd()) hdd_ft_.measure(physics_->take_hdd_wrench(), utime_, cycle_, hdd_wrench_);
 }
 
 bool Emulator::known_obstacles(int64_t seq, obstacle_list_t& out) const {

@@ -15,6 +15,8 @@
 #include "physics.hpp"
 #include "scene.hpp"
 #include "workcell/external_wrench_t.hpp"
+#include "workcell/hdd_command_t.hpp"
+#include "workcell/mocap_t.hpp"
 #include "workcell/obstacle_list_t.hpp"
 #include "workcell/core/model.hpp"
 
@@ -30,6 +32,7 @@ class Emulator {
   void set_dsa_command(const dsa_command_t& c) { pending_dsa_ = c; }
   void set_gripper_command(const gripper_command_t& c) { gripper_.command(c); }
   void set_operator_wrench(const external_wrench_t& w);
+  void set_hdd_command(const hdd_command_t& c);
 
   // One servo cycle: the amplifier applies the pending command (or notes its absence), the drive
   // train and the multibody advance by the scene's substeps, the sensors sample.
@@ -42,6 +45,11 @@ class Emulator {
   const dsa_status_t& dsa_status() const { return status_; }
   const wrench_t& wrench() const { return wrench_; }
   void gripper_status(int64_t seq, gripper_status_t& out) const { gripper_.fill_status(utime_, seq, *physics_, out); }
+  // The demonstration device's sensor and motion capture (scenes with an HDD).
+  bool has_hdd() const { return physics_->has_hdd(); }
+  const wrench_t& hdd_wrench() const { return hdd_wrench_; }
+  // A motion-capture frame of the device's markers at the current tick (noisy, with the fit).
+  void hdd_mocap(int64_t seq, mocap_t& out);
   // The scene's objects marked `obstacle: true`, at their current poses; false when there are none.
   bool known_obstacles(int64_t seq, obstacle_list_t& out) const;
 
@@ -58,7 +66,8 @@ class Emulator {
   std::unique_ptr<CellPhysics> physics_;
   FlexibleDriveTrain drive_;
   ServoAmplifier dsa_;
-  ForceTorqueSensor ft_;
+  ForceTorqueSensor ft_, hdd_ft_;
+  std::mt19937 mocap_rng_;
   Gripper gripper_;
   std::unique_ptr<core::RobotData> data_;
 
@@ -69,7 +78,7 @@ class Emulator {
 
   int64_t cycle_ = 0, utime_ = 0;
   dsa_status_t status_;
-  wrench_t wrench_;
+  wrench_t wrench_, hdd_wrench_;
   Eigen::VectorXd q_, qd_, tau_link_;
   std::vector<bool> braked_;
 };

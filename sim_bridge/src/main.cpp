@@ -88,6 +88,7 @@ class Inbox {
     lcm.subscribe("DSA_COMMAND", &Inbox::on_dsa, this);
     lcm.subscribe("GRIPPER_COMMAND", &Inbox::on_gripper, this);
     lcm.subscribe("OPERATOR_WRENCH", &Inbox::on_wrench, this);
+    lcm.subscribe("HDD_COMMAND", &Inbox::on_hdd, this);
   }
 
   int64_t last_command_answer = -1;  // status_seq of the latest DSA command
@@ -140,6 +141,16 @@ class Inbox {
     }
   }
 
+  void on_hdd(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    hdd_command_t c;
+    if (!decode(rbuf, channel, c, 256)) return;
+    try {
+      emulator_.set_hdd_command(c);
+    } catch (const std::exception& e) {
+      if (rejected[channel]++ == 0) std::cerr << "sim_bridge: rejected an HDD command: " << e.what() << "\n";
+    }
+  }
+
   Emulator& emulator_;
 };
 
@@ -180,8 +191,10 @@ int main(int argc, char** argv) {
   std::unique_ptr<Emulator> emulator;
   try {
     Scene scene = load_scene(opt.scene);
-    core::RobotModel model = core::load_robot_model(scene.robot.urdf, scene.robot.drivetrain, scene.robot.collision,
-                                                    scene.robot.tool_frame);
+    // A scene without a robot still gets the project's model: the emulator's devices are sized by it.
+    core::RobotModel model = scene.has_robot ? core::load_robot_model(scene.robot.urdf, scene.robot.drivetrain,
+                                                                      scene.robot.collision, scene.robot.tool_frame)
+                                             : core::load_default_robot_model();
     if (!scene.has_robot && opt.mode == "lockstep") opt.mode = "freerun";  // nothing to be in step with
     emulator = std::make_unique<Emulator>(std::move(scene), std::move(model), opt.seed, opt.start_utime);
   } catch (const std::exception& e) {
@@ -208,20 +221,32 @@ int main(int argc, char** argv) {
   clock.mode = mode;
   gripper_status_t gripper;
   obstacle_list_t obstacles;
-  int64_t gripper_seq = 0, obstacle_seq = 0;
+  int64_t gripper_seq = 0, obstacle_seq = 0, mocap_seq = 0, last_mocap_frame = -1;
+  mocap_t mocap;
   const auto wall_start = std::chrono::steady_clock::now();
   auto rate_window_start = wall_start;
   int64_t rate_window_cycle = 0;
   auto deadline = wall_start;
 
   auto publish = [&]() {
-    const Emulator& e = *emulator;
+    Emulator& e = *emulator;
     if (e.has_robot()) {
       lcm.publish("DSA_STATUS", &e.dsa_status());
       lcm.publish("FT_WRENCH", &e.wrench());
       if (e.cycle() % 10 == 0) {
         e.gripper_status(gripper_seq++, gripper);
         lcm.publish("GRIPPER_STATUS", &gripper);
+      }
+    }
+    if (e.has_hdd()) {
+      lcm.publish("HDD_WRENCH", &e.hdd_wrench());
+      // Capture frames at the capture rate, on the ticks nearest to its period.
+      const double rate = e.scene().hdd.mocap_rate_hz;
+      const int64_t frame = static_cast<int64_t>(e.utime() * 1e-6 * rate);
+      if (frame != last_mocap_frame) {
+        last_mocap_frame = frame;
+        emulator->hdd_mocap(mocap_seq++, mocap);
+        lcm.publish("HDD_MOCAP", &mocap);
       }
     }
     if (e.cycle() % 100 == 0 && e.known_obstacles(obstacle_seq, obstacles)) {

@@ -201,6 +201,57 @@ struct CellPhysics::Impl {
     w = twist.tail<3>();
   }
 
+  // Demonstration device.
+  btRigidBody* hdd = nullptr;
+  Eigen::Isometry3d hdd_com_in_device = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d hdd_target = Eigen::Isometry3d::Identity();
+  double hdd_k = 800.0, hdd_k_rot = 20.0;
+  Wrench hdd_sum;
+  int hdd_samples = 0;
+
+  void add_hdd() {
+    const DemonstrationDeviceSpec& spec = scene.hdd;
+    auto* compound = new btCompoundShape();
+    shapes.emplace_back(compound);
+    hdd_com_in_device = Eigen::Isometry3d::Identity();
+    hdd_com_in_device.translation() = spec.com;
+    if (spec.tool_shape) {
+      compound->addChildShape(bt(Eigen::Isometry3d(hdd_com_in_device.inverse() * spec.tool_pose)),
+                              make_shape(*spec.tool_shape, scene.physics.collision_margin, shapes, meshes, true));
+    }
+    // A rod-like body (handle, sensor, tool) of about 0.3 m and 30 mm radius.
+    const double m = spec.mass;
+    const btVector3 inertia(btScalar(m * (3 * 0.03 * 0.03 + 0.3 * 0.3) / 12), btScalar(m * (3 * 0.03 * 0.03 + 0.3 * 0.3) / 12),
+                            btScalar(m * 0.03 * 0.03 / 2));
+    auto state = std::make_unique<btDefaultMotionState>(bt(Eigen::Isometry3d(spec.initial_pose * hdd_com_in_device)));
+    btRigidBody::btRigidBodyConstructionInfo ci(btScalar(m), state.get(), compound, inertia);
+    ci.m_friction = 0.5;
+    auto body = std::make_unique<btRigidBody>(ci);
+    body->setActivationState(DISABLE_DEACTIVATION);
+    world->addRigidBody(body.get());
+    hdd = body.get();
+    hdd_target = spec.initial_pose;
+    motion_states.push_back(std::move(state));
+    objects.push_back(std::move(body));
+  }
+
+  Eigen::Isometry3d hdd_device_pose() const { return eig(hdd->getWorldTransform()) * hdd_com_in_device.inverse(); }
+
+  // The hand: a critically damped spring to the target at the device origin, plus the weight.
+  void apply_hand(Wrench& hand_world) {
+    const Eigen::Isometry3d T = hdd_device_pose();
+    const Eigen::Vector3d origin = T.translation();
+    const Eigen::Vector3d com = eig(hdd->getWorldTransform().getOrigin());
+    const Eigen::Vector3d v_origin = eig(hdd->getLinearVelocity()) + eig(hdd->getAngularVelocity()).cross(origin - com);
+    const double m = scene.hdd.mass;
+    const double inertia = eig(hdd->getLocalInertia()).maxCoeff();
+    const Eigen::AngleAxisd error(hdd_target.linear() * T.linear().transpose());
+    hand_world.force = hdd_k * (hdd_target.translation() - origin) - 2.0 * std::sqrt(hdd_k * m) * v_origin - m * scene.physics.gravity;
+    hand_world.torque = hdd_k_rot * error.angle() * error.axis() - 2.0 * std::sqrt(hdd_k_rot * inertia) * eig(hdd->getAngularVelocity());
+    hdd->applyForce(bt(hand_world.force), bt(Eigen::Vector3d(origin - com)));
+    hdd->applyTorque(bt(hand_world.torque));
+  }
+
   // Render views: shapes fixed to Bullet links (index -1 = base) or to rigid bodies.
   struct ShapeOnLink {
     int link;                       // Bullet link, -1 base
@@ -481,6 +532,7 @@ struct CellPhysics::Impl {
 CellPhysics::CellPhysics(const Scene& scene, const core::RobotModel& model) : impl_(std::make_unique<Impl>(scene, model)) {
   impl_->build_world();
   impl_->add_objects();
+  if (scene.hdd.present) impl_->add_hdd();
   if (scene.has_robot) {
     impl_->build_arm();
     Eigen::VectorXd q = Eigen::VectorXd::Zero(model.dof());
@@ -577,7 +629,17 @@ void CellPhysics::step(double dt) {
   }
   Eigen::Vector3d v0, w0;
   if (m.arm) m.tool_velocity(v0, w0);
+  Wrench hand;
+  if (m.hdd) m.apply_hand(hand);
   m.world->stepSimulation(btScalar(dt), 0, btScalar(dt));
+  if (m.hdd) {
+    // The sensor sits between the handle (held) and the tool side (the rest of the body): the tool
+    // side exerts on it the opposite of what the hand applies, about the device origin.
+    const Eigen::Matrix3d R = m.hdd_device_pose().linear();
+    m.hdd_sum.force -= R.transpose() * hand.force;
+    m.hdd_sum.torque -= R.transpose() * hand.torque;
+    ++m.hdd_samples;
+  }
   if (m.arm) {
     // Eq. (3.14) without bias and noise: the wrench the tool exerts on the sensor, from the tool's
     // Newton-Euler balance. External forces (contacts from the solver, the operator) and gravity
@@ -627,6 +689,28 @@ Wrench CellPhysics::take_sensor_wrench() {
   return w;
 }
 
+bool CellPhysics::has_hdd() const { return impl_->hdd != nullptr; }
+
+void CellPhysics::command_hdd(const Eigen::Isometry3d& target, double k, double k_rot) {
+  impl_->hdd_target = target;
+  impl_->hdd_k = k > 0 ? k : 800.0;
+  impl_->hdd_k_rot = k_rot > 0 ? k_rot : 20.0;
+}
+
+Eigen::Isometry3d CellPhysics::hdd_pose() const { return impl_->hdd_device_pose(); }
+
+Wrench CellPhysics::take_hdd_wrench() {
+  Impl& m = *impl_;
+  Wrench w;
+  if (m.hdd_samples > 0) {
+    w.force = m.hdd_sum.force / m.hdd_samples;
+    w.torque = m.hdd_sum.torque / m.hdd_samples;
+  }
+  m.hdd_sum = Wrench{};
+  m.hdd_samples = 0;
+  return w;
+}
+
 double CellPhysics::sensor_payload_mass() const { return impl_->payload_mass; }
 Eigen::Vector3d CellPhysics::sensor_payload_com() const { return impl_->payload_com; }
 
@@ -642,6 +726,9 @@ void CellPhysics::bodies(std::vector<BodyView>& out) const {
   out.clear();
   const Impl& m = *impl_;
   for (const auto& s : m.robot_shapes) out.push_back({m.link_world(s.link) * s.in_com, &s.shape, s.color});
+  if (m.hdd && m.scene.hdd.tool_shape) {
+    out.push_back({m.hdd_device_pose() * m.scene.hdd.tool_pose, &*m.scene.hdd.tool_shape, kToolColor});
+  }
   for (size_t i = 0; i < m.scene.objects.size(); ++i) {
     const SceneObject& o = m.scene.objects[i];
     out.push_back({eig(m.bodies_by_name.at(o.name)->getWorldTransform()), &o.shape, o.color});

@@ -71,6 +71,16 @@ class CellPhysics {
   };
   void bodies(std::vector<BodyView>& out) const;
 
+  // The free human demonstration device (scene.hdd): the demonstrator's hand pulls its frame
+  // towards `target` through a critically damped spring (stiffnesses N/m and N·m/rad) and carries
+  // its weight.
+  bool has_hdd() const;
+  void command_hdd(const Eigen::Isometry3d& target, double stiffness_linear, double stiffness_angular);
+  Eigen::Isometry3d hdd_pose() const;
+  // What the device's sensor measures (the tool side's wrench on it), device frame, averaged
+  // over the steps since the last call.
+  Wrench take_hdd_wrench();
+
   // Contact points between the robot (arm, tool, fingers) and the scene in the last step.
   int robot_contacts() const;
 

@@ -206,3 +206,38 @@ TEST(Emulator, GripperClosesOnA30mmBox) {
   e.gripper_status(2, st);
   EXPECT_TRUE(st.alarm & gripper_status_t::ALARM_BAD_COMMAND);
 }
+
+// The demonstration device: the hand holds it where commanded, its sensor reads the tool side's
+// weight, and motion capture fits its pose from noisy markers.
+TEST(Emulator, DemonstrationDeviceFollowsTheHandAndSensesItsWeight) {
+  Scene s;
+  s.name = "hdd";
+  s.has_robot = false;
+  s.gripper.present = false;
+  s.hdd.present = true;
+  s.hdd.mass = 0.8;
+  s.hdd.markers = {{0, 0, -0.1}, {0.03, 0, 0.02}, {0, 0.03, 0.02}, {-0.03, 0, 0.02}};
+  s.hdd.initial_pose.translation() = Eigen::Vector3d(0.4, 0.0, 0.5);
+  s.ft_sensor.noise_force = 0.0;
+  s.ft_sensor.noise_torque = 0.0;
+  Emulator e(s, model(), 1);
+  hdd_command_t c{};
+  c.target.position[0] = 0.45;
+  c.target.position[1] = 0.05;
+  c.target.position[2] = 0.45;
+  c.target.orientation[0] = 1.0;
+  e.set_hdd_command(c);
+  for (int k = 0; k < 3000; ++k) e.tick();
+  const Eigen::Isometry3d T = e.physics().hdd_pose();
+  EXPECT_LT((T.translation() - Eigen::Vector3d(0.45, 0.05, 0.45)).norm(), 2e-3);
+  // At rest the tool side hangs on the sensor: its weight, in the device frame (z up here).
+  EXPECT_NEAR(e.hdd_wrench().force[2], -0.8 * 9.81, 0.05);
+  mocap_t frame;
+  e.hdd_mocap(0, frame);
+  EXPECT_EQ(frame.num_markers, 4);
+  const Eigen::Vector3d fitted(frame.body_pose.position[0], frame.body_pose.position[1], frame.body_pose.position[2]);
+  EXPECT_LT((fitted - T.translation()).norm(), 1e-3);
+  EXPECT_GT(frame.fit_residual, 0.0);
+  c.target.position[2] = std::nan("");
+  EXPECT_THROW(e.set_hdd_command(c), std::invalid_argument);
+}
