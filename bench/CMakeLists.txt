@@ -35,3 +35,13 @@ endif()
 
 # Runs from the build tree without LD_LIBRARY_PATH.
 set_target_properties(bench_core PROPERTIES BUILD_RPATH "${_bench_rpath}")
+
+# bench_camera: the emulated Kinect's software rasteriser against Bullet ray casts of the same
+# scene (sim_bridge/scenes/kinect_obstacles.yaml; workcell_core places the robot's capsules).
+# FindBullet's BULLET_INCLUDE_DIRS and BULLET_LIBRARIES are plain variables of the directory that
+# calls it (sim_bridge/), so find it here too (its cached paths make that a lookup).
+find_package(Bullet REQUIRED)
+add_executable(bench_camera bench_camera.cpp)
+target_link_libraries(bench_camera PRIVATE sim_camera workcell_core ${BULLET_LIBRARIES})
+target_include_directories(bench_camera PRIVATE ${BULLET_INCLUDE_DIRS})
+target_compile_definitions(bench_camera PRIVATE WORKCELL_SCENE_DIR="${CMAKE_SOURCE_DIR}/sim_bridge/scenes")
