@@ -85,11 +85,13 @@ cameras:
     resolution: 320x240
     rate_hz: 30
   # Stereo camera (Ensenso N35 stand-in) on a boom 1 m above the table, looking down at the
-  # objects. CHOSEN: 1280 x 1024, 58 degrees, 0.3-2.0 m, sigma(z) = 0.2 mm + 0.4 mm/m^2 z^2.
+  # objects. CHOSEN: 640 x 512 (half the N35's 1280 x 1024: a full frame is 0.6 MB per message and
+  # costs the emulator ~50 ms to render, encode and back-project), 58 degrees, 0.3-2.0 m,
+  # sigma(z) = 0.2 mm + 0.4 mm/m^2 z^2.
   - name: STEREO
     kind: stereo
     pose: {position: [0.75, 0.0, 1.0], look_at: [0.52, 0.0, 0.0]}
-    resolution: 1280x1024
+    resolution: 640x512
     horizontal_fov_deg: 58
     rate_hz: 10
     min_range: 0.3

@@ -604,6 +604,13 @@ void fill_depth_msg(const CameraSpec& spec, const DepthImageMm& depth, std::int6
   msg.height = depth.height;
   msg.row_stride = 2 * depth.width;
   set_intrinsics(spec, msg);
+  if (spec.compress) {
+    msg.encoding = "png";
+    msg.data = encode_depth_png(depth);
+    msg.size = static_cast<std::int32_t>(msg.data.size());
+    return;
+  }
+  msg.encoding = "mono16";
   msg.data.resize(2 * depth.mm.size());
   std::uint8_t* out = msg.data.data();
   for (std::uint16_t mm : depth.mm) {  // little-endian whatever the host
@@ -675,6 +682,11 @@ bool decode_image_msg(const image_t& msg, RgbImage& out) {
 }
 
 bool decode_depth_msg(const depth_image_t& msg, DepthImageMm& out) {
+  if (msg.encoding == "png") {
+    return msg.size == static_cast<std::int32_t>(msg.data.size()) && decode_depth_png(msg.data, out) &&
+           out.width == msg.width && out.height == msg.height;
+  }
+  if (msg.encoding != "mono16") return false;
   if (msg.width <= 0 || msg.height <= 0 || msg.row_stride < 2 * msg.width ||
       msg.size != static_cast<std::int32_t>(msg.data.size()) ||
       static_cast<std::int64_t>(msg.row_stride) * msg.height > msg.size)

@@ -226,9 +226,8 @@ void depth_to_points(const Intrinsics& k, const DepthImageMm& depth, const RgbIm
 void fill_image_msg(const CameraSpec& spec, const RgbImage& image, std::int64_t utime,
                     std::int64_t seq, image_t& msg);
 
-// KINECT_DEPTH: always raw uint16 little-endian millimetres, row_stride 2 * width (depth_image_t
-// has no encoding field, so a compressed depth image could not be told apart; see
-// encode_depth_png for the lossless alternative). frame depth_frame_name(spec).
+// KINECT_DEPTH: encoding "png" (lossless 16-bit PNG) when spec.compress, else "mono16", raw uint16
+// little-endian millimetres with row_stride 2 * width. frame depth_frame_name(spec).
 void fill_depth_msg(const CameraSpec& spec, const DepthImageMm& depth, std::int64_t utime,
                     std::int64_t seq, depth_image_t& msg);
 
@@ -239,7 +238,7 @@ void fill_point_cloud_msg(const PointCloud& cloud, std::int64_t utime, std::int6
 // Decodes "rgb8", "bgr8", "rgba8", "mono8" (grey to RGB) and "jpeg". False for anything else or
 // inconsistent sizes.
 bool decode_image_msg(const image_t& msg, RgbImage& out);
-// False for inconsistent sizes.
+// Decodes "mono16" and "png"; false for another encoding or inconsistent sizes.
 bool decode_depth_msg(const depth_image_t& msg, DepthImageMm& out);
 
 // Lossless 16-bit greyscale PNG of a depth image (zlib level 0..9) and back. decode returns false

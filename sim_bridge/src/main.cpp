@@ -20,6 +20,7 @@
 #include <string>
 #include <thread>
 
+#include "camera_rig.hpp"
 #include "emulator.hpp"
 #include "workcell/sim_clock_t.hpp"
 
@@ -216,6 +217,13 @@ int main(int argc, char** argv) {
   if (mode == sim_clock_t::MODE_REALTIME) try_realtime_policy();
   std::cerr << "sim_bridge: scene '" << emulator->scene().name << "', mode " << opt.mode << ", seed " << opt.seed << "\n";
 
+  CameraRig cameras(emulator->scene(), emulator->physics(), opt.seed + 100);
+  image_t rgb_msg;
+  depth_image_t depth_msg;
+  point_cloud_t cloud_msg;
+  skeleton_t skeleton_msg;
+  std::vector<int64_t> frames(cameras.size(), 0), camera_bytes(cameras.size(), 0);
+
   const int64_t end_cycle = opt.duration > 0 ? static_cast<int64_t>(opt.duration * 1e6 / Emulator::kCycleMicros) : -1;
   sim_clock_t clock{};
   clock.mode = mode;
@@ -252,6 +260,22 @@ int main(int argc, char** argv) {
     if (e.cycle() % 100 == 0 && e.known_obstacles(obstacle_seq, obstacles)) {
       ++obstacle_seq;
       lcm.publish("OBSTACLES", &obstacles);
+    }
+    for (int c = 0; c < cameras.size(); ++c) {
+      if (!cameras.due(c, e.utime())) continue;
+      const std::string& name = cameras.spec(c).name;
+      cameras.capture(c, e.utime());
+      cameras.fill_rgb(c, e.utime(), rgb_msg);
+      cameras.fill_depth(c, e.utime(), depth_msg);
+      lcm.publish(name + "_RGB", &rgb_msg);
+      lcm.publish(name + "_DEPTH", &depth_msg);
+      camera_bytes[c] += rgb_msg.size + depth_msg.size;
+      if (cameras.spec(c).publish_point_cloud) {
+        cameras.fill_points(c, e.utime(), cloud_msg);
+        lcm.publish(name + "_POINTS", &cloud_msg);
+      }
+      if (cameras.fill_skeleton(c, e.utime(), skeleton_msg)) lcm.publish(name + "_SKELETON", &skeleton_msg);
+      ++frames[c];
     }
     clock.utime = e.utime();
     clock.seq = e.cycle();
@@ -301,6 +325,11 @@ int main(int argc, char** argv) {
   std::cerr << "sim_bridge: stopped after " << emulator->cycle() << " ticks (" << simulated << " s simulated, " << wall
             << " s wall, real-time factor " << (wall > 0 ? simulated / wall : 0.0) << "), late ticks " << clock.late_cycles
             << ", ticks without a command " << clock.missed_commands << "\n";
+  for (int c = 0; c < cameras.size(); ++c) {
+    std::cerr << "sim_bridge: camera " << cameras.spec(c).name << ": " << frames[c] << " frames, "
+              << (frames[c] ? camera_bytes[c] / frames[c] : 0) << " bytes of image and depth per frame"
+              << " (receivers see lost frames as gaps in seq)\n";
+  }
   inbox.report(std::cerr);
   return 0;
 }

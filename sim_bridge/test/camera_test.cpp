@@ -639,7 +639,10 @@ TEST(Messages, RawRoundTripsAreExact) {
   EXPECT_EQ(rgb.data, camera.rgb().data);
 
   depth_image_t dm;
-  fill_depth_msg(scene.spec, camera.depth(), 1234, 6, dm);
+  CameraSpec uncompressed = scene.spec;
+  uncompressed.compress = false;
+  fill_depth_msg(uncompressed, camera.depth(), 1234, 6, dm);
+  EXPECT_EQ(dm.encoding, "mono16");
   EXPECT_EQ(dm.row_stride, 640);
   EXPECT_EQ(dm.size, 320 * 240 * 2);
   EXPECT_EQ(dm.frame, "kinect_depth_optical");
@@ -654,6 +657,18 @@ TEST(Messages, RawRoundTripsAreExact) {
   EXPECT_EQ(mm.mm, camera.depth().mm);
   dm.size -= 2;
   EXPECT_FALSE(decode_depth_msg(dm, mm));
+  // Compressed: a lossless PNG of the same pixels, a fraction of the size.
+  CameraSpec png = scene.spec;
+  png.compress = true;
+  depth_image_t dp;
+  fill_depth_msg(png, camera.depth(), 1234, 7, dp);
+  EXPECT_EQ(dp.encoding, "png");
+  EXPECT_LT(dp.size, 320 * 240 * 2 / 2);
+  DepthImageMm from_png;
+  ASSERT_TRUE(decode_depth_msg(dp, from_png));
+  EXPECT_EQ(from_png.mm, camera.depth().mm);
+  dp.encoding = "zstd";
+  EXPECT_FALSE(decode_depth_msg(dp, from_png));
 }
 
 TEST(Messages, JpegAndPngCompression) {
@@ -1012,6 +1027,7 @@ TEST(Determinism, SameSeedSameImages) {
 
 TEST(Allocations, NoneAfterTheFirstFrame) {
   ObstacleScene scene;
+  scene.spec.compress = false;  // OpenCV's PNG encoder allocates; the raw path must not
   const ScriptedHuman human(human_spec("walk"));
   const int first = human.add_to(scene.list);
   EmulatedCamera camera(scene.spec, 3);
