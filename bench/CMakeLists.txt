@@ -1,10 +1,15 @@
 # Benchmarks (bench/README.md). bench_core times the robot model core against Pinocchio on the
-# same URDF in the same run; bench_core_python.py (run by `tools/workcell bench` after it) does the
+# same robot in the same run; bench_core_python.py (run by `tools/workcell bench` after it) does the
 # same through workcell._core and pinocchio's Python bindings.
 
 # Pinocchio comes from the `pin` wheel (cmeel): its CMake package, Boost, urdfdom and coal live
 # under <site-packages>/cmeel.prefix, which tools/workcell puts on CMAKE_PREFIX_PATH. CMake's
 # FindBoost warns about every Boost newer than it knows; the warning is noise here.
+#
+# bench_core links libpinocchio_default (the algorithms) only, not pinocchio_parsers: the parsers
+# pull in urdfdom and the wheel's libtinyxml2.so.11, while workcell_core links the system's
+# tinyxml2 (core/CMakeLists.txt); two tinyxml2 ABIs in one executable would interpose each
+# other's symbols. pinocchio_reference.cpp builds Pinocchio's model from workcell's instead.
 set(Boost_NO_WARN_NEW_VERSIONS ON)
 find_package(pinocchio CONFIG QUIET)
 
@@ -19,7 +24,7 @@ if(pinocchio_FOUND)
   # arrays: whatever Eigen and Boost they pull in never meets workcell's, and the slow, memory-
   # hungry compile (about a minute and 3 GB) is one file that changes rarely.
   add_library(bench_pinocchio_reference STATIC pinocchio_reference.cpp)
-  target_link_libraries(bench_pinocchio_reference PRIVATE pinocchio::pinocchio_parsers)
+  target_link_libraries(bench_pinocchio_reference PRIVATE pinocchio::pinocchio_default)
   target_compile_options(bench_pinocchio_reference PRIVATE -O3)
   # Pinocchio's algorithms run from libpinocchio_default.so as the wheel ships them (what a Pinocchio
   # user gets). Instantiating them here instead (-UPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION) was

@@ -1,5 +1,7 @@
 // bench_core: per-call time of the robot model core (workcell_core) side by side with Pinocchio on
-// the same URDF, in the same run. See bench/README.md for what each row measures.
+// the same robot, in the same run. See bench/README.md for what each row measures. Pinocchio's
+// model is built from workcell's (describe() below; no URDF parser, see pinocchio_reference.hpp);
+// the agreement check before the timings shows that the two are the same.
 //
 // Method: a fixed set of random configurations (fixed seed); each operation is timed in batches of
 // calls cycling through that set, the batch size calibrated to about 100 us; workcell and
@@ -213,6 +215,43 @@ struct Row {
   double goal_abs_ns = 0.0;  // and at most this many ns (0: no absolute goal)
 };
 
+#ifdef WORKCELL_BENCH_HAVE_PINOCCHIO
+// workcell's model as the plain numbers PinocchioReference builds its model from.
+workcell_bench::ArmDescription describe(const wc::RobotModel& model) {
+  workcell_bench::ArmDescription arm;
+  auto copy = [](const auto& m, double* out) { Eigen::Map<Eigen::MatrixXd>(out, m.rows(), m.cols()) = m; };
+  for (const wc::Joint& j : model.joints) {
+    workcell_bench::ArmDescription::Joint d;
+    d.name = j.name;
+    copy(j.origin_rotation, d.origin_rotation);
+    copy(j.origin_translation, d.origin_translation);
+    copy(j.axis, d.axis);
+    d.lower = j.lower;
+    d.upper = j.upper;
+    d.velocity_limit = j.velocity_limit;
+    d.effort_limit = j.effort_limit;
+    arm.joints.push_back(d);
+  }
+  for (std::size_t i = 0; i < model.links.size(); ++i) {
+    workcell_bench::ArmDescription::Link d;
+    d.name = model.link_names[i];
+    d.mass = model.links[i].mass;
+    copy(model.links[i].com, d.com);
+    copy(model.links[i].rotational, d.rotational);
+    arm.links.push_back(d);
+  }
+  for (const wc::Frame& f : model.frames) {
+    workcell_bench::ArmDescription::Frame d;
+    d.name = f.name;
+    d.link = f.link;
+    copy(f.placement.matrix(), d.placement);
+    arm.frames.push_back(d);
+  }
+  copy(model.gravity, arm.gravity);
+  return arm;
+}
+#endif
+
 std::string fmt(double v, const char* f) {
   if (std::isnan(v)) return "n/a";
   char buf[64];
@@ -237,18 +276,18 @@ int main(int argc, char** argv) {
   }
 
   const wc::RobotModel model = wc::load_default_robot_model();
-  const std::string urdf = wc::default_model_dir() + "/lrmate200id7l.urdf";
   const std::string tool = model.frames[model.tool_frame].name;
   const int n = model.dof();
   const Inputs in = make_inputs(model);
 
   wc::RobotData data(model);
   const wc::AnalyticIk ik(model);
+  std::vector<wc::IkSolution> ik_solutions;  // solve_all's output, its capacity reused
   Eigen::MatrixXd J = Eigen::MatrixXd::Zero(6, n), M = Eigen::MatrixXd::Zero(n, n);
   Eigen::VectorXd tau = Eigen::VectorXd::Zero(n);
   wc::VectorJ q_ik(n);
 
-  std::printf("bench_core: robot model core, workcell_core vs Pinocchio, same URDF, same run\n");
+  std::printf("bench_core: robot model core, workcell_core vs Pinocchio, same robot, same run\n");
   std::printf("machine: %s, %u cores (nproc), %s\n", cpu_model().c_str(), std::thread::hardware_concurrency(),
               today().c_str());
   std::printf("build: GCC %s, Eigen %d.%d.%d, -O3, no -march\n", __VERSION__, EIGEN_WORLD_VERSION,
@@ -267,11 +306,21 @@ int main(int argc, char** argv) {
     wc::frame_jacobian(model, data, model.tool_frame, J);
     return T.translation().x() + J(0, 0);
   };
+  // IK with the caller's workspace (data) and output vector, as the other rows use `data` and
+  // Pinocchio's IK its preallocated Data and buffers. The overloads that construct their own
+  // RobotData (and, for solve_all, return a new vector) are timed too, printed under the table.
   const CallFn wc_ik_all = [&](int k) {
+    ik.solve_all(in.target[k], data, ik_solutions);
+    return ik_solutions.empty() ? 0.0 : ik_solutions.front().q[0] + static_cast<double>(ik_solutions.size());
+  };
+  const CallFn wc_ik_nearest = [&](int k) {
+    return ik.solve_nearest(in.target[k], in.seed[k], data, q_ik) ? q_ik[0] : 0.0;
+  };
+  const CallFn wc_ik_all_alloc = [&](int k) {
     const std::vector<wc::IkSolution> s = ik.solve_all(in.target[k]);
     return s.empty() ? 0.0 : s.front().q[0] + static_cast<double>(s.size());
   };
-  const CallFn wc_ik_nearest = [&](int k) {
+  const CallFn wc_ik_nearest_alloc = [&](int k) {
     return ik.solve_nearest(in.target[k], in.seed[k], q_ik) ? q_ik[0] : 0.0;
   };
   const CallFn wc_rnea = [&](int k) {
@@ -292,8 +341,9 @@ int main(int argc, char** argv) {
   std::vector<std::string> notes;
   bool models_agree = true;
 #ifdef WORKCELL_BENCH_HAVE_PINOCCHIO
-  workcell_bench::PinocchioReference pin(urdf, tool);
-  std::printf("reference: Pinocchio %s (same URDF: %s)\n", pin.version(), "model/lrmate200id7l.urdf");
+  workcell_bench::PinocchioReference pin(describe(model), tool);
+  std::printf("reference: Pinocchio %s, model built from workcell's (model/lrmate200id7l.urdf as workcell reads it;\n"
+              "  joints %s)\n", pin.version(), pin.joint_types().c_str());
   constexpr int kDlsMaxIterations = 50;
   constexpr double kDlsTolerance = 1e-10, kDlsDamping = 1e-6;
   std::vector<double> pT(16), pJ(6 * static_cast<std::size_t>(n), 0.0), pM(static_cast<std::size_t>(n * n)),
@@ -331,7 +381,7 @@ int main(int argc, char** argv) {
   {
     double e_pose = 0, e_J = 0, e_tau = 0, e_M = 0, e_g = 0, e_all = 0, e_nearest = 0;
     int ik_all_total = 0, ik_all_missing = 0, nearest_fail = 0, nearest_other = 0, nearest_farther = 0;
-    int dls_fail = 0, dls_iterations = 0, dls_other = 0;
+    int dls_fail = 0, dls_iterations = 0, dls_other = 0, overloads_differ = 0;
     auto pose_error = [&](const Eigen::VectorXd& q, const Eigen::Isometry3d& target) {
       wc::forward_kinematics(model, data, q);
       return (wc::frame_pose(model, data, model.tool_frame).matrix() - target.matrix()).cwiseAbs().maxCoeff();
@@ -362,19 +412,27 @@ int main(int argc, char** argv) {
       // (it may be another branch where two branches nearly meet, close to a singularity).
       const std::vector<wc::IkSolution> all = ik.solve_all(in.target[k]);
       ik_all_total += static_cast<int>(all.size());
+      ik.solve_all(in.target[k], data, ik_solutions);  // the timed overload: the same solutions
+      bool same = ik_solutions.size() == all.size();
+      for (std::size_t i = 0; same && i < all.size(); ++i) same = ik_solutions[i].q == all[i].q;
+      overloads_differ += same ? 0 : 1;
       bool found = false;
       for (const auto& s : all) {
         found = found || (s.q - in.q[k]).cwiseAbs().maxCoeff() < 1e-6;
         e_all = std::max(e_all, pose_error(Eigen::VectorXd(s.q), in.target[k]));
       }
       ik_all_missing += found ? 0 : 1;
+      wc::VectorJ q_ws;
+      const bool ws_found = ik.solve_nearest(in.target[k], in.seed[k], data, q_ws);
       if (ik.solve_nearest(in.target[k], in.seed[k], q_ik)) {
+        overloads_differ += ws_found && q_ws == q_ik ? 0 : 1;
         const Eigen::VectorXd qn(q_ik);
         e_nearest = std::max(e_nearest, pose_error(qn, in.target[k]));
         nearest_other += (qn - in.q[k]).cwiseAbs().maxCoeff() < 1e-6 ? 0 : 1;
         nearest_farther += (qn - in.seed[k]).norm() > (in.q[k] - in.seed[k]).norm() + 1e-9 ? 1 : 0;
       } else {
         ++nearest_fail;
+        overloads_differ += ws_found ? 1 : 0;
       }
       const Eigen::Matrix4d Tt = in.target[k].matrix();
       const int it = pin.ik_dls(Tt.data(), in.seed[k].data(), pq.data(), kDlsMaxIterations, kDlsTolerance, kDlsDamping);
@@ -395,8 +453,8 @@ int main(int argc, char** argv) {
     notes.push_back(buf);
     std::snprintf(buf, sizeof buf,
                   "IK solve_all: %.2f solutions per pose on average (2*pi turns of joints 4 and 6 included), max pose "
-                  "error %.1e, source configuration missing %d times",
-                  static_cast<double>(ik_all_total) / kConfigs, e_all, ik_all_missing);
+                  "error %.1e, source configuration missing %d times; workspace and allocating overloads differed %d times",
+                  static_cast<double>(ik_all_total) / kConfigs, e_all, ik_all_missing, overloads_differ);
     notes.push_back(buf);
     std::snprintf(buf, sizeof buf,
                   "IK solve_nearest (seed = source + U(-%.1f, %.1f) rad per joint): failed %d, max pose error %.1e, "
@@ -415,7 +473,6 @@ int main(int argc, char** argv) {
   std::printf("reference: Pinocchio NOT FOUND at configure time — Pinocchio columns are n/a. Configure with\n"
               "  -DCMAKE_PREFIX_PATH=\"<site-packages>;<site-packages>/cmeel.prefix\" (tools/workcell build does).\n");
 #endif
-  (void)urdf;
   std::fflush(stdout);
 
   // ------------------------------------------------------------ measure
@@ -441,6 +498,8 @@ int main(int argc, char** argv) {
 #ifdef WORKCELL_BENCH_HAVE_PINOCCHIO
   chain_alt = compare(pin_fk_j_chain, CallFn(), batches).first;
 #endif
+  const Stats ik_all_alloc = compare(wc_ik_all_alloc, CallFn(), batches).first;
+  const Stats ik_nearest_alloc = compare(wc_ik_nearest_alloc, CallFn(), batches).first;
 
   // ------------------------------------------------------------ table
   std::printf("\n%-32s %13s %14s %7s  %-24s %s\n", "operation", "workcell ns", "Pinocchio ns", "ratio", "goal", "met?");
@@ -468,8 +527,11 @@ int main(int argc, char** argv) {
               batches, 100.0 * worst_spread);
   std::printf("Pinocchio FK+J is computeJointJacobians + updateFramePlacement + getFrameJacobian(LOCAL_WORLD_ALIGNED);\n"
               "computeFrameJacobian(LOCAL_WORLD_ALIGNED) (FK of the frame's chain only, same output) took %s ns.\n"
-              "Pinocchio FK + tool pose is forwardKinematics + updateFramePlacement.\n",
-              fmt(chain_alt.median, "%.0f").c_str());
+              "Pinocchio FK + tool pose is forwardKinematics + updateFramePlacement.\n"
+              "workcell IK rows use the caller's RobotData (and output vector); the overloads with their own\n"
+              "workspace took %s ns (solve_all(target), returning a new vector) and %s ns (solve_nearest(target, seed, q)).\n",
+              fmt(chain_alt.median, "%.0f").c_str(), fmt(ik_all_alloc.median, "%.0f").c_str(),
+              fmt(ik_nearest_alloc.median, "%.0f").c_str());
   for (const auto& s : notes) std::printf("%s\n", s.c_str());
 
   // ------------------------------------------------------------ JSON for bench_core_python.py

@@ -1,4 +1,5 @@
-// Pinocchio side of bench_core (see pinocchio_reference.hpp). The algorithms themselves run from
+// Pinocchio side of bench_core (see pinocchio_reference.hpp). The model is built with Model's own
+// API (addJoint, appendBodyToJoint, addFrame); no parser is linked. The algorithms themselves run from
 // libpinocchio_default.so, as the wheel ships them: Pinocchio's entry points forward to explicit
 // instantiations for Eigen::Ref arguments (PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION).
 #include "pinocchio_reference.hpp"
@@ -10,7 +11,7 @@
 #include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/config.hpp>
-#include <pinocchio/parsers/urdf.hpp>
+#include <pinocchio/multibody.hpp>
 #include <pinocchio/spatial.hpp>
 
 #include <Eigen/Cholesky>
@@ -25,6 +26,9 @@ using ConstVec = Eigen::Map<const Eigen::VectorXd>;
 using Mat6x = Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic>>;
 using MatX = Eigen::Map<Eigen::MatrixXd>;
 using Mat4 = Eigen::Map<Eigen::Matrix4d>;
+
+using ConstMat3 = Eigen::Map<const Eigen::Matrix3d>;
+using ConstVec3 = Eigen::Map<const Eigen::Vector3d>;
 
 void write_pose(const pinocchio::SE3& M, double* T) {
   Mat4 out(T);
@@ -44,10 +48,10 @@ struct PinocchioReference::Impl {
   Eigen::Matrix<double, 6, 6> Jlog, JJt;
   Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt;
 
-  Impl(const std::string& urdf_path, const std::string& frame_name) {
-    pinocchio::urdf::buildModel(urdf_path, model);
+  Impl(const ArmDescription& arm, const std::string& frame_name) {
+    build(arm);
     if (!model.existFrame(frame_name)) {
-      throw std::runtime_error("Pinocchio model of " + urdf_path + " has no frame '" + frame_name + "'");
+      throw std::runtime_error("the Pinocchio model has no frame '" + frame_name + "'");
     }
     frame = model.getFrameId(frame_name);
     data = pinocchio::Data(model);
@@ -57,14 +61,64 @@ struct PinocchioReference::Impl {
     J_local.setZero(6, model.nv);
     J_err.setZero(6, model.nv);
   }
+
+  // What pinocchio::urdf::buildModel makes of the same robot: one revolute joint per workcell
+  // joint, its link's inertia on it, a frame per joint, per link and per fixed frame.
+  void build(const ArmDescription& arm) {
+    model = pinocchio::Model();
+    model.name = "workcell";
+    model.gravity = pinocchio::Motion(ConstVec3(arm.gravity), Eigen::Vector3d::Zero());
+    const int n = static_cast<int>(arm.joints.size());
+    std::vector<pinocchio::FrameIndex> joint_frame(static_cast<std::size_t>(n) + 1, 0);  // [0]: universe
+    for (int i = 0; i < n; ++i) {
+      const ArmDescription::Joint& j = arm.joints[static_cast<std::size_t>(i)];
+      const ConstVec3 axis(j.axis);
+      pinocchio::JointModel jmodel;
+      if (axis == Eigen::Vector3d::UnitX()) {
+        jmodel = pinocchio::JointModelRX();
+      } else if (axis == Eigen::Vector3d::UnitY()) {
+        jmodel = pinocchio::JointModelRY();
+      } else if (axis == Eigen::Vector3d::UnitZ()) {
+        jmodel = pinocchio::JointModelRZ();
+      } else {
+        jmodel = pinocchio::JointModelRevoluteUnaligned(axis);
+      }
+      const pinocchio::SE3 placement(ConstMat3(j.origin_rotation), ConstVec3(j.origin_translation));
+      const pinocchio::JointIndex id = model.addJoint(static_cast<pinocchio::JointIndex>(i), jmodel, placement, j.name);
+      model.lowerPositionLimit[i] = j.lower;
+      model.upperPositionLimit[i] = j.upper;
+      model.lowerVelocityLimit[i] = -j.velocity_limit;
+      model.upperVelocityLimit[i] = j.velocity_limit;
+      model.lowerEffortLimit[i] = -j.effort_limit;
+      model.upperEffortLimit[i] = j.effort_limit;
+      joint_frame[id] = model.addJointFrame(id, static_cast<int>(joint_frame[static_cast<std::size_t>(i)]));
+      const ArmDescription::Link& l = arm.links[static_cast<std::size_t>(i) + 1];
+      model.appendBodyToJoint(id, pinocchio::Inertia(l.mass, ConstVec3(l.com), ConstMat3(l.rotational)));
+    }
+    for (const ArmDescription::Frame& f : arm.frames) {
+      Eigen::Map<const Eigen::Matrix4d> T(f.placement);
+      const pinocchio::SE3 placement(Eigen::Matrix3d(T.topLeftCorner<3, 3>()), Eigen::Vector3d(T.topRightCorner<3, 1>()));
+      const bool link_frame = f.name == arm.links[static_cast<std::size_t>(f.link)].name;
+      model.addFrame(pinocchio::Frame(f.name, static_cast<pinocchio::JointIndex>(f.link), joint_frame[static_cast<std::size_t>(f.link)],
+                                      placement, link_frame ? pinocchio::BODY : pinocchio::OP_FRAME));
+    }
+  }
 };
 
-PinocchioReference::PinocchioReference(const std::string& urdf_path, const std::string& frame)
-    : impl_(std::make_unique<Impl>(urdf_path, frame)) {}
+PinocchioReference::PinocchioReference(const ArmDescription& arm, const std::string& frame)
+    : impl_(std::make_unique<Impl>(arm, frame)) {}
 PinocchioReference::~PinocchioReference() = default;
 
 int PinocchioReference::nv() const { return impl_->model.nv; }
 const char* PinocchioReference::version() const { return PINOCCHIO_VERSION; }
+
+std::string PinocchioReference::joint_types() const {
+  std::string out;
+  for (std::size_t i = 1; i < impl_->model.joints.size(); ++i) {
+    out += (i > 1 ? ", " : "") + impl_->model.joints[i].shortname();
+  }
+  return out;
+}
 
 void PinocchioReference::limits(double* lower, double* upper) const {
   Vec(lower, impl_->model.nq) = impl_->model.lowerPositionLimit;

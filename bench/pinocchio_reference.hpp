@@ -1,27 +1,65 @@
 // The Pinocchio side of bench_core: the same operations as workcell_core, computed with Pinocchio
-// on the same URDF. This header carries no Eigen or Pinocchio type, so that Pinocchio's headers
+// on the same robot. This header carries no Eigen or Pinocchio type, so that Pinocchio's headers
 // (and whatever Eigen it wants) stay inside pinocchio_reference.cpp; bench_core.cpp, compiled
 // against workcell_core's Eigen, talks to it through plain double arrays (column-major).
+//
+// The Pinocchio model is built programmatically from workcell's model (ArmDescription), not by
+// Pinocchio's URDF parser: the parser brings urdfdom and the pin wheel's own tinyxml2 (another
+// soname than the system's, which workcell_core links), and two tinyxml2 ABIs in one executable
+// would interpose each other's symbols. bench_core's agreement check (pose, Jacobian, torques,
+// M, G) is the proof that the two models are the same.
 #pragma once
 
 #include <memory>
 #include <string>
+#include <vector>
 
 namespace workcell_bench {
 
+// A fixed-base serial arm of revolute joints, as plain numbers (matrices column-major).
+struct ArmDescription {
+  struct Joint {  // joint i moves link i+1 relative to link i (link 0: the base)
+    std::string name;
+    double origin_rotation[9];     // joint frame at q = 0 in the parent link frame
+    double origin_translation[3];
+    double axis[3];                // unit vector in the joint frame
+    double lower, upper;           // position limits, rad
+    double velocity_limit, effort_limit;
+  };
+  struct Link {  // rigid-body inertia in the link frame (fixed children merged in)
+    std::string name;
+    double mass;
+    double com[3];
+    double rotational[9];  // about the centre of mass
+  };
+  struct Frame {  // a frame fixed to a link
+    std::string name;
+    int link;
+    double placement[16];  // 4x4 in the link frame
+  };
+  std::vector<Joint> joints;  // dof entries, base to tip
+  std::vector<Link> links;    // dof + 1 entries; links[0] is the base (it never moves)
+  std::vector<Frame> frames;
+  double gravity[3];          // base frame, m/s^2
+};
+
 class PinocchioReference {
  public:
-  // Builds the model from the URDF (fixed base) and looks up `frame` (the tool frame).
-  // Throws std::runtime_error when the file or the frame is missing.
-  PinocchioReference(const std::string& urdf_path, const std::string& frame);
+  // Builds the model from `arm` and looks up `frame` (the tool frame) among arm.frames. Joints
+  // whose axis is +x, +y or +z become JointModelRX/RY/RZ, any other axis (-y, -x here)
+  // JointModelRevoluteUnaligned: the joint types Pinocchio's URDF parser picks for the same axes.
+  // Throws std::runtime_error when the frame is missing.
+  PinocchioReference(const ArmDescription& arm, const std::string& frame);
   ~PinocchioReference();
   PinocchioReference(const PinocchioReference&) = delete;
   PinocchioReference& operator=(const PinocchioReference&) = delete;
 
   int nv() const;
   const char* version() const;
+  // Joint types, comma-separated (e.g. "JointModelRZ, JointModelRY, JointModelRevoluteUnaligned, ...").
+  std::string joint_types() const;
 
-  // Joint limits of the URDF, nv entries each.
+  // Joint limits of the model, nv entries each.
   void limits(double* lower, double* upper) const;
 
   // FK + tool pose: forwardKinematics, updateFramePlacement. T: 4x4 pose in the base frame.

@@ -107,3 +107,73 @@ TEST(InverseKinematics, RejectsNonMatchingRobots) {
   Eigen::VectorXd bad_seed = Eigen::VectorXd::Constant(6, std::nan(""));
   EXPECT_THROW(ik.solve_nearest(Eigen::Isometry3d::Identity(), bad_seed, q), ModelError);
 }
+
+// The joint limits of joints 4 and 6 reach past ±pi: the nearest solution takes the 2*pi turn
+// of each joint that is nearest the seed, not the wrapped angle.
+TEST(InverseKinematics, NearestTakesTheTurnNearestTheSeed) {
+  const RobotModel& m = robot();
+  RobotData d(m);
+  const AnalyticIk ik(m);
+  Eigen::VectorXd q(6);
+  q << 0.2, 0.3, -0.4, 3.25, -0.7, 4.0;  // joint 4 above pi, joint 6 above pi
+  ASSERT_LT(q[3], m.joints[3].upper);
+  forward_kinematics(m, d, q);
+  VectorJ solution;
+  ASSERT_TRUE(ik.solve_nearest(frame_pose(m, d, m.tool_frame), q + Eigen::VectorXd::Constant(6, 0.05), solution));
+  EXPECT_LT((solution - q).norm(), 1e-9);
+}
+
+// solve_nearest chooses among the branches and turns without enumerating solve_all's list: it
+// must return the element of that list nearest the seed, for seeds near and far. The overload
+// with a caller's workspace returns the same as the one with its own.
+TEST(InverseKinematics, NearestIsTheNearestOfAllSolutions) {
+  const RobotModel& m = robot();
+  RobotData d(m), workspace(m);
+  const AnalyticIk ik(m);
+  std::mt19937 rng(7);
+  std::vector<IkSolution> reused;
+  for (int trial = 0; trial < 2000; ++trial) {
+    const Eigen::VectorXd q = random_configuration(m, rng, 1e-3);
+    forward_kinematics(m, d, q);
+    const Eigen::Isometry3d target = frame_pose(m, d, m.tool_frame);
+    const Eigen::VectorXd seed = trial % 2 == 0 ? Eigen::VectorXd(q + Eigen::VectorXd::Constant(6, 0.3))
+                                                : random_configuration(m, rng);
+    const std::vector<IkSolution> all = ik.solve_all(target);
+    ASSERT_FALSE(all.empty());
+    const IkSolution* nearest = &all.front();
+    for (const IkSolution& s : all) {
+      if ((s.q - seed).squaredNorm() < (nearest->q - seed).squaredNorm()) nearest = &s;
+    }
+    VectorJ got, got_ws;
+    ASSERT_TRUE(ik.solve_nearest(target, seed, got)) << "trial " << trial;
+    ASSERT_TRUE(ik.solve_nearest(target, seed, workspace, got_ws)) << "trial " << trial;
+    EXPECT_LT((got - nearest->q).norm(), 1e-9) << "trial " << trial;
+    EXPECT_EQ(got, got_ws) << "trial " << trial;
+    ik.solve_all(target, workspace, reused);
+    ASSERT_EQ(reused.size(), all.size()) << "trial " << trial;
+    for (std::size_t i = 0; i < all.size(); ++i) EXPECT_EQ(reused[i].q, all[i].q) << "trial " << trial;
+  }
+}
+
+// refine() reports the pose error it starts from (no step allowed) as |position| and rotation
+// angle combined, for small, medium and large (> pi/2) rotation errors.
+TEST(InverseKinematics, RefineReportsThePoseError) {
+  const RobotModel& m = robot();
+  RobotData d(m);
+  const AnalyticIk ik(m);
+  Eigen::VectorXd q(6);
+  q << -0.5, 0.4, 0.2, -1.0, 0.9, 0.3;
+  forward_kinematics(m, d, q);
+  const Eigen::Isometry3d target = frame_pose(m, d, m.tool_frame);
+  for (double offset : {1e-9, 1e-4, 0.3, 1.2, 2.4}) {
+    VectorJ start = q;
+    start[5] += offset;  // joint 6 turns the tool about its own axis: mostly a rotation error
+    start[3] -= 0.5 * offset;
+    forward_kinematics(m, d, start);
+    const Eigen::Isometry3d at = frame_pose(m, d, m.tool_frame);
+    const double expected = std::hypot(pose_distance(at, target), rotation_distance(at, target));
+    VectorJ unchanged = start;
+    EXPECT_NEAR(ik.refine(target, unchanged, 0), expected, 1e-12 * std::max(1.0, expected)) << "offset " << offset;
+    EXPECT_EQ(unchanged, start);
+  }
+}

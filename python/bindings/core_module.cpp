@@ -15,11 +15,24 @@ using namespace workcell::core;
 
 namespace {
 
+// Arguments: references to the caller's numpy arrays, no copy for float64 arrays (contiguous
+// vectors; poses in any layout); pybind11 converts anything else (lists, other dtypes) into a
+// temporary first. Results: numpy arrays allocated by numpy and written in place (column-major,
+// the layout pybind11 gives Eigen matrices), not Eigen objects copied out.
 using Vector = Eigen::VectorXd;
+using VectorArg = Eigen::Ref<const Eigen::VectorXd>;
+using PoseArg = py::EigenDRef<const Eigen::Matrix4d>;
 using Matrix4 = Eigen::Matrix4d;
 using Vector6 = Eigen::Matrix<double, 6, 1>;
+using VectorOut = py::array_t<double>;
+using MatrixOut = py::array_t<double, py::array::f_style>;
 
-Eigen::Isometry3d to_isometry(const Matrix4& T, const char* what) {
+VectorOut new_vector(int n) { return VectorOut(n); }
+Eigen::Map<Eigen::VectorXd> map(VectorOut& a) { return {a.mutable_data(), a.shape(0)}; }
+MatrixOut new_matrix(int rows, int cols) { return MatrixOut({rows, cols}); }
+Eigen::Map<Eigen::MatrixXd> map(MatrixOut& a) { return {a.mutable_data(), a.shape(0), a.shape(1)}; }
+
+Eigen::Isometry3d to_isometry(const PoseArg& T, const char* what) {
   if (!T.allFinite()) throw ModelError(std::string(what) + ": the pose has non-finite entries");
   const Eigen::Matrix3d R = T.topLeftCorner<3, 3>();
   if (!(R.transpose() * R).isIdentity(1e-6) || R.determinant() < 0 || !T.row(3).isApprox(Eigen::RowVector4d(0, 0, 0, 1))) {
@@ -39,102 +52,119 @@ class Robot {
 
   const RobotModel& model() const { return model_; }
 
-  int frame_index(const py::object& frame) const {
-    if (py::isinstance<py::str>(frame)) return model_.frame_id(frame.cast<std::string>());
-    const int i = frame.cast<int>();
+  // A frame is given by name or by index (RobotModel.frame_id). The argument is taken as a bare
+  // handle and its type tested through the C API: one overload, so a name costs no failed attempt
+  // at an int overload (measured: that attempt, which converts q first, costs about 0.2 us).
+  int frame_index(const py::handle& frame) const {
+    if (PyUnicode_Check(frame.ptr())) return model_.frame_id(frame.cast<std::string>());
+    py::detail::make_caster<int> index;  // int, or anything with __index__ (numpy integers)
+    if (!index.load(frame, true)) throw py::type_error("frame: expected a frame name (str) or index (int)");
+    const int i = static_cast<int>(index);
     if (i < 0 || i >= static_cast<int>(model_.frames.size())) throw ModelError("frame index " + std::to_string(i) + " out of range");
     return i;
   }
 
-  void fk(const Vector& q) {
+  void fk(const VectorArg& q) {
     check_joint_vector(model_, q, "q");
     forward_kinematics(model_, data_, q);
   }
 
-  Matrix4 frame_pose_of(const Vector& q, const py::object& frame) {
+  MatrixOut frame_pose_of(const VectorArg& q, const py::handle& frame) {
     const int f = frame_index(frame);
     fk(q);
-    return frame_pose(model_, data_, f).matrix();
+    MatrixOut T = new_matrix(4, 4);
+    map(T) = frame_pose(model_, data_, f).matrix();
+    return T;
   }
 
-  std::vector<Matrix4> link_poses(const Vector& q) {
+  std::vector<Matrix4> link_poses(const VectorArg& q) {
     fk(q);
     std::vector<Matrix4> out;
     for (int i = 0; i <= model_.dof(); ++i) out.push_back(link_pose(data_, i).matrix());
     return out;
   }
 
-  Eigen::MatrixXd frame_jacobian_of(const Vector& q, const py::object& frame) {
+  MatrixOut frame_jacobian_of(const VectorArg& q, const py::handle& frame) {
     const int f = frame_index(frame);
     fk(q);
-    Eigen::MatrixXd J(6, model_.dof());
-    frame_jacobian(model_, data_, f, J);
+    MatrixOut J = new_matrix(6, model_.dof());
+    frame_jacobian(model_, data_, f, map(J));
     return J;
   }
 
-  Eigen::MatrixXd point_jacobian_of(const Vector& q, int link, const Eigen::Vector3d& point) {
+  MatrixOut point_jacobian_of(const VectorArg& q, int link, const Eigen::Vector3d& point) {
     if (link < 0 || link > model_.dof()) throw ModelError("link index " + std::to_string(link) + " out of range");
     if (!point.allFinite()) throw ModelError("point: not finite");
     fk(q);
-    Eigen::MatrixXd J(6, model_.dof());
-    point_jacobian(model_, data_, link, point, J);
+    MatrixOut J = new_matrix(6, model_.dof());
+    point_jacobian(model_, data_, link, point, map(J));
     return J;
   }
 
-  Vector rnea_of(const Vector& q, const Vector& qd, const Vector& qdd) {
+  VectorOut rnea_of(const VectorArg& q, const VectorArg& qd, const VectorArg& qdd) {
     check_joint_vector(model_, q, "q");
     check_joint_vector(model_, qd, "qd");
     check_joint_vector(model_, qdd, "qdd");
-    Vector tau(model_.dof());
-    rnea(model_, data_, q, qd, qdd, tau);
+    VectorOut tau = new_vector(model_.dof());
+    rnea(model_, data_, q, qd, qdd, map(tau));
     return tau;
   }
 
-  Eigen::MatrixXd mass_matrix_of(const Vector& q) {
+  MatrixOut mass_matrix_of(const VectorArg& q) {
     check_joint_vector(model_, q, "q");
-    Eigen::MatrixXd M(model_.dof(), model_.dof());
-    mass_matrix(model_, data_, q, M);
+    MatrixOut M = new_matrix(model_.dof(), model_.dof());
+    mass_matrix(model_, data_, q, map(M));
     return M;
   }
 
-  Vector gravity_of(const Vector& q) {
+  VectorOut gravity_of(const VectorArg& q) {
     check_joint_vector(model_, q, "q");
-    Vector g(model_.dof());
-    gravity_torque(model_, data_, q, g);
+    VectorOut g = new_vector(model_.dof());
+    gravity_torque(model_, data_, q, map(g));
     return g;
   }
 
-  Vector coriolis_of(const Vector& q, const Vector& qd) {
+  VectorOut coriolis_of(const VectorArg& q, const VectorArg& qd) {
     check_joint_vector(model_, q, "q");
     check_joint_vector(model_, qd, "qd");
-    Vector c(model_.dof());
-    coriolis_torque(model_, data_, q, qd, c);
+    VectorOut c = new_vector(model_.dof());
+    coriolis_torque(model_, data_, q, qd, map(c));
     return c;
   }
 
-  Vector motor_torque_of(const Vector& q, const Vector& qd, const Vector& qdd, const Vector6& f_ext) {
+  VectorOut motor_torque_of(const VectorArg& q, const VectorArg& qd, const VectorArg& qdd, const Vector6& f_ext) {
     check_joint_vector(model_, q, "q");
     check_joint_vector(model_, qd, "qd");
     check_joint_vector(model_, qdd, "qdd");
     if (!f_ext.allFinite()) throw ModelError("f_ext: not finite");
-    Vector tau(model_.dof());
-    motor_torque(model_, data_, q, qd, qdd, f_ext, tau);
+    VectorOut tau = new_vector(model_.dof());
+    motor_torque(model_, data_, q, qd, qdd, f_ext, map(tau));
     return tau;
   }
 
-  std::vector<Vector> ik_all(const Matrix4& T) {
-    std::vector<Vector> out;
-    for (const IkSolution& s : ik_.solve_all(to_isometry(T, "target"))) out.emplace_back(s.q);
+  // Every solution as one row of a (k x dof) array (row-major: a row is a contiguous vector).
+  py::array_t<double> ik_all(const PoseArg& T) {
+    ik_.solve_all(to_isometry(T, "target"), data_, ik_solutions_);
+    const int n = model_.dof();
+    py::array_t<double> out({static_cast<py::ssize_t>(ik_solutions_.size()), static_cast<py::ssize_t>(n)});
+    double* row = out.mutable_data();
+    for (const IkSolution& s : ik_solutions_) {
+      Eigen::Map<Eigen::VectorXd>(row, n) = s.q;
+      row += n;
+    }
     return out;
   }
 
-  std::optional<Vector> ik_nearest(const Matrix4& T, const Vector& seed) {
+  py::object ik_nearest(const PoseArg& T, const VectorArg& seed) {
+    const Eigen::Isometry3d target = to_isometry(T, "target");
     VectorJ q;
-    if (!ik_.solve_nearest(to_isometry(T, "target"), seed, q)) return std::nullopt;
-    return Vector(q);
+    if (!ik_.solve_nearest(target, seed, data_, q)) return py::none();
+    VectorOut out = new_vector(model_.dof());
+    map(out) = q;
+    return std::move(out);
   }
 
-  std::vector<DistanceResult> distances(const Vector& q, const std::vector<Obstacle>& obstacles) {
+  std::vector<DistanceResult> distances(const VectorArg& q, const std::vector<Obstacle>& obstacles) {
     for (const Obstacle& o : obstacles) check_obstacle(o);
     fk(q);
     std::vector<DistanceResult> out;
@@ -144,14 +174,14 @@ class Robot {
     return out;
   }
 
-  py::tuple distance_gradient(const Vector& q, int capsule, const Obstacle& obstacle) {
+  py::tuple distance_gradient(const VectorArg& q, int capsule, const Obstacle& obstacle) {
     if (capsule < 0 || capsule >= static_cast<int>(model_.collision.size())) {
       throw ModelError("capsule index " + std::to_string(capsule) + " out of range");
     }
     check_obstacle(obstacle);
     fk(q);
-    Vector grad(model_.dof());
-    const DistanceResult r = capsule_distance_gradient(model_, data_, capsule, obstacle, grad);
+    VectorOut grad = new_vector(model_.dof());
+    const DistanceResult r = capsule_distance_gradient(model_, data_, capsule, obstacle, map(grad));
     return py::make_tuple(r, grad);
   }
 
@@ -160,6 +190,7 @@ class Robot {
   const RobotModel& model_;
   RobotData data_;
   AnalyticIk ik_;
+  std::vector<IkSolution> ik_solutions_;  // ik_all's scratch, its capacity kept between calls
 };
 
 }  // namespace
@@ -239,11 +270,11 @@ PYBIND11_MODULE(_core, m) {
       .def(py::init<RobotModel>(), py::arg("model"))
       .def(py::init([] { return Robot(load_default_robot_model()); }))
       .def_property_readonly("model", &Robot::model, py::return_value_policy::reference_internal)
-      .def("frame_pose", &Robot::frame_pose_of, py::arg("q"), py::arg("frame") = py::str("tcp"),
-           "4x4 pose of a frame (name or index) in base_link.")
+      .def("frame_pose", &Robot::frame_pose_of, py::arg("q"), py::arg("frame") = "tcp",
+           "4x4 pose of a frame (name, or index from RobotModel.frame_id) in base_link.")
       .def("link_poses", &Robot::link_poses, py::arg("q"))
-      .def("frame_jacobian", &Robot::frame_jacobian_of, py::arg("q"), py::arg("frame") = py::str("tcp"),
-           "6 x dof geometric Jacobian of the frame origin: rows linear, then angular, base frame.")
+      .def("frame_jacobian", &Robot::frame_jacobian_of, py::arg("q"), py::arg("frame") = "tcp",
+           "6 x dof geometric Jacobian of the frame origin (name or index): rows linear, then angular, base frame.")
       .def("point_jacobian", &Robot::point_jacobian_of, py::arg("q"), py::arg("link"), py::arg("point"))
       .def("rnea", &Robot::rnea_of, py::arg("q"), py::arg("qd"), py::arg("qdd"), "Inverse dynamics M qdd + C qd + G.")
       .def("mass_matrix", &Robot::mass_matrix_of, py::arg("q"))
@@ -251,7 +282,8 @@ PYBIND11_MODULE(_core, m) {
       .def("coriolis_torque", &Robot::coriolis_of, py::arg("q"), py::arg("qd"))
       .def("motor_torque", &Robot::motor_torque_of, py::arg("q"), py::arg("qd"), py::arg("qdd"),
            py::arg("f_ext") = Vector6::Zero(), "Motor torques of eqs. (2.3)-(2.4).")
-      .def("ik_all", &Robot::ik_all, py::arg("target"), "Every IK solution within the limits for a 4x4 tool pose.")
+      .def("ik_all", &Robot::ik_all, py::arg("target"),
+           "Every IK solution within the limits for a 4x4 tool pose, one per row of a (k x dof) array (k = 0: none).")
       .def("ik_nearest", &Robot::ik_nearest, py::arg("target"), py::arg("seed"), "Solution nearest the seed, or None.")
       .def("distances", &Robot::distances, py::arg("q"), py::arg("obstacles"),
            "Signed distances, capsule-major: result[c * len(obstacles) + o].")

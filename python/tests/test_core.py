@@ -32,8 +32,8 @@ def test_ik_round_trip(robot, rng):
         q = random_configuration(robot.model, rng)
         T = robot.frame_pose(q)
         solutions = robot.ik_all(T)
-        assert solutions, q
-        for s in solutions:
+        assert solutions.shape[1:] == (6,) and len(solutions) > 0, q
+        for s in solutions:  # one solution per row
             assert np.linalg.norm(robot.frame_pose(s)[:3, 3] - T[:3, 3]) < 1e-9
         assert np.linalg.norm(robot.ik_nearest(T, q) - q) < 1e-9
 
@@ -41,8 +41,50 @@ def test_ik_round_trip(robot, rng):
 def test_unreachable_pose_gives_none(robot):
     T = np.eye(4)
     T[0, 3] = 3.0
-    assert robot.ik_all(T) == []
+    assert len(robot.ik_all(T)) == 0
     assert robot.ik_nearest(T, np.zeros(6)) is None
+
+
+def test_ik_all_rows_and_workspace_reuse(robot, rng):
+    # One (k x 6) float64 array per call, a solution per row; consecutive calls (which reuse the
+    # robot's IK buffers) do not alias or disturb each other's results.
+    q1, q2 = random_configuration(robot.model, rng), random_configuration(robot.model, rng)
+    T1, T2 = robot.frame_pose(q1), robot.frame_pose(q2)
+    a = robot.ik_all(T1)
+    a_copy = a.copy()
+    b = robot.ik_all(T2)
+    assert a.dtype == np.float64 and a.ndim == 2 and a.shape[1] == 6
+    assert np.array_equal(a, a_copy)
+    assert np.min(np.linalg.norm(a - q1, axis=1)) < 1e-9
+    assert np.min(np.linalg.norm(b - q2, axis=1)) < 1e-9
+
+
+def test_argument_forms(robot, rng):
+    # Frames by name or index (Python or numpy integer) agree; other types and bad indices raise.
+    q = random_configuration(robot.model, rng)
+    i = robot.model.frame_id("flange")
+    T = robot.frame_pose(q, "flange")
+    assert np.array_equal(robot.frame_pose(q, i), T)
+    assert np.array_equal(robot.frame_pose(q, np.int64(i)), T)
+    assert np.array_equal(robot.frame_jacobian(q, i), robot.frame_jacobian(q, "flange"))
+    assert np.array_equal(robot.frame_pose(q), robot.frame_pose(q, "tcp"))
+    with pytest.raises(ValueError, match="frame index 99 out of range"):
+        robot.frame_pose(q, 99)
+    with pytest.raises(TypeError):
+        robot.frame_pose(q, 1.5)
+    # Vectors that are not contiguous float64 arrays are converted (a copy), with the same result.
+    strided = np.zeros(12)
+    strided[::2] = q
+    for form in (list(q), tuple(q), strided[::2]):
+        assert np.array_equal(robot.frame_pose(form, "flange"), T)
+    q32 = q.astype(np.float32)
+    assert np.array_equal(robot.frame_pose(q32, "flange"), robot.frame_pose(q32.astype(np.float64), "flange"))
+    assert np.array_equal(robot.gravity_torque(np.zeros(6, dtype=int)), robot.gravity_torque(np.zeros(6)))
+    # Poses in either memory layout give the same IK.
+    Tt = robot.frame_pose(q)
+    assert np.array_equal(robot.ik_all(np.ascontiguousarray(Tt)), robot.ik_all(np.asfortranarray(Tt)))
+    assert np.array_equal(robot.ik_nearest(np.ascontiguousarray(Tt), q), robot.ik_nearest(np.asfortranarray(Tt), q))
+    assert np.array_equal(robot.ik_all(Tt.tolist()), robot.ik_all(Tt))
 
 
 def test_dynamics_identity(robot, rng):
