@@ -130,3 +130,38 @@ def test_bad_scene_and_arguments_are_reported(tmp_path):
     assert "bad.yaml:" in out.stderr and "initial_joints" in out.stderr
     out = subprocess.run([BINARY, "--scene", str(bad), "--mode", "fast"], capture_output=True, text=True, timeout=30)
     assert out.returncode == 2 and "--mode" in out.stderr
+
+
+@pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
+def test_kinect_frames_arrive_decodable_and_in_sequence():
+    import cv2
+    import numpy as np
+
+    u = url()
+    bus = lcm.LCM(u)
+    got = {"KINECT_RGB": [], "KINECT_DEPTH": [], "KINECT_POINTS": []}
+    types = {"KINECT_RGB": lcmtypes.image_t, "KINECT_DEPTH": lcmtypes.depth_image_t, "KINECT_POINTS": lcmtypes.point_cloud_t}
+    for channel in got:
+        bus.subscribe(channel, lambda ch, data: got[ch].append(lcmtypes.decode(data, types[ch])))
+    proc = start(u, "--scene", os.path.join(SCENES, "kinect_obstacles.yaml"), "--mode", "realtime", "--duration", "1.0")
+    deadline = time.monotonic() + 30
+    while proc.poll() is None and time.monotonic() < deadline:
+        bus.handle_timeout(20)
+    while bus.handle_timeout(100):
+        pass
+    rc, err = finish(proc)
+    assert rc == 0, err
+    rgb, depth, points = got["KINECT_RGB"], got["KINECT_DEPTH"], got["KINECT_POINTS"]
+    assert len(rgb) >= 25, err  # 30 Hz for 1 s; a lost frame would show as a gap below
+    assert [m.seq for m in rgb] == list(range(rgb[0].seq, rgb[0].seq + len(rgb)))
+    image = cv2.imdecode(np.frombuffer(bytes(rgb[-1].data), np.uint8), cv2.IMREAD_COLOR)
+    assert rgb[-1].encoding == "jpeg" and image.shape == (rgb[-1].height, rgb[-1].width, 3)
+    d = depth[-1]
+    assert d.encoding == "png"
+    mm = cv2.imdecode(np.frombuffer(bytes(d.data), np.uint8), cv2.IMREAD_UNCHANGED)
+    assert mm.dtype == np.uint16 and mm.shape == (d.height, d.width)
+    valid = mm[mm > 0]
+    assert valid.size > 0.3 * mm.size and 500 < np.median(valid) < 4000  # table and objects; beyond it, no reading
+    cloud = np.array(points[-1].xyz)
+    assert points[-1].frame == "base_link" and cloud.shape[1] == 3
+    assert np.percentile(cloud[:, 2], 50) < 0.5  # mostly the table top and what stands on it
