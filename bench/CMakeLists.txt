@@ -50,3 +50,11 @@ add_executable(bench_camera bench_camera.cpp)
 target_link_libraries(bench_camera PRIVATE sim_camera workcell_core ${BULLET_LIBRARIES})
 target_include_directories(bench_camera PRIVATE ${BULLET_INCLUDE_DIRS})
 target_compile_definitions(bench_camera PRIVATE WORKCELL_SCENE_DIR="${CMAKE_SOURCE_DIR}/sim_bridge/scenes")
+
+# bench_sim: sim_bridge's real-time factor in lockstep (robot alone, peg-hole contacts, Kinect)
+# and its real-time mode beside a bare 1 kHz timer loop.
+add_executable(bench_sim bench_sim.cpp)
+target_link_libraries(bench_sim PRIVATE sim_emulator)
+target_compile_definitions(bench_sim PRIVATE WORKCELL_SCENE_DIR="${CMAKE_SOURCE_DIR}/sim_bridge/scenes"
+                                             WORKCELL_SIM_BRIDGE="$<TARGET_FILE:sim_bridge>")
+add_dependencies(bench_sim sim_bridge)
