@@ -1,14 +1,17 @@
 """The main demo (`tools/workcell demo`): what the stack can do today, done for real.
 
-Today the stack has its foundation: the robot model core and the LCM message types. The emulator
-(sim_bridge) and the 1 kHz controller (rt_controller) are not built yet, so nothing is executed on
-a robot; the demo says so. What it does:
+The stack has its robot model core, its LCM message types and the emulator of the cell's
+hardware (sim_bridge). The 1 kHz controller (rt_controller) is not built yet: where the demo needs
+a master for the servo amplifier it uses a small hold loop of its own, and says so. What it does:
 
 1. loads the FANUC LR Mate 200iD/7L model (URDF + drive train + collision capsules);
 2. plans a straight-line tool move above a table by analytic IK (nearest branch at each sample),
    checks joint position and speed limits, the motor torques of eqs. (2.3)-(2.4) against the
    amplifier limits, and the clearance between the robot's capsules and the obstacles;
-3. publishes the obstacles and the joint path on the live LCM bus and decodes what comes back.
+3. publishes the obstacles and the joint path on the live LCM bus and decodes what comes back;
+4. starts sim_bridge in lockstep on its own LCM port, holds the emulated arm with a PD loop on the
+   motor encoders plus gravity feedforward from the model, reads the F/T sensor (the tool's
+   weight), homes the gripper, then goes quiet and watches the amplifier's watchdog trip.
 
 It prints a summary table and exits 0 only when every step met its figure.
 """
@@ -84,8 +87,8 @@ def run(lcm_url):
     robot = _core.Robot()
     m = robot.model
     print(f"workcell demo: robot '{m.name}', {m.dof} joints, tool frame '{m.tool_frame}'")
-    print("  not built yet: sim_bridge (emulator), rt_controller (1 kHz servo) — the path below is")
-    print("  planned and checked against the model, not executed on a robot.\n")
+    print("  not built yet: rt_controller (1 kHz servo): the path below is planned and checked against")
+    print("  the model, not executed; the emulator is driven by the demo's own hold loop.\n")
 
     flange = robot.frame_pose(np.zeros(m.dof), "flange")[:3, 3]
     rows.append(("zero-pose flange (m)", f"({flange[0]:.3f}, {flange[1]:.3f}, {flange[2]:.3f})",
@@ -140,6 +143,7 @@ def run(lcm_url):
     rows.append(("min clearance links 2-6 to obstacles (m)", f"{clearance:.3f}", "> 0.03", clearance > 0.03))
 
     rows.append(_lcm_round_trip(lcm_url, robot, t, path, qd, qdd, obstacles))
+    rows.extend(_emulator(robot))
     return _report(rows)
 
 
@@ -173,6 +177,94 @@ def _lcm_round_trip(lcm_url, robot, t, path, qd, qdd, obstacles):
     size = len(obs.encode()) + len(traj.encode())
     return (f"LCM round trip on {lcm_url.split('?')[0]}", f"{len(received)}/2 messages, {size} B",
             "2/2 identical", ok)
+
+
+class _HoldMaster:
+    """Answers each DSA_STATUS like a minimal controller: PD on the motor encoders towards the
+    configuration of the first status, plus the model's gravity torque through the gears."""
+
+    def __init__(self, bus, robot):
+        self.bus, self.robot = bus, robot
+        self.n = robot.model.dof
+        self.N = robot.model.gear_ratio
+        self.target = None
+        self.quiet = False
+        self.last = None
+        self.worst_error = 0.0
+        self.count = 0
+
+    def on_status(self, _, data):
+        s = lcmtypes.decode(data, lcmtypes.dsa_status_t)
+        self.last, self.count = s, self.count + 1
+        q_m = np.array(s.motor_position)
+        if self.target is None:
+            self.target = q_m.copy()
+        if s.servo_state == lcmtypes.dsa_status_t.SERVO_ON and self.count > 200:
+            self.worst_error = max(self.worst_error, float(np.max(np.abs(q_m - self.target) / self.N)))
+        if self.quiet:
+            return
+        g = self.robot.gravity_torque(q_m / self.N)
+        c = lcmtypes.dsa_command_t()
+        c.status_seq, c.seq, c.num_axes = s.seq, s.seq, self.n
+        c.mode = lcmtypes.dsa_command_t.MODE_TORQUE
+        c.motor_torque = list(0.3 * (self.target - q_m) - 0.002 * np.array(s.motor_velocity) + g / self.N)
+        c.motor_current = [0.0] * self.n
+        c.servo_on = True
+        c.brake_release = [s.servo_state == lcmtypes.dsa_status_t.SERVO_ON] * self.n
+        c.alarm_reset = False
+        self.bus.publish("DSA_COMMAND", c.encode())
+
+
+def _emulator(robot):
+    """Step 4: the emulated cell in lockstep with the demo's hold loop."""
+    import os
+    import random
+    import subprocess
+
+    import lcm
+
+    binary = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
+    scene = os.path.join(workcell.MODEL_DIR, "..", "sim_bridge", "scenes", "empty_cell.yaml")
+    url = f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
+    bus = lcm.LCM(url)
+    master = _HoldMaster(bus, robot)
+    wrenches, grippers = [], []
+    bus.subscribe("DSA_STATUS", master.on_status)
+    bus.subscribe("FT_WRENCH", lambda _, d: wrenches.append(lcmtypes.decode(d, lcmtypes.wrench_t)))
+    bus.subscribe("GRIPPER_STATUS", lambda _, d: grippers.append(lcmtypes.decode(d, lcmtypes.gripper_status_t)))
+    proc = subprocess.Popen([binary, "--scene", scene, "--mode", "lockstep", "--lcm-url", url,
+                             "--lockstep-timeout-ms", "20"], stderr=subprocess.PIPE, text=True)
+    rows = []
+    try:
+        def run_until(predicate, timeout):
+            deadline = time.monotonic() + timeout
+            while not predicate() and time.monotonic() < deadline and proc.poll() is None:
+                bus.handle_timeout(20)
+            return predicate()
+
+        run_until(lambda: master.count >= 1500, 60)  # 1.5 s of simulated time under the hold
+        home = lcmtypes.gripper_command_t()
+        home.seq, home.action = 1, lcmtypes.gripper_command_t.ACTION_HOME
+        bus.publish("GRIPPER_COMMAND", home.encode())
+        run_until(lambda: master.count >= 2000, 60)
+        held = master.last is not None and master.last.servo_state == lcmtypes.dsa_status_t.SERVO_ON
+        rows.append(("emulator: arm held in lockstep (max joint error, rad)", f"{master.worst_error:.1e}",
+                     "< 1e-2", held and master.worst_error < 1e-2))
+        weight = 9.81 * 0.57  # gripper and handle beyond the sensor (model/lrmate200id7l.urdf)
+        force = np.mean([np.linalg.norm(w.force) for w in wrenches[-200:]]) if wrenches else 0.0
+        rows.append(("emulator: F/T reads the tool's weight (N)", f"{force:.2f}", f"{weight:.2f} +- 0.3",
+                     abs(force - weight) < 0.3))
+        homed = bool(grippers) and bool(grippers[-1].homed)
+        rows.append(("emulator: gripper homed (width, mm)", f"{1000 * grippers[-1].width:.1f}" if grippers else "-",
+                     "48.0", homed and abs(grippers[-1].width - 0.048) < 1e-3))
+        master.quiet = True
+        tripped = run_until(lambda: master.last.alarm & lcmtypes.dsa_status_t.ALARM_WATCHDOG, 30)
+        rows.append(("emulator: watchdog trips when the master goes quiet", "tripped" if tripped else "no",
+                     "tripped", bool(tripped)))
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
+    return rows
 
 
 def _report(rows):
