@@ -169,8 +169,9 @@ int main(int argc, char** argv) {
   const Scene empty = load_scene(scene_path("empty_cell"));
   Eigen::VectorXd q_empty = Eigen::Map<const Eigen::VectorXd>(empty.robot.initial_joints.data(), 6);
 
-  // (b) the peg pressed onto the bottom of the hole: IK puts the tip 2 mm above it, the hold's
-  // target 3 mm below it, so the contacts carry a steady force.
+  // (b) the peg pressed onto the bottom of the hole and against its wall: IK puts the tip 2 mm
+  // above the bottom, the hold's target 3 mm below it and 1 mm to the side, so the contacts carry
+  // a steady force.
   const Scene peg = load_scene(scene_path("peg_hole"));
   const core::RobotModel model = core::load_default_robot_model();
   const core::AnalyticIk ik(model);
@@ -181,6 +182,7 @@ int main(int argc, char** argv) {
   tcp.translation() = Eigen::Vector3d(0.45, 0.0, 0.005 + 0.002 + tip_offset);
   const bool ok1 = ik.solve_nearest(tcp, q_empty, q_peg_start);
   tcp.translation().z() -= 0.005;
+  tcp.translation().x() += 0.001;  // and 1 mm sideways: it leans on the wall as well
   const bool ok2 = ik.solve_nearest(tcp, q_peg_start, q_peg_target);
   if (!ok1 || !ok2) {
     std::cerr << "bench_sim: no IK solution for the peg-hole pose\n";

@@ -39,10 +39,11 @@ payload:
   shape_pose: {position: [0.0, 0.0, 0.025]}
 
 physics:
-  # Finer than the default 0.5 mm for the 0.25 mm per-side play, more iterations for the
+  # Finer than the default 0.5 mm for the 0.25 mm per-side play, more iterations (60: with 100 the
+  # emulator ran 4.6x real time with the peg pressed into the hole, below the 5x goal) for the
   # many simultaneous wall contacts.
   collision_margin: 0.0002
-  solver_iterations: 100
+  solver_iterations: 60
 
 objects:
   - name: table
