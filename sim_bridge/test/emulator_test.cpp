@@ -241,3 +241,42 @@ TEST(Emulator, DemonstrationDeviceFollowsTheHandAndSensesItsWeight) {
   c.target.position[2] = std::nan("");
   EXPECT_THROW(e.set_hdd_command(c), std::invalid_argument);
 }
+
+// Brakes off, zero torque, friction and damping zero: the arm swings on its compliant gears and
+// the whole drive train's energy — links (kinetic + potential), motors (kinetic), gears (spring) —
+// stays constant to the integrator's tolerance.
+TEST(Emulator, PassiveSwingThroughTheDriveTrainConservesEnergy) {
+  Scene s = scene();
+  s.physics.substeps = 4;
+  core::RobotModel m = model();
+  for (auto* v : {&m.drive.joint_damping, &m.drive.link_viscous, &m.drive.link_coulomb, &m.drive.motor_viscous,
+                  &m.drive.motor_coulomb}) {
+    v->setZero();
+  }
+  s.robot.initial_joints = {0.0, 0.8, 0.3, 0.5, -0.4, 0.2};
+  Emulator e(s, m, 1);
+  auto energy = [&] {
+    Eigen::VectorXd q, qd;
+    e.physics().joint_state(q, qd);
+    double total = e.physics().arm_energy();
+    const auto& dt = m.drive;
+    for (int i = 0; i < 6; ++i) {
+      const double qm = e.drive_train().motor_position()[i], qdm = e.drive_train().motor_velocity()[i];
+      total += 0.5 * dt.motor_inertia[i] * qdm * qdm + 0.5 * dt.joint_stiffness[i] * std::pow(qm / dt.gear_ratio[i] - q[i], 2);
+    }
+    return total;
+  };
+  const double e0 = energy();
+  double lo = e0, hi = e0;
+  for (int k = 0; k < 350; ++k) {  // 0.35 s: a long swing that stops short of the joint stops
+    e.set_dsa_command(command(e, Eigen::VectorXd::Zero(6), true));
+    e.tick();
+    lo = std::min(lo, energy());
+    hi = std::max(hi, energy());
+  }
+  Eigen::VectorXd q, qd;
+  e.physics().joint_state(q, qd);
+  EXPECT_GT(std::abs(q[1] - 0.8), 0.5) << "it should have swung";
+  // Measured: 0.02 J of 73 J. A wrong sign or a missing term in the coupling moves it by joules.
+  EXPECT_LT(hi - lo, 0.1) << "energy " << lo << " .. " << hi << " (start " << e0 << ")";
+}
