@@ -1,6 +1,6 @@
 #include "workcell/core/dynamics.hpp"
 
-#include "inertia.hpp"
+#include "workcell/core/inertia.hpp"
 #include "workcell/core/kinematics.hpp"
 
 namespace workcell::core {

@@ -8,7 +8,7 @@
 #include <map>
 #include <sstream>
 
-#include "inertia.hpp"
+#include "workcell/core/inertia.hpp"
 #include "model_loading.hpp"
 
 namespace workcell::core {

@@ -20,6 +20,7 @@
 #include <stdexcept>
 
 #include "workcell/core/dynamics.hpp"
+#include "workcell/core/inertia.hpp"
 #include "workcell/core/kinematics.hpp"
 
 namespace workcell::sim {
@@ -73,18 +74,7 @@ Principal principal(const core::Inertia& in) {
 
 core::Inertia sum_inertias(const std::vector<core::Inertia>& parts) {
   core::Inertia total;
-  for (const core::Inertia& b : parts) {
-    const double m = total.mass + b.mass;
-    if (m <= 0.0) continue;
-    const Eigen::Vector3d c = (total.mass * total.com + b.mass * b.com) / m;
-    auto shifted = [&c](const core::Inertia& x) {
-      const Eigen::Vector3d d = x.com - c;
-      return Eigen::Matrix3d(x.rotational + x.mass * (d.squaredNorm() * Eigen::Matrix3d::Identity() - d * d.transpose()));
-    };
-    total.rotational = shifted(total) + shifted(b);
-    total.com = c;
-    total.mass = m;
-  }
+  for (const core::Inertia& b : parts) core::accumulate(total, b);
   return total;
 }
 
@@ -133,6 +123,26 @@ btCollisionShape* make_shape(const Shape& s, double margin, std::vector<std::uni
   return shape;
 }
 
+// Sums wrenches sampled at each physics step; take() returns their mean and starts again.
+struct WrenchAverage {
+  Wrench sum;
+  int samples = 0;
+  void add(const Eigen::Vector3d& force, const Eigen::Vector3d& torque) {
+    sum.force += force;
+    sum.torque += torque;
+    ++samples;
+  }
+  Wrench take() {
+    Wrench mean;
+    if (samples > 0) {
+      mean.force = sum.force / samples;
+      mean.torque = sum.torque / samples;
+    }
+    *this = WrenchAverage{};
+    return mean;
+  }
+};
+
 constexpr int kFingerCount = 2;
 const Eigen::Vector3f kRobotColor(0.95f, 0.8f, 0.1f);  // FANUC yellow
 const Eigen::Vector3f kToolColor(0.3f, 0.3f, 0.35f);
@@ -168,9 +178,8 @@ struct CellPhysics::Impl {
   double finger_force_limit = 0.0;
   double finger_target = 0.0, finger_speed_cmd = 0.0;
 
-  // Sensor averaging.
-  Wrench sensor_sum;
-  int sensor_samples = 0;
+  // The wrist sensor's reading, averaged over the steps between reads.
+  WrenchAverage sensor;
   double payload_mass = 0.0;
   Eigen::Vector3d payload_com = Eigen::Vector3d::Zero();
 
@@ -206,8 +215,7 @@ struct CellPhysics::Impl {
   Eigen::Isometry3d hdd_com_in_device = Eigen::Isometry3d::Identity();
   Eigen::Isometry3d hdd_target = Eigen::Isometry3d::Identity();
   double hdd_k = 800.0, hdd_k_rot = 20.0;
-  Wrench hdd_sum;
-  int hdd_samples = 0;
+  WrenchAverage hdd_sensor;
 
   void add_hdd() {
     const DemonstrationDeviceSpec& spec = scene.hdd;
@@ -636,9 +644,7 @@ void CellPhysics::step(double dt) {
     // The sensor sits between the handle (held) and the tool side (the rest of the body): the tool
     // side exerts on it the opposite of what the hand applies, about the device origin.
     const Eigen::Matrix3d R = m.hdd_device_pose().linear();
-    m.hdd_sum.force -= R.transpose() * hand.force;
-    m.hdd_sum.torque -= R.transpose() * hand.torque;
-    ++m.hdd_samples;
+    m.hdd_sensor.add(-(R.transpose() * hand.force), -(R.transpose() * hand.torque));
   }
   if (m.arm) {
     // Eq. (3.14) without bias and noise: the wrench the tool exerts on the sensor, from the tool's
@@ -671,23 +677,11 @@ void CellPhysics::step(double dt) {
     }
     force += m.operator_wrench.force;
     torque += m.operator_wrench.torque + (m.operator_point - o).cross(m.operator_wrench.force);
-    m.sensor_sum.force += sensor.linear().transpose() * force;
-    m.sensor_sum.torque += sensor.linear().transpose() * torque;
-    ++m.sensor_samples;
+    m.sensor.add(sensor.linear().transpose() * force, sensor.linear().transpose() * torque);
   }
 }
 
-Wrench CellPhysics::take_sensor_wrench() {
-  Impl& m = *impl_;
-  Wrench w;
-  if (m.sensor_samples > 0) {
-    w.force = m.sensor_sum.force / m.sensor_samples;
-    w.torque = m.sensor_sum.torque / m.sensor_samples;
-  }
-  m.sensor_sum = Wrench{};
-  m.sensor_samples = 0;
-  return w;
-}
+Wrench CellPhysics::take_sensor_wrench() { return impl_->sensor.take(); }
 
 bool CellPhysics::has_hdd() const { return impl_->hdd != nullptr; }
 
@@ -699,17 +693,7 @@ void CellPhysics::command_hdd(const Eigen::Isometry3d& target, double k, double 
 
 Eigen::Isometry3d CellPhysics::hdd_pose() const { return impl_->hdd_device_pose(); }
 
-Wrench CellPhysics::take_hdd_wrench() {
-  Impl& m = *impl_;
-  Wrench w;
-  if (m.hdd_samples > 0) {
-    w.force = m.hdd_sum.force / m.hdd_samples;
-    w.torque = m.hdd_sum.torque / m.hdd_samples;
-  }
-  m.hdd_sum = Wrench{};
-  m.hdd_samples = 0;
-  return w;
-}
+Wrench CellPhysics::take_hdd_wrench() { return impl_->hdd_sensor.take(); }
 
 double CellPhysics::sensor_payload_mass() const { return impl_->payload_mass; }
 Eigen::Vector3d CellPhysics::sensor_payload_com() const { return impl_->payload_com; }

@@ -1,4 +1,6 @@
-// Internal to the core: rigid-body inertia algebra on (mass, centre of mass, inertia about it).
+// Rigid-body inertia algebra on (mass, centre of mass, inertia about it): moving a body to another
+// frame and merging bodies. Used to merge fixed URDF links, by the composite-rigid-body algorithm,
+// and by the emulator to split the tool off the last link.
 #pragma once
 
 #include "workcell/core/model.hpp"
