@@ -216,6 +216,11 @@ int main(int argc, char** argv) {
                                                : sim_clock_t::MODE_FREERUN;
   if (mode == sim_clock_t::MODE_REALTIME) try_realtime_policy();
   std::cerr << "sim_bridge: scene '" << emulator->scene().name << "', mode " << opt.mode << ", seed " << opt.seed << "\n";
+  if (emulator->has_robot()) {  // the truth an F/T identification should recover
+    const Eigen::Vector3d c = emulator->physics().sensor_payload_com();
+    std::cerr << "sim_bridge: beyond the F/T sensor: mass " << emulator->physics().sensor_payload_mass() << " kg, centre of mass ("
+              << c.x() << ", " << c.y() << ", " << c.z() << ") m in " << emulator->scene().ft_sensor.frame << "\n";
+  }
 
   CameraRig cameras(emulator->scene(), emulator->physics(), opt.seed + 100);
   image_t rgb_msg;

@@ -387,8 +387,12 @@ struct CellPhysics::Impl {
     tool_in_link = tool_inertia;
     data = std::make_unique<core::RobotData>(model);
     jacobian = Eigen::MatrixXd::Zero(6, n);
-    payload_mass = tool_inertia.mass;
-    payload_com = link_to_sensor.inverse() * tool_inertia.com;
+    // What the sensor carries: the tool body and the fingers (placed symmetrically about the tcp's
+    // y axis, so their centre stays on it whatever the opening).
+    payload_mass = tool_inertia.mass + (has_gripper ? kFingerCount * finger_mass : 0.0);
+    Eigen::Vector3d moment = tool_inertia.mass * tool_inertia.com;
+    if (has_gripper) moment += kFingerCount * finger_mass * (link_to_tcp * Eigen::Vector3d(0, 0, -0.012));
+    payload_com = link_to_sensor.inverse() * Eigen::Vector3d(moment / payload_mass);
 
     const Principal base = principal(model.links[0]);
     arm = std::make_unique<btMultiBody>(num_links, btScalar(std::max(base.mass, 1.0)), bt(Eigen::Vector3d(base.diagonal.cwiseMax(1e-3))),
