@@ -1,0 +1,38 @@
+# rt_controller: the 1 kHz controller, clocked by DSA_STATUS. Each layer is its own library with its
+# own tests; the process (src/main.cpp) chains them.
+add_library(rt_collision_filter STATIC src/collision_filter.cpp)
+target_include_directories(rt_collision_filter PUBLIC src)
+target_link_libraries(rt_collision_filter PUBLIC workcell_core)
+target_compile_options(rt_collision_filter PRIVATE -O3)
+
+add_library(rt_force STATIC src/payload_identification.cpp src/compliance.cpp src/gmr.cpp)
+target_include_directories(rt_force PUBLIC src)
+target_link_libraries(rt_force PUBLIC workcell_core workcell_lcmtypes_cpp PRIVATE yaml-cpp)
+target_compile_options(rt_force PRIVATE -O3)
+
+add_library(rt_reference STATIC src/joint_trajectory.cpp src/cartesian_path.cpp src/velocity_otg.cpp src/safety.cpp)
+target_include_directories(rt_reference PUBLIC src)
+target_link_libraries(rt_reference PUBLIC workcell_core workcell_lcmtypes_cpp)
+target_compile_options(rt_reference PRIVATE -O3)
+
+function(rt_controller_test name)
+  add_executable(${name} test/${name}.cpp)
+  target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest_main)
+  add_test(NAME rt_controller.${name} COMMAND ${name})
+endfunction()
+
+rt_controller_test(collision_filter_test rt_collision_filter)
+rt_controller_test(force_test rt_force)
+rt_controller_test(reference_test rt_reference)
+
+add_library(rt_control STATIC src/servo.cpp src/controller.cpp)
+target_include_directories(rt_control PUBLIC src)
+target_link_libraries(rt_control PUBLIC rt_collision_filter rt_force rt_reference workcell_lcmtypes_cpp PRIVATE yaml-cpp)
+target_compile_options(rt_control PRIVATE -O3)
+
+add_executable(rt_controller src/main.cpp)
+target_link_libraries(rt_controller PRIVATE rt_control lcm)
+target_compile_definitions(rt_controller PRIVATE WORKCELL_RT_CONFIG_DIR="${CMAKE_CURRENT_SOURCE_DIR}/config")
+
+add_executable(ft_calibrate src/ft_calibrate.cpp)
+target_link_libraries(ft_calibrate PRIVATE rt_force workcell_lcmtypes_cpp lcm)

@@ -1,0 +1,64 @@
+// Gaussian mixture regression (thesis 5.3 "Data Regression", eqs. (5.14)-(5.17)): the skill
+// model of Fig. 5.6. A mixture over [x; y] (inputs first, e.g. measured force or pose; outputs
+// after, e.g. corrective velocity or desired force) is conditioned on the current x:
+//   h_k(x) = pi_k N(x; mu_x,k, S_xx,k) / sum_j pi_j N(x; mu_x,j, S_xx,j)
+//   y_hat  = sum_k h_k(x) (mu_y,k + S_yx,k S_xx,k^-1 (x - mu_x,k))
+// (5.17 writes the responsibility with the conditional Gaussian; the standard GMR used here, as
+// in its reference [14], weighs each component by the likelihood of the input.)
+//
+// configure() does all the factorisation; predict() is allocation-free and noexcept.
+#pragma once
+
+#include "status.hpp"
+
+#include <Eigen/Core>
+
+#include <array>
+
+namespace workcell {
+class skill_model_t;
+}
+
+namespace workcell::rt {
+
+class GmrModel {
+ public:
+  static constexpr int kMaxComponents = 16;
+  static constexpr int kMaxDim = 16;  // input_dim + output_dim
+
+  // weights: K priors (>= 0, sum 1 within 1e-6); means: K x D row-major; covariances: K x D x D
+  // row-major, D = input_dim + output_dim, inputs first. Each full covariance must be symmetric
+  // (within 1e-9 relative) and positive definite. Throws std::invalid_argument naming the
+  // component and what is wrong; on a throw the previous model is kept.
+  void configure(int num_components, int input_dim, int output_dim, const double* weights,
+                 const double* means, const double* covariances);
+  // Same, from the LCM message; also checks that its array sizes agree with its dimensions.
+  void configure(const workcell::skill_model_t& msg);
+
+  // x: input_dim values; y: output_dim values written. kOk; kBadInput for a non-finite x (or an
+  // x so far away that every squared Mahalanobis distance overflows), y untouched; kInactive if
+  // no model is configured, y untouched.
+  Status predict(const double* x, double* y) const noexcept;
+
+  bool configured() const { return num_components_ > 0; }
+  int num_components() const { return num_components_; }  // components with weight > 0
+  int input_dim() const { return input_dim_; }
+  int output_dim() const { return output_dim_; }
+
+ private:
+  using Vec = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxDim, 1>;
+  using Mat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxDim, kMaxDim>;
+  struct Component {
+    double log_coeff = 0.0;  // log pi - 0.5 log det S_xx - 0.5 d_x log(2 pi)
+    Vec mu_x, mu_y;
+    Mat l_inv;       // inverse of the lower Cholesky factor of S_xx: |L^-1 (x - mu)|^2 = Mahalanobis
+    Mat regression;  // S_yx S_xx^-1, output_dim x input_dim
+  };
+
+  int num_components_ = 0;
+  int input_dim_ = 0;
+  int output_dim_ = 0;
+  std::array<Component, kMaxComponents> components_;
+};
+
+}  // namespace workcell::rt
