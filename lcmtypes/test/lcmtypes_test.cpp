@@ -194,8 +194,19 @@ template <> controller_status_t Make<controller_status_t>() {
     m.joint_position.push_back(0.1 * j);
     m.joint_velocity.push_back(-0.2 * j);
     m.joint_torque.push_back(5.0 * j + 1.0);
+    m.joint_reference.push_back(0.1 * j + 0.01);
   }
   m.tcp_pose = MakePose(3.0);
+  m.clearance = 0.12;
+  m.filter_active = true;
+  m.velocity_difference = 0.03;
+  m.rejection = "joint_target has a non-finite entry";
+  m.rejected_seq = 11;
+  m.cycle_time_p50_us = 20.0;
+  m.cycle_time_p99_us = 41.0;
+  m.latency_p50_us = 30.0;
+  m.latency_p99_us = 60.0;
+  m.latency_max_us = 250.0;
   m.safety_limits = controller_status_t::LIMIT_TCP_SPEED | controller_status_t::LIMIT_CLEARANCE;
   m.safety_text = "tcp speed clamped to 0.25 m/s";
   m.cycle_time_mean_us = 85.5;
@@ -235,6 +246,7 @@ template <> depth_image_t Make<depth_image_t>() {
   m.fy = 581.0;
   m.cx = 319.5;
   m.cy = 239.5;
+  m.encoding = "mono16";
   // 1234 mm, 65535 mm (top of the unsigned range), 0 (no reading), then three more.
   const uint16_t depth_mm[6] = {1234, 65535, 0, 800, 801, 4000};
   for (uint16_t d : depth_mm) {

@@ -1,0 +1,534 @@
+#include "controller.hpp"
+
+#include <yaml-cpp/yaml.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <sstream>
+
+#include "collision_filter.hpp"
+#include "compliance.hpp"
+#include "payload_identification.hpp"
+#include "workcell/core/kinematics.hpp"
+
+namespace workcell::rt {
+
+namespace {
+
+using Vector6 = Eigen::Matrix<double, 6, 1>;
+
+core::VectorJ joint_vector(const YAML::Node& node, const std::string& path, const std::string& field, int n) {
+  if (!node.IsSequence() || static_cast<int>(node.size()) != n) {
+    throw std::runtime_error(path + ":" + std::to_string(node.Mark().line + 1) + ": field '" + field + "' must be a list of " +
+                             std::to_string(n) + " numbers");
+  }
+  core::VectorJ v(n);
+  for (int i = 0; i < n; ++i) {
+    try {
+      v[i] = node[i].as<double>();
+    } catch (const YAML::Exception&) {
+      throw std::runtime_error(path + ":" + std::to_string(node[i].Mark().line + 1) + ": field '" + field + "[" +
+                               std::to_string(i) + "]' must be a number");
+    }
+    if (!std::isfinite(v[i]) || v[i] < 0) {
+      throw std::runtime_error(path + ":" + std::to_string(node[i].Mark().line + 1) + ": field '" + field + "[" +
+                               std::to_string(i) + "]' must be finite and non-negative");
+    }
+  }
+  return v;
+}
+
+}  // namespace
+
+ControllerConfig load_controller_config(const std::string& path, const core::RobotModel& model) {
+  YAML::Node root;
+  try {
+    root = YAML::LoadFile(path);
+  } catch (const YAML::BadFile&) {
+    throw std::runtime_error(path + ": cannot open the controller configuration");
+  } catch (const YAML::ParserException& e) {
+    throw std::runtime_error(path + ":" + std::to_string(e.mark.line + 1) + ": malformed YAML: " + e.msg);
+  }
+  const int n = model.dof();
+  ControllerConfig c;
+  const YAML::Node servo = root["servo"];
+  if (!servo.IsMap()) throw std::runtime_error(path + ": missing field 'servo' (kp, ki, kd, integral_limit)");
+  for (const char* key : {"kp", "ki", "kd", "integral_limit"}) {
+    if (!servo[key]) throw std::runtime_error(path + ":" + std::to_string(servo.Mark().line + 1) + ": missing field 'servo." + key + "'");
+  }
+  c.gains.kp = joint_vector(servo["kp"], path, "servo.kp", n);
+  c.gains.ki = joint_vector(servo["ki"], path, "servo.ki", n);
+  c.gains.kd = joint_vector(servo["kd"], path, "servo.kd", n);
+  c.gains.integral_limit = joint_vector(servo["integral_limit"], path, "servo.integral_limit", n);
+  auto number = [&](const YAML::Node& parent, const char* key, const std::string& field, double fallback) {
+    const YAML::Node v = parent[key];
+    if (!v) return fallback;
+    double x = 0;
+    try {
+      x = v.as<double>();
+    } catch (const YAML::Exception&) {
+      throw std::runtime_error(path + ":" + std::to_string(v.Mark().line + 1) + ": field '" + field + "' must be a number");
+    }
+    if (!std::isfinite(x) || x < 0) {
+      throw std::runtime_error(path + ":" + std::to_string(v.Mark().line + 1) + ": field '" + field + "' must be finite and non-negative");
+    }
+    return x;
+  };
+  c.stream_timeout = number(root, "stream_timeout", "stream_timeout", c.stream_timeout);
+  c.joint_speed_fraction = number(root, "joint_speed_fraction", "joint_speed_fraction", c.joint_speed_fraction);
+  const double v = number(root, "cartesian_speed", "cartesian_speed", 0.25), w = number(root, "cartesian_angular_speed", "cartesian_angular_speed", 1.0);
+  const double a = number(root, "cartesian_acceleration", "cartesian_acceleration", 1.0),
+               al = number(root, "cartesian_angular_acceleration", "cartesian_angular_acceleration", 4.0);
+  c.twist_limit << v, v, v, w, w, w;
+  c.twist_acceleration << a, a, a, al, al, al;
+  if (const YAML::Node lt = root["lead_through"]) {
+    c.linear_damping = number(lt, "linear_damping", "lead_through.linear_damping", c.linear_damping);
+    c.angular_damping = number(lt, "angular_damping", "lead_through.angular_damping", c.angular_damping);
+    c.force_deadband = number(lt, "force_deadband", "lead_through.force_deadband", c.force_deadband);
+    c.torque_deadband = number(lt, "torque_deadband", "lead_through.torque_deadband", c.torque_deadband);
+  }
+  if (const YAML::Node cf = root["collision_filter"]) {
+    c.collision_filter = cf["enabled"] ? cf["enabled"].as<bool>() : true;
+    c.relaxed_filter = cf["relaxed"] ? cf["relaxed"].as<bool>() : true;
+    c.filter_alpha = number(cf, "alpha", "collision_filter.alpha", c.filter_alpha);
+    c.filter_d0 = number(cf, "d0", "collision_filter.d0", c.filter_d0);
+  }
+  if (const YAML::Node p = root["payload_file"]) c.payload_file = p.as<std::string>();
+  return c;
+}
+
+Controller::Controller(const core::RobotModel& model, ControllerConfig config)
+    : model_(model),
+      config_(std::move(config)),
+      data_(model),
+      servo_(model, config_.gains) {
+  const int n = model.dof();
+  q_.setZero(n);
+  qd_.setZero(n);
+  q_ref_.setZero(n);
+  qd_ref_.setZero(n);
+  qdd_ref_.setZero(n);
+  tau_.setZero(n);
+  twist_.setZero();
+  otg_.configure(config_.twist_limit, config_.twist_acceleration);
+  SafetyConfig sc;
+  auto box = [](const char* name, const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) {
+    SafetyBox b;
+    b.name = name;
+    b.pose.translation() = 0.5 * (lo + hi);
+    b.half_extents = 0.5 * (hi - lo);
+    return b;
+  };
+  sc.use_keep_in = true;
+  sc.keep_in = box("keep-in", config_.keep_in_min, config_.keep_in_max);
+  for (const auto& [lo, hi] : config_.keep_out) sc.keep_out.push_back(box("keep-out", lo, hi));
+  safety_.configure(model, sc);
+  CollisionFilter::Params fp;
+  fp.alpha = config_.filter_alpha;
+  fp.d0 = config_.filter_d0;
+  fp.relaxed = config_.relaxed_filter;
+  filter_ = std::make_unique<CollisionFilter>(model, fp);
+  Compliance::Params cp;
+  cp.compliance << config_.linear_damping, config_.linear_damping, config_.linear_damping, config_.angular_damping,
+      config_.angular_damping, config_.angular_damping;
+  cp.max_linear_speed = config_.twist_limit[0];
+  cp.max_angular_speed = config_.twist_limit[3];
+  cp.max_joint_velocity = model.velocity_limits();
+  cp.force_deadband = config_.force_deadband;
+  cp.torque_deadband = config_.torque_deadband;
+  compliance_ = std::make_unique<Compliance>(cp);
+  if (!config_.payload_file.empty()) payload_ = std::make_unique<PayloadEstimate>(load_payload(config_.payload_file));
+  obstacles_.reserve(64);
+}
+
+Controller::~Controller() = default;
+
+void Controller::reject(const controller_command_t& c, const std::string& why) {
+  rejection_ = why;
+  rejected_seq_ = c.seq;
+}
+
+bool Controller::submit(const controller_command_t& c) {
+  const int n = model_.dof();
+  auto finite = [](const double* v, int k) {
+    for (int i = 0; i < k; ++i)
+      if (!std::isfinite(v[i])) return false;
+    return true;
+  };
+  std::ostringstream why;
+  if (c.mode < controller_command_t::MODE_HOLD || c.mode > controller_command_t::MODE_HYBRID_FORCE) {
+    why << "unknown mode " << int(c.mode);
+  } else if (c.mode == controller_command_t::MODE_CARTESIAN_PATH || c.mode == controller_command_t::MODE_HYBRID_FORCE) {
+    why << "mode " << int(c.mode) << " is not implemented by this controller yet";
+  } else if (!std::isfinite(c.speed_scale) || c.speed_scale < 0 || c.speed_scale > 1) {
+    why << "speed_scale " << c.speed_scale << " not in [0, 1]";
+  } else if (!finite(c.twist, 6)) {
+    why << "twist has a non-finite entry";
+  } else if (c.mode == controller_command_t::MODE_JOINT_TARGET) {
+    if (c.num_joints != n || static_cast<int>(c.joint_target.size()) != n) {
+      why << "joint_target has " << c.num_joints << " joints, expected " << n;
+    } else if (!finite(c.joint_target.data(), n)) {
+      why << "joint_target has a non-finite entry";
+    } else {
+      for (int i = 0; i < n && why.str().empty(); ++i) {
+        if (c.joint_target[i] < model_.joints[i].lower || c.joint_target[i] > model_.joints[i].upper) {
+          why << "joint_target " << model_.joints[i].name << " = " << c.joint_target[i] << " rad outside ["
+              << model_.joints[i].lower << ", " << model_.joints[i].upper << "]";
+        }
+      }
+    }
+  }
+  if (why.str().empty() && (c.mode == controller_command_t::MODE_JOINT_TARGET || c.mode == controller_command_t::MODE_JOINT_TRAJECTORY)) {
+    // Build the trajectory here, outside the cycle, into the spare slot.
+    JointTrajectory& spare = trajectories_[1 - active_];
+    try {
+      if (c.mode == controller_command_t::MODE_JOINT_TARGET) {
+        // Two knots at rest, timed so that no joint exceeds its share of the speed limit (a
+        // cubic's peak speed is 1.5 |dq| / T).
+        double T = 0.05;
+        const double scale = (c.speed_scale > 0 ? c.speed_scale : 1.0) * config_.joint_speed_fraction;
+        for (int i = 0; i < n; ++i) T = std::max(T, 1.5 * std::abs(c.joint_target[i] - q_ref_[i]) / (scale * model_.joints[i].velocity_limit));
+        joint_trajectory_t t;
+        t.num_joints = n;
+        t.num_knots = 2;
+        t.joint_names.resize(n);
+        t.time_from_start = {0.0, T};
+        t.positions = {std::vector<double>(q_ref_.data(), q_ref_.data() + n), c.joint_target};
+        t.velocities.assign(2, std::vector<double>(n, 0.0));
+        t.accelerations.assign(2, std::vector<double>(n, 0.0));
+        spare.configure(t, n);
+      } else {
+        spare.configure(c.trajectory, n);
+        core::VectorJ q0(n), v0(n), a0(n);
+        spare.sample(0.0, q0, v0, a0);
+        if ((q0 - q_ref_).cwiseAbs().maxCoeff() > config_.trajectory_start_tolerance) {
+          why << "trajectory starts " << (q0 - q_ref_).cwiseAbs().maxCoeff() << " rad away from the current reference";
+        }
+        for (int k = 0; k < c.trajectory.num_knots && why.str().empty(); ++k) {
+          for (int i = 0; i < n; ++i) {
+            const double x = c.trajectory.positions[k][i];
+            if (x < model_.joints[i].lower || x > model_.joints[i].upper) {
+              why << "trajectory knot " << k << " " << model_.joints[i].name << " = " << x << " rad outside its limits";
+              break;
+            }
+          }
+        }
+      }
+    } catch (const std::exception& e) {
+      why << e.what();
+    }
+  }
+  if (!why.str().empty()) {
+    reject(c, why.str());
+    return false;
+  }
+  pending_command_ = c;
+  pending_ = true;
+  if (c.mode == controller_command_t::MODE_CARTESIAN_VELOCITY) {
+    for (int i = 0; i < 6; ++i) twist_target_[i] = c.twist[i] * (c.speed_scale > 0 ? c.speed_scale : 1.0);
+    twist_watchdog_.fed(c.utime);
+  }
+  return true;
+}
+
+void Controller::set_wrench(const wrench_t& w) {
+  Vector6 v;
+  v << w.force[0], w.force[1], w.force[2], w.torque[0], w.torque[1], w.torque[2];
+  if (!v.allFinite()) return;
+  wrench_ = v;
+  wrench_watchdog_.fed(w.utime);
+}
+
+void Controller::set_obstacles(const obstacle_list_t& list) {
+  obstacles_.clear();
+  for (const obstacle_t& o : list.obstacles) {
+    core::Obstacle ob;
+    const Eigen::Quaterniond q(o.pose.orientation[0], o.pose.orientation[1], o.pose.orientation[2], o.pose.orientation[3]);
+    if (!(q.norm() > 0.5)) continue;
+    ob.pose.linear() = q.normalized().toRotationMatrix();
+    ob.pose.translation() << o.pose.position[0], o.pose.position[1], o.pose.position[2];
+    ob.radius = o.radius;
+    ob.half_length = o.half_length;
+    ob.half_extents << o.half_extents[0], o.half_extents[1], o.half_extents[2];
+    switch (o.shape) {
+      case obstacle_t::SHAPE_SPHERE: ob.type = core::ShapeType::kSphere; break;
+      case obstacle_t::SHAPE_CAPSULE:
+      case obstacle_t::SHAPE_CYLINDER: ob.type = core::ShapeType::kCapsule; break;  // conservative
+      case obstacle_t::SHAPE_BOX: ob.type = core::ShapeType::kBox; break;
+      case obstacle_t::SHAPE_PLANE: ob.type = core::ShapeType::kPlane; break;
+      default: continue;
+    }
+    try {
+      core::check_obstacle(ob);
+    } catch (const std::exception&) {
+      continue;  // a malformed obstacle is dropped; the rest still protect the robot
+    }
+    obstacles_.push_back(ob);
+  }
+  obstacles_changed_ = true;
+}
+
+void Controller::enter_hold(const core::VectorJ& at) {
+  mode_ = controller_command_t::MODE_HOLD;
+  q_ref_ = at;
+  qd_ref_.setZero();
+  qdd_ref_.setZero();
+  twist_.setZero();
+  otg_.reset(Vector6::Zero());
+}
+
+// Takes the latest accepted command at the start of a cycle; modes change only from the current
+// reference, so the reference never jumps.
+void Controller::apply_pending() noexcept {
+  if (!pending_) return;
+  pending_ = false;
+  const controller_command_t& c = pending_command_;
+  if (c.alarm_reset) {
+    alarm_reset_request_ = true;
+    stopped_ = false;
+  }
+  if (stopped_) return;
+  command_seq_ = c.seq;
+  const int n = model_.dof();
+  if (c.mode == mode_ && c.mode == controller_command_t::MODE_CARTESIAN_VELOCITY) return;  // a stream update
+  mode_start_ = cycles_ * 1e-3;
+  switch (c.mode) {
+    case controller_command_t::MODE_HOLD:
+      enter_hold(q_ref_);
+      break;
+    case controller_command_t::MODE_JOINT_TARGET:
+    case controller_command_t::MODE_JOINT_TRAJECTORY:
+      active_ = 1 - active_;  // submit() configured the spare trajectory
+      mode_ = c.mode;
+      break;
+    case controller_command_t::MODE_CARTESIAN_VELOCITY:
+    case controller_command_t::MODE_LEAD_THROUGH:
+      otg_.reset(Vector6::Zero());
+      twist_.setZero();
+      mode_ = c.mode;
+      break;
+    default:
+      break;
+  }
+  state_ = controller_status_t::STATE_MOVING;
+}
+
+void Controller::run_mode(double dt, double t) noexcept {
+  const int n = model_.dof();
+  filter_report_.active = false;
+  filter_report_.velocity_difference = 0.0;
+  switch (mode_) {
+    case controller_command_t::MODE_JOINT_TARGET:
+    case controller_command_t::MODE_JOINT_TRAJECTORY: {
+      const double local = t - mode_start_;
+      trajectory().sample(local, q_ref_, qd_ref_, qdd_ref_);
+      if (local >= trajectory().duration()) {
+        state_ = controller_status_t::STATE_DONE;
+        qd_ref_.setZero();
+        qdd_ref_.setZero();
+      }
+      break;
+    }
+    case controller_command_t::MODE_CARTESIAN_VELOCITY:
+    case controller_command_t::MODE_LEAD_THROUGH: {
+      Vector6 target = Vector6::Zero();
+      core::forward_kinematics(model_, data_, q_ref_);
+      core::frame_jacobian(model_, data_, model_.tool_frame, data_.jacobian);
+      if (mode_ == controller_command_t::MODE_CARTESIAN_VELOCITY) {
+        if (twist_watchdog_.stale(utime_, static_cast<int64_t>(config_.stream_timeout * 1e6))) {
+          limits_ |= controller_status_t::LIMIT_COMMAND_TIMEOUT;
+        } else {
+          target = twist_target_;
+        }
+      } else {
+        // Lead-through: the operator's wrench (payload and bias removed) through the compliance (3.13).
+        if (!wrench_watchdog_.stale(utime_, static_cast<int64_t>(config_.stream_timeout * 1e6))) {
+          const Eigen::Isometry3d sensor = core::frame_pose(model_, data_, model_.frame_id("ft_sensor"));
+          Vector6 external = wrench_;
+          if (payload_) external = external_wrench(*payload_, sensor.linear(), wrench_);
+          const Eigen::Vector3d tcp = core::frame_pose(model_, data_, model_.tool_frame).translation();
+          // The sensor reads what the tool transmits: the operator's push on the tool, once the
+          // payload and bias are removed. The robot yields in that direction.
+          const Vector6 at_tcp = wrench_at(sensor, tcp, external);
+          core::VectorJ unused(n);
+          compliance_->update(data_.jacobian, at_tcp, target, unused);
+        } else {
+          limits_ |= controller_status_t::LIMIT_COMMAND_TIMEOUT;
+        }
+      }
+      otg_.update(target, dt, twist_);
+      core::VectorJ qd(n);
+      // Damped least squares J^T (J J^T + lambda^2 I)^-1 v: well-behaved near singularities.
+      const Eigen::Matrix<double, 6, 6> A = data_.jacobian * data_.jacobian.transpose() + 1e-4 * Eigen::Matrix<double, 6, 6>::Identity();
+      qd = data_.jacobian.transpose() * A.ldlt().solve(twist_);
+      if (mode_ == controller_command_t::MODE_LEAD_THROUGH && config_.collision_filter && !obstacles_.empty()) {
+        if (obstacles_changed_) {
+          filter_->set_obstacles(obstacles_.data(), static_cast<int>(obstacles_.size()));
+          obstacles_changed_ = false;
+        }
+        FilterReport& report = filter_report_;
+        core::VectorJ filtered(n);
+        const Status s = filter_->update(data_, twist_, model_.tool_frame, filtered, report);
+        if (s == Status::kOk || s == Status::kLimited) {
+          qd = filtered;
+          if (s == Status::kLimited) limits_ |= controller_status_t::LIMIT_CLEARANCE;
+        } else if (s == Status::kInfeasible || s == Status::kBadInput) {
+          qd.setZero();
+          limits_ |= controller_status_t::LIMIT_CLEARANCE;
+        }
+      }
+      qdd_ref_ = (qd - qd_ref_) / dt;
+      qd_ref_ = qd;
+      q_ref_ += qd_ref_ * dt;
+      break;
+    }
+    default:
+      qd_ref_.setZero();
+      qdd_ref_.setZero();
+      break;
+  }
+}
+
+void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexcept {
+  const auto t0 = std::chrono::steady_clock::now();
+  const int n = model_.dof();
+  const double dt = 1e-3;
+  limits_ = 0;
+  limit_text_[0] = '\0';
+  utime_ = status.utime;
+  seq_ = status.seq;
+  if (last_seq_ >= 0 && status.seq > last_seq_ + 1) {
+    overruns_ += status.seq - last_seq_ - 1;
+    limits_ |= controller_status_t::LIMIT_MISSED_CYCLES;
+  }
+  last_seq_ = status.seq;
+  ++cycles_;
+
+  command.utime = status.utime;
+  command.seq = cycles_;
+  command.status_seq = status.seq;
+  command.num_axes = n;
+  command.mode = dsa_command_t::MODE_TORQUE;
+  command.motor_torque.resize(n);  // sizes are stable after the first cycle: no reallocation
+  command.motor_current.resize(n);
+  command.brake_release.resize(n);
+  command.alarm_reset = false;
+
+  const bool sane = status.num_axes == n && static_cast<int>(status.motor_position.size()) == n &&
+                    static_cast<int>(status.motor_velocity.size()) == n;
+  if (sane) {
+    for (int i = 0; i < n; ++i) {
+      q_[i] = status.motor_position[i] / model_.drive.gear_ratio[i];
+      qd_[i] = status.motor_velocity[i] / model_.drive.gear_ratio[i];
+    }
+  }
+  if (!sane || !q_.allFinite() || !qd_.allFinite()) {
+    // A status we cannot read: command nothing and let the amplifier's watchdog decide.
+    std::fill(command.motor_torque.begin(), command.motor_torque.end(), 0.0);
+    std::fill(command.motor_current.begin(), command.motor_current.end(), 0.0);
+    std::fill(command.brake_release.begin(), command.brake_release.end(), false);
+    command.servo_on = false;
+    limits_ |= controller_status_t::LIMIT_DSA_ALARM;
+    std::snprintf(limit_text_, sizeof limit_text_, "unreadable DSA status (num_axes %d)", status.num_axes);
+    return;
+  }
+  if (!initialised_) {
+    enter_hold(q_);
+    initialised_ = true;
+  }
+  const bool dsa_alarm = status.servo_state == dsa_status_t::SERVO_ALARM;
+  if (dsa_alarm && !stopped_) {
+    stopped_ = true;  // an amplifier alarm stops the servo until an explicit reset
+    std::snprintf(limit_text_, sizeof limit_text_, "DSA alarm: %s", status.alarm_text.c_str());
+  }
+  apply_pending();
+  command.alarm_reset = alarm_reset_request_;
+  alarm_reset_request_ = false;
+
+  const bool servo_on = status.servo_state == dsa_status_t::SERVO_ON;
+  if (stopped_ || !servo_on) {
+    // Servo off or stopped: follow the measured state so that switching on does not jump.
+    enter_hold(q_);
+    servo_.reset();
+    std::fill(command.motor_torque.begin(), command.motor_torque.end(), 0.0);
+    std::fill(command.brake_release.begin(), command.brake_release.end(), false);
+    command.servo_on = !stopped_;
+    state_ = stopped_ ? controller_status_t::STATE_STOPPED : controller_status_t::STATE_IDLE;
+    if (stopped_) limits_ |= controller_status_t::LIMIT_DSA_ALARM;
+  } else {
+    const core::VectorJ previous = q_ref_;
+    run_mode(dt, cycles_ * 1e-3);
+    // Safety: the reference stays within the joint limits and the TCP within its zones; a
+    // violating reference is replaced by the last safe one (a stop).
+    if (safety_.clamp(q_ref_, qd_ref_)) limits_ |= controller_status_t::LIMIT_JOINT_POSITION;
+    core::forward_kinematics(model_, data_, q_ref_);
+    const Eigen::Vector3d tcp = core::frame_pose(model_, data_, model_.tool_frame).translation();
+    uint32_t bits = 0;
+    char reason[128];
+    const Status s = safety_.check(q_ref_, qd_ref_, tau_, tcp, bits, reason, sizeof reason);
+    if (s != Status::kOk && (bits & controller_status_t::LIMIT_WORKSPACE)) {
+      q_ref_ = previous;
+      qd_ref_.setZero();
+      qdd_ref_.setZero();
+      twist_.setZero();
+      otg_.reset(Vector6::Zero());
+    }
+    if (bits) {
+      limits_ |= bits;
+      std::snprintf(limit_text_, sizeof limit_text_, "%s", reason);
+    }
+    const Vector6 no_contact = Vector6::Zero();
+    if (servo_.update(q_, qd_, q_ref_, qd_ref_, qdd_ref_, no_contact, dt, tau_) != Status::kOk) tau_.setZero();
+    for (int i = 0; i < n; ++i) {
+      command.motor_torque[i] = tau_[i];
+      command.brake_release[i] = true;
+    }
+    command.servo_on = true;
+  }
+  std::fill(command.motor_current.begin(), command.motor_current.end(), 0.0);
+  compute_.add(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
+}
+
+void Controller::fill_status(controller_status_t& s) {
+  const int n = model_.dof();
+  s.utime = utime_;
+  s.seq = seq_;
+  s.command_seq = command_seq_;
+  s.mode = mode_;
+  s.state = state_;
+  s.num_joints = n;
+  s.joint_position.assign(q_.data(), q_.data() + n);
+  s.joint_velocity.assign(qd_.data(), qd_.data() + n);
+  s.joint_reference.assign(q_ref_.data(), q_ref_.data() + n);
+  s.joint_torque.resize(n);
+  for (int i = 0; i < n; ++i) s.joint_torque[i] = tau_[i] * model_.drive.gear_ratio[i];
+  core::forward_kinematics(model_, data_, q_);
+  const Eigen::Isometry3d tcp = core::frame_pose(model_, data_, model_.tool_frame);
+  const Eigen::Quaterniond quat(tcp.linear());
+  s.tcp_pose.utime = utime_;
+  for (int i = 0; i < 3; ++i) s.tcp_pose.position[i] = tcp.translation()[i];
+  s.tcp_pose.orientation[0] = quat.w();
+  s.tcp_pose.orientation[1] = quat.x();
+  s.tcp_pose.orientation[2] = quat.y();
+  s.tcp_pose.orientation[3] = quat.z();
+  s.clearance = filter_report_.min_distance;
+  s.filter_active = filter_report_.active;
+  s.velocity_difference = filter_report_.velocity_difference;
+  s.safety_limits = static_cast<int32_t>(limits_);
+  s.safety_text = limit_text_;
+  s.rejection = rejection_;
+  s.rejected_seq = rejected_seq_;
+  s.cycle_time_mean_us = compute_.window_mean();
+  s.cycle_time_max_us = compute_.window_max();
+  compute_.reset_window();
+  s.cycle_time_p50_us = compute_.percentile(0.5);
+  s.cycle_time_p99_us = compute_.percentile(0.99);
+  s.latency_p50_us = latency_.percentile(0.5);
+  s.latency_p99_us = latency_.percentile(0.99);
+  s.latency_max_us = latency_.max();
+  s.overruns = overruns_;
+  s.cycles = cycles_;
+}
+
+}  // namespace workcell::rt

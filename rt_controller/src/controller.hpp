@@ -1,0 +1,126 @@
+// The 1 kHz controller without its transport. The process (main.cpp) calls step() once per
+// DSA_STATUS and publishes the command it fills; commands, wrenches and obstacles arrive through
+// the submit/set functions between cycles (the receive side), which validate them and keep the
+// latest. step() is noexcept and allocation-free.
+//
+// Modes (controller_command_t.MODE_*): HOLD, JOINT_TARGET, JOINT_TRAJECTORY, CARTESIAN_VELOCITY
+// (streamed twist through a velocity/acceleration-limited generator, stopped smoothly when the
+// stream goes stale), LEAD_THROUGH (compliance (3.13) on the identified external wrench, then the
+// chapter-4 collision filter).
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "collision_filter.hpp"
+#include "joint_trajectory.hpp"
+#include "safety.hpp"
+#include "servo.hpp"
+#include "timing.hpp"
+#include "velocity_otg.hpp"
+#include "workcell/controller_command_t.hpp"
+#include "workcell/controller_status_t.hpp"
+#include "workcell/dsa_command_t.hpp"
+#include "workcell/dsa_status_t.hpp"
+#include "workcell/obstacle_list_t.hpp"
+#include "workcell/wrench_t.hpp"
+#include "workcell/core/collision.hpp"
+#include "workcell/core/model.hpp"
+
+namespace workcell::rt {
+
+class Compliance;
+struct PayloadEstimate;
+
+struct ControllerConfig {
+  ServoGains gains;
+  double stream_timeout = 0.1;            // s without a new twist or wrench: smooth stop
+  Eigen::Matrix<double, 6, 1> twist_limit, twist_acceleration;  // m/s, rad/s and /s², for the generator
+  double joint_speed_fraction = 0.5;      // of the URDF speed limits, for JOINT_TARGET at speed_scale 1
+  double trajectory_start_tolerance = 0.01;  // rad: a trajectory must start where the reference is
+  double linear_damping = 0.07;           // m/(N·s), lead-through (thesis §4.4)
+  double angular_damping = 0.06;          // rad/(N·m·s)
+  double force_deadband = 2.0, torque_deadband = 0.2;  // N, N·m: sensor noise must not move the robot
+  bool collision_filter = true;
+  bool relaxed_filter = true;             // (4.11); false = the equality version (4.9)-(4.10)
+  double filter_alpha = 6.0, filter_d0 = 0.15;
+  Eigen::Vector3d keep_in_min{-1.0, -1.0, -0.05}, keep_in_max{1.0, 1.0, 1.4};  // TCP zone, m
+  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> keep_out;            // TCP boxes (min, max)
+  std::string payload_file;               // F/T identification result; empty = no compensation
+};
+
+// Reads the controller's YAML configuration; throws std::runtime_error naming file, line and field.
+ControllerConfig load_controller_config(const std::string& path, const core::RobotModel& model);
+
+class Controller {
+ public:
+  Controller(const core::RobotModel& model, ControllerConfig config);
+  ~Controller();
+
+  // Receive side. A command that is malformed or inconsistent with the current state is refused:
+  // false, and the reason goes on the status channel (rejection, rejected_seq). The robot keeps
+  // its last safe reference.
+  bool submit(const controller_command_t& command);
+  void set_wrench(const wrench_t& wrench);
+  void set_obstacles(const obstacle_list_t& obstacles);
+
+  // One servo cycle: the command answering `status`.
+  void step(const dsa_status_t& status, dsa_command_t& command) noexcept;
+
+  // The status message (decimated by the caller). utime and seq are those of the last cycle.
+  void fill_status(controller_status_t& status);
+  void record_latency(double microseconds) { latency_.add(microseconds); }
+  const TimingHistogram& compute_time() const { return compute_; }
+  const TimingHistogram& latency() const { return latency_; }
+  int8_t mode() const { return mode_; }
+  int8_t state() const { return state_; }
+  const core::VectorJ& reference() const { return q_ref_; }
+
+ private:
+  void reject(const controller_command_t& c, const std::string& why);
+  void enter_hold(const core::VectorJ& at);
+  void apply_pending() noexcept;
+  void run_mode(double dt, double t) noexcept;
+
+  const core::RobotModel& model_;
+  ControllerConfig config_;
+  core::RobotData data_;
+  Servo servo_;
+  SafetyMonitor safety_;
+  // Two trajectories: the receive side configures the spare one (configure() may allocate), the
+  // cycle switches to it. active_ indexes the one being executed.
+  JointTrajectory trajectories_[2];
+  int active_ = 0;
+  JointTrajectory& trajectory() { return trajectories_[active_]; }
+  VelocityOtg otg_;
+  std::unique_ptr<CollisionFilter> filter_;
+  FilterReport filter_report_;
+  std::unique_ptr<Compliance> compliance_;
+  std::unique_ptr<PayloadEstimate> payload_;
+  StreamWatchdog twist_watchdog_, wrench_watchdog_;
+
+  // Latest inputs from the receive side; the cycle takes them.
+  bool pending_ = false;
+  controller_command_t pending_command_;
+  Eigen::Matrix<double, 6, 1> twist_target_ = Eigen::Matrix<double, 6, 1>::Zero();
+  Eigen::Matrix<double, 6, 1> wrench_ = Eigen::Matrix<double, 6, 1>::Zero();  // sensor frame
+  std::vector<core::Obstacle> obstacles_;
+  bool obstacles_changed_ = false;
+
+  // State of the loop.
+  int8_t mode_ = controller_command_t::MODE_HOLD;
+  int8_t state_ = controller_status_t::STATE_IDLE;
+  int64_t command_seq_ = -1;
+  bool initialised_ = false, stopped_ = false, alarm_reset_request_ = false;
+  double mode_start_ = 0.0;
+  int64_t utime_ = 0, seq_ = 0, last_seq_ = -1, cycles_ = 0, overruns_ = 0;
+  core::VectorJ q_, qd_, q_ref_, qd_ref_, qdd_ref_, tau_;
+  Eigen::Matrix<double, 6, 1> twist_;
+  uint32_t limits_ = 0;
+  char limit_text_[160] = {0};
+  std::string rejection_;
+  int64_t rejected_seq_ = -1;
+  TimingHistogram compute_, latency_;
+};
+
+}  // namespace workcell::rt

@@ -1,0 +1,189 @@
+"""rt_controller against sim_bridge in lockstep (deterministic, faster than real time): holding,
+tracking, refusing bad commands, stopping on an amplifier alarm. Each test has its own LCM port."""
+import math
+import os
+import random
+import signal
+import subprocess
+import time
+
+import lcm
+import numpy as np
+import pytest
+
+import workcell
+from workcell import _core, lcmtypes
+
+SIM = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
+CONTROLLER = os.path.join(workcell.BUILD_DIR, "rt_controller", "rt_controller")
+SCENES = os.path.join(os.path.dirname(__file__), "..", "sim_bridge", "scenes")
+pytestmark = pytest.mark.skipif(not (os.path.exists(SIM) and os.path.exists(CONTROLLER)), reason="not built")
+
+CMD = lcmtypes.controller_command_t
+STATUS = lcmtypes.controller_status_t
+
+
+class Cell:
+    """sim_bridge (lockstep) + rt_controller on a private LCM port, and a listener."""
+
+    def __init__(self, scene="empty_cell", controller_args=()):
+        self.url = f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
+        self.bus = lcm.LCM(self.url)
+        self.statuses, self.dsa = [], []
+        self.bus.subscribe("CONTROLLER_STATUS", lambda _, d: self.statuses.append(lcmtypes.decode(d, STATUS)))
+        self.bus.subscribe("DSA_STATUS", self._on_dsa)
+        self.controller = self.start_controller(controller_args)
+        self.sim = subprocess.Popen([SIM, "--scene", os.path.join(SCENES, scene + ".yaml"), "--mode", "lockstep",
+                                     "--lcm-url", self.url, "--lockstep-timeout-ms", "200"],
+                                    stderr=subprocess.PIPE, text=True)
+        self.seq = 0
+
+    def _on_dsa(self, _, data):
+        try:
+            self.dsa.append(lcmtypes.decode(data, lcmtypes.dsa_status_t))
+        except ValueError:
+            pass  # the tests themselves inject foreign packets on this channel
+
+    def start_controller(self, args=()):
+        proc = subprocess.Popen([CONTROLLER, "--lcm-url", self.url, *args], stderr=subprocess.PIPE, text=True)
+        time.sleep(0.3)  # let it subscribe before the emulator's first status
+        return proc
+
+    def sim_time(self):
+        return self.dsa[-1].utime * 1e-6 if self.dsa else 0.0
+
+    def run_for(self, seconds, timeout=120):
+        """Spin until `seconds` more simulated seconds have passed."""
+        end = self.sim_time() + seconds
+        deadline = time.monotonic() + timeout
+        while self.sim_time() < end and time.monotonic() < deadline:
+            self.bus.handle_timeout(20)
+        assert self.sim_time() >= end, "the emulator did not advance (controller not answering?)"
+
+    def command(self, mode, **fields):
+        c = CMD()
+        self.seq += 1
+        c.seq, c.mode, c.speed_scale = self.seq, mode, fields.pop("speed_scale", 1.0)
+        c.num_joints = 0
+        for key, value in fields.items():
+            setattr(c, key, value)
+        if c.joint_target:
+            c.num_joints = len(c.joint_target)
+        self.bus.publish("CONTROLLER_COMMAND", c.encode())
+        return c.seq
+
+    def q(self):
+        return np.array(self.statuses[-1].joint_position)
+
+    def close(self):
+        for p in (self.sim, self.controller):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        outs = [p.communicate(timeout=30)[1] for p in (self.sim, self.controller)]
+        return outs
+
+
+@pytest.fixture
+def cell():
+    c = Cell()
+    yield c
+    c.close()
+
+
+def test_gravity_hold_drifts_less_than_a_tenth_of_a_millimetre(cell):
+    cell.run_for(2.0)  # servo on, brakes released, settled
+    assert cell.statuses[-1].state != STATUS.STATE_STOPPED
+    p0 = np.array(cell.statuses[-1].tcp_pose.position)
+    cell.run_for(10.0)
+    p1 = np.array(cell.statuses[-1].tcp_pose.position)
+    assert np.linalg.norm(p1 - p0) < 1e-4, f"drift {np.linalg.norm(p1 - p0) * 1e3:.3f} mm"
+
+
+def test_joint_target_is_reached_and_trajectories_are_tracked(cell):
+    cell.run_for(1.0)
+    q0 = cell.q()
+    target = q0 + np.array([0.3, -0.2, 0.25, 0.4, -0.3, 0.5])
+    cell.command(CMD.MODE_JOINT_TARGET, joint_target=list(target), speed_scale=1.0)
+    cell.run_for(3.0)
+    assert cell.statuses[-1].state == STATUS.STATE_DONE
+    assert np.max(np.abs(cell.q() - target)) < 2e-3
+    # A timed trajectory: a sine on joint 1 and joint 5, knots every 50 ms; the measured path stays
+    # within 0.01 rad of the interpolated reference.
+    q_start = cell.q()
+    t = np.arange(0, 2.0001, 0.05)
+    traj = lcmtypes.joint_trajectory_t()
+    traj.num_joints, traj.num_knots = 6, len(t)
+    traj.joint_names = [f"joint_{i}" for i in range(1, 7)]
+    traj.time_from_start = list(t)
+    pos = np.tile(q_start, (len(t), 1))
+    pos[:, 0] += 0.2 * np.sin(np.pi * t)
+    pos[:, 4] += 0.15 * np.sin(np.pi * t)
+    vel = np.zeros_like(pos)
+    vel[:, 0] = 0.2 * np.pi * np.cos(np.pi * t)
+    vel[:, 4] = 0.15 * np.pi * np.cos(np.pi * t)
+    traj.positions, traj.velocities = pos.tolist(), vel.tolist()
+    traj.accelerations = np.zeros_like(pos).tolist()
+    first = len(cell.statuses)
+    start_time = cell.sim_time()
+    cell.command(CMD.MODE_JOINT_TRAJECTORY, trajectory=traj)
+    cell.run_for(2.5)
+    worst, shape = 0.0, 0.0
+    moving = [s for s in cell.statuses[first:] if s.mode == CMD.MODE_JOINT_TRAJECTORY]
+    start = moving[0].utime * 1e-6 - 0.01  # the mode began within the status period before
+    for s in moving:
+        local = s.utime * 1e-6 - start
+        if local < 2.0:
+            worst = max(worst, float(np.max(np.abs(np.array(s.joint_position) - np.array(s.joint_reference)))))
+            # The reference is the interpolated trajectory (up to the 10 ms status period).
+            ref = np.array([np.interp(local, t, pos[:, i]) for i in range(6)])
+            shape = max(shape, float(np.max(np.abs(np.array(s.joint_reference) - ref))))
+    assert worst < 0.005, f"tracking error {worst:.4f} rad"
+    assert shape < 0.01, f"reference off the trajectory by {shape:.4f} rad"
+
+
+@pytest.mark.parametrize("field, value, reason", [
+    ("joint_target", [0.0, float("nan"), 0.0, 0.0, 0.0, 0.0], "non-finite"),
+    ("joint_target", [0.0, 0.0, 0.0], "expected 6"),
+    ("joint_target", [0.0, 0.0, 9.0, 0.0, 0.0, 0.0], "joint_3"),
+])
+def test_bad_commands_are_rejected_with_a_reason_and_the_robot_holds(cell, field, value, reason):
+    cell.run_for(1.0)
+    q0 = cell.q()
+    seq = cell.command(CMD.MODE_JOINT_TARGET, **{field: value})
+    cell.run_for(0.5)
+    last = cell.statuses[-1]
+    assert last.rejected_seq == seq and reason in last.rejection, last.rejection
+    assert np.max(np.abs(cell.q() - q0)) < 1e-3
+
+
+def test_unknown_mode_and_foreign_packets_are_refused(cell):
+    cell.run_for(0.5)
+    seq = cell.command(42)
+    cell.bus.publish("CONTROLLER_COMMAND", b"\x00\x01garbage")
+    cell.bus.publish("DSA_STATUS", lcmtypes.wrench_t().encode())  # a foreign type on the clock channel
+    cell.run_for(0.5)
+    assert cell.statuses[-1].rejected_seq == seq and "unknown mode" in cell.statuses[-1].rejection
+    _, controller_err = cell.close()
+    assert "rejected 1 packets on CONTROLLER_COMMAND" in controller_err
+    assert "rejected 1 packets on DSA_STATUS" in controller_err
+
+
+def test_amplifier_alarm_stops_the_servo_until_reset(cell):
+    cell.run_for(1.0)
+    # The controller dies: the amplifier's watchdog trips and latches.
+    cell.controller.send_signal(signal.SIGKILL)
+    cell.controller.communicate(timeout=10)
+    deadline = time.monotonic() + 30
+    while not (cell.dsa and cell.dsa[-1].alarm & lcmtypes.dsa_status_t.ALARM_WATCHDOG) and time.monotonic() < deadline:
+        cell.bus.handle_timeout(20)
+    assert cell.dsa[-1].servo_state == lcmtypes.dsa_status_t.SERVO_ALARM
+    # A new controller sees the alarm and stays stopped...
+    cell.controller = cell.start_controller()
+    cell.run_for(0.5)
+    assert cell.statuses[-1].state == STATUS.STATE_STOPPED
+    assert cell.statuses[-1].safety_limits & STATUS.LIMIT_DSA_ALARM
+    # ...until an explicit reset, after which it holds again.
+    cell.command(CMD.MODE_HOLD, alarm_reset=True)
+    cell.run_for(1.0)
+    assert cell.dsa[-1].servo_state == lcmtypes.dsa_status_t.SERVO_ON
+    assert cell.statuses[-1].state != STATUS.STATE_STOPPED
