@@ -252,3 +252,72 @@ def test_identification_then_lead_through_follows_the_designed_admittance(tmp_pa
         # sensor noise, so the emulator's tool is not quite the rigid body its truth line
         # describes (suspect: the finger links). The 2 % goal of the issue is not met yet.
         pytest.xfail(f"centre of mass off by {100 * com_error:.1f} % (goal 2 %)")
+
+
+@pytest.fixture(scope="module")
+def payload_file(tmp_path_factory):
+    """The F/T identification, run once: the tool's payload and bias for lead-through."""
+    path = tmp_path_factory.mktemp("ft") / "payload.yaml"
+    cell = Cell()
+    try:
+        cell.run_for(1.0)
+        out = subprocess.run([FT_CALIBRATE, "--output", str(path), "--lcm-url", cell.url, "--settle", "0.5",
+                              "--average", "0.3"], capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stdout + out.stderr
+    finally:
+        cell.close()
+    return path
+
+
+def _lead_through_past_the_cylinder(payload, tmp_path, scenario, push_force, relaxed):
+    """A Table 4.1 scenario: the operator pushes the handle with 5 N towards the cylinder, then
+    pulls it back the other way. Returns the statuses of the push and of the pull."""
+    config = tmp_path / f"controller_{scenario}_{relaxed}.yaml"
+    text = open(CONFIG).read().replace("relaxed: true", f"relaxed: {'true' if relaxed else 'false'}")
+    config.write_text(text + f"\npayload_file: {payload}\n")
+    cell = Cell(f"cylinders_scenario_{scenario}", ["--config", str(config)])
+    try:
+        cell.run_for(1.0)
+        cell.command(CMD.MODE_LEAD_THROUGH)
+        cell.run_for(0.5)
+        w = lcmtypes.external_wrench_t()
+        w.frame, w.torque = "handle", [0.0, 0.0, 0.0]
+        w.force = list(push_force)  # 3 N beyond the deadband: 0.21 m/s
+        cell.bus.publish("OPERATOR_WRENCH", w.encode())
+        first = len(cell.statuses)
+        cell.run_for(1.5)
+        push = cell.statuses[first:]
+        w.force = [-f for f in push_force]
+        cell.bus.publish("OPERATOR_WRENCH", w.encode())
+        cell.run_for(0.5)  # the generator turns the lead velocity round within its acceleration limit
+        first = len(cell.statuses)
+        cell.run_for(0.4)
+        pull = cell.statuses[first:]
+    finally:
+        cell.close()
+    return push, pull
+
+
+@pytest.mark.parametrize("scenario, push_force", [
+    (1, (0.0, 0.0, -5.0)),   # I, lower front: down onto the bar
+    (2, (3.0, 0.0, 4.0)),    # II, upper front: forward and up into the bar
+    (3, (-1.5, 4.74, 0.0)),  # III, beside: sideways towards the pillar
+])
+def test_lead_through_around_the_table_4_1_cylinders(payload_file, tmp_path, scenario, push_force):
+    results = {}
+    pull_direction = -np.array(push_force) / np.linalg.norm(push_force)
+    for relaxed in (True, False):
+        push, pull = _lead_through_past_the_cylinder(payload_file, tmp_path, scenario, push_force, relaxed)
+        clearance = min(s.clearance for s in push)
+        assert clearance > 0.0, f"relaxed={relaxed}: the robot reached the cylinder ({clearance:.4f} m)"
+        assert any(s.filter_active for s in push), "the filter never acted"
+        assert all(s.state != STATUS.STATE_STOPPED for s in push + pull)
+        if relaxed:  # trigger condition 2 of section 4.4: moving away, the operator is not resisted
+            moved = np.array(pull[-1].tcp_pose.position) - np.array(pull[0].tcp_pose.position)
+            assert moved @ pull_direction > 0.02  # it follows the pull (slower near the stretched-out singularity of II)
+            assert not any(s.filter_active for s in pull), "the filter acted while the lead velocity pointed away"
+        results[relaxed] = (clearance, sum(s.velocity_difference for s in push) * 0.01)
+    print(f"\nTable 4.1 scenario {scenario}: relaxed (4.11): clearance {results[True][0]:.3f} m, "
+          f"integral |dV| {results[True][1]:.4f} m; equality (4.9): clearance {results[False][0]:.3f} m, "
+          f"integral |dV| {results[False][1]:.4f} m")
+    assert results[True][1] < results[False][1]
