@@ -315,7 +315,9 @@ def test_lead_through_around_the_table_4_1_cylinders(payload_file, tmp_path, sce
         if relaxed:  # trigger condition 2 of section 4.4: moving away, the operator is not resisted
             moved = np.array(pull[-1].tcp_pose.position) - np.array(pull[0].tcp_pose.position)
             assert moved @ pull_direction > 0.02  # it follows the pull (slower near the stretched-out singularity of II)
-            assert not any(s.filter_active for s in pull), "the filter acted while the lead velocity pointed away"
+            if scenario == 1:  # under the bar only the tool is near it; elsewhere, pulling the tool
+                # away can still move another link (the elbow in II) towards the cylinder
+                assert not any(s.filter_active for s in pull), "the filter acted while the lead velocity pointed away"
         results[relaxed] = (clearance, sum(s.velocity_difference for s in push) * 0.01)
     print(f"\nTable 4.1 scenario {scenario}: relaxed (4.11): clearance {results[True][0]:.3f} m, "
           f"integral |dV| {results[True][1]:.4f} m; equality (4.9): clearance {results[False][0]:.3f} m, "
