@@ -1,19 +1,20 @@
 """The main demo (`tools/workcell demo`): what the stack can do today, done for real.
 
-The stack has its robot model core, its LCM message types and the emulator of the cell's
-hardware (sim_bridge). The 1 kHz controller (rt_controller) is not built yet: where the demo needs
-a master for the servo amplifier it uses a small hold loop of its own, and says so. What it does:
+The stack has its robot model core, its LCM message types, the emulator of the cell's hardware
+(sim_bridge) and the 1 kHz controller (rt_controller). What the demo does:
 
 1. loads the FANUC LR Mate 200iD/7L model (URDF + drive train + collision capsules);
 2. plans a straight-line tool move above a table by analytic IK (nearest branch at each sample),
    checks joint position and speed limits, the motor torques of eqs. (2.3)-(2.4) against the
    amplifier limits, and the clearance between the robot's capsules and the obstacles;
 3. publishes the obstacles and the joint path on the live LCM bus and decodes what comes back;
-4. starts sim_bridge in lockstep on its own LCM port, holds the emulated arm with a PD loop on the
-   motor encoders plus gravity feedforward from the model, reads the F/T sensor (the tool's
-   weight), homes the gripper, then goes quiet and watches the amplifier's watchdog trip.
+4. starts sim_bridge (lockstep) and rt_controller on their own LCM port, drives the emulated arm
+   to the path's start and along the path as a timed joint trajectory, reads the F/T sensor (the
+   tool's weight), homes the gripper, then kills the controller and watches the amplifier's
+   watchdog trip.
 
-It prints a summary table and exits 0 only when every step met its figure.
+It prints a summary table and exits 0 only when every step met its figure. The planner, learner
+and grasping processes do not exist yet; the demo says so.
 """
 import argparse
 import sys
@@ -87,8 +88,8 @@ def run(lcm_url):
     robot = _core.Robot()
     m = robot.model
     print(f"workcell demo: robot '{m.name}', {m.dof} joints, tool frame '{m.tool_frame}'")
-    print("  not built yet: rt_controller (1 kHz servo): the path below is planned and checked against")
-    print("  the model, not executed; the emulator is driven by the demo's own hold loop.\n")
+    print("  not built yet: the launch/log tools, planning (CFS), learning (RLTT), grasping (CPD); the")
+    print("  path below comes from IK, not from the planner, and runs on the emulator through rt_controller.\n")
 
     flange = robot.frame_pose(np.zeros(m.dof), "flange")[:3, 3]
     rows.append(("zero-pose flange (m)", f"({flange[0]:.3f}, {flange[1]:.3f}, {flange[2]:.3f})",
@@ -143,7 +144,7 @@ def run(lcm_url):
     rows.append(("min clearance links 2-6 to obstacles (m)", f"{clearance:.3f}", "> 0.03", clearance > 0.03))
 
     rows.append(_lcm_round_trip(lcm_url, robot, t, path, qd, qdd, obstacles))
-    rows.extend(_emulator(robot))
+    rows.extend(_emulator(robot, t, path, qd))
     return _report(rows)
 
 
@@ -179,91 +180,96 @@ def _lcm_round_trip(lcm_url, robot, t, path, qd, qdd, obstacles):
             "2/2 identical", ok)
 
 
-class _HoldMaster:
-    """Answers each DSA_STATUS like a minimal controller: PD on the motor encoders towards the
-    configuration of the first status, plus the model's gravity torque through the gears."""
-
-    def __init__(self, bus, robot):
-        self.bus, self.robot = bus, robot
-        self.n = robot.model.dof
-        self.N = robot.model.gear_ratio
-        self.target = None
-        self.quiet = False
-        self.last = None
-        self.worst_error = 0.0
-        self.count = 0
-
-    def on_status(self, _, data):
-        s = lcmtypes.decode(data, lcmtypes.dsa_status_t)
-        self.last, self.count = s, self.count + 1
-        q_m = np.array(s.motor_position)
-        if self.target is None:
-            self.target = q_m.copy()
-        if s.servo_state == lcmtypes.dsa_status_t.SERVO_ON and self.count > 200:
-            self.worst_error = max(self.worst_error, float(np.max(np.abs(q_m - self.target) / self.N)))
-        if self.quiet:
-            return
-        g = self.robot.gravity_torque(q_m / self.N)
-        c = lcmtypes.dsa_command_t()
-        c.status_seq, c.seq, c.num_axes = s.seq, s.seq, self.n
-        c.mode = lcmtypes.dsa_command_t.MODE_TORQUE
-        c.motor_torque = list(0.3 * (self.target - q_m) - 0.002 * np.array(s.motor_velocity) + g / self.N)
-        c.motor_current = [0.0] * self.n
-        c.servo_on = True
-        c.brake_release = [s.servo_state == lcmtypes.dsa_status_t.SERVO_ON] * self.n
-        c.alarm_reset = False
-        self.bus.publish("DSA_COMMAND", c.encode())
-
-
-def _emulator(robot):
-    """Step 4: the emulated cell in lockstep with the demo's hold loop."""
+def _emulator(robot, t, path, qd):
+    """Step 4: the emulated cell (sim_bridge) and the controller (rt_controller) in lockstep: the
+    planned path executed on the emulated arm, the F/T sensor, the gripper, and the watchdog when
+    the controller stops."""
     import os
     import random
+    import signal
     import subprocess
 
     import lcm
 
-    binary = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
+    build = workcell.BUILD_DIR
     scene = os.path.join(workcell.MODEL_DIR, "..", "sim_bridge", "scenes", "empty_cell.yaml")
     url = f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
     bus = lcm.LCM(url)
-    master = _HoldMaster(bus, robot)
-    wrenches, grippers = [], []
-    bus.subscribe("DSA_STATUS", master.on_status)
-    bus.subscribe("FT_WRENCH", lambda _, d: wrenches.append(lcmtypes.decode(d, lcmtypes.wrench_t)))
-    bus.subscribe("GRIPPER_STATUS", lambda _, d: grippers.append(lcmtypes.decode(d, lcmtypes.gripper_status_t)))
-    proc = subprocess.Popen([binary, "--scene", scene, "--mode", "lockstep", "--lcm-url", url,
-                             "--lockstep-timeout-ms", "20"], stderr=subprocess.PIPE, text=True)
+    got = {"status": [], "dsa": [], "ft": [], "gripper": []}
+    bus.subscribe("CONTROLLER_STATUS", lambda _, d: got["status"].append(lcmtypes.decode(d, lcmtypes.controller_status_t)))
+    bus.subscribe("DSA_STATUS", lambda _, d: got["dsa"].append(lcmtypes.decode(d, lcmtypes.dsa_status_t)))
+    bus.subscribe("FT_WRENCH", lambda _, d: got["ft"].append(lcmtypes.decode(d, lcmtypes.wrench_t)))
+    bus.subscribe("GRIPPER_STATUS", lambda _, d: got["gripper"].append(lcmtypes.decode(d, lcmtypes.gripper_status_t)))
+    controller = subprocess.Popen([os.path.join(build, "rt_controller", "rt_controller"), "--lcm-url", url],
+                                  stderr=subprocess.PIPE, text=True)
+    time.sleep(0.3)
+    sim = subprocess.Popen([os.path.join(build, "sim_bridge", "sim_bridge"), "--scene", scene, "--mode", "lockstep",
+                            "--lcm-url", url, "--lockstep-timeout-ms", "50"], stderr=subprocess.PIPE, text=True)
     rows = []
-    try:
-        def run_until(predicate, timeout):
-            deadline = time.monotonic() + timeout
-            while not predicate() and time.monotonic() < deadline and proc.poll() is None:
-                bus.handle_timeout(20)
-            return predicate()
+    C = lcmtypes.controller_command_t
 
-        run_until(lambda: master.count >= 1500, 60)  # 1.5 s of simulated time under the hold
+    def now():
+        return got["dsa"][-1].utime * 1e-6 if got["dsa"] else 0.0
+
+    def run_for(seconds, until=None):
+        end, deadline = now() + seconds, time.monotonic() + 60
+        while now() < end and time.monotonic() < deadline and not (until and until()):
+            bus.handle_timeout(20)
+
+    def command(seq, mode, **fields):
+        c = C()
+        c.seq, c.mode, c.speed_scale = seq, mode, 1.0
+        for k, v in fields.items():
+            setattr(c, k, v)
+        c.num_joints = len(c.joint_target)
+        bus.publish("CONTROLLER_COMMAND", c.encode())
+
+    try:
+        run_for(1.0)
+        held = bool(got["status"]) and got["status"][-1].state != lcmtypes.controller_status_t.STATE_STOPPED
+        # Go to the start of the planned path, then run the path as a timed joint trajectory.
+        command(1, C.MODE_JOINT_TARGET, joint_target=list(path[0]))
+        run_for(6.0, until=lambda: got["status"] and got["status"][-1].command_seq == 1
+                and got["status"][-1].state == lcmtypes.controller_status_t.STATE_DONE)
+        traj = lcmtypes.joint_trajectory_t()
+        traj.num_joints, traj.num_knots = robot.model.dof, len(path)
+        traj.joint_names = robot.model.joint_names
+        traj.time_from_start = list(t[: len(path)])
+        traj.positions, traj.velocities = path.tolist(), qd.tolist()
+        traj.accelerations = np.zeros_like(path).tolist()
+        first = len(got["status"])
+        command(2, C.MODE_JOINT_TRAJECTORY, trajectory=traj)
+        run_for(t[-1] + 0.5)
+        moving = [s for s in got["status"][first:] if s.command_seq == 2]
+        error = max((np.max(np.abs(np.array(s.joint_position) - np.array(s.joint_reference))) for s in moving), default=1.0)
+        tcp_end = np.array(got["status"][-1].tcp_pose.position)
+        goal = robot.frame_pose(path[-1])[:3, 3]
+        rows.append(("emulator + rt_controller: path tracking error (rad)", f"{error:.1e}", "< 5e-3",
+                     held and error < 5e-3))
+        rows.append(("emulator + rt_controller: TCP at the path's end (mm off)", f"{1000 * np.linalg.norm(tcp_end - goal):.2f}",
+                     "< 2", np.linalg.norm(tcp_end - goal) < 2e-3))
+        weight = 9.81 * 0.57  # gripper and handle beyond the sensor (model/lrmate200id7l.urdf)
+        force = np.mean([np.linalg.norm(w.force) for w in got["ft"][-200:]]) if got["ft"] else 0.0
+        rows.append(("emulator: F/T reads the tool's weight (N)", f"{force:.2f}", f"{weight:.2f} +- 0.3",
+                     abs(force - weight) < 0.3))
         home = lcmtypes.gripper_command_t()
         home.seq, home.action = 1, lcmtypes.gripper_command_t.ACTION_HOME
         bus.publish("GRIPPER_COMMAND", home.encode())
-        run_until(lambda: master.count >= 2000, 60)
-        held = master.last is not None and master.last.servo_state == lcmtypes.dsa_status_t.SERVO_ON
-        rows.append(("emulator: arm held in lockstep (max joint error, rad)", f"{master.worst_error:.1e}",
-                     "< 1e-2", held and master.worst_error < 1e-2))
-        weight = 9.81 * 0.57  # gripper and handle beyond the sensor (model/lrmate200id7l.urdf)
-        force = np.mean([np.linalg.norm(w.force) for w in wrenches[-200:]]) if wrenches else 0.0
-        rows.append(("emulator: F/T reads the tool's weight (N)", f"{force:.2f}", f"{weight:.2f} +- 0.3",
-                     abs(force - weight) < 0.3))
-        homed = bool(grippers) and bool(grippers[-1].homed)
-        rows.append(("emulator: gripper homed (width, mm)", f"{1000 * grippers[-1].width:.1f}" if grippers else "-",
-                     "48.0", homed and abs(grippers[-1].width - 0.048) < 1e-3))
-        master.quiet = True
-        tripped = run_until(lambda: master.last.alarm & lcmtypes.dsa_status_t.ALARM_WATCHDOG, 30)
-        rows.append(("emulator: watchdog trips when the master goes quiet", "tripped" if tripped else "no",
-                     "tripped", bool(tripped)))
+        run_for(0.5)
+        g = got["gripper"][-1] if got["gripper"] else None
+        rows.append(("emulator: gripper homed (width, mm)", f"{1000 * g.width:.1f}" if g else "-", "48.0",
+                     bool(g and g.homed and abs(g.width - 0.048) < 1e-3)))
+        controller.send_signal(signal.SIGKILL)  # the controller dies: the amplifier must trip
+        deadline = time.monotonic() + 20
+        while not (got["dsa"][-1].alarm & lcmtypes.dsa_status_t.ALARM_WATCHDOG) and time.monotonic() < deadline:
+            bus.handle_timeout(20)
+        tripped = bool(got["dsa"][-1].alarm & lcmtypes.dsa_status_t.ALARM_WATCHDOG)
+        rows.append(("emulator: watchdog trips when the controller dies", "tripped" if tripped else "no", "tripped", tripped))
     finally:
-        proc.terminate()
-        proc.communicate(timeout=30)
+        for p in (sim, controller):
+            if p.poll() is None:
+                p.terminate()
+            p.communicate(timeout=30)
     return rows
 
 
