@@ -323,3 +323,132 @@ def test_lead_through_around_the_table_4_1_cylinders(payload_file, tmp_path, sce
           f"integral |dV| {results[True][1]:.4f} m; equality (4.9): clearance {results[False][0]:.3f} m, "
           f"integral |dV| {results[False][1]:.4f} m")
     assert results[True][1] < results[False][1]
+
+
+def _pose(position, orientation_wxyz):
+    p = lcmtypes.pose_t()
+    p.position, p.orientation = list(position), list(orientation_wxyz)
+    return p
+
+
+def _tcp(status):
+    return np.array(status.tcp_pose.position), list(status.tcp_pose.orientation)
+
+
+def test_cartesian_key_point_path(cell):
+    cell.run_for(1.0)
+    p0, q0 = _tcp(cell.statuses[-1])
+    k1, k2 = p0 + [0.08, 0.0, -0.05], p0 + [0.08, 0.10, -0.05]
+    c = CMD()
+    c.seq, c.mode, c.speed_scale = 7, CMD.MODE_CARTESIAN_PATH, 0.5
+    c.num_path_points, c.path, c.path_time = 2, [_pose(k1, q0), _pose(k2, q0)], [0.0, 0.0]
+    cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+    cell.run_for(3.0)
+    assert cell.statuses[-1].state == STATUS.STATE_DONE, cell.statuses[-1].rejection
+    passed = min(np.linalg.norm(np.array(s.tcp_pose.position) - k1) for s in cell.statuses if s.command_seq == 7)
+    assert passed < 2e-3, f"passed the first key point {passed * 1e3:.1f} mm away"
+    assert np.linalg.norm(_tcp(cell.statuses[-1])[0] - k2) < 1e-3
+    # An unreachable key point is refused before the robot moves.
+    c.seq, c.path = 8, [_pose([3.0, 0.0, 0.5], q0), _pose(k2, q0)]
+    cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+    cell.run_for(0.3)
+    assert cell.statuses[-1].rejected_seq == 8 and "out of reach" in cell.statuses[-1].rejection
+
+
+def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, tmp_path):
+    config = tmp_path / "controller.yaml"
+    config.write_text(open(CONFIG).read() + f"\npayload_file: {payload_file}\n")
+    cell = Cell("empty_cell", ["--config", str(config)])
+    wrenches = []
+    cell.bus.subscribe("FT_WRENCH", lambda _, d: wrenches.append(lcmtypes.decode(d, lcmtypes.wrench_t)))
+    try:
+        cell.run_for(1.0)
+        p0, q0 = _tcp(cell.statuses[-1])
+        c = CMD()
+        c.seq, c.mode, c.speed_scale = 1, CMD.MODE_CARTESIAN_PATH, 1.0
+        c.num_path_points, c.path, c.path_time = 1, [_pose([p0[0], p0[1], 0.01], q0)], [0.0]
+        cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+        cell.run_for(4.0)
+        assert cell.statuses[-1].state == STATUS.STATE_DONE, cell.statuses[-1].rejection
+        # Tool z points down: press 10 N along it, hold the other axes.
+        c = CMD()
+        c.seq, c.mode = 2, CMD.MODE_HYBRID_FORCE
+        c.force_axes = [False, False, True, False, False, False]
+        c.force_reference = [0.0, 0.0, 10.0, 0.0, 0.0, 0.0]
+        cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+        cell.run_for(3.0)
+        weight = 0.57 * 9.81  # the tool hanging on the sensor, along the sensor's z (down here)
+        fz = np.mean([w.force[2] for w in wrenches[-300:]])
+        assert abs((weight - fz) - 10.0) < 1.0, f"contact force {weight - fz:.2f} N, commanded 10 N"
+        p1, _ = _tcp(cell.statuses[-1])
+        assert np.linalg.norm(p1[:2] - p0[:2]) < 2e-3  # x, y held in position
+    finally:
+        cell.close()
+
+
+def test_skill_model_correction_moves_the_tool(payload_file, tmp_path):
+    config = tmp_path / "controller.yaml"
+    config.write_text(open(CONFIG).read() + f"\npayload_file: {payload_file}\n")
+    cell = Cell("empty_cell", ["--config", str(config)])
+    try:
+        cell.run_for(1.0)
+        # One Gaussian: whatever the wrench, a corrective 0.02 m/s along the tool's x axis.
+        m = lcmtypes.skill_model_t()
+        m.name, m.seq, m.num_components, m.input_dim, m.output_dim, m.dim = "test", 1, 1, 6, 6, 12
+        m.variable_names = [f"v{i}" for i in range(12)]
+        m.weights = [1.0]
+        m.means = [[0.0] * 6 + [0.02, 0, 0, 0, 0, 0]]
+        m.covariances = [np.eye(12).tolist()]
+        cell.bus.publish("SKILL_MODEL", m.encode())
+        bad = lcmtypes.skill_model_t()
+        bad.name, bad.seq, bad.num_components, bad.input_dim, bad.output_dim, bad.dim = "bad", 2, 1, 3, 3, 6
+        bad.variable_names, bad.weights, bad.means = [""] * 6, [1.0], [[0.0] * 6]
+        bad.covariances = [np.eye(6).tolist()]
+        c = CMD()
+        c.seq, c.mode = 3, CMD.MODE_HYBRID_FORCE
+        cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+        cell.run_for(0.5)
+        a = cell.statuses[-1]
+        cell.run_for(1.0)
+        b = cell.statuses[-1]
+        w, x, y, z = a.tcp_pose.orientation
+        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        v = (np.array(b.tcp_pose.position) - np.array(a.tcp_pose.position)) / ((b.utime - a.utime) * 1e-6)
+        assert abs(v @ R[:, 0] - 0.02) < 0.002, f"{v @ R[:, 0]:.4f} m/s along tool x"
+        cell.bus.publish("SKILL_MODEL", bad.encode())
+        cell.run_for(0.2)
+        assert cell.statuses[-1].rejected_seq == 2 and "expected 6 inputs" in cell.statuses[-1].rejection
+    finally:
+        cell.close()
+
+
+def test_stale_twist_stream_stops_smoothly(cell):
+    cell.run_for(1.0)
+    c = CMD()
+    c.seq, c.mode, c.speed_scale = 1, CMD.MODE_CARTESIAN_VELOCITY, 1.0
+    c.twist = [0.1, 0.0, 0.0, 0.0, 0.0, 0.0]
+    cell.bus.publish("CONTROLLER_COMMAND", c.encode())  # once: the stream then goes stale
+    cell.run_for(0.5)
+    statuses = [s for s in cell.statuses if s.command_seq == 1]
+    positions = np.array([s.tcp_pose.position for s in statuses])
+    speeds = np.linalg.norm(np.diff(positions, axis=0), axis=1) / 0.01
+    assert max(speeds) > 0.01  # it started...
+    assert speeds[-5:].max() < 1e-3  # ...and stopped
+    assert np.max(np.abs(np.diff(speeds))) / 0.01 < 1.5  # within the 1 m/s^2 limit (+ sampling)
+    assert any(s.safety_limits & STATUS.LIMIT_COMMAND_TIMEOUT for s in statuses)
+
+
+def test_keep_in_zone_stops_the_reference(cell):
+    cell.run_for(1.0)
+    c = CMD()
+    c.seq, c.mode = 1, CMD.MODE_CARTESIAN_VELOCITY
+    c.twist = [0.0, 0.0, -0.2, 0.0, 0.0, 0.0]  # down, through the table, out of the keep-in box
+    for _ in range(60):  # a live stream for 6 s of simulated time
+        cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+        cell.run_for(0.1)
+    last = cell.statuses[-1]
+    assert last.tcp_pose.position[2] > -0.05 - 1e-3
+    assert any(s.safety_limits & STATUS.LIMIT_WORKSPACE for s in cell.statuses)
+    assert min(s.tcp_pose.position[2] for s in cell.statuses) < 0.3  # it did go down first

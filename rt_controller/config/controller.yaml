@@ -30,3 +30,7 @@ collision_filter:                 # chapter 4
   relaxed: true                   # (4.11); false = the equality version (4.9)-(4.10)
   alpha: 6.0
   d0: 0.15                        # m
+
+hybrid:                           # MODE_HYBRID_FORCE and MODE_CARTESIAN_PATH
+  force_gain: 0.002               # m/(N s), rad/(N m s): admittance on the force-controlled tool axes
+  pose_gain: 20.0                 # 1/s: pull of the reference back onto its path

@@ -95,6 +95,10 @@ ControllerConfig load_controller_config(const std::string& path, const core::Rob
     c.filter_d0 = number(cf, "d0", "collision_filter.d0", c.filter_d0);
   }
   if (const YAML::Node p = root["payload_file"]) c.payload_file = p.as<std::string>();
+  if (const YAML::Node h = root["hybrid"]) {
+    c.force_gain = number(h, "force_gain", "hybrid.force_gain", c.force_gain);
+    c.pose_gain = number(h, "pose_gain", "hybrid.pose_gain", c.pose_gain);
+  }
   return c;
 }
 
@@ -102,7 +106,8 @@ Controller::Controller(const core::RobotModel& model, ControllerConfig config)
     : model_(model),
       config_(std::move(config)),
       data_(model),
-      servo_(model, config_.gains) {
+      servo_(model, config_.gains),
+      ik_(model) {
   const int n = model.dof();
   q_.setZero(n);
   qd_.setZero(n);
@@ -159,8 +164,10 @@ bool Controller::submit(const controller_command_t& c) {
   std::ostringstream why;
   if (c.mode < controller_command_t::MODE_HOLD || c.mode > controller_command_t::MODE_HYBRID_FORCE) {
     why << "unknown mode " << int(c.mode);
-  } else if (c.mode == controller_command_t::MODE_CARTESIAN_PATH || c.mode == controller_command_t::MODE_HYBRID_FORCE) {
-    why << "mode " << int(c.mode) << " is not implemented by this controller yet";
+  } else if (c.mode == controller_command_t::MODE_CARTESIAN_PATH && c.num_path_points < 1) {
+    why << "a Cartesian path needs at least one key point";
+  } else if (!finite(c.force_reference, 6)) {
+    why << "force_reference has a non-finite entry";
   } else if (!std::isfinite(c.speed_scale) || c.speed_scale < 0 || c.speed_scale > 1) {
     why << "speed_scale " << c.speed_scale << " not in [0, 1]";
   } else if (!finite(c.twist, 6)) {
@@ -219,6 +226,41 @@ bool Controller::submit(const controller_command_t& c) {
       why << e.what();
     }
   }
+  if (why.str().empty() && (c.mode == controller_command_t::MODE_CARTESIAN_PATH ||
+                            (c.mode == controller_command_t::MODE_HYBRID_FORCE && c.num_path_points > 0))) {
+    // The path starts at the reference's TCP; key points and times come from the command.
+    try {
+      if (static_cast<int>(c.path.size()) != c.num_path_points || static_cast<int>(c.path_time.size()) != c.num_path_points) {
+        throw std::invalid_argument("path and path_time must have num_path_points entries");
+      }
+      core::forward_kinematics(model_, data_, q_ref_);
+      std::vector<Eigen::Isometry3d> poses{core::frame_pose(model_, data_, model_.tool_frame)};
+      std::vector<double> times{0.0};
+      bool timed = false;
+      for (int k = 0; k < c.num_path_points; ++k) {
+        const pose_t& p = c.path[k];
+        const Eigen::Quaterniond quat(p.orientation[0], p.orientation[1], p.orientation[2], p.orientation[3]);
+        if (!quat.coeffs().allFinite() || quat.norm() < 1e-6 || !std::isfinite(p.position[0] + p.position[1] + p.position[2])) {
+          throw std::invalid_argument("path key point " + std::to_string(k) + " is not a finite pose");
+        }
+        Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+        T.linear() = quat.normalized().toRotationMatrix();
+        T.translation() << p.position[0], p.position[1], p.position[2];
+        core::VectorJ q;
+        if (!ik_.solve_nearest(T, q_ref_, q)) throw std::invalid_argument("path key point " + std::to_string(k) + " is out of reach");
+        poses.push_back(T);
+        times.push_back(c.path_time[k]);
+        timed = timed || c.path_time[k] != 0.0;
+      }
+      if (!timed) {
+        const double scale = c.speed_scale > 0 ? c.speed_scale : 1.0;
+        times = CartesianPath::time_by_speed(poses, scale * config_.twist_limit[0], scale * config_.twist_limit[3]);
+      }
+      paths_[1 - active_path_].configure(poses, times);
+    } catch (const std::exception& e) {
+      why << e.what();
+    }
+  }
   if (!why.str().empty()) {
     reject(c, why.str());
     return false;
@@ -227,7 +269,7 @@ bool Controller::submit(const controller_command_t& c) {
   pending_ = true;
   if (c.mode == controller_command_t::MODE_CARTESIAN_VELOCITY) {
     for (int i = 0; i < 6; ++i) twist_target_[i] = c.twist[i] * (c.speed_scale > 0 ? c.speed_scale : 1.0);
-    twist_watchdog_.fed(c.utime);
+    twist_watchdog_.fed(utime_);  // on the controller's clock: senders stamp with their own
   }
   return true;
 }
@@ -237,7 +279,7 @@ void Controller::set_wrench(const wrench_t& w) {
   v << w.force[0], w.force[1], w.force[2], w.torque[0], w.torque[1], w.torque[2];
   if (!v.allFinite()) return;
   wrench_ = v;
-  wrench_watchdog_.fed(w.utime);
+  wrench_watchdog_.fed(utime_);
 }
 
 void Controller::set_obstacles(const obstacle_list_t& list) {
@@ -305,6 +347,19 @@ void Controller::apply_pending() noexcept {
     case controller_command_t::MODE_CARTESIAN_VELOCITY:
     case controller_command_t::MODE_LEAD_THROUGH:
       otg_.reset(Vector6::Zero());
+      twist_.setZero();
+      mode_ = c.mode;
+      break;
+    case controller_command_t::MODE_CARTESIAN_PATH:
+    case controller_command_t::MODE_HYBRID_FORCE:
+      path_motion_ = c.mode == controller_command_t::MODE_CARTESIAN_PATH || c.num_path_points > 0;
+      if (path_motion_) active_path_ = 1 - active_path_;  // submit() configured the spare path
+      core::forward_kinematics(model_, data_, q_ref_);
+      hold_pose_ = core::frame_pose(model_, data_, model_.tool_frame);
+      for (int i = 0; i < 6; ++i) {
+        force_reference_[i] = c.force_reference[i];
+        force_axes_[i] = c.mode == controller_command_t::MODE_HYBRID_FORCE && c.force_axes[i];
+      }
       twist_.setZero();
       mode_ = c.mode;
       break;
@@ -383,11 +438,99 @@ void Controller::run_mode(double dt, double t) noexcept {
       q_ref_ += qd_ref_ * dt;
       break;
     }
+    case controller_command_t::MODE_CARTESIAN_PATH:
+    case controller_command_t::MODE_HYBRID_FORCE:
+      run_cartesian(dt, t);
+      break;
     default:
       qd_ref_.setZero();
       qdd_ref_.setZero();
       break;
   }
+}
+
+// Cartesian reference along a key-point path (or holding a pose), with, in MODE_HYBRID_FORCE,
+// an admittance on the force-controlled tool axes and the skill model's corrective twist on the
+// others (Fig. 5.6). Differential kinematics: the reference twist, plus a pull back to the path,
+// through the damped pseudo-inverse.
+void Controller::run_cartesian(double dt, double t) noexcept {
+  const int n = model_.dof();
+  Eigen::Isometry3d desired = hold_pose_;
+  Vector6 path_twist = Vector6::Zero();
+  const double local = t - mode_start_;
+  if (path_motion_) {
+    paths_[active_path_].sample(local, desired, path_twist);
+    if (mode_ == controller_command_t::MODE_CARTESIAN_PATH && local >= paths_[active_path_].duration()) {
+      state_ = controller_status_t::STATE_DONE;
+    }
+  }
+  core::forward_kinematics(model_, data_, q_ref_);
+  const Eigen::Isometry3d tcp = core::frame_pose(model_, data_, model_.tool_frame);
+  core::frame_jacobian(model_, data_, model_.tool_frame, data_.jacobian);
+  Vector6 pull;
+  pull.head<3>() = desired.translation() - tcp.translation();
+  const Eigen::AngleAxisd rot(desired.linear() * tcp.linear().transpose());
+  pull.tail<3>() = rot.angle() * rot.axis();
+  Vector6 twist = path_twist + config_.pose_gain * pull;
+  if (mode_ == controller_command_t::MODE_HYBRID_FORCE) {
+    // Everything in the tool frame: the force axes, the skill model's input and output.
+    const Eigen::Matrix3d R = tcp.linear();
+    Vector6 twist_tool;
+    twist_tool << R.transpose() * twist.head<3>(), R.transpose() * twist.tail<3>();
+    Vector6 external_tool = Vector6::Zero();
+    if (!wrench_watchdog_.stale(utime_, static_cast<int64_t>(config_.stream_timeout * 1e6))) {
+      const Eigen::Isometry3d sensor = core::frame_pose(model_, data_, model_.frame_id("ft_sensor"));
+      Vector6 external = payload_ ? external_wrench(*payload_, sensor.linear(), wrench_) : wrench_;
+      const Vector6 at_tcp = wrench_at(sensor, tcp.translation(), external);
+      external_tool << R.transpose() * at_tcp.head<3>(), R.transpose() * at_tcp.tail<3>();
+    } else {
+      limits_ |= controller_status_t::LIMIT_COMMAND_TIMEOUT;
+    }
+    Vector6 corrective = Vector6::Zero();
+    if (skill_.configured() && skill_.predict(external_tool.data(), corrective.data()) != Status::kOk) corrective.setZero();
+    for (int i = 0; i < 6; ++i) {
+      // The sensor reads what the environment pushes on the tool; the tool applies the opposite.
+      const double applied = -external_tool[i];
+      if (force_axes_[i]) corrective[i] = 0.0;
+      twist_tool[i] = force_axes_[i] ? config_.force_gain * (force_reference_[i] - applied) : twist_tool[i] + corrective[i];
+    }
+    if (!path_motion_) {  // the skill model's correction moves the held pose itself (Fig. 5.6)
+      hold_pose_.translation() += R * corrective.head<3>() * dt;
+      const Eigen::Vector3d w = R * corrective.tail<3>() * dt;
+      if (w.norm() > 0) hold_pose_.linear() = Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix() * hold_pose_.linear();
+    }
+    twist << R * twist_tool.head<3>(), R * twist_tool.tail<3>();
+  }
+  for (int i = 0; i < 6; ++i) {  // never beyond the Cartesian speed limits
+    twist[i] = std::clamp(twist[i], -config_.twist_limit[i], config_.twist_limit[i]);
+  }
+  twist_ = twist;
+  const Eigen::Matrix<double, 6, 6> A = data_.jacobian * data_.jacobian.transpose() + 1e-4 * Eigen::Matrix<double, 6, 6>::Identity();
+  core::VectorJ qd(n);
+  qd = data_.jacobian.transpose() * A.ldlt().solve(twist);
+  qdd_ref_ = (qd - qd_ref_) / dt;
+  qd_ref_ = qd;
+  q_ref_ += qd_ref_ * dt;
+}
+
+bool Controller::set_skill_model(const skill_model_t& m) {
+  std::string why;
+  if (m.input_dim != 6 || m.output_dim != 6) {
+    why = "skill model '" + m.name + "': expected 6 inputs (wrench) and 6 outputs (twist), got " +
+          std::to_string(m.input_dim) + " and " + std::to_string(m.output_dim);
+  } else {
+    try {
+      skill_.configure(m);
+    } catch (const std::exception& e) {
+      why = "skill model '" + m.name + "': " + e.what();
+    }
+  }
+  if (!why.empty()) {
+    rejection_ = why;
+    rejected_seq_ = m.seq;
+    return false;
+  }
+  return true;
 }
 
 void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexcept {

@@ -12,7 +12,9 @@
 #include <memory>
 #include <string>
 
+#include "cartesian_path.hpp"
 #include "collision_filter.hpp"
+#include "gmr.hpp"
 #include "joint_trajectory.hpp"
 #include "safety.hpp"
 #include "servo.hpp"
@@ -23,8 +25,10 @@
 #include "workcell/dsa_command_t.hpp"
 #include "workcell/dsa_status_t.hpp"
 #include "workcell/obstacle_list_t.hpp"
+#include "workcell/skill_model_t.hpp"
 #include "workcell/wrench_t.hpp"
 #include "workcell/core/collision.hpp"
+#include "workcell/core/inverse_kinematics.hpp"
 #include "workcell/core/model.hpp"
 
 namespace workcell::rt {
@@ -47,6 +51,8 @@ struct ControllerConfig {
   Eigen::Vector3d keep_in_min{-1.0, -1.0, -0.05}, keep_in_max{1.0, 1.0, 1.4};  // TCP zone, m
   std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> keep_out;            // TCP boxes (min, max)
   std::string payload_file;               // F/T identification result; empty = no compensation
+  double force_gain = 0.002;              // m/(N·s) and rad/(N·m·s): hybrid force admittance per axis
+  double pose_gain = 20.0;                // 1/s: how fast a Cartesian reference pulls back to its path
 };
 
 // Reads the controller's YAML configuration; throws std::runtime_error naming file, line and field.
@@ -63,6 +69,9 @@ class Controller {
   bool submit(const controller_command_t& command);
   void set_wrench(const wrench_t& wrench);
   void set_obstacles(const obstacle_list_t& obstacles);
+  // A skill model (GMM, wrench -> corrective TCP twist in the tool frame, 6 -> 6) for
+  // MODE_HYBRID_FORCE; false (and a reason in the status) for a malformed one.
+  bool set_skill_model(const skill_model_t& model);
 
   // One servo cycle: the command answering `status`.
   void step(const dsa_status_t& status, dsa_command_t& command) noexcept;
@@ -86,12 +95,22 @@ class Controller {
   ControllerConfig config_;
   core::RobotData data_;
   Servo servo_;
+  core::AnalyticIk ik_;  // checks that key points are reachable (receive side)
   SafetyMonitor safety_;
   // Two trajectories: the receive side configures the spare one (configure() may allocate), the
   // cycle switches to it. active_ indexes the one being executed.
   JointTrajectory trajectories_[2];
   int active_ = 0;
   JointTrajectory& trajectory() { return trajectories_[active_]; }
+  // Key-point paths (MODE_CARTESIAN_PATH, the motion of MODE_HYBRID_FORCE), the same way.
+  CartesianPath paths_[2];
+  int active_path_ = 0;
+  Eigen::Isometry3d hold_pose_ = Eigen::Isometry3d::Identity();
+  bool path_motion_ = false;
+  Eigen::Matrix<double, 6, 1> force_reference_ = Eigen::Matrix<double, 6, 1>::Zero();
+  bool force_axes_[6] = {false, false, false, false, false, false};
+  GmrModel skill_;
+  void run_cartesian(double dt, double t) noexcept;
   VelocityOtg otg_;
   std::unique_ptr<CollisionFilter> filter_;
   FilterReport filter_report_;

@@ -27,7 +27,7 @@ void on_signal(int) { g_stop = true; }
 void usage(std::ostream& out) {
   out << "usage: rt_controller [--config FILE] [--lcm-url URL] [--status-every N]\n"
          "The 1 kHz controller: answers each DSA_STATUS with a DSA_COMMAND; takes CONTROLLER_COMMAND,\n"
-         "FT_WRENCH and OBSTACLES; publishes CONTROLLER_STATUS every N cycles (default 10).\n"
+         "FT_WRENCH, OBSTACLES and SKILL_MODEL; publishes CONTROLLER_STATUS every N cycles (default 10).\n"
          "  --config   default rt_controller/config/controller.yaml of the source tree\n"
          "  --lcm-url  default udpm://239.255.76.67:7667?ttl=0\n";
 }
@@ -39,6 +39,7 @@ class Node {
     lcm.subscribe("CONTROLLER_COMMAND", &Node::on_command, this);
     lcm.subscribe("FT_WRENCH", &Node::on_wrench, this);
     lcm.subscribe("OBSTACLES", &Node::on_obstacles, this);
+    lcm.subscribe("SKILL_MODEL", &Node::on_skill_model, this);
   }
 
   std::map<std::string, int64_t> rejected;
@@ -88,6 +89,14 @@ class Node {
   void on_obstacles(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
     obstacle_list_t list;
     if (decode(rbuf, channel, list, 1 << 20)) controller_.set_obstacles(list);
+  }
+
+  void on_skill_model(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    skill_model_t m;
+    if (decode(rbuf, channel, m, 1 << 20) && !controller_.set_skill_model(m)) {
+      controller_.fill_status(controller_status_);
+      lcm_.publish("CONTROLLER_STATUS", &controller_status_);
+    }
   }
 
   lcm::LCM& lcm_;
