@@ -58,3 +58,16 @@ target_link_libraries(bench_sim PRIVATE sim_emulator)
 target_compile_definitions(bench_sim PRIVATE WORKCELL_SCENE_DIR="${CMAKE_SOURCE_DIR}/sim_bridge/scenes"
                                              WORKCELL_SIM_BRIDGE="$<TARGET_FILE:sim_bridge>")
 add_dependencies(bench_sim sim_bridge)
+
+# bench_rt: the rt_controller's per-cycle compute in-process (LEAD_THROUGH with the collision
+# filter, beside GMR), then the rt_controller and sim_bridge processes over LCM in real-time mode
+# beside a bare 1 kHz timer loop and LCM's own round trip.
+find_package(Threads REQUIRED)
+add_executable(bench_rt bench_rt.cpp)
+target_link_libraries(bench_rt PRIVATE rt_control lcm Threads::Threads)
+target_compile_options(bench_rt PRIVATE -O3)
+target_compile_definitions(bench_rt PRIVATE WORKCELL_SCENE_DIR="${CMAKE_SOURCE_DIR}/sim_bridge/scenes"
+                                            WORKCELL_RT_CONFIG_DIR="${CMAKE_SOURCE_DIR}/rt_controller/config"
+                                            WORKCELL_SIM_BRIDGE="$<TARGET_FILE:sim_bridge>"
+                                            WORKCELL_RT_CONTROLLER="$<TARGET_FILE:rt_controller>")
+add_dependencies(bench_rt sim_bridge rt_controller)

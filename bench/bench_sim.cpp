@@ -9,7 +9,6 @@
 // sim_bridge process in --mode realtime for S seconds while this process runs a bare
 // clock_nanosleep loop with absolute 1 ms deadlines; both count a cycle late when it starts more
 // than 1 ms after its deadline.
-#include <time.h>
 
 #include <algorithm>
 #include <array>
@@ -22,6 +21,7 @@
 #include <thread>
 #include <vector>
 
+#include "bare_timer.hpp"
 #include "camera.hpp"
 #include "emulator.hpp"
 #include "workcell/core/dynamics.hpp"
@@ -125,30 +125,6 @@ double median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-// A bare 1 kHz loop with absolute deadlines: what this host gives any real-time loop.
-long bare_timer_loop(double seconds, long& cycles) {
-  timespec next;
-  clock_gettime(CLOCK_MONOTONIC, &next);
-  long late = 0;
-  cycles = static_cast<long>(seconds * 1000);
-  for (long k = 0; k < cycles; ++k) {
-    next.tv_nsec += 1000000;
-    if (next.tv_nsec >= 1000000000) {
-      next.tv_nsec -= 1000000000;
-      ++next.tv_sec;
-    }
-    clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, nullptr);
-    timespec now;
-    clock_gettime(CLOCK_MONOTONIC, &now);
-    const double late_s = (now.tv_sec - next.tv_sec) + (now.tv_nsec - next.tv_nsec) * 1e-9;
-    if (late_s > 1e-3) {
-      ++late;
-      next = now;  // skip ahead, as sim_bridge does
-    }
-  }
-  return late;
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -231,8 +207,8 @@ int main(int argc, char** argv) {
   std::printf("\nreal-time mode, %.0f s: sim_bridge --mode realtime beside a bare 1 kHz clock_nanosleep loop\n", realtime_seconds);
   const std::string cmd = std::string(WORKCELL_SIM_BRIDGE) + " --scene " + scene_path("empty_cell") +
                           " --mode realtime --lcm-url 'udpm://239.255.76.67:7699?ttl=0' --duration " + std::to_string(realtime_seconds) + " 2>&1";
-  long bare_cycles = 0, bare_late = 0;
-  std::thread bare([&] { bare_late = bare_timer_loop(realtime_seconds, bare_cycles); });
+  bench::BareTimerResult bare_result;
+  std::thread bare([&] { bare_result = bench::bare_timer_loop(realtime_seconds); });
   std::string output;
   if (FILE* p = popen(cmd.c_str(), "r")) {
     char buf[512];
@@ -240,6 +216,7 @@ int main(int argc, char** argv) {
     pclose(p);
   }
   bare.join();
+  const long bare_cycles = bare_result.cycles, bare_late = bare_result.late;
   long sim_late = -1;
   const auto at = output.find("late ticks ");
   if (at != std::string::npos) sim_late = std::stol(output.substr(at + 11));

@@ -1,0 +1,693 @@
+// rt_controller benchmark: (1) the per-cycle compute of workcell::rt::Controller in LEAD_THROUGH
+// mode (servo + model feedforward + compliance + the chapter-4 collision filter against 4
+// obstacles), in-process on synthetic DSA statuses, beside GmrModel::predict (10 components, 6 -> 6);
+// (2) the rt_controller process against sim_bridge --mode realtime over LCM for S seconds, beside a
+// bare 1 kHz clock_nanosleep loop and LCM's own round trip measured in the same run.
+//
+//   bench_rt [--seconds S] [--compute-cycles N]
+//
+// Times are per call, from std::chrono::steady_clock (the clock's own cost is printed); tables
+// give p50 / p99 / p99.9 / max. See bench/README.md.
+#include <fcntl.h>
+#include <lcm/lcm-cpp.hpp>
+#include <pthread.h>
+#include <sched.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/mman.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <random>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "bare_timer.hpp"
+#include "controller.hpp"
+#include "gmr.hpp"
+#include "payload_identification.hpp"
+#include "workcell/controller_command_t.hpp"
+#include "workcell/controller_status_t.hpp"
+#include "workcell/core/collision.hpp"
+#include "workcell/core/kinematics.hpp"
+#include "workcell/core/model.hpp"
+#include "workcell/external_wrench_t.hpp"
+
+extern char** environ;
+
+using namespace workcell;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+const char* kLcmUrl = "udpm://239.255.76.67:7701?ttl=0";
+
+double us_between(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::micro>(b - a).count(); }
+
+struct Pct {
+  long n = 0;
+  double p50 = 0, p99 = 0, p999 = 0, max = 0;
+};
+Pct percentiles(std::vector<double> v) {
+  Pct p;
+  p.n = static_cast<long>(v.size());
+  if (v.empty()) return p;
+  std::sort(v.begin(), v.end());
+  auto at = [&](double q) { return v[static_cast<size_t>(q * (v.size() - 1) + 0.5)]; };
+  p.p50 = at(0.5);
+  p.p99 = at(0.99);
+  p.p999 = at(0.999);
+  p.max = v.back();
+  return p;
+}
+
+void row(const char* name, const Pct& p, const std::string& tail = "") {
+  std::printf("%-52s %9ld %9.2f %9.2f %9.2f %9.1f  %s\n", name, p.n, p.p50, p.p99, p.p999, p.max, tail.c_str());
+}
+
+bool set_fifo(int priority) {
+  sched_param p{};
+  p.sched_priority = priority;
+  return pthread_setschedparam(pthread_self(), SCHED_FIFO, &p) == 0;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Part 1: compute in-process.
+
+// The shipped model splits into 8 capsules: upper arm and forearm each in two halves covering the
+// same segments (the same envelope), the 8 control points of the issue.
+core::RobotModel eight_capsule_model(const core::RobotModel& m) {
+  core::RobotModel r = m;
+  r.collision.clear();
+  for (const core::Capsule& c : m.collision) {
+    if (c.name == "upper_arm" || c.name == "forearm") {
+      core::Capsule a = c, b = c;
+      const Eigen::Vector3d mid = 0.5 * (c.a + c.b);
+      a.name = c.name + "_lower";
+      a.b = mid;
+      b.name = c.name + "_upper";
+      b.a = mid;
+      r.collision.push_back(a);
+      r.collision.push_back(b);
+    } else {
+      r.collision.push_back(c);
+    }
+  }
+  return r;
+}
+
+Eigen::Vector3d capsule_middle(const core::RobotModel& m, const core::RobotData& d, const std::string& name) {
+  for (const core::Capsule& c : m.collision) {
+    if (c.name != name) continue;
+    return d.link_rotation[c.link] * (0.5 * (c.a + c.b)) + d.link_position[c.link];
+  }
+  throw std::runtime_error("no capsule " + name);
+}
+
+obstacle_t sphere(const Eigen::Vector3d& centre, double radius, const std::string& id) {
+  obstacle_t o{};
+  o.id = id;
+  o.shape = obstacle_t::SHAPE_SPHERE;
+  o.pose.orientation[0] = 1.0;
+  for (int i = 0; i < 3; ++i) o.pose.position[i] = centre[i];
+  o.radius = radius;
+  return o;
+}
+
+// Samples of the compute runs; several calls append (the two models alternate, so that both see
+// the same machine state).
+struct ComputeSamples {
+  int capsules = 0;
+  std::vector<double> step, gmr, sum, clearance;
+  std::vector<int> constraints;
+  long active = 0, probes = 0;
+};
+
+void run_compute(const core::RobotModel& model, const rt::ControllerConfig& config, long cycles, const rt::GmrModel& gmr,
+                 const std::vector<std::array<double, 6>>& gmr_inputs, ComputeSamples& out) {
+  const int n = model.dof();
+  core::VectorJ q0(n);
+  q0 << 0.0, 0.1, -0.1, 0.0, -1.4, 0.0;  // the home pose, arm leant a little forward
+  core::RobotData data(model);
+  core::forward_kinematics(model, data, q0);
+
+  // Four spheres of 4 cm radius, each 5 cm from a capsule's surface: in front of the tool (which
+  // points down), below the forearm, beside the wrist, in front of the upper arm. Each is within
+  // d0 = 0.15 m of several capsules, so the filter carries several constraints.
+  struct Place {
+    const char* capsule;
+    Eigen::Vector3d direction;
+  };
+  const bool split = model.collision.size() == 8;
+  const Place places[4] = {{"tool", {1, 0, 0}},
+                           {split ? "forearm_upper" : "forearm", {0, 0, -1}},
+                           {"wrist", {0, 1, 0}},
+                           {split ? "upper_arm_upper" : "upper_arm", {1, 0, 0}}};
+  obstacle_list_t list{};
+  std::vector<core::Obstacle> obstacles;
+  for (const Place& p : places) {
+    double radius = 0;
+    for (const auto& c : model.collision)
+      if (c.name == p.capsule) radius = c.radius;
+    list.obstacles.push_back(sphere(capsule_middle(model, data, p.capsule) + p.direction * (radius + 0.04 + 0.05), 0.04, p.capsule));
+    core::Obstacle ob;
+    ob.type = core::ShapeType::kSphere;
+    ob.pose.translation() = capsule_middle(model, data, p.capsule) + p.direction * (radius + 0.04 + 0.05);
+    ob.radius = 0.04;
+    obstacles.push_back(ob);
+  }
+  if (core::minimum_distance(model, data, obstacles).result.distance <= 0.0) throw std::runtime_error("an obstacle touches the arm");
+  list.num_obstacles = static_cast<int>(list.obstacles.size());
+  list.frame = "base_link";
+
+  // Operator push of 3 N (1 N beyond the deadband: 0.07 m/s) towards the obstacles, given in the
+  // sensor frame as the F/T sensor would report it (no payload file: no compensation).
+  const Eigen::Vector3d push_base = Eigen::Vector3d(1.0, 0.3, -0.5).normalized() * 3.0;
+  const Eigen::Matrix3d R_sensor = core::frame_pose(model, data, model.frame_id("ft_sensor")).linear();
+  const Eigen::Vector3d push_sensor = R_sensor.transpose() * push_base;
+  wrench_t wrench{};
+  wrench.frame = "ft_sensor";
+  for (int i = 0; i < 3; ++i) wrench.force[i] = push_sensor[i];
+
+  // A constraint count for the report: the same filter on the controller's reference, outside the timing.
+  rt::CollisionFilter::Params fp;
+  fp.alpha = config.filter_alpha;
+  fp.d0 = config.filter_d0;
+  rt::CollisionFilter probe(model, fp);
+  probe.set_obstacles(obstacles.data(), static_cast<int>(obstacles.size()));
+  core::RobotData probe_data(model);
+  rt::FilterReport probe_report;
+  core::VectorJ probe_qd(n);
+
+  dsa_status_t status{};
+  status.num_axes = n;
+  status.motor_position.resize(n);
+  status.motor_position_counts.assign(n, 0);
+  status.motor_velocity.resize(n);
+  status.motor_torque_applied.assign(n, 0.0);
+  status.brake_released.assign(n, true);
+  status.servo_state = dsa_status_t::SERVO_ON;
+  status.alarm = 0;
+  dsa_command_t command;
+  controller_status_t cstatus;
+  controller_command_t lead{};
+  lead.mode = controller_command_t::MODE_LEAD_THROUGH;
+  lead.speed_scale = 1.0;
+
+  out.capsules = static_cast<int>(model.collision.size());
+  out.step.reserve(out.step.size() + cycles);
+  out.gmr.reserve(out.gmr.size() + cycles);
+  out.sum.reserve(out.sum.size() + cycles);
+  double y[6];
+  volatile double sink = 0;
+
+  // Blocks of 1000 cycles (1 s) from the same start, each with a fresh controller: a steady push
+  // would otherwise carry the arm away from the obstacles. The first 20 cycles of a block (the
+  // twist generator's ramp, cold caches after construction) are run but not timed.
+  const int kBlock = 1000, kWarm = 20;
+  int64_t seq = 0;
+  long timed = 0;
+  for (int block = 0; timed < cycles; ++block) {
+    // 2 ms of sleep per ~10 ms block keeps a SCHED_FIFO thread under the kernel's real-time
+    // throttling (95 % of each second), which would otherwise stop it for 50 ms once a second.
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    rt::Controller controller(model, config);
+    controller.set_obstacles(list);
+    bool submitted = false;
+    for (int k = 0; k < kWarm + kBlock && timed < cycles; ++k) {
+      ++seq;
+      status.seq = seq;
+      status.utime = seq * 1000;
+      // The measured state: the reference of the last cycle plus a small motion (the robot tracks).
+      const core::VectorJ& ref = k == 0 ? q0 : controller.reference();
+      for (int i = 0; i < n; ++i) {
+        const double N = model.drive.gear_ratio[i];
+        const double wiggle = 1e-4 * std::sin(0.013 * seq + i);
+        status.motor_position[i] = N * (ref[i] + wiggle);
+        status.motor_velocity[i] = N * 1e-4 * 13.0 * std::cos(0.013 * seq + i);
+      }
+      if (k == 1 && !submitted) submitted = controller.submit(lead);  // after the first (initialising) cycle
+      if (k % 10 == 0) {
+        wrench.utime = status.utime;
+        controller.set_wrench(wrench);
+      }
+      const auto& x = gmr_inputs[seq % gmr_inputs.size()];
+      const auto t0 = Clock::now();
+      controller.step(status, command);
+      const auto t1 = Clock::now();
+      gmr.predict(x.data(), y);
+      const auto t2 = Clock::now();
+      sink = sink + y[0];
+      if (k < kWarm) continue;
+      ++timed;
+      out.step.push_back(us_between(t0, t1));
+      out.gmr.push_back(us_between(t1, t2));
+      out.sum.push_back(us_between(t0, t2));
+      if (k % 100 == 50) {  // probes, outside the timing
+        controller.fill_status(cstatus);
+        ++out.probes;
+        if (cstatus.filter_active) ++out.active;
+        out.clearance.push_back(cstatus.clearance);
+        core::forward_kinematics(model, probe_data, controller.reference());
+        Eigen::Matrix<double, 6, 1> twist;
+        twist << push_base * 0.07 / 3.0, 0, 0, 0;
+        probe.update(probe_data, twist, model.tool_frame, probe_qd, probe_report);
+        out.constraints.push_back(probe_report.constraints);
+      }
+    }
+    // A controller left in HOLD (the command refused) would time the wrong thing.
+    if (controller.mode() != controller_command_t::MODE_LEAD_THROUGH) throw std::runtime_error("the controller did not enter LEAD_THROUGH");
+  }
+}
+
+// The cost of the timing itself: two steady_clock reads back to back.
+Pct clock_cost() {
+  std::vector<double> t;
+  t.reserve(100000);
+  for (int i = 0; i < 100000; ++i) {
+    const auto a = Clock::now();
+    const auto b = Clock::now();
+    t.push_back(us_between(a, b));
+  }
+  return percentiles(t);
+}
+
+
+// ---------------------------------------------------------------------------------------------
+// Part 2: the processes over LCM in real time.
+
+pid_t spawn(const std::vector<std::string>& args, const std::string& log) {
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_adddup2(&actions, 1, 2);
+  std::vector<char*> argv;
+  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  pid_t pid = -1;
+  const int err = posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  if (err != 0) throw std::runtime_error("cannot start " + args[0] + ": " + std::strerror(err));
+  return pid;
+}
+
+// SIGTERM, then up to 20 s for a clean exit (SIGKILL after that). Returns the exit status.
+int stop(pid_t pid) {
+  if (pid <= 0) return -1;
+  kill(pid, SIGTERM);
+  int status = 0;
+  for (int i = 0; i < 2000; ++i) {
+    if (waitpid(pid, &status, WNOHANG) == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  kill(pid, SIGKILL);
+  waitpid(pid, &status, 0);
+  return -1;
+}
+
+std::string slurp(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+int64_t be64(const uint8_t* p) {
+  uint64_t v = 0;
+  for (int i = 0; i < 8; ++i) v = (v << 8) | p[i];
+  return static_cast<int64_t>(v);
+}
+
+// LCM's round trip between two LCM instances (two receive threads, the kernel's multicast loopback
+// in between), paced at 1 kHz like the servo traffic, with a 256-byte payload (a DSA_STATUS is
+// about 250 bytes).
+Pct lcm_round_trip(int count) {
+  lcm::LCM a(kLcmUrl), b(kLcmUrl);
+  if (!a.good() || !b.good()) throw std::runtime_error(std::string("cannot open LCM at ") + kLcmUrl);
+  struct Echo {
+    lcm::LCM* out;
+    void on_ping(const lcm::ReceiveBuffer* rb, const std::string&) { out->publish("BENCH_RT_PONG", rb->data, rb->data_size); }
+  } echo{&b};
+  b.subscribe("BENCH_RT_PING", &Echo::on_ping, &echo);
+  struct Pong {
+    int64_t last = -1;
+    void on_pong(const lcm::ReceiveBuffer* rb, const std::string&) {
+      if (rb->data_size >= 8) std::memcpy(&last, rb->data, 8);
+    }
+  } pong;
+  a.subscribe("BENCH_RT_PONG", &Pong::on_pong, &pong);
+  std::atomic<bool> done{false};
+  std::thread echo_thread([&] {
+    while (!done) b.handleTimeout(20);
+  });
+  std::vector<double> rtt;
+  uint8_t payload[256] = {0};
+  auto next = Clock::now();
+  for (int64_t k = -50; k < count; ++k) {  // 50 unrecorded warm-up round trips
+    next += std::chrono::milliseconds(1);
+    std::this_thread::sleep_until(next);
+    std::memcpy(payload, &k, 8);
+    const auto t0 = Clock::now();
+    a.publish("BENCH_RT_PING", payload, sizeof payload);
+    while (pong.last != k) {
+      if (a.handleTimeout(100) <= 0) break;  // lost: not recorded
+    }
+    if (pong.last == k && k >= 0) rtt.push_back(us_between(t0, Clock::now()));
+  }
+  done = true;
+  echo_thread.join();
+  return percentiles(rtt);
+}
+
+// The bench's view of the bus during the real-time run: CONTROLLER_STATUS, and the LCM receive
+// time stamps of DSA_STATUS and of the DSA_COMMAND answering it (parsed from the raw packets:
+// fingerprint, utime, seq[, status_seq]).
+class Observer {
+ public:
+  explicit Observer(lcm::LCM& lcm) {
+    lcm.subscribe("CONTROLLER_STATUS", &Observer::on_status, this);
+    lcm.subscribe("DSA_STATUS", &Observer::on_dsa_status, this);
+    lcm.subscribe("DSA_COMMAND", &Observer::on_dsa_command, this);
+    wire_us.reserve(1 << 20);
+  }
+  bool recording = false;
+  controller_status_t last;
+  bool have_status = false;
+  long statuses = 0, filter_active = 0, dsa_statuses = 0, answered = 0;
+  std::vector<double> clearance, wire_us;
+
+ private:
+  void on_status(const lcm::ReceiveBuffer* rb, const std::string&) {
+    if (last.decode(rb->data, 0, static_cast<int>(rb->data_size)) < 0) return;
+    have_status = true;
+    if (!recording) return;
+    ++statuses;
+    if (last.filter_active) ++filter_active;
+    clearance.push_back(last.clearance);
+  }
+  void on_dsa_status(const lcm::ReceiveBuffer* rb, const std::string&) {
+    if (rb->data_size < 24) return;
+    const int64_t seq = be64(static_cast<const uint8_t*>(rb->data) + 16);
+    ring_[seq & kMask] = {seq, rb->recv_utime, recording};
+    if (recording) ++dsa_statuses;
+  }
+  void on_dsa_command(const lcm::ReceiveBuffer* rb, const std::string&) {
+    if (rb->data_size < 32) return;
+    const int64_t status_seq = be64(static_cast<const uint8_t*>(rb->data) + 24);
+    const Slot& s = ring_[status_seq & kMask];
+    if (s.seq != status_seq || !s.recorded || s.answered) return;
+    ring_[status_seq & kMask].answered = true;
+    ++answered;
+    wire_us.push_back(static_cast<double>(rb->recv_utime - s.recv_utime));
+  }
+  struct Slot {
+    int64_t seq = -1, recv_utime = 0;
+    bool recorded = false, answered = false;
+  };
+  static constexpr int64_t kMask = 4095;
+  Slot ring_[kMask + 1];
+};
+
+
+struct Summary {
+  long cycles = -1;
+  double c50 = 0, c99 = 0, c999 = 0, cmax = 0, l50 = 0, l99 = 0, l999 = 0, lmax = 0;
+};
+
+Summary parse_controller(const std::string& log) {
+  Summary s;
+  const auto at = log.find(" cycles; compute us");
+  if (at == std::string::npos) return s;
+  const auto start = log.rfind("rt_controller: ", at);
+  if (start == std::string::npos) return s;
+  if (std::sscanf(log.c_str() + start,
+                  "rt_controller: %ld cycles; compute us p50 %lf p99 %lf p99.9 %lf max %lf; status-to-command us p50 %lf p99 "
+                  "%lf p99.9 %lf max %lf",
+                  &s.cycles, &s.c50, &s.c99, &s.c999, &s.cmax, &s.l50, &s.l99, &s.l999, &s.lmax) != 9)
+    s.cycles = -1;
+  return s;
+}
+
+long parse_after(const std::string& log, const std::string& key) {
+  const auto at = log.find(key);
+  return at == std::string::npos ? -1 : std::stol(log.substr(at + key.size()));
+}
+
+const char* yes(bool ok) { return ok ? "yes" : "NO"; }
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  double seconds = 60.0;
+  long compute_cycles = 200000;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--seconds" && i + 1 < argc) seconds = std::stod(argv[++i]);
+    else if (a == "--compute-cycles" && i + 1 < argc) compute_cycles = std::stol(argv[++i]);
+    else {
+      std::cerr << "usage: bench_rt [--seconds S (default 60)] [--compute-cycles N (default 200000)]\n";
+      return 2;
+    }
+  }
+  try {
+    const core::RobotModel shipped = core::load_default_robot_model();
+    const core::RobotModel eight = eight_capsule_model(shipped);
+    const rt::ControllerConfig config = rt::load_controller_config(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml", shipped);
+
+    // GMR, K = 10 components over 6 inputs and 6 outputs, SPD covariances from a fixed seed; the
+    // inputs cycle through 1024 points near the components' means.
+    const int K = 10, dx = 6, dy = 6, D = dx + dy;
+    std::mt19937 rng(20240611);
+    std::normal_distribution<double> normal;
+    std::vector<double> weights(K, 1.0 / K), means(K * D), cov(K * D * D);
+    for (double& m : means) m = normal(rng);
+    for (int k = 0; k < K; ++k) {
+      Eigen::MatrixXd A(D, D);
+      for (int i = 0; i < D * D; ++i) A(i) = normal(rng);
+      const Eigen::MatrixXd S = A * A.transpose() / D + 0.2 * Eigen::MatrixXd::Identity(D, D);
+      for (int i = 0; i < D; ++i)
+        for (int j = 0; j < D; ++j) cov[k * D * D + i * D + j] = S(i, j);
+    }
+    rt::GmrModel gmr;
+    gmr.configure(K, dx, dy, weights.data(), means.data(), cov.data());
+    std::vector<std::array<double, 6>> gmr_inputs(1024);
+    for (size_t i = 0; i < gmr_inputs.size(); ++i)
+      for (int j = 0; j < dx; ++j) gmr_inputs[i][j] = means[(i % K) * D + j] + 0.5 * normal(rng);
+
+    std::printf("rt_controller benchmark (%u cores)\n\n", std::thread::hardware_concurrency());
+    std::printf("1. compute in-process: Controller::step in LEAD_THROUGH (servo PID + model feedforward, compliance, collision filter),\n"
+                "   4 spheres 5 cm from the capsules, 3 N push towards them (blocks of 1000 cycles from the same pose), %ld timed cycles; GmrModel::predict (K = %d, %d -> %d)\n"
+                "   timed beside it. The controller does not call GMR in its loop yet: the sum is step() then predict(), timed together.\n",
+                compute_cycles, K, dx, dy);
+    std::printf("%-52s %9s %9s %9s %9s %9s\n", "us per cycle", "cycles", "p50", "p99", "p99.9", "max");
+    // As rt_controller runs its loop: SCHED_FIFO 80 if permitted (it keeps the compilers and
+    // editors of a shared machine off this core while it computes), memory locked.
+    const bool compute_fifo = set_fifo(80);
+    const bool locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
+    ComputeSamples samples[2];
+    const core::RobotModel* models[2] = {&eight, &shipped};
+    const int kRounds = 10;
+    for (int round = 0; round < kRounds; ++round)
+      for (int m = 0; m < 2; ++m) run_compute(*models[m], config, (compute_cycles + kRounds - 1) / kRounds, gmr, gmr_inputs, samples[m]);
+    Pct sum8;
+    for (int m = 0; m < 2; ++m) {
+      const ComputeSamples& r = samples[m];
+      char name[96];
+      std::snprintf(name, sizeof name, "step(): servo + feedforward + filter, %d capsules", r.capsules);
+      row(name, percentiles(r.step));
+      std::snprintf(name, sizeof name, "GMR predict, K = 10, 6 -> 6 (%d-capsule run)", r.capsules);
+      row(name, percentiles(r.gmr));
+      std::snprintf(name, sizeof name, "step() + GMR, %d capsules", r.capsules);
+      const Pct sum = percentiles(r.sum);
+      if (m == 0) sum8 = sum;
+      row(name, sum);
+      const auto [cmin, cmax] = std::minmax_element(r.constraints.begin(), r.constraints.end());
+      double total = 0;
+      for (int c : r.constraints) total += c;
+      std::vector<double> cl = r.clearance;
+      std::sort(cl.begin(), cl.end());
+      std::printf("   %d capsules x 4 obstacles: constraints (pairs closer than d0) per cycle mean %.1f, min %d, max %d; filter acting\n"
+                  "   in %.0f%% of the sampled cycles; clearance median %.3f m, min %.3f m\n",
+                  r.capsules, total / r.constraints.size(), *cmin, *cmax, 100.0 * r.active / r.probes, cl[cl.size() / 2], cl.front());
+    }
+    row("clock: two steady_clock::now() back to back", clock_cost());
+    sched_param other{};
+    pthread_setschedparam(pthread_self(), SCHED_OTHER, &other);
+    std::printf("   policy: %s, memory %s\n", compute_fifo ? "SCHED_FIFO 80" : "normal priority (SCHED_FIFO refused)",
+                locked ? "locked" : "not locked (mlockall refused)");
+    std::printf("goal: p99 compute (step + GMR, 8 capsules) <= 50 us: %.2f us, %s\n\n", sum8.p99, yes(sum8.p99 <= 50.0));
+
+    // 2. Real time over LCM.
+    std::printf("2. real time over LCM, %.0f s: sim_bridge --mode realtime (cylinders_scenario_1) and rt_controller (MODE_LEAD_THROUGH,\n"
+                "   4 N on the handle towards the cylinder, refreshed every 50 ms) on %s, beside a bare 1 kHz\n"
+                "   clock_nanosleep loop in this process\n",
+                seconds, kLcmUrl);
+    const Pct rtt = lcm_round_trip(3000);
+
+    const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("bench_rt." + std::to_string(getpid()));
+    std::filesystem::create_directories(dir);
+    const std::string sim_log = (dir / "sim_bridge.log").string(), ctl_log = (dir / "rt_controller.log").string();
+    const std::string scene = std::string(WORKCELL_SCENE_DIR) + "/cylinders_scenario_1.yaml";
+    const pid_t sim = spawn({WORKCELL_SIM_BRIDGE, "--scene", scene, "--mode", "realtime", "--lcm-url", kLcmUrl}, sim_log);
+    pid_t ctl = -1;
+    auto fail = [&](const std::string& why) {
+      stop(sim);
+      stop(ctl);
+      throw std::runtime_error(why + " (logs in " + dir.string() + ")");
+    };
+    // The payload beyond the F/T sensor as sim_bridge states it (what ft_calibrate identifies
+    // within 2 %): the controller compensates the tool's weight, so only the operator moves it.
+    std::string log;
+    for (int i = 0; i < 500 && (log = slurp(sim_log)).find("centre of mass (") == std::string::npos; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    const auto at = log.find("beyond the F/T sensor: mass ");
+    if (at == std::string::npos) fail("sim_bridge did not state its payload");
+    rt::PayloadEstimate payload;
+    double cx = 0, cy = 0, cz = 0;
+    if (std::sscanf(log.c_str() + at, "beyond the F/T sensor: mass %lf kg, centre of mass (%lf, %lf, %lf)", &payload.mass, &cx, &cy, &cz) != 4)
+      fail("cannot parse sim_bridge's payload line");
+    payload.com << cx, cy, cz;
+    payload.gravity_force = shipped.gravity * payload.mass;
+    payload.poses = 3;
+    const std::string payload_file = (dir / "payload.yaml").string(), config_file = (dir / "controller.yaml").string();
+    rt::save_payload(payload_file, payload);
+    {
+      std::ofstream c(config_file);
+      c << slurp(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml") << "\npayload_file: " << payload_file << "\n";
+    }
+    ctl = spawn({WORKCELL_RT_CONTROLLER, "--config", config_file, "--lcm-url", kLcmUrl}, ctl_log);
+
+    lcm::LCM lcm(kLcmUrl);
+    if (!lcm.good()) fail("cannot open LCM");
+    Observer obs(lcm);
+    int64_t command_seq = 0;
+    auto send = [&](int8_t mode, bool reset) {
+      controller_command_t c{};
+      c.utime = std::chrono::duration_cast<std::chrono::microseconds>(Clock::now().time_since_epoch()).count();
+      c.seq = ++command_seq;
+      c.mode = mode;
+      c.speed_scale = 1.0;
+      c.alarm_reset = reset;
+      lcm.publish("CONTROLLER_COMMAND", &c);
+    };
+    external_wrench_t push{};
+    push.frame = "handle";
+    push.force[2] = -4.0;  // the cylinder is below the tool
+    push.duration = 0.2;
+    int64_t push_seq = 0;
+    auto spin_for = [&](double s) {
+      const auto end = Clock::now() + std::chrono::duration<double>(s);
+      while (Clock::now() < end) lcm.handleTimeout(5);
+    };
+    // Servo on and settled in HOLD, then lead-through.
+    for (int i = 0; i < 1000 && !obs.have_status; ++i) lcm.handleTimeout(10);
+    if (!obs.have_status) fail("no CONTROLLER_STATUS within 10 s");
+    spin_for(1.0);
+    for (int tries = 0; tries < 20 && obs.last.mode != controller_command_t::MODE_LEAD_THROUGH; ++tries) {
+      send(controller_command_t::MODE_LEAD_THROUGH, false);
+      spin_for(0.2);
+    }
+    if (obs.last.mode != controller_command_t::MODE_LEAD_THROUGH) fail("rt_controller did not enter MODE_LEAD_THROUGH");
+
+    const int64_t overruns0 = obs.last.overruns, cycles0 = obs.last.cycles;
+    obs.recording = true;
+    std::atomic<bool> bare_done{false};
+    bench::BareTimerResult bare;
+    bool bare_fifo = false;
+    std::thread bare_thread([&] {
+      bare_fifo = set_fifo(80);  // the priority rt_controller and sim_bridge ask for
+      bare = bench::bare_timer_loop(seconds);
+      bare_done = true;
+    });
+    long trips = 0, restarts = 0;
+    auto last_push = Clock::now() - std::chrono::seconds(1), last_fix = Clock::now();
+    bool was_stopped = false;
+    while (!bare_done) {
+      const auto now = Clock::now();
+      if (now - last_push >= std::chrono::milliseconds(50)) {
+        push.utime = std::chrono::duration_cast<std::chrono::microseconds>(now.time_since_epoch()).count();
+        push.seq = ++push_seq;
+        lcm.publish("OPERATOR_WRENCH", &push);
+        last_push = now;
+      }
+      lcm.handleTimeout(5);
+      // An amplifier trip (e.g. its watchdog, after 4 cycles without a command) stops the
+      // controller: count it, reset, resume lead-through.
+      const bool stopped = obs.last.state == controller_status_t::STATE_STOPPED;
+      if (stopped && !was_stopped) ++trips;
+      was_stopped = stopped;
+      if (now - last_fix > std::chrono::milliseconds(300)) {
+        if (stopped) {
+          send(controller_command_t::MODE_HOLD, true);
+          last_fix = now;
+        } else if (obs.last.mode != controller_command_t::MODE_LEAD_THROUGH) {
+          send(controller_command_t::MODE_LEAD_THROUGH, false);
+          ++restarts;
+          last_fix = now;
+        }
+      }
+    }
+    bare_thread.join();
+    obs.recording = false;
+    spin_for(0.05);
+    const controller_status_t final_status = obs.last;
+    const int sim_rc = stop(sim);
+    const int ctl_rc = stop(ctl);
+    const std::string sim_out = slurp(sim_log), ctl_out = slurp(ctl_log);
+    const Summary s = parse_controller(ctl_out);
+    const long sim_ticks = parse_after(sim_out, "stopped after "), sim_late = parse_after(sim_out, "late ticks ");
+    if (s.cycles < 0 || sim_late < 0) {
+      std::printf("could not parse the processes' summaries (exit %d, %d):\n--- sim_bridge\n%s--- rt_controller\n%s", sim_rc, ctl_rc,
+                  sim_out.c_str(), ctl_out.c_str());
+      return 1;
+    }
+    const long overruns = final_status.overruns - overruns0;
+    const Pct bare_pct = percentiles(bare.late_us);
+    // Stalls long enough to trip the amplifier's watchdog (4 cycles without a command) if they hit rt_controller.
+    const long bare_stalls = std::count_if(bare.late_us.begin(), bare.late_us.end(), [](double us) { return us > 4000.0; });
+    const Pct wire = percentiles(obs.wire_us);
+    auto policy = [](const std::string& out) { return out.find("SCHED_FIFO refused") == std::string::npos ? "SCHED_FIFO 80" : "normal priority"; };
+
+    std::printf("%-52s %9s %9s %9s %9s %9s  %s\n", "loop (us)", "cycles", "p50", "p99", "p99.9", "max", "missed");
+    row("bare 1 kHz loop: wake-up after the deadline", bare_pct, std::to_string(bare.late) + " (> 1 ms late)");
+    std::printf("%-52s %9ld %9s %9s %9s %9s  %ld (late ticks)\n", "sim_bridge realtime: ticks", sim_ticks, "-", "-", "-", "-", sim_late);
+    Pct c{s.cycles, s.c50, s.c99, s.c999, s.cmax}, l{s.cycles, s.l50, s.l99, s.l999, s.lmax};
+    row("rt_controller: compute in step() (1 us bins)", c);
+    row("rt_controller: status-to-command in the process", l, std::to_string(overruns) + " (DSA_STATUS periods missed)");
+    row("status-to-command on the bus (LCM recv stamps)", wire,
+        std::to_string(obs.dsa_statuses - obs.answered) + " (statuses unanswered)");
+    row("reference: LCM round trip, 2 instances, 1 kHz", rtt);
+    std::printf("   policies: bare loop %s, sim_bridge %s, rt_controller %s; %ld amplifier trips, %ld lead-through restarts\n",
+                bare_fifo ? "SCHED_FIFO 80" : "normal priority", policy(sim_out), policy(ctl_out), trips, restarts);
+    std::sort(obs.clearance.begin(), obs.clearance.end());
+    std::printf("   CONTROLLER_STATUS: %ld received in the window, filter acting in %.0f%%, clearance median %.3f m, min %.3f m;\n"
+                "   last: %lld cycles, %lld overruns (%lld cycles in the window), mode %d, state %d\n",
+                obs.statuses, obs.statuses ? 100.0 * obs.filter_active / obs.statuses : 0.0,
+                obs.clearance.empty() ? 0.0 : obs.clearance[obs.clearance.size() / 2], obs.clearance.empty() ? 0.0 : obs.clearance.front(),
+                static_cast<long long>(final_status.cycles), static_cast<long long>(final_status.overruns),
+                static_cast<long long>(final_status.cycles - cycles0), final_status.mode, final_status.state);
+    std::printf("goal: p99 compute <= 50 us: %.0f us, %s\n", s.c99, yes(s.c99 <= 50));
+    std::printf("goal: p99 status-to-command <= 100 us: in the process %.0f us, %s; on the bus %.0f us, %s\n", s.l99, yes(s.l99 <= 100),
+                wire.p99, yes(wire.p99 <= 100));
+    std::printf("goal: the controller adds no misses beyond the bare loop's %ld: DSA_STATUS periods missed %ld, %s;\n"
+                "      amplifier watchdog trips %ld <= bare loop stalls > 4 ms %ld: %s; sim_bridge late ticks %ld <= bare loop's: %s\n",
+                bare.late, overruns, yes(overruns <= bare.late), trips, bare_stalls, yes(trips <= bare_stalls), sim_late,
+                yes(sim_late <= bare.late));
+    std::filesystem::remove_all(dir);
+  } catch (const std::exception& e) {
+    std::cerr << "bench_rt: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}
