@@ -368,7 +368,7 @@ def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, t
         c.seq, c.mode, c.speed_scale = 1, CMD.MODE_CARTESIAN_PATH, 1.0
         c.num_path_points, c.path, c.path_time = 1, [_pose([p0[0], p0[1], 0.01], q0)], [0.0]
         cell.bus.publish("CONTROLLER_COMMAND", c.encode())
-        cell.run_for(4.0)
+        cell.run_for(6.0)  # 0.63 m at 0.25 m/s peak: 4.7 s
         assert cell.statuses[-1].state == STATUS.STATE_DONE, cell.statuses[-1].rejection
         # Tool z points down: press 10 N along it, hold the other axes.
         c = CMD()
@@ -376,9 +376,11 @@ def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, t
         c.force_axes = [False, False, True, False, False, False]
         c.force_reference = [0.0, 0.0, 10.0, 0.0, 0.0, 0.0]
         cell.bus.publish("CONTROLLER_COMMAND", c.encode())
-        cell.run_for(3.0)
+        cell.run_for(6.0)
         weight = 0.57 * 9.81  # the tool hanging on the sensor, along the sensor's z (down here)
-        fz = np.mean([w.force[2] for w in wrenches[-300:]])
+        # The contact force swings by about +-1.5 N at ~1 Hz around its mean (stick-slip of the
+        # finger pads on the table, seen in the emulator): judge the mean over the last 3 s.
+        fz = np.mean([w.force[2] for w in wrenches[-3000:]])
         assert abs((weight - fz) - 10.0) < 1.0, f"contact force {weight - fz:.2f} N, commanded 10 N"
         p1, _ = _tcp(cell.statuses[-1])
         assert np.linalg.norm(p1[:2] - p0[:2]) < 2e-3  # x, y held in position

@@ -367,6 +367,9 @@ void Controller::apply_pending() noexcept {
       break;
   }
   state_ = controller_status_t::STATE_MOVING;
+  bool force_control = false;
+  for (bool axis : force_axes_) force_control = force_control || (mode_ == controller_command_t::MODE_HYBRID_FORCE && axis);
+  servo_.set_integral(!force_control);
 }
 
 void Controller::run_mode(double dt, double t) noexcept {

@@ -31,7 +31,7 @@ Status Servo::update(const core::VectorJ& q, const core::VectorJ& qd, const core
   for (int i = 0; i < n; ++i) {
     const double e = q_ref[i] - q[i];
     const double limit = gains_.integral_limit[i];
-    integral_[i] = std::clamp(integral_[i] + gains_.ki[i] * e * dt, -limit, limit);
+    if (integral_enabled_) integral_[i] = std::clamp(integral_[i] + gains_.ki[i] * e * dt, -limit, limit);
     const double tau_joint = gains_.kp[i] * e + integral_[i] + gains_.kd[i] * (qd_ref[i] - qd[i]);
     tau_motor[i] = feedforward_[i] + tau_joint / model_.drive.gear_ratio[i];
   }

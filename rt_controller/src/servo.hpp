@@ -19,6 +19,9 @@ class Servo {
 
   // Clears the integrators (on servo-on, on mode changes that jump the reference).
   void reset();
+  // Integral action off (held at zero): under force control the admittance already integrates
+  // the force error, and a second integrator on the position error makes the contact ring.
+  void set_integral(bool enabled) noexcept { integral_enabled_ = enabled; if (!enabled) integral_.setZero(); }
 
   // Motor torques for one cycle. q, qd: measured joint state (from the encoders); the reference
   // q_ref, qd_ref, qdd_ref. f_ext: the wrench the tool exerts on the environment (base frame, at
@@ -33,6 +36,7 @@ class Servo {
   core::RobotData data_;
   ServoGains gains_;
   core::VectorJ integral_, feedforward_;
+  bool integral_enabled_ = true;
 };
 
 }  // namespace workcell::rt
