@@ -3,10 +3,12 @@
 // the submit/set functions between cycles (the receive side), which validate them and keep the
 // latest. step() is noexcept and allocation-free.
 //
-// Modes (controller_command_t.MODE_*): HOLD, JOINT_TARGET, JOINT_TRAJECTORY, CARTESIAN_VELOCITY
-// (streamed twist through a velocity/acceleration-limited generator, stopped smoothly when the
-// stream goes stale), LEAD_THROUGH (compliance (3.13) on the identified external wrench, then the
-// chapter-4 collision filter).
+// Modes (controller_command_t.MODE_*): HOLD, JOINT_TARGET, JOINT_TRAJECTORY, CARTESIAN_PATH
+// (key points, Fig. 3.11-3.12), CARTESIAN_VELOCITY (streamed twist through a velocity/
+// acceleration-limited generator, stopped smoothly when the stream goes stale), LEAD_THROUGH
+// (compliance (3.13) on the identified external wrench, then the chapter-4 collision filter),
+// HYBRID_FORCE (force on chosen tool axes, position on the others, the skill model's GMR
+// correction, Fig. 5.6).
 #pragma once
 
 #include <memory>
