@@ -488,7 +488,7 @@ int main(int argc, char** argv) {
     std::printf("rt_controller benchmark (%u cores)\n\n", std::thread::hardware_concurrency());
     std::printf("1. compute in-process: Controller::step in LEAD_THROUGH (servo PID + model feedforward, compliance, collision filter),\n"
                 "   4 spheres 5 cm from the capsules, 3 N push towards them (blocks of 1000 cycles from the same pose), %ld timed cycles; GmrModel::predict (K = %d, %d -> %d)\n"
-                "   timed beside it. The controller does not call GMR in its loop yet: the sum is step() then predict(), timed together.\n",
+                "   timed beside it. LEAD_THROUGH does not call GMR (MODE_HYBRID_FORCE does): the sum is step() then predict(), timed together.\n",
                 compute_cycles, K, dx, dy);
     std::printf("%-52s %9s %9s %9s %9s %9s\n", "us per cycle", "cycles", "p50", "p99", "p99.9", "max");
     // As rt_controller runs its loop: SCHED_FIFO 80 if permitted (it keeps the compilers and
