@@ -65,7 +65,8 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${_lcm_files})
 set(_cpp_dir ${CMAKE_CURRENT_BINARY_DIR}/cpp)
 lcm_wrap_types(CPP_HEADERS _cpp_headers CPP11 DESTINATION ${_cpp_dir} ${_lcm_files})
 lcm_add_library(workcell_lcmtypes_cpp CPP ${_cpp_headers})
-target_include_directories(workcell_lcmtypes_cpp INTERFACE ${_cpp_dir})
+# The generated headers, and the hand-written helpers beside them (workcell/packet_decoder.hpp).
+target_include_directories(workcell_lcmtypes_cpp INTERFACE ${_cpp_dir} ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(workcell_lcmtypes_cpp INTERFACE lcm)
 
 # --- Python: modules straight into the package folder of the build ---------------------------------

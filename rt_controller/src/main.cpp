@@ -14,6 +14,7 @@
 #include <map>
 
 #include "controller.hpp"
+#include "workcell/packet_decoder.hpp"
 #include "workcell/core/model.hpp"
 
 using namespace workcell;
@@ -42,26 +43,12 @@ class Node {
     lcm.subscribe("SKILL_MODEL", &Node::on_skill_model, this);
   }
 
-  std::map<std::string, int64_t> rejected;
+  PacketDecoder packets{"rt_controller"};
 
  private:
   template <class Msg>
   bool decode(const lcm::ReceiveBuffer* rbuf, const std::string& channel, Msg& msg, size_t max_size) {
-    // Generated decoders size arrays from the packet's counts before checking them: refuse
-    // implausible sizes first, and never let a bad packet throw into the loop.
-    bool ok = rbuf->data_size <= max_size;
-    if (ok) {
-      try {
-        ok = msg.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) == static_cast<int>(rbuf->data_size);
-      } catch (const std::exception&) {
-        ok = false;
-      }
-    }
-    if (!ok && rejected[channel]++ == 0) {
-      std::cerr << "rt_controller: dropped an undecodable packet on " << channel << " (" << rbuf->data_size
-                << " bytes); further ones are counted\n";
-    }
-    return ok;
+    return packets.decode(rbuf, channel, msg, max_size);
   }
 
   void on_status(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
@@ -161,6 +148,6 @@ int main(int argc, char** argv) {
   std::cerr << "rt_controller: " << c.count() << " cycles; compute us p50 " << c.percentile(0.5) << " p99 " << c.percentile(0.99)
             << " p99.9 " << c.percentile(0.999) << " max " << c.max() << "; status-to-command us p50 " << l.percentile(0.5)
             << " p99 " << l.percentile(0.99) << " p99.9 " << l.percentile(0.999) << " max " << l.max() << "\n";
-  for (const auto& [channel, count] : node.rejected) std::cerr << "rt_controller: rejected " << count << " packets on " << channel << "\n";
+  node.packets.report(std::cerr);
   return 0;
 }

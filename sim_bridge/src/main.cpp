@@ -22,6 +22,7 @@
 
 #include "camera_rig.hpp"
 #include "emulator.hpp"
+#include "workcell/packet_decoder.hpp"
 #include "workcell/sim_clock_t.hpp"
 
 using namespace workcell;
@@ -93,30 +94,12 @@ class Inbox {
   }
 
   int64_t last_command_answer = -1;  // status_seq of the latest DSA command
-  std::map<std::string, int64_t> rejected;
-
-  void report(std::ostream& out) const {
-    for (const auto& [channel, count] : rejected) out << "sim_bridge: rejected " << count << " packets on " << channel << "\n";
-  }
+  void report(std::ostream& out) const { packets_.report(out); }
 
  private:
   template <class Msg>
   bool decode(const lcm::ReceiveBuffer* rbuf, const std::string& channel, Msg& msg, size_t max_size) {
-    // The generated decoders size arrays from the packet's count fields before checking them, so
-    // an absurd packet could allocate without bound: refuse implausible sizes first.
-    bool ok = rbuf->data_size <= max_size;
-    if (ok) {
-      try {
-        ok = msg.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) == static_cast<int>(rbuf->data_size);
-      } catch (const std::exception&) {
-        ok = false;
-      }
-    }
-    if (!ok && rejected[channel]++ == 0) {
-      std::cerr << "sim_bridge: dropped an undecodable packet on " << channel << " (" << rbuf->data_size
-                << " bytes); further ones are counted\n";
-    }
-    return ok;
+    return packets_.decode(rbuf, channel, msg, max_size);
   }
 
   void on_dsa(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
@@ -138,7 +121,7 @@ class Inbox {
       if (!finite) throw std::invalid_argument("non-finite value");
       emulator_.set_operator_wrench(w);
     } catch (const std::exception& e) {
-      if (rejected[channel]++ == 0) std::cerr << "sim_bridge: rejected an operator wrench: " << e.what() << "\n";
+      packets_.reject(channel, std::string("an operator wrench (") + e.what() + ")");
     }
   }
 
@@ -148,11 +131,12 @@ class Inbox {
     try {
       emulator_.set_hdd_command(c);
     } catch (const std::exception& e) {
-      if (rejected[channel]++ == 0) std::cerr << "sim_bridge: rejected an HDD command: " << e.what() << "\n";
+      packets_.reject(channel, std::string("an HDD command (") + e.what() + ")");
     }
   }
 
   Emulator& emulator_;
+  PacketDecoder packets_{"sim_bridge"};
 };
 
 // Waits up to `timeout_us` for LCM traffic and handles what arrived; returns false on timeout.
