@@ -107,7 +107,8 @@ Controller::Controller(const core::RobotModel& model, ControllerConfig config)
       config_(std::move(config)),
       data_(model),
       servo_(model, config_.gains),
-      ik_(model) {
+      ik_(model),
+      sensor_frame_(model.frame_id("ft_sensor")) {
   const int n = model.dof();
   q_.setZero(n);
   qd_.setZero(n);
@@ -332,7 +333,6 @@ void Controller::apply_pending() noexcept {
   }
   if (stopped_) return;
   command_seq_ = c.seq;
-  const int n = model_.dof();
   if (c.mode == mode_ && c.mode == controller_command_t::MODE_CARTESIAN_VELOCITY) return;  // a stream update
   mode_start_ = cycles_ * 1e-3;
   switch (c.mode) {
@@ -402,7 +402,7 @@ void Controller::run_mode(double dt, double t) noexcept {
       } else {
         // Lead-through: the operator's wrench (payload and bias removed) through the compliance (3.13).
         if (!wrench_watchdog_.stale(utime_, static_cast<int64_t>(config_.stream_timeout * 1e6))) {
-          const Eigen::Isometry3d sensor = core::frame_pose(model_, data_, model_.frame_id("ft_sensor"));
+          const Eigen::Isometry3d sensor = core::frame_pose(model_, data_, sensor_frame_);
           Vector6 external = wrench_;
           if (payload_) external = external_wrench(*payload_, sensor.linear(), wrench_);
           const Eigen::Vector3d tcp = core::frame_pose(model_, data_, model_.tool_frame).translation();
@@ -482,7 +482,7 @@ void Controller::run_cartesian(double dt, double t) noexcept {
     twist_tool << R.transpose() * twist.head<3>(), R.transpose() * twist.tail<3>();
     Vector6 external_tool = Vector6::Zero();
     if (!wrench_watchdog_.stale(utime_, static_cast<int64_t>(config_.stream_timeout * 1e6))) {
-      const Eigen::Isometry3d sensor = core::frame_pose(model_, data_, model_.frame_id("ft_sensor"));
+      const Eigen::Isometry3d sensor = core::frame_pose(model_, data_, sensor_frame_);
       Vector6 external = payload_ ? external_wrench(*payload_, sensor.linear(), wrench_) : wrench_;
       const Vector6 at_tcp = wrench_at(sensor, tcp.translation(), external);
       external_tool << R.transpose() * at_tcp.head<3>(), R.transpose() * at_tcp.tail<3>();

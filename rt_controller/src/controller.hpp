@@ -98,6 +98,7 @@ class Controller {
   core::RobotData data_;
   Servo servo_;
   core::AnalyticIk ik_;  // checks that key points are reachable (receive side)
+  int sensor_frame_;     // the F/T sensor's frame, looked up once
   SafetyMonitor safety_;
   // Two trajectories: the receive side configures the spare one (configure() may allocate), the
   // cycle switches to it. active_ indexes the one being executed.
