@@ -38,6 +38,7 @@ set(WORKCELL_LCM_TYPES
   external_wrench_t
   hdd_command_t
   mocap_t
+  node_status_t
 )
 
 set(_lcm_files "")
