@@ -1,0 +1,618 @@
+"""workcell.logfile: read lcm-logger files offline, without the network.
+
+    ch = read_channel("logs/run.lcm", "CONTROLLER_STATUS")   # type found from the fingerprint
+    ch.times                     # s since the first event of the log (numpy)
+    ch.field("joint_position")   # (N, 6) array; dotted paths and indices: "tcp_pose.position[2]"
+    ch.to_csv("out.csv", ["joint_position", "tcp_pose.position"])
+
+    summarize(path) / channels(path)     per-channel counts, types, times
+    replay_to_python(path, {"DSA_STATUS": on_status}, speed=None)
+                                         call handlers in log order (None = as fast as possible)
+
+The file format is LCM's event log: events one after another, each a big-endian header (sync
+word 0xEDA1DA01, int64 event number, int64 timestamp in µs, int32 channel length, int32 data
+length) followed by the channel name and the data. `lcm.EventLog` stops silently on a truncated
+last event (no exception, and `tell()` then reports the file size), so a log cut short by a
+killed logger or a full disk would look complete. This module therefore reads the framing
+itself: it yields every complete event, and reports a cut tail (`LogChannel.truncated`, and a
+`LogTruncatedWarning` naming the file and the byte offset) and bytes skipped between events.
+
+`python -m workcell.logfile LOG` prints the summary; with `--channel C --csv OUT` it writes CSV.
+"""
+import argparse
+import collections
+import csv
+import dataclasses
+import mmap
+import os
+import re
+import struct
+import sys
+import time
+import warnings
+
+import numpy as np
+
+import workcell
+
+try:
+    from workcell import lcmtypes
+except ImportError:  # not built yet: --help still answers, reading says what is missing
+    lcmtypes = None
+
+SYNC_WORD = 0xEDA1DA01
+_SYNC_BYTES = struct.pack(">I", SYNC_WORD)
+# sync word, event number, timestamp [µs], channel length, data length
+_HEADER = struct.Struct(">Iqqii")
+# LCM allows 63 characters; anything much longer is a corrupt header, not a channel name.
+MAX_CHANNEL_LENGTH = 1024
+# Undecodable events whose reasons are kept (the count is always complete).
+MAX_REASONS = 5
+
+_PRIMITIVE_TYPES = {"int8_t", "int16_t", "int32_t", "int64_t", "float", "double", "boolean",
+                    "byte", "string"}
+
+
+class LogError(Exception):
+    """The log, the channel or the field asked for is not there or cannot be read."""
+
+
+class LogTruncatedWarning(UserWarning):
+    """The log ends inside an event (the complete events before it were read)."""
+
+
+class LogCorruptWarning(UserWarning):
+    """Bytes between events were not a valid event and were skipped."""
+
+
+def _require_lcmtypes():
+    if lcmtypes is None:
+        raise LogError("the workcell message types are not built (no lcmtypes.py in %s/python/"
+                       "workcell); run tools/workcell build or set WORKCELL_BUILD_DIR"
+                       % workcell.BUILD_DIR)
+    return lcmtypes
+
+
+# ---- the event-log framing ---------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class LogEvent:
+    eventnum: int
+    utime: int  # the logger's receive time, µs
+    channel: str
+    data: bytes
+    offset: int  # byte offset of the event's header in the file
+
+
+class EventReader:
+    """One pass over an lcm-logger file. Use as a context manager; iterate with `events()`.
+
+    After the pass: `truncated_offset` (None, or where the cut last event starts),
+    `skipped_bytes` (garbage between events), `channel_counts`, `first_utime`, `last_utime`.
+    """
+
+    def __init__(self, path):
+        self.path = os.fspath(path)
+        if not os.path.exists(self.path):
+            raise LogError("no such log file: %s" % self.path)
+        if os.path.isdir(self.path):
+            raise LogError("%s is a folder, not an lcm-logger file" % self.path)
+        try:
+            self._file = open(self.path, "rb")
+        except OSError as error:
+            raise LogError("cannot read the log %s: %s" % (self.path, error.strerror)) from None
+        self.size = os.fstat(self._file.fileno()).st_size
+        self._buf = (mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
+                     if self.size else b"")
+        if self.size and self._buf[:4] != _SYNC_BYTES:
+            self.close()
+            raise LogError("%s is not an lcm-logger file (it does not start with the sync word "
+                           "0x%08X)" % (self.path, SYNC_WORD))
+        self.truncated_offset = None
+        self.truncated_detail = ""
+        self.skipped_bytes = 0
+        self.channel_counts = collections.Counter()
+        self.first_utime = None
+        self.last_utime = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        if isinstance(self._buf, mmap.mmap):
+            self._buf.close()
+        self._buf = b""
+        self._file.close()
+
+    @property
+    def truncated(self):
+        return self.truncated_offset is not None
+
+    def events(self, wanted=None):
+        """Yield each complete LogEvent; `wanted(channel)` selects whose data is read."""
+        buf, size, pos = self._buf, self.size, 0
+        while pos < size:
+            if size - pos < _HEADER.size:
+                self._cut(pos, "%d bytes of a %d-byte event header" % (size - pos, _HEADER.size))
+                return
+            sync, eventnum, utime, channel_len, data_len = _HEADER.unpack_from(buf, pos)
+            if sync != SYNC_WORD or not 0 <= channel_len <= MAX_CHANNEL_LENGTH or data_len < 0:
+                pos = self._resync(pos)
+                continue
+            start = pos + _HEADER.size
+            end = start + channel_len + data_len
+            if end > size:
+                self._cut(pos, "needs %d bytes, %d left" % (end - pos, size - pos))
+                return
+            channel = bytes(buf[start:start + channel_len]).decode("utf-8", "replace")
+            self.channel_counts[channel] += 1
+            if self.first_utime is None:
+                self.first_utime = utime
+            self.last_utime = utime
+            if wanted is None or wanted(channel):
+                yield LogEvent(eventnum, utime, channel,
+                               bytes(buf[start + channel_len:end]), pos)
+            pos = end
+
+    def _cut(self, offset, detail):
+        self.truncated_offset = offset
+        self.truncated_detail = detail
+        warnings.warn(LogTruncatedWarning(
+            "%s: the last event, at byte %d of %d, is truncated (%s); read the %d complete "
+            "events before it" % (self.path, offset, self.size, detail,
+                                  sum(self.channel_counts.values()))), stacklevel=3)
+
+    def _resync(self, pos):
+        """Skip to the next sync word after a bad header at `pos`; returns the new position."""
+        found = self._buf.find(_SYNC_BYTES, pos + 1)
+        new_pos = found if found >= 0 else self.size
+        self.skipped_bytes += new_pos - pos
+        warnings.warn(LogCorruptWarning(
+            "%s: no valid event at byte %d; skipped %d bytes to %s"
+            % (self.path, pos, new_pos - pos,
+               "the next sync word" if found >= 0 else "the end of the file")), stacklevel=3)
+        return new_pos
+
+
+# ---- message types and fields ------------------------------------------------------------------
+
+def _type_name(fingerprint):
+    cls = _require_lcmtypes().BY_FINGERPRINT.get(fingerprint)
+    return cls.__name__ if cls else "unknown type (fingerprint %s)" % fingerprint.hex()
+
+
+def _nested_class(typename):
+    """The class of a nested workcell type ('workcell.pose_t'), or None for a primitive."""
+    if typename in _PRIMITIVE_TYPES:
+        return None
+    return _require_lcmtypes().TYPES.get(typename.split(".")[-1])
+
+
+_SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
+
+
+def _parse_path(path):
+    """'tcp_pose.position[2]' -> [('tcp_pose', ()), ('position', (2,))]."""
+    segments = []
+    for part in path.split("."):
+        match = _SEGMENT.match(part.strip())
+        if not match:
+            raise LogError("cannot read the field name %r (expected e.g. joint_position, "
+                           "joint_position[2] or tcp_pose.position)" % path)
+        indices = tuple(int(i) for i in re.findall(r"\[(\d+)\]", match.group(2)))
+        segments.append((match.group(1), indices))
+    return segments
+
+
+def field_names(cls, prefix=""):
+    """Every leaf field of a message type, nested types expanded: 'tcp_pose.position', ..."""
+    names = []
+    for name, typename, dims in zip(cls.__slots__, cls.__typenames__, cls.__dimensions__):
+        nested = _nested_class(typename)
+        if nested is not None and not dims:
+            names.extend(field_names(nested, prefix + name + "."))
+        else:
+            names.append(prefix + name)
+    return names
+
+
+def _check_path(cls, path):
+    """Check `path` against the type; returns whether it ends on a byte array."""
+    current, shown = cls, ""
+    segments = _parse_path(path)
+    for position, (name, indices) in enumerate(segments):
+        if current is None:
+            raise LogError("%s: %s is not a message, it has no field %r"
+                           % (path, shown.rstrip("."), name))
+        if name not in current.__slots__:
+            raise LogError("%s has no field %r; its fields: %s"
+                           % (cls.__name__, shown + name, ", ".join(field_names(cls))))
+        slot = current.__slots__.index(name)
+        typename, dims = current.__typenames__[slot], current.__dimensions__[slot] or []
+        if len(indices) > len(dims):
+            raise LogError("%s: %s%s has %d array dimension(s), not %d"
+                           % (path, shown, name, len(dims), len(indices)))
+        shown += name + "".join("[%d]" % i for i in indices)
+        current = _nested_class(typename)
+        last = position == len(segments) - 1
+        if last and current is not None:
+            raise LogError("%s is a %s: name one of its fields (%s)"
+                           % (shown, current.__name__,
+                              ", ".join(shown + "." + f for f in field_names(current))))
+        shown += "."
+    return typename == "byte"
+
+
+def _value(obj, segments, path):
+    name, indices = segments[0]
+    value = getattr(obj, name)
+    for i in indices:
+        if i >= len(value):
+            raise LogError("%s: index %d is out of range (that message has %d)"
+                           % (path, i, len(value)))
+        value = value[i]
+    if len(segments) == 1:
+        return value
+    if isinstance(value, (list, tuple)):  # an array of messages: the field of each element
+        return [_value(element, segments[1:], path) for element in value]
+    return _value(value, segments[1:], path)
+
+
+def _as_array(value):
+    if isinstance(value, (bytes, bytearray)):
+        return np.frombuffer(bytes(value), np.uint8)
+    if isinstance(value, (list, tuple)) and value and isinstance(value[0], (bytes, bytearray)):
+        return np.stack([np.frombuffer(bytes(v), np.uint8) for v in value])
+    return np.asarray(value)
+
+
+def _column_labels(name, shape):
+    """Labels of one field's columns: name, or name[i], name[i][j] for arrays."""
+    if not shape:
+        return [name]
+    return [name + "".join("[%d]" % i for i in index) for index in np.ndindex(*shape)]
+
+
+# ---- a channel read into memory ----------------------------------------------------------------
+
+@dataclasses.dataclass
+class LogChannel:
+    """The messages of one channel of a log, with their times.
+
+    `utime`: the logger's receive time of each message (µs); `times`: the same in seconds since
+    the first event of the log (every channel of one log on one time axis). `refused` counts
+    events that did not decode (their reasons in `refusals`), `truncated` says the log ends
+    inside an event (`truncated_offset` is where).
+    """
+    path: str
+    channel: str
+    msg_cls: type
+    messages: list
+    utime: np.ndarray
+    times: np.ndarray
+    log_start_utime: int
+    refused: int = 0
+    refusals: list = dataclasses.field(default_factory=list)
+    truncated_offset: int = None
+
+    @property
+    def truncated(self):
+        return self.truncated_offset is not None
+
+    def __len__(self):
+        return len(self.messages)
+
+    def field(self, path):
+        """The values of `path` over the messages as one numpy array, a row per message.
+
+        Scalars give (N,), arrays (N, k) (or (N, k, m)); `joint_position[2]` picks an element,
+        `tcp_pose.position` reaches into nested messages, `obstacles.radius` maps over an array
+        of messages. Raises LogError naming the field when it does not exist or its length
+        changes between messages.
+        """
+        _check_path(self.msg_cls, path)
+        segments = _parse_path(path)
+        values = [_as_array(_value(msg, segments, path)) for msg in self.messages]
+        if not values:
+            return np.empty((0,))
+        shapes = collections.Counter(v.shape for v in values)
+        if len(shapes) > 1:
+            first = values[0].shape
+            index = next(i for i, v in enumerate(values) if v.shape != first)
+            raise LogError("%s on %s changes shape: %s in message 0, %s in message %d (seen: %s)"
+                           % (path, self.channel, first, values[index].shape, index,
+                              ", ".join("%s x%d" % kv for kv in shapes.items())))
+        return np.stack(values)
+
+    def message_times(self):
+        """The messages' own `utime` (simulated time under emulation) in s since the first."""
+        if "utime" not in self.msg_cls.__slots__:
+            raise LogError("%s has no utime field" % self.msg_cls.__name__)
+        stamps = np.array([msg.utime for msg in self.messages], dtype=np.int64)
+        return (stamps - stamps[0]) * 1e-6 if len(stamps) else stamps.astype(float)
+
+    def default_fields(self):
+        """Fields a CSV takes when none are named: every leaf except bytes and message arrays."""
+        chosen = []
+        for name in field_names(self.msg_cls):
+            try:
+                is_bytes = _check_path(self.msg_cls, name)
+            except LogError:  # an array of messages (obstacles): no single column
+                continue
+            if not is_bytes:
+                chosen.append(name)
+        return chosen
+
+    def to_csv(self, path, fields=None):
+        """Write time_s, utime and the fields (default: default_fields()) as CSV; returns path."""
+        fields = list(fields) if fields else self.default_fields()
+        columns = [self.field(name) for name in fields]
+        header = ["time_s", "utime"]
+        for name, values in zip(fields, columns):
+            header.extend(_column_labels(name, values.shape[1:]))
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        with open(path, "w", newline="") as out:
+            writer = csv.writer(out)
+            writer.writerow(header)
+            for row in range(len(self.messages)):
+                cells = [repr(float(self.times[row])), int(self.utime[row])]
+                for values in columns:
+                    cells.extend(_cell(v) for v in np.ravel(values[row]))
+                writer.writerow(cells)
+        return path
+
+
+def _cell(value):
+    if isinstance(value, (np.floating, float)):
+        return repr(float(value))
+    if isinstance(value, (np.bool_, bool)):
+        return int(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def _choose_type(path, channel, fingerprints, msg_cls):
+    types = _require_lcmtypes()
+    seen = ", ".join("%s x%d" % (_type_name(fp), n) for fp, n in fingerprints.most_common())
+    if msg_cls is not None:
+        if msg_cls._get_packed_fingerprint() not in fingerprints:
+            raise LogError("%s: channel %s carries %s, not %s"
+                           % (path, channel, seen, msg_cls.__name__))
+        return msg_cls
+    for fingerprint, _ in fingerprints.most_common():
+        if fingerprint in types.BY_FINGERPRINT:
+            return types.BY_FINGERPRINT[fingerprint]
+    raise LogError("%s: channel %s carries no workcell message type: %s (was it logged by "
+                   "another project or an older build of the types?)" % (path, channel, seen))
+
+
+def read_channel(path, channel, msg_cls=None):
+    """Read every message of `channel` from an lcm-logger file into a LogChannel.
+
+    The type is `msg_cls`, or with None the workcell type whose fingerprint the channel's
+    messages carry. Events that do not decode as that type are counted and skipped. Raises
+    LogError when the file is not a log, the channel is absent (naming those present) or its
+    messages are of an unknown or other type (naming the fingerprint).
+    """
+    types = _require_lcmtypes()
+    with EventReader(path) as reader:
+        events = [(event.utime, event.data)
+                  for event in reader.events(lambda name: name == channel)]
+        present = reader.channel_counts
+        start = reader.first_utime
+        truncated_offset = reader.truncated_offset
+    if not events:
+        listing = ", ".join(sorted(present)) if present else "none, the log is empty"
+        raise LogError("%s: no channel %s in the log; channels present: %s"
+                       % (path, channel, listing))
+    fingerprints = collections.Counter(data[:8] for _, data in events)
+    cls = _choose_type(path, channel, fingerprints, msg_cls)
+    messages, stamps, refusals, refused = [], [], [], 0
+    for number, (utime, data) in enumerate(events):
+        try:
+            messages.append(types.decode(data, cls))
+        except ValueError as error:
+            refused += 1
+            if len(refusals) < MAX_REASONS:
+                refusals.append("event %d of %s: %s" % (number, channel, error))
+            continue
+        stamps.append(utime)
+    if refused:
+        warnings.warn("%s: %d of %d events on %s did not decode as %s and were skipped (%s)"
+                      % (path, refused, len(events), channel, cls.__name__, refusals[0]),
+                      stacklevel=2)
+    utime = np.array(stamps, dtype=np.int64)
+    return LogChannel(path=os.fspath(path), channel=channel, msg_cls=cls, messages=messages,
+                      utime=utime, times=(utime - start) * 1e-6, log_start_utime=start,
+                      refused=refused, refusals=refusals, truncated_offset=truncated_offset)
+
+
+# ---- the whole log -----------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class ChannelSummary:
+    channel: str
+    count: int
+    type_name: str
+    bytes: int
+    first_s: float  # since the first event of the log
+    last_s: float
+
+    @property
+    def rate_hz(self):
+        span = self.last_s - self.first_s
+        return (self.count - 1) / span if self.count > 1 and span > 0 else 0.0
+
+
+@dataclasses.dataclass
+class LogSummary:
+    path: str
+    events: int
+    duration_s: float
+    channels: dict  # name -> ChannelSummary, in order of first appearance
+    truncated_offset: int = None
+    skipped_bytes: int = 0
+
+
+def summarize(path):
+    """Count the events of each channel with their type (majority fingerprint) and times."""
+    _require_lcmtypes()
+    counts, sizes, first, last = {}, {}, {}, {}
+    fingerprints = collections.defaultdict(collections.Counter)
+    with EventReader(path) as reader:
+        for event in reader.events():
+            name = event.channel
+            counts[name] = counts.get(name, 0) + 1
+            sizes[name] = sizes.get(name, 0) + len(event.data)
+            first.setdefault(name, event.utime)
+            last[name] = event.utime
+            fingerprints[name][event.data[:8]] += 1
+        start = reader.first_utime or 0
+        summary = LogSummary(path=os.fspath(path), events=sum(counts.values()),
+                             duration_s=((reader.last_utime or 0) - start) * 1e-6, channels={},
+                             truncated_offset=reader.truncated_offset,
+                             skipped_bytes=reader.skipped_bytes)
+    for name in counts:
+        summary.channels[name] = ChannelSummary(
+            channel=name, count=counts[name],
+            type_name=_type_name(fingerprints[name].most_common(1)[0][0]), bytes=sizes[name],
+            first_s=(first[name] - start) * 1e-6, last_s=(last[name] - start) * 1e-6)
+    return summary
+
+
+def channels(path):
+    """{channel: ChannelSummary} of a log (see summarize)."""
+    return summarize(path).channels
+
+
+@dataclasses.dataclass
+class ReplayResult:
+    handled: collections.Counter  # channel -> messages passed to a handler
+    refused: collections.Counter  # channel -> events that did not decode
+    truncated_offset: int = None
+
+
+def replay_to_python(path, handlers, channels_regex=None, speed=None, default_handler=None):
+    """Call `handlers[channel](msg)` for each event of the log, in log order, offline.
+
+    Each event is decoded by its fingerprint; undecodable ones are counted in `refused` and
+    skipped. `channels_regex` (a full-match regex) restricts the channels; `default_handler`,
+    if given, is called as `default_handler(channel, msg)` for channels without a handler.
+    `speed` None replays as fast as possible, 1.0 at the logged pace, 2.0 twice as fast.
+    Exceptions from the handlers propagate (offline, a handler bug should stop the replay).
+    """
+    types = _require_lcmtypes()
+    if speed is not None and not speed > 0:
+        raise ValueError("speed must be a positive factor or None, not %r" % (speed,))
+    pattern = re.compile(channels_regex) if channels_regex else None
+
+    def wanted(channel):
+        if pattern is not None and not pattern.fullmatch(channel):
+            return False
+        return channel in handlers or default_handler is not None
+
+    result = ReplayResult(collections.Counter(), collections.Counter())
+    wall_start = log_start = None
+    with EventReader(path) as reader:
+        for event in reader.events(wanted):
+            if speed is not None:
+                if wall_start is None:
+                    wall_start, log_start = time.monotonic(), event.utime
+                ahead = (event.utime - log_start) * 1e-6 / speed - (time.monotonic() - wall_start)
+                if ahead > 0:
+                    time.sleep(ahead)
+            try:
+                msg = types.decode(event.data)
+            except ValueError:
+                result.refused[event.channel] += 1
+                continue
+            handler = handlers.get(event.channel)
+            if handler is not None:
+                handler(msg)
+            else:
+                default_handler(event.channel, msg)
+            result.handled[event.channel] += 1
+        result.truncated_offset = reader.truncated_offset
+    return result
+
+
+# ---- python -m workcell.logfile ----------------------------------------------------------------
+
+def _print_summary(summary):
+    print("%s: %d events over %.3f s" % (summary.path, summary.events, summary.duration_s))
+    rows = [("channel", "type", "count", "rate [Hz]", "first [s]", "last [s]", "bytes")]
+    for ch in summary.channels.values():
+        rows.append((ch.channel, ch.type_name, str(ch.count), "%.1f" % ch.rate_hz,
+                     "%.3f" % ch.first_s, "%.3f" % ch.last_s, str(ch.bytes)))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    for row in rows:
+        print("  ".join(cell.ljust(width) if i < 2 else cell.rjust(width)
+                        for i, (cell, width) in enumerate(zip(row, widths))).rstrip())
+
+
+def _print_channel(channel):
+    print("%s on %s: %d messages of %s over %.3f s"
+          % (channel.path, channel.channel, len(channel), channel.msg_cls.__name__,
+             (channel.times[-1] - channel.times[0]) if len(channel) else 0.0))
+    if channel.refused:
+        print("%d events did not decode (first: %s)" % (channel.refused, channel.refusals[0]))
+    print("fields: " + ", ".join(field_names(channel.msg_cls)))
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(
+        prog="python -m workcell.logfile",
+        description="Summarise an lcm-logger file (channels, types, counts, rates), or write one "
+                    "channel's fields as CSV. Reads the file only; no LCM traffic.")
+    parser.add_argument("log", help="the lcm-logger file")
+    parser.add_argument("--channel", help="one channel: its type and fields, or with --csv its "
+                                          "messages")
+    parser.add_argument("--type", dest="type_name", metavar="NAME",
+                        help="read the channel as this workcell type (default: from the "
+                             "fingerprint)")
+    parser.add_argument("--csv", metavar="OUT", help="write the channel's messages to this CSV "
+                                                     "file (needs --channel)")
+    parser.add_argument("--fields", metavar="F1,F2",
+                        help="comma-separated fields for --csv, e.g. joint_position,"
+                             "tcp_pose.position (default: every numeric and text field)")
+    args = parser.parse_args(argv)
+    if (args.csv or args.fields) and not args.channel:
+        parser.error("--csv and --fields need --channel")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            status = _run(args)
+        except LogError as error:
+            print("error: %s" % error, file=sys.stderr)
+            status = 1
+    for warning in caught:
+        print("warning: %s" % warning.message, file=sys.stderr)
+    return status
+
+
+def _run(args):
+    if not args.channel:
+        _print_summary(summarize(args.log))
+        return 0
+    msg_cls = None
+    if args.type_name:
+        msg_cls = _require_lcmtypes().TYPES.get(args.type_name)
+        if msg_cls is None:
+            raise LogError("no workcell type %r; types: %s"
+                           % (args.type_name, ", ".join(sorted(lcmtypes.TYPES))))
+    channel = read_channel(args.log, args.channel, msg_cls)
+    if not args.csv:
+        _print_channel(channel)
+        return 0
+    fields = [f.strip() for f in args.fields.split(",") if f.strip()] if args.fields else None
+    channel.to_csv(args.csv, fields)
+    print(args.csv)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
