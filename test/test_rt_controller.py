@@ -60,6 +60,19 @@ class Cell:
             self.bus.handle_timeout(20)
         assert self.sim_time() >= end, "the emulator did not advance (controller not answering?)"
 
+    def send(self, c, timeout=30):
+        """Publish a controller command and spin until the controller has taken or refused it.
+
+        In lockstep the emulator can run many times faster than the wall clock, so "run for a
+        while" after publishing is not enough: the packet may still be in flight."""
+        self.bus.publish("CONTROLLER_COMMAND", c.encode())
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.statuses and c.seq in (self.statuses[-1].command_seq, self.statuses[-1].rejected_seq):
+                return
+            self.bus.handle_timeout(5)
+        raise AssertionError(f"the controller neither took nor refused command {c.seq}")
+
     def command(self, mode, **fields):
         c = CMD()
         self.seq += 1
@@ -69,7 +82,7 @@ class Cell:
             setattr(c, key, value)
         if c.joint_target:
             c.num_joints = len(c.joint_target)
-        self.bus.publish("CONTROLLER_COMMAND", c.encode())
+        self.send(c)
         return c.seq
 
     def q(self):
@@ -246,12 +259,7 @@ def test_identification_then_lead_through_follows_the_designed_admittance(tmp_pa
     true_mass, true_com = _truth(sim_err)
     assert abs(mass - true_mass) < 0.02 * true_mass, f"mass {mass} vs {true_mass}"
     com_error = np.linalg.norm(com - true_com) / np.linalg.norm(true_com)
-    assert com_error < 0.06, f"com {com} vs {true_com}"
-    if com_error >= 0.02:
-        # Known and open: the identification's torque residual (0.014 N m) is far above the
-        # sensor noise, so the emulator's tool is not quite the rigid body its truth line
-        # describes (suspect: the finger links). The 2 % goal of the issue is not met yet.
-        pytest.xfail(f"centre of mass off by {100 * com_error:.1f} % (goal 2 %)")
+    assert com_error < 0.02, f"centre of mass {com} vs {true_com}: {100 * com_error:.1f} % off (goal 2 %)"
 
 
 @pytest.fixture(scope="module")
@@ -342,7 +350,7 @@ def test_cartesian_key_point_path(cell):
     c = CMD()
     c.seq, c.mode, c.speed_scale = 7, CMD.MODE_CARTESIAN_PATH, 0.5
     c.num_path_points, c.path, c.path_time = 2, [_pose(k1, q0), _pose(k2, q0)], [0.0, 0.0]
-    cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+    cell.send(c)
     cell.run_for(3.0)
     assert cell.statuses[-1].state == STATUS.STATE_DONE, cell.statuses[-1].rejection
     passed = min(np.linalg.norm(np.array(s.tcp_pose.position) - k1) for s in cell.statuses if s.command_seq == 7)
@@ -350,7 +358,7 @@ def test_cartesian_key_point_path(cell):
     assert np.linalg.norm(_tcp(cell.statuses[-1])[0] - k2) < 1e-3
     # An unreachable key point is refused before the robot moves.
     c.seq, c.path = 8, [_pose([3.0, 0.0, 0.5], q0), _pose(k2, q0)]
-    cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+    cell.send(c)
     cell.run_for(0.3)
     assert cell.statuses[-1].rejected_seq == 8 and "out of reach" in cell.statuses[-1].rejection
 
@@ -367,7 +375,7 @@ def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, t
         c = CMD()
         c.seq, c.mode, c.speed_scale = 1, CMD.MODE_CARTESIAN_PATH, 1.0
         c.num_path_points, c.path, c.path_time = 1, [_pose([p0[0], p0[1], 0.01], q0)], [0.0]
-        cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+        cell.send(c)
         cell.run_for(6.0)  # 0.63 m at 0.25 m/s peak: 4.7 s
         assert cell.statuses[-1].state == STATUS.STATE_DONE, cell.statuses[-1].rejection
         # Tool z points down: press 10 N along it, hold the other axes.
@@ -375,11 +383,12 @@ def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, t
         c.seq, c.mode = 2, CMD.MODE_HYBRID_FORCE
         c.force_axes = [False, False, True, False, False, False]
         c.force_reference = [0.0, 0.0, 10.0, 0.0, 0.0, 0.0]
-        cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+        cell.send(c)
         cell.run_for(6.0)
         weight = 0.57 * 9.81  # the tool hanging on the sensor, along the sensor's z (down here)
-        # The contact force swings by about +-1.5 N at ~1 Hz around its mean (stick-slip of the
-        # finger pads on the table, seen in the emulator): judge the mean over the last 3 s.
+        # The rigid tool-table contact of the emulator chatters: the contact comes and goes from
+        # one 0.5 ms step to the next, so single F/T samples spike (tens of N) around the mean.
+        # The loop regulates the mean: judge it over the last 3 s.
         fz = np.mean([w.force[2] for w in wrenches[-3000:]])
         assert abs((weight - fz) - 10.0) < 1.0, f"contact force {weight - fz:.2f} N, commanded 10 N"
         p1, _ = _tcp(cell.statuses[-1])
@@ -408,7 +417,7 @@ def test_skill_model_correction_moves_the_tool(payload_file, tmp_path):
         bad.covariances = [np.eye(6).tolist()]
         c = CMD()
         c.seq, c.mode = 3, CMD.MODE_HYBRID_FORCE
-        cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+        cell.send(c)
         cell.run_for(0.5)
         a = cell.statuses[-1]
         cell.run_for(1.0)
@@ -431,7 +440,7 @@ def test_stale_twist_stream_stops_smoothly(cell):
     c = CMD()
     c.seq, c.mode, c.speed_scale = 1, CMD.MODE_CARTESIAN_VELOCITY, 1.0
     c.twist = [0.1, 0.0, 0.0, 0.0, 0.0, 0.0]
-    cell.bus.publish("CONTROLLER_COMMAND", c.encode())  # once: the stream then goes stale
+    cell.send(c)  # once: the stream then goes stale
     cell.run_for(0.5)
     statuses = [s for s in cell.statuses if s.command_seq == 1]
     positions = np.array([s.tcp_pose.position for s in statuses])
@@ -448,7 +457,7 @@ def test_keep_in_zone_stops_the_reference(cell):
     c.seq, c.mode = 1, CMD.MODE_CARTESIAN_VELOCITY
     c.twist = [0.0, 0.0, -0.2, 0.0, 0.0, 0.0]  # down, through the table, out of the keep-in box
     for _ in range(60):  # a live stream for 6 s of simulated time
-        cell.bus.publish("CONTROLLER_COMMAND", c.encode())
+        cell.send(c)
         cell.run_for(0.1)
     last = cell.statuses[-1]
     assert last.tcp_pose.position[2] > -0.05 - 1e-3

@@ -144,6 +144,9 @@ struct WrenchAverage {
 };
 
 constexpr int kFingerCount = 2;
+// The LEHF's screw drive does not back-drive: with no step running the fingers stay where they
+// are, against gravity and the arm's accelerations, up to about this force.
+constexpr double kFingerHoldingForce = 40.0;
 const Eigen::Vector3f kRobotColor(0.95f, 0.8f, 0.1f);  // FANUC yellow
 const Eigen::Vector3f kToolColor(0.3f, 0.3f, 0.35f);
 
@@ -175,7 +178,7 @@ struct CellPhysics::Impl {
   Eigen::Isometry3d tool_com_to_sensor = Eigen::Isometry3d::Identity();  // sensor frame in tool COM frame
   int tool_link = -1;
   bool has_gripper = false;
-  double finger_force_limit = 0.0;
+  double finger_force_limit = kFingerHoldingForce;
   double finger_target = 0.0, finger_speed_cmd = 0.0;
 
   // The wrist sensor's reading, averaged over the steps between reads.
@@ -208,6 +211,31 @@ struct CellPhysics::Impl {
     const Eigen::Matrix<double, 6, 1> twist = jacobian * qd;
     v = twist.head<3>();
     w = twist.tail<3>();
+  }
+
+  // Adds the contact forces of the last step on the links beyond the sensor (tool and fingers),
+  // and their moment about `o`.
+  void add_tool_contacts(double dt, const Eigen::Vector3d& o, Eigen::Vector3d& force, Eigen::Vector3d& torque) const {
+    btDispatcher* dispatcher = world->getDispatcher();
+    for (int i = 0; i < dispatcher->getNumManifolds(); ++i) {
+      const btPersistentManifold* mf = dispatcher->getManifoldByIndexInternal(i);
+      for (int side = 0; side < 2; ++side) {
+        const auto* link = btMultiBodyLinkCollider::upcast(side == 0 ? mf->getBody0() : mf->getBody1());
+        if (!link || link->m_multiBody != arm.get() || link->m_link < tool_link) continue;
+        // The normal points from body 1 to body 0: body 0 is pushed along it, body 1 against it.
+        const double sign = side == 0 ? 1.0 : -1.0;
+        for (int c = 0; c < mf->getNumContacts(); ++c) {
+          const btManifoldPoint& pt = mf->getContactPoint(c);
+          const Eigen::Vector3d impulse = eig(pt.m_normalWorldOnB) * pt.m_appliedImpulse +
+                                          eig(pt.m_lateralFrictionDir1) * pt.m_appliedImpulseLateral1 +
+                                          eig(pt.m_lateralFrictionDir2) * pt.m_appliedImpulseLateral2;
+          const Eigen::Vector3d f = sign * impulse / dt;
+          const Eigen::Vector3d p = eig(side == 0 ? pt.getPositionWorldOnA() : pt.getPositionWorldOnB());
+          force += f;
+          torque += (p - o).cross(f);
+        }
+      }
+    }
   }
 
   // Demonstration device.
@@ -651,10 +679,12 @@ void CellPhysics::step(double dt) {
     m.hdd_sensor.add(-(R.transpose() * hand.force), -(R.transpose() * hand.torque));
   }
   if (m.arm) {
-    // Eq. (3.14) without bias and noise: the wrench the tool exerts on the sensor, from the tool's
-    // Newton-Euler balance. External forces (contacts from the solver, the operator) and gravity
-    // act on it, minus what accelerates it. Bullet's own joint feedback double counts when
-    // constraints are active, so it is not used.
+    // Eq. (3.14) without bias and noise: the wrench the tool exerts on the sensor, from the
+    // Newton-Euler balance of everything beyond it (tool body and fingers). External forces act on
+    // it — gravity, the contacts, the operator — minus what accelerates it. Contacts are read from
+    // the contact points themselves: Bullet's per-link constraint forces also hold the finger
+    // drives' internal forces, recorded at each link's centre of mass, which would add a false
+    // moment; its joint feedback double counts when constraints are active.
     Eigen::Vector3d v1, w1;
     m.tool_velocity(v1, w1);
     const Eigen::Vector3d a = (v1 - v0) / dt, alpha = (w1 - w0) / dt;
@@ -666,19 +696,13 @@ void CellPhysics::step(double dt) {
     const Eigen::Vector3d g = m.scene.physics.gravity;
     Eigen::Vector3d force = m.tool_in_link.mass * (g - a);
     Eigen::Vector3d torque = (com - o).cross(force) - (I * alpha + w1.cross(I * w1));
-    const int last = m.arm->getNumLinks();
-    for (int link = m.tool_link; link < last; ++link) {
+    for (int link = m.tool_link + 1; link < m.arm->getNumLinks(); ++link) {  // fingers
       const btMultibodyLink& l = m.arm->getLink(link);
-      const Eigen::Vector3d p = eig(l.m_cachedWorldTransform.getOrigin());
-      const Eigen::Vector3d f = eig(l.m_appliedConstraintForce);
-      force += f;
-      torque += eig(l.m_appliedConstraintTorque) + (p - o).cross(f);
-      if (link > m.tool_link) {  // fingers: weight and the tool's acceleration
-        const Eigen::Vector3d fw = l.m_mass * (g - a);
-        force += fw;
-        torque += (p - o).cross(fw);
-      }
+      const Eigen::Vector3d fw = l.m_mass * (g - a);
+      force += fw;
+      torque += (eig(l.m_cachedWorldTransform.getOrigin()) - o).cross(fw);
     }
+    m.add_tool_contacts(dt, o, force, torque);
     force += m.operator_wrench.force;
     torque += m.operator_wrench.torque + (m.operator_point - o).cross(m.operator_wrench.force);
     m.sensor.add(sensor.linear().transpose() * force, sensor.linear().transpose() * torque);
