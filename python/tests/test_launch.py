@@ -90,6 +90,25 @@ class LaunchRun:
         return "\n".join(line for s in streams for line in self.lines[s])
 
 
+@pytest.fixture
+def launch():
+    """Starts LaunchRun(path, *options); a launcher a failed test leaves running is stopped."""
+    runs = []
+
+    def start(path, *options):
+        runs.append(LaunchRun(path, *options))
+        return runs[-1]
+
+    yield start
+    for run in runs:
+        if run.process.poll() is None:
+            run.interrupt()
+            try:
+                run.process.wait(15)
+            except subprocess.TimeoutExpired:
+                run.process.kill()
+
+
 def write_launch(tmp_path, processes, **top):
     path = tmp_path / "test.yaml"
     path.write_text(yaml.safe_dump({**top, "processes": processes}, sort_keys=False))
@@ -106,9 +125,9 @@ def assert_gone(pids):
             os.kill(pid, 0)
 
 
-def test_start_and_stop_prefixes_output_and_stops_in_reverse_order(tmp_path):
+def test_start_and_stop_prefixes_output_and_stops_in_reverse_order(tmp_path, launch):
     path = write_launch(tmp_path, [python_process("a", SLEEPER), python_process("longer_name", SLEEPER)])
-    run = LaunchRun(path)
+    run = launch(path)
     run.wait_for("stdout", r"^\[a          \] pid \d+$")
     run.wait_for("stdout", r"^\[longer_name\] pid \d+$")
     run.interrupt()
@@ -120,13 +139,13 @@ def test_start_and_stop_prefixes_output_and_stops_in_reverse_order(tmp_path):
     assert_gone(pids_in(run))
 
 
-def test_required_process_that_dies_stops_the_launch(tmp_path):
+def test_required_process_that_dies_stops_the_launch(tmp_path, launch):
     crash = "import os, signal; os.kill(os.getpid(), signal.SIGSEGV)"
     path = write_launch(tmp_path, [
         python_process("steady", SLEEPER, ready={"output": "pid"}),
         python_process("crasher", crash),
     ])
-    run = LaunchRun(path)
+    run = launch(path)
     assert run.finish() == 1, run.text()
     stderr = run.text("stderr")
     assert ("launch: required process 'crasher' exited with code -11 (SIGSEGV); stopping the others"
@@ -136,7 +155,7 @@ def test_required_process_that_dies_stops_the_launch(tmp_path):
     assert_gone(pids_in(run))
 
 
-def test_process_not_required_may_die_and_launch_ends_with_the_required_ones(tmp_path):
+def test_process_not_required_may_die_and_launch_ends_with_the_required_ones(tmp_path, launch):
     pid_file = tmp_path / "helper.pid"
     helper = f"import os, sys; open({str(pid_file)!r}, 'w').write(str(os.getpid())); sys.exit(3)"
     # The worker ends only once the launcher has reaped the helper (a zombie still takes kill 0).
@@ -155,7 +174,7 @@ print("worker done", flush=True)
 """
     path = write_launch(tmp_path, [python_process("helper", helper, required=False),
                                    python_process("worker", worker)])
-    run = LaunchRun(path)
+    run = launch(path)
     assert run.finish() == 0, run.text()
     stderr = run.text("stderr")
     assert "launch: process 'helper' (required: false) exited with code 3; the launch goes on" in stderr
@@ -165,12 +184,12 @@ print("worker done", flush=True)
                                        "worker exited with code 0; exit 0")
 
 
-def test_exit_ends_launch_returns_that_exit_code(tmp_path):
+def test_exit_ends_launch_returns_that_exit_code(tmp_path, launch):
     path = write_launch(tmp_path, [
         python_process("cell", SLEEPER, ready={"output": "pid"}),
         python_process("scenario", "import sys; print('scenario over'); sys.exit(7)", exit_ends_launch=True),
     ])
-    run = LaunchRun(path)
+    run = launch(path)
     assert run.finish() == 7, run.text()
     assert ("launch: process 'scenario' exited with code 7; it ends the launch; stopping the others"
             in run.text("stderr"))
@@ -178,7 +197,7 @@ def test_exit_ends_launch_returns_that_exit_code(tmp_path):
     assert_gone(pids_in(run))
 
 
-def test_straggler_ignoring_sigint_is_killed_after_stop_timeout(tmp_path):
+def test_straggler_ignoring_sigint_is_killed_after_stop_timeout(tmp_path, launch):
     stubborn = """
 import os, signal, time
 signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -187,7 +206,7 @@ time.sleep(60)
 """
     path = write_launch(tmp_path, [python_process("polite", SLEEPER),
                                    python_process("stubborn", stubborn, stop_timeout=1)])
-    run = LaunchRun(path)
+    run = launch(path)
     run.wait_for("stdout", r"^\[polite  \] pid")
     run.wait_for("stdout", r"ignores SIGINT")
     run.interrupt()
@@ -199,7 +218,7 @@ time.sleep(60)
 
 
 @pytest.mark.parametrize("kind", ["channel", "output"])
-def test_next_process_starts_only_once_the_previous_is_ready(tmp_path, kind):
+def test_next_process_starts_only_once_the_previous_is_ready(tmp_path, kind, launch):
     marker = tmp_path / "ready.marker"
     # The first process makes the marker after 1 s and only then becomes ready: by publishing on
     # LCM (at the URL the launcher exports as LCM_DEFAULT_URL) or by printing a line.
@@ -212,7 +231,7 @@ def test_next_process_starts_only_once_the_previous_is_ready(tmp_path, kind):
     ready = {"channel": "TEST_READY"} if kind == "channel" else {"output": "listening now"}
     path = write_launch(tmp_path, [python_process("first", first, ready=ready, ready_timeout=20),
                                    python_process("second", second)])
-    run = LaunchRun(path, "--lcm-url", private_url())
+    run = launch(path, "--lcm-url", private_url())
     assert run.wait_for("stdout", r"marker seen:") == "[second] marker seen: True"
     run.wait_for("stdout", r"^\[second\] pid")
     run.interrupt()
@@ -220,13 +239,13 @@ def test_next_process_starts_only_once_the_previous_is_ready(tmp_path, kind):
     assert "launch: 'first' is ready" in run.text("stderr")
 
 
-def test_readiness_timeout_stops_the_launch_before_the_next_start(tmp_path):
+def test_readiness_timeout_stops_the_launch_before_the_next_start(tmp_path, launch):
     marker = tmp_path / "second.marker"
     path = write_launch(tmp_path, [
         python_process("quiet", SLEEPER, ready={"channel": "NEVER_PUBLISHED"}, ready_timeout=0.5),
         python_process("second", f"open({str(marker)!r}, 'w').close()"),
     ])
-    run = LaunchRun(path, "--lcm-url", private_url())
+    run = launch(path, "--lcm-url", private_url())
     assert run.finish() == 3, run.text()
     assert ("launch: required process 'quiet' not ready after 0.5 s (waited for the first message "
             "on channel 'NEVER_PUBLISHED'") in run.text("stderr")
@@ -235,14 +254,14 @@ def test_readiness_timeout_stops_the_launch_before_the_next_start(tmp_path):
 
 
 @pytest.mark.parametrize("fails", [1, 5])
-def test_restart_on_failure_up_to_max_restarts(tmp_path, fails):
+def test_restart_on_failure_up_to_max_restarts(tmp_path, fails, launch):
     runs = tmp_path / "runs.txt"
     # Each run appends a line; the first `fails` runs exit 1, later ones exit 0.
     flaky = (f"import sys\nwith open({str(runs)!r}, 'a') as f: f.write('run\\n')\n"
              f"sys.exit(1 if len(open({str(runs)!r}).readlines()) <= {fails} else 0)")
     path = write_launch(tmp_path, [python_process("flaky", flaky, restart="on-failure",
                                                   max_restarts=2, restart_delay=0.1)])
-    run = LaunchRun(path)
+    run = launch(path)
     code = run.finish()
     stderr = run.text("stderr")
     assert "launch: process 'flaky' exited with code 1; restarting in 0.1 s (restart 1 of 2)" in stderr
@@ -256,7 +275,7 @@ def test_restart_on_failure_up_to_max_restarts(tmp_path, fails):
         assert "launch: required process 'flaky' exited with code 1 after 2 restarts" in stderr
 
 
-def test_variables_and_environment_reach_the_process(tmp_path):
+def test_variables_and_environment_reach_the_process(tmp_path, launch):
     show = ("import os\nfor k in ('LCM_DEFAULT_URL', 'WORKCELL_PROCESS_NAME', 'GREETING'):\n"
             "    print(k, '=', os.environ[k])\nimport sys; print('args', sys.argv[1:])")
     path = write_launch(tmp_path, [{"name": "show", "command": "${PYTHON}",
@@ -264,7 +283,7 @@ def test_variables_and_environment_reach_the_process(tmp_path):
                                     "environment": {"GREETING": "hello ${who}"}}],
                         variables={"who": "nobody"})
     url = private_url()
-    run = LaunchRun(path, "--lcm-url", url, "--set", "who=operator")
+    run = launch(path, "--lcm-url", url, "--set", "who=operator")
     assert run.finish() == 0, run.text()
     out = run.lines["stdout"]
     assert f"[show] LCM_DEFAULT_URL = {url}" in out
@@ -273,19 +292,19 @@ def test_variables_and_environment_reach_the_process(tmp_path):
     assert f"[show] args ['operator', '{url}', '${{literal}}']" in out
 
 
-def test_timeout_stops_everything_with_exit_124(tmp_path):
+def test_timeout_stops_everything_with_exit_124(tmp_path, launch):
     path = write_launch(tmp_path, [python_process("sleeper", SLEEPER)])
-    run = LaunchRun(path, "--timeout", "1")
+    run = launch(path, "--timeout", "1")
     assert run.finish() == 124, run.text()
     assert "launch: --timeout 1 s reached; stopping every process" in run.text("stderr")
     assert_gone(pids_in(run))
 
 
-def test_only_starts_the_named_processes(tmp_path):
+def test_only_starts_the_named_processes(tmp_path, launch):
     marker = tmp_path / "skipped.marker"
     path = write_launch(tmp_path, [python_process("wanted", "print('here')"),
                                    python_process("skipped", f"open({str(marker)!r}, 'w').close()")])
-    run = LaunchRun(path, "--only", "wanted")
+    run = launch(path, "--only", "wanted")
     assert run.finish() == 0, run.text()
     assert "[wanted] here" in run.lines["stdout"]
     assert not marker.exists()
@@ -311,12 +330,12 @@ MISTAKES = {
 
 
 @pytest.mark.parametrize("mistake", sorted(MISTAKES))
-def test_a_mistake_in_the_file_is_named_and_nothing_starts(tmp_path, mistake):
+def test_a_mistake_in_the_file_is_named_and_nothing_starts(tmp_path, mistake, launch):
     marker = tmp_path / "started.marker"
     extra, expected = MISTAKES[mistake]
     path = tmp_path / "bad.yaml"
     path.write_text(VALID_FIRST.format(marker=marker) + extra)
-    run = LaunchRun(path)
+    run = launch(path)
     assert run.finish() == 2, run.text()
     assert re.search(r"^launch: error: .*bad\.yaml" + expected, run.text("stderr"), re.M), run.text()
     assert run.lines["stderr"][-1] == "launch: nothing was started"
@@ -357,14 +376,14 @@ needs_build = pytest.mark.skipif(not (SIM_BRIDGE.exists() and RT_CONTROLLER.exis
 @needs_build
 @pytest.mark.parametrize("path", sorted((ROOT / "launch").glob("*.yaml")), ids=lambda p: p.name)
 def test_shipped_launch_files_are_valid(path):
-    launch = load_launch(path)
-    assert launch.processes
+    spec = load_launch(path)
+    assert spec.processes
 
 
 @needs_build
-def test_cell_realtime_runs_and_stops_on_sigint():
+def test_cell_realtime_runs_and_stops_on_sigint(launch):
     url = private_url()
-    run = LaunchRun(ROOT / "launch" / "cell_realtime.yaml", "--lcm-url", url)
+    run = launch(ROOT / "launch" / "cell_realtime.yaml", "--lcm-url", url)
     run.wait_for("stderr", r"^launch: 'sim_bridge' is ready: a message on DSA_STATUS")
     run.wait_for("stderr", r"^\[rt_controller\] rt_controller: waiting for DSA_STATUS on " + re.escape(url))
     run.wait_for("stderr", r"^\[sim_bridge   \] sim_bridge: scene 'empty_cell', mode realtime")
