@@ -1,0 +1,382 @@
+"""workcell.lcm_tools: lcm-spy's class path and the types it loads, logging and replay through the
+real lcm-logger and lcm-logplayer on private URLs, offline replay into Python, and sim_bridge on a
+non-default URL with ttl=1 (docs/many_machines.md)."""
+import json
+import os
+import random
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import lcm
+import pytest
+
+import workcell
+from workcell import doctor, lcm_tools, lcmtypes
+
+ROOT = Path(workcell.__file__).resolve().parents[2]
+SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"
+SCENE = ROOT / "sim_bridge" / "scenes" / "empty_cell.yaml"
+JAVA = shutil.which("java")
+needs_java = pytest.mark.skipif(JAVA is None, reason="no java on this host (lcm-spy is a Java program)")
+
+LOGGED_CHANNELS = ("FT_WRENCH", "NODE_STATUS")
+PROBE = "LOG_PROBE"          # published until the logger is seen writing
+NOT_LOGGED = "NOT_LOGGED"    # outside the logger's --channels
+KNOWN_COUNT = 50
+
+
+def private_url(group="239.255.76.67", ttl=0):
+    return f"udpm://{group}:{random.randint(20000, 60000)}?ttl={ttl}"
+
+
+def tool(*args, **kwargs):
+    return subprocess.Popen([sys.executable, "-m", "workcell.lcm_tools", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kwargs)
+
+
+def run_tool(*args, timeout=60, **kwargs):
+    proc = tool(*args, **kwargs)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+class Recorder:
+    """Subscribes to every channel of one URL and keeps (channel, bytes) in arrival order."""
+
+    def __init__(self, url, channel=".*"):
+        self.bus = lcm.LCM(url)
+        self.received = []
+        self.bus.subscribe(channel, lambda ch, data: self.received.append((ch, bytes(data))))
+
+    def fileno(self):
+        return self.bus.fileno()
+
+    def handle_ready(self):
+        self.bus.handle()
+
+
+def pump(recorders, while_running=None, linger_s=0.3, limit_s=30):
+    """Handle messages on the recorders until the process ends, then `linger_s` more."""
+    deadline = time.monotonic() + limit_s
+    stop_at = None if while_running else time.monotonic() + linger_s
+    while time.monotonic() < deadline:
+        if stop_at is None and while_running.poll() is not None:
+            stop_at = time.monotonic() + linger_s
+        if stop_at is not None and time.monotonic() > stop_at:
+            return
+        ready, _, _ = select.select(recorders, [], [], 0.05)
+        for recorder in ready:
+            recorder.handle_ready()
+    raise AssertionError("the process did not end in time")
+
+
+# ----------------------------------------------------------------------------- spy
+
+def test_types_jar_has_a_class_for_every_generated_type():
+    jar = lcm_tools.types_jar()
+    assert set(lcmtypes.TYPES) <= lcm_tools.jar_type_names(jar)
+    with zipfile.ZipFile(jar) as archive:
+        names = set(archive.namelist())
+    assert {f"workcell/{name}.class" for name in lcmtypes.TYPES} <= names
+
+
+def test_spy_classpath_is_lcm_jar_support_jars_and_the_types():
+    entries = lcm_tools.spy_classpath().split(os.pathsep)
+    assert Path(entries[0]).name == "lcm.jar"
+    assert Path(entries[-1]) == Path(workcell.BUILD_DIR) / "lcmtypes" / "workcell_lcmtypes.jar"
+    assert any(Path(e).name.startswith("jchart2d") for e in entries)
+    assert all(Path(e).is_file() for e in entries)
+
+
+@needs_java
+def test_lcm_spy_class_scan_loads_every_type():
+    loaded, errors = lcm_tools.discover_spy_types(JAVA, lcm_tools.spy_classpath())
+    assert set(lcmtypes.TYPES) <= loaded
+    assert errors == []
+
+
+SPY_TYPES_JAVA = """
+import lcm.spy.LCMTypeDatabase;
+
+/** The class lcm-spy's type database finds for each fingerprint given in hex. */
+public class SpyTypes {
+    public static void main(String[] args) {
+        LCMTypeDatabase database = new LCMTypeDatabase();
+        for (String hex : args) {
+            Class<?> cls = database.getClassByFingerprint(Long.parseUnsignedLong(hex, 16));
+            System.out.println(hex + " " + (cls == null ? "-" : cls.getName()));
+        }
+    }
+}
+"""
+
+
+@needs_java
+def test_lcm_spy_type_database_decodes_what_python_publishes(tmp_path):
+    """lcm-spy picks the decoder by fingerprint: each Python type's must map to its Java class."""
+    modules = subprocess.run([JAVA, "--list-modules"], capture_output=True, text=True).stdout
+    if "jdk.compiler" not in modules:
+        pytest.skip("this Java runtime cannot run a source file (no jdk.compiler); the class scan test covers loading")
+    source = tmp_path / "SpyTypes.java"
+    source.write_text(SPY_TYPES_JAVA)
+    fingerprints = {cls._get_packed_fingerprint().hex(): name for name, cls in lcmtypes.TYPES.items()}
+    done = subprocess.run([JAVA, "-Djava.awt.headless=true", "-cp", lcm_tools.spy_classpath(), str(source),
+                           *fingerprints], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    found = dict(line.split() for line in done.stdout.splitlines() if line[:16] in fingerprints)
+    assert found == {fp: f"workcell.{name}" for fp, name in fingerprints.items()}
+
+
+@needs_java
+def test_spy_without_display_points_to_print_classpath(monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert lcm_tools.main(["spy"]) == 1
+    err = capsys.readouterr().err
+    assert "DISPLAY" in err and "--print-classpath" in err
+
+
+@needs_java
+def test_print_classpath_prints_a_runnable_command(capsys):
+    url = private_url()
+    assert lcm_tools.main(["spy", "--print-classpath", "--lcm-url", url]) == 0
+    classpath, command = capsys.readouterr().out.splitlines()
+    assert classpath == lcm_tools.spy_classpath()
+    assert command.startswith("java ") and "lcm.spy.Spy" in command and url in command
+
+
+@needs_java
+def test_spy_check_reports_every_type(capsys):
+    assert lcm_tools.main(["spy", "--check"]) == 0
+    assert f"all {len(lcmtypes.TYPES)} workcell types" in capsys.readouterr().out
+
+
+@needs_java
+def test_missing_or_stale_types_jar_says_run_build(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(workcell, "BUILD_DIR", str(tmp_path))
+    assert lcm_tools.main(["spy", "--print-classpath"]) == 1
+    assert "does not exist: run tools/workcell build" in capsys.readouterr().err
+    (tmp_path / "lcmtypes").mkdir()
+    with zipfile.ZipFile(tmp_path / "lcmtypes" / "workcell_lcmtypes.jar", "w") as jar:
+        jar.writestr("workcell/pose_t.class", b"\xca\xfe\xba\xbe")
+    assert lcm_tools.main(["spy", "--print-classpath"]) == 1
+    err = capsys.readouterr().err
+    assert "lacks" in err and "dsa_status_t" in err and "run tools/workcell build" in err
+
+
+# ----------------------------------------------------------------------------- log and replay
+
+def known_message(i):
+    """Message i of the known set: wrench_t on FT_WRENCH, node_status_t on NODE_STATUS."""
+    if i % 2 == 0:
+        msg = lcmtypes.TYPES["wrench_t"]()
+        msg.frame = "tool0"
+        msg.force = [0.5 * i, -1.0, 9.81]
+        msg.torque = [0.0, 0.01 * i, 0.0]
+        msg.saturated = [False] * 6
+        channel = "FT_WRENCH"
+    else:
+        msg = lcmtypes.TYPES["node_status_t"]()
+        msg.name = "log_test"
+        msg.pid = 4242
+        msg.state = msg.STATE_RUNNING
+        msg.messages_handled = i
+        msg.message = "message %d" % i
+        channel = "NODE_STATUS"
+    msg.utime = 1_000_000 + i
+    msg.seq = i
+    return channel, msg
+
+
+@pytest.fixture(scope="module")
+def recorded_log(tmp_path_factory):
+    """A log written by `log` (a subprocess, stopped with SIGINT) while 50 known messages went out."""
+    folder = tmp_path_factory.mktemp("logs")
+    url = private_url()
+    logger = tool("log", "roundtrip", "--dir", str(folder), "--lcm-url", url,
+                  "--channels", "|".join(LOGGED_CHANNELS + (PROBE,)))
+    path = Path(logger.stdout.readline().strip())
+    assert path.parent == folder and path.name.startswith("roundtrip-") and path.suffix == ".lcmlog"
+    bus = lcm.LCM(url)
+    deadline = time.monotonic() + 20
+    while not (path.exists() and path.stat().st_size > 0):  # the logger flushes every 100 ms
+        assert logger.poll() is None and time.monotonic() < deadline, logger.stderr.read()
+        bus.publish(PROBE, b"probe")
+        time.sleep(0.05)
+    sent = []
+    for i in range(KNOWN_COUNT):
+        channel, msg = known_message(i)
+        data = msg.encode()
+        bus.publish(channel, data)
+        sent.append((channel, data))
+        if i % 10 == 0:
+            bus.publish(NOT_LOGGED, b"outside --channels")
+        time.sleep(0.002)
+    time.sleep(0.4)
+    logger.send_signal(signal.SIGINT)
+    _, err = logger.communicate(timeout=20)
+    assert logger.returncode == 0, err
+    assert f"wrote {path}" in err
+    return path, sent
+
+
+def replay_into(path, *options):
+    """Replay `path` with `replay` onto a fresh private URL; returns what a subscriber received."""
+    url = private_url()
+    recorder = Recorder(url)
+    player = tool("replay", str(path), "--lcm-url", url, *options)
+    pump([recorder], while_running=player)
+    _, err = player.communicate(timeout=10)
+    assert player.returncode == 0, err
+    return recorder.received
+
+
+def test_log_then_replay_gives_identical_messages(recorded_log):
+    path, sent = recorded_log
+    received = replay_into(path)
+    assert {channel for channel, _ in received} == set(LOGGED_CHANNELS) | {PROBE}
+    assert [m for m in received if m[0] != PROBE] == sent  # byte for byte, in order
+
+
+def test_replay_honours_the_channel_filter(recorded_log):
+    path, sent = recorded_log
+    received = replay_into(path, "--channels", "FT_WRENCH", "--speed", "3")
+    assert received == [m for m in sent if m[0] == "FT_WRENCH"]
+
+
+HANDLER_MODULE = '''
+import json, os
+
+def on_message(channel, msg, utime):
+    with open(os.environ["REPLAY_OUT"], "a") as out:
+        out.write(json.dumps([channel, type(msg).__name__, msg.seq, utime]) + "\\n")
+'''
+
+
+def test_replay_to_python_calls_the_handler_offline(recorded_log, tmp_path):
+    path, sent = recorded_log
+    (tmp_path / "replay_handler.py").write_text(HANDLER_MODULE)
+    out = tmp_path / "calls.jsonl"
+    code, _, err = run_tool("replay", str(path), "--to-python", "replay_handler:on_message",
+                            "--channels", "|".join(LOGGED_CHANNELS), cwd=tmp_path,
+                            env={**os.environ, "REPLAY_OUT": str(out)})
+    assert code == 0, err
+    calls = [tuple(json.loads(line)) for line in out.read_text().splitlines()]
+    expected = []
+    for channel, data in sent:
+        msg = lcmtypes.decode(data)
+        expected.append((channel, type(msg).__name__, msg.seq, msg.utime))
+    assert calls == expected
+    assert f"{KNOWN_COUNT} messages" in err
+
+
+def test_replay_to_python_reports_a_bad_handler(recorded_log, tmp_path):
+    path, _ = recorded_log
+    (tmp_path / "broken_handler.py").write_text("def on_message(channel, msg, utime):\n    raise KeyError(channel)\n")
+    code, _, err = run_tool("replay", str(path), "--to-python", "broken_handler:on_message", cwd=tmp_path)
+    assert code == 1 and "broken_handler:on_message raised" in err and "KeyError" in err
+    code, _, err = run_tool("replay", str(path), "--to-python", "no_such_module:f", cwd=tmp_path)
+    assert code == 1 and "cannot import 'no_such_module'" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("content, words", [
+    (None, "no such log file"),
+    (b"", "is empty"),
+    (b"this is not a log file at all", "not an lcm-logger file"),
+])
+def test_replay_refuses_what_is_not_a_log(tmp_path, capsys, content, words):
+    path = tmp_path / "bad.lcmlog"
+    if content is not None:
+        path.write_bytes(content)
+    assert lcm_tools.main(["replay", str(path)]) == 1
+    assert words in capsys.readouterr().err
+
+
+def test_replay_refuses_an_unreadable_log(tmp_path, capsys):
+    path = tmp_path / "locked.lcmlog"
+    path.write_bytes(lcm_tools.LOG_SYNC_WORD + b"\0" * 40)
+    path.chmod(0)
+    if os.access(path, os.R_OK):
+        pytest.skip("running as root: file permissions do not stop reads")
+    assert lcm_tools.main(["replay", str(path)]) == 1
+    assert "cannot read" in capsys.readouterr().err
+
+
+def test_option_errors_are_plain_messages(tmp_path, capsys):
+    assert lcm_tools.main(["log", "two words", "--dir", str(tmp_path)]) == 1
+    assert lcm_tools.main(["log", "--channels", "(", "--dir", str(tmp_path)]) == 1
+    assert lcm_tools.main(["log", "--lcm-url", "udpm://10.1.1.1:7667", "--dir", str(tmp_path)]) == 1
+    log = tmp_path / "x.lcmlog"
+    log.write_bytes(lcm_tools.LOG_SYNC_WORD + b"\0" * 40)
+    assert lcm_tools.main(["replay", str(log), "--speed", "-2"]) == 1
+    assert lcm_tools.main(["replay", str(log), "--to-python", "m:f", "--lcm-url", private_url()]) == 1
+    err = capsys.readouterr().err
+    for words in ("log name 'two words'", "not a valid regular expression", "not a multicast group",
+                  "--speed -2", "drop --lcm-url"):
+        assert words in err
+
+
+def test_log_names_never_collide(tmp_path):
+    import datetime
+    now = datetime.datetime(2024, 5, 6, 7, 8, 9)
+    first = lcm_tools.new_log_path(tmp_path, "cell", now)
+    assert first.name == "cell-20240506-070809.lcmlog"
+    first.touch()
+    assert lcm_tools.new_log_path(tmp_path, "cell", now).name == "cell-20240506-070809-2.lcmlog"
+
+
+# ----------------------------------------------------------------------------- many machines
+
+def dsa_status_from_this_run(received, start_utime):
+    """The DSA_STATUS packets (decoded) stamped by this run's sim_bridge (its --start-utime)."""
+    ours = []
+    for channel, data in received:
+        if channel == "DSA_STATUS":
+            msg = lcmtypes.decode(data, lcmtypes.TYPES["dsa_status_t"])
+            if msg.utime >= start_utime:
+                ours.append(msg)
+    return ours
+
+
+def multicast_route_problem(group):
+    """Why this host cannot send to the group at all (no route, or not to an UP multicast
+    interface), or None. A route to a multicast loopback still delivers ttl=1 locally."""
+    device, source = doctor.read_route(group)
+    if device is None:
+        return f"no route for {group} ({source})"
+    flags = doctor.read_links().get(device, set())
+    if not {"UP", "MULTICAST"} <= flags:
+        return f"{group} routes to {device}, which is not UP with MULTICAST ({', '.join(sorted(flags))})"
+    return None
+
+
+@pytest.mark.skipif(not SIM_BRIDGE.exists(), reason="sim_bridge is not built")
+def test_non_default_url_with_ttl():
+    """sim_bridge on its own group and port with ttl=1: heard there, not on the default URL."""
+    problem = multicast_route_problem("239.255.76.68")
+    if problem:
+        pytest.skip(f"multicast cannot work on this host: {problem} (tools/workcell doctor prints the fix)")
+    port = random.randint(20000, 60000)
+    url = f"udpm://239.255.76.68:{port}?ttl=1"
+    # A start time no other run uses, so traffic of other tests on the default URL cannot count.
+    start_utime = 4_000_000_000_000_000 + random.randint(0, 10**12)
+    on_url = Recorder(url, "DSA_STATUS")
+    on_default = Recorder(doctor.DEFAULT_LCM_URL, "DSA_STATUS")
+    default_group_same_port = Recorder(f"udpm://239.255.76.67:{port}?ttl=0", "DSA_STATUS")
+    sim = subprocess.Popen([str(SIM_BRIDGE), "--scene", str(SCENE), "--mode", "realtime", "--duration", "2",
+                            "--lcm-url", url, "--start-utime", str(start_utime)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    pump([on_url, on_default, default_group_same_port], while_running=sim)
+    _, err = sim.communicate(timeout=10)
+    assert sim.returncode == 0, err
+    heard = dsa_status_from_this_run(on_url.received, start_utime)
+    assert heard, "no DSA_STATUS on the ttl=1 URL"
+    assert [m.seq for m in heard] == sorted(m.seq for m in heard)
+    assert dsa_status_from_this_run(on_default.received, start_utime) == []
+    assert dsa_status_from_this_run(default_group_same_port.received, start_utime) == []

@@ -1,0 +1,459 @@
+"""workcell.lcm_tools: lcm-spy, lcm-logger and lcm-logplayer set up for the workcell types.
+
+    python -m workcell.lcm_tools spy [--lcm-url URL] [--print-classpath | --check]
+    python -m workcell.lcm_tools log [NAME] [--channels REGEX] [--lcm-url URL] [--dir DIR]
+    python -m workcell.lcm_tools replay FILE [--speed X] [--channels REGEX] [--lcm-url URL] [--loop]
+    python -m workcell.lcm_tools replay FILE --to-python MODULE:FUNCTION [--speed X] [--channels REGEX]
+
+(`tools/workcell spy|log|replay ...` runs these.) The tools are the ones the lcm wheel ships
+(site-packages/bin and share/java); this module finds them, puts the project's types jar
+(<build>/lcmtypes/workcell_lcmtypes.jar) on lcm-spy's class path so that every channel decodes,
+names log files, forwards Ctrl-C so the logger closes its file cleanly, and says plainly what is
+missing. `replay --to-python` runs a log through a Python function offline, with
+workcell.logfile. Channel regexes match the whole channel name, as LCM's do. docs/tools.md.
+"""
+import argparse
+import datetime
+import importlib
+import os
+import re
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import traceback
+import warnings
+import zipfile
+from pathlib import Path
+
+import workcell
+from workcell.doctor import DEFAULT_LCM_URL, default_url, parse_lcm_url
+
+TYPES_JAR = Path("lcmtypes") / "workcell_lcmtypes.jar"
+# Besides lcm.jar, lcm-spy's charts need these (the wheel's lcm-spy script lists the same).
+SPY_SUPPORT_JARS = ("jchart2d-*.jar", "xmlgraphics-commons-*.jar", "jide-oss-*.jar")
+SPY_MAIN_CLASS = "lcm.spy.Spy"
+# lcm.jar's class discovery, the one lcm-spy's type database runs at start-up.
+CLASS_DISCOVERER = "lcm.util.ClassDiscoverer"
+JAVA_OPTIONS = ("-server", "-Djava.net.preferIPv4Stack=true", "-ea")
+DEFAULT_JVM_MEMORY = "-Xmx128m -Xms64m"
+LOG_SYNC_WORD = b"\xed\xa1\xda\x01"  # every lcm-logger event starts with it
+LOG_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+BUILD_HINT = "run tools/workcell build"
+SETUP_HINT = "run tools/workcell setup (it installs the lcm wheel into .venv)"
+
+
+class ToolError(Exception):
+    """A user-facing problem: the message says what is wrong and what to do."""
+
+
+def repo_root():
+    return Path(workcell.__file__).resolve().parents[2]
+
+
+# ----------------------------------------------------------------------------- finding LCM's tools
+
+def lcm_install_prefix():
+    """The folder holding the lcm wheel's bin/ and share/java/ (site-packages)."""
+    try:
+        import lcm
+    except ImportError:
+        raise ToolError(f"the lcm Python package is not installed: {SETUP_HINT}")
+    return Path(lcm.__file__).resolve().parents[1]
+
+
+def lcm_executable(name):
+    """Path of an LCM command-line tool: the wheel's, else one on PATH."""
+    candidate = lcm_install_prefix() / "bin" / name
+    if candidate.is_file() and os.access(candidate, os.X_OK):
+        return str(candidate)
+    on_path = shutil.which(name)
+    if on_path:
+        return on_path
+    raise ToolError(f"{name} not found (not in {candidate.parent}, not on PATH): {SETUP_HINT}")
+
+
+def lcm_java_dir():
+    """The folder with lcm.jar: the wheel's share/java, else a system-wide one."""
+    for folder in (lcm_install_prefix() / "share" / "java", Path("/usr/local/share/java"),
+                   Path("/usr/share/java")):
+        if (folder / "lcm.jar").is_file():
+            return folder
+    raise ToolError(f"lcm.jar not found (looked in {lcm_install_prefix() / 'share' / 'java'}): {SETUP_HINT}")
+
+
+def types_jar():
+    """The project's jar of generated Java message classes; ToolError if missing or out of date."""
+    jar = Path(workcell.BUILD_DIR) / TYPES_JAR
+    if not jar.is_file():
+        raise ToolError(f"the message types jar {jar} does not exist: {BUILD_HINT}")
+    missing = sorted(set(expected_type_names()) - jar_type_names(jar))
+    if missing:
+        raise ToolError(f"{jar} lacks {', '.join(missing)} (it is older than the message types): {BUILD_HINT}")
+    return jar
+
+
+def expected_type_names():
+    """The generated message types, from the Python side of the same build."""
+    try:
+        from workcell import lcmtypes
+    except ImportError:
+        raise ToolError(f"the Python message types are not built in {workcell.BUILD_DIR}: {BUILD_HINT}")
+    return tuple(lcmtypes.TYPES)
+
+
+def jar_type_names(jar):
+    """Names of the classes workcell/<name>.class in a jar (inner classes left out)."""
+    try:
+        with zipfile.ZipFile(jar) as archive:
+            entries = archive.namelist()
+    except (zipfile.BadZipFile, OSError) as error:
+        raise ToolError(f"{jar} is not a readable jar ({error}): {BUILD_HINT}")
+    names = set()
+    for entry in entries:
+        folder, _, file = entry.rpartition("/")
+        if folder == "workcell" and file.endswith(".class") and "$" not in file:
+            names.add(file[:-len(".class")])
+    return names
+
+
+def spy_classpath():
+    """lcm-spy's class path: lcm.jar, the jars its charts need, then the workcell types."""
+    java_dir = lcm_java_dir()
+    jars = [java_dir / "lcm.jar"]
+    for pattern in SPY_SUPPORT_JARS:
+        found = sorted(java_dir.glob(pattern))
+        if not found:
+            raise ToolError(f"lcm-spy needs {pattern} beside {java_dir / 'lcm.jar'}, and it is missing: {SETUP_HINT}")
+        jars.append(found[-1])
+    jars.append(types_jar())
+    return os.pathsep.join(str(jar) for jar in jars)
+
+
+def java_executable():
+    java = shutil.which("java")
+    if not java:
+        raise ToolError("java not found: lcm-spy is a Java program; install a Java runtime "
+                        "(sudo apt-get install default-jre)")
+    return java
+
+
+def spy_command(java, classpath, lcm_url):
+    """The java command line that runs lcm-spy (as the wheel's lcm-spy script does)."""
+    memory = shlex.split(os.environ.get("LCM_JVM_OPT") or DEFAULT_JVM_MEMORY)
+    return [java, *JAVA_OPTIONS, *memory, "-cp", classpath, SPY_MAIN_CLASS, "--lcm-url", lcm_url]
+
+
+def discover_spy_types(java, classpath):
+    """The workcell types lcm-spy finds and loads on this class path, headless.
+
+    Runs lcm.jar's ClassDiscoverer, the scan lcm-spy's type database does at start-up: it loads
+    every class of every jar on the class path. Returns (names loaded, load errors).
+    """
+    environment = dict(os.environ)
+    environment.pop("CLASSPATH", None)  # the scan adds $CLASSPATH; test the class path alone
+    try:
+        done = subprocess.run([java, "-Djava.awt.headless=true", "-cp", classpath, CLASS_DISCOVERER],
+                              capture_output=True, text=True, timeout=60, env=environment)
+    except subprocess.TimeoutExpired:
+        raise ToolError("java did not finish scanning the class path within 60 s")
+    loaded, errors = set(), []
+    lines = done.stdout.splitlines()
+    for i, line in enumerate(lines):
+        fields = line.split()
+        if len(fields) >= 3 and fields[-2] == "class" and fields[-1].startswith("workcell."):
+            loaded.add(fields[-1][len("workcell."):])
+        # A class that fails to load is reported on three lines: the error, "jar: ...", "class: ...".
+        # Only ours matter (lcm-spy's chart jars hold classes for other platforms' look and feel).
+        elif line.startswith("ClassDiscoverer:") and "class: workcell/" in " ".join(lines[i + 1:i + 3]):
+            errors.append(line.strip())
+    if done.returncode != 0:
+        errors.append(f"java exited with {done.returncode}: {done.stderr.strip()[-500:]}")
+    return loaded, errors
+
+
+def has_display(environ=os.environ):
+    return bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
+
+
+def cmd_spy(args):
+    url = checked_url(args.lcm_url)
+    java = java_executable()
+    classpath = spy_classpath()
+    if args.print_classpath:
+        print(classpath)
+        print(shlex.join(spy_command("java", classpath, url)))
+        return 0
+    if args.check:
+        return report_spy_check(java, classpath)
+    if not has_display():
+        raise ToolError("no display ($DISPLAY is not set): lcm-spy is a window. On a desktop, run it there "
+                        "(ssh -X also works), or print the class path and command with "
+                        "`tools/workcell spy --print-classpath`; `--check` tests the types headless")
+    command = spy_command(java, classpath, url)
+    print(f"lcm-spy on {url} with {len(expected_type_names())} workcell types", flush=True)
+    os.execv(java, command)
+
+
+def report_spy_check(java, classpath):
+    expected = set(expected_type_names())
+    loaded, errors = discover_spy_types(java, classpath)
+    for error in errors:
+        print(f"  {error}", file=sys.stderr)
+    missing = sorted(expected - loaded)
+    if missing:
+        raise ToolError(f"lcm-spy cannot load {', '.join(missing)} from {types_jar()}: {BUILD_HINT}")
+    print(f"lcm-spy loads all {len(expected)} workcell types: {', '.join(sorted(expected))}")
+    return 0
+
+
+# ----------------------------------------------------------------------------- log and replay
+
+def checked_url(text):
+    """The URL to use (default: $LCM_DEFAULT_URL, else the workcell default), validated."""
+    url = text or default_url()
+    try:
+        parse_lcm_url(url)
+    except ValueError as error:
+        raise ToolError(str(error))
+    return url
+
+
+def checked_regex(text):
+    if text is None:
+        return None
+    try:
+        re.compile(text)
+    except re.error as error:
+        raise ToolError(f"--channels {text!r} is not a valid regular expression ({error})")
+    return text
+
+
+def new_log_path(folder, name, now):
+    """logs/<name>-YYYYmmdd-HHMMSS.lcmlog, with -2, -3 ... if that exists (lcm-logger will not overwrite)."""
+    stem = f"{name}-{now:%Y%m%d-%H%M%S}"
+    path = folder / f"{stem}.lcmlog"
+    counter = 2
+    while path.exists():
+        path = folder / f"{stem}-{counter}.lcmlog"
+        counter += 1
+    return path
+
+
+def run_forwarding_signals(command, quiet=False):
+    """Run a child to its end, handing SIGINT/SIGTERM on to it so that it closes its file.
+
+    A Ctrl-C in a terminal reaches the child directly (same process group) and once more through
+    here; LCM's tools take a second SIGINT like the first. `quiet` drops the child's stdout (its
+    errors go to stderr). Returns (exit code, interrupted).
+    """
+    interrupted, children = [], []
+
+    def forward(signum, _frame):
+        interrupted.append(signum)
+        for child in children:
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT)
+
+    # The handlers go in before the child starts, so no signal falls between the two.
+    previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        child = subprocess.Popen(command, stdout=subprocess.DEVNULL if quiet else None)
+        children.append(child)
+        if interrupted:
+            child.send_signal(signal.SIGINT)
+        while True:
+            try:
+                return child.wait(), bool(interrupted)
+            except InterruptedError:
+                continue
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def cmd_log(args):
+    url = checked_url(args.lcm_url)
+    channels = checked_regex(args.channels)
+    if not LOG_NAME.fullmatch(args.name):
+        raise ToolError(f"log name {args.name!r}: use letters, digits, '_', '-' and '.' "
+                        "(it becomes part of the file name)")
+    folder = Path(args.dir) if args.dir else repo_root() / "logs"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ToolError(f"cannot create the log folder {folder}: {error.strerror}")
+    path = new_log_path(folder, args.name, datetime.datetime.now())
+    command = [lcm_executable("lcm-logger"), "--quiet", "--lcm-url", url]
+    if channels:
+        command += ["--channel", channels]
+    command.append(str(path))
+    print(path, flush=True)
+    print(f"logging {channels or 'every channel'} on {url}; Ctrl-C stops", file=sys.stderr, flush=True)
+    code, interrupted = run_forwarding_signals(command)
+    if code != 0 and not (interrupted and path.exists()):
+        raise ToolError(f"lcm-logger stopped with exit code {code} (its message is above)")
+    size = path.stat().st_size if path.exists() else 0
+    print(f"wrote {path} ({size} bytes)", file=sys.stderr)
+    return 0
+
+
+def checked_log_file(text):
+    """A readable lcm-logger file; ToolError naming what is wrong otherwise."""
+    path = Path(text)
+    if not path.exists():
+        raise ToolError(f"no such log file: {path}")
+    if not path.is_file():
+        raise ToolError(f"{path} is not a file")
+    try:
+        with path.open("rb") as f:
+            head = f.read(len(LOG_SYNC_WORD))
+    except OSError as error:
+        raise ToolError(f"cannot read {path}: {error.strerror}")
+    if not head:
+        raise ToolError(f"{path} is empty: the logger recorded no message")
+    if head != LOG_SYNC_WORD:
+        raise ToolError(f"{path} is not an lcm-logger file (it does not start with the sync word "
+                        f"0x{LOG_SYNC_WORD.hex().upper()})")
+    return path
+
+
+def cmd_replay(args):
+    path = checked_log_file(args.file)
+    channels = checked_regex(args.channels)
+    if args.speed is not None and not args.speed > 0:
+        raise ToolError(f"--speed {args.speed:g}: give a positive factor (1 = as logged, 2 = twice as fast)")
+    if args.to_python:
+        if args.lcm_url:
+            raise ToolError("--to-python replays offline, without the network: drop --lcm-url")
+        return replay_to_python(path, args.to_python, channels, args.speed, args.loop)
+    url = checked_url(args.lcm_url)
+    speed = 1.0 if args.speed is None else args.speed
+    command = [lcm_executable("lcm-logplayer"), "--speed", repr(speed), "--lcm-url", url]
+    if channels:
+        command += ["--regexp", channels]
+    command.append(str(path))
+    print(f"replaying {path} ({channels or 'every channel'}) on {url} at speed {speed:g}"
+          + (", looping; Ctrl-C stops" if args.loop else ""), file=sys.stderr, flush=True)
+    while True:
+        # quiet: lcm-logplayer's stdout says only "Using playback speed", once per pass.
+        code, interrupted = run_forwarding_signals(command, quiet=True)
+        if interrupted:
+            return 0
+        if code != 0:
+            raise ToolError(f"lcm-logplayer stopped with exit code {code} (its message is above)")
+        if not args.loop:
+            return 0
+
+
+def load_handler(spec):
+    """MODULE:FUNCTION -> the function (the current folder is importable, as with python -m)."""
+    module_name, _, function_name = spec.partition(":")
+    if not module_name or not function_name:
+        raise ToolError(f"--to-python {spec!r}: give MODULE:FUNCTION, e.g. my_analysis:on_message")
+    if "" not in sys.path and os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        raise ToolError(f"--to-python: cannot import {module_name!r} ({error})")
+    function = getattr(module, function_name, None)
+    if not callable(function):
+        raise ToolError(f"--to-python: {module_name} has no function {function_name!r}")
+    return function
+
+
+def replay_to_python(path, spec, channels, speed, loop):
+    """Run the log through handler(channel, msg, utime) offline; utime is the message's own."""
+    handler = load_handler(spec)
+    try:
+        from workcell import logfile
+    except ImportError as error:
+        raise ToolError(f"--to-python needs workcell.logfile, which does not import here ({error})")
+
+    def call(channel, msg):
+        handler(channel, msg, msg.utime)
+
+    while True:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                result = logfile.replay_to_python(path, {}, channels_regex=channels, speed=speed,
+                                                  default_handler=call)
+            except logfile.LogError as error:
+                raise ToolError(str(error))
+            except KeyboardInterrupt:
+                return 0
+            except Exception:
+                traceback.print_exc()
+                raise ToolError(f"the handler {spec} raised (traceback above); the replay stopped")
+        for warning in caught:
+            print(f"warning: {warning.message}", file=sys.stderr)
+        handled = sum(result.handled.values())
+        refused = sum(result.refused.values())
+        print(f"{handled} messages to {spec}" + (f", {refused} did not decode and were skipped" if refused else ""),
+              file=sys.stderr)
+        if not loop:
+            return 0
+
+
+# ----------------------------------------------------------------------------- command line
+
+def build_parser():
+    parser = argparse.ArgumentParser(
+        prog="workcell", description="LCM's spy, logger and player, set up for the workcell message types "
+        "(docs/tools.md).")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="{spy,log,replay}")
+    url_help = f"LCM URL (default: $LCM_DEFAULT_URL, else {DEFAULT_LCM_URL})"
+    regex_help = "only channels whose whole name matches this regular expression"
+
+    spy = commands.add_parser("spy", help="lcm-spy with every workcell type decoded",
+                              description="Run lcm-spy with the workcell types jar on its class path.")
+    spy.add_argument("--lcm-url", metavar="URL", help=url_help)
+    mode = spy.add_mutually_exclusive_group()
+    mode.add_argument("--print-classpath", action="store_true",
+                      help="print the class path and the java command instead of running it (no display needed)")
+    mode.add_argument("--check", action="store_true",
+                      help="check headless that lcm-spy finds and loads every workcell type")
+    spy.set_defaults(run=cmd_spy)
+
+    log = commands.add_parser("log", help="record LCM traffic into logs/",
+                              description="Record LCM traffic with lcm-logger into "
+                              "logs/<NAME>-YYYYmmdd-HHMMSS.lcmlog (the path is printed first). Ctrl-C stops.")
+    log.add_argument("name", nargs="?", default="workcell", metavar="NAME",
+                     help="first part of the file name (default: workcell)")
+    log.add_argument("--channels", metavar="REGEX", help=regex_help)
+    log.add_argument("--lcm-url", metavar="URL", help=url_help)
+    log.add_argument("--dir", metavar="DIR", help="folder for the log (default: logs/ at the top of the checkout)")
+    log.set_defaults(run=cmd_log)
+
+    replay = commands.add_parser("replay", help="play a log back onto LCM, or through a Python function",
+                                 description="Play an lcm-logger file back onto LCM with lcm-logplayer, or "
+                                 "with --to-python through a Python function offline.")
+    replay.add_argument("file", metavar="FILE", help="the lcm-logger file")
+    replay.add_argument("--speed", type=float, metavar="X",
+                        help="playback speed factor (default: 1 on LCM, as fast as possible with --to-python)")
+    replay.add_argument("--channels", metavar="REGEX", help=regex_help)
+    replay.add_argument("--lcm-url", metavar="URL", help=url_help)
+    replay.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
+    replay.add_argument("--to-python", metavar="MODULE:FUNCTION",
+                        help="no network: call FUNCTION(channel, msg, utime) for each message, "
+                        "msg decoded, utime its utime field")
+    replay.set_defaults(run=cmd_replay)
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except ToolError as error:
+        print(f"workcell {args.command}: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:  # Ctrl-C outside a child's run (between two --loop passes): a stop
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
