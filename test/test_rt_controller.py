@@ -5,6 +5,7 @@ import os
 import random
 import signal
 import subprocess
+import tempfile
 import time
 
 import lcm
@@ -26,16 +27,17 @@ STATUS = lcmtypes.controller_status_t
 class Cell:
     """sim_bridge (lockstep) + rt_controller on a private LCM port, and a listener."""
 
-    def __init__(self, scene="empty_cell", controller_args=()):
+    def __init__(self, scene="empty_cell", controller_args=(), mode="lockstep"):
         self.url = f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
+        self._stderr = {}  # pid -> file; files, not pipes: a chatty process must never block on a full pipe
         self.bus = lcm.LCM(self.url)
         self.statuses, self.dsa = [], []
         self.bus.subscribe("CONTROLLER_STATUS", lambda _, d: self.statuses.append(lcmtypes.decode(d, STATUS)))
         self.bus.subscribe("DSA_STATUS", self._on_dsa)
         self.controller = self.start_controller(controller_args)
-        self.sim = subprocess.Popen([SIM, "--scene", os.path.join(SCENES, scene + ".yaml"), "--mode", "lockstep",
-                                     "--lcm-url", self.url, "--lockstep-timeout-ms", "200"],
-                                    stderr=subprocess.PIPE, text=True)
+        scene_file = scene if scene.endswith(".yaml") else os.path.join(SCENES, scene + ".yaml")
+        self.sim = self._popen([SIM, "--scene", scene_file, "--mode", mode, "--lcm-url", self.url,
+                                "--lockstep-timeout-ms", "200"])
         self.seq = 0
 
     def _on_dsa(self, _, data):
@@ -45,8 +47,14 @@ class Cell:
             pass  # the tests themselves inject foreign packets on this channel
 
     def start_controller(self, args=()):
-        proc = subprocess.Popen([CONTROLLER, "--lcm-url", self.url, *args], stderr=subprocess.PIPE, text=True)
+        proc = self._popen([CONTROLLER, "--lcm-url", self.url, *args])
         time.sleep(0.3)  # let it subscribe before the emulator's first status
+        return proc
+
+    def _popen(self, args):
+        f = tempfile.TemporaryFile(mode="w+")
+        proc = subprocess.Popen(args, stderr=f, text=True)
+        self._stderr[proc.pid] = f
         return proc
 
     def sim_time(self):
@@ -92,8 +100,14 @@ class Cell:
         for p in (self.sim, self.controller):
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
-        outs = [p.communicate(timeout=30)[1] for p in (self.sim, self.controller)]
-        return outs
+        for p in (self.sim, self.controller):
+            p.wait(timeout=30)
+        return [self._stderr_of(p) for p in (self.sim, self.controller)]
+
+    def _stderr_of(self, proc):
+        f = self._stderr[proc.pid]
+        f.seek(0)
+        return f.read()
 
 
 @pytest.fixture
@@ -463,3 +477,59 @@ def test_keep_in_zone_stops_the_reference(cell):
     assert last.tcp_pose.position[2] > -0.05 - 1e-3
     assert any(s.safety_limits & STATUS.LIMIT_WORKSPACE for s in cell.statuses)
     assert min(s.tcp_pose.position[2] for s in cell.statuses) < 0.3  # it did go down first
+
+
+def test_real_time_mode_holds_tracks_leads_around_the_cylinder_and_refuses_bad_input(payload_file, tmp_path):
+    """The same cell with sim_bridge paced by the wall clock (1 kHz), not in lockstep.
+
+    This VM has no real-time kernel: a bare 1 kHz timer loop here stalls for tens of milliseconds
+    now and then (bench/README.md). The scene copy therefore gives the emulated amplifier a
+    100-cycle watchdog instead of 4, so that a host stall holds the last command rather than
+    tripping; the figures are the lockstep tests' bounds, loosened for the jitter."""
+    scene = tmp_path / "cylinders_realtime.yaml"
+    scene.write_text(open(os.path.join(SCENES, "cylinders_scenario_1.yaml")).read() + "\nwatchdog_cycles: 100\n")
+    config = tmp_path / "controller.yaml"
+    config.write_text(open(CONFIG).read() + f"\npayload_file: {payload_file}\n")
+    cell = Cell(str(scene), ["--config", str(config)], mode="realtime")
+    try:
+        cell.run_for(1.0)
+        # Hold.
+        p0 = np.array(cell.statuses[-1].tcp_pose.position)
+        cell.run_for(2.0)
+        drift = np.linalg.norm(np.array(cell.statuses[-1].tcp_pose.position) - p0)
+        assert drift < 5e-4, f"hold drift {drift * 1e3:.2f} mm in 2 s"
+        # Track a joint target.
+        q0 = cell.q()
+        target = q0 + np.array([0.15, 0.0, 0.0, 0.2, 0.0, 0.3])
+        cell.command(CMD.MODE_JOINT_TARGET, joint_target=list(target), speed_scale=0.5)
+        cell.run_for(3.0)
+        assert cell.statuses[-1].state == STATUS.STATE_DONE
+        assert np.max(np.abs(cell.q() - target)) < 3e-3
+        # Refuse bad input and keep holding.
+        q1 = cell.q()
+        seq = cell.command(CMD.MODE_JOINT_TARGET, joint_target=[0.0, float("nan"), 0.0, 0.0, 0.0, 0.0])
+        assert cell.statuses[-1].rejected_seq == seq and "non-finite" in cell.statuses[-1].rejection
+        cell.command(CMD.MODE_JOINT_TARGET, joint_target=list(q0), speed_scale=0.5)
+        cell.run_for(3.0)
+        assert np.max(np.abs(cell.q() - q0)) < 3e-3
+        # Lead-through: the operator pushes the handle down onto the bar of Table 4.1 scenario I.
+        cell.command(CMD.MODE_LEAD_THROUGH)
+        cell.run_for(0.5)
+        w = lcmtypes.external_wrench_t()
+        w.frame, w.force, w.torque = "handle", [0.0, 0.0, -5.0], [0.0, 0.0, 0.0]
+        cell.bus.publish("OPERATOR_WRENCH", w.encode())
+        first = len(cell.statuses)
+        cell.run_for(1.5)
+        push = cell.statuses[first:]
+        moved = np.array(push[-1].tcp_pose.position) - np.array(push[0].tcp_pose.position)
+        assert moved[2] < -0.02, "the robot did not follow the operator's push"
+        assert min(s.clearance for s in push) > 0.0, "the robot reached the cylinder"
+        assert any(s.filter_active for s in push), "the filter never acted"
+        # A command that misses its cycle on this host is flagged (ALARM_LATE_COMMAND, latched but
+        # not stopping the servo); nothing else may be raised and the servo must stay on.
+        late = lcmtypes.dsa_status_t.ALARM_LATE_COMMAND
+        others = {d.alarm & ~late for d in cell.dsa if d.alarm & ~late}
+        assert not others, f"the amplifier raised alarms {others}"
+        assert all(d.servo_state == lcmtypes.dsa_status_t.SERVO_ON for d in cell.dsa[-3000:])
+    finally:
+        cell.close()
