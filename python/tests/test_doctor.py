@@ -1,13 +1,12 @@
-"""workcell.doctor: the URL parser, the host-state parsers on canned output, the judgements, and
-the whole doctor on this machine (it must pass here: no FAIL)."""
+"""workcell.doctor: the host-state parsers on canned output, the judgements (URL, route, buffers,
+self-test), and the whole doctor on this machine (it must pass here: no FAIL). The URL parser
+itself is workcell.bus's (test_bus.py)."""
 import os
 import random
 import subprocess
 import sys
 
-import pytest
-
-from workcell import doctor
+from workcell import bus, doctor
 from workcell.doctor import FAIL, OK, WARN
 
 ROUTE_GET_ETH0 = ('[{"type":"multicast","dst":"239.255.76.67","dev":"eth0","prefsrc":"192.0.2.2",'
@@ -36,38 +35,15 @@ def private_url():
 
 
 def url(text):
-    return doctor.parse_lcm_url(text)
+    return bus.parse_lcm_url(text)
 
 
 # ----------------------------------------------------------------------------- URL
 
-def test_default_url_parses_as_this_host_only():
-    parsed = url(doctor.DEFAULT_LCM_URL)
-    assert (parsed.provider, parsed.group, parsed.port, parsed.ttl) == ("udpm", "239.255.76.67", 7667, 0)
+def test_default_url_is_judged_this_host_only():
+    parsed = url(bus.DEFAULT_LCM_URL)
     assert doctor.check_url(parsed).status == OK
     assert "this host only" in doctor.check_url(parsed).detail
-
-
-def test_udpm_defaults_and_options():
-    parsed = url("udpm://?ttl=1&recv_buf_size=2097152")
-    assert (parsed.group, parsed.port, parsed.ttl, parsed.recv_buf_size) == ("239.255.76.67", 7667, 1, 2097152)
-    assert url("memq://").provider == "memq"
-
-
-@pytest.mark.parametrize("text, words", [
-    ("239.255.76.67:7667", "not an LCM URL"),
-    ("udp://239.255.76.67:7667", "unknown LCM provider"),
-    ("udpm://192.168.1.4:7667", "not a multicast group"),
-    ("udpm://239.255.76.300:7667", "not an IPv4 address"),
-    ("udpm://239.255.76.67:70000", "port"),
-    ("udpm://239.255.76.67:76x7", "port"),
-    ("udpm://239.255.76.67:7667?ttl=256", "ttl="),
-    ("udpm://239.255.76.67:7667?ttl=-1", "ttl="),
-    ("udpm://239.255.76.67:7667?ttl", "malformed options"),
-])
-def test_bad_urls_say_what_is_wrong(text, words):
-    with pytest.raises(ValueError, match=words):
-        doctor.parse_lcm_url(text)
 
 
 def test_ttl_scope():
@@ -80,15 +56,13 @@ def test_ttl_scope():
 
 
 def test_lcm_default_url_environment():
-    assert doctor.check_default_url_env({}, doctor.DEFAULT_LCM_URL).status == OK
+    assert doctor.check_default_url_env({}, bus.DEFAULT_LCM_URL).status == OK
     other = "udpm://239.255.76.68:7668?ttl=1"
-    check = doctor.check_default_url_env({"LCM_DEFAULT_URL": other}, doctor.DEFAULT_LCM_URL)
+    check = doctor.check_default_url_env({"LCM_DEFAULT_URL": other}, bus.DEFAULT_LCM_URL)
     assert check.status == WARN
     assert "sim_bridge" in check.detail and "--lcm-url" in check.fix
-    broken = doctor.check_default_url_env({"LCM_DEFAULT_URL": "udpm://1.2.3.4:5"}, doctor.DEFAULT_LCM_URL)
+    broken = doctor.check_default_url_env({"LCM_DEFAULT_URL": "udpm://1.2.3.4:5"}, bus.DEFAULT_LCM_URL)
     assert broken.status == FAIL
-    assert doctor.default_url({"LCM_DEFAULT_URL": other}) == other
-    assert doctor.default_url({}) == doctor.DEFAULT_LCM_URL
 
 
 # ----------------------------------------------------------------------------- parsers of host state
@@ -119,7 +93,7 @@ def test_link_parsers():
 
 def test_route_to_an_interface_without_multicast_fails_with_the_fix():
     links = doctor.parse_ip_link_json(LINKS_ETH0_NO_MULTICAST)
-    check = doctor.check_multicast_route(url(doctor.DEFAULT_LCM_URL), doctor.parse_route_get_json(ROUTE_GET_ETH0),
+    check = doctor.check_multicast_route(url(bus.DEFAULT_LCM_URL), doctor.parse_route_get_json(ROUTE_GET_ETH0),
                                          links)
     assert check.status == FAIL
     assert "eth0" in check.detail and "MULTICAST" in check.detail
@@ -129,21 +103,21 @@ def test_route_to_an_interface_without_multicast_fails_with_the_fix():
 def test_no_route_at_all_fails_with_the_loopback_fix():
     links = doctor.parse_ip_link_json(LINKS_ETH0_NO_MULTICAST)
     route = doctor.parse_proc_net_route(PROC_ROUTE_LAN_ONLY, "239.255.76.67")
-    check = doctor.check_multicast_route(url(doctor.DEFAULT_LCM_URL), route, links, source="/proc/net/route")
+    check = doctor.check_multicast_route(url(bus.DEFAULT_LCM_URL), route, links, source="/proc/net/route")
     assert check.status == FAIL and "no route" in check.detail
     assert "ip link set lo multicast on" in check.fix and "ip route add 224.0.0.0/4 dev lo" in check.fix
 
 
 def test_loopback_route_without_multicast_flag_needs_only_the_flag():
     links = doctor.parse_ip_link_json(LINKS_ETH0_NO_MULTICAST)
-    check = doctor.check_multicast_route(url(doctor.DEFAULT_LCM_URL), "lo", links)
+    check = doctor.check_multicast_route(url(bus.DEFAULT_LCM_URL), "lo", links)
     assert check.status == FAIL and check.fix == "sudo ip link set lo multicast on"
 
 
 def test_good_routes_pass():
     links = doctor.parse_ip_link_json(LINKS_GOOD)
-    assert doctor.check_multicast_route(url(doctor.DEFAULT_LCM_URL), "lo", links).status == OK
-    assert doctor.check_multicast_route(url(doctor.DEFAULT_LCM_URL), "eth0", links).status == OK
+    assert doctor.check_multicast_route(url(bus.DEFAULT_LCM_URL), "lo", links).status == OK
+    assert doctor.check_multicast_route(url(bus.DEFAULT_LCM_URL), "eth0", links).status == OK
     lan = url("udpm://239.255.76.68:7668?ttl=1")
     assert doctor.check_multicast_route(lan, "eth0", links, interface="eth0").status == OK
 
@@ -177,15 +151,15 @@ def test_kinect_stream_needs_megabytes():
 
 
 def test_small_default_buffer_warns_with_the_sysctl_fix():
-    check = doctor.check_receive_buffers(url(doctor.DEFAULT_LCM_URL), rmem_default=212992, rmem_max=212992)
+    check = doctor.check_receive_buffers(url(bus.DEFAULT_LCM_URL), rmem_default=212992, rmem_max=212992)
     assert check.status == WARN and "212992" in check.detail and "6291456" in check.detail
     assert check.fix == "sudo sysctl -w net.core.rmem_max=6291456 net.core.rmem_default=6291456"
-    roomy_max = doctor.check_receive_buffers(url(doctor.DEFAULT_LCM_URL), rmem_default=212992, rmem_max=4194304)
+    roomy_max = doctor.check_receive_buffers(url(bus.DEFAULT_LCM_URL), rmem_default=212992, rmem_max=4194304)
     assert "recv_buf_size=3145728" in roomy_max.fix
 
 
 def test_recv_buf_size_in_the_url_is_what_counts():
-    assert doctor.check_receive_buffers(url(doctor.DEFAULT_LCM_URL), 8388608, 8388608).status == OK
+    assert doctor.check_receive_buffers(url(bus.DEFAULT_LCM_URL), 8388608, 8388608).status == OK
     asked = url("udpm://239.255.76.67:7667?ttl=0&recv_buf_size=4000000")
     assert doctor.effective_receive_buffer(asked, 212992, 4194304) == 8000000
     assert doctor.check_receive_buffers(asked, 212992, 4194304).status == OK

@@ -17,7 +17,7 @@ import lcm
 import pytest
 
 import workcell
-from workcell import doctor, lcm_tools, lcmtypes
+from workcell import bus, doctor, lcm_tools, lcmtypes
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"
@@ -367,7 +367,7 @@ def test_non_default_url_with_ttl():
     # A start time no other run uses, so traffic of other tests on the default URL cannot count.
     start_utime = 4_000_000_000_000_000 + random.randint(0, 10**12)
     on_url = Recorder(url, "DSA_STATUS")
-    on_default = Recorder(doctor.DEFAULT_LCM_URL, "DSA_STATUS")
+    on_default = Recorder(bus.DEFAULT_LCM_URL, "DSA_STATUS")
     default_group_same_port = Recorder(f"udpm://239.255.76.67:{port}?ttl=0", "DSA_STATUS")
     sim = subprocess.Popen([str(SIM_BRIDGE), "--scene", str(SCENE), "--mode", "realtime", "--duration", "2",
                             "--lcm-url", url, "--start-utime", str(start_utime)],

@@ -39,8 +39,8 @@ from pathlib import Path
 import yaml
 
 import workcell
+from workcell.bus import DEFAULT_LCM_URL
 
-DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
 ROOT = Path(workcell.__file__).resolve().parents[2]
 
 EXIT_OK = 0

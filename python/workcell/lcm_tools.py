@@ -28,7 +28,7 @@ import zipfile
 from pathlib import Path
 
 import workcell
-from workcell.doctor import DEFAULT_LCM_URL, default_url, parse_lcm_url
+from workcell.bus import DEFAULT_LCM_URL, default_url, parse_lcm_url
 
 TYPES_JAR = Path("lcmtypes") / "workcell_lcmtypes.jar"
 # Besides lcm.jar, lcm-spy's charts need these (the wheel's lcm-spy script lists the same).

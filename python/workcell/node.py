@@ -40,13 +40,13 @@ import time
 import lcm
 
 import workcell
+from workcell.bus import DEFAULT_LCM_URL, default_url
 
 try:
     from workcell import lcmtypes
 except ImportError:  # not built yet: --help still answers, Node() says what is missing
     lcmtypes = None
 
-DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
 NODE_STATUS_CHANNEL = "NODE_STATUS"
 SIM_CLOCK_CHANNEL = "SIM_CLOCK"
 HEARTBEAT_PERIOD_S = 1.0
@@ -71,11 +71,6 @@ def _require_lcmtypes():
                         "workcell); run tools/workcell build or set WORKCELL_BUILD_DIR"
                         % workcell.BUILD_DIR)
     return lcmtypes
-
-
-def default_lcm_url():
-    """$LCM_DEFAULT_URL if set, else DEFAULT_LCM_URL (ttl=0: nothing leaves the host)."""
-    return os.environ.get("LCM_DEFAULT_URL") or DEFAULT_LCM_URL
 
 
 def add_node_arguments(parser, default_name=None):
@@ -243,7 +238,7 @@ class Node:
         self._status_cls = self._types.node_status_t
         self._workcell_types = tuple(self._types.TYPES.values())
         self.name = str(name)
-        self.lcm_url = None if lcm_instance is not None else (lcm_url or default_lcm_url())
+        self.lcm_url = None if lcm_instance is not None else (lcm_url or default_url())
         self.lc = lcm_instance if lcm_instance is not None else _open_lcm(self.lcm_url)
         self.clock = NodeClock()
         self.log = log.getChild(self.name)
