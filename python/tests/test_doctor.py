@@ -58,9 +58,13 @@ def test_ttl_scope():
 def test_lcm_default_url_environment():
     assert doctor.check_default_url_env({}, bus.DEFAULT_LCM_URL).status == OK
     other = "udpm://239.255.76.68:7668?ttl=1"
+    # The C++ processes read the variable too, so a non-default value is fine on its own ...
+    agreed = doctor.check_default_url_env({"LCM_DEFAULT_URL": other}, other)
+    assert agreed.status == OK and other in agreed.detail
+    # ... but not when the doctor was told to check another URL.
     check = doctor.check_default_url_env({"LCM_DEFAULT_URL": other}, bus.DEFAULT_LCM_URL)
     assert check.status == WARN
-    assert "sim_bridge" in check.detail and "--lcm-url" in check.fix
+    assert bus.DEFAULT_LCM_URL in check.detail and f"--lcm-url '{bus.DEFAULT_LCM_URL}'" in check.fix
     broken = doctor.check_default_url_env({"LCM_DEFAULT_URL": "udpm://1.2.3.4:5"}, bus.DEFAULT_LCM_URL)
     assert broken.status == FAIL
 

@@ -380,3 +380,44 @@ def test_non_default_url_with_ttl():
     assert [m.seq for m in heard] == sorted(m.seq for m in heard)
     assert dsa_status_from_this_run(on_default.received, start_utime) == []
     assert dsa_status_from_this_run(default_group_same_port.received, start_utime) == []
+
+
+RT_CONTROLLER = Path(workcell.BUILD_DIR) / "rt_controller" / "rt_controller"
+
+
+@pytest.mark.skipif(not (SIM_BRIDGE.exists() and RT_CONTROLLER.exists()), reason="the C++ processes are not built")
+def test_cpp_processes_take_the_url_from_lcm_default_url(tmp_path):
+    """Without --lcm-url, sim_bridge and rt_controller open $LCM_DEFAULT_URL, as liblcm intends."""
+    url = private_url()
+    environment = {**os.environ, "LCM_DEFAULT_URL": url}
+    start_utime = 5_000_000_000_000_000 + random.randint(0, 10**12)
+    on_url = Recorder(url, "DSA_STATUS|CONTROLLER_STATUS")
+    on_default = Recorder(bus.DEFAULT_LCM_URL, "DSA_STATUS")
+    with open(tmp_path / "rt_controller.err", "w") as controller_err, \
+            open(tmp_path / "sim_bridge.err", "w") as sim_err:
+        controller = subprocess.Popen([str(RT_CONTROLLER)], env=environment,
+                                      stdout=subprocess.DEVNULL, stderr=controller_err)
+        try:
+            sim = subprocess.Popen([str(SIM_BRIDGE), "--scene", str(SCENE), "--mode", "realtime", "--duration", "1",
+                                    "--start-utime", str(start_utime)],
+                                   env=environment, stdout=subprocess.DEVNULL, stderr=sim_err)
+            pump([on_url, on_default], while_running=sim)
+            assert sim.wait(timeout=10) == 0, (tmp_path / "sim_bridge.err").read_text()
+        finally:
+            controller.send_signal(signal.SIGINT)
+            controller.wait(timeout=10)
+    assert dsa_status_from_this_run(on_url.received, start_utime), "sim_bridge did not publish on $LCM_DEFAULT_URL"
+    assert "CONTROLLER_STATUS" in {channel for channel, _ in on_url.received}, \
+        "rt_controller did not answer on $LCM_DEFAULT_URL: " + (tmp_path / "rt_controller.err").read_text()
+    assert dsa_status_from_this_run(on_default.received, start_utime) == []
+
+
+@pytest.mark.parametrize("program", ["sim_bridge/sim_bridge", "rt_controller/rt_controller",
+                                     "rt_controller/ft_calibrate"])
+def test_cpp_help_names_lcm_default_url(program):
+    path = Path(workcell.BUILD_DIR) / program
+    if not path.exists():
+        pytest.skip(f"{program} is not built")
+    done = subprocess.run([str(path), "--help"], capture_output=True, text=True, timeout=30)
+    assert done.returncode == 0
+    assert f"$LCM_DEFAULT_URL if set, else {bus.DEFAULT_LCM_URL}" in done.stdout

@@ -5,8 +5,10 @@
     parse_lcm_url(text)      an LcmUrl (provider, group, port, ttl, recv_buf_size), or a
                              ValueError that says what is wrong with the text
 
-The order of default_url() is liblcm's own (`lcm_create(NULL)`) and the `lcm` module's.
-docs/many_machines.md says when to change the URL.
+The order of default_url() is liblcm's own (`lcm_create(NULL)`) and the `lcm` module's; the C++
+processes follow it too (lcmtypes/include/workcell/lcm_url.hpp), so a process started without
+--lcm-url joins the same bus whichever language it is written in. docs/many_machines.md says
+when to change the URL.
 """
 import dataclasses
 import ipaddress

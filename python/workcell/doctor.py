@@ -193,7 +193,12 @@ def check_url(url):
 
 
 def check_default_url_env(environ, url_in_use):
-    """$LCM_DEFAULT_URL: which processes read it and whether it agrees with the URL checked."""
+    """$LCM_DEFAULT_URL: valid, and the same URL as the one checked?
+
+    Every workcell process started without --lcm-url reads it (the Python tools and nodes through
+    workcell.bus, sim_bridge, rt_controller and ft_calibrate through workcell/lcm_url.hpp, lcm-spy
+    through liblcm). A launch does not: it uses its file's lcm_url or its --lcm-url.
+    """
     value = environ.get("LCM_DEFAULT_URL")
     if not value:
         return Check("$LCM_DEFAULT_URL", OK, f"not set: every workcell process uses {DEFAULT_LCM_URL} "
@@ -202,14 +207,13 @@ def check_default_url_env(environ, url_in_use):
         parse_lcm_url(value)
     except ValueError as error:
         return Check("$LCM_DEFAULT_URL", FAIL, str(error), "unset LCM_DEFAULT_URL or give it a valid URL")
-    if value != DEFAULT_LCM_URL:
-        note = (f"set to {value}; the Python tools and lcm-spy use it, but sim_bridge and rt_controller "
-                f"do not (they default to {DEFAULT_LCM_URL})")
-        if value != url_in_use:
-            note += f", and it differs from the URL checked ({url_in_use})"
-        return Check("$LCM_DEFAULT_URL", WARN, note, f"pass --lcm-url '{value}' to every process "
-                     "(launch files take --lcm-url), or unset LCM_DEFAULT_URL")
-    return Check("$LCM_DEFAULT_URL", OK, f"set to the workcell default {value}")
+    if value != url_in_use:
+        return Check("$LCM_DEFAULT_URL", WARN,
+                     f"set to {value}, not the URL checked ({url_in_use}): processes started without "
+                     "--lcm-url use the variable's", f"check that one (tools/workcell doctor without "
+                     f"--lcm-url), or give every process --lcm-url '{url_in_use}'")
+    return Check("$LCM_DEFAULT_URL", OK, f"set to {value}: every workcell process uses it unless given "
+                 "--lcm-url (a launch uses its file's lcm_url or --lcm-url)")
 
 
 def check_multicast_route(url, route_dev, links, interface=None, source="ip route get"):

@@ -17,6 +17,7 @@
 #include "workcell/controller_status_t.hpp"
 #include "workcell/core/kinematics.hpp"
 #include "workcell/dsa_status_t.hpp"
+#include "workcell/lcm_url.hpp"
 #include "workcell/wrench_t.hpp"
 
 using namespace workcell;
@@ -45,10 +46,19 @@ struct Listener {
   }
 };
 
+void usage(std::ostream& out) {
+  out << "usage: ft_calibrate --output FILE [--lcm-url URL] [--settle S] [--average S]\n"
+         "F/T identification through a running rt_controller; writes the payload file it loads.\n"
+         "  --settle   seconds (DSA_STATUS time) to let each pose settle (default 1)\n"
+         "  --average  seconds of FT_WRENCH averaged per pose (default 0.5)\n"
+         "  --lcm-url  default $LCM_DEFAULT_URL if set, else "
+      << kDefaultLcmUrl << "\n";
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string output, url = "udpm://239.255.76.67:7667?ttl=0";
+  std::string output, url = default_lcm_url();
   double settle = 1.0, average = 0.5;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -56,8 +66,11 @@ int main(int argc, char** argv) {
     else if (i + 1 < argc && a == "--lcm-url") url = argv[++i];
     else if (i + 1 < argc && a == "--settle") settle = std::stod(argv[++i]);
     else if (i + 1 < argc && a == "--average") average = std::stod(argv[++i]);
-    else {
-      std::cerr << "usage: ft_calibrate --output FILE [--lcm-url URL] [--settle S] [--average S]\n";
+    else if (a == "-h" || a == "--help") {
+      usage(std::cout);
+      return 0;
+    } else {
+      usage(std::cerr);
       return 2;
     }
   }

@@ -14,6 +14,7 @@
 #include <map>
 
 #include "controller.hpp"
+#include "workcell/lcm_url.hpp"
 #include "workcell/packet_decoder.hpp"
 #include "workcell/core/model.hpp"
 
@@ -30,7 +31,8 @@ void usage(std::ostream& out) {
          "The 1 kHz controller: answers each DSA_STATUS with a DSA_COMMAND; takes CONTROLLER_COMMAND,\n"
          "FT_WRENCH, OBSTACLES and SKILL_MODEL; publishes CONTROLLER_STATUS every N cycles (default 10).\n"
          "  --config   default rt_controller/config/controller.yaml of the source tree\n"
-         "  --lcm-url  default udpm://239.255.76.67:7667?ttl=0\n";
+         "  --lcm-url  default $LCM_DEFAULT_URL if set, else "
+      << kDefaultLcmUrl << "\n";
 }
 
 class Node {
@@ -100,7 +102,7 @@ class Node {
 
 int main(int argc, char** argv) {
   std::string config_path = std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml";
-  std::string url = "udpm://239.255.76.67:7667?ttl=0";
+  std::string url = default_lcm_url();
   int status_every = 10;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];

@@ -22,6 +22,7 @@
 
 #include "camera_rig.hpp"
 #include "emulator.hpp"
+#include "workcell/lcm_url.hpp"
 #include "workcell/packet_decoder.hpp"
 #include "workcell/sim_clock_t.hpp"
 
@@ -38,7 +39,7 @@ struct Options {
   std::string mode = "lockstep";
   double duration = 0.0;  // s of simulated time; 0 = until stopped
   uint32_t seed = 1;
-  std::string lcm_url = "udpm://239.255.76.67:7667?ttl=0";
+  std::string lcm_url = default_lcm_url();
   int lockstep_timeout_ms = 100;
   int64_t start_utime = 0;
 };
@@ -52,7 +53,8 @@ void usage(std::ostream& out) {
          "               advances without one); freerun: as fast as possible (default for scenes without a robot)\n"
          "  --duration   simulated seconds to run (default: until SIGINT/SIGTERM)\n"
          "  --seed       seed of every noise source (default 1)\n"
-         "  --lcm-url    default udpm://239.255.76.67:7667?ttl=0 (nothing leaves the host)\n";
+         "  --lcm-url    default $LCM_DEFAULT_URL if set, else "
+      << kDefaultLcmUrl << " (nothing leaves the host)\n";
 }
 
 Options parse(int argc, char** argv) {
