@@ -276,6 +276,7 @@ def test_a_bad_url_is_a_clear_error():
 def test_url_defaults_and_common_arguments(monkeypatch):
     import argparse
     monkeypatch.setenv("LCM_DEFAULT_URL", "memq://")
+    monkeypatch.delenv("WORKCELL_PROCESS_NAME", raising=False)
     parser = node_module.add_node_arguments(argparse.ArgumentParser(), default_name="planner")
     args = parser.parse_args(["--lcm-url", "udpm://239.255.76.67:7700?ttl=0"])
     assert (args.name, args.lcm_url) == ("planner", "udpm://239.255.76.67:7700?ttl=0")
@@ -283,6 +284,30 @@ def test_url_defaults_and_common_arguments(monkeypatch):
     node = Node("from_env", parser.parse_args([]).lcm_url, handle_signals=False)
     assert node.lcm_url == "memq://"
     node.shutdown()
+
+
+def test_the_name_a_launch_file_gives(monkeypatch):
+    import argparse
+    monkeypatch.setenv("WORKCELL_PROCESS_NAME", "left_camera")
+    bus = lcm.LCM("memq://")
+    node = Node(lcm_instance=bus, handle_signals=False)
+    assert node.name == "left_camera" and node.status().name == "left_camera"
+    node.shutdown()
+    assert Node("explicit", lcm_instance=bus, handle_signals=False).name == "explicit"
+    parser = node_module.add_node_arguments(argparse.ArgumentParser(), default_name="planner")
+    assert parser.parse_args([]).name == "left_camera"      # the launcher's name beats the default
+    assert parser.parse_args(["--name", "mine"]).name == "mine"
+    assert node_module.add_node_arguments(argparse.ArgumentParser()).parse_args([]).name == "left_camera"
+
+
+def test_a_node_without_any_name_says_how_to_give_one(monkeypatch, capsys):
+    import argparse
+    monkeypatch.delenv("WORKCELL_PROCESS_NAME", raising=False)
+    with pytest.raises(ValueError, match="WORKCELL_PROCESS_NAME"):
+        Node(lcm_instance=lcm.LCM("memq://"), handle_signals=False)
+    with pytest.raises(SystemExit):
+        node_module.add_node_arguments(argparse.ArgumentParser()).parse_args([])
+    assert "--name" in capsys.readouterr().err
 
 
 def test_node_clock_epochs():

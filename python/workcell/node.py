@@ -47,6 +47,8 @@ try:
 except ImportError:  # not built yet: --help still answers, Node() says what is missing
     lcmtypes = None
 
+# The launcher (workcell.launch) gives each process its name in this variable.
+PROCESS_NAME_VARIABLE = "WORKCELL_PROCESS_NAME"
 NODE_STATUS_CHANNEL = "NODE_STATUS"
 SIM_CLOCK_CHANNEL = "SIM_CLOCK"
 HEARTBEAT_PERIOD_S = 1.0
@@ -73,13 +75,24 @@ def _require_lcmtypes():
     return lcmtypes
 
 
+def launched_name(environ=os.environ):
+    """The name a launch file gave this process ($WORKCELL_PROCESS_NAME), or None."""
+    return environ.get(PROCESS_NAME_VARIABLE) or None
+
+
 def add_node_arguments(parser, default_name=None):
-    """Add the options every node takes: --lcm-url and --name."""
+    """Add the options every node takes: --lcm-url and --name.
+
+    --name defaults to $WORKCELL_PROCESS_NAME (so a launched node reports its launch-file name),
+    else to `default_name`; with neither it is required.
+    """
     parser.add_argument("--lcm-url", default=None, metavar="URL",
                         help="LCM URL (default: $LCM_DEFAULT_URL, else %s)" % DEFAULT_LCM_URL)
-    parser.add_argument("--name", default=default_name, required=default_name is None,
-                        help="the node's name in its heartbeats"
-                             + (" (default: %s)" % default_name if default_name else ""))
+    name = launched_name() or default_name
+    fallback = " (default: $%s, else %s)" % (PROCESS_NAME_VARIABLE, default_name) if default_name \
+        else " (default: $%s)" % PROCESS_NAME_VARIABLE
+    parser.add_argument("--name", default=name, required=name is None,
+                        help="the node's name in its heartbeats" + fallback)
     return parser
 
 
@@ -230,10 +243,12 @@ class _ElapsedTime:
 class Node:
     """A process on the workcell bus. See the module docstring."""
 
-    def __init__(self, name, lcm_url=None, *, lcm_instance=None, follow_sim_clock=True,
+    def __init__(self, name=None, lcm_url=None, *, lcm_instance=None, follow_sim_clock=True,
                  handle_signals=True, heartbeat_period_s=HEARTBEAT_PERIOD_S):
+        name = name or launched_name()
         if not name:
-            raise ValueError("a node needs a name")
+            raise ValueError("a node needs a name: pass one, or start it from a launch file "
+                             "(which sets $%s)" % PROCESS_NAME_VARIABLE)
         self._types = _require_lcmtypes()
         self._status_cls = self._types.node_status_t
         self._workcell_types = tuple(self._types.TYPES.values())
