@@ -253,9 +253,9 @@ def test_replay_honours_the_channel_filter(recorded_log):
 HANDLER_MODULE = '''
 import json, os
 
-def on_message(channel, msg, utime):
+def on_message(channel, msg, log_utime):
     with open(os.environ["REPLAY_OUT"], "a") as out:
-        out.write(json.dumps([channel, type(msg).__name__, msg.seq, utime]) + "\\n")
+        out.write(json.dumps([channel, type(msg).__name__, msg.seq, log_utime]) + "\\n")
 '''
 
 
@@ -268,11 +268,15 @@ def test_replay_to_python_calls_the_handler_offline(recorded_log, tmp_path):
                             env={**os.environ, "REPLAY_OUT": str(out)})
     assert code == 0, err
     calls = [tuple(json.loads(line)) for line in out.read_text().splitlines()]
+    # The third argument is the logger's timestamp of each event, read here with lcm's own reader.
+    logged = [(event.channel, event.timestamp) for event in lcm.EventLog(str(path), "r")
+              if event.channel in LOGGED_CHANNELS]
     expected = []
-    for channel, data in sent:
+    for (channel, data), (logged_channel, log_utime) in zip(sent, logged, strict=True):
+        assert channel == logged_channel
         msg = lcmtypes.decode(data)
-        expected.append((channel, type(msg).__name__, msg.seq, msg.utime))
-    assert calls == expected
+        expected.append((channel, type(msg).__name__, msg.seq, log_utime))
+    assert calls == expected  # and not the messages' own utime (1_000_000 + i, known_message)
     assert f"{KNOWN_COUNT} messages" in err
 
 

@@ -243,6 +243,15 @@ def test_replay_to_python_calls_handlers_in_log_order(log_path):
     assert seen == ["FT_WRENCH"] * 20 and only.handled == {"FT_WRENCH": 20}
 
 
+def test_replay_to_python_passes_the_log_time_when_asked(log_path):
+    statuses, others = [], []
+    logfile.replay_to_python(log_path, {"CONTROLLER_STATUS": lambda msg, t: statuses.append((msg.utime, t))},
+                             default_handler=lambda ch, msg, t: others.append((ch, t)), with_log_time=True)
+    # The logger's timestamps (write_log), not the messages' own utime (1000 * i).
+    assert statuses == [(1000 * i, START_UTIME + 10_000 * i) for i in range(20)]
+    assert others == [("FT_WRENCH", START_UTIME + 10_000 * i + 500) for i in range(20)]
+
+
 def test_replay_counts_undecodable_events_and_paces_with_speed(tmp_path):
     path = write_log(tmp_path / "r.lcm", n=3,
                      extra=[(START_UTIME + 30_000, "FT_WRENCH", b"\x01\x02")])

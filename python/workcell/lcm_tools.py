@@ -365,22 +365,18 @@ def load_handler(spec):
 
 
 def replay_to_python(path, spec, channels, speed, loop):
-    """Run the log through handler(channel, msg, utime) offline; utime is the message's own."""
+    """Run the log through handler(channel, msg, log_utime) offline; log_utime is the logger's time."""
     handler = load_handler(spec)
     try:
         from workcell import logfile
     except ImportError as error:
         raise ToolError(f"--to-python needs workcell.logfile, which does not import here ({error})")
-
-    def call(channel, msg):
-        handler(channel, msg, msg.utime)
-
     while True:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:
                 result = logfile.replay_to_python(path, {}, channels_regex=channels, speed=speed,
-                                                  default_handler=call)
+                                                  default_handler=handler, with_log_time=True)
             except logfile.LogError as error:
                 raise ToolError(str(error))
             except KeyboardInterrupt:
@@ -438,8 +434,9 @@ def build_parser():
     replay.add_argument("--lcm-url", metavar="URL", help=url_help)
     replay.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
     replay.add_argument("--to-python", metavar="MODULE:FUNCTION",
-                        help="no network: call FUNCTION(channel, msg, utime) for each message, "
-                        "msg decoded, utime its utime field")
+                        help="no network: call FUNCTION(channel, msg, log_utime) for each message, "
+                        "msg decoded, log_utime when the logger received it (µs; the message's own "
+                        "time is msg.utime)")
     replay.set_defaults(run=cmd_replay)
     return parser
 

@@ -6,8 +6,9 @@
     ch.to_csv("out.csv", ["joint_position", "tcp_pose.position"])
 
     summarize(path) / channels(path)     per-channel counts, types, times
-    replay_to_python(path, {"DSA_STATUS": on_status}, speed=None)
-                                         call handlers in log order (None = as fast as possible)
+    replay_to_python(path, {"DSA_STATUS": on_status}, speed=None, with_log_time=False)
+                                         call handlers in log order (None = as fast as possible;
+                                         with_log_time: also pass the logger's timestamp)
 
 The file format is LCM's event log: events one after another, each a big-endian header (sync
 word 0xEDA1DA01, int64 event number, int64 timestamp in µs, int32 channel length, int32 data
@@ -496,12 +497,17 @@ class ReplayResult:
     truncated_offset: int = None
 
 
-def replay_to_python(path, handlers, channels_regex=None, speed=None, default_handler=None):
+def replay_to_python(path, handlers, channels_regex=None, speed=None, default_handler=None,
+                     with_log_time=False):
     """Call `handlers[channel](msg)` for each event of the log, in log order, offline.
 
     Each event is decoded by its fingerprint; undecodable ones are counted in `refused` and
     skipped. `channels_regex` (a full-match regex) restricts the channels; `default_handler`,
     if given, is called as `default_handler(channel, msg)` for channels without a handler.
+    With `with_log_time`, every handler gets the event's log timestamp too, `handler(msg,
+    log_utime)` and `default_handler(channel, msg, log_utime)`: when lcm-logger received the
+    message (µs, the logger's clock), which is not the message's own `msg.utime` (the sender's,
+    simulated time under emulation).
     `speed` None replays as fast as possible, 1.0 at the logged pace, 2.0 twice as fast.
     Exceptions from the handlers propagate (offline, a handler bug should stop the replay).
     """
@@ -530,11 +536,12 @@ def replay_to_python(path, handlers, channels_regex=None, speed=None, default_ha
             except ValueError:
                 result.refused[event.channel] += 1
                 continue
+            arguments = (msg, event.utime) if with_log_time else (msg,)
             handler = handlers.get(event.channel)
             if handler is not None:
-                handler(msg)
+                handler(*arguments)
             else:
-                default_handler(event.channel, msg)
+                default_handler(event.channel, *arguments)
             result.handled[event.channel] += 1
         result.truncated_offset = reader.truncated_offset
     return result
