@@ -41,16 +41,19 @@ struct Options {
   uint32_t seed = 1;
   std::string lcm_url = default_lcm_url();
   int lockstep_timeout_ms = 100;
+  double max_speed = 0.0;  // lockstep/freerun: at most this many times real time; 0 = no limit
   int64_t start_utime = 0;
 };
 
 void usage(std::ostream& out) {
   out << "usage: sim_bridge --scene FILE [--mode realtime|lockstep|freerun] [--duration S] [--seed N]\n"
-         "                  [--lcm-url URL] [--lockstep-timeout-ms MS] [--start-utime US]\n"
+         "                  [--lcm-url URL] [--lockstep-timeout-ms MS] [--max-speed X] [--start-utime US]\n"
          "Emulates the cell's hardware (DSA, F/T sensor, gripper, cameras) on LCM; see docs/scenes.md.\n"
          "  --mode       realtime: 1 kHz on the wall clock; lockstep (default): each tick waits for the\n"
          "               controller's DSA_COMMAND (at most --lockstep-timeout-ms, default 100, then it\n"
          "               advances without one); freerun: as fast as possible (default for scenes without a robot)\n"
+         "  --max-speed  lockstep and freerun: never run more than X times faster than real time (e.g. 1:\n"
+         "               deterministic like lockstep, paced like real time, for watching and logging)\n"
          "  --duration   simulated seconds to run (default: until SIGINT/SIGTERM)\n"
          "  --seed       seed of every noise source (default 1)\n"
          "  --lcm-url    default $LCM_DEFAULT_URL if set, else "
@@ -72,11 +75,13 @@ Options parse(int argc, char** argv) {
     else if (a == "--seed") o.seed = static_cast<uint32_t>(std::stoul(value()));
     else if (a == "--lcm-url") o.lcm_url = value();
     else if (a == "--lockstep-timeout-ms") o.lockstep_timeout_ms = std::stoi(value());
+    else if (a == "--max-speed") o.max_speed = std::stod(value());
     else if (a == "--start-utime") o.start_utime = std::stoll(value());
     else if (a == "-h" || a == "--help") { usage(std::cout); std::exit(0); }
     else throw std::invalid_argument("unknown argument '" + a + "'");
   }
   if (o.scene.empty()) throw std::invalid_argument("--scene is required");
+  if (!(o.max_speed >= 0.0)) throw std::invalid_argument("--max-speed must be >= 0 (0: no limit)");
   if (o.mode != "realtime" && o.mode != "lockstep" && o.mode != "freerun") {
     throw std::invalid_argument("--mode must be realtime, lockstep or freerun, got '" + o.mode + "'");
   }
@@ -301,6 +306,16 @@ int main(int argc, char** argv) {
       }
     }
     if (g_stop) break;
+    if (opt.max_speed > 0.0 && mode != sim_clock_t::MODE_REALTIME) {
+      // Not ahead of max_speed x real time: handle traffic until this tick's earliest wall time.
+      const auto earliest = wall_start + std::chrono::microseconds(static_cast<int64_t>(
+                                             (emulator->cycle() + 1) * Emulator::kCycleMicros / opt.max_speed));
+      for (;;) {
+        const auto left = std::chrono::duration_cast<std::chrono::microseconds>(earliest - std::chrono::steady_clock::now()).count();
+        if (left <= 0 || g_stop) break;
+        handle_for(lcm, left);
+      }
+    }
     emulator->tick();
     const auto now = std::chrono::steady_clock::now();
     const double window = std::chrono::duration<double>(now - rate_window_start).count();
