@@ -132,6 +132,19 @@ def test_bad_scene_and_arguments_are_reported(tmp_path):
     assert out.returncode == 2 and "--mode" in out.stderr
 
 
+def test_max_speed_paces_free_running_time_and_is_checked():
+    # A bound, not a timing: 0.5 simulated seconds at no more than 1x real time take >= 0.5 s.
+    scene = os.path.join(SCENES, "empty_cell.yaml")
+    start_time = time.monotonic()
+    out = subprocess.run([BINARY, "--scene", scene, "--mode", "freerun", "--max-speed", "1", "--duration", "0.5",
+                          "--lcm-url", url()], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert time.monotonic() - start_time >= 0.5
+    assert "stopped after 500 ticks" in out.stderr
+    out = subprocess.run([BINARY, "--scene", scene, "--max-speed", "-1"], capture_output=True, text=True, timeout=30)
+    assert out.returncode == 2 and "--max-speed" in out.stderr
+
+
 @pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
 def test_kinect_frames_arrive_decodable_and_in_sequence():
     import cv2
