@@ -1,6 +1,7 @@
 """Contract tests across processes: the demo end to end, and messages between two processes on
 the live LCM bus (UDP multicast, ttl=0, so nothing leaves this host)."""
 import os
+import random
 import subprocess
 import sys
 import textwrap
@@ -17,11 +18,18 @@ URL = "udpm://239.255.76.67:7667?ttl=0"
 ENV = dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR)
 
 
-def test_demo_runs_and_meets_every_figure():
-    out = subprocess.run([sys.executable, "-m", "workcell.demo"], capture_output=True, text=True, env=ENV, timeout=120)
+def test_demo_runs_and_meets_every_figure(tmp_path):
+    url = f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
+    out = subprocess.run([sys.executable, "-m", "workcell.demo", "--lcm-url", url, "--logs", str(tmp_path)],
+                         capture_output=True, text=True, env=ENV, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "all steps met their figures" in out.stdout
-    assert "not built yet" in out.stdout  # the demo says what it does not do
+    assert "not there yet" in out.stdout  # the demo says what it does not do
+    # It leaves a log, the scenario's results and the plots in its run folder.
+    (run,) = tmp_path.iterdir()
+    assert len(list(run.glob("*.lcmlog"))) == 1
+    assert {p.name for p in run.glob("*.png")} == {"joints.png", "ft.png"}
+    assert (run / "results.json").exists()
 
 
 def test_status_from_another_process_decodes_and_bad_packets_are_refused():

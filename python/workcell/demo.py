@@ -1,31 +1,38 @@
 """The main demo (`tools/workcell demo`): what the stack can do today, done for real.
 
-The stack has its robot model core, its LCM message types, the emulator of the cell's hardware
-(sim_bridge) and the 1 kHz controller (rt_controller). What the demo does:
+What the demo does:
 
 1. loads the FANUC LR Mate 200iD/7L model (URDF + drive train + collision capsules);
 2. plans a straight-line tool move above a table by analytic IK (nearest branch at each sample),
    checks joint position and speed limits, the motor torques of eqs. (2.3)-(2.4) against the
-   amplifier limits, and the clearance between the robot's capsules and the obstacles;
-3. publishes the obstacles and the joint path on the live LCM bus and decodes what comes back;
-4. starts sim_bridge (lockstep) and rt_controller on their own LCM port, drives the emulated arm
-   to the path's start and along the path as a timed joint trajectory, reads the F/T sensor (the
-   tool's weight), homes the gripper, then kills the controller and watches the amplifier's
-   watchdog trip.
+   amplifier limits, and the clearance between the robot's capsules and obstacles;
+3. launches the cell from launch/demo.yaml — lcm-logger, rt_controller, sim_bridge (lockstep) and
+   the scripted scenario `workcell.demo_scenario` — which holds the arm, drives it to the path and
+   along it as a timed joint trajectory, reads the F/T sensor, homes the gripper, sends a NaN
+   command that must be refused, and identifies the tool's payload with ft_calibrate;
+4. reads the log back (every DSA_STATUS tick present, in order) and plots joint positions and the
+   F/T force into PNGs next to it.
 
-It prints a summary table and exits 0 only when every step met its figure. The planner, learner
-and grasping processes do not exist yet; the demo says so.
+It prints a summary table — what ran, the figures, where the log and plots are — and exits 0
+only when every step met its figure. The planner, learner and grasping processes do not exist
+yet; the demo says so.
 """
 import argparse
+import datetime
+import json
+import os
+import subprocess
 import sys
-import time
+from pathlib import Path
 
 import numpy as np
 
 import workcell
-from workcell import _core, lcmtypes
+from workcell import _core
 
 DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
+ROOT = Path(__file__).resolve().parents[2]
+NOT_YET = "planning (CFS), learning (RLTT), grasping (CPD)"
 
 
 def straight_line(start, goal, duration, rate):
@@ -59,54 +66,18 @@ def _translation(p):
     return T
 
 
-def to_obstacle_message(name, o):
-    msg = lcmtypes.obstacle_t()
-    msg.id = name
-    msg.shape = {
-        _core.ShapeType.SPHERE: lcmtypes.obstacle_t.SHAPE_SPHERE,
-        _core.ShapeType.CAPSULE: lcmtypes.obstacle_t.SHAPE_CAPSULE,
-        _core.ShapeType.BOX: lcmtypes.obstacle_t.SHAPE_BOX,
-        _core.ShapeType.PLANE: lcmtypes.obstacle_t.SHAPE_PLANE,
-    }[o.type]
-    msg.pose.position = list(o.pose[:3, 3])
-    w, x, y, z = _quaternion(o.pose[:3, :3])
-    msg.pose.orientation = [w, x, y, z]
-    msg.radius, msg.half_length, msg.half_extents = o.radius, o.half_length, list(o.half_extents)
-    return msg
+# A pick-and-place style move: tool pointing down, 0.5 m across the table at 0.30 m height, 2 s.
+LINE_START, LINE_GOAL = [0.45, 0.25, 0.30], [0.45, -0.25, 0.30]
+IK_SEED = [0.5, 0.3, -0.2, 0.0, -1.2, 0.0]
 
 
-def _quaternion(R):
-    w = np.sqrt(max(0.0, 1 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
-    x = np.copysign(np.sqrt(max(0.0, 1 + R[0, 0] - R[1, 1] - R[2, 2])) / 2, R[2, 1] - R[1, 2])
-    y = np.copysign(np.sqrt(max(0.0, 1 - R[0, 0] + R[1, 1] - R[2, 2])) / 2, R[0, 2] - R[2, 0])
-    z = np.copysign(np.sqrt(max(0.0, 1 - R[0, 0] - R[1, 1] + R[2, 2])) / 2, R[1, 0] - R[0, 1])
-    return w, x, y, z
+def plan_straight_tool_path(robot, rate=100.0):
+    """The demo's path: times t, joint path (k x 6, IK nearest branch per sample) and velocities.
 
-
-def run(lcm_url):
-    rows = []  # (step, figure, goal, ok)
-    robot = _core.Robot()
-    m = robot.model
-    print(f"workcell demo: robot '{m.name}', {m.dof} joints, tool frame '{m.tool_frame}'")
-    print("  not built yet: the launch/log tools, planning (CFS), learning (RLTT), grasping (CPD); the")
-    print("  path below comes from IK, not from the planner, and runs on the emulator through rt_controller.\n")
-
-    flange = robot.frame_pose(np.zeros(m.dof), "flange")[:3, 3]
-    rows.append(("zero-pose flange (m)", f"({flange[0]:.3f}, {flange[1]:.3f}, {flange[2]:.3f})",
-                 "(0.550, 0.000, 0.805)", np.allclose(flange, [0.55, 0.0, 0.805], atol=1e-12)))
-
-    # A pick-and-place style move: tool pointing down, 0.5 m across the table at 0.30 m height.
-    down = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
-    start, goal = np.eye(4), np.eye(4)
-    start[:3, :3] = goal[:3, :3] = down
-    start[:3, 3] = [0.45, 0.25, 0.30]
-    goal[:3, 3] = [0.45, -0.25, 0.30]
-    n_solutions = len(robot.ik_all(start))
-    rows.append(("IK solutions at the start pose", str(n_solutions), ">= 1", n_solutions >= 1))
-
-    t, poses = straight_line(start, goal, duration=2.0, rate=100.0)
-    seed = np.array([0.5, 0.3, -0.2, 0.0, -1.2, 0.0])
-    path = []
+    Stops early (fewer samples than times) if a sample has no IK solution."""
+    start, goal = _line_poses()
+    t, poses = straight_line(start, goal, duration=2.0, rate=rate)
+    seed, path = np.array(IK_SEED), []
     for T in poses:
         q = robot.ik_nearest(T, seed)
         if q is None:
@@ -114,163 +85,114 @@ def run(lcm_url):
         path.append(q)
         seed = q
     path = np.array(path)
-    reached = len(path) == len(poses)
-    rows.append(("path samples solved by IK", f"{len(path)}/{len(poses)}", "all", reached))
-    if not reached:
-        return _report(rows)
+    qd = np.gradient(path, t[1] - t[0], axis=0) if len(path) > 1 else np.zeros_like(path)
+    return t[: len(path)], path, qd
 
+
+def offline_checks(robot):
+    """Steps 1-2: the model, and the path's IK, limits, motor torques and clearance."""
+    rows = []  # (step, figure, goal, ok)
+    m = robot.model
+    flange = robot.frame_pose(np.zeros(m.dof), "flange")[:3, 3]
+    rows.append(("model: zero-pose flange (m)", f"({flange[0]:.3f}, {flange[1]:.3f}, {flange[2]:.3f})",
+                 "(0.550, 0.000, 0.805)", np.allclose(flange, [0.55, 0.0, 0.805], atol=1e-12)))
+    t, path, qd = plan_straight_tool_path(robot)
+    n_samples = int(round(2.0 * 100)) + 1
+    rows.append(("IK: path samples solved", f"{len(path)}/{n_samples}", "all", len(path) == n_samples))
+    if len(path) < n_samples:
+        return rows
+    _, poses = straight_line(*_line_poses(), duration=2.0, rate=100.0)
     tool_error = max(np.linalg.norm(robot.frame_pose(q)[:3, 3] - T[:3, 3]) for q, T in zip(path, poses))
-    rows.append(("max tool position error (m)", f"{tool_error:.1e}", "< 1e-9", tool_error < 1e-9))
-
-    dt = t[1] - t[0]
-    qd = np.gradient(path, dt, axis=0)
-    qdd = np.gradient(qd, dt, axis=0)
+    rows.append(("IK: max tool position error (m)", f"{tool_error:.1e}", "< 1e-9", tool_error < 1e-9))
+    qdd = np.gradient(qd, t[1] - t[0], axis=0)
     in_limits = np.all((path >= m.lower_limits) & (path <= m.upper_limits))
-    rows.append(("joint positions within limits", "yes" if in_limits else "no", "yes", bool(in_limits)))
+    rows.append(("path: joint positions within limits", "yes" if in_limits else "no", "yes", bool(in_limits)))
     speed_ratio = np.max(np.abs(qd) / m.velocity_limits)
-    rows.append(("peak joint speed / limit", f"{speed_ratio:.2f}", "< 1", speed_ratio < 1.0))
-
+    rows.append(("path: peak joint speed / limit", f"{speed_ratio:.2f}", "< 1", speed_ratio < 1.0))
     tau_m = np.array([robot.motor_torque(q, v, a) for q, v, a in zip(path, qd, qdd)])
     torque_ratio = np.max(np.abs(tau_m) / m.motor_torque_limit)
     worst_axis = int(np.argmax(np.max(np.abs(tau_m), axis=0) / m.motor_torque_limit)) + 1
-    rows.append((f"peak motor torque / limit (J{worst_axis})", f"{torque_ratio:.2f}", "< 1", torque_ratio < 1.0))
-
-    obstacles = scene_obstacles()
+    rows.append((f"path: peak motor torque / limit (J{worst_axis})", f"{torque_ratio:.2f}", "< 1", torque_ratio < 1.0))
+    obstacles = list(scene_obstacles().values())
     # The base turret capsule stands on the table by construction; measure the moving links only.
     moving = [c for c, cap in enumerate(m.capsules) if cap.link >= 2]
-    n_obs = len(obstacles)
-    clearance = min(robot.distances(q, list(obstacles.values()))[c * n_obs + o].distance
-                    for q in path for c in moving for o in range(n_obs))
-    rows.append(("min clearance links 2-6 to obstacles (m)", f"{clearance:.3f}", "> 0.03", clearance > 0.03))
-
-    rows.append(_lcm_round_trip(lcm_url, robot, t, path, qd, qdd, obstacles))
-    rows.extend(_emulator(robot, t, path, qd))
-    return _report(rows)
-
-
-def _lcm_round_trip(lcm_url, robot, t, path, qd, qdd, obstacles):
-    import lcm
-
-    bus = lcm.LCM(lcm_url)
-    now = int(time.time() * 1e6)
-    obs = lcmtypes.obstacle_list_t()
-    obs.utime, obs.seq, obs.frame = now, 0, "base_link"
-    obs.obstacles = [to_obstacle_message(name, o) for name, o in obstacles.items()]
-    obs.num_obstacles = len(obs.obstacles)
-    traj = lcmtypes.joint_trajectory_t()
-    traj.utime = now
-    traj.num_joints, traj.num_knots = robot.model.dof, len(path)
-    traj.joint_names = robot.model.joint_names
-    traj.time_from_start = list(t[: len(path)])
-    traj.positions, traj.velocities, traj.accelerations = path.tolist(), qd.tolist(), qdd.tolist()
-
-    received = {}
-    expected = {"OBSTACLES": lcmtypes.obstacle_list_t, "DEMO_JOINT_PATH": lcmtypes.joint_trajectory_t}
-    for channel, cls in expected.items():
-        bus.subscribe(channel, lambda ch, data, cls=cls: received.__setitem__(ch, lcmtypes.decode(data, cls)))
-    bus.publish("OBSTACLES", obs.encode())
-    bus.publish("DEMO_JOINT_PATH", traj.encode())
-    deadline = time.monotonic() + 2.0
-    while len(received) < len(expected) and time.monotonic() < deadline:
-        bus.handle_timeout(100)
-    ok = (len(received) == 2 and received["OBSTACLES"].encode() == obs.encode()
-          and received["DEMO_JOINT_PATH"].encode() == traj.encode())
-    size = len(obs.encode()) + len(traj.encode())
-    return (f"LCM round trip on {lcm_url.split('?')[0]}", f"{len(received)}/2 messages, {size} B",
-            "2/2 identical", ok)
-
-
-def _emulator(robot, t, path, qd):
-    """Step 4: the emulated cell (sim_bridge) and the controller (rt_controller) in lockstep: the
-    planned path executed on the emulated arm, the F/T sensor, the gripper, and the watchdog when
-    the controller stops."""
-    import os
-    import random
-    import signal
-    import subprocess
-
-    import lcm
-
-    build = workcell.BUILD_DIR
-    scene = os.path.join(workcell.MODEL_DIR, "..", "sim_bridge", "scenes", "empty_cell.yaml")
-    url = f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
-    bus = lcm.LCM(url)
-    got = {"status": [], "dsa": [], "ft": [], "gripper": []}
-    bus.subscribe("CONTROLLER_STATUS", lambda _, d: got["status"].append(lcmtypes.decode(d, lcmtypes.controller_status_t)))
-    bus.subscribe("DSA_STATUS", lambda _, d: got["dsa"].append(lcmtypes.decode(d, lcmtypes.dsa_status_t)))
-    bus.subscribe("FT_WRENCH", lambda _, d: got["ft"].append(lcmtypes.decode(d, lcmtypes.wrench_t)))
-    bus.subscribe("GRIPPER_STATUS", lambda _, d: got["gripper"].append(lcmtypes.decode(d, lcmtypes.gripper_status_t)))
-    controller = subprocess.Popen([os.path.join(build, "rt_controller", "rt_controller"), "--lcm-url", url],
-                                  stderr=subprocess.PIPE, text=True)
-    time.sleep(0.3)
-    sim = subprocess.Popen([os.path.join(build, "sim_bridge", "sim_bridge"), "--scene", scene, "--mode", "lockstep",
-                            "--lcm-url", url, "--lockstep-timeout-ms", "50"], stderr=subprocess.PIPE, text=True)
-    rows = []
-    C = lcmtypes.controller_command_t
-
-    def now():
-        return got["dsa"][-1].utime * 1e-6 if got["dsa"] else 0.0
-
-    def run_for(seconds, until=None):
-        end, deadline = now() + seconds, time.monotonic() + 60
-        while now() < end and time.monotonic() < deadline and not (until and until()):
-            bus.handle_timeout(20)
-
-    def command(seq, mode, **fields):
-        c = C()
-        c.seq, c.mode, c.speed_scale = seq, mode, 1.0
-        for k, v in fields.items():
-            setattr(c, k, v)
-        c.num_joints = len(c.joint_target)
-        bus.publish("CONTROLLER_COMMAND", c.encode())
-
-    try:
-        run_for(1.0)
-        held = bool(got["status"]) and got["status"][-1].state != lcmtypes.controller_status_t.STATE_STOPPED
-        # Go to the start of the planned path, then run the path as a timed joint trajectory.
-        command(1, C.MODE_JOINT_TARGET, joint_target=list(path[0]))
-        run_for(6.0, until=lambda: got["status"] and got["status"][-1].command_seq == 1
-                and got["status"][-1].state == lcmtypes.controller_status_t.STATE_DONE)
-        traj = lcmtypes.joint_trajectory_t()
-        traj.num_joints, traj.num_knots = robot.model.dof, len(path)
-        traj.joint_names = robot.model.joint_names
-        traj.time_from_start = list(t[: len(path)])
-        traj.positions, traj.velocities = path.tolist(), qd.tolist()
-        traj.accelerations = np.zeros_like(path).tolist()
-        first = len(got["status"])
-        command(2, C.MODE_JOINT_TRAJECTORY, trajectory=traj)
-        run_for(t[-1] + 0.5)
-        moving = [s for s in got["status"][first:] if s.command_seq == 2]
-        error = max((np.max(np.abs(np.array(s.joint_position) - np.array(s.joint_reference))) for s in moving), default=1.0)
-        tcp_end = np.array(got["status"][-1].tcp_pose.position)
-        goal = robot.frame_pose(path[-1])[:3, 3]
-        rows.append(("emulator + rt_controller: path tracking error (rad)", f"{error:.1e}", "< 5e-3",
-                     held and error < 5e-3))
-        rows.append(("emulator + rt_controller: TCP at the path's end (mm off)", f"{1000 * np.linalg.norm(tcp_end - goal):.2f}",
-                     "< 2", np.linalg.norm(tcp_end - goal) < 2e-3))
-        weight = 9.81 * 0.57  # gripper and handle beyond the sensor (model/lrmate200id7l.urdf)
-        force = np.mean([np.linalg.norm(w.force) for w in got["ft"][-200:]]) if got["ft"] else 0.0
-        rows.append(("emulator: F/T reads the tool's weight (N)", f"{force:.2f}", f"{weight:.2f} +- 0.3",
-                     abs(force - weight) < 0.3))
-        home = lcmtypes.gripper_command_t()
-        home.seq, home.action = 1, lcmtypes.gripper_command_t.ACTION_HOME
-        bus.publish("GRIPPER_COMMAND", home.encode())
-        run_for(0.5)
-        g = got["gripper"][-1] if got["gripper"] else None
-        rows.append(("emulator: gripper homed (width, mm)", f"{1000 * g.width:.1f}" if g else "-", "48.0",
-                     bool(g and g.homed and abs(g.width - 0.048) < 1e-3)))
-        controller.send_signal(signal.SIGKILL)  # the controller dies: the amplifier must trip
-        deadline = time.monotonic() + 20
-        while not (got["dsa"][-1].alarm & lcmtypes.dsa_status_t.ALARM_WATCHDOG) and time.monotonic() < deadline:
-            bus.handle_timeout(20)
-        tripped = bool(got["dsa"][-1].alarm & lcmtypes.dsa_status_t.ALARM_WATCHDOG)
-        rows.append(("emulator: watchdog trips when the controller dies", "tripped" if tripped else "no", "tripped", tripped))
-    finally:
-        for p in (sim, controller):
-            if p.poll() is None:
-                p.terminate()
-            p.communicate(timeout=30)
+    clearance = min(robot.distances(q, obstacles)[c * len(obstacles) + o].distance
+                    for q in path for c in moving for o in range(len(obstacles)))
+    rows.append(("path: min clearance links 2-6 to obstacles (m)", f"{clearance:.3f}", "> 0.03", clearance > 0.03))
     return rows
+
+
+def _line_poses():
+    """The line's start and goal tool poses: tool z pointing down."""
+    down = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+    start, goal = np.eye(4), np.eye(4)
+    start[:3, :3] = goal[:3, :3] = down
+    start[:3, 3], goal[:3, 3] = LINE_START, LINE_GOAL
+    return start, goal
+
+
+def run_cell(lcm_url, run_dir, linger):
+    """Step 3: launch/demo.yaml — the processes, the scenario, the logger. Returns (rows, exit code)."""
+    results = run_dir / "results.json"
+    command = [sys.executable, "-m", "workcell.launch", str(ROOT / "launch" / "demo.yaml"), "--lcm-url", lcm_url,
+               "--set", f"run_dir={run_dir}", "--set", f"linger={linger}", "--timeout", str(300 + linger)]
+    print(f"\n$ {' '.join(command[1:])}", flush=True)
+    code = subprocess.call(command, env=dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR))
+    rows = []
+    if results.exists():
+        rows = [tuple(r) for r in json.loads(results.read_text())]
+    rows.append(("launch: every process ended cleanly", f"exit {code}", "exit 0", code == 0))
+    return rows
+
+
+def check_log(run_dir):
+    """Step 4: the log read back, and plots of it. Returns (rows, log path, plot paths)."""
+    from workcell import logfile, plot
+
+    logs = sorted(run_dir.glob("*.lcmlog"))
+    if not logs:
+        return [("log: written by lcm-logger", "no log", "a log", False)], None, []
+    log = logs[-1]
+    summary = logfile.summarize(log)
+    counts = {name: c.count for name, c in summary.channels.items()}
+    ticks = logfile.read_channel(log, "DSA_STATUS").field("seq") if counts.get("DSA_STATUS") else np.array([0])
+    published = int(ticks[-1] - ticks[0] + 1)  # sim_bridge numbers its ticks without gaps
+    share = len(ticks) / published
+    rows = [("log: channels recorded", f"{len(counts)} channels, {sum(counts.values())} msgs", ">= 6 channels",
+             len(counts) >= 6),
+            # UDP: a logger that loses the CPU for a while loses packets; say how many.
+            ("log: DSA_STATUS ticks recorded", f"{len(ticks)}/{published} ({100 * share:.2f} %)", ">= 99.9 %",
+             share >= 0.999)]
+    plots = []
+    for channel, fields, name in (("CONTROLLER_STATUS", ["joint_position", "joint_reference"], "joints"),
+                                  ("FT_WRENCH", ["force", "torque"], "ft")):
+        if counts.get(channel):
+            out = run_dir / f"{name}.png"
+            plot.plot_channel(logfile.read_channel(log, channel), fields, out, title=f"demo: {channel}")
+            plots.append(out)
+    rows.append(("plots: written from the log", f"{len(plots)} PNG", "2 PNG", len(plots) == 2))
+    return rows, log, plots
+
+
+def run(lcm_url, linger=0.0, logs_dir=None):
+    robot = _core.Robot()
+    m = robot.model
+    print(f"workcell demo: robot '{m.name}', {m.dof} joints, tool frame '{m.tool_frame}'")
+    print(f"  not built yet: {NOT_YET}; the path below comes from IK, not from the planner.")
+    rows = offline_checks(robot)
+    log, plots = None, []
+    if all(r[3] for r in rows):
+        run_dir = Path(logs_dir or ROOT / "logs") / f"demo-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+        run_dir.mkdir(parents=True, exist_ok=True)
+        rows += run_cell(lcm_url, run_dir, linger)
+        log_rows, log, plots = check_log(run_dir)
+        rows += log_rows
+    print("\nran: lcm-logger, rt_controller, sim_bridge (lockstep), demo_scenario, ft_calibrate")
+    print(f"not there yet: {NOT_YET}")
+    if log:
+        print(f"log: {log}   (tools/workcell replay {log}; tools/workcell plot {log} CHANNEL FIELD)")
+        print(f"plots: {', '.join(str(p) for p in plots)}")
+    return _report(rows)
 
 
 def _report(rows):
@@ -285,9 +207,13 @@ def _report(rows):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--lcm-url", default=DEFAULT_LCM_URL, help="LCM URL (default: %(default)s)")
+    parser.add_argument("--lcm-url", default=os.environ.get("LCM_DEFAULT_URL") or DEFAULT_LCM_URL,
+                        help="LCM URL (default: $LCM_DEFAULT_URL, else %(default)s)")
+    parser.add_argument("--linger", type=float, default=0.0, metavar="S",
+                        help="keep the cell running S more seconds at the end, to watch it in lcm-spy")
+    parser.add_argument("--logs", metavar="DIR", help="folder for the run's log and plots (default: logs/)")
     args = parser.parse_args(argv)
-    return run(args.lcm_url)
+    return run(args.lcm_url, args.linger, args.logs)
 
 
 if __name__ == "__main__":
