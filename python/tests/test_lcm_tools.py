@@ -280,6 +280,17 @@ def test_replay_to_python_calls_the_handler_offline(recorded_log, tmp_path):
     assert f"{KNOWN_COUNT} messages" in err
 
 
+def test_replay_to_python_reads_a_cut_log_with_a_warning(recorded_log, tmp_path):
+    path, _ = recorded_log
+    cut = tmp_path / "cut.lcmlog"
+    cut.write_bytes(path.read_bytes()[:-5])
+    (tmp_path / "replay_handler.py").write_text(HANDLER_MODULE)
+    code, _, err = run_tool("replay", str(cut), "--to-python", "replay_handler:on_message", cwd=tmp_path,
+                            env={**os.environ, "REPLAY_OUT": str(tmp_path / "calls.jsonl")})
+    assert code == 0, err
+    assert "warning:" in err and "truncated" in err and "messages to replay_handler:on_message" in err
+
+
 def test_replay_to_python_reports_a_bad_handler(recorded_log, tmp_path):
     path, _ = recorded_log
     (tmp_path / "broken_handler.py").write_text("def on_message(channel, msg, utime):\n    raise KeyError(channel)\n")

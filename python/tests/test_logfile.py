@@ -303,3 +303,17 @@ def test_no_warnings_on_a_clean_log(log_path):
         warnings.simplefilter("error")
         logfile.read_channel(log_path, "CONTROLLER_STATUS")
         logfile.summarize(log_path)
+
+
+def test_printed_warnings_reach_the_stream_even_when_the_block_fails(log_path, tmp_path):
+    import io
+    cut = tmp_path / "cut.lcm"
+    cut.write_bytes(log_path.read_bytes()[:-3])
+    stream = io.StringIO()
+    with pytest.raises(logfile.LogError, match="NOPE"):
+        with logfile.printed_warnings(stream):
+            logfile.read_channel(cut, "FT_WRENCH")
+            logfile.read_channel(cut, "NOPE")
+    lines = stream.getvalue().splitlines()
+    assert lines and all(line.startswith("warning: ") for line in lines)
+    assert "truncated" in lines[0]

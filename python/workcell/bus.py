@@ -1,9 +1,11 @@
-"""workcell.bus: the LCM URL every workcell process uses, in one place.
+"""workcell.bus: what every workcell process needs to join the bus: the URL and the message types.
 
     DEFAULT_LCM_URL          udpm://239.255.76.67:7667?ttl=0 (ttl=0: nothing leaves the host)
     default_url()            $LCM_DEFAULT_URL if set and not empty, else DEFAULT_LCM_URL
     parse_lcm_url(text)      an LcmUrl (provider, group, port, ttl, recv_buf_size), or a
                              ValueError that says what is wrong with the text
+    message_types(Error)     workcell.lcmtypes, or Error("... not built ...; run tools/workcell
+                             build ...") before the first build
 
 The order of default_url() is liblcm's own (`lcm_create(NULL)`) and the `lcm` module's; the C++
 processes follow it too (lcmtypes/include/workcell/lcm_url.hpp), so a process started without
@@ -14,6 +16,8 @@ import dataclasses
 import ipaddress
 import os
 import urllib.parse
+
+import workcell
 
 DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
 # What LCM itself fills in when a udpm URL leaves the group or the port out.
@@ -42,6 +46,21 @@ class LcmUrl:
 def default_url(environ=os.environ):
     """The URL to use without --lcm-url: $LCM_DEFAULT_URL if set and not empty, else DEFAULT_LCM_URL."""
     return environ.get("LCM_DEFAULT_URL") or DEFAULT_LCM_URL
+
+
+def message_types(error_class=RuntimeError):
+    """The generated message types (workcell.lcmtypes); `error_class` says how to get them if absent.
+
+    Modules call this where they need the types, not at import, so that their --help answers and
+    their errors read well before the first build.
+    """
+    try:
+        from workcell import lcmtypes
+    except ImportError:
+        raise error_class("the workcell message types are not built (no lcmtypes.py in %s/python/"
+                          "workcell); run tools/workcell build or set WORKCELL_BUILD_DIR"
+                          % workcell.BUILD_DIR) from None
+    return lcmtypes
 
 
 def parse_lcm_url(text):

@@ -23,12 +23,11 @@ import signal
 import subprocess
 import sys
 import traceback
-import warnings
 import zipfile
 from pathlib import Path
 
 import workcell
-from workcell.bus import DEFAULT_LCM_URL, default_url, parse_lcm_url
+from workcell.bus import DEFAULT_LCM_URL, default_url, message_types, parse_lcm_url
 
 TYPES_JAR = Path("lcmtypes") / "workcell_lcmtypes.jar"
 # Besides lcm.jar, lcm-spy's charts need these (the wheel's lcm-spy script lists the same).
@@ -96,11 +95,7 @@ def types_jar():
 
 def expected_type_names():
     """The generated message types, from the Python side of the same build."""
-    try:
-        from workcell import lcmtypes
-    except ImportError:
-        raise ToolError(f"the Python message types are not built in {workcell.BUILD_DIR}: {BUILD_HINT}")
-    return tuple(lcmtypes.TYPES)
+    return tuple(message_types(ToolError).TYPES)
 
 
 def jar_type_names(jar):
@@ -372,8 +367,7 @@ def replay_to_python(path, spec, channels, speed, loop):
     except ImportError as error:
         raise ToolError(f"--to-python needs workcell.logfile, which does not import here ({error})")
     while True:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
+        with logfile.printed_warnings():
             try:
                 result = logfile.replay_to_python(path, {}, channels_regex=channels, speed=speed,
                                                   default_handler=handler, with_log_time=True)
@@ -384,8 +378,6 @@ def replay_to_python(path, spec, channels, speed, loop):
             except Exception:
                 traceback.print_exc()
                 raise ToolError(f"the handler {spec} raised (traceback above); the replay stopped")
-        for warning in caught:
-            print(f"warning: {warning.message}", file=sys.stderr)
         handled = sum(result.handled.values())
         refused = sum(result.refused.values())
         print(f"{handled} messages to {spec}" + (f", {refused} did not decode and were skipped" if refused else ""),

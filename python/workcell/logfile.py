@@ -22,6 +22,7 @@ itself: it yields every complete event, and reports a cut tail (`LogChannel.trun
 """
 import argparse
 import collections
+import contextlib
 import csv
 import dataclasses
 import mmap
@@ -34,12 +35,7 @@ import warnings
 
 import numpy as np
 
-import workcell
-
-try:
-    from workcell import lcmtypes
-except ImportError:  # not built yet: --help still answers, reading says what is missing
-    lcmtypes = None
+from workcell.bus import message_types
 
 SYNC_WORD = 0xEDA1DA01
 _SYNC_BYTES = struct.pack(">I", SYNC_WORD)
@@ -67,11 +63,8 @@ class LogCorruptWarning(UserWarning):
 
 
 def _require_lcmtypes():
-    if lcmtypes is None:
-        raise LogError("the workcell message types are not built (no lcmtypes.py in %s/python/"
-                       "workcell); run tools/workcell build or set WORKCELL_BUILD_DIR"
-                       % workcell.BUILD_DIR)
-    return lcmtypes
+    """workcell.lcmtypes, or a LogError saying how to build it (--help answers before a build)."""
+    return message_types(LogError)
 
 
 # ---- the event-log framing ---------------------------------------------------------------------
@@ -549,6 +542,21 @@ def replay_to_python(path, handlers, channels_regex=None, speed=None, default_ha
 
 # ---- python -m workcell.logfile ----------------------------------------------------------------
 
+@contextlib.contextmanager
+def printed_warnings(stream=None):
+    """Print the warnings of the block (a cut log, skipped bytes, undecodable events) at its end.
+
+    For command lines: each becomes a `warning: ...` line on stderr, also when the block fails.
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield
+        finally:
+            for warning in caught:
+                print("warning: %s" % warning.message, file=stream or sys.stderr)
+
+
 def _print_summary(summary):
     print("%s: %d events over %.3f s" % (summary.path, summary.events, summary.duration_s))
     rows = [("channel", "type", "count", "rate [Hz]", "first [s]", "last [s]", "bytes")]
@@ -589,15 +597,12 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if (args.csv or args.fields) and not args.channel:
         parser.error("--csv and --fields need --channel")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with printed_warnings():
         try:
             status = _run(args)
         except LogError as error:
             print("error: %s" % error, file=sys.stderr)
             status = 1
-    for warning in caught:
-        print("warning: %s" % warning.message, file=sys.stderr)
     return status
 
 
@@ -607,10 +612,10 @@ def _run(args):
         return 0
     msg_cls = None
     if args.type_name:
-        msg_cls = _require_lcmtypes().TYPES.get(args.type_name)
+        types = _require_lcmtypes().TYPES
+        msg_cls = types.get(args.type_name)
         if msg_cls is None:
-            raise LogError("no workcell type %r; types: %s"
-                           % (args.type_name, ", ".join(sorted(lcmtypes.TYPES))))
+            raise LogError("no workcell type %r; types: %s" % (args.type_name, ", ".join(sorted(types))))
     channel = read_channel(args.log, args.channel, msg_cls)
     if not args.csv:
         _print_channel(channel)

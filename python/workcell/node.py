@@ -39,13 +39,7 @@ import time
 
 import lcm
 
-import workcell
-from workcell.bus import DEFAULT_LCM_URL, default_url
-
-try:
-    from workcell import lcmtypes
-except ImportError:  # not built yet: --help still answers, Node() says what is missing
-    lcmtypes = None
+from workcell.bus import DEFAULT_LCM_URL, default_url, message_types
 
 # The launcher (workcell.launch) gives each process its name in this variable.
 PROCESS_NAME_VARIABLE = "WORKCELL_PROCESS_NAME"
@@ -65,14 +59,6 @@ log = logging.getLogger("workcell.node")
 
 class NodeError(RuntimeError):
     """A node cannot start or keep running (bad LCM URL, transport failure, no build)."""
-
-
-def _require_lcmtypes():
-    if lcmtypes is None:
-        raise NodeError("the workcell message types are not built (no lcmtypes.py in %s/python/"
-                        "workcell); run tools/workcell build or set WORKCELL_BUILD_DIR"
-                        % workcell.BUILD_DIR)
-    return lcmtypes
 
 
 def launched_name(environ=os.environ):
@@ -249,7 +235,7 @@ class Node:
         if not name:
             raise ValueError("a node needs a name: pass one, or start it from a launch file "
                              "(which sets $%s)" % PROCESS_NAME_VARIABLE)
-        self._types = _require_lcmtypes()
+        self._types = message_types(NodeError)  # not built yet: --help still answers
         self._status_cls = self._types.node_status_t
         self._workcell_types = tuple(self._types.TYPES.values())
         self.name = str(name)

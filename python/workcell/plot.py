@@ -13,13 +13,13 @@ import argparse
 import os
 import re
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
 
 import workcell
 from workcell import logfile
+from workcell.bus import message_types
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 LCM_SOURCE_DIR = ROOT / "lcmtypes"
@@ -67,7 +67,7 @@ def field_unit(msg_cls, path):
             return ""
         unit = _units_of_type(cls.__name__).get(name, "")
         typename = cls.__typenames__[cls.__slots__.index(name)]
-        cls = logfile.lcmtypes.TYPES.get(typename.split(".")[-1]) if "." in typename else None
+        cls = message_types(PlotError).TYPES.get(typename.split(".")[-1]) if "." in typename else None
     return unit
 
 
@@ -172,18 +172,13 @@ def main(argv=None):
                              "emulation) or the logger's receive time")
     args = parser.parse_args(argv)
     output = Path(args.output) if args.output else default_output(args.log, args.channel)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", logfile.LogTruncatedWarning)
-        warnings.simplefilter("always", logfile.LogCorruptWarning)
+    with logfile.printed_warnings():
         try:
             channel = logfile.read_channel(args.log, args.channel)
             plot_channel(channel, args.fields, output, args.title, args.xlim, args.time_base)
         except (logfile.LogError, PlotError) as error:
             print("error: %s" % error, file=sys.stderr)
             return 1
-        finally:
-            for warning in caught:
-                print("warning: %s" % warning.message, file=sys.stderr)
     print(os.fspath(output))
     return 0
 
