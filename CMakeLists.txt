@@ -28,6 +28,7 @@ set(WORKCELL_MODEL_DIR ${CMAKE_SOURCE_DIR}/model)
 
 add_subdirectory(lcmtypes)
 add_subdirectory(core)
+add_subdirectory(kernels)
 add_subdirectory(python)
 add_subdirectory(sim_bridge)
 add_subdirectory(rt_controller)

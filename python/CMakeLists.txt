@@ -4,3 +4,10 @@ target_link_libraries(_core PRIVATE workcell_core)
 set_target_properties(_core PROPERTIES
   LIBRARY_OUTPUT_DIRECTORY ${WORKCELL_PYTHON_OUT}
   BUILD_RPATH "$<TARGET_FILE_DIR:workcell_core>")
+
+# workcell._kernels: the learning code's numeric kernels (DTW), numpy in and out.
+pybind11_add_module(_kernels bindings/kernels_module.cpp)
+target_link_libraries(_kernels PRIVATE workcell_kernels)
+set_target_properties(_kernels PROPERTIES
+  LIBRARY_OUTPUT_DIRECTORY ${WORKCELL_PYTHON_OUT}
+  BUILD_RPATH "$<TARGET_FILE_DIR:workcell_kernels>")

@@ -1,0 +1,22 @@
+# workcell_kernels: the numeric kernels of the learning (and later the grasping) code — dynamic time
+# warping first. Apart from workcell_core (the robot model): nothing here knows about robots, and
+# the core's users do not link it. Python reaches it through workcell._kernels.
+add_library(workcell_kernels SHARED
+  src/dtw.cpp
+)
+target_include_directories(workcell_kernels PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+# -fno-math-errno: sqrt vectorises (nothing reads errno). -ffp-contract=off: no fused multiply-add,
+# so a local cost is the same sum of squares, rounded the same way, as in a plain reference (the
+# tests compare costs exactly).
+target_compile_options(workcell_kernels PRIVATE -O3 -fno-math-errno -ffp-contract=off)
+
+# One gtest executable per kernel.
+function(workcell_kernels_test name)
+  add_executable(${name} test/${name}.cpp)
+  target_link_libraries(${name} PRIVATE workcell_kernels GTest::gtest_main)
+  target_include_directories(${name} PRIVATE ${CMAKE_SOURCE_DIR}/core/test)  # allocation_counter.hpp
+  target_compile_options(${name} PRIVATE -ffp-contract=off)
+  add_test(NAME kernels.${name} COMMAND ${name})
+endfunction()
+
+workcell_kernels_test(dtw_test)
