@@ -39,6 +39,7 @@ class Cell:
         self.sim = self._popen([SIM, "--scene", scene_file, "--mode", mode, "--lcm-url", self.url,
                                 "--lockstep-timeout-ms", "200"])
         self.seq = 0
+        self.applied_force = np.zeros(3)  # the operator wrench in force now
 
     def _on_dsa(self, _, data):
         try:
@@ -80,6 +81,26 @@ class Cell:
                 return
             self.bus.handle_timeout(5)
         raise AssertionError(f"the controller neither took nor refused command {c.seq}")
+
+    def push(self, wrench, timeout=30):
+        """Publish an operator wrench and spin until the emulator applies it (the F/T sensor, which
+        the handle hangs from, shows the change), so that what follows is timed on simulated time
+        from the tick the push began, whatever the wall-clock delay of the packet."""
+        readings = []
+        sub = self.bus.subscribe("FT_WRENCH", lambda _, d: readings.append(np.array(lcmtypes.decode(d, lcmtypes.wrench_t).force)))
+        try:
+            while not readings:
+                self.bus.handle_timeout(20)
+            before = readings[-1]
+            self.bus.publish("OPERATOR_WRENCH", wrench.encode())
+            step = 0.5 * np.linalg.norm(np.array(wrench.force) - self.applied_force)
+            deadline = time.monotonic() + timeout
+            while np.linalg.norm(readings[-1] - before) < step:
+                assert time.monotonic() < deadline, "the emulator did not apply the operator wrench"
+                self.bus.handle_timeout(20)
+            self.applied_force = np.array(wrench.force)
+        finally:
+            self.bus.unsubscribe(sub)
 
     def command(self, mode, **fields):
         c = CMD()
@@ -260,7 +281,7 @@ def test_identification_then_lead_through_follows_the_designed_admittance(tmp_pa
         # designed admittance gives 0.07 m/(N s) x 2 N = 0.14 m/s.
         w = lcmtypes.external_wrench_t()
         w.frame, w.force, w.torque = "handle", [0.0, 4.0, 0.0], [0.0, 0.0, 0.0]
-        cell.bus.publish("OPERATOR_WRENCH", w.encode())
+        cell.push(w)
         cell.run_for(0.5)
         a = cell.statuses[-1]
         cell.run_for(0.5)
@@ -305,12 +326,12 @@ def _lead_through_past_the_cylinder(payload, tmp_path, scenario, push_force, rel
         w = lcmtypes.external_wrench_t()
         w.frame, w.torque = "handle", [0.0, 0.0, 0.0]
         w.force = list(push_force)  # 3 N beyond the deadband: 0.21 m/s
-        cell.bus.publish("OPERATOR_WRENCH", w.encode())
+        cell.push(w)
         first = len(cell.statuses)
         cell.run_for(1.5)
         push = cell.statuses[first:]
         w.force = [-f for f in push_force]
-        cell.bus.publish("OPERATOR_WRENCH", w.encode())
+        cell.push(w)
         cell.run_for(0.5)  # the generator turns the lead velocity round within its acceleration limit
         first = len(cell.statuses)
         cell.run_for(0.4)
@@ -517,7 +538,7 @@ def test_real_time_mode_holds_tracks_leads_around_the_cylinder_and_refuses_bad_i
         cell.run_for(0.5)
         w = lcmtypes.external_wrench_t()
         w.frame, w.force, w.torque = "handle", [0.0, 0.0, -5.0], [0.0, 0.0, 0.0]
-        cell.bus.publish("OPERATOR_WRENCH", w.encode())
+        cell.push(w)
         first = len(cell.statuses)
         cell.run_for(1.5)
         push = cell.statuses[first:]
