@@ -42,3 +42,12 @@ def test_unknown_udpm_options_are_kept_for_the_doctor():
 def test_bad_urls_say_what_is_wrong(text, words):
     with pytest.raises(ValueError, match=words):
         bus.parse_lcm_url(text)
+
+
+def test_with_receive_buffer_adds_the_option_once_and_only_to_udpm():
+    assert bus.with_receive_buffer("udpm://239.255.76.67:7667?ttl=0", 4096) == "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=4096"
+    assert bus.with_receive_buffer("udpm://239.255.76.67:7667", 4096) == "udpm://239.255.76.67:7667?recv_buf_size=4096"
+    kept = "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=100"
+    assert bus.with_receive_buffer(kept, 4096) == kept
+    assert bus.with_receive_buffer("memq://", 4096) == "memq://"
+    assert bus.parse_lcm_url(bus.with_receive_buffer("udpm://239.255.76.67:7667?ttl=1", 4096)).recv_buf_size == 4096

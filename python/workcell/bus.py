@@ -4,6 +4,7 @@
     default_url()            $LCM_DEFAULT_URL if set and not empty, else DEFAULT_LCM_URL
     parse_lcm_url(text)      an LcmUrl (provider, group, port, ttl, recv_buf_size), or a
                              ValueError that says what is wrong with the text
+    with_receive_buffer(url, size)   the URL asking for a bigger socket receive buffer
     message_types(Error)     workcell.lcmtypes, or Error("... not built ...; run tools/workcell
                              build ...") before the first build
 
@@ -83,6 +84,16 @@ def parse_lcm_url(text):
                   ttl=_int_option(options, "ttl", 0, 0, 255, text),
                   recv_buf_size=_int_option(options, "recv_buf_size", 0, 1, 2**31 - 1, text),
                   unknown_options=tuple(o for o in options if o not in UDPM_OPTIONS))
+
+
+def with_receive_buffer(url, size):
+    """`url` asking for a `size`-byte receive buffer, unless it is not udpm or already asks for one.
+
+    The kernel caps the request at net.core.rmem_max (tools/workcell doctor shows both)."""
+    parsed = parse_lcm_url(url)
+    if not parsed.is_multicast or parsed.recv_buf_size:
+        return url
+    return f"{url}{'&' if '?' in url else '?'}recv_buf_size={int(size)}"
 
 
 def _parse_udpm_network(network, text):

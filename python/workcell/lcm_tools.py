@@ -27,9 +27,11 @@ import zipfile
 from pathlib import Path
 
 import workcell
+from workcell import bus
 from workcell.bus import DEFAULT_LCM_URL, default_url, message_types, parse_lcm_url
 
 TYPES_JAR = Path("lcmtypes") / "workcell_lcmtypes.jar"
+LOGGER_RECEIVE_BUFFER = 4 * 1024 * 1024  # bytes asked for lcm-logger's socket
 # Besides lcm.jar, lcm-spy's charts need these (the wheel's lcm-spy script lists the same).
 SPY_SUPPORT_JARS = ("jchart2d-*.jar", "xmlgraphics-commons-*.jar", "jide-oss-*.jar")
 SPY_MAIN_CLASS = "lcm.spy.Spy"
@@ -280,6 +282,9 @@ def cmd_log(args):
     except OSError as error:
         raise ToolError(f"cannot create the log folder {folder}: {error.strerror}")
     path = new_log_path(folder, args.name, datetime.datetime.now())
+    # A logger must keep up with bursts (lockstep runs, camera frames) while it waits for the
+    # disk or the CPU: ask for a big socket buffer unless the URL sets one.
+    url = bus.with_receive_buffer(url, LOGGER_RECEIVE_BUFFER)
     command = [lcm_executable("lcm-logger"), "--quiet", "--lcm-url", url]
     if channels:
         command += ["--channel", channels]
