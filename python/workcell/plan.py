@@ -1,0 +1,285 @@
+"""workcell.plan: plan a scenario offline with CFS or a baseline (`tools/workcell plan`).
+
+    python -m workcell.plan --scenario python/workcell/planning/scenarios/fig7_8.yaml --solver cfs --json
+
+Plans every path segment of the scenario (docs/planning.md) with the chosen solver — `cfs` (the
+fast robot motion planner of thesis chapter 7: CFS trajectory planning, then CFS temporal
+optimisation), `sqp` (scipy's SLSQP for both layers) or `sqp-nlopt` (NLopt's LD_SLSQP) — and
+checks each result with the independent dense collision check. `--no-temporal` keeps the fixed
+time step. With `--json` it prints one JSON object per segment and a last object {"total": ...};
+otherwise a table. No LCM is involved.
+
+Exit codes: 0 every segment planned, converged and collision-free; 1 some segment was not (its
+result says why; a colliding trajectory is never a success); 2 bad command line or scenario, or a
+solver that is not available.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from workcell import _core
+from workcell.planning import sqp
+from workcell.planning.cfs import CfsTrajectoryPlanner
+from workcell.planning.check import DEFAULT_RESOLUTION_M, check_path
+from workcell.planning.problem import ScenarioError, load_scenario
+from workcell.planning.temporal import CfsTemporalOptimizer, TemporalProblem
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+SOLVERS = ("cfs", "sqp", "sqp-nlopt", "ompl")
+NOT_AVAILABLE = {
+    "ompl": "the OMPL baseline (RRTConnect + path simplification) is not available yet: it comes "
+            "with the OMPL bindings in a later step of issue 6; use --solver cfs, sqp or sqp-nlopt",
+}
+
+
+@dataclass
+class SegmentPlan:
+    """One planned segment: the trajectory layer's result, the check, the timed trajectory."""
+    segment: int                  # 1-based, as the thesis numbers its paths
+    solver: str
+    trajectory: object            # cfs.TrajectoryResult
+    check: object                 # check.CheckResult
+    timed: object                 # temporal.TimedTrajectory, or None with --no-temporal
+    computation_s: float          # trajectory layer, problem set-up included
+    fixed_step_time_s: float      # N * dt
+
+    @property
+    def temporal_computation_s(self):
+        return self.timed.computation_s if self.timed else 0.0
+
+    @property
+    def operational_time_s(self):
+        return self.timed.operational_time_s if self.timed else self.fixed_step_time_s
+
+    @property
+    def converged(self):
+        return self.trajectory.converged and (self.timed is None or self.timed.converged)
+
+    @property
+    def status(self):
+        """success, in_collision or not_converged (the plan_result_t statuses)."""
+        if not (self.check.collision_free and self.check.within_limits):
+            return "in_collision"
+        return "success" if self.converged else "not_converged"
+
+
+class Planner:
+    """One solver's two layers, kept between segments (CFS reuses its OSQP set-up)."""
+
+    def __init__(self, solver, settings):
+        self.solver, self.settings = solver, settings
+        self._cfs = CfsTrajectoryPlanner(settings)
+        self._temporal = CfsTemporalOptimizer(settings)
+
+    def trajectory(self, problem):
+        if self.solver == "cfs":
+            return self._cfs.solve(problem)
+        if self.solver == "sqp":
+            return sqp.scipy_trajectory(problem, self.settings)
+        return sqp.nlopt_trajectory(problem, self.settings)
+
+    def temporal(self, problem, tau0):
+        if self.solver == "cfs":
+            return self._temporal.solve(problem, tau0)
+        if self.solver == "sqp":
+            return sqp.scipy_temporal(problem, tau0, self.settings)
+        return sqp.nlopt_temporal(problem, tau0, self.settings)
+
+
+def plan_segment(planner, scenario, robot, index, temporal=True, resolution_m=DEFAULT_RESOLUTION_M):
+    """Plan segment `index` (0-based) of the scenario and check it."""
+    started = time.perf_counter()
+    problem = scenario.segment(robot, index)
+    result = planner.trajectory(problem)
+    computation = time.perf_counter() - started
+    check = check_path(robot, scenario.obstacles, result.knots, scenario.limits, resolution_m)
+    timed = None
+    if temporal:
+        temporal_problem = TemporalProblem(result.knots, scenario.limits, scenario.weights, scenario.settings.min_step_s)
+        timed = planner.temporal(temporal_problem, np.full(problem.steps, scenario.dt))
+    return SegmentPlan(index + 1, planner.solver, result, check, timed, computation, problem.steps * scenario.dt)
+
+
+def iter_plans(scenario, robot, solver="cfs", temporal=True, segments=None, resolution_m=DEFAULT_RESOLUTION_M):
+    """Plan the scenario's segments (all, or the 0-based `segments`) one after another, yielding
+    each SegmentPlan as it is done."""
+    planner = Planner(solver, scenario.settings)
+    for index in range(scenario.num_segments) if segments is None else segments:
+        yield plan_segment(planner, scenario, robot, index, temporal, resolution_m)
+
+
+def plan_scenario(scenario, robot, solver="cfs", temporal=True, segments=None, resolution_m=DEFAULT_RESOLUTION_M):
+    """Every SegmentPlan of the scenario, as a list."""
+    return list(iter_plans(scenario, robot, solver, temporal, segments, resolution_m))
+
+
+# ---------------------------------------------------------------------------------------------
+# Output
+# ---------------------------------------------------------------------------------------------
+
+def _finite(x):
+    return None if x is None or not math.isfinite(x) else x
+
+
+def segment_record(plan, with_knots=False):
+    """The JSON object of one segment."""
+    t, c, timed = plan.trajectory, plan.check, plan.timed
+    record = {
+        "segment": plan.segment,
+        "solver": plan.solver,
+        "status": plan.status,
+        "steps": len(t.knots) - 1,
+        "computation_s": plan.computation_s,
+        "iterations": t.iterations,
+        "converged": plan.converged,
+        "collision_free": c.collision_free,
+        "min_distance_m": _finite(c.min_distance_m),
+        "certified_min_distance_m": _finite(c.certified_min_m),
+        "knot_min_distance_m": _finite(t.min_distance_m),
+        "closest_pair": c.worst_pair,
+        "cost": t.cost,
+        "operational_time_s": plan.operational_time_s,
+        "fixed_step_time_s": plan.fixed_step_time_s,
+        "temporal": None if timed is None else {
+            "computation_s": timed.computation_s,
+            "iterations": timed.iterations,
+            "converged": timed.converged,
+            "cost": timed.cost,
+            "time_scale": timed.time_scale,
+            "message": timed.message,
+        },
+        "message": t.message,
+    }
+    if plan.solver == "sqp-nlopt":
+        record["iterations_are"] = "objective evaluations (NLopt reports no iteration count)"
+    if with_knots:
+        record["knots_rad"] = np.round(t.knots, 6).tolist()
+        if timed is not None:
+            record["times_s"] = np.round(timed.times, 6).tolist()
+            record["velocities_rad_s"] = np.round(timed.velocities, 6).tolist()
+    return record
+
+
+def total_record(plans):
+    """The {"total": ...} object over all planned segments."""
+    distances = [p.check.min_distance_m for p in plans]
+    return {"total": {
+        "solver": plans[0].solver if plans else None,
+        "segments": len(plans),
+        "computation_s": sum(p.computation_s for p in plans),
+        "temporal_computation_s": sum(p.temporal_computation_s for p in plans),
+        "iterations": sum(p.trajectory.iterations for p in plans),
+        "converged": all(p.converged for p in plans),
+        "collision_free": all(p.check.collision_free for p in plans),
+        "success": all(p.status == "success" for p in plans),
+        "min_distance_m": _finite(min(distances)) if distances else None,
+        "cost": sum(p.trajectory.cost for p in plans),
+        "operational_time_s": sum(p.operational_time_s for p in plans),
+        "fixed_step_time_s": sum(p.fixed_step_time_s for p in plans),
+    }}
+
+
+def print_table(plans, out=sys.stdout):
+    header = (f"{'seg':>3}  {'solver':<9} {'compute ms':>10} {'iter':>5} {'status':<13} {'min dist mm':>11} "
+              f"{'cost':>10} {'temporal ms':>11} {'time s':>13}")
+    print(header, file=out)
+    for p in plans:
+        timed = f"{p.fixed_step_time_s:.2f} -> {p.operational_time_s:.2f}" if p.timed else f"{p.fixed_step_time_s:.2f}"
+        print(f"{p.segment:>3}  {p.solver:<9} {p.computation_s * 1e3:>10.1f} {p.trajectory.iterations:>5} "
+              f"{p.status:<13} {p.check.min_distance_m * 1e3:>11.1f} {p.trajectory.cost:>10.5f} "
+              f"{p.temporal_computation_s * 1e3:>11.1f} {timed:>13}", file=out)
+        for message in (p.trajectory.message, p.timed.message if p.timed else ""):
+            if message:
+                print(f"     {message}", file=out)
+    t = total_record(plans)["total"]
+    print(f"total: computation {t['computation_s'] * 1e3:.1f} ms + temporal {t['temporal_computation_s'] * 1e3:.1f} ms, "
+          f"{t['iterations']} iterations, operational time {t['fixed_step_time_s']:.2f} s -> "
+          f"{t['operational_time_s']:.2f} s, {'all segments planned' if t['success'] else 'NOT all segments planned'}",
+          file=out)
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------------------------
+
+def _segment_list(text):
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected segment numbers like 3,4, not {text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"segment numbers start at 1, got {text!r}")
+    return values
+
+
+def _positive(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, not {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, not {text!r}")
+    return value
+
+
+def parse_args(argv):
+    parser = argparse.ArgumentParser(
+        prog="tools/workcell plan",
+        description="Plan a scenario offline (no LCM) with the CFS planner of thesis chapter 7 or an SQP "
+                    "baseline; print one result per path segment and a total.")
+    parser.add_argument("--scenario", required=True, metavar="FILE", help="scenario YAML (docs/planning.md)")
+    parser.add_argument("--solver", choices=SOLVERS, default="cfs",
+                        help="cfs (default), sqp (scipy SLSQP), sqp-nlopt (NLopt LD_SLSQP); ompl: not available yet")
+    parser.add_argument("--no-temporal", action="store_true", help="skip temporal optimisation (keep the time step dt)")
+    parser.add_argument("--json", action="store_true", help="one JSON object per segment, then {\"total\": ...}")
+    parser.add_argument("--segments", type=_segment_list, metavar="LIST", help="only these segments, e.g. 3,4")
+    parser.add_argument("--time-limit", type=_positive, metavar="S",
+                        help="stop a segment's trajectory planning after S seconds (reported as not converged)")
+    parser.add_argument("--resolution", type=_positive, default=DEFAULT_RESOLUTION_M, metavar="M",
+                        help=f"collision check: largest robot motion between samples (default {DEFAULT_RESOLUTION_M} m)")
+    parser.add_argument("--knots", action="store_true", help="with --json: include the knots (and times, velocities)")
+    return parser.parse_args(argv)
+
+
+def main(argv=None):
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    if args.solver in NOT_AVAILABLE:
+        print(f"plan: --solver {args.solver}: {NOT_AVAILABLE[args.solver]}", file=sys.stderr)
+        return EXIT_USAGE
+    robot = _core.Robot()
+    try:
+        scenario = load_scenario(args.scenario, robot)
+    except ScenarioError as error:
+        print(f"plan: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    segments = None
+    if args.segments:
+        bad = [s for s in args.segments if s > scenario.num_segments]
+        if bad:
+            print(f"plan: --segments: the scenario has {scenario.num_segments} segments, no segment {bad[0]}",
+                  file=sys.stderr)
+            return EXIT_USAGE
+        segments = [s - 1 for s in args.segments]
+    if args.time_limit:
+        scenario = replace(scenario, settings=replace(scenario.settings, time_limit_s=args.time_limit))
+    plans = []
+    for plan in iter_plans(scenario, robot, args.solver, not args.no_temporal, segments, args.resolution):
+        plans.append(plan)
+        if args.json:
+            print(json.dumps(segment_record(plan, args.knots)), flush=True)
+    if args.json:
+        print(json.dumps(total_record(plans)), flush=True)
+    else:
+        print_table(plans)
+    return EXIT_OK if all(p.status == "success" for p in plans) else EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,13 @@
+"""Motion planning of thesis chapter 7: the fast robot motion planner (FRMP).
+
+Two layers, each solved by the convex feasible set algorithm (CFS):
+
+- `cfs`: trajectory planning (7.1)-(7.6), a collision-free joint trajectory on a fixed time step;
+- `temporal`: temporal optimisation (7.7)-(7.9), the step durations along that trajectory.
+
+`problem` holds the scenario files and the problem objects both layers share with the baselines
+in `sqp` (scipy's and NLopt's SLSQP with exact gradients); `check` verifies any result against the
+exact geometry, independently of the planner's knots and linearisation. The CLI is
+`workcell.plan` (`tools/workcell plan`); docs/planning.md describes the method and the formats.
+The planner is transport-free: nothing here touches LCM.
+"""

@@ -1,0 +1,599 @@
+"""Scenario files and the planning problems of thesis chapter 7.
+
+A scenario (YAML, format in docs/planning.md) names a start configuration, waypoints to pass and
+stop at, the horizon and time step, the obstacles, the weights and limits, and d_min. `load_scenario`
+reads and checks one and raises `ScenarioError` naming the file and the key for every mistake,
+including a start or waypoint that is closer than d_min to an obstacle.
+
+A scenario splits into one `TrajectoryProblem` per path segment (between consecutive waypoints):
+the quadratic cost (7.1a), the linear constraints (7.1b) and the distance constraint (7.1d)
+evaluated through the C++ core (`robot.distances`, `robot.distance_gradient`). The CFS solver and
+the SQP baselines work on these same objects, so they solve the same problem.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+import yaml
+
+from workcell import _core
+
+
+class ScenarioError(ValueError):
+    """A scenario is malformed or infeasible; the message names the file and the key."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading YAML with line numbers
+# ---------------------------------------------------------------------------------------------
+
+class _Mapping(dict):
+    """A YAML mapping that remembers the line of each key, for error messages."""
+    lines: dict = {}
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that records key lines and refuses repeated keys."""
+
+
+def _construct_mapping(loader, node):
+    mapping = _Mapping()
+    mapping.lines = {}
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        if key in mapping:
+            raise yaml.constructor.ConstructorError(None, None, f"repeated key '{key}'", key_node.start_mark)
+        mapping[key] = loader.construct_object(value_node, deep=True)
+        mapping.lines[key] = key_node.start_mark.line + 1
+    return mapping
+
+
+_Loader.add_constructor("tag:yaml.org,2002:map", _construct_mapping)
+
+
+class _Where:
+    """A position in the scenario: file, key path and, when known, line; formats errors."""
+
+    def __init__(self, source, path="", line=None):
+        self.source, self.path, self.line = source, path, line
+
+    def key(self, mapping, key):
+        line = mapping.lines.get(key) if isinstance(mapping, _Mapping) else None
+        return _Where(self.source, f"{self.path}.{key}" if self.path else str(key), line or self.line)
+
+    def index(self, i):
+        return _Where(self.source, f"{self.path}[{i}]", self.line)
+
+    def error(self, problem):
+        line = f":{self.line}" if self.line else ""
+        return ScenarioError(f"{self.source}{line}: {self.path or 'scenario'}: {problem}")
+
+
+def _mapping(value, where, required=(), optional=()):
+    if not isinstance(value, dict):
+        raise where.error("expected a mapping")
+    missing = [k for k in required if k not in value]
+    if missing:
+        raise where.error(f"missing key '{missing[0]}'")
+    unknown = [k for k in value if k not in required and k not in optional]
+    if unknown:
+        known = ", ".join(list(required) + list(optional))
+        raise where.key(value, unknown[0]).error(f"unknown key (known: {known})")
+    return value
+
+
+def _number(value, where, positive=False, nonnegative=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise where.error(f"expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise where.error(f"not a finite number ({value})")
+    if positive and value <= 0:
+        raise where.error(f"must be > 0, got {value}")
+    if nonnegative and value < 0:
+        raise where.error(f"must be >= 0, got {value}")
+    return float(value)
+
+
+def _vector(value, where, size, positive=False):
+    if not isinstance(value, (list, tuple)):
+        raise where.error(f"expected a list of {size} numbers")
+    if len(value) != size:
+        raise where.error(f"{len(value)} values, expected {size}")
+    return np.array([_number(v, where.index(i), positive=positive) for i, v in enumerate(value)])
+
+
+def _integer(value, where, minimum):
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise where.error(f"expected an integer, got {value!r}")
+    if value < minimum:
+        raise where.error(f"must be >= {minimum}, got {value}")
+    return value
+
+
+# ---------------------------------------------------------------------------------------------
+# Poses and obstacles
+# ---------------------------------------------------------------------------------------------
+
+def rpy_matrix(roll, pitch, yaw):
+    """Rotation Rz(yaw) Ry(pitch) Rx(roll) (fixed axes x, y, z)."""
+    cr, sr, cp, sp_, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    return np.array([[cy * cp, cy * sp_ * sr - sy * cr, cy * sp_ * cr + sy * sr],
+                     [sy * cp, sy * sp_ * sr + cy * cr, sy * sp_ * cr - cy * sr],
+                     [-sp_, cp * sr, cp * cr]])
+
+
+def quaternion_matrix(w, x, y, z):
+    """Rotation of the unit quaternion w x y z (normalised first)."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def _pose(spec, where):
+    """4x4 pose from `position` and an optional `rpy` (rad) or `quaternion` (w x y z)."""
+    T = np.eye(4)
+    T[:3, 3] = _vector(spec["position"], where.key(spec, "position"), 3)
+    if "rpy" in spec and "quaternion" in spec:
+        raise where.error("give either 'rpy' or 'quaternion', not both")
+    if "rpy" in spec:
+        T[:3, :3] = rpy_matrix(*_vector(spec["rpy"], where.key(spec, "rpy"), 3))
+    elif "quaternion" in spec:
+        q = _vector(spec["quaternion"], where.key(spec, "quaternion"), 4)
+        if np.linalg.norm(q) < 1e-9:
+            raise where.key(spec, "quaternion").error("zero quaternion")
+        T[:3, :3] = quaternion_matrix(*q)
+    return T
+
+
+# Per obstacle type: the size keys it needs. Every type takes name, type, position, rpy or
+# quaternion, and ignore_capsules.
+OBSTACLE_SIZE_KEYS = {
+    "sphere": ("radius",),
+    "capsule": ("radius", "half_length"),
+    "cylinder": ("radius", "half_length"),
+    "box": ("half_extents",),
+    "plane": (),
+}
+_OBSTACLE_COMMON_KEYS = ("rpy", "quaternion", "ignore_capsules")
+
+
+@dataclass(frozen=True)
+class NamedObstacle:
+    """An obstacle primitive of the core, with its name and the robot capsules it is not checked
+    against (the table under the base turret, say)."""
+    name: str
+    shape: str
+    obstacle: _core.Obstacle
+    ignore_capsules: tuple = ()
+
+
+def parse_obstacle(spec, where, capsule_names):
+    """One obstacle entry -> NamedObstacle. A cylinder becomes its enclosing capsule
+    (conservative, as the core represents cylinders)."""
+    if not isinstance(spec, dict):
+        raise where.error("expected a mapping with 'name', 'type' and 'position'")
+    for key in ("name", "type"):
+        if key not in spec:
+            raise where.error(f"missing key '{key}'")
+    shape = spec["type"]
+    if shape not in OBSTACLE_SIZE_KEYS:
+        raise where.key(spec, "type").error(f"unknown obstacle type {shape!r} (known: {', '.join(OBSTACLE_SIZE_KEYS)})")
+    sizes = OBSTACLE_SIZE_KEYS[shape]
+    _mapping(spec, where, required=("name", "type", "position") + sizes, optional=_OBSTACLE_COMMON_KEYS)
+    name = spec["name"]
+    if not isinstance(name, str) or not name:
+        raise where.key(spec, "name").error("expected a non-empty name")
+    T = _pose(spec, where)
+    size = {k: _vector(spec[k], where.key(spec, k), 3, positive=True) if k == "half_extents"
+            else _number(spec[k], where.key(spec, k), positive=True) for k in sizes}
+    if shape == "sphere":
+        obstacle = _core.Obstacle.sphere(T[:3, 3], size["radius"])
+    elif shape in ("capsule", "cylinder"):
+        obstacle = _core.Obstacle.capsule(T, size["half_length"], size["radius"])
+    elif shape == "box":
+        obstacle = _core.Obstacle.box(T, size["half_extents"])
+    else:
+        obstacle = _core.Obstacle.plane(T)
+    ignored = spec.get("ignore_capsules", [])
+    ignore_where = where.key(spec, "ignore_capsules")
+    if not isinstance(ignored, list):
+        raise ignore_where.error("expected a list of capsule names")
+    for i, capsule in enumerate(ignored):
+        if capsule not in capsule_names:
+            raise ignore_where.index(i).error(f"no robot capsule {capsule!r} (known: {', '.join(capsule_names)})")
+    return NamedObstacle(name, shape, obstacle, tuple(ignored))
+
+
+# ---------------------------------------------------------------------------------------------
+# The scenario
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Weights:
+    """w1..w4 of (7.1a) and (7.8a); Q and R are the diagonals of the weighting matrices."""
+    w1: float
+    w2: float
+    w3: float
+    w4: float
+    Q: np.ndarray
+    R: np.ndarray
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Joint limits (7.1b): positions from the robot model, velocity and acceleration bounds."""
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Iteration limits and tolerances shared by CFS and the baselines (docs/planning.md)."""
+    max_iterations: int = 30
+    cost_tolerance: float = 1e-4        # relative cost change between iterates
+    step_tolerance: float = 1e-4        # rad, largest joint change between iterates
+    violation_tolerance: float = 1e-3   # m, exact distance below d_min that still counts as met
+    activation_distance: float = 0.15   # m above d_min: closer pairs get a linearised constraint
+    time_limit_s: float = 0.0           # 0: none
+    temporal_max_iterations: int = 30
+    min_step_s: float = 0.004           # shortest time step the temporal layer may choose
+
+
+SETTINGS_KEYS = tuple(SolverSettings.__dataclass_fields__)
+TOP_LEVEL_REQUIRED = ("start", "waypoints", "horizon", "dt", "d_min", "obstacles", "weights", "limits")
+TOP_LEVEL_OPTIONAL = ("name", "description", "solver")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A checked scenario: waypoints[0] is the start; segment i goes waypoints[i] -> [i+1]."""
+    name: str
+    source: str
+    waypoints: np.ndarray         # (segments + 1) x dof, rad
+    segment_steps: tuple          # steps per segment; they sum to the horizon
+    dt: float
+    d_min: float
+    obstacles: tuple              # NamedObstacle
+    weights: Weights
+    limits: Limits
+    settings: SolverSettings = field(default_factory=SolverSettings)
+    description: str = ""
+
+    @property
+    def num_segments(self):
+        return len(self.waypoints) - 1
+
+    def segment(self, robot, i):
+        """The TrajectoryProblem of segment i (0-based)."""
+        return TrajectoryProblem(robot, self.waypoints[i], self.waypoints[i + 1], self.segment_steps[i], self.dt,
+                                 self.obstacles, self.weights, self.limits, self.d_min)
+
+
+def load_scenario(path, robot=None):
+    """Read, parse and check a scenario file; raises ScenarioError naming file and key."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise ScenarioError(f"{path}: cannot read the scenario ({error})") from None
+    try:
+        data = yaml.load(text, Loader=_Loader)
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark or error.context_mark
+        line = f":{mark.line + 1}" if mark else ""
+        raise ScenarioError(f"{path}{line}: malformed YAML: {error.problem or error}") from None
+    except yaml.YAMLError as error:
+        raise ScenarioError(f"{path}: malformed YAML: {error}") from None
+    return parse_scenario(data, str(path), robot or _core.Robot())
+
+
+def parse_scenario(data, source, robot):
+    """A scenario from its parsed form (a dict, as in the file); `source` names it in errors."""
+    top = _Where(source)
+    _mapping(data, top, TOP_LEVEL_REQUIRED, TOP_LEVEL_OPTIONAL)
+    model = robot.model
+    dof = model.dof
+    capsule_names = [c.name for c in model.capsules]
+
+    start = _vector(data["start"], top.key(data, "start"), dof)
+    waypoints_where = top.key(data, "waypoints")
+    raw_waypoints = data["waypoints"]
+    if not isinstance(raw_waypoints, list) or not raw_waypoints:
+        raise waypoints_where.error("expected a non-empty list of waypoints (joint lists or TCP poses)")
+    configurations = [start]
+    for i, raw in enumerate(raw_waypoints):
+        configurations.append(_waypoint(raw, waypoints_where.index(i), robot, configurations[-1]))
+    waypoints = np.array(configurations)
+
+    segments = len(raw_waypoints)
+    horizon = _integer(data["horizon"], top.key(data, "horizon"), minimum=2 * segments)
+    dt = _number(data["dt"], top.key(data, "dt"), positive=True)
+    d_min = _number(data["d_min"], top.key(data, "d_min"), nonnegative=True)
+
+    obstacles_where = top.key(data, "obstacles")
+    if not isinstance(data["obstacles"], list):
+        raise obstacles_where.error("expected a list of obstacles (may be empty: [])")
+    obstacles = tuple(parse_obstacle(o, obstacles_where.index(i), capsule_names) for i, o in enumerate(data["obstacles"]))
+    names = [o.name for o in obstacles]
+    for i, name in enumerate(names):
+        if name in names[:i]:
+            raise obstacles_where.index(i).error(f"obstacle name {name!r} used twice")
+
+    scenario = Scenario(
+        name=str(data.get("name", Path(source).stem)),
+        description=str(data.get("description", "")),
+        source=source,
+        waypoints=waypoints,
+        segment_steps=_split_horizon(horizon, segments),
+        dt=dt,
+        d_min=d_min,
+        obstacles=obstacles,
+        weights=_weights(data["weights"], top.key(data, "weights"), dof),
+        limits=_limits(data["limits"], top.key(data, "limits"), model),
+        settings=_settings(data.get("solver", {}), top.key(data, "solver")),
+    )
+    _check_waypoints(scenario, robot, top, data)
+    return scenario
+
+
+def _waypoint(raw, where, robot, previous):
+    """A joint list, or a TCP pose {position, rpy|quaternion} solved by IK nearest the previous one."""
+    dof = robot.model.dof
+    if isinstance(raw, list):
+        return _vector(raw, where, dof)
+    if not isinstance(raw, dict):
+        raise where.error(f"expected {dof} joint angles or a TCP pose {{position, rpy}}")
+    _mapping(raw, where, required=("position",), optional=("rpy", "quaternion"))
+    q = robot.ik_nearest(_pose(raw, where), previous)
+    if q is None:
+        raise where.error("TCP pose not reachable (no IK solution within the joint limits)")
+    return np.asarray(q)
+
+
+def _split_horizon(horizon, segments):
+    """Equal steps per segment; the first segments take the remainder."""
+    base, extra = divmod(horizon, segments)
+    return tuple(base + (1 if i < extra else 0) for i in range(segments))
+
+
+def _weights(raw, where, dof):
+    _mapping(raw, where, required=("w1", "w2", "w3", "w4"), optional=("Q", "R"))
+    w = {k: _number(raw[k], where.key(raw, k), positive=True) for k in ("w1", "w2", "w3", "w4")}
+    Q = _vector(raw["Q"], where.key(raw, "Q"), dof, positive=True) if "Q" in raw else np.ones(dof)
+    R = _vector(raw["R"], where.key(raw, "R"), dof, positive=True) if "R" in raw else np.ones(dof)
+    return Weights(Q=Q, R=R, **w)
+
+
+def _limits(raw, where, model):
+    _mapping(raw, where, required=("acceleration",), optional=("velocity", "velocity_scale"))
+    dof = model.dof
+    velocity = (_vector(raw["velocity"], where.key(raw, "velocity"), dof, positive=True)
+                if "velocity" in raw else np.array(model.velocity_limits))
+    if np.any(velocity > model.velocity_limits + 1e-9):
+        j = int(np.argmax(velocity - model.velocity_limits))
+        raise where.key(raw, "velocity").index(j).error(
+            f"{velocity[j]} rad/s exceeds the robot's limit {model.velocity_limits[j]:.4f}")
+    if "velocity_scale" in raw:
+        scale = _number(raw["velocity_scale"], where.key(raw, "velocity_scale"), positive=True)
+        if scale > 1:
+            raise where.key(raw, "velocity_scale").error(f"must be <= 1, got {scale}")
+        velocity = velocity * scale
+    acceleration = _vector(raw["acceleration"], where.key(raw, "acceleration"), dof, positive=True)
+    return Limits(np.array(model.lower_limits), np.array(model.upper_limits), velocity, acceleration)
+
+
+def _settings(raw, where):
+    _mapping(raw, where, optional=SETTINGS_KEYS)
+    values = {}
+    for key in raw:
+        default = SolverSettings.__dataclass_fields__[key].default
+        if isinstance(default, int):
+            values[key] = _integer(raw[key], where.key(raw, key), minimum=1)
+        else:
+            values[key] = _number(raw[key], where.key(raw, key), nonnegative=True)
+    return SolverSettings(**values)
+
+
+def _check_waypoints(scenario, robot, top, data):
+    """Every waypoint within the joint limits and at least d_min from every obstacle."""
+    limits = scenario.limits
+    pairs = PairSet(robot, scenario.obstacles)
+    for i, q in enumerate(scenario.waypoints):
+        where = top.key(data, "start") if i == 0 else top.key(data, "waypoints").index(i - 1)
+        below, above = q < limits.lower - 1e-9, q > limits.upper + 1e-9
+        if below.any() or above.any():
+            j = int(np.argmax(below | above))
+            raise where.error(f"joint_{j + 1} = {q[j]:.4f} rad is outside its limits "
+                              f"[{limits.lower[j]:.4f}, {limits.upper[j]:.4f}]")
+        d = pairs.distances(q)
+        if d.size and d.min() < scenario.d_min:
+            k = int(np.argmin(d))
+            raise where.error(f"in collision: capsule '{pairs.capsule_name(k)}' is {d[k]:.4f} m from obstacle "
+                              f"'{pairs.obstacle_name(k)}' (d_min {scenario.d_min} m)")
+
+
+# ---------------------------------------------------------------------------------------------
+# Robot-obstacle pairs
+# ---------------------------------------------------------------------------------------------
+
+class PairSet:
+    """The (capsule, obstacle) pairs that are checked, in the core's capsule-major order with the
+    ignored pairs left out. Distances and gradients come from the C++ core."""
+
+    def __init__(self, robot, obstacles):
+        self.robot = robot
+        self.named = tuple(obstacles)
+        self.obstacles = [o.obstacle for o in self.named]
+        self.capsules = [c.name for c in robot.model.capsules]
+        n_obs = len(self.obstacles)
+        self.pairs = [(c, o) for c, name in enumerate(self.capsules) for o in range(n_obs)
+                      if name not in self.named[o].ignore_capsules]
+        self.index = np.array([c * n_obs + o for c, o in self.pairs], dtype=int)
+
+    def __len__(self):
+        return len(self.pairs)
+
+    def capsule_name(self, k):
+        return self.capsules[self.pairs[k][0]]
+
+    def obstacle_name(self, k):
+        return self.named[self.pairs[k][1]].name
+
+    def distances(self, q):
+        """Signed distance of every checked pair at configuration q (m)."""
+        if not self.pairs:
+            return np.zeros(0)
+        results = self.robot.distances(q, self.obstacles)
+        return np.array([results[i].distance for i in self.index])
+
+    def gradient(self, q, k):
+        """(distance, d distance / dq) of pair k at q."""
+        c, o = self.pairs[k]
+        result, grad = self.robot.distance_gradient(q, c, self.obstacles[o])
+        return result.distance, grad
+
+
+# ---------------------------------------------------------------------------------------------
+# Trajectory planning problem (7.1) for one segment
+# ---------------------------------------------------------------------------------------------
+
+class _SegmentMatrices:
+    """What a segment's QP matrices depend on besides its end points (steps, dof, dt, weights,
+    limits): built once and shared by every segment of that shape (see TrajectoryProblem)."""
+
+    def __init__(self, steps, dof, dt, weights, limits):
+        N, n, m = steps, dof, steps - 1
+        # u_t = (x_{t+1} - 2 x_t + x_{t-1}) / dt^2 inside; at the ends, where the robot is at rest,
+        # u_0 = 2 (x_1 - x_0) / dt^2 and u_N = 2 (x_{N-1} - x_N) / dt^2 (the velocity changes over
+        # half a step): the acceleration of the temporal layer (temporal.py) at equal steps.
+        D = sp.diags([np.ones(N), np.full(N + 1, -2.0), np.ones(N)], [-1, 0, 1], shape=(N + 1, N + 1)).toarray()
+        D[0, 1] = D[N, N - 1] = 2.0
+        D /= dt**2
+        U = sp.kron(sp.csr_matrix(D[:, 1:-1]), sp.identity(n), format="csc")
+        self.u_first, self.u_last = D[:, :1], D[:, -1:]            # u_fixed = outer(.., x_end)
+        # Step velocities (x_{t+1} - x_t) / dt, t = 0..N-1.
+        Dv = sp.diags([-np.ones(N), np.ones(N)], [0, 1], shape=(N, N + 1)).toarray() / dt
+        V = sp.kron(sp.csr_matrix(Dv[:, 1:-1]), sp.identity(n), format="csc")
+        self.v_first, self.v_last = Dv[:, :1], Dv[:, -1:]
+        self.U_interior = U
+        self.Q_diag = np.tile(weights.Q, m)
+        self.R_diag = np.tile(weights.R, N + 1)
+        self.P = (2.0 * (weights.w1 * sp.diags(self.Q_diag) + weights.w2 * U.T @ sp.diags(self.R_diag) @ U)).tocsc()
+        self.UtR = (U.T @ sp.diags(self.R_diag)).tocsr()
+        self.A_linear = sp.vstack([V, U]).tocsc()
+        self.linear_bound = np.concatenate([np.tile(limits.velocity, N), np.tile(limits.acceleration, N + 1)])
+        self.lower_bounds = np.tile(limits.lower, m)
+        self.upper_bounds = np.tile(limits.upper, m)
+
+    _cache: dict = {}
+
+    @classmethod
+    def get(cls, steps, dof, dt, weights, limits):
+        key = (steps, dof, dt, weights.w1, weights.w2, weights.Q.tobytes(), weights.R.tobytes(),
+               limits.lower.tobytes(), limits.upper.tobytes(), limits.velocity.tobytes(), limits.acceleration.tobytes())
+        if key not in cls._cache:
+            if len(cls._cache) > 32:
+                cls._cache.clear()
+            cls._cache[key] = cls(steps, dof, dt, weights, limits)
+        return cls._cache[key]
+
+
+class TrajectoryProblem:
+    """One segment of (7.1): knots x_0..x_N on the time step dt, x_0 and x_N fixed (the robot stops
+    at the waypoints), the interior knots z = [x_1; ...; x_{N-1}] the variables.
+
+    The input u_t = (x_{t+1} - 2 x_t + x_{t-1}) / dt^2 (t = 0..N; at the ends, from and to rest,
+    u_0 = 2 (x_1 - x_0) / dt^2 and u_N = 2 (x_{N-1} - x_N) / dt^2) is the joint acceleration of a
+    double integrator, so the dynamics (7.1c) are linear and substituted; the cost (7.1a) is then the quadratic
+    J(z) = w1 ||x - x^r||^2_Q + w2 ||u||^2_R = 1/2 z'Pz + q'z + c, x^r the straight line between
+    the waypoints. (7.1b): joint position, velocity and acceleration bounds, linear in z.
+    (7.1d): d(x_t) >= d_min for every checked capsule-obstacle pair at every interior knot.
+    """
+
+    def __init__(self, robot, x_start, x_goal, steps, dt, obstacles, weights, limits, d_min):
+        self.robot = robot
+        self.x_start = np.asarray(x_start, dtype=float)
+        self.x_goal = np.asarray(x_goal, dtype=float)
+        self.steps = int(steps)
+        self.dt = float(dt)
+        self.dof = len(self.x_start)
+        self.weights = weights
+        self.limits = limits
+        self.d_min = float(d_min)
+        self.pairs = PairSet(robot, obstacles)
+        s = np.linspace(0.0, 1.0, self.steps + 1)[:, None]
+        self.reference = (1 - s) * self.x_start + s * self.x_goal   # x^r, (N+1) x dof
+        self.num_knots = self.steps - 1                              # interior knots
+        self.num_vars = self.num_knots * self.dof
+        M = _SegmentMatrices.get(self.steps, self.dof, self.dt, weights, limits)
+        self._matrices = M
+        # The end points enter u and the step velocities as constants.
+        self._u_fixed = (M.u_first * self.x_start + M.u_last * self.x_goal).ravel()
+        v_fixed = (M.v_first * self.x_start + M.v_last * self.x_goal).ravel()
+        zr = self.initial_guess()
+        w = weights
+        self.P = M.P
+        self.q = -2.0 * w.w1 * M.Q_diag * zr + 2.0 * w.w2 * (M.UtR @ self._u_fixed)
+        self._c = w.w1 * zr @ (M.Q_diag * zr) + w.w2 * self._u_fixed @ (M.R_diag * self._u_fixed)
+        self.A_linear = M.A_linear
+        offset = np.concatenate([v_fixed, self._u_fixed])
+        self.linear_lower = -M.linear_bound - offset
+        self.linear_upper = M.linear_bound - offset
+        self.lower_bounds = M.lower_bounds
+        self.upper_bounds = M.upper_bounds
+
+    # -- knots <-> variables ----------------------------------------------------------------
+    def knots(self, z):
+        """All N+1 knots, (N+1) x dof, from the interior variables z."""
+        return np.vstack([self.x_start, np.reshape(z, (self.num_knots, self.dof)), self.x_goal])
+
+    def initial_guess(self):
+        """z of the reference x^r (the start of CFS, Algorithm 2: z^(0) = z^r)."""
+        return self.reference[1:-1].ravel().copy()
+
+    # -- cost (7.1a) ------------------------------------------------------------------------
+    def cost(self, z):
+        """J(z) of (7.1a)."""
+        return float(0.5 * z @ (self.P @ z) + self.q @ z + self._c)
+
+    def cost_gradient(self, z):
+        return self.P @ z + self.q
+
+    def accelerations(self, z):
+        """u_t, (N+1) x dof, rad/s^2."""
+        return np.reshape(self._matrices.U_interior @ z + self._u_fixed, (self.steps + 1, self.dof))
+
+    def velocities(self, z):
+        """Step velocities (x_{t+1} - x_t) / dt, N x dof, rad/s."""
+        return np.diff(self.knots(z), axis=0) / self.dt
+
+    # -- distance constraints (7.1d) --------------------------------------------------------
+    def distances(self, z):
+        """Exact signed distances at the interior knots: num_knots x num_pairs (m)."""
+        X = np.reshape(z, (self.num_knots, self.dof))
+        if not len(self.pairs):
+            return np.zeros((self.num_knots, 0))
+        return np.array([self.pairs.distances(x) for x in X])
+
+    def distance_jacobian(self, z):
+        """Distances and their gradients at every interior knot and pair: (D, G) with D
+        num_knots x num_pairs and G num_knots x num_pairs x dof (d D[t, k] / d x_t)."""
+        X = np.reshape(z, (self.num_knots, self.dof))
+        D = np.empty((self.num_knots, len(self.pairs)))
+        G = np.empty((self.num_knots, len(self.pairs), self.dof))
+        for t, x in enumerate(X):
+            for k in range(len(self.pairs)):
+                D[t, k], G[t, k] = self.pairs.gradient(x, k)
+        return D, G
+
+    def min_distance(self, z):
+        d = self.distances(z)
+        return float(d.min()) if d.size else math.inf
