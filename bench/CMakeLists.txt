@@ -68,6 +68,7 @@ target_link_libraries(bench_rt PRIVATE rt_control lcm Threads::Threads)
 target_compile_options(bench_rt PRIVATE -O3)
 target_compile_definitions(bench_rt PRIVATE WORKCELL_SCENE_DIR="${CMAKE_SOURCE_DIR}/sim_bridge/scenes"
                                             WORKCELL_RT_CONFIG_DIR="${CMAKE_SOURCE_DIR}/rt_controller/config"
+                                            WORKCELL_PYTHON_LOAD="${CMAKE_CURRENT_SOURCE_DIR}/python_load.py"
                                             WORKCELL_SIM_BRIDGE="$<TARGET_FILE:sim_bridge>"
                                             WORKCELL_RT_CONTROLLER="$<TARGET_FILE:rt_controller>")
 add_dependencies(bench_rt sim_bridge rt_controller)

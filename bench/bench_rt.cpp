@@ -423,6 +423,7 @@ class Observer {
 struct Summary {
   long cycles = -1;
   double c50 = 0, c99 = 0, c999 = 0, cmax = 0, l50 = 0, l99 = 0, l999 = 0, lmax = 0;
+  double cpu50 = 0, cpu99 = 0, cpu999 = 0, cpumax = 0;  // compute as thread CPU time (-1: not printed)
 };
 
 Summary parse_controller(const std::string& log) {
@@ -436,6 +437,11 @@ Summary parse_controller(const std::string& log) {
                   "%lf p99.9 %lf max %lf",
                   &s.cycles, &s.c50, &s.c99, &s.c999, &s.cmax, &s.l50, &s.l99, &s.l999, &s.lmax) != 9)
     s.cycles = -1;
+  const auto cpu = log.find("compute as thread CPU time us", at);
+  if (cpu == std::string::npos ||
+      std::sscanf(log.c_str() + cpu, "compute as thread CPU time us p50 %lf p99 %lf p99.9 %lf max %lf", &s.cpu50, &s.cpu99,
+                  &s.cpu999, &s.cpumax) != 4)
+    s.cpu50 = s.cpu99 = s.cpu999 = s.cpumax = -1;
   return s;
 }
 
@@ -451,12 +457,15 @@ const char* yes(bool ok) { return ok ? "yes" : "NO"; }
 int main(int argc, char** argv) {
   double seconds = 60.0;
   long compute_cycles = 200000;
+  std::string python;  // with --python: run bench/python_load.py beside the processes
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--seconds" && i + 1 < argc) seconds = std::stod(argv[++i]);
+    else if (a == "--python" && i + 1 < argc) python = argv[++i];
     else if (a == "--compute-cycles" && i + 1 < argc) compute_cycles = std::stol(argv[++i]);
     else {
-      std::cerr << "usage: bench_rt [--seconds S (default 60)] [--compute-cycles N (default 200000)]\n";
+      std::cerr << "usage: bench_rt [--seconds S (default 60)] [--compute-cycles N (default 200000)] [--python PYTHON]\n"
+                   "  --python  the interpreter that runs bench/python_load.py beside the processes (the Python side's load)\n";
       return 2;
     }
   }
@@ -541,9 +550,11 @@ int main(int argc, char** argv) {
     const std::string scene = std::string(WORKCELL_SCENE_DIR) + "/cylinders_scenario_1.yaml";
     const pid_t sim = spawn({WORKCELL_SIM_BRIDGE, "--scene", scene, "--mode", "realtime", "--lcm-url", kLcmUrl}, sim_log);
     pid_t ctl = -1;
+    pid_t py = -1;
     auto fail = [&](const std::string& why) {
       stop(sim);
       stop(ctl);
+      stop(py);
       throw std::runtime_error(why + " (logs in " + dir.string() + ")");
     };
     // The payload beyond the F/T sensor as sim_bridge states it (what ft_calibrate identifies
@@ -567,6 +578,8 @@ int main(int argc, char** argv) {
       c << slurp(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml") << "\npayload_file: " << payload_file << "\n";
     }
     ctl = spawn({WORKCELL_RT_CONTROLLER, "--config", config_file, "--lcm-url", kLcmUrl}, ctl_log);
+    const std::string py_log = (dir / "python_load.log").string();
+    py = python.empty() ? -1 : spawn({python, WORKCELL_PYTHON_LOAD, "--lcm-url", kLcmUrl}, py_log);
 
     lcm::LCM lcm(kLcmUrl);
     if (!lcm.good()) fail("cannot open LCM");
@@ -598,7 +611,10 @@ int main(int argc, char** argv) {
       send(controller_command_t::MODE_LEAD_THROUGH, false);
       spin_for(0.2);
     }
-    if (obs.last.mode != controller_command_t::MODE_LEAD_THROUGH) fail("rt_controller did not enter MODE_LEAD_THROUGH");
+    if (obs.last.mode != controller_command_t::MODE_LEAD_THROUGH)
+      fail("rt_controller did not enter MODE_LEAD_THROUGH (last status: mode " + std::to_string(obs.last.mode) + ", state " +
+           std::to_string(obs.last.state) + ", command_seq " + std::to_string(obs.last.command_seq) + " of " +
+           std::to_string(command_seq) + ", rejection '" + obs.last.rejection + "', limits '" + obs.last.safety_text + "')");
 
     const int64_t overruns0 = obs.last.overruns, cycles0 = obs.last.cycles;
     obs.recording = true;
@@ -644,7 +660,9 @@ int main(int argc, char** argv) {
     const controller_status_t final_status = obs.last;
     const int sim_rc = stop(sim);
     const int ctl_rc = stop(ctl);
+    stop(py);
     const std::string sim_out = slurp(sim_log), ctl_out = slurp(ctl_log);
+    const std::string py_out = python.empty() ? "" : slurp(py_log);
     const Summary s = parse_controller(ctl_out);
     const long sim_ticks = parse_after(sim_out, "stopped after "), sim_late = parse_after(sim_out, "late ticks ");
     if (s.cycles < 0 || sim_late < 0) {
@@ -664,6 +682,7 @@ int main(int argc, char** argv) {
     std::printf("%-52s %9ld %9s %9s %9s %9s  %ld (late ticks)\n", "sim_bridge realtime: ticks", sim_ticks, "-", "-", "-", "-", sim_late);
     Pct c{s.cycles, s.c50, s.c99, s.c999, s.cmax}, l{s.cycles, s.l50, s.l99, s.l999, s.lmax};
     row("rt_controller: compute in step() (1 us bins)", c);
+    if (s.cpu50 >= 0) row("rt_controller: compute, thread CPU time (own cost)", Pct{s.cycles, s.cpu50, s.cpu99, s.cpu999, s.cpumax});
     row("rt_controller: status-to-command in the process", l, std::to_string(overruns) + " (DSA_STATUS periods missed)");
     row("status-to-command on the bus (LCM recv stamps)", wire,
         std::to_string(obs.dsa_statuses - obs.answered) + " (statuses unanswered)");
@@ -677,7 +696,11 @@ int main(int argc, char** argv) {
                 obs.clearance.empty() ? 0.0 : obs.clearance[obs.clearance.size() / 2], obs.clearance.empty() ? 0.0 : obs.clearance.front(),
                 static_cast<long long>(final_status.cycles), static_cast<long long>(final_status.overruns),
                 static_cast<long long>(final_status.cycles - cycles0), final_status.mode, final_status.state);
-    std::printf("goal: p99 compute <= 50 us: %.0f us, %s\n", s.c99, yes(s.c99 <= 50));
+    const auto py_line = py_out.find("python load: ");
+    std::printf("   Python side: %s\n", python.empty() ? "not run (pass --python PYTHON)"
+                : py_line == std::string::npos ? "bench/python_load.py printed no summary (see its log)"
+                : py_out.substr(py_line, py_out.find('\n', py_line) - py_line).c_str());
+    std::printf("goal: p99 compute <= 50 us: %.0f us wall, %.0f us thread CPU time, %s\n", s.c99, s.cpu99, yes(s.c99 <= 50));
     std::printf("goal: p99 status-to-command <= 100 us: in the process %.0f us, %s; on the bus %.0f us, %s\n", s.l99, yes(s.l99 <= 100),
                 wire.p99, yes(wire.p99 <= 100));
     std::printf("goal: the controller adds no misses beyond the bare loop's %ld: DSA_STATUS periods missed %ld, %s;\n"

@@ -3,6 +3,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include <chrono>
+#include <ctime>
 #include <cmath>
 #include <cstring>
 #include <sstream>
@@ -536,8 +537,19 @@ bool Controller::set_skill_model(const skill_model_t& m) {
   return true;
 }
 
+namespace {
+// CPU time of the calling thread, µs: the controller's own cost, without the time the host takes
+// the core away (the wall-clock compute time includes both).
+double thread_cpu_us() noexcept {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec * 1e6 + ts.tv_nsec * 1e-3;
+}
+}  // namespace
+
 void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexcept {
   const auto t0 = std::chrono::steady_clock::now();
+  const double cpu0 = thread_cpu_us();
   const int n = model_.dof();
   const double dt = 1e-3;
   limits_ = 0;
@@ -634,6 +646,7 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
   }
   std::fill(command.motor_current.begin(), command.motor_current.end(), 0.0);
   compute_.add(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
+  compute_cpu_.add(thread_cpu_us() - cpu0);
 }
 
 void Controller::fill_status(controller_status_t& s) {

@@ -82,6 +82,8 @@ class Controller {
   void fill_status(controller_status_t& status);
   void record_latency(double microseconds) { latency_.add(microseconds); }
   const TimingHistogram& compute_time() const { return compute_; }
+  // The same per-cycle compute as thread CPU time: what the controller costs, without preemption.
+  const TimingHistogram& compute_cpu_time() const { return compute_cpu_; }
   const TimingHistogram& latency() const { return latency_; }
   int8_t mode() const { return mode_; }
   int8_t state() const { return state_; }
@@ -142,7 +144,7 @@ class Controller {
   char limit_text_[160] = {0};
   std::string rejection_;
   int64_t rejected_seq_ = -1;
-  TimingHistogram compute_, latency_;
+  TimingHistogram compute_, compute_cpu_, latency_;
 };
 
 }  // namespace workcell::rt

@@ -147,9 +147,12 @@ int main(int argc, char** argv) {
   while (!g_stop) lcm.handleTimeout(100);
   const auto& c = controller->compute_time();
   const auto& l = controller->latency();
+  const auto& cpu = controller->compute_cpu_time();
   std::cerr << "rt_controller: " << c.count() << " cycles; compute us p50 " << c.percentile(0.5) << " p99 " << c.percentile(0.99)
             << " p99.9 " << c.percentile(0.999) << " max " << c.max() << "; status-to-command us p50 " << l.percentile(0.5)
-            << " p99 " << l.percentile(0.99) << " p99.9 " << l.percentile(0.999) << " max " << l.max() << "\n";
+            << " p99 " << l.percentile(0.99) << " p99.9 " << l.percentile(0.999) << " max " << l.max()
+            << "; compute as thread CPU time us p50 " << cpu.percentile(0.5) << " p99 " << cpu.percentile(0.99) << " p99.9 "
+            << cpu.percentile(0.999) << " max " << cpu.max() << "\n";
   node.packets.report(std::cerr);
   return 0;
 }
