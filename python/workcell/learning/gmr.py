@@ -1,0 +1,231 @@
+"""Skill models by Gaussian mixture regression (thesis 5.3 "Data Regression", eqs. (5.14)-(5.17)).
+
+A Gaussian mixture (5.14) over z = [x; y] — the perception x (e.g. the measured wrench, or the
+pose on the plate) first, the policy y (the corrective velocity, or the pressing force) after — is
+fitted by EM with k-means initialisation (scikit-learn's GaussianMixture), and the policy for a
+perception is the conditional mean
+    h_k(x) = a_k N(x; mu_x,k, S_xx,k) / sum_j a_j N(x; mu_x,j, S_xx,j)
+    y(x)   = sum_k h_k(x) (mu_y,k + S_yx,k S_xx,k^-1 (x - mu_x,k))          (5.15)-(5.17)
+(5.17 writes the responsibility with the conditional Gaussian; like rt_controller's GmrModel and
+the GMR of the thesis's reference [14], h_k weighs each component by the likelihood of the input —
+the two evaluate the very same formula, so a model predicts the same here and in the 1 kHz loop).
+
+    skill = GmrSkill(n_components="bic").fit(X, Y)    # or n_components=8
+    y = skill.predict(x)                               # (dy,) for one x, (N, dy) for N rows
+
+EM runs on standardised variables (each divided by its standard deviation) and adds reg_covar to
+the diagonal of every covariance there: a relative regularisation, the same for metres and newtons,
+that keeps covariances of nearly dependent variables invertible. Data that cannot give a Gaussian
+at all — a variable that never changes, fewer samples than components, NaN — raise ValueError
+saying so.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+
+# The acceptance rules of rt_controller's GmrModel::configure (rt_controller/src/gmr.cpp), so
+# that a mixture accepted here is accepted by the controller.
+WEIGHT_SUM_TOLERANCE = 1e-6
+SYMMETRY_TOLERANCE = 1e-9   # relative to the largest |entry| of the covariance
+MIN_CHOLESKY_RATIO = 1e-7   # smallest / largest Cholesky diagonal of the input block S_xx
+
+
+def validate_mixture(weights, means, covariances, input_dim: int):
+    """The mixture as float arrays (K,), (K, D), (K, D, D), checked as rt_controller checks it:
+    finite weights >= 0 summing to 1, finite means, symmetric positive-definite covariances whose
+    input block is not numerically singular. ValueError naming the component otherwise."""
+    w = np.asarray(weights, dtype=np.float64)
+    mu = np.asarray(means, dtype=np.float64)
+    S = np.asarray(covariances, dtype=np.float64)
+    if w.ndim != 1 or len(w) < 1:
+        raise ValueError(f"weights: expected K >= 1 numbers, got shape {w.shape}")
+    K = len(w)
+    if mu.ndim != 2 or mu.shape[0] != K:
+        raise ValueError(f"means: expected {K} rows (one per component), got shape {mu.shape}")
+    D = mu.shape[1]
+    if S.shape != (K, D, D):
+        raise ValueError(f"covariances: expected shape ({K}, {D}, {D}), got {S.shape}")
+    if not 1 <= input_dim < D:
+        raise ValueError(f"input_dim = {input_dim}: must be >= 1 and leave at least one output of the {D} variables")
+    for k in range(K):
+        if not np.isfinite(w[k]) or w[k] < 0:
+            raise ValueError(f"component {k}: weight {w[k]} is not finite and >= 0")
+        if not np.all(np.isfinite(mu[k])):
+            raise ValueError(f"component {k}: mean is not finite")
+        _check_covariance(k, S[k], input_dim)
+    if abs(w.sum() - 1.0) > WEIGHT_SUM_TOLERANCE:
+        raise ValueError(f"weights sum to {w.sum():.9g}, must be 1 within {WEIGHT_SUM_TOLERANCE}")
+    return w, mu, S
+
+
+def _check_covariance(k: int, S: np.ndarray, input_dim: int) -> None:
+    if not np.all(np.isfinite(S)):
+        raise ValueError(f"component {k}: covariance is not finite")
+    if np.max(np.abs(S - S.T)) > SYMMETRY_TOLERANCE * np.max(np.abs(S)):
+        raise ValueError(f"component {k}: covariance is not symmetric")
+    try:
+        np.linalg.cholesky(0.5 * (S + S.T))
+    except np.linalg.LinAlgError:
+        raise ValueError(f"component {k}: covariance is not positive definite (singular or indefinite)") from None
+    L = np.linalg.cholesky(0.5 * (S + S.T)[:input_dim, :input_dim])
+    diag = np.diag(L)
+    if diag.min() < MIN_CHOLESKY_RATIO * diag.max():
+        raise ValueError(f"component {k}: the input block of the covariance is numerically singular "
+                         f"(Cholesky diagonal ratio {diag.min() / diag.max():.3g} < {MIN_CHOLESKY_RATIO})")
+
+
+def _as_rows(a, what: str, columns: int | None = None, vector_is_row: bool = False) -> np.ndarray:
+    """a as a finite (N, columns) float array. A 1-D a is one row (a single query) when
+    vector_is_row, else one column (N samples of one variable)."""
+    try:
+        x = np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{what}: not an array of numbers ({e})") from None
+    if x.ndim == 1:
+        x = x[None, :] if vector_is_row else x[:, None]
+    if x.ndim != 2:
+        raise ValueError(f"{what}: expected a 2-D array (samples x variables), got shape {x.shape}")
+    if columns is not None and x.shape[1] != columns:
+        raise ValueError(f"{what}: expected {columns} variables per row, got {x.shape[1]}")
+    bad = np.argwhere(~np.isfinite(x))
+    if len(bad):
+        raise ValueError(f"{what}: non-finite value at row {bad[0][0]}, column {bad[0][1]}")
+    return x
+
+
+class GmrSkill:
+    """A skill model: a GMM over [perception; policy] and its regression (5.14)-(5.17).
+
+    n_components: the number of Gaussians, or "bic" to pick it among 1..max_components by the
+    Bayesian information criterion (bic_ then holds every candidate's value).
+    reg_covar: added to the diagonal of each covariance of the standardised variables.
+    """
+
+    def __init__(self, n_components: int | str = 5, *, max_components: int = 10, reg_covar: float = 1e-6,
+                 max_iter: int = 300, n_init: int = 1, tol: float = 1e-4, random_state: int = 0):
+        if not (n_components == "bic" or (isinstance(n_components, (int, np.integer)) and n_components >= 1)):
+            raise ValueError(f"n_components: {n_components!r}, expected an integer >= 1 or 'bic'")
+        if reg_covar < 0:
+            raise ValueError(f"reg_covar: {reg_covar}, must be >= 0")
+        self.n_components = n_components
+        self.max_components = max_components
+        self.reg_covar = reg_covar
+        self.max_iter = max_iter
+        self.n_init = n_init
+        self.tol = tol
+        self.random_state = random_state
+        self.bic_: dict[int, float] = {}
+
+    # ---- fitting
+
+    def fit(self, X, Y) -> "GmrSkill":
+        """Fit the mixture to perceptions X (N, dx) and policies Y (N, dy), row by row."""
+        X = _as_rows(X, "X")
+        Y = _as_rows(Y, "Y")
+        if len(X) != len(Y):
+            raise ValueError(f"X has {len(X)} rows and Y {len(Y)}: one policy per perception")
+        Z = np.hstack([X, Y])
+        center, spread = self._standardisation(Z, X.shape[1])
+        Zs = (Z - center) / spread
+        if self.n_components == "bic":
+            candidates = range(1, min(self.max_components, len(Z)) + 1)
+            fits = {k: self._em(Zs, k) for k in candidates}
+            self.bic_ = {k: float(gm.bic(Zs)) for k, gm in fits.items()}
+            gm = fits[min(self.bic_, key=self.bic_.get)]
+        else:
+            if len(Z) < self.n_components:
+                raise ValueError(f"{len(Z)} samples cannot fit {self.n_components} Gaussian components")
+            gm = self._em(Zs, int(self.n_components))
+            self.bic_ = {int(self.n_components): float(gm.bic(Zs))}
+        self.converged_ = bool(gm.converged_)
+        # Back to the original units: z = center + spread * z_s.
+        means = center + gm.means_ * spread
+        covariances = gm.covariances_ * np.outer(spread, spread)[None]
+        self._set_mixture(gm.weights_, means, covariances, X.shape[1])
+        return self
+
+    def _standardisation(self, Z: np.ndarray, input_dim: int):
+        center = Z.mean(axis=0)
+        spread = Z.std(axis=0)
+        for c in np.flatnonzero(spread == 0.0):
+            side, index = ("input", c) if c < input_dim else ("output", c - input_dim)
+            raise ValueError(f"{side} variable {index} is the same ({Z[0, c]:g}) in every sample: a Gaussian over it "
+                             f"is singular and it carries no information; leave it out")
+        return center, spread
+
+    def _em(self, Zs: np.ndarray, k: int) -> GaussianMixture:
+        gm = GaussianMixture(n_components=k, covariance_type="full", init_params="kmeans",
+                             reg_covar=self.reg_covar, max_iter=self.max_iter, n_init=self.n_init,
+                             tol=self.tol, random_state=self.random_state)
+        with warnings.catch_warnings():
+            # A slow convergence is reported by converged_, not as a warning in the middle of a command's output.
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            gm.fit(Zs)
+        return gm
+
+    @classmethod
+    def from_mixture(cls, weights, means, covariances, input_dim: int) -> "GmrSkill":
+        """A skill from a given mixture (e.g. a loaded skill model): K weights, (K, D) means,
+        (K, D, D) covariances, the first input_dim variables the inputs. ValueError if the mixture is
+        not one rt_controller would accept (validate_mixture)."""
+        skill = cls(n_components=len(np.atleast_1d(weights)))
+        skill._set_mixture(weights, means, covariances, input_dim)
+        return skill
+
+    def _set_mixture(self, weights, means, covariances, input_dim: int) -> None:
+        w, mu, S = validate_mixture(weights, means, covariances, input_dim)
+        S = 0.5 * (S + np.swapaxes(S, 1, 2))
+        dx = input_dim
+        self.weights_, self.means_, self.covariances_ = w, mu, S
+        self.input_dim_, self.output_dim_ = dx, mu.shape[1] - dx
+        # What (5.17) needs per component, computed once: as rt_controller's GmrModel::configure.
+        keep = w > 0.0  # a component without weight is never responsible for anything
+        Sxx = S[keep, :dx, :dx]
+        L = np.linalg.cholesky(Sxx)
+        eye = np.broadcast_to(np.eye(dx), Sxx.shape)
+        self._l_inv = np.linalg.solve(L, eye)                                   # |L^-1 (x - mu)|^2: Mahalanobis
+        self._regression = np.swapaxes(np.linalg.solve(Sxx, S[keep, :dx, dx:]), 1, 2)  # S_yx S_xx^-1
+        self._mu_x = mu[keep, :dx]
+        self._mu_y = mu[keep, dx:]
+        log_det = 2.0 * np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)
+        self._log_coeff = np.log(w[keep]) - 0.5 * log_det - 0.5 * dx * np.log(2.0 * np.pi)
+
+    # ---- regression
+
+    def fitted(self) -> bool:
+        return hasattr(self, "weights_")
+
+    def responsibilities(self, X) -> np.ndarray:
+        """h_k(x) for each row of X: (N, K) (components with weight 0 left out), rows summing to 1."""
+        X = self._check_queries(X)
+        return self._responsibilities(X - self._mu_x[None])[0]
+
+    def _responsibilities(self, diff: np.ndarray):
+        z = np.einsum("kij,nkj->nki", self._l_inv, diff)
+        log_h = self._log_coeff[None] - 0.5 * np.einsum("nki,nki->nk", z, z)
+        # log-sum-exp: far from every component each a_k N(x) underflows to 0, their ratios do not.
+        top = log_h.max(axis=1, keepdims=True)
+        if not np.all(np.isfinite(top)):
+            row = int(np.flatnonzero(~np.isfinite(top[:, 0]))[0])
+            raise ValueError(f"x: row {row} is so far from every component that its likelihoods overflow")
+        h = np.exp(log_h - top)
+        return h / h.sum(axis=1, keepdims=True), z
+
+    def predict(self, X) -> np.ndarray:
+        """The policy (5.17) for each perception: X (N, dx) gives (N, dy); one x (dx,) gives (dy,)."""
+        single = np.ndim(X) == 1
+        X = self._check_queries(X)
+        diff = X[:, None, :] - self._mu_x[None]                                  # (N, K, dx)
+        h, _ = self._responsibilities(diff)
+        conditional = self._mu_y[None] + np.einsum("kij,nkj->nki", self._regression, diff)  # (N, K, dy)
+        y = np.einsum("nk,nki->ni", h, conditional)
+        return y[0] if single else y
+
+    def _check_queries(self, X) -> np.ndarray:
+        if not self.fitted():
+            raise ValueError("the skill model is not fitted: call fit() or from_mixture() first")
+        return _as_rows(X, "x", columns=self.input_dim_, vector_is_row=True)
