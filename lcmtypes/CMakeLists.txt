@@ -39,6 +39,7 @@ set(WORKCELL_LCM_TYPES
   hdd_command_t
   mocap_t
   node_status_t
+  phase_label_t
 )
 
 set(_lcm_files "")
