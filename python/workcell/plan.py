@@ -15,21 +15,29 @@ solver that is not available.
 """
 from __future__ import annotations
 
-import argparse
-import json
-import math
-import sys
-import time
-from dataclasses import dataclass, replace
+import os
 
-import numpy as np
+# The problems are small (about a hundred variables): a multi-threaded BLAS only makes SLSQP's
+# timings vary tenfold on a loaded machine. One thread, as CFS uses, unless the caller chose;
+# effective only when numpy is first imported here (python -m workcell.plan).
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
 
-from workcell import _core
-from workcell.planning import sqp
-from workcell.planning.cfs import CfsTrajectoryPlanner
-from workcell.planning.check import DEFAULT_RESOLUTION_M, check_path
-from workcell.planning.problem import ScenarioError, load_scenario
-from workcell.planning.temporal import CfsTemporalOptimizer, TemporalProblem
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass, replace  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from workcell import _core  # noqa: E402
+from workcell.planning import sqp  # noqa: E402
+from workcell.planning.cfs import CfsTrajectoryPlanner  # noqa: E402
+from workcell.planning.check import DEFAULT_RESOLUTION_M, check_path  # noqa: E402
+from workcell.planning.problem import ScenarioError, load_scenario  # noqa: E402
+from workcell.planning.temporal import CfsTemporalOptimizer, TemporalProblem  # noqa: E402
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 SOLVERS = ("cfs", "sqp", "sqp-nlopt", "ompl")
@@ -186,7 +194,8 @@ def total_record(plans):
     }}
 
 
-def print_table(plans, out=sys.stdout):
+def print_table(plans, out=None):
+    out = out or sys.stdout
     header = (f"{'seg':>3}  {'solver':<9} {'compute ms':>10} {'iter':>5} {'status':<13} {'min dist mm':>11} "
               f"{'cost':>10} {'temporal ms':>11} {'time s':>13}")
     print(header, file=out)

@@ -154,7 +154,7 @@ class CfsTrajectoryPlanner:
                 self._setup(problem, self._values(G), lower, upper)
             else:
                 self._osqp.update(l=lower, Ax=self._values(G))
-            result = self._osqp.solve()
+            result = self._osqp.solve(raise_error=False)
             if result.info.status_val not in SOLVED:
                 message = f"QP {result.info.status} at iteration {iteration}"
                 return self._result(problem, z, False, len(history), history, message, started)

@@ -224,7 +224,7 @@ class CfsTemporalOptimizer:
                              eps_abs=1e-8, eps_rel=1e-8, max_iter=20000)
         else:
             self._osqp.update(Px=Px, q=q, Ax=Ax, l=lower, u=upper)
-        return self._osqp.solve()
+        return self._osqp.solve(raise_error=False)
 
     def solve(self, problem, tau0=None) -> TimedTrajectory:
         s = self.settings
