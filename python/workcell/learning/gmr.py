@@ -97,6 +97,19 @@ def _as_rows(a, what: str, columns: int | None = None, vector_is_row: bool = Fal
     return x
 
 
+def _standardisation(Z: np.ndarray, input_dim: int):
+    """Per-variable mean and spread of Z; ValueError for a variable that never changes."""
+    center = Z.mean(axis=0)
+    spread = Z.std(axis=0)
+    constant = np.flatnonzero(spread == 0.0)
+    if len(constant):
+        c = constant[0]
+        side, index = ("input", c) if c < input_dim else ("output", c - input_dim)
+        raise ValueError(f"{side} variable {index} is the same ({Z[0, c]:g}) in every sample: a Gaussian over it "
+                         f"is singular and it carries no information; leave it out")
+    return center, spread
+
+
 class GmrSkill:
     """A skill model: a GMM over [perception; policy] and its regression (5.14)-(5.17).
 
@@ -129,7 +142,7 @@ class GmrSkill:
         if len(X) != len(Y):
             raise ValueError(f"X has {len(X)} rows and Y {len(Y)}: one policy per perception")
         Z = np.hstack([X, Y])
-        center, spread = self._standardisation(Z, X.shape[1])
+        center, spread = _standardisation(Z, X.shape[1])
         Zs = (Z - center) / spread
         if self.n_components == "bic":
             candidates = range(1, min(self.max_components, len(Z)) + 1)
@@ -147,15 +160,6 @@ class GmrSkill:
         covariances = gm.covariances_ * np.outer(spread, spread)[None]
         self._set_mixture(gm.weights_, means, covariances, X.shape[1])
         return self
-
-    def _standardisation(self, Z: np.ndarray, input_dim: int):
-        center = Z.mean(axis=0)
-        spread = Z.std(axis=0)
-        for c in np.flatnonzero(spread == 0.0):
-            side, index = ("input", c) if c < input_dim else ("output", c - input_dim)
-            raise ValueError(f"{side} variable {index} is the same ({Z[0, c]:g}) in every sample: a Gaussian over it "
-                             f"is singular and it carries no information; leave it out")
-        return center, spread
 
     def _em(self, Zs: np.ndarray, k: int) -> GaussianMixture:
         gm = GaussianMixture(n_components=k, covariance_type="full", init_params="kmeans",

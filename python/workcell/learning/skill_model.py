@@ -12,7 +12,7 @@ other configuration (scenes, gains), it loads without executing anything (safe_l
 pickle), and it is exact — every float is written as Python's shortest repr, which reads back as
 the same double, so file -> message -> file gives the same bytes. (An .npz would be exact too, but
 opaque, and its zip container is not byte-stable.) A model of 10 components over 12 variables is
-about 40 kB.
+about 35 kB.
 
     model = SkillModel.from_skill(skill, name="peg_in_hole", frame="tool",
                                   variable_names=["fx", "fy", "fz", "tx", "ty", "tz",
@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+
+from workcell import lcmtypes
 
 from .gmr import GmrSkill, validate_mixture
 
@@ -136,7 +138,6 @@ class SkillModel:
 
     def to_message(self):
         """This model as a skill_model_t."""
-        from workcell import lcmtypes
         m = lcmtypes.skill_model_t()
         m.utime, m.seq, m.name, m.frame = self.utime, self.seq, self.name, self.frame
         m.num_components, m.input_dim, m.output_dim, m.dim = self.num_components, self.input_dim, self.output_dim, self.dim
@@ -169,7 +170,6 @@ class SkillModel:
     @classmethod
     def decode(cls, data: bytes) -> "SkillModel":
         """The model in an encoded skill_model_t; SkillModelError for a truncated, foreign or bad packet."""
-        from workcell import lcmtypes
         try:
             m = lcmtypes.decode(data, lcmtypes.skill_model_t)
         except ValueError as e:
