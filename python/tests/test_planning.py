@@ -2,7 +2,6 @@
 baselines on the same problems, the independent collision check, scenario validation and the CLI."""
 import dataclasses
 import json
-import math
 from pathlib import Path
 
 import numpy as np

@@ -33,7 +33,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import osqp
-import scipy.sparse as sp
 
 from .cfs import FixedPattern, SOLVED
 from .problem import SolverSettings
@@ -55,7 +54,7 @@ class TemporalProblem:
         # The velocity bound as a lower bound on each step, and never below min_step_s.
         self.tau_lower = np.maximum(min_step_s, np.max(np.abs(self.deltas) / limits.velocity, axis=1))
 
-    def _terms(self, tau):
+    def velocity_terms(self, tau):
         """Extended velocities and time spans around each knot: v_ext (N+2) x dof, span (N+1,)."""
         v = self.deltas / tau[:, None]
         v_ext = np.vstack([self.v_start, v, self.v_end])
@@ -65,14 +64,14 @@ class TemporalProblem:
 
     def accelerations(self, tau):
         """a_k of (7.7), (N+1) x dof."""
-        _, v_ext, span = self._terms(tau)
+        _, v_ext, span = self.velocity_terms(tau)
         return np.diff(v_ext, axis=0) / span[:, None]
 
     def acceleration_jacobian(self, tau):
         """(a, d a_k / d tau_k, d a_k / d tau_{k+1}): the Jacobian is banded, knot k depends on the
         steps before (column k-1) and after it (column k). Each (N+1) x dof; zero where there is
         no such step."""
-        v, v_ext, span = self._terms(tau)
+        v, v_ext, span = self.velocity_terms(tau)
         a = np.diff(v_ext, axis=0) / span[:, None]
         before = np.zeros_like(a)
         after = np.zeros_like(a)
@@ -136,7 +135,7 @@ class TimedTrajectory:
 
 def timed_trajectory(problem, tau, solver, converged, iterations, computation_s, scale=1.0, message="", history=()):
     """Assemble the TimedTrajectory of step durations tau on the problem's knots."""
-    v, _, _ = problem._terms(tau)
+    v, _, _ = problem.velocity_terms(tau)
     velocities = np.zeros_like(problem.knots)
     velocities[0], velocities[-1] = problem.v_start, problem.v_end
     # Inside: the slope of the parabola through three knots, at the middle one.
