@@ -117,6 +117,15 @@ class Cell:
     def q(self):
         return np.array(self.statuses[-1].joint_position)
 
+    def tcp(self):
+        return np.array(self.statuses[-1].tcp_pose.position)
+
+    def drift_over(self, seconds):
+        """How far the TCP moves (m) in `seconds` of simulated time."""
+        start = self.tcp()
+        self.run_for(seconds)
+        return float(np.linalg.norm(self.tcp() - start))
+
     def close(self):
         for p in (self.sim, self.controller):
             if p.poll() is None:
@@ -141,10 +150,8 @@ def cell():
 def test_gravity_hold_drifts_less_than_a_tenth_of_a_millimetre(cell):
     cell.run_for(2.0)  # servo on, brakes released, settled
     assert cell.statuses[-1].state != STATUS.STATE_STOPPED
-    p0 = np.array(cell.statuses[-1].tcp_pose.position)
-    cell.run_for(10.0)
-    p1 = np.array(cell.statuses[-1].tcp_pose.position)
-    assert np.linalg.norm(p1 - p0) < 1e-4, f"drift {np.linalg.norm(p1 - p0) * 1e3:.3f} mm"
+    drift = cell.drift_over(10.0)
+    assert drift < 1e-4, f"drift {drift * 1e3:.3f} mm"
 
 
 def test_joint_target_is_reached_and_trajectories_are_tracked(cell):
@@ -262,8 +269,7 @@ def test_identification_then_lead_through_follows_the_designed_admittance(tmp_pa
         com = np.array([float(x) for x in report.split("centre of mass (")[1].split(")")[0].split()])
 
         # Restart the controller with the identified payload; the amplifier tripped meanwhile.
-        config = tmp_path / "controller.yaml"
-        config.write_text(open(CONFIG).read() + f"\npayload_file: {payload}\n")
+        config = _config_with_payload(tmp_path, payload)
         cell.controller.send_signal(signal.SIGTERM)
         cell.controller.communicate(timeout=10)
         cell.controller = cell.start_controller(["--config", str(config)])
@@ -272,9 +278,7 @@ def test_identification_then_lead_through_follows_the_designed_admittance(tmp_pa
         cell.run_for(1.0)
         cell.command(CMD.MODE_LEAD_THROUGH)
         cell.run_for(1.0)
-        still = np.array(cell.statuses[-1].tcp_pose.position)
-        cell.run_for(1.0)
-        drift = np.linalg.norm(np.array(cell.statuses[-1].tcp_pose.position) - still)
+        drift = cell.drift_over(1.0)
         assert drift < 2e-3, f"the compensated tool weight must not move the robot ({drift * 1e3:.1f} mm/s)"
 
         # The operator pushes the handle with 4 N along +y: 2 N beyond the deadband, so the
@@ -312,12 +316,18 @@ def payload_file(tmp_path_factory):
     return path
 
 
+def _config_with_payload(tmp_path, payload, text=None, name="controller.yaml"):
+    """The shipped controller configuration (or `text`) with the identified payload file."""
+    config = tmp_path / name
+    config.write_text((text if text is not None else open(CONFIG).read()) + f"\npayload_file: {payload}\n")
+    return config
+
+
 def _lead_through_past_the_cylinder(payload, tmp_path, scenario, push_force, relaxed):
     """A Table 4.1 scenario: the operator pushes the handle with 5 N towards the cylinder, then
     pulls it back the other way. Returns the statuses of the push and of the pull."""
-    config = tmp_path / f"controller_{scenario}_{relaxed}.yaml"
     text = open(CONFIG).read().replace("relaxed: true", f"relaxed: {'true' if relaxed else 'false'}")
-    config.write_text(text + f"\npayload_file: {payload}\n")
+    config = _config_with_payload(tmp_path, payload, text, f"controller_{scenario}_{relaxed}.yaml")
     cell = Cell(f"cylinders_scenario_{scenario}", ["--config", str(config)])
     try:
         cell.run_for(1.0)
@@ -399,8 +409,7 @@ def test_cartesian_key_point_path(cell):
 
 
 def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, tmp_path):
-    config = tmp_path / "controller.yaml"
-    config.write_text(open(CONFIG).read() + f"\npayload_file: {payload_file}\n")
+    config = _config_with_payload(tmp_path, payload_file)
     cell = Cell("empty_cell", ["--config", str(config)])
     wrenches = []
     cell.bus.subscribe("FT_WRENCH", lambda _, d: wrenches.append(lcmtypes.decode(d, lcmtypes.wrench_t)))
@@ -433,8 +442,7 @@ def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, t
 
 
 def test_skill_model_correction_moves_the_tool(payload_file, tmp_path):
-    config = tmp_path / "controller.yaml"
-    config.write_text(open(CONFIG).read() + f"\npayload_file: {payload_file}\n")
+    config = _config_with_payload(tmp_path, payload_file)
     cell = Cell("empty_cell", ["--config", str(config)])
     try:
         cell.run_for(1.0)
@@ -509,15 +517,12 @@ def test_real_time_mode_holds_tracks_leads_around_the_cylinder_and_refuses_bad_i
     tripping; the figures are the lockstep tests' bounds, loosened for the jitter."""
     scene = tmp_path / "cylinders_realtime.yaml"
     scene.write_text(open(os.path.join(SCENES, "cylinders_scenario_1.yaml")).read() + "\nwatchdog_cycles: 100\n")
-    config = tmp_path / "controller.yaml"
-    config.write_text(open(CONFIG).read() + f"\npayload_file: {payload_file}\n")
+    config = _config_with_payload(tmp_path, payload_file)
     cell = Cell(str(scene), ["--config", str(config)], mode="realtime")
     try:
         cell.run_for(1.0)
         # Hold.
-        p0 = np.array(cell.statuses[-1].tcp_pose.position)
-        cell.run_for(2.0)
-        drift = np.linalg.norm(np.array(cell.statuses[-1].tcp_pose.position) - p0)
+        drift = cell.drift_over(2.0)
         assert drift < 5e-4, f"hold drift {drift * 1e3:.2f} mm in 2 s"
         # Track a joint target.
         q0 = cell.q()
