@@ -152,8 +152,12 @@ Controller::Controller(const core::RobotModel& model, ControllerConfig config)
 Controller::~Controller() = default;
 
 void Controller::reject(const controller_command_t& c, const std::string& why) {
-  rejection_ = why;
-  rejected_seq_ = c.seq;
+  set_rejection(why, c.seq);
+}
+
+void Controller::set_rejection(const std::string& why, int64_t seq) {
+  rejection_.assign(why, 0, kMaxRejectionChars);  // bounded: the status copy never reallocates
+  rejected_seq_ = seq;
 }
 
 bool Controller::submit(const controller_command_t& c) {
@@ -530,8 +534,7 @@ bool Controller::set_skill_model(const skill_model_t& m) {
     }
   }
   if (!why.empty()) {
-    rejection_ = why;
-    rejected_seq_ = m.seq;
+    set_rejection(why, m.seq);
     return false;
   }
   return true;
@@ -675,6 +678,9 @@ void Controller::fill_status(controller_status_t& s) {
   s.filter_active = filter_report_.active;
   s.velocity_difference = filter_report_.velocity_difference;
   s.safety_limits = static_cast<int32_t>(limits_);
+  // The texts are bounded, so reserving once keeps this decimated part of the cycle off the heap.
+  if (s.safety_text.capacity() < sizeof limit_text_) s.safety_text.reserve(sizeof limit_text_);
+  if (s.rejection.capacity() < kMaxRejectionChars) s.rejection.reserve(kMaxRejectionChars);
   s.safety_text = limit_text_;
   s.rejection = rejection_;
   s.rejected_seq = rejected_seq_;

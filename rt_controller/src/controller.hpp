@@ -90,7 +90,9 @@ class Controller {
   const core::VectorJ& reference() const { return q_ref_; }
 
  private:
+  static constexpr size_t kMaxRejectionChars = 480;
   void reject(const controller_command_t& c, const std::string& why);
+  void set_rejection(const std::string& why, int64_t seq);
   void enter_hold(const core::VectorJ& at);
   void apply_pending() noexcept;
   void run_mode(double dt, double t) noexcept;

@@ -1,0 +1,213 @@
+// The chained controller (Controller::step) against the real-time contract: in every mode, once a
+// command has been taken (on the receive side), the cycle — step() and the decimated
+// fill_status() — does not touch the heap; and a malformed amplifier status never crashes it.
+#include <cstdlib>  // first: defines __GLIBC__ for the allocation counter below
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+#include "controller.hpp"
+#include "workcell/core/kinematics.hpp"
+#include "allocation_counter.hpp"  // last: after every header that declares malloc & co.
+
+namespace {
+
+using workcell::controller_command_t;
+using workcell::controller_status_t;
+using workcell::dsa_command_t;
+using workcell::dsa_status_t;
+using namespace workcell;
+
+class ControllerCycle : public ::testing::Test {
+ protected:
+  ControllerCycle()
+      : model_(core::load_default_robot_model()),
+        controller_(model_, rt::load_controller_config(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml", model_)) {
+    q_home_ << 0.0, 0.0, 0.0, 0.0, -1.5707963, 0.0;
+    set_joints(q_home_);
+    status_.servo_state = dsa_status_t::SERVO_ON;
+    command_.motor_torque.resize(6);
+  }
+
+  void set_joints(const core::VectorJ& q) {
+    status_.num_axes = 6;
+    status_.motor_position.assign(6, 0.0);
+    status_.motor_position_counts.assign(6, 0);
+    status_.motor_velocity.assign(6, 0.0);
+    status_.motor_torque_applied.assign(6, 0.0);
+    for (int i = 0; i < 6; ++i) status_.motor_position[i] = q[i] * model_.drive.gear_ratio[i];
+  }
+
+  // Runs `cycles` servo cycles (status every 10th, as the process does) and returns the number
+  // of heap allocations they made.
+  long allocations_over(int cycles) {
+    run(20);  // first cycles of a mode may settle lazily-sized state: not counted
+    g_allocations = 0;
+    g_counting = true;
+    run(cycles);
+    g_counting = false;
+    return g_allocations.load();
+  }
+
+  void run(int cycles) {
+    for (int k = 0; k < cycles; ++k) {
+      ++status_.seq;
+      status_.utime += 1000;
+      controller_.step(status_, command_);
+      if (k % 10 == 0) controller_.fill_status(report_);
+    }
+  }
+
+  controller_command_t command(int8_t mode) {
+    controller_command_t c{};
+    c.seq = ++seq_;
+    c.mode = mode;
+    c.speed_scale = 1.0;
+    return c;
+  }
+
+  pose_t tcp_pose_at(const core::VectorJ& q, const Eigen::Vector3d& offset) {
+    core::RobotData data(model_);
+    core::forward_kinematics(model_, data, q);
+    const Eigen::Isometry3d T = core::frame_pose(model_, data, model_.tool_frame);
+    const Eigen::Quaterniond r(T.linear());
+    pose_t p{};
+    const Eigen::Vector3d x = T.translation() + offset;
+    for (int i = 0; i < 3; ++i) p.position[i] = x[i];
+    p.orientation[0] = r.w(), p.orientation[1] = r.x(), p.orientation[2] = r.y(), p.orientation[3] = r.z();
+    return p;
+  }
+
+  void give_wrench_and_obstacles() {
+    wrench_t w{};
+    w.frame = "ft_sensor";
+    w.force[2] = -5.6;  // about the tool's weight
+    w.utime = status_.utime;
+    controller_.set_wrench(w);
+    obstacle_list_t list{};
+    list.frame = "base_link";
+    for (int k = 0; k < 4; ++k) {
+      obstacle_t o{};
+      o.id = "sphere_" + std::to_string(k);
+      o.shape = obstacle_t::SHAPE_SPHERE;
+      o.radius = 0.05;
+      o.pose.position[0] = 0.45;
+      o.pose.position[1] = -0.3 + 0.2 * k;
+      o.pose.position[2] = 0.35;
+      o.pose.orientation[0] = 1.0;
+      list.obstacles.push_back(o);
+    }
+    list.num_obstacles = 4;
+    controller_.set_obstacles(list);
+  }
+
+  core::RobotModel model_;
+  rt::Controller controller_;
+  core::VectorJ q_home_;
+  dsa_status_t status_{};
+  dsa_command_t command_{};
+  controller_status_t report_{};
+  int64_t seq_ = 0;
+};
+
+#ifdef WORKCELL_TEST_COUNTS_ALLOCATIONS
+
+TEST_F(ControllerCycle, HoldAndJointTargetDoNotAllocate) {
+  run(50);
+  EXPECT_EQ(allocations_over(500), 0);
+  controller_command_t c = command(controller_command_t::MODE_JOINT_TARGET);
+  c.num_joints = 6;
+  c.joint_target = {0.2, 0.1, -0.1, 0.3, -1.4, 0.5};
+  ASSERT_TRUE(controller_.submit(c)) << report_.rejection;
+  EXPECT_EQ(allocations_over(500), 0);
+}
+
+TEST_F(ControllerCycle, TrajectoryAndKeyPointPathDoNotAllocate) {
+  run(50);
+  controller_command_t c = command(controller_command_t::MODE_JOINT_TRAJECTORY);
+  auto& t = c.trajectory;
+  t.num_joints = 6;
+  t.num_knots = 21;
+  t.joint_names = {"joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6"};
+  for (int k = 0; k < t.num_knots; ++k) {
+    t.time_from_start.push_back(0.05 * k);
+    std::vector<double> q(q_home_.data(), q_home_.data() + 6);
+    q[0] += 0.1 * std::sin(0.1 * k);
+    t.positions.push_back(q);
+    t.velocities.push_back(std::vector<double>(6, 0.0));
+    t.accelerations.push_back(std::vector<double>(6, 0.0));
+  }
+  ASSERT_TRUE(controller_.submit(c)) << report_.rejection;
+  EXPECT_EQ(allocations_over(800), 0);
+
+  c = command(controller_command_t::MODE_CARTESIAN_PATH);
+  c.num_path_points = 2;
+  c.path = {tcp_pose_at(q_home_, {0.05, 0.0, -0.05}), tcp_pose_at(q_home_, {0.05, 0.08, -0.05})};
+  c.path_time = {0.0, 0.0};
+  ASSERT_TRUE(controller_.submit(c)) << report_.rejection;
+  EXPECT_EQ(allocations_over(800), 0);
+}
+
+TEST_F(ControllerCycle, StreamedTwistLeadThroughAndHybridForceDoNotAllocate) {
+  run(50);
+  give_wrench_and_obstacles();
+  controller_command_t c = command(controller_command_t::MODE_CARTESIAN_VELOCITY);
+  c.twist[0] = 0.02;
+  ASSERT_TRUE(controller_.submit(c)) << report_.rejection;
+  EXPECT_EQ(allocations_over(300), 0);  // the stream goes stale within its timeout: a smooth stop too
+
+  ASSERT_TRUE(controller_.submit(command(controller_command_t::MODE_LEAD_THROUGH))) << report_.rejection;
+  give_wrench_and_obstacles();
+  EXPECT_EQ(allocations_over(500), 0);
+
+  // One Gaussian: a corrective twist whatever the wrench.
+  skill_model_t m{};
+  m.name = "test";
+  m.num_components = 1, m.input_dim = 6, m.output_dim = 6, m.dim = 12;
+  for (int i = 0; i < 12; ++i) m.variable_names.push_back("v" + std::to_string(i));
+  m.weights = {1.0};
+  m.means = {std::vector<double>(12, 0.0)};
+  m.means[0][6] = 0.01;
+  std::vector<std::vector<double>> S(12, std::vector<double>(12, 0.0));
+  for (int i = 0; i < 12; ++i) S[i][i] = 1.0;
+  m.covariances = {S};
+  ASSERT_TRUE(controller_.set_skill_model(m));
+  c = command(controller_command_t::MODE_HYBRID_FORCE);
+  c.force_axes[2] = true;
+  c.force_reference[2] = 5.0;
+  c.num_path_points = 1;
+  c.path = {tcp_pose_at(q_home_, {0.0, 0.0, 0.0})};
+  c.path_time = {0.0};
+  ASSERT_TRUE(controller_.submit(c)) << report_.rejection;
+  EXPECT_EQ(allocations_over(500), 0);
+}
+
+#endif  // WORKCELL_TEST_COUNTS_ALLOCATIONS
+
+// A status the controller cannot read: it commands nothing (servo off, zero torque, brakes on),
+// says why, and leaves the stop to the amplifier's watchdog; a good status brings it back.
+TEST_F(ControllerCycle, UnreadableAmplifierStatusCommandsNothingAndSaysWhy) {
+  run(50);
+  auto expect_nothing_commanded = [&](const dsa_status_t& bad, const char* what) {
+    controller_.step(bad, command_);
+    controller_.fill_status(report_);
+    EXPECT_FALSE(command_.servo_on) << what;
+    for (double tau : command_.motor_torque) EXPECT_EQ(tau, 0.0) << what;
+    for (bool released : command_.brake_release) EXPECT_FALSE(released) << what;
+    EXPECT_TRUE(report_.safety_limits & controller_status_t::LIMIT_DSA_ALARM) << what;
+    EXPECT_NE(report_.safety_text.find("unreadable DSA status"), std::string::npos) << report_.safety_text;
+  };
+  dsa_status_t bad = status_;
+  bad.num_axes = 5;  // lengths disagree with the robot
+  bad.motor_position.resize(5);
+  expect_nothing_commanded(bad, "five axes");
+  bad = status_;
+  bad.motor_velocity[2] = std::numeric_limits<double>::quiet_NaN();
+  expect_nothing_commanded(bad, "NaN velocity");
+  run(5);
+  EXPECT_TRUE(command_.servo_on);
+  EXPECT_EQ(report_.safety_limits & controller_status_t::LIMIT_DSA_ALARM, 0);
+}
+
+}  // namespace
