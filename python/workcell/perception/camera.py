@@ -1,0 +1,421 @@
+"""workcell.perception.camera: the pinhole model of a depth camera, its pose, and its LCM images.
+
+Conventions are sim_bridge's (sim_bridge/src/camera.hpp), which are also a Kinect driver's:
+
+* the optical frame is x right, y down, z forward; pixel (col, row) is centred at image
+  coordinates (u, v) = (col, row), so a point p of the optical frame projects to
+  u = fx p.x / p.z + cx, v = fy p.y / p.z + cy;
+* depth is z in the optical frame (not the range along the ray), in millimetres, 0 = no reading;
+* RGB and depth come from the same pinhole (registered), so one model serves both images.
+
+Intrinsics travel in every image message (fx, fy, cx, cy). The extrinsics, the camera's optical
+frame in base_link, come from a calibration file (`load_calibration`) or, under emulation, from
+the scene file's camera entry (`pose_from_scene`), built exactly as sim_bridge builds it.
+
+    python -m workcell.perception.camera --scene sim_bridge/scenes/kinect_obstacles.yaml \\
+        --output kinect_calibration.yaml     # a calibration file from a scene's camera
+"""
+import argparse
+import math
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+import yaml
+
+# Decoding images needs OpenCV (jpeg, png); imported here so a missing wheel is one clear error.
+try:
+    import cv2
+except ImportError:  # pragma: no cover - opencv-python-headless is in requirements.txt
+    cv2 = None
+
+RGB_ENCODINGS = ("rgb8", "bgr8", "rgba8", "mono8", "jpeg")
+DEPTH_ENCODINGS = ("mono16", "png")
+_BYTES_PER_PIXEL = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "mono8": 1}
+
+
+class CameraError(ValueError):
+    """A calibration or scene file that cannot give a camera pose; the text names file and field."""
+
+
+class FrameError(ValueError):
+    """An image message that cannot be used (encoding, size, intrinsics); the text says why."""
+
+
+# ---- intrinsics and the pinhole ----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Intrinsics:
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    @classmethod
+    def from_message(cls, msg):
+        """The pinhole of an image_t or depth_image_t; FrameError when it is not usable."""
+        k = cls(int(msg.width), int(msg.height), float(msg.fx), float(msg.fy),
+                float(msg.cx), float(msg.cy))
+        k.check()
+        return k
+
+    def check(self):
+        if self.width <= 0 or self.height <= 0:
+            raise FrameError("image size %dx%d is not positive" % (self.width, self.height))
+        for name in ("fx", "fy", "cx", "cy"):
+            if not math.isfinite(getattr(self, name)):
+                raise FrameError("%s is not finite" % name)
+        if self.fx <= 0 or self.fy <= 0:
+            raise FrameError("the focal lengths fx=%g, fy=%g are unknown or not positive"
+                             % (self.fx, self.fy))
+
+    def matches(self, other, tolerance_px=1e-6):
+        return (self.width, self.height) == (other.width, other.height) and all(
+            abs(getattr(self, n) - getattr(other, n)) <= tolerance_px
+            for n in ("fx", "fy", "cx", "cy"))
+
+
+class CameraModel:
+    """A pinhole camera at a pose: `pose` (4x4) is the optical frame in base_link."""
+
+    def __init__(self, intrinsics, pose):
+        pose = np.asarray(pose, dtype=float)
+        if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
+            raise ValueError("the camera pose must be a finite 4x4 matrix")
+        self.k = intrinsics
+        self.pose = pose
+        self.rotation = pose[:3, :3]
+        self.origin = pose[:3, 3].copy()
+
+    def with_intrinsics(self, intrinsics):
+        return CameraModel(intrinsics, self.pose)
+
+    def ray_directions(self, u, v):
+        """Directions in base_link of the rays through image points (u, v), scaled so that the
+        optical z component is 1: origin + depth * direction is the point at that depth."""
+        u = np.asarray(u, dtype=float)
+        v = np.asarray(v, dtype=float)
+        optical = np.stack([(u - self.k.cx) / self.k.fx, (v - self.k.cy) / self.k.fy,
+                            np.ones_like(u)], axis=-1)
+        return optical @ self.rotation.T
+
+    def back_project(self, u, v, depth_m):
+        """Points in base_link at optical depth `depth_m` (m) behind image points (u, v)."""
+        return self.origin + np.asarray(depth_m, dtype=float)[..., None] * self.ray_directions(u, v)
+
+    def project(self, points):
+        """Image points (u, v) and optical depth z of base_link points (..., 3)."""
+        optical = (np.asarray(points, dtype=float) - self.origin) @ self.rotation
+        z = optical[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = self.k.fx * optical[..., 0] / z + self.k.cx
+            v = self.k.fy * optical[..., 1] / z + self.k.cy
+        return u, v, z
+
+
+# ---- poses ---------------------------------------------------------------------------------------
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)):
+    """The optical frame at `eye` looking at `target` (4x4), as sim_bridge's scenes define it:
+    z from eye towards target, x (image right) = z x up normalised, y (image down) = z x x."""
+    eye, target, up = (np.asarray(a, dtype=float) for a in (eye, target, up))
+    forward = target - eye
+    if np.linalg.norm(forward) < 1e-9:
+        raise ValueError("look_at must differ from the position")
+    z = forward / np.linalg.norm(forward)
+    right = np.cross(z, up)
+    if np.linalg.norm(right) < 1e-6 * max(1.0, np.linalg.norm(up)):
+        raise ValueError("the view direction is parallel to the up vector")
+    x = right / np.linalg.norm(right)
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, np.cross(z, x), z, eye
+    return pose
+
+
+def rpy_matrix(roll, pitch, yaw):
+    """R = Rz(yaw) Ry(pitch) Rx(roll), the URDF convention of the scene files."""
+    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
+                              math.cos(yaw), math.sin(yaw))
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def quaternion_matrix(w, x, y, z):
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def matrix_quaternion(R):
+    """w x y z (w >= 0) of a rotation matrix."""
+    trace = R[0, 0] + R[1, 1] + R[2, 2]
+    if trace > 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = [0.0] * 4
+        q[0] = (R[k, j] - R[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (R[j, i] + R[i, j]) / s
+        q[1 + k] = (R[k, i] + R[i, k]) / s
+    q = np.array(q)
+    return q if q[0] >= 0 else -q
+
+
+class _Where:
+    """Error texts 'file: field 'a.b': problem'."""
+
+    def __init__(self, source, field=""):
+        self.source, self.field = source, field
+
+    def at(self, key):
+        if isinstance(key, int):
+            return _Where(self.source, "%s[%d]" % (self.field, key))
+        return _Where(self.source, "%s.%s" % (self.field, key) if self.field else key)
+
+    def error(self, problem):
+        if self.field:
+            return CameraError("%s: field '%s': %s" % (self.source, self.field, problem))
+        return CameraError("%s: %s" % (self.source, problem))
+
+
+def _mapping(value, where, known):
+    if not isinstance(value, dict):
+        raise where.error("must be a mapping")
+    unknown = sorted(set(value) - set(known))
+    if unknown:
+        raise where.error("unknown field '%s' (known: %s)" % (unknown[0], ", ".join(known)))
+    return value
+
+
+def _vector(value, where, size):
+    if (not isinstance(value, (list, tuple)) or len(value) != size
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
+        raise where.error("must be a list of %d numbers" % size)
+    vector = np.array(value, dtype=float)
+    if not np.all(np.isfinite(vector)):
+        raise where.error("must be finite")
+    return vector
+
+
+def parse_pose(spec, where, allow_look_at=True):
+    """4x4 from {position, rpy | rpy_deg | quaternion | look_at [+ up]}, as sim_bridge reads
+    poses (docs/scenes.md); the camera forms give the optical frame."""
+    known = ["position", "rpy", "rpy_deg", "quaternion"] + (["look_at", "up"] if allow_look_at else [])
+    _mapping(spec, where, known)
+    pose = np.eye(4)
+    if "position" in spec:
+        pose[:3, 3] = _vector(spec["position"], where.at("position"), 3)
+    forms = [k for k in ("rpy", "rpy_deg", "quaternion", "look_at") if k in spec]
+    if len(forms) > 1:
+        raise where.error("give one orientation, not both %s" % " and ".join(forms))
+    if "up" in spec and "look_at" not in spec:
+        raise where.at("up").error("is only meaningful with look_at")
+    if "rpy" in spec or "rpy_deg" in spec:
+        key = forms[0]
+        angles = _vector(spec[key], where.at(key), 3) * (math.pi / 180.0 if key == "rpy_deg" else 1.0)
+        pose[:3, :3] = rpy_matrix(*angles)
+    elif "quaternion" in spec:
+        q = _vector(spec["quaternion"], where.at("quaternion"), 4)
+        if np.linalg.norm(q) < 1e-9:
+            raise where.at("quaternion").error("is zero")
+        pose[:3, :3] = quaternion_matrix(*q)
+    elif "look_at" in spec:
+        target = _vector(spec["look_at"], where.at("look_at"), 3)
+        up = _vector(spec["up"], where.at("up"), 3) if "up" in spec else np.array([0.0, 0.0, 1.0])
+        try:
+            pose = look_at(pose[:3, 3], target, up)
+        except ValueError as error:
+            raise where.at("look_at").error(str(error)) from None
+    return pose
+
+
+def _read_yaml(path):
+    try:
+        with open(path, encoding="utf-8") as f:
+            return yaml.safe_load(f)
+    except FileNotFoundError:
+        raise CameraError("%s: no such file" % path) from None
+    except OSError as error:
+        raise CameraError("%s: cannot read it (%s)" % (path, error.strerror)) from None
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        line = ":%d" % (mark.line + 1) if mark is not None else ""
+        raise CameraError("%s%s: malformed YAML: %s" % (path, line,
+                                                        getattr(error, "problem", error))) from None
+
+
+def pose_from_scene(path, camera="KINECT"):
+    """The optical frame of the scene's camera `camera` in base_link (4x4).
+
+    The scene gives poses in the world; base_link is the robot's `base_pose` in it (identity
+    unless the scene moves the robot), as sim_bridge does for its point clouds.
+    """
+    where = _Where(str(path))
+    scene = _read_yaml(path)
+    if not isinstance(scene, dict):
+        raise where.error("is not a scene (a mapping with 'cameras')")
+    cameras = scene.get("cameras")
+    if not isinstance(cameras, list) or not cameras:
+        raise where.at("cameras").error("the scene has no cameras")
+    names = []
+    for i, entry in enumerate(cameras):
+        entry_where = where.at("cameras").at(i)
+        if not isinstance(entry, dict):
+            raise entry_where.error("must be a mapping")
+        names.append(str(entry.get("name")))
+        if entry.get("name") == camera:
+            if "pose" not in entry:
+                raise entry_where.at("pose").error("is missing")
+            camera_in_world = parse_pose(entry["pose"], entry_where.at("pose"))
+            break
+    else:
+        raise where.at("cameras").error("no camera named %r (the scene has %s)"
+                                        % (camera, ", ".join(names)))
+    base_in_world = np.eye(4)
+    robot = scene.get("robot")
+    if isinstance(robot, dict) and "base_pose" in robot:
+        base_in_world = parse_pose(robot["base_pose"], where.at("robot").at("base_pose"),
+                                   allow_look_at=False)
+    return np.linalg.inv(base_in_world) @ camera_in_world
+
+
+CALIBRATION_FIELDS = ("camera", "frame", "position", "quaternion", "rpy", "rpy_deg", "look_at", "up")
+
+
+def load_calibration(path):
+    """The camera pose (4x4, optical frame in base_link) of a calibration file:
+
+        camera: KINECT            # optional: which camera it calibrates
+        frame: base_link          # optional; must be base_link
+        position: [x, y, z]       # m
+        quaternion: [w, x, y, z]  # or rpy / rpy_deg, or look_at (+ up)
+    """
+    where = _Where(str(path))
+    data = _read_yaml(path)
+    _mapping(data, where, CALIBRATION_FIELDS)
+    if data.get("frame", "base_link") != "base_link":
+        raise where.at("frame").error("must be base_link, not %r" % (data["frame"],))
+    if "position" not in data:
+        raise where.at("position").error("is missing")
+    pose_spec = {k: v for k, v in data.items() if k not in ("camera", "frame")}
+    if len(pose_spec) == 1:
+        raise where.error("gives no orientation (quaternion, rpy, rpy_deg or look_at)")
+    return parse_pose(pose_spec, where)
+
+
+def calibration_text(pose, camera="KINECT"):
+    """A calibration file (YAML text) for `pose`, as load_calibration reads it."""
+    q = matrix_quaternion(pose[:3, :3])
+    return ("# The optical frame (x right, y down, z forward) of camera %s in base_link.\n"
+            "camera: %s\nframe: base_link\nposition: [%.9g, %.9g, %.9g]\n"
+            "quaternion: [%.12g, %.12g, %.12g, %.12g]  # w x y z\n"
+            % (camera, camera, *pose[:3, 3], *q))
+
+
+# ---- image messages ------------------------------------------------------------------------------
+
+def _need_cv2(what):
+    if cv2 is None:
+        raise FrameError("decoding %s needs OpenCV (pip install opencv-python-headless)" % what)
+
+
+def decode_rgb(msg):
+    """An image_t as an (height, width, 3) uint8 RGB array; FrameError says why it cannot be."""
+    if msg.width <= 0 or msg.height <= 0:
+        raise FrameError("image size %dx%d is not positive" % (msg.width, msg.height))
+    if msg.size != len(msg.data):
+        raise FrameError("size %d does not match the %d data bytes" % (msg.size, len(msg.data)))
+    if msg.encoding == "jpeg":
+        _need_cv2("jpeg")
+        bgr = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise FrameError("the jpeg data does not decode")
+        if bgr.shape[:2] != (msg.height, msg.width):
+            raise FrameError("the jpeg is %dx%d, the message says %dx%d"
+                             % (bgr.shape[1], bgr.shape[0], msg.width, msg.height))
+        return bgr[..., ::-1].copy()
+    bpp = _BYTES_PER_PIXEL.get(msg.encoding)
+    if bpp is None:
+        raise FrameError("colour encoding %r is not one of %s" % (msg.encoding, ", ".join(RGB_ENCODINGS)))
+    if msg.row_stride < bpp * msg.width or msg.row_stride * msg.height > msg.size:
+        raise FrameError("%s with row_stride %d and %d bytes cannot hold %dx%d pixels"
+                         % (msg.encoding, msg.row_stride, msg.size, msg.width, msg.height))
+    rows = np.frombuffer(bytes(msg.data), np.uint8)[:msg.row_stride * msg.height]
+    pixels = rows.reshape(msg.height, msg.row_stride)[:, :bpp * msg.width].reshape(
+        msg.height, msg.width, bpp)
+    if msg.encoding == "mono8":
+        return np.repeat(pixels, 3, axis=2)
+    if msg.encoding == "bgr8":
+        return pixels[..., ::-1].copy()
+    return pixels[..., :3].copy()
+
+
+def decode_depth(msg):
+    """A depth_image_t as (height, width) uint16 millimetres (0 = no reading); FrameError else."""
+    if msg.width <= 0 or msg.height <= 0:
+        raise FrameError("depth size %dx%d is not positive" % (msg.width, msg.height))
+    if msg.size != len(msg.data):
+        raise FrameError("size %d does not match the %d data bytes" % (msg.size, len(msg.data)))
+    if msg.encoding == "png":
+        _need_cv2("png")
+        image = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_UNCHANGED)
+        if image is None or image.dtype != np.uint16 or image.ndim != 2:
+            raise FrameError("the png data is not a 16-bit greyscale image")
+        if image.shape != (msg.height, msg.width):
+            raise FrameError("the png is %dx%d, the message says %dx%d"
+                             % (image.shape[1], image.shape[0], msg.width, msg.height))
+        return image
+    if msg.encoding != "mono16":
+        raise FrameError("depth encoding %r is not one of %s" % (msg.encoding, ", ".join(DEPTH_ENCODINGS)))
+    if msg.row_stride < 2 * msg.width or msg.row_stride * msg.height > msg.size:
+        raise FrameError("mono16 with row_stride %d and %d bytes cannot hold %dx%d pixels"
+                         % (msg.row_stride, msg.size, msg.width, msg.height))
+    rows = np.frombuffer(bytes(msg.data), np.uint8)[:msg.row_stride * msg.height]
+    raw = rows.reshape(msg.height, msg.row_stride)[:, :2 * msg.width]
+    return raw.copy().view("<u2").reshape(msg.height, msg.width).astype(np.uint16)
+
+
+# ---- command line --------------------------------------------------------------------------------
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(
+        prog="python -m workcell.perception.camera",
+        description="Write a camera calibration file (the optical frame in base_link) from a "
+                    "sim_bridge scene's camera entry, or print the pose of a calibration file.")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--scene", metavar="FILE", help="a sim_bridge scene file")
+    source.add_argument("--calibration", metavar="FILE", help="a calibration file to check")
+    parser.add_argument("--camera", default="KINECT", help="the scene's camera (default KINECT)")
+    parser.add_argument("--output", "-o", metavar="FILE", help="write here instead of stdout")
+    args = parser.parse_args(argv)
+    try:
+        pose = (pose_from_scene(args.scene, args.camera) if args.scene
+                else load_calibration(args.calibration))
+    except CameraError as error:
+        print("error: %s" % error, file=sys.stderr)
+        return 1
+    text = calibration_text(pose, args.camera)
+    if args.output:
+        try:
+            with open(args.output, "w", encoding="utf-8") as f:
+                f.write(text)
+        except OSError as error:
+            print("error: %s: %s" % (args.output, error.strerror), file=sys.stderr)
+            return 1
+        print("wrote %s" % args.output)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
