@@ -56,11 +56,15 @@ class ColourClass:
     shape: str = "auto"
 
     def mask(self, hsv):
-        h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+        """uint8 mask (255 = in the class) of an OpenCV HSV image."""
         lo, hi = self.hue
-        hue_ok = (h >= lo) & (h <= hi) if lo <= hi else (h >= lo) | (h <= hi)
-        return (hue_ok & (s >= self.saturation[0]) & (s <= self.saturation[1])
-                & (v >= self.value[0]) & (v <= self.value[1]))
+        hue_bands = [(lo, hi)] if lo <= hi else [(lo, 179), (0, hi)]
+        mask = None
+        for a, b in hue_bands:
+            band = cv2.inRange(hsv, np.array([a, self.saturation[0], self.value[0]], np.uint8),
+                               np.array([b, self.saturation[1], self.value[1]], np.uint8))
+            mask = band if mask is None else cv2.bitwise_or(mask, band)
+        return mask
 
 
 # The scene's pink (1.0, 0.41, 0.71) is hue 330 deg (165 in OpenCV), saturation 0.59 (150): the
@@ -112,6 +116,7 @@ class Detection:
     pixels: int = 0
     points: int = 0
     residual: float = 0.0          # m, RMS distance of the side points to the fitted outline
+    partial: bool = False          # part of the outline was hidden (by the arm, the image border)
 
     @property
     def radius(self):
@@ -159,7 +164,6 @@ class ObstacleDetector:
 
     def _components(self, mask):
         """Boolean masks of the largest components, biggest first (at most max_per_class)."""
-        mask = mask.astype(np.uint8)
         if self.config.opening_px > 1:
             kernel = np.ones((self.config.opening_px,) * 2, np.uint8)
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
@@ -202,7 +206,8 @@ class ObstacleDetector:
         centre = np.array([best.centre_xy[0], best.centre_xy[1], 0.5 * (top + bottom)])
         return Detection(id=name, colour=colour.name, shape=best.shape, centre=centre,
                          yaw=best.yaw, size=np.array([*best.footprint, top - bottom]),
-                         pixels=len(rows), points=int(keep.sum()), residual=best.residual)
+                         pixels=len(rows), points=int(keep.sum()), residual=best.residual,
+                         partial=best.partial)
 
     def _silhouette_rays(self, comp, depth_m):
         """Per image row of the component: the rays through the outer edges of its first and last
@@ -255,6 +260,7 @@ class _Fit:
     yaw: float
     footprint: tuple       # lengths along the local x and y axes (cylinder: 2r, 2r)
     residual: float
+    partial: bool = False  # an end of the outline was hidden: the footprint is what is seen
 
 
 def _consistent_depth(depth_m, comp, rows, cols, jump):
@@ -316,30 +322,31 @@ def _fit_box(xy, edges, camera_origin, z_range, cfg):
     if faces is None:
         return None
     normals, offsets, residual = faces
-    # Ends of the L from the silhouette rays, cut with the vertical face each one grazes.
-    lengths = []
-    ends = []
+    # Along each face the box runs from the crease (the other face's plane) to an end, which a
+    # silhouette ray grazes: cut the rays with the face and measure from the crease.
+    reaches = {}
     for rays in (edges.left, edges.right):
         points, face = _cut_with_faces(edges.origin, rays, normals, offsets, z_range, cfg.side_margin)
-        ends.append((points, face))
-    measured = {}
-    for points, face in ends:
-        if points is None:
-            continue
-        other = 1 - face
-        # Along face `face` the box runs from the crease (the plane of the other face) inwards.
-        reach = offsets[other] - points @ normals[other]
-        measured.setdefault(other, []).append(_robust_mean(reach))
-    if len(measured) < 2:
-        # One face seen edge-on or an end hidden: the missing depth is not measurable here.
-        return None
-    d0 = max(measured[0])   # size along normals[0]
-    d1 = max(measured[1])   # size along normals[1]
-    if not (d0 > 0 and d1 > 0):
+        if points is not None:
+            other = 1 - face
+            reaches[other] = max(reaches.get(other, 0.0),
+                                 _robust_mean(offsets[other] - points @ normals[other]))
+    # An end that is hidden (or at the image border): what the side points show, a lower bound.
+    partial = False
+    for k in (0, 1):
+        if k not in reaches:
+            across = offsets[k] - xy @ normals[k]
+            on_other_face = np.abs(offsets[1 - k] - xy @ normals[1 - k]) < np.abs(across)
+            if on_other_face.sum() < 3:
+                return None
+            reaches[k] = float(np.percentile(across[on_other_face], 97))
+            partial = True
+    d0, d1 = reaches[0], reaches[1]   # sizes along normals[0] and normals[1]
+    if not (d0 > 0.005 and d1 > 0.005):
         return None
     centre = normals[0] * (offsets[0] - 0.5 * d0) + normals[1] * (offsets[1] - 0.5 * d1)
     yaw, footprint = _canonical_yaw(math.atan2(normals[0][1], normals[0][0]), (d0, d1))
-    return _Fit("box", centre, yaw, footprint, residual)
+    return _Fit("box", centre, yaw, footprint, residual, partial)
 
 
 def _canonical_yaw(yaw, footprint):
@@ -377,19 +384,25 @@ def _fit_l_shape(xy, camera_xy, coarse_deg=3.0, fine_deg=0.1, search_points=300)
         i = int(np.argmin(costs))
         best, step = angles[i], 2 * resolution
     normals = [n0s[i], n1s[i]]
-    offsets = [np.percentile(xy @ n, 95) for n in normals]
-    for _ in range(5):   # least squares per face on the points nearer to it
-        distance = np.stack([offsets[k] - xy @ normals[k] for k in (0, 1)])
-        nearer = np.argmin(np.abs(distance), axis=0)
+    along = xy @ np.stack(normals).T                       # (n_points, 2)
+    offsets = _upper_quantile(along)
+    for _ in range(5):   # least squares per face on the points nearer to it, 3-sigma inliers
+        distance = offsets - along
+        nearer = np.argmin(np.abs(distance), axis=1)
+        moved = 0.0
         for k in (0, 1):
-            own = distance[k, nearer == k]
+            own = distance[nearer == k, k]
             if own.size < 3:
                 return None
-            spread = 3.0 * max(1.4826 * np.median(np.abs(own - np.median(own))), 1e-3)
-            inliers = own[np.abs(own - np.median(own)) <= spread]
-            offsets[k] -= float(inliers.mean())
-    distance = np.min(np.abs(np.stack([offsets[k] - xy @ normals[k] for k in (0, 1)])), axis=0)
-    return normals, offsets, _rms(distance)
+            median = np.median(own)
+            spread = 3.0 * max(1.4826 * np.median(np.abs(own - median)), 1e-3)
+            shift = float(own[np.abs(own - median) <= spread].mean())
+            offsets[k] -= shift
+            moved = max(moved, abs(shift))
+        if moved < 1e-5:
+            break
+    distance = np.min(np.abs(offsets - along), axis=1)
+    return normals, [float(offsets[0]), float(offsets[1])], _rms(distance)
 
 
 def _cut_with_faces(origin, rays, normals, offsets, z_range, margin):
@@ -419,11 +432,13 @@ def _fit_cylinder(xy, edges, z_range, cfg, iterations=15):
     centre, radius = _algebraic_circle(xy)
     if centre is None:
         return None
-    lines = []
+    origin = edges.origin
+    lines = []   # per silhouette side: ray directions and their unit xy directions
     for rays in (edges.left, edges.right):
-        ok = ~rays.occluded
-        if ok.any():
-            lines.append((edges.origin, rays.directions[ok]))
+        directions = rays.directions[~rays.occluded]
+        if len(directions):
+            lines.append((directions, directions[:, :2] / np.linalg.norm(directions[:, :2], axis=1,
+                                                                         keepdims=True)))
     for _ in range(iterations):
         residuals, jacobians, weights = [], [], []
         offset = xy - centre
@@ -435,8 +450,7 @@ def _fit_cylinder(xy, edges, z_range, cfg, iterations=15):
         residuals.append(r_points[keep])
         jacobians.append(np.column_stack([-offset[keep] / dist[keep, None], -np.ones(keep.sum())]))
         weights.append(np.full(keep.sum(), 1.0 / sigma_points))
-        for origin, directions in lines:
-            u = directions[:, :2] / np.linalg.norm(directions[:, :2], axis=1, keepdims=True)
+        for directions, u in lines:
             rel = centre - origin[:2]
             cross = u[:, 0] * rel[1] - u[:, 1] * rel[0]
             along = _tangent_heights(origin, directions, centre)
