@@ -198,12 +198,10 @@ def test_detector_finds_both_obstacles_within_a_centimetre(scene_frames, camera_
         assert_matches_scene(result.detections)
 
 
-@needs_sim_bridge
-def test_the_arm_near_the_obstacles_is_not_an_obstacle(tmp_path, camera_pose):
-    """The yellow arm reaching down next to the pink box: still exactly the two obstacles."""
+def arm_pose_frame(tmp_path, joints):
     scene = yaml.safe_load(SCENE.read_text())
-    scene["robot"]["initial_joints"] = [0.5, 0.5, -0.3, 0.0, -1.2, 0.0]
-    path = tmp_path / "arm_near.yaml"
+    scene["robot"]["initial_joints"] = joints
+    path = tmp_path / "arm.yaml"
     path.write_text(yaml.safe_dump(scene))
     pairs = decoded_pairs(capture(path, tmp_path, duration="0.1"))
     assert pairs
@@ -211,8 +209,31 @@ def test_the_arm_near_the_obstacles_is_not_an_obstacle(tmp_path, camera_pose):
     rgb = cam.decode_rgb(rgb_msg)
     yellow = (rgb[..., 0] > 150) & (rgb[..., 1] > 120) & (rgb[..., 2] < 80)
     assert yellow.sum() > 1000   # the arm is in view
-    result = detector_for(depth_msg, camera_pose, max_per_class=3).detect(rgb, cam.decode_depth(depth_msg))
+    return depth_msg, rgb, cam.decode_depth(depth_msg)
+
+
+@needs_sim_bridge
+def test_the_arm_near_the_obstacles_is_not_an_obstacle(tmp_path, camera_pose):
+    """The yellow arm reaching down next to the pink box: still exactly the two obstacles."""
+    msg, rgb, depth = arm_pose_frame(tmp_path, [0.5, 0.5, -0.3, 0.0, -1.2, 0.0])
+    result = detector_for(msg, camera_pose, max_per_class=3).detect(rgb, depth)
     assert_matches_scene(result.detections)
+
+
+@needs_sim_bridge
+def test_the_arm_in_front_of_the_cylinder_makes_it_partial(tmp_path, camera_pose):
+    """The arm and its grey tool between the Kinect and the black cylinder hide its upper half:
+    the cylinder is found where it is, marked partial (its height is only what is seen), and the
+    dark tool does not become a third obstacle."""
+    msg, rgb, depth = arm_pose_frame(tmp_path, [-0.452, 0.811, 0.32, 0.0, -1.079, 0.452])
+    result = detector_for(msg, camera_pose, max_per_class=3).detect(rgb, depth)
+    by_id = {d.id: d for d in result.detections}
+    assert sorted(by_id) == ["black", "pink"], list(by_id)
+    assert not by_id["pink"].partial
+    black = by_id["black"]
+    assert black.partial and black.shape == "cylinder"
+    assert np.hypot(*(black.centre[:2] - TRUTH["black"][0][:2])) <= TOLERANCE
+    assert black.height < 0.25
 
 
 # ---- the detector on synthetic frames ------------------------------------------------------------
@@ -436,6 +457,37 @@ def test_node_skips_a_bad_frame_and_goes_on(camera_pose, synthetic_model):
     assert obstacle.id == "pink" and obstacle.shape == workcell.obstacle_t.SHAPE_BOX
     assert np.allclose(obstacle.half_extents, [0.07, 0.07, 0.17], atol=TOLERANCE)   # + 0.02 inflation
     node.shutdown()
+
+
+def test_memory_keeps_what_was_seen_whole_through_an_occlusion(camera_pose, synthetic_model):
+    """Frame 1 sees the box whole; in frame 2 a grey post in front hides one end; frame 3 shows
+    nothing pink at all. The lists of frames 2 and 3 still carry the whole box, until the hold
+    runs out; with --hold 0 each list is what its frame shows."""
+    box = ((0.50, 0.25), 0.0, (0.10, 0.10, 0.30), (1.0, 0.41, 0.71))
+    post = ((0.75, 0.12), 0.0, (0.03, 0.03, 0.5), (0.6, 0.6, 0.6))
+    frames = [render(synthetic_model, [box], noise=0.0019, seed=5),
+              render(synthetic_model, [box, post], noise=0.0019, seed=6),
+              render(synthetic_model, [], noise=0.0019, seed=7)]
+    times = [1_000_000, 1_033_000, 2_900_000, 3_100_000]   # the last: 2.07 s after the box was seen
+
+    def run(hold_s):
+        pipeline = ObstaclePipeline(camera_pose, hold_s=hold_s)
+        lists = []
+        for utime, (rgb, depth) in zip(times, frames + [frames[2]]):
+            msg, _, published = pipeline.process(image_message(rgb, utime=utime),
+                                                 depth_message(depth, utime=utime))
+            lists.append((msg, [held for _, held in published]))
+        return lists
+
+    held = run(2.0)
+    whole = held[0][0].obstacles[0]
+    assert [len(m.obstacles) for m, _ in held] == [1, 1, 1, 0]
+    assert [flags for _, flags in held[:3]] == [[False], [True], [True]]
+    for msg, _ in held[1:3]:
+        assert list(msg.obstacles[0].half_extents) == list(whole.half_extents)
+    raw = run(0.0)
+    assert [len(m.obstacles) for m, _ in raw] == [1, 1, 0, 0]
+    assert raw[1][0].obstacles[0].half_extents[1] < whole.half_extents[1] - 0.01   # the seen part
 
 
 # ---- the process ---------------------------------------------------------------------------------

@@ -4,6 +4,7 @@ Subscribes the Kinect's registered colour and depth images (KINECT_RGB `image_t`
 `depth_image_t`), pairs them by exposure time, runs `ObstacleDetector` and publishes the complete
 set of obstacles it sees on OBSTACLES (`obstacle_list_t`, frame base_link, utime = the images'
 utime, seq +1 per list), once per camera frame. Each primitive is inflated by --inflation.
+What was seen whole is kept while the arm hides part or all of it (`ObstacleMemory`, --hold).
 
     python -m workcell.perception.node --scene sim_bridge/scenes/kinect_obstacles.yaml
     python -m workcell.perception.node --calibration kinect_calibration.yaml --lcm-url URL
@@ -18,6 +19,7 @@ The latency is the wall time from the depth message's arrival in the node (decod
 publication of its obstacles; p50 and p99 are printed at the end (SIGINT, SIGTERM, --duration).
 """
 import argparse
+import logging
 import math
 import os
 import sys
@@ -74,21 +76,80 @@ class FramePairer:
         return pair
 
 
+class ObstacleMemory:
+    """The obstacles of the cell stand still while the arm moves in front of them, so what was
+    seen whole is kept through occlusions (transport-free):
+
+    * a partial detection (an end or the top hidden) whose centre lies inside the footprint of
+      the last complete detection of the same id is replaced by that complete one;
+    * an id missing from a frame (hidden altogether, or rejected) stays for `hold_s` seconds of
+      image time after it was last seen.
+
+    `hold_s` = 0 keeps nothing: every list is exactly what its frame shows. Time going back (a
+    new emulator) forgets everything.
+    """
+
+    def __init__(self, hold_s=2.0, slack_m=0.01):
+        self.hold_us = int(round(hold_s * 1e6))
+        self.slack_m = slack_m
+        self._complete = {}   # id -> (Detection, utime last seen)
+        self._last_utime = None
+        self.held = 0         # obstacles published from memory, over all frames
+
+    def update(self, utime, detections):
+        """The detections to publish for the frame at `utime`: list of (Detection, held)."""
+        if self.hold_us <= 0:
+            return [(d, False) for d in detections]
+        if self._last_utime is not None and utime < self._last_utime:
+            self._complete.clear()
+        self._last_utime = utime
+        out = []
+        for d in detections:
+            known = self._complete.get(d.id)
+            if not d.partial:
+                self._complete[d.id] = (d, utime)
+                out.append((d, False))
+            elif known is not None and self._inside(known[0], d.centre):
+                self._complete[d.id] = (known[0], utime)
+                out.append((known[0], True))
+            else:
+                out.append((d, False))
+        seen = {d.id for d in detections}
+        for ident, (d, last) in list(self._complete.items()):
+            if ident in seen:
+                continue
+            if utime - last <= self.hold_us:
+                out.append((d, True))
+            else:
+                del self._complete[ident]
+        self.held += sum(held for _, held in out)
+        return out
+
+    def _inside(self, known, point):
+        offset = np.asarray(point[:2]) - known.centre[:2]
+        if known.shape == "cylinder":
+            return np.linalg.norm(offset) <= known.radius + self.slack_m
+        c, s = math.cos(known.yaw), math.sin(known.yaw)
+        local = np.array([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]])
+        return bool(np.all(np.abs(local) <= 0.5 * known.size[:2] + self.slack_m))
+
+
 class ObstaclePipeline:
     """Image messages in, an obstacle_list_t out. Transport-free; raises FrameError for a pair
     that cannot be used, with the reason."""
 
-    def __init__(self, camera_pose, config=None, frame="base_link"):
+    def __init__(self, camera_pose, config=None, frame="base_link", hold_s=2.0):
         from workcell import obstacle_list_t, obstacle_t, pose_t  # the generated message types
         self._types = (obstacle_list_t, obstacle_t, pose_t)
         self.camera_pose = np.asarray(camera_pose, dtype=float)
         self.config = (config or DetectorConfig()).check()
         self.frame = frame
+        self.memory = ObstacleMemory(hold_s)
         self.detector = None
         self.seq = 0
 
     def process(self, rgb_msg, depth_msg):
-        """(obstacle_list_t, DetectionResult) of one registered pair."""
+        """(obstacle_list_t, DetectionResult, [(Detection, held)]) of one registered pair."""
         intrinsics = self._intrinsics(rgb_msg, depth_msg)
         rgb = camera_model.decode_rgb(rgb_msg)
         depth = camera_model.decode_depth(depth_msg)
@@ -96,7 +157,8 @@ class ObstaclePipeline:
             model = camera_model.CameraModel(intrinsics, self.camera_pose)
             self.detector = ObstacleDetector(model, self.config)
         result = self.detector.detect(rgb, depth)
-        return self.message(rgb_msg.utime, result.detections), result
+        published = self.memory.update(rgb_msg.utime, result.detections)
+        return self.message(rgb_msg.utime, [d for d, _ in published]), result, published
 
     @staticmethod
     def _intrinsics(rgb_msg, depth_msg):
@@ -209,7 +271,7 @@ class PerceptionNode:
         rgb, depth, arrival = pair
         cpu_started = time.thread_time()
         try:
-            msg, result = self.pipeline.process(rgb, depth)
+            msg, result, published = self.pipeline.process(rgb, depth)
         except camera_model.FrameError as error:
             self._skip(str(error), depth.utime)
             return False
@@ -218,7 +280,7 @@ class PerceptionNode:
         self.compute.add(time.thread_time() - cpu_started)
         self.published += 1
         if self.print_detections:
-            self._print(msg.utime, result)
+            self._print(msg.utime, result, published)
         return True
 
     def _skip(self, reason, utime):
@@ -228,24 +290,31 @@ class PerceptionNode:
         if first:  # each reason once; the counts come at the end
             self.node.log.warning("frame at utime %d skipped: %s", utime, reason)
 
-    def _print(self, utime, result):
+    def _print(self, utime, result, published):
+        seen = {d.id for d in result.detections}
         parts = ["%s %s at (%.3f, %.3f, %.3f) size (%.3f, %.3f, %.3f) yaw %.1f deg%s"
-                 % (d.id, d.shape, *d.centre, *d.size, math.degrees(d.yaw),
-                    " (partly hidden)" if d.partial else "")
-                 for d in result.detections]
+                 % (d.id, d.shape, *d.centre, *d.size, math.degrees(d.yaw), _note(d, held, seen))
+                 for d, held in published]
         parts += ["rejected %s" % r for r in result.rejected]
         print("perception: %d: %s" % (utime, "; ".join(parts) or "nothing"), flush=True)
 
     def summary_lines(self):
-        lines = ["perception: %d obstacle lists published on %s; %d frame pairs superseded, "
-                 "%d frames without a partner, %d refused packets"
-                 % (self.published, self.output_channel, self.pairer.superseded,
-                    self.pairer.unpaired, self.node.packets_refused),
+        lines = ["perception: %d obstacle lists published on %s (%d obstacles held through "
+                 "occlusion); %d frame pairs superseded, %d frames without a partner, %d refused "
+                 "packets" % (self.published, self.output_channel, self.pipeline.memory.held,
+                              self.pairer.superseded, self.pairer.unpaired,
+                              self.node.packets_refused),
                  "perception: " + self.latency.summary("latency image -> obstacles"),
                  "perception: " + self.compute.summary("processing as thread CPU time")]
         for reason, count in self.skipped.most_common():
             lines.append("perception: skipped %d frames: %s" % (count, reason))
         return lines
+
+
+def _note(detection, held, seen_ids):
+    if held:
+        return " (held: %s)" % ("partly hidden" if detection.id in seen_ids else "not seen")
+    return " (partly hidden)" if detection.partial else ""
 
 
 def _positive(text):
@@ -295,6 +364,9 @@ def build_parser():
     parser.add_argument("--min-points", type=int, default=defaults.min_valid_points, metavar="N",
                         help="depth readings a blob needs to count (default %d)"
                              % defaults.min_valid_points)
+    parser.add_argument("--hold", type=_nonnegative, default=2.0, metavar="S",
+                        help="keep an obstacle seen whole through occlusions, and for S seconds "
+                             "after it was last seen (default 2; 0: publish each frame as seen)")
     parser.add_argument("--max-per-colour", type=int, default=defaults.max_per_class, metavar="N",
                         help="obstacles per colour, the largest first (default %d)"
                              % defaults.max_per_class)
@@ -317,7 +389,6 @@ def main(argv=None):
     except (camera_model.CameraError, ValueError) as error:
         print("error: %s" % error, file=sys.stderr)
         return 2
-    import logging
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     try:
         node = Node(args.name, args.lcm_url)
@@ -325,8 +396,9 @@ def main(argv=None):
         print("error: %s" % error, file=sys.stderr)
         return 2
     with node:
-        perception = PerceptionNode(node, ObstaclePipeline(pose, config), args.camera,
-                                    args.output_channel, args.print_detections)
+        pipeline = ObstaclePipeline(pose, config, hold_s=args.hold)
+        perception = PerceptionNode(node, pipeline, args.camera, args.output_channel,
+                                    args.print_detections)
         print("perception: camera %s at (%.3f, %.3f, %.3f) in base_link from %s; listening on "
               "%s + %s, publishing %s (pid %d)"
               % (args.camera, *pose[:3, 3], args.scene or args.calibration,

@@ -26,7 +26,8 @@ The method, per colour class:
    * cylinder: a circle fitted to the side points (geometric least squares) and, on every row,
      tangent to the two silhouette rays; Gauss-Newton on both.
    Silhouette rows whose outside neighbour is closer to the camera (an occluder such as the arm)
-   are not used.
+   are not used; a box end hidden altogether, or a top hidden by something in front, makes the
+   detection `partial` (its size is then what is seen, a lower bound).
 5. Rejection: too few pixels, too few depth readings, too few side points, or a fit that does
    not converge give no detection and a reason.
 
@@ -44,6 +45,8 @@ except ImportError:  # pragma: no cover - opencv-python-headless is in requireme
     cv2 = None
 
 SHAPES = ("auto", "box", "cylinder")
+# More than this share of a blob's columns hidden at the top: its height is only a lower bound.
+TOP_HIDDEN_FRACTION = 0.2
 
 
 @dataclass(frozen=True)
@@ -204,10 +207,20 @@ class ObstacleDetector:
             raise _Rejected("no primitive fits its %d side points" % len(sides))
         best = min(fits, key=lambda f: f.residual)
         centre = np.array([best.centre_xy[0], best.centre_xy[1], 0.5 * (top + bottom)])
+        top_hidden = self._top_hidden_fraction(comp, depth_m) > TOP_HIDDEN_FRACTION
         return Detection(id=name, colour=colour.name, shape=best.shape, centre=centre,
                          yaw=best.yaw, size=np.array([*best.footprint, top - bottom]),
                          pixels=len(rows), points=int(keep.sum()), residual=best.residual,
-                         partial=best.partial)
+                         partial=best.partial or top_hidden)
+
+    def _top_hidden_fraction(self, comp, depth_m):
+        """Share of the component's columns whose topmost pixel is an occlusion edge (something
+        closer right above it, or the image's top border): the top seen is not the top."""
+        columns = np.nonzero(comp.mask.any(axis=0))[0]
+        top_rows = np.argmax(comp.mask[:, columns], axis=0) + comp.y0
+        # _occluded walks along rows; on the transposed image it walks up the columns.
+        hidden = _occluded(depth_m.T, columns + comp.x0, top_rows, -1, self.config.occlusion_margin)
+        return float(hidden.mean()) if len(hidden) else 0.0
 
     def _silhouette_rays(self, comp, depth_m):
         """Per image row of the component: the rays through the outer edges of its first and last
