@@ -28,9 +28,12 @@ from collections import Counter, OrderedDict
 
 import numpy as np
 
+from workcell import bus
 from workcell.node import Node, NodeError, add_node_arguments
 from workcell.perception import camera as camera_model
 from workcell.perception.obstacles import DetectorConfig, ObstacleDetector
+
+IMAGE_RECEIVE_BUFFER = 4 * 1024 * 1024  # bytes asked for the image subscriptions' socket
 
 DEFAULT_CAMERA = "KINECT"
 OUTPUT_CHANNEL = "OBSTACLES"
@@ -391,7 +394,9 @@ def main(argv=None):
         return 2
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     try:
-        node = Node(args.name, args.lcm_url)
+        # Image frames arrive in bursts of UDP fragments: a big socket buffer keeps them whole while
+        # the detector works (the kernel caps it at net.core.rmem_max; tools/workcell doctor).
+        node = Node(args.name, bus.with_receive_buffer(args.lcm_url or bus.default_url(), IMAGE_RECEIVE_BUFFER))
     except NodeError as error:
         print("error: %s" % error, file=sys.stderr)
         return 2
