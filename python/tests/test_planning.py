@@ -69,11 +69,13 @@ def test_cfs_iterates_stay_feasible_after_the_first(scenario, robot):
 
 def test_cfs_reports_when_it_does_not_converge(scenario, robot):
     settings = dataclasses.replace(scenario.settings, max_iterations=1)
+    result = CfsTrajectoryPlanner(settings).solve(scenario.segment(robot, 2))
+    assert not result.converged
+    assert "not converged" in result.message
+    # The planner then plans again with OMPL's path as the reference (test_ompl.py), and says why.
     limited = dataclasses.replace(scenario, settings=settings)
     p = plan.plan_scenario(limited, robot, "cfs", temporal=False, segments=[2])[0]
-    assert not p.trajectory.converged
-    assert "not converged" in p.trajectory.message
-    assert p.status != "success"
+    assert p.trajectory.reference == "ompl" and "not converged in 1 iterations" in p.trajectory.message
 
 
 def test_cost_gradient_and_linear_rows_of_the_trajectory_problem(scenario, robot, rng):
@@ -313,7 +315,6 @@ def test_cli_table_output(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv,expected", [
-    (["--solver", "ompl"], "not available yet"),
     (["--segments", "7"], "no segment 7"),
 ])
 def test_cli_refusals(tmp_path, capsys, argv, expected):

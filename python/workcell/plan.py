@@ -3,15 +3,16 @@
     python -m workcell.plan --scenario python/workcell/planning/scenarios/fig7_8.yaml --solver cfs --json
 
 Plans every path segment of the scenario (docs/planning.md) with the chosen solver — `cfs` (the
-fast robot motion planner of thesis chapter 7: CFS trajectory planning, then CFS temporal
-optimisation), `sqp` (scipy's SLSQP for both layers) or `sqp-nlopt` (NLopt's LD_SLSQP) — and
-checks each result with the independent dense collision check. `--no-temporal` keeps the fixed
+fast robot motion planner of thesis chapter 7: CFS trajectory planning, with OMPL as the fallback
+reference when CFS fails, then CFS temporal optimisation), `sqp` (scipy's SLSQP for both layers),
+`sqp-nlopt` (NLopt's LD_SLSQP) or `ompl` (RRTConnect + path simplification, timed by the CFS
+temporal layer) — and checks each result with the independent dense collision check. `--no-temporal` keeps the fixed
 time step. With `--json` it prints one JSON object per segment and a last object {"total": ...};
 otherwise a table. No LCM is involved.
 
 Exit codes: 0 every segment planned, converged and collision-free; 1 some segment was not (its
 result says why; a colliding trajectory is never a success); 2 bad command line or scenario, or a
-solver that is not available.
+solver that is not available (workcell._ompl not built).
 """
 from __future__ import annotations
 
@@ -34,17 +35,13 @@ import numpy as np  # noqa: E402
 
 from workcell import _core  # noqa: E402
 from workcell.planning import sqp  # noqa: E402
-from workcell.planning.cfs import CfsTrajectoryPlanner  # noqa: E402
 from workcell.planning.check import DEFAULT_RESOLUTION_M, check_path  # noqa: E402
+from workcell.planning.ompl_baseline import CfsWithFallback, OmplError, ompl_trajectory  # noqa: E402
 from workcell.planning.problem import ScenarioError, load_scenario  # noqa: E402
 from workcell.planning.temporal import CfsTemporalOptimizer, TemporalProblem  # noqa: E402
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 SOLVERS = ("cfs", "sqp", "sqp-nlopt", "ompl")
-NOT_AVAILABLE = {
-    "ompl": "the OMPL baseline (RRTConnect + path simplification) is not available yet: it comes "
-            "with the OMPL bindings in a later step of issue 6; use --solver cfs, sqp or sqp-nlopt",
-}
 
 
 @dataclass
@@ -79,22 +76,30 @@ class SegmentPlan:
 
 
 class Planner:
-    """One solver's two layers, kept between segments (CFS reuses its OSQP set-up)."""
+    """One solver's two layers, kept between segments (CFS reuses its OSQP set-up). The OMPL
+    baseline's path is timed by the CFS temporal layer."""
 
-    def __init__(self, solver, settings):
+    def __init__(self, solver, settings, resolution_m=DEFAULT_RESOLUTION_M):
         self.solver, self.settings = solver, settings
-        self._cfs = CfsTrajectoryPlanner(settings)
+        self._cfs = CfsWithFallback(settings, resolution_m)
         self._temporal = CfsTemporalOptimizer(settings)
+        self.resolution_m = resolution_m
 
     def trajectory(self, problem):
         if self.solver == "cfs":
             return self._cfs.solve(problem)
+        if self.solver == "ompl":
+            return ompl_trajectory(problem, self.settings, self.resolution_m)
         if self.solver == "sqp":
             return sqp.scipy_trajectory(problem, self.settings)
         return sqp.nlopt_trajectory(problem, self.settings)
 
+    def fallback(self, problem, result, why):
+        """CFS only: plan again with OMPL's path as the reference (ompl_baseline.CfsWithFallback)."""
+        return self._cfs.fallback(problem, result, why)
+
     def temporal(self, problem, tau0):
-        if self.solver == "cfs":
+        if self.solver in ("cfs", "ompl"):
             return self._temporal.solve(problem, tau0)
         if self.solver == "sqp":
             return sqp.scipy_temporal(problem, tau0, self.settings)
@@ -108,6 +113,14 @@ def plan_segment(planner, scenario, robot, index, temporal=True, resolution_m=DE
     result = planner.trajectory(problem)
     computation = time.perf_counter() - started
     check = check_path(robot, scenario.obstacles, result.knots, scenario.limits, resolution_m)
+    if planner.solver == "cfs" and result.converged and not check.collision_free:
+        # CFS constrains the knots only; contact between them is the fallback's trigger too.
+        why = (f"the dense check finds contact between knots ({check.worst_pair}, "
+               f"{check.min_distance_m * 1e3:.1f} mm at step {check.worst_step + 1})")
+        fallback_started = time.perf_counter()
+        result = planner.fallback(problem, result, why)
+        computation += time.perf_counter() - fallback_started
+        check = check_path(robot, scenario.obstacles, result.knots, scenario.limits, resolution_m)
     timed = None
     if temporal:
         temporal_problem = TemporalProblem(result.knots, scenario.limits, scenario.weights, scenario.settings.min_step_s)
@@ -118,7 +131,7 @@ def plan_segment(planner, scenario, robot, index, temporal=True, resolution_m=DE
 def iter_plans(scenario, robot, solver="cfs", temporal=True, segments=None, resolution_m=DEFAULT_RESOLUTION_M):
     """Plan the scenario's segments (all, or the 0-based `segments`) one after another, yielding
     each SegmentPlan as it is done."""
-    planner = Planner(solver, scenario.settings)
+    planner = Planner(solver, scenario.settings, resolution_m)
     for index in range(scenario.num_segments) if segments is None else segments:
         yield plan_segment(planner, scenario, robot, index, temporal, resolution_m)
 
@@ -153,6 +166,7 @@ def segment_record(plan, with_knots=False):
         "knot_min_distance_m": _finite(t.min_distance_m),
         "closest_pair": c.worst_pair,
         "cost": t.cost,
+        "reference": t.reference,
         "operational_time_s": plan.operational_time_s,
         "fixed_step_time_s": plan.fixed_step_time_s,
         "temporal": None if timed is None else {
@@ -167,6 +181,8 @@ def segment_record(plan, with_knots=False):
     }
     if plan.solver == "sqp-nlopt":
         record["iterations_are"] = "objective evaluations (NLopt reports no iteration count)"
+    if plan.solver == "ompl":
+        record["iterations_are"] = "RRTConnect tree states (OMPL has no iterations)"
     if with_knots:
         record["knots_rad"] = np.round(t.knots, 6).tolist()
         if timed is not None:
@@ -245,7 +261,8 @@ def parse_args(argv):
                     "baseline; print one result per path segment and a total.")
     parser.add_argument("--scenario", required=True, metavar="FILE", help="scenario YAML (docs/planning.md)")
     parser.add_argument("--solver", choices=SOLVERS, default="cfs",
-                        help="cfs (default), sqp (scipy SLSQP), sqp-nlopt (NLopt LD_SLSQP); ompl: not available yet")
+                        help="cfs (default; OMPL as the fallback reference), sqp (scipy SLSQP), sqp-nlopt "
+                             "(NLopt LD_SLSQP), ompl (RRTConnect + path simplification)")
     parser.add_argument("--no-temporal", action="store_true", help="skip temporal optimisation (keep the time step dt)")
     parser.add_argument("--json", action="store_true", help="one JSON object per segment, then {\"total\": ...}")
     parser.add_argument("--segments", type=_segment_list, metavar="LIST", help="only these segments, e.g. 3,4")
@@ -259,9 +276,6 @@ def parse_args(argv):
 
 def main(argv=None):
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    if args.solver in NOT_AVAILABLE:
-        print(f"plan: --solver {args.solver}: {NOT_AVAILABLE[args.solver]}", file=sys.stderr)
-        return EXIT_USAGE
     robot = _core.Robot()
     try:
         scenario = load_scenario(args.scenario, robot)
@@ -279,10 +293,14 @@ def main(argv=None):
     if args.time_limit:
         scenario = replace(scenario, settings=replace(scenario.settings, time_limit_s=args.time_limit))
     plans = []
-    for plan in iter_plans(scenario, robot, args.solver, not args.no_temporal, segments, args.resolution):
-        plans.append(plan)
-        if args.json:
-            print(json.dumps(segment_record(plan, args.knots)), flush=True)
+    try:
+        for plan in iter_plans(scenario, robot, args.solver, not args.no_temporal, segments, args.resolution):
+            plans.append(plan)
+            if args.json:
+                print(json.dumps(segment_record(plan, args.knots)), flush=True)
+    except OmplError as error:          # workcell._ompl not built
+        print(f"plan: --solver {args.solver}: {error}", file=sys.stderr)
+        return EXIT_USAGE
     if args.json:
         print(json.dumps(total_record(plans)), flush=True)
     else:

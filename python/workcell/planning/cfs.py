@@ -76,6 +76,7 @@ class TrajectoryResult:
     message: str = ""
     history: list = field(default_factory=list)
     evaluations: int = 0
+    reference: str = "straight"    # x^r: "straight" (the joint-space line) or "ompl" (the fallback's path)
 
 
 class CfsTrajectoryPlanner:

@@ -245,6 +245,9 @@ class SolverSettings:
     time_limit_s: float = 0.0           # 0: none
     temporal_max_iterations: int = 30
     min_step_s: float = 0.004           # shortest time step the temporal layer may choose
+    ompl_time_limit_s: float = 1.0      # RRTConnect's budget (baseline, and the CFS fallback)
+    ompl_seed: int = 1                  # OMPL's random seed (> 0): the same seed, the same path
+    ompl_range_rad: float = 0.25        # RRTConnect's longest tree edge (0: OMPL's default, ~2.7 rad here)
 
 
 SETTINGS_KEYS = tuple(SolverSettings.__dataclass_fields__)
@@ -514,11 +517,12 @@ class TrajectoryProblem:
     u_0 = 2 (x_1 - x_0) / dt^2 and u_N = 2 (x_{N-1} - x_N) / dt^2) is the joint acceleration of a
     double integrator, so the dynamics (7.1c) are linear and substituted; the cost (7.1a) is then the quadratic
     J(z) = w1 ||x - x^r||^2_Q + w2 ||u||^2_R = 1/2 z'Pz + q'z + c, x^r the straight line between
-    the waypoints. (7.1b): joint position, velocity and acceleration bounds, linear in z.
+    the waypoints (or, `with_reference`, the OMPL fallback's collision-free path). (7.1b): joint
+    position, velocity and acceleration bounds, linear in z.
     (7.1d): d(x_t) >= d_min for every checked capsule-obstacle pair at every interior knot.
     """
 
-    def __init__(self, robot, x_start, x_goal, steps, dt, obstacles, weights, limits, d_min):
+    def __init__(self, robot, x_start, x_goal, steps, dt, obstacles, weights, limits, d_min, reference=None):
         self.robot = robot
         self.x_start = np.asarray(x_start, dtype=float)
         self.x_goal = np.asarray(x_goal, dtype=float)
@@ -531,6 +535,8 @@ class TrajectoryProblem:
         self.pairs = PairSet(robot, obstacles)
         s = np.linspace(0.0, 1.0, self.steps + 1)[:, None]
         self.reference = (1 - s) * self.x_start + s * self.x_goal   # x^r, (N+1) x dof
+        if reference is not None:                                   # another x^r (the OMPL fallback's)
+            self.reference = np.array(reference, dtype=float).reshape(self.steps + 1, self.dof)
         self.num_knots = self.steps - 1                              # interior knots
         self.num_vars = self.num_knots * self.dof
         M = _SegmentMatrices.get(self.steps, self.dof, self.dt, weights, limits)
@@ -549,6 +555,12 @@ class TrajectoryProblem:
         self.linear_upper = M.linear_bound - offset
         self.lower_bounds = M.lower_bounds
         self.upper_bounds = M.upper_bounds
+
+    def with_reference(self, reference):
+        """The same segment with the reference x^r replaced by `reference` ((N+1) x dof knots from
+        x_start to x_goal): CFS then starts there and the cost measures the deviation from it."""
+        return TrajectoryProblem(self.robot, self.x_start, self.x_goal, self.steps, self.dt, self.pairs.named,
+                                 self.weights, self.limits, self.d_min, reference)
 
     # -- knots <-> variables ----------------------------------------------------------------
     def knots(self, z):
