@@ -25,6 +25,8 @@ using PoseArg = py::EigenDRef<const Eigen::Matrix4d>;
 using Matrix4 = Eigen::Matrix4d;
 using Vector6 = Eigen::Matrix<double, 6, 1>;
 using VectorOut = py::array_t<double>;
+using ConfigurationsArg = Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
+using PairsArg = Eigen::Matrix<int, Eigen::Dynamic, 2, Eigen::RowMajor>;
 using MatrixOut = py::array_t<double, py::array::f_style>;
 
 VectorOut new_vector(int n) { return VectorOut(n); }
@@ -185,6 +187,41 @@ class Robot {
     return py::make_tuple(r, grad);
   }
 
+  // The planner's queries in one call: the signed distance of each (capsule, obstacle) pair of
+  // `pairs` (P x 2 indices) at each row of Q (m x dof) -> D (m x P); with gradients also
+  // G (m x P x dof), G[t, k] = d D[t, k] / dq. One FK per row, no Python loop over rows or pairs.
+  py::object pair_distances(const ConfigurationsArg& Q, const std::vector<Obstacle>& obstacles, const PairsArg& pairs,
+                            bool gradients) {
+    const int dof = model_.dof();
+    if (Q.cols() != dof) throw ModelError("configurations: expected " + std::to_string(dof) + " columns, got " + std::to_string(Q.cols()));
+    for (const Obstacle& o : obstacles) check_obstacle(o);
+    const int n_capsules = static_cast<int>(model_.collision.size());
+    for (int k = 0; k < pairs.rows(); ++k) {
+      if (pairs(k, 0) < 0 || pairs(k, 0) >= n_capsules || pairs(k, 1) < 0 || pairs(k, 1) >= static_cast<int>(obstacles.size())) {
+        throw ModelError("pairs: row " + std::to_string(k) + " is not a (capsule, obstacle) index pair");
+      }
+    }
+    const py::ssize_t m = Q.rows(), P = pairs.rows();
+    py::array_t<double> D({m, P});
+    py::array_t<double> G(gradients ? std::vector<py::ssize_t>{m, P, dof} : std::vector<py::ssize_t>{0});
+    double* d = D.mutable_data();
+    double* g = G.mutable_data();
+    for (py::ssize_t t = 0; t < m; ++t) {
+      fk(Q.row(t).transpose());
+      for (py::ssize_t k = 0; k < P; ++k) {
+        const Obstacle& o = obstacles[pairs(k, 1)];
+        if (gradients) {
+          *d++ = capsule_distance_gradient(model_, data_, pairs(k, 0), o, Eigen::Map<Eigen::VectorXd>(g, dof)).distance;
+          g += dof;
+        } else {
+          *d++ = capsule_distance(model_, data_, pairs(k, 0), o).distance;
+        }
+      }
+    }
+    if (gradients) return py::make_tuple(D, G);
+    return std::move(D);
+  }
+
  private:
   std::shared_ptr<const RobotModel> owned_;
   const RobotModel& model_;
@@ -288,5 +325,9 @@ PYBIND11_MODULE(_core, m) {
       .def("distances", &Robot::distances, py::arg("q"), py::arg("obstacles"),
            "Signed distances, capsule-major: result[c * len(obstacles) + o].")
       .def("distance_gradient", &Robot::distance_gradient, py::arg("q"), py::arg("capsule"), py::arg("obstacle"),
-           "(DistanceResult, d distance / dq).");
+           "(DistanceResult, d distance / dq).")
+      .def("pair_distances", &Robot::pair_distances, py::arg("configurations"), py::arg("obstacles"), py::arg("pairs"),
+           py::arg("gradients") = false,
+           "Signed distances of the (capsule, obstacle) index pairs (P x 2) at each configuration (m x dof): D (m x P); "
+           "with gradients=True the tuple (D, G), G (m x P x dof) the gradients d D / dq.");
 }

@@ -7,8 +7,8 @@ cost Hessian and the bound, velocity and acceleration rows never change; the dis
 one fixed sparsity pattern (one block of dof entries per knot and robot-obstacle pair), so the
 OSQP problem is set up once and each iteration only updates the values of A and the bounds, warm
 started from the previous solution. Pairs farther than d_min + activation_distance from each
-other get a row with no lower bound (and zero gradient), which keeps the pattern and costs no
-core calls.
+other get a row with no lower bound (and zero gradient), which keeps the pattern. The exact
+distances and gradients at an iterate come from one core call over all knots and pairs.
 
 The iteration stops (converged) when the exact distances at the knots are within
 violation_tolerance of d_min and either the relative cost change or the largest joint step is
@@ -120,15 +120,14 @@ class CfsTrajectoryPlanner:
         self._key = key
 
     # -- one linearisation (7.5) ----------------------------------------------------------
-    def _linearise(self, problem, z, D):
-        """Gradients and lower bounds of the distance rows at z; far pairs get no bound."""
-        s = self.settings
+    def _linearise(self, problem, z, D, G):
+        """Gradients and lower bounds of the distance rows at z, from the exact distances D and
+        gradients G at z (one core call for all knots and pairs); far pairs get a zero row and
+        no bound."""
         X = np.reshape(z, (problem.num_knots, problem.dof))
-        G = np.zeros((problem.num_knots, len(problem.pairs), problem.dof))
-        lower = np.full(D.shape, -math.inf)
-        for t, k in zip(*np.nonzero(D < problem.d_min + s.activation_distance)):
-            d, G[t, k] = problem.pairs.gradient(X[t], k)
-            lower[t, k] = problem.d_min - d + G[t, k] @ X[t]
+        active = D < problem.d_min + self.settings.activation_distance
+        G = np.where(active[:, :, None], G, 0.0)
+        lower = np.where(active, problem.d_min - D + np.einsum("tkj,tj->tk", G, X), -math.inf)
         return G, lower
 
     def solve(self, problem) -> TrajectoryResult:
@@ -139,7 +138,7 @@ class CfsTrajectoryPlanner:
             self._structure(problem)
             self._shape, self._osqp = shape, None
         z = problem.initial_guess()
-        D = problem.distances(z)
+        D, G_exact = problem.distance_jacobian(z)
         cost = problem.cost(z)
         fixed_lower = np.concatenate([problem.lower_bounds, problem.linear_lower])
         fixed_upper = np.concatenate([problem.upper_bounds, problem.linear_upper])
@@ -149,7 +148,7 @@ class CfsTrajectoryPlanner:
             if s.time_limit_s and time.perf_counter() - started > s.time_limit_s:
                 message = f"time limit {s.time_limit_s} s reached"
                 break
-            G, dist_lower = self._linearise(problem, z, D)
+            G, dist_lower = self._linearise(problem, z, D, G_exact)
             lower = np.concatenate([fixed_lower, dist_lower.ravel()])
             if iteration == 1:
                 self._setup(problem, self._values(G), lower, upper)
@@ -160,7 +159,7 @@ class CfsTrajectoryPlanner:
                 message = f"QP {result.info.status} at iteration {iteration}"
                 return self._result(problem, z, False, len(history), history, message, started)
             z_new = result.x
-            D = problem.distances(z_new)
+            D, G_exact = problem.distance_jacobian(z_new)     # for the test below and the next linearisation
             new_cost = problem.cost(z_new)
             active = np.isfinite(dist_lower.ravel())
             residual = self._linearised_residual(problem, z_new, G, dist_lower)

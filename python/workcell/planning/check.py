@@ -65,14 +65,14 @@ def check_path(robot, obstacles, knots, limits=None, resolution_m=DEFAULT_RESOLU
         a, b = knots[k], knots[k + 1]
         sweep = float(arms @ np.abs(b - a))      # bound on any point's travel over this step
         count = max(1, math.ceil(sweep / resolution_m))
-        # Samples at s = 0 .. 1 (the end knot is the next step's start; the last step includes it).
+        # Samples at s = 0 .. 1 (the end knot is the next step's start; the last step includes it),
+        # all of one step in one core call.
         last = count + 1 if k == len(knots) - 2 else count
-        for i in range(last):
-            d = pairs.distances(a + (b - a) * (i / count))
-            samples += 1
-            j = int(np.argmin(d))
-            if d[j] < best:
-                best, best_step, best_pair = float(d[j]), k, j
+        D = pairs.distances_many(a + np.outer(np.arange(last) / count, b - a))
+        samples += last
+        i, j = np.unravel_index(int(np.argmin(D)), D.shape)
+        if D[i, j] < best:
+            best, best_step, best_pair = float(D[i, j]), k, int(j)
     name = f"{pairs.capsule_name(best_pair)}/{pairs.obstacle_name(best_pair)}"
     certified = best - resolution_m / 2
     return CheckResult(best, certified, certified > 0, within, samples, best_step, name, resolution_m)

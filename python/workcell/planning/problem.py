@@ -429,7 +429,8 @@ def _check_waypoints(scenario, robot, top, data):
 
 class PairSet:
     """The (capsule, obstacle) pairs that are checked, in the core's capsule-major order with the
-    ignored pairs left out. Distances and gradients come from the C++ core."""
+    ignored pairs left out. Distances and gradients come from the C++ core, many configurations
+    per call (`robot.pair_distances`): one FK per configuration and no Python loop over pairs."""
 
     def __init__(self, robot, obstacles):
         self.robot = robot
@@ -439,7 +440,7 @@ class PairSet:
         n_obs = len(self.obstacles)
         self.pairs = [(c, o) for c, name in enumerate(self.capsules) for o in range(n_obs)
                       if name not in self.named[o].ignore_capsules]
-        self.index = np.array([c * n_obs + o for c, o in self.pairs], dtype=int)
+        self.index_pairs = np.array(self.pairs, dtype=np.int32).reshape(-1, 2)   # P x 2 (capsule, obstacle)
 
     def __len__(self):
         return len(self.pairs)
@@ -452,10 +453,17 @@ class PairSet:
 
     def distances(self, q):
         """Signed distance of every checked pair at configuration q (m)."""
-        if not self.pairs:
-            return np.zeros(0)
-        results = self.robot.distances(q, self.obstacles)
-        return np.array([results[i].distance for i in self.index])
+        return self.distances_many(np.reshape(q, (1, -1)))[0]
+
+    def distances_many(self, Q):
+        """Signed distances at each row of Q (m x dof): m x pairs (m)."""
+        Q = np.ascontiguousarray(Q, dtype=float)
+        return self.robot.pair_distances(Q, self.obstacles, self.index_pairs)
+
+    def gradients_many(self, Q):
+        """(D, G) at each row of Q: D m x pairs, G m x pairs x dof (d D / dq)."""
+        Q = np.ascontiguousarray(Q, dtype=float)
+        return self.robot.pair_distances(Q, self.obstacles, self.index_pairs, True)
 
     def gradient(self, q, k):
         """(distance, d distance / dq) of pair k at q."""
@@ -590,21 +598,12 @@ class TrajectoryProblem:
     # -- distance constraints (7.1d) --------------------------------------------------------
     def distances(self, z):
         """Exact signed distances at the interior knots: num_knots x num_pairs (m)."""
-        X = np.reshape(z, (self.num_knots, self.dof))
-        if not len(self.pairs):
-            return np.zeros((self.num_knots, 0))
-        return np.array([self.pairs.distances(x) for x in X])
+        return self.pairs.distances_many(np.reshape(z, (self.num_knots, self.dof)))
 
     def distance_jacobian(self, z):
         """Distances and their gradients at every interior knot and pair: (D, G) with D
         num_knots x num_pairs and G num_knots x num_pairs x dof (d D[t, k] / d x_t)."""
-        X = np.reshape(z, (self.num_knots, self.dof))
-        D = np.empty((self.num_knots, len(self.pairs)))
-        G = np.empty((self.num_knots, len(self.pairs), self.dof))
-        for t, x in enumerate(X):
-            for k in range(len(self.pairs)):
-                D[t, k], G[t, k] = self.pairs.gradient(x, k)
-        return D, G
+        return self.pairs.gradients_many(np.reshape(z, (self.num_knots, self.dof)))
 
     def min_distance(self, z):
         d = self.distances(z)
