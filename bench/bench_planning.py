@@ -1,0 +1,358 @@
+#!/usr/bin/env python3
+"""The planning benchmark: thesis Tables 7.1-7.3 and Fig. 7.9, every solver in the same run.
+
+On a scenario (default: fig7_8, the thesis's five paths, 95 steps, paths 3 and 4 blocked):
+
+- Table 7.1, trajectory planning per path: CFS (workcell.planning.cfs, with its OMPL fallback),
+  scipy's SLSQP, NLopt's LD_SLSQP and OMPL (RRTConnect + simplification) on the same
+  TrajectoryProblem objects: computation time (median over the repeats), iterations, cost J of
+  (7.1a) and the minimum distance by the independent dense check (check.py), and the speed-up of
+  CFS against the faster of the two SQP solvers. The last column compares CFS's cost with the
+  better SQP cost: the relative gap, and "=" within --cost-tolerance (1e-3 relative by default),
+  "<" lower, ">" higher. Every solver keeps its own stopping rule (CFS: relative cost change
+  1e-4 between iterates; scipy ftol 1e-9; NLopt ftol_rel 1e-9), none is loosened here.
+- Table 7.2, temporal optimisation per path on the same knots (CFS's): CFS against both SLSQPs.
+- Table 7.3, the operational time before (N dt) and after temporal optimisation, and the
+  computation of CFS alone and of the whole FRMP (both layers).
+- A PNG like Fig. 7.9: joint trajectories at the fixed step (CFS) and after temporal optimisation
+  (FRMP), and the TCP path of every solver among the obstacles, seen from above and from the side.
+
+Each repeat runs every solver one after the other on every path, so all see the same load. Paths
+are planned in order with one planner per solver and repeat, as tools/workcell plan does: the
+first path carries the one-time set-up of OSQP (a separate "cold" row times the blocked paths
+alone with a fresh planner and empty matrix caches). BLAS is pinned to one thread, as in the CLI.
+
+Run: WORKCELL_BUILD_DIR=<build dir> .venv/bin/python bench/bench_planning.py [--repeats N] [--figure PNG]
+     (tools/workcell bench plan)
+"""
+import os
+
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import workcell  # noqa: E402
+
+try:
+    from workcell import _core, plan
+    from workcell.planning import problem as problem_module, sqp
+    from workcell.planning.problem import ScenarioError, load_scenario
+    from workcell.planning.temporal import CfsTemporalOptimizer, TemporalProblem
+    from workcell.planning.check import check_path
+    from workcell.planning.ompl_baseline import OmplError, ompl_module
+except ImportError as exc:
+    sys.exit(f"bench_planning: cannot import the planner from {workcell.BUILD_DIR}/python/workcell ({exc}); "
+             f"build first (tools/workcell build) or set WORKCELL_BUILD_DIR")
+
+ROOT = Path(workcell.__file__).resolve().parents[2]
+DEFAULT_SCENARIO = ROOT / "python" / "workcell" / "planning" / "scenarios" / "fig7_8.yaml"
+SOLVERS = ("cfs", "sqp", "sqp-nlopt", "ompl")
+LABELS = {"cfs": "CFS", "sqp": "SQP scipy", "sqp-nlopt": "SQP NLopt", "ompl": "OMPL"}
+THESIS_71 = {1: (0.0033, 0.0043), 2: (0.0033, 0.0031), 3: (0.8938, 46.8098), 4: (0.8397, 48.8767), 5: (0.0031, 0.0032)}
+THESIS_72 = {1: 0.0279, 2: 0.0272, 3: 0.0272, 4: 0.0485, 5: 0.0252}
+
+
+def median(values):
+    return statistics.median(values) if values else float("nan")
+
+
+def ms(seconds):
+    return f"{seconds * 1e3:.1f}" if seconds == seconds else "-"
+
+
+# ---------------------------------------------------------------------------------------------
+# Measuring
+# ---------------------------------------------------------------------------------------------
+
+def trajectory_runs(scenario, robot, repeats, solvers):
+    """{solver: [[SegmentPlan per path] per repeat]}, trajectory layer only, solvers interleaved."""
+    runs = {s: [] for s in solvers}
+    for r in range(repeats):
+        for solver in solvers:
+            print(f"  repeat {r + 1}/{repeats}: {LABELS[solver]}", file=sys.stderr, flush=True)
+            runs[solver].append(plan.plan_scenario(scenario, robot, solver, temporal=False))
+    return runs
+
+
+def cold_runs(scenario, robot, repeats, segments):
+    """CFS on each blocked path alone: a fresh planner and empty matrix caches each time."""
+    times = {i: [] for i in segments}
+    for _ in range(repeats):
+        for i in segments:
+            problem_module._SegmentMatrices._cache.clear()
+            started = time.perf_counter()
+            plan.Planner("cfs", scenario.settings).trajectory(scenario.segment(robot, i - 1))
+            times[i].append(time.perf_counter() - started)
+    return times
+
+
+def temporal_runs(scenario, cfs_plans, repeats):
+    """Temporal optimisation of CFS's knots per path: {solver: {path: [TimedTrajectory per repeat]}}."""
+    solvers = {"cfs": None, "sqp": sqp.scipy_temporal, "sqp-nlopt": sqp.nlopt_temporal}
+    out = {s: {p.segment: [] for p in cfs_plans} for s in solvers}
+    for _ in range(repeats):
+        optimiser = CfsTemporalOptimizer(scenario.settings)
+        for p in cfs_plans:
+            problem = TemporalProblem(p.trajectory.knots, scenario.limits, scenario.weights, scenario.settings.min_step_s)
+            tau0 = np.full(problem.steps, scenario.dt)
+            out["cfs"][p.segment].append(optimiser.solve(problem, tau0))
+            for name in ("sqp", "sqp-nlopt"):
+                out[name][p.segment].append(solvers[name](problem, tau0, scenario.settings))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Tables
+# ---------------------------------------------------------------------------------------------
+
+def table_7_1(runs, cold, tolerance):
+    solvers = list(runs)
+    paths = [p.segment for p in runs[solvers[0]][0]]
+    rows = []
+    print("\nTable 7.1  trajectory planning (median ms over the repeats; it = iterations; cost J (7.1a); "
+          "min mm by the dense check)")
+    header = f"{'path':>5}" + "".join(f" | {LABELS[s]:>28}" for s in solvers) + " | SQP/CFS | CFS cost vs SQP"
+    print(header)
+    print(f"{'':>5}" + "".join(f" | {'ms':>7} {'it':>4} {'cost':>8} {'mm':>5} " for _ in solvers) + " |")
+    for k, path in enumerate(paths):
+        row = {"path": path}
+        line = f"{path:>5}"
+        for s in solvers:
+            plans = [run[k] for run in runs[s]]
+            last = plans[-1]
+            t = median([p.computation_s for p in plans])
+            row[s] = {"computation_s": t, "iterations": last.trajectory.iterations, "cost": last.trajectory.cost,
+                      "min_distance_m": last.check.min_distance_m, "status": last.status,
+                      "reference": last.trajectory.reference}
+            flag = " " if last.status == "success" else "!"
+            line += (f" | {ms(t):>7} {last.trajectory.iterations:>4} {last.trajectory.cost:>8.5f} "
+                     f"{last.check.min_distance_m * 1e3:>5.1f}{flag}")
+        sqp_names = [s for s in ("sqp", "sqp-nlopt") if s in row]
+        if "cfs" in row and sqp_names:
+            faster = min(sqp_names, key=lambda s: row[s]["computation_s"])
+            best_cost = min(row[s]["cost"] for s in sqp_names)
+            ratio = row[faster]["computation_s"] / row["cfs"]["computation_s"]
+            c = row["cfs"]["cost"]
+            relation = "=" if abs(c - best_cost) <= tolerance * abs(best_cost) else ("<" if c < best_cost else ">")
+            row["ratio"], row["faster_sqp"] = ratio, faster
+            row["cost_relation"] = relation
+            line += f" | {ratio:>6.0f}x | {relation} ({(c - best_cost) / best_cost * 100:+.4f} %)"
+        rows.append(row)
+        print(line)
+    for s in solvers:
+        total = sum(r[s]["computation_s"] for r in rows)
+        print(f"  total {LABELS[s]}: {ms(total)} ms, {sum(r[s]['iterations'] for r in rows)} iterations, "
+              f"cost {sum(r[s]['cost'] for r in rows):.5f}, "
+              f"{'all collision-free and converged' if all(r[s]['status'] == 'success' for r in rows) else 'NOT all successful (! marks)'}")
+    print(f"  CFS cost vs the better SQP cost: '=' within {tolerance:g} relative, '<' lower, '>' higher; "
+          "! marks a result that is not a success")
+    print("  NLopt's iterations are objective evaluations; OMPL's are RRTConnect tree states; OMPL's cost is "
+          "J (7.1a) of its path, which it does not minimise")
+    for path, times in cold.items():
+        print(f"  cold: CFS on path {path} alone (fresh planner, empty caches): {ms(median(times))} ms")
+    print("  thesis (Table 7.1, CFS / SQP s): " + ", ".join(f"path {p} {c:.4f} / {s:.4f}" for p, (c, s) in THESIS_71.items()))
+    return rows
+
+
+def table_7_2(temporal, cfs_plans, rows_71):
+    print("\nTable 7.2  FRMP: CFS path planning (Table 7.1) and temporal optimisation of its knots "
+          "(median ms, iterations, operational time)")
+    print(f"{'path':>5} | {'CFS path ms':>11} | {'CFS temporal':>20} | {'SQP scipy':>20} | {'SQP NLopt':>20} | SQP/CFS")
+    rows = []
+    for p, row_71 in zip(cfs_plans, rows_71):
+        row = {"path": p.segment}
+        line = f"{p.segment:>5} | {ms(row_71['cfs']['computation_s']):>11} |"
+        for s in ("cfs", "sqp", "sqp-nlopt"):
+            results = temporal[s][p.segment]
+            t = median([r.computation_s for r in results])
+            last = results[-1]
+            row[s] = {"computation_s": t, "iterations": last.iterations, "operational_time_s": last.operational_time_s,
+                      "converged": last.converged}
+            line += f" {ms(t):>7} {last.iterations:>4} {last.operational_time_s:>6.3f}s |"
+        ratio = min(row["sqp"]["computation_s"], row["sqp-nlopt"]["computation_s"]) / row["cfs"]["computation_s"]
+        row["ratio"] = ratio
+        rows.append(row)
+        print(line + f" {ratio:>5.1f}x")
+    print(f"  total CFS temporal {ms(sum(r['cfs']['computation_s'] for r in rows))} ms; "
+          f"thesis {', '.join(f'{v * 1e3:.1f}' for v in THESIS_72.values())} ms (total 156.1 ms)")
+    return rows
+
+
+def table_7_3(rows_71, rows_72, scenario, cfs_plans):
+    before = sum(p.fixed_step_time_s for p in cfs_plans)
+    after = sum(r["cfs"]["operational_time_s"] for r in rows_72)
+    cfs = sum(r["cfs"]["computation_s"] for r in rows_71)
+    frmp = cfs + sum(r["cfs"]["computation_s"] for r in rows_72)
+    print("\nTable 7.3  CFS (fixed step) against FRMP (CFS + temporal optimisation)")
+    print(f"{'':>18} | {'CFS':>8} | {'FRMP':>8}")
+    print(f"{'operational s':>18} | {before:>8.2f} | {after:>8.2f}   ({(after - before) / before * 100:+.1f} %)")
+    print(f"{'computation s':>18} | {cfs:>8.4f} | {frmp:>8.4f}")
+    print("  thesis: operational 15.00 -> 6.63 s, computation 1.74 -> 1.90 s")
+    return {"operational_before_s": before, "operational_after_s": after, "computation_cfs_s": cfs,
+            "computation_frmp_s": frmp}
+
+
+# ---------------------------------------------------------------------------------------------
+# The figure (like Fig. 7.9)
+# ---------------------------------------------------------------------------------------------
+
+def tcp_path(robot, knots, per_step=6):
+    """TCP positions along the joint-space lines between knots."""
+    points = []
+    for a, b in zip(knots[:-1], knots[1:]):
+        for s in np.linspace(0.0, 1.0, per_step, endpoint=False):
+            points.append(robot.frame_pose(a + (b - a) * s)[:3, 3])
+    points.append(robot.frame_pose(knots[-1])[:3, 3])
+    return np.array(points)
+
+
+def draw_obstacles(ax, scenario, axes):
+    import matplotlib.patches as patches
+
+    for o in scenario.obstacles:
+        if o.shape == "plane":
+            continue
+        T = o.obstacle.pose
+        c = T[:3, 3]
+        if o.shape == "box":
+            # Axis-aligned footprint of the box (the scenario's boxes are not rotated about x/y).
+            extent = np.abs(T[:3, :3]) @ o.obstacle.half_extents
+        else:
+            r, h = o.obstacle.radius, o.obstacle.half_length
+            extent = np.abs(T[:3, 2]) * h + r
+        i, j = axes
+        colour = "#e070b0" if "pink" in o.name else "#303030"
+        if o.shape == "sphere" or (o.shape in ("capsule", "cylinder") and i in (0, 1) and j in (0, 1)):
+            ax.add_patch(patches.Circle((c[i], c[j]), extent[i], color=colour, alpha=0.5))
+        else:
+            ax.add_patch(patches.Rectangle((c[i] - extent[i], c[j] - extent[j]), 2 * extent[i], 2 * extent[j],
+                                           color=colour, alpha=0.5))
+        label = f"{o.name} (as its capsule)" if o.shape == "cylinder" else o.name
+        ax.annotate(label, (c[i], c[j]), fontsize=7, ha="center")
+
+
+def write_figure(path, scenario, robot, runs, temporal, cfs_plans):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(15, 9))
+    grid = fig.add_gridspec(2, 2)
+    # (a) joints against time: CFS at the fixed step, FRMP after temporal optimisation.
+    ax = fig.add_subplot(grid[0, :])
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    t_cfs, t_frmp = 0.0, 0.0
+    for p in cfs_plans:
+        timed = temporal["cfs"][p.segment][-1]
+        knots = p.trajectory.knots
+        fixed_t = t_cfs + np.arange(len(knots)) * scenario.dt
+        for j in range(knots.shape[1]):
+            ax.plot(fixed_t, knots[:, j], "--", color=colours[j], lw=0.9,
+                    label=f"joint_{j + 1} CFS (fixed step)" if p.segment == 1 else None)
+            ax.plot(t_frmp + timed.times, knots[:, j], "-", color=colours[j], lw=1.6,
+                    label=f"joint_{j + 1} FRMP" if p.segment == 1 else None)
+        t_cfs, t_frmp = fixed_t[-1], t_frmp + timed.times[-1]
+        ax.axvline(t_frmp, color="grey", lw=0.5)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("joint angle (rad)")
+    ax.set_title(f"Fig. 7.9: joint trajectories, CFS at dt = {scenario.dt} s ({t_cfs:.2f} s, dashed) and FRMP "
+                 f"({t_frmp:.2f} s, solid; grey lines: waypoints)")
+    ax.legend(ncol=6, fontsize=7, loc="upper right")
+    # (b), (c) the TCP path of each solver among the obstacles.
+    styles = {"straight": ("k:", "straight joint-space reference"), "cfs": ("-", "CFS"), "sqp": ("-.", "SQP scipy"),
+              "sqp-nlopt": (":", "SQP NLopt"), "ompl": ("--", "OMPL")}
+    paths = {"straight": [scenario.segment(robot, i).reference for i in range(scenario.num_segments)]}
+    for s, solver_runs in runs.items():
+        paths[s] = [p.trajectory.knots for p in solver_runs[-1]]
+    for panel, (axes, title) in enumerate((((0, 1), "TCP from above (x, y)"), ((1, 2), "TCP from the side (y, z)"))):
+        ax = fig.add_subplot(grid[1, panel])
+        draw_obstacles(ax, scenario, axes)
+        for name, segments in paths.items():
+            style, label = styles[name]
+            xyz = np.vstack([tcp_path(robot, k) for k in segments])
+            ax.plot(xyz[:, axes[0]], xyz[:, axes[1]], style, lw=1.2, label=label)
+        wp = np.array([robot.frame_pose(q)[:3, 3] for q in scenario.waypoints])
+        ax.plot(wp[:, axes[0]], wp[:, axes[1]], "o", color="red", label="waypoints")
+        for k, point in enumerate(wp):
+            ax.annotate(str(k), (point[axes[0]], point[axes[1]]), fontsize=8, xytext=(3, 3), textcoords="offset points")
+        ax.set_aspect("equal")
+        ax.set_xlabel("xyz"[axes[0]] + " (m)")
+        ax.set_ylabel("xyz"[axes[1]] + " (m)")
+        ax.set_title(title)
+        if panel == 1:
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+
+def parse_args(argv):
+    parser = argparse.ArgumentParser(
+        prog="bench/bench_planning.py",
+        description="Thesis Tables 7.1-7.3 and Fig. 7.9: CFS, scipy SLSQP, NLopt SLSQP and OMPL on one scenario, "
+                    "side by side in one run.")
+    parser.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, metavar="FILE",
+                        help="scenario YAML (default: fig7_8)")
+    parser.add_argument("--repeats", type=int, default=5, metavar="N", help="repeats per solver (>= 1; default 5)")
+    parser.add_argument("--figure", type=Path, default=None, metavar="PNG",
+                        help="where the Fig. 7.9 plot goes (default: <build>/bench/planning_fig7_9.png)")
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the rows as JSON")
+    parser.add_argument("--no-nlopt", action="store_true", help="leave NLopt out (it takes most of the run)")
+    parser.add_argument("--cost-tolerance", type=float, default=1e-3, metavar="R",
+                        help="relative gap under which CFS's cost counts as equal to the better SQP cost (default 1e-3)")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
+    return args
+
+
+def main(argv=None):
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    robot = _core.Robot()
+    try:
+        scenario = load_scenario(args.scenario, robot)
+    except ScenarioError as error:
+        print(f"bench_planning: {error}", file=sys.stderr)
+        return 2
+    solvers = [s for s in SOLVERS if not (args.no_nlopt and s == "sqp-nlopt")]
+    try:
+        ompl_module()
+    except OmplError as error:
+        print(f"bench_planning: {error}", file=sys.stderr)
+        return 2
+    print(f"scenario {scenario.name}: {scenario.num_segments} paths, {sum(scenario.segment_steps)} steps, "
+          f"dt {scenario.dt} s, d_min {scenario.d_min} m; {args.repeats} repeats; BLAS threads "
+          f"{os.environ.get('OPENBLAS_NUM_THREADS')}; load average {os.getloadavg()[0]:.2f}")
+    runs = trajectory_runs(scenario, robot, args.repeats, solvers)
+    blocked = [p.segment for p in runs["cfs"][-1]
+               if check_path(robot, scenario.obstacles, scenario.segment(robot, p.segment - 1).reference).certified_min_m <= 0]
+    cold = cold_runs(scenario, robot, args.repeats, blocked)
+    rows_71 = table_7_1(runs, cold, args.cost_tolerance)
+    cfs_plans = runs["cfs"][-1]
+    temporal = temporal_runs(scenario, cfs_plans, args.repeats)
+    rows_72 = table_7_2(temporal, cfs_plans, rows_71)
+    totals = table_7_3(rows_71, rows_72, scenario, cfs_plans)
+    figure = args.figure or Path(workcell.BUILD_DIR) / "bench" / "planning_fig7_9.png"
+    write_figure(figure, scenario, robot, runs, temporal, cfs_plans)
+    print(f"\nfigure (like Fig. 7.9): {figure}")
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+    if args.json:
+        args.json.write_text(json.dumps({"table_7_1": rows_71, "table_7_2": rows_72, "table_7_3": totals}, indent=1))
+        print(f"rows: {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
