@@ -6,8 +6,9 @@ Two layers, each solved by the convex feasible set algorithm (CFS):
 - `temporal`: temporal optimisation (7.7)-(7.9), the step durations along that trajectory.
 
 `problem` holds the scenario files and the problem objects both layers share with the baselines
-in `sqp` (scipy's and NLopt's SLSQP with exact gradients); `check` verifies any result against the
-exact geometry, independently of the planner's knots and linearisation. The CLI is
-`workcell.plan` (`tools/workcell plan`); docs/planning.md describes the method and the formats.
-The planner is transport-free: nothing here touches LCM.
+in `sqp` (scipy's and NLopt's SLSQP with exact gradients) and `ompl_baseline` (RRTConnect through
+workcell._ompl, also CFS's fallback reference); `check` verifies any result against the exact
+geometry, independently of the planner's knots and linearisation. The CLI is `workcell.plan`
+(`tools/workcell plan`); docs/planning.md describes the method and the formats. The planning code
+is transport-free; only `node` (the planner process) touches LCM.
 """
