@@ -101,7 +101,8 @@ def temporal_runs(scenario, cfs_plans, repeats):
     for _ in range(repeats):
         optimiser = CfsTemporalOptimizer(scenario.settings)
         for p in cfs_plans:
-            problem = TemporalProblem(p.trajectory.knots, scenario.limits, scenario.weights, scenario.settings.min_step_s)
+            problem = TemporalProblem(p.trajectory.knots, scenario.limits, scenario.weights,
+                                      scenario.settings.min_step_s)
             tau0 = np.full(problem.steps, scenario.dt)
             out["cfs"][p.segment].append(optimiser.solve(problem, tau0))
             for name in ("sqp", "sqp-nlopt"):
@@ -149,16 +150,18 @@ def table_7_1(runs, cold, tolerance):
         print(line)
     for s in solvers:
         total = sum(r[s]["computation_s"] for r in rows)
+        verdict = ("all collision-free and converged" if all(r[s]["status"] == "success" for r in rows)
+                   else "NOT all successful (! marks)")
         print(f"  total {LABELS[s]}: {ms(total)} ms, {sum(r[s]['iterations'] for r in rows)} iterations, "
-              f"cost {sum(r[s]['cost'] for r in rows):.5f}, "
-              f"{'all collision-free and converged' if all(r[s]['status'] == 'success' for r in rows) else 'NOT all successful (! marks)'}")
+              f"cost {sum(r[s]['cost'] for r in rows):.5f}, {verdict}")
     print(f"  CFS cost vs the better SQP cost: '=' within {tolerance:g} relative, '<' lower, '>' higher; "
           "! marks a result that is not a success")
     print("  NLopt's iterations are objective evaluations; OMPL's are RRTConnect tree states; OMPL's cost is "
           "J (7.1a) of its path, which it does not minimise")
     for path, times in cold.items():
         print(f"  cold: CFS on path {path} alone (fresh planner, empty caches): {ms(median(times))} ms")
-    print("  thesis (Table 7.1, CFS / SQP s): " + ", ".join(f"path {p} {c:.4f} / {s:.4f}" for p, (c, s) in THESIS_71.items()))
+    print("  thesis (Table 7.1, CFS / SQP s): "
+          + ", ".join(f"path {p} {c:.4f} / {s:.4f}" for p, (c, s) in THESIS_71.items()))
     return rows
 
 
@@ -311,7 +314,8 @@ def parse_args(argv):
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the rows as JSON")
     parser.add_argument("--no-nlopt", action="store_true", help="leave NLopt out (it takes most of the run)")
     parser.add_argument("--cost-tolerance", type=float, default=1e-3, metavar="R",
-                        help="relative gap under which CFS's cost counts as equal to the better SQP cost (default 1e-3)")
+                        help="relative gap under which CFS's cost counts as equal to the better SQP cost "
+                             "(default 1e-3)")
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
@@ -336,8 +340,8 @@ def main(argv=None):
           f"dt {scenario.dt} s, d_min {scenario.d_min} m; {args.repeats} repeats; BLAS threads "
           f"{os.environ.get('OPENBLAS_NUM_THREADS')}; load average {os.getloadavg()[0]:.2f}")
     runs = trajectory_runs(scenario, robot, args.repeats, solvers)
-    blocked = [p.segment for p in runs["cfs"][-1]
-               if check_path(robot, scenario.obstacles, scenario.segment(robot, p.segment - 1).reference).certified_min_m <= 0]
+    blocked = [i + 1 for i in range(scenario.num_segments)           # the straight reference collides
+               if not check_path(robot, scenario.obstacles, scenario.segment(robot, i).reference).collision_free]
     cold = cold_runs(scenario, robot, args.repeats, blocked)
     rows_71 = table_7_1(runs, cold, args.cost_tolerance)
     cfs_plans = runs["cfs"][-1]

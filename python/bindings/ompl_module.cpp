@@ -228,7 +228,8 @@ void check_query(const Query& q, const Eigen::VectorXd& start, const Eigen::Vect
   const int n_capsules = static_cast<int>(q.model->collision.size());
   for (const auto& [c, o] : q.pairs) {
     if (c < 0 || c >= n_capsules || o < 0 || o >= static_cast<int>(q.obstacles.size())) {
-      throw ModelError("pairs: (" + std::to_string(c) + ", " + std::to_string(o) + ") is not a (capsule, obstacle) index pair");
+      throw ModelError("pairs: (" + std::to_string(c) + ", " + std::to_string(o) +
+                       ") is not a (capsule, obstacle) index pair");
     }
   }
 }

@@ -103,7 +103,8 @@ def test_a_query_without_a_path_times_out(robot):
 
 def test_path_to_knots_keeps_every_vertex_and_shares_the_steps_by_length(robot):
     arms = lever_arms(robot)
-    vertices = np.array([[0, 0, 0, 0, 0, 0], [0.3, 0, 0, 0, 0, 0], [0.3, 0.1, 0, 0, 0, 0], [0.3, 0.1, 0, 0, 0, 0]], float)
+    vertices = np.array([[0, 0, 0, 0, 0, 0], [0.3, 0, 0, 0, 0, 0], [0.3, 0.1, 0, 0, 0, 0],
+                         [0.3, 0.1, 0, 0, 0, 0]], float)                   # the last one repeated
     knots = path_to_knots(vertices, 19, arms)
     assert knots.shape == (20, 6)
     for v in vertices:

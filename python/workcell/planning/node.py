@@ -159,7 +159,8 @@ class MotionPlanner:
     requests with the same settings, so their QP set-up is reused."""
 
     def __init__(self, robot, defaults, resolution_m):
-        from workcell import plan, plan_request_t, plan_result_t  # noqa: F401 (plan: imported now, not at the first request)
+        # plan is imported here, not at the first request (scipy takes a fifth of a second).
+        from workcell import plan, plan_request_t, plan_result_t  # noqa: F401
 
         self.robot, self.defaults, self.resolution_m = robot, defaults, resolution_m
         self.request_cls, self.result_cls = plan_request_t, plan_result_t

@@ -9,15 +9,16 @@ is exactly OMPL's collision-free path. The temporal layer then times it like any
 (plan.py). OMPL minimises nothing of (7.1a); its cost is reported on the same J(z) for comparison.
 
 `CfsWithFallback` is CFS with OMPL behind it: CFS starts from the straight reference as in
-Algorithm 2, and only when that fails — the QP is infeasible, the iteration does not converge,
-or the dense check (check.py, run by the caller) finds contact between the knots — OMPL plans a collision-free path
-and CFS plans again with that path's knots as the reference x^r of (7.1a): it starts there and
-stays near it, smoothing it within (7.1b) and (7.1d) instead of being drawn back through the
-obstacle towards the straight line. (Starting from OMPL's knots with the straight x^r kept
-failed on the walls that defeat the straight start.) The result's `cost` is still J of (7.1a)
-with the straight reference, comparable with every other solver's. The trigger is CFS's own failure and not the depth of the reference's penetration,
-because the depth does not predict it (docs/planning.md: CFS converges through a sphere the
-straight line enters 13 cm deep, and fails on a wall it enters 6.5 cm deep).
+Algorithm 2, and only when that fails — the QP is infeasible, the iteration does not converge, or
+the dense check (check.py, run by the caller) finds contact between the knots — OMPL plans a
+collision-free path and CFS plans again with that path's knots as the reference x^r of (7.1a): it
+starts there and stays near it, smoothing it within (7.1b) and (7.1d) instead of being drawn back
+through the obstacle towards the straight line. (Starting from OMPL's knots with the straight x^r
+kept failed on the walls that defeat the straight start.) The result's `cost` is still J of (7.1a)
+with the straight reference, comparable with every other solver's. The trigger is CFS's own
+failure and not the depth of the reference's penetration, because the depth does not predict it
+(docs/planning.md: CFS converges through a sphere the straight line enters 15 cm deep, and fails
+on a wall it enters 6.5 cm deep).
 """
 from __future__ import annotations
 
@@ -79,8 +80,9 @@ def _lever_arms(robot):
 def plan_path(problem, settings: SolverSettings | None = None, time_limit_s=None,
               resolution_m=DEFAULT_RESOLUTION_M, simplify=True) -> OmplPath:
     """RRTConnect from the problem's start to its goal over its obstacles and checked pairs, with
-    the settings' seed, range and time limit (or `time_limit_s`). Raises workcell._ompl.InvalidStateError (a ValueError) when the start or the goal is outside
-    the joint limits or closer than d_min to an obstacle."""
+    the settings' seed, range and time limit (or `time_limit_s`). Raises
+    workcell._ompl.InvalidStateError (a ValueError) when the start or the goal is outside the joint
+    limits or closer than d_min to an obstacle."""
     ompl = ompl_module()
     settings = settings or SolverSettings()
     pairs, limits = problem.pairs, problem.limits
@@ -118,7 +120,8 @@ def path_to_knots(vertices, steps, arms):
     return np.array(knots)
 
 
-def ompl_trajectory(problem, settings: SolverSettings | None = None, resolution_m=DEFAULT_RESOLUTION_M) -> TrajectoryResult:
+def ompl_trajectory(problem, settings: SolverSettings | None = None,
+                    resolution_m=DEFAULT_RESOLUTION_M) -> TrajectoryResult:
     """The OMPL baseline on a TrajectoryProblem, as a TrajectoryResult on the problem's knots.
     `iterations` holds RRTConnect's tree states (it has no iterations); `converged` means a path
     was found. Raises InvalidStateError for a start or goal in collision."""

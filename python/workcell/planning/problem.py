@@ -247,7 +247,7 @@ class SolverSettings:
     min_step_s: float = 0.004           # shortest time step the temporal layer may choose
     ompl_time_limit_s: float = 1.0      # RRTConnect's budget (baseline, and the CFS fallback)
     ompl_seed: int = 1                  # OMPL's random seed (> 0): the same seed, the same path
-    ompl_range_rad: float = 0.25        # RRTConnect's longest tree edge (0: OMPL's default, ~2.7 rad here)
+    ompl_range_rad: float = 0.25        # RRTConnect's longest tree edge (0: OMPL's default, ~3.5 rad here)
 
 
 SETTINGS_KEYS = tuple(SolverSettings.__dataclass_fields__)
