@@ -27,6 +27,7 @@ import math
 import os
 import random
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -283,6 +284,29 @@ def _tail(path, lines=6):
     return " | ".join(line.strip() for line in text[-lines:])
 
 
+_launches = set()  # the launches running now, to be stopped on Ctrl-C or SIGTERM
+_launches_lock = threading.Lock()
+
+
+def run_launch(command, sink):
+    launch = subprocess.Popen(command, stdout=sink, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    with _launches_lock:
+        _launches.add(launch)
+    try:
+        return launch.wait()
+    finally:
+        with _launches_lock:
+            _launches.discard(launch)
+
+
+def stop_launches():
+    """SIGINT to every running launch: each stops its processes in order (docs/launch.md)."""
+    with _launches_lock:
+        for launch in _launches:
+            if launch.poll() is None:
+                launch.send_signal(signal.SIGINT)
+
+
 def run_attempt(job, seed, out, max_speed):
     """Record and check one demonstration; on success its log is out/<task>-<NNN>.lcmlog."""
     script = scripts.make_script(job.task, seed)
@@ -292,8 +316,7 @@ def run_attempt(job, seed, out, max_speed):
     began = time.monotonic()
     output = work / "launch.out"
     with open(output, "wb") as sink:
-        code = subprocess.call(launch_command(job, seed, work, max_speed, script.duration + 5.0),
-                               stdout=sink, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        code = run_launch(launch_command(job, seed, work, max_speed, script.duration + 5.0), sink)
     attempt = Attempt(seed, False, wall_s=time.monotonic() - began, duration=script.duration,
                       max_speed=max_speed)
     logs = sorted(work.glob("*.lcmlog"))
@@ -357,14 +380,20 @@ class IndexWriter:
         os.replace(tmp, self.path)
 
 
-def run_job(job, base_seed, out, max_speed, max_attempts, report):
+def run_job(job, base_seed, out, max_speed, max_attempts, report, stopping=None):
     """Try until one attempt is usable. After lost data the next try runs at half the speed: the
     host is busy, and a slower emulator gives the logger more wall time per simulated second."""
     attempts = []
     speed = max_speed
     for a in range(max_attempts):
+        if stopping is not None and stopping.is_set():
+            break
         attempt = run_attempt(job, seed_for(base_seed, job, a), out, speed)
         attempts.append(attempt)
+        if not attempt.ok and stopping is not None and stopping.is_set():
+            attempt.reason = "interrupted (Ctrl-C or SIGTERM)"
+            report(job, attempt, None)
+            break
         if not attempt.ok and attempt.recording:
             speed = max(MIN_RETRY_SPEED, speed / 2)
         report(job, attempt, (seed_for(base_seed, job, a + 1), speed) if a + 1 < max_attempts else None)
@@ -420,16 +449,28 @@ def generate(out, counts, base_seed, jobs, labelled, max_speed, max_attempts, st
                       f"({attempt.reason}); {then}; output kept in {attempt.kept}", file=stream, flush=True)
 
     lost = []
+    stopping = threading.Event()
 
     def one(job):
-        attempts = run_job(job, base_seed, out, max_speed, max_attempts, report)
-        index.record(job, attempts)
-        if not attempts[-1].ok:
+        if stopping.is_set():
+            return
+        attempts = run_job(job, base_seed, out, max_speed, max_attempts, report, stopping)
+        if attempts:
+            index.record(job, attempts)
+        if not attempts or not attempts[-1].ok:
             lost.append(job)
 
-    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=jobs)
+    try:
         for future in [pool.submit(one, job) for job in work]:
             future.result()
+    except BaseException:
+        # Ctrl-C or SIGTERM: stop the running launches (they stop their processes); start no more.
+        stopping.set()
+        stop_launches()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown()
     shutil.rmtree(out / ".work", ignore_errors=True)
     return index, lost
 
@@ -506,6 +547,10 @@ def clear_previous(out):
         shutil.rmtree(folder, ignore_errors=True)
 
 
+def _interrupt(signum, _frame):
+    raise KeyboardInterrupt
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
@@ -520,6 +565,7 @@ def main(argv=None):
     if args.overwrite:
         clear_previous(out)
     counts = {task: n for task, n in (("insertion", args.insertion), ("grinding", args.grinding)) if n}
+    signal.signal(signal.SIGTERM, _interrupt)
     began = time.monotonic()
     print(f"generate: {sum(counts.values())} demonstrations into {out} "
           f"({', '.join(f'{n} {t}' for t, n in counts.items())}), {args.jobs} at a time, "
