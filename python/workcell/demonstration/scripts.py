@@ -14,17 +14,19 @@ contacts decide where the device really goes, which motion capture and the F/T s
 Two tasks, in the geometry of the demonstration scenes (sim_bridge/scenes/demonstration.yaml and
 demonstration_grinding.yaml; the test compares the constants below with those files):
 
-* **insertion** (Fig. 5.8): approach with a tilted peg and touch the hole's entrance edge with the
-  peg's lowest rim point, rotate upright about that contact (align), push the peg down to the
-  bottom (insert), relax the push and hold still (complete).
+* **insertion** (Fig. 5.8): approach with a tilted peg from straight above and touch down with the
+  peg's lowest rim point on the entrance face just beyond the hole's edge (approach); ease off,
+  slide that point over the edge into the hole while turning upright, and straighten the peg into
+  the entrance (align); push it down to the bottom (insert); relax the push and hold still
+  (complete).
 * **grinding** (Figs. 5.12-5.13): lower the pad onto the plate (approach), grind along the
   plate's diagonal and then a few strokes across it, pressing hard inside the two press regions
   (press) and lightly elsewhere (glide), then lift off (lift).
 
 Human-like variability, all drawn from `seed` (the same seed gives the same script, bit for bit):
 speed per demonstration (all durations scaled, each segment jittered), hesitations (a motion
-split at a random point with a pause in between), hand tremor (three sinusoids of 3-9 Hz, about
-0.1-0.3 mm and 0.05 deg, plus a slow sub-mm drift), and a different initial tilt, tilt direction,
+split at a random point with a pause in between), hand tremor (three sinusoids of 3-9 Hz, each
+0.05-0.15 mm and up to 0.03 deg, plus a slow drift under 0.3 mm), and a different initial tilt, tilt direction,
 approach offset, yaw about the tool axis, press forces and stroke layout. Sensor noise is the
 emulator's (F/T and marker noise of the scene, seeded by sim_bridge --seed).
 
@@ -318,7 +320,7 @@ def _add_hesitations(rng, segments, candidates, max_count):
 
 # ---- peg-hole insertion (Fig. 5.8) -------------------------------------------------------------
 # Hand state: [corner x, y, z, tilt, yaw]. The "corner" is the peg tip's lowest rim point, on the
-# side away from which the tool leans; the approach puts it just inside the entrance and the
+# side away from which the tool leans; the approach sets it down on the entrance face and the
 # alignment turns the peg upright about it, so it is the natural coordinate of a human's motion.
 
 def insertion_script(seed, setup=INSERTION):
