@@ -10,5 +10,6 @@ in `sqp` (scipy's and NLopt's SLSQP with exact gradients) and `ompl_baseline` (R
 workcell._ompl, also CFS's fallback reference); `check` verifies any result against the exact
 geometry, independently of the planner's knots and linearisation. The CLI is `workcell.plan`
 (`tools/workcell plan`); docs/planning.md describes the method and the formats. The planning code
-is transport-free; only `node` (the planner process) touches LCM.
+is transport-free; only `node` (the planner process) and `execute` (the executor of the closed
+loop) touch LCM.
 """
