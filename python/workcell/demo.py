@@ -11,11 +11,17 @@ What the demo does:
    along it as a timed joint trajectory, reads the F/T sensor, homes the gripper, sends a NaN
    command that must be refused, and identifies the tool's payload with ft_calibrate;
 4. reads the log back (every DSA_STATUS tick present, in order) and plots joint positions and the
-   F/T force into PNGs next to it.
+   F/T force into PNGs next to it;
+5. closes the planning loop from launch/demo_planning.yaml — rt_controller, sim_bridge with the
+   kinect_obstacles scene (lockstep), perception, the planner process and the executor
+   (`workcell.planning.execute`): perception finds the pink box and the black cylinder in the
+   Kinect's images, the planner plans the five segments of the Fig. 7.8 scenario around them,
+   rt_controller executes each, and the executor measures the motion against the scene's true
+   geometry.
 
 It prints a summary table — what ran, the figures, where the log and plots are — and exits 0
-only when every step met its figure. The planner, learner and grasping processes do not exist
-yet; the demo says so.
+only when every step met its figure. Learning in the emulator and grasping do not exist yet; the
+demo says so.
 """
 import argparse
 import datetime
@@ -32,7 +38,7 @@ from workcell import _core
 
 DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
 ROOT = Path(__file__).resolve().parents[2]
-NOT_YET = "planning (CFS), learning (RLTT), grasping (CPD)"
+NOT_YET = "learning (RLTT) in the emulator (learn, reproduce, trials), grasping (CPD)"
 
 
 def straight_line(start, goal, duration, rate):
@@ -145,6 +151,19 @@ def run_cell(lcm_url, run_dir, linger):
     return rows
 
 
+def run_planning_cell(lcm_url, run_dir):
+    """Step 5: launch/demo_planning.yaml, the closed loop Kinect -> perception -> planner ->
+    rt_controller -> emulator. Returns the executor's rows and the launch's."""
+    results = run_dir / "planning_results.json"
+    command = [sys.executable, "-m", "workcell.launch", str(ROOT / "launch" / "demo_planning.yaml"),
+               "--lcm-url", lcm_url, "--set", f"run_dir={run_dir}", "--timeout", "120"]
+    print(f"\n$ {' '.join(command[1:])}", flush=True)
+    code = subprocess.call(command, env=dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR))
+    rows = [tuple(r) for r in json.loads(results.read_text())] if results.exists() else []
+    rows.append(("launch (planning): every process ended cleanly", f"exit {code}", "exit 0", code == 0))
+    return rows
+
+
 def check_log(run_dir):
     """Step 4: the log read back, and plots of it. Returns (rows, log path, plot paths)."""
     from workcell import logfile, plot
@@ -178,7 +197,7 @@ def run(lcm_url, linger=0.0, logs_dir=None):
     robot = _core.Robot()
     m = robot.model
     print(f"workcell demo: robot '{m.name}', {m.dof} joints, tool frame '{m.tool_frame}'")
-    print(f"  not built yet: {NOT_YET}; the path below comes from IK, not from the planner.")
+    print(f"  not built yet: {NOT_YET}; the first path below comes from IK, the planning step's from the planner.")
     rows = offline_checks(robot)
     log, plots = None, []
     if all(r[3] for r in rows):
@@ -187,7 +206,9 @@ def run(lcm_url, linger=0.0, logs_dir=None):
         rows += run_cell(lcm_url, run_dir, linger)
         log_rows, log, plots = check_log(run_dir)
         rows += log_rows
-    print("\nran: lcm-logger, rt_controller, sim_bridge (lockstep), demo_scenario, ft_calibrate")
+        rows += run_planning_cell(lcm_url, run_dir)
+    print("\nran: lcm-logger, rt_controller, sim_bridge (lockstep), demo_scenario, ft_calibrate; then rt_controller, "
+          "sim_bridge (kinect_obstacles, lockstep), perception, planner, executor")
     print(f"not there yet: {NOT_YET}")
     if log:
         print(f"log: {log}   (tools/workcell replay {log}; tools/workcell plot {log} CHANNEL FIELD)")
