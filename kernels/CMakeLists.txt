@@ -1,14 +1,20 @@
-# workcell_kernels: the numeric kernels of the learning (and later the grasping) code — dynamic time
-# warping first. Apart from workcell_core (the robot model): nothing here knows about robots, and
-# the core's users do not link it. Python reaches it through workcell._kernels.
+# workcell_kernels: the numeric kernels of the learning and the grasping code — dynamic time
+# warping, and coherent point drift's E-step sums. Apart from workcell_core (the robot model):
+# nothing here knows about robots, and the core's users do not link it. Python reaches it through
+# workcell._kernels.
 add_library(workcell_kernels SHARED
   src/dtw.cpp
+  src/cpd.cpp
 )
 target_include_directories(workcell_kernels PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # -fno-math-errno: sqrt vectorises (nothing reads errno). -ffp-contract=off: no fused multiply-add,
 # so a local cost is the same sum of squares, rounded the same way, as in a plain reference (the
 # tests compare costs exactly).
 target_compile_options(workcell_kernels PRIVATE -O3 -fno-math-errno -ffp-contract=off)
+# -fno-trapping-math: the clamp in CPD's exponential may become a vector max (nothing traps FP).
+set_source_files_properties(src/cpd.cpp PROPERTIES COMPILE_OPTIONS "-fno-trapping-math;-ffp-contract=fast")
+find_package(Threads REQUIRED)
+target_link_libraries(workcell_kernels PRIVATE Threads::Threads)  # cpd_e_step's worker threads
 
 # One gtest executable per kernel.
 function(workcell_kernels_test name)
@@ -20,3 +26,4 @@ function(workcell_kernels_test name)
 endfunction()
 
 workcell_kernels_test(dtw_test)
+workcell_kernels_test(cpd_test)

@@ -1,11 +1,13 @@
-// workcell._kernels: the numeric kernels of the learning code for Python (kernels/), numpy in and
-// out. Series are (n,) or (n, d) arrays of numbers; anything else, a NaN, different dimensions or
-// a negative window raise ValueError (TypeError for what is not an array of numbers) naming the
-// argument. The computation runs without the GIL, on a per-thread workspace reused between calls.
+// workcell._kernels: the numeric kernels of the learning and grasping code for Python (kernels/),
+// numpy in and out. Series are (n,) or (n, d) arrays of numbers, point sets (n, d) arrays; anything
+// else, a NaN, different dimensions or a bad parameter raise ValueError (TypeError for what is not
+// an array of numbers) naming the argument. The computation runs without the GIL, on a per-thread
+// workspace reused between calls.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include "workcell/kernels/cpd.hpp"
 #include "workcell/kernels/dtw.hpp"
 
 #include <optional>
@@ -82,10 +84,61 @@ py::tuple cost_and_path(const py::object& a, const py::object& b, std::optional<
   return py::make_tuple(total, out);
 }
 
+// A C-ordered float64 (n, d) view of a point set argument.
+Array as_points(const py::object& x, const char* name) {
+  Array a = Array::ensure(x);
+  if (!a) throw py::type_error(std::string(name) + ": expected an array of numbers, got " + std::string(py::str(py::type::of(x))));
+  if (a.ndim() != 2) {
+    throw py::value_error(std::string(name) + ": expected points of shape (n, d), got " + std::to_string(a.ndim()) +
+                          " dimensions");
+  }
+  return a;
+}
+
+PointSet as_point_set(const Array& a) {
+  return {a.data(), static_cast<int>(a.shape(0)), static_cast<int>(a.shape(1))};
+}
+
+py::tuple e_step(const py::object& target, const py::object& moving, double sigma2, double w, std::optional<double> cutoff,
+                 int threads) {
+  const Array ta = as_points(target, "target"), ma = as_points(moving, "moving");
+  CpdEStepOptions options;
+  if (cutoff) options.cutoff = *cutoff;
+  options.threads = threads;
+  const PointSet t = as_point_set(ta), m = as_point_set(ma);
+  thread_local CpdWorkspace workspace;
+  thread_local CpdPosteriorSums sums;
+  {
+    py::gil_scoped_release unlocked;
+    cpd_e_step(t, m, sigma2, w, options, workspace, sums);
+  }
+  const py::ssize_t M = m.count, N = t.count, D = t.dims;
+  py::array_t<double> p1(M), pt1(N), px({M, D});
+  std::copy(sums.p1.begin(), sums.p1.end(), p1.mutable_data());
+  std::copy(sums.pt1.begin(), sums.pt1.end(), pt1.mutable_data());
+  std::copy(sums.px.begin(), sums.px.end(), px.mutable_data());
+  return py::make_tuple(p1, pt1, px, sums.np, sums.x_pt1_x, sums.sum_log_den, sums.pairs_evaluated);
+}
+
+py::array_t<double> kernel_matrix(const py::object& a, const py::object& b, double beta, int threads) {
+  const Array aa = as_points(a, "a"), ba = as_points(b, "b");
+  const PointSet pa = as_point_set(aa), pb = as_point_set(ba);
+  if (pa.dims != pb.dims) {
+    throw py::value_error("a and b have different dimensions (" + std::to_string(pa.dims) + " and " +
+                          std::to_string(pb.dims) + ")");
+  }
+  py::array_t<double> out({static_cast<py::ssize_t>(pa.count), static_cast<py::ssize_t>(pb.count)});
+  double* data = out.mutable_data();
+  py::gil_scoped_release unlocked;
+  gaussian_kernel_matrix(pa, pb, beta, data, threads);
+  return out;
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_kernels, m) {
-  m.doc() = "Numeric kernels of workcell's learning code (C++, kernels/): dynamic time warping (5.1)-(5.6).";
+  m.doc() = "Numeric kernels of workcell's learning and grasping code (C++, kernels/): dynamic time warping "
+            "(5.1)-(5.6), coherent point drift's E-step (6.8) and Gaussian kernel matrices (6.11)-(6.12).";
   // std::invalid_argument from the kernels (it names the argument) becomes ValueError.
   py::register_exception_translator([](std::exception_ptr p) {
     try {
@@ -110,4 +163,23 @@ then the step in a alone. Summing the local costs along path from its start give
         R"(dtw_cost(a, b, *, window=None, local_cost="euclidean") -> float
 
 The cost of dtw() without the path: O((n + m) d) memory instead of one byte per band cell.)");
+  m.attr("CPD_EXACT_CUTOFF") = kExactCutoff;
+  m.def("cpd_e_step", &e_step, py::arg("target"), py::arg("moving"), py::arg("sigma2"), py::arg("w") = 0.0, py::kw_only(),
+        py::arg("cutoff") = py::none(), py::arg("threads") = 1,
+        R"(cpd_e_step(target, moving, sigma2, w=0.0, *, cutoff=None, threads=1)
+    -> (p1, pt1, px, np, x_pt1_x, sum_log_den, pairs_evaluated)
+
+The E-step of coherent point drift (thesis (6.8); Myronenko & Song eq. 7) without the M x N
+posterior P: target (N, D) are the fixed data points (pycpd's X), moving (M, D) the transformed
+centroids (pycpd's TY); P_mn = e_mn / (sum_k e_kn + c), e_mn = exp(-|x_n - ty_m|^2 / (2 sigma2)),
+c = (2 pi sigma2)^(D/2) w / (1 - w) M / N, an all-zero column counting as machine epsilon (pycpd).
+Returns P 1 (M,), P^T 1 (N,), P X (M, D), N_P = sum(P), sum_n (P^T 1)_n |x_n|^2,
+sum_n log(den_n) and the number of (m, n) exponentials computed.
+cutoff: skip centroid blocks whose every exponent is below -cutoff; None: CPD_EXACT_CUTOFF (746),
+where every skipped term is exactly 0.0, so the sums are the dense ones. threads: 0 = all cores.)");
+  m.def("gaussian_kernel", &kernel_matrix, py::arg("a"), py::arg("b"), py::arg("beta"), py::kw_only(), py::arg("threads") = 1,
+        R"(gaussian_kernel(a, b, beta, *, threads=1) -> (len(a), len(b)) array
+
+K_ij = exp(-|a_i - b_j|^2 / (2 beta^2)): CPD's Gram matrix G (a = b, (6.12)) or the kernel rows
+G(z, Y) of the displacement field (6.11) at points z.)");
 }

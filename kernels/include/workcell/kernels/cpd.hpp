@@ -1,0 +1,95 @@
+// Coherent point drift, thesis 6.3 eqs. (6.4)-(6.13) and Myronenko & Song, "Point set
+// registration: coherent point drift" (thesis ref. [75]): the E-step's Gaussian kernel sums.
+//
+// Names. Two point sets of the same dimension D take part:
+//   target  the fixed data points x_1 .. x_N         (the paper's and pycpd's X; the thesis's Y)
+//   moving  the GMM centroids, the transformed source T(y_1) .. T(y_M)
+//                                                     (the paper's T(Y), pycpd's TY; the thesis's T(X))
+// The posterior of centroid m for data point n (the thesis's (6.8), the paper's (7)) is
+//   P_mn = e_mn / (sum_k e_kn + c),   e_mn = exp(-||x_n - T(y_m)||^2 / (2 sigma^2)),
+//   c = (2 pi sigma^2)^(D/2) w / (1 - w) M / N,
+// with w the weight of the uniform outlier distribution. A column whose sum underflows to 0 counts
+// as the smallest double, as pycpd does, before c is added.
+//
+// The M step needs only P's products P 1, P^T 1 and P X, and the sigma^2 update the sums
+// N_P = 1^T P 1 and x^T d(P^T 1) x; cpd_e_step forms them in O(M N D) time without storing the
+// M x N matrix P. It also returns sum_n log(sum_m e_mn + c), the data part of the negative
+// log-likelihood, for convergence tests and for choosing between starts.
+//
+// Pruning. The moving points are grouped into spatially compact blocks with bounding boxes; a
+// block whose box is so far from x_n that every exponent is below -cutoff is skipped. With the
+// default cutoff (kExactCutoff) every skipped e_mn is exactly 0.0 as the kernel computes it, so the
+// sums equal the dense ones; a smaller cutoff (e.g. 30: terms below e^-30 ~ 1e-13) trades a bounded
+// error for speed once sigma is small against the clouds' size.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+namespace workcell::kernels {
+
+// The exponential of the sums is 0.0 for arguments below -708 (results under the smallest normal
+// double, 2.2e-308, are flushed to zero), so pruning at this cutoff changes nothing.
+constexpr double kExactCutoff = 708.0;
+
+// `count` points with `dims` coordinates each, row-major, the layout of a C-ordered numpy array
+// of shape (count, dims). Not owned.
+struct PointSet {
+  const double* data = nullptr;
+  int count = 0;
+  int dims = 0;
+};
+
+struct CpdEStepOptions {
+  // Blocks whose every exponent is below -cutoff are skipped; kExactCutoff: exact sums.
+  double cutoff = kExactCutoff;
+  // Worker threads over the target points; 0: the hardware's count. The sums do not depend on
+  // the thread count beyond rounding (each thread's partial sums are added in a fixed order).
+  int threads = 1;
+};
+
+struct CpdPosteriorSums {
+  std::vector<double> p1;   // M: P 1, the posterior mass of each centroid
+  std::vector<double> pt1;  // N: P^T 1, the mass of each data point (1 - its outlier share)
+  std::vector<double> px;   // M x D, row-major: P X
+  double np = 0.0;          // N_P = 1^T P 1
+  double x_pt1_x = 0.0;     // sum_n (P^T 1)_n ||x_n||^2, the first term of the sigma^2 update
+  double sum_log_den = 0.0; // sum_n log(sum_m e_mn + c)
+  std::int64_t pairs_evaluated = 0;  // (m, n) pairs whose exponential was computed (M N unpruned)
+};
+
+// Buffers reused between calls (block tree, transposed copies, per-thread accumulators); grow to
+// the largest problem seen, never shrink.
+class CpdWorkspace {
+ public:
+  CpdWorkspace();
+  ~CpdWorkspace();
+  CpdWorkspace(const CpdWorkspace&) = delete;
+  CpdWorkspace& operator=(const CpdWorkspace&) = delete;
+
+ private:
+  friend struct CpdEStepEngine;
+  struct Buffers;
+  Buffers* buffers_;
+};
+
+// The E-step sums for sigma^2 > 0 and 0 <= w < 1. Throws std::invalid_argument, naming the
+// argument, for an empty set, a null pointer, different dimensions, a non-finite coordinate,
+// sigma^2 <= 0 or not finite, w outside [0, 1), cutoff <= 0 or a negative thread count.
+void cpd_e_step(const PointSet& target, const PointSet& moving, double sigma2, double w,
+                const CpdEStepOptions& options, CpdWorkspace& workspace, CpdPosteriorSums& out);
+CpdPosteriorSums cpd_e_step(const PointSet& target, const PointSet& moving, double sigma2, double w,
+                            const CpdEStepOptions& options = {});
+
+// The Gaussian kernel matrix K_ij = exp(-||a_i - b_j||^2 / (2 beta^2)), |a| x |b|, row-major into
+// `out` (room for a.count * b.count values): CPD's Gram matrix G (a = b = the source, (6.12)) and
+// the rows G(z, Y) of the displacement field at other points (6.11). Same errors as cpd_e_step,
+// and beta > 0.
+void gaussian_kernel_matrix(const PointSet& a, const PointSet& b, double beta, double* out, int threads = 1);
+
+// out[t] = exp(-x[t]) for x[t] >= 0 (or +inf), vectorised, the exponential the sums use: within
+// 2 ulp of std::exp down to 1e-307, and 0.0 beyond kExactCutoff (where std::exp gives a value
+// below 2.2e-308 or a denormal). Exposed for the tests.
+void exp_of_negated(const double* x, int count, double* out);
+
+}  // namespace workcell::kernels

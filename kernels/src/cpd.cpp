@@ -1,0 +1,465 @@
+// Coherent point drift's E-step sums and Gaussian kernel matrices; see cpd.hpp.
+//
+// One pass per data point x_n: the exponentials e_mn of every centroid m are computed into a
+// buffer (vectorised, a polynomial exp), summed to the column's denominator, and then added,
+// divided by it, into P 1 and P X. Nothing of size M x N is stored; the buffers are O(M D) per
+// thread and stay in cache.
+//
+// The centroids are sorted into a tree of blocks (median splits on the widest axis, at most
+// kLeafSize points a leaf) so that a block lies in a small box; for each x_n the blocks whose box
+// is beyond the cutoff distance are skipped, and the others, adjacent in the sorted order, are
+// processed as contiguous runs.
+#include "workcell/kernels/cpd.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <exception>
+#include <limits>
+#include <numeric>
+#include <stdexcept>
+#include <string>
+#include <thread>
+
+namespace workcell::kernels {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr int kLeafSize = 32;
+constexpr int kMinTargetsPerThread = 64;  // fewer and a thread costs more than it saves
+
+[[noreturn]] void fail(const std::string& what) { throw std::invalid_argument(what); }
+
+void check_points(const PointSet& s, const char* name) {
+  if (s.count < 1) fail(std::string(name) + ": the point set is empty");
+  if (s.dims < 1) fail(std::string(name) + ": dims = " + std::to_string(s.dims) + ", must be >= 1");
+  if (s.data == nullptr) fail(std::string(name) + ": null data");
+  const long count = static_cast<long>(s.count) * s.dims;
+  for (long k = 0; k < count; ++k) {
+    if (!std::isfinite(s.data[k])) {
+      fail(std::string(name) + ": non-finite coordinate at point " + std::to_string(k / s.dims) + ", dimension " +
+           std::to_string(k % s.dims));
+    }
+  }
+}
+
+int thread_count(int requested, int work_items) {
+  if (requested < 0) fail("threads: " + std::to_string(requested) + ", must be >= 0 (0: the hardware's count)");
+  int t = requested == 0 ? static_cast<int>(std::thread::hardware_concurrency()) : requested;
+  t = std::max(1, std::min(t, work_items / kMinTargetsPerThread));
+  return t;
+}
+
+// Runs body(thread_index, begin, end) over [0, count) split into `threads` contiguous chunks, the
+// first on the calling thread. An exception in a worker is rethrown here.
+template <class Body>
+void parallel_chunks(int count, int threads, Body body) {
+  if (threads <= 1) {
+    body(0, 0, count);
+    return;
+  }
+  std::vector<std::thread> workers;
+  std::vector<std::exception_ptr> errors(threads);
+  auto chunk = [&](int t) { return static_cast<int>(static_cast<long>(count) * t / threads); };
+  for (int t = 1; t < threads; ++t) {
+    workers.emplace_back([&, t] {
+      try {
+        body(t, chunk(t), chunk(t + 1));
+      } catch (...) {
+        errors[t] = std::current_exception();
+      }
+    });
+  }
+  try {
+    body(0, 0, chunk(1));
+  } catch (...) {
+    errors[0] = std::current_exception();
+  }
+  for (auto& w : workers) w.join();
+  for (auto& e : errors) {
+    if (e) std::rethrow_exception(e);
+  }
+}
+
+// The loops below are where the time goes. On x86-64 they are compiled three times, for AVX-512
+// with FMA, for AVX2 with FMA and for the baseline, and the first the processor runs is picked once
+// (portable binaries that use 8- or 4-wide vectors where they can). Elsewhere: the baseline only.
+#if defined(__x86_64__) && defined(__GNUC__)
+#define WORKCELL_CPD_DISPATCH 1
+#endif
+#define WORKCELL_ALWAYS_INLINE inline __attribute__((always_inline))
+
+WORKCELL_ALWAYS_INLINE std::uint64_t bits_of(double d) {
+  std::uint64_t u;
+  std::memcpy(&u, &d, sizeof u);
+  return u;
+}
+WORKCELL_ALWAYS_INLINE double double_of(std::uint64_t u) {
+  double d;
+  std::memcpy(&d, &u, sizeof d);
+  return d;
+}
+
+// exp(-x) for x >= 0, branch-free so that loops over it vectorise. exp(v) = 2^k exp(r) with k the
+// integer nearest v / ln 2 and |r| <= ln 2 / 2 (Cody-Waite: ln 2 in two parts, the first with
+// trailing zero bits so that k ln2_hi is exact), exp(r) by its Taylor series to r^13 (truncation
+// below 1e-17), 2^k built in the exponent bits. Rounding to an integer adds and subtracts
+// 1.5 * 2^52, which also leaves the integer in the low bits of the sum. Results below the smallest
+// normal double (v < -708) are flushed to 0: denormals cost a hundred cycles each on x86 and are
+// below anything the sums can resolve.
+WORKCELL_ALWAYS_INLINE double exp_neg(double x) {
+  constexpr double kRound = 6755399441055744.0;  // 1.5 * 2^52
+  constexpr double kLog2e = 1.4426950408889634074;
+  constexpr double kLn2Hi = 6.93147180369123816490e-01;
+  constexpr double kLn2Lo = 1.90821492927058770002e-10;
+  constexpr double kLowest = -kExactCutoff;  // k >= -1022 up to here: 2^k is a normal double
+  constexpr double c2 = 1.0 / 2, c3 = 1.0 / 6, c4 = 1.0 / 24, c5 = 1.0 / 120, c6 = 1.0 / 720, c7 = 1.0 / 5040,
+                   c8 = 1.0 / 40320, c9 = 1.0 / 362880, c10 = 1.0 / 3628800, c11 = 1.0 / 39916800,
+                   c12 = 1.0 / 479001600, c13 = 1.0 / 6227020800.0;
+  const double v0 = -x;
+  const double v = v0 > kLowest ? v0 : kLowest;
+  const double k = (v * kLog2e + kRound) - kRound;
+  const double r = (v - k * kLn2Hi) - k * kLn2Lo;
+  double p = c13;
+  p = p * r + c12;
+  p = p * r + c11;
+  p = p * r + c10;
+  p = p * r + c9;
+  p = p * r + c8;
+  p = p * r + c7;
+  p = p * r + c6;
+  p = p * r + c5;
+  p = p * r + c4;
+  p = p * r + c3;
+  p = p * r + c2;
+  p = p * r + 1.0;
+  p = p * r + 1.0;
+  const std::uint64_t exponent = (bits_of(k + 1023.0 + kRound) - bits_of(kRound)) << 52;
+  const double e = p * double_of(exponent);
+  return v0 >= kLowest ? e : 0.0;
+}
+
+WORKCELL_ALWAYS_INLINE double sum_body(const double* __restrict e, int begin, int end) {
+  double acc[8] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+  int m = begin;
+  for (; m + 8 <= end; m += 8) {
+    for (int j = 0; j < 8; ++j) acc[j] += e[m + j];
+  }
+  double s = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
+  for (; m < end; ++m) s += e[m];
+  return s;
+}
+
+// e[m] = exp(-||x - y_m||^2 scale) for m in [begin, end), y stored by dimension (coordinate k of
+// y_m at k * stride + m); returns their sum. kDims: the dimension known at compile time, or 0.
+template <int kDims>
+WORKCELL_ALWAYS_INLINE double gaussians_body(const double* __restrict y, std::size_t stride, int dims,
+                                             const double* __restrict x, int begin, int end, double scale,
+                                             double* __restrict e) {
+  if constexpr (kDims == 3) {
+    const double *y0 = y, *y1 = y + stride, *y2 = y + 2 * stride;
+    const double x0 = x[0], x1 = x[1], x2 = x[2];
+    for (int m = begin; m < end; ++m) {
+      const double d0 = y0[m] - x0, d1 = y1[m] - x1, d2 = y2[m] - x2;
+      e[m] = exp_neg((d0 * d0 + d1 * d1 + d2 * d2) * scale);
+    }
+  } else {
+    for (int m = begin; m < end; ++m) e[m] = (y[m] - x[0]) * (y[m] - x[0]);
+    for (int k = 1; k < dims; ++k) {
+      const double* yk = y + k * stride;
+      const double xk = x[k];
+      for (int m = begin; m < end; ++m) e[m] += (yk[m] - xk) * (yk[m] - xk);
+    }
+    for (int m = begin; m < end; ++m) e[m] = exp_neg(e[m] * scale);
+  }
+  return sum_body(e, begin, end);
+}
+
+// p1[m] += e[m] / den and px[k][m] += e[m] / den * x[k] over [begin, end); px by dimension.
+template <int kDims>
+WORKCELL_ALWAYS_INLINE void accumulate_body(const double* __restrict e, double inv_den, int begin, int end,
+                                            const double* __restrict x, int dims, std::size_t stride,
+                                            double* __restrict p1, double* __restrict px) {
+  if constexpr (kDims == 3) {
+    double *q0 = px, *q1 = px + stride, *q2 = px + 2 * stride;
+    const double x0 = x[0], x1 = x[1], x2 = x[2];
+    for (int m = begin; m < end; ++m) {
+      const double p = e[m] * inv_den;
+      p1[m] += p;
+      q0[m] += p * x0;
+      q1[m] += p * x1;
+      q2[m] += p * x2;
+    }
+  } else {
+    for (int m = begin; m < end; ++m) p1[m] += e[m] * inv_den;
+    for (int k = 0; k < dims; ++k) {
+      const double xk = x[k];
+      double* pk = px + k * stride;
+      for (int m = begin; m < end; ++m) pk[m] += (e[m] * inv_den) * xk;
+    }
+  }
+}
+
+struct VectorKernels {
+  double (*gaussians)(const double* y, std::size_t stride, int dims, const double* x, int begin, int end,
+                      double scale, double* e);
+  void (*accumulate)(const double* e, double inv_den, int begin, int end, const double* x, int dims,
+                     std::size_t stride, double* p1, double* px);
+  void (*exp_neg)(const double* x, double scale, int count, double* out);
+};
+
+#define WORKCELL_CPD_KERNELS(suffix, attributes)                                                            \
+  attributes double gaussians_##suffix(const double* y, std::size_t stride, int dims, const double* x,      \
+                                       int begin, int end, double scale, double* e) {                       \
+    return dims == 3 ? gaussians_body<3>(y, stride, dims, x, begin, end, scale, e)                          \
+                     : gaussians_body<0>(y, stride, dims, x, begin, end, scale, e);                         \
+  }                                                                                                         \
+  attributes void accumulate_##suffix(const double* e, double inv_den, int begin, int end, const double* x, \
+                                      int dims, std::size_t stride, double* p1, double* px) {               \
+    if (dims == 3) {                                                                                        \
+      accumulate_body<3>(e, inv_den, begin, end, x, dims, stride, p1, px);                                  \
+    } else {                                                                                                \
+      accumulate_body<0>(e, inv_den, begin, end, x, dims, stride, p1, px);                                  \
+    }                                                                                                       \
+  }                                                                                                         \
+  attributes void exp_neg_##suffix(const double* __restrict x, double scale, int count,                     \
+                                   double* __restrict out) {                                                \
+    for (int t = 0; t < count; ++t) out[t] = exp_neg(x[t] * scale);                                         \
+  }
+
+WORKCELL_CPD_KERNELS(baseline, )
+#ifdef WORKCELL_CPD_DISPATCH
+WORKCELL_CPD_KERNELS(avx2, __attribute__((target("avx2,fma"))))
+WORKCELL_CPD_KERNELS(avx512, __attribute__((target("avx512f,avx2,fma,prefer-vector-width=512"))))
+#endif
+
+const VectorKernels& vector_kernels() {
+  static const VectorKernels picked = [] {
+#ifdef WORKCELL_CPD_DISPATCH
+    __builtin_cpu_init();
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("fma")) {
+      return VectorKernels{gaussians_avx512, accumulate_avx512, exp_neg_avx512};
+    }
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
+      return VectorKernels{gaussians_avx2, accumulate_avx2, exp_neg_avx2};
+    }
+#endif
+    return VectorKernels{gaussians_baseline, accumulate_baseline, exp_neg_baseline};
+  }();
+  return picked;
+}
+
+struct Block {
+  int begin = 0, end = 0;  // in the sorted order
+  double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};  // box of the first (up to) three dimensions
+};
+
+// The sorted order: median splits along the widest of the first three axes.
+void build_blocks(const PointSet& s, std::vector<int>& order, std::vector<Block>& blocks) {
+  const int n = s.count, d = s.dims, box_dims = std::min(d, 3);
+  order.resize(n);
+  std::iota(order.begin(), order.end(), 0);
+  blocks.clear();
+  auto coord = [&](int i, int k) { return s.data[static_cast<std::size_t>(i) * d + k]; };
+  auto box_of = [&](int begin, int end) {
+    Block b;
+    b.begin = begin;
+    b.end = end;
+    for (int k = 0; k < box_dims; ++k) {
+      b.lo[k] = std::numeric_limits<double>::infinity();
+      b.hi[k] = -std::numeric_limits<double>::infinity();
+    }
+    for (int i = begin; i < end; ++i) {
+      for (int k = 0; k < box_dims; ++k) {
+        b.lo[k] = std::min(b.lo[k], coord(order[i], k));
+        b.hi[k] = std::max(b.hi[k], coord(order[i], k));
+      }
+    }
+    return b;
+  };
+  // Explicit stack of ranges; leaves come out in left-to-right order.
+  std::vector<std::pair<int, int>> stack{{0, n}};
+  while (!stack.empty()) {
+    auto [begin, end] = stack.back();
+    stack.pop_back();
+    Block b = box_of(begin, end);
+    if (end - begin <= kLeafSize) {
+      blocks.push_back(b);
+      continue;
+    }
+    int axis = 0;
+    for (int k = 1; k < box_dims; ++k) {
+      if (b.hi[k] - b.lo[k] > b.hi[axis] - b.lo[axis]) axis = k;
+    }
+    const int mid = begin + (end - begin) / 2;
+    std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end,
+                     [&](int i, int j) { return coord(i, axis) < coord(j, axis); });
+    stack.push_back({mid, end});  // popped second: right after left
+    stack.push_back({begin, mid});
+  }
+}
+
+// Squared distance from x to the block's box (0 inside), a lower bound on ||x - y||^2 over its points
+// (dimensions beyond the third are left out, which keeps it a lower bound).
+double box_distance2(const Block& b, const double* x, int box_dims) {
+  double s = 0.0;
+  for (int k = 0; k < box_dims; ++k) {
+    const double below = b.lo[k] - x[k], above = x[k] - b.hi[k];
+    const double gap = below > 0.0 ? below : (above > 0.0 ? above : 0.0);
+    s += gap * gap;
+  }
+  return s;
+}
+
+struct ThreadSums {
+  std::vector<double> p1, px, e;  // p1, e: M; px: D x M, all in the sorted order
+  std::vector<std::pair<int, int>> runs;
+  double x_pt1_x = 0.0, sum_log_den = 0.0;
+  std::int64_t pairs = 0;
+};
+
+}  // namespace
+
+struct CpdWorkspace::Buffers {
+  std::vector<int> order;          // sorted position -> moving point index
+  std::vector<Block> blocks;
+  std::vector<double> moving_by_dim;  // D x M, sorted order
+  std::vector<ThreadSums> threads;
+};
+
+CpdWorkspace::CpdWorkspace() : buffers_(new Buffers) {}
+CpdWorkspace::~CpdWorkspace() { delete buffers_; }
+
+struct CpdEStepEngine {
+  static void run(const PointSet& target, const PointSet& moving, double sigma2, double w,
+                  const CpdEStepOptions& options, CpdWorkspace& workspace, CpdPosteriorSums& out) {
+    check_points(target, "target");
+    check_points(moving, "moving");
+    if (target.dims != moving.dims) {
+      fail("target and moving have different dimensions (" + std::to_string(target.dims) + " and " +
+           std::to_string(moving.dims) + ")");
+    }
+    if (!(std::isfinite(sigma2) && sigma2 > 0.0)) fail("sigma2: " + std::to_string(sigma2) + ", must be finite and > 0");
+    if (!(w >= 0.0 && w < 1.0)) fail("w: " + std::to_string(w) + ", must be in [0, 1)");
+    if (!(options.cutoff > 0.0)) fail("cutoff: " + std::to_string(options.cutoff) + ", must be > 0");
+    const int N = target.count, M = moving.count, D = target.dims, box_dims = std::min(D, 3);
+    const int threads = thread_count(options.threads, N);
+
+    CpdWorkspace::Buffers& ws = *workspace.buffers_;
+    build_blocks(moving, ws.order, ws.blocks);
+    ws.moving_by_dim.resize(static_cast<std::size_t>(D) * M);
+    for (int i = 0; i < M; ++i) {
+      for (int k = 0; k < D; ++k) ws.moving_by_dim[static_cast<std::size_t>(k) * M + i] = moving.data[static_cast<std::size_t>(ws.order[i]) * D + k];
+    }
+    if (static_cast<int>(ws.threads.size()) < threads) ws.threads.resize(threads);
+
+    const double inv_two_sigma2 = 1.0 / (2.0 * sigma2);
+    // c of (6.8) as the paper and pycpd have it: (2 pi sigma^2)^(D/2) w / (1 - w) M / N.
+    const double c = std::pow(2.0 * kPi * sigma2, 0.5 * D) * w / (1.0 - w) * M / N;
+    const double max_distance2 = options.cutoff * 2.0 * sigma2;
+    out.pt1.assign(N, 0.0);
+
+    const VectorKernels& vk = vector_kernels();
+    parallel_chunks(N, threads, [&](int t, int begin, int end) {
+      ThreadSums& s = ws.threads[t];
+      s.p1.assign(M, 0.0);
+      s.px.assign(static_cast<std::size_t>(D) * M, 0.0);
+      s.e.resize(M);
+      s.x_pt1_x = s.sum_log_den = 0.0;
+      s.pairs = 0;
+      for (int n = begin; n < end; ++n) {
+        const double* x = target.data + static_cast<std::size_t>(n) * D;
+        runs_near(ws.blocks, x, box_dims, max_distance2, s.runs);
+        double den_raw = 0.0;
+        for (const auto& [a, b] : s.runs) {
+          den_raw += vk.gaussians(ws.moving_by_dim.data(), M, D, x, a, b, inv_two_sigma2, s.e.data());
+          s.pairs += b - a;
+        }
+        const double den = (den_raw == 0.0 ? std::numeric_limits<double>::epsilon() : den_raw) + c;
+        const double inv_den = 1.0 / den;
+        for (const auto& [a, b] : s.runs) {
+          vk.accumulate(s.e.data(), inv_den, a, b, x, D, M, s.p1.data(), s.px.data());
+        }
+        const double pt1 = den_raw * inv_den;
+        out.pt1[n] = pt1;
+        double xx = 0.0;
+        for (int k = 0; k < D; ++k) xx += x[k] * x[k];
+        s.x_pt1_x += pt1 * xx;
+        s.sum_log_den += std::log(den);
+      }
+    });
+
+    // The threads' sums, in thread order, back in the moving points' own order.
+    out.p1.assign(M, 0.0);
+    out.px.assign(static_cast<std::size_t>(M) * D, 0.0);
+    out.x_pt1_x = out.sum_log_den = 0.0;
+    out.pairs_evaluated = 0;
+    for (int t = 0; t < threads; ++t) {
+      const ThreadSums& s = ws.threads[t];
+      for (int i = 0; i < M; ++i) {
+        const int m = ws.order[i];
+        out.p1[m] += s.p1[i];
+        for (int k = 0; k < D; ++k) out.px[static_cast<std::size_t>(m) * D + k] += s.px[static_cast<std::size_t>(k) * M + i];
+      }
+      out.x_pt1_x += s.x_pt1_x;
+      out.sum_log_den += s.sum_log_den;
+      out.pairs_evaluated += s.pairs;
+    }
+    out.np = 0.0;
+    for (int n = 0; n < N; ++n) out.np += out.pt1[n];
+  }
+
+  // The blocks within reach of x, merged into runs of consecutive sorted positions.
+  static void runs_near(const std::vector<Block>& blocks, const double* x, int box_dims, double max_distance2,
+                        std::vector<std::pair<int, int>>& runs) {
+    runs.clear();
+    for (const Block& b : blocks) {
+      if (box_distance2(b, x, box_dims) > max_distance2) continue;
+      if (!runs.empty() && runs.back().second == b.begin) {
+        runs.back().second = b.end;
+      } else {
+        runs.emplace_back(b.begin, b.end);
+      }
+    }
+  }
+};
+
+void cpd_e_step(const PointSet& target, const PointSet& moving, double sigma2, double w,
+                const CpdEStepOptions& options, CpdWorkspace& workspace, CpdPosteriorSums& out) {
+  CpdEStepEngine::run(target, moving, sigma2, w, options, workspace, out);
+}
+
+CpdPosteriorSums cpd_e_step(const PointSet& target, const PointSet& moving, double sigma2, double w,
+                            const CpdEStepOptions& options) {
+  CpdWorkspace workspace;
+  CpdPosteriorSums out;
+  cpd_e_step(target, moving, sigma2, w, options, workspace, out);
+  return out;
+}
+
+void gaussian_kernel_matrix(const PointSet& a, const PointSet& b, double beta, double* out, int threads) {
+  check_points(a, "a");
+  check_points(b, "b");
+  if (a.dims != b.dims) {
+    fail("a and b have different dimensions (" + std::to_string(a.dims) + " and " + std::to_string(b.dims) + ")");
+  }
+  if (!(std::isfinite(beta) && beta > 0.0)) fail("beta: " + std::to_string(beta) + ", must be finite and > 0");
+  if (out == nullptr) fail("out: null");
+  const int rows = a.count, cols = b.count, D = a.dims;
+  std::vector<double> b_by_dim(static_cast<std::size_t>(D) * cols);
+  for (int j = 0; j < cols; ++j) {
+    for (int k = 0; k < D; ++k) b_by_dim[static_cast<std::size_t>(k) * cols + j] = b.data[static_cast<std::size_t>(j) * D + k];
+  }
+  const double scale = 1.0 / (2.0 * beta * beta);
+  const VectorKernels& vk = vector_kernels();
+  parallel_chunks(rows, thread_count(threads, rows), [&](int, int begin, int end) {
+    for (int i = begin; i < end; ++i) {
+      vk.gaussians(b_by_dim.data(), cols, D, a.data + static_cast<std::size_t>(i) * D, 0, cols, scale,
+                   out + static_cast<std::size_t>(i) * cols);
+    }
+  });
+}
+
+void exp_of_negated(const double* x, int count, double* out) { vector_kernels().exp_neg(x, 1.0, count, out); }
+
+}  // namespace workcell::kernels

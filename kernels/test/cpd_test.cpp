@@ -1,0 +1,222 @@
+// CPD's E-step sums and Gaussian kernel matrix against plain dense references (std::exp, the full
+// M x N posterior), the vectorised exponential against std::exp, pruning, and the errors.
+#include "workcell/kernels/cpd.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <random>
+#include <stdexcept>
+#include <vector>
+
+using namespace workcell::kernels;
+
+namespace {
+
+struct Cloud {
+  std::vector<double> values;
+  int count;
+  int dims;
+  PointSet points() const { return {values.data(), count, dims}; }
+};
+
+Cloud random_cloud(std::mt19937& rng, int count, int dims, double spread = 1.0, double offset = 0.0) {
+  std::normal_distribution<double> g(offset, spread);
+  Cloud c{std::vector<double>(static_cast<std::size_t>(count) * dims), count, dims};
+  for (double& v : c.values) v = g(rng);
+  return c;
+}
+
+// The E-step exactly as pycpd writes it: the full matrix, std::exp, eps for an empty column.
+CpdPosteriorSums dense_reference(const Cloud& x, const Cloud& y, double sigma2, double w) {
+  const int N = x.count, M = y.count, D = x.dims;
+  std::vector<double> P(static_cast<std::size_t>(M) * N);
+  const double c = std::pow(2.0 * M_PI * sigma2, D / 2.0) * w / (1.0 - w) * M / N;
+  CpdPosteriorSums r;
+  r.p1.assign(M, 0.0);
+  r.pt1.assign(N, 0.0);
+  r.px.assign(static_cast<std::size_t>(M) * D, 0.0);
+  for (int n = 0; n < N; ++n) {
+    double den = 0.0;
+    for (int m = 0; m < M; ++m) {
+      double d2 = 0.0;
+      for (int k = 0; k < D; ++k) {
+        const double diff = x.values[n * D + k] - y.values[m * D + k];
+        d2 += diff * diff;
+      }
+      P[static_cast<std::size_t>(m) * N + n] = std::exp(-d2 / (2.0 * sigma2));
+      den += P[static_cast<std::size_t>(m) * N + n];
+    }
+    r.sum_log_den += std::log((den == 0.0 ? std::numeric_limits<double>::epsilon() : den) + c);
+    den = (den == 0.0 ? std::numeric_limits<double>::epsilon() : den) + c;
+    double xx = 0.0;
+    for (int k = 0; k < D; ++k) xx += x.values[n * D + k] * x.values[n * D + k];
+    for (int m = 0; m < M; ++m) {
+      const double p = P[static_cast<std::size_t>(m) * N + n] / den;
+      r.p1[m] += p;
+      r.pt1[n] += p;
+      for (int k = 0; k < D; ++k) r.px[m * D + k] += p * x.values[n * D + k];
+    }
+    r.x_pt1_x += r.pt1[n] * xx;
+    r.np += r.pt1[n];
+  }
+  return r;
+}
+
+void expect_close(const std::vector<double>& a, const std::vector<double>& b, double tol, const char* what) {
+  ASSERT_EQ(a.size(), b.size()) << what;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    EXPECT_NEAR(a[i], b[i], tol * (1.0 + std::abs(b[i]))) << what << "[" << i << "]";
+  }
+}
+
+void expect_matches_reference(const CpdPosteriorSums& got, const CpdPosteriorSums& want, double tol) {
+  expect_close(got.p1, want.p1, tol, "p1");
+  expect_close(got.pt1, want.pt1, tol, "pt1");
+  expect_close(got.px, want.px, tol, "px");
+  EXPECT_NEAR(got.np, want.np, tol * (1.0 + want.np));
+  EXPECT_NEAR(got.x_pt1_x, want.x_pt1_x, tol * (1.0 + want.x_pt1_x));
+  EXPECT_NEAR(got.sum_log_den, want.sum_log_den, tol * (1.0 + std::abs(want.sum_log_den)));
+}
+
+double ulp_distance(double a, double b) {
+  if (a == b) return 0.0;
+  return std::abs(a - b) / (std::nextafter(std::max(a, b), INFINITY) - std::max(a, b));
+}
+
+}  // namespace
+
+TEST(Exp, MatchesStdExpWithinTwoUlp) {
+  std::vector<double> x, out;
+  for (double v = 0.0; v <= 708.0; v += 0.0137) x.push_back(v);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (int i = 0; i < 20000; ++i) x.push_back(u(rng) * u(rng));  // many small arguments
+  out.resize(x.size());
+  exp_of_negated(x.data(), static_cast<int>(x.size()), out.data());
+  double worst = 0.0;
+  for (std::size_t i = 0; i < x.size(); ++i) worst = std::max(worst, ulp_distance(out[i], std::exp(-x[i])));
+  EXPECT_LE(worst, 2.0);
+  const double zero = 0.0;
+  double one = 0.0;
+  exp_of_negated(&zero, 1, &one);
+  EXPECT_EQ(one, 1.0);
+}
+
+TEST(Exp, FlushesBelowTheSmallestNormalToZero) {
+  const std::vector<double> x = {707.9, 708.0, 708.01, 709.0, 745.2, 746.0, 1000.0, 1e6, INFINITY};
+  std::vector<double> out(x.size());
+  exp_of_negated(x.data(), static_cast<int>(x.size()), out.data());
+  for (std::size_t i = 0; i < 2; ++i) EXPECT_LE(ulp_distance(out[i], std::exp(-x[i])), 2.0) << x[i];
+  for (std::size_t i = 2; i < x.size(); ++i) EXPECT_EQ(out[i], 0.0) << x[i];
+  EXPECT_EQ(kExactCutoff, 708.0);
+}
+
+TEST(CpdEStep, MatchesDenseReference) {
+  std::mt19937 rng(7);
+  for (int dims : {1, 2, 3, 5}) {
+    for (double w : {0.0, 0.1, 0.7}) {
+      const Cloud x = random_cloud(rng, 157, dims), y = random_cloud(rng, 131, dims, 1.2, 0.3);
+      for (double sigma2 : {4.0, 0.3, 0.01}) {
+        SCOPED_TRACE("dims " + std::to_string(dims) + " w " + std::to_string(w) + " sigma2 " + std::to_string(sigma2));
+        const CpdPosteriorSums want = dense_reference(x, y, sigma2, w);
+        expect_matches_reference(cpd_e_step(x.points(), y.points(), sigma2, w), want, 1e-12);
+      }
+    }
+  }
+}
+
+TEST(CpdEStep, ThreadsGiveTheSameSums) {
+  std::mt19937 rng(11);
+  const Cloud x = random_cloud(rng, 1000, 3), y = random_cloud(rng, 900, 3);
+  const CpdPosteriorSums want = dense_reference(x, y, 0.05, 0.2);
+  for (int threads : {1, 2, 3, 0}) {
+    CpdEStepOptions options;
+    options.threads = threads;
+    SCOPED_TRACE("threads " + std::to_string(threads));
+    expect_matches_reference(cpd_e_step(x.points(), y.points(), 0.05, 0.2, options), want, 1e-12);
+  }
+}
+
+TEST(CpdEStep, ExactCutoffPrunesFarBlocksWithoutChangingTheSums) {
+  std::mt19937 rng(5);
+  // Two far-apart clusters: at a small sigma most pairs are beyond the exact cutoff.
+  Cloud x = random_cloud(rng, 400, 3, 0.1), y = random_cloud(rng, 400, 3, 0.1);
+  for (int i = 0; i < 200; ++i) {
+    x.values[i * 3] += 5.0;
+    y.values[i * 3] += 5.0;
+  }
+  const double sigma2 = 0.004;
+  const CpdPosteriorSums got = cpd_e_step(x.points(), y.points(), sigma2, 0.0);
+  expect_matches_reference(got, dense_reference(x, y, sigma2, 0.0), 1e-12);
+  EXPECT_LT(got.pairs_evaluated, 400LL * 400 * 6 / 10);
+}
+
+TEST(CpdEStep, SmallerCutoffBoundsTheErrorAndSkipsMore) {
+  std::mt19937 rng(9);
+  const Cloud x = random_cloud(rng, 800, 3), y = random_cloud(rng, 800, 3);
+  const double sigma2 = 0.002;
+  const CpdPosteriorSums exact = cpd_e_step(x.points(), y.points(), sigma2, 0.1);
+  CpdEStepOptions options;
+  options.cutoff = 30.0;
+  const CpdPosteriorSums pruned = cpd_e_step(x.points(), y.points(), sigma2, 0.1, options);
+  EXPECT_LT(pruned.pairs_evaluated, exact.pairs_evaluated / 4);
+  expect_matches_reference(pruned, exact, 1e-9);
+}
+
+TEST(CpdEStep, EmptyColumnCountsAsEpsilonAsInPycpd) {
+  // One data point far from every centroid: its column underflows; with w = 0 it gets no mass.
+  std::vector<double> x = {0.0, 0.0, 0.0, 100.0, 0.0, 0.0};
+  std::vector<double> y = {0.1, 0.0, 0.0, -0.1, 0.0, 0.0};
+  const CpdPosteriorSums r = cpd_e_step({x.data(), 2, 3}, {y.data(), 2, 3}, 0.01, 0.0);
+  EXPECT_NEAR(r.pt1[0], 1.0, 1e-15);
+  EXPECT_EQ(r.pt1[1], 0.0);
+  EXPECT_NEAR(r.np, 1.0, 1e-15);
+  EXPECT_NEAR(r.p1[0], 0.5, 1e-15);
+  EXPECT_TRUE(std::isfinite(r.sum_log_den));
+}
+
+TEST(CpdEStep, BadArgumentsAreNamed) {
+  std::vector<double> p = {0.0, 0.0, 0.0, 1.0, 1.0, 1.0};
+  const PointSet ok{p.data(), 2, 3};
+  auto message = [](auto call) {
+    try {
+      call();
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no exception");
+  };
+  EXPECT_NE(message([&] { cpd_e_step({p.data(), 0, 3}, ok, 1.0, 0.0); }).find("target: the point set is empty"), std::string::npos);
+  EXPECT_NE(message([&] { cpd_e_step(ok, {p.data(), 3, 2}, 1.0, 0.0); }).find("different dimensions"), std::string::npos);
+  EXPECT_NE(message([&] { cpd_e_step(ok, ok, 0.0, 0.0); }).find("sigma2"), std::string::npos);
+  EXPECT_NE(message([&] { cpd_e_step(ok, ok, NAN, 0.0); }).find("sigma2"), std::string::npos);
+  EXPECT_NE(message([&] { cpd_e_step(ok, ok, 1.0, 1.0); }).find("w:"), std::string::npos);
+  CpdEStepOptions bad;
+  bad.threads = -1;
+  EXPECT_NE(message([&] { cpd_e_step(ok, ok, 1.0, 0.0, bad); }).find("threads"), std::string::npos);
+  std::vector<double> q = p;
+  q[4] = NAN;
+  EXPECT_NE(message([&] { cpd_e_step(ok, {q.data(), 2, 3}, 1.0, 0.0); }).find("moving: non-finite coordinate at point 1, dimension 1"),
+            std::string::npos);
+  double out[4];
+  EXPECT_NE(message([&] { gaussian_kernel_matrix(ok, ok, 0.0, out); }).find("beta"), std::string::npos);
+}
+
+TEST(GaussianKernelMatrix, MatchesReference) {
+  std::mt19937 rng(13);
+  const Cloud a = random_cloud(rng, 150, 3), b = random_cloud(rng, 170, 3);
+  for (int threads : {1, 2}) {
+    std::vector<double> G(150 * 170);
+    gaussian_kernel_matrix(a.points(), b.points(), 0.7, G.data(), threads);
+    for (int i = 0; i < 150; ++i) {
+      for (int j = 0; j < 170; ++j) {
+        double d2 = 0.0;
+        for (int k = 0; k < 3; ++k) d2 += (a.values[i * 3 + k] - b.values[j * 3 + k]) * (a.values[i * 3 + k] - b.values[j * 3 + k]);
+        const double want = std::exp(-d2 / (2 * 0.49));
+        ASSERT_NEAR(G[i * 170 + j], want, 1e-15 + 4e-16 * want) << i << "," << j;
+      }
+    }
+  }
+}
