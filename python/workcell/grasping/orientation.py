@@ -1,0 +1,158 @@
+"""workcell.grasping.orientation: the orientation search of a transferred grasp, thesis (6.21).
+
+A parallel-jaw grasp is fixed by its centre and its grasp axis; turning the gripper about that
+axis keeps the grasp (Fig. 6.2), and so, nearly, do small tilts of the axis. Among sampled
+orientations R_i the search takes
+
+    min_i  dxi(R_0, R_i) + C [f_IK(t, R_i) + f_col(t, R_i, Y)]               (6.21)
+
+with dxi = 1 - |xi(R_0) . xi(R_i)| in [0, 1] the deviation of the unit quaternions (the absolute
+value because q and -q are one rotation), f_IK = 1 when the arm has no inverse kinematics solution
+for the tool pose (workcell._core.Robot.ik_all / ik_nearest), f_col = 1 when the open gripper,
+on its way in along the approach, overlaps the object cloud Y (or dips below the table), and C a
+large constant. A score >= C means that no sampled orientation is feasible; the caller then tries
+the next grasp (6.21's text).
+
+The gripper is the SMC LEHF20K2 as sim_bridge models it (sim_bridge/src/physics.cpp): finger pads
+8 x 10 x 24 mm (x, y, z of the tool frame) at the fingertips, opened to the 48 mm stroke, the body
+40 x 60 mm across beginning 26 mm behind the tips. A parallel gripper is symmetric under a half
+turn about its approach axis, so R_0 and R_0 Rz(pi) count as the same grasp: the deviation is
+measured to the nearer of the two.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from .objects import GRIPPER_MAX_WIDTH, PAD_HALF_LENGTH, Grasp
+from .templates import tcp_pose
+
+PAD_SIZE = np.array([0.008, 0.010, 0.024])      # m, x (width), y (thickness), z (length)
+BODY_HALF = np.array([0.020, 0.030])            # m, the body's half extents across (x, y)
+BODY_START = 0.026 - PAD_HALF_LENGTH            # m, the body's front face behind the grasp centre
+BODY_LENGTH = 0.10                              # m, of the body checked behind its front face
+APPROACH_DISTANCE = 0.05                        # m, the straight approach before the grasp
+PENALTY = 10.0                                  # C of (6.21)
+
+
+class OrientationError(ValueError):
+    """Bad input to the orientation search (the text says what)."""
+
+
+@dataclass
+class OrientationChoice:
+    grasp: Grasp                 # the grasp with the chosen orientation
+    score: float                 # the value of (6.21)
+    deviation: float             # dxi(R_0, R)
+    ik_feasible: bool
+    collision_free: bool
+    joints: np.ndarray = None    # an IK solution for the tool pose (the one nearest `seed`), or None
+    candidates: int = 0          # orientations tried
+
+    @property
+    def feasible(self):
+        return self.ik_feasible and self.collision_free
+
+
+def quaternion(R):
+    """The unit quaternion (w, x, y, z) of a rotation matrix, w >= 0."""
+    R = np.asarray(R, dtype=float)
+    w = np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
+    x = np.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
+    y = np.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
+    z = np.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
+    x = np.copysign(x, R[2, 1] - R[1, 2])
+    y = np.copysign(y, R[0, 2] - R[2, 0])
+    z = np.copysign(z, R[1, 0] - R[0, 1])
+    q = np.array([w, x, y, z])
+    return q / np.linalg.norm(q)
+
+
+def quaternion_deviation(R0, R):
+    """dxi of (6.21): 1 - |xi(R0) . xi(R)|, 0 for the same rotation, 1 for a half turn apart."""
+    return float(1.0 - abs(quaternion(R0) @ quaternion(R)))
+
+
+def _axis_rotation(axis, angle):
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def candidate_rotations(R0, turns=24, tilts_deg=(10.0, 20.0), tilt_directions=4):
+    """R0 turned about its grasp axis (its y) in `turns` steps, and the same with the grasp axis
+    tilted by each angle of tilts_deg towards `tilt_directions` directions around it."""
+    R0 = np.asarray(R0, dtype=float)
+    axes = [np.eye(3)]
+    for tilt in tilts_deg:
+        for k in range(tilt_directions):
+            phi = 2 * np.pi * k / tilt_directions
+            axes.append(_axis_rotation([np.cos(phi), 0.0, np.sin(phi)], np.radians(tilt)))
+    out = []
+    for A in axes:
+        for k in range(turns):
+            out.append(R0 @ A @ _axis_rotation([0, 1, 0], 2 * np.pi * k / turns))
+    return out
+
+
+def gripper_collides(position, rotation, cloud, table_height=None, opening=GRIPPER_MAX_WIDTH, margin=0.001):
+    """Whether the open gripper, swept along its approach from APPROACH_DISTANCE back to the grasp,
+    overlaps any cloud point (the pads and the body as boxes, grown by margin), or its lowest point
+    lies below table_height + margin (when given; z of the cloud's frame is up)."""
+    local = (np.asarray(cloud, dtype=float) - position) @ rotation  # grasp frame: y the grasp axis, z the approach
+    x, y, z = local[:, 0], np.abs(local[:, 1]), local[:, 2]
+    in_pads = (np.abs(x) <= PAD_SIZE[0] / 2 + margin) & (y >= opening / 2 - margin) & \
+              (y <= opening / 2 + PAD_SIZE[1] + margin) & (z <= PAD_HALF_LENGTH + margin) & \
+              (z >= -PAD_HALF_LENGTH - APPROACH_DISTANCE - margin)
+    in_body = (np.abs(x) <= BODY_HALF[0] + margin) & (y <= BODY_HALF[1] + margin) & \
+              (z <= -BODY_START + margin) & (z >= -BODY_START - BODY_LENGTH - APPROACH_DISTANCE)
+    if np.any(in_pads | in_body):
+        return True
+    if table_height is not None:
+        corners = np.array([[sx * PAD_SIZE[0] / 2, sy * (opening / 2 + PAD_SIZE[1] * (0.5 + 0.5 * sy2)), PAD_HALF_LENGTH]
+                            for sx in (-1, 1) for sy in (-1, 1) for sy2 in (-1, 1)])
+        lowest = (position + corners @ rotation.T)[:, 2].min()
+        return bool(lowest < table_height + margin)
+    return False
+
+
+def _ik(robot, T, seed):
+    if seed is not None:
+        q = robot.ik_nearest(T, np.asarray(seed, dtype=float))
+        return None if q is None else np.asarray(q)
+    solutions = robot.ik_all(T)
+    return np.asarray(solutions[0]) if len(solutions) else None
+
+
+def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, penalty=PENALTY, **sampling):
+    """The orientation of (6.21) for a grasp (objects.Grasp, in the robot's base_link frame) on an
+    object cloud in the same frame. robot: a workcell._core.Robot for f_IK (None: reachability is
+    not checked); seed: joint angles for ik_nearest (None: any solution); table_height: z of the
+    table for the gripper's clearance (None: not checked). sampling: candidate_rotations' options."""
+    if penalty <= 1.0:
+        raise OrientationError(f"penalty: {penalty}, must exceed 1 (the largest quaternion deviation)")
+    cloud = np.asarray(cloud, dtype=float)
+    if cloud.ndim != 2 or cloud.shape[1] != 3 or not np.isfinite(cloud).all():
+        raise OrientationError("cloud: expected finite points of shape (n, 3)")
+    t, R0 = np.asarray(grasp.position, dtype=float), np.asarray(grasp.rotation, dtype=float)
+    if t.shape != (3,) or R0.shape != (3, 3) or not (np.isfinite(t).all() and np.isfinite(R0).all()):
+        raise OrientationError(f"grasp '{grasp.name}': the pose is not finite")
+    flipped = R0 @ _axis_rotation([0, 0, 1], np.pi)  # the same grasp with the fingers swapped
+    best = None
+    candidates = candidate_rotations(R0, **sampling)
+    # Cheapest first: the deviation orders the candidates, so the first feasible one wins and the
+    # IK is only solved where it can still change the answer.
+    scored = sorted(((min(quaternion_deviation(R0, R), quaternion_deviation(flipped, R)), i, R)
+                     for i, R in enumerate(candidates)), key=lambda s: (s[0], s[1]))
+    for deviation, _, R in scored:
+        if best is not None and deviation >= best.score:
+            break
+        collision_free = not gripper_collides(t, R, cloud, table_height)
+        joints = None
+        if robot is not None:
+            joints = _ik(robot, tcp_pose(Grasp(grasp.name, t, R)), seed)
+        ik_feasible = robot is None or joints is not None
+        score = deviation + penalty * ((not ik_feasible) + (not collision_free))
+        if best is None or score < best.score:
+            best = OrientationChoice(Grasp(grasp.name, t, R), score, deviation, ik_feasible, collision_free, joints)
+    best.candidates = len(candidates)
+    return best

@@ -1,0 +1,84 @@
+"""workcell.grasping.transfer: grasp pose transfer through the CPD map, thesis (6.14)-(6.16).
+
+A demonstrated grasp g_i = (t_i, R_i) on the source becomes g'_i = (t'_i, R'_i) on the target:
+
+    t'_i = T(t_i)                                   (6.14)
+    U_i S_i V_i^T = svd(grad T(t_i) R_i)            (6.15)
+    R'_i = U_i diag(1, 1, det(U_i V_i^T)) V_i^T     (6.16)
+
+The Jacobian carries the grasp's axes into the target's space, where they are no longer
+orthonormal; the SVD gives the nearest orthogonal matrix U V^T (in the Frobenius norm). (6.15)
+writes U S V^T for the new orientation and (6.16) U V^T; U V^T is meant, and because a Jacobian
+may reflect (det < 0, a mirrored warp) or collapse a direction (rank < 3), the last singular
+direction is flipped when det(U V^T) = -1, so the result is always a proper rotation
+(det +1), the nearest one to grad T R. For a collapsed Jacobian the nearest rotation is not
+unique; the SVD's choice is returned and `TransferredGrasp.degenerate` says so.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cpd import CpdError
+from .objects import Grasp
+
+
+class TransferError(ValueError):
+    """A grasp or a Jacobian that cannot be transferred (the text says which and why)."""
+
+
+def nearest_rotation(M):
+    """The proper rotation nearest to the 3 x 3 matrix M (Frobenius norm): U diag(1, 1, d) V^T with
+    M = U S V^T and d = det(U V^T). Always det +1, also for reflections and singular M (the zero
+    matrix gives the identity). Raises TransferError for a non-finite or wrongly shaped M."""
+    M = np.asarray(M, dtype=float)
+    if M.shape != (3, 3):
+        raise TransferError(f"expected a 3 x 3 matrix, got shape {M.shape}")
+    if not np.isfinite(M).all():
+        raise TransferError("the matrix is not finite")
+    U, _, Vt = np.linalg.svd(M)
+    d = 1.0 if np.linalg.det(U @ Vt) > 0 else -1.0
+    R = (U * np.array([1.0, 1.0, d])) @ Vt
+    # The SVD's own rounding: re-orthonormalise once, which also fixes det to +1 to 1e-16.
+    U2, _, Vt2 = np.linalg.svd(R)
+    return U2 @ Vt2
+
+
+@dataclass
+class TransferredGrasp:
+    grasp: Grasp                # the grasp on the target
+    source: Grasp               # the demonstrated grasp it came from
+    stretch: np.ndarray         # singular values of grad T at t (scale of the warp there)
+    reflected: bool             # det(grad T R) < 0: the warp mirrors there
+    degenerate: bool            # grad T R is (nearly) rank deficient: the rotation is a choice
+
+
+def transfer_grasp(registration, grasp):
+    """One grasp through a fitted registration (anything with transform(points) and
+    jacobian(points), e.g. cpd.NonRigidCpd), (6.14)-(6.16)."""
+    t = np.asarray(grasp.position, dtype=float)
+    R = np.asarray(grasp.rotation, dtype=float)
+    if t.shape != (3,) or not np.isfinite(t).all():
+        raise TransferError(f"grasp '{grasp.name}': the position must be 3 finite numbers")
+    if R.shape != (3, 3) or not np.isfinite(R).all():
+        raise TransferError(f"grasp '{grasp.name}': the rotation must be a finite 3 x 3 matrix")
+    try:
+        t_new = registration.transform(t[None, :])[0]
+        J = registration.jacobian(t[None, :])[0]
+    except CpdError as e:
+        raise TransferError(f"grasp '{grasp.name}': {e}") from None
+    M = J @ R
+    s = np.linalg.svd(M, compute_uv=False)
+    return TransferredGrasp(
+        grasp=Grasp(grasp.name, t_new, nearest_rotation(M)),
+        source=grasp,
+        stretch=np.linalg.svd(J, compute_uv=False),
+        reflected=bool(np.linalg.det(M) < 0),
+        degenerate=bool(s[-1] <= 1e-9 * max(s[0], 1e-300)),
+    )
+
+
+def transfer_grasps(registration, grasps):
+    """Every grasp of a template through the registration, in order."""
+    if len(grasps) == 0:
+        raise TransferError("no grasps to transfer: the template has no demonstrated grasps")
+    return [transfer_grasp(registration, g) for g in grasps]
