@@ -40,6 +40,8 @@ set(WORKCELL_LCM_TYPES
   mocap_t
   node_status_t
   phase_label_t
+  segmented_object_t
+  object_cloud_list_t
 )
 
 set(_lcm_files "")
