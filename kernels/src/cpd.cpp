@@ -139,35 +139,68 @@ WORKCELL_ALWAYS_INLINE double exp_neg(double x) {
   return v0 >= kLowest ? e : 0.0;
 }
 
-WORKCELL_ALWAYS_INLINE double sum_body(const double* __restrict e, int begin, int end) {
-  double acc[8] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+// The same in single precision (the E-step's `single` option): |r| <= ln 2 / 2, Taylor to r^6
+// (truncation 1.2e-7, a float's rounding), 2^k with k >= -126, results below e^-87 flushed to 0.
+WORKCELL_ALWAYS_INLINE float exp_neg(float x) {
+  constexpr float kRound = 12582912.0f;  // 1.5 * 2^23
+  constexpr float kLog2e = 1.44269504f;
+  constexpr float kLn2Hi = 0.693145751953125f;
+  constexpr float kLn2Lo = 1.42860677e-06f;
+  constexpr float kLowest = -kSingleCutoff;
+  const float v0 = -x;
+  const float v = v0 > kLowest ? v0 : kLowest;
+  const float k = (v * kLog2e + kRound) - kRound;
+  const float r = (v - k * kLn2Hi) - k * kLn2Lo;
+  float p = 1.0f / 720;
+  p = p * r + 1.0f / 120;
+  p = p * r + 1.0f / 24;
+  p = p * r + 1.0f / 6;
+  p = p * r + 0.5f;
+  p = p * r + 1.0f;
+  p = p * r + 1.0f;
+  std::uint32_t kb, rb;
+  const float shifted = k + 127.0f + kRound;
+  std::memcpy(&kb, &shifted, sizeof kb);
+  std::memcpy(&rb, &kRound, sizeof rb);
+  const std::uint32_t exponent = (kb - rb) << 23;
+  float scale;
+  std::memcpy(&scale, &exponent, sizeof scale);
+  const float e = p * scale;
+  return v0 >= kLowest ? e : 0.0f;
+}
+
+// Sum of e[begin, end) in double, with 16 partial sums so that the loop vectorises.
+template <class Real>
+WORKCELL_ALWAYS_INLINE double sum_body(const Real* __restrict e, int begin, int end) {
+  Real acc[16] = {};
   int m = begin;
-  for (; m + 8 <= end; m += 8) {
-    for (int j = 0; j < 8; ++j) acc[j] += e[m + j];
+  for (; m + 16 <= end; m += 16) {
+    for (int j = 0; j < 16; ++j) acc[j] += e[m + j];
   }
-  double s = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
+  double s = 0.0;
+  for (int j = 0; j < 16; ++j) s += acc[j];
   for (; m < end; ++m) s += e[m];
   return s;
 }
 
 // e[m] = exp(-||x - y_m||^2 scale) for m in [begin, end), y stored by dimension (coordinate k of
 // y_m at k * stride + m); returns their sum. kDims: the dimension known at compile time, or 0.
-template <int kDims>
-WORKCELL_ALWAYS_INLINE double gaussians_body(const double* __restrict y, std::size_t stride, int dims,
-                                             const double* __restrict x, int begin, int end, double scale,
-                                             double* __restrict e) {
+template <int kDims, class Real>
+WORKCELL_ALWAYS_INLINE double gaussians_body(const Real* __restrict y, std::size_t stride, int dims,
+                                             const Real* __restrict x, int begin, int end, Real scale,
+                                             Real* __restrict e) {
   if constexpr (kDims == 3) {
-    const double *y0 = y, *y1 = y + stride, *y2 = y + 2 * stride;
-    const double x0 = x[0], x1 = x[1], x2 = x[2];
+    const Real *y0 = y, *y1 = y + stride, *y2 = y + 2 * stride;
+    const Real x0 = x[0], x1 = x[1], x2 = x[2];
     for (int m = begin; m < end; ++m) {
-      const double d0 = y0[m] - x0, d1 = y1[m] - x1, d2 = y2[m] - x2;
+      const Real d0 = y0[m] - x0, d1 = y1[m] - x1, d2 = y2[m] - x2;
       e[m] = exp_neg((d0 * d0 + d1 * d1 + d2 * d2) * scale);
     }
   } else {
     for (int m = begin; m < end; ++m) e[m] = (y[m] - x[0]) * (y[m] - x[0]);
     for (int k = 1; k < dims; ++k) {
-      const double* yk = y + k * stride;
-      const double xk = x[k];
+      const Real* yk = y + k * stride;
+      const Real xk = x[k];
       for (int m = begin; m < end; ++m) e[m] += (yk[m] - xk) * (yk[m] - xk);
     }
     for (int m = begin; m < end; ++m) e[m] = exp_neg(e[m] * scale);
@@ -176,56 +209,70 @@ WORKCELL_ALWAYS_INLINE double gaussians_body(const double* __restrict y, std::si
 }
 
 // p1[m] += e[m] / den and px[k][m] += e[m] / den * x[k] over [begin, end); px by dimension.
-template <int kDims>
-WORKCELL_ALWAYS_INLINE void accumulate_body(const double* __restrict e, double inv_den, int begin, int end,
+template <int kDims, class Real>
+WORKCELL_ALWAYS_INLINE void accumulate_body(const Real* __restrict e, double inv_den, int begin, int end,
                                             const double* __restrict x, int dims, std::size_t stride,
                                             double* __restrict p1, double* __restrict px) {
   if constexpr (kDims == 3) {
     double *q0 = px, *q1 = px + stride, *q2 = px + 2 * stride;
     const double x0 = x[0], x1 = x[1], x2 = x[2];
     for (int m = begin; m < end; ++m) {
-      const double p = e[m] * inv_den;
+      const double p = static_cast<double>(e[m]) * inv_den;
       p1[m] += p;
       q0[m] += p * x0;
       q1[m] += p * x1;
       q2[m] += p * x2;
     }
   } else {
-    for (int m = begin; m < end; ++m) p1[m] += e[m] * inv_den;
+    for (int m = begin; m < end; ++m) p1[m] += static_cast<double>(e[m]) * inv_den;
     for (int k = 0; k < dims; ++k) {
       const double xk = x[k];
       double* pk = px + k * stride;
-      for (int m = begin; m < end; ++m) pk[m] += (e[m] * inv_den) * xk;
+      for (int m = begin; m < end; ++m) pk[m] += (static_cast<double>(e[m]) * inv_den) * xk;
     }
   }
 }
 
+// The loops for one precision of the exponentials (the sums are double either way).
+template <class Real>
+struct PrecisionKernels {
+  double (*gaussians)(const Real* y, std::size_t stride, int dims, const Real* x, int begin, int end, Real scale,
+                      Real* e);
+  void (*accumulate)(const Real* e, double inv_den, int begin, int end, const double* x, int dims, std::size_t stride,
+                     double* p1, double* px);
+};
+
 struct VectorKernels {
-  double (*gaussians)(const double* y, std::size_t stride, int dims, const double* x, int begin, int end,
-                      double scale, double* e);
-  void (*accumulate)(const double* e, double inv_den, int begin, int end, const double* x, int dims,
-                     std::size_t stride, double* p1, double* px);
+  PrecisionKernels<double> f64;
+  PrecisionKernels<float> f32;
   void (*exp_neg)(const double* x, double scale, int count, double* out);
 };
 
-#define WORKCELL_CPD_KERNELS(suffix, attributes)                                                            \
-  attributes double gaussians_##suffix(const double* y, std::size_t stride, int dims, const double* x,      \
-                                       int begin, int end, double scale, double* e) {                       \
+#define WORKCELL_CPD_PRECISION(suffix, attributes, Real)                                                    \
+  attributes double gaussians_##suffix(const Real* y, std::size_t stride, int dims, const Real* x,          \
+                                       int begin, int end, Real scale, Real* e) {                           \
     return dims == 3 ? gaussians_body<3>(y, stride, dims, x, begin, end, scale, e)                          \
                      : gaussians_body<0>(y, stride, dims, x, begin, end, scale, e);                         \
   }                                                                                                         \
-  attributes void accumulate_##suffix(const double* e, double inv_den, int begin, int end, const double* x, \
+  attributes void accumulate_##suffix(const Real* e, double inv_den, int begin, int end, const double* x,   \
                                       int dims, std::size_t stride, double* p1, double* px) {               \
     if (dims == 3) {                                                                                        \
       accumulate_body<3>(e, inv_den, begin, end, x, dims, stride, p1, px);                                  \
     } else {                                                                                                \
       accumulate_body<0>(e, inv_den, begin, end, x, dims, stride, p1, px);                                  \
     }                                                                                                       \
-  }                                                                                                         \
+  }
+
+#define WORKCELL_CPD_KERNELS(suffix, attributes)                                                            \
+  WORKCELL_CPD_PRECISION(suffix##_f64, attributes, double)                                                  \
+  WORKCELL_CPD_PRECISION(suffix##_f32, attributes, float)                                                   \
   attributes void exp_neg_##suffix(const double* __restrict x, double scale, int count,                     \
                                    double* __restrict out) {                                                \
     for (int t = 0; t < count; ++t) out[t] = exp_neg(x[t] * scale);                                         \
-  }
+  }                                                                                                         \
+  constexpr VectorKernels kernels_##suffix{{gaussians_##suffix##_f64, accumulate_##suffix##_f64},           \
+                                           {gaussians_##suffix##_f32, accumulate_##suffix##_f32},           \
+                                           exp_neg_##suffix};
 
 WORKCELL_CPD_KERNELS(baseline, )
 #ifdef WORKCELL_CPD_DISPATCH
@@ -237,14 +284,10 @@ const VectorKernels& vector_kernels() {
   static const VectorKernels picked = [] {
 #ifdef WORKCELL_CPD_DISPATCH
     __builtin_cpu_init();
-    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("fma")) {
-      return VectorKernels{gaussians_avx512, accumulate_avx512, exp_neg_avx512};
-    }
-    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
-      return VectorKernels{gaussians_avx2, accumulate_avx2, exp_neg_avx2};
-    }
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("fma")) return kernels_avx512;
+    if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return kernels_avx2;
 #endif
-    return VectorKernels{gaussians_baseline, accumulate_baseline, exp_neg_baseline};
+    return kernels_baseline;
   }();
   return picked;
 }
@@ -313,6 +356,7 @@ double box_distance2(const Block& b, const double* x, int box_dims) {
 
 struct ThreadSums {
   std::vector<double> p1, px, e;  // p1, e: M; px: D x M, all in the sorted order
+  std::vector<float> e32, x32;    // single precision: the exponentials (M) and the data point (D)
   std::vector<std::pair<int, int>> runs;
   double x_pt1_x = 0.0, sum_log_den = 0.0;
   std::int64_t pairs = 0;
@@ -324,6 +368,7 @@ struct CpdWorkspace::Buffers {
   std::vector<int> order;          // sorted position -> moving point index
   std::vector<Block> blocks;
   std::vector<double> moving_by_dim;  // D x M, sorted order
+  std::vector<float> moving_by_dim32;  // the same in single precision, for that option
   std::vector<ThreadSums> threads;
 };
 
@@ -347,16 +392,23 @@ struct CpdEStepEngine {
 
     CpdWorkspace::Buffers& ws = *workspace.buffers_;
     build_blocks(moving, ws.order, ws.blocks);
+    const bool single = options.single_precision;
     ws.moving_by_dim.resize(static_cast<std::size_t>(D) * M);
+    if (single) ws.moving_by_dim32.resize(static_cast<std::size_t>(D) * M);
     for (int i = 0; i < M; ++i) {
-      for (int k = 0; k < D; ++k) ws.moving_by_dim[static_cast<std::size_t>(k) * M + i] = moving.data[static_cast<std::size_t>(ws.order[i]) * D + k];
+      for (int k = 0; k < D; ++k) {
+        const double v = moving.data[static_cast<std::size_t>(ws.order[i]) * D + k];
+        ws.moving_by_dim[static_cast<std::size_t>(k) * M + i] = v;
+        if (single) ws.moving_by_dim32[static_cast<std::size_t>(k) * M + i] = static_cast<float>(v);
+      }
     }
     if (static_cast<int>(ws.threads.size()) < threads) ws.threads.resize(threads);
 
     const double inv_two_sigma2 = 1.0 / (2.0 * sigma2);
     // c of (6.8) as the paper and pycpd have it: (2 pi sigma^2)^(D/2) w / (1 - w) M / N.
     const double c = std::pow(2.0 * kPi * sigma2, 0.5 * D) * w / (1.0 - w) * M / N;
-    const double max_distance2 = options.cutoff * 2.0 * sigma2;
+    const double cutoff = single ? std::min(options.cutoff, kSingleCutoff) : options.cutoff;
+    const double max_distance2 = cutoff * 2.0 * sigma2;
     out.pt1.assign(N, 0.0);
 
     const VectorKernels& vk = vector_kernels();
@@ -364,21 +416,38 @@ struct CpdEStepEngine {
       ThreadSums& s = ws.threads[t];
       s.p1.assign(M, 0.0);
       s.px.assign(static_cast<std::size_t>(D) * M, 0.0);
-      s.e.resize(M);
       s.x_pt1_x = s.sum_log_den = 0.0;
       s.pairs = 0;
+      if (single) {
+        s.e32.resize(M);
+        s.x32.resize(D);
+      } else {
+        s.e.resize(M);
+      }
       for (int n = begin; n < end; ++n) {
         const double* x = target.data + static_cast<std::size_t>(n) * D;
         runs_near(ws.blocks, x, box_dims, max_distance2, s.runs);
         double den_raw = 0.0;
-        for (const auto& [a, b] : s.runs) {
-          den_raw += vk.gaussians(ws.moving_by_dim.data(), M, D, x, a, b, inv_two_sigma2, s.e.data());
-          s.pairs += b - a;
+        if (single) {
+          for (int k = 0; k < D; ++k) s.x32[k] = static_cast<float>(x[k]);
+          for (const auto& [a, b] : s.runs) {
+            den_raw += vk.f32.gaussians(ws.moving_by_dim32.data(), M, D, s.x32.data(), a, b,
+                                        static_cast<float>(inv_two_sigma2), s.e32.data());
+          }
+        } else {
+          for (const auto& [a, b] : s.runs) {
+            den_raw += vk.f64.gaussians(ws.moving_by_dim.data(), M, D, x, a, b, inv_two_sigma2, s.e.data());
+          }
         }
         const double den = (den_raw == 0.0 ? std::numeric_limits<double>::epsilon() : den_raw) + c;
         const double inv_den = 1.0 / den;
         for (const auto& [a, b] : s.runs) {
-          vk.accumulate(s.e.data(), inv_den, a, b, x, D, M, s.p1.data(), s.px.data());
+          if (single) {
+            vk.f32.accumulate(s.e32.data(), inv_den, a, b, x, D, M, s.p1.data(), s.px.data());
+          } else {
+            vk.f64.accumulate(s.e.data(), inv_den, a, b, x, D, M, s.p1.data(), s.px.data());
+          }
+          s.pairs += b - a;
         }
         const double pt1 = den_raw * inv_den;
         out.pt1[n] = pt1;
@@ -454,7 +523,7 @@ void gaussian_kernel_matrix(const PointSet& a, const PointSet& b, double beta, d
   const VectorKernels& vk = vector_kernels();
   parallel_chunks(rows, thread_count(threads, rows), [&](int, int begin, int end) {
     for (int i = begin; i < end; ++i) {
-      vk.gaussians(b_by_dim.data(), cols, D, a.data + static_cast<std::size_t>(i) * D, 0, cols, scale,
+      vk.f64.gaussians(b_by_dim.data(), cols, D, a.data + static_cast<std::size_t>(i) * D, 0, cols, scale,
                    out + static_cast<std::size_t>(i) * cols);
     }
   });

@@ -165,6 +165,22 @@ TEST(CpdEStep, SmallerCutoffBoundsTheErrorAndSkipsMore) {
   expect_matches_reference(pruned, exact, 1e-9);
 }
 
+TEST(CpdEStep, SinglePrecisionIsCloseToDouble) {
+  std::mt19937 rng(17);
+  const Cloud x = random_cloud(rng, 700, 3), y = random_cloud(rng, 650, 3);
+  CpdEStepOptions options;
+  options.single_precision = true;
+  for (double sigma2 : {2.0, 0.05, 0.003}) {
+    SCOPED_TRACE("sigma2 " + std::to_string(sigma2));
+    const CpdPosteriorSums want = dense_reference(x, y, sigma2, 0.1);
+    const CpdPosteriorSums got = cpd_e_step(x.points(), y.points(), sigma2, 0.1, options);
+    expect_close(got.p1, want.p1, 2e-5, "p1");
+    expect_close(got.pt1, want.pt1, 2e-5, "pt1");
+    expect_close(got.px, want.px, 2e-5, "px");
+    EXPECT_NEAR(got.np, want.np, 2e-5 * want.np);
+  }
+}
+
 TEST(CpdEStep, EmptyColumnCountsAsEpsilonAsInPycpd) {
   // One data point far from every centroid: its column underflows; with w = 0 it gets no mass.
   std::vector<double> x = {0.0, 0.0, 0.0, 100.0, 0.0, 0.0};

@@ -100,11 +100,15 @@ PointSet as_point_set(const Array& a) {
 }
 
 py::tuple e_step(const py::object& target, const py::object& moving, double sigma2, double w, std::optional<double> cutoff,
-                 int threads) {
+                 int threads, const std::string& precision) {
   const Array ta = as_points(target, "target"), ma = as_points(moving, "moving");
   CpdEStepOptions options;
   if (cutoff) options.cutoff = *cutoff;
   options.threads = threads;
+  if (precision != "double" && precision != "single") {
+    throw py::value_error("precision: '" + precision + "', expected 'double' or 'single'");
+  }
+  options.single_precision = precision == "single";
   const PointSet t = as_point_set(ta), m = as_point_set(ma);
   thread_local CpdWorkspace workspace;
   thread_local CpdPosteriorSums sums;
@@ -165,8 +169,8 @@ then the step in a alone. Summing the local costs along path from its start give
 The cost of dtw() without the path: O((n + m) d) memory instead of one byte per band cell.)");
   m.attr("CPD_EXACT_CUTOFF") = kExactCutoff;
   m.def("cpd_e_step", &e_step, py::arg("target"), py::arg("moving"), py::arg("sigma2"), py::arg("w") = 0.0, py::kw_only(),
-        py::arg("cutoff") = py::none(), py::arg("threads") = 1,
-        R"(cpd_e_step(target, moving, sigma2, w=0.0, *, cutoff=None, threads=1)
+        py::arg("cutoff") = py::none(), py::arg("threads") = 1, py::arg("precision") = "double",
+        R"(cpd_e_step(target, moving, sigma2, w=0.0, *, cutoff=None, threads=1, precision="double")
     -> (p1, pt1, px, np, x_pt1_x, sum_log_den, pairs_evaluated)
 
 The E-step of coherent point drift (thesis (6.8); Myronenko & Song eq. 7) without the M x N
@@ -175,8 +179,10 @@ centroids (pycpd's TY); P_mn = e_mn / (sum_k e_kn + c), e_mn = exp(-|x_n - ty_m|
 c = (2 pi sigma2)^(D/2) w / (1 - w) M / N, an all-zero column counting as machine epsilon (pycpd).
 Returns P 1 (M,), P^T 1 (N,), P X (M, D), N_P = sum(P), sum_n (P^T 1)_n |x_n|^2,
 sum_n log(den_n) and the number of (m, n) exponentials computed.
-cutoff: skip centroid blocks whose every exponent is below -cutoff; None: CPD_EXACT_CUTOFF (746),
-where every skipped term is exactly 0.0, so the sums are the dense ones. threads: 0 = all cores.)");
+cutoff: skip centroid blocks whose every exponent is below -cutoff; None: CPD_EXACT_CUTOFF (708),
+where every skipped term is exactly 0.0 as the kernel computes it, so the sums are the dense ones.
+threads: 0 = all cores. precision "single": distances and exponentials in float (twice the
+vector width, relative errors about 1e-6, cutoff at most 87), the sums in double.)");
   m.def("gaussian_kernel", &kernel_matrix, py::arg("a"), py::arg("b"), py::arg("beta"), py::kw_only(), py::arg("threads") = 1,
         R"(gaussian_kernel(a, b, beta, *, threads=1) -> (len(a), len(b)) array
 

@@ -14,8 +14,9 @@ from workcell.grasping import objects
 from workcell.grasping.classify import REGISTRATION, classify, dissimilarity
 from workcell.grasping.cpd import CpdError, NonRigidCpd, RigidCpd, low_rank_kernel, normalization
 from workcell.grasping.objects import Grasp, frame
-from workcell.grasping.orientation import (PENALTY, gripper_collides, quaternion, quaternion_deviation,
-                                           search_orientation)
+from workcell.grasping import transfer as transfer_module
+from workcell.grasping.orientation import (PENALTY, clear_of_table, gripper_collides, lowest_pad_point, quaternion,
+                                           quaternion_deviation, search_orientation)
 from workcell.grasping.quality import BAD, QualityError, grasp_quality, isotropy_index
 from workcell.grasping.templates import (GraspTemplate, TemplateError, TemplateLibrary, default_library,
                                          parse_library, rpy_matrix, tcp_pose)
@@ -319,9 +320,9 @@ def test_dissimilarity_is_symmetric_and_zero_on_itself():
 
 def test_classification_of_held_out_configurations(library):
     # Two configurations per category the templates were not made from, at random headings.
-    clouds = classify_module.test_clouds(count=20, seed=8, indices=(3, 14))
-    assert len(clouds) == 12
-    results = [(category, classify(cloud, library).category) for category, _, cloud in clouds]
+    placed = objects.placed_test_set(count=20, seed=8, indices=(3, 14))
+    assert len(placed) == 12
+    results = [(p.category, classify(p.cloud, library).category) for p in placed]
     correct = sum(a == b for a, b in results)
     assert correct >= 11, results
 
@@ -355,6 +356,21 @@ def test_orientation_search_keeps_a_feasible_grasp_and_turns_away_from_collision
     assert not gripper_collides(choice.grasp.position, choice.grasp.rotation, cloud)
     # the grasp axis stays (nearly) the same: tilts are at most 20 degrees
     assert abs(choice.grasp.rotation[:, 1] @ down.rotation[:, 1]) >= math.cos(math.radians(20)) - 1e-9
+
+
+def test_grasp_centres_move_back_until_the_pads_clear_the_table():
+    down = frame([0, 1, 0], [0, 0, -1])
+    low = clear_of_table(np.array([0.5, 0.0, 0.005]), down, table_height=0.0)
+    assert lowest_pad_point(low, down) == pytest.approx(0.001, abs=1e-12)
+    np.testing.assert_allclose(low[:2], [0.5, 0.0])
+    high = np.array([0.5, 0.0, 0.05])
+    np.testing.assert_array_equal(clear_of_table(high, down, table_height=0.0), high)
+    assert clear_of_table(np.array([0.5, 0.0, -0.02]), down, table_height=0.0) is None  # more than 12 mm
+    sideways = frame([0, 1, 0], [1, 0, 0])
+    assert clear_of_table(np.array([0.5, 0.0, 0.0]), sideways, table_height=0.0) is None
+    rod = box_cloud([0.12, 0.02, 0.01]) + [0.5, 0.0, 0.005]  # a flat bar, 10 mm thick
+    choice = search_orientation(Grasp("flat", np.array([0.5, 0.0, 0.005]), down), rod, table_height=0.0)
+    assert choice.feasible and choice.grasp.position[2] == pytest.approx(0.013, abs=1e-9)
 
 
 def test_orientation_search_uses_the_robots_inverse_kinematics():
@@ -446,6 +462,14 @@ def test_tcp_pose_puts_the_pads_around_the_grasp_centre():
     g = Grasp("g", np.array([0.5, 0.0, 0.02]), frame([0, 1, 0], [0, 0, -1]))
     T = tcp_pose(g)
     np.testing.assert_allclose(T[:3, 3], [0.5, 0.0, 0.02 - objects.PAD_HALF_LENGTH])
+
+
+def test_transfer_command_prints_json(capsys):
+    assert transfer_module.main(["--count", "1", "--json"]) == 0
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(last["per_category"]) == set(objects.CATEGORIES) and last["cpd_ms_mean"] > 0
+    for row in last["per_category"].values():
+        assert row["objects"] == 1 and 0.0 <= row["good_fraction"] <= 1.0
 
 
 def test_classify_command_prints_json(capsys):

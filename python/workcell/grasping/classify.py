@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 
 from . import objects
 from .cpd import CpdError, NonRigidCpd, checked_cloud
-from .templates import CLOUD_NOISE, TemplateLibrary, default_library
+from .templates import TemplateLibrary, default_library
 
 # CPD settings of the classification and the transfer (docs/grasping.md says why each).
 REGISTRATION = dict(beta=2.0, lam=50.0, w=0.0, tolerance=1e-3, normalize=True, prealign="yaw", yaw_starts=8)
@@ -72,47 +72,32 @@ def classify(cloud, library, **registration):
     return Classification(best, dissimilarities, registrations, times)
 
 
-def test_clouds(count=20, seed=8, indices=None):
-    """(category, name, cloud) of the procedural test set: each object at a random heading and
-    place on the table in front of the robot, seen from the stereo camera's position. Each
-    object's placement and noise have their own seed, so `indices` (which of the `count` per
-    category) picks the same clouds as the whole set holds."""
-    out = []
-    for c, category in enumerate(objects.CATEGORIES):
-        for k, model in enumerate(objects.test_objects(category, count, seed)):
-            if indices is not None and k not in indices:
-                continue
-            rng = np.random.default_rng([seed, c, k, 1])
-            pose = objects.pose_matrix(rng.uniform(0, 2 * np.pi), [rng.uniform(0.45, 0.6), rng.uniform(-0.1, 0.1), 0.0])
-            out.append((category, model.name, objects.visible_cloud(model, pose, noise=CLOUD_NOISE, rng=rng)))
-    return out
-
-
-def evaluate(library, clouds, progress=None, **registration):
-    """Classify every (category, name, cloud); returns the confusion matrix over the library's
+def evaluate(library, placed, progress=None, **registration):
+    """Classify every objects.PlacedObject; returns the confusion matrix over the library's
     categories (rows true, columns predicted), the misclassified names and the CPD times."""
     categories = library.categories
     confusion = np.zeros((len(categories), len(categories)), dtype=int)
     wrong, times, points = [], [], []
-    for category, name, cloud in clouds:
-        result = classify(cloud, library, **registration)
-        confusion[categories.index(category), categories.index(result.category)] += 1
-        if result.category != category:
-            wrong.append((name, result.category))
+    for item in placed:
+        result = classify(item.cloud, library, **registration)
+        confusion[categories.index(item.category), categories.index(result.category)] += 1
+        if result.category != item.category:
+            wrong.append((item.name, result.category))
         times.extend(result.cpd_ms.values())
-        points.append(len(cloud))
+        points.append(len(item.cloud))
         if progress:
-            progress(name, result)
+            progress(item.name, result.category)
     return confusion, wrong, np.array(times), np.array(points)
 
 
-def _progress_printer(total):
+def progress_printer(total):
+    """A progress bar on stderr: call it with (name, what) after each of `total` items."""
     done = [0]
 
-    def show(name, result):
+    def show(name, what):
         done[0] += 1
         bar = "#" * (30 * done[0] // total)
-        print(f"\r[{bar:<30}] {done[0]}/{total} {name} -> {result.category}    ", end="", file=sys.stderr, flush=True)
+        print(f"\r[{bar:<30}] {done[0]}/{total} {name} -> {what}    ", end="", file=sys.stderr, flush=True)
         if done[0] == total:
             print(file=sys.stderr)
     return show
@@ -126,6 +111,8 @@ def main(argv=None):
     parser.add_argument("--count", type=int, default=20, help="test objects per category (default 20)")
     parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
     parser.add_argument("--templates", help="a template library file (default: the procedural source objects)")
+    parser.add_argument("--mode", choices=("exact", "fast"), default="fast",
+                        help="CPD mode: fast (low-rank kernel, pruned single-precision E-step; the default) or exact")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
     args = parser.parse_args(argv)
     if args.count < 1:
@@ -135,12 +122,12 @@ def main(argv=None):
     except ValueError as e:
         print(f"classify: {e}", file=sys.stderr)
         return 1
-    clouds = [c for c in test_clouds(args.count, args.seed) if c[0] in library.templates]
-    if not clouds:
+    placed = [p for p in objects.placed_test_set(args.count, args.seed) if p.category in library.templates]
+    if not placed:
         print("classify: the library has none of the test set's categories", file=sys.stderr)
         return 1
     try:
-        confusion, wrong, times, points = evaluate(library, clouds, _progress_printer(len(clouds)))
+        confusion, wrong, times, points = evaluate(library, placed, progress_printer(len(placed)), mode=args.mode)
     except CpdError as e:
         print(f"classify: {e}", file=sys.stderr)
         return 1
@@ -155,7 +142,7 @@ def main(argv=None):
     if wrong:
         print("misclassified: " + ", ".join(f"{n} as {c}" for n, c in wrong))
     if args.json:
-        print(json.dumps({"accuracy": accuracy, "correct": int(np.trace(confusion)), "total": int(confusion.sum()),
+        print(json.dumps({"accuracy": accuracy, "mode": args.mode, "correct": int(np.trace(confusion)), "total": int(confusion.sum()),
                           "categories": categories, "confusion": confusion.tolist(),
                           "misclassified": [{"object": n, "predicted": c} for n, c in wrong],
                           "cpd_ms_mean": float(times.mean()), "points_mean": float(points.mean())}))

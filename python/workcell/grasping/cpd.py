@@ -135,8 +135,9 @@ class EStep:
     pairs: int
 
     @staticmethod
-    def of(target, moving, sigma2, w, cutoff, threads):
-        return EStep(*_kernels.cpd_e_step(target, moving, sigma2, w, cutoff=cutoff, threads=threads))
+    def of(target, moving, sigma2, w, cutoff, threads, precision="double"):
+        return EStep(*_kernels.cpd_e_step(target, moving, sigma2, w, cutoff=cutoff, threads=threads,
+                                          precision=precision))
 
 
 def negative_log_likelihood(e_step, sigma2, n_target, dims=3):
@@ -147,8 +148,11 @@ def negative_log_likelihood(e_step, sigma2, n_target, dims=3):
 class _Em:
     """Shared settings and bookkeeping of the three registrations."""
 
-    def __init__(self, w, max_iterations, tolerance, cutoff, threads):
+    def __init__(self, w, max_iterations, tolerance, cutoff, threads, precision="double"):
         self.w = _checked_parameter(w, "w", 0.0, 1.0, low_open=False, high_open=True)
+        if precision not in ("double", "single"):
+            raise CpdError(f"precision: {precision!r}, expected 'double' or 'single'")
+        self.precision = precision
         if not isinstance(max_iterations, (int, np.integer)) or max_iterations < 0:
             raise CpdError(f"max_iterations: {max_iterations!r}, expected an integer >= 0")
         self.max_iterations = int(max_iterations)
@@ -160,7 +164,7 @@ class _Em:
         self.pairs_evaluated = 0
 
     def _e_step(self, target, moving):
-        e = EStep.of(target, moving, self.sigma2, self.w, self.cutoff, self.threads)
+        e = EStep.of(target, moving, self.sigma2, self.w, self.cutoff, self.threads, self.precision)
         self.pairs_evaluated += e.pairs
         return e
 
@@ -175,8 +179,8 @@ class RigidCpd(_Em):
     """
 
     def __init__(self, w=0.0, max_iterations=100, tolerance=1e-5, scale=True, rotation="any", cutoff=None,
-                 threads=1):
-        super().__init__(w, max_iterations, tolerance, cutoff, threads)
+                 threads=1, precision="double"):
+        super().__init__(w, max_iterations, tolerance, cutoff, threads, precision)
         self.scale = bool(scale)
         if rotation not in ("any", "yaw"):
             raise CpdError(f"rotation: {rotation!r}, expected 'any' or 'yaw'")
@@ -376,15 +380,28 @@ class NonRigidCpd:
         low_rank_rtol of the largest)
     cutoff : E-step pruning (None: exact), see workcell._kernels.cpd_e_step
     threads : E-step threads (0: all cores)
+    precision : "double", or "single" for the E-step's distances and exponentials (posterior
+        errors about 1e-6, cutoff at most 87)
     sigma2 : the initial variance; None: pycpd's (mean squared distance over all pairs)
+    mode : "exact" (the defaults above) or "fast": low_rank="auto", cutoff=30, precision="single"
+        unless given otherwise
     """
+
+    FAST = dict(low_rank="auto", cutoff=30.0, precision="single")
 
     def __init__(self, beta=2.0, lam=50.0, w=0.0, max_iterations=100, tolerance=1e-3, normalize=True,
                  prealign=None, yaw_starts=1, candidates=1, low_rank=None, low_rank_rtol=1e-8, cutoff=None,
-                 threads=1, sigma2=None):
+                 threads=1, precision=None, sigma2=None, mode="exact"):
+        if mode not in ("exact", "fast"):
+            raise CpdError(f"mode: {mode!r}, expected 'exact' or 'fast'")
+        fast = mode == "fast"
+        low_rank = self.FAST["low_rank"] if fast and low_rank is None else low_rank
+        cutoff = self.FAST["cutoff"] if fast and cutoff is None else cutoff
+        precision = (self.FAST["precision"] if fast else "double") if precision is None else precision
+        self.mode = mode
         self.beta = _checked_parameter(beta, "beta")
         self.lam = _checked_parameter(lam, "lam")
-        self._em = _Em(w, max_iterations, tolerance, cutoff, threads)
+        self._em = _Em(w, max_iterations, tolerance, cutoff, threads, precision)
         if not (isinstance(normalize, bool) or (isinstance(normalize, (int, float)) and normalize > 0)):
             raise CpdError(f"normalize: {normalize!r}, expected True, False or a length unit > 0")
         self.normalize = normalize
@@ -428,7 +445,8 @@ class NonRigidCpd:
     # --- the steps of fit
 
     def _prealigner(self, **overrides):
-        settings = {"w": self.w, "cutoff": self._em.cutoff, "threads": self._em.threads, **overrides}
+        settings = {"w": self.w, "cutoff": self._em.cutoff, "threads": self._em.threads,
+                    "precision": self._em.precision, **overrides}
         if self.prealign == "affine":
             return AffineCpd(**settings)
         return RigidCpd(rotation="yaw" if self.prealign == "yaw" else "any", **settings)
@@ -464,7 +482,7 @@ class NonRigidCpd:
         else:
             rank = None if self.low_rank == "auto" else int(self.low_rank)
             G, kernel = None, low_rank_kernel(y0, self.beta, rank=rank, rtol=self.low_rank_rtol, threads=em.threads)
-        W = np.zeros_like(y0)
+        step = None
         moved = y0
         sigma2 = initial_sigma2(x, y0) if self.initial_sigma2 is None else self.initial_sigma2
         em.sigma2, em.pairs_evaluated = sigma2, 0
@@ -472,8 +490,8 @@ class NonRigidCpd:
         while iterations < em.max_iterations and change > em.tolerance:
             e = em._e_step(x, moved)
             B = e.px - e.p1[:, None] * y0
-            W = _solve_weights(G, kernel, e.p1, B, self.lam * sigma2)
-            moved = y0 + (G @ W if G is not None else kernel.times(W))
+            step = _m_step(G, kernel, e.p1, B, self.lam * sigma2)
+            moved = y0 + step.displacement
             # sigma^2 update, the paper's eq. 23 (pycpd's update_variance)
             previous = sigma2
             sigma2 = (e.x_pt1_x - 2 * np.sum(moved * e.px) + e.p1 @ np.sum(moved * moved, axis=1)) / (e.np * 3)
@@ -484,6 +502,7 @@ class NonRigidCpd:
             iterations += 1
             history.append(sigma2)
         objective = negative_log_likelihood(em._e_step(x, moved), sigma2, len(x)) if self.candidates > 1 else np.nan
+        W = step.W if step is not None else np.zeros_like(y0)
         return _Trial(pre, prealignment, y0, kernel, W, moved, sigma2, history, iterations, change <= em.tolerance,
                       objective, em.pairs_evaluated)
 
@@ -545,22 +564,38 @@ def _checked_points(points):
     return z
 
 
-def _solve_weights(G, kernel, p1, B, lam_sigma2):
-    """W of (d(P1) G + lam sigma^2 I) W = P X - d(P1) Y (the paper's eq. 22).
+class _MStep:
+    """The M-step's displacement G W, and W itself on demand (only the last one is needed)."""
+
+    def __init__(self, displacement, weights):
+        self.displacement = displacement
+        self._weights = weights
+
+    @property
+    def W(self):
+        return self._weights()
+
+
+def _m_step(G, kernel, p1, B, lam_sigma2):
+    """W of (d(P1) G + lam sigma^2 I) W = P X - d(P1) Y (the paper's eq. 22), and G W.
 
     Exact G: with S = d(P1)^1/2, H = S G W solves the symmetric positive definite system
     (lam sigma^2 I + S G S) H = S G B and W = (B - S H) / (lam sigma^2): a Cholesky factor
-    instead of an LU, and no division by small P1. Low rank G ~ Q L Q^T: the Woodbury identity
-    W = (B - d(P1) Q (lam sigma^2 L^-1 + Q^T d(P1) Q)^-1 Q^T B) / (lam sigma^2), a K x K solve."""
+    instead of an LU, and no division by small P1. Low rank G ~ Q L Q^T (the paper's section 7.2):
+    the Woodbury identity gives W = (B - d(P1) Q h) / (lam sigma^2) with the K x K system
+    (lam sigma^2 L^-1 + Q^T d(P1) Q) h = Q^T B, and then Q^T W = L^-1 h, so that the displacement
+    Q L Q^T W is simply Q h: O(N K^2) a step."""
     if G is not None:
         s = np.sqrt(p1)
         A = s[:, None] * G * s[None, :]
         A[np.diag_indices_from(A)] += lam_sigma2
         H = linalg.cho_solve(linalg.cho_factor(A, lower=True, check_finite=False), s[:, None] * (G @ B),
                              check_finite=False)
-        return (B - s[:, None] * H) / lam_sigma2
+        W = (B - s[:, None] * H) / lam_sigma2
+        return _MStep(G @ W, lambda: W)
     Q, values = kernel.vectors, kernel.values
     small = (Q.T * p1) @ Q
     small[np.diag_indices_from(small)] += lam_sigma2 / values
-    inner = linalg.solve(small, Q.T @ B, assume_a="pos", check_finite=False)
-    return (B - p1[:, None] * (Q @ inner)) / lam_sigma2
+    h = np.linalg.solve(small, Q.T @ B)
+    Qh = Q @ h
+    return _MStep(Qh, lambda: (B - p1[:, None] * Qh) / lam_sigma2)

@@ -643,6 +643,7 @@ def voxel_grid(points, voxel=0.005):
 
 # The stereo camera of sim_bridge/scenes/grasping_table.yaml, relative to an object at (0.52, 0, 0).
 STEREO_EYE_OFFSET = np.array([0.23, 0.0, 1.0])
+CLOUD_NOISE = 0.0003  # m, the stereo camera's noise at 1 m (grasping_table.yaml: 0.2 mm + 0.4 mm/m^2 z^2)
 
 
 def visible_cloud(model, pose=None, eye=None, voxel=0.005, noise=0.0, rng=None, spacing=0.001):
@@ -658,6 +659,44 @@ def visible_cloud(model, pose=None, eye=None, voxel=0.005, noise=0.0, rng=None, 
     if noise:
         cloud = cloud + rng.normal(0.0, noise, cloud.shape)
     return cloud
+
+
+@dataclass
+class PlacedObject:
+    """An object on the table: its model, its pose (4x4, the object frame in base_link) and the
+    cloud the camera sees of it (base_link)."""
+    model: ObjectModel
+    pose: np.ndarray
+    cloud: np.ndarray
+
+    @property
+    def category(self):
+        return self.model.category
+
+    @property
+    def name(self):
+        return self.model.name
+
+    def grasps(self):
+        """The object's own grasps in base_link."""
+        R, p = self.pose[:3, :3], self.pose[:3, 3]
+        return [Grasp(g.name, R @ g.position + p, R @ g.rotation) for g in self.model.grasps]
+
+
+def placed_test_set(count=20, seed=8, indices=None, noise=CLOUD_NOISE):
+    """The test set on the table: each object at a random heading and place in front of the robot
+    (x 0.45-0.6 m, y +-0.1 m), seen from the stereo camera's position. Each object's placement and
+    noise have their own seed, so `indices` (which of the `count` per category) picks the same
+    objects, placed the same, as the whole set holds."""
+    out = []
+    for c, category in enumerate(CATEGORIES):
+        for k, model in enumerate(test_objects(category, count, seed)):
+            if indices is not None and k not in indices:
+                continue
+            rng = np.random.default_rng([seed, c, k, 1])
+            pose = pose_matrix(rng.uniform(0, 2 * np.pi), [rng.uniform(0.45, 0.6), rng.uniform(-0.1, 0.1), 0.0])
+            out.append(PlacedObject(model, pose, visible_cloud(model, pose, noise=noise, rng=rng)))
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -10,7 +10,9 @@ with dxi = 1 - |xi(R_0) . xi(R_i)| in [0, 1] the deviation of the unit quaternio
 value because q and -q are one rotation), f_IK = 1 when the arm has no inverse kinematics solution
 for the tool pose (workcell._core.Robot.ik_all / ik_nearest), f_col = 1 when the open gripper,
 on its way in along the approach, overlaps the object cloud Y (or dips below the table), and C a
-large constant. A score >= C means that no sampled orientation is feasible; the caller then tries
+large constant. With a table, each candidate's centre first moves back along its approach as far
+as the pad tips need to clear the table (at most 12 mm, `clear_of_table`): the one change to the
+grasp beyond its orientation, which flat objects grasped from above need. A score >= C means that no sampled orientation is feasible; the caller then tries
 the next grasp (6.21's text).
 
 The gripper is the SMC LEHF20K2 as sim_bridge models it (sim_bridge/src/physics.cpp): finger pads
@@ -94,6 +96,33 @@ def candidate_rotations(R0, turns=24, tilts_deg=(10.0, 20.0), tilt_directions=4)
     return out
 
 
+def _pad_corners(opening=GRIPPER_MAX_WIDTH):
+    """The corners of both open pads' tips in the grasp frame."""
+    return np.array([[sx * PAD_SIZE[0] / 2, sy * (opening / 2 + thickness), PAD_HALF_LENGTH]
+                     for sx in (-1, 1) for sy in (-1, 1) for thickness in (0.0, PAD_SIZE[1])])
+
+
+def lowest_pad_point(position, rotation, opening=GRIPPER_MAX_WIDTH):
+    """z of the lowest point of the open pads (the cloud's frame, z up)."""
+    return float((position + _pad_corners(opening) @ np.asarray(rotation).T)[:, 2].min())
+
+
+def clear_of_table(position, rotation, table_height, margin=0.001, max_shift=PAD_HALF_LENGTH):
+    """The grasp centre moved back along the approach just enough for the pad tips to clear the
+    table by margin, or None when that takes more than max_shift (the pads, 24 mm long, still
+    straddle the old centre) or the approach does not point down. Flat objects (5-14 mm thick) are
+    grasped from above with pads longer than they are thick, so their grasp centres sit near this
+    limit, and a transferred centre a millimetre low would put the fingertips into the table."""
+    position = np.asarray(position, dtype=float)
+    deficit = table_height + margin - lowest_pad_point(position, rotation)
+    if deficit <= 0:
+        return position
+    down = -rotation[2, 2]  # how much moving back along the approach raises the pads
+    if down <= 1e-6 or deficit / down > max_shift:
+        return None
+    return position - (deficit / down) * rotation[:, 2]
+
+
 def gripper_collides(position, rotation, cloud, table_height=None, opening=GRIPPER_MAX_WIDTH, margin=0.001):
     """Whether the open gripper, swept along its approach from APPROACH_DISTANCE back to the grasp,
     overlaps any cloud point (the pads and the body as boxes, grown by margin), or its lowest point
@@ -107,12 +136,7 @@ def gripper_collides(position, rotation, cloud, table_height=None, opening=GRIPP
               (z <= -BODY_START + margin) & (z >= -BODY_START - BODY_LENGTH - APPROACH_DISTANCE)
     if np.any(in_pads | in_body):
         return True
-    if table_height is not None:
-        corners = np.array([[sx * PAD_SIZE[0] / 2, sy * (opening / 2 + PAD_SIZE[1] * (0.5 + 0.5 * sy2)), PAD_HALF_LENGTH]
-                            for sx in (-1, 1) for sy in (-1, 1) for sy2 in (-1, 1)])
-        lowest = (position + corners @ rotation.T)[:, 2].min()
-        return bool(lowest < table_height + margin)
-    return False
+    return table_height is not None and lowest_pad_point(position, rotation, opening) < table_height + margin - 1e-12
 
 
 def _ik(robot, T, seed):
@@ -146,13 +170,16 @@ def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, p
     for deviation, _, R in scored:
         if best is not None and deviation >= best.score:
             break
-        collision_free = not gripper_collides(t, R, cloud, table_height)
+        centre = t if table_height is None else clear_of_table(t, R, table_height)
+        collision_free = centre is not None and not gripper_collides(centre, R, cloud, table_height)
+        centre = t if centre is None else centre
         joints = None
         if robot is not None:
-            joints = _ik(robot, tcp_pose(Grasp(grasp.name, t, R)), seed)
+            joints = _ik(robot, tcp_pose(Grasp(grasp.name, centre, R)), seed)
         ik_feasible = robot is None or joints is not None
         score = deviation + penalty * ((not ik_feasible) + (not collision_free))
         if best is None or score < best.score:
-            best = OrientationChoice(Grasp(grasp.name, t, R), score, deviation, ik_feasible, collision_free, joints)
+            best = OrientationChoice(Grasp(grasp.name, centre, R), score, deviation, ik_feasible, collision_free,
+                                     joints)
     best.candidates = len(candidates)
     return best

@@ -49,7 +49,7 @@ from .objects import Grasp
 
 FORMAT = "workcell-grasp-templates 1"
 TOOL_OFFSET = objects.PAD_HALF_LENGTH  # the tcp (fingertips) lies this far beyond the pad centre
-CLOUD_NOISE = 0.0003  # m, the stereo camera's noise at 1 m (sim_bridge/scenes/grasping_table.yaml)
+CLOUD_NOISE = objects.CLOUD_NOISE
 
 
 class TemplateError(ValueError):

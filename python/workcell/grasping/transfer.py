@@ -13,11 +13,25 @@ may reflect (det < 0, a mirrored warp) or collapse a direction (rank < 3), the l
 direction is flipped when det(U V^T) = -1, so the result is always a proper rotation
 (det +1), the nearest one to grad T R. For a collapsed Jacobian the nearest rotation is not
 unique; the SVD's choice is returned and `TransferredGrasp.degenerate` says so.
+
+    python -m workcell.grasping.transfer [--count 20] [--mode fast|exact] [--robot] [--json]
+
+transfers each category's template grasps onto its test objects (the true category's template:
+classification is workcell.grasping.classify's) and compares them with the objects' own grasps of
+the same name: the centre's error, the angle between the grasp axes (the gripper is symmetric, so
+y and -y count as one) and between the approaches, how many have a positive isotropy index (6.20),
+and whether the best of them is within 5 mm of its truth; with --robot also whether the
+orientation search (6.21) finds it an IK-feasible, collision-free orientation.
 """
+import argparse
+import json
+import sys
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from . import objects
 from .cpd import CpdError
 from .objects import Grasp
 
@@ -82,3 +96,126 @@ def transfer_grasps(registration, grasps):
     if len(grasps) == 0:
         raise TransferError("no grasps to transfer: the template has no demonstrated grasps")
     return [transfer_grasp(registration, g) for g in grasps]
+
+
+# --------------------------------------------------------------------------------------------
+# The transfer over the test set
+
+
+def grasp_errors(moved, truth):
+    """(centre error m, grasp-axis angle rad, approach angle rad) of a transferred grasp against the
+    object's own one."""
+    position = float(np.linalg.norm(moved.position - truth.position))
+    axis = float(np.arccos(min(1.0, abs(moved.rotation[:, 1] @ truth.rotation[:, 1]))))
+    approach = float(np.arccos(np.clip(moved.rotation[:, 2] @ truth.rotation[:, 2], -1.0, 1.0)))
+    return position, axis, approach
+
+
+def evaluate_object(placed, template, robot=None, **registration):
+    """Transfer a template's grasps onto one objects.PlacedObject and score them (module docstring)."""
+    from .classify import REGISTRATION
+    from .cpd import NonRigidCpd
+    from .orientation import search_orientation
+    from .quality import grasp_quality
+
+    start = time.perf_counter()
+    reg = NonRigidCpd(**{**REGISTRATION, **registration}).fit(template.cloud, placed.cloud)
+    cpd_ms = (time.perf_counter() - start) * 1e3
+    truth = {g.name: g for g in placed.grasps()}
+    rows = []
+    for moved in transfer_grasps(reg, template.grasps):
+        g = moved.grasp
+        position, axis, approach = grasp_errors(g, truth[g.name]) if g.name in truth else (np.nan,) * 3
+        rows.append({"name": g.name, "position_error": position, "axis_error": axis, "approach_error": approach,
+                     "quality": grasp_quality(g, placed.cloud).index, "grasp": g})
+    good = [r for r in rows if r["quality"] >= 0]
+    best = max(good, key=lambda r: r["quality"]) if good else None
+    feasible = None
+    if best is not None and robot is not None:
+        feasible = search_orientation(best["grasp"], placed.cloud, robot=robot, table_height=0.0).feasible
+    return {"object": placed.name, "category": placed.category, "points": len(placed.cloud), "cpd_ms": cpd_ms,
+            "grasps": rows, "best": best, "feasible": feasible}
+
+
+def summarise(results):
+    """Per category: the figures of the module docstring over its objects."""
+    out = {}
+    for category in dict.fromkeys(r["category"] for r in results):
+        mine = [r for r in results if r["category"] == category]
+        rows = [g for r in mine for g in r["grasps"]]
+        best = [r["best"] for r in mine if r["best"] is not None]
+        feasible = [r["feasible"] for r in mine if r["feasible"] is not None]
+        position = np.array([g["position_error"] for g in rows])
+        out[category] = {
+            "objects": len(mine),
+            "grasps": len(rows),
+            "position_error_mm_median": float(np.nanmedian(position) * 1e3),
+            "position_error_mm_p90": float(np.nanpercentile(position, 90) * 1e3),
+            "axis_error_deg_median": float(np.degrees(np.nanmedian([g["axis_error"] for g in rows]))),
+            "approach_error_deg_median": float(np.degrees(np.nanmedian([g["approach_error"] for g in rows]))),
+            "good_fraction": float(np.mean([g["quality"] >= 0 for g in rows])),
+            "best_within_5mm": sum(b["position_error"] <= 0.005 for b in best),
+            "without_good_grasp": len(mine) - len(best),
+            "feasible": int(sum(feasible)) if feasible else None,
+            "cpd_ms_mean": float(np.mean([r["cpd_ms"] for r in mine])),
+            "points_mean": float(np.mean([r["points"] for r in mine])),
+        }
+    return out
+
+
+def main(argv=None):
+    from .classify import progress_printer
+    from .templates import TemplateError, TemplateLibrary, default_library
+
+    parser = argparse.ArgumentParser(
+        prog="python -m workcell.grasping.transfer",
+        description="Transfer the template grasps onto the procedural test objects (thesis (6.14)-(6.16)) and "
+                    "compare them with the objects' own grasps; per-category table, optional JSON.")
+    parser.add_argument("--count", type=int, default=20, help="test objects per category (default 20)")
+    parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
+    parser.add_argument("--templates", help="a template library file (default: the procedural source objects)")
+    parser.add_argument("--mode", choices=("exact", "fast"), default="fast", help="CPD mode (default fast)")
+    parser.add_argument("--robot", action="store_true",
+                        help="also run the orientation search (6.21) with the robot's IK on the best grasp")
+    parser.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
+    args = parser.parse_args(argv)
+    if args.count < 1:
+        parser.error(f"--count: {args.count}, must be >= 1")
+    robot = None
+    if args.robot:
+        try:
+            from .. import _core
+        except ImportError as e:
+            print(f"transfer: --robot needs workcell._core ({e}); build first", file=sys.stderr)
+            return 1
+        robot = _core.Robot()
+    try:
+        library = TemplateLibrary.load(args.templates) if args.templates else default_library()
+        placed = [p for p in objects.placed_test_set(args.count, args.seed) if p.category in library.templates]
+        progress = progress_printer(len(placed))
+        results = []
+        for p in placed:
+            results.append(evaluate_object(p, library[p.category], robot, mode=args.mode))
+            best = results[-1]["best"]
+            progress(p.name, best["name"] if best else "no good grasp")
+    except (TemplateError, CpdError, TransferError) as e:
+        print(f"transfer: {e}", file=sys.stderr)
+        return 1
+    table = summarise(results)
+    print("| category | objects | centre error median / p90 mm | axis error deg | approach error deg | "
+          "grasps Q >= 0 | best within 5 mm | no good grasp | feasible (6.21) | CPD ms | points |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for category, t in table.items():
+        feasible = "-" if t["feasible"] is None else f"{t['feasible']}/{t['objects']}"
+        print(f"| {category} | {t['objects']} | {t['position_error_mm_median']:.1f} / {t['position_error_mm_p90']:.1f} | "
+              f"{t['axis_error_deg_median']:.1f} | {t['approach_error_deg_median']:.1f} | {t['good_fraction'] * 100:.0f} % | "
+              f"{t['best_within_5mm']}/{t['objects']} | {t['without_good_grasp']} | {feasible} | "
+              f"{t['cpd_ms_mean']:.1f} | {t['points_mean']:.0f} |")
+    if args.json:
+        print(json.dumps({"mode": args.mode, "per_category": table,
+                          "cpd_ms_mean": float(np.mean([r["cpd_ms"] for r in results]))}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

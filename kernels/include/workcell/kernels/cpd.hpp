@@ -31,6 +31,8 @@ namespace workcell::kernels {
 // The exponential of the sums is 0.0 for arguments below -708 (results under the smallest normal
 // double, 2.2e-308, are flushed to zero), so pruning at this cutoff changes nothing.
 constexpr double kExactCutoff = 708.0;
+// The same for the single-precision exponentials (results under 1.2e-38 flushed to zero).
+constexpr double kSingleCutoff = 87.0;
 
 // `count` points with `dims` coordinates each, row-major, the layout of a C-ordered numpy array
 // of shape (count, dims). Not owned.
@@ -46,6 +48,10 @@ struct CpdEStepOptions {
   // Worker threads over the target points; 0: the hardware's count. The sums do not depend on
   // the thread count beyond rounding (each thread's partial sums are added in a fixed order).
   int threads = 1;
+  // Distances and exponentials in single precision (twice the vector width), the sums in double:
+  // relative errors about 1e-6 in the posterior, and the cutoff at most kSingleCutoff. For the fast,
+  // approximate mode; the default is double throughout.
+  bool single_precision = false;
 };
 
 struct CpdPosteriorSums {

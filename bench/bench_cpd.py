@@ -1,0 +1,150 @@
+#!/usr/bin/env python3
+"""Non-rigid CPD of workcell.grasping beside pycpd (and probreg, when installed) in the same run.
+
+The clouds are synthetic smooth shapes (a bulging tube and a bent, disturbed copy of it, the
+issue's "1,000 x 1,030 points"), scaled to unit RMS radius, registered with beta = 2, lambda = 50,
+w = 0 and pycpd's default convergence (|change of sigma^2| <= 1e-3, at most 100 iterations):
+
+  pycpd      DeformableRegistration(X=target, Y=source, alpha=50, beta=2): the reference
+  exact      NonRigidCpd(normalize=False): the same EM step for step, the E-step in C++
+             (workcell._kernels), the M-step as a Cholesky solve; |T(X) - pycpd's| is printed
+  fast       the same with low_rank="auto" (G by its leading eigenpairs, the M-step a K x K
+             solve) and cutoff=30 (E-step pairs below e^-30 skipped); its registration error
+             (D of (6.18) between T(X) and the target) beside the exact mode's
+  fast, 2 t  the fast mode with the E-step on every core (threads=0)
+  probreg    cpd.registration_cpd(tf_type_name="nonrigid", beta=4 (its beta is beta^2), lmd=50)
+
+BLAS is pinned to one thread (threadpoolctl) for every row, so that numpy, scipy and pycpd do
+not fight over the two cores; only "fast, 2 t" uses a second thread, its own. Each repeat times
+the rows back to back, so they see the same load; the figures are medians.
+
+Run: WORKCELL_BUILD_DIR=<build dir> .venv/bin/python bench/bench_cpd.py [--sizes 300 1000 3000]
+     [--repeats N] [--pycpd-max N]
+"""
+import argparse
+import statistics
+import sys
+import time
+
+import numpy as np
+
+import workcell
+
+try:
+    from workcell.grasping.classify import dissimilarity
+    from workcell.grasping.cpd import NonRigidCpd, normalization
+except ImportError as exc:
+    sys.exit(f"bench_cpd: cannot import workcell.grasping ({exc}); build first (tools/workcell build) or set "
+             f"WORKCELL_BUILD_DIR (now {workcell.BUILD_DIR})")
+
+try:
+    from pycpd import DeformableRegistration
+except ImportError:
+    DeformableRegistration = None
+try:
+    from probreg import cpd as probreg_cpd
+except ImportError:
+    probreg_cpd = None
+try:
+    from threadpoolctl import threadpool_limits
+except ImportError:
+    threadpool_limits = None
+
+SEED = 20240611
+SETTINGS = dict(beta=2.0, lam=50.0, w=0.0, tolerance=1e-3, max_iterations=100, normalize=False)
+
+
+def smooth_shape(rng, n, bend=0.0):
+    t, z = rng.uniform(0, 2 * np.pi, n), rng.uniform(-1, 1, n)
+    r = 1 + 0.3 * z
+    return np.c_[r * np.cos(t) + bend * z * z, r * np.sin(t), 2 * z]
+
+
+def clouds(n):
+    rng = np.random.default_rng([SEED, n])
+    source = smooth_shape(rng, n)
+    target = 1.1 * smooth_shape(rng, n + 30, bend=0.4) + 0.05 * np.sin(smooth_shape(rng, n + 30))
+    return normalization(source).apply(source), normalization(target).apply(target)
+
+
+def timed(f):
+    t0 = time.perf_counter()
+    value = f()
+    return (time.perf_counter() - t0) * 1e3, value
+
+
+def rows_for(n, include_pycpd):
+    source, target = clouds(n)
+    rows = {}
+    if include_pycpd and DeformableRegistration is not None:
+        def run_pycpd():
+            reg = DeformableRegistration(X=target, Y=source, alpha=50.0, beta=2.0, w=0.0, tolerance=1e-3,
+                                         max_iterations=100)
+            TY, _ = reg.register()
+            return TY, reg.iteration
+        rows["pycpd"] = run_pycpd
+    rows["exact"] = lambda: _ours(source, target)
+    rows["fast"] = lambda: _ours(source, target, mode="fast")
+    rows["fast, 2 t"] = lambda: _ours(source, target, mode="fast", threads=0)
+    if probreg_cpd is not None and include_pycpd:
+        def run_probreg():
+            tf, _, _ = probreg_cpd.registration_cpd(source, target, tf_type_name="nonrigid", beta=4.0, lmd=50.0,
+                                                    w=0.0, maxiter=100, tol=1e-3)
+            return tf.transform(source), None
+        rows["probreg"] = run_probreg
+    return source, target, rows
+
+
+def _ours(source, target, **extra):
+    reg = NonRigidCpd(**SETTINGS, **extra).fit(source, target)
+    return reg.transformed_source, reg.iterations
+
+
+def bench(n, repeats, include_pycpd):
+    source, target, rows = rows_for(n, include_pycpd)
+    times = {name: [] for name in rows}
+    results = {}
+    for _ in range(repeats):
+        for name, run in rows.items():
+            ms, results[name] = timed(run)
+            times[name].append(ms)
+    return source, target, {name: statistics.median(t) for name, t in times.items()}, results
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description="CPD of workcell.grasping beside pycpd (and probreg) on the same clouds.")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[300, 1000, 3000],
+                        help="source points (the target has 30 more); default 300 1000 3000")
+    parser.add_argument("--repeats", type=int, default=5, help="repeats per row (default 5; pycpd once above 1000)")
+    parser.add_argument("--pycpd-max", type=int, default=3000,
+                        help="largest size pycpd (and probreg) run at (default 3000, about 25 s a run)")
+    args = parser.parse_args(argv)
+    if DeformableRegistration is None:
+        print("bench_cpd: pycpd is not installed (.venv/bin/pip install pycpd==2.0.0); no reference rows",
+              file=sys.stderr)
+    if probreg_cpd is None:
+        print("bench_cpd: probreg is not installed (optional: it builds from source and pulls in open3d)",
+              file=sys.stderr)
+    limits = threadpool_limits(limits=1, user_api="blas") if threadpool_limits else None
+    print("| points (source x target) | row | median ms | EM iterations | vs pycpd | max |T(X) - pycpd| | D(T(X), Y) |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for n in args.sizes:
+        include = n <= args.pycpd_max
+        repeats = args.repeats if n <= 1000 else max(1, min(args.repeats, 2))
+        print(f"bench_cpd: {n} x {n + 30} points, {repeats} repeat(s)...", file=sys.stderr, flush=True)
+        source, target, medians, results = bench(n, repeats, include)
+        reference = results.get("pycpd", (None, None))[0]
+        for name, ms in medians.items():
+            TY, iterations = results[name]
+            ratio = f"{medians['pycpd'] / ms:.1f}x" if "pycpd" in medians else "-"
+            diff = f"{np.abs(TY - reference).max():.1e}" if reference is not None and name != "pycpd" else "-"
+            d = dissimilarity(TY, target)
+            print(f"| {n} x {n + 30} | {name} | {ms:.1f} | {iterations if iterations is not None else '-'} | "
+                  f"{ratio} | {diff} | {d:.5f} |", flush=True)
+    if limits is not None:
+        limits.unregister() if hasattr(limits, "unregister") else None
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
