@@ -15,8 +15,8 @@ from workcell.grasping.classify import REGISTRATION, classify, dissimilarity
 from workcell.grasping.cpd import CpdError, NonRigidCpd, RigidCpd, low_rank_kernel, normalization
 from workcell.grasping.objects import Grasp, frame
 from workcell.grasping import transfer as transfer_module
-from workcell.grasping.orientation import (PENALTY, clear_of_table, gripper_collides, lowest_pad_point, quaternion,
-                                           quaternion_deviation, search_orientation)
+from workcell.grasping.orientation import (PENALTY, choose_grasp, clear_of_table, gripper_collides, lowest_pad_point,
+                                           quaternion, quaternion_deviation, search_orientation)
 from workcell.grasping.quality import BAD, QualityError, grasp_quality, isotropy_index
 from workcell.grasping.templates import (GraspTemplate, TemplateError, TemplateLibrary, default_library,
                                          parse_library, rpy_matrix, tcp_pose)
@@ -384,6 +384,11 @@ def test_orientation_search_uses_the_robots_inverse_kinematics():
     far = Grasp("far", np.array([3.0, 0.0, 0.03]), frame([0, 1, 0], [0, 0, -1]))
     choice = search_orientation(far, rod + [2.5, 0, 0], robot=robot, turns=8, tilts_deg=())
     assert not choice.ik_feasible and choice.score >= PENALTY
+    # The best grasp is out of reach and the second is bad: the third is chosen.
+    grasps = [far, Grasp("bad", reachable.position, reachable.rotation), reachable]
+    choice, index = choose_grasp(grasps, [0.02, -1.0, 0.01], rod, robot=robot, turns=8, tilts_deg=())
+    assert index == 2 and choice.feasible
+    assert choose_grasp([far], [0.02], rod, robot=robot, turns=8, tilts_deg=()) == (None, None)
 
 
 # --------------------------------------------------------------------------------------------

@@ -50,7 +50,6 @@ class CpdError(ValueError):
 
 MIN_POINTS = 3  # a rotation in 3-D needs three points that are not on one line
 START_POINTS = 150  # points of each cloud in the pre-alignment's starts
-MATCH_SCALE = True
 
 
 def checked_cloud(points, name, min_points=MIN_POINTS):
@@ -457,8 +456,9 @@ class NonRigidCpd:
         the CPD objective are kept."""
         if self.prealign is None:
             return [Similarity.identity()]
-        # Both clouds are centred; the starts also scale the source to the target's RMS radius.
-        size = np.sqrt(np.mean(np.sum(x * x, axis=1)) / np.mean(np.sum(y * y, axis=1))) if MATCH_SCALE else 1.0
+        # Both clouds are centred; the starts also scale the source to the target's RMS radius (a
+        # no-op with normalize=True, the right start in a fixed unit).
+        size = np.sqrt(np.mean(np.sum(x * x, axis=1)) / np.mean(np.sum(y * y, axis=1)))
         if self.yaw_starts == 1:
             return [Similarity(size * np.eye(3), np.zeros(3))]
         ys, xs = y[farthest_points(y, START_POINTS)], x[farthest_points(x, START_POINTS)]

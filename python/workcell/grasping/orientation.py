@@ -183,3 +183,18 @@ def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, p
                                      joints)
     best.candidates = len(candidates)
     return best
+
+
+def choose_grasp(grasps, qualities, cloud, robot=None, seed=None, table_height=None, **sampling):
+    """The grasp to execute: the candidates in descending isotropy index (6.20), bad ones (index < 0)
+    left out, each given the orientation search (6.21) until one is feasible (the text after
+    (6.21)). Returns (OrientationChoice, index into grasps), or (None, None) when no candidate has a
+    feasible orientation."""
+    if len(grasps) != len(qualities):
+        raise OrientationError(f"{len(grasps)} grasps but {len(qualities)} qualities")
+    order = sorted((i for i, q in enumerate(qualities) if q >= 0), key=lambda i: -qualities[i])
+    for i in order:
+        choice = search_orientation(grasps[i], cloud, robot=robot, seed=seed, table_height=table_height, **sampling)
+        if choice.feasible:
+            return choice, i
+    return None, None

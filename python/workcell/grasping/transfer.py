@@ -21,7 +21,8 @@ classification is workcell.grasping.classify's) and compares them with the objec
 the same name: the centre's error, the angle between the grasp axes (the gripper is symmetric, so
 y and -y count as one) and between the approaches, how many have a positive isotropy index (6.20),
 and whether the best of them is within 5 mm of its truth; with --robot also whether the
-orientation search (6.21) finds it an IK-feasible, collision-free orientation.
+orientation search (6.21) finds an IK-feasible, collision-free orientation for the best grasp or,
+failing that, for the next best (orientation.choose_grasp).
 """
 import argparse
 import json
@@ -115,7 +116,7 @@ def evaluate_object(placed, template, robot=None, **registration):
     """Transfer a template's grasps onto one objects.PlacedObject and score them (module docstring)."""
     from .classify import REGISTRATION
     from .cpd import NonRigidCpd
-    from .orientation import search_orientation
+    from .orientation import choose_grasp
     from .quality import grasp_quality
 
     start = time.perf_counter()
@@ -130,11 +131,13 @@ def evaluate_object(placed, template, robot=None, **registration):
                      "quality": grasp_quality(g, placed.cloud).index, "grasp": g})
     good = [r for r in rows if r["quality"] >= 0]
     best = max(good, key=lambda r: r["quality"]) if good else None
-    feasible = None
-    if best is not None and robot is not None:
-        feasible = search_orientation(best["grasp"], placed.cloud, robot=robot, table_height=0.0).feasible
+    feasible = chosen = None
+    if robot is not None:
+        choice, index = choose_grasp([r["grasp"] for r in rows], [r["quality"] for r in rows], placed.cloud,
+                                     robot=robot, table_height=0.0)
+        feasible, chosen = choice is not None, (rows[index]["name"] if choice is not None else None)
     return {"object": placed.name, "category": placed.category, "points": len(placed.cloud), "cpd_ms": cpd_ms,
-            "grasps": rows, "best": best, "feasible": feasible}
+            "grasps": rows, "best": best, "feasible": feasible, "chosen": chosen}
 
 
 def summarise(results):
