@@ -3,7 +3,6 @@ transfer's SVD step, the isotropy index on analytic cases, classification of hel
 the orientation search, the objects and template files, and bad input."""
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
