@@ -1,0 +1,704 @@
+"""The skill learning process of remote lead-through teaching (thesis 5.3, Fig. 5.2): from the
+logged demonstrations to the skill model rt_controller evaluates.
+
+    demos = read_demonstration_set("demos", "insertion")          # index.yaml + the logs
+    result = learn_insertion(demos, reference=0)                   # DTW, SVM + Algorithm 1, GMR
+    result.model.save("peg.skill.yaml")
+
+Stages (each a function of arrays; the command `python -m workcell.learn` wires them to files,
+a progress bar and LCM):
+
+1. **Reading.** Each demonstration log (lcm-logger, docs/demonstration.md) gives the device's
+   pose (HDD_MOCAP, 960 Hz) and its F/T wrench (HDD_WRENCH, 1 kHz). Both are averaged into bins
+   on one grid of simulated time (100 Hz by default). The wrench becomes the contact wrench: the
+   device's own weight (mass and centre of mass from the demonstration scene) is taken out, and it
+   is moved to the tool centre point, in tool axes, exactly the quantity rt_controller computes
+   from the robot's wrist sensor (external wrench at the TCP in the TCP frame). The device frame
+   is the robot's F/T sensing frame and the TCP lies where the URDF puts it (0.150 m along z), so
+   "the same wrench means the same contact" on both sides. The TCP's twist, in tool axes, is the
+   Savitzky-Golay derivative of the binned pose. DEMO_PHASE (the ground truth) is read only for
+   demonstrations marked `labelled` in index.yaml.
+2. **Synchronisation** (5.1)-(5.6): motion and force channels of every demonstration warped onto
+   the reference demonstration by DTW (learning.dtw, the C++ kernel), with a window wide enough
+   for the length differences.
+3. **Decomposition** (insertion): the SVM action classifier trained on the labelled demonstrations
+   (their phases mapped onto the reference's time axis by their warps), Algorithm 1 on every other
+   demonstration; the split points mapped back to each demonstration's own time and compared with
+   its ground truth (read only now, for the report).
+4. **Regression** (5.14)-(5.17): insertion — the contact wrench at the TCP (6) to the corrective
+   TCP twist (6) in tool axes, over the target actions (align and insert) of every demonstration;
+   grinding — the pad's position on the plate (x, y in base_link) to the pressing force along the
+   tool axis, over the samples in contact. The number of components by BIC.
+
+Errors a user can cause (an empty, truncated or foreign log, a missing channel, demonstrations of
+another device) raise LearnError naming the file; nothing is written until the model is complete,
+so the model learned before stays as it was.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import yaml
+from scipy.signal import savgol_filter
+
+import workcell
+
+from .decomposition import ActionDecomposer, labels_from_splits
+from .dtw import Synchronisation, synchronise
+from .gmr import GmrSkill
+from .skill_model import SkillModel, SkillModelError
+
+ROOT = Path(workcell.__file__).resolve().parents[2]
+TASKS = ("insertion", "grinding")
+RATE_HZ = 100.0
+INSERTION_ACTIONS = ("approach", "align", "insert", "complete")
+# The target actions whose samples train the insertion skill: turning the peg upright into the
+# hole and pushing it down (the thesis's rotation and insertion); approaching and resting are the
+# robot's own business.
+SKILL_ACTIONS = ("insert",)
+WRENCH_NAMES = ("fx", "fy", "fz", "tx", "ty", "tz")
+TWIST_NAMES = ("vx", "vy", "vz", "wx", "wy", "wz")
+GRINDING_NAMES = ("x", "y", "fz")
+SYNC_CHANNELS = ("x", "y", "z", "angle_x", "angle_y", "angle_z", "fx", "fy", "fz", "tx", "ty", "tz")
+GRAVITY = 9.81
+DECOMPOSITION_WINDOW_S = 1.0
+EM_SAMPLE_STEP = 2
+BIC_PATIENCE = 2
+GRINDING_REG_COVAR = 3e-3
+EM_TOLERANCE = 1e-3   # scikit-learn's default: the change of the mean log-likelihood per sample
+# Grinding samples count as "in contact" above this pressing force (N)...
+CONTACT_FORCE_N = 1.0
+# ... with the pad's face within this of the plate's top (m).
+CONTACT_GAP_M = 0.003
+
+
+class LearnError(Exception):
+    """Bad input: the message names the file or the demonstration and what is wrong with it."""
+
+
+# ---- the demonstration device ------------------------------------------------------------------
+
+# The emulator's device is a rod-like body of 0.3 m and 30 mm radius (sim_bridge/src/physics.cpp,
+# add_hdd); a real one's inertia would come from its CAD model, like its mass.
+HDD_ROD_LENGTH = 0.3
+HDD_ROD_RADIUS = 0.03
+
+
+@dataclasses.dataclass(frozen=True)
+class Device:
+    """What the learner must know of the HDD: its weight and inertia (in every HDD_WRENCH reading,
+    with the contact) and where the tool centre point is in the device (= F/T sensing) frame."""
+    mass: float                  # kg
+    com: np.ndarray              # (3,) m, device frame
+    tcp_offset: np.ndarray       # (3,) m, the TCP in the device frame
+    inertia: np.ndarray          # (3,) kg m^2, principal moments about the centre of mass, device axes
+
+    @staticmethod
+    def rod_inertia(mass: float) -> np.ndarray:
+        lateral = mass * (3 * HDD_ROD_RADIUS ** 2 + HDD_ROD_LENGTH ** 2) / 12
+        return np.array([lateral, lateral, mass * HDD_ROD_RADIUS ** 2 / 2])
+
+
+def robot_tcp_offset() -> np.ndarray:
+    """The TCP in the F/T sensing frame of the robot (URDF ft_sensor -> tcp): the device's TCP."""
+    from workcell import _core
+    robot = _core.Robot()
+    q = np.zeros(6)
+    T = np.linalg.inv(robot.frame_pose(q, "ft_sensor")) @ robot.frame_pose(q, "tcp")
+    if not np.allclose(T[:3, :3], np.eye(3), atol=1e-9):
+        raise LearnError("the robot's TCP frame is turned against its F/T sensing frame: the demonstration "
+                         "device's frame no longer matches the robot's tool frame")
+    return T[:3, 3].copy()
+
+
+def device_from_scene(scene_file: Path) -> Device:
+    """The HDD of a demonstration scene (its `hdd:` block, docs/scenes.md)."""
+    try:
+        doc = yaml.safe_load(Path(scene_file).read_text())
+    except OSError as e:
+        raise LearnError(f"{scene_file}: cannot read the demonstration scene ({e.strerror})") from None
+    except yaml.YAMLError as e:
+        raise LearnError(f"{scene_file}: not YAML ({e})") from None
+    hdd = doc.get("hdd") if isinstance(doc, dict) else None
+    if not isinstance(hdd, dict) or "mass" not in hdd:
+        raise LearnError(f"{scene_file}: no 'hdd' block with the device's mass: not a demonstration scene")
+    com = np.array(hdd.get("com", [0.0, 0.0, 0.0]), dtype=float)
+    mass = float(hdd["mass"])
+    return Device(mass=mass, com=com, tcp_offset=robot_tcp_offset(), inertia=Device.rod_inertia(mass))
+
+
+# ---- the demonstration set ---------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class DemoEntry:
+    path: Path
+    task: str
+    number: int
+    labelled: bool
+
+
+def read_index(folder) -> tuple[dict, list[DemoEntry]]:
+    """index.yaml of a demonstration set (workcell.demonstration.generate): header and entries."""
+    folder = Path(folder)
+    index = folder / "index.yaml"
+    if not folder.is_dir():
+        raise LearnError(f"--demos {folder}: no such folder")
+    try:
+        doc = yaml.safe_load(index.read_text())
+    except FileNotFoundError:
+        raise LearnError(f"{index}: missing: {folder} is not a demonstration set "
+                         "(make one with tools/workcell demonstrate --out DIR)") from None
+    except yaml.YAMLError as e:
+        raise LearnError(f"{index}: not YAML ({e})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("demonstrations"), list):
+        raise LearnError(f"{index}: no 'demonstrations' list: not a demonstration set index")
+    entries = []
+    for k, e in enumerate(doc["demonstrations"]):
+        if not isinstance(e, dict) or not {"file", "task"} <= set(e):
+            raise LearnError(f"{index}: demonstration {k} lacks 'file' or 'task'")
+        entries.append(DemoEntry(path=folder / str(e["file"]), task=str(e["task"]),
+                                 number=int(e.get("demonstration", k)), labelled=bool(e.get("labelled", False))))
+    return doc, entries
+
+
+def scene_of(header: dict, task: str, index_path: Path) -> Path:
+    scenes = header.get("scenes") or {}
+    if task not in scenes:
+        raise LearnError(f"{index_path}: no scene listed for task {task} (scenes: {dict(scenes)})")
+    return ROOT / scenes[task]
+
+
+# ---- one demonstration ---------------------------------------------------------------------------
+
+@dataclasses.dataclass(eq=False)
+class Demonstration:
+    """One demonstration on a uniform grid of simulated time, in the robot's terms."""
+    name: str                     # the log's file name
+    task: str
+    labelled: bool
+    times: np.ndarray             # (n,) s since the first motion-capture frame
+    tcp_position: np.ndarray      # (n, 3) base_link
+    tcp_rotation: np.ndarray      # (n, 3, 3) tool axes in base_link
+    wrench_tool: np.ndarray       # (n, 6) contact wrench at the TCP, tool axes: what the environment exerts
+    twist_tool: np.ndarray        # (n, 6) TCP velocity [v; w], tool axes
+    contact_wrench_base: np.ndarray  # (n, 6) the same contact wrench in base axes (at the TCP)
+    entry: DemoEntry
+    start_s: float                # simulated time of the first sample
+    device: str                   # what recorded it: the tracked body and its marker count
+    phase_starts: np.ndarray | None = None  # (k,) s since start_s, ground truth; read by load_labels()
+
+    def __len__(self):
+        return len(self.times)
+
+    @property
+    def rate(self) -> float:
+        return 1.0 / (self.times[1] - self.times[0])
+
+    def sync_channels(self) -> np.ndarray:
+        """Motion and force for DTW and the classifier: TCP position, the tool axis' direction
+        angles to the base axes (Fig. 5.8), contact force and torque in base axes. (n, 12)."""
+        angles = np.arccos(np.clip(self.tcp_rotation[:, :, 2], -1.0, 1.0))
+        return np.hstack([self.tcp_position, angles, self.contact_wrench_base])
+
+    def load_labels(self) -> "Demonstration":
+        """Read the ground truth (DEMO_PHASE): for the labelled training demonstrations, and for the
+        others only once they have been decomposed, to score the split points."""
+        self.phase_starts = read_phase_starts(self.entry, self.start_s)
+        return self
+
+    def split_samples(self) -> np.ndarray:
+        """The ground-truth split points as sample indices: the first sample of each phase after
+        the first."""
+        if self.phase_starts is None:
+            raise LearnError(f"{self.name}: no phase labels read")
+        return np.searchsorted(self.times, self.phase_starts[1:] - 0.5 / self.rate)
+
+
+def _read(path: Path, channel: str):
+    """One channel through workcell.logfile (the reference reader), truncation and corruption as errors."""
+    from workcell import logfile
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", logfile.LogTruncatedWarning)
+        warnings.simplefilter("error", logfile.LogCorruptWarning)
+        try:
+            ch = logfile.read_channel(path, channel)
+        except (logfile.LogTruncatedWarning, logfile.LogCorruptWarning) as w:
+            raise LearnError(f"{w}: record the demonstration again") from None
+        except logfile.LogError as e:
+            raise LearnError(str(e)) from None
+        except UserWarning as w:  # events that did not decode
+            raise LearnError(f"{path}: {w}") from None
+    if len(ch) < 2:
+        raise LearnError(f"{path}: only {len(ch)} message(s) on {channel}")
+    return ch
+
+
+# Reading a demonstration through logfile.read_channel decodes ~15,000 messages one by one in
+# Python (0.3 s a log; 20 s of the 30 s budget for 60). The two channels the learner needs have
+# the same layout in every message of a log (fixed-size arrays, one frame name, one marker count),
+# so their fields sit at fixed byte offsets: they are read as numpy columns, after the log's first
+# and last message of each layout were decoded by the generated types and found equal to the
+# columns, so that a change of the message types gives an error, never wrong numbers.
+
+def _log_events(path: Path, channels: set) -> dict:
+    """The data of every event on `channels`, one pass, truncation and corruption as errors."""
+    from workcell import logfile
+    found = {c: [] for c in channels}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", logfile.LogTruncatedWarning)
+        warnings.simplefilter("error", logfile.LogCorruptWarning)
+        try:
+            with logfile.EventReader(path) as reader:
+                for event in reader.events(lambda name: name in channels):
+                    found[event.channel].append(event.data)
+                present = dict(reader.channel_counts)
+        except (logfile.LogTruncatedWarning, logfile.LogCorruptWarning) as w:
+            raise LearnError(f"{w}: record the demonstration again") from None
+        except logfile.LogError as e:
+            raise LearnError(str(e)) from None
+    for c in channels:
+        if len(found[c]) < 2:
+            listing = ", ".join(sorted(present)) or "none, the log is empty"
+            raise LearnError(f"{path}: {len(found[c])} message(s) on {c}; the demonstrator's log has thousands "
+                             f"(channels present: {listing})")
+    return found
+
+
+def _string_end(data: bytes, at: int) -> int:
+    return at + 4 + int.from_bytes(data[at:at + 4], "big")
+
+
+def _wrench_layout(data: bytes) -> dict:
+    """Byte offsets of wrench_t's fields: fingerprint, utime, seq, frame, force[3], torque[3]."""
+    f = _string_end(data, 24)
+    return {"utime": (8, 1, ">i8"), "force": (f, 3, ">f8"), "torque": (f + 24, 3, ">f8")}
+
+
+def _mocap_layout(data: bytes) -> dict:
+    """Byte offsets of mocap_t's fields: ..., body, num_markers, positions, visible, body_pose."""
+    b = _string_end(data, 24)
+    markers = int.from_bytes(data[b:b + 4], "big", signed=True)
+    pose = b + 4 + 25 * markers
+    return {"utime": (8, 1, ">i8"), "position": (pose + 8, 3, ">f8"), "orientation": (pose + 32, 4, ">f8"),
+            "num_markers": (b, 1, ">i4")}
+
+
+def _columns(path: Path, channel: str, packets: list, msg_cls, layout_of) -> dict:
+    """The fields of `packets` as numpy columns, checked against the generated decoder."""
+    from workcell import lcmtypes
+    fingerprint = msg_cls._get_packed_fingerprint()
+    first = packets[0]
+    size = len(first)
+    if any(len(p) != size for p in packets) or any(p[:8] != fingerprint for p in (packets[0], packets[-1])):
+        raise LearnError(f"{path}: the messages on {channel} are not all {msg_cls.__name__} of one layout "
+                         "(another device, or another message type on the channel)")
+    raw = np.frombuffer(b"".join(packets), dtype=np.uint8).reshape(len(packets), size)
+    if np.any(raw[:, :8] != np.frombuffer(fingerprint, np.uint8)):
+        raise LearnError(f"{path}: some messages on {channel} are not {msg_cls.__name__}")
+    columns = {}
+    for name, (offset, count, dtype) in layout_of(first).items():
+        width = np.dtype(dtype).itemsize * count
+        values = np.ascontiguousarray(raw[:, offset:offset + width]).view(dtype).reshape(len(packets), count)
+        values = values.astype(np.int64 if dtype.startswith(">i") else np.float64)
+        columns[name] = values[:, 0] if count == 1 else values
+    decoded = []
+    for row in (0, len(packets) - 1):
+        try:
+            msg = lcmtypes.decode(packets[row], msg_cls)
+        except ValueError as e:
+            raise LearnError(f"{path}: message {row} on {channel}: {e}") from None
+        if not _agrees(msg, columns, row):
+            raise LearnError(f"{path}: {channel} does not have the layout this reader knows for "
+                             f"{msg_cls.__name__}: update workcell.learning.pipeline for the new message type")
+        decoded.append(msg)
+    return columns, decoded[0]
+
+
+def _agrees(msg, columns: dict, row: int) -> bool:
+    reference = {"utime": msg.utime}
+    if hasattr(msg, "force"):
+        reference.update(force=msg.force, torque=msg.torque)
+    else:
+        reference.update(position=msg.body_pose.position, orientation=msg.body_pose.orientation,
+                         num_markers=msg.num_markers)
+    return all(np.array_equal(np.asarray(columns[k][row]), np.asarray(v, dtype=columns[k].dtype))
+               for k, v in reference.items())
+
+
+def _bins(stamps: np.ndarray, grid: np.ndarray, rate: float) -> np.ndarray:
+    """For each sample time, the bin [t - 0.5/rate, t + 0.5/rate) it falls in (-1 outside)."""
+    index = np.floor((stamps - grid[0]) * rate + 0.5).astype(np.int64)
+    index[(index < 0) | (index >= len(grid))] = -1
+    return index
+
+
+def _bin_mean(values: np.ndarray, index: np.ndarray, n: int, what: str, path: Path) -> np.ndarray:
+    """Mean of the values in each bin; empty bins (lost data) interpolated from their neighbours."""
+    keep = index >= 0
+    flat = values.reshape(len(values), -1)[keep]
+    counts = np.bincount(index[keep], minlength=n).astype(float)
+    sums = np.zeros((n, flat.shape[1]))
+    np.add.at(sums, index[keep], flat)
+    have = counts > 0
+    if have.sum() < 0.9 * n:
+        raise LearnError(f"{path}: {what} covers only {100 * have.mean():.0f} % of the demonstration: data lost")
+    out = sums[have] / counts[have][:, None]
+    samples = np.flatnonzero(have)
+    full = np.stack([np.interp(np.arange(n), samples, out[:, j]) for j in range(out.shape[1])], axis=1)
+    return full.reshape((n,) + values.shape[1:])
+
+
+def quaternions_to_matrices(q: np.ndarray) -> np.ndarray:
+    """(n, 4) w x y z -> (n, 3, 3)."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)], axis=1)
+
+
+def _orthonormalise(M: np.ndarray) -> np.ndarray:
+    """The nearest rotations to averaged rotation matrices (SVD)."""
+    U, _, Vt = np.linalg.svd(M)
+    D = np.ones((len(M), 3))
+    D[:, 2] = np.sign(np.linalg.det(U @ Vt))
+    return U @ (D[:, :, None] * Vt)
+
+
+def angular_velocity(R: np.ndarray, dt: float) -> np.ndarray:
+    """World-axes angular velocity of a rotation series, central differences: (n, 3)."""
+    n = len(R)
+    nxt, prv = np.minimum(np.arange(n) + 1, n - 1), np.maximum(np.arange(n) - 1, 0)
+    span = (nxt - prv) * dt
+    dR = np.einsum("nij,nkj->nik", R[nxt], R[prv])   # R_next R_prev^T
+    # Rotation vector of each (small) relative rotation.
+    cos = np.clip((np.trace(dR, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    angle = np.arccos(cos)
+    axis = np.stack([dR[:, 2, 1] - dR[:, 1, 2], dR[:, 0, 2] - dR[:, 2, 0], dR[:, 1, 0] - dR[:, 0, 1]], axis=1)
+    scale = np.where(angle > 1e-9, angle / np.maximum(2 * np.sin(angle), 1e-300), 0.5)
+    return axis * scale[:, None] / span[:, None]
+
+
+def inertial_wrench(device: Device, R: np.ndarray, origin: np.ndarray, omega: np.ndarray, window: int,
+                    dt: float) -> np.ndarray:
+    """What accelerating the device adds to the reading, in device axes about its origin: the
+    reading is m (g - a) - I alpha - c x m a + contact (the hand holds the device above the sensor),
+    so m a and I alpha + c x m a are added back. a: the centre of mass's acceleration, alpha the
+    angular acceleration, both Savitzky-Golay derivatives of the binned motion capture."""
+    com = origin + np.einsum("nij,j->ni", R, device.com)
+    a = savgol_filter(com, window, 2, deriv=2, delta=dt, axis=0, mode="interp")
+    alpha = savgol_filter(omega, window, 2, deriv=1, delta=dt, axis=0, mode="interp")
+    a_dev = np.einsum("nji,nj->ni", R, a)
+    alpha_dev = np.einsum("nji,nj->ni", R, alpha)
+    omega_dev = np.einsum("nji,nj->ni", R, omega)
+    I = device.inertia
+    euler = I * alpha_dev + np.cross(omega_dev, I * omega_dev)
+    return np.hstack([device.mass * a_dev, euler + np.cross(device.com, device.mass * a_dev)])
+
+
+def read_demonstration(entry: DemoEntry, device: Device, rate: float = RATE_HZ) -> Demonstration:
+    """One demonstration log on a `rate` Hz grid (module docstring, stage 1). DEMO_PHASE is read
+    here only for a labelled demonstration."""
+    path = entry.path
+    if not path.exists():
+        raise LearnError(f"{path}: listed in index.yaml but missing")
+    if path.stat().st_size == 0:
+        raise LearnError(f"{path}: empty log")
+    from workcell import lcmtypes
+    packets = _log_events(path, {"HDD_MOCAP", "HDD_WRENCH"})
+    mocap, first_frame = _columns(path, "HDD_MOCAP", packets["HDD_MOCAP"], lcmtypes.mocap_t, _mocap_layout)
+    wrench, first = _columns(path, "HDD_WRENCH", packets["HDD_WRENCH"], lcmtypes.wrench_t, _wrench_layout)
+    if first.frame != "hdd":
+        raise LearnError(f"{path}: HDD_WRENCH is in frame '{first.frame}', not the device's 'hdd'")
+    mocap_t = mocap["utime"] * 1e-6
+    wrench_t = wrench["utime"] * 1e-6
+    start, end = mocap_t[0], min(mocap_t[-1], wrench_t[-1])
+    n = int(math.floor((end - start) * rate)) + 1
+    if n < 2 * rate * 0.5:
+        raise LearnError(f"{path}: only {end - start:.3f} s of motion capture and wrench together")
+    grid = start + np.arange(n) / rate
+    R_frames = quaternions_to_matrices(mocap["orientation"])
+    mocap_bins = _bins(mocap_t, grid, rate)
+    position = _bin_mean(mocap["position"], mocap_bins, n, "motion capture", path)
+    R = _orthonormalise(_bin_mean(R_frames, mocap_bins, n, "motion capture", path))
+    dt = 1.0 / rate
+    window = max(5, int(round(0.09 * rate)) | 1)  # ~90 ms: the binned pose still carries mm/10 noise
+    w_base = savgol_filter(angular_velocity(R, dt), window, 2, axis=0, mode="interp")
+    inertial = inertial_wrench(device, R, position, w_base, window, dt)   # (n, 6) device axes
+    # Per reading: the weight out with the nearest frame's orientation, the inertia of its bin.
+    nearest = np.clip(np.searchsorted(mocap_t, wrench_t), 0, len(mocap_t) - 1)
+    weight_dev = np.einsum("nji,j->ni", R_frames[nearest], np.array([0.0, 0.0, -device.mass * GRAVITY]))
+    wrench_bins = _bins(wrench_t, grid, rate)
+    in_bin = np.clip(wrench_bins, 0, n - 1)
+    force = wrench["force"] - weight_dev + inertial[in_bin, :3]
+    torque = wrench["torque"] - np.cross(device.com, weight_dev) + inertial[in_bin, 3:]
+    # What the environment exerts on the tool (the sensor reads what the tool transmits: with the
+    # weight and inertia out, the contact), torque about the TCP: tau_tcp = tau_s + (p_s - p_tcp) x f.
+    torque_at_tcp = torque + np.cross(-device.tcp_offset, force)
+    force = _bin_mean(force, wrench_bins, n, "the wrench", path)
+    torque_tcp = _bin_mean(torque_at_tcp, wrench_bins, n, "the wrench", path)
+    wrench_tool = np.hstack([force, torque_tcp])
+    tcp = position + np.einsum("nij,j->ni", R, device.tcp_offset)
+    wrench_base = np.hstack([np.einsum("nij,nj->ni", R, force), np.einsum("nij,nj->ni", R, torque_tcp)])
+    v_base = savgol_filter(tcp, window, 2, deriv=1, delta=dt, axis=0, mode="interp")
+    twist_tool = np.hstack([np.einsum("nji,nj->ni", R, v_base), np.einsum("nji,nj->ni", R, w_base)])
+    demo = Demonstration(name=path.name, task=entry.task, labelled=entry.labelled, times=grid - start,
+                         tcp_position=tcp, tcp_rotation=R, wrench_tool=wrench_tool,
+                         twist_tool=twist_tool,
+                         contact_wrench_base=wrench_base, entry=entry, start_s=float(start),
+                         device=f"{first_frame.body} with {first_frame.num_markers} markers")
+    if entry.labelled:
+        demo.load_labels()
+    return demo
+
+
+def read_phase_starts(entry: DemoEntry, start_s: float) -> np.ndarray:
+    """The ground truth: the simulated times (s, from start_s) at which each phase began."""
+    phases = _read(entry.path, "DEMO_PHASE")
+    starts = sorted({(m.utime, m.phase, m.phase_name) for m in phases.messages})
+    names = [name for _, _, name in starts]
+    if entry.task == "insertion" and names != list(INSERTION_ACTIONS):
+        raise LearnError(f"{entry.path}: DEMO_PHASE gives {' > '.join(names)}, not the insertion's "
+                         f"{' > '.join(INSERTION_ACTIONS)}")
+    return np.array([u * 1e-6 - start_s for u, _, _ in starts])
+
+
+# ---- the insertion ------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class SplitScore:
+    """Split-point errors of the decomposed demonstrations against their ground truth."""
+    errors_samples: np.ndarray   # (demonstrations, k - 1), predicted - true, in samples of rate Hz
+    rate: float
+
+    @property
+    def mean_samples(self) -> float:
+        return float(np.mean(np.abs(self.errors_samples)))
+
+    @property
+    def max_samples(self) -> float:
+        return float(np.max(np.abs(self.errors_samples)))
+
+    @property
+    def mean_s(self) -> float:
+        return self.mean_samples / self.rate
+
+    @property
+    def max_s(self) -> float:
+        return self.max_samples / self.rate
+
+    def per_split(self) -> np.ndarray:
+        """Mean |error| per split point, samples."""
+        return np.mean(np.abs(self.errors_samples), axis=0)
+
+
+@dataclasses.dataclass
+class InsertionResult:
+    demonstrations: list
+    sync: Synchronisation
+    decomposer: ActionDecomposer
+    splits: list                  # per demonstration: its k - 1 split points (own samples)
+    predicted: list               # indices of the demonstrations that were decomposed by the SVM
+    score: SplitScore | None
+    skill: GmrSkill
+    model: SkillModel
+    training_samples: int
+
+
+def _window_for(demos: Sequence[Demonstration], reference: int) -> int:
+    """The DTW band r: the largest length difference to the reference plus 10 % of its length."""
+    n_ref = len(demos[reference])
+    return max(abs(len(d) - n_ref) for d in demos) + int(0.1 * n_ref)
+
+
+def reference_to_own(path: np.ndarray, ref_index: int) -> int:
+    """The demonstration sample a reference sample maps to: the first one the path matches to it."""
+    hits = path[path[:, 0] >= ref_index]
+    return int(hits[0, 1]) if len(hits) else int(path[-1, 1])
+
+
+def own_to_reference(path: np.ndarray, own_index: int) -> int:
+    """The reference sample a demonstration sample maps to: the first one matched to it."""
+    hits = path[path[:, 1] >= own_index]
+    return int(hits[0, 0]) if len(hits) else int(path[-1, 0])
+
+
+def synchronise_demonstrations(demos: Sequence[Demonstration], reference: int) -> Synchronisation:
+    if not 0 <= reference < len(demos):
+        raise LearnError(f"--reference {reference}: there are {len(demos)} demonstrations (0..{len(demos) - 1})")
+    channels = [d.sync_channels() for d in demos]
+    try:
+        return synchronise(channels, reference=reference, window=_window_for(demos, reference))
+    except ValueError as e:
+        raise LearnError(f"synchronisation: {e}") from None
+
+
+def train_decomposer(demos: Sequence[Demonstration], sync: Synchronisation, labelled: Sequence[int],
+                     actions=INSERTION_ACTIONS) -> ActionDecomposer:
+    """The SVM classifier on the labelled demonstrations, on the reference's time axis."""
+    if len(labelled) < 1:
+        raise LearnError("no labelled demonstrations to train the decomposition on (index.yaml marks "
+                         "none 'labelled: true')")
+    n_ref = len(sync.aligned[0])
+    X, Y = [], []
+    for k in labelled:
+        own = demos[k].split_samples()
+        on_ref = [own_to_reference(sync.warps[k].path, int(s)) for s in own]
+        on_ref = np.maximum.accumulate(np.clip(on_ref, 1, n_ref - 1))
+        if np.any(np.diff(on_ref) <= 0):   # two phase starts warped onto one reference sample
+            continue
+        X.append(sync.aligned[k])
+        Y.append(labels_from_splits(n_ref, on_ref))
+    if not X:
+        raise LearnError("the labelled demonstrations' phases do not survive synchronisation (every one "
+                         "collapses two phase starts onto one reference sample)")
+    # A window of about 1 s (half an action), resampled to 6 samples per channel: chosen on the
+    # full set (60 demonstrations; 0.3 s windows doubled the largest split-point error).
+    rate = demos[0].rate
+    window = int(round(DECOMPOSITION_WINDOW_S * rate)) | 1
+    decomposer = ActionDecomposer(actions, window=window, feature_points=6, C=10.0, training_stride=2)
+    return decomposer.fit(X, Y)
+
+
+def decompose(demo_index: int, sync: Synchronisation, decomposer: ActionDecomposer) -> np.ndarray:
+    """Algorithm 1 on the synchronised demonstration, the splits mapped back to its own samples."""
+    on_ref = decomposer.predict(sync.aligned[demo_index])
+    path = sync.warps[demo_index].path
+    return np.array([reference_to_own(path, int(p)) for p in on_ref], dtype=int)
+
+
+def skill_samples(demo: Demonstration, splits: np.ndarray, actions=INSERTION_ACTIONS,
+                  targets=SKILL_ACTIONS) -> tuple[np.ndarray, np.ndarray]:
+    """The (wrench, twist) pairs of the target actions of one demonstration."""
+    bounds = np.concatenate([[0], splits, [len(demo)]])
+    rows = np.concatenate([np.arange(bounds[i], bounds[i + 1]) for i, a in enumerate(actions) if a in targets])
+    return demo.wrench_tool[rows], demo.twist_tool[rows]
+
+
+def fit_skill(X: np.ndarray, Y: np.ndarray, max_components: int, step: int = EM_SAMPLE_STEP,
+              reg_covar: float = 1e-6, random_state: int = 0) -> GmrSkill:
+    """GMM by EM with k-means initialisation; the number of components by BIC, trying 1, 2, ...
+    up to max_components and stopping once BIC has risen BIC_PATIENCE times in a row. EM sees
+    every step-th sample: the velocities are ~90 ms Savitzky-Golay estimates, so samples 10 ms
+    apart repeat each other (BIC counts samples as independent), and EM takes a fraction of the time."""
+    X, Y = X[::step], Y[::step]
+    best, bic, rises = None, {}, 0
+    for k in range(1, min(max_components, len(X)) + 1):
+        try:
+            skill = GmrSkill(n_components=k, tol=EM_TOLERANCE, reg_covar=reg_covar,
+                             random_state=random_state).fit(X, Y)
+        except ValueError as e:
+            if best is None:
+                raise LearnError(f"the regression failed: {e}") from None
+            break  # e.g. a component that collapsed: keep the best so far
+        bic[k] = skill.bic_[k]
+        if best is None or bic[k] < min(v for j, v in bic.items() if j != k):
+            best, rises = skill, 0
+        else:
+            rises += 1
+            if rises >= BIC_PATIENCE:
+                break
+    best.bic_ = bic
+    return best
+
+
+def learn_insertion(demos: Sequence[Demonstration], *, reference: int = 0, max_components: int = 10,
+                    score: bool = True, seq: int = 0,
+                    stage: Callable[[str], None] = lambda name: None) -> InsertionResult:
+    """Synchronise, decompose, regress (module docstring). The labelled demonstrations carry their
+    phases; the others are decomposed, and with `score` their ground truth is read afterwards to
+    score the split points. `stage(name)` is called as each stage starts (progress); `seq` is the
+    model's version."""
+    demos = list(demos)
+    check_same_device(demos)
+    labelled = [k for k, d in enumerate(demos) if d.labelled]
+    others = [k for k, d in enumerate(demos) if not d.labelled]
+    stage("synchronising (DTW)")
+    sync = synchronise_demonstrations(demos, reference)
+    stage("training the SVM decomposition")
+    decomposer = train_decomposer(demos, sync, labelled)
+    stage("decomposing (Algorithm 1)")
+    splits = [None] * len(demos)
+    for k in labelled:
+        splits[k] = demos[k].split_samples()
+    for k in others:
+        splits[k] = decompose(k, sync, decomposer)
+    split_score = None
+    if score and others:
+        stage("scoring the split points")
+        errors = [splits[k] - demos[k].load_labels().split_samples() for k in others]
+        split_score = SplitScore(np.array(errors), demos[0].rate)
+    stage("regression (GMM/GMR, BIC)")
+    X, Y = zip(*(skill_samples(d, s) for d, s in zip(demos, splits)))
+    X, Y = np.concatenate(X), np.concatenate(Y)
+    skill = fit_skill(X, Y, max_components)
+    model = SkillModel.from_skill(skill, name="peg_in_hole", frame="tool", variable_names=WRENCH_NAMES + TWIST_NAMES,
+                                  seq=seq)
+    return InsertionResult(demos, sync, decomposer, splits, others, split_score, skill, model, len(X))
+
+
+def check_same_device(demos: Sequence[Demonstration]) -> None:
+    """All demonstrations recorded by the same device (tracked body, marker set): the channels of
+    one must mean what they mean in the others."""
+    first = demos[0]
+    for d in demos[1:]:
+        if d.device != first.device:
+            raise LearnError(f"{d.entry.path}: recorded by {d.device}, {first.entry.path} by {first.device}: "
+                             "demonstrations of different devices (different dimensions) cannot be learned together")
+
+
+# ---- grinding -----------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class GrindingResult:
+    demonstrations: list
+    skill: GmrSkill
+    model: SkillModel
+    training_samples: int
+    inputs: np.ndarray            # (N, 2) the pad's x, y in contact
+    forces: np.ndarray            # (N,) the pressing force there
+
+
+def pressing_force(demo: Demonstration) -> np.ndarray:
+    """The force the pad presses onto the work along the tool axis (N): the opposite of what the
+    environment exerts on the tool along tool z."""
+    return -demo.wrench_tool[:, 2]
+
+
+def grinding_samples(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) of the TCP and the pressing force, over the samples in contact."""
+    force = pressing_force(demo)
+    contact = force > CONTACT_FORCE_N
+    return demo.tcp_position[contact, :2], force[contact]
+
+
+def learn_grinding(demos: Sequence[Demonstration], *, max_components: int = 12, seq: int = 0,
+                   stage: Callable[[str], None] = lambda name: None) -> GrindingResult:
+    """Pose on the plate -> pressing force (module docstring, stage 4)."""
+    demos = list(demos)
+    check_same_device(demos)
+    stage("selecting the contact samples")
+    X, Y = [], []
+    for d in demos:
+        x, y = grinding_samples(d)
+        if len(x) < 10:
+            raise LearnError(f"{d.entry.path}: the pad pressed on the work in only {len(x)} samples: not a grinding demonstration")
+        X.append(x)
+        Y.append(y)
+    X, Y = np.concatenate(X), np.concatenate(Y)
+    stage("regression (GMM/GMR, BIC)")
+    # Samples 1 mm apart along the strokes: every 4th is plenty for the map. Every demonstration
+    # runs along the same diagonal, so EM makes components a few tenths of a millimetre thin
+    # across it, and the map jumps by 10 N a millimetre off the line; a covariance floor of
+    # GRINDING_REG_COVAR (standardised: about 3 mm on the plate, 0.4 N) keeps it as smooth as a
+    # 60 mm pad's intention can be.
+    skill = fit_skill(X, Y[:, None], max_components, step=4, reg_covar=GRINDING_REG_COVAR)
+    model = SkillModel.from_skill(skill, name="grinding", frame="base_link", variable_names=GRINDING_NAMES, seq=seq)
+    return GrindingResult(demos, skill, model, len(X), X, Y)
