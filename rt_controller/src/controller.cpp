@@ -99,6 +99,7 @@ ControllerConfig load_controller_config(const std::string& path, const core::Rob
   if (const YAML::Node h = root["hybrid"]) {
     c.force_gain = number(h, "force_gain", "hybrid.force_gain", c.force_gain);
     c.pose_gain = number(h, "pose_gain", "hybrid.pose_gain", c.pose_gain);
+    c.skill_filter = number(h, "skill_filter", "hybrid.skill_filter", c.skill_filter);
   }
   return c;
 }
@@ -366,6 +367,7 @@ void Controller::apply_pending() noexcept {
         force_axes_[i] = c.mode == controller_command_t::MODE_HYBRID_FORCE && c.force_axes[i];
       }
       twist_.setZero();
+      skill_wrench_.setZero();
       mode_ = c.mode;
       break;
     default:
@@ -494,13 +496,30 @@ void Controller::run_cartesian(double dt, double t) noexcept {
     } else {
       limits_ |= controller_status_t::LIMIT_COMMAND_TIMEOUT;
     }
+    // The skill model reads a low-passed wrench (skill_filter): as it was learned, and without a
+    // fast loop through the payload's inertia.
+    const double a = config_.skill_filter > 0.0 ? dt / (config_.skill_filter + dt) : 1.0;
+    skill_wrench_ += a * (external_tool - skill_wrench_);
     Vector6 corrective = Vector6::Zero();
-    if (skill_.configured() && skill_.predict(external_tool.data(), corrective.data()) != Status::kOk) corrective.setZero();
+    Vector6 force_reference = force_reference_;
+    if (skill_kind_ == SkillKind::kWrenchToTwist) {
+      // Queries clamped into the wrenches the model was learned on: beyond them GMR extrapolates.
+      Vector6 query;
+      for (int i = 0; i < 6; ++i) query[i] = std::clamp(skill_wrench_[i], skill_.input_low(i), skill_.input_high(i));
+      if (skill_.predict(query.data(), corrective.data()) != Status::kOk) corrective.setZero();
+    } else if (skill_kind_ == SkillKind::kPoseToForce && force_axes_[2]) {
+      // The pressing force the model gives at the TCP's place on the work (clamped onto the area
+      // it was learned on); the command's own reference where it cannot be evaluated.
+      const double xy[2] = {std::clamp(tcp.translation().x(), skill_.input_low(0), skill_.input_high(0)),
+                            std::clamp(tcp.translation().y(), skill_.input_low(1), skill_.input_high(1))};
+      double fz = 0.0;
+      if (skill_.predict(xy, &fz) == Status::kOk) force_reference[2] = fz;
+    }
     for (int i = 0; i < 6; ++i) {
       // The sensor reads what the environment pushes on the tool; the tool applies the opposite.
       const double applied = -external_tool[i];
       if (force_axes_[i]) corrective[i] = 0.0;
-      twist_tool[i] = force_axes_[i] ? config_.force_gain * (force_reference_[i] - applied) : twist_tool[i] + corrective[i];
+      twist_tool[i] = force_axes_[i] ? config_.force_gain * (force_reference[i] - applied) : twist_tool[i] + corrective[i];
     }
     if (!path_motion_) {  // the skill model's correction moves the held pose itself (Fig. 5.6)
       hold_pose_.translation() += R * corrective.head<3>() * dt;
@@ -523,12 +542,23 @@ void Controller::run_cartesian(double dt, double t) noexcept {
 
 bool Controller::set_skill_model(const skill_model_t& m) {
   std::string why;
-  if (m.input_dim != 6 || m.output_dim != 6) {
-    why = "skill model '" + m.name + "': expected 6 inputs (wrench) and 6 outputs (twist), got " +
-          std::to_string(m.input_dim) + " and " + std::to_string(m.output_dim);
+  SkillKind kind = SkillKind::kNone;
+  const bool names_are = m.dim == 3 && static_cast<int>(m.variable_names.size()) == 3 && m.variable_names[0] == "x" &&
+                         m.variable_names[1] == "y" && m.variable_names[2] == "fz";
+  if (m.input_dim == 6 && m.output_dim == 6) {
+    kind = SkillKind::kWrenchToTwist;
+  } else if (m.input_dim == 2 && m.output_dim == 1 && names_are) {
+    kind = SkillKind::kPoseToForce;
+  } else if (m.input_dim == 2 && m.output_dim == 1) {
+    why = "skill model '" + m.name + "': a 2 -> 1 model must name its variables x, y (the TCP in base_link) and fz";
   } else {
+    why = "skill model '" + m.name + "': expected 6 inputs (wrench) and 6 outputs (twist), or inputs x, y and "
+          "output fz; got " + std::to_string(m.input_dim) + " and " + std::to_string(m.output_dim);
+  }
+  if (why.empty()) {
     try {
       skill_.configure(m);
+      skill_kind_ = kind;
     } catch (const std::exception& e) {
       why = "skill model '" + m.name + "': " + e.what();
     }

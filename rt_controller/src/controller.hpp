@@ -55,6 +55,11 @@ struct ControllerConfig {
   std::string payload_file;               // F/T identification result; empty = no compensation
   double force_gain = 0.002;              // m/(N·s) and rad/(N·m·s): hybrid force admittance per axis
   double pose_gain = 20.0;                // 1/s: how fast a Cartesian reference pulls back to its path
+  // s: time constant of the first-order low-pass on the wrench the skill model reads (0 = none).
+  // The models are learned from wrenches averaged over ~10 ms bins, and an unfiltered 1 kHz
+  // wrench closes a fast loop through the payload's inertia (the correction accelerates the tool,
+  // its inertia shows on the sensor, the model answers).
+  double skill_filter = 0.0;
 };
 
 // Reads the controller's YAML configuration; throws std::runtime_error naming file, line and field.
@@ -71,8 +76,12 @@ class Controller {
   bool submit(const controller_command_t& command);
   void set_wrench(const wrench_t& wrench);
   void set_obstacles(const obstacle_list_t& obstacles);
-  // A skill model (GMM, wrench -> corrective TCP twist in the tool frame, 6 -> 6) for
-  // MODE_HYBRID_FORCE; false (and a reason in the status) for a malformed one.
+  // A skill model for MODE_HYBRID_FORCE, one of two kinds (chosen by its dimensions and names):
+  // wrench -> corrective TCP twist in the tool frame (6 -> 6), added on the position axes; or
+  // pose -> force, inputs ("x", "y") the TCP's position in base_link and output ("fz"), which
+  // replaces force_reference[2] every cycle while tool z is force-controlled (grinding, Fig.
+  // 5.13). False (and a reason in the status) for any other or a malformed one; the previous
+  // model stays.
   bool set_skill_model(const skill_model_t& model);
 
   // One servo cycle: the command answering `status`.
@@ -116,7 +125,10 @@ class Controller {
   bool path_motion_ = false;
   Eigen::Matrix<double, 6, 1> force_reference_ = Eigen::Matrix<double, 6, 1>::Zero();
   bool force_axes_[6] = {false, false, false, false, false, false};
+  enum class SkillKind { kNone, kWrenchToTwist, kPoseToForce };
   GmrModel skill_;
+  SkillKind skill_kind_ = SkillKind::kNone;
+  Eigen::Matrix<double, 6, 1> skill_wrench_ = Eigen::Matrix<double, 6, 1>::Zero();  // low-passed, tool frame
   void run_cartesian(double dt, double t) noexcept;
   VelocityOtg otg_;
   std::unique_ptr<CollisionFilter> filter_;

@@ -4,6 +4,7 @@
 
 #include <Eigen/Cholesky>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -84,7 +85,22 @@ void GmrModel::configure(int K, int dx, int dy, const double* weights, const dou
     fail("weights sum to " + std::to_string(weight_sum) + ", must be 1 within 1e-6");
   }
 
+  std::array<double, kMaxDim> low, high;
+  low.fill(std::numeric_limits<double>::infinity());
+  high.fill(-std::numeric_limits<double>::infinity());
+  for (int k = 0; k < K; ++k) {
+    if (weights[k] == 0.0) continue;
+    for (int i = 0; i < dx; ++i) {
+      const double mu = means[static_cast<std::ptrdiff_t>(k) * D + i];
+      const double sigma = std::sqrt(covariances[(static_cast<std::ptrdiff_t>(k) * D + i) * D + i]);
+      low[i] = std::min(low[i], mu - 3.0 * sigma);
+      high[i] = std::max(high[i], mu + 3.0 * sigma);
+    }
+  }
+
   components_ = *built;
+  input_low_ = low;
+  input_high_ = high;
   num_components_ = kept;
   input_dim_ = dx;
   output_dim_ = dy;

@@ -40,6 +40,12 @@ class GmrModel {
   // no model is configured, y untouched.
   Status predict(const double* x, double* y) const noexcept;
 
+  // The box the mixture covers: per input variable, the smallest mu - 3 sigma and the largest
+  // mu + 3 sigma over the components. GMR interpolates within its data; far outside it extrapolates
+  // one component's linear regression without bound, so a caller may clamp its queries into this.
+  double input_low(int i) const { return input_low_[i]; }
+  double input_high(int i) const { return input_high_[i]; }
+
   bool configured() const { return num_components_ > 0; }
   int num_components() const { return num_components_; }  // components with weight > 0
   int input_dim() const { return input_dim_; }
@@ -59,6 +65,7 @@ class GmrModel {
   int input_dim_ = 0;
   int output_dim_ = 0;
   std::array<Component, kMaxComponents> components_;
+  std::array<double, kMaxDim> input_low_{}, input_high_{};
 };
 
 }  // namespace workcell::rt

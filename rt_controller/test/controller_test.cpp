@@ -102,6 +102,37 @@ class ControllerCycle : public ::testing::Test {
     controller_.set_obstacles(list);
   }
 
+  // One Gaussian over (x, y, fz) centred on x = x_c: E[fz | x, y] = f_c + slope (x - x_c), over
+  // x_c +- 0.3 m (the input box of 3 sigma).
+  static skill_model_t pose_to_force_model(double x_c, double f_c, double slope) {
+    skill_model_t m{};
+    m.name = "grinding";
+    m.frame = "base_link";
+    m.seq = 7;
+    m.num_components = 1, m.input_dim = 2, m.output_dim = 1, m.dim = 3;
+    m.variable_names = {"x", "y", "fz"};
+    m.weights = {1.0};
+    const double var_x = 0.01;
+    m.means = {{x_c, 0.0, f_c}};
+    m.covariances = {{{var_x, 0.0, slope * var_x}, {0.0, 0.01, 0.0}, {slope * var_x, 0.0, slope * slope * var_x + 1.0}}};
+    return m;
+  }
+
+  void run_with_wrench(int cycles) {
+    for (int k = 0; k < cycles; ++k) {
+      give_wrench_and_obstacles();
+      run(1);
+    }
+  }
+
+  Eigen::Isometry3d reference_pose() {
+    core::RobotData data(model_);
+    core::forward_kinematics(model_, data, controller_.reference());
+    return core::frame_pose(model_, data, model_.tool_frame);
+  }
+  Eigen::Vector3d tcp_of_reference() { return reference_pose().translation(); }
+  Eigen::Vector3d tool_z() { return reference_pose().linear().col(2); }
+
   core::RobotModel model_;
   rt::Controller controller_;
   core::VectorJ q_home_;
@@ -181,9 +212,53 @@ TEST_F(ControllerCycle, StreamedTwistLeadThroughAndHybridForceDoNotAllocate) {
   c.path_time = {0.0};
   ASSERT_TRUE(controller_.submit(c)) << report_.rejection;
   EXPECT_EQ(allocations_over(500), 0);
+
+  // The pose -> force kind sets the force reference from the TCP's x, y each cycle.
+  ASSERT_TRUE(controller_.set_skill_model(pose_to_force_model(0.4, 10.0, 1.0)));
+  EXPECT_EQ(allocations_over(500), 0);
 }
 
 #endif  // WORKCELL_TEST_COUNTS_ALLOCATIONS
+
+// A pose -> force model (inputs x, y, output fz) is the force reference on tool z: the admittance
+// moves the tool along z at force_gain (fz(x, y) - applied), and the model is evaluated at the TCP's
+// x, y every cycle. The 6 -> 6 kind is untouched; other shapes and names are refused with a reason
+// and the previous model stays.
+TEST_F(ControllerCycle, PoseToForceModelSetsTheToolZForceReferenceFromTheTcpPosition) {
+  run(50);
+  const double applied = 5.6;  // the wrench below reads -5.6 N on tool z: the tool pushes 5.6 N
+  const double gain = 0.002;   // rt_controller/config/controller.yaml hybrid.force_gain
+  controller_command_t c = command(controller_command_t::MODE_HYBRID_FORCE);
+  c.force_axes[2] = true;
+  c.force_reference[2] = applied;  // alone: no motion along z
+  ASSERT_TRUE(controller_.submit(c)) << report_.rejection;
+  const Eigen::Vector3d p0 = tcp_of_reference(), z = tool_z();
+  run_with_wrench(200);
+  EXPECT_NEAR((tcp_of_reference() - p0).dot(z), 0.0, 1e-6);
+
+  // fz = 15.6 + 100 (x - x0) N: at the start 10 N beyond what is applied, 0.02 m/s along tool z.
+  const double x0 = tcp_of_reference().x();
+  ASSERT_TRUE(controller_.set_skill_model(pose_to_force_model(x0, applied + 10.0, 100.0)));
+  const Eigen::Vector3d p1 = tcp_of_reference();
+  run_with_wrench(500);
+  const Eigen::Vector3d p2 = tcp_of_reference();
+  const double moved = (p2 - p1).dot(z);
+  const double expected = 0.5 * gain * 10.0;  // 0.5 s at 0.02 m/s (x hardly changes: tool z is vertical here)
+  EXPECT_NEAR(moved, expected, 0.05 * expected);
+  EXPECT_LT(std::abs(p2.x() - p1.x()), 1e-4);
+
+  // Refused: the wrong names for a 2 -> 1 model, and a 3 -> 3 one; the model in force stays.
+  skill_model_t bad = pose_to_force_model(0.0, 0.0, 0.0);
+  bad.seq = 41;
+  bad.variable_names = {"y", "x", "fz"};
+  EXPECT_FALSE(controller_.set_skill_model(bad));
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.rejected_seq, 41);
+  EXPECT_NE(report_.rejection.find("must name its variables x, y"), std::string::npos) << report_.rejection;
+  const Eigen::Vector3d p3 = tcp_of_reference();
+  run_with_wrench(200);
+  EXPECT_GT((tcp_of_reference() - p3).dot(z), 0.5 * 0.2 * gain * 10.0);  // still the 15.6 N model
+}
 
 // A status the controller cannot read: it commands nothing (servo off, zero torque, brakes on),
 // says why, and leaves the stop to the amplifier's watchdog; a good status brings it back.

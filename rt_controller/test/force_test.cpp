@@ -15,8 +15,10 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <functional>
+#include <iterator>
 #include <limits>
 #include <new>
 #include <random>
@@ -712,6 +714,45 @@ TEST(Gmr, ConfiguresFromSkillModelMessage) {
   msg.covariances[2].pop_back();
   EXPECT_NE(error_of([&] { b.configure(msg); }).find("component 2: skill_model_t 'peg_in_hole': covariance does not have dim rows"),
             std::string::npos);
+}
+
+TEST(Gmr, InputBoundsCoverThreeSigmaOfEveryComponent) {
+  // Two components over [x; y]: x ~ N(1, 0.5^2) and N(-2, 0.2^2); one without weight is left out.
+  const double w[3] = {0.5, 0.5, 0.0}, mu[6] = {1.0, 0.0, -2.0, 1.0, 50.0, 0.0};
+  const double S[12] = {0.25, 0.0, 0.0, 1.0, 0.04, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0};
+  GmrModel g;
+  g.configure(3, 1, 1, w, mu, S);
+  EXPECT_DOUBLE_EQ(g.input_low(0), -2.0 - 3.0 * 0.2);
+  EXPECT_DOUBLE_EQ(g.input_high(0), 1.0 + 3.0 * 0.5);
+}
+
+// The C++ half of the skill model round trip file -> LCM -> controller (test/test_reproduction.py):
+// with WORKCELL_GMR_ROUNDTRIP=DIR, DIR/model.lcm is a skill_model_t exactly as it was received on
+// SKILL_MODEL, DIR/queries.f64 N x input_dim doubles (native byte order); the outputs of
+// rt_controller's GmrModel go to DIR/outputs.f64, for the Python side to compare with its own.
+// Without the variable there is nothing to do.
+TEST(Gmr, EvaluatesAReceivedSkillModelMessageForTheRoundTripTest) {
+  const char* dir = std::getenv("WORKCELL_GMR_ROUNDTRIP");
+  if (!dir) GTEST_SKIP() << "WORKCELL_GMR_ROUNDTRIP not set: run by test/test_reproduction.py";
+  auto read = [](const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    return std::vector<char>((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  };
+  const std::vector<char> packet = read(std::string(dir) + "/model.lcm");
+  ASSERT_FALSE(packet.empty()) << dir << "/model.lcm";
+  workcell::skill_model_t msg;
+  ASSERT_EQ(msg.decode(packet.data(), 0, static_cast<int>(packet.size())), static_cast<int>(packet.size()));
+  GmrModel g;
+  g.configure(msg);
+  const std::vector<char> raw = read(std::string(dir) + "/queries.f64");
+  const int dx = g.input_dim(), dy = g.output_dim();
+  ASSERT_EQ(raw.size() % (sizeof(double) * dx), 0u);
+  const std::size_t n = raw.size() / (sizeof(double) * dx);
+  std::vector<double> x(n * dx), y(n * dy);
+  std::memcpy(x.data(), raw.data(), raw.size());
+  for (std::size_t i = 0; i < n; ++i) ASSERT_EQ(g.predict(&x[i * dx], &y[i * dy]), Status::kOk) << "query " << i;
+  std::ofstream out(std::string(dir) + "/outputs.f64", std::ios::binary);
+  out.write(reinterpret_cast<const char*>(y.data()), static_cast<std::streamsize>(y.size() * sizeof(double)));
 }
 
 }  // namespace
