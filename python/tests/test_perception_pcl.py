@@ -1,0 +1,367 @@
+"""Tests of perception_pcl, the C++ point-cloud segmentation process (docs/perception_pcl.md),
+against the emulator on private LCM URLs.
+
+A snapshot of the empty workspace is taken from sim_bridge on grasping_table_empty.yaml; then
+sim_bridge runs grasping_table.yaml and perception_pcl answers its stereo clouds on
+OBJECT_CLOUDS. The answers are checked against the scene file's loose objects (one object each,
+its points inside the object's box, its centroid at the centroid of what the camera sees of the
+object and within 1 cm of the scene position in the table's plane) and against scikit-learn's
+DBSCAN on the same down-sampled points (a cross-check; the process itself is PCL). Then bad
+packets, a cloud in the camera's optical frame with a calibration file written by
+workcell.perception.camera, and command-line mistakes.
+
+The binary is $WORKCELL_BUILD_DIR/perception_pcl/perception_pcl, or $WORKCELL_PERCEPTION_PCL.
+"""
+import os
+import random
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import lcm
+import numpy as np
+import pytest
+import yaml
+from sklearn.cluster import DBSCAN
+from sklearn.metrics import adjusted_rand_score
+
+import workcell
+from workcell import lcmtypes
+from workcell.bus import with_receive_buffer
+from workcell.perception import camera as cam
+
+ROOT = Path(workcell.__file__).resolve().parents[2]
+SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"
+PERCEPTION_PCL = Path(os.environ.get("WORKCELL_PERCEPTION_PCL")
+                      or Path(workcell.BUILD_DIR) / "perception_pcl" / "perception_pcl")
+SCENES = ROOT / "sim_bridge" / "scenes"
+SCENE = SCENES / "grasping_table.yaml"
+EMPTY_SCENE = SCENES / "grasping_table_empty.yaml"
+EPS, MIN_SAMPLES, VOXEL, BACKGROUND_DISTANCE = 0.0125, 4, 0.005, 0.005  # perception_pcl's defaults
+TOLERANCE = 0.01  # m: the issue's bar for the centroids
+
+pytestmark = pytest.mark.skipif(not (SIM_BRIDGE.exists() and PERCEPTION_PCL.exists()),
+                                reason="sim_bridge or perception_pcl is not built")
+
+
+def private_url():
+    return "udpm://239.255.76.67:%d?ttl=0" % random.randint(20000, 60000)
+
+
+class Bus:
+    """Raw packets per channel on a private URL, with a receive buffer large enough for clouds."""
+
+    def __init__(self, channels):
+        self.url = private_url()
+        self.lc = lcm.LCM(with_receive_buffer(self.url, 4 << 20))
+        self.packets = {ch: [] for ch in channels}
+        for ch in channels:
+            self.lc.subscribe(ch, lambda channel, data: self.packets[channel].append(data))
+
+    def spin(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.lc.handle_timeout(20)
+
+    def spin_while(self, process, timeout):
+        end = time.monotonic() + timeout
+        while process.poll() is None and time.monotonic() < end:
+            self.lc.handle_timeout(20)
+
+    def decoded(self, channel, cls):
+        return [lcmtypes.decode(d, cls) for d in self.packets[channel]]
+
+
+def start_perception(bus, args, log):
+    """perception_pcl on the bus, its stderr in `log`; returns once it listens."""
+    process = subprocess.Popen([str(PERCEPTION_PCL), "--lcm-url", bus.url, *map(str, args)],
+                               stdout=subprocess.DEVNULL, stderr=open(log, "w"))
+    end = time.monotonic() + 20
+    while "OBJECT_CLOUDS on" not in Path(log).read_text():
+        assert process.poll() is None and time.monotonic() < end, Path(log).read_text()
+        time.sleep(0.05)
+    return process
+
+
+def run_sim_bridge(bus, scene, duration, log):
+    """sim_bridge free-running `scene` at real-time pace (no controller: the brakes hold the arm)."""
+    with open(log, "w") as out:
+        sim = subprocess.Popen([str(SIM_BRIDGE), "--scene", str(scene), "--mode", "freerun",
+                                "--max-speed", "1", "--duration", str(duration), "--lcm-url", bus.url],
+                               stdout=out, stderr=subprocess.STDOUT)
+        bus.spin_while(sim, 60)
+        if sim.poll() is None:
+            sim.kill()
+    assert sim.wait() == 0, Path(log).read_text()
+
+
+def stop(process, log):
+    """SIGINT, and the stderr text once it has exited."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        pytest.fail("perception_pcl did not stop on SIGINT")
+    return Path(log).read_text()
+
+
+def summary_counts(text):
+    """received, segmented, stale, refused from the exit summary."""
+    m = re.search(r"(\d+) clouds received, (\d+) segmented, (\d+) dropped as stale, (\d+) refused", text)
+    assert m, text
+    return tuple(int(g) for g in m.groups())
+
+
+# ---- the scene's truth -------------------------------------------------------------------------
+
+def obj_bounds(path):
+    vertices = np.array([[float(v) for v in line.split()[1:4]] for line in Path(path).read_text().splitlines()
+                         if line.startswith("v ")])
+    return vertices.min(axis=0), vertices.max(axis=0)
+
+
+def loose_objects():
+    """Each movable object of grasping_table.yaml: name, position, rotation, and its bounding box
+    in its own frame (centre offset, half sizes)."""
+    scene = yaml.safe_load(SCENE.read_text())
+    out = []
+    for o in scene["objects"]:
+        if not o.get("movable"):
+            continue
+        (kind, spec), = o["shape"].items()
+        offset = np.zeros(3)
+        if kind == "box":
+            half = np.array(spec["size"]) / 2
+        elif kind == "cylinder":
+            half = np.array([spec["radius"], spec["radius"], spec["length"] / 2])
+        elif kind == "capsule":
+            half = np.array([spec["radius"], spec["radius"], spec["half_length"] + spec["radius"]])
+        elif kind == "mesh":
+            lo, hi = obj_bounds(SCENES / spec)
+            offset, half = (lo + hi) / 2, (hi - lo) / 2
+        else:
+            raise AssertionError("shape %s is not handled by the test" % kind)
+        rotation = cam.rpy_matrix(*np.radians(o["pose"].get("rpy_deg", [0, 0, 0])))
+        position = np.array(o["pose"]["position"], dtype=float)
+        out.append(dict(name=o["name"], position=position, rotation=rotation,
+                        centre=position + rotation @ offset, half=half))
+    return out
+
+
+def inside(points, obj, margin):
+    local = (np.asarray(points) - obj["centre"]) @ obj["rotation"]
+    return np.all(np.abs(local) <= obj["half"] + margin, axis=1)
+
+
+def cloud_points(msg):
+    return np.asarray(msg.xyz, dtype=float).reshape(-1, 3)
+
+
+def visible_centroid(cloud, obj):
+    """The mean of the raw camera points on the object (inside its box + 3 mm) that are not within
+    the background distance of the table top: what the camera sees of it, without PCL."""
+    points = cloud[inside(cloud, obj, 0.003) & (cloud[:, 2] > BACKGROUND_DISTANCE)]
+    assert len(points) > 20, obj["name"]
+    return points.mean(axis=0)
+
+
+# ---- the runs -----------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def background(tmp_path_factory):
+    """A snapshot of grasping_table_empty.yaml's stereo clouds, written by --save-background."""
+    tmp = tmp_path_factory.mktemp("perception_pcl")
+    path = tmp / "empty.lcm"
+    bus = Bus(["STEREO_POINTS"])
+    process = start_perception(bus, ["--scene", EMPTY_SCENE, "--snapshot-frames", 5,
+                                     "--save-background", path], tmp / "snapshot.err")
+    run_sim_bridge(bus, EMPTY_SCENE, 1.0, tmp / "sim_empty.out")
+    text = stop(process, tmp / "snapshot.err")
+    assert process.returncode == 0, text
+    assert "wrote the snapshot" in text and path.stat().st_size > 100000, text
+    return path
+
+
+@pytest.fixture(scope="module")
+def cell(background, tmp_path_factory):
+    """One second of grasping_table.yaml: the stereo clouds, OBJECT_CLOUDS and the summary."""
+    tmp = tmp_path_factory.mktemp("perception_pcl_cell")
+    bus = Bus(["STEREO_POINTS", "OBJECT_CLOUDS"])
+    process = start_perception(bus, ["--scene", SCENE, "--background", background], tmp / "perception.err")
+    run_sim_bridge(bus, SCENE, 1.0, tmp / "sim.out")
+    bus.spin(0.5)  # the answer to the last cloud
+    text = stop(process, tmp / "perception.err")
+    assert process.returncode == 0, text
+    clouds = {m.seq: m for m in bus.decoded("STEREO_POINTS", workcell.point_cloud_t)}
+    answers = bus.decoded("OBJECT_CLOUDS", workcell.object_cloud_list_t)
+    print("\nperception_pcl on grasping_table:", text.strip().splitlines()[-1])
+    return dict(clouds=clouds, answers=answers, summary=text, raw_clouds=bus.packets["STEREO_POINTS"])
+
+
+def test_empty_scene_is_grasping_table_without_its_loose_objects():
+    full, empty = (yaml.safe_load(p.read_text()) for p in (SCENE, EMPTY_SCENE))
+    assert empty["robot"] == full["robot"]
+    assert empty["cameras"] == full["cameras"]
+    assert empty["objects"] == [o for o in full["objects"] if not o.get("movable")]
+    assert {o["name"] for o in empty["objects"]} == {"floor", "table"}
+
+
+def test_sim_bridge_publishes_stereo_clouds_in_base_link(cell):
+    assert len(cell["clouds"]) >= 5
+    for msg in cell["clouds"].values():
+        assert msg.frame == "base_link"
+        assert msg.num_points > 50000 and np.all(np.isfinite(cloud_points(msg)))
+
+
+def test_one_object_per_loose_object_at_its_centroid(cell):
+    """The first clouds (before the round objects have rolled: the emulator lets the rod and the
+    capsule roll a few centimetres a second): each loose object is one OBJECT_CLOUDS entry."""
+    objects = loose_objects()
+    checked = 0
+    for answer in cell["answers"]:
+        cloud = cell["clouds"].get(answer.cloud_seq)
+        if cloud is None or cloud.utime > 100000:
+            continue
+        raw = cloud_points(cloud)
+        assert answer.frame == "base_link" and answer.num_objects == len(objects), \
+            [(o.id, o.num_points) for o in answer.objects]
+        matched = set()
+        for found in answer.objects:
+            points = np.asarray(found.xyz).reshape(-1, 3)
+            owners = [o for o in objects if inside(points, o, 0.003 + VOXEL).mean() > 0.98]
+            assert len(owners) == 1, (found.id, [o["name"] for o in owners])
+            truth = owners[0]
+            matched.add(truth["name"])
+            centroid = np.array(found.centroid)
+            error = np.linalg.norm(centroid - visible_centroid(raw, truth))
+            plane_error = np.linalg.norm(centroid[:2] - truth["position"][:2])
+            print("%-14s %4d points, centroid error %.1f mm (seen part), %.1f mm in x-y to the "
+                  "scene position, %.1f mm in 3-D" % (truth["name"], found.num_points, 1e3 * error,
+                                                      1e3 * plane_error,
+                                                      1e3 * np.linalg.norm(centroid - truth["position"])))
+            assert error < TOLERANCE, truth["name"]
+            assert plane_error < TOLERANCE, truth["name"]
+            np.testing.assert_allclose(found.extent, np.ptp(points, axis=0), atol=1e-6)
+            np.testing.assert_allclose(found.centroid, points.mean(axis=0), atol=1e-5)
+        assert matched == {o["name"] for o in objects}
+        checked += 1
+    assert checked >= 1, "no answer to a cloud of the first 0.1 s"
+
+
+def test_clusters_agree_with_scikit_learn_dbscan(cell):
+    """scikit-learn's DBSCAN on the published (down-sampled, foreground) points finds the same
+    clusters. Running it on these points alone is exact: removing noise and other clusters'
+    points changes no core point's status."""
+    assert cell["answers"]
+    worst = 1.0
+    for answer in cell["answers"]:
+        points = np.concatenate([np.asarray(o.xyz).reshape(-1, 3) for o in answer.objects])
+        ours = np.concatenate([np.full(o.num_points, k) for k, o in enumerate(answer.objects)])
+        theirs = DBSCAN(eps=EPS, min_samples=MIN_SAMPLES).fit(points).labels_
+        assert set(theirs) == set(range(answer.num_objects)), "noise or a different cluster count"
+        worst = min(worst, adjusted_rand_score(ours, theirs))
+    print("\nDBSCAN cross-check over %d answers: adjusted Rand index >= %.6f" % (len(cell["answers"]), worst))
+    assert worst > 0.99
+
+
+def test_normals_ids_and_keeping_up(cell):
+    eye = cam.pose_from_scene(SCENE, "STEREO")[:3, 3]
+    for answer in cell["answers"]:
+        for o in answer.objects:
+            points, normals = np.asarray(o.xyz).reshape(-1, 3), np.asarray(o.normals).reshape(-1, 3)
+            np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+            assert np.all(np.einsum("ij,ij->i", normals, eye - points) >= 0), o.id
+    # The objects that stay put keep their ids from the first answer to the last.
+    first, last = cell["answers"][0], cell["answers"][-1]
+    ids = lambda answer: {o.id: np.array(o.centroid) for o in answer.objects}
+    kept = [i for i, c in ids(first).items() if i in ids(last) and np.linalg.norm(ids(last)[i] - c) < 0.005]
+    assert len(kept) >= 4, (ids(first), ids(last))
+    # Every cloud is answered, dropped as stale or refused; nothing is queued or lost.
+    received, segmented, stale, refused = summary_counts(cell["summary"])
+    assert received == segmented + stale + refused and refused == 0
+    assert len(cell["answers"]) == segmented
+    assert [a.seq for a in cell["answers"]] == list(range(segmented))
+    assert all(b.cloud_seq > a.cloud_seq for a, b in zip(cell["answers"], cell["answers"][1:]))
+    assert "processing ms per cloud p50" in cell["summary"]
+
+
+def test_bad_packets_are_refused_and_an_optical_frame_cloud_is_calibrated(cell, background, tmp_path):
+    """Garbage, a truncated cloud, another type, an empty cloud, a NaN cloud and a cloud in an
+    unknown frame are refused and counted; then the same cloud in base_link and in the camera's
+    optical frame (with a calibration file from workcell.perception.camera) give the same objects."""
+    pose = cam.pose_from_scene(SCENE, "STEREO")
+    calibration = tmp_path / "stereo.yaml"
+    calibration.write_text(cam.calibration_text(pose, "STEREO"))
+    bus = Bus(["OBJECT_CLOUDS"])
+    log = tmp_path / "perception.err"
+    process = start_perception(bus, ["--calibration", calibration, "--background", background,
+                                     "--max-rate", 0], log)
+    base = lcmtypes.decode(cell["raw_clouds"][0], workcell.point_cloud_t)
+
+    def cloud(seq, xyz, frame="base_link"):
+        msg = workcell.point_cloud_t()
+        msg.utime, msg.seq, msg.frame = base.utime, seq, frame
+        msg.num_points, msg.xyz = len(xyz), [list(map(float, p)) for p in xyz]
+        msg.num_colors, msg.rgb = 0, []
+        return msg.encode()
+
+    wrench = workcell.wrench_t()
+    wrench.frame = "ft_sensor"
+    bad = [b"\x01\x02\x03", cell["raw_clouds"][0][:5000], wrench.encode(), cloud(101, []),
+           cloud(102, np.full((100, 3), np.nan)), cloud(103, cloud_points(base)[:1000], "world")]
+    optical = (cloud_points(base) - pose[:3, 3]) @ pose[:3, :3]
+    good = [cloud(200, cloud_points(base)), cloud(201, optical, "stereo_depth_optical")]
+    for packet in bad + good:
+        bus.lc.publish("STEREO_POINTS", packet)
+        bus.spin(0.15)
+    end = time.monotonic() + 10
+    while len(bus.packets["OBJECT_CLOUDS"]) < 2 and time.monotonic() < end:
+        bus.spin(0.05)
+    text = stop(process, log)
+    assert process.returncode == 0, text
+    answers = bus.decoded("OBJECT_CLOUDS", workcell.object_cloud_list_t)
+    assert [a.cloud_seq for a in answers] == [200, 201], text
+    a, b = answers
+    assert a.num_objects == b.num_objects == len(loose_objects())
+    for x, y in zip(a.objects, b.objects):
+        assert abs(x.num_points - y.num_points) <= 2
+        np.testing.assert_allclose(x.centroid, y.centroid, atol=5e-4)
+    received, segmented, stale, refused = summary_counts(text)
+    assert received == len(bad) + len(good) and segmented == 2 and refused + stale == len(bad), text
+    assert re.search(r"rejected %d packets on STEREO_POINTS" % refused, text), text
+    assert "dropped an undecodable packet (3 bytes) on STEREO_POINTS" in text or stale, text
+
+
+def run_cli(*args, timeout=20):
+    result = subprocess.run([str(PERCEPTION_PCL), *map(str, args)], capture_output=True, text=True, timeout=timeout)
+    return result.returncode, result.stdout + result.stderr
+
+
+def test_command_line_mistakes_are_named(tmp_path):
+    code, text = run_cli("--help")
+    assert code == 0 and "usage: perception_pcl" in text
+    code, text = run_cli()
+    assert code == 2 and "give one of --calibration FILE and --scene FILE" in text
+    code, text = run_cli("--scene", SCENE, "--voxel", "0")
+    assert code == 2 and "voxel_size" in text
+    code, text = run_cli("--scene", SCENE, "--eps", "abc")
+    assert code == 2 and "--eps needs a number, got 'abc'" in text
+    code, text = run_cli("--scene", SCENE, "--bogus", "1")
+    assert code == 2 and "unknown argument '--bogus'" in text
+    code, text = run_cli("--calibration", tmp_path / "missing.yaml")
+    assert code == 1 and "cannot open the calibration file" in text
+    (tmp_path / "typo.yaml").write_text("position: [1, 0, 1]\nlookat: [0, 0, 0]\n")
+    code, text = run_cli("--calibration", tmp_path / "typo.yaml")
+    assert code == 1 and "typo.yaml:2: field 'lookat': unknown field" in text
+    (tmp_path / "kinect.yaml").write_text("camera: KINECT\nposition: [1, 0, 1]\nlook_at: [0, 0, 0]\n")
+    code, text = run_cli("--calibration", tmp_path / "kinect.yaml")
+    assert code == 1 and "calibrates camera 'KINECT', not 'STEREO'" in text
+    code, text = run_cli("--scene", SCENE, "--camera", "TOP")
+    assert code == 1 and "no camera named 'TOP' (the scene has KINECT, STEREO)" in text
+    (tmp_path / "junk.lcm").write_bytes(b"not a cloud" * 100)
+    code, text = run_cli("--scene", SCENE, "--background", tmp_path / "junk.lcm", "--lcm-url", private_url())
+    assert code == 1 and "not a background snapshot" in text
