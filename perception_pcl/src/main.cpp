@@ -258,8 +258,9 @@ class PerceptionNode {
   // Handles LCM traffic until stop, processing the newest cloud at most max_rate times a second.
   // Returns false when stopped before a requested snapshot file was written.
   bool run(const Clock::time_point end) {
+    // 10 % slack: a camera at exactly max_rate, whose clouds arrive with some jitter, loses none.
     const auto period = std::chrono::duration_cast<Clock::duration>(
-        std::chrono::duration<double>(options_.max_rate > 0.0 ? 1.0 / options_.max_rate : 0.0));
+        std::chrono::duration<double>(options_.max_rate > 0.0 ? 0.9 / options_.max_rate : 0.0));
     Clock::time_point next_allowed = Clock::now();
     while (!g_stop && Clock::now() < end) {
       int wait_ms = 100;
