@@ -67,7 +67,13 @@ TWIST_NAMES = ("vx", "vy", "vz", "wx", "wy", "wz")
 GRINDING_NAMES = ("x", "y", "fz")
 SYNC_CHANNELS = ("x", "y", "z", "angle_x", "angle_y", "angle_z", "fx", "fy", "fz", "tx", "ty", "tz")
 GRAVITY = 9.81
-DECOMPOSITION_WINDOW_S = 1.0
+DECOMPOSITION_WINDOW_S = 0.5
+# The classifier reads the synchronised channels that do not depend on the directions a
+# demonstration happens to take (the lean of the peg, the approach, the yaw): the TCP's height,
+# the tool axis' angle to the vertical and the axial force. The actions differ in these; with few
+# labelled demonstrations the direction-dependent channels mislead it (3 labelled: mean split
+# error 75 samples with all 12 channels, 5 with these three).
+DECOMPOSITION_CHANNELS = tuple(SYNC_CHANNELS.index(c) for c in ("z", "angle_z", "fz"))
 EM_SAMPLE_STEP = 2
 BIC_PATIENCE = 2
 GRINDING_REG_COVAR = 3e-3
@@ -554,22 +560,22 @@ def train_decomposer(demos: Sequence[Demonstration], sync: Synchronisation, labe
         on_ref = np.maximum.accumulate(np.clip(on_ref, 1, n_ref - 1))
         if np.any(np.diff(on_ref) <= 0):   # two phase starts warped onto one reference sample
             continue
-        X.append(sync.aligned[k])
+        X.append(sync.aligned[k][:, DECOMPOSITION_CHANNELS])
         Y.append(labels_from_splits(n_ref, on_ref))
     if not X:
         raise LearnError("the labelled demonstrations' phases do not survive synchronisation (every one "
                          "collapses two phase starts onto one reference sample)")
-    # A window of about 1 s (half an action), resampled to 6 samples per channel: chosen on the
-    # full set (60 demonstrations; 0.3 s windows doubled the largest split-point error).
+    # A window of 0.5 s (a third of an action), resampled to 8 samples per channel: chosen on the
+    # full set (60 demonstrations) and a small one (6).
     rate = demos[0].rate
     window = int(round(DECOMPOSITION_WINDOW_S * rate)) | 1
-    decomposer = ActionDecomposer(actions, window=window, feature_points=6, C=10.0, training_stride=2)
+    decomposer = ActionDecomposer(actions, window=window, feature_points=8, C=10.0, training_stride=2)
     return decomposer.fit(X, Y)
 
 
 def decompose(demo_index: int, sync: Synchronisation, decomposer: ActionDecomposer) -> np.ndarray:
     """Algorithm 1 on the synchronised demonstration, the splits mapped back to its own samples."""
-    on_ref = decomposer.predict(sync.aligned[demo_index])
+    on_ref = decomposer.predict(sync.aligned[demo_index][:, DECOMPOSITION_CHANNELS])
     path = sync.warps[demo_index].path
     return np.array([reference_to_own(path, int(p)) for p in on_ref], dtype=int)
 

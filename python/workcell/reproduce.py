@@ -1,0 +1,267 @@
+"""`tools/workcell reproduce`: the learned skill on the robot, in the emulator (thesis 5.4, Table 5.2,
+Fig. 5.13).
+
+    python -m workcell.reproduce insertion --model MODEL [--trials 50] [--seed S] [--json]
+        [--max-offset-mm 0.2] [--max-tilt-deg 1] [--push 5] [--time-limit 12] [--no-skill]
+        [--out DIR] [--payload FILE]
+    python -m workcell.reproduce grinding --model MODEL [--trials 1] [--seed S] [--json] [--out DIR]
+
+Insertion: per trial sim_bridge (peg_hole.yaml with a randomised start: the tip's offset from the
+hole's axis and the peg's tilt, in random directions, and a yaw) and rt_controller with the
+identified payload, in lockstep on a private LCM URL; the model goes out on SKILL_MODEL and
+MODE_HYBRID_FORCE pushes along the peg's axis while the model's corrective twist moves the other
+axes. A trial succeeds when the tip rests at the bottom within the time limit without a safety
+stop; a failure's reason is printed and its process output kept in DIR/trial-NNN/. --no-skill runs
+the same trials without a model: the baseline of the push alone.
+
+Grinding: the pad follows the plate's diagonal under the pose -> force model, and the measured
+pressing force is compared with the model's reference along the path (RMS error over the peak).
+
+The payload (the peg or the pad) is identified once with ft_calibrate (or read from --payload).
+It prints one line per trial, a summary like Table 5.2 and the wall time, writes the plots (PNG)
+to DIR, and with --json ends with one line of JSON: trials, success_rate or
+rms_force_error_ratio, failures with their reasons. Exit codes: 0 done (whatever the success
+rate), 1 the cell could not run (a missing build, a model the controller refuses), 2 bad arguments.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from workcell.learning import reproduce as rep
+from workcell.learning.reproduce import ReproductionError
+from workcell.learning.skill_model import SkillModel, SkillModelError
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+# ---- insertion --------------------------------------------------------------------------------------
+
+def check_insertion_model(model: SkillModel):
+    if (model.input_dim, model.output_dim) != (6, 6):
+        raise SkillModelError(f"{model.name}: {model.input_dim} -> {model.output_dim}; the insertion takes a wrench -> "
+                              "twist model (6 -> 6): learn one with tools/workcell learn insertion")
+
+
+def run_insertion(args, model: SkillModel | None, payload: rep.Payload, out: Path):
+    rng = np.random.default_rng(args.seed)
+    message = model.encode() if model is not None else None
+    results = []
+    for k in range(args.trials):
+        start = rep.InsertionStart.draw(rng, args.max_offset_mm, args.max_tilt_deg)
+        r = rep.insertion_trial(k, message, model.seq if model else 0, start, payload, out, push_force=args.push,
+                                time_limit=args.time_limit, seed=args.seed + k)
+        results.append(r)
+        mark = "ok" if r.success else "FAILED"
+        print(f"[{k + 1:3d}/{args.trials}] {start.describe()}: {mark}, {r.reason} "
+              f"({r.time_s:.2f} s simulated, {r.wall_s:.1f} s)", file=sys.stderr, flush=True)
+    return results
+
+
+def insertion_summary(args, results, wall: float, model_path) -> dict:
+    successes = sum(r.success for r in results)
+    done = [r.time_s for r in results if r.success]
+    return {
+        "task": "insertion", "model": str(model_path) if model_path else None, "skill": model_path is not None,
+        "trials": len(results), "successes": successes, "failures_count": len(results) - successes,
+        "success_rate": successes / len(results) if results else 0.0,
+        "time_to_bottom_s": {"mean": float(np.mean(done)), "max": float(np.max(done))} if done else None,
+        "start": {"max_offset_mm": args.max_offset_mm, "max_tilt_deg": args.max_tilt_deg, "height_mm": 2.0,
+                  "push_force_n": args.push, "time_limit_s": args.time_limit, "seed": args.seed},
+        "failures": [{"trial": r.index, "reason": r.reason, "start": r.start.describe()} for r in results if not r.success],
+        "wall_time_s": round(wall, 1),
+    }
+
+
+def plot_insertion(results, path: Path):
+    """Each trial's tip depth over time (green done, red failed), and the starts by offset and tilt."""
+    plt = _pyplot()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for r in results:
+        if r.trace is not None:
+            a.plot(r.trace[:, 0], r.trace[:, 1], color="tab:green" if r.success else "tab:red", lw=0.8, alpha=0.7)
+        b.plot(1e3 * r.start.offset, math.degrees(r.start.tilt), "o" if r.success else "x",
+               color="tab:green" if r.success else "tab:red")
+    a.axhline(0.0, color="k", lw=0.5)
+    a.axhline(1e3 * (rep.ENTRANCE_Z - rep.BOTTOM_Z), color="k", lw=0.5, ls="--")
+    a.set_xlabel("time since the hybrid command (s)")
+    a.set_ylabel("tip above the bottom (mm)")
+    a.set_title("insertion trials (dashed: the entrance)")
+    b.set_xlabel("start: tip offset from the axis (mm)")
+    b.set_ylabel("start: tilt (deg)")
+    b.set_title("starts: o success, x failure")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---- grinding ---------------------------------------------------------------------------------------
+
+def check_grinding_model(model: SkillModel):
+    if model.input_dim != 2 or model.output_dim != 1 or tuple(model.variable_names) != ("x", "y", "fz"):
+        raise SkillModelError(f"{model.name}: the grinding takes a pose -> force model over (x, y) -> (fz): learn "
+                              "one with tools/workcell learn grinding")
+
+
+def run_grinding(args, model: SkillModel, payload: rep.Payload, out: Path):
+    runs, failures = [], []
+    for k in range(args.trials):
+        began = time.monotonic()
+        try:
+            run = rep.grinding_run(model, payload, out / f"run-{k:03d}", seed=args.seed + k)
+        except ReproductionError as e:
+            failures.append({"trial": k, "reason": f"cell: {e}"})
+            print(f"[{k + 1:3d}/{args.trials}] FAILED: {e}", file=sys.stderr, flush=True)
+            continue
+        if run.safety:
+            failures.append({"trial": k, "reason": f"safety stop: {run.safety}"})
+        lost = 1.0 - run.raw_samples / max(run.expected_samples, 1)
+        print(f"[{k + 1:3d}/{args.trials}] RMS force error {run.rms_error:.2f} N over a peak of {run.peak:.1f} N: "
+              f"{100 * run.rms_error_ratio:.1f} % ({run.raw_samples} F/T readings, {100 * lost:.1f} % lost; "
+              f"{time.monotonic() - began:.1f} s)", file=sys.stderr, flush=True)
+        runs.append(run)
+    return runs, failures
+
+
+def grinding_summary(args, runs, failures, wall: float, model_path) -> dict:
+    ratios = [r.rms_error_ratio for r in runs]
+    return {
+        "task": "grinding", "model": str(model_path), "trials": args.trials, "completed": len(runs),
+        "rms_force_error_ratio": float(np.mean(ratios)) if ratios else None,
+        "rms_force_error_ratio_max": float(np.max(ratios)) if ratios else None,
+        "rms_force_error_n": float(np.mean([r.rms_error for r in runs])) if runs else None,
+        "peak_force_n": float(np.mean([r.peak for r in runs])) if runs else None,
+        "path": {"speed_m_s": rep.GRINDING_SPEED, "force_window_s": rep.FORCE_WINDOW_S,
+                 "force_gain": rep.GRINDING_FORCE_GAIN, "seed": args.seed},
+        "failures": failures, "wall_time_s": round(wall, 1),
+    }
+
+
+def plot_grinding(model: SkillModel, run: rep.GrindingRun, path: Path):
+    """Fig. 5.13: (a) the model's force over the plate with the robot's path, (b) the reference and
+    the measured force along the diagonal."""
+    from workcell.learn import force_map
+    plt = _pyplot()
+    lo, hi = rep.PLATE_CENTER - rep.DIAGONAL_HALF, rep.PLATE_CENTER + rep.DIAGONAL_HALF
+    xs, ys, F = force_map(model, (lo[0], hi[0]), (lo[1], hi[1]))
+    fig, (a, b) = plt.subplots(1, 2, figsize=(13, 4.8), gridspec_kw={"width_ratios": [1.1, 1.4]})
+    image = a.pcolormesh(xs, ys, F, shading="auto", cmap="viridis")
+    fig.colorbar(image, ax=a, label="force reference (N)")
+    a.plot(run.xy[:, 0], run.xy[:, 1], "w", lw=1, label="the robot's path")
+    a.set_aspect("equal")
+    a.set_xlabel("x (m)")
+    a.set_ylabel("y (m)")
+    a.set_title("(a) force reference over the plate (GMR)")
+    a.legend(loc="lower right", fontsize=8)
+    b.plot(1e3 * run.along, run.reference, "--", color="tab:orange", label="reference (skill model)")
+    b.plot(1e3 * run.along, run.measured, color="tab:blue", lw=1,
+           label=f"robot (F/T, {1e3 * rep.FORCE_WINDOW_S:.0f} ms mean)")
+    b.set_xlabel("along the diagonal (mm)")
+    b.set_ylabel("pressing force (N)")
+    b.set_title(f"(b) along the diagonal: RMS error {run.rms_error:.2f} N = {100 * run.rms_error_ratio:.1f} % of the peak")
+    b.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---- command line -----------------------------------------------------------------------------------
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="python -m workcell.reproduce", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="docs/learning.md has the method and the measured figures.")
+    parser.add_argument("task", choices=("insertion", "grinding"))
+    parser.add_argument("--model", type=Path, required=True, help="skill model file (tools/workcell learn)")
+    parser.add_argument("--trials", type=int, default=None, help="insertion trials (default 50) or grinding runs (default 1)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the random starts and of the emulator (default 1)")
+    parser.add_argument("--json", action="store_true", help="end with one line of JSON")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="plots, the payload file and failed trials' output (default MODEL's name + -reproduction)")
+    parser.add_argument("--payload", type=Path, default=None, metavar="FILE",
+                        help="a payload file of ft_calibrate for this scene's tool (default: identify it)")
+    parser.add_argument("--max-offset-mm", type=float, default=0.2, help="insertion: largest tip offset (default 0.2)")
+    parser.add_argument("--max-tilt-deg", type=float, default=1.0, help="insertion: largest tilt (default 1)")
+    parser.add_argument("--push", type=float, default=5.0, metavar="N", help="insertion: force along the peg (default 5)")
+    parser.add_argument("--time-limit", type=float, default=12.0, metavar="S",
+                        help="insertion: simulated seconds per trial (default 12)")
+    parser.add_argument("--no-skill", action="store_true", help="insertion: no model, the push alone (a baseline)")
+    return parser
+
+
+def check_arguments(args):
+    if args.trials is None:
+        args.trials = 50 if args.task == "insertion" else 1
+    problems = []
+    if not 1 <= args.trials <= 1000:
+        problems.append(f"--trials {args.trials}: give 1-1000")
+    if not 0 <= args.seed < 2 ** 31:
+        problems.append(f"--seed {args.seed}: give 0-{2 ** 31 - 1}")
+    for name, value, low, high in (("--max-offset-mm", args.max_offset_mm, 0.0, 10.0),
+                                   ("--max-tilt-deg", args.max_tilt_deg, 0.0, 30.0),
+                                   ("--push", args.push, 0.1, 50.0), ("--time-limit", args.time_limit, 0.5, 120.0)):
+        if not (math.isfinite(value) and low <= value <= high):
+            problems.append(f"{name} {value:g}: give {low:g}-{high:g}")
+    if args.payload is not None and not args.payload.is_file():
+        problems.append(f"--payload {args.payload}: no such file")
+    return problems
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    problems = check_arguments(args)
+    if problems:
+        for p in problems:
+            print(f"reproduce: error: {p}", file=sys.stderr)
+        return 2
+    try:
+        model = SkillModel.load(args.model)
+        (check_insertion_model if args.task == "insertion" else check_grinding_model)(model)
+    except SkillModelError as e:
+        print(f"reproduce: error: {e}", file=sys.stderr)
+        return 2
+    out = args.out or args.model.with_name(args.model.name.split(".")[0] + "-reproduction")
+    began = time.monotonic()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        scene = rep.SCENES / ("peg_hole.yaml" if args.task == "insertion" else "grinding_plate.yaml")
+        payload = rep.Payload.load(args.payload or rep.identify_payload(scene, out / "payload"))
+        if args.task == "insertion":
+            used = None if args.no_skill else model
+            results = run_insertion(args, used, payload, out)
+            summary = insertion_summary(args, results, time.monotonic() - began, None if args.no_skill else args.model)
+            plot_insertion(results, out / "insertion-trials.png")
+            print(f"insertion: {summary['successes']} of {summary['trials']} trials at the bottom, success rate "
+                  f"{100 * summary['success_rate']:.1f} % ({'with the skill model' if used else 'the push alone, no skill model'}); "
+                  f"{summary['failures_count']} failed; {summary['wall_time_s']:.0f} s; plots in {out}")
+        else:
+            runs, failures = run_grinding(args, model, payload, out)
+            summary = grinding_summary(args, runs, failures, time.monotonic() - began, args.model)
+            if runs:
+                plot_grinding(model, runs[0], out / "grinding-force.png")
+                print(f"grinding: RMS force error {summary['rms_force_error_n']:.2f} N over a peak of "
+                      f"{summary['peak_force_n']:.1f} N: {100 * summary['rms_force_error_ratio']:.1f} % "
+                      f"({len(runs)} run(s)); {summary['wall_time_s']:.0f} s; plot {out / 'grinding-force.png'}")
+    except (ReproductionError, OSError) as e:
+        print(f"reproduce: error: {e}", file=sys.stderr)
+        return 1
+    for f in summary["failures"]:
+        print(f"  failed trial {f['trial']}: {f['reason']}")
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

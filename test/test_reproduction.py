@@ -1,0 +1,140 @@
+"""The reproduction phase across processes (tools/workcell reproduce): a small demonstration set
+generated here (3 insertions, 2 labelled, and 1 grinding), models learned from it, then
+
+- the skill model round trip file -> LCM -> controller: the model file is published on SKILL_MODEL,
+  the packet as received is decoded and evaluated by rt_controller's own GmrModel (force_test's
+  round-trip case, built with the controller) and gives the outputs of the Python GmrSkill for
+  1,000 queries within 1e-9;
+- a few insertion trials in lockstep (sim_bridge peg_hole + rt_controller + the model), with the
+  JSON report and failures explained;
+- one grinding run along the diagonal with the force reference from the pose -> force model;
+- bad arguments and models of the wrong kind refused before anything starts.
+Each process pair has its own LCM port."""
+import json
+import os
+import random
+import subprocess
+import sys
+
+import lcm
+import numpy as np
+import pytest
+
+import workcell
+from workcell.learning import SkillModel
+
+SIM = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
+CONTROLLER = os.path.join(workcell.BUILD_DIR, "rt_controller", "rt_controller")
+FORCE_TEST = os.path.join(workcell.BUILD_DIR, "rt_controller", "force_test")
+pytestmark = pytest.mark.skipif(not all(os.path.exists(p) for p in (SIM, CONTROLLER, FORCE_TEST)), reason="not built")
+
+
+def _run(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    """(insertion model, grinding model) learned by tools/workcell learn from a set made here."""
+    demos = tmp_path_factory.mktemp("demos")
+    done = _run("workcell.demonstration.generate", "--out", str(demos), "--insertion", "3", "--labelled", "2",
+                "--grinding", "1", "--seed", "21", "--attempts", "4")
+    assert done.returncode == 0, done.stderr[-2000:]
+    folder = tmp_path_factory.mktemp("models")
+    paths = []
+    for task in ("insertion", "grinding"):
+        out = folder / f"{task}.skill.yaml"
+        done = _run("workcell.learn", task, "--demos", str(demos), "--out", str(out), "--no-plots", "--no-progress")
+        assert done.returncode == 0, done.stderr[-2000:]
+        paths.append(out)
+    return paths
+
+
+def _received_over_lcm(model: SkillModel) -> bytes:
+    """The model published on SKILL_MODEL on a private URL, as a subscriber receives it."""
+    url = f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
+    bus = lcm.LCM(url)
+    got = []
+    bus.subscribe("SKILL_MODEL", lambda _, data: got.append(data))
+    bus.publish("SKILL_MODEL", model.encode())
+    for _ in range(50):
+        if got:
+            break
+        bus.handle_timeout(100)
+    assert got, "the skill model did not come back over LCM"
+    return got[0]
+
+
+def _queries(model: SkillModel, n: int, seed: int = 3) -> np.ndarray:
+    """Inputs around the mixture's components, where several share responsibility."""
+    rng = np.random.default_rng(seed)
+    dx = model.input_dim
+    k = rng.choice(model.num_components, size=n, p=model.weights)
+    spread = np.sqrt(np.array([np.diag(c)[:dx] for c in model.covariances]))
+    return model.means[k, :dx] + 1.5 * spread[k] * rng.standard_normal((n, dx))
+
+
+@pytest.mark.parametrize("which", [0, 1], ids=["insertion 6->6", "grinding 2->1"])
+def test_model_round_trip_file_lcm_controller_gives_the_python_outputs(models, tmp_path, which):
+    loaded = SkillModel.load(models[which])
+    packet = _received_over_lcm(loaded)
+    assert SkillModel.decode(packet) == loaded       # file -> message -> model is exact
+    (tmp_path / "model.lcm").write_bytes(packet)
+    x = _queries(loaded, 1000)
+    x.astype(np.float64).tofile(tmp_path / "queries.f64")
+    done = subprocess.run([FORCE_TEST, "--gtest_filter=Gmr.EvaluatesAReceivedSkillModelMessageForTheRoundTripTest"],
+                          env={**os.environ, "WORKCELL_GMR_ROUNDTRIP": str(tmp_path)}, capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0 and "1 test" in done.stdout and "SKIPPED" not in done.stdout, done.stdout
+    cpp = np.fromfile(tmp_path / "outputs.f64").reshape(1000, loaded.output_dim)
+    python = loaded.predict(x)
+    assert np.max(np.abs(cpp - python)) <= 1e-9, np.max(np.abs(cpp - python))
+    assert np.std(python, axis=0).max() > 0  # the queries exercise the model, not one constant
+
+
+def _last_json(stdout):
+    return json.loads(stdout.strip().splitlines()[-1])
+
+
+def test_insertion_trials_report_success_and_explain_failures(models, tmp_path):
+    out = tmp_path / "insertion"
+    done = _run("workcell.reproduce", "insertion", "--model", str(models[0]), "--trials", "3", "--json",
+                "--seed", "5", "--out", str(out))
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = _last_json(done.stdout)
+    assert report["trials"] == 3 and report["skill"] is True
+    assert report["successes"] + len(report["failures"]) == 3
+    assert report["success_rate"] == report["successes"] / 3
+    assert report["successes"] >= 1, report  # the start is within the robot's approach accuracy
+    for failure in report["failures"]:
+        assert failure["reason"] and (out / f"trial-{failure['trial']:03d}" / "trace.csv").exists()
+        assert f"failed trial {failure['trial']}: {failure['reason']}" in done.stdout
+    assert done.stderr.count("[  ") >= 3 and "at the bottom" in done.stderr  # one line per trial
+    assert (out / "insertion-trials.png").exists() and (out / "payload" / "payload.yaml").exists()
+
+
+def test_grinding_follows_the_force_reference(models, tmp_path):
+    out = tmp_path / "grinding"
+    done = _run("workcell.reproduce", "grinding", "--model", str(models[1]), "--json", "--out", str(out))
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = _last_json(done.stdout)
+    assert report["trials"] == 1 and report["failures"] == []
+    # One demonstration's map, so more lenient than the 10 % goal of the full set (docs/learning.md).
+    assert report["rms_force_error_ratio"] < 0.25, report
+    assert report["peak_force_n"] > 10.0  # the press regions are in the reference
+    assert (out / "grinding-force.png").exists()
+
+
+def test_bad_arguments_and_wrong_models_are_refused_before_starting(models, tmp_path):
+    cases = [
+        (["insertion", "--model", str(models[1])], "wrench -> twist model"),
+        (["grinding", "--model", str(models[0])], "pose -> force model"),
+        (["insertion", "--model", str(tmp_path / "none.yaml")], "cannot read"),
+        (["insertion", "--model", str(models[0]), "--push", "nan"], "--push nan"),
+        (["insertion", "--model", str(models[0]), "--trials", "0"], "--trials 0"),
+        (["insertion", "--model", str(models[0]), "--payload", str(tmp_path / "none.yaml")], "no such file"),
+    ]
+    for args, expected in cases:
+        done = _run("workcell.reproduce", *args, "--out", str(tmp_path / "out"), timeout=60)
+        assert done.returncode == 2 and expected in done.stderr, (args, done.stderr)
+    assert not (tmp_path / "out").exists()  # nothing started, nothing written
