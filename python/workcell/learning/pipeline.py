@@ -26,7 +26,9 @@ a progress bar and LCM):
    demonstration; the split points mapped back to each demonstration's own time and compared with
    its ground truth (read only now, for the report).
 4. **Regression** (5.14)-(5.17): insertion — the contact wrench at the TCP (6) to the corrective
-   TCP twist (6) in tool axes, over the target actions (align and insert) of every demonstration;
+   TCP twist (6) in tool axes, over the insert segments of every demonstration (thesis 5.4: "the
+   action segments of the insertion"; the align segments carry almost no contact force, and
+   models learned on them tilted the robot's peg further, docs/learning.md);
    grinding — the pad's position on the plate (x, y in base_link) to the pressing force along the
    tool axis, over the samples in contact. The number of components by BIC.
 
@@ -38,7 +40,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 import warnings
 from pathlib import Path
 from typing import Callable, Sequence
@@ -52,15 +53,16 @@ import workcell
 from .decomposition import ActionDecomposer, labels_from_splits
 from .dtw import Synchronisation, synchronise
 from .gmr import GmrSkill
-from .skill_model import SkillModel, SkillModelError
+from .skill_model import SkillModel
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 TASKS = ("insertion", "grinding")
 RATE_HZ = 100.0
 INSERTION_ACTIONS = ("approach", "align", "insert", "complete")
-# The target actions whose samples train the insertion skill: turning the peg upright into the
-# hole and pushing it down (the thesis's rotation and insertion); approaching and resting are the
-# robot's own business.
+# The target action whose samples train the insertion skill: pushing the peg down the hole ("the
+# action segments of the insertion", thesis 5.4). Approaching and resting are the robot's own
+# business; in the align action the demonstrator eases off, so it holds almost no contact force,
+# and models learned with it tilted the robot's peg further (docs/learning.md).
 SKILL_ACTIONS = ("insert",)
 WRENCH_NAMES = ("fx", "fy", "fz", "tx", "ty", "tz")
 TWIST_NAMES = ("vx", "vy", "vz", "wx", "wy", "wz")
@@ -78,10 +80,8 @@ EM_SAMPLE_STEP = 2
 BIC_PATIENCE = 2
 GRINDING_REG_COVAR = 3e-3
 EM_TOLERANCE = 1e-3   # scikit-learn's default: the change of the mean log-likelihood per sample
-# Grinding samples count as "in contact" above this pressing force (N)...
+# Grinding samples count as "in contact" above this pressing force (N).
 CONTACT_FORCE_N = 1.0
-# ... with the pad's face within this of the plate's top (m).
-CONTACT_GAP_M = 0.003
 
 
 class LearnError(Exception):
@@ -230,8 +230,7 @@ def _read(path: Path, channel: str):
     """One channel through workcell.logfile (the reference reader), truncation and corruption as errors."""
     from workcell import logfile
     with warnings.catch_warnings():
-        warnings.simplefilter("error", logfile.LogTruncatedWarning)
-        warnings.simplefilter("error", logfile.LogCorruptWarning)
+        warnings.simplefilter("error")  # a truncated or corrupt log, events that do not decode
         try:
             ch = logfile.read_channel(path, channel)
         except (logfile.LogTruncatedWarning, logfile.LogCorruptWarning) as w:

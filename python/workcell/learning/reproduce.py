@@ -407,6 +407,8 @@ def insertion_trial(index: int, model_message: bytes | None, model_seq: int, sta
             t0 = cell.sim_time
             settled_since = None
             state = peg_state(cell.status)
+            robot = _robot()
+            start_reference = robot.frame_pose(np.array(cell.status.joint_reference), "tcp")
             while cell.sim_time - t0 < time_limit:
                 cell.run_for(0.01)
                 s = cell.status
@@ -421,7 +423,10 @@ def insertion_trial(index: int, model_message: bytes | None, model_seq: int, sta
                     outcome = result(True, "at the bottom", cell.sim_time - t0, state)
                     break
             else:
-                outcome = result(False, explain_failure(state, start.tilt), time_limit, state)
+                moved = robot.frame_pose(np.array(cell.status.joint_reference), "tcp")
+                shift = moved[:3, 3] - start_reference[:3, 3]
+                sideways = float(np.linalg.norm(shift - (shift @ moved[:3, 2]) * moved[:3, 2]))
+                outcome = result(False, explain_failure(state, start.tilt, sideways), time_limit, state)
     except ReproductionError as e:
         outcome = result(False, f"cell: {e}")
     if outcome.success and not keep:
@@ -432,8 +437,14 @@ def insertion_trial(index: int, model_message: bytes | None, model_seq: int, sta
     return outcome
 
 
-def explain_failure(state, start_tilt: float) -> str:
-    """Why a trial that ran out of time failed, from where the peg ended."""
+def _robot():
+    from workcell import _core
+    return _core.Robot()
+
+
+def explain_failure(state, start_tilt: float, sideways: float = 0.0) -> str:
+    """Why a trial that ran out of time failed, from where the peg ended and how far the reference
+    moved across the tool axis (only the skill model's correction moves it so)."""
     depth, axis, tilt = state
     into = ENTRANCE_Z - BOTTOM_Z - depth
     where = f"tip {1e3 * depth:.1f} mm above the bottom, {1e3 * axis:.1f} mm off the axis, tilted {math.degrees(tilt):.1f} deg"
@@ -445,6 +456,8 @@ def explain_failure(state, start_tilt: float) -> str:
         what = f"the peg jammed {1e3 * into:.1f} mm deep"
     if tilt > start_tilt + math.radians(3.0):
         what += f"; the correction tilted it from {math.degrees(start_tilt):.1f} deg"
+    if sideways > 0.001:
+        what += f"; the skill model's correction moved the reference {1e3 * sideways:.1f} mm sideways"
     return f"time limit: {what} ({where})"
 
 
