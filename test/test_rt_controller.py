@@ -37,7 +37,7 @@ class Cell:
         self.controller = self.start_controller(controller_args)
         scene_file = scene if scene.endswith(".yaml") else os.path.join(SCENES, scene + ".yaml")
         self.sim = self._popen([SIM, "--scene", scene_file, "--mode", mode, "--lcm-url", self.url,
-                                "--lockstep-timeout-ms", "1000"])
+                                "--lockstep-timeout-ms", "200"])
         self.seq = 0
         self.applied_force = np.zeros(3)  # the operator wrench in force now
 

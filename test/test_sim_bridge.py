@@ -11,7 +11,6 @@ import lcm
 import pytest
 
 import workcell
-from workcell import bus as bus_module
 from workcell import lcmtypes
 
 BINARY = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
@@ -152,9 +151,7 @@ def test_kinect_frames_arrive_decodable_and_in_sequence():
     import numpy as np
 
     u = url()
-    # Image frames are many UDP fragments: the receiver asks for a big socket buffer, as the
-    # perception processes do, so a busy test machine does not drop whole frames.
-    bus = lcm.LCM(bus_module.with_receive_buffer(u, 4 * 1024 * 1024))
+    bus = lcm.LCM(u)
     got = {"KINECT_RGB": [], "KINECT_DEPTH": [], "KINECT_POINTS": []}
     types = {"KINECT_RGB": lcmtypes.image_t, "KINECT_DEPTH": lcmtypes.depth_image_t, "KINECT_POINTS": lcmtypes.point_cloud_t}
     for channel in got:
