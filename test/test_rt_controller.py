@@ -27,7 +27,7 @@ STATUS = lcmtypes.controller_status_t
 class Cell:
     """sim_bridge (lockstep) + rt_controller on a private LCM port, and a listener."""
 
-    def __init__(self, scene="empty_cell", controller_args=(), mode="lockstep"):
+    def __init__(self, scene="empty_cell", controller_args=(), mode="lockstep", max_speed=None):
         self.url = f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
         self._stderr = {}  # pid -> file; files, not pipes: a chatty process must never block on a full pipe
         self.bus = lcm.LCM(self.url)
@@ -36,8 +36,9 @@ class Cell:
         self.bus.subscribe("DSA_STATUS", self._on_dsa)
         self.controller = self.start_controller(controller_args)
         scene_file = scene if scene.endswith(".yaml") else os.path.join(SCENES, scene + ".yaml")
+        pace = ["--max-speed", str(max_speed)] if max_speed else []
         self.sim = self._popen([SIM, "--scene", scene_file, "--mode", mode, "--lcm-url", self.url,
-                                "--lockstep-timeout-ms", "200"])
+                                "--lockstep-timeout-ms", "200", *pace])
         self.seq = 0
         self.applied_force = np.zeros(3)  # the operator wrench in force now
 
@@ -328,7 +329,10 @@ def _lead_through_past_the_cylinder(payload, tmp_path, scenario, push_force, rel
     pulls it back the other way. Returns the statuses of the push and of the pull."""
     text = open(CONFIG).read().replace("relaxed: true", f"relaxed: {'true' if relaxed else 'false'}")
     config = _config_with_payload(tmp_path, payload, text, f"controller_{scenario}_{relaxed}.yaml")
-    cell = Cell(f"cylinders_scenario_{scenario}", ["--config", str(config)])
+    # Paced at real time: the operator's packets then start the push within a tick or two of when
+    # they are sent; unpaced, the emulator runs tens of ticks ahead meanwhile, and the equality
+    # filter's run depends on that start.
+    cell = Cell(f"cylinders_scenario_{scenario}", ["--config", str(config)], max_speed=1)
     try:
         cell.run_for(1.0)
         cell.command(CMD.MODE_LEAD_THROUGH)
