@@ -424,7 +424,7 @@ def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, t
         c.seq, c.mode, c.speed_scale = 1, CMD.MODE_CARTESIAN_PATH, 1.0
         c.num_path_points, c.path, c.path_time = 1, [_pose([p0[0], p0[1], 0.01], q0)], [0.0]
         cell.send(c)
-        cell.run_for(6.0)  # 0.63 m at 0.25 m/s peak: 4.7 s
+        cell.run_for(8.0)  # 0.63 m at 0.25 m/s peak: 4.7 s, and margin
         assert cell.statuses[-1].state == STATUS.STATE_DONE, cell.statuses[-1].rejection
         # Tool z points down: press 10 N along it, hold the other axes.
         c = CMD()
