@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from workcell.geometry import quaternion_matrix, rpy_matrix  # noqa: F401 (part of this module's API)
 import scipy.sparse as sp
 import yaml
 
@@ -117,23 +119,6 @@ def _integer(value, where, minimum):
 # ---------------------------------------------------------------------------------------------
 # Poses and obstacles
 # ---------------------------------------------------------------------------------------------
-
-def rpy_matrix(roll, pitch, yaw):
-    """Rotation Rz(yaw) Ry(pitch) Rx(roll) (fixed axes x, y, z)."""
-    cr, sr, cp, sp_, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
-    return np.array([[cy * cp, cy * sp_ * sr - sy * cr, cy * sp_ * cr + sy * sr],
-                     [sy * cp, sy * sp_ * sr + cy * cr, sy * sp_ * cr - cy * sr],
-                     [-sp_, cp * sr, cp * cr]])
-
-
-def quaternion_matrix(w, x, y, z):
-    """Rotation of the unit quaternion w x y z (normalised first)."""
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
 
 def _pose(spec, where):
     """4x4 pose from `position` and an optional `rpy` (rad) or `quaternion` (w x y z)."""
