@@ -78,14 +78,71 @@ core::Inertia sum_inertias(const std::vector<core::Inertia>& parts) {
   return total;
 }
 
+// Centre of volume of a closed, outward-wound triangle mesh (signed tetrahedra from the origin).
+// A mesh whose parts overlap counts the overlap twice: good enough for where a loose object's
+// mass sits. Falls back to the vertex mean for an open or flat mesh.
+Eigen::Vector3d mesh_centroid(const TriangleMesh& mesh) {
+  double volume = 0.0;
+  Eigen::Vector3d moment = Eigen::Vector3d::Zero();
+  for (const auto& t : mesh.triangles) {
+    const Eigen::Vector3d a = mesh.vertices[t[0]].cast<double>(), b = mesh.vertices[t[1]].cast<double>(),
+                          c = mesh.vertices[t[2]].cast<double>();
+    const double v = a.dot(b.cross(c)) / 6.0;
+    volume += v;
+    moment += v * (a + b + c) / 4.0;
+  }
+  if (volume > 1e-12) return moment / volume;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& v : mesh.vertices) mean += v.cast<double>();
+  return mean / double(mesh.vertices.size());
+}
+
+// A moving mesh collides as the convex hulls of its parts (Bullet has no moving concave
+// triangle meshes): one hull for a single-part file such as the cup, a compound of hulls for
+// objects built of convex parts (open pliers, a toy arm). Vertices are taken relative to
+// `origin` (object frame): a loose object's shape is centred on its centroid (see add_objects).
+btCollisionShape* movable_mesh_shape(const TriangleMesh& mesh, const Eigen::Vector3d& origin, double margin,
+                                     std::vector<std::unique_ptr<btCollisionShape>>& owned) {
+  const Eigen::Vector3f centroid = origin.cast<float>();
+  auto hull_of = [&](size_t first, size_t end) {
+    auto* hull = new btConvexHullShape();
+    for (size_t i = first; i < end; ++i) {
+      const Eigen::Vector3f v = mesh.vertices[i] - centroid;
+      hull->addPoint(btVector3(v.x(), v.y(), v.z()), false);
+    }
+    hull->recalcLocalAabb();
+    hull->setMargin(btScalar(margin));
+    // Faces and edges for Bullet's polyhedral clipping: a face-on contact with another polyhedron
+    // (a box, a hull) gets its whole patch in one step. With GJK's one point per step a cube
+    // resting on a thin part rocks, sinks and is thrown off (physics_test).
+    hull->initializePolyhedralFeatures();
+    return hull;
+  };
+  const std::vector<int>& starts = mesh.part_first_vertex;
+  if (starts.size() < 2) return hull_of(0, mesh.vertices.size());  // make_shape owns and sets its margin
+  auto* compound = new btCompoundShape();
+  for (size_t k = 0; k < starts.size(); ++k) {
+    const size_t end = k + 1 < starts.size() ? size_t(starts[k + 1]) : mesh.vertices.size();
+    btConvexHullShape* part = hull_of(size_t(starts[k]), end);
+    owned.emplace_back(part);
+    btTransform identity;
+    identity.setIdentity();
+    compound->addChildShape(identity, part);
+  }
+  return compound;
+}
+
 // Bullet collision shape for a scene shape (owned by the caller's list).
 btCollisionShape* make_shape(const Shape& s, double margin, std::vector<std::unique_ptr<btCollisionShape>>& owned,
                              std::vector<std::unique_ptr<btTriangleMesh>>& meshes, bool movable) {
   btCollisionShape* shape = nullptr;
   switch (s.kind) {
-    case ShapeKind::kBox:
-      shape = new btBoxShape(bt(s.half_extents));
+    case ShapeKind::kBox: {
+      auto* box = new btBoxShape(bt(s.half_extents));
+      box->initializePolyhedralFeatures();  // clipped contact patches against mesh hulls (box-box has its own)
+      shape = box;
       break;
+    }
     case ShapeKind::kSphere:
       shape = new btSphereShape(btScalar(s.radius));
       break;
@@ -99,11 +156,8 @@ btCollisionShape* make_shape(const Shape& s, double margin, std::vector<std::uni
       shape = new btStaticPlaneShape(btVector3(0, 0, 1), 0);
       break;
     case ShapeKind::kMesh: {
-      if (movable) {  // Bullet collides moving meshes as their convex hull
-        auto* hull = new btConvexHullShape();
-        for (const auto& v : s.mesh.vertices) hull->addPoint(btVector3(v.x(), v.y(), v.z()), false);
-        hull->recalcLocalAabb();
-        shape = hull;
+      if (movable) {
+        shape = movable_mesh_shape(s.mesh, Eigen::Vector3d::Zero(), margin, owned);
       } else {
         auto mesh = std::make_unique<btTriangleMesh>();
         for (const auto& t : s.mesh.triangles) {
@@ -171,6 +225,7 @@ struct CellPhysics::Impl {
   std::vector<btMultiBodyJointMotor*> joint_friction;
   std::vector<btMultiBodyJointMotor*> finger_servo;
   std::map<std::string, btRigidBody*> bodies_by_name;
+  std::map<std::string, Eigen::Isometry3d> com_in_object_by_name;
 
   // Link frames: Bullet's link index -> the core's link frame in Bullet's COM frame.
   std::vector<Eigen::Isometry3d> com_to_link;  // per Bullet link (0..n-1 arm, n tool, n+1.. fingers)
@@ -319,11 +374,22 @@ struct CellPhysics::Impl {
 
   void add_objects() {
     for (const SceneObject& o : scene.objects) {
-      btCollisionShape* shape = make_shape(o.shape, scene.physics.collision_margin, shapes, meshes, o.movable);
+      // A loose mesh's centre of mass is its centroid, not its file's origin (a cup's bottom, a
+      // pliers' pivot): the body frame sits there and the object frame is offset from it.
+      Eigen::Isometry3d com_in_object = Eigen::Isometry3d::Identity();
+      btCollisionShape* shape = nullptr;
+      if (o.movable && o.shape.kind == ShapeKind::kMesh) {
+        com_in_object.translation() = mesh_centroid(o.shape.mesh);
+        shape = movable_mesh_shape(o.shape.mesh, com_in_object.translation(), scene.physics.collision_margin, shapes);
+        shape->setMargin(btScalar(scene.physics.collision_margin));
+        shapes.emplace_back(shape);
+      } else {
+        shape = make_shape(o.shape, scene.physics.collision_margin, shapes, meshes, o.movable);
+      }
       btVector3 inertia(0, 0, 0);
       const double mass = o.movable ? o.mass : 0.0;
       if (mass > 0.0) shape->calculateLocalInertia(btScalar(mass), inertia);
-      auto state = std::make_unique<btDefaultMotionState>(bt(o.pose));
+      auto state = std::make_unique<btDefaultMotionState>(bt(o.pose), bt(com_in_object.inverse()));
       btRigidBody::btRigidBodyConstructionInfo ci(btScalar(mass), state.get(), shape, inertia);
       ci.m_friction = btScalar(o.friction);
       ci.m_restitution = btScalar(o.restitution);
@@ -331,9 +397,15 @@ struct CellPhysics::Impl {
       body->setActivationState(DISABLE_DEACTIVATION);
       world->addRigidBody(body.get());
       bodies_by_name[o.name] = body.get();
+      com_in_object_by_name[o.name] = com_in_object;
       motion_states.push_back(std::move(state));
       objects.push_back(std::move(body));
     }
+  }
+
+  // The object frame of a scene object (its body frame is at its centre of mass).
+  Eigen::Isometry3d object_world(const std::string& name) const {
+    return eig(bodies_by_name.at(name)->getWorldTransform()) * com_in_object_by_name.at(name).inverse();
   }
 
   void add_collider(int link, const std::vector<std::pair<Eigen::Isometry3d, Shape>>& parts, double friction) {
@@ -729,7 +801,7 @@ Eigen::Vector3d CellPhysics::sensor_payload_com() const { return impl_->payload_
 Eigen::Isometry3d CellPhysics::object_pose(const std::string& name) const {
   auto it = impl_->bodies_by_name.find(name);
   if (it == impl_->bodies_by_name.end()) throw std::invalid_argument("no scene object named '" + name + "'");
-  return eig(it->second->getWorldTransform());
+  return impl_->object_world(name);
 }
 
 Eigen::Isometry3d CellPhysics::sensor_pose() const { return impl_->link_world(impl_->tool_link) * impl_->tool_com_to_sensor; }
@@ -743,7 +815,7 @@ void CellPhysics::bodies(std::vector<BodyView>& out) const {
   }
   for (size_t i = 0; i < m.scene.objects.size(); ++i) {
     const SceneObject& o = m.scene.objects[i];
-    out.push_back({eig(m.bodies_by_name.at(o.name)->getWorldTransform()), &o.shape, o.color});
+    out.push_back({m.object_world(o.name), &o.shape, o.color});
   }
 }
 

@@ -65,12 +65,12 @@ struct ObjError {
 };
 
 // Wavefront OBJ, the subset a collision mesh needs: v and f (polygons fan-triangulated,
-// indices i, i/t, i/t/n, i//n, negative = relative to the last vertex). Texture, normal,
-// grouping and material statements are skipped; anything else is refused.
+// indices i, i/t, i/t/n, i//n, negative = relative to the last vertex) and o (a new convex part
+// starts). Texture, normal, group and material statements are skipped; anything else is refused.
 TriangleMesh read_obj(const std::string& path, double scale) {
   std::ifstream in(path);
   if (!in) throw ObjError{path + ": cannot open the mesh file"};
-  static const std::set<std::string> kSkipped = {"vt", "vn", "vp", "o", "g", "s", "mtllib", "usemtl"};
+  static const std::set<std::string> kSkipped = {"vt", "vn", "vp", "g", "s", "mtllib", "usemtl"};
   TriangleMesh mesh;
   struct Face {
     int line;
@@ -126,6 +126,13 @@ TriangleMesh read_obj(const std::string& path, double scale) {
       std::set<long> distinct(face.indices.begin(), face.indices.end());
       if (distinct.size() != face.indices.size()) throw bad("a face uses the same vertex twice");
       faces.push_back(std::move(face));
+    } else if (keyword == "o") {
+      // A new convex part starts with the next vertex (an 'o' before any vertex, or two in a row, add none).
+      const int next = static_cast<int>(mesh.vertices.size());
+      if (next > 0 && (mesh.part_first_vertex.empty() || mesh.part_first_vertex.back() < next)) {
+        if (mesh.part_first_vertex.empty()) mesh.part_first_vertex.push_back(0);
+        mesh.part_first_vertex.push_back(next);
+      }
     } else if (!kSkipped.count(keyword)) {
       throw bad("unsupported statement '" + keyword + "' (a collision mesh has only v and f)");
     }

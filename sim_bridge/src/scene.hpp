@@ -23,6 +23,9 @@ enum class ShapeKind { kBox, kSphere, kCylinder, kCapsule, kPlane, kMesh };
 struct TriangleMesh {
   std::vector<Eigen::Vector3f> vertices;       // in the object frame, metres
   std::vector<std::array<int, 3>> triangles;   // counter-clockwise seen from outside
+  // Convex parts ('o' groups of the OBJ file): the index of each part's first vertex, ascending.
+  // Empty for a file without 'o' lines: one part. A movable mesh collides as these parts' hulls.
+  std::vector<int> part_first_vertex;
 };
 
 struct Shape {

@@ -158,3 +158,80 @@ TEST(Physics, PassiveSwingConservesEnergy) {
   EXPECT_GT(kinetic, 10.0);
   EXPECT_LT(hi - lo, 0.005 * kinetic) << "energy range " << lo << " .. " << hi << ", kinetic " << kinetic;
 }
+
+namespace {
+
+// Appends an axis-aligned box as one convex part of `mesh` (outward faces).
+void add_box_part(TriangleMesh& mesh, const Eigen::Vector3f& lo, const Eigen::Vector3f& hi) {
+  const int first = static_cast<int>(mesh.vertices.size());
+  mesh.part_first_vertex.push_back(first);
+  for (int i = 0; i < 8; ++i) {
+    mesh.vertices.emplace_back(i & 1 ? hi.x() : lo.x(), i & 2 ? hi.y() : lo.y(), i & 4 ? hi.z() : lo.z());
+  }
+  const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+  for (const auto& q : quads) {
+    mesh.triangles.push_back({first + q[0], first + q[1], first + q[2]});
+    mesh.triangles.push_back({first + q[0], first + q[2], first + q[3]});
+  }
+}
+
+// A loose U of three box parts (base 100 x 40 x 10 mm, posts 10 mm wide and 60 mm high) with its
+// origin at one end of the base, not at its centroid; optionally a 20 mm cube above its gap.
+Scene u_scene(bool as_one_part, bool with_cube) {
+  Scene s = bare_scene(false);
+  SceneObject floor;
+  floor.name = "floor";
+  floor.shape.kind = ShapeKind::kPlane;
+  s.objects.push_back(floor);
+  SceneObject u;
+  u.name = "u";
+  u.shape.kind = ShapeKind::kMesh;
+  add_box_part(u.shape.mesh, {0.0f, -0.02f, 0.0f}, {0.1f, 0.02f, 0.01f});
+  add_box_part(u.shape.mesh, {0.0f, -0.02f, 0.01f}, {0.01f, 0.02f, 0.06f});
+  add_box_part(u.shape.mesh, {0.09f, -0.02f, 0.01f}, {0.1f, 0.02f, 0.06f});
+  if (as_one_part) u.shape.mesh.part_first_vertex.clear();
+  u.pose.translation() = Eigen::Vector3d(1.5, 1.5, 0.0);  // beyond the arm's reach
+  u.movable = true;
+  u.mass = 0.2;
+  s.objects.push_back(u);
+  if (with_cube) {
+    SceneObject cube;
+    cube.name = "cube";
+    cube.shape.kind = ShapeKind::kBox;
+    cube.shape.half_extents = Eigen::Vector3d::Constant(0.01);
+    cube.pose.translation() = Eigen::Vector3d(1.55, 1.5, 0.09);
+    cube.movable = true;
+    cube.mass = 0.02;
+    s.objects.push_back(cube);
+  }
+  return s;
+}
+
+}  // namespace
+
+// A loose mesh of convex parts collides part by part: a cube dropped into the U's gap falls to
+// its base. As one hull (the U's convex hull closes the gap) it stays on top of the posts.
+TEST(Physics, LooseMeshCollidesAsItsConvexParts) {
+  for (bool one_part : {false, true}) {
+    CellPhysics physics(u_scene(one_part, true), model());
+    for (int i = 0; i < 1500; ++i) physics.step(1e-3);
+    const double cube_z = physics.object_pose("cube").translation().z();
+    if (one_part) {
+      EXPECT_GT(cube_z, 0.065) << "the single hull holds the cube above the posts";
+    } else {
+      EXPECT_NEAR(cube_z, 0.02, 0.002) << "the cube rests on the base, between the posts; it is at "
+                                       << physics.object_pose("cube").translation().transpose();
+      EXPECT_LT(Eigen::AngleAxisd(physics.object_pose("cube").linear()).angle(), 0.2) << "and does not rock over";
+    }
+  }
+}
+
+// The body of a loose mesh sits at its centroid, but object_pose() is the object's own frame: a U
+// resting on the floor keeps the pose it was given.
+TEST(Physics, LooseMeshPoseIsItsObjectFrame) {
+  CellPhysics physics(u_scene(false, false), model());
+  for (int i = 0; i < 1000; ++i) physics.step(1e-3);
+  const Eigen::Isometry3d pose = physics.object_pose("u");
+  EXPECT_LT((pose.translation() - Eigen::Vector3d(1.5, 1.5, 0.0)).norm(), 1e-3) << pose.translation().transpose();
+  EXPECT_LT(Eigen::AngleAxisd(pose.linear()).angle(), 1e-2);
+}

@@ -698,6 +698,16 @@ TEST_F(SceneFile, ObjMeshesAreReadAndTriangulated) {
   EXPECT_EQ(object(s, "a").shape.mesh_file, (dir_ / "part.obj").lexically_normal().string());
 }
 
+TEST_F(SceneFile, ObjGroupsMarkTheConvexParts) {
+  write("two.obj", {"o first", "v 0 0 0", "v 1 0 0", "v 0 1 0", "v 0 0 1", "f 1 3 2", "f 1 2 4", "f 1 4 3", "f 2 3 4",
+                    "o second", "o second_again", "v 2 0 0", "v 3 0 0", "v 2 1 0", "v 2 0 1", "f 5 7 6", "f 5 6 8",
+                    "f 5 8 7", "f 6 7 8"});
+  write("one.obj", {"o only", "v 0 0 0", "v 1 0 0", "v 0 1 0", "f 1 2 3"});
+  const Scene s = load_scene(scene({"objects:", "  - {name: a, shape: {mesh: two.obj}}", "  - {name: b, shape: {mesh: one.obj}}"}));
+  EXPECT_EQ(object(s, "a").shape.mesh.part_first_vertex, (std::vector<int>{0, 4})) << "an empty 'o' group adds no part";
+  EXPECT_TRUE(object(s, "b").shape.mesh.part_first_vertex.empty()) << "one group: one part";
+}
+
 TEST_F(SceneFile, BadObjLinesNameTheMeshFileLineAndTheSceneField) {
   struct Case {
     std::vector<std::string> obj;
