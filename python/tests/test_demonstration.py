@@ -93,11 +93,14 @@ def test_insertion_phases_in_order_from_rest_to_the_bottom():
         # Starts where the scene puts the device; the tilt is largest while approaching.
         assert np.linalg.norm(position[0] - g.rest_position) < 1e-3
         tilt = np.degrees(np.arccos(-np.array([scripts.quat_to_matrix(q)[2, 2] for q in orientation])))
-        assert tilt[phase == 0].max() > 11.5 and tilt[phase == 2].max() < 0.2
-        # The hand ends pushing the tip onto the bottom, on the axis.
+        # Inserting, the hand aims upright but for its aiming error (which it corrects by feel,
+        # demonstration.reaction; the script alone does not).
+        assert tilt[phase == 0].max() > 11.5 and tilt[phase == 2].max() < script.info["aim_tilt_deg"] + 0.2
+        # The hand ends pushing the tip onto the bottom, on the axis but for its aiming error.
         tip = tip_of(position[-1], orientation[-1])
         assert abs(tip[2] - g.bottom_z) < 1e-3
-        assert math.hypot(tip[0] - g.hole_axis[0], tip[1] - g.hole_axis[1]) < 5e-4
+        off_axis = math.hypot(tip[0] - g.hole_axis[0], tip[1] - g.hole_axis[1])
+        assert off_axis < 1e-3 * script.info["aim_offset_mm"] + 5e-4
 
 
 def test_grinding_presses_in_the_two_regions_and_glides_elsewhere():

@@ -64,6 +64,7 @@ class InsertionSetup:
     hole_radius: float = 0.0129425   # m, inradius of the 36 wall boxes (0.25 mm play per side)
     peg_radius: float = 0.0126925    # m, the Ø25.385 mm peg
     tip_offset: float = 0.215        # m, the peg's tip along device z (tool_pose 0.175 + 0.040)
+    tcp_offset: float = 0.150        # m, the TCP along device z (the robot's ft_sensor -> tcp)
     rest_position: tuple = (0.45, 0.0, 0.305)  # the device's initial pose: upright, tip 50 mm up
     mass: float = 0.8                # kg, the whole device (its weight is in HDD_WRENCH)
     com_offset: float = 0.04         # m, its centre of mass along device z
@@ -231,13 +232,15 @@ class DemonstrationScript:
     and phase, and tremor. Built by insertion_script / grinding_script."""
 
     def __init__(self, task, seed, timeline, to_pose, phase_of, phases, stiffness, tremor, info,
-                 leads=(0.0, 0.0)):
+                 leads=(0.0, 0.0), reacts_in=()):
         self.task = task
         self.task_code = TASK_CODES[task]
         self.seed = seed
         self.phases = phases
         self.duration = timeline.duration
         self.info = info  # the random choices, for the record (index.yaml, docs)
+        # The phases (indices) in which the hand gives way to what it feels (demonstration.reaction).
+        self.reacts_in = frozenset(reacts_in)
         self._timeline = timeline
         self._to_pose = to_pose
         self._phase_of = phase_of
@@ -273,6 +276,10 @@ class DemonstrationScript:
                 changes.append((round(t, 6), phase, self.phases[phase]))
                 current = phase
         return changes
+
+    def reacts(self, phase):
+        """Whether the hand reacts to the contact wrench in `phase` (an index)."""
+        return phase in self.reacts_in
 
     def phase_intervals(self):
         """[(name, start s, end s)] in order."""
@@ -319,9 +326,21 @@ def _add_hesitations(rng, segments, candidates, max_count):
 
 
 # ---- peg-hole insertion (Fig. 5.8) -------------------------------------------------------------
-# Hand state: [corner x, y, z, tilt, yaw]. The "corner" is the peg tip's lowest rim point, on the
-# side away from which the tool leans; the approach sets it down on the entrance face and the
+# Hand state: [corner x, y, z, tilt, yaw, aim]. The "corner" is the peg tip's lowest rim point, on
+# the side away from which the tool leans; the approach sets it down on the entrance face and the
 # alignment turns the peg upright about it, so it is the natural coordinate of a human's motion.
+# `aim` (0..1) is how much of the hand's aiming error is in: none while the eye guides the peg
+# onto the entrance, all of it once the peg is in the hole and the hand goes by feel.
+
+# A person straightening a 25 mm peg in a hole with 0.25 mm of play aims off by a fraction of a
+# millimetre and a degree or two; the hand feels the contact this makes and gives way to it
+# (demonstration.reaction). CHOSEN to cover the robot's reproduction starts (tools/workcell
+# reproduce: up to 0.2 mm and 1 deg by default, 0.6 mm and 2 deg for the harder comparison).
+MAX_AIM_OFFSET = 0.0006             # m, the tip off the hole's axis
+MAX_AIM_TILT = math.radians(2.0)    # rad, the peg's axis off the vertical
+# The hand reacts to what it feels while it aligns and inserts the peg (not while it approaches
+# by eye, nor at rest at the end).
+INSERTION_REACTS_IN = (INSERTION_PHASES.index("align"), INSERTION_PHASES.index("insert"))
 
 def insertion_script(seed, setup=INSERTION):
     seed = _check_seed(seed)
@@ -355,22 +374,23 @@ def insertion_script(seed, setup=INSERTION):
     rest_tip = np.array(g.rest_position) - np.array([0, 0, g.tip_offset])
     on_axis = axis
     wall_point = axis - (g.hole_radius + beyond) * u
+    by_eye, by_feel = 0.0, 1.0   # the aim component of the state
     states = {
-        "rest": np.concatenate((corner_for_tip(rest_tip, 0.0), [0.0, 0.0])),
-        "via": np.concatenate((wall_point + offset + [0, 0, g.entrance_z + via_height], [tilt, yaw])),
+        "rest": np.concatenate((corner_for_tip(rest_tip, 0.0), [0.0, 0.0, by_eye])),
+        "via": np.concatenate((wall_point + offset + [0, 0, g.entrance_z + via_height], [tilt, yaw, by_eye])),
         # Over the hole first, then straight down: coming in sideways would land on the rim.
-        "hover": np.concatenate((wall_point + [0, 0, g.entrance_z + hover_height], [tilt, yaw])),
-        "touch": np.concatenate((wall_point + [0, 0, g.entrance_z - touch_push / k], [tilt, yaw])),
+        "hover": np.concatenate((wall_point + [0, 0, g.entrance_z + hover_height], [tilt, yaw, by_eye])),
+        "touch": np.concatenate((wall_point + [0, 0, g.entrance_z - touch_push / k], [tilt, yaw, by_eye])),
         # Rotating upright, the hand first eases off (no push, so no friction on the face) and
         # slides the corner over the edge into the hole, then straightens the peg into it.
         "sliding": np.concatenate((axis - (g.hole_radius - 0.0006) * u + [0, 0, g.entrance_z + 0.0003],
-                                   [slide_tilt, yaw])),
+                                   [slide_tilt, yaw, by_eye])),
         "aligned": np.concatenate((corner_for_tip(on_axis + [0, 0, g.entrance_z - align_depth], 0.0),
-                                   [0.0, yaw])),
+                                   [0.0, yaw, by_feel])),
         "pushed": np.concatenate((corner_for_tip(on_axis + [0, 0, g.bottom_z - insert_push / k], 0.0),
-                                  [0.0, yaw])),
+                                  [0.0, yaw, by_feel])),
         "resting": np.concatenate((corner_for_tip(on_axis + [0, 0, g.bottom_z - 0.5 / k], 0.0),
-                                   [0.0, yaw])),
+                                   [0.0, yaw, by_feel])),
     }
     # Nominal durations at speed 1: Fig. 5.8's approach 2 s, rotation 1.5 s, insertion 1.7 s.
     plan = [("rest", "rest", 0.3, 0), ("rest", "via", 0.8, 0), ("via", "hover", 0.5, 0),
@@ -382,25 +402,42 @@ def insertion_script(seed, setup=INSERTION):
     segments, hesitant = _add_hesitations(rng, segments, candidates=[1, 2, 3, 6], max_count=2)
     tremor = Tremor(rng, position_amplitude=rng.uniform(0.05e-3, 0.12e-3),
                     angle_amplitude=math.radians(0.03), drift_amplitude=rng.uniform(0.05e-3, 0.15e-3))
+    # Drawn after everything else, so that a seed's other choices are what they were before the
+    # hand aimed imperfectly. Offsets uniform over the disc, tilts uniform in angle.
+    aim_direction = rng.uniform(0, 2 * math.pi)
+    aim_offset = MAX_AIM_OFFSET * math.sqrt(rng.uniform()) * np.array([math.cos(aim_direction),
+                                                                        math.sin(aim_direction), 0.0])
+    aim_tilt = rng.uniform(0.0, MAX_AIM_TILT)
+    aim_tilt_direction = rng.uniform(0, 2 * math.pi)
+    # The rotation that leans the tool axis (pointing down) by aim_tilt towards aim_tilt_direction.
+    aim_axis = np.cross([math.cos(aim_tilt_direction), math.sin(aim_tilt_direction), 0.0], [0.0, 0.0, 1.0])
 
     def to_pose(state):
-        corner, tilt_now, yaw_now = state[:3], state[3], state[4]
+        corner, tilt_now, yaw_now, aim = state[:3], state[3], state[4], state[5]
         # The device's centre of mass hangs below the hand on the tool axis and pulls the tilt back
         # by m g c sin(tilt) / k_rot (0.2 deg at 14 deg); the hand leans that much more, as a
         # person who watches the peg would.
         sag = g.mass * GRAVITY * g.com_offset * math.sin(tilt_now) / g.stiffness_angular
         tip = corner + g.peg_radius * (math.cos(tilt_now) * u + math.sin(tilt_now) * np.array([0, 0, 1.0]))
+        orientation = device_orientation(tilt_now + sag, azimuth, yaw_now)
         tool_axis = quat_to_matrix(device_orientation(tilt_now, azimuth, yaw_now))[:, 2]
-        return tip - g.tip_offset * tool_axis, device_orientation(tilt_now + sag, azimuth, yaw_now)
+        if aim > 0:  # the aiming error turns the peg about its tip and moves the tip
+            turn = quat_from_rotvec(aim * aim_tilt * aim_axis)
+            tool_axis = quat_to_matrix(turn) @ tool_axis
+            orientation = quat_multiply(turn, orientation)
+            tip = tip + aim * aim_offset
+        return tip - g.tip_offset * tool_axis, orientation
 
     info = {"speed": speed, "tilt_deg": math.degrees(tilt), "tilt_azimuth_deg": math.degrees(azimuth),
             "yaw_deg": math.degrees(yaw), "approach_offset_mm": 1e3 * float(np.linalg.norm(offset)),
             "touch_push_n": touch_push, "insert_push_n": insert_push,
-            "hesitations": len(hesitant)}
+            "hesitations": len(hesitant), "aim_offset_mm": 1e3 * float(np.linalg.norm(aim_offset)),
+            "aim_tilt_deg": math.degrees(aim_tilt)}
     return DemonstrationScript("insertion", seed, Timeline(segments), to_pose,
                                lambda t, state, phase: phase, INSERTION_PHASES,
                                (g.stiffness_linear, g.stiffness_angular), tremor, info,
-                               hand_leads(g.mass, g.stiffness_linear, g.stiffness_angular))
+                               hand_leads(g.mass, g.stiffness_linear, g.stiffness_angular),
+                               reacts_in=INSERTION_REACTS_IN)
 
 
 # ---- grinding (Figs. 5.12-5.13) ----------------------------------------------------------------

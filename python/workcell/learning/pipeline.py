@@ -515,6 +515,16 @@ class InsertionResult:
     skill: GmrSkill
     model: SkillModel
     training_samples: int
+    r2: np.ndarray | None = None  # (6,) per twist axis: how much of the demonstrated twist the model explains
+
+
+def explained_variance(skill: GmrSkill, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """R^2 per output: 1 - (residual variance of the model's prediction) / (variance of Y). Near 0
+    for an output that does not depend on the inputs (the scripted hand's tremor), larger where
+    the demonstrator reacted to what it felt."""
+    residual = ((Y - skill.predict(X)) ** 2).sum(axis=0)
+    spread = ((Y - Y.mean(axis=0)) ** 2).sum(axis=0)
+    return 1.0 - residual / np.maximum(spread, 1e-300)
 
 
 def _window_for(demos: Sequence[Demonstration], reference: int) -> int:
@@ -646,7 +656,8 @@ def learn_insertion(demos: Sequence[Demonstration], *, reference: int = 0, max_c
     skill = fit_skill(X, Y, max_components)
     model = SkillModel.from_skill(skill, name="peg_in_hole", frame="tool", variable_names=WRENCH_NAMES + TWIST_NAMES,
                                   seq=seq)
-    return InsertionResult(demos, sync, decomposer, splits, others, split_score, skill, model, len(X))
+    return InsertionResult(demos, sync, decomposer, splits, others, split_score, skill, model, len(X),
+                           explained_variance(skill, X, Y))
 
 
 def check_same_device(demos: Sequence[Demonstration]) -> None:
