@@ -22,3 +22,13 @@ def quaternion_matrix(w, x, y, z):
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def matrix_quaternion(R):
+    """The unit quaternion (w, x, y, z) of a rotation matrix, w >= 0. scipy's conversion
+    (Shepperd's method): exact also for half turns, where the signs cannot be read off the
+    matrix's antisymmetric part (a gripper pointing down is a half turn from the base frame)."""
+    from scipy.spatial.transform import Rotation
+    x, y, z, w = Rotation.from_matrix(np.asarray(R, dtype=float)).as_quat()
+    q = np.array([w, x, y, z])
+    return -q if w < 0 else q

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from workcell.geometry import matrix_quaternion
+
 from .objects import GRIPPER_MAX_WIDTH, PAD_HALF_LENGTH, Grasp
 from .templates import tcp_pose
 
@@ -56,17 +58,8 @@ class OrientationChoice:
 
 
 def quaternion(R):
-    """The unit quaternion (w, x, y, z) of a rotation matrix, w >= 0."""
-    R = np.asarray(R, dtype=float)
-    w = np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
-    x = np.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2
-    y = np.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2
-    z = np.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2
-    x = np.copysign(x, R[2, 1] - R[1, 2])
-    y = np.copysign(y, R[0, 2] - R[2, 0])
-    z = np.copysign(z, R[1, 0] - R[0, 1])
-    q = np.array([w, x, y, z])
-    return q / np.linalg.norm(q)
+    """The unit quaternion (w, x, y, z) of a rotation matrix, w >= 0 (workcell.geometry)."""
+    return matrix_quaternion(R)
 
 
 def quaternion_deviation(R0, R):

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from workcell.geometry import quaternion_matrix, rpy_matrix  # noqa: F401 (part of this module's API)
+from workcell.geometry import matrix_quaternion, quaternion_matrix, rpy_matrix  # noqa: F401 (part of this module's API)
 import yaml
 
 # Decoding images needs OpenCV (jpeg, png); imported here so a missing wheel is one clear error.
@@ -134,25 +134,6 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0)):
     pose = np.eye(4)
     pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, np.cross(z, x), z, eye
     return pose
-
-
-def matrix_quaternion(R):
-    """w x y z (w >= 0) of a rotation matrix."""
-    trace = R[0, 0] + R[1, 1] + R[2, 2]
-    if trace > 0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
-        q = [0.0] * 4
-        q[0] = (R[k, j] - R[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + k] = (R[k, i] + R[i, k]) / s
-    q = np.array(q)
-    return q if q[0] >= 0 else -q
 
 
 class _Where:
