@@ -1,0 +1,108 @@
+"""Executed grasps (workcell.grasping.execute) and `tools/workcell grasp` (workcell.grasp)."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from scipy.spatial.transform import Rotation
+
+from workcell.geometry import matrix_quaternion, quaternion_matrix
+from workcell.grasping import execute, objects
+from workcell.grasping.orientation import quaternion_deviation
+
+
+def test_matrix_quaternion_round_trips_half_turns_and_random_rotations():
+    # A gripper pointing down, turned about the vertical: a half turn about a horizontal axis,
+    # where reading the signs off R - R^T fails (it did, in the orientation search).
+    down = np.array([[0.88, -0.48, 0.0], [-0.48, -0.88, 0.0], [0.0, 0.0, -1.0]])
+    u, _, vt = np.linalg.svd(down)
+    rotations = [u @ vt] + list(Rotation.random(200, random_state=3).as_matrix())
+    for R in rotations:
+        q = matrix_quaternion(R)
+        assert q[0] >= 0.0
+        assert np.abs(quaternion_matrix(*q) - R).max() < 1e-12
+    assert quaternion_deviation(rotations[0], rotations[0]) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_object_mass_follows_the_volume_and_is_clipped():
+    cube = objects.ObjectModel("c", "cup", {}, [objects.Part.hull(objects.box([0, 0, 0.05], [0.1, 0.1, 0.1]))])
+    assert execute.object_mass(cube) == pytest.approx(min(execute.DENSITY * 1e-3, execute.MASS_RANGE[1]))
+    tiny = objects.ObjectModel("t", "cup", {}, [objects.Part.hull(objects.box([0, 0, 0.005], [0.01, 0.01, 0.01]))])
+    assert execute.object_mass(tiny) == execute.MASS_RANGE[0]
+
+
+def test_trial_scene_places_the_object_mesh_with_its_truth_published(tmp_path):
+    placed = objects.placed_test_set(count=1, indices=[0])[1]  # pliers, index 0
+    scene = execute.trial_scene(placed, tmp_path)
+    doc = yaml.safe_load(scene.read_text())
+    assert [c["name"] for c in doc["cameras"]] == [execute.CAMERA]
+    assert doc["cameras"][0]["rate_hz"] == execute.CAMERA_RATE_HZ
+    obj = doc["objects"][-1]
+    assert obj["name"] == placed.name and obj["movable"] and obj["obstacle"]
+    assert (tmp_path / obj["shape"]["mesh"]).read_text().count("\no part") == len(placed.model.parts)
+    np.testing.assert_allclose(obj["pose"]["position"], placed.pose[:3, 3])
+    yaw = math.radians(obj["pose"]["rpy_deg"][2])
+    np.testing.assert_allclose([math.cos(yaw), math.sin(yaw)], placed.pose[:2, 0], atol=1e-12)
+    assert execute.MASS_RANGE[0] <= obj["mass"] <= execute.MASS_RANGE[1]
+
+
+def _grasp(*args):
+    return subprocess.run([sys.executable, "-m", "workcell.grasp", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_grasp_command_refuses_unknown_commands_and_categories():
+    bad = _grasp("lift")
+    assert bad.returncode == 2 and "unknown command 'lift'" in bad.stderr
+    bad = _grasp("run", "--categories", "cup,teapot")
+    assert bad.returncode == 2 and "teapot" in bad.stderr
+    bad = _grasp("run", "--count", "0")
+    assert bad.returncode == 2 and "--count" in bad.stderr
+
+
+def test_grasp_classify_ends_with_the_json_figures():
+    done = _grasp("classify", "--count", "1", "--json")
+    assert done.returncode == 0, done.stderr
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    assert figures["total"] == len(objects.CATEGORIES)
+    assert 0.0 <= figures["accuracy"] <= 1.0 and figures["cpd_ms_mean"] > 0.0
+
+
+@pytest.fixture(scope="module")
+def taught(tmp_path_factory):
+    work = tmp_path_factory.mktemp("grasp")
+    background = execute.take_background(work)
+    library = execute.teach_templates(background, work, categories=("humanoid", "wrench"))
+    return work, background, library
+
+
+def test_taught_templates_are_the_perceived_source_objects(taught):
+    _, _, library = taught
+    for category in ("humanoid", "wrench"):
+        template = library[category]
+        model = objects.source_object(category)
+        lo, hi = model.bounds()
+        centre = execute.TEMPLATE_POSE[:3, :3] @ ((lo + hi) / 2) + execute.TEMPLATE_POSE[:3, 3]
+        # The cloud is the object (no table: everything 3 mm above it), around where it was put.
+        assert len(template.cloud) > 50
+        assert template.cloud[:, 2].min() > 0.002
+        assert np.linalg.norm(template.cloud.mean(axis=0)[:2] - centre[:2]) < 0.02
+        assert len(template.grasps) == len(model.grasps)
+
+
+def test_a_grasp_runs_through_the_cell_to_a_verdict(taught):
+    work, background, library = taught
+    placed = [p for p in objects.placed_test_set(count=1, indices=[0]) if p.category == "humanoid"][0]
+    result = execute.grasp_trial(placed, library, background, work / placed.name)
+    # Perceived, classified between the two templates, a grasp chosen and executed to the lift,
+    # and the verdict read from the object's true pose.
+    assert result.points > 100
+    assert result.predicted == "humanoid"
+    assert result.grasp and result.quality >= 0.0
+    assert result.details["approach_error_mm"] < 2.0
+    assert math.isfinite(result.lift), result.reason
+    assert result.success == (result.lift >= execute.LIFT_HEIGHT - execute.LIFT_TOLERANCE
+                              and result.slip <= execute.SLIP_LIMIT)
+    assert result.reason

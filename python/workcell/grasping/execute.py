@@ -1,0 +1,423 @@
+"""workcell.grasping.execute: grasps executed in the emulator (thesis 6.5, Table 6.2).
+
+One trial per test object, the whole chain of Fig. 6.4 on the bus:
+
+1. **Scene.** A copy of grasping_table_empty.yaml (robot at home, table, the stereo camera) with
+   the object's OBJ mesh (written by workcell.grasping.objects, one convex part per `o` group, so
+   sim_bridge collides it part by part) lying on the table at its test-set pose. The object is
+   flagged `obstacle: true`: sim_bridge then publishes its true pose on OBSTACLES, the ground truth
+   the success criterion reads (rt_controller uses OBSTACLES only in lead-through).
+2. **Perception.** sim_bridge (lockstep) renders the stereo cloud; perception_pcl removes the
+   empty workspace's background snapshot (taken once per run, `take_background`), down-samples,
+   clusters and publishes OBJECT_CLOUDS. The largest cluster is the object.
+3. **Grasp.** classify (6.17)-(6.19) against the template library, transfer the winning
+   template's grasps (6.14)-(6.16), rate them (6.20), orientation search (6.21) with the core's IK
+   from the home joints and the table's clearance: the chosen grasp and its joints.
+4. **Motion** through rt_controller: open the gripper, a joint move to the pre-grasp (the tool
+   APPROACH_DISTANCE back along its approach axis), a straight Cartesian approach, close the
+   fingers with GRASP_FORCE, a straight lift of LIFT_HEIGHT, hold HOLD_TIME.
+5. **Verdict** (Table 6.2's criterion): success when the object rose with the gripper — its true
+   height gain at least LIFT_HEIGHT - LIFT_TOLERANCE — and did not slip: its pose in the TCP frame
+   moved less than SLIP_LIMIT between the closed grasp and the end of the hold. Every failure says
+   which step failed and why.
+
+    background = take_background(workdir)
+    result = grasp_trial(placed_object, library, background, workdir / "trial-000")
+
+`tools/workcell grasp run` (workcell.grasp) runs the test set and prints the table.
+"""
+from __future__ import annotations
+
+import math
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from workcell.geometry import quaternion_matrix
+from workcell.learning.reproduce import CONTROLLER_CONFIG, SCENES, Cell, ReproductionError, _binary, command
+
+from . import objects
+from .classify import classify
+from .orientation import APPROACH_DISTANCE, choose_grasp
+from .quality import grasp_quality
+from .templates import tcp_pose
+from .transfer import transfer_grasps
+
+EMPTY_SCENE = SCENES / "grasping_table_empty.yaml"
+CAMERA = "STEREO"
+CAMERA_RATE_HZ = 5.0        # enough for the one cloud a trial uses; each frame costs the emulator
+HOME_JOINTS = np.array([0.0, 0.0, 0.0, 0.0, -math.pi / 2, 0.0])
+PRE_GRASP_EXTRA = 0.03      # m, the pre-grasp stands this much further back than the approach check
+LIFT_HEIGHT = 0.10          # m (section 6.5: lifted 10 cm)
+LIFT_TOLERANCE = 0.02       # m
+SLIP_LIMIT = 0.005          # m, the object's drift in the TCP frame during lift and hold
+HOLD_TIME = 1.0             # s
+GRASP_FORCE = 20.0          # N, within the LEHF20K2's 11..28 N
+FINGER_SPEED = 0.02         # m/s
+OBJECT_FRICTION = 0.8       # rubber-padded fingers on plastic (Bullet multiplies the two coefficients)
+DENSITY = 400.0             # kg/m^3: hollow plastic toys and tools; masses are clipped to MASS_RANGE
+MASS_RANGE = (0.02, 0.25)   # kg
+SETTLE_TIME = 0.5           # s of simulated time for the object to settle before the first cloud
+# perception_pcl for one object on the table: a 25 mm DBSCAN radius keeps a toy arm's sparsely
+# seen upright links in one cluster; then the table's few leftover noisy points would join it, so
+# everything below 3 mm above the table goes (the default 5 mm background distance alone would cut
+# the lower half off a flat wrench).
+PERCEPTION_ARGS = ("--background-distance", "0.003", "--region", "-2,-2,0.003,2,2,2.5", "--eps", "0.025")
+TEMPLATE_POSE = objects.pose_matrix(0.0, [0.52, 0.0, 0.0])  # where a source object is taught
+
+
+class GraspRunError(RuntimeError):
+    """The trial could not be set up (missing build, a process that died at start)."""
+
+
+@dataclass
+class TrialResult:
+    name: str
+    category: str
+    success: bool
+    reason: str
+    predicted: str = ""
+    grasp: str = ""                 # the template grasp executed
+    quality: float = math.nan       # its isotropy index (6.20)
+    cpd_ms: float = math.nan        # mean CPD time per template
+    points: int = 0                 # points of the perceived object cloud
+    lift: float = math.nan          # m, the object's height gain
+    slip: float = math.nan          # m, its drift in the TCP frame
+    sim_time: float = 0.0           # s of simulated time the trial took
+    details: dict = field(default_factory=dict)
+
+    def record(self):
+        out = {k: getattr(self, k) for k in ("name", "category", "success", "reason", "predicted", "grasp", "points",
+                                               "sim_time")}
+        for k in ("quality", "cpd_ms", "lift", "slip"):
+            v = getattr(self, k)
+            out[k] = None if not math.isfinite(v) else float(v)
+        return out
+
+
+# ---- scenes ---------------------------------------------------------------------------------------
+
+def object_mass(model):
+    """DENSITY times the volume of the object's parts (overlaps counted twice), clipped."""
+    volume = 0.0
+    for part in model.parts:
+        a, b, c = (part.vertices[part.triangles[:, i]] for i in range(3))
+        volume += float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+    return float(np.clip(DENSITY * volume, *MASS_RANGE))
+
+
+def _camera_only(doc, camera):
+    cams = [c for c in doc.get("cameras", []) if c.get("name") == camera]
+    if not cams:
+        raise GraspRunError(f"{EMPTY_SCENE}: no camera named {camera}")
+    cams[0]["rate_hz"] = CAMERA_RATE_HZ
+    doc["cameras"] = cams
+    return doc
+
+
+def empty_scene(out: Path, camera=CAMERA) -> Path:
+    """The empty workspace with only `camera`, at the trials' camera rate."""
+    doc = _camera_only(yaml.safe_load(EMPTY_SCENE.read_text()), camera)
+    doc["name"] = "grasp_trial_empty"
+    out.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return out
+
+
+def trial_scene(placed: objects.PlacedObject, workdir: Path, camera=CAMERA) -> Path:
+    """The empty workspace plus the placed object (mesh written beside the scene)."""
+    mesh = workdir / f"{placed.name}.obj"
+    objects.write_obj(placed.model, mesh)
+    doc = _camera_only(yaml.safe_load(EMPTY_SCENE.read_text()), camera)
+    doc["name"] = f"grasp_trial_{placed.name}"
+    R, p = placed.pose[:3, :3], placed.pose[:3, 3]
+    yaw = math.degrees(math.atan2(R[1, 0], R[0, 0]))
+    doc["objects"].append({
+        "name": placed.name, "shape": {"mesh": mesh.name},
+        "pose": {"position": [float(x) for x in p], "rpy_deg": [0.0, 0.0, yaw]},
+        "movable": True, "mass": object_mass(placed.model), "friction": OBJECT_FRICTION,
+        "color": [0.85, 0.35, 0.2], "obstacle": True})
+    out = workdir / "scene.yaml"
+    out.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return out
+
+
+def take_background(workdir: Path, camera=CAMERA, timeout_s=120.0) -> Path:
+    """perception_pcl's snapshot of the empty workspace (the robot at home), written to a file."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    scene = empty_scene(workdir / "empty_scene.yaml", camera)
+    background = workdir / f"background_{camera}.lcm"
+    from workcell.learning.reproduce import private_url
+    url = private_url()
+    with open(workdir / "background.out", "w") as out:
+        snap = subprocess.Popen([_binary("perception_pcl", "perception_pcl"), "--scene", str(scene), "--camera", camera,
+                                 "--snapshot-frames", "3", "--save-background", str(background), "--lcm-url", url],
+                                stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        time.sleep(0.3)
+        sim = subprocess.Popen([_binary("sim_bridge", "sim_bridge"), "--scene", str(scene), "--mode", "freerun",
+                                "--duration", "30", "--lcm-url", url],
+                               stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        try:
+            code = snap.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            snap.kill()
+            code = None
+        finally:
+            sim.terminate()
+            try:
+                sim.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                sim.kill()
+    if code != 0 or not background.exists():
+        tail = (workdir / "background.out").read_text().splitlines()[-3:]
+        raise GraspRunError(f"the background snapshot failed ({'timed out' if code is None else f'exit {code}'}): "
+                            + " | ".join(tail))
+    return background
+
+
+# ---- the cell -------------------------------------------------------------------------------------
+
+class GraspCell(Cell):
+    """The controller cell plus perception_pcl, the gripper and the objects' true poses."""
+
+    def __init__(self, scene: Path, background: Path, workdir: Path, seed: int = 1, camera=CAMERA):
+        super().__init__(scene, CONTROLLER_CONFIG, workdir, seed=seed)
+        self.object_clouds = None
+        self.gripper = None
+        self.truth = {}
+        self.truth_first = {}
+        self.bus.subscribe("OBJECT_CLOUDS", self._on_clouds)
+        self.bus.subscribe("GRIPPER_STATUS", self._on_gripper)
+        self.bus.subscribe("OBSTACLES", self._on_obstacles)
+        self._start("perception_pcl", [_binary("perception_pcl", "perception_pcl"), "--scene", str(scene),
+                                       "--camera", camera, "--background", str(background), "--lcm-url", self.url,
+                                       *PERCEPTION_ARGS])
+        self.gripper_seq = 0
+
+    def _decode(self, data, cls):
+        try:
+            return self.lcmtypes.decode(data, cls)
+        except ValueError:
+            return None
+
+    def _on_clouds(self, _, data):
+        msg = self._decode(data, self.lcmtypes.object_cloud_list_t)
+        if msg is not None and msg.num_objects > 0:
+            self.object_clouds = msg
+
+    def _on_gripper(self, _, data):
+        msg = self._decode(data, self.lcmtypes.gripper_status_t)
+        if msg is not None:
+            self.gripper = msg
+
+    def _on_obstacles(self, _, data):
+        msg = self._decode(data, self.lcmtypes.obstacle_list_t)
+        if msg is None:
+            return
+        for o in msg.obstacles:
+            T = np.eye(4)
+            T[:3, :3] = quaternion_matrix(*o.pose.orientation)
+            T[:3, 3] = o.pose.position
+            self.truth[o.id] = (msg.utime, T)
+            self.truth_first.setdefault(o.id, T)
+
+    def grip(self, width, force=GRASP_FORCE, speed=FINGER_SPEED, action=None):
+        """One GRIPPER_COMMAND; returns once the gripper has accepted it and stopped moving."""
+        c = self.lcmtypes.gripper_command_t()
+        self.gripper_seq += 1
+        c.seq, c.mode = self.gripper_seq, 0
+        c.action = c.ACTION_EXECUTE if action is None else action
+        c.width, c.speed, c.force = float(width), float(speed), float(force)
+        self.bus.publish("GRIPPER_COMMAND", c.encode())
+        accepted = lambda: self.gripper is not None and self.gripper.command_seq >= c.seq
+        self.spin(accepted, wall_timeout=30.0)
+        self.run_for(0.05)
+        self.spin(lambda: not self.gripper.moving, wall_timeout=30.0)
+        return self.gripper
+
+    def move(self, cmd, what, sim_timeout_s=15.0, target=None):
+        """Send a motion command and spin until it is done; raises TrialFailure if it stopped.
+        target: the TCP pose it goes to, for the failure's text."""
+        self.send(cmd)
+        seq, t0 = cmd.seq, self.sim_time
+        STATUS = self.lcmtypes.controller_status_t
+        self.spin(lambda: self.status.command_seq != seq or self.status.state in (STATUS.STATE_DONE, STATUS.STATE_STOPPED)
+                  or self.sim_time - t0 > sim_timeout_s)
+        if self.status.state == STATUS.STATE_STOPPED:
+            raise TrialFailure(f"{what}: the controller stopped ({self.status.safety_text})")
+        if self.status.state != STATUS.STATE_DONE:
+            where = ""
+            if target is not None:
+                gap = target[:3, 3] - self.tcp()[:3, 3]
+                where = f", the TCP {np.linalg.norm(gap) * 1e3:.1f} mm short of its goal (gap {np.round(gap * 1e3, 1).tolist()} mm)"
+            if self.gripper is not None:
+                where += f", fingers at {self.gripper.width * 1e3:.1f} mm"
+            if self.status.safety_limits:
+                where += f", limits {self.status.safety_limits:#x} ({self.status.safety_text})"
+            raise TrialFailure(f"{what}: not done after {sim_timeout_s:.0f} s of simulated time{where}")
+
+    def tcp(self):
+        T = np.eye(4)
+        T[:3, :3] = quaternion_matrix(*self.status.tcp_pose.orientation)
+        T[:3, 3] = self.status.tcp_pose.position
+        return T
+
+
+class TrialFailure(Exception):
+    """The trial ran but the grasp failed at a named step."""
+
+
+def _pose_msg(T):
+    from workcell import lcmtypes
+    from .orientation import quaternion
+    p = lcmtypes.pose_t()
+    p.position = [float(x) for x in T[:3, 3]]
+    p.orientation = [float(x) for x in quaternion(T[:3, :3])]
+    return p
+
+
+def cartesian_line(T, speed_scale=0.3):
+    return command(mode=command().MODE_CARTESIAN_PATH, speed_scale=speed_scale, num_path_points=1,
+                   path=[_pose_msg(T)], path_time=[0.0])
+
+
+# ---- one trial ------------------------------------------------------------------------------------
+
+def plan_grasp(cloud, library, robot, mode="fast"):
+    """Steps 3 of the module docstring on an object cloud (n, 3) in base_link: (classification,
+    choice, moved grasp, quality) or TrialFailure naming why no grasp is possible."""
+    result = classify(cloud, library, mode=mode)
+    template = library[result.category]
+    plan_grasp.last_category = result.category
+    moved = [m.grasp for m in transfer_grasps(result.registrations[result.category], template.grasps)]
+    qualities = [grasp_quality(g, cloud).index for g in moved]
+    choice, index = choose_grasp(moved, qualities, cloud, robot=robot, seed=HOME_JOINTS, table_height=0.0)
+    if choice is None:
+        good = sum(q >= 0 for q in qualities)
+        raise TrialFailure(f"no feasible grasp: {good} of {len(moved)} transferred grasps rated good, none reachable "
+                           "without collision")
+    return result, choice, moved[index], qualities[index]
+
+
+def grasp_trial(placed: objects.PlacedObject, library, background: Path, workdir: Path, robot=None, seed=1,
+                mode="fast") -> TrialResult:
+    """One executed grasp (module docstring). Process failures raise GraspRunError; a failed grasp
+    is a TrialResult with success False and a reason."""
+    from workcell import _core
+    robot = robot or _core.Robot()
+    workdir.mkdir(parents=True, exist_ok=True)
+    scene = trial_scene(placed, workdir)
+    out = TrialResult(placed.name, placed.category, False, "")
+    try:
+        with GraspCell(scene, background, workdir, seed=seed) as cell:
+            try:
+                _run(cell, placed, library, robot, mode, out)
+            except TrialFailure as e:
+                out.reason = str(e)
+            except ReproductionError as e:
+                raise GraspRunError(f"{placed.name}: {e}") from None
+            out.sim_time = cell.sim_time
+    except ReproductionError as e:
+        raise GraspRunError(f"{placed.name}: {e}") from None
+    return out
+
+
+def perceived_cloud(cell: GraspCell):
+    """The largest object of the first OBJECT_CLOUDS after the object settled, (n, 3) base_link."""
+    cell.wait_ready()
+    cell.run_for(SETTLE_TIME)
+    cell.object_clouds = None
+    cell.spin(lambda: cell.object_clouds is not None, wall_timeout=60.0)
+    found = max(cell.object_clouds.objects, key=lambda o: o.num_points)
+    return np.asarray(found.xyz, dtype=float)
+
+
+def teach_templates(background: Path, workdir: Path, categories=objects.CATEGORIES, seed=1):
+    """A template library taught in the emulator: each source object on the table at
+    TEMPLATE_POSE, its cloud as perception_pcl sees it, its own grasps at that pose. Templates
+    seen like the test objects are seen (same camera, same segmentation) keep the dissimilarity
+    (6.18) about shape, not about sampling density."""
+    from .templates import GraspTemplate, TemplateLibrary
+    library = TemplateLibrary()
+    for category in categories:
+        model = objects.source_object(category)
+        placed = objects.PlacedObject(model, TEMPLATE_POSE, np.zeros((0, 3)))
+        where = workdir / f"template-{category}"
+        where.mkdir(parents=True, exist_ok=True)
+        try:
+            with GraspCell(trial_scene(placed, where), background, where, seed=seed) as cell:
+                cloud = perceived_cloud(cell)
+        except ReproductionError as e:
+            raise GraspRunError(f"teaching the {category} template: {e}") from None
+        library.templates[category] = GraspTemplate(
+            category, cloud, placed.grasps(),
+            f"source object {model.name} taught in the emulator: perception_pcl on the stereo camera, "
+            f"the object at x {TEMPLATE_POSE[0, 3]:.2f} m, y {TEMPLATE_POSE[1, 3]:.2f} m")
+    return library
+
+
+def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult):
+    cloud = perceived_cloud(cell)
+    out.points = len(cloud)
+    lo, hi = placed.model.bounds()
+    expected = placed.pose[:3, :3] @ ((lo + hi) / 2) + placed.pose[:3, 3]
+    seen = _object_pose(cell, placed.name)
+    out.details["object_offset_mm"] = np.round((seen[:3, 3] - expected) * 1e3, 2).tolist()
+    cell.grip(objects.GRIPPER_MAX_WIDTH, action=cell.lcmtypes.gripper_command_t.ACTION_HOME)
+
+    try:
+        result, choice, grasp, quality = plan_grasp(cloud, library, robot, mode)
+    finally:
+        out.predicted = getattr(plan_grasp, "last_category", "")
+    out.predicted, out.grasp, out.quality = result.category, grasp.name, quality
+    out.cpd_ms = float(np.mean(list(result.cpd_ms.values())))
+    out.details["grasp_position"] = [float(x) for x in choice.grasp.position]
+
+    T_grasp = tcp_pose(choice.grasp)
+    T_pre = T_grasp.copy()
+    T_pre[:3, 3] -= (APPROACH_DISTANCE + PRE_GRASP_EXTRA) * T_grasp[:3, 2]
+    q_pre = robot.ik_nearest(T_pre, np.asarray(choice.joints, dtype=float))
+    if q_pre is None:
+        raise TrialFailure("the pre-grasp pose has no IK solution")
+
+    c = command(mode=command().MODE_JOINT_TARGET, speed_scale=0.5, num_joints=6,
+                joint_target=[float(q) for q in q_pre])
+    cell.move(c, "move to the pre-grasp")
+    cell.move(cartesian_line(T_grasp, 0.1), "approach", target=T_grasp)
+    T_at = cell.tcp()
+    out.details["approach_error_mm"] = float(np.linalg.norm(T_at[:3, 3] - T_grasp[:3, 3]) * 1e3)
+    T_before = _object_pose(cell, placed.name)
+    out.details["pushed_mm"] = float(np.linalg.norm(T_before[:3, 3] - cell.truth_first[placed.name][:3, 3]) * 1e3)
+    status = cell.grip(0.0)
+    if status.width < 0.001:
+        raise TrialFailure("the fingers closed on nothing")
+    cell.run_for(0.2)
+    T_obj0 = _object_pose(cell, placed.name)
+    out.details["moved_by_closing_mm"] = float(np.linalg.norm(T_obj0[:3, 3] - T_before[:3, 3]) * 1e3)
+    out.details["width_closed_mm"] = float(status.width * 1e3)
+    rel0 = np.linalg.inv(cell.tcp()) @ T_obj0
+    T_lift = cell.tcp()
+    T_lift[:3, 3] += [0.0, 0.0, LIFT_HEIGHT]
+    cell.move(cartesian_line(T_lift, 0.2), "lift", target=T_lift)
+    cell.run_for(HOLD_TIME)
+    T_obj1 = _object_pose(cell, placed.name)
+    rel1 = np.linalg.inv(cell.tcp()) @ T_obj1
+    out.lift = float(T_obj1[2, 3] - T_obj0[2, 3])
+    out.slip = float(np.linalg.norm(rel1[:3, 3] - rel0[:3, 3]))
+    width = cell.gripper.width
+    if out.lift < LIFT_HEIGHT - LIFT_TOLERANCE:
+        raise TrialFailure(f"the object rose {out.lift * 1e3:.0f} mm of the {LIFT_HEIGHT * 1e3:.0f} mm lift "
+                           f"(fingers at {width * 1e3:.1f} mm)")
+    if out.slip > SLIP_LIMIT:
+        raise TrialFailure(f"the object slipped {out.slip * 1e3:.1f} mm in the gripper")
+    out.success, out.reason = True, "lifted"
+
+
+def _object_pose(cell: GraspCell, name):
+    """The object's true pose (its bounding box's, from OBSTACLES at 10 Hz) published from now on."""
+    now = cell.sim_utime
+    cell.spin(lambda: name in cell.truth and cell.truth[name][0] >= now, wall_timeout=30.0)
+    return cell.truth[name][1]
