@@ -55,6 +55,10 @@ def test_insertion_model_summary_and_plots(insertion):
     mean = float(stdout.split("vs their ground truth: mean ")[1].split(" samples")[0])
     assert mean < 20, stdout  # 0.2 s: the SVM trained on 3 demonstrations still finds the actions
     assert "time per stage: reading 5 demonstrations" in stdout
+    # How much of each twist axis the wrench explains (the reactive hand's correction, or none).
+    r2 = dict(part.split() for part in stdout.split("R^2 of the model's twist on those samples: ")[1]
+              .split(" (")[0].split(", "))
+    assert list(r2) == list(pipeline.TWIST_NAMES) and all(-1.0 < float(v) <= 1.0 for v in r2.values())
     for stage in ("synchronising (DTW)", "training the SVM decomposition", "regression (GMM/GMR, BIC)"):
         assert stage in stdout and stage in stderr  # the summary's times and the progress bar
     for suffix in ("synchronised", "decomposition", "regression"):

@@ -276,6 +276,20 @@ def test_gmr_fit_learns_a_linear_policy(rng):
     np.testing.assert_allclose(skill.predict(Xq), Xq @ A.T + b, atol=0.03)
 
 
+def test_explained_variance_tells_a_reaction_from_tremor(rng):
+    """The learner's R^2 per output (pipeline.explained_variance): an output that follows the input
+    (a hand that gives way to the force) is explained in proportion to its signal, one that does
+    not (tremor) not at all."""
+    from workcell.learning.pipeline import explained_variance
+    X = rng.normal(size=(4000, 2))
+    follows = 2.0 * X[:, 0] + rng.normal(scale=1.0, size=4000)     # signal variance 4, noise 1
+    tremor = rng.normal(size=4000)
+    Y = np.column_stack([follows, tremor])
+    r2 = explained_variance(GmrSkill(n_components=1).fit(X, Y), X, Y)
+    assert r2[0] == pytest.approx(0.8, abs=0.03)
+    assert abs(r2[1]) < 0.01
+
+
 def test_bic_picks_the_planted_number_of_components(rng):
     centres = np.array([[0.0, 0.0, 0.0], [6.0, 0.0, 3.0], [0.0, 6.0, -3.0]])
     Z = np.concatenate([c + rng.normal(scale=0.5, size=(300, 3)) for c in centres])

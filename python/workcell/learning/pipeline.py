@@ -27,8 +27,10 @@ a progress bar and LCM):
    its ground truth (read only now, for the report).
 4. **Regression** (5.14)-(5.17): insertion — the contact wrench at the TCP (6) to the corrective
    TCP twist (6) in tool axes, over the insert segments of every demonstration (thesis 5.4: "the
-   action segments of the insertion"; the align segments carry almost no contact force, and
-   models learned on them tilted the robot's peg further, docs/learning.md);
+   action segments of the insertion", where the demonstrator's hand gives way to the walls; the
+   align segments are the script's turn upright with almost no contact force, and models learned
+   on them tilted the robot's peg further, docs/learning.md); its R^2 per twist axis on those
+   samples says how much of the demonstrated twist the wrench explains;
    grinding — the pad's position on the plate (x, y in base_link) to the pressing force along the
    tool axis, over the samples in contact. The number of components by BIC.
 
@@ -61,8 +63,11 @@ RATE_HZ = 100.0
 INSERTION_ACTIONS = ("approach", "align", "insert", "complete")
 # The target action whose samples train the insertion skill: pushing the peg down the hole ("the
 # action segments of the insertion", thesis 5.4). Approaching and resting are the robot's own
-# business; in the align action the demonstrator eases off, so it holds almost no contact force,
-# and models learned with it tilted the robot's peg further (docs/learning.md).
+# business. In the align action the demonstrator's hand reacts too, but its motion is the script's
+# large turn upright (12-20 deg at up to 20 deg/s) with the hand eased off, almost no contact
+# force: learned with it, models turned the robot's peg whenever it felt a small wrench and tilted
+# it further (docs/learning.md). In the insert action the lateral and angular velocity is the hand
+# giving way to the walls (demonstration.reaction): wrench -> corrective twist.
 SKILL_ACTIONS = ("insert",)
 WRENCH_NAMES = ("fx", "fy", "fz", "tx", "ty", "tz")
 TWIST_NAMES = ("vx", "vy", "vz", "wx", "wy", "wz")
