@@ -15,6 +15,7 @@
 
 #include <Eigen/Eigenvalues>
 
+#include <array>
 #include <cmath>
 #include <map>
 #include <stdexcept>
@@ -201,6 +202,8 @@ constexpr int kFingerCount = 2;
 // The LEHF's screw drive does not back-drive: with no step running the fingers stay where they
 // are, against gravity and the arm's accelerations, up to about this force.
 constexpr double kFingerHoldingForce = 40.0;
+constexpr double kPushDistance = 0.0005;  // m: a finger this far from its target counts as held short
+constexpr double kPushDelay = 0.003;      // s held short before it pushes with the set force
 const Eigen::Vector3f kRobotColor(0.95f, 0.8f, 0.1f);  // FANUC yellow
 const Eigen::Vector3f kToolColor(0.3f, 0.3f, 0.35f);
 
@@ -235,6 +238,10 @@ struct CellPhysics::Impl {
   bool has_gripper = false;
   double finger_force_limit = kFingerHoldingForce;
   double finger_target = 0.0, finger_speed_cmd = 0.0;
+  // Per finger: steps it has been held short of its target (pushing on something), and the force
+  // it pushes with while it is (0: the velocity servo moves it).
+  std::array<int, kFingerCount> finger_blocked_steps{};
+  std::array<double, kFingerCount> finger_push{};
 
   // The wrist sensor's reading, averaged over the steps between reads.
   WrenchAverage sensor;
@@ -709,7 +716,9 @@ double CellPhysics::finger_speed() const {
 double CellPhysics::finger_force() const {
   if (!impl_->has_gripper || impl_->last_dt <= 0) return 0.0;
   double f = 0.0;
-  for (auto* s : impl_->finger_servo) f += std::abs(s->getAppliedImpulse(0)) / impl_->last_dt;
+  for (int i = 0; i < kFingerCount; ++i) {
+    f += impl_->finger_push[i] > 0 ? impl_->finger_push[i] : std::abs(impl_->finger_servo[i]->getAppliedImpulse(0)) / impl_->last_dt;
+  }
   return f / kFingerCount;
 }
 
@@ -729,13 +738,22 @@ void CellPhysics::step(double dt) {
     }
     if (m.has_gripper) {
       // The LECP6 moves at the commanded speed until it meets the target or an object, then pushes
-      // with at most the commanded force. Near the target it slows to land without overshoot.
+      // with the commanded force. Near the target it slows to land without overshoot. A blocked
+      // velocity servo would push with whatever its solver iterations add up to (about
+      // iterations x m v / dt: 4 N for 20 N commanded), so a finger held short of its target
+      // pushes with an explicit joint force instead, until it moves freely again.
       for (int f = 0; f < kFingerCount; ++f) {
-        const double q = m.arm->getJointPos(m.n + 1 + f);
+        const int joint = m.n + 1 + f;
+        const double q = m.arm->getJointPos(joint), qd = m.arm->getJointVel(joint);
         const double error = m.finger_target - q;
         const double v = std::clamp(error / (4 * dt), -m.finger_speed_cmd, m.finger_speed_cmd);
+        const bool held_short = std::abs(error) > kPushDistance && qd * std::copysign(1.0, error) < 0.2 * std::abs(v);
+        m.finger_blocked_steps[f] = held_short ? m.finger_blocked_steps[f] + 1 : 0;
+        const bool pushing = m.finger_blocked_steps[f] * dt >= kPushDelay;
+        m.finger_push[f] = pushing ? m.finger_force_limit : 0.0;
+        if (pushing) m.arm->addJointTorque(joint, btScalar(std::copysign(m.finger_force_limit, error)));
         m.finger_servo[f]->setVelocityTarget(btScalar(v));
-        m.finger_servo[f]->setMaxAppliedImpulse(btScalar(m.finger_force_limit * dt));
+        m.finger_servo[f]->setMaxAppliedImpulse(btScalar(pushing ? 0.0 : m.finger_force_limit * dt));
       }
     }
   }

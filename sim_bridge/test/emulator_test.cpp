@@ -199,11 +199,27 @@ TEST(Emulator, GripperClosesOnA30mmBox) {
   EXPECT_NEAR(st.width, 0.030, 0.0015);
   EXPECT_NEAR(st.force, 20.0, 2.0);
   EXPECT_EQ(st.alarm, gripper_status_t::ALARM_NONE) << st.alarm_text;
-  // Out-of-range force is refused with an alarm.
+  // Slowly, too: the push is the set force, not what a blocked velocity servo's solver iterations
+  // add up to (4 N at 0.02 m/s and 10 iterations before the explicit push).
   c.seq = 3;
+  c.width = 0.048;
+  e.set_gripper_command(c);
+  for (int k = 0; k < 1000; ++k) e.tick();
+  c.seq = 4;
+  c.width = 0.0;
+  c.speed = 0.005;
+  c.force = 11.0;
+  e.set_gripper_command(c);
+  for (int k = 0; k < 5000; ++k) e.tick();
+  e.gripper_status(3, st);
+  EXPECT_TRUE(st.grasped);
+  EXPECT_NEAR(st.width, 0.030, 0.0015);
+  EXPECT_NEAR(st.force, 11.0, 0.5);
+  // Out-of-range force is refused with an alarm.
+  c.seq = 5;
   c.force = 50.0;
   e.set_gripper_command(c);
-  e.gripper_status(2, st);
+  e.gripper_status(4, st);
   EXPECT_TRUE(st.alarm & gripper_status_t::ALARM_BAD_COMMAND);
 }
 
