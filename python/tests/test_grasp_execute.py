@@ -106,3 +106,19 @@ def test_a_grasp_runs_through_the_cell_to_a_verdict(taught):
     assert result.success == (result.lift >= execute.LIFT_HEIGHT - execute.LIFT_TOLERANCE
                               and result.slip <= execute.SLIP_LIMIT)
     assert result.reason
+
+
+def test_grasp_slip_separates_sliding_from_turning_about_the_grasp():
+    from workcell.grasping.templates import TOOL_OFFSET
+    rel0 = np.eye(4)
+    rel0[:3, 3] = [0.03, 0.0, 0.01]                      # the object's frame, seen from the TCP
+    centre = np.array([0.0, 0.0, -TOOL_OFFSET])
+    turn = np.eye(4)                                     # 20 deg about the grasp axis (y) through the centre
+    turn[:3, :3] = Rotation.from_euler("y", 20, degrees=True).as_matrix()
+    turn[:3, 3] = centre - turn[:3, :3] @ centre
+    drift, angle = execute.grasp_slip(rel0, turn @ rel0)
+    assert drift == pytest.approx(0.0, abs=1e-12) and angle == pytest.approx(math.radians(20))
+    slide = np.eye(4)
+    slide[:3, 3] = [0.0, 0.0, 0.007]
+    drift, angle = execute.grasp_slip(rel0, slide @ rel0)
+    assert drift == pytest.approx(0.007) and angle == pytest.approx(0.0, abs=1e-7)

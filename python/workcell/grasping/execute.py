@@ -16,10 +16,12 @@ One trial per test object, the whole chain of Fig. 6.4 on the bus:
 4. **Motion** through rt_controller: open the gripper, a joint move to the pre-grasp (the tool
    APPROACH_DISTANCE back along its approach axis), a straight Cartesian approach, close the
    fingers with GRASP_FORCE, a straight lift of LIFT_HEIGHT, hold HOLD_TIME.
-5. **Verdict** (Table 6.2's criterion): success when the object rose with the gripper — its true
-   height gain at least LIFT_HEIGHT - LIFT_TOLERANCE — and did not slip: its pose in the TCP frame
-   moved less than SLIP_LIMIT between the closed grasp and the end of the hold. Every failure says
-   which step failed and why.
+5. **Verdict** (Table 6.2's criterion, "lifted up at least 10 cm without slipping"): the grasped
+   point (the object's point between the pads when they closed, from its true pose) rose at least
+   LIFT_HEIGHT - LIFT_TOLERANCE and slid less than SLIP_LIMIT from between the pads, from the closed
+   grasp to the end of the hold. How far the object turned about the grasp is recorded (`turn`)
+   and said, not judged: an object held off its centre of mass swings. Every failure says which
+   step failed and why.
 
     background = take_background(workdir)
     result = grasp_trial(placed_object, library, background, workdir / "trial-000")
@@ -44,7 +46,7 @@ from . import objects
 from .classify import classify
 from .orientation import APPROACH_DISTANCE, choose_grasp
 from .quality import grasp_quality
-from .templates import tcp_pose
+from .templates import TOOL_OFFSET, tcp_pose
 from .transfer import transfer_grasps
 
 EMPTY_SCENE = SCENES / "grasping_table_empty.yaml"
@@ -54,7 +56,7 @@ HOME_JOINTS = np.array([0.0, 0.0, 0.0, 0.0, -math.pi / 2, 0.0])
 PRE_GRASP_EXTRA = 0.03      # m, the pre-grasp stands this much further back than the approach check
 LIFT_HEIGHT = 0.10          # m (section 6.5: lifted 10 cm)
 LIFT_TOLERANCE = 0.02       # m
-SLIP_LIMIT = 0.005          # m, the object's drift in the TCP frame during lift and hold
+SLIP_LIMIT = 0.005          # m, the grasped point's drift in the TCP frame during lift and hold
 HOLD_TIME = 1.0             # s
 GRASP_FORCE = 20.0          # N, within the LEHF20K2's 11..28 N
 FINGER_SPEED = 0.02         # m/s
@@ -86,14 +88,15 @@ class TrialResult:
     cpd_ms: float = math.nan        # mean CPD time per template
     points: int = 0                 # points of the perceived object cloud
     lift: float = math.nan          # m, the object's height gain
-    slip: float = math.nan          # m, its drift in the TCP frame
+    slip: float = math.nan          # m, the drift of its grasped point in the TCP frame
+    turn: float = math.nan          # rad, how far it turned in the gripper
     sim_time: float = 0.0           # s of simulated time the trial took
     details: dict = field(default_factory=dict)
 
     def record(self):
         out = {k: getattr(self, k) for k in ("name", "category", "success", "reason", "predicted", "grasp", "points",
                                                "sim_time")}
-        for k in ("quality", "cpd_ms", "lift", "slip"):
+        for k in ("quality", "cpd_ms", "lift", "slip", "turn"):
             v = getattr(self, k)
             out[k] = None if not math.isfinite(v) else float(v)
         return out
@@ -398,22 +401,38 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult):
     T_obj0 = _object_pose(cell, placed.name)
     out.details["moved_by_closing_mm"] = float(np.linalg.norm(T_obj0[:3, 3] - T_before[:3, 3]) * 1e3)
     out.details["width_closed_mm"] = float(status.width * 1e3)
-    rel0 = np.linalg.inv(cell.tcp()) @ T_obj0
+    T_tcp0 = cell.tcp()
+    rel0 = np.linalg.inv(T_tcp0) @ T_obj0
     T_lift = cell.tcp()
     T_lift[:3, 3] += [0.0, 0.0, LIFT_HEIGHT]
     cell.move(cartesian_line(T_lift, 0.2), "lift", target=T_lift)
     cell.run_for(HOLD_TIME)
     T_obj1 = _object_pose(cell, placed.name)
     rel1 = np.linalg.inv(cell.tcp()) @ T_obj1
-    out.lift = float(T_obj1[2, 3] - T_obj0[2, 3])
-    out.slip = float(np.linalg.norm(rel1[:3, 3] - rel0[:3, 3]))
+    # The grasped point: the object's point between the pad centres when they closed. An object
+    # held off its centre of mass may swing about it (a cable from its plug); it is lifted when
+    # that point rises with the gripper and does not slide out from between the pads.
+    held = np.linalg.inv(T_obj0) @ (T_tcp0 @ np.array([0.0, 0.0, -TOOL_OFFSET, 1.0]))
+    out.lift = float((T_obj1 @ held)[2] - (T_obj0 @ held)[2])
+    out.slip, out.turn = grasp_slip(rel0, rel1)
     width = cell.gripper.width
+    turned = f"turned {math.degrees(out.turn):.0f} deg in the gripper"
     if out.lift < LIFT_HEIGHT - LIFT_TOLERANCE:
-        raise TrialFailure(f"the object rose {out.lift * 1e3:.0f} mm of the {LIFT_HEIGHT * 1e3:.0f} mm lift "
+        raise TrialFailure(f"the grasped point rose {out.lift * 1e3:.0f} mm of the {LIFT_HEIGHT * 1e3:.0f} mm lift "
                            f"(fingers at {width * 1e3:.1f} mm)")
     if out.slip > SLIP_LIMIT:
-        raise TrialFailure(f"the object slipped {out.slip * 1e3:.1f} mm in the gripper")
-    out.success, out.reason = True, "lifted"
+        raise TrialFailure(f"the object slid {out.slip * 1e3:.1f} mm between the pads ({turned})")
+    out.success, out.reason = True, f"lifted ({turned})"
+
+
+def grasp_slip(rel0, rel1):
+    """How far the object moved in the gripper between two poses of it in the TCP frame: (m, rad)
+    — the drift of the object's point that sat between the pad centres, and its turn."""
+    M = rel1 @ np.linalg.inv(rel0)
+    centre = np.array([0.0, 0.0, -TOOL_OFFSET, 1.0])
+    drift = float(np.linalg.norm((M @ centre - centre)[:3]))
+    turn = float(np.arccos(np.clip((np.trace(M[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+    return drift, turn
 
 
 def _object_pose(cell: GraspCell, name):
