@@ -84,7 +84,10 @@ class Cell:
         self.lcmtypes = lcmtypes
         self.url = private_url()
         self.workdir = Path(workdir)
-        self.bus = lcm.LCM(self.url)
+        from workcell.bus import with_receive_buffer
+        # 4 MiB: object clouds and camera frames are large; the default buffer drops them (and
+        # liblcm says so on every start).
+        self.bus = lcm.LCM(with_receive_buffer(self.url, 4 << 20))
         self.status = None
         self.wrench = None   # the latest FT_WRENCH
         self.sim_utime = 0
