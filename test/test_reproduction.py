@@ -38,7 +38,7 @@ def models(tmp_path_factory):
     """(insertion model, grinding model) learned by tools/workcell learn from a set made here."""
     demos = tmp_path_factory.mktemp("demos")
     done = _run("workcell.demonstration.generate", "--out", str(demos), "--insertion", "3", "--labelled", "2",
-                "--grinding", "1", "--seed", "21", "--attempts", "4")
+                "--grinding", "1", "--seed", "21", "--attempts", "6")  # lcm-logger starves on a loaded host
     assert done.returncode == 0, done.stderr[-2000:]
     folder = tmp_path_factory.mktemp("models")
     paths = []

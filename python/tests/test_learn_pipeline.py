@@ -28,7 +28,7 @@ def demos(tmp_path_factory):
     out = tmp_path_factory.mktemp("demos")
     done = subprocess.run([sys.executable, "-m", "workcell.demonstration.generate", "--out", str(out),
                            "--insertion", "5", "--labelled", "3", "--grinding", "1", "--seed", "11",
-                           "--attempts", "4"],
+                           "--attempts", "6"],  # a loaded host starves lcm-logger now and then
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     return out
