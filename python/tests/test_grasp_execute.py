@@ -62,9 +62,10 @@ def test_grasp_command_refuses_unknown_commands_and_categories():
     assert bad.returncode == 2 and "--count" in bad.stderr
 
 
-def test_grasp_classify_ends_with_the_json_figures():
-    done = _grasp("classify", "--count", "1", "--json")
+def test_grasp_classify_ends_with_the_json_figures(tmp_path):
+    done = _grasp("classify", "--count", "1", "--json", "--plots", str(tmp_path))
     assert done.returncode == 0, done.stderr
+    assert (tmp_path / "confusion.png").read_bytes()[:4] == b"\x89PNG"
     figures = json.loads(done.stdout.strip().splitlines()[-1])
     assert figures["total"] == len(objects.CATEGORIES)
     assert 0.0 <= figures["accuracy"] <= 1.0 and figures["cpd_ms_mean"] > 0.0
@@ -95,7 +96,9 @@ def test_taught_templates_are_the_perceived_source_objects(taught):
 def test_a_grasp_runs_through_the_cell_to_a_verdict(taught):
     work, background, library = taught
     placed = [p for p in objects.placed_test_set(count=1, indices=[0]) if p.category == "humanoid"][0]
-    result = execute.grasp_trial(placed, library, background, work / placed.name)
+    figure = work / "transfer.png"
+    result = execute.grasp_trial(placed, library, background, work / placed.name, figure=figure)
+    assert figure.stat().st_size > 10_000 and figure.read_bytes()[:4] == b"\x89PNG"  # Fig. 6.1's panels
     # Perceived, classified between the two templates, a grasp chosen and executed to the lift,
     # and the verdict read from the object's true pose.
     assert result.points > 100
@@ -122,3 +125,11 @@ def test_grasp_slip_separates_sliding_from_turning_about_the_grasp():
     slide[:3, 3] = [0.0, 0.0, 0.007]
     drift, angle = execute.grasp_slip(rel0, slide @ rel0)
     assert drift == pytest.approx(0.007) and angle == pytest.approx(0.0, abs=1e-7)
+
+
+def test_confusion_figure_refuses_a_matrix_of_the_wrong_size(tmp_path):
+    from workcell.grasping.plots import confusion_figure
+    confusion_figure(np.eye(3, dtype=int) * 2, ["a", "b", "c"], tmp_path / "c.png")
+    assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ValueError, match="shape"):
+        confusion_figure(np.eye(2), ["a", "b", "c"], tmp_path / "bad.png")

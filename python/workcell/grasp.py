@@ -11,7 +11,9 @@ then per test object sim_bridge + rt_controller + perception_pcl, classification
 quality, orientation search, approach, close, lift 10 cm; it prints a table like Table 6.2 and,
 with --json, ends with one JSON line: `trials`, `success_rate`, `per_category`, `cpd_ms_mean`,
 `classification_accuracy`, `failures` (object and reason). Each trial's scene, mesh and process
-output stay in DIR/<object>/.
+output stay in DIR/<object>/; the figures go to DIR/confusion.png (Fig. 6.7, on the perceived
+clouds) and DIR/transfer-<category>.png (Fig. 6.1, the first object of each category).
+`classify --plots DIR` writes the offline confusion matrix.
 """
 import argparse
 import json
@@ -62,16 +64,27 @@ def run_main(argv):
             library.save(out / "templates.yaml")
         placed = [p for p in objects.placed_test_set(args.count, args.seed) if p.category in categories]
         progress = progress_printer(len(placed))
-        results = []
+        results, drawn = [], set()
         for p in placed:
-            r = execute.grasp_trial(p, library, background, out / p.name, mode=args.mode)
+            # Fig. 6.1 for the first object of each category.
+            figure = None if p.category in drawn else out / f"transfer-{p.category}.png"
+            drawn.add(p.category)
+            r = execute.grasp_trial(p, library, background, out / p.name, mode=args.mode, figure=figure)
             results.append(r)
             progress(p.name, "lifted" if r.success else "failed")
     except (execute.GraspRunError, TemplateError) as e:
         print(f"grasp run: {e}", file=sys.stderr)
         return 1
 
+    from workcell.grasping.plots import confusion_figure
+    known = library.categories
+    confusion = np.zeros((len(known), len(known)), dtype=int)
+    for r in results:
+        if r.predicted in known and r.category in known:
+            confusion[known.index(r.category), known.index(r.predicted)] += 1
+    confusion_figure(confusion, known, out / "confusion.png", "Perceived clouds in the emulator")
     table = per_category(results)
+    print(f"figures: {out / 'confusion.png'} (Fig. 6.7), {out}/transfer-<category>.png (Fig. 6.1)")
     print("| category | success | classified | CPD ms (mean per template) | points |")
     print("|---|---:|---:|---:|---:|")
     for c, t in table.items():

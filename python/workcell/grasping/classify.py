@@ -113,6 +113,7 @@ def main(argv=None):
     parser.add_argument("--templates", help="a template library file (default: the procedural source objects)")
     parser.add_argument("--mode", choices=("exact", "fast"), default="fast",
                         help="CPD mode: fast (low-rank kernel, pruned single-precision E-step; the default) or exact")
+    parser.add_argument("--plots", metavar="DIR", help="write the confusion matrix (Fig. 6.7) to DIR/confusion.png")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
     args = parser.parse_args(argv)
     if args.count < 1:
@@ -141,6 +142,12 @@ def main(argv=None):
           f"on average per template at {points.mean():.0f} points per object")
     if wrong:
         print("misclassified: " + ", ".join(f"{n} as {c}" for n, c in wrong))
+    if args.plots:
+        from pathlib import Path
+        from .plots import confusion_figure
+        Path(args.plots).mkdir(parents=True, exist_ok=True)
+        confusion_figure(confusion, categories, Path(args.plots) / "confusion.png")
+        print(f"confusion matrix: {Path(args.plots) / 'confusion.png'}")
     if args.json:
         print(json.dumps({"accuracy": accuracy, "mode": args.mode, "correct": int(np.trace(confusion)), "total": int(confusion.sum()),
                           "categories": categories, "confusion": confusion.tolist(),

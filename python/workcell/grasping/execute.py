@@ -289,26 +289,40 @@ def cartesian_line(T, speed_scale=0.3):
 
 # ---- one trial ------------------------------------------------------------------------------------
 
+@dataclass
+class GraspPlan:
+    """Step 3 on one object cloud: the classification, the transferred grasps and their qualities,
+    and the chosen grasp (None when no transferred grasp has a feasible orientation)."""
+    classification: object          # classify.Classification
+    moved: list                     # objects.Grasp, transferred from the winning template
+    qualities: list                 # their isotropy indices (6.20)
+    choice: object = None           # orientation.OrientationChoice
+    index: int = None               # which of `moved` was chosen
+
+    @property
+    def category(self):
+        return self.classification.category
+
+    def why_none(self):
+        good = sum(q >= 0 for q in self.qualities)
+        return (f"no feasible grasp: {good} of {len(self.moved)} transferred grasps rated good, none reachable "
+                "without collision")
+
+
 def plan_grasp(cloud, library, robot, mode="fast"):
-    """Steps 3 of the module docstring on an object cloud (n, 3) in base_link: (classification,
-    choice, moved grasp, quality) or TrialFailure naming why no grasp is possible."""
+    """Step 3 of the module docstring on an object cloud (n, 3) in base_link: a GraspPlan."""
     result = classify(cloud, library, mode=mode)
     template = library[result.category]
-    plan_grasp.last_category = result.category
     moved = [m.grasp for m in transfer_grasps(result.registrations[result.category], template.grasps)]
     qualities = [grasp_quality(g, cloud).index for g in moved]
     choice, index = choose_grasp(moved, qualities, cloud, robot=robot, seed=HOME_JOINTS, table_height=0.0)
-    if choice is None:
-        good = sum(q >= 0 for q in qualities)
-        raise TrialFailure(f"no feasible grasp: {good} of {len(moved)} transferred grasps rated good, none reachable "
-                           "without collision")
-    return result, choice, moved[index], qualities[index]
+    return GraspPlan(result, moved, qualities, choice, index)
 
 
 def grasp_trial(placed: objects.PlacedObject, library, background: Path, workdir: Path, robot=None, seed=1,
-                mode="fast") -> TrialResult:
+                mode="fast", figure=None) -> TrialResult:
     """One executed grasp (module docstring). Process failures raise GraspRunError; a failed grasp
-    is a TrialResult with success False and a reason."""
+    is a TrialResult with success False and a reason. figure: a PNG path for Fig. 6.1's panels."""
     from workcell import _core
     robot = robot or _core.Robot()
     workdir.mkdir(parents=True, exist_ok=True)
@@ -317,7 +331,7 @@ def grasp_trial(placed: objects.PlacedObject, library, background: Path, workdir
     try:
         with GraspCell(scene, background, workdir, seed=seed) as cell:
             try:
-                _run(cell, placed, library, robot, mode, out)
+                _run(cell, placed, library, robot, mode, out, figure)
             except TrialFailure as e:
                 out.reason = str(e)
             except ReproductionError as e:
@@ -362,7 +376,7 @@ def teach_templates(background: Path, workdir: Path, categories=objects.CATEGORI
     return library
 
 
-def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult):
+def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult, figure=None):
     cloud = perceived_cloud(cell)
     out.points = len(cloud)
     lo, hi = placed.model.bounds()
@@ -371,12 +385,17 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult):
     out.details["object_offset_mm"] = np.round((seen[:3, 3] - expected) * 1e3, 2).tolist()
     cell.grip(objects.GRIPPER_MAX_WIDTH, action=cell.lcmtypes.gripper_command_t.ACTION_HOME)
 
-    try:
-        result, choice, grasp, quality = plan_grasp(cloud, library, robot, mode)
-    finally:
-        out.predicted = getattr(plan_grasp, "last_category", "")
-    out.predicted, out.grasp, out.quality = result.category, grasp.name, quality
-    out.cpd_ms = float(np.mean(list(result.cpd_ms.values())))
+    plan = plan_grasp(cloud, library, robot, mode)
+    out.predicted = plan.category
+    out.cpd_ms = float(np.mean(list(plan.classification.cpd_ms.values())))
+    if figure is not None:
+        from .plots import transfer_figure
+        transfer_figure(library[plan.category], plan.classification.registrations[plan.category], plan.moved, cloud,
+                        figure, f"{placed.name}: classified as {plan.category}")
+    if plan.choice is None:
+        raise TrialFailure(plan.why_none())
+    choice = plan.choice
+    out.grasp, out.quality = plan.moved[plan.index].name, plan.qualities[plan.index]
     out.details["grasp_position"] = [float(x) for x in choice.grasp.position]
 
     T_grasp = tcp_pose(choice.grasp)
