@@ -242,6 +242,7 @@ struct CellPhysics::Impl {
   // it pushes with while it is (0: the velocity servo moves it).
   std::array<int, kFingerCount> finger_blocked_steps{};
   std::array<double, kFingerCount> finger_push{};
+  std::array<double, kFingerCount> finger_push_from{};  // where the finger was when it began to push
 
   // The wrist sensor's reading, averaged over the steps between reads.
   WrenchAverage sensor;
@@ -741,17 +742,27 @@ void CellPhysics::step(double dt) {
       // with the commanded force. Near the target it slows to land without overshoot. A blocked
       // velocity servo would push with whatever its solver iterations add up to (about
       // iterations x m v / dt: 4 N for 20 N commanded), so a finger held short of its target
-      // pushes with an explicit joint force instead, until it moves freely again.
+      // pushes with an explicit joint force instead, until it has moved on towards the target
+      // (the object gave way or is gone): the contact's jitter must not switch the push off.
       for (int f = 0; f < kFingerCount; ++f) {
         const int joint = m.n + 1 + f;
         const double q = m.arm->getJointPos(joint), qd = m.arm->getJointVel(joint);
         const double error = m.finger_target - q;
         const double v = std::clamp(error / (4 * dt), -m.finger_speed_cmd, m.finger_speed_cmd);
-        const bool held_short = std::abs(error) > kPushDistance && qd * std::copysign(1.0, error) < 0.2 * std::abs(v);
-        m.finger_blocked_steps[f] = held_short ? m.finger_blocked_steps[f] + 1 : 0;
-        const bool pushing = m.finger_blocked_steps[f] * dt >= kPushDelay;
+        const double towards = std::copysign(1.0, error);
+        bool pushing = m.finger_push[f] > 0.0;
+        if (pushing && ((q - m.finger_push_from[f]) * towards > kPushDistance || std::abs(error) <= kPushDistance)) {
+          pushing = false;  // moved on: free again
+          m.finger_blocked_steps[f] = 0;
+        }
+        if (!pushing) {
+          const bool held_short = std::abs(error) > kPushDistance && qd * towards < 0.2 * std::abs(v);
+          m.finger_blocked_steps[f] = held_short ? m.finger_blocked_steps[f] + 1 : 0;
+          pushing = m.finger_blocked_steps[f] * dt >= kPushDelay;
+          if (pushing) m.finger_push_from[f] = q;
+        }
         m.finger_push[f] = pushing ? m.finger_force_limit : 0.0;
-        if (pushing) m.arm->addJointTorque(joint, btScalar(std::copysign(m.finger_force_limit, error)));
+        if (pushing) m.arm->addJointTorque(joint, btScalar(towards * m.finger_force_limit));
         m.finger_servo[f]->setVelocityTarget(btScalar(v));
         m.finger_servo[f]->setMaxAppliedImpulse(btScalar(pushing ? 0.0 : m.finger_force_limit * dt));
       }

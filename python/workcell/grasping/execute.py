@@ -9,7 +9,7 @@ One trial per test object, the whole chain of Fig. 6.4 on the bus:
    the success criterion reads (rt_controller uses OBSTACLES only in lead-through).
 2. **Perception.** sim_bridge (lockstep) renders the stereo cloud; perception_pcl removes the
    empty workspace's background snapshot (taken once per run, `take_background`), down-samples,
-   clusters and publishes OBJECT_CLOUDS. The largest cluster is the object.
+   clusters and publishes OBJECT_CLOUDS. All its clusters together are the object (one per trial).
 3. **Grasp.** classify (6.17)-(6.19) against the template library, transfer the winning
    template's grasps (6.14)-(6.16), rate them (6.20), orientation search (6.21) with the core's IK
    from the home joints and the table's clearance: the chosen grasp and its joints.
@@ -343,13 +343,14 @@ def grasp_trial(placed: objects.PlacedObject, library, background: Path, workdir
 
 
 def perceived_cloud(cell: GraspCell):
-    """The largest object of the first OBJECT_CLOUDS after the object settled, (n, 3) base_link."""
+    """The object of the first OBJECT_CLOUDS after it settled, (n, 3) base_link. A trial has one
+    object on the table (as section 6.5's did), so every cluster is part of it: seen from above, a
+    toy arm's upright links are a few sparse points and its base and forearm come apart."""
     cell.wait_ready()
     cell.run_for(SETTLE_TIME)
     cell.object_clouds = None
     cell.spin(lambda: cell.object_clouds is not None, wall_timeout=60.0)
-    found = max(cell.object_clouds.objects, key=lambda o: o.num_points)
-    return np.asarray(found.xyz, dtype=float)
+    return np.concatenate([np.asarray(o.xyz, dtype=float).reshape(-1, 3) for o in cell.object_clouds.objects])
 
 
 def teach_templates(background: Path, workdir: Path, categories=objects.CATEGORIES, seed=1):
