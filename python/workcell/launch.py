@@ -40,6 +40,7 @@ import yaml
 
 import workcell
 from workcell.bus import DEFAULT_LCM_URL
+from workcell.cli import positive_number
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 
@@ -938,16 +939,6 @@ def _variable_assignment(text):
     return name, value
 
 
-def _positive_seconds(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds, not {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected seconds > 0, not {text!r}")
-    return value
-
-
 def build_parser():
     parser = argparse.ArgumentParser(
         prog="tools/workcell launch",
@@ -965,7 +956,7 @@ def build_parser():
                         help="set a variable used as ${NAME} in the file (repeatable)")
     parser.add_argument("--only", metavar="NAME,...", action="append", default=[],
                         help="start only these processes (comma-separated; repeatable)")
-    parser.add_argument("--timeout", metavar="S", type=_positive_seconds,
+    parser.add_argument("--timeout", metavar="S", type=positive_number,
                         help="stop everything after S seconds and exit 124")
     parser.add_argument("--check", action="store_true",
                         help="check the file and print what would run, start nothing")

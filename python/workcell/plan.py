@@ -39,6 +39,7 @@ from workcell.planning.check import DEFAULT_RESOLUTION_M, check_path  # noqa: E4
 from workcell.planning.ompl_baseline import CfsWithFallback, OmplError, ompl_trajectory  # noqa: E402
 from workcell.planning.problem import ScenarioError, load_scenario  # noqa: E402
 from workcell.planning.temporal import CfsTemporalOptimizer, TemporalProblem  # noqa: E402
+from workcell.cli import positive_number
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 SOLVERS = ("cfs", "sqp", "sqp-nlopt", "ompl")
@@ -244,16 +245,6 @@ def _segment_list(text):
     return values
 
 
-def _positive(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, not {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, not {text!r}")
-    return value
-
-
 def parse_args(argv):
     parser = argparse.ArgumentParser(
         prog="tools/workcell plan",
@@ -266,9 +257,9 @@ def parse_args(argv):
     parser.add_argument("--no-temporal", action="store_true", help="skip temporal optimisation (keep the time step dt)")
     parser.add_argument("--json", action="store_true", help="one JSON object per segment, then {\"total\": ...}")
     parser.add_argument("--segments", type=_segment_list, metavar="LIST", help="only these segments, e.g. 3,4")
-    parser.add_argument("--time-limit", type=_positive, metavar="S",
+    parser.add_argument("--time-limit", type=positive_number, metavar="S",
                         help="stop a segment's trajectory planning after S seconds (reported as not converged)")
-    parser.add_argument("--resolution", type=_positive, default=DEFAULT_RESOLUTION_M, metavar="M",
+    parser.add_argument("--resolution", type=positive_number, default=DEFAULT_RESOLUTION_M, metavar="M",
                         help=f"collision check: largest robot motion between samples (default {DEFAULT_RESOLUTION_M} m)")
     parser.add_argument("--knots", action="store_true", help="with --json: include the knots (and times, velocities)")
     return parser.parse_args(argv)

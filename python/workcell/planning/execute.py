@@ -48,6 +48,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
+from workcell.cli import nonnegative_number, positive_number  # noqa: E402
 from workcell.node import Node, NodeError, add_node_arguments  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -666,26 +667,6 @@ def _consecutive_segments(text):
     return values
 
 
-def _positive(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, not {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, not {text!r}")
-    return value
-
-
-def _nonnegative(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, not {text!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, not {text!r}")
-    return value
-
-
 def build_parser():
     parser = argparse.ArgumentParser(
         prog="python -m workcell.planning.execute",
@@ -709,17 +690,17 @@ def build_parser():
                         help="scene objects perception should find (comma-separated), for the results' row")
     parser.add_argument("--blocked", type=_segment_list, default=(), metavar="LIST",
                         help="segments whose planner time and iterations get a results row (e.g. 3,4)")
-    parser.add_argument("--inflation", type=_nonnegative, default=0.02, metavar="M",
+    parser.add_argument("--inflation", type=nonnegative_number, default=0.02, metavar="M",
                         help="perception's inflation, removed when comparing sizes with the scene (default 0.02)")
-    parser.add_argument("--joint-tolerance", type=_positive, default=2e-3, metavar="RAD",
+    parser.add_argument("--joint-tolerance", type=positive_number, default=2e-3, metavar="RAD",
                         help="a waypoint is reached when every joint is this close (default 0.002 rad) ...")
-    parser.add_argument("--tcp-tolerance", type=_positive, default=2e-3, metavar="M",
+    parser.add_argument("--tcp-tolerance", type=positive_number, default=2e-3, metavar="M",
                         help="... and the TCP this close (default 0.002 m), after settling")
-    parser.add_argument("--settle", type=_positive, default=0.3, metavar="S",
+    parser.add_argument("--settle", type=positive_number, default=0.3, metavar="S",
                         help="controller time after STATE_DONE before measuring (default 0.3 s)")
-    parser.add_argument("--plan-timeout", type=_positive, default=30.0, metavar="S",
+    parser.add_argument("--plan-timeout", type=positive_number, default=30.0, metavar="S",
                         help="wall time to wait for each PLAN_RESULT (default 30 s)")
-    parser.add_argument("--cell-timeout", type=_positive, default=30.0, metavar="S",
+    parser.add_argument("--cell-timeout", type=positive_number, default=30.0, metavar="S",
                         help="wall time to wait for CONTROLLER_STATUS, for obstacles and for the planner "
                              "(default 30 s)")
     parser.add_argument("--planner-name", default="planner", metavar="NAME",

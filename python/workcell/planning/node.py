@@ -46,6 +46,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from workcell.cli import positive_number  # noqa: E402
 from workcell.node import Node, NodeError, add_node_arguments  # noqa: E402
 
 REQUEST_CHANNEL = "PLAN_REQUEST"
@@ -480,16 +481,6 @@ class PlannerNode:
             self.serve_pending()
 
 
-def _positive(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, not {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, not {text!r}")
-    return value
-
-
 def build_parser():
     parser = argparse.ArgumentParser(
         prog="python -m workcell.planning.node",
@@ -499,14 +490,14 @@ def build_parser():
     parser.add_argument("--defaults", type=Path, default=DEFAULTS_FILE, metavar="SCENARIO",
                         help="scenario file whose weights, limits, solver settings, d_min and steps per segment are "
                              "the defaults of every request (default: the shipped fig7_8.yaml)")
-    parser.add_argument("--max-obstacle-age", type=_positive, default=1.0, metavar="S",
+    parser.add_argument("--max-obstacle-age", type=positive_number, default=1.0, metavar="S",
                         help="refuse to plan against an obstacle list received longer ago than S s (default 1)")
     parser.add_argument("--allow-no-obstacles", action="store_true",
                         help="plan against the table alone while nothing has been heard on OBSTACLES")
     parser.add_argument("--no-table", action="store_true", help="leave out the table top (the plane z = 0)")
-    parser.add_argument("--resolution", type=_positive, default=None, metavar="M",
+    parser.add_argument("--resolution", type=positive_number, default=None, metavar="M",
                         help="dense collision check: largest robot motion between samples (default 0.005 m)")
-    parser.add_argument("--duration", type=_positive, default=None, metavar="S",
+    parser.add_argument("--duration", type=positive_number, default=None, metavar="S",
                         help="stop after S s of node clock (default: run until SIGINT/SIGTERM)")
     return parser
 
