@@ -177,6 +177,20 @@ TEST(Emulator, GripperClosesOnA30mmBox) {
   s.objects.push_back(box);
   Emulator e(s, m, 1);
   gripper_command_t c{};
+  // Runs step-data (width, speed, force) for `ticks` cycles and returns the gripper's status.
+  auto run = [&](double width, double speed, double force, int ticks) {
+    ++c.seq;
+    c.action = gripper_command_t::ACTION_EXECUTE;
+    c.mode = 3;
+    c.width = width;
+    c.speed = speed;
+    c.force = force;
+    e.set_gripper_command(c);
+    for (int k = 0; k < ticks; ++k) e.tick();
+    gripper_status_t st;
+    e.gripper_status(c.seq, st);
+    return st;
+  };
   c.seq = 1;
   c.action = gripper_command_t::ACTION_HOME;
   e.set_gripper_command(c);
@@ -185,15 +199,7 @@ TEST(Emulator, GripperClosesOnA30mmBox) {
   e.gripper_status(0, st);
   EXPECT_TRUE(st.homed);
   EXPECT_NEAR(st.width, 0.048, 1e-3);
-  c.seq = 2;
-  c.action = gripper_command_t::ACTION_EXECUTE;
-  c.mode = 3;
-  c.width = 0.0;
-  c.speed = 0.05;
-  c.force = 20.0;
-  e.set_gripper_command(c);
-  for (int k = 0; k < 1500; ++k) e.tick();
-  e.gripper_status(1, st);
+  st = run(0.0, 0.05, 20.0, 1500);
   EXPECT_TRUE(st.grasped);
   EXPECT_FALSE(st.moving);
   EXPECT_NEAR(st.width, 0.030, 0.0015);
@@ -201,17 +207,8 @@ TEST(Emulator, GripperClosesOnA30mmBox) {
   EXPECT_EQ(st.alarm, gripper_status_t::ALARM_NONE) << st.alarm_text;
   // Slowly, too: the push is the set force, not what a blocked velocity servo's solver iterations
   // add up to (4 N at 0.02 m/s and 10 iterations before the explicit push).
-  c.seq = 3;
-  c.width = 0.048;
-  e.set_gripper_command(c);
-  for (int k = 0; k < 1000; ++k) e.tick();
-  c.seq = 4;
-  c.width = 0.0;
-  c.speed = 0.005;
-  c.force = 11.0;
-  e.set_gripper_command(c);
-  for (int k = 0; k < 5000; ++k) e.tick();
-  e.gripper_status(3, st);
+  run(0.048, 0.05, 20.0, 1000);
+  st = run(0.0, 0.005, 11.0, 5000);
   EXPECT_TRUE(st.grasped);
   EXPECT_NEAR(st.width, 0.030, 0.0015);
   EXPECT_NEAR(st.force, 11.0, 0.5);
