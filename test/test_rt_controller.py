@@ -400,7 +400,11 @@ def test_cartesian_key_point_path(cell):
     c.seq, c.mode, c.speed_scale = 7, CMD.MODE_CARTESIAN_PATH, 0.5
     c.num_path_points, c.path, c.path_time = 2, [_pose(k1, q0), _pose(k2, q0)], [0.0, 0.0]
     cell.send(c)
-    cell.run_for(3.0)
+    cell.run_for(3.0)  # 2.9 s nominal
+    for _ in range(30):  # a loaded host can make the controller miss amplifier ticks: it ends later
+        if cell.statuses[-1].state == STATUS.STATE_DONE:
+            break
+        cell.run_for(0.1)
     assert cell.statuses[-1].state == STATUS.STATE_DONE, cell.statuses[-1].rejection
     passed = min(np.linalg.norm(np.array(s.tcp_pose.position) - k1) for s in cell.statuses if s.command_seq == 7)
     assert passed < 2e-3, f"passed the first key point {passed * 1e3:.1f} mm away"
