@@ -28,9 +28,11 @@ def test_matrix_quaternion_round_trips_half_turns_and_random_rotations():
 
 
 def test_object_mass_follows_the_volume_and_is_clipped():
-    cube = objects.ObjectModel("c", "cup", {}, [objects.box([0, 0, 0.05], [0.1, 0.1, 0.1])])
-    assert execute.object_mass(cube) == pytest.approx(min(execute.DENSITY * 1e-3, execute.MASS_RANGE[1]))
-    tiny = objects.ObjectModel("t", "cup", {}, [objects.box([0, 0, 0.005], [0.01, 0.01, 0.01])])
+    cube = objects.ObjectModel("c", "humanoid", {}, [objects.box([0, 0, 0.025], [0.05, 0.05, 0.05])])
+    assert execute.object_mass(cube) == pytest.approx(execute.DENSITY["humanoid"] * 0.05 ** 3)
+    steel = objects.ObjectModel("s", "wrench", {}, [objects.box([0, 0, 0.025], [0.05, 0.05, 0.05])])
+    assert execute.object_mass(steel) == execute.MASS_RANGE[1]
+    tiny = objects.ObjectModel("t", "humanoid", {}, [objects.box([0, 0, 0.005], [0.01, 0.01, 0.01])])
     assert execute.object_mass(tiny) == execute.MASS_RANGE[0]
 
 

@@ -61,8 +61,13 @@ HOLD_TIME = 1.0             # s
 GRASP_FORCE = 20.0          # N, within the LEHF20K2's 11..28 N
 FINGER_SPEED = 0.02         # m/s
 OBJECT_FRICTION = 0.8       # rubber-padded fingers on plastic (Bullet multiplies the two coefficients)
-DENSITY = 400.0             # kg/m^3: hollow plastic toys and tools; masses are clipped to MASS_RANGE
-MASS_RANGE = (0.02, 0.25)   # kg
+# kg/m^3 of what each category is made of (CHOSEN: ceramic cup, steel tools, a PVC adapter with its
+# copper cable, solid ABS toys); masses are clipped to MASS_RANGE. Realistic masses matter in the
+# emulator too: a 20 g object squeezed with 20 N jitters in the pads and is thrown out.
+DENSITY = {"cup": 2300.0, "pliers": 7850.0, "wrench": 7850.0, "adapter": 1600.0, "manipulator": 1050.0,
+           "humanoid": 1050.0}
+DEFAULT_DENSITY = 1000.0
+MASS_RANGE = (0.02, 0.4)    # kg
 SETTLE_TIME = 0.5           # s of simulated time for the object to settle before the first cloud
 # perception_pcl for one object on the table: a 25 mm DBSCAN radius keeps a toy arm's sparsely
 # seen upright links in one cluster; then the table's few leftover noisy points would join it, so
@@ -105,12 +110,13 @@ class TrialResult:
 # ---- scenes ---------------------------------------------------------------------------------------
 
 def object_mass(model):
-    """DENSITY times the volume of the object's parts (overlaps counted twice), clipped."""
+    """The category's DENSITY times the volume of the object's parts (overlaps counted twice),
+    clipped to MASS_RANGE."""
     volume = 0.0
     for part in model.parts:
         a, b, c = (part.vertices[part.triangles[:, i]] for i in range(3))
         volume += float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
-    return float(np.clip(DENSITY * volume, *MASS_RANGE))
+    return float(np.clip(DENSITY.get(model.category, DEFAULT_DENSITY) * volume, *MASS_RANGE))
 
 
 def _camera_only(doc, camera):
