@@ -111,6 +111,8 @@ def test_a_grasp_runs_through_the_cell_to_a_verdict(taught):
     assert result.success == (result.lift >= execute.LIFT_HEIGHT - execute.LIFT_TOLERANCE
                               and result.slip <= execute.SLIP_LIMIT)
     assert result.reason
+    kept = json.loads((work / placed.name / "result.json").read_text())
+    assert kept["name"] == placed.name and kept["reason"] == result.reason
 
 
 def test_grasp_slip_separates_sliding_from_turning_about_the_grasp():

@@ -24,12 +24,13 @@ One trial per test object, the whole chain of Fig. 6.4 on the bus:
    step failed and why.
 
     background = take_background(workdir)
-    result = grasp_trial(placed_object, library, background, workdir / "trial-000")
+    result = grasp_trial(placed_object, library, background, workdir / "trial-000")   # + result.json there
 
 `tools/workcell grasp run` (workcell.grasp) runs the test set and prints the table.
 """
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import time
@@ -345,6 +346,8 @@ def grasp_trial(placed: objects.PlacedObject, library, background: Path, workdir
             out.sim_time = cell.sim_time
     except ReproductionError as e:
         raise GraspRunError(f"{placed.name}: {e}") from None
+    # The verdict and its diagnostics stay beside the trial's scene and process output.
+    (workdir / "result.json").write_text(json.dumps({**out.record(), "details": out.details}, indent=1) + "\n")
     return out
 
 
