@@ -207,6 +207,20 @@ constexpr double kPushDelay = 0.003;      // s held short before it pushes with 
 const Eigen::Vector3f kRobotColor(0.95f, 0.8f, 0.1f);  // FANUC yellow
 const Eigen::Vector3f kToolColor(0.3f, 0.3f, 0.35f);
 
+// A finger pad presses a patch of rubber on the part, which resists twisting and tilting up to a
+// torque proportional to the grip; Bullet's contact point alone resists neither, and a part held
+// off its centre of mass swings about the grasp axis and slides out (a pliers' jaws, a cup's
+// rim). Bullet combines the two bodies' spinning and rolling friction as a product, which would
+// be zero against parts that have none: a pad's contacts take the pad's own values instead.
+bool pad_patch_contact(btManifoldPoint& cp, const btCollisionObjectWrapper* a, int, int, const btCollisionObjectWrapper* b, int,
+                       int) {
+  const btCollisionObject* pad = a->getCollisionObject();
+  if (!(pad->getCollisionFlags() & btCollisionObject::CF_CUSTOM_MATERIAL_CALLBACK)) pad = b->getCollisionObject();
+  cp.m_combinedSpinningFriction = pad->getSpinningFriction();
+  cp.m_combinedRollingFriction = pad->getRollingFriction();
+  return true;
+}
+
 }  // namespace
 
 struct CellPhysics::Impl {
@@ -372,6 +386,7 @@ struct CellPhysics::Impl {
     broadphase = std::make_unique<btDbvtBroadphase>();
     solver = std::make_unique<btMultiBodyConstraintSolver>();
     world = std::make_unique<btMultiBodyDynamicsWorld>(dispatcher.get(), broadphase.get(), solver.get(), config.get());
+    gContactAddedCallback = pad_patch_contact;  // a process-wide hook; it only touches pads' contacts
     world->setGravity(bt(scene.physics.gravity));
     btContactSolverInfo& info = world->getSolverInfo();
     info.m_numIterations = scene.physics.solver_iterations;
@@ -426,6 +441,15 @@ struct CellPhysics::Impl {
     auto col = std::make_unique<btMultiBodyLinkCollider>(arm.get(), link);
     col->setCollisionShape(compound);
     col->setFriction(btScalar(friction));
+    if (link > n) {  // a finger pad: its contacts get the patch's torque limits (pad_patch_contact)
+      col->setSpinningFriction(btScalar(scene.gripper.pad_spinning_friction));
+      col->setRollingFriction(btScalar(scene.gripper.pad_rolling_friction));
+      // Friction anchors: a sticking contact keeps its points on both bodies and the solver pulls
+      // them back together, where velocity-level friction alone lets a held part creep down the
+      // pads at about 5 mm/s under its weight (physics_test).
+      col->setCollisionFlags(col->getCollisionFlags() | btCollisionObject::CF_CUSTOM_MATERIAL_CALLBACK |
+                             btCollisionObject::CF_HAS_FRICTION_ANCHOR);
+    }
     col->setWorldTransform(arm->getBaseWorldTransform());
     // Robot links do not collide with each other (the controller keeps them apart), only with the world.
     world->addCollisionObject(col.get(), btBroadphaseProxy::CharacterFilter, btBroadphaseProxy::AllFilter & ~btBroadphaseProxy::CharacterFilter);

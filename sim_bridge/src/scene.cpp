@@ -509,7 +509,8 @@ void read_gripper(const Reader& r, const YAML::Node& n, GripperSpec& g) {
     g.present = false;
     return;
   }
-  const Fields f(r, n, "gripper", {"max_width", "max_speed", "min_force", "max_force", "finger_friction"});
+  const Fields f(r, n, "gripper", {"max_width", "max_speed", "min_force", "max_force", "finger_friction",
+                                 "pad_spinning_friction", "pad_rolling_friction"});
   g.present = true;
   if (f.has("max_width")) g.max_width = r.positive(f["max_width"], f.field("max_width"));
   if (f.has("max_speed")) g.max_speed = r.positive(f["max_speed"], f.field("max_speed"));
@@ -520,6 +521,9 @@ void read_gripper(const Reader& r, const YAML::Node& n, GripperSpec& g) {
            "must not be below min_force (" + fmt(g.min_force) + " N), got " + fmt(g.max_force));
   }
   if (f.has("finger_friction")) g.finger_friction = r.nonnegative(f["finger_friction"], f.field("finger_friction"));
+  for (auto [key, value] : {std::pair{"pad_spinning_friction", &g.pad_spinning_friction}, {"pad_rolling_friction", &g.pad_rolling_friction}}) {
+    if (f.has(key)) *value = r.nonnegative(f[key], f.field(key));
+  }
 }
 
 Eigen::Matrix3d read_inertia(const Reader& r, const YAML::Node& n, const std::string& field) {

@@ -92,6 +92,11 @@ struct GripperSpec {
   double max_speed = 0.1;      // m/s
   double min_force = 11.0, max_force = 28.0;  // N
   double finger_friction = 1.0;
+  // Torque the pad's contact patch resists per newton of grip, m (Bullet's spinning and rolling
+  // friction): twisting about the grasp axis, about (2/3) mu a for a patch of radius a; tilting,
+  // up to the patch's half width. 3 mm: a 6 mm patch of a 10 x 24 mm pad on a narrow handle.
+  double pad_spinning_friction = 0.003;
+  double pad_rolling_friction = 0.003;
 };
 
 struct PayloadSpec {  // carried by the tool beyond the URDF's tool (e.g. a peg), in the tcp frame

@@ -5,6 +5,7 @@
 
 #include "physics.hpp"
 #include "workcell/core/dynamics.hpp"
+#include "workcell/core/inverse_kinematics.hpp"
 #include "workcell/core/kinematics.hpp"
 
 using namespace workcell;
@@ -234,4 +235,73 @@ TEST(Physics, LooseMeshPoseIsItsObjectFrame) {
   const Eigen::Isometry3d pose = physics.object_pose("u");
   EXPECT_LT((pose.translation() - Eigen::Vector3d(1.5, 1.5, 0.0)).norm(), 1e-3) << pose.translation().transpose();
   EXPECT_LT(Eigen::AngleAxisd(pose.linear()).angle(), 1e-2);
+}
+
+namespace {
+
+// The tool pointing down at `position` (base frame), joint angles by the core's IK near `seed`.
+Eigen::VectorXd tool_down_at(const Eigen::Vector3d& position, const Eigen::VectorXd& seed) {
+  Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
+  target.linear() = Eigen::Vector3d(1.0, -1.0, -1.0).asDiagonal();  // tcp z down, fingers along y
+  target.translation() = position;
+  core::VectorJ q;
+  if (!core::AnalyticIk(model()).solve_nearest(target, seed, q)) throw std::runtime_error("tool_down_at: out of reach");
+  return q;
+}
+
+}  // namespace
+
+// A bar held 40 mm off its centre of mass by the pads, lifted 60 mm: the pads' contact patches
+// resist the twist its weight puts about the grasp axis and their friction anchors hold it where
+// it was gripped, so it rises with them without swinging or creeping (with plain contact points
+// it swung 19 degrees and slid 8 mm; with patch friction but no anchors it crept 7.5 mm).
+TEST(Physics, PadsHoldABarGraspedOffItsCentreOfMass) {
+  const Eigen::Vector3d grasp(0.45, 0.0, 0.1);
+  Scene s = bare_scene(true);
+  Eigen::VectorXd q = tool_down_at(grasp, Eigen::Map<const Eigen::VectorXd>(s.robot.initial_joints.data(), 6));
+  s.robot.initial_joints.assign(q.data(), q.data() + 6);
+  core::RobotData data(model());
+  core::forward_kinematics(model(), data, q);
+  const Eigen::Isometry3d tcp = core::frame_pose(model(), data, model().tool_frame);
+  // 140 x 12 x 25 mm, one convex hull part, its centroid 40 mm along tcp x from the pads; it
+  // reaches 5 mm below the pads (tcp z down), onto the table.
+  SceneObject bar;
+  bar.name = "bar";
+  bar.shape.kind = ShapeKind::kMesh;
+  add_box_part(bar.shape.mesh, {-0.03f, -0.006f, -0.008f}, {0.11f, 0.006f, 0.017f});
+  bar.pose = tcp * Eigen::Translation3d(0, 0, -0.012);  // centred on the pads, as in the 30 mm box test
+  bar.movable = true;
+  bar.mass = 0.2;
+  bar.friction = 0.8;
+  SceneObject table;  // static, just under the bar
+  table.name = "table";
+  table.shape.kind = ShapeKind::kBox;
+  table.shape.half_extents = Eigen::Vector3d(0.1, 0.1, 0.01);
+  table.pose.translation() = Eigen::Vector3d(0.45, 0.0, grasp.z() - 0.005 - 0.01);
+  s.objects = {table, bar};
+  CellPhysics physics(s, model());
+  const double dt = 5e-4;
+  auto hold = [&](const Eigen::VectorXd& qk, const Eigen::VectorXd& qdk) {
+    physics.set_joint_state(qk, qdk);  // the arm moved kinematically: only the pads and the bar are dynamic
+    physics.step(dt);
+  };
+  const Eigen::VectorXd zero = Eigen::VectorXd::Zero(6);
+  physics.command_fingers(0.0, 0.05, 20.0);
+  for (int k = 0; k < 1600; ++k) hold(q, zero);
+  ASSERT_NEAR(physics.finger_width(), 0.012, 1e-3) << "the pads close on the bar";
+  ASSERT_NEAR(physics.finger_force(), 20.0, 1.0);
+  const Eigen::Isometry3d bar_in_tcp = tcp.inverse() * physics.object_pose("bar");
+  const double lift = 0.06, duration = 1.0;
+  for (int k = 1; k <= int(duration / dt); ++k) {
+    const double t = k * dt / duration, height = lift * (3 * t * t - 2 * t * t * t);
+    const Eigen::VectorXd qk = tool_down_at(grasp + Eigen::Vector3d(0, 0, height), q);
+    hold(qk, (qk - q) / dt);
+    q = qk;
+  }
+  for (int k = 0; k < 1000; ++k) hold(q, zero);
+  core::forward_kinematics(model(), data, q);
+  const Eigen::Isometry3d held = core::frame_pose(model(), data, model().tool_frame).inverse() * physics.object_pose("bar");
+  EXPECT_LT((held.translation() - bar_in_tcp.translation()).norm(), 0.003)
+      << "the bar slid in the pads by " << (held.translation() - bar_in_tcp.translation()).transpose();
+  EXPECT_LT(Eigen::AngleAxisd(held.linear() * bar_in_tcp.linear().transpose()).angle(), 0.05) << "and did not swing";
 }

@@ -790,6 +790,11 @@ TEST_F(SceneFile, DevicesAreChecked) {
   expect_error(write("t.yaml", {head, "gripper: {min_force: 20, max_force: 11}"}), 4, "gripper.max_force",
                "must not be below min_force");
   EXPECT_FALSE(load_scene(write("t.yaml", {head, "gripper: none"})).gripper.present);
+  const Scene pads = load_scene(write("t.yaml", {head, "gripper: {pad_spinning_friction: 0.004, pad_rolling_friction: 0}"}));
+  EXPECT_DOUBLE_EQ(pads.gripper.pad_spinning_friction, 0.004);
+  EXPECT_DOUBLE_EQ(pads.gripper.pad_rolling_friction, 0.0);
+  expect_error(write("t.yaml", {head, "gripper: {pad_rolling_friction: -0.001}"}), 4, "gripper.pad_rolling_friction",
+               "must not be negative");
   expect_error(write("t.yaml", {head, "ft_sensor: {force_range: [145, 0, 290]}"}), 4, "ft_sensor.force_range[1]",
                "must be positive");
   // The human is seen through a Kinect only.
