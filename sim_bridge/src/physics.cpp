@@ -8,6 +8,7 @@
 #include <BulletDynamics/Featherstone/btMultiBody.h>
 #include <BulletDynamics/Featherstone/btMultiBodyConstraintSolver.h>
 #include <BulletDynamics/Featherstone/btMultiBodyDynamicsWorld.h>
+#include <BulletDynamics/Featherstone/btMultiBodyGearConstraint.h>
 #include <BulletDynamics/Featherstone/btMultiBodyJointLimitConstraint.h>
 #include <BulletDynamics/Featherstone/btMultiBodyJointMotor.h>
 #include <BulletDynamics/Featherstone/btMultiBodyLinkCollider.h>
@@ -656,6 +657,17 @@ struct CellPhysics::Impl {
         constraints.emplace_back(lim);
         world->addMultiBodyConstraint(lim);
       }
+      // The LEHF's fingers are geared together (rack and pinion): they open and close
+      // symmetrically, so the pair cannot slide sideways as one along the grasp axis under a held
+      // part's weight, as two free fingers each pushing with the same force did.
+      const btMatrix3x3 unused = btMatrix3x3::getIdentity();
+      auto* gear = new btMultiBodyGearConstraint(arm.get(), n + 1, arm.get(), n + 2, btVector3(0, 0, 0), btVector3(0, 0, 0),
+                                                 unused, unused);
+      gear->setGearRatio(-1);  // q1' - q2' = 0
+      gear->setErp(0.2);       // and q1 - q2 is pulled back to 0
+      gear->setMaxAppliedImpulse(btScalar(1.0));
+      constraints.emplace_back(gear);
+      world->addMultiBodyConstraint(gear);
     }
     if (has_gripper) {  // fingers start open, where the last shutdown left them
       for (int f = 0; f < kFingerCount; ++f) arm->setJointPos(n + 1 + f, btScalar(scene.gripper.max_width / 2));

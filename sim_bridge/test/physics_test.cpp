@@ -239,10 +239,11 @@ TEST(Physics, LooseMeshPoseIsItsObjectFrame) {
 
 namespace {
 
-// The tool pointing down at `position` (base frame), joint angles by the core's IK near `seed`.
-Eigen::VectorXd tool_down_at(const Eigen::Vector3d& position, const Eigen::VectorXd& seed) {
+// The tool pointing down at `position` (base frame), turned by `tilt` about its x axis (which
+// tilts the fingers' axis y), joint angles by the core's IK near `seed`.
+Eigen::VectorXd tool_down_at(const Eigen::Vector3d& position, const Eigen::VectorXd& seed, double tilt = 0.0) {
   Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
-  target.linear() = Eigen::Vector3d(1.0, -1.0, -1.0).asDiagonal();  // tcp z down, fingers along y
+  target.linear() = Eigen::Matrix3d(Eigen::Vector3d(1.0, -1.0, -1.0).asDiagonal()) * Eigen::AngleAxisd(tilt, Eigen::Vector3d::UnitX());
   target.translation() = position;
   core::VectorJ q;
   if (!core::AnalyticIk(model()).solve_nearest(target, seed, q)) throw std::runtime_error("tool_down_at: out of reach");
@@ -304,4 +305,53 @@ TEST(Physics, PadsHoldABarGraspedOffItsCentreOfMass) {
   EXPECT_LT((held.translation() - bar_in_tcp.translation()).norm(), 0.003)
       << "the bar slid in the pads by " << (held.translation() - bar_in_tcp.translation()).transpose();
   EXPECT_LT(Eigen::AngleAxisd(held.linear() * bar_in_tcp.linear().transpose()).angle(), 0.05) << "and did not swing";
+}
+
+// The fingers are geared together: closing on a box 6 mm off the tcp's centre line pushes it to
+// the centre (two free fingers each stop where they meet it: 1 mm off here), and once it is lifted
+// and the grasp axis tilted 30 degrees, the box's weight along it does not slide the pair sideways
+// (two free fingers pushing with the same force slid until one reached its stop).
+TEST(Physics, GearedFingersCentreWhatTheyGrip) {
+  const Eigen::Vector3d grasp(0.45, 0.0, 0.1);
+  Scene s = bare_scene(true);
+  Eigen::VectorXd q = tool_down_at(grasp, Eigen::Map<const Eigen::VectorXd>(s.robot.initial_joints.data(), 6));
+  s.robot.initial_joints.assign(q.data(), q.data() + 6);
+  core::RobotData data(model());
+  core::forward_kinematics(model(), data, q);
+  const Eigen::Isometry3d tcp = core::frame_pose(model(), data, model().tool_frame);
+  SceneObject box;  // 20 x 20 x 20 mm, resting on a table, 6 mm off centre along the grasp axis (tcp y)
+  box.name = "box";
+  box.shape.kind = ShapeKind::kBox;
+  box.shape.half_extents = Eigen::Vector3d::Constant(0.01);
+  box.pose = tcp * Eigen::Translation3d(0, 0.006, -0.006);  // its bottom 4 mm below the pads
+  box.movable = true;
+  box.mass = 0.1;
+  box.friction = 0.5;
+  SceneObject table;
+  table.name = "table";
+  table.shape.kind = ShapeKind::kBox;
+  table.shape.half_extents = Eigen::Vector3d(0.1, 0.1, 0.01);
+  table.pose.translation() = Eigen::Vector3d(0.45, 0.0, box.pose.translation().z() - 0.01 - 0.01);
+  s.objects = {table, box};
+  CellPhysics physics(s, model());
+  const double dt = 5e-4;
+  physics.command_fingers(0.0, 0.05, 20.0);
+  for (int k = 0; k < 2000; ++k) {
+    physics.set_joint_state(q, Eigen::VectorXd::Zero(6));
+    physics.step(dt);
+  }
+  EXPECT_NEAR(physics.finger_width(), 0.020, 1e-3);
+  auto box_in_tcp = [&] {
+    core::forward_kinematics(model(), data, q);
+    return Eigen::Vector3d(core::frame_pose(model(), data, model().tool_frame).inverse() * physics.object_pose("box").translation());
+  };
+  EXPECT_NEAR(box_in_tcp().y(), 0.0, 3e-4) << "the box ends between the pads' centres: " << box_in_tcp().transpose();
+  for (int k = 1; k <= 2000; ++k) {  // up 50 mm and tilted 30 degrees in 1 s, then held 1 s
+    const double t = std::min(1.0, k / 1000.0), blend = 3 * t * t - 2 * t * t * t;
+    const Eigen::VectorXd qk = tool_down_at(grasp + Eigen::Vector3d(0, 0, 0.05 * blend), q, blend * M_PI / 6);
+    physics.set_joint_state(qk, (qk - q) / dt);
+    physics.step(dt);
+    q = qk;
+  }
+  EXPECT_NEAR(box_in_tcp().y(), 0.0, 1e-3) << "the pair does not slide along the tilted axis: " << box_in_tcp().transpose();
 }
