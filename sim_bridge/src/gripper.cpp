@@ -6,8 +6,11 @@
 namespace workcell::sim {
 
 namespace {
-constexpr double kStallSpeed = 0.001;   // m/s: below this the fingers count as stopped
-constexpr double kStallTime = 0.02;     // s a stop must last to count
+// The fingers count as stopped once the width has stayed within kStallBand of one value for
+// kStallTime (below 2.5 mm/s): fingers pressing a part tremble a little in the contact solver,
+// and an instantaneous speed test could then miss the stall for seconds.
+constexpr double kStallBand = 0.00005;  // m
+constexpr double kStallTime = 0.02;     // s
 constexpr double kInPosition = 0.0005;  // m from the target
 constexpr double kHomingForce = 40.0;   // N: positioning moves are not force limited below this
 }  // namespace
@@ -63,6 +66,7 @@ void Gripper::command(const gripper_command_t& c) {
   pushing_ = false;  // decided on the first update, from the direction of motion
   grasped_ = false;
   stalled_for_ = 0.0;
+  stall_width_ = -1.0;  // no window yet
 }
 
 void Gripper::update(double dt, CellPhysics& physics) {
@@ -74,14 +78,19 @@ void Gripper::update(double dt, CellPhysics& physics) {
   }
   if (!pushing_ && mode_ >= 0 && active_.width < width - kInPosition) pushing_ = true;  // closing: a pushing step
   physics.command_fingers(active_.width, active_.speed, pushing_ ? active_.force : kHomingForce);
-  const bool stopped = std::abs(physics.finger_speed()) < kStallSpeed;
-  stalled_for_ = stopped ? stalled_for_ + dt : 0.0;
-  moving_ = stalled_for_ < kStallTime;
+  if (std::abs(width - stall_width_) > kStallBand) {
+    stall_width_ = width;
+    stalled_for_ = 0.0;
+  } else {
+    stalled_for_ += dt;
+  }
+  const bool stopped = stalled_for_ >= kStallTime;
+  moving_ = !stopped;
   if (std::abs(width - active_.width) < kInPosition && stopped) {
     if (pushing_) alarm(gripper_status_t::ALARM_NO_OBJECT, "pushing step reached its width without an object");
     running_ = false;
     moving_ = false;
-  } else if (pushing_ && stalled_for_ >= kStallTime) {
+  } else if (pushing_ && stopped) {
     grasped_ = true;  // stalled on an object short of the target: holding it with the step's force
     moving_ = false;
   }

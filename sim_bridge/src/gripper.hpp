@@ -41,6 +41,7 @@ class Gripper {
   int64_t command_seq_ = -1;
   bool homed_ = false, moving_ = false, grasped_ = false, pushing_ = false, running_ = false;
   double stalled_for_ = 0.0;
+  double stall_width_ = -1.0;  // m: the width the current stall window started at
   int32_t alarm_ = gripper_status_t::ALARM_NONE;
   std::string alarm_text_;
 };

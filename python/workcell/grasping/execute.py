@@ -245,7 +245,13 @@ class GraspCell(Cell):
         accepted = lambda: self.gripper is not None and self.gripper.command_seq >= c.seq
         self.spin(accepted, wall_timeout=30.0)
         self.run_for(0.05)
-        self.spin(lambda: not self.gripper.moving, wall_timeout=30.0)
+        # A full stroke at this speed and time to settle: a part that keeps turning between the
+        # closing fingers (squeezed out of them) keeps them moving, and the trial must end.
+        t0, limit = self.sim_time, objects.GRIPPER_MAX_WIDTH / max(speed, 1e-3) + 2.0
+        self.spin(lambda: not self.gripper.moving or self.sim_time - t0 > limit, wall_timeout=30.0)
+        if self.gripper.moving:
+            raise TrialFailure(f"the gripper was still moving {limit:.1f} s after the command "
+                               f"(fingers at {self.gripper.width * 1e3:.1f} mm, {self.gripper.force:.1f} N)")
         return self.gripper
 
     def move(self, cmd, what, sim_timeout_s=15.0, target=None):
@@ -444,6 +450,8 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult, figure
     held = np.linalg.inv(T_obj0) @ (T_tcp0 @ np.array([0.0, 0.0, -TOOL_OFFSET, 1.0]))
     out.lift = float((T_obj1 @ held)[2] - (T_obj0 @ held)[2])
     out.slip, out.turn = grasp_slip(rel0, rel1)
+    out.details["tcp_rise_mm"] = float((cell.tcp()[2, 3] - T_tcp0[2, 3]) * 1e3)
+    out.details["held_point_drift_mm"] = np.round(((T_obj1 @ held) - (cell.tcp() @ np.linalg.inv(T_tcp0) @ T_obj0 @ held))[:3] * 1e3, 2).tolist()
     width = cell.gripper.width
     turned = f"turned {math.degrees(out.turn):.0f} deg in the gripper"
     if out.lift < LIFT_HEIGHT - LIFT_TOLERANCE:
