@@ -208,27 +208,29 @@ WORKCELL_ALWAYS_INLINE double gaussians_body(const Real* __restrict y, std::size
   return sum_body(e, begin, end);
 }
 
-// p1[m] += e[m] / den and px[k][m] += e[m] / den * x[k] over [begin, end); px by dimension.
-template <int kDims, class Real>
-WORKCELL_ALWAYS_INLINE void accumulate_body(const Real* __restrict e, double inv_den, int begin, int end,
-                                            const double* __restrict x, int dims, std::size_t stride,
-                                            double* __restrict p1, double* __restrict px) {
+// p1[m] += e[m] / den and px[k][m] += e[m] / den * x[k] over [begin, end); px by dimension. Acc:
+// the accumulators' type, double, or float for the single-precision option (which adds a few data
+// points' terms in float and then flushes them into double, see kFlushEvery).
+template <int kDims, class Real, class Acc>
+WORKCELL_ALWAYS_INLINE void accumulate_body(const Real* __restrict e, Acc inv_den, int begin, int end,
+                                            const Acc* __restrict x, int dims, std::size_t stride,
+                                            Acc* __restrict p1, Acc* __restrict px) {
   if constexpr (kDims == 3) {
-    double *q0 = px, *q1 = px + stride, *q2 = px + 2 * stride;
-    const double x0 = x[0], x1 = x[1], x2 = x[2];
+    Acc *q0 = px, *q1 = px + stride, *q2 = px + 2 * stride;
+    const Acc x0 = x[0], x1 = x[1], x2 = x[2];
     for (int m = begin; m < end; ++m) {
-      const double p = static_cast<double>(e[m]) * inv_den;
+      const Acc p = static_cast<Acc>(e[m]) * inv_den;
       p1[m] += p;
       q0[m] += p * x0;
       q1[m] += p * x1;
       q2[m] += p * x2;
     }
   } else {
-    for (int m = begin; m < end; ++m) p1[m] += static_cast<double>(e[m]) * inv_den;
+    for (int m = begin; m < end; ++m) p1[m] += static_cast<Acc>(e[m]) * inv_den;
     for (int k = 0; k < dims; ++k) {
-      const double xk = x[k];
-      double* pk = px + k * stride;
-      for (int m = begin; m < end; ++m) pk[m] += (static_cast<double>(e[m]) * inv_den) * xk;
+      const Acc xk = x[k];
+      Acc* pk = px + k * stride;
+      for (int m = begin; m < end; ++m) pk[m] += (static_cast<Acc>(e[m]) * inv_den) * xk;
     }
   }
 }
@@ -238,8 +240,8 @@ template <class Real>
 struct PrecisionKernels {
   double (*gaussians)(const Real* y, std::size_t stride, int dims, const Real* x, int begin, int end, Real scale,
                       Real* e);
-  void (*accumulate)(const Real* e, double inv_den, int begin, int end, const double* x, int dims, std::size_t stride,
-                     double* p1, double* px);
+  void (*accumulate)(const Real* e, Real inv_den, int begin, int end, const Real* x, int dims, std::size_t stride,
+                     Real* p1, Real* px);
 };
 
 struct VectorKernels {
@@ -254,8 +256,8 @@ struct VectorKernels {
     return dims == 3 ? gaussians_body<3>(y, stride, dims, x, begin, end, scale, e)                          \
                      : gaussians_body<0>(y, stride, dims, x, begin, end, scale, e);                         \
   }                                                                                                         \
-  attributes void accumulate_##suffix(const Real* e, double inv_den, int begin, int end, const double* x,   \
-                                      int dims, std::size_t stride, double* p1, double* px) {               \
+  attributes void accumulate_##suffix(const Real* e, Real inv_den, int begin, int end, const Real* x,       \
+                                      int dims, std::size_t stride, Real* p1, Real* px) {                   \
     if (dims == 3) {                                                                                        \
       accumulate_body<3>(e, inv_den, begin, end, x, dims, stride, p1, px);                                  \
     } else {                                                                                                \
@@ -354,9 +356,16 @@ double box_distance2(const Block& b, const double* x, int box_dims) {
   return s;
 }
 
+// Single precision adds this many data points' posteriors into float accumulators before it
+// flushes them into the double sums: float sums of at most 32 terms each below 1 stay within
+// about 2e-6 relative, the size of the exponentials' own error, and the float accumulators take
+// half the memory traffic at twice the vector width.
+constexpr int kFlushEvery = 32;
+
 struct ThreadSums {
   std::vector<double> p1, px, e;  // p1, e: M; px: D x M, all in the sorted order
   std::vector<float> e32, x32;    // single precision: the exponentials (M) and the data point (D)
+  std::vector<float> p1_32, px_32;  // single precision: the unflushed sums (M, D x M)
   std::vector<std::pair<int, int>> runs;
   double x_pt1_x = 0.0, sum_log_den = 0.0;
   std::int64_t pairs = 0;
@@ -421,9 +430,21 @@ struct CpdEStepEngine {
       if (single) {
         s.e32.resize(M);
         s.x32.resize(D);
+        s.p1_32.assign(M, 0.0f);
+        s.px_32.assign(static_cast<std::size_t>(D) * M, 0.0f);
       } else {
         s.e.resize(M);
       }
+      auto flush = [&] {
+        for (int i = 0; i < M; ++i) {
+          s.p1[i] += s.p1_32[i];
+          s.p1_32[i] = 0.0f;
+        }
+        for (std::size_t i = 0; i < s.px.size(); ++i) {
+          s.px[i] += s.px_32[i];
+          s.px_32[i] = 0.0f;
+        }
+      };
       for (int n = begin; n < end; ++n) {
         const double* x = target.data + static_cast<std::size_t>(n) * D;
         runs_near(ws.blocks, x, box_dims, max_distance2, s.runs);
@@ -443,12 +464,14 @@ struct CpdEStepEngine {
         const double inv_den = 1.0 / den;
         for (const auto& [a, b] : s.runs) {
           if (single) {
-            vk.f32.accumulate(s.e32.data(), inv_den, a, b, x, D, M, s.p1.data(), s.px.data());
+            vk.f32.accumulate(s.e32.data(), static_cast<float>(inv_den), a, b, s.x32.data(), D, M, s.p1_32.data(),
+                              s.px_32.data());
           } else {
             vk.f64.accumulate(s.e.data(), inv_den, a, b, x, D, M, s.p1.data(), s.px.data());
           }
           s.pairs += b - a;
         }
+        if (single && ((n - begin) % kFlushEvery == kFlushEvery - 1 || n + 1 == end)) flush();
         const double pt1 = den_raw * inv_den;
         out.pt1[n] = pt1;
         double xx = 0.0;
