@@ -388,6 +388,16 @@ def test_orientation_search_uses_the_robots_inverse_kinematics():
     choice, index = choose_grasp(grasps, [0.02, -1.0, 0.01], rod, robot=robot, turns=8, tilts_deg=())
     assert index == 2 and choice.feasible
     assert choose_grasp([far], [0.02], rod, robot=robot, turns=8, tilts_deg=()) == (None, None)
+    # Approached away from the robot (along +x), the wrist cannot come nearer the base than a limit:
+    # a grasp just beyond it has joints, the approach's start 8 cm nearer the base has none, so the
+    # grasp is not feasible when the approach is asked for too.
+    away = frame([0, 1, 0], [1, 0, 0])
+    near = next(x for x in np.arange(0.3, 1.0, 0.002)
+                if robot.ik_nearest(tcp_pose(Grasp("e", np.array([x, 0.0, 0.3]), away)), np.zeros(6)) is not None)
+    edge = Grasp("edge", np.array([near + 0.01, 0.0, 0.3]), away)
+    bar = box_cloud([0.02, 0.02, 0.02]) + edge.position
+    assert search_orientation(edge, bar, robot=robot, turns=1, tilts_deg=()).ik_feasible
+    assert not search_orientation(edge, bar, robot=robot, turns=1, tilts_deg=(), approach_from=0.08).ik_feasible
 
 
 # --------------------------------------------------------------------------------------------

@@ -328,7 +328,8 @@ def plan_grasp(cloud, library, robot, mode="fast"):
     template = library[result.category]
     moved = [m.grasp for m in transfer_grasps(result.registrations[result.category], template.grasps)]
     qualities = [grasp_quality(g, cloud).index for g in moved]
-    choice, index = choose_grasp(moved, qualities, cloud, robot=robot, seed=HOME_JOINTS, table_height=0.0)
+    choice, index = choose_grasp(moved, qualities, cloud, robot=robot, seed=HOME_JOINTS, table_height=0.0,
+                                 approach_from=APPROACH_DISTANCE + PRE_GRASP_EXTRA)
     return GraspPlan(result, moved, qualities, choice, index)
 
 

@@ -140,11 +140,14 @@ def _ik(robot, T, seed):
     return np.asarray(solutions[0]) if len(solutions) else None
 
 
-def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, penalty=PENALTY, **sampling):
+def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, penalty=PENALTY, approach_from=0.0,
+                       **sampling):
     """The orientation of (6.21) for a grasp (objects.Grasp, in the robot's base_link frame) on an
     object cloud in the same frame. robot: a workcell._core.Robot for f_IK (None: reachability is
     not checked); seed: joint angles for ik_nearest (None: any solution); table_height: z of the
-    table for the gripper's clearance (None: not checked). sampling: candidate_rotations' options."""
+    table for the gripper's clearance (None: not checked); approach_from: m, f_IK also needs the
+    pose this far back along the approach, where the straight approach starts (0: the grasp only).
+    sampling: candidate_rotations' options."""
     if penalty <= 1.0:
         raise OrientationError(f"penalty: {penalty}, must exceed 1 (the largest quaternion deviation)")
     cloud = np.asarray(cloud, dtype=float)
@@ -168,7 +171,12 @@ def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, p
         centre = t if centre is None else centre
         joints = None
         if robot is not None:
-            joints = _ik(robot, tcp_pose(Grasp(grasp.name, centre, R)), seed)
+            T = tcp_pose(Grasp(grasp.name, centre, R))
+            joints = _ik(robot, T, seed)
+            if joints is not None and approach_from > 0:
+                back = T.copy()
+                back[:3, 3] -= approach_from * T[:3, 2]
+                joints = joints if _ik(robot, back, joints) is not None else None
         ik_feasible = robot is None or joints is not None
         score = deviation + penalty * ((not ik_feasible) + (not collision_free))
         if best is None or score < best.score:
@@ -178,7 +186,7 @@ def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, p
     return best
 
 
-def choose_grasp(grasps, qualities, cloud, robot=None, seed=None, table_height=None, **sampling):
+def choose_grasp(grasps, qualities, cloud, robot=None, seed=None, table_height=None, approach_from=0.0, **sampling):
     """The grasp to execute: the candidates in descending isotropy index (6.20), bad ones (index < 0)
     left out, each given the orientation search (6.21) until one is feasible (the text after
     (6.21)). Returns (OrientationChoice, index into grasps), or (None, None) when no candidate has a
@@ -187,7 +195,8 @@ def choose_grasp(grasps, qualities, cloud, robot=None, seed=None, table_height=N
         raise OrientationError(f"{len(grasps)} grasps but {len(qualities)} qualities")
     order = sorted((i for i, q in enumerate(qualities) if q >= 0), key=lambda i: -qualities[i])
     for i in order:
-        choice = search_orientation(grasps[i], cloud, robot=robot, seed=seed, table_height=table_height, **sampling)
+        choice = search_orientation(grasps[i], cloud, robot=robot, seed=seed, table_height=table_height,
+                                    approach_from=approach_from, **sampling)
         if choice.feasible:
             return choice, i
     return None, None
