@@ -1,7 +1,6 @@
 """Contract tests across processes: the demo end to end, and messages between two processes on
 the live LCM bus (UDP multicast, ttl=0, so nothing leaves this host)."""
 import os
-import random
 import subprocess
 import sys
 import textwrap
@@ -12,6 +11,7 @@ import lcm
 import pytest
 
 import workcell
+from workcell.bus import private_url
 from workcell import lcmtypes
 
 URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -19,7 +19,7 @@ ENV = dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR)
 
 
 def test_demo_runs_and_meets_every_figure(tmp_path):
-    url = f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
+    url = private_url()
     out = subprocess.run([sys.executable, "-m", "workcell.demo", "--lcm-url", url, "--logs", str(tmp_path)],
                          capture_output=True, text=True, env=ENV, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr

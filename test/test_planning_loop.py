@@ -6,7 +6,6 @@ at real time), rt_controller, perception and the planner on a private LCM URL; t
 (workcell.planning.execute) runs as a separate process, as a user would run it."""
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -19,6 +18,7 @@ import numpy as np
 import pytest
 
 import workcell
+from workcell.bus import private_url
 from workcell import _core
 from workcell.planning.node import table_obstacle
 from workcell.planning.problem import PairSet, load_scenario
@@ -41,7 +41,7 @@ def robot():
 @pytest.fixture(scope="module")
 def cell():
     """launch/planning.yaml in lockstep at real-time pace on a private URL; stopped with SIGINT."""
-    url = f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
+    url = private_url()
     out = tempfile.TemporaryFile(mode="w+")   # a file, not a pipe: a chatty launch must never block
     launch = subprocess.Popen([sys.executable, "-m", "workcell.launch", str(ROOT / "launch" / "planning.yaml"),
                                "--lcm-url", url, "--set", "mode=lockstep", "--set", "max_speed=1", "--timeout", "85"],

@@ -2,7 +2,6 @@
 tracking, refusing bad commands, stopping on an amplifier alarm. Each test has its own LCM port."""
 import math
 import os
-import random
 import signal
 import subprocess
 import tempfile
@@ -13,6 +12,7 @@ import numpy as np
 import pytest
 
 import workcell
+from workcell.bus import private_url
 from workcell import _core, lcmtypes
 
 SIM = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
@@ -28,7 +28,7 @@ class Cell:
     """sim_bridge (lockstep) + rt_controller on a private LCM port, and a listener."""
 
     def __init__(self, scene="empty_cell", controller_args=(), mode="lockstep", max_speed=None):
-        self.url = f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
+        self.url = private_url()
         self._stderr = {}  # pid -> file; files, not pipes: a chatty process must never block on a full pipe
         self.bus = lcm.LCM(self.url)
         self.statuses, self.dsa = [], []

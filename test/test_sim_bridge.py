@@ -2,7 +2,6 @@
 the amplifier's watchdog, bad and foreign packets, clean shutdown. Each test has its own LCM port,
 so tests cannot hear each other."""
 import os
-import random
 import signal
 import subprocess
 import time
@@ -11,6 +10,7 @@ import lcm
 import pytest
 
 import workcell
+from workcell.bus import private_url
 from workcell import lcmtypes
 
 BINARY = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
@@ -18,7 +18,7 @@ SCENES = os.path.join(os.path.dirname(__file__), "..", "sim_bridge", "scenes")
 
 
 def url():
-    return f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
+    return private_url()
 
 
 def start(lcm_url, *args):

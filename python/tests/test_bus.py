@@ -51,3 +51,15 @@ def test_with_receive_buffer_adds_the_option_once_and_only_to_udpm():
     assert bus.with_receive_buffer(kept, 4096) == kept
     assert bus.with_receive_buffer("memq://", 4096) == "memq://"
     assert bus.parse_lcm_url(bus.with_receive_buffer("udpm://239.255.76.67:7667?ttl=1", 4096)).recv_buf_size == 4096
+
+
+def test_private_url_is_a_free_port_below_the_ephemeral_range():
+    import socket
+    seen = set()
+    for _ in range(20):
+        url = bus.parse_lcm_url(bus.private_url())
+        assert url.provider == "udpm" and url.ttl == 0 and 20000 <= url.port <= 32767
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("", url.port))  # free when it was handed out
+        seen.add(url.port)
+    assert len(seen) > 10  # drawn at random: two cells started together do not meet

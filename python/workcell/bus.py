@@ -5,6 +5,8 @@
     parse_lcm_url(text)      an LcmUrl (provider, group, port, ttl, recv_buf_size), or a
                              ValueError that says what is wrong with the text
     with_receive_buffer(url, size)   the URL asking for a bigger socket receive buffer
+    private_url()            a udpm URL on a port of its own, for a cell that must not meet
+                             another (tests, trials, demonstration runs)
     message_types(Error)     workcell.lcmtypes, or Error("... not built ...; run tools/workcell
                              build ...") before the first build
 
@@ -16,6 +18,8 @@ when to change the URL.
 import dataclasses
 import ipaddress
 import os
+import random
+import socket
 import urllib.parse
 
 import workcell
@@ -26,6 +30,21 @@ LCM_DEFAULT_GROUP = "239.255.76.67"
 LCM_DEFAULT_PORT = 7667
 KNOWN_PROVIDERS = ("udpm", "memq", "file", "tcpq")
 UDPM_OPTIONS = ("ttl", "recv_buf_size")
+
+
+def private_url() -> str:
+    """A multicast URL of its own (ttl=0: this host only) on a port below Linux's ephemeral range
+    (32768-60999), where some socket's own port could already hold it ("bind: Address already in
+    use" stalled a grasp run), and that this host can bind now."""
+    for _ in range(50):
+        port = random.randint(20000, 32767)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            try:
+                probe.bind(("", port))
+            except OSError:
+                continue
+        return f"udpm://{LCM_DEFAULT_GROUP}:{port}?ttl=0"
+    raise RuntimeError("no free UDP port in 20000-32767 for a private LCM URL")
 
 
 @dataclasses.dataclass

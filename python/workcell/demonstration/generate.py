@@ -25,7 +25,6 @@ import dataclasses
 import datetime
 import math
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -39,6 +38,7 @@ import numpy as np
 import yaml
 
 import workcell
+from workcell.bus import private_url
 from workcell.demonstration import scripts
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
@@ -253,10 +253,6 @@ class Attempt:
     kept: str = ""    # where a failed attempt's output went
     max_speed: float = 0.0
     recording: bool = False  # the failure was lost data, not the demonstration
-
-
-def private_url():
-    return f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
 
 
 def seed_for(base, job, attempt):

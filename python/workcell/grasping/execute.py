@@ -160,7 +160,7 @@ def take_background(workdir: Path, camera=CAMERA, timeout_s=120.0) -> Path:
     workdir.mkdir(parents=True, exist_ok=True)
     scene = empty_scene(workdir / "empty_scene.yaml", camera)
     background = workdir / f"background_{camera}.lcm"
-    from workcell.learning.reproduce import private_url
+    from workcell.bus import private_url
     url = private_url()
     with open(workdir / "background.out", "w") as out:
         snap = subprocess.Popen([_binary("perception_pcl", "perception_pcl"), "--scene", str(scene), "--camera", camera,

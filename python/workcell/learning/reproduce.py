@@ -28,7 +28,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import random
 import re
 import shutil
 import signal
@@ -40,6 +39,7 @@ import numpy as np
 import yaml
 
 import workcell
+from workcell.bus import private_url, with_receive_buffer
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 SCENES = ROOT / "sim_bridge" / "scenes"
@@ -65,10 +65,6 @@ def _binary(*parts) -> str:
     return path
 
 
-def private_url() -> str:
-    return f"udpm://239.255.76.67:{random.randint(20000, 60000)}?ttl=0"
-
-
 # ---- the cell -----------------------------------------------------------------------------------
 
 class Cell:
@@ -84,7 +80,6 @@ class Cell:
         self.lcmtypes = lcmtypes
         self.url = private_url()
         self.workdir = Path(workdir)
-        from workcell.bus import with_receive_buffer
         # 4 MiB: object clouds and camera frames are large; the default buffer drops them (and
         # liblcm says so on every start).
         self.bus = lcm.LCM(with_receive_buffer(self.url, 4 << 20))
