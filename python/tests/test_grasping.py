@@ -14,8 +14,9 @@ from workcell.grasping.classify import REGISTRATION, classify, dissimilarity
 from workcell.grasping.cpd import CpdError, NonRigidCpd, RigidCpd, low_rank_kernel, normalization
 from workcell.grasping.objects import Grasp, frame
 from workcell.grasping import transfer as transfer_module
-from workcell.grasping.orientation import (PENALTY, choose_grasp, clear_of_table, gripper_collides, lowest_pad_point,
-                                           quaternion, quaternion_deviation, search_orientation)
+from workcell.grasping.orientation import (APPROACH_CLEARANCE, PENALTY, approach_opening, choose_grasp, clear_of_table,
+                                           gripper_collides, lowest_pad_point, quaternion, quaternion_deviation,
+                                           search_orientation)
 from workcell.grasping.quality import BAD, QualityError, grasp_quality, isotropy_index
 from workcell.grasping.templates import (GraspTemplate, TemplateError, TemplateLibrary, default_library,
                                          parse_library, rpy_matrix, tcp_pose)
@@ -370,6 +371,32 @@ def test_grasp_centres_move_back_until_the_pads_clear_the_table():
     rod = box_cloud([0.12, 0.02, 0.01]) + [0.5, 0.0, 0.005]  # a flat bar, 10 mm thick
     choice = search_orientation(Grasp("flat", np.array([0.5, 0.0, 0.005]), down), rod, table_height=0.0)
     assert choice.feasible and choice.grasp.position[2] == pytest.approx(0.013, abs=1e-9)
+
+
+def test_approach_opening_is_the_extent_between_the_pads_plus_clearance():
+    down = frame([0, 1, 0], [0, 0, -1])  # grasp axis y, approach down
+    bar = box_cloud([0.10, 0.020, 0.02]) + [0.5, 0.0, 0.01]
+    centred = Grasp("c", np.array([0.5, 0.0, 0.01]), down)
+    assert approach_opening(centred, bar) == pytest.approx(0.020 + 2 * APPROACH_CLEARANCE)
+    off = Grasp("o", np.array([0.5, 0.005, 0.01]), down)  # 5 mm off: the far side sets it
+    assert approach_opening(off, bar) == pytest.approx(2 * (0.015 + APPROACH_CLEARANCE))
+    wide = box_cloud([0.10, 0.040, 0.02]) + [0.5, 0.0, 0.01]
+    assert approach_opening(centred, wide) == pytest.approx(objects.GRIPPER_MAX_WIDTH)
+    assert approach_opening(centred, bar + [0.0, 0.0, 1.0]) == pytest.approx(objects.GRIPPER_MAX_WIDTH)  # nothing there
+    # A post 8.5 mm beside the bar (a gap wider than the 8 mm the run of points may jump) is not
+    # part of what is grasped: it sits between the wide-open pads, under a pad at the approach
+    # opening: checked at that opening, the grasp there gives way to one along the bar.
+    post = box_cloud([0.004, 0.004, 0.016]) + [0.5, 0.0205, 0.01]
+    scene = np.vstack([bar, post])
+    narrow = approach_opening(centred, scene)
+    assert narrow == pytest.approx(0.020 + 2 * APPROACH_CLEARANCE)
+    assert not gripper_collides(centred.position, down, scene)
+    assert gripper_collides(centred.position, down, scene, opening=narrow)
+    beside = Grasp("b", np.array([0.46, 0.0, 0.01]), down)  # 40 mm along the bar, away from the post
+    grasps, qualities = [centred, beside], [0.02, 0.01]
+    assert choose_grasp(grasps, qualities, scene, turns=1, tilts_deg=())[1] == 0
+    openings = [approach_opening(g, scene) for g in grasps]
+    assert choose_grasp(grasps, qualities, scene, turns=1, tilts_deg=(), openings=openings)[1] == 1
 
 
 def test_orientation_search_uses_the_robots_inverse_kinematics():

@@ -50,7 +50,9 @@ void Gripper::command(const gripper_command_t& c) {
   if (c.mode < 0 || c.mode >= gripper_command_t::NUM_MODES) bad << "mode " << int(c.mode) << " not in 0..63";
   else if (!std::isfinite(c.width) || c.width < 0 || c.width > spec_.max_width) bad << "width " << c.width << " m not in 0.." << spec_.max_width;
   else if (!std::isfinite(c.speed) || c.speed <= 0 || c.speed > spec_.max_speed) bad << "speed " << c.speed << " m/s not in (0, " << spec_.max_speed << "]";
-  else if (!std::isfinite(c.force) || c.force < spec_.min_force || c.force > spec_.max_force) bad << "force " << c.force << " N not in " << spec_.min_force << ".." << spec_.max_force;
+  else if (!std::isfinite(c.force) || (c.force != 0.0 && (c.force < spec_.min_force || c.force > spec_.max_force))) {
+    bad << "force " << c.force << " N not in " << spec_.min_force << ".." << spec_.max_force << " (or 0: positioning)";
+  }
   if (!bad.str().empty()) {
     alarm(gripper_status_t::ALARM_BAD_COMMAND, "bad command: " + bad.str());
     return;
@@ -76,7 +78,8 @@ void Gripper::update(double dt, CellPhysics& physics) {
     moving_ = false;
     return;
   }
-  if (!pushing_ && mode_ >= 0 && active_.width < width - kInPosition) pushing_ = true;  // closing: a pushing step
+  // Closing with a force is a pushing step; opening, or force 0, is a positioning step.
+  if (!pushing_ && mode_ >= 0 && active_.force > 0 && active_.width < width - kInPosition) pushing_ = true;
   physics.command_fingers(active_.width, active_.speed, pushing_ ? active_.force : kHomingForce);
   if (std::abs(width - stall_width_) > kStallBand) {
     stall_width_ = width;
@@ -92,6 +95,10 @@ void Gripper::update(double dt, CellPhysics& physics) {
     moving_ = false;
   } else if (pushing_ && stopped) {
     grasped_ = true;  // stalled on an object short of the target: holding it with the step's force
+    moving_ = false;
+  } else if (stopped && mode_ >= 0) {
+    alarm(gripper_status_t::ALARM_OVERLOAD, "positioning step blocked short of its width");
+    running_ = false;
     moving_ = false;
   }
 }

@@ -212,11 +212,21 @@ TEST(Emulator, GripperClosesOnA30mmBox) {
   EXPECT_TRUE(st.grasped);
   EXPECT_NEAR(st.width, 0.030, 0.0015);
   EXPECT_NEAR(st.force, 11.0, 0.5);
+  // Force 0 is a positioning step: it stops at its width, pushing on nothing, and fingers blocked
+  // short of it raise ALARM_OVERLOAD instead of grasping.
+  st = run(0.040, 0.05, 0.0, 600);
+  EXPECT_NEAR(st.width, 0.040, 1e-3);
+  EXPECT_FALSE(st.moving);
+  EXPECT_EQ(st.alarm, gripper_status_t::ALARM_NONE) << st.alarm_text;
+  st = run(0.010, 0.05, 0.0, 1000);
+  EXPECT_FALSE(st.grasped);
+  EXPECT_NEAR(st.width, 0.030, 0.0015);
+  EXPECT_TRUE(st.alarm & gripper_status_t::ALARM_OVERLOAD) << st.alarm_text;
   // Out-of-range force is refused with an alarm.
-  c.seq = 5;
+  c.seq = 50;
   c.force = 50.0;
   e.set_gripper_command(c);
-  e.gripper_status(4, st);
+  e.gripper_status(c.seq, st);
   EXPECT_TRUE(st.alarm & gripper_status_t::ALARM_BAD_COMMAND);
 }
 

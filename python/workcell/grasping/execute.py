@@ -12,10 +12,13 @@ One trial per test object, the whole chain of Fig. 6.4 on the bus:
    clusters and publishes OBJECT_CLOUDS. All its clusters together are the object (one per trial).
 3. **Grasp.** classify (6.17)-(6.19) against the template library, transfer the winning
    template's grasps (6.14)-(6.16), rate them (6.20), orientation search (6.21) with the core's IK
-   from the home joints and the table's clearance: the chosen grasp and its joints.
-4. **Motion** through rt_controller: open the gripper, a joint move to the pre-grasp (the tool
-   APPROACH_DISTANCE back along its approach axis), a straight Cartesian approach, close the
-   fingers with GRASP_FORCE, a straight lift of LIFT_HEIGHT, hold HOLD_TIME.
+   from the home joints (for the grasp and its approach's start) and the table's clearance, the
+   gripper checked at the opening it approaches with (the object's extent between the pads and
+   APPROACH_CLEARANCE each side): the chosen grasp and its joints.
+4. **Motion** through rt_controller: home the gripper, a joint move to the pre-grasp (the tool
+   APPROACH_DISTANCE + PRE_GRASP_EXTRA back along its approach axis), the fingers to their
+   approach opening (a positioning step), a straight Cartesian approach, close the fingers with
+   GRASP_FORCE, a straight lift of LIFT_HEIGHT, hold HOLD_TIME.
 5. **Verdict** (Table 6.2's criterion, "lifted up at least 10 cm without slipping"): the grasped
    point (the object's point between the pads when they closed, from its true pose) rose at least
    LIFT_HEIGHT - LIFT_TOLERANCE and slid less than SLIP_LIMIT from between the pads, from the closed
@@ -45,7 +48,7 @@ from workcell.learning.reproduce import CONTROLLER_CONFIG, SCENES, Cell, Reprodu
 
 from . import objects
 from .classify import classify
-from .orientation import APPROACH_DISTANCE, choose_grasp
+from .orientation import APPROACH_DISTANCE, approach_opening, choose_grasp
 from .quality import grasp_quality
 from .templates import TOOL_OFFSET, tcp_pose
 from .transfer import transfer_grasps
@@ -311,6 +314,7 @@ class GraspPlan:
     qualities: list                 # their isotropy indices (6.20)
     choice: object = None           # orientation.OrientationChoice
     index: int = None               # which of `moved` was chosen
+    opening: float = None           # m, the fingers' opening on its approach
 
     @property
     def category(self):
@@ -328,9 +332,10 @@ def plan_grasp(cloud, library, robot, mode="fast"):
     template = library[result.category]
     moved = [m.grasp for m in transfer_grasps(result.registrations[result.category], template.grasps)]
     qualities = [grasp_quality(g, cloud).index for g in moved]
+    openings = [approach_opening(g, cloud) for g in moved]
     choice, index = choose_grasp(moved, qualities, cloud, robot=robot, seed=HOME_JOINTS, table_height=0.0,
-                                 approach_from=APPROACH_DISTANCE + PRE_GRASP_EXTRA)
-    return GraspPlan(result, moved, qualities, choice, index)
+                                 approach_from=APPROACH_DISTANCE + PRE_GRASP_EXTRA, openings=openings)
+    return GraspPlan(result, moved, qualities, choice, index, None if index is None else openings[index])
 
 
 def grasp_trial(placed: objects.PlacedObject, library, background: Path, workdir: Path, robot=None, seed=1,
@@ -425,6 +430,8 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult, figure
     c = command(mode=command().MODE_JOINT_TARGET, speed_scale=0.5, num_joints=6,
                 joint_target=[float(q) for q in q_pre])
     cell.move(c, "move to the pre-grasp")
+    cell.grip(plan.opening, force=0.0)  # a positioning step: narrower than the stroke, clear of neighbours
+    out.details["approach_opening_mm"] = float(plan.opening * 1e3)
     cell.move(cartesian_line(T_grasp, 0.1), "approach", target=T_grasp)
     T_at = cell.tcp()
     out.details["approach_error_mm"] = float(np.linalg.norm(T_at[:3, 3] - T_grasp[:3, 3]) * 1e3)

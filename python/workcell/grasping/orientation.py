@@ -35,6 +35,7 @@ BODY_HALF = np.array([0.020, 0.030])            # m, the body's half extents acr
 BODY_START = 0.026 - PAD_HALF_LENGTH            # m, the body's front face behind the grasp centre
 BODY_LENGTH = 0.10                              # m, of the body checked behind its front face
 APPROACH_DISTANCE = 0.05                        # m, the straight approach before the grasp
+APPROACH_CLEARANCE = 0.008                      # m, each pad's room beside the object on the approach
 PENALTY = 10.0                                  # C of (6.21)
 
 
@@ -100,14 +101,35 @@ def lowest_pad_point(position, rotation, opening=GRIPPER_MAX_WIDTH):
     return float((position + _pad_corners(opening) @ np.asarray(rotation).T)[:, 2].min())
 
 
-def clear_of_table(position, rotation, table_height, margin=0.001, max_shift=PAD_HALF_LENGTH):
+def approach_opening(grasp, cloud, clearance=APPROACH_CLEARANCE, max_gap=0.008):
+    """The finger opening to approach a grasp with: the extent of the part being grasped along the
+    grasp axis (the cloud's points in the pads' column, in a run from the grasp centre with no
+    gap wider than max_gap, as the quality's line search takes them) plus `clearance` for each pad,
+    at most the gripper's stroke. Approaching wide open, a pad can come down on a neighbouring
+    part that the closing then clamps too, or that the approach pushes aside."""
+    local = (np.asarray(cloud, dtype=float) - np.asarray(grasp.position, dtype=float)) @ np.asarray(grasp.rotation)
+    column = (np.abs(local[:, 0]) <= PAD_SIZE[0] / 2) & (np.abs(local[:, 2]) <= PAD_HALF_LENGTH) & \
+             (np.abs(local[:, 1]) <= GRIPPER_MAX_WIDTH / 2)
+    u = np.sort(local[column, 1])
+    if len(u) == 0 or np.abs(u).min() > max_gap:
+        return GRIPPER_MAX_WIDTH
+    lo = hi = int(np.argmin(np.abs(u)))
+    while lo > 0 and u[lo] - u[lo - 1] <= max_gap:
+        lo -= 1
+    while hi + 1 < len(u) and u[hi + 1] - u[hi] <= max_gap:
+        hi += 1
+    return float(min(GRIPPER_MAX_WIDTH, 2 * (max(-u[lo], u[hi], 0.0) + clearance)))
+
+
+def clear_of_table(position, rotation, table_height, margin=0.001, max_shift=PAD_HALF_LENGTH,
+                   opening=GRIPPER_MAX_WIDTH):
     """The grasp centre moved back along the approach just enough for the pad tips to clear the
     table by margin, or None when that takes more than max_shift (the pads, 24 mm long, still
     straddle the old centre) or the approach does not point down. Flat objects (5-14 mm thick) are
     grasped from above with pads longer than they are thick, so their grasp centres sit near this
     limit, and a transferred centre a millimetre low would put the fingertips into the table."""
     position = np.asarray(position, dtype=float)
-    deficit = table_height + margin - lowest_pad_point(position, rotation)
+    deficit = table_height + margin - lowest_pad_point(position, rotation, opening)
     if deficit <= 0:
         return position
     down = -rotation[2, 2]  # how much moving back along the approach raises the pads
@@ -141,13 +163,14 @@ def _ik(robot, T, seed):
 
 
 def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, penalty=PENALTY, approach_from=0.0,
-                       **sampling):
+                       opening=GRIPPER_MAX_WIDTH, **sampling):
     """The orientation of (6.21) for a grasp (objects.Grasp, in the robot's base_link frame) on an
     object cloud in the same frame. robot: a workcell._core.Robot for f_IK (None: reachability is
     not checked); seed: joint angles for ik_nearest (None: any solution); table_height: z of the
     table for the gripper's clearance (None: not checked); approach_from: m, f_IK also needs the
-    pose this far back along the approach, where the straight approach starts (0: the grasp only).
-    sampling: candidate_rotations' options."""
+    pose this far back along the approach, where the straight approach starts (0: the grasp only);
+    opening: the fingers' opening on the approach, for the collision check. sampling:
+    candidate_rotations' options."""
     if penalty <= 1.0:
         raise OrientationError(f"penalty: {penalty}, must exceed 1 (the largest quaternion deviation)")
     cloud = np.asarray(cloud, dtype=float)
@@ -166,8 +189,8 @@ def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, p
     for deviation, _, R in scored:
         if best is not None and deviation >= best.score:
             break
-        centre = t if table_height is None else clear_of_table(t, R, table_height)
-        collision_free = centre is not None and not gripper_collides(centre, R, cloud, table_height)
+        centre = t if table_height is None else clear_of_table(t, R, table_height, opening=opening)
+        collision_free = centre is not None and not gripper_collides(centre, R, cloud, table_height, opening)
         centre = t if centre is None else centre
         joints = None
         if robot is not None:
@@ -186,17 +209,20 @@ def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, p
     return best
 
 
-def choose_grasp(grasps, qualities, cloud, robot=None, seed=None, table_height=None, approach_from=0.0, **sampling):
+def choose_grasp(grasps, qualities, cloud, robot=None, seed=None, table_height=None, approach_from=0.0,
+                 openings=None, **sampling):
     """The grasp to execute: the candidates in descending isotropy index (6.20), bad ones (index < 0)
     left out, each given the orientation search (6.21) until one is feasible (the text after
-    (6.21)). Returns (OrientationChoice, index into grasps), or (None, None) when no candidate has a
-    feasible orientation."""
+    (6.21)). openings: each grasp's finger opening on the approach (None: the full stroke). Returns
+    (OrientationChoice, index into grasps), or (None, None) when no candidate has a feasible
+    orientation."""
     if len(grasps) != len(qualities):
         raise OrientationError(f"{len(grasps)} grasps but {len(qualities)} qualities")
     order = sorted((i for i, q in enumerate(qualities) if q >= 0), key=lambda i: -qualities[i])
     for i in order:
+        opening = GRIPPER_MAX_WIDTH if openings is None else openings[i]
         choice = search_orientation(grasps[i], cloud, robot=robot, seed=seed, table_height=table_height,
-                                    approach_from=approach_from, **sampling)
+                                    approach_from=approach_from, opening=opening, **sampling)
         if choice.feasible:
             return choice, i
     return None, None
