@@ -12,6 +12,7 @@
 #include <BulletDynamics/Featherstone/btMultiBodyJointLimitConstraint.h>
 #include <BulletDynamics/Featherstone/btMultiBodyJointMotor.h>
 #include <BulletDynamics/Featherstone/btMultiBodyLinkCollider.h>
+#include <BulletCollision/CollisionShapes/btMultiSphereShape.h>
 #include <BulletCollision/CollisionShapes/btTriangleMesh.h>
 
 #include <Eigen/Eigenvalues>
@@ -205,6 +206,7 @@ constexpr int kFingerCount = 2;
 constexpr double kFingerHoldingForce = 40.0;
 constexpr double kPushDistance = 0.0005;  // m: a finger this far from its target counts as held short
 constexpr double kPushDelay = 0.003;      // s held short before it pushes with the set force
+constexpr double kPadEdgeRadius = 0.001;  // m, the rounding of the finger pads' edges
 const Eigen::Vector3f kRobotColor(0.95f, 0.8f, 0.1f);  // FANUC yellow
 const Eigen::Vector3f kToolColor(0.3f, 0.3f, 0.35f);
 
@@ -213,6 +215,26 @@ const Eigen::Vector3f kToolColor(0.3f, 0.3f, 0.35f);
 // off its centre of mass swings about the grasp axis and slides out (a pliers' jaws, a cup's
 // rim). Bullet combines the two bodies' spinning and rolling friction as a product, which would
 // be zero against parts that have none: a pad's contacts take the pad's own values instead.
+// A finger pad: a box with edges rounded by `radius` (the hull of eight corner spheres). As a box
+// or a hull with polyhedral features it met the objects' convex parts through Bullet's polyhedral
+// clipping, which found no contact until a pad was 6-8 mm inside a pliers' handle and then threw
+// the part aside; GJK on the rounded box finds it at the margin.
+btCollisionShape* rounded_box(const Eigen::Vector3d& half_extents, double radius, double margin,
+                              std::vector<std::unique_ptr<btCollisionShape>>& owned) {
+  btVector3 centres[8];
+  btScalar radii[8];
+  for (int c = 0; c < 8; ++c) {
+    const Eigen::Vector3d sign((c & 1) ? 1 : -1, (c & 2) ? 1 : -1, (c & 4) ? 1 : -1);
+    centres[c] = bt(Eigen::Vector3d(sign.cwiseProduct(half_extents - Eigen::Vector3d::Constant(radius))));
+    radii[c] = btScalar(radius);
+  }
+  auto* shape = new btMultiSphereShape(centres, radii, 8);
+  shape->setMargin(btScalar(margin));
+  shape->recalcLocalAabb();
+  owned.emplace_back(shape);
+  return shape;
+}
+
 bool pad_patch_contact(btManifoldPoint& cp, const btCollisionObjectWrapper* a, int, int, const btCollisionObjectWrapper* b, int,
                        int) {
   const btCollisionObject* pad = a->getCollisionObject();
@@ -437,7 +459,9 @@ struct CellPhysics::Impl {
     auto* compound = new btCompoundShape();
     shapes.emplace_back(compound);
     for (const auto& [pose, s] : parts) {
-      compound->addChildShape(bt(pose), make_shape(s, scene.physics.collision_margin, shapes, meshes, true));
+      const bool pad = link > n && s.kind == ShapeKind::kBox;
+      compound->addChildShape(bt(pose), pad ? rounded_box(s.half_extents, kPadEdgeRadius, scene.physics.collision_margin, shapes)
+                                            : make_shape(s, scene.physics.collision_margin, shapes, meshes, true));
     }
     auto col = std::make_unique<btMultiBodyLinkCollider>(arm.get(), link);
     col->setCollisionShape(compound);
