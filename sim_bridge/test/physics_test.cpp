@@ -250,6 +250,33 @@ Eigen::VectorXd tool_down_at(const Eigen::Vector3d& position, const Eigen::Vecto
   return q;
 }
 
+// A scene with the gripper pointing down at `grasp`: its joints, and the tcp pose they give.
+struct GripperDown {
+  Scene scene;
+  Eigen::VectorXd q;
+  Eigen::Isometry3d tcp;
+};
+
+GripperDown gripper_down_at(const Eigen::Vector3d& grasp) {
+  GripperDown g{bare_scene(true), Eigen::VectorXd(), Eigen::Isometry3d::Identity()};
+  g.q = tool_down_at(grasp, Eigen::Map<const Eigen::VectorXd>(g.scene.robot.initial_joints.data(), 6));
+  g.scene.robot.initial_joints.assign(g.q.data(), g.q.data() + 6);
+  core::RobotData data(model());
+  core::forward_kinematics(model(), data, g.q);
+  g.tcp = core::frame_pose(model(), data, model().tool_frame);
+  return g;
+}
+
+// A static 200 x 200 x 20 mm table at (0.45, 0) with its top at `top_z`.
+SceneObject table_with_top_at(double top_z) {
+  SceneObject table;
+  table.name = "table";
+  table.shape.kind = ShapeKind::kBox;
+  table.shape.half_extents = Eigen::Vector3d(0.1, 0.1, 0.01);
+  table.pose.translation() = Eigen::Vector3d(0.45, 0.0, top_z - 0.01);
+  return table;
+}
+
 }  // namespace
 
 // A bar held 40 mm off its centre of mass by the pads, lifted 60 mm: the pads' contact patches
@@ -258,12 +285,8 @@ Eigen::VectorXd tool_down_at(const Eigen::Vector3d& position, const Eigen::Vecto
 // it swung 19 degrees and slid 8 mm; with patch friction but no anchors it crept 7.5 mm).
 TEST(Physics, PadsHoldABarGraspedOffItsCentreOfMass) {
   const Eigen::Vector3d grasp(0.45, 0.0, 0.1);
-  Scene s = bare_scene(true);
-  Eigen::VectorXd q = tool_down_at(grasp, Eigen::Map<const Eigen::VectorXd>(s.robot.initial_joints.data(), 6));
-  s.robot.initial_joints.assign(q.data(), q.data() + 6);
+  auto [s, q, tcp] = gripper_down_at(grasp);
   core::RobotData data(model());
-  core::forward_kinematics(model(), data, q);
-  const Eigen::Isometry3d tcp = core::frame_pose(model(), data, model().tool_frame);
   // 140 x 12 x 25 mm, one convex hull part, its centroid 40 mm along tcp x from the pads; it
   // reaches 5 mm below the pads (tcp z down), onto the table.
   SceneObject bar;
@@ -274,12 +297,7 @@ TEST(Physics, PadsHoldABarGraspedOffItsCentreOfMass) {
   bar.movable = true;
   bar.mass = 0.2;
   bar.friction = 0.8;
-  SceneObject table;  // static, just under the bar
-  table.name = "table";
-  table.shape.kind = ShapeKind::kBox;
-  table.shape.half_extents = Eigen::Vector3d(0.1, 0.1, 0.01);
-  table.pose.translation() = Eigen::Vector3d(0.45, 0.0, grasp.z() - 0.005 - 0.01);
-  s.objects = {table, bar};
+  s.objects = {table_with_top_at(grasp.z() - 0.005), bar};  // just under the bar
   CellPhysics physics(s, model());
   const double dt = 5e-4;
   auto hold = [&](const Eigen::VectorXd& qk, const Eigen::VectorXd& qdk) {
@@ -313,12 +331,8 @@ TEST(Physics, PadsHoldABarGraspedOffItsCentreOfMass) {
 // (two free fingers pushing with the same force slid until one reached its stop).
 TEST(Physics, GearedFingersCentreWhatTheyGrip) {
   const Eigen::Vector3d grasp(0.45, 0.0, 0.1);
-  Scene s = bare_scene(true);
-  Eigen::VectorXd q = tool_down_at(grasp, Eigen::Map<const Eigen::VectorXd>(s.robot.initial_joints.data(), 6));
-  s.robot.initial_joints.assign(q.data(), q.data() + 6);
+  auto [s, q, tcp] = gripper_down_at(grasp);
   core::RobotData data(model());
-  core::forward_kinematics(model(), data, q);
-  const Eigen::Isometry3d tcp = core::frame_pose(model(), data, model().tool_frame);
   SceneObject box;  // 20 x 20 x 20 mm, resting on a table, 6 mm off centre along the grasp axis (tcp y)
   box.name = "box";
   box.shape.kind = ShapeKind::kBox;
@@ -327,12 +341,7 @@ TEST(Physics, GearedFingersCentreWhatTheyGrip) {
   box.movable = true;
   box.mass = 0.1;
   box.friction = 0.5;
-  SceneObject table;
-  table.name = "table";
-  table.shape.kind = ShapeKind::kBox;
-  table.shape.half_extents = Eigen::Vector3d(0.1, 0.1, 0.01);
-  table.pose.translation() = Eigen::Vector3d(0.45, 0.0, box.pose.translation().z() - 0.01 - 0.01);
-  s.objects = {table, box};
+  s.objects = {table_with_top_at(box.pose.translation().z() - 0.01), box};
   CellPhysics physics(s, model());
   const double dt = 5e-4;
   physics.command_fingers(0.0, 0.05, 20.0);
