@@ -113,6 +113,8 @@ def test_a_grasp_runs_through_the_cell_to_a_verdict(taught):
     assert result.reason
     kept = json.loads((work / placed.name / "result.json").read_text())
     assert kept["name"] == placed.name and kept["reason"] == result.reason
+    assert kept["details"]["approach_opening_mm"] <= objects.GRIPPER_MAX_WIDTH * 1e3
+    assert np.loadtxt(work / placed.name / "cloud.xyz").shape == (result.points, 3)  # the cloud it saw
 
 
 def test_grasp_slip_separates_sliding_from_turning_about_the_grasp():

@@ -401,6 +401,7 @@ def teach_templates(background: Path, workdir: Path, categories=objects.CATEGORI
 def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult, figure=None):
     cloud = perceived_cloud(cell)
     out.points = len(cloud)
+    np.savetxt(cell.workdir / "cloud.xyz", cloud, fmt="%.6f", header="the perceived object cloud, base_link, m")
     lo, hi = placed.model.bounds()
     expected = placed.pose[:3, :3] @ ((lo + hi) / 2) + placed.pose[:3, 3]
     seen = _object_pose(cell, placed.name)
