@@ -377,25 +377,26 @@ def test_approach_opening_is_the_extent_between_the_pads_plus_clearance():
     down = frame([0, 1, 0], [0, 0, -1])  # grasp axis y, approach down
     bar = box_cloud([0.10, 0.020, 0.02]) + [0.5, 0.0, 0.01]
     centred = Grasp("c", np.array([0.5, 0.0, 0.01]), down)
-    assert approach_opening(centred, bar) == pytest.approx(0.020 + 2 * APPROACH_CLEARANCE)
+    assert approach_opening(centred, grasp_quality(centred, bar)) == pytest.approx(0.020 + 2 * APPROACH_CLEARANCE)
     off = Grasp("o", np.array([0.5, 0.005, 0.01]), down)  # 5 mm off: the far side sets it
-    assert approach_opening(off, bar) == pytest.approx(2 * (0.015 + APPROACH_CLEARANCE))
+    assert approach_opening(off, grasp_quality(off, bar)) == pytest.approx(2 * (0.015 + APPROACH_CLEARANCE))
     wide = box_cloud([0.10, 0.040, 0.02]) + [0.5, 0.0, 0.01]
-    assert approach_opening(centred, wide) == pytest.approx(objects.GRIPPER_MAX_WIDTH)
-    assert approach_opening(centred, bar + [0.0, 0.0, 1.0]) == pytest.approx(objects.GRIPPER_MAX_WIDTH)  # nothing there
-    # A post 8.5 mm beside the bar (a gap wider than the 8 mm the run of points may jump) is not
+    assert approach_opening(centred, grasp_quality(centred, wide)) == pytest.approx(objects.GRIPPER_MAX_WIDTH)
+    far = bar + [0.0, 0.0, 1.0]  # nothing between the pads: no contacts, the full stroke
+    assert approach_opening(centred, grasp_quality(centred, far)) == pytest.approx(objects.GRIPPER_MAX_WIDTH)
+    # A post 8.5 mm beside the bar (a gap wider than the 8 mm the quality's line search jumps) is not
     # part of what is grasped: it sits between the wide-open pads, under a pad at the approach
     # opening: checked at that opening, the grasp there gives way to one along the bar.
     post = box_cloud([0.004, 0.004, 0.016]) + [0.5, 0.0205, 0.01]
     scene = np.vstack([bar, post])
-    narrow = approach_opening(centred, scene)
+    narrow = approach_opening(centred, grasp_quality(centred, scene))
     assert narrow == pytest.approx(0.020 + 2 * APPROACH_CLEARANCE)
     assert not gripper_collides(centred.position, down, scene)
     assert gripper_collides(centred.position, down, scene, opening=narrow)
     beside = Grasp("b", np.array([0.46, 0.0, 0.01]), down)  # 40 mm along the bar, away from the post
     grasps, qualities = [centred, beside], [0.02, 0.01]
     assert choose_grasp(grasps, qualities, scene, turns=1, tilts_deg=())[1] == 0
-    openings = [approach_opening(g, scene) for g in grasps]
+    openings = [approach_opening(g, grasp_quality(g, scene)) for g in grasps]
     assert choose_grasp(grasps, qualities, scene, turns=1, tilts_deg=(), openings=openings)[1] == 1
 
 

@@ -69,11 +69,12 @@ def run_main(argv):
             # Fig. 6.1 for the first object of each category.
             figure = None if p.category in drawn else out / f"transfer-{p.category}.png"
             drawn.add(p.category)
+            trial = lambda: execute.grasp_trial(p, library, background, out / p.name, mode=args.mode, figure=figure)
             try:
-                r = execute.grasp_trial(p, library, background, out / p.name, mode=args.mode, figure=figure)
+                r = trial()
             except execute.GraspRunError as e:  # a process failed, not the grasp: once more, fresh processes
                 print(f"grasp run: {e}; running {p.name} again", file=sys.stderr)
-                r = execute.grasp_trial(p, library, background, out / p.name, mode=args.mode, figure=figure)
+                r = trial()
             results.append(r)
             progress(p.name, "lifted" if r.success else "failed")
     except (execute.GraspRunError, TemplateError) as e:

@@ -210,11 +210,6 @@ constexpr double kPadEdgeRadius = 0.001;  // m, the rounding of the finger pads'
 const Eigen::Vector3f kRobotColor(0.95f, 0.8f, 0.1f);  // FANUC yellow
 const Eigen::Vector3f kToolColor(0.3f, 0.3f, 0.35f);
 
-// A finger pad presses a patch of rubber on the part, which resists twisting and tilting up to a
-// torque proportional to the grip; Bullet's contact point alone resists neither, and a part held
-// off its centre of mass swings about the grasp axis and slides out (a pliers' jaws, a cup's
-// rim). Bullet combines the two bodies' spinning and rolling friction as a product, which would
-// be zero against parts that have none: a pad's contacts take the pad's own values instead.
 // A finger pad: a box with edges rounded by `radius` (the hull of eight corner spheres). As a box
 // or a hull with polyhedral features it met the objects' convex parts through Bullet's polyhedral
 // clipping, which found no contact until a pad was 6-8 mm inside a pliers' handle and then threw
@@ -235,6 +230,11 @@ btCollisionShape* rounded_box(const Eigen::Vector3d& half_extents, double radius
   return shape;
 }
 
+// A finger pad presses a patch of rubber on the part, which resists twisting and tilting up to a
+// torque proportional to the grip; Bullet's contact point alone resists neither, and a part held
+// off its centre of mass swings about the grasp axis and slides out (a pliers' jaws, a cup's
+// rim). Bullet combines the two bodies' spinning and rolling friction as a product, which would
+// be zero against parts that have none: a pad's contacts take the pad's own values instead.
 bool pad_patch_contact(btManifoldPoint& cp, const btCollisionObjectWrapper* a, int, int, const btCollisionObjectWrapper* b, int,
                        int) {
   const btCollisionObject* pad = a->getCollisionObject();
@@ -767,11 +767,6 @@ void CellPhysics::command_fingers(double width, double speed, double force) {
 double CellPhysics::finger_width() const {
   if (!impl_->has_gripper) return 0.0;
   return impl_->arm->getJointPos(impl_->n + 1) + impl_->arm->getJointPos(impl_->n + 2);
-}
-
-double CellPhysics::finger_speed() const {
-  if (!impl_->has_gripper) return 0.0;
-  return impl_->arm->getJointVel(impl_->n + 1) + impl_->arm->getJointVel(impl_->n + 2);
 }
 
 double CellPhysics::finger_force() const {

@@ -48,7 +48,6 @@ class CellPhysics {
   // `force` (the LECP6 pushing step).
   void command_fingers(double width, double speed, double force);
   double finger_width() const;  // m, opening between the fingers
-  double finger_speed() const;  // m/s, opening rate
   double finger_force() const;  // N, magnitude of the force the finger servos apply
 
   // Advances the world by dt.

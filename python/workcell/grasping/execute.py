@@ -331,8 +331,9 @@ def plan_grasp(cloud, library, robot, mode="fast"):
     result = classify(cloud, library, mode=mode)
     template = library[result.category]
     moved = [m.grasp for m in transfer_grasps(result.registrations[result.category], template.grasps)]
-    qualities = [grasp_quality(g, cloud).index for g in moved]
-    openings = [approach_opening(g, cloud) for g in moved]
+    ratings = [grasp_quality(g, cloud) for g in moved]
+    qualities = [r.index for r in ratings]
+    openings = [approach_opening(g, r) for g, r in zip(moved, ratings)]
     choice, index = choose_grasp(moved, qualities, cloud, robot=robot, seed=HOME_JOINTS, table_height=0.0,
                                  approach_from=APPROACH_DISTANCE + PRE_GRASP_EXTRA, openings=openings)
     return GraspPlan(result, moved, qualities, choice, index, None if index is None else openings[index])
@@ -451,16 +452,16 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult, figure
     T_lift[:3, 3] += [0.0, 0.0, LIFT_HEIGHT]
     cell.move(cartesian_line(T_lift, 0.2), "lift", target=T_lift)
     cell.run_for(HOLD_TIME)
-    T_obj1 = _object_pose(cell, placed.name)
-    rel1 = np.linalg.inv(cell.tcp()) @ T_obj1
+    T_obj1, T_tcp1 = _object_pose(cell, placed.name), cell.tcp()
+    rel1 = np.linalg.inv(T_tcp1) @ T_obj1
     # The grasped point: the object's point between the pad centres when they closed. An object
     # held off its centre of mass may swing about it (a cable from its plug); it is lifted when
     # that point rises with the gripper and does not slide out from between the pads.
     held = np.linalg.inv(T_obj0) @ (T_tcp0 @ np.array([0.0, 0.0, -TOOL_OFFSET, 1.0]))
     out.lift = float((T_obj1 @ held)[2] - (T_obj0 @ held)[2])
     out.slip, out.turn = grasp_slip(rel0, rel1)
-    out.details["tcp_rise_mm"] = float((cell.tcp()[2, 3] - T_tcp0[2, 3]) * 1e3)
-    out.details["held_point_drift_mm"] = np.round(((T_obj1 @ held) - (cell.tcp() @ np.linalg.inv(T_tcp0) @ T_obj0 @ held))[:3] * 1e3, 2).tolist()
+    out.details["tcp_rise_mm"] = float((T_tcp1[2, 3] - T_tcp0[2, 3]) * 1e3)
+    out.details["held_point_drift_mm"] = np.round((T_obj1 @ held - T_tcp1 @ rel0 @ held)[:3] * 1e3, 2).tolist()
     width = cell.gripper.width
     turned = f"turned {math.degrees(out.turn):.0f} deg in the gripper"
     if out.lift < LIFT_HEIGHT - LIFT_TOLERANCE:

@@ -101,24 +101,16 @@ def lowest_pad_point(position, rotation, opening=GRIPPER_MAX_WIDTH):
     return float((position + _pad_corners(opening) @ np.asarray(rotation).T)[:, 2].min())
 
 
-def approach_opening(grasp, cloud, clearance=APPROACH_CLEARANCE, max_gap=0.008):
-    """The finger opening to approach a grasp with: the extent of the part being grasped along the
-    grasp axis (the cloud's points in the pads' column, in a run from the grasp centre with no
-    gap wider than max_gap, as the quality's line search takes them) plus `clearance` for each pad,
-    at most the gripper's stroke. Approaching wide open, a pad can come down on a neighbouring
-    part that the closing then clamps too, or that the approach pushes aside."""
-    local = (np.asarray(cloud, dtype=float) - np.asarray(grasp.position, dtype=float)) @ np.asarray(grasp.rotation)
-    column = (np.abs(local[:, 0]) <= PAD_SIZE[0] / 2) & (np.abs(local[:, 2]) <= PAD_HALF_LENGTH) & \
-             (np.abs(local[:, 1]) <= GRIPPER_MAX_WIDTH / 2)
-    u = np.sort(local[column, 1])
-    if len(u) == 0 or np.abs(u).min() > max_gap:
+def approach_opening(grasp, rating, clearance=APPROACH_CLEARANCE):
+    """The finger opening to approach a grasp with: the farther of its two contacts from the grasp
+    centre along the grasp axis (rating: the grasp's quality.GraspQuality, whose line search found
+    them) plus `clearance` for each pad, at most the gripper's stroke; the stroke when the rating
+    has no contacts. Approaching wide open, a pad can come down on a neighbouring part that the
+    closing then clamps too, or that the approach pushes aside."""
+    if rating.contacts is None:
         return GRIPPER_MAX_WIDTH
-    lo = hi = int(np.argmin(np.abs(u)))
-    while lo > 0 and u[lo] - u[lo - 1] <= max_gap:
-        lo -= 1
-    while hi + 1 < len(u) and u[hi + 1] - u[hi] <= max_gap:
-        hi += 1
-    return float(min(GRIPPER_MAX_WIDTH, 2 * (max(-u[lo], u[hi], 0.0) + clearance)))
+    offsets = (np.asarray(rating.contacts) - np.asarray(grasp.position, dtype=float)) @ np.asarray(grasp.rotation)[:, 1]
+    return float(min(GRIPPER_MAX_WIDTH, 2 * (np.abs(offsets).max() + clearance)))
 
 
 def clear_of_table(position, rotation, table_height, margin=0.001, max_shift=PAD_HALF_LENGTH,
