@@ -454,6 +454,28 @@ def test_objects_are_closed_outward_meshes_on_the_table():
             assert 3 <= len(model.grasps) <= 5
 
 
+def test_centre_of_mass_and_stability_margin_of_boxes():
+    base = objects.box([0, 0, 0.005], [0.04, 0.02, 0.01])  # 40 x 20 mm footprint
+    assert objects.centre_of_mass([base]) == pytest.approx([0, 0, 0.005], abs=1e-12)
+    assert objects.stability_margin([base]) == pytest.approx(0.01)  # to the nearer long edge
+    # A post of the same volume standing on the base's end at x = 0.015: the centre of mass moves
+    # to x = 0.0075 (12.5 mm inside the +x edge, still 10 mm inside the long ones)...
+    post = objects.box([0.015, 0, 0.03], [0.01, 0.02, 0.04])
+    assert objects.centre_of_mass([base, post])[0] == pytest.approx(0.0075)
+    assert objects.stability_margin([base, post]) == pytest.approx(0.01)
+    # ... and an arm reaching 60 mm beyond the edge tips the whole over it.
+    arm = objects.box([0.07, 0, 0.035], [0.1, 0.01, 0.01])
+    assert objects.stability_margin([base, post, arm]) < 0
+
+
+def test_every_test_object_stands_where_it_is_put():
+    # The emulator drops each object on the table: one whose centre of mass lies outside its
+    # support topples and is seen as another shape than the one drawn (toy arms did).
+    for category in objects.CATEGORIES:
+        for model in [objects.source_object(category)] + objects.test_objects(category):
+            assert objects.stability_margin(model.parts) >= objects.STABILITY_MARGIN, model.name
+
+
 def test_object_files_follow_the_obj_subset_and_are_deterministic(tmp_path):
     assert objects.main(["--out", str(tmp_path / "a"), "--count", "2", "--seed", "3"]) == 0
     assert objects.main(["--out", str(tmp_path / "b"), "--count", "2", "--seed", "3"]) == 0

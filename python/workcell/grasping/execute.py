@@ -116,11 +116,7 @@ class TrialResult:
 def object_mass(model):
     """The category's DENSITY times the volume of the object's parts (overlaps counted twice),
     clipped to MASS_RANGE."""
-    volume = 0.0
-    for part in model.parts:
-        a, b, c = (part.vertices[part.triangles[:, i]] for i in range(3))
-        volume += float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
-    return float(np.clip(DENSITY.get(model.category, DEFAULT_DENSITY) * volume, *MASS_RANGE))
+    return float(np.clip(DENSITY.get(model.category, DEFAULT_DENSITY) * model.volume(), *MASS_RANGE))
 
 
 def _camera_only(doc, camera):

@@ -45,6 +45,7 @@ GRIPPER_MAX_WIDTH = 0.048   # m, the LEHF20K2's stroke (docs/scenes.md, gripper.
 PAD_HALF_LENGTH = 0.012     # m, half the finger pad's length along the approach (sim_bridge physics)
 TABLE_CLEARANCE = 0.001     # m, fingertips above the table when the pad centre is at a grasp centre
 LOW_GRASP_HEIGHT = PAD_HALF_LENGTH + TABLE_CLEARANCE  # grasp centres of flat objects, from above
+STABILITY_MARGIN = 0.003    # m, a drawn object's centre of mass at least this far inside its support
 
 
 class ObjectError(ValueError):
@@ -125,6 +126,45 @@ class ObjectModel:
         for p in self.parts:
             inside |= p.contains(points, margin)
         return inside
+
+    def volume(self):
+        """m^3, overlaps counted twice (the parts as sim_bridge's mesh of them has them)."""
+        return _volume_and_moment(self.parts)[0]
+
+    def centre_of_mass(self):
+        """The parts' volume centroid, overlaps counted twice: what sim_bridge takes for a mesh."""
+        return centre_of_mass(self.parts)
+
+
+def _volume_and_moment(parts):
+    """Total volume and first moment of convex parts, from each triangle's signed tetrahedron to
+    the origin (sim_bridge's mesh_centroid sums the same over the mesh's triangles)."""
+    volume, moment = 0.0, np.zeros(3)
+    for part in parts:
+        a, b, c = (part.vertices[part.triangles[:, i]] for i in range(3))
+        v = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+        volume += float(v.sum())
+        moment += (v[:, None] * (a + b + c) / 4.0).sum(axis=0)
+    return volume, moment
+
+
+def centre_of_mass(parts):
+    """Volume centroid of convex parts of uniform density, every part counted whole."""
+    volume, moment = _volume_and_moment(parts)
+    return moment / volume
+
+
+def stability_margin(parts, contact_height=1e-4):
+    """How far (m) the centre of mass lies inside the support polygon, the convex hull of the
+    vertices within contact_height of the lowest: negative when the object would topple."""
+    v = np.concatenate([p.vertices for p in parts])
+    support = v[v[:, 2] <= v[:, 2].min() + contact_height][:, :2]
+    com = centre_of_mass(parts)[:2]
+    try:
+        hull = ConvexHull(support)
+    except QhullError:  # a line or a point of support: no area to balance on
+        return -float(np.min(np.linalg.norm(support - com, axis=1)))
+    return float(-np.max(hull.equations[:, :2] @ com + hull.equations[:, 2]))
 
 
 def frame(closing, approach):
@@ -414,9 +454,13 @@ def manipulator_parameters(rng):
             "elbow_deg": _uniform(rng, 55.0, 105.0),
             "wrist_deg": _uniform(rng, -30.0, 30.0),
         }
-        if rng is None or _manipulator_joints(p)[-1][2] > 0.03:
+        # ... and stands: a toy arm leaning beyond its base topples in the emulator and is then
+        # another object than the one drawn (seen lying, its upright template no longer fits).
+        if _manipulator_joints(p)[-1][2] > 0.03 and stability_margin(manipulator(p)[0]) >= STABILITY_MARGIN:
             return p
-    raise ObjectError("manipulator: no configuration above the table in 200 draws")
+        if rng is None:
+            break
+    raise ObjectError("manipulator: no configuration above the table and standing on its base in 200 draws")
 
 
 def _manipulator_joints(p):
