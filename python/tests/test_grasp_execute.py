@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from workcell.geometry import matrix_quaternion, quaternion_matrix
 from workcell.grasping import execute, objects
+from workcell.grasping.classify import dissimilarity
 from workcell.grasping.orientation import quaternion_deviation
 
 
@@ -93,6 +94,12 @@ def test_taught_templates_are_the_perceived_source_objects(taught):
         assert template.cloud[:, 2].min() > 0.002
         assert np.linalg.norm(template.cloud.mean(axis=0)[:2] - centre[:2]) < 0.02
         assert len(template.grasps) == len(model.grasps)
+        # One view per further heading, each turned back into the first one's frame: the same
+        # object seen from other sides, lying where the first cloud lies.
+        assert len(template.views) == len(execute.TEMPLATE_HEADINGS_DEG) - 1
+        for view in template.views:
+            assert np.linalg.norm(view.mean(axis=0)[:2] - centre[:2]) < 0.02
+            assert dissimilarity(view, template.cloud) < 0.006
 
 
 def test_a_grasp_runs_through_the_cell_to_a_verdict(taught):

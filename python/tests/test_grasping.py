@@ -19,7 +19,7 @@ from workcell.grasping.orientation import (APPROACH_CLEARANCE, PENALTY, approach
                                            search_orientation)
 from workcell.grasping.quality import BAD, QualityError, grasp_quality, isotropy_index
 from workcell.grasping.templates import (GraspTemplate, TemplateError, TemplateLibrary, default_library,
-                                         parse_library, rpy_matrix, tcp_pose)
+                                         dump_library, parse_library, rpy_matrix, tcp_pose)
 from workcell.grasping.transfer import TransferError, nearest_rotation, transfer_grasp, transfer_grasps
 
 
@@ -318,6 +318,23 @@ def test_dissimilarity_is_symmetric_and_zero_on_itself():
     assert dissimilarity(a, a) == 0.0
 
 
+def test_a_template_classifies_by_its_best_fitting_view(library):
+    # A wrench template whose own cloud is a cup's, with the wrench's cloud as a view: the view
+    # wins, and the registration kept is the view's (the one the grasps are transferred through).
+    wrench = library["wrench"]
+    target = objects.placed_test_set(count=20, seed=8, indices=(3,))[2]
+    assert target.category == "wrench"
+    viewed = TemplateLibrary({"wrench": GraspTemplate("wrench", library["cup"].cloud, wrench.grasps,
+                                                      views=[wrench.cloud]),
+                              "pliers": library["pliers"]})
+    result = classify(target.cloud, viewed)
+    assert result.category == "wrench"
+    assert result.registrations["wrench"].source_.shape == wrench.cloud.shape
+    alone = TemplateLibrary({"wrench": GraspTemplate("wrench", library["cup"].cloud, wrench.grasps),
+                             "pliers": library["pliers"]})
+    assert classify(target.cloud, alone).dissimilarities["wrench"] > result.dissimilarities["wrench"]
+
+
 def test_classification_of_held_out_configurations(library):
     # Two configurations per category the templates were not made from, at random headings.
     placed = objects.placed_test_set(count=20, seed=8, indices=(3, 14))
@@ -516,6 +533,14 @@ def test_template_library_round_trip_and_strict_reading(tmp_path, library):
         parse_library(bad_angle, "lib.yaml")
     with pytest.raises(TemplateError, match="no grasps"):
         GraspTemplate("empty", np.zeros((3, 3)) + np.eye(3), [])
+    good = minimal.replace("grasps: []", "grasps: [{name: g, position: [0, 0, 0], rpy_deg: [0, 0, 0]}]")
+    with_views = parse_library(good + "    views: [[[0, 0, 1], [1, 0, 1], [0, 1, 1]]]\n", "lib.yaml")
+    assert len(with_views["box"].clouds) == 2 and with_views["box"].views[0][:, 2].tolist() == [1, 1, 1]
+    assert "views:" in dump_library(with_views) and parse_library(dump_library(with_views))["box"].views
+    with pytest.raises(TemplateError, match=r"templates\[0\].views\[0\]: expected a list of at least 3 points"):
+        parse_library(good + "    views: [[[0, 0, 1]]]\n", "lib.yaml")
+    with pytest.raises(TemplateError, match="view 0 has non-finite points"):
+        GraspTemplate("box", np.eye(3), with_views["box"].grasps, views=[np.full((3, 3), np.nan)])
     with pytest.raises(TemplateError, match="cannot read"):
         TemplateLibrary.load(tmp_path / "missing.yaml")
     with pytest.raises(TemplateError, match="no template for category 'spoon'"):

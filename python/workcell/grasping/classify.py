@@ -10,7 +10,8 @@ the object gets the category whose warped template is least dissimilar:
 Nearest neighbours come from scipy's cKDTree. The registration keeps what the thesis fixes
 (beta = 2, lambda = 50) and adds what objects lying on a table need (REGISTRATION): a
 pre-alignment by a rotation about the vertical, a uniform scale and a translation, tried from
-eight headings.
+eight headings. A template with views (workcell.grasping.templates) is registered view by view
+and D is its best view's.
 
     python -m workcell.grasping.classify [--count 20] [--seed 8] [--json]
 
@@ -46,12 +47,27 @@ def dissimilarity(warped, target):
     return mean_nearest_distance(warped, target) + mean_nearest_distance(target, warped)
 
 
+def register_template(template, cloud, **registration):
+    """Warp a GraspTemplate onto a cloud view by view (a template seen at several headings); returns
+    the best view's fitted NonRigidCpd, its D(X', Y) and the mean time of one registration, ms."""
+    settings = {**REGISTRATION, **registration}
+    best, spent = None, []
+    for view in template.clouds:
+        start = time.perf_counter()
+        reg = NonRigidCpd(**settings).fit(view, cloud)
+        spent.append((time.perf_counter() - start) * 1e3)
+        d = dissimilarity(reg.transformed_source, cloud)
+        if best is None or d < best[1]:
+            best = (reg, d)
+    return best[0], best[1], float(np.mean(spent))
+
+
 @dataclass
 class Classification:
     category: str                 # k* of (6.19)
-    dissimilarities: dict         # category -> D(X'_k, Y), m
-    registrations: dict           # category -> the fitted NonRigidCpd
-    cpd_ms: dict                  # category -> wall time of its registration, ms
+    dissimilarities: dict         # category -> D(X'_k, Y), m (of its best-fitting view)
+    registrations: dict           # category -> the fitted NonRigidCpd of that view
+    cpd_ms: dict                  # category -> wall time of one registration (mean over views), ms
 
 
 def classify(cloud, library, **registration):
@@ -60,14 +76,10 @@ def classify(cloud, library, **registration):
     if not isinstance(library, TemplateLibrary) or len(library) == 0:
         raise ValueError("library: expected a TemplateLibrary with at least one template")
     cloud = checked_cloud(cloud, "cloud")
-    settings = {**REGISTRATION, **registration}
     dissimilarities, registrations, times = {}, {}, {}
     for category, template in library.templates.items():
-        start = time.perf_counter()
-        reg = NonRigidCpd(**settings).fit(template.cloud, cloud)
-        times[category] = (time.perf_counter() - start) * 1e3
-        registrations[category] = reg
-        dissimilarities[category] = dissimilarity(reg.transformed_source, cloud)
+        registrations[category], dissimilarities[category], times[category] = register_template(
+            template, cloud, **registration)
     best = min(dissimilarities, key=dissimilarities.get)
     return Classification(best, dissimilarities, registrations, times)
 

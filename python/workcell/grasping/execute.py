@@ -79,6 +79,9 @@ SETTLE_TIME = 0.5           # s of simulated time for the object to settle befor
 # the lower half off a flat wrench).
 PERCEPTION_ARGS = ("--background-distance", "0.003", "--region", "-2,-2,0.003,2,2,2.5", "--eps", "0.025")
 TEMPLATE_POSE = objects.pose_matrix(0.0, [0.52, 0.0, 0.0])  # where a source object is taught
+# The source object is shown at these headings (each a view of its template): a cable adapter
+# taught at one heading was taken for a wrench at others (docs/grasping.md, section 9).
+TEMPLATE_HEADINGS_DEG = (0, 90, 180, 270)
 
 
 class GraspRunError(RuntimeError):
@@ -371,27 +374,36 @@ def perceived_cloud(cell: GraspCell):
     return np.concatenate([np.asarray(o.xyz, dtype=float).reshape(-1, 3) for o in cell.object_clouds.objects])
 
 
-def teach_templates(background: Path, workdir: Path, categories=objects.CATEGORIES, seed=1):
+def teach_templates(background: Path, workdir: Path, categories=objects.CATEGORIES, seed=1,
+                    headings_deg=TEMPLATE_HEADINGS_DEG):
     """A template library taught in the emulator: each source object on the table at
     TEMPLATE_POSE, its cloud as perception_pcl sees it, its own grasps at that pose. Templates
     seen like the test objects are seen (same camera, same segmentation) keep the dissimilarity
-    (6.18) about shape, not about sampling density."""
+    (6.18) about shape, not about sampling density. The object is shown at each of headings_deg
+    about its vertical: the first view is the template's cloud, the others its views, each moved
+    back into the first one's frame (workcell.grasping.templates: why views)."""
     from .templates import GraspTemplate, TemplateLibrary
     library = TemplateLibrary()
     for category in categories:
         model = objects.source_object(category)
-        placed = objects.PlacedObject(model, TEMPLATE_POSE, np.zeros((0, 3)))
-        where = workdir / f"template-{category}"
-        where.mkdir(parents=True, exist_ok=True)
-        try:
-            with GraspCell(trial_scene(placed, where), background, where, seed=seed) as cell:
-                cloud = perceived_cloud(cell)
-        except ReproductionError as e:
-            raise GraspRunError(f"teaching the {category} template: {e}") from None
+        clouds = []
+        for heading in headings_deg:
+            pose = TEMPLATE_POSE @ objects.pose_matrix(math.radians(heading))
+            placed = objects.PlacedObject(model, pose, np.zeros((0, 3)))
+            where = workdir / f"template-{category}" / f"heading-{heading:g}"
+            where.mkdir(parents=True, exist_ok=True)
+            try:
+                with GraspCell(trial_scene(placed, where), background, where, seed=seed) as cell:
+                    seen = perceived_cloud(cell)
+            except ReproductionError as e:
+                raise GraspRunError(f"teaching the {category} template at {heading:g} deg: {e}") from None
+            clouds.append(objects.transform_points(TEMPLATE_POSE @ np.linalg.inv(pose), seen))
+        grasps = objects.PlacedObject(model, TEMPLATE_POSE, np.zeros((0, 3))).grasps()
         library.templates[category] = GraspTemplate(
-            category, cloud, placed.grasps(),
+            category, clouds[0], grasps,
             f"source object {model.name} taught in the emulator: perception_pcl on the stereo camera, "
-            f"the object at x {TEMPLATE_POSE[0, 3]:.2f} m, y {TEMPLATE_POSE[1, 3]:.2f} m")
+            f"the object at x {TEMPLATE_POSE[0, 3]:.2f} m, y {TEMPLATE_POSE[1, 3]:.2f} m, seen at headings "
+            + ", ".join(f"{h:g}" for h in headings_deg) + " deg", clouds[1:])
     return library
 
 

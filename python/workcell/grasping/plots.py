@@ -62,7 +62,7 @@ def transfer_figure(template, registration, moved, cloud, path, title=""):
     plt = _pyplot()
     warped = registration.transformed_source
     fig, axes = plt.subplots(1, 3, figsize=(12, 4.2))
-    panels = [("source and its grasps", template.cloud, None, template.grasps),
+    panels = [("source and its grasps", registration.source_, None, template.grasps),  # the view registered
               ("template warped onto the target (CPD)", cloud, warped, []),
               ("target and the transferred grasps", cloud, None, moved)]
     for ax, (name, points, overlay, grasps) in zip(axes, panels):

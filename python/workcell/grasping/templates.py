@@ -29,6 +29,15 @@ points.)
         grasps:
           - {name: rim_left, position: [x, y, z], rpy_deg: [roll, pitch, yaw]}
         cloud: [[x, y, z], ...]
+        views:                       # optional: more clouds of the same object, same frame
+          - [[x, y, z], ...]
+
+Views: a camera sees one side of an object, and which side depends on the object's heading; a
+template seen at one heading fits an object seen at another worse than its own kind would (a cable
+adapter's seen side matched a wrench better). A template may therefore carry more clouds of the
+same source object, seen at other headings and moved back into the template's frame, so the one
+set of grasps serves them all; classification takes the view that fits best (workcell.grasping.
+classify) and the transfer goes through that view's registration.
 
 rpy_deg is the scene files' convention, R = Rz(yaw) Ry(pitch) Rx(roll) (docs/scenes.md);
 `rotation: [[...], [...], [...]]` (a 3 x 3 rotation matrix) is accepted instead.
@@ -97,21 +106,32 @@ class GraspTemplate:
     cloud: np.ndarray
     grasps: list
     description: str = ""
+    views: list = field(default_factory=list)  # more clouds of the object, in the cloud's frame
 
     def __post_init__(self):
         where = f"template '{self.category}'"
-        cloud = np.asarray(self.cloud, dtype=float)
-        if cloud.ndim != 2 or cloud.shape[1] != 3 or len(cloud) < 3:
-            raise TemplateError(f"{where}: the cloud must be at least 3 points of shape (n, 3), got {cloud.shape}")
-        if not np.isfinite(cloud).all():
-            raise TemplateError(f"{where}: the cloud has non-finite points")
-        self.cloud = cloud
+        self.cloud = self._checked_cloud(self.cloud, f"{where}: the cloud")
+        self.views = [self._checked_cloud(v, f"{where}: view {i}") for i, v in enumerate(self.views)]
         if len(self.grasps) == 0:
             raise TemplateError(f"{where}: no grasps; a template needs at least one demonstrated grasp")
         for i, g in enumerate(self.grasps):
             if np.shape(g.position) != (3,) or not np.isfinite(g.position).all():
                 raise TemplateError(f"{where}: grasp {i} ({g.name}): the position must be 3 finite numbers")
             check_rotation(g.rotation, f"{where}: grasp {i} ({g.name})")
+
+    @staticmethod
+    def _checked_cloud(points, what):
+        cloud = np.asarray(points, dtype=float)
+        if cloud.ndim != 2 or cloud.shape[1] != 3 or len(cloud) < 3:
+            raise TemplateError(f"{what} must be at least 3 points of shape (n, 3), got {cloud.shape}")
+        if not np.isfinite(cloud).all():
+            raise TemplateError(f"{what} has non-finite points")
+        return cloud
+
+    @property
+    def clouds(self):
+        """The template's cloud and then its views."""
+        return [self.cloud] + self.views
 
 
 @dataclass
@@ -178,13 +198,19 @@ def dump_library(library):
 
     Dumper.add_representer(Flow, lambda d, v: d.represent_sequence("tag:yaml.org,2002:seq", v, flow_style=True))
     entries = []
+    def rows(cloud):
+        return [Flow([round(float(x), 5) for x in p]) for p in cloud]
+
     for t in library.templates.values():
-        entries.append({
+        entry = {
             "category": t.category,
             "description": t.description,
             "grasps": [{k: Flow(v) if isinstance(v, list) else v for k, v in _grasp_entry(g).items()} for g in t.grasps],
-            "cloud": [Flow([round(float(x), 5) for x in p]) for p in t.cloud],
-        })
+            "cloud": rows(t.cloud),
+        }
+        if t.views:
+            entry["views"] = [rows(v) for v in t.views]
+        entries.append(entry)
     header = ("# Grasp template library (workcell.grasping.templates): per category a source cloud and the\n"
               "# grasps demonstrated on it. Metres; rpy_deg as in the scene files, R = Rz(yaw) Ry(pitch) Rx(roll).\n")
     return header + yaml.dump({"format": FORMAT, "units": "m", "templates": entries}, Dumper=Dumper,
@@ -237,7 +263,7 @@ def parse_library(text, source="<string>"):
     library = TemplateLibrary()
     for k, entry in enumerate(data["templates"]):
         where = f"templates[{k}]"
-        r.mapping(entry, where, ("category", "grasps", "cloud"), ("description",))
+        r.mapping(entry, where, ("category", "grasps", "cloud"), ("description", "views"))
         category = entry["category"]
         if not isinstance(category, str) or not category:
             r.fail(f"{where}.category", "expected a non-empty name")
@@ -247,12 +273,19 @@ def parse_library(text, source="<string>"):
         if not isinstance(grasps, list) or not grasps:
             r.fail(f"{where}.grasps", "no grasps; a template needs at least one demonstrated grasp")
         parsed = [_parse_grasp(r, g, f"{where}.grasps[{i}]") for i, g in enumerate(grasps)]
-        cloud = entry["cloud"]
-        if not isinstance(cloud, list) or len(cloud) < 3:
-            r.fail(f"{where}.cloud", "expected a list of at least 3 points [x, y, z]")
-        points = np.array([r.numbers(p, f"{where}.cloud[{i}]", 3) for i, p in enumerate(cloud)])
-        library.templates[category] = GraspTemplate(category, points, parsed, str(entry.get("description", "")))
+        points = _parse_cloud(r, entry["cloud"], f"{where}.cloud")
+        views = entry.get("views", [])
+        if not isinstance(views, list):
+            r.fail(f"{where}.views", "expected a list of clouds")
+        views = [_parse_cloud(r, v, f"{where}.views[{i}]") for i, v in enumerate(views)]
+        library.templates[category] = GraspTemplate(category, points, parsed, str(entry.get("description", "")), views)
     return library
+
+
+def _parse_cloud(r, cloud, where):
+    if not isinstance(cloud, list) or len(cloud) < 3:
+        r.fail(where, "expected a list of at least 3 points [x, y, z]")
+    return np.array([r.numbers(p, f"{where}[{i}]", 3) for i, p in enumerate(cloud)])
 
 
 def _parse_grasp(r, g, where):

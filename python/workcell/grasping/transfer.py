@@ -27,7 +27,6 @@ failing that, for the next best (orientation.choose_grasp).
 import argparse
 import json
 import sys
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,14 +113,11 @@ def grasp_errors(moved, truth):
 
 def evaluate_object(placed, template, robot=None, **registration):
     """Transfer a template's grasps onto one objects.PlacedObject and score them (module docstring)."""
-    from .classify import REGISTRATION
-    from .cpd import NonRigidCpd
+    from .classify import register_template
     from .orientation import choose_grasp
     from .quality import grasp_quality
 
-    start = time.perf_counter()
-    reg = NonRigidCpd(**{**REGISTRATION, **registration}).fit(template.cloud, placed.cloud)
-    cpd_ms = (time.perf_counter() - start) * 1e3
+    reg, _, cpd_ms = register_template(template, placed.cloud, **registration)
     truth = {g.name: g for g in placed.grasps()}
     rows = []
     for moved in transfer_grasps(reg, template.grasps):
