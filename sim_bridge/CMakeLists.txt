@@ -26,12 +26,13 @@ sim_bridge_test(scene_test sim_scene)
 sim_bridge_test(camera_test sim_camera)
 
 # The devices and the physics: servo amplifier, drive train, Bullet world.
-add_library(sim_devices STATIC src/dsa.cpp src/drive_train.cpp src/physics.cpp)
+add_library(sim_devices STATIC src/dsa.cpp src/drive_train.cpp src/physics.cpp src/scaled_contact.cpp)
 target_include_directories(sim_devices PUBLIC src ${BULLET_INCLUDE_DIRS})
 target_link_libraries(sim_devices PUBLIC sim_scene workcell_core workcell_lcmtypes_cpp ${BULLET_LIBRARIES})
 target_compile_options(sim_devices PRIVATE -O3)
 
 sim_bridge_test(dsa_test sim_devices)
+sim_bridge_test(scaled_contact_test sim_devices)
 sim_bridge_test(physics_test sim_devices)
 
 add_library(sim_emulator STATIC src/emulator.cpp src/ft_sensor.cpp src/gripper.cpp src/camera_rig.cpp)

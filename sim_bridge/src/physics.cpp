@@ -22,6 +22,7 @@
 #include <map>
 #include <stdexcept>
 
+#include "scaled_contact.hpp"
 #include "workcell/core/dynamics.hpp"
 #include "workcell/core/inertia.hpp"
 #include "workcell/core/kinematics.hpp"
@@ -213,7 +214,7 @@ const Eigen::Vector3f kToolColor(0.3f, 0.3f, 0.35f);
 // A finger pad: a box with edges rounded by `radius` (the hull of eight corner spheres). As a box
 // or a hull with polyhedral features it met the objects' convex parts through Bullet's polyhedral
 // clipping, which found no contact until a pad was 6-8 mm inside a pliers' handle and then threw
-// the part aside; GJK on the rounded box finds it at the margin.
+// the part aside; the rounded box meets them through GJK, run at 100x scale (scaled_contact.hpp).
 btCollisionShape* rounded_box(const Eigen::Vector3d& half_extents, double radius, double margin,
                               std::vector<std::unique_ptr<btCollisionShape>>& owned) {
   btVector3 centres[8];
@@ -251,6 +252,7 @@ struct CellPhysics::Impl {
   const core::RobotModel& model;
   int n = 0;  // arm joints
 
+  ScaledConvexAlgorithm::CreateFunc scaled_contacts;  // before the dispatcher that points to it
   std::unique_ptr<btDefaultCollisionConfiguration> config;
   std::unique_ptr<btCollisionDispatcher> dispatcher;
   std::unique_ptr<btDbvtBroadphase> broadphase;
@@ -406,6 +408,10 @@ struct CellPhysics::Impl {
   void build_world() {
     config = std::make_unique<btDefaultCollisionConfiguration>();
     dispatcher = std::make_unique<btCollisionDispatcher>(config.get());
+    // The finger pads (rounded boxes) against the objects' convex parts: GJK at 100x scale
+    // (scaled_contact.hpp says why).
+    dispatcher->registerCollisionCreateFunc(MULTI_SPHERE_SHAPE_PROXYTYPE, CONVEX_HULL_SHAPE_PROXYTYPE, &scaled_contacts);
+    dispatcher->registerCollisionCreateFunc(CONVEX_HULL_SHAPE_PROXYTYPE, MULTI_SPHERE_SHAPE_PROXYTYPE, &scaled_contacts);
     broadphase = std::make_unique<btDbvtBroadphase>();
     solver = std::make_unique<btMultiBodyConstraintSolver>();
     world = std::make_unique<btMultiBodyDynamicsWorld>(dispatcher.get(), broadphase.get(), solver.get(), config.get());
