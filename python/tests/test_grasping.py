@@ -445,6 +445,24 @@ def test_orientation_search_uses_the_robots_inverse_kinematics():
     assert not search_orientation(edge, bar, robot=robot, turns=1, tilts_deg=(), approach_from=0.08).ik_feasible
 
 
+def test_orientation_search_keeps_the_arm_out_of_the_table():
+    core = pytest.importorskip("workcell._core")
+    from workcell.grasping.orientation import arm_clear_of_table
+    robot = core.Robot()
+    # A cup's handle 45 mm above the table, approached level: the wrist's capsule (60 mm radius,
+    # round the TCP's height then) reaches into the table, as it stalled two handle grasps.
+    handle = Grasp("handle", np.array([0.5, 0.0, 0.045]), frame([0, 1, 0], [-1, 0, 0]))
+    post = box_cloud([0.01, 0.01, 0.03]) + [0.5, 0.0, 0.045]
+    level = search_orientation(handle, post, robot=robot, table_height=0.0, turns=1, tilts_deg=())
+    assert level.ik_feasible and not level.collision_free
+    assert not arm_clear_of_table(robot, level.joints, 0.0)
+    assert arm_clear_of_table(robot, level.joints, -0.1)  # a table 10 cm lower is clear
+    # Turned about the grasp axis, the approach comes down onto the handle and the wrist stays up.
+    turned = search_orientation(handle, post, robot=robot, table_height=0.0)
+    assert turned.feasible and arm_clear_of_table(robot, turned.joints, 0.0)
+    assert turned.grasp.rotation[2, 2] < -0.2  # the approach tilted down (15 degrees here)
+
+
 # --------------------------------------------------------------------------------------------
 # Objects and templates
 

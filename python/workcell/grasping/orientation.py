@@ -9,8 +9,10 @@ orientations R_i the search takes
 with dxi = 1 - |xi(R_0) . xi(R_i)| in [0, 1] the deviation of the unit quaternions (the absolute
 value because q and -q are one rotation), f_IK = 1 when the arm has no inverse kinematics solution
 for the tool pose (workcell._core.Robot.ik_all / ik_nearest), f_col = 1 when the open gripper,
-on its way in along the approach, overlaps the object cloud Y (or dips below the table), and C a
-large constant. With a table, each candidate's centre first moves back along its approach as far
+on its way in along the approach, overlaps the object cloud Y (or dips below the table) or when
+the arm itself reaches into the table at the grasp or the approach's start (the core's capsules
+against the table plane: a cup's handle grasped sideways from the wrong side put the wrist 24-42
+mm into it, and the approach stalled there), and C a large constant. With a table, each candidate's centre first moves back along its approach as far
 as the pad tips need to clear the table (at most 12 mm, `clear_of_table`): the one change to the
 grasp beyond its orientation, which flat objects grasped from above need. A score >= C means that no sampled orientation is feasible; the caller then tries
 the next grasp (6.21's text).
@@ -37,6 +39,10 @@ BODY_LENGTH = 0.10                              # m, of the body checked behind 
 APPROACH_DISTANCE = 0.05                        # m, the straight approach before the grasp
 APPROACH_CLEARANCE = 0.008                      # m, each pad's room beside the object on the approach
 PENALTY = 10.0                                  # C of (6.21)
+ARM_CLEARANCE = 0.005                           # m, the arm's capsules above the table
+# Capsules not held to the table: the turret stands on it, and the gripper ("tool", a 45 mm
+# capsule round the real 40 x 60 mm body) is checked as pads and body boxes instead.
+TABLE_EXEMPT = ("turret", "tool")
 
 
 class OrientationError(ValueError):
@@ -146,6 +152,18 @@ def gripper_collides(position, rotation, cloud, table_height=None, opening=GRIPP
     return table_height is not None and lowest_pad_point(position, rotation, opening) < table_height + margin - 1e-12
 
 
+def arm_clear_of_table(robot, joints, table_height, clearance=ARM_CLEARANCE):
+    """Whether the arm's capsules (but TABLE_EXEMPT) stay clearance above the table plane at these
+    joints; True for a robot without the core's distances (an IK-only stand-in)."""
+    if not hasattr(robot, "distances"):
+        return True
+    from workcell import _core
+    plane = np.eye(4)
+    plane[2, 3] = table_height
+    distances = robot.distances(np.asarray(joints, dtype=float), [_core.Obstacle.plane(plane)])
+    return all(d.distance >= clearance for c, d in zip(robot.model.capsules, distances) if c.name not in TABLE_EXEMPT)
+
+
 def _ik(robot, T, seed):
     if seed is not None:
         q = robot.ik_nearest(T, np.asarray(seed, dtype=float))
@@ -188,10 +206,14 @@ def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, p
         if robot is not None:
             T = tcp_pose(Grasp(grasp.name, centre, R))
             joints = _ik(robot, T, seed)
+            poses = [joints]
             if joints is not None and approach_from > 0:
                 back = T.copy()
                 back[:3, 3] -= approach_from * T[:3, 2]
-                joints = joints if _ik(robot, back, joints) is not None else None
+                poses.append(_ik(robot, back, joints))
+                joints = joints if poses[-1] is not None else None
+            if joints is not None and table_height is not None:
+                collision_free = collision_free and all(arm_clear_of_table(robot, q, table_height) for q in poses)
         ik_feasible = robot is None or joints is not None
         score = deviation + penalty * ((not ik_feasible) + (not collision_free))
         if best is None or score < best.score:
