@@ -329,7 +329,7 @@ def test_a_template_classifies_by_its_best_fitting_view(library):
                               "pliers": library["pliers"]})
     result = classify(target.cloud, viewed)
     assert result.category == "wrench"
-    assert result.registrations["wrench"].source_.shape == wrench.cloud.shape
+    assert np.array_equal(result.registrations["wrench"].source_, wrench.cloud)
     alone = TemplateLibrary({"wrench": GraspTemplate("wrench", library["cup"].cloud, wrench.grasps),
                              "pliers": library["pliers"]})
     assert classify(target.cloud, alone).dissimilarities["wrench"] > result.dissimilarities["wrench"]
@@ -498,9 +498,11 @@ def test_centre_of_mass_and_stability_margin_of_boxes():
     post = objects.box([0.015, 0, 0.03], [0.01, 0.02, 0.04])
     assert objects.centre_of_mass([base, post])[0] == pytest.approx(0.0075)
     assert objects.stability_margin([base, post]) == pytest.approx(0.01)
-    # ... and an arm reaching 60 mm beyond the edge tips the whole over it.
+    # ... and an arm reaching 100 mm beyond the edge tips the whole over it.
     arm = objects.box([0.07, 0, 0.035], [0.1, 0.01, 0.01])
     assert objects.stability_margin([base, post, arm]) < 0
+    with pytest.raises(objects.ObjectError, match="volume"):  # a part turned inside out
+        objects.centre_of_mass([objects.Part(base.vertices, base.triangles[:, ::-1], base.equations)])
 
 
 def test_every_test_object_stands_where_it_is_put():
@@ -557,6 +559,7 @@ def test_template_library_round_trip_and_strict_reading(tmp_path, library):
     assert "views:" in dump_library(with_views) and parse_library(dump_library(with_views))["box"].views
     with pytest.raises(TemplateError, match=r"templates\[0\].views\[0\]: expected a list of at least 3 points"):
         parse_library(good + "    views: [[[0, 0, 1]]]\n", "lib.yaml")
+    assert GraspTemplate("box", np.eye(3), with_views["box"].grasps, views=None).views == []
     with pytest.raises(TemplateError, match="view 0 has non-finite points"):
         GraspTemplate("box", np.eye(3), with_views["box"].grasps, views=[np.full((3, 3), np.nan)])
     with pytest.raises(TemplateError, match="cannot read"):

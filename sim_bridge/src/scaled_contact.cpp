@@ -35,13 +35,8 @@ btScalar hull_shell(const btConvexShape* shape) {
 ScaledConvexAlgorithm::ScaledConvexAlgorithm(const btCollisionAlgorithmConstructionInfo& ci,
                                              const btCollisionObjectWrapper* body0,
                                              const btCollisionObjectWrapper* body1)
-    : btActivatingCollisionAlgorithm(ci, body0, body1), manifold_(ci.m_manifold) {
-  // A compound's parts may share its manifold (ci.m_manifold); otherwise the pair gets its own.
-  if (!manifold_ && m_dispatcher->needsCollision(body0->getCollisionObject(), body1->getCollisionObject())) {
-    manifold_ = m_dispatcher->getNewManifold(body0->getCollisionObject(), body1->getCollisionObject());
-    owns_manifold_ = true;
-  }
-}
+    : btActivatingCollisionAlgorithm(ci, body0, body1), manifold_(ci.m_manifold) {}
+
 
 ScaledConvexAlgorithm::~ScaledConvexAlgorithm() {
   if (owns_manifold_ && manifold_) m_dispatcher->releaseManifold(manifold_);
@@ -50,7 +45,12 @@ ScaledConvexAlgorithm::~ScaledConvexAlgorithm() {
 void ScaledConvexAlgorithm::processCollision(const btCollisionObjectWrapper* body0,
                                              const btCollisionObjectWrapper* body1, const btDispatcherInfo& info,
                                              btManifoldResult* result) {
-  if (!manifold_) return;
+  // A compound's parts may share its manifold (ci.m_manifold); otherwise the pair gets its own,
+  // made when it is first needed.
+  if (!manifold_) {
+    manifold_ = m_dispatcher->getNewManifold(body0->getCollisionObject(), body1->getCollisionObject());
+    owns_manifold_ = true;
+  }
   result->setPersistentManifold(manifold_);
   // Both shapes scaled up about the midpoint of their origins, as GJK itself centres them.
   auto* a = const_cast<btConvexShape*>(static_cast<const btConvexShape*>(body0->getCollisionShape()));

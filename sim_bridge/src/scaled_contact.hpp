@@ -27,7 +27,7 @@ class ScaledConvexAlgorithm : public btActivatingCollisionAlgorithm {
                         const btDispatcherInfo& info, btManifoldResult* result) override;
   btScalar calculateTimeOfImpact(btCollisionObject*, btCollisionObject*, const btDispatcherInfo&,
                                  btManifoldResult*) override {
-    return 1;  // no continuous collision detection, as for Bullet's own convex pairs
+    return 1;  // the world dispatches discretely: no time of impact is asked for
   }
   void getAllContactManifolds(btManifoldArray& manifolds) override {
     if (manifold_ && owns_manifold_) manifolds.push_back(manifold_);

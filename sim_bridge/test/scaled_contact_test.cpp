@@ -14,7 +14,7 @@ constexpr double kMargin = 0.0005;   // m, the scenes' default collision margin
 constexpr double kRadius = 0.001;    // m, the pads' edge rounding
 const btVector3 kPadHalf(0.004, 0.005, 0.012);
 
-// The nearest distance (m) the world's contacts report between the pad and the bar, or NAN.
+// A pad and a bar in a collision world with the scaled algorithm registered.
 struct Pair {
   btDefaultCollisionConfiguration config;
   btCollisionDispatcher dispatcher{&config};
@@ -25,11 +25,11 @@ struct Pair {
   btConvexHullShape bar_shape;
   btCollisionObject pad, bar;
 
-  explicit Pair(bool use_scaled) {
-    if (use_scaled) {
-      dispatcher.registerCollisionCreateFunc(MULTI_SPHERE_SHAPE_PROXYTYPE, CONVEX_HULL_SHAPE_PROXYTYPE, &scaled);
-      dispatcher.registerCollisionCreateFunc(CONVEX_HULL_SHAPE_PROXYTYPE, MULTI_SPHERE_SHAPE_PROXYTYPE, &scaled);
-    }
+  // pad_first: the pad is added first and becomes the pair's body 0; in the emulator the objects
+  // come first, and the hull is body 0.
+  explicit Pair(bool pad_first) {
+    dispatcher.registerCollisionCreateFunc(MULTI_SPHERE_SHAPE_PROXYTYPE, CONVEX_HULL_SHAPE_PROXYTYPE, &scaled);
+    dispatcher.registerCollisionCreateFunc(CONVEX_HULL_SHAPE_PROXYTYPE, MULTI_SPHERE_SHAPE_PROXYTYPE, &scaled);
     btVector3 centres[8];
     btScalar radii[8];
     for (int c = 0; c < 8; ++c) {
@@ -49,12 +49,13 @@ struct Pair {
     bar_shape.initializePolyhedralFeatures();
     pad.setCollisionShape(pad_shape.get());
     bar.setCollisionShape(&bar_shape);
-    world.addCollisionObject(&pad);
-    world.addCollisionObject(&bar);
+    world.addCollisionObject(pad_first ? &pad : &bar);
+    world.addCollisionObject(pad_first ? &bar : &pad);
   }
 
   // The bar turned by `yaw` at (0.53, 0, 0) on the table; the pad upright beside its +y face,
-  // `gap` (m) from it along the face's normal, as a closing finger meets a handle.
+  // `gap` (m) from it along the face's normal, as a closing finger meets a handle. Returns the
+  // nearest distance (m) the contacts report, or NAN for none.
   double distance_at(double gap, double yaw) {
     btTransform bar_pose(btQuaternion(btVector3(0, 0, 1), btScalar(yaw)), btVector3(0.53, 0.0, 0.0));
     bar.setWorldTransform(bar_pose);
@@ -80,17 +81,21 @@ struct Pair {
 
 // A pad closing on a handle whose face is turned 7 degrees to it (a pliers' splayed handles):
 // the contact is there at every gap within reach and reports that gap, the hull's margin not
-// counted (a pad meets a part where its mesh is). Bullet's own GJK reports these 0.35 mm deeper
-// (the margin), and in the emulator lost the contact from about 2 mm apart down to 2-3 mm deep.
+// counted (a pad meets a part where its mesh is), whichever body of the pair the pad is. Bullet's
+// own algorithm fails this (it counts the margin), and in the emulator it lost the contact from
+// about 2 mm apart down to 2-3 mm deep.
 TEST(ScaledContact, APadMeetsATurnedHandleAtItsTrueDistance) {
-  Pair pair(true);
-  for (double yaw : {0.0, 0.12, -0.12, 0.3}) {
-    for (double gap : {0.0002, 0.0001, 0.0, -0.0002, -0.0005, -0.001}) {
-      const double d = pair.distance_at(gap, yaw);
-      ASSERT_FALSE(std::isnan(d)) << "no contact at gap " << gap * 1e3 << " mm, yaw " << yaw;
-      EXPECT_NEAR(d, gap, 5e-5) << "gap " << gap * 1e3 << " mm, yaw " << yaw;
+  for (bool pad_first : {true, false}) {
+    Pair pair(pad_first);
+    for (double yaw : {0.0, 0.12, -0.12, 0.3}) {
+      for (double gap : {0.0002, 0.0001, 0.0, -0.0002, -0.0005, -0.001}) {
+        const double d = pair.distance_at(gap, yaw);
+        ASSERT_FALSE(std::isnan(d)) << "no contact at gap " << gap * 1e3 << " mm, yaw " << yaw << ", pad first "
+                                    << pad_first;
+        EXPECT_NEAR(d, gap, 5e-5) << "gap " << gap * 1e3 << " mm, yaw " << yaw << ", pad first " << pad_first;
+      }
+      EXPECT_TRUE(std::isnan(pair.distance_at(0.002, yaw))) << "2 mm apart is no contact";
     }
-    EXPECT_TRUE(std::isnan(pair.distance_at(0.002, yaw))) << "2 mm apart is no contact";
   }
 }
 

@@ -97,7 +97,7 @@ class TrialResult:
     predicted: str = ""
     grasp: str = ""                 # the template grasp executed
     quality: float = math.nan       # its isotropy index (6.20)
-    cpd_ms: float = math.nan        # mean CPD time per template
+    cpd_ms: float = math.nan        # mean time of one CPD registration (a template's view)
     points: int = 0                 # points of the perceived object cloud
     lift: float = math.nan          # m, the object's height gain
     slip: float = math.nan          # m, the drift of its grasped point in the TCP frame

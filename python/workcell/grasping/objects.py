@@ -151,6 +151,8 @@ def _volume_and_moment(parts):
 def centre_of_mass(parts):
     """Volume centroid of convex parts of uniform density, every part counted whole."""
     volume, moment = _volume_and_moment(parts)
+    if not volume > 0:
+        raise ObjectError(f"centre of mass: the parts' volume is {volume:g} m^3 (flat or inward-facing parts)")
     return moment / volume
 
 
@@ -459,7 +461,7 @@ def manipulator_parameters(rng):
         if _manipulator_joints(p)[-1][2] > 0.03 and stability_margin(manipulator(p)[0]) >= STABILITY_MARGIN:
             return p
         if rng is None:
-            break
+            raise ObjectError("manipulator: the nominal configuration is below the table or does not stand")
     raise ObjectError("manipulator: no configuration above the table and standing on its base in 200 draws")
 
 

@@ -176,8 +176,9 @@ def search_orientation(grasp, cloud, robot=None, seed=None, table_height=None, p
                        opening=GRIPPER_MAX_WIDTH, **sampling):
     """The orientation of (6.21) for a grasp (objects.Grasp, in the robot's base_link frame) on an
     object cloud in the same frame. robot: a workcell._core.Robot for f_IK (None: reachability is
-    not checked); seed: joint angles for ik_nearest (None: any solution); table_height: z of the
-    table for the gripper's clearance (None: not checked); approach_from: m, f_IK also needs the
+    not checked); seed: joint angles for ik_nearest (None: the first of ik_all's solutions, the
+    only one the table check then sees); table_height: z of the table for the gripper's and the
+    arm's clearance (None: not checked); approach_from: m, f_IK also needs the
     pose this far back along the approach, where the straight approach starts (0: the grasp only);
     opening: the fingers' opening on the approach, for the collision check. sampling:
     candidate_rotations' options."""

@@ -111,7 +111,7 @@ class GraspTemplate:
     def __post_init__(self):
         where = f"template '{self.category}'"
         self.cloud = self._checked_cloud(self.cloud, f"{where}: the cloud")
-        self.views = [self._checked_cloud(v, f"{where}: view {i}") for i, v in enumerate(self.views)]
+        self.views = [self._checked_cloud(v, f"{where}: view {i}") for i, v in enumerate(self.views or [])]
         if len(self.grasps) == 0:
             raise TemplateError(f"{where}: no grasps; a template needs at least one demonstrated grasp")
         for i, g in enumerate(self.grasps):
