@@ -11,11 +11,12 @@ value because q and -q are one rotation), f_IK = 1 when the arm has no inverse k
 for the tool pose (workcell._core.Robot.ik_all / ik_nearest), f_col = 1 when the open gripper,
 on its way in along the approach, overlaps the object cloud Y (or dips below the table) or when
 the arm itself reaches into the table at the grasp or the approach's start (the core's capsules
-against the table plane: a cup's handle grasped sideways from the wrong side put the wrist 24-42
-mm into it, and the approach stalled there), and C a large constant. With a table, each candidate's centre first moves back along its approach as far
-as the pad tips need to clear the table (at most 12 mm, `clear_of_table`): the one change to the
-grasp beyond its orientation, which flat objects grasped from above need. A score >= C means that no sampled orientation is feasible; the caller then tries
-the next grasp (6.21's text).
+against the table plane: a cup's handle approached level put the wrist 24-42 mm into it, and the
+approach stalled there), and C a large constant. With a table, each candidate's centre first
+moves back along its approach as far as the pad tips need to clear the table (at most 12 mm,
+`clear_of_table`): the one change to the grasp beyond its orientation, which flat objects grasped
+from above need. A score >= C means that no sampled orientation is feasible; the caller then
+tries the next grasp (6.21's text).
 
 The gripper is the SMC LEHF20K2 as sim_bridge models it (sim_bridge/src/physics.cpp): finger pads
 8 x 10 x 24 mm (x, y, z of the tool frame) at the fingertips, opened to the 48 mm stroke, the body
