@@ -10,8 +10,38 @@
 # pull in urdfdom and the wheel's libtinyxml2.so.11, while workcell_core links the system's
 # tinyxml2 (core/CMakeLists.txt); two tinyxml2 ABIs in one executable would interpose each
 # other's symbols. pinocchio_reference.cpp builds Pinocchio's model from workcell's instead.
+#
+# Pinocchio is a reference, so it must never stop the product's configure. QUIET is not enough:
+# pinocchioConfig.cmake finds its own dependencies (urdfdom_headers, Boost, coal, ...) with
+# find_dependency, and one of those missing is a fatal error inside the config file. So a throwaway
+# child project looks for it first; only when that configures is it found here. Otherwise the
+# first line of the child's error says why, and bench_core prints it beside its missing column.
 set(Boost_NO_WARN_NEW_VERSIONS ON)
-find_package(pinocchio CONFIG QUIET)
+set(_probe ${CMAKE_CURRENT_BINARY_DIR}/pinocchio_probe)
+file(WRITE ${_probe}/src/CMakeLists.txt
+     "cmake_minimum_required(VERSION 3.16)\nproject(pinocchio_probe CXX)\n"
+     "set(Boost_NO_WARN_NEW_VERSIONS ON)\nfind_package(pinocchio CONFIG REQUIRED)\n")
+execute_process(COMMAND ${CMAKE_COMMAND} -S ${_probe}/src -B ${_probe}/build -G ${CMAKE_GENERATOR}
+                        "-DCMAKE_PREFIX_PATH=${CMAKE_PREFIX_PATH}" "-DCMAKE_CXX_COMPILER=${CMAKE_CXX_COMPILER}"
+                RESULT_VARIABLE _probe_result OUTPUT_QUIET ERROR_VARIABLE _probe_error)
+if(_probe_result EQUAL 0)
+  find_package(pinocchio CONFIG QUIET)
+  set(_pinocchio_missing "")
+else()
+  string(REGEX REPLACE "[ \t\n]+" " " _probe_error "${_probe_error}")
+  if(_probe_error MATCHES "Could not find a package configuration file provided by \"([^\"]+)\"")
+    if(CMAKE_MATCH_1 STREQUAL "pinocchio")
+      set(_pinocchio_missing "no pinocchioConfig.cmake on CMAKE_PREFIX_PATH")
+    else()
+      set(_pinocchio_missing "pinocchioConfig.cmake needs the CMake package of ${CMAKE_MATCH_1}, which is not installed")
+    endif()
+  else()
+    string(REGEX MATCH "CMake Error.*" _pinocchio_missing "${_probe_error}")
+    string(SUBSTRING "${_pinocchio_missing}" 0 300 _pinocchio_missing)
+    string(REPLACE "\"" "'" _pinocchio_missing "${_pinocchio_missing}")
+  endif()
+  set(pinocchio_FOUND FALSE)
+endif()
 
 add_executable(bench_core bench_core.cpp)
 target_link_libraries(bench_core PRIVATE workcell_core)
@@ -33,9 +63,12 @@ if(pinocchio_FOUND)
   target_compile_definitions(bench_core PRIVATE WORKCELL_BENCH_HAVE_PINOCCHIO)
   list(APPEND _bench_rpath "$<TARGET_FILE_DIR:pinocchio::pinocchio_default>")
 else()
-  message(WARNING "bench_core: Pinocchio not found (pinocchioConfig.cmake); the benchmark will run "
-                  "without its reference columns. Install requirements.txt into .venv and configure "
-                  "with -DCMAKE_PREFIX_PATH=\"<site-packages>;<site-packages>/cmeel.prefix\".")
+  if(NOT _pinocchio_missing)
+    set(_pinocchio_missing "pinocchioConfig.cmake configured in the probe but not here")
+  endif()
+  message(WARNING "bench_core: Pinocchio's CMake package is unusable, so bench_core runs without its reference "
+                  "columns: ${_pinocchio_missing}")
+  target_compile_definitions(bench_core PRIVATE "WORKCELL_BENCH_PINOCCHIO_MISSING=\"${_pinocchio_missing}\"")
 endif()
 
 # Runs from the build tree without LD_LIBRARY_PATH.

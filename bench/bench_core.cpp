@@ -470,8 +470,8 @@ int main(int argc, char** argv) {
     notes.push_back(buf);
   }
 #else
-  std::printf("reference: Pinocchio NOT FOUND at configure time — Pinocchio columns are n/a. Configure with\n"
-              "  -DCMAKE_PREFIX_PATH=\"<site-packages>;<site-packages>/cmeel.prefix\" (tools/workcell build does).\n");
+  std::printf("reference: Pinocchio MISSING — its columns are n/a. At configure time: %s\n",
+              WORKCELL_BENCH_PINOCCHIO_MISSING);
 #endif
   std::fflush(stdout);
 

@@ -2,12 +2,11 @@
 import os
 
 import numpy as np
+import pinocchio as pin  # a pinned reference (requirements.lock): missing, it fails the run
 import pytest
 
 import workcell
 from conftest import random_configuration
-
-pin = pytest.importorskip("pinocchio")
 
 URDF = os.path.join(workcell.MODEL_DIR, "lrmate200id7l.urdf")
 

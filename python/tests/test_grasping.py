@@ -85,7 +85,7 @@ def test_e_step_kernel_names_bad_arguments():
 
 @pytest.mark.parametrize("w", [0.0, 0.1])
 def test_nonrigid_cpd_agrees_with_pycpd(clouds, w):
-    pycpd = pytest.importorskip("pycpd")
+    import pycpd  # a pinned reference (requirements.lock): missing, it fails the run
     source, target = clouds
     reference = pycpd.DeformableRegistration(X=target, Y=source, alpha=50.0, beta=2.0, w=w, tolerance=1e-3,
                                              max_iterations=100)
@@ -99,7 +99,7 @@ def test_nonrigid_cpd_agrees_with_pycpd(clouds, w):
 
 
 def test_normalised_cpd_is_pycpd_on_the_normalised_clouds(clouds):
-    pycpd = pytest.importorskip("pycpd")
+    import pycpd  # a pinned reference (requirements.lock): missing, it fails the run
     source, target = clouds
     ns, nt = normalization(source), normalization(target)
     reference = pycpd.DeformableRegistration(X=nt.apply(target), Y=ns.apply(source), alpha=50.0, beta=2.0,

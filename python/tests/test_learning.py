@@ -87,7 +87,8 @@ def test_dtw_of_one_dimensional_series_and_a_time_warp():
 
 
 def test_dtw_agrees_with_dtaidistance(rng):
-    dtaidistance = pytest.importorskip("dtaidistance")
+    # a pinned reference (requirements.lock): missing, it fails the run
+    import dtaidistance
     from dtaidistance import dtw, dtw_ndim
     a, b = np.cumsum(rng.normal(size=300)), np.cumsum(rng.normal(size=260))
     # Thesis cost (5.1): dtaidistance's inner_dist="euclidean" sums |a_i - b_j| (no square root).

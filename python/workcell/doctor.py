@@ -1,9 +1,12 @@
-"""workcell.doctor: check what LCM needs on this host, and say how to fix what is wrong.
+"""workcell.doctor: check this host's set-up and what LCM needs on it, and say how to fix what is wrong.
 
     python -m workcell.doctor [--lcm-url URL] [--interface IF]      (tools/workcell doctor)
 
 It prints one line per check, OK / WARN / FAIL, and under each WARN or FAIL the command that fixes
 it:
+
+* the set-up (workcell.environment): the Debian packages of tools/debian-packages.txt, and the
+  running .venv/ against requirements.lock, every missing, extra or other-version package named;
 
 * the LCM URL in use (parsed: provider, group, port, ttl; ttl=0 keeps packets on this host,
   ttl=1 sends them on the LAN, more than 1 lets them cross routers) and $LCM_DEFAULT_URL;
@@ -31,6 +34,7 @@ import sys
 import tempfile
 import time
 import uuid
+from pathlib import Path
 
 from workcell.bus import DEFAULT_LCM_URL, UDPM_OPTIONS, default_url, parse_lcm_url
 
@@ -469,8 +473,22 @@ def format_report(checks):
     warnings = sum(c.status == WARN for c in checks)
     lines.append("")
     lines.append(f"{failures} failure(s), {warnings} warning(s)"
-                 + ("" if failures else ": LCM works on this host"))
+                 + ("" if failures else ": this host is set up, and LCM works on it"))
     return "\n".join(lines)
+
+
+def setup_checks():
+    """The set-up's own lines first (workcell.environment): Debian packages and .venv/ against the
+    lock; the environment checked is the one running the doctor."""
+    from workcell import environment
+    rows, _ = environment.report(venv=Path(sys.prefix))
+    checks, fix = [], "tools/workcell setup"
+    for status, what, detail in rows:
+        if status:
+            checks.append(Check(what, status, detail, fix if status != OK else ""))
+        else:  # a drift line under the row above it
+            checks[-1].detail += f"\n    {detail}"
+    return checks
 
 
 def main(argv=None):
@@ -490,7 +508,7 @@ def main(argv=None):
         print(f"workcell doctor: {error}", file=sys.stderr)
         return 2
     print(f"workcell doctor: LCM on {os.uname().nodename}, URL {shlex.quote(url.text)}\n")
-    checks = run_checks(url, args.interface)
+    checks = setup_checks() + run_checks(url, args.interface)
     print(format_report(checks))
     return 1 if any(c.status == FAIL for c in checks) else 0
 
