@@ -31,8 +31,9 @@ except ImportError as exc:  # the module is built by CMake into the build folder
 
 try:
     import pinocchio as pin
-except ImportError:
-    pin = None
+    PIN_MISSING = ""
+except ImportError as exc:
+    pin, PIN_MISSING = None, str(exc)
 
 CONFIGS = 256
 SEED = 20240611          # the same as bench_core.cpp
@@ -218,7 +219,8 @@ def main():
                      + ("" if agree else "  <-- MISMATCH: the comparison is not like for like")
                      + f"; DLS IK did not converge {dls_unconverged} times")
     else:
-        print("reference: pinocchio NOT importable — Pinocchio columns are n/a (pip install -r requirements.txt)")
+        print(f"reference: pinocchio MISSING ({PIN_MISSING}) — its columns are n/a; it is pinned in "
+              "requirements.lock: tools/workcell setup installs it")
         agreement = None
 
     # ------------------------------------------------------------------ rows

@@ -37,14 +37,17 @@ except ImportError as exc:
     sys.exit(f"bench_cpd: cannot import workcell.grasping ({exc}); build first (tools/workcell build) or set "
              f"WORKCELL_BUILD_DIR (now {workcell.BUILD_DIR})")
 
+# The references: a missing one leaves its column out, and the table's preamble says why.
 try:
     from pycpd import DeformableRegistration
-except ImportError:
-    DeformableRegistration = None
+    PYCPD_MISSING = ""
+except ImportError as exc:
+    DeformableRegistration, PYCPD_MISSING = None, str(exc)
 try:
     from probreg import cpd as probreg_cpd
-except ImportError:
-    probreg_cpd = None
+    PROBREG_MISSING = ""
+except ImportError as exc:
+    probreg_cpd, PROBREG_MISSING = None, str(exc)
 try:
     from threadpoolctl import threadpool_limits
 except ImportError:
@@ -120,11 +123,11 @@ def main(argv=None):
                         help="largest size pycpd (and probreg) run at (default 3000, about 25 s a run)")
     args = parser.parse_args(argv)
     if DeformableRegistration is None:
-        print("bench_cpd: pycpd is not installed (.venv/bin/pip install pycpd==2.0.0); no reference rows",
-              file=sys.stderr)
+        print(f"bench_cpd: the pycpd column is missing ({PYCPD_MISSING}); it is pinned in requirements.lock: "
+              "tools/workcell setup installs it", file=sys.stderr)
     if probreg_cpd is None:
-        print("bench_cpd: probreg is not installed (optional: it builds from source and pulls in open3d)",
-              file=sys.stderr)
+        print(f"bench_cpd: the probreg column is missing ({PROBREG_MISSING}); it is optional (it builds from "
+              "source and pulls in open3d): tools/workcell setup --bench-references installs it", file=sys.stderr)
     limits = threadpool_limits(limits=1, user_api="blas") if threadpool_limits else None
     print("| points (source x target) | row | median ms | EM iterations | vs pycpd | max |T(X) - pycpd| | D(T(X), Y) |")
     print("|---|---|---:|---:|---:|---:|---:|")

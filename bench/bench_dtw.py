@@ -36,10 +36,12 @@ except ImportError as exc:
 
 try:
     from dtaidistance import dtw as dtai_dtw, dtw_ndim as dtai_ndim
-    if not dtai_dtw.try_import_c():
+    DTAI_MISSING = "" if dtai_dtw.try_import_c() else "its C extension does not load"
+    if DTAI_MISSING:
         dtai_dtw = None
-except ImportError:
+except ImportError as exc:
     dtai_dtw = dtai_ndim = None
+    DTAI_MISSING = str(exc)
 
 SEED = 20240611
 LENGTH = 1000
@@ -145,7 +147,8 @@ def main():
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
     if dtai_dtw is None:
-        print("bench_dtw: dtaidistance (with its C extension) is not installed: timing ours alone", file=sys.stderr)
+        print(f"bench_dtw: the dtaidistance column is missing ({DTAI_MISSING}): timing ours alone; it is pinned "
+              "in requirements.lock: tools/workcell setup installs it", file=sys.stderr)
     rng = np.random.default_rng(SEED)
     print_dtw_table(args.repeats, rng)
     print_gmr_table(args.repeats, rng, fit=not args.no_fit)
