@@ -1,10 +1,10 @@
-# The main demo's cell: tools/workcell demo runs this file (python/workcell/demo.py), but it also
+# The main demo's cell: tools/workcell demo runs this file (python/workcell/demo/), but it also
 # runs alone:
 #
 #   tools/workcell launch launch/demo.yaml --set run_dir=/tmp/demo [--set linger=60]
 #
 # lcm-logger records every channel into run_dir; rt_controller waits for DSA_STATUS; sim_bridge
-# runs the empty cell in lockstep (deterministic) paced at real time; the scripted scenario (workcell.demo_scenario)
+# runs the empty cell in lockstep (deterministic) paced at real time; the scripted scenario (workcell.demo.scenario)
 # drives the cell and writes its figures to run_dir/results.json. When the scenario ends, the
 # launch stops the others and exits with the scenario's code. Format: docs/launch.md.
 description: the demo - logger, rt_controller, sim_bridge (lockstep), scripted scenario
@@ -31,7 +31,7 @@ processes:
     ready_timeout: 20
   - name: demo_scenario
     command: ${PYTHON}
-    args: [-m, workcell.demo_scenario, --results, "${run_dir}/results.json", --linger, "${linger}",
+    args: [-m, workcell.demo.scenario, --results, "${run_dir}/results.json", --linger, "${linger}",
            --lcm-url, "${LCM_URL}"]
     environment: {WORKCELL_DEMO_DIR: "${run_dir}"}
     exit_ends_launch: true

@@ -1,5 +1,5 @@
 # The demo's planning step (thesis 7.4, Fig. 7.10, the closed loop): tools/workcell demo runs this
-# file after launch/demo.yaml (python/workcell/demo.py), but it also runs alone:
+# file after launch/demo.yaml (python/workcell/demo/), but it also runs alone:
 #
 #   tools/workcell launch launch/demo_planning.yaml --set run_dir=/tmp/demo
 #

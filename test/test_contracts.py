@@ -19,17 +19,24 @@ ENV = dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR)
 
 
 def test_demo_runs_and_meets_every_figure(tmp_path):
+    """The quick demo, every part of it, end to end on a private bus."""
     url = private_url()
-    out = subprocess.run([sys.executable, "-m", "workcell.demo", "--lcm-url", url, "--logs", str(tmp_path)],
-                         capture_output=True, text=True, env=ENV, timeout=300)
+    out = subprocess.run([sys.executable, "-m", "workcell.demo", "--quick", "--lcm-url", url, "--logs", str(tmp_path)],
+                         capture_output=True, text=True, env=ENV, timeout=900)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "all steps met their figures" in out.stdout
-    assert "not there yet" in out.stdout  # the demo says what it does not do
-    # It leaves a log, the scenario's results and the plots in its run folder.
+    # It leaves the cell's log, the scenario's results and the plots in its run folder.
     (run,) = tmp_path.iterdir()
     assert len(list(run.glob("*.lcmlog"))) == 1
     assert {p.name for p in run.glob("*.png")} == {"joints.png", "ft.png"}
     assert (run / "results.json").exists()
+
+
+def test_demo_refuses_an_unknown_part():
+    out = subprocess.run([sys.executable, "-m", "workcell.demo", "--only", "cell,juggling"],
+                         capture_output=True, text=True, env=ENV, timeout=60)
+    assert out.returncode == 2
+    assert "unknown part(s) juggling" in out.stderr and "lead_through" in out.stderr
 
 
 def test_status_from_another_process_decodes_and_bad_packets_are_refused():

@@ -150,8 +150,13 @@ def test_kinect_frames_arrive_decodable_and_in_sequence():
     import cv2
     import numpy as np
 
+    from workcell.bus import with_receive_buffer
+    from workcell.doctor import RECOMMENDED_RMEM
+
     u = url()
-    bus = lcm.LCM(u)
+    # A receiver of images asks for a buffer that holds a whole frame set, as the doctor advises:
+    # a 1.15 MB point cloud does not fit the default 212 kB, and a loaded host then loses them all.
+    bus = lcm.LCM(with_receive_buffer(u, RECOMMENDED_RMEM // 2))
     got = {"KINECT_RGB": [], "KINECT_DEPTH": [], "KINECT_POINTS": []}
     types = {"KINECT_RGB": lcmtypes.image_t, "KINECT_DEPTH": lcmtypes.depth_image_t, "KINECT_POINTS": lcmtypes.point_cloud_t}
     for channel in got:
@@ -175,6 +180,7 @@ def test_kinect_frames_arrive_decodable_and_in_sequence():
     assert mm.dtype == np.uint16 and mm.shape == (d.height, d.width)
     valid = mm[mm > 0]
     assert valid.size > 0.3 * mm.size and 500 < np.median(valid) < 4000  # table and objects; beyond it, no reading
+    assert points, f"no point cloud arrived of {len(rgb)} frames"
     cloud = np.array(points[-1].xyz)
     assert points[-1].frame == "base_link" and cloud.shape[1] == 3
     assert np.percentile(cloud[:, 2], 50) < 0.5  # mostly the table top and what stands on it

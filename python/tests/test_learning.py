@@ -268,6 +268,30 @@ def test_gmr_near_one_of_two_distant_components_is_that_component(rng):
     np.testing.assert_allclose(h.sum(axis=1), 1.0)
 
 
+def test_gmr_support_is_the_demonstrated_region_not_the_per_axis_box(rng):
+    """mahalanobis: the smallest distance to a component (the explicit inverse's); support: 1
+    within the 99.73 % ellipsoid (rt_controller's radius, 4.4791 for a wrench), the Gaussian's
+    decay beyond. Two correlated inputs: a query inside +-3 sigma on each axis but across the
+    correlation is far from the data, and the controller must not act on GMR's answer there."""
+    mus = [rng.normal(size=8), rng.normal(size=8) + 5.0]
+    covs = [random_spd(rng, 8), random_spd(rng, 8)]
+    skill = GmrSkill.from_mixture([0.4, 0.6], mus, covs, input_dim=6)
+    assert skill.support_radius() == pytest.approx(4.4791, abs=1e-4)   # the C++ table's value
+    X = rng.normal(size=(50, 6)) * 4
+    expected = np.min([np.sqrt(np.einsum("ni,ij,nj->n", X - m[:6], np.linalg.inv(S[:6, :6]), X - m[:6]))
+                       for m, S in zip(mus, covs)], axis=0)
+    np.testing.assert_allclose(skill.mahalanobis(X), expected, rtol=1e-9)
+    r = skill.support_radius()
+    np.testing.assert_allclose(skill.support(X), np.where(expected <= r, 1.0, np.exp(-0.5 * (expected ** 2 - r * r))),
+                               rtol=1e-9, atol=1e-300)
+    assert skill.support(mus[1][:6]) == 1.0
+    S = np.array([[1.0, 0.995, 0.0], [0.995, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    pair = GmrSkill.from_mixture([1.0], [np.zeros(3)], [S], input_dim=2)
+    assert pair.support([1.5, 1.5]) == 1.0
+    assert pair.mahalanobis([1.5, -1.5]) == pytest.approx(30.0)
+    assert pair.support([1.5, -1.5]) < 1e-100
+
+
 def test_gmr_fit_learns_a_linear_policy(rng):
     A, b = rng.normal(size=(2, 3)), rng.normal(size=2)
     X = rng.normal(size=(3000, 3))

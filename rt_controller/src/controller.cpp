@@ -507,6 +507,13 @@ void Controller::run_cartesian(double dt, double t) noexcept {
       Vector6 query;
       for (int i = 0; i < 6; ++i) query[i] = std::clamp(skill_wrench_[i], skill_.input_low(i), skill_.input_high(i));
       if (skill_.predict(query.data(), corrective.data()) != Status::kOk) corrective.setZero();
+      // The box is per axis: a wrench inside it can still be a combination no demonstration
+      // showed (resting on the entrance face: the bottom's axial force with a wall's moments), and
+      // there GMR answers with one component's regression far from its data — a correction that,
+      // integrated into the held pose, walked the peg 23-38 mm sideways. The correction counts
+      // only as far as the measured wrench lies in the demonstrated region (GmrModel::support);
+      // outside it the push alone acts.
+      corrective *= skill_.support(skill_wrench_.data());
     } else if (skill_kind_ == SkillKind::kPoseToForce && force_axes_[2]) {
       // The pressing force the model gives at the TCP's place on the work (clamped onto the area
       // it was learned on); the command's own reference where it cannot be evaluated.

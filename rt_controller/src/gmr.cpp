@@ -20,6 +20,11 @@ constexpr double kSymmetryTolerance = 1e-9;  // relative to the largest |entry|
 // Smallest accepted ratio of the Cholesky diagonal of S_xx (~ 1/sqrt(condition)); below it the
 // inverse is noise and the responsibilities are meaningless.
 constexpr double kMinCholeskyRatio = 1e-7;
+// sqrt(chi-square quantile at 0.9973002 = P(|z| <= 3)) for 1 .. 15 degrees of freedom
+// (scipy.stats.chi2.ppf; python/workcell/learning/gmr.py computes the same radius).
+constexpr std::array<double, GmrModel::kMaxDim - 1> kSupportRadius = {
+    3.0, 3.4394, 3.7625, 4.0313, 4.2668, 4.4791, 4.6740, 4.8554,
+    5.0256, 5.1866, 5.3398, 5.4861, 5.6265, 5.7615, 5.8919};
 
 [[noreturn]] void fail(const std::string& what) {
   throw std::invalid_argument("GmrModel::configure: " + what);
@@ -131,6 +136,31 @@ void GmrModel::configure(const workcell::skill_model_t& m) {
     }
   }
   configure(K, m.input_dim, m.output_dim, m.weights.data(), mu.data(), cov.data());
+}
+
+double GmrModel::mahalanobis(const double* x) const noexcept {
+  if (num_components_ == 0) return std::numeric_limits<double>::infinity();
+  const Eigen::Map<const Eigen::VectorXd> xm(x, input_dim_);
+  if (!xm.allFinite()) return std::numeric_limits<double>::infinity();
+  double best = std::numeric_limits<double>::infinity();
+  for (int k = 0; k < num_components_; ++k) {
+    const Component& c = components_[k];
+    const Vec diff = xm - c.mu_x;  // into the fixed-capacity vector first: no heap temporary
+    const Vec z = c.l_inv.triangularView<Eigen::Lower>() * diff;
+    best = std::min(best, z.squaredNorm());
+  }
+  return std::sqrt(best);
+}
+
+double GmrModel::support_radius() const noexcept {
+  return input_dim_ >= 1 ? kSupportRadius[input_dim_ - 1] : 0.0;
+}
+
+double GmrModel::support(const double* x) const noexcept {
+  const double d = mahalanobis(x);
+  if (!std::isfinite(d)) return 0.0;
+  const double r = support_radius();
+  return d <= r ? 1.0 : std::exp(-0.5 * (d * d - r * r));
 }
 
 Status GmrModel::predict(const double* x, double* y) const noexcept {

@@ -46,6 +46,21 @@ class GmrModel {
   double input_low(int i) const { return input_low_[i]; }
   double input_high(int i) const { return input_high_[i]; }
 
+  // How far x lies from the data the mixture was learned on: the smallest Mahalanobis distance
+  // of x to a component's input Gaussian, in that component's standard deviations. +inf for a
+  // non-finite x or no model. The box above is per axis; a wrench can be inside it on every axis
+  // and still be a combination the demonstrations never showed (e.g. a peg pushing 5 N onto the
+  // entrance face with the moment of its rim: axial force as at the bottom, moments as at a wall).
+  double mahalanobis(const double* x) const noexcept;
+  // The radius of the mixture's support, in Mahalanobis distance: the ellipsoid of a component
+  // that holds 99.73 % of it in input_dim dimensions (what +-3 sigma holds in one dimension, the
+  // box above). sqrt of the chi-square quantile, tabulated for 1..kMaxDim - 1 inputs.
+  double support_radius() const noexcept;
+  // How much of GMR's answer at x is backed by demonstrations: 1 within support_radius() of some
+  // component, beyond it the Gaussian's own decay relative to that boundary, exp(-(d^2 - r^2) / 2),
+  // so the answer fades out smoothly instead of being extrapolated; 0 for a non-finite x or no model.
+  double support(const double* x) const noexcept;
+
   bool configured() const { return num_components_ > 0; }
   int num_components() const { return num_components_; }  // components with weight > 0
   int input_dim() const { return input_dim_; }

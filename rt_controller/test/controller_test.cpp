@@ -260,6 +260,51 @@ TEST_F(ControllerCycle, PoseToForceModelSetsTheToolZForceReferenceFromTheTcpPosi
   EXPECT_GT((tcp_of_reference() - p3).dot(z), 0.5 * 0.2 * gain * 10.0);  // still the 15.6 N model
 }
 
+// The wrench -> twist skill corrects only where its demonstrations were. One Gaussian over the
+// wrench at the TCP (tool axes) and the twist: fx and fy strongly correlated (1 N each, rho 0.995),
+// the moments and fz broad, and a constant corrective vy of 5 mm/s. A wrench along that
+// correlation is demonstrated: the held pose walks along tool y at 5 mm/s. fx = -fy = 1.5 N is
+// inside the per-axis input box (+-3 N) but 30 standard deviations from the data (the peg on the
+// entrance face: every axis seen, the combination never): no correction, the pose stays.
+TEST_F(ControllerCycle, SkillCorrectsOnlyWithinTheDemonstratedWrenches) {
+  skill_model_t m{};
+  m.name = "peg_in_hole";
+  m.frame = "tool";
+  m.num_components = 1, m.input_dim = 6, m.output_dim = 6, m.dim = 12;
+  m.variable_names = {"fx", "fy", "fz", "tx", "ty", "tz", "vx", "vy", "vz", "wx", "wy", "wz"};
+  m.weights = {1.0};
+  m.means = {std::vector<double>(12, 0.0)};
+  m.means[0][7] = 0.005;
+  std::vector<std::vector<double>> S(12, std::vector<double>(12, 0.0));
+  for (int i = 0; i < 12; ++i) S[i][i] = i < 6 ? 100.0 : 1e-6;
+  S[0][0] = S[1][1] = 1.0;
+  S[0][1] = S[1][0] = 0.995;
+  m.covariances = {S};
+  ASSERT_TRUE(controller_.set_skill_model(m)) << report_.rejection;
+
+  auto sideways_after = [&](double fx, double fy) {
+    controller_command_t c = command(controller_command_t::MODE_HYBRID_FORCE);
+    c.force_axes[2] = true;
+    c.force_reference[2] = 0.0;  // nothing applied, nothing asked: tool z stays too
+    EXPECT_TRUE(controller_.submit(c)) << report_.rejection;
+    const Eigen::Isometry3d before = reference_pose();
+    for (int k = 0; k < 500; ++k) {
+      wrench_t w{};
+      w.frame = "ft_sensor";
+      w.force[0] = fx, w.force[1] = fy;  // the sensor's axes are the tool's (URDF)
+      w.utime = status_.utime;
+      controller_.set_wrench(w);
+      run(1);
+    }
+    return (reference_pose().translation() - before.translation()).dot(before.linear().col(1));
+  };
+  run(50);
+  const double demonstrated = sideways_after(1.0, 1.0);
+  EXPECT_NEAR(demonstrated, 0.5 * 0.005, 0.1 * 0.5 * 0.005);   // 0.5 s at 5 mm/s (less the filter's lag)
+  const double never_shown = sideways_after(1.5, -1.5);
+  EXPECT_LT(std::abs(never_shown), 0.02 * demonstrated);          // only while the filtered wrench passed near 0
+}
+
 // A status the controller cannot read: it commands nothing (servo off, zero torque, brakes on),
 // says why, and leaves the stop to the amplifier's watchdog; a good status brings it back.
 TEST_F(ControllerCycle, UnreadableAmplifierStatusCommandsNothingAndSaysWhy) {

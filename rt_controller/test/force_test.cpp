@@ -726,6 +726,59 @@ TEST(Gmr, InputBoundsCoverThreeSigmaOfEveryComponent) {
   EXPECT_DOUBLE_EQ(g.input_high(0), 1.0 + 3.0 * 0.5);
 }
 
+// The smallest Mahalanobis distance to a component's input Gaussian (as the direct formula with the
+// explicit inverse gives it) and the support: 1 within the 99.73 % ellipsoid, exp(-(d^2 - r^2)/2)
+// beyond, 0 for what cannot be evaluated.
+TEST(Gmr, MahalanobisAndSupportSayHowFarAQueryIsFromTheData) {
+  const RawModel m = random_model(5, 6, 6, 11);
+  GmrModel g;
+  configure(g, m);
+  EXPECT_DOUBLE_EQ(g.support_radius(), 4.4791);  // sqrt(chi2.ppf(0.9973, 6))
+  std::mt19937 rng(12);
+  std::normal_distribution<double> n(0.0, 1.0);
+  for (int trial = 0; trial < 30; ++trial) {
+    std::vector<double> x(6);
+    for (int i = 0; i < 6; ++i) x[i] = m.means[(trial % 5) * 12 + i] + (0.5 + trial / 5) * n(rng);
+    double best = std::numeric_limits<double>::infinity();
+    for (int k = 0; k < m.K; ++k) {
+      Eigen::MatrixXd Sxx(6, 6);
+      Eigen::VectorXd d(6);
+      for (int i = 0; i < 6; ++i) {
+        d[i] = x[i] - m.means[k * 12 + i];
+        for (int j = 0; j < 6; ++j) Sxx(i, j) = m.covs[(k * 12 + i) * 12 + j];
+      }
+      best = std::min(best, std::sqrt(d.dot(Sxx.inverse() * d)));
+    }
+    EXPECT_NEAR(g.mahalanobis(x.data()), best, 1e-9 * best);
+    const double r = g.support_radius();
+    const double expected = best <= r ? 1.0 : std::exp(-0.5 * (best * best - r * r));
+    EXPECT_NEAR(g.support(x.data()), expected, 1e-9);
+  }
+  // At a component's mean: fully supported; far away: none.
+  EXPECT_EQ(g.support(&m.means[0]), 1.0);
+  const std::vector<double> far(6, 300.0);
+  EXPECT_EQ(g.support(far.data()), 0.0);
+  std::vector<double> nan(6, 0.0);
+  nan[2] = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(g.support(nan.data()), 0.0);
+  GmrModel empty;
+  EXPECT_EQ(empty.support(far.data()), 0.0);
+
+  // Inside the per-axis box on every axis, yet far from the data: two correlated inputs.
+  const double w = 1.0, mu[3] = {0.0, 0.0, 0.0};
+  const double S[9] = {1.0, 0.995, 0.0, 0.995, 1.0, 0.0, 0.0, 0.0, 1.0};
+  GmrModel c;
+  c.configure(1, 2, 1, &w, mu, S);
+  const double along[2] = {1.5, 1.5}, across[2] = {1.5, -1.5};
+  EXPECT_LT(along[0], c.input_high(0));
+  EXPECT_GT(across[1], c.input_low(1));
+  EXPECT_EQ(c.support(along), 1.0);
+  EXPECT_NEAR(c.mahalanobis(across), 30.0, 1e-9);
+  EXPECT_LT(c.support(across), 1e-100);
+  const long allocations = allocations_during([&] { EXPECT_GT(c.mahalanobis(along), 0.0); });
+  EXPECT_EQ(allocations, 0);
+}
+
 // The C++ half of the skill model round trip file -> LCM -> controller (test/test_reproduction.py):
 // with WORKCELL_GMR_ROUNDTRIP=DIR, DIR/model.lcm is a skill_model_t exactly as it was received on
 // SKILL_MODEL, DIR/queries.f64 N x input_dim doubles (native byte order); the outputs of

@@ -229,6 +229,34 @@ class GmrSkill:
         y = np.einsum("nk,nki->ni", h, conditional)
         return y[0] if single else y
 
+    # ---- where the model is backed by data
+
+    def support_radius(self) -> float:
+        """The radius of the mixture's support in Mahalanobis distance: the ellipsoid that holds
+        99.73 % of a component in input_dim dimensions (what +-3 sigma holds in one), as
+        rt_controller's GmrModel::support_radius."""
+        from scipy.stats import chi2, norm
+        if not self.fitted():
+            raise ValueError("the skill model is not fitted: call fit() or from_mixture() first")
+        return float(np.sqrt(chi2.ppf(norm.cdf(3.0) - norm.cdf(-3.0), self.input_dim_)))
+
+    def mahalanobis(self, X) -> np.ndarray:
+        """The smallest Mahalanobis distance of each perception to a component's input Gaussian:
+        how far it lies from the data the mixture was learned on. (N,) for X (N, dx); a float for one x."""
+        single = np.ndim(X) == 1
+        X = self._check_queries(X)
+        z = np.einsum("kij,nkj->nki", self._l_inv, X[:, None, :] - self._mu_x[None])
+        d = np.sqrt(np.einsum("nki,nki->nk", z, z).min(axis=1))
+        return float(d[0]) if single else d
+
+    def support(self, X) -> np.ndarray:
+        """How much of the policy at each perception is backed by demonstrations: 1 within
+        support_radius() of some component, exp(-(d^2 - r^2) / 2) beyond. rt_controller weighs the
+        corrective twist of a wrench -> twist skill by it (the push alone acts where it is 0)."""
+        d = self.mahalanobis(X)
+        r = self.support_radius()
+        return np.where(d <= r, 1.0, np.exp(-0.5 * (np.square(d) - r * r)))
+
     def _check_queries(self, X) -> np.ndarray:
         if not self.fitted():
             raise ValueError("the skill model is not fitted: call fit() or from_mixture() first")

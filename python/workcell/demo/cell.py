@@ -1,44 +1,22 @@
-"""The main demo (`tools/workcell demo`): what the stack can do today, done for real.
-
-What the demo does:
+"""The demo's first part: the cell itself — the robot model, the controller's modes and safety
+(thesis chapters 2 and 3.3's F/T identification).
 
 1. loads the FANUC LR Mate 200iD/7L model (URDF + drive train + collision capsules);
 2. plans a straight-line tool move above a table by analytic IK (nearest branch at each sample),
    checks joint position and speed limits, the motor torques of eqs. (2.3)-(2.4) against the
    amplifier limits, and the clearance between the robot's capsules and obstacles;
 3. launches the cell from launch/demo.yaml — lcm-logger, rt_controller, sim_bridge (lockstep) and
-   the scripted scenario `workcell.demo_scenario` — which holds the arm, drives it to the path and
+   the scripted scenario `workcell.demo.scenario` — which holds the arm, drives it to the path and
    along it as a timed joint trajectory, reads the F/T sensor, homes the gripper, sends a NaN
-   command that must be refused, and identifies the tool's payload with ft_calibrate;
+   command that must be refused, and identifies the tool's payload with ft_calibrate (into
+   RUN_DIR/payload.yaml, which the lead-through part reuses);
 4. reads the log back (every DSA_STATUS tick present, in order) and plots joint positions and the
-   F/T force into PNGs next to it;
-5. closes the planning loop from launch/demo_planning.yaml — rt_controller, sim_bridge with the
-   kinect_obstacles scene (lockstep), perception, the planner process and the executor
-   (`workcell.planning.execute`): perception finds the pink box and the black cylinder in the
-   Kinect's images, the planner plans the five segments of the Fig. 7.8 scenario around them,
-   rt_controller executes each, and the executor measures the motion against the scene's true
-   geometry.
-
-It prints a summary table — what ran, the figures, where the log and plots are — and exits 0
-only when every step met its figure. Learning in the emulator and grasping do not exist yet; the
-demo says so.
+   F/T force into PNGs next to it.
 """
-import argparse
-import datetime
-import json
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 
-import workcell
 from workcell import _core
-
-DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
-ROOT = Path(__file__).resolve().parents[2]
-NOT_YET = "learning (RLTT) in the emulator (learn, reproduce, trials), grasping (CPD)"
+from workcell.demo.part import launch
 
 
 def straight_line(start, goal, duration, rate):
@@ -137,31 +115,9 @@ def _line_poses():
     return start, goal
 
 
-def run_cell(lcm_url, run_dir, linger):
-    """Step 3: launch/demo.yaml — the processes, the scenario, the logger. Returns (rows, exit code)."""
-    results = run_dir / "results.json"
-    command = [sys.executable, "-m", "workcell.launch", str(ROOT / "launch" / "demo.yaml"), "--lcm-url", lcm_url,
-               "--set", f"run_dir={run_dir}", "--set", f"linger={linger}", "--timeout", str(300 + linger)]
-    print(f"\n$ {' '.join(command[1:])}", flush=True)
-    code = subprocess.call(command, env=dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR))
-    rows = []
-    if results.exists():
-        rows = [tuple(r) for r in json.loads(results.read_text())]
-    rows.append(("launch: every process ended cleanly", f"exit {code}", "exit 0", code == 0))
-    return rows
-
-
-def run_planning_cell(lcm_url, run_dir):
-    """Step 5: launch/demo_planning.yaml, the closed loop Kinect -> perception -> planner ->
-    rt_controller -> emulator. Returns the executor's rows and the launch's."""
-    results = run_dir / "planning_results.json"
-    command = [sys.executable, "-m", "workcell.launch", str(ROOT / "launch" / "demo_planning.yaml"),
-               "--lcm-url", lcm_url, "--set", f"run_dir={run_dir}", "--timeout", "120"]
-    print(f"\n$ {' '.join(command[1:])}", flush=True)
-    code = subprocess.call(command, env=dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR))
-    rows = [tuple(r) for r in json.loads(results.read_text())] if results.exists() else []
-    rows.append(("launch (planning): every process ended cleanly", f"exit {code}", "exit 0", code == 0))
-    return rows
+def run_cell(ctx):
+    """Step 3: launch/demo.yaml — the processes, the scenario, the logger."""
+    return launch(ctx, "demo.yaml", ctx.run_dir / "results.json", "cell", 300 + ctx.linger, linger=ctx.linger)
 
 
 def check_log(run_dir):
@@ -195,49 +151,14 @@ def check_log(run_dir):
     return rows, log, plots
 
 
-def run(lcm_url, linger=0.0, logs_dir=None):
-    robot = _core.Robot()
-    m = robot.model
-    print(f"workcell demo: robot '{m.name}', {m.dof} joints, tool frame '{m.tool_frame}'")
-    print(f"  not built yet: {NOT_YET}; the first path below comes from IK, the planning step's from the planner.")
-    rows = offline_checks(robot)
-    log, plots = None, []
-    if all(r[3] for r in rows):
-        run_dir = Path(logs_dir or ROOT / "logs") / f"demo-{datetime.datetime.now():%Y%m%d-%H%M%S}"
-        run_dir.mkdir(parents=True, exist_ok=True)
-        rows += run_cell(lcm_url, run_dir, linger)
-        log_rows, log, plots = check_log(run_dir)
-        rows += log_rows
-        rows += run_planning_cell(lcm_url, run_dir)
-    print("\nran: lcm-logger, rt_controller, sim_bridge (lockstep), demo_scenario, ft_calibrate; then rt_controller, "
-          "sim_bridge (kinect_obstacles, lockstep), perception, planner, executor")
-    print(f"not there yet: {NOT_YET}")
+def run(ctx):
+    """The part's rows: the offline checks, then the cell, its log and plots."""
+    rows = offline_checks(ctx.robot)
+    if not all(r[3] for r in rows):
+        return rows
+    rows += run_cell(ctx)
+    log_rows, log, plots = check_log(ctx.run_dir)
     if log:
-        print(f"log: {log}   (tools/workcell replay {log}; tools/workcell plot {log} CHANNEL FIELD)")
-        print(f"plots: {', '.join(str(p) for p in plots)}")
-    return _report(rows)
-
-
-def _report(rows):
-    width = max(len(r[0]) for r in rows)
-    print(f"{'step'.ljust(width)}  {'measured':>26}  {'goal':>22}  ok")
-    for step, figure, goal, ok in rows:
-        print(f"{step.ljust(width)}  {figure:>26}  {goal:>22}  {'yes' if ok else 'NO'}")
-    failed = [r[0] for r in rows if not r[3]]
-    print("\nall steps met their figures" if not failed else f"\nFAILED: {', '.join(failed)}")
-    return 0 if not failed else 1
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--lcm-url", default=os.environ.get("LCM_DEFAULT_URL") or DEFAULT_LCM_URL,
-                        help="LCM URL (default: $LCM_DEFAULT_URL, else %(default)s)")
-    parser.add_argument("--linger", type=float, default=0.0, metavar="S",
-                        help="keep the cell running S more seconds at the end, to watch it in lcm-spy")
-    parser.add_argument("--logs", metavar="DIR", help="folder for the run's log and plots (default: logs/)")
-    args = parser.parse_args(argv)
-    return run(args.lcm_url, args.linger, args.logs)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+        ctx.notes.append(f"log: {log}   (tools/workcell replay {log}; tools/workcell plot {log} CHANNEL FIELD)")
+        ctx.notes.append(f"plots: {', '.join(str(p) for p in plots)}")
+    return rows + log_rows

@@ -3,7 +3,7 @@
 `tools/workcell demo` starts it from launch/demo.yaml after sim_bridge and rt_controller, with
 lcm-logger recording everything. Run alone against any running cell (lockstep or real time):
 
-    .venv/bin/python -m workcell.demo_scenario --results results.json [--lcm-url URL]
+    .venv/bin/python -m workcell.demo.scenario --results results.json [--lcm-url URL]
 
 It waits on the node clock, which follows SIM_CLOCK, so in lockstep every figure is the same on
 every run. Each step is one row (step, measured, goal, ok) in the JSON results file; the exit code
@@ -11,7 +11,6 @@ is 0 only when every step met its goal. With --linger S the cell is held S more 
 time to look at it in lcm-spy.
 """
 import argparse
-import json
 import math
 import os
 import subprocess
@@ -21,7 +20,8 @@ import numpy as np
 
 import workcell
 from workcell import _core, lcmtypes
-from workcell.demo import plan_straight_tool_path
+from workcell.demo.cell import plan_straight_tool_path
+from workcell.demo.part import write_rows
 from workcell.node import Node, add_node_arguments
 
 CMD = lcmtypes.controller_command_t
@@ -177,8 +177,7 @@ def main(argv=None):
         for row in run_steps(cell, lcm_url):
             rows.append(row)
             print(f"{row[0]}: {row[1]} (goal {row[2]}) {'ok' if row[3] else 'NOT MET'}", flush=True)
-            with open(args.results, "w") as f:  # after every step: nothing measured is lost
-                json.dump([list(r[:3]) + [bool(r[3])] for r in rows], f, indent=1)
+            write_rows(args.results, rows)  # after every step: nothing measured is lost
             if node.stop_requested:
                 break
         if args.linger > 0 and not node.stop_requested:

@@ -1,0 +1,112 @@
+"""The main demo (`tools/workcell demo`): every capability of the stack, done for real in the
+emulator, one part per thesis chapter, ending with one table of figures.
+
+    python -m workcell.demo [--only PART[,PART...]] [--quick] [--linger S] [--logs DIR] [--lcm-url URL]
+
+The parts, in order (each a module of this package; `--only` takes their names):
+
+* cell         the robot model, the controller's modes and safety, F/T identification (ch. 2-3)
+* lead_through lead-through with the chapter-4 collision filter on a Table 4.1 scenario (ch. 4)
+* learning     demonstrations through the emulated device, the skill learned, insertions (ch. 5)
+* grasping     templates taught, one object per category perceived, classified, grasped, lifted (ch. 6)
+* planning     the closed planning loop of Fig. 7.10 around perceived obstacles (ch. 7)
+
+Every part runs its processes on the demo's LCM URL and writes into one run folder
+(logs/demo-<time>/ by default). `--quick` runs each part at its smallest size that still measures
+its figures, and leaves out the parts that cannot be made quick. The exit code is 0 only when
+every row of every part that ran met its figure.
+"""
+import argparse
+import datetime
+import os
+import sys
+import time
+from pathlib import Path
+
+from workcell.bus import DEFAULT_LCM_URL
+from workcell.demo import cell, grasping, lead_through, learning, planning
+from workcell.demo.part import ROOT, Context, Part
+
+PARTS = [
+    Part("cell", "ch. 2-3: model, controller modes, safety, F/T identification", cell.run,
+         "lcm-logger, rt_controller, sim_bridge (empty_cell, lockstep), demo.scenario, ft_calibrate"),
+    Part("lead_through", "ch. 4: lead-through with the collision filter (Table 4.1 scenario I)", lead_through.run,
+         "ft_calibrate (unless the cell part ran), 3 x rt_controller + sim_bridge (cylinders_scenario_1, lockstep) "
+         "with the filter relaxed (4.11), equality (4.9), disabled; the scripted operator"),
+    Part("learning", "ch. 5: demonstrations, the skill learned (RLTT), insertions reproduced", learning.run,
+         "demonstrate (lcm-logger, demonstrator, sim_bridge demonstration); learn (DTW, SVM, GMR); ft_calibrate; "
+         "per trial rt_controller + sim_bridge (peg_hole, lockstep)"),
+    Part("grasping", "ch. 6: templates taught; objects perceived, classified, grasped and lifted", grasping.run,
+         "per template view and per object sim_bridge (grasping table, lockstep), rt_controller and perception_pcl "
+         "on a private LCM URL; CPD classification, transfer and orientation search in the demo"),
+    Part("planning", "ch. 7: the closed planning loop (Fig. 7.8 scenario, Kinect obstacles)", planning.run,
+         "rt_controller, sim_bridge (kinect_obstacles, lockstep), perception, planner, executor"),
+]
+PART_NAMES = [p.name for p in PARTS]
+
+
+def select(only, quick):
+    """The parts to run, in the demo's order; raises ValueError naming an unknown part."""
+    if only:
+        wanted = [name.strip() for name in only.split(",") if name.strip()]
+        unknown = [name for name in wanted if name not in PART_NAMES]
+        if unknown:
+            raise ValueError(f"unknown part(s) {', '.join(unknown)}; the parts are {', '.join(PART_NAMES)}")
+        return [p for p in PARTS if p.name in wanted]
+    return [p for p in PARTS if p.in_quick or not quick]
+
+
+def run(parts, ctx):
+    """Run the parts one after another; returns [(part, rows, seconds)]."""
+    m = ctx.robot.model
+    print(f"workcell demo: robot '{m.name}', {m.dof} joints, tool frame '{m.tool_frame}'; "
+          f"parts: {', '.join(p.name for p in parts)}{' (quick)' if ctx.quick else ''}; run folder {ctx.run_dir}")
+    done = []
+    for part in parts:
+        print(f"\n=== {part.name}: {part.chapter}", flush=True)
+        start = time.monotonic()
+        try:
+            rows = part.run(ctx)
+        except Exception as e:  # a part's bug must not hide the other parts' figures
+            rows = [(f"{part.name}: ran to the end", f"{type(e).__name__}: {e}"[:60], "no error", False)]
+        done.append((part, rows or [(f"{part.name}: measured something", "no rows", "rows", False)],
+                     time.monotonic() - start))
+    return done
+
+
+def report(done, ctx):
+    """The one table of the run, part by part; returns the exit code."""
+    rows = [r for _, part_rows, _ in done for r in part_rows]
+    width = max(len(r[0]) for r in rows)
+    print(f"\n{'step'.ljust(width)}  {'measured':>26}  {'goal':>22}  ok")
+    for part, part_rows, seconds in done:
+        print(f"-- {part.name}: {part.chapter} ({seconds:.0f} s)")
+        for step, figure, goal, ok in part_rows:
+            print(f"{step.ljust(width)}  {figure:>26}  {goal:>22}  {'yes' if ok else 'NO'}")
+    print("\nran: " + "; ".join(f"{part.name}: {part.ran}" for part, _, _ in done))
+    for note in ctx.notes:
+        print(note)
+    failed = [r[0] for r in rows if not r[3]]
+    total = sum(seconds for _, _, seconds in done)
+    print(f"\nall steps met their figures ({total:.0f} s)" if not failed else f"\nFAILED: {', '.join(failed)}")
+    return 0 if not failed else 1
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--only", metavar="PART[,PART]", help=f"run only these parts ({', '.join(PART_NAMES)})")
+    parser.add_argument("--quick", action="store_true", help="the fastest subset: each part at its smallest size")
+    parser.add_argument("--lcm-url", default=os.environ.get("LCM_DEFAULT_URL") or DEFAULT_LCM_URL,
+                        help="LCM URL (default: $LCM_DEFAULT_URL, else %(default)s)")
+    parser.add_argument("--linger", type=float, default=0.0, metavar="S",
+                        help="keep the first cell running S more seconds at the end, to watch it in lcm-spy")
+    parser.add_argument("--logs", metavar="DIR", help="folder for the run's folder (default: logs/)")
+    args = parser.parse_args(argv)
+    try:
+        parts = select(args.only, args.quick)
+    except ValueError as e:
+        parser.error(str(e))
+    run_dir = Path(args.logs or ROOT / "logs") / f"demo-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    ctx = Context(args.lcm_url, run_dir, quick=args.quick, linger=args.linger)
+    return report(run(parts, ctx), ctx)

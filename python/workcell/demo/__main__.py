@@ -1,0 +1,5 @@
+import sys
+
+from workcell.demo import main
+
+sys.exit(main())

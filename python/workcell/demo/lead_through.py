@@ -1,0 +1,280 @@
+"""The demo's lead_through part (thesis chapter 4): lead-through with the collision filter on the
+Table 4.1 scenario I (sim_bridge scene `cylinders_scenario_1`: a 70 mm bar low across the front of
+the robot, published on OBSTACLES as known geometry).
+
+A scripted operator pushes the handle (OPERATOR_WRENCH, 5 N straight down onto the bar: 3 N beyond
+the deadband, 0.21 m/s through the damping gain 0.07 m/(N s) of section 4.4) for 1.5 s, then
+pulls it back up; rt_controller runs MODE_LEAD_THROUGH with the identified payload, so the tool's
+weight is not taken for a push. The same push runs three times, each a fresh cell (rt_controller +
+sim_bridge in lockstep paced at real time, as test/test_rt_controller.py's
+`_lead_through_past_the_cylinder`, whose sequence this follows):
+
+1. the shipped filter, relaxed (4.11) with the velocity composition (4.12)-(4.13): the robot
+   follows the operator, keeps a clearance > 0 (CONTROLLER_STATUS.clearance), the filter acts on
+   the push, and pulled away it follows at the designed speed without the filter acting (section
+   4.4's second trigger condition: the lead velocity points away from the obstacle);
+2. the equality version (4.9)-(4.10): also no contact, but it takes more of the operator's
+   velocity away (the integral of |dV| = |V_cmd - V_lead| over the push is larger);
+3. the filter disabled: the same push takes the arm into the bar. The controller computes no
+   clearance then, so it is computed here the controller's way — the robot's capsules against the
+   OBSTACLES geometry (a cylinder as its capsule), at the measured joints.
+
+The payload: RUN_DIR/payload.yaml of the cell part if it is there, else ft_calibrate here (in the
+scene without its bar). Everything goes into RUN_DIR/lead_through/.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from workcell.demo.part import Row
+from workcell.demo.scenario import TOOL_MASS_KG
+
+SCENE = "cylinders_scenario_1"
+PUSH_FORCE = (0.0, 0.0, -5.0)   # N at the handle: down onto the bar (the test's scenario I)
+PUSH_S, TURN_S, PULL_S = 1.5, 0.5, 0.4  # the push; the lead velocity turning round; the pull measured
+SPEED_TOLERANCE = 0.05          # the designed admittance within 5 % (docs/rt_controller.md)
+FULL_SPEED_AFTER_S = 0.3        # s: the lead velocity at full speed (0.21 m/s at 1 m/s^2 takes 0.21 s)
+NEAR_BAR = 0.02                 # m: the free push measured while the arm is farther from the bar
+VARIANTS = {  # name: (collision_filter.enabled, .relaxed)
+    "relaxed": (True, True),
+    "equality": (True, False),
+    "disabled": (False, True),
+}
+
+
+def designed_speed(config: dict, force) -> float:
+    """The lead-through speed (m/s) the compliance (3.13) gives a steady push `force` (N): the
+    linear damping gain times the force beyond the deadband."""
+    lt = config["lead_through"]
+    beyond = max(0.0, float(np.linalg.norm(force)) - lt["force_deadband"])
+    return lt["linear_damping"] * beyond
+
+
+def lead_config(base: dict, payload: Path, enabled: bool, relaxed: bool) -> dict:
+    """The controller configuration `base` with the payload file and the collision filter set."""
+    doc = yaml.safe_load(yaml.safe_dump(base))  # a deep copy
+    doc["payload_file"] = str(payload)
+    doc.setdefault("collision_filter", {}).update(enabled=enabled, relaxed=relaxed)
+    return doc
+
+
+def integral_of(utime_us, values) -> float:
+    """The time integral (trapezoids) of values sampled at utime_us (microseconds)."""
+    t = np.asarray(utime_us, float) * 1e-6
+    v = np.asarray(values, float)
+    return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(t))) if len(t) > 1 else 0.0
+
+
+def mean_speed_along(utime_us, positions, direction) -> float:
+    """The mean speed (m/s) of a point along `direction` between the first and last sample."""
+    p = np.asarray(positions, float)
+    t = np.asarray(utime_us, float) * 1e-6
+    u = np.asarray(direction, float) / np.linalg.norm(direction)
+    return float((p[-1] - p[0]) @ u / (t[-1] - t[0]))
+
+
+def obstacles_from_message(msg) -> list:
+    """The OBSTACLES list as rt_controller reads it: a cylinder is its enclosing capsule
+    (conservative), spheres, boxes and planes as they are; malformed entries are dropped."""
+    from workcell import _core
+    out = []
+    for o in msg.obstacles:
+        w, x, y, z = o.pose.orientation
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        if not n > 0.5:
+            continue
+        w, x, y, z = w / n, x / n, y / n, z / n
+        T = np.eye(4)
+        T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+        T[:3, 3] = o.pose.position
+        try:
+            if o.shape in (o.SHAPE_CAPSULE, o.SHAPE_CYLINDER):
+                out.append(_core.Obstacle.capsule(T, o.half_length, o.radius))
+            elif o.shape == o.SHAPE_SPHERE:
+                out.append(_core.Obstacle.sphere(T[:3, 3], o.radius))
+            elif o.shape == o.SHAPE_BOX:
+                out.append(_core.Obstacle.box(T, list(o.half_extents)))
+            elif o.shape == o.SHAPE_PLANE:
+                out.append(_core.Obstacle.plane(T))
+        except ValueError:
+            continue
+    return out
+
+
+def min_clearance(robot, joints, obstacles) -> float:
+    """The smallest distance (m) between the robot's capsules and the obstacles over the joint rows."""
+    return min(r.distance for q in joints for r in robot.distances(np.asarray(q, float), obstacles))
+
+
+# ---- one lead-through run --------------------------------------------------------------------------
+
+class Run:
+    """What one run recorded: the statuses of the push and of the pull, the obstacles seen."""
+
+    def __init__(self):
+        self.push, self.pull, self.obstacles, self.error = [], [], None, None
+
+
+def lead_through_run(config: dict, workdir: Path) -> Run:
+    """One cell (the scene, rt_controller with `config`), the operator's push and pull; never
+    raises for what the cell did (a process that died is Run.error)."""
+    from workcell import lcmtypes
+    from workcell.learning import reproduce as rep
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    config_file = workdir / "controller.yaml"
+    config_file.write_text(yaml.safe_dump(config, sort_keys=False))
+    run = Run()
+    sink = [None]  # the list the statuses go to now, or None
+
+    def on_status(_, data):
+        if sink[0] is not None:
+            sink[0].append(lcmtypes.decode(data, lcmtypes.controller_status_t))
+
+    def on_obstacles(_, data):
+        run.obstacles = lcmtypes.decode(data, lcmtypes.obstacle_list_t)
+
+    try:
+        # Paced at real time: the operator's packets then take effect within a tick or two of
+        # being sent; unpaced, the emulator runs tens of ticks ahead meanwhile (the test's reason).
+        with rep.Cell(rep.SCENES / f"{SCENE}.yaml", config_file, workdir, max_speed=1) as cell:
+            cell.bus.subscribe("CONTROLLER_STATUS", on_status)
+            cell.bus.subscribe("OBSTACLES", on_obstacles)
+            cell.wait_ready()
+            cell.run_for(0.7)
+            cell.send(rep.command(mode=lcmtypes.controller_command_t.MODE_LEAD_THROUGH))
+            cell.run_for(0.5)
+            applied = np.zeros(3)
+            for force, seconds, keep, settle in ((PUSH_FORCE, PUSH_S, run.push, 0.0),
+                                                 (tuple(-f for f in PUSH_FORCE), PULL_S, run.pull, TURN_S)):
+                applied = _push(cell, force, applied)
+                cell.run_for(settle)
+                sink[0] = keep
+                cell.run_for(seconds)
+                sink[0] = None
+    except rep.ReproductionError as e:
+        run.error = str(e)
+    return run
+
+
+def _push(cell, force, applied) -> np.ndarray:
+    """Publish the operator's wrench and spin until the emulator applies it (the F/T sensor, which
+    the handle hangs from, shows the change), so that what follows is timed on simulated time from
+    the tick the push began, whatever the packet's wall-clock delay."""
+    from workcell import lcmtypes
+    readings = []
+    sub = cell.bus.subscribe("FT_WRENCH",
+                             lambda _, d: readings.append(np.array(lcmtypes.decode(d, lcmtypes.wrench_t).force)))
+    try:
+        cell.spin(lambda: bool(readings))
+        before = readings[-1]
+        w = lcmtypes.external_wrench_t()
+        w.frame, w.force, w.torque = "handle", list(force), [0.0, 0.0, 0.0]
+        cell.bus.publish("OPERATOR_WRENCH", w.encode())
+        step = 0.5 * np.linalg.norm(np.array(force) - applied)
+        cell.spin(lambda: np.linalg.norm(readings[-1] - before) >= step)
+    finally:
+        cell.bus.unsubscribe(sub)
+    return np.array(force, float)
+
+
+# ---- the part --------------------------------------------------------------------------------------
+
+def payload_file(ctx, workdir: Path) -> tuple[Path, str]:
+    """The identified payload: the cell part's RUN_DIR/payload.yaml, else ft_calibrate now."""
+    from workcell.learning import reproduce as rep
+    shared = Path(ctx.run_dir) / "payload.yaml"
+    if shared.is_file():
+        return shared, "cell part's"
+    return rep.identify_payload(rep.SCENES / f"{SCENE}.yaml", workdir / "payload"), "ft_calibrate here"
+
+
+def run(ctx) -> list[Row]:
+    from workcell import _core
+    from workcell.learning import reproduce as rep
+
+    workdir = Path(ctx.run_dir) / "lead_through"
+    workdir.mkdir(parents=True, exist_ok=True)
+    rows = []
+    try:
+        payload, source = payload_file(ctx, workdir)
+        mass = float(yaml.safe_load(payload.read_text())["mass"])
+    except (rep.ReproductionError, OSError, KeyError, TypeError, ValueError) as e:
+        return [("payload: identified (ft_calibrate)", str(e)[:40], "a payload file", False)]
+    rows.append((f"payload ({source}): mass (kg)", f"{mass:.3f}", f"{TOOL_MASS_KG} +- 2 %",
+                 abs(mass - TOOL_MASS_KG) < 0.02 * TOOL_MASS_KG))
+    base = yaml.safe_load(rep.CONTROLLER_CONFIG.read_text())
+    runs = {}
+    for name, (enabled, relaxed) in VARIANTS.items():
+        began = time.monotonic()
+        runs[name] = lead_through_run(lead_config(base, payload, enabled, relaxed), workdir / name)
+        r = runs[name]
+        print(f"lead_through: {name}: {len(r.push)} + {len(r.pull)} statuses in {time.monotonic() - began:.1f} s"
+              f"{'; ' + r.error if r.error else ''}", flush=True)
+        if r.error or not r.push or not r.pull:
+            rows.append((f"lead-through cell ({name}): ran", (r.error or "no statuses")[:40], "ran", False))
+            return rows
+    return rows + figures(runs, base, _core.Robot())
+
+
+def figures(runs: dict, base: dict, robot) -> list[Row]:
+    """The rows from the three runs (module docstring)."""
+    from workcell import lcmtypes
+    STOPPED = lcmtypes.controller_status_t.STATE_STOPPED
+    rows = []
+    relaxed, equality, disabled = runs["relaxed"], runs["equality"], runs["disabled"]
+    down = np.array(PUSH_FORCE) / np.linalg.norm(PUSH_FORCE)
+    tcp = lambda statuses: [s.tcp_pose.position for s in statuses]
+    utime = lambda statuses: [s.utime for s in statuses]
+
+    # The operator leads: without the filter the push moves the TCP at the designed admittance
+    # (3.13), from when the lead velocity is at full speed (1 m/s^2 ramp) until the bar is near.
+    obstacles = obstacles_from_message(disabled.obstacles) if disabled.obstacles is not None else []
+    want = designed_speed(base, PUSH_FORCE)
+    if obstacles:
+        t0 = disabled.push[0].utime
+        free = [s for s in disabled.push if s.utime - t0 >= FULL_SPEED_AFTER_S * 1e6
+                and min_clearance(robot, [s.joint_position], obstacles) > NEAR_BAR]
+        speed = mean_speed_along(utime(free), tcp(free), down) if len(free) > 1 else math.nan
+        rows.append(("operator push 5 N, no filter: TCP speed (m/s)", f"{speed:.3f}", f"{want:.2f} +- 5 %",
+                     abs(speed - want) < SPEED_TOLERANCE * want))
+    # Pulled away, the filter leaves the operator alone: the designed admittance, undisturbed.
+    speed = mean_speed_along(utime(relaxed.pull), tcp(relaxed.pull), -down)
+    rows.append(("pull away: TCP speed (m/s)", f"{speed:.3f}", f"{want:.2f} +- 5 %",
+                 abs(speed - want) < SPEED_TOLERANCE * want))
+    acted_pull = sum(s.filter_active for s in relaxed.pull)
+    rows.append(("pull away: filter acted (4.4, condition 2)", f"{acted_pull}/{len(relaxed.pull)} statuses",
+                 "0 (not resisted)", acted_pull == 0))
+
+    clearance = min(s.clearance for s in relaxed.push)
+    rows.append(("relaxed (4.11): min clearance, controller (m)", f"{clearance:.3f}", "> 0 (no contact)",
+                 clearance > 0))
+    acted = sum(s.filter_active for s in relaxed.push)
+    rows.append(("relaxed (4.11): filter acted on the push", f"{acted}/{len(relaxed.push)} statuses", "> 0", acted > 0))
+    stopped = [name for name, r in runs.items() if any(s.state == STOPPED for s in r.push + r.pull)]
+    clearance_eq = min(s.clearance for s in equality.push)
+    rows.append(("equality (4.9): min clearance, controller (m)", f"{clearance_eq:.3f}", "> 0 (no contact)",
+                 clearance_eq > 0))
+    resisted = {name: integral_of(utime(r.push), [s.velocity_difference for s in r.push])
+                for name, r in (("relaxed", relaxed), ("equality", equality))}
+    rows.append(("operator's velocity taken, int |dV| dt (m)",
+                 f"{resisted['relaxed']:.3f} (4.11) vs {resisted['equality']:.3f}", "(4.11) < (4.9)",
+                 resisted["relaxed"] < resisted["equality"]))
+    rows.append(("controller: no safety stop in any run", ", ".join(stopped) or "none", "none", not stopped))
+
+    if not obstacles:
+        rows.append(("filter disabled: OBSTACLES received", "none", "the bar", False))
+        return rows
+    # The same geometry computed here for the filtered run too: the two clearances side by side.
+    ours = min_clearance(robot, [s.joint_position for s in relaxed.push], obstacles)
+    off = min_clearance(robot, [s.joint_position for s in disabled.push], obstacles)
+    rows.append(("filter disabled: min clearance, model (m)", f"{off:.3f} (filtered {ours:.3f})",
+                 "<= 0 (hits the bar)", off <= 0.0))
+    return rows

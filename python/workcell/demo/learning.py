@@ -1,0 +1,220 @@
+"""The demo's learning part (thesis chapter 5, remote lead-through teaching): demonstrations, the
+skill learned from them, the skill reproduced by the robot — at a size that fits the demo's two
+minutes.
+
+1. **Demonstrations** (`workcell.demonstration.generate`, what `tools/workcell demonstrate` runs):
+   peg-hole insertions by the scripted, contact-reactive demonstrator through the emulated
+   demonstration device (per demonstration lcm-logger, the demonstrator and sim_bridge free-running
+   the `demonstration` scene, on a private LCM URL), each log checked: complete, its phases the
+   script's, motion capture without gaps, the peg at the bottom of the hole.
+2. **Learning** (`workcell.learning.pipeline`, what `tools/workcell learn insertion` runs): DTW
+   synchronisation (5.1)-(5.6) onto the first demonstration; the SVM action classifier (5.7)-(5.13)
+   trained on the labelled demonstrations and Algorithm 1 on the others, their split points scored
+   against the ground truth read only afterwards; GMM/GMR (5.14)-(5.17) with BIC over the insert
+   segments: contact wrench -> corrective twist, the model rt_controller evaluates. The plots of
+   Figs. 5.10-5.12 go next to the model.
+3. **Reproduction** (`workcell.learning.reproduce`, what `tools/workcell reproduce insertion` runs):
+   the peg's payload identified (ft_calibrate in peg_hole without its block), then insertion trials
+   from random starts like Table 5.2's (tip 2 mm above the entrance, up to 0.2 mm off the axis and
+   1 deg tilted), each a fresh rt_controller + sim_bridge in lockstep with the model on SKILL_MODEL
+   and MODE_HYBRID_FORCE pushing 5 N along the peg.
+
+The size: 5 demonstrations, 3 of them labelled — the set python/tests/test_learn_pipeline.py
+learns from, and the labelled count docs/learning.md gives for the classifier ("with 3 labelled
+demonstrations the split error was ... 5 [samples]") — two decomposed and scored; 12 trials.
+--quick: 3 demonstrations, 2 labelled and 1 decomposed (test/test_reproduction.py's set), and 2
+trials; with 1 labelled the split error was 0.04 s in one pair and 0.61 s in another.
+The push alone (`reproduce --no-skill`) is not run here: it would double the trials. Measured
+separately on this build at the same 12 starts: the push alone 12 of 12; skills from 5 and from
+16 demonstrations 9 of 12 (their correction moved the reference 23-38 mm sideways), from 8 12 of
+12. docs/learning.md's 50 of 50 (against 47 for the push alone) was a skill of 53 demonstrations.
+Everything goes into RUN_DIR/learning/.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from workcell.demo.part import Row
+
+# (insertion demonstrations, of them labelled, insertion trials)
+FULL_SIZE = (5, 3, 12)
+QUICK_SIZE = (3, 2, 2)
+# sim_bridge at most this times real time while recording. The generator's default is 2, but on
+# this 2-core host, busy with other simulations, lcm-logger then lost 2-3 % of the motion-capture
+# frames in every attempt, each retried at 1x: starting there costs less than the retries.
+DEMO_SPEED = 1.0
+SEED = 1                      # the generator's and the trials' (docs/learning.md measured with seed 1)
+MAX_OFFSET_MM, MAX_TILT_DEG = 0.2, 1.0   # the default starts of tools/workcell reproduce
+PUSH_N, TIME_LIMIT_S = 5.0, 12.0
+# Table 5.2: 48 of 50 insertions, "the 96% success rate in the H7/h7 peg-hole testbed".
+THESIS_SUCCESS = 0.96
+# docs/learning.md (python/tests/test_learn_pipeline.py): the SVM trained on 3 labelled
+# demonstrations still finds the actions, mean split error under 0.2 s.
+MAX_MEAN_SPLIT_S = 0.2
+PAYLOAD_TOLERANCE = 0.02      # of the emulator's true mass (the identification's 2 %, docs/rt_controller.md)
+
+
+def size(quick: bool) -> tuple[int, int, int]:
+    """(demonstrations, labelled, trials) the part runs."""
+    return QUICK_SIZE if quick else FULL_SIZE
+
+
+def successes_needed(trials: int, rate: float = THESIS_SUCCESS) -> int:
+    """The fewest successes of `trials` that reach `rate` (a share: 0.96 of 12 is 12, of 50 is 48)."""
+    return math.ceil(rate * trials - 1e-9)
+
+
+def emulator_payload_mass(sim_output: str) -> float | None:
+    """The mass sim_bridge says hangs beyond the F/T sensor (its start-up line), or None."""
+    for line in sim_output.splitlines():
+        if "beyond the F/T sensor" in line and "mass " in line:
+            return float(line.split("mass ")[1].split(" kg")[0])
+    return None
+
+
+def failure_kind(reason: str) -> str:
+    """The short kind of a failed trial's reason (workcell.learning.reproduce.explain_failure)."""
+    for words, kind in (("entrance face", "on the face"), ("sank into the wall", "sank into the wall"),
+                        ("jammed", "jammed"), ("safety stop", "safety stop"), ("cell:", "cell error")):
+        if words in reason:
+            return kind
+    return "other"
+
+
+def sideways_mm(reason: str) -> float | None:
+    """How far the skill model's correction moved the reference sideways (mm), if the reason says."""
+    marker = "correction moved the reference "
+    if marker not in reason:
+        return None
+    return float(reason.split(marker)[1].split(" mm")[0])
+
+
+# ---- the three stages ------------------------------------------------------------------------------
+
+def record(out: Path, count: int, labelled: int) -> tuple[list[Row], bool]:
+    """Stage 1: the demonstration set in `out`; (rows, usable)."""
+    from workcell.demonstration import generate as gen
+    out.mkdir(parents=True, exist_ok=True)
+    gen.clear_previous(out)
+    began = time.monotonic()
+    index, lost = gen.generate(out, {"insertion": count}, SEED, jobs=1, labelled=labelled,
+                               max_speed=DEMO_SPEED, max_attempts=3)
+    wall = time.monotonic() - began
+    entries = list(index.entries.values())
+    checks = [e["checks"] for e in entries]
+    axis = max((c["tip_axis_error_mm"] for c in checks), default=math.nan)
+    rows = [(f"demonstrations recorded and checked ({labelled} labelled)",
+             f"{len(entries)}/{count} ({len(index.failures)} retried)", f"{count}/{count}", not lost),
+            ("demonstrations: peg at the bottom, worst off the axis (mm)",
+             f"{axis:.2f} ({sum(e['duration'] for e in entries):.0f} s sim, {wall:.0f} s)",
+             f"<= {1e3 * gen.MAX_TIP_AXIS_ERROR:.1f}", bool(checks) and axis <= 1e3 * gen.MAX_TIP_AXIS_ERROR)]
+    return rows, len(entries) >= 2 and any(e["labelled"] for e in entries) and not lost
+
+
+def learn(demos: Path, model_path: Path):
+    """Stage 2: (rows, the skill model or None, plot paths)."""
+    from workcell import learn as learn_cli
+    from workcell.learning import pipeline
+    header, entries = pipeline.read_index(demos)
+    entries = [e for e in entries if e.task == "insertion"]
+    device = pipeline.device_from_scene(pipeline.scene_of(header, "insertion", demos / "index.yaml"))
+    began = time.monotonic()
+    demonstrations = [pipeline.read_demonstration(e, device) for e in entries]
+    result = pipeline.learn_insertion(demonstrations, reference=0, max_components=10)
+    result.model.save(model_path)
+    plots = []
+    prefix = model_path.with_name(model_path.name.split(".")[0])
+    for plot, suffix in ((learn_cli.plot_synchronisation, "synchronised"),
+                         (learn_cli.plot_decomposition, "decomposition"), (learn_cli.plot_regression, "regression")):
+        target = prefix.with_name(f"{prefix.name}-{suffix}.png")
+        plot(result, target)
+        plots.append(target)
+    wall = time.monotonic() - began  # what docs/learning.md times: read, DTW, SVM, GMR, save, plots
+    rows = []
+    sc = result.score
+    if sc is not None:
+        rows.append((f"SVM decomposition of {len(result.predicted)} vs ground truth (s)",
+                     f"mean {sc.mean_s:.3f}, max {sc.max_s:.2f}", f"mean < {MAX_MEAN_SPLIT_S}",
+                     sc.mean_s < MAX_MEAN_SPLIT_S))
+    else:
+        rows.append(("SVM decomposition vs ground truth", "no unlabelled demonstration", "one or more", False))
+    rows.append(("skill: GMM/GMR components (BIC), samples",
+                 f"{result.model.num_components} from {result.training_samples}",
+                 "1-16 (rt_controller)", 1 <= result.model.num_components <= 16))
+    rows.append((f"learning {len(entries)}: read .. GMR, 3 plots (s)", f"{wall:.1f}", "<= 30 (docs)", wall <= 30.0))
+    r2 = ", ".join(f"{n} {r:.2f}" for n, r in zip(pipeline.TWIST_NAMES, result.r2))
+    note = f"learning: R^2 of the skill's twist on its {result.training_samples} training samples: {r2}"
+    return rows, result.model, plots, note
+
+
+def reproduce(model, workdir: Path, trials: int) -> list[Row]:
+    """Stage 3: the payload, then the insertion trials."""
+    from workcell.learning import reproduce as rep
+    scene = rep.SCENES / "peg_hole.yaml"
+    payload = rep.Payload.load(rep.identify_payload(scene, workdir / "payload"))
+    mass = float(np.linalg.norm(payload.gravity_force)) / 9.81
+    truth = emulator_payload_mass((workdir / "payload" / "sim_bridge.out").read_text(errors="replace"))
+    rows = [("payload with the peg (ft_calibrate): mass (kg)", f"{mass:.3f}",
+             f"{truth:.3f} +- 2 % (emulator)" if truth else "the emulator's",
+             truth is not None and abs(mass - truth) < PAYLOAD_TOLERANCE * truth)]
+    rng = np.random.default_rng(SEED)
+    message = model.encode()
+    results = []
+    for k in range(trials):
+        start = rep.InsertionStart.draw(rng, MAX_OFFSET_MM, MAX_TILT_DEG)
+        r = rep.insertion_trial(k, message, model.seq, start, payload, workdir / "trials", push_force=PUSH_N,
+                                time_limit=TIME_LIMIT_S, seed=SEED + k)
+        results.append(r)
+        print(f"[{k + 1:3d}/{trials}] {start.describe()}: {'ok' if r.success else 'FAILED'}, {r.reason} "
+              f"({r.time_s:.2f} s simulated, {r.wall_s:.1f} s)", file=sys.stderr, flush=True)
+    done = sum(r.success for r in results)
+    times = [r.time_s for r in results if r.success]
+    need = successes_needed(trials)
+    rows.append((f"insertions reproduced, {trials} starts <= {MAX_OFFSET_MM} mm, {MAX_TILT_DEG:g} deg",
+                 f"{done}/{trials} = {100 * done / trials:.0f} %",
+                 f">= {100 * THESIS_SUCCESS:.0f} % (Tab. 5.2): {need}", done >= need))
+    if times:
+        rows.append(("insertions: simulated time to the bottom (s)",
+                     f"mean {np.mean(times):.2f}, max {np.max(times):.2f}",
+                     f"<= {TIME_LIMIT_S:g} (limit)", max(times) <= TIME_LIMIT_S))
+    failed = [r for r in results if not r.success]
+    if failed:
+        kinds = {}
+        for r in failed:
+            kinds[failure_kind(r.reason)] = kinds.get(failure_kind(r.reason), 0) + 1
+        moved = [m for m in (sideways_mm(r.reason) for r in failed) if m is not None]
+        rows.append((f"insertions: how {len(failed)} failed (trials/)",
+                     ", ".join(f"{n} {kind}" for kind, n in kinds.items())
+                     + (f"; skill moved ref {max(moved):.0f} mm" if moved else ""), "none failed", False))
+    return rows
+
+
+def run(ctx) -> list[Row]:
+    from workcell.learning.pipeline import LearnError
+    from workcell.learning.reproduce import ReproductionError
+
+    count, labelled, trials = size(ctx.quick)
+    workdir = Path(ctx.run_dir) / "learning"
+    workdir.mkdir(parents=True, exist_ok=True)
+    print(f"learning: {count} insertion demonstrations ({labelled} labelled), {trials} reproduced insertions"
+          f"{' (quick)' if ctx.quick else ''}", flush=True)
+    rows, usable = record(workdir / "demos", count, labelled)
+    if not usable:
+        return rows
+    try:
+        learned, model, plots, note = learn(workdir / "demos", workdir / "peg.skill.yaml")
+    except LearnError as e:
+        return rows + [("learning: the skill model", str(e)[:40], "learned", False)]
+    rows += learned
+    ctx.notes.append(f"learning: model {workdir / 'peg.skill.yaml'}; plots {', '.join(str(p) for p in plots)}")
+    ctx.notes.append(note)
+    try:
+        rows += reproduce(model, workdir, trials)
+    except (ReproductionError, OSError) as e:
+        rows.append(("reproduction: the cell ran", str(e)[:40], "ran", False))
+    return rows
