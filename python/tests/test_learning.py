@@ -292,6 +292,25 @@ def test_gmr_support_is_the_demonstrated_region_not_the_per_axis_box(rng):
     assert pair.support([1.5, -1.5]) < 1e-100
 
 
+def test_gmr_correction_is_what_the_controller_applies(rng):
+    """correction: the policy at the query clamped into the per-axis +-3 sigma box, weighed by the
+    support at the query itself (rt_controller's wrench -> twist path); inside both it is predict."""
+    mus = [np.array([0.0, 0.0, 1.0]), np.array([2.0, 1.0, -1.0])]
+    covs = [np.diag([0.25, 1.0, 0.5]), np.diag([1.0, 0.04, 0.5])]
+    skill = GmrSkill.from_mixture([0.5, 0.5], mus, covs, input_dim=2)
+    low, high = skill.input_box()
+    np.testing.assert_allclose(low, [-1.5, -3.0])     # min(mu - 3 sigma): 0 - 3 * 0.5, 0 - 3 * 1
+    np.testing.assert_allclose(high, [5.0, 3.0])      # max(mu + 3 sigma): 2 + 3 * 1, 0 + 3 * 1
+    inside = np.array([[0.1, 0.2], [1.9, 1.0]])
+    np.testing.assert_allclose(skill.correction(inside), skill.predict(inside), rtol=1e-12)
+    far = np.array([4.9, -2.9])  # in the box on each axis, but many sigma from both components
+    assert skill.support(far) < 1e-6
+    assert np.abs(skill.correction(far)).max() < 1e-6 * np.abs(skill.predict(far)).max() + 1e-12
+    outside = np.array([40.0, 0.0])  # beyond the box: the answer at the clamped query, fully faded
+    assert np.abs(skill.correction(outside)).max() < 1e-300
+    assert skill.correction(rng.normal(size=(7, 2))).shape == (7, 1)
+
+
 def test_gmr_fit_learns_a_linear_policy(rng):
     A, b = rng.normal(size=(2, 3)), rng.normal(size=2)
     X = rng.normal(size=(3000, 3))

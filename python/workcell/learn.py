@@ -220,7 +220,7 @@ def learn_insertion(args, stages: Stages, out: Path):
     lines.append(f"  skill: {result.model.num_components} components (BIC over 1-{max(result.skill.bic_)}) from "
                  f"{result.training_samples} samples of the '{'+'.join(pipeline.SKILL_ACTIONS)}' segments; "
                  f"wrench -> corrective twist, tool frame, 6 -> 6")
-    lines.append("  R^2 of the model's twist on those samples: " +
+    lines.append("  R^2 of the model's twist on those samples: " +  # the correction rt_controller applies
                  ", ".join(f"{n} {r:.2f}" for n, r in zip(pipeline.TWIST_NAMES, result.r2)) +
                  " (0: the twist does not depend on the wrench)")
     plots = [] if args.no_plots else [

@@ -25,9 +25,11 @@ demonstrations the split error was ... 5 [samples]") — two decomposed and scor
 --quick: 3 demonstrations, 2 labelled and 1 decomposed (test/test_reproduction.py's set), and 2
 trials; with 1 labelled the split error was 0.04 s in one pair and 0.61 s in another.
 The push alone (`reproduce --no-skill`) is not run here: it would double the trials. Measured
-separately on this build at the same 12 starts: the push alone 12 of 12; skills from 5 and from
-16 demonstrations 9 of 12 (their correction moved the reference 23-38 mm sideways), from 8 12 of
-12. docs/learning.md's 50 of 50 (against 47 for the push alone) was a skill of 53 demonstrations.
+separately at the same 12 starts: the push alone 12 of 12; skills from 5 demonstrations 9 of 12
+while rt_controller applied their correction everywhere (it moved the reference 23-38 mm
+sideways with the peg on the entrance face), 11-12 of 12 since it weighs the correction by how far
+the wrench lies in the demonstrated region; on a quiet machine this part's own set makes 12 of 12.
+docs/learning.md's 50 of 50 (against 47 for the push alone) was a skill of 53 demonstrations.
 Everything goes into RUN_DIR/learning/.
 """
 from __future__ import annotations

@@ -257,6 +257,25 @@ class GmrSkill:
         r = self.support_radius()
         return np.where(d <= r, 1.0, np.exp(-0.5 * (np.square(d) - r * r)))
 
+    def input_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) per input: the smallest mu - 3 sigma and the largest mu + 3 sigma over the
+        weighted components, the box rt_controller clamps its queries into (GmrModel::input_low/high)."""
+        if not self.fitted():
+            raise ValueError("the skill model is not fitted: call fit() or from_mixture() first")
+        keep = self.weights_ > 0.0
+        mu = self.means_[keep, :self.input_dim_]
+        sigma = np.sqrt(np.diagonal(self.covariances_[keep], axis1=1, axis2=2)[:, :self.input_dim_])
+        return (mu - 3.0 * sigma).min(axis=0), (mu + 3.0 * sigma).max(axis=0)
+
+    def correction(self, X) -> np.ndarray:
+        """What rt_controller applies of a wrench -> twist skill at each perception: the policy at
+        the perception clamped into input_box(), weighed by support() at the perception itself.
+        Shaped like predict()."""
+        low, high = self.input_box()
+        X = np.asarray(X, dtype=float)
+        weight = self.support(X)
+        return np.asarray(weight)[..., None] * self.predict(np.clip(X, low, high))
+
     def _check_queries(self, X) -> np.ndarray:
         if not self.fitted():
             raise ValueError("the skill model is not fitted: call fit() or from_mixture() first")

@@ -524,10 +524,13 @@ class InsertionResult:
 
 
 def explained_variance(skill: GmrSkill, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """R^2 per output: 1 - (residual variance of the model's prediction) / (variance of Y). Near 0
-    for an output that does not depend on the inputs (the scripted hand's tremor), larger where
-    the demonstrator reacted to what it felt."""
-    residual = ((Y - skill.predict(X)) ** 2).sum(axis=0)
+    """R^2 per output of the correction rt_controller applies (GmrSkill.correction): 1 - (residual
+    variance) / (variance of Y). Near 0 for an output that does not depend on the inputs (the
+    scripted hand's tremor), larger where the demonstrator reacted to what it felt. The plain GMR
+    answer would be judged on samples the robot never acts on: a training sample 46 standard
+    deviations from every component (one in a thousand) got 0.98 rad/s about z where the
+    demonstrations never turned faster than 0.08, and alone took that axis's R^2 to -2."""
+    residual = ((Y - skill.correction(X)) ** 2).sum(axis=0)
     spread = ((Y - Y.mean(axis=0)) ** 2).sum(axis=0)
     return 1.0 - residual / np.maximum(spread, 1e-300)
 
