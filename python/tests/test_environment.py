@@ -63,7 +63,12 @@ def test_drift_names_what_is_missing_wrong_and_extra():
     assert any("scipy==1.16.0 installed, the lock pins 1.17.1" in line for line in d.lines())
     assert not env.drift(lock, dict(lock))
     # An optional package at another version than its lock is drift too.
-    assert env.drift(lock, dict(lock, open3d="0.19.0"), optional={"open3d": "0.20.0"}).wrong
+    stale_optional = env.drift(lock, dict(lock, open3d="0.19.0", scipy="1.16.0"), optional={"open3d": "0.20.0"})
+    assert len(stale_optional.wrong) == 2
+    # Setup removes what no lock has and an optional package at another version; the required
+    # lock's own packages it corrects by installing the lock.
+    assert env.uninstall_list(d, lock) == ["cmeel-urdfdom"]
+    assert env.uninstall_list(stale_optional, lock) == ["open3d"]
 
 
 def test_a_requirement_the_lock_does_not_pin_as_asked_is_stale():

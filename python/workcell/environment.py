@@ -116,6 +116,13 @@ def stale_pins(requirements: dict[str, str], lock: dict[str, str]) -> list[str]:
             for n, v in sorted(requirements.items()) if lock.get(n) != v]
 
 
+def uninstall_list(d: Drift, required: dict[str, str]) -> list[str]:
+    """What setup removes after installing the required lock: every distribution no lock has, and
+    an optional lock's package at another version than it pins (installing the required lock
+    corrects the versions of its own packages, not of those)."""
+    return [p.split("==")[0] for p in d.extra] + [name for name, _, _ in d.wrong if name not in required]
+
+
 def read_debian_list(path: Path = DEBIAN_LIST) -> list[str]:
     packages = []
     for line in Path(path).read_text().splitlines():
@@ -183,16 +190,17 @@ def main(argv=None) -> int:
     parser.add_argument("--optional-lock", type=Path, default=OPTIONAL_LOCK)
     parser.add_argument("--debian-list", type=Path, default=DEBIAN_LIST)
     parser.add_argument("--extras", action="store_true",
-                        help="print only the installed distributions that no lock has (what setup uninstalls)")
+                        help="print only what setup uninstalls after installing the lock (uninstall_list)")
     args = parser.parse_args(argv)
     if args.extras:
         try:
-            d = drift(read_lock(args.lock), installed(site_packages_of(args.venv)),
+            required = read_lock(args.lock)
+            d = drift(required, installed(site_packages_of(args.venv)),
                       read_lock(args.optional_lock) if args.optional_lock.exists() else {})
         except LockError as e:
             print(f"error: {e}", file=sys.stderr)
             return 1
-        print("\n".join(p.split("==")[0] for p in d.extra))
+        print("\n".join(uninstall_list(d, required)))
         return 0
     rows, ok = report(args.venv, args.lock, args.optional_lock, args.debian_list, args.requirements)
     for status, what, detail in rows:
