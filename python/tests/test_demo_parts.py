@@ -81,13 +81,14 @@ def test_obstacles_read_as_the_controller_reads_them():
     assert lead_through.min_clearance(robot, [home], lead_through.obstacles_from_message(_List([inside]))) < 0.0
 
 
-def test_successes_needed_for_the_thesis_rate():
-    # Table 5.2: 48 of 50 is 96 %.
-    assert learning.successes_needed(50) == 48
-    assert learning.successes_needed(25) == 24
-    assert learning.successes_needed(12) == 12
-    assert learning.successes_needed(3) == 3
-    assert learning.successes_needed(10, 0.5) == 5
+def test_successes_needed_is_a_binomial_test_of_the_thesis_rate():
+    # Fewer successes than this are significantly (5 %) below 96 %; the thesis's 48 of 50 is not.
+    assert learning.successes_needed(50) == 46
+    assert learning.successes_needed(12) == 10
+    assert learning.successes_needed(2) == 1
+    assert learning.successes_needed(12, 0.96, alpha=0.5) == 12  # no slack: the median count
+    assert learning.successes_needed(20, 0.5) == 6               # P(X <= 5 | 20, 0.5) = 0.021
+    assert learning.successes_needed(1, 1.0) == 1
 
 
 def test_sizes_and_the_emulator_payload_line():
