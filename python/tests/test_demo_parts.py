@@ -8,6 +8,7 @@ import yaml
 
 from workcell.demo import PARTS, lead_through, learning
 from workcell.demo.part import ROOT
+from workcell.planning.node import RequestError
 
 
 def _shipped_config():
@@ -41,32 +42,31 @@ def test_integral_and_speed_on_simulated_time():
     assert lead_through.mean_speed_along(utime, positions, [0, 0, 1.0]) == pytest.approx(-0.21)
 
 
-class _Pose:
-    def __init__(self, position, orientation):
-        self.position, self.orientation = position, orientation
+def _obstacle(shape, position, orientation=(1.0, 0.0, 0.0, 0.0), radius=0.0, half_length=0.0):
+    from workcell import lcmtypes
+    o = lcmtypes.obstacle_t()
+    o.id, o.shape, o.radius, o.half_length = "bar", shape, radius, half_length
+    o.pose.position, o.pose.orientation = list(position), list(orientation)
+    return o
 
 
-class _Obstacle:
-    SHAPE_SPHERE, SHAPE_CAPSULE, SHAPE_CYLINDER, SHAPE_BOX, SHAPE_PLANE = 0, 1, 2, 3, 4
-
-    def __init__(self, shape, position, orientation=(1.0, 0.0, 0.0, 0.0), radius=0.0, half_length=0.0,
-                 half_extents=(0.0, 0.0, 0.0)):
-        self.shape, self.pose = shape, _Pose(list(position), list(orientation))
-        self.radius, self.half_length, self.half_extents = radius, half_length, list(half_extents)
-
-
-class _List:
-    def __init__(self, obstacles):
-        self.obstacles = obstacles
+def _list(obstacles):
+    from workcell import lcmtypes
+    msg = lcmtypes.obstacle_list_t()
+    msg.seq, msg.frame, msg.num_obstacles, msg.obstacles = 1, "base_link", len(obstacles), obstacles
+    return msg
 
 
 def test_obstacles_read_as_the_controller_reads_them():
     _core = pytest.importorskip("workcell._core")
     c = math.sqrt(0.5)
     # cylinders_scenario_1's bar: along y (rpy 90 deg about x), 70 mm across, at z 0.343.
-    bar = _Obstacle(_Obstacle.SHAPE_CYLINDER, (0.48, 0.0, 0.343), (c, c, 0.0, 0.0), radius=0.035, half_length=0.5)
-    bad = _Obstacle(_Obstacle.SHAPE_SPHERE, (0, 0, 0), (0.0, 0.0, 0.0, 0.0), radius=0.1)  # no orientation: dropped
-    obstacles = lead_through.obstacles_from_message(_List([bar, bad]))
+    CYLINDER, SPHERE = 2, 0  # obstacle_t's shapes
+    bar = _obstacle(CYLINDER, (0.48, 0.0, 0.343), (c, c, 0.0, 0.0), radius=0.035, half_length=0.5)
+    bad = _obstacle(SPHERE, (0, 0, 0), (0.0, 0.0, 0.0, 0.0), radius=0.1)  # no orientation
+    with pytest.raises(RequestError, match="obstacle 1"):
+        lead_through.obstacles_from_message(_list([bar, bad]))
+    obstacles = lead_through.obstacles_from_message(_list([bar]))
     assert len(obstacles) == 1
     (o,) = obstacles
     assert o.radius == pytest.approx(0.035) and o.half_length == pytest.approx(0.5)
@@ -77,8 +77,8 @@ def test_obstacles_read_as_the_controller_reads_them():
     assert 0.0 < clearance < 0.2
     # Moving the bar into the TCP makes the distance negative (penetration).
     tcp = robot.frame_pose(np.array(home))[:3, 3]
-    inside = _Obstacle(_Obstacle.SHAPE_CYLINDER, tcp, (c, c, 0.0, 0.0), radius=0.035, half_length=0.5)
-    assert lead_through.min_clearance(robot, [home], lead_through.obstacles_from_message(_List([inside]))) < 0.0
+    inside = _obstacle(CYLINDER, tcp, (c, c, 0.0, 0.0), radius=0.035, half_length=0.5)
+    assert lead_through.min_clearance(robot, [home], lead_through.obstacles_from_message(_list([inside]))) < 0.0
 
 
 def test_successes_needed_is_a_binomial_test_of_the_thesis_rate():

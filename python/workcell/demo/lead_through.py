@@ -79,33 +79,11 @@ def mean_speed_along(utime_us, positions, direction) -> float:
 
 
 def obstacles_from_message(msg) -> list:
-    """The OBSTACLES list as rt_controller reads it: a cylinder is its enclosing capsule
-    (conservative), spheres, boxes and planes as they are; malformed entries are dropped."""
-    from workcell import _core
-    out = []
-    for o in msg.obstacles:
-        w, x, y, z = o.pose.orientation
-        n = math.sqrt(w * w + x * x + y * y + z * z)
-        if not n > 0.5:
-            continue
-        w, x, y, z = w / n, x / n, y / n, z / n
-        T = np.eye(4)
-        T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
-        T[:3, 3] = o.pose.position
-        try:
-            if o.shape in (o.SHAPE_CAPSULE, o.SHAPE_CYLINDER):
-                out.append(_core.Obstacle.capsule(T, o.half_length, o.radius))
-            elif o.shape == o.SHAPE_SPHERE:
-                out.append(_core.Obstacle.sphere(T[:3, 3], o.radius))
-            elif o.shape == o.SHAPE_BOX:
-                out.append(_core.Obstacle.box(T, list(o.half_extents)))
-            elif o.shape == o.SHAPE_PLANE:
-                out.append(_core.Obstacle.plane(T))
-        except ValueError:
-            continue
-    return out
+    """The OBSTACLES list as the planner reads it (workcell.planning.node: a cylinder as its
+    enclosing capsule, spheres, boxes and planes as they are), as core obstacles; RequestError
+    naming the entry for a malformed one."""
+    from workcell.planning.node import obstacles_from_message as read
+    return [named.obstacle for named in read(msg, BAD_REQUEST=None)]
 
 
 def min_clearance(robot, joints, obstacles) -> float:
@@ -236,7 +214,11 @@ def figures(runs: dict, base: dict, robot) -> list[Row]:
 
     # The operator leads: without the filter the push moves the TCP at the designed admittance
     # (3.13), from when the lead velocity is at full speed (1 m/s^2 ramp) until the bar is near.
-    obstacles = obstacles_from_message(disabled.obstacles) if disabled.obstacles is not None else []
+    from workcell.planning.node import RequestError
+    try:
+        obstacles = obstacles_from_message(disabled.obstacles) if disabled.obstacles is not None else []
+    except RequestError as e:
+        return rows + [("filter disabled: OBSTACLES read", e.message[:40], "the bar", False)]
     want = designed_speed(base, PUSH_FORCE)
     if obstacles:
         t0 = disabled.push[0].utime
