@@ -32,6 +32,7 @@ if(NOT WORKCELL_TINYXML2_INCLUDE_DIR IN_LIST CMAKE_CXX_IMPLICIT_INCLUDE_DIRECTOR
 endif()
 
 add_library(workcell_core SHARED
+  src/config.cpp
   src/model.cpp
   src/urdf.cpp
   src/kinematics.cpp
@@ -40,7 +41,7 @@ add_library(workcell_core SHARED
   src/collision.cpp
 )
 target_include_directories(workcell_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(workcell_core PUBLIC Eigen3::Eigen PRIVATE workcell_tinyxml2 yaml-cpp)
+target_link_libraries(workcell_core PUBLIC Eigen3::Eigen yaml-cpp PRIVATE workcell_tinyxml2)
 target_compile_definitions(workcell_core PRIVATE WORKCELL_DEFAULT_MODEL_DIR="${WORKCELL_MODEL_DIR}")
 target_compile_options(workcell_core PRIVATE -O3)
 

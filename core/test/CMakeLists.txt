@@ -6,6 +6,7 @@ function(workcell_core_test name)
   add_test(NAME core.${name} COMMAND ${name})
 endfunction()
 
+workcell_core_test(config_test)
 workcell_core_test(model_test)
 workcell_core_test(kinematics_test)
 workcell_core_test(inverse_kinematics_test)
