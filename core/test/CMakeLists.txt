@@ -7,6 +7,7 @@ function(workcell_core_test name)
 endfunction()
 
 workcell_core_test(config_test)
+workcell_core_test(arguments_test)
 workcell_core_test(model_test)
 workcell_core_test(kinematics_test)
 workcell_core_test(inverse_kinematics_test)
