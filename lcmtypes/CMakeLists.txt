@@ -42,6 +42,10 @@ set(WORKCELL_LCM_TYPES
   phase_label_t
   segmented_object_t
   object_cloud_list_t
+  frame_transform_t
+  frame_list_t
+  truth_body_t
+  sim_truth_t
 )
 
 set(_lcm_files "")

@@ -29,7 +29,8 @@ except ImportError as error:  # not built: say so instead of failing in every te
 
 TYPE_NAMES = sorted(p.stem for p in LCM_DIR.glob("*.lcm"))
 # Carried inside other messages only; every other type has a channel (docs/channels.md).
-NESTED_HELPERS = {"pose_t", "joint_trajectory_t", "obstacle_t", "grasp_candidate_t", "segmented_object_t"}
+NESTED_HELPERS = {"pose_t", "joint_trajectory_t", "obstacle_t", "grasp_candidate_t", "segmented_object_t",
+                  "frame_transform_t", "truth_body_t"}
 
 
 # ---- a sample of any type, built from the type's own description -------------------------------
