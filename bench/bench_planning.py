@@ -42,7 +42,8 @@ import numpy as np  # noqa: E402
 import workcell  # noqa: E402
 
 try:
-    from workcell import _core, plan
+    from workcell import _core
+    from workcell.planning import planner as plan
     from workcell.planning import problem as problem_module, sqp
     from workcell.planning.problem import ScenarioError, load_scenario
     from workcell.planning.temporal import CfsTemporalOptimizer, TemporalProblem

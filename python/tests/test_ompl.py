@@ -8,14 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from workcell import _core, _ompl, plan
+from workcell import _core, _ompl, planning
+from workcell.cli import plan
 from workcell.planning import ompl_baseline
 from workcell.planning.check import check_path, lever_arms
 from workcell.planning.cfs import CfsTrajectoryPlanner
 from workcell.planning.ompl_baseline import CfsWithFallback, OmplError, ompl_trajectory, path_to_knots, plan_path
 from workcell.planning.problem import NamedObstacle, TrajectoryProblem, load_scenario
 
-SCENARIO = Path(plan.__file__).parent / "planning" / "scenarios" / "fig7_8.yaml"
+SCENARIO = Path(planning.__file__).parent / "scenarios" / "fig7_8.yaml"
 BLOCKED = (2, 3)        # 0-based: paths 3 and 4
 
 

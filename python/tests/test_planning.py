@@ -8,14 +8,16 @@ import numpy as np
 import pytest
 import yaml
 
-from workcell import _core, plan
+from workcell import _core, planning
+from workcell.cli import plan
 from workcell.planning import sqp
+from workcell.planning.planner import plan_scenario
 from workcell.planning.cfs import CfsTrajectoryPlanner
 from workcell.planning.check import check_path, lever_arms
 from workcell.planning.problem import NamedObstacle, ScenarioError, load_scenario
 from workcell.planning.temporal import CfsTemporalOptimizer, TemporalProblem
 
-SCENARIO = Path(plan.__file__).parent / "planning" / "scenarios" / "fig7_8.yaml"
+SCENARIO = Path(planning.__file__).parent / "scenarios" / "fig7_8.yaml"
 BLOCKED = (2, 3)        # 0-based: paths 3 and 4
 FREE = (0, 1, 4)
 
@@ -27,7 +29,7 @@ def scenario(robot):
 
 @pytest.fixture(scope="module")
 def cfs_plans(scenario, robot):
-    return plan.plan_scenario(scenario, robot, "cfs")
+    return plan_scenario(scenario, robot, "cfs")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -74,7 +76,7 @@ def test_cfs_reports_when_it_does_not_converge(scenario, robot):
     assert "not converged" in result.message
     # The planner then plans again with OMPL's path as the reference (test_ompl.py), and says why.
     limited = dataclasses.replace(scenario, settings=settings)
-    p = plan.plan_scenario(limited, robot, "cfs", temporal=False, segments=[2])[0]
+    p = plan_scenario(limited, robot, "cfs", temporal=False, segments=[2])[0]
     assert p.trajectory.reference == "ompl" and "not converged in 1 iterations" in p.trajectory.message
 
 

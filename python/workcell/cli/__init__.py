@@ -35,3 +35,14 @@ def nonnegative_number(text):
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected a number >= 0, not {text!r}")
     return value
+
+
+def segment_list(text):
+    """Path segment numbers as the thesis counts them (from 1), comma-separated: "3,4" -> [3, 4]."""
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected segment numbers like 3,4, not {text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"segment numbers start at 1, got {text!r}")
+    return values

@@ -8,8 +8,9 @@ Two layers, each solved by the convex feasible set algorithm (CFS):
 `problem` holds the scenario files and the problem objects both layers share with the baselines
 in `sqp` (scipy's and NLopt's SLSQP with exact gradients) and `ompl_baseline` (RRTConnect through
 workcell._ompl, also CFS's fallback reference); `check` verifies any result against the exact
-geometry, independently of the planner's knots and linearisation. The CLI is `workcell.plan`
-(`tools/workcell plan`); docs/planning.md describes the method and the formats. The planning code
-is transport-free; only `node` (the planner process) and `execute` (the executor of the closed
-loop) touch LCM.
+geometry, independently of the planner's knots and linearisation; `planner` plans a scenario's
+segments with a chosen solver and checks them (the offline command `tools/workcell plan`,
+workcell.cli.plan, is built on it). docs/planning.md describes the method and the formats. The
+planning code is transport-free; only `node` (the planner process) and `execute` (the executor of
+the closed loop) touch LCM.
 """

@@ -31,12 +31,13 @@ it stops at each waypoint. The transport-free part is `MotionPlanner.answer(requ
 """
 import os
 
-# One BLAS thread, as plan.py and the benchmark (the problems are small).
+# One BLAS thread, as tools/workcell plan and the benchmark (the problems are small).
 for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
+import functools  # noqa: E402
 import logging  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
@@ -57,7 +58,6 @@ MAX_QUEUED_REQUESTS = 32
 MOVING_START_RAD_S = 1e-3      # a start faster than this in any joint is not "at rest"
 SAME_CONFIGURATION_RAD = 1e-9  # consecutive configurations closer than this are one
 DT_MARGIN = 2.0                # fixed step: this many times the rest-to-rest time the limits need
-SHAPE_NAMES = {0: "sphere", 1: "capsule", 2: "cylinder", 3: "box", 4: "plane"}
 
 log = logging.getLogger("workcell.planning.node")
 
@@ -96,6 +96,15 @@ def _pose_matrix(pose, what):
     return T
 
 
+@functools.lru_cache(maxsize=None)
+def shape_names():
+    """{obstacle_t.SHAPE_* value: its name in lower case}, from the generated type."""
+    from workcell import obstacle_t
+
+    return {getattr(obstacle_t, name): name[len("SHAPE_"):].lower()
+            for name in dir(obstacle_t) if name.startswith("SHAPE_")}
+
+
 def obstacles_from_message(msg, BAD_REQUEST):
     """obstacle_list_t -> tuple of NamedObstacle; RequestError(BAD_REQUEST) naming the obstacle
     for an unknown shape, a bad size or pose, or a frame other than base_link."""
@@ -108,9 +117,9 @@ def obstacles_from_message(msg, BAD_REQUEST):
     named = []
     for i, o in enumerate(msg.obstacles):
         what = f"{where}: obstacle {i} ({o.id!r})"
-        shape = SHAPE_NAMES.get(o.shape)
+        shape = shape_names().get(o.shape)
         if shape is None:
-            known = ", ".join(f"{v} {k}" for k, v in SHAPE_NAMES.items())
+            known = ", ".join(f"{v} {k}" for k, v in shape_names().items())
             raise RequestError(BAD_REQUEST, f"{what}: unknown shape {o.shape} (known: {known})")
         try:
             T = _pose_matrix(o.pose, what)
@@ -155,13 +164,14 @@ def split_steps(total, segments):
 
 
 class MotionPlanner:
-    """plan_request_t + obstacles -> plan_result_t, with the CLI's planner (plan.Planner: CFS with
-    the OMPL fallback, CFS temporal optimisation, the dense check). Keeps its solvers between
+    """plan_request_t + obstacles -> plan_result_t, with planner.Planner (CFS with the OMPL
+    fallback, CFS temporal optimisation, the dense check). Keeps its solvers between
     requests with the same settings, so their QP set-up is reused."""
 
     def __init__(self, robot, defaults, resolution_m):
-        # plan is imported here, not at the first request (scipy takes a fifth of a second).
-        from workcell import plan, plan_request_t, plan_result_t  # noqa: F401
+        # The planner is imported here, not at the first request (scipy takes a fifth of a second).
+        from workcell import plan_request_t, plan_result_t
+        from workcell.planning import planner  # noqa: F401
 
         self.robot, self.defaults, self.resolution_m = robot, defaults, resolution_m
         self.request_cls, self.result_cls = plan_request_t, plan_result_t
@@ -240,7 +250,7 @@ class MotionPlanner:
                                            f"obstacle '{pairs.obstacle_name(k)}' (d_min {d_min} m)")
 
     def _scenario(self, req, path, obstacles):
-        """The request as a Scenario (the problem objects of plan.py)."""
+        """The request as a Scenario (the problem objects of the offline planner)."""
         from workcell.planning.problem import Scenario
 
         D = self.defaults
@@ -280,12 +290,12 @@ class MotionPlanner:
 
     # -- planning ---------------------------------------------------------------------------
     def _planner(self, settings):
-        from workcell import plan
+        from workcell.planning.planner import Planner
 
         if settings not in self._planners:
             if len(self._planners) > 8:
                 self._planners.clear()
-            self._planners[settings] = plan.Planner("cfs", settings, self.resolution_m)
+            self._planners[settings] = Planner("cfs", settings, self.resolution_m)
         return self._planners[settings]
 
     def answer(self, req, obstacles):
@@ -309,7 +319,7 @@ class MotionPlanner:
         return result
 
     def _plan(self, scenario, temporal):
-        from workcell import plan
+        from workcell.planning.planner import plan_segment
 
         planner = self._planner(scenario.settings)
         limit = scenario.settings.time_limit_s
@@ -319,7 +329,7 @@ class MotionPlanner:
             if limit and time.perf_counter() - started > limit:
                 self._fail("TIMED_OUT", f"time limit {limit} s reached after {index} of {scenario.num_segments} "
                                         "segments")
-            plans.append(plan.plan_segment(planner, scenario, self.robot, index, temporal, self.resolution_m))
+            plans.append(plan_segment(planner, scenario, self.robot, index, temporal, self.resolution_m))
         return plans
 
     def _fill(self, result, plans, scenario, started):

@@ -151,7 +151,7 @@ class CfsWithFallback:
     CfsTrajectoryPlanner does.
 
     `solve` falls back when CFS does not converge (or its QP is infeasible). Contact between the
-    knots is for the caller's dense check to find (plan.plan_segment runs it on every result):
+    knots is for the caller's dense check to find (planner.plan_segment runs it on every result):
     it then calls `fallback` with the reason, so that no path is checked twice."""
 
     def __init__(self, settings: SolverSettings | None = None, resolution_m=DEFAULT_RESOLUTION_M):

@@ -1,6 +1,6 @@
-"""workcell.plan: plan a scenario offline with CFS or a baseline (`tools/workcell plan`).
+"""`tools/workcell plan`: plan a scenario offline with CFS or a baseline (workcell.planning.planner).
 
-    python -m workcell.plan --scenario python/workcell/planning/scenarios/fig7_8.yaml --solver cfs --json
+    python -m workcell.cli.plan --scenario python/workcell/planning/scenarios/fig7_8.yaml --solver cfs --json
 
 Plans every path segment of the scenario (docs/planning.md) with the chosen solver — `cfs` (the
 fast robot motion planner of thesis chapter 7: CFS trajectory planning, with OMPL as the fallback
@@ -20,7 +20,7 @@ import os
 
 # The problems are small (about a hundred variables): a multi-threaded BLAS only makes SLSQP's
 # timings vary tenfold on a loaded machine. One thread, as CFS uses, unless the caller chose;
-# effective only when numpy is first imported here (python -m workcell.plan).
+# effective only when numpy is first imported here (python -m workcell.cli.plan).
 for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
@@ -28,118 +28,18 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
-from dataclasses import dataclass, replace  # noqa: E402
+from dataclasses import replace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from workcell import _core  # noqa: E402
-from workcell.planning import sqp  # noqa: E402
-from workcell.planning.check import DEFAULT_RESOLUTION_M, check_path  # noqa: E402
-from workcell.planning.ompl_baseline import CfsWithFallback, OmplError, ompl_trajectory  # noqa: E402
+from workcell.cli import positive_number, segment_list  # noqa: E402
+from workcell.planning.check import DEFAULT_RESOLUTION_M  # noqa: E402
+from workcell.planning.ompl_baseline import OmplError  # noqa: E402
+from workcell.planning.planner import SOLVERS, iter_plans  # noqa: E402
 from workcell.planning.problem import ScenarioError, load_scenario  # noqa: E402
-from workcell.planning.temporal import CfsTemporalOptimizer, TemporalProblem  # noqa: E402
-from workcell.cli import positive_number
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
-SOLVERS = ("cfs", "sqp", "sqp-nlopt", "ompl")
-
-
-@dataclass
-class SegmentPlan:
-    """One planned segment: the trajectory layer's result, the check, the timed trajectory."""
-    segment: int                  # 1-based, as the thesis numbers its paths
-    solver: str
-    trajectory: object            # cfs.TrajectoryResult
-    check: object                 # check.CheckResult
-    timed: object                 # temporal.TimedTrajectory, or None with --no-temporal
-    computation_s: float          # trajectory layer, problem set-up included
-    fixed_step_time_s: float      # N * dt
-
-    @property
-    def temporal_computation_s(self):
-        return self.timed.computation_s if self.timed else 0.0
-
-    @property
-    def operational_time_s(self):
-        return self.timed.operational_time_s if self.timed else self.fixed_step_time_s
-
-    @property
-    def converged(self):
-        return self.trajectory.converged and (self.timed is None or self.timed.converged)
-
-    @property
-    def status(self):
-        """success, in_collision or not_converged (the plan_result_t statuses)."""
-        if not (self.check.collision_free and self.check.within_limits):
-            return "in_collision"
-        return "success" if self.converged else "not_converged"
-
-
-class Planner:
-    """One solver's two layers, kept between segments (CFS reuses its OSQP set-up). The OMPL
-    baseline's path is timed by the CFS temporal layer."""
-
-    def __init__(self, solver, settings, resolution_m=DEFAULT_RESOLUTION_M):
-        self.solver, self.settings = solver, settings
-        self._cfs = CfsWithFallback(settings, resolution_m)
-        self._temporal = CfsTemporalOptimizer(settings)
-        self.resolution_m = resolution_m
-
-    def trajectory(self, problem):
-        if self.solver == "cfs":
-            return self._cfs.solve(problem)
-        if self.solver == "ompl":
-            return ompl_trajectory(problem, self.settings, self.resolution_m)
-        if self.solver == "sqp":
-            return sqp.scipy_trajectory(problem, self.settings)
-        return sqp.nlopt_trajectory(problem, self.settings)
-
-    def fallback(self, problem, result, why):
-        """CFS only: plan again with OMPL's path as the reference (ompl_baseline.CfsWithFallback)."""
-        return self._cfs.fallback(problem, result, why)
-
-    def temporal(self, problem, tau0):
-        if self.solver in ("cfs", "ompl"):
-            return self._temporal.solve(problem, tau0)
-        if self.solver == "sqp":
-            return sqp.scipy_temporal(problem, tau0, self.settings)
-        return sqp.nlopt_temporal(problem, tau0, self.settings)
-
-
-def plan_segment(planner, scenario, robot, index, temporal=True, resolution_m=DEFAULT_RESOLUTION_M):
-    """Plan segment `index` (0-based) of the scenario and check it."""
-    started = time.perf_counter()
-    problem = scenario.segment(robot, index)
-    result = planner.trajectory(problem)
-    computation = time.perf_counter() - started
-    check = check_path(robot, scenario.obstacles, result.knots, scenario.limits, resolution_m)
-    if planner.solver == "cfs" and result.converged and not check.collision_free:
-        # CFS constrains the knots only; contact between them is the fallback's trigger too.
-        why = (f"the dense check finds contact between knots ({check.worst_pair}, "
-               f"{check.min_distance_m * 1e3:.1f} mm at step {check.worst_step + 1})")
-        fallback_started = time.perf_counter()
-        result = planner.fallback(problem, result, why)
-        computation += time.perf_counter() - fallback_started
-        check = check_path(robot, scenario.obstacles, result.knots, scenario.limits, resolution_m)
-    timed = None
-    if temporal:
-        temporal_problem = TemporalProblem(result.knots, scenario.limits, scenario.weights, scenario.settings.min_step_s)
-        timed = planner.temporal(temporal_problem, np.full(problem.steps, scenario.dt))
-    return SegmentPlan(index + 1, planner.solver, result, check, timed, computation, problem.steps * scenario.dt)
-
-
-def iter_plans(scenario, robot, solver="cfs", temporal=True, segments=None, resolution_m=DEFAULT_RESOLUTION_M):
-    """Plan the scenario's segments (all, or the 0-based `segments`) one after another, yielding
-    each SegmentPlan as it is done."""
-    planner = Planner(solver, scenario.settings, resolution_m)
-    for index in range(scenario.num_segments) if segments is None else segments:
-        yield plan_segment(planner, scenario, robot, index, temporal, resolution_m)
-
-
-def plan_scenario(scenario, robot, solver="cfs", temporal=True, segments=None, resolution_m=DEFAULT_RESOLUTION_M):
-    """Every SegmentPlan of the scenario, as a list."""
-    return list(iter_plans(scenario, robot, solver, temporal, segments, resolution_m))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -235,16 +135,6 @@ def print_table(plans, out=None):
 # Command line
 # ---------------------------------------------------------------------------------------------
 
-def _segment_list(text):
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected segment numbers like 3,4, not {text!r}") from None
-    if not values or min(values) < 1:
-        raise argparse.ArgumentTypeError(f"segment numbers start at 1, got {text!r}")
-    return values
-
-
 def parse_args(argv):
     parser = argparse.ArgumentParser(
         prog="tools/workcell plan",
@@ -256,7 +146,7 @@ def parse_args(argv):
                              "(NLopt LD_SLSQP), ompl (RRTConnect + path simplification)")
     parser.add_argument("--no-temporal", action="store_true", help="skip temporal optimisation (keep the time step dt)")
     parser.add_argument("--json", action="store_true", help="one JSON object per segment, then {\"total\": ...}")
-    parser.add_argument("--segments", type=_segment_list, metavar="LIST", help="only these segments, e.g. 3,4")
+    parser.add_argument("--segments", type=segment_list, metavar="LIST", help="only these segments, e.g. 3,4")
     parser.add_argument("--time-limit", type=positive_number, metavar="S",
                         help="stop a segment's trajectory planning after S seconds (reported as not converged)")
     parser.add_argument("--resolution", type=positive_number, default=DEFAULT_RESOLUTION_M, metavar="M",
