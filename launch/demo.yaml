@@ -14,7 +14,7 @@ variables:
 processes:
   - name: lcm-logger
     command: ${PYTHON}
-    args: [-m, workcell.lcm_tools, log, demo, --dir, "${run_dir}", --lcm-url, "${LCM_URL}"]
+    args: [-m, workcell.cli.log, demo, --dir, "${run_dir}", --lcm-url, "${LCM_URL}"]
     ready: {output: "logging"}
     stop_timeout: 10       # it closes the file on SIGINT
   - name: rt_controller

@@ -24,7 +24,7 @@ variables:
 processes:
   - name: lcm-logger
     command: ${PYTHON}
-    args: [-m, workcell.lcm_tools, log, "${log_name}", --dir, "${run_dir}",
+    args: [-m, workcell.cli.log, "${log_name}", --dir, "${run_dir}",
            --channels, "HDD_.*|DEMO_PHASE|SIM_CLOCK", --lcm-url, "${LCM_URL}"]
     ready: {output: "logging"}
     stop_timeout: 10       # it closes the file on SIGINT

@@ -235,7 +235,7 @@ def insertion_log(tmp_path_factory):
     url = private_url()
     script = scripts.insertion_script(INSERTION_SEED)
     out = open(folder / "processes.out", "w")
-    logger = subprocess.Popen([sys.executable, "-m", "workcell.lcm_tools", "log", "ins", "--dir", str(folder),
+    logger = subprocess.Popen([sys.executable, "-m", "workcell.cli.log", "ins", "--dir", str(folder),
                                "--channels", generate.CHANNELS, "--lcm-url", url], stdout=out, stderr=out)
     demonstrator = subprocess.Popen([sys.executable, "-m", "workcell.demonstration.demonstrator", "insertion",
                                      "--seed", str(INSERTION_SEED), "--demonstration", "4", "--lcm-url", url],

@@ -343,7 +343,8 @@ def test_a_mistake_in_the_file_is_named_and_nothing_starts(tmp_path, mistake, la
 
 
 @pytest.mark.parametrize("text, options, expected", [
-    ("processes: [", {}, r"bad.yaml:1: malformed YAML"),
+    # libyaml (workcell.config's parser) places an unterminated list at the end of the input
+    ("processes: [", {}, r"bad.yaml:[12]: malformed YAML"),
     ("processes:\n  - name: a\n    name: b\n", {}, r"bad.yaml:3: malformed YAML: repeated key 'name'"),
     ("processes: []\n", {}, r"key 'processes': is required"),
     ("processes:\n  - name: a\n    command: /bin/true\n    args: --x\n", {}, r"key 'args': must be a list"),

@@ -1,6 +1,7 @@
 """workcell.lcm_tools: lcm-spy's class path and the types it loads, logging and replay through the
 real lcm-logger and lcm-logplayer on private URLs, offline replay into Python, and sim_bridge on a
 non-default URL with ttl=1 (docs/many_machines.md)."""
+import importlib
 import json
 import os
 import random
@@ -36,8 +37,13 @@ def private_url(group="239.255.76.67", ttl=0):
 
 
 def tool(*args, **kwargs):
-    return subprocess.Popen([sys.executable, "-m", "workcell.lcm_tools", *args], stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", f"workcell.cli.{args[0]}", *args[1:]], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kwargs)
+
+
+def main(argv):
+    """tools/workcell spy|log|replay in this process: argv[0] is the command."""
+    return importlib.import_module(f"workcell.cli.{argv[0]}").main(argv[1:])
 
 
 def run_tool(*args, timeout=60, **kwargs):
@@ -137,7 +143,7 @@ def test_lcm_spy_type_database_decodes_what_python_publishes(tmp_path):
 def test_spy_without_display_points_to_print_classpath(monkeypatch, capsys):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    assert lcm_tools.main(["spy"]) == 1
+    assert main(["spy"]) == 1
     err = capsys.readouterr().err
     assert "DISPLAY" in err and "--print-classpath" in err
 
@@ -145,7 +151,7 @@ def test_spy_without_display_points_to_print_classpath(monkeypatch, capsys):
 @needs_java
 def test_print_classpath_prints_a_runnable_command(capsys):
     url = private_url()
-    assert lcm_tools.main(["spy", "--print-classpath", "--lcm-url", url]) == 0
+    assert main(["spy", "--print-classpath", "--lcm-url", url]) == 0
     classpath, command = capsys.readouterr().out.splitlines()
     assert classpath == lcm_tools.spy_classpath()
     assert command.startswith("java ") and "lcm.spy.Spy" in command and url in command
@@ -153,19 +159,19 @@ def test_print_classpath_prints_a_runnable_command(capsys):
 
 @needs_java
 def test_spy_check_reports_every_type(capsys):
-    assert lcm_tools.main(["spy", "--check"]) == 0
+    assert main(["spy", "--check"]) == 0
     assert f"all {len(lcmtypes.TYPES)} workcell types" in capsys.readouterr().out
 
 
 @needs_java
 def test_missing_or_stale_types_jar_says_run_build(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(workcell, "BUILD_DIR", str(tmp_path))
-    assert lcm_tools.main(["spy", "--print-classpath"]) == 1
+    assert main(["spy", "--print-classpath"]) == 1
     assert "does not exist: run tools/workcell build" in capsys.readouterr().err
     (tmp_path / "lcmtypes").mkdir()
     with zipfile.ZipFile(tmp_path / "lcmtypes" / "workcell_lcmtypes.jar", "w") as jar:
         jar.writestr("workcell/pose_t.class", b"\xca\xfe\xba\xbe")
-    assert lcm_tools.main(["spy", "--print-classpath"]) == 1
+    assert main(["spy", "--print-classpath"]) == 1
     err = capsys.readouterr().err
     assert "lacks" in err and "dsa_status_t" in err and "run tools/workcell build" in err
 
@@ -309,7 +315,7 @@ def test_replay_refuses_what_is_not_a_log(tmp_path, capsys, content, words):
     path = tmp_path / "bad.lcmlog"
     if content is not None:
         path.write_bytes(content)
-    assert lcm_tools.main(["replay", str(path)]) == 1
+    assert main(["replay", str(path)]) == 1
     assert words in capsys.readouterr().err
 
 
@@ -319,18 +325,18 @@ def test_replay_refuses_an_unreadable_log(tmp_path, capsys):
     path.chmod(0)
     if os.access(path, os.R_OK):
         pytest.skip("running as root: file permissions do not stop reads")
-    assert lcm_tools.main(["replay", str(path)]) == 1
+    assert main(["replay", str(path)]) == 1
     assert "cannot read" in capsys.readouterr().err
 
 
 def test_option_errors_are_plain_messages(tmp_path, capsys):
-    assert lcm_tools.main(["log", "two words", "--dir", str(tmp_path)]) == 1
-    assert lcm_tools.main(["log", "--channels", "(", "--dir", str(tmp_path)]) == 1
-    assert lcm_tools.main(["log", "--lcm-url", "udpm://10.1.1.1:7667", "--dir", str(tmp_path)]) == 1
+    assert main(["log", "two words", "--dir", str(tmp_path)]) == 1
+    assert main(["log", "--channels", "(", "--dir", str(tmp_path)]) == 1
+    assert main(["log", "--lcm-url", "udpm://10.1.1.1:7667", "--dir", str(tmp_path)]) == 1
     log = tmp_path / "x.lcmlog"
     log.write_bytes(lcm_tools.LOG_SYNC_WORD + b"\0" * 40)
-    assert lcm_tools.main(["replay", str(log), "--speed", "-2"]) == 1
-    assert lcm_tools.main(["replay", str(log), "--to-python", "m:f", "--lcm-url", private_url()]) == 1
+    assert main(["replay", str(log), "--speed", "-2"]) == 1
+    assert main(["replay", str(log), "--to-python", "m:f", "--lcm-url", private_url()]) == 1
     err = capsys.readouterr().err
     for words in ("log name 'two words'", "not a valid regular expression", "not a multicast group",
                   "--speed -2", "drop --lcm-url"):

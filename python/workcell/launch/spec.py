@@ -1,54 +1,21 @@
-"""Start the processes of a launch file and supervise them: `tools/workcell launch FILE`.
-
-A launch file (YAML; the format is docs/launch.md) lists processes in start order. The launcher
-reads and checks the whole file first and starts nothing if anything is wrong. Then it starts each
-process in a process group of its own, waits for the process's readiness condition (the first LCM
-message on a channel, a line of its output, or a delay) before it starts the next one, prefixes
-every line the processes print with their name, and supervises them:
-
-- a process with `restart: on-failure` is started again when it exits non-zero, up to
-  `max_restarts` times;
-- when a required process fails, or an `exit_ends_launch` process ends, the others are stopped;
-- Ctrl-C, SIGTERM and SIGHUP are forwarded as SIGINT to every process group in reverse start
-  order, one process at a time; a process still running `stop_timeout` seconds later gets
-  SIGKILL. A second Ctrl-C kills everything at once.
-
-Exit codes: 0 a clean end; 1 a required process failed, or a requested stop was not clean;
-2 bad command line or launch file (nothing started); 3 a process could not be started or was not
-ready in time; 124 --timeout expired; otherwise the exit code of the `exit_ends_launch` process
-that ended the launch (128 + N when signal N killed it).
+"""The launch-file reader: a launch file (YAML, docs/launch.md) read and checked as a whole into a
+LaunchSpec, or LaunchFileError listing every mistake as `file:line: where: what`; nothing is
+started when anything is wrong. The YAML itself is read by workcell.config (line numbers,
+repeated keys refused); workcell.launch.supervisor runs the result.
 """
 from __future__ import annotations
 
-import argparse
 import difflib
 import math
 import os
 import re
-import select
-import shlex
 import shutil
-import signal
-import subprocess
 import sys
-import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
-import workcell
+from workcell import config, paths
 from workcell.bus import DEFAULT_LCM_URL
-from workcell.cli import positive_number
-
-ROOT = Path(workcell.__file__).resolve().parents[2]
-
-EXIT_OK = 0
-EXIT_FAILED = 1
-EXIT_USAGE = 2
-EXIT_STARTUP = 3
-EXIT_TIMEOUT = 124
 
 BUILTIN_VARIABLES = ("WORKCELL_ROOT", "WORKCELL_BUILD_DIR", "PYTHON", "LCM_URL")
 TOP_LEVEL_KEYS = ("description", "lcm_url", "variables", "processes")
@@ -57,14 +24,11 @@ PROCESS_KEYS = ("name", "command", "args", "environment", "required", "restart",
 READY_KINDS = ("channel", "output", "delay")
 RESTART_POLICIES = ("never", "on-failure")
 
-# Exit statuses that count as "stopped cleanly" after the launcher's SIGINT: exit 0, death by
-# that SIGINT, or a shell's 128 + SIGINT.
-CLEAN_STOP_CODES = (0, -signal.SIGINT, 128 + signal.SIGINT)
-
 _NAME = re.compile(r"[A-Za-z0-9_.-]+\Z")
 _VARIABLE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 _CHANNEL = re.compile(r"[A-Za-z0-9_./-]+\Z")
 _REFERENCE = re.compile(r"\$(\$|\{([^{}]*)\})")  # $$ or ${NAME}
+_Mapping = config._Mapping  # a YAML mapping with its line and the line of each key
 
 
 class LaunchFileError(Exception):
@@ -123,36 +87,6 @@ class LaunchSpec:
     lcm_url: str
     description: str
     processes: tuple             # the processes to start, in start order
-
-
-class _Mapping(dict):
-    """A YAML mapping that remembers its line and the line of each key (1-based)."""
-    line = 0
-    key_lines: dict = {}
-
-
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that keeps line numbers and refuses repeated keys."""
-
-
-def _construct_mapping(loader, node):
-    mapping = _Mapping()
-    mapping.line = node.start_mark.line + 1
-    mapping.key_lines = {}
-    for key_node, value_node in node.value:
-        key = loader.construct_object(key_node, deep=True)
-        if not isinstance(key, (str, int, float, bool)) or key is None:
-            raise yaml.constructor.ConstructorError(
-                None, None, "a mapping key must be a plain word", key_node.start_mark)
-        if key in mapping:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"repeated key '{key}'", key_node.start_mark)
-        mapping[key] = loader.construct_object(value_node, deep=True)
-        mapping.key_lines[key] = key_node.start_mark.line + 1
-    return mapping
-
-
-_Loader.add_constructor("tag:yaml.org,2002:map", _construct_mapping)
 
 
 class _Problems:
@@ -218,8 +152,8 @@ class _Substitution:
 
 def _builtin_variables(lcm_url):
     return {
-        "WORKCELL_ROOT": str(ROOT),
-        "WORKCELL_BUILD_DIR": str(Path(workcell.BUILD_DIR).resolve()),
+        "WORKCELL_ROOT": str(paths.ROOT),
+        "WORKCELL_BUILD_DIR": str(paths.build_dir()),
         "PYTHON": sys.executable,
         "LCM_URL": lcm_url,
     }
@@ -397,7 +331,7 @@ def _resolve_executable(command, search_path):
         path = os.path.abspath(command)
         if not os.path.isfile(path):
             hint = ""
-            if path.startswith(str(Path(workcell.BUILD_DIR).resolve()) + os.sep):
+            if path.startswith(str(paths.build_dir()) + os.sep):
                 hint = " (is the build done? tools/workcell build)"
             raise ValueError(f"no executable '{command}'{hint}")
         if not os.access(path, os.X_OK):
@@ -415,13 +349,9 @@ def _parse_yaml(path):
     except (OSError, UnicodeDecodeError) as error:
         raise LaunchFileError([f"{path}: cannot read the launch file ({error})"]) from None
     try:
-        top = yaml.load(text, Loader=_Loader)
-    except yaml.MarkedYAMLError as error:
-        mark = error.problem_mark or error.context_mark
-        line = f":{mark.line + 1}" if mark else ""
-        raise LaunchFileError([f"{path}{line}: malformed YAML: {error.problem or error}"]) from None
-    except yaml.YAMLError as error:
-        raise LaunchFileError([f"{path}: malformed YAML: {error}"]) from None
+        top = config.parse(text, str(path))
+    except config.ConfigError as error:
+        raise LaunchFileError([str(error)]) from None
     if not isinstance(top, _Mapping):
         raise LaunchFileError([f"{path}: a launch file is a mapping with a 'processes' list"])
     return top
@@ -507,496 +437,3 @@ def _finish_process(process, url, problems):
     fields = {k: process[k] for k in ("name", "environment", "required", "restart", "max_restarts",
                                       "restart_delay", "ready", "stop_timeout", "exit_ends_launch")}
     return ProcessSpec(argv=(executable, *process["args"]), **fields)
-
-
-# ---------------------------------------------------------------------------------------------
-# Running: children, their output, readiness, supervision
-# ---------------------------------------------------------------------------------------------
-
-def describe_exit(returncode):
-    """'code 3', or 'code -11 (SIGSEGV)' for a process that a signal killed."""
-    if returncode < 0:
-        try:
-            return f"code {returncode} ({signal.Signals(-returncode).name})"
-        except ValueError:
-            return f"code {returncode} (signal {-returncode})"
-    return f"code {returncode}"
-
-
-def shell_exit_code(returncode):
-    """The launcher's own exit code for a child's: 128 + N for death by signal N, as a shell."""
-    return 128 - returncode if returncode < 0 else returncode
-
-
-class _Output:
-    """Prints whole lines only, each process's with its name in a column of equal width."""
-
-    def __init__(self, width):
-        self._lock = threading.Lock()
-        self._width = width
-
-    def line(self, sink, name, text):
-        self._write(sink, f"[{name:<{self._width}}] {text}")
-
-    def note(self, text):
-        self._write(sys.stderr, f"launch: {text}\n")
-
-    def _write(self, sink, text):
-        with self._lock:
-            try:
-                sink.write(text)
-                sink.flush()
-            except (BrokenPipeError, ValueError):
-                pass  # our own output was closed; keep supervising
-
-
-class _Child:
-    """One process of the launch, over its restarts."""
-
-    def __init__(self, spec, lcm_url, output):
-        self.spec = spec
-        self.output = output
-        self.env = self._environment(spec, lcm_url)
-        self.state = "pending"          # pending, running, restarting, ended
-        self.popen = None
-        self.runs = 0
-        self.restarts = 0
-        self.returncode = None
-        self.started_at = 0.0
-        self.restart_at = 0.0
-        self.stopping = False           # the launcher sent it SIGINT
-        self.killed = False             # the launcher sent it SIGKILL
-        self.cancelled = False          # stopped while waiting to be restarted
-        self.output_matched = threading.Event()
-        self._pumps = []
-
-    @staticmethod
-    def _environment(spec, lcm_url):
-        env = dict(os.environ)
-        env["LCM_DEFAULT_URL"] = lcm_url          # liblcm and the lcm module read it
-        env["WORKCELL_BUILD_DIR"] = str(Path(workcell.BUILD_DIR).resolve())
-        env["WORKCELL_PROCESS_NAME"] = spec.name  # the name a node reports on NODE_STATUS
-        env["PYTHONUNBUFFERED"] = "1"             # Python children: lines appear as printed
-        env.update(spec.environment)
-        return env
-
-    def start(self):
-        """Starts a run in a new session (its own process group); raises OSError."""
-        self.output_matched.clear()
-        self.popen = subprocess.Popen(self.spec.argv, env=self.env, stdin=subprocess.DEVNULL,
-                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                      start_new_session=True)
-        self.state = "running"
-        self.runs += 1
-        self.returncode = None
-        self.started_at = time.monotonic()
-        for pipe, sink in ((self.popen.stdout, sys.stdout), (self.popen.stderr, sys.stderr)):
-            pump = threading.Thread(target=self._pump, args=(pipe, sink), daemon=True)
-            pump.start()
-            self._pumps.append(pump)
-
-    def _pump(self, pipe, sink):
-        looking_for = self.spec.ready.value if self.spec.ready and self.spec.ready.kind == "output" else None
-        with pipe:
-            for raw in iter(pipe.readline, b""):
-                text = raw.decode("utf-8", errors="replace")
-                if looking_for is not None and looking_for in text:
-                    self.output_matched.set()
-                self.output.line(sink, self.spec.name, text if text.endswith("\n") else text + "\n")
-
-    def poll(self):
-        """The exit status of the current run once it has ended, else None."""
-        if self.state != "running":
-            return None
-        returncode = self.popen.poll()
-        if returncode is not None:
-            self.returncode = returncode
-            self.signal_group(signal.SIGKILL)  # what the process left behind in its group
-        return returncode
-
-    def signal_group(self, signum):
-        try:
-            os.killpg(self.popen.pid, signum)
-        except (ProcessLookupError, PermissionError):
-            pass
-
-    def join_output(self, deadline):
-        for pump in self._pumps:
-            pump.join(max(0.0, deadline - time.monotonic()))
-
-    def outcome(self):
-        """How this process ended, for the summary line."""
-        if self.runs == 0:
-            return "not started"
-        if self.killed:
-            text = "killed (SIGKILL)"
-        elif self.cancelled:
-            text = f"exited with {describe_exit(self.returncode)}, restart cancelled"
-        elif self.stopping:
-            text = f"stopped ({describe_exit(self.returncode)})"
-        else:
-            text = f"exited with {describe_exit(self.returncode)}"
-        if self.restarts:
-            text += f" after {self.restarts} restart{'s' if self.restarts > 1 else ''}"
-        return text
-
-
-class _ChannelWatch:
-    """Notes the first LCM message on each watched channel of the launch's URL."""
-
-    def __init__(self, url):
-        import lcm  # only launches that wait for a channel need LCM
-        try:
-            self._lcm = lcm.LCM(url)
-        except RuntimeError:
-            raise LaunchFileError([f"cannot open LCM at {url} (check --lcm-url or lcm_url)"]) from None
-        self.seen = set()
-        self._subscriptions = {}
-
-    def watch(self, channel):
-        if channel not in self._subscriptions:
-            # LCM's subscribe takes a regular expression; '.' is the only special character left
-            # in a checked channel name.
-            pattern = channel.replace(".", r"\.")
-            self._subscriptions[channel] = self._lcm.subscribe(pattern, self._on_message)
-
-    def _on_message(self, channel, _data):
-        self.seen.add(channel)
-
-    def unwatch(self, channel):
-        subscription = self._subscriptions.pop(channel, None)
-        if subscription is not None:
-            self._lcm.unsubscribe(subscription)
-
-    def pump(self, timeout):
-        """Handles what has arrived, waiting at most timeout seconds for the first packet."""
-        readable, _, _ = select.select([self._lcm.fileno()], [], [], timeout)
-        if readable:
-            for _ in range(200):  # bounded: a 1 kHz channel must not starve the supervisor
-                if self._lcm.handle_timeout(0) <= 0:
-                    break
-
-
-class _Supervisor:
-    TICK = 0.05  # s between checks of the children
-
-    def __init__(self, launch, timeout=None):
-        self.launch = launch
-        self.timeout = timeout
-        width = max(len(p.name) for p in launch.processes)
-        self.output = _Output(width)
-        self.children = [_Child(p, launch.lcm_url, self.output) for p in launch.processes]
-        self.started = []             # children in the order they were first started
-        self.stop_signal = None       # the signal that asked the launch to stop
-        self.kill_now = False         # a second signal: kill everything at once
-        self.stopping_all = False
-        needs_lcm = any(p.ready and p.ready.kind == "channel" for p in launch.processes)
-        self.watch = _ChannelWatch(launch.lcm_url) if needs_lcm else None
-
-    # -- signals --
-
-    def _on_signal(self, signum, _frame):
-        if self.stop_signal is None and not self.stopping_all:
-            self.stop_signal = signum
-        else:
-            self.kill_now = True
-
-    def run(self):
-        """Runs the launch to its end; returns the launcher's exit code."""
-        handled = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-        previous = {s: signal.signal(s, self._on_signal) for s in handled}
-        try:
-            code = self._supervise()
-        finally:
-            for signum, handler in previous.items():
-                signal.signal(signum, handler)
-        deadline = time.monotonic() + 2.0
-        for child in self.children:
-            child.join_output(deadline)
-        summary = ", ".join(f"{c.spec.name} {c.outcome()}" for c in self.children)
-        self.output.note(f"summary: {summary}; exit {code}")
-        return code
-
-    # -- the main loop --
-
-    def _supervise(self):
-        begin = time.monotonic()
-        queue = list(self.children)
-        gate = None  # the started child whose readiness the next start waits for
-        while True:
-            self._tick()
-            if self.stop_signal is not None:
-                name = signal.Signals(self.stop_signal).name
-                self.output.note(f"{name} received; stopping every process (again to kill them at once)")
-                return self._stop_all(self._requested_stop_code)
-            if self.timeout is not None and time.monotonic() - begin >= self.timeout:
-                self.output.note(f"--timeout {self.timeout:g} s reached; stopping every process")
-                return self._stop_all(lambda: EXIT_TIMEOUT)
-            end = self._reap()
-            if end is None and gate is not None:
-                end, gate = self._check_gate(gate)
-            if end is None:
-                end, gate = self._start_until_gate(queue, gate)
-            if end is None and not queue and gate is None and self._all_done():
-                end = EXIT_OK, self._done_message()
-            if end is not None:
-                code, message = end
-                running = any(c.state in ("running", "restarting") for c in self.children)
-                self.output.note(message + ("; stopping the others" if running else ""))
-                return self._stop_all(lambda: code)
-
-    def _tick(self):
-        if self.watch is not None:
-            self.watch.pump(self.TICK)
-        else:
-            time.sleep(self.TICK)
-
-    def _all_done(self):
-        """True when the launch has nothing left to wait for."""
-        if any(c.spec.exit_ends_launch for c in self.children):
-            return False  # such a process ends the launch itself
-        required = [c for c in self.children if c.spec.required]
-        return all(c.state == "ended" for c in (required or self.children))
-
-    def _done_message(self):
-        if any(c.spec.required for c in self.children):
-            return "every required process has ended with code 0"
-        return "every process has ended"
-
-    def _reap(self):
-        """Notes ended runs, restarts what is due; returns (exit code, message) to end the launch."""
-        now = time.monotonic()
-        for child in self.children:
-            returncode = child.poll()
-            if returncode is not None:
-                end = self._on_exit(child, returncode, now)
-                if end is not None:
-                    return end
-        for child in self.children:
-            if child.state == "restarting" and now >= child.restart_at:
-                try:
-                    child.start()
-                except OSError as error:
-                    return EXIT_STARTUP, f"cannot restart '{child.spec.name}': {error}"
-                self.output.note(f"restarted '{child.spec.name}' (pid {child.popen.pid})")
-        return None
-
-    def _on_exit(self, child, returncode, now):
-        spec = child.spec
-        if returncode != 0 and spec.restart == "on-failure" and child.restarts < spec.max_restarts:
-            child.restarts += 1
-            child.state = "restarting"
-            child.restart_at = now + spec.restart_delay
-            self.output.note(f"process '{spec.name}' exited with {describe_exit(returncode)}; "
-                             f"restarting in {spec.restart_delay:g} s "
-                             f"(restart {child.restarts} of {spec.max_restarts})")
-            return None
-        child.state = "ended"
-        after = ""
-        if child.restarts:
-            after = f" after {child.restarts} restart{'s' if child.restarts > 1 else ''}"
-        ended = f"exited with {describe_exit(returncode)}{after}"
-        if spec.exit_ends_launch:
-            return shell_exit_code(returncode), f"process '{spec.name}' {ended}; it ends the launch"
-        if returncode != 0 and spec.required:
-            return EXIT_FAILED, f"required process '{spec.name}' {ended}"
-        if returncode != 0:
-            self.output.note(f"process '{spec.name}' (required: false) {ended}; the launch goes on")
-        else:
-            self.output.note(f"process '{spec.name}' {ended}")
-        return None
-
-    def _start_until_gate(self, queue, gate):
-        """Starts queued children until one has a readiness condition to wait for."""
-        while gate is None and queue:
-            child = queue.pop(0)
-            ready = child.spec.ready
-            if ready and ready.kind == "channel":
-                self.watch.watch(ready.value)  # before the start, so no first message is missed
-            try:
-                child.start()
-            except OSError as error:
-                return (EXIT_STARTUP, f"cannot start '{child.spec.name}': {error}"), None
-            self.started.append(child)
-            self.output.note(f"started '{child.spec.name}' (pid {child.popen.pid}): "
-                             f"{shlex.join(child.spec.argv)}")
-            if ready:
-                gate = child
-        return None, gate
-
-    def _check_gate(self, child):
-        """Whether the gating child is ready; returns (end or None, the gate still to wait for)."""
-        spec, ready = child.spec, child.spec.ready
-        if child.state == "restarting":
-            return None, child
-        if child.state == "ended":
-            self._release(child)
-            self.output.note(f"process '{spec.name}' ended before it was ready; starting the next")
-            return None, None
-        elapsed = time.monotonic() - child.started_at
-        if self._is_ready(child, elapsed):
-            self._release(child)
-            self.output.note(f"'{spec.name}' is ready: {ready.met()} after {elapsed:.1f} s")
-            return None, None
-        if ready.kind == "delay" or elapsed <= ready.timeout:
-            return None, child
-        self._release(child)
-        late = (f"process '{spec.name}' not ready after {ready.timeout:g} s "
-                f"(waited for {ready.waiting_for(self.launch.lcm_url)})")
-        if spec.required:
-            return (EXIT_STARTUP, "required " + late), None
-        self.output.note(late + "; it is not required, so the launch goes on")
-        return None, None
-
-    def _is_ready(self, child, elapsed):
-        ready = child.spec.ready
-        if ready.kind == "channel":
-            return ready.value in self.watch.seen
-        if ready.kind == "output":
-            return child.output_matched.is_set()
-        return elapsed >= ready.value
-
-    def _release(self, child):
-        """Ends the wait for a child's readiness; closes LCM when no channel is left to watch."""
-        if child.spec.ready.kind == "channel":
-            self.watch.unwatch(child.spec.ready.value)
-            pending = [c for c in self.children if c.state == "pending"
-                       and c.spec.ready and c.spec.ready.kind == "channel"]
-            if not pending:
-                self.watch = None  # dropping the LCM object closes its socket
-
-    # -- stopping --
-
-    def _requested_stop_code(self):
-        """After Ctrl-C or SIGTERM: 0 when every process stopped by itself after the SIGINT."""
-        unclean = [c for c in self.children if c.stopping
-                   and (c.killed or c.returncode not in CLEAN_STOP_CODES)]
-        return EXIT_FAILED if unclean else EXIT_OK
-
-    def _stop_all(self, exit_code):
-        """Stops every child in reverse start order; returns exit_code() once all have ended."""
-        self.stopping_all = True
-        for child in self.children:
-            if child.state in ("restarting", "pending"):
-                child.cancelled = child.state == "restarting"
-                child.state = "ended"  # nothing to stop
-        for child in reversed(self.started):
-            if child.state == "running":
-                self._stop_one(child)
-        return exit_code()
-
-    def _stop_one(self, child):
-        spec = child.spec
-        self.output.note(f"stopping '{spec.name}' (SIGINT)")
-        child.stopping = True
-        child.signal_group(signal.SIGINT)
-        deadline = time.monotonic() + spec.stop_timeout
-        while child.state == "running":
-            self._reap_quietly()
-            if child.state != "running":
-                break
-            if self.kill_now:
-                self._kill_all()
-                break
-            if time.monotonic() >= deadline:
-                self.output.note(f"process '{spec.name}' did not stop within {spec.stop_timeout:g} s "
-                                 "of SIGINT; sending SIGKILL")
-                self._kill(child)
-                break
-            time.sleep(0.02)
-
-    def _reap_quietly(self):
-        """Notes ended runs while stopping: no restarts, no decisions."""
-        for child in self.children:
-            if child.poll() is not None:
-                child.state = "ended"
-
-    def _kill(self, child):
-        child.killed = True
-        child.signal_group(signal.SIGKILL)
-        try:
-            child.returncode = child.popen.wait(timeout=5.0)
-        except subprocess.TimeoutExpired:
-            self.output.note(f"process '{child.spec.name}' (pid {child.popen.pid}) survives SIGKILL")
-        child.state = "ended"
-
-    def _kill_all(self):
-        self.output.note("second signal: killing every process (SIGKILL)")
-        for child in self.children:
-            if child.state == "running":
-                child.stopping = True
-                self._kill(child)
-
-
-# ---------------------------------------------------------------------------------------------
-# Command line
-# ---------------------------------------------------------------------------------------------
-
-def _variable_assignment(text):
-    name, equals, value = text.partition("=")
-    if not equals or not _VARIABLE_NAME.match(name):
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, not {text!r}")
-    return name, value
-
-
-def build_parser():
-    parser = argparse.ArgumentParser(
-        prog="tools/workcell launch",
-        description="Start the processes of a launch file (launch/*.yaml; format in docs/launch.md), "
-                    "prefix their output with their names, and supervise them. Ctrl-C stops them all.",
-        epilog="exit codes: 0 clean end; 1 a required process failed or did not stop cleanly; "
-               "2 bad command line or launch file, nothing started; 3 a process could not start or "
-               "was not ready in time; 124 --timeout expired; otherwise the exit code of the "
-               "exit_ends_launch process that ended the launch")
-    parser.add_argument("file", help="the launch file (YAML)")
-    parser.add_argument("--lcm-url", help=f"LCM URL for every process, instead of the file's lcm_url "
-                                          f"(which defaults to {DEFAULT_LCM_URL})")
-    parser.add_argument("--set", dest="overrides", metavar="NAME=VALUE", action="append",
-                        type=_variable_assignment, default=[],
-                        help="set a variable used as ${NAME} in the file (repeatable)")
-    parser.add_argument("--only", metavar="NAME,...", action="append", default=[],
-                        help="start only these processes (comma-separated; repeatable)")
-    parser.add_argument("--timeout", metavar="S", type=positive_number,
-                        help="stop everything after S seconds and exit 124")
-    parser.add_argument("--check", action="store_true",
-                        help="check the file and print what would run, start nothing")
-    return parser
-
-
-def _print_plan(launch):
-    print(f"{launch.path}: {len(launch.processes)} process(es) on {launch.lcm_url}")
-    for spec in launch.processes:
-        extras = [] if spec.required else ["required: false"]
-        if spec.ready:
-            extras.append(f"then waits for {spec.ready.waiting_for(launch.lcm_url)}")
-        if spec.restart != "never":
-            extras.append(f"restart on failure up to {spec.max_restarts}x")
-        if spec.exit_ends_launch:
-            extras.append("its exit ends the launch")
-        suffix = f"  [{'; '.join(extras)}]" if extras else ""
-        print(f"  {spec.name}: {shlex.join(spec.argv)}{suffix}")
-
-
-def main(argv=None):
-    args = build_parser().parse_args(argv)
-    only = [name.strip() for group in args.only for name in group.split(",") if name.strip()]
-    try:
-        launch = load_launch(args.file, lcm_url=args.lcm_url, overrides=dict(args.overrides),
-                             only=only or None)
-        if args.check:
-            _print_plan(launch)
-            return EXIT_OK
-        supervisor = _Supervisor(launch, timeout=args.timeout)
-    except LaunchFileError as error:
-        for problem in error.problems:
-            print(f"launch: error: {problem}", file=sys.stderr)
-        print("launch: nothing was started", file=sys.stderr)
-        return EXIT_USAGE
-    return supervisor.run()
-
-
-if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except KeyboardInterrupt:  # Ctrl-C before anything was started
-        sys.exit(128 + signal.SIGINT)
