@@ -1,19 +1,11 @@
 """workcell.lcm_tools: lcm-spy, lcm-logger and lcm-logplayer set up for the workcell types.
 
-    python -m workcell.lcm_tools spy [--lcm-url URL] [--print-classpath | --check]
-    python -m workcell.lcm_tools log [NAME] [--channels REGEX] [--lcm-url URL] [--dir DIR]
-    python -m workcell.lcm_tools replay FILE [--speed X] [--channels REGEX] [--lcm-url URL] [--loop]
-    python -m workcell.lcm_tools replay FILE --to-python MODULE:FUNCTION [--speed X] [--channels REGEX]
-
-(`tools/workcell spy|log|replay ...` runs these.) The tools are the ones the lcm wheel ships
-(site-packages/bin and share/java); this module finds them, puts the project's types jar
-(<build>/lcmtypes/workcell_lcmtypes.jar) on lcm-spy's class path so that every channel decodes,
-names log files, forwards Ctrl-C so the logger closes its file cleanly, and says plainly what is
-missing. `replay --to-python` runs a log through a Python function offline, with
-workcell.logfile. Channel regexes match the whole channel name, as LCM's do. docs/tools.md.
+The tools are the ones the lcm wheel ships (site-packages/bin and share/java); this module finds
+them, puts the project's types jar (<build>/lcmtypes/workcell_lcmtypes.jar) on lcm-spy's class
+path so that every channel decodes, names log files, forwards Ctrl-C so the logger closes its file
+cleanly, and says plainly what is missing. The commands `tools/workcell spy|log|replay` are
+workcell.cli.spy, .log and .replay; docs/tools.md.
 """
-import argparse
-import datetime
 import importlib
 import os
 import re
@@ -27,7 +19,6 @@ import zipfile
 from pathlib import Path
 
 import workcell
-from workcell import bus
 from workcell.bus import DEFAULT_LCM_URL, default_url, message_types, parse_lcm_url
 
 TYPES_JAR = Path("lcmtypes") / "workcell_lcmtypes.jar"
@@ -174,37 +165,6 @@ def has_display(environ=os.environ):
     return bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
 
 
-def cmd_spy(args):
-    url = checked_url(args.lcm_url)
-    java = java_executable()
-    classpath = spy_classpath()
-    if args.print_classpath:
-        print(classpath)
-        print(shlex.join(spy_command("java", classpath, url)))
-        return 0
-    if args.check:
-        return report_spy_check(java, classpath)
-    if not has_display():
-        raise ToolError("no display ($DISPLAY is not set): lcm-spy is a window. On a desktop, run it there "
-                        "(ssh -X also works), or print the class path and command with "
-                        "`tools/workcell spy --print-classpath`; `--check` tests the types headless")
-    command = spy_command(java, classpath, url)
-    print(f"lcm-spy on {url} with {len(expected_type_names())} workcell types", flush=True)
-    os.execv(java, command)
-
-
-def report_spy_check(java, classpath):
-    expected = set(expected_type_names())
-    loaded, errors = discover_spy_types(java, classpath)
-    for error in errors:
-        print(f"  {error}", file=sys.stderr)
-    missing = sorted(expected - loaded)
-    if missing:
-        raise ToolError(f"lcm-spy cannot load {', '.join(missing)} from {types_jar()}: {BUILD_HINT}")
-    print(f"lcm-spy loads all {len(expected)} workcell types: {', '.join(sorted(expected))}")
-    return 0
-
-
 # ----------------------------------------------------------------------------- log and replay
 
 def checked_url(text):
@@ -270,35 +230,6 @@ def run_forwarding_signals(command, quiet=False):
             signal.signal(signum, handler)
 
 
-def cmd_log(args):
-    url = checked_url(args.lcm_url)
-    channels = checked_regex(args.channels)
-    if not LOG_NAME.fullmatch(args.name):
-        raise ToolError(f"log name {args.name!r}: use letters, digits, '_', '-' and '.' "
-                        "(it becomes part of the file name)")
-    folder = Path(args.dir) if args.dir else repo_root() / "logs"
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise ToolError(f"cannot create the log folder {folder}: {error.strerror}")
-    path = new_log_path(folder, args.name, datetime.datetime.now())
-    # A logger must keep up with bursts (lockstep runs, camera frames) while it waits for the
-    # disk or the CPU: ask for a big socket buffer unless the URL sets one.
-    url = bus.with_receive_buffer(url, LOGGER_RECEIVE_BUFFER)
-    command = [lcm_executable("lcm-logger"), "--quiet", "--lcm-url", url]
-    if channels:
-        command += ["--channel", channels]
-    command.append(str(path))
-    print(path, flush=True)
-    print(f"logging {channels or 'every channel'} on {url}; Ctrl-C stops", file=sys.stderr, flush=True)
-    code, interrupted = run_forwarding_signals(command)
-    if code != 0 and not (interrupted and path.exists()):
-        raise ToolError(f"lcm-logger stopped with exit code {code} (its message is above)")
-    size = path.stat().st_size if path.exists() else 0
-    print(f"wrote {path} ({size} bytes)", file=sys.stderr)
-    return 0
-
-
 def checked_log_file(text):
     """A readable lcm-logger file; ToolError naming what is wrong otherwise."""
     path = Path(text)
@@ -317,34 +248,6 @@ def checked_log_file(text):
         raise ToolError(f"{path} is not an lcm-logger file (it does not start with the sync word "
                         f"0x{LOG_SYNC_WORD.hex().upper()})")
     return path
-
-
-def cmd_replay(args):
-    path = checked_log_file(args.file)
-    channels = checked_regex(args.channels)
-    if args.speed is not None and not args.speed > 0:
-        raise ToolError(f"--speed {args.speed:g}: give a positive factor (1 = as logged, 2 = twice as fast)")
-    if args.to_python:
-        if args.lcm_url:
-            raise ToolError("--to-python replays offline, without the network: drop --lcm-url")
-        return replay_to_python(path, args.to_python, channels, args.speed, args.loop)
-    url = checked_url(args.lcm_url)
-    speed = 1.0 if args.speed is None else args.speed
-    command = [lcm_executable("lcm-logplayer"), "--speed", repr(speed), "--lcm-url", url]
-    if channels:
-        command += ["--regexp", channels]
-    command.append(str(path))
-    print(f"replaying {path} ({channels or 'every channel'}) on {url} at speed {speed:g}"
-          + (", looping; Ctrl-C stops" if args.loop else ""), file=sys.stderr, flush=True)
-    while True:
-        # quiet: lcm-logplayer's stdout says only "Using playback speed", once per pass.
-        code, interrupted = run_forwarding_signals(command, quiet=True)
-        if interrupted:
-            return 0
-        if code != 0:
-            raise ToolError(f"lcm-logplayer stopped with exit code {code} (its message is above)")
-        if not args.loop:
-            return 0
 
 
 def load_handler(spec):
@@ -391,63 +294,19 @@ def replay_to_python(path, spec, channels, speed, loop):
             return 0
 
 
-# ----------------------------------------------------------------------------- command line
+# ----------------------------------------------------------------------------- the commands' frame
 
-def build_parser():
-    parser = argparse.ArgumentParser(
-        prog="workcell", description="LCM's spy, logger and player, set up for the workcell message types "
-        "(docs/tools.md).")
-    commands = parser.add_subparsers(dest="command", required=True, metavar="{spy,log,replay}")
-    url_help = f"LCM URL (default: $LCM_DEFAULT_URL, else {DEFAULT_LCM_URL})"
-    regex_help = "only channels whose whole name matches this regular expression"
-
-    spy = commands.add_parser("spy", help="lcm-spy with every workcell type decoded",
-                              description="Run lcm-spy with the workcell types jar on its class path.")
-    spy.add_argument("--lcm-url", metavar="URL", help=url_help)
-    mode = spy.add_mutually_exclusive_group()
-    mode.add_argument("--print-classpath", action="store_true",
-                      help="print the class path and the java command instead of running it (no display needed)")
-    mode.add_argument("--check", action="store_true",
-                      help="check headless that lcm-spy finds and loads every workcell type")
-    spy.set_defaults(run=cmd_spy)
-
-    log = commands.add_parser("log", help="record LCM traffic into logs/",
-                              description="Record LCM traffic with lcm-logger into "
-                              "logs/<NAME>-YYYYmmdd-HHMMSS.lcmlog (the path is printed first). Ctrl-C stops.")
-    log.add_argument("name", nargs="?", default="workcell", metavar="NAME",
-                     help="first part of the file name (default: workcell)")
-    log.add_argument("--channels", metavar="REGEX", help=regex_help)
-    log.add_argument("--lcm-url", metavar="URL", help=url_help)
-    log.add_argument("--dir", metavar="DIR", help="folder for the log (default: logs/ at the top of the checkout)")
-    log.set_defaults(run=cmd_log)
-
-    replay = commands.add_parser("replay", help="play a log back onto LCM, or through a Python function",
-                                 description="Play an lcm-logger file back onto LCM with lcm-logplayer, or "
-                                 "with --to-python through a Python function offline.")
-    replay.add_argument("file", metavar="FILE", help="the lcm-logger file")
-    replay.add_argument("--speed", type=float, metavar="X",
-                        help="playback speed factor (default: 1 on LCM, as fast as possible with --to-python)")
-    replay.add_argument("--channels", metavar="REGEX", help=regex_help)
-    replay.add_argument("--lcm-url", metavar="URL", help=url_help)
-    replay.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
-    replay.add_argument("--to-python", metavar="MODULE:FUNCTION",
-                        help="no network: call FUNCTION(channel, msg, log_utime) for each message, "
-                        "msg decoded, log_utime when the logger received it (µs; the message's own "
-                        "time is msg.utime)")
-    replay.set_defaults(run=cmd_replay)
-    return parser
+URL_HELP = f"LCM URL (default: $LCM_DEFAULT_URL, else {DEFAULT_LCM_URL})"
+CHANNELS_HELP = "only channels whose whole name matches this regular expression"
 
 
-def main(argv=None):
-    args = build_parser().parse_args(argv)
+def run_command(name, function, args):
+    """Run a command's body: a ToolError is one line `workcell NAME: what` and exit code 1; a
+    Ctrl-C outside a child's run (between two --loop passes) is a stop, exit code 0."""
     try:
-        return args.run(args)
+        return function(args)
     except ToolError as error:
-        print(f"workcell {args.command}: {error}", file=sys.stderr)
+        print(f"workcell {name}: {error}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:  # Ctrl-C outside a child's run (between two --loop passes): a stop
+    except KeyboardInterrupt:
         return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

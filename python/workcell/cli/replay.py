@@ -1,0 +1,64 @@
+"""`tools/workcell replay`: play an lcm-logger file back onto LCM with lcm-logplayer, or through a
+Python function offline (workcell.lcm_tools, workcell.logfile; docs/tools.md).
+
+    python -m workcell.cli.replay FILE [--speed X] [--channels REGEX] [--lcm-url URL] [--loop]
+    python -m workcell.cli.replay FILE --to-python MODULE:FUNCTION [--speed X] [--channels REGEX]
+"""
+import argparse
+import sys
+
+from workcell.lcm_tools import (CHANNELS_HELP, URL_HELP, ToolError, checked_log_file, checked_regex, checked_url,
+                                lcm_executable, replay_to_python, run_command, run_forwarding_signals)
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="workcell replay",
+                                     description="Play an lcm-logger file back onto LCM with lcm-logplayer, or "
+                                     "with --to-python through a Python function offline.")
+    parser.add_argument("file", metavar="FILE", help="the lcm-logger file")
+    parser.add_argument("--speed", type=float, metavar="X",
+                        help="playback speed factor (default: 1 on LCM, as fast as possible with --to-python)")
+    parser.add_argument("--channels", metavar="REGEX", help=CHANNELS_HELP)
+    parser.add_argument("--lcm-url", metavar="URL", help=URL_HELP)
+    parser.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
+    parser.add_argument("--to-python", metavar="MODULE:FUNCTION",
+                        help="no network: call FUNCTION(channel, msg, log_utime) for each message, "
+                        "msg decoded, log_utime when the logger received it (µs; the message's own "
+                        "time is msg.utime)")
+    return parser
+
+
+def replay(args):
+    path = checked_log_file(args.file)
+    channels = checked_regex(args.channels)
+    if args.speed is not None and not args.speed > 0:
+        raise ToolError(f"--speed {args.speed:g}: give a positive factor (1 = as logged, 2 = twice as fast)")
+    if args.to_python:
+        if args.lcm_url:
+            raise ToolError("--to-python replays offline, without the network: drop --lcm-url")
+        return replay_to_python(path, args.to_python, channels, args.speed, args.loop)
+    url = checked_url(args.lcm_url)
+    speed = 1.0 if args.speed is None else args.speed
+    command = [lcm_executable("lcm-logplayer"), "--speed", repr(speed), "--lcm-url", url]
+    if channels:
+        command += ["--regexp", channels]
+    command.append(str(path))
+    print(f"replaying {path} ({channels or 'every channel'}) on {url} at speed {speed:g}"
+          + (", looping; Ctrl-C stops" if args.loop else ""), file=sys.stderr, flush=True)
+    while True:
+        # quiet: lcm-logplayer's stdout says only "Using playback speed", once per pass.
+        code, interrupted = run_forwarding_signals(command, quiet=True)
+        if interrupted:
+            return 0
+        if code != 0:
+            raise ToolError(f"lcm-logplayer stopped with exit code {code} (its message is above)")
+        if not args.loop:
+            return 0
+
+
+def main(argv=None):
+    return run_command("replay", replay, build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
