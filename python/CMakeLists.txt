@@ -22,3 +22,9 @@ target_link_libraries(_ompl PRIVATE workcell_core ${OMPL_LIBRARIES})
 set_target_properties(_ompl PROPERTIES
   LIBRARY_OUTPUT_DIRECTORY ${WORKCELL_PYTHON_OUT}
   BUILD_RPATH "$<TARGET_FILE_DIR:workcell_core>")
+
+# workcell._scene: sim_bridge's scene loader (library sim_scene), so that Python tools read a scene
+# exactly as the emulator does; workcell.scene wraps it.
+pybind11_add_module(_scene bindings/scene_module.cpp)
+target_link_libraries(_scene PRIVATE sim_scene)
+set_target_properties(_scene PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${WORKCELL_PYTHON_OUT})

@@ -45,6 +45,9 @@ physics:
   collision_margin: 0.0002
   solver_iterations: 100
 
+# The hole as the task defines it (as in peg_hole.yaml; on SIM_TRUTH for evaluation).
+peg_hole: {pose: {position: [0.45, 0.0, 0.040]}, diameter: 0.025885, depth: 0.035}
+
 objects:
   - name: table
     shape: {box: {size: [1.2, 1.5, 0.05]}}

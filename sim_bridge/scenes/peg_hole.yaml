@@ -45,6 +45,10 @@ physics:
   collision_margin: 0.0002
   solver_iterations: 60
 
+# The hole as the task defines it (what trials are judged against, on SIM_TRUTH): the entrance
+# centre, the axis up; the walls below realise it.
+peg_hole: {pose: {position: [0.45, 0.0, 0.040]}, diameter: 0.025885, depth: 0.035}
+
 objects:
   - name: table
     shape: {box: {size: [1.2, 1.5, 0.05]}}

@@ -758,6 +758,14 @@ void read_hdd(const Reader& r, const YAML::Node& n, DemonstrationDeviceSpec& d) 
   if (f.has("initial_pose")) d.initial_pose = r.pose(f["initial_pose"], f.field("initial_pose"));
 }
 
+void read_peg_hole(const Reader& r, const YAML::Node& n, PegHoleSpec& h) {
+  const Fields f(r, n, "peg_hole", {"pose", "diameter", "depth"});
+  h.present = true;
+  h.pose = r.pose(f.need("pose"), f.field("pose"));
+  h.diameter = r.positive(f.need("diameter"), f.field("diameter"));
+  h.depth = r.positive(f.need("depth"), f.field("depth"));
+}
+
 }  // namespace
 
 Scene load_scene(const std::string& path) {
@@ -773,7 +781,7 @@ Scene load_scene(const std::string& path) {
   if (!root.IsMap()) r.fail(root, "", "the top level must be a mapping of fields, got " + describe(root));
   const Fields f(r, root, "",
                  {"name", "description", "robot", "ft_sensor", "gripper", "payload", "physics", "objects", "cameras",
-                  "human", "hdd", "watchdog_cycles"});
+                  "human", "hdd", "peg_hole", "watchdog_cycles"});
   Scene scene;
   scene.file = path;
   scene.name = f.has("name") ? r.text(f["name"], "name") : fs::path(path).stem().string();
@@ -828,6 +836,7 @@ Scene load_scene(const std::string& path) {
     if (scene.human.present && !kinect) r.fail(f["human"], "human", "needs a camera of kind kinect to track it");
   }
   if (f.has("hdd")) read_hdd(r, f["hdd"], scene.hdd);
+  if (f.has("peg_hole")) read_peg_hole(r, f["peg_hole"], scene.peg_hole);
   if (f.has("watchdog_cycles")) scene.watchdog_cycles = r.integer(f["watchdog_cycles"], "watchdog_cycles", 1, 1000);
   return scene;
 }

@@ -121,6 +121,15 @@ struct DemonstrationDeviceSpec {
   Eigen::Isometry3d initial_pose = Eigen::Isometry3d::Identity();
 };
 
+// The peg-hole task's hole, as the task defines it (the walls that realise it are objects): ground
+// truth for evaluation, published on SIM_TRUTH, never told to the processes under test.
+struct PegHoleSpec {
+  bool present = false;
+  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();  // entrance centre in the world, z out of the hole
+  double diameter = 0.0;  // m
+  double depth = 0.0;     // m, entrance to bottom
+};
+
 struct PhysicsSpec {
   double time_step = 0.001;           // s: one servo cycle
   int substeps = 2;                   // Bullet steps per servo cycle: the stiff wrist gears need 0.5 ms
@@ -152,6 +161,7 @@ struct Scene {
   std::vector<CameraSpec> cameras;
   HumanSpec human;
   DemonstrationDeviceSpec hdd;
+  PegHoleSpec peg_hole;
   // DSA behaviour.
   int watchdog_cycles = 4;  // cycles without a command before the amplifier trips
 };
