@@ -1,0 +1,137 @@
+"""The one harness that starts a cell for a program: `LockstepCell`, a launch file (by default
+launch/cell_lockstep.yaml: rt_controller, then sim_bridge in lockstep) run by workcell.launch on
+a private LCM URL, with a node and the clients on it.
+
+    with LockstepCell(overrides={"scene_file": scene}, workdir=trial_dir) as cell:
+        cell.controller.wait_ready()
+        ack = cell.controller.command(CMD.MODE_JOINT_TARGET, joint_target=q)
+        cell.controller.run_to_done(ack)
+
+Every process's output goes to `workdir/<name>.out` (a full pipe would block it); every wait of
+the clients checks that the processes live, and one that died is a CellError with the last lines
+it wrote. docs/python_nodes.md.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from workcell import paths
+from workcell.bus import private_url, with_receive_buffer
+from workcell.launch import Launch, LaunchError, LaunchFileError, load_launch
+from workcell.node import Node, NodeError
+
+from .clients import CellError, ControllerClient, GripperClient
+
+# Object clouds and camera frames are large; the default receive buffer drops them.
+RECEIVE_BUFFER = 4 << 20
+
+
+class LockstepCell:
+    """A launch file's processes on a private bus, a node on it, and its clients: `controller`
+    (ControllerClient), `gripper` (GripperClient). A context manager: the processes are stopped
+    however the block ends."""
+
+    def __init__(self, launch_file="cell_lockstep", overrides=None, workdir=".", *, lcm_url=None,
+                 keep_statuses=False, name="cell"):
+        self.workdir = Path(workdir)
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.launch_file = paths.launch_file(launch_file)
+        self.overrides = {k: str(v) for k, v in (overrides or {}).items()}
+        self.url = lcm_url or private_url()
+        self._launches = []
+        self._expected_exits = set()
+        self.node = None
+        try:
+            spec = load_launch(self.launch_file, lcm_url=self.url, overrides=self.overrides)
+        except LaunchFileError as error:
+            raise CellError(f"the cell's launch file: {error}") from None
+        self.processes = [p.name for p in spec.processes]
+        try:
+            # The node first: subscribed before the emulator's first tick.
+            self.node = Node(name, with_receive_buffer(self.url, RECEIVE_BUFFER), follow_sim_clock=False,
+                             handle_signals=False)
+        except NodeError as error:
+            raise CellError(str(error)) from None
+        self.controller = ControllerClient(self.node, keep_statuses=keep_statuses, alive=self.check_alive)
+        self.gripper = GripperClient(self.node, self.controller.waiting)
+        self._start(spec)
+
+    def _start(self, spec):
+        launch = Launch(spec, output_dir=self.workdir)
+        self._launches.append(launch)
+        try:
+            launch.start()
+        except LaunchError as error:
+            self.close()
+            raise CellError(self._with_tails(str(error), launch)) from None
+
+    def start_again(self, process, overrides=None):
+        """Start `process` of the launch file once more (after it ended, e.g. a controller with
+        another configuration), on the same bus, waiting for its readiness."""
+        values = dict(self.overrides, **{k: str(v) for k, v in (overrides or {}).items()})
+        try:
+            spec = load_launch(self.launch_file, lcm_url=self.url, overrides=values, only=[process])
+        except LaunchFileError as error:
+            raise CellError(f"the cell's launch file: {error}") from None
+        self._expected_exits.discard(process)
+        self._start(spec)
+
+    def expect_exit(self, process):
+        """`process` may end from now on (a test kills it); its end is then no error."""
+        self._expected_exits.add(process)
+
+    def child(self, process):
+        """The supervisor's record of the latest run of `process` (its popen, returncode)."""
+        for launch in reversed(self._launches):
+            for child in launch.children:
+                if child.spec.name == process and child.runs:
+                    return child
+        raise KeyError(process)
+
+    def check_alive(self):
+        """CellError when a process of the cell ended that was not expected to (with its last lines)."""
+        for launch in self._launches:
+            for event in launch.poll():
+                if event.what != "exited" or event.process in self._expected_exits:
+                    continue
+                raise CellError(self._with_tails(event.text, launch, event.process))
+            if launch.end is not None and not launch.requested_stop:
+                ended = {c.spec.name for c in launch.children if c.state == "ended"}
+                if not ended <= self._expected_exits:
+                    raise CellError(self._with_tails(launch.end.message, launch))
+
+    def _with_tails(self, text, launch, process=None):
+        names = [process] if process else [c.spec.name for c in launch.children if c.runs]
+        tails = [f"{n}: {launch.tail(n)}" for n in names if launch.tail(n)]
+        return text + (" — last output: " + "; ".join(tails) if tails else "") + f" (output in {self.workdir})"
+
+    def tail(self, process, lines=4) -> str:
+        for launch in reversed(self._launches):
+            text = launch.tail(process, lines)
+            if text:
+                return text
+        return ""
+
+    def output(self, process) -> str:
+        """Everything `process` printed so far (its file in workdir)."""
+        path = self.workdir / f"{process}.out"
+        return path.read_text(errors="replace") if path.exists() else ""
+
+    @property
+    def sim_time(self) -> float:
+        return self.controller.sim_time
+
+    def close(self):
+        """Stop every process (reverse start order), then the node. Safe to call twice."""
+        for launch in reversed(self._launches):
+            launch.stop()
+        if self.node is not None:
+            self.node.shutdown()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
