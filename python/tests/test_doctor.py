@@ -203,7 +203,7 @@ def test_memq_self_test():
 
 
 def run_doctor(*args):
-    return subprocess.run([sys.executable, "-m", "workcell.doctor", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "workcell.cli.doctor", *args], capture_output=True, text=True,
                           timeout=60, env={k: v for k, v in os.environ.items() if k != "LCM_DEFAULT_URL"})
 
 

@@ -1,4 +1,5 @@
-"""workcell.plot: figures of logged fields over time, and clear errors for what is not there."""
+"""workcell.plot and tools/workcell plot (workcell.cli.plot): figures of logged fields over time, and
+clear errors for what is not there."""
 import subprocess
 import sys
 
@@ -7,6 +8,7 @@ import matplotlib.image
 import pytest
 
 from workcell import lcmtypes, logfile, plot
+from workcell.cli import plot as plot_command
 
 START_UTIME = 1_700_000_000_000_000
 
@@ -55,7 +57,7 @@ def test_one_subplot_per_field_and_one_line_per_element(log_path):
 
 def test_cli_writes_a_png_with_the_right_axes(log_path, tmp_path):
     out = tmp_path / "figs" / "hold.png"
-    run = subprocess.run([sys.executable, "-m", "workcell.plot", str(log_path), "CONTROLLER_STATUS",
+    run = subprocess.run([sys.executable, "-m", "workcell.cli.plot", str(log_path), "CONTROLLER_STATUS",
                           "joint_position", "joint_velocity", "--output", str(out),
                           "--title", "hold test", "--xlim", "0", "0.3"],
                          capture_output=True, text=True, timeout=120)
@@ -69,7 +71,7 @@ def test_cli_writes_a_png_with_the_right_axes(log_path, tmp_path):
 
 def test_default_output_is_logs_name_channel(log_path, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(plot, "DEFAULT_OUTPUT_DIR", tmp_path / "logs")
-    assert plot.main([str(log_path), "CONTROLLER_STATUS", "seq"]) == 0
+    assert plot_command.main([str(log_path), "CONTROLLER_STATUS", "seq"]) == 0
     expected = tmp_path / "logs" / "hold_CONTROLLER_STATUS.png"
     assert capsys.readouterr().out.strip() == str(expected)
     assert expected.stat().st_size > 0
@@ -77,32 +79,32 @@ def test_default_output_is_logs_name_channel(log_path, tmp_path, monkeypatch, ca
 
 def test_missing_channel_or_field_is_a_clear_error(log_path, tmp_path, capsys):
     out = tmp_path / "x.png"
-    assert plot.main([str(log_path), "DSA_STATUS", "motor_position", "-o", str(out)]) == 1
+    assert plot_command.main([str(log_path), "DSA_STATUS", "motor_position", "-o", str(out)]) == 1
     error = capsys.readouterr().err
     assert "no channel DSA_STATUS" in error and "channels present: CONTROLLER_STATUS" in error
 
-    assert plot.main([str(log_path), "CONTROLLER_STATUS", "joint_pos", "-o", str(out)]) == 1
+    assert plot_command.main([str(log_path), "CONTROLLER_STATUS", "joint_pos", "-o", str(out)]) == 1
     error = capsys.readouterr().err
     assert "controller_status_t has no field 'joint_pos'" in error
     assert "joint_position" in error and "tcp_pose.orientation" in error
 
-    assert plot.main([str(log_path), "CONTROLLER_STATUS", "safety_text", "-o", str(out)]) == 1
+    assert plot_command.main([str(log_path), "CONTROLLER_STATUS", "safety_text", "-o", str(out)]) == 1
     assert "is text, not numbers" in capsys.readouterr().err
     assert not out.exists()
 
-    assert plot.main([str(tmp_path / "none.lcm"), "CONTROLLER_STATUS", "seq"]) == 1
+    assert plot_command.main([str(tmp_path / "none.lcm"), "CONTROLLER_STATUS", "seq"]) == 1
     assert "no such log file" in capsys.readouterr().err
 
 
 def test_a_truncated_log_still_plots_and_warns(log_path, tmp_path, capsys):
     cut = tmp_path / "cut.lcm"
     cut.write_bytes(log_path.read_bytes()[:-20])
-    assert plot.main([str(cut), "CONTROLLER_STATUS", "seq", "-o", str(tmp_path / "c.png")]) == 0
+    assert plot_command.main([str(cut), "CONTROLLER_STATUS", "seq", "-o", str(tmp_path / "c.png")]) == 0
     err = capsys.readouterr().err
     assert "warning:" in err and "truncated" in err
 
 
 def test_help_answers():
-    run = subprocess.run([sys.executable, "-m", "workcell.plot", "--help"],
+    run = subprocess.run([sys.executable, "-m", "workcell.cli.plot", "--help"],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 0 and "--xlim" in run.stdout

@@ -1,9 +1,5 @@
-"""workcell.doctor: check this host's set-up and what LCM needs on it, and say how to fix what is wrong.
-
-    python -m workcell.doctor [--lcm-url URL] [--interface IF]      (tools/workcell doctor)
-
-It prints one line per check, OK / WARN / FAIL, and under each WARN or FAIL the command that fixes
-it:
+"""workcell.doctor: the checks of this host's set-up and of what LCM needs on it, each with how
+to fix what is wrong (the command is `tools/workcell doctor`, workcell.cli.doctor). The checks:
 
 * the set-up (workcell.environment): the Debian packages of tools/debian-packages.txt, and the
   running .venv/ against requirements.lock, every missing, extra or other-version package named;
@@ -18,16 +14,14 @@ it:
 * a self-test on the URL: small messages and one 1 MB message on a random channel, counted and
   timed on the way back.
 
-The exit code is 1 when a check FAILs, else 0 (warnings do not fail). The parsers are plain
+The parsers are plain
 functions of text, so they are unit-tested on canned command output (python/tests/test_doctor.py).
 """
-import argparse
 import contextlib
 import dataclasses
 import ipaddress
 import json
 import os
-import shlex
 import statistics
 import subprocess
 import sys
@@ -36,7 +30,7 @@ import time
 import uuid
 from pathlib import Path
 
-from workcell.bus import DEFAULT_LCM_URL, UDPM_OPTIONS, default_url, parse_lcm_url
+from workcell.bus import DEFAULT_LCM_URL, UDPM_OPTIONS, parse_lcm_url
 
 ALL_MULTICAST = "224.0.0.0/4"
 
@@ -489,29 +483,3 @@ def setup_checks():
         else:  # a drift line under the row above it
             checks[-1].detail += f"\n    {detail}"
     return checks
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(
-        prog="workcell doctor", description="Check what LCM needs on this host (multicast route, receive "
-        "buffers, URL, a publish/receive self-test) and print how to fix what is wrong. Exit code 1 when "
-        "a check fails.")
-    parser.add_argument("--lcm-url", metavar="URL", default=None,
-                        help=f"the URL to check (default: $LCM_DEFAULT_URL, else {DEFAULT_LCM_URL})")
-    parser.add_argument("--interface", metavar="IF", default=None,
-                        help="the interface that should carry LCM to other machines (e.g. eth0)")
-    args = parser.parse_args(argv)
-    url_text = args.lcm_url or default_url()
-    try:
-        url = parse_lcm_url(url_text)
-    except ValueError as error:
-        print(f"workcell doctor: {error}", file=sys.stderr)
-        return 2
-    print(f"workcell doctor: LCM on {os.uname().nodename}, URL {shlex.quote(url.text)}\n")
-    checks = setup_checks() + run_checks(url, args.interface)
-    print(format_report(checks))
-    return 1 if any(c.status == FAIL for c in checks) else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

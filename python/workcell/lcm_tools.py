@@ -40,10 +40,6 @@ class ToolError(Exception):
     """A user-facing problem: the message says what is wrong and what to do."""
 
 
-def repo_root():
-    return Path(workcell.__file__).resolve().parents[2]
-
-
 # ----------------------------------------------------------------------------- finding LCM's tools
 
 def lcm_install_prefix():

@@ -1,27 +1,23 @@
-"""workcell.plot: plot fields of a logged channel over time into a PNG (`tools/workcell plot`).
-
-    python -m workcell.plot logs/run.lcm CONTROLLER_STATUS joint_position joint_torque[0]
+"""workcell.plot: figures of logged fields over time (the command is `tools/workcell plot`,
+workcell.cli.plot; docs/python_nodes.md).
 
 One subplot per field, sharing the time axis; an array field is one line per element, labelled
 `joint_position[0]` ...; the y axis carries the field's unit when its .lcm comment starts with one
 (`// [rad] q`). Time is the messages' own `utime` (simulated time under emulation: the time the
 data describes), in seconds since the channel's first message; `--time log` uses the logger's
-receive time since the start of the log instead. The figure goes to `--output`, by default
-`logs/<log name>_<channel>.png` at the top of the checkout; the path is printed.
+receive time since the start of the log instead. The figure's default place is
+`logs/<log name>_<channel>.png` at the top of the checkout.
 """
-import argparse
-import os
 import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
-import workcell
 from workcell import logfile
 from workcell.bus import message_types
+from workcell.paths import ROOT
 
-ROOT = Path(workcell.__file__).resolve().parents[2]
 LCM_SOURCE_DIR = ROOT / "lcmtypes"
 DEFAULT_OUTPUT_DIR = ROOT / "logs"
 MAX_LEGEND_ENTRIES = 12
@@ -148,40 +144,3 @@ def plot_channel(channel, fields, output, title=None, xlim=None, time_base="mess
 
 def default_output(log_path, channel):
     return DEFAULT_OUTPUT_DIR / ("%s_%s.png" % (Path(log_path).stem, channel))
-
-
-# ---- python -m workcell.plot -------------------------------------------------------------------
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(
-        prog="python -m workcell.plot",
-        description="Plot fields of one channel of an lcm-logger file over time into a PNG "
-                    "(one subplot per field, one line per array element).")
-    parser.add_argument("log", help="the lcm-logger file")
-    parser.add_argument("channel", help="the channel, e.g. CONTROLLER_STATUS")
-    parser.add_argument("fields", nargs="+", metavar="FIELD",
-                        help="fields of the channel's type: joint_position, joint_position[2], "
-                             "tcp_pose.position, ...")
-    parser.add_argument("--output", "-o", metavar="PNG",
-                        help="where to write the figure (default: logs/<log name>_<channel>.png)")
-    parser.add_argument("--title", help="figure title (default: log, channel and type)")
-    parser.add_argument("--xlim", nargs=2, type=float, metavar=("T0", "T1"),
-                        help="time range to show, in seconds")
-    parser.add_argument("--time", dest="time_base", choices=("message", "log"), default="message",
-                        help="x axis: the messages' utime (default; simulated time under "
-                             "emulation) or the logger's receive time")
-    args = parser.parse_args(argv)
-    output = Path(args.output) if args.output else default_output(args.log, args.channel)
-    with logfile.printed_warnings():
-        try:
-            channel = logfile.read_channel(args.log, args.channel)
-            plot_channel(channel, args.fields, output, args.title, args.xlim, args.time_base)
-        except (logfile.LogError, PlotError) as error:
-            print("error: %s" % error, file=sys.stderr)
-            return 1
-    print(os.fspath(output))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

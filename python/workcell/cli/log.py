@@ -8,8 +8,9 @@ import sys
 from pathlib import Path
 
 from workcell import bus
+from workcell.paths import ROOT
 from workcell.lcm_tools import (CHANNELS_HELP, LOG_NAME, LOGGER_RECEIVE_BUFFER, URL_HELP, ToolError, checked_regex,
-                                checked_url, lcm_executable, new_log_path, repo_root, run_command,
+                                checked_url, lcm_executable, new_log_path, run_command,
                                 run_forwarding_signals)
 
 
@@ -31,7 +32,7 @@ def record(args):
     if not LOG_NAME.fullmatch(args.name):
         raise ToolError(f"log name {args.name!r}: use letters, digits, '_', '-' and '.' "
                         "(it becomes part of the file name)")
-    folder = Path(args.dir) if args.dir else repo_root() / "logs"
+    folder = Path(args.dir) if args.dir else ROOT / "logs"
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as error:
