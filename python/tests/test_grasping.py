@@ -546,10 +546,11 @@ def test_template_library_round_trip_and_strict_reading(tmp_path, library):
             np.testing.assert_allclose(a.rotation, b.rotation, atol=1e-6)
     minimal = ("format: workcell-grasp-templates 1\ntemplates:\n"
                "  - category: box\n    grasps: []\n    cloud: [[0, 0, 0], [1, 0, 0], [0, 1, 0]]\n")
-    with pytest.raises(TemplateError, match=r"lib.yaml: templates\[0\].grasps: no grasps"):
+    with pytest.raises(TemplateError, match=r"^lib.yaml:4: field 'templates\[0\].grasps': no grasps"):
         parse_library(minimal, "lib.yaml")
     bad_angle = minimal.replace("grasps: []", "grasps: [{name: g, position: [0, 0, 0], rpy_deg: [0, .nan, 0]}]")
-    with pytest.raises(TemplateError, match=r"grasps\[0\].rpy_deg: not finite"):
+    with pytest.raises(TemplateError, match=r"lib.yaml:4: field 'templates\[0\].grasps\[0\].rpy_deg': entry 1 must be "
+                                            r"a finite number"):
         parse_library(bad_angle, "lib.yaml")
     with pytest.raises(TemplateError, match="no grasps"):
         GraspTemplate("empty", np.zeros((3, 3)) + np.eye(3), [])
@@ -557,8 +558,12 @@ def test_template_library_round_trip_and_strict_reading(tmp_path, library):
     with_views = parse_library(good + "    views: [[[0, 0, 1], [1, 0, 1], [0, 1, 1]]]\n", "lib.yaml")
     assert len(with_views["box"].clouds) == 2 and with_views["box"].views[0][:, 2].tolist() == [1, 1, 1]
     assert "views:" in dump_library(with_views) and parse_library(dump_library(with_views))["box"].views
-    with pytest.raises(TemplateError, match=r"templates\[0\].views\[0\]: expected a list of at least 3 points"):
+    with pytest.raises(TemplateError, match=r"lib.yaml:6: field 'templates\[0\].views\[0\]': expected a list of at "
+                                            r"least 3 points"):
         parse_library(good + "    views: [[[0, 0, 1]]]\n", "lib.yaml")
+    with pytest.raises(TemplateError, match=r"lib.yaml:5: field 'templates\[0\].cloud': point 2 \(line 5\) must be "
+                                            r"3 finite numbers"):
+        parse_library(good.replace("[0, 1, 0]]", "[0, 1]]"), "lib.yaml")
     assert GraspTemplate("box", np.eye(3), with_views["box"].grasps, views=None).views == []
     with pytest.raises(TemplateError, match="view 0 has non-finite points"):
         GraspTemplate("box", np.eye(3), with_views["box"].grasps, views=[np.full((3, 3), np.nan)])
@@ -566,6 +571,28 @@ def test_template_library_round_trip_and_strict_reading(tmp_path, library):
         TemplateLibrary.load(tmp_path / "missing.yaml")
     with pytest.raises(TemplateError, match="no template for category 'spoon'"):
         library["spoon"]
+
+
+MINIMAL_LIBRARY = ("format: workcell-grasp-templates 1\nunits: m\ntemplates:\n"
+                   "  - category: box\n    description: a box\n"
+                   "    grasps:\n      - {name: g, position: [0, 0, 0], rpy_deg: [0, 0, 0]}\n"
+                   "    cloud: [[0, 0, 0], [1, 0, 0], [0, 1, 0]]\n")
+
+
+@pytest.mark.parametrize("right,wrong,line,field", [
+    ("units:", "unit:", 2, "unit"),
+    ("description:", "desciption:", 5, "templates[0].desciption"),
+    ("rpy_deg:", "rpy_degs:", 7, "templates[0].grasps[0].rpy_degs"),
+    ("    cloud:", "    views: []\n    clouds: [[0, 0, 0]]\n    cloud:", 9, "templates[0].clouds"),
+])
+def test_template_library_refuses_a_misspelt_field(right, wrong, line, field):
+    assert parse_library(MINIMAL_LIBRARY, "lib.yaml")["box"].description == "a box"
+    text = MINIMAL_LIBRARY.replace(right, wrong, 1)
+    if field.endswith("rpy_degs"):  # the orientation is then missing too; say the unknown field first
+        text = text.replace("rpy_degs: [0, 0, 0]}", "rpy_degs: [0, 0, 0], rotation: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}")
+    with pytest.raises(TemplateError) as error:
+        parse_library(text, "lib.yaml")
+    assert str(error.value) == f"lib.yaml:{line}: field '{field}': unknown field (misspelt?)"
 
 
 def test_tcp_pose_puts_the_pads_around_the_grasp_centre():

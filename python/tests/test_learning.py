@@ -2,6 +2,7 @@
 synchronisation, decomposition with planted split points, GMR against closed forms, BIC, the skill
 model's file and message, and bad input."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -410,19 +411,38 @@ def test_skill_model_round_trip_file_message_file_is_identical(model, tmp_path, 
 def test_skill_model_bad_files_and_messages(model, tmp_path):
     path = tmp_path / "m.yaml"
     text = model.to_yaml()
+    lines = text.splitlines()
+
+    def line_of(field):
+        return next(i + 1 for i, line in enumerate(lines) if line.startswith(field + ":"))
+
     cases = {
-        "missing": (text.replace("frame: tool\n", ""), "missing field frame"),
-        "format": (text.replace("workcell-skill-model", "something-else"), "not a workcell skill model"),
-        "yaml": (text + "\n  - [unbalanced", "not YAML"),
-        "ragged": (text.replace("weights: [", "weights: [[1.0], "), "weights: not a regular array"),
-        "names": (text.replace("fx, ", ""), "variable_names: expected 12 non-empty names"),
-        "extra": (text + "gains: 3\n", "unknown field gains"),
+        "missing": (text.replace("frame: tool\n", ""), r":2: field 'frame': missing"),
+        "format": (text.replace("workcell-skill-model", "something-else"),
+                   f":{line_of('format')}: field 'format': not a workcell skill model"),
+        "version": (text.replace("version: 1", "version: 2"), f":{line_of('version')}: field 'version': this reader"),
+        "yaml": (text + "\n  - [unbalanced", r":\d+: malformed YAML"),
+        "ragged": (text.replace("weights: [", "weights: [[1.0], "),
+                   f":{line_of('weights')}: field 'weights': not a regular array"),
+        "names": (text.replace("fx, ", ""), f":{line_of('variable_names')}: field 'variable_names': expected 12 non-empty"),
+        "misspelt": (text.replace("utime:", "u_time:"), r":2: field 'utime': missing"),
+        "extra": (text + "gains: 3\n", f":{len(lines) + 1}: field 'gains': unknown field"),
+        "output_dim": (text.replace("output_dim: 6", "output_dim: 5"), f":{line_of('output_dim')}: field 'output_dim': 5"),
+        "mixture": (text.replace("weights: [", "weights: [0.5, "),
+                    f":{line_of('means')}: field 'means': expected 5 rows \\(one per component\\)"),
+        "covariance": (text.replace("covariances:\n- - [", "covariances:\n- - [-"),
+                       f":{line_of('covariances')}: field 'covariances': component 0: covariance is not"),
     }
     for key, (content, message) in cases.items():
         path.write_text(content)
-        with pytest.raises(SkillModelError, match=message) as e:
+        with pytest.raises(SkillModelError) as e:
             SkillModel.load(path)
-        assert str(path) in str(e.value), key
+        assert str(e.value).startswith(str(path) + ":"), key
+        assert re.search(message, str(e.value)), f"{key}: {e.value}"
+    # a misspelt field beside the right one is refused even though nothing is missing
+    path.write_text(text + "frmae: tool\n")
+    with pytest.raises(SkillModelError, match=f":{len(lines) + 1}: field 'frmae': unknown field"):
+        SkillModel.load(path)
     with pytest.raises(SkillModelError, match="cannot read"):
         SkillModel.load(tmp_path / "absent.yaml")
 

@@ -125,9 +125,11 @@ class Section:
     def line_of(self, key: str) -> int:
         return getattr(self.data, "key_lines", {}).get(key, 0) or self.line
 
-    def fail(self, key: str | None, what: str):
-        """Raise ConfigError about `key` of this section (or the section itself when None)."""
-        line = self.line_of(key) if key is not None else self.line
+    def fail(self, key: str | None, what: str, line: int | None = None):
+        """Raise ConfigError about `key` of this section (or the section itself when None); `line`,
+        when given, is where the fault is (an entry of a list: `key` is then e.g. 'points[3]')."""
+        if not line:
+            line = self.line_of(key) if key is not None else self.line
         place = f"{self.file}:{line}" if line else self.file
         field = self.name(key) if key is not None else self.prefix
         raise ConfigError(f"{place}: field '{field}': {what}" if field else f"{place}: {what}")

@@ -1,46 +1,9 @@
 """workcell.grasping.templates: grasp templates and the template library (thesis 6.3, Fig. 6.1b).
 
-A grasp template is one source object's point cloud X plus the grasps g_i = (t_i, R_i)
-demonstrated on it, in the same frame. The library holds one template per category; the grasps
-of the shipped library are the source objects' own grasps of workcell.grasping.objects, written
-by hand per family (rim pinches of a cup, across a pliers handle, across a wrench's handle and
-heads, on the plugs and the middle of a cable, across the links of a toy arm, on the torso, head
-and limbs of a toy figure), 3-5 per category, each a good grasp of that object: a pad-width
-contact on both sides inside the 48 mm stroke, near the object's middle where it can be.
-
-Grasp frames (objects.Grasp): columns x (pad width), y (the grasp axis, along which the fingers
-close) and z (the approach), the axes of the tool frame `tcp`; the centre t is the midpoint of the
-pads. `tcp_pose(grasp)` gives the tool pose that puts the pad centres there.
-
-File format: YAML, one file per library, because the grasps are written and checked by people —
-taught poses read back, edited, reviewed in a diff — like the scene files, and the same strict
-reading (every field checked, errors as `file: templates[2].grasps[0].rpy_deg: ...`). The cloud
-goes in the same file as rows of three numbers at 0.01 mm, far below the 5 mm voxel grid and the
-camera's noise, so one self-describing text file holds a template; it loads in tens of
-milliseconds with libyaml. (npz would store the cloud exactly and more compactly, but the poses
-would then be unreadable without a tool, and a library is small: six clouds of a few hundred
-points.)
-
-    format: workcell-grasp-templates 1
-    units: m
-    templates:
-      - category: cup
-        description: ...
-        grasps:
-          - {name: rim_left, position: [x, y, z], rpy_deg: [roll, pitch, yaw]}
-        cloud: [[x, y, z], ...]
-        views:                       # optional: more clouds of the same object, same frame
-          - [[x, y, z], ...]
-
-Views: a camera sees one side of an object, and which side depends on the object's heading; a
-template seen at one heading fits an object seen at another worse than its own kind would (a cable
-adapter's seen side matched a wrench better). A template may therefore carry more clouds of the
-same source object, seen at other headings and moved back into the template's frame, so the one
-set of grasps serves them all; classification takes the view that fits best (workcell.grasping.
-classify) and the transfer goes through that view's registration.
-
-rpy_deg is the scene files' convention, R = Rz(yaw) Ry(pitch) Rx(roll) (docs/scenes.md);
-`rotation: [[...], [...], [...]]` (a 3 x 3 rotation matrix) is accepted instead.
+A grasp template is one source object's point cloud plus the grasps demonstrated on it, in the same
+frame, optionally with more views of the same object turned into that frame; the library holds one
+per category and is a YAML file read strictly through workcell.config. The grasps, the file format
+and why views exist: docs/grasping.md, section 2.
 
     python -m workcell.grasping.templates --out templates.yaml   # the default library
 """
@@ -53,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from workcell import config
+
 from . import objects
 from .objects import Grasp
 
@@ -61,8 +26,8 @@ TOOL_OFFSET = objects.PAD_HALF_LENGTH  # the tcp (fingertips) lies this far beyo
 CLOUD_NOISE = objects.CLOUD_NOISE
 
 
-class TemplateError(ValueError):
-    """A template or a library file that cannot be used; the text names the file and field."""
+class TemplateError(config.ConfigError):
+    """A template or a library file that cannot be used; the text names the file, line and field."""
 
 
 def tcp_pose(grasp):
@@ -217,94 +182,78 @@ def dump_library(library):
                               sort_keys=False, width=120)
 
 
-class _Reader:
-    """Strict field access with `file: a.b[2].c: problem` messages."""
-
-    def __init__(self, source):
-        self.source = source
-
-    def fail(self, where, problem):
-        raise TemplateError(f"{self.source}: {where}: {problem}" if where else f"{self.source}: {problem}")
-
-    def mapping(self, value, where, required, optional=()):
-        if not isinstance(value, dict):
-            self.fail(where, f"expected a mapping, got {type(value).__name__}")
-        for key in value:
-            if key not in required and key not in optional:
-                self.fail(f"{where}.{key}" if where else key, "unknown field")
-        for key in required:
-            if key not in value:
-                self.fail(where, f"missing field '{key}'")
-        return value
-
-    def numbers(self, value, where, count):
-        if not isinstance(value, list) or len(value) != count or not all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
-            self.fail(where, f"expected a list of {count} numbers")
-        out = np.array(value, dtype=float)
-        if not np.isfinite(out).all():
-            self.fail(where, "not finite")
-        return out
-
-
 def parse_library(text, source="<string>"):
-    r = _Reader(source)
+    """The library in a YAML text (`source` names it in errors), read strictly: every error is
+    `file:line: field 'templates[2].grasps[0].rpy_deg': what`, and an unknown field is refused."""
     try:
-        data = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
-    except yaml.YAMLError as e:
-        raise TemplateError(f"{source}: malformed YAML: {str(e).splitlines()[0]}") from None
-    r.mapping(data, "", ("format", "templates"), ("units",))
-    if data["format"] != FORMAT:
-        r.fail("format", f"'{data['format']}', expected '{FORMAT}'")
-    if data.get("units", "m") != "m":
-        r.fail("units", f"'{data['units']}', expected 'm'")
-    if not isinstance(data["templates"], list) or not data["templates"]:
-        r.fail("templates", "expected a non-empty list of templates")
+        return _read_library(config.from_text(text, source))
+    except config.ConfigError as e:
+        raise TemplateError(str(e)) from None
+
+
+def _read_library(root):
+    if root.text("format") != FORMAT:
+        root.fail("format", f"expected '{FORMAT}', got '{root.text('format')}'")
+    root.choice("units", ("m",), "m")
+    entries = root.sections("templates")
+    if not entries:
+        root.fail("templates", "expected a non-empty list of templates")
     library = TemplateLibrary()
-    for k, entry in enumerate(data["templates"]):
-        where = f"templates[{k}]"
-        r.mapping(entry, where, ("category", "grasps", "cloud"), ("description", "views"))
-        category = entry["category"]
-        if not isinstance(category, str) or not category:
-            r.fail(f"{where}.category", "expected a non-empty name")
+    for entry in entries:
+        category = entry.text("category")
         if category in library.templates:
-            r.fail(f"{where}.category", f"'{category}' appears twice")
-        grasps = entry["grasps"]
-        if not isinstance(grasps, list) or not grasps:
-            r.fail(f"{where}.grasps", "no grasps; a template needs at least one demonstrated grasp")
-        parsed = [_parse_grasp(r, g, f"{where}.grasps[{i}]") for i, g in enumerate(grasps)]
-        points = _parse_cloud(r, entry["cloud"], f"{where}.cloud")
-        views = entry.get("views", [])
+            entry.fail("category", f"'{category}' appears twice")
+        grasps = entry.sections("grasps")
+        if not grasps:
+            entry.fail("grasps", "no grasps; a template needs at least one demonstrated grasp")
+        parsed = [_read_grasp(g) for g in grasps]
+        points = _read_cloud(entry, "cloud", entry.raw("cloud"), entry.line_of("cloud"))
+        views = entry.raw("views", [])
         if not isinstance(views, list):
-            r.fail(f"{where}.views", "expected a list of clouds")
-        views = [_parse_cloud(r, v, f"{where}.views[{i}]") for i, v in enumerate(views)]
-        library.templates[category] = GraspTemplate(category, points, parsed, str(entry.get("description", "")), views)
+            entry.fail("views", "expected a list of clouds")
+        views = [_read_cloud(entry, f"views[{i}]", v, getattr(v, "line", 0) or entry.line_of("views"))
+                 for i, v in enumerate(views)]
+        description = entry.raw("description", "")
+        if not isinstance(description, str):
+            entry.fail("description", f"must be text, got {description!r}")
+        library.templates[category] = GraspTemplate(category, points, parsed, description, views)
+    root.finish()
     return library
 
 
-def _parse_cloud(r, cloud, where):
+def _read_cloud(section, field, cloud, line):
+    """A cloud: a list of at least 3 rows [x, y, z] of finite numbers; errors name `field` of
+    `section` at `line`, and the point's own line."""
+    def fail(what):
+        section.fail(field, what, line=line)
+
     if not isinstance(cloud, list) or len(cloud) < 3:
-        r.fail(where, "expected a list of at least 3 points [x, y, z]")
-    return np.array([r.numbers(p, f"{where}[{i}]", 3) for i, p in enumerate(cloud)])
+        fail("expected a list of at least 3 points [x, y, z]")
+    for i, p in enumerate(cloud):
+        if not isinstance(p, list) or len(p) != 3 or not all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in p):
+            fail(f"point {i} (line {getattr(p, 'line', '?')}) must be 3 finite numbers [x, y, z], got {p!r}")
+    return np.array(cloud, dtype=float)
 
 
-def _parse_grasp(r, g, where):
-    r.mapping(g, where, ("name", "position"), ("rpy_deg", "rotation"))
-    if ("rpy_deg" in g) == ("rotation" in g):
-        r.fail(where, "give the orientation as one of 'rpy_deg' or 'rotation'")
-    position = r.numbers(g["position"], f"{where}.position", 3)
-    if "rpy_deg" in g:
-        R = rpy_matrix(*np.radians(r.numbers(g["rpy_deg"], f"{where}.rpy_deg", 3)))
-    else:
-        rows = g["rotation"]
-        if not isinstance(rows, list) or len(rows) != 3:
-            r.fail(f"{where}.rotation", "expected 3 rows of 3 numbers")
-        R = np.array([r.numbers(row, f"{where}.rotation[{i}]", 3) for i, row in enumerate(rows)])
-        try:
-            R = check_rotation(R, f"{r.source}: {where}.rotation")
-        except TemplateError as e:
-            raise TemplateError(str(e)) from None
-    return Grasp(str(g["name"]), position, R)
+def _read_grasp(g):
+    name = g.text("name")
+    position = np.array(g.numbers("position", 3))
+    if g.has("rpy_deg") == g.has("rotation"):
+        g.fail(None, "give the orientation as one of 'rpy_deg' or 'rotation'")
+    if g.has("rpy_deg"):
+        return Grasp(name, position, rpy_matrix(*np.radians(g.numbers("rpy_deg", 3))))
+    rows = g.raw("rotation")
+    if not isinstance(rows, list) or len(rows) != 3 or not all(
+            isinstance(row, list) and len(row) == 3 and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in row)
+            for row in rows):
+        g.fail("rotation", f"expected 3 rows of 3 finite numbers, got {rows!r}")
+    try:
+        R = check_rotation(np.array(rows, dtype=float), "rotation")
+    except TemplateError as e:
+        g.fail("rotation", str(e).removeprefix("rotation: "))
+    return Grasp(name, position, R)
 
 
 def main(argv=None):

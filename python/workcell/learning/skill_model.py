@@ -1,22 +1,12 @@
 """The learned skill model as a file and as the SKILL_MODEL message (`skill_model_t`).
 
-A SkillModel is what rt_controller evaluates in its 1 kHz hybrid loop (rt_controller/src/gmr.hpp):
-a Gaussian mixture over `dim = input_dim + output_dim` variables, inputs first, with K weights,
-(K, dim) means and full (K, dim, dim) covariances, plus a name, the frame of its spatial
-variables, the variable names and a version `seq`. Every way in — the constructor, a file, a
-message — checks it by the controller's own rules (gmr.validate_mixture, and at most 16
-components and 16 variables), so a model that loads here is one the controller accepts.
+A SkillModel is what rt_controller evaluates in its 1 kHz hybrid loop: a Gaussian mixture over
+inputs then outputs, with a name, the frame of its spatial variables, the variable names and a
+version `seq`. Every way in (the constructor, a file, a message) checks it by the controller's own
+rules, so a model that loads here is one the controller accepts. Why the file is YAML and what
+reading refuses: docs/learning.md, section 4.
 
-The file is YAML: a person can read and diff a learned model, it is the format of the project's
-other configuration (scenes, gains), it loads without executing anything (safe_load, unlike a
-pickle), and it is exact — every float is written as Python's shortest repr, which reads back as
-the same double, so file -> message -> file gives the same bytes. (An .npz would be exact too, but
-opaque, and its zip container is not byte-stable.) A model of 10 components over 12 variables is
-about 35 kB.
-
-    model = SkillModel.from_skill(skill, name="peg_in_hole", frame="tool",
-                                  variable_names=["fx", "fy", "fz", "tx", "ty", "tz",
-                                                  "vx", "vy", "vz", "wx", "wy", "wz"])
+    model = SkillModel.from_skill(skill, name="peg_in_hole", frame="tool", variable_names=NAMES)
     model.save("peg.skill.yaml");  SkillModel.load("peg.skill.yaml")
     lc.publish("SKILL_MODEL", model.encode());  SkillModel.decode(data)
 """
@@ -29,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from workcell import lcmtypes
+from workcell import config, lcmtypes
 
 from .gmr import GmrSkill, validate_mixture
 
@@ -39,12 +29,32 @@ MAX_COMPONENTS = 16  # rt_controller's GmrModel::kMaxComponents
 MAX_DIM = 16         # rt_controller's GmrModel::kMaxDim (input_dim + output_dim)
 CHANNEL = "SKILL_MODEL"
 
-_FIELDS = ("format", "version", "name", "frame", "seq", "utime", "input_dim", "output_dim", "variable_names",
-           "weights", "means", "covariances")
-
 
 class SkillModelError(ValueError):
-    """A skill model that rt_controller would refuse, or a file or message that is not one."""
+    """A skill model that rt_controller would refuse, or a file or message that is not one. A check of
+    the model itself names the `field` it refuses and `what` is wrong with it, for the file's reader."""
+
+    def __init__(self, message: str, field: str | None = None, what: str | None = None):
+        super().__init__(message)
+        self.field, self.what = field, what or message
+
+
+def _refuse(field: str, what: str, model: str | None = None, message: str | None = None) -> SkillModelError:
+    """The error about `field`; outside a file it reads `field: what`, or `skill model 'name': message`."""
+    text = f"skill model '{model}': {message or what}" if model else f"{field}: {what}"
+    return SkillModelError(text, field, what)
+
+
+def _mixture_error(message: str, model: str) -> SkillModelError:
+    """An error of gmr.validate_mixture, with the field it is about: its messages open with the field
+    ("weights: ...", "input_dim = 0: ...") or with the component ("component 2: covariance ...")."""
+    for key in ("weights", "means", "covariances", "input_dim"):
+        if message.startswith(key):
+            return _refuse(key, message.removeprefix(key + ": "), model, message)
+    for word, key in (("covariance", "covariances"), ("weight", "weights"), ("mean", "means")):
+        if word in message:
+            return _refuse(key, message, model)
+    return _refuse("weights", message, model)
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,23 +72,23 @@ class SkillModel:
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
-            raise SkillModelError(f"name: expected a non-empty string, got {self.name!r}")
+            raise _refuse("name", f"expected a non-empty string, got {self.name!r}")
         if not isinstance(self.frame, str):
-            raise SkillModelError(f"frame: expected a string, got {self.frame!r}")
+            raise _refuse("frame", f"expected a string, got {self.frame!r}")
         for what in ("seq", "utime", "input_dim"):
             if not isinstance(getattr(self, what), (int, np.integer)) or isinstance(getattr(self, what), bool):
-                raise SkillModelError(f"{what}: expected an integer, got {getattr(self, what)!r}")
+                raise _refuse(what, f"expected an integer, got {getattr(self, what)!r}")
         try:
             w, mu, S = validate_mixture(self.weights, self.means, self.covariances, int(self.input_dim))
         except ValueError as e:
-            raise SkillModelError(f"skill model '{self.name}': {e}") from None
+            raise _mixture_error(str(e), self.name) from None
         K, D = mu.shape
         if K > MAX_COMPONENTS or D > MAX_DIM:
-            raise SkillModelError(f"skill model '{self.name}': {K} components over {D} variables; rt_controller takes at "
-                                  f"most {MAX_COMPONENTS} components and {MAX_DIM} variables")
+            raise _refuse("means", f"{K} components over {D} variables; rt_controller takes at most {MAX_COMPONENTS} "
+                                   f"components and {MAX_DIM} variables", self.name)
         names = tuple(self.variable_names)
         if len(names) != D or not all(isinstance(n, str) and n for n in names):
-            raise SkillModelError(f"variable_names: expected {D} non-empty names (inputs, then outputs), got {list(names)}")
+            raise _refuse("variable_names", f"expected {D} non-empty names (inputs, then outputs), got {list(names)}")
         for attr, value in (("weights", w), ("means", mu), ("covariances", S), ("variable_names", names),
                             ("input_dim", int(self.input_dim)), ("seq", int(self.seq)), ("utime", int(self.utime))):
             object.__setattr__(self, attr, value)
@@ -198,30 +208,35 @@ class SkillModel:
 
     @classmethod
     def from_yaml(cls, text: str, source: str = "skill model") -> "SkillModel":
+        """The model in a YAML text (`source` names it in errors), read strictly through workcell.config:
+        every error is `file:line: field 'a': what`, an unknown field is refused."""
         try:
-            doc = yaml.safe_load(text)
-        except yaml.YAMLError as e:
-            raise SkillModelError(f"{source}: not YAML ({e})") from None
-        if not isinstance(doc, dict) or doc.get("format") != FILE_FORMAT:
-            raise SkillModelError(f"{source}: not a workcell skill model (expected 'format: {FILE_FORMAT}')")
-        if doc.get("version") != FILE_VERSION:
-            raise SkillModelError(f"{source}: version {doc.get('version')!r}, this reader knows version {FILE_VERSION}")
-        missing = [f for f in _FIELDS if f not in doc]
-        if missing:
-            raise SkillModelError(f"{source}: missing field{'s' if len(missing) > 1 else ''} {', '.join(missing)}")
-        unknown = sorted(set(doc) - set(_FIELDS))
-        if unknown:
-            raise SkillModelError(f"{source}: unknown field{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}")
+            return cls._read(config.from_text(text, source))
+        except config.ConfigError as e:
+            raise SkillModelError(str(e)) from None
+
+    @classmethod
+    def _read(cls, root) -> "SkillModel":
+        if root.text("format") != FILE_FORMAT:
+            root.fail("format", f"not a workcell skill model: expected '{FILE_FORMAT}', got '{root.text('format')}'")
+        if root.integer("version") != FILE_VERSION:
+            root.fail("version", f"this reader knows version {FILE_VERSION}, got {root.integer('version')}")
+        frame = root.raw("frame")
+        if not isinstance(frame, str):
+            root.fail("frame", f"must be text, got {frame!r}")
+        fields = dict(name=root.text("name"), frame=frame, seq=root.integer("seq"), utime=root.integer("utime"),
+                      input_dim=root.integer("input_dim"), variable_names=tuple(root.texts("variable_names")),
+                      weights=_numbers(root, "weights", 1), means=_numbers(root, "means", 2),
+                      covariances=_numbers(root, "covariances", 3))
+        output_dim = root.integer("output_dim")
+        root.finish()
         try:
-            model = cls(name=doc["name"], frame=doc["frame"], variable_names=tuple(doc["variable_names"] or ()),
-                        input_dim=doc["input_dim"], weights=_numbers(doc, "weights", 1),
-                        means=_numbers(doc, "means", 2), covariances=_numbers(doc, "covariances", 3),
-                        seq=doc["seq"], utime=doc["utime"])
+            model = cls(**fields)
         except SkillModelError as e:
-            raise SkillModelError(f"{source}: {e}") from None
-        if doc["output_dim"] != model.output_dim:
-            raise SkillModelError(f"{source}: output_dim = {doc['output_dim']!r}, but the means have "
-                                  f"{model.dim} variables of which {model.input_dim} inputs")
+            root.fail(e.field, e.what)
+        if output_dim != model.output_dim:
+            root.fail("output_dim", f"{output_dim}, but the means have {model.dim} variables of which "
+                                    f"{model.input_dim} inputs")
         return model
 
     @classmethod
@@ -235,13 +250,13 @@ class SkillModel:
         return cls.from_yaml(text, str(path))
 
 
-def _numbers(doc: dict, key: str, ndim: int) -> np.ndarray:
+def _numbers(root, key: str, ndim: int) -> np.ndarray:
     try:
-        a = np.array(doc[key], dtype=np.float64)
+        a = np.array(root.raw(key), dtype=np.float64)
     except (TypeError, ValueError):
-        raise SkillModelError(f"{key}: not a regular array of numbers") from None
+        root.fail(key, "not a regular array of numbers")
     if a.ndim != ndim:
-        raise SkillModelError(f"{key}: expected {ndim} nested levels of numbers, got shape {a.shape}")
+        root.fail(key, f"expected {ndim} nested levels of numbers, got shape {a.shape}")
     return a
 
 
