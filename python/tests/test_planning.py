@@ -2,6 +2,7 @@
 baselines on the same problems, the independent collision check, scenario validation and the CLI."""
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -223,9 +224,9 @@ def _modified(change):
 
 
 INVALID = [
-    ("missing key", lambda d: d.pop("dt"), ["scenario", "missing key 'dt'"]),
-    ("NaN", lambda d: d["start"].__setitem__(2, float("nan")), ["start[2]", "not a finite number"]),
-    ("NaN in a weight", lambda d: d["weights"].__setitem__("w2", float("nan")), ["weights.w2", "not a finite"]),
+    ("missing key", lambda d: d.pop("dt"), ["field 'dt': missing"]),
+    ("NaN", lambda d: d["start"].__setitem__(2, float("nan")), ["field 'start[2]': must be a finite number"]),
+    ("NaN in a weight", lambda d: d["weights"].__setitem__("w2", float("nan")), ["field 'weights.w2': must be finite"]),
     ("unknown obstacle type", lambda d: d["obstacles"][1].__setitem__("type", "cone"),
      ["obstacles[1].type", "unknown obstacle type 'cone'", "sphere"]),
     ("empty waypoints", lambda d: d.__setitem__("waypoints", []), ["waypoints", "non-empty list"]),
@@ -235,17 +236,25 @@ INVALID = [
     ("waypoint in collision", lambda d: d["obstacles"].append(
         {"name": "box", "type": "box", "position": [0.41, 0.22, 0.52], "half_extents": [0.02, 0.02, 0.02]}),
      ["waypoints[1]", "in collision", "'box'"]),
-    ("short joint vector", lambda d: d["waypoints"].__setitem__(0, [0.1, 0.2]), ["waypoints[0]", "2 values, expected 6"]),
+    ("short joint vector", lambda d: d["waypoints"].__setitem__(0, [0.1, 0.2]),
+     ["field 'waypoints[0]': must be a list of 6 numbers, got 2 entries"]),
     ("joint outside its limits", lambda d: d["waypoints"][0].__setitem__(0, 3.1), ["waypoints[0]", "joint_1", "limits"]),
     ("unreachable pose", lambda d: d["waypoints"].__setitem__(0, {"position": [2.0, 0.0, 0.3], "rpy": [0, 3.14159, 0]}),
      ["waypoints[0]", "not reachable"]),
-    ("unknown key", lambda d: d.__setitem__("wieghts", {}), ["wieghts", "unknown key"]),
+    ("unknown key", lambda d: d.__setitem__("wieghts", {}), ["field 'wieghts': unknown field"]),
+    ("misspelt solver setting", lambda d: d.__setitem__("solver", {"max_iteratons": 5}),
+     ["field 'solver.max_iteratons': unknown field"]),
+    ("misspelt obstacle field", lambda d: d["obstacles"][0].__setitem__("ignore_capsule", ["turret"]),
+     ["field 'obstacles[0].ignore_capsule': unknown field"]),
+    ("misspelt pose field", lambda d: d["waypoints"].__setitem__(0, {"position": [0.5, 0.0, 0.5], "rpyy": [0, 3.1, 0]}),
+     ["field 'waypoints[0].rpyy': unknown field"]),
     ("unknown capsule", lambda d: d["obstacles"][0].__setitem__("ignore_capsules", ["base"]),
      ["obstacles[0].ignore_capsules[0]", "no robot capsule 'base'"]),
-    ("negative radius", lambda d: d["obstacles"][1].__setitem__("radius", -0.1), ["obstacles[1].radius", "must be > 0"]),
-    ("missing obstacle size", lambda d: d["obstacles"][1].pop("radius"), ["obstacles[1]", "missing key 'radius'"]),
-    ("horizon too short", lambda d: d.__setitem__("horizon", 3), ["horizon", "must be >="]),
-    ("text for a number", lambda d: d.__setitem__("d_min", "3 cm"), ["d_min", "expected a number"]),
+    ("negative radius", lambda d: d["obstacles"][1].__setitem__("radius", -0.1),
+     ["field 'obstacles[1].radius': must be positive"]),
+    ("missing obstacle size", lambda d: d["obstacles"][1].pop("radius"), ["field 'obstacles[1].radius': missing"]),
+    ("horizon too short", lambda d: d.__setitem__("horizon", 3), ["field 'horizon': must be >= 4"]),
+    ("text for a number", lambda d: d.__setitem__("d_min", "3 cm"), ["field 'd_min': must be a number"]),
 ]
 
 
@@ -255,7 +264,7 @@ def test_invalid_scenarios_name_the_problem(tmp_path, robot, label, change, expe
     with pytest.raises(ScenarioError) as error:
         load_scenario(path, robot)
     message = str(error.value)
-    assert message.startswith(str(path))
+    assert re.match(re.escape(str(path)) + r":\d+: field '", message), message
     for part in expected:
         assert part in message, f"{label}: {message!r} lacks {part!r}"
 

@@ -2,8 +2,9 @@
 
 A scenario (YAML, format in docs/planning.md) names a start configuration, waypoints to pass and
 stop at, the horizon and time step, the obstacles, the weights and limits, and d_min. `load_scenario`
-reads and checks one and raises `ScenarioError` naming the file and the key for every mistake,
-including a start or waypoint that is closer than d_min to an obstacle.
+reads it strictly through workcell.config and raises `ScenarioError` (`file:line: field 'a.b':
+what`) for every mistake, an unknown field included, and for a start or waypoint that is closer
+than d_min to an obstacle.
 
 A scenario splits into one `TrajectoryProblem` per path segment (between consecutive waypoints):
 the quadratic cost (7.1a), the linear constraints (7.1b) and the distance constraint (7.1d)
@@ -20,118 +21,50 @@ import numpy as np
 
 from workcell.geometry import quaternion_matrix, rpy_matrix  # noqa: F401 (part of this module's API)
 import scipy.sparse as sp
-import yaml
 
-from workcell import _core
-
-
-class ScenarioError(ValueError):
-    """A scenario is malformed or infeasible; the message names the file and the key."""
+from workcell import _core, config
 
 
-# ---------------------------------------------------------------------------------------------
-# Reading YAML with line numbers
-# ---------------------------------------------------------------------------------------------
-
-class _Mapping(dict):
-    """A YAML mapping that remembers the line of each key, for error messages."""
-    lines: dict = {}
+class ScenarioError(config.ConfigError):
+    """A scenario is malformed or infeasible; the message is `file:line: field 'a.b': what`."""
 
 
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that records key lines and refuses repeated keys."""
+def _vector(section, key, value, size, positive=False, line=None):
+    """`value` (field `key` of `section`) as `size` finite numbers; an entry's fault names `key[i]`."""
+    line = line or getattr(value, "line", 0) or None
+    if not isinstance(value, list) or len(value) != size:
+        got = f"{len(value)} entries" if isinstance(value, list) else repr(value)
+        section.fail(key, f"must be a list of {size} numbers, got {got}", line=line)
+    for i, v in enumerate(value):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            section.fail(f"{key}[{i}]", f"must be a number, got {v!r}", line=line)
+        if not math.isfinite(v):
+            section.fail(f"{key}[{i}]", f"must be a finite number, got {v}", line=line)
+        if positive and v <= 0:
+            section.fail(f"{key}[{i}]", f"must be positive, got {v:g}", line=line)
+    return np.array(value, dtype=float)
 
 
-def _construct_mapping(loader, node):
-    mapping = _Mapping()
-    mapping.lines = {}
-    for key_node, value_node in node.value:
-        key = loader.construct_object(key_node, deep=True)
-        if key in mapping:
-            raise yaml.constructor.ConstructorError(None, None, f"repeated key '{key}'", key_node.start_mark)
-        mapping[key] = loader.construct_object(value_node, deep=True)
-        mapping.lines[key] = key_node.start_mark.line + 1
-    return mapping
-
-
-_Loader.add_constructor("tag:yaml.org,2002:map", _construct_mapping)
-
-
-class _Where:
-    """A position in the scenario: file, key path and, when known, line; formats errors."""
-
-    def __init__(self, source, path="", line=None):
-        self.source, self.path, self.line = source, path, line
-
-    def key(self, mapping, key):
-        line = mapping.lines.get(key) if isinstance(mapping, _Mapping) else None
-        return _Where(self.source, f"{self.path}.{key}" if self.path else str(key), line or self.line)
-
-    def index(self, i):
-        return _Where(self.source, f"{self.path}[{i}]", self.line)
-
-    def error(self, problem):
-        line = f":{self.line}" if self.line else ""
-        return ScenarioError(f"{self.source}{line}: {self.path or 'scenario'}: {problem}")
-
-
-def _mapping(value, where, required=(), optional=()):
-    if not isinstance(value, dict):
-        raise where.error("expected a mapping")
-    missing = [k for k in required if k not in value]
-    if missing:
-        raise where.error(f"missing key '{missing[0]}'")
-    unknown = [k for k in value if k not in required and k not in optional]
-    if unknown:
-        known = ", ".join(list(required) + list(optional))
-        raise where.key(value, unknown[0]).error(f"unknown key (known: {known})")
-    return value
-
-
-def _number(value, where, positive=False, nonnegative=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise where.error(f"expected a number, got {value!r}")
-    if not math.isfinite(value):
-        raise where.error(f"not a finite number ({value})")
-    if positive and value <= 0:
-        raise where.error(f"must be > 0, got {value}")
-    if nonnegative and value < 0:
-        raise where.error(f"must be >= 0, got {value}")
-    return float(value)
-
-
-def _vector(value, where, size, positive=False):
-    if not isinstance(value, (list, tuple)):
-        raise where.error(f"expected a list of {size} numbers")
-    if len(value) != size:
-        raise where.error(f"{len(value)} values, expected {size}")
-    return np.array([_number(v, where.index(i), positive=positive) for i, v in enumerate(value)])
-
-
-def _integer(value, where, minimum):
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise where.error(f"expected an integer, got {value!r}")
-    if value < minimum:
-        raise where.error(f"must be >= {minimum}, got {value}")
-    return value
+def _field_vector(section, key, size, positive=False):
+    return _vector(section, key, section.raw(key), size, positive)
 
 
 # ---------------------------------------------------------------------------------------------
 # Poses and obstacles
 # ---------------------------------------------------------------------------------------------
 
-def _pose(spec, where):
+def _pose(section):
     """4x4 pose from `position` and an optional `rpy` (rad) or `quaternion` (w x y z)."""
     T = np.eye(4)
-    T[:3, 3] = _vector(spec["position"], where.key(spec, "position"), 3)
-    if "rpy" in spec and "quaternion" in spec:
-        raise where.error("give either 'rpy' or 'quaternion', not both")
-    if "rpy" in spec:
-        T[:3, :3] = rpy_matrix(*_vector(spec["rpy"], where.key(spec, "rpy"), 3))
-    elif "quaternion" in spec:
-        q = _vector(spec["quaternion"], where.key(spec, "quaternion"), 4)
+    T[:3, 3] = _field_vector(section, "position", 3)
+    if section.has("rpy") and section.has("quaternion"):
+        section.fail(None, "give either 'rpy' or 'quaternion', not both")
+    if section.has("rpy"):
+        T[:3, :3] = rpy_matrix(*_field_vector(section, "rpy", 3))
+    elif section.has("quaternion"):
+        q = _field_vector(section, "quaternion", 4)
         if np.linalg.norm(q) < 1e-9:
-            raise where.key(spec, "quaternion").error("zero quaternion")
+            section.fail("quaternion", "zero quaternion")
         T[:3, :3] = quaternion_matrix(*q)
     return T
 
@@ -145,7 +78,6 @@ OBSTACLE_SIZE_KEYS = {
     "box": ("half_extents",),
     "plane": (),
 }
-_OBSTACLE_COMMON_KEYS = ("rpy", "quaternion", "ignore_capsules")
 
 
 @dataclass(frozen=True)
@@ -158,25 +90,16 @@ class NamedObstacle:
     ignore_capsules: tuple = ()
 
 
-def parse_obstacle(spec, where, capsule_names):
-    """One obstacle entry -> NamedObstacle. A cylinder becomes its enclosing capsule
-    (conservative, as the core represents cylinders)."""
-    if not isinstance(spec, dict):
-        raise where.error("expected a mapping with 'name', 'type' and 'position'")
-    for key in ("name", "type"):
-        if key not in spec:
-            raise where.error(f"missing key '{key}'")
-    shape = spec["type"]
+def read_obstacle(section, capsule_names):
+    """One obstacle entry (a config.Section) -> NamedObstacle. A cylinder becomes its enclosing
+    capsule (conservative, as the core represents cylinders)."""
+    name = section.text("name")
+    shape = section.text("type")
     if shape not in OBSTACLE_SIZE_KEYS:
-        raise where.key(spec, "type").error(f"unknown obstacle type {shape!r} (known: {', '.join(OBSTACLE_SIZE_KEYS)})")
-    sizes = OBSTACLE_SIZE_KEYS[shape]
-    _mapping(spec, where, required=("name", "type", "position") + sizes, optional=_OBSTACLE_COMMON_KEYS)
-    name = spec["name"]
-    if not isinstance(name, str) or not name:
-        raise where.key(spec, "name").error("expected a non-empty name")
-    T = _pose(spec, where)
-    size = {k: _vector(spec[k], where.key(spec, k), 3, positive=True) if k == "half_extents"
-            else _number(spec[k], where.key(spec, k), positive=True) for k in sizes}
+        section.fail("type", f"unknown obstacle type {shape!r} (known: {', '.join(OBSTACLE_SIZE_KEYS)})")
+    T = _pose(section)
+    size = {k: _field_vector(section, k, 3, positive=True) if k == "half_extents" else section.positive(k)
+            for k in OBSTACLE_SIZE_KEYS[shape]}
     if shape == "sphere":
         obstacle = _core.Obstacle.sphere(T[:3, 3], size["radius"])
     elif shape in ("capsule", "cylinder"):
@@ -185,13 +108,12 @@ def parse_obstacle(spec, where, capsule_names):
         obstacle = _core.Obstacle.box(T, size["half_extents"])
     else:
         obstacle = _core.Obstacle.plane(T)
-    ignored = spec.get("ignore_capsules", [])
-    ignore_where = where.key(spec, "ignore_capsules")
-    if not isinstance(ignored, list):
-        raise ignore_where.error("expected a list of capsule names")
+    ignored = section.texts("ignore_capsules", [])
     for i, capsule in enumerate(ignored):
         if capsule not in capsule_names:
-            raise ignore_where.index(i).error(f"no robot capsule {capsule!r} (known: {', '.join(capsule_names)})")
+            section.fail(f"ignore_capsules[{i}]", f"no robot capsule {capsule!r} (known: {', '.join(capsule_names)})",
+                         line=section.line_of("ignore_capsules"))
+    section.finish()
     return NamedObstacle(name, shape, obstacle, tuple(ignored))
 
 
@@ -236,8 +158,6 @@ class SolverSettings:
 
 
 SETTINGS_KEYS = tuple(SolverSettings.__dataclass_fields__)
-TOP_LEVEL_REQUIRED = ("start", "waypoints", "horizon", "dt", "d_min", "obstacles", "weights", "limits")
-TOP_LEVEL_OPTIONAL = ("name", "description", "solver")
 
 
 @dataclass(frozen=True)
@@ -266,83 +186,82 @@ class Scenario:
 
 
 def load_scenario(path, robot=None):
-    """Read, parse and check a scenario file; raises ScenarioError naming file and key."""
-    path = Path(path)
+    """Read, parse and check a scenario file; ScenarioError `file:line: field 'a.b': what`."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise ScenarioError(f"{path}: cannot read the scenario ({error})") from None
-    try:
-        data = yaml.load(text, Loader=_Loader)
-    except yaml.MarkedYAMLError as error:
-        mark = error.problem_mark or error.context_mark
-        line = f":{mark.line + 1}" if mark else ""
-        raise ScenarioError(f"{path}{line}: malformed YAML: {error.problem or error}") from None
-    except yaml.YAMLError as error:
-        raise ScenarioError(f"{path}: malformed YAML: {error}") from None
-    return parse_scenario(data, str(path), robot or _core.Robot())
+        return _read_scenario(config.load(path), robot or _core.Robot())
+    except config.ConfigError as error:
+        raise ScenarioError(str(error)) from None
 
 
 def parse_scenario(data, source, robot):
     """A scenario from its parsed form (a dict, as in the file); `source` names it in errors."""
-    top = _Where(source)
-    _mapping(data, top, TOP_LEVEL_REQUIRED, TOP_LEVEL_OPTIONAL)
+    try:
+        return _read_scenario(config.Section(source, data, ""), robot)
+    except config.ConfigError as error:
+        raise ScenarioError(str(error)) from None
+
+
+def _read_scenario(top, robot):
     model = robot.model
     dof = model.dof
     capsule_names = [c.name for c in model.capsules]
 
-    start = _vector(data["start"], top.key(data, "start"), dof)
-    waypoints_where = top.key(data, "waypoints")
-    raw_waypoints = data["waypoints"]
+    start = _field_vector(top, "start", dof)
+    raw_waypoints = top.raw("waypoints")
     if not isinstance(raw_waypoints, list) or not raw_waypoints:
-        raise waypoints_where.error("expected a non-empty list of waypoints (joint lists or TCP poses)")
+        top.fail("waypoints", "must be a non-empty list of waypoints (joint lists or TCP poses)")
     configurations = [start]
+    lines = [top.line_of("start")]
     for i, raw in enumerate(raw_waypoints):
-        configurations.append(_waypoint(raw, waypoints_where.index(i), robot, configurations[-1]))
+        lines.append(getattr(raw, "line", 0) or top.line_of("waypoints"))
+        configurations.append(_waypoint(top, i, raw, lines[-1], robot, configurations[-1]))
     waypoints = np.array(configurations)
 
     segments = len(raw_waypoints)
-    horizon = _integer(data["horizon"], top.key(data, "horizon"), minimum=2 * segments)
-    dt = _number(data["dt"], top.key(data, "dt"), positive=True)
-    d_min = _number(data["d_min"], top.key(data, "d_min"), nonnegative=True)
-
-    obstacles_where = top.key(data, "obstacles")
-    if not isinstance(data["obstacles"], list):
-        raise obstacles_where.error("expected a list of obstacles (may be empty: [])")
-    obstacles = tuple(parse_obstacle(o, obstacles_where.index(i), capsule_names) for i, o in enumerate(data["obstacles"]))
+    horizon = top.integer("horizon")
+    if horizon < 2 * segments:
+        top.fail("horizon", f"must be >= {2 * segments} (two steps per segment), got {horizon}")
+    obstacles = tuple(read_obstacle(o, capsule_names) for o in top.sections("obstacles"))
     names = [o.name for o in obstacles]
     for i, name in enumerate(names):
         if name in names[:i]:
-            raise obstacles_where.index(i).error(f"obstacle name {name!r} used twice")
+            top.fail(f"obstacles[{i}].name", f"obstacle name {name!r} used twice")
+    description = top.raw("description", "")
+    if not isinstance(description, str):
+        top.fail("description", f"must be text, got {description!r}")
 
     scenario = Scenario(
-        name=str(data.get("name", Path(source).stem)),
-        description=str(data.get("description", "")),
-        source=source,
+        name=top.text("name", Path(top.file).stem),
+        description=description,
+        source=top.file,
         waypoints=waypoints,
         segment_steps=_split_horizon(horizon, segments),
-        dt=dt,
-        d_min=d_min,
+        dt=top.positive("dt"),
+        d_min=top.number("d_min", low=0.0),
         obstacles=obstacles,
-        weights=_weights(data["weights"], top.key(data, "weights"), dof),
-        limits=_limits(data["limits"], top.key(data, "limits"), model),
-        settings=_settings(data.get("solver", {}), top.key(data, "solver")),
+        weights=_weights(top.section("weights"), dof),
+        limits=_limits(top.section("limits"), model),
+        settings=_settings(top.section("solver", None)),
     )
-    _check_waypoints(scenario, robot, top, data)
+    top.finish()
+    _check_waypoints(scenario, robot, top, lines)
     return scenario
 
 
-def _waypoint(raw, where, robot, previous):
+def _waypoint(top, i, raw, line, robot, previous):
     """A joint list, or a TCP pose {position, rpy|quaternion} solved by IK nearest the previous one."""
     dof = robot.model.dof
+    key = f"waypoints[{i}]"
     if isinstance(raw, list):
-        return _vector(raw, where, dof)
+        return _vector(top, key, raw, dof, line=line)
     if not isinstance(raw, dict):
-        raise where.error(f"expected {dof} joint angles or a TCP pose {{position, rpy}}")
-    _mapping(raw, where, required=("position",), optional=("rpy", "quaternion"))
-    q = robot.ik_nearest(_pose(raw, where), previous)
+        top.fail(key, f"must be {dof} joint angles or a TCP pose {{position, rpy}}, got {raw!r}", line=line)
+    pose = config.Section(top.file, raw, key)
+    T = _pose(pose)
+    pose.finish()
+    q = robot.ik_nearest(T, previous)
     if q is None:
-        raise where.error("TCP pose not reachable (no IK solution within the joint limits)")
+        top.fail(key, "TCP pose not reachable (no IK solution within the joint limits)", line=line)
     return np.asarray(q)
 
 
@@ -352,60 +271,60 @@ def _split_horizon(horizon, segments):
     return tuple(base + (1 if i < extra else 0) for i in range(segments))
 
 
-def _weights(raw, where, dof):
-    _mapping(raw, where, required=("w1", "w2", "w3", "w4"), optional=("Q", "R"))
-    w = {k: _number(raw[k], where.key(raw, k), positive=True) for k in ("w1", "w2", "w3", "w4")}
-    Q = _vector(raw["Q"], where.key(raw, "Q"), dof, positive=True) if "Q" in raw else np.ones(dof)
-    R = _vector(raw["R"], where.key(raw, "R"), dof, positive=True) if "R" in raw else np.ones(dof)
+def _weights(section, dof):
+    w = {k: section.positive(k) for k in ("w1", "w2", "w3", "w4")}
+    Q = _field_vector(section, "Q", dof, positive=True) if section.has("Q") else np.ones(dof)
+    R = _field_vector(section, "R", dof, positive=True) if section.has("R") else np.ones(dof)
     return Weights(Q=Q, R=R, **w)
 
 
-def _limits(raw, where, model):
-    _mapping(raw, where, required=("acceleration",), optional=("velocity", "velocity_scale"))
+def _limits(section, model):
     dof = model.dof
-    velocity = (_vector(raw["velocity"], where.key(raw, "velocity"), dof, positive=True)
-                if "velocity" in raw else np.array(model.velocity_limits))
+    velocity = (_field_vector(section, "velocity", dof, positive=True)
+                if section.has("velocity") else np.array(model.velocity_limits))
     if np.any(velocity > model.velocity_limits + 1e-9):
         j = int(np.argmax(velocity - model.velocity_limits))
-        raise where.key(raw, "velocity").index(j).error(
-            f"{velocity[j]} rad/s exceeds the robot's limit {model.velocity_limits[j]:.4f}")
-    if "velocity_scale" in raw:
-        scale = _number(raw["velocity_scale"], where.key(raw, "velocity_scale"), positive=True)
+        section.fail(f"velocity[{j}]", f"{velocity[j]} rad/s exceeds the robot's limit {model.velocity_limits[j]:.4f}",
+                     line=section.line_of("velocity"))
+    if section.has("velocity_scale"):
+        scale = section.positive("velocity_scale")
         if scale > 1:
-            raise where.key(raw, "velocity_scale").error(f"must be <= 1, got {scale}")
+            section.fail("velocity_scale", f"must be <= 1, got {scale:g}")
         velocity = velocity * scale
-    acceleration = _vector(raw["acceleration"], where.key(raw, "acceleration"), dof, positive=True)
+    acceleration = _field_vector(section, "acceleration", dof, positive=True)
     return Limits(np.array(model.lower_limits), np.array(model.upper_limits), velocity, acceleration)
 
 
-def _settings(raw, where):
-    _mapping(raw, where, optional=SETTINGS_KEYS)
+def _settings(section):
+    """The solver's settings: every field optional, its default the SolverSettings one."""
+    if section is None:
+        return SolverSettings()
     values = {}
-    for key in raw:
+    for key in SETTINGS_KEYS:
         default = SolverSettings.__dataclass_fields__[key].default
         if isinstance(default, int):
-            values[key] = _integer(raw[key], where.key(raw, key), minimum=1)
+            values[key] = section.integer(key, default, low=1)
         else:
-            values[key] = _number(raw[key], where.key(raw, key), nonnegative=True)
+            values[key] = section.number(key, default, low=0.0)
     return SolverSettings(**values)
 
 
-def _check_waypoints(scenario, robot, top, data):
+def _check_waypoints(scenario, robot, top, lines):
     """Every waypoint within the joint limits and at least d_min from every obstacle."""
     limits = scenario.limits
     pairs = PairSet(robot, scenario.obstacles)
     for i, q in enumerate(scenario.waypoints):
-        where = top.key(data, "start") if i == 0 else top.key(data, "waypoints").index(i - 1)
+        key = "start" if i == 0 else f"waypoints[{i - 1}]"
         below, above = q < limits.lower - 1e-9, q > limits.upper + 1e-9
         if below.any() or above.any():
             j = int(np.argmax(below | above))
-            raise where.error(f"joint_{j + 1} = {q[j]:.4f} rad is outside its limits "
-                              f"[{limits.lower[j]:.4f}, {limits.upper[j]:.4f}]")
+            top.fail(key, f"joint_{j + 1} = {q[j]:.4f} rad is outside its limits "
+                          f"[{limits.lower[j]:.4f}, {limits.upper[j]:.4f}]", line=lines[i])
         d = pairs.distances(q)
         if d.size and d.min() < scenario.d_min:
             k = int(np.argmin(d))
-            raise where.error(f"in collision: capsule '{pairs.capsule_name(k)}' is {d[k]:.4f} m from obstacle "
-                              f"'{pairs.obstacle_name(k)}' (d_min {scenario.d_min} m)")
+            top.fail(key, f"in collision: capsule '{pairs.capsule_name(k)}' is {d[k]:.4f} m from obstacle "
+                          f"'{pairs.obstacle_name(k)}' (d_min {scenario.d_min} m)", line=lines[i])
 
 
 # ---------------------------------------------------------------------------------------------
