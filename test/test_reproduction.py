@@ -37,14 +37,14 @@ def _run(*args, timeout=600):
 def models(tmp_path_factory):
     """(insertion model, grinding model) learned by tools/workcell learn from a set made here."""
     demos = tmp_path_factory.mktemp("demos")
-    done = _run("workcell.demonstration.generate", "--out", str(demos), "--insertion", "3", "--labelled", "2",
+    done = _run("workcell.cli.demonstrate", "--out", str(demos), "--insertion", "3", "--labelled", "2",
                 "--grinding", "1", "--seed", "21", "--attempts", "6")  # lcm-logger starves on a loaded host
     assert done.returncode == 0, done.stderr[-2000:]
     folder = tmp_path_factory.mktemp("models")
     paths = []
     for task in ("insertion", "grinding"):
         out = folder / f"{task}.skill.yaml"
-        done = _run("workcell.learn", task, "--demos", str(demos), "--out", str(out), "--no-plots", "--no-progress")
+        done = _run("workcell.cli.learn", task, "--demos", str(demos), "--out", str(out), "--no-plots", "--no-progress")
         assert done.returncode == 0, done.stderr[-2000:]
         paths.append(out)
     return paths

@@ -214,7 +214,7 @@ def test_generator_refuses_bad_arguments(tmp_path):
              (["--out", str(tmp_path / "a"), "--insertion", "0", "--grinding", "0"], "nothing to generate"),
              (["--out", str(tmp_path / "a"), "--seed", "-5"], "--seed -5")]
     for args, message in cases:
-        result = run_module("workcell.demonstration.generate", *args)
+        result = run_module("workcell.cli.demonstrate", *args)
         assert result.returncode == 2, (args, result.stderr)
         assert message in result.stderr and "Traceback" not in result.stderr, (args, result.stderr)
     assert not (tmp_path / "a" / "index.yaml").exists()
@@ -341,7 +341,7 @@ def test_the_log_check_passes_the_real_log_and_names_what_is_wrong(insertion_log
 @needs_sim
 def test_generate_writes_three_checked_logs_and_an_index(tmp_path):
     out = tmp_path / "set"
-    result = run_module("workcell.demonstration.generate", "--out", str(out), "--insertion", "2",
+    result = run_module("workcell.cli.demonstrate", "--out", str(out), "--insertion", "2",
                         "--grinding", "1", "--seed", "1", timeout=240)
     assert result.returncode == 0, result.stderr
     progress = [line for line in result.stderr.splitlines() if re.match(r"\[\s*\d+/3\]", line)]
@@ -361,7 +361,7 @@ def test_generate_writes_three_checked_logs_and_an_index(tmp_path):
     assert sum(e["attempts"] - 1 for e in entries) == len(index["failed_attempts"])
     assert not (out / ".work").exists()
     # A second run into the same folder must say so instead of mixing two sets.
-    again = run_module("workcell.demonstration.generate", "--out", str(out), "--insertion", "1")
+    again = run_module("workcell.cli.demonstrate", "--out", str(out), "--insertion", "1")
     assert again.returncode == 2 and "already holds a demonstration set" in again.stderr
 
 

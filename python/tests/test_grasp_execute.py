@@ -1,4 +1,4 @@
-"""Executed grasps (workcell.grasping.execute) and `tools/workcell grasp` (workcell.grasp)."""
+"""Executed grasps (workcell.grasping.execute) and `tools/workcell grasp` (workcell.cli.grasp)."""
 import json
 import math
 import subprocess
@@ -53,7 +53,7 @@ def test_trial_scene_places_the_object_mesh_with_its_truth_published(tmp_path):
 
 
 def _grasp(*args):
-    return subprocess.run([sys.executable, "-m", "workcell.grasp", *args], capture_output=True, text=True, timeout=300)
+    return subprocess.run([sys.executable, "-m", "workcell.cli.grasp", *args], capture_output=True, text=True, timeout=300)
 
 
 def test_grasp_command_refuses_unknown_commands_and_categories():

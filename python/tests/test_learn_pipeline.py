@@ -1,4 +1,4 @@
-"""tools/workcell learn (workcell.learn, workcell.learning.pipeline) on a small demonstration set it
+"""tools/workcell learn (workcell.cli.learn, workcell.learning.pipeline) on a small demonstration set it
 generates itself: 5 insertions (3 labelled) and a grinding through sim_bridge and the scripted
 demonstrator. The learned models, the split-point report, the plots, the labels read only for the
 labelled demonstrations, publishing, and bad input: an empty, truncated, foreign or wrong-channel
@@ -19,14 +19,14 @@ import workcell
 SIM = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
 pytestmark = pytest.mark.skipif(not os.path.exists(SIM), reason="not built")
 
-from workcell import learn  # noqa: E402
+from workcell.cli import learn  # noqa: E402
 from workcell.learning import SkillModel, pipeline  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     out = tmp_path_factory.mktemp("demos")
-    done = subprocess.run([sys.executable, "-m", "workcell.demonstration.generate", "--out", str(out),
+    done = subprocess.run([sys.executable, "-m", "workcell.cli.demonstrate", "--out", str(out),
                            "--insertion", "5", "--labelled", "3", "--grinding", "1", "--seed", "11",
                            "--attempts", "6"],  # a loaded host starves lcm-logger now and then
                           capture_output=True, text=True, timeout=600)
@@ -39,7 +39,7 @@ def insertion(demos, tmp_path_factory):
     """The insertion model learned once by the command, its printed summary and its folder."""
     folder = tmp_path_factory.mktemp("insertion")
     model = folder / "peg.skill.yaml"
-    done = subprocess.run([sys.executable, "-m", "workcell.learn", "insertion", "--demos", str(demos), "--out",
+    done = subprocess.run([sys.executable, "-m", "workcell.cli.learn", "insertion", "--demos", str(demos), "--out",
                            str(model)], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     return model, done.stdout, done.stderr

@@ -2,7 +2,9 @@
 
 #include <Eigen/SVD>
 
+#include "camera.hpp"
 #include "workcell/core/kinematics.hpp"
+#include "workcell/frame_tree.hpp"
 
 namespace workcell::sim {
 
@@ -188,6 +190,74 @@ bool Emulator::known_obstacles(int64_t seq, obstacle_list_t& out) const {
   }
   out.num_obstacles = static_cast<int32_t>(out.obstacles.size());
   return !out.obstacles.empty();
+}
+
+void Emulator::frames(int64_t seq, frame_list_t& out) const {
+  out.utime = utime_;
+  out.seq = seq;
+  out.source = "sim_bridge:" + scene_.name;
+  out.frames.clear();
+  const auto add = [&](const std::string& parent, const std::string& child, const Eigen::Isometry3d& pose) {
+    frame_transform_t f;
+    f.utime = 0;
+    f.parent = parent;
+    f.child = child;
+    pose_to_message(pose, 0, f.pose);
+    out.frames.push_back(std::move(f));
+  };
+  add("world", "base_link", scene_.robot.base_pose);
+  for (const CameraSpec& c : scene_.cameras) {  // registered: colour and depth share the pinhole
+    add("world", rgb_frame_name(c), c.pose);
+    add("world", depth_frame_name(c), c.pose);
+  }
+  if (scene_.has_robot) {
+    // The tool's fixed frames on the flange, from the model the arm is built from.
+    const auto placement = [&](const std::string& name) -> const core::Frame* {
+      for (const core::Frame& f : model_.frames)
+        if (f.name == name) return &f;
+      return nullptr;
+    };
+    const core::Frame* flange = placement("flange");
+    if (flange) {
+      for (const std::string& name : {scene_.ft_sensor.frame, std::string("tcp"), scene_.robot.tool_frame}) {
+        const core::Frame* f = placement(name);
+        const bool listed = std::any_of(out.frames.begin(), out.frames.end(), [&](const frame_transform_t& e) { return e.child == name; });
+        if (f && f->link == flange->link && name != "flange" && !listed) add("flange", name, flange->placement.inverse() * f->placement);
+      }
+    }
+  }
+  out.num_frames = static_cast<int32_t>(out.frames.size());
+}
+
+void Emulator::truth(int64_t seq, sim_truth_t& out) const {
+  out.utime = utime_;
+  out.seq = seq;
+  out.scene = scene_.name;
+  out.frame = "world";
+  out.bodies.resize(scene_.objects.size());
+  for (std::size_t i = 0; i < scene_.objects.size(); ++i) {
+    const SceneObject& o = scene_.objects[i];
+    truth_body_t& b = out.bodies[i];
+    b.utime = 0;
+    b.name = o.name;
+    b.movable = o.movable;
+    pose_to_message(physics_->object_pose(o.name), 0, b.pose);
+  }
+  out.num_bodies = static_cast<int32_t>(out.bodies.size());
+  const PegHoleSpec& hole = scene_.peg_hole;
+  out.has_peg_hole = hole.present;
+  pose_to_message(hole.present ? hole.pose : Eigen::Isometry3d::Identity(), 0, out.hole_pose);
+  out.hole_diameter = hole.present ? hole.diameter : 0.0;
+  out.hole_depth = hole.present ? hole.depth : 0.0;
+  out.peg_diameter = out.peg_length = 0.0;
+  for (double& x : out.peg_tip_in_tool) x = 0.0;
+  const auto& peg = scene_.payload.shape;
+  if (hole.present && scene_.has_robot && peg && peg->kind == ShapeKind::kCylinder) {
+    out.peg_diameter = 2.0 * peg->radius;
+    out.peg_length = 2.0 * peg->half_length;
+    const Eigen::Vector3d tip = scene_.payload.shape_pose * Eigen::Vector3d(0.0, 0.0, peg->half_length);
+    for (int i = 0; i < 3; ++i) out.peg_tip_in_tool[i] = tip[i];
+  }
 }
 
 }  // namespace workcell::sim

@@ -15,9 +15,11 @@
 #include "physics.hpp"
 #include "scene.hpp"
 #include "workcell/external_wrench_t.hpp"
+#include "workcell/frame_list_t.hpp"
 #include "workcell/hdd_command_t.hpp"
 #include "workcell/mocap_t.hpp"
 #include "workcell/obstacle_list_t.hpp"
+#include "workcell/sim_truth_t.hpp"
 #include "workcell/core/model.hpp"
 
 namespace workcell::sim {
@@ -52,6 +54,12 @@ class Emulator {
   void hdd_mocap(int64_t seq, mocap_t& out);
   // The scene's objects marked `obstacle: true`, at their current poses; false when there are none.
   bool known_obstacles(int64_t seq, obstacle_list_t& out) const;
+  // The cell's static frames, as a hardware cell's calibration would give them: world -> base_link,
+  // world -> each camera's optical frames, and with a robot flange -> F/T sensor and tool frames.
+  void frames(int64_t seq, frame_list_t& out) const;
+  // The ground truth for evaluation: every object's current pose in the world and the scene's
+  // peg-hole task with the payload's peg. Never an input of a process under test.
+  void truth(int64_t seq, sim_truth_t& out) const;
 
   const Scene& scene() const { return scene_; }
   const core::RobotModel& model() const { return model_; }

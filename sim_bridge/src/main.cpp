@@ -1,6 +1,6 @@
 // sim_bridge: the emulated hardware of the cell on LCM. One tick per 1 ms servo cycle; each tick
 // publishes DSA_STATUS, FT_WRENCH and SIM_CLOCK, and at their rates GRIPPER_STATUS, the scene's
-// known OBSTACLES and the cameras. Time is kept in one of three ways (--mode):
+// known OBSTACLES, the cameras, the static FRAMES (1 Hz) and the evaluation's SIM_TRUTH (10 Hz). Time is kept in one of three ways (--mode):
 //   realtime  paced to the wall clock (absolute deadlines, late ticks counted, no catch-up)
 //   lockstep  each tick waits for the DSA_COMMAND answering the previous status (as an EtherCAT
 //             master and its drives stay in step); deterministic, faster than real time
@@ -15,13 +15,16 @@
 #include <csignal>
 #include <cstring>
 #include <iostream>
+#include <cmath>
 #include <map>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <thread>
 
 #include "camera_rig.hpp"
 #include "emulator.hpp"
+#include "workcell/core/arguments.hpp"
 #include "workcell/lcm_url.hpp"
 #include "workcell/packet_decoder.hpp"
 #include "workcell/sim_clock_t.hpp"
@@ -38,55 +41,41 @@ struct Options {
   std::string scene;
   std::string mode = "lockstep";
   double duration = 0.0;  // s of simulated time; 0 = until stopped
-  uint32_t seed = 1;
+  int seed = 1;
   std::string lcm_url = default_lcm_url();
   int lockstep_timeout_ms = 100;
   double max_speed = 0.0;  // lockstep/freerun: at most this many times real time; 0 = no limit
-  int64_t start_utime = 0;
+  double start_utime = 0;  // us; a double holds every integer utime of this millennium exactly
 };
 
-void usage(std::ostream& out) {
-  out << "usage: sim_bridge --scene FILE [--mode realtime|lockstep|freerun] [--duration S] [--seed N]\n"
-         "                  [--lcm-url URL] [--lockstep-timeout-ms MS] [--max-speed X] [--start-utime US]\n"
-         "Emulates the cell's hardware (DSA, F/T sensor, gripper, cameras) on LCM; see docs/scenes.md.\n"
-         "  --mode       realtime: 1 kHz on the wall clock; lockstep (default): each tick waits for the\n"
-         "               controller's DSA_COMMAND (at most --lockstep-timeout-ms, default 100, then it\n"
-         "               advances without one); freerun: as fast as possible (default for scenes without a robot)\n"
-         "  --max-speed  lockstep and freerun: never run more than X times faster than real time (e.g. 1:\n"
-         "               deterministic like lockstep, paced like real time, for watching and logging)\n"
-         "  --duration   simulated seconds to run (default: until SIGINT/SIGTERM)\n"
-         "  --seed       seed of every noise source (default 1)\n"
-         "  --lcm-url    default $LCM_DEFAULT_URL if set, else "
-      << kDefaultLcmUrl << " (nothing leaves the host)\n";
-}
-
-Options parse(int argc, char** argv) {
-  Options o;
-  bool mode_given = false;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto value = [&]() -> std::string {
-      if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value");
-      return argv[++i];
-    };
-    if (a == "--scene") o.scene = value();
-    else if (a == "--mode") { o.mode = value(); mode_given = true; }
-    else if (a == "--duration") o.duration = std::stod(value());
-    else if (a == "--seed") o.seed = static_cast<uint32_t>(std::stoul(value()));
-    else if (a == "--lcm-url") o.lcm_url = value();
-    else if (a == "--lockstep-timeout-ms") o.lockstep_timeout_ms = std::stoi(value());
-    else if (a == "--max-speed") o.max_speed = std::stod(value());
-    else if (a == "--start-utime") o.start_utime = std::stoll(value());
-    else if (a == "-h" || a == "--help") { usage(std::cout); std::exit(0); }
-    else throw std::invalid_argument("unknown argument '" + a + "'");
+// nullopt to go on, else the exit code (0 after --help, 2 for a refused argument).
+std::optional<int> parse(int argc, char** argv, Options& o) {
+  Arguments args("sim_bridge",
+                 "Emulates the cell's hardware (DSA, F/T sensor, gripper, cameras) on LCM; see docs/sim_bridge.md.");
+  args.text("--scene", &o.scene, "the scene file (docs/scenes.md); required");
+  args.choice("--mode", &o.mode, {"realtime", "lockstep", "freerun"},
+              "realtime: 1 kHz on the wall clock; lockstep (default): each tick waits for the controller's DSA_COMMAND "
+              "(at most --lockstep-timeout-ms, then it advances without one); freerun: as fast as possible "
+              "(the default for scenes without a robot)");
+  args.number("--duration", &o.duration, 0.0, 1e9, "simulated seconds to run (default 0: until SIGINT/SIGTERM)");
+  args.integer("--seed", &o.seed, 0, 2147483647, "seed of every noise source (default 1)");
+  args.text("--lcm-url", &o.lcm_url, std::string("default $LCM_DEFAULT_URL if set, else ") + kDefaultLcmUrl + " (nothing leaves the host)");
+  args.integer("--lockstep-timeout-ms", &o.lockstep_timeout_ms, 1, 60000, "lockstep: longest wait for a command (default 100)");
+  args.number("--max-speed", &o.max_speed, 0.0, 1e6,
+              "lockstep and freerun: never more than X times faster than real time (e.g. 1: deterministic like lockstep, "
+              "paced like real time); default 0, no limit");
+  args.number("--start-utime", &o.start_utime, 0.0, 9e15, "simulated time of tick 0 in us (default 0)");
+  if (auto code = args.parse(argc, argv)) return code;
+  if (o.scene.empty()) {
+    std::cerr << "sim_bridge: --scene FILE is required\n";
+    args.usage(std::cerr);
+    return 2;
   }
-  if (o.scene.empty()) throw std::invalid_argument("--scene is required");
-  if (!(o.max_speed >= 0.0)) throw std::invalid_argument("--max-speed must be >= 0 (0: no limit)");
-  if (o.mode != "realtime" && o.mode != "lockstep" && o.mode != "freerun") {
-    throw std::invalid_argument("--mode must be realtime, lockstep or freerun, got '" + o.mode + "'");
+  if (o.start_utime != std::floor(o.start_utime)) {
+    std::cerr << "sim_bridge: --start-utime must be a whole number of microseconds\n";
+    return 2;
   }
-  (void)mode_given;
-  return o;
+  return std::nullopt;
 }
 
 // Receives the command channels. Packets are decoded here, on the receive side; a packet that is
@@ -173,13 +162,7 @@ void try_realtime_policy() {
 
 int main(int argc, char** argv) {
   Options opt;
-  try {
-    opt = parse(argc, argv);
-  } catch (const std::exception& e) {
-    std::cerr << "sim_bridge: " << e.what() << "\n";
-    usage(std::cerr);
-    return 2;
-  }
+  if (auto code = parse(argc, argv, opt)) return *code;
   std::unique_ptr<Emulator> emulator;
   try {
     Scene scene = load_scene(opt.scene);
@@ -188,7 +171,8 @@ int main(int argc, char** argv) {
                                                                       scene.robot.collision, scene.robot.tool_frame)
                                              : core::load_default_robot_model();
     if (!scene.has_robot && opt.mode == "lockstep") opt.mode = "freerun";  // nothing to be in step with
-    emulator = std::make_unique<Emulator>(std::move(scene), std::move(model), opt.seed, opt.start_utime);
+    emulator = std::make_unique<Emulator>(std::move(scene), std::move(model), static_cast<uint32_t>(opt.seed),
+                                          static_cast<int64_t>(opt.start_utime));
   } catch (const std::exception& e) {
     std::cerr << "sim_bridge: " << e.what() << "\n";
     return 1;
@@ -213,7 +197,7 @@ int main(int argc, char** argv) {
               << c.x() << ", " << c.y() << ", " << c.z() << ") m in " << emulator->scene().ft_sensor.frame << "\n";
   }
 
-  CameraRig cameras(emulator->scene(), emulator->physics(), opt.seed + 100);
+  CameraRig cameras(emulator->scene(), emulator->physics(), static_cast<uint32_t>(opt.seed) + 100);
   image_t rgb_msg;
   depth_image_t depth_msg;
   point_cloud_t cloud_msg;
@@ -227,6 +211,11 @@ int main(int argc, char** argv) {
   obstacle_list_t obstacles;
   int64_t gripper_seq = 0, obstacle_seq = 0, mocap_seq = 0, last_mocap_frame = -1;
   mocap_t mocap;
+  frame_list_t frames_msg;
+  sim_truth_t truth_msg;
+  int64_t frames_seq = 0, truth_seq = 0;
+  auto frames_wall = std::chrono::steady_clock::time_point::min();
+  int64_t frames_cycle = 0;
   const auto wall_start = std::chrono::steady_clock::now();
   auto rate_window_start = wall_start;
   int64_t rate_window_cycle = 0;
@@ -252,6 +241,19 @@ int main(int argc, char** argv) {
         emulator->hdd_mocap(mocap_seq++, mocap);
         lcm.publish("HDD_MOCAP", &mocap);
       }
+    }
+    // FRAMES at start and every second of simulated or of wall time, whichever comes first: a
+    // lockstep cell waiting for its controller still tells late joiners where the cameras are.
+    const auto wall_now = std::chrono::steady_clock::now();
+    if (frames_seq == 0 || e.cycle() - frames_cycle >= 1000 || wall_now - frames_wall >= std::chrono::seconds(1)) {
+      e.frames(frames_seq++, frames_msg);
+      lcm.publish("FRAMES", &frames_msg);
+      frames_wall = wall_now;
+      frames_cycle = e.cycle();
+    }
+    if (e.cycle() % 100 == 0) {
+      e.truth(truth_seq++, truth_msg);
+      lcm.publish("SIM_TRUTH", &truth_msg);
     }
     if (e.cycle() % 100 == 0 && e.known_obstacles(obstacle_seq, obstacles)) {
       ++obstacle_seq;

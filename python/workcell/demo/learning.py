@@ -130,7 +130,7 @@ def record(out: Path, count: int, labelled: int) -> tuple[list[Row], bool]:
 
 def learn(demos: Path, model_path: Path):
     """Stage 2: (rows, the skill model or None, plot paths)."""
-    from workcell import learn as learn_cli
+    from workcell.learning import plots as learn_plots
     from workcell.learning import pipeline
     header, entries = pipeline.read_index(demos)
     entries = [e for e in entries if e.task == "insertion"]
@@ -141,8 +141,8 @@ def learn(demos: Path, model_path: Path):
     result.model.save(model_path)
     plots = []
     prefix = model_path.with_name(model_path.name.split(".")[0])
-    for plot, suffix in ((learn_cli.plot_synchronisation, "synchronised"),
-                         (learn_cli.plot_decomposition, "decomposition"), (learn_cli.plot_regression, "regression")):
+    for plot, suffix in ((learn_plots.plot_synchronisation, "synchronised"),
+                         (learn_plots.plot_decomposition, "decomposition"), (learn_plots.plot_regression, "regression")):
         target = prefix.with_name(f"{prefix.name}-{suffix}.png")
         plot(result, target)
         plots.append(target)

@@ -151,7 +151,7 @@ def grinding_summary(args, runs, failures, wall: float, model_path) -> dict:
 def plot_grinding(model: SkillModel, run: rep.GrindingRun, path: Path):
     """Fig. 5.13: (a) the model's force over the plate with the robot's path, (b) the reference and
     the measured force along the diagonal."""
-    from workcell.learn import force_map
+    from workcell.learning.plots import force_map
     plt = _pyplot()
     lo, hi = rep.PLATE_CENTER - rep.DIAGONAL_HALF, rep.PLATE_CENTER + rep.DIAGONAL_HALF
     xs, ys, F = force_map(model, (lo[0], hi[0]), (lo[1], hi[1]))
