@@ -1,12 +1,17 @@
 # workcell_kernels: the numeric kernels of the learning and the grasping code — dynamic time
-# warping, and coherent point drift's E-step sums. Apart from workcell_core (the robot model):
-# nothing here knows about robots, and the core's users do not link it. Python reaches it through
+# warping, coherent point drift's E-step sums, and Gaussian mixture regression (the skill model
+# rt_controller evaluates at 1 kHz). Apart from workcell_core (the robot model): nothing here
+# knows about robots, and the core's users do not link it. Python reaches it through
 # workcell._kernels.
 add_library(workcell_kernels SHARED
   src/dtw.cpp
   src/cpd.cpp
+  src/gmr.cpp
 )
 target_include_directories(workcell_kernels PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+# Eigen: GmrModel's fixed-capacity matrices are in its header. The LCM types (header-only): a
+# mixture also configures from its skill_model_t message.
+target_link_libraries(workcell_kernels PUBLIC Eigen3::Eigen PRIVATE workcell_lcmtypes_cpp)
 # -fno-math-errno: sqrt vectorises (nothing reads errno). -ffp-contract=off: no fused multiply-add,
 # so a local cost is the same sum of squares, rounded the same way, as in a plain reference (the
 # tests compare costs exactly).
@@ -27,3 +32,5 @@ endfunction()
 
 workcell_kernels_test(dtw_test)
 workcell_kernels_test(cpd_test)
+workcell_kernels_test(gmr_test)
+target_link_libraries(gmr_test PRIVATE workcell_lcmtypes_cpp)  # the skill_model_t form

@@ -5,9 +5,9 @@ target_include_directories(rt_collision_filter PUBLIC src)
 target_link_libraries(rt_collision_filter PUBLIC workcell_core)
 target_compile_options(rt_collision_filter PRIVATE -O3)
 
-add_library(rt_force STATIC src/payload_identification.cpp src/compliance.cpp src/gmr.cpp)
+add_library(rt_force STATIC src/payload_identification.cpp src/compliance.cpp)
 target_include_directories(rt_force PUBLIC src)
-target_link_libraries(rt_force PUBLIC workcell_core workcell_lcmtypes_cpp PRIVATE yaml-cpp)
+target_link_libraries(rt_force PUBLIC workcell_core workcell_kernels workcell_lcmtypes_cpp PRIVATE yaml-cpp)  # kernels: GMR
 target_compile_options(rt_force PRIVATE -O3)
 
 add_library(rt_reference STATIC src/joint_trajectory.cpp src/cartesian_path.cpp src/velocity_otg.cpp src/safety.cpp)

@@ -1,4 +1,5 @@
-#include "gmr.hpp"
+// Gaussian mixture regression (5.15)-(5.17); see gmr.hpp.
+#include "workcell/kernels/gmr.hpp"
 
 #include <workcell/skill_model_t.hpp>
 
@@ -12,7 +13,7 @@
 #include <string>
 #include <vector>
 
-namespace workcell::rt {
+namespace workcell::kernels {
 namespace {
 
 constexpr double kWeightSumTolerance = 1e-6;
@@ -21,7 +22,7 @@ constexpr double kSymmetryTolerance = 1e-9;  // relative to the largest |entry|
 // inverse is noise and the responsibilities are meaningless.
 constexpr double kMinCholeskyRatio = 1e-7;
 // sqrt(chi-square quantile at 0.9973002 = P(|z| <= 3)) for 1 .. 15 degrees of freedom
-// (scipy.stats.chi2.ppf; python/workcell/learning/gmr.py computes the same radius).
+// (scipy.stats.chi2.ppf).
 constexpr std::array<double, GmrModel::kMaxDim - 1> kSupportRadius = {
     3.0, 3.4394, 3.7625, 4.0313, 4.2668, 4.4791, 4.6740, 4.8554,
     5.0256, 5.1866, 5.3398, 5.4861, 5.6265, 5.7615, 5.8919};
@@ -163,15 +164,10 @@ double GmrModel::support(const double* x) const noexcept {
   return d <= r ? 1.0 : std::exp(-0.5 * (d * d - r * r));
 }
 
-Status GmrModel::predict(const double* x, double* y) const noexcept {
-  if (num_components_ == 0) return Status::kInactive;
+double GmrModel::log_weights(const double* x, std::array<Vec, kMaxComponents>& diff,
+                             std::array<double, kMaxComponents>& logw) const noexcept {
   const Eigen::Map<const Eigen::VectorXd> xm(x, input_dim_);
-  if (!xm.allFinite()) return Status::kBadInput;
-
-  // Responsibilities in the log domain (log-sum-exp): far from every component each
-  // pi_k N(x) underflows to 0, but their ratios stay well defined.
-  std::array<Vec, kMaxComponents> diff;
-  std::array<double, kMaxComponents> logw;
+  if (!xm.allFinite()) return std::numeric_limits<double>::quiet_NaN();
   double max_logw = -std::numeric_limits<double>::infinity();
   for (int k = 0; k < num_components_; ++k) {
     const Component& c = components_[k];
@@ -180,7 +176,29 @@ Status GmrModel::predict(const double* x, double* y) const noexcept {
     logw[k] = c.log_coeff - 0.5 * z.squaredNorm();
     if (logw[k] > max_logw) max_logw = logw[k];
   }
-  if (!std::isfinite(max_logw)) return Status::kBadInput;  // distances overflowed
+  return max_logw;
+}
+
+bool GmrModel::responsibilities(const double* x, double* h) const noexcept {
+  if (num_components_ == 0) return false;
+  std::array<Vec, kMaxComponents> diff;
+  std::array<double, kMaxComponents> logw;
+  const double max_logw = log_weights(x, diff, logw);
+  if (!std::isfinite(max_logw)) return false;
+  double sum = 0.0;
+  for (int k = 0; k < num_components_; ++k) sum += std::exp(logw[k] - max_logw);
+  for (int k = 0; k < num_components_; ++k) h[k] = std::exp(logw[k] - max_logw) / sum;
+  return true;
+}
+
+bool GmrModel::predict(const double* x, double* y) const noexcept {
+  if (num_components_ == 0) return false;
+  // Responsibilities in the log domain (log-sum-exp): far from every component each
+  // pi_k N(x) underflows to 0, but their ratios stay well defined.
+  std::array<Vec, kMaxComponents> diff;
+  std::array<double, kMaxComponents> logw;
+  const double max_logw = log_weights(x, diff, logw);
+  if (!std::isfinite(max_logw)) return false;  // x not finite, or distances overflowed
 
   // (5.17): y = sum h_k mu_{y|x,k}, with mu_{y|x,k} = mu_y + S_yx S_xx^-1 (x - mu_x).
   Vec acc = Vec::Zero(output_dim_);
@@ -194,7 +212,7 @@ Status GmrModel::predict(const double* x, double* y) const noexcept {
     sum += h;
   }
   Eigen::Map<Eigen::VectorXd>(y, output_dim_) = acc / sum;
-  return Status::kOk;
+  return true;
 }
 
-}  // namespace workcell::rt
+}  // namespace workcell::kernels

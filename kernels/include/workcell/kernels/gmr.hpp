@@ -6,10 +6,11 @@
 // (5.17 writes the responsibility with the conditional Gaussian; the standard GMR used here, as
 // in its reference [14], weighs each component by the likelihood of the input.)
 //
-// configure() does all the factorisation; predict() is allocation-free and noexcept.
+// One implementation for every user: rt_controller's hybrid-force loop evaluates it at 1 kHz, and
+// Python's GmrSkill (workcell._kernels.GmrModel) evaluates the very same code, so a model answers
+// the same offline and in the loop. configure() does all the factorisation and checks the model;
+// predict(), responsibilities(), mahalanobis() and support() are allocation-free and noexcept.
 #pragma once
-
-#include "status.hpp"
 
 #include <Eigen/Core>
 
@@ -19,7 +20,7 @@ namespace workcell {
 class skill_model_t;
 }
 
-namespace workcell::rt {
+namespace workcell::kernels {
 
 class GmrModel {
  public:
@@ -35,10 +36,13 @@ class GmrModel {
   // Same, from the LCM message; also checks that its array sizes agree with its dimensions.
   void configure(const workcell::skill_model_t& msg);
 
-  // x: input_dim values; y: output_dim values written. kOk; kBadInput for a non-finite x (or an
-  // x so far away that every squared Mahalanobis distance overflows), y untouched; kInactive if
-  // no model is configured, y untouched.
-  Status predict(const double* x, double* y) const noexcept;
+  // x: input_dim values; y: output_dim values written. true when y was written; false, y
+  // untouched, for a non-finite x, an x so far away that every squared Mahalanobis distance
+  // overflows, or no model configured (configured() tells the two apart).
+  bool predict(const double* x, double* y) const noexcept;
+  // h_k(x) of (5.17), one per stored component (those of weight > 0, in their order; they sum to
+  // 1): num_components() values written to h. true / false as predict(), h untouched on false.
+  bool responsibilities(const double* x, double* h) const noexcept;
 
   // The box the mixture covers: per input variable, the smallest mu - 3 sigma and the largest
   // mu + 3 sigma over the components. GMR interpolates within its data; far outside it extrapolates
@@ -75,6 +79,10 @@ class GmrModel {
     Mat l_inv;       // inverse of the lower Cholesky factor of S_xx: |L^-1 (x - mu)|^2 = Mahalanobis
     Mat regression;  // S_yx S_xx^-1, output_dim x input_dim
   };
+  // log(pi_k N(x; mu_x,k, S_xx,k)) per stored component into logw, x - mu_x,k into diff; returns
+  // their largest, -inf or NaN where it cannot be evaluated (x not finite, distances overflowed).
+  double log_weights(const double* x, std::array<Vec, kMaxComponents>& diff,
+                     std::array<double, kMaxComponents>& logw) const noexcept;
 
   int num_components_ = 0;
   int input_dim_ = 0;
@@ -83,4 +91,4 @@ class GmrModel {
   std::array<double, kMaxDim> input_low_{}, input_high_{};
 };
 
-}  // namespace workcell::rt
+}  // namespace workcell::kernels
