@@ -506,7 +506,7 @@ void Controller::run_cartesian(double dt, double t) noexcept {
       // Queries clamped into the wrenches the model was learned on: beyond them GMR extrapolates.
       Vector6 query;
       for (int i = 0; i < 6; ++i) query[i] = std::clamp(skill_wrench_[i], skill_.input_low(i), skill_.input_high(i));
-      if (skill_.predict(query.data(), corrective.data()) != Status::kOk) corrective.setZero();
+      if (!skill_.predict(query.data(), corrective.data())) corrective.setZero();
       // The box is per axis: a wrench inside it can still be a combination no demonstration
       // showed (resting on the entrance face: the bottom's axial force with a wall's moments), and
       // there GMR answers with one component's regression far from its data — a correction that,
@@ -520,7 +520,7 @@ void Controller::run_cartesian(double dt, double t) noexcept {
       const double xy[2] = {std::clamp(tcp.translation().x(), skill_.input_low(0), skill_.input_high(0)),
                             std::clamp(tcp.translation().y(), skill_.input_low(1), skill_.input_high(1))};
       double fz = 0.0;
-      if (skill_.predict(xy, &fz) == Status::kOk) force_reference[2] = fz;
+      if (skill_.predict(xy, &fz)) force_reference[2] = fz;
     }
     for (int i = 0; i < 6; ++i) {
       // The sensor reads what the environment pushes on the tool; the tool applies the opposite.

@@ -16,7 +16,7 @@
 
 #include "cartesian_path.hpp"
 #include "collision_filter.hpp"
-#include "gmr.hpp"
+#include "workcell/kernels/gmr.hpp"
 #include "joint_trajectory.hpp"
 #include "safety.hpp"
 #include "servo.hpp"
@@ -126,7 +126,7 @@ class Controller {
   Eigen::Matrix<double, 6, 1> force_reference_ = Eigen::Matrix<double, 6, 1>::Zero();
   bool force_axes_[6] = {false, false, false, false, false, false};
   enum class SkillKind { kNone, kWrenchToTwist, kPoseToForce };
-  GmrModel skill_;
+  kernels::GmrModel skill_;
   SkillKind skill_kind_ = SkillKind::kNone;
   Eigen::Matrix<double, 6, 1> skill_wrench_ = Eigen::Matrix<double, 6, 1>::Zero();  // low-passed, tool frame
   void run_cartesian(double dt, double t) noexcept;
