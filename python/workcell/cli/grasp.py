@@ -5,8 +5,10 @@
     tools/workcell grasp run [--count 20] [--categories cup,wrench] [--out DIR] [--json]
 
 `classify` and `transfer` run the library on the procedural test clouds (workcell.grasping.
-classify, .transfer). `run` executes grasps in the emulator (workcell.grasping.execute): the
-empty workspace's background snapshot, the templates taught in the emulator (or --templates),
+classify, .transfer): the confusion matrix, accuracy and CPD times (with --json one last JSON line
+of `accuracy`, `confusion`, `cpd_ms_mean`, `points_mean`), or the transfer's per-category table.
+`run` executes grasps in the emulator (workcell.trials.grasping): the empty workspace's
+background snapshot, the templates taught in the emulator (or --templates),
 then per test object sim_bridge + rt_controller + perception_pcl, classification, transfer,
 quality, orientation search, approach, close, lift 10 cm; it prints a table like Table 6.2 and,
 with --json, ends with one JSON line: `trials`, `success_rate`, `per_category`, `cpd_ms_mean`,
@@ -24,9 +26,136 @@ from pathlib import Path
 import numpy as np
 
 
+def progress_printer(total):
+    """A progress bar on stderr: call it with (name, what) after each of `total` items."""
+    done = [0]
+
+    def show(name, what):
+        done[0] += 1
+        bar = "#" * (30 * done[0] // total)
+        print(f"\r[{bar:<30}] {done[0]}/{total} {name} -> {what}    ", end="", file=sys.stderr, flush=True)
+        if done[0] == total:
+            print(file=sys.stderr)
+    return show
+
+
+def classify_main(argv):
+    from workcell.grasping import objects
+    from workcell.grasping.classify import evaluate
+    from workcell.grasping.cpd import CpdError
+    from workcell.grasping.templates import TemplateLibrary, default_library
+
+    parser = argparse.ArgumentParser(
+        prog="tools/workcell grasp classify",
+        description="Classify the procedural test objects by the dissimilarity of the warped templates "
+                    "(thesis (6.17)-(6.19)); prints the confusion matrix and the accuracy.")
+    parser.add_argument("--count", type=int, default=20, help="test objects per category (default 20)")
+    parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
+    parser.add_argument("--templates", help="a template library file (default: the procedural source objects)")
+    parser.add_argument("--mode", choices=("exact", "fast"), default="fast",
+                        help="CPD mode: fast (low-rank kernel, pruned single-precision E-step; the default) or exact")
+    parser.add_argument("--plots", metavar="DIR", help="write the confusion matrix (Fig. 6.7) to DIR/confusion.png")
+    parser.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
+    args = parser.parse_args(argv)
+    if args.count < 1:
+        parser.error(f"--count: {args.count}, must be >= 1")
+    try:
+        library = TemplateLibrary.load(args.templates) if args.templates else default_library()
+    except ValueError as e:
+        print(f"classify: {e}", file=sys.stderr)
+        return 1
+    placed = [p for p in objects.placed_test_set(args.count, args.seed) if p.category in library.templates]
+    if not placed:
+        print("classify: the library has none of the test set's categories", file=sys.stderr)
+        return 1
+    try:
+        confusion, wrong, times, points = evaluate(library, placed, progress_printer(len(placed)), mode=args.mode)
+    except CpdError as e:
+        print(f"classify: {e}", file=sys.stderr)
+        return 1
+    accuracy = np.trace(confusion) / confusion.sum()
+    categories = library.categories
+    width = max(len(c) for c in categories)
+    print(f"{'':{width}}  " + " ".join(f"{c[:6]:>6}" for c in categories) + "   (rows: true, columns: predicted)")
+    for c, row in zip(categories, confusion):
+        print(f"{c:{width}}  " + " ".join(f"{v:6d}" for v in row))
+    print(f"accuracy {accuracy * 100:.2f} % ({np.trace(confusion)}/{confusion.sum()}); CPD {times.mean():.1f} ms "
+          f"on average per template at {points.mean():.0f} points per object")
+    if wrong:
+        print("misclassified: " + ", ".join(f"{n} as {c}" for n, c in wrong))
+    if args.plots:
+        from workcell.grasping.plots import confusion_figure
+        Path(args.plots).mkdir(parents=True, exist_ok=True)
+        confusion_figure(confusion, categories, Path(args.plots) / "confusion.png")
+        print(f"confusion matrix: {Path(args.plots) / 'confusion.png'}")
+    if args.json:
+        print(json.dumps({"accuracy": accuracy, "mode": args.mode, "correct": int(np.trace(confusion)), "total": int(confusion.sum()),
+                          "categories": categories, "confusion": confusion.tolist(),
+                          "misclassified": [{"object": n, "predicted": c} for n, c in wrong],
+                          "cpd_ms_mean": float(times.mean()), "points_mean": float(points.mean())}))
+    return 0
+
+
+
+def transfer_main(argv):
+    from workcell.grasping import objects
+    from workcell.grasping.cpd import CpdError
+    from workcell.grasping.templates import TemplateError, TemplateLibrary, default_library
+    from workcell.grasping.transfer import TransferError, evaluate_object, summarise
+
+    parser = argparse.ArgumentParser(
+        prog="tools/workcell grasp transfer",
+        description="Transfer the template grasps onto the procedural test objects (thesis (6.14)-(6.16)) and "
+                    "compare them with the objects' own grasps; per-category table, optional JSON.")
+    parser.add_argument("--count", type=int, default=20, help="test objects per category (default 20)")
+    parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
+    parser.add_argument("--templates", help="a template library file (default: the procedural source objects)")
+    parser.add_argument("--mode", choices=("exact", "fast"), default="fast", help="CPD mode (default fast)")
+    parser.add_argument("--robot", action="store_true",
+                        help="also run the orientation search (6.21) with the robot's IK on the best grasp")
+    parser.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
+    args = parser.parse_args(argv)
+    if args.count < 1:
+        parser.error(f"--count: {args.count}, must be >= 1")
+    robot = None
+    if args.robot:
+        try:
+            from workcell import _core
+        except ImportError as e:
+            print(f"transfer: --robot needs workcell._core ({e}); build first", file=sys.stderr)
+            return 1
+        robot = _core.Robot()
+    try:
+        library = TemplateLibrary.load(args.templates) if args.templates else default_library()
+        placed = [p for p in objects.placed_test_set(args.count, args.seed) if p.category in library.templates]
+        progress = progress_printer(len(placed))
+        results = []
+        for p in placed:
+            results.append(evaluate_object(p, library[p.category], robot, mode=args.mode))
+            best = results[-1]["best"]
+            progress(p.name, best["name"] if best else "no good grasp")
+    except (TemplateError, CpdError, TransferError) as e:
+        print(f"transfer: {e}", file=sys.stderr)
+        return 1
+    table = summarise(results)
+    print("| category | objects | centre error median / p90 mm | axis error deg | approach error deg | "
+          "grasps Q >= 0 | best within 5 mm | no good grasp | feasible (6.21) | CPD ms | points |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for category, t in table.items():
+        feasible = "-" if t["feasible"] is None else f"{t['feasible']}/{t['objects']}"
+        print(f"| {category} | {t['objects']} | {t['position_error_mm_median']:.1f} / {t['position_error_mm_p90']:.1f} | "
+              f"{t['axis_error_deg_median']:.1f} | {t['approach_error_deg_median']:.1f} | {t['good_fraction'] * 100:.0f} % | "
+              f"{t['best_within_5mm']}/{t['objects']} | {t['without_good_grasp']} | {feasible} | "
+              f"{t['cpd_ms_mean']:.1f} | {t['points_mean']:.0f} |")
+    if args.json:
+        print(json.dumps({"mode": args.mode, "per_category": table,
+                          "cpd_ms_mean": float(np.mean([r["cpd_ms"] for r in results]))}))
+    return 0
+
+
+
 def run_main(argv):
     from workcell.grasping import objects
-    from workcell.grasping.classify import progress_printer
     from workcell.grasping.templates import TemplateError, TemplateLibrary
 
     parser = argparse.ArgumentParser(prog="tools/workcell grasp run",
@@ -49,7 +178,8 @@ def run_main(argv):
         parser.error(f"--categories: unknown {', '.join(unknown) or '(none given)'}; "
                      f"known: {', '.join(objects.CATEGORIES)}")
 
-    from workcell.grasping import execute
+    from workcell.trials import TrialError
+    from workcell.trials import grasping as execute
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
@@ -72,12 +202,12 @@ def run_main(argv):
             trial = lambda: execute.grasp_trial(p, library, background, out / p.name, mode=args.mode, figure=figure)
             try:
                 r = trial()
-            except execute.GraspRunError as e:  # a process failed, not the grasp: once more, fresh processes
+            except TrialError as e:  # a process failed, not the grasp: once more, fresh processes
                 print(f"grasp run: {e}; running {p.name} again", file=sys.stderr)
                 r = trial()
             results.append(r)
             progress(p.name, "lifted" if r.success else "failed")
-    except (execute.GraspRunError, TemplateError) as e:
+    except (TrialError, TemplateError) as e:
         print(f"grasp run: {e}", file=sys.stderr)
         return 1
 
@@ -123,9 +253,6 @@ def per_category(results):
     return table
 
 
-COMMANDS = {"classify": "workcell.grasping.classify", "transfer": "workcell.grasping.transfer"}
-
-
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] in ("-h", "--help"):
@@ -134,9 +261,10 @@ def main(argv=None):
     command, rest = argv[0], argv[1:]
     if command == "run":
         return run_main(rest)
-    if command in COMMANDS:
-        import importlib
-        return importlib.import_module(COMMANDS[command]).main(rest)
+    if command == "classify":
+        return classify_main(rest)
+    if command == "transfer":
+        return transfer_main(rest)
     print(f"grasp: unknown command '{command}' (classify, transfer or run)", file=sys.stderr)
     return 2
 

@@ -13,25 +13,18 @@ pre-alignment by a rotation about the vertical, a uniform scale and a translatio
 eight headings. A template with views (workcell.grasping.templates) is registered view by view
 and D is its best view's.
 
-    python -m workcell.grasping.classify [--count 20] [--seed 8] [--json]
-
-classifies the procedural test set (workcell.grasping.objects, each object placed at a random
-heading and seen like the stereo camera sees it) and prints the confusion matrix (rows the true
-category, columns the predicted, like Fig. 6.7), the accuracy and the CPD times; with --json the
-last line is one JSON object with `accuracy`, `confusion`, `cpd_ms_mean` and `points_mean`.
+`evaluate` classifies the procedural test set (workcell.grasping.objects, each object placed at a
+random heading and seen like the stereo camera sees it) into a confusion matrix (rows the true
+category, columns the predicted, like Fig. 6.7); `tools/workcell grasp classify` prints it.
 """
-import argparse
-import json
-import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import objects
-from .cpd import CpdError, NonRigidCpd, checked_cloud
-from .templates import TemplateLibrary, default_library
+from .cpd import NonRigidCpd, checked_cloud
+from .templates import TemplateLibrary
 
 # CPD settings of the classification and the transfer (docs/grasping.md says why each).
 REGISTRATION = dict(beta=2.0, lam=50.0, w=0.0, tolerance=1e-3, normalize=True, prealign="yaw", yaw_starts=8)
@@ -100,73 +93,3 @@ def evaluate(library, placed, progress=None, **registration):
         if progress:
             progress(item.name, result.category)
     return confusion, wrong, np.array(times), np.array(points)
-
-
-def progress_printer(total):
-    """A progress bar on stderr: call it with (name, what) after each of `total` items."""
-    done = [0]
-
-    def show(name, what):
-        done[0] += 1
-        bar = "#" * (30 * done[0] // total)
-        print(f"\r[{bar:<30}] {done[0]}/{total} {name} -> {what}    ", end="", file=sys.stderr, flush=True)
-        if done[0] == total:
-            print(file=sys.stderr)
-    return show
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(
-        prog="python -m workcell.grasping.classify",
-        description="Classify the procedural test objects by the dissimilarity of the warped templates "
-                    "(thesis (6.17)-(6.19)); prints the confusion matrix and the accuracy.")
-    parser.add_argument("--count", type=int, default=20, help="test objects per category (default 20)")
-    parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
-    parser.add_argument("--templates", help="a template library file (default: the procedural source objects)")
-    parser.add_argument("--mode", choices=("exact", "fast"), default="fast",
-                        help="CPD mode: fast (low-rank kernel, pruned single-precision E-step; the default) or exact")
-    parser.add_argument("--plots", metavar="DIR", help="write the confusion matrix (Fig. 6.7) to DIR/confusion.png")
-    parser.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
-    args = parser.parse_args(argv)
-    if args.count < 1:
-        parser.error(f"--count: {args.count}, must be >= 1")
-    try:
-        library = TemplateLibrary.load(args.templates) if args.templates else default_library()
-    except ValueError as e:
-        print(f"classify: {e}", file=sys.stderr)
-        return 1
-    placed = [p for p in objects.placed_test_set(args.count, args.seed) if p.category in library.templates]
-    if not placed:
-        print("classify: the library has none of the test set's categories", file=sys.stderr)
-        return 1
-    try:
-        confusion, wrong, times, points = evaluate(library, placed, progress_printer(len(placed)), mode=args.mode)
-    except CpdError as e:
-        print(f"classify: {e}", file=sys.stderr)
-        return 1
-    accuracy = np.trace(confusion) / confusion.sum()
-    categories = library.categories
-    width = max(len(c) for c in categories)
-    print(f"{'':{width}}  " + " ".join(f"{c[:6]:>6}" for c in categories) + "   (rows: true, columns: predicted)")
-    for c, row in zip(categories, confusion):
-        print(f"{c:{width}}  " + " ".join(f"{v:6d}" for v in row))
-    print(f"accuracy {accuracy * 100:.2f} % ({np.trace(confusion)}/{confusion.sum()}); CPD {times.mean():.1f} ms "
-          f"on average per template at {points.mean():.0f} points per object")
-    if wrong:
-        print("misclassified: " + ", ".join(f"{n} as {c}" for n, c in wrong))
-    if args.plots:
-        from pathlib import Path
-        from .plots import confusion_figure
-        Path(args.plots).mkdir(parents=True, exist_ok=True)
-        confusion_figure(confusion, categories, Path(args.plots) / "confusion.png")
-        print(f"confusion matrix: {Path(args.plots) / 'confusion.png'}")
-    if args.json:
-        print(json.dumps({"accuracy": accuracy, "mode": args.mode, "correct": int(np.trace(confusion)), "total": int(confusion.sum()),
-                          "categories": categories, "confusion": confusion.tolist(),
-                          "misclassified": [{"object": n, "predicted": c} for n, c in wrong],
-                          "cpd_ms_mean": float(times.mean()), "points_mean": float(points.mean())}))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

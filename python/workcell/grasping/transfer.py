@@ -14,24 +14,18 @@ direction is flipped when det(U V^T) = -1, so the result is always a proper rota
 (det +1), the nearest one to grad T R. For a collapsed Jacobian the nearest rotation is not
 unique; the SVD's choice is returned and `TransferredGrasp.degenerate` says so.
 
-    python -m workcell.grasping.transfer [--count 20] [--mode fast|exact] [--robot] [--json]
-
-transfers each category's template grasps onto its test objects (the true category's template:
-classification is workcell.grasping.classify's) and compares them with the objects' own grasps of
-the same name: the centre's error, the angle between the grasp axes (the gripper is symmetric, so
+`evaluate_object` transfers a category's template grasps onto a test object (the true category's
+template: classification is workcell.grasping.classify's) and compares them with the object's own
+grasps of the same name, and `summarise` gives per category (`tools/workcell grasp transfer`): the centre's error, the angle between the grasp axes (the gripper is symmetric, so
 y and -y count as one) and between the approaches, how many have a positive isotropy index (6.20),
 and whether the best of them is within 5 mm of its truth; with --robot also whether the
 orientation search (6.21) finds an IK-feasible, collision-free orientation for the best grasp or,
 failing that, for the next best (orientation.choose_grasp).
 """
-import argparse
-import json
-import sys
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import objects
 from .cpd import CpdError
 from .objects import Grasp
 
@@ -160,61 +154,3 @@ def summarise(results):
             "points_mean": float(np.mean([r["points"] for r in mine])),
         }
     return out
-
-
-def main(argv=None):
-    from .classify import progress_printer
-    from .templates import TemplateError, TemplateLibrary, default_library
-
-    parser = argparse.ArgumentParser(
-        prog="python -m workcell.grasping.transfer",
-        description="Transfer the template grasps onto the procedural test objects (thesis (6.14)-(6.16)) and "
-                    "compare them with the objects' own grasps; per-category table, optional JSON.")
-    parser.add_argument("--count", type=int, default=20, help="test objects per category (default 20)")
-    parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
-    parser.add_argument("--templates", help="a template library file (default: the procedural source objects)")
-    parser.add_argument("--mode", choices=("exact", "fast"), default="fast", help="CPD mode (default fast)")
-    parser.add_argument("--robot", action="store_true",
-                        help="also run the orientation search (6.21) with the robot's IK on the best grasp")
-    parser.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
-    args = parser.parse_args(argv)
-    if args.count < 1:
-        parser.error(f"--count: {args.count}, must be >= 1")
-    robot = None
-    if args.robot:
-        try:
-            from .. import _core
-        except ImportError as e:
-            print(f"transfer: --robot needs workcell._core ({e}); build first", file=sys.stderr)
-            return 1
-        robot = _core.Robot()
-    try:
-        library = TemplateLibrary.load(args.templates) if args.templates else default_library()
-        placed = [p for p in objects.placed_test_set(args.count, args.seed) if p.category in library.templates]
-        progress = progress_printer(len(placed))
-        results = []
-        for p in placed:
-            results.append(evaluate_object(p, library[p.category], robot, mode=args.mode))
-            best = results[-1]["best"]
-            progress(p.name, best["name"] if best else "no good grasp")
-    except (TemplateError, CpdError, TransferError) as e:
-        print(f"transfer: {e}", file=sys.stderr)
-        return 1
-    table = summarise(results)
-    print("| category | objects | centre error median / p90 mm | axis error deg | approach error deg | "
-          "grasps Q >= 0 | best within 5 mm | no good grasp | feasible (6.21) | CPD ms | points |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for category, t in table.items():
-        feasible = "-" if t["feasible"] is None else f"{t['feasible']}/{t['objects']}"
-        print(f"| {category} | {t['objects']} | {t['position_error_mm_median']:.1f} / {t['position_error_mm_p90']:.1f} | "
-              f"{t['axis_error_deg_median']:.1f} | {t['approach_error_deg_median']:.1f} | {t['good_fraction'] * 100:.0f} % | "
-              f"{t['best_within_5mm']}/{t['objects']} | {t['without_good_grasp']} | {feasible} | "
-              f"{t['cpd_ms_mean']:.1f} | {t['points_mean']:.0f} |")
-    if args.json:
-        print(json.dumps({"mode": args.mode, "per_category": table,
-                          "cpd_ms_mean": float(np.mean([r["cpd_ms"] for r in results]))}))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -5,8 +5,8 @@ logged demonstrations to the skill model rt_controller evaluates.
     result = learn_insertion(demos, reference=0)                   # DTW, SVM + Algorithm 1, GMR
     result.model.save("peg.skill.yaml")
 
-Stages (each a function of arrays; the command `python -m workcell.learn` wires them to files,
-a progress bar and LCM):
+Stages (each a function of arrays; the command `tools/workcell learn`, workcell.cli.learn, wires
+them to files, a progress bar and LCM):
 
 1. **Reading.** Each demonstration log (lcm-logger, docs/demonstration.md) gives the device's
    pose (HDD_MOCAP, 960 Hz) and its F/T wrench (HDD_WRENCH, 1 kHz). Both are averaged into bins
@@ -55,7 +55,7 @@ import workcell
 from .decomposition import ActionDecomposer, labels_from_splits
 from .dtw import Synchronisation, synchronise
 from .gmr import GmrSkill
-from .skill_model import SkillModel
+from .skill_model import SkillModel, SkillModelError
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 TASKS = ("insertion", "grinding")
@@ -467,6 +467,44 @@ def read_demonstration(entry: DemoEntry, device: Device, rate: float = RATE_HZ) 
     if entry.labelled:
         demo.load_labels()
     return demo
+
+
+def read_demonstration_set(folder, task: str, *, skip_bad: bool = False,
+                           stage: Callable[[str], None] = lambda name: None,
+                           on_file: Callable[[], None] = lambda: None,
+                           on_skip: Callable[[str], None] = lambda reason: None) -> list[Demonstration]:
+    """The `task` demonstrations of a set (index.yaml and its logs), read (DEMO_PHASE only for the
+    labelled ones). A log that cannot be read raises LearnError, or with `skip_bad` is left out and
+    its reason given to `on_skip`; `stage` and `on_file` report progress."""
+    folder = Path(folder)
+    header, entries = read_index(folder)
+    entries = [e for e in entries if e.task == task]
+    if not entries:
+        raise LearnError(f"{folder / 'index.yaml'} lists no {task} demonstrations")
+    device = device_from_scene(scene_of(header, task, folder / "index.yaml"))
+    demos = []
+    stage(f"reading {len(entries)} demonstrations")
+    for entry in entries:
+        try:
+            demos.append(read_demonstration(entry, device))
+        except LearnError as e:
+            if not skip_bad:
+                raise
+            on_skip(str(e))
+        on_file()
+    if not demos:
+        raise LearnError(f"no {task} demonstration in {folder} could be read")
+    return demos
+
+
+def next_seq(model_file: Path, name: str) -> int:
+    """The version of a new model of skill `name` to be saved as `model_file`: one more than the
+    model it replaces, if that is the same skill, else 0."""
+    try:
+        old = SkillModel.load(model_file)
+    except SkillModelError:
+        return 0
+    return old.seq + 1 if old.name == name else 0
 
 
 def read_phase_starts(entry: DemoEntry, start_s: float) -> np.ndarray:
