@@ -2,9 +2,11 @@
 // mode (servo + model feedforward + compliance + the chapter-4 collision filter against 4
 // obstacles), in-process on synthetic DSA statuses, beside GmrModel::predict (10 components, 6 -> 6);
 // (2) the rt_controller process against sim_bridge --mode realtime over LCM for S seconds, beside a
-// bare 1 kHz clock_nanosleep loop and LCM's own round trip measured in the same run.
+// bare 1 kHz clock_nanosleep loop and LCM's own round trip measured in the same run; (3) the same
+// processes during a joint-trajectory motion, with and without large CONTROLLER_COMMANDs arriving
+// mid-motion (a 10,000-knot trajectory, ~1.4 MB: what its decoding and preparation do to the cycle).
 //
-//   bench_rt [--seconds S] [--compute-cycles N]
+//   bench_rt [--seconds S] [--compute-cycles N] [--command-seconds S] [--part 1|2|3]
 //
 // Times are per call, from std::chrono::steady_clock (the clock's own cost is printed); tables
 // give p50 / p99 / p99.9 / max. See bench/README.md.
@@ -52,6 +54,9 @@ using Clock = std::chrono::steady_clock;
 namespace {
 
 const char* kLcmUrl = "udpm://239.255.76.67:7701?ttl=0";
+// Part 3's own port, with receive buffers large enough for a 1.4 MB command (the kernel's default
+// of ~200 kB drops its fragments whenever a receiver is a little late).
+const char* kCommandLcmUrl = "udpm://239.255.76.67:7703?ttl=0&recv_buf_size=4194304";
 
 double us_between(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::micro>(b - a).count(); }
 
@@ -452,19 +457,165 @@ long parse_after(const std::string& log, const std::string& key) {
 
 const char* yes(bool ok) { return ok ? "yes" : "NO"; }
 
+// ---------------------------------------------------------------------------------------------
+// Part 3: large commands arriving during a joint-trajectory motion.
+
+// A trajectory of `knots` knots over `duration` s from q0: joint 1 moves by `swing` rad and back
+// on a cosine (at most 0.5 * swing * pi / duration rad/s), the other joints stay.
+controller_command_t trajectory_command(const std::vector<double>& q0, int knots, double duration, double swing, int64_t seq) {
+  controller_command_t c{};
+  c.seq = seq;
+  c.mode = controller_command_t::MODE_JOINT_TRAJECTORY;
+  c.speed_scale = 1.0;
+  joint_trajectory_t& t = c.trajectory;
+  const int n = static_cast<int>(q0.size());
+  t.num_joints = n;
+  t.num_knots = knots;
+  for (int i = 0; i < n; ++i) t.joint_names.push_back("joint_" + std::to_string(i + 1));
+  const double w = 2.0 * M_PI / duration;
+  for (int k = 0; k < knots; ++k) {
+    const double s = duration * k / (knots - 1);
+    t.time_from_start.push_back(s);
+    std::vector<double> q = q0, v(n, 0.0), a(n, 0.0);
+    q[0] += 0.5 * swing * (1.0 - std::cos(w * s));
+    v[0] = 0.5 * swing * w * std::sin(w * s);
+    a[0] = 0.5 * swing * w * w * std::cos(w * s);
+    t.positions.push_back(q);
+    t.velocities.push_back(v);
+    t.accelerations.push_back(a);
+  }
+  return c;
+}
+
+struct CommandPhase {
+  Summary s;        // rt_controller's own histograms (the whole run of the process)
+  Pct wire;         // status-to-command on the bus, during the phase
+  long sent = 0, refused = 0, overruns = 0, unanswered = 0, trips = 0;
+  bool moving = false;
+};
+
+// One phase: fresh sim_bridge (realtime) and rt_controller; the arm starts a slow 10 s trajectory
+// (1,000 knots, accepted), and for `seconds` s the bench sends a `big_knots`-knot trajectory every
+// `every_ms` ms (none if big_knots = 0). Figures are per phase: each phase is its own process run.
+CommandPhase run_command_phase(double seconds, int big_knots, int every_ms, const std::filesystem::path& dir) {
+  CommandPhase r;
+  const std::string sim_log = (dir / "sim_bridge.log").string(), ctl_log = (dir / "rt_controller.log").string();
+  const std::string scene = std::string(WORKCELL_SCENE_DIR) + "/cylinders_scenario_1.yaml";
+  const pid_t sim = spawn({WORKCELL_SIM_BRIDGE, "--scene", scene, "--mode", "realtime", "--lcm-url", kCommandLcmUrl}, sim_log);
+  const pid_t ctl = spawn({WORKCELL_RT_CONTROLLER, "--lcm-url", kCommandLcmUrl}, ctl_log);
+  auto fail = [&](const std::string& why) {
+    stop(sim);
+    stop(ctl);
+    throw std::runtime_error(why + " (logs in " + dir.string() + ")");
+  };
+  lcm::LCM lcm(kCommandLcmUrl);
+  if (!lcm.good()) fail("cannot open LCM");
+  Observer obs(lcm);
+  auto spin_for = [&](double s) {
+    const auto end = Clock::now() + std::chrono::duration<double>(s);
+    while (Clock::now() < end) lcm.handleTimeout(5);
+  };
+  for (int i = 0; i < 1000 && !obs.have_status; ++i) lcm.handleTimeout(10);
+  if (!obs.have_status) fail("no CONTROLLER_STATUS within 10 s");
+  spin_for(1.0);
+  int64_t seq = 0;
+  // The motion: accepted once it starts where the reference is (the status's joint_reference).
+  for (int tries = 0; tries < 20 && obs.last.mode != controller_command_t::MODE_JOINT_TRAJECTORY; ++tries) {
+    const controller_command_t c = trajectory_command(obs.last.joint_reference, 1000, 10.0, 0.3, ++seq);
+    lcm.publish("CONTROLLER_COMMAND", &c);
+    spin_for(0.2);
+  }
+  if (obs.last.mode != controller_command_t::MODE_JOINT_TRAJECTORY)
+    fail("rt_controller did not take the trajectory (rejection '" + obs.last.rejection + "')");
+  const int64_t overruns0 = obs.last.overruns;
+  // The large command, encoded once (its content does not matter: it is decoded, checked, refused
+  // for its knot count); a sequence number is patched in per send (bytes 8..15 after the fingerprint).
+  std::vector<uint8_t> big;
+  if (big_knots > 0) {
+    const controller_command_t c = trajectory_command(obs.last.joint_reference, big_knots, 10.0, 0.3, 0);
+    big.resize(c.getEncodedSize());
+    c.encode(big.data(), 0, static_cast<int>(big.size()));
+  }
+  const int64_t first_big = seq + 1;
+  obs.recording = true;
+  const auto end = Clock::now() + std::chrono::duration<double>(seconds);
+  auto next = Clock::now() + std::chrono::milliseconds(every_ms);
+  bool was_stopped = false;
+  while (Clock::now() < end) {
+    if (!big.empty() && Clock::now() >= next) {
+      const int64_t s = ++seq;
+      for (int b = 0; b < 8; ++b) big[16 + b] = static_cast<uint8_t>(static_cast<uint64_t>(s) >> (56 - 8 * b));
+      lcm.publish("CONTROLLER_COMMAND", big.data(), static_cast<unsigned>(big.size()));
+      ++r.sent;
+      next += std::chrono::milliseconds(every_ms);
+    }
+    lcm.handleTimeout(2);
+    const bool stopped = obs.last.state == controller_status_t::STATE_STOPPED;
+    if (stopped && !was_stopped) ++r.trips;
+    was_stopped = stopped;
+  }
+  obs.recording = false;
+  spin_for(0.05);
+  r.moving = obs.last.mode == controller_command_t::MODE_JOINT_TRAJECTORY;
+  r.refused = obs.last.rejected_seq >= first_big ? obs.last.rejected_seq - first_big + 1 : 0;  // the last refused one's rank
+  r.overruns = obs.last.overruns - overruns0;
+  r.unanswered = obs.dsa_statuses - obs.answered;
+  r.wire = percentiles(obs.wire_us);
+  stop(sim);
+  stop(ctl);
+  r.s = parse_controller(slurp(ctl_log));
+  if (r.s.cycles < 0) fail("could not parse rt_controller's summary");
+  return r;
+}
+
+void run_command_part(double seconds) {
+  std::printf("3. large commands mid-motion, %.0f s per row: sim_bridge --mode realtime and rt_controller (a fresh pair per row),\n"
+              "   the arm on a slow 1,000-knot joint trajectory; rows with commands get a 10,000-knot MODE_JOINT_TRAJECTORY\n"
+              "   (1.4 MB on the bus; decoded, then refused for its knot count) every 100 ms\n",
+              seconds);
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("bench_rt_commands." + std::to_string(getpid()));
+  std::filesystem::create_directories(dir);
+  const CommandPhase quiet = run_command_phase(seconds, 0, 100, dir);
+  const CommandPhase loaded = run_command_phase(seconds, 10000, 100, dir);
+  std::printf("%-52s %9s %9s %9s %9s %9s  %s\n", "us", "cycles", "p50", "p99", "p99.9", "max", "");
+  for (const auto* p : {&quiet, &loaded}) {
+    const char* tag = p == &quiet ? "no commands" : "10,000-knot commands";
+    const Summary& s = p->s;
+    char name[96];
+    std::snprintf(name, sizeof name, "compute in step(), %s", tag);
+    row(name, Pct{s.cycles, s.c50, s.c99, s.c999, s.cmax});
+    std::snprintf(name, sizeof name, "status-to-command in the process, %s", tag);
+    row(name, Pct{s.cycles, s.l50, s.l99, s.l999, s.lmax});
+    std::snprintf(name, sizeof name, "status-to-command on the bus, %s", tag);
+    row(name, p->wire,
+        std::to_string(p->overruns) + " missed, " + std::to_string(p->unanswered) + " unanswered, " + std::to_string(p->trips) + " trips");
+  }
+  std::printf("   commands sent %ld, refused (as reported in rejected_seq) %ld; still moving at the end: %s, %s\n", loaded.sent, loaded.refused,
+              yes(quiet.moving), yes(loaded.moving));
+  std::printf("goal: the commands do not move the p99.9 status-to-command in the process (from the packet's arrival): %.0f us\n"
+              "      without, %.0f us with, %s; amplifier trips with them: %ld\n\n",
+              quiet.s.l999, loaded.s.l999, yes(loaded.s.l999 <= 1.5 * quiet.s.l999 + 50), loaded.trips);
+  std::filesystem::remove_all(dir);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   double seconds = 60.0;
   long compute_cycles = 200000;
+  double command_seconds = 8.0;
+  int part = 0;        // 0 = all
   std::string python;  // with --python: run bench/python_load.py beside the processes
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--seconds" && i + 1 < argc) seconds = std::stod(argv[++i]);
     else if (a == "--python" && i + 1 < argc) python = argv[++i];
     else if (a == "--compute-cycles" && i + 1 < argc) compute_cycles = std::stol(argv[++i]);
+    else if (a == "--command-seconds" && i + 1 < argc) command_seconds = std::stod(argv[++i]);
+    else if (a == "--part" && i + 1 < argc) part = std::stoi(argv[++i]);
     else {
-      std::cerr << "usage: bench_rt [--seconds S (default 60)] [--compute-cycles N (default 200000)] [--python PYTHON]\n"
+      std::cerr << "usage: bench_rt [--seconds S (default 60)] [--compute-cycles N (default 200000)] [--command-seconds S (default 8)]\n"
+                   "                [--part 1|2|3 (default all)] [--python PYTHON]\n"
                    "  --python  the interpreter that runs bench/python_load.py beside the processes (the Python side's load)\n";
       return 2;
     }
@@ -495,219 +646,223 @@ int main(int argc, char** argv) {
       for (int j = 0; j < dx; ++j) gmr_inputs[i][j] = means[(i % K) * D + j] + 0.5 * normal(rng);
 
     std::printf("rt_controller benchmark (%u cores)\n\n", std::thread::hardware_concurrency());
-    std::printf("1. compute in-process: Controller::step in LEAD_THROUGH (servo PID + model feedforward, compliance, collision filter),\n"
-                "   4 spheres 5 cm from the capsules, 3 N push towards them (blocks of 1000 cycles from the same pose), %ld timed cycles; GmrModel::predict (K = %d, %d -> %d)\n"
-                "   timed beside it. LEAD_THROUGH does not call GMR (MODE_HYBRID_FORCE does): the sum is step() then predict(), timed together.\n",
-                compute_cycles, K, dx, dy);
-    std::printf("%-52s %9s %9s %9s %9s %9s\n", "us per cycle", "cycles", "p50", "p99", "p99.9", "max");
-    // As rt_controller runs its loop: SCHED_FIFO 80 if permitted (it keeps the compilers and
-    // editors of a shared machine off this core while it computes), memory locked.
-    const bool compute_fifo = set_fifo(80);
-    const bool locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
-    ComputeSamples samples[2];
-    const core::RobotModel* models[2] = {&eight, &shipped};
-    const int kRounds = 10;
-    for (int round = 0; round < kRounds; ++round)
-      for (int m = 0; m < 2; ++m) run_compute(*models[m], config, (compute_cycles + kRounds - 1) / kRounds, gmr, gmr_inputs, samples[m]);
-    Pct sum8;
-    for (int m = 0; m < 2; ++m) {
-      const ComputeSamples& r = samples[m];
-      char name[96];
-      std::snprintf(name, sizeof name, "step(): servo + feedforward + filter, %d capsules", r.capsules);
-      row(name, percentiles(r.step));
-      std::snprintf(name, sizeof name, "GMR predict, K = 10, 6 -> 6 (%d-capsule run)", r.capsules);
-      row(name, percentiles(r.gmr));
-      std::snprintf(name, sizeof name, "step() + GMR, %d capsules", r.capsules);
-      const Pct sum = percentiles(r.sum);
-      if (m == 0) sum8 = sum;
-      row(name, sum);
-      const auto [cmin, cmax] = std::minmax_element(r.constraints.begin(), r.constraints.end());
-      double total = 0;
-      for (int c : r.constraints) total += c;
-      std::vector<double> cl = r.clearance;
-      std::sort(cl.begin(), cl.end());
-      std::printf("   %d capsules x 4 obstacles: constraints (pairs closer than d0) per cycle mean %.1f, min %d, max %d; filter acting\n"
-                  "   in %.0f%% of the sampled cycles; clearance median %.3f m, min %.3f m\n",
-                  r.capsules, total / r.constraints.size(), *cmin, *cmax, 100.0 * r.active / r.probes, cl[cl.size() / 2], cl.front());
-    }
-    row("clock: two steady_clock::now() back to back", clock_cost());
-    sched_param other{};
-    pthread_setschedparam(pthread_self(), SCHED_OTHER, &other);
-    std::printf("   policy: %s, memory %s\n", compute_fifo ? "SCHED_FIFO 80" : "normal priority (SCHED_FIFO refused)",
-                locked ? "locked" : "not locked (mlockall refused)");
-    std::printf("goal: p99 compute (step + GMR, 8 capsules) <= 50 us: %.2f us, %s\n\n", sum8.p99, yes(sum8.p99 <= 50.0));
-
-    // 2. Real time over LCM.
-    std::printf("2. real time over LCM, %.0f s: sim_bridge --mode realtime (cylinders_scenario_1) and rt_controller (MODE_LEAD_THROUGH,\n"
-                "   4 N on the handle towards the cylinder, refreshed every 50 ms) on %s, beside a bare 1 kHz\n"
-                "   clock_nanosleep loop in this process\n",
-                seconds, kLcmUrl);
-    const Pct rtt = lcm_round_trip(3000);
-
-    const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("bench_rt." + std::to_string(getpid()));
-    std::filesystem::create_directories(dir);
-    const std::string sim_log = (dir / "sim_bridge.log").string(), ctl_log = (dir / "rt_controller.log").string();
-    const std::string scene = std::string(WORKCELL_SCENE_DIR) + "/cylinders_scenario_1.yaml";
-    const pid_t sim = spawn({WORKCELL_SIM_BRIDGE, "--scene", scene, "--mode", "realtime", "--lcm-url", kLcmUrl}, sim_log);
-    pid_t ctl = -1;
-    pid_t py = -1;
-    auto fail = [&](const std::string& why) {
-      stop(sim);
-      stop(ctl);
-      stop(py);
-      throw std::runtime_error(why + " (logs in " + dir.string() + ")");
-    };
-    // The payload beyond the F/T sensor as sim_bridge states it (what ft_calibrate identifies
-    // within 2 %): the controller compensates the tool's weight, so only the operator moves it.
-    std::string log;
-    for (int i = 0; i < 500 && (log = slurp(sim_log)).find("centre of mass (") == std::string::npos; ++i)
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    const auto at = log.find("beyond the F/T sensor: mass ");
-    if (at == std::string::npos) fail("sim_bridge did not state its payload");
-    rt::PayloadEstimate payload;
-    double cx = 0, cy = 0, cz = 0;
-    if (std::sscanf(log.c_str() + at, "beyond the F/T sensor: mass %lf kg, centre of mass (%lf, %lf, %lf)", &payload.mass, &cx, &cy, &cz) != 4)
-      fail("cannot parse sim_bridge's payload line");
-    payload.com << cx, cy, cz;
-    payload.gravity_force = shipped.gravity * payload.mass;
-    payload.poses = 3;
-    const std::string payload_file = (dir / "payload.yaml").string(), config_file = (dir / "controller.yaml").string();
-    rt::save_payload(payload_file, payload);
-    {
-      std::ofstream c(config_file);
-      c << slurp(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml") << "\npayload_file: " << payload_file << "\n";
-    }
-    ctl = spawn({WORKCELL_RT_CONTROLLER, "--config", config_file, "--lcm-url", kLcmUrl}, ctl_log);
-    const std::string py_log = (dir / "python_load.log").string();
-    py = python.empty() ? -1 : spawn({python, WORKCELL_PYTHON_LOAD, "--lcm-url", kLcmUrl}, py_log);
-
-    lcm::LCM lcm(kLcmUrl);
-    if (!lcm.good()) fail("cannot open LCM");
-    Observer obs(lcm);
-    int64_t command_seq = 0;
-    auto send = [&](int8_t mode, bool reset) {
-      controller_command_t c{};
-      c.utime = std::chrono::duration_cast<std::chrono::microseconds>(Clock::now().time_since_epoch()).count();
-      c.seq = ++command_seq;
-      c.mode = mode;
-      c.speed_scale = 1.0;
-      c.alarm_reset = reset;
-      lcm.publish("CONTROLLER_COMMAND", &c);
-    };
-    external_wrench_t push{};
-    push.frame = "handle";
-    push.force[2] = -4.0;  // the cylinder is below the tool
-    push.duration = 0.2;
-    int64_t push_seq = 0;
-    auto spin_for = [&](double s) {
-      const auto end = Clock::now() + std::chrono::duration<double>(s);
-      while (Clock::now() < end) lcm.handleTimeout(5);
-    };
-    // Servo on and settled in HOLD, then lead-through.
-    for (int i = 0; i < 1000 && !obs.have_status; ++i) lcm.handleTimeout(10);
-    if (!obs.have_status) fail("no CONTROLLER_STATUS within 10 s");
-    spin_for(1.0);
-    for (int tries = 0; tries < 20 && obs.last.mode != controller_command_t::MODE_LEAD_THROUGH; ++tries) {
-      send(controller_command_t::MODE_LEAD_THROUGH, false);
-      spin_for(0.2);
-    }
-    if (obs.last.mode != controller_command_t::MODE_LEAD_THROUGH)
-      fail("rt_controller did not enter MODE_LEAD_THROUGH (last status: mode " + std::to_string(obs.last.mode) + ", state " +
-           std::to_string(obs.last.state) + ", command_seq " + std::to_string(obs.last.command_seq) + " of " +
-           std::to_string(command_seq) + ", rejection '" + obs.last.rejection + "', limits '" + obs.last.safety_text + "')");
-
-    const int64_t overruns0 = obs.last.overruns, cycles0 = obs.last.cycles;
-    obs.recording = true;
-    std::atomic<bool> bare_done{false};
-    bench::BareTimerResult bare;
-    bool bare_fifo = false;
-    std::thread bare_thread([&] {
-      bare_fifo = set_fifo(80);  // the priority rt_controller and sim_bridge ask for
-      bare = bench::bare_timer_loop(seconds);
-      bare_done = true;
-    });
-    long trips = 0, restarts = 0;
-    auto last_push = Clock::now() - std::chrono::seconds(1), last_fix = Clock::now();
-    bool was_stopped = false;
-    while (!bare_done) {
-      const auto now = Clock::now();
-      if (now - last_push >= std::chrono::milliseconds(50)) {
-        push.utime = std::chrono::duration_cast<std::chrono::microseconds>(now.time_since_epoch()).count();
-        push.seq = ++push_seq;
-        lcm.publish("OPERATOR_WRENCH", &push);
-        last_push = now;
+    if (part == 0 || part == 1) {
+      std::printf("1. compute in-process: Controller::step in LEAD_THROUGH (servo PID + model feedforward, compliance, collision filter),\n"
+                  "   4 spheres 5 cm from the capsules, 3 N push towards them (blocks of 1000 cycles from the same pose), %ld timed cycles; GmrModel::predict (K = %d, %d -> %d)\n"
+                  "   timed beside it. LEAD_THROUGH does not call GMR (MODE_HYBRID_FORCE does): the sum is step() then predict(), timed together.\n",
+                  compute_cycles, K, dx, dy);
+      std::printf("%-52s %9s %9s %9s %9s %9s\n", "us per cycle", "cycles", "p50", "p99", "p99.9", "max");
+      // As rt_controller runs its loop: SCHED_FIFO 80 if permitted (it keeps the compilers and
+      // editors of a shared machine off this core while it computes), memory locked.
+      const bool compute_fifo = set_fifo(80);
+      const bool locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
+      ComputeSamples samples[2];
+      const core::RobotModel* models[2] = {&eight, &shipped};
+      const int kRounds = 10;
+      for (int round = 0; round < kRounds; ++round)
+        for (int m = 0; m < 2; ++m) run_compute(*models[m], config, (compute_cycles + kRounds - 1) / kRounds, gmr, gmr_inputs, samples[m]);
+      Pct sum8;
+      for (int m = 0; m < 2; ++m) {
+        const ComputeSamples& r = samples[m];
+        char name[96];
+        std::snprintf(name, sizeof name, "step(): servo + feedforward + filter, %d capsules", r.capsules);
+        row(name, percentiles(r.step));
+        std::snprintf(name, sizeof name, "GMR predict, K = 10, 6 -> 6 (%d-capsule run)", r.capsules);
+        row(name, percentiles(r.gmr));
+        std::snprintf(name, sizeof name, "step() + GMR, %d capsules", r.capsules);
+        const Pct sum = percentiles(r.sum);
+        if (m == 0) sum8 = sum;
+        row(name, sum);
+        const auto [cmin, cmax] = std::minmax_element(r.constraints.begin(), r.constraints.end());
+        double total = 0;
+        for (int c : r.constraints) total += c;
+        std::vector<double> cl = r.clearance;
+        std::sort(cl.begin(), cl.end());
+        std::printf("   %d capsules x 4 obstacles: constraints (pairs closer than d0) per cycle mean %.1f, min %d, max %d; filter acting\n"
+                    "   in %.0f%% of the sampled cycles; clearance median %.3f m, min %.3f m\n",
+                    r.capsules, total / r.constraints.size(), *cmin, *cmax, 100.0 * r.active / r.probes, cl[cl.size() / 2], cl.front());
       }
-      lcm.handleTimeout(5);
-      // An amplifier trip (e.g. its watchdog, after 4 cycles without a command) stops the
-      // controller: count it, reset, resume lead-through.
-      const bool stopped = obs.last.state == controller_status_t::STATE_STOPPED;
-      if (stopped && !was_stopped) ++trips;
-      was_stopped = stopped;
-      if (now - last_fix > std::chrono::milliseconds(300)) {
-        if (stopped) {
-          send(controller_command_t::MODE_HOLD, true);
-          last_fix = now;
-        } else if (obs.last.mode != controller_command_t::MODE_LEAD_THROUGH) {
-          send(controller_command_t::MODE_LEAD_THROUGH, false);
-          ++restarts;
-          last_fix = now;
+      row("clock: two steady_clock::now() back to back", clock_cost());
+      sched_param other{};
+      pthread_setschedparam(pthread_self(), SCHED_OTHER, &other);
+      std::printf("   policy: %s, memory %s\n", compute_fifo ? "SCHED_FIFO 80" : "normal priority (SCHED_FIFO refused)",
+                  locked ? "locked" : "not locked (mlockall refused)");
+      std::printf("goal: p99 compute (step + GMR, 8 capsules) <= 50 us: %.2f us, %s\n\n", sum8.p99, yes(sum8.p99 <= 50.0));
+    }
+    if (part == 0 || part == 2) {
+      // 2. Real time over LCM.
+      std::printf("2. real time over LCM, %.0f s: sim_bridge --mode realtime (cylinders_scenario_1) and rt_controller (MODE_LEAD_THROUGH,\n"
+                  "   4 N on the handle towards the cylinder, refreshed every 50 ms) on %s, beside a bare 1 kHz\n"
+                  "   clock_nanosleep loop in this process\n",
+                  seconds, kLcmUrl);
+      const Pct rtt = lcm_round_trip(3000);
+
+      const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("bench_rt." + std::to_string(getpid()));
+      std::filesystem::create_directories(dir);
+      const std::string sim_log = (dir / "sim_bridge.log").string(), ctl_log = (dir / "rt_controller.log").string();
+      const std::string scene = std::string(WORKCELL_SCENE_DIR) + "/cylinders_scenario_1.yaml";
+      const pid_t sim = spawn({WORKCELL_SIM_BRIDGE, "--scene", scene, "--mode", "realtime", "--lcm-url", kLcmUrl}, sim_log);
+      pid_t ctl = -1;
+      pid_t py = -1;
+      auto fail = [&](const std::string& why) {
+        stop(sim);
+        stop(ctl);
+        stop(py);
+        throw std::runtime_error(why + " (logs in " + dir.string() + ")");
+      };
+      // The payload beyond the F/T sensor as sim_bridge states it (what ft_calibrate identifies
+      // within 2 %): the controller compensates the tool's weight, so only the operator moves it.
+      std::string log;
+      for (int i = 0; i < 500 && (log = slurp(sim_log)).find("centre of mass (") == std::string::npos; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      const auto at = log.find("beyond the F/T sensor: mass ");
+      if (at == std::string::npos) fail("sim_bridge did not state its payload");
+      rt::PayloadEstimate payload;
+      double cx = 0, cy = 0, cz = 0;
+      if (std::sscanf(log.c_str() + at, "beyond the F/T sensor: mass %lf kg, centre of mass (%lf, %lf, %lf)", &payload.mass, &cx, &cy, &cz) != 4)
+        fail("cannot parse sim_bridge's payload line");
+      payload.com << cx, cy, cz;
+      payload.gravity_force = shipped.gravity * payload.mass;
+      payload.poses = 3;
+      const std::string payload_file = (dir / "payload.yaml").string(), config_file = (dir / "controller.yaml").string();
+      rt::save_payload(payload_file, payload);
+      {
+        std::ofstream c(config_file);
+        c << slurp(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml") << "\npayload_file: " << payload_file << "\n";
+      }
+      ctl = spawn({WORKCELL_RT_CONTROLLER, "--config", config_file, "--lcm-url", kLcmUrl}, ctl_log);
+      const std::string py_log = (dir / "python_load.log").string();
+      py = python.empty() ? -1 : spawn({python, WORKCELL_PYTHON_LOAD, "--lcm-url", kLcmUrl}, py_log);
+
+      lcm::LCM lcm(kLcmUrl);
+      if (!lcm.good()) fail("cannot open LCM");
+      Observer obs(lcm);
+      int64_t command_seq = 0;
+      auto send = [&](int8_t mode, bool reset) {
+        controller_command_t c{};
+        c.utime = std::chrono::duration_cast<std::chrono::microseconds>(Clock::now().time_since_epoch()).count();
+        c.seq = ++command_seq;
+        c.mode = mode;
+        c.speed_scale = 1.0;
+        c.alarm_reset = reset;
+        lcm.publish("CONTROLLER_COMMAND", &c);
+      };
+      external_wrench_t push{};
+      push.frame = "handle";
+      push.force[2] = -4.0;  // the cylinder is below the tool
+      push.duration = 0.2;
+      int64_t push_seq = 0;
+      auto spin_for = [&](double s) {
+        const auto end = Clock::now() + std::chrono::duration<double>(s);
+        while (Clock::now() < end) lcm.handleTimeout(5);
+      };
+      // Servo on and settled in HOLD, then lead-through.
+      for (int i = 0; i < 1000 && !obs.have_status; ++i) lcm.handleTimeout(10);
+      if (!obs.have_status) fail("no CONTROLLER_STATUS within 10 s");
+      spin_for(1.0);
+      for (int tries = 0; tries < 20 && obs.last.mode != controller_command_t::MODE_LEAD_THROUGH; ++tries) {
+        send(controller_command_t::MODE_LEAD_THROUGH, false);
+        spin_for(0.2);
+      }
+      if (obs.last.mode != controller_command_t::MODE_LEAD_THROUGH)
+        fail("rt_controller did not enter MODE_LEAD_THROUGH (last status: mode " + std::to_string(obs.last.mode) + ", state " +
+             std::to_string(obs.last.state) + ", command_seq " + std::to_string(obs.last.command_seq) + " of " +
+             std::to_string(command_seq) + ", rejection '" + obs.last.rejection + "', limits '" + obs.last.safety_text + "')");
+
+      const int64_t overruns0 = obs.last.overruns, cycles0 = obs.last.cycles;
+      obs.recording = true;
+      std::atomic<bool> bare_done{false};
+      bench::BareTimerResult bare;
+      bool bare_fifo = false;
+      std::thread bare_thread([&] {
+        bare_fifo = set_fifo(80);  // the priority rt_controller and sim_bridge ask for
+        bare = bench::bare_timer_loop(seconds);
+        bare_done = true;
+      });
+      long trips = 0, restarts = 0;
+      auto last_push = Clock::now() - std::chrono::seconds(1), last_fix = Clock::now();
+      bool was_stopped = false;
+      while (!bare_done) {
+        const auto now = Clock::now();
+        if (now - last_push >= std::chrono::milliseconds(50)) {
+          push.utime = std::chrono::duration_cast<std::chrono::microseconds>(now.time_since_epoch()).count();
+          push.seq = ++push_seq;
+          lcm.publish("OPERATOR_WRENCH", &push);
+          last_push = now;
+        }
+        lcm.handleTimeout(5);
+        // An amplifier trip (e.g. its watchdog, after 4 cycles without a command) stops the
+        // controller: count it, reset, resume lead-through.
+        const bool stopped = obs.last.state == controller_status_t::STATE_STOPPED;
+        if (stopped && !was_stopped) ++trips;
+        was_stopped = stopped;
+        if (now - last_fix > std::chrono::milliseconds(300)) {
+          if (stopped) {
+            send(controller_command_t::MODE_HOLD, true);
+            last_fix = now;
+          } else if (obs.last.mode != controller_command_t::MODE_LEAD_THROUGH) {
+            send(controller_command_t::MODE_LEAD_THROUGH, false);
+            ++restarts;
+            last_fix = now;
+          }
         }
       }
-    }
-    bare_thread.join();
-    obs.recording = false;
-    spin_for(0.05);
-    const controller_status_t final_status = obs.last;
-    const int sim_rc = stop(sim);
-    const int ctl_rc = stop(ctl);
-    stop(py);
-    const std::string sim_out = slurp(sim_log), ctl_out = slurp(ctl_log);
-    const std::string py_out = python.empty() ? "" : slurp(py_log);
-    const Summary s = parse_controller(ctl_out);
-    const long sim_ticks = parse_after(sim_out, "stopped after "), sim_late = parse_after(sim_out, "late ticks ");
-    if (s.cycles < 0 || sim_late < 0) {
-      std::printf("could not parse the processes' summaries (exit %d, %d):\n--- sim_bridge\n%s--- rt_controller\n%s", sim_rc, ctl_rc,
-                  sim_out.c_str(), ctl_out.c_str());
-      return 1;
-    }
-    const long overruns = final_status.overruns - overruns0;
-    const Pct bare_pct = percentiles(bare.late_us);
-    // Stalls long enough to trip the amplifier's watchdog (4 cycles without a command) if they hit rt_controller.
-    const long bare_stalls = std::count_if(bare.late_us.begin(), bare.late_us.end(), [](double us) { return us > 4000.0; });
-    const Pct wire = percentiles(obs.wire_us);
-    auto policy = [](const std::string& out) { return out.find("SCHED_FIFO refused") == std::string::npos ? "SCHED_FIFO 80" : "normal priority"; };
+      bare_thread.join();
+      obs.recording = false;
+      spin_for(0.05);
+      const controller_status_t final_status = obs.last;
+      const int sim_rc = stop(sim);
+      const int ctl_rc = stop(ctl);
+      stop(py);
+      const std::string sim_out = slurp(sim_log), ctl_out = slurp(ctl_log);
+      const std::string py_out = python.empty() ? "" : slurp(py_log);
+      const Summary s = parse_controller(ctl_out);
+      const long sim_ticks = parse_after(sim_out, "stopped after "), sim_late = parse_after(sim_out, "late ticks ");
+      if (s.cycles < 0 || sim_late < 0) {
+        std::printf("could not parse the processes' summaries (exit %d, %d):\n--- sim_bridge\n%s--- rt_controller\n%s", sim_rc, ctl_rc,
+                    sim_out.c_str(), ctl_out.c_str());
+        return 1;
+      }
+      const long overruns = final_status.overruns - overruns0;
+      const Pct bare_pct = percentiles(bare.late_us);
+      // Stalls long enough to trip the amplifier's watchdog (4 cycles without a command) if they hit rt_controller.
+      const long bare_stalls = std::count_if(bare.late_us.begin(), bare.late_us.end(), [](double us) { return us > 4000.0; });
+      const Pct wire = percentiles(obs.wire_us);
+      auto policy = [](const std::string& out) { return out.find("SCHED_FIFO refused") == std::string::npos ? "SCHED_FIFO 80" : "normal priority"; };
 
-    std::printf("%-52s %9s %9s %9s %9s %9s  %s\n", "loop (us)", "cycles", "p50", "p99", "p99.9", "max", "missed");
-    row("bare 1 kHz loop: wake-up after the deadline", bare_pct, std::to_string(bare.late) + " (> 1 ms late)");
-    std::printf("%-52s %9ld %9s %9s %9s %9s  %ld (late ticks)\n", "sim_bridge realtime: ticks", sim_ticks, "-", "-", "-", "-", sim_late);
-    Pct c{s.cycles, s.c50, s.c99, s.c999, s.cmax}, l{s.cycles, s.l50, s.l99, s.l999, s.lmax};
-    row("rt_controller: compute in step() (1 us bins)", c);
-    if (s.cpu50 >= 0) row("rt_controller: compute, thread CPU time (own cost)", Pct{s.cycles, s.cpu50, s.cpu99, s.cpu999, s.cpumax});
-    row("rt_controller: status-to-command in the process", l, std::to_string(overruns) + " (DSA_STATUS periods missed)");
-    row("status-to-command on the bus (LCM recv stamps)", wire,
-        std::to_string(obs.dsa_statuses - obs.answered) + " (statuses unanswered)");
-    row("reference: LCM round trip, 2 instances, 1 kHz", rtt);
-    std::printf("   policies: bare loop %s, sim_bridge %s, rt_controller %s; %ld amplifier trips, %ld lead-through restarts\n",
-                bare_fifo ? "SCHED_FIFO 80" : "normal priority", policy(sim_out), policy(ctl_out), trips, restarts);
-    std::sort(obs.clearance.begin(), obs.clearance.end());
-    std::printf("   CONTROLLER_STATUS: %ld received in the window, filter acting in %.0f%%, clearance median %.3f m, min %.3f m;\n"
-                "   last: %lld cycles, %lld overruns (%lld cycles in the window), mode %d, state %d\n",
-                obs.statuses, obs.statuses ? 100.0 * obs.filter_active / obs.statuses : 0.0,
-                obs.clearance.empty() ? 0.0 : obs.clearance[obs.clearance.size() / 2], obs.clearance.empty() ? 0.0 : obs.clearance.front(),
-                static_cast<long long>(final_status.cycles), static_cast<long long>(final_status.overruns),
-                static_cast<long long>(final_status.cycles - cycles0), final_status.mode, final_status.state);
-    const auto py_line = py_out.find("python load: ");
-    std::printf("   Python side: %s\n", python.empty() ? "not run (pass --python PYTHON)"
-                : py_line == std::string::npos ? "bench/python_load.py printed no summary (see its log)"
-                : py_out.substr(py_line, py_out.find('\n', py_line) - py_line).c_str());
-    std::printf("goal: p99 compute <= 50 us: %.0f us wall, %.0f us thread CPU time, %s\n", s.c99, s.cpu99, yes(s.c99 <= 50));
-    std::printf("goal: p99 status-to-command <= 100 us: in the process %.0f us, %s; on the bus %.0f us, %s\n", s.l99, yes(s.l99 <= 100),
-                wire.p99, yes(wire.p99 <= 100));
-    std::printf("goal: the controller adds no misses beyond the bare loop's %ld: DSA_STATUS periods missed %ld, %s;\n"
-                "      amplifier watchdog trips %ld <= bare loop stalls > 4 ms %ld: %s; sim_bridge late ticks %ld <= bare loop's: %s\n",
-                bare.late, overruns, yes(overruns <= bare.late), trips, bare_stalls, yes(trips <= bare_stalls), sim_late,
-                yes(sim_late <= bare.late));
-    std::filesystem::remove_all(dir);
+      std::printf("%-52s %9s %9s %9s %9s %9s  %s\n", "loop (us)", "cycles", "p50", "p99", "p99.9", "max", "missed");
+      row("bare 1 kHz loop: wake-up after the deadline", bare_pct, std::to_string(bare.late) + " (> 1 ms late)");
+      std::printf("%-52s %9ld %9s %9s %9s %9s  %ld (late ticks)\n", "sim_bridge realtime: ticks", sim_ticks, "-", "-", "-", "-", sim_late);
+      Pct c{s.cycles, s.c50, s.c99, s.c999, s.cmax}, l{s.cycles, s.l50, s.l99, s.l999, s.lmax};
+      row("rt_controller: compute in step() (1 us bins)", c);
+      if (s.cpu50 >= 0) row("rt_controller: compute, thread CPU time (own cost)", Pct{s.cycles, s.cpu50, s.cpu99, s.cpu999, s.cpumax});
+      row("rt_controller: status-to-command in the process", l, std::to_string(overruns) + " (DSA_STATUS periods missed)");
+      row("status-to-command on the bus (LCM recv stamps)", wire,
+          std::to_string(obs.dsa_statuses - obs.answered) + " (statuses unanswered)");
+      row("reference: LCM round trip, 2 instances, 1 kHz", rtt);
+      std::printf("   policies: bare loop %s, sim_bridge %s, rt_controller %s; %ld amplifier trips, %ld lead-through restarts\n",
+                  bare_fifo ? "SCHED_FIFO 80" : "normal priority", policy(sim_out), policy(ctl_out), trips, restarts);
+      std::sort(obs.clearance.begin(), obs.clearance.end());
+      std::printf("   CONTROLLER_STATUS: %ld received in the window, filter acting in %.0f%%, clearance median %.3f m, min %.3f m;\n"
+                  "   last: %lld cycles, %lld overruns (%lld cycles in the window), mode %d, state %d\n",
+                  obs.statuses, obs.statuses ? 100.0 * obs.filter_active / obs.statuses : 0.0,
+                  obs.clearance.empty() ? 0.0 : obs.clearance[obs.clearance.size() / 2], obs.clearance.empty() ? 0.0 : obs.clearance.front(),
+                  static_cast<long long>(final_status.cycles), static_cast<long long>(final_status.overruns),
+                  static_cast<long long>(final_status.cycles - cycles0), final_status.mode, final_status.state);
+      const auto py_line = py_out.find("python load: ");
+      std::printf("   Python side: %s\n", python.empty() ? "not run (pass --python PYTHON)"
+                  : py_line == std::string::npos ? "bench/python_load.py printed no summary (see its log)"
+                  : py_out.substr(py_line, py_out.find('\n', py_line) - py_line).c_str());
+      std::printf("goal: p99 compute <= 50 us: %.0f us wall, %.0f us thread CPU time, %s\n", s.c99, s.cpu99, yes(s.c99 <= 50));
+      std::printf("goal: p99 status-to-command <= 100 us: in the process %.0f us, %s; on the bus %.0f us, %s\n", s.l99, yes(s.l99 <= 100),
+                  wire.p99, yes(wire.p99 <= 100));
+      std::printf("goal: the controller adds no misses beyond the bare loop's %ld: DSA_STATUS periods missed %ld, %s;\n"
+                  "      amplifier watchdog trips %ld <= bare loop stalls > 4 ms %ld: %s; sim_bridge late ticks %ld <= bare loop's: %s\n",
+                  bare.late, overruns, yes(overruns <= bare.late), trips, bare_stalls, yes(trips <= bare_stalls), sim_late,
+                  yes(sim_late <= bare.late));
+      std::filesystem::remove_all(dir);
+    }
+    if (part == 0 || part == 3) run_command_part(command_seconds);
   } catch (const std::exception& e) {
     std::cerr << "bench_rt: " << e.what() << "\n";
     return 1;

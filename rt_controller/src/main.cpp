@@ -26,6 +26,10 @@ namespace {
 std::atomic<bool> g_stop{false};
 void on_signal(int) { g_stop = true; }
 
+int64_t wall_utime() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
 void usage(std::ostream& out) {
   out << "usage: rt_controller [--config FILE] [--lcm-url URL] [--status-every N]\n"
          "The 1 kHz controller: answers each DSA_STATUS with a DSA_COMMAND; takes CONTROLLER_COMMAND,\n"
@@ -54,11 +58,12 @@ class Node {
   }
 
   void on_status(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    const auto received = std::chrono::steady_clock::now();
     if (!decode(rbuf, channel, status_, 4096)) return;
     controller_.step(status_, command_);
     lcm_.publish("DSA_COMMAND", &command_);
-    controller_.record_latency(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - received).count());
+    // From the packet's arrival (LCM's receive thread stamps it on its wall clock), so that a
+    // status waiting behind other work on this thread counts.
+    controller_.record_latency(static_cast<double>(wall_utime() - rbuf->recv_utime));
     if (++cycle_ % status_every_ == 0) {
       controller_.fill_status(controller_status_);
       lcm_.publish("CONTROLLER_STATUS", &controller_status_);
