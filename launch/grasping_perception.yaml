@@ -4,6 +4,7 @@
 # grasp planner.
 #
 #   tools/workcell launch launch/grasping_perception.yaml
+#   tools/workcell launch launch/grasping_perception.yaml --only snapshot,empty_cell   # the snapshot alone
 #   tools/workcell launch launch/grasping_perception.yaml --set camera=KINECT \
 #       --set background_distance=0.012 --set eps=0.025 --set min_samples=3 --set min_cluster_points=5
 #
@@ -15,8 +16,12 @@
 # processing time per cloud (p50 / p99) as it stops. Format: docs/launch.md.
 description: grasping_table (realtime), rt_controller and perception_pcl on the stereo camera's clouds
 variables:
-  scene: grasping_table              # a scene of sim_bridge/scenes/ with the camera
-  empty_scene: grasping_table_empty  # the same cell without the objects: the background
+  scene: grasping_table              # a scene of sim_bridge/scenes/ with the camera ...
+  scene_file: ${WORKCELL_ROOT}/sim_bridge/scenes/${scene}.yaml          # ... or any scene file
+  empty_scene: grasping_table_empty  # the same cell without the objects: the background ...
+  empty_scene_file: ${WORKCELL_ROOT}/sim_bridge/scenes/${empty_scene}.yaml  # ... or any scene file
+  snapshot_frames: "10"              # clouds of the empty workspace in the snapshot
+  empty_duration: "2"                # simulated s of the empty workspace (enough for the frames)
   camera: STEREO                     # STEREO (the Ensenso stand-in of section 6.5) or KINECT
   background: ${WORKCELL_BUILD_DIR}/perception_pcl/${empty_scene}_${camera}.lcm
   # Segmentation (perception_pcl --help); the defaults suit the stereo camera's sub-mm noise, the
@@ -28,21 +33,21 @@ variables:
 processes:
   - name: snapshot
     command: ${WORKCELL_BUILD_DIR}/perception_pcl/perception_pcl
-    args: [--scene, "${WORKCELL_ROOT}/sim_bridge/scenes/${empty_scene}.yaml", --camera, "${camera}",
-           --snapshot-frames, 10, --save-background, "${background}",
+    args: [--scene, "${empty_scene_file}", --camera, "${camera}",
+           --snapshot-frames, "${snapshot_frames}", --save-background, "${background}",
            --background-distance, "${background_distance}", --lcm-url, "${LCM_URL}"]
     required: false
     ready: {output: "OBJECT_CLOUDS on"}
   - name: empty_cell
     command: ${WORKCELL_BUILD_DIR}/sim_bridge/sim_bridge
-    args: [--scene, "${WORKCELL_ROOT}/sim_bridge/scenes/${empty_scene}.yaml", --mode, freerun,
-           --max-speed, 1, --duration, 2, --lcm-url, "${LCM_URL}"]
+    args: [--scene, "${empty_scene_file}", --mode, freerun,
+           --max-speed, 1, --duration, "${empty_duration}", --lcm-url, "${LCM_URL}"]
     required: false
     ready: {output: "stopped after"}
     ready_timeout: 30
   - name: sim_bridge
     command: ${WORKCELL_BUILD_DIR}/sim_bridge/sim_bridge
-    args: [--scene, "${WORKCELL_ROOT}/sim_bridge/scenes/${scene}.yaml", --mode, realtime,
+    args: [--scene, "${scene_file}", --mode, realtime,
            --lcm-url, "${LCM_URL}"]
     ready: {channel: DSA_STATUS}
     ready_timeout: 20
@@ -52,7 +57,7 @@ processes:
     args: [--lcm-url, "${LCM_URL}"]
   - name: perception_pcl
     command: ${WORKCELL_BUILD_DIR}/perception_pcl/perception_pcl
-    args: [--scene, "${WORKCELL_ROOT}/sim_bridge/scenes/${scene}.yaml", --camera, "${camera}",
+    args: [--scene, "${scene_file}", --camera, "${camera}",
            --background, "${background}", --background-distance, "${background_distance}",
            --eps, "${eps}", --min-samples, "${min_samples}", --min-cluster-points, "${min_cluster_points}",
            --lcm-url, "${LCM_URL}"]

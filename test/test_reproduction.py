@@ -1,12 +1,12 @@
-"""The reproduction phase across processes (tools/workcell reproduce): a small demonstration set
+"""The reproduction phase across processes (tools/workcell reproduce, workcell.cli.reproduce): a small demonstration set
 generated here (3 insertions, 2 labelled, and 1 grinding), models learned from it, then
 
 - the skill model round trip file -> LCM -> controller: the model file is published on SKILL_MODEL,
   the packet as received is decoded and evaluated by rt_controller's own GmrModel (force_test's
   round-trip case, built with the controller) and gives the outputs of the Python GmrSkill for
   1,000 queries within 1e-9;
-- a few insertion trials in lockstep (sim_bridge peg_hole + rt_controller + the model), with the
-  JSON report and failures explained;
+- insertion trials in lockstep (sim_bridge peg_hole + rt_controller + the model) from hard starts,
+  with the JSON report and failures explained, against the push alone from the same starts;
 - one grinding run along the diagonal with the force reference from the pose -> force model;
 - bad arguments and models of the wrong kind refused before anything starts.
 Each process pair has its own LCM port."""
@@ -96,26 +96,51 @@ def _last_json(stdout):
     return json.loads(stdout.strip().splitlines()[-1])
 
 
-def test_insertion_trials_report_success_and_explain_failures(models, tmp_path):
-    out = tmp_path / "insertion"
-    done = _run("workcell.reproduce", "insertion", "--model", str(models[0]), "--trials", "3", "--json",
-                "--seed", "5", "--out", str(out))
+TRIALS = 6
+# Starts harder than the default (0.2 mm, 1 deg): where the push alone fails often (docs/learning.md:
+# 29/50 alone against 47/50 with the skill at 1 mm, 3 deg), so the skill's correction shows.
+HARD_STARTS = ["--max-offset-mm", "1.0", "--max-tilt-deg", "3.0"]
+
+
+@pytest.fixture(scope="module")
+def insertions(models, tmp_path_factory):
+    """TRIALS insertions with the skill, then the same starts (same seeds) with the push alone,
+    the payload identified once: (report with, report without, output with, its stdout+stderr)."""
+    out = tmp_path_factory.mktemp("insertion")
+    done = _run("workcell.cli.reproduce", "insertion", "--model", str(models[0]), "--trials", str(TRIALS), "--json",
+                "--seed", "5", *HARD_STARTS, "--out", str(out / "skill"))
     assert done.returncode == 0, done.stderr[-2000:]
-    report = _last_json(done.stdout)
-    assert report["trials"] == 3 and report["skill"] is True
-    assert report["successes"] + len(report["failures"]) == 3
-    assert report["success_rate"] == report["successes"] / 3
-    assert report["successes"] >= 1, report  # the start is within the robot's approach accuracy
+    alone = _run("workcell.cli.reproduce", "insertion", "--model", str(models[0]), "--trials", str(TRIALS), "--json",
+                 "--seed", "5", *HARD_STARTS, "--no-skill", "--payload", str(out / "skill" / "payload" / "payload.yaml"),
+                 "--out", str(out / "alone"))
+    assert alone.returncode == 0, alone.stderr[-2000:]
+    return _last_json(done.stdout), _last_json(alone.stdout), out / "skill", done
+
+
+def test_insertion_trials_report_success_and_explain_failures(insertions):
+    report, _, out, done = insertions
+    assert report["trials"] == TRIALS and report["skill"] is True
+    assert report["successes"] + len(report["failures"]) == TRIALS
+    assert report["success_rate"] == report["successes"] / TRIALS
     for failure in report["failures"]:
         assert failure["reason"] and (out / f"trial-{failure['trial']:03d}" / "trace.csv").exists()
         assert f"failed trial {failure['trial']}: {failure['reason']}" in done.stdout
-    assert done.stderr.count("[  ") >= 3 and "at the bottom" in done.stderr  # one line per trial
+    assert done.stderr.count("[  ") >= TRIALS and "at the bottom" in done.stderr  # one line per trial
     assert (out / "insertion-trials.png").exists() and (out / "payload" / "payload.yaml").exists()
+
+
+def test_the_skill_inserts_at_least_as_often_as_the_push_alone_from_the_same_starts(insertions):
+    with_skill, alone, _, _ = insertions
+    assert alone["skill"] is False and alone["start"] == with_skill["start"]   # the same seeds, the same starts
+    # A floor: from three demonstrations the skill still inserts 4 of 6 hard starts (a skill as
+    # good as Table 5.2's 96 % does so 99.8 % of the time), and never fewer than the push alone.
+    assert with_skill["successes"] >= 4, with_skill["failures"]
+    assert with_skill["successes"] >= alone["successes"], (with_skill, alone)
 
 
 def test_grinding_follows_the_force_reference(models, tmp_path):
     out = tmp_path / "grinding"
-    done = _run("workcell.reproduce", "grinding", "--model", str(models[1]), "--json", "--out", str(out))
+    done = _run("workcell.cli.reproduce", "grinding", "--model", str(models[1]), "--json", "--out", str(out))
     assert done.returncode == 0, done.stderr[-2000:]
     report = _last_json(done.stdout)
     assert report["trials"] == 1 and report["failures"] == []
@@ -135,6 +160,6 @@ def test_bad_arguments_and_wrong_models_are_refused_before_starting(models, tmp_
         (["insertion", "--model", str(models[0]), "--payload", str(tmp_path / "none.yaml")], "no such file"),
     ]
     for args, expected in cases:
-        done = _run("workcell.reproduce", *args, "--out", str(tmp_path / "out"), timeout=60)
+        done = _run("workcell.cli.reproduce", *args, "--out", str(tmp_path / "out"), timeout=60)
         assert done.returncode == 2 and expected in done.stderr, (args, done.stderr)
     assert not (tmp_path / "out").exists()  # nothing started, nothing written

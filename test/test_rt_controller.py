@@ -1,23 +1,21 @@
 """rt_controller against sim_bridge in lockstep (deterministic, faster than real time): holding,
-tracking, refusing bad commands, stopping on an amplifier alarm. Each test has its own LCM port."""
-import math
+tracking, refusing bad commands, stopping on an amplifier alarm. Each test has its own LCM port;
+the cell is launch/cell_lockstep.yaml through workcell.cell.LockstepCell."""
 import os
 import signal
 import subprocess
-import tempfile
-import time
 
-import lcm
 import numpy as np
 import pytest
 
 import workcell
-from workcell.bus import private_url
-from workcell import _core, lcmtypes
+from workcell import lcmtypes, paths
+from workcell.cell import LockstepCell
+from workcell.cell.clients import Waiting
+from workcell.geometry import quaternion_matrix
 
 SIM = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
 CONTROLLER = os.path.join(workcell.BUILD_DIR, "rt_controller", "rt_controller")
-SCENES = os.path.join(os.path.dirname(__file__), "..", "sim_bridge", "scenes")
 pytestmark = pytest.mark.skipif(not (os.path.exists(SIM) and os.path.exists(CONTROLLER)), reason="not built")
 
 CMD = lcmtypes.controller_command_t
@@ -25,95 +23,45 @@ STATUS = lcmtypes.controller_status_t
 
 
 class Cell:
-    """sim_bridge (lockstep) + rt_controller on a private LCM port, and a listener."""
+    """The lockstep cell with every CONTROLLER_STATUS and DSA_STATUS kept, timed on the emulator's
+    DSA_STATUS (which goes on when the controller is gone)."""
 
-    def __init__(self, scene="empty_cell", controller_args=(), mode="lockstep", max_speed=None):
-        self.url = private_url()
-        self._stderr = {}  # pid -> file; files, not pipes: a chatty process must never block on a full pipe
-        self.bus = lcm.LCM(self.url)
-        self.statuses, self.dsa = [], []
-        self.bus.subscribe("CONTROLLER_STATUS", lambda _, d: self.statuses.append(lcmtypes.decode(d, STATUS)))
-        self.bus.subscribe("DSA_STATUS", self._on_dsa)
-        self.controller = self.start_controller(controller_args)
-        scene_file = scene if scene.endswith(".yaml") else os.path.join(SCENES, scene + ".yaml")
-        pace = ["--max-speed", str(max_speed)] if max_speed else []
-        self.sim = self._popen([SIM, "--scene", scene_file, "--mode", mode, "--lcm-url", self.url,
-                                "--lockstep-timeout-ms", "200", *pace])
-        self.seq = 0
-        self.applied_force = np.zeros(3)  # the operator wrench in force now
-
-    def _on_dsa(self, _, data):
-        try:
-            self.dsa.append(lcmtypes.decode(data, lcmtypes.dsa_status_t))
-        except ValueError:
-            pass  # the tests themselves inject foreign packets on this channel
-
-    def start_controller(self, args=()):
-        proc = self._popen([CONTROLLER, "--lcm-url", self.url, *args])
-        time.sleep(0.3)  # let it subscribe before the emulator's first status
-        return proc
-
-    def _popen(self, args):
-        f = tempfile.TemporaryFile(mode="w+")
-        proc = subprocess.Popen(args, stderr=f, text=True)
-        self._stderr[proc.pid] = f
-        return proc
+    def __init__(self, workdir, scene="empty_cell", controller_config=None, mode="lockstep", max_speed=None):
+        overrides = {"scene_file": paths.scene(scene), "mode": mode, "lockstep_timeout_ms": 200}
+        if controller_config is not None:
+            overrides["controller_config"] = controller_config
+        if max_speed:
+            overrides["max_speed"] = max_speed
+        self.dsa = []
+        self.cell = LockstepCell(overrides=overrides, workdir=workdir, keep_statuses=True)
+        self.cell.node.subscribe("DSA_STATUS", lcmtypes.dsa_status_t, self.dsa.append)
+        self.controller = self.cell.controller
+        self.statuses = self.controller.statuses
+        self.url = self.cell.url
+        self.waiting = Waiting(self.cell.node, self.cell.check_alive, self.sim_time)
 
     def sim_time(self):
         return self.dsa[-1].utime * 1e-6 if self.dsa else 0.0
 
-    def run_for(self, seconds, timeout=120):
-        """Spin until `seconds` more simulated seconds have passed."""
+    def wait(self, done, what):
+        self.waiting.wait(done, what)
+
+    def run_for(self, seconds):
+        """Until `seconds` more simulated seconds have passed."""
         end = self.sim_time() + seconds
-        deadline = time.monotonic() + timeout
-        while self.sim_time() < end and time.monotonic() < deadline:
-            self.bus.handle_timeout(20)
-        assert self.sim_time() >= end, "the emulator did not advance (controller not answering?)"
+        self.wait(lambda: self.sim_time() >= end, "the emulator did not advance")
 
-    def send(self, c, timeout=30):
-        """Publish a controller command and spin until the controller has taken or refused it.
-
-        In lockstep the emulator can run many times faster than the wall clock, so "run for a
-        while" after publishing is not enough: the packet may still be in flight."""
-        self.bus.publish("CONTROLLER_COMMAND", c.encode())
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.statuses and c.seq in (self.statuses[-1].command_seq, self.statuses[-1].rejected_seq):
-                return
-            self.bus.handle_timeout(5)
-        raise AssertionError(f"the controller neither took nor refused command {c.seq}")
-
-    def push(self, wrench, timeout=30):
-        """Publish an operator wrench and spin until the emulator applies it (the F/T sensor, which
-        the handle hangs from, shows the change), so that what follows is timed on simulated time
-        from the tick the push began, whatever the wall-clock delay of the packet."""
-        readings = []
-        sub = self.bus.subscribe("FT_WRENCH", lambda _, d: readings.append(np.array(lcmtypes.decode(d, lcmtypes.wrench_t).force)))
-        try:
-            while not readings:
-                self.bus.handle_timeout(20)
-            before = readings[-1]
-            self.bus.publish("OPERATOR_WRENCH", wrench.encode())
-            step = 0.5 * np.linalg.norm(np.array(wrench.force) - self.applied_force)
-            deadline = time.monotonic() + timeout
-            while np.linalg.norm(readings[-1] - before) < step:
-                assert time.monotonic() < deadline, "the emulator did not apply the operator wrench"
-                self.bus.handle_timeout(20)
-            self.applied_force = np.array(wrench.force)
-        finally:
-            self.bus.unsubscribe(sub)
+    def send(self, c):
+        """Publish a controller command and wait until the controller has taken or refused it: in
+        lockstep the emulator runs many times faster than the wall clock, so "run for a while"
+        after publishing is not enough (the packet may still be in flight)."""
+        return self.controller.send(c)
 
     def command(self, mode, **fields):
-        c = CMD()
-        self.seq += 1
-        c.seq, c.mode, c.speed_scale = self.seq, mode, fields.pop("speed_scale", 1.0)
-        c.num_joints = 0
-        for key, value in fields.items():
-            setattr(c, key, value)
-        if c.joint_target:
-            c.num_joints = len(c.joint_target)
-        self.send(c)
-        return c.seq
+        return self.controller.command(mode, **fields).seq
+
+    def push(self, wrench):
+        self.cell.operator.push(wrench.force)
 
     def q(self):
         return np.array(self.statuses[-1].joint_position)
@@ -127,23 +75,34 @@ class Cell:
         self.run_for(seconds)
         return float(np.linalg.norm(self.tcp() - start))
 
-    def close(self):
-        for p in (self.sim, self.controller):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in (self.sim, self.controller):
-            p.wait(timeout=30)
-        return [self._stderr_of(p) for p in (self.sim, self.controller)]
+    def kill_controller(self, signum):
+        """Ends rt_controller (the cell stays up); its output."""
+        self.cell.expect_exit("rt_controller")
+        child = self.cell.child("rt_controller")
+        child.popen.send_signal(signum)
+        child.popen.wait(timeout=30)
+        return self.cell.output("rt_controller")
 
-    def _stderr_of(self, proc):
-        f = self._stderr[proc.pid]
-        f.seek(0)
-        return f.read()
+    def start_controller(self, controller_config=None):
+        """A new rt_controller on the same cell, once it listens (its readiness)."""
+        self.cell.start_again("rt_controller", {"controller_config": controller_config or paths.CONTROLLER_CONFIG})
+
+    def close(self):
+        """Stops the cell; (the emulator's output, the controller's output)."""
+        self.cell.close()
+        return self.cell.output("sim_bridge"), self.cell.output("rt_controller")
+
+
+def _speeds(statuses):
+    """|TCP velocity| between consecutive statuses (m/s), timed by their utime."""
+    positions = np.array([s.tcp_pose.position for s in statuses])
+    dt = np.diff([s.utime for s in statuses]) * 1e-6
+    return np.linalg.norm(np.diff(positions, axis=0), axis=1) / dt, dt
 
 
 @pytest.fixture
-def cell():
-    c = Cell()
+def cell(tmp_path):
+    c = Cell(tmp_path)
     yield c
     c.close()
 
@@ -215,8 +174,8 @@ def test_bad_commands_are_rejected_with_a_reason_and_the_robot_holds(cell, field
 def test_unknown_mode_and_foreign_packets_are_refused(cell):
     cell.run_for(0.5)
     seq = cell.command(42)
-    cell.bus.publish("CONTROLLER_COMMAND", b"\x00\x01garbage")
-    cell.bus.publish("DSA_STATUS", lcmtypes.wrench_t().encode())  # a foreign type on the clock channel
+    cell.cell.node.lc.publish("CONTROLLER_COMMAND", b"\x00\x01garbage")
+    cell.cell.node.lc.publish("DSA_STATUS", lcmtypes.wrench_t().encode())  # a foreign type on the clock channel
     cell.run_for(0.5)
     assert cell.statuses[-1].rejected_seq == seq and "unknown mode" in cell.statuses[-1].rejection
     _, controller_err = cell.close()
@@ -227,14 +186,11 @@ def test_unknown_mode_and_foreign_packets_are_refused(cell):
 def test_amplifier_alarm_stops_the_servo_until_reset(cell):
     cell.run_for(1.0)
     # The controller dies: the amplifier's watchdog trips and latches.
-    cell.controller.send_signal(signal.SIGKILL)
-    cell.controller.communicate(timeout=10)
-    deadline = time.monotonic() + 30
-    while not (cell.dsa and cell.dsa[-1].alarm & lcmtypes.dsa_status_t.ALARM_WATCHDOG) and time.monotonic() < deadline:
-        cell.bus.handle_timeout(20)
+    cell.kill_controller(signal.SIGKILL)
+    cell.wait(lambda: cell.dsa[-1].alarm & lcmtypes.dsa_status_t.ALARM_WATCHDOG, "the amplifier's watchdog alarm")
     assert cell.dsa[-1].servo_state == lcmtypes.dsa_status_t.SERVO_ALARM
     # A new controller sees the alarm and stays stopped...
-    cell.controller = cell.start_controller()
+    cell.start_controller()
     cell.run_for(0.5)
     assert cell.statuses[-1].state == STATUS.STATE_STOPPED
     assert cell.statuses[-1].safety_limits & STATUS.LIMIT_DSA_ALARM
@@ -246,7 +202,7 @@ def test_amplifier_alarm_stops_the_servo_until_reset(cell):
 
 
 FT_CALIBRATE = os.path.join(workcell.BUILD_DIR, "rt_controller", "ft_calibrate")
-CONFIG = os.path.join(os.path.dirname(__file__), "..", "rt_controller", "config", "controller.yaml")
+CONFIG = paths.CONTROLLER_CONFIG
 
 
 def _truth(sim_stderr):
@@ -258,7 +214,7 @@ def _truth(sim_stderr):
 
 
 def test_identification_then_lead_through_follows_the_designed_admittance(tmp_path):
-    cell = Cell()
+    cell = Cell(tmp_path / "cell")
     try:
         cell.run_for(1.0)
         payload = tmp_path / "payload.yaml"
@@ -271,9 +227,8 @@ def test_identification_then_lead_through_follows_the_designed_admittance(tmp_pa
 
         # Restart the controller with the identified payload; the amplifier tripped meanwhile.
         config = _config_with_payload(tmp_path, payload)
-        cell.controller.send_signal(signal.SIGTERM)
-        cell.controller.communicate(timeout=10)
-        cell.controller = cell.start_controller(["--config", str(config)])
+        cell.kill_controller(signal.SIGTERM)
+        cell.start_controller(config)
         cell.run_for(0.3)
         cell.command(CMD.MODE_HOLD, alarm_reset=True)
         cell.run_for(1.0)
@@ -306,7 +261,7 @@ def test_identification_then_lead_through_follows_the_designed_admittance(tmp_pa
 def payload_file(tmp_path_factory):
     """The F/T identification, run once: the tool's payload and bias for lead-through."""
     path = tmp_path_factory.mktemp("ft") / "payload.yaml"
-    cell = Cell()
+    cell = Cell(path.parent / "cell")
     try:
         cell.run_for(1.0)
         out = subprocess.run([FT_CALIBRATE, "--output", str(path), "--lcm-url", cell.url, "--settle", "0.5",
@@ -332,7 +287,7 @@ def _lead_through_past_the_cylinder(payload, tmp_path, scenario, push_force, rel
     # Paced at real time: the operator's packets then start the push within a tick or two of when
     # they are sent; unpaced, the emulator runs tens of ticks ahead meanwhile, and the equality
     # filter's run depends on that start.
-    cell = Cell(f"cylinders_scenario_{scenario}", ["--config", str(config)], max_speed=1)
+    cell = Cell(tmp_path / f"cell_{scenario}_{relaxed}", f"cylinders_scenario_{scenario}", config, max_speed=1)
     try:
         cell.run_for(1.0)
         cell.command(CMD.MODE_LEAD_THROUGH)
@@ -375,7 +330,9 @@ def test_lead_through_around_the_table_4_1_cylinders(payload_file, tmp_path, sce
             if scenario == 1:  # under the bar only the tool is near it; elsewhere, pulling the tool
                 # away can still move another link (the elbow in II) towards the cylinder
                 assert not any(s.filter_active for s in pull), "the filter acted while the lead velocity pointed away"
-        results[relaxed] = (clearance, sum(s.velocity_difference for s in push) * 0.01)
+        # The integral of |dV| over the push, each status's value over the time to the next.
+        dt = np.diff([s.utime for s in push]) * 1e-6
+        results[relaxed] = (clearance, float(np.sum([s.velocity_difference for s in push[:-1]] * dt)))
     print(f"\nTable 4.1 scenario {scenario}: relaxed (4.11): clearance {results[True][0]:.3f} m, "
           f"integral |dV| {results[True][1]:.4f} m; equality (4.9): clearance {results[False][0]:.3f} m, "
           f"integral |dV| {results[False][1]:.4f} m")
@@ -418,9 +375,9 @@ def test_cartesian_key_point_path(cell):
 
 def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, tmp_path):
     config = _config_with_payload(tmp_path, payload_file)
-    cell = Cell("empty_cell", ["--config", str(config)])
+    cell = Cell(tmp_path / "cell", "empty_cell", config)
     wrenches = []
-    cell.bus.subscribe("FT_WRENCH", lambda _, d: wrenches.append(lcmtypes.decode(d, lcmtypes.wrench_t)))
+    cell.cell.node.subscribe("FT_WRENCH", lcmtypes.wrench_t, wrenches.append)
     try:
         cell.run_for(1.0)
         p0, q0 = _tcp(cell.statuses[-1])
@@ -451,7 +408,7 @@ def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, t
 
 def test_skill_model_correction_moves_the_tool(payload_file, tmp_path):
     config = _config_with_payload(tmp_path, payload_file)
-    cell = Cell("empty_cell", ["--config", str(config)])
+    cell = Cell(tmp_path / "cell", "empty_cell", config)
     try:
         cell.run_for(1.0)
         # One Gaussian: whatever the wrench, a corrective 0.02 m/s along the tool's x axis.
@@ -461,7 +418,7 @@ def test_skill_model_correction_moves_the_tool(payload_file, tmp_path):
         m.weights = [1.0]
         m.means = [[0.0] * 6 + [0.02, 0, 0, 0, 0, 0]]
         m.covariances = [np.eye(12).tolist()]
-        cell.bus.publish("SKILL_MODEL", m.encode())
+        cell.controller.publish_skill_model(m)
         bad = lcmtypes.skill_model_t()
         bad.name, bad.seq, bad.num_components, bad.input_dim, bad.output_dim, bad.dim = "bad", 2, 1, 3, 3, 6
         bad.variable_names, bad.weights, bad.means = [""] * 6, [1.0], [[0.0] * 6]
@@ -473,15 +430,13 @@ def test_skill_model_correction_moves_the_tool(payload_file, tmp_path):
         a = cell.statuses[-1]
         cell.run_for(1.0)
         b = cell.statuses[-1]
-        w, x, y, z = a.tcp_pose.orientation
-        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        R = quaternion_matrix(*a.tcp_pose.orientation)
         v = (np.array(b.tcp_pose.position) - np.array(a.tcp_pose.position)) / ((b.utime - a.utime) * 1e-6)
         assert abs(v @ R[:, 0] - 0.02) < 0.002, f"{v @ R[:, 0]:.4f} m/s along tool x"
-        cell.bus.publish("SKILL_MODEL", bad.encode())
-        cell.run_for(0.2)
-        assert cell.statuses[-1].rejected_seq == 2 and "expected 6 inputs" in cell.statuses[-1].rejection
+        cell.cell.node.publish("SKILL_MODEL", bad)
+        # A refused model comes back as its seq in rejected_seq: wait for that, not for a while.
+        cell.wait(lambda: cell.statuses[-1].rejected_seq == 2, "the refusal of the bad skill model")
+        assert "expected 6 inputs" in cell.statuses[-1].rejection
     finally:
         cell.close()
 
@@ -494,11 +449,10 @@ def test_stale_twist_stream_stops_smoothly(cell):
     cell.send(c)  # once: the stream then goes stale
     cell.run_for(0.5)
     statuses = [s for s in cell.statuses if s.command_seq == 1]
-    positions = np.array([s.tcp_pose.position for s in statuses])
-    speeds = np.linalg.norm(np.diff(positions, axis=0), axis=1) / 0.01
+    speeds, dt = _speeds(statuses)
     assert max(speeds) > 0.01  # it started...
     assert speeds[-5:].max() < 1e-3  # ...and stopped
-    assert np.max(np.abs(np.diff(speeds))) / 0.01 < 1.5  # within the 1 m/s^2 limit (+ sampling)
+    assert np.max(np.abs(np.diff(speeds)) / dt[1:]) < 1.5  # within the 1 m/s^2 limit (+ sampling)
     assert any(s.safety_limits & STATUS.LIMIT_COMMAND_TIMEOUT for s in statuses)
 
 
@@ -516,6 +470,7 @@ def test_keep_in_zone_stops_the_reference(cell):
     assert min(s.tcp_pose.position[2] for s in cell.statuses) < 0.3  # it did go down first
 
 
+@pytest.mark.realtime
 def test_real_time_mode_holds_tracks_leads_around_the_cylinder_and_refuses_bad_input(payload_file, tmp_path):
     """The same cell with sim_bridge paced by the wall clock (1 kHz), not in lockstep.
 
@@ -524,9 +479,9 @@ def test_real_time_mode_holds_tracks_leads_around_the_cylinder_and_refuses_bad_i
     100-cycle watchdog instead of 4, so that a host stall holds the last command rather than
     tripping; the figures are the lockstep tests' bounds, loosened for the jitter."""
     scene = tmp_path / "cylinders_realtime.yaml"
-    scene.write_text(open(os.path.join(SCENES, "cylinders_scenario_1.yaml")).read() + "\nwatchdog_cycles: 100\n")
+    scene.write_text(paths.scene("cylinders_scenario_1").read_text() + "\nwatchdog_cycles: 100\n")
     config = _config_with_payload(tmp_path, payload_file)
-    cell = Cell(str(scene), ["--config", str(config)], mode="realtime")
+    cell = Cell(tmp_path / "cell", str(scene), config, mode="realtime")
     try:
         cell.run_for(1.0)
         # Hold.

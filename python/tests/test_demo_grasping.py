@@ -6,7 +6,7 @@ import numpy as np
 
 from workcell.demo import PARTS, grasping
 from workcell.grasping import objects
-from workcell.grasping.execute import TrialResult
+from workcell.trials.grasping import GraspResult
 from workcell.grasping.templates import GraspTemplate, TemplateLibrary
 
 HEADINGS = (0, 90, 180, 270)
@@ -24,7 +24,7 @@ def _library(views_by_category):
 
 
 def _lifted(name, category, predicted=None, lift=0.0996, slip=0.0004, turn=0.09, cpd_ms=200.0, points=300):
-    return TrialResult(name, category, True, "lifted", predicted or category, cpd_ms=cpd_ms, points=points, lift=lift,
+    return GraspResult(name, category, True, "lifted", predicted or category, cpd_ms=cpd_ms, points=points, lift=lift,
                        slip=slip, turn=turn)
 
 
@@ -61,7 +61,7 @@ def test_a_wrong_class_a_drop_or_a_slide_fails_its_row_only():
     wrong = grasping.trial_rows([_lifted("pliers_00", "pliers", predicted="humanoid"), _lifted("cup_00", "cup")],
                                 6, 24, "x")
     assert [r[3] for r in wrong] == [False, True, True, True, True] and wrong[0][1].startswith("1/2 (50 %)")
-    dropped = TrialResult("cup_00", "cup", False, "the grasped point rose 40 mm", "cup", cpd_ms=150.0, points=300,
+    dropped = GraspResult("cup_00", "cup", False, "the grasped point rose 40 mm", "cup", cpd_ms=150.0, points=300,
                           lift=0.040, slip=0.002, turn=0.1)
     rows = grasping.trial_rows([dropped], 6, 24, "x")
     assert [r[3] for r in rows] == [True, False, True, False, True]
@@ -70,7 +70,7 @@ def test_a_wrong_class_a_drop_or_a_slide_fails_its_row_only():
 
 
 def test_trials_that_never_lifted_or_classified_fail_without_figures():
-    never = TrialResult("cup_00", "cup", False, "the trial could not run: sim_bridge exited")
+    never = GraspResult("cup_00", "cup", False, "the trial could not run: sim_bridge exited")
     rows = grasping.trial_rows([never], 6, 24, "x")
     assert not any(r[3] for r in rows)
     assert rows[2][1] == "no object classified" and rows[3][1] == "no object lifted"

@@ -1,4 +1,4 @@
-"""Executed grasps (workcell.grasping.execute) and `tools/workcell grasp` (workcell.cli.grasp)."""
+"""Executed grasps (workcell.trials.grasping) and `tools/workcell grasp` (workcell.cli.grasp)."""
 import json
 import math
 import subprocess
@@ -10,7 +10,8 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from workcell.geometry import matrix_quaternion, quaternion_matrix
-from workcell.grasping import execute, objects
+from workcell.grasping import objects
+from workcell.trials import grasping as execute
 from workcell.grasping.classify import dissimilarity
 from workcell.grasping.orientation import quaternion_deviation
 
@@ -71,7 +72,13 @@ def test_grasp_classify_ends_with_the_json_figures(tmp_path):
     assert (tmp_path / "confusion.png").read_bytes()[:4] == b"\x89PNG"
     figures = json.loads(done.stdout.strip().splitlines()[-1])
     assert figures["total"] == len(objects.CATEGORIES)
-    assert 0.0 <= figures["accuracy"] <= 1.0 and figures["cpd_ms_mean"] > 0.0
+    # The accuracy is the confusion matrix's diagonal, and one object per category is classified
+    # right at least five times in six (docs/grasping.md: 119 of 120 on perceived clouds).
+    confusion = np.array(figures["confusion"])
+    assert confusion.sum() == figures["total"] and np.trace(confusion) == figures["correct"]
+    assert figures["accuracy"] == pytest.approx(figures["correct"] / figures["total"])
+    assert figures["correct"] >= figures["total"] - 1, figures["misclassified"]
+    assert figures["cpd_ms_mean"] > 0.0
 
 
 @pytest.fixture(scope="module")
@@ -115,9 +122,12 @@ def test_a_grasp_runs_through_the_cell_to_a_verdict(taught):
     assert result.grasp and result.quality >= 0.0
     assert result.details["approach_error_mm"] < 2.0
     assert math.isfinite(result.lift), result.reason
-    assert result.success == (result.lift >= execute.LIFT_HEIGHT - execute.LIFT_TOLERANCE
-                              and result.slip <= execute.SLIP_LIMIT)
-    assert result.reason
+    # Lifted: the verdict, and the object itself risen with the gripper by the emulator's truth
+    # (its frame's height on OBSTACLES from the closed grasp to the end of the hold).
+    assert result.success, result.reason
+    rise = result.details["object_rise_mm"] * 1e-3
+    assert rise >= execute.LIFT_HEIGHT - execute.LIFT_TOLERANCE, f"the object rose {rise * 1e3:.0f} mm"
+    assert abs(rise - result.details["tcp_rise_mm"] * 1e-3) < execute.LIFT_TOLERANCE
     kept = json.loads((work / placed.name / "result.json").read_text())
     assert kept["name"] == placed.name and kept["reason"] == result.reason
     assert kept["details"]["approach_opening_mm"] <= objects.GRIPPER_MAX_WIDTH * 1e3

@@ -78,7 +78,7 @@ def controller_command(mode, **fields) -> "lcmtypes.controller_command_t":
     return c
 
 
-class _Waiting:
+class Waiting:
     """The wait every client shares: spin the node until done(); CellError when time stops."""
 
     def __init__(self, node, alive=None, progress=None):
@@ -122,7 +122,7 @@ class ControllerClient:
         self.statuses = []                 # every status while recording (or always: keep_statuses)
         self.recording = keep_statuses
         self._seq = 0
-        self.waiting = _Waiting(node, alive, lambda: self.utime)
+        self.waiting = Waiting(node, alive, lambda: self.utime)
         node.subscribe("CONTROLLER_STATUS", STATUS, self._on_status)
 
     def _on_status(self, msg):
@@ -235,7 +235,7 @@ class GripperClient:
         self.node = node
         self.status = None
         self._seq = 0
-        self.waiting = waiting or _Waiting(node, progress=lambda: self.status.utime if self.status else 0)
+        self.waiting = waiting or Waiting(node, progress=lambda: self.status.utime if self.status else 0)
         node.subscribe("GRIPPER_STATUS", lcmtypes.gripper_status_t, self._on_status)
 
     def _on_status(self, msg):
@@ -274,7 +274,7 @@ class PlannerClient:
         self.results = {}
         self.states = {}
         self._seq = 0
-        self.waiting = waiting or _Waiting(node)
+        self.waiting = waiting or Waiting(node)
         node.subscribe("PLAN_RESULT", lcmtypes.plan_result_t, lambda m: self.results.__setitem__(m.request_seq, m))
         node.subscribe("NODE_STATUS", lcmtypes.node_status_t, lambda m: self.states.__setitem__(m.name, m.state))
 
@@ -300,3 +300,33 @@ class PlannerClient:
         self.waiting.wait(lambda: r.seq in self.results, f"no PLAN_RESULT for request {r.seq} (is the planner running?)",
                           timeout)
         return self.results.pop(r.seq), time.monotonic() - sent
+
+
+class OperatorClient:
+    """The emulated operator at the lead-through handle: OPERATOR_WRENCH out, the F/T sensor (which
+    the handle hangs from) in, to see when a push has taken effect."""
+
+    def __init__(self, node, waiting):
+        self.node = node
+        self.waiting = waiting
+        self.applied = np.zeros(3)   # the force in effect now (N, handle frame)
+
+    def push(self, force):
+        """Apply `force` (N) at the handle and wait until the emulator applies it (the F/T reading
+        moves by half the change), so that what follows is timed on simulated time from the tick the
+        push began, whatever the packet's wall-clock delay."""
+        readings = []
+        sub = self.node.subscribe("FT_WRENCH", lcmtypes.wrench_t, lambda w: readings.append(np.array(w.force)))
+        try:
+            self.waiting.wait(lambda: bool(readings), "FT_WRENCH (is the emulator running?)")
+            before = readings[-1]
+            w = lcmtypes.external_wrench_t()
+            w.utime = self.node.clock.utime()
+            w.frame, w.force, w.torque = "handle", [float(f) for f in force], [0.0, 0.0, 0.0]
+            self.node.publish("OPERATOR_WRENCH", w)
+            step = 0.5 * np.linalg.norm(np.asarray(force, float) - self.applied)
+            self.waiting.wait(lambda: np.linalg.norm(readings[-1] - before) >= step,
+                              "the emulator did not apply the operator wrench")
+        finally:
+            self.node.unsubscribe(sub)
+        self.applied = np.asarray(force, float)

@@ -20,7 +20,7 @@ from workcell.bus import private_url, with_receive_buffer
 from workcell.launch import Launch, LaunchError, LaunchFileError, load_launch
 from workcell.node import Node, NodeError
 
-from .clients import CellError, ControllerClient, GripperClient
+from .clients import CellError, ControllerClient, GripperClient, OperatorClient
 
 # Object clouds and camera frames are large; the default receive buffer drops them.
 RECEIVE_BUFFER = 4 << 20
@@ -28,7 +28,7 @@ RECEIVE_BUFFER = 4 << 20
 
 class LockstepCell:
     """A launch file's processes on a private bus, a node on it, and its clients: `controller`
-    (ControllerClient), `gripper` (GripperClient). A context manager: the processes are stopped
+    (ControllerClient), `gripper` (GripperClient), `operator` (OperatorClient). A context manager: the processes are stopped
     however the block ends."""
 
     def __init__(self, launch_file="cell_lockstep", overrides=None, workdir=".", *, lcm_url=None,
@@ -54,6 +54,7 @@ class LockstepCell:
             raise CellError(str(error)) from None
         self.controller = ControllerClient(self.node, keep_statuses=keep_statuses, alive=self.check_alive)
         self.gripper = GripperClient(self.node, self.controller.waiting)
+        self.operator = OperatorClient(self.node, self.controller.waiting)
         self._start(spec)
 
     def _start(self, spec):
@@ -73,6 +74,7 @@ class LockstepCell:
             spec = load_launch(self.launch_file, lcm_url=self.url, overrides=values, only=[process])
         except LaunchFileError as error:
             raise CellError(f"the cell's launch file: {error}") from None
+        self.check_alive()  # the end of the run before is noted while it was expected
         self._expected_exits.discard(process)
         self._start(spec)
 

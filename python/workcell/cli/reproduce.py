@@ -1,10 +1,10 @@
 """`tools/workcell reproduce`: the learned skill on the robot, in the emulator (thesis 5.4, Table 5.2,
 Fig. 5.13).
 
-    python -m workcell.reproduce insertion --model MODEL [--trials 50] [--seed S] [--json]
+    python -m workcell.cli.reproduce insertion --model MODEL [--trials 50] [--seed S] [--json]
         [--max-offset-mm 0.2] [--max-tilt-deg 1] [--push 5] [--time-limit 12] [--no-skill]
         [--out DIR] [--payload FILE]
-    python -m workcell.reproduce grinding --model MODEL [--trials 1] [--seed S] [--json] [--out DIR]
+    python -m workcell.cli.reproduce grinding --model MODEL [--trials 1] [--seed S] [--json] [--out DIR]
 
 Insertion: per trial sim_bridge (peg_hole.yaml with a randomised start: the tip's offset from the
 hole's axis and the peg's tilt, in random directions, and a yaw) and rt_controller with the
@@ -34,9 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from workcell.learning import reproduce as rep
-from workcell.learning.reproduce import ReproductionError
 from workcell.learning.skill_model import SkillModel, SkillModelError
+from workcell.trials import TrialError, grinding, insertion
+from workcell.trials.payload import Payload, identify_payload
 
 
 def _pyplot():
@@ -54,14 +54,14 @@ def check_insertion_model(model: SkillModel):
                               "twist model (6 -> 6): learn one with tools/workcell learn insertion")
 
 
-def run_insertion(args, model: SkillModel | None, payload: rep.Payload, out: Path):
+def run_insertion(args, model: SkillModel | None, payload: Payload, out: Path):
     rng = np.random.default_rng(args.seed)
-    message = model.encode() if model is not None else None
+    message = model.to_message() if model is not None else None
     results = []
     for k in range(args.trials):
-        start = rep.InsertionStart.draw(rng, args.max_offset_mm, args.max_tilt_deg)
-        r = rep.insertion_trial(k, message, model.seq if model else 0, start, payload, out, push_force=args.push,
-                                time_limit=args.time_limit, seed=args.seed + k)
+        start = insertion.InsertionStart.draw(rng, args.max_offset_mm, args.max_tilt_deg)
+        r = insertion.insertion_trial(k, message, start, payload, out, push_force=args.push,
+                                      time_limit=args.time_limit, seed=args.seed + k)
         results.append(r)
         mark = "ok" if r.success else "FAILED"
         print(f"[{k + 1:3d}/{args.trials}] {start.describe()}: {mark}, {r.reason} "
@@ -94,7 +94,7 @@ def plot_insertion(results, path: Path):
         b.plot(1e3 * r.start.offset, math.degrees(r.start.tilt), "o" if r.success else "x",
                color="tab:green" if r.success else "tab:red")
     a.axhline(0.0, color="k", lw=0.5)
-    a.axhline(1e3 * (rep.ENTRANCE_Z - rep.BOTTOM_Z), color="k", lw=0.5, ls="--")
+    a.axhline(1e3 * insertion.peg_task().depth, color="k", lw=0.5, ls="--")
     a.set_xlabel("time since the hybrid command (s)")
     a.set_ylabel("tip above the bottom (mm)")
     a.set_title("insertion trials (dashed: the entrance)")
@@ -114,13 +114,13 @@ def check_grinding_model(model: SkillModel):
                               "one with tools/workcell learn grinding")
 
 
-def run_grinding(args, model: SkillModel, payload: rep.Payload, out: Path):
+def run_grinding(args, model: SkillModel, payload: Payload, out: Path):
     runs, failures = [], []
     for k in range(args.trials):
         began = time.monotonic()
         try:
-            run = rep.grinding_run(model, payload, out / f"run-{k:03d}", seed=args.seed + k)
-        except ReproductionError as e:
+            run = grinding.grinding_run(model, payload, out / f"run-{k:03d}", seed=args.seed + k)
+        except TrialError as e:
             failures.append({"trial": k, "reason": f"cell: {e}"})
             print(f"[{k + 1:3d}/{args.trials}] FAILED: {e}", file=sys.stderr, flush=True)
             continue
@@ -142,18 +142,18 @@ def grinding_summary(args, runs, failures, wall: float, model_path) -> dict:
         "rms_force_error_ratio_max": float(np.max(ratios)) if ratios else None,
         "rms_force_error_n": float(np.mean([r.rms_error for r in runs])) if runs else None,
         "peak_force_n": float(np.mean([r.peak for r in runs])) if runs else None,
-        "path": {"speed_m_s": rep.GRINDING_SPEED, "force_window_s": rep.FORCE_WINDOW_S,
-                 "force_gain": rep.GRINDING_FORCE_GAIN, "seed": args.seed},
+        "path": {"speed_m_s": grinding.GRINDING_SPEED, "force_window_s": grinding.FORCE_WINDOW_S,
+                 "force_gain": grinding.GRINDING_FORCE_GAIN, "seed": args.seed},
         "failures": failures, "wall_time_s": round(wall, 1),
     }
 
 
-def plot_grinding(model: SkillModel, run: rep.GrindingRun, path: Path):
+def plot_grinding(model: SkillModel, run: grinding.GrindingRun, path: Path):
     """Fig. 5.13: (a) the model's force over the plate with the robot's path, (b) the reference and
     the measured force along the diagonal."""
     from workcell.learning.plots import force_map
     plt = _pyplot()
-    lo, hi = rep.PLATE_CENTER - rep.DIAGONAL_HALF, rep.PLATE_CENTER + rep.DIAGONAL_HALF
+    lo, hi = grinding.PLATE_CENTER - grinding.DIAGONAL_HALF, grinding.PLATE_CENTER + grinding.DIAGONAL_HALF
     xs, ys, F = force_map(model, (lo[0], hi[0]), (lo[1], hi[1]))
     fig, (a, b) = plt.subplots(1, 2, figsize=(13, 4.8), gridspec_kw={"width_ratios": [1.1, 1.4]})
     image = a.pcolormesh(xs, ys, F, shading="auto", cmap="viridis")
@@ -166,7 +166,7 @@ def plot_grinding(model: SkillModel, run: rep.GrindingRun, path: Path):
     a.legend(loc="lower right", fontsize=8)
     b.plot(1e3 * run.along, run.reference, "--", color="tab:orange", label="reference (skill model)")
     b.plot(1e3 * run.along, run.measured, color="tab:blue", lw=1,
-           label=f"robot (F/T, {1e3 * rep.FORCE_WINDOW_S:.0f} ms mean)")
+           label=f"robot (F/T, {1e3 * grinding.FORCE_WINDOW_S:.0f} ms mean)")
     b.set_xlabel("along the diagonal (mm)")
     b.set_ylabel("pressing force (N)")
     b.set_title(f"(b) along the diagonal: RMS error {run.rms_error:.2f} N = {100 * run.rms_error_ratio:.1f} % of the peak")
@@ -179,7 +179,7 @@ def plot_grinding(model: SkillModel, run: rep.GrindingRun, path: Path):
 # ---- command line -----------------------------------------------------------------------------------
 
 def build_parser():
-    parser = argparse.ArgumentParser(prog="python -m workcell.reproduce", description=__doc__.split("\n\n")[0],
+    parser = argparse.ArgumentParser(prog="tools/workcell reproduce", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="docs/learning.md has the method and the measured figures.")
     parser.add_argument("task", choices=("insertion", "grinding"))
@@ -235,8 +235,8 @@ def main(argv=None) -> int:
     began = time.monotonic()
     try:
         out.mkdir(parents=True, exist_ok=True)
-        scene = rep.SCENES / ("peg_hole.yaml" if args.task == "insertion" else "grinding_plate.yaml")
-        payload = rep.Payload.load(args.payload or rep.identify_payload(scene, out / "payload"))
+        scene = insertion.SCENE if args.task == "insertion" else grinding.SCENE
+        payload = Payload.load(args.payload or identify_payload(scene, out / "payload"))
         if args.task == "insertion":
             used = None if args.no_skill else model
             results = run_insertion(args, used, payload, out)
@@ -253,7 +253,7 @@ def main(argv=None) -> int:
                 print(f"grinding: RMS force error {summary['rms_force_error_n']:.2f} N over a peak of "
                       f"{summary['peak_force_n']:.1f} N: {100 * summary['rms_force_error_ratio']:.1f} % "
                       f"({len(runs)} run(s)); {summary['wall_time_s']:.0f} s; plot {out / 'grinding-force.png'}")
-    except (ReproductionError, OSError) as e:
+    except (TrialError, OSError) as e:
         print(f"reproduce: error: {e}", file=sys.stderr)
         return 1
     for f in summary["failures"]:

@@ -1,7 +1,7 @@
 """The demo's grasping part (thesis chapter 6): grasps taught on one source object per category,
 carried over to new objects by CPD, executed and lifted in the emulator.
 
-It runs `workcell.grasping.execute` the way `tools/workcell grasp run` does (docs/grasping.md,
+It runs `workcell.trials.grasping` the way `tools/workcell grasp run` does (docs/grasping.md,
 section 9), on a smaller set:
 
 1. perception_pcl's snapshot of the empty workspace (`take_background`);
@@ -23,7 +23,7 @@ Sizes: the full part teaches all six categories (24 views) and runs six trials. 
 2-core machine with other engineers' builds and simulations running (load 3-7): 194-260 s, of
 which teaching 38-53 s and the trials 15-48 s each (8-9 s each on a quiet machine,
 docs/grasping.md). perception_pcl segments every frame of a trial (about 90 at 5 Hz, 95 ms each)
-though a trial uses one: a share of the time that execute.py, not this part, could save.
+though a trial uses one: a share of the time that trials/grasping.py, not this part, could save.
 `--quick` teaches and tries two categories only, the adapter and the wrench (a cable adapter seen
 at one heading fitted the wrench template better than its own, docs/grasping.md section 9), so
 its classification is one between those two: 45-91 s under the same load.
@@ -69,7 +69,7 @@ def template_row(library, categories, headings):
 
 
 def trial_rows(results, templates, registrations_per_object, label):
-    """The rows of step 3 from the trials' TrialResults (workcell.grasping.execute).
+    """The rows of step 3 from the trials' GraspResults (workcell.trials.grasping).
 
     templates: how many templates each object was classified against; registrations_per_object:
     the CPD registrations one classification makes (every template's cloud and views).
@@ -78,7 +78,7 @@ def trial_rows(results, templates, registrations_per_object, label):
     and 19/20 per category both mean all of them; the rise and the slide are Table 6.2's criterion
     as execute judges it (LIFT_HEIGHT - LIFT_TOLERANCE, SLIP_LIMIT); the CPD time is compared with
     the thesis's Table 6.2 average (its clouds were larger: this is no benchmark, bench cpd is)."""
-    from workcell.grasping.execute import LIFT_HEIGHT, LIFT_TOLERANCE, SLIP_LIMIT
+    from workcell.trials.grasping import LIFT_HEIGHT, LIFT_TOLERANCE, SLIP_LIMIT
     n = len(results)
     right = sum(r.predicted == r.category for r in results)
     lifted = sum(r.success for r in results)
@@ -114,7 +114,9 @@ def trial_rows(results, templates, registrations_per_object, label):
 
 def run(ctx):
     """The part's rows (module docstring); a setup that cannot run is one failed row saying why."""
-    from workcell.grasping import execute, objects
+    from workcell.grasping import objects
+    from workcell.trials import TrialError
+    from workcell.trials import grasping as execute
     from workcell.grasping.templates import TemplateError
 
     out = ctx.run_dir / "grasping"
@@ -128,7 +130,7 @@ def run(ctx):
         print(f"grasping: teaching {len(categories)} templates at {len(headings)} headings ...", flush=True)
         library = execute.teach_templates(background, out, categories=categories)
         library.save(out / "templates.yaml")
-    except (execute.GraspRunError, execute.ReproductionError, TemplateError) as e:
+    except (TrialError, TemplateError) as e:
         return [("templates taught via perception_pcl", str(e)[:60], "taught", False)]
     taught = time.monotonic()
     # Every template of the library is classified against, also those of categories not tried.
@@ -145,12 +147,12 @@ def run(ctx):
                                             figure=out / p.name / f"transfer-{p.name}.png")
         try:
             r = trial()
-        except execute.GraspRunError as e:  # a process failed, not the grasp: once more, fresh processes
+        except TrialError as e:  # a process failed, not the grasp: once more, fresh processes
             print(f"grasping: {e}; running {p.name} again", flush=True)
             try:
                 r = trial()
-            except execute.GraspRunError as e2:
-                r = execute.TrialResult(p.name, p.category, False, f"the trial could not run: {e2}")
+            except TrialError as e2:
+                r = execute.GraspResult(p.name, p.category, False, f"the trial could not run: {e2}")
         walls.append(time.monotonic() - t0)
         results.append(r)
         print(f"grasping: {p.name} classified {r.predicted or '-'}, {r.reason} ({walls[-1]:.0f} s)", flush=True)

@@ -103,80 +103,53 @@ class Run:
 def lead_through_run(config: dict, workdir: Path) -> Run:
     """One cell (the scene, rt_controller with `config`), the operator's push and pull; never
     raises for what the cell did (a process that died is Run.error)."""
-    from workcell import lcmtypes
-    from workcell.learning import reproduce as rep
+    from workcell import lcmtypes, paths
+    from workcell.cell import CMD, CellError, LockstepCell
+    from workcell.trials import cell_overrides
 
     workdir.mkdir(parents=True, exist_ok=True)
     config_file = workdir / "controller.yaml"
     config_file.write_text(yaml.safe_dump(config, sort_keys=False))
     run = Run()
-    sink = [None]  # the list the statuses go to now, or None
-
-    def on_status(_, data):
-        if sink[0] is not None:
-            sink[0].append(lcmtypes.decode(data, lcmtypes.controller_status_t))
-
-    def on_obstacles(_, data):
-        run.obstacles = lcmtypes.decode(data, lcmtypes.obstacle_list_t)
-
     try:
         # Paced at real time: the operator's packets then take effect within a tick or two of
         # being sent; unpaced, the emulator runs tens of ticks ahead meanwhile (the test's reason).
-        with rep.Cell(rep.SCENES / f"{SCENE}.yaml", config_file, workdir, max_speed=1) as cell:
-            cell.bus.subscribe("CONTROLLER_STATUS", on_status)
-            cell.bus.subscribe("OBSTACLES", on_obstacles)
-            cell.wait_ready()
-            cell.run_for(0.7)
-            cell.send(rep.command(mode=lcmtypes.controller_command_t.MODE_LEAD_THROUGH))
-            cell.run_for(0.5)
-            applied = np.zeros(3)
+        with LockstepCell(overrides=cell_overrides(paths.scene(SCENE), config_file, max_speed=1),
+                          workdir=workdir) as cell:
+            controller = cell.controller
+            cell.node.subscribe("OBSTACLES", lcmtypes.obstacle_list_t, lambda m: setattr(run, "obstacles", m))
+            controller.wait_ready()
+            controller.wait_sim(0.7)
+            ack = controller.command(CMD.MODE_LEAD_THROUGH)
+            if not ack.taken:
+                raise CellError(f"rt_controller refused lead-through: {ack.rejection}")
+            controller.wait_sim(0.5)
             for force, seconds, keep, settle in ((PUSH_FORCE, PUSH_S, run.push, 0.0),
                                                  (tuple(-f for f in PUSH_FORCE), PULL_S, run.pull, TURN_S)):
-                applied = _push(cell, force, applied)
-                cell.run_for(settle)
-                sink[0] = keep
-                cell.run_for(seconds)
-                sink[0] = None
-    except rep.ReproductionError as e:
+                cell.operator.push(force)
+                controller.wait_sim(settle)
+                controller.statuses, controller.recording = keep, True
+                controller.wait_sim(seconds)
+                controller.recording = False
+    except CellError as e:
         run.error = str(e)
     return run
-
-
-def _push(cell, force, applied) -> np.ndarray:
-    """Publish the operator's wrench and spin until the emulator applies it (the F/T sensor, which
-    the handle hangs from, shows the change), so that what follows is timed on simulated time from
-    the tick the push began, whatever the packet's wall-clock delay."""
-    from workcell import lcmtypes
-    readings = []
-    sub = cell.bus.subscribe("FT_WRENCH",
-                             lambda _, d: readings.append(np.array(lcmtypes.decode(d, lcmtypes.wrench_t).force)))
-    try:
-        cell.spin(lambda: bool(readings))
-        before = readings[-1]
-        w = lcmtypes.external_wrench_t()
-        w.frame, w.force, w.torque = "handle", list(force), [0.0, 0.0, 0.0]
-        cell.bus.publish("OPERATOR_WRENCH", w.encode())
-        step = 0.5 * np.linalg.norm(np.array(force) - applied)
-        cell.spin(lambda: np.linalg.norm(readings[-1] - before) >= step)
-    finally:
-        cell.bus.unsubscribe(sub)
-    return np.array(force, float)
 
 
 # ---- the part --------------------------------------------------------------------------------------
 
 def payload_file(ctx, workdir: Path) -> tuple[Path, str]:
     """The identified payload: the cell part's RUN_DIR/payload.yaml, else ft_calibrate now."""
-    from workcell.learning import reproduce as rep
+    from workcell.trials.payload import identify_payload
     shared = Path(ctx.run_dir) / "payload.yaml"
     if shared.is_file():
         return shared, "cell part's"
-    return rep.identify_payload(rep.SCENES / f"{SCENE}.yaml", workdir / "payload"), "ft_calibrate here"
+    return identify_payload(SCENE, workdir / "payload"), "ft_calibrate here"
 
 
 def run(ctx) -> list[Row]:
-    from workcell import _core
-    from workcell.learning import reproduce as rep
+    from workcell import _core, paths
+    from workcell.trials import TrialError
 
     workdir = Path(ctx.run_dir) / "lead_through"
     workdir.mkdir(parents=True, exist_ok=True)
@@ -184,11 +157,11 @@ def run(ctx) -> list[Row]:
     try:
         payload, source = payload_file(ctx, workdir)
         mass = float(yaml.safe_load(payload.read_text())["mass"])
-    except (rep.ReproductionError, OSError, KeyError, TypeError, ValueError) as e:
+    except (TrialError, OSError, KeyError, TypeError, ValueError) as e:
         return [("payload: identified (ft_calibrate)", str(e)[:40], "a payload file", False)]
     rows.append((f"payload ({source}): mass (kg)", f"{mass:.3f}", f"{TOOL_MASS_KG} +- 2 %",
                  abs(mass - TOOL_MASS_KG) < 0.02 * TOOL_MASS_KG))
-    base = yaml.safe_load(rep.CONTROLLER_CONFIG.read_text())
+    base = yaml.safe_load(paths.CONTROLLER_CONFIG.read_text())
     runs = {}
     for name, (enabled, relaxed) in VARIANTS.items():
         began = time.monotonic()

@@ -13,7 +13,7 @@ minutes.
    against the ground truth read only afterwards; GMM/GMR (5.14)-(5.17) with BIC over the insert
    segments: contact wrench -> corrective twist, the model rt_controller evaluates. The plots of
    Figs. 5.10-5.12 go next to the model.
-3. **Reproduction** (`workcell.learning.reproduce`, what `tools/workcell reproduce insertion` runs):
+3. **Reproduction** (`workcell.trials.insertion`, what `tools/workcell reproduce insertion` runs):
    the peg's payload identified (ft_calibrate in peg_hole without its block), then insertion trials
    from random starts like Table 5.2's (tip 2 mm above the entrance, up to 0.2 mm off the axis and
    1 deg tilted), each a fresh rt_controller + sim_bridge in lockstep with the model on SKILL_MODEL
@@ -90,7 +90,7 @@ def emulator_payload_mass(sim_output: str) -> float | None:
 
 
 def failure_kind(reason: str) -> str:
-    """The short kind of a failed trial's reason (workcell.learning.reproduce.explain_failure)."""
+    """The short kind of a failed trial's reason (workcell.trials.insertion.explain_failure)."""
     for words, kind in (("entrance face", "on the face"), ("sank into the wall", "sank into the wall"),
                         ("jammed", "jammed"), ("safety stop", "safety stop"), ("cell:", "cell error")):
         if words in reason:
@@ -166,21 +166,21 @@ def learn(demos: Path, model_path: Path):
 
 def reproduce(model, workdir: Path, trials: int, notes: list[str]) -> list[Row]:
     """Stage 3: the payload, then the insertion trials; how any trial failed goes to `notes`."""
-    from workcell.learning import reproduce as rep
-    scene = rep.SCENES / "peg_hole.yaml"
-    payload = rep.Payload.load(rep.identify_payload(scene, workdir / "payload"))
+    from workcell.trials import insertion
+    from workcell.trials.payload import Payload, identify_payload
+    payload = Payload.load(identify_payload(insertion.SCENE, workdir / "payload"))
     mass = float(np.linalg.norm(payload.gravity_force)) / 9.81
     truth = emulator_payload_mass((workdir / "payload" / "sim_bridge.out").read_text(errors="replace"))
     rows = [("payload with the peg (ft_calibrate): mass (kg)", f"{mass:.3f}",
              f"{truth:.3f} +- 2 % (emulator)" if truth else "the emulator's",
              truth is not None and abs(mass - truth) < PAYLOAD_TOLERANCE * truth)]
     rng = np.random.default_rng(SEED)
-    message = model.encode()
+    message = model.to_message()
     results = []
     for k in range(trials):
-        start = rep.InsertionStart.draw(rng, MAX_OFFSET_MM, MAX_TILT_DEG)
-        r = rep.insertion_trial(k, message, model.seq, start, payload, workdir / "trials", push_force=PUSH_N,
-                                time_limit=TIME_LIMIT_S, seed=SEED + k)
+        start = insertion.InsertionStart.draw(rng, MAX_OFFSET_MM, MAX_TILT_DEG)
+        r = insertion.insertion_trial(k, message, start, payload, workdir / "trials", push_force=PUSH_N,
+                                      time_limit=TIME_LIMIT_S, seed=SEED + k)
         results.append(r)
         print(f"[{k + 1:3d}/{trials}] {start.describe()}: {'ok' if r.success else 'FAILED'}, {r.reason} "
               f"({r.time_s:.2f} s simulated, {r.wall_s:.1f} s)", file=sys.stderr, flush=True)
@@ -209,7 +209,7 @@ def reproduce(model, workdir: Path, trials: int, notes: list[str]) -> list[Row]:
 
 def run(ctx) -> list[Row]:
     from workcell.learning.pipeline import LearnError
-    from workcell.learning.reproduce import ReproductionError
+    from workcell.trials import TrialError
 
     count, labelled, trials = size(ctx.quick)
     workdir = Path(ctx.run_dir) / "learning"
@@ -228,6 +228,6 @@ def run(ctx) -> list[Row]:
     ctx.notes.append(note)
     try:
         rows += reproduce(model, workdir, trials, ctx.notes)
-    except (ReproductionError, OSError) as e:
+    except (TrialError, OSError) as e:
         rows.append(("reproduction: the cell ran", str(e)[:40], "ran", False))
     return rows

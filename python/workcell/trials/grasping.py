@@ -1,4 +1,4 @@
-"""workcell.grasping.execute: grasps executed in the emulator (thesis 6.5, Table 6.2).
+"""Executed grasps in the emulator (thesis 6.5, Table 6.2).
 
 One trial per test object, the whole chain of Fig. 6.4 on the bus:
 
@@ -7,9 +7,10 @@ One trial per test object, the whole chain of Fig. 6.4 on the bus:
    sim_bridge collides it part by part) lying on the table at its test-set pose. The object is
    flagged `obstacle: true`: sim_bridge then publishes its true pose on OBSTACLES, the ground truth
    the success criterion reads (rt_controller uses OBSTACLES only in lead-through).
-2. **Perception.** sim_bridge (lockstep) renders the stereo cloud; perception_pcl removes the
-   empty workspace's background snapshot (taken once per run, `take_background`), down-samples,
-   clusters and publishes OBJECT_CLOUDS. All its clusters together are the object (one per trial).
+2. **Perception.** launch/cell_grasping.yaml: sim_bridge (lockstep) renders the stereo cloud;
+   perception_pcl removes the empty workspace's background snapshot (taken once per run by
+   launch/grasping_perception.yaml's snapshot, `take_background`), down-samples, clusters and
+   publishes OBJECT_CLOUDS. All its clusters together are the object (one per trial).
 3. **Grasp.** classify (6.17)-(6.19) against the template library, transfer the winning
    template's grasps (6.14)-(6.16), rate them (6.20), orientation search (6.21) with the core's IK
    from the home joints (for the grasp and its approach's start) and the table's clearance, the
@@ -29,31 +30,32 @@ One trial per test object, the whole chain of Fig. 6.4 on the bus:
     background = take_background(workdir)
     result = grasp_trial(placed_object, library, background, workdir / "trial-000")   # + result.json there
 
-`tools/workcell grasp run` (workcell.grasp) runs the test set and prints the table.
+`tools/workcell grasp run` (workcell.cli.grasp) runs the test set and prints the table.
 """
 from __future__ import annotations
 
 import json
 import math
-import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from workcell.geometry import quaternion_matrix
-from workcell.learning.reproduce import CONTROLLER_CONFIG, SCENES, Cell, ReproductionError, _binary, command
+from workcell import lcmtypes, paths, scene
+from workcell.cell import CMD, GRIPPER, CellError, LockstepCell, MotionError, controller_command, pose_matrix, pose_msg
+from workcell.grasping import objects
+from workcell.grasping.classify import classify
+from workcell.grasping.orientation import APPROACH_DISTANCE, approach_opening, choose_grasp
+from workcell.grasping.quality import grasp_quality
+from workcell.grasping.templates import TOOL_OFFSET, tcp_pose
+from workcell.grasping.transfer import transfer_grasps
+from workcell.launch import Launch, LaunchError, LaunchFileError, load_launch
+from workcell.bus import private_url
 
-from . import objects
-from .classify import classify
-from .orientation import APPROACH_DISTANCE, approach_opening, choose_grasp
-from .quality import grasp_quality
-from .templates import TOOL_OFFSET, tcp_pose
-from .transfer import transfer_grasps
+from . import TrialError
 
-EMPTY_SCENE = SCENES / "grasping_table_empty.yaml"
+EMPTY_SCENE = "grasping_table_empty"
 CAMERA = "STEREO"
 CAMERA_RATE_HZ = 5.0        # enough for the one cloud a trial uses; each frame costs the emulator
 HOME_JOINTS = np.array([0.0, 0.0, 0.0, 0.0, -math.pi / 2, 0.0])
@@ -73,23 +75,14 @@ DENSITY = {"cup": 2300.0, "pliers": 7850.0, "wrench": 7850.0, "adapter": 1600.0,
 DEFAULT_DENSITY = 1000.0
 MASS_RANGE = (0.02, 0.4)    # kg
 SETTLE_TIME = 0.5           # s of simulated time for the object to settle before the first cloud
-# perception_pcl for one object on the table: a 25 mm DBSCAN radius keeps a toy arm's sparsely
-# seen upright links in one cluster; then the table's few leftover noisy points would join it, so
-# everything below 3 mm above the table goes (the default 5 mm background distance alone would cut
-# the lower half off a flat wrench).
-PERCEPTION_ARGS = ("--background-distance", "0.003", "--region", "-2,-2,0.003,2,2,2.5", "--eps", "0.025")
 TEMPLATE_POSE = objects.pose_matrix(0.0, [0.52, 0.0, 0.0])  # where a source object is taught
 # The source object is shown at these headings (each a view of its template): a cable adapter
 # taught at one heading was taken for a wrench at others (docs/grasping.md, section 9).
 TEMPLATE_HEADINGS_DEG = (0, 90, 180, 270)
 
 
-class GraspRunError(RuntimeError):
-    """The trial could not be set up (missing build, a process that died at start)."""
-
-
 @dataclass
-class TrialResult:
+class GraspResult:
     name: str
     category: str
     success: bool
@@ -122,184 +115,146 @@ def object_mass(model):
     return float(np.clip(DENSITY.get(model.category, DEFAULT_DENSITY) * model.volume(), *MASS_RANGE))
 
 
-def _camera_only(doc, camera):
-    cams = [c for c in doc.get("cameras", []) if c.get("name") == camera]
-    if not cams:
-        raise GraspRunError(f"{EMPTY_SCENE}: no camera named {camera}")
-    cams[0]["rate_hz"] = CAMERA_RATE_HZ
-    doc["cameras"] = cams
-    return doc
-
-
 def empty_scene(out: Path, camera=CAMERA) -> Path:
     """The empty workspace with only `camera`, at the trials' camera rate."""
-    doc = _camera_only(yaml.safe_load(EMPTY_SCENE.read_text()), camera)
-    doc["name"] = "grasp_trial_empty"
-    out.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return out
+    variant = scene.Variant(EMPTY_SCENE).keep_cameras([camera], CAMERA_RATE_HZ)
+    variant.name = "grasp_trial_empty"
+    return variant.write(out)
 
 
 def trial_scene(placed: objects.PlacedObject, workdir: Path, camera=CAMERA) -> Path:
     """The empty workspace plus the placed object (mesh written beside the scene)."""
     mesh = workdir / f"{placed.name}.obj"
     objects.write_obj(placed.model, mesh)
-    doc = _camera_only(yaml.safe_load(EMPTY_SCENE.read_text()), camera)
-    doc["name"] = f"grasp_trial_{placed.name}"
+    variant = scene.Variant(EMPTY_SCENE).keep_cameras([camera], CAMERA_RATE_HZ)
+    variant.name = f"grasp_trial_{placed.name}"
     R, p = placed.pose[:3, :3], placed.pose[:3, 3]
     yaw = math.degrees(math.atan2(R[1, 0], R[0, 0]))
-    doc["objects"].append({
-        "name": placed.name, "shape": {"mesh": mesh.name},
-        "pose": {"position": [float(x) for x in p], "rpy_deg": [0.0, 0.0, yaw]},
-        "movable": True, "mass": object_mass(placed.model), "friction": OBJECT_FRICTION,
-        "color": [0.85, 0.35, 0.2], "obstacle": True})
-    out = workdir / "scene.yaml"
-    out.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return out
+    variant.add_object(placed.name, {"mesh": mesh.name},
+                       {"position": [float(x) for x in p], "rpy_deg": [0.0, 0.0, yaw]},
+                       movable=True, mass=object_mass(placed.model), friction=OBJECT_FRICTION,
+                       color=[0.85, 0.35, 0.2], obstacle=True)
+    return variant.write(workdir / "scene.yaml")
 
 
 def take_background(workdir: Path, camera=CAMERA, timeout_s=120.0) -> Path:
-    """perception_pcl's snapshot of the empty workspace (the robot at home), written to a file."""
+    """perception_pcl's snapshot of the empty workspace (the robot at home), written to a file:
+    the snapshot and empty_cell of launch/grasping_perception.yaml on a private bus."""
     workdir.mkdir(parents=True, exist_ok=True)
-    scene = empty_scene(workdir / "empty_scene.yaml", camera)
     background = workdir / f"background_{camera}.lcm"
-    from workcell.bus import private_url
-    url = private_url()
-    with open(workdir / "background.out", "w") as out:
-        snap = subprocess.Popen([_binary("perception_pcl", "perception_pcl"), "--scene", str(scene), "--camera", camera,
-                                 "--snapshot-frames", "3", "--save-background", str(background), "--lcm-url", url],
-                                stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        time.sleep(0.3)
-        sim = subprocess.Popen([_binary("sim_bridge", "sim_bridge"), "--scene", str(scene), "--mode", "freerun",
-                                "--duration", "30", "--lcm-url", url],
-                               stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        try:
-            code = snap.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            snap.kill()
-            code = None
-        finally:
-            sim.terminate()
-            try:
-                sim.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                sim.kill()
-    if code != 0 or not background.exists():
-        tail = (workdir / "background.out").read_text().splitlines()[-3:]
-        raise GraspRunError(f"the background snapshot failed ({'timed out' if code is None else f'exit {code}'}): "
-                            + " | ".join(tail))
+    overrides = {"empty_scene_file": empty_scene(workdir / "empty_scene.yaml", camera), "camera": camera,
+                 "background": background, "snapshot_frames": 3}
+    try:
+        spec = load_launch(paths.launch_file("grasping_perception"), lcm_url=private_url(),
+                           overrides={k: str(v) for k, v in overrides.items()}, only=["snapshot", "empty_cell"])
+    except LaunchFileError as e:
+        raise TrialError(f"the background snapshot's launch file: {e}") from None
+    launch = Launch(spec, output_dir=workdir / "background")
+    snapshot = launch.child("snapshot")
+    ended = lambda: snapshot.state == "ended"  # noqa: E731
+    try:
+        launch.start(interrupted=ended)
+        deadline = time.monotonic() + timeout_s
+        while not ended() and launch.end is None and time.monotonic() < deadline:
+            launch.poll(0.05)
+    except LaunchError:
+        pass  # said below, with the snapshot's last lines
+    finally:
+        launch.stop()
+    if snapshot.returncode != 0 or not background.exists():
+        what = "timed out" if snapshot.returncode is None else f"exit {snapshot.returncode}"
+        raise TrialError(f"the background snapshot failed ({what}): {launch.tail('snapshot', 3)}")
     return background
 
 
 # ---- the cell -------------------------------------------------------------------------------------
 
-class GraspCell(Cell):
-    """The controller cell plus perception_pcl, the gripper and the objects' true poses."""
+class GraspCell:
+    """launch/cell_grasping.yaml on a private bus (workcell.cell.LockstepCell): the controller,
+    the gripper, the object clouds and the objects' true poses (OBSTACLES: the scene's obstacle
+    objects, published by the emulator as ground truth)."""
 
-    def __init__(self, scene: Path, background: Path, workdir: Path, seed: int = 1, camera=CAMERA):
-        super().__init__(scene, CONTROLLER_CONFIG, workdir, seed=seed)
+    def __init__(self, scene_file: Path, background: Path, workdir: Path, seed: int = 1, camera=CAMERA):
+        self.workdir = Path(workdir)
+        self.cell = LockstepCell("cell_grasping", {"scene_file": scene_file, "background": background,
+                                                   "seed": seed, "camera": camera}, workdir)
+        self.controller, self.gripper = self.cell.controller, self.cell.gripper
         self.object_clouds = None
-        self.gripper = None
         self.truth = {}
         self.truth_first = {}
-        self.bus.subscribe("OBJECT_CLOUDS", self._on_clouds)
-        self.bus.subscribe("GRIPPER_STATUS", self._on_gripper)
-        self.bus.subscribe("OBSTACLES", self._on_obstacles)
-        self._start("perception_pcl", [_binary("perception_pcl", "perception_pcl"), "--scene", str(scene),
-                                       "--camera", camera, "--background", str(background), "--lcm-url", self.url,
-                                       *PERCEPTION_ARGS])
-        self.gripper_seq = 0
+        node = self.cell.node
+        node.subscribe("OBJECT_CLOUDS", lcmtypes.object_cloud_list_t, self._on_clouds)
+        node.subscribe("OBSTACLES", lcmtypes.obstacle_list_t, self._on_obstacles)
 
-    def _decode(self, data, cls):
-        try:
-            return self.lcmtypes.decode(data, cls)
-        except ValueError:
-            return None
+    def __enter__(self):
+        return self
 
-    def _on_clouds(self, _, data):
-        msg = self._decode(data, self.lcmtypes.object_cloud_list_t)
-        if msg is not None and msg.num_objects > 0:
+    def __exit__(self, *exc):
+        self.cell.close()
+        return False
+
+    def _on_clouds(self, msg):
+        if msg.num_objects > 0:
             self.object_clouds = msg
 
-    def _on_gripper(self, _, data):
-        msg = self._decode(data, self.lcmtypes.gripper_status_t)
-        if msg is not None:
-            self.gripper = msg
-
-    def _on_obstacles(self, _, data):
-        msg = self._decode(data, self.lcmtypes.obstacle_list_t)
-        if msg is None:
-            return
+    def _on_obstacles(self, msg):
         for o in msg.obstacles:
-            T = np.eye(4)
-            T[:3, :3] = quaternion_matrix(*o.pose.orientation)
-            T[:3, 3] = o.pose.position
+            T = pose_matrix(o.pose)
             self.truth[o.id] = (msg.utime, T)
             self.truth_first.setdefault(o.id, T)
 
-    def grip(self, width, force=GRASP_FORCE, speed=FINGER_SPEED, action=None):
+    @property
+    def sim_time(self):
+        return self.controller.sim_time
+
+    def wait(self, done, what, timeout=30.0):
+        self.controller.wait(done, what, timeout)
+
+    def grip(self, width, force=GRASP_FORCE, speed=FINGER_SPEED, action=GRIPPER.ACTION_EXECUTE):
         """One GRIPPER_COMMAND; returns once the gripper has accepted it and stopped moving."""
-        c = self.lcmtypes.gripper_command_t()
-        self.gripper_seq += 1
-        c.seq, c.mode = self.gripper_seq, 0
-        c.action = c.ACTION_EXECUTE if action is None else action
-        c.width, c.speed, c.force = float(width), float(speed), float(force)
-        self.bus.publish("GRIPPER_COMMAND", c.encode())
-        accepted = lambda: self.gripper is not None and self.gripper.command_seq >= c.seq
-        self.spin(accepted, wall_timeout=30.0)
-        self.run_for(0.05)
+        self.gripper.send(width, force, speed, action)
+        self.controller.wait_sim(0.05)
         # A full stroke at this speed and time to settle: a part that keeps turning between the
         # closing fingers (squeezed out of them) keeps them moving, and the trial must end.
-        t0, limit = self.sim_time, objects.GRIPPER_MAX_WIDTH / max(speed, 1e-3) + 2.0
-        self.spin(lambda: not self.gripper.moving or self.sim_time - t0 > limit, wall_timeout=30.0)
-        if self.gripper.moving:
+        limit = objects.GRIPPER_MAX_WIDTH / max(speed, 1e-3) + 2.0
+        status = self.gripper.wait_still(lambda: self.sim_time, limit)
+        if status.moving:
             raise TrialFailure(f"the gripper was still moving {limit:.1f} s after the command "
-                               f"(fingers at {self.gripper.width * 1e3:.1f} mm, {self.gripper.force:.1f} N)")
-        return self.gripper
+                               f"(fingers at {status.width * 1e3:.1f} mm, {status.force:.1f} N)")
+        return status
 
     def move(self, cmd, what, sim_timeout_s=15.0, target=None):
-        """Send a motion command and spin until it is done; raises TrialFailure if it stopped.
-        target: the TCP pose it goes to, for the failure's text."""
-        self.send(cmd)
-        seq, t0 = cmd.seq, self.sim_time
-        STATUS = self.lcmtypes.controller_status_t
-        self.spin(lambda: self.status.command_seq != seq or self.status.state in (STATUS.STATE_DONE, STATUS.STATE_STOPPED)
-                  or self.sim_time - t0 > sim_timeout_s)
-        if self.status.state == STATUS.STATE_STOPPED:
-            raise TrialFailure(f"{what}: the controller stopped ({self.status.safety_text})")
-        if self.status.state != STATUS.STATE_DONE:
+        """Send a motion command and wait until it is done; TrialFailure if it was refused, stopped
+        or not done in time. target: the TCP pose it goes to, for the failure's text."""
+        ack = self.controller.send(cmd)
+        if not ack.taken:
+            raise TrialFailure(f"{what}: rt_controller refused it ({ack.rejection})")
+        try:
+            self.controller.run_to_done(ack, sim_timeout_s)
+        except MotionError as e:
+            status = e.status
+            if status.state == status.STATE_STOPPED:
+                raise TrialFailure(f"{what}: the controller stopped ({status.safety_text})") from None
             where = ""
             if target is not None:
                 gap = target[:3, 3] - self.tcp()[:3, 3]
                 where = f", the TCP {np.linalg.norm(gap) * 1e3:.1f} mm short of its goal (gap {np.round(gap * 1e3, 1).tolist()} mm)"
-            if self.gripper is not None:
-                where += f", fingers at {self.gripper.width * 1e3:.1f} mm"
-            if self.status.safety_limits:
-                where += f", limits {self.status.safety_limits:#x} ({self.status.safety_text})"
-            raise TrialFailure(f"{what}: not done after {sim_timeout_s:.0f} s of simulated time{where}")
+            if self.gripper.status is not None:
+                where += f", fingers at {self.gripper.status.width * 1e3:.1f} mm"
+            if status.safety_limits:
+                where += f", limits {status.safety_limits:#x} ({status.safety_text})"
+            raise TrialFailure(f"{what}: not done after {sim_timeout_s:.0f} s of simulated time{where}") from None
 
     def tcp(self):
-        T = np.eye(4)
-        T[:3, :3] = quaternion_matrix(*self.status.tcp_pose.orientation)
-        T[:3, 3] = self.status.tcp_pose.position
-        return T
+        return self.controller.tcp()
 
 
 class TrialFailure(Exception):
     """The trial ran but the grasp failed at a named step."""
 
 
-def _pose_msg(T):
-    from workcell import lcmtypes
-    from .orientation import quaternion
-    p = lcmtypes.pose_t()
-    p.position = [float(x) for x in T[:3, 3]]
-    p.orientation = [float(x) for x in quaternion(T[:3, :3])]
-    return p
-
-
 def cartesian_line(T, speed_scale=0.3):
-    return command(mode=command().MODE_CARTESIAN_PATH, speed_scale=speed_scale, num_path_points=1,
-                   path=[_pose_msg(T)], path_time=[0.0])
+    return controller_command(CMD.MODE_CARTESIAN_PATH, speed_scale=speed_scale, path=[pose_msg(T)], path_time=[0.0])
 
 
 # ---- one trial ------------------------------------------------------------------------------------
@@ -339,25 +294,23 @@ def plan_grasp(cloud, library, robot, mode="fast"):
 
 
 def grasp_trial(placed: objects.PlacedObject, library, background: Path, workdir: Path, robot=None, seed=1,
-                mode="fast", figure=None) -> TrialResult:
-    """One executed grasp (module docstring). Process failures raise GraspRunError; a failed grasp
-    is a TrialResult with success False and a reason. figure: a PNG path for Fig. 6.1's panels."""
+                mode="fast", figure=None) -> GraspResult:
+    """One executed grasp (module docstring). Process failures raise TrialError; a failed grasp
+    is a GraspResult with success False and a reason. figure: a PNG path for Fig. 6.1's panels."""
     from workcell import _core
     robot = robot or _core.Robot()
     workdir.mkdir(parents=True, exist_ok=True)
-    scene = trial_scene(placed, workdir)
-    out = TrialResult(placed.name, placed.category, False, "")
+    scene_file = trial_scene(placed, workdir)
+    out = GraspResult(placed.name, placed.category, False, "")
     try:
-        with GraspCell(scene, background, workdir, seed=seed) as cell:
+        with GraspCell(scene_file, background, workdir, seed=seed) as cell:
             try:
                 _run(cell, placed, library, robot, mode, out, figure)
             except TrialFailure as e:
                 out.reason = str(e)
-            except ReproductionError as e:
-                raise GraspRunError(f"{placed.name}: {e}") from None
             out.sim_time = cell.sim_time
-    except ReproductionError as e:
-        raise GraspRunError(f"{placed.name}: {e}") from None
+    except CellError as e:
+        raise TrialError(f"{placed.name}: {e}") from None
     # The verdict and its diagnostics stay beside the trial's scene and process output.
     (workdir / "result.json").write_text(json.dumps({**out.record(), "details": out.details}, indent=1) + "\n")
     return out
@@ -367,10 +320,10 @@ def perceived_cloud(cell: GraspCell):
     """The object of the first OBJECT_CLOUDS after it settled, (n, 3) base_link. A trial has one
     object on the table (as section 6.5's did), so every cluster is part of it: seen from above, a
     toy arm's upright links are a few sparse points and its base and forearm come apart."""
-    cell.wait_ready()
-    cell.run_for(SETTLE_TIME)
+    cell.controller.wait_ready()
+    cell.controller.wait_sim(SETTLE_TIME)
     cell.object_clouds = None
-    cell.spin(lambda: cell.object_clouds is not None, wall_timeout=60.0)
+    cell.wait(lambda: cell.object_clouds is not None, "OBJECT_CLOUDS with an object (is perception_pcl running?)", 60.0)
     return np.concatenate([np.asarray(o.xyz, dtype=float).reshape(-1, 3) for o in cell.object_clouds.objects])
 
 
@@ -382,7 +335,7 @@ def teach_templates(background: Path, workdir: Path, categories=objects.CATEGORI
     (6.18) about shape, not about sampling density. The object is shown at each of headings_deg
     about its vertical: the first view is the template's cloud, the others its views, each moved
     back into the first one's frame (workcell.grasping.templates: why views)."""
-    from .templates import GraspTemplate, TemplateLibrary
+    from workcell.grasping.templates import GraspTemplate, TemplateLibrary
     library = TemplateLibrary()
     for category in categories:
         model = objects.source_object(category)
@@ -395,8 +348,8 @@ def teach_templates(background: Path, workdir: Path, categories=objects.CATEGORI
             try:
                 with GraspCell(trial_scene(placed, where), background, where, seed=seed) as cell:
                     seen = perceived_cloud(cell)
-            except ReproductionError as e:
-                raise GraspRunError(f"teaching the {category} template at {heading:g} deg: {e}") from None
+            except CellError as e:
+                raise TrialError(f"teaching the {category} template at {heading:g} deg: {e}") from None
             clouds.append(objects.transform_points(TEMPLATE_POSE @ np.linalg.inv(pose), seen))
         grasps = objects.PlacedObject(model, TEMPLATE_POSE, np.zeros((0, 3))).grasps()
         library.templates[category] = GraspTemplate(
@@ -407,7 +360,7 @@ def teach_templates(background: Path, workdir: Path, categories=objects.CATEGORI
     return library
 
 
-def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult, figure=None):
+def _run(cell: GraspCell, placed, library, robot, mode, out: GraspResult, figure=None):
     cloud = perceived_cloud(cell)
     out.points = len(cloud)
     np.savetxt(cell.workdir / "cloud.xyz", cloud, fmt="%.6f", header="the perceived object cloud, base_link, m")
@@ -415,13 +368,13 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult, figure
     expected = placed.pose[:3, :3] @ ((lo + hi) / 2) + placed.pose[:3, 3]
     seen = _object_pose(cell, placed.name)
     out.details["object_offset_mm"] = np.round((seen[:3, 3] - expected) * 1e3, 2).tolist()
-    cell.grip(objects.GRIPPER_MAX_WIDTH, action=cell.lcmtypes.gripper_command_t.ACTION_HOME)
+    cell.grip(objects.GRIPPER_MAX_WIDTH, action=GRIPPER.ACTION_HOME)
 
     plan = plan_grasp(cloud, library, robot, mode)
     out.predicted = plan.category
     out.cpd_ms = float(np.mean(list(plan.classification.cpd_ms.values())))
     if figure is not None:
-        from .plots import transfer_figure
+        from workcell.grasping.plots import transfer_figure
         transfer_figure(library[plan.category], plan.classification.registrations[plan.category], plan.moved, cloud,
                         figure, f"{placed.name}: classified as {plan.category}")
     if plan.choice is None:
@@ -437,8 +390,7 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult, figure
     if q_pre is None:
         raise TrialFailure("the pre-grasp pose has no IK solution")
 
-    c = command(mode=command().MODE_JOINT_TARGET, speed_scale=0.5, num_joints=6,
-                joint_target=[float(q) for q in q_pre])
+    c = controller_command(CMD.MODE_JOINT_TARGET, speed_scale=0.5, joint_target=[float(q) for q in q_pre])
     cell.move(c, "move to the pre-grasp")
     cell.grip(plan.opening, force=0.0)  # a positioning step: narrower than the stroke, clear of neighbours
     out.details["approach_opening_mm"] = float(plan.opening * 1e3)
@@ -450,7 +402,7 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult, figure
     status = cell.grip(0.0)
     if status.width < 0.001:
         raise TrialFailure("the fingers closed on nothing")
-    cell.run_for(0.2)
+    cell.controller.wait_sim(0.2)
     T_obj0 = _object_pose(cell, placed.name)
     out.details["moved_by_closing_mm"] = float(np.linalg.norm(T_obj0[:3, 3] - T_before[:3, 3]) * 1e3)
     out.details["width_closed_mm"] = float(status.width * 1e3)
@@ -459,8 +411,10 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult, figure
     T_lift = cell.tcp()
     T_lift[:3, 3] += [0.0, 0.0, LIFT_HEIGHT]
     cell.move(cartesian_line(T_lift, 0.2), "lift", target=T_lift)
-    cell.run_for(HOLD_TIME)
+    cell.controller.wait_sim(HOLD_TIME)
     T_obj1, T_tcp1 = _object_pose(cell, placed.name), cell.tcp()
+    # The object's own height from the emulator's truth, beside the verdict's grasped point.
+    out.details["object_rise_mm"] = float((T_obj1[2, 3] - T_obj0[2, 3]) * 1e3)
     rel1 = np.linalg.inv(T_tcp1) @ T_obj1
     # The grasped point: the object's point between the pad centres when they closed. An object
     # held off its centre of mass may swing about it (a cable from its plug); it is lifted when
@@ -470,7 +424,7 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: TrialResult, figure
     out.slip, out.turn = grasp_slip(rel0, rel1)
     out.details["tcp_rise_mm"] = float((T_tcp1[2, 3] - T_tcp0[2, 3]) * 1e3)
     out.details["held_point_drift_mm"] = np.round((T_obj1 @ held - T_tcp1 @ rel0 @ held)[:3] * 1e3, 2).tolist()
-    width = cell.gripper.width
+    width = cell.gripper.status.width
     turned = f"turned {math.degrees(out.turn):.0f} deg in the gripper"
     if out.lift < LIFT_HEIGHT - LIFT_TOLERANCE:
         raise TrialFailure(f"the grasped point rose {out.lift * 1e3:.0f} mm of the {LIFT_HEIGHT * 1e3:.0f} mm lift "
@@ -492,6 +446,6 @@ def grasp_slip(rel0, rel1):
 
 def _object_pose(cell: GraspCell, name):
     """The object's true pose (its bounding box's, from OBSTACLES at 10 Hz) published from now on."""
-    now = cell.sim_utime
-    cell.spin(lambda: name in cell.truth and cell.truth[name][0] >= now, wall_timeout=30.0)
+    now = cell.controller.utime
+    cell.wait(lambda: name in cell.truth and cell.truth[name][0] >= now, f"the true pose of {name} on OBSTACLES")
     return cell.truth[name][1]

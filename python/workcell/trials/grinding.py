@@ -1,0 +1,135 @@
+"""Grinding runs (thesis 5.4, Fig. 5.13): the pad follows grinding_plate.yaml's diagonal through
+both press regions under MODE_HYBRID_FORCE with the force axis z, whose reference rt_controller
+takes each cycle from the pose -> force skill model (x, y -> fz). The measured pressing force along
+the path is compared with the model's reference map. docs/learning.md.
+
+    run = grinding_run(model, payload, workdir)        # payload: workcell.trials.payload
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from workcell import lcmtypes, paths
+from workcell.cell import CMD, STATUS, CellError, LockstepCell, MotionError, pose_msg
+
+from . import TrialError, cell_overrides
+from .payload import Payload, controller_config
+
+SCENE = "grinding_plate"
+# grinding_plate.yaml: the plate's top, the pad's face along the TCP's z, the plate and its diagonal
+# (through both press regions) where the pad stays 5 mm in from the edges, as the demonstrator's.
+PLATE_TOP_Z = 0.010
+PAD_FACE = 0.035
+PLATE_CENTER = np.array([0.50, 0.0])
+DIAGONAL_HALF = np.array([0.0975, 0.065])   # from the centre to one end of the reachable diagonal
+# The measured force is averaged over this (s): the emulator's rigid pad-plate contact is
+# impulsive — the pad touches in single-step impacts of hundreds of newtons some 50-100 ms apart
+# (docs/rt_controller.md: single F/T samples spike by tens of newtons), and the loop regulates
+# the mean. 0.2 s is 4 mm of the path at GRINDING_SPEED, against press regions of 60 mm.
+FORCE_WINDOW_S = 0.2
+GRINDING_SPEED = 0.02        # m/s along the diagonal
+# The hybrid admittance for grinding (m/(N s)): at the shipped 0.002 the rigid pad bounces on the
+# plate (contact, impact, lift-off, ~10 Hz), at 0.0005 it stays down.
+GRINDING_FORCE_GAIN = 0.0005
+
+
+@dataclasses.dataclass
+class GrindingRun:
+    along: np.ndarray        # (n,) m along the diagonal
+    xy: np.ndarray           # (n, 2) the TCP
+    reference: np.ndarray    # (n,) the model's force at xy
+    measured: np.ndarray     # (n,) the pressing force, averaged over FORCE_WINDOW_S
+    raw_samples: int         # F/T readings used
+    expected_samples: int    # F/T readings the emulator published meanwhile
+    safety: str              # "" or what stopped the robot
+
+    @property
+    def rms_error(self) -> float:
+        return float(np.sqrt(np.mean((self.measured - self.reference) ** 2)))
+
+    @property
+    def peak(self) -> float:
+        return float(np.max(self.reference))
+
+    @property
+    def rms_error_ratio(self) -> float:
+        return self.rms_error / self.peak
+
+
+def _at(xy, z, R):
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, [*xy, z]
+    return pose_msg(T)
+
+
+def grinding_run(model, payload: Payload, workdir: Path, *, speed: float = GRINDING_SPEED,
+                 fallback_force: float = 3.0, max_speed: float = 1.5, seed: int = 1) -> GrindingRun:
+    """The pad along the plate's diagonal under the pose -> force skill (module docstring).
+    max_speed paces the emulator so that this process receives every F/T reading."""
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    config = controller_config(payload.path, workdir / "controller.yaml", {"force_gain": GRINDING_FORCE_GAIN})
+    start_xy, end_xy = PLATE_CENTER - DIAGONAL_HALF, PLATE_CENTER + DIAGONAL_HALF
+    hover = PLATE_TOP_Z + PAD_FACE + 0.003
+    overrides = cell_overrides(paths.scene(SCENE), config, seed, max_speed)
+    try:
+        with LockstepCell(overrides=overrides, workdir=workdir) as cell:
+            controller = cell.controller
+            controller.wait_ready()
+            controller.publish_skill_model(model.to_message())
+            R0 = controller.tcp()[:3, :3]
+            ack = controller.command(CMD.MODE_CARTESIAN_PATH, speed_scale=0.5, path=[_at(start_xy, hover, R0)],
+                                     path_time=[0.0])
+            try:
+                controller.run_to_done(ack)
+            except MotionError as e:
+                raise TrialError(f"the robot did not reach the plate: {e}") from None
+            settle = 1.0
+            duration = float(np.linalg.norm(end_xy - start_xy)) / speed
+            statuses, wrenches = [], []
+            # Subscribed only now: at 1 kHz, decoding every reading all the run would slow the cell.
+            cell.node.subscribe("FT_WRENCH", lcmtypes.wrench_t, lambda w: wrenches.append((w.utime, w.force, w.torque)))
+            ack = controller.command(CMD.MODE_HYBRID_FORCE, force_axes=[False, False, True, False, False, False],
+                                     force_reference=[0.0, 0.0, fallback_force, 0.0, 0.0, 0.0],
+                                     path=[_at(start_xy, hover, R0), _at(end_xy, hover, R0)],
+                                     path_time=[settle, settle + duration])
+            if not ack.taken:
+                raise TrialError(f"rt_controller refused the hybrid command: {ack.rejection}")
+            t0, safety = controller.utime, ""
+            last = None
+            while controller.utime - t0 < (settle + duration + 0.2) * 1e6:
+                controller.wait(lambda: controller.status is not last, "CONTROLLER_STATUS during the run")
+                last = controller.status
+                statuses.append((last.utime, controller.tcp()))
+                if last.state == STATUS.STATE_STOPPED or last.safety_limits & STATUS.LIMIT_WORKSPACE:
+                    safety = last.safety_text or "controller stopped"
+                    break
+            wrenches = list(wrenches)
+    except CellError as e:
+        raise TrialError(f"grinding: {e}") from None
+    return _grinding_result(model, payload, statuses, wrenches, t0, settle, start_xy, end_xy, safety)
+
+
+def _grinding_result(model, payload, statuses, wrenches, t0, settle, start_xy, end_xy, safety) -> GrindingRun:
+    """The pressing force along the path (each F/T reading with the pose of its status), averaged,
+    beside the model's reference at the same place; from when the pad starts along the diagonal."""
+    if len(statuses) < 10 or len(wrenches) < 100:
+        raise TrialError(f"too little data: {len(statuses)} statuses, {len(wrenches)} F/T readings")
+    s_utime = np.array([s[0] for s in statuses])
+    w_utime = np.array([w[0] for w in wrenches])
+    index = np.clip(np.searchsorted(s_utime, w_utime), 0, len(statuses) - 1)
+    force = np.array([-payload.contact_wrench_tool(statuses[i][1][:3, :3], w[1], w[2])[2]
+                      for i, w in zip(index, wrenches)])
+    xy = np.array([statuses[i][1][:2, 3] for i in index])
+    moving = w_utime >= t0 + settle * 1e6
+    window = max(1, int(round(FORCE_WINDOW_S * 1e3)))
+    smoothed = np.convolve(force, np.ones(window) / window, mode="same")
+    keep = moving & (np.arange(len(force)) >= window) & (np.arange(len(force)) < len(force) - window)
+    direction = (end_xy - start_xy) / np.linalg.norm(end_xy - start_xy)
+    along = (xy[keep] - start_xy) @ direction
+    reference = model.predict(xy[keep])[:, 0]
+    expected = int((w_utime[-1] - w_utime[0]) / 1000) + 1
+    return GrindingRun(along, xy[keep], reference, smoothed[keep], len(wrenches), expected, safety)
