@@ -28,7 +28,7 @@ constexpr std::array<double, GmrModel::kMaxDim - 1> kSupportRadius = {
     5.0256, 5.1866, 5.3398, 5.4861, 5.6265, 5.7615, 5.8919};
 
 [[noreturn]] void fail(const std::string& what) {
-  throw std::invalid_argument("GmrModel::configure: " + what);
+  throw std::invalid_argument(what);
 }
 [[noreturn]] void fail(int k, const std::string& what) {
   fail("component " + std::to_string(k) + ": " + what);
@@ -74,7 +74,8 @@ void GmrModel::configure(int K, int dx, int dy, const double* weights, const dou
     const Eigen::LLT<Eigen::MatrixXd> llt(Sxx);
     const Eigen::VectorXd ldiag = Eigen::MatrixXd(llt.matrixL()).diagonal();
     if (llt.info() != Eigen::Success || ldiag.minCoeff() < kMinCholeskyRatio * ldiag.maxCoeff()) {
-      fail(k, "input block of the covariance is numerically singular");
+      fail(k, "the input block of the covariance is numerically singular (Cholesky diagonal ratio " +
+                  std::to_string(ldiag.minCoeff() / ldiag.maxCoeff()) + " < 1e-7)");
     }
     if (w == 0.0) continue;  // never responsible for anything: not stored
 
@@ -188,6 +189,18 @@ bool GmrModel::responsibilities(const double* x, double* h) const noexcept {
   double sum = 0.0;
   for (int k = 0; k < num_components_; ++k) sum += std::exp(logw[k] - max_logw);
   for (int k = 0; k < num_components_; ++k) h[k] = std::exp(logw[k] - max_logw) / sum;
+  return true;
+}
+
+bool GmrModel::correction(const double* x, double* y) const noexcept {
+  std::array<double, kMaxDim> query;
+  for (int i = 0; i < input_dim_; ++i) query[i] = std::clamp(x[i], input_low_[i], input_high_[i]);
+  if (!predict(query.data(), y)) {
+    std::fill(y, y + output_dim_, 0.0);
+    return false;
+  }
+  const double weight = support(x);
+  for (int o = 0; o < output_dim_; ++o) y[o] *= weight;
   return true;
 }
 

@@ -11,6 +11,7 @@
 
 #include <Eigen/LU>
 
+#include <algorithm>
 #include <cmath>
 #include <functional>
 #include <limits>
@@ -377,6 +378,33 @@ TEST(Gmr, MahalanobisAndSupportSayHowFarAQueryIsFromTheData) {
   EXPECT_LT(c.support(across), 1e-100);
   const long allocations = allocations_during([&] { EXPECT_GT(c.mahalanobis(along), 0.0); });
   EXPECT_EQ(allocations, 0);
+}
+
+// correction = predict at the query clamped into the box, times the support at the query itself.
+TEST(Gmr, CorrectionIsTheClampedAnswerWeighedBySupport) {
+  const RawModel m = random_model(5, 6, 6, 13);
+  GmrModel g;
+  configure(g, m);
+  std::mt19937 rng(14);
+  std::normal_distribution<double> n(0.0, 1.0);
+  for (int trial = 0; trial < 20; ++trial) {
+    double x[6], clamped[6], y[6], expected[6];
+    for (int i = 0; i < 6; ++i) {
+      x[i] = m.means[(trial % 5) * 12 + i] + (1.0 + trial / 4) * n(rng);
+      clamped[i] = std::clamp(x[i], g.input_low(i), g.input_high(i));
+    }
+    ASSERT_TRUE(g.predict(clamped, expected));
+    ASSERT_TRUE(g.correction(x, y));
+    for (int o = 0; o < 6; ++o) EXPECT_EQ(y[o], expected[o] * g.support(x)) << trial;
+  }
+  double far[6] = {300, 300, 300, 300, 300, 300}, y[6];
+  EXPECT_TRUE(g.correction(far, y));
+  for (double v : y) EXPECT_EQ(v, 0.0);  // clamped into the box, but fully faded out
+  const long allocations = allocations_during([&] { g.correction(far, y); });
+  EXPECT_EQ(allocations, 0);
+  double nan[6] = {0, 0, std::numeric_limits<double>::quiet_NaN(), 0, 0, 0}, z[6] = {7, 7, 7, 7, 7, 7};
+  EXPECT_FALSE(g.correction(nan, z));
+  for (double v : z) EXPECT_EQ(v, 0.0);
 }
 
 }  // namespace

@@ -1,5 +1,5 @@
 // workcell._kernels: the numeric kernels of the learning and grasping code for Python (kernels/),
-// numpy in and out. Series are (n,) or (n, d) arrays of numbers, point sets (n, d) arrays; anything
+// numpy in and out; GmrModel is the very object rt_controller evaluates its skill model with. Series are (n,) or (n, d) arrays of numbers, point sets (n, d) arrays; anything
 // else, a NaN, different dimensions or a bad parameter raise ValueError (TypeError for what is not
 // an array of numbers) naming the argument. The computation runs without the GIL, on a per-thread
 // workspace reused between calls.
@@ -9,6 +9,7 @@
 
 #include "workcell/kernels/cpd.hpp"
 #include "workcell/kernels/dtw.hpp"
+#include "workcell/kernels/gmr.hpp"
 
 #include <optional>
 #include <string>
@@ -138,11 +139,75 @@ py::array_t<double> kernel_matrix(const py::object& a, const py::object& b, doub
   return out;
 }
 
+// ---- GMR: a mixture from numpy arrays, evaluated row by row over (n, input_dim) queries.
+
+GmrModel make_gmr(const py::object& weights, const py::object& means, const py::object& covariances, int input_dim) {
+  const Array w = Array::ensure(weights), mu = Array::ensure(means), S = Array::ensure(covariances);
+  if (!w || !mu || !S) throw py::type_error("weights, means, covariances: expected arrays of numbers");
+  if (w.ndim() != 1 || mu.ndim() != 2 || S.ndim() != 3 || mu.shape(0) != w.shape(0) || S.shape(0) != w.shape(0) ||
+      S.shape(1) != mu.shape(1) || S.shape(2) != mu.shape(1)) {
+    throw py::value_error("weights, means, covariances: expected shapes (K,), (K, D), (K, D, D)");
+  }
+  const int K = static_cast<int>(w.shape(0)), D = static_cast<int>(mu.shape(1));
+  GmrModel model;
+  model.configure(K, input_dim, D - input_dim, w.data(), mu.data(), S.data());
+  return model;
+}
+
+Array queries(const GmrModel& model, const py::object& x) {
+  Array a = Array::ensure(x);
+  if (!a) throw py::type_error("x: expected an array of numbers, got " + std::string(py::str(py::type::of(x))));
+  if (a.ndim() != 2 || a.shape(1) != model.input_dim()) {
+    throw py::value_error("x: expected shape (n, " + std::to_string(model.input_dim()) + ")");
+  }
+  return a;
+}
+
+// Calls f(row) for every query row; a row f refuses (a non-finite value, or distances that
+// overflow) raises ValueError naming it.
+template <typename F>
+void each_row(const GmrModel& model, const Array& x, F&& f) {
+  const py::ssize_t n = x.shape(0);
+  const int dx = model.input_dim();
+  py::ssize_t refused = -1;
+  {
+    py::gil_scoped_release unlocked;
+    for (py::ssize_t i = 0; i < n && refused < 0; ++i) {
+      if (!f(i, x.data() + i * dx)) refused = i;
+    }
+  }
+  if (refused >= 0) {
+    throw py::value_error("x: row " + std::to_string(refused) +
+                          " is not finite, or so far from every component that its likelihoods overflow");
+  }
+}
+
+py::array_t<double> gmr_rows(const GmrModel& model, const py::object& x, int columns,
+                             bool (GmrModel::*method)(const double*, double*) const noexcept) {
+  const Array a = queries(model, x);
+  py::array_t<double> out({a.shape(0), static_cast<py::ssize_t>(columns)});
+  double* y = out.mutable_data();
+  each_row(model, a, [&](py::ssize_t i, const double* row) { return (model.*method)(row, y + i * columns); });
+  return out;
+}
+
+py::array_t<double> gmr_scalars(const GmrModel& model, const py::object& x, double (GmrModel::*method)(const double*) const noexcept) {
+  const Array a = queries(model, x);
+  py::array_t<double> out(a.shape(0));
+  double* y = out.mutable_data();
+  each_row(model, a, [&](py::ssize_t i, const double* row) {
+    y[i] = (model.*method)(row);
+    return true;
+  });
+  return out;
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_kernels, m) {
   m.doc() = "Numeric kernels of workcell's learning and grasping code (C++, kernels/): dynamic time warping "
-            "(5.1)-(5.6), coherent point drift's E-step (6.8) and Gaussian kernel matrices (6.11)-(6.12).";
+            "(5.1)-(5.6), coherent point drift's E-step (6.8), Gaussian kernel matrices (6.11)-(6.12) and Gaussian "
+            "mixture regression (5.15)-(5.17).";
   // std::invalid_argument from the kernels (it names the argument) becomes ValueError.
   py::register_exception_translator([](std::exception_ptr p) {
     try {
@@ -188,4 +253,42 @@ vector width, relative errors about 1e-6, cutoff at most 87), the sums in double
 
 K_ij = exp(-|a_i - b_j|^2 / (2 beta^2)): CPD's Gram matrix G (a = b, (6.12)) or the kernel rows
 G(z, Y) of the displacement field (6.11) at points z.)");
+
+  py::class_<GmrModel>(m, "GmrModel", R"(GmrModel(weights, means, covariances, input_dim)
+
+Gaussian mixture regression (5.15)-(5.17), rt_controller's own implementation: K weights, (K, D)
+means and (K, D, D) covariances over [inputs; outputs], the first input_dim variables the inputs;
+at most 16 components and 16 variables. ValueError naming the component for a model the
+controller would refuse. Every method takes queries x of shape (n, input_dim), finite; a row that
+cannot be evaluated raises ValueError naming it.)")
+      .def(py::init(&make_gmr), py::arg("weights"), py::arg("means"), py::arg("covariances"), py::arg("input_dim"))
+      .def_property_readonly("num_components", &GmrModel::num_components, "components with weight > 0")
+      .def_property_readonly("input_dim", &GmrModel::input_dim)
+      .def_property_readonly("output_dim", &GmrModel::output_dim)
+      .def_property_readonly_static("max_components", [](py::object) { return GmrModel::kMaxComponents; })
+      .def_property_readonly_static("max_dim", [](py::object) { return GmrModel::kMaxDim; })
+      .def("predict", [](const GmrModel& g, const py::object& x) { return gmr_rows(g, x, g.output_dim(), &GmrModel::predict); },
+           py::arg("x"), "(n, output_dim): y(x) of (5.17)")
+      .def("responsibilities",
+           [](const GmrModel& g, const py::object& x) { return gmr_rows(g, x, g.num_components(), &GmrModel::responsibilities); },
+           py::arg("x"), "(n, num_components): h_k(x), rows summing to 1")
+      .def("correction",
+           [](const GmrModel& g, const py::object& x) { return gmr_rows(g, x, g.output_dim(), &GmrModel::correction); },
+           py::arg("x"), "(n, output_dim): y at x clamped into the input box, times support(x)")
+      .def("mahalanobis", [](const GmrModel& g, const py::object& x) { return gmr_scalars(g, x, &GmrModel::mahalanobis); },
+           py::arg("x"), "(n,): the smallest Mahalanobis distance to a component's input Gaussian")
+      .def("support", [](const GmrModel& g, const py::object& x) { return gmr_scalars(g, x, &GmrModel::support); },
+           py::arg("x"), "(n,): 1 within support_radius() of a component, exp(-(d^2 - r^2) / 2) beyond")
+      .def("support_radius", &GmrModel::support_radius)
+      .def(
+          "input_box",
+          [](const GmrModel& g) {
+            py::array_t<double> low(g.input_dim()), high(g.input_dim());
+            for (int i = 0; i < g.input_dim(); ++i) {
+              low.mutable_data()[i] = g.input_low(i);
+              high.mutable_data()[i] = g.input_high(i);
+            }
+            return py::make_tuple(low, high);
+          },
+          "(low, high): per input the smallest mu - 3 sigma and the largest mu + 3 sigma");
 }

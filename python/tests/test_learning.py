@@ -459,6 +459,5 @@ def test_skill_model_bad_files_and_messages(model, tmp_path):
     m.covariances[1] = np.ones((12, 12)).tolist()
     with pytest.raises(SkillModelError, match="'peg_in_hole': component 1: covariance is not positive definite"):
         SkillModel.from_message(m)
-    too_many = GmrSkill.from_mixture(np.full(17, 1 / 17), np.zeros((17, 2)), [np.eye(2)] * 17, input_dim=1)
-    with pytest.raises(SkillModelError, match="at most 16 components"):
-        SkillModel.from_skill(too_many, name="big", frame="", variable_names=["x", "y"])
+    with pytest.raises(ValueError, match="at most 16 components"):   # the loop's own limit, refused at once
+        GmrSkill.from_mixture(np.full(17, 1 / 17), np.zeros((17, 2)), [np.eye(2)] * 17, input_dim=1)

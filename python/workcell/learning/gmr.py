@@ -1,23 +1,14 @@
 """Skill models by Gaussian mixture regression (thesis 5.3 "Data Regression", eqs. (5.14)-(5.17)).
 
-A Gaussian mixture (5.14) over z = [x; y] — the perception x (e.g. the measured wrench, or the
-pose on the plate) first, the policy y (the corrective velocity, or the pressing force) after — is
-fitted by EM with k-means initialisation (scikit-learn's GaussianMixture), and the policy for a
-perception is the conditional mean
-    h_k(x) = a_k N(x; mu_x,k, S_xx,k) / sum_j a_j N(x; mu_x,j, S_xx,j)
-    y(x)   = sum_k h_k(x) (mu_y,k + S_yx,k S_xx,k^-1 (x - mu_x,k))          (5.15)-(5.17)
-(5.17 writes the responsibility with the conditional Gaussian; like rt_controller's GmrModel and
-the GMR of the thesis's reference [14], h_k weighs each component by the likelihood of the input —
-the two evaluate the very same formula, so a model predicts the same here and in the 1 kHz loop).
+A Gaussian mixture over [perception x; policy y] is fitted here by EM (scikit-learn's
+GaussianMixture, on standardised variables); the regression — predict, responsibilities, support,
+input_box, correction — is rt_controller's own C++ GmrModel (kernels/, `workcell._kernels.GmrModel`),
+so a model answers the same here and in the 1 kHz loop, and is accepted by the same rules.
 
     skill = GmrSkill(n_components="bic").fit(X, Y)    # or n_components=8
     y = skill.predict(x)                               # (dy,) for one x, (N, dy) for N rows
 
-EM runs on standardised variables (each divided by its standard deviation) and adds reg_covar to
-the diagonal of every covariance there: a relative regularisation, the same for metres and newtons,
-that keeps covariances of nearly dependent variables invertible. Data that cannot give a Gaussian
-at all — a variable that never changes, fewer samples than components, NaN — raise ValueError
-saying so.
+See docs/learning.md ("GMR").
 """
 from __future__ import annotations
 
@@ -27,17 +18,23 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
 
-# The acceptance rules of rt_controller's GmrModel::configure (rt_controller/src/gmr.cpp), so
-# that a mixture accepted here is accepted by the controller.
-WEIGHT_SUM_TOLERANCE = 1e-6
-SYMMETRY_TOLERANCE = 1e-9   # relative to the largest |entry| of the covariance
-MIN_CHOLESKY_RATIO = 1e-7   # smallest / largest Cholesky diagonal of the input block S_xx
+from workcell import _kernels
+
+MAX_COMPONENTS = _kernels.GmrModel.max_components   # rt_controller's GmrModel::kMaxComponents
+MAX_DIM = _kernels.GmrModel.max_dim                 # input_dim + output_dim
 
 
 def validate_mixture(weights, means, covariances, input_dim: int):
-    """The mixture as float arrays (K,), (K, D), (K, D, D), checked as rt_controller checks it:
-    finite weights >= 0 summing to 1, finite means, symmetric positive-definite covariances whose
-    input block is not numerically singular. ValueError naming the component otherwise."""
+    """The mixture as float arrays (K,), (K, D), (K, D, D), checked by rt_controller's own rules
+    (GmrModel::configure): finite weights >= 0 summing to 1, finite means, symmetric
+    positive-definite covariances whose input block is not numerically singular, at most
+    MAX_COMPONENTS components over MAX_DIM variables. ValueError naming the component otherwise."""
+    w, mu, S = _mixture_arrays(weights, means, covariances, input_dim)
+    _kernels.GmrModel(w, mu, S, input_dim)
+    return w, mu, S
+
+
+def _mixture_arrays(weights, means, covariances, input_dim: int):
     w = np.asarray(weights, dtype=np.float64)
     mu = np.asarray(means, dtype=np.float64)
     S = np.asarray(covariances, dtype=np.float64)
@@ -51,31 +48,10 @@ def validate_mixture(weights, means, covariances, input_dim: int):
         raise ValueError(f"covariances: expected shape ({K}, {D}, {D}), got {S.shape}")
     if not 1 <= input_dim < D:
         raise ValueError(f"input_dim = {input_dim}: must be >= 1 and leave at least one output of the {D} variables")
-    for k in range(K):
-        if not np.isfinite(w[k]) or w[k] < 0:
-            raise ValueError(f"component {k}: weight {w[k]} is not finite and >= 0")
-        if not np.all(np.isfinite(mu[k])):
-            raise ValueError(f"component {k}: mean is not finite")
-        _check_covariance(k, S[k], input_dim)
-    if abs(w.sum() - 1.0) > WEIGHT_SUM_TOLERANCE:
-        raise ValueError(f"weights sum to {w.sum():.9g}, must be 1 within {WEIGHT_SUM_TOLERANCE}")
+    if K > MAX_COMPONENTS or D > MAX_DIM:
+        raise ValueError(f"{K} components over {D} variables: rt_controller's GMR takes at most {MAX_COMPONENTS} "
+                         f"components and {MAX_DIM} variables")
     return w, mu, S
-
-
-def _check_covariance(k: int, S: np.ndarray, input_dim: int) -> None:
-    if not np.all(np.isfinite(S)):
-        raise ValueError(f"component {k}: covariance is not finite")
-    if np.max(np.abs(S - S.T)) > SYMMETRY_TOLERANCE * np.max(np.abs(S)):
-        raise ValueError(f"component {k}: covariance is not symmetric")
-    try:
-        np.linalg.cholesky(0.5 * (S + S.T))
-    except np.linalg.LinAlgError:
-        raise ValueError(f"component {k}: covariance is not positive definite (singular or indefinite)") from None
-    L = np.linalg.cholesky(0.5 * (S + S.T)[:input_dim, :input_dim])
-    diag = np.diag(L)
-    if diag.min() < MIN_CHOLESKY_RATIO * diag.max():
-        raise ValueError(f"component {k}: the input block of the covariance is numerically singular "
-                         f"(Cholesky diagonal ratio {diag.min() / diag.max():.3g} < {MIN_CHOLESKY_RATIO})")
 
 
 def _as_rows(a, what: str, columns: int | None = None, vector_is_row: bool = False) -> np.ndarray:
@@ -181,22 +157,10 @@ class GmrSkill:
         return skill
 
     def _set_mixture(self, weights, means, covariances, input_dim: int) -> None:
-        w, mu, S = validate_mixture(weights, means, covariances, input_dim)
-        S = 0.5 * (S + np.swapaxes(S, 1, 2))
-        dx = input_dim
-        self.weights_, self.means_, self.covariances_ = w, mu, S
-        self.input_dim_, self.output_dim_ = dx, mu.shape[1] - dx
-        # What (5.17) needs per component, computed once: as rt_controller's GmrModel::configure.
-        keep = w > 0.0  # a component without weight is never responsible for anything
-        Sxx = S[keep, :dx, :dx]
-        L = np.linalg.cholesky(Sxx)
-        eye = np.broadcast_to(np.eye(dx), Sxx.shape)
-        self._l_inv = np.linalg.solve(L, eye)                                   # |L^-1 (x - mu)|^2: Mahalanobis
-        self._regression = np.swapaxes(np.linalg.solve(Sxx, S[keep, :dx, dx:]), 1, 2)  # S_yx S_xx^-1
-        self._mu_x = mu[keep, :dx]
-        self._mu_y = mu[keep, dx:]
-        log_det = 2.0 * np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)
-        self._log_coeff = np.log(w[keep]) - 0.5 * log_det - 0.5 * dx * np.log(2.0 * np.pi)
+        w, mu, S = _mixture_arrays(weights, means, covariances, input_dim)
+        self._model = _kernels.GmrModel(w, mu, S, input_dim)   # checks it as the controller does
+        self.weights_, self.means_, self.covariances_ = w, mu, 0.5 * (S + np.swapaxes(S, 1, 2))
+        self.input_dim_, self.output_dim_ = input_dim, mu.shape[1] - input_dim
 
     # ---- regression
 
@@ -206,77 +170,60 @@ class GmrSkill:
     def responsibilities(self, X) -> np.ndarray:
         """h_k(x) for each row of X: (N, K) (components with weight 0 left out), rows summing to 1."""
         X = self._check_queries(X)
-        return self._responsibilities(X - self._mu_x[None])[0]
-
-    def _responsibilities(self, diff: np.ndarray):
-        z = np.einsum("kij,nkj->nki", self._l_inv, diff)
-        log_h = self._log_coeff[None] - 0.5 * np.einsum("nki,nki->nk", z, z)
-        # log-sum-exp: far from every component each a_k N(x) underflows to 0, their ratios do not.
-        top = log_h.max(axis=1, keepdims=True)
-        if not np.all(np.isfinite(top)):
-            row = int(np.flatnonzero(~np.isfinite(top[:, 0]))[0])
-            raise ValueError(f"x: row {row} is so far from every component that its likelihoods overflow")
-        h = np.exp(log_h - top)
-        return h / h.sum(axis=1, keepdims=True), z
+        return self._model.responsibilities(X)
 
     def predict(self, X) -> np.ndarray:
         """The policy (5.17) for each perception: X (N, dx) gives (N, dy); one x (dx,) gives (dy,)."""
         single = np.ndim(X) == 1
         X = self._check_queries(X)
-        diff = X[:, None, :] - self._mu_x[None]                                  # (N, K, dx)
-        h, _ = self._responsibilities(diff)
-        conditional = self._mu_y[None] + np.einsum("kij,nkj->nki", self._regression, diff)  # (N, K, dy)
-        y = np.einsum("nk,nki->ni", h, conditional)
+        y = self._model.predict(X)
         return y[0] if single else y
 
     # ---- where the model is backed by data
 
     def support_radius(self) -> float:
         """The radius of the mixture's support in Mahalanobis distance: the ellipsoid that holds
-        99.73 % of a component in input_dim dimensions (what +-3 sigma holds in one), as
-        rt_controller's GmrModel::support_radius."""
-        from scipy.stats import chi2, norm
-        if not self.fitted():
-            raise ValueError("the skill model is not fitted: call fit() or from_mixture() first")
-        return float(np.sqrt(chi2.ppf(norm.cdf(3.0) - norm.cdf(-3.0), self.input_dim_)))
+        99.73 % of a component in input_dim dimensions (what +-3 sigma holds in one)."""
+        self._require_fitted()
+        return self._model.support_radius()
 
-    def mahalanobis(self, X) -> np.ndarray:
+    def mahalanobis(self, X):
         """The smallest Mahalanobis distance of each perception to a component's input Gaussian:
         how far it lies from the data the mixture was learned on. (N,) for X (N, dx); a float for one x."""
-        single = np.ndim(X) == 1
-        X = self._check_queries(X)
-        z = np.einsum("kij,nkj->nki", self._l_inv, X[:, None, :] - self._mu_x[None])
-        d = np.sqrt(np.einsum("nki,nki->nk", z, z).min(axis=1))
-        return float(d[0]) if single else d
+        return self._per_row("mahalanobis", X)
 
-    def support(self, X) -> np.ndarray:
+    def support(self, X):
         """How much of the policy at each perception is backed by demonstrations: 1 within
         support_radius() of some component, exp(-(d^2 - r^2) / 2) beyond. rt_controller weighs the
-        corrective twist of a wrench -> twist skill by it (the push alone acts where it is 0)."""
-        d = self.mahalanobis(X)
-        r = self.support_radius()
-        return np.where(d <= r, 1.0, np.exp(-0.5 * (np.square(d) - r * r)))
+        corrective twist of a wrench -> twist skill by it (the push alone acts where it is 0).
+        (N,) for X (N, dx); a float for one x."""
+        return self._per_row("support", X)
 
     def input_box(self) -> tuple[np.ndarray, np.ndarray]:
         """(low, high) per input: the smallest mu - 3 sigma and the largest mu + 3 sigma over the
-        weighted components, the box rt_controller clamps its queries into (GmrModel::input_low/high)."""
-        if not self.fitted():
-            raise ValueError("the skill model is not fitted: call fit() or from_mixture() first")
-        keep = self.weights_ > 0.0
-        mu = self.means_[keep, :self.input_dim_]
-        sigma = np.sqrt(np.diagonal(self.covariances_[keep], axis1=1, axis2=2)[:, :self.input_dim_])
-        return (mu - 3.0 * sigma).min(axis=0), (mu + 3.0 * sigma).max(axis=0)
+        weighted components, the box rt_controller clamps its queries into."""
+        self._require_fitted()
+        return self._model.input_box()
 
     def correction(self, X) -> np.ndarray:
         """What rt_controller applies of a wrench -> twist skill at each perception: the policy at
         the perception clamped into input_box(), weighed by support() at the perception itself.
         Shaped like predict()."""
-        low, high = self.input_box()
-        X = np.asarray(X, dtype=float)
-        weight = self.support(X)
-        return np.asarray(weight)[..., None] * self.predict(np.clip(X, low, high))
+        single = np.ndim(X) == 1
+        X = self._check_queries(X)
+        y = self._model.correction(X)
+        return y[0] if single else y
 
-    def _check_queries(self, X) -> np.ndarray:
+    def _per_row(self, method: str, X):
+        single = np.ndim(X) == 1
+        X = self._check_queries(X)
+        d = getattr(self._model, method)(X)
+        return float(d[0]) if single else d
+
+    def _require_fitted(self) -> None:
         if not self.fitted():
             raise ValueError("the skill model is not fitted: call fit() or from_mixture() first")
+
+    def _check_queries(self, X) -> np.ndarray:
+        self._require_fitted()
         return _as_rows(X, "x", columns=self.input_dim_, vector_is_row=True)

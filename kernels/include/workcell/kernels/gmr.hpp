@@ -65,6 +65,15 @@ class GmrModel {
   // so the answer fades out smoothly instead of being extrapolated; 0 for a non-finite x or no model.
   double support(const double* x) const noexcept;
 
+  // What a wrench -> twist skill applies at x (rt_controller's hybrid-force loop; GmrSkill.correction):
+  // the answer at x clamped into the input box, weighed by support(x) at x itself. The box alone
+  // is per axis: a wrench inside it can still be a combination no demonstration showed (resting on
+  // a hole's entrance face: the bottom's axial force with a wall's moments), where GMR answers with
+  // one component's regression far from its data (a correction that, integrated into the held
+  // pose, walked a peg 23-38 mm sideways); outside the demonstrated region the correction fades
+  // out. output_dim values written; false, y all zeros, where predict() fails.
+  bool correction(const double* x, double* y) const noexcept;
+
   bool configured() const { return num_components_ > 0; }
   int num_components() const { return num_components_; }  // components with weight > 0
   int input_dim() const { return input_dim_; }
