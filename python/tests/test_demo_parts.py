@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from workcell.demo import PARTS, lead_through, learning
-from workcell.demo.part import ROOT
+from workcell.paths import ROOT
 from workcell.planning.node import RequestError
 
 

@@ -38,14 +38,14 @@ def test_object_mass_follows_the_volume_and_is_clipped():
     assert execute.object_mass(tiny) == execute.MASS_RANGE[0]
 
 
-def test_trial_scene_places_the_object_mesh_with_its_truth_published(tmp_path):
+def test_trial_scene_places_the_object_mesh(tmp_path):
     placed = objects.placed_test_set(count=1, indices=[0])[1]  # pliers, index 0
     scene = execute.trial_scene(placed, tmp_path)
     doc = yaml.safe_load(scene.read_text())
     assert [c["name"] for c in doc["cameras"]] == [execute.CAMERA]
     assert doc["cameras"][0]["rate_hz"] == execute.CAMERA_RATE_HZ
     obj = doc["objects"][-1]
-    assert obj["name"] == placed.name and obj["movable"] and obj["obstacle"]
+    assert obj["name"] == placed.name and obj["movable"]
     assert (tmp_path / obj["shape"]["mesh"]).read_text().count("\no part") == len(placed.model.parts)
     np.testing.assert_allclose(obj["pose"]["position"], placed.pose[:3, 3])
     yaw = math.radians(obj["pose"]["rpy_deg"][2])
@@ -121,9 +121,10 @@ def test_a_grasp_runs_through_the_cell_to_a_verdict(taught):
     assert result.predicted == "humanoid"
     assert result.grasp and result.quality >= 0.0
     assert result.details["approach_error_mm"] < 2.0
+    assert np.linalg.norm(result.details["object_offset_mm"]) < 20.0  # where it was put, settled
     assert math.isfinite(result.lift), result.reason
     # Lifted: the verdict, and the object itself risen with the gripper by the emulator's truth
-    # (its frame's height on OBSTACLES from the closed grasp to the end of the hold).
+    # (its frame's height on SIM_TRUTH from the closed grasp to the end of the hold).
     assert result.success, result.reason
     rise = result.details["object_rise_mm"] * 1e-3
     assert rise >= execute.LIFT_HEIGHT - execute.LIFT_TOLERANCE, f"the object rose {rise * 1e3:.0f} mm"

@@ -3,6 +3,8 @@ emulator, one part per thesis chapter, ending with one table of figures.
 
     python -m workcell.demo [--only PART[,PART...]] [--quick] [--linger S] [--logs DIR] [--lcm-url URL]
 
+(the command line is workcell.cli.demo).
+
 The parts, in order (each a module of this package; `--only` takes their names):
 
 * cell         the robot model, the controller's modes and safety, F/T identification (ch. 2-3)
@@ -16,16 +18,10 @@ Every part runs its processes on the demo's LCM URL and writes into one run fold
 its figures, and leaves out the parts that cannot be made quick. The exit code is 0 only when
 every row of every part that ran met its figure.
 """
-import argparse
-import datetime
-import os
-import sys
 import time
-from pathlib import Path
 
-from workcell.bus import DEFAULT_LCM_URL
 from workcell.demo import cell, grasping, lead_through, learning, planning
-from workcell.demo.part import ROOT, Context, Part
+from workcell.demo.part import Context, Part
 
 PARTS = [
     Part("cell", "ch. 2-3: model, controller modes, safety, F/T identification", cell.run,
@@ -90,23 +86,3 @@ def report(done, ctx):
     total = sum(seconds for _, _, seconds in done)
     print(f"\nall steps met their figures ({total:.0f} s)" if not failed else f"\nFAILED: {', '.join(failed)}")
     return 0 if not failed else 1
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--only", metavar="PART[,PART]", help=f"run only these parts ({', '.join(PART_NAMES)})")
-    parser.add_argument("--quick", action="store_true", help="the fastest subset: each part at its smallest size")
-    parser.add_argument("--lcm-url", default=os.environ.get("LCM_DEFAULT_URL") or DEFAULT_LCM_URL,
-                        help="LCM URL (default: $LCM_DEFAULT_URL, else %(default)s)")
-    parser.add_argument("--linger", type=float, default=0.0, metavar="S",
-                        help="keep the first cell running S more seconds at the end, to watch it in lcm-spy")
-    parser.add_argument("--logs", metavar="DIR", help="folder for the run's folder (default: logs/)")
-    args = parser.parse_args(argv)
-    try:
-        parts = select(args.only, args.quick)
-    except ValueError as e:
-        parser.error(str(e))
-    run_dir = Path(args.logs or ROOT / "logs") / f"demo-{datetime.datetime.now():%Y%m%d-%H%M%S}"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    ctx = Context(args.lcm_url, run_dir, quick=args.quick, linger=args.linger)
-    return report(run(parts, ctx), ctx)

@@ -1,5 +1,5 @@
 import sys
 
-from workcell.demo import main
+from workcell.cli.demo import main
 
 sys.exit(main())

@@ -5,8 +5,8 @@ lcm-logger recording everything. Run alone against any running cell (lockstep or
 
     .venv/bin/python -m workcell.demo.scenario --results results.json [--lcm-url URL]
 
-It waits on the node clock, which follows SIM_CLOCK, so in lockstep every figure is the same on
-every run. Each step is one row (step, measured, goal, ok) in the JSON results file; the exit code
+It commands the cell through workcell.cell's clients and waits on the controller's time (simulated
+in lockstep), so in lockstep every figure is the same on every run. Each step is one row (step, measured, goal, ok) in the JSON results file; the exit code
 is 0 only when every step met its goal. With --linger S the cell is held S more seconds at the end,
 time to look at it in lcm-spy.
 """
@@ -18,66 +18,40 @@ import sys
 
 import numpy as np
 
-import workcell
 from workcell import _core, lcmtypes
+from workcell.bus import default_url
+from workcell.cell import CMD, STATUS, CellError, ControllerClient, GripperClient
 from workcell.demo.cell import plan_straight_tool_path
 from workcell.demo.part import write_rows
 from workcell.node import Node, add_node_arguments
+from workcell.trials.payload import ft_calibrate_binary
 
-CMD = lcmtypes.controller_command_t
-STATUS = lcmtypes.controller_status_t
 TOOL_MASS_KG = 0.57  # gripper, handle and fingers beyond the F/T sensor (model/lrmate200id7l.urdf)
 GRAVITY = 9.81
 
 
-class Cell:
-    """What the scenario sees of the cell: the latest messages, and commands it sends."""
+class Scenario:
+    """What the scenario sees of the cell: its node and the clients of the controller and the gripper."""
 
     def __init__(self, node):
         self.node = node
-        self.status = None
-        self.statuses = []
-        self.gripper = None
-        self.seq = 0
-        node.subscribe("CONTROLLER_STATUS", STATUS, self._on_status)
-        node.subscribe("GRIPPER_STATUS", lcmtypes.gripper_status_t, lambda m: setattr(self, "gripper", m))
-
-    def _on_status(self, msg):
-        self.status = msg
-        self.statuses.append(msg)
+        self.controller = ControllerClient(node, keep_statuses=True)
+        self.gripper = GripperClient(node, self.controller.waiting)
 
     def record_wrenches(self, seconds):
         """The F/T readings of the next `seconds` (subscribed only meanwhile: at 1 kHz, and several
         times faster in lockstep, decoding them all the time would starve the logger of CPU)."""
         wrenches = []
         sub = self.node.subscribe("FT_WRENCH", lcmtypes.wrench_t, wrenches.append)
-        self.wait(seconds)
+        self.controller.wait_sim(seconds)
         self.node.unsubscribe(sub)
         return wrenches
 
-    def wait(self, seconds):
-        self.node.sleep(seconds)
-
-    def wait_until(self, predicate, seconds):
-        return self.node.spin(until=predicate, timeout=seconds)
-
-    def command(self, mode, **fields):
-        """Send a controller command; True once the controller has taken it, False if refused."""
-        c = CMD()
-        self.seq += 1
-        c.seq, c.mode, c.speed_scale = self.seq, mode, fields.pop("speed_scale", 1.0)
-        for key, value in fields.items():
-            setattr(c, key, value)
-        c.num_joints = len(c.joint_target)
-        self.node.publish("CONTROLLER_COMMAND", c)
-        self.wait_until(lambda: self.status and c.seq in (self.status.command_seq, self.status.rejected_seq), 5.0)
-        return bool(self.status and self.status.command_seq == c.seq)
-
     def q(self):
-        return np.array(self.status.joint_position)
+        return self.controller.joints()
 
     def tcp(self):
-        return np.array(self.status.tcp_pose.position)
+        return self.controller.tcp_position()
 
 
 def _trajectory(robot, t, path, qd):
@@ -92,28 +66,34 @@ def _trajectory(robot, t, path, qd):
 
 def run_steps(cell, lcm_url):
     """The scenario; yields (step, measured, goal, ok) rows as it goes."""
-    up = cell.wait_until(lambda: cell.status is not None and cell.status.state != STATUS.STATE_STOPPED, 30.0)
+    controller = cell.controller
+    try:
+        controller.wait(lambda: controller.status is not None and controller.status.state != STATUS.STATE_STOPPED,
+                        "CONTROLLER_STATUS with the servo on", 30.0)
+        up = True
+    except CellError:
+        up = False
     yield ("cell up: controller status, servo on", "yes" if up else "no", "yes", up)
     if not up:
         return
 
-    cell.wait(1.0)  # brakes released, settled
+    controller.wait_sim(1.0)  # brakes released, settled
     p0 = cell.tcp()
-    cell.wait(2.0)
+    controller.wait_sim(2.0)
     drift = np.linalg.norm(cell.tcp() - p0)
     yield ("hold: TCP drift over 2 s (mm)", f"{drift * 1e3:.3f}", "< 0.1", drift < 1e-4)
 
     robot = _core.Robot()
     t, path, qd = plan_straight_tool_path(robot)
-    cell.command(CMD.MODE_JOINT_TARGET, joint_target=list(path[0]))
-    cell.wait_until(lambda: cell.status.state == STATUS.STATE_DONE, 10.0)
+    ack = controller.command(CMD.MODE_JOINT_TARGET, joint_target=list(path[0]))
+    controller.run_to_done(ack, 10.0)
     start_error = float(np.max(np.abs(cell.q() - path[0])))
     yield ("joint target: at the path's start (mrad)", f"{start_error * 1e3:.2f}", "< 2", start_error < 2e-3)
 
-    first = len(cell.statuses)
-    cell.command(CMD.MODE_JOINT_TRAJECTORY, trajectory=_trajectory(robot, t, path, qd))
-    cell.wait(t[-1] + 0.5)
-    moving = [s for s in cell.statuses[first:] if s.command_seq == cell.seq]
+    first = len(controller.statuses)
+    ack = controller.command(CMD.MODE_JOINT_TRAJECTORY, trajectory=_trajectory(robot, t, path, qd))
+    controller.wait_sim(t[-1] + 0.5)
+    moving = [s for s in controller.statuses[first:] if s.command_seq == ack.seq]
     tracking = max((float(np.max(np.abs(np.array(s.joint_position) - np.array(s.joint_reference)))) for s in moving),
                    default=math.inf)
     yield ("trajectory: tracking error, 0.5 m tool line (mrad)", f"{tracking * 1e3:.2f}", "< 5", tracking < 5e-3)
@@ -125,19 +105,18 @@ def run_steps(cell, lcm_url):
     force = float(np.mean([np.linalg.norm(w.force) for w in wrenches])) if wrenches else 0.0
     yield ("F/T sensor: the tool's weight (N)", f"{force:.2f}", f"{weight:.2f} +- 0.3", abs(force - weight) < 0.3)
 
-    home = lcmtypes.gripper_command_t()
-    home.seq, home.action = 1, lcmtypes.gripper_command_t.ACTION_HOME
-    cell.node.publish("GRIPPER_COMMAND", home)
-    cell.wait_until(lambda: cell.gripper is not None and cell.gripper.homed and not cell.gripper.moving, 5.0)
-    width = cell.gripper.width if cell.gripper else 0.0
+    try:
+        width = cell.gripper.home().width
+    except CellError:
+        width = cell.gripper.status.width if cell.gripper.status else 0.0
     yield ("gripper: homed, fully open (mm)", f"{width * 1e3:.1f}", "48.0", abs(width - 0.048) < 1e-3)
 
     q = cell.q()
-    taken = cell.command(CMD.MODE_JOINT_TARGET, joint_target=[0.0, math.nan, 0.0, 0.0, 0.0, 0.0])
-    cell.wait(0.5)
-    refused = not taken and "non-finite" in cell.status.rejection
+    ack = controller.command(CMD.MODE_JOINT_TARGET, joint_target=[0.0, math.nan, 0.0, 0.0, 0.0, 0.0])
+    controller.wait_sim(0.5)
+    refused = not ack.taken and "non-finite" in ack.rejection
     still = float(np.max(np.abs(cell.q() - q)))
-    yield ("safety: NaN command refused, robot holds", f"'{cell.status.rejection[:28]}'", "refused, < 1 mrad",
+    yield ("safety: NaN command refused, robot holds", f"'{ack.rejection[:28]}'", "refused, < 1 mrad",
            refused and still < 1e-3)
 
     yield _identify_payload(cell, lcm_url)
@@ -145,11 +124,10 @@ def run_steps(cell, lcm_url):
 
 def _identify_payload(cell, lcm_url):
     """F/T identification (3.15)-(3.20) through the running controller: ft_calibrate moves the wrist."""
-    tool = os.path.join(workcell.BUILD_DIR, "rt_controller", "ft_calibrate")
     out_file = os.path.join(os.environ.get("WORKCELL_DEMO_DIR", "."), "payload.yaml")
     # The calibration sends its own commands; the node stays out of the way but keeps its clock.
-    proc = subprocess.Popen([tool, "--output", out_file, "--lcm-url", lcm_url, "--settle", "0.5", "--average", "0.3"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen([ft_calibrate_binary(), "--output", out_file, "--lcm-url", lcm_url, "--settle", "0.5",
+                             "--average", "0.3"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     while proc.poll() is None and not cell.node.stop_requested:
         cell.node.spin_once(0.05)
     if proc.poll() is None:
@@ -170,10 +148,10 @@ def main(argv=None):
     parser.add_argument("--linger", type=float, default=0.0, metavar="S",
                         help="hold the cell S more seconds at the end (to watch it in lcm-spy)")
     args = parser.parse_args(argv)
-    lcm_url = args.lcm_url or os.environ.get("LCM_DEFAULT_URL") or "udpm://239.255.76.67:7667?ttl=0"
+    lcm_url = args.lcm_url or default_url()
     rows = []
     with Node(args.name, lcm_url) as node:
-        cell = Cell(node)
+        cell = Scenario(node)
         for row in run_steps(cell, lcm_url):
             rows.append(row)
             print(f"{row[0]}: {row[1]} (goal {row[2]}) {'ok' if row[3] else 'NOT MET'}", flush=True)
@@ -182,7 +160,7 @@ def main(argv=None):
                 break
         if args.linger > 0 and not node.stop_requested:
             print(f"holding the cell {args.linger:.0f} s: tools/workcell spy --lcm-url '{lcm_url}'", flush=True)
-            node.sleep(args.linger)
+            cell.controller.wait_sim(args.linger)
     return 0 if rows and all(r[3] for r in rows) else 1
 
 

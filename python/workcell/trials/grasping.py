@@ -4,9 +4,9 @@ One trial per test object, the whole chain of Fig. 6.4 on the bus:
 
 1. **Scene.** A copy of grasping_table_empty.yaml (robot at home, table, the stereo camera) with
    the object's OBJ mesh (written by workcell.grasping.objects, one convex part per `o` group, so
-   sim_bridge collides it part by part) lying on the table at its test-set pose. The object is
-   flagged `obstacle: true`: sim_bridge then publishes its true pose on OBSTACLES, the ground truth
-   the success criterion reads (rt_controller uses OBSTACLES only in lead-through).
+   sim_bridge collides it part by part) lying on the table at its test-set pose. Its true pose
+   comes on SIM_TRUTH, the emulator's ground truth the success criterion reads (no process of
+   the cell under test listens to it).
 2. **Perception.** launch/cell_grasping.yaml: sim_bridge (lockstep) renders the stereo cloud;
    perception_pcl removes the empty workspace's background snapshot (taken once per run by
    launch/grasping_perception.yaml's snapshot, `take_background`), down-samples, clusters and
@@ -133,7 +133,7 @@ def trial_scene(placed: objects.PlacedObject, workdir: Path, camera=CAMERA) -> P
     variant.add_object(placed.name, {"mesh": mesh.name},
                        {"position": [float(x) for x in p], "rpy_deg": [0.0, 0.0, yaw]},
                        movable=True, mass=object_mass(placed.model), friction=OBJECT_FRICTION,
-                       color=[0.85, 0.35, 0.2], obstacle=True)
+                       color=[0.85, 0.35, 0.2])
     return variant.write(workdir / "scene.yaml")
 
 
@@ -171,8 +171,7 @@ def take_background(workdir: Path, camera=CAMERA, timeout_s=120.0) -> Path:
 
 class GraspCell:
     """launch/cell_grasping.yaml on a private bus (workcell.cell.LockstepCell): the controller,
-    the gripper, the object clouds and the objects' true poses (OBSTACLES: the scene's obstacle
-    objects, published by the emulator as ground truth)."""
+    the gripper, the object clouds and the objects' true poses (SIM_TRUTH, in base_link)."""
 
     def __init__(self, scene_file: Path, background: Path, workdir: Path, seed: int = 1, camera=CAMERA):
         self.workdir = Path(workdir)
@@ -184,7 +183,8 @@ class GraspCell:
         self.truth_first = {}
         node = self.cell.node
         node.subscribe("OBJECT_CLOUDS", lcmtypes.object_cloud_list_t, self._on_clouds)
-        node.subscribe("OBSTACLES", lcmtypes.obstacle_list_t, self._on_obstacles)
+        self._world_to_base = np.linalg.inv(scene.load(scene_file).robot.base_pose)
+        node.subscribe("SIM_TRUTH", lcmtypes.sim_truth_t, self._on_truth)
 
     def __enter__(self):
         return self
@@ -197,11 +197,12 @@ class GraspCell:
         if msg.num_objects > 0:
             self.object_clouds = msg
 
-    def _on_obstacles(self, msg):
-        for o in msg.obstacles:
-            T = pose_matrix(o.pose)
-            self.truth[o.id] = (msg.utime, T)
-            self.truth_first.setdefault(o.id, T)
+    def _on_truth(self, msg):
+        for body in msg.bodies:
+            if body.movable:
+                T = self._world_to_base @ pose_matrix(body.pose)
+                self.truth[body.name] = (msg.utime, T)
+                self.truth_first.setdefault(body.name, T)
 
     @property
     def sim_time(self):
@@ -364,8 +365,7 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: GraspResult, figure
     cloud = perceived_cloud(cell)
     out.points = len(cloud)
     np.savetxt(cell.workdir / "cloud.xyz", cloud, fmt="%.6f", header="the perceived object cloud, base_link, m")
-    lo, hi = placed.model.bounds()
-    expected = placed.pose[:3, :3] @ ((lo + hi) / 2) + placed.pose[:3, 3]
+    expected = placed.pose[:3, 3]
     seen = _object_pose(cell, placed.name)
     out.details["object_offset_mm"] = np.round((seen[:3, 3] - expected) * 1e3, 2).tolist()
     cell.grip(objects.GRIPPER_MAX_WIDTH, action=GRIPPER.ACTION_HOME)
@@ -445,7 +445,7 @@ def grasp_slip(rel0, rel1):
 
 
 def _object_pose(cell: GraspCell, name):
-    """The object's true pose (its bounding box's, from OBSTACLES at 10 Hz) published from now on."""
+    """The object's true pose (its frame in base_link, from SIM_TRUTH at 10 Hz) published from now on."""
     now = cell.controller.utime
-    cell.wait(lambda: name in cell.truth and cell.truth[name][0] >= now, f"the true pose of {name} on OBSTACLES")
+    cell.wait(lambda: name in cell.truth and cell.truth[name][0] >= now, f"the true pose of {name} on SIM_TRUTH")
     return cell.truth[name][1]
