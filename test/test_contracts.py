@@ -14,7 +14,6 @@ import workcell
 from workcell.bus import private_url
 from workcell import lcmtypes
 
-URL = "udpm://239.255.76.67:7667?ttl=0"
 ENV = dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR)
 
 
@@ -41,11 +40,12 @@ def test_demo_refuses_an_unknown_part():
 
 def test_status_from_another_process_decodes_and_bad_packets_are_refused():
     channel = "TEST_DSA_STATUS_" + uuid.uuid4().hex[:8]
+    url = private_url()
     publisher = textwrap.dedent(f"""
         import time, lcm
         import workcell
         from workcell import lcmtypes
-        bus = lcm.LCM("{URL}")
+        bus = lcm.LCM("{url}")
         for seq in range(20):
             s = lcmtypes.dsa_status_t()
             s.utime, s.seq = int(time.time() * 1e6), seq
@@ -54,7 +54,7 @@ def test_status_from_another_process_decodes_and_bad_packets_are_refused():
             bus.publish("{channel}", lcmtypes.wrench_t().encode())  # a foreign type
             time.sleep(0.01)
     """)
-    bus = lcm.LCM(URL)
+    bus = lcm.LCM(url)
     good, refused = [], []
 
     def handle(_, data):

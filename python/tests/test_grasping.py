@@ -605,8 +605,13 @@ def test_transfer_command_prints_json(capsys):
     assert transfer_module.main(["--count", "1", "--json"]) == 0
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(last["per_category"]) == set(objects.CATEGORIES) and last["cpd_ms_mean"] > 0
-    for row in last["per_category"].values():
-        assert row["objects"] == 1 and 0.0 <= row["good_fraction"] <= 1.0
+    # One object per category of the seeded test set: every transferred grasp had a positive isotropy
+    # index, centres within 4.6 mm (median), grasp axes within 8.6 degrees; the floors leave margin.
+    for category, row in last["per_category"].items():
+        assert row["objects"] == 1 and row["without_good_grasp"] == 0, category
+        assert row["good_fraction"] >= 0.75, (category, row)
+        assert row["position_error_mm_median"] < 8.0 and row["axis_error_deg_median"] < 15.0, (category, row)
+        assert row["approach_error_deg_median"] < 8.0, (category, row)
 
 
 def test_classify_command_prints_json(capsys):

@@ -11,14 +11,16 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 import zipfile
 from pathlib import Path
 
 import lcm
+import numpy as np
 import pytest
 
 import workcell
-from workcell import bus, doctor, lcm_tools, lcmtypes
+from workcell import bus, doctor, lcm_tools, lcmtypes, logfile
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"
@@ -200,6 +202,14 @@ def known_message(i):
     return channel, msg
 
 
+def logged_count(path, channels):
+    """Complete events on `channels` in a log lcm-logger is still writing (its last one may be cut)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", logfile.LogTruncatedWarning)
+        with logfile.EventReader(path) as reader:
+            return sum(1 for _ in reader.events(lambda channel: channel in channels))
+
+
 @pytest.fixture(scope="module")
 def recorded_log(tmp_path_factory):
     """A log written by `log` (a subprocess, stopped with SIGINT) while 50 known messages went out."""
@@ -224,7 +234,13 @@ def recorded_log(tmp_path_factory):
         if i % 10 == 0:
             bus.publish(NOT_LOGGED, b"outside --channels")
         time.sleep(0.002)
-    time.sleep(0.4)
+    # Stop the logger once the file holds every message sent (or the deadline says some were lost).
+    deadline = time.monotonic() + 20
+    while logged_count(path, LOGGED_CHANNELS) < KNOWN_COUNT:
+        assert logger.poll() is None, logger.stderr.read()
+        if time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
     logger.send_signal(signal.SIGINT)
     _, err = logger.communicate(timeout=20)
     assert logger.returncode == 0, err
@@ -254,6 +270,39 @@ def test_replay_honours_the_channel_filter(recorded_log):
     path, sent = recorded_log
     received = replay_into(path, "--channels", "FT_WRENCH", "--speed", "3")
     assert received == [m for m in sent if m[0] == "FT_WRENCH"]
+
+
+def pacing_slope(log_s, wall_s):
+    """Wall seconds per log second: the median slope between events half the log apart (a late
+    event moves two of these slopes, a late start none)."""
+    half = len(log_s) // 2
+    return float(np.median((wall_s[half:] - wall_s[:len(wall_s) - half]) / (log_s[half:] - log_s[:len(log_s) - half])))
+
+
+def test_replay_keeps_the_logs_pace_at_each_speed(tmp_path):
+    """lcm-logplayer through `replay`: the events arrive spread as the log's timestamps say, divided by
+    --speed; judged by slopes between events half the log apart, which a loaded host barely moves."""
+    path = tmp_path / "paced.lcmlog"
+    log = lcm.EventLog(str(path), "w")
+    log_s = np.arange(25) * 0.04  # 25 events over 0.96 s
+    for i, t in enumerate(log_s):
+        log.write_event(1_000_000 + int(t * 1e6), "PACE", b"%d" % i)
+    log.close()
+    slopes = {}
+    for speed in (1, 4):
+        url = private_url()
+        arrivals = {}
+        recorder = Recorder(url, "PACE")
+        recorder.bus.subscribe("PACE", lambda _, data: arrivals.setdefault(int(data), time.monotonic()))
+        player = tool("replay", str(path), "--lcm-url", url, "--speed", str(speed))
+        pump([recorder], while_running=player)
+        _, err = player.communicate(timeout=10)
+        assert player.returncode == 0, err
+        assert len(arrivals) >= 20, f"speed {speed}: {len(arrivals)} of 25 events arrived"
+        index = np.array(sorted(arrivals))
+        slopes[speed] = pacing_slope(log_s[index], np.array([arrivals[i] for i in index]))
+    assert 0.8 < slopes[1] < 1.25, slopes
+    assert 0.8 < 4 * slopes[4] < 1.25, slopes
 
 
 HANDLER_MODULE = '''
@@ -319,14 +368,20 @@ def test_replay_refuses_what_is_not_a_log(tmp_path, capsys, content, words):
     assert words in capsys.readouterr().err
 
 
-def test_replay_refuses_an_unreadable_log(tmp_path, capsys):
-    path = tmp_path / "locked.lcmlog"
-    path.write_bytes(lcm_tools.LOG_SYNC_WORD + b"\0" * 40)
-    path.chmod(0)
-    if os.access(path, os.R_OK):
-        pytest.skip("running as root: file permissions do not stop reads")
-    assert main(["replay", str(path)]) == 1
-    assert "cannot read" in capsys.readouterr().err
+def test_replay_and_log_refuse_paths_no_user_can_use(tmp_path, capsys):
+    """A folder as the log, a log below a file, a log folder below a file: refused for root too."""
+    plain = tmp_path / "plain.lcmlog"
+    plain.write_bytes(lcm_tools.LOG_SYNC_WORD + b"\0" * 40)
+    assert main(["replay", str(tmp_path)]) == 1
+    assert f"{tmp_path} is not a file" in capsys.readouterr().err
+    assert main(["replay", str(plain / "inner.lcmlog")]) == 1
+    assert "no such log file" in capsys.readouterr().err
+    assert main(["log", "--dir", str(plain / "logs"), "--lcm-url", private_url()]) == 1
+    assert f"cannot create the log folder {plain / 'logs'}: Not a directory" in capsys.readouterr().err
+    if os.geteuid() != 0:  # file permissions stop reads for any user but root
+        plain.chmod(0)
+        assert main(["replay", str(plain)]) == 1
+        assert "cannot read" in capsys.readouterr().err
 
 
 def test_option_errors_are_plain_messages(tmp_path, capsys):

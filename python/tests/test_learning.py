@@ -89,7 +89,6 @@ def test_dtw_of_one_dimensional_series_and_a_time_warp():
 
 def test_dtw_agrees_with_dtaidistance(rng):
     # a pinned reference (requirements.lock): missing, it fails the run
-    import dtaidistance
     from dtaidistance import dtw, dtw_ndim
     a, b = np.cumsum(rng.normal(size=300)), np.cumsum(rng.normal(size=260))
     # Thesis cost (5.1): dtaidistance's inner_dist="euclidean" sums |a_i - b_j| (no square root).
@@ -106,7 +105,10 @@ def test_dtw_agrees_with_dtaidistance(rng):
         dtw_ndim.distance_fast(A[:180], B, window=31, inner_dist="euclidean"), rel=1e-12)
     assert math.sqrt(_kernels.dtw_cost(A, B, local_cost="squared_euclidean")) == pytest.approx(
         dtw_ndim.distance_fast(A, B), rel=1e-12)
-    assert dtaidistance.__version__
+    # The warping path too (its default local cost, squared; no ties in continuous random walks).
+    cost, path = _kernels.dtw(a, b, local_cost="squared_euclidean")
+    assert np.array_equal(path, np.array(dtw.warping_path(a, b)))
+    assert math.sqrt(cost) == pytest.approx(dtw.distance(a, b), rel=1e-12)
 
 
 @pytest.mark.parametrize("call, message", [
@@ -424,10 +426,12 @@ def test_skill_model_bad_files_and_messages(model, tmp_path):
         "yaml": (text + "\n  - [unbalanced", r":\d+: malformed YAML"),
         "ragged": (text.replace("weights: [", "weights: [[1.0], "),
                    f":{line_of('weights')}: field 'weights': not a regular array"),
-        "names": (text.replace("fx, ", ""), f":{line_of('variable_names')}: field 'variable_names': expected 12 non-empty"),
+        "names": (text.replace("fx, ", ""),
+                  f":{line_of('variable_names')}: field 'variable_names': expected 12 non-empty"),
         "misspelt": (text.replace("utime:", "u_time:"), r":2: field 'utime': missing"),
         "extra": (text + "gains: 3\n", f":{len(lines) + 1}: field 'gains': unknown field"),
-        "output_dim": (text.replace("output_dim: 6", "output_dim: 5"), f":{line_of('output_dim')}: field 'output_dim': 5"),
+        "output_dim": (text.replace("output_dim: 6", "output_dim: 5"),
+                       f":{line_of('output_dim')}: field 'output_dim': 5"),
         "mixture": (text.replace("weights: [", "weights: [0.5, "),
                     f":{line_of('means')}: field 'means': expected 5 rows \\(one per component\\)"),
         "covariance": (text.replace("covariances:\n- - [", "covariances:\n- - [-"),

@@ -4,6 +4,7 @@ and CSV, a truncated tail, garbage between events, undecodable events, replay an
 import csv
 import subprocess
 import sys
+import time
 import warnings
 
 import lcm
@@ -252,13 +253,32 @@ def test_replay_to_python_passes_the_log_time_when_asked(log_path):
     assert others == [("FT_WRENCH", START_UTIME + 10_000 * i + 500) for i in range(20)]
 
 
-def test_replay_counts_undecodable_events_and_paces_with_speed(tmp_path):
+def test_replay_counts_undecodable_events(tmp_path):
     path = write_log(tmp_path / "r.lcm", n=3,
                      extra=[(START_UTIME + 30_000, "FT_WRENCH", b"\x01\x02")])
     result = logfile.replay_to_python(path, {"FT_WRENCH": lambda msg: None}, speed=100.0)
     assert result.handled == {"FT_WRENCH": 3} and result.refused == {"FT_WRENCH": 1}
     with pytest.raises(ValueError, match="speed"):
         logfile.replay_to_python(path, {}, speed=0)
+
+
+def test_replay_keeps_the_logs_pace_at_each_speed(tmp_path):
+    """Handler calls spread as the log's timestamps say, divided by the speed; judged by the median
+    slope between events half the log apart, which a late call or a late start barely moves."""
+    path = tmp_path / "paced.lcm"
+    log = lcm.EventLog(str(path), "w")
+    log_s = np.arange(26) * 0.04  # 26 events over 1 s
+    for i, t in enumerate(log_s):
+        log.write_event(START_UTIME + int(t * 1e6), "FT_WRENCH", wrench(i).encode())
+    log.close()
+    half = len(log_s) // 2
+    for speed in (1.0, 4.0):
+        calls = []
+        logfile.replay_to_python(path, {"FT_WRENCH": lambda msg: calls.append(time.monotonic())}, speed=speed)
+        wall = np.array(calls)
+        assert len(wall) == len(log_s)
+        slope = np.median((wall[half:] - wall[:-half]) / (log_s[half:] - log_s[:-half]))
+        assert 0.8 < slope * speed < 1.25, (speed, slope)
 
 
 def run_cli(*args):
