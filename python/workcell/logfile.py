@@ -139,7 +139,9 @@ class EventReader:
             start = pos + _HEADER.size
             end = start + channel_len + data_len
             if end > size:
-                self._cut(pos, "needs %d bytes, %d left" % (end - pos, size - pos))
+                name = (bytes(buf[start:start + channel_len]).decode("utf-8", "replace")
+                        if start + channel_len <= size else "a channel whose name is cut")
+                self._cut(pos, "event %d on %s needs %d bytes, %d left" % (eventnum, name, end - pos, size - pos))
                 return
             channel = bytes(buf[start:start + channel_len]).decode("utf-8", "replace")
             self.channel_counts[channel] += 1
@@ -423,6 +425,228 @@ def read_channel(path, channel, msg_cls=None):
     return LogChannel(path=os.fspath(path), channel=channel, msg_cls=cls, messages=messages,
                       utime=utime, times=(utime - start) * 1e-6, log_start_utime=start,
                       refused=refused, refusals=refusals, truncated_offset=truncated_offset)
+
+
+# ---- many messages as columns ------------------------------------------------------------------
+
+# LCM encodes every primitive big-endian at its natural size; booleans as one byte.
+_WIRE_DTYPES = {"int8_t": ">i1", "int16_t": ">i2", "int32_t": ">i4", "int64_t": ">i8", "float": ">f4",
+                "double": ">f8", "boolean": "?", "byte": "u1"}
+
+
+class _Overrun(ValueError):
+    """An encoded message that ends before its layout does."""
+
+
+@dataclasses.dataclass
+class _Layout:
+    """Where the fields of one encoded message sit: {dotted name: (byte offset, wire dtype,
+    shape)}, and the (offset, width) of every length the offsets depend on (string lengths,
+    variable array sizes): a message whose bytes agree there, and in size, has the same layout."""
+    size: int
+    leaves: dict
+    anchors: list
+
+
+def _walk(cls, data, offset, prefix, layout):
+    """Lay out one encoded `cls` from `offset` by its generated description (__slots__,
+    __typenames__, __dimensions__); returns the offset after it."""
+    sizes = {}                                       # integer fields that size arrays
+    sized_by = {d for dims in cls.__dimensions__ if dims for d in dims if isinstance(d, str)}
+    for name, typename, dims in zip(cls.__slots__, cls.__typenames__, cls.__dimensions__):
+        shape = tuple(sizes[d] if isinstance(d, str) else int(d) for d in (dims or ()))
+        count = int(np.prod(shape, dtype=np.int64))
+        key = prefix + name
+        if typename == "string":
+            for element in np.ndindex(*shape):
+                if offset + 4 > len(data):
+                    raise _Overrun(f"the message ends inside the length of {key}")
+                length = int.from_bytes(data[offset:offset + 4], "big")
+                layout.anchors.append((offset, 4))
+                if length < 1 or offset + 4 + length > len(data):
+                    raise _Overrun(f"{key}: a string of {length} bytes does not fit the message")
+                if not shape:
+                    layout.leaves[key] = (offset + 4, "S%d" % (length - 1), ())
+                offset += 4 + length
+            continue
+        nested = _nested_class(typename)
+        if nested is not None:
+            for element in np.ndindex(*shape):
+                index = "".join("[%d]" % i for i in element)
+                offset = _walk(nested, data, offset, "%s%s." % (key, index), layout)
+            continue
+        dtype = np.dtype(_WIRE_DTYPES[typename])
+        width = dtype.itemsize * count
+        if offset + width > len(data):
+            raise _Overrun(f"the message ends inside {key}")
+        layout.leaves[key] = (offset, _WIRE_DTYPES[typename], shape)
+        if name in sized_by:
+            value = int(np.frombuffer(data, dtype, 1, offset)[0])
+            if value < 0:
+                raise _Overrun(f"{key} = {value}: a negative array size")
+            sizes[name] = value
+            layout.anchors.append((offset, width))
+        offset += width
+    return offset
+
+
+def _layout_of(cls, data):
+    layout = _Layout(len(data), {}, [])
+    end = _walk(cls, data, 8, "", layout)          # after the 8-byte fingerprint
+    if end != len(data):
+        raise _Overrun(f"{len(data) - end} bytes follow the message")
+    return layout
+
+
+_INDEXED = re.compile(r"^(.*?)((?:\[\d+\])+)$")
+
+
+def _leaf_of(layout, field):
+    """(offset, wire dtype, shape, index into the shape) of a field name; KeyError if none."""
+    if field in layout.leaves:
+        return layout.leaves[field] + ((),)
+    match = _INDEXED.match(field)
+    if match and match.group(1) in layout.leaves:
+        offset, dtype, shape = layout.leaves[match.group(1)]
+        index = tuple(int(i) for i in re.findall(r"\[(\d+)\]", match.group(2)))
+        if len(index) <= len(shape) and all(i < n for i, n in zip(index, shape)):
+            return offset, dtype, shape, index
+        raise KeyError("%s: index out of range (the field has shape %s in this message)" % (field, shape))
+    raise KeyError(field)
+
+
+def _column(raw, leaf):
+    """One field of every row of `raw` (rows: messages of one layout) in native byte order."""
+    offset, dtype, shape, index = leaf
+    dtype = np.dtype(dtype)
+    if dtype.kind == "S" and dtype.itemsize == 0:
+        return np.full(len(raw), "")
+    width = dtype.itemsize * int(np.prod(shape, dtype=np.int64))
+    values = np.ascontiguousarray(raw[:, offset:offset + width]).view(dtype).reshape((len(raw),) + shape)
+    if index:
+        values = values[(slice(None),) + index]
+    if dtype.kind == "S":       # few distinct texts (a frame, a body name): decode each once
+        texts, inverse = np.unique(values, return_inverse=True)
+        return np.char.decode(texts, "utf-8", "replace")[inverse.reshape(values.shape)]
+    return values.astype(dtype.newbyteorder("="))
+
+
+def _where(path, channel, event):
+    return "%s: event %d (byte %d) on %s" % (path, event.eventnum, event.offset, channel)
+
+
+def _columns_of(path, channel, events, cls, fields):
+    """The columns of one channel's events, all of type `cls`; LogError naming the event for a
+    message of another type, one that does not decode, or a field of different shapes."""
+    fingerprint = cls._get_packed_fingerprint()
+    for event in events:
+        if event.data[:8] != fingerprint:
+            raise LogError("%s is %s, not %s: the messages on %s are not all %s"
+                           % (_where(path, channel, event), _type_name(event.data[:8]), cls.__name__,
+                              channel, cls.__name__))
+    types = _require_lcmtypes()
+    parsed = {field: _parse_path(field) for field in fields}
+    sizes = np.array([len(e.data) for e in events])
+    remaining = np.arange(len(events))
+    parts = []                                       # (row indices, {field: values})
+    while remaining.size:
+        first = events[remaining[0]]
+        try:
+            layout = _layout_of(cls, first.data)
+        except _Overrun as error:
+            raise LogError("%s does not decode as %s: %s" % (_where(path, channel, first), cls.__name__,
+                                                             error)) from None
+        same = remaining[sizes[remaining] == layout.size]
+        raw = np.frombuffer(b"".join(events[i].data for i in same), np.uint8).reshape(len(same), layout.size)
+        agree = np.ones(len(same), dtype=bool)
+        for offset, width in layout.anchors:
+            agree &= np.all(raw[:, offset:offset + width] == raw[0, offset:offset + width], axis=1)
+        rows, raw = same[agree], raw[agree]
+        columns = {}
+        for field in fields:
+            try:
+                columns[field] = _column(raw, _leaf_of(layout, field))
+            except KeyError as error:
+                raise LogError("%s: %s has no numeric or text field %s in this message (its fields: %s)"
+                               % (_where(path, channel, first), cls.__name__, error,
+                                  ", ".join(sorted(layout.leaves)))) from None
+        # The layout is this module's reading of the generated type: the group's first and last
+        # messages, decoded by the generated code, must give the same values, or the reading is wrong.
+        for row in (0, len(rows) - 1):
+            event = events[rows[row]]
+            try:
+                message = types.decode(event.data, cls)
+            except ValueError as error:
+                raise LogError("%s does not decode as %s: %s" % (_where(path, channel, event), cls.__name__,
+                                                                 error)) from None
+            for field, values in columns.items():
+                expected = _as_array(_value(message, parsed[field], field))
+                if not np.array_equal(values[row], expected.astype(values.dtype)):
+                    raise LogError("%s: %s read as %r, the generated %s decodes %r: the column reader does "
+                                   "not know this type's layout" % (_where(path, channel, event), field,
+                                                                    values[row], cls.__name__, expected))
+        parts.append((rows, columns))
+        remaining = np.setdiff1d(remaining, rows, assume_unique=True)
+    out = {}
+    for field in fields:
+        shapes = {values[field].shape[1:] for _, values in parts}
+        if len(shapes) > 1:
+            raise LogError("%s: %s on %s changes shape between messages (%s): not one column"
+                           % (path, field, channel, ", ".join(str(s) for s in sorted(shapes))))
+        first_values = parts[0][1][field]
+        column = np.empty((len(events),) + first_values.shape[1:],
+                          dtype=np.result_type(*[values[field] for _, values in parts]))
+        for rows, values in parts:
+            column[rows] = values[field]
+        out[field] = column
+    return out
+
+
+def read_columns(path, wanted, types=None, allow_truncated=False):
+    """Fields of channels of a log as numpy columns, one row per message, in one pass.
+
+    `wanted`: {channel: [field, ...]} with the field names of read_channel ("utime",
+    "body_pose.position", "force[2]"; a string field gives an array of str). Returns
+    {channel: {field: array}}. A channel's type is `types[channel]` if given (a message of
+    another type on it is an error), else the one its messages' fingerprint names. The messages are laid out by their generated types and read many
+    at a time (a log of 15,000 messages in milliseconds, where decoding each takes a third of a
+    second); each layout's last message is decoded by the generated code and must agree.
+
+    Raises LogError naming the file, the channel and the event for: a channel without messages
+    (naming those present), a message of another type or one that does not decode, a field the
+    type does not have, a field whose shape changes; and for a log cut short or with bytes
+    skipped between events, unless `allow_truncated` (then those are warnings, as in
+    read_channel, and the complete events are read).
+    """
+    registry = _require_lcmtypes()
+    types = types or {}
+    wanted = {channel: list(fields) for channel, fields in wanted.items()}
+    found = {channel: [] for channel in wanted}
+    with warnings.catch_warnings():
+        if not allow_truncated:
+            warnings.simplefilter("error", LogTruncatedWarning)
+            warnings.simplefilter("error", LogCorruptWarning)
+        try:
+            with EventReader(path) as reader:
+                for event in reader.events(lambda name: name in found):
+                    found[event.channel].append(event)
+                present = dict(reader.channel_counts)
+        except (LogTruncatedWarning, LogCorruptWarning) as warning:
+            raise LogError("%s; the log cannot be read as columns (events on %s)"
+                           % (warning, ", ".join(wanted))) from None
+    out = {}
+    for channel, fields in wanted.items():
+        events = found[channel]
+        if not events:
+            listing = ", ".join(sorted(present)) if present else "none, the log is empty"
+            raise LogError("%s: 0 message(s) on %s; channels present: %s" % (path, channel, listing))
+        fingerprint = collections.Counter(e.data[:8] for e in events).most_common(1)[0][0]
+        cls = types.get(channel) or registry.BY_FINGERPRINT.get(fingerprint)
+        if cls is None:
+            raise LogError("%s: %s carries %s, no workcell message type"
+                           % (path, channel, _type_name(fingerprint)))
+        out[channel] = _columns_of(path, channel, events, cls, fields)
+    return out
 
 
 # ---- the whole log -----------------------------------------------------------------------------

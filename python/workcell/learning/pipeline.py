@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -231,114 +230,21 @@ class Demonstration:
         return np.searchsorted(self.times, self.phase_starts[1:] - 0.5 / self.rate)
 
 
-def _read(path: Path, channel: str):
-    """One channel through workcell.logfile (the reference reader), truncation and corruption as errors."""
-    from workcell import logfile
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # a truncated or corrupt log, events that do not decode
-        try:
-            ch = logfile.read_channel(path, channel)
-        except (logfile.LogTruncatedWarning, logfile.LogCorruptWarning) as w:
-            raise LearnError(f"{w}: record the demonstration again") from None
-        except logfile.LogError as e:
-            raise LearnError(str(e)) from None
-        except UserWarning as w:  # events that did not decode
-            raise LearnError(f"{path}: {w}") from None
-    if len(ch) < 2:
-        raise LearnError(f"{path}: only {len(ch)} message(s) on {channel}")
-    return ch
-
-
-# Reading a demonstration through logfile.read_channel decodes ~15,000 messages one by one in
-# Python (0.3 s a log; 20 s of the 30 s budget for 60). The two channels the learner needs have
-# the same layout in every message of a log (fixed-size arrays, one frame name, one marker count),
-# so their fields sit at fixed byte offsets: they are read as numpy columns, after the log's first
-# and last message of each layout were decoded by the generated types and found equal to the
-# columns, so that a change of the message types gives an error, never wrong numbers.
-
-def _log_events(path: Path, channels: set) -> dict:
-    """The data of every event on `channels`, one pass, truncation and corruption as errors."""
-    from workcell import logfile
-    found = {c: [] for c in channels}
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", logfile.LogTruncatedWarning)
-        warnings.simplefilter("error", logfile.LogCorruptWarning)
-        try:
-            with logfile.EventReader(path) as reader:
-                for event in reader.events(lambda name: name in channels):
-                    found[event.channel].append(event.data)
-                present = dict(reader.channel_counts)
-        except (logfile.LogTruncatedWarning, logfile.LogCorruptWarning) as w:
-            raise LearnError(f"{w}: record the demonstration again") from None
-        except logfile.LogError as e:
-            raise LearnError(str(e)) from None
-    for c in channels:
-        if len(found[c]) < 2:
-            listing = ", ".join(sorted(present)) or "none, the log is empty"
-            raise LearnError(f"{path}: {len(found[c])} message(s) on {c}; the demonstrator's log has thousands "
-                             f"(channels present: {listing})")
-    return found
-
-
-def _string_end(data: bytes, at: int) -> int:
-    return at + 4 + int.from_bytes(data[at:at + 4], "big")
-
-
-def _wrench_layout(data: bytes) -> dict:
-    """Byte offsets of wrench_t's fields: fingerprint, utime, seq, frame, force[3], torque[3]."""
-    f = _string_end(data, 24)
-    return {"utime": (8, 1, ">i8"), "force": (f, 3, ">f8"), "torque": (f + 24, 3, ">f8")}
-
-
-def _mocap_layout(data: bytes) -> dict:
-    """Byte offsets of mocap_t's fields: ..., body, num_markers, positions, visible, body_pose."""
-    b = _string_end(data, 24)
-    markers = int.from_bytes(data[b:b + 4], "big", signed=True)
-    pose = b + 4 + 25 * markers
-    return {"utime": (8, 1, ">i8"), "position": (pose + 8, 3, ">f8"), "orientation": (pose + 32, 4, ">f8"),
-            "num_markers": (b, 1, ">i4")}
-
-
-def _columns(path: Path, channel: str, packets: list, msg_cls, layout_of) -> dict:
-    """The fields of `packets` as numpy columns, checked against the generated decoder."""
-    from workcell import lcmtypes
-    fingerprint = msg_cls._get_packed_fingerprint()
-    first = packets[0]
-    size = len(first)
-    if any(len(p) != size for p in packets) or any(p[:8] != fingerprint for p in (packets[0], packets[-1])):
-        raise LearnError(f"{path}: the messages on {channel} are not all {msg_cls.__name__} of one layout "
-                         "(another device, or another message type on the channel)")
-    raw = np.frombuffer(b"".join(packets), dtype=np.uint8).reshape(len(packets), size)
-    if np.any(raw[:, :8] != np.frombuffer(fingerprint, np.uint8)):
-        raise LearnError(f"{path}: some messages on {channel} are not {msg_cls.__name__}")
-    columns = {}
-    for name, (offset, count, dtype) in layout_of(first).items():
-        width = np.dtype(dtype).itemsize * count
-        values = np.ascontiguousarray(raw[:, offset:offset + width]).view(dtype).reshape(len(packets), count)
-        values = values.astype(np.int64 if dtype.startswith(">i") else np.float64)
-        columns[name] = values[:, 0] if count == 1 else values
-    decoded = []
-    for row in (0, len(packets) - 1):
-        try:
-            msg = lcmtypes.decode(packets[row], msg_cls)
-        except ValueError as e:
-            raise LearnError(f"{path}: message {row} on {channel}: {e}") from None
-        if not _agrees(msg, columns, row):
-            raise LearnError(f"{path}: {channel} does not have the layout this reader knows for "
-                             f"{msg_cls.__name__}: update workcell.learning.pipeline for the new message type")
-        decoded.append(msg)
-    return columns, decoded[0]
-
-
-def _agrees(msg, columns: dict, row: int) -> bool:
-    reference = {"utime": msg.utime}
-    if hasattr(msg, "force"):
-        reference.update(force=msg.force, torque=msg.torque)
-    else:
-        reference.update(position=msg.body_pose.position, orientation=msg.body_pose.orientation,
-                         num_markers=msg.num_markers)
-    return all(np.array_equal(np.asarray(columns[k][row]), np.asarray(v, dtype=columns[k].dtype))
-               for k, v in reference.items())
+def _columns(path: Path, wanted: dict) -> dict:
+    """Fields of the demonstration channels as numpy columns (workcell.logfile.read_columns, by the
+    generated types); a truncated, corrupt or foreign log and missing channels as LearnError."""
+    from workcell import lcmtypes, logfile
+    types = {"HDD_MOCAP": lcmtypes.mocap_t, "HDD_WRENCH": lcmtypes.wrench_t, "DEMO_PHASE": lcmtypes.phase_label_t}
+    try:
+        columns = logfile.read_columns(path, wanted, types={c: types[c] for c in wanted})
+    except logfile.LogError as e:
+        again = ": record the demonstration again" if "truncated" in str(e) or "no valid event" in str(e) else ""
+        raise LearnError(f"{e}{again}") from None
+    for channel, fields in columns.items():
+        if len(fields["utime"]) < 2:
+            raise LearnError(f"{path}: {len(fields['utime'])} message(s) on {channel}; the demonstrator's log has "
+                             "thousands")
+    return columns
 
 
 def _bins(stamps: np.ndarray, grid: np.ndarray, rate: float) -> np.ndarray:
@@ -421,12 +327,13 @@ def read_demonstration(entry: DemoEntry, device: Device, rate: float = RATE_HZ) 
         raise LearnError(f"{path}: listed in index.yaml but missing")
     if path.stat().st_size == 0:
         raise LearnError(f"{path}: empty log")
-    from workcell import lcmtypes
-    packets = _log_events(path, {"HDD_MOCAP", "HDD_WRENCH"})
-    mocap, first_frame = _columns(path, "HDD_MOCAP", packets["HDD_MOCAP"], lcmtypes.mocap_t, _mocap_layout)
-    wrench, first = _columns(path, "HDD_WRENCH", packets["HDD_WRENCH"], lcmtypes.wrench_t, _wrench_layout)
-    if first.frame != "hdd":
-        raise LearnError(f"{path}: HDD_WRENCH is in frame '{first.frame}', not the device's 'hdd'")
+    columns = _columns(path, {"HDD_MOCAP": ["utime", "body_pose.position", "body_pose.orientation", "body",
+                                            "num_markers"],
+                              "HDD_WRENCH": ["utime", "force", "torque", "frame"]})
+    mocap, wrench = columns["HDD_MOCAP"], columns["HDD_WRENCH"]
+    frames = set(wrench["frame"])
+    if frames != {"hdd"}:
+        raise LearnError(f"{path}: HDD_WRENCH is in frame(s) {', '.join(sorted(frames))}, not the device's 'hdd'")
     mocap_t = mocap["utime"] * 1e-6
     wrench_t = wrench["utime"] * 1e-6
     start, end = mocap_t[0], min(mocap_t[-1], wrench_t[-1])
@@ -434,9 +341,9 @@ def read_demonstration(entry: DemoEntry, device: Device, rate: float = RATE_HZ) 
     if n < 2 * rate * 0.5:
         raise LearnError(f"{path}: only {end - start:.3f} s of motion capture and wrench together")
     grid = start + np.arange(n) / rate
-    R_frames = quaternions_to_matrices(mocap["orientation"])
+    R_frames = quaternions_to_matrices(mocap["body_pose.orientation"])
     mocap_bins = _bins(mocap_t, grid, rate)
-    position = _bin_mean(mocap["position"], mocap_bins, n, "motion capture", path)
+    position = _bin_mean(mocap["body_pose.position"], mocap_bins, n, "motion capture", path)
     R = _orthonormalise(_bin_mean(R_frames, mocap_bins, n, "motion capture", path))
     dt = 1.0 / rate
     window = max(5, int(round(0.09 * rate)) | 1)  # ~90 ms: the binned pose still carries mm/10 noise
@@ -463,7 +370,8 @@ def read_demonstration(entry: DemoEntry, device: Device, rate: float = RATE_HZ) 
                          tcp_position=tcp, tcp_rotation=R, wrench_tool=wrench_tool,
                          twist_tool=twist_tool,
                          contact_wrench_base=wrench_base, entry=entry, start_s=float(start),
-                         device=f"{first_frame.body} with {first_frame.num_markers} markers")
+                         device=", ".join(sorted({f"{body} with {markers} markers" for body, markers in
+                                                  zip(mocap["body"], mocap["num_markers"])})))
     if entry.labelled:
         demo.load_labels()
     return demo
@@ -509,8 +417,9 @@ def next_seq(model_file: Path, name: str) -> int:
 
 def read_phase_starts(entry: DemoEntry, start_s: float) -> np.ndarray:
     """The ground truth: the simulated times (s, from start_s) at which each phase began."""
-    phases = _read(entry.path, "DEMO_PHASE")
-    starts = sorted({(m.utime, m.phase, m.phase_name) for m in phases.messages})
+    phases = _columns(entry.path, {"DEMO_PHASE": ["utime", "phase", "phase_name"]})["DEMO_PHASE"]
+    starts = sorted({(int(u), int(p), str(name)) for u, p, name in
+                     zip(phases["utime"], phases["phase"], phases["phase_name"])})
     names = [name for _, _, name in starts]
     if entry.task == "insertion" and names != list(INSERTION_ACTIONS):
         raise LearnError(f"{entry.path}: DEMO_PHASE gives {' > '.join(names)}, not the insertion's "
