@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Non-rigid CPD of workcell.grasping beside pycpd (and probreg, when installed) in the same run.
 
-The clouds are synthetic smooth shapes (a bulging tube and a bent, disturbed copy of it, the
-issue's "1,000 x 1,030 points"), scaled to unit RMS radius, registered with beta = 2, lambda = 50,
-w = 0 and pycpd's default convergence (|change of sigma^2| <= 1e-3, at most 100 iterations):
+The clouds are synthetic smooth shapes (a bulging tube and a bent, disturbed copy of it, 1,000 and
+1,030 points, the largest perceived object clouds' size), scaled to unit RMS radius, registered
+with beta = 2, lambda = 50, w = 0 and pycpd's default convergence (|change of sigma^2| <= 1e-3, at
+most 100 iterations):
 
   pycpd      DeformableRegistration(X=target, Y=source, alpha=50, beta=2): the reference
   exact      NonRigidCpd(normalize=False): the same EM step for step, the E-step in C++

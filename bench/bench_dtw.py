@@ -13,7 +13,7 @@ Each repeat times ours and theirs back to back, so both see the same load; the f
 
 GMR: GmrSkill.predict (numpy, vectorised (5.17)) per query, 10 components, 6 -> 6 variables, in
 batches of 1000 and one query at a time; the C++ evaluation in the 1 kHz loop is bench_rt's.
-Fit: GmrSkill.fit on 60 x 500 samples of 12 variables (the issue's pipeline size), 5 and 10 components.
+Fit: GmrSkill.fit on 60 x 500 samples of 12 variables (a full insertion set's size), 5 and 10 components.
 
 Run: WORKCELL_BUILD_DIR=<build dir> .venv/bin/python bench/bench_dtw.py [--repeats N] [--no-fit]
 """

@@ -1,4 +1,4 @@
-"""workcell.node: the base of every Python process of the cell (a thin node, design note #10).
+"""workcell.node: the base of every Python process of the cell, the thin layer between its code and LCM.
 
 A `Node` wires transport-free code to LCM. It gives
 
@@ -14,7 +14,7 @@ A `Node` wires transport-free code to LCM. It gives
 * a clock, `node.clock`, that follows SIM_CLOCK when the emulator publishes it (so lockstep runs
   are deterministic end to end) and the wall clock otherwise.
 
-The transport is swappable (design note #5): pass `lcm_instance=lcm.LCM("memq://")` in unit tests.
+The transport is swappable, so unit tests need no network: pass `lcm_instance=lcm.LCM("memq://")`.
 
     parser = argparse.ArgumentParser()
     add_node_arguments(parser, default_name="watcher")

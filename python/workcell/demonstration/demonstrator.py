@@ -15,7 +15,7 @@ stops for --stall seconds (a dead emulator), and 2 for a bad argument.
 
 The script itself (where the hand goes, with its variability) is workcell.demonstration.scripts
 and the hand's reaction workcell.demonstration.reaction, both free of any transport; this module
-only wires them to LCM (design note #10). docs/demonstration.md.
+only wires them to LCM, so they are tested without a bus. docs/demonstration.md.
 """
 import argparse
 import dataclasses

@@ -3,7 +3,7 @@
 A human inserting a peg feels the contact through the device (thesis ch. 5) and gives way to it:
 pushed sideways by a wall, the hand drifts with the push; twisted by a two-point contact, the
 wrist turns with the twist until the peg is straight. `ReactiveHand` is that law, transport-free
-(design note #10): the demonstrator (workcell.demonstration.demonstrator) feeds it each HDD_WRENCH
+(tested on arrays alone): the demonstrator (workcell.demonstration.demonstrator) feeds it each HDD_WRENCH
 reading and lays its correction over the script's target before sending HDD_COMMAND.
 
     hand = ReactiveHand(DeviceGeometry(mass=0.8, com=(0, 0, 0.04), tcp_offset=(0, 0, 0.150)))

@@ -1,6 +1,6 @@
 """Scripted human demonstrations for RLTT (thesis ch. 5): where the hand holds the HDD over time.
 
-Transport-free (design note #10): a script is a pure function of time since the demonstration
+Transport-free, so it is tested on arrays alone: a script is a pure function of time since the demonstration
 started, `script.sample(t) -> HandTarget` (the device-frame pose the hand pulls towards, the hand's
 stiffness and the ground-truth phase). The demonstrator process (workcell.demonstration.
 demonstrator) streams these samples to sim_bridge as HDD_COMMAND; the emulator's spring and
