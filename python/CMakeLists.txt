@@ -5,20 +5,17 @@ set_target_properties(_core PROPERTIES
   LIBRARY_OUTPUT_DIRECTORY ${WORKCELL_PYTHON_OUT}
   BUILD_RPATH "$<TARGET_FILE_DIR:workcell_core>")
 
-# workcell._kernels: the learning code's numeric kernels (DTW), numpy in and out.
+# workcell._kernels: the numeric kernels of the learning and grasping code (DTW, CPD, GMR), numpy in and out.
 pybind11_add_module(_kernels bindings/kernels_module.cpp)
 target_link_libraries(_kernels PRIVATE workcell_kernels)
 set_target_properties(_kernels PROPERTIES
   LIBRARY_OUTPUT_DIRECTORY ${WORKCELL_PYTHON_OUT}
   BUILD_RPATH "$<TARGET_FILE_DIR:workcell_kernels>")
 
-# workcell._ompl: the planner's OMPL baseline (RRTConnect + path simplification) on the core's
-# capsule distances. Debian's libompl-dev installs its CMake config as omplConfig.cmake (package
-# name "ompl"), which sets variables only, no imported target.
-find_package(ompl REQUIRED)
+# workcell._ompl: the planner's OMPL baseline (planning_ompl/: RRTConnect + path simplification on the
+# core's capsule distances), a thin binding.
 pybind11_add_module(_ompl bindings/ompl_module.cpp)
-target_include_directories(_ompl SYSTEM PRIVATE ${OMPL_INCLUDE_DIRS})
-target_link_libraries(_ompl PRIVATE workcell_core ${OMPL_LIBRARIES})
+target_link_libraries(_ompl PRIVATE workcell_planning_ompl)
 set_target_properties(_ompl PROPERTIES
   LIBRARY_OUTPUT_DIRECTORY ${WORKCELL_PYTHON_OUT}
   BUILD_RPATH "$<TARGET_FILE_DIR:workcell_core>")

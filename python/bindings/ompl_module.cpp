@@ -1,348 +1,32 @@
-// workcell._ompl: the OMPL baseline of the chapter-7 planner (issue 6) for Python. RRTConnect in
-// joint space, with the core's capsule-vs-obstacle distances as the state validity check and a
-// swept-motion validator, then OMPL's PathSimplifier; returns the path's vertices.
-//
-// Validity: a state is valid when it is within the joint bounds and every checked
-// (capsule, obstacle) pair is at least d_min apart (workcell_core's capsule_distance).
-// Motions: the straight joint-space line between two states is sampled so that no point of the
-// robot moves more than `resolution_m` between samples. The bound on that travel is
-// sum_j lever_arm_j |dq_j| (the lever arms of workcell.planning.check: per joint, the farthest a
-// capsule point can be from its axis), the same bound the independent dense check uses. As the
-// distance is 1-Lipschitz in the robot's displacement, an accepted motion keeps at least
-// d_min - resolution_m / 2 everywhere, not only at its samples.
-//
-// Reproducibility: OMPL seeds every RNG instance from one global seed generator; setting its
-// seed right before the space, planner and simplifier are created (always in the same order)
-// gives the same random sequences, so the same query with the same seed returns the same path.
-// The simplification is a fixed sequence of OMPL steps (no time limit inside it), so it is
-// reproducible too. The B-spline smoothing of PathSimplifier::simplify is left out on purpose:
-// it multiplies the vertices, and the Python side turns every vertex into a trajectory knot.
+// workcell._ompl: the OMPL baseline of the chapter-7 planner for Python, a thin binding of
+// workcell_planning_ompl (planning_ompl/: RRTConnect and PathSimplifier on the core's capsule
+// distances; its header states the rules). numpy in and out; the planning runs without the GIL.
 #include <pybind11/eigen.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
-#include <ompl/base/MotionValidator.h>
-#include <ompl/base/PlannerData.h>
-#include <ompl/base/ProblemDefinition.h>
-#include <ompl/base/ScopedState.h>
-#include <ompl/base/SpaceInformation.h>
-#include <ompl/base/StateValidityChecker.h>
-#include <ompl/base/spaces/RealVectorStateSpace.h>
-#include <ompl/geometric/PathGeometric.h>
-#include <ompl/geometric/PathSimplifier.h>
-#include <ompl/geometric/planners/rrt/RRTConnect.h>
-#include <ompl/util/Console.h>
-#include <ompl/util/RandomNumbers.h>
-
-#include <atomic>
-#include <chrono>
-#include <cmath>
-#include <mutex>
-#include <sstream>
 #include <string>
 #include <utility>
 #include <vector>
 
-#include "workcell/core/collision.hpp"
-#include "workcell/core/kinematics.hpp"
-#include "workcell/core/model.hpp"
+#include "workcell/planning_ompl/rrt_connect.hpp"
 
 namespace py = pybind11;
-namespace ob = ompl::base;
-namespace og = ompl::geometric;
 using namespace workcell::core;
-
-namespace {
-
-// What the Python side passes: the robot, the obstacles and which pairs count, the bounds.
-struct Query {
-  const RobotModel* model = nullptr;
-  std::vector<Obstacle> obstacles;
-  std::vector<std::string> obstacle_names;
-  std::vector<std::pair<int, int>> pairs;  // (capsule, obstacle)
-  Eigen::VectorXd lower, upper, lever_arms;
-  double d_min = 0.0;
-  double resolution_m = 0.005;
-};
-
-// The closest checked pair at one configuration.
-struct Clearance {
-  double distance = std::numeric_limits<double>::infinity();
-  int pair = -1;
-};
-
-class ClearanceEvaluator {
- public:
-  explicit ClearanceEvaluator(const Query& query) : query_(query), data_(*query.model) {}
-
-  // Smallest distance over the pairs; with `stop_below`, returns as soon as one pair is below it.
-  Clearance clearance(const double* q, double stop_below = -std::numeric_limits<double>::infinity()) {
-    const int dof = query_.model->dof();
-    forward_kinematics(*query_.model, data_, Eigen::Map<const Eigen::VectorXd>(q, dof));
-    Clearance best;
-    for (int k = 0; k < static_cast<int>(query_.pairs.size()); ++k) {
-      const auto& [c, o] = query_.pairs[k];
-      const double d = capsule_distance(*query_.model, data_, c, query_.obstacles[o]).distance;
-      if (d < best.distance) {
-        best = {d, k};
-        if (d < stop_below) break;
-      }
-    }
-    return best;
-  }
-
-  bool within_bounds(const double* q) const {
-    for (int j = 0; j < query_.model->dof(); ++j) {
-      if (!(q[j] >= query_.lower[j] && q[j] <= query_.upper[j])) return false;
-    }
-    return true;
-  }
-
-  bool valid(const double* q) {
-    ++checks_;
-    return within_bounds(q) && clearance(q, query_.d_min).distance >= query_.d_min;
-  }
-
-  long checks() const { return checks_; }
-
- private:
-  const Query& query_;
-  RobotData data_;  // the FK workspace; RRTConnect and the simplifier run on one thread
-  long checks_ = 0;
-};
-
-const double* values(const ob::State* s) { return s->as<ob::RealVectorStateSpace::StateType>()->values; }
-double* values(ob::State* s) { return s->as<ob::RealVectorStateSpace::StateType>()->values; }
-
-class ClearanceValidityChecker : public ob::StateValidityChecker {
- public:
-  ClearanceValidityChecker(const ob::SpaceInformationPtr& si, ClearanceEvaluator& evaluator)
-      : ob::StateValidityChecker(si), evaluator_(evaluator) {}
-  bool isValid(const ob::State* state) const override { return evaluator_.valid(values(state)); }
-
- private:
-  ClearanceEvaluator& evaluator_;
-};
-
-// Checks the straight line s1 -> s2 at samples no farther apart than resolution_m of robot travel
-// (the first state is valid by OMPL's contract; the last one is checked).
-class SweptMotionValidator : public ob::MotionValidator {
- public:
-  SweptMotionValidator(const ob::SpaceInformationPtr& si, const Query& query, ClearanceEvaluator& evaluator)
-      : ob::MotionValidator(si), query_(query), evaluator_(evaluator), scratch_(query.model->dof()) {}
-
-  bool checkMotion(const ob::State* s1, const ob::State* s2) const override {
-    std::pair<ob::State*, double> last_valid{nullptr, 0.0};
-    return checkMotion(s1, s2, last_valid);
-  }
-
-  bool checkMotion(const ob::State* s1, const ob::State* s2, std::pair<ob::State*, double>& last_valid) const override {
-    const double* a = values(s1);
-    const double* b = values(s2);
-    const int dof = query_.model->dof();
-    double sweep = 0.0;
-    for (int j = 0; j < dof; ++j) sweep += query_.lever_arms[j] * std::abs(b[j] - a[j]);
-    const int count = std::max(1, static_cast<int>(std::ceil(sweep / query_.resolution_m)));
-    for (int i = 1; i <= count; ++i) {
-      const double t = static_cast<double>(i) / count;
-      for (int j = 0; j < dof; ++j) scratch_[j] = a[j] + t * (b[j] - a[j]);
-      if (!evaluator_.valid(scratch_.data())) {
-        last_valid.second = static_cast<double>(i - 1) / count;
-        if (last_valid.first != nullptr) si_->getStateSpace()->interpolate(s1, s2, last_valid.second, last_valid.first);
-        ++invalid_;
-        return false;
-      }
-    }
-    ++valid_;
-    return true;
-  }
-
- private:
-  const Query& query_;
-  ClearanceEvaluator& evaluator_;
-  mutable std::vector<double> scratch_;
-};
-
-// The result of one query, to Python.
-struct PlanResult {
-  std::string status;       // "solved", "timeout" (no path within the time limit) or "failed"
-  bool solved = false;
-  Eigen::MatrixXd path;     // vertices x dof; the raw RRTConnect path when simplification failed
-  int raw_vertices = 0;     // before simplification
-  int tree_states = 0;      // states in both RRTConnect trees
-  double planning_s = 0.0;  // RRTConnect
-  double simplify_s = 0.0;  // PathSimplifier
-  long validity_checks = 0;
-  double min_clearance_m = 0.0;  // smallest vertex clearance of the returned path
-  std::string message;
-};
-
-std::string describe_collision(const Query& query, const char* which, const Clearance& c) {
-  const auto& [capsule, obstacle] = query.pairs[c.pair];
-  std::ostringstream s;
-  s << which << ": in collision: capsule '" << query.model->collision[capsule].name << "' is " << c.distance
-    << " m from obstacle '" << query.obstacle_names[obstacle] << "' (d_min " << query.d_min << " m)";
-  return s.str();
-}
-
-std::string describe_bounds(const Query& query, const char* which, const Eigen::VectorXd& q) {
-  for (int j = 0; j < q.size(); ++j) {
-    if (!(q[j] >= query.lower[j] && q[j] <= query.upper[j])) {
-      std::ostringstream s;
-      s << which << ": joint_" << j + 1 << " = " << q[j] << " rad is outside its bounds [" << query.lower[j] << ", "
-        << query.upper[j] << "]";
-      return s.str();
-    }
-  }
-  return "";
-}
-
-// OMPL's global seed generator and log level are process-wide: one query at a time.
-std::mutex ompl_mutex;
-
-class InvalidStateError : public std::invalid_argument {
-  using std::invalid_argument::invalid_argument;
-};
-
-void check_query(const Query& q, const Eigen::VectorXd& start, const Eigen::VectorXd& goal) {
-  const int dof = q.model->dof();
-  check_joint_vector(*q.model, start, "start");
-  check_joint_vector(*q.model, goal, "goal");
-  auto sized = [dof](const Eigen::VectorXd& v, const char* what) {
-    if (v.size() != dof || !v.allFinite()) {
-      throw ModelError(std::string(what) + ": expected " + std::to_string(dof) + " finite values");
-    }
-  };
-  sized(q.lower, "lower");
-  sized(q.upper, "upper");
-  sized(q.lever_arms, "lever_arms");
-  if ((q.lower.array() >= q.upper.array()).any()) throw ModelError("lower: must be below upper for every joint");
-  if ((q.lever_arms.array() <= 0.0).any()) throw ModelError("lever_arms: must be > 0");
-  if (!(std::isfinite(q.d_min) && q.d_min >= 0.0)) throw ModelError("d_min: must be a finite number >= 0");
-  if (!(std::isfinite(q.resolution_m) && q.resolution_m > 0.0)) throw ModelError("resolution_m: must be > 0");
-  for (const Obstacle& o : q.obstacles) check_obstacle(o);
-  if (q.obstacle_names.size() != q.obstacles.size()) {
-    throw ModelError("obstacle_names: " + std::to_string(q.obstacle_names.size()) + " names for " +
-                     std::to_string(q.obstacles.size()) + " obstacles");
-  }
-  const int n_capsules = static_cast<int>(q.model->collision.size());
-  for (const auto& [c, o] : q.pairs) {
-    if (c < 0 || c >= n_capsules || o < 0 || o >= static_cast<int>(q.obstacles.size())) {
-      throw ModelError("pairs: (" + std::to_string(c) + ", " + std::to_string(o) +
-                       ") is not a (capsule, obstacle) index pair");
-    }
-  }
-}
-
-PlanResult plan(Query query, const Eigen::VectorXd& start, const Eigen::VectorXd& goal, double time_limit_s,
-                unsigned seed, bool simplify, double range) {
-  check_query(query, start, goal);
-  if (!(std::isfinite(time_limit_s) && time_limit_s > 0.0)) throw ModelError("time_limit_s: must be > 0");
-  if (seed == 0) throw ModelError("seed: must be > 0 (OMPL ignores a zero seed)");
-  if (!(std::isfinite(range) && range >= 0.0)) throw ModelError("range: must be >= 0 (0: OMPL's default)");
-  ClearanceEvaluator evaluator(query);
-  auto require_valid = [&](const char* which, const Eigen::VectorXd& q) {
-    const std::string outside = describe_bounds(query, which, q);
-    if (!outside.empty()) throw InvalidStateError(outside);
-    const Clearance c = evaluator.clearance(q.data());
-    if (c.pair >= 0 && c.distance < query.d_min) throw InvalidStateError(describe_collision(query, which, c));
-  };
-  require_valid("start", start);
-  require_valid("goal", goal);
-
-  py::gil_scoped_release release;  // from here on only C++ objects are touched
-  std::lock_guard<std::mutex> lock(ompl_mutex);
-  ompl::msg::setLogLevel(ompl::msg::LOG_NONE);  // statuses go back in the result instead
-  ompl::RNG::setSeed(seed);
-
-  const int dof = query.model->dof();
-  auto space = std::make_shared<ob::RealVectorStateSpace>(dof);
-  ob::RealVectorBounds bounds(dof);
-  for (int j = 0; j < dof; ++j) {
-    bounds.setLow(j, query.lower[j]);
-    bounds.setHigh(j, query.upper[j]);
-  }
-  space->setBounds(bounds);
-  auto si = std::make_shared<ob::SpaceInformation>(space);
-  si->setStateValidityChecker(std::make_shared<ClearanceValidityChecker>(si, evaluator));
-  si->setMotionValidator(std::make_shared<SweptMotionValidator>(si, query, evaluator));
-  si->setup();
-
-  ob::ScopedState<> from(space), to(space);
-  for (int j = 0; j < dof; ++j) {
-    from[j] = start[j];
-    to[j] = goal[j];
-  }
-  auto problem = std::make_shared<ob::ProblemDefinition>(si);
-  problem->setStartAndGoalStates(from, to);
-  auto planner = std::make_shared<og::RRTConnect>(si);
-  if (range > 0.0) planner->setRange(range);
-  planner->setProblemDefinition(problem);
-  planner->setup();
-
-  PlanResult result;
-  using Clock = std::chrono::steady_clock;
-  const auto began = Clock::now();
-  const ob::PlannerStatus status = planner->solve(ob::timedPlannerTerminationCondition(time_limit_s));
-  result.planning_s = std::chrono::duration<double>(Clock::now() - began).count();
-  ob::PlannerData data(si);
-  planner->getPlannerData(data);
-  result.tree_states = static_cast<int>(data.numVertices());
-
-  if (status == ob::PlannerStatus::EXACT_SOLUTION) {
-    auto& path = *problem->getSolutionPath()->as<og::PathGeometric>();
-    result.raw_vertices = static_cast<int>(path.getStateCount());
-    if (simplify) {
-      const auto simplify_began = Clock::now();
-      og::PathSimplifier simplifier(si);
-      for (int round = 0; round < 5 && simplifier.reduceVertices(path); ++round) {
-      }
-      simplifier.collapseCloseVertices(path);
-      for (int round = 0; round < 5 && simplifier.shortcutPath(path); ++round) {
-      }
-      result.simplify_s = std::chrono::duration<double>(Clock::now() - simplify_began).count();
-    }
-    result.path.resize(path.getStateCount(), dof);
-    result.min_clearance_m = std::numeric_limits<double>::infinity();
-    for (std::size_t i = 0; i < path.getStateCount(); ++i) {
-      const double* q = values(path.getState(i));
-      for (int j = 0; j < dof; ++j) result.path(i, j) = q[j];
-      result.min_clearance_m = std::min(result.min_clearance_m, evaluator.clearance(q).distance);
-    }
-    result.status = "solved";
-    result.solved = true;
-  } else {
-    result.path.resize(0, dof);
-    // RRTConnect reports an approximate solution (its tree's nearest approach) when the time runs
-    // out with the trees apart: for a caller that is no path at all.
-    if (status == ob::PlannerStatus::APPROXIMATE_SOLUTION || status == ob::PlannerStatus::TIMEOUT) {
-      result.status = "timeout";
-      std::ostringstream s;
-      s << "RRTConnect found no collision-free path within the time limit of " << time_limit_s << " s ("
-        << result.tree_states << " tree states)";
-      result.message = s.str();
-    } else {
-      result.status = "failed";
-      result.message = std::string("RRTConnect: ") + status.asString();
-    }
-  }
-  result.validity_checks = evaluator.checks();
-  return result;
-}
-
-}  // namespace
+using namespace workcell::planning_ompl;
 
 PYBIND11_MODULE(_ompl, m) {
   m.doc() =
       "workcell OMPL baseline: RRTConnect in joint space with the core's capsule distances as the validity check, "
-      "a swept-motion validator and OMPL's PathSimplifier (C++).";
-  // The core's types (RobotModel, Obstacle) are registered by workcell._core.
+      "a swept-motion validator and OMPL's PathSimplifier (C++, planning_ompl/).";
+  // The core's types (RobotModel, Obstacle) and ModelError -> ValueError are registered by workcell._core.
   py::module_::import("workcell._core");
   py::register_exception<InvalidStateError>(m, "InvalidStateError", PyExc_ValueError);
 
   py::class_<PlanResult>(m, "PlanResult")
-      .def_readonly("status", &PlanResult::status, "solved, timeout (no path within the time limit) or failed")
-      .def_readonly("solved", &PlanResult::solved)
+      .def_property_readonly("status", [](const PlanResult& r) { return std::string(to_string(r.status)); },
+                             "solved, timeout (no path within the time limit) or failed")
+      .def_property_readonly("solved", &PlanResult::solved)
       .def_readonly("path", &PlanResult::path, "vertices x dof (rad); empty unless solved")
       .def_readonly("raw_vertices", &PlanResult::raw_vertices)
       .def_readonly("tree_states", &PlanResult::tree_states)
@@ -354,21 +38,27 @@ PYBIND11_MODULE(_ompl, m) {
 
   m.def(
       "plan",
-      [](const RobotModel& model, const std::vector<Obstacle>& obstacles, const std::vector<std::string>& obstacle_names,
-         const std::vector<std::pair<int, int>>& pairs, const Eigen::VectorXd& start, const Eigen::VectorXd& goal,
-         const Eigen::VectorXd& lower, const Eigen::VectorXd& upper, double d_min, const Eigen::VectorXd& lever_arms,
-         double resolution_m, double time_limit_s, unsigned seed, bool simplify, double range) {
+      [](const RobotModel& model, std::vector<Obstacle> obstacles, std::vector<std::string> obstacle_names,
+         std::vector<std::pair<int, int>> pairs, const Eigen::VectorXd& start, const Eigen::VectorXd& goal,
+         Eigen::VectorXd lower, Eigen::VectorXd upper, double d_min, Eigen::VectorXd lever_arms, double resolution_m,
+         double time_limit_s, unsigned seed, bool simplify, double range) {
         Query query;
         query.model = &model;
-        query.obstacles = obstacles;
-        query.obstacle_names = obstacle_names;
-        query.pairs = pairs;
-        query.lower = lower;
-        query.upper = upper;
-        query.lever_arms = lever_arms;
+        query.obstacles = std::move(obstacles);
+        query.obstacle_names = std::move(obstacle_names);
+        query.pairs = std::move(pairs);
+        query.lower = std::move(lower);
+        query.upper = std::move(upper);
+        query.lever_arms = std::move(lever_arms);
         query.d_min = d_min;
         query.resolution_m = resolution_m;
-        return plan(std::move(query), start, goal, time_limit_s, seed, simplify, range);
+        Options options;
+        options.time_limit_s = time_limit_s;
+        options.seed = seed;
+        options.simplify = simplify;
+        options.range = range;
+        py::gil_scoped_release unlocked;  // only C++ objects from here on
+        return plan(query, start, goal, options);
       },
       py::arg("model"), py::arg("obstacles"), py::arg("obstacle_names"), py::arg("pairs"), py::arg("start"),
       py::arg("goal"), py::arg("lower"), py::arg("upper"), py::arg("d_min"), py::arg("lever_arms"),

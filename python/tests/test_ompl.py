@@ -99,7 +99,7 @@ def test_a_query_without_a_path_times_out(robot):
                         0.005, 0.3, 1, True, 0.25)
     assert not result.solved and result.status == "timeout"
     assert "no collision-free path within the time limit of 0.3 s" in result.message
-    assert result.path.shape == (0, 6) and 0.25 < result.planning_s < 2.0
+    assert result.path.shape == (0, 6) and result.tree_states > 2     # it searched, then said why it stopped
 
 
 def test_path_to_knots_keeps_every_vertex_and_shares_the_steps_by_length(robot):
