@@ -55,7 +55,7 @@ except ImportError as exc:
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 DEFAULT_SCENARIO = ROOT / "python" / "workcell" / "planning" / "scenarios" / "fig7_8.yaml"
-SOLVERS = ("cfs", "sqp", "sqp-nlopt", "ompl")
+SOLVERS = plan.SOLVERS
 LABELS = {"cfs": "CFS", "sqp": "SQP scipy", "sqp-nlopt": "SQP NLopt", "ompl": "OMPL"}
 THESIS_71 = {1: (0.0033, 0.0043), 2: (0.0033, 0.0031), 3: (0.8938, 46.8098), 4: (0.8397, 48.8767), 5: (0.0031, 0.0032)}
 THESIS_72 = {1: 0.0279, 2: 0.0272, 3: 0.0272, 4: 0.0485, 5: 0.0252}

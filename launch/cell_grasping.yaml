@@ -36,7 +36,7 @@ processes:
     exit_ends_launch: true
   - name: perception_pcl
     command: ${WORKCELL_BUILD_DIR}/perception_pcl/perception_pcl
-    args: [--scene, "${scene_file}", --camera, "${camera}", --background, "${background}",
+    args: [--camera, "${camera}", --background, "${background}",
            --background-distance, "${background_distance}", --region, "${region}", --eps, "${eps}",
            --lcm-url, "${LCM_URL}"]
     ready: {output: "OBJECT_CLOUDS on"}

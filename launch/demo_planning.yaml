@@ -6,7 +6,7 @@
 # rt_controller waits for DSA_STATUS; sim_bridge runs the kinect_obstacles scene in lockstep
 # (deterministic) paced at real time, so the Python perception keeps up with the Kinect's 30 Hz;
 # perception finds the pink box and the black cylinder in the Kinect's images (OBSTACLES); the
-# planner answers plan requests against them; the executor (workcell.planning.execute) plans the
+# planner answers plan requests against them; the executor (workcell.cli.execute) plans the
 # five segments of fig7_8 through the planner, has rt_controller execute each and measures the
 # motion against the scene's true geometry, writing its rows to run_dir/planning_results.json and
 # its whole report to run_dir/planning_report.json. When it ends, the launch stops the others and
@@ -28,7 +28,7 @@ processes:
     ready_timeout: 20
   - name: perception
     command: ${PYTHON}
-    args: [-m, workcell.perception.node, --scene, "${scene_file}", --lcm-url, "${LCM_URL}"]
+    args: [-m, workcell.perception.node, --lcm-url, "${LCM_URL}"]
     ready: {channel: OBSTACLES}
     ready_timeout: 20
   - name: planner
@@ -38,7 +38,7 @@ processes:
     ready_timeout: 20
   - name: executor
     command: ${PYTHON}
-    args: [-m, workcell.planning.execute, --scenario, "${scenario}", --scene, "${scene_file}",
+    args: [-m, workcell.cli.execute, --scenario, "${scenario}", --scene, "${scene_file}",
            --expect-obstacles, "pink_obstacle,black_obstacle", --blocked, "3,4",
            --results, "${run_dir}/planning_results.json", --report, "${run_dir}/planning_report.json",
            --lcm-url, "${LCM_URL}"]

@@ -33,11 +33,11 @@ variables:
 processes:
   - name: snapshot
     command: ${WORKCELL_BUILD_DIR}/perception_pcl/perception_pcl
-    args: [--scene, "${empty_scene_file}", --camera, "${camera}",
+    args: [--camera, "${camera}",
            --snapshot-frames, "${snapshot_frames}", --save-background, "${background}",
            --background-distance, "${background_distance}", --lcm-url, "${LCM_URL}"]
     required: false
-    ready: {output: "OBJECT_CLOUDS on"}
+    ready: {output: "waiting for FRAMES"}    # the camera's pose comes from empty_cell, started next
   - name: empty_cell
     command: ${WORKCELL_BUILD_DIR}/sim_bridge/sim_bridge
     args: [--scene, "${empty_scene_file}", --mode, freerun,
@@ -57,7 +57,7 @@ processes:
     args: [--lcm-url, "${LCM_URL}"]
   - name: perception_pcl
     command: ${WORKCELL_BUILD_DIR}/perception_pcl/perception_pcl
-    args: [--scene, "${scene_file}", --camera, "${camera}",
+    args: [--camera, "${camera}",
            --background, "${background}", --background-distance, "${background_distance}",
            --eps, "${eps}", --min-samples, "${min_samples}", --min-cluster-points, "${min_cluster_points}",
            --lcm-url, "${LCM_URL}"]

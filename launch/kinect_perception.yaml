@@ -8,7 +8,7 @@
 #   tools/workcell launch launch/kinect_perception.yaml --set inflation=0.05
 #
 # Started as in cell_realtime.yaml: the emulator first, the controller at the first DSA_STATUS,
-# then perception, which takes the camera's pose from the same scene file. Ctrl-C stops them all;
+# then perception, which takes the camera's pose from sim_bridge's FRAMES. Ctrl-C stops them all;
 # perception prints its latency (image -> obstacle message, p50 / p99) as it stops.
 # Format: docs/launch.md.
 description: sim_bridge (kinect_obstacles, realtime), rt_controller and obstacle detection
@@ -28,7 +28,6 @@ processes:
     args: [--lcm-url, "${LCM_URL}"]
   - name: perception
     command: ${PYTHON}
-    args: [-m, workcell.perception.node, --scene, "${WORKCELL_ROOT}/sim_bridge/scenes/${scene}.yaml",
-           --inflation, "${inflation}", --lcm-url, "${LCM_URL}"]
+    args: [-m, workcell.perception.node, --inflation, "${inflation}", --lcm-url, "${LCM_URL}"]
     ready: {channel: OBSTACLES}
     ready_timeout: 20

@@ -27,15 +27,15 @@ target_include_directories(perception_segmentation SYSTEM PRIVATE ${PCL_INCLUDE_
 target_link_libraries(perception_segmentation PUBLIC Eigen3::Eigen PRIVATE ${_pcl_libraries})
 target_compile_options(perception_segmentation PRIVATE -O3)
 
-# Camera poses from calibration files, or from a scene through sim_bridge's scene loader.
+# The camera's pose from the cell's FRAMES (no scene or calibration file of its own: the process
+# includes no other process's sources).
 add_library(perception_calibration STATIC src/calibration.cpp)
 target_include_directories(perception_calibration PUBLIC src)
-target_link_libraries(perception_calibration PUBLIC Eigen3::Eigen PRIVATE sim_scene yaml-cpp)
+target_link_libraries(perception_calibration PUBLIC Eigen3::Eigen workcell_lcmtypes_cpp)
 
 add_executable(perception_pcl src/main.cpp)
-target_link_libraries(perception_pcl PRIVATE perception_segmentation perception_calibration workcell_lcmtypes_cpp lcm)
+target_link_libraries(perception_pcl PRIVATE perception_segmentation perception_calibration workcell_core workcell_lcmtypes_cpp lcm)
 
 add_executable(segmentation_test test/segmentation_test.cpp)
 target_link_libraries(segmentation_test PRIVATE perception_segmentation perception_calibration GTest::gtest_main)
-target_compile_definitions(segmentation_test PRIVATE WORKCELL_SCENE_DIR="${CMAKE_SOURCE_DIR}/sim_bridge/scenes")
 add_test(NAME perception_pcl.segmentation_test COMMAND segmentation_test)

@@ -1,42 +1,24 @@
-// The camera's pose for perception_pcl: its optical frame (x right, y down, z forward) in
-// base_link, from a calibration file or, under emulation, from a sim_bridge scene's camera entry.
-//
-// Calibration file (the same format workcell.perception.camera writes and reads):
-//
-//     camera: STEREO            # optional: which camera it calibrates
-//     frame: base_link          # optional; must be base_link
-//     position: [x, y, z]       # m
-//     quaternion: [w, x, y, z]  # or rpy: [r, p, y] (rad), rpy_deg, or look_at: [x, y, z] (+ up)
-//
-// look_at follows the scene files (docs/scenes.md): z from position towards look_at,
-// x = z x up normalised (up defaults to +z), y = z x x.
+// The camera's pose for perception_pcl: its depth optical frame (x right, y down, z forward) in
+// base_link, taken from the cell's FRAMES (frame_list_t) — published by sim_bridge, or on hardware
+// by the calibration node `python -m workcell.frames`. The process reads no scene or calibration
+// file of its own.
 #pragma once
 
 #include <Eigen/Geometry>
 
-#include <stdexcept>
 #include <string>
+
+#include "workcell/frame_list_t.hpp"
 
 namespace workcell::perception {
 
-// A file that cannot give a camera pose; the text reads "file:line: field 'x': what is wrong".
-class CalibrationError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
-
-struct CameraCalibration {
-  std::string camera;  // "" when the file does not say
-  Eigen::Isometry3d optical_in_base = Eigen::Isometry3d::Identity();
-};
-
-CameraCalibration load_calibration(const std::string& path);
-
-// The camera `camera` of a sim_bridge scene, in base_link (the scene's robot base pose applied).
-CameraCalibration calibration_from_scene(const std::string& path, const std::string& camera);
-
-// The optical frame a camera's depth cloud is in before calibration, as sim_bridge and a driver
+// The optical frame a camera's depth cloud is in before it is placed, as sim_bridge and a driver
 // name it: lower-case camera name + "_depth_optical".
 std::string depth_optical_frame(const std::string& camera);
+
+// The depth optical frame of `camera` in base_link from a FRAMES list. False, with `why`, for a
+// list that is refused whole (a non-finite pose, a quaternion that is not unit, an empty name, a
+// frame with two parents) or that does not connect the camera to base_link.
+bool camera_in_base(const frame_list_t& frames, const std::string& camera, Eigen::Isometry3d& out, std::string* why);
 
 }  // namespace workcell::perception

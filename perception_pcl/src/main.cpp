@@ -1,7 +1,8 @@
 // perception_pcl: the objects on the table from a camera's point cloud (thesis section 6.5).
 //
-// Takes <CAMERA>_POINTS (point_cloud_t, in base_link or the camera's depth optical frame), builds a
-// snapshot of the empty workspace from the first N clouds or a saved file, then answers each cloud
+// Waits for the camera's pose on FRAMES (the cell's static frames), then takes <CAMERA>_POINTS
+// (point_cloud_t, in base_link or the camera's depth optical frame), builds a snapshot of the
+// empty workspace from the first N clouds or a saved file, then answers each cloud
 // with OBJECT_CLOUDS (object_cloud_list_t): background removed, 5 mm voxels, DBSCAN clusters,
 // normals towards the camera (segmentation.hpp). Packets are received on arrival and only the
 // newest is kept, so a slow cloud never builds a backlog: stale ones are dropped and counted.
@@ -15,6 +16,8 @@
 #include <csignal>
 #include <cstring>
 #include <fstream>
+#include <optional>
+#include <set>
 #include <iostream>
 #include <sstream>
 #include <stdexcept>
@@ -23,6 +26,8 @@
 
 #include "calibration.hpp"
 #include "segmentation.hpp"
+#include "workcell/core/arguments.hpp"
+#include "workcell/frame_list_t.hpp"
 #include "workcell/lcm_url.hpp"
 #include "workcell/object_cloud_list_t.hpp"
 #include "workcell/packet_decoder.hpp"
@@ -40,106 +45,74 @@ void on_signal(int) { g_stop = true; }
 // A cloud of a 1280 x 1024 camera at every pixel is ~20 MB; anything beyond this is not a cloud.
 constexpr std::size_t kMaxCloudBytes = 64u << 20;
 
-void usage(std::ostream& out) {
-  out << "usage: perception_pcl (--calibration FILE | --scene FILE) [--camera NAME] [--lcm-url URL]\n"
-         "                      [--snapshot-frames N | --background FILE] [--save-background FILE]\n"
-         "                      [--voxel M] [--background-distance M] [--eps M] [--min-samples N]\n"
-         "                      [--min-cluster-points N] [--max-cluster-points N] [--normal-radius M]\n"
-         "                      [--region X0,Y0,Z0,X1,Y1,Z1] [--max-rate HZ] [--duration S]\n"
-         "Segments the objects on the table in <NAME>_POINTS and publishes them on OBJECT_CLOUDS\n"
-         "(docs/perception_pcl.md).\n"
-         "  --calibration FILE     the camera's optical frame in base_link (position + quaternion, rpy,\n"
-         "                         rpy_deg or look_at); --scene FILE takes it from a sim_bridge scene\n"
-         "  --camera NAME          the camera (default STEREO): channel NAME_POINTS, the scene's entry\n"
-         "  --snapshot-frames N    the first N clouds are the empty workspace (default 10)\n"
-         "  --background FILE      load the snapshot from FILE instead (written by --save-background)\n"
-         "  --save-background FILE take the snapshot, write it to FILE and exit\n"
-         "  --voxel M              down-sampling grid (default 0.005)\n"
-         "  --background-distance M  points this close to the snapshot are background (default 0.005)\n"
-         "  --eps M, --min-samples N  DBSCAN radius and core-point neighbours (default 0.0125, 4)\n"
-         "  --min-cluster-points N, --max-cluster-points N  object sizes in voxels (default 10, 20000)\n"
-         "  --normal-radius M      neighbourhood of a normal (default 0.015)\n"
-         "  --region ...           only points in this box of base_link (default -2,-2,-1,2,2,2.5)\n"
-         "  --max-rate HZ          at most this many clouds per second (default 10; 0: every cloud)\n"
-         "  --duration S           stop after S seconds (default: at SIGINT/SIGTERM)\n"
-         "  --lcm-url URL          default $LCM_DEFAULT_URL if set, else "
-      << kDefaultLcmUrl << "\n";
-}
-
 struct Options {
-  std::string calibration, scene, camera = "STEREO", url = default_lcm_url();
+  std::string camera = "STEREO", url = default_lcm_url();
   int snapshot_frames = 10;
-  std::string background_file, save_background;
+  std::string background_file, save_background, region, ignored_scene;
   SegmentationConfig segmentation;
   double max_rate = 10.0, duration = -1.0;
 };
 
-double number(const std::string& flag, const std::string& text) {
-  std::size_t used = 0;
-  double v = 0.0;
-  try {
-    v = std::stod(text, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used != text.size() || !std::isfinite(v)) throw std::invalid_argument(flag + " needs a number, got '" + text + "'");
-  return v;
-}
-
-int integer(const std::string& flag, const std::string& text) {
-  const double v = number(flag, text);
-  if (v != std::floor(v) || std::abs(v) > 1e9) throw std::invalid_argument(flag + " needs an integer, got '" + text + "'");
-  return static_cast<int>(v);
-}
-
 Eigen::AlignedBox3f region_of(const std::string& text) {
+  const std::invalid_argument bad("--region needs six numbers X0,Y0,Z0,X1,Y1,Z1, got '" + text + "'");
   std::vector<float> v;
   std::stringstream in(text);
-  for (std::string part; std::getline(in, part, ',');) v.push_back(static_cast<float>(number("--region", part)));
-  if (v.size() != 6) throw std::invalid_argument("--region needs six numbers X0,Y0,Z0,X1,Y1,Z1, got '" + text + "'");
+  for (std::string part; std::getline(in, part, ',');) {
+    char* end = nullptr;
+    const double x = std::strtod(part.c_str(), &end);
+    if (part.empty() || *end != '\0' || !std::isfinite(x)) throw bad;
+    v.push_back(static_cast<float>(x));
+  }
+  if (v.size() != 6) throw bad;
   return Eigen::AlignedBox3f(Eigen::Vector3f(v[0], v[1], v[2]), Eigen::Vector3f(v[3], v[4], v[5]));
 }
 
-// Throws std::invalid_argument for a usage error; exits 0 for --help.
-Options parse(int argc, char** argv) {
-  Options o;
+// nullopt to go on, else the exit code (0 after --help, 2 for a refused argument).
+std::optional<int> parse(int argc, char** argv, Options& o) {
   SegmentationConfig& s = o.segmentation;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "-h" || a == "--help") {
-      usage(std::cout);
-      std::exit(0);
-    }
-    if (i + 1 >= argc) throw std::invalid_argument("unknown argument or missing value: '" + a + "'");
-    const std::string v = argv[++i];
-    if (a == "--calibration") o.calibration = v;
-    else if (a == "--scene") o.scene = v;
-    else if (a == "--camera") o.camera = v;
-    else if (a == "--lcm-url") o.url = v;
-    else if (a == "--snapshot-frames") o.snapshot_frames = integer(a, v);
-    else if (a == "--background") o.background_file = v;
-    else if (a == "--save-background") o.save_background = v;
-    else if (a == "--voxel") s.voxel_size = static_cast<float>(number(a, v));
-    else if (a == "--background-distance") s.background_distance = static_cast<float>(number(a, v));
-    else if (a == "--eps") s.cluster_tolerance = static_cast<float>(number(a, v));
-    else if (a == "--min-samples") s.min_samples = integer(a, v);
-    else if (a == "--min-cluster-points") s.min_cluster_points = integer(a, v);
-    else if (a == "--max-cluster-points") s.max_cluster_points = integer(a, v);
-    else if (a == "--normal-radius") s.normal_radius = static_cast<float>(number(a, v));
-    else if (a == "--region") s.region = region_of(v);
-    else if (a == "--max-rate") o.max_rate = number(a, v);
-    else if (a == "--duration") o.duration = number(a, v);
-    else throw std::invalid_argument("unknown argument '" + a + "'");
+  double voxel = s.voxel_size, background_distance = s.background_distance, eps = s.cluster_tolerance,
+         normal_radius = s.normal_radius, no_duration = -1.0;
+  Arguments args("perception_pcl",
+                 "Segments the objects on the table in <CAMERA>_POINTS and publishes them on OBJECT_CLOUDS; the camera's\n"
+                 "pose comes from FRAMES (sim_bridge, or python -m workcell.frames on hardware). docs/perception_pcl.md.");
+  args.text("--camera", &o.camera, "the camera (default STEREO): channel NAME_POINTS, frame name_depth_optical on FRAMES");
+  args.integer("--snapshot-frames", &o.snapshot_frames, 1, 100000, "the first N clouds are the empty workspace (default 10)");
+  args.text("--background", &o.background_file, "load the snapshot from FILE instead (written by --save-background)");
+  args.text("--save-background", &o.save_background, "take the snapshot, write it to FILE and exit");
+  args.number("--voxel", &voxel, 1e-4, 1.0, "down-sampling grid, m (default 0.005)");
+  args.number("--background-distance", &background_distance, 0.0, 1.0,
+              "points this close to the snapshot are background, m (default 0.005)");
+  args.number("--eps", &eps, 1e-4, 1.0, "DBSCAN radius, m (default 0.0125)");
+  args.integer("--min-samples", &s.min_samples, 1, 1000, "DBSCAN core-point neighbours (default 4)");
+  args.integer("--min-cluster-points", &s.min_cluster_points, 1, 100000000, "smallest object, voxels (default 10)");
+  args.integer("--max-cluster-points", &s.max_cluster_points, 1, 100000000, "largest object, voxels (default 20000)");
+  args.number("--normal-radius", &normal_radius, 1e-4, 1.0, "neighbourhood of a normal, m (default 0.015)");
+  args.text("--region", &o.region, "only points in this box of base_link: X0,Y0,Z0,X1,Y1,Z1 (default -2,-2,-1,2,2,2.5)");
+  args.number("--max-rate", &o.max_rate, 0.0, 1000.0, "at most this many clouds per second (default 10; 0: every cloud)");
+  args.number("--duration", &no_duration, 0.0, 1e9, "stop after S seconds (default: at SIGINT/SIGTERM)");
+  args.text("--lcm-url", &o.url, std::string("default $LCM_DEFAULT_URL if set, else ") + kDefaultLcmUrl);
+  args.text("--scene", &o.ignored_scene, "ignored, kept for callers not yet changed: the camera pose comes from FRAMES");
+  if (auto code = args.parse(argc, argv)) return code;
+  o.duration = no_duration;
+  s.voxel_size = static_cast<float>(voxel);
+  s.background_distance = static_cast<float>(background_distance);
+  s.cluster_tolerance = static_cast<float>(eps);
+  s.normal_radius = static_cast<float>(normal_radius);
+  std::string problem;
+  try {
+    if (!o.region.empty()) s.region = region_of(o.region);
+  } catch (const std::invalid_argument& e) {
+    problem = e.what();
   }
-  if (o.calibration.empty() == o.scene.empty()) throw std::invalid_argument("give one of --calibration FILE and --scene FILE");
-  if (o.snapshot_frames < 1) throw std::invalid_argument("--snapshot-frames must be >= 1");
-  if (!o.background_file.empty() && !o.save_background.empty()) {
-    throw std::invalid_argument("--background loads a snapshot and --save-background takes one: give one of them");
+  if (problem.empty() && !o.background_file.empty() && !o.save_background.empty()) {
+    problem = "--background loads a snapshot and --save-background takes one: give one of them";
   }
-  if (o.max_rate < 0.0) throw std::invalid_argument("--max-rate must be >= 0");
-  const std::string problem = check_config(s);
-  if (!problem.empty()) throw std::invalid_argument(problem);
-  return o;
+  if (problem.empty()) problem = check_config(s);
+  if (!problem.empty()) {
+    std::cerr << "perception_pcl: " << problem << "\n";
+    return 2;
+  }
+  return std::nullopt;
 }
 
 // The multicast receive buffer a stereo cloud needs (~1.2 MB per message), as workcell.bus asks.
@@ -241,15 +214,15 @@ class LatestPacket {
 
 class PerceptionNode {
  public:
-  PerceptionNode(lcm::LCM& lcm, const Options& options, const CameraCalibration& calibration)
+  PerceptionNode(lcm::LCM& lcm, const Options& options, const Eigen::Isometry3d& optical_in_base)
       : lcm_(lcm),
         options_(options),
         channel_(options.camera + "_POINTS"),
         optical_frame_(depth_optical_frame(options.camera)),
-        optical_in_base_(calibration.optical_in_base.cast<float>()),
+        optical_in_base_(optical_in_base.cast<float>()),
         inbox_(lcm, channel_),
         background_(options.segmentation.background_distance),
-        segmenter_(options.segmentation, calibration.optical_in_base.translation().cast<float>()) {}
+        segmenter_(options.segmentation, optical_in_base.translation().cast<float>()) {}
 
   const std::string& channel() const { return channel_; }
   BackgroundModel& background() { return background_; }
@@ -387,29 +360,45 @@ class PerceptionNode {
   std::vector<double> times_ms_, segment_ms_;  // decode to publish; segmentation alone
 };
 
+// Handles LCM until a FRAMES list places the camera in base_link (true), or until stopped or
+// `end` (false). A refused list is reported once per reason, and the wait goes on: the next
+// list, a second later, may be a good one.
+bool wait_for_camera(lcm::LCM& lcm, const std::string& camera, Clock::time_point end, Eigen::Isometry3d& out,
+                     PacketDecoder& packets) {
+  struct Waiter {
+    const std::string& camera;
+    PacketDecoder& packets;
+    Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+    bool found = false;
+    std::set<std::string> said;
+    void on_frames(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+      frame_list_t msg;
+      if (found || !packets.decode(rbuf, channel, msg, 1u << 20)) return;
+      std::string why;
+      found = camera_in_base(msg, camera, pose, &why);
+      if (!found && said.insert(why).second) {
+        std::cerr << "perception_pcl: FRAMES from '" << msg.source << "' refused: " << why << "; still waiting\n";
+      }
+    }
+  } waiter{camera, packets, Eigen::Isometry3d::Identity(), false, {}};
+  // Subscribed before saying so: a launcher may start the publisher on this line.
+  lcm::Subscription* sub = lcm.subscribe("FRAMES", &Waiter::on_frames, &waiter);
+  std::cerr << "perception_pcl: waiting for FRAMES (" << depth_optical_frame(camera) << " in base_link)" << std::endl;
+  while (!waiter.found && !g_stop && Clock::now() < end) {
+    if (lcm.handleTimeout(100) < 0 && !g_stop) throw std::runtime_error("LCM receive failed");
+  }
+  lcm.unsubscribe(sub);
+  out = waiter.pose;
+  return waiter.found;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   Options options;
-  try {
-    options = parse(argc, argv);
-  } catch (const std::invalid_argument& e) {
-    std::cerr << "perception_pcl: " << e.what() << "\n";
-    usage(std::cerr);
-    return 2;
-  }
-  CameraCalibration calibration;
-  try {
-    calibration = options.scene.empty() ? load_calibration(options.calibration)
-                                        : calibration_from_scene(options.scene, options.camera);
-  } catch (const CalibrationError& e) {
-    std::cerr << "perception_pcl: " << e.what() << "\n";
-    return 1;
-  }
-  if (!calibration.camera.empty() && calibration.camera != options.camera) {
-    std::cerr << "perception_pcl: " << options.calibration << " calibrates camera '" << calibration.camera
-              << "', not '" << options.camera << "' (--camera)\n";
-    return 1;
+  if (auto code = parse(argc, argv, options)) return *code;
+  if (!options.ignored_scene.empty()) {
+    std::cerr << "perception_pcl: warning: --scene is ignored; the camera pose comes from FRAMES\n";
   }
   const std::string url = with_receive_buffer(options.url);
   lcm::LCM lcm(url);
@@ -417,7 +406,24 @@ int main(int argc, char** argv) {
     std::cerr << "perception_pcl: cannot open LCM at " << url << "\n";
     return 1;
   }
-  PerceptionNode node(lcm, options, calibration);
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  const Clock::time_point end = options.duration >= 0.0
+                                    ? Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(options.duration))
+                                    : Clock::time_point::max();
+  PacketDecoder frame_packets{"perception_pcl"};
+  Eigen::Isometry3d optical_in_base;
+  try {
+    if (!wait_for_camera(lcm, options.camera, end, optical_in_base, frame_packets)) {
+      std::cerr << "perception_pcl: stopped before FRAMES placed camera " << options.camera << "\n";
+      frame_packets.report(std::cerr);
+      return 1;
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "perception_pcl: " << e.what() << "\n";
+    return 1;
+  }
+  PerceptionNode node(lcm, options, optical_in_base);
   if (!options.background_file.empty()) {
     try {
       load_background(options.background_file, node.background());
@@ -428,14 +434,9 @@ int main(int argc, char** argv) {
     std::cerr << "perception_pcl: background snapshot from " << options.background_file << ": "
               << node.background().size() << " points\n";
   }
-  std::signal(SIGINT, on_signal);
-  std::signal(SIGTERM, on_signal);
-  const Eigen::Vector3d eye = calibration.optical_in_base.translation();
+  const Eigen::Vector3d eye = optical_in_base.translation();
   std::cerr << "perception_pcl: camera " << options.camera << " at (" << eye.x() << ", " << eye.y() << ", " << eye.z()
-            << ") in base_link; " << node.channel() << " -> OBJECT_CLOUDS on " << url << "\n";
-  const Clock::time_point end = options.duration >= 0.0
-                                    ? Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(options.duration))
-                                    : Clock::time_point::max();
+            << ") in base_link (FRAMES); " << node.channel() << " -> OBJECT_CLOUDS on " << url << "\n";
   bool complete = true;
   try {
     complete = node.run(end);

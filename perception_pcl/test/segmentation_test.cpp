@@ -11,9 +11,13 @@
 #include <tuple>
 
 #include "calibration.hpp"
+#include "workcell/frame_tree.hpp"
 #include "segmentation.hpp"
 
 using namespace workcell::perception;
+using workcell::frame_list_t;
+using workcell::frame_transform_t;
+using workcell::pose_to_message;
 
 namespace {
 
@@ -273,64 +277,58 @@ TEST(Tracker, IdsStayWhileObjectsStayPut) {
 }
 
 namespace {
-std::string write_file(const std::string& name, const std::string& text) {
-  const std::string path = ::testing::TempDir() + name;
-  std::ofstream(path) << text;
-  return path;
+// FRAMES as sim_bridge sends it for a camera at `eye` looking along `optical` in a world where
+// base_link is at `base`.
+frame_list_t frames_with(const Eigen::Isometry3d& base, const Eigen::Isometry3d& optical) {
+  frame_list_t msg{};
+  msg.source = "test";
+  const auto add = [&](const std::string& parent, const std::string& child, const Eigen::Isometry3d& pose) {
+    frame_transform_t f{};
+    f.parent = parent;
+    f.child = child;
+    pose_to_message(pose, 0, f.pose);
+    msg.frames.push_back(f);
+  };
+  add("world", "base_link", base);
+  add("world", "stereo_depth_optical", optical);
+  msg.num_frames = static_cast<int32_t>(msg.frames.size());
+  return msg;
 }
 }  // namespace
 
-TEST(Calibration, LookAtAndQuaternionFiles) {
-  const CameraCalibration look = load_calibration(write_file("look.yaml", "camera: STEREO\nposition: [0.75, 0, 1.0]\nlook_at: [0.52, 0, 0]\n"));
-  EXPECT_EQ(look.camera, "STEREO");
-  const Eigen::Matrix3d r = look.optical_in_base.linear();
-  const Eigen::Vector3d z = Eigen::Vector3d(-0.23, 0.0, -1.0).normalized();
-  EXPECT_LT((r.col(2) - z).norm(), 1e-9);                            // optical z towards the target
-  EXPECT_LT((r.col(0) - z.cross(Eigen::Vector3d::UnitZ()).normalized()).norm(), 1e-9);  // x = z x up
-  EXPECT_NEAR(r.determinant(), 1.0, 1e-12);
-  const Eigen::Quaterniond q(r);
-  char text[256];
-  std::snprintf(text, sizeof text, "position: [0.75, 0, 1.0]\nquaternion: [%.15g, %.15g, %.15g, %.15g]\n", q.w(), q.x(), q.y(), q.z());
-  const CameraCalibration same = load_calibration(write_file("quat.yaml", text));
-  EXPECT_TRUE(same.optical_in_base.isApprox(look.optical_in_base, 1e-12));
-}
-
-TEST(Calibration, BadFilesNameTheProblem) {
-  const auto error_of = [](const std::string& path) {
-    try {
-      load_calibration(path);
-    } catch (const CalibrationError& e) {
-      return std::string(e.what());
-    }
-    return std::string("no error");
-  };
-  EXPECT_NE(error_of("/nonexistent/cal.yaml").find("cannot open"), std::string::npos);
-  EXPECT_NE(error_of(write_file("typo.yaml", "position: [0, 0, 1]\nrpy: [0, 0, 0]\nlookat: [1, 0, 0]\n")).find("field 'lookat'"), std::string::npos);
-  EXPECT_NE(error_of(write_file("nopos.yaml", "rpy: [0, 0, 0]\n")).find("position"), std::string::npos);
-  EXPECT_NE(error_of(write_file("noori.yaml", "position: [0, 0, 1]\n")).find("no orientation"), std::string::npos);
-  EXPECT_NE(error_of(write_file("nan.yaml", "position: [0, .nan, 1]\nrpy: [0, 0, 0]\n")).find("finite"), std::string::npos);
-  EXPECT_NE(error_of(write_file("short.yaml", "position: [0, 1]\nrpy: [0, 0, 0]\n")).find("3 numbers"), std::string::npos);
-  EXPECT_NE(error_of(write_file("down.yaml", "position: [0, 0, 1]\nlook_at: [0, 0, 0]\n")).find("parallel"), std::string::npos);
-  EXPECT_NE(error_of(write_file("frame.yaml", "frame: world\nposition: [0, 0, 1]\nrpy: [0, 0, 0]\n")).find("base_link"), std::string::npos);
-  EXPECT_NE(error_of(write_file("bad.yaml", "position: [0, 0\n")).find("malformed YAML"), std::string::npos);
-}
-
-TEST(Calibration, SceneCameraAndFrameName) {
+TEST(CameraPose, FromFramesThroughTheWorld) {
   EXPECT_EQ(depth_optical_frame("STEREO"), "stereo_depth_optical");
-  const std::string scene = std::string(WORKCELL_SCENE_DIR) + "/grasping_table.yaml";
-  const CameraCalibration from_scene = calibration_from_scene(scene, "STEREO");
-  const CameraCalibration from_file = load_calibration(write_file("stereo.yaml", "position: [0.75, 0, 1.0]\nlook_at: [0.52, 0, 0]\n"));
-  EXPECT_TRUE(from_scene.optical_in_base.isApprox(from_file.optical_in_base, 1e-12));
-  try {
-    calibration_from_scene(scene, "NOPE");
-    FAIL() << "no error";
-  } catch (const CalibrationError& e) {
-    EXPECT_NE(std::string(e.what()).find("KINECT, STEREO"), std::string::npos) << e.what();
-  }
-  try {
-    calibration_from_scene("/nonexistent/scene.yaml", "STEREO");
-    FAIL() << "no error";
-  } catch (const CalibrationError& e) {
-    EXPECT_NE(std::string(e.what()).find("scene.yaml"), std::string::npos);
-  }
+  Eigen::Isometry3d base = Eigen::Isometry3d::Identity();
+  base.translate(Eigen::Vector3d(0.1, -0.2, 0.05)).rotate(Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()));
+  Eigen::Isometry3d optical = Eigen::Isometry3d::Identity();
+  optical.translate(Eigen::Vector3d(0.75, 0.0, 1.0)).rotate(Eigen::AngleAxisd(2.9, Eigen::Vector3d(1, 0.2, 0).normalized()));
+  Eigen::Isometry3d got;
+  std::string why;
+  ASSERT_TRUE(camera_in_base(frames_with(base, optical), "STEREO", got, &why)) << why;
+  EXPECT_TRUE(got.isApprox(base.inverse() * optical, 1e-12));
+  EXPECT_FALSE(camera_in_base(frames_with(base, optical), "KINECT", got, &why));
+  EXPECT_NE(why.find("kinect_depth_optical"), std::string::npos) << why;
+}
+
+TEST(CameraPose, MalformedFramesAreRefusedWhole) {
+  const Eigen::Isometry3d id = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d got;
+  std::string why;
+  frame_list_t bad_q = frames_with(id, id);
+  bad_q.frames[0].pose.orientation[2] = std::nan("");  // the base's entry, not the camera's: the whole list goes
+  EXPECT_FALSE(camera_in_base(bad_q, "STEREO", got, &why));
+  EXPECT_NE(why.find("not finite"), std::string::npos) << why;
+  frame_list_t scaled = frames_with(id, id);
+  for (double& q : scaled.frames[1].pose.orientation) q *= 1.01;
+  EXPECT_FALSE(camera_in_base(scaled, "STEREO", got, &why));
+  EXPECT_NE(why.find("not unit"), std::string::npos) << why;
+  frame_list_t twice = frames_with(id, id);
+  twice.frames.push_back(twice.frames[1]);
+  twice.num_frames = 3;
+  EXPECT_FALSE(camera_in_base(twice, "STEREO", got, &why));
+  EXPECT_NE(why.find("second parent"), std::string::npos) << why;
+  frame_list_t position = frames_with(id, id);
+  position.frames[1].pose.position[0] = std::numeric_limits<double>::infinity();
+  EXPECT_FALSE(camera_in_base(position, "STEREO", got, &why));
+  EXPECT_NE(why.find("position"), std::string::npos) << why;
 }

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 import workcell
-from workcell import bus, doctor, lcm_tools, lcmtypes, logfile
+from workcell import bus, doctor, lcm_tools, lcmtypes, logfile, logfile
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"
@@ -371,7 +371,7 @@ def test_replay_refuses_what_is_not_a_log(tmp_path, capsys, content, words):
 def test_replay_and_log_refuse_paths_no_user_can_use(tmp_path, capsys):
     """A folder as the log, a log below a file, a log folder below a file: refused for root too."""
     plain = tmp_path / "plain.lcmlog"
-    plain.write_bytes(lcm_tools.LOG_SYNC_WORD + b"\0" * 40)
+    plain.write_bytes(logfile.SYNC_BYTES + b"\0" * 40)
     assert main(["replay", str(tmp_path)]) == 1
     assert f"{tmp_path} is not a file" in capsys.readouterr().err
     assert main(["replay", str(plain / "inner.lcmlog")]) == 1
@@ -389,7 +389,7 @@ def test_option_errors_are_plain_messages(tmp_path, capsys):
     assert main(["log", "--channels", "(", "--dir", str(tmp_path)]) == 1
     assert main(["log", "--lcm-url", "udpm://10.1.1.1:7667", "--dir", str(tmp_path)]) == 1
     log = tmp_path / "x.lcmlog"
-    log.write_bytes(lcm_tools.LOG_SYNC_WORD + b"\0" * 40)
+    log.write_bytes(logfile.SYNC_BYTES + b"\0" * 40)
     assert main(["replay", str(log), "--speed", "-2"]) == 1
     assert main(["replay", str(log), "--to-python", "m:f", "--lcm-url", private_url()]) == 1
     err = capsys.readouterr().err

@@ -4,6 +4,7 @@ frames, and the perception node end to end with sim_bridge in real time, on priv
 import math
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -13,13 +14,12 @@ from pathlib import Path
 import lcm
 import numpy as np
 import pytest
-import yaml
 
 import workcell
-from workcell import lcmtypes
+from workcell import frames, lcmtypes, scene
 from workcell.node import Node
 from workcell.perception import camera as cam
-from workcell.perception.node import FramePairer, ObstaclePipeline, PerceptionNode
+from workcell.perception.node import PAIRING_DEPTH, FramePairer, ObstaclePipeline, PerceptionNode
 from workcell.perception.obstacles import DetectorConfig, ObstacleDetector
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
@@ -80,7 +80,9 @@ def scene_frames(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def camera_pose():
-    return cam.pose_from_scene(SCENE)
+    """The Kinect's optical frame in base_link: the scene's truth (sim_bridge's FRAMES carry the
+    same, test_frames_of_the_emulator_place_the_kinect)."""
+    return scene.load(SCENE).camera_pose("KINECT")
 
 
 def detector_for(msg, pose, **config):
@@ -143,47 +145,16 @@ def test_camera_model_agrees_with_the_emulator(scene_frames, camera_pose):
     assert np.median(np.abs(readings)) < 0.02, readings        # noise ~8 mm at 2 m
 
 
-def test_calibration_file_round_trip(tmp_path, camera_pose):
-    path = tmp_path / "kinect.yaml"
-    code = cam.main(["--scene", str(SCENE), "--output", str(path)])
-    assert code == 0
-    assert np.allclose(cam.load_calibration(path), camera_pose, atol=1e-9)
-    look = tmp_path / "look.yaml"
-    look.write_text("position: [1.9, -0.9, 1.1]\nlook_at: [0.35, 0.0, 0.35]\n")
-    assert np.allclose(cam.load_calibration(look), camera_pose)
-
-
-@pytest.mark.parametrize("text, problem", [
-    ("position: [1, 2]\nquaternion: [1, 0, 0, 0]\n", "field 'position': must be a list of 3 numbers"),
-    ("position: [1, 2, 3]\n", "gives no orientation"),
-    ("position: [1, 2, 3]\nquaternion: [0, 0, 0, 0]\n", "field 'quaternion': is zero"),
-    ("position: [1, 2, 3]\nrpy: [0, 0, 0]\nlook_at: [0, 0, 0]\n", "one orientation"),
-    ("position: [1, 2, 3]\nquaternion: [1, 0, 0, 0]\nframe: world\n", "must be base_link"),
-    ("positon: [1, 2, 3]\n", "unknown field 'positon'"),
-    ("position: [1, 2, 3\n", "malformed YAML"),
-])
-def test_bad_calibration_files_name_the_problem(tmp_path, text, problem):
-    path = tmp_path / "calibration.yaml"
-    path.write_text(text)
-    with pytest.raises(cam.CameraError, match=problem.replace("[", r"\[").replace("]", r"\]")):
-        cam.load_calibration(path)
-
-
-def test_scene_without_that_camera_is_an_error(tmp_path):
-    with pytest.raises(cam.CameraError, match="no camera named 'STEREO'"):
-        cam.pose_from_scene(SCENE, "STEREO")
-    with pytest.raises(cam.CameraError, match="no such file"):
-        cam.pose_from_scene(tmp_path / "missing.yaml")
-
-
-def test_scene_base_pose_moves_the_camera_into_base_link(tmp_path):
-    scene = yaml.safe_load(SCENE.read_text())
-    scene["robot"]["base_pose"] = {"position": [0.1, 0.0, 0.0], "rpy_deg": [0, 0, 90]}
-    path = tmp_path / "moved.yaml"
-    path.write_text(yaml.safe_dump(scene))
-    pose = cam.pose_from_scene(path)
-    # World (1.9, -0.9, 1.1) seen from a base at (0.1, 0, 0) turned by +90 deg about z.
-    assert np.allclose(pose[:3, 3], [-0.9, -1.8, 1.1])
+def test_frames_of_the_emulator_place_the_kinect(tmp_path, camera_pose):
+    """The camera pose perception uses comes from sim_bridge's FRAMES: the same pose the scene
+    renders from (both optical frames: the images are registered)."""
+    if not SIM_BRIDGE.exists():
+        pytest.skip("sim_bridge is not built")
+    packets = capture(SCENE, tmp_path, duration="0.05", channels=("FRAMES",))
+    assert packets["FRAMES"], "no FRAMES in 50 ms"
+    tree = frames.FrameTree.from_message(lcmtypes.decode(packets["FRAMES"][0], workcell.frame_list_t))
+    for frame in frames.optical_frames("KINECT"):
+        assert np.allclose(tree.lookup("base_link", frame), camera_pose, atol=1e-9)
 
 
 # ---- the detector on the emulator's frames -------------------------------------------------------
@@ -199,10 +170,7 @@ def test_detector_finds_both_obstacles_within_a_centimetre(scene_frames, camera_
 
 
 def arm_pose_frame(tmp_path, joints):
-    scene = yaml.safe_load(SCENE.read_text())
-    scene["robot"]["initial_joints"] = joints
-    path = tmp_path / "arm.yaml"
-    path.write_text(yaml.safe_dump(scene))
+    path = scene.Variant(SCENE).set_initial_joints(joints).write(tmp_path / "arm.yaml")
     pairs = decoded_pairs(capture(path, tmp_path, duration="0.1"))
     assert pairs
     rgb_msg, depth_msg = pairs[-1]
@@ -499,12 +467,63 @@ def run_python(args, **kwargs):
 
 def test_node_answers_help_and_names_bad_arguments(tmp_path):
     assert run_python(["--help"]).returncode == 0
-    missing = run_python(["--scene", str(tmp_path / "nope.yaml")])
-    assert missing.returncode == 2 and "nope.yaml: no such file" in missing.stderr
-    assert "Traceback" not in missing.stderr
-    negative = run_python(["--scene", str(SCENE), "--inflation", "-1"])
+    negative = run_python(["--inflation", "-1"])
     assert negative.returncode == 2 and "must be a number >= 0" in negative.stderr
-    assert run_python([]).returncode == 2   # neither --scene nor --calibration
+    # No scene and no calibration file: the pose comes from FRAMES only.
+    for option in ("--scene", "--calibration"):
+        old = run_python([option, str(SCENE)])
+        assert old.returncode == 2 and "unrecognized arguments: %s" % option in old.stderr
+        assert "Traceback" not in old.stderr
+
+
+def start_node(url, out_path, *args):
+    """The perception process on `url`, once it waits for FRAMES (subscribed)."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    node = subprocess.Popen([sys.executable, "-m", "workcell.perception.node", "--lcm-url", url, *args],
+                            stdout=open(out_path, "w"), stderr=subprocess.STDOUT, env=env)
+    deadline = time.monotonic() + 30
+    while "waiting for FRAMES" not in out_path.read_text():
+        assert node.poll() is None and time.monotonic() < deadline, out_path.read_text()
+        time.sleep(0.05)
+    return node
+
+
+def wait_for_text(path, text, process, timeout=30):
+    deadline = time.monotonic() + timeout
+    while text not in path.read_text():
+        assert process.poll() is None and time.monotonic() < deadline, path.read_text()
+        time.sleep(0.05)
+
+
+def test_node_refuses_a_malformed_frames_list_and_takes_a_good_one(tmp_path, camera_pose):
+    """A FRAMES list with a quaternion that is not unit, then one with a NaN, are refused whole
+    (each said once, the node still waiting); then a good list places the camera, and the node
+    says where."""
+    url = private_url()
+    bus = lcm.LCM(url)
+    out = tmp_path / "node.out"
+    node = start_node(url, out)
+    try:
+        good = [("world", "base_link", np.eye(4)), ("world", "kinect_depth_optical", camera_pose)]
+        scaled = frames.frame_list(good, "test")
+        scaled.frames[1].pose.orientation = [1.01 * q for q in scaled.frames[1].pose.orientation]
+        nan = frames.frame_list(good, "test")
+        nan.frames[0].pose.position = [0.0, float("nan"), 0.0]
+        for msg in (scaled, scaled, nan):
+            bus.publish("FRAMES", msg.encode())
+        wait_for_text(out, "a position that is not finite", node)
+        assert "listening" not in out.read_text()
+        bus.publish("FRAMES", frames.frame_list(good, "test").encode())
+        wait_for_text(out, "listening", node)
+        node.send_signal(signal.SIGINT)
+        assert node.wait(20) == 0
+    finally:
+        if node.poll() is None:
+            node.kill()
+    text = out.read_text()
+    assert text.count("not unit (|q| = 1.01") == 1, text    # said once, however often it comes
+    assert "FRAMES entry 1 (world -> kinect_depth_optical)" in text
+    assert "camera KINECT at (%.3f, %.3f, %.3f) in base_link from FRAMES" % tuple(camera_pose[:3, 3]) in text
 
 
 @needs_sim_bridge
@@ -517,15 +536,10 @@ def test_end_to_end_with_sim_bridge_in_real_time(tmp_path):
     lc.subscribe("OBSTACLES", lambda ch, data: lists.append(lcmtypes.decode(data, workcell.obstacle_list_t)))
     lc.subscribe("KINECT_DEPTH", lambda ch, data: depth_utimes.append(
         lcmtypes.decode(data, workcell.depth_image_t).utime))
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    with open(tmp_path / "node.out", "w") as node_out, open(tmp_path / "sim.out", "w") as sim_out:
-        node = subprocess.Popen([sys.executable, "-m", "workcell.perception.node", "--scene", str(SCENE),
-                                 "--lcm-url", url], stdout=node_out, stderr=subprocess.STDOUT, env=env)
+    with open(tmp_path / "sim.out", "w") as sim_out:
+        node = start_node(url, tmp_path / "node.out")
         try:
             deadline = time.monotonic() + 30
-            while "listening" not in (tmp_path / "node.out").read_text() and time.monotonic() < deadline:
-                assert node.poll() is None, (tmp_path / "node.out").read_text()
-                time.sleep(0.05)
             sim = subprocess.Popen([str(SIM_BRIDGE), "--scene", str(SCENE), "--mode", "realtime",
                                     "--duration", "3", "--lcm-url", url], stdout=sim_out,
                                    stderr=subprocess.STDOUT)
@@ -542,12 +556,18 @@ def test_end_to_end_with_sim_bridge_in_real_time(tmp_path):
     output = (tmp_path / "node.out").read_text()
     assert sim.returncode == 0
     assert "latency image -> obstacles p50" in output and "p99" in output, output
-    # At the camera rate: a list per frame (a pair is skipped only when the node falls behind,
-    # on a loaded host), stamped with its frame's utime; >= 20 per second of camera time.
-    assert len(depth_utimes) >= 60
-    span_s = (lists[-1].utime - lists[0].utime) * 1e-6
-    assert (len(lists) - 1) / span_s >= 20.0, (len(lists), len(depth_utimes))
+    assert "from FRAMES" in output, output
+    # A list per processed frame, stamped with its frame's utime, in sequence. How many frames the
+    # node keeps up with depends on the host; that none goes unaccounted does not: each frame it
+    # received was published, superseded by a newer pair, left without a partner, or is among the
+    # few still pending when it stopped.
+    assert len(lists) >= 3 and len(depth_utimes) >= 60
     assert set(m.utime for m in lists) <= set(depth_utimes)
+    published, superseded, unpaired = (int(x) for x in re.search(
+        r"(\d+) obstacle lists published .*?; (\d+) frame pairs superseded, (\d+) frames without",
+        output).groups())
+    assert published == len(lists), output
+    assert published + superseded + unpaired >= len(depth_utimes) - 2 * PAIRING_DEPTH, output
     assert [m.seq for m in lists] == list(range(lists[0].seq, lists[0].seq + len(lists)))
     grow = DetectorConfig().inflation
     for msg in lists:

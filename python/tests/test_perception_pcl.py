@@ -3,12 +3,13 @@ against the emulator on private LCM URLs.
 
 A snapshot of the empty workspace is taken from sim_bridge on grasping_table_empty.yaml; then
 sim_bridge runs grasping_table.yaml and perception_pcl answers its stereo clouds on
-OBJECT_CLOUDS. The answers are checked against the scene file's loose objects (one object each,
-its points inside the object's box, its centroid at the centroid of what the camera sees of the
-object and within 1 cm of the scene position in the table's plane) and against scikit-learn's
-DBSCAN on the same down-sampled points (a cross-check; the process itself is PCL). Then bad
-packets, a cloud in the camera's optical frame with a calibration file written by
-workcell.perception.camera, and command-line mistakes.
+OBJECT_CLOUDS; the camera's pose comes from sim_bridge's FRAMES. The answers are checked against
+the loose objects at their true poses of the same instant (SIM_TRUTH: one object each, its points
+inside the object's box, its centroid at the centroid of what the camera sees of the object and
+within 1 cm of the true position in the table's plane) and against scikit-learn's DBSCAN on the
+same down-sampled points (a cross-check; the process itself is PCL). Then malformed and good
+FRAMES published by the test, bad packets, a cloud in the camera's optical frame, and
+command-line mistakes.
 
 The binary is $WORKCELL_BUILD_DIR/perception_pcl/perception_pcl, or $WORKCELL_PERCEPTION_PCL.
 """
@@ -28,9 +29,8 @@ from sklearn.cluster import DBSCAN
 from sklearn.metrics import adjusted_rand_score
 
 import workcell
-from workcell import lcmtypes
+from workcell import frames, lcmtypes, scene
 from workcell.bus import with_receive_buffer
-from workcell.perception import camera as cam
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"
@@ -74,15 +74,25 @@ class Bus:
         return [lcmtypes.decode(d, cls) for d in self.packets[channel]]
 
 
+def wait_for_text(log, text, process, timeout=20):
+    end = time.monotonic() + timeout
+    while text not in Path(log).read_text():
+        assert process.poll() is None and time.monotonic() < end, Path(log).read_text()
+        time.sleep(0.02)
+
+
 def start_perception(bus, args, log):
-    """perception_pcl on the bus, its stderr in `log`; returns once it listens."""
+    """perception_pcl on the bus, its stderr in `log`; returns once it waits for FRAMES (subscribed:
+    sim_bridge, started next, gives the camera's pose)."""
     process = subprocess.Popen([str(PERCEPTION_PCL), "--lcm-url", bus.url, *map(str, args)],
                                stdout=subprocess.DEVNULL, stderr=open(log, "w"))
-    end = time.monotonic() + 20
-    while "OBJECT_CLOUDS on" not in Path(log).read_text():
-        assert process.poll() is None and time.monotonic() < end, Path(log).read_text()
-        time.sleep(0.05)
+    wait_for_text(log, "waiting for FRAMES (stereo_depth_optical in base_link)", process)
     return process
+
+
+def scene_frames(path=SCENE):
+    """FRAMES as sim_bridge publishes it for the scene's base and cameras."""
+    return frames.frame_list(frames.frames_of_scene(path), "test")
 
 
 def run_sim_bridge(bus, scene, duration, log):
@@ -118,38 +128,41 @@ def summary_counts(text):
 
 # ---- the scene's truth -------------------------------------------------------------------------
 
-def obj_bounds(path):
-    vertices = np.array([[float(v) for v in line.split()[1:4]] for line in Path(path).read_text().splitlines()
-                         if line.startswith("v ")])
-    return vertices.min(axis=0), vertices.max(axis=0)
-
-
-def loose_objects():
+def loose_objects(poses=None):
     """Each movable object of grasping_table.yaml: name, position, rotation, and its bounding box
-    in its own frame (centre offset, half sizes)."""
-    scene = yaml.safe_load(SCENE.read_text())
+    in its own frame (centre offset, half sizes); at `poses` ({name: 4x4}, e.g. SIM_TRUTH's) or
+    where the scene puts them."""
     out = []
-    for o in scene["objects"]:
-        if not o.get("movable"):
+    for body in scene.load(SCENE).bodies:
+        if not body.movable:
             continue
-        (kind, spec), = o["shape"].items()
-        offset = np.zeros(3)
-        if kind == "box":
-            half = np.array(spec["size"]) / 2
-        elif kind == "cylinder":
-            half = np.array([spec["radius"], spec["radius"], spec["length"] / 2])
-        elif kind == "capsule":
-            half = np.array([spec["radius"], spec["radius"], spec["half_length"] + spec["radius"]])
-        elif kind == "mesh":
-            lo, hi = obj_bounds(SCENES / spec)
+        shape, offset = body.shape, np.zeros(3)
+        if shape.kind == "box":
+            half = shape.half_extents
+        elif shape.kind == "cylinder":
+            half = np.array([shape.radius, shape.radius, shape.half_length])
+        elif shape.kind == "capsule":
+            half = np.array([shape.radius, shape.radius, shape.half_length + shape.radius])
+        elif shape.kind == "mesh":
+            vertices = np.array([[float(v) for v in line.split()[1:4]] for line in
+                                 Path(shape.mesh_file).read_text().splitlines() if line.startswith("v ")])
+            lo, hi = vertices.min(axis=0), vertices.max(axis=0)
             offset, half = (lo + hi) / 2, (hi - lo) / 2
         else:
-            raise AssertionError("shape %s is not handled by the test" % kind)
-        rotation = cam.rpy_matrix(*np.radians(o["pose"].get("rpy_deg", [0, 0, 0])))
-        position = np.array(o["pose"]["position"], dtype=float)
-        out.append(dict(name=o["name"], position=position, rotation=rotation,
+            raise AssertionError("shape %s is not handled by the test" % shape.kind)
+        pose = body.pose if poses is None else poses[body.name]
+        rotation, position = pose[:3, :3], pose[:3, 3]
+        out.append(dict(name=body.name, position=position, rotation=rotation,
                         centre=position + rotation @ offset, half=half))
     return out
+
+
+def truth_at(truths, utime):
+    """{name: 4x4} of the SIM_TRUTH message nearest `utime`: both come every 100 ms, at most a
+    tick apart, in which a rolling object moves well under a tenth of a millimetre."""
+    nearest = min(truths, key=lambda t: abs(t - utime))
+    assert abs(nearest - utime) <= 1000, "no SIM_TRUTH within a tick of %d" % utime
+    return {b.name: frames.pose_matrix(b.pose) for b in truths[nearest].bodies}
 
 
 def inside(points, obj, margin):
@@ -177,7 +190,7 @@ def background(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("perception_pcl")
     path = tmp / "empty.lcm"
     bus = Bus(["STEREO_POINTS"])
-    process = start_perception(bus, ["--scene", EMPTY_SCENE, "--snapshot-frames", 5,
+    process = start_perception(bus, ["--snapshot-frames", 5,
                                      "--save-background", path], tmp / "snapshot.err")
     run_sim_bridge(bus, EMPTY_SCENE, 1.0, tmp / "sim_empty.out")
     text = stop(process, tmp / "snapshot.err")
@@ -190,16 +203,18 @@ def background(tmp_path_factory):
 def cell(background, tmp_path_factory):
     """One second of grasping_table.yaml: the stereo clouds, OBJECT_CLOUDS and the summary."""
     tmp = tmp_path_factory.mktemp("perception_pcl_cell")
-    bus = Bus(["STEREO_POINTS", "OBJECT_CLOUDS"])
-    process = start_perception(bus, ["--scene", SCENE, "--background", background], tmp / "perception.err")
+    bus = Bus(["STEREO_POINTS", "OBJECT_CLOUDS", "SIM_TRUTH"])
+    process = start_perception(bus, ["--background", background], tmp / "perception.err")
     run_sim_bridge(bus, SCENE, 1.0, tmp / "sim.out")
     bus.spin(0.5)  # the answer to the last cloud
     text = stop(process, tmp / "perception.err")
     assert process.returncode == 0, text
     clouds = {m.seq: m for m in bus.decoded("STEREO_POINTS", workcell.point_cloud_t)}
     answers = bus.decoded("OBJECT_CLOUDS", workcell.object_cloud_list_t)
+    truths = {m.utime: m for m in bus.decoded("SIM_TRUTH", workcell.sim_truth_t)}
     print("\nperception_pcl on grasping_table:", text.strip().splitlines()[-1])
-    return dict(clouds=clouds, answers=answers, summary=text, raw_clouds=bus.packets["STEREO_POINTS"])
+    return dict(clouds=clouds, answers=answers, truths=truths, summary=text,
+                raw_clouds=bus.packets["STEREO_POINTS"])
 
 
 def test_empty_scene_is_grasping_table_without_its_loose_objects():
@@ -218,14 +233,15 @@ def test_sim_bridge_publishes_stereo_clouds_in_base_link(cell):
 
 
 def test_one_object_per_loose_object_at_its_centroid(cell):
-    """The first clouds (before the round objects have rolled: the emulator lets the rod and the
-    capsule roll a few centimetres a second): each loose object is one OBJECT_CLOUDS entry."""
-    objects = loose_objects()
+    """Every answered cloud: each loose object is one OBJECT_CLOUDS entry, where SIM_TRUTH puts it
+    at the cloud's instant (the emulator lets the rod and the capsule roll a few centimetres a
+    second)."""
     checked = 0
     for answer in cell["answers"]:
         cloud = cell["clouds"].get(answer.cloud_seq)
-        if cloud is None or cloud.utime > 100000:
+        if cloud is None:   # the test's own socket lost it
             continue
+        objects = loose_objects(truth_at(cell["truths"], cloud.utime))
         raw = cloud_points(cloud)
         assert answer.frame == "base_link" and answer.num_objects == len(objects), \
             [(o.id, o.num_points) for o in answer.objects]
@@ -240,7 +256,7 @@ def test_one_object_per_loose_object_at_its_centroid(cell):
             error = np.linalg.norm(centroid - visible_centroid(raw, truth))
             plane_error = np.linalg.norm(centroid[:2] - truth["position"][:2])
             print("%-14s %4d points, centroid error %.1f mm (seen part), %.1f mm in x-y to the "
-                  "scene position, %.1f mm in 3-D" % (truth["name"], found.num_points, 1e3 * error,
+                  "true position, %.1f mm in 3-D" % (truth["name"], found.num_points, 1e3 * error,
                                                       1e3 * plane_error,
                                                       1e3 * np.linalg.norm(centroid - truth["position"])))
             assert error < TOLERANCE, truth["name"]
@@ -249,7 +265,7 @@ def test_one_object_per_loose_object_at_its_centroid(cell):
             np.testing.assert_allclose(found.centroid, points.mean(axis=0), atol=1e-5)
         assert matched == {o["name"] for o in objects}
         checked += 1
-    assert checked >= 1, "no answer to a cloud of the first 0.1 s"
+    assert checked >= 1, "no answered cloud"
 
 
 def test_clusters_agree_with_scikit_learn_dbscan(cell):
@@ -269,7 +285,7 @@ def test_clusters_agree_with_scikit_learn_dbscan(cell):
 
 
 def test_normals_ids_and_keeping_up(cell):
-    eye = cam.pose_from_scene(SCENE, "STEREO")[:3, 3]
+    eye = scene.load(SCENE).camera_pose("STEREO")[:3, 3]
     for answer in cell["answers"]:
         for o in answer.objects:
             points, normals = np.asarray(o.xyz).reshape(-1, 3), np.asarray(o.normals).reshape(-1, 3)
@@ -289,17 +305,43 @@ def test_normals_ids_and_keeping_up(cell):
     assert "processing ms per cloud p50" in cell["summary"]
 
 
-def test_bad_packets_are_refused_and_an_optical_frame_cloud_is_calibrated(cell, background, tmp_path):
-    """Garbage, a truncated cloud, another type, an empty cloud, a NaN cloud and a cloud in an
-    unknown frame are refused and counted; then the same cloud in base_link and in the camera's
-    optical frame (with a calibration file from workcell.perception.camera) give the same objects."""
-    pose = cam.pose_from_scene(SCENE, "STEREO")
-    calibration = tmp_path / "stereo.yaml"
-    calibration.write_text(cam.calibration_text(pose, "STEREO"))
+def test_malformed_frames_are_refused_then_a_good_list_places_the_camera(tmp_path):
+    """A FRAMES list whose camera quaternion is not unit, and one with a NaN in another entry,
+    are refused whole with the reason, once each; the process keeps waiting and takes the good
+    list published next."""
     bus = Bus(["OBJECT_CLOUDS"])
     log = tmp_path / "perception.err"
-    process = start_perception(bus, ["--calibration", calibration, "--background", background,
-                                     "--max-rate", 0], log)
+    process = start_perception(bus, ["--max-rate", 0], log)
+    good = scene_frames()
+    scaled = scene_frames()
+    camera = [i for i, f in enumerate(scaled.frames) if f.child == "stereo_depth_optical"][0]
+    scaled.frames[camera].pose.orientation = [2.0 * q for q in scaled.frames[camera].pose.orientation]
+    nan = scene_frames()
+    nan.frames[0].pose.orientation = [float("nan"), 0.0, 0.0, 0.0]
+    for msg in (scaled, scaled, nan):
+        bus.lc.publish("FRAMES", msg.encode())
+    wait_for_text(log, "a quaternion that is not finite", process)
+    assert "OBJECT_CLOUDS on" not in log.read_text()
+    bus.lc.publish("FRAMES", good.encode())
+    wait_for_text(log, "OBJECT_CLOUDS on", process)
+    text = stop(process, log)
+    assert process.returncode == 0, text
+    assert text.count("a quaternion that is not unit (|q| = 2)") == 1, text
+    assert "FRAMES entry %d (world -> stereo_depth_optical)" % camera in text
+    eye = scene.load(SCENE).camera_pose("STEREO")[:3, 3]
+    assert "camera STEREO at (%g, %g, %g) in base_link (FRAMES)" % tuple(eye) in text, text
+
+
+def test_bad_packets_are_refused_and_an_optical_frame_cloud_is_placed(cell, background, tmp_path):
+    """Garbage, a truncated cloud, another type, an empty cloud, a NaN cloud and a cloud in an
+    unknown frame are refused and counted; then the same cloud in base_link and in the camera's
+    optical frame (placed by the FRAMES the test publishes) give the same objects."""
+    pose = scene.load(SCENE).camera_pose("STEREO")
+    bus = Bus(["OBJECT_CLOUDS"])
+    log = tmp_path / "perception.err"
+    process = start_perception(bus, ["--background", background, "--max-rate", 0], log)
+    bus.lc.publish("FRAMES", scene_frames().encode())
+    wait_for_text(log, "OBJECT_CLOUDS on", process)
     base = lcmtypes.decode(cell["raw_clouds"][0], workcell.point_cloud_t)
 
     def cloud(seq, xyz, frame="base_link"):
@@ -311,16 +353,22 @@ def test_bad_packets_are_refused_and_an_optical_frame_cloud_is_calibrated(cell, 
 
     wrench = workcell.wrench_t()
     wrench.frame = "ft_sensor"
-    bad = [b"\x01\x02\x03", cell["raw_clouds"][0][:5000], wrench.encode(), cloud(101, []),
+    # The garbage first and alone, until it is reported: the others may supersede each other.
+    bus.lc.publish("STEREO_POINTS", b"\x01\x02\x03")
+    wait_for_text(log, "dropped an undecodable packet (3 bytes) on STEREO_POINTS", process)
+    bad = [cell["raw_clouds"][0][:5000], wrench.encode(), cloud(101, []),
            cloud(102, np.full((100, 3), np.nan)), cloud(103, cloud_points(base)[:1000], "world")]
     optical = (cloud_points(base) - pose[:3, 3]) @ pose[:3, :3]
     good = [cloud(200, cloud_points(base)), cloud(201, optical, "stereo_depth_optical")]
-    for packet in bad + good:
+    for packet in bad:
         bus.lc.publish("STEREO_POINTS", packet)
         bus.spin(0.15)
-    end = time.monotonic() + 10
-    while len(bus.packets["OBJECT_CLOUDS"]) < 2 and time.monotonic() < end:
-        bus.spin(0.05)
+    for packet in good:   # each answered before the next: neither is superseded
+        answered = len(bus.packets["OBJECT_CLOUDS"])
+        bus.lc.publish("STEREO_POINTS", packet)
+        end = time.monotonic() + 20
+        while len(bus.packets["OBJECT_CLOUDS"]) == answered and time.monotonic() < end:
+            bus.spin(0.05)
     text = stop(process, log)
     assert process.returncode == 0, text
     answers = bus.decoded("OBJECT_CLOUDS", workcell.object_cloud_list_t)
@@ -331,9 +379,9 @@ def test_bad_packets_are_refused_and_an_optical_frame_cloud_is_calibrated(cell, 
         assert abs(x.num_points - y.num_points) <= 2
         np.testing.assert_allclose(x.centroid, y.centroid, atol=5e-4)
     received, segmented, stale, refused = summary_counts(text)
-    assert received == len(bad) + len(good) and segmented == 2 and refused + stale == len(bad), text
+    assert received == 1 + len(bad) + len(good) and segmented == 2, text
+    assert refused >= 1 and refused + stale == 1 + len(bad), text
     assert re.search(r"rejected %d packets on STEREO_POINTS" % refused, text), text
-    assert "dropped an undecodable packet (3 bytes) on STEREO_POINTS" in text or stale, text
 
 
 def run_cli(*args, timeout=20):
@@ -344,24 +392,25 @@ def run_cli(*args, timeout=20):
 def test_command_line_mistakes_are_named(tmp_path):
     code, text = run_cli("--help")
     assert code == 0 and "usage: perception_pcl" in text
-    code, text = run_cli()
-    assert code == 2 and "give one of --calibration FILE and --scene FILE" in text
-    code, text = run_cli("--scene", SCENE, "--voxel", "0")
-    assert code == 2 and "voxel_size" in text
-    code, text = run_cli("--scene", SCENE, "--eps", "abc")
-    assert code == 2 and "--eps needs a number, got 'abc'" in text
-    code, text = run_cli("--scene", SCENE, "--bogus", "1")
+    code, text = run_cli("--voxel", "0")
+    assert code == 2 and "--voxel '0': must lie in [0.0001, 1]" in text
+    code, text = run_cli("--eps", "abc")
+    assert code == 2 and "--eps 'abc': must be a number" in text
+    code, text = run_cli("--bogus", "1")
     assert code == 2 and "unknown argument '--bogus'" in text
-    code, text = run_cli("--calibration", tmp_path / "missing.yaml")
-    assert code == 1 and "cannot open the calibration file" in text
-    (tmp_path / "typo.yaml").write_text("position: [1, 0, 1]\nlookat: [0, 0, 0]\n")
-    code, text = run_cli("--calibration", tmp_path / "typo.yaml")
-    assert code == 1 and "typo.yaml:2: field 'lookat': unknown field" in text
-    (tmp_path / "kinect.yaml").write_text("camera: KINECT\nposition: [1, 0, 1]\nlook_at: [0, 0, 0]\n")
-    code, text = run_cli("--calibration", tmp_path / "kinect.yaml")
-    assert code == 1 and "calibrates camera 'KINECT', not 'STEREO'" in text
-    code, text = run_cli("--scene", SCENE, "--camera", "TOP")
-    assert code == 1 and "no camera named 'TOP' (the scene has KINECT, STEREO)" in text
+    code, text = run_cli("--calibration", tmp_path / "cal.yaml")   # the pose comes from FRAMES only
+    assert code == 2 and "unknown argument '--calibration'" in text
+    code, text = run_cli("--region", "0,0,0,1,1")
+    assert code == 2 and "--region needs six numbers" in text
+    code, text = run_cli("--min-samples", "4.5")
+    assert code == 2 and "--min-samples '4.5': must be an integer" in text
+    code, text = run_cli("--duration", "0.3", "--lcm-url", private_url())
+    assert code == 1 and "stopped before FRAMES placed camera STEREO" in text
     (tmp_path / "junk.lcm").write_bytes(b"not a cloud" * 100)
-    code, text = run_cli("--scene", SCENE, "--background", tmp_path / "junk.lcm", "--lcm-url", private_url())
-    assert code == 1 and "not a background snapshot" in text
+    url = private_url()
+    process = subprocess.Popen([str(PERCEPTION_PCL), "--background", tmp_path / "junk.lcm", "--lcm-url", url],
+                               stdout=subprocess.DEVNULL, stderr=open(tmp_path / "junk.err", "w"))
+    wait_for_text(tmp_path / "junk.err", "waiting for FRAMES", process)
+    lcm.LCM(url).publish("FRAMES", scene_frames().encode())
+    assert process.wait(timeout=20) == 1
+    assert "not a background snapshot" in (tmp_path / "junk.err").read_text()

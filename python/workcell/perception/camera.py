@@ -9,21 +9,15 @@ Conventions are sim_bridge's (sim_bridge/src/camera.hpp), which are also a Kinec
 * RGB and depth come from the same pinhole (registered), so one model serves both images.
 
 Intrinsics travel in every image message (fx, fy, cx, cy). The extrinsics, the camera's optical
-frame in base_link, come from a calibration file (`load_calibration`) or, under emulation, from
-the scene file's camera entry (`pose_from_scene`), built exactly as sim_bridge builds it.
-
-    python -m workcell.perception.camera --scene sim_bridge/scenes/kinect_obstacles.yaml \\
-        --output kinect_calibration.yaml     # a calibration file from a scene's camera
+frame in base_link, come from the cell's FRAMES (workcell.frames; docs/perception.md).
 """
-import argparse
 import math
-import sys
 from dataclasses import dataclass
 
 import numpy as np
 
+from workcell.frames import look_at  # noqa: F401 (part of this module's API)
 from workcell.geometry import matrix_quaternion, quaternion_matrix, rpy_matrix  # noqa: F401 (part of this module's API)
-import yaml
 
 # Decoding images needs OpenCV (jpeg, png); imported here so a missing wheel is one clear error.
 try:
@@ -37,7 +31,7 @@ _BYTES_PER_PIXEL = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "mono8": 1}
 
 
 class CameraError(ValueError):
-    """A calibration or scene file that cannot give a camera pose; the text names file and field."""
+    """A pose entry that cannot give a pose (parse_pose); the text names file and field."""
 
 
 class FrameError(ValueError):
@@ -119,23 +113,6 @@ class CameraModel:
 
 # ---- poses ---------------------------------------------------------------------------------------
 
-def look_at(eye, target, up=(0.0, 0.0, 1.0)):
-    """The optical frame at `eye` looking at `target` (4x4), as sim_bridge's scenes define it:
-    z from eye towards target, x (image right) = z x up normalised, y (image down) = z x x."""
-    eye, target, up = (np.asarray(a, dtype=float) for a in (eye, target, up))
-    forward = target - eye
-    if np.linalg.norm(forward) < 1e-9:
-        raise ValueError("look_at must differ from the position")
-    z = forward / np.linalg.norm(forward)
-    right = np.cross(z, up)
-    if np.linalg.norm(right) < 1e-6 * max(1.0, np.linalg.norm(up)):
-        raise ValueError("the view direction is parallel to the up vector")
-    x = right / np.linalg.norm(right)
-    pose = np.eye(4)
-    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, np.cross(z, x), z, eye
-    return pose
-
-
 class _Where:
     """Error texts 'file: field 'a.b': problem'."""
 
@@ -173,8 +150,8 @@ def _vector(value, where, size):
 
 
 def parse_pose(spec, where, allow_look_at=True):
-    """4x4 from {position, rpy | rpy_deg | quaternion | look_at [+ up]}, as sim_bridge reads
-    poses (docs/scenes.md); the camera forms give the optical frame."""
+    """4x4 from {position, rpy | rpy_deg | quaternion | look_at [+ up]} (docs/scenes.md); the
+    camera forms give the optical frame. Scenes themselves are read by workcell.scene."""
     known = ["position", "rpy", "rpy_deg", "quaternion"] + (["look_at", "up"] if allow_look_at else [])
     _mapping(spec, where, known)
     pose = np.eye(4)
@@ -202,89 +179,6 @@ def parse_pose(spec, where, allow_look_at=True):
         except ValueError as error:
             raise where.at("look_at").error(str(error)) from None
     return pose
-
-
-def _read_yaml(path):
-    try:
-        with open(path, encoding="utf-8") as f:
-            return yaml.safe_load(f)
-    except FileNotFoundError:
-        raise CameraError("%s: no such file" % path) from None
-    except OSError as error:
-        raise CameraError("%s: cannot read it (%s)" % (path, error.strerror)) from None
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        line = ":%d" % (mark.line + 1) if mark is not None else ""
-        raise CameraError("%s%s: malformed YAML: %s" % (path, line,
-                                                        getattr(error, "problem", error))) from None
-
-
-def pose_from_scene(path, camera="KINECT"):
-    """The optical frame of the scene's camera `camera` in base_link (4x4).
-
-    The scene gives poses in the world; base_link is the robot's `base_pose` in it (identity
-    unless the scene moves the robot), as sim_bridge does for its point clouds.
-    """
-    where = _Where(str(path))
-    scene = _read_yaml(path)
-    if not isinstance(scene, dict):
-        raise where.error("is not a scene (a mapping with 'cameras')")
-    cameras = scene.get("cameras")
-    if not isinstance(cameras, list) or not cameras:
-        raise where.at("cameras").error("the scene has no cameras")
-    names = []
-    for i, entry in enumerate(cameras):
-        entry_where = where.at("cameras").at(i)
-        if not isinstance(entry, dict):
-            raise entry_where.error("must be a mapping")
-        names.append(str(entry.get("name")))
-        if entry.get("name") == camera:
-            if "pose" not in entry:
-                raise entry_where.at("pose").error("is missing")
-            camera_in_world = parse_pose(entry["pose"], entry_where.at("pose"))
-            break
-    else:
-        raise where.at("cameras").error("no camera named %r (the scene has %s)"
-                                        % (camera, ", ".join(names)))
-    base_in_world = np.eye(4)
-    robot = scene.get("robot")
-    if isinstance(robot, dict) and "base_pose" in robot:
-        base_in_world = parse_pose(robot["base_pose"], where.at("robot").at("base_pose"),
-                                   allow_look_at=False)
-    return np.linalg.inv(base_in_world) @ camera_in_world
-
-
-CALIBRATION_FIELDS = ("camera", "frame", "position", "quaternion", "rpy", "rpy_deg", "look_at", "up")
-
-
-def load_calibration(path):
-    """The camera pose (4x4, optical frame in base_link) of a calibration file:
-
-        camera: KINECT            # optional: which camera it calibrates
-        frame: base_link          # optional; must be base_link
-        position: [x, y, z]       # m
-        quaternion: [w, x, y, z]  # or rpy / rpy_deg, or look_at (+ up)
-    """
-    where = _Where(str(path))
-    data = _read_yaml(path)
-    _mapping(data, where, CALIBRATION_FIELDS)
-    if data.get("frame", "base_link") != "base_link":
-        raise where.at("frame").error("must be base_link, not %r" % (data["frame"],))
-    if "position" not in data:
-        raise where.at("position").error("is missing")
-    pose_spec = {k: v for k, v in data.items() if k not in ("camera", "frame")}
-    if len(pose_spec) == 1:
-        raise where.error("gives no orientation (quaternion, rpy, rpy_deg or look_at)")
-    return parse_pose(pose_spec, where)
-
-
-def calibration_text(pose, camera="KINECT"):
-    """A calibration file (YAML text) for `pose`, as load_calibration reads it."""
-    q = matrix_quaternion(pose[:3, :3])
-    return ("# The optical frame (x right, y down, z forward) of camera %s in base_link.\n"
-            "camera: %s\nframe: base_link\nposition: [%.9g, %.9g, %.9g]\n"
-            "quaternion: [%.12g, %.12g, %.12g, %.12g]  # w x y z\n"
-            % (camera, camera, *pose[:3, 3], *q))
 
 
 # ---- image messages ------------------------------------------------------------------------------
@@ -348,40 +242,3 @@ def decode_depth(msg):
     rows = np.frombuffer(bytes(msg.data), np.uint8)[:msg.row_stride * msg.height]
     raw = rows.reshape(msg.height, msg.row_stride)[:, :2 * msg.width]
     return raw.copy().view("<u2").reshape(msg.height, msg.width).astype(np.uint16)
-
-
-# ---- command line --------------------------------------------------------------------------------
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(
-        prog="python -m workcell.perception.camera",
-        description="Write a camera calibration file (the optical frame in base_link) from a "
-                    "sim_bridge scene's camera entry, or print the pose of a calibration file.")
-    source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--scene", metavar="FILE", help="a sim_bridge scene file")
-    source.add_argument("--calibration", metavar="FILE", help="a calibration file to check")
-    parser.add_argument("--camera", default="KINECT", help="the scene's camera (default KINECT)")
-    parser.add_argument("--output", "-o", metavar="FILE", help="write here instead of stdout")
-    args = parser.parse_args(argv)
-    try:
-        pose = (pose_from_scene(args.scene, args.camera) if args.scene
-                else load_calibration(args.calibration))
-    except CameraError as error:
-        print("error: %s" % error, file=sys.stderr)
-        return 1
-    text = calibration_text(pose, args.camera)
-    if args.output:
-        try:
-            with open(args.output, "w", encoding="utf-8") as f:
-                f.write(text)
-        except OSError as error:
-            print("error: %s: %s" % (args.output, error.strerror), file=sys.stderr)
-            return 1
-        print("wrote %s" % args.output)
-    else:
-        sys.stdout.write(text)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -6,14 +6,14 @@ set of obstacles it sees on OBSTACLES (`obstacle_list_t`, frame base_link, utime
 utime, seq +1 per list), once per camera frame. Each primitive is inflated by --inflation.
 What was seen whole is kept while the arm hides part or all of it (`ObstacleMemory`, --hold).
 
-    python -m workcell.perception.node --scene sim_bridge/scenes/kinect_obstacles.yaml
-    python -m workcell.perception.node --calibration kinect_calibration.yaml --lcm-url URL
+    python -m workcell.perception.node --lcm-url URL
 
-The camera pose comes from a calibration file, or under emulation from the scene's camera entry
-(workcell.perception.camera). Packets that do not decode are counted by the node base
-(workcell.node); a frame that decodes but cannot be used (encoding, size, intrinsics, no partner)
-is skipped with its reason, and the node goes on. When frames arrive faster than they are
-processed, the newest pair is processed and the older ones are counted as superseded.
+The camera pose comes from the cell's FRAMES (published by sim_bridge, or on hardware by `python
+-m workcell.frames --calibration FILE`): the node waits for it at start. Packets that do not
+decode are counted by the node base (workcell.node); a frame that decodes but cannot be used
+(encoding, size, intrinsics, no partner) is skipped with its reason, and the node goes on. When
+frames arrive faster than they are processed, the newest pair is processed and the older ones
+are counted as superseded.
 
 The latency is the wall time from the depth message's arrival in the node (decoded) to the
 publication of its obstacles; p50 and p99 are printed at the end (SIGINT, SIGTERM, --duration).
@@ -28,7 +28,7 @@ from collections import Counter, OrderedDict
 
 import numpy as np
 
-from workcell import bus
+from workcell import bus, frames
 from workcell.node import Node, NodeError, add_node_arguments
 from workcell.perception import camera as camera_model
 from workcell.perception.obstacles import DetectorConfig, ObstacleDetector
@@ -347,14 +347,9 @@ def build_parser():
         description="Obstacle detection: pink and black obstacles in the Kinect's RGB-D images "
                     "(CAMERA_RGB + CAMERA_DEPTH) as upright boxes and cylinders on OBSTACLES "
                     "(docs/perception.md).")
-    source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--scene", metavar="FILE",
-                        help="take the camera pose from this sim_bridge scene's camera entry")
-    source.add_argument("--calibration", metavar="FILE",
-                        help="take the camera pose from this calibration file "
-                             "(python -m workcell.perception.camera writes one)")
     parser.add_argument("--camera", default=DEFAULT_CAMERA,
-                        help="camera name and channel prefix (default %s)" % DEFAULT_CAMERA)
+                        help="camera name and channel prefix (default %s); its pose is frame "
+                             "<camera>_depth_optical on FRAMES" % DEFAULT_CAMERA)
     parser.add_argument("--output-channel", default=OUTPUT_CHANNEL,
                         help="channel of the obstacle lists (default %s)" % OUTPUT_CHANNEL)
     defaults = DetectorConfig()
@@ -384,12 +379,10 @@ def build_parser():
 def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
-        pose = (camera_model.pose_from_scene(args.scene, args.camera) if args.scene
-                else camera_model.load_calibration(args.calibration))
         config = DetectorConfig(inflation=args.inflation, support_height=args.support_height,
                                 min_valid_points=args.min_points,
                                 max_per_class=args.max_per_colour).check()
-    except (camera_model.CameraError, ValueError) as error:
+    except ValueError as error:
         print("error: %s" % error, file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
@@ -401,12 +394,18 @@ def main(argv=None):
         print("error: %s" % error, file=sys.stderr)
         return 2
     with node:
+        pose = frames.wait_for_frame(node, "base_link", frames.depth_optical_frame(args.camera),
+                                     timeout_s=args.duration,
+                                     say=lambda text: print("perception: " + text, flush=True))
+        if pose is None:
+            print("perception: stopped before FRAMES placed camera %s" % args.camera, flush=True)
+            return 1
         pipeline = ObstaclePipeline(pose, config, hold_s=args.hold)
         perception = PerceptionNode(node, pipeline, args.camera, args.output_channel,
                                     args.print_detections)
-        print("perception: camera %s at (%.3f, %.3f, %.3f) in base_link from %s; listening on "
+        print("perception: camera %s at (%.3f, %.3f, %.3f) in base_link from FRAMES; listening on "
               "%s + %s, publishing %s (pid %d)"
-              % (args.camera, *pose[:3, 3], args.scene or args.calibration,
+              % (args.camera, *pose[:3, 3],
                  perception.rgb_channel, perception.depth_channel, args.output_channel,
                  os.getpid()), flush=True)
         perception.run(args.duration)
