@@ -12,7 +12,7 @@
 # DSA_STATUS, then perception (ready at its first OBSTACLES), then the planner, which is ready
 # when it says it is listening. A requester sends plan_request_t on PLAN_REQUEST; the planner
 # answers on PLAN_RESULT and does not command the controller itself: the executor does
-# (python -m workcell.planning.execute --scenario FILE, docs/planning.md). In lockstep the
+# (python -m workcell.cli.execute --scenario FILE, docs/planning.md). In lockstep the
 # emulator waits for the controller's answer each tick (until then it steps every
 # --lockstep-timeout-ms); max_speed 1 paces it at real time, so the Python perception keeps up
 # with the Kinect's 30 Hz of simulated time. Format: docs/launch.md.
@@ -36,8 +36,7 @@ processes:
     args: [--lcm-url, "${LCM_URL}"]
   - name: perception
     command: ${PYTHON}
-    args: [-m, workcell.perception.node, --scene, "${WORKCELL_ROOT}/sim_bridge/scenes/${scene}.yaml",
-           --inflation, "${inflation}", --lcm-url, "${LCM_URL}"]
+    args: [-m, workcell.perception.node, --inflation, "${inflation}", --lcm-url, "${LCM_URL}"]
     ready: {channel: OBSTACLES}
     ready_timeout: 20
   - name: planner

@@ -3,7 +3,7 @@ the black cylinder -> perception publishes OBSTACLES -> the planner plans each s
 the executor hands the trajectories to rt_controller -> the emulated robot passes every waypoint
 without touching anything. launch/planning.yaml runs sim_bridge (kinect_obstacles, lockstep paced
 at real time), rt_controller, perception and the planner on a private LCM URL; the executor
-(workcell.planning.execute) runs as a separate process, as a user would run it."""
+(workcell.cli.execute, the loop of workcell.trials.planning) runs as a separate process, as a user would run it."""
 import json
 import os
 import signal
@@ -59,7 +59,7 @@ def cell():
 def execute(url, scenario, tmp_path, name, *extra):
     """Run the executor on the cell; (exit code, report dict, stdout+stderr)."""
     report = tmp_path / f"{name}.json"
-    proc = subprocess.run([sys.executable, "-m", "workcell.planning.execute", "--scenario", str(scenario),
+    proc = subprocess.run([sys.executable, "-m", "workcell.cli.execute", "--scenario", str(scenario),
                            "--scene", str(SCENE), "--lcm-url", url, "--report", str(report), "--json", *extra],
                           capture_output=True, text=True, env=ENV, timeout=80)
     assert report.exists(), proc.stdout + proc.stderr

@@ -1,70 +1,41 @@
-"""workcell.planning.execute: the closed loop's last link (thesis 7.4, Fig. 7.10).
+"""The planning loop's last link (thesis 7.4, Fig. 7.10): a client of the running cell (the emulator
+or the robot, rt_controller, perception, the planner process) that has the planner plan a
+scenario's path segment by segment against what perception publishes, has rt_controller execute
+each, and measures the motion against the scene's true geometry. docs/planning.md.
 
-    python -m workcell.planning.execute --scenario python/workcell/planning/scenarios/fig7_8.yaml [--json]
+    report = execute_scenario(node, robot, scenario, Clearance(robot, load_true_geometry(scene)), options)
 
-A client of the running cell (sim_bridge or the robot, rt_controller, perception, the planner
-process). It waits for rt_controller (CONTROLLER_STATUS) and for perception's first obstacle list
-(OBSTACLES), brings the robot to the scenario's start if it is not there (MODE_JOINT_TARGET, after
-checking that the straight joint move is clear of the perceived obstacles), and then, segment by
-segment: sends a PLAN_REQUEST from the controller's current reference to the segment's waypoint,
-takes the PLAN_RESULT's timed trajectory to rt_controller (MODE_JOINT_TRAJECTORY), waits for
-STATE_DONE and lets the arm settle. Only the waypoints of the scenario file are used: its
-obstacles are not sent anywhere, the planner plans against what perception publishes.
-
-One request per segment, although plan_request_t can carry every waypoint at once: a result has
-one planning_time and one iteration count, and the report is per segment; each segment then also
-starts exactly where the controller's reference is (rt_controller refuses a trajectory that starts
-more than trajectory_start_tolerance, 0.01 rad, away from it) and is planned against the newest
-obstacle list.
-
-Per segment it reports: planned, or the planner's status and message; the planner's time and
-iterations; the largest tracking error |q - q_ref| while executing; whether the waypoint was
-reached (joints within --joint-tolerance and the TCP within --tcp-tolerance after settling); and
-the smallest clearance of the executed motion, measured independently of the planner: the joint
-positions of every CONTROLLER_STATUS against the TRUE geometry of the scene file (--scene, the
-emulator's objects: the table, the pink box, the black cylinder, the floor), with the C++ core's
-capsule distances. The core has no cylinder, so a cylinder counts as its enclosing capsule and its
-enclosing box, and the larger of the two distances is taken: a lower bound of the true one.
-
-An error result from the planner (or a trajectory the controller refuses) stops the run with a
-message saying why; nothing of that result is executed. Exit code 0 when every segment was planned,
-executed and reached without contact, 1 otherwise, 2 for a bad command line, scenario or scene.
-`execute_scenario(node, ...)` is the same without the command line.
+It waits for CONTROLLER_STATUS and perception's first OBSTACLES, brings the robot to the start if
+it is elsewhere (MODE_JOINT_TARGET, after checking the straight joint move against the perceived
+obstacles), then per segment sends a PLAN_REQUEST from the controller's current reference (one per
+segment: one planning time and iteration count each, and each starts exactly where the reference
+is, within rt_controller's trajectory_start_tolerance), executes the PLAN_RESULT's trajectory
+(MODE_JOINT_TRAJECTORY) to STATE_DONE and lets the arm settle. Only the scenario's waypoints are
+used; its obstacles are sent nowhere. Per segment: the planner's status, time and iterations; the
+largest tracking error; whether the waypoint was reached; the smallest clearance of every
+CONTROLLER_STATUS's joints to the TRUE geometry (workcell.scene, the emulator's own loader) by the
+core's capsule distances — a cylinder counts as its enclosing capsule and box, the larger distance
+taken: a lower bound of the true one. A planner error or a refused trajectory stops the run and
+nothing of it is executed. The command line is workcell.cli.execute.
 """
+import dataclasses
+import math
 import os
+import time
 
-# One BLAS thread, as the planner (small problems).
-for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_variable, "1")
+import numpy as np
 
-import argparse  # noqa: E402
-import dataclasses  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+from workcell import lcmtypes, scene
+from workcell.cell import CMD, STATUS, CellError, ControllerClient, MotionError, PlannerClient
+from workcell.cell.clients import Waiting
 
-import numpy as np  # noqa: E402
-import yaml  # noqa: E402
+from . import TrialError
 
-from workcell.cli import nonnegative_number, positive_number  # noqa: E402
-from workcell.node import Node, NodeError, add_node_arguments  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[3]
-DEFAULT_SCENE = ROOT / "sim_bridge" / "scenes" / "kinect_obstacles.yaml"
-STATUS_NAMES = {0: "SUCCESS", 1: "NOT_CONVERGED", 2: "INFEASIBLE", 3: "IN_COLLISION", 4: "TIMED_OUT",
-                5: "BAD_REQUEST"}
-SHAPE_NAMES = {0: "sphere", 1: "capsule", 2: "cylinder", 3: "box", 4: "plane"}
+STATUS_NAMES = {getattr(lcmtypes.plan_result_t, n): n[len("STATUS_"):]
+                for n in dir(lcmtypes.plan_result_t) if n.startswith("STATUS_")}
+SHAPE_NAMES = {getattr(lcmtypes.obstacle_t, n): n[len("SHAPE_"):].lower()
+               for n in dir(lcmtypes.obstacle_t) if n.startswith("SHAPE_")}
 START_TOLERANCE_RAD = 2e-3     # closer than this to the start: no move to it
-
-
-class ExecutionError(Exception):
-    """The run cannot go on (the cell is not there, a wait timed out); the message says why."""
-
-
-class SceneError(ValueError):
-    """The scene file cannot give the true geometry; the message names the file and field."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -82,100 +53,38 @@ class TrueObject:
     primitives: tuple
 
 
-def _number(value, where):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise SceneError(f"{where}: must be a number > 0, not {value!r}")
-    return float(value)
-
-
-def _numbers(value, where, count):
-    if not isinstance(value, list) or len(value) != count:
-        raise SceneError(f"{where}: must be a list of {count} numbers > 0, not {value!r}")
-    return np.array([_number(v, where) for v in value])
-
-
-def _true_object(entry, where, base_inverse):
-    """One `objects` entry of a scene file (docs/scenes.md) -> TrueObject."""
+def _true_object(body, base_inverse, where):
+    """One scene body (workcell.scene.Body) -> TrueObject in base_link."""
     from workcell import _core
-    from workcell.perception.camera import CameraError, parse_pose
 
-    if not isinstance(entry, dict) or "name" not in entry or "shape" not in entry:
-        raise SceneError(f"{where}: an object needs 'name' and 'shape'")
-    name = str(entry["name"])
-    if entry.get("movable"):
-        raise SceneError(f"{where} ({name!r}): a movable object; its pose during the run is not known here")
-    try:
-        pose = base_inverse @ parse_pose(entry.get("pose", {}), _Where(where + ".pose"), allow_look_at=False)
-    except CameraError as error:
-        raise SceneError(str(error)) from None
-    shape = entry["shape"]
-    if not isinstance(shape, dict) or len(shape) != 1:
-        raise SceneError(f"{where}.shape: must be a mapping with one kind (box, sphere, cylinder, capsule, plane)")
-    (kind, spec), = shape.items()
-    spec = {} if spec is None else spec
-    at = f"{where}.shape.{kind}"
-    if not isinstance(spec, dict):
-        raise SceneError(f"{at}: must be a mapping of the shape's sizes")
-    if kind == "box":
-        half = (_numbers(spec["half_extents"], at + ".half_extents", 3) if "half_extents" in spec
-                else 0.5 * _numbers(spec.get("size"), at + ".size", 3))
-        return TrueObject(name, kind, pose, tuple(2 * half), (_core.Obstacle.box(pose, half),))
-    if kind == "sphere":
-        r = _number(spec.get("radius"), at + ".radius")
-        return TrueObject(name, kind, pose, (2 * r,) * 3, (_core.Obstacle.sphere(pose[:3, 3], r),))
-    if kind in ("cylinder", "capsule"):
-        r = _number(spec.get("radius"), at + ".radius")
-        if "half_length" not in spec and "length" not in spec:
-            raise SceneError(f"{at}: needs half_length or length")
-        half = _number(spec["half_length"], at + ".half_length") if "half_length" in spec \
-            else 0.5 * _number(spec["length"], at + ".length")
+    if body.movable:
+        raise TrialError(f"{where} ({body.name!r}): a movable object; its pose during the run is not known here")
+    pose, shape = base_inverse @ body.pose, body.shape
+    r, half = shape.radius, shape.half_length
+    if shape.kind == "box":
+        return TrueObject(body.name, "box", pose, tuple(2 * shape.half_extents), (_core.Obstacle.box(pose, shape.half_extents),))
+    if shape.kind == "sphere":
+        return TrueObject(body.name, "sphere", pose, (2 * r,) * 3, (_core.Obstacle.sphere(pose[:3, 3], r),))
+    if shape.kind in ("cylinder", "capsule"):
         capsule = _core.Obstacle.capsule(pose, half, r)
-        if kind == "capsule":
-            return TrueObject(name, kind, pose, (2 * r, 2 * r, 2 * half), (capsule,))
+        if shape.kind == "capsule":
+            return TrueObject(body.name, "capsule", pose, (2 * r, 2 * r, 2 * half), (capsule,))
         box = _core.Obstacle.box(pose, np.array([r, r, half]))
-        return TrueObject(name, kind, pose, (2 * r, 2 * r, 2 * half), (capsule, box))
-    if kind == "plane":
-        return TrueObject(name, kind, pose, (0.0, 0.0, 0.0), (_core.Obstacle.plane(pose),))
-    raise SceneError(f"{at}: shape {kind!r} is not measured (known: box, sphere, cylinder, capsule, plane)")
-
-
-class _Where:
-    """The error texts of perception.camera.parse_pose: 'file: field 'a.b': problem'."""
-
-    def __init__(self, field):
-        self.field = field
-
-    def at(self, key):
-        return _Where(f"{self.field}.{key}")
-
-    def error(self, problem):
-        from workcell.perception.camera import CameraError
-        return CameraError(f"{self.field}: {problem}")
+        return TrueObject(body.name, "cylinder", pose, (2 * r, 2 * r, 2 * half), (capsule, box))
+    if shape.kind == "plane":
+        return TrueObject(body.name, "plane", pose, (0.0, 0.0, 0.0), (_core.Obstacle.plane(pose),))
+    raise TrialError(f"{where} ({body.name!r}): shape {shape.kind!r} is not measured "
+                     "(known: box, sphere, cylinder, capsule, plane)")
 
 
 def load_true_geometry(path):
-    """The static objects of a sim_bridge scene file as TrueObjects in base_link."""
-    from workcell.perception.camera import CameraError, parse_pose
-
+    """The static objects of a sim_bridge scene file as TrueObjects in base_link (TrialError)."""
     try:
-        scene = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as error:
-        raise SceneError(f"{path}: cannot read the scene ({error})") from None
-    except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark is not None else ""
-        raise SceneError(f"{path}{line}: malformed YAML: {getattr(error, 'problem', None) or error}") from None
-    if not isinstance(scene, dict) or not isinstance(scene.get("objects"), list):
-        raise SceneError(f"{path}: not a scene file: no list 'objects' (docs/scenes.md)")
-    base = np.eye(4)
-    robot = scene.get("robot")
-    if isinstance(robot, dict) and "base_pose" in robot:
-        try:
-            base = parse_pose(robot["base_pose"], _Where(f"{path}: robot.base_pose"), allow_look_at=False)
-        except CameraError as error:
-            raise SceneError(str(error)) from None
-    inverse = np.linalg.inv(base)
-    return tuple(_true_object(entry, f"{path}: objects[{i}]", inverse) for i, entry in enumerate(scene["objects"]))
+        s = scene.load(path)
+    except scene.SceneError as error:
+        raise TrialError(str(error)) from None
+    inverse = np.linalg.inv(s.robot.base_pose)
+    return tuple(_true_object(body, inverse, f"{s.file}: objects[{i}]") for i, body in enumerate(s.bodies))
 
 
 class Clearance:
@@ -290,62 +199,62 @@ class Options:
 
 
 class Executor:
-    """The cell as the executor sees it: the latest status and obstacles, the commands it sends,
-    the plan requests and their results."""
+    """The cell as the executor sees it: the controller and the planner through their clients
+    (workcell.cell), the latest obstacle list, the statuses of the motions it measures."""
 
     def __init__(self, node, robot, options):
-        from workcell import controller_command_t, controller_status_t, node_status_t, obstacle_list_t, plan_result_t
-
         self.node, self.robot, self.options = node, robot, options
-        self.CMD, self.STATUS = controller_command_t, controller_status_t
-        self.status, self.statuses, self.recording = None, [], False
-        self.obstacles, self.obstacle_lists, self.results, self.nodes = None, 0, {}, {}
-        self.seq = (os.getpid() % 100000) * 1000     # commands and requests of this run are told apart
-        node.subscribe("CONTROLLER_STATUS", controller_status_t, self._on_status)
-        node.subscribe("OBSTACLES", obstacle_list_t, self._on_obstacles, keep_latest=True)
-        node.subscribe("PLAN_RESULT", plan_result_t, self._on_result)
-        node.subscribe("NODE_STATUS", node_status_t, self._on_heartbeat)
-        self.RUNNING = node_status_t.STATE_RUNNING
-
-    def _on_status(self, msg):
-        self.status = msg
-        if self.recording:
-            self.statuses.append(msg)
+        self.controller = ControllerClient(node)
+        self.planner = PlannerClient(node, Waiting(node), options.planner_name)
+        self.obstacles, self.obstacle_lists = None, 0
+        # Commands and requests of this run told apart from another executor's.
+        self.seq = (os.getpid() % 100000) * 1000
+        self.controller._seq = self.seq
+        node.subscribe("OBSTACLES", lcmtypes.obstacle_list_t, self._on_obstacles, keep_latest=True)
 
     def _on_obstacles(self, msg):
         self.obstacles = msg
         self.obstacle_lists += 1
 
-    def _on_result(self, msg):
-        self.results[msg.request_seq] = msg
+    @property
+    def status(self):
+        return self.controller.status
 
-    def _on_heartbeat(self, msg):
-        self.nodes[msg.name] = msg.state
+    @property
+    def statuses(self):
+        return self.controller.statuses
+
+    @property
+    def recording(self):
+        return self.controller.recording
+
+    @recording.setter
+    def recording(self, on):
+        self.controller.recording = on
 
     # -- waiting --------------------------------------------------------------------------------
-    def wait(self, done, wall_timeout_s, what):
-        """Spin until done(); ExecutionError naming `what` after wall_timeout_s."""
-        deadline = time.monotonic() + wall_timeout_s
-        self.node.spin(until=lambda: done() or time.monotonic() > deadline)
-        if self.node.stop_requested:
-            raise ExecutionError("stopped (signal)")
-        if not done():
-            raise ExecutionError(f"{what}: not within {wall_timeout_s:g} s")
+    def wait(self, done, timeout_s, what):
+        """Wait until done(); TrialError naming `what` after timeout_s wall seconds."""
+        try:
+            Waiting(self.node).wait(done, what, timeout_s)
+        except CellError as error:
+            raise TrialError(str(error)) from None
 
     def sim_now(self):
-        return self.status.utime * 1e-6 if self.status else 0.0
+        return self.controller.sim_time
 
     def wait_sim(self, seconds):
         """Wait `seconds` of the controller's (simulated or real) time."""
-        end = self.sim_now() + seconds
-        self.wait(lambda: self.sim_now() >= end, 10.0 + 20.0 * seconds,
-                  "CONTROLLER_STATUS stopped coming (is rt_controller running?)")
+        try:
+            self.controller.wait_sim(seconds)
+        except CellError as error:
+            raise TrialError(str(error)) from None
 
     def wait_for_cell(self):
         self.wait(lambda: self.status is not None, self.options.cell_timeout_s,
                   "no CONTROLLER_STATUS (is rt_controller running, and the emulator or robot?)")
-        if self.status.state == self.STATUS.STATE_STOPPED:
-            raise ExecutionError(f"the controller is stopped: {self.status.safety_text or 'no reason given'}")
+        if self.status.state == STATUS.STATE_STOPPED:
+            raise TrialError(f"the controller is stopped: {self.status.safety_text or 'no reason given'}")
         self.wait_sim(1.0)                          # servo on, brakes released, settled
 
     def wait_for_planner(self):
@@ -353,9 +262,10 @@ class Executor:
         by then), and one more obstacle list has come: the planner has heard that one too, before
         any request sent after it. A request sent earlier would be lost, or refused for want of
         obstacles."""
-        name = self.options.planner_name
-        self.wait(lambda: self.nodes.get(name) == self.RUNNING, self.options.cell_timeout_s,
-                  f"no heartbeat of a running node '{name}' on NODE_STATUS (is the planner running? --planner-name)")
+        try:
+            self.planner.wait_running(self.options.cell_timeout_s)
+        except CellError as error:
+            raise TrialError(f"{error} (--planner-name)") from None
         seen = self.obstacle_lists
         self.wait(lambda: self.obstacle_lists > seen, self.options.cell_timeout_s,
                   "OBSTACLES stopped coming (is perception running?)")
@@ -368,54 +278,31 @@ class Executor:
         return self.obstacles
 
     # -- commands -------------------------------------------------------------------------------
-    def _next_seq(self):
-        self.seq += 1
-        return self.seq
-
     def command(self, mode, **fields):
         """Send a controller command; (seq, "" when taken, else the controller's rejection)."""
-        c = self.CMD()
-        c.utime, c.seq, c.mode, c.speed_scale = self.node.clock.utime(), self._next_seq(), mode, 1.0
-        c.num_joints = len(fields.get("joint_target", []))
-        for key, value in fields.items():
-            setattr(c, key, value)
-        self.node.publish("CONTROLLER_COMMAND", c)
-        self.wait(lambda: c.seq in (self.status.command_seq, self.status.rejected_seq), 10.0,
-                  f"controller command {c.seq}: neither taken nor refused")
-        return c.seq, ("" if self.status.command_seq == c.seq else self.status.rejection or "rejected")
+        try:
+            ack = self.controller.command(mode, **fields)
+        except CellError as error:
+            raise TrialError(str(error)) from None
+        return ack.seq, ack.rejection
 
     def run_to_done(self, seq, duration_s):
         """Wait until command `seq` is done, then settle; the statuses meanwhile."""
         first = len(self.statuses)
-        self.wait(lambda: self.status.command_seq != seq or self.status.state in
-                  (self.STATUS.STATE_DONE, self.STATUS.STATE_STOPPED),
-                  20.0 + 10.0 * duration_s, f"command {seq} did not finish")
-        if self.status.state == self.STATUS.STATE_STOPPED:
-            raise ExecutionError(f"the controller stopped during command {seq}: {self.status.safety_text}")
-        if self.status.command_seq != seq:
-            raise ExecutionError(f"command {seq} was replaced by command {self.status.command_seq} from "
-                                 "another process (only one process should command the controller)")
+        try:
+            self.controller.run_to_done(seq)
+        except (MotionError, CellError) as error:
+            raise TrialError(str(error)) from None
         self.wait_sim(self.options.settle_s)
         return self.statuses[first:]
 
     def request_plan(self, start, goal, steps, d_min):
         """One PLAN_REQUEST (rest to rest, GOAL_JOINT); (result, wall round trip s)."""
-        from workcell import plan_request_t, pose_t
-
-        r = plan_request_t()
-        r.utime, r.seq = self.node.clock.utime(), self._next_seq()
-        r.num_joints = len(start)
-        r.start_position, r.start_velocity = [float(x) for x in start], [0.0] * len(start)
-        r.goal_type, r.goal_position = plan_request_t.GOAL_JOINT, [float(x) for x in goal]
-        r.goal_pose = pose_t()
-        r.goal_pose.orientation = [1.0, 0.0, 0.0, 0.0]
-        r.num_waypoints, r.waypoints, r.planner = 0, [], "cfs"
-        r.horizon_steps, r.duration, r.d_min, r.time_limit, r.max_iterations = int(steps), 0.0, float(d_min), 0.0, 0
-        sent = time.monotonic()
-        self.node.publish("PLAN_REQUEST", r)
-        self.wait(lambda: r.seq in self.results, self.options.plan_timeout_s,
-                  f"no PLAN_RESULT for request {r.seq} (is the planner running?)")
-        return self.results.pop(r.seq), time.monotonic() - sent
+        self.seq = max(self.seq, self.controller._seq) + 1
+        try:
+            return self.planner.plan_joints(start, goal, steps, d_min, self.seq, self.options.plan_timeout_s)
+        except CellError as error:
+            raise TrialError(str(error)) from None
 
 
 def _move_clear(robot, q_from, q_to, obstacle_msg):
@@ -471,7 +358,7 @@ def _execute_segment(cell, truth, scenario, index, log):
     duration = trajectory.time_from_start[-1]
     report["duration_s"] = duration
     cell.recording = True
-    seq, rejection = cell.command(cell.CMD.MODE_JOINT_TRAJECTORY, trajectory=trajectory)
+    seq, rejection = cell.command(CMD.MODE_JOINT_TRAJECTORY, trajectory=trajectory)
     if rejection:
         cell.recording = False
         report.update(status="rejected", message=f"rt_controller refused the trajectory: {rejection}")
@@ -479,7 +366,7 @@ def _execute_segment(cell, truth, scenario, index, log):
         return report
     statuses = cell.run_to_done(seq, duration)
     cell.recording = False
-    report.update(_measure(robot, truth, statuses, seq, goal, cell.STATUS, options))
+    report.update(_measure(robot, truth, statuses, seq, goal, STATUS, options))
     report["status"] = "executed"
     return report
 
@@ -503,11 +390,11 @@ def _measure(robot, truth, statuses, seq, goal, STATUS, options):
 
 def execute_scenario(node, robot, scenario, truth, options=Options(), log=print):
     """The closed loop on the running cell: a dict with 'perception', 'move_to_start', 'segments'
-    (one dict each) and 'total'. Raises ExecutionError when the cell does not answer."""
+    (one dict each) and 'total'. Raises TrialError when the cell does not answer."""
     cell = Executor(node, robot, options)
     segments = [s - 1 for s in options.segments] or list(range(scenario.num_segments))
     if max(segments) >= scenario.num_segments or segments != list(range(segments[0], segments[-1] + 1)):
-        raise ExecutionError(f"segments {[s + 1 for s in segments]}: expected consecutive segments of "
+        raise TrialError(f"segments {[s + 1 for s in segments]}: expected consecutive segments of "
                              f"1..{scenario.num_segments} (each starts where the previous one ended)")
     report = {"scenario": scenario.name, "error": None, "segments": [], "move_to_start": None}
     cell.wait_for_cell()
@@ -544,12 +431,12 @@ def _move_to_start(cell, truth, start, log):
         return None
     clear, closest = _move_clear(cell.robot, here, start, cell.obstacles)
     if not clear:
-        raise ExecutionError(f"the straight joint move to the start is not clear of the perceived obstacles "
+        raise TrialError(f"the straight joint move to the start is not clear of the perceived obstacles "
                              f"({closest}); bring the robot to the start first")
     cell.recording = True
-    seq, rejection = cell.command(cell.CMD.MODE_JOINT_TARGET, joint_target=[float(x) for x in start])
+    seq, rejection = cell.command(CMD.MODE_JOINT_TARGET, joint_target=[float(x) for x in start])
     if rejection:
-        raise ExecutionError(f"rt_controller refused the move to the start: {rejection}")
+        raise TrialError(f"rt_controller refused the move to the start: {rejection}")
     first = len(cell.statuses)
     cell.run_to_done(seq, 10.0)
 
@@ -607,8 +494,9 @@ def _total(report, wanted):
 # ---------------------------------------------------------------------------------------------
 
 def result_rows(report, expected=(), blocked=(), solid_names=()):
-    """(step, measured, goal, ok) rows as demo_scenario writes them; the clearance row names the
-    objects `solid_names` (all when empty), its ok is the bound over every object."""
+    """(step, measured, goal, ok) rows for the demo's table (read by workcell.demo.part); the
+    clearance row names the objects `solid_names` (all when empty), its ok is the bound over every
+    object."""
     rows = []
     matches = report.get("perception", {}).get("matches", [])
     if expected:
@@ -643,154 +531,3 @@ def result_rows(report, expected=(), blocked=(), solid_names=()):
                      " / ".join(f"{c['min_m'] * 1e3:.1f}" for c in solid.values()), "> 0",
                      total["certified_clearance_m"] > 0))
     return rows
-
-
-# ---------------------------------------------------------------------------------------------
-# Command line
-# ---------------------------------------------------------------------------------------------
-
-def _segment_list(text):
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected segment numbers like 3,4, not {text!r}") from None
-    if not values or min(values) < 1 or values != sorted(set(values)):
-        raise argparse.ArgumentTypeError(f"expected increasing segment numbers from 1, like 3,4, not {text!r}")
-    return tuple(values)
-
-
-def _consecutive_segments(text):
-    values = _segment_list(text)
-    if list(values) != list(range(values[0], values[-1] + 1)):
-        raise argparse.ArgumentTypeError(f"expected consecutive segments like 3,4 (each starts where the previous "
-                                         f"one ended), not {text!r}")
-    return values
-
-
-def build_parser():
-    parser = argparse.ArgumentParser(
-        prog="python -m workcell.planning.execute",
-        description="Plan a scenario's path with the planner process against perception's obstacles and execute "
-                    "it with rt_controller, segment by segment; report planning, tracking, waypoints and the "
-                    "clearance to the scene's true geometry (docs/planning.md).")
-    add_node_arguments(parser, default_name="executor")
-    parser.add_argument("--scenario", required=True, type=Path, metavar="FILE",
-                        help="scenario file: start, waypoints, steps per segment, d_min (its obstacles are not used)")
-    parser.add_argument("--scene", type=Path, default=DEFAULT_SCENE, metavar="FILE",
-                        help="sim_bridge scene with the true geometry for the clearance "
-                             "(default sim_bridge/scenes/kinect_obstacles.yaml)")
-    parser.add_argument("--segments", type=_consecutive_segments, default=(), metavar="LIST",
-                        help="only these consecutive segments, e.g. 3,4 (the robot first moves to the start of "
-                             "the first)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object per segment, then {\"total\": ...}")
-    parser.add_argument("--report", type=Path, metavar="FILE", help="write the whole report as JSON to FILE")
-    parser.add_argument("--results", type=Path, metavar="FILE",
-                        help="write the demo's result rows [step, measured, goal, ok] as JSON to FILE")
-    parser.add_argument("--expect-obstacles", default="", metavar="NAMES",
-                        help="scene objects perception should find (comma-separated), for the results' row")
-    parser.add_argument("--blocked", type=_segment_list, default=(), metavar="LIST",
-                        help="segments whose planner time and iterations get a results row (e.g. 3,4)")
-    parser.add_argument("--inflation", type=nonnegative_number, default=0.02, metavar="M",
-                        help="perception's inflation, removed when comparing sizes with the scene (default 0.02)")
-    parser.add_argument("--joint-tolerance", type=positive_number, default=2e-3, metavar="RAD",
-                        help="a waypoint is reached when every joint is this close (default 0.002 rad) ...")
-    parser.add_argument("--tcp-tolerance", type=positive_number, default=2e-3, metavar="M",
-                        help="... and the TCP this close (default 0.002 m), after settling")
-    parser.add_argument("--settle", type=positive_number, default=0.3, metavar="S",
-                        help="controller time after STATE_DONE before measuring (default 0.3 s)")
-    parser.add_argument("--plan-timeout", type=positive_number, default=30.0, metavar="S",
-                        help="wall time to wait for each PLAN_RESULT (default 30 s)")
-    parser.add_argument("--cell-timeout", type=positive_number, default=30.0, metavar="S",
-                        help="wall time to wait for CONTROLLER_STATUS, for obstacles and for the planner "
-                             "(default 30 s)")
-    parser.add_argument("--planner-name", default="planner", metavar="NAME",
-                        help="the planner node's name on NODE_STATUS, waited for before the first request "
-                             "(default planner)")
-    parser.add_argument("--min-obstacles", type=int, default=1, metavar="N",
-                        help="wait for an obstacle list with at least N obstacles (default 1; 0: any list)")
-    return parser
-
-
-def _write_json(path, data):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=1, default=_json_value))
-
-
-def _json_value(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.bool_):
-        return bool(value)
-    raise TypeError(type(value).__name__)
-
-
-def _clean(value):
-    """inf -> None, so the JSON stays standard."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_clean(v) for v in value]
-    return value
-
-
-def main(argv=None):
-    args = build_parser().parse_args(argv)
-    try:
-        from workcell import _core
-        from workcell.planning.problem import ScenarioError, load_scenario
-    except ImportError as error:
-        print(f"error: the executor needs the build ({error}); run tools/workcell build", file=sys.stderr)
-        return 2
-    robot = _core.Robot()
-    try:
-        scenario = load_scenario(args.scenario, robot)
-        truth = Clearance(robot, load_true_geometry(args.scene))
-    except (ScenarioError, SceneError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    if args.segments and max(args.segments) > scenario.num_segments:
-        print(f"error: --segments {max(args.segments)}: {args.scenario} has {scenario.num_segments} segments",
-              file=sys.stderr)
-        return 2
-    options = Options(joint_tolerance_rad=args.joint_tolerance, tcp_tolerance_m=args.tcp_tolerance,
-                      settle_s=args.settle, plan_timeout_s=args.plan_timeout, cell_timeout_s=args.cell_timeout,
-                      min_obstacles=max(0, args.min_obstacles), inflation_m=args.inflation, segments=args.segments,
-                      planner_name=args.planner_name)
-    log = (lambda text: print(f"executor: {text}", file=sys.stderr, flush=True)) if args.json else \
-        (lambda text: print(f"executor: {text}", flush=True))
-    try:
-        node = Node(args.name, args.lcm_url)
-    except NodeError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    report = {"scenario": scenario.name, "segments": [], "error": None}
-    with node:
-        try:
-            report = execute_scenario(node, robot, scenario, truth, options, log)
-        except ExecutionError as error:
-            report["error"] = str(error)
-            log(f"error: {error}")
-    report.setdefault("total", _total(report, len(args.segments or range(scenario.num_segments))))
-    report = _clean(report)
-    if args.json:
-        for segment in report["segments"]:
-            print(json.dumps(segment), flush=True)
-        print(json.dumps({"total": report["total"], "error": report.get("error")}), flush=True)
-    if args.report:
-        _write_json(args.report, report)
-    if args.results:
-        expected = tuple(n for n in args.expect_obstacles.split(",") if n)
-        solid = [o.name for o in truth.objects if o.kind != "plane"]
-        rows = result_rows(report, expected, args.blocked, solid)
-        if report.get("error"):
-            rows.append(("executor: ran to the end", report["error"][:40], "no error", False))
-        _write_json(args.results, [list(r[:3]) + [bool(r[3])] for r in rows])
-    ok = report["total"]["success"] and not report.get("error")
-    log("every segment planned, executed and reached without contact" if ok else "FAILED")
-    return 0 if ok else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())
