@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 import workcell
-from workcell import bus, doctor, lcm_tools, lcmtypes, logfile, logfile
+from workcell import bus, doctor, lcm_tools, lcmtypes, logfile
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"

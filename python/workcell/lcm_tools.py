@@ -20,6 +20,7 @@ from pathlib import Path
 
 import workcell
 from workcell.bus import DEFAULT_LCM_URL, default_url, message_types, parse_lcm_url
+from workcell.logfile import SYNC_BYTES  # every lcm-logger event starts with it
 
 TYPES_JAR = Path("lcmtypes") / "workcell_lcmtypes.jar"
 LOGGER_RECEIVE_BUFFER = 4 * 1024 * 1024  # bytes asked for lcm-logger's socket
@@ -30,7 +31,6 @@ SPY_MAIN_CLASS = "lcm.spy.Spy"
 CLASS_DISCOVERER = "lcm.util.ClassDiscoverer"
 JAVA_OPTIONS = ("-server", "-Djava.net.preferIPv4Stack=true", "-ea")
 DEFAULT_JVM_MEMORY = "-Xmx128m -Xms64m"
-LOG_SYNC_WORD = b"\xed\xa1\xda\x01"  # every lcm-logger event starts with it
 LOG_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 BUILD_HINT = "run tools/workcell build"
 SETUP_HINT = "run tools/workcell setup (it installs the lcm wheel into .venv)"
@@ -235,14 +235,14 @@ def checked_log_file(text):
         raise ToolError(f"{path} is not a file")
     try:
         with path.open("rb") as f:
-            head = f.read(len(LOG_SYNC_WORD))
+            head = f.read(len(SYNC_BYTES))
     except OSError as error:
         raise ToolError(f"cannot read {path}: {error.strerror}")
     if not head:
         raise ToolError(f"{path} is empty: the logger recorded no message")
-    if head != LOG_SYNC_WORD:
+    if head != SYNC_BYTES:
         raise ToolError(f"{path} is not an lcm-logger file (it does not start with the sync word "
-                        f"0x{LOG_SYNC_WORD.hex().upper()})")
+                        f"0x{SYNC_BYTES.hex().upper()})")
     return path
 
 

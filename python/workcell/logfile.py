@@ -38,7 +38,7 @@ import numpy as np
 from workcell.bus import message_types
 
 SYNC_WORD = 0xEDA1DA01
-_SYNC_BYTES = struct.pack(">I", SYNC_WORD)
+SYNC_BYTES = struct.pack(">I", SYNC_WORD)
 # sync word, event number, timestamp [µs], channel length, data length
 _HEADER = struct.Struct(">Iqqii")
 # LCM allows 63 characters; anything much longer is a corrupt header, not a channel name.
@@ -98,7 +98,7 @@ class EventReader:
         self.size = os.fstat(self._file.fileno()).st_size
         self._buf = (mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
                      if self.size else b"")
-        if self.size and self._buf[:4] != _SYNC_BYTES:
+        if self.size and self._buf[:4] != SYNC_BYTES:
             self.close()
             raise LogError("%s is not an lcm-logger file (it does not start with the sync word "
                            "0x%08X)" % (self.path, SYNC_WORD))
@@ -163,7 +163,7 @@ class EventReader:
 
     def _resync(self, pos):
         """Skip to the next sync word after a bad header at `pos`; returns the new position."""
-        found = self._buf.find(_SYNC_BYTES, pos + 1)
+        found = self._buf.find(SYNC_BYTES, pos + 1)
         new_pos = found if found >= 0 else self.size
         self.skipped_bytes += new_pos - pos
         warnings.warn(LogCorruptWarning(
