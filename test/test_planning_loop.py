@@ -19,11 +19,11 @@ import pytest
 
 import workcell
 from workcell.bus import private_url
-from workcell import _core
+from workcell import _core, paths
 from workcell.planning.node import table_obstacle
 from workcell.planning.problem import PairSet, load_scenario
 
-ROOT = Path(workcell.__file__).resolve().parents[2]
+ROOT = paths.ROOT
 SCENARIO = ROOT / "python" / "workcell" / "planning" / "scenarios" / "fig7_8.yaml"
 SCENE = ROOT / "sim_bridge" / "scenes" / "kinect_obstacles.yaml"
 ENV = dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR, PYTHONUNBUFFERED="1")

@@ -22,7 +22,7 @@ CMD = lcmtypes.controller_command_t
 STATUS = lcmtypes.controller_status_t
 
 
-class Cell:
+class RecordingCell:
     """The lockstep cell with every CONTROLLER_STATUS and DSA_STATUS kept, timed on the emulator's
     DSA_STATUS (which goes on when the controller is gone)."""
 
@@ -102,7 +102,7 @@ def _speeds(statuses):
 
 @pytest.fixture
 def cell(tmp_path):
-    c = Cell(tmp_path)
+    c = RecordingCell(tmp_path)
     yield c
     c.close()
 
@@ -214,7 +214,7 @@ def _truth(sim_stderr):
 
 
 def test_identification_then_lead_through_follows_the_designed_admittance(tmp_path):
-    cell = Cell(tmp_path / "cell")
+    cell = RecordingCell(tmp_path / "cell")
     try:
         cell.run_for(1.0)
         payload = tmp_path / "payload.yaml"
@@ -261,7 +261,7 @@ def test_identification_then_lead_through_follows_the_designed_admittance(tmp_pa
 def payload_file(tmp_path_factory):
     """The F/T identification, run once: the tool's payload and bias for lead-through."""
     path = tmp_path_factory.mktemp("ft") / "payload.yaml"
-    cell = Cell(path.parent / "cell")
+    cell = RecordingCell(path.parent / "cell")
     try:
         cell.run_for(1.0)
         out = subprocess.run([FT_CALIBRATE, "--output", str(path), "--lcm-url", cell.url, "--settle", "0.5",
@@ -287,7 +287,7 @@ def _lead_through_past_the_cylinder(payload, tmp_path, scenario, push_force, rel
     # Paced at real time: the operator's packets then start the push within a tick or two of when
     # they are sent; unpaced, the emulator runs tens of ticks ahead meanwhile, and the equality
     # filter's run depends on that start.
-    cell = Cell(tmp_path / f"cell_{scenario}_{relaxed}", f"cylinders_scenario_{scenario}", config, max_speed=1)
+    cell = RecordingCell(tmp_path / f"cell_{scenario}_{relaxed}", f"cylinders_scenario_{scenario}", config, max_speed=1)
     try:
         cell.run_for(1.0)
         cell.command(CMD.MODE_LEAD_THROUGH)
@@ -375,7 +375,7 @@ def test_cartesian_key_point_path(cell):
 
 def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, tmp_path):
     config = _config_with_payload(tmp_path, payload_file)
-    cell = Cell(tmp_path / "cell", "empty_cell", config)
+    cell = RecordingCell(tmp_path / "cell", "empty_cell", config)
     wrenches = []
     cell.cell.node.subscribe("FT_WRENCH", lcmtypes.wrench_t, wrenches.append)
     try:
@@ -408,7 +408,7 @@ def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, t
 
 def test_skill_model_correction_moves_the_tool(payload_file, tmp_path):
     config = _config_with_payload(tmp_path, payload_file)
-    cell = Cell(tmp_path / "cell", "empty_cell", config)
+    cell = RecordingCell(tmp_path / "cell", "empty_cell", config)
     try:
         cell.run_for(1.0)
         # One Gaussian: whatever the wrench, a corrective 0.02 m/s along the tool's x axis.
@@ -481,7 +481,7 @@ def test_real_time_mode_holds_tracks_leads_around_the_cylinder_and_refuses_bad_i
     scene = tmp_path / "cylinders_realtime.yaml"
     scene.write_text(paths.scene("cylinders_scenario_1").read_text() + "\nwatchdog_cycles: 100\n")
     config = _config_with_payload(tmp_path, payload_file)
-    cell = Cell(tmp_path / "cell", str(scene), config, mode="realtime")
+    cell = RecordingCell(tmp_path / "cell", str(scene), config, mode="realtime")
     try:
         cell.run_for(1.0)
         # Hold.

@@ -16,9 +16,10 @@ import pytest
 import yaml
 
 import workcell
+from workcell import paths
 from workcell.launch import LaunchFileError, load_launch
 
-ROOT = Path(workcell.__file__).resolve().parents[2]
+ROOT = paths.ROOT
 
 # A process that prints its pid and sleeps until SIGINT, which it answers with exit 0.
 SLEEPER = """
