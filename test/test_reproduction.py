@@ -111,8 +111,8 @@ def insertions(models, tmp_path_factory):
                 "--seed", "5", *HARD_STARTS, "--out", str(out / "skill"))
     assert done.returncode == 0, done.stderr[-2000:]
     alone = _run("workcell.cli.reproduce", "insertion", "--model", str(models[0]), "--trials", str(TRIALS), "--json",
-                 "--seed", "5", *HARD_STARTS, "--no-skill", "--payload", str(out / "skill" / "payload" / "payload.yaml"),
-                 "--out", str(out / "alone"))
+                 "--seed", "5", *HARD_STARTS, "--no-skill", "--out", str(out / "alone"),
+                 "--payload", str(out / "skill" / "payload" / "payload.yaml"))
     assert alone.returncode == 0, alone.stderr[-2000:]
     return _last_json(done.stdout), _last_json(alone.stdout), out / "skill", done
 

@@ -297,8 +297,8 @@ class PlannerClient:
         r.horizon_steps, r.duration, r.d_min, r.time_limit, r.max_iterations = int(steps), 0.0, float(d_min), 0.0, 0
         sent = time.monotonic()
         self.node.publish("PLAN_REQUEST", r)
-        self.waiting.wait(lambda: r.seq in self.results, f"no PLAN_RESULT for request {r.seq} (is the planner running?)",
-                          timeout)
+        self.waiting.wait(lambda: r.seq in self.results,
+                          f"no PLAN_RESULT for request {r.seq} (is the planner running?)", timeout)
         return self.results.pop(r.seq), time.monotonic() - sent
 
 

@@ -28,8 +28,8 @@ RECEIVE_BUFFER = 4 << 20
 
 class LockstepCell:
     """A launch file's processes on a private bus, a node on it, and its clients: `controller`
-    (ControllerClient), `gripper` (GripperClient), `operator` (OperatorClient). A context manager: the processes are stopped
-    however the block ends."""
+    (ControllerClient), `gripper` (GripperClient), `operator` (OperatorClient). A context manager:
+    the processes are stopped however the block ends."""
 
     def __init__(self, launch_file="cell_lockstep", overrides=None, workdir=".", *, lcm_url=None,
                  keep_statuses=False, name="cell"):

@@ -6,9 +6,9 @@ lcm-logger recording everything. Run alone against any running cell (lockstep or
     .venv/bin/python -m workcell.demo.scenario --results results.json [--lcm-url URL]
 
 It commands the cell through workcell.cell's clients and waits on the controller's time (simulated
-in lockstep), so in lockstep every figure is the same on every run. Each step is one row (step, measured, goal, ok) in the JSON results file; the exit code
-is 0 only when every step met its goal. With --linger S the cell is held S more seconds at the end,
-time to look at it in lcm-spy.
+in lockstep), so in lockstep every figure is the same on every run. Each step is one row (step,
+measured, goal, ok) in the JSON results file; the exit code is 0 only when every step met its goal.
+With --linger S the cell is held S more seconds at the end, time to look at it in lcm-spy.
 """
 import argparse
 import math

@@ -239,7 +239,8 @@ class GraspCell:
             where = ""
             if target is not None:
                 gap = target[:3, 3] - self.tcp()[:3, 3]
-                where = f", the TCP {np.linalg.norm(gap) * 1e3:.1f} mm short of its goal (gap {np.round(gap * 1e3, 1).tolist()} mm)"
+                where = (f", the TCP {np.linalg.norm(gap) * 1e3:.1f} mm short of its goal "
+                         f"(gap {np.round(gap * 1e3, 1).tolist()} mm)")
             if self.gripper.status is not None:
                 where += f", fingers at {self.gripper.status.width * 1e3:.1f} mm"
             if status.safety_limits:

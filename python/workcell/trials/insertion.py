@@ -217,7 +217,8 @@ def explain_failure(state, start_tilt: float, sideways: float = 0.0, task: PegTa
     task = task or peg_task()
     depth, axis, tilt = state
     into = task.depth - depth
-    where = f"tip {1e3 * depth:.1f} mm above the bottom, {1e3 * axis:.1f} mm off the axis, tilted {math.degrees(tilt):.1f} deg"
+    where = (f"tip {1e3 * depth:.1f} mm above the bottom, {1e3 * axis:.1f} mm off the axis, "
+             f"tilted {math.degrees(tilt):.1f} deg")
     if into < 0.0005:
         what = "the peg never entered the hole: it rests on the entrance face"
     elif axis > task.hole_radius - task.peg_radius + 0.0005:

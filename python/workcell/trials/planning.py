@@ -62,7 +62,8 @@ def _true_object(body, base_inverse, where):
     pose, shape = base_inverse @ body.pose, body.shape
     r, half = shape.radius, shape.half_length
     if shape.kind == "box":
-        return TrueObject(body.name, "box", pose, tuple(2 * shape.half_extents), (_core.Obstacle.box(pose, shape.half_extents),))
+        return TrueObject(body.name, "box", pose, tuple(2 * shape.half_extents),
+                          (_core.Obstacle.box(pose, shape.half_extents),))
     if shape.kind == "sphere":
         return TrueObject(body.name, "sphere", pose, (2 * r,) * 3, (_core.Obstacle.sphere(pose[:3, 3], r),))
     if shape.kind in ("cylinder", "capsule"):
