@@ -2,7 +2,8 @@
 with a main(argv)), and the argument types they share (argparse `type=` callables, below).
 
 Commands parse options, call a library (workcell.planning, .learning, .grasping, ...) and print;
-nothing here is imported by a library or a process. docs/tools.md lists the commands.
+no library or process imports a command module. The argument types are shared by the commands
+and the processes' own option parsers. docs/tools.md lists the commands.
 
 A bad value becomes argparse's usual one-line error naming the option, e.g.
 `--settle: expected a number > 0, not '-1'`.
