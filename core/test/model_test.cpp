@@ -1,6 +1,8 @@
 // Loading the robot description, and the errors for malformed files and bad joint vectors.
 #include "test_helpers.hpp"
 
+#include <algorithm>
+
 using namespace workcell::core;
 using namespace workcell::core::testing;
 
@@ -97,6 +99,25 @@ TEST(ModelErrors, DriveTrainMissingAndUnknownFields) {
   std::string text = read_file(kDrive);
   text = replaced(text, "motor_inertia:", "motor_inertai:");
   expect_load_error(kUrdf, write_temp("typo.yaml", text), kCollision, {"typo.yaml", "motor_inertia"});
+}
+
+// A misspelt optional key would otherwise leave the parameter it meant unread: refused with its line.
+TEST(ModelErrors, MisspeltDriveTrainKeyIsRefusedWithItsLine) {
+  const std::string text = read_file(kDrive) + "gear_ratoi: [1, 1, 1, 1, 1, 1]\n";
+  const int line = static_cast<int>(std::count(text.begin(), text.end(), '\n'));
+  expect_load_error(kUrdf, write_temp("misspelt.yaml", text), kCollision,
+                    {"misspelt.yaml:" + std::to_string(line) + ": field 'gear_ratoi': unknown field"});
+}
+
+TEST(ModelErrors, DriveTrainEntryOutOfRangeNamesTheJoint) {
+  const std::string text = replaced(read_file(kDrive), "[120.0, 120.0, 100.0, 80.0, 80.0, 50.0]", "[120.0, 120.0, 0.0, 80.0, 80.0, 50.0]");
+  expect_load_error(kUrdf, write_temp("zero.yaml", text), kCollision,
+                    {"zero.yaml:", ": field 'gear_ratio': entry 2 (joint_3) must be positive, got 0"});
+}
+
+TEST(ModelErrors, MisspeltCollisionKeyIsRefused) {
+  const std::string text = replaced(read_file(kCollision), "radius: 0.055}", "radius: 0.055, raduis: 0.06}");
+  expect_load_error(kUrdf, kDrive, write_temp("c3.yaml", text), {"c3.yaml:", "field 'capsules[3].raduis': unknown field"});
 }
 
 TEST(ModelErrors, MalformedYaml) {

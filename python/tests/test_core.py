@@ -125,7 +125,7 @@ def test_malformed_model_files_name_file_and_field(tmp_path):
     bad = tmp_path / "drive.yaml"
     bad.write_text(open(drive).read().replace("gear_ratio:             [120.0, 120.0, 100.0, 80.0, 80.0, 50.0]",
                                               "gear_ratio: [120.0, 120.0]"))
-    with pytest.raises(ValueError, match=r"drive\.yaml:\d+: field 'gear_ratio' must be a list of 6 numbers, got 2"):
+    with pytest.raises(ValueError, match=r"drive\.yaml:\d+: field 'gear_ratio': must be a list of 6 numbers, got 2"):
         _core.RobotModel.load(urdf, str(bad), coll)
     trunc = tmp_path / "robot.urdf"
     trunc.write_text(open(urdf).read()[:3000])
