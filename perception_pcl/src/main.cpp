@@ -48,7 +48,7 @@ constexpr std::size_t kMaxCloudBytes = 64u << 20;
 struct Options {
   std::string camera = "STEREO", url = default_lcm_url();
   int snapshot_frames = 10;
-  std::string background_file, save_background, region, ignored_scene;
+  std::string background_file, save_background, region;
   SegmentationConfig segmentation;
   double max_rate = 10.0, duration = -1.0;
 };
@@ -91,7 +91,6 @@ std::optional<int> parse(int argc, char** argv, Options& o) {
   args.number("--max-rate", &o.max_rate, 0.0, 1000.0, "at most this many clouds per second (default 10; 0: every cloud)");
   args.number("--duration", &no_duration, 0.0, 1e9, "stop after S seconds (default: at SIGINT/SIGTERM)");
   args.text("--lcm-url", &o.url, std::string("default $LCM_DEFAULT_URL if set, else ") + kDefaultLcmUrl);
-  args.text("--scene", &o.ignored_scene, "ignored, kept for callers not yet changed: the camera pose comes from FRAMES");
   if (auto code = args.parse(argc, argv)) return code;
   o.duration = no_duration;
   s.voxel_size = static_cast<float>(voxel);
@@ -397,9 +396,6 @@ bool wait_for_camera(lcm::LCM& lcm, const std::string& camera, Clock::time_point
 int main(int argc, char** argv) {
   Options options;
   if (auto code = parse(argc, argv, options)) return *code;
-  if (!options.ignored_scene.empty()) {
-    std::cerr << "perception_pcl: warning: --scene is ignored; the camera pose comes from FRAMES\n";
-  }
   const std::string url = with_receive_buffer(options.url);
   lcm::LCM lcm(url);
   if (!lcm.good()) {

@@ -398,8 +398,9 @@ def test_command_line_mistakes_are_named(tmp_path):
     assert code == 2 and "--eps 'abc': must be a number" in text
     code, text = run_cli("--bogus", "1")
     assert code == 2 and "unknown argument '--bogus'" in text
-    code, text = run_cli("--calibration", tmp_path / "cal.yaml")   # the pose comes from FRAMES only
-    assert code == 2 and "unknown argument '--calibration'" in text
+    for option in ("--calibration", "--scene"):   # the pose comes from FRAMES only
+        code, text = run_cli(option, tmp_path / "cal.yaml")
+        assert code == 2 and "unknown argument '%s'" % option in text
     code, text = run_cli("--region", "0,0,0,1,1")
     assert code == 2 and "--region needs six numbers" in text
     code, text = run_cli("--min-samples", "4.5")

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from workcell.frames import look_at  # noqa: F401 (part of this module's API)
-from workcell.geometry import matrix_quaternion, quaternion_matrix, rpy_matrix  # noqa: F401 (part of this module's API)
 
 # Decoding images needs OpenCV (jpeg, png); imported here so a missing wheel is one clear error.
 try:
@@ -28,10 +27,6 @@ except ImportError:  # pragma: no cover - opencv-python-headless is in requireme
 RGB_ENCODINGS = ("rgb8", "bgr8", "rgba8", "mono8", "jpeg")
 DEPTH_ENCODINGS = ("mono16", "png")
 _BYTES_PER_PIXEL = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "mono8": 1}
-
-
-class CameraError(ValueError):
-    """A pose entry that cannot give a pose (parse_pose); the text names file and field."""
 
 
 class FrameError(ValueError):
@@ -109,76 +104,6 @@ class CameraModel:
             u = self.k.fx * optical[..., 0] / z + self.k.cx
             v = self.k.fy * optical[..., 1] / z + self.k.cy
         return u, v, z
-
-
-# ---- poses ---------------------------------------------------------------------------------------
-
-class _Where:
-    """Error texts 'file: field 'a.b': problem'."""
-
-    def __init__(self, source, field=""):
-        self.source, self.field = source, field
-
-    def at(self, key):
-        if isinstance(key, int):
-            return _Where(self.source, "%s[%d]" % (self.field, key))
-        return _Where(self.source, "%s.%s" % (self.field, key) if self.field else key)
-
-    def error(self, problem):
-        if self.field:
-            return CameraError("%s: field '%s': %s" % (self.source, self.field, problem))
-        return CameraError("%s: %s" % (self.source, problem))
-
-
-def _mapping(value, where, known):
-    if not isinstance(value, dict):
-        raise where.error("must be a mapping")
-    unknown = sorted(set(value) - set(known))
-    if unknown:
-        raise where.error("unknown field '%s' (known: %s)" % (unknown[0], ", ".join(known)))
-    return value
-
-
-def _vector(value, where, size):
-    if (not isinstance(value, (list, tuple)) or len(value) != size
-            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
-        raise where.error("must be a list of %d numbers" % size)
-    vector = np.array(value, dtype=float)
-    if not np.all(np.isfinite(vector)):
-        raise where.error("must be finite")
-    return vector
-
-
-def parse_pose(spec, where, allow_look_at=True):
-    """4x4 from {position, rpy | rpy_deg | quaternion | look_at [+ up]} (docs/scenes.md); the
-    camera forms give the optical frame. Scenes themselves are read by workcell.scene."""
-    known = ["position", "rpy", "rpy_deg", "quaternion"] + (["look_at", "up"] if allow_look_at else [])
-    _mapping(spec, where, known)
-    pose = np.eye(4)
-    if "position" in spec:
-        pose[:3, 3] = _vector(spec["position"], where.at("position"), 3)
-    forms = [k for k in ("rpy", "rpy_deg", "quaternion", "look_at") if k in spec]
-    if len(forms) > 1:
-        raise where.error("give one orientation, not both %s" % " and ".join(forms))
-    if "up" in spec and "look_at" not in spec:
-        raise where.at("up").error("is only meaningful with look_at")
-    if "rpy" in spec or "rpy_deg" in spec:
-        key = forms[0]
-        angles = _vector(spec[key], where.at(key), 3) * (math.pi / 180.0 if key == "rpy_deg" else 1.0)
-        pose[:3, :3] = rpy_matrix(*angles)
-    elif "quaternion" in spec:
-        q = _vector(spec["quaternion"], where.at("quaternion"), 4)
-        if np.linalg.norm(q) < 1e-9:
-            raise where.at("quaternion").error("is zero")
-        pose[:3, :3] = quaternion_matrix(*q)
-    elif "look_at" in spec:
-        target = _vector(spec["look_at"], where.at("look_at"), 3)
-        up = _vector(spec["up"], where.at("up"), 3) if "up" in spec else np.array([0.0, 0.0, 1.0])
-        try:
-            pose = look_at(pose[:3, 3], target, up)
-        except ValueError as error:
-            raise where.at("look_at").error(str(error)) from None
-    return pose
 
 
 # ---- image messages ------------------------------------------------------------------------------
