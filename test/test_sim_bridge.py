@@ -2,6 +2,7 @@
 the amplifier's watchdog, bad and foreign packets, clean shutdown. Each test has its own LCM port,
 so tests cannot hear each other."""
 import os
+import re
 import signal
 import subprocess
 import time
@@ -161,8 +162,11 @@ def test_kinect_frames_arrive_decodable_and_in_sequence():
     types = {"KINECT_RGB": lcmtypes.image_t, "KINECT_DEPTH": lcmtypes.depth_image_t, "KINECT_POINTS": lcmtypes.point_cloud_t}
     for channel in got:
         bus.subscribe(channel, lambda ch, data: got[ch].append(lcmtypes.decode(data, types[ch])))
-    proc = start(u, "--scene", os.path.join(SCENES, "kinect_obstacles.yaml"), "--mode", "realtime", "--duration", "1.0")
-    deadline = time.monotonic() + 30
+    # Free-running at no more than real time: the receiver keeps up, and how many frames there are is
+    # fixed by simulated time (at t = 0, then 30 Hz for 1 s), whatever the host's load.
+    proc = start(u, "--scene", os.path.join(SCENES, "kinect_obstacles.yaml"), "--mode", "freerun",
+                 "--max-speed", "1", "--duration", "1.0")
+    deadline = time.monotonic() + 60
     while proc.poll() is None and time.monotonic() < deadline:
         bus.handle_timeout(20)
     while bus.handle_timeout(100):
@@ -170,8 +174,10 @@ def test_kinect_frames_arrive_decodable_and_in_sequence():
     rc, err = finish(proc)
     assert rc == 0, err
     rgb, depth, points = got["KINECT_RGB"], got["KINECT_DEPTH"], got["KINECT_POINTS"]
-    assert len(rgb) >= 25, err  # 30 Hz for 1 s; a lost frame would show as a gap below
-    assert [m.seq for m in rgb] == list(range(rgb[0].seq, rgb[0].seq + len(rgb)))
+    sent = int(re.search(r"camera KINECT: (\d+) frames", err).group(1))
+    assert sent == 31, err
+    assert [m.seq for m in rgb] == list(range(sent)), err   # every frame, in order: none lost
+    assert [m.utime for m in depth] == [m.utime for m in rgb]
     image = cv2.imdecode(np.frombuffer(bytes(rgb[-1].data), np.uint8), cv2.IMREAD_COLOR)
     assert rgb[-1].encoding == "jpeg" and image.shape == (rgb[-1].height, rgb[-1].width, 3)
     d = depth[-1]
@@ -184,3 +190,90 @@ def test_kinect_frames_arrive_decodable_and_in_sequence():
     cloud = np.array(points[-1].xyz)
     assert points[-1].frame == "base_link" and cloud.shape[1] == 3
     assert np.percentile(cloud[:, 2], 50) < 0.5  # mostly the table top and what stands on it
+
+
+def collect(lcm_url, channels, proc, timeout=60):
+    """Decoded messages of `channels` until the process ends."""
+    bus = lcm.LCM(lcm_url)
+    got = {ch: [] for ch in channels}
+    for ch in channels:
+        bus.subscribe(ch, lambda channel, data: got[channel].append(lcmtypes.decode(data)))
+    deadline = time.monotonic() + timeout
+    while proc.poll() is None and time.monotonic() < deadline:
+        bus.handle_timeout(20)
+    while bus.handle_timeout(100):
+        pass
+    return got
+
+
+@pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
+def test_frames_place_the_base_cameras_and_tool(tmp_path):
+    """FRAMES from the scene (here with the robot's base turned), complete in every list, at start
+    and then every second of simulated time: what perception needs, from the bus."""
+    import numpy as np
+
+    from workcell import frames, scene
+
+    variant = scene.Variant(os.path.join(SCENES, "kinect_obstacles.yaml"))
+    variant.data["robot"]["base_pose"] = {"position": [0.0, 0.0, 0.0], "rpy_deg": [0, 0, 90]}
+    path = variant.write(tmp_path / "turned.yaml")
+    truth = scene.load(path)
+    u = url()
+    proc = start(u, "--scene", str(path), "--mode", "freerun", "--duration", "2.5")
+    got = collect(u, ["FRAMES"], proc)
+    rc, err = finish(proc)
+    assert rc == 0, err
+    lists = got["FRAMES"]
+    assert len(lists) >= 3 and [m.seq for m in lists] == list(range(len(lists)))
+    assert lists[0].utime == 0 and lists[0].source == "sim_bridge:" + truth.name
+    for msg in lists:
+        tree = frames.FrameTree.from_message(msg)
+        assert np.allclose(tree.lookup("world", "base_link"), truth.robot.base_pose, atol=1e-12)
+        for frame in frames.optical_frames("KINECT"):
+            assert np.allclose(tree.lookup("base_link", frame), truth.camera_pose("KINECT"), atol=1e-12)
+        # The tool's frames on the flange, from the URDF: the sensor 15.7 mm out, the TCP 165.7 mm.
+        assert np.allclose(tree.lookup("flange", "ft_sensor")[:3, 3], [0.0157, 0, 0], atol=1e-12)
+        assert np.allclose(tree.lookup("flange", "tcp")[:3, 3], [0.1657, 0, 0], atol=1e-12)
+        assert np.allclose(tree.lookup("ft_sensor", "tcp")[:3, 3], [0, 0, 0.15], atol=1e-12)
+
+
+@pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
+def test_sim_truth_carries_the_bodies_and_the_peg_hole():
+    import numpy as np
+
+    from workcell import frames, scene
+
+    path = os.path.join(SCENES, "peg_hole.yaml")
+    truth = scene.load(path)
+    u = url()
+    proc = start(u, "--scene", path, "--mode", "freerun", "--duration", "0.35")
+    got = collect(u, ["SIM_TRUTH"], proc)
+    rc, err = finish(proc)
+    assert rc == 0, err
+    msgs = got["SIM_TRUTH"]
+    assert [m.utime for m in msgs] == [0, 100000, 200000, 300000] and [m.seq for m in msgs] == [0, 1, 2, 3]
+    last = msgs[-1]
+    assert last.scene == "peg_hole" and last.frame == "world"
+    assert [b.name for b in last.bodies] == [b.name for b in truth.bodies]
+    for body, expected in zip(last.bodies, truth.bodies):
+        assert not body.movable and np.allclose(frames.pose_matrix(body.pose), expected.pose, atol=1e-9)
+    assert last.has_peg_hole
+    assert np.allclose(frames.pose_matrix(last.hole_pose), truth.peg_hole.pose)
+    assert (last.hole_diameter, last.hole_depth) == (truth.peg_hole.diameter, truth.peg_hole.depth)
+    assert last.peg_diameter == truth.peg.diameter and last.peg_length == truth.peg.length
+    assert np.allclose(last.peg_tip_in_tool, [0.0, 0.0, 0.065])
+    # The peg fits: 0.25 mm of play per side (docs/scenes.md).
+    assert abs((last.hole_diameter - last.peg_diameter) / 2 - 0.00025) < 1e-9
+
+
+@pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
+def test_arguments_are_checked_and_named():
+    scene = os.path.join(SCENES, "empty_cell.yaml")
+    for args, text in [(["--scene", scene, "--seed", "abc"], "--seed 'abc': must be an integer"),
+                       (["--scene", scene, "--duration", "-1"], "--duration '-1': must lie in"),
+                       (["--scene", scene, "--lockstep-timeout-ms"], "--lockstep-timeout-ms needs a value"),
+                       (["--scene", scene, "--start-utime", "1.5"], "whole number of microseconds"),
+                       (["--mode", "freerun"], "--scene FILE is required"),
+                       (["--scene", scene, "--bogus"], "unknown argument '--bogus'")]:
+        out = subprocess.run([BINARY, *args], capture_output=True, text=True, timeout=30)
+        assert out.returncode == 2 and text in out.stderr, (args, out.stderr)
