@@ -208,8 +208,10 @@ PYBIND11_MODULE(_kernels, m) {
   m.doc() = "Numeric kernels of workcell's learning and grasping code (C++, kernels/): dynamic time warping "
             "(5.1)-(5.6), coherent point drift's E-step (6.8), Gaussian kernel matrices (6.11)-(6.12) and Gaussian "
             "mixture regression (5.15)-(5.17).";
-  // std::invalid_argument from the kernels (it names the argument) becomes ValueError.
-  py::register_exception_translator([](std::exception_ptr p) {
+  // std::invalid_argument from the kernels (it names the argument) becomes ValueError. Local to this
+  // module: a global translator would also catch other modules' subclasses of invalid_argument
+  // (workcell._ompl.InvalidStateError) before their own, once this module is imported after theirs.
+  py::register_local_exception_translator([](std::exception_ptr p) {
     try {
       if (p) std::rethrow_exception(p);
     } catch (const std::invalid_argument& e) {

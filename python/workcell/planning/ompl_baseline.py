@@ -1,24 +1,11 @@
 """The OMPL baseline of the chapter-7 planner, and OMPL as the fallback reference of CFS.
 
-`ompl_trajectory(problem)` plans the segment of a TrajectoryProblem with OMPL's RRTConnect in
-joint space (`workcell._ompl`, C++: the core's capsule distances >= d_min as the validity check,
-motions checked every `resolution_m` of robot travel, then OMPL's PathSimplifier) and turns the
-path into the problem's N + 1 knots (`path_to_knots`): every path vertex becomes a knot and the
-N steps are shared among the path's pieces by their length, so the knots' piecewise-linear path
-is exactly OMPL's collision-free path. The temporal layer then times it like any other result
-(plan.py). OMPL minimises nothing of (7.1a); its cost is reported on the same J(z) for comparison.
-
-`CfsWithFallback` is CFS with OMPL behind it: CFS starts from the straight reference as in
-Algorithm 2, and only when that fails — the QP is infeasible, the iteration does not converge, or
-the dense check (check.py, run by the caller) finds contact between the knots — OMPL plans a
-collision-free path and CFS plans again with that path's knots as the reference x^r of (7.1a): it
-starts there and stays near it, smoothing it within (7.1b) and (7.1d) instead of being drawn back
-through the obstacle towards the straight line. (Starting from OMPL's knots with the straight x^r
-kept failed on the walls that defeat the straight start.) The result's `cost` is still J of (7.1a)
-with the straight reference, comparable with every other solver's. The trigger is CFS's own
-failure and not the depth of the reference's penetration, because the depth does not predict it
-(docs/planning.md: CFS converges through a sphere the straight line enters 15 cm deep, and fails
-on a wall it enters 6.5 cm deep).
+`ompl_trajectory(problem)` plans a TrajectoryProblem's segment with RRTConnect in joint space
+(`workcell._ompl`, the binding of the C++ library planning_ompl/) and turns the collision-free path
+into the problem's N + 1 knots (`path_to_knots`: every vertex a knot, the steps shared by length).
+`CfsWithFallback` is CFS from the straight reference first and, only when that fails, CFS again
+with OMPL's path as the reference x^r of (7.1a); its cost is still J with the straight reference.
+See docs/planning.md ("Baseline and fallback: OMPL").
 """
 from __future__ import annotations
 
