@@ -116,7 +116,8 @@ def test_indexed_fields_strings_and_native_dtypes(tmp_path):
         w.saturated = [i % 2 == 0] * 6
         events.append((1000 * i, "HDD_WRENCH", w.encode()))
     path = write_log(tmp_path / "w.lcm", events)
-    c = logfile.read_columns(path, {"HDD_WRENCH": ["utime", "force", "force[2]", "frame", "saturated[1]"]})["HDD_WRENCH"]
+    wanted = {"HDD_WRENCH": ["utime", "force", "force[2]", "frame", "saturated[1]"]}
+    c = logfile.read_columns(path, wanted)["HDD_WRENCH"]
     assert c["utime"].dtype == np.int64 and c["force"].dtype == np.float64 and c["force"].dtype.isnative
     np.testing.assert_array_equal(c["force"][:, 0], np.arange(30))
     np.testing.assert_array_equal(c["force[2]"], 9.81 + np.arange(30))

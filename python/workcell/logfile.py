@@ -608,9 +608,10 @@ def read_columns(path, wanted, types=None, allow_truncated=False):
     `wanted`: {channel: [field, ...]} with the field names of read_channel ("utime",
     "body_pose.position", "force[2]"; a string field gives an array of str). Returns
     {channel: {field: array}}. A channel's type is `types[channel]` if given (a message of
-    another type on it is an error), else the one its messages' fingerprint names. The messages are laid out by their generated types and read many
-    at a time (a log of 15,000 messages in milliseconds, where decoding each takes a third of a
-    second); each layout's last message is decoded by the generated code and must agree.
+    another type on it is an error), else the one its messages' fingerprint names. The messages
+    are laid out by their generated types and sliced many at a time, so the columns cost about
+    what the pass over the file does (a demonstration's 17,500 events: 0.2 s, decoded one by one
+    0.75 s); each layout's first and last message is decoded by the generated code and must agree.
 
     Raises LogError naming the file, the channel and the event for: a channel without messages
     (naming those present), a message of another type or one that does not decode, a field the

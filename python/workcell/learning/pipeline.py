@@ -46,17 +46,15 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
-import yaml
 from scipy.signal import savgol_filter
 
-import workcell
+from workcell import paths
 
 from .decomposition import ActionDecomposer, labels_from_splits
 from .dtw import Synchronisation, synchronise
 from .gmr import GmrSkill
 from .skill_model import SkillModel, SkillModelError
 
-ROOT = Path(workcell.__file__).resolve().parents[2]
 TASKS = ("insertion", "grinding")
 RATE_HZ = 100.0
 INSERTION_ACTIONS = ("approach", "align", "insert", "complete")
@@ -128,18 +126,17 @@ def robot_tcp_offset() -> np.ndarray:
 
 
 def device_from_scene(scene_file: Path) -> Device:
-    """The HDD of a demonstration scene (its `hdd:` block, docs/scenes.md)."""
+    """The HDD of a demonstration scene (its `hdd:` block, docs/scenes.md), read by the emulator's
+    own scene loader (workcell.scene)."""
+    from workcell import scene
     try:
-        doc = yaml.safe_load(Path(scene_file).read_text())
-    except OSError as e:
-        raise LearnError(f"{scene_file}: cannot read the demonstration scene ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        raise LearnError(f"{scene_file}: not YAML ({e})") from None
-    hdd = doc.get("hdd") if isinstance(doc, dict) else None
-    if not isinstance(hdd, dict) or "mass" not in hdd:
+        hdd = scene.load(scene_file).raw.get("hdd") or {}
+    except scene.SceneError as e:
+        raise LearnError(f"{scene_file}: {e}") from None
+    if not hdd.get("present"):
         raise LearnError(f"{scene_file}: no 'hdd' block with the device's mass: not a demonstration scene")
-    com = np.array(hdd.get("com", [0.0, 0.0, 0.0]), dtype=float)
     mass = float(hdd["mass"])
+    com = np.array(hdd["com"], dtype=float)
     return Device(mass=mass, com=com, tcp_offset=robot_tcp_offset(), inertia=Device.rod_inertia(mass))
 
 
@@ -153,35 +150,49 @@ class DemoEntry:
     labelled: bool
 
 
+# What index.yaml says for people (workcell.demonstration.generate writes it), beside what the
+# learner reads: known, so that a misspelt field of either is refused.
+INDEX_NOTES = ("generator", "created", "base_seed", "channels", "phases", "labelled", "max_speed", "checked",
+               "failed_attempts")
+ENTRY_NOTES = ("seed", "duration", "attempts", "wall_time", "max_speed", "checks")
+
+
 def read_index(folder) -> tuple[dict, list[DemoEntry]]:
-    """index.yaml of a demonstration set (workcell.demonstration.generate): header and entries."""
+    """index.yaml of a demonstration set (tools/workcell demonstrate): {"scenes": {task: path}} and
+    the entries; strictly (workcell.config), errors as LearnError naming file, line and field."""
+    from workcell import config
     folder = Path(folder)
     index = folder / "index.yaml"
     if not folder.is_dir():
         raise LearnError(f"--demos {folder}: no such folder")
-    try:
-        doc = yaml.safe_load(index.read_text())
-    except FileNotFoundError:
+    if not index.exists():
         raise LearnError(f"{index}: missing: {folder} is not a demonstration set "
-                         "(make one with tools/workcell demonstrate --out DIR)") from None
-    except yaml.YAMLError as e:
-        raise LearnError(f"{index}: not YAML ({e})") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("demonstrations"), list):
-        raise LearnError(f"{index}: no 'demonstrations' list: not a demonstration set index")
-    entries = []
-    for k, e in enumerate(doc["demonstrations"]):
-        if not isinstance(e, dict) or not {"file", "task"} <= set(e):
-            raise LearnError(f"{index}: demonstration {k} lacks 'file' or 'task'")
-        entries.append(DemoEntry(path=folder / str(e["file"]), task=str(e["task"]),
-                                 number=int(e.get("demonstration", k)), labelled=bool(e.get("labelled", False))))
-    return doc, entries
+                         "(make one with tools/workcell demonstrate --out DIR)")
+    try:
+        doc = config.load(index)
+        if not doc.has("demonstrations"):
+            raise LearnError(f"{index}: no 'demonstrations' list: not a demonstration set index")
+        for key in INDEX_NOTES:
+            doc.raw(key, None)
+        scenes = doc.section("scenes", None)
+        header = {"scenes": {} if scenes is None else {task: scenes.text(task) for task in scenes.keys()}}
+        entries = []
+        for k, e in enumerate(doc.sections("demonstrations")):
+            for key in ENTRY_NOTES:
+                e.raw(key, None)
+            entries.append(DemoEntry(path=folder / e.text("file"), task=e.text("task"),
+                                     number=e.integer("demonstration", k), labelled=e.boolean("labelled", False)))
+        doc.finish()
+    except config.ConfigError as e:
+        raise LearnError(str(e)) from None
+    return header, entries
 
 
 def scene_of(header: dict, task: str, index_path: Path) -> Path:
     scenes = header.get("scenes") or {}
     if task not in scenes:
         raise LearnError(f"{index_path}: no scene listed for task {task} (scenes: {dict(scenes)})")
-    return ROOT / scenes[task]
+    return paths.ROOT / scenes[task]
 
 
 # ---- one demonstration ---------------------------------------------------------------------------
