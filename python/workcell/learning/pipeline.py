@@ -5,38 +5,13 @@ logged demonstrations to the skill model rt_controller evaluates.
     result = learn_insertion(demos, reference=0)                   # DTW, SVM + Algorithm 1, GMR
     result.model.save("peg.skill.yaml")
 
-Stages (each a function of arrays; the command `tools/workcell learn`, workcell.cli.learn, wires
-them to files, a progress bar and LCM):
-
-1. **Reading.** Each demonstration log (lcm-logger, docs/demonstration.md) gives the device's
-   pose (HDD_MOCAP, 960 Hz) and its F/T wrench (HDD_WRENCH, 1 kHz). Both are averaged into bins
-   on one grid of simulated time (100 Hz by default). The wrench becomes the contact wrench: the
-   device's own weight (mass and centre of mass from the demonstration scene) is taken out, and it
-   is moved to the tool centre point, in tool axes, exactly the quantity rt_controller computes
-   from the robot's wrist sensor (external wrench at the TCP in the TCP frame). The device frame
-   is the robot's F/T sensing frame and the TCP lies where the URDF puts it (0.150 m along z), so
-   "the same wrench means the same contact" on both sides. The TCP's twist, in tool axes, is the
-   Savitzky-Golay derivative of the binned pose. DEMO_PHASE (the ground truth) is read only for
-   demonstrations marked `labelled` in index.yaml.
-2. **Synchronisation** (5.1)-(5.6): motion and force channels of every demonstration warped onto
-   the reference demonstration by DTW (learning.dtw, the C++ kernel), with a window wide enough
-   for the length differences.
-3. **Decomposition** (insertion): the SVM action classifier trained on the labelled demonstrations
-   (their phases mapped onto the reference's time axis by their warps), Algorithm 1 on every other
-   demonstration; the split points mapped back to each demonstration's own time and compared with
-   its ground truth (read only now, for the report).
-4. **Regression** (5.14)-(5.17): insertion — the contact wrench at the TCP (6) to the corrective
-   TCP twist (6) in tool axes, over the insert segments of every demonstration (thesis 5.4: "the
-   action segments of the insertion", where the demonstrator's hand gives way to the walls; the
-   align segments are the script's turn upright with almost no contact force, and models learned
-   on them tilted the robot's peg further, docs/learning.md); its R^2 per twist axis on those
-   samples says how much of the demonstrated twist the wrench explains;
-   grinding — the pad's position on the plate (x, y in base_link) to the pressing force along the
-   tool axis, over the samples in contact. The number of components by BIC.
-
-Errors a user can cause (an empty, truncated or foreign log, a missing channel, demonstrations of
-another device) raise LearnError naming the file; nothing is written until the model is complete,
-so the model learned before stays as it was.
+Stages, each a function of arrays: reading (motion capture and wrench binned onto one grid of
+simulated time, the device's weight and inertia taken out, the contact wrench and the twist at
+the TCP in tool axes), synchronisation (DTW, (5.1)-(5.6)), decomposition (the SVM classifier and
+Algorithm 1, scored against the ground truth), regression (GMM/GMR with BIC, (5.14)-(5.17)).
+`tools/workcell learn` (workcell.cli.learn) wires them to files, a progress bar and LCM; each
+stage and why it is so: docs/learning.md. Bad input raises LearnError naming the file; nothing
+is written until the model is complete.
 """
 from __future__ import annotations
 

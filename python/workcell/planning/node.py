@@ -2,32 +2,12 @@
 
     python -m workcell.planning.node [--lcm-url URL] [--defaults SCENARIO.yaml]
 
-Subscribes PLAN_REQUEST (`plan_request_t`) and OBSTACLES (`obstacle_list_t`, the latest list
-replaces the previous one) and answers every request on PLAN_RESULT (`plan_result_t`, with
-`request_seq` naming it): a timed joint trajectory planned by CFS (with OMPL as the fallback
-reference when CFS fails), CFS temporal optimisation, and the independent dense collision check —
-or an error result that says why there is none. The node keeps serving after every error.
-
-The obstacles are the latest list's, converted to the core's primitives (a cylinder becomes its
-enclosing capsule, as in scenario files), plus the cell's table top (the plane z = 0 of base_link,
-not checked against the base turret that stands on it; --no-table leaves it out), which no
-publisher of OBSTACLES lists. A list older than --max-obstacle-age, or none at all, is an error
-result (--allow-no-obstacles plans against the table alone when nothing has been heard).
-
-Statuses (plan_result_t): BAD_REQUEST for a malformed request (sizes, NaN, goal type, planner,
-a moving start, nothing to move) or an obstacle list it cannot use (unknown shape, bad size, other
-frame); IN_COLLISION when the start, a waypoint or the goal is closer than d_min; INFEASIBLE for a
-configuration outside the joint limits, an unreachable goal pose, a duration the limits cannot
-meet, no obstacle list, or a trajectory the dense check finds in contact; NOT_CONVERGED and
-TIMED_OUT as the solvers report them. A trajectory is attached only when the dense check finds
-the whole of it collision-free and within the limits — never a colliding one, whatever the status.
-
-Weights, limits, solver settings, d_min and the steps per segment default to those of a scenario
-file (--defaults, the shipped fig7_8.yaml; its waypoints and obstacles are not used). The request's
-non-zero fields override them: horizon_steps (split evenly over the segments), d_min, time_limit
-(the whole request's budget), max_iterations, and duration (then the trajectory takes exactly
-that long at equal steps and is not temporally optimised). The planner plans from rest to rest:
-it stops at each waypoint. The transport-free part is `MotionPlanner.answer(request, obstacles)`.
+Answers every PLAN_REQUEST on PLAN_RESULT (`request_seq` naming it) with a timed joint trajectory
+planned against the latest OBSTACLES and the table top by planning.planner (CFS, the OMPL
+fallback, temporal optimisation, the dense check), or an error result that says why there is
+none; it never attaches a colliding trajectory and keeps serving after every error. The
+transport-free part is `MotionPlanner.answer(request, obstacles)`. Statuses, defaults and the
+request's fields: docs/planning.md ("The planner process").
 """
 import os
 
