@@ -9,7 +9,8 @@
 // One implementation for every user: rt_controller's hybrid-force loop evaluates it at 1 kHz, and
 // Python's GmrSkill (workcell._kernels.GmrModel) evaluates the very same code, so a model answers
 // the same offline and in the loop. configure() does all the factorisation and checks the model;
-// predict(), responsibilities(), mahalanobis() and support() are allocation-free and noexcept.
+// predict(), responsibilities(), mahalanobis(), support() and correction() are allocation-free
+// and noexcept.
 #pragma once
 
 #include <Eigen/Core>
@@ -29,8 +30,9 @@ class GmrModel {
 
   // weights: K priors (>= 0, sum 1 within 1e-6); means: K x D row-major; covariances: K x D x D
   // row-major, D = input_dim + output_dim, inputs first. Each full covariance must be symmetric
-  // (within 1e-9 relative) and positive definite. Throws std::invalid_argument naming the
-  // component and what is wrong; on a throw the previous model is kept.
+  // (within 1e-9 relative) and positive definite, its input block not numerically singular
+  // (Cholesky diagonal ratio >= 1e-7). Throws std::invalid_argument naming the component and
+  // what is wrong; on a throw the previous model is kept.
   void configure(int num_components, int input_dim, int output_dim, const double* weights,
                  const double* means, const double* covariances);
   // Same, from the LCM message; also checks that its array sizes agree with its dimensions.
