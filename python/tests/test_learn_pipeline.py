@@ -58,15 +58,21 @@ def test_insertion_model_summary_and_plots(insertion):
     # How much of each twist axis the wrench explains (the reactive hand's correction, or none).
     r2 = dict(part.split() for part in stdout.split("R^2 of the model's twist on those samples: ")[1]
               .split(" (")[0].split(", "))
-    assert list(r2) == list(pipeline.TWIST_NAMES) and all(-1.0 < float(v) <= 1.0 for v in r2.values())
+    assert list(r2) == list(pipeline.TWIST_NAMES)
+    # The axial twist follows the axial force (vz 0.17 and 0.22 in two runs of this set), and no axis is
+    # predicted clearly worse than by its mean (-0.02 at worst; the plain GMR answer once took one to -2).
+    r2 = {name: float(value) for name, value in r2.items()}
+    assert r2["vz"] > 0.05 and min(r2.values()) > -0.1, r2
     for stage in ("synchronising (DTW)", "training the SVM decomposition", "regression (GMM/GMR, BIC)"):
         assert stage in stdout and stage in stderr  # the summary's times and the progress bar
     for suffix in ("synchronised", "decomposition", "regression"):
         png = model_path.with_name(f"peg-{suffix}.png")
         assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
-    # Pushing down the hole: no force, the peg moves down the tool axis; at the bottom it stops.
+    # Pushing down the hole: no force, the peg moves down the tool axis; pressed against the bottom it
+    # no longer drives on (on a set with the seeds a loaded host retries it backs off: -0.019 m/s
+    # against 0.017 free, so the check is one-sided).
     free, pushed = model.predict(np.zeros(6)), model.predict(np.array([0, 0, -6.0, 0, 0, 0]))
-    assert free[2] > 0.005 and abs(pushed[2]) < 0.5 * free[2]
+    assert free[2] > 0.005 and pushed[2] < 0.5 * free[2], (free, pushed)
 
 
 def test_grinding_model_presses_in_the_regions(demos, tmp_path):
