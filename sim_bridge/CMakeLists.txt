@@ -3,10 +3,10 @@
 find_package(Bullet REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 
-# Scene files: plain data, no physics.
+# Scene files: plain data, no physics; read through workcell_core's strict reader (config.hpp).
 add_library(sim_scene STATIC src/scene.cpp)
 target_include_directories(sim_scene PUBLIC src)
-target_link_libraries(sim_scene PUBLIC Eigen3::Eigen PRIVATE yaml-cpp)
+target_link_libraries(sim_scene PUBLIC Eigen3::Eigen PRIVATE workcell_core yaml-cpp)
 target_compile_definitions(sim_scene PRIVATE WORKCELL_DEFAULT_MODEL_DIR="${WORKCELL_MODEL_DIR}")
 
 # Cameras: software rasteriser, sensor noise, point clouds, skeleton, LCM image messages.

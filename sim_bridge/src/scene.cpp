@@ -1,10 +1,13 @@
 // Scene files: YAML -> Scene, every field checked (the format is docs/scenes.md).
 //
-// Errors read "file:line: field 'a.b[2].c': what is wrong". Fields are looked up through Fields,
-// which rejects unknown and repeated keys up front, so a typo can never fall back to a default.
+// Read through the one strict reader of the C++ processes (workcell/core/config.hpp): errors read
+// "file:line: field 'a.b[2].c': what is wrong", and a field never read (a typo) or given twice is
+// refused, so a typo can never fall back to a default.
 #include "scene.hpp"
 
 #include <yaml-cpp/yaml.h>
+
+#include "workcell/core/config.hpp"
 
 #include <Eigen/Eigenvalues>
 
@@ -17,6 +20,7 @@
 #include <fstream>
 #include <initializer_list>
 #include <map>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <utility>
@@ -208,330 +212,263 @@ Eigen::Vector3d shape_centre(const Shape& s) {
   return (0.5 * (lo + hi)).cast<double>();
 }
 
-class Reader;
+using config::Section;
 
-// The fields of one YAML mapping. Unknown and repeated keys are refused when it is built.
-class Fields {
- public:
-  Fields(const Reader& reader, const YAML::Node& map, std::string path, std::initializer_list<const char*> allowed);
-
-  bool has(const std::string& key) const { return entries_.count(key) > 0; }
-  // The value; the caller must have checked has().
-  const YAML::Node& operator[](const std::string& key) const { return entries_.at(key); }
-  // The value of a required field.
-  const YAML::Node& need(const std::string& key) const;
-  std::string field(const std::string& key) const { return join(path_, key); }
-  const YAML::Node& node() const { return map_; }
-  const std::string& path() const { return path_; }
-
- private:
-  const Reader& reader_;
-  YAML::Node map_;
-  std::string path_;
-  std::map<std::string, YAML::Node> entries_;
-};
-
-class Reader {
- public:
-  explicit Reader(std::string file) : file_(std::move(file)), dir_(fs::path(file_).parent_path()) {}
-
-  [[noreturn]] void fail(const YAML::Node& at, const std::string& field, const std::string& what) const {
-    std::ostringstream s;
-    s << file_;
-    if (at.IsDefined() && at.Mark().line >= 0) s << ":" << at.Mark().line + 1;  // yaml-cpp counts from 0
-    if (!field.empty()) s << ": field '" << field << "'";
-    s << ": " << what;
-    throw SceneError(s.str());
+// The scene file's fields, read through the one strict reader (workcell/core/config.hpp); these
+// are the checks it does not make itself. Each names the field in the reader's form.
+double positive(const Section& s, const std::string& key) {
+  const double v = s.number(key);
+  if (!(v > 0.0)) s.fail(key, "must be positive, got " + fmt(v));
+  return v;
+}
+double nonnegative(const Section& s, const std::string& key) {
+  const double v = s.number(key);
+  if (v < 0.0) s.fail(key, "must not be negative, got " + fmt(v));
+  return v;
+}
+double in_range(const Section& s, const std::string& key, double lo, double hi) {
+  const double v = s.number(key);
+  if (v < lo || v > hi) s.fail(key, "must be in [" + fmt(lo) + ", " + fmt(hi) + "], got " + fmt(v));
+  return v;
+}
+int integer_in(const Section& s, const std::string& key, int lo, int hi) {
+  const int v = s.integer(key);
+  if (v < lo || v > hi) {
+    s.fail(key, "must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " + std::to_string(v));
   }
+  return v;
+}
+Eigen::Vector3d vec3(const Section& s, const std::string& key) {
+  const auto v = s.numbers(key, 3);
+  return {v[0], v[1], v[2]};
+}
+Eigen::Vector3d positive3(const Section& s, const std::string& key) {
+  const Eigen::Vector3d v = vec3(s, key);
+  for (int i = 0; i < 3; ++i)
+    if (!(v[i] > 0.0)) s.fail(at_index(key, i), "must be positive, got " + fmt(v[i]));
+  return v;
+}
+std::string nonempty_text(const Section& s, const std::string& key) {
+  const std::string t = s.text(key);
+  if (t.empty()) s.fail(key, "must not be empty");
+  return t;
+}
 
-  // A path from the scene file, relative to the scene file's folder.
-  std::string resolve(const std::string& p) const { return (dir_ / fs::path(p)).lexically_normal().string(); }
+// `key: none` gives true; a mapping gives false (and is read as a section next). The reader has
+// no kind query, so a field that is not text is taken for the mapping it must then be.
+bool is_none(const Section& s, const std::string& key) {
+  std::string t;
+  try {
+    t = s.text(key);
+  } catch (const config::ConfigError&) {
+    return false;
+  }
+  if (t != "none") s.fail(key, "must be a mapping or 'none', got '" + t + "'");
+  return true;
+}
 
-  double number(const YAML::Node& n, const std::string& field) const {
-    if (!n.IsScalar()) fail(n, field, "must be a number, got " + describe(n));
-    double v = 0.0;
-    try {
-      v = n.as<double>();
-    } catch (const YAML::Exception&) {
-      fail(n, field, "must be a number, got " + describe(n));
+// The same text as a scalar field, or nullopt when the field is a mapping.
+std::optional<std::string> scalar_text(const Section& s, const std::string& key) {
+  try {
+    return s.text(key);
+  } catch (const config::ConfigError&) {
+    return std::nullopt;
+  }
+}
+
+// yaml-cpp keeps both entries of a repeated key and the reader sees the first: refuse it up front,
+// so that a second `friction:` is never silently ignored.
+void refuse_repeated_keys(const YAML::Node& n, const std::string& file, const std::string& field) {
+  if (n.IsMap()) {
+    std::set<std::string> seen;
+    for (const auto& kv : n) {
+      const std::string key = kv.first.IsScalar() ? kv.first.Scalar() : std::string("?");
+      const std::string name = join(field, key);
+      if (!seen.insert(key).second) {
+        throw SceneError(file + ":" + std::to_string(kv.first.Mark().line + 1) + ": field '" + name + "': appears twice");
+      }
+      refuse_repeated_keys(kv.second, file, name);
     }
-    if (!std::isfinite(v)) fail(n, field, "must be finite, got " + n.Scalar());
-    return v;
+  } else if (n.IsSequence()) {
+    for (size_t i = 0; i < n.size(); ++i) refuse_repeated_keys(n[i], file, at_index(field, i));
   }
-  double positive(const YAML::Node& n, const std::string& field) const {
-    const double v = number(n, field);
-    if (!(v > 0.0)) fail(n, field, "must be positive, got " + fmt(v));
-    return v;
-  }
-  double nonnegative(const YAML::Node& n, const std::string& field) const {
-    const double v = number(n, field);
-    if (v < 0.0) fail(n, field, "must not be negative, got " + fmt(v));
-    return v;
-  }
-  double in_range(const YAML::Node& n, const std::string& field, double lo, double hi) const {
-    const double v = number(n, field);
-    if (v < lo || v > hi) fail(n, field, "must be in [" + fmt(lo) + ", " + fmt(hi) + "], got " + fmt(v));
-    return v;
-  }
-  int integer(const YAML::Node& n, const std::string& field, int lo, int hi) const {
-    if (!n.IsScalar()) fail(n, field, "must be an integer, got " + describe(n));
-    long long v = 0;
-    try {
-      v = n.as<long long>();
-    } catch (const YAML::Exception&) {
-      fail(n, field, "must be an integer, got " + describe(n));
-    }
-    if (v < lo || v > hi) {
-      fail(n, field, "must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " +
-                         std::to_string(v));
-    }
-    return static_cast<int>(v);
-  }
-  bool boolean(const YAML::Node& n, const std::string& field) const {
-    if (!n.IsScalar()) fail(n, field, "must be true or false, got " + describe(n));
-    try {
-      return n.as<bool>();
-    } catch (const YAML::Exception&) {
-      fail(n, field, "must be true or false, got " + describe(n));
-    }
-  }
-  std::string text(const YAML::Node& n, const std::string& field) const {
-    if (!n.IsScalar()) fail(n, field, "must be a string, got " + describe(n));
-    return n.Scalar();
-  }
-  bool is_none(const YAML::Node& n) const { return n.IsScalar() && n.Scalar() == "none"; }
+}
 
-  std::vector<double> numbers(const YAML::Node& n, const std::string& field, size_t count) const {
-    if (!n.IsSequence() || n.size() != count) {
-      fail(n, field, "must be a list of " + std::to_string(count) + " numbers, got " +
-                         (n.IsSequence() ? std::to_string(n.size()) + " entries" : describe(n)));
-    }
-    std::vector<double> out;
-    for (size_t i = 0; i < count; ++i) out.push_back(number(n[i], at_index(field, i)));
-    return out;
-  }
-  Eigen::Vector3d vec3(const YAML::Node& n, const std::string& field) const {
-    const auto v = numbers(n, field, 3);
-    return {v[0], v[1], v[2]};
-  }
-  Eigen::Vector3d positive3(const YAML::Node& n, const std::string& field) const {
-    const Eigen::Vector3d v = vec3(n, field);
-    for (int i = 0; i < 3; ++i) positive(n[i], at_index(field, i));
-    return v;
-  }
+// A path from the scene file, relative to the scene file's folder.
+std::string resolve(const std::string& file, const std::string& p) {
+  return (fs::path(file).parent_path() / fs::path(p)).lexically_normal().string();
+}
 
-  // {position: [x, y, z], rpy: [r, p, y]} (or rpy_deg). Cameras may instead aim the optical axis:
-  // {position: eye, look_at: target, up: [0, 0, 1]}.
-  Eigen::Isometry3d pose(const YAML::Node& n, const std::string& field, bool camera = false) const {
-    const Fields f = camera ? Fields(*this, n, field, {"position", "rpy", "rpy_deg", "look_at", "up"})
-                            : Fields(*this, n, field, {"position", "rpy", "rpy_deg"});
-    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
-    if (f.has("position")) T.translation() = vec3(f["position"], f.field("position"));
-    const int orientations = int(f.has("rpy")) + int(f.has("rpy_deg")) + int(f.has("look_at"));
-    if (orientations > 1) fail(n, field, "give one of rpy, rpy_deg" + std::string(camera ? " and look_at" : ""));
-    if (f.has("rpy") || f.has("rpy_deg")) {
-      const std::string key = f.has("rpy") ? "rpy" : "rpy_deg";
-      Eigen::Vector3d a = vec3(f[key], f.field(key));
-      if (key == "rpy_deg") a *= kPi / 180.0;
-      T.linear() = rpy_matrix(a.x(), a.y(), a.z());
-    }
-    if (f.has("up") && !f.has("look_at")) fail(f["up"], f.field("up"), "is only meaningful with look_at");
-    if (f.has("look_at")) {
-      const Eigen::Vector3d target = vec3(f["look_at"], f.field("look_at"));
-      const Eigen::Vector3d up = f.has("up") ? vec3(f["up"], f.field("up")) : Eigen::Vector3d::UnitZ();
+// {position: [x, y, z], rpy: [r, p, y]} (or rpy_deg). Cameras may instead aim the optical axis:
+// {position: eye, look_at: target, up: [0, 0, 1]}.
+Eigen::Isometry3d pose_of(const Section& f, bool camera) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  if (f.has("position")) T.translation() = vec3(f, "position");
+  const bool aims = camera && f.has("look_at");
+  const int orientations = int(f.has("rpy")) + int(f.has("rpy_deg")) + int(aims);
+  if (orientations > 1) f.fail("give one of rpy, rpy_deg" + std::string(camera ? " and look_at" : ""));
+  if (f.has("rpy") || f.has("rpy_deg")) {
+    const std::string key = f.has("rpy") ? "rpy" : "rpy_deg";
+    Eigen::Vector3d a = vec3(f, key);
+    if (key == "rpy_deg") a *= kPi / 180.0;
+    T.linear() = rpy_matrix(a.x(), a.y(), a.z());
+  }
+  if (camera) {
+    if (f.has("up") && !aims) f.fail("up", "is only meaningful with look_at");
+    if (aims) {
+      const Eigen::Vector3d target = vec3(f, "look_at");
+      const Eigen::Vector3d up = f.has("up") ? vec3(f, "up") : Eigen::Vector3d::UnitZ();
       const Eigen::Vector3d forward = target - T.translation();
-      if (forward.norm() < 1e-9) fail(f["look_at"], f.field("look_at"), "must differ from the position");
+      if (forward.norm() < 1e-9) f.fail("look_at", "must differ from the position");
       // Optical frame: z forward, x right, y down.
       const Eigen::Vector3d z = forward.normalized();
       const Eigen::Vector3d right = z.cross(up);
       if (right.norm() < 1e-6 * std::max(1.0, up.norm())) {
-        fail(f.has("up") ? f["up"] : f["look_at"], f.has("up") ? f.field("up") : f.field("look_at"),
-             "the view direction is parallel to the up vector");
+        f.fail(f.has("up") ? "up" : "look_at", "the view direction is parallel to the up vector");
       }
       const Eigen::Vector3d x = right.normalized();
       T.linear().col(0) = x;
       T.linear().col(1) = z.cross(x);
       T.linear().col(2) = z;
     }
-    return T;
   }
+  f.finish();
+  return T;
+}
+Eigen::Isometry3d read_pose(const Section& parent, const std::string& key, bool camera = false) {
+  return pose_of(parent.section(key), camera);
+}
 
-  Shape shape(const YAML::Node& n, const std::string& field, const char* no_plane_reason = nullptr) const {
-    static const std::set<std::string> kKinds = {"box", "sphere", "cylinder", "capsule", "plane", "mesh"};
-    if (!n.IsMap()) fail(n, field, "must be a mapping with one of box, sphere, cylinder, capsule, plane, mesh");
-    if (n.size() != 1) {
-      fail(n, field, "must name exactly one kind (box, sphere, cylinder, capsule, plane or mesh), got " +
-                         std::to_string(n.size()));
-    }
-    const auto kv = *n.begin();
-    const std::string kind = text(kv.first, field);
-    const YAML::Node& v = kv.second;
-    const std::string sub = join(field, kind);
-    if (!kKinds.count(kind)) {
-      fail(kv.first, field, "unknown shape '" + kind + "' (expected box, sphere, cylinder, capsule, plane or mesh)");
-    }
-    Shape s;
-    if (kind == "box") {
-      s.kind = ShapeKind::kBox;
-      const Fields f(*this, v, sub, {"half_extents", "size"});
-      if (f.has("half_extents") == f.has("size")) fail(v, sub, "give exactly one of half_extents and size");
-      if (f.has("half_extents")) {
-        s.half_extents = positive3(f["half_extents"], f.field("half_extents"));
-      } else {
-        s.half_extents = 0.5 * positive3(f["size"], f.field("size"));
-      }
-    } else if (kind == "sphere") {
-      s.kind = ShapeKind::kSphere;
-      const Fields f(*this, v, sub, {"radius"});
-      s.radius = positive(f.need("radius"), f.field("radius"));
-    } else if (kind == "cylinder" || kind == "capsule") {
-      s.kind = kind == "cylinder" ? ShapeKind::kCylinder : ShapeKind::kCapsule;
-      const Fields f(*this, v, sub, {"radius", "half_length", "length"});
-      s.radius = positive(f.need("radius"), f.field("radius"));
-      if (f.has("half_length") == f.has("length")) fail(v, sub, "give exactly one of half_length and length");
-      s.half_length = f.has("half_length") ? positive(f["half_length"], f.field("half_length"))
-                                           : 0.5 * positive(f["length"], f.field("length"));
-    } else if (kind == "plane") {
-      if (no_plane_reason) fail(kv.first, field, std::string("cannot be a plane: ") + no_plane_reason);
-      s.kind = ShapeKind::kPlane;
-      if (!v.IsNull()) Fields(*this, v, sub, {});  // a plane has no parameters
-    } else {
-      s.kind = ShapeKind::kMesh;
-      std::string file;
-      double scale = 1.0;
-      if (v.IsScalar()) {
-        file = text(v, sub);
-      } else {
-        const Fields f(*this, v, sub, {"file", "scale"});
-        file = text(f.need("file"), f.field("file"));
-        if (f.has("scale")) scale = positive(f["scale"], f.field("scale"));
-      }
-      if (file.empty()) fail(v, sub, "names no file");
-      s.mesh_file = resolve(file);
-      try {
-        s.mesh = read_obj(s.mesh_file, scale);
-      } catch (const ObjError& e) {
-        fail(v, sub, e.message);
-      }
-    }
+Shape read_shape(const Section& parent, const std::string& key, const char* no_plane_reason = nullptr) {
+  static const std::set<std::string> kKinds = {"box", "sphere", "cylinder", "capsule", "plane", "mesh"};
+  const Section f = parent.section(key);
+  const std::vector<std::string> kinds = f.keys();
+  if (kinds.size() != 1) {
+    f.fail("must name exactly one kind (box, sphere, cylinder, capsule, plane or mesh), got " + std::to_string(kinds.size()));
+  }
+  const std::string kind = kinds.front();
+  if (!kKinds.count(kind)) f.fail("unknown shape '" + kind + "' (expected box, sphere, cylinder, capsule, plane or mesh)");
+  Shape s;
+  if (kind == "plane") {
+    if (no_plane_reason) f.fail(std::string("cannot be a plane: ") + no_plane_reason);
+    s.kind = ShapeKind::kPlane;
+    if (f.has("plane")) f.section("plane").finish();  // a plane has no parameters
+    f.finish();
     return s;
   }
-
- private:
-  std::string file_;
-  fs::path dir_;
-};
-
-Fields::Fields(const Reader& reader, const YAML::Node& map, std::string path, std::initializer_list<const char*> allowed)
-    : reader_(reader), map_(map), path_(std::move(path)) {
-  if (!map.IsMap()) reader_.fail(map, path_, "must be a mapping of fields, got " + describe(map));
-  const std::set<std::string> ok(allowed.begin(), allowed.end());
-  for (const auto& kv : map) {
-    const std::string key = reader_.text(kv.first, path_);
-    if (!ok.count(key)) {
-      std::string names;
-      for (const char* a : allowed) names += std::string(names.empty() ? "" : ", ") + a;
-      reader_.fail(kv.first, join(path_, key),
-                   "unknown field" + (names.empty() ? std::string() : " (expected one of: " + names + ")"));
+  if (kind == "mesh") {
+    s.kind = ShapeKind::kMesh;
+    std::string file;
+    double scale = 1.0;
+    if (const auto given = scalar_text(f, "mesh")) {
+      file = *given;
+    } else {
+      const Section m = f.section("mesh");
+      file = m.text("file");
+      if (m.has("scale")) scale = positive(m, "scale");
+      m.finish();
     }
-    if (entries_.count(key)) reader_.fail(kv.first, join(path_, key), "appears twice");
-    entries_.emplace(key, kv.second);
+    if (file.empty()) f.fail("mesh", "names no file");
+    s.mesh_file = resolve(f.file(), file);
+    try {
+      s.mesh = read_obj(s.mesh_file, scale);
+    } catch (const ObjError& e) {
+      f.fail("mesh", e.message);
+    }
+    f.finish();
+    return s;
   }
+  const Section v = f.section(kind);
+  if (kind == "box") {
+    s.kind = ShapeKind::kBox;
+    if (v.has("half_extents") == v.has("size")) v.fail("give exactly one of half_extents and size");
+    s.half_extents = v.has("half_extents") ? positive3(v, "half_extents") : Eigen::Vector3d(0.5 * positive3(v, "size"));
+  } else if (kind == "sphere") {
+    s.kind = ShapeKind::kSphere;
+    s.radius = positive(v, "radius");
+  } else {
+    s.kind = kind == "cylinder" ? ShapeKind::kCylinder : ShapeKind::kCapsule;
+    s.radius = positive(v, "radius");
+    if (v.has("half_length") == v.has("length")) v.fail("give exactly one of half_length and length");
+    s.half_length = v.has("half_length") ? positive(v, "half_length") : 0.5 * positive(v, "length");
+  }
+  v.finish();
+  f.finish();
+  return s;
 }
 
-const YAML::Node& Fields::need(const std::string& key) const {
-  const auto it = entries_.find(key);
-  if (it == entries_.end()) reader_.fail(map_, join(path_, key), "missing");
-  if (it->second.IsNull()) reader_.fail(it->second, join(path_, key), "has no value");
-  return it->second;
-}
-
-std::string model_file(const Reader& r, const Fields& f, const std::string& key, const char* default_name) {
+std::string model_file(const Section& f, const std::string& key, const char* default_name) {
   std::string path;
-  const YAML::Node& at = f.has(key) ? f[key] : f.node();
   if (f.has(key)) {
-    const std::string given = r.text(f[key], f.field(key));
-    if (given.empty()) r.fail(at, f.field(key), "names no file");
-    path = r.resolve(given);
+    const std::string given = f.text(key);
+    if (given.empty()) f.fail(key, "names no file");
+    path = resolve(f.file(), given);
   } else {
     const char* env = std::getenv("WORKCELL_MODEL_DIR");
     const fs::path dir = (env && *env) ? fs::path(env) : fs::path(WORKCELL_DEFAULT_MODEL_DIR);
     path = (dir / default_name).lexically_normal().string();
   }
   if (!std::ifstream(path)) {
-    r.fail(at, f.field(key),
-           "cannot open " + path + (f.has(key) ? "" : " (the default model file; WORKCELL_MODEL_DIR overrides)"));
+    f.fail(key, "cannot open " + path + (f.has(key) ? "" : " (the default model file; WORKCELL_MODEL_DIR overrides)"));
   }
   return path;
 }
 
-void read_robot(const Reader& r, const YAML::Node& n, Scene& scene) {
-  if (r.is_none(n)) {
+void read_robot(const Section& root, Scene& scene) {
+  if (is_none(root, "robot")) {
     scene.has_robot = false;
     return;
   }
-  if (!n.IsMap()) r.fail(n, "robot", "must be a mapping or 'none', got " + describe(n));
-  const Fields f(r, n, "robot",
-                 {"urdf", "drivetrain", "collision", "tool_frame", "base_pose", "initial_joints", "brakes_engaged_at_start"});
+  const Section f = root.section("robot");
   RobotSpec& robot = scene.robot;
-  robot.urdf = model_file(r, f, "urdf", kDefaultUrdf);
-  robot.drivetrain = model_file(r, f, "drivetrain", kDefaultDrivetrain);
-  robot.collision = model_file(r, f, "collision", kDefaultCollision);
-  if (f.has("tool_frame")) {
-    robot.tool_frame = r.text(f["tool_frame"], f.field("tool_frame"));
-    if (robot.tool_frame.empty()) r.fail(f["tool_frame"], f.field("tool_frame"), "must not be empty");
-  }
-  if (f.has("base_pose")) robot.base_pose = r.pose(f["base_pose"], f.field("base_pose"));
+  robot.urdf = model_file(f, "urdf", kDefaultUrdf);
+  robot.drivetrain = model_file(f, "drivetrain", kDefaultDrivetrain);
+  robot.collision = model_file(f, "collision", kDefaultCollision);
+  if (f.has("tool_frame")) robot.tool_frame = nonempty_text(f, "tool_frame");
+  if (f.has("base_pose")) robot.base_pose = read_pose(f, "base_pose");
   // The arm is a six-axis LR Mate; the URDF's own loader checks the joint limits.
-  robot.initial_joints = r.numbers(f.need("initial_joints"), f.field("initial_joints"), kRobotJoints);
-  if (f.has("brakes_engaged_at_start")) {
-    robot.brakes_engaged_at_start = r.boolean(f["brakes_engaged_at_start"], f.field("brakes_engaged_at_start"));
-  }
+  robot.initial_joints = f.numbers("initial_joints", static_cast<int>(kRobotJoints));
+  robot.brakes_engaged_at_start = f.boolean("brakes_engaged_at_start", robot.brakes_engaged_at_start);
+  f.finish();
 }
 
-void read_ft_sensor(const Reader& r, const YAML::Node& n, ForceSensorSpec& s) {
-  const Fields f(r, n, "ft_sensor",
-                 {"frame", "force_range", "torque_range", "bias_force", "bias_torque", "noise_force", "noise_torque"});
-  if (f.has("frame")) {
-    s.frame = r.text(f["frame"], f.field("frame"));
-    if (s.frame.empty()) r.fail(f["frame"], f.field("frame"), "must not be empty");
-  }
-  if (f.has("force_range")) s.force_range = r.positive3(f["force_range"], f.field("force_range"));
-  if (f.has("torque_range")) s.torque_range = r.positive3(f["torque_range"], f.field("torque_range"));
-  if (f.has("bias_force")) s.bias_force = r.vec3(f["bias_force"], f.field("bias_force"));
-  if (f.has("bias_torque")) s.bias_torque = r.vec3(f["bias_torque"], f.field("bias_torque"));
-  if (f.has("noise_force")) s.noise_force = r.nonnegative(f["noise_force"], f.field("noise_force"));
-  if (f.has("noise_torque")) s.noise_torque = r.nonnegative(f["noise_torque"], f.field("noise_torque"));
+void read_ft_sensor(const Section& f, ForceSensorSpec& s) {
+  if (f.has("frame")) s.frame = nonempty_text(f, "frame");
+  if (f.has("force_range")) s.force_range = positive3(f, "force_range");
+  if (f.has("torque_range")) s.torque_range = positive3(f, "torque_range");
+  if (f.has("bias_force")) s.bias_force = vec3(f, "bias_force");
+  if (f.has("bias_torque")) s.bias_torque = vec3(f, "bias_torque");
+  if (f.has("noise_force")) s.noise_force = nonnegative(f, "noise_force");
+  if (f.has("noise_torque")) s.noise_torque = nonnegative(f, "noise_torque");
+  f.finish();
 }
 
-void read_gripper(const Reader& r, const YAML::Node& n, GripperSpec& g) {
-  if (r.is_none(n)) {
+void read_gripper(const Section& root, GripperSpec& g) {
+  if (is_none(root, "gripper")) {
     g.present = false;
     return;
   }
-  const Fields f(r, n, "gripper", {"max_width", "max_speed", "min_force", "max_force", "finger_friction",
-                                 "pad_spinning_friction", "pad_rolling_friction"});
+  const Section f = root.section("gripper");
   g.present = true;
-  if (f.has("max_width")) g.max_width = r.positive(f["max_width"], f.field("max_width"));
-  if (f.has("max_speed")) g.max_speed = r.positive(f["max_speed"], f.field("max_speed"));
-  if (f.has("min_force")) g.min_force = r.positive(f["min_force"], f.field("min_force"));
-  if (f.has("max_force")) g.max_force = r.positive(f["max_force"], f.field("max_force"));
+  if (f.has("max_width")) g.max_width = positive(f, "max_width");
+  if (f.has("max_speed")) g.max_speed = positive(f, "max_speed");
+  if (f.has("min_force")) g.min_force = positive(f, "min_force");
+  if (f.has("max_force")) g.max_force = positive(f, "max_force");
   if (g.max_force < g.min_force) {
-    r.fail(f.has("max_force") ? f["max_force"] : n, f.field("max_force"),
-           "must not be below min_force (" + fmt(g.min_force) + " N), got " + fmt(g.max_force));
+    f.fail("max_force", "must not be below min_force (" + fmt(g.min_force) + " N), got " + fmt(g.max_force));
   }
-  if (f.has("finger_friction")) g.finger_friction = r.nonnegative(f["finger_friction"], f.field("finger_friction"));
+  if (f.has("finger_friction")) g.finger_friction = nonnegative(f, "finger_friction");
   for (auto [key, value] : {std::pair{"pad_spinning_friction", &g.pad_spinning_friction}, {"pad_rolling_friction", &g.pad_rolling_friction}}) {
-    if (f.has(key)) *value = r.nonnegative(f[key], f.field(key));
+    if (f.has(key)) *value = nonnegative(f, key);
   }
+  f.finish();
 }
 
-Eigen::Matrix3d read_inertia(const Reader& r, const YAML::Node& n, const std::string& field) {
-  if (!n.IsSequence() || (n.size() != 3 && n.size() != 6)) {
-    r.fail(n, field, "must be [ixx, iyy, izz] or [ixx, iyy, izz, ixy, ixz, iyz] (kg m^2), got " +
-                         (n.IsSequence() ? std::to_string(n.size()) + " entries" : describe(n)));
+Eigen::Matrix3d read_inertia(const Section& f, const std::string& key) {
+  const std::vector<double> v = f.numbers(key);
+  if (v.size() != 3 && v.size() != 6) {
+    f.fail(key, "must be [ixx, iyy, izz] or [ixx, iyy, izz, ixy, ixz, iyz] (kg m^2), got " + std::to_string(v.size()) + " entries");
   }
-  const auto v = r.numbers(n, field, n.size());
   Eigen::Matrix3d I = Eigen::Vector3d(v[0], v[1], v[2]).asDiagonal();
   if (v.size() == 6) {
     I(0, 1) = I(1, 0) = v[3];
@@ -542,21 +479,19 @@ Eigen::Matrix3d read_inertia(const Reader& r, const YAML::Node& n, const std::st
   const Eigen::Vector3d p = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(I).eigenvalues();
   const double tol = 1e-9 * std::max(1e-12, p.cwiseAbs().maxCoeff());
   if (p.minCoeff() < -tol || p[0] + p[1] < p[2] - tol) {
-    r.fail(n, field, "is not the inertia of a rigid body (principal moments " + fmt(p[0]) + ", " + fmt(p[1]) + ", " +
-                         fmt(p[2]) + ")");
+    f.fail(key, "is not the inertia of a rigid body (principal moments " + fmt(p[0]) + ", " + fmt(p[1]) + ", " + fmt(p[2]) + ")");
   }
   return I;
 }
 
-void read_payload(const Reader& r, const YAML::Node& n, PayloadSpec& p) {
-  const Fields f(r, n, "payload", {"mass", "com", "inertia", "shape", "shape_pose"});
-  p.mass = r.nonnegative(f.need("mass"), f.field("mass"));
-  if (f.has("shape")) p.shape = r.shape(f["shape"], f.field("shape"), "a carried part must be finite");
-  if (f.has("shape_pose")) p.shape_pose = r.pose(f["shape_pose"], f.field("shape_pose"));
+void read_payload(const Section& f, PayloadSpec& p) {
+  p.mass = nonnegative(f, "mass");
+  if (f.has("shape")) p.shape = read_shape(f, "shape", "a carried part must be finite");
+  if (f.has("shape_pose")) p.shape_pose = read_pose(f, "shape_pose");
   const Eigen::Vector3d centre = p.shape ? Eigen::Vector3d(p.shape_pose * shape_centre(*p.shape)) : Eigen::Vector3d::Zero();
-  p.com = f.has("com") ? r.vec3(f["com"], f.field("com")) : centre;
+  p.com = f.has("com") ? vec3(f, "com") : centre;
   if (f.has("inertia")) {
-    p.inertia = read_inertia(r, f["inertia"], f.field("inertia"));
+    p.inertia = read_inertia(f, "inertia");
   } else if (p.shape) {
     // A uniform solid of the shape, turned into the tcp frame.
     const Eigen::Matrix3d R = p.shape_pose.linear();
@@ -564,51 +499,47 @@ void read_payload(const Reader& r, const YAML::Node& n, PayloadSpec& p) {
   } else {
     p.inertia.setZero();  // a point mass at com
   }
+  f.finish();
 }
 
-void read_physics(const Reader& r, const YAML::Node& n, PhysicsSpec& p) {
-  const Fields f(r, n, "physics",
-                 {"time_step", "substeps", "collision_margin", "contact_erp", "contact_cfm", "solver_iterations", "gravity"});
+void read_physics(const Section& f, PhysicsSpec& p) {
   if (f.has("time_step")) {
-    p.time_step = r.positive(f["time_step"], f.field("time_step"));
-    if (p.time_step > 0.01) r.fail(f["time_step"], f.field("time_step"), "must not exceed 0.01 s, got " + fmt(p.time_step));
+    p.time_step = positive(f, "time_step");
+    if (p.time_step > 0.01) f.fail("time_step", "must not exceed 0.01 s, got " + fmt(p.time_step));
   }
-  if (f.has("substeps")) p.substeps = r.integer(f["substeps"], f.field("substeps"), 1, 100);
-  if (f.has("collision_margin")) p.collision_margin = r.nonnegative(f["collision_margin"], f.field("collision_margin"));
-  if (f.has("contact_erp")) p.contact_erp = r.in_range(f["contact_erp"], f.field("contact_erp"), 0.0, 1.0);
-  if (f.has("contact_cfm")) p.contact_cfm = r.nonnegative(f["contact_cfm"], f.field("contact_cfm"));
-  if (f.has("solver_iterations")) {
-    p.solver_iterations = r.integer(f["solver_iterations"], f.field("solver_iterations"), 1, 10000);
-  }
-  if (f.has("gravity")) p.gravity = r.vec3(f["gravity"], f.field("gravity"));
+  if (f.has("substeps")) p.substeps = integer_in(f, "substeps", 1, 100);
+  if (f.has("collision_margin")) p.collision_margin = nonnegative(f, "collision_margin");
+  if (f.has("contact_erp")) p.contact_erp = in_range(f, "contact_erp", 0.0, 1.0);
+  if (f.has("contact_cfm")) p.contact_cfm = nonnegative(f, "contact_cfm");
+  if (f.has("solver_iterations")) p.solver_iterations = integer_in(f, "solver_iterations", 1, 10000);
+  if (f.has("gravity")) p.gravity = vec3(f, "gravity");
+  f.finish();
 }
 
-Eigen::Vector3f read_color(const Reader& r, const YAML::Node& n, const std::string& field) {
-  const Eigen::Vector3d c = r.vec3(n, field);
-  for (int i = 0; i < 3; ++i) r.in_range(n[i], at_index(field, i), 0.0, 1.0);
+Eigen::Vector3f read_color(const Section& f, const std::string& key) {
+  const Eigen::Vector3d c = vec3(f, key);
+  for (int i = 0; i < 3; ++i)
+    if (c[i] < 0.0 || c[i] > 1.0) f.fail(at_index(key, i), "must be in [0, 1], got " + fmt(c[i]));
   return c.cast<float>();
 }
 
-SceneObject read_object(const Reader& r, const YAML::Node& n, const std::string& field) {
-  const Fields f(r, n, field, {"name", "shape", "pose", "movable", "mass", "friction", "restitution", "color", "obstacle"});
+SceneObject read_object(const Section& f) {
   SceneObject o;
-  o.name = r.text(f.need("name"), f.field("name"));
-  if (o.name.empty()) r.fail(f["name"], f.field("name"), "must not be empty");
-  o.shape = r.shape(f.need("shape"), f.field("shape"));
-  if (f.has("pose")) o.pose = r.pose(f["pose"], f.field("pose"));
-  if (f.has("movable")) o.movable = r.boolean(f["movable"], f.field("movable"));
-  if (o.movable && o.shape.kind == ShapeKind::kPlane) {
-    r.fail(f["movable"], f.field("movable"), "a plane is infinite and cannot be movable");
-  }
+  o.name = nonempty_text(f, "name");
+  o.shape = read_shape(f, "shape");
+  if (f.has("pose")) o.pose = read_pose(f, "pose");
+  o.movable = f.boolean("movable", false);
+  if (o.movable && o.shape.kind == ShapeKind::kPlane) f.fail("movable", "a plane is infinite and cannot be movable");
   if (o.movable) {
-    o.mass = r.positive(f.need("mass"), f.field("mass"));
+    o.mass = positive(f, "mass");
   } else if (f.has("mass")) {
-    r.fail(f["mass"], f.field("mass"), "is for movable objects only (a static object has infinite mass)");
+    f.fail("mass", "is for movable objects only (a static object has infinite mass)");
   }
-  if (f.has("friction")) o.friction = r.nonnegative(f["friction"], f.field("friction"));
-  if (f.has("restitution")) o.restitution = r.in_range(f["restitution"], f.field("restitution"), 0.0, 1.0);
-  if (f.has("color")) o.color = read_color(r, f["color"], f.field("color"));
-  if (f.has("obstacle")) o.obstacle = r.boolean(f["obstacle"], f.field("obstacle"));
+  if (f.has("friction")) o.friction = nonnegative(f, "friction");
+  if (f.has("restitution")) o.restitution = in_range(f, "restitution", 0.0, 1.0);
+  if (f.has("color")) o.color = read_color(f, "color");
+  o.obstacle = f.boolean("obstacle", false);
+  f.finish();
   return o;
 }
 
@@ -623,61 +554,52 @@ bool parse_resolution(const std::string& s, int& w, int& h) {
   return true;
 }
 
-CameraSpec read_camera(const Reader& r, const YAML::Node& n, const std::string& field) {
-  const Fields f(r, n, field,
-                 {"name", "kind", "pose", "resolution", "width", "height", "fx", "fy", "cx", "cy", "horizontal_fov_deg",
-                  "rate_hz", "min_range", "max_range", "noise_a", "noise_b", "edge_dropout", "compress", "jpeg_quality",
-                  "publish_point_cloud"});
+CameraSpec read_camera(const Section& f) {
   CameraSpec c;
-  c.name = r.text(f.need("name"), f.field("name"));
+  c.name = f.text("name");
   // The name is the channel prefix (NAME_RGB, NAME_DEPTH, ...), so it must look like a channel.
   const bool channel_like = !c.name.empty() && std::isupper(static_cast<unsigned char>(c.name[0])) &&
                             std::all_of(c.name.begin(), c.name.end(), [](char ch) {
                               return std::isupper(static_cast<unsigned char>(ch)) ||
                                      std::isdigit(static_cast<unsigned char>(ch)) || ch == '_';
                             });
-  if (!channel_like) r.fail(f["name"], f.field("name"), "must be an upper-case channel prefix like KINECT, got '" + c.name + "'");
+  if (!channel_like) f.fail("name", "must be an upper-case channel prefix like KINECT, got '" + c.name + "'");
   if (f.has("kind")) {
-    const std::string kind = r.text(f["kind"], f.field("kind"));
+    const std::string kind = f.text("kind");
     if (kind == "kinect") {
       c.kind = CameraSpec::Kind::kKinect;
     } else if (kind == "stereo") {
       c.kind = CameraSpec::Kind::kStereo;
     } else {
-      r.fail(f["kind"], f.field("kind"), "must be kinect or stereo, got '" + kind + "'");
+      f.fail("kind", "must be kinect or stereo, got '" + kind + "'");
     }
   }
-  c.pose = r.pose(f.need("pose"), f.field("pose"), /*camera=*/true);
+  c.pose = read_pose(f, "pose", /*camera=*/true);
 
   if (f.has("resolution")) {
-    if (f.has("width") || f.has("height")) r.fail(f["resolution"], f.field("resolution"), "give resolution or width and height, not both");
-    const std::string s = r.text(f["resolution"], f.field("resolution"));
-    if (!parse_resolution(s, c.width, c.height) || c.width <= 0 || c.height <= 0 || c.width > 16384 ||
-        c.height > 16384) {
-      r.fail(f["resolution"], f.field("resolution"),
-             "must read WIDTHxHEIGHT like 320x240 (1 to 16384 pixels each), got '" + s + "'");
+    if (f.has("width") || f.has("height")) f.fail("resolution", "give resolution or width and height, not both");
+    const std::string s = f.text("resolution");
+    if (!parse_resolution(s, c.width, c.height) || c.width <= 0 || c.height <= 0 || c.width > 16384 || c.height > 16384) {
+      f.fail("resolution", "must read WIDTHxHEIGHT like 320x240 (1 to 16384 pixels each), got '" + s + "'");
     }
   } else {
-    if (f.has("width") != f.has("height")) r.fail(n, field, "give both width and height, or neither");
-    if (f.has("width")) c.width = r.integer(f["width"], f.field("width"), 1, 16384);
-    if (f.has("height")) c.height = r.integer(f["height"], f.field("height"), 1, 16384);
+    if (f.has("width") != f.has("height")) f.fail("give both width and height, or neither");
+    if (f.has("width")) c.width = integer_in(f, "width", 1, 16384);
+    if (f.has("height")) c.height = integer_in(f, "height", 1, 16384);
   }
 
   const bool focal = f.has("fx") || f.has("fy");
-  if (focal && f.has("horizontal_fov_deg")) {
-    r.fail(f["horizontal_fov_deg"], f.field("horizontal_fov_deg"), "give either fx/fy or horizontal_fov_deg, not both");
-  }
+  if (focal && f.has("horizontal_fov_deg")) f.fail("horizontal_fov_deg", "give either fx/fy or horizontal_fov_deg, not both");
   if (f.has("horizontal_fov_deg")) {
-    c.horizontal_fov_deg = r.number(f["horizontal_fov_deg"], f.field("horizontal_fov_deg"));
+    c.horizontal_fov_deg = f.number("horizontal_fov_deg");
     if (!(c.horizontal_fov_deg > 0.0 && c.horizontal_fov_deg < 180.0)) {
-      r.fail(f["horizontal_fov_deg"], f.field("horizontal_fov_deg"),
-             "must be between 0 and 180 degrees, got " + fmt(c.horizontal_fov_deg));
+      f.fail("horizontal_fov_deg", "must be between 0 and 180 degrees, got " + fmt(c.horizontal_fov_deg));
     }
   }
   if (focal) {
     // One focal length given: square pixels.
-    if (f.has("fx")) c.fx = r.positive(f["fx"], f.field("fx"));
-    if (f.has("fy")) c.fy = r.positive(f["fy"], f.field("fy"));
+    if (f.has("fx")) c.fx = positive(f, "fx");
+    if (f.has("fy")) c.fy = positive(f, "fy");
     if (c.fx == 0.0) c.fx = c.fy;
     if (c.fy == 0.0) c.fy = c.fx;
     c.horizontal_fov_deg = 2.0 * std::atan(0.5 * c.width / c.fx) * 180.0 / kPi;
@@ -687,62 +609,84 @@ CameraSpec read_camera(const Reader& r, const YAML::Node& n, const std::string& 
   // Pixel centres at integers: the middle of the image is (width - 1) / 2.
   c.cx = 0.5 * (c.width - 1);
   c.cy = 0.5 * (c.height - 1);
-  if (f.has("cx")) c.cx = r.in_range(f["cx"], f.field("cx"), 0.0, c.width - 1.0);
-  if (f.has("cy")) c.cy = r.in_range(f["cy"], f.field("cy"), 0.0, c.height - 1.0);
+  if (f.has("cx")) c.cx = in_range(f, "cx", 0.0, c.width - 1.0);
+  if (f.has("cy")) c.cy = in_range(f, "cy", 0.0, c.height - 1.0);
 
-  if (f.has("rate_hz")) c.rate_hz = r.positive(f["rate_hz"], f.field("rate_hz"));
-  if (f.has("min_range")) c.min_range = r.positive(f["min_range"], f.field("min_range"));
-  if (f.has("max_range")) c.max_range = r.positive(f["max_range"], f.field("max_range"));
-  if (c.max_range <= c.min_range) {
-    r.fail(f.has("max_range") ? f["max_range"] : n, f.field("max_range"),
-           "must exceed min_range (" + fmt(c.min_range) + " m), got " + fmt(c.max_range));
-  }
-  if (f.has("noise_a")) c.noise_a = r.nonnegative(f["noise_a"], f.field("noise_a"));
-  if (f.has("noise_b")) c.noise_b = r.nonnegative(f["noise_b"], f.field("noise_b"));
-  if (f.has("edge_dropout")) c.edge_dropout = r.in_range(f["edge_dropout"], f.field("edge_dropout"), 0.0, 1.0);
-  if (f.has("compress")) c.compress = r.boolean(f["compress"], f.field("compress"));
-  if (f.has("jpeg_quality")) c.jpeg_quality = r.integer(f["jpeg_quality"], f.field("jpeg_quality"), 1, 100);
-  if (f.has("publish_point_cloud")) c.publish_point_cloud = r.boolean(f["publish_point_cloud"], f.field("publish_point_cloud"));
+  if (f.has("rate_hz")) c.rate_hz = positive(f, "rate_hz");
+  if (f.has("min_range")) c.min_range = positive(f, "min_range");
+  if (f.has("max_range")) c.max_range = positive(f, "max_range");
+  if (c.max_range <= c.min_range) f.fail("max_range", "must exceed min_range (" + fmt(c.min_range) + " m), got " + fmt(c.max_range));
+  if (f.has("noise_a")) c.noise_a = nonnegative(f, "noise_a");
+  if (f.has("noise_b")) c.noise_b = nonnegative(f, "noise_b");
+  if (f.has("edge_dropout")) c.edge_dropout = in_range(f, "edge_dropout", 0.0, 1.0);
+  c.compress = f.boolean("compress", c.compress);
+  if (f.has("jpeg_quality")) c.jpeg_quality = integer_in(f, "jpeg_quality", 1, 100);
+  c.publish_point_cloud = f.boolean("publish_point_cloud", c.publish_point_cloud);
+  f.finish();
   return c;
 }
 
-void read_human(const Reader& r, const YAML::Node& n, HumanSpec& h) {
-  if (r.is_none(n)) {
+void read_human(const Section& root, HumanSpec& h) {
+  if (is_none(root, "human")) {
     h.present = false;
     return;
   }
-  const Fields f(r, n, "human", {"position", "heading", "heading_deg", "motion", "period", "skeleton_noise", "latency"});
+  const Section f = root.section("human");
   h.present = true;
-  h.position = r.vec3(f.need("position"), f.field("position"));
-  if (f.has("heading") && f.has("heading_deg")) r.fail(f["heading_deg"], f.field("heading_deg"), "give heading or heading_deg, not both");
-  if (f.has("heading")) h.heading = r.number(f["heading"], f.field("heading"));
-  if (f.has("heading_deg")) h.heading = r.number(f["heading_deg"], f.field("heading_deg")) * kPi / 180.0;
+  h.position = vec3(f, "position");
+  if (f.has("heading") && f.has("heading_deg")) f.fail("heading_deg", "give heading or heading_deg, not both");
+  if (f.has("heading")) h.heading = f.number("heading");
+  if (f.has("heading_deg")) h.heading = f.number("heading_deg") * kPi / 180.0;
   if (f.has("motion")) {
-    h.motion = r.text(f["motion"], f.field("motion"));
+    h.motion = f.text("motion");
     if (h.motion != "wave" && h.motion != "walk" && h.motion != "reach" && h.motion != "still") {
-      r.fail(f["motion"], f.field("motion"), "must be wave, walk, reach or still, got '" + h.motion + "'");
+      f.fail("motion", "must be wave, walk, reach or still, got '" + h.motion + "'");
     }
   }
-  if (f.has("period")) h.period = r.positive(f["period"], f.field("period"));
-  if (f.has("skeleton_noise")) h.skeleton_noise = r.nonnegative(f["skeleton_noise"], f.field("skeleton_noise"));
-  if (f.has("latency")) h.latency = r.nonnegative(f["latency"], f.field("latency"));
+  if (f.has("period")) h.period = positive(f, "period");
+  if (f.has("skeleton_noise")) h.skeleton_noise = nonnegative(f, "skeleton_noise");
+  if (f.has("latency")) h.latency = nonnegative(f, "latency");
+  f.finish();
 }
 
-void read_hdd(const Reader& r, const YAML::Node& n, DemonstrationDeviceSpec& d) {
-  if (r.is_none(n)) {
+// A list of [x, y, z] (the reader has no list of lists: the entries come from the parsed file,
+// the errors from the section).
+std::vector<Eigen::Vector3d> read_markers(const Section& f, const YAML::Node& markers) {
+  if (!f.has("markers")) f.fail("markers", "missing");
+  if (!markers.IsSequence()) f.fail("markers", "must be a list of [x, y, z] positions");
+  std::vector<Eigen::Vector3d> out;
+  for (size_t i = 0; i < markers.size(); ++i) {
+    const YAML::Node& m = markers[i];
+    const std::string key = at_index("markers", i);
+    if (!m.IsSequence() || m.size() != 3) f.fail(key, "must be a list of 3 numbers");
+    Eigen::Vector3d v;
+    for (int k = 0; k < 3; ++k) {
+      double x = 0.0;
+      try {
+        x = m[k].as<double>();
+      } catch (const YAML::Exception&) {
+        f.fail(at_index(key, k), "must be a number, got " + describe(m[k]));
+      }
+      if (!std::isfinite(x)) f.fail(at_index(key, k), "must be finite");
+      v[k] = x;
+    }
+    out.push_back(v);
+  }
+  return out;
+}
+
+void read_hdd(const Section& root, const YAML::Node& raw, DemonstrationDeviceSpec& d) {
+  if (is_none(root, "hdd")) {
     d.present = false;
     return;
   }
-  const Fields f(r, n, "hdd",
-                 {"mass", "com", "tool_shape", "tool_pose", "markers", "mocap_rate_hz", "mocap_noise", "initial_pose"});
+  const Section f = root.section("hdd");
   d.present = true;
-  if (f.has("mass")) d.mass = r.positive(f["mass"], f.field("mass"));
-  if (f.has("com")) d.com = r.vec3(f["com"], f.field("com"));
-  if (f.has("tool_shape")) d.tool_shape = r.shape(f["tool_shape"], f.field("tool_shape"), "a hand-held tool must be finite");
-  if (f.has("tool_pose")) d.tool_pose = r.pose(f["tool_pose"], f.field("tool_pose"));
-  const YAML::Node& markers = f.need("markers");
-  if (!markers.IsSequence()) r.fail(markers, f.field("markers"), "must be a list of [x, y, z] positions, got " + describe(markers));
-  for (size_t i = 0; i < markers.size(); ++i) d.markers.push_back(r.vec3(markers[i], at_index(f.field("markers"), i)));
+  if (f.has("mass")) d.mass = positive(f, "mass");
+  if (f.has("com")) d.com = vec3(f, "com");
+  if (f.has("tool_shape")) d.tool_shape = read_shape(f, "tool_shape", "a hand-held tool must be finite");
+  if (f.has("tool_pose")) d.tool_pose = read_pose(f, "tool_pose");
+  d.markers = read_markers(f, raw["markers"]);
   // Motion capture recovers the device's orientation only from three markers not on one line.
   double spread = 0.0;
   for (size_t i = 0; i < d.markers.size(); ++i) {
@@ -752,93 +696,81 @@ void read_hdd(const Reader& r, const YAML::Node& n, DemonstrationDeviceSpec& d) 
       }
     }
   }
-  if (spread < 1e-6) r.fail(markers, f.field("markers"), "needs at least 3 markers not on one line");
-  if (f.has("mocap_rate_hz")) d.mocap_rate_hz = r.positive(f["mocap_rate_hz"], f.field("mocap_rate_hz"));
-  if (f.has("mocap_noise")) d.mocap_noise = r.nonnegative(f["mocap_noise"], f.field("mocap_noise"));
-  if (f.has("initial_pose")) d.initial_pose = r.pose(f["initial_pose"], f.field("initial_pose"));
+  if (spread < 1e-6) f.fail("markers", "needs at least 3 markers not on one line");
+  if (f.has("mocap_rate_hz")) d.mocap_rate_hz = positive(f, "mocap_rate_hz");
+  if (f.has("mocap_noise")) d.mocap_noise = nonnegative(f, "mocap_noise");
+  if (f.has("initial_pose")) d.initial_pose = read_pose(f, "initial_pose");
+  f.finish();
 }
 
-void read_peg_hole(const Reader& r, const YAML::Node& n, PegHoleSpec& h) {
-  const Fields f(r, n, "peg_hole", {"pose", "diameter", "depth"});
+void read_peg_hole(const Section& f, PegHoleSpec& h) {
   h.present = true;
-  h.pose = r.pose(f.need("pose"), f.field("pose"));
-  h.diameter = r.positive(f.need("diameter"), f.field("diameter"));
-  h.depth = r.positive(f.need("depth"), f.field("depth"));
+  h.pose = read_pose(f, "pose");
+  h.diameter = positive(f, "diameter");
+  h.depth = positive(f, "depth");
+  f.finish();
+}
+
+// Names must be unique within a list: each is a channel prefix or a body the physics looks up.
+template <class Item>
+void refuse_duplicate_names(const std::vector<Section>& entries, const std::vector<Item>& items, const std::string& list) {
+  std::map<std::string, size_t> seen;
+  for (size_t i = 0; i < items.size(); ++i) {
+    const auto [it, fresh] = seen.emplace(items[i].name, i);
+    if (!fresh) entries[i].fail("name", "duplicate name '" + items[i].name + "' (also " + list + "[" + std::to_string(it->second) + "])");
+  }
 }
 
 }  // namespace
 
 Scene load_scene(const std::string& path) {
-  YAML::Node root;
+  if (!std::ifstream(path)) throw SceneError(path + ": cannot open the scene file");
   try {
-    root = YAML::LoadFile(path);
-  } catch (const YAML::BadFile&) {
-    throw SceneError(path + ": cannot open the scene file");
-  } catch (const YAML::ParserException& e) {
-    throw SceneError(path + ":" + std::to_string(e.mark.line + 1) + ": malformed YAML: " + e.msg);
-  }
-  const Reader r(path);
-  if (!root.IsMap()) r.fail(root, "", "the top level must be a mapping of fields, got " + describe(root));
-  const Fields f(r, root, "",
-                 {"name", "description", "robot", "ft_sensor", "gripper", "payload", "physics", "objects", "cameras",
-                  "human", "hdd", "peg_hole", "watchdog_cycles"});
-  Scene scene;
-  scene.file = path;
-  scene.name = f.has("name") ? r.text(f["name"], "name") : fs::path(path).stem().string();
-  if (scene.name.empty()) r.fail(f["name"], "name", "must not be empty");
-  if (f.has("description")) scene.description = r.text(f["description"], "description");
+    const config::Document doc(path);
+    const Section root = doc.root();
+    const YAML::Node raw = YAML::LoadFile(path);
+    refuse_repeated_keys(raw, path, "");
+    Scene scene;
+    scene.file = path;
+    scene.name = root.has("name") ? nonempty_text(root, "name") : fs::path(path).stem().string();
+    scene.description = root.text("description", "");
 
-  read_robot(r, f.need("robot"), scene);
-  if (!scene.has_robot) {
-    scene.gripper.present = false;
-    for (const char* key : {"gripper", "payload"}) {
-      if (f.has(key)) r.fail(f[key], key, "needs a robot to be mounted on (robot: none)");
-    }
-  }
-  if (f.has("ft_sensor")) read_ft_sensor(r, f["ft_sensor"], scene.ft_sensor);
-  if (f.has("gripper")) read_gripper(r, f["gripper"], scene.gripper);
-  if (f.has("payload")) read_payload(r, f["payload"], scene.payload);
-  if (f.has("physics")) read_physics(r, f["physics"], scene.physics);
-
-  if (f.has("objects")) {
-    const YAML::Node& objects = f["objects"];
-    if (!objects.IsSequence()) r.fail(objects, "objects", "must be a list, got " + describe(objects));
-    std::map<std::string, size_t> seen;
-    for (size_t i = 0; i < objects.size(); ++i) {
-      scene.objects.push_back(read_object(r, objects[i], at_index("objects", i)));
-      const std::string& name = scene.objects.back().name;
-      if (seen.count(name)) {
-        r.fail(objects[i]["name"], at_index("objects", i) + ".name",
-               "duplicate name '" + name + "' (also objects[" + std::to_string(seen[name]) + "])");
+    read_robot(root, scene);
+    if (!scene.has_robot) {
+      scene.gripper.present = false;
+      for (const char* key : {"gripper", "payload"}) {
+        if (root.has(key)) root.fail(key, "needs a robot to be mounted on (robot: none)");
       }
-      seen[name] = i;
     }
-  }
-  if (f.has("cameras")) {
-    const YAML::Node& cameras = f["cameras"];
-    if (!cameras.IsSequence()) r.fail(cameras, "cameras", "must be a list, got " + describe(cameras));
-    std::map<std::string, size_t> seen;
-    for (size_t i = 0; i < cameras.size(); ++i) {
-      scene.cameras.push_back(read_camera(r, cameras[i], at_index("cameras", i)));
-      const std::string& name = scene.cameras.back().name;
-      if (seen.count(name)) {
-        r.fail(cameras[i]["name"], at_index("cameras", i) + ".name",
-               "duplicate name '" + name + "' (also cameras[" + std::to_string(seen[name]) + "])");
-      }
-      seen[name] = i;
+    if (root.has("ft_sensor")) read_ft_sensor(root.section("ft_sensor"), scene.ft_sensor);
+    if (root.has("gripper")) read_gripper(root, scene.gripper);
+    if (root.has("payload")) read_payload(root.section("payload"), scene.payload);
+    if (root.has("physics")) read_physics(root.section("physics"), scene.physics);
+    if (root.has("objects")) {
+      const std::vector<Section> entries = root.sections("objects");
+      for (const Section& e : entries) scene.objects.push_back(read_object(e));
+      refuse_duplicate_names(entries, scene.objects, "objects");
     }
+    if (root.has("cameras")) {
+      const std::vector<Section> entries = root.sections("cameras");
+      for (const Section& e : entries) scene.cameras.push_back(read_camera(e));
+      refuse_duplicate_names(entries, scene.cameras, "cameras");
+    }
+    if (root.has("human")) {
+      read_human(root, scene.human);
+      // The skeleton comes from a Kinect's tracker; without one nobody would see the human.
+      const bool kinect = std::any_of(scene.cameras.begin(), scene.cameras.end(),
+                                      [](const CameraSpec& c) { return c.kind == CameraSpec::Kind::kKinect; });
+      if (scene.human.present && !kinect) root.fail("human", "needs a camera of kind kinect to track it");
+    }
+    if (root.has("hdd")) read_hdd(root, raw["hdd"], scene.hdd);
+    if (root.has("peg_hole")) read_peg_hole(root.section("peg_hole"), scene.peg_hole);
+    if (root.has("watchdog_cycles")) scene.watchdog_cycles = integer_in(root, "watchdog_cycles", 1, 1000);
+    root.finish();
+    return scene;
+  } catch (const config::ConfigError& e) {
+    throw SceneError(e.what());
   }
-  if (f.has("human")) {
-    read_human(r, f["human"], scene.human);
-    // The skeleton comes from a Kinect's tracker; without one nobody would see the human.
-    const bool kinect = std::any_of(scene.cameras.begin(), scene.cameras.end(),
-                                    [](const CameraSpec& c) { return c.kind == CameraSpec::Kind::kKinect; });
-    if (scene.human.present && !kinect) r.fail(f["human"], "human", "needs a camera of kind kinect to track it");
-  }
-  if (f.has("hdd")) read_hdd(r, f["hdd"], scene.hdd);
-  if (f.has("peg_hole")) read_peg_hole(r, f["peg_hole"], scene.peg_hole);
-  if (f.has("watchdog_cycles")) scene.watchdog_cycles = r.integer(f["watchdog_cycles"], "watchdog_cycles", 1, 1000);
-  return scene;
 }
 
 }  // namespace workcell::sim

@@ -499,7 +499,7 @@ TEST_F(SceneFile, MalformedYamlGivesTheLineOfTheParseError) {
 
 TEST_F(SceneFile, TopLevelMustBeAMapping) {
   const std::string path = write("t.yaml", {"- 1", "- 2"});
-  EXPECT_EQ(error_of(path).rfind(path + ":1: the top level must be a mapping", 0), 0u) << error_of(path);
+  EXPECT_EQ(error_of(path).rfind(path + ": the top level must be a mapping", 0), 0u) << error_of(path);
 }
 
 TEST_F(SceneFile, UnknownFieldsAreErrors) {
@@ -508,6 +508,55 @@ TEST_F(SceneFile, UnknownFieldsAreErrors) {
   expect_error(scene({"phyiscs: {time_step: 0.001}"}), 3, "phyiscs", "unknown field");
   expect_error(scene({"objects:", "  - name: a", "    shape: {sphere: {radius: 0.1}}", "    pose: {pos: [0, 0, 1]}"}),
                6, "objects[0].pose.pos", "unknown field");
+}
+
+// Every kind of section refuses a misspelt key with its file, line and dotted field: a typo never
+// keeps a default without a word.
+TEST_F(SceneFile, AMisspeltKeyIsRefusedInEverySection) {
+  const std::string robot = "robot: {initial_joints: [0, 0, 0, 0, 0, 0]";
+  const std::string sphere = "shape: {sphere: {radius: 0.1}}";
+  struct Case {
+    std::vector<std::string> lines;  // the whole file
+    int line;
+    std::string field;
+  };
+  const std::vector<Case> cases = {
+      {{"name: t", "robot: none", "watchdog_cycle: 4"}, 3, "watchdog_cycle"},
+      {{"name: t", robot + ", intial_joints: [0, 0, 0, 0, 0, 0]}"}, 2, "robot.intial_joints"},
+      {{"name: t", robot + ", base_pose: {position: [0, 0, 0], ryp: [0, 0, 0]}}"}, 2, "robot.base_pose.ryp"},
+      {{"name: t", robot + "}", "ft_sensor: {noise_froce: 0.1}"}, 3, "ft_sensor.noise_froce"},
+      {{"name: t", robot + "}", "gripper: {max_widht: 0.04}"}, 3, "gripper.max_widht"},
+      {{"name: t", robot + "}", "payload: {mass: 0.1, come: [0, 0, 0]}"}, 3, "payload.come"},
+      {{"name: t", robot + "}", "payload: {mass: 0.1, shape: {cylinder: {radius: 0.01, length: 0.1, lenght: 1}}}"}, 3,
+       "payload.shape.cylinder.lenght"},
+      {{"name: t", "robot: none", "physics: {substep: 2}"}, 3, "physics.substep"},
+      {{"name: t", "robot: none", "objects:", "  - {name: a, " + sphere + ", frition: 0.2}"}, 4, "objects[0].frition"},
+      {{"name: t", "robot: none", "objects:", "  - {name: a, shape: {box: {size: [1, 1, 1], sise: 1}}}"}, 4,
+       "objects[0].shape.box.sise"},
+      {{"name: t", "robot: none", "objects:", "  - {name: a, shape: {mesh: {file: x.obj, scael: 2}}}"}, 4,
+       "objects[0].shape.mesh.scael"},
+      {{"name: t", "robot: none", "cameras:", "  - {name: CAM, pose: {position: [1, 0, 0], look_at: [0, 0, 0]}, rate: 5}"}, 4,
+       "cameras[0].rate"},
+      {{"name: t", "robot: none", "cameras:", "  - {name: CAM, kind: kinect, pose: {position: [1, 0, 0], look_at: [0, 0, 0]}}",
+        "human: {position: [1, 1, 0], motoin: wave}"},
+       5, "human.motoin"},
+      {{"name: t", "robot: none", "hdd: {markers: [[0, 0, 0], [1, 0, 0], [0, 1, 0]], mocap_rate: 100}"}, 3, "hdd.mocap_rate"},
+      {{"name: t", "robot: none", "peg_hole: {pose: {position: [0, 0, 0]}, diameter: 0.02, depth: 0.03, dept: 0.03}"}, 3,
+       "peg_hole.dept"},
+  };
+  for (const Case& c : cases) expect_error(write("t.yaml", c.lines), c.line, c.field, "unknown field");
+}
+
+TEST_F(SceneFile, PegHoleIsTheTasksHole) {
+  const Scene s = load_scene(scene({"peg_hole: {pose: {position: [0.45, 0, 0.04]}, diameter: 0.025, depth: 0.035}"}));
+  ASSERT_TRUE(s.peg_hole.present);
+  EXPECT_TRUE(s.peg_hole.pose.translation().isApprox(Eigen::Vector3d(0.45, 0, 0.04)));
+  EXPECT_DOUBLE_EQ(s.peg_hole.diameter, 0.025);
+  EXPECT_DOUBLE_EQ(s.peg_hole.depth, 0.035);
+  EXPECT_FALSE(load_scene(scene({})).peg_hole.present);
+  expect_error(scene({"peg_hole: {pose: {position: [0, 0, 0]}, diameter: 0, depth: 0.03}"}), 3, "peg_hole.diameter",
+               "must be positive");
+  expect_error(scene({"peg_hole: {diameter: 0.02, depth: 0.03}"}), 3, "peg_hole.pose", "missing");
 }
 
 TEST_F(SceneFile, RepeatedKeysAreErrors) {
