@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 
 from workcell import _kernels
-from workcell.grasping import classify as classify_module
+from workcell.cli import grasp as grasp_command
 from workcell.grasping import objects
 from workcell.grasping.classify import REGISTRATION, classify, dissimilarity
 from workcell.grasping.cpd import CpdError, NonRigidCpd, RigidCpd, low_rank_kernel, normalization
 from workcell.grasping.objects import Grasp, frame
-from workcell.grasping import transfer as transfer_module
 from workcell.grasping.orientation import (APPROACH_CLEARANCE, PENALTY, approach_opening, choose_grasp, clear_of_table,
                                            gripper_collides, lowest_pad_point, quaternion, quaternion_deviation,
                                            search_orientation)
@@ -602,7 +601,7 @@ def test_tcp_pose_puts_the_pads_around_the_grasp_centre():
 
 
 def test_transfer_command_prints_json(capsys):
-    assert transfer_module.main(["--count", "1", "--json"]) == 0
+    assert grasp_command.main(["transfer", "--count", "1", "--json"]) == 0
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(last["per_category"]) == set(objects.CATEGORIES) and last["cpd_ms_mean"] > 0
     # One object per category of the seeded test set: every transferred grasp had a positive isotropy
@@ -615,6 +614,6 @@ def test_transfer_command_prints_json(capsys):
 
 
 def test_classify_command_prints_json(capsys):
-    assert classify_module.main(["--count", "1", "--json"]) == 0
+    assert grasp_command.main(["classify", "--count", "1", "--json"]) == 0
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(last) >= {"accuracy", "confusion", "cpd_ms_mean", "points_mean"} and last["total"] == 6
