@@ -6,7 +6,7 @@
 // processes during a joint-trajectory motion, with and without large CONTROLLER_COMMANDs arriving
 // mid-motion (a 10,000-knot trajectory, ~1.4 MB: what its decoding and preparation do to the cycle).
 //
-//   bench_rt [--seconds S] [--compute-cycles N] [--command-seconds S] [--part 1|2|3]
+//   bench_rt [--seconds S] [--compute-cycles N] [--command-seconds S] [--part 1|2|3] [--controller BINARY]
 //
 // Times are per call, from std::chrono::steady_clock (the clock's own cost is printed); tables
 // give p50 / p99 / p99.9 / max. See bench/README.md.
@@ -54,6 +54,7 @@ using Clock = std::chrono::steady_clock;
 namespace {
 
 const char* kLcmUrl = "udpm://239.255.76.67:7701?ttl=0";
+std::string g_controller = WORKCELL_RT_CONTROLLER;  // --controller: another build, for a before/after
 // Part 3's own port, with receive buffers large enough for a 1.4 MB command (the kernel's default
 // of ~200 kB drops its fragments whenever a receiver is a little late).
 const char* kCommandLcmUrl = "udpm://239.255.76.67:7703?ttl=0&recv_buf_size=4194304";
@@ -502,7 +503,7 @@ CommandPhase run_command_phase(double seconds, int big_knots, int every_ms, cons
   const std::string sim_log = (dir / "sim_bridge.log").string(), ctl_log = (dir / "rt_controller.log").string();
   const std::string scene = std::string(WORKCELL_SCENE_DIR) + "/cylinders_scenario_1.yaml";
   const pid_t sim = spawn({WORKCELL_SIM_BRIDGE, "--scene", scene, "--mode", "realtime", "--lcm-url", kCommandLcmUrl}, sim_log);
-  const pid_t ctl = spawn({WORKCELL_RT_CONTROLLER, "--lcm-url", kCommandLcmUrl}, ctl_log);
+  const pid_t ctl = spawn({g_controller, "--lcm-url", kCommandLcmUrl}, ctl_log);
   auto fail = [&](const std::string& why) {
     stop(sim);
     stop(ctl);
@@ -521,7 +522,8 @@ CommandPhase run_command_phase(double seconds, int big_knots, int every_ms, cons
   int64_t seq = 0;
   // The motion: accepted once it starts where the reference is (the status's joint_reference).
   for (int tries = 0; tries < 20 && obs.last.mode != controller_command_t::MODE_JOINT_TRAJECTORY; ++tries) {
-    const controller_command_t c = trajectory_command(obs.last.joint_reference, 1000, 10.0, 0.3, ++seq);
+    controller_command_t c = trajectory_command(obs.last.joint_reference, 1000, 10.0, 0.3, ++seq);
+    c.alarm_reset = true;  // a loaded host may have tripped the amplifier while the processes started
     lcm.publish("CONTROLLER_COMMAND", &c);
     spin_for(0.2);
   }
@@ -613,9 +615,10 @@ int main(int argc, char** argv) {
     else if (a == "--compute-cycles" && i + 1 < argc) compute_cycles = std::stol(argv[++i]);
     else if (a == "--command-seconds" && i + 1 < argc) command_seconds = std::stod(argv[++i]);
     else if (a == "--part" && i + 1 < argc) part = std::stoi(argv[++i]);
+    else if (a == "--controller" && i + 1 < argc) g_controller = argv[++i];
     else {
       std::cerr << "usage: bench_rt [--seconds S (default 60)] [--compute-cycles N (default 200000)] [--command-seconds S (default 8)]\n"
-                   "                [--part 1|2|3 (default all)] [--python PYTHON]\n"
+                   "                [--part 1|2|3 (default all)] [--controller RT_CONTROLLER] [--python PYTHON]\n"
                    "  --python  the interpreter that runs bench/python_load.py beside the processes (the Python side's load)\n";
       return 2;
     }
@@ -730,7 +733,7 @@ int main(int argc, char** argv) {
         std::ofstream c(config_file);
         c << slurp(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml") << "\npayload_file: " << payload_file << "\n";
       }
-      ctl = spawn({WORKCELL_RT_CONTROLLER, "--config", config_file, "--lcm-url", kLcmUrl}, ctl_log);
+      ctl = spawn({g_controller, "--config", config_file, "--lcm-url", kLcmUrl}, ctl_log);
       const std::string py_log = (dir / "python_load.log").string();
       py = python.empty() ? -1 : spawn({python, WORKCELL_PYTHON_LOAD, "--lcm-url", kLcmUrl}, py_log);
 

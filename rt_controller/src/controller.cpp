@@ -107,9 +107,10 @@ ControllerConfig load_controller_config(const std::string& path, const core::Rob
 Controller::Controller(const core::RobotModel& model, ControllerConfig config)
     : model_(model),
       config_(std::move(config)),
+      receive_data_(model),
+      ik_(model),
       data_(model),
       servo_(model, config_.gains),
-      ik_(model),
       sensor_frame_(model.frame_id("ft_sensor")) {
   const int n = model.dof();
   q_.setZero(n);
@@ -147,18 +148,17 @@ Controller::Controller(const core::RobotModel& model, ControllerConfig config)
   cp.torque_deadband = config_.torque_deadband;
   compliance_ = std::make_unique<Compliance>(cp);
   if (!config_.payload_file.empty()) payload_ = std::make_unique<PayloadEstimate>(load_payload(config_.payload_file));
-  obstacles_.reserve(64);
+  obstacles_.initialise([](std::vector<core::Obstacle>& list) { list.reserve(64); });
+  published_reference_.initialise([&](core::VectorJ& q) { q = q_ref_; });
 }
 
 Controller::~Controller() = default;
 
-void Controller::reject(const controller_command_t& c, const std::string& why) {
-  set_rejection(why, c.seq);
-}
-
-void Controller::set_rejection(const std::string& why, int64_t seq) {
-  rejection_.assign(why, 0, kMaxRejectionChars);  // bounded: the status copy never reallocates
-  rejected_seq_ = seq;
+void Controller::reject(int64_t seq, const std::string& why) {
+  Rejection& r = rejections_.writable();
+  std::snprintf(r.text, sizeof r.text, "%s", why.c_str());  // bounded: the status copy never reallocates
+  r.seq = seq;
+  rejections_.publish();
 }
 
 bool Controller::submit(const controller_command_t& c) {
@@ -168,6 +168,9 @@ bool Controller::submit(const controller_command_t& c) {
       if (!std::isfinite(v[i])) return false;
     return true;
   };
+  published_reference_.take();
+  const core::VectorJ& q_ref = published_reference_.current();  // the cycle's, as of its last step
+  Prepared& p = commands_.writable();
   std::ostringstream why;
   if (c.mode < controller_command_t::MODE_HOLD || c.mode > controller_command_t::MODE_HYBRID_FORCE) {
     why << "unknown mode " << int(c.mode);
@@ -194,21 +197,21 @@ bool Controller::submit(const controller_command_t& c) {
     }
   }
   if (why.str().empty() && (c.mode == controller_command_t::MODE_JOINT_TARGET || c.mode == controller_command_t::MODE_JOINT_TRAJECTORY)) {
-    // Build the trajectory here, outside the cycle, into the spare slot.
-    JointTrajectory& spare = trajectories_[1 - active_];
+    // Built here, off the cycle, into the object the cycle will switch to.
+    JointTrajectory& spare = p.trajectory;
     try {
       if (c.mode == controller_command_t::MODE_JOINT_TARGET) {
         // Two knots at rest, timed so that no joint exceeds its share of the speed limit (a
         // cubic's peak speed is 1.5 |dq| / T).
         double T = 0.05;
         const double scale = (c.speed_scale > 0 ? c.speed_scale : 1.0) * config_.joint_speed_fraction;
-        for (int i = 0; i < n; ++i) T = std::max(T, 1.5 * std::abs(c.joint_target[i] - q_ref_[i]) / (scale * model_.joints[i].velocity_limit));
+        for (int i = 0; i < n; ++i) T = std::max(T, 1.5 * std::abs(c.joint_target[i] - q_ref[i]) / (scale * model_.joints[i].velocity_limit));
         joint_trajectory_t t;
         t.num_joints = n;
         t.num_knots = 2;
         t.joint_names.resize(n);
         t.time_from_start = {0.0, T};
-        t.positions = {std::vector<double>(q_ref_.data(), q_ref_.data() + n), c.joint_target};
+        t.positions = {std::vector<double>(q_ref.data(), q_ref.data() + n), c.joint_target};
         t.velocities.assign(2, std::vector<double>(n, 0.0));
         t.accelerations.assign(2, std::vector<double>(n, 0.0));
         spare.configure(t, n);
@@ -216,8 +219,8 @@ bool Controller::submit(const controller_command_t& c) {
         spare.configure(c.trajectory, n);
         core::VectorJ q0(n), v0(n), a0(n);
         spare.sample(0.0, q0, v0, a0);
-        if ((q0 - q_ref_).cwiseAbs().maxCoeff() > config_.trajectory_start_tolerance) {
-          why << "trajectory starts " << (q0 - q_ref_).cwiseAbs().maxCoeff() << " rad away from the current reference";
+        if ((q0 - q_ref).cwiseAbs().maxCoeff() > config_.trajectory_start_tolerance) {
+          why << "trajectory starts " << (q0 - q_ref).cwiseAbs().maxCoeff() << " rad away from the current reference";
         }
         for (int k = 0; k < c.trajectory.num_knots && why.str().empty(); ++k) {
           for (int i = 0; i < n; ++i) {
@@ -240,21 +243,21 @@ bool Controller::submit(const controller_command_t& c) {
       if (static_cast<int>(c.path.size()) != c.num_path_points || static_cast<int>(c.path_time.size()) != c.num_path_points) {
         throw std::invalid_argument("path and path_time must have num_path_points entries");
       }
-      core::forward_kinematics(model_, data_, q_ref_);
-      std::vector<Eigen::Isometry3d> poses{core::frame_pose(model_, data_, model_.tool_frame)};
+      core::forward_kinematics(model_, receive_data_, q_ref);
+      std::vector<Eigen::Isometry3d> poses{core::frame_pose(model_, receive_data_, model_.tool_frame)};
       std::vector<double> times{0.0};
       bool timed = false;
       for (int k = 0; k < c.num_path_points; ++k) {
-        const pose_t& p = c.path[k];
-        const Eigen::Quaterniond quat(p.orientation[0], p.orientation[1], p.orientation[2], p.orientation[3]);
-        if (!quat.coeffs().allFinite() || quat.norm() < 1e-6 || !std::isfinite(p.position[0] + p.position[1] + p.position[2])) {
+        const pose_t& key = c.path[k];
+        const Eigen::Quaterniond quat(key.orientation[0], key.orientation[1], key.orientation[2], key.orientation[3]);
+        if (!quat.coeffs().allFinite() || quat.norm() < 1e-6 || !std::isfinite(key.position[0] + key.position[1] + key.position[2])) {
           throw std::invalid_argument("path key point " + std::to_string(k) + " is not a finite pose");
         }
         Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
         T.linear() = quat.normalized().toRotationMatrix();
-        T.translation() << p.position[0], p.position[1], p.position[2];
+        T.translation() << key.position[0], key.position[1], key.position[2];
         core::VectorJ q;
-        if (!ik_.solve_nearest(T, q_ref_, q)) throw std::invalid_argument("path key point " + std::to_string(k) + " is out of reach");
+        if (!ik_.solve_nearest(T, q_ref, q)) throw std::invalid_argument("path key point " + std::to_string(k) + " is out of reach");
         poses.push_back(T);
         times.push_back(c.path_time[k]);
         timed = timed || c.path_time[k] != 0.0;
@@ -263,21 +266,27 @@ bool Controller::submit(const controller_command_t& c) {
         const double scale = c.speed_scale > 0 ? c.speed_scale : 1.0;
         times = CartesianPath::time_by_speed(poses, scale * config_.twist_limit[0], scale * config_.twist_limit[3]);
       }
-      paths_[1 - active_path_].configure(poses, times);
+      p.path.configure(poses, times);
     } catch (const std::exception& e) {
       why << e.what();
     }
   }
   if (!why.str().empty()) {
-    reject(c, why.str());
+    reject(c.seq, why.str());
     return false;
   }
-  pending_command_ = c;
-  pending_ = true;
-  if (c.mode == controller_command_t::MODE_CARTESIAN_VELOCITY) {
-    for (int i = 0; i < 6; ++i) twist_target_[i] = c.twist[i] * (c.speed_scale > 0 ? c.speed_scale : 1.0);
-    twist_watchdog_.fed(utime_);  // on the controller's clock: senders stamp with their own
+  const double scale = c.speed_scale > 0 ? c.speed_scale : 1.0;
+  p.seq = c.seq;
+  p.mode = c.mode;
+  p.alarm_reset = c.alarm_reset;
+  p.path_motion = c.mode == controller_command_t::MODE_CARTESIAN_PATH ||
+                  (c.mode == controller_command_t::MODE_HYBRID_FORCE && c.num_path_points > 0);
+  for (int i = 0; i < 6; ++i) {
+    p.twist_target[i] = c.twist[i] * scale;
+    p.force_reference[i] = c.force_reference[i];
+    p.force_axes[i] = c.mode == controller_command_t::MODE_HYBRID_FORCE && c.force_axes[i];
   }
+  commands_.publish();
   return true;
 }
 
@@ -290,7 +299,8 @@ void Controller::set_wrench(const wrench_t& w) {
 }
 
 void Controller::set_obstacles(const obstacle_list_t& list) {
-  obstacles_.clear();
+  std::vector<core::Obstacle>& obstacles = obstacles_.writable();
+  obstacles.clear();
   for (const obstacle_t& o : list.obstacles) {
     core::Obstacle ob;
     const Eigen::Quaterniond q(o.pose.orientation[0], o.pose.orientation[1], o.pose.orientation[2], o.pose.orientation[3]);
@@ -313,9 +323,9 @@ void Controller::set_obstacles(const obstacle_list_t& list) {
     } catch (const std::exception&) {
       continue;  // a malformed obstacle is dropped; the rest still protect the robot
     }
-    obstacles_.push_back(ob);
+    obstacles.push_back(ob);
   }
-  obstacles_changed_ = true;
+  obstacles_.publish();
 }
 
 void Controller::enter_hold(const core::VectorJ& at) {
@@ -327,19 +337,20 @@ void Controller::enter_hold(const core::VectorJ& at) {
   otg_.reset(Vector6::Zero());
 }
 
-// Takes the latest accepted command at the start of a cycle; modes change only from the current
-// reference, so the reference never jumps.
-void Controller::apply_pending() noexcept {
-  if (!pending_) return;
-  pending_ = false;
-  const controller_command_t& c = pending_command_;
+// Switches to a command the receive side prepared, at the start of a cycle; modes change only
+// from the current reference, so the reference never jumps.
+void Controller::apply(const Prepared& c) noexcept {
   if (c.alarm_reset) {
     alarm_reset_request_ = true;
     stopped_ = false;
   }
   if (stopped_) return;
   command_seq_ = c.seq;
-  if (c.mode == mode_ && c.mode == controller_command_t::MODE_CARTESIAN_VELOCITY) return;  // a stream update
+  if (c.mode == controller_command_t::MODE_CARTESIAN_VELOCITY) {
+    twist_target_ = c.twist_target;
+    twist_watchdog_.fed(utime_);  // on the controller's clock: senders stamp with their own
+    if (mode_ == c.mode) return;  // a stream update
+  }
   mode_start_ = cycles_ * 1e-3;
   switch (c.mode) {
     case controller_command_t::MODE_HOLD:
@@ -347,7 +358,6 @@ void Controller::apply_pending() noexcept {
       break;
     case controller_command_t::MODE_JOINT_TARGET:
     case controller_command_t::MODE_JOINT_TRAJECTORY:
-      active_ = 1 - active_;  // submit() configured the spare trajectory
       mode_ = c.mode;
       break;
     case controller_command_t::MODE_CARTESIAN_VELOCITY:
@@ -358,14 +368,11 @@ void Controller::apply_pending() noexcept {
       break;
     case controller_command_t::MODE_CARTESIAN_PATH:
     case controller_command_t::MODE_HYBRID_FORCE:
-      path_motion_ = c.mode == controller_command_t::MODE_CARTESIAN_PATH || c.num_path_points > 0;
-      if (path_motion_) active_path_ = 1 - active_path_;  // submit() configured the spare path
+      path_motion_ = c.path_motion;
       core::forward_kinematics(model_, data_, q_ref_);
       hold_pose_ = core::frame_pose(model_, data_, model_.tool_frame);
-      for (int i = 0; i < 6; ++i) {
-        force_reference_[i] = c.force_reference[i];
-        force_axes_[i] = c.mode == controller_command_t::MODE_HYBRID_FORCE && c.force_axes[i];
-      }
+      force_reference_ = c.force_reference;
+      for (int i = 0; i < 6; ++i) force_axes_[i] = c.force_axes[i];
       twist_.setZero();
       skill_wrench_.setZero();
       mode_ = c.mode;
@@ -387,8 +394,9 @@ void Controller::run_mode(double dt, double t) noexcept {
     case controller_command_t::MODE_JOINT_TARGET:
     case controller_command_t::MODE_JOINT_TRAJECTORY: {
       const double local = t - mode_start_;
-      trajectory().sample(local, q_ref_, qd_ref_, qdd_ref_);
-      if (local >= trajectory().duration()) {
+      const JointTrajectory& trajectory = commands_.current().trajectory;
+      trajectory.sample(local, q_ref_, qd_ref_, qdd_ref_);
+      if (local >= trajectory.duration()) {
         state_ = controller_status_t::STATE_DONE;
         qd_ref_.setZero();
         qdd_ref_.setZero();
@@ -427,9 +435,10 @@ void Controller::run_mode(double dt, double t) noexcept {
       // Damped least squares J^T (J J^T + lambda^2 I)^-1 v: well-behaved near singularities.
       const Eigen::Matrix<double, 6, 6> A = data_.jacobian * data_.jacobian.transpose() + 1e-4 * Eigen::Matrix<double, 6, 6>::Identity();
       qd = data_.jacobian.transpose() * A.ldlt().solve(twist_);
-      if (mode_ == controller_command_t::MODE_LEAD_THROUGH && config_.collision_filter && !obstacles_.empty()) {
+      const std::vector<core::Obstacle>& obstacles = obstacles_.current();
+      if (mode_ == controller_command_t::MODE_LEAD_THROUGH && config_.collision_filter && !obstacles.empty()) {
         if (obstacles_changed_) {
-          filter_->set_obstacles(obstacles_.data(), static_cast<int>(obstacles_.size()));
+          filter_->set_obstacles(obstacles.data(), static_cast<int>(obstacles.size()));
           obstacles_changed_ = false;
         }
         FilterReport& report = filter_report_;
@@ -469,8 +478,9 @@ void Controller::run_cartesian(double dt, double t) noexcept {
   Vector6 path_twist = Vector6::Zero();
   const double local = t - mode_start_;
   if (path_motion_) {
-    paths_[active_path_].sample(local, desired, path_twist);
-    if (mode_ == controller_command_t::MODE_CARTESIAN_PATH && local >= paths_[active_path_].duration()) {
+    const CartesianPath& path = commands_.current().path;
+    path.sample(local, desired, path_twist);
+    if (mode_ == controller_command_t::MODE_CARTESIAN_PATH && local >= path.duration()) {
       state_ = controller_status_t::STATE_DONE;
     }
   }
@@ -502,25 +512,27 @@ void Controller::run_cartesian(double dt, double t) noexcept {
     skill_wrench_ += a * (external_tool - skill_wrench_);
     Vector6 corrective = Vector6::Zero();
     Vector6 force_reference = force_reference_;
-    if (skill_kind_ == SkillKind::kWrenchToTwist) {
+    const Skill& skill = skills_.current();
+    const kernels::GmrModel& gmr = skill.model;
+    if (skill.kind == SkillKind::kWrenchToTwist) {
       // Queries clamped into the wrenches the model was learned on: beyond them GMR extrapolates.
       Vector6 query;
-      for (int i = 0; i < 6; ++i) query[i] = std::clamp(skill_wrench_[i], skill_.input_low(i), skill_.input_high(i));
-      if (!skill_.predict(query.data(), corrective.data())) corrective.setZero();
+      for (int i = 0; i < 6; ++i) query[i] = std::clamp(skill_wrench_[i], gmr.input_low(i), gmr.input_high(i));
+      if (!gmr.predict(query.data(), corrective.data())) corrective.setZero();
       // The box is per axis: a wrench inside it can still be a combination no demonstration
       // showed (resting on the entrance face: the bottom's axial force with a wall's moments), and
       // there GMR answers with one component's regression far from its data — a correction that,
       // integrated into the held pose, walked the peg 23-38 mm sideways. The correction counts
       // only as far as the measured wrench lies in the demonstrated region (GmrModel::support);
       // outside it the push alone acts.
-      corrective *= skill_.support(skill_wrench_.data());
-    } else if (skill_kind_ == SkillKind::kPoseToForce && force_axes_[2]) {
+      corrective *= gmr.support(skill_wrench_.data());
+    } else if (skill.kind == SkillKind::kPoseToForce && force_axes_[2]) {
       // The pressing force the model gives at the TCP's place on the work (clamped onto the area
       // it was learned on); the command's own reference where it cannot be evaluated.
-      const double xy[2] = {std::clamp(tcp.translation().x(), skill_.input_low(0), skill_.input_high(0)),
-                            std::clamp(tcp.translation().y(), skill_.input_low(1), skill_.input_high(1))};
+      const double xy[2] = {std::clamp(tcp.translation().x(), gmr.input_low(0), gmr.input_high(0)),
+                            std::clamp(tcp.translation().y(), gmr.input_low(1), gmr.input_high(1))};
       double fz = 0.0;
-      if (skill_.predict(xy, &fz)) force_reference[2] = fz;
+      if (gmr.predict(xy, &fz)) force_reference[2] = fz;
     }
     for (int i = 0; i < 6; ++i) {
       // The sensor reads what the environment pushes on the tool; the tool applies the opposite.
@@ -564,14 +576,16 @@ bool Controller::set_skill_model(const skill_model_t& m) {
   }
   if (why.empty()) {
     try {
-      skill_.configure(m);
-      skill_kind_ = kind;
+      Skill& skill = skills_.writable();
+      skill.model.configure(m);
+      skill.kind = kind;
+      skills_.publish();
     } catch (const std::exception& e) {
       why = "skill model '" + m.name + "': " + e.what();
     }
   }
   if (!why.empty()) {
-    set_rejection(why, m.seq);
+    reject(m.seq, why);
     return false;
   }
   return true;
@@ -640,7 +654,9 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     stopped_ = true;  // an amplifier alarm stops the servo until an explicit reset
     std::snprintf(limit_text_, sizeof limit_text_, "DSA alarm: %s", status.alarm_text.c_str());
   }
-  apply_pending();
+  if (const Prepared* taken = commands_.take()) apply(*taken);
+  if (obstacles_.take()) obstacles_changed_ = true;
+  skills_.take();
   command.alarm_reset = alarm_reset_request_;
   alarm_reset_request_ = false;
 
@@ -685,6 +701,8 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     command.servo_on = true;
   }
   std::fill(command.motor_current.begin(), command.motor_current.end(), 0.0);
+  published_reference_.writable() = q_ref_;
+  published_reference_.publish();
   compute_.add(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
   compute_cpu_.add(thread_cpu_us() - cpu0);
 }
@@ -719,8 +737,9 @@ void Controller::fill_status(controller_status_t& s) {
   if (s.safety_text.capacity() < sizeof limit_text_) s.safety_text.reserve(sizeof limit_text_);
   if (s.rejection.capacity() < kMaxRejectionChars) s.rejection.reserve(kMaxRejectionChars);
   s.safety_text = limit_text_;
-  s.rejection = rejection_;
-  s.rejected_seq = rejected_seq_;
+  rejections_.take();
+  s.rejection = rejections_.current().text;
+  s.rejected_seq = rejections_.current().seq;
   s.cycle_time_mean_us = compute_.window_mean();
   s.cycle_time_max_us = compute_.window_max();
   compute_.reset_window();

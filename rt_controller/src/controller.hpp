@@ -1,7 +1,11 @@
 // The 1 kHz controller without its transport. The process (main.cpp) calls step() once per
-// DSA_STATUS and publishes the command it fills; commands, wrenches and obstacles arrive through
-// the submit/set functions between cycles (the receive side), which validate them and keep the
-// latest. step() is noexcept and allocation-free.
+// DSA_STATUS and publishes the command it fills. Two sides, each meant for one thread:
+// - the receive side (submit, set_obstacles, set_skill_model) validates commands and prepares
+//   everything the cycle will need (trajectory, key-point path, obstacle set, skill model),
+//   allocating as it must, and hands each prepared object over through a RealtimeBuffer;
+// - the cycle (step, set_wrench, fill_status) takes the latest prepared objects without waiting,
+//   is noexcept and allocation-free.
+// The receive side reads the reference the cycle last published (a trajectory must start there).
 //
 // Modes (controller_command_t.MODE_*): HOLD, JOINT_TARGET, JOINT_TRAJECTORY, CARTESIAN_PATH
 // (key points, Fig. 3.11-3.12), CARTESIAN_VELOCITY (streamed twist through a velocity/
@@ -18,6 +22,7 @@
 #include "collision_filter.hpp"
 #include "workcell/kernels/gmr.hpp"
 #include "joint_trajectory.hpp"
+#include "realtime_buffer.hpp"
 #include "safety.hpp"
 #include "servo.hpp"
 #include "timing.hpp"
@@ -70,11 +75,10 @@ class Controller {
   Controller(const core::RobotModel& model, ControllerConfig config);
   ~Controller();
 
-  // Receive side. A command that is malformed or inconsistent with the current state is refused:
-  // false, and the reason goes on the status channel (rejection, rejected_seq). The robot keeps
-  // its last safe reference.
+  // Receive side (one thread, which may be another than the cycle's). A command that is
+  // malformed or inconsistent with the current state is refused: false, and the reason goes on
+  // the status channel (rejection, rejected_seq). The robot keeps its last safe reference.
   bool submit(const controller_command_t& command);
-  void set_wrench(const wrench_t& wrench);
   void set_obstacles(const obstacle_list_t& obstacles);
   // A skill model for MODE_HYBRID_FORCE, one of two kinds (chosen by its dimensions and names):
   // wrench -> corrective TCP twist in the tool frame (6 -> 6), added on the position axes; or
@@ -84,6 +88,8 @@ class Controller {
   // model stays.
   bool set_skill_model(const skill_model_t& model);
 
+  // Cycle side: the F/T reading arrives with the servo traffic and is kept as the latest.
+  void set_wrench(const wrench_t& wrench);
   // One servo cycle: the command answering `status`.
   void step(const dsa_status_t& status, dsa_command_t& command) noexcept;
 
@@ -100,49 +106,68 @@ class Controller {
 
  private:
   static constexpr size_t kMaxRejectionChars = 480;
-  void reject(const controller_command_t& c, const std::string& why);
-  void set_rejection(const std::string& why, int64_t seq);
+  using Vector6 = Eigen::Matrix<double, 6, 1>;
+  enum class SkillKind { kNone, kWrenchToTwist, kPoseToForce };
+  // A command as the receive side prepared it: checked, its reference built, ready for the
+  // cycle to switch to.
+  struct Prepared {
+    int64_t seq = -1;
+    int8_t mode = controller_command_t::MODE_HOLD;
+    bool alarm_reset = false;
+    bool path_motion = false;  // CARTESIAN_PATH, or HYBRID_FORCE with key points
+    Vector6 twist_target = Vector6::Zero();    // CARTESIAN_VELOCITY, speed_scale applied
+    Vector6 force_reference = Vector6::Zero();
+    bool force_axes[6] = {false, false, false, false, false, false};
+    JointTrajectory trajectory;  // JOINT_TARGET, JOINT_TRAJECTORY
+    CartesianPath path;          // when path_motion
+  };
+  struct Rejection {
+    char text[kMaxRejectionChars + 1] = {0};
+    int64_t seq = -1;
+  };
+  struct Skill {
+    kernels::GmrModel model;
+    SkillKind kind = SkillKind::kNone;
+  };
+
+  void reject(int64_t seq, const std::string& why);
   void enter_hold(const core::VectorJ& at);
-  void apply_pending() noexcept;
+  void apply(const Prepared& p) noexcept;
   void run_mode(double dt, double t) noexcept;
+  void run_cartesian(double dt, double t) noexcept;
 
   const core::RobotModel& model_;
-  ControllerConfig config_;
+  const ControllerConfig config_;
+
+  // Receive side only.
+  core::RobotData receive_data_;
+  core::AnalyticIk ik_;  // checks that key points are reachable
+  // Handed from the receive side to the cycle, and the cycle's reference back. The command the
+  // cycle executes is commands_.current(): its trajectory or path stays until the next take.
+  RealtimeBuffer<Prepared> commands_;
+  RealtimeBuffer<Rejection> rejections_;
+  RealtimeBuffer<Skill> skills_;
+  RealtimeBuffer<std::vector<core::Obstacle>> obstacles_;
+  RealtimeBuffer<core::VectorJ> published_reference_;
+
+  // Cycle side only.
   core::RobotData data_;
   Servo servo_;
-  core::AnalyticIk ik_;  // checks that key points are reachable (receive side)
-  int sensor_frame_;     // the F/T sensor's frame, looked up once
+  int sensor_frame_;  // the F/T sensor's frame, looked up once
   SafetyMonitor safety_;
-  // Two trajectories: the receive side configures the spare one (configure() may allocate), the
-  // cycle switches to it. active_ indexes the one being executed.
-  JointTrajectory trajectories_[2];
-  int active_ = 0;
-  JointTrajectory& trajectory() { return trajectories_[active_]; }
-  // Key-point paths (MODE_CARTESIAN_PATH, the motion of MODE_HYBRID_FORCE), the same way.
-  CartesianPath paths_[2];
-  int active_path_ = 0;
   Eigen::Isometry3d hold_pose_ = Eigen::Isometry3d::Identity();
   bool path_motion_ = false;
-  Eigen::Matrix<double, 6, 1> force_reference_ = Eigen::Matrix<double, 6, 1>::Zero();
+  Vector6 force_reference_ = Vector6::Zero();
   bool force_axes_[6] = {false, false, false, false, false, false};
-  enum class SkillKind { kNone, kWrenchToTwist, kPoseToForce };
-  kernels::GmrModel skill_;
-  SkillKind skill_kind_ = SkillKind::kNone;
-  Eigen::Matrix<double, 6, 1> skill_wrench_ = Eigen::Matrix<double, 6, 1>::Zero();  // low-passed, tool frame
-  void run_cartesian(double dt, double t) noexcept;
+  Vector6 skill_wrench_ = Vector6::Zero();  // low-passed, tool frame
   VelocityOtg otg_;
   std::unique_ptr<CollisionFilter> filter_;
   FilterReport filter_report_;
   std::unique_ptr<Compliance> compliance_;
   std::unique_ptr<PayloadEstimate> payload_;
   StreamWatchdog twist_watchdog_, wrench_watchdog_;
-
-  // Latest inputs from the receive side; the cycle takes them.
-  bool pending_ = false;
-  controller_command_t pending_command_;
-  Eigen::Matrix<double, 6, 1> twist_target_ = Eigen::Matrix<double, 6, 1>::Zero();
-  Eigen::Matrix<double, 6, 1> wrench_ = Eigen::Matrix<double, 6, 1>::Zero();  // sensor frame
-  std::vector<core::Obstacle> obstacles_;
+  Vector6 twist_target_ = Vector6::Zero();
+  Vector6 wrench_ = Vector6::Zero();  // sensor frame
   bool obstacles_changed_ = false;
 
   // State of the loop.
@@ -156,8 +181,6 @@ class Controller {
   Eigen::Matrix<double, 6, 1> twist_;
   uint32_t limits_ = 0;
   char limit_text_[160] = {0};
-  std::string rejection_;
-  int64_t rejected_seq_ = -1;
   TimingHistogram compute_, compute_cpu_, latency_;
 };
 

@@ -1,8 +1,12 @@
-// rt_controller: the 1 kHz controller on LCM. Its cycle is driven by each DSA_STATUS (as a real
-// controller is clocked by its fieldbus): decode, step, publish the DSA_COMMAND at once, and every
-// 10th cycle the CONTROLLER_STATUS. Commands, F/T readings and obstacles are decoded on arrival
-// and kept as the latest; undecodable packets are counted, never fatal.
+// rt_controller: the 1 kHz controller on LCM, on two threads. The cycle's thread is driven by each
+// DSA_STATUS (as a real controller is clocked by its fieldbus): decode, step, publish the
+// DSA_COMMAND at once, and every 10th cycle the CONTROLLER_STATUS; the F/T reading, small and
+// periodic, arrives there too. The receive thread, with its own LCM instance at normal priority,
+// decodes commands, obstacle lists and skill models (up to MiBs) and prepares them (Controller's
+// receive side), so that none of that work sits between two cycles. Undecodable packets are
+// counted, never fatal.
 #include <lcm/lcm-cpp.hpp>
+#include <pthread.h>
 #include <sched.h>
 #include <sys/mman.h>
 
@@ -12,6 +16,7 @@
 #include <cstring>
 #include <iostream>
 #include <map>
+#include <thread>
 
 #include "controller.hpp"
 #include "workcell/lcm_url.hpp"
@@ -39,68 +44,73 @@ void usage(std::ostream& out) {
       << kDefaultLcmUrl << "\n";
 }
 
-class Node {
+// The cycle's thread: DSA_STATUS and FT_WRENCH.
+class CycleNode {
  public:
-  Node(lcm::LCM& lcm, Controller& controller, int status_every) : lcm_(lcm), controller_(controller), status_every_(status_every) {
-    lcm.subscribe("DSA_STATUS", &Node::on_status, this);
-    lcm.subscribe("CONTROLLER_COMMAND", &Node::on_command, this);
-    lcm.subscribe("FT_WRENCH", &Node::on_wrench, this);
-    lcm.subscribe("OBSTACLES", &Node::on_obstacles, this);
-    lcm.subscribe("SKILL_MODEL", &Node::on_skill_model, this);
+  CycleNode(lcm::LCM& lcm, Controller& controller, int status_every, std::atomic<bool>& status_now)
+      : lcm_(lcm), controller_(controller), status_every_(status_every), status_now_(status_now) {
+    lcm.subscribe("DSA_STATUS", &CycleNode::on_status, this);
+    lcm.subscribe("FT_WRENCH", &CycleNode::on_wrench, this);
   }
 
   PacketDecoder packets{"rt_controller"};
 
  private:
-  template <class Msg>
-  bool decode(const lcm::ReceiveBuffer* rbuf, const std::string& channel, Msg& msg, size_t max_size) {
-    return packets.decode(rbuf, channel, msg, max_size);
-  }
-
   void on_status(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    if (!decode(rbuf, channel, status_, 4096)) return;
+    if (!packets.decode(rbuf, channel, status_, 4096)) return;
     controller_.step(status_, command_);
     lcm_.publish("DSA_COMMAND", &command_);
     // From the packet's arrival (LCM's receive thread stamps it on its wall clock), so that a
     // status waiting behind other work on this thread counts.
     controller_.record_latency(static_cast<double>(wall_utime() - rbuf->recv_utime));
-    if (++cycle_ % status_every_ == 0) {
-      controller_.fill_status(controller_status_);
-      lcm_.publish("CONTROLLER_STATUS", &controller_status_);
-    }
-  }
-  void on_command(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    controller_command_t c;
-    if (!decode(rbuf, channel, c, 4 << 20)) return;
-    if (!controller_.submit(c)) {  // the reason goes on CONTROLLER_STATUS; publish it right away
+    // A refused command's reason goes out with the next cycle rather than waiting for the 10th.
+    if (++cycle_ % status_every_ == 0 || status_now_.exchange(false, std::memory_order_relaxed)) {
       controller_.fill_status(controller_status_);
       lcm_.publish("CONTROLLER_STATUS", &controller_status_);
     }
   }
   void on_wrench(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    if (decode(rbuf, channel, wrench_, 512)) controller_.set_wrench(wrench_);
-  }
-  void on_obstacles(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    obstacle_list_t list;
-    if (decode(rbuf, channel, list, 1 << 20)) controller_.set_obstacles(list);
-  }
-
-  void on_skill_model(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    skill_model_t m;
-    if (decode(rbuf, channel, m, 1 << 20) && !controller_.set_skill_model(m)) {
-      controller_.fill_status(controller_status_);
-      lcm_.publish("CONTROLLER_STATUS", &controller_status_);
-    }
+    if (packets.decode(rbuf, channel, wrench_, 512)) controller_.set_wrench(wrench_);
   }
 
   lcm::LCM& lcm_;
   Controller& controller_;
   int status_every_;
+  std::atomic<bool>& status_now_;
   int64_t cycle_ = 0;
   dsa_status_t status_;
   dsa_command_t command_;
   wrench_t wrench_;
   controller_status_t controller_status_;
+};
+
+// The receive thread: CONTROLLER_COMMAND, OBSTACLES, SKILL_MODEL, decoded and prepared off the cycle.
+class ReceiveNode {
+ public:
+  ReceiveNode(lcm::LCM& lcm, Controller& controller, std::atomic<bool>& status_now) : controller_(controller), status_now_(status_now) {
+    lcm.subscribe("CONTROLLER_COMMAND", &ReceiveNode::on_command, this);
+    lcm.subscribe("OBSTACLES", &ReceiveNode::on_obstacles, this);
+    lcm.subscribe("SKILL_MODEL", &ReceiveNode::on_skill_model, this);
+  }
+
+  PacketDecoder packets{"rt_controller"};
+
+ private:
+  void on_command(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    if (packets.decode(rbuf, channel, command_, 4 << 20) && !controller_.submit(command_)) status_now_ = true;
+  }
+  void on_obstacles(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    if (packets.decode(rbuf, channel, obstacles_, 1 << 20)) controller_.set_obstacles(obstacles_);
+  }
+  void on_skill_model(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    if (packets.decode(rbuf, channel, skill_, 1 << 20) && !controller_.set_skill_model(skill_)) status_now_ = true;
+  }
+
+  Controller& controller_;
+  std::atomic<bool>& status_now_;
+  controller_command_t command_;
+  obstacle_list_t obstacles_;
+  skill_model_t skill_;
 };
 
 }  // namespace
@@ -134,22 +144,40 @@ int main(int argc, char** argv) {
     std::cerr << "rt_controller: " << e.what() << "\n";
     return 1;
   }
-  lcm::LCM lcm(url);
-  if (!lcm.good()) {
+  // The receive side first: the thread's creation under mlockall takes a while, and the cycle's
+  // LCM instance, once open, queues statuses that would be answered late.
+  lcm::LCM receive_lcm(url);
+  if (!receive_lcm.good()) {
     std::cerr << "rt_controller: cannot open LCM at " << url << "\n";
     return 1;
-  }
-  sched_param p{};
-  p.sched_priority = 80;
-  if (sched_setscheduler(0, SCHED_FIFO, &p) != 0) {
-    std::cerr << "rt_controller: warning: SCHED_FIFO refused (" << std::strerror(errno) << "); normal priority\n";
   }
   if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0) std::cerr << "rt_controller: warning: mlockall refused\n";
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
-  Node node(lcm, *controller, status_every);
+  std::atomic<bool> status_now{false};
+  ReceiveNode receive(receive_lcm, *controller, status_now);
+  // Started before this thread takes SCHED_FIFO, so that it keeps the normal policy.
+  std::thread receiver([&] {
+    while (!g_stop) receive_lcm.handleTimeout(100);
+  });
+  // SCHED_FIFO before the cycle's LCM instance subscribes: LCM's own receive thread, which
+  // wakes the cycle, is created then and inherits the policy (the receive side's keeps the normal one).
+  sched_param p{};
+  p.sched_priority = 80;
+  if (const int error = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p)) {
+    std::cerr << "rt_controller: warning: SCHED_FIFO refused (" << std::strerror(error) << "); normal priority\n";
+  }
+  lcm::LCM lcm(url);
+  if (!lcm.good()) {
+    std::cerr << "rt_controller: cannot open LCM at " << url << "\n";
+    g_stop = true;
+    receiver.join();
+    return 1;
+  }
+  CycleNode cycle(lcm, *controller, status_every, status_now);
   std::cerr << "rt_controller: waiting for DSA_STATUS on " << url << "\n";
   while (!g_stop) lcm.handleTimeout(100);
+  receiver.join();
   const auto& c = controller->compute_time();
   const auto& l = controller->latency();
   const auto& cpu = controller->compute_cpu_time();
@@ -158,6 +186,7 @@ int main(int argc, char** argv) {
             << " p99 " << l.percentile(0.99) << " p99.9 " << l.percentile(0.999) << " max " << l.max()
             << "; compute as thread CPU time us p50 " << cpu.percentile(0.5) << " p99 " << cpu.percentile(0.99) << " p99.9 "
             << cpu.percentile(0.999) << " max " << cpu.max() << "\n";
-  node.packets.report(std::cerr);
+  cycle.packets.report(std::cerr);
+  receive.packets.report(std::cerr);
   return 0;
 }
