@@ -16,6 +16,8 @@
 #include "workcell/depth_image_t.hpp"
 #include "workcell/dsa_command_t.hpp"
 #include "workcell/dsa_status_t.hpp"
+#include "workcell/frame_list_t.hpp"
+#include "workcell/frame_transform_t.hpp"
 #include "workcell/grasp_candidate_list_t.hpp"
 #include "workcell/grasp_candidate_t.hpp"
 #include "workcell/gripper_command_t.hpp"
@@ -29,7 +31,9 @@
 #include "workcell/point_cloud_t.hpp"
 #include "workcell/pose_t.hpp"
 #include "workcell/skeleton_t.hpp"
+#include "workcell/sim_truth_t.hpp"
 #include "workcell/skill_model_t.hpp"
+#include "workcell/truth_body_t.hpp"
 #include "workcell/wrench_t.hpp"
 
 namespace {
@@ -394,6 +398,55 @@ template <> skill_model_t Make<skill_model_t>() {
   return m;
 }
 
+template <> frame_transform_t Make<frame_transform_t>() {
+  frame_transform_t m{};
+  m.utime = 7;
+  m.parent = "world";
+  m.child = "kinect_depth_optical";
+  m.pose = MakePose(3.0);
+  return m;
+}
+
+template <> frame_list_t Make<frame_list_t>() {
+  frame_list_t m{};
+  m.utime = 1000;
+  m.seq = 3;
+  m.source = "sim_bridge:test";
+  frame_transform_t base = Make<frame_transform_t>();
+  base.child = "base_link";
+  m.frames = {base, Make<frame_transform_t>()};
+  m.num_frames = 2;
+  return m;
+}
+
+template <> truth_body_t Make<truth_body_t>() {
+  truth_body_t m{};
+  m.utime = 9;
+  m.name = "hole_base";
+  m.movable = true;
+  m.pose = MakePose(4.0);
+  return m;
+}
+
+template <> sim_truth_t Make<sim_truth_t>() {
+  sim_truth_t m{};
+  m.utime = 100000;
+  m.seq = 1;
+  m.scene = "peg_hole";
+  m.frame = "world";
+  m.bodies = {Make<truth_body_t>(), Make<truth_body_t>()};
+  m.bodies[1].name = "table";
+  m.num_bodies = 2;
+  m.has_peg_hole = true;
+  m.hole_pose = MakePose(5.0);
+  m.hole_diameter = 0.025885;
+  m.hole_depth = 0.035;
+  m.peg_diameter = 0.025385;
+  m.peg_length = 0.08;
+  m.peg_tip_in_tool[2] = 0.065;
+  return m;
+}
+
 template <typename T> std::vector<uint8_t> Encode(const T& m) {
   std::vector<uint8_t> buf(static_cast<size_t>(m.getEncodedSize()));
   const int n = m.encode(buf.data(), 0, static_cast<int>(buf.size()));
@@ -406,7 +459,7 @@ using AllTypes = ::testing::Types<pose_t, joint_trajectory_t, dsa_command_t, dsa
                                   controller_status_t, image_t, depth_image_t, point_cloud_t,
                                   skeleton_t, obstacle_t, obstacle_list_t, plan_request_t,
                                   plan_result_t, grasp_candidate_t, grasp_candidate_list_t,
-                                  skill_model_t>;
+                                  skill_model_t, frame_transform_t, frame_list_t, truth_body_t, sim_truth_t>;
 
 class TypeNames {
  public:
@@ -466,7 +519,8 @@ TYPED_TEST(EveryType, FingerprintIsUniqueAmongTypes) {
                          obstacle_t::getHash(), obstacle_list_t::getHash(),
                          plan_request_t::getHash(), plan_result_t::getHash(),
                          grasp_candidate_t::getHash(), grasp_candidate_list_t::getHash(),
-                         skill_model_t::getHash()};
+                         skill_model_t::getHash(), frame_transform_t::getHash(), frame_list_t::getHash(),
+                         truth_body_t::getHash(), sim_truth_t::getHash()};
   int same = 0;
   for (int64_t h : all) same += (h == mine);
   EXPECT_EQ(same, 1);
