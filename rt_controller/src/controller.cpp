@@ -1,16 +1,16 @@
 #include "controller.hpp"
 
-#include <yaml-cpp/yaml.h>
-
 #include <chrono>
 #include <ctime>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <sstream>
 
 #include "collision_filter.hpp"
 #include "compliance.hpp"
 #include "payload_identification.hpp"
+#include "workcell/core/config.hpp"
 #include "workcell/core/kinematics.hpp"
 
 namespace workcell::rt {
@@ -19,88 +19,58 @@ namespace {
 
 using Vector6 = Eigen::Matrix<double, 6, 1>;
 
-core::VectorJ joint_vector(const YAML::Node& node, const std::string& path, const std::string& field, int n) {
-  if (!node.IsSequence() || static_cast<int>(node.size()) != n) {
-    throw std::runtime_error(path + ":" + std::to_string(node.Mark().line + 1) + ": field '" + field + "' must be a list of " +
-                             std::to_string(n) + " numbers");
-  }
-  core::VectorJ v(n);
+// A list of one non-negative number per joint.
+core::VectorJ joint_gains(const config::Section& s, const std::string& key, int n) {
+  const std::vector<double> v = s.numbers(key, n);
   for (int i = 0; i < n; ++i) {
-    try {
-      v[i] = node[i].as<double>();
-    } catch (const YAML::Exception&) {
-      throw std::runtime_error(path + ":" + std::to_string(node[i].Mark().line + 1) + ": field '" + field + "[" +
-                               std::to_string(i) + "]' must be a number");
-    }
-    if (!std::isfinite(v[i]) || v[i] < 0) {
-      throw std::runtime_error(path + ":" + std::to_string(node[i].Mark().line + 1) + ": field '" + field + "[" +
-                               std::to_string(i) + "]' must be finite and non-negative");
-    }
+    if (v[i] < 0) s.fail(key, "entry " + std::to_string(i) + " must be non-negative, got " + std::to_string(v[i]));
   }
-  return v;
+  return Eigen::Map<const Eigen::VectorXd>(v.data(), n);
 }
 
 }  // namespace
 
 ControllerConfig load_controller_config(const std::string& path, const core::RobotModel& model) {
-  YAML::Node root;
-  try {
-    root = YAML::LoadFile(path);
-  } catch (const YAML::BadFile&) {
-    throw std::runtime_error(path + ": cannot open the controller configuration");
-  } catch (const YAML::ParserException& e) {
-    throw std::runtime_error(path + ":" + std::to_string(e.mark.line + 1) + ": malformed YAML: " + e.msg);
-  }
+  const config::Document doc(path);
+  const config::Section root = doc.root();
+  const double inf = std::numeric_limits<double>::infinity();
+  auto non_negative = [&](const config::Section& s, const char* key, double fallback) { return s.number_in(key, 0.0, inf, fallback); };
   const int n = model.dof();
   ControllerConfig c;
-  const YAML::Node servo = root["servo"];
-  if (!servo.IsMap()) throw std::runtime_error(path + ": missing field 'servo' (kp, ki, kd, integral_limit)");
-  for (const char* key : {"kp", "ki", "kd", "integral_limit"}) {
-    if (!servo[key]) throw std::runtime_error(path + ":" + std::to_string(servo.Mark().line + 1) + ": missing field 'servo." + key + "'");
-  }
-  c.gains.kp = joint_vector(servo["kp"], path, "servo.kp", n);
-  c.gains.ki = joint_vector(servo["ki"], path, "servo.ki", n);
-  c.gains.kd = joint_vector(servo["kd"], path, "servo.kd", n);
-  c.gains.integral_limit = joint_vector(servo["integral_limit"], path, "servo.integral_limit", n);
-  auto number = [&](const YAML::Node& parent, const char* key, const std::string& field, double fallback) {
-    const YAML::Node v = parent[key];
-    if (!v) return fallback;
-    double x = 0;
-    try {
-      x = v.as<double>();
-    } catch (const YAML::Exception&) {
-      throw std::runtime_error(path + ":" + std::to_string(v.Mark().line + 1) + ": field '" + field + "' must be a number");
-    }
-    if (!std::isfinite(x) || x < 0) {
-      throw std::runtime_error(path + ":" + std::to_string(v.Mark().line + 1) + ": field '" + field + "' must be finite and non-negative");
-    }
-    return x;
-  };
-  c.stream_timeout = number(root, "stream_timeout", "stream_timeout", c.stream_timeout);
-  c.joint_speed_fraction = number(root, "joint_speed_fraction", "joint_speed_fraction", c.joint_speed_fraction);
-  const double v = number(root, "cartesian_speed", "cartesian_speed", 0.25), w = number(root, "cartesian_angular_speed", "cartesian_angular_speed", 1.0);
-  const double a = number(root, "cartesian_acceleration", "cartesian_acceleration", 1.0),
-               al = number(root, "cartesian_angular_acceleration", "cartesian_angular_acceleration", 4.0);
+  const config::Section servo = root.section("servo");
+  c.gains.kp = joint_gains(servo, "kp", n);
+  c.gains.ki = joint_gains(servo, "ki", n);
+  c.gains.kd = joint_gains(servo, "kd", n);
+  c.gains.integral_limit = joint_gains(servo, "integral_limit", n);
+  servo.finish();
+  c.stream_timeout = non_negative(root, "stream_timeout", c.stream_timeout);
+  c.joint_speed_fraction = non_negative(root, "joint_speed_fraction", c.joint_speed_fraction);
+  const double v = non_negative(root, "cartesian_speed", 0.25), w = non_negative(root, "cartesian_angular_speed", 1.0);
+  const double a = non_negative(root, "cartesian_acceleration", 1.0), al = non_negative(root, "cartesian_angular_acceleration", 4.0);
   c.twist_limit << v, v, v, w, w, w;
   c.twist_acceleration << a, a, a, al, al, al;
-  if (const YAML::Node lt = root["lead_through"]) {
-    c.linear_damping = number(lt, "linear_damping", "lead_through.linear_damping", c.linear_damping);
-    c.angular_damping = number(lt, "angular_damping", "lead_through.angular_damping", c.angular_damping);
-    c.force_deadband = number(lt, "force_deadband", "lead_through.force_deadband", c.force_deadband);
-    c.torque_deadband = number(lt, "torque_deadband", "lead_through.torque_deadband", c.torque_deadband);
+  if (const auto lt = root.section_if("lead_through")) {
+    c.linear_damping = non_negative(*lt, "linear_damping", c.linear_damping);
+    c.angular_damping = non_negative(*lt, "angular_damping", c.angular_damping);
+    c.force_deadband = non_negative(*lt, "force_deadband", c.force_deadband);
+    c.torque_deadband = non_negative(*lt, "torque_deadband", c.torque_deadband);
+    lt->finish();
   }
-  if (const YAML::Node cf = root["collision_filter"]) {
-    c.collision_filter = cf["enabled"] ? cf["enabled"].as<bool>() : true;
-    c.relaxed_filter = cf["relaxed"] ? cf["relaxed"].as<bool>() : true;
-    c.filter_alpha = number(cf, "alpha", "collision_filter.alpha", c.filter_alpha);
-    c.filter_d0 = number(cf, "d0", "collision_filter.d0", c.filter_d0);
+  if (const auto cf = root.section_if("collision_filter")) {
+    c.collision_filter = cf->boolean("enabled", true);
+    c.relaxed_filter = cf->boolean("relaxed", true);
+    c.filter_alpha = non_negative(*cf, "alpha", c.filter_alpha);
+    c.filter_d0 = non_negative(*cf, "d0", c.filter_d0);
+    cf->finish();
   }
-  if (const YAML::Node p = root["payload_file"]) c.payload_file = p.as<std::string>();
-  if (const YAML::Node h = root["hybrid"]) {
-    c.force_gain = number(h, "force_gain", "hybrid.force_gain", c.force_gain);
-    c.pose_gain = number(h, "pose_gain", "hybrid.pose_gain", c.pose_gain);
-    c.skill_filter = number(h, "skill_filter", "hybrid.skill_filter", c.skill_filter);
+  c.payload_file = root.text("payload_file", "");
+  if (const auto h = root.section_if("hybrid")) {
+    c.force_gain = non_negative(*h, "force_gain", c.force_gain);
+    c.pose_gain = non_negative(*h, "pose_gain", c.pose_gain);
+    c.skill_filter = non_negative(*h, "skill_filter", c.skill_filter);
+    h->finish();
   }
+  root.finish();
   return c;
 }
 

@@ -67,7 +67,8 @@ struct ControllerConfig {
   double skill_filter = 0.0;
 };
 
-// Reads the controller's YAML configuration; throws std::runtime_error naming file, line and field.
+// Reads the controller's YAML configuration through workcell::config: a missing, malformed or
+// unknown field throws config::ConfigError (a std::runtime_error) `file:line: field 'a.b': what`.
 ControllerConfig load_controller_config(const std::string& path, const core::RobotModel& model);
 
 class Controller {

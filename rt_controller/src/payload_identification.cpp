@@ -1,15 +1,16 @@
 #include "payload_identification.hpp"
 
-#include <yaml-cpp/yaml.h>
-
 #include <Eigen/Geometry>
 #include <Eigen/LU>
 #include <Eigen/SVD>
 
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
+
+#include "workcell/core/config.hpp"
 
 namespace workcell::rt {
 namespace {
@@ -163,57 +164,6 @@ void put_vec(std::ostream& o, const char* key, const Eigen::Vector3d& v, const c
   o << key << ": [" << v.x() << ", " << v.y() << ", " << v.z() << "]  # " << comment << "\n";
 }
 
-class Reader {
- public:
-  explicit Reader(const std::string& path) : path_(path) {
-    try {
-      root_ = YAML::LoadFile(path);
-    } catch (const YAML::BadFile&) {
-      throw std::runtime_error(path + ": cannot open payload file");
-    } catch (const YAML::ParserException& e) {
-      throw std::runtime_error(path + ":" + std::to_string(e.mark.line + 1) +
-                               ": YAML syntax error: " + e.msg);
-    }
-    if (!root_.IsMap()) fail(root_, "", "the file must be a map of payload fields");
-  }
-
-  [[noreturn]] void fail(const YAML::Node& at, const std::string& field, const std::string& what) const {
-    const int line = at.Mark().line >= 0 ? at.Mark().line + 1 : 1;
-    throw std::runtime_error(path_ + ":" + std::to_string(line) + ": " +
-                             (field.empty() ? "" : "field '" + field + "': ") + what);
-  }
-
-  YAML::Node field(const std::string& key) const {
-    const YAML::Node n = root_[key];
-    if (!n) fail(root_, key, "missing");
-    return n;
-  }
-
-  double number(const std::string& key) const {
-    const YAML::Node n = field(key);
-    double v = 0.0;
-    if (!n.IsScalar() || !YAML::convert<double>::decode(n, v)) fail(n, key, "not a number");
-    if (!std::isfinite(v)) fail(n, key, "not finite");
-    return v;
-  }
-
-  Eigen::Vector3d vec3(const std::string& key) const {
-    const YAML::Node n = field(key);
-    if (!n.IsSequence() || n.size() != 3) fail(n, key, "must be a list of 3 numbers");
-    Eigen::Vector3d v;
-    for (int i = 0; i < 3; ++i) {
-      if (!n[i].IsScalar() || !YAML::convert<double>::decode(n[i], v(i)) || !std::isfinite(v(i))) {
-        fail(n[i], key, "entry " + std::to_string(i) + " is not a finite number");
-      }
-    }
-    return v;
-  }
-
- private:
-  std::string path_;
-  YAML::Node root_;
-};
-
 }  // namespace
 
 void save_payload(const std::string& path, const PayloadEstimate& est) {
@@ -234,21 +184,23 @@ void save_payload(const std::string& path, const PayloadEstimate& est) {
 }
 
 PayloadEstimate load_payload(const std::string& path) {
-  const Reader r(path);
+  const config::Document doc(path);
+  const config::Section r = doc.root();
+  auto vec3 = [&](const char* key) {
+    const std::vector<double> v = r.numbers(key, 3);
+    return Eigen::Vector3d(v[0], v[1], v[2]);
+  };
   PayloadEstimate est;
-  est.gravity_force = r.vec3("gravity_force");
-  est.mass = r.number("mass");
-  if (est.mass < 0.0) r.fail(r.field("mass"), "mass", "must be >= 0");
-  est.com = r.vec3("com");
-  est.force_bias = r.vec3("force_bias");
-  est.torque_bias = r.vec3("torque_bias");
+  est.gravity_force = vec3("gravity_force");
+  est.mass = r.number_in("mass", 0.0, std::numeric_limits<double>::infinity());
+  est.com = vec3("com");
+  est.force_bias = vec3("force_bias");
+  est.torque_bias = vec3("torque_bias");
   est.force_residual_rms = r.number("force_residual_rms");
   est.torque_residual_rms = r.number("torque_residual_rms");
-  const double poses = r.number("poses");
-  if (poses < 3 || poses != std::floor(poses)) {
-    r.fail(r.field("poses"), "poses", "must be an integer >= 3");
-  }
-  est.poses = static_cast<int>(poses);
+  est.poses = r.integer("poses");
+  if (est.poses < 3) r.fail("poses", "must be an integer >= 3");
+  r.finish();
   return est;
 }
 

@@ -45,7 +45,9 @@ Wrench external_wrench(const PayloadEstimate& est, const Eigen::Matrix3d& R,
                        const Wrench& measured) noexcept;
 
 // A small YAML file (every field of PayloadEstimate). save_payload throws std::runtime_error if
-// the file cannot be written; load_payload throws std::runtime_error naming file, line and field.
+// the file cannot be written; load_payload reads through workcell::config and throws its
+// ConfigError (a std::runtime_error) `file:line: field 'a': what` for a missing, malformed or
+// unknown field.
 void save_payload(const std::string& path, const PayloadEstimate& est);
 PayloadEstimate load_payload(const std::string& path);
 

@@ -4,8 +4,12 @@
 #include <cstdlib>  // first: defines __GLIBC__ for the allocation counter below
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <fstream>
 #include <limits>
+#include <sstream>
 
 #include "controller.hpp"
 #include "workcell/core/kinematics.hpp"
@@ -303,6 +307,49 @@ TEST_F(ControllerCycle, SkillCorrectsOnlyWithinTheDemonstratedWrenches) {
   EXPECT_NEAR(demonstrated, 0.5 * 0.005, 0.1 * 0.5 * 0.005);   // 0.5 s at 5 mm/s (less the filter's lag)
   const double never_shown = sideways_after(1.5, -1.5);
   EXPECT_LT(std::abs(never_shown), 0.02 * demonstrated);          // only while the filtered wrench passed near 0
+}
+
+// The configuration is read strictly: a misspelt field would otherwise start the controller with
+// the default it meant to change (here the stream timeout) without a word.
+TEST(ControllerConfig, MisspeltAndMalformedFieldsAreRefusedWithFileLineAndField) {
+  const core::RobotModel model = core::load_default_robot_model();
+  std::ifstream in(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml");
+  std::stringstream shipped;
+  shipped << in.rdbuf();
+  auto error_of = [&](const std::string& text) -> std::string {
+    const std::string path = ::testing::TempDir() + "controller_config_test.yaml";
+    std::ofstream(path) << text;
+    std::string what;
+    try {
+      rt::load_controller_config(path, model);
+    } catch (const std::runtime_error& e) {
+      what = e.what();
+    }
+    std::remove(path.c_str());
+    if (!what.empty()) EXPECT_EQ(what.rfind(path + ":", 0), 0u) << what;  // names the file first
+    return what;
+  };
+  EXPECT_EQ(error_of(shipped.str()), "") << "the shipped file loads";
+  const std::string file = shipped.str();
+  const int lines = static_cast<int>(std::count(file.begin(), file.end(), '\n'));
+
+  std::string what = error_of(shipped.str() + "stream_timout: 0.5\n");
+  EXPECT_NE(what.find(":" + std::to_string(lines + 1) + ": field 'stream_timout': unknown field"), std::string::npos) << what;
+
+  std::string text = shipped.str();
+  text.replace(text.find("  alpha: 6.0"), 11, "  alfa: 6.0");
+  what = error_of(text);
+  EXPECT_NE(what.find("field 'collision_filter.alfa': unknown field"), std::string::npos) << what;
+
+  text = shipped.str();
+  text.replace(text.find("stream_timeout: 0.1"), 19, "stream_timeout: -1");
+  what = error_of(text);
+  EXPECT_NE(what.find("field 'stream_timeout': must lie in [0, inf]"), std::string::npos) << what;
+
+  text = shipped.str();
+  text.replace(text.find("kp: [8640, 15840, 3600, 295, 320, 115]"), 38, "kp: [8640, 15840, 3600]");
+  what = error_of(text);
+  EXPECT_NE(what.find("field 'servo.kp': must be a list of 6 numbers"), std::string::npos) << what;
 }
 
 // A status the controller cannot read: it commands nothing (servo off, zero torque, brakes on),

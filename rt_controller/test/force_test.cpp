@@ -295,12 +295,12 @@ TEST(PayloadIdentification, MalformedFileNamesFileLineAndField) {
   text = good;
   text.replace(text.find("mass: 0.87"), 10, "mass: heavy");
   msg = load_error("mass.yaml", text);
-  EXPECT_NE(msg.find(":2: field 'mass': not a number"), std::string::npos) << msg;
+  EXPECT_NE(msg.find(":2: field 'mass': must be a number"), std::string::npos) << msg;
 
   text = good;
   text.replace(text.find("[1, 2, 3]"), 9, "[1, .nan, 3]");
   msg = load_error("nan.yaml", text);
-  EXPECT_NE(msg.find(":4: field 'force_bias': entry 1 is not a finite number"), std::string::npos) << msg;
+  EXPECT_NE(msg.find(":4: field 'force_bias[1]': must be finite"), std::string::npos) << msg;
 
   text = good;
   text.erase(text.find("poses: 10\n"));
@@ -308,7 +308,11 @@ TEST(PayloadIdentification, MalformedFileNamesFileLineAndField) {
   EXPECT_NE(msg.find("field 'poses': missing"), std::string::npos) << msg;
 
   msg = load_error("syntax.yaml", "mass: [0.87\ncom: {");
-  EXPECT_NE(msg.find("YAML syntax error"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("malformed YAML"), std::string::npos) << msg;
+
+  // A misspelt field is refused, not ignored (the identification would silently lose it).
+  msg = load_error("misspelt.yaml", good + "torque_residual_rsm: 0.003\n");
+  EXPECT_NE(msg.find(":9: field 'torque_residual_rsm': unknown field"), std::string::npos) << msg;
 
   EXPECT_NE(error_of([] { load_payload("/nonexistent/payload.yaml"); }).find("cannot open"),
             std::string::npos);
