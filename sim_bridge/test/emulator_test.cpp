@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "emulator.hpp"
+#include "workcell/frame_tree.hpp"
 #include "workcell/core/dynamics.hpp"
 #include "workcell/core/kinematics.hpp"
 
@@ -302,4 +303,78 @@ TEST(Emulator, PassiveSwingThroughTheDriveTrainConservesEnergy) {
   EXPECT_GT(std::abs(q[1] - 0.8), 0.5) << "it should have swung";
   // Measured: 0.02 J of 73 J. A wrong sign or a missing term in the coupling moves it by joules.
   EXPECT_LT(hi - lo, 0.1) << "energy " << lo << " .. " << hi << " (start " << e0 << ")";
+}
+
+// FRAMES as a calibration would give them: the base and each camera's optical frames in the world,
+// the tool's frames on the flange from the model; every list accepted by the receivers' checks.
+TEST(Emulator, FramesPlaceTheBaseTheCamerasAndTheTool) {
+  Scene s = scene();
+  s.robot.base_pose.translation() = Eigen::Vector3d(0.1, -0.2, 0.0);
+  s.robot.base_pose.linear() = Eigen::AngleAxisd(0.5, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  CameraSpec cam;
+  cam.name = "TOP";
+  cam.pose.translation() = Eigen::Vector3d(0.5, 0.0, 1.5);
+  cam.pose.linear() = Eigen::AngleAxisd(3.0, Eigen::Vector3d(1, 0.1, 0).normalized()).toRotationMatrix();
+  s.cameras.push_back(cam);
+  Emulator e(s, model(), 1);
+  frame_list_t msg;
+  e.frames(4, msg);
+  EXPECT_EQ(msg.seq, 4);
+  EXPECT_EQ(msg.source, "sim_bridge:test");
+  EXPECT_EQ(msg.num_frames, static_cast<int32_t>(msg.frames.size()));
+  std::string why;
+  const auto tree = FrameTree::from_message(msg, &why);
+  ASSERT_TRUE(tree) << why;
+  Eigen::Isometry3d got;
+  ASSERT_TRUE(tree->lookup("base_link", "top_depth_optical", got, &why)) << why;
+  EXPECT_TRUE(got.isApprox(s.robot.base_pose.inverse() * cam.pose, 1e-12));
+  ASSERT_TRUE(tree->lookup("world", "top_rgb_optical", got, &why)) << why;
+  EXPECT_TRUE(got.isApprox(cam.pose, 1e-12));
+  // The URDF: the sensing frame 15.7 mm out of the flange, the TCP 150 mm beyond it, both z out.
+  ASSERT_TRUE(tree->lookup("ft_sensor", "tcp", got, &why)) << why;
+  EXPECT_TRUE(got.translation().isApprox(Eigen::Vector3d(0, 0, 0.15), 1e-12));
+  EXPECT_TRUE(got.linear().isApprox(Eigen::Matrix3d::Identity(), 1e-12));
+  EXPECT_FALSE(tree->lookup("base_link", "tcp", got, &why));  // the arm moves: no static link
+}
+
+// SIM_TRUTH: the objects where the physics has them, and the peg-hole task with the payload's peg.
+TEST(Emulator, TruthCarriesTheBodiesAndThePegHole) {
+  Scene s = scene();
+  SceneObject box;
+  box.name = "box";
+  box.shape.kind = ShapeKind::kBox;
+  box.shape.half_extents = Eigen::Vector3d(0.02, 0.02, 0.02);
+  box.pose.translation() = Eigen::Vector3d(0.6, 0.3, 0.02);
+  box.movable = true;
+  box.mass = 0.1;
+  s.objects.push_back(box);
+  s.peg_hole.present = true;
+  s.peg_hole.pose.translation() = Eigen::Vector3d(0.45, 0.0, 0.04);
+  s.peg_hole.diameter = 0.026;
+  s.peg_hole.depth = 0.035;
+  Shape peg;
+  peg.kind = ShapeKind::kCylinder;
+  peg.radius = 0.0125;
+  peg.half_length = 0.04;
+  s.payload.mass = 0.1;
+  s.payload.shape = peg;
+  s.payload.shape_pose.translation() = Eigen::Vector3d(0, 0, 0.025);
+  Emulator e(s, model(), 1);
+  sim_truth_t t;
+  e.truth(2, t);
+  EXPECT_EQ(t.seq, 2);
+  EXPECT_EQ(t.frame, "world");
+  ASSERT_EQ(t.num_bodies, 1);
+  EXPECT_EQ(t.bodies[0].name, "box");
+  EXPECT_TRUE(t.bodies[0].movable);
+  Eigen::Isometry3d pose;
+  EXPECT_EQ(pose_from_message(t.bodies[0].pose, pose), "");
+  EXPECT_LT((pose.translation() - box.pose.translation()).norm(), 1e-3);
+  EXPECT_TRUE(t.has_peg_hole);
+  EXPECT_DOUBLE_EQ(t.hole_pose.position[0], 0.45);
+  EXPECT_DOUBLE_EQ(t.hole_diameter, 0.026);
+  EXPECT_DOUBLE_EQ(t.hole_depth, 0.035);
+  EXPECT_DOUBLE_EQ(t.peg_diameter, 0.025);
+  EXPECT_DOUBLE_EQ(t.peg_length, 0.08);
+  EXPECT_NEAR(t.peg_tip_in_tool[2], 0.065, 1e-12);
 }
