@@ -19,6 +19,7 @@
 #include <thread>
 
 #include "controller.hpp"
+#include "workcell/core/arguments.hpp"
 #include "workcell/lcm_url.hpp"
 #include "workcell/packet_decoder.hpp"
 #include "workcell/core/model.hpp"
@@ -33,15 +34,6 @@ void on_signal(int) { g_stop = true; }
 
 int64_t wall_utime() {
   return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
-
-void usage(std::ostream& out) {
-  out << "usage: rt_controller [--config FILE] [--lcm-url URL] [--status-every N]\n"
-         "The 1 kHz controller: answers each DSA_STATUS with a DSA_COMMAND; takes CONTROLLER_COMMAND,\n"
-         "FT_WRENCH, OBSTACLES and SKILL_MODEL; publishes CONTROLLER_STATUS every N cycles (default 10).\n"
-         "  --config   default rt_controller/config/controller.yaml of the source tree\n"
-         "  --lcm-url  default $LCM_DEFAULT_URL if set, else "
-      << kDefaultLcmUrl << "\n";
 }
 
 // The cycle's thread: DSA_STATUS and FT_WRENCH.
@@ -119,22 +111,13 @@ int main(int argc, char** argv) {
   std::string config_path = std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml";
   std::string url = default_lcm_url();
   int status_every = 10;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if ((a == "--config" || a == "--lcm-url" || a == "--status-every") && i + 1 < argc) {
-      const std::string v = argv[++i];
-      if (a == "--config") config_path = v;
-      else if (a == "--lcm-url") url = v;
-      else status_every = std::max(1, std::atoi(v.c_str()));
-    } else if (a == "-h" || a == "--help") {
-      usage(std::cout);
-      return 0;
-    } else {
-      std::cerr << "rt_controller: unknown argument '" << a << "'\n";
-      usage(std::cerr);
-      return 2;
-    }
-  }
+  Arguments args("rt_controller",
+                 "The 1 kHz controller: answers each DSA_STATUS with a DSA_COMMAND; takes CONTROLLER_COMMAND,\n"
+                 "FT_WRENCH, OBSTACLES and SKILL_MODEL; publishes CONTROLLER_STATUS every N cycles.");
+  args.text("--config", &config_path, "controller configuration (default rt_controller/config/controller.yaml of the source tree)");
+  args.text("--lcm-url", &url, std::string("default $LCM_DEFAULT_URL if set, else ") + kDefaultLcmUrl);
+  args.integer("--status-every", &status_every, 1, 1000, "publish CONTROLLER_STATUS every N cycles (default 10)");
+  if (auto code = args.parse(argc, argv)) return *code;
   std::unique_ptr<core::RobotModel> model;
   std::unique_ptr<Controller> controller;
   try {
