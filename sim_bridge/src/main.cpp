@@ -214,7 +214,7 @@ int main(int argc, char** argv) {
   frame_list_t frames_msg;
   sim_truth_t truth_msg;
   int64_t frames_seq = 0, truth_seq = 0;
-  auto frames_wall = std::chrono::steady_clock::time_point::min();
+  auto frames_wall = std::chrono::steady_clock::now();  // FRAMES goes out at tick 0 regardless (seq 0)
   int64_t frames_cycle = 0;
   const auto wall_start = std::chrono::steady_clock::now();
   auto rate_window_start = wall_start;
