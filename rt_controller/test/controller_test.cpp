@@ -309,6 +309,71 @@ TEST_F(ControllerCycle, SkillCorrectsOnlyWithinTheDemonstratedWrenches) {
   EXPECT_LT(std::abs(never_shown), 0.02 * demonstrated);          // only while the filtered wrench passed near 0
 }
 
+// A DSA_STATUS sequence number that skips ahead means cycles the controller never saw: the status
+// says so for that cycle (LIMIT_MISSED_CYCLES) and counts them (overruns); a status that follows
+// its predecessor clears the bit and keeps the count.
+TEST_F(ControllerCycle, SkippedStatusesAreReportedAsMissedCycles) {
+  run(50);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.overruns, 0);
+  EXPECT_EQ(report_.safety_limits & controller_status_t::LIMIT_MISSED_CYCLES, 0);
+  status_.seq += 3;  // statuses seq+1 .. seq+3 lost
+  run(1);
+  controller_.fill_status(report_);
+  EXPECT_TRUE(report_.safety_limits & controller_status_t::LIMIT_MISSED_CYCLES);
+  EXPECT_EQ(report_.overruns, 3);
+  EXPECT_EQ(report_.cycles, 51);
+  run(1);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.safety_limits & controller_status_t::LIMIT_MISSED_CYCLES, 0);
+  EXPECT_EQ(report_.overruns, 3);
+  status_.seq += 10;
+  run(1);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.overruns, 13);
+}
+
+// The timing statistics from known durations: 1 us bins, a percentile is the upper edge of the
+// bin holding rank p (n - 1); mean and max per status window; values beyond the range land in
+// the end bins and the max keeps the true value.
+TEST(TimingHistogram, PercentilesMeanAndMaxOfKnownDurations) {
+  rt::TimingHistogram h;
+  EXPECT_EQ(h.percentile(0.5), 0.0);
+  for (int k = 0; k < 1000; ++k) h.add(k + 0.5);  // 0.5 .. 999.5 us, one per bin
+  EXPECT_EQ(h.count(), 1000);
+  EXPECT_EQ(h.percentile(0.5), 500.0);   // rank 499 -> bin 499
+  EXPECT_EQ(h.percentile(0.99), 990.0);  // rank 989
+  EXPECT_EQ(h.percentile(0.0), 1.0);
+  EXPECT_EQ(h.percentile(1.0), 1000.0);
+  EXPECT_EQ(h.max(), 999.5);
+  EXPECT_DOUBLE_EQ(h.window_mean(), 500.0);
+  EXPECT_EQ(h.window_max(), 999.5);
+  h.reset_window();
+  EXPECT_EQ(h.window_mean(), 0.0);
+  h.add(3.0);
+  h.add(5.0);
+  EXPECT_DOUBLE_EQ(h.window_mean(), 4.0);
+  EXPECT_EQ(h.window_max(), 5.0);
+  EXPECT_EQ(h.max(), 999.5);  // the all-time max stays
+  h.add(50000.0);
+  h.add(-2.0);
+  EXPECT_EQ(h.max(), 50000.0);
+  EXPECT_EQ(h.percentile(1.0), rt::TimingHistogram::kBins);
+  EXPECT_EQ(h.count(), 1004);
+}
+
+// The same statistics as the status channel carries them (latency fed through the controller).
+TEST_F(ControllerCycle, StatusCarriesTheLatencyStatistics) {
+  run(20);
+  for (int k = 0; k < 100; ++k) controller_.record_latency(k < 98 ? 40.2 : 300.7);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.latency_p50_us, 41.0);
+  EXPECT_EQ(report_.latency_p99_us, 301.0);
+  EXPECT_DOUBLE_EQ(report_.latency_max_us, 300.7);
+  EXPECT_GT(report_.cycle_time_p50_us, 0.0);  // 20 cycles timed
+  EXPECT_GE(report_.cycle_time_max_us, report_.cycle_time_mean_us);
+}
+
 // The configuration is read strictly: a misspelt field would otherwise start the controller with
 // the default it meant to change (here the stream timeout) without a word.
 TEST(ControllerConfig, MisspeltAndMalformedFieldsAreRefusedWithFileLineAndField) {
