@@ -137,18 +137,17 @@ class Scene:
     raw: dict                   # everything the binding returned (hdd, payload, gripper, ...)
 
     def body(self, name: str) -> Body:
-        for b in self.bodies:
-            if b.name == name:
-                return b
-        raise SceneError(f"{self.file}: no object named {name!r} (the scene has "
-                         f"{', '.join(b.name for b in self.bodies) or 'none'})")
+        return self._named(self.bodies, name, "object")
 
     def camera(self, name: str) -> Camera:
-        for c in self.cameras:
-            if c.name == name:
-                return c
-        raise SceneError(f"{self.file}: no camera named {name!r} (the scene has "
-                         f"{', '.join(c.name for c in self.cameras) or 'none'})")
+        return self._named(self.cameras, name, "camera")
+
+    def _named(self, items, name, what):
+        for item in items:
+            if item.name == name:
+                return item
+        raise SceneError(f"{self.file}: no {what} named {name!r} (the scene has "
+                         f"{', '.join(i.name for i in items) or 'none'})")
 
     def in_base(self, pose_in_world) -> np.ndarray:
         """A world pose in base_link."""
