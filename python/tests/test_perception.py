@@ -28,7 +28,7 @@ SCENE = ROOT / "sim_bridge" / "scenes" / "kinect_obstacles.yaml"
 # The scene's obstacles (sim_bridge/scenes/kinect_obstacles.yaml): centre, size, shape.
 TRUTH = {"pink": (np.array([0.50, 0.25, 0.15]), np.array([0.10, 0.10, 0.30]), "box"),
          "black": (np.array([0.50, -0.25, 0.15]), np.array([0.10, 0.10, 0.30]), "cylinder")}
-TOLERANCE = 0.01  # m: the bar for the centre and the size
+TOLERANCE = 0.01  # m: the bar for the centre and the size (docs/perception.md)
 
 needs_sim_bridge = pytest.mark.skipif(not SIM_BRIDGE.exists(), reason="sim_bridge is not built")
 

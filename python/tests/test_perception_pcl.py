@@ -40,7 +40,7 @@ SCENES = ROOT / "sim_bridge" / "scenes"
 SCENE = SCENES / "grasping_table.yaml"
 EMPTY_SCENE = SCENES / "grasping_table_empty.yaml"
 EPS, MIN_SAMPLES, VOXEL, BACKGROUND_DISTANCE = 0.0125, 4, 0.005, 0.005  # perception_pcl's defaults
-TOLERANCE = 0.01  # m: the bar for the centroids
+TOLERANCE = 0.01  # m: the bar for the centroids (docs/perception_pcl.md)
 
 pytestmark = pytest.mark.skipif(not (SIM_BRIDGE.exists() and PERCEPTION_PCL.exists()),
                                 reason="sim_bridge or perception_pcl is not built")

@@ -2,7 +2,8 @@
 
 `ObstacleDetector(camera, config).detect(rgb, depth_mm)` finds the pink and the black obstacles
 of the Kinect scene and fits each with an upright primitive in base_link. It is transport-free
-(design note #10): arrays in, `Detection`s out; `workcell.perception.node` wires it to LCM.
+(so it is tested on arrays alone): arrays in, `Detection`s out; `workcell.perception.node`
+wires it to LCM.
 
 The method, per colour class:
 
