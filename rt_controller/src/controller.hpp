@@ -7,26 +7,28 @@
 //   is noexcept and allocation-free.
 // The receive side reads the reference the cycle last published (a trajectory must start there).
 //
-// Modes (controller_command_t.MODE_*): HOLD, JOINT_TARGET, JOINT_TRAJECTORY, CARTESIAN_PATH
-// (key points, Fig. 3.11-3.12), CARTESIAN_VELOCITY (streamed twist through a velocity/
-// acceleration-limited generator, stopped smoothly when the stream goes stale), LEAD_THROUGH
-// (compliance (3.13) on the identified external wrench, then the chapter-4 collision filter),
-// HYBRID_FORCE (force on chosen tool axes, position on the others, the skill model's GMR
-// correction, Fig. 5.6).
+// step() is one chain: take what the receive side prepared -> the cycle's input (the reference's
+// kinematics, the external wrench at the TCP) -> the mode's update() -> safety -> servo.
+//
+// Modes (controller_command_t.MODE_*), each a reference generator (mode.hpp): HOLD (the reference
+// stays); TrajectoryMode: JOINT_TARGET, JOINT_TRAJECTORY; TwistMode: CARTESIAN_VELOCITY (streamed
+// twist through a velocity/acceleration-limited generator, stopped smoothly when the stream goes
+// stale), LEAD_THROUGH (compliance (3.13) on the identified external wrench, then the chapter-4
+// collision filter); HybridForceMode: CARTESIAN_PATH (key points, Fig. 3.11-3.12), HYBRID_FORCE
+// (force on chosen tool axes, position on the others, the skill model's GMR correction, Fig. 5.6).
 #pragma once
 
 #include <memory>
 #include <string>
 
-#include "cartesian_path.hpp"
-#include "collision_filter.hpp"
-#include "workcell/kernels/gmr.hpp"
-#include "joint_trajectory.hpp"
+#include "hybrid_force_mode.hpp"
+#include "mode.hpp"
 #include "realtime_buffer.hpp"
 #include "safety.hpp"
 #include "servo.hpp"
 #include "timing.hpp"
-#include "velocity_otg.hpp"
+#include "trajectory_mode.hpp"
+#include "twist_mode.hpp"
 #include "workcell/controller_command_t.hpp"
 #include "workcell/controller_status_t.hpp"
 #include "workcell/dsa_command_t.hpp"
@@ -35,12 +37,10 @@
 #include "workcell/skill_model_t.hpp"
 #include "workcell/wrench_t.hpp"
 #include "workcell/core/collision.hpp"
-#include "workcell/core/inverse_kinematics.hpp"
 #include "workcell/core/model.hpp"
 
 namespace workcell::rt {
 
-class Compliance;
 struct PayloadEstimate;
 
 struct ControllerConfig {
@@ -103,51 +103,34 @@ class Controller {
   const TimingHistogram& latency() const { return latency_; }
   int8_t mode() const { return mode_; }
   int8_t state() const { return state_; }
-  const core::VectorJ& reference() const { return q_ref_; }
+  const core::VectorJ& reference() const { return ref_.q; }
 
  private:
   static constexpr size_t kMaxRejectionChars = 480;
-  using Vector6 = Eigen::Matrix<double, 6, 1>;
-  enum class SkillKind { kNone, kWrenchToTwist, kPoseToForce };
-  // A command as the receive side prepared it: checked, its reference built, ready for the
-  // cycle to switch to.
-  struct Prepared {
-    int64_t seq = -1;
-    int8_t mode = controller_command_t::MODE_HOLD;
-    bool alarm_reset = false;
-    bool path_motion = false;  // CARTESIAN_PATH, or HYBRID_FORCE with key points
-    Vector6 twist_target = Vector6::Zero();    // CARTESIAN_VELOCITY, speed_scale applied
-    Vector6 force_reference = Vector6::Zero();
-    bool force_axes[6] = {false, false, false, false, false, false};
-    JointTrajectory trajectory;  // JOINT_TARGET, JOINT_TRAJECTORY
-    CartesianPath path;          // when path_motion
-  };
   struct Rejection {
     char text[kMaxRejectionChars + 1] = {0};
     int64_t seq = -1;
   };
-  struct Skill {
-    kernels::GmrModel model;
-    SkillKind kind = SkillKind::kNone;
-  };
 
   void reject(int64_t seq, const std::string& why);
-  void enter_hold(const core::VectorJ& at);
-  void apply(const Prepared& p) noexcept;
-  void run_mode(double dt, double t) noexcept;
-  void run_cartesian(double dt, double t) noexcept;
+  Mode* mode_for(int8_t mode) noexcept;
+  void enter_hold(const core::VectorJ& at) noexcept;
+  void apply(const PreparedCommand& p) noexcept;
+  void cycle_input() noexcept;
 
   const core::RobotModel& model_;
   const ControllerConfig config_;
 
-  // Receive side only.
-  core::RobotData receive_data_;
-  core::AnalyticIk ik_;  // checks that key points are reachable
+  // The modes: their prepare() on the receive side, enter() and update() in the cycle.
+  TrajectoryMode trajectory_mode_;
+  TwistMode twist_mode_;
+  HybridForceMode hybrid_mode_;
+
   // Handed from the receive side to the cycle, and the cycle's reference back. The command the
   // cycle executes is commands_.current(): its trajectory or path stays until the next take.
-  RealtimeBuffer<Prepared> commands_;
+  RealtimeBuffer<PreparedCommand> commands_;
   RealtimeBuffer<Rejection> rejections_;
-  RealtimeBuffer<Skill> skills_;
+  RealtimeBuffer<SkillModel> skills_;
   RealtimeBuffer<std::vector<core::Obstacle>> obstacles_;
   RealtimeBuffer<core::VectorJ> published_reference_;
 
@@ -156,20 +139,13 @@ class Controller {
   Servo servo_;
   int sensor_frame_;  // the F/T sensor's frame, looked up once
   SafetyMonitor safety_;
-  Eigen::Isometry3d hold_pose_ = Eigen::Isometry3d::Identity();
-  bool path_motion_ = false;
-  Vector6 force_reference_ = Vector6::Zero();
-  bool force_axes_[6] = {false, false, false, false, false, false};
-  Vector6 skill_wrench_ = Vector6::Zero();  // low-passed, tool frame
-  VelocityOtg otg_;
-  std::unique_ptr<CollisionFilter> filter_;
-  FilterReport filter_report_;
-  std::unique_ptr<Compliance> compliance_;
   std::unique_ptr<PayloadEstimate> payload_;
-  StreamWatchdog twist_watchdog_, wrench_watchdog_;
-  Vector6 twist_target_ = Vector6::Zero();
-  Vector6 wrench_ = Vector6::Zero();  // sensor frame
-  bool obstacles_changed_ = false;
+  StreamWatchdog wrench_watchdog_;
+  Eigen::Matrix<double, 6, 1> wrench_ = Eigen::Matrix<double, 6, 1>::Zero();  // sensor frame, as measured
+  Eigen::Matrix<double, 6, 1> wrench_at_tcp_ = Eigen::Matrix<double, 6, 1>::Zero();  // external, base frame
+  CycleInput input_;
+  Reference ref_;
+  Mode* mode_object_ = nullptr;  // nullptr in HOLD
 
   // State of the loop.
   int8_t mode_ = controller_command_t::MODE_HOLD;
@@ -178,8 +154,8 @@ class Controller {
   bool initialised_ = false, stopped_ = false, alarm_reset_request_ = false;
   double mode_start_ = 0.0;
   int64_t utime_ = 0, seq_ = 0, last_seq_ = -1, cycles_ = 0, overruns_ = 0;
-  core::VectorJ q_, qd_, q_ref_, qd_ref_, qdd_ref_, tau_;
-  Eigen::Matrix<double, 6, 1> twist_;
+  uint64_t obstacles_version_ = 0;
+  core::VectorJ q_, qd_, tau_;
   uint32_t limits_ = 0;
   char limit_text_[160] = {0};
   TimingHistogram compute_, compute_cpu_, latency_;

@@ -391,7 +391,9 @@ TEST(ControllerConfig, MisspeltAndMalformedFieldsAreRefusedWithFileLineAndField)
       what = e.what();
     }
     std::remove(path.c_str());
-    if (!what.empty()) EXPECT_EQ(what.rfind(path + ":", 0), 0u) << what;  // names the file first
+    if (!what.empty()) {
+      EXPECT_EQ(what.rfind(path + ":", 0), 0u) << what;  // names the file first
+    }
     return what;
   };
   EXPECT_EQ(error_of(shipped.str()), "") << "the shipped file loads";
