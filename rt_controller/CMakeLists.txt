@@ -33,6 +33,7 @@ target_link_libraries(rt_control PUBLIC rt_collision_filter rt_force rt_referenc
 target_compile_options(rt_control PRIVATE -O3)
 rt_controller_test(controller_test rt_control)
 rt_controller_test(servo_test rt_control)
+rt_controller_test(realtime_buffer_test rt_control)
 target_compile_definitions(controller_test PRIVATE WORKCELL_RT_CONFIG_DIR="${CMAKE_CURRENT_SOURCE_DIR}/config")
 
 add_executable(rt_controller src/main.cpp)
