@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "payload_identification.hpp"
+#include "workcell/core/arguments.hpp"
 #include "workcell/controller_command_t.hpp"
 #include "workcell/controller_status_t.hpp"
 #include "workcell/core/kinematics.hpp"
@@ -46,34 +47,17 @@ struct Listener {
   }
 };
 
-void usage(std::ostream& out) {
-  out << "usage: ft_calibrate --output FILE [--lcm-url URL] [--settle S] [--average S]\n"
-         "F/T identification through a running rt_controller; writes the payload file it loads.\n"
-         "  --settle   seconds (DSA_STATUS time) to let each pose settle (default 1)\n"
-         "  --average  seconds of FT_WRENCH averaged per pose (default 0.5)\n"
-         "  --lcm-url  default $LCM_DEFAULT_URL if set, else "
-      << kDefaultLcmUrl << "\n";
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
   std::string output, url = default_lcm_url();
   double settle = 1.0, average = 0.5;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (i + 1 < argc && a == "--output") output = argv[++i];
-    else if (i + 1 < argc && a == "--lcm-url") url = argv[++i];
-    else if (i + 1 < argc && a == "--settle") settle = std::stod(argv[++i]);
-    else if (i + 1 < argc && a == "--average") average = std::stod(argv[++i]);
-    else if (a == "-h" || a == "--help") {
-      usage(std::cout);
-      return 0;
-    } else {
-      usage(std::cerr);
-      return 2;
-    }
-  }
+  Arguments args("ft_calibrate", "F/T identification through a running rt_controller; writes the payload file it loads.");
+  args.text("--output", &output, "the payload file to write (required)");
+  args.text("--lcm-url", &url, std::string("default $LCM_DEFAULT_URL if set, else ") + kDefaultLcmUrl);
+  args.number("--settle", &settle, 0.0, 60.0, "seconds (DSA_STATUS time) to let each pose settle (default 1)");
+  args.number("--average", &average, 0.001, 60.0, "seconds of FT_WRENCH averaged per pose (default 0.5)");
+  if (auto code = args.parse(argc, argv)) return *code;
   if (output.empty()) {
     std::cerr << "ft_calibrate: --output is required\n";
     return 2;
