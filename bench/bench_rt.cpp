@@ -36,6 +36,7 @@
 #include <vector>
 
 #include "bare_timer.hpp"
+#include "workcell/core/arguments.hpp"
 #include "controller.hpp"
 #include "workcell/kernels/gmr.hpp"
 #include "payload_identification.hpp"
@@ -604,25 +605,19 @@ void run_command_part(double seconds) {
 
 int main(int argc, char** argv) {
   double seconds = 60.0;
-  long compute_cycles = 200000;
+  int compute_cycles_arg = 200000;
   double command_seconds = 8.0;
   int part = 0;        // 0 = all
   std::string python;  // with --python: run bench/python_load.py beside the processes
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--seconds" && i + 1 < argc) seconds = std::stod(argv[++i]);
-    else if (a == "--python" && i + 1 < argc) python = argv[++i];
-    else if (a == "--compute-cycles" && i + 1 < argc) compute_cycles = std::stol(argv[++i]);
-    else if (a == "--command-seconds" && i + 1 < argc) command_seconds = std::stod(argv[++i]);
-    else if (a == "--part" && i + 1 < argc) part = std::stoi(argv[++i]);
-    else if (a == "--controller" && i + 1 < argc) g_controller = argv[++i];
-    else {
-      std::cerr << "usage: bench_rt [--seconds S (default 60)] [--compute-cycles N (default 200000)] [--command-seconds S (default 8)]\n"
-                   "                [--part 1|2|3 (default all)] [--controller RT_CONTROLLER] [--python PYTHON]\n"
-                   "  --python  the interpreter that runs bench/python_load.py beside the processes (the Python side's load)\n";
-      return 2;
-    }
-  }
+  Arguments args("bench_rt", "the rt_controller benchmark (bench/README.md)");
+  args.number("--seconds", &seconds, 1.0, 3600.0, "part 2: seconds over LCM in real time (default 60)");
+  args.integer("--compute-cycles", &compute_cycles_arg, 1000, 100000000, "part 1: timed cycles (default 200000)");
+  args.number("--command-seconds", &command_seconds, 1.0, 600.0, "part 3: seconds per row (default 8)");
+  args.integer("--part", &part, 0, 3, "only this part (1, 2 or 3; default 0: all)");
+  args.text("--controller", &g_controller, "the rt_controller binary for parts 2 and 3 (default this build's)");
+  args.text("--python", &python, "the interpreter that runs bench/python_load.py beside the processes (the Python side's load)");
+  if (auto code = args.parse(argc, argv)) return *code;
+  const long compute_cycles = compute_cycles_arg;
   try {
     const core::RobotModel shipped = core::load_default_robot_model();
     const core::RobotModel eight = eight_capsule_model(shipped);
