@@ -48,7 +48,7 @@ class Part:
 def launch(ctx: Context, launch_file: str, results: Path, label: str, timeout: float, **variables) -> list[Row]:
     """Run launch/LAUNCH_FILE with workcell.launch on the demo's bus; the rows its scenario wrote to
     `results` (JSON list of rows), then one row for the launch's own exit."""
-    command = [sys.executable, "-m", "workcell.launch", str(paths.launch_file(launch_file)), "--lcm-url", ctx.lcm_url,
+    command = [sys.executable, "-m", "workcell.launch", str(paths.LAUNCH_FILES / launch_file), "--lcm-url", ctx.lcm_url,
                "--set", f"run_dir={ctx.run_dir}", "--timeout", str(timeout)]
     for key, value in variables.items():
         command += ["--set", f"{key}={value}"]
