@@ -93,7 +93,8 @@ bool set_fifo(int priority) {
 // Part 1: compute in-process.
 
 // The shipped model splits into 8 capsules: upper arm and forearm each in two halves covering the
-// same segments (the same envelope), the 8 control points of the issue.
+// same segments (the same envelope): 8 control points, the size the per-cycle compute goal is
+// stated for (bench/README.md).
 core::RobotModel eight_capsule_model(const core::RobotModel& m) {
   core::RobotModel r = m;
   r.collision.clear();
