@@ -83,7 +83,7 @@ def make_inputs(model, robot, tool):
     return qs, qds, qdds, seeds, targets
 
 
-class Cell:
+class CallTimer:
     """Timing of fn over its argument tuples: each repeat runs a chunk of consecutive arguments
     (the chunk sized so that a repeat lasts about REPEAT_SECONDS), the next repeat the next chunk."""
 
@@ -115,12 +115,12 @@ class Cell:
 
 def compare(a, b, repeats):
     """Median ns per call of a and b ((fn, args) or None), repeats alternating between them."""
-    cells = [Cell(*side) if side is not None else None for side in (a, b)]
+    timers = [CallTimer(*side) if side is not None else None for side in (a, b)]
     for _ in range(repeats):
-        for cell in cells:
-            if cell is not None:
-                cell.repeat()
-    return [cell.median_ns() if cell is not None else float("nan") for cell in cells]
+        for timer in timers:
+            if timer is not None:
+                timer.repeat()
+    return [timer.median_ns() if timer is not None else float("nan") for timer in timers]
 
 
 def cpu_model():
