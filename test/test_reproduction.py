@@ -140,6 +140,19 @@ def test_the_skill_inserts_at_least_as_often_as_the_push_alone_from_the_same_sta
     assert with_skill["successes"] >= alone["successes"] - 1, (with_skill["failures"], alone["failures"])
 
 
+def test_the_grinding_geometry_is_the_scenes():
+    from workcell.trials import TrialError, grinding
+    plate = grinding.plate()
+    # grinding_plate.yaml: the plate's top at 10 mm, the pad's face 35 mm along the TCP's z, its
+    # diagonal 5 mm in from the edges at the pad's rim (radius 30 mm) on the 200 mm side.
+    assert plate.top_z == pytest.approx(0.010, abs=1e-12)
+    assert plate.pad_face == pytest.approx(0.035, abs=1e-12)
+    np.testing.assert_allclose(plate.center, [0.50, 0.0], atol=1e-12)
+    np.testing.assert_allclose(plate.diagonal_half, [0.0975, 0.065], atol=1e-12)
+    with pytest.raises(TrialError, match="not a grinding task"):
+        grinding.plate("peg_hole")
+
+
 def test_grinding_follows_the_force_reference(models, tmp_path):
     out = tmp_path / "grinding"
     done = _run("workcell.cli.reproduce", "grinding", "--model", str(models[1]), "--json", "--out", str(out))

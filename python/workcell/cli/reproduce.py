@@ -153,7 +153,7 @@ def plot_grinding(model: SkillModel, run: grinding.GrindingRun, path: Path):
     the measured force along the diagonal."""
     from workcell.learning.plots import force_map
     plt = _pyplot()
-    lo, hi = grinding.PLATE_CENTER - grinding.DIAGONAL_HALF, grinding.PLATE_CENTER + grinding.DIAGONAL_HALF
+    lo, hi = grinding.plate().diagonal
     xs, ys, F = force_map(model, (lo[0], hi[0]), (lo[1], hi[1]))
     fig, (a, b) = plt.subplots(1, 2, figsize=(13, 4.8), gridspec_kw={"width_ratios": [1.1, 1.4]})
     image = a.pcolormesh(xs, ys, F, shading="auto", cmap="viridis")

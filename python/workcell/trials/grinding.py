@@ -12,19 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
-from workcell import lcmtypes, paths
+from workcell import lcmtypes, paths, scene
 from workcell.cell import CMD, STATUS, CellError, LockstepCell, MotionError, pose_msg
 
 from . import TrialError, cell_overrides
 from .payload import Payload, controller_config
 
 SCENE = "grinding_plate"
-# grinding_plate.yaml: the plate's top, the pad's face along the TCP's z, the plate and its diagonal
-# (through both press regions) where the pad stays 5 mm in from the edges, as the demonstrator's.
-PLATE_TOP_Z = 0.010
-PAD_FACE = 0.035
-PLATE_CENTER = np.array([0.50, 0.0])
-DIAGONAL_HALF = np.array([0.0975, 0.065])   # from the centre to one end of the reachable diagonal
+# The pad stays this far in from the plate's edges (m), as the demonstrator's does.
+EDGE_MARGIN = 0.005
 # The measured force is averaged over this (s): the emulator's rigid pad-plate contact is
 # impulsive — the pad touches in single-step impacts of hundreds of newtons some 50-100 ms apart
 # (docs/rt_controller.md: single F/T samples spike by tens of newtons), and the loop regulates
@@ -34,6 +30,39 @@ GRINDING_SPEED = 0.02        # m/s along the diagonal
 # The hybrid admittance for grinding (m/(N s)): at the shipped 0.002 the rigid pad bounces on the
 # plate (contact, impact, lift-off, ~10 Hz), at 0.0005 it stays down.
 GRINDING_FORCE_GAIN = 0.0005
+
+
+@dataclasses.dataclass(frozen=True)
+class Plate:
+    """The grinding task's geometry in base_link, from the scene: the plate's top face, the pad's
+    face along the TCP's z, and the plate's diagonal (through both press regions)."""
+    top_z: float
+    pad_face: float
+    center: np.ndarray          # (2,) x y of the plate's centre
+    diagonal_half: np.ndarray   # (2,) from the centre to one end of the diagonal the pad can follow
+
+    @property
+    def diagonal(self) -> tuple:
+        """The diagonal's two ends (x y), EDGE_MARGIN in from the edges at the pad's rim."""
+        return self.center - self.diagonal_half, self.center + self.diagonal_half
+
+
+def plate(scene_name: str = SCENE) -> Plate:
+    """The plate (body "plate", a box) and the pad (the payload's cylinder) of a grinding scene,
+    read by workcell.scene through sim_bridge's own loader."""
+    s = scene.load(scene_name)
+    payload = s.raw.get("payload") or {}
+    pad = payload.get("shape") or {}
+    body = next((b for b in s.bodies if b.name == "plate"), None)
+    if body is None or body.shape.kind != "box" or pad.get("kind") != "cylinder":
+        raise TrialError(f"{paths.scene(scene_name)}: not a grinding task (no box 'plate', or the payload is no pad)")
+    pose = s.in_base(body.pose)
+    half = body.shape.half_extents
+    top_z = float(pose[2, 3] + half[2])
+    pad_face = float(payload["shape_pose"][2, 3] + pad["half_length"])
+    # Along the plate's own diagonal, as far as the tighter side lets the pad's rim go.
+    scale = float(np.min((half[:2] - pad["radius"] - EDGE_MARGIN) / half[:2]))
+    return Plate(top_z, pad_face, pose[:2, 3].copy(), half[:2] * scale)
 
 
 @dataclasses.dataclass
@@ -72,8 +101,9 @@ def grinding_run(model, payload: Payload, workdir: Path, *, speed: float = GRIND
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     config = controller_config(payload.path, workdir / "controller.yaml", {"force_gain": GRINDING_FORCE_GAIN})
-    start_xy, end_xy = PLATE_CENTER - DIAGONAL_HALF, PLATE_CENTER + DIAGONAL_HALF
-    hover = PLATE_TOP_Z + PAD_FACE + 0.003
+    task = plate(SCENE)
+    start_xy, end_xy = task.diagonal
+    hover = task.top_z + task.pad_face + 0.003
     overrides = cell_overrides(paths.scene(SCENE), config, seed, max_speed)
     try:
         with LockstepCell(overrides=overrides, workdir=workdir) as cell:
