@@ -22,6 +22,7 @@
 #include "human.hpp"
 #include "scene.hpp"
 
+#include "workcell/core/arguments.hpp"
 #include "workcell/core/kinematics.hpp"
 #include "workcell/core/model.hpp"
 
@@ -221,16 +222,11 @@ Agreement compare(const DepthImage& a, const DepthImage& b, double limit) {
 int main(int argc, char** argv) {
   int frames = 200, ray_frames = 5;
   std::string scenes = WORKCELL_SCENE_DIR;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--frames" && i + 1 < argc) frames = std::max(1, std::atoi(argv[++i]));
-    else if (a == "--ray-frames" && i + 1 < argc) ray_frames = std::max(1, std::atoi(argv[++i]));
-    else if (a == "--scenes" && i + 1 < argc) scenes = argv[++i];
-    else {
-      std::fprintf(stderr, "usage: bench_camera [--frames N] [--ray-frames N] [--scenes DIR]\n");
-      return 2;
-    }
-  }
+  workcell::Arguments args("bench_camera", "the emulated Kinect's rasteriser against Bullet ray casts (bench/README.md)");
+  args.integer("--frames", &frames, 1, 1000000, "rasterised frames timed (default 200)");
+  args.integer("--ray-frames", &ray_frames, 1, 10000, "ray-cast frames timed (default 5)");
+  args.text("--scenes", &scenes, "the scene directory (default the shipped scenes)");
+  if (auto code = args.parse(argc, argv)) return *code;
 
   const Scene obstacles = load_scene(scenes + "/kinect_obstacles.yaml");
   if (obstacles.cameras.empty()) {

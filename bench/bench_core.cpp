@@ -31,6 +31,7 @@
 #include <unistd.h>
 #include <vector>
 
+#include "workcell/core/arguments.hpp"
 #include "workcell/core/dynamics.hpp"
 #include "workcell/core/inverse_kinematics.hpp"
 #include "workcell/core/kinematics.hpp"
@@ -264,16 +265,10 @@ std::string fmt(double v, const char* f) {
 int main(int argc, char** argv) {
   int batches = 401;
   std::string json_path = exe_dir() + "/bench_core_results.json";
-  for (int i = 1; i < argc; ++i) {
-    if (!std::strcmp(argv[i], "--batches") && i + 1 < argc) {
-      batches = std::max(3, std::atoi(argv[++i]));
-    } else if (!std::strcmp(argv[i], "--json") && i + 1 < argc) {
-      json_path = argv[++i];
-    } else {
-      std::fprintf(stderr, "usage: %s [--batches N] [--json PATH]\n", argv[0]);
-      return std::strcmp(argv[i], "--help") && std::strcmp(argv[i], "-h") ? 2 : 0;
-    }
-  }
+  workcell::Arguments args("bench_core", "the robot model core against Pinocchio, per call (bench/README.md)");
+  args.integer("--batches", &batches, 3, 1000000, "timed batches per operation, median taken (default 401)");
+  args.text("--json", &json_path, "where the results go (default bench_core_results.json beside the binary)");
+  if (auto code = args.parse(argc, argv)) return *code;
 
   const wc::RobotModel model = wc::load_default_robot_model();
   const std::string tool = model.frames[model.tool_frame].name;

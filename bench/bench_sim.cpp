@@ -24,6 +24,7 @@
 #include "bare_timer.hpp"
 #include "camera.hpp"
 #include "emulator.hpp"
+#include "workcell/core/arguments.hpp"
 #include "workcell/core/dynamics.hpp"
 #include "workcell/core/inverse_kinematics.hpp"
 #include "workcell/core/kinematics.hpp"
@@ -129,15 +130,10 @@ double median(std::vector<double> v) {
 
 int main(int argc, char** argv) {
   double realtime_seconds = 60.0, lockstep_seconds = 3.0;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    if (a == "--realtime-seconds" && i + 1 < argc) realtime_seconds = std::stod(argv[++i]);
-    else if (a == "--lockstep-seconds" && i + 1 < argc) lockstep_seconds = std::stod(argv[++i]);
-    else {
-      std::cerr << "usage: bench_sim [--realtime-seconds S] [--lockstep-seconds S]\n";
-      return 2;
-    }
-  }
+  Arguments args("bench_sim", "the emulator's real-time factor and its real-time mode (bench/README.md)");
+  args.number("--realtime-seconds", &realtime_seconds, 0.1, 3600.0, "the real-time run beside the bare loop (default 60)");
+  args.number("--lockstep-seconds", &lockstep_seconds, 0.1, 600.0, "simulated seconds per lockstep run (default 3)");
+  if (auto code = args.parse(argc, argv)) return *code;
   std::printf("sim_bridge benchmark (%u cores), lockstep %.1f s simulated per run, median of 3 runs\n\n",
               std::thread::hardware_concurrency(), lockstep_seconds);
 
