@@ -115,7 +115,7 @@ class InsertionStart:
 
 
 @dataclasses.dataclass
-class InsertionResult:
+class InsertionRun:
     index: int
     start: InsertionStart
     success: bool
@@ -147,7 +147,7 @@ def joints_for(T: np.ndarray, seed_joints) -> np.ndarray:
 
 def insertion_trial(index: int, model_message, start: InsertionStart, payload: Payload, workdir: Path, *,
                     push_force: float = 5.0, time_limit: float = 12.0, seed: int = 1, overrides: dict | None = None,
-                    keep: bool = False) -> InsertionResult:
+                    keep: bool = False) -> InsertionRun:
     """One reproduction of the insertion (module docstring); never raises for what the trial did.
     model_message: the skill_model_t to publish, or None for the push alone."""
     began = time.monotonic()
@@ -156,7 +156,7 @@ def insertion_trial(index: int, model_message, start: InsertionStart, payload: P
     trace = []
 
     def result(success, reason, t=0.0, state=(math.nan, math.nan, math.nan)):
-        return InsertionResult(index, start, success, reason, t, time.monotonic() - began, 1e3 * state[0],
+        return InsertionRun(index, start, success, reason, t, time.monotonic() - began, 1e3 * state[0],
                                1e3 * state[1], math.degrees(state[2]), np.array(trace) if trace else None)
     try:
         task = peg_task()
