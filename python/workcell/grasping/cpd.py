@@ -1,41 +1,14 @@
-"""workcell.grasping.cpd: coherent point drift registration, thesis 6.3 eqs. (6.3)-(6.13).
+"""workcell.grasping.cpd: coherent point drift registration, thesis (6.3)-(6.13).
 
-Coherent point drift (Myronenko & Song, thesis ref. [75]) treats the source points as the
-centroids of a Gaussian mixture (6.4) with a uniform outlier term of weight w (6.5) and moves them
-onto the target by EM: the E-step forms the posterior (6.8), the M-step maximises the regularised
-likelihood (6.10)-(6.12), whose maximiser is the displacement field of Gaussian radial basis
-functions v(z) = sum_n w_n g(z - x_n) (6.11), so that T(X) = X + G W (6.13).
-
-Notation. The thesis calls the source X (N points) and the target Y (M points); the paper and
-pycpd the other way round (pycpd's `X` is the fixed target, `Y` the moving source, `alpha` is
-the thesis's lambda). Here the API speaks of `source` and `target` only.
+One place for the map T between two clouds that grasp transfer goes through: NonRigidCpd (the
+E-step in C++, workcell._kernels), RigidCpd and AffineCpd as its pre-alignment, the low-rank kernel.
+The API says `source` and `target` (pycpd has them the other way round); normalisation,
+pre-alignment, the fast mode and convergence: docs/grasping.md, section 3.
 
     reg = NonRigidCpd(beta=2.0, lam=50.0, w=0.0).fit(source, target)
     reg.transformed_source        # T(source), (6.13)
     reg.transform(points)         # T(z) for any points z: z + G(z, source) W
-    reg.jacobian(points)          # dT/dz, (k, 3, 3): what pose transfer (6.14)-(6.16) needs
-
-Choices, all switchable:
-
-* normalize (default on): each cloud is centred and scaled to unit RMS radius before the EM and
-  the result is mapped back into the target's units, as Myronenko's reference implementation does;
-  beta = 2 and lambda = 50 are meant in these units, so the same values serve a 4 cm cup and a
-  20 cm wrench.
-* prealign: a rigid (rotation, uniform scale, translation) or affine CPD first, optionally from
-  several rotations about the z axis (`yaw_starts`, for objects lying on a table at any heading);
-  the best start by the CPD objective wins. T then is the non-rigid field after the pre-alignment.
-* low_rank: G replaced by its leading eigenpairs Q Lambda Q^T (the paper's section 7.2: the
-  eigendecomposition of G with the lowest eigenvalues dropped), the M-step then solves a K x K
-  system instead of an N x N one. The eigenpairs come from a Nystroem approximation on
-  farthest-point landmarks, which for this smooth kernel reproduces G to the dropped eigenvalues.
-* cutoff: the E-step skips pairs whose exponent is below -cutoff (workcell._kernels.cpd_e_step);
-  the default is exact.
-
-Convergence is pycpd's: the EM stops when sigma^2 changes by no more than `tolerance` (in the
-normalised units when normalize is on) or after `max_iterations`. Run with normalize=False,
-prealign=None and low_rank=None, it computes what pycpd's DeformableRegistration computes, step
-for step (python/tests/test_grasping.py compares them).
-"""
+    reg.jacobian(points)          # dT/dz, (k, 3, 3): what pose transfer (6.14)-(6.16) needs"""
 from dataclasses import dataclass
 
 import numpy as np

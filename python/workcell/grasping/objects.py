@@ -1,34 +1,12 @@
 """workcell.grasping.objects: procedural objects of the six categories of thesis Fig. 6.5.
 
-Cups, pliers (open and closed), wrenches, cable adapters (twisted), toy manipulators and toy
-humanoids (joints at random angles): one source object per category, the nominal member of its
-family, and a test set of configurations per category that differ in size, shape and
-configuration, like Fig. 6.6. Every object is built from convex parts (boxes, cylinders,
-capsules, annular sectors, tapered bars), each part the convex hull of its vertices: a closed
-triangle mesh with faces wound counter-clockwise seen from outside. The object is the union of its
-parts, which may overlap.
+One place for the objects grasp transfer is tried on: a source object and a test set per category
+(cups, pliers, wrenches, cable adapters, toy manipulators, toy humanoids), each a union of convex
+parts with its ground-truth grasps, in metres, resting on z = 0; the OBJ meshes sim_bridge loads
+(`write_obj`) and the clouds a camera sees of them (`visible_cloud`). Details: docs/grasping.md,
+section 1.
 
-Frames and units: metres; the object frame has z up, the object rests on the table plane z = 0,
-and the origin is under the middle of its footprint. Each object also carries its ground-truth
-grasps (`Grasp`, centre and orientation in the object frame) for the demonstrations of the
-templates and for checking transferred grasps.
-
-Files. `write_obj` writes the subset of Wavefront OBJ that sim_bridge's loader reads
-(docs/scenes.md, "OBJ meshes"): `v x y z` and `f i j k`, 1-based, comments, and an `o part<k>`
-line before each part (the loader skips `o`; a loader of compound shapes can split there, because
-sim_bridge collides a movable mesh as its convex hull, which is exact for the parts and not for a
-pair of pliers).
-
-    python -m workcell.grasping.objects --out DIR [--seed 8] [--count 20]
-
-writes DIR/source/<category>.obj, DIR/test/<category>_<k>.obj and DIR/objects.yaml (the
-parameters of every object and its grasps), the same files for the same seed.
-
-`visible_cloud` samples what a camera above the table sees of an object: dense samples of the
-union's surface, a z-buffer from the camera, a 5 mm voxel grid (the thesis's down-sampling),
-optional noise: the clouds the tests and the template library use in place of the perception
-process.
-"""
+    python -m workcell.grasping.objects --out DIR [--seed 8] [--count 20]"""
 import argparse
 import math
 import sys

@@ -1,29 +1,14 @@
 """workcell.grasping.orientation: the orientation search of a transferred grasp, thesis (6.21).
 
-A parallel-jaw grasp is fixed by its centre and its grasp axis; turning the gripper about that
-axis keeps the grasp (Fig. 6.2), and so, nearly, do small tilts of the axis. Among sampled
-orientations R_i the search takes
+One place for turning a grasp into one the robot can execute: among orientations about (and
+slightly tilted from) the grasp axis it takes the one nearest the template's,
 
     min_i  dxi(R_0, R_i) + C [f_IK(t, R_i) + f_col(t, R_i, Y)]               (6.21)
 
-with dxi = 1 - |xi(R_0) . xi(R_i)| in [0, 1] the deviation of the unit quaternions (the absolute
-value because q and -q are one rotation), f_IK = 1 when the arm has no inverse kinematics solution
-for the tool pose (workcell._core.Robot.ik_all / ik_nearest), f_col = 1 when the open gripper,
-on its way in along the approach, overlaps the object cloud Y (or dips below the table) or when
-the arm itself reaches into the table at the grasp or the approach's start (the core's capsules
-against the table plane: a cup's handle approached level put the wrist 24-42 mm into it, and the
-approach stalled there), and C a large constant. With a table, each candidate's centre first
-moves back along its approach as far as the pad tips need to clear the table (at most 12 mm,
-`clear_of_table`): the one change to the grasp beyond its orientation, which flat objects grasped
-from above need. A score >= C means that no sampled orientation is feasible; the caller then
-tries the next grasp (6.21's text).
-
-The gripper is the SMC LEHF20K2 as sim_bridge models it (sim_bridge/src/physics.cpp): finger pads
-8 x 10 x 24 mm (x, y, z of the tool frame) at the fingertips, opened to the 48 mm stroke, the body
-40 x 60 mm across beginning 26 mm behind the tips. A parallel gripper is symmetric under a half
-turn about its approach axis, so R_0 and R_0 Rz(pi) count as the same grasp: the deviation is
-measured to the nearer of the two.
-"""
+with f_IK from the core's IK and f_col the open gripper (sim_bridge's LEHF20K2) against the cloud
+and the table, and the arm against the table. A score >= C: no feasible orientation, the caller
+tries the next grasp. The candidates, the gripper's geometry and the table clearance:
+docs/grasping.md, section 7."""
 from dataclasses import dataclass
 
 import numpy as np

@@ -1,27 +1,10 @@
 """workcell.grasping.quality: the grasp isotropy index of a parallel-jaw grasp, thesis (6.20).
 
-    Q = sigma_min(G) / sigma_max(G)                                  (6.20)
-
-G is the grasp map of the two contacts relative to the object (Murray, Li & Sastry, thesis ref.
-[73]): with soft-finger contacts each contact transmits a force in its friction cone and a moment
-about its normal, so contact i contributes the 6 x 4 block
-
-    G_i = [[R_i, 0], [[p_i]x R_i, n_i]],   R_i = [t1, t2, n_i],   p_i = c_i - o,
-
-with n_i the inward normal (the finger's push), t1, t2 tangents and o the object's centre (g_o:
-the centroid of its cloud). Forces are in newtons and moments in newton-metres, so for two opposed
-contacts a apart around the centre Q = a / 1 m (a < 1 m): Table 6.1's 0.0098 is a grasp about
-2 cm wide. (Point contacts without the moment give rank 5, Q = 0, for every two-finger grasp,
-which is why the thesis's values are not zero.)
-
-The contacts come from a line search along the grasp axis (6.20's text): the cloud points the
-closing pads sweep (within the pad's half width across the axis and its half length along the
-approach) are ordered along the axis; starting from the one nearest the grasp centre, the run of
-points continues in each direction while neighbours are closer than `max_gap`; its two ends are
-the contacts. A grasp is bad, quality -1 (Table 6.1), when no point lies in the sweep, when the
-nearest one is farther from the centre than `max_offset` (the centre fell in a region without
-points), or when the contacts are wider apart than the gripper opens (48 mm).
-"""
+One place for rating a grasp on a cloud: Q = sigma_min(G) / sigma_max(G) of the grasp map of two
+soft-finger contacts about the cloud's centroid, the contacts found by the line search along the
+grasp axis; Q = -1 (Table 6.1) for a grasp with no contact, a centre in a region without points or
+contacts wider than the 48 mm stroke. The grasp map, the units (Q = a / 1 m for contacts a apart)
+and the search's limits: docs/grasping.md, section 6."""
 from dataclasses import dataclass
 
 import numpy as np

@@ -1,27 +1,10 @@
 """workcell.grasping.transfer: grasp pose transfer through the CPD map, thesis (6.14)-(6.16).
 
-A demonstrated grasp g_i = (t_i, R_i) on the source becomes g'_i = (t'_i, R'_i) on the target:
-
-    t'_i = T(t_i)                                   (6.14)
-    U_i S_i V_i^T = svd(grad T(t_i) R_i)            (6.15)
-    R'_i = U_i diag(1, 1, det(U_i V_i^T)) V_i^T     (6.16)
-
-The Jacobian carries the grasp's axes into the target's space, where they are no longer
-orthonormal; the SVD gives the nearest orthogonal matrix U V^T (in the Frobenius norm). (6.15)
-writes U S V^T for the new orientation and (6.16) U V^T; U V^T is meant, and because a Jacobian
-may reflect (det < 0, a mirrored warp) or collapse a direction (rank < 3), the last singular
-direction is flipped when det(U V^T) = -1, so the result is always a proper rotation
-(det +1), the nearest one to grad T R. For a collapsed Jacobian the nearest rotation is not
-unique; the SVD's choice is returned and `TransferredGrasp.degenerate` says so.
-
-`evaluate_object` transfers a category's template grasps onto a test object (the true category's
-template: classification is workcell.grasping.classify's) and compares them with the object's own
-grasps of the same name, and `summarise` gives per category (`tools/workcell grasp transfer`): the centre's error, the angle between the grasp axes (the gripper is symmetric, so
-y and -y count as one) and between the approaches, how many have a positive isotropy index (6.20),
-and whether the best of them is within 5 mm of its truth; with --robot also whether the
-orientation search (6.21) finds an IK-feasible, collision-free orientation for the best grasp or,
-failing that, for the next best (orientation.choose_grasp).
-"""
+One place for carrying a demonstrated grasp (t, R) onto a new object: t' = T(t) (6.14) and R' the
+nearest proper rotation to grad T(t) R by the SVD (6.15)-(6.16), the last singular direction
+flipped when a warp mirrors, `TransferredGrasp.degenerate` when it collapses a direction.
+`evaluate_object` and `summarise` compare transferred grasps with an object's own
+(`tools/workcell grasp transfer`). Details and measured errors: docs/grasping.md, sections 4 and 8."""
 from dataclasses import dataclass
 
 import numpy as np

@@ -1,30 +1,13 @@
-"""Decomposition of demonstrations into actions (thesis 5.3 "Data Decomposition", (5.7)-(5.13), Algorithm 1).
+"""Decomposition of demonstrations into actions (thesis 5.3, (5.7)-(5.13), Algorithm 1).
 
-A task is a known sequence of k actions (insertion: approach, rotate, insert, complete), and a
-demonstration is decomposed by its k - 1 split points: the samples where the demonstrator moves on
-to the next action.
-
-Classifier. A window of `window` samples of all d channels is the segment T of (5.7); it is
-resampled to `feature_points` samples per channel (the fixed segment dimension Algorithm 1 gets
-by aligning segments) and each channel standardised by the training data's mean and spread, then
-vectorised, Phi = vec(T) (5.8)-(5.9). A soft-margin support vector machine (5.11)-(5.13)
-(scikit-learn's SVC; penalty C, an RBF kernel by default, one-vs-one for k classes) learns which
-action the window's centre sample belongs to, from labelled demonstrations.
-
-Search (Algorithm 1). The window slides along a new demonstration and every position is
-classified. For action q of the sequence the score map is 1 where the window was classified as
-action q and 0 elsewhere. Iteration q places split q after split q - 1 where the evidence for
-"action q before, action q + 1 after" is largest: the maximum over p of
-    E_q(p) = sum_{t = P_{q-1}}^{p-1} (score_q(t) - score_{q+1}(t)),
-and where several p reach the maximum (windows classified as neither action, at a transition), the
-centre of that run — the centre of the local score map. An isolated misclassified window costs one
-unit of evidence instead of moving the split. Demonstrations are synchronised first (learning.dtw),
-so that speed differences are gone before windows are compared.
+One place for finding the k - 1 split points of a demonstration of a known sequence of k actions
+(insertion: approach, rotate, insert, complete): an SVM classifies sliding windows of the
+(synchronised) demonstration, and Algorithm 1 places each split where the evidence for "action q
+before, q + 1 after" is largest. Features, classifier and search: docs/learning.md, section 2.
 
     dec = ActionDecomposer(["approach", "rotate", "insert", "complete"], window=31).fit(demos, labels)
     splits = dec.predict(demo)          # k - 1 sample indices
-    segments = dec.decompose(demo)      # k arrays
-"""
+    segments = dec.decompose(demo)      # k arrays"""
 from __future__ import annotations
 
 from typing import Sequence

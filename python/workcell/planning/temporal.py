@@ -1,30 +1,11 @@
 """Temporal optimisation by CFS: thesis (7.7)-(7.9).
 
-The path (the knots x_0..x_N planned by the trajectory layer) stays; the time steps tau_1..tau_N
-become the variables. Step k (x_{k-1} -> x_k) takes tau_k at the velocity v_k = (x_k - x_{k-1}) /
-tau_k, and the acceleration at knot k is the change of velocity over the time around it (7.7):
-
-    a_k = (v_{k+1} - v_k) / ((tau_k + tau_{k+1}) / 2),   k = 0..N,
-
-with v_0 = v_start, v_{N+1} = v_end (0: the robot stops at the waypoints) and tau_0 = tau_{N+1} = 0,
-so at the ends the velocity changes over half a step. (7.7) divides by tau_t alone; that is the
-same at equal steps inside the path, and half this value at the ends. The trajectory layer uses
-this same acceleration at tau = dt (problem.TrajectoryProblem), so its output is a feasible start.
-
-(7.8): min w3 ||tau||_1 + w4 ||a||^2_R subject to tau > 0 and -a_max <= a <= a_max. As in (7.9)
-the acceleration bound is multiplied out, here in the step rates s_k = 1 / tau_k, where the
-velocities v_k = (x_k - x_{k-1}) s_k are linear:
-
-    |v_{k+1}(s) - v_k(s)| <= a_max c_k(s),   c_k(s) = (1/s_k + 1/s_{k+1}) / 2   (convex in s > 0).
-
-The infeasible set {|v_{k+1} - v_k| > a_max c_k} is convex, Case 2 of Fig. 7.5: replacing c_k by
-its tangent at the current iterate (a global under-estimate) gives the convex feasible set (7.5),
-linear rows in s, and every iterate meets the bounds exactly. The velocity bound
-|x_k - x_{k-1}| s_k <= v_max and the shortest step are upper bounds on s_k. Each QP minimises the
-second-order model of the cost (w3 sum 1/s_k is convex; a(s) is linearised in the w4 term); the
-step to the QP's solution is shortened (it stays in the convex feasible set) until the exact cost
-decreases, so the cost falls monotonically. OSQP is set up once per shape and updated.
-"""
+One place for timing a planned path: the knots stay and the step durations tau_k become the
+variables of (7.8), min w3 ||tau||_1 + w4 ||a||^2_R under the acceleration bound, solved in the
+step rates s_k = 1 / tau_k, where the bound's infeasible set is convex (Case 2 of Fig. 7.5) and
+its tangent gives the convex feasible set as linear rows, so every iterate meets the bounds
+exactly and the cost falls monotonically. The acceleration (7.7) at the ends, the QP and its
+start: docs/planning.md, "Temporal optimisation by CFS"."""
 from __future__ import annotations
 
 import math
