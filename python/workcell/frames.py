@@ -1,24 +1,15 @@
 """workcell.frames: the cell's static frames on FRAMES — the rules a receiver follows, and the
-small node that publishes them on hardware from a calibration file (docs/channels.md, FRAMES).
+small node that publishes them on hardware from a calibration file.
 
-A FRAMES list (`frame_list_t`) is checked whole before any of it is used, by the same rules as
-the C++ receivers (`lcmtypes/include/workcell/frame_tree.hpp`): names not empty, one parent per
-frame, no loop, positions finite, quaternions finite and unit within 1e-6.
+One place for reading a `frame_list_t`: checked whole before any of it is used, by the same rules
+as the C++ receivers (`lcmtypes/include/workcell/frame_tree.hpp`). The message: docs/channels.md,
+FRAMES; the calibration file (read through workcell.config): docs/perception.md.
 
     tree = FrameTree.from_message(msg)                 # FrameError names the offending entry
     pose = tree.lookup("base_link", "kinect_depth_optical")   # 4x4: the frame in the reference
 
     python -m workcell.frames --calibration cell_frames.yaml          # publish at start and 1 Hz
-    python -m workcell.frames --from-scene kinect_obstacles -o cell_frames.yaml   # a file from a scene
-
-Calibration file (read through workcell.config, so a misspelt key is refused):
-
-    frames:
-      - {parent: world, child: base_link, pose: {position: [0, 0, 0]}}
-      - camera: KINECT          # both kinect_rgb_optical and kinect_depth_optical (registered)
-        parent: world
-        pose: {position: [x, y, z], quaternion: [w, x, y, z]}   # or rpy, rpy_deg, look_at (+ up)
-"""
+    python -m workcell.frames --from-scene kinect_obstacles -o cell_frames.yaml   # a file from a scene"""
 from __future__ import annotations
 
 import argparse

@@ -1,25 +1,16 @@
 """workcell.logfile: read lcm-logger files offline, without the network.
 
+One place for turning a log into arrays: it reads LCM's event-log framing itself, because
+`lcm.EventLog` stops silently on a cut last event, so a log cut short by a killed logger would
+look complete; here a cut tail is reported (`LogChannel.truncated`, `LogTruncatedWarning`).
+Details: docs/python_nodes.md, "Reading logs".
+
     ch = read_channel("logs/run.lcm", "CONTROLLER_STATUS")   # type found from the fingerprint
     ch.times                     # s since the first event of the log (numpy)
     ch.field("joint_position")   # (N, 6) array; dotted paths and indices: "tcp_pose.position[2]"
     ch.to_csv("out.csv", ["joint_position", "tcp_pose.position"])
 
-    summarize(path) / channels(path)     per-channel counts, types, times
-    replay_to_python(path, {"DSA_STATUS": on_status}, speed=None, with_log_time=False)
-                                         call handlers in log order (None = as fast as possible;
-                                         with_log_time: also pass the logger's timestamp)
-
-The file format is LCM's event log: events one after another, each a big-endian header (sync
-word 0xEDA1DA01, int64 event number, int64 timestamp in µs, int32 channel length, int32 data
-length) followed by the channel name and the data. `lcm.EventLog` stops silently on a truncated
-last event (no exception, and `tell()` then reports the file size), so a log cut short by a
-killed logger or a full disk would look complete. This module therefore reads the framing
-itself: it yields every complete event, and reports a cut tail (`LogChannel.truncated`, and a
-`LogTruncatedWarning` naming the file and the byte offset) and bytes skipped between events.
-
-`python -m workcell.logfile LOG` prints the summary; with `--channel C --csv OUT` it writes CSV.
-"""
+`python -m workcell.logfile LOG` prints the summary; with `--channel C --csv OUT` it writes CSV."""
 import argparse
 import collections
 import contextlib

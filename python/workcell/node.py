@@ -1,20 +1,10 @@
 """workcell.node: the base of every Python process of the cell, the thin layer between its code and LCM.
 
-A `Node` wires transport-free code to LCM. It gives
-
-* typed subscriptions: packets are decoded strictly (`workcell.lcmtypes.decode`); a truncated or
-  foreign packet, or a handler that raises, is counted per channel and reported (logged with a
-  rate limit, and in the heartbeat's `message`) and never stops the node;
-* typed publishing (only workcell message types);
-* one handle loop, `spin()` / `spin_once()`, with periodic callbacks `every(period_s, fn)` on the
-  node clock;
-* heartbeats on NODE_STATUS (`node_status_t`) about once a second and once more when it stops;
-* a clean stop on SIGINT/SIGTERM: the loop returns, the `on_shutdown` hooks run, the last
-  heartbeat (STATE_STOPPING) goes out;
-* a clock, `node.clock`, that follows SIM_CLOCK when the emulator publishes it (so lockstep runs
-  are deterministic end to end) and the wall clock otherwise.
-
-The transport is swappable, so unit tests need no network: pass `lcm_instance=lcm.LCM("memq://")`.
+One place for what every node does the same way: strictly typed subscriptions whose bad packets
+and failing handlers are counted and reported but never stop the node, typed publishing, one
+handle loop with timers on the node clock (SIM_CLOCK in lockstep, else the wall clock),
+heartbeats on NODE_STATUS and a clean stop on SIGINT/SIGTERM. The transport is swappable, so unit
+tests need no network (`lcm_instance=lcm.LCM("memq://")`). Details: docs/python_nodes.md.
 
     parser = argparse.ArgumentParser()
     add_node_arguments(parser, default_name="watcher")
@@ -25,8 +15,7 @@ The transport is swappable, so unit tests need no network: pass `lcm_instance=lc
         node.spin()                   # until SIGINT/SIGTERM or node.request_stop()
 
 `python -m workcell.node` runs a node that only sends heartbeats: a check of the bus and of a
-launch file. See docs/python_nodes.md.
-"""
+launch file."""
 import argparse
 import dataclasses
 import logging

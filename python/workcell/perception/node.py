@@ -1,23 +1,13 @@
 """workcell.perception.node: the obstacle detection process (thesis 7.4).
 
-Subscribes the Kinect's registered colour and depth images (KINECT_RGB `image_t`, KINECT_DEPTH
-`depth_image_t`), pairs them by exposure time, runs `ObstacleDetector` and publishes the complete
-set of obstacles it sees on OBSTACLES (`obstacle_list_t`, frame base_link, utime = the images'
-utime, seq +1 per list), once per camera frame. Each primitive is inflated by --inflation.
-What was seen whole is kept while the arm hides part or all of it (`ObstacleMemory`, --hold).
+One place for wiring `ObstacleDetector` to the bus: KINECT_RGB and KINECT_DEPTH paired by exposure
+time in, the complete inflated set of obstacles it sees on OBSTACLES (`obstacle_list_t`,
+base_link, the images' utime) out, once per camera frame; what was seen whole is held while the
+arm hides it (`ObstacleMemory`, --hold). The camera pose comes from FRAMES; the node waits for it
+at start. An unusable frame is skipped with its reason, and the newest pair wins when frames
+arrive faster than they are processed. Details: docs/perception.md.
 
-    python -m workcell.perception.node --lcm-url URL
-
-The camera pose comes from the cell's FRAMES (published by sim_bridge, or on hardware by `python
--m workcell.frames --calibration FILE`): the node waits for it at start. Packets that do not
-decode are counted by the node base (workcell.node); a frame that decodes but cannot be used
-(encoding, size, intrinsics, no partner) is skipped with its reason, and the node goes on. When
-frames arrive faster than they are processed, the newest pair is processed and the older ones
-are counted as superseded.
-
-The latency is the wall time from the depth message's arrival in the node (decoded) to the
-publication of its obstacles; p50 and p99 are printed at the end (SIGINT, SIGTERM, --duration).
-"""
+    python -m workcell.perception.node --lcm-url URL"""
 import argparse
 import logging
 import math

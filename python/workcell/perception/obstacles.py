@@ -1,40 +1,11 @@
 """workcell.perception.obstacles: coloured obstacles from one RGB-D frame (thesis 7.4, Fig. 7.7).
 
-`ObstacleDetector(camera, config).detect(rgb, depth_mm)` finds the pink and the black obstacles
-of the Kinect scene and fits each with an upright primitive in base_link. It is transport-free
-(so it is tested on arrays alone): arrays in, `Detection`s out; `workcell.perception.node`
-wires it to LCM.
-
-The method, per colour class:
-
-1. Segmentation in HSV (OpenCV): hue and saturation do not change when a surface is lit more or
-   less (the rasteriser scales R, G and B alike, and so does a real camera's exposure), so pink
-   is a hue/saturation band at any brightness; black is a low value. An opening removes specks,
-   connected components larger than `min_pixels` are candidates, the largest first.
-2. Depth: the component's pixels with a reading are back-projected into base_link. A pixel whose
-   depth is more than `depth_jump` from the median of its 5x5 neighbours in the component is a
-   mixed or bled pixel (colour of the object, depth of what is behind it) and is dropped.
-3. Height: the top face is the highest dense layer of points (a mean shift on z from the 98th
-   percentile); the bottom is the support (the table top, `support_height`). Points between the
-   two, away from both by `side_margin`, are the sides.
-4. Shape: both models are fitted to the sides' xy and the one with the smaller residual wins
-   (`shape` of the class may force one):
-   * box: the two visible faces form an L; its orientation is searched over 90 degrees and each
-     face line is a least-squares fit of its points. The far ends of the L come from the
-     silhouette: on every image row of the sides, the ray through the outer edge of the first and
-     the last pixel is cut with the face it grazes (exact, no depth noise), and the rows are
-     averaged. Crease corner + the two ends give the footprint rectangle.
-   * cylinder: a circle fitted to the side points (geometric least squares) and, on every row,
-     tangent to the two silhouette rays; Gauss-Newton on both.
-   Silhouette rows whose outside neighbour is closer to the camera (an occluder such as the arm)
-   are not used; a box end hidden altogether, or a top hidden by something in front, makes the
-   detection `partial` (its size is then what is seen, a lower bound).
-5. Rejection: too few pixels, too few depth readings, too few side points, or a fit that does
-   not converge give no detection and a reason.
-
-The depth noise of a Kinect at 2 m is 5 to 10 mm along the ray; a pixel there is 7 mm wide. The
-figures on the shipped scene are in docs/perception.md.
-"""
+One place for turning a Kinect frame into obstacles: `ObstacleDetector(camera, config).detect(rgb,
+depth_mm)` finds the pink and the black obstacles and fits each with an upright box or cylinder in
+base_link — HSV segmentation, back-projection without mixed pixels, the top face's height, the
+shape fitted to the sides and the silhouette, a `partial` mark when part is hidden, a reason when
+nothing is found. Transport-free (arrays in, `Detection`s out); `workcell.perception.node` wires
+it to LCM. The method step by step and the figures on the shipped scene: docs/perception.md."""
 import math
 from dataclasses import dataclass, field
 
