@@ -9,7 +9,8 @@ FRAMES; the calibration file (read through workcell.config): docs/perception.md.
     pose = tree.lookup("base_link", "kinect_depth_optical")   # 4x4: the frame in the reference
 
     python -m workcell.frames --calibration cell_frames.yaml          # publish at start and 1 Hz
-    python -m workcell.frames --from-scene kinect_obstacles -o cell_frames.yaml   # a file from a scene"""
+    python -m workcell.frames --from-scene kinect_obstacles -o cell_frames.yaml   # a file from a scene
+"""
 from __future__ import annotations
 
 import argparse

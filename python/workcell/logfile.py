@@ -10,7 +10,8 @@ Details: docs/python_nodes.md, "Reading logs".
     ch.field("joint_position")   # (N, 6) array; dotted paths and indices: "tcp_pose.position[2]"
     ch.to_csv("out.csv", ["joint_position", "tcp_pose.position"])
 
-`python -m workcell.logfile LOG` prints the summary; with `--channel C --csv OUT` it writes CSV."""
+`python -m workcell.logfile LOG` prints the summary; with `--channel C --csv OUT` it writes CSV.
+"""
 import argparse
 import collections
 import contextlib

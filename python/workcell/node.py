@@ -15,7 +15,8 @@ tests need no network (`lcm_instance=lcm.LCM("memq://")`). Details: docs/python_
         node.spin()                   # until SIGINT/SIGTERM or node.request_stop()
 
 `python -m workcell.node` runs a node that only sends heartbeats: a check of the bus and of a
-launch file."""
+launch file.
+"""
 import argparse
 import dataclasses
 import logging

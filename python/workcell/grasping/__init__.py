@@ -6,4 +6,5 @@ objects of that category; the perception process, the executed grasp trials and
 quality, orientation) and the method: docs/grasping.md.
 
 Import from the modules (`from workcell.grasping.cpd import NonRigidCpd`); the package itself
-imports nothing, so that each module with a command line runs as `python -m` cleanly."""
+imports nothing, so that each module with a command line runs as `python -m` cleanly.
+"""

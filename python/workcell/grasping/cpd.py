@@ -8,7 +8,8 @@ pre-alignment, the fast mode and convergence: docs/grasping.md, section 3.
     reg = NonRigidCpd(beta=2.0, lam=50.0, w=0.0).fit(source, target)
     reg.transformed_source        # T(source), (6.13)
     reg.transform(points)         # T(z) for any points z: z + G(z, source) W
-    reg.jacobian(points)          # dT/dz, (k, 3, 3): what pose transfer (6.14)-(6.16) needs"""
+    reg.jacobian(points)          # dT/dz, (k, 3, 3): what pose transfer (6.14)-(6.16) needs
+"""
 from dataclasses import dataclass
 
 import numpy as np

@@ -6,7 +6,8 @@ parts with its ground-truth grasps, in metres, resting on z = 0; the OBJ meshes 
 (`write_obj`) and the clouds a camera sees of them (`visible_cloud`). Details: docs/grasping.md,
 section 1.
 
-    python -m workcell.grasping.objects --out DIR [--seed 8] [--count 20]"""
+    python -m workcell.grasping.objects --out DIR [--seed 8] [--count 20]
+"""
 import argparse
 import math
 import sys

@@ -8,7 +8,8 @@ slightly tilted from) the grasp axis it takes the one nearest the template's,
 with f_IK from the core's IK and f_col the open gripper (sim_bridge's LEHF20K2) against the cloud
 and the table, and the arm against the table. A score >= C: no feasible orientation, the caller
 tries the next grasp. The candidates, the gripper's geometry and the table clearance:
-docs/grasping.md, section 7."""
+docs/grasping.md, section 7.
+"""
 from dataclasses import dataclass
 
 import numpy as np

@@ -4,7 +4,8 @@ One place for rating a grasp on a cloud: Q = sigma_min(G) / sigma_max(G) of the 
 soft-finger contacts about the cloud's centroid, the contacts found by the line search along the
 grasp axis; Q = -1 (Table 6.1) for a grasp with no contact, a centre in a region without points or
 contacts wider than the 48 mm stroke. The grasp map, the units (Q = a / 1 m for contacts a apart)
-and the search's limits: docs/grasping.md, section 6."""
+and the search's limits: docs/grasping.md, section 6.
+"""
 from dataclasses import dataclass
 
 import numpy as np

@@ -4,7 +4,8 @@ One place for carrying a demonstrated grasp (t, R) onto a new object: t' = T(t) 
 nearest proper rotation to grad T(t) R by the SVD (6.15)-(6.16), the last singular direction
 flipped when a warp mirrors, `TransferredGrasp.degenerate` when it collapses a direction.
 `evaluate_object` and `summarise` compare transferred grasps with an object's own
-(`tools/workcell grasp transfer`). Details and measured errors: docs/grasping.md, sections 4 and 8."""
+(`tools/workcell grasp transfer`). Details and measured errors: docs/grasping.md, sections 4 and 8.
+"""
 from dataclasses import dataclass
 
 import numpy as np

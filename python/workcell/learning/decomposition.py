@@ -7,7 +7,8 @@ before, q + 1 after" is largest. Features, classifier and search: docs/learning.
 
     dec = ActionDecomposer(["approach", "rotate", "insert", "complete"], window=31).fit(demos, labels)
     splits = dec.predict(demo)          # k - 1 sample indices
-    segments = dec.decompose(demo)      # k arrays"""
+    segments = dec.decompose(demo)      # k arrays
+"""
 from __future__ import annotations
 
 from typing import Sequence

@@ -7,7 +7,8 @@ arm hides it (`ObstacleMemory`, --hold). The camera pose comes from FRAMES; the 
 at start. An unusable frame is skipped with its reason, and the newest pair wins when frames
 arrive faster than they are processed. Details: docs/perception.md.
 
-    python -m workcell.perception.node --lcm-url URL"""
+    python -m workcell.perception.node --lcm-url URL
+"""
 import argparse
 import logging
 import math

@@ -5,7 +5,8 @@ depth_mm)` finds the pink and the black obstacles and fits each with an upright 
 base_link — HSV segmentation, back-projection without mixed pixels, the top face's height, the
 shape fitted to the sides and the silhouette, a `partial` mark when part is hidden, a reason when
 nothing is found. Transport-free (arrays in, `Detection`s out); `workcell.perception.node` wires
-it to LCM. The method step by step and the figures on the shipped scene: docs/perception.md."""
+it to LCM. The method step by step and the figures on the shipped scene: docs/perception.md.
+"""
 import math
 from dataclasses import dataclass, field
 

@@ -5,7 +5,8 @@ variables of (7.8), min w3 ||tau||_1 + w4 ||a||^2_R under the acceleration bound
 step rates s_k = 1 / tau_k, where the bound's infeasible set is convex (Case 2 of Fig. 7.5) and
 its tangent gives the convex feasible set as linear rows, so every iterate meets the bounds
 exactly and the cost falls monotonically. The acceleration (7.7) at the ends, the QP and its
-start: docs/planning.md, "Temporal optimisation by CFS"."""
+start: docs/planning.md, "Temporal optimisation by CFS".
+"""
 from __future__ import annotations
 
 import math
