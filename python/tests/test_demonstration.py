@@ -131,6 +131,12 @@ def test_grinding_presses_in_the_two_regions_and_glides_elsewhere():
 def test_the_scripts_geometry_is_the_scene_files():
     demo = yaml.safe_load((SCENES / "demonstration.yaml").read_text())
     g = scripts.INSERTION
+    # Read through workcell.scene, the same numbers the scripts were written with.
+    assert (g.hole_axis, g.entrance_z, g.bottom_z, g.hole_radius, g.peg_radius, g.tip_offset) == (
+        (0.45, 0.0), 0.040, 0.005, 0.0129425, 0.0126925, 0.215)
+    assert (g.rest_position, g.mass, g.com_offset) == ((0.45, 0.0, 0.305), 0.8, 0.04)
+    with pytest.raises(scripts.ScriptError, match="not an insertion demonstration"):
+        scripts.InsertionSetup.from_scene("grinding_plate")
     peg = demo["hdd"]["tool_shape"]["cylinder"]
     assert peg["radius"] == g.peg_radius
     assert demo["hdd"]["tool_pose"]["position"][2] + peg["half_length"] == pytest.approx(g.tip_offset)

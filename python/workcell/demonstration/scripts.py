@@ -11,8 +11,8 @@ contacts decide where the device really goes, which motion capture and the F/T s
     script.sample(1.25)                      # HandTarget(position, orientation, ..., phase)
     script.phase_changes                     # [(t, phase index, name), ...]
 
-Two tasks, in the geometry of the demonstration scenes (sim_bridge/scenes/demonstration.yaml and
-demonstration_grinding.yaml; the test compares the constants below with those files):
+Two tasks, in the geometry of the demonstration scenes (sim_bridge/scenes/demonstration.yaml, read
+through workcell.scene, and demonstration_grinding.yaml, whose constants the test compares with the file):
 
 * **insertion** (Fig. 5.8): approach with a tilted peg from straight above and touch down with the
   peg's lowest rim point on the entrance face just beyond the hole's edge (approach); ease off,
@@ -38,6 +38,8 @@ import math
 
 import numpy as np
 
+from workcell import scene
+
 TASKS = ("insertion", "grinding")
 INSERTION_PHASES = ("approach", "align", "insert", "complete")
 GRINDING_PHASES = ("approach", "glide", "press", "lift")
@@ -57,19 +59,39 @@ class ScriptError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class InsertionSetup:
-    """sim_bridge/scenes/demonstration.yaml: the HDD with the peg over the peg-hole block."""
-    hole_axis: tuple = (0.45, 0.0)   # m, x y of the hole's axis
-    entrance_z: float = 0.040        # m, top of the ring of wall boxes
-    bottom_z: float = 0.005          # m, top of the base plate
-    hole_radius: float = 0.0129425   # m, inradius of the 36 wall boxes (0.25 mm play per side)
-    peg_radius: float = 0.0126925    # m, the Ø25.385 mm peg
-    tip_offset: float = 0.215        # m, the peg's tip along device z (tool_pose 0.175 + 0.040)
+    """The HDD with the peg over the peg-hole block. The geometry is the scene's (from_scene: the
+    person sees the world it acts in); the hand's numbers are chosen."""
+    hole_axis: tuple                 # m, x y of the hole's axis
+    entrance_z: float                # m, the hole's entrance (top of the ring of wall boxes)
+    bottom_z: float                  # m, top of the base plate
+    hole_radius: float               # m, the hole (0.25 mm play per side)
+    peg_radius: float                # m, the Ø25.385 mm peg
+    tip_offset: float                # m, the peg's tip along device z
+    rest_position: tuple             # the device's initial position: upright, tip 50 mm up
+    mass: float                      # kg, the whole device (its weight is in HDD_WRENCH)
+    com_offset: float                # m, its centre of mass along device z
     tcp_offset: float = 0.150        # m, the TCP along device z (the robot's ft_sensor -> tcp)
-    rest_position: tuple = (0.45, 0.0, 0.305)  # the device's initial pose: upright, tip 50 mm up
-    mass: float = 0.8                # kg, the whole device (its weight is in HDD_WRENCH)
-    com_offset: float = 0.04         # m, its centre of mass along device z
     stiffness_linear: float = 800.0  # N/m, the hand (the emulator's default)
     stiffness_angular: float = 20.0  # N m/rad
+
+    @classmethod
+    def from_scene(cls, name="demonstration"):
+        """The hole (peg_hole, the base plate "hole_base") and the device (hdd: its peg, initial
+        pose, mass) of a demonstration scene, read by sim_bridge's own loader. The scene has no
+        robot, so its world is the scripts' frame."""
+        s = scene.load(name)
+        hdd = s.raw.get("hdd") or {}
+        if s.peg_hole is None or not hdd.get("present") or hdd["tool_shape"]["kind"] != "cylinder":
+            raise ScriptError(f"{s.file}: not an insertion demonstration (no peg_hole, or no HDD with a peg)")
+        base = s.body("hole_base")
+        peg = hdd["tool_shape"]
+        return cls(hole_axis=tuple(float(v) for v in s.peg_hole.axis_xy),
+                   entrance_z=float(s.peg_hole.entrance_z),
+                   bottom_z=float(base.pose[2, 3] + base.shape.half_extents[2]),
+                   hole_radius=float(s.peg_hole.radius), peg_radius=float(peg["radius"]),
+                   tip_offset=float(hdd["tool_pose"][2, 3] + peg["half_length"]),
+                   rest_position=tuple(float(v) for v in hdd["initial_pose"][:3, 3]),
+                   mass=float(hdd["mass"]), com_offset=float(hdd["com"][2]))
 
     @property
     def depth(self):
@@ -96,7 +118,7 @@ class GrindingSetup:
     stiffness_angular: float = 60.0
 
 
-INSERTION = InsertionSetup()
+INSERTION = InsertionSetup.from_scene()
 GRINDING = GrindingSetup()
 
 
