@@ -6,22 +6,11 @@ Fig. 5.13).
         [--out DIR] [--payload FILE]
     python -m workcell.cli.reproduce grinding --model MODEL [--trials 1] [--seed S] [--json] [--out DIR]
 
-Insertion: per trial sim_bridge (peg_hole.yaml with a randomised start: the tip's offset from the
-hole's axis and the peg's tilt, in random directions, and a yaw) and rt_controller with the
-identified payload, in lockstep on a private LCM URL; the model goes out on SKILL_MODEL and
-MODE_HYBRID_FORCE pushes along the peg's axis while the model's corrective twist moves the other
-axes. A trial succeeds when the tip rests at the bottom within the time limit without a safety
-stop; a failure's reason is printed and its process output kept in DIR/trial-NNN/. --no-skill runs
-the same trials without a model: the baseline of the push alone.
-
-Grinding: the pad follows the plate's diagonal under the pose -> force model, and the measured
-pressing force is compared with the model's reference along the path (RMS error over the peak).
-
-The payload (the peg or the pad) is identified once with ft_calibrate (or read from --payload).
-It prints one line per trial, a summary like Table 5.2 and the wall time, writes the plots (PNG)
-to DIR, and with --json ends with one line of JSON: trials, success_rate or
-rms_force_error_ratio, failures with their reasons. Exit codes: 0 done (whatever the success
-rate), 1 the cell could not run (a missing build, a model the controller refuses), 2 bad arguments.
+One place for the command line of the reproduction trials (workcell.trials.insertion and
+.grinding run them): the payload identified once (or --payload), one line per trial, a summary
+like Table 5.2, the plots in DIR and with --json one line of JSON. What a trial does and when it
+succeeds: docs/learning.md, section 6. Exit codes: 0 done (whatever the success rate), 1 the cell
+could not run (a missing build, a model the controller refuses), 2 bad arguments.
 """
 from __future__ import annotations
 
