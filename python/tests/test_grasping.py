@@ -488,6 +488,16 @@ def test_objects_are_closed_outward_meshes_on_the_table():
             assert 3 <= len(model.grasps) <= 5
 
 
+def test_the_training_clouds_are_seen_from_the_scenes_stereo_camera():
+    # The training clouds model the camera, so the offset stays a constant of the library (the
+    # same clouds bit for bit); it must stay what grasping_table.yaml's STEREO camera is: its eye
+    # relative to the point on the table its optical axis aims at.
+    from workcell import scene
+    eye = scene.load("grasping_table").camera_pose("STEREO", frame="world")
+    aim = eye[:3, 3] - eye[2, 3] / eye[2, 2] * eye[:3, 2]
+    np.testing.assert_allclose(objects.STEREO_EYE_OFFSET, eye[:3, 3] - aim, atol=1e-9)
+
+
 def test_centre_of_mass_and_stability_margin_of_boxes():
     base = objects.box([0, 0, 0.005], [0.04, 0.02, 0.01])  # 40 x 20 mm footprint
     assert objects.centre_of_mass([base]) == pytest.approx([0, 0, 0.005], abs=1e-12)

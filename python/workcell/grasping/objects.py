@@ -666,7 +666,9 @@ def voxel_grid(points, voxel=0.005):
     return sums / counts[:, None]
 
 
-# The stereo camera of sim_bridge/scenes/grasping_table.yaml, relative to an object at (0.52, 0, 0).
+# The stereo camera of sim_bridge/scenes/grasping_table.yaml relative to the point on the table it
+# aims at, (0.52, 0, 0). A constant of the camera model, not read from the scene: the training
+# clouds stay the same bit for bit (test_grasping checks it against the scene).
 STEREO_EYE_OFFSET = np.array([0.23, 0.0, 1.0])
 CLOUD_NOISE = 0.0003  # m, the stereo camera's noise at 1 m (grasping_table.yaml: 0.2 mm + 0.4 mm/m^2 z^2)
 
