@@ -1,31 +1,11 @@
 """Executed grasps in the emulator (thesis 6.5, Table 6.2).
 
-One trial per test object, the whole chain of Fig. 6.4 on the bus:
-
-1. **Scene.** A copy of grasping_table_empty.yaml (robot at home, table, the stereo camera) with
-   the object's OBJ mesh (written by workcell.grasping.objects, one convex part per `o` group, so
-   sim_bridge collides it part by part) lying on the table at its test-set pose. Its true pose
-   comes on SIM_TRUTH, the emulator's ground truth the success criterion reads (no process of
-   the cell under test listens to it).
-2. **Perception.** launch/cell_grasping.yaml: sim_bridge (lockstep) renders the stereo cloud;
-   perception_pcl removes the empty workspace's background snapshot (taken once per run by
-   launch/grasping_perception.yaml's snapshot, `take_background`), down-samples, clusters and
-   publishes OBJECT_CLOUDS. All its clusters together are the object (one per trial).
-3. **Grasp.** classify (6.17)-(6.19) against the template library, transfer the winning
-   template's grasps (6.14)-(6.16), rate them (6.20), orientation search (6.21) with the core's IK
-   from the home joints (for the grasp and its approach's start) and the table's clearance, the
-   gripper checked at the opening it approaches with (the object's extent between the pads and
-   APPROACH_CLEARANCE each side): the chosen grasp and its joints.
-4. **Motion** through rt_controller: home the gripper, a joint move to the pre-grasp (the tool
-   APPROACH_DISTANCE + PRE_GRASP_EXTRA back along its approach axis), the fingers to their
-   approach opening (a positioning step), a straight Cartesian approach, close the fingers with
-   GRASP_FORCE, a straight lift of LIFT_HEIGHT, hold HOLD_TIME.
-5. **Verdict** (Table 6.2's criterion, "lifted up at least 10 cm without slipping"): the grasped
-   point (the object's point between the pads when they closed, from its true pose) rose at least
-   LIFT_HEIGHT - LIFT_TOLERANCE and slid less than SLIP_LIMIT from between the pads, from the closed
-   grasp to the end of the hold. How far the object turned about the grasp is recorded (`turn`)
-   and said, not judged: an object held off its centre of mass swings. Every failure says which
-   step failed and why.
+One place for a grasp trial: per test object the whole chain of Fig. 6.4 on the bus — the object
+on the table in a scene of its own, perception_pcl's cloud (against the background snapshot of
+`take_background`), classify, transfer, rate and orient the grasp, approach, close, lift
+LIFT_HEIGHT and hold through rt_controller, and the verdict from the object's true pose on
+SIM_TRUTH (Table 6.2's "lifted up at least 10 cm without slipping"). Every failure says which step
+failed and why. The steps, their figures and the measured run: docs/grasping.md, section 9.
 
     background = take_background(workdir)
     result = grasp_trial(placed_object, library, background, workdir / "trial-000")   # + result.json there

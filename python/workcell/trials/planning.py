@@ -1,22 +1,13 @@
-"""The planning loop's last link (thesis 7.4, Fig. 7.10): a client of the running cell (the emulator
-or the robot, rt_controller, perception, the planner process) that has the planner plan a
-scenario's path segment by segment against what perception publishes, has rt_controller execute
-each, and measures the motion against the scene's true geometry. docs/planning.md.
+"""The planning loop's last link (thesis 7.4, Fig. 7.10): the executor.
+
+One place for running a scenario through the live cell: a client of the running cell (the
+emulator or the robot, rt_controller, perception, the planner process) that has the planner plan
+the path segment by segment against what perception publishes, has rt_controller execute each,
+and measures the motion (tracking, waypoints, clearance) against the scene's true geometry. A
+planner error or a refused trajectory stops the run. The steps and the report: docs/planning.md,
+"The closed loop: the executor"; the command line is workcell.cli.execute.
 
     report = execute_scenario(node, robot, scenario, Clearance(robot, load_true_geometry(scene)), options)
-
-It waits for CONTROLLER_STATUS and perception's first OBSTACLES, brings the robot to the start if
-it is elsewhere (MODE_JOINT_TARGET, after checking the straight joint move against the perceived
-obstacles), then per segment sends a PLAN_REQUEST from the controller's current reference (one per
-segment: one planning time and iteration count each, and each starts exactly where the reference
-is, within rt_controller's trajectory_start_tolerance), executes the PLAN_RESULT's trajectory
-(MODE_JOINT_TRAJECTORY) to STATE_DONE and lets the arm settle. Only the scenario's waypoints are
-used; its obstacles are sent nowhere. Per segment: the planner's status, time and iterations; the
-largest tracking error; whether the waypoint was reached; the smallest clearance of every
-CONTROLLER_STATUS's joints to the TRUE geometry (workcell.scene, the emulator's own loader) by the
-core's capsule distances — a cylinder counts as its enclosing capsule and box, the larger distance
-taken: a lower bound of the true one. A planner error or a refused trajectory stops the run and
-nothing of it is executed. The command line is workcell.cli.execute.
 """
 import dataclasses
 import math
