@@ -25,7 +25,7 @@ target_link_libraries(workcell_kernels PRIVATE Threads::Threads)  # cpd_e_step's
 function(workcell_kernels_test name)
   add_executable(${name} test/${name}.cpp)
   target_link_libraries(${name} PRIVATE workcell_kernels GTest::gtest_main)
-  target_include_directories(${name} PRIVATE ${CMAKE_SOURCE_DIR}/core/test)  # allocation_counter.hpp
+  target_include_directories(${name} PRIVATE ${CMAKE_SOURCE_DIR}/core/test)  # allocation_counter.hpp, error_of.hpp
   target_compile_options(${name} PRIVATE -ffp-contract=off)
   add_test(NAME kernels.${name} COMMAND ${name})
 endfunction()

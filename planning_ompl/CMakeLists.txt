@@ -11,4 +11,5 @@ target_compile_options(workcell_planning_ompl PRIVATE -O3)
 
 add_executable(rrt_connect_test test/rrt_connect_test.cpp)
 target_link_libraries(rrt_connect_test PRIVATE workcell_planning_ompl GTest::gtest_main)
+target_include_directories(rrt_connect_test PRIVATE ${CMAKE_SOURCE_DIR}/core/test)  # error_of.hpp
 add_test(NAME planning_ompl.rrt_connect_test COMMAND rrt_connect_test)

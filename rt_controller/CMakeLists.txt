@@ -18,7 +18,7 @@ target_compile_options(rt_reference PRIVATE -O3)
 function(rt_controller_test name)
   add_executable(${name} test/${name}.cpp)
   target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest_main)
-  target_include_directories(${name} PRIVATE ${CMAKE_SOURCE_DIR}/core/test)  # allocation_counter.hpp
+  target_include_directories(${name} PRIVATE ${CMAKE_SOURCE_DIR}/core/test)  # allocation_counter.hpp, error_of.hpp
   add_test(NAME rt_controller.${name} COMMAND ${name})
 endfunction()
 

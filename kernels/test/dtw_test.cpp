@@ -2,6 +2,7 @@
 #include <cstdlib>
 
 #include "allocation_counter.hpp"
+#include "error_of.hpp"
 #include "workcell/kernels/dtw.hpp"
 
 #include <gtest/gtest.h>
@@ -83,14 +84,8 @@ void expect_admissible(const std::vector<WarpingStep>& path, int n, int m, const
   }
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const std::invalid_argument& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+// DTW's argument checks throw std::invalid_argument.
+constexpr auto error_of = &workcell::testing::error_of<std::invalid_argument>;
 
 }  // namespace
 

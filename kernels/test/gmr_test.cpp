@@ -19,6 +19,7 @@
 #include <string>
 #include <vector>
 
+#include "error_of.hpp"
 #include "allocation_counter.hpp"  // after Eigen, whose mm_malloc.h declares posix_memalign first
 
 namespace workcell::kernels {
@@ -40,14 +41,7 @@ long allocations_during(F&& f) {
 #endif
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "(no exception)";
-}
+using workcell::testing::error_of;
 
 TEST(AllocationCounter, SeesEigenAndOperatorNew) {
 #ifndef WORKCELL_TEST_COUNTS_ALLOCATIONS

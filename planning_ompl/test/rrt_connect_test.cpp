@@ -11,6 +11,7 @@
 #include <limits>
 #include <string>
 
+#include "error_of.hpp"  // core/test
 #include "workcell/core/kinematics.hpp"
 
 namespace workcell::planning_ompl {
@@ -81,14 +82,7 @@ double clearance_along(const Query& query, const Eigen::MatrixXd& path, double t
   return best;
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "(no exception)";
-}
+using workcell::testing::error_of;
 
 TEST(RrtConnect, FindsACollisionFreePathAroundABallAcrossTheStraightLine) {
   const Query query = ball_across_the_swing();

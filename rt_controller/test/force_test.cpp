@@ -9,6 +9,8 @@
 
 #include <gtest/gtest.h>
 
+#include "error_of.hpp"  // core/test
+
 #include <Eigen/Geometry>
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
@@ -76,14 +78,7 @@ long allocations_during(F&& f) {
   return g_allocations;
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "(no exception)";
-}
+using workcell::testing::error_of;
 
 Eigen::Matrix3d random_rotation(std::mt19937& rng) {
   std::normal_distribution<double> n(0.0, 1.0);
@@ -239,7 +234,7 @@ TEST(PayloadIdentification, DegeneratePosesNameTheUnobservableQuantity) {
 }
 
 std::string temp_file(const std::string& name, const std::string& text = "") {
-  const std::string path = testing::TempDir() + "force_test_" + name;
+  const std::string path = ::testing::TempDir() + "force_test_" + name;
   if (!text.empty()) std::ofstream(path) << text;
   return path;
 }
