@@ -1,31 +1,17 @@
 """The demonstrator's reactive hand: what a person does with what the HDD's sensor makes them feel.
 
-A human inserting a peg feels the contact through the device (thesis ch. 5) and gives way to it:
-pushed sideways by a wall, the hand drifts with the push; twisted by a two-point contact, the
-wrist turns with the twist until the peg is straight. `ReactiveHand` is that law, transport-free
-(tested on arrays alone): the demonstrator (workcell.demonstration.demonstrator) feeds it each HDD_WRENCH
-reading and lays its correction over the script's target before sending HDD_COMMAND.
+One place for the hand's reaction to contact (thesis ch. 5: a demonstrator gives way to the
+contact): pushed sideways by a wall the hand drifts with the push, twisted by a two-point contact
+the wrist turns with the twist — in tool x and y at the TCP, a gain times the low-passed contact
+wrench beyond a deadband, integrated into a bounded offset over the script's target; the tool
+axis is left to the script. Transport-free; the demonstrator (workcell.demonstration.demonstrator)
+feeds it each HDD_WRENCH reading. The law, its gains and limits: docs/demonstration.md, "The
+reactive hand".
 
     hand = ReactiveHand(DeviceGeometry(mass=0.8, com=(0, 0, 0.04), tcp_offset=(0, 0, 0.150)))
     wrench = hand.contact_wrench(force, torque, R_device)   # at the TCP, tool (= device) axes
     hand.update(dt, wrench, R_device, active=True)           # integrates the correction
     position, orientation = hand.apply(position, orientation)
-
-The law, in tool axes at the tool centre point, where the robot's skill model reads and acts:
-
-    v_xy = linear_gain  * deadzone(f_xy, force_deadband),   |v_xy| <= max_speed
-    w_xy = angular_gain * deadzone(t_xy, torque_deadband),  |w_xy| <= max_angular_speed
-
-f, t: the contact wrench (what the work exerts on the tool; the device's weight taken out),
-low-passed with `filter_s` as a hand's feeling is. Moving with the force and turning with the
-moment relieves both: a remote-centre compliance held in the hand. The tool axis (z) is left to
-the script, which decides how hard to push. The correction is integrated into a pose offset about
-the TCP (at most `max_offset` and `max_angle` away from the script's aim, as far as a hand gives
-way) and held while the hand is not reacting, until `reset()`.
-
-The gains are of the order at which the robot's hybrid loop takes such a correction calmly:
-linear compliances of 0.003 m/(N s) and 0.1 rad/(N m s) inserted every one of 20 hard starts in
-the emulator, 0.01 and 0.3 started to overshoot (docs/learning.md).
 """
 import dataclasses
 import math

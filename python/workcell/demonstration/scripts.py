@@ -1,37 +1,17 @@
 """Scripted human demonstrations for RLTT (thesis ch. 5): where the hand holds the HDD over time.
 
-Transport-free, so it is tested on arrays alone: a script is a pure function of time since the demonstration
-started, `script.sample(t) -> HandTarget` (the device-frame pose the hand pulls towards, the hand's
-stiffness and the ground-truth phase). The demonstrator process (workcell.demonstration.
-demonstrator) streams these samples to sim_bridge as HDD_COMMAND; the emulator's spring and
-contacts decide where the device really goes, which motion capture and the F/T sensor record.
+One place for what the demonstrator plays: a script is a pure function of time since the
+demonstration started, `script.sample(t) -> HandTarget` (the device-frame pose the hand pulls
+towards, its stiffness and the ground-truth phase), for the insertion (Fig. 5.8) and grinding
+(Figs. 5.12-5.13) in the geometry of the demonstration scenes, with human-like variability drawn
+from the seed (the same seed, the same script bit for bit). Transport-free; the demonstrator
+streams it to sim_bridge as HDD_COMMAND. The phases, the variability and the conventions (base_link,
+metres, quaternions w x y z, the device frame): docs/demonstration.md.
 
     script = insertion_script(seed=7)        # or grinding_script(seed), make_script(task, seed)
     script.duration                          # s
     script.sample(1.25)                      # HandTarget(position, orientation, ..., phase)
     script.phase_changes                     # [(t, phase index, name), ...]
-
-Two tasks, in the geometry of the demonstration scenes (sim_bridge/scenes/demonstration.yaml, read
-through workcell.scene, and demonstration_grinding.yaml, whose constants the test compares with the file):
-
-* **insertion** (Fig. 5.8): approach with a tilted peg from straight above and touch down with the
-  peg's lowest rim point on the entrance face just beyond the hole's edge (approach); ease off,
-  slide that point over the edge into the hole while turning upright, and straighten the peg into
-  the entrance (align); push it down to the bottom (insert); relax the push and hold still
-  (complete).
-* **grinding** (Figs. 5.12-5.13): lower the pad onto the plate (approach), grind along the
-  plate's diagonal and then a few strokes across it, pressing hard inside the two press regions
-  (press) and lightly elsewhere (glide), then lift off (lift).
-
-Human-like variability, all drawn from `seed` (the same seed gives the same script, bit for bit):
-speed per demonstration (all durations scaled, each segment jittered), hesitations (a motion
-split at a random point with a pause in between), hand tremor (three sinusoids of 3-9 Hz, each
-0.05-0.15 mm and up to 0.03 deg, plus a slow drift under 0.3 mm), and a different initial tilt, tilt direction,
-approach offset, yaw about the tool axis, press forces and stroke layout. Sensor noise is the
-emulator's (F/T and marker noise of the scene, seeded by sim_bridge --seed).
-
-Conventions: base_link frame, metres, radians, quaternions w x y z, device frame = the HDD's F/T
-sensing frame with z pointing from the handle towards the tool (docs/scenes.md, `hdd`).
 """
 import dataclasses
 import math
