@@ -1,23 +1,10 @@
 #!/usr/bin/env python3
 """Non-rigid CPD of workcell.grasping beside pycpd (and probreg, when installed) in the same run.
 
-The clouds are synthetic smooth shapes (a bulging tube and a bent, disturbed copy of it, 1,000 and
-1,030 points, the largest perceived object clouds' size), scaled to unit RMS radius, registered
-with beta = 2, lambda = 50, w = 0 and pycpd's default convergence (|change of sigma^2| <= 1e-3, at
-most 100 iterations):
-
-  pycpd      DeformableRegistration(X=target, Y=source, alpha=50, beta=2): the reference
-  exact      NonRigidCpd(normalize=False): the same EM step for step, the E-step in C++
-             (workcell._kernels), the M-step as a Cholesky solve; |T(X) - pycpd's| is printed
-  fast       the same with low_rank="auto" (G by its leading eigenpairs, the M-step a K x K
-             solve) and cutoff=30 (E-step pairs below e^-30 skipped); its registration error
-             (D of (6.18) between T(X) and the target) beside the exact mode's
-  fast, 2 t  the fast mode with the E-step on every core (threads=0)
-  probreg    cpd.registration_cpd(tf_type_name="nonrigid", beta=4 (its beta is beta^2), lmd=50)
-
-BLAS is pinned to one thread (threadpoolctl) for every row, so that numpy, scipy and pycpd do
-not fight over the two cores; only "fast, 2 t" uses a second thread, its own. Each repeat times
-the rows back to back, so they see the same load; the figures are medians.
+One place for timing the grasping code's registration against the libraries it is held to: pycpd,
+the exact mode (the same EM step for step), the fast mode (low-rank kernel, E-step cutoff), the
+fast mode on every core, and probreg, on the same synthetic clouds, each repeat timing the rows
+back to back with BLAS on one thread. Rows, parameters and figures: bench/README.md, "bench cpd".
 
 Run: WORKCELL_BUILD_DIR=<build dir> .venv/bin/python bench/bench_cpd.py [--sizes 300 1000 3000]
      [--repeats N] [--pycpd-max N]

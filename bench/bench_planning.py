@@ -1,26 +1,13 @@
 #!/usr/bin/env python3
 """The planning benchmark: thesis Tables 7.1-7.3 and Fig. 7.9, every solver in the same run.
 
-On a scenario (default: fig7_8, the thesis's five paths, 95 steps, paths 3 and 4 blocked):
-
-- Table 7.1, trajectory planning per path: CFS (workcell.planning.cfs, with its OMPL fallback),
-  scipy's SLSQP, NLopt's LD_SLSQP and OMPL (RRTConnect + simplification) on the same
-  TrajectoryProblem objects: computation time (median over the repeats), iterations, cost J of
-  (7.1a) and the minimum distance by the independent dense check (check.py), and the speed-up of
-  CFS against the faster of the two SQP solvers. The last column compares CFS's cost with the
-  better SQP cost: the relative gap, and "=" within --cost-tolerance (1e-3 relative by default),
-  "<" lower, ">" higher. Every solver keeps its own stopping rule (CFS: relative cost change
-  1e-4 between iterates; scipy ftol 1e-9; NLopt ftol_rel 1e-9), none is loosened here.
-- Table 7.2, temporal optimisation per path on the same knots (CFS's): CFS against both SLSQPs.
-- Table 7.3, the operational time before (N dt) and after temporal optimisation, and the
-  computation of CFS alone and of the whole FRMP (both layers).
-- A PNG like Fig. 7.9: joint trajectories at the fixed step (CFS) and after temporal optimisation
-  (FRMP), and the TCP path of every solver among the obstacles, seen from above and from the side.
-
-Each repeat runs every solver one after the other on every path, so all see the same load. Paths
-are planned in order with one planner per solver and repeat, as tools/workcell plan does: the
-first path carries the one-time set-up of OSQP (a separate "cold" row times the blocked paths
-alone with a fresh planner and empty matrix caches). BLAS is pinned to one thread, as in the CLI.
+One place for timing the planner against its baselines: on a scenario (default fig7_8, paths 3
+and 4 blocked) CFS, scipy's SLSQP, NLopt's LD_SLSQP and OMPL plan every path on the same
+TrajectoryProblem objects, each with its own stopping rule (Table 7.1), the temporal layers time
+CFS's knots (Table 7.2), the operational time before and after (Table 7.3), and a PNG like Fig.
+7.9. Each repeat runs every solver one after the other, so all see the same load; BLAS on one
+thread. The columns and the method: docs/planning.md, "Benchmark"; measured figures:
+bench/README.md, "bench plan".
 
 Run: WORKCELL_BUILD_DIR=<build dir> .venv/bin/python bench/bench_planning.py [--repeats N] [--figure PNG]
      (tools/workcell bench plan)
