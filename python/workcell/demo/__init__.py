@@ -3,20 +3,10 @@ emulator, one part per thesis chapter, ending with one table of figures.
 
     python -m workcell.demo [--only PART[,PART...]] [--quick] [--linger S] [--logs DIR] [--lcm-url URL]
 
-(the command line is workcell.cli.demo).
-
-The parts, in order (each a module of this package; `--only` takes their names):
-
-* cell         the robot model, the controller's modes and safety, F/T identification (ch. 2-3)
-* lead_through lead-through with the chapter-4 collision filter on a Table 4.1 scenario (ch. 4)
-* learning     demonstrations through the emulated device, the skill learned, insertions (ch. 5)
-* grasping     templates taught, one object per category perceived, classified, grasped, lifted (ch. 6)
-* planning     the closed planning loop of Fig. 7.10 around perceived obstacles (ch. 7)
-
-Every part runs its processes on the demo's LCM URL and writes into one run folder
-(logs/demo-<time>/ by default). `--quick` runs each part at its smallest size that still measures
-its figures, and leaves out the parts that cannot be made quick. The exit code is 0 only when
-every row of every part that ran met its figure.
+One place for the parts, in order, each a module of this package (`--only` takes their names):
+cell (ch. 2-3), lead_through (ch. 4), learning (ch. 5), grasping (ch. 6), planning (ch. 7). The
+command line is workcell.cli.demo; what each part runs and measures: docs/demo.md and the
+README's "The demo".
 """
 import time
 

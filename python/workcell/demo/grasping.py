@@ -1,36 +1,10 @@
 """The demo's grasping part (thesis chapter 6): grasps taught on one source object per category,
 carried over to new objects by CPD, executed and lifted in the emulator.
 
-It runs `workcell.trials.grasping` the way `tools/workcell grasp run` does (docs/grasping.md,
-section 9), on a smaller set:
-
-1. perception_pcl's snapshot of the empty workspace (`take_background`);
-2. the templates taught in the emulator (`teach_templates`): each category's source object on the
-   table at four headings (`TEMPLATE_HEADINGS_DEG`), each view a cell of its own — sim_bridge
-   (lockstep), rt_controller, perception_pcl — whose OBJECT_CLOUDS is the template's cloud or view;
-3. one test object per category (the first of each category's 20, seed 8: the objects the
-   documented 120-trial run starts with), each a trial (`grasp_trial`): sim_bridge with the object
-   on the table, rt_controller and perception_pcl; the perceived cloud classified (6.17)-(6.19)
-   against every taught template, the winner's grasps transferred (6.14)-(6.16), rated (6.20),
-   oriented (6.21), then approach, close, lift 10 cm and hold, the verdict read from the object's
-   true pose on OBSTACLES.
-
-Each cell runs on an LCM URL of its own (workcell.bus.private_url, as `grasp run` does: a trial
-never hears the processes of the one before), not on the demo's URL; the classification, transfer
-and orientation search run in the demo's process.
-
-Sizes: the full part teaches all six categories (24 views) and runs six trials. Measured on this
-2-core machine with other engineers' builds and simulations running (load 3-7): 194-260 s, of
-which teaching 38-53 s and the trials 15-48 s each (8-9 s each on a quiet machine,
-docs/grasping.md). perception_pcl segments every frame of a trial (about 90 at 5 Hz, 95 ms each)
-though a trial uses one: a share of the time that trials/grasping.py, not this part, could save.
-`--quick` teaches and tries two categories only, the adapter and the wrench (a cable adapter seen
-at one heading fitted the wrench template better than its own, docs/grasping.md section 9), so
-its classification is one between those two: 45-91 s under the same load.
-
-Files, in RUN_DIR/grasping/: the background snapshot, templates.yaml (the library, if taught), per
-view and per object a folder with the scene, the processes' output, the perceived cloud and
-(trials) result.json and Fig. 6.1's transfer-<object>.png; results.json: every trial's record.
+One place for the grasping demo: it runs `workcell.trials.grasping` the way `tools/workcell grasp
+run` does, on a smaller set — the background snapshot, the templates taught at four headings, one
+test object per category (two categories with --quick), each cell on an LCM URL of its own. The
+steps, sizes, measured times and files in RUN_DIR/grasping/: docs/demo.md, "grasping".
 """
 from __future__ import annotations
 

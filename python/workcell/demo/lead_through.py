@@ -2,25 +2,10 @@
 Table 4.1 scenario I (sim_bridge scene `cylinders_scenario_1`: a 70 mm bar low across the front of
 the robot, published on OBSTACLES as known geometry).
 
-A scripted operator pushes the handle (OPERATOR_WRENCH, 5 N straight down onto the bar: 3 N beyond
-the deadband, 0.21 m/s through the damping gain 0.07 m/(N s) of section 4.4) for 1.5 s, then
-pulls it back up; rt_controller runs MODE_LEAD_THROUGH with the identified payload, so the tool's
-weight is not taken for a push. The same push runs three times, each a fresh cell (rt_controller +
-sim_bridge in lockstep paced at real time, as test/test_rt_controller.py's
-`_lead_through_past_the_cylinder`, whose sequence this follows):
-
-1. the shipped filter, relaxed (4.11) with the velocity composition (4.12)-(4.13): the robot
-   follows the operator, keeps a clearance > 0 (CONTROLLER_STATUS.clearance), the filter acts on
-   the push, and pulled away it follows at the designed speed without the filter acting (section
-   4.4's second trigger condition: the lead velocity points away from the obstacle);
-2. the equality version (4.9)-(4.10): also no contact, but it takes more of the operator's
-   velocity away (the integral of |dV| = |V_cmd - V_lead| over the push is larger);
-3. the filter disabled: the same push takes the arm into the bar. The controller computes no
-   clearance then, so it is computed here the controller's way — the robot's capsules against the
-   OBSTACLES geometry (a cylinder as its capsule), at the measured joints.
-
-The payload: RUN_DIR/payload.yaml of the cell part if it is there, else ft_calibrate here (in the
-scene without its bar). Everything goes into RUN_DIR/lead_through/.
+One place for the lead-through demo: a scripted operator pushes the handle 5 N down onto the bar
+and pulls back, three times, each a fresh cell — the relaxed filter (4.11), the equality filter
+(4.9), no filter — with the identified payload. What each run shows and how the clearance is
+measured without the filter: docs/demo.md, "lead_through".
 """
 from __future__ import annotations
 

@@ -2,35 +2,11 @@
 skill learned from them, the skill reproduced by the robot — at a size that fits the demo's two
 minutes.
 
-1. **Demonstrations** (`workcell.demonstration.generate`, what `tools/workcell demonstrate` runs):
-   peg-hole insertions by the scripted, contact-reactive demonstrator through the emulated
-   demonstration device (per demonstration lcm-logger, the demonstrator and sim_bridge free-running
-   the `demonstration` scene, on a private LCM URL), each log checked: complete, its phases the
-   script's, motion capture without gaps, the peg at the bottom of the hole.
-2. **Learning** (`workcell.learning.pipeline`, what `tools/workcell learn insertion` runs): DTW
-   synchronisation (5.1)-(5.6) onto the first demonstration; the SVM action classifier (5.7)-(5.13)
-   trained on the labelled demonstrations and Algorithm 1 on the others, their split points scored
-   against the ground truth read only afterwards; GMM/GMR (5.14)-(5.17) with BIC over the insert
-   segments: contact wrench -> corrective twist, the model rt_controller evaluates. The plots of
-   Figs. 5.10-5.12 go next to the model.
-3. **Reproduction** (`workcell.trials.insertion`, what `tools/workcell reproduce insertion` runs):
-   the peg's payload identified (ft_calibrate in peg_hole without its block), then insertion trials
-   from random starts like Table 5.2's (tip 2 mm above the entrance, up to 0.2 mm off the axis and
-   1 deg tilted), each a fresh rt_controller + sim_bridge in lockstep with the model on SKILL_MODEL
-   and MODE_HYBRID_FORCE pushing 5 N along the peg.
-
-The size: 5 demonstrations, 3 of them labelled — the set python/tests/test_learn_pipeline.py
-learns from, and the labelled count docs/learning.md gives for the classifier ("with 3 labelled
-demonstrations the split error was ... 5 [samples]") — two decomposed and scored; 12 trials.
---quick: 3 demonstrations, 2 labelled and 1 decomposed (test/test_reproduction.py's set), and 2
-trials; with 1 labelled the split error was 0.04 s in one pair and 0.61 s in another.
-The push alone (`reproduce --no-skill`) is not run here: it would double the trials. Measured
-separately at the same 12 starts: the push alone 12 of 12; skills from 5 demonstrations 9 of 12
-while rt_controller applied their correction everywhere (it moved the reference 23-38 mm
-sideways with the peg on the entrance face), 11-12 of 12 since it weighs the correction by how far
-the wrench lies in the demonstrated region; on a quiet machine this part's own set makes 12 of 12.
-docs/learning.md's 50 of 50 (against 47 for the push alone) was a skill of 53 demonstrations.
-Everything goes into RUN_DIR/learning/.
+One place for the learning demo: demonstrations through the emulated device
+(`workcell.demonstration.generate`), the skill learned (`workcell.learning.pipeline`), insertion
+trials (`workcell.trials.insertion`) — 5 demonstrations (3 labelled) and 12 trials, 3 and 2 with
+--quick. Why that size, the baseline measured separately, and the files in RUN_DIR/learning/:
+docs/demo.md, "learning".
 """
 from __future__ import annotations
 
