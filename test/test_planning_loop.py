@@ -29,8 +29,7 @@ SCENE = ROOT / "sim_bridge" / "scenes" / "kinect_obstacles.yaml"
 ENV = dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR, PYTHONUNBUFFERED="1")
 BLOCKED = (3, 4)
 pytestmark = pytest.mark.skipif(
-    not all(os.path.exists(os.path.join(workcell.BUILD_DIR, p))
-            for p in ("sim_bridge/sim_bridge", "rt_controller/rt_controller")), reason="not built")
+    not all(paths.binary_path(p).exists() for p in ("sim_bridge", "rt_controller")), reason="not built")
 
 
 @pytest.fixture(scope="module")

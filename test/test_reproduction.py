@@ -20,12 +20,12 @@ import lcm
 import numpy as np
 import pytest
 
-import workcell
+from workcell import paths
 from workcell.learning import SkillModel
 
-SIM = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
-CONTROLLER = os.path.join(workcell.BUILD_DIR, "rt_controller", "rt_controller")
-FORCE_TEST = os.path.join(workcell.BUILD_DIR, "rt_controller", "force_test")
+SIM = str(paths.binary_path("sim_bridge"))
+CONTROLLER = str(paths.binary_path("rt_controller"))
+FORCE_TEST = str(paths.binary_path("rt_controller", "force_test"))
 pytestmark = pytest.mark.skipif(not all(os.path.exists(p) for p in (SIM, CONTROLLER, FORCE_TEST)), reason="not built")
 
 

@@ -8,14 +8,13 @@ import subprocess
 import numpy as np
 import pytest
 
-import workcell
 from workcell import lcmtypes, paths
 from workcell.cell import LockstepCell
 from workcell.cell.clients import Waiting
 from workcell.geometry import quaternion_matrix
 
-SIM = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
-CONTROLLER = os.path.join(workcell.BUILD_DIR, "rt_controller", "rt_controller")
+SIM = str(paths.binary_path("sim_bridge"))
+CONTROLLER = str(paths.binary_path("rt_controller"))
 pytestmark = pytest.mark.skipif(not (os.path.exists(SIM) and os.path.exists(CONTROLLER)), reason="not built")
 
 CMD = lcmtypes.controller_command_t
@@ -201,7 +200,7 @@ def test_amplifier_alarm_stops_the_servo_until_reset(cell):
     assert cell.statuses[-1].state != STATUS.STATE_STOPPED
 
 
-FT_CALIBRATE = os.path.join(workcell.BUILD_DIR, "rt_controller", "ft_calibrate")
+FT_CALIBRATE = str(paths.binary_path("rt_controller", "ft_calibrate"))
 CONFIG = paths.CONTROLLER_CONFIG
 
 

@@ -10,11 +10,10 @@ import time
 import lcm
 import pytest
 
-import workcell
 from workcell.bus import private_url
-from workcell import lcmtypes
+from workcell import lcmtypes, paths
 
-BINARY = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
+BINARY = str(paths.binary_path("sim_bridge"))
 SCENES = os.path.join(os.path.dirname(__file__), "..", "sim_bridge", "scenes")
 
 

@@ -17,11 +17,12 @@ import pytest
 import yaml
 
 import workcell
+from workcell import paths
 from workcell.demonstration import generate, scripts
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
 SCENES = ROOT / "sim_bridge" / "scenes"
-SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"
+SIM_BRIDGE = paths.binary_path("sim_bridge")
 needs_sim = pytest.mark.skipif(not SIM_BRIDGE.exists(), reason="sim_bridge is not built")
 
 

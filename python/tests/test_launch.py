@@ -10,12 +10,10 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 import yaml
 
-import workcell
 from workcell import paths
 from workcell.launch import LaunchFileError, load_launch
 
@@ -369,8 +367,8 @@ def test_file_errors_name_the_problem(tmp_path, text, options, expected):
     assert re.search(expected, str(error.value)), str(error.value)
 
 
-SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"
-RT_CONTROLLER = Path(workcell.BUILD_DIR) / "rt_controller" / "rt_controller"
+SIM_BRIDGE = paths.binary_path("sim_bridge")
+RT_CONTROLLER = paths.binary_path("rt_controller")
 needs_build = pytest.mark.skipif(not (SIM_BRIDGE.exists() and RT_CONTROLLER.exists()),
                                  reason="sim_bridge and rt_controller are not built")
 
@@ -397,3 +395,16 @@ def test_cell_realtime_runs_and_stops_on_sigint(launch):
     run.wait_for("stderr", r"^\[sim_bridge   \] sim_bridge: stopped after")
     assert run.lines["stderr"][-1] == ("launch: summary: sim_bridge stopped (code 0), "
                                        "rt_controller stopped (code 0); exit 0")
+
+
+def test_binaries_are_found_in_their_process_folder(tmp_path, monkeypatch):
+    monkeypatch.setattr(paths, "build_dir", lambda: tmp_path)
+    tool = tmp_path / "rt_controller" / "ft_calibrate"
+    assert paths.binary_path("rt_controller", "ft_calibrate") == tool
+    assert paths.binary_path("sim_bridge") == tmp_path / "sim_bridge" / "sim_bridge"
+    with pytest.raises(paths.NotBuiltError, match="ft_calibrate is not built: run tools/workcell build"):
+        paths.binary("rt_controller", "ft_calibrate")
+    tool.parent.mkdir()
+    tool.write_text("#!/bin/sh\n")
+    tool.chmod(0o755)
+    assert paths.binary("rt_controller", "ft_calibrate") == str(tool)

@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 
 import workcell
-from workcell import bus, doctor, lcm_tools, lcmtypes, logfile
+from workcell import bus, doctor, lcm_tools, lcmtypes, logfile, paths
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
-SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"
+SIM_BRIDGE = paths.binary_path("sim_bridge")
 SCENE = ROOT / "sim_bridge" / "scenes" / "empty_cell.yaml"
 JAVA = shutil.which("java")
 needs_java = pytest.mark.skipif(JAVA is None, reason="no java on this host (lcm-spy is a Java program)")
@@ -458,7 +458,7 @@ def test_non_default_url_with_ttl():
     assert dsa_status_from_this_run(default_group_same_port.received, start_utime) == []
 
 
-RT_CONTROLLER = Path(workcell.BUILD_DIR) / "rt_controller" / "rt_controller"
+RT_CONTROLLER = paths.binary_path("rt_controller")
 
 
 @pytest.mark.skipif(not (SIM_BRIDGE.exists() and RT_CONTROLLER.exists()), reason="the C++ processes are not built")
@@ -491,7 +491,7 @@ def test_cpp_processes_take_the_url_from_lcm_default_url(tmp_path):
 @pytest.mark.parametrize("program", ["sim_bridge/sim_bridge", "rt_controller/rt_controller",
                                      "rt_controller/ft_calibrate"])
 def test_cpp_help_names_lcm_default_url(program):
-    path = Path(workcell.BUILD_DIR) / program
+    path = paths.binary_path(*program.split("/"))
     if not path.exists():
         pytest.skip(f"{program} is not built")
     done = subprocess.run([str(path), "--help"], capture_output=True, text=True, timeout=30)

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import yaml
 
-import workcell
+from workcell import paths
 
-SIM = os.path.join(workcell.BUILD_DIR, "sim_bridge", "sim_bridge")
+SIM = str(paths.binary_path("sim_bridge"))
 pytestmark = pytest.mark.skipif(not os.path.exists(SIM), reason="not built")
 
 from workcell.cli import learn  # noqa: E402

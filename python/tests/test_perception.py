@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 
 import workcell
-from workcell import frames, lcmtypes, scene
+from workcell import frames, lcmtypes, paths, scene
 from workcell.node import Node
 from workcell.perception import camera as cam
 from workcell.perception.node import PAIRING_DEPTH, FramePairer, ObstaclePipeline, PerceptionNode
 from workcell.perception.obstacles import DetectorConfig, ObstacleDetector
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
-SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"
+SIM_BRIDGE = paths.binary_path("sim_bridge")
 SCENE = ROOT / "sim_bridge" / "scenes" / "kinect_obstacles.yaml"
 # The scene's obstacles (sim_bridge/scenes/kinect_obstacles.yaml): centre, size, shape.
 TRUTH = {"pink": (np.array([0.50, 0.25, 0.15]), np.array([0.10, 0.10, 0.30]), "box"),

@@ -29,13 +29,13 @@ from sklearn.cluster import DBSCAN
 from sklearn.metrics import adjusted_rand_score
 
 import workcell
-from workcell import frames, lcmtypes, scene
+from workcell import frames, lcmtypes, paths, scene
 from workcell.bus import with_receive_buffer
 
 ROOT = Path(workcell.__file__).resolve().parents[2]
-SIM_BRIDGE = Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge"
+SIM_BRIDGE = paths.binary_path("sim_bridge")
 PERCEPTION_PCL = Path(os.environ.get("WORKCELL_PERCEPTION_PCL")
-                      or Path(workcell.BUILD_DIR) / "perception_pcl" / "perception_pcl")
+                      or paths.binary_path("perception_pcl"))
 SCENES = ROOT / "sim_bridge" / "scenes"
 SCENE = SCENES / "grasping_table.yaml"
 EMPTY_SCENE = SCENES / "grasping_table_empty.yaml"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Optional
 
 import workcell
 
@@ -38,9 +39,16 @@ def launch_file(name: str) -> Path:
     return LAUNCH_FILES / f"{name}.yaml"
 
 
-def binary(process: str) -> str:
-    """The executable of a C++ process (rt_controller, sim_bridge, perception_pcl) in the build."""
-    path = build_dir() / process / process
+def binary_path(process: str, executable: Optional[str] = None) -> Path:
+    """Where the build puts `executable` of a C++ process's folder (rt_controller, sim_bridge,
+    perception_pcl; default: the process itself, e.g. binary_path("rt_controller", "ft_calibrate")),
+    built or not: for a test's skip condition."""
+    return build_dir() / process / (executable or process)
+
+
+def binary(process: str, executable: Optional[str] = None) -> str:
+    """binary_path(process, executable) to run; NotBuiltError says how to build it."""
+    path = binary_path(process, executable)
     if not os.access(path, os.X_OK):
         raise NotBuiltError(f"{path} is not built: run tools/workcell build (or set WORKCELL_BUILD_DIR)")
     return str(path)

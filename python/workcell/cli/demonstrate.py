@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-import workcell
+from workcell import paths
 from workcell.demonstration import scripts
 from workcell.demonstration.generate import MAX_COUNT, GenerateError, clear_previous, generate
 
@@ -77,9 +77,10 @@ def check_arguments(args):
     if (out / "index.yaml").exists() and not args.overwrite:
         raise GenerateError(f"--out {out} already holds a demonstration set (index.yaml); choose "
                             "another folder or pass --overwrite")
-    if not (Path(workcell.BUILD_DIR) / "sim_bridge" / "sim_bridge").exists():
-        raise GenerateError(f"no sim_bridge in {workcell.BUILD_DIR}/sim_bridge: run tools/workcell "
-                            "build (or set WORKCELL_BUILD_DIR)")
+    try:
+        paths.binary("sim_bridge")
+    except paths.NotBuiltError as e:
+        raise GenerateError(str(e)) from None
     return out
 
 

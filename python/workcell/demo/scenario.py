@@ -18,13 +18,12 @@ import sys
 
 import numpy as np
 
-from workcell import _core, lcmtypes
+from workcell import _core, lcmtypes, paths
 from workcell.bus import default_url
 from workcell.cell import CMD, STATUS, CellError, ControllerClient, GripperClient
 from workcell.demo.cell import plan_straight_tool_path
 from workcell.demo.part import write_rows
 from workcell.node import Node, add_node_arguments
-from workcell.trials.payload import ft_calibrate_binary
 
 TOOL_MASS_KG = 0.57  # gripper, handle and fingers beyond the F/T sensor (model/lrmate200id7l.urdf)
 GRAVITY = 9.81
@@ -126,7 +125,7 @@ def _identify_payload(cell, lcm_url):
     """F/T identification (3.15)-(3.20) through the running controller: ft_calibrate moves the wrist."""
     out_file = os.path.join(os.environ.get("WORKCELL_DEMO_DIR", "."), "payload.yaml")
     # The calibration sends its own commands; the node stays out of the way but keeps its clock.
-    proc = subprocess.Popen([ft_calibrate_binary(), "--output", out_file, "--lcm-url", lcm_url, "--settle", "0.5",
+    proc = subprocess.Popen([paths.binary("rt_controller", "ft_calibrate"), "--output", out_file, "--lcm-url", lcm_url, "--settle", "0.5",
                              "--average", "0.3"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     while proc.poll() is None and not cell.node.stop_requested:
         cell.node.spin_once(0.05)

@@ -20,14 +20,6 @@ from workcell.cell import CellError, LockstepCell
 from . import TrialError
 
 
-def ft_calibrate_binary() -> str:
-    """The built ft_calibrate (beside rt_controller); NotBuiltError says how to build it."""
-    path = Path(paths.binary("rt_controller")).with_name("ft_calibrate")
-    if not path.exists():
-        raise paths.NotBuiltError(f"{path} is not built: run tools/workcell build")
-    return str(path)
-
-
 @dataclasses.dataclass(frozen=True)
 class Payload:
     """The identified payload (rt_controller's payload file), to read contact wrenches as it does."""
@@ -69,7 +61,7 @@ def calibrate(cell: LockstepCell, out: Path, timeout_s: float = 600.0) -> str:
     """ft_calibrate through the cell's running controller (it moves the wrist and commands the
     controller itself); its report. TrialError with its output when it fails."""
     try:
-        done = subprocess.run([ft_calibrate_binary(), "--output", str(out), "--lcm-url", cell.url, "--settle", "0.5",
+        done = subprocess.run([paths.binary("rt_controller", "ft_calibrate"), "--output", str(out), "--lcm-url", cell.url, "--settle", "0.5",
                                "--average", "0.3"], capture_output=True, text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
         raise TrialError(f"ft_calibrate did not finish within {timeout_s:g} s") from None
