@@ -96,18 +96,11 @@ Status HybridForceMode::update(const CycleInput& in, Reference& ref) noexcept {
     Vector6d force_reference = force_reference_;
     const SkillKind kind = in.skill ? in.skill->kind : SkillKind::kNone;
     if (kind == SkillKind::kWrenchToTwist) {
-      const kernels::GmrModel& gmr = in.skill->model;
-      // Queries clamped into the wrenches the model was learned on: beyond them GMR extrapolates.
-      Vector6d query;
-      for (int i = 0; i < 6; ++i) query[i] = std::clamp(skill_wrench_[i], gmr.input_low(i), gmr.input_high(i));
-      if (!gmr.predict(query.data(), corrective.data())) corrective.setZero();
-      // The box is per axis: a wrench inside it can still be a combination no demonstration
-      // showed (resting on the entrance face: the bottom's axial force with a wall's moments), and
-      // there GMR answers with one component's regression far from its data — a correction that,
-      // integrated into the held pose, walked the peg 23-38 mm sideways. The correction counts
-      // only as far as the measured wrench lies in the demonstrated region (GmrModel::support);
-      // outside it the push alone acts.
-      corrective *= gmr.support(skill_wrench_.data());
+      // The answer at the wrench clamped into the demonstrated box (beyond it GMR extrapolates),
+      // weighed by how far the wrench itself lies in the demonstrated region: a combination no
+      // demonstration showed (resting on the entrance face) gets no correction and the push alone
+      // acts (GmrModel::correction); zero where the model cannot be evaluated.
+      in.skill->model.correction(skill_wrench_.data(), corrective.data());
     } else if (kind == SkillKind::kPoseToForce && force_axes_[2]) {
       const kernels::GmrModel& gmr = in.skill->model;
       // The pressing force the model gives at the TCP's place on the work (clamped onto the area
