@@ -34,7 +34,7 @@ def test_camera_poses_in_base_link_follow_the_robot_base(tmp_path):
     # World (1.9, -0.9, 1.1) seen from a base at (0.1, 0, 0) turned by +90 deg about z.
     assert np.allclose(s.camera_pose("KINECT")[:3, 3], [-0.9, -1.8, 1.1])
     assert np.allclose(s.camera_pose("KINECT", frame="world")[:3, 3], [1.9, -0.9, 1.1])
-    k = s.camera("KINECT")
+    k = s.camera("KINECT").intrinsics
     assert (k.width, k.height, k.cx, k.cy) == (320, 240, 159.5, 119.5) and k.fx > 0
     with pytest.raises(scene.SceneError, match="no camera named 'STEREO' .*KINECT"):
         s.camera("STEREO")

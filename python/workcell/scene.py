@@ -22,6 +22,7 @@ import numpy as np
 import yaml
 
 from workcell import paths
+from workcell.pinhole import Intrinsics
 
 try:
     from workcell import _scene
@@ -64,12 +65,7 @@ class Camera:
     name: str                   # channel prefix: NAME_RGB, NAME_DEPTH, NAME_POINTS
     kind: str                   # kinect or stereo
     pose: np.ndarray            # optical frame (x right, y down, z forward) in the world
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
+    intrinsics: Intrinsics
     rate_hz: float
 
 
@@ -195,9 +191,9 @@ def load(path: PathLike) -> Scene:
         bodies=tuple(Body(o["name"], _shape(o["shape"]), np.asarray(o["pose"], dtype=float),
                           o["movable"], o["mass"], o["friction"], np.asarray(o["color"]),
                           o["obstacle"]) for o in d["objects"]),
-        cameras=tuple(Camera(c["name"], c["kind"], np.asarray(c["pose"], dtype=float), c["width"],
-                             c["height"], c["fx"], c["fy"], c["cx"], c["cy"], c["rate_hz"])
-                      for c in d["cameras"]),
+        cameras=tuple(Camera(c["name"], c["kind"], np.asarray(c["pose"], dtype=float),
+                             Intrinsics(c["width"], c["height"], c["fx"], c["fy"], c["cx"], c["cy"]),
+                             c["rate_hz"]) for c in d["cameras"]),
         peg_hole=None if hole is None else PegHole(np.asarray(hole["pose"], dtype=float),
                                                    hole["diameter"], hole["depth"]),
         peg=peg if d["has_robot"] else None,

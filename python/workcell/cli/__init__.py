@@ -10,6 +10,7 @@ A bad value becomes argparse's usual one-line error naming the option, e.g.
 """
 import argparse
 import math
+import sys
 
 
 def _number(text):
@@ -36,6 +37,17 @@ def nonnegative_number(text):
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected a number >= 0, not {text!r}")
     return value
+
+
+def built_robot(who):
+    """The default robot model of the build (workcell._core.Robot()), or None after saying on
+    stderr that `who` needs the build (the caller exits)."""
+    try:
+        from workcell import _core
+    except ImportError as error:
+        print(f"error: {who} needs the build ({error}); run tools/workcell build", file=sys.stderr)
+        return None
+    return _core.Robot()
 
 
 def segment_list(text):

@@ -21,7 +21,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from workcell import paths  # noqa: E402
-from workcell.cli import nonnegative_number, positive_number, segment_list  # noqa: E402
+from workcell.cli import built_robot, nonnegative_number, positive_number, segment_list  # noqa: E402
 from workcell.node import Node, NodeError, add_node_arguments  # noqa: E402
 from workcell.trials import TrialError  # noqa: E402
 from workcell.trials.planning import (Clearance, Options, _total, execute_scenario, load_true_geometry,  # noqa: E402
@@ -115,13 +115,10 @@ def _clean(value):
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    try:
-        from workcell import _core
-        from workcell.planning.problem import ScenarioError, load_scenario
-    except ImportError as error:
-        print(f"error: the executor needs the build ({error}); run tools/workcell build", file=sys.stderr)
+    robot = built_robot("the executor")
+    if robot is None:
         return 2
-    robot = _core.Robot()
+    from workcell.planning.problem import ScenarioError, load_scenario
     try:
         scenario = load_scenario(args.scenario, robot)
         truth = Clearance(robot, load_true_geometry(args.scene))

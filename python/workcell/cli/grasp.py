@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from workcell.cli import built_robot
+
 
 def progress_printer(total):
     """A progress bar on stderr: call it with (name, what) after each of `total` items."""
@@ -39,26 +41,38 @@ def progress_printer(total):
     return show
 
 
+def test_set_parser(prog, description, templates_default):
+    """The options the three subcommands share: the test set (--count, --seed), the template
+    library, the CPD mode and --json; `templates_default` says what is used without --templates."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser.add_argument("--count", type=int, default=20, help="test objects per category (default 20)")
+    parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
+    parser.add_argument("--templates", help=f"a template library file (default: {templates_default})")
+    parser.add_argument("--mode", choices=("exact", "fast"), default="fast",
+                        help="CPD mode: fast (low-rank kernel, pruned single-precision E-step; the default) or exact")
+    parser.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
+    return parser
+
+
+def parse_test_set_args(parser, argv):
+    args = parser.parse_args(argv)
+    if args.count < 1:
+        parser.error(f"--count: {args.count}, must be >= 1")
+    return args
+
+
 def classify_main(argv):
     from workcell.grasping import objects
     from workcell.grasping.classify import evaluate
     from workcell.grasping.cpd import CpdError
     from workcell.grasping.templates import TemplateLibrary, default_library
 
-    parser = argparse.ArgumentParser(
-        prog="tools/workcell grasp classify",
-        description="Classify the procedural test objects by the dissimilarity of the warped templates "
-                    "(thesis (6.17)-(6.19)); prints the confusion matrix and the accuracy.")
-    parser.add_argument("--count", type=int, default=20, help="test objects per category (default 20)")
-    parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
-    parser.add_argument("--templates", help="a template library file (default: the procedural source objects)")
-    parser.add_argument("--mode", choices=("exact", "fast"), default="fast",
-                        help="CPD mode: fast (low-rank kernel, pruned single-precision E-step; the default) or exact")
+    parser = test_set_parser(
+        "tools/workcell grasp classify",
+        "Classify the procedural test objects by the dissimilarity of the warped templates "
+        "(thesis (6.17)-(6.19)); prints the confusion matrix and the accuracy.", "the procedural source objects")
     parser.add_argument("--plots", metavar="DIR", help="write the confusion matrix (Fig. 6.7) to DIR/confusion.png")
-    parser.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
-    args = parser.parse_args(argv)
-    if args.count < 1:
-        parser.error(f"--count: {args.count}, must be >= 1")
+    args = parse_test_set_args(parser, argv)
     try:
         library = TemplateLibrary.load(args.templates) if args.templates else default_library()
     except ValueError as e:
@@ -103,28 +117,16 @@ def transfer_main(argv):
     from workcell.grasping.templates import TemplateError, TemplateLibrary, default_library
     from workcell.grasping.transfer import TransferError, evaluate_object, summarise
 
-    parser = argparse.ArgumentParser(
-        prog="tools/workcell grasp transfer",
-        description="Transfer the template grasps onto the procedural test objects (thesis (6.14)-(6.16)) and "
-                    "compare them with the objects' own grasps; per-category table, optional JSON.")
-    parser.add_argument("--count", type=int, default=20, help="test objects per category (default 20)")
-    parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
-    parser.add_argument("--templates", help="a template library file (default: the procedural source objects)")
-    parser.add_argument("--mode", choices=("exact", "fast"), default="fast", help="CPD mode (default fast)")
+    parser = test_set_parser(
+        "tools/workcell grasp transfer",
+        "Transfer the template grasps onto the procedural test objects (thesis (6.14)-(6.16)) and "
+        "compare them with the objects' own grasps; per-category table, optional JSON.", "the procedural source objects")
     parser.add_argument("--robot", action="store_true",
                         help="also run the orientation search (6.21) with the robot's IK on the best grasp")
-    parser.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
-    args = parser.parse_args(argv)
-    if args.count < 1:
-        parser.error(f"--count: {args.count}, must be >= 1")
-    robot = None
-    if args.robot:
-        try:
-            from workcell import _core
-        except ImportError as e:
-            print(f"transfer: --robot needs workcell._core ({e}); build first", file=sys.stderr)
-            return 1
-        robot = _core.Robot()
+    args = parse_test_set_args(parser, argv)
+    robot = built_robot("transfer --robot") if args.robot else None
+    if args.robot and robot is None:
+        return 1
     try:
         library = TemplateLibrary.load(args.templates) if args.templates else default_library()
         placed = [p for p in objects.placed_test_set(args.count, args.seed) if p.category in library.templates]
@@ -158,20 +160,13 @@ def run_main(argv):
     from workcell.grasping import objects
     from workcell.grasping.templates import TemplateError, TemplateLibrary
 
-    parser = argparse.ArgumentParser(prog="tools/workcell grasp run",
-                                     description="Execute transferred grasps on the test objects in the emulator "
-                                                 "(thesis 6.5, Table 6.2).")
-    parser.add_argument("--count", type=int, default=20, help="test objects per category (default 20)")
-    parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
+    parser = test_set_parser("tools/workcell grasp run",
+                             "Execute transferred grasps on the test objects in the emulator (thesis 6.5, Table 6.2).",
+                             "taught in the emulator first")
     parser.add_argument("--categories", default=",".join(objects.CATEGORIES),
                         help="comma-separated categories (default: all six)")
-    parser.add_argument("--templates", help="a template library file (default: taught in the emulator first)")
-    parser.add_argument("--mode", choices=("exact", "fast"), default="fast", help="CPD mode (default fast)")
     parser.add_argument("--out", default="grasp-run", help="folder for the trials' files (default grasp-run/)")
-    parser.add_argument("--json", action="store_true", help="end with one JSON line of the figures")
-    args = parser.parse_args(argv)
-    if args.count < 1:
-        parser.error(f"--count: {args.count}, must be >= 1")
+    args = parse_test_set_args(parser, argv)
     categories = [c.strip() for c in args.categories.split(",") if c.strip()]
     unknown = [c for c in categories if c not in objects.CATEGORIES]
     if unknown or not categories:

@@ -11,12 +11,10 @@ Conventions are sim_bridge's (sim_bridge/src/camera.hpp), which are also a Kinec
 Intrinsics travel in every image message (fx, fy, cx, cy). The extrinsics, the camera's optical
 frame in base_link, come from the cell's FRAMES (workcell.frames; docs/perception.md).
 """
-import math
-from dataclasses import dataclass
-
 import numpy as np
 
 from workcell.frames import look_at  # noqa: F401 (part of this module's API)
+from workcell.pinhole import FrameError, Intrinsics  # noqa: F401 (part of this module's API)
 
 # Decoding images needs OpenCV (jpeg, png); imported here so a missing wheel is one clear error.
 try:
@@ -29,44 +27,7 @@ DEPTH_ENCODINGS = ("mono16", "png")
 _BYTES_PER_PIXEL = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "mono8": 1}
 
 
-class FrameError(ValueError):
-    """An image message that cannot be used (encoding, size, intrinsics); the text says why."""
-
-
-# ---- intrinsics and the pinhole ----------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Intrinsics:
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    @classmethod
-    def from_message(cls, msg):
-        """The pinhole of an image_t or depth_image_t; FrameError when it is not usable."""
-        k = cls(int(msg.width), int(msg.height), float(msg.fx), float(msg.fy),
-                float(msg.cx), float(msg.cy))
-        k.check()
-        return k
-
-    def check(self):
-        if self.width <= 0 or self.height <= 0:
-            raise FrameError("image size %dx%d is not positive" % (self.width, self.height))
-        for name in ("fx", "fy", "cx", "cy"):
-            if not math.isfinite(getattr(self, name)):
-                raise FrameError("%s is not finite" % name)
-        if self.fx <= 0 or self.fy <= 0:
-            raise FrameError("the focal lengths fx=%g, fy=%g are unknown or not positive"
-                             % (self.fx, self.fy))
-
-    def matches(self, other, tolerance_px=1e-6):
-        return (self.width, self.height) == (other.width, other.height) and all(
-            abs(getattr(self, n) - getattr(other, n)) <= tolerance_px
-            for n in ("fx", "fy", "cx", "cy"))
-
+# ---- the pinhole ---------------------------------------------------------------------------------
 
 class CameraModel:
     """A pinhole camera at a pose: `pose` (4x4) is the optical frame in base_link."""

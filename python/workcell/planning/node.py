@@ -27,7 +27,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from workcell.cli import positive_number  # noqa: E402
+from workcell.cli import built_robot, positive_number  # noqa: E402
 from workcell.node import Node, NodeError, add_node_arguments  # noqa: E402
 
 REQUEST_CHANNEL = "PLAN_REQUEST"
@@ -495,14 +495,11 @@ def build_parser():
 def main(argv=None):
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    try:
-        from workcell import _core
-        from workcell.planning.check import DEFAULT_RESOLUTION_M
-        from workcell.planning.problem import ScenarioError, load_scenario
-    except ImportError as error:
-        print(f"error: the planner needs the build ({error}); run tools/workcell build", file=sys.stderr)
+    robot = built_robot("the planner")
+    if robot is None:
         return 2
-    robot = _core.Robot()
+    from workcell.planning.check import DEFAULT_RESOLUTION_M
+    from workcell.planning.problem import ScenarioError, load_scenario
     try:
         defaults = PlannerDefaults.from_scenario(load_scenario(args.defaults, robot))
     except ScenarioError as error:
