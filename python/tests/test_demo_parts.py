@@ -65,8 +65,8 @@ def test_obstacles_read_as_the_controller_reads_them():
     bar = _obstacle(CYLINDER, (0.48, 0.0, 0.343), (c, c, 0.0, 0.0), radius=0.035, half_length=0.5)
     bad = _obstacle(SPHERE, (0, 0, 0), (0.0, 0.0, 0.0, 0.0), radius=0.1)  # no orientation
     with pytest.raises(RequestError, match="obstacle 1"):
-        lead_through.obstacles_from_message(_list([bar, bad]))
-    obstacles = lead_through.obstacles_from_message(_list([bar]))
+        lead_through.core_obstacles(_list([bar, bad]))
+    obstacles = lead_through.core_obstacles(_list([bar]))
     assert len(obstacles) == 1
     (o,) = obstacles
     assert o.radius == pytest.approx(0.035) and o.half_length == pytest.approx(0.5)
@@ -78,7 +78,7 @@ def test_obstacles_read_as_the_controller_reads_them():
     # Moving the bar into the TCP makes the distance negative (penetration).
     tcp = robot.frame_pose(np.array(home))[:3, 3]
     inside = _obstacle(CYLINDER, tcp, (c, c, 0.0, 0.0), radius=0.035, half_length=0.5)
-    assert lead_through.min_clearance(robot, [home], lead_through.obstacles_from_message(_list([inside]))) < 0.0
+    assert lead_through.min_clearance(robot, [home], lead_through.core_obstacles(_list([inside]))) < 0.0
 
 
 def test_successes_needed_is_a_binomial_test_of_the_thesis_rate():

@@ -63,7 +63,7 @@ def mean_speed_along(utime_us, positions, direction) -> float:
     return float((p[-1] - p[0]) @ u / (t[-1] - t[0]))
 
 
-def obstacles_from_message(msg) -> list:
+def core_obstacles(msg) -> list:
     """The OBSTACLES list as the planner reads it (workcell.planning.node: a cylinder as its
     enclosing capsule, spheres, boxes and planes as they are), as core obstacles; RequestError
     naming the entry for a malformed one."""
@@ -174,7 +174,7 @@ def figures(runs: dict, base: dict, robot) -> list[Row]:
     # (3.13), from when the lead velocity is at full speed (1 m/s^2 ramp) until the bar is near.
     from workcell.planning.node import RequestError
     try:
-        obstacles = obstacles_from_message(disabled.obstacles) if disabled.obstacles is not None else []
+        obstacles = core_obstacles(disabled.obstacles) if disabled.obstacles is not None else []
     except RequestError as e:
         return rows + [("filter disabled: OBSTACLES read", e.message[:40], "the bar", False)]
     want = designed_speed(base, PUSH_FORCE)
