@@ -415,29 +415,30 @@ def test_skill_model_bad_files_and_messages(model, tmp_path):
     text = model.to_yaml()
     lines = text.splitlines()
 
-    def line_of(field):
-        return next(i + 1 for i, line in enumerate(lines) if line.startswith(field + ":"))
+    def at(field, what):
+        """The error for `field` of the file, at the line where the field stands."""
+        line = next(i + 1 for i, line in enumerate(lines) if line.startswith(field + ":"))
+        return f":{line}: field '{field}': {what}"
 
+    # each case: (what to change in the file's text, the error it must give)
     cases = {
-        "missing": (text.replace("frame: tool\n", ""), r":2: field 'frame': missing"),
-        "format": (text.replace("workcell-skill-model", "something-else"),
-                   f":{line_of('format')}: field 'format': not a workcell skill model"),
-        "version": (text.replace("version: 1", "version: 2"), f":{line_of('version')}: field 'version': this reader"),
-        "yaml": (text + "\n  - [unbalanced", r":\d+: malformed YAML"),
-        "ragged": (text.replace("weights: [", "weights: [[1.0], "),
-                   f":{line_of('weights')}: field 'weights': not a regular array"),
-        "names": (text.replace("fx, ", ""),
-                  f":{line_of('variable_names')}: field 'variable_names': expected 12 non-empty"),
-        "misspelt": (text.replace("utime:", "u_time:"), r":2: field 'utime': missing"),
-        "extra": (text + "gains: 3\n", f":{len(lines) + 1}: field 'gains': unknown field"),
-        "output_dim": (text.replace("output_dim: 6", "output_dim: 5"),
-                       f":{line_of('output_dim')}: field 'output_dim': 5"),
-        "mixture": (text.replace("weights: [", "weights: [0.5, "),
-                    f":{line_of('means')}: field 'means': expected 5 rows \\(one per component\\)"),
-        "covariance": (text.replace("covariances:\n- - [", "covariances:\n- - [-"),
-                       f":{line_of('covariances')}: field 'covariances': component 0: covariance is not"),
+        "missing": (("frame: tool\n", ""), r":2: field 'frame': missing"),
+        "format": (("workcell-skill-model", "something-else"), at("format", "not a workcell skill model")),
+        "version": (("version: 1", "version: 2"), at("version", "this reader")),
+        "ragged": (("weights: [", "weights: [[1.0], "), at("weights", "not a regular array")),
+        "names": (("fx, ", ""), at("variable_names", "expected 12 non-empty")),
+        "misspelt": (("utime:", "u_time:"), r":2: field 'utime': missing"),
+        "output_dim": (("output_dim: 6", "output_dim: 5"), at("output_dim", "5")),
+        "mixture": (("weights: [", "weights: [0.5, "), at("means", "expected 5 rows \\(one per component\\)")),
+        "covariance": (("covariances:\n- - [", "covariances:\n- - [-"), at("covariances", "component 0: covariance is not")),
     }
-    for key, (content, message) in cases.items():
+    appended = {
+        "yaml": ("\n  - [unbalanced", r":\d+: malformed YAML"),
+        "extra": ("gains: 3\n", f":{len(lines) + 1}: field 'gains': unknown field"),
+    }
+    contents = {key: (text.replace(*change), message) for key, (change, message) in cases.items()}
+    contents.update({key: (text + tail, message) for key, (tail, message) in appended.items()})
+    for key, (content, message) in contents.items():
         path.write_text(content)
         with pytest.raises(SkillModelError) as e:
             SkillModel.load(path)
@@ -465,3 +466,6 @@ def test_skill_model_bad_files_and_messages(model, tmp_path):
         SkillModel.from_message(m)
     with pytest.raises(ValueError, match="at most 16 components"):   # the loop's own limit, refused at once
         GmrSkill.from_mixture(np.full(17, 1 / 17), np.zeros((17, 2)), [np.eye(2)] * 17, input_dim=1)
+    with pytest.raises(SkillModelError, match="at most 16 components") as e:   # the same limit, named as the means'
+        SkillModel("big", "tool", ("x", "y"), 1, np.full(17, 1 / 17), np.zeros((17, 2)), np.stack([np.eye(2)] * 17))
+    assert e.value.field == "means"

@@ -25,8 +25,6 @@ from .gmr import GmrSkill, validate_mixture
 
 FILE_FORMAT = "workcell-skill-model"
 FILE_VERSION = 1
-MAX_COMPONENTS = 16  # rt_controller's GmrModel::kMaxComponents
-MAX_DIM = 16         # rt_controller's GmrModel::kMaxDim (input_dim + output_dim)
 CHANNEL = "SKILL_MODEL"
 
 
@@ -51,6 +49,8 @@ def _mixture_error(message: str, model: str) -> SkillModelError:
     for key in ("weights", "means", "covariances", "input_dim"):
         if message.startswith(key):
             return _refuse(key, message.removeprefix(key + ": "), model, message)
+    if "components over" in message:   # the loop's limits (gmr.MAX_COMPONENTS, MAX_DIM): the means' shape
+        return _refuse("means", message, model)
     for word, key in (("covariance", "covariances"), ("weight", "weights"), ("mean", "means")):
         if word in message:
             return _refuse(key, message, model)
@@ -82,10 +82,7 @@ class SkillModel:
             w, mu, S = validate_mixture(self.weights, self.means, self.covariances, int(self.input_dim))
         except ValueError as e:
             raise _mixture_error(str(e), self.name) from None
-        K, D = mu.shape
-        if K > MAX_COMPONENTS or D > MAX_DIM:
-            raise _refuse("means", f"{K} components over {D} variables; rt_controller takes at most {MAX_COMPONENTS} "
-                                   f"components and {MAX_DIM} variables", self.name)
+        D = mu.shape[1]
         names = tuple(self.variable_names)
         if len(names) != D or not all(isinstance(n, str) and n for n in names):
             raise _refuse("variable_names", f"expected {D} non-empty names (inputs, then outputs), got {list(names)}")
