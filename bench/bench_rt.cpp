@@ -383,7 +383,7 @@ Pct lcm_round_trip(int count) {
 // fingerprint, utime, seq[, status_seq]).
 class Observer {
  public:
-  explicit Observer(lcm::LCM& lcm) {
+  explicit Observer(lcm::LCM& lcm) : lcm_(lcm) {
     lcm.subscribe("CONTROLLER_STATUS", &Observer::on_status, this);
     lcm.subscribe("DSA_STATUS", &Observer::on_dsa_status, this);
     lcm.subscribe("DSA_COMMAND", &Observer::on_dsa_command, this);
@@ -394,6 +394,20 @@ class Observer {
   bool have_status = false;
   long statuses = 0, filter_active = 0, dsa_statuses = 0, answered = 0;
   std::vector<double> clearance, wire_us;
+
+  // Handles what arrives for `s` s of wall time.
+  void spin_for(double s) {
+    const auto end = Clock::now() + std::chrono::duration<double>(s);
+    while (Clock::now() < end) lcm_.handleTimeout(5);
+  }
+  // Waits up to 10 s for the first CONTROLLER_STATUS, then 1 s more for the processes to settle;
+  // false if none came.
+  bool wait_for_controller() {
+    for (int i = 0; i < 1000 && !have_status; ++i) lcm_.handleTimeout(10);
+    if (!have_status) return false;
+    spin_for(1.0);
+    return true;
+  }
 
  private:
   void on_status(const lcm::ReceiveBuffer* rb, const std::string&) {
@@ -424,6 +438,7 @@ class Observer {
     bool recorded = false, answered = false;
   };
   static constexpr int64_t kMask = 4095;
+  lcm::LCM& lcm_;
   Slot ring_[kMask + 1];
 };
 
@@ -514,20 +529,14 @@ CommandPhase run_command_phase(double seconds, int big_knots, int every_ms, cons
   lcm::LCM lcm(kCommandLcmUrl);
   if (!lcm.good()) fail("cannot open LCM");
   Observer obs(lcm);
-  auto spin_for = [&](double s) {
-    const auto end = Clock::now() + std::chrono::duration<double>(s);
-    while (Clock::now() < end) lcm.handleTimeout(5);
-  };
-  for (int i = 0; i < 1000 && !obs.have_status; ++i) lcm.handleTimeout(10);
-  if (!obs.have_status) fail("no CONTROLLER_STATUS within 10 s");
-  spin_for(1.0);
+  if (!obs.wait_for_controller()) fail("no CONTROLLER_STATUS within 10 s");
   int64_t seq = 0;
   // The motion: accepted once it starts where the reference is (the status's joint_reference).
   for (int tries = 0; tries < 20 && obs.last.mode != controller_command_t::MODE_JOINT_TRAJECTORY; ++tries) {
     controller_command_t c = trajectory_command(obs.last.joint_reference, 1000, 10.0, 0.3, ++seq);
     c.alarm_reset = true;  // a loaded host may have tripped the amplifier while the processes started
     lcm.publish("CONTROLLER_COMMAND", &c);
-    spin_for(0.2);
+    obs.spin_for(0.2);
   }
   if (obs.last.mode != controller_command_t::MODE_JOINT_TRAJECTORY)
     fail("rt_controller did not take the trajectory (rejection '" + obs.last.rejection + "')");
@@ -559,7 +568,7 @@ CommandPhase run_command_phase(double seconds, int big_knots, int every_ms, cons
     was_stopped = stopped;
   }
   obs.recording = false;
-  spin_for(0.05);
+  obs.spin_for(0.05);
   r.moving = obs.last.mode == controller_command_t::MODE_JOINT_TRAJECTORY;
   r.refused = obs.last.rejected_seq >= first_big ? obs.last.rejected_seq - first_big + 1 : 0;  // the last refused one's rank
   r.overruns = obs.last.overruns - overruns0;
@@ -751,17 +760,11 @@ int main(int argc, char** argv) {
       push.force[2] = -4.0;  // the cylinder is below the tool
       push.duration = 0.2;
       int64_t push_seq = 0;
-      auto spin_for = [&](double s) {
-        const auto end = Clock::now() + std::chrono::duration<double>(s);
-        while (Clock::now() < end) lcm.handleTimeout(5);
-      };
       // Servo on and settled in HOLD, then lead-through.
-      for (int i = 0; i < 1000 && !obs.have_status; ++i) lcm.handleTimeout(10);
-      if (!obs.have_status) fail("no CONTROLLER_STATUS within 10 s");
-      spin_for(1.0);
+      if (!obs.wait_for_controller()) fail("no CONTROLLER_STATUS within 10 s");
       for (int tries = 0; tries < 20 && obs.last.mode != controller_command_t::MODE_LEAD_THROUGH; ++tries) {
         send(controller_command_t::MODE_LEAD_THROUGH, false);
-        spin_for(0.2);
+        obs.spin_for(0.2);
       }
       if (obs.last.mode != controller_command_t::MODE_LEAD_THROUGH)
         fail("rt_controller did not enter MODE_LEAD_THROUGH (last status: mode " + std::to_string(obs.last.mode) + ", state " +
@@ -808,7 +811,7 @@ int main(int argc, char** argv) {
       }
       bare_thread.join();
       obs.recording = false;
-      spin_for(0.05);
+      obs.spin_for(0.05);
       const controller_status_t final_status = obs.last;
       const int sim_rc = stop(sim);
       const int ctl_rc = stop(ctl);
