@@ -11,8 +11,10 @@ DTW: workcell._kernels (C++, kernels/) against dtaidistance's `dtw.distance_fast
 dtaidistance runs with its defaults otherwise (distance_fast prunes with an Euclidean upper bound).
 Each repeat times ours and theirs back to back, so both see the same load; the figures are medians.
 
-GMR: GmrSkill.predict (numpy, vectorised (5.17)) per query, 10 components, 6 -> 6 variables, in
-batches of 1000 and one query at a time; the C++ evaluation in the 1 kHz loop is bench_rt's.
+GMR: GmrSkill.predict per query, 10 components, 6 -> 6 variables, in batches of 1000 and one query
+at a time. It runs the 1 kHz loop's own C++ GmrModel (kernels/) through workcell._kernels; the
+table's title names the class that answered, so a numpy restatement would show. The loop's own
+cost per cycle is bench_rt's.
 Fit: GmrSkill.fit on 60 x 500 samples of 12 variables (a full insertion set's size), 5 and 10 components.
 
 Run: WORKCELL_BUILD_DIR=<build dir> .venv/bin/python bench/bench_dtw.py [--repeats N] [--no-fit]
@@ -124,7 +126,9 @@ def print_gmr_table(repeats, rng, fit):
     t_batch = statistics.median(timed(lambda: skill.predict(batch))[0] for _ in range(repeats))
     t_one = statistics.median(timed(lambda: skill.predict(one))[0] for _ in range(repeats * 20))
     print()
-    print(f"GMR (5.17), GmrSkill.predict (numpy), 10 components, 6 -> 6; medians of {repeats} repeats")
+    engine = type(skill._model)   # what GmrSkill evaluates with: the kernel, not numpy
+    print(f"GMR (5.17), GmrSkill.predict through {engine.__module__}.{engine.__name__} (C++, kernels/), "
+          f"10 components, 6 -> 6; medians of {repeats} repeats")
     print("| what | time |")
     print("|---|---:|")
     print(f"| 1000 queries in one call | {t_batch * 1e3:.2f} ms ({t_batch * 1e6 / 1000:.2f} us per query) |")
