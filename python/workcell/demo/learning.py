@@ -108,11 +108,8 @@ def learn(demos: Path, model_path: Path):
     """Stage 2: (rows, the skill model or None, plot paths)."""
     from workcell.learning import plots as learn_plots
     from workcell.learning import pipeline
-    header, entries = pipeline.read_index(demos)
-    entries = [e for e in entries if e.task == "insertion"]
-    device = pipeline.device_from_scene(pipeline.scene_of(header, "insertion", demos / "index.yaml"))
     began = time.monotonic()
-    demonstrations = [pipeline.read_demonstration(e, device) for e in entries]
+    demonstrations = pipeline.read_demonstration_set(demos, "insertion")
     result = pipeline.learn_insertion(demonstrations, reference=0, max_components=10)
     result.model.save(model_path)
     plots = []
@@ -134,7 +131,7 @@ def learn(demos: Path, model_path: Path):
     rows.append(("skill: GMM/GMR components (BIC), samples",
                  f"{result.model.num_components} from {result.training_samples}",
                  "1-16 (rt_controller)", 1 <= result.model.num_components <= 16))
-    rows.append((f"learning {len(entries)}: read .. GMR, 3 plots (s)", f"{wall:.1f}", "<= 30 (docs)", wall <= 30.0))
+    rows.append((f"learning {len(demonstrations)}: read .. GMR, 3 plots (s)", f"{wall:.1f}", "<= 30 (docs)", wall <= 30.0))
     r2 = ", ".join(f"{n} {r:.2f}" for n, r in zip(pipeline.TWIST_NAMES, result.r2))
     note = f"learning: R^2 of the skill's twist on its {result.training_samples} training samples: {r2}"
     return rows, result.model, plots, note
