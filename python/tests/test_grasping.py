@@ -231,7 +231,7 @@ def test_transfer_of_a_grasp_through_a_mirrored_warp_is_a_proper_rotation():
 def test_transfer_through_cpd_maps_grasps_onto_the_target(library):
     # The cup template onto a test cup: transferred rim grasps land on the target's rim.
     cup = objects.test_objects("cup", 3)[1]
-    target = objects.visible_cloud(cup, objects.pose_matrix(0.7, [0.5, 0.0, 0.0]))
+    target = objects.visible_cloud(cup, objects.table_pose(0.7, [0.5, 0.0, 0.0]))
     reg = NonRigidCpd(**REGISTRATION).fit(library["cup"].cloud, target)
     moved = transfer_grasps(reg, library["cup"].grasps)
     assert [m.grasp.name for m in moved] == [g.name for g in library["cup"].grasps]

@@ -629,7 +629,8 @@ def surface_samples(model, spacing=0.001, rng=None):
     return np.concatenate(kept)
 
 
-def pose_matrix(yaw=0.0, position=(0.0, 0.0, 0.0)):
+def table_pose(yaw=0.0, position=(0.0, 0.0, 0.0)):
+    """The 4x4 pose of an object lying on the table: turned by `yaw` about z, at `position`."""
     T = np.eye(4)
     T[:3, :3] = _rot_z(yaw)
     T[:3, 3] = position
@@ -721,7 +722,7 @@ def placed_test_set(count=20, seed=8, indices=None, noise=CLOUD_NOISE):
             if indices is not None and k not in indices:
                 continue
             rng = np.random.default_rng([seed, c, k, 1])
-            pose = pose_matrix(rng.uniform(0, 2 * np.pi), [rng.uniform(0.45, 0.6), rng.uniform(-0.1, 0.1), 0.0])
+            pose = table_pose(rng.uniform(0, 2 * np.pi), [rng.uniform(0.45, 0.6), rng.uniform(-0.1, 0.1), 0.0])
             out.append(PlacedObject(model, pose, visible_cloud(model, pose, noise=noise, rng=rng)))
     return out
 

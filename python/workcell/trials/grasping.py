@@ -55,7 +55,7 @@ DENSITY = {"cup": 2300.0, "pliers": 7850.0, "wrench": 7850.0, "adapter": 1600.0,
 DEFAULT_DENSITY = 1000.0
 MASS_RANGE = (0.02, 0.4)    # kg
 SETTLE_TIME = 0.5           # s of simulated time for the object to settle before the first cloud
-TEMPLATE_POSE = objects.pose_matrix(0.0, [0.52, 0.0, 0.0])  # where a source object is taught
+TEMPLATE_POSE = objects.table_pose(0.0, [0.52, 0.0, 0.0])  # where a source object is taught
 # The source object is shown at these headings (each a view of its template): a cable adapter
 # taught at one heading was taken for a wrench at others (docs/grasping.md, section 9).
 TEMPLATE_HEADINGS_DEG = (0, 90, 180, 270)
@@ -323,7 +323,7 @@ def teach_templates(background: Path, workdir: Path, categories=objects.CATEGORI
         model = objects.source_object(category)
         clouds = []
         for heading in headings_deg:
-            pose = TEMPLATE_POSE @ objects.pose_matrix(math.radians(heading))
+            pose = TEMPLATE_POSE @ objects.table_pose(math.radians(heading))
             placed = objects.PlacedObject(model, pose, np.zeros((0, 3)))
             where = workdir / f"template-{category}" / f"heading-{heading:g}"
             where.mkdir(parents=True, exist_ok=True)
