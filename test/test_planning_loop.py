@@ -156,3 +156,21 @@ def controller_position(url, timeout_s=10.0):
     bus.unsubscribe(sub)
     assert statuses, "no CONTROLLER_STATUS"
     return np.array(statuses[-1].joint_position)
+
+
+def test_the_total_of_a_run_cut_short_is_no_success():
+    from workcell.trials.planning import report_total
+    segment = {"status": "executed", "planner_status": "SUCCESS", "reached": True, "min_clearance_m": 0.05,
+               "certified_clearance_m": 0.04, "tracking_error_rad": 0.002,
+               "clearance_by_object": {"box": {"min_m": 0.05, "bound_m": 0.04}}}
+    start = {"min_clearance_m": 0.03, "certified_clearance_m": 0.02}
+    report = {"segments": [segment], "move_to_start": start}
+    total = report_total(report, 1)
+    assert total["success"] and total["executed"] == total["reached"] == 1
+    assert (total["min_clearance_m"], total["certified_clearance_m"]) == (0.03, 0.02)   # the start's move counts
+    assert total["clearance_by_object"] == {"box": {"min_m": 0.05, "bound_m": 0.04}}
+    assert not report_total(report, 2)["success"]                  # a segment of two never ran
+    assert not report_total({"segments": [dict(segment, reached=False)]}, 1)["success"]
+    assert not report_total({"segments": [dict(segment, certified_clearance_m=0.0)]}, 1)["success"]  # contact
+    empty = report_total({"segments": []}, 3)
+    assert not empty["success"] and empty["executed"] == 0 and empty["max_tracking_error_rad"] == 0.0

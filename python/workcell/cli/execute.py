@@ -24,8 +24,8 @@ from workcell import paths  # noqa: E402
 from workcell.cli import built_robot, nonnegative_number, positive_number, segment_list  # noqa: E402
 from workcell.node import Node, NodeError, add_node_arguments  # noqa: E402
 from workcell.trials import TrialError  # noqa: E402
-from workcell.trials.planning import (Clearance, Options, _total, execute_scenario, load_true_geometry,  # noqa: E402
-                                      result_rows)
+from workcell.trials.planning import (Clearance, Options, execute_scenario, load_true_geometry,  # noqa: E402
+                                      report_total, result_rows)
 
 DEFAULT_SCENE = paths.scene("kinect_obstacles")
 
@@ -147,7 +147,7 @@ def main(argv=None):
         except TrialError as error:
             report["error"] = str(error)
             log(f"error: {error}")
-    report.setdefault("total", _total(report, len(args.segments or range(scenario.num_segments))))
+    report.setdefault("total", report_total(report, len(args.segments or range(scenario.num_segments))))
     report = _clean(report)
     if args.json:
         for segment in report["segments"]:

@@ -411,7 +411,7 @@ def execute_scenario(node, robot, scenario, truth, options=Options(), log=print)
             o, truth.objects, options.inflation_m)), default=math.inf),
         "size_error_max_m": max((m["size_error_m"] for o in lists for m in compare_with_scene(
             o, truth.objects, options.inflation_m)), default=math.inf)}
-    report["total"] = _total(report, len(segments))
+    report["total"] = report_total(report, len(segments))
     return report
 
 
@@ -460,9 +460,10 @@ def _segment_line(s, planes=()):
                 if name not in planes))
 
 
-def _total(report, wanted):
-    """Counts over the segments; the clearance over every executed motion, the move to the start
-    included. Success: every segment executed and its waypoint reached, and no contact."""
+def report_total(report, wanted):
+    """A report's "total" of `wanted` segments (also for a run an error cut short): counts over the
+    segments; the clearance over every executed motion, the move to the start included. Success:
+    every segment executed and its waypoint reached, and no contact."""
     done = [s for s in report["segments"] if s["status"] == "executed"]
     moves = done + ([report["move_to_start"]] if report.get("move_to_start") else [])
     clearance = min((s["min_clearance_m"] for s in moves), default=math.inf)
