@@ -140,7 +140,7 @@ def fmt(v, spec="{:.0f}"):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=151, help="timed repeats per cell (median taken)")
+    parser.add_argument("--repeats", type=int, default=151, help="timed repeats per operation and side (median taken)")
     args = parser.parse_args()
 
     model = _core.RobotModel.load_default()
@@ -153,7 +153,7 @@ def main():
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores (nproc), "
           f"{datetime.datetime.now().strftime('%Y-%m-%d %H:%M')}")
     print(f"python {platform.python_version()}, numpy {np.__version__}; {CONFIGS} configurations (seed {SEED}), "
-          f"{args.repeats} repeats of ~{REPEAT_SECONDS * 1e3:.0f} ms per cell, the two sides alternating")
+          f"{args.repeats} repeats of ~{REPEAT_SECONDS * 1e3:.0f} ms per operation and side, the two sides alternating")
 
     results_path = os.path.join(workcell.BUILD_DIR, "bench", "bench_core_results.json")
     cxx = {}
