@@ -11,6 +11,7 @@ import sys
 import threading
 import time
 
+import lcm
 import pytest
 import yaml
 
@@ -387,7 +388,13 @@ def test_cell_realtime_runs_and_stops_on_sigint(launch):
     run.wait_for("stderr", r"^launch: 'sim_bridge' is ready: a message on DSA_STATUS")
     run.wait_for("stderr", r"^\[rt_controller\] rt_controller: waiting for DSA_STATUS on " + re.escape(url))
     run.wait_for("stderr", r"^\[sim_bridge   \] sim_bridge: scene 'empty_cell', mode realtime")
-    time.sleep(2.0)  # let the cell run
+    # The cell runs: the controller answers the emulator (a status on the bus), then it is stopped.
+    bus, statuses = lcm.LCM(url), []
+    bus.subscribe("CONTROLLER_STATUS", lambda channel, data: statuses.append(data))
+    deadline = time.monotonic() + 20
+    while not statuses and time.monotonic() < deadline:
+        bus.handle_timeout(100)
+    assert statuses, "no CONTROLLER_STATUS within 20 s:\n" + run.text()
     run.interrupt()
     assert run.finish() == 0, run.text()
     cycles = run.wait_for("stderr", r"^\[rt_controller\] rt_controller: \d+ cycles")
