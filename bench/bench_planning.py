@@ -27,12 +27,13 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 import workcell  # noqa: E402
+from workcell import paths  # noqa: E402
 
 try:
     from workcell import _core
     from workcell.planning import planner as plan
     from workcell.planning import problem as problem_module, sqp
-    from workcell.planning.problem import ScenarioError, load_scenario
+    from workcell.cli import scenario_or_none
     from workcell.planning.temporal import CfsTemporalOptimizer, TemporalProblem
     from workcell.planning.check import check_path
     from workcell.planning.ompl_baseline import OmplError, ompl_module
@@ -40,8 +41,7 @@ except ImportError as exc:
     sys.exit(f"bench_planning: cannot import the planner from {workcell.BUILD_DIR}/python/workcell ({exc}); "
              f"build first (tools/workcell build) or set WORKCELL_BUILD_DIR")
 
-ROOT = Path(workcell.__file__).resolve().parents[2]
-DEFAULT_SCENARIO = ROOT / "python" / "workcell" / "planning" / "scenarios" / "fig7_8.yaml"
+DEFAULT_SCENARIO = paths.ROOT / "python" / "workcell" / "planning" / "scenarios" / "fig7_8.yaml"
 SOLVERS = plan.SOLVERS
 LABELS = {"cfs": "CFS", "sqp": "SQP scipy", "sqp-nlopt": "SQP NLopt", "ompl": "OMPL"}
 THESIS_71 = {1: (0.0033, 0.0043), 2: (0.0033, 0.0031), 3: (0.8938, 46.8098), 4: (0.8397, 48.8767), 5: (0.0031, 0.0032)}
@@ -313,10 +313,8 @@ def parse_args(argv):
 def main(argv=None):
     args = parse_args(sys.argv[1:] if argv is None else argv)
     robot = _core.Robot()
-    try:
-        scenario = load_scenario(args.scenario, robot)
-    except ScenarioError as error:
-        print(f"bench_planning: {error}", file=sys.stderr)
+    scenario = scenario_or_none(args.scenario, robot, "bench_planning")
+    if scenario is None:
         return 2
     solvers = [s for s in SOLVERS if not (args.no_nlopt and s == "sqp-nlopt")]
     try:

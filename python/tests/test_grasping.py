@@ -523,8 +523,9 @@ def test_every_test_object_stands_where_it_is_put():
 
 
 def test_object_files_follow_the_obj_subset_and_are_deterministic(tmp_path):
-    assert objects.main(["--out", str(tmp_path / "a"), "--count", "2", "--seed", "3"]) == 0
-    assert objects.main(["--out", str(tmp_path / "b"), "--count", "2", "--seed", "3"]) == 0
+    from workcell.cli import grasp
+    assert grasp.main(["objects", "--out", str(tmp_path / "a"), "--count", "2", "--seed", "3"]) == 0
+    assert grasp.main(["objects", "--out", str(tmp_path / "b"), "--count", "2", "--seed", "3"]) == 0
     files = sorted((tmp_path / "a").rglob("*.obj"))
     assert len(files) == 6 + 12
     for f in files:
@@ -627,3 +628,17 @@ def test_classify_command_prints_json(capsys):
     assert grasp_command.main(["classify", "--count", "1", "--json"]) == 0
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(last) >= {"accuracy", "confusion", "cpd_ms_mean", "points_mean"} and last["total"] == 6
+
+
+def test_the_grasp_command_writes_the_objects_and_the_template_library(tmp_path, capsys):
+    from workcell.cli import grasp
+    assert grasp.main(["objects", "--out", str(tmp_path / "objects"), "--count", "1", "--seed", "3"]) == 0
+    assert (tmp_path / "objects" / "objects.yaml").exists() and list((tmp_path / "objects").rglob("*.obj"))
+    library = tmp_path / "templates.yaml"
+    assert grasp.main(["templates", "--out", str(library)]) == 0
+    capsys.readouterr()
+    assert grasp.main(["templates", "--check", str(library)]) == 0
+    assert "cup:" in capsys.readouterr().out
+    library.write_text(library.read_text().replace("templates:", "templatez:", 1))
+    assert grasp.main(["templates", "--check", str(library)]) == 1
+    assert "field 'templates': missing" in capsys.readouterr().err

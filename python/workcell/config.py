@@ -142,25 +142,29 @@ class Section:
     def keys(self) -> list:
         return list(self.data.keys())
 
-    def raw(self, key: str, default=_MISSING):
-        """The value as YAML gave it (for fields whose shape the caller checks itself)."""
+    def _value(self, key: str, default, check):
+        """check(value) of a present field; the default for an absent one, which fails without one.
+        A default is returned as given, unchecked."""
         if not self.has(key):
             if default is _MISSING:
                 self.fail(key, "missing")
             return default
-        return self.data[key]
+        return check(self.data[key])
+
+    def raw(self, key: str, default=_MISSING):
+        """The value as YAML gave it (for fields whose shape the caller checks itself)."""
+        return self._value(key, default, lambda value: value)
 
     def number(self, key: str, default=_MISSING, *, low=-math.inf, high=math.inf) -> float:
-        if not self.has(key) and default is not _MISSING:
-            return default
-        value = self.raw(key)
-        if not _is_number(value):
-            self.fail(key, f"must be a number, got {value!r}")
-        if not math.isfinite(value):
-            self.fail(key, f"must be finite, got {value}")
-        if not low <= value <= high:
-            self.fail(key, f"must lie in [{low:g}, {high:g}], got {value:g}")
-        return float(value)
+        def check(value):
+            if not _is_number(value):
+                self.fail(key, f"must be a number, got {value!r}")
+            if not math.isfinite(value):
+                self.fail(key, f"must be finite, got {value}")
+            if not low <= value <= high:
+                self.fail(key, f"must lie in [{low:g}, {high:g}], got {value:g}")
+            return float(value)
+        return self._value(key, default, check)
 
     def positive(self, key: str, default=_MISSING) -> float:
         value = self.number(key, default)
@@ -169,30 +173,27 @@ class Section:
         return value
 
     def integer(self, key: str, default=_MISSING, *, low=-math.inf, high=math.inf) -> int:
-        if not self.has(key) and default is not _MISSING:
-            return default
-        value = self.raw(key)
-        if isinstance(value, bool) or not isinstance(value, int):
-            self.fail(key, f"must be an integer, got {value!r}")
-        if not low <= value <= high:
-            self.fail(key, f"must lie in [{low:g}, {high:g}], got {value}")
-        return value
+        def check(value):
+            if isinstance(value, bool) or not isinstance(value, int):
+                self.fail(key, f"must be an integer, got {value!r}")
+            if not low <= value <= high:
+                self.fail(key, f"must lie in [{low:g}, {high:g}], got {value}")
+            return value
+        return self._value(key, default, check)
 
     def boolean(self, key: str, default=_MISSING) -> bool:
-        if not self.has(key) and default is not _MISSING:
-            return default
-        value = self.raw(key)
-        if not isinstance(value, bool):
-            self.fail(key, f"must be true or false, got {value!r}")
-        return value
+        def check(value):
+            if not isinstance(value, bool):
+                self.fail(key, f"must be true or false, got {value!r}")
+            return value
+        return self._value(key, default, check)
 
     def text(self, key: str, default=_MISSING) -> str:
-        if not self.has(key) and default is not _MISSING:
-            return default
-        value = self.raw(key)
-        if not isinstance(value, str) or not value:
-            self.fail(key, f"must be a non-empty string, got {value!r}")
-        return value
+        def check(value):
+            if not isinstance(value, str) or not value:
+                self.fail(key, f"must be a non-empty string, got {value!r}")
+            return value
+        return self._value(key, default, check)
 
     def choice(self, key: str, choices, default=_MISSING) -> str:
         value = self.text(key, default)
@@ -201,52 +202,48 @@ class Section:
         return value
 
     def numbers(self, key: str, count: int | None = None, default=_MISSING) -> list:
-        if not self.has(key) and default is not _MISSING:
-            return default
-        value = self.raw(key)
-        if not isinstance(value, list) or (count is not None and len(value) != count):
-            want = f"a list of {count} numbers" if count is not None else "a list of numbers"
-            got = f"{len(value)} entries" if isinstance(value, list) else repr(value)
-            self.fail(key, f"must be {want}, got {got}")
-        for i, v in enumerate(value):
-            if not _is_number(v) or not math.isfinite(v):
-                self.fail(key, f"entry {i} must be a finite number, got {v!r}")
-        return [float(v) for v in value]
+        def check(value):
+            if not isinstance(value, list) or (count is not None and len(value) != count):
+                want = f"a list of {count} numbers" if count is not None else "a list of numbers"
+                got = f"{len(value)} entries" if isinstance(value, list) else repr(value)
+                self.fail(key, f"must be {want}, got {got}")
+            for i, v in enumerate(value):
+                if not _is_number(v) or not math.isfinite(v):
+                    self.fail(key, f"entry {i} must be a finite number, got {v!r}")
+            return [float(v) for v in value]
+        return self._value(key, default, check)
 
     def texts(self, key: str, default=_MISSING) -> list:
-        if not self.has(key) and default is not _MISSING:
-            return default
-        value = self.raw(key)
-        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-            self.fail(key, f"must be a list of strings, got {value!r}")
-        return list(value)
+        def check(value):
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                self.fail(key, f"must be a list of strings, got {value!r}")
+            return list(value)
+        return self._value(key, default, check)
 
     def section(self, key: str, default=_MISSING) -> "Section":
-        if not self.has(key) and default is not _MISSING:
-            return default
-        value = self.raw(key)
-        if not isinstance(value, dict):
-            self.fail(key, f"must be a mapping of fields, got {value!r}")
-        child = Section(self.file, value, self.name(key))
-        self._children.append(child)
-        return child
+        def check(value):
+            if not isinstance(value, dict):
+                self.fail(key, f"must be a mapping of fields, got {value!r}")
+            child = Section(self.file, value, self.name(key))
+            self._children.append(child)
+            return child
+        return self._value(key, default, check)
 
     def sections(self, key: str, default=_MISSING) -> list:
         """A list of mappings, each a Section named `key[i]`."""
-        if not self.has(key) and default is not _MISSING:
-            return default
-        value = self.raw(key)
-        if not isinstance(value, list):
-            self.fail(key, f"must be a list, got {value!r}")
-        out = []
-        for i, entry in enumerate(value):
-            child = Section(self.file, entry if isinstance(entry, dict) else _Mapping(), f"{self.name(key)}[{i}]")
-            if not isinstance(entry, dict):
-                child.data.line = getattr(value, "line", 0) or self.line_of(key)
-                child.fail(None, f"must be a mapping of fields, got {entry!r}")
-            self._children.append(child)
-            out.append(child)
-        return out
+        def check(value):
+            if not isinstance(value, list):
+                self.fail(key, f"must be a list, got {value!r}")
+            out = []
+            for i, entry in enumerate(value):
+                child = Section(self.file, entry if isinstance(entry, dict) else _Mapping(), f"{self.name(key)}[{i}]")
+                if not isinstance(entry, dict):
+                    child.data.line = getattr(value, "line", 0) or self.line_of(key)
+                    child.fail(None, f"must be a mapping of fields, got {entry!r}")
+                self._children.append(child)
+                out.append(child)
+            return out
+        return self._value(key, default, check)
 
     def finish(self):
         """Refuse the first field present and never read, here and in every section read from here."""

@@ -50,6 +50,17 @@ def built_robot(who):
     return _core.Robot()
 
 
+def scenario_or_none(path, robot, who):
+    """The planning scenario at `path` for `robot`, or None after saying on stderr why it was
+    refused (the caller exits with its usage code)."""
+    from workcell.planning.problem import ScenarioError, load_scenario
+    try:
+        return load_scenario(path, robot)
+    except ScenarioError as error:
+        print(f"{who}: {error}", file=sys.stderr)
+        return None
+
+
 def segment_list(text):
     """Path segment numbers as the thesis counts them (from 1), comma-separated: "3,4" -> [3, 4]."""
     try:

@@ -3,6 +3,8 @@
     tools/workcell grasp classify [--count 20] [--mode fast|exact] [--json]   # Fig. 6.7, offline
     tools/workcell grasp transfer [--count 20] [--robot] [--json]             # (6.14)-(6.21), offline
     tools/workcell grasp run [--count 20] [--categories cup,wrench] [--out DIR] [--json]
+    tools/workcell grasp objects --out DIR [--seed 8] [--count 20]           # the meshes sim_bridge loads
+    tools/workcell grasp templates --out FILE | --check FILE                 # the template library
 
 `classify` and `transfer` run the library on the procedural test clouds (workcell.grasping.
 classify, .transfer): the confusion matrix, accuracy and CPD times (with --json one last JSON line
@@ -15,7 +17,9 @@ with --json, ends with one JSON line: `trials`, `success_rate`, `per_category`, 
 `classification_accuracy`, `failures` (object and reason). Each trial's scene, mesh and process
 output stay in DIR/<object>/; the figures go to DIR/confusion.png (Fig. 6.7, on the perceived
 clouds) and DIR/transfer-<category>.png (Fig. 6.1, the first object of each category).
-`classify --plots DIR` writes the offline confusion matrix.
+`classify --plots DIR` writes the offline confusion matrix. `objects` writes the procedural
+objects (Fig. 6.5/6.6) as OBJ meshes and their manifest; `templates` writes the default library or
+lists a library file's templates.
 """
 import argparse
 import json
@@ -248,19 +252,63 @@ def per_category(results):
     return table
 
 
+def objects_main(argv):
+    from workcell.grasping import objects
+    parser = argparse.ArgumentParser(
+        prog="tools/workcell grasp objects",
+        description="Write the procedural grasping objects (thesis Fig. 6.5/6.6): one source object and a test "
+                    "set per category, as OBJ meshes sim_bridge loads, and the manifest objects.yaml.")
+    parser.add_argument("--out", required=True, help="output folder (created)")
+    parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
+    parser.add_argument("--count", type=int, default=20, help="test configurations per category (default 20)")
+    args = parser.parse_args(argv)
+    if args.count < 0:
+        parser.error(f"--count: {args.count}, must be >= 0")
+    try:
+        manifest = objects.write_set(args.out, args.count, args.seed)
+    except OSError as e:
+        print(f"grasp objects: cannot write to {args.out}: {e}", file=sys.stderr)
+        return 1
+    print(f"wrote {len(manifest['source'])} source objects and {len(manifest['test'])} test objects to {args.out}")
+    return 0
+
+
+def templates_main(argv):
+    from workcell.grasping.templates import TemplateError, TemplateLibrary, default_library
+    parser = argparse.ArgumentParser(
+        prog="tools/workcell grasp templates",
+        description="Write the default grasp template library (the six procedural source objects with their "
+                    "grasps), or check a library file.")
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--out", help="write the default library to this YAML file")
+    group.add_argument("--check", help="read a library file and list its templates")
+    args = parser.parse_args(argv)
+    try:
+        if args.out:
+            default_library().save(args.out)
+            print(f"wrote {args.out}")
+        else:
+            for t in TemplateLibrary.load(args.check).templates.values():
+                print(f"{t.category}: {len(t.cloud)} points, grasps {', '.join(g.name for g in t.grasps)}")
+    except (TemplateError, OSError) as e:
+        print(f"grasp templates: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+COMMANDS = {"run": run_main, "classify": classify_main, "transfer": transfer_main, "objects": objects_main,
+            "templates": templates_main}
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__.strip())
         return 0 if argv else 2
     command, rest = argv[0], argv[1:]
-    if command == "run":
-        return run_main(rest)
-    if command == "classify":
-        return classify_main(rest)
-    if command == "transfer":
-        return transfer_main(rest)
-    print(f"grasp: unknown command '{command}' (classify, transfer or run)", file=sys.stderr)
+    if command in COMMANDS:
+        return COMMANDS[command](rest)
+    print(f"grasp: unknown command '{command}' ({', '.join(COMMANDS)})", file=sys.stderr)
     return 2
 
 

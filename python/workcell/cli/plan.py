@@ -33,11 +33,10 @@ from dataclasses import replace  # noqa: E402
 import numpy as np  # noqa: E402
 
 from workcell import _core  # noqa: E402
-from workcell.cli import positive_number, segment_list  # noqa: E402
+from workcell.cli import positive_number, scenario_or_none, segment_list  # noqa: E402
 from workcell.planning.check import DEFAULT_RESOLUTION_M  # noqa: E402
 from workcell.planning.ompl_baseline import OmplError  # noqa: E402
 from workcell.planning.planner import SOLVERS, iter_plans  # noqa: E402
-from workcell.planning.problem import ScenarioError, load_scenario  # noqa: E402
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
@@ -158,10 +157,8 @@ def parse_args(argv):
 def main(argv=None):
     args = parse_args(sys.argv[1:] if argv is None else argv)
     robot = _core.Robot()
-    try:
-        scenario = load_scenario(args.scenario, robot)
-    except ScenarioError as error:
-        print(f"plan: {error}", file=sys.stderr)
+    scenario = scenario_or_none(args.scenario, robot, "plan")
+    if scenario is None:
         return EXIT_USAGE
     segments = None
     if args.segments:

@@ -8,9 +8,7 @@ section 1.
 
     python -m workcell.grasping.objects --out DIR [--seed 8] [--count 20]
 """
-import argparse
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -775,27 +773,3 @@ def write_set(out_dir, count=20, seed=8):
         "# Procedural objects of the six categories of thesis Fig. 6.5 (workcell.grasping.objects).\n"
         + yaml.safe_dump(manifest, sort_keys=False, default_flow_style=None, width=120))
     return manifest
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(
-        prog="python -m workcell.grasping.objects",
-        description="Write the procedural grasping objects (thesis Fig. 6.5/6.6): one source object and a test "
-                    "set per category, as OBJ meshes sim_bridge loads, and the manifest objects.yaml.")
-    parser.add_argument("--out", required=True, help="output folder (created)")
-    parser.add_argument("--seed", type=int, default=8, help="seed of the test set (default 8)")
-    parser.add_argument("--count", type=int, default=20, help="test configurations per category (default 20)")
-    args = parser.parse_args(argv)
-    if args.count < 0:
-        parser.error(f"--count: {args.count}, must be >= 0")
-    try:
-        manifest = write_set(args.out, args.count, args.seed)
-    except OSError as e:
-        print(f"objects: cannot write to {args.out}: {e}", file=sys.stderr)
-        return 1
-    print(f"wrote {len(manifest['source'])} source objects and {len(manifest['test'])} test objects to {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -7,9 +7,7 @@ and why views exist: docs/grasping.md, section 2.
 
     python -m workcell.grasping.templates --out templates.yaml   # the default library
 """
-import argparse
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -254,30 +252,3 @@ def _read_grasp(g):
     except TemplateError as e:
         g.fail("rotation", str(e).removeprefix("rotation: "))
     return Grasp(name, position, R)
-
-
-def main(argv=None):
-    parser = argparse.ArgumentParser(
-        prog="python -m workcell.grasping.templates",
-        description="Write the default grasp template library (the six procedural source objects with their "
-                    "grasps), or check a library file.")
-    group = parser.add_mutually_exclusive_group(required=True)
-    group.add_argument("--out", help="write the default library to this YAML file")
-    group.add_argument("--check", help="read a library file and list its templates")
-    args = parser.parse_args(argv)
-    try:
-        if args.out:
-            default_library().save(args.out)
-            print(f"wrote {args.out}")
-        else:
-            library = TemplateLibrary.load(args.check)
-            for t in library.templates.values():
-                print(f"{t.category}: {len(t.cloud)} points, grasps {', '.join(g.name for g in t.grasps)}")
-    except (TemplateError, OSError) as e:
-        print(f"templates: {e}", file=sys.stderr)
-        return 1
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
