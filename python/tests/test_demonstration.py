@@ -340,7 +340,9 @@ def test_the_log_check_passes_the_real_log_and_names_what_is_wrong(insertion_log
     cut = tmp_path / "cut.lcmlog"
     data = Path(path).read_bytes()
     cut.write_bytes(data[:len(data) // 2 - 7])
-    with pytest.raises(generate.CheckFailed, match="truncated|covers"):
+    # Cut mid-event, half way: the reader says so, or the check finds what the lost half held
+    # (the later phases' labels, or the motion capture's end), whichever the cut reaches first.
+    with pytest.raises(generate.CheckFailed, match="truncated|covers|phases approach > align, the script's"):
         generate.check_log(cut, script, 4)
     empty = tmp_path / "empty.lcmlog"
     empty.write_bytes(b"")
