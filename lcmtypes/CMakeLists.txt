@@ -72,6 +72,13 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${_lcm_files})
 # --- C++: header-only ----------------------------------------------------------------------------
 set(_cpp_dir ${CMAKE_CURRENT_BINARY_DIR}/cpp)
 lcm_wrap_types(CPP_HEADERS _cpp_headers CPP11 DESTINATION ${_cpp_dir} ${_lcm_files})
+# Each header's decoder gets its array counts bounded by the bytes left in the packet, as part of
+# the same build step as lcm-gen (bound_array_counts.py says why).
+foreach(_type IN LISTS WORKCELL_LCM_TYPES)
+  add_custom_command(OUTPUT ${_cpp_dir}/workcell/${_type}.hpp APPEND
+    COMMAND ${Python_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/bound_array_counts.py ${_cpp_dir}/workcell/${_type}.hpp
+    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bound_array_counts.py)
+endforeach()
 lcm_add_library(workcell_lcmtypes_cpp CPP ${_cpp_headers})
 # The generated headers, and the hand-written helpers beside them (workcell/packet_decoder.hpp).
 target_include_directories(workcell_lcmtypes_cpp INTERFACE ${_cpp_dir} ${CMAKE_CURRENT_SOURCE_DIR}/include)
@@ -85,6 +92,11 @@ if(NOT _py_pkg STREQUAL "workcell")
   message(FATAL_ERROR "lcmtypes: WORKCELL_PYTHON_OUT must end in /workcell (is ${WORKCELL_PYTHON_OUT})")
 endif()
 lcm_wrap_types(PYTHON_SOURCES _py_sources DESTINATION ${_py_root} ${_lcm_files})
+foreach(_type IN LISTS WORKCELL_LCM_TYPES)
+  add_custom_command(OUTPUT ${WORKCELL_PYTHON_OUT}/${_type}.py APPEND
+    COMMAND ${Python_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/bound_array_counts.py ${WORKCELL_PYTHON_OUT}/${_type}.py
+    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bound_array_counts.py)
+endforeach()
 # lcm_wrap_types also writes an __init__.py for the package (at configure time). Remove it: the
 # package is python/workcell/__init__.py, which adds this folder to its __path__. Without an
 # __init__.py this folder can never shadow the source package, whatever the order on sys.path.

@@ -175,10 +175,16 @@ def test_unknown_mode_and_foreign_packets_are_refused(cell):
     seq = cell.command(42)
     cell.cell.node.lc.publish("CONTROLLER_COMMAND", b"\x00\x01garbage")
     cell.cell.node.lc.publish("DSA_STATUS", lcmtypes.wrench_t().encode())  # a foreign type on the clock channel
+    # A command claiming 2^28 joint targets in a packet of 100-odd bytes: lcm-gen's decoder sized
+    # the array from the count and overflowed its byte count; now refused before anything is sized.
+    hostile = bytearray(CMD().encode())
+    num_joints_at = 8 + 8 + 8 + 1 + 8          # fingerprint, utime, seq, mode, speed_scale
+    hostile[num_joints_at:num_joints_at + 4] = (1 << 28).to_bytes(4, "big")
+    cell.cell.node.lc.publish("CONTROLLER_COMMAND", bytes(hostile))
     cell.run_for(0.5)
     assert cell.statuses[-1].rejected_seq == seq and "unknown mode" in cell.statuses[-1].rejection
     _, controller_err = cell.close()
-    assert "rejected 1 packets on CONTROLLER_COMMAND" in controller_err
+    assert "rejected 2 packets on CONTROLLER_COMMAND" in controller_err
     assert "rejected 1 packets on DSA_STATUS" in controller_err
 
 

@@ -92,6 +92,12 @@ def test_watchdog_trips_when_the_master_stops_and_bad_packets_are_counted():
         # Garbage and a foreign type on the command channel: dropped, counted, not fatal.
         master.bus.publish("DSA_COMMAND", b"\x01\x02\x03")
         master.bus.publish("DSA_COMMAND", lcmtypes.wrench_t().encode())
+        # A command claiming 2^28 axes: lcm-gen's decoder overflowed the array's byte count on it
+        # and read beyond the packet (SIGSEGV); refused before anything is sized from the count.
+        hostile = bytearray(master.command(0).encode())
+        num_axes_at = 8 + 3 * 8                   # fingerprint, utime, seq, status_seq
+        hostile[num_axes_at:num_axes_at + 4] = (1 << 28).to_bytes(4, "big")
+        master.bus.publish("DSA_COMMAND", bytes(hostile))
         master.silent = True
         alarm = lcmtypes.dsa_status_t.ALARM_WATCHDOG
         assert master.run_until(lambda: master.statuses[-1].alarm & alarm, timeout=20)
@@ -103,7 +109,7 @@ def test_watchdog_trips_when_the_master_stops_and_bad_packets_are_counted():
         proc.send_signal(signal.SIGTERM)
         rc, err = finish(proc)
     assert rc == 0, err
-    assert "rejected 2 packets on DSA_COMMAND" in err, err
+    assert "rejected 3 packets on DSA_COMMAND" in err, err
 
 
 @pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")

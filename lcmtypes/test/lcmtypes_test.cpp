@@ -495,6 +495,35 @@ TYPED_TEST(EveryType, EveryTruncationIsRefused) {
   }
 }
 
+TYPED_TEST(EveryType, AHostileCountAnywhereIsRefusedOrHarmless) {
+  // Any four bytes of the payload overwritten with a count no packet can hold (2^28, INT_MAX) or a
+  // negative one: where they land on an array count the packet is refused before anything is
+  // sized from it; elsewhere they are just other values. Either way the decoder stays inside the
+  // packet (a copy of exactly its length) — lcm-gen's own decoders read far beyond it.
+  const std::vector<uint8_t> bytes = Encode(Make<TypeParam>());
+  for (const uint32_t count : {0x10000000u, 0x7fffffffu, 0xffffffffu, 0x80000000u}) {
+    for (size_t at = 8; at + 4 <= bytes.size(); ++at) {
+      std::vector<uint8_t> hostile(bytes);
+      for (int b = 0; b < 4; ++b) hostile[at + b] = static_cast<uint8_t>(count >> (24 - 8 * b));
+      TypeParam decoded{};
+      const int n = decoded.decode(hostile.data(), 0, static_cast<int>(hostile.size()));
+      // A decoded message may end before the packet (a string made shorter); never beyond it.
+      EXPECT_TRUE(n < 0 || (n > 0 && n <= static_cast<int>(hostile.size()))) << "byte " << at << ": " << n;
+    }
+  }
+}
+
+TEST(HostileCounts, ADsaCommandClaimingTwoHundredMillionAxesIsRefused) {
+  // 2^28 doubles: their byte count overflows lcm-gen's int and passed its length check.
+  std::vector<uint8_t> bytes = Encode(Make<dsa_command_t>());
+  const size_t num_axes_at = 8 + 3 * 8;  // after the fingerprint, utime, seq and status_seq
+  bytes[num_axes_at] = 0x10;
+  bytes[num_axes_at + 1] = bytes[num_axes_at + 2] = bytes[num_axes_at + 3] = 0;
+  dsa_command_t decoded{};
+  EXPECT_EQ(decoded.decode(bytes.data(), 0, static_cast<int>(bytes.size())), -1);
+  EXPECT_LT(decoded.motor_torque.size(), 1000u);  // refused before it was sized from the count
+}
+
 TYPED_TEST(EveryType, BufferOfAnotherTypeIsRefused) {
   // Payloads of two other types; whichever TypeParam is, at least one of them is foreign.
   const std::vector<std::vector<uint8_t>> foreign = {Encode(Make<wrench_t>()),

@@ -185,6 +185,31 @@ def test_truncated_packet_raises_value_error(name):
 
 
 @pytest.mark.parametrize("name", ALL_TYPES)
+def test_a_hostile_count_anywhere_is_refused_or_harmless(name):
+    # Any four bytes overwritten with a count no packet holds, or a negative one: a ValueError
+    # (refused) or a message, never another exception and never a loop sized by the count.
+    data = sample(lcmtypes.TYPES[name]).encode()
+    for count in (1 << 28, (1 << 31) - 1, -1, -(1 << 31)):
+        for at in range(8, len(data) - 3):
+            hostile = data[:at] + count.to_bytes(4, "big", signed=True) + data[at + 4:]
+            try:
+                lcmtypes.decode(hostile)
+            except ValueError:
+                pass
+
+
+def test_a_negative_count_is_refused_not_read_as_an_empty_array():
+    # lcm-gen's Python loops over range(count): -1 obstacles decoded as none, a list quietly emptied.
+    msg = lcmtypes.obstacle_list_t()
+    msg.frame = "base_link"
+    data = bytearray(msg.encode())
+    num_obstacles_at = 8 + 16 + 4 + len("base_link") + 1     # fingerprint, utime, seq, frame
+    data[num_obstacles_at:num_obstacles_at + 4] = (-1).to_bytes(4, "big", signed=True)
+    with pytest.raises(ValueError, match="num_obstacles = -1: not a count this packet can hold"):
+        lcmtypes.decode(bytes(data))
+
+
+@pytest.mark.parametrize("name", ALL_TYPES)
 def test_trailing_bytes_raise_value_error(name):
     with pytest.raises(ValueError):
         lcmtypes.decode(sample(lcmtypes.TYPES[name]).encode() + b"\0")

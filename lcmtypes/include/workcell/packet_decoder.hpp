@@ -18,9 +18,9 @@ class PacketDecoder {
  public:
   explicit PacketDecoder(std::string process) : process_(std::move(process)) {}
 
-  // max_size: the largest plausible packet of this type. The generated decoders size their arrays
-  // from the packet's count fields before checking them, so an absurd count could otherwise
-  // allocate without bound.
+  // max_size: the largest plausible packet of this type. Within it, every array count and string
+  // length is bounded by the bytes the packet has left, in the generated decoder itself
+  // (lcmtypes/bound_array_counts.py), so no count in a packet sizes anything beyond the packet.
   template <class Msg>
   bool decode(const lcm::ReceiveBuffer* rbuf, const std::string& channel, Msg& msg, size_t max_size) {
     bool ok = rbuf->data_size <= max_size;

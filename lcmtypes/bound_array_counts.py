@@ -1,0 +1,82 @@
+"""Bounds every array count in an lcm-gen C++ header's decoder by the bytes the packet has left.
+
+lcm-gen's C++ decoders size each variable-length array from its count field (`v.resize(this->n)`)
+and then compute the array's byte size as an `int`; a hostile count (2^28 doubles) overflows that
+product, passes the length check and reads far beyond the packet. Every element takes at least one
+byte on the wire (an array of empty arrays aside, which no workcell message uses), so a count
+that is negative or larger than the bytes left cannot belong to a valid packet: the decoder now returns -1 (refused) before it allocates. A string length below 1
+(its NUL included) is refused the same way instead of throwing from std::string. Run on each generated
+header at build time (lcmtypes/CMakeLists.txt), so every type, present and future, is covered;
+a resize of a form this script does not know stops the build rather than go unchecked.
+
+lcm-gen's Python decoders loop `for i in range(self.n)` over arrays of arrays: a count of 2^31
+with an inner size of 0 loops for minutes, and a negative one decodes as an empty array. Before
+each such loop of a Python module's decoder the count is checked the same way (0 up to the
+packet's length), raising ValueError, which every receiver already treats as a refused packet.
+
+    python3 bound_array_counts.py HEADER.hpp|MODULE.py...
+"""
+import re
+import sys
+
+MARK = "// count bounded by the bytes left (lcmtypes/bound_array_counts.py)"
+RESIZE = re.compile(r"^(\s*)this->[\w\[\]]+\.resize\((this->\w+)\);\s*$")
+CONSTANT_RESIZE = re.compile(r"^\s*this->[\w\[\]]+\.resize\(\d+\);\s*$")
+# A string's length includes its NUL: below 1 it would be assigned a length of SIZE_MAX.
+STRING_LENGTH = re.compile(r"^(\s*)if\((__\w+) > maxlen - pos\) return -1;\s*$")
+
+
+def bound(text: str, name: str) -> str:
+    out, inside, checked = [], False, 0
+    for line in text.splitlines(keepends=True):
+        if "::_decodeNoHash(" in line:
+            inside = True
+        elif inside and line.startswith("}"):
+            inside = False
+        string_length = STRING_LENGTH.match(line) if inside else None
+        if string_length:
+            indent, length = string_length.groups()
+            line = f"{indent}if({length} < 1 || {length} > maxlen - pos) return -1;  {MARK}\n"
+        if inside and ".resize(" in line:
+            match = RESIZE.match(line)
+            if match:
+                indent, count = match.groups()
+                if not (out and MARK in out[-1]):
+                    out.append(f"{indent}if ({count} < 0 || {count} > maxlen - pos) return -1;  {MARK}\n")
+                    checked += 1
+            elif not CONSTANT_RESIZE.match(line):
+                sys.exit(f"bound_array_counts: {name}: an array resize of an unknown form: {line.strip()}")
+        out.append(line)
+    return "".join(out)
+
+
+PY_LOOP = re.compile(r"^(\s*)for i\d+ in range\((self\.\w+)\):\s*$")
+
+
+def bound_python(text: str) -> str:
+    out, inside = [], False
+    for line in text.splitlines(keepends=True):
+        if line.strip().startswith("def "):
+            inside = line.strip().startswith("def _decode_one(")
+        match = PY_LOOP.match(line) if inside else None
+        if match and not (out and MARK.replace("//", "#") in out[-1]):
+            indent, count = match.groups()
+            out.append(f"{indent}if not 0 <= {count} <= len(buf.getbuffer()): raise ValueError("
+                       f"'{count[5:]} = %d: not a count this packet can hold' % {count})  {MARK.replace('//', '#')}\n")
+        out.append(line)
+    return "".join(out)
+
+
+def main(paths):
+    for path in paths:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+        bounded = bound_python(text) if path.endswith(".py") else bound(text, path)
+        if bounded != text:
+            with open(path, "w", encoding="utf-8") as f:
+                f.write(bounded)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
