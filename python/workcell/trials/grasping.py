@@ -132,18 +132,20 @@ def take_background(workdir: Path, camera=CAMERA, timeout_s=120.0) -> Path:
     launch = Launch(spec, output_dir=workdir / "background")
     snapshot = launch.child("snapshot")
     ended = lambda: snapshot.state == "ended"  # noqa: E731
+    launch_error = None
     try:
         launch.start(interrupted=ended)
         deadline = time.monotonic() + timeout_s
         while not ended() and launch.end is None and time.monotonic() < deadline:
             launch.poll(0.05)
-    except LaunchError:
-        pass  # said below, with the snapshot's last lines
+    except LaunchError as e:
+        launch_error = e  # reported below, with the snapshot's last lines
     finally:
         launch.stop()
     if snapshot.returncode != 0 or not background.exists():
         what = "timed out" if snapshot.returncode is None else f"exit {snapshot.returncode}"
-        raise TrialError(f"the background snapshot failed ({what}): {launch.tail('snapshot', 3)}")
+        why = f"; {launch_error}" if launch_error else ""
+        raise TrialError(f"the background snapshot failed ({what}{why}): {launch.tail('snapshot', 3)}")
     return background
 
 
