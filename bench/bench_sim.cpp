@@ -51,6 +51,7 @@ class HoldMaster {
     c.mode = dsa_command_t::MODE_TORQUE;
     c.motor_torque.resize(n);
     c.motor_current.assign(n, 0.0);
+    c.motor_position_reference.assign(n, 0.0);
     for (int i = 0; i < n; ++i) {
       const double N = model_.drive.gear_ratio[i];
       c.motor_torque[i] = 0.3 * (N * target_[i] - s.motor_position[i]) - 0.002 * s.motor_velocity[i] + g[i] / N;

@@ -178,7 +178,7 @@ def test_unknown_mode_and_foreign_packets_are_refused(cell):
     # A command claiming 2^28 joint targets in a packet of 100-odd bytes: lcm-gen's decoder sized
     # the array from the count and overflowed its byte count; now refused before anything is sized.
     hostile = bytearray(CMD().encode())
-    num_joints_at = 8 + 8 + 8 + 1 + 8          # fingerprint, utime, seq, mode, speed_scale
+    num_joints_at = 8 + 8 + 8 + 8 + 1 + 8      # fingerprint, utime, seq, session, mode, speed_scale
     hostile[num_joints_at:num_joints_at + 4] = (1 << 28).to_bytes(4, "big")
     cell.cell.node.lc.publish("CONTROLLER_COMMAND", bytes(hostile))
     cell.run_for(0.5)

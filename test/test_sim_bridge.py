@@ -43,6 +43,7 @@ class Master:
         c.motor_current = [0.0] * 6
         c.servo_on = self.servo_on
         c.brake_release = [False] * 6
+        c.motor_position_reference = [0.0] * 6
         return c
 
     def _on_status(self, _, data):
@@ -95,7 +96,7 @@ def test_watchdog_trips_when_the_master_stops_and_bad_packets_are_counted():
         # A command claiming 2^28 axes: lcm-gen's decoder overflowed the array's byte count on it
         # and read beyond the packet (SIGSEGV); refused before anything is sized from the count.
         hostile = bytearray(master.command(0).encode())
-        num_axes_at = 8 + 3 * 8                   # fingerprint, utime, seq, status_seq
+        num_axes_at = 8 + 4 * 8                   # fingerprint, utime, seq, status_seq, session
         hostile[num_axes_at:num_axes_at + 4] = (1 << 28).to_bytes(4, "big")
         master.bus.publish("DSA_COMMAND", bytes(hostile))
         master.silent = True

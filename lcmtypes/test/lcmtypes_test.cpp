@@ -95,15 +95,19 @@ template <> dsa_command_t Make<dsa_command_t>() {
   m.utime = 42;
   m.seq = 1001;
   m.status_seq = 1000;
+  m.session = (int64_t{1} << 62) + 7;
   m.num_axes = 6;
   m.mode = dsa_command_t::MODE_CURRENT;
   for (int i = 0; i < 6; ++i) {
     m.motor_torque.push_back(0.25 * i - 0.5);
     m.motor_current.push_back(-1.5 * i);
     m.brake_release.push_back(i % 2 == 0);
+    m.motor_position_reference.push_back(40.0 * i - 2.5);
   }
   m.servo_on = true;
   m.alarm_reset = true;
+  m.mac_length = 32;
+  for (int i = 0; i < 32; ++i) m.mac.push_back(static_cast<uint8_t>(7 * i + 1));
   return m;
 }
 
@@ -122,6 +126,11 @@ template <> dsa_status_t Make<dsa_status_t>() {
   m.servo_state = dsa_status_t::SERVO_ALARM;
   m.alarm = dsa_status_t::ALARM_TORQUE_CLIPPED | dsa_status_t::ALARM_WATCHDOG;
   m.alarm_text = "axis 3 torque clipped to 2.4 N·m";
+  m.boot_id = -(int64_t{1} << 40) - 3;
+  m.armed_session = (int64_t{1} << 62) + 7;
+  m.foreign_commands = 17;
+  m.refused_commands = 4;
+  m.missed_commands = 2;
   return m;
 }
 
@@ -170,6 +179,7 @@ template <> controller_command_t Make<controller_command_t>() {
   controller_command_t m{};
   m.utime = 47;
   m.seq = 12;
+  m.session = (int64_t{1} << 61) + 5;
   m.mode = controller_command_t::MODE_HYBRID_FORCE;
   m.speed_scale = 0.25;
   m.num_joints = 6;
@@ -183,6 +193,8 @@ template <> controller_command_t Make<controller_command_t>() {
     m.force_reference[i] = i == 2 ? -15.0 : 0.0;
     m.force_axes[i] = (i == 2);
   }
+  m.mac_length = 3;
+  m.mac = {1, 2, 255};
   return m;
 }
 
@@ -217,6 +229,10 @@ template <> controller_status_t Make<controller_status_t>() {
   m.cycle_time_max_us = 412.0;
   m.overruns = 2;
   m.cycles = 5001;
+  m.session = (int64_t{1} << 61) + 5;
+  m.stale_dsa_status = 3;
+  m.undecodable_packets = 1;
+  m.refused_commands = 6;
   return m;
 }
 
@@ -516,7 +532,7 @@ TYPED_TEST(EveryType, AHostileCountAnywhereIsRefusedOrHarmless) {
 TEST(HostileCounts, ADsaCommandClaimingTwoHundredMillionAxesIsRefused) {
   // 2^28 doubles: their byte count overflows lcm-gen's int and passed its length check.
   std::vector<uint8_t> bytes = Encode(Make<dsa_command_t>());
-  const size_t num_axes_at = 8 + 3 * 8;  // after the fingerprint, utime, seq and status_seq
+  const size_t num_axes_at = 8 + 4 * 8;  // after the fingerprint, utime, seq, status_seq and session
   bytes[num_axes_at] = 0x10;
   bytes[num_axes_at + 1] = bytes[num_axes_at + 2] = bytes[num_axes_at + 3] = 0;
   dsa_command_t decoded{};

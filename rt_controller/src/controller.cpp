@@ -363,6 +363,7 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
   command.motor_torque.resize(n);  // sizes are stable after the first cycle: no reallocation
   command.motor_current.resize(n);
   command.brake_release.resize(n);
+  command.motor_position_reference.resize(n);
   command.alarm_reset = false;
 
   const bool sane = status.num_axes == n && static_cast<int>(status.motor_position.size()) == n &&
@@ -378,6 +379,7 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     std::fill(command.motor_torque.begin(), command.motor_torque.end(), 0.0);
     std::fill(command.motor_current.begin(), command.motor_current.end(), 0.0);
     std::fill(command.brake_release.begin(), command.brake_release.end(), false);
+    std::fill(command.motor_position_reference.begin(), command.motor_position_reference.end(), 0.0);
     command.servo_on = false;
     limits_ |= controller_status_t::LIMIT_DSA_ALARM;
     std::snprintf(limit_text_, sizeof limit_text_, "unreadable DSA status (num_axes %d)", status.num_axes);
@@ -406,6 +408,7 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     servo_.reset();
     std::fill(command.motor_torque.begin(), command.motor_torque.end(), 0.0);
     std::fill(command.brake_release.begin(), command.brake_release.end(), false);
+    for (int i = 0; i < n; ++i) command.motor_position_reference[i] = status.motor_position[i];
     command.servo_on = !stopped_;
     state_ = stopped_ ? controller_status_t::STATE_STOPPED : controller_status_t::STATE_IDLE;
     if (stopped_) limits_ |= controller_status_t::LIMIT_DSA_ALARM;
@@ -449,6 +452,7 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     for (int i = 0; i < n; ++i) {
       command.motor_torque[i] = tau_[i];
       command.brake_release[i] = true;
+      command.motor_position_reference[i] = ref_.q[i] * model_.drive.gear_ratio[i];
     }
     command.servo_on = true;
   }

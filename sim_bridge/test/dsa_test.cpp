@@ -27,6 +27,7 @@ dsa_command_t command(int64_t status_seq, double torque = 0.5) {
   c.mode = dsa_command_t::MODE_TORQUE;
   c.motor_torque.assign(6, torque);
   c.motor_current.assign(6, 0.0);
+  c.motor_position_reference.assign(6, 0.0);
   c.servo_on = true;
   c.brake_release.assign(6, true);
   c.alarm_reset = false;
@@ -94,6 +95,7 @@ TEST(Dsa, NanAndWrongLengthCommandsAreRejected) {
     c.motor_torque.resize(5);
     c.motor_current.resize(5);
     c.brake_release.resize(5);
+    c.motor_position_reference.resize(5);
     dsa.update(&c, 0);
     EXPECT_TRUE(dsa.alarms() & dsa_status_t::ALARM_BAD_COMMAND);
     EXPECT_NE(dsa.alarm_text().find("num_axes 5"), std::string::npos) << dsa.alarm_text();

@@ -32,6 +32,7 @@ dsa_command_t command(const Emulator& e, const Eigen::VectorXd& torque, bool rel
   c.mode = dsa_command_t::MODE_TORQUE;
   c.motor_torque.assign(torque.data(), torque.data() + 6);
   c.motor_current.assign(6, 0.0);
+  c.motor_position_reference.assign(6, 0.0);
   c.servo_on = true;
   c.brake_release.assign(6, release);
   c.alarm_reset = false;
