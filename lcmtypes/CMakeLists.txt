@@ -197,6 +197,12 @@ if(Java_Development_FOUND)
   include(UseJava)
   set(_java_dir ${CMAKE_CURRENT_BINARY_DIR}/java)
   lcm_wrap_types(JAVA_SOURCES _java_sources DESTINATION ${_java_dir} ${_lcm_files})
+  # lcm-spy decodes untrusted packets too: the same bounds on its allocations.
+  foreach(_type IN LISTS WORKCELL_LCM_TYPES)
+    add_custom_command(OUTPUT ${_java_dir}/workcell/${_type}.java APPEND
+      COMMAND ${Python_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/bound_array_counts.py ${_java_dir}/workcell/${_type}.java
+      DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bound_array_counts.py)
+  endforeach()
   set(CMAKE_JAVA_COMPILE_FLAGS -nowarn -encoding UTF-8)
   add_jar(workcell_lcmtypes_java
     SOURCES ${_java_sources}

@@ -14,7 +14,14 @@ with an inner size of 0 loops for minutes, and a negative one decodes as an empt
 each such loop of a Python module's decoder the count is checked the same way (0 up to the
 packet's length), raising ValueError, which every receiver already treats as a refused packet.
 
-    python3 bound_array_counts.py HEADER.hpp|MODULE.py...
+lcm-gen's Java decoders (lcm-spy's) allocate `new double[(int) n]` and `new char[ins.readInt()-1]`
+straight from the packet: a count of 2^28 asks the JVM for gigabytes (OutOfMemoryError, an Error
+lcm-spy does not catch) and a negative one throws NegativeArraySizeException. Each allocation is
+now preceded by a check of its counts, and of their product, against the bytes the packet has
+left (LCMDataInputStream.available()), throwing IOException, which lcm-spy reports as a decode
+error of that message.
+
+    python3 bound_array_counts.py HEADER.hpp|MODULE.py|CLASS.java...
 """
 import re
 import sys
@@ -67,11 +74,50 @@ def bound_python(text: str) -> str:
     return "".join(out)
 
 
+JAVA_ARRAY = re.compile(r"^(\s*)this\.[\w\[\]]+ = new [\w.]+((?:\[\(int\) \w+\])+);\s*$")
+JAVA_STRING = "__strbuf = new char[ins.readInt()-1];"
+JAVA_LEFT = "(ins instanceof LCMDataInputStream ? ((LCMDataInputStream) ins).available() : Integer.MAX_VALUE)"
+
+
+def bound_java(text: str, name: str) -> str:
+    out, inside = [], False
+    for line in text.splitlines(keepends=True):
+        if "void _decodeRecursive(" in line:
+            inside = True
+        elif inside and line.startswith("    }"):
+            inside = False
+        if inside and JAVA_STRING in line:
+            # A string's length includes its NUL: below 1 is as corrupt as beyond the packet.
+            line = line.replace(JAVA_STRING, "{ final int __length = ins.readInt() - 1; if (__length < 0 || "
+                                f"__length >= {JAVA_LEFT}) throw new IOException(\"string length \" + (__length + 1) + "
+                                "\": not a length this packet can hold\"); __strbuf = new char[__length]; }  "
+                                "/* " + MARK[3:] + " */")
+        match = JAVA_ARRAY.match(line) if inside else None
+        if match and not (out and MARK in out[-1]):
+            indent, dims = match.groups()
+            counts = [c for c in re.findall(r"\(int\) (\w+)", dims) if not c.isdigit()]
+            if counts:
+                product = " * ".join(f"(long) this.{c}" for c in counts)
+                negative = " || ".join(f"this.{c} < 0" for c in counts)
+                values = ' + " x " + '.join(f"this.{c}" for c in counts)
+                out.append(f'{indent}if ({negative} || {product} > {JAVA_LEFT}) throw new IOException("'
+                           f'{" x ".join(counts)} = " + {values} + ": not a count this packet can hold");  {MARK}\n')
+        elif inside and " = new " in line and "[" in line and MARK not in line and "new String(" not in line:
+            sys.exit(f"bound_array_counts: {name}: an array allocation of an unknown form: {line.strip()}")
+        out.append(line)
+    return "".join(out)
+
+
 def main(paths):
     for path in paths:
         with open(path, encoding="utf-8") as f:
             text = f.read()
-        bounded = bound_python(text) if path.endswith(".py") else bound(text, path)
+        if path.endswith(".py"):
+            bounded = bound_python(text)
+        elif path.endswith(".java"):
+            bounded = bound_java(text, path)
+        else:
+            bounded = bound(text, path)
         if bounded != text:
             with open(path, "w", encoding="utf-8") as f:
                 f.write(bounded)

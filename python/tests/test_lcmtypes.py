@@ -7,6 +7,8 @@ import importlib
 import os
 import pathlib
 import re
+import shutil
+import struct
 import subprocess
 import sys
 import zipfile
@@ -290,6 +292,63 @@ def test_jar_holds_every_type():
     names = set(zipfile.ZipFile(jar).namelist())
     assert "workcell/dsa_command_t.class" in names
     assert {f"workcell/{name}.class" for name in TYPE_NAMES} <= names
+
+
+HOSTILE_DECODE_JAVA = r"""
+import java.io.*;
+import java.nio.file.*;
+
+// Decodes each packet of a file (4-byte big-endian length, then the packet) with the class its
+// fingerprint names, as lcm-spy does, and prints one line per packet that ends in anything but a
+// message or an IOException.
+public class HostileDecode {
+    public static void main(String[] args) throws Exception {
+        DataInputStream in = new DataInputStream(new ByteArrayInputStream(Files.readAllBytes(Paths.get(args[0]))));
+        int decoded = 0, refused = 0;
+        while (in.available() > 0) {
+            String name = in.readUTF();
+            byte[] packet = new byte[in.readInt()];
+            in.readFully(packet);
+            try {
+                Class.forName("workcell." + name).getConstructor(byte[].class).newInstance((Object) packet);
+                decoded++;
+            } catch (java.lang.reflect.InvocationTargetException e) {
+                if (e.getCause() instanceof IOException) refused++;
+                else System.out.println("FINDING " + name + ": " + e.getCause());
+            }
+        }
+        System.out.println("decoded " + decoded + " refused " + refused);
+    }
+}
+"""
+
+
+def test_lcm_spy_decoders_refuse_hostile_counts(tmp_path):
+    # lcm-spy's generated Java decoders allocate from the counts in the packet: with a heap of
+    # 64 MB, a count of 2^28 would end in OutOfMemoryError and a negative one in
+    # NegativeArraySizeException, were the counts not bounded by the bytes left.
+    java = shutil.which("java")
+    if java is None:
+        pytest.skip("no java on this host (lcm-spy is a Java program)")
+    from workcell import lcm_tools
+    packets = bytearray()
+    count_of = 0
+    for name in TYPE_NAMES:
+        data = sample(lcmtypes.TYPES[name]).encode()
+        for count in (1 << 28, (1 << 31) - 1, -1, -(1 << 31)):
+            for at in range(8, len(data) - 3):
+                hostile = data[:at] + count.to_bytes(4, "big", signed=True) + data[at + 4:]
+                packets += struct.pack(">H", len(name)) + name.encode() + struct.pack(">i", len(hostile)) + hostile
+                count_of += 1
+    (tmp_path / "packets").write_bytes(bytes(packets))
+    source = tmp_path / "HostileDecode.java"
+    source.write_text(HOSTILE_DECODE_JAVA)
+    done = subprocess.run([java, "-Xmx64m", "-Djava.awt.headless=true", "-cp", lcm_tools.spy_classpath(),
+                           str(source), str(tmp_path / "packets")], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "FINDING" not in done.stdout, done.stdout[:2000]
+    decoded, refused = (int(x) for x in done.stdout.split()[-3::2])
+    assert decoded + refused == count_of and refused > len(TYPE_NAMES)
 
 
 # ---- docs/channels.md -------------------------------------------------------------------------
