@@ -154,6 +154,74 @@ def test_heartbeats_carry_the_counts_and_a_final_stopping(bus):
     assert last.message.startswith("FT_WRENCH: truncated or corrupt wrench_t packet")
 
 
+def dsa_status(seq):
+    msg = lcmtypes.dsa_status_t()
+    msg.seq = seq
+    return msg
+
+
+def heartbeat(name, seq):
+    msg = STATUS()
+    msg.name, msg.seq = name, seq
+    return msg
+
+
+def test_lost_and_stale_messages_are_counted_exactly_by_seq(bus):
+    seen = []
+    # 10..13, 13 again (duplicate), 16 (14, 15 lost), 15 late (stale: behind the last), 16 again,
+    # 17, then a jump back to 0 (a new run of the sender: neither stale nor lost), 1, 3 (2 lost).
+    sequence = [10, 11, 12, 13, 13, 16, 15, 16, 17, 0, 1, 3]
+    with bus.node(heartbeat_period_s=0.05) as node:
+        node.subscribe("DSA_STATUS", lcmtypes.dsa_status_t, lambda msg: seen.append(msg.seq))
+        for seq in sequence:
+            bus.publish("DSA_STATUS", dsa_status(seq))
+        node.spin(timeout=0.2)
+        stats = node.stats()["DSA_STATUS"]
+        assert (stats.lost, stats.stale, stats.restarts) == (3, 3, 1)
+        assert (node.messages_lost, node.messages_stale) == (3, 3)
+        assert seen == sequence            # stale ones are still handled: counted, not hidden
+    bus.deliver_pending()
+    assert (bus.heartbeats[-1].messages_lost, bus.heartbeats[-1].messages_stale) == (3, 3)
+
+
+def test_far_jumps_are_new_runs_of_the_sender_not_losses(bus):
+    far_back = 5000 - node_module.SEQ_STALE_WINDOW - 1
+    with bus.node() as node:
+        node.subscribe("DSA_STATUS", lcmtypes.dsa_status_t, lambda msg: None)
+        for seq in (5000, 5000 - node_module.SEQ_STALE_WINDOW, far_back, far_back + 1,
+                    far_back + 2 + node_module.SEQ_RESTART_AHEAD, 7):
+            bus.publish("DSA_STATUS", dsa_status(seq))
+        node.spin(timeout=0.2)
+        stats = node.stats()["DSA_STATUS"]
+    # the edge of the window is stale; one further back, a forged seq far ahead and the return
+    # from it are new runs
+    assert (stats.lost, stats.stale, stats.restarts) == (0, 1, 3)
+
+
+def test_senders_on_one_channel_are_told_apart_by_name_and_a_channel_counts_once(bus):
+    with bus.node("counter") as node:
+        node.subscribe("NODE_STATUS", STATUS, lambda msg: None)
+        node.subscribe("NODE_STATUS", STATUS, lambda msg: None)     # a second client, same channel
+        for seq in range(5):
+            bus.publish("NODE_STATUS", heartbeat("planner", 100 + seq))
+            bus.publish("NODE_STATUS", heartbeat("perception", seq))
+        bus.publish("NODE_STATUS", heartbeat("planner", 106))        # 105 lost
+        node.spin(timeout=0.2)
+        assert (node.messages_lost, node.messages_stale) == (1, 0)
+
+
+def test_unnumbered_senders_and_coalesced_messages_are_not_losses(bus):
+    with bus.node() as node:
+        node.subscribe("FT_WRENCH", lcmtypes.wrench_t, lambda msg: None)       # seq left at 0
+        node.subscribe("DSA_STATUS", lcmtypes.dsa_status_t, lambda msg: None, keep_latest=True)
+        for seq in range(1, 6):
+            bus.publish("FT_WRENCH", wrench(seq))
+            bus.publish("DSA_STATUS", dsa_status(seq))
+        node.spin(timeout=0.2)
+        assert node.stats()["DSA_STATUS"].superseded > 0
+        assert (node.messages_lost, node.messages_stale) == (0, 0)
+
+
 def test_an_exception_in_the_node_block_ends_with_a_failed_heartbeat(bus):
     with pytest.raises(RuntimeError):
         with bus.node():

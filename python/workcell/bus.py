@@ -5,6 +5,8 @@
     parse_lcm_url(text)      an LcmUrl (provider, group, port, ttl, recv_buf_size), or a
                              ValueError that says what is wrong with the text
     with_receive_buffer(url, size)   the URL asking for a bigger socket receive buffer
+    message_size_limit(url)  the largest message the bus carries reliably (a BusLimit), and
+    check_message_size(channel, size, limit)   MessageTooLarge naming the size, the limit and the fix
     private_url()            a udpm URL on a port of its own, for a cell that must not meet
                              another (tests, trials, demonstration runs)
     message_types(Error)     workcell.lcmtypes, or Error("... not built ...; run tools/workcell
@@ -30,6 +32,10 @@ LCM_DEFAULT_GROUP = "239.255.76.67"
 LCM_DEFAULT_PORT = 7667
 KNOWN_PROVIDERS = ("udpm", "memq", "file", "tcpq")
 UDPM_OPTIONS = ("ttl", "recv_buf_size")
+# liblcm's own bound on one message (LCM_MAX_MESSAGE_SIZE in lcm.h); publish refuses larger ones.
+LCM_MAX_MESSAGE_SIZE = 1 << 28
+# Where Linux keeps the socket buffer sizes (net.core.rmem_default / rmem_max).
+SYSCTL_ROOT = "/proc/sys"
 
 
 def private_url() -> str:
@@ -138,3 +144,84 @@ def _int_option(options, name, default, low, high, text):
     if not value.isdigit() or not low <= int(value) <= high:
         raise ValueError(f"{name}={value!r} in {text!r} must be a whole number {low}-{high}")
     return int(value)
+
+
+# ---- what the bus carries reliably -------------------------------------------------------------
+
+class MessageTooLarge(ValueError):
+    """A message larger than the bus reliably carries; refused before it is sent, because udpm
+    would lose it without a word (its fragments overflow the receiver's socket buffer)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class BusLimit:
+    """The largest message the bus carries reliably, in bytes, and what sets it (for messages)."""
+    size: int
+    source: str
+    fix: str = ""
+
+
+def read_sysctl(name, root=SYSCTL_ROOT):
+    """An integer under /proc/sys (net.core.rmem_max -> /proc/sys/net/core/rmem_max), or None."""
+    try:
+        with open(os.path.join(root, *name.split("."))) as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def effective_receive_buffer(url, rmem_default, rmem_max):
+    """The receive buffer the kernel gives an LCM socket on this URL (a parsed LcmUrl).
+
+    LCM asks for recv_buf_size with SO_RCVBUF; Linux caps the request at rmem_max and doubles it
+    (socket(7): the other half pays for its own bookkeeping). Without the option the socket keeps
+    rmem_default. None when a value it needs is unknown."""
+    if url.recv_buf_size:
+        return None if rmem_max is None else 2 * min(url.recv_buf_size, rmem_max)
+    return rmem_default
+
+
+def message_size_limit(url, sysctl=None):
+    """The largest message (encoded bytes) the bus of `url` carries reliably, as a BusLimit.
+
+    udpm sends a large message as ~64 KB fragments that all have to sit in the receiver's socket
+    buffer until LCM's thread reassembles them; a message larger than that buffer loses
+    fragments, and the receiver drops the whole message without a word (the issue's 5000-knot
+    trajectory, ~230 KB against the default 212,992 B: 0 of 3 arrived). So the limit is the
+    receive buffer, taken from the sender's own URL: the cell's processes share one URL. Other
+    providers (memq, file, tcpq) have no such buffer: only LCM's own maximum applies.
+    `url`: text, a parsed LcmUrl, or None (an in-process bus)."""
+    maximum = BusLimit(LCM_MAX_MESSAGE_SIZE, "LCM's maximum message size")
+    if url is None:
+        return maximum
+    parsed = url if isinstance(url, LcmUrl) else parse_lcm_url(url)
+    if not parsed.is_multicast:
+        return maximum
+    sysctl = sysctl or read_sysctl
+    rmem_default, rmem_max = sysctl("net.core.rmem_default"), sysctl("net.core.rmem_max")
+    have = effective_receive_buffer(parsed, rmem_default, rmem_max)
+    if have is None:
+        return maximum  # not Linux, or /proc hidden: nothing known to check against
+    if parsed.recv_buf_size:
+        source = (f"the receive buffer of {parsed.text} (2 x min(recv_buf_size {parsed.recv_buf_size}, "
+                  f"net.core.rmem_max {rmem_max}))")
+        fix = ("a larger recv_buf_size on the receiver's URL needs a larger net.core.rmem_max "
+               "(sudo sysctl -w net.core.rmem_max=BYTES)" if parsed.recv_buf_size >= rmem_max
+               else "a larger recv_buf_size on the receiver's URL")
+    else:
+        source = f"the receive buffer of {parsed.text} (net.core.rmem_default {rmem_default}; the URL sets no recv_buf_size)"
+        fix = f"add &recv_buf_size=BYTES to the receiver's URL (up to net.core.rmem_max {rmem_max})"
+    if have >= LCM_MAX_MESSAGE_SIZE:
+        return maximum
+    return BusLimit(have, source, fix)
+
+
+def check_message_size(channel, size, limit, fewer=""):
+    """MessageTooLarge when `size` encoded bytes exceed `limit` (a BusLimit); `fewer` names what
+    the sender could send less of (e.g. "fewer trajectory knots")."""
+    if size <= limit.size:
+        return
+    fixes = [f for f in (fewer, limit.fix) if f]
+    raise MessageTooLarge(f"{channel}: the message is {size} bytes, above the {limit.size} bytes {limit.source} "
+                          f"carries reliably; it would be lost, so it was not sent"
+                          + (f"; fix: {', or '.join(fixes)}" if fixes else ""))

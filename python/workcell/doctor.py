@@ -30,7 +30,8 @@ import time
 import uuid
 from pathlib import Path
 
-from workcell.bus import DEFAULT_LCM_URL, UDPM_OPTIONS, parse_lcm_url
+from workcell.bus import (DEFAULT_LCM_URL, UDPM_OPTIONS, effective_receive_buffer,
+                          parse_lcm_url, read_sysctl)
 
 ALL_MULTICAST = "224.0.0.0/4"
 
@@ -161,15 +162,6 @@ def read_links():
     return links
 
 
-def read_sysctl(name):
-    """An integer under /proc/sys (net.core.rmem_max -> /proc/sys/net/core/rmem_max), or None."""
-    try:
-        with open("/proc/sys/" + name.replace(".", "/")) as f:
-            return int(f.read().split()[0])
-    except (OSError, ValueError, IndexError):
-        return None
-
-
 # ----------------------------------------------------------------------------- the checks
 
 def check_url(url):
@@ -276,13 +268,6 @@ def check_interface(interface, links, ttl):
         return Check(name, FAIL, f"{', '.join(sorted(flags)) or 'no flags'}: not {' and '.join(missing)}",
                      f"sudo ip link set {interface} up multicast on")
     return Check(name, OK, ", ".join(sorted(flags)))
-
-
-def effective_receive_buffer(url, rmem_default, rmem_max):
-    """The receive buffer the kernel gives an LCM socket on this URL (Linux doubles a request)."""
-    if url.recv_buf_size:
-        return 2 * min(url.recv_buf_size, rmem_max)
-    return rmem_default
 
 
 def check_receive_buffers(url, rmem_default, rmem_max):

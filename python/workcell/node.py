@@ -29,7 +29,8 @@ import time
 
 import lcm
 
-from workcell.bus import DEFAULT_LCM_URL, default_url, message_types
+from workcell.bus import (DEFAULT_LCM_URL, check_message_size, default_url, message_size_limit,
+                          message_types)
 
 # The launcher (workcell.launch) gives each process its name in this variable.
 PROCESS_NAME_VARIABLE = "WORKCELL_PROCESS_NAME"
@@ -43,6 +44,13 @@ MAX_WAIT_S = 0.1
 # Messages handled in one spin_once after the first (keeps timers and heartbeats going in a flood).
 MAX_DRAIN = 1000
 MAX_MESSAGE_CHARS = 240
+# Sequence numbers (SeqTracker): a seq at most this far behind the sender's last is a duplicate or
+# a late or replayed message (stale); further behind, or a jump ahead by more than
+# SEQ_RESTART_AHEAD, is a new run of the sender counting afresh.
+SEQ_STALE_WINDOW = 1000
+SEQ_RESTART_AHEAD = 1 << 20
+# Types whose messages name their sender, so that one channel's senders are told apart.
+SENDER_FIELDS = {"node_status_t": "name"}
 
 log = logging.getLogger("workcell.node")
 
@@ -121,7 +129,46 @@ class ChannelStats:
     refused: int = 0
     handler_errors: int = 0
     superseded: int = 0  # keep_latest: decoded, then replaced by a newer one before handling
+    lost: int = 0        # missing from a sender's seq (gaps)
+    stale: int = 0       # seq not newer than the sender's last (duplicated, replayed, late)
+    restarts: int = 0    # a sender's seq starting over (a new run of it)
     last_error: str = ""
+
+
+class SeqTracker:
+    """Gaps and repeats in one sender's seq, for types that have one.
+
+    LCM says nothing about who sent a packet, so a sender is a channel (and, for types that name
+    their sender, that name), and a new run of it is told from a stale message by how far its seq
+    moves: counters start at 0 or 1 in every process, so a seq back at 0, more than
+    SEQ_STALE_WINDOW behind the last, or more than SEQ_RESTART_AHEAD ahead of it (a process that
+    counts from elsewhere) begins a new run instead of counting as stale or lost. A sender
+    restarted before it had sent SEQ_STALE_WINDOW messages shows as stale until it passes its old
+    count; a sender that leaves seq at 0 is not counted at all.
+    """
+
+    def __init__(self):
+        self.last = None
+
+    def update(self, seq, stats):
+        """Count `seq` into `stats` (lost, stale, restarts); True when it is stale."""
+        last = self.last
+        if last is None or (seq == 0 and last == 0):
+            self.last = seq
+            return False
+        if seq > last:
+            if seq - last > SEQ_RESTART_AHEAD:
+                stats.restarts += 1
+            else:
+                stats.lost += seq - last - 1
+            self.last = seq
+            return False
+        if seq == 0 or last - seq > SEQ_STALE_WINDOW:
+            stats.restarts += 1
+            self.last = seq
+            return False
+        stats.stale += 1
+        return True
 
 
 class Subscription:
@@ -136,6 +183,9 @@ class Subscription:
         self.stats = ChannelStats()
         self.latest = None  # keep_latest: (channel, message) waiting for its handler
         self.lcm_subscription = None
+        self.counts_seq = "seq" in msg_cls.__slots__
+        self.sender_field = SENDER_FIELDS.get(msg_cls.__name__)
+        self.senders = {}  # (channel, sender name or None) -> SeqTracker
 
 
 class Timer:
@@ -229,8 +279,13 @@ class Node:
         self._status_cls = self._types.node_status_t
         self._workcell_types = tuple(self._types.TYPES.values())
         self.name = str(name)
-        self.lcm_url = None if lcm_instance is not None else (lcm_url or default_url())
+        # With lcm_instance, lcm_url (if given) is the URL it was opened on: it sets the size limit.
+        self.lcm_url = lcm_url if lcm_instance is not None else (lcm_url or default_url())
         self.lc = lcm_instance if lcm_instance is not None else _open_lcm(self.lcm_url)
+        try:
+            self.message_limit = message_size_limit(self.lcm_url)
+        except ValueError as error:
+            raise NodeError("the LCM URL %r: %s" % (self.lcm_url, error)) from None
         self.clock = NodeClock()
         self.log = log.getChild(self.name)
         self._reporter = _RateLimitedReporter(self.log)
@@ -294,7 +349,9 @@ class Node:
             self._subscriptions.remove(sub)
 
     def publish(self, channel, msg):
-        """Encode and publish a workcell message; TypeError for anything else."""
+        """Encode and publish a workcell message; TypeError for anything else, and a
+        workcell.bus.MessageTooLarge (a ValueError) for one larger than the bus reliably carries
+        (`message_limit`: the URL's receive buffer), which would be lost without a word."""
         if not isinstance(channel, str) or not channel:
             raise ValueError("publish: the channel must be a non-empty string, not %r" % (channel,))
         if not isinstance(msg, self._workcell_types):
@@ -305,6 +362,7 @@ class Node:
         except Exception as error:  # lcm-gen raises struct.error, TypeError, ... on bad fields
             raise ValueError("publish(%r): cannot encode the %s: %s"
                              % (channel, type(msg).__name__, _describe(error))) from None
+        check_message_size(channel, len(data), self.message_limit)
         self.lc.publish(channel, data)
 
     def stats(self):
@@ -312,7 +370,7 @@ class Node:
         totals = {}
         for sub in self._subscriptions:
             total = totals.setdefault(sub.channel, ChannelStats())
-            for field in ("handled", "refused", "handler_errors", "superseded"):
+            for field in ("handled", "refused", "handler_errors", "superseded", "lost", "stale", "restarts"):
                 setattr(total, field, getattr(total, field) + getattr(sub.stats, field))
             total.last_error = sub.stats.last_error or total.last_error
         return totals
@@ -325,18 +383,50 @@ class Node:
     def packets_refused(self):
         return sum(sub.stats.refused for sub in self._subscriptions)
 
+    def _seq_counted(self):
+        """The subscriptions whose seq counts are the node's: one per channel pattern, so that a
+        channel subscribed twice (two clients on CONTROLLER_STATUS) is not counted twice."""
+        first = {}
+        for sub in self._subscriptions:
+            if sub.counts_seq:
+                first.setdefault((sub.channel, sub.msg_cls), sub)
+        return first.values()
+
+    @property
+    def messages_lost(self):
+        return sum(sub.stats.lost for sub in self._seq_counted())
+
+    @property
+    def messages_stale(self):
+        return sum(sub.stats.stale for sub in self._seq_counted())
+
     def _on_packet(self, sub, channel, data):
         try:
             msg = self._types.decode(data, sub.msg_cls)
         except ValueError as error:
             self._refuse(sub, channel, "%s: %s" % (channel, error))
             return
+        if sub.counts_seq:
+            self._count_seq(sub, channel, msg)
         if sub.keep_latest:
             if sub.latest is not None:
                 sub.stats.superseded += 1
             sub.latest = (channel, msg)
         else:
             self._call_handler(sub, channel, msg)
+
+    def _count_seq(self, sub, channel, msg):
+        """Lost, stale and restarted senders by seq (SeqTracker); a stale message is still
+        handled: whether it is usable is the handler's call (it may know the sender better)."""
+        sender = getattr(msg, sub.sender_field) if sub.sender_field else None
+        tracker = sub.senders.get((channel, sender))
+        if tracker is None:
+            tracker = sub.senders[(channel, sender)] = SeqTracker()
+        restarts, previous = sub.stats.restarts, tracker.last
+        tracker.update(int(msg.seq), sub.stats)
+        if sub.stats.restarts != restarts:
+            self.log.info("%s%s: seq %d after %d: a new run of the sender, counted afresh",
+                          channel, " from %s" % sender if sender else "", msg.seq, previous)
 
     def _call_handler(self, sub, channel, msg):
         self._in_handler = True
@@ -582,6 +672,8 @@ class Node:
         msg.sim_time = self.clock.is_sim_time
         msg.messages_handled = self.messages_handled
         msg.packets_refused = self.packets_refused
+        msg.messages_lost = self.messages_lost
+        msg.messages_stale = self.messages_stale
         msg.message = self.last_message
         return msg
 

@@ -6,20 +6,32 @@ simulated time reaching a value — never on a sleep; in lockstep the emulator r
 faster than the wall clock, so "wait a while" after publishing says nothing. A wait fails with a
 CellError naming what did not come, after `timeout` wall seconds in which simulated time did not
 advance (a loaded host slows a lockstep run down, it does not fail it). docs/python_nodes.md.
+
+Command authority (docs/safety.md): every controller command carries the controller's session,
+learnt from CONTROLLER_STATUS (the controller refuses a command for another session), and with a
+key file an HMAC (command_key); a command larger than the bus reliably carries is refused here,
+before it is sent, since the bus would lose it without a word.
 """
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 
 import numpy as np
 
 from workcell import lcmtypes
+from workcell.bus import MessageTooLarge, check_message_size, message_size_limit
 from workcell.geometry import matrix_quaternion, quaternion_matrix
+
+from . import command_key
 
 CMD = lcmtypes.controller_command_t
 STATUS = lcmtypes.controller_status_t
 GRIPPER = lcmtypes.gripper_command_t
+COMMAND_CHANNEL = "CONTROLLER_COMMAND"
+
+log = logging.getLogger("workcell.cell")
 
 
 class CellError(RuntimeError):
@@ -114,18 +126,39 @@ class Waiting:
 
 class ControllerClient:
     """rt_controller as a program sees it: the latest CONTROLLER_STATUS (its time is the cell's:
-    simulated in the emulator), commands that come back as an Ack, motions run to their end."""
+    simulated in the emulator), commands that come back as an Ack, motions run to their end.
 
-    def __init__(self, node, keep_statuses=False, alive=None):
+    `session` is the controller's, from its latest status (None before the first); every command
+    sent carries it, and with `key_file` an HMAC under the key in that file (command_key).
+    `controller_url`: the URL rt_controller listens on, when it is not the node's (a node that
+    asks for a larger receive buffer, for clouds): a command must fit the controller's buffer."""
+
+    def __init__(self, node, keep_statuses=False, alive=None, key_file=None, controller_url=None):
         self.node = node
+        try:
+            self.message_limit = (message_size_limit(controller_url) if controller_url is not None
+                                  else node.message_limit)
+        except ValueError as error:
+            raise CellError(f"the controller's LCM URL {controller_url!r}: {error}") from None
         self.status = None
         self.statuses = []                 # every status while recording (or always: keep_statuses)
         self.recording = keep_statuses
+        self.session = None
         self._seq = 0
+        try:
+            self.key = command_key.read_key_file(key_file) if key_file is not None else None
+        except command_key.KeyFileError as error:
+            raise CellError(str(error)) from None
         self.waiting = Waiting(node, alive, lambda: self.utime)
         node.subscribe("CONTROLLER_STATUS", STATUS, self._on_status)
 
     def _on_status(self, msg):
+        if self.session is not None and msg.session != self.session:
+            # A new run of the controller: commands from now on are for it; one already sent
+            # for the old session is refused by it (or was lost with the old run).
+            log.warning("rt_controller's session changed from %d to %d (the controller restarted?): "
+                        "commands from now on are for session %d", self.session, msg.session, msg.session)
+        self.session = msg.session
         self.status = msg
         if self.recording:
             self.statuses.append(msg)
@@ -160,18 +193,51 @@ class ControllerClient:
         self._seq += 1
         return self._seq
 
-    def send(self, command) -> Ack:
-        """Publish a command (seq 0: the next of this client) and wait until the controller has
-        taken or refused it: its seq comes back as command_seq or rejected_seq."""
+    def wait_session(self):
+        """The controller's session; waits for its first status if none came yet (a command with
+        no session would be refused)."""
+        if self.session is None:
+            self.wait(lambda: self.session is not None,
+                      "no CONTROLLER_STATUS to learn the controller's session from (is rt_controller running?)")
+        return self.session
+
+    def prepare(self, command, session=None):
+        """Fill in what send() puts in a command: seq (0: the next of this client), utime, the
+        session (default: the controller's, waited for) and with a key the MAC; CellError when it
+        is larger than the bus carries. Returns the encoded packet."""
         if not command.seq:
             command.seq = self.next_seq()
         else:
             self._seq = max(self._seq, command.seq)
         command.utime = command.utime or self.node.clock.utime()
-        self.node.publish("CONTROLLER_COMMAND", command)
-        seq = command.seq
-        self.wait(lambda: self.status is not None and seq in (self.status.command_seq, self.status.rejected_seq),
+        command.session = self.wait_session() if session is None else int(session)
+        if self.key is not None:
+            command_key.sign(command, self.key)
+        try:
+            data = command.encode()
+        except Exception as error:  # lcm-gen raises struct.error, TypeError, ... on bad fields
+            raise CellError(f"controller command {command.seq} cannot be encoded: {error}") from None
+        try:
+            check_message_size(COMMAND_CHANNEL, len(data), self.message_limit,
+                               fewer="fewer trajectory knots or path points")
+        except MessageTooLarge as error:
+            raise CellError(f"controller command {command.seq} refused before sending: {error}") from None
+        return data
+
+    def send(self, command, session=None) -> Ack:
+        """Publish a command (prepare(): seq, time, session, MAC) and wait until the controller
+        has taken or refused it: its seq comes back as command_seq or rejected_seq. CellError when
+        it is too large for the bus, or the controller restarted (a new session) before answering.
+        `session` overrides the controller's (a test of the refusal)."""
+        self.prepare(command, session)
+        self.node.publish(COMMAND_CHANNEL, command)
+        seq, sent_for = command.seq, self.session
+        self.wait(lambda: self.status is not None and (seq in (self.status.command_seq, self.status.rejected_seq)
+                                                       or self.session != sent_for),
                   f"controller command {seq}: neither taken nor refused")
+        if seq not in (self.status.command_seq, self.status.rejected_seq):
+            raise CellError(f"controller command {seq}: the controller restarted (session {sent_for} -> "
+                            f"{self.session}) before answering it")
         if self.status.command_seq == seq:
             return Ack(seq)
         return Ack(seq, self.status.rejection or "rejected")
@@ -185,13 +251,16 @@ class ControllerClient:
         MotionError when the controller stopped, another command replaced it, or `sim_timeout` s
         of the controller's time passed first."""
         seq = ack.seq if isinstance(ack, Ack) else int(ack)
-        first, t0 = len(self.statuses), self.utime
+        first, t0, session = len(self.statuses), self.utime, self.session
         limit = None if sim_timeout is None else int(round(sim_timeout * 1e6))
-        self.wait(lambda: (self.status.command_seq != seq
+        self.wait(lambda: (self.status.command_seq != seq or self.session != session
                            or self.status.state in (STATUS.STATE_DONE, STATUS.STATE_STOPPED)
                            or (limit is not None and self.utime - t0 > limit)),
                   f"command {seq} did not finish")
         s = self.status
+        if self.session != session:
+            raise MotionError(f"the controller restarted during command {seq} (session {session} -> "
+                              f"{self.session})", s)
         if s.state == STATUS.STATE_STOPPED:
             raise MotionError(f"the controller stopped during command {seq}: {s.safety_text or 'no reason given'}", s)
         if s.command_seq != seq:

@@ -52,7 +52,9 @@ class LockstepCell:
                              handle_signals=False)
         except NodeError as error:
             raise CellError(str(error)) from None
-        self.controller = ControllerClient(self.node, keep_statuses=keep_statuses, alive=self.check_alive)
+        # The controller listens on the cell's URL, without the node's larger buffer.
+        self.controller = ControllerClient(self.node, keep_statuses=keep_statuses, alive=self.check_alive,
+                                           controller_url=self.url)
         self.gripper = GripperClient(self.node, self.controller.waiting)
         self.operator = OperatorClient(self.node, self.controller.waiting)
         self._start(spec)
