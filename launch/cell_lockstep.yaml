@@ -18,6 +18,7 @@ variables:
   seed: "1"                  # every noise source of the emulator
   lockstep_timeout_ms: "100" # a tick without the controller's answer waits at most this long
   max_speed: "0"             # at most this many times real time (0: no limit)
+  faults: ""                 # a fault file for sim_bridge --faults (docs/faults.md); "" = none
 processes:
   - name: rt_controller
     command: ${WORKCELL_BUILD_DIR}/rt_controller/rt_controller
@@ -30,7 +31,7 @@ processes:
     command: ${WORKCELL_BUILD_DIR}/sim_bridge/sim_bridge
     args: [--scene, "${scene_file}", --mode, "${mode}", --seed, "${seed}",
            --lockstep-timeout-ms, "${lockstep_timeout_ms}", --max-speed, "${max_speed}",
-           --lcm-url, "${LCM_URL}"]
+           --faults, "${faults}", --lcm-url, "${LCM_URL}"]
     ready: {channel: DSA_STATUS}
     ready_timeout: 20
     exit_ends_launch: true

@@ -35,7 +35,7 @@ sim_bridge_test(dsa_test sim_devices)
 sim_bridge_test(scaled_contact_test sim_devices)
 sim_bridge_test(physics_test sim_devices)
 
-add_library(sim_emulator STATIC src/emulator.cpp src/ft_sensor.cpp src/gripper.cpp src/camera_rig.cpp)
+add_library(sim_emulator STATIC src/emulator.cpp src/ft_sensor.cpp src/gripper.cpp src/camera_rig.cpp src/faults.cpp)
 target_link_libraries(sim_emulator PUBLIC sim_devices sim_camera)
 target_compile_options(sim_emulator PRIVATE -O3)
 
@@ -43,3 +43,5 @@ add_executable(sim_bridge src/main.cpp)
 target_link_libraries(sim_bridge PRIVATE sim_emulator lcm)
 
 sim_bridge_test(emulator_test sim_emulator)
+# Fault injection (--faults): the fault file's reader, the lossy link, the sensor faults.
+sim_bridge_test(faults_test sim_emulator)

@@ -9,6 +9,7 @@ CameraRig::CameraRig(const Scene& scene, CellPhysics& physics, uint32_t seed) : 
     cameras_.push_back(std::make_unique<EmulatedCamera>(scene.cameras[i], seed + 17 * static_cast<uint32_t>(i + 1)));
   }
   skeleton_seq_.assign(cameras_.size(), 0);
+  frame_.assign(cameras_.size(), 0);
   if (cameras_.empty()) return;
   physics_.bodies(views_);  // one render item per body, in the order bodies() reports them
   for (const auto& v : views_) list_.add(*v.shape, v.pose, v.color);
@@ -34,10 +35,12 @@ void CameraRig::sync_poses(double t) {
 void CameraRig::capture(int camera, int64_t utime) {
   sync_poses(utime * 1e-6);
   cameras_[camera]->capture(list_.items());
+  ++frame_[camera];
 }
 
 void CameraRig::fill_points(int camera, int64_t utime, point_cloud_t& msg) {
   cameras_[camera]->fill_points(utime, 2, scene_.robot.base_pose, "base_link", msg);
+  msg.seq = frame_[camera] - 1;
 }
 
 bool CameraRig::fill_skeleton(int camera, int64_t utime, skeleton_t& msg) {

@@ -30,9 +30,19 @@ class CameraRig {
 
   // Poses every body as the physics has it now and captures one frame.
   void capture(int camera, int64_t utime);
+  // The frame due now is lost (an injected fault): nothing is rendered, and its number is skipped,
+  // so receivers see the loss as a gap in seq.
+  void drop(int camera) { ++frame_[camera]; }
 
-  void fill_rgb(int camera, int64_t utime, image_t& msg) { cameras_[camera]->fill_rgb(utime, msg); }
-  void fill_depth(int camera, int64_t utime, depth_image_t& msg) { cameras_[camera]->fill_depth(utime, msg); }
+  // The messages of the latest capture; seq is the camera's frame number, from 0.
+  void fill_rgb(int camera, int64_t utime, image_t& msg) {
+    cameras_[camera]->fill_rgb(utime, msg);
+    msg.seq = frame_[camera] - 1;
+  }
+  void fill_depth(int camera, int64_t utime, depth_image_t& msg) {
+    cameras_[camera]->fill_depth(utime, msg);
+    msg.seq = frame_[camera] - 1;
+  }
   // Every 2nd pixel, in base_link.
   void fill_points(int camera, int64_t utime, point_cloud_t& msg);
   // False when the camera sees no tracked body.
@@ -49,6 +59,7 @@ class CameraRig {
   RenderList list_;
   std::vector<CellPhysics::BodyView> views_;
   std::vector<int64_t> skeleton_seq_;
+  std::vector<int64_t> frame_;  // per camera: frames due so far, captured or dropped
   std::mt19937 rng_;
 };
 

@@ -142,8 +142,18 @@ void Emulator::tick() {
   }
   ++cycle_;
   utime_ += kCycleMicros;
-  dsa_.fill_status(utime_, cycle_, drive_.motor_position(), status_);
-  ft_.measure(scene_.has_robot ? physics_->take_sensor_wrench() : Wrench{}, utime_, cycle_, wrench_);
+  // Injected sensor faults (faults.hpp) act on what the encoders and the F/T sensor report, never
+  // on the physics: a glitch is a wrong reading of a right arm.
+  const Eigen::VectorXd* encoders = &drive_.motor_position();
+  FtDisturbance ft_fault;
+  if (!faults_.empty()) {
+    faults_.encoders(cycle_, drive_.motor_position(), model_.drive.encoder_counts_per_rev, encoder_reading_);
+    encoders = &encoder_reading_;
+    ft_fault = faults_.ft(cycle_);
+    faults_.count_ft(ft_fault);
+  }
+  dsa_.fill_status(utime_, cycle_, *encoders, status_);
+  ft_.measure(scene_.has_robot ? physics_->take_sensor_wrench() : Wrench{}, utime_, cycle_, wrench_, &ft_fault);
   if (physics_->has_hdd()) hdd_ft_.measure(physics_->take_hdd_wrench(), utime_, cycle_, hdd_wrench_);
 }
 

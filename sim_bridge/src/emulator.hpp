@@ -10,6 +10,7 @@
 
 #include "drive_train.hpp"
 #include "dsa.hpp"
+#include "faults.hpp"
 #include "ft_sensor.hpp"
 #include "gripper.hpp"
 #include "physics.hpp"
@@ -68,6 +69,10 @@ class Emulator {
   const ServoAmplifier& amplifier() const { return dsa_; }
   const Gripper& gripper() const { return gripper_; }
 
+  // Sensor faults to inject (sim_bridge --faults, faults.hpp), scheduled on this emulator's cycles.
+  void set_sensor_faults(SensorFaults faults) { faults_ = std::move(faults); }
+  const SensorFaults& sensor_faults() const { return faults_; }
+
  private:
   Scene scene_;
   core::RobotModel model_;
@@ -89,6 +94,8 @@ class Emulator {
   wrench_t wrench_, hdd_wrench_;
   Eigen::VectorXd q_, qd_, tau_link_;
   std::vector<bool> braked_;
+  SensorFaults faults_;
+  Eigen::VectorXd encoder_reading_;  // the encoders as the faults make them read
 };
 
 }  // namespace workcell::sim

@@ -5,11 +5,13 @@
 //   lockstep  each tick waits for the DSA_COMMAND answering the previous status (as an EtherCAT
 //             master and its drives stay in step); deterministic, faster than real time
 //   freerun   no controller: ticks as fast as possible on simulated time
+// --faults FILE injects a lossy bus and sensor faults (faults.hpp, docs/faults.md).
 #include <lcm/lcm-cpp.hpp>
 #include <sched.h>
 #include <sys/mman.h>
 #include <sys/select.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <csignal>
@@ -24,6 +26,7 @@
 
 #include "camera_rig.hpp"
 #include "emulator.hpp"
+#include "faults.hpp"
 #include "workcell/core/arguments.hpp"
 #include "workcell/lcm_url.hpp"
 #include "workcell/packet_decoder.hpp"
@@ -46,6 +49,7 @@ struct Options {
   int lockstep_timeout_ms = 100;
   double max_speed = 0.0;  // lockstep/freerun: at most this many times real time; 0 = no limit
   double start_utime = 0;  // us; a double holds every integer utime of this millennium exactly
+  std::string faults;      // fault file, "" = none
 };
 
 // nullopt to go on, else the exit code (0 after --help, 2 for a refused argument).
@@ -65,6 +69,8 @@ std::optional<int> parse(int argc, char** argv, Options& o) {
               "lockstep and freerun: never more than X times faster than real time (e.g. 1: deterministic like lockstep, "
               "paced like real time); default 0, no limit");
   args.number("--start-utime", &o.start_utime, 0.0, 9e15, "simulated time of tick 0 in us (default 0)");
+  args.text("--faults", &o.faults,
+            "a fault file (docs/faults.md): a lossy bus per channel and scheduled sensor faults; default none (\"\" too)");
   if (auto code = args.parse(argc, argv)) return code;
   if (o.scene.empty()) {
     std::cerr << "sim_bridge: --scene FILE is required\n";
@@ -80,19 +86,75 @@ std::optional<int> parse(int argc, char** argv, Options& o) {
 
 // Receives the command channels. Packets are decoded here, on the receive side; a packet that is
 // truncated, of another type, or of an implausible size is counted and dropped, never fatal.
+//
+// With a fault plan, each packet first crosses its channel's LossyLink: a lost packet is exactly one
+// that never arrived, a delayed one arrives at a later cycle's release(). A DSA_COMMAND the link
+// takes (lost, delayed, held back) still counts as the answer to its status for lockstep: the tick
+// goes on at once instead of waiting out the lockstep timeout for a command that cannot come.
 class Inbox {
  public:
-  Inbox(lcm::LCM& lcm, Emulator& emulator) : emulator_(emulator) {
-    lcm.subscribe("DSA_COMMAND", &Inbox::on_dsa, this);
-    lcm.subscribe("GRIPPER_COMMAND", &Inbox::on_gripper, this);
-    lcm.subscribe("OPERATOR_WRENCH", &Inbox::on_wrench, this);
-    lcm.subscribe("HDD_COMMAND", &Inbox::on_hdd, this);
+  static constexpr const char* kChannels[] = {"DSA_COMMAND", "GRIPPER_COMMAND", "OPERATOR_WRENCH", "HDD_COMMAND"};
+
+  Inbox(lcm::LCM& lcm, Emulator& emulator, const FaultPlan& plan, uint32_t seed) : emulator_(emulator) {
+    const Handler handlers[] = {&Inbox::on_dsa, &Inbox::on_gripper, &Inbox::on_wrench, &Inbox::on_hdd};
+    for (int k = 0; k < 4; ++k) {
+      Input& in = inputs_[k];
+      in.handler = handlers[k];
+      if (const BusFault* f = plan.channel(kChannels[k])) in.link = std::make_unique<LossyLink>(*f, seed);
+      lcm.subscribe(kChannels[k], &Inbox::on_packet, this);
+    }
   }
 
-  int64_t last_command_answer = -1;  // status_seq of the latest DSA command
-  void report(std::ostream& out) const { packets_.report(out); }
+  int64_t last_command_answer = -1;  // status_seq of the latest DSA command (or of one the bus fault took)
+  void report(std::ostream& out) const {
+    packets_.report(out);
+    for (const Input& in : inputs_)
+      if (in.link) in.link->report(out, "received");
+  }
+  // Hands on the delayed packets due by the emulator's current cycle.
+  void release() {
+    for (Input& in : inputs_) {
+      if (in.link) in.link->release(emulator_.cycle(), [&](const uint8_t* d, int n, int64_t) { deliver(in, d, n); });
+    }
+  }
 
  private:
+  using Handler = void (Inbox::*)(const lcm::ReceiveBuffer*, const std::string&);
+  struct Input {
+    Handler handler = nullptr;
+    std::unique_ptr<LossyLink> link;
+  };
+
+  void deliver(Input& in, const uint8_t* data, int size) {
+    lcm::ReceiveBuffer rbuf{};
+    rbuf.data = const_cast<uint8_t*>(data);
+    rbuf.data_size = static_cast<uint32_t>(size);
+    (this->*in.handler)(&rbuf, kChannels[&in - inputs_]);
+  }
+
+  void on_packet(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    int k = 0;
+    while (k < 4 && channel != kChannels[k]) ++k;
+    if (k == 4) return;
+    Input& in = inputs_[k];
+    if (!in.link) {
+      (this->*in.handler)(rbuf, channel);
+      return;
+    }
+    int64_t answers = -1;  // the status a DSA command answers, if it decodes
+    if (k == 0) {
+      try {
+        if (rbuf->data_size <= 4096 && peek_.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) == static_cast<int>(rbuf->data_size)) {
+          answers = peek_.status_seq;
+        }
+      } catch (const std::exception&) {
+      }
+    }
+    in.link->pass(static_cast<const uint8_t*>(rbuf->data), static_cast<int>(rbuf->data_size), emulator_.cycle(), answers,
+                  [&](const uint8_t* d, int n, int64_t) { deliver(in, d, n); });
+    if (answers >= 0) last_command_answer = answers;
+  }
+
   template <class Msg>
   bool decode(const lcm::ReceiveBuffer* rbuf, const std::string& channel, Msg& msg, size_t max_size) {
     return packets_.decode(rbuf, channel, msg, max_size);
@@ -133,7 +195,89 @@ class Inbox {
 
   Emulator& emulator_;
   PacketDecoder packets_{"sim_bridge"};
+  Input inputs_[4];
+  dsa_command_t peek_;  // reused: its arrays keep their capacity
 };
+
+// The publishing side: a message on a channel with a bus fault is encoded and crosses its
+// LossyLink; other channels go straight to LCM. Keeps, for lockstep, whether this tick put a new
+// DSA_STATUS on the bus (one the controller can answer).
+class Outbox {
+ public:
+  Outbox(lcm::LCM& lcm, const FaultPlan& plan, uint32_t seed) : lcm_(lcm) {
+    for (const BusFault& f : plan.bus) {
+      if (std::find(std::begin(Inbox::kChannels), std::end(Inbox::kChannels), f.channel) == std::end(Inbox::kChannels)) {
+        links_.emplace(f.channel, std::make_unique<LossyLink>(f, seed));
+      }
+    }
+  }
+
+  // A new tick: the delayed messages due by `cycle` go out first.
+  void begin(int64_t cycle) {
+    cycle_ = cycle;
+    fresh_status_ = false;
+    for (auto& [channel, link] : links_) {
+      const std::string& name = channel;
+      link->release(cycle, [&](const uint8_t* d, int n, int64_t tag) { send(name, d, n, tag); });
+    }
+  }
+
+  template <class Msg>
+  void publish(const std::string& channel, const Msg& msg, int64_t tag = 0) {
+    const auto it = links_.find(channel);
+    if (it == links_.end()) {
+      lcm_.publish(channel, &msg);
+      if (channel == "DSA_STATUS") sent_status(tag);
+      return;
+    }
+    const int size = msg.getEncodedSize();
+    if (static_cast<int>(buffer_.size()) < size) buffer_.resize(size);
+    msg.encode(buffer_.data(), 0, size);
+    it->second->pass(buffer_.data(), size, cycle_, tag, [&](const uint8_t* d, int n, int64_t t) { send(channel, d, n, t); });
+  }
+
+  // The seq of the DSA_STATUS newer than every one before that went out in this tick, or -1.
+  int64_t fresh_status() const { return fresh_status_ ? newest_status_ : -1; }
+
+  void report(std::ostream& out) const {
+    for (const auto& [channel, link] : links_) link->report(out, "published");
+  }
+
+ private:
+  void send(const std::string& channel, const uint8_t* data, int size, int64_t tag) {
+    lcm_.publish(channel, data, static_cast<unsigned>(size));
+    if (channel == "DSA_STATUS") sent_status(tag);
+  }
+  void sent_status(int64_t seq) {
+    if (seq > newest_status_) {
+      newest_status_ = seq;
+      fresh_status_ = true;
+    }
+  }
+
+  lcm::LCM& lcm_;
+  std::map<std::string, std::unique_ptr<LossyLink>> links_;
+  std::vector<uint8_t> buffer_;
+  int64_t cycle_ = 0, newest_status_ = -1;
+  bool fresh_status_ = false;
+};
+
+// The channels a fault file may name in this scene: what sim_bridge receives and publishes.
+FaultTargets fault_targets(const Emulator& e) {
+  FaultTargets t;
+  t.num_axes = e.model().dof();
+  t.channels.assign(std::begin(Inbox::kChannels), std::end(Inbox::kChannels));
+  if (e.has_robot()) t.channels.insert(t.channels.end(), {"DSA_STATUS", "FT_WRENCH", "GRIPPER_STATUS"});
+  if (e.has_hdd()) t.channels.insert(t.channels.end(), {"HDD_WRENCH", "HDD_MOCAP"});
+  t.channels.insert(t.channels.end(), {"FRAMES", "SIM_TRUTH", "OBSTACLES", "SIM_CLOCK"});
+  for (const CameraSpec& c : e.scene().cameras) {
+    t.cameras.push_back(c.name);
+    t.channels.insert(t.channels.end(), {c.name + "_RGB", c.name + "_DEPTH"});
+    if (c.publish_point_cloud) t.channels.push_back(c.name + "_POINTS");
+    if (c.kind == CameraSpec::Kind::kKinect) t.channels.push_back(c.name + "_SKELETON");
+  }
+  return t;
+}
 
 // Waits up to `timeout_us` for LCM traffic and handles what arrived; returns false on timeout.
 bool handle_for(lcm::LCM& lcm, int64_t timeout_us) {
@@ -164,6 +308,7 @@ int main(int argc, char** argv) {
   Options opt;
   if (auto code = parse(argc, argv, opt)) return *code;
   std::unique_ptr<Emulator> emulator;
+  FaultPlan plan;
   try {
     Scene scene = load_scene(opt.scene);
     // A scene without a robot still gets the project's model: the emulator's devices are sized by it.
@@ -173,6 +318,7 @@ int main(int argc, char** argv) {
     if (!scene.has_robot && opt.mode == "lockstep") opt.mode = "freerun";  // nothing to be in step with
     emulator = std::make_unique<Emulator>(std::move(scene), std::move(model), static_cast<uint32_t>(opt.seed),
                                           static_cast<int64_t>(opt.start_utime));
+    if (!opt.faults.empty()) plan = load_fault_plan(opt.faults, fault_targets(*emulator));
   } catch (const std::exception& e) {
     std::cerr << "sim_bridge: " << e.what() << "\n";
     return 1;
@@ -184,13 +330,24 @@ int main(int argc, char** argv) {
   }
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
-  Inbox inbox(lcm, *emulator);
+  const uint32_t fault_seed = plan.seed.value_or(static_cast<uint32_t>(opt.seed));
+  Inbox inbox(lcm, *emulator, plan, fault_seed);
+  Outbox outbox(lcm, plan, fault_seed);
+  emulator->set_sensor_faults(SensorFaults(plan));
 
   const int8_t mode = opt.mode == "realtime" ? sim_clock_t::MODE_REALTIME
                       : opt.mode == "lockstep" ? sim_clock_t::MODE_LOCKSTEP
                                                : sim_clock_t::MODE_FREERUN;
   if (mode == sim_clock_t::MODE_REALTIME) try_realtime_policy();
   std::cerr << "sim_bridge: scene '" << emulator->scene().name << "', mode " << opt.mode << ", seed " << opt.seed << "\n";
+  if (emulator->has_robot()) {
+    std::cerr << "sim_bridge: amplifier watchdog: trips after more than " << emulator->scene().watchdog_cycles
+              << " cycles without a command\n";
+  }
+  if (!plan.empty()) {
+    std::cerr << "sim_bridge: faults from " << plan.file << ", seed " << fault_seed << "\n";
+    describe(plan, std::cerr);
+  }
   if (emulator->has_robot()) {  // the truth an F/T identification should recover
     const Eigen::Vector3d c = emulator->physics().sensor_payload_com();
     std::cerr << "sim_bridge: beyond the F/T sensor: mass " << emulator->physics().sensor_payload_mass() << " kg, centre of mass ("
@@ -202,7 +359,7 @@ int main(int argc, char** argv) {
   depth_image_t depth_msg;
   point_cloud_t cloud_msg;
   skeleton_t skeleton_msg;
-  std::vector<int64_t> frames(cameras.size(), 0), camera_bytes(cameras.size(), 0);
+  std::vector<int64_t> frames(cameras.size(), 0), camera_bytes(cameras.size(), 0), dropped_frames(cameras.size(), 0);
 
   const int64_t end_cycle = opt.duration > 0 ? static_cast<int64_t>(opt.duration * 1e6 / Emulator::kCycleMicros) : -1;
   sim_clock_t clock{};
@@ -223,23 +380,24 @@ int main(int argc, char** argv) {
 
   auto publish = [&]() {
     Emulator& e = *emulator;
+    outbox.begin(e.cycle());
     if (e.has_robot()) {
-      lcm.publish("DSA_STATUS", &e.dsa_status());
-      lcm.publish("FT_WRENCH", &e.wrench());
+      outbox.publish("DSA_STATUS", e.dsa_status(), e.dsa_status().seq);
+      outbox.publish("FT_WRENCH", e.wrench());
       if (e.cycle() % 10 == 0) {
         e.gripper_status(gripper_seq++, gripper);
-        lcm.publish("GRIPPER_STATUS", &gripper);
+        outbox.publish("GRIPPER_STATUS", gripper);
       }
     }
     if (e.has_hdd()) {
-      lcm.publish("HDD_WRENCH", &e.hdd_wrench());
+      outbox.publish("HDD_WRENCH", e.hdd_wrench());
       // Capture frames at the capture rate, on the ticks nearest to its period.
       const double rate = e.scene().hdd.mocap_rate_hz;
       const int64_t frame = static_cast<int64_t>(e.utime() * 1e-6 * rate);
       if (frame != last_mocap_frame) {
         last_mocap_frame = frame;
         emulator->hdd_mocap(mocap_seq++, mocap);
-        lcm.publish("HDD_MOCAP", &mocap);
+        outbox.publish("HDD_MOCAP", mocap);
       }
     }
     // FRAMES at start and every second of simulated or of wall time, whichever comes first: a
@@ -247,44 +405,52 @@ int main(int argc, char** argv) {
     const auto wall_now = std::chrono::steady_clock::now();
     if (frames_seq == 0 || e.cycle() - frames_cycle >= 1000 || wall_now - frames_wall >= std::chrono::seconds(1)) {
       e.frames(frames_seq++, frames_msg);
-      lcm.publish("FRAMES", &frames_msg);
+      outbox.publish("FRAMES", frames_msg);
       frames_wall = wall_now;
       frames_cycle = e.cycle();
     }
     if (e.cycle() % 100 == 0) {
       e.truth(truth_seq++, truth_msg);
-      lcm.publish("SIM_TRUTH", &truth_msg);
+      outbox.publish("SIM_TRUTH", truth_msg);
     }
     if (e.cycle() % 100 == 0 && e.known_obstacles(obstacle_seq, obstacles)) {
       ++obstacle_seq;
-      lcm.publish("OBSTACLES", &obstacles);
+      outbox.publish("OBSTACLES", obstacles);
     }
     for (int c = 0; c < cameras.size(); ++c) {
       if (!cameras.due(c, e.utime())) continue;
       const std::string& name = cameras.spec(c).name;
+      if (e.sensor_faults().frame_dropped(e.cycle(), name)) {
+        cameras.drop(c);
+        ++dropped_frames[c];
+        continue;
+      }
       cameras.capture(c, e.utime());
       cameras.fill_rgb(c, e.utime(), rgb_msg);
       cameras.fill_depth(c, e.utime(), depth_msg);
-      lcm.publish(name + "_RGB", &rgb_msg);
-      lcm.publish(name + "_DEPTH", &depth_msg);
+      outbox.publish(name + "_RGB", rgb_msg);
+      outbox.publish(name + "_DEPTH", depth_msg);
       camera_bytes[c] += rgb_msg.size + depth_msg.size;
       if (cameras.spec(c).publish_point_cloud) {
         cameras.fill_points(c, e.utime(), cloud_msg);
-        lcm.publish(name + "_POINTS", &cloud_msg);
+        outbox.publish(name + "_POINTS", cloud_msg);
       }
-      if (cameras.fill_skeleton(c, e.utime(), skeleton_msg)) lcm.publish(name + "_SKELETON", &skeleton_msg);
+      if (cameras.fill_skeleton(c, e.utime(), skeleton_msg)) outbox.publish(name + "_SKELETON", skeleton_msg);
       ++frames[c];
     }
     clock.utime = e.utime();
     clock.seq = e.cycle();
-    lcm.publish("SIM_CLOCK", &clock);
+    outbox.publish("SIM_CLOCK", clock);
   };
 
   publish();  // the status of cycle 0: the master answers it
   while (!g_stop && (end_cycle < 0 || emulator->cycle() < end_cycle)) {
     if (mode == sim_clock_t::MODE_LOCKSTEP) {
       const auto wait_until = std::chrono::steady_clock::now() + std::chrono::milliseconds(opt.lockstep_timeout_ms);
-      while (!g_stop && inbox.last_command_answer < emulator->cycle()) {
+      // The answer awaited is to the DSA_STATUS this tick put on the bus; when a bus fault kept it
+      // off (lost, delayed, held back), none can come and the tick goes on at once.
+      const int64_t awaited = outbox.fresh_status();
+      while (!g_stop && inbox.last_command_answer < awaited) {
         const auto left = std::chrono::duration_cast<std::chrono::microseconds>(wait_until - std::chrono::steady_clock::now()).count();
         if (left <= 0) {
           ++clock.missed_commands;
@@ -318,6 +484,7 @@ int main(int argc, char** argv) {
         handle_for(lcm, left);
       }
     }
+    inbox.release();
     emulator->tick();
     const auto now = std::chrono::steady_clock::now();
     const double window = std::chrono::duration<double>(now - rate_window_start).count();
@@ -336,8 +503,16 @@ int main(int argc, char** argv) {
   for (int c = 0; c < cameras.size(); ++c) {
     std::cerr << "sim_bridge: camera " << cameras.spec(c).name << ": " << frames[c] << " frames, "
               << (frames[c] ? camera_bytes[c] / frames[c] : 0) << " bytes of image and depth per frame"
-              << " (receivers see lost frames as gaps in seq)\n";
+              << " (receivers see lost frames as gaps in seq)";
+    if (!plan.cameras.empty()) std::cerr << ", " << dropped_frames[c] << " frames dropped by the fault plan";
+    std::cerr << "\n";
   }
   inbox.report(std::cerr);
+  outbox.report(std::cerr);
+  if (!emulator->sensor_faults().empty()) {
+    const SensorFaults::Counts& n = emulator->sensor_faults().counts();
+    std::cerr << "sim_bridge: sensor faults: F/T samples biased " << n.ft_biased << ", noisy " << n.ft_noisy << ", saturated "
+              << n.ft_saturated << "; encoder cycles with a jump " << n.encoder_jumps << ", frozen " << n.encoder_frozen << "\n";
+  }
   return 0;
 }
