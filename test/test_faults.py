@@ -58,8 +58,11 @@ class FaultCell:
         return self.sim_err
 
     def watchdog_cycles(self):
-        """The amplifier's watchdog as sim_bridge states it at start."""
-        return int(re.search(r"amplifier watchdog: trips after more than (\d+) cycles", self.cell.output("sim_bridge")).group(1))
+        """The amplifier's watchdog as sim_bridge states it at start (after close(): the output
+        file is complete only then)."""
+        m = re.search(r"amplifier watchdog: trips after more than (\d+) cycles", self.sim_err or "")
+        assert m, (self.sim_err or "")[-2000:]
+        return int(m.group(1))
 
 
 def bus_counts(sim_err, channel):
@@ -118,7 +121,6 @@ def test_a_burst_of_lost_commands_trips_the_watchdog_at_exactly_the_configured_c
     cell = FaultCell(tmp_path, f"bus:\n  DSA_COMMAND:\n    bursts: [{{at: 1.0, count: {w - 1}}}, {{at: 1.5, count: {w}}}, "
                                f"{{at: 2.0, count: {w + 1}}}]\n")
     cells(cell)
-    assert cell.watchdog_cycles() == w
     cell.run_until(1.9)
     assert not any(d.alarm & DSA.ALARM_WATCHDOG for d in cell.dsa), "a burst of up to watchdog_cycles tripped"
     assert cell.dsa[-1].servo_state == DSA.SERVO_ON
@@ -127,11 +129,14 @@ def test_a_burst_of_lost_commands_trips_the_watchdog_at_exactly_the_configured_c
     assert tripped, "a burst of watchdog_cycles + 1 did not trip"
     # Commands answering statuses 2000 .. 2000 + w are lost; the update of cycle 2000 + w is the
     # (w + 1)-th without one and trips: the status of cycle 2000 + w + 1 shows it.
-    assert tripped[0].seq == 2000 + w + 1, tripped[0].seq
+    by_seq = {d.seq: d for d in cell.dsa}
+    assert 2000 + w in by_seq and 2000 + w + 1 in by_seq, "the test's node missed the statuses around the trip"
+    assert not by_seq[2000 + w].alarm & DSA.ALARM_WATCHDOG and by_seq[2000 + w + 1].alarm & DSA.ALARM_WATCHDOG, tripped[0].seq
     assert f"no command for {w + 1} cycles" in tripped[0].alarm_text
     assert tripped[-1].servo_state == DSA.SERVO_ALARM
     assert cell.statuses[-1].state == STATUS.STATE_STOPPED
     n = bus_counts(cell.close(), "DSA_COMMAND")
+    assert cell.watchdog_cycles() == w  # read once sim_bridge's output is complete
     assert n["burst"] == 3 * w and n["random"] == 0
 
 
@@ -173,12 +178,21 @@ def _payload_file(tmp_path, sim_err):
     return config
 
 
-def _lead_through_cell(tmp_path, faults, name):
+@pytest.fixture(scope="module")
+def compensated(tmp_path_factory):
+    """The controller's configuration with the tool's payload, from one short run of the cell."""
+    tmp_path = tmp_path_factory.mktemp("payload")
+    probe = FaultCell(tmp_path / "probe", "{}\n")
+    try:
+        probe.run_until(0.1)
+    finally:
+        sim_err = probe.close()
+    return _payload_file(tmp_path, sim_err)
+
+
+def _lead_through_cell(tmp_path, faults, config):
     """A cell in lead-through from 1.5 s with the tool's weight compensated, and the fault file."""
-    probe = FaultCell(tmp_path / f"{name}_probe", "{}\n")
-    probe.run_until(0.1)
-    config = _payload_file(tmp_path, probe.close())
-    cell = FaultCell(tmp_path / name, faults, controller_config=config, also=[("FT_WRENCH", lcmtypes.wrench_t)])
+    cell = FaultCell(tmp_path, faults, controller_config=config, also=[("FT_WRENCH", lcmtypes.wrench_t)])
     cell.run_until(1.0)
     cell.controller.command(CMD.MODE_LEAD_THROUGH)
     cell.run_until(1.5)
@@ -189,7 +203,7 @@ def _path(cell, t0, t1):
     return np.array([s.tcp_pose.position for s in cell.statuses if t0 <= s.utime * 1e-6 < t1])
 
 
-def test_ft_bias_step_and_noise_burst_in_lead_through_do_not_run_away(tmp_path, cells):
+def test_ft_bias_step_and_noise_burst_in_lead_through_do_not_run_away(tmp_path, cells, compensated):
     """Lead-through with the tool's weight compensated. An F/T bias step of 1.5 N (inside the 2 N
     deadband) moves nothing: under 1 mm in 1 s. A second step to 4 N reads as an operator's
     push: the arm follows at no more than the admittance speed, 0.07 m/(N s) x (4 - 2) N = 0.14
@@ -202,7 +216,7 @@ def test_ft_bias_step_and_noise_burst_in_lead_through_do_not_run_away(tmp_path, 
   - {kind: bias_step, at: 4.0, force: [0, -4.0, 0]}
   - {kind: noise_burst, at: 5.0, duration: 0.3, force_sigma: 3.0}
 """
-    cell = _lead_through_cell(tmp_path, faults, "bias")
+    cell = _lead_through_cell(tmp_path, faults, compensated)
     cells(cell)
     cell.run_until(7.0)
     cell.close()
@@ -213,11 +227,13 @@ def test_ft_bias_step_and_noise_burst_in_lead_through_do_not_run_away(tmp_path, 
     pushed = [s for s in cell.statuses if 3.0 <= s.utime * 1e-6 < 4.0]
     p = np.array([s.tcp_pose.position for s in pushed])
     speeds = np.linalg.norm(np.diff(p, axis=0), axis=1) / (np.diff([s.utime for s in pushed]) * 1e-6)
+    print(f"\nbias: inside the deadband {inside * 1e3:.3f} mm; 4 N: peak {speeds.max():.3f} m/s")
     assert 0.1 < speeds.max() < 0.14 * 1.1, f"peak {speeds.max():.3f} m/s for a 4 N bias"
     after = _path(cell, 4.5, 5.0)
     assert np.linalg.norm(after[-1] - after[0]) < 1e-3, "the arm did not stop when the bias went back"
     noisy = _path(cell, 5.0, 7.0)
     moved = float(np.max(np.linalg.norm(noisy - noisy[0], axis=1)))
+    print(f"noise burst: moved {moved * 1e3:.2f} mm")
     assert moved < 5e-3, f"the noise burst moved the TCP {moved * 1e3:.1f} mm"
     settled = _path(cell, 6.0, 7.0)
     assert np.linalg.norm(settled[-1] - settled[0]) < 1e-3
@@ -226,14 +242,14 @@ def test_ft_bias_step_and_noise_burst_in_lead_through_do_not_run_away(tmp_path, 
     assert "F/T samples biased" in cell.sim_err
 
 
-def test_ft_saturation_reaches_the_controller_with_its_flags(tmp_path, cells):
+def test_ft_saturation_reaches_the_controller_with_its_flags(tmp_path, cells, compensated):
     """The sensor's z axis saturates for 0.2 s during lead-through: FT_WRENCH reads Fz at the range
     limit (Mini45: 290 N) with saturated[2] set and no other flag, as the gauge does. rt_controller
     does not read the flags (controller_status_t has nothing for them): it takes the clipped
     290 N as a real push, and what bounds the motion is its own limits — the TCP speed stays at
     or below cartesian_speed (0.25 m/s, +10 %) and the arm moves less than 6 cm in the 0.2 s."""
     faults = "ft_sensor:\n  - {kind: saturation, at: 2.0, duration: 0.2, axes: [fz]}\n"
-    cell = _lead_through_cell(tmp_path, faults, "saturation")
+    cell = _lead_through_cell(tmp_path, faults, compensated)
     cells(cell)
     cell.run_until(3.0)
     cell.close()
@@ -276,6 +292,32 @@ def test_encoder_jump_trips_the_amplifier_and_stops_the_controller(tmp_path, cel
     assert cell.statuses[-1].state == STATUS.STATE_STOPPED
     assert cell.statuses[-1].safety_limits & STATUS.LIMIT_DSA_ALARM
     assert np.linalg.norm(cell.tcp() - before) < 1e-3
+
+
+def test_encoder_freeze_mid_move_trips_the_amplifier_by_the_end_of_the_freeze(tmp_path, cells):
+    """Motor 1's encoder frozen for 50 ms while joint 1 moves at its speed limit (3.2 rad/s): the
+    controller sees the joint stand still and pushes on; the amplifier reads the truth again when
+    the freeze ends, a catch-up of the whole 50 ms of motion in one cycle, far above its overspeed
+    level. Its alarm (ALARM_OVERSPEED, or ALARM_FOLLOWING_ERROR earlier where the amplifier has a
+    following-error limit below the error the freeze builds up) latches no later than the status
+    of the first cycle after the freeze, the brakes close and the controller stops."""
+    cell = FaultCell(tmp_path, "encoder:\n  - {kind: freeze, at: 1.2, duration: 0.05, axis: 1}\n")
+    cells(cell)
+    cell.run_until(1.0)
+    q0 = np.array(cell.statuses[-1].joint_position)
+    cell.controller.command(CMD.MODE_JOINT_TARGET, joint_target=list(q0 + [1.5, 0, 0, 0, 0, 0]), speed_scale=1.0)
+    cell.run_until(2.0)
+    cell.close()
+    moving = [d for d in cell.dsa if 1150 <= d.seq < 1200]
+    assert moving and min(abs(d.motor_velocity[0]) for d in moving) > 100, "joint 1 was not moving when the freeze began"
+    alarmed = [d for d in cell.dsa if d.alarm]
+    assert alarmed, "no alarm"
+    first = alarmed[0]
+    print(f"\nencoder freeze: alarm {first.alarm} at cycle {first.seq}: {first.alarm_text}")
+    assert first.seq <= 1250, f"first alarm at cycle {first.seq}"
+    assert first.alarm & (DSA.ALARM_OVERSPEED | DSA.ALARM_FOLLOWING_ERROR)
+    assert cell.dsa[-1].servo_state == DSA.SERVO_ALARM
+    assert cell.statuses[-1].state == STATUS.STATE_STOPPED
 
 
 def test_camera_frame_drops_are_gaps_and_the_cell_goes_on(tmp_path, cells):
