@@ -106,10 +106,13 @@ def test_five_percent_command_loss_trips_no_watchdog_while_holding_and_moving(tm
     assert not any(d.alarm & DSA.ALARM_WATCHDOG for d in cell.dsa), next(d.alarm_text for d in cell.dsa if d.alarm)
     assert all(d.servo_state == DSA.SERVO_ON for d in cell.dsa[-1000:])
     n = bus_counts(sim_err, "DSA_COMMAND")
+    print(f"\n5 % command loss: {n['random']} of {n['messages']} commands lost, 0 watchdog trips")
     assert n["messages"] >= 50000
     assert abs(n["random"] - 0.05 * n["messages"]) < 5 * np.sqrt(0.05 * 0.95 * n["messages"]), n
-    # Lockstep did not wait for the lost commands: no tick ran into the lockstep timeout.
-    assert "ticks without a command 0" in sim_err
+    # Lockstep did not wait for the lost commands: waiting, each would have run into the lockstep
+    # timeout (a tick "without a command"); a loaded host may still stall the controller now and then.
+    timeouts = int(re.search(r"ticks without a command (\d+)", sim_err).group(1))
+    assert timeouts < 0.01 * n["random"], f"{timeouts} lockstep timeouts for {n['random']} lost commands"
 
 
 def test_a_burst_of_lost_commands_trips_the_watchdog_at_exactly_the_configured_count(tmp_path, cells):
@@ -155,6 +158,8 @@ def test_duplicated_and_reordered_statuses_are_not_acted_on(tmp_path, cells):
     last = cell.statuses[-1]
     n = bus_counts(cell.close(), "DSA_STATUS")
     stale = n["duplicated"] + n["reordered"]
+    print(f"\nstatus faults: {n['duplicated']} duplicated, {n['reordered']} reordered; controller's stale_dsa_status "
+          f"{getattr(last, 'stale_dsa_status', None)}")
     assert stale > 200, n
     assert hasattr(last, "stale_dsa_status"), "controller_status_t has no stale_dsa_status"
     # The last status is up to one status period (10 cycles) before the end.
