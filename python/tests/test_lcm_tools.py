@@ -342,8 +342,11 @@ def test_replay_to_python_reads_a_cut_log_with_a_warning(recorded_log, tmp_path)
     (tmp_path / "replay_handler.py").write_text(HANDLER_MODULE)
     code, _, err = run_tool("replay", str(cut), "--to-python", "replay_handler:on_message", cwd=tmp_path,
                             env={**os.environ, "REPLAY_OUT": str(tmp_path / "calls.jsonl")})
-    assert code == 0, err
-    assert "warning:" in err and "truncated" in err and "messages to replay_handler:on_message" in err
+    assert code == 1, err
+    assert "messages to replay_handler:on_message" in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"workcell replay: {cut}: the last event is cut short") and "at byte" in last
+    assert "Traceback" not in err
 
 
 def test_replay_to_python_reports_a_bad_handler(recorded_log, tmp_path):
@@ -353,6 +356,65 @@ def test_replay_to_python_reports_a_bad_handler(recorded_log, tmp_path):
     assert code == 1 and "broken_handler:on_message raised" in err and "KeyError" in err
     code, _, err = run_tool("replay", str(path), "--to-python", "no_such_module:f", cwd=tmp_path)
     assert code == 1 and "cannot import 'no_such_module'" in err and "Traceback" not in err
+
+
+def small_log(path, count=6):
+    """`count` events on DAMAGE_TEST (payload b"event i") 1 ms apart; their byte offsets."""
+    log = lcm.EventLog(str(path), "w")
+    for i in range(count):
+        log.write_event(1_000_000 + 1000 * i, "DAMAGE_TEST", b"event %d" % i)
+    log.close()
+    offsets, pos, data = [], 0, path.read_bytes()
+    while pos < len(data):
+        offsets.append(pos)
+        pos += 28 + len("DAMAGE_TEST") + len(b"event 0")
+    return offsets
+
+
+def damaged(tmp_path, how):
+    path = tmp_path / f"{how}.lcmlog"
+    offsets = small_log(path)
+    data = bytearray(path.read_bytes())
+    at = offsets[3]                                    # events 0-2 are whole, the damage is in event 3
+    if how == "sync":
+        data[at:at + 4] = b"\xde\xad\xbe\xef"
+    elif how == "length":                              # the data length made huge (lcm-logplayer: SIGSEGV)
+        data[at + 24:at + 28] = (0x7FFFFFF0).to_bytes(4, "big")
+    elif how == "negative":
+        data[at + 24:at + 28] = (0xFFFFFFF0).to_bytes(4, "big")
+    elif how == "truncated":
+        del data[at + 30:]
+    path.write_bytes(bytes(data))
+    return path, at
+
+
+@pytest.mark.parametrize("how, what", [
+    ("sync", "no valid event header (a bad sync word 0xDEADBEEF)"),
+    ("length", "the last event is cut short (event 3 on DAMAGE_TEST needs"),
+    ("negative", "no valid event header (a negative data length -16)"),
+    ("truncated", "the last event is cut short (event 3 on a channel whose name is cut needs"),
+])
+def test_replay_plays_up_to_damage_then_names_it_and_fails(tmp_path, capsys, how, what):
+    path, at = damaged(tmp_path, how)
+    url = private_url()
+    recorder = Recorder(url)
+    assert main(["replay", str(path), "--lcm-url", url, "--speed", "100"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"workcell replay: {path}: {what}")
+    assert f"at byte {at}; replayed the 3 events before it, nothing after it" in err[-1]
+    assert not any("Traceback" in line for line in err)
+    pump([recorder])
+    assert [data for _, data in recorder.received] == [b"event 0", b"event 1", b"event 2"]
+
+
+def test_replay_of_a_whole_log_publishes_every_event_and_succeeds(tmp_path, capsys):
+    path = tmp_path / "whole.lcmlog"
+    small_log(path)
+    url = private_url()
+    recorder = Recorder(url)
+    assert main(["replay", str(path), "--lcm-url", url, "--speed", "100"]) == 0
+    pump([recorder])
+    assert [data for _, data in recorder.received] == [b"event %d" % i for i in range(6)]
 
 
 @pytest.mark.parametrize("content, words", [

@@ -208,6 +208,17 @@ def test_senders_on_one_channel_are_told_apart_by_name_and_a_channel_counts_once
         bus.publish("NODE_STATUS", heartbeat("planner", 106))        # 105 lost
         node.spin(timeout=0.2)
         assert (node.messages_lost, node.messages_stale) == (1, 0)
+        assert node.stats()["NODE_STATUS"].lost == 1
+
+
+def test_invented_sender_names_do_not_grow_the_table_without_bound(bus):
+    with bus.node() as node:
+        sub = node.subscribe("NODE_STATUS", STATUS, lambda msg: None)
+        for i in range(node_module.MAX_SENDERS + 50):
+            bus.publish("NODE_STATUS", heartbeat(f"forged-{i}", 7))
+        node.spin(timeout=0.5)
+        assert len(sub.senders) == node_module.MAX_SENDERS
+        assert sub.stats.handled >= node_module.MAX_SENDERS + 50   # still handled, only not tracked
 
 
 def test_unnumbered_senders_and_coalesced_messages_are_not_losses(bus):

@@ -86,14 +86,22 @@ def from_text(text: str, name: str = "<text>") -> "Section":
     return Section(name, data, "")
 
 
+def read_text(path, error=None) -> str:
+    """The UTF-8 text of file `path`; `error` (default ConfigError) with one line naming the file
+    and why not: missing, a folder, unreadable, or not text (a binary file given by mistake)."""
+    error = error or ConfigError
+    try:
+        return pathlib.Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: cannot read the file: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+                    f"offset {exc.start}); is it the right file?") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read the file: {exc.strerror or exc}") from None
+
+
 def load(path) -> "Section":
     """The top-level mapping of a YAML file."""
-    path = pathlib.Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the file: {exc}") from None
-    return from_text(text, str(path))
+    return from_text(read_text(path), str(path))
 
 
 def _is_number(value) -> bool:

@@ -22,6 +22,7 @@ import numpy as np
 
 from workcell import config
 from workcell.geometry import matrix_quaternion, quaternion_matrix, rpy_matrix
+from workcell.files import write_atomically
 
 FRAMES_CHANNEL = "FRAMES"
 PUBLISH_PERIOD_S = 1.0
@@ -294,8 +295,7 @@ def main(argv=None):
             sys.stdout.write(text)
             return 0
         try:
-            with open(args.output, "w", encoding="utf-8") as f:
-                f.write(text)
+            write_atomically(args.output, text)
         except OSError as error:
             print("error: %s: %s" % (args.output, error.strerror), file=sys.stderr)
             return 1

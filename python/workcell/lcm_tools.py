@@ -1,11 +1,15 @@
-"""workcell.lcm_tools: lcm-spy, lcm-logger and lcm-logplayer set up for the workcell types.
+"""workcell.lcm_tools: lcm-spy and lcm-logger set up for the workcell types, and replay.
 
 The tools are the ones the lcm wheel ships (site-packages/bin and share/java); this module finds
 them, puts the project's types jar (<build>/lcmtypes/workcell_lcmtypes.jar) on lcm-spy's class
 path so that every channel decodes, names log files, forwards Ctrl-C so the logger closes its file
-cleanly, and says plainly what is missing. The commands `tools/workcell spy|log|replay` are
-workcell.cli.spy, .log and .replay; docs/tools.md.
+cleanly, and says plainly what is missing. Replay reads the log with workcell.logfile (not
+lcm-logplayer, which crashes on a corrupt length and stops quietly at a bad sync word): what
+comes before damage is played, then the damage is named with its byte offset and the command
+fails. The commands `tools/workcell spy|log|replay` are workcell.cli.spy, .log and .replay;
+docs/tools.md.
 """
+import contextlib
 import importlib
 import os
 import re
@@ -15,6 +19,7 @@ import signal
 import subprocess
 import sys
 import traceback
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -263,6 +268,56 @@ def load_handler(spec):
     return function
 
 
+def damage_error(path, damage, played):
+    """The ToolError for a log damaged at `damage` (EventReader.damage) after `played` events."""
+    offset, what = damage
+    return ToolError(f"{path}: {what} at byte {offset}; replayed the {played} events before it, "
+                     "nothing after it")
+
+
+@contextlib.contextmanager
+def _stop_on_sigterm():
+    """SIGTERM ends the block as Ctrl-C does (KeyboardInterrupt), so a stopped replay exits 0."""
+    def stop(_signum, _frame):
+        raise KeyboardInterrupt
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def replay_to_lcm(path, url, channels, speed, loop):
+    """Publish the log's events onto `url`, byte for byte, at the logged pace / `speed`."""
+    import lcm
+    from workcell import logfile
+    try:
+        bus = lcm.LCM(url)
+    except RuntimeError as error:
+        raise ToolError(f"cannot open the LCM URL {url} ({error})")
+    pattern = re.compile(channels) if channels else None
+    with _stop_on_sigterm():
+        try:
+            while True:
+                played = 0
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", logfile.LogTruncatedWarning)  # reported below, once
+                    with logfile.EventReader(path) as reader:
+                        wanted = pattern.fullmatch if pattern is not None else None
+                        for event in logfile.paced(reader.events(wanted, resync=False), speed):
+                            bus.publish(event.channel, event.data)
+                            played += 1
+                        damage = reader.damage
+                if damage is not None:
+                    raise damage_error(path, damage, played)
+                if not loop:
+                    return 0
+        except KeyboardInterrupt:
+            return 0
+        except logfile.LogError as error:
+            raise ToolError(str(error))
+
+
 def replay_to_python(path, spec, channels, speed, loop):
     """Run the log through handler(channel, msg, log_utime) offline; log_utime is the logger's time."""
     handler = load_handler(spec)
@@ -271,7 +326,10 @@ def replay_to_python(path, spec, channels, speed, loop):
     except ImportError as error:
         raise ToolError(f"--to-python needs workcell.logfile, which does not import here ({error})")
     while True:
-        with logfile.printed_warnings():
+        with warnings.catch_warnings():
+            # A cut tail or skipped bytes end the command with one line, below.
+            warnings.simplefilter("ignore", logfile.LogTruncatedWarning)
+            warnings.simplefilter("ignore", logfile.LogCorruptWarning)
             try:
                 result = logfile.replay_to_python(path, {}, channels_regex=channels, speed=speed,
                                                   default_handler=handler, with_log_time=True)
@@ -286,6 +344,10 @@ def replay_to_python(path, spec, channels, speed, loop):
         refused = sum(result.refused.values())
         print(f"{handled} messages to {spec}" + (f", {refused} did not decode and were skipped" if refused else ""),
               file=sys.stderr)
+        if result.damage is not None:
+            offset, what = result.damage
+            raise ToolError(f"{path}: {what} at byte {offset}"
+                            + ("" if result.truncated_offset == offset else "; skipped to the next sync word"))
         if not loop:
             return 0
 

@@ -28,6 +28,7 @@ import warnings
 import numpy as np
 
 from workcell.bus import message_types
+from workcell.files import atomic_path
 
 SYNC_WORD = 0xEDA1DA01
 SYNC_BYTES = struct.pack(">I", SYNC_WORD)
@@ -74,7 +75,8 @@ class EventReader:
     """One pass over an lcm-logger file. Use as a context manager; iterate with `events()`.
 
     After the pass: `truncated_offset` (None, or where the cut last event starts),
-    `skipped_bytes` (garbage between events), `channel_counts`, `first_utime`, `last_utime`.
+    `skipped_bytes` (garbage between events), `damage` (the first of either: its byte offset and
+    what was wrong, or None), `channel_counts`, `first_utime`, `last_utime`.
     """
 
     def __init__(self, path):
@@ -97,6 +99,7 @@ class EventReader:
         self.truncated_offset = None
         self.truncated_detail = ""
         self.skipped_bytes = 0
+        self.damage = None  # (byte offset, what was wrong) of the first bad header or cut tail
         self.channel_counts = collections.Counter()
         self.first_utime = None
         self.last_utime = None
@@ -117,8 +120,12 @@ class EventReader:
     def truncated(self):
         return self.truncated_offset is not None
 
-    def events(self, wanted=None):
-        """Yield each complete LogEvent; `wanted(channel)` selects whose data is read."""
+    def events(self, wanted=None, resync=True):
+        """Yield each complete LogEvent; `wanted(channel)` selects whose data is read.
+
+        A bad event header is skipped to the next sync word (a warning); with `resync` False the
+        pass ends there instead (`damage` says where): a replay onto the bus must not send what a
+        sync word found by chance inside a message would frame."""
         buf, size, pos = self._buf, self.size, 0
         while pos < size:
             if size - pos < _HEADER.size:
@@ -126,6 +133,16 @@ class EventReader:
                 return
             sync, eventnum, utime, channel_len, data_len = _HEADER.unpack_from(buf, pos)
             if sync != SYNC_WORD or not 0 <= channel_len <= MAX_CHANNEL_LENGTH or data_len < 0:
+                if sync != SYNC_WORD:
+                    what = "a bad sync word 0x%08X" % sync
+                elif not 0 <= channel_len <= MAX_CHANNEL_LENGTH:
+                    what = "a channel name length of %d" % channel_len
+                else:
+                    what = "a negative data length %d" % data_len
+                if self.damage is None:
+                    self.damage = (pos, "no valid event header (%s)" % what)
+                if not resync:
+                    return
                 pos = self._resync(pos)
                 continue
             start = pos + _HEADER.size
@@ -148,6 +165,8 @@ class EventReader:
     def _cut(self, offset, detail):
         self.truncated_offset = offset
         self.truncated_detail = detail
+        if self.damage is None:
+            self.damage = (offset, "the last event is cut short (%s)" % detail)
         warnings.warn(LogTruncatedWarning(
             "%s: the last event, at byte %d of %d, is truncated (%s); read the %d complete "
             "events before it" % (self.path, offset, self.size, detail,
@@ -342,7 +361,7 @@ class LogChannel:
         for name, values in zip(fields, columns):
             header.extend(_column_labels(name, values.shape[1:]))
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        with open(path, "w", newline="") as out:
+        with atomic_path(path) as tmp, open(tmp, "w", newline="") as out:
             writer = csv.writer(out)
             writer.writerow(header)
             for row in range(len(self.messages)):
@@ -705,6 +724,23 @@ class ReplayResult:
     handled: collections.Counter  # channel -> messages passed to a handler
     refused: collections.Counter  # channel -> events that did not decode
     truncated_offset: int = None
+    damage: tuple = None  # EventReader.damage: (byte offset, what was wrong) or None
+
+
+def paced(events, speed, clock=time.monotonic, sleep=time.sleep):
+    """`events` (LogEvents) at the log's pace divided by `speed` (None: as fast as they come), as
+    lcm-logplayer plays them: each event is due its logged time after the first one's, divided
+    by speed, on the wall clock from the moment the first was yielded; a late event is not
+    made up for by hurrying the ones after it past their own due time."""
+    wall_start = log_start = None
+    for event in events:
+        if speed is not None:
+            if wall_start is None:
+                wall_start, log_start = clock(), event.utime
+            ahead = (event.utime - log_start) * 1e-6 / speed - (clock() - wall_start)
+            if ahead > 0:
+                sleep(ahead)
+        yield event
 
 
 def replay_to_python(path, handlers, channels_regex=None, speed=None, default_handler=None,
@@ -732,15 +768,8 @@ def replay_to_python(path, handlers, channels_regex=None, speed=None, default_ha
         return channel in handlers or default_handler is not None
 
     result = ReplayResult(collections.Counter(), collections.Counter())
-    wall_start = log_start = None
     with EventReader(path) as reader:
-        for event in reader.events(wanted):
-            if speed is not None:
-                if wall_start is None:
-                    wall_start, log_start = time.monotonic(), event.utime
-                ahead = (event.utime - log_start) * 1e-6 / speed - (time.monotonic() - wall_start)
-                if ahead > 0:
-                    time.sleep(ahead)
+        for event in paced(reader.events(wanted), speed):
             try:
                 msg = types.decode(event.data)
             except ValueError:
@@ -754,6 +783,7 @@ def replay_to_python(path, handlers, channels_regex=None, speed=None, default_ha
                 default_handler(event.channel, *arguments)
             result.handled[event.channel] += 1
         result.truncated_offset = reader.truncated_offset
+        result.damage = reader.damage
     return result
 
 

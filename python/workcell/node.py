@@ -49,8 +49,11 @@ MAX_MESSAGE_CHARS = 240
 # SEQ_RESTART_AHEAD, is a new run of the sender counting afresh.
 SEQ_STALE_WINDOW = 1000
 SEQ_RESTART_AHEAD = 1 << 20
-# Types whose messages name their sender, so that one channel's senders are told apart.
+# Types whose messages name their sender, so that one channel's senders are told apart; at most
+# MAX_SENDERS of them per subscription (the names come from the bus: a flood of invented ones
+# must not grow the table without bound; later ones are not counted).
 SENDER_FIELDS = {"node_status_t": "name"}
+MAX_SENDERS = 256
 
 log = logging.getLogger("workcell.node")
 
@@ -367,10 +370,13 @@ class Node:
 
     def stats(self):
         """{channel pattern: ChannelStats} over this node's subscriptions."""
-        totals = {}
+        totals, counted = {}, set(map(id, self._seq_counted()))
         for sub in self._subscriptions:
             total = totals.setdefault(sub.channel, ChannelStats())
-            for field in ("handled", "refused", "handler_errors", "superseded", "lost", "stale", "restarts"):
+            fields = ("handled", "refused", "handler_errors", "superseded")
+            if id(sub) in counted:  # a channel's senders once, however often it is subscribed
+                fields += ("lost", "stale", "restarts")
+            for field in fields:
                 setattr(total, field, getattr(total, field) + getattr(sub.stats, field))
             total.last_error = sub.stats.last_error or total.last_error
         return totals
@@ -421,6 +427,8 @@ class Node:
         sender = getattr(msg, sub.sender_field) if sub.sender_field else None
         tracker = sub.senders.get((channel, sender))
         if tracker is None:
+            if len(sub.senders) >= MAX_SENDERS:
+                return
             tracker = sub.senders[(channel, sender)] = SeqTracker()
         restarts, previous = sub.stats.restarts, tracker.last
         tracker.update(int(msg.seq), sub.stats)

@@ -17,6 +17,7 @@ import numpy as np
 from workcell import logfile
 from workcell.bus import message_types
 from workcell.paths import ROOT
+from workcell.files import atomic_path
 
 LCM_SOURCE_DIR = ROOT / "lcmtypes"
 DEFAULT_OUTPUT_DIR = ROOT / "logs"
@@ -138,7 +139,8 @@ def plot_channel(channel, fields, output, title=None, xlim=None, time_base="mess
     """Draw `fields` of a LogChannel over time into the PNG `output`; returns its path."""
     figure = make_figure(channel, fields, title, xlim, time_base)
     Path(output).parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(output, dpi=DPI)
+    with atomic_path(output) as tmp:
+        figure.savefig(tmp, dpi=DPI)
     return output
 
 

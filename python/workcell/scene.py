@@ -23,6 +23,7 @@ import yaml
 
 from workcell import paths
 from workcell.pinhole import Intrinsics
+from workcell.files import write_atomically
 
 try:
     from workcell import _scene
@@ -170,6 +171,8 @@ def load(path: PathLike) -> Scene:
         raise paths.NotBuiltError(f"workcell._scene is not built ({_IMPORT_ERROR}): "
                                   "run tools/workcell build")
     file = paths.scene(str(path))
+    if file.is_dir():  # the C++ reader's stream fails on a folder with a message naming no file
+        raise SceneError(f"{file}: cannot read the scene file: Is a directory")
     try:
         d = _scene.load(str(file))
     except _scene.SceneError as error:
@@ -344,8 +347,8 @@ class Variant:
         for block, key in (("payload", "shape"), ("hdd", "tool_shape")):
             if isinstance(data.get(block), dict):
                 _move_mesh(data[block].get(key), moved)
-        out.write_text(f"# A variant of {Path(self.source).name} (workcell.scene.Variant).\n"
-                       + yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+        write_atomically(out, f"# A variant of {Path(self.source).name} (workcell.scene.Variant).\n"
+                         + yaml.safe_dump(data, sort_keys=False))
         load(out)
         return out
 

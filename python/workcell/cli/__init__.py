@@ -41,13 +41,18 @@ def nonnegative_number(text):
 
 def built_robot(who):
     """The default robot model of the build (workcell._core.Robot()), or None after saying on
-    stderr that `who` needs the build (the caller exits)."""
+    stderr in one line that `who` needs the build, or why the model files were refused
+    (file:line: what; the caller exits)."""
     try:
         from workcell import _core
     except ImportError as error:
         print(f"error: {who} needs the build ({error}); run tools/workcell build", file=sys.stderr)
         return None
-    return _core.Robot()
+    try:
+        return _core.Robot()
+    except _core.ModelError as error:  # a broken URDF or drive-train file ($WORKCELL_MODEL_DIR)
+        print(f"error: {who}: the robot model: {error}", file=sys.stderr)
+        return None
 
 
 def scenario_or_none(path, robot, who):

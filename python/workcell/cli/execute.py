@@ -26,6 +26,7 @@ from workcell.node import Node, NodeError, add_node_arguments  # noqa: E402
 from workcell.trials import TrialError  # noqa: E402
 from workcell.trials.planning import (Clearance, Options, execute_scenario, load_true_geometry,  # noqa: E402
                                       report_total, result_rows)
+from workcell.files import write_atomically
 
 DEFAULT_SCENE = paths.scene("kinect_obstacles")
 
@@ -91,7 +92,7 @@ def build_parser():
 
 def _write_json(path, data):
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=1, default=_json_value))
+    write_atomically(path, json.dumps(data, indent=1, default=_json_value))
 
 
 def _json_value(value):

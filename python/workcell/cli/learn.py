@@ -143,7 +143,7 @@ def main(argv=None) -> int:
         print(f"learn: error: --out {out}: not a file in an existing folder", file=sys.stderr)
         return 2
     began, cpu = time.monotonic(), time.process_time()
-    stages = Stages(total=0, enabled=not args.no_progress)
+    stages = Stages(total=0, enabled=not args.no_progress and sys.stderr.isatty())  # a bar is for a terminal
     try:
         _, entries = pipeline.read_index(args.demos)
         count = sum(e.task == args.task for e in entries)

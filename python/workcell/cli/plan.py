@@ -32,8 +32,7 @@ from dataclasses import replace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from workcell import _core  # noqa: E402
-from workcell.cli import positive_number, scenario_or_none, segment_list  # noqa: E402
+from workcell.cli import built_robot, positive_number, scenario_or_none, segment_list  # noqa: E402
 from workcell.planning.check import DEFAULT_RESOLUTION_M  # noqa: E402
 from workcell.planning.ompl_baseline import OmplError  # noqa: E402
 from workcell.planning.planner import SOLVERS, iter_plans  # noqa: E402
@@ -156,7 +155,9 @@ def parse_args(argv):
 
 def main(argv=None):
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    robot = _core.Robot()
+    robot = built_robot("plan")
+    if robot is None:
+        return EXIT_USAGE
     scenario = scenario_or_none(args.scenario, robot, "plan")
     if scenario is None:
         return EXIT_USAGE

@@ -1,5 +1,6 @@
-"""`tools/workcell replay`: play an lcm-logger file back onto LCM with lcm-logplayer, or through a
-Python function offline (workcell.lcm_tools, workcell.logfile; docs/tools.md).
+"""`tools/workcell replay`: play an lcm-logger file back onto LCM, or through a Python function
+offline (workcell.lcm_tools, workcell.logfile; docs/tools.md). A log cut short or corrupt is
+played up to the damage, which is then named with its byte offset; the exit code is then 1.
 
     python -m workcell.cli.replay FILE [--speed X] [--channels REGEX] [--lcm-url URL] [--loop]
     python -m workcell.cli.replay FILE --to-python MODULE:FUNCTION [--speed X] [--channels REGEX]
@@ -8,13 +9,14 @@ import argparse
 import sys
 
 from workcell.lcm_tools import (CHANNELS_HELP, URL_HELP, ToolError, checked_log_file, checked_regex, checked_url,
-                                lcm_executable, replay_to_python, run_command, run_forwarding_signals)
+                                replay_to_lcm, replay_to_python, run_command)
 
 
 def build_parser():
     parser = argparse.ArgumentParser(prog="workcell replay",
-                                     description="Play an lcm-logger file back onto LCM with lcm-logplayer, or "
-                                     "with --to-python through a Python function offline.")
+                                     description="Play an lcm-logger file back onto LCM, or with --to-python "
+                                     "through a Python function offline. A log cut short or corrupt is played "
+                                     "up to the damage, which is named; the exit code is then 1.")
     parser.add_argument("file", metavar="FILE", help="the lcm-logger file")
     parser.add_argument("--speed", type=float, metavar="X",
                         help="playback speed factor (default: 1 on LCM, as fast as possible with --to-python)")
@@ -39,21 +41,9 @@ def replay(args):
         return replay_to_python(path, args.to_python, channels, args.speed, args.loop)
     url = checked_url(args.lcm_url)
     speed = 1.0 if args.speed is None else args.speed
-    command = [lcm_executable("lcm-logplayer"), "--speed", repr(speed), "--lcm-url", url]
-    if channels:
-        command += ["--regexp", channels]
-    command.append(str(path))
     print(f"replaying {path} ({channels or 'every channel'}) on {url} at speed {speed:g}"
           + (", looping; Ctrl-C stops" if args.loop else ""), file=sys.stderr, flush=True)
-    while True:
-        # quiet: lcm-logplayer's stdout says only "Using playback speed", once per pass.
-        code, interrupted = run_forwarding_signals(command, quiet=True)
-        if interrupted:
-            return 0
-        if code != 0:
-            raise ToolError(f"lcm-logplayer stopped with exit code {code} (its message is above)")
-        if not args.loop:
-            return 0
+    return replay_to_lcm(path, url, channels, speed, args.loop)
 
 
 def main(argv=None):

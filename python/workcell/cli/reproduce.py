@@ -26,6 +26,7 @@ import numpy as np
 from workcell.learning.skill_model import SkillModel, SkillModelError
 from workcell.trials import TrialError, grinding, insertion
 from workcell.trials.payload import Payload, identify_payload
+from workcell.files import atomic_path
 
 
 def _pyplot():
@@ -91,7 +92,8 @@ def plot_insertion(results, path: Path):
     b.set_ylabel("start: tilt (deg)")
     b.set_title("starts: o success, x failure")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
 
@@ -161,7 +163,8 @@ def plot_grinding(model: SkillModel, run: grinding.GrindingRun, path: Path):
     b.set_title(f"(b) along the diagonal: RMS error {run.rms_error:.2f} N = {100 * run.rms_error_ratio:.1f} % of the peak")
     b.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
 

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from workcell.files import write_atomically
+
 # The pair the quick run keeps: the categories the views were added to tell apart.
 QUICK_CATEGORIES = ("adapter", "wrench")
 TEST_COUNT, TEST_SEED, TEST_INDEX = 20, 8, 0  # the first object of `grasp run`'s test set, per category
@@ -133,7 +135,7 @@ def run(ctx):
 
     registrations = sum(1 + len(t.views) for t in library.templates.values())
     rows += trial_rows(results, len(library), registrations, label)
-    (out / "results.json").write_text(json.dumps(
+    write_atomically(out / "results.json", json.dumps(
         {"categories": list(categories),
          "templates_s": taught - started, "trial_wall_s": walls,
          "results": [{**r.record(), "details": r.details} for r in results]}, indent=1) + "\n")

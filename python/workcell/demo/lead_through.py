@@ -18,6 +18,7 @@ import yaml
 
 from workcell.demo.part import Row
 from workcell.demo.scenario import TOOL_MASS_KG
+from workcell.files import write_atomically
 
 SCENE = "cylinders_scenario_1"
 PUSH_FORCE = (0.0, 0.0, -5.0)   # N at the handle: down onto the bar (the test's scenario I)
@@ -94,7 +95,7 @@ def lead_through_run(config: dict, workdir: Path) -> Run:
 
     workdir.mkdir(parents=True, exist_ok=True)
     config_file = workdir / "controller.yaml"
-    config_file.write_text(yaml.safe_dump(config, sort_keys=False))
+    write_atomically(config_file, yaml.safe_dump(config, sort_keys=False))
     run = Run()
     try:
         # Paced at real time: the operator's packets then take effect within a tick or two of

@@ -19,6 +19,7 @@ from typing import Callable
 
 import workcell
 from workcell import _core, paths
+from workcell.files import write_atomically
 
 Row = tuple  # (step: str, measured: str, goal: str, ok: bool)
 
@@ -76,4 +77,4 @@ def read_rows(path: Path) -> list[Row]:
 def write_rows(path: Path, rows: list[Row]):
     """The other side of read_rows, for scenario processes: rewritten after every row, so a
     scenario that dies leaves what it measured."""
-    Path(path).write_text(json.dumps([list(r[:3]) + [bool(r[3])] for r in rows], indent=1))
+    write_atomically(path, json.dumps([list(r[:3]) + [bool(r[3])] for r in rows], indent=1))

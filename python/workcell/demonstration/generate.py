@@ -37,6 +37,7 @@ import yaml
 from workcell.bus import private_url
 from workcell.demonstration import scripts
 from workcell.paths import launch_file
+from workcell.files import write_atomically
 
 LAUNCH_FILE = launch_file("demonstration")
 SCENES = {"insertion": "demonstration", "grinding": "demonstration_grinding"}
@@ -367,9 +368,7 @@ class IndexWriter:
         body = dict(self.header)
         body["demonstrations"] = [self.entries[key] for key in order]
         body["failed_attempts"] = self.failures
-        tmp = self.path.with_suffix(".yaml.tmp")
-        tmp.write_text(yaml.safe_dump(body, sort_keys=False, width=100))
-        os.replace(tmp, self.path)
+        write_atomically(self.path, yaml.safe_dump(body, sort_keys=False, width=100))
 
 
 def run_job(job, base_seed, out, max_speed, max_attempts, report, stopping=None):

@@ -16,6 +16,8 @@ import numpy as np
 import yaml
 from scipy.spatial import ConvexHull, QhullError
 
+from workcell.files import write_atomically
+
 CATEGORIES = ("cup", "pliers", "wrench", "adapter", "manipulator", "humanoid")
 
 GRIPPER_MAX_WIDTH = 0.048   # m, the LEHF20K2's stroke (docs/scenes.md, gripper.max_width)
@@ -741,7 +743,7 @@ def write_obj(model, path):
         lines.extend(f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in part.vertices)
         lines.extend(f"f {a + offset} {b + offset} {c + offset}" for a, b, c in part.triangles)
         offset += len(part.vertices)
-    path.write_text("\n".join(lines) + "\n")
+    write_atomically(path, "\n".join(lines) + "\n")
 
 
 def grasp_record(g):
@@ -769,7 +771,7 @@ def write_set(out_dir, count=20, seed=8):
         for model in test_objects(category, count, seed):
             write_obj(model, out / "test" / f"{model.name}.obj")
             manifest["test"].append(object_record(model, f"test/{model.name}.obj"))
-    (out / "objects.yaml").write_text(
+    write_atomically(out / "objects.yaml",
         "# Procedural objects of the six categories of thesis Fig. 6.5 (workcell.grasping.objects).\n"
         + yaml.safe_dump(manifest, sort_keys=False, default_flow_style=None, width=120))
     return manifest

@@ -9,6 +9,8 @@ arrow, seen from above (x, y of base_link), the way the stereo camera looks at t
 """
 import numpy as np
 
+from workcell.files import atomic_path
+
 from .objects import GRIPPER_MAX_WIDTH
 
 
@@ -42,7 +44,8 @@ def confusion_figure(confusion, categories, path, title="Classification (rows: t
     ax.set_title(f"{title}\naccuracy {np.trace(confusion)}/{total} = {np.trace(confusion) / max(total, 1) * 100:.1f} %",
                  fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
 
 
@@ -77,5 +80,6 @@ def transfer_figure(template, registration, moved, cloud, path, title=""):
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)

@@ -9,12 +9,12 @@ and why views exist: docs/grasping.md, section 2.
 """
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import yaml
 
 from workcell import config
+from workcell.files import write_atomically
 
 from . import objects
 from .objects import Grasp
@@ -116,16 +116,11 @@ class TemplateLibrary:
         return len(self.templates)
 
     def save(self, path):
-        Path(path).write_text(dump_library(self))
+        write_atomically(path, dump_library(self))
 
     @staticmethod
     def load(path):
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as e:
-            raise TemplateError(f"{path}: cannot read the template library ({e.strerror})") from None
-        return parse_library(text, str(path))
+        return parse_library(config.read_text(path, TemplateError), str(path))
 
 
 def default_library(noise=CLOUD_NOISE, seed=0):

@@ -12,7 +12,6 @@ import re
 import shutil
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 from workcell import config, paths
 from workcell.bus import DEFAULT_LCM_URL
@@ -345,9 +344,9 @@ def _resolve_executable(command, search_path):
 
 def _parse_yaml(path):
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise LaunchFileError([f"{path}: cannot read the launch file ({error})"]) from None
+        text = config.read_text(path)
+    except config.ConfigError as error:
+        raise LaunchFileError([str(error)]) from None
     try:
         top = config.parse(text, str(path))
     except config.ConfigError as error:

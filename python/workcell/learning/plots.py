@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from workcell.files import atomic_path
+
 from . import pipeline
 from .skill_model import SkillModel
 
@@ -43,7 +45,8 @@ def plot_synchronisation(result, path: Path, count: int = 5):
     axes[-1, 1].set_xlabel("reference time (s)")
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
 
@@ -69,7 +72,8 @@ def plot_decomposition(result, path: Path):
     axes[0].set_title(f"{demo.name}: actions found by the SVM and Algorithm 1 (shaded); ground truth dashed")
     axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
 
@@ -92,7 +96,8 @@ def plot_regression(result, path: Path):
     for ax in axes[-1]:
         ax.set_xlabel("time in the segment (s)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
 
@@ -119,5 +124,6 @@ def plot_force_map(result, path: Path):
     ax.set_title(f"grinding skill: force over the plate ({result.model.num_components} components)")
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)

@@ -20,6 +20,7 @@ import numpy as np
 import yaml
 
 from workcell import config, lcmtypes
+from workcell.files import write_atomically
 
 from .gmr import GmrSkill, validate_mixture
 
@@ -197,11 +198,7 @@ class SkillModel:
 
     def save(self, path) -> Path:
         """Write the model to `path` (YAML); the file is replaced whole, never left half written."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(self.to_yaml())
-        tmp.replace(path)
-        return path
+        return write_atomically(path, self.to_yaml())
 
     @classmethod
     def from_yaml(cls, text: str, source: str = "skill model") -> "SkillModel":
@@ -239,12 +236,7 @@ class SkillModel:
     @classmethod
     def load(cls, path) -> "SkillModel":
         """The model in file `path`; SkillModelError naming the file and what is wrong."""
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as e:
-            raise SkillModelError(f"{path}: cannot read ({e.strerror})") from None
-        return cls.from_yaml(text, str(path))
+        return cls.from_yaml(config.read_text(path, SkillModelError), str(path))
 
 
 def _numbers(root, key: str, ndim: int) -> np.ndarray:

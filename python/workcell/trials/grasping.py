@@ -32,6 +32,7 @@ from workcell.grasping.templates import TOOL_OFFSET, tcp_pose
 from workcell.grasping.transfer import transfer_grasps
 from workcell.launch import Launch, LaunchError, LaunchFileError, load_launch
 from workcell.bus import private_url
+from workcell.files import atomic_path, write_atomically
 
 from . import TrialError
 
@@ -296,7 +297,7 @@ def grasp_trial(placed: objects.PlacedObject, library, background: Path, workdir
     except CellError as e:
         raise TrialError(f"{placed.name}: {e}") from None
     # The verdict and its diagnostics stay beside the trial's scene and process output.
-    (workdir / "result.json").write_text(json.dumps({**out.record(), "details": out.details}, indent=1) + "\n")
+    write_atomically(workdir / "result.json", json.dumps({**out.record(), "details": out.details}, indent=1) + "\n")
     return out
 
 
@@ -347,7 +348,8 @@ def teach_templates(background: Path, workdir: Path, categories=objects.CATEGORI
 def _run(cell: GraspCell, placed, library, robot, mode, out: GraspResult, figure=None):
     cloud = perceived_cloud(cell)
     out.points = len(cloud)
-    np.savetxt(cell.workdir / "cloud.xyz", cloud, fmt="%.6f", header="the perceived object cloud, base_link, m")
+    with atomic_path(cell.workdir / "cloud.xyz") as tmp:
+        np.savetxt(tmp, cloud, fmt="%.6f", header="the perceived object cloud, base_link, m")
     expected = placed.pose[:3, 3]
     seen = _object_pose(cell, placed.name)
     out.details["object_offset_mm"] = np.round((seen[:3, 3] - expected) * 1e3, 2).tolist()

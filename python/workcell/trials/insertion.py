@@ -26,6 +26,7 @@ import numpy as np
 
 from workcell import paths, scene
 from workcell.cell import CMD, STATUS, CellError, LockstepCell
+from workcell.files import atomic_path
 
 from . import TrialError, cell_overrides
 from .payload import Payload, controller_config
@@ -201,8 +202,9 @@ def insertion_trial(index: int, model_message, start: InsertionStart, payload: P
     if outcome.success and not keep:
         shutil.rmtree(trial_dir, ignore_errors=True)   # a failure's scene, configuration and process output stay
     elif outcome.trace is not None:
-        np.savetxt(trial_dir / "trace.csv", outcome.trace, delimiter=",", fmt="%.6g",
-                   header="t_s,tip_above_bottom_mm,tip_off_axis_mm,tilt_deg")
+        with atomic_path(trial_dir / "trace.csv") as tmp:
+            np.savetxt(tmp, outcome.trace, delimiter=",", fmt="%.6g",
+                       header="t_s,tip_above_bottom_mm,tip_off_axis_mm,tilt_deg")
     return outcome
 
 

@@ -16,6 +16,7 @@ import yaml
 
 from workcell import config, paths, scene
 from workcell.cell import CellError, LockstepCell
+from workcell.files import write_atomically
 
 from . import TrialError
 
@@ -53,7 +54,7 @@ def controller_config(payload: Path, out: Path, overrides: dict | None = None) -
     doc["payload_file"] = str(payload)
     for key, value in (overrides or {}).items():
         doc.setdefault("hybrid", {})[key] = value
-    out.write_text(yaml.safe_dump(doc, sort_keys=False))
+    write_atomically(out, yaml.safe_dump(doc, sort_keys=False))
     return out
 
 
