@@ -65,13 +65,16 @@ COMMANDS = [
     ("demonstrate", ["--out", "{f}/set"], bad_file, ("binary", "empty")),
     ("log", ["--dir", "{f}/logs"], bad_file, ("binary", "empty")),
     ("learn", ["insertion", "--demos", "{tmp}", "--out", "{f}/model.yaml"], bad_file, ("binary",)),
+    # Not a tools/workcell command, but the log reader's own command line.
+    ("workcell.logfile", ["{f}"], bad_file, FILE_KINDS),
+    ("workcell.logfile", ["{f}", "--channel", "X", "--csv", "{tmp}/out.csv"], bad_file, FILE_KINDS),
 ]
 CASES = [pytest.param(command, argv, maker, kind, id=f"{command} {' '.join(argv[:2])} [{kind}]")
          for command, argv, maker, kinds in COMMANDS for kind in kinds]
 
 
 def run_main(command, argv, capsys):
-    module = importlib.import_module(f"workcell.cli.{command}")
+    module = importlib.import_module(command if "." in command else f"workcell.cli.{command}")
     try:
         code = module.main(argv)
     except SystemExit as exit_:          # argparse and some commands exit this way

@@ -854,6 +854,8 @@ def main(argv=None):
 
 
 def _run(args):
+    if os.path.isfile(args.log) and os.path.getsize(args.log) == 0:  # as tools/workcell replay says
+        raise LogError("%s is empty: the logger recorded no message" % args.log)
     if not args.channel:
         _print_summary(summarize(args.log))
         return 0

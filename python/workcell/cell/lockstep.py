@@ -28,11 +28,12 @@ RECEIVE_BUFFER = 4 << 20
 
 class LockstepCell:
     """A launch file's processes on a private bus, a node on it, and its clients: `controller`
-    (ControllerClient), `gripper` (GripperClient), `operator` (OperatorClient). A context manager:
-    the processes are stopped however the block ends."""
+    (ControllerClient; with `key_file` its commands are signed), `gripper` (GripperClient),
+    `operator` (OperatorClient). A context manager: the processes are stopped however the block
+    ends."""
 
     def __init__(self, launch_file="cell_lockstep", overrides=None, workdir=".", *, lcm_url=None,
-                 keep_statuses=False, name="cell"):
+                 keep_statuses=False, name="cell", key_file=None):
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.launch_file = paths.launch_file(launch_file)
@@ -53,8 +54,12 @@ class LockstepCell:
         except NodeError as error:
             raise CellError(str(error)) from None
         # The controller listens on the cell's URL, without the node's larger buffer.
-        self.controller = ControllerClient(self.node, keep_statuses=keep_statuses, alive=self.check_alive,
-                                           controller_url=self.url)
+        try:
+            self.controller = ControllerClient(self.node, keep_statuses=keep_statuses, alive=self.check_alive,
+                                               key_file=key_file, controller_url=self.url)
+        except CellError:
+            self.node.shutdown()
+            raise
         self.gripper = GripperClient(self.node, self.controller.waiting)
         self.operator = OperatorClient(self.node, self.controller.waiting)
         self._start(spec)
