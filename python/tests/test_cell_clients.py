@@ -130,6 +130,9 @@ def test_signed_commands_carry_hmac_sha256_of_the_packet_with_an_empty_mac(cell,
     unsigned = lcmtypes.decode(data, CMD)
     unsigned.mac_length, unsigned.mac = 0, b""
     assert sent.mac == hmac.new(b"k" * 31 + b"\n", unsigned.encode(), hashlib.sha256).digest()
+    # mac_length and mac are the packet's last fields, so the signed bytes are the packet without
+    # its last 36 bytes and with a zero mac_length: a verifier need not re-encode.
+    assert unsigned.encode() == data[:-36] + b"\x00\x00\x00\x00"
     assert command_key.verify(sent, path.read_bytes())
     sent.joint_target = (0.2,) + tuple(sent.joint_target[1:])   # any change breaks it
     assert not command_key.verify(sent, path.read_bytes())
