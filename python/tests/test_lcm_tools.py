@@ -417,6 +417,19 @@ def test_replay_of_a_whole_log_publishes_every_event_and_succeeds(tmp_path, caps
     assert [data for _, data in recorder.received] == [b"event %d" % i for i in range(6)]
 
 
+def test_a_looping_replay_stops_cleanly_on_sigterm_and_ctrl_c(tmp_path):
+    path = tmp_path / "loop.lcmlog"
+    small_log(path)
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        player = tool("replay", str(path), "--lcm-url", private_url(), "--loop", "--speed", "0.5")
+        assert player.stderr.readline().startswith("replaying")
+        time.sleep(0.2)                                   # inside a pass
+        player.send_signal(signum)
+        _, err = player.communicate(timeout=10)
+        assert player.returncode == 0, err
+        assert "Traceback" not in err
+
+
 @pytest.mark.parametrize("content, words", [
     (None, "no such log file"),
     (b"", "is empty"),

@@ -9,8 +9,12 @@ new one, never a mix; the folder is fsynced too so that the rename itself surviv
 failure on the way removes the temporary file and leaves the old target as it was.
 
     write_atomically(path, text_or_bytes)
-    with atomic_path(path) as tmp:        # for writers that want a file name (savefig, savetxt)
-        fig.savefig(tmp)
+    save_figure(fig, path, dpi=110)       # a matplotlib figure, its format from the suffix
+    with atomic_path(path) as tmp:        # for writers that want a file name (np.savetxt)
+        np.savetxt(tmp, rows)
+
+The temporary file is `.NAME.XXXXXXXX.tmp` beside the target: hidden, and ending in .tmp so that
+no reader's pattern (*.yaml, *.lcmlog) takes one that a killed writer left behind.
 
 Streams that grow while a process runs (a log being recorded, a process's output) are not files
 of this kind: they are appended to, and their readers handle a cut end (workcell.logfile).
@@ -25,11 +29,10 @@ from pathlib import Path
 
 @contextlib.contextmanager
 def atomic_path(path):
-    """A temporary path beside `path` (same suffix, so writers that go by it choose the same
-    format) to write to; on a normal exit it is fsynced and renamed over `path`, on an
-    exception removed. Yields a Path."""
+    """A temporary path beside `path` to write to; on a normal exit it is fsynced and renamed
+    over `path`, on an exception removed. Yields a Path."""
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.tmp{path.suffix}")
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
     try:
         yield tmp
         fd = os.open(tmp, os.O_RDONLY)
@@ -53,6 +56,16 @@ def write_atomically(path, data, encoding="utf-8") -> Path:
         with open(tmp, "wb") as f:
             f.write(payload)
     return Path(path)
+
+
+def save_figure(figure, path, **savefig_options) -> Path:
+    """A matplotlib figure into `path` atomically, in the format its suffix names (.png, .pdf)."""
+    import matplotlib
+    path = Path(path)
+    fmt = path.suffix.lstrip(".") or matplotlib.rcParams["savefig.format"]  # as savefig(path) chooses
+    with atomic_path(path) as tmp:
+        figure.savefig(tmp, format=fmt, **savefig_options)
+    return path
 
 
 def _fsync_folder(folder):

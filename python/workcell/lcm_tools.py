@@ -18,6 +18,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import traceback
 import warnings
 import zipfile
@@ -280,6 +281,9 @@ def _stop_on_sigterm():
     """SIGTERM ends the block as Ctrl-C does (KeyboardInterrupt), so a stopped replay exits 0."""
     def stop(_signum, _frame):
         raise KeyboardInterrupt
+    if threading.current_thread() is not threading.main_thread():  # only it may take signals
+        yield
+        return
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         yield
@@ -287,8 +291,9 @@ def _stop_on_sigterm():
         signal.signal(signal.SIGTERM, previous)
 
 
-def replay_to_lcm(path, url, channels, speed, loop):
-    """Publish the log's events onto `url`, byte for byte, at the logged pace / `speed`."""
+def replay_to_lcm(path, url, channels, speed, loop, announce=""):
+    """Publish the log's events onto `url`, byte for byte, at the logged pace / `speed`;
+    `announce` goes to stderr once a signal stops the replay cleanly."""
     import lcm
     from workcell import logfile
     try:
@@ -298,6 +303,8 @@ def replay_to_lcm(path, url, channels, speed, loop):
     pattern = re.compile(channels) if channels else None
     with _stop_on_sigterm():
         try:
+            if announce:
+                print(announce, file=sys.stderr, flush=True)
             while True:
                 played = 0
                 with warnings.catch_warnings():

@@ -17,7 +17,7 @@ import numpy as np
 from workcell import logfile
 from workcell.bus import message_types
 from workcell.paths import ROOT
-from workcell.files import atomic_path
+from workcell.files import save_figure
 
 LCM_SOURCE_DIR = ROOT / "lcmtypes"
 DEFAULT_OUTPUT_DIR = ROOT / "logs"
@@ -139,8 +139,7 @@ def plot_channel(channel, fields, output, title=None, xlim=None, time_base="mess
     """Draw `fields` of a LogChannel over time into the PNG `output`; returns its path."""
     figure = make_figure(channel, fields, title, xlim, time_base)
     Path(output).parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(output) as tmp:
-        figure.savefig(tmp, dpi=DPI)
+    save_figure(figure, output, dpi=DPI)
     return output
 
 

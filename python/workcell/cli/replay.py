@@ -41,9 +41,9 @@ def replay(args):
         return replay_to_python(path, args.to_python, channels, args.speed, args.loop)
     url = checked_url(args.lcm_url)
     speed = 1.0 if args.speed is None else args.speed
-    print(f"replaying {path} ({channels or 'every channel'}) on {url} at speed {speed:g}"
-          + (", looping; Ctrl-C stops" if args.loop else ""), file=sys.stderr, flush=True)
-    return replay_to_lcm(path, url, channels, speed, args.loop)
+    return replay_to_lcm(path, url, channels, speed, args.loop,
+                         announce=f"replaying {path} ({channels or 'every channel'}) on {url} at speed {speed:g}"
+                         + (", looping; Ctrl-C stops" if args.loop else ""))
 
 
 def main(argv=None):

@@ -26,7 +26,7 @@ import numpy as np
 from workcell.learning.skill_model import SkillModel, SkillModelError
 from workcell.trials import TrialError, grinding, insertion
 from workcell.trials.payload import Payload, identify_payload
-from workcell.files import atomic_path
+from workcell.files import save_figure
 
 
 def _pyplot():
@@ -92,8 +92,7 @@ def plot_insertion(results, path: Path):
     b.set_ylabel("start: tilt (deg)")
     b.set_title("starts: o success, x failure")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -163,8 +162,7 @@ def plot_grinding(model: SkillModel, run: grinding.GrindingRun, path: Path):
     b.set_title(f"(b) along the diagonal: RMS error {run.rms_error:.2f} N = {100 * run.rms_error_ratio:.1f} % of the peak")
     b.legend(fontsize=8)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 

@@ -9,7 +9,7 @@ arrow, seen from above (x, y of base_link), the way the stereo camera looks at t
 """
 import numpy as np
 
-from workcell.files import atomic_path
+from workcell.files import save_figure
 
 from .objects import GRIPPER_MAX_WIDTH
 
@@ -44,8 +44,7 @@ def confusion_figure(confusion, categories, path, title="Classification (rows: t
     ax.set_title(f"{title}\naccuracy {np.trace(confusion)}/{total} = {np.trace(confusion) / max(total, 1) * 100:.1f} %",
                  fontsize=10)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -80,6 +79,5 @@ def transfer_figure(template, registration, moved, cloud, path, title=""):
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)

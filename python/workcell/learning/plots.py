@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workcell.files import atomic_path
+from workcell.files import save_figure
 
 from . import pipeline
 from .skill_model import SkillModel
@@ -45,8 +45,7 @@ def plot_synchronisation(result, path: Path, count: int = 5):
     axes[-1, 1].set_xlabel("reference time (s)")
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -72,8 +71,7 @@ def plot_decomposition(result, path: Path):
     axes[0].set_title(f"{demo.name}: actions found by the SVM and Algorithm 1 (shaded); ground truth dashed")
     axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -96,8 +94,7 @@ def plot_regression(result, path: Path):
     for ax in axes[-1]:
         ax.set_xlabel("time in the segment (s)")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -124,6 +121,5 @@ def plot_force_map(result, path: Path):
     ax.set_title(f"grinding skill: force over the plate ({result.model.num_components} components)")
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
