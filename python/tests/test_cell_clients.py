@@ -84,6 +84,13 @@ def test_a_restarted_controller_gets_only_commands_issued_after_its_first_status
     with caplog.at_level(logging.WARNING, logger="workcell.cell"):
         node.spin_once(0.0)
     assert f"session changed from {old} to {controller.session}" in caplog.text
+    new = controller.session
+    with caplog.at_level(logging.WARNING, logger="workcell.cell"):
+        for session in (old, new) * 5:     # two controllers on one bus: said once per session
+            controller.session = session
+            controller.status()
+        node.spin_once(0.0)
+    assert caplog.text.count("session changed") == 1
     assert client.command(CMD.MODE_HOLD).taken
     assert [c.session for c, _ in controller.commands] == [old, controller.session]
     # A test of the refusal names the session itself; the controller's reason comes back.

@@ -144,6 +144,7 @@ class ControllerClient:
         self.statuses = []                 # every status while recording (or always: keep_statuses)
         self.recording = keep_statuses
         self.session = None
+        self._sessions_seen = set()
         self._seq = 0
         try:
             self.key = command_key.read_key_file(key_file) if key_file is not None else None
@@ -153,11 +154,14 @@ class ControllerClient:
         node.subscribe("CONTROLLER_STATUS", STATUS, self._on_status)
 
     def _on_status(self, msg):
-        if self.session is not None and msg.session != self.session:
+        if self.session is not None and msg.session != self.session and msg.session not in self._sessions_seen:
             # A new run of the controller: commands from now on are for it; one already sent
-            # for the old session is refused by it (or was lost with the old run).
+            # for the old session is refused by it (or was lost with the old run). Said once per
+            # session: two controllers on one bus would otherwise log at their status rate.
             log.warning("rt_controller's session changed from %d to %d (the controller restarted?): "
                         "commands from now on are for session %d", self.session, msg.session, msg.session)
+        if len(self._sessions_seen) < 64:
+            self._sessions_seen.add(msg.session)
         self.session = msg.session
         self.status = msg
         if self.recording:
