@@ -26,6 +26,14 @@ enable_testing()
 # Where the robot description lives, so tests and tools find it without a working directory.
 set(WORKCELL_MODEL_DIR ${CMAKE_SOURCE_DIR}/model)
 
+# The libFuzzer build (fuzz/README.md): its own build directory, clang with ASan and UBSan, and only
+# the folders its targets link; `tools/workcell fuzz` configures it. The main build never has it.
+option(WORKCELL_FUZZ "configure the libFuzzer targets of fuzz/ instead of the project" OFF)
+if(WORKCELL_FUZZ)
+  include(fuzz/fuzz.cmake)
+  return()
+endif()
+
 add_subdirectory(lcmtypes)
 add_subdirectory(core)
 add_subdirectory(kernels)

@@ -5,14 +5,16 @@ and then compute the array's byte size as an `int`; a hostile count (2^28 double
 product, passes the length check and reads far beyond the packet. Every element takes at least one
 byte on the wire (an array of empty arrays aside, which no workcell message uses), so a count
 that is negative or larger than the bytes left cannot belong to a valid packet: the decoder now returns -1 (refused) before it allocates. A string length below 1
-(its NUL included) is refused the same way instead of throwing from std::string. Run on each generated
+(its NUL included) is refused the same way instead of throwing from std::string, and so is a
+string whose first NUL is not its last byte (lcm's C++ encoder writes a string up to its first NUL). Run on each generated
 header at build time (lcmtypes/CMakeLists.txt), so every type, present and future, is covered;
 a resize of a form this script does not know stops the build rather than go unchecked.
 
 lcm-gen's Python decoders loop `for i in range(self.n)` over arrays of arrays: a count of 2^31
-with an inner size of 0 loops for minutes, and a negative one decodes as an empty array. Before
-each such loop of a Python module's decoder the count is checked the same way (0 up to the
-packet's length), raising ValueError, which every receiver already treats as a refused packet.
+with an inner size of 0 loops for minutes, and a negative one decodes as an empty array; and
+`buf.read(self.n)` with a negative n reads the rest of the packet. Before each such loop or read
+of a Python module's decoder the count is checked the same way (0 up to the packet's length),
+raising ValueError, which every receiver already treats as a refused packet.
 
 lcm-gen's Java decoders (lcm-spy's) allocate `new double[(int) n]` and `new char[ins.readInt()-1]`
 straight from the packet: a count of 2^28 asks the JVM for gigabytes (OutOfMemoryError, an Error
@@ -43,7 +45,12 @@ def bound(text: str, name: str) -> str:
         string_length = STRING_LENGTH.match(line) if inside else None
         if string_length:
             indent, length = string_length.groups()
-            line = f"{indent}if({length} < 1 || {length} > maxlen - pos) return -1;  {MARK}\n"
+            # And its first NUL must be its terminator: lcm's encoder writes strlen() + 1 bytes, so a
+            # string holding a NUL would re-encode shorter than getEncodedSize() says (found by
+            # fuzz/ decode targets), and one without its NUL is not what any encoder writes.
+            text_at = "static_cast<const char*>(buf) + offset + pos"
+            line = (f"{indent}if({length} < 1 || {length} > maxlen - pos || "
+                    f"memchr({text_at}, 0, {length}) != {text_at} + {length} - 1) return -1;  {MARK}\n")
         if inside and ".resize(" in line:
             match = RESIZE.match(line)
             if match:
@@ -58,6 +65,11 @@ def bound(text: str, name: str) -> str:
 
 
 PY_LOOP = re.compile(r"^(\s*)for i\d+ in range\((self\.\w+)\):\s*$")
+# A read sized by a count: a byte array (`self.mac = buf.read(self.mac_length)`) or a primitive one
+# (`struct.unpack('>%dd' % self.n, buf.read(self.n * 8))`). BytesIO.read(-1) reads the rest of the
+# packet, so a negative byte-array count decoded as "everything left" and was accepted whole (found
+# by fuzz/python_targets.py py_decode: a dsa_command_t with mac_length -1); it is refused like a loop's.
+PY_READ = re.compile(r"^(\s*)\S.*buf\.read\((self\.\w+)(?: \* \d+)?\)")
 
 
 def bound_python(text: str) -> str:
@@ -65,7 +77,7 @@ def bound_python(text: str) -> str:
     for line in text.splitlines(keepends=True):
         if line.strip().startswith("def "):
             inside = line.strip().startswith("def _decode_one(")
-        match = PY_LOOP.match(line) if inside else None
+        match = (PY_LOOP.match(line) or PY_READ.match(line)) if inside else None
         if match and not (out and MARK.replace("//", "#") in out[-1]):
             indent, count = match.groups()
             out.append(f"{indent}if not 0 <= {count} <= len(buf.getbuffer()): raise ValueError("
