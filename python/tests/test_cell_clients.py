@@ -117,6 +117,16 @@ def test_a_restart_between_sending_and_the_answer_is_an_error_not_a_timeout():
         client.command(CMD.MODE_HOLD)
 
 
+def test_a_command_that_does_not_encode_is_a_cell_error_and_uses_no_seq(cell, tmp_path):
+    node, controller = cell
+    client = ControllerClient(node, key_file=key_file(tmp_path))
+    controller.status()
+    bad = controller_command(CMD.MODE_JOINT_TARGET, joint_target=["not a number"] * 6)
+    with pytest.raises(CellError, match="controller command 1 cannot be encoded"):
+        client.send(bad)
+    assert client.command(CMD.MODE_HOLD).taken and controller.commands[0][0].seq == 1
+
+
 def key_file(tmp_path, data=None, mode=0o600):
     path = tmp_path / "cell.key"
     path.write_bytes(os.urandom(32) if data is None else data)
@@ -210,6 +220,7 @@ def test_a_5000_knot_trajectory_is_refused_at_the_sender_naming_size_limit_and_f
         assert part in text
     assert controller.commands == []            # nothing went on the bus
     assert client.send(trajectory_command(1000)).taken   # 152 kB fits
+    assert controller.commands[0][0].seq == 1   # the refused one used no seq: no gap for the controller
     # The node's own publish path refuses it too (any message, any sender of this node).
     with pytest.raises(bus_module.MessageTooLarge, match="212992"):
         node.publish("CONTROLLER_COMMAND", trajectory_command(5000))

@@ -209,23 +209,28 @@ class ControllerClient:
         """Fill in what send() puts in a command: seq (0: the next of this client), utime, the
         session (default: the controller's, waited for) and with a key the MAC; CellError when it
         is larger than the bus carries. Returns the encoded packet."""
-        if not command.seq:
+        session = self.wait_session() if session is None else int(session)
+        before, assigned = self._seq, not command.seq
+        if assigned:
             command.seq = self.next_seq()
         else:
             self._seq = max(self._seq, command.seq)
         command.utime = command.utime or self.node.clock.utime()
-        command.session = self.wait_session() if session is None else int(session)
-        if self.key is not None:
-            command_key.sign(command, self.key)
+        command.session = session
         try:
+            if self.key is not None:
+                command_key.sign(command, self.key)
             data = command.encode()
-        except Exception as error:  # lcm-gen raises struct.error, TypeError, ... on bad fields
-            raise CellError(f"controller command {command.seq} cannot be encoded: {error}") from None
-        try:
             check_message_size(COMMAND_CHANNEL, len(data), self.message_limit,
                                fewer="fewer trajectory knots or path points")
-        except MessageTooLarge as error:
-            raise CellError(f"controller command {command.seq} refused before sending: {error}") from None
+        except Exception as error:  # lcm-gen raises struct.error, TypeError, ... on bad fields
+            seq = command.seq
+            self._seq = before      # not sent: the next command takes its seq (no gap for the controller)
+            if assigned:
+                command.seq = 0
+            if isinstance(error, MessageTooLarge):
+                raise CellError(f"controller command {seq} refused before sending: {error}") from None
+            raise CellError(f"controller command {seq} cannot be encoded: {error}") from None
         return data
 
     def send(self, command, session=None) -> Ack:
