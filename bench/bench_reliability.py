@@ -797,6 +797,50 @@ def kill_writer(name, folder, rng, index):
     return WriterKill(name, how, killed, outcome, outcome not in ("old", "new"))
 
 
+def _payload_reason(path):
+    """'' when `path` is a whole payload file of ft_calibrate (every key, the last one too)."""
+    from workcell.trials.payload import Payload
+    try:
+        Payload.load(path)
+        text = Path(path).read_text()
+    except Exception as error:   # what the next force trial would meet
+        return f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+    return "" if re.search(r"^poses: \d+\n\Z", text, re.M) else "cut before its last line (poses)"
+
+
+def kill_ft_calibrate(cell, folder, rng, index):
+    """The C++ writer: ft_calibrate (the payload file rt_controller loads) through the running
+    cell, its output file in place from a whole run, then a run killed by the kernel at a random
+    byte of what it writes (RLIMIT_FSIZE, SIGXFSZ's default action). Its numbers differ a little
+    from run to run (the sensor noise), so "new" is a payload file that reads back whole."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"payload-{index}.yaml"
+    command = [str(paths.binary_path("rt_controller", "ft_calibrate")), "--output", str(path), "--lcm-url", cell.url,
+               "--settle", "0.5", "--average", "0.3"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    if done.returncode != 0:
+        raise RuntimeError(f"ft_calibrate failed: {(done.stderr or done.stdout).strip()[-200:]}")
+    old = path.read_bytes()
+    limit = rng.randint(1, len(old) - 1)
+
+    def limit_size():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, preexec_fn=limit_size)
+    killed = done.returncode == -signal.SIGXFSZ
+    now = path.read_bytes() if path.exists() else None
+    if now == old:
+        outcome = "old"
+    elif now is None:
+        outcome = "no file at all"
+    else:
+        reason = _payload_reason(path)
+        outcome = "new" if not reason else f"partial file of {len(now)} bytes ({reason})"
+    return WriterKill("payload (ft_calibrate, C++)", f"SIGXFSZ at byte {limit} of {len(old)}", killed, outcome,
+                      outcome not in ("old", "new"))
+
+
 # ---- the rows whose features other parts of the build bring -------------------------------------
 
 FUZZ_BUILD = ROOT / "build-fuzz"
@@ -1200,6 +1244,14 @@ def _kill_rows(workdir, kills, seed, size_args):
                     f"last event; {sum(r.seq_gaps for r in runs)} seq gaps, {sum(r.skipped_bytes for r in runs)} bytes "
                     f"skipped, {sum(r.undecodable for r in runs)} undecodable events; up to {max(r.unwritten for r in runs)} "
                     f"cycles still in lcm-logger's write buffer at the kill)", bad == 0, cmd))
+    with SplitCell(overrides=cell_overrides(lockstep_timeout_ms=100), workdir=workdir / "kill-ft-calibrate") as cell:
+        cell.controller.wait_ready()
+        runs = [kill_ft_calibrate(cell, workdir / "payload", rng, i) for i in range(kills)]
+    corrupt = [r for r in runs if r.corrupt]
+    rows.append(Row("kill -9 payload file (ft_calibrate, C++)", "old or new file, never partial",
+                    f"{len(corrupt)}/{kills} corrupt ({sum(r.killed for r in runs)} killed in the write; old "
+                    f"{sum(r.outcome == 'old' for r in runs)}, new {sum(r.outcome == 'new' for r in runs)})"
+                    + (f"; e.g. {corrupt[0].how}: {corrupt[0].outcome}" if corrupt else ""), not corrupt, cmd))
     for name in WRITERS:
         runs = [kill_writer(name, workdir / "files", rng, i) for i in range(kills)]
         corrupt = [r for r in runs if r.corrupt]

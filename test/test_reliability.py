@@ -12,11 +12,11 @@
 - kill -9 of a Python node (the planner): the cell holds, a restarted planner answers;
 - kill -9 of lcm-logger under `tools/workcell log`: every whole event reads back, a cut last event
   is reported as truncation, no seq gap inside;
-- the tools' file writers (skill model, demonstration index, grasp templates) killed at a random
-  byte of the write or a random moment leave the old file or the new one, never a partial one.
+- the tools' file writers (skill model, demonstration index, grasp templates, and ft_calibrate's
+  payload file in C++) killed at a random byte of the write or a random moment leave the old file
+  or the new one, never a partial one.
 
 Each cell has its own private LCM URL (ttl=0)."""
-import os
 import random
 import sys
 
@@ -105,3 +105,12 @@ def test_a_killed_writer_leaves_the_old_file_or_the_new_one(tmp_path, writer):
     assert runs[0].killed, runs[0]   # the byte limit lies inside the new file: the writer died in it
     for r in runs:
         assert not r.corrupt, f"{r.how}: {r.outcome}"
+
+
+def test_a_killed_ft_calibrate_leaves_the_old_payload_file(tmp_path):
+    """The C++ writer: killed by the kernel at a random byte of the payload file it writes."""
+    rng = random.Random(10)
+    with rel.SplitCell(overrides=rel.cell_overrides(lockstep_timeout_ms=100), workdir=tmp_path) as cell:
+        cell.controller.wait_ready()
+        r = rel.kill_ft_calibrate(cell, tmp_path / "payload", rng, 0)
+    assert r.killed and not r.corrupt, f"{r.how}: {r.outcome}"

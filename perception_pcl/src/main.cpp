@@ -27,6 +27,7 @@
 #include "calibration.hpp"
 #include "segmentation.hpp"
 #include "workcell/core/arguments.hpp"
+#include "workcell/core/atomic_file.hpp"
 #include "workcell/frame_list_t.hpp"
 #include "workcell/lcm_url.hpp"
 #include "workcell/object_cloud_list_t.hpp"
@@ -133,9 +134,8 @@ void save_background(const std::string& path, const BackgroundModel& background,
   msg.num_colors = 0;
   std::vector<uint8_t> bytes(msg.getEncodedSize());
   msg.encode(bytes.data(), 0, static_cast<int>(bytes.size()));
-  std::ofstream out(path, std::ios::binary);
-  out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
-  if (!out) throw std::runtime_error(path + ": cannot write the background snapshot");
+  // Whole or not at all: a snapshot cut by a kill would be refused at the next start at best.
+  write_file_atomically(path, std::string(bytes.begin(), bytes.end()));
 }
 
 void load_background(const std::string& path, BackgroundModel& background) {

@@ -10,6 +10,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "workcell/core/atomic_file.hpp"
 #include "workcell/core/config.hpp"
 
 namespace workcell::rt {
@@ -167,8 +168,7 @@ void put_vec(std::ostream& o, const char* key, const Eigen::Vector3d& v, const c
 }  // namespace
 
 void save_payload(const std::string& path, const PayloadEstimate& est) {
-  std::ofstream o(path);
-  if (!o) throw std::runtime_error(path + ": cannot write payload file");
+  std::ostringstream o;
   o.precision(17);  // round-trips a double exactly
   o << "# F/T sensor payload identification (thesis eqs. 3.14-3.20)\n";
   put_vec(o, "gravity_force", est.gravity_force, "f_P, base frame, N");
@@ -179,8 +179,7 @@ void save_payload(const std::string& path, const PayloadEstimate& est) {
   o << "force_residual_rms: " << est.force_residual_rms << "  # N\n";
   o << "torque_residual_rms: " << est.torque_residual_rms << "  # N.m\n";
   o << "poses: " << est.poses << "\n";
-  o.flush();
-  if (!o) throw std::runtime_error(path + ": write failed");
+  write_file_atomically(path, o.str());  // a killed ft_calibrate leaves the old file, not half a new one
 }
 
 PayloadEstimate load_payload(const std::string& path) {
