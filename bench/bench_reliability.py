@@ -103,10 +103,8 @@ class BadPackets:
 
     @staticmethod
     def _sample(cls) -> bytes:
-        """A message of the type with one element in every top-level array, so that counts are
-        present where a hostile window can hit them."""
-        msg = cls()
-        return msg.encode()
+        """The type's default message (its counts are 0 and sit where a hostile window hits them)."""
+        return cls().encode()
 
     def _undecodable(self, data, cls) -> bool:
         try:
@@ -145,18 +143,21 @@ def flood_worker(url, seconds, rate, seed):
     """Publish `rate` bad packets per second for `seconds` (wall clock: the flood is load, not a
     measurement), spread over every channel; print what was sent as JSON."""
     packets = BadPackets(cell_channels(), seed)
+    # Made (and checked undecodable) before the clock starts: on a loaded host the checks would
+    # hold the rate below `rate`.
+    pool = [packets.packet() for _ in range(int(seconds * rate))]
     bus = lcm.LCM(url)
     per_channel = {}
     n = 0
     print("flooding", flush=True)
     start = time.monotonic()
-    while True:
+    while n < len(pool):
         now = time.monotonic()
         if now - start >= seconds:
             break
-        due = int((now - start) * rate)
+        due = min(len(pool), int((now - start) * rate))
         while n < due:
-            channel, _, data = packets.packet()
+            channel, _, data = pool[n]
             bus.publish(channel, data)
             per_channel[channel] = per_channel.get(channel, 0) + 1
             n += 1
