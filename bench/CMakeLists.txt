@@ -97,7 +97,7 @@ add_dependencies(bench_sim sim_bridge)
 # beside a bare 1 kHz timer loop and LCM's own round trip.
 find_package(Threads REQUIRED)
 add_executable(bench_rt bench_rt.cpp)
-target_link_libraries(bench_rt PRIVATE rt_control lcm Threads::Threads)
+target_link_libraries(bench_rt PRIVATE rt_control workcell_command_mac lcm Threads::Threads)
 target_compile_options(bench_rt PRIVATE -O3)
 target_compile_definitions(bench_rt PRIVATE WORKCELL_SCENE_DIR="${CMAKE_SOURCE_DIR}/sim_bridge/scenes"
                                             WORKCELL_RT_CONFIG_DIR="${CMAKE_SOURCE_DIR}/rt_controller/config"

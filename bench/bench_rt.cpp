@@ -41,6 +41,8 @@
 #include "workcell/kernels/gmr.hpp"
 #include "payload_identification.hpp"
 #include "workcell/controller_command_t.hpp"
+#include "workcell/core/command_mac.hpp"
+#include "workcell/dsa_command_t.hpp"
 #include "workcell/controller_status_t.hpp"
 #include "workcell/core/collision.hpp"
 #include "workcell/core/kinematics.hpp"
@@ -231,6 +233,7 @@ void run_compute(const core::RobotModel& model, const rt::ControllerConfig& conf
     // throttling (95 % of each second), which would otherwise stop it for 50 ms once a second.
     std::this_thread::sleep_for(std::chrono::milliseconds(2));
     rt::Controller controller(model, config);
+    lead.session = controller.session();  // each controller its own
     controller.set_obstacles(list);
     bool submitted = false;
     for (int k = 0; k < kWarm + kBlock && timed < cycles; ++k) {
@@ -291,6 +294,33 @@ Pct clock_cost() {
   return percentiles(t);
 }
 
+
+// What rt_controller --command-key adds to each cycle: signing the DSA_COMMAND (encode with
+// mac_length 0, HMAC-SHA256, put the MAC in), on a command as the controller fills it.
+Pct signing_cost(size_t& bytes) {
+  const std::vector<uint8_t> key(32, 0x5a);
+  const core::CommandMac mac(key);
+  std::vector<uint8_t> scratch;
+  scratch.reserve(4096);
+  dsa_command_t d{};
+  d.num_axes = 6;
+  d.motor_torque.assign(6, 0.1);
+  d.motor_current.assign(6, 0.0);
+  d.brake_release.assign(6, true);
+  d.motor_position_reference.assign(6, 1.0);
+  d.session = 0x5e55;
+  std::vector<double> t;
+  t.reserve(100000);
+  for (int i = 0; i < 100000; ++i) {
+    d.seq = i;
+    const auto a = Clock::now();
+    mac.sign(d, scratch);
+    const auto b = Clock::now();
+    t.push_back(us_between(a, b));
+  }
+  bytes = static_cast<size_t>(d.getEncodedSize());
+  return percentiles(t);
+}
 
 // ---------------------------------------------------------------------------------------------
 // Part 2: the processes over LCM in real time.
@@ -534,6 +564,7 @@ CommandPhase run_command_phase(double seconds, int big_knots, int every_ms, cons
   // The motion: accepted once it starts where the reference is (the status's joint_reference).
   for (int tries = 0; tries < 20 && obs.last.mode != controller_command_t::MODE_JOINT_TRAJECTORY; ++tries) {
     controller_command_t c = trajectory_command(obs.last.joint_reference, 1000, 10.0, 0.3, ++seq);
+    c.session = obs.last.session;  // the controller refuses a command for another session
     c.alarm_reset = true;  // a loaded host may have tripped the amplifier while the processes started
     lcm.publish("CONTROLLER_COMMAND", &c);
     obs.spin_for(0.2);
@@ -545,7 +576,8 @@ CommandPhase run_command_phase(double seconds, int big_knots, int every_ms, cons
   // for its knot count); a sequence number is patched in per send (bytes 8..15 after the fingerprint).
   std::vector<uint8_t> big;
   if (big_knots > 0) {
-    const controller_command_t c = trajectory_command(obs.last.joint_reference, big_knots, 10.0, 0.3, 0);
+    controller_command_t c = trajectory_command(obs.last.joint_reference, big_knots, 10.0, 0.3, 0);
+    c.session = obs.last.session;
     big.resize(c.getEncodedSize());
     c.encode(big.data(), 0, static_cast<int>(big.size()));
   }
@@ -691,6 +723,11 @@ int main(int argc, char** argv) {
                     r.capsules, total / r.constraints.size(), *cmin, *cmax, 100.0 * r.active / r.probes, cl[cl.size() / 2], cl.front());
       }
       row("clock: two steady_clock::now() back to back", clock_cost());
+      size_t signed_bytes = 0;
+      const Pct signing = signing_cost(signed_bytes);
+      char signing_name[96];
+      std::snprintf(signing_name, sizeof signing_name, "DSA_COMMAND signing (HMAC-SHA256, %zu-byte packet)", signed_bytes);
+      row(signing_name, signing);
       sched_param other{};
       pthread_setschedparam(pthread_self(), SCHED_OTHER, &other);
       std::printf("   policy: %s, memory %s\n", compute_fifo ? "SCHED_FIFO 80" : "normal priority (SCHED_FIFO refused)",
@@ -750,6 +787,7 @@ int main(int argc, char** argv) {
         controller_command_t c{};
         c.utime = std::chrono::duration_cast<std::chrono::microseconds>(Clock::now().time_since_epoch()).count();
         c.seq = ++command_seq;
+        c.session = obs.last.session;  // the controller refuses a command for another session
         c.mode = mode;
         c.speed_scale = 1.0;
         c.alarm_reset = reset;

@@ -45,4 +45,13 @@ target_link_libraries(workcell_core PUBLIC Eigen3::Eigen yaml-cpp PRIVATE workce
 target_compile_definitions(workcell_core PRIVATE WORKCELL_DEFAULT_MODEL_DIR="${WORKCELL_MODEL_DIR}")
 target_compile_options(workcell_core PRIVATE -O3)
 
+# The command key and its HMAC (include/workcell/core/command_mac.hpp): a library of its own, so
+# that only the processes that sign or check commands link OpenSSL's libcrypto (libssl-dev).
+find_package(OpenSSL REQUIRED COMPONENTS Crypto)
+add_library(workcell_command_mac STATIC src/command_mac.cpp)
+target_include_directories(workcell_command_mac PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(workcell_command_mac PUBLIC OpenSSL::Crypto)
+set_target_properties(workcell_command_mac PROPERTIES POSITION_INDEPENDENT_CODE ON)
+target_compile_options(workcell_command_mac PRIVATE -O3)
+
 add_subdirectory(test)

@@ -4,6 +4,7 @@ the cell is launch/cell_lockstep.yaml through workcell.cell.LockstepCell."""
 import os
 import signal
 import subprocess
+import threading
 
 import numpy as np
 import pytest
@@ -23,7 +24,8 @@ STATUS = lcmtypes.controller_status_t
 
 class RecordingCell:
     """The lockstep cell with every CONTROLLER_STATUS and DSA_STATUS kept, timed on the emulator's
-    DSA_STATUS (which goes on when the controller is gone)."""
+    DSA_STATUS (which goes on when the controller is gone). Only the emulator's own ticks are kept
+    (each newer than the last of its boot): a test may replay old statuses onto the bus."""
 
     def __init__(self, workdir, scene="empty_cell", controller_config=None, mode="lockstep", max_speed=None):
         overrides = {"scene_file": paths.scene(scene), "mode": mode, "lockstep_timeout_ms": 200}
@@ -33,11 +35,16 @@ class RecordingCell:
             overrides["max_speed"] = max_speed
         self.dsa = []
         self.cell = LockstepCell(overrides=overrides, workdir=workdir, keep_statuses=True)
-        self.cell.node.subscribe("DSA_STATUS", lcmtypes.dsa_status_t, self.dsa.append)
+        self.cell.node.subscribe("DSA_STATUS", lcmtypes.dsa_status_t, self._on_dsa)
         self.controller = self.cell.controller
         self.statuses = self.controller.statuses
         self.url = self.cell.url
         self.waiting = Waiting(self.cell.node, self.cell.check_alive, self.sim_time)
+
+    def _on_dsa(self, msg):
+        last = self.dsa[-1] if self.dsa else None
+        if last is None or msg.boot_id != last.boot_id or msg.seq > last.seq:
+            self.dsa.append(msg)
 
     def sim_time(self):
         return self.dsa[-1].utime * 1e-6 if self.dsa else 0.0
@@ -174,6 +181,10 @@ def test_unknown_mode_and_foreign_packets_are_refused(cell):
     cell.run_for(0.5)
     seq = cell.command(42)
     cell.cell.node.lc.publish("CONTROLLER_COMMAND", b"\x00\x01garbage")
+    # Said on the status too (the sender learns it there), with no seq to name.
+    cell.wait(lambda: cell.statuses[-1].undecodable_packets == 1, "the undecodable packet counted on CONTROLLER_STATUS")
+    assert cell.statuses[-1].rejection == "undecodable CONTROLLER_COMMAND (9 bytes)"
+    assert cell.statuses[-1].rejected_seq == -1
     cell.cell.node.lc.publish("DSA_STATUS", lcmtypes.wrench_t().encode())  # a foreign type on the clock channel
     # A command claiming 2^28 joint targets in a packet of 100-odd bytes: lcm-gen's decoder sized
     # the array from the count and overflowed its byte count; now refused before anything is sized.
@@ -182,10 +193,62 @@ def test_unknown_mode_and_foreign_packets_are_refused(cell):
     hostile[num_joints_at:num_joints_at + 4] = (1 << 28).to_bytes(4, "big")
     cell.cell.node.lc.publish("CONTROLLER_COMMAND", bytes(hostile))
     cell.run_for(0.5)
-    assert cell.statuses[-1].rejected_seq == seq and "unknown mode" in cell.statuses[-1].rejection
+    assert cell.statuses[-1].undecodable_packets == 3  # the garbage, the wrench on DSA_STATUS, the 2^28 count
+    assert cell.statuses[-1].rejection == f"undecodable CONTROLLER_COMMAND ({len(hostile)} bytes)"
+    assert cell.statuses[-1].refused_commands == 1  # the unknown mode
     _, controller_err = cell.close()
     assert "rejected 2 packets on CONTROLLER_COMMAND" in controller_err
     assert "rejected 1 packets on DSA_STATUS" in controller_err
+
+
+def test_a_command_for_another_session_is_refused_and_counted(cell):
+    cell.run_for(0.5)
+    session = cell.statuses[-1].session
+    assert session != 0
+    q0 = cell.q()
+    c = lcmtypes.controller_command_t()
+    c.mode, c.speed_scale, c.num_joints, c.joint_target = CMD.MODE_JOINT_TARGET, 1.0, 6, list(q0 + 0.2)
+    ack = cell.controller.send(c, session=session ^ 1)  # a client of an earlier run, a replayed log
+    assert not ack.taken
+    assert ack.rejection == f"command for controller session {session ^ 1}; this controller is session {session} (restarted?)"
+    cell.run_for(0.5)
+    assert cell.statuses[-1].refused_commands == 1
+    assert np.max(np.abs(cell.q() - q0)) < 1e-3
+    # Each DSA_COMMAND carries the session the status announces.
+    commands = []
+    cell.cell.node.subscribe("DSA_COMMAND", lcmtypes.dsa_command_t, commands.append)
+    cell.run_for(0.1)
+    assert commands and {m.session for m in commands} == {session}
+
+
+def test_replayed_amplifier_status_does_not_clock_the_controller(cell):
+    """Case 4 of the reliability issue: with duplicated and replayed DSA_STATUS on the bus the
+    controller ran more cycles than the emulator ticked and its overrun count read 9,922,488. Now
+    a status not newer than the last of its boot is not answered: cycles follow the ticks."""
+    cell.run_for(0.5)
+    captured = []
+    sub = cell.cell.node.lc.subscribe("DSA_STATUS", lambda channel, data: captured.append(data))
+    cell.run_for(0.3)
+    cell.cell.node.lc.unsubscribe(sub)
+    assert len(captured) > 200
+    before = cell.statuses[-1]
+    replayed = 0
+    for k in range(10):  # 10 bursts of the whole capture, the emulator ticking in between
+        for data in captured:
+            cell.cell.node.lc.publish("DSA_STATUS", data)
+        replayed += len(captured)
+        cell.run_for(0.05)
+    cell.run_for(0.2)
+    after = cell.statuses[-1]
+    ticks, cycles = after.seq - before.seq, after.cycles - before.cycles
+    missed = after.overruns - before.overruns
+    assert cycles + missed == ticks, f"{cycles} cycles and {missed} missed for {ticks} emulator ticks"
+    assert missed <= 3, f"{missed} missed cycles"
+    stale = after.stale_dsa_status - before.stale_dsa_status
+    assert 0.9 * replayed <= stale <= replayed, f"{stale} stale statuses counted of {replayed} replayed"
+    late = lcmtypes.dsa_status_t.ALARM_LATE_COMMAND
+    assert not any(d.alarm & late for d in cell.dsa if d.seq > before.seq), "the amplifier saw late commands"
+    assert after.state != STATUS.STATE_STOPPED, after.safety_text
 
 
 def test_amplifier_alarm_stops_the_servo_until_reset(cell):
@@ -419,7 +482,7 @@ def test_skill_model_correction_moves_the_tool(payload_file, tmp_path):
         # One Gaussian: whatever the wrench, a corrective 0.02 m/s along the tool's x axis.
         m = lcmtypes.skill_model_t()
         m.name, m.seq, m.num_components, m.input_dim, m.output_dim, m.dim = "test", 1, 1, 6, 6, 12
-        m.variable_names = [f"v{i}" for i in range(12)]
+        m.variable_names = ["fx", "fy", "fz", "tx", "ty", "tz", "vx", "vy", "vz", "wx", "wy", "wz"]
         m.weights = [1.0]
         m.means = [[0.0] * 6 + [0.02, 0, 0, 0, 0, 0]]
         m.covariances = [np.eye(12).tolist()]
@@ -527,3 +590,80 @@ def test_real_time_mode_holds_tracks_leads_around_the_cylinder_and_refuses_bad_i
         assert all(d.servo_state == lcmtypes.dsa_status_t.SERVO_ON for d in cell.dsa[-3000:])
     finally:
         cell.close()
+
+
+def _dsa_status(seq, session=0):
+    """An amplifier's status at home, servo on, armed to `session`."""
+    s = lcmtypes.dsa_status_t()
+    s.utime, s.seq, s.boot_id, s.num_axes = seq * 1000, seq, 0xB007, 6
+    s.motor_position = [0.0, 0.0, 0.0, 0.0, -1.5707963 * 80.0, 0.0]
+    s.motor_position_counts, s.motor_velocity, s.motor_torque_applied = [0] * 6, [0.0] * 6, [0.0] * 6
+    s.servo_state, s.brake_released, s.alarm, s.alarm_text = lcmtypes.dsa_status_t.SERVO_ON, [True] * 6, 0, ""
+    s.armed_session = session
+    return s
+
+
+def test_with_a_command_key_commands_must_be_signed_and_dsa_commands_are(tmp_path):
+    """rt_controller --command-key: Python signs CONTROLLER_COMMAND and C++ checks it; C++ signs
+    DSA_COMMAND and Python checks it (one byte rule, workcell.cell.command_key). An unsigned or
+    wrongly signed command is refused and counted; a key file others may read is refused at start."""
+    import lcm
+    from workcell.bus import private_url
+    from workcell.cell import command_key
+    from workcell.cell.clients import ControllerClient
+    from workcell.node import Node
+
+    key_file = tmp_path / "cell.key"
+    key_file.write_bytes(os.urandom(32))
+    key_file.chmod(0o644)
+    refused = subprocess.run([CONTROLLER, "--command-key", str(key_file)], capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 1
+    assert f"the command key {key_file} has mode 0644: group or others may use it" in refused.stderr
+    key_file.chmod(0o600)
+    key = command_key.read_key_file(key_file)
+
+    url = private_url()
+    controller = subprocess.Popen([CONTROLLER, "--command-key", str(key_file), "--lcm-url", url],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    node = Node("test", url, follow_sim_clock=False, handle_signals=False)
+    signed = ControllerClient(node, keep_statuses=True, key_file=key_file)
+    plain = ControllerClient(node)
+    commands = []
+    node.subscribe("DSA_COMMAND", lcmtypes.dsa_command_t, commands.append)
+    # The amplifier: a status every millisecond of wall time, from its own LCM instance.
+    done = threading.Event()
+
+    def amplifier():
+        bus, seq = lcm.LCM(url), 0
+        while not done.wait(0.001):
+            seq += 1
+            session = signed.status.session if signed.status is not None else 0
+            bus.publish("DSA_STATUS", _dsa_status(seq, session).encode())
+
+    ticker = threading.Thread(target=amplifier, daemon=True)
+    ticker.start()
+    try:
+        signed.wait_ready(0.0)
+        signed.wait_sim(0.05)
+        session = signed.status.session
+        assert len(commands) > 10
+        for d in commands[-10:]:
+            assert d.session == session and d.mac_length == 32
+            assert command_key.verify(d, key), "a DSA_COMMAND whose MAC does not verify in Python"
+
+        ack = signed.command(CMD.MODE_HOLD)
+        assert ack.taken, ack.rejection
+        ack = plain.command(CMD.MODE_HOLD, seq=100)  # each client counts from 1: seqs apart
+        assert ack.rejection == "unsigned command: this controller takes only commands signed with the cell's command key"
+        c = command_key.sign(lcmtypes.controller_command_t(), os.urandom(32))  # another key
+        c.seq = 101
+        ack = plain.send(c)
+        assert ack.rejection == "bad signature: the command's HMAC-SHA256 does not match the cell's command key"
+        signed.wait_sim(0.05)
+        assert signed.status.refused_commands == 2
+    finally:
+        done.set()
+        ticker.join()
+        controller.send_signal(signal.SIGTERM)
+        _, err = controller.communicate(timeout=30)
+    assert "rejected" not in err, err  # every packet decoded

@@ -4,8 +4,10 @@
 #include <ctime>
 #include <algorithm>
 #include <cmath>
+#include <cstdarg>
 #include <cstring>
 #include <limits>
+#include <random>
 #include <sstream>
 
 #include "compliance.hpp"
@@ -95,6 +97,15 @@ TwistMode::Params twist_params(const core::RobotModel& model, const ControllerCo
   return p;
 }
 
+// 64 random bits, never 0 (0 is "no session": an unarmed amplifier, an unset field). Drawn once
+// per run, so that a command or an armed amplifier left from an earlier run cannot pass for this one.
+int64_t draw_session() {
+  std::random_device device;
+  uint64_t s = 0;
+  while (s == 0) s = (static_cast<uint64_t>(device()) << 32) ^ device();
+  return static_cast<int64_t>(s);
+}
+
 HybridForceMode::Params hybrid_params(const ControllerConfig& config) {
   HybridForceMode::Params p;
   p.twist_limit = config.twist_limit;
@@ -106,9 +117,10 @@ HybridForceMode::Params hybrid_params(const ControllerConfig& config) {
 
 }  // namespace
 
-Controller::Controller(const core::RobotModel& model, ControllerConfig config)
+Controller::Controller(const core::RobotModel& model, ControllerConfig config, int64_t session)
     : model_(model),
       config_(std::move(config)),
+      session_(session != 0 ? session : draw_session()),
       trajectory_mode_(model, config_.joint_speed_fraction, config_.trajectory_start_tolerance),
       twist_mode_(model, twist_params(model, config_)),
       hybrid_mode_(model, hybrid_params(config_)),
@@ -149,6 +161,26 @@ void Controller::reject(int64_t seq, const std::string& why) {
   rejections_.publish();
 }
 
+void Controller::refuse(int64_t seq, const std::string& why) {
+  refused_.fetch_add(1, std::memory_order_relaxed);
+  reject(seq, why);
+}
+
+void Controller::undecodable(const char* channel, size_t bytes) {
+  undecodable_.fetch_add(1, std::memory_order_relaxed);
+  reject(-1, std::string("undecodable ") + channel + " (" + std::to_string(bytes) + " bytes)");
+}
+
+// Cycle side: the first reason stays until the stop is reset (the others follow from it).
+void Controller::stop(const char* fmt, ...) noexcept {
+  if (stopped_) return;
+  stopped_ = true;
+  va_list args;
+  va_start(args, fmt);
+  std::vsnprintf(stop_text_, sizeof stop_text_, fmt, args);
+  va_end(args);
+}
+
 bool Controller::submit(const controller_command_t& c) {
   auto finite = [](const double* v, int k) {
     for (int i = 0; i < k; ++i)
@@ -156,7 +188,9 @@ bool Controller::submit(const controller_command_t& c) {
     return true;
   };
   std::ostringstream why;
-  if (c.mode < controller_command_t::MODE_HOLD || c.mode > controller_command_t::MODE_HYBRID_FORCE) {
+  if (c.session != session_) {
+    why << "command for controller session " << c.session << "; this controller is session " << session_ << " (restarted?)";
+  } else if (c.mode < controller_command_t::MODE_HOLD || c.mode > controller_command_t::MODE_HYBRID_FORCE) {
     why << "unknown mode " << int(c.mode);
   } else if (c.mode == controller_command_t::MODE_CARTESIAN_PATH && c.num_path_points < 1) {
     why << "a Cartesian path needs at least one key point";
@@ -179,6 +213,7 @@ bool Controller::submit(const controller_command_t& c) {
     }
   }
   if (!why.str().empty()) {
+    refused_.fetch_add(1, std::memory_order_relaxed);
     reject(c.seq, why.str());
     return false;
   }
@@ -255,6 +290,7 @@ void Controller::apply(const PreparedCommand& c) noexcept {
   if (c.alarm_reset) {
     alarm_reset_request_ = true;
     stopped_ = false;
+    stop_text_[0] = '\0';
   }
   if (stopped_) return;
   command_seq_ = c.seq;
@@ -302,7 +338,21 @@ bool Controller::set_skill_model(const skill_model_t& m) {
   SkillKind kind = SkillKind::kNone;
   const bool names_are = m.dim == 3 && static_cast<int>(m.variable_names.size()) == 3 && m.variable_names[0] == "x" &&
                          m.variable_names[1] == "y" && m.variable_names[2] == "fz";
+  // The 6 -> 6 kind's variables, as the learner names them (workcell.learning.pipeline
+  // WRENCH_NAMES + TWIST_NAMES): a model of other quantities, or of these in another order,
+  // would be evaluated on the wrong inputs without a word.
+  static const char* const kWrenchTwist[12] = {"fx", "fy", "fz", "tx", "ty", "tz", "vx", "vy", "vz", "wx", "wy", "wz"};
+  int wrong_name = -1;
   if (m.input_dim == 6 && m.output_dim == 6) {
+    for (int i = 0; i < 12 && wrong_name < 0; ++i)
+      if (i >= static_cast<int>(m.variable_names.size()) || m.variable_names[i] != kWrenchTwist[i]) wrong_name = i;
+  }
+  if (m.input_dim == 6 && m.output_dim == 6 && wrong_name >= 0) {
+    why = "skill model '" + m.name + "': a 6 -> 6 model must name its variables fx, fy, fz, tx, ty, tz (the wrench at "
+          "the TCP) then vx, vy, vz, wx, wy, wz (the corrective twist); variable " + std::to_string(wrong_name) + " is " +
+          (wrong_name < static_cast<int>(m.variable_names.size()) ? "'" + m.variable_names[wrong_name] + "'" : "missing") +
+          ", expected '" + kWrenchTwist[wrong_name] + "'";
+  } else if (m.input_dim == 6 && m.output_dim == 6) {
     kind = SkillKind::kWrenchToTwist;
   } else if (m.input_dim == 2 && m.output_dim == 1 && names_are) {
     kind = SkillKind::kPoseToForce;
@@ -339,13 +389,67 @@ double thread_cpu_us() noexcept {
 }
 }  // namespace
 
-void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexcept {
+// The amplifier's word on who commands it: armed to another session stops this controller (its
+// commands are ignored there, so holding "servo on" here would be a lie); commands it ignored or
+// refused since the last status period are reported.
+void Controller::authority_checks(const dsa_status_t& status) noexcept {
+  if (status.armed_session != 0 && status.armed_session != session_) {
+    stop("amplifier armed to session %lld, not this controller's %lld: another controller commands it; "
+         "once it is gone, send alarm_reset to re-arm",
+         static_cast<long long>(status.armed_session), static_cast<long long>(session_));
+  }
+  dsa_foreign_ = status.foreign_commands;
+  dsa_refused_ = status.refused_commands;
+  if (dsa_foreign_ > dsa_foreign_reported_ || dsa_refused_ > dsa_refused_reported_) {
+    limits_ |= controller_status_t::LIMIT_DSA_ALARM;
+    std::snprintf(limit_text_, sizeof limit_text_,
+                  "amplifier ignored %lld commands of another session and refused %lld packets (since its power-up)",
+                  static_cast<long long>(dsa_foreign_), static_cast<long long>(dsa_refused_));
+  }
+}
+
+// A position reference that moves a joint faster than its speed limit in one period is never
+// sent: it goes at most velocity_limit * dt from the last one (the mode's own reference, a
+// function of time or integrated, catches up within the limit).
+void Controller::limit_reference_speed(const core::VectorJ& previous, double dt) noexcept {
+  const core::VectorJ& limit = safety_.velocity_limit();
+  for (int i = 0; i < model_.dof(); ++i) {
+    const double step = ref_.q[i] - previous[i], most = limit[i] * dt;
+    if (std::abs(step) <= most) continue;
+    if (!(limits_ & controller_status_t::LIMIT_JOINT_VELOCITY))
+      std::snprintf(limit_text_, sizeof limit_text_, "%s reference at %.4g rad/s, limited to %.4g", model_.joints[i].name.c_str(),
+                    step / dt, limit[i]);
+    limits_ |= controller_status_t::LIMIT_JOINT_VELOCITY;
+    ref_.q[i] = previous[i] + std::copysign(most, step);
+  }
+}
+
+bool Controller::step(const dsa_status_t& status, dsa_command_t& command) noexcept {
+  // Only a newer tick of the same amplifier clocks the loop: a duplicated or replayed status
+  // answered here would run more cycles than the amplifier ticked, count its seq jumps back and
+  // forth as overruns, and send commands for cycles long gone.
+  const bool same_boot = last_seq_ >= 0 && status.boot_id == boot_id_;
+  if (same_boot && status.seq <= last_seq_) {
+    ++stale_dsa_status_;
+    return false;
+  }
   const auto t0 = std::chrono::steady_clock::now();
   const double cpu0 = thread_cpu_us();
   const int n = model_.dof();
   const double dt = 1e-3;
   limits_ = 0;
   limit_text_[0] = '\0';
+  if (last_seq_ < 0 || !same_boot) {
+    // The first status, or an amplifier that restarted: its seq starts again (no lost cycles),
+    // and its counters too.
+    if (last_seq_ >= 0)
+      stop("amplifier restarted (boot %llx after %llx): send alarm_reset to re-arm",
+           static_cast<unsigned long long>(status.boot_id), static_cast<unsigned long long>(boot_id_));
+    boot_id_ = status.boot_id;
+    last_seq_ = -1;
+    dsa_foreign_reported_ = status.foreign_commands;
+    dsa_refused_reported_ = status.refused_commands;
+  }
   utime_ = status.utime;
   seq_ = status.seq;
   if (last_seq_ >= 0 && status.seq > last_seq_ + 1) {
@@ -358,6 +462,7 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
   command.utime = status.utime;
   command.seq = cycles_;
   command.status_seq = status.seq;
+  command.session = session_;
   command.num_axes = n;
   command.mode = dsa_command_t::MODE_TORQUE;
   command.motor_torque.resize(n);  // sizes are stable after the first cycle: no reallocation
@@ -383,17 +488,16 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     command.servo_on = false;
     limits_ |= controller_status_t::LIMIT_DSA_ALARM;
     std::snprintf(limit_text_, sizeof limit_text_, "unreadable DSA status (num_axes %d)", status.num_axes);
-    return;
+    return true;
   }
   if (!initialised_) {
     enter_hold(q_);
     initialised_ = true;
   }
-  const bool dsa_alarm = status.servo_state == dsa_status_t::SERVO_ALARM;
-  if (dsa_alarm && !stopped_) {
-    stopped_ = true;  // an amplifier alarm stops the servo until an explicit reset
-    std::snprintf(limit_text_, sizeof limit_text_, "DSA alarm: %s", status.alarm_text.c_str());
+  if (status.servo_state == dsa_status_t::SERVO_ALARM) {
+    stop("DSA alarm: %s", status.alarm_text.c_str());  // an amplifier alarm stops the servo until an explicit reset
   }
+  authority_checks(status);
   if (obstacles_.take()) ++obstacles_version_;
   skills_.take();
   cycle_input();
@@ -411,7 +515,10 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     for (int i = 0; i < n; ++i) command.motor_position_reference[i] = status.motor_position[i];
     command.servo_on = !stopped_;
     state_ = stopped_ ? controller_status_t::STATE_STOPPED : controller_status_t::STATE_IDLE;
-    if (stopped_) limits_ |= controller_status_t::LIMIT_DSA_ALARM;
+    if (stopped_) {
+      limits_ |= controller_status_t::LIMIT_DSA_ALARM;
+      std::memcpy(limit_text_, stop_text_, sizeof limit_text_);  // why, for as long as it lasts
+    }
   } else {
     const core::VectorJ previous = ref_.q;
     // The mode moves the reference one period on (HOLD keeps it).
@@ -431,6 +538,7 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     // Safety: the reference stays within the joint limits and the TCP within its zones; a
     // violating reference is replaced by the last safe one (a stop).
     if (safety_.clamp(ref_.q, ref_.qd)) limits_ |= controller_status_t::LIMIT_JOINT_POSITION;
+    limit_reference_speed(previous, dt);
     core::forward_kinematics(model_, data_, ref_.q);
     const Eigen::Vector3d tcp = core::frame_pose(model_, data_, model_.tool_frame).translation();
     uint32_t bits = 0;
@@ -449,6 +557,12 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     }
     const Vector6 no_contact = Vector6::Zero();
     if (servo_.update(q_, qd_, ref_.q, ref_.qd, ref_.qdd, no_contact, dt, tau_) != Status::kOk) tau_.setZero();
+    // No torque beyond the motors' limits leaves the controller (the amplifier would clip it and
+    // raise ALARM_TORQUE_CLIPPED; here it is limited and said).
+    if (safety_.clamp_torque(tau_, reason, sizeof reason)) {
+      limits_ |= controller_status_t::LIMIT_JOINT_TORQUE;
+      if (limit_text_[0] == '\0') std::snprintf(limit_text_, sizeof limit_text_, "%s", reason);  // the cause first
+    }
     for (int i = 0; i < n; ++i) {
       command.motor_torque[i] = tau_[i];
       command.brake_release[i] = true;
@@ -461,6 +575,7 @@ void Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
   published_reference_.publish();
   compute_.add(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
   compute_cpu_.add(thread_cpu_us() - cpu0);
+  return true;
 }
 
 void Controller::fill_status(controller_status_t& s) {
@@ -506,6 +621,12 @@ void Controller::fill_status(controller_status_t& s) {
   s.latency_max_us = latency_.max();
   s.overruns = overruns_;
   s.cycles = cycles_;
+  s.session = session_;
+  s.stale_dsa_status = stale_dsa_status_;
+  s.undecodable_packets = undecodable_.load(std::memory_order_relaxed);
+  s.refused_commands = refused_.load(std::memory_order_relaxed);
+  dsa_foreign_reported_ = dsa_foreign_;
+  dsa_refused_reported_ = dsa_refused_;
 }
 
 }  // namespace workcell::rt

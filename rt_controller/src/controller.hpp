@@ -18,6 +18,7 @@
 // (force on chosen tool axes, position on the others, the skill model's GMR correction, Fig. 5.6).
 #pragma once
 
+#include <atomic>
 #include <memory>
 #include <string>
 
@@ -73,13 +74,29 @@ ControllerConfig load_controller_config(const std::string& path, const core::Rob
 
 class Controller {
  public:
-  Controller(const core::RobotModel& model, ControllerConfig config);
+  // session: this run's id on the bus (controller_status_t.session, dsa_command_t.session, and
+  // what every controller_command_t must name); 0 = drawn from std::random_device, never 0. Tests
+  // inject one.
+  Controller(const core::RobotModel& model, ControllerConfig config, int64_t session = 0);
   ~Controller();
 
+  int64_t session() const noexcept { return session_; }
+
   // Receive side (one thread, which may be another than the cycle's). A command that is
-  // malformed or inconsistent with the current state is refused: false, and the reason goes on
-  // the status channel (rejection, rejected_seq). The robot keeps its last safe reference.
+  // malformed, for another session, or inconsistent with the current state is refused: false,
+  // the reason goes on the status channel (rejection, rejected_seq) and refused_commands counts
+  // it. The robot keeps its last safe reference.
   bool submit(const controller_command_t& command);
+  // A packet on one of the receive side's channels that did not decode: counted
+  // (undecodable_packets) and reported as the latest rejection, rejected_seq -1 (there is no seq
+  // to name).
+  void undecodable(const char* channel, size_t bytes);
+  // The same count from the cycle's thread (DSA_STATUS, FT_WRENCH): counted only, since the
+  // rejection belongs to the receive side (one writer). Wait-free.
+  void undecodable_on_cycle() noexcept { undecodable_.fetch_add(1, std::memory_order_relaxed); }
+  // A command the process refused before submit() (its signature): counted and reported as
+  // submit()'s refusals are.
+  void refuse(int64_t seq, const std::string& why);
   void set_obstacles(const obstacle_list_t& obstacles);
   // A skill model for MODE_HYBRID_FORCE, one of two kinds (chosen by its dimensions and names):
   // wrench -> corrective TCP twist in the tool frame (6 -> 6), added on the position axes; or
@@ -91,8 +108,13 @@ class Controller {
 
   // Cycle side: the F/T reading arrives with the servo traffic and is kept as the latest.
   void set_wrench(const wrench_t& wrench);
-  // One servo cycle: the command answering `status`.
-  void step(const dsa_status_t& status, dsa_command_t& command) noexcept;
+  // One servo cycle: the command answering `status`; false when there is none to send. A status
+  // whose seq is not newer than the last one of the same amplifier boot (boot_id) is a duplicate
+  // or a replay: ignored (false, no cycle, counted in stale_dsa_status), so that only the
+  // amplifier's own ticks clock the loop. A new boot_id (the amplifier restarted, its seq starts
+  // again) re-bases on the new seq and stops the controller until an explicit alarm_reset; so
+  // does an amplifier armed to another session (dsa_status_t.armed_session).
+  bool step(const dsa_status_t& status, dsa_command_t& command) noexcept;
 
   // The status message (decimated by the caller). utime and seq are those of the last cycle.
   void fill_status(controller_status_t& status);
@@ -113,6 +135,9 @@ class Controller {
   };
 
   void reject(int64_t seq, const std::string& why);
+  void stop(const char* fmt, ...) noexcept __attribute__((format(printf, 2, 3)));
+  void authority_checks(const dsa_status_t& status) noexcept;
+  void limit_reference_speed(const core::VectorJ& previous, double dt) noexcept;
   Mode* mode_for(int8_t mode) noexcept;
   void enter_hold(const core::VectorJ& at) noexcept;
   void apply(const PreparedCommand& p) noexcept;
@@ -120,6 +145,7 @@ class Controller {
 
   const core::RobotModel& model_;
   const ControllerConfig config_;
+  const int64_t session_;
 
   // The modes: their prepare() on the receive side, enter() and update() in the cycle.
   TrajectoryMode trajectory_mode_;
@@ -158,7 +184,15 @@ class Controller {
   core::VectorJ q_, qd_, tau_;
   uint32_t limits_ = 0;
   char limit_text_[160] = {0};
+  char stop_text_[160] = {0};  // why the controller is stopped: every cycle's text while it is
+  int64_t boot_id_ = 0;        // of the amplifier whose statuses clock the loop; 0 before the first
+  int64_t stale_dsa_status_ = 0;
+  // The amplifier's refusal counters as of the last status period: growth is reported.
+  int64_t dsa_foreign_ = 0, dsa_refused_ = 0, dsa_foreign_reported_ = 0, dsa_refused_reported_ = 0;
   TimingHistogram compute_, compute_cpu_, latency_;
+
+  // Counted on the receive side (and undecodable_ on the cycle's too), read by fill_status.
+  std::atomic<int64_t> refused_{0}, undecodable_{0};
 };
 
 }  // namespace workcell::rt

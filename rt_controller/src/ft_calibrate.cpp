@@ -10,11 +10,13 @@
 
 #include <cmath>
 #include <iostream>
+#include <memory>
 #include <vector>
 
 #include "payload_identification.hpp"
 #include "workcell/core/arguments.hpp"
 #include "workcell/controller_command_t.hpp"
+#include "workcell/core/command_mac.hpp"
 #include "workcell/controller_status_t.hpp"
 #include "workcell/core/kinematics.hpp"
 #include "workcell/dsa_status_t.hpp"
@@ -52,12 +54,22 @@ struct Listener {
 int main(int argc, char** argv) {
   std::string output, url = default_lcm_url();
   double settle = 1.0, average = 0.5;
+  std::string key_path;
   Arguments args("ft_calibrate", "F/T identification through a running rt_controller; writes the payload file it loads.");
   args.text("--output", &output, "the payload file to write (required)");
   args.text("--lcm-url", &url, std::string("default $LCM_DEFAULT_URL if set, else ") + kDefaultLcmUrl);
   args.number("--settle", &settle, 0.0, 60.0, "seconds (DSA_STATUS time) to let each pose settle (default 1)");
   args.number("--average", &average, 0.001, 60.0, "seconds of FT_WRENCH averaged per pose (default 0.5)");
+  args.text("--command-key", &key_path, "the cell's command key, when rt_controller has one: commands are signed with it");
   if (auto code = args.parse(argc, argv)) return *code;
+  std::unique_ptr<core::CommandMac> mac;
+  try {
+    if (!key_path.empty()) mac = std::make_unique<core::CommandMac>(core::read_command_key(key_path));
+  } catch (const std::exception& e) {
+    std::cerr << "ft_calibrate: " << e.what() << "\n";
+    return 1;
+  }
+  std::vector<uint8_t> scratch;
   if (output.empty()) {
     std::cerr << "ft_calibrate: --output is required\n";
     return 2;
@@ -93,10 +105,12 @@ int main(int argc, char** argv) {
   for (const auto& w : wrists) {
     controller_command_t c{};
     c.seq = ++seq;
+    c.session = l.status.session;  // the running controller's: it refuses any other
     c.mode = controller_command_t::MODE_JOINT_TARGET;
     c.speed_scale = 1.0;
     c.num_joints = 6;
     c.joint_target = {0.0, 0.3, -0.3, w[0], w[1], w[2]};
+    if (mac) mac->sign(c, scratch);
     lcm.publish("CONTROLLER_COMMAND", &c);
     if (!wait_until([&] { return l.status.command_seq == c.seq && l.status.state == controller_status_t::STATE_DONE; }, 60)) {
       std::cerr << "ft_calibrate: the robot did not reach pose " << rotations.size() + 1 << ": " << l.status.rejection << "\n";

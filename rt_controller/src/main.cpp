@@ -4,7 +4,8 @@
 // periodic, arrives there too. The receive thread, with its own LCM instance at normal priority,
 // decodes commands, obstacle lists and skill models (up to MiBs) and prepares them (Controller's
 // receive side), so that none of that work sits between two cycles. Undecodable packets are
-// counted, never fatal.
+// counted, never fatal. With --command-key, CONTROLLER_COMMAND must carry the key's HMAC (checked
+// here, on the receive thread) and every DSA_COMMAND is signed with it (core/command_mac.hpp).
 #include <lcm/lcm-cpp.hpp>
 #include <pthread.h>
 #include <sched.h>
@@ -20,6 +21,7 @@
 
 #include "controller.hpp"
 #include "workcell/core/arguments.hpp"
+#include "workcell/core/command_mac.hpp"
 #include "workcell/lcm_url.hpp"
 #include "workcell/packet_decoder.hpp"
 #include "workcell/core/model.hpp"
@@ -39,8 +41,9 @@ int64_t wall_utime() {
 // The cycle's thread: DSA_STATUS and FT_WRENCH.
 class CycleNode {
  public:
-  CycleNode(lcm::LCM& lcm, Controller& controller, int status_every, std::atomic<bool>& status_now)
-      : lcm_(lcm), controller_(controller), status_every_(status_every), status_now_(status_now) {
+  CycleNode(lcm::LCM& lcm, Controller& controller, int status_every, std::atomic<bool>& status_now, const core::CommandMac* mac)
+      : lcm_(lcm), controller_(controller), status_every_(status_every), status_now_(status_now), mac_(mac) {
+    mac_scratch_.reserve(4096);  // a DSA_COMMAND is ~250 bytes: signing never allocates after the first
     lcm.subscribe("DSA_STATUS", &CycleNode::on_status, this);
     lcm.subscribe("FT_WRENCH", &CycleNode::on_wrench, this);
   }
@@ -49,8 +52,10 @@ class CycleNode {
 
  private:
   void on_status(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    if (!packets.decode(rbuf, channel, status_, 4096)) return;
-    controller_.step(status_, command_);
+    if (!packets.decode(rbuf, channel, status_, 4096)) return controller_.undecodable_on_cycle();
+    // A duplicated or replayed status has no answer: the amplifier's tick it repeats was answered.
+    if (!controller_.step(status_, command_)) return;
+    if (mac_) mac_->sign(command_, mac_scratch_);
     lcm_.publish("DSA_COMMAND", &command_);
     // From the packet's arrival (LCM's receive thread stamps it on its wall clock), so that a
     // status waiting behind other work on this thread counts.
@@ -62,13 +67,18 @@ class CycleNode {
     }
   }
   void on_wrench(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    if (packets.decode(rbuf, channel, wrench_, 512)) controller_.set_wrench(wrench_);
+    if (packets.decode(rbuf, channel, wrench_, 512))
+      controller_.set_wrench(wrench_);
+    else
+      controller_.undecodable_on_cycle();
   }
 
   lcm::LCM& lcm_;
   Controller& controller_;
   int status_every_;
   std::atomic<bool>& status_now_;
+  const core::CommandMac* mac_;
+  std::vector<uint8_t> mac_scratch_;
   int64_t cycle_ = 0;
   dsa_status_t status_;
   dsa_command_t command_;
@@ -79,7 +89,8 @@ class CycleNode {
 // The receive thread: CONTROLLER_COMMAND, OBSTACLES, SKILL_MODEL, decoded and prepared off the cycle.
 class ReceiveNode {
  public:
-  ReceiveNode(lcm::LCM& lcm, Controller& controller, std::atomic<bool>& status_now) : controller_(controller), status_now_(status_now) {
+  ReceiveNode(lcm::LCM& lcm, Controller& controller, std::atomic<bool>& status_now, const core::CommandMac* mac)
+      : controller_(controller), status_now_(status_now), mac_(mac) {
     lcm.subscribe("CONTROLLER_COMMAND", &ReceiveNode::on_command, this);
     lcm.subscribe("OBSTACLES", &ReceiveNode::on_obstacles, this);
     lcm.subscribe("SKILL_MODEL", &ReceiveNode::on_skill_model, this);
@@ -89,17 +100,37 @@ class ReceiveNode {
 
  private:
   void on_command(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    if (packets.decode(rbuf, channel, command_, 4 << 20) && !controller_.submit(command_)) status_now_ = true;
+    if (!decode(rbuf, channel, command_, 4 << 20)) return;
+    if (mac_ && command_.mac_length == 0) {
+      controller_.refuse(command_.seq, "unsigned command: this controller takes only commands signed with the cell's command key");
+      status_now_ = true;
+    } else if (mac_ && !mac_->verify(command_, mac_scratch_)) {
+      controller_.refuse(command_.seq, "bad signature: the command's HMAC-SHA256 does not match the cell's command key");
+      status_now_ = true;
+    } else if (!controller_.submit(command_)) {
+      status_now_ = true;
+    }
   }
   void on_obstacles(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    if (packets.decode(rbuf, channel, obstacles_, 1 << 20)) controller_.set_obstacles(obstacles_);
+    if (decode(rbuf, channel, obstacles_, 1 << 20)) controller_.set_obstacles(obstacles_);
   }
   void on_skill_model(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    if (packets.decode(rbuf, channel, skill_, 1 << 20) && !controller_.set_skill_model(skill_)) status_now_ = true;
+    if (decode(rbuf, channel, skill_, 1 << 20) && !controller_.set_skill_model(skill_)) status_now_ = true;
+  }
+  // An undecodable packet is said on CONTROLLER_STATUS (at once) as well as counted on stderr: a
+  // sender whose command never decodes learns it there.
+  template <class Msg>
+  bool decode(const lcm::ReceiveBuffer* rbuf, const std::string& channel, Msg& msg, size_t max_size) {
+    if (packets.decode(rbuf, channel, msg, max_size)) return true;
+    controller_.undecodable(channel.c_str(), rbuf->data_size);
+    status_now_ = true;
+    return false;
   }
 
   Controller& controller_;
   std::atomic<bool>& status_now_;
+  const core::CommandMac* mac_;
+  std::vector<uint8_t> mac_scratch_;
   controller_command_t command_;
   obstacle_list_t obstacles_;
   skill_model_t skill_;
@@ -111,16 +142,22 @@ int main(int argc, char** argv) {
   std::string config_path = std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml";
   std::string url = default_lcm_url();
   int status_every = 10;
+  std::string key_path;
   Arguments args("rt_controller",
                  "The 1 kHz controller: answers each DSA_STATUS with a DSA_COMMAND; takes CONTROLLER_COMMAND,\n"
                  "FT_WRENCH, OBSTACLES and SKILL_MODEL; publishes CONTROLLER_STATUS every N cycles.");
   args.text("--config", &config_path, "controller configuration (default rt_controller/config/controller.yaml of the source tree)");
   args.text("--lcm-url", &url, std::string("default $LCM_DEFAULT_URL if set, else ") + kDefaultLcmUrl);
   args.integer("--status-every", &status_every, 1, 1000, "publish CONTROLLER_STATUS every N cycles (default 10)");
+  args.text("--command-key", &key_path,
+            "the cell's command key (32+ bytes, mode 0600/0400, this user's): CONTROLLER_COMMAND must carry its\n"
+            "HMAC-SHA256 and every DSA_COMMAND is signed with it (default none: docs/safety.md)");
   if (auto code = args.parse(argc, argv)) return *code;
   std::unique_ptr<core::RobotModel> model;
   std::unique_ptr<Controller> controller;
+  std::unique_ptr<core::CommandMac> mac;
   try {
+    if (!key_path.empty()) mac = std::make_unique<core::CommandMac>(core::read_command_key(key_path));
     model = std::make_unique<core::RobotModel>(core::load_default_robot_model());
     controller = std::make_unique<Controller>(*model, load_controller_config(config_path, *model));
   } catch (const std::exception& e) {
@@ -138,7 +175,7 @@ int main(int argc, char** argv) {
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
   std::atomic<bool> status_now{false};
-  ReceiveNode receive(receive_lcm, *controller, status_now);
+  ReceiveNode receive(receive_lcm, *controller, status_now, mac.get());
   // Started before this thread takes SCHED_FIFO, so that it keeps the normal policy.
   std::thread receiver([&] {
     while (!g_stop) receive_lcm.handleTimeout(100);
@@ -157,7 +194,7 @@ int main(int argc, char** argv) {
     receiver.join();
     return 1;
   }
-  CycleNode cycle(lcm, *controller, status_every, status_now);
+  CycleNode cycle(lcm, *controller, status_every, status_now, mac.get());
   std::cerr << "rt_controller: waiting for DSA_STATUS on " << url << "\n";
   while (!g_stop) lcm.handleTimeout(100);
   receiver.join();

@@ -261,4 +261,19 @@ bool SafetyMonitor::clamp(core::VectorJ& q_ref, core::VectorJ& qd_ref) const noe
   return changed;
 }
 
+bool SafetyMonitor::clamp_torque(core::VectorJ& tau, char* reason, int reason_capacity) const noexcept {
+  if (dof_ == 0 || tau.size() != dof_) return false;
+  bool clamped = false;
+  for (int j = 0; j < dof_; ++j) {
+    const double wanted = tau[j];
+    if (std::abs(wanted) <= torque_limit_[j]) continue;  // false for NaN
+    tau[j] = std::isnan(wanted) ? 0.0 : std::copysign(torque_limit_[j], wanted);
+    if (!clamped && reason != nullptr && reason_capacity > 0)
+      std::snprintf(reason, static_cast<size_t>(reason_capacity), "%s motor torque %.4g N.m clamped to %.4g",
+                    joint_names_[j].data(), wanted, tau[j]);
+    clamped = true;
+  }
+  return clamped;
+}
+
 }  // namespace workcell::rt

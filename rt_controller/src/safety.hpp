@@ -71,6 +71,11 @@ class SafetyMonitor {
   // changed. NaN entries are left as they are (check() reports them).
   bool clamp(core::VectorJ& q_ref, core::VectorJ& qd_ref) const noexcept;
 
+  // Clamps each motor torque (motor side) into the motor torque limit. Returns true when any was
+  // clamped; reason gets the first clamped joint, its torque and limit (may be nullptr). NaN
+  // entries become 0 (no torque is the safe command), and count as clamped.
+  bool clamp_torque(core::VectorJ& tau_motor, char* reason, int reason_capacity) const noexcept;
+
   const core::VectorJ& lower() const noexcept { return lower_; }
   const core::VectorJ& upper() const noexcept { return upper_; }
   const core::VectorJ& velocity_limit() const noexcept { return velocity_limit_; }

@@ -40,6 +40,17 @@ std::string TrajectoryMode::prepare(const controller_command_t& c, const core::V
       out.trajectory.configure(t, n);
       return "";
     }
+    // The columns are named: a trajectory for other joints, or in another order, is not this
+    // robot's (checked before configure(), which knows only the counts).
+    if (c.trajectory.num_joints == n && static_cast<int>(c.trajectory.joint_names.size()) == n) {
+      for (int i = 0; i < n; ++i) {
+        if (c.trajectory.joint_names[i] != model_.joints[i].name) {
+          why << "trajectory joint_names[" << i << "] is '" << c.trajectory.joint_names[i] << "', expected '"
+              << model_.joints[i].name << "' (the robot's joints in order)";
+          return why.str();
+        }
+      }
+    }
     out.trajectory.configure(c.trajectory, n);
     core::VectorJ q0(n), v0(n), a0(n);
     out.trajectory.sample(0.0, q0, v0, a0);

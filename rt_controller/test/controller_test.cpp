@@ -10,6 +10,7 @@
 #include <fstream>
 #include <limits>
 #include <sstream>
+#include <vector>
 
 #include "controller.hpp"
 #include "workcell/core/kinematics.hpp"
@@ -27,7 +28,8 @@ class ControllerCycle : public ::testing::Test {
  protected:
   ControllerCycle()
       : model_(core::load_default_robot_model()),
-        controller_(model_, rt::load_controller_config(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml", model_)) {
+        controller_(model_, rt::load_controller_config(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml", model_),
+                    kSession) {
     q_home_ << 0.0, 0.0, 0.0, 0.0, -1.5707963, 0.0;
     set_joints(q_home_);
     status_.servo_state = dsa_status_t::SERVO_ON;
@@ -66,6 +68,7 @@ class ControllerCycle : public ::testing::Test {
   controller_command_t command(int8_t mode) {
     controller_command_t c{};
     c.seq = ++seq_;
+    c.session = kSession;
     c.mode = mode;
     c.speed_scale = 1.0;
     return c;
@@ -137,6 +140,7 @@ class ControllerCycle : public ::testing::Test {
   Eigen::Vector3d tcp_of_reference() { return reference_pose().translation(); }
   Eigen::Vector3d tool_z() { return reference_pose().linear().col(2); }
 
+  static constexpr int64_t kSession = 0x5e55105e55105e5;
   core::RobotModel model_;
   rt::Controller controller_;
   core::VectorJ q_home_;
@@ -200,7 +204,7 @@ TEST_F(ControllerCycle, StreamedTwistLeadThroughAndHybridForceDoNotAllocate) {
   skill_model_t m{};
   m.name = "test";
   m.num_components = 1, m.input_dim = 6, m.output_dim = 6, m.dim = 12;
-  for (int i = 0; i < 12; ++i) m.variable_names.push_back("v" + std::to_string(i));
+  m.variable_names = {"fx", "fy", "fz", "tx", "ty", "tz", "vx", "vy", "vz", "wx", "wy", "wz"};
   m.weights = {1.0};
   m.means = {std::vector<double>(12, 0.0)};
   m.means[0][6] = 0.01;
@@ -433,15 +437,298 @@ TEST_F(ControllerCycle, UnreadableAmplifierStatusCommandsNothingAndSaysWhy) {
     EXPECT_NE(report_.safety_text.find("unreadable DSA status"), std::string::npos) << report_.safety_text;
   };
   dsa_status_t bad = status_;
+  ++bad.seq;  // a new tick (a repeated one is not answered at all)
   bad.num_axes = 5;  // lengths disagree with the robot
   bad.motor_position.resize(5);
   expect_nothing_commanded(bad, "five axes");
   bad = status_;
+  bad.seq += 2;
   bad.motor_velocity[2] = std::numeric_limits<double>::quiet_NaN();
   expect_nothing_commanded(bad, "NaN velocity");
+  status_.seq = bad.seq;
   run(5);
   EXPECT_TRUE(command_.servo_on);
   EXPECT_EQ(report_.safety_limits & controller_status_t::LIMIT_DSA_ALARM, 0);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Command authority and freshness (issue: "anyone on the bus commands", "stale and replayed
+// amplifier status is used as current", "quiet acceptance").
+
+// Each run draws its own non-zero session; it goes out on every DSA_COMMAND and every status.
+TEST_F(ControllerCycle, TheSessionIsRandomNonZeroAndOnEveryCommandAndStatus) {
+  const rt::ControllerConfig config = rt::load_controller_config(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml", model_);
+  const rt::Controller a(model_, config), b(model_, config);
+  EXPECT_NE(a.session(), 0);
+  EXPECT_NE(b.session(), 0);
+  EXPECT_NE(a.session(), b.session());  // 2^-64 to fail by chance
+  EXPECT_EQ(controller_.session(), kSession);
+  run(3);
+  EXPECT_EQ(command_.session, kSession);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.session, kSession);
+}
+
+// A command for another session (a client of an earlier run, a replayed log) is refused naming
+// both; every refusal is counted, the robot holds.
+TEST_F(ControllerCycle, ACommandForAnotherSessionIsRefusedNamingBoth) {
+  run(20);
+  controller_command_t c = command(controller_command_t::MODE_JOINT_TARGET);
+  c.num_joints = 6;
+  c.joint_target = {0.2, 0.1, -0.1, 0.3, -1.4, 0.5};
+  c.session = 12345;
+  EXPECT_FALSE(controller_.submit(c));
+  run(1);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.rejected_seq, c.seq);
+  EXPECT_NE(report_.rejection.find("command for controller session 12345; this controller is session " +
+                                   std::to_string(kSession)),
+            std::string::npos)
+      << report_.rejection;
+  EXPECT_EQ(report_.refused_commands, 1);
+  EXPECT_EQ(report_.mode, controller_command_t::MODE_HOLD);
+  EXPECT_FALSE(controller_.submit(command(42)));  // any reason counts
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.refused_commands, 2);
+  c.session = kSession;
+  EXPECT_TRUE(controller_.submit(c)) << report_.rejection;
+  run(1);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.mode, controller_command_t::MODE_JOINT_TARGET);
+  EXPECT_EQ(report_.refused_commands, 2);
+}
+
+// Undecodable packets are counted on the status (from either thread) and the receive side's
+// latest is the rejection, with no seq to name.
+TEST_F(ControllerCycle, UndecodablePacketsAreCountedAndTheLatestReported) {
+  run(5);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.undecodable_packets, 0);
+  controller_.undecodable("CONTROLLER_COMMAND", 157);
+  controller_.undecodable_on_cycle();
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.undecodable_packets, 2);
+  EXPECT_EQ(report_.rejection, "undecodable CONTROLLER_COMMAND (157 bytes)");
+  EXPECT_EQ(report_.rejected_seq, -1);
+  EXPECT_EQ(report_.refused_commands, 0);  // not a command: nothing was refused, it never arrived
+}
+
+// Duplicated, old and replayed statuses (case 4 of the issue: the controller ran more cycles than
+// the amplifier ticked, its overrun counter read 9,922,488): none is answered, the loop runs one
+// cycle per tick and counts them; and the command of the real tick is unchanged by them.
+TEST_F(ControllerCycle, DuplicatedOldAndReplayedStatusesDoNotClockTheLoop) {
+  status_.boot_id = 77;
+  std::vector<dsa_status_t> captured;
+  for (int k = 0; k < 100; ++k) {
+    run(1);
+    captured.push_back(status_);
+  }
+  controller_.fill_status(report_);
+  ASSERT_EQ(report_.cycles, 100);
+  EXPECT_FALSE(controller_.step(status_, command_));  // the same tick twice
+  EXPECT_FALSE(controller_.step(captured[10], command_));  // an old one
+  int answered = 0, ticks = 0;
+  for (int k = 0; k < 300; ++k) {  // the capture replayed, looped, between the amplifier's own ticks
+    ++status_.seq, status_.utime += 1000, ++ticks;
+    answered += controller_.step(status_, command_);
+    const dsa_command_t real = command_;
+    answered += controller_.step(captured[k % captured.size()], command_);
+    answered += controller_.step(status_, command_);  // and each tick duplicated
+    EXPECT_EQ(command_.status_seq, real.status_seq);
+  }
+  controller_.fill_status(report_);
+  EXPECT_EQ(answered, ticks);
+  EXPECT_EQ(report_.cycles, 100 + ticks);
+  EXPECT_EQ(report_.overruns, 0);
+  EXPECT_EQ(report_.stale_dsa_status, 2 + 2 * ticks);
+  EXPECT_EQ(report_.safety_limits & controller_status_t::LIMIT_MISSED_CYCLES, 0);
+  EXPECT_EQ(report_.seq, status_.seq);
+}
+
+// The amplifier restarted (a new boot_id; its seq starts again): no lost or stale cycles are
+// counted for the jump, the reference re-bases on the measured joints (no jump), and the
+// controller stays stopped, saying why, until an explicit alarm_reset.
+TEST_F(ControllerCycle, AnAmplifierRestartRebasesAndStopsUntilAnAlarmReset) {
+  status_.boot_id = 1;
+  run(50);
+  core::VectorJ sagged = q_home_;
+  sagged[1] += 0.02;  // the arm moved while the amplifier was down
+  set_joints(sagged);
+  status_.boot_id = 2;
+  status_.seq = 0;  // run() counts on from here: seq 1, 2, ...
+  run(30);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.state, controller_status_t::STATE_STOPPED);
+  EXPECT_TRUE(report_.safety_limits & controller_status_t::LIMIT_DSA_ALARM);
+  EXPECT_NE(report_.safety_text.find("amplifier restarted (boot 2 after 1): send alarm_reset to re-arm"), std::string::npos)
+      << report_.safety_text;
+  EXPECT_EQ(report_.overruns, 0);
+  EXPECT_EQ(report_.stale_dsa_status, 0);
+  EXPECT_EQ(report_.cycles, 80);
+  EXPECT_FALSE(command_.servo_on);
+  for (double tau : command_.motor_torque) EXPECT_EQ(tau, 0.0);
+  controller_command_t reset = command(controller_command_t::MODE_HOLD);
+  reset.alarm_reset = true;
+  ASSERT_TRUE(controller_.submit(reset));
+  run(1);
+  EXPECT_TRUE(command_.alarm_reset);
+  EXPECT_TRUE(command_.servo_on);
+  run(10);
+  controller_.fill_status(report_);
+  EXPECT_NE(report_.state, controller_status_t::STATE_STOPPED);
+  EXPECT_EQ(report_.safety_text, "");
+  EXPECT_LT((controller_.reference() - sagged).cwiseAbs().maxCoeff(), 1e-12) << controller_.reference().transpose();  // held where the arm is
+}
+
+// An amplifier armed to another session obeys that one: this controller stops and says so; an
+// operator's alarm_reset makes it send the amplifier's alarm_reset (the explicit re-arm), and once
+// the amplifier reports this session it runs again. Unarmed (0) or armed to this session is fine.
+TEST_F(ControllerCycle, AnAmplifierArmedToAnotherSessionStopsItUntilTheReArm) {
+  status_.armed_session = 0;
+  run(20);
+  status_.armed_session = kSession;
+  run(20);
+  controller_.fill_status(report_);
+  EXPECT_NE(report_.state, controller_status_t::STATE_STOPPED);
+  status_.armed_session = 999;
+  run(20);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.state, controller_status_t::STATE_STOPPED);
+  EXPECT_NE(report_.safety_text.find("amplifier armed to session 999, not this controller's " + std::to_string(kSession)),
+            std::string::npos)
+      << report_.safety_text;
+  EXPECT_FALSE(command_.servo_on);
+  EXPECT_FALSE(command_.alarm_reset);
+  controller_command_t reset = command(controller_command_t::MODE_HOLD);
+  reset.alarm_reset = true;
+  ASSERT_TRUE(controller_.submit(reset));
+  run(1);
+  EXPECT_TRUE(command_.alarm_reset);
+  EXPECT_EQ(command_.session, kSession);
+  status_.armed_session = kSession;  // the amplifier honoured it
+  run(20);
+  controller_.fill_status(report_);
+  EXPECT_NE(report_.state, controller_status_t::STATE_STOPPED);
+  EXPECT_TRUE(command_.servo_on);
+}
+
+// Commands the amplifier ignored (another session's) or refused (undecodable, bad signature)
+// are said on the status for the period in which its counters grew.
+TEST_F(ControllerCycle, TheAmplifiersIgnoredAndRefusedCommandsAreReported) {
+  status_.foreign_commands = 5;  // from before this controller: not news
+  run(20);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.safety_limits & controller_status_t::LIMIT_DSA_ALARM, 0);
+  status_.foreign_commands = 8;
+  run(1);
+  controller_.fill_status(report_);
+  EXPECT_TRUE(report_.safety_limits & controller_status_t::LIMIT_DSA_ALARM);
+  EXPECT_NE(report_.safety_text.find("amplifier ignored 8 commands of another session and refused 0 packets"),
+            std::string::npos)
+      << report_.safety_text;
+  EXPECT_NE(report_.state, controller_status_t::STATE_STOPPED);  // its own commands still apply
+  run(3);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.safety_limits & controller_status_t::LIMIT_DSA_ALARM, 0);
+  status_.refused_commands = 1;
+  run(1);
+  controller_.fill_status(report_);
+  EXPECT_NE(report_.safety_text.find("refused 1 packets"), std::string::npos) << report_.safety_text;
+}
+
+// Nothing beyond the model's limits leaves the controller. A knot 0.2 rad away 20 ms later asks
+// joint 1 for ~15 rad/s (its limit 6.46): the reference goes at the limit and arrives later. An
+// arm held 0.3 rad from its reference asks the PID for more than the motors have: the torque is
+// clamped to each motor's limit.
+TEST_F(ControllerCycle, NoReferenceSpeedOrTorqueBeyondTheLimitsIsSent) {
+  run(20);
+  controller_command_t c = command(controller_command_t::MODE_JOINT_TRAJECTORY);
+  auto& t = c.trajectory;
+  t.num_joints = 6, t.num_knots = 2;
+  t.joint_names = {"joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6"};
+  t.time_from_start = {0.0, 0.02};
+  std::vector<double> q0(q_home_.data(), q_home_.data() + 6), q1 = q0;
+  q1[0] += 0.2;
+  t.positions = {q0, q1};
+  t.velocities.assign(2, std::vector<double>(6, 0.0));
+  t.accelerations.assign(2, std::vector<double>(6, 0.0));
+  ASSERT_TRUE(controller_.submit(c)) << report_.rejection;
+  const double limit = model_.joints[0].velocity_limit, N = model_.drive.gear_ratio[0];
+  double previous = q0[0], fastest = 0.0;
+  int flagged = 0;
+  for (int k = 0; k < 60; ++k) {
+    run(1);
+    const double q_ref = command_.motor_position_reference[0] / N;
+    fastest = std::max(fastest, std::abs(q_ref - previous) / 1e-3);
+    previous = q_ref;
+    for (int i = 0; i < 6; ++i)
+      EXPECT_LE(std::abs(command_.motor_torque[i]), model_.drive.motor_torque_limit[i] * (1 + 1e-12)) << "joint " << i + 1;
+    controller_.fill_status(report_);
+    if (report_.safety_limits & controller_status_t::LIMIT_JOINT_VELOCITY) {
+      ++flagged;
+      EXPECT_NE(report_.safety_text.find("joint_1"), std::string::npos) << report_.safety_text;
+    }
+  }
+  EXPECT_GE(flagged, 25);  // 31 ms at the limit instead of 20 ms
+  EXPECT_LE(fastest, limit * (1 + 1e-9));
+  EXPECT_GT(fastest, 0.99 * limit);
+  EXPECT_NEAR(previous, q1[0], 1e-12);  // it got there
+
+  ASSERT_TRUE(controller_.submit(command(controller_command_t::MODE_HOLD)));
+  run(5);
+  core::VectorJ away = q_home_;
+  away[1] += 0.3;
+  set_joints(away);
+  run(1);
+  controller_.fill_status(report_);
+  EXPECT_TRUE(report_.safety_limits & controller_status_t::LIMIT_JOINT_TORQUE);
+  EXPECT_NE(report_.safety_text.find("motor torque"), std::string::npos) << report_.safety_text;
+  EXPECT_NE(report_.safety_text.find("clamped to"), std::string::npos) << report_.safety_text;
+  EXPECT_EQ(std::abs(command_.motor_torque[1]), model_.drive.motor_torque_limit[1]);
+}
+
+// Quiet acceptance, no more: a trajectory whose columns name another joint, and a 6 -> 6 skill
+// model whose variables are not the wrench and twist the learner writes, are refused with the
+// name that is wrong; the model in force stays.
+TEST_F(ControllerCycle, MisnamedTrajectoryJointsAndSkillVariablesAreRefused) {
+  run(20);
+  controller_command_t c = command(controller_command_t::MODE_JOINT_TRAJECTORY);
+  auto& t = c.trajectory;
+  t.num_joints = 6, t.num_knots = 2;
+  t.joint_names = {"joint_1", "joint_2", "bogus", "joint_4", "joint_5", "joint_6"};
+  t.time_from_start = {0.0, 1.0};
+  const std::vector<double> q0(q_home_.data(), q_home_.data() + 6);
+  t.positions = {q0, q0};
+  t.velocities.assign(2, std::vector<double>(6, 0.0));
+  t.accelerations.assign(2, std::vector<double>(6, 0.0));
+  EXPECT_FALSE(controller_.submit(c));
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.rejected_seq, c.seq);
+  EXPECT_EQ(report_.rejection, "trajectory joint_names[2] is 'bogus', expected 'joint_3' (the robot's joints in order)");
+  t.joint_names[2] = "joint_4", t.joint_names[3] = "joint_3";  // the right joints in another order
+  EXPECT_FALSE(controller_.submit(c));
+  t.joint_names[2] = "joint_3", t.joint_names[3] = "joint_4";
+  EXPECT_TRUE(controller_.submit(c)) << report_.rejection;
+
+  skill_model_t m{};
+  m.name = "peg_in_hole";
+  m.seq = 12;
+  m.num_components = 1, m.input_dim = 6, m.output_dim = 6, m.dim = 12;
+  m.variable_names = {"fx", "fy", "fz", "tx", "ty", "tz", "vx", "vy", "vz", "wx", "wy", "wz"};
+  m.weights = {1.0};
+  m.means = {std::vector<double>(12, 0.0)};
+  std::vector<std::vector<double>> S(12, std::vector<double>(12, 0.0));
+  for (int i = 0; i < 12; ++i) S[i][i] = 1.0;
+  m.covariances = {S};
+  ASSERT_TRUE(controller_.set_skill_model(m));
+  m.seq = 13;
+  m.variable_names[2] = "force_z";  // a renamed input
+  EXPECT_FALSE(controller_.set_skill_model(m));
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.rejected_seq, 13);
+  EXPECT_NE(report_.rejection.find("variable 2 is 'force_z', expected 'fz'"), std::string::npos) << report_.rejection;
+  m.variable_names = {"vx", "vy", "vz", "wx", "wy", "wz", "fx", "fy", "fz", "tx", "ty", "tz"};  // outputs first
+  EXPECT_FALSE(controller_.set_skill_model(m));
 }
 
 }  // namespace

@@ -434,6 +434,21 @@ TEST_F(SafetyFixture, ClampIntoLimits) {
   EXPECT_FALSE(monitor.clamp(q, qd));  // already inside: unchanged
 }
 
+// Motor torques beyond the limit are clamped to it (sign kept), a NaN becomes no torque; the
+// reason names the first clamped joint.
+TEST_F(SafetyFixture, ClampTorqueIntoTheMotorLimits) {
+  EXPECT_FALSE(monitor.clamp_torque(tau, reason, sizeof reason));
+  tau[1] = -5.0;  // joint_2's motor: 2.4 N.m
+  tau[2] = 1.0;   // within joint_3's 1.2
+  tau[5] = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_TRUE(monitor.clamp_torque(tau, reason, sizeof reason));
+  EXPECT_EQ(tau[1], -monitor.motor_torque_limit()[1]);
+  EXPECT_EQ(tau[2], 1.0);
+  EXPECT_EQ(tau[5], 0.0);
+  EXPECT_TRUE(contains(reason, "joint_2 motor torque -5 N.m clamped to -2.4")) << reason;
+  EXPECT_EQ(run(), Status::kOk) << reason;
+}
+
 TEST(Safety, MarginAndScalesShrinkTheLimits) {
   auto config = cell_config();
   config.joint_position_margin = 0.1;
