@@ -99,7 +99,6 @@ class BadPackets:
         self.channels = sorted(channels)
         self.types = channels
         self.samples = {name: self._sample(cls) for name, cls in channels.items()}
-        self.sent = {kind: 0 for kind in PACKET_KINDS}
 
     @staticmethod
     def _sample(cls) -> bytes:
@@ -134,7 +133,6 @@ class BadPackets:
                 data[at:at + 4] = rng.choice(HOSTILE_COUNTS).to_bytes(4, "big", signed=True)
                 data = bytes(data)
             if self._undecodable(data, cls):
-                self.sent[kind] += 1
                 return channel, kind, data
         raise RuntimeError(f"no undecodable packet for {channel} in 20 tries")
 
@@ -147,7 +145,7 @@ def flood_worker(url, seconds, rate, seed):
     # hold the rate below `rate`.
     pool = [packets.packet() for _ in range(int(seconds * rate))]
     bus = lcm.LCM(url)
-    per_channel = {}
+    per_channel, kinds = {}, dict.fromkeys(PACKET_KINDS, 0)
     n = 0
     print("flooding", flush=True)
     start = time.monotonic()
@@ -157,12 +155,13 @@ def flood_worker(url, seconds, rate, seed):
             break
         due = min(len(pool), int((now - start) * rate))
         while n < due:
-            channel, _, data = pool[n]
+            channel, kind, data = pool[n]
             bus.publish(channel, data)
             per_channel[channel] = per_channel.get(channel, 0) + 1
+            kinds[kind] += 1
             n += 1
         time.sleep(0.002)
-    print(json.dumps({"sent": n, "seconds": time.monotonic() - start, "kinds": packets.sent,
+    print(json.dumps({"sent": n, "seconds": time.monotonic() - start, "kinds": kinds,
                       "channels": per_channel}), flush=True)
 
 
