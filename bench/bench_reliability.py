@@ -547,8 +547,17 @@ def kill_emulator(cell, rng):
     first = len(cell.controller.statuses)
     cell.run_for(0.5)
     alive = cell.child("rt_controller").popen.poll() is None
-    cell.wait(lambda: len(cell.controller.statuses) > first + 3, "CONTROLLER_STATUS after the emulator's restart")
-    after = cell.controller.statuses[first:]
+    def new_run():
+        """The statuses of the new emulator's cycles: those after the seq went back (statuses of
+        the old run may still have been on their way when `first` was taken)."""
+        tail = cell.controller.statuses[first - 1:] if first else cell.controller.statuses
+        for i in range(1, len(tail)):
+            if tail[i].seq < tail[i - 1].seq:
+                return tail[i:]
+        return []
+
+    cell.wait(lambda: len(new_run()) > 3, "CONTROLLER_STATUS after the emulator's restart")
+    after = new_run()
     jump = max(float(np.max(np.abs(np.array(s.joint_reference) - np.array(s.joint_position)))) for s in after[:5])
     speed = max(float(np.max(np.abs(s.joint_velocity))) for s in after)
     stopped = after[-1].state == STATUS.STATE_STOPPED
@@ -1211,22 +1220,27 @@ def _kill_rows(workdir, kills, seed, size_args):
     held = sum(r.moved_before_rearm < 1e-3 and r.stayed_stopped for r in runs)
     rearmed = sum(r.rearmed for r in runs)
     sessions = any(r.sessions[1] for r in runs)
+    new_session = sum(bool(r.sessions[0] and r.sessions[1] and r.sessions[0] != r.sessions[1]) for r in runs)
     rows.append(Row("kill -9 rt_controller", "stopped <= 20 cycles, explicit re-arm",
                     f"stopped within {worst} cycles (max of {kills}); {held}/{kills} still until the re-arm, "
                     f"{rearmed}/{kills} re-armed by alarm_reset"
-                    + ("" if sessions else " (no sessions in the build: re-arm = clearing the watchdog alarm)"),
-                    worst <= 20 and held == kills and rearmed == kills, cmd))
+                    + (f", {new_session}/{kills} to the new controller's session" if sessions else
+                       " (no sessions in the build: re-arm = clearing the watchdog alarm)"),
+                    worst <= 20 and held == kills and rearmed == kills and (not sessions or new_session == kills), cmd))
     with SplitCell(overrides=cell_overrides(), workdir=workdir / "kill-emulator") as cell:
         cell.controller.wait_ready()
         runs = [kill_emulator(cell, rng) for _ in range(kills)]
     jump = max(r.reference_jump for r in runs)
     stopped = sum(r.stopped_for_reset for r in runs)
     alive = sum(r.controller_alive for r in runs)
+    rearmed = sum(r.rearmed for r in runs)
+    moved = max(r.moved_after_reset for r in runs)
     rows.append(Row("kill -9 sim_bridge", "controller alive, no jump, explicit reset",
                     f"controller alive {alive}/{kills}; reference within {jump:.1e} rad of the arm after the restart, "
                     f"peak {max(r.peak_speed for r in runs):.3f} rad/s; stopped for a reset {stopped}/{kills}"
-                    + ("" if stopped else " (no boot_id handling in the build: it re-bases and holds)"),
-                    alive == kills and jump < 1e-2, cmd))
+                    + ("" if stopped else " (no boot_id handling in the build: it re-bases and holds)")
+                    + f"; holding after the reset {rearmed}/{kills}, moved {moved:.1e} rad",
+                    alive == kills and jump < 1e-2 and rearmed == kills and moved < 1e-3, cmd))
     planner = [("planning", "planner", {})]
     with SplitCell(overrides=cell_overrides(max_speed=1), workdir=workdir / "kill-planner", extra=planner) as cell:
         cell.controller.wait_ready()
