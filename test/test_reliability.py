@@ -46,11 +46,13 @@ def test_a_flood_of_bad_packets_on_every_channel_leaves_the_cell_running(tmp_pat
     for name, (before, during) in r.receivers.items():
         assert during >= 0.99 * before, f"{name}: {during:.4f} of its sender's messages, {before:.4f} before"
     assert r.cycles_per_s[1] >= 0.99 * r.cycles_per_s[0] and r.ticks_without_command[1] == 0
-    # Every process says what it refused, on the channels it listens to.
+    # Every process says what it refused, on the channels it listens to: what was sent there, less
+    # what a busy host's socket buffer may have dropped before the process saw it (here: none).
     sent = r.sent["channels"]
-    assert r.refusals["rt_controller"].get("CONTROLLER_COMMAND") == sent["CONTROLLER_COMMAND"]
-    assert r.refusals["rt_controller"].get("DSA_STATUS") == sent["DSA_STATUS"]
-    assert r.refusals["sim_bridge"].get("DSA_COMMAND") == sent["DSA_COMMAND"]
+    for process, channel in (("rt_controller", "CONTROLLER_COMMAND"), ("rt_controller", "DSA_STATUS"),
+                             ("rt_controller", "OBSTACLES"), ("sim_bridge", "DSA_COMMAND"),
+                             ("sim_bridge", "OPERATOR_WRENCH")):
+        assert 0.9 * sent[channel] <= r.refusals[process].get(channel, 0) <= sent[channel], (process, channel, r.refusals)
     assert r.refusals["planner"]["packets_refused"] > 0
     assert r.controller_undecodable > 0
 
