@@ -5,7 +5,8 @@
 The shell side (tools/workcell) configures and builds the fuzz build (build-fuzz/, clang, ASan and
 UBSan) first. Each target then runs on its own: its corpus folder (build-fuzz/corpus/NAME, kept
 between runs, so runs add up) plus its seeds (build-fuzz/seeds/, written anew by
-fuzz/make_seeds.py each time), for S seconds or N inputs. A crash, a sanitizer report, an
+fuzz/make_seeds.py each time) and the inputs of past findings (fuzz/regressions/NAME/), for S
+seconds or N inputs. A crash, a sanitizer report, an
 allocation beyond --malloc-limit-mb or a slow input leaves its input in build-fuzz/artifacts/NAME/,
 named in the table. Exit status 1 when any target found something, 2 for a usage or set-up error.
 
@@ -101,17 +102,19 @@ def parse(name: str, output: str, returncode: int, seconds: float) -> Outcome:
     return out
 
 
-def run_target(target: Target, args, fuzz_build: Path) -> tuple[Outcome, str]:
-    corpus = fuzz_build / "corpus" / target.name
-    seeds = fuzz_build / "seeds" / target.seeds.replace(":", "_")
-    artifacts = fuzz_build / "artifacts" / target.name
+def run_target(target: Target, args, work: Path) -> tuple[Outcome, str]:
+    corpus = work / "corpus" / target.name
+    seeds = work / "seeds" / target.seeds.replace(":", "_")
+    artifacts = work / "artifacts" / target.name
     corpus.mkdir(parents=True, exist_ok=True)
     artifacts.mkdir(parents=True, exist_ok=True)
     flags = [f"-rss_limit_mb={args.rss_limit_mb}", f"-malloc_limit_mb={args.malloc_limit_mb}",
              f"-timeout={args.timeout}", "-print_final_stats=1", f"-artifact_prefix={artifacts}/",
              f"-seed={args.seed}"]
     flags.append(f"-runs={args.runs}" if args.runs is not None else f"-max_total_time={args.seconds}")
-    command = target.command + flags + [str(corpus), str(seeds)]
+    # fuzz/regressions/NAME/: the inputs of past findings, run first every time.
+    regressions = ROOT / "fuzz" / "regressions" / target.name
+    command = target.command + flags + [str(corpus), str(seeds)] + ([str(regressions)] if regressions.is_dir() else [])
     env = python_env(args.build_dir) if target.command[0] == sys.executable else dict(os.environ)
     # Symbolised stacks in reports; a UBSan finding is fatal (also compiled so) with its stack.
     env.setdefault("ASAN_OPTIONS", "detect_leaks=1:abort_on_error=0:symbolize=1")
@@ -121,7 +124,7 @@ def run_target(target: Target, args, fuzz_build: Path) -> tuple[Outcome, str]:
     proc = subprocess.run(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                           errors="replace", env=env, cwd=artifacts)
     seconds = time.monotonic() - started
-    log = fuzz_build / "logs" / f"{target.name}.log"
+    log = work / "logs" / f"{target.name}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     log.write_text(proc.stdout)
     return parse(target.name, proc.stdout, proc.returncode, seconds), str(log)
@@ -162,6 +165,7 @@ def parse_args(argv):
     p.add_argument("--rss-limit-mb", type=int, default=1024)
     p.add_argument("--timeout", type=int, default=10, help="seconds for one input before it is a finding")
     p.add_argument("--fuzz-build", type=Path, default=ROOT / "build-fuzz", help=argparse.SUPPRESS)
+    p.add_argument("--work", type=Path, help="where corpus/, seeds/, artifacts/ and logs/ go (default: the fuzz build)")
     p.add_argument("--build-dir", type=Path, default=Path(os.environ.get("WORKCELL_BUILD_DIR") or ROOT / "build"),
                    help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -185,7 +189,8 @@ def main(argv=None) -> int:
         for t in targets:
             print(f"{t.name}\t{t.seeds}")
         return 0
-    seeds = subprocess.run([sys.executable, str(ROOT / "fuzz" / "make_seeds.py"), str(fuzz_build / "seeds")]
+    work = (args.work or fuzz_build).resolve()
+    seeds = subprocess.run([sys.executable, str(ROOT / "fuzz" / "make_seeds.py"), str(work / "seeds")]
                            + sorted({t.seeds for t in targets}), env=python_env(fuzz_build))
     if seeds.returncode != 0:
         print("fuzz: writing the seed corpora failed (above)", file=sys.stderr)
@@ -193,13 +198,13 @@ def main(argv=None) -> int:
     outcomes = []
     started = time.monotonic()
     for t in targets:
-        outcome, log = run_target(t, args, fuzz_build)
+        outcome, log = run_target(t, args, work)
         outcomes.append(outcome)
         if outcome.crashes or outcome.failure:
             print(f"fuzz: {t.name}: {outcome.failure or 'a finding'}; its output: {os.path.relpath(log, ROOT)}",
                   file=sys.stderr)
     print(table(outcomes))
-    print(f"({time.monotonic() - started:.0f} s; outputs in {os.path.relpath(fuzz_build / 'logs', ROOT)}/)")
+    print(f"({time.monotonic() - started:.0f} s; outputs in {os.path.relpath(work / 'logs', ROOT)}/)")
     return 1 if any(o.crashes or o.sanitizer_reports or o.failure for o in outcomes) else 0
 
 
