@@ -493,7 +493,7 @@ def flood_ok(r: FloodResult) -> bool:
 
 @dataclasses.dataclass
 class ControllerKill:
-    stop_cycles: int         # from the dead controller's last DSA_COMMAND to SERVO_ALARM, brakes on
+    stop_cycles: int         # cycles without a command from the controller's death to SERVO_ALARM, brakes on
     moved_before_rearm: float  # rad (motor side / gear: joint), after the restart, before the re-arm
     stayed_stopped: bool     # the new controller's state STOPPED until the re-arm
     rearmed: bool            # servo on again after the explicit alarm_reset
@@ -504,13 +504,19 @@ def kill_controller(cell, rng, gear):
     """One kill -9 of rt_controller at a random moment of a motion; the amplifier's view."""
     joint_motion(cell, rng.randrange(1 << 30))
     cell.run_for(rng.uniform(0.02, 0.6))
-    armed_before = cell.dsa[-1].armed_session
+    armed_before, missed_before = cell.dsa[-1].armed_session, cell.dsa[-1].missed_commands
+    since = len(cell.dsa)
     cell.kill("rt_controller")
     cell.wait(lambda: cell.dsa[-1].servo_state == DSA.SERVO_ALARM and not any(cell.dsa[-1].brake_released),
               "the amplifier's stop after the controller died")
-    commanded = cell.dsa_commands[-1].status_seq
-    stop = next(s.seq for s in cell.dsa if s.seq > commanded and s.servo_state == DSA.SERVO_ALARM
-                and not any(s.brake_released))
+    stopped = next(s for s in cell.dsa[since:] if s.servo_state == DSA.SERVO_ALARM and not any(s.brake_released))
+    # The amplifier's own count of cycles without a command (DSA_STATUS.missed_commands) from the
+    # controller's death to the stop: a packet this observer dropped does not stretch it. Without
+    # that count (an older amplifier), the seq from the last DSA_COMMAND this observer saw.
+    if stopped.armed_session:
+        stop_cycles = stopped.missed_commands - missed_before
+    else:
+        stop_cycles = stopped.seq - cell.dsa_commands[-1].status_seq
     cell.restart("rt_controller")
     first = len(cell.dsa)
     cell.controller.status = None
@@ -518,11 +524,11 @@ def kill_controller(cell, rng, gear):
     cell.run_for(0.3)
     at_restart = np.array(cell.dsa[first].motor_position) / gear
     moved = float(max(np.max(np.abs(np.array(s.motor_position) / gear - at_restart)) for s in cell.dsa[first:]))
-    stopped = cell.controller.status.state == STATUS.STATE_STOPPED and cell.dsa[-1].servo_state != DSA.SERVO_ON
+    still = cell.controller.status.state == STATUS.STATE_STOPPED and cell.dsa[-1].servo_state != DSA.SERVO_ON
     cell.controller.command(CMD.MODE_HOLD, alarm_reset=True)
     cell.run_for(0.3)
     rearmed = cell.dsa[-1].servo_state == DSA.SERVO_ON and cell.controller.status.state != STATUS.STATE_STOPPED
-    return ControllerKill(stop - commanded, moved, stopped, rearmed, (armed_before, cell.dsa[-1].armed_session))
+    return ControllerKill(stop_cycles, moved, still, rearmed, (armed_before, cell.dsa[-1].armed_session))
 
 
 # ---- kill -9: the emulator ----------------------------------------------------------------------
