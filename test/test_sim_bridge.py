@@ -28,8 +28,9 @@ def start(lcm_url, *args):
 class Master:
     """Answers each DSA_STATUS with a command, as rt_controller will; records what it hears."""
 
-    def __init__(self, lcm_url, torque=0.0, servo_on=True):
+    def __init__(self, lcm_url, torque=0.0, servo_on=True, session=0x5E5510A):
         self.bus = lcm.LCM(lcm_url)
+        self.session = session  # the amplifier obeys the session it armed to, never 0
         self.torque, self.servo_on = torque, servo_on
         self.silent = False
         self.statuses, self.raw = [], []
@@ -38,12 +39,14 @@ class Master:
     def command(self, status_seq):
         c = lcmtypes.dsa_command_t()
         c.status_seq, c.seq, c.num_axes = status_seq, status_seq, 6
+        c.session = self.session
         c.mode = lcmtypes.dsa_command_t.MODE_TORQUE
         c.motor_torque = [self.torque] * 6
         c.motor_current = [0.0] * 6
         c.servo_on = self.servo_on
         c.brake_release = [False] * 6
-        c.motor_position_reference = [0.0] * 6
+        # Where the encoders read: this master commands torques, not a motion to follow.
+        c.motor_position_reference = list(self.statuses[-1].motor_position) if self.statuses else [0.0] * 6
         return c
 
     def _on_status(self, _, data):
@@ -77,8 +80,15 @@ def test_lockstep_runs_are_bit_identical():
         rc, err = finish(proc)
         assert rc == 0, err
         assert "ticks without a command 0" in err, err
-        runs.append(master.raw)
+        runs.append([_without_boot_id(raw) for raw in master.raw])
     assert len(runs[0]) == 501 and runs[0] == runs[1]
+
+
+def _without_boot_id(raw):
+    """A DSA_STATUS with its boot_id zeroed: random at every power-up, by design not repeatable."""
+    status = lcmtypes.decode(raw, lcmtypes.dsa_status_t)
+    status.boot_id = 0
+    return status.encode()
 
 
 @pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
@@ -105,12 +115,62 @@ def test_watchdog_trips_when_the_master_stops_and_bad_packets_are_counted():
         tripped = master.statuses[-1]
         assert tripped.servo_state == lcmtypes.dsa_status_t.SERVO_ALARM
         assert not any(tripped.brake_released)
+        assert tripped.refused_commands == 3  # the amplifier counts what the process could not decode
         assert proc.poll() is None  # still running
     finally:
         proc.send_signal(signal.SIGTERM)
         rc, err = finish(proc)
     assert rc == 0, err
     assert "rejected 3 packets on DSA_COMMAND" in err, err
+
+
+@pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
+def test_foreign_session_stream_is_ignored_and_counted():
+    """The issue's attack: while a master commands the amplifier, a second publisher streams 0.5 s
+    of 1 N.m on motor 1 with the brakes released (one command per cycle, answering the current
+    status, before or after the master's). None of it is applied; all of it is counted."""
+    u = url()
+    master = Master(u)
+    stranger = lcm.LCM(u)
+    sent = []
+
+    def foreign(status_seq):
+        c = master.command(status_seq)
+        c.session = 0x0BAD
+        c.motor_torque = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        c.brake_release = [True] * 6
+        stranger.publish("DSA_COMMAND", c.encode())
+        sent.append(status_seq)
+
+    proc = start(u, "--scene", os.path.join(SCENES, "empty_cell.yaml"), "--mode", "lockstep",
+                 "--lockstep-timeout-ms", "2000")
+    try:
+        assert master.run_until(lambda: len(master.statuses) > 50)
+        armed = master.statuses[-1]
+        assert armed.servo_state == lcmtypes.dsa_status_t.SERVO_ON and armed.armed_session == master.session
+        start_at = len(master.statuses)
+        while len(sent) < 500:
+            seq = master.statuses[-1].seq
+            if len(sent) % 2:
+                foreign(seq)
+            master.bus.publish("DSA_COMMAND", master.command(seq).encode())
+            if len(sent) % 2 == 0:
+                foreign(seq)
+            master.silent = True  # this loop answers the statuses itself
+            assert master.run_until(lambda: master.statuses[-1].seq > seq, timeout=5)
+        assert master.run_until(lambda: master.statuses[-1].foreign_commands >= 500, timeout=5)
+        during = master.statuses[start_at:]
+        assert all(t == 0.0 for s in during for t in s.motor_torque_applied)
+        assert not any(b for s in during for b in s.brake_released)
+        assert all(s.servo_state == lcmtypes.dsa_status_t.SERVO_ON and s.alarm == 0 for s in during)
+        last = master.statuses[-1]
+        assert last.foreign_commands == 500 and last.armed_session == master.session
+        assert last.missed_commands == 0 and last.refused_commands == 0
+        assert abs(last.motor_position[0] - armed.motor_position[0]) < 1e-6
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        rc, err = finish(proc)
+    assert rc == 0, err
 
 
 @pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")

@@ -10,6 +10,18 @@ namespace workcell::sim {
 
 namespace {
 
+// The amplifier's protection levels (docs/sim_bridge.md). Measured on the stack's own motions
+// (test_rt_controller.py, demo cell and lead_through): the largest following error was 0.164 rad
+// at the joint (axis 5, 13.1 motor rad), where test_keep_in_zone drives the tool 5 cm into the
+// table against a saturated servo; lead-through, contact and hybrid force stayed below 0.06 rad.
+// 0.25 rad (14 degrees) is half again above that: an arm this far off its reference is blocked
+// or runs away. The controller never asks beyond the torque limit (it clamps: the largest ratio
+// of request to limit was 1.000, at the limit for up to 3086 cycles in the same test), so a
+// request beyond it is a master that ignores the limits; 0.5 s of that is a stall or a fight,
+// not an acceleration (a servo motor's peak torque is a short-time rating).
+constexpr double kFollowingErrorAtTheJoint = 0.25;  // rad at the joint; x gear ratio at the motor
+constexpr int kOvercurrentCycles = 500;
+
 DsaConfig dsa_config(const Scene& scene, const core::RobotModel& model) {
   DsaConfig c;
   c.num_axes = model.dof();
@@ -17,6 +29,10 @@ DsaConfig dsa_config(const Scene& scene, const core::RobotModel& model) {
   c.torque_limit = Eigen::VectorXd(model.drive.motor_torque_limit);
   c.counts_per_rev = model.drive.encoder_counts_per_rev;
   c.cycle_time = Emulator::kCycleMicros * 1e-6;
+  c.gear_ratio = Eigen::VectorXd(model.drive.gear_ratio);
+  c.joint_speed_limit = Eigen::VectorXd(model.velocity_limits());  // the motor limit follows: x gear ratio
+  c.following_error_limit = kFollowingErrorAtTheJoint * c.gear_ratio;
+  c.overcurrent_cycles = kOvercurrentCycles;
   return c;
 }
 
@@ -110,8 +126,7 @@ void Emulator::set_operator_wrench(const external_wrench_t& w) {
 
 void Emulator::tick() {
   const int n = model_.dof();
-  dsa_.update(pending_dsa_ ? &*pending_dsa_ : nullptr, cycle_);
-  pending_dsa_.reset();
+  dsa_.update(cycle_);
   for (int i = 0; i < n; ++i) braked_[i] = dsa_.brake_engaged(i);
 
   if (scene_.has_robot) {

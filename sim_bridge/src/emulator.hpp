@@ -31,8 +31,12 @@ class Emulator {
 
   Emulator(Scene scene, core::RobotModel model, uint32_t seed, int64_t start_utime = 0);
 
-  // Inputs, consumed by the next tick(): the latest of each wins.
-  void set_dsa_command(const dsa_command_t& c) { pending_dsa_ = c; }
+  // Inputs, consumed by the next tick(): the latest of each wins. DSA commands go straight to
+  // the amplifier's receive side, which keeps the armed session's latest and counts the others:
+  // false when it dropped this one (another session's), which then answers no status.
+  bool set_dsa_command(const dsa_command_t& c) { return dsa_.receive(c); }
+  // A DSA_COMMAND packet that could not be decoded: the amplifier counts it (refused_commands).
+  void refuse_dsa_command() { dsa_.refuse(); }
   void set_gripper_command(const gripper_command_t& c) { gripper_.command(c); }
   void set_operator_wrench(const external_wrench_t& w);
   void set_hdd_command(const hdd_command_t& c);
@@ -84,7 +88,6 @@ class Emulator {
   Gripper gripper_;
   std::unique_ptr<core::RobotData> data_;
 
-  std::optional<dsa_command_t> pending_dsa_;
   std::optional<external_wrench_t> operator_;
   int64_t operator_until_ = 0;  // utime; 0 = until replaced
   int operator_frame_ = -1;

@@ -162,9 +162,9 @@ class Inbox {
 
   void on_dsa(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
     dsa_command_t c;
-    if (!decode(rbuf, channel, c, 4096)) return;
-    last_command_answer = c.status_seq;
-    emulator_.set_dsa_command(c);  // the amplifier itself validates sizes and values (alarms)
+    if (!decode(rbuf, channel, c, 4096)) return emulator_.refuse_dsa_command();
+    // The amplifier itself validates sizes and values (alarms); another session's command answers no status.
+    if (emulator_.set_dsa_command(c)) last_command_answer = c.status_seq;
   }
   void on_gripper(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
     gripper_command_t c;

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <iostream>
 
 #include "emulator.hpp"
 #include "workcell/frame_tree.hpp"
@@ -25,14 +26,18 @@ Scene scene(bool gripper = false) {
 
 core::RobotModel model() { return core::load_default_robot_model(); }
 
+// A master's command answering the latest status. Its position reference is where the encoders
+// read now: these masters command torques, not motions, and the following-error alarm is not
+// what they test.
 dsa_command_t command(const Emulator& e, const Eigen::VectorXd& torque, bool release = true) {
   dsa_command_t c;
   c.status_seq = e.cycle();
+  c.session = 0x5e5510a;
   c.num_axes = 6;
   c.mode = dsa_command_t::MODE_TORQUE;
   c.motor_torque.assign(torque.data(), torque.data() + 6);
   c.motor_current.assign(6, 0.0);
-  c.motor_position_reference.assign(6, 0.0);
+  c.motor_position_reference = e.dsa_status().motor_position;
   c.servo_on = true;
   c.brake_release.assign(6, release);
   c.alarm_reset = false;
@@ -54,6 +59,9 @@ TEST(Emulator, TwoMassStepResponseRingsAtTheNaturalFrequency) {
   s.physics.gravity.setZero();
   core::RobotModel m = model();
   for (auto* v : {&m.drive.joint_damping, &m.drive.link_viscous, &m.drive.link_coulomb, &m.drive.motor_viscous, &m.drive.motor_coulomb}) v->setZero();
+  // Undamped, the step runs joint 1 past its speed limit within the 0.4 s, where the
+  // amplifier's overspeed alarm would stop the ringing this test measures.
+  m.joints[0].velocity_limit = 100.0;
   Emulator e(s, m, 1);
   core::RobotData d(m);
   Eigen::MatrixXd M(6, 6);
@@ -113,6 +121,62 @@ TEST(Emulator, WatchdogTripsWhenTheMasterGoesQuiet) {
   EXPECT_EQ(e.dsa_status().servo_state, dsa_status_t::SERVO_ALARM);
 }
 
+// The runaway, from the armed master itself: 1 N·m on motor 1 (brake released, the other
+// axes braked) speeds joint 1 past its limit. The amplifier's overspeed alarm comes within two
+// cycles of the cycle in which the true motor speed (the drive train's, not the encoder's)
+// crossed the trip level, and brakes the arm.
+TEST(Emulator, OverspeedTripsWithinTwoCyclesOfTheTrueSpeedCrossing) {
+  Emulator e(scene(), model(), 1);
+  const DsaConfig& c = e.amplifier().config();
+  const double level = c.overspeed_margin * c.joint_speed_limit[0] * c.gear_ratio[0];
+  Eigen::VectorXd torque = Eigen::VectorXd::Zero(6);
+  torque[0] = 1.0;
+  int crossed = -1, alarmed = -1;
+  for (int k = 1; k <= 3000 && alarmed < 0; ++k) {
+    dsa_command_t cmd = command(e, torque, false);
+    cmd.brake_release[0] = true;
+    e.set_dsa_command(cmd);
+    e.tick();
+    if (crossed < 0 && std::abs(e.drive_train().motor_velocity()[0]) > level) crossed = k;
+    if (e.dsa_status().alarm & dsa_status_t::ALARM_OVERSPEED) alarmed = k;
+    if (crossed < 0) {
+      ASSERT_LT(alarmed, 0) << "overspeed below the trip level at cycle " << k;
+    }
+  }
+  ASSERT_GT(crossed, 0) << "1 N·m never took joint 1 past its limit";
+  ASSERT_GT(alarmed, 0) << "no overspeed alarm";
+  EXPECT_LE(alarmed - crossed, 2) << "true speed crossed at cycle " << crossed << ", alarm at " << alarmed;
+  std::cout << "emulator overspeed: true motor speed crossed " << level << " rad/s in cycle " << crossed
+            << ", alarm on the status of cycle " << alarmed << "\n";
+  EXPECT_EQ(e.dsa_status().servo_state, dsa_status_t::SERVO_ALARM);
+  EXPECT_NE(e.dsa_status().alarm_text.find("overspeed: axis 1"), std::string::npos) << e.dsa_status().alarm_text;
+  for (int i = 0; i < 6; ++i) EXPECT_FALSE(e.dsa_status().brake_released[i]);
+  e.tick();
+  EXPECT_EQ(e.drive_train().motor_velocity()[0], 0.0) << "the brake holds the motor";
+}
+
+// A reference that runs away from a braked motor at 0.05 motor rad per cycle: the following
+// error passes the amplifier's limit at a cycle known in advance, and the alarm is on that status.
+TEST(Emulator, FollowingErrorTripsWithinTwoCyclesOfTheLimit) {
+  Emulator e(scene(), model(), 1);
+  const double limit = e.amplifier().config().following_error_limit[2];
+  const double p0 = e.dsa_status().motor_position[2], rate = 0.05;
+  const int crossing = static_cast<int>(std::floor(limit / rate)) + 1;  // first k with k*rate > limit
+  int alarmed = -1;
+  for (int k = 1; k <= crossing + 5 && alarmed < 0; ++k) {
+    dsa_command_t cmd = command(e, Eigen::VectorXd::Zero(6), false);  // braked: the motor stays
+    cmd.motor_position_reference[2] = p0 + rate * k;
+    e.set_dsa_command(cmd);
+    e.tick();
+    if (e.dsa_status().alarm & dsa_status_t::ALARM_FOLLOWING_ERROR) alarmed = k;
+  }
+  ASSERT_GT(alarmed, 0) << "no following-error alarm";
+  EXPECT_GE(alarmed, crossing - 1) << "tripped within the limit";  // -1: the encoder's quantum
+  EXPECT_LE(alarmed, crossing + 2);
+  EXPECT_NE(e.dsa_status().alarm_text.find("following error: axis 3"), std::string::npos) << e.dsa_status().alarm_text;
+  EXPECT_EQ(e.dsa_status().servo_state, dsa_status_t::SERVO_ALARM);
+}
+
 TEST(Emulator, NanCommandIsRejectedNotIntegrated) {
   Emulator e(scene(), model(), 1);
   Eigen::VectorXd torque = Eigen::VectorXd::Zero(6);
@@ -149,7 +213,9 @@ TEST(Emulator, LockstepRunsAreDeterministic) {
         (void)msg;
       }
       std::vector<uint8_t> a(e.dsa_status().getEncodedSize()), b(e.wrench().getEncodedSize());
-      e.dsa_status().encode(a.data(), 0, static_cast<int>(a.size()));
+      dsa_status_t status = e.dsa_status();
+      status.boot_id = 0;  // random at each power-up by design: the one field two runs must not share
+      status.encode(a.data(), 0, static_cast<int>(a.size()));
       e.wrench().encode(b.data(), 0, static_cast<int>(b.size()));
       bytes.insert(bytes.end(), a.begin(), a.end());
       bytes.insert(bytes.end(), b.begin(), b.end());
