@@ -862,26 +862,27 @@ FUZZ_BUILD = ROOT / "build-fuzz"
 
 
 def fuzz_row():
-    """(measured, note, met) from the latest statistics `tools/workcell fuzz` left in the fuzz
-    build: a JSON file {"targets": {NAME: {"executions", "crashes", "sanitizer_reports"}}}."""
+    """(measured, note, met) from the latest run of each target of `tools/workcell fuzz`: its
+    output, which the fuzz runner keeps in build-fuzz/logs/NAME.log, read by the runner's own
+    parser (workcell.cli.fuzz.parse: libFuzzer's final statistics, artifacts, sanitizer reports)."""
     if not (ROOT / "fuzz").is_dir():
         return ("not built", "no fuzz/ targets in the checkout", None)
-    found = sorted(FUZZ_BUILD.glob("*.json"), key=lambda p: p.stat().st_mtime) if FUZZ_BUILD.is_dir() else []
-    for path in reversed(found):
-        try:
-            targets = json.loads(path.read_text()).get("targets")
-        except (ValueError, AttributeError):
-            continue
-        if not isinstance(targets, dict) or not targets:
-            continue
-        execs = [int(t.get("executions", 0)) for t in targets.values()]
-        crashes = sum(int(t.get("crashes", 0)) for t in targets.values())
-        reports = sum(int(t.get("sanitizer_reports", 0)) for t in targets.values())
-        return (f"{len(targets)} targets, fewest {min(execs):.2e} executions, {crashes} crashes, "
-                f"{reports} sanitizer reports", f"build-fuzz/{path.name}",
-                min(execs) >= 1e7 and crashes == 0 and reports == 0)
-    return ("no statistics to read", "tools/workcell fuzz prints its table but leaves no statistics file in "
-            "build-fuzz/ yet; run it for the figure", None)
+    logs = sorted((FUZZ_BUILD / "logs").glob("*.log")) if (FUZZ_BUILD / "logs").is_dir() else []
+    if not logs:
+        return ("no run to read", "run tools/workcell fuzz [--seconds S] first", None)
+    from workcell.cli.fuzz import parse
+    outcomes = [parse(log.stem, log.read_text(errors="replace"), 0, 0.0) for log in logs]
+    decoders = [o for o in outcomes if o.name.startswith("decode_")] or outcomes
+    fewest = min(decoders, key=lambda o: o.executions)
+    crashes = sum(o.crashes for o in outcomes)
+    reports = sum(o.sanitizer_reports for o in outcomes)
+    newest = max(log.stat().st_mtime for log in logs)
+    age = (time.time() - newest) / 3600
+    return (f"{len(outcomes)} targets ({len(decoders)} message decoders): fewest executions per decoder "
+            f"{fewest.executions:.2e} ({fewest.name}), {crashes} crashes, {reports} sanitizer reports"
+            + "".join(f"; {o.name}: {o.crashes} crash(es), {o.sanitizer_reports} report(s)"
+                      for o in outcomes if o.crashes or o.sanitizer_reports),
+            f"build-fuzz/logs/, the newest {age:.1f} h old", fewest.executions >= 1e7 and crashes == 0 and reports == 0)
 
 
 def sim_help() -> str:
