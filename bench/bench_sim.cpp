@@ -47,11 +47,12 @@ class HoldMaster {
     dsa_command_t c;
     c.status_seq = s.seq;
     c.seq = s.seq;
+    c.session = 1;  // the amplifier obeys one non-zero session
     c.num_axes = n;
     c.mode = dsa_command_t::MODE_TORQUE;
     c.motor_torque.resize(n);
     c.motor_current.assign(n, 0.0);
-    c.motor_position_reference.assign(n, 0.0);
+    c.motor_position_reference = s.motor_position;  // a torque master: no motion for the following-error alarm
     for (int i = 0; i < n; ++i) {
       const double N = model_.drive.gear_ratio[i];
       c.motor_torque[i] = 0.3 * (N * target_[i] - s.motor_position[i]) - 0.002 * s.motor_velocity[i] + g[i] / N;
@@ -117,6 +118,9 @@ LockstepResult run_lockstep(const Scene& scene, const Eigen::VectorXd& q_start, 
     }
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (emulator.dsa_status().servo_state != dsa_status_t::SERVO_ON) {  // else the figures are of a braked arm
+    throw std::runtime_error("the amplifier stopped the hold master: " + emulator.dsa_status().alarm_text);
+  }
   r.rtf = seconds / wall;
   r.contacts_per_tick = static_cast<double>(contacts) / ticks;
   return r;
