@@ -10,15 +10,15 @@ namespace workcell::sim {
 
 namespace {
 
-// The amplifier's protection levels (docs/sim_bridge.md). Measured on the stack's own motions
-// (test_rt_controller.py, demo cell and lead_through): the largest following error was 0.164 rad
-// at the joint (axis 5, 13.1 motor rad), where test_keep_in_zone drives the tool 5 cm into the
-// table against a saturated servo; lead-through, contact and hybrid force stayed below 0.06 rad.
-// 0.25 rad (14 degrees) is half again above that: an arm this far off its reference is blocked
-// or runs away. The controller never asks beyond the torque limit (it clamps: the largest ratio
-// of request to limit was 1.000, at the limit for up to 3086 cycles in the same test), so a
-// request beyond it is a master that ignores the limits; 0.5 s of that is a stall or a fight,
-// not an acceleration (a servo motor's peak torque is a short-time rating).
+// The amplifier's protection levels (docs/safety.md lists its alarms), measured on the stack's
+// own motions (test_rt_controller.py, demo cell and lead_through): the largest following error
+// was 0.164 rad at the joint (axis 5, 13.1 motor rad), where test_keep_in_zone drives the tool
+// 5 cm into the table against a saturated servo; lead-through, contact and hybrid force stayed
+// below 0.06 rad. 0.25 rad (14 degrees) is half again above that: an arm this far off its
+// reference is blocked or runs away. The controller never asks beyond the torque limit (it
+// clamps: the largest ratio of request to limit was 1.000, at the limit for up to 3086 cycles in
+// the same test), so a request beyond it is a master that ignores the limits; 0.5 s of that is a
+// stall or a fight, not an acceleration (a servo motor's peak torque is a short-time rating).
 constexpr double kFollowingErrorAtTheJoint = 0.25;  // rad at the joint; x gear ratio at the motor
 constexpr int kOvercurrentCycles = 500;
 
