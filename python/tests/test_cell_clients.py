@@ -215,14 +215,15 @@ def test_a_5000_knot_trajectory_is_refused_at_the_sender_naming_size_limit_and_f
     with pytest.raises(CellError) as error:
         client.send(trajectory_command(5000))
     text = str(error.value)
-    for part in (f"{size} bytes", "212992 bytes", "net.core.rmem_default 212992", "fewer trajectory knots",
+    for part in (f"{size} bytes", "106496 bytes", "half of 212992 bytes", "net.core.rmem_default 212992",
+                 "fewer trajectory knots",
                  "recv_buf_size"):
         assert part in text
     assert controller.commands == []            # nothing went on the bus
-    assert client.send(trajectory_command(1000)).taken   # 152 kB fits
+    assert client.send(trajectory_command(600)).taken    # 91 kB fits
     assert controller.commands[0][0].seq == 1   # the refused one used no seq: no gap for the controller
     # The node's own publish path refuses it too (any message, any sender of this node).
-    with pytest.raises(bus_module.MessageTooLarge, match="212992"):
+    with pytest.raises(bus_module.MessageTooLarge, match="half of 212992"):
         node.publish("CONTROLLER_COMMAND", trajectory_command(5000))
     assert len(controller.commands) == 1
 
@@ -233,12 +234,12 @@ def test_the_limit_is_the_controllers_buffer_not_the_nodes(monkeypatch):
                                                            "net.core.rmem_max": 4194304}))
     lc = lcm.LCM("memq://")
     node = Node("big", URL + "&recv_buf_size=4194304", lcm_instance=lc, handle_signals=False)
-    assert node.message_limit.size == 2 * 4194304
+    assert node.message_limit.size == 4194304   # half of the kernel's doubled 4 MB
     controller = FakeController(lc, session=7)
     client = ControllerClient(node, controller_url=URL)
     roomy = ControllerClient(node, controller_url=URL + "&recv_buf_size=2000000")
     controller.status()
-    with pytest.raises(CellError, match="212992 bytes"):
+    with pytest.raises(CellError, match="half of 212992 bytes"):
         client.send(trajectory_command(5000))
-    assert roomy.message_limit.size == 4000000
+    assert roomy.message_limit.size == 2000000
     assert roomy.send(trajectory_command(5000)).taken

@@ -187,9 +187,13 @@ def message_size_limit(url, sysctl=None):
     udpm sends a large message as ~64 KB fragments that all have to sit in the receiver's socket
     buffer until LCM's thread reassembles them; a message larger than that buffer loses
     fragments, and the receiver drops the whole message without a word (the issue's 5000-knot
-    trajectory, ~230 KB against the default 212,992 B: 0 of 3 arrived). So the limit is the
-    receive buffer, taken from the sender's own URL: the cell's processes share one URL. Other
-    providers (memq, file, tcpq) have no such buffer: only LCM's own maximum applies.
+    trajectory, ~230 KB against the default 212,992 B: 0 of 3 arrived). So the limit derives from
+    the receive buffer, taken from the sender's own URL: the cell's processes share one URL. It is
+    half of the buffer, because the buffer is not the message's alone: the kernel charges each
+    fragment its whole allocation (more than its payload), and one socket per LCM instance takes
+    every message on the group, so the 1 kHz servo traffic and camera frames queue beside the
+    fragments (a 208,788 B command under the 212,992 B buffer was lost 1 time in 3 with the cell
+    running). Other providers (memq, file, tcpq) have no such buffer: only LCM's own maximum applies.
     `url`: text, a parsed LcmUrl, or None (an in-process bus)."""
     maximum = BusLimit(LCM_MAX_MESSAGE_SIZE, "LCM's maximum message size")
     if url is None:
@@ -211,9 +215,9 @@ def message_size_limit(url, sysctl=None):
     else:
         source = f"the receive buffer of {parsed.text} (net.core.rmem_default {rmem_default}; the URL sets no recv_buf_size)"
         fix = f"add &recv_buf_size=BYTES to the receiver's URL (up to net.core.rmem_max {rmem_max})"
-    if have >= LCM_MAX_MESSAGE_SIZE:
+    if have // 2 >= LCM_MAX_MESSAGE_SIZE:
         return maximum
-    return BusLimit(have, source, fix)
+    return BusLimit(have // 2, f"half of {have} bytes, {source},", fix)
 
 
 def check_message_size(channel, size, limit, fewer=""):
