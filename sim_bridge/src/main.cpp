@@ -141,10 +141,12 @@ class Inbox {
       (this->*in.handler)(rbuf, channel);
       return;
     }
-    int64_t answers = -1;  // the status a DSA command answers, if it decodes
+    int64_t answers = -1;  // the status a DSA command of the master answers, if it decodes
     if (k == 0) {
       try {
-        if (rbuf->data_size <= 4096 && peek_.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) == static_cast<int>(rbuf->data_size)) {
+        const int64_t armed = emulator_.amplifier().armed_session();
+        if (rbuf->data_size <= 4096 && peek_.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) == static_cast<int>(rbuf->data_size) &&
+            (armed == 0 || peek_.session == armed)) {  // as on_dsa: another session's command answers no status
           answers = peek_.status_seq;
         }
       } catch (const std::exception&) {
