@@ -90,8 +90,12 @@ class RecordingCell:
         return self.cell.output("rt_controller")
 
     def start_controller(self, controller_config=None):
-        """A new rt_controller on the same cell, once it listens (its readiness)."""
+        """A new rt_controller on the same cell, once it reports (its own session on
+        CONTROLLER_STATUS): statuses of the old one may still be queued from a time this node did
+        not spin (e.g. while ft_calibrate ran), and a command for the old session is refused."""
+        old = self.controller.session
         self.cell.start_again("rt_controller", {"controller_config": controller_config or paths.CONTROLLER_CONFIG})
+        self.wait(lambda: self.controller.session not in (None, old), "a CONTROLLER_STATUS of the new rt_controller")
 
     def close(self):
         """Stops the cell; (the emulator's output, the controller's output)."""
