@@ -101,7 +101,7 @@ class ServoAmplifier {
   bool has_pending_ = false;
   int64_t armed_session_ = 0;
   int64_t foreign_ = 0, refused_ = 0, missed_ = 0;
-  int cycles_without_command_ = 0;  // cycles without a command of the armed session
+  int64_t cycles_without_command_ = 0;  // without the armed session's command; 64 bits: an idle amplifier runs for months
   std::vector<int64_t> last_counts_;
   bool have_last_counts_ = false;
 };
