@@ -10,18 +10,6 @@ namespace workcell::sim {
 
 namespace {
 
-// The amplifier's protection levels (docs/safety.md lists its alarms), measured on the stack's
-// own motions (test_rt_controller.py, demo cell and lead_through): the largest following error
-// was 0.164 rad at the joint (axis 5, 13.1 motor rad), where test_keep_in_zone drives the tool
-// 5 cm into the table against a saturated servo; lead-through, contact and hybrid force stayed
-// below 0.06 rad. 0.25 rad (14 degrees) is half again above that: an arm this far off its
-// reference is blocked or runs away. The controller never asks beyond the torque limit (it
-// clamps: the largest ratio of request to limit was 1.000, at the limit for up to 3086 cycles in
-// the same test), so a request beyond it is a master that ignores the limits; 0.5 s of that is a
-// stall or a fight, not an acceleration (a servo motor's peak torque is a short-time rating).
-constexpr double kFollowingErrorAtTheJoint = 0.25;  // rad at the joint; x gear ratio at the motor
-constexpr int kOvercurrentCycles = 500;
-
 DsaConfig dsa_config(const Scene& scene, const core::RobotModel& model) {
   DsaConfig c;
   c.num_axes = model.dof();
@@ -31,8 +19,9 @@ DsaConfig dsa_config(const Scene& scene, const core::RobotModel& model) {
   c.cycle_time = Emulator::kCycleMicros * 1e-6;
   c.gear_ratio = Eigen::VectorXd(model.drive.gear_ratio);
   c.joint_speed_limit = Eigen::VectorXd(model.velocity_limits());  // the motor limit follows: x gear ratio
-  c.following_error_limit = kFollowingErrorAtTheJoint * c.gear_ratio;
-  c.overcurrent_cycles = kOvercurrentCycles;
+  c.overspeed_margin = scene.amplifier.overspeed_margin;
+  c.following_error_limit = scene.amplifier.following_error * c.gear_ratio;
+  c.overcurrent_cycles = scene.amplifier.overcurrent_cycles;
   return c;
 }
 

@@ -711,6 +711,13 @@ void read_peg_hole(const Section& f, PegHoleSpec& h) {
   f.finish();
 }
 
+void read_amplifier(const Section& f, AmplifierSpec& a) {
+  if (f.has("overspeed_margin")) a.overspeed_margin = in_range(f, "overspeed_margin", 1.0, 3.0);
+  if (f.has("following_error")) a.following_error = in_range(f, "following_error", 0.001, 3.14159);
+  if (f.has("overcurrent_cycles")) a.overcurrent_cycles = integer_in(f, "overcurrent_cycles", 1, 1000000);
+  f.finish();
+}
+
 // Names must be unique within a list: each is a channel prefix or a body the physics looks up.
 template <class Item>
 void refuse_duplicate_names(const std::vector<Section>& entries, const std::vector<Item>& items, const std::string& list) {
@@ -766,6 +773,7 @@ Scene load_scene(const std::string& path) {
     if (root.has("hdd")) read_hdd(root, raw["hdd"], scene.hdd);
     if (root.has("peg_hole")) read_peg_hole(root.section("peg_hole"), scene.peg_hole);
     if (root.has("watchdog_cycles")) scene.watchdog_cycles = integer_in(root, "watchdog_cycles", 1, 1000);
+    if (root.has("amplifier")) read_amplifier(root.section("amplifier"), scene.amplifier);
     root.finish();
     return scene;
   } catch (const config::ConfigError& e) {

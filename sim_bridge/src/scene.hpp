@@ -148,6 +148,23 @@ struct RobotSpec {
   bool brakes_engaged_at_start = true;
 };
 
+// The emulated amplifier's protection levels (docs/safety.md lists its alarms), measured on the
+// stack's own motions (test_rt_controller.py, demo cell and lead_through). The largest following
+// error was 0.164 rad at the joint (axis 5, 13.1 motor rad), where test_keep_in_zone drives the
+// tool 5 cm into the table against a saturated servo; lead-through, contact and hybrid force
+// stayed below 0.06 rad: 0.25 rad (14 degrees) is half again above that, an arm this far off its
+// reference is blocked or runs away. The encoders' speed reached 0.9994 of a joint's limit at the
+// limit's full speed (joint targets at joint_speed_fraction 1): the trip sits 15 % above the limit
+// the controller keeps to. The controller never asks beyond the torque limit (it clamps: the
+// largest ratio of request to limit was 1.000, at the limit for up to 3086 cycles in
+// test_keep_in_zone), so a request beyond it is a master that ignores the limits; 0.5 s of that
+// is a stall or a fight, not an acceleration (a servo motor's peak torque is a short-time rating).
+struct AmplifierSpec {
+  double overspeed_margin = 1.15;  // trip above this times the joint's (and its motor's) speed limit
+  double following_error = 0.25;   // rad at the joint; times the gear ratio at the motor
+  int overcurrent_cycles = 500;    // consecutive commands beyond the torque limit before the trip
+};
+
 struct Scene {
   std::string file;  // where it was read from
   std::string name, description;
@@ -164,6 +181,7 @@ struct Scene {
   PegHoleSpec peg_hole;
   // DSA behaviour.
   int watchdog_cycles = 4;  // cycles without a command before the amplifier trips
+  AmplifierSpec amplifier;
 };
 
 // Reads and checks a scene file; throws SceneError naming file, line and field.

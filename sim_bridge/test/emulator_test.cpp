@@ -155,6 +155,24 @@ TEST(Emulator, OverspeedTripsWithinTwoCyclesOfTheTrueSpeedCrossing) {
   EXPECT_EQ(e.drive_train().motor_velocity()[0], 0.0) << "the brake holds the motor";
 }
 
+// The scene's amplifier levels are the amplifier's: the following error in joint radians times
+// each gear ratio, the overspeed margin, the overcurrent count; the speed limits from the model.
+TEST(Emulator, AmplifierLevelsComeFromTheSceneAndTheModel) {
+  Scene s = scene();
+  s.amplifier.overspeed_margin = 1.3;
+  s.amplifier.following_error = 0.1;
+  s.amplifier.overcurrent_cycles = 20;
+  const core::RobotModel m = model();
+  Emulator e(s, m, 1);
+  const DsaConfig& c = e.amplifier().config();
+  EXPECT_EQ(c.overspeed_margin, 1.3);
+  EXPECT_EQ(c.overcurrent_cycles, 20);
+  for (int i = 0; i < 6; ++i) {
+    EXPECT_DOUBLE_EQ(c.following_error_limit[i], 0.1 * m.drive.gear_ratio[i]);
+    EXPECT_DOUBLE_EQ(c.motor_speed_limit[i], m.joints[i].velocity_limit * m.drive.gear_ratio[i]);
+  }
+}
+
 // A reference that runs away from a braked motor at 0.05 motor rad per cycle: the following
 // error passes the amplifier's limit at a cycle known in advance, and the alarm is on that status.
 TEST(Emulator, FollowingErrorTripsWithinTwoCyclesOfTheLimit) {

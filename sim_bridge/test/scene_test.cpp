@@ -522,6 +522,7 @@ TEST_F(SceneFile, AMisspeltKeyIsRefusedInEverySection) {
   };
   const std::vector<Case> cases = {
       {{"name: t", "robot: none", "watchdog_cycle: 4"}, 3, "watchdog_cycle"},
+      {{"name: t", "robot: none", "amplifier: {overspeed: 1.2}"}, 3, "amplifier.overspeed"},
       {{"name: t", robot + ", intial_joints: [0, 0, 0, 0, 0, 0]}"}, 2, "robot.intial_joints"},
       {{"name: t", robot + ", base_pose: {position: [0, 0, 0], ryp: [0, 0, 0]}}"}, 2, "robot.base_pose.ryp"},
       {{"name: t", robot + "}", "ft_sensor: {noise_froce: 0.1}"}, 3, "ft_sensor.noise_froce"},
@@ -557,6 +558,17 @@ TEST_F(SceneFile, PegHoleIsTheTasksHole) {
   expect_error(scene({"peg_hole: {pose: {position: [0, 0, 0]}, diameter: 0, depth: 0.03}"}), 3, "peg_hole.diameter",
                "must be positive");
   expect_error(scene({"peg_hole: {diameter: 0.02, depth: 0.03}"}), 3, "peg_hole.pose", "missing");
+}
+
+TEST_F(SceneFile, AmplifierLevelsAreReadOrDefault) {
+  const Scene defaults = load_scene(scene({}));
+  EXPECT_EQ(defaults.amplifier.overspeed_margin, AmplifierSpec{}.overspeed_margin);
+  EXPECT_EQ(defaults.amplifier.following_error, AmplifierSpec{}.following_error);
+  EXPECT_EQ(defaults.amplifier.overcurrent_cycles, AmplifierSpec{}.overcurrent_cycles);
+  const Scene s = load_scene(scene({"amplifier:", "  overspeed_margin: 1.3", "  following_error: 0.1", "  overcurrent_cycles: 20"}));
+  EXPECT_EQ(s.amplifier.overspeed_margin, 1.3);
+  EXPECT_EQ(s.amplifier.following_error, 0.1);
+  EXPECT_EQ(s.amplifier.overcurrent_cycles, 20);
 }
 
 TEST_F(SceneFile, RepeatedKeysAreErrors) {
@@ -607,6 +619,9 @@ TEST_F(SceneFile, RangesAreChecked) {
                "objects[0].movable", "plane");
   expect_error(scene({"physics: {contact_erp: 1.2}"}), 3, "physics.contact_erp", "must be in [0, 1]");
   expect_error(scene({"watchdog_cycles: 0"}), 3, "watchdog_cycles", "integer in [1, 1000]");
+  expect_error(scene({"amplifier: {overspeed_margin: 0.9}"}), 3, "amplifier.overspeed_margin", "must be in [1, 3]");
+  expect_error(scene({"amplifier: {following_error: 0}"}), 3, "amplifier.following_error", "must be in");
+  expect_error(scene({"amplifier: {overcurrent_cycles: 0}"}), 3, "amplifier.overcurrent_cycles", "integer in [1, 1000000]");
 }
 
 TEST_F(SceneFile, InitialJointsNeedSixValues) {
