@@ -189,6 +189,8 @@ TEST(Emulator, FollowingErrorTripsWithinTwoCyclesOfTheLimit) {
     if (e.dsa_status().alarm & dsa_status_t::ALARM_FOLLOWING_ERROR) alarmed = k;
   }
   ASSERT_GT(alarmed, 0) << "no following-error alarm";
+  std::cout << "emulator following error: the reference passed " << limit << " rad from the encoder in cycle "
+            << crossing << ", alarm on the status of cycle " << alarmed << "\n";
   EXPECT_GE(alarmed, crossing - 1) << "tripped within the limit";  // -1: the encoder's quantum
   EXPECT_LE(alarmed, crossing + 2);
   EXPECT_NE(e.dsa_status().alarm_text.find("following error: axis 3"), std::string::npos) << e.dsa_status().alarm_text;
