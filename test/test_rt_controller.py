@@ -257,6 +257,8 @@ def test_replayed_amplifier_status_does_not_clock_the_controller(cell):
 
 def test_amplifier_alarm_stops_the_servo_until_reset(cell):
     cell.run_for(1.0)
+    first = cell.statuses[-1].session
+    assert cell.dsa[-1].armed_session == first  # armed by the first servo-on command
     # The controller dies: the amplifier's watchdog trips and latches.
     cell.kill_controller(signal.SIGKILL)
     cell.wait(lambda: cell.dsa[-1].alarm & lcmtypes.dsa_status_t.ALARM_WATCHDOG, "the amplifier's watchdog alarm")
@@ -266,10 +268,16 @@ def test_amplifier_alarm_stops_the_servo_until_reset(cell):
     cell.run_for(0.5)
     assert cell.statuses[-1].state == STATUS.STATE_STOPPED
     assert cell.statuses[-1].safety_limits & STATUS.LIMIT_DSA_ALARM
-    # ...until an explicit reset, after which it holds again.
-    cell.command(CMD.MODE_HOLD, alarm_reset=True)
+    # The amplifier still obeys the dead controller's session; the new one's commands are foreign.
+    second = cell.statuses[-1].session
+    assert second != first and cell.dsa[-1].armed_session == first
+    assert cell.dsa[-1].foreign_commands > 0
+    # ...until an explicit reset, which the controller passes on as the re-arm; then it holds again.
+    ack = cell.controller.command(CMD.MODE_HOLD, alarm_reset=True)
+    assert ack.taken, ack.rejection
     cell.run_for(1.0)
     assert cell.dsa[-1].servo_state == lcmtypes.dsa_status_t.SERVO_ON
+    assert cell.dsa[-1].armed_session == second
     assert cell.statuses[-1].state != STATUS.STATE_STOPPED
 
 
