@@ -208,14 +208,18 @@ void ServoAmplifier::supervise(const Eigen::VectorXd& velocity, const Eigen::Vec
   if (config_.motor_speed_limit.size() == n && !(alarms_ & dsa_status_t::ALARM_OVERSPEED)) {
     for (int i = 0; i < n; ++i) {
       const double motor = std::abs(velocity[i]);
-      const bool joint_over = config_.joint_speed_limit.size() == n && motor / config_.gear_ratio[i] > margin * config_.joint_speed_limit[i];
+      // Compared at the motor, in the very product the default motor limit is: the two checks
+      // agree to the last bit when the drive train has no motor limit of its own.
+      const bool joint_over =
+          config_.joint_speed_limit.size() == n && motor > margin * (config_.joint_speed_limit[i] * config_.gear_ratio[i]);
       if (!joint_over && motor <= margin * config_.motor_speed_limit[i]) continue;
       std::ostringstream why;
-      why << "overspeed: axis " << i + 1 << " at " << motor << " rad/s";
-      if (config_.joint_speed_limit.size() == n) {
-        why << " (joint " << motor / config_.gear_ratio[i] << " rad/s, trips above " << margin * config_.joint_speed_limit[i] << ")";
+      why << "overspeed: axis " << i + 1 << " motor at " << motor << " rad/s";
+      if (joint_over) {
+        why << ", joint at " << motor / config_.gear_ratio[i] << " rad/s (trips above " << margin * config_.joint_speed_limit[i]
+            << " rad/s)";
       } else {
-        why << ", trips above " << margin * config_.motor_speed_limit[i];
+        why << " (trips above " << margin * config_.motor_speed_limit[i] << " rad/s)";
       }
       trip(dsa_status_t::ALARM_OVERSPEED, why.str());
       break;

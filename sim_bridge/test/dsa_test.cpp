@@ -436,7 +436,8 @@ TEST(DsaProtection, OverspeedOnTheMotorLimit) {
   p[4] += 0.24;  // 240 rad/s: above the motor's level, still below the joint's 1.15 x 5 x 100
   dsa.fill_status(2000, 2, p, s);
   EXPECT_TRUE(s.alarm & dsa_status_t::ALARM_OVERSPEED);
-  EXPECT_NE(s.alarm_text.find("axis 5"), std::string::npos) << s.alarm_text;
+  EXPECT_NE(s.alarm_text.find("overspeed: axis 5 motor at 240"), std::string::npos) << s.alarm_text;
+  EXPECT_NE(s.alarm_text.find("trips above 230 rad/s"), std::string::npos) << s.alarm_text;
 }
 
 // The encoder drifts from a held reference at 0.12 rad per cycle: 0.5 rad is passed at cycle 5.
