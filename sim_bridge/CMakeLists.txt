@@ -40,7 +40,7 @@ target_link_libraries(sim_emulator PUBLIC sim_devices sim_camera)
 target_compile_options(sim_emulator PRIVATE -O3)
 
 add_executable(sim_bridge src/main.cpp)
-target_link_libraries(sim_bridge PRIVATE sim_emulator lcm)
+target_link_libraries(sim_bridge PRIVATE sim_emulator workcell_command_mac lcm)
 
 sim_bridge_test(emulator_test sim_emulator)
 # Fault injection (--faults): the fault file's reader, the lossy link, the sensor faults.

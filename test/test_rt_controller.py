@@ -679,3 +679,48 @@ def test_with_a_command_key_commands_must_be_signed_and_dsa_commands_are(tmp_pat
         controller.send_signal(signal.SIGTERM)
         _, err = controller.communicate(timeout=30)
     assert "rejected" not in err, err  # every packet decoded
+
+
+def test_a_keyed_cell_runs_signed_and_the_amplifier_refuses_unsigned_commands(tmp_path):
+    """rt_controller and sim_bridge with one command key (launch/cell_lockstep.yaml with
+    --command-key on both): the cell holds and moves as without a key, every DSA_COMMAND signed;
+    an unsigned DSA_COMMAND of the right session is refused by the amplifier (refused_commands)
+    and does not reach the motors, and the controller says the amplifier refused it."""
+    key_file = tmp_path / "cell.key"
+    key_file.write_bytes(os.urandom(32))
+    key_file.chmod(0o600)
+    text = paths.launch_file("cell_lockstep").read_text()
+    text = text.replace('args: [--config, "${controller_config}",',
+                        f'args: [--command-key, "{key_file}", --config, "${{controller_config}}",')
+    text = text.replace('args: [--scene, "${scene_file}",', f'args: [--command-key, "{key_file}", --scene, "${{scene_file}}",')
+    assert text.count(str(key_file)) == 2
+    launch = tmp_path / "cell_keyed.yaml"
+    launch.write_text(text)
+    cell = LockstepCell(str(launch), overrides={"scene_file": paths.scene("empty_cell"), "lockstep_timeout_ms": 200},
+                        workdir=tmp_path / "cell", keep_statuses=True, key_file=key_file)
+    dsa = []
+    cell.node.subscribe("DSA_STATUS", lcmtypes.dsa_status_t, dsa.append)
+    try:
+        cell.controller.wait_ready(0.5)
+        assert cell.controller.status.state != STATUS.STATE_STOPPED, cell.controller.status.safety_text
+        assert dsa[-1].servo_state == lcmtypes.dsa_status_t.SERVO_ON and dsa[-1].refused_commands == 0
+        q0 = np.array(cell.controller.status.joint_position)
+        ack = cell.controller.command(CMD.MODE_JOINT_TARGET, joint_target=list(q0 + 0.1))
+        assert ack.taken, ack.rejection
+        cell.controller.run_to_done(ack, sim_timeout=5.0)
+        # A forger who knows the session but not the key: 1 N.m on motor 1, unsigned.
+        forged = lcmtypes.dsa_command_t()
+        forged.session, forged.num_axes, forged.mode, forged.servo_on = cell.controller.session, 6, 0, True
+        forged.motor_torque, forged.motor_current = [1.0, 0, 0, 0, 0, 0], [0.0] * 6
+        forged.brake_release, forged.motor_position_reference = [True] * 6, [0.0] * 6
+        for _ in range(50):
+            forged.status_seq = dsa[-1].seq
+            cell.node.publish("DSA_COMMAND", forged)
+            cell.controller.wait_sim(0.002)
+        cell.controller.wait_sim(0.05)
+        assert 40 <= dsa[-1].refused_commands <= 50, dsa[-1].refused_commands
+        assert dsa[-1].servo_state == lcmtypes.dsa_status_t.SERVO_ON and dsa[-1].alarm == 0, dsa[-1].alarm_text
+        assert np.max(np.abs(np.array(cell.controller.status.joint_position) - (q0 + 0.1))) < 2e-3
+        assert any("refused" in s.safety_text for s in cell.controller.statuses[-200:]), "the controller did not say so"
+    finally:
+        cell.close()

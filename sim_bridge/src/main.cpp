@@ -19,15 +19,18 @@
 #include <iostream>
 #include <cmath>
 #include <map>
+#include <memory>
 #include <optional>
 #include <sstream>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "camera_rig.hpp"
 #include "emulator.hpp"
 #include "faults.hpp"
 #include "workcell/core/arguments.hpp"
+#include "workcell/core/command_mac.hpp"
 #include "workcell/lcm_url.hpp"
 #include "workcell/packet_decoder.hpp"
 #include "workcell/sim_clock_t.hpp"
@@ -50,6 +53,7 @@ struct Options {
   double max_speed = 0.0;  // lockstep/freerun: at most this many times real time; 0 = no limit
   double start_utime = 0;  // us; a double holds every integer utime of this millennium exactly
   std::string faults;      // fault file, "" = none
+  std::string command_key; // key file: DSA_COMMAND must carry its HMAC (core/command_mac.hpp); "" = none
 };
 
 // nullopt to go on, else the exit code (0 after --help, 2 for a refused argument).
@@ -71,6 +75,9 @@ std::optional<int> parse(int argc, char** argv, Options& o) {
   args.number("--start-utime", &o.start_utime, 0.0, 9e15, "simulated time of tick 0 in us (default 0)");
   args.text("--faults", &o.faults,
             "a fault file (docs/faults.md): a lossy bus per channel and scheduled sensor faults; default none (\"\" too)");
+  args.text("--command-key", &o.command_key,
+            "the cell's command key (as rt_controller --command-key): a DSA_COMMAND without its valid HMAC-SHA256 is "
+            "refused (DSA_STATUS.refused_commands); default none (docs/safety.md)");
   if (auto code = args.parse(argc, argv)) return code;
   if (o.scene.empty()) {
     std::cerr << "sim_bridge: --scene FILE is required\n";
@@ -106,6 +113,7 @@ class Inbox {
   }
 
   int64_t last_command_answer = -1;  // status_seq of the latest DSA command (or of one the bus fault took)
+  const core::CommandMac* mac = nullptr;  // with a command key: only signed DSA commands are applied
   void report(std::ostream& out) const {
     packets_.report(out);
     for (const Input& in : inputs_)
@@ -165,6 +173,7 @@ class Inbox {
   void on_dsa(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
     dsa_command_t c;
     if (!decode(rbuf, channel, c, 4096)) return emulator_.refuse_dsa_command();
+    if (mac && (c.mac_length == 0 || !mac->verify(c, mac_scratch_))) return emulator_.refuse_dsa_command();  // unsigned or forged
     // The amplifier itself validates sizes and values (alarms); another session's command answers no status.
     if (emulator_.set_dsa_command(c)) last_command_answer = c.status_seq;
   }
@@ -199,6 +208,7 @@ class Inbox {
   PacketDecoder packets_{"sim_bridge"};
   Input inputs_[4];
   dsa_command_t peek_;  // reused: its arrays keep their capacity
+  std::vector<uint8_t> mac_scratch_;
 };
 
 // The publishing side: a message on a channel with a bus fault is encoded and crosses its
@@ -311,7 +321,9 @@ int main(int argc, char** argv) {
   if (auto code = parse(argc, argv, opt)) return *code;
   std::unique_ptr<Emulator> emulator;
   FaultPlan plan;
+  std::unique_ptr<core::CommandMac> mac;
   try {
+    if (!opt.command_key.empty()) mac = std::make_unique<core::CommandMac>(core::read_command_key(opt.command_key));
     Scene scene = load_scene(opt.scene);
     // A scene without a robot still gets the project's model: the emulator's devices are sized by it.
     core::RobotModel model = scene.has_robot ? core::load_robot_model(scene.robot.urdf, scene.robot.drivetrain,
@@ -334,6 +346,7 @@ int main(int argc, char** argv) {
   std::signal(SIGTERM, on_signal);
   const uint32_t fault_seed = plan.seed.value_or(static_cast<uint32_t>(opt.seed));
   Inbox inbox(lcm, *emulator, plan, fault_seed);
+  inbox.mac = mac.get();
   Outbox outbox(lcm, plan, fault_seed);
   emulator->set_sensor_faults(SensorFaults(plan));
 
