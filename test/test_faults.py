@@ -250,9 +250,9 @@ def test_ft_bias_step_and_noise_burst_in_lead_through_do_not_run_away(tmp_path, 
 def test_ft_saturation_reaches_the_controller_with_its_flags(tmp_path, cells, compensated):
     """The sensor's z axis saturates for 0.2 s during lead-through: FT_WRENCH reads Fz at the range
     limit (Mini45: 290 N) with saturated[2] set and no other flag, as the gauge does. rt_controller
-    does not read the flags (controller_status_t has nothing for them): it takes the clipped
-    290 N as a real push, and what bounds the motion is its own limits — the TCP speed stays at
-    or below cartesian_speed (0.25 m/s, +10 %) and the arm moves less than 6 cm in the 0.2 s."""
+    takes a saturated sample for no measurement: lead-through stops smoothly instead of yielding
+    to 290 N (taken as a push, it moved the tool 4 cm at 0.19 m/s), and its status says
+    LIMIT_FORCE "F/T sensor saturated (fz ...)" while it lasts."""
     faults = "ft_sensor:\n  - {kind: saturation, at: 2.0, duration: 0.2, axes: [fz]}\n"
     cell = _lead_through_cell(tmp_path, faults, compensated)
     cells(cell)
@@ -269,8 +269,10 @@ def test_ft_saturation_reaches_the_controller_with_its_flags(tmp_path, cells, co
     speeds = np.linalg.norm(np.diff(p, axis=0), axis=1) / (np.diff([s.utime for s in window]) * 1e-6)
     print(f"\nsaturation: TCP moved {moved * 1e3:.1f} mm, peak {speeds.max():.3f} m/s, "
           f"states {sorted({s.state for s in window})}, limits {sorted({s.safety_limits for s in window})}")
-    assert speeds.max() <= 0.25 * 1.1
-    assert moved < 0.06
+    assert moved < 3e-3, f"the saturated samples moved the TCP {moved * 1e3:.1f} mm"
+    flagged = [s for s in window if s.utime < 2_200_000 and s.safety_limits & lcmtypes.controller_status_t.LIMIT_FORCE]
+    assert flagged and all("F/T sensor saturated (fz" in s.safety_text for s in flagged)
+    assert not any(s.safety_limits & lcmtypes.controller_status_t.LIMIT_FORCE for s in window if s.utime >= 2_300_000)
 
 
 def test_encoder_jump_trips_the_amplifier_and_stops_the_controller(tmp_path, cells):

@@ -228,6 +228,9 @@ void Controller::set_wrench(const wrench_t& w) {
   Vector6 v;
   v << w.force[0], w.force[1], w.force[2], w.torque[0], w.torque[1], w.torque[2];
   if (!v.allFinite()) return;
+  wrench_saturated_ = 0;
+  for (int i = 0; i < 6; ++i) wrench_saturated_ |= w.saturated[i] ? (1u << i) : 0u;
+  if (wrench_saturated_) return;  // the gauge reads its range limit, not the load: no measurement
   wrench_ = v;
   wrench_watchdog_.fed(utime_);
 }
@@ -320,7 +323,16 @@ void Controller::cycle_input() noexcept {
   input_.tcp = core::frame_pose(model_, data_, model_.tool_frame);
   input_.utime = utime_;
   input_.wrench = nullptr;
-  if (!wrench_watchdog_.stale(utime_, static_cast<int64_t>(config_.stream_timeout * 1e6))) {
+  if (wrench_saturated_) {
+    static const char* const kAxes[] = {"fx", "fy", "fz", "tx", "ty", "tz"};
+    limits_ |= controller_status_t::LIMIT_FORCE;
+    if (limit_text_[0] == '\0') {
+      int axis = 0;
+      while (!(wrench_saturated_ & (1u << axis))) ++axis;
+      std::snprintf(limit_text_, sizeof limit_text_, "F/T sensor saturated (%s first): the wrench is no measurement, motion on it stops",
+                    kAxes[axis]);
+    }
+  } else if (!wrench_watchdog_.stale(utime_, static_cast<int64_t>(config_.stream_timeout * 1e6))) {
     // The sensor reads what the tool transmits: the push on the tool once the payload and bias
     // are removed.
     const Eigen::Isometry3d sensor = core::frame_pose(model_, data_, sensor_frame_);

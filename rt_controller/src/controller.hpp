@@ -106,7 +106,10 @@ class Controller {
   // model stays.
   bool set_skill_model(const skill_model_t& model);
 
-  // Cycle side: the F/T reading arrives with the servo traffic and is kept as the latest.
+  // Cycle side: the F/T reading arrives with the servo traffic and is kept as the latest. A
+  // sample with a saturated axis (or a non-finite value) is no measurement: until the next good
+  // one the modes see no wrench (lead-through stops smoothly, force axes hold) and the status says
+  // LIMIT_FORCE "F/T sensor saturated".
   void set_wrench(const wrench_t& wrench);
   // One servo cycle: the command answering `status`; false when there is none to send. A status
   // whose seq is not newer than the last one of the same amplifier boot (boot_id) is a duplicate
@@ -167,6 +170,7 @@ class Controller {
   SafetyMonitor safety_;
   std::unique_ptr<PayloadEstimate> payload_;
   StreamWatchdog wrench_watchdog_;
+  uint8_t wrench_saturated_ = 0;  // bit i: axis i of the latest sample saturated (fx..tz)
   Eigen::Matrix<double, 6, 1> wrench_ = Eigen::Matrix<double, 6, 1>::Zero();  // sensor frame, as measured
   Eigen::Matrix<double, 6, 1> wrench_at_tcp_ = Eigen::Matrix<double, 6, 1>::Zero();  // external, base frame
   CycleInput input_;

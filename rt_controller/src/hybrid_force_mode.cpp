@@ -114,7 +114,9 @@ Status HybridForceMode::update(const CycleInput& in, Reference& ref) noexcept {
       // The sensor reads what the environment pushes on the tool; the tool applies the opposite.
       const double applied = -external_tool[i];
       if (force_axes_[i]) corrective[i] = 0.0;
-      twist_tool[i] = force_axes_[i] ? params_.force_gain * (force_reference[i] - applied) : twist_tool[i] + corrective[i];
+      // Without a measurement a force axis holds still: pushing on blind would press ever harder.
+      const double force_twist = in.wrench ? params_.force_gain * (force_reference[i] - applied) : 0.0;
+      twist_tool[i] = force_axes_[i] ? force_twist : twist_tool[i] + corrective[i];
     }
     if (!path_) {  // the skill model's correction moves the held pose itself (Fig. 5.6)
       hold_pose_.translation() += R * corrective.head<3>() * in.dt;

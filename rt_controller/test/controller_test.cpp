@@ -732,3 +732,47 @@ TEST_F(ControllerCycle, MisnamedTrajectoryJointsAndSkillVariablesAreRefused) {
 }
 
 }  // namespace
+
+// A saturated F/T sample reads the gauge's range limit, not the load: lead-through must not take
+// it as a push (290 N on fz moved the tool 4 cm in 0.2 s), and the status names the axis.
+TEST_F(ControllerCycle, ASaturatedWrenchIsNoPushAndIsReported) {
+  run(50);
+  give_wrench_and_obstacles();
+  ASSERT_TRUE(controller_.submit(command(controller_command_t::MODE_LEAD_THROUGH))) << report_.rejection;
+  run_with_wrench(20);
+  const Eigen::Vector3d before = tcp_of_reference();
+  wrench_t w{};
+  w.frame = "ft_sensor";
+  w.force[2] = 290.0;
+  w.saturated[2] = true;
+  for (int k = 0; k < 200; ++k) {
+    w.utime = status_.utime;
+    controller_.set_wrench(w);
+    run(1);
+  }
+  controller_.fill_status(report_);
+  EXPECT_LT((tcp_of_reference() - before).norm(), 1e-3);  // the stop of the motion before it; 290 N moved 4 cm
+  EXPECT_TRUE(report_.safety_limits & controller_status_t::LIMIT_FORCE);
+  EXPECT_NE(report_.safety_text.find("saturated (fz"), std::string::npos) << report_.safety_text;
+  run_with_wrench(20);  // good samples again: the flag goes
+  controller_.fill_status(report_);
+  EXPECT_FALSE(report_.safety_limits & controller_status_t::LIMIT_FORCE);
+}
+
+// Hybrid force without a wrench (sensor silent or saturated): the force axes hold still instead
+// of pushing toward the reference with nothing to stop them.
+TEST_F(ControllerCycle, HybridForceWithoutAWrenchHoldsItsForceAxes) {
+  run(50);
+  give_wrench_and_obstacles();
+  controller_command_t c = command(controller_command_t::MODE_HYBRID_FORCE);
+  c.force_axes[2] = true;
+  c.force_reference[2] = 15.0;
+  c.num_path_points = 1;
+  c.path = {tcp_pose_at(q_home_, {0.0, 0.0, 0.0})};
+  c.path_time = {0.0};
+  ASSERT_TRUE(controller_.submit(c)) << report_.rejection;
+  run(5);
+  const Eigen::Vector3d before = tcp_of_reference();
+  run(500);  // no wrench for 0.5 s: stale after stream_timeout
+  EXPECT_LT((tcp_of_reference() - before).norm(), 2e-3);  // at most the stale window's push
+}

@@ -152,9 +152,8 @@ class Inbox {
     int64_t answers = -1;  // the status a DSA command of the master answers, if it decodes
     if (k == 0) {
       try {
-        const int64_t armed = emulator_.amplifier().armed_session();
         if (rbuf->data_size <= 4096 && peek_.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) == static_cast<int>(rbuf->data_size) &&
-            (armed == 0 || peek_.session == armed)) {  // as on_dsa: another session's command answers no status
+            answers_status(peek_.session)) {
           answers = peek_.status_seq;
         }
       } catch (const std::exception&) {
@@ -174,8 +173,19 @@ class Inbox {
     dsa_command_t c;
     if (!decode(rbuf, channel, c, 4096)) return emulator_.refuse_dsa_command();
     if (mac && (c.mac_length == 0 || !mac->verify(c, mac_scratch_))) return emulator_.refuse_dsa_command();  // unsigned or forged
-    // The amplifier itself validates sizes and values (alarms); another session's command answers no status.
-    if (emulator_.set_dsa_command(c)) last_command_answer = c.status_seq;
+    // The amplifier itself validates sizes and values (alarms).
+    const bool answers = answers_status(c.session);
+    if (emulator_.set_dsa_command(c) || answers) last_command_answer = c.status_seq;
+  }
+  // Whether a command of `session` ends a lockstep tick's wait. While the servo is on, only the
+  // armed session's: a stranger must not pace the arm's motion. While it applies no torque (off,
+  // or stopped by an alarm) any session's does: a restarted controller that is not re-armed yet
+  // then keeps the simulated clock going at its own pace instead of one tick per lockstep timeout,
+  // and pacing a braked arm moves nothing.
+  bool answers_status(int64_t session) const {
+    const ServoAmplifier& amplifier = emulator_.amplifier();
+    return amplifier.servo_state() != dsa_status_t::SERVO_ON || amplifier.armed_session() == 0 ||
+           session == amplifier.armed_session();
   }
   void on_gripper(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
     gripper_command_t c;
