@@ -63,9 +63,9 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     // element takes a byte: an array of empty arrays (a trajectory of num_knots > 0 knots with
     // num_joints 0) is refused where it ends the packet, though it decoded inside a longer one.
     // Conservative, and no sender makes such a message; the same bytes with slack behind them
-    // must still decode to the same message.
+    // must still decode to the same message. (Its counts were bounded by the input's size.)
     std::vector<uint8_t> slack(first);
-    slack.resize(2 * first.size(), 0);
+    slack.resize(first.size() + size, 0);
     used_again = again.decode(slack.data(), 0, static_cast<int>(slack.size()));
   }
   if (used_again != static_cast<int>(first.size())) fail("its own encoding does not decode whole", used_again, static_cast<long>(first.size()));
