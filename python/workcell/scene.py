@@ -21,7 +21,7 @@ from typing import Callable, Iterable, Optional, Union
 import numpy as np
 import yaml
 
-from workcell import paths
+from workcell import config, paths
 from workcell.pinhole import Intrinsics
 from workcell.files import write_atomically
 
@@ -177,6 +177,11 @@ def load(path: PathLike) -> Scene:
         d = _scene.load(str(file))
     except _scene.SceneError as error:
         raise SceneError(str(error)) from None
+    except UnicodeDecodeError:
+        # yaml-cpp takes any bytes, but its strings reach Python as str: a file that is not UTF-8
+        # text is refused naming the byte (read_text raises), not as an error of some field.
+        config.read_text(file, SceneError)
+        raise SceneError(f"{file}: a text field is not UTF-8") from None
     robot = d["robot"]
     payload = d["payload"]
     peg = None
