@@ -64,7 +64,7 @@ def test_insertion_model_summary_and_plots(insertion):
     r2 = {name: float(value) for name, value in r2.items()}
     assert r2["vz"] > 0.05 and min(r2.values()) > -0.1, r2
     for stage in ("synchronising (DTW)", "training the SVM decomposition", "regression (GMM/GMR, BIC)"):
-        assert stage in stdout and stage in stderr  # the summary's times and the progress bar
+        assert stage in stdout  # the summary's times (the progress bar is drawn on a terminal only)
     for suffix in ("synchronised", "decomposition", "regression"):
         png = model_path.with_name(f"peg-{suffix}.png")
         assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
