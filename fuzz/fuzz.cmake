@@ -24,17 +24,25 @@ add_subdirectory(rt_controller)
 add_subdirectory(sim_bridge)
 add_subdirectory(perception_pcl)
 
-# The folders ask for -O3 on their libraries: for the fuzz build, that costs minutes of compile
-# (collision_filter.cpp alone takes 2.5 min under ASan at -O3) for little more speed of the fuzzing.
-# Their targets get the build type's level instead.
+# The folders ask for -O3 on their libraries: under ASan that costs minutes of compile
+# (collision_filter.cpp alone: 2.5 min at -O3, 100 s at -O1, 44 s at -O0), and the fuzz build is
+# part of a fresh `tools/workcell test`. The project's libraries are compiled -O0: the entry-point
+# targets run slower, but their inputs are few and small. The decoders, which the long runs drive
+# toward 10^7 executions, are all inside fuzz/ and keep the build type's -O1.
 foreach(_dir lcmtypes core kernels rt_controller sim_bridge perception_pcl)
   get_property(_dir_targets DIRECTORY ${_dir} PROPERTY BUILDSYSTEM_TARGETS)
   foreach(_target IN LISTS _dir_targets)
-    get_target_property(_options ${_target} COMPILE_OPTIONS)
-    if(_options)
-      list(REMOVE_ITEM _options -O3)
-      set_property(TARGET ${_target} PROPERTY COMPILE_OPTIONS ${_options})
+    get_target_property(_type ${_target} TYPE)
+    if(_type STREQUAL "INTERFACE_LIBRARY" OR _type STREQUAL "UTILITY")
+      continue()
     endif()
+    get_target_property(_options ${_target} COMPILE_OPTIONS)
+    if(NOT _options)
+      set(_options "")
+    endif()
+    list(REMOVE_ITEM _options -O3)
+    list(APPEND _options -O0)
+    set_property(TARGET ${_target} PROPERTY COMPILE_OPTIONS ${_options})
   endforeach()
 endforeach()
 
