@@ -1289,6 +1289,11 @@ def _fault_counts(sim_output, channel):
     return tuple(int(x) for x in m.groups()) if m else None
 
 
+def _longest_loss_run(sim_output, channel):
+    m = re.search(rf"bus faults on {channel} \(\w+\): .*; at most (\d+) lost in a row", sim_output)
+    return int(m.group(1)) if m else None
+
+
 def _watchdog_cycles(sim_output):
     m = re.search(r"amplifier watchdog: trips after more than (\d+) cycles", sim_output)
     return int(m.group(1)) if m else None
@@ -1311,6 +1316,10 @@ def loss(workdir, cycles, seed):
         cell.close()
         out = cell.output("sim_bridge")
     counts, w = _fault_counts(out, "DSA_COMMAND"), _watchdog_cycles(out)
+    run = _longest_loss_run(out, "DSA_COMMAND")
+    # A trip is false when no run of lost commands was longer than the watchdog rides through;
+    # with w = 4 and 5 % loss a run of 5 has p = 3e-7 per cycle: a true trip is possible in 10^6.
+    tripped = (tripped, run)
     if w is None:
         return tripped, counts, None, None
     faults.write_text(f"bus:\n  DSA_COMMAND:\n    bursts: [{{at: 1.0, count: {w}}}, {{at: 2.0, count: {w + 1}}}]\n")
@@ -1328,10 +1337,13 @@ def _loss(workdir, cycles, seed):
     cmd = command_line("--only", "loss") + ("" if cycles >= 10 ** 6 else f" --loss-cycles {cycles}")
     if "--faults" not in sim_help():
         return Row(f"5 % loss, {cycles:.0e} lockstep cycles", goal, "not built (sim_bridge has no --faults)", None, cmd)
-    tripped, counts, w, bursts = loss(workdir / "loss", cycles, seed)
+    (tripped, run), counts, w, bursts = loss(workdir / "loss", cycles, seed)
+    false_trip = tripped and (run is None or w is None or run <= w)
     text = (f"{'a watchdog trip' if tripped else '0 watchdog trips'} over {counts[0]} commands, {counts[1]} lost "
-            f"({counts[1] / max(1, counts[0]) * 100:.2f} %)" if counts else "sim_bridge stated no fault counts")
-    ok = not tripped and counts is not None
+            f"({counts[1] / max(1, counts[0]) * 100:.2f} %), at most {run} in a row"
+            + (" (a false trip)" if false_trip else " (a true trip: more lost in a row than it rides through)"
+               if tripped else "") if counts else "sim_bridge stated no fault counts")
+    ok = not false_trip and counts is not None
     if bursts:
         early, trip, first = bursts
         text += (f"; watchdog {w} cycles: a burst of {w} lost " + ("TRIPPED" if early else "held")

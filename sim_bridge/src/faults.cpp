@@ -234,7 +234,7 @@ void LossyLink::report(std::ostream& out, const std::string& direction) const {
   out << "sim_bridge: bus faults on " << fault_.channel << " (" << direction << "): " << counts_.messages << " messages, "
       << counts_.lost() << " lost (" << counts_.lost_random << " at random, " << counts_.lost_burst << " in bursts), "
       << counts_.duplicated << " duplicated, " << counts_.delayed << " delayed, " << counts_.reordered << " reordered, "
-      << in_flight() << " still in flight\n";
+      << in_flight() << " still in flight; at most " << counts_.longest_loss_run << " lost in a row\n";
 }
 
 // ---- SensorFaults ----

@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include <array>
+#include <algorithm>
 #include <cstdint>
 #include <iosfwd>
 #include <optional>
@@ -107,6 +108,9 @@ class LossyLink {
   struct Counts {
     int64_t messages = 0;      // that entered the link
     int64_t lost_random = 0, lost_burst = 0, duplicated = 0, delayed = 0, reordered = 0;
+    // the most messages lost in a row: a watchdog that trips although no run of lost commands
+    // exceeded its count tripped falsely
+    int64_t longest_loss_run = 0;
     int64_t lost() const { return lost_random + lost_burst; }
   };
   const Counts& counts() const { return counts_; }
@@ -135,6 +139,7 @@ class LossyLink {
   Entry held_entry_;  // the message a reorder holds back
   bool held_ = false;
   size_t burst_ = 0;        // the burst now or next
+  int64_t loss_run_ = 0;    // messages lost in a row up to now
   int burst_lost_ = 0;      // messages lost in it so far
   Counts counts_;
 };
@@ -209,12 +214,15 @@ void LossyLink::pass(const uint8_t* data, int size, int64_t cycle, int64_t tag, 
   if (burst_ < fault_.bursts.size() && cycle >= fault_.bursts[burst_].at) {
     ++burst_lost_;
     ++counts_.lost_burst;
+    counts_.longest_loss_run = std::max(counts_.longest_loss_run, ++loss_run_);
     return;
   }
   if (u_loss < fault_.loss) {
     ++counts_.lost_random;
+    counts_.longest_loss_run = std::max(counts_.longest_loss_run, ++loss_run_);
     return;
   }
+  loss_run_ = 0;
   const int copies = u_duplicate < fault_.duplicate ? 2 : 1;
   counts_.duplicated += copies - 1;
   const bool reorder = u_reorder < fault_.reorder;
