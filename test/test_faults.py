@@ -24,11 +24,11 @@ class FaultCell:
     """The lockstep cell with a fault file; every DSA_STATUS and CONTROLLER_STATUS kept, and on
     request every FT_WRENCH or a camera's frames."""
 
-    def __init__(self, tmp_path, faults, scene="empty_cell", controller_config=None, also=()):
+    def __init__(self, tmp_path, faults, scene="empty_cell", controller_config=None, also=(), lockstep_timeout_ms=200):
         tmp_path.mkdir(parents=True, exist_ok=True)
         path = tmp_path / "faults.yaml"
         path.write_text(faults)
-        overrides = {"scene_file": paths.scene(scene), "lockstep_timeout_ms": 200, "faults": path}
+        overrides = {"scene_file": paths.scene(scene), "lockstep_timeout_ms": lockstep_timeout_ms, "faults": path}
         if controller_config:
             overrides["controller_config"] = controller_config
         self.dsa, self.extra = [], {}
@@ -121,11 +121,15 @@ def test_a_burst_of_lost_commands_trips_the_watchdog_at_exactly_the_configured_c
     trips on the next one: a burst of watchdog_cycles - 1 and of watchdog_cycles holds, one of
     watchdog_cycles + 1 trips, in the status of the cycle after the last lost command."""
     w = 4  # the scene's watchdog_cycles (default); checked against sim_bridge's statement below
+    # A lockstep tick advances without a command when none comes within the timeout; a host that
+    # stalls the controller that long inside a burst adds a cycle to it (one fresh-machine run
+    # tripped on the burst of w). Lost commands end the wait at once, so a long timeout costs nothing.
     cell = FaultCell(tmp_path, f"bus:\n  DSA_COMMAND:\n    bursts: [{{at: 1.0, count: {w - 1}}}, {{at: 1.5, count: {w}}}, "
-                               f"{{at: 2.0, count: {w + 1}}}]\n")
+                               f"{{at: 2.0, count: {w + 1}}}]\n", lockstep_timeout_ms=5000)
     cells(cell)
     cell.run_until(1.9)
-    assert not any(d.alarm & DSA.ALARM_WATCHDOG for d in cell.dsa), "a burst of up to watchdog_cycles tripped"
+    early = [(d.seq, d.alarm_text) for d in cell.dsa if d.alarm & DSA.ALARM_WATCHDOG][:1]
+    assert not early, f"a burst of up to watchdog_cycles tripped: {early}"
     assert cell.dsa[-1].servo_state == DSA.SERVO_ON
     cell.run_until(2.3)
     tripped = [d for d in cell.dsa if d.alarm & DSA.ALARM_WATCHDOG]
