@@ -24,11 +24,13 @@ class FaultCell:
     """The lockstep cell with a fault file; every DSA_STATUS and CONTROLLER_STATUS kept, and on
     request every FT_WRENCH or a camera's frames."""
 
-    def __init__(self, tmp_path, faults, scene="empty_cell", controller_config=None, also=(), lockstep_timeout_ms=200):
+    def __init__(self, tmp_path, faults, scene="empty_cell", controller_config=None, also=(), lockstep_timeout_ms=200,
+                 max_speed=0):
         tmp_path.mkdir(parents=True, exist_ok=True)
         path = tmp_path / "faults.yaml"
         path.write_text(faults)
-        overrides = {"scene_file": paths.scene(scene), "lockstep_timeout_ms": lockstep_timeout_ms, "faults": path}
+        overrides = {"scene_file": paths.scene(scene), "lockstep_timeout_ms": lockstep_timeout_ms, "faults": path,
+                     "max_speed": max_speed}
         if controller_config:
             overrides["controller_config"] = controller_config
         self.dsa, self.extra = [], {}
@@ -201,8 +203,10 @@ def compensated(tmp_path_factory):
 
 
 def _lead_through_cell(tmp_path, faults, config):
-    """A cell in lead-through from 1.5 s with the tool's weight compensated, and the fault file."""
-    cell = FaultCell(tmp_path, faults, controller_config=config, also=[("FT_WRENCH", lcmtypes.wrench_t)])
+    """A cell in lead-through from 1.5 s with the tool's weight compensated, and the fault file. At
+    real-time pace: the tests read every FT_WRENCH, and a Python node behind an unpaced lockstep
+    cell loses whole stretches of the 1 kHz channels (once all 200 samples of a 0.2 s window)."""
+    cell = FaultCell(tmp_path, faults, controller_config=config, also=[("FT_WRENCH", lcmtypes.wrench_t)], max_speed=1)
     cell.run_until(1.0)
     cell.controller.command(CMD.MODE_LEAD_THROUGH)
     cell.run_until(1.5)
