@@ -46,6 +46,7 @@ set(WORKCELL_LCM_TYPES
   frame_list_t
   truth_body_t
   sim_truth_t
+  teleop_target_t
 )
 
 set(_lcm_files "")
