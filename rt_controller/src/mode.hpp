@@ -20,6 +20,7 @@
 #include "status.hpp"
 #include "velocity_otg.hpp"
 #include "workcell/controller_command_t.hpp"
+#include "workcell/teleop_target_t.hpp"
 #include "workcell/core/collision.hpp"
 #include "workcell/core/model.hpp"
 #include "workcell/kernels/gmr.hpp"
@@ -46,6 +47,22 @@ struct PreparedCommand {
   CartesianPath path;          // when path_motion
 };
 
+// The latest TELEOP_TARGET the receive side took, checked (session, MAC, seq, finiteness, sizes)
+// and prepared: for MODE_STREAM and MODE_LQ_TRACKING. Handed to the cycle through a
+// RealtimeBuffer like a command; the cycle reads it through CycleInput::stream.
+struct StreamTarget {
+  int64_t seq = -1;           // teleop_target_t.seq; -1 = no target yet
+  int64_t utime = 0;          // us, the target's sample time as the device stamped it
+  int64_t received_ns = 0;    // steady clock at its arrival (the stream latency figure)
+  bool deadman = false;       // false: hold
+  int8_t kind = teleop_target_t::TARGET_JOINTS;
+  core::VectorJ q, qd;        // rad, rad/s: the joint target. TARGET_POSE: the IK solution nearest
+                              // the reference the cycle last published, qd zero
+  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();  // TARGET_POSE as asked (base <- TCP)
+  bool reachable = true;      // TARGET_POSE: false = q reaches the nearest reachable pose instead
+  double shortfall = 0.0;     // m: TARGET_POSE, how far that pose is from the one asked
+};
+
 // What the cycle knows before a mode's update(), computed once.
 struct CycleInput {
   double dt = 1e-3;   // s
@@ -59,6 +76,13 @@ struct CycleInput {
   const std::vector<core::Obstacle>* obstacles = nullptr;
   uint64_t obstacles_version = 0;  // changes whenever a new obstacle set arrived
   const SkillModel* skill = nullptr;
+  // The stream's latest target (seq -1 before the first) and its age (s) on the cycle's clock:
+  // since the cycle first saw that seq.
+  const StreamTarget* stream = nullptr;
+  double stream_age = 0.0;
+  // The measured joint state of this cycle (from the encoders).
+  const core::VectorJ* q_measured = nullptr;
+  const core::VectorJ* qd_measured = nullptr;
 };
 
 // The joint reference the servo follows; each update() moves it one period on.
