@@ -48,4 +48,9 @@ bool CameraRig::fill_skeleton(int camera, int64_t utime, skeleton_t& msg) {
   return human_->fill_skeleton_msg(utime * 1e-6, utime, skeleton_seq_[camera]++, *cameras_[camera], rng_, msg);
 }
 
+void CameraRig::fill_skeleton_truth(int camera, int64_t utime, skeleton_t& msg) {
+  const EmulatedCamera& c = *cameras_[camera];
+  human_->fill_truth_msg(utime * 1e-6, utime, skeleton_seq_[camera] - 1, c.pose(), depth_frame_name(c.spec()), msg);
+}
+
 }  // namespace workcell::sim

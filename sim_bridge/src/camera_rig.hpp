@@ -47,6 +47,10 @@ class CameraRig {
   void fill_points(int camera, int64_t utime, point_cloud_t& msg);
   // False when the camera sees no tracked body.
   bool fill_skeleton(int camera, int64_t utime, skeleton_t& msg);
+  // The person's true joints now (no latency, no noise) in the frame of the skeleton filled last,
+  // with its seq: <camera>_SKELETON_TRUTH, the evaluation's reference. Call after a true
+  // fill_skeleton.
+  void fill_skeleton_truth(int camera, int64_t utime, skeleton_t& msg);
 
  private:
   void sync_poses(double t);

@@ -42,7 +42,8 @@ struct BodyPose {
   LegPose left_leg, right_leg;
 };
 
-BodyPose pose_of(const std::string& motion, double phase) {
+// `t` and `period` (s) for the motions that are not one periodic cycle of `phase` (imitate).
+BodyPose pose_of(const std::string& motion, double phase, double t, double period) {
   BodyPose p;
   const double s = std::sin(phase);
   if (motion == "wave") {
@@ -58,6 +59,16 @@ BodyPose pose_of(const std::string& motion, double phase) {
     p.left.flex = -0.35 * s;
     p.right.flex = 0.35 * s;
     p.left.elbow = p.right.elbow = rot_y(-0.35);
+  } else if (motion == "imitate") {
+    // Demonstrating for the robot to imitate (thesis section 3.2): the LEFT arm in the sagittal
+    // plane, shoulder and elbow flexion each a sum of two sines whose periods are the motion's
+    // period times irrational ratios (no common period: a predictor cannot learn one cycle and
+    // replay it), a little abduction so the hand also moves sideways. Peak joint speeds about
+    // 1.2 (shoulder) and 1.5 rad/s (elbow), as a person demonstrating moves.
+    const double w = 2.0 * kPi / period;
+    p.left.flex = 0.75 + 0.40 * std::sin(w * t) + 0.20 * std::sin(w * t / 0.618034 + 1.0);
+    p.left.abduct = 0.25 + 0.12 * std::sin(w * t / 1.324718 + 2.0);
+    p.left.elbow = rot_y(-(0.95 + 0.35 * std::sin(w * t / 0.75 + 0.5) + 0.20 * std::sin(w * t / 0.414214 + 2.5)));
   } else if (motion == "reach") {
     // The right hand reaches forward to shoulder height and back, the body leaning into it.
     const double k = 0.5 * (1.0 - std::cos(phase));
@@ -104,8 +115,9 @@ const std::array<std::string, kNumSkeletonJoints>& skeleton_joint_names() {
 }
 
 ScriptedHuman::ScriptedHuman(const HumanSpec& spec) : spec_(spec) {
-  if (spec.motion != "wave" && spec.motion != "walk" && spec.motion != "reach" && spec.motion != "still")
-    throw std::invalid_argument("human: motion must be wave, walk, reach or still (is \"" + spec.motion + "\")");
+  if (spec.motion != "wave" && spec.motion != "walk" && spec.motion != "reach" && spec.motion != "still" &&
+      spec.motion != "imitate")
+    throw std::invalid_argument("human: motion must be wave, walk, reach, imitate or still (is \"" + spec.motion + "\")");
   if (!(spec.period > 0.0)) throw std::invalid_argument("human: period must be positive");
   if (!(spec.skeleton_noise >= 0.0)) throw std::invalid_argument("human: skeleton_noise must be >= 0");
   if (!(spec.latency >= 0.0)) throw std::invalid_argument("human: latency must be >= 0");
@@ -137,7 +149,7 @@ ScriptedHuman::ScriptedHuman(const HumanSpec& spec) : spec_(spec) {
 
 ScriptedHuman::Joints ScriptedHuman::body_joints_at(double t) const {
   const double phase = spec_.motion == "still" ? 0.0 : 2.0 * kPi * t / spec_.period;
-  const BodyPose p = pose_of(spec_.motion, phase);
+  const BodyPose p = pose_of(spec_.motion, phase, t, spec_.period);
   Joints j;
   const Eigen::Vector3d hip_center(0.0, 0.0, kHipCenterHeight);
   // The upper body turns about the hip centre by the lean.
@@ -255,6 +267,25 @@ bool ScriptedHuman::fill_skeleton_msg(double t, std::int64_t utime, std::int64_t
     msg.confidence[i] = confidence;
   }
   return true;
+}
+
+void ScriptedHuman::fill_truth_msg(double t, std::int64_t utime, std::int64_t seq,
+                                   const Eigen::Isometry3d& frame_in_world, const std::string& frame,
+                                   skeleton_t& msg) const {
+  const Joints now = joints_at(t);
+  msg.utime = utime;
+  msg.seq = seq;
+  msg.frame = frame;
+  msg.body_id = 1;
+  msg.num_joints = kNumSkeletonJoints;
+  msg.joint_names.assign(skeleton_joint_names().begin(), skeleton_joint_names().end());
+  msg.positions.resize(kNumSkeletonJoints);
+  msg.confidence.assign(kNumSkeletonJoints, kJointTracked);
+  const Eigen::Isometry3d world_to_frame = frame_in_world.inverse();
+  for (int i = 0; i < kNumSkeletonJoints; ++i) {
+    const Eigen::Vector3d p = world_to_frame * now[i];
+    msg.positions[i].assign({p.x(), p.y(), p.z()});
+  }
 }
 
 bool ScriptedHuman::fill_skeleton_msg(double t, std::int64_t utime, std::int64_t seq,

@@ -1,7 +1,8 @@
 // The scripted human that the emulated Kinect tracks: a 20-joint Kinect v1 skeleton moving
-// periodically (wave, walk in place, reach, still), drawn into the camera images as capsules and
-// a sphere, and reported on KINECT_SKELETON the way the tracker does: late (HumanSpec::latency),
-// noisy (HumanSpec::skeleton_noise per joint and axis) and with a confidence per joint.
+// periodically (wave, walk in place, reach, still) or demonstrating with the left arm for the
+// robot to imitate (imitate: no period), drawn into the camera images as capsules and a sphere,
+// and reported on KINECT_SKELETON the way the tracker does: late (HumanSpec::latency), noisy (HumanSpec::skeleton_noise per
+// joint and axis) and with a confidence per joint.
 //
 // Body frame: origin on the floor below the hip centre (HumanSpec::position), x forward (the
 // direction the human faces, HumanSpec::heading about the world z from the world x), y to the
@@ -72,6 +73,11 @@ class ScriptedHuman {
   bool fill_skeleton_msg(double t, std::int64_t utime, std::int64_t seq, const EmulatedCamera& camera,
                          const Eigen::Isometry3d& frame_in_world, const std::string& frame,
                          std::mt19937& rng, skeleton_t& msg) const;
+  // What the tracker would say if it were perfect: the true pose at t itself (no latency, no
+  // noise, every joint kJointTracked), for the evaluation of imitation against the person's real
+  // motion (KINECT_SKELETON_TRUTH). Same frame convention as fill_skeleton_msg.
+  void fill_truth_msg(double t, std::int64_t utime, std::int64_t seq, const Eigen::Isometry3d& frame_in_world,
+                      const std::string& frame, skeleton_t& msg) const;
   // The same in the camera's optical frame (depth_frame_name), as a Kinect driver reports it.
   bool fill_skeleton_msg(double t, std::int64_t utime, std::int64_t seq, const EmulatedCamera& camera,
                          std::mt19937& rng, skeleton_t& msg) const;

@@ -296,7 +296,7 @@ FaultTargets fault_targets(const Emulator& e) {
     t.cameras.push_back(c.name);
     t.channels.insert(t.channels.end(), {c.name + "_RGB", c.name + "_DEPTH"});
     if (c.publish_point_cloud) t.channels.push_back(c.name + "_POINTS");
-    if (c.kind == CameraSpec::Kind::kKinect) t.channels.push_back(c.name + "_SKELETON");
+    if (c.kind == CameraSpec::Kind::kKinect) t.channels.insert(t.channels.end(), {c.name + "_SKELETON", c.name + "_SKELETON_TRUTH"});
   }
   return t;
 }
@@ -460,7 +460,12 @@ int main(int argc, char** argv) {
         cameras.fill_points(c, e.utime(), cloud_msg);
         outbox.publish(name + "_POINTS", cloud_msg);
       }
-      if (cameras.fill_skeleton(c, e.utime(), skeleton_msg)) outbox.publish(name + "_SKELETON", skeleton_msg);
+      if (cameras.fill_skeleton(c, e.utime(), skeleton_msg)) {
+        outbox.publish(name + "_SKELETON", skeleton_msg);
+        // The person's true motion beside it, for the imitation figures only (docs/channels.md).
+        cameras.fill_skeleton_truth(c, e.utime(), skeleton_msg);
+        outbox.publish(name + "_SKELETON_TRUTH", skeleton_msg);
+      }
       ++frames[c];
     }
     clock.utime = e.utime();

@@ -639,8 +639,9 @@ void read_human(const Section& root, HumanSpec& h) {
   if (f.has("heading_deg")) h.heading = f.number("heading_deg") * kPi / 180.0;
   if (f.has("motion")) {
     h.motion = f.text("motion");
-    if (h.motion != "wave" && h.motion != "walk" && h.motion != "reach" && h.motion != "still") {
-      f.fail("motion", "must be wave, walk, reach or still, got '" + h.motion + "'");
+    if (h.motion != "wave" && h.motion != "walk" && h.motion != "reach" && h.motion != "still" &&
+        h.motion != "imitate") {
+      f.fail("motion", "must be wave, walk, reach, imitate or still, got '" + h.motion + "'");
     }
   }
   if (f.has("period")) h.period = positive(f, "period");

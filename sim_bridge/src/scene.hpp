@@ -71,7 +71,7 @@ struct HumanSpec {
   bool present = false;
   Eigen::Vector3d position = Eigen::Vector3d::Zero();  // hip centre on the floor, world
   double heading = 0.0;                                 // rad about z
-  std::string motion = "wave";                          // wave | walk | reach | still
+  std::string motion = "wave";                          // wave | walk | reach | imitate | still
   double period = 4.0;                                  // s
   double skeleton_noise = 0.01;                         // m, per joint
   double latency = 0.1;                                 // s, as the thesis measures for the Kinect

@@ -843,7 +843,7 @@ TEST(Human, TwentyNamedJointsAndRigidLimbs) {
       {SkeletonJoint::kHipLeft, SkeletonJoint::kKneeLeft},
       {SkeletonJoint::kKneeRight, SkeletonJoint::kAnkleRight},
       {SkeletonJoint::kHipCenter, SkeletonJoint::kHead}};
-  for (const char* motion : {"wave", "walk", "reach", "still"}) {
+  for (const char* motion : {"wave", "walk", "reach", "imitate", "still"}) {
     const ScriptedHuman human(human_spec(motion));
     const auto rest = human.joints_at(0.0);
     double travel = 0;
@@ -1023,6 +1023,90 @@ TEST(Determinism, SameSeedSameImages) {
   EXPECT_NE(d1.mm, d3.mm);
   EXPECT_NE(rgb1, rgb3);
   EXPECT_NE(s1.positions, s3.positions);
+}
+
+// The sagittal angles of (3.2)-(3.3) of the left arm in the body frame (x forward, z up): the
+// upper arm's and the forearm's directions, the second relative to the first.
+std::pair<double, double> left_arm_angles(const ScriptedHuman::Joints& j) {
+  const Eigen::Vector3d s = j[int(SkeletonJoint::kShoulderLeft)], e = j[int(SkeletonJoint::kElbowLeft)],
+                        h = j[int(SkeletonJoint::kHandLeft)];
+  const double q1 = std::atan2(e.z() - s.z(), e.x() - s.x());
+  return {q1, std::atan2(h.z() - e.z(), h.x() - e.x()) - q1};
+}
+
+TEST(Human, ImitateMovesTheLeftArmLikeADemonstration) {
+  HumanSpec spec = human_spec("imitate");
+  const ScriptedHuman human(spec);
+  const auto rest = human.body_joints_at(0.0);
+  const double dt = 0.01;
+  double peak_q1 = 0, peak_q2 = 0, y_min = 1e9, y_max = -1e9, q1_min = 1e9, q1_max = -1e9;
+  auto [q1_prev, q2_prev] = left_arm_angles(rest);
+  for (double t = dt; t < 30.0; t += dt) {
+    const auto j = human.body_joints_at(t);
+    // Only the left arm moves; the rest of the body stands as it stood.
+    for (int k = 0; k < kNumSkeletonJoints; ++k) {
+      if (k == int(SkeletonJoint::kElbowLeft) || k == int(SkeletonJoint::kWristLeft) || k == int(SkeletonJoint::kHandLeft))
+        continue;
+      ASSERT_NEAR((j[k] - rest[k]).norm(), 0.0, 1e-12) << skeleton_joint_names()[k] << " at " << t;
+    }
+    const auto [q1, q2] = left_arm_angles(j);
+    peak_q1 = std::max(peak_q1, std::abs(q1 - q1_prev) / dt);
+    peak_q2 = std::max(peak_q2, std::abs(q2 - q2_prev) / dt);
+    q1_prev = q1;
+    q2_prev = q2;
+    q1_min = std::min(q1_min, q1);
+    q1_max = std::max(q1_max, q1);
+    const double y = j[int(SkeletonJoint::kHandLeft)].y();
+    y_min = std::min(y_min, y);
+    y_max = std::max(y_max, y);
+  }
+  std::printf("imitate: peak sagittal speeds %.2f (shoulder) and %.2f rad/s (elbow), shoulder angle %.2f .. %.2f rad, "
+              "hand sideways %.0f mm\n", peak_q1, peak_q2, q1_min, q1_max, 1e3 * (y_max - y_min));
+  // A person demonstrating: about a radian a second at the joints, not a crawl nor a throw.
+  EXPECT_GT(peak_q1, 0.8);
+  EXPECT_LT(peak_q1, 2.0);
+  EXPECT_GT(peak_q2, 0.8);
+  EXPECT_LT(peak_q2, 2.0);
+  EXPECT_GT(q1_max - q1_min, 0.8) << "the shoulder sweeps a wide range";
+  EXPECT_LT(q1_max, kPi / 2) << "the upper arm stays below vertical";
+  EXPECT_GT(y_max - y_min, 0.03) << "the hand also moves sideways (abduction), for the kinematic scheme";
+  // No common period: neither the nominal period nor a small multiple of it repeats the pose.
+  for (double shift : {spec.period, 2 * spec.period, 3 * spec.period}) {
+    double differs = 0;
+    for (double t = 0; t < 10; t += 0.1) {
+      differs = std::max(differs, (human.body_joints_at(t + shift)[int(SkeletonJoint::kHandLeft)] -
+                                   human.body_joints_at(t)[int(SkeletonJoint::kHandLeft)]).norm());
+    }
+    EXPECT_GT(differs, 0.05) << "the motion repeats after " << shift << " s";
+  }
+}
+
+TEST(Human, TruthIsTheUndelayedNoiseFreePose) {
+  HumanSpec spec = human_spec("imitate");
+  spec.skeleton_noise = 0.01;
+  const ScriptedHuman human(spec);
+  EmulatedCamera camera(human_camera(), 5);
+  std::mt19937 rng(3);
+  skeleton_t seen, truth;
+  const double t = 3.7;
+  ASSERT_TRUE(human.fill_skeleton_msg(t, 3700000, 111, camera, rng, seen));
+  human.fill_truth_msg(t, 3700000, 111, camera.pose(), depth_frame_name(camera.spec()), truth);
+  EXPECT_EQ(truth.utime, seen.utime);
+  EXPECT_EQ(truth.seq, seen.seq);
+  EXPECT_EQ(truth.frame, seen.frame);
+  EXPECT_EQ(truth.joint_names, seen.joint_names);
+  ASSERT_EQ(truth.num_joints, kNumSkeletonJoints);
+  const auto now = human.joints_at(t);
+  double seen_error = 0;
+  for (int k = 0; k < kNumSkeletonJoints; ++k) {
+    const Eigen::Vector3d p = camera.pose().inverse() * now[k];
+    for (int a = 0; a < 3; ++a) ASSERT_NEAR(truth.positions[k][a], p[a], 1e-12) << k;
+    EXPECT_EQ(truth.confidence[k], kJointTracked);
+    const Eigen::Vector3d s(seen.positions[k][0], seen.positions[k][1], seen.positions[k][2]);
+    seen_error = std::max(seen_error, (s - p).norm());
+  }
+  // The tracker's message is late and noisy; the truth is neither.
+  EXPECT_GT(seen_error, 0.02);
 }
 
 TEST(Allocations, NoneAfterTheFirstFrame) {

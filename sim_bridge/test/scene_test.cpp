@@ -865,7 +865,7 @@ TEST_F(SceneFile, DevicesAreChecked) {
   expect_error(scene({"human: {position: [1, 0, 0]}"}), 3, "human", "needs a camera of kind kinect");
   expect_error(scene({"cameras: [{name: K, pose: {position: [3, 0, 1], look_at: [0, 0, 1]}}]",
                       "human: {position: [1, 0, 0], motion: dance}"}),
-               4, "human.motion", "wave, walk, reach or still");
+               4, "human.motion", "wave, walk, reach, imitate or still");
   const Scene h = load_scene(scene({"cameras: [{name: K, pose: {position: [3, 0, 1], look_at: [0, 0, 1]}}]",
                                     "human: {position: [1, 0, 0], heading_deg: 90}"}));
   EXPECT_TRUE(h.human.present);
