@@ -3,6 +3,7 @@
 // else, a NaN, different dimensions or a bad parameter raise ValueError (TypeError for what is not
 // an array of numbers) naming the argument. The computation runs without the GIL, on a per-thread
 // workspace reused between calls.
+#include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -10,6 +11,7 @@
 #include "workcell/kernels/cpd.hpp"
 #include "workcell/kernels/dtw.hpp"
 #include "workcell/kernels/gmr.hpp"
+#include "workcell/kernels/riccati.hpp"
 
 #include <optional>
 #include <string>
@@ -202,20 +204,41 @@ py::array_t<double> gmr_scalars(const GmrModel& model, const py::object& x, doub
   return out;
 }
 
+// ---- The discrete Riccati equation (3.7): 2-D matrices of numbers in, P (and K) out.
+
+Eigen::MatrixXd as_matrix(const py::object& x, const char* name) {
+  const Array a = Array::ensure(x);
+  if (!a) throw py::type_error(std::string(name) + ": expected an array of numbers, got " + std::string(py::str(py::type::of(x))));
+  if (a.ndim() > 2) throw py::value_error(std::string(name) + ": expected a matrix, got " + std::to_string(a.ndim()) + " dimensions");
+  // A scalar is a 1 x 1 matrix and a vector a column (B of a single-input system, as scipy takes them).
+  const Eigen::Index rows = a.ndim() == 0 ? 1 : a.shape(0), cols = a.ndim() == 2 ? a.shape(1) : 1;
+  return Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(a.data(), rows, cols);
+}
+
+DareSolution lq_solve(const py::object& a, const py::object& b, const py::object& q, const py::object& r) {
+  const Eigen::MatrixXd A = as_matrix(a, "a"), B = as_matrix(b, "b"), Q = as_matrix(q, "q"), R = as_matrix(r, "r");
+  py::gil_scoped_release unlocked;
+  return solve_lq(A, B, Q, R);
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_kernels, m) {
   m.doc() = "Numeric kernels of workcell's learning and grasping code (C++, kernels/): dynamic time warping "
             "(5.1)-(5.6), coherent point drift's E-step (6.8), Gaussian kernel matrices (6.11)-(6.12) and Gaussian "
-            "mixture regression (5.15)-(5.17).";
+            "mixture regression (5.15)-(5.17) and the discrete algebraic Riccati equation (3.7) of LQ tracking.";
   // std::invalid_argument from the kernels (it names the argument) becomes ValueError. Local to this
   // module: a global translator would also catch other modules' subclasses of invalid_argument
   // (workcell._ompl.InvalidStateError) before their own, once this module is imported after theirs.
+  static py::handle linalg_error = py::object(py::module_::import("numpy.linalg").attr("LinAlgError")).release();
   py::register_local_exception_translator([](std::exception_ptr p) {
     try {
       if (p) std::rethrow_exception(p);
     } catch (const std::invalid_argument& e) {
       PyErr_SetString(PyExc_ValueError, e.what());
+    } catch (const RiccatiError& e) {
+      // No stabilising solution: numpy's LinAlgError (a ValueError), what scipy raises for it.
+      PyErr_SetString(linalg_error.ptr(), e.what());
     }
   });
 
@@ -293,4 +316,28 @@ cannot be evaluated raises ValueError naming it.)")
             return py::make_tuple(low, high);
           },
           "(low, high): per input the smallest mu - 3 sigma and the largest mu + 3 sigma");
+
+  m.def(
+      "solve_discrete_are",
+      [](const py::object& a, const py::object& b, const py::object& q, const py::object& r) { return lq_solve(a, b, q, r).P; },
+      py::arg("a"), py::arg("b"), py::arg("q"), py::arg("r"),
+      R"(solve_discrete_are(a, b, q, r) -> (n, n) array P
+
+The stabilising solution of P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA, thesis (3.7), as
+scipy.linalg.solve_discrete_are(a, b, q, r) (by structured doubling; rt_controller's LQ tracking
+mode uses this very solver). a (n, n), b (n, m) or (n,), q (n, n) symmetric positive
+semi-definite, r (m, m) symmetric positive definite. ValueError naming the argument for shapes,
+NaN, asymmetry or definiteness; numpy.linalg.LinAlgError when there is no stabilising solution.)");
+  m.def(
+      "dlqr",
+      [](const py::object& a, const py::object& b, const py::object& q, const py::object& r) {
+        const DareSolution s = lq_solve(a, b, q, r);
+        return py::make_tuple(s.K, s.P, s.iterations, s.residual);
+      },
+      py::arg("a"), py::arg("b"), py::arg("q"), py::arg("r"),
+      R"(dlqr(a, b, q, r) -> (K, P, iterations, residual)
+
+The infinite-horizon LQ gain of (3.8), u = -K x with K = (R + B'PB)^-1 B'PA, the P of
+solve_discrete_are, the doubling steps taken and the relative residual of (3.7). Same arguments
+and errors as solve_discrete_are.)");
 }
