@@ -5,11 +5,12 @@
 # with no common period, peak speeds about 1.2 and 1.5 rad/s) with a little abduction, so that
 # the hand also moves sideways. KINECT_SKELETON arrives 0.1 s late as the thesis measured;
 # KINECT_SKELETON_TRUTH carries the true, undelayed joints beside it for the evaluation only.
-# skeleton_noise CHOSEN 4 mm per joint and axis: the tracker's jitter on a person held still at
-# 2-3 m, below the 1 cm of the kinect_human scene, which also models occasional gross errors; at
-# 1 cm the joint angles of a 0.29 m upper arm jitter by about 0.05 rad a frame, ten times the
-# thesis's compensated RMS. Placement is CHOSEN for a clear view of the left arm: the person
-# stands 1.1 m to the robot's right (-y) beyond the table's edge, facing +x, and the Kinect
+# skeleton_noise CHOSEN 2 mm per joint and axis: the smoothed skeleton's jitter of a person
+# standing still at 2.5 m, below the 1 cm of the kinect_human scene (which also stands for gross
+# errors). Its effect on the figures: at 2 mm the (3.2)-(3.3) angles of a 0.29 m upper arm jitter
+# by about 0.01 rad a frame, already the thesis's compensated RMS (`tools/workcell imitate
+# --skeleton-noise` runs any other level). Placement is CHOSEN for a clear view of the left
+# arm: the person stands 1.1 m to the robot's right (-y) beyond the table's edge, facing +x, and the Kinect
 # faces them from 2.5 m at hip height: the arm moves in the open, towards the sensor.
 # Format: docs/scenes.md. Units: SI (metres, radians, kg, N). Frames: world = base_link, table
 # top at z = 0, floor at z = -0.75.
@@ -46,5 +47,5 @@ human:
   heading_deg: 0                 # facing +x, towards the Kinect
   motion: imitate
   period: 4.0                    # s: the slowest sine's; the others at irrational ratios of it
-  skeleton_noise: 0.004          # m, CHOSEN (above)
+  skeleton_noise: 0.002          # m, CHOSEN (above)
   latency: 0.1                   # s, as the thesis measured
