@@ -38,3 +38,8 @@ hybrid:                           # MODE_HYBRID_FORCE and MODE_CARTESIAN_PATH
   # over 10 ms bins; unfiltered, the correction closes a fast loop through the payload's inertia
   # (measured with a learned peg-in-hole model: the arm shakes for 0.005 and 0.01, not for 0.05).
   skill_filter: 0.05
+
+stream:                           # MODE_STREAM: TELEOP_TARGET through the per-joint generator
+  speed_fraction: 0.25            # of the URDF joint speed limits
+  acceleration_time: 0.25         # s from rest to that speed: acceleration limit = speed / this
+  jerk_time: 0.05                 # s from 0 to that acceleration: jerk limit = acceleration / this

@@ -72,6 +72,12 @@ ControllerConfig load_controller_config(const std::string& path, const core::Rob
     c.skill_filter = non_negative(*h, "skill_filter", c.skill_filter);
     h->finish();
   }
+  if (const auto st = root.section_if("stream")) {
+    c.stream_speed_fraction = st->number_in("speed_fraction", 1e-3, 1.0, c.stream_speed_fraction);
+    c.stream_acceleration_time = st->number_in("acceleration_time", 1e-3, 10.0, c.stream_acceleration_time);
+    c.stream_jerk_time = st->number_in("jerk_time", 1e-3, 5.0, c.stream_jerk_time);
+    st->finish();
+  }
   root.finish();
   return c;
 }
@@ -106,6 +112,28 @@ int64_t draw_session() {
   return static_cast<int64_t>(s);
 }
 
+StreamMode::Params stream_params(const core::RobotModel& model, const ControllerConfig& config) {
+  StreamMode::Params p;
+  p.speed = config.stream_speed_fraction * model.velocity_limits();
+  p.acceleration = p.speed / config.stream_acceleration_time;
+  p.jerk = p.acceleration / config.stream_jerk_time;
+  p.stream_timeout = config.stream_timeout;
+  p.collision_filter = config.collision_filter;
+  p.filter.alpha = config.filter_alpha;
+  p.filter.d0 = config.filter_d0;
+  p.filter.relaxed = config.relaxed_filter;
+  return p;
+}
+
+// The analytic IK of the stream's TARGET_POSE, or none for a robot not of its family.
+std::unique_ptr<core::AnalyticIk> stream_ik(const core::RobotModel& model) {
+  try {
+    return std::make_unique<core::AnalyticIk>(model);
+  } catch (const std::exception&) {
+    return nullptr;
+  }
+}
+
 HybridForceMode::Params hybrid_params(const ControllerConfig& config) {
   HybridForceMode::Params p;
   p.twist_limit = config.twist_limit;
@@ -124,6 +152,7 @@ Controller::Controller(const core::RobotModel& model, ControllerConfig config, i
       trajectory_mode_(model, config_.joint_speed_fraction, config_.trajectory_start_tolerance),
       twist_mode_(model, twist_params(model, config_)),
       hybrid_mode_(model, hybrid_params(config_)),
+      stream_mode_(model, stream_params(model, config_)),
       data_(model),
       servo_(model, config_.gains),
       sensor_frame_(model.frame_id("ft_sensor")) {
@@ -149,6 +178,8 @@ Controller::Controller(const core::RobotModel& model, ControllerConfig config, i
   if (!config_.payload_file.empty()) payload_ = std::make_unique<PayloadEstimate>(load_payload(config_.payload_file));
   obstacles_.initialise([](std::vector<core::Obstacle>& list) { list.reserve(64); });
   published_reference_.initialise([&](core::VectorJ& q) { q = ref_.q; });
+  ik_ = stream_ik(model);
+  ik_data_ = std::make_unique<core::RobotData>(model);
   input_.data = &data_;
 }
 
@@ -190,7 +221,7 @@ bool Controller::submit(const controller_command_t& c) {
   std::ostringstream why;
   if (c.session != session_) {
     why << "command for controller session " << c.session << "; this controller is session " << session_ << " (restarted?)";
-  } else if (c.mode < controller_command_t::MODE_HOLD || c.mode > controller_command_t::MODE_HYBRID_FORCE) {
+  } else if (c.mode < controller_command_t::MODE_HOLD || c.mode > controller_command_t::MODE_STREAM) {
     why << "unknown mode " << int(c.mode);
   } else if (c.mode == controller_command_t::MODE_CARTESIAN_PATH && c.num_path_points < 1) {
     why << "a Cartesian path needs at least one key point";
@@ -222,6 +253,131 @@ bool Controller::submit(const controller_command_t& c) {
   p.alarm_reset = c.alarm_reset;
   commands_.publish();
   return true;
+}
+
+void Controller::refuse_stream(int64_t seq, const std::string& why) {
+  stream_refused_.fetch_add(1, std::memory_order_relaxed);
+  Rejection& r = stream_rejections_.writable();
+  std::snprintf(r.text, sizeof r.text, "teleop target seq %lld: %s", static_cast<long long>(seq), why.c_str());
+  r.seq = seq;
+  stream_rejections_.publish();
+}
+
+bool Controller::submit_stream(const teleop_target_t& t, int64_t received_ns) {
+  const int n = model_.dof();
+  auto finite = [](const double* v, int k) {
+    for (int i = 0; i < k; ++i)
+      if (!std::isfinite(v[i])) return false;
+    return true;
+  };
+  std::ostringstream why;
+  StreamTarget& out = streams_.writable();
+  if (t.session != session_) {
+    why << "for controller session " << t.session << "; this controller is session " << session_ << " (restarted?)";
+  } else if (t.seq <= stream_taken_seq_) {
+    why << "stale: seq not newer than the last taken, " << stream_taken_seq_;
+  } else if (t.kind == teleop_target_t::TARGET_JOINTS) {
+    if (t.num_joints != n || static_cast<int>(t.joints.size()) != n || static_cast<int>(t.joint_velocities.size()) != n) {
+      why << "num_joints is " << t.num_joints << " (" << t.joints.size() << " joints, " << t.joint_velocities.size()
+          << " joint_velocities), expected " << n;
+    } else if (!finite(t.joints.data(), n)) {
+      why << "joints has a non-finite entry";
+    } else if (!finite(t.joint_velocities.data(), n)) {
+      why << "joint_velocities has a non-finite entry";
+    } else {
+      for (int i = 0; i < n && why.str().empty(); ++i) {
+        const core::Joint& j = model_.joints[i];
+        if (t.joints[i] < j.lower || t.joints[i] > j.upper)
+          why << "joints[" << i << "] (" << j.name << ") = " << t.joints[i] << " rad outside [" << j.lower << ", " << j.upper << "]";
+        else if (std::abs(t.joint_velocities[i]) > j.velocity_limit)
+          why << "joint_velocities[" << i << "] (" << j.name << ") = " << t.joint_velocities[i] << " rad/s beyond its speed limit "
+              << j.velocity_limit;
+      }
+    }
+    if (why.str().empty()) {
+      out.q = Eigen::Map<const Eigen::VectorXd>(t.joints.data(), n);
+      out.qd = Eigen::Map<const Eigen::VectorXd>(t.joint_velocities.data(), n);
+      out.pose.setIdentity();
+      out.reachable = true;
+      out.shortfall = out.shortfall_angle = 0.0;
+    }
+  } else if (t.kind == teleop_target_t::TARGET_POSE) {
+    why << solve_pose(t, out);
+  } else {
+    why << "unknown kind " << int(t.kind) << " (TARGET_POSE " << int(teleop_target_t::TARGET_POSE) << ", TARGET_JOINTS "
+        << int(teleop_target_t::TARGET_JOINTS) << ")";
+  }
+  if (!why.str().empty()) {
+    refuse_stream(t.seq, why.str());
+    return false;
+  }
+  stream_taken_seq_ = t.seq;
+  out.seq = t.seq;
+  out.utime = t.utime;
+  out.received_ns = received_ns;
+  out.deadman = t.deadman;
+  out.kind = t.kind;
+  streams_.publish();
+  return true;
+}
+
+std::string Controller::solve_pose(const teleop_target_t& t, StreamTarget& out) {
+  const int n = model_.dof();
+  if (!ik_) return "TARGET_POSE: this robot has no analytic IK; send TARGET_JOINTS";
+  const double* p = t.pose.position;
+  const double* o = t.pose.orientation;
+  for (int i = 0; i < 3; ++i)
+    if (!std::isfinite(p[i])) return "pose.position has a non-finite entry";
+  for (int i = 0; i < 4; ++i)
+    if (!std::isfinite(o[i])) return "pose.orientation has a non-finite entry";
+  const Eigen::Quaterniond r1(o[0], o[1], o[2], o[3]);
+  if (std::abs(r1.norm() - 1.0) > 1e-3) {
+    std::ostringstream why;
+    why << "pose.orientation is not a unit quaternion (w, x, y, z): its norm is " << r1.norm();
+    return why.str();
+  }
+  Eigen::Isometry3d target = Eigen::Isometry3d::Identity();
+  target.linear() = r1.normalized().toRotationMatrix();
+  target.translation() << p[0], p[1], p[2];
+  out.pose = target;
+  out.qd.setZero(n);
+  out.reachable = true;
+  out.shortfall = out.shortfall_angle = 0.0;
+  published_reference_.take();
+  const core::VectorJ& seed = published_reference_.current();
+  if (ik_->solve_nearest(target, seed, *ik_data_, out.q)) return "";
+  // Out of reach: the nearest reachable pose on the way from where the reference is, by
+  // bisection on s in [0, 1] of (lerp, slerp)(s) between its TCP pose and the target.
+  core::forward_kinematics(model_, *ik_data_, seed);
+  const Eigen::Isometry3d from = core::frame_pose(model_, *ik_data_, model_.tool_frame);
+  const Eigen::Quaterniond r0(from.linear()), r1n = r1.normalized();
+  auto along = [&](double s) {
+    Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+    T.linear() = r0.slerp(s, r1n).toRotationMatrix();
+    T.translation() = (1.0 - s) * from.translation() + s * target.translation();
+    return T;
+  };
+  core::VectorJ q = seed;
+  double lo = 0.0, hi = 1.0;
+  if (ik_->solve_nearest(from, seed, *ik_data_, q)) {
+    out.q = q;
+    for (int k = 0; k < 24; ++k) {
+      const double mid = 0.5 * (lo + hi);
+      if (ik_->solve_nearest(along(mid), seed, *ik_data_, q)) {
+        lo = mid;
+        out.q = q;
+      } else {
+        hi = mid;
+      }
+    }
+  } else {
+    out.q = seed;  // not even the reference's own pose solves (a limit): hold there
+  }
+  const Eigen::Isometry3d reached = along(lo);
+  out.reachable = false;
+  out.shortfall = (target.translation() - reached.translation()).norm();
+  out.shortfall_angle = Eigen::Quaterniond(reached.linear()).angularDistance(r1n);
+  return "";
 }
 
 void Controller::set_wrench(const wrench_t& w) {
@@ -273,6 +429,7 @@ Mode* Controller::mode_for(int8_t mode) noexcept {
     case controller_command_t::MODE_LEAD_THROUGH: return &twist_mode_;
     case controller_command_t::MODE_CARTESIAN_PATH:
     case controller_command_t::MODE_HYBRID_FORCE: return &hybrid_mode_;
+    case controller_command_t::MODE_STREAM: return &stream_mode_;
     default: return nullptr;  // HOLD: the reference stays
   }
 }
@@ -343,6 +500,28 @@ void Controller::cycle_input() noexcept {
   input_.obstacles = &obstacles_.current();
   input_.obstacles_version = obstacles_version_;
   input_.skill = &skills_.current();
+  const StreamTarget& stream = streams_.current();
+  input_.stream = &stream;
+  input_.stream_age = stream.seq < 0 ? std::numeric_limits<double>::infinity() : (utime_ - stream_seen_utime_) * 1e-6;
+  input_.q_measured = &q_;
+  input_.qd_measured = &qd_;
+}
+
+// The latest stream target, its age counted on the cycle's clock from the cycle it was first seen
+// (senders stamp with their own clocks), and its arrival kept until a command computed from it goes out.
+void Controller::take_stream() noexcept {
+  stream_pending_ns_ = 0;
+  const StreamTarget* taken = streams_.take();
+  if (!taken || taken->seq == stream_seen_seq_) return;
+  stream_seen_seq_ = taken->seq;
+  stream_seen_utime_ = utime_;
+  stream_pending_ns_ = taken->received_ns;
+}
+
+void Controller::command_published(int64_t now_ns) noexcept {
+  if (stream_answer_ns_ == 0) return;
+  stream_latency_.add((now_ns - stream_answer_ns_) * 1e-3);
+  stream_answer_ns_ = 0;
 }
 
 bool Controller::set_skill_model(const skill_model_t& m) {
@@ -512,6 +691,8 @@ bool Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
   authority_checks(status);
   if (obstacles_.take()) ++obstacles_version_;
   skills_.take();
+  take_stream();
+  stream_answer_ns_ = 0;
   cycle_input();
   if (const PreparedCommand* taken = commands_.take()) apply(*taken);
   command.alarm_reset = alarm_reset_request_;
@@ -546,7 +727,13 @@ bool Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
       ref_.qdd.setZero();
     }
     limits_ |= ref_.limits;
+    if (mode_object_ && ref_.limits && limit_text_[0] == '\0') {
+      const char* text = mode_object_->limit_text();
+      if (text) std::snprintf(limit_text_, sizeof limit_text_, "%s", text);
+    }
     if (ref_.done) state_ = controller_status_t::STATE_DONE;
+    // This cycle's command is computed from the stream's new target: its latency ends at publication.
+    if (mode_ == controller_command_t::MODE_STREAM) stream_answer_ns_ = stream_pending_ns_;
     // Safety: the reference stays within the joint limits and the TCP within its zones; a
     // violating reference is replaced by the last safe one (a stop).
     if (safety_.clamp(ref_.q, ref_.qd)) limits_ |= controller_status_t::LIMIT_JOINT_POSITION;
@@ -637,6 +824,14 @@ void Controller::fill_status(controller_status_t& s) {
   s.stale_dsa_status = stale_dsa_status_;
   s.undecodable_packets = undecodable_.load(std::memory_order_relaxed);
   s.refused_commands = refused_.load(std::memory_order_relaxed);
+  s.stream_seq = streams_.current().seq;
+  s.stream_refused = stream_refused_.load(std::memory_order_relaxed);
+  if (s.stream_rejection.capacity() < kMaxRejectionChars) s.stream_rejection.reserve(kMaxRejectionChars);
+  stream_rejections_.take();
+  s.stream_rejection = stream_rejections_.current().text;
+  s.stream_latency_p50_us = stream_latency_.percentile(0.5);
+  s.stream_latency_p99_us = stream_latency_.percentile(0.99);
+  s.stream_latency_max_us = stream_latency_.max();
   dsa_foreign_reported_ = dsa_foreign_;
   dsa_refused_reported_ = dsa_refused_;
 }

@@ -15,7 +15,9 @@
 // twist through a velocity/acceleration-limited generator, stopped smoothly when the stream goes
 // stale), LEAD_THROUGH (compliance (3.13) on the identified external wrench, then the chapter-4
 // collision filter); HybridForceMode: CARTESIAN_PATH (key points, Fig. 3.11-3.12), HYBRID_FORCE
-// (force on chosen tool axes, position on the others, the skill model's GMR correction, Fig. 5.6).
+// (force on chosen tool axes, position on the others, the skill model's GMR correction, Fig. 5.6);
+// StreamMode: STREAM (the TELEOP_TARGET stream through the jerk-limited joint generator, collision
+// filter on, submit_stream() below).
 #pragma once
 
 #include <atomic>
@@ -27,6 +29,7 @@
 #include "realtime_buffer.hpp"
 #include "safety.hpp"
 #include "servo.hpp"
+#include "stream_mode.hpp"
 #include "timing.hpp"
 #include "trajectory_mode.hpp"
 #include "twist_mode.hpp"
@@ -36,8 +39,10 @@
 #include "workcell/dsa_status_t.hpp"
 #include "workcell/obstacle_list_t.hpp"
 #include "workcell/skill_model_t.hpp"
+#include "workcell/teleop_target_t.hpp"
 #include "workcell/wrench_t.hpp"
 #include "workcell/core/collision.hpp"
+#include "workcell/core/inverse_kinematics.hpp"
 #include "workcell/core/model.hpp"
 
 namespace workcell::rt {
@@ -66,6 +71,12 @@ struct ControllerConfig {
   // wrench closes a fast loop through the payload's inertia (the correction accelerates the tool,
   // its inertia shows on the sensor, the model answers).
   double skill_filter = 0.0;
+  // MODE_STREAM's joint generator (section `stream:`): speed a fraction of the URDF limits, the
+  // acceleration limit reached from rest to that speed in acceleration_time, the jerk limit from
+  // 0 to that acceleration in jerk_time; a target older than stream_timeout stops it.
+  double stream_speed_fraction = 0.25;
+  double stream_acceleration_time = 0.25;  // s
+  double stream_jerk_time = 0.05;          // s
 };
 
 // Reads the controller's YAML configuration through workcell::config: a missing, malformed or
@@ -105,6 +116,17 @@ class Controller {
   // 5.13). False (and a reason in the status) for any other or a malformed one; the previous
   // model stays.
   bool set_skill_model(const skill_model_t& model);
+  // A TELEOP_TARGET (receive side), `received_ns` its arrival on the steady clock (the stream
+  // latency figure runs from there). Refused (false; counted in stream_refused, the reason in
+  // stream_rejection) when it is for another session, not newer than the last taken seq, of an
+  // unknown kind, of the wrong size, non-finite, with a non-unit quaternion or joints outside
+  // their limits. A TARGET_POSE is solved here: the analytic IK nearest the reference the cycle
+  // last published; out of reach, the IK of the nearest reachable pose on the way from the
+  // reference's TCP pose to the target (position on the line, orientation by slerp), marked
+  // reachable = false with the shortfall. The taken target goes to the cycle (CycleInput::stream).
+  bool submit_stream(const teleop_target_t& target, int64_t received_ns);
+  // A target the process refused before submit_stream() (its signature): counted and reported so.
+  void refuse_stream(int64_t seq, const std::string& why);
 
   // Cycle side: the F/T reading arrives with the servo traffic and is kept as the latest. A
   // sample with a saturated axis (or a non-finite value) is no measurement: until the next good
@@ -122,6 +144,11 @@ class Controller {
   // The status message (decimated by the caller). utime and seq are those of the last cycle.
   void fill_status(controller_status_t& status);
   void record_latency(double microseconds) { latency_.add(microseconds); }
+  // The DSA_COMMAND of the last step() went out at `now_ns` (steady clock): if it was the first
+  // computed from a new stream target (in MODE_STREAM or MODE_LQ_TRACKING), the target's latency
+  // from its arrival is recorded (stream_latency_* on the status). Cycle side, wait-free.
+  void command_published(int64_t now_ns) noexcept;
+  const TimingHistogram& stream_latency() const { return stream_latency_; }
   const TimingHistogram& compute_time() const { return compute_; }
   // The same per-cycle compute as thread CPU time: what the controller costs, without preemption.
   const TimingHistogram& compute_cpu_time() const { return compute_cpu_; }
@@ -145,6 +172,8 @@ class Controller {
   void enter_hold(const core::VectorJ& at) noexcept;
   void apply(const PreparedCommand& p) noexcept;
   void cycle_input() noexcept;
+  void take_stream() noexcept;
+  std::string solve_pose(const teleop_target_t& target, StreamTarget& out);
 
   const core::RobotModel& model_;
   const ControllerConfig config_;
@@ -154,6 +183,7 @@ class Controller {
   TrajectoryMode trajectory_mode_;
   TwistMode twist_mode_;
   HybridForceMode hybrid_mode_;
+  StreamMode stream_mode_;
 
   // Handed from the receive side to the cycle, and the cycle's reference back. The command the
   // cycle executes is commands_.current(): its trajectory or path stays until the next take.
@@ -162,6 +192,13 @@ class Controller {
   RealtimeBuffer<SkillModel> skills_;
   RealtimeBuffer<std::vector<core::Obstacle>> obstacles_;
   RealtimeBuffer<core::VectorJ> published_reference_;
+  RealtimeBuffer<StreamTarget> streams_;
+  RealtimeBuffer<Rejection> stream_rejections_;
+
+  // Receive side only: the stream's IK (nullptr for a robot it does not solve) and its workspace.
+  std::unique_ptr<core::AnalyticIk> ik_;
+  std::unique_ptr<core::RobotData> ik_data_;
+  int64_t stream_taken_seq_ = -1;
 
   // Cycle side only.
   core::RobotData data_;
@@ -194,9 +231,13 @@ class Controller {
   // The amplifier's refusal counters as of the last status period: growth is reported.
   int64_t dsa_foreign_ = 0, dsa_refused_ = 0, dsa_foreign_reported_ = 0, dsa_refused_reported_ = 0;
   TimingHistogram compute_, compute_cpu_, latency_;
+  // The stream on the cycle: the seq it last saw and the cycle's utime then (its age), and the
+  // arrival of a target not yet answered by a published command (0 = none).
+  int64_t stream_seen_seq_ = -1, stream_seen_utime_ = 0, stream_pending_ns_ = 0, stream_answer_ns_ = 0;
+  TimingHistogram stream_latency_;
 
   // Counted on the receive side (and undecodable_ on the cycle's too), read by fill_status.
-  std::atomic<int64_t> refused_{0}, undecodable_{0};
+  std::atomic<int64_t> refused_{0}, undecodable_{0}, stream_refused_{0};
 };
 
 }  // namespace workcell::rt

@@ -2,15 +2,18 @@
 // DSA_STATUS (as a real controller is clocked by its fieldbus): decode, step, publish the
 // DSA_COMMAND at once, and every 10th cycle the CONTROLLER_STATUS; the F/T reading, small and
 // periodic, arrives there too. The receive thread, with its own LCM instance at normal priority,
-// decodes commands, obstacle lists and skill models (up to MiBs) and prepares them (Controller's
-// receive side), so that none of that work sits between two cycles. Undecodable packets are
+// decodes commands, obstacle lists, skill models (up to MiBs) and the TELEOP_TARGET stream and
+// prepares them (Controller's receive side: a target pose's IK too), so that none of that work
+// sits between two cycles. Undecodable packets are
 // counted, never fatal. With --command-key, CONTROLLER_COMMAND must carry the key's HMAC (checked
-// here, on the receive thread) and every DSA_COMMAND is signed with it (core/command_mac.hpp).
+// here, on the receive thread), and so must TELEOP_TARGET; every DSA_COMMAND is signed with it
+// (core/command_mac.hpp).
 #include <lcm/lcm-cpp.hpp>
 #include <pthread.h>
 #include <sched.h>
 #include <sys/mman.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <csignal>
@@ -37,6 +40,9 @@ void on_signal(int) { g_stop = true; }
 int64_t wall_utime() {
   return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
+int64_t steady_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
 
 // The cycle's thread: DSA_STATUS and FT_WRENCH.
 class CycleNode {
@@ -57,6 +63,7 @@ class CycleNode {
     if (!controller_.step(status_, command_)) return;
     if (mac_) mac_->sign(command_, mac_scratch_);
     lcm_.publish("DSA_COMMAND", &command_);
+    controller_.command_published(steady_ns());
     // From the packet's arrival (LCM's receive thread stamps it on its wall clock), so that a
     // status waiting behind other work on this thread counts.
     controller_.record_latency(static_cast<double>(wall_utime() - rbuf->recv_utime));
@@ -94,6 +101,7 @@ class ReceiveNode {
     lcm.subscribe("CONTROLLER_COMMAND", &ReceiveNode::on_command, this);
     lcm.subscribe("OBSTACLES", &ReceiveNode::on_obstacles, this);
     lcm.subscribe("SKILL_MODEL", &ReceiveNode::on_skill_model, this);
+    lcm.subscribe("TELEOP_TARGET", &ReceiveNode::on_target, this);
   }
 
   PacketDecoder packets{"rt_controller"};
@@ -108,6 +116,21 @@ class ReceiveNode {
       controller_.refuse(command_.seq, "bad signature: the command's HMAC-SHA256 does not match the cell's command key");
       status_now_ = true;
     } else if (!controller_.submit(command_)) {
+      status_now_ = true;
+    }
+  }
+  void on_target(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    // The arrival on the steady clock: LCM stamps the packet on the wall clock when its own thread
+    // receives it, so the time the packet waited for this thread counts in the stream's latency.
+    const int64_t received_ns = steady_ns() - 1000 * std::max<int64_t>(0, wall_utime() - rbuf->recv_utime);
+    if (!decode(rbuf, channel, target_, 64 << 10)) return;
+    if (mac_ && target_.mac_length == 0) {
+      controller_.refuse_stream(target_.seq, "unsigned target: this controller takes only targets signed with the cell's command key");
+      status_now_ = true;
+    } else if (mac_ && !mac_->verify(target_, mac_scratch_)) {
+      controller_.refuse_stream(target_.seq, "bad signature: the target's HMAC-SHA256 does not match the cell's command key");
+      status_now_ = true;
+    } else if (!controller_.submit_stream(target_, received_ns)) {
       status_now_ = true;
     }
   }
@@ -134,6 +157,7 @@ class ReceiveNode {
   controller_command_t command_;
   obstacle_list_t obstacles_;
   skill_model_t skill_;
+  teleop_target_t target_;
 };
 
 }  // namespace
@@ -145,7 +169,7 @@ int main(int argc, char** argv) {
   std::string key_path;
   Arguments args("rt_controller",
                  "The 1 kHz controller: answers each DSA_STATUS with a DSA_COMMAND; takes CONTROLLER_COMMAND,\n"
-                 "FT_WRENCH, OBSTACLES and SKILL_MODEL; publishes CONTROLLER_STATUS every N cycles.");
+                 "TELEOP_TARGET, FT_WRENCH, OBSTACLES and SKILL_MODEL; publishes CONTROLLER_STATUS every N cycles.");
   args.text("--config", &config_path, "controller configuration (default rt_controller/config/controller.yaml of the source tree)");
   args.text("--lcm-url", &url, std::string("default $LCM_DEFAULT_URL if set, else ") + kDefaultLcmUrl);
   args.integer("--status-every", &status_every, 1, 1000, "publish CONTROLLER_STATUS every N cycles (default 10)");
@@ -201,11 +225,13 @@ int main(int argc, char** argv) {
   const auto& c = controller->compute_time();
   const auto& l = controller->latency();
   const auto& cpu = controller->compute_cpu_time();
+  const auto& st = controller->stream_latency();
   std::cerr << "rt_controller: " << c.count() << " cycles; compute us p50 " << c.percentile(0.5) << " p99 " << c.percentile(0.99)
             << " p99.9 " << c.percentile(0.999) << " max " << c.max() << "; status-to-command us p50 " << l.percentile(0.5)
             << " p99 " << l.percentile(0.99) << " p99.9 " << l.percentile(0.999) << " max " << l.max()
             << "; compute as thread CPU time us p50 " << cpu.percentile(0.5) << " p99 " << cpu.percentile(0.99) << " p99.9 "
-            << cpu.percentile(0.999) << " max " << cpu.max() << "\n";
+            << cpu.percentile(0.999) << " max " << cpu.max() << "; stream target-to-command us (" << st.count() << ") p50 "
+            << st.percentile(0.5) << " p99 " << st.percentile(0.99) << " max " << st.max() << "\n";
   cycle.packets.report(std::cerr);
   receive.packets.report(std::cerr);
   return 0;

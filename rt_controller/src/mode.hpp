@@ -61,6 +61,7 @@ struct StreamTarget {
   Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();  // TARGET_POSE as asked (base <- TCP)
   bool reachable = true;      // TARGET_POSE: false = q reaches the nearest reachable pose instead
   double shortfall = 0.0;     // m: TARGET_POSE, how far that pose is from the one asked
+  double shortfall_angle = 0.0;  // rad: ... and how far its orientation is
 };
 
 // What the cycle knows before a mode's update(), computed once.
@@ -110,6 +111,9 @@ class Mode {
   virtual Status update(const CycleInput& in, Reference& ref) noexcept = 0;
   // The reference was replaced from outside (a safety stop, a hold): motion state restarts from rest.
   virtual void halt() noexcept {}
+  // Why the mode raised its limit bits this cycle (the controller's safety_text when nothing else
+  // set one); nullptr or "" = nothing to say.
+  virtual const char* limit_text() const noexcept { return nullptr; }
 };
 
 }  // namespace workcell::rt
