@@ -1,0 +1,318 @@
+"""The imitation on the bus and its trial (thesis section 3.2, Figs. 3.3, 3.5, 3.8).
+
+`ImitationNode`: KINECT_SKELETON in, TELEOP_TARGET out (TARGET_JOINTS with the predictor's
+velocity, through cell.stream.TargetStream: the controller's session, seq, MAC), one target per
+skeleton frame, stamped with the frame's time. A frame that cannot be read is counted and
+skipped; one whose joints are low-confidence holds the last good target (imitation.Imitator); when
+the skeletons stop, the targets stop and the controller ends the motion in a smooth stop (its
+stream_timeout).
+
+`run_trial(scheme, compensate, duration, workdir)`: a lockstep cell (launch/imitation.yaml:
+rt_controller and sim_bridge's imitation scene, at real-time pace so that this node keeps up
+with the 30 Hz skeleton), the scheme streamed in its controller mode (kinematic: MODE_STREAM,
+dynamic: MODE_LQ_TRACKING), CONTROLLER_STATUS and KINECT_SKELETON_TRUTH recorded, and the
+figures against the person's true, undelayed motion mapped the same way: `trial_figures`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from . import imitation as im
+
+log = logging.getLogger("workcell.imitation")
+
+SKELETON_CHANNEL = "KINECT_SKELETON"
+TRUTH_CHANNEL = "KINECT_SKELETON_TRUTH"
+LAUNCH = "imitation"
+SCENE = "imitation"
+SETTLE_S = 2.0          # s of each run left out of the figures: the arm's move from home onto the person
+JOINT_NAMES = [f"J{i + 1}" for i in range(6)]
+
+
+class ImitationNode:
+    """The imitation on `node`: skeletons to targets on `stream` (a cell.stream.TargetStream)."""
+
+    def __init__(self, node, stream, imitator: im.Imitator, channel=SKELETON_CHANNEL):
+        self.node = node
+        self.stream = stream
+        self.imitator = imitator
+        self.unreadable = 0
+        self.last_error = ""
+        self.targets = []          # Target per frame sent
+        self.sending = True
+        self.sub = node.subscribe(channel, _skeleton_type(), self._on_skeleton)
+
+    def _on_skeleton(self, msg):
+        try:
+            skeleton = im.skeleton_from_message(msg)
+        except im.SkeletonError as error:
+            self.unreadable += 1
+            if self.unreadable == 1 or str(error) != self.last_error:
+                log.warning("imitation: %s (skipped)", error)
+            self.last_error = str(error)
+            return
+        target = self.imitator.update(skeleton)
+        if target is None or not self.sending:
+            return
+        from workcell.cell.stream import joint_target
+        m = joint_target(target.joints, target.velocities)
+        m.utime = int(msg.utime)   # the frame's time: the prediction is for it
+        self.stream.send(m)
+        self.targets.append(target)
+
+    def close(self):
+        self.node.unsubscribe(self.sub)
+
+
+def _skeleton_type():
+    from workcell import lcmtypes
+    return lcmtypes.skeleton_t
+
+
+# ---- the trial -------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class Run:
+    """What one cell recorded."""
+    scheme: str
+    compensate: bool
+    statuses: list
+    truth: list
+    targets: list
+    held: int = 0
+    clipped: int = 0
+    unreachable: int = 0
+    unreadable: int = 0
+    stream_refused: int = 0
+    error: str = ""
+
+
+def scene_with_noise(workdir: Path, noise) -> Path:
+    """The imitation scene, with skeleton_noise `noise` (m) when given (a copy in workdir)."""
+    from workcell import paths
+    scene = paths.scene(SCENE)
+    if noise is None:
+        return scene
+    doc = yaml.safe_load(Path(scene).read_text())
+    doc["human"]["skeleton_noise"] = float(noise)
+    out = Path(workdir) / "imitation_scene.yaml"
+    from workcell.files import write_atomically
+    write_atomically(out, yaml.safe_dump(doc, sort_keys=False))
+    return out
+
+
+def run_cell(scheme, compensate, duration, workdir, *, skeleton_noise=None, seed=1, latency=0.1) -> Run:
+    """One lockstep cell imitating for `duration` s of simulated time; never raises for what the
+    cell did (Run.error says it)."""
+    from workcell import _core
+    from workcell.cell import CMD, CellError, LockstepCell
+    from workcell.cell.stream import TargetStream
+
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    run = Run(scheme, compensate, [], [], [])
+    robot = _core.Robot()
+    imitator = im.Imitator(scheme, compensate=compensate, robot=robot,
+                           settings=im.PredictorSettings(latency=latency))
+    overrides = {"scene_file": scene_with_noise(workdir, skeleton_noise), "seed": seed}
+    try:
+        with LockstepCell(LAUNCH, overrides=overrides, workdir=workdir, name="imitation") as cell:
+            controller = cell.controller
+            cell.node.subscribe(TRUTH_CHANNEL, _skeleton_type(), lambda m: _keep_truth(run, m))
+            controller.wait_ready()
+            stream = TargetStream(cell.node, controller)
+            node = ImitationNode(cell.node, stream, imitator)
+            stream.enter(CMD.MODE_LQ_TRACKING if scheme == "dynamic" else CMD.MODE_STREAM)
+            controller.statuses, controller.recording = run.statuses, True
+            controller.wait_sim(duration)
+            controller.recording = False
+            node.sending = False
+            run.targets = node.targets
+            run.unreadable = node.unreadable
+            run.stream_refused = int(controller.status.stream_refused)
+            node.close()
+    except CellError as error:
+        run.error = str(error)
+    run.held, run.clipped, run.unreachable = imitator.held, imitator.clipped, imitator.unreachable
+    return run
+
+
+def _keep_truth(run, msg):
+    try:
+        run.truth.append(im.skeleton_from_message(msg))
+    except im.SkeletonError:
+        pass
+
+
+def limit_names(bits) -> list:
+    from workcell import lcmtypes
+    S = lcmtypes.controller_status_t
+    names = [n for n in dir(S) if n.startswith("LIMIT_") and n != "LIMIT_NONE"]
+    return sorted(n[len("LIMIT_"):].lower() for n in names if bits & getattr(S, n))
+
+
+def trial_figures(run: Run, settle=SETTLE_S, lowpass_hz=3.0) -> dict:
+    """The figures of one run against the true motion: per-joint RMS (rad) of the robot's joints
+    against the true mapped human (dynamic: (3.2)-(3.3) mapped to J2-J3; kinematic: the IK of the
+    true hand mapped by (3.1) and low-passed like the scheme), the TCP error (kinematic), peak
+    torques, velocities, accelerations, the safety limits seen. Samples: the statuses after
+    `settle` s within the truth's span."""
+    from workcell import _core
+    if not run.statuses or len(run.truth) < 2:
+        return {"error": run.error or "no statuses or no true skeletons recorded", "samples": 0}
+    t0 = run.statuses[0].utime * 1e-6
+    t = np.array([s.utime * 1e-6 for s in run.statuses])
+    q = np.array([s.joint_position for s in run.statuses])
+    qd = np.array([s.joint_velocity for s in run.statuses])
+    tau = np.array([s.joint_torque for s in run.statuses])
+    tcp = np.array([s.tcp_pose.position for s in run.statuses])
+    bits = 0
+    for s in run.statuses:
+        bits |= s.safety_limits
+    stopped = any(s.state == s.STATE_STOPPED for s in run.statuses)
+    if run.scheme == "dynamic":
+        tt, a = im.true_sagittal(run.truth)
+        ref = im.SagittalMapping().robot_joints(a)
+        p_ref = None
+    else:
+        mapping = im.KinematicMapping()
+        tt, p_ref = im.true_hand(run.truth, mapping, lowpass_hz)
+        robot = _core.Robot()
+        tool = robot.frame_pose(im.HOME)[:3, :3]
+        ref, seed = [], im.HOME.copy()
+        for p in p_ref:
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = tool, p
+            sol = robot.ik_nearest(T, seed)
+            seed = np.asarray(sol, float) if sol is not None else seed
+            ref.append(seed)
+        ref = np.array(ref)
+    ref_at = im.interpolate(tt, ref, t)
+    use = (t - t0 >= settle) & np.all(np.isfinite(ref_at), axis=1)
+    err = q[use] - ref_at[use]
+    qdd = np.gradient(qd, t, axis=0) if len(t) > 2 else np.zeros_like(qd)
+    out = {
+        "scheme": run.scheme, "compensated": run.compensate, "samples": int(use.sum()),
+        "rms_rad": [float(x) for x in im.rms(err)],
+        "peak_torque_nm": [float(x) for x in np.abs(tau[use]).max(axis=0)] if use.any() else [],
+        "peak_velocity_rad_s": [float(x) for x in np.abs(qd[use]).max(axis=0)] if use.any() else [],
+        "peak_acceleration_rad_s2": [float(x) for x in np.abs(qdd[use]).max(axis=0)] if use.any() else [],
+        "limits": limit_names(bits), "stopped": bool(stopped),
+        "held": run.held, "clipped": run.clipped, "unreachable": run.unreachable, "unreadable": run.unreadable,
+        "stream_refused": run.stream_refused, "targets": len(run.targets), "error": run.error,
+    }
+    if p_ref is not None:
+        e = np.linalg.norm(tcp[use] - im.interpolate(tt, p_ref, t)[use], axis=1)
+        out["tcp_error_p50_m"] = float(np.median(e)) if e.size else math.nan
+        out["tcp_error_p99_m"] = float(np.percentile(e, 99)) if e.size else math.nan
+    out["series"] = {"t": t - t0, "q": q, "ref": ref_at, "qd": qd, "qdd": qdd, "tau": tau, "tcp": tcp,
+                     "tcp_ref": im.interpolate(tt, p_ref, t) if p_ref is not None else None, "use": use}
+    return out
+
+
+def run_trial(scheme, compensate=True, duration=20.0, workdir=".", *, skeleton_noise=None, seed=1,
+              latency=0.1) -> dict:
+    """One imitation cell and its figures (trial_figures without the series): the function the
+    demo calls."""
+    run = run_cell(scheme, compensate, duration, Path(workdir), skeleton_noise=skeleton_noise, seed=seed,
+                   latency=latency)
+    figures = trial_figures(run)
+    figures.pop("series", None)
+    return figures
+
+
+def run_both(scheme, duration, workdir, *, compensate_only=False, uncompensated_only=False,
+             skeleton_noise=None, seed=1, latency=0.1) -> dict:
+    """The compensated and the uncompensated run (fresh cells, same seed: the same person and
+    noise), figures with series: {"compensated": ..., "uncompensated": ...}."""
+    out = {}
+    plan = [(True, "compensated"), (False, "uncompensated")]
+    if uncompensated_only:
+        plan = plan[1:]
+    if compensate_only:
+        plan = plan[:1]
+    for compensate, name in plan:
+        run = run_cell(scheme, compensate, duration, Path(workdir) / f"{scheme}_{name}",
+                       skeleton_noise=skeleton_noise, seed=seed, latency=latency)
+        out[name] = trial_figures(run)
+    return out
+
+
+# ---- plots like Fig. 3.8 -------------------------------------------------------------------------
+
+def plot_runs(runs: dict, scheme, outdir) -> list:
+    """Fig. 3.8a (the human's and the robot's joints and the error) and 3.8b (torque, velocity,
+    acceleration) for the dynamic scheme's J2-J3; for the kinematic one the TCP against the mapped
+    hand and its error. Returns the files written."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from workcell.files import save_figure
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    files = []
+    have = {k: v for k, v in runs.items() if "series" in v}
+    if not have:
+        return files
+    if scheme == "dynamic":
+        joints = [1, 2]
+        fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
+        for col, j in enumerate(joints):
+            for name, r in have.items():
+                s = r["series"]
+                if name == "compensated" or len(have) == 1:
+                    axes[0, col].plot(s["t"], s["ref"][:, j], "k-", lw=1.2, label="human (true, mapped)")
+                axes[0, col].plot(s["t"], s["q"][:, j], lw=1, label=f"robot, {name}")
+                axes[1, col].plot(s["t"], s["q"][:, j] - s["ref"][:, j], lw=1, label=name)
+            axes[0, col].set_ylabel(f"{JOINT_NAMES[j]} (rad)")
+            axes[1, col].set_ylabel(f"{JOINT_NAMES[j]} error (rad)")
+            axes[1, col].set_xlabel("t (s)")
+            axes[0, col].legend(fontsize=7)
+            axes[1, col].legend(fontsize=7)
+        fig.suptitle("Imitation, dynamic scheme: joint position and tracking error (cf. Fig. 3.8)")
+        files.append(outdir / "imitation_dynamic_joints.png")
+        save_figure(fig, files[-1])
+        plt.close(fig)
+        fig, axes = plt.subplots(3, 2, figsize=(11, 7), sharex=True)
+        for col, j in enumerate(joints):
+            for name, r in have.items():
+                s = r["series"]
+                for row, (key, unit) in enumerate((("tau", "torque (N m)"), ("qd", "velocity (rad/s)"),
+                                                    ("qdd", "acceleration (rad/s^2)"))):
+                    axes[row, col].plot(s["t"], s[key][:, j], lw=1, label=name)
+                    axes[row, col].set_ylabel(f"{JOINT_NAMES[j]} {unit}")
+            axes[0, col].legend(fontsize=7)
+            axes[2, col].set_xlabel("t (s)")
+        fig.suptitle("Imitation, dynamic scheme: joint torque, velocity, acceleration (cf. Fig. 3.8)")
+        files.append(outdir / "imitation_dynamic_torque.png")
+        save_figure(fig, files[-1])
+        plt.close(fig)
+    else:
+        fig, axes = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
+        for name, r in have.items():
+            s = r["series"]
+            for k, axis in enumerate("xyz"):
+                if name == "compensated" or len(have) == 1:
+                    axes[k].plot(s["t"], s["tcp_ref"][:, k], "k-", lw=1.2, label="hand (true, mapped, filtered)")
+                axes[k].plot(s["t"], s["tcp"][:, k], lw=1, label=f"TCP, {name}")
+                axes[k].set_ylabel(f"{axis} (m)")
+            axes[3].plot(s["t"], 1e3 * np.linalg.norm(s["tcp"] - s["tcp_ref"], axis=1), lw=1, label=name)
+        axes[3].set_ylabel("TCP error (mm)")
+        axes[3].set_xlabel("t (s)")
+        for a in axes:
+            a.legend(fontsize=7)
+        fig.suptitle("Imitation, kinematic scheme: TCP against the mapped hand (cf. Fig. 3.3)")
+        files.append(outdir / "imitation_kinematic_tcp.png")
+        save_figure(fig, files[-1])
+        plt.close(fig)
+    return files
+
+
+__all__ = ["ImitationNode", "Run", "plot_runs", "run_both", "run_cell", "run_trial", "trial_figures"]
