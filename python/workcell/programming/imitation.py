@@ -238,7 +238,8 @@ class SagittalMapping:
 
 class LowPass:
     """A first-order low-pass with cutoff `cutoff_hz` on irregularly timed samples (exact
-    discretisation of dx/dt = (u - x) / tau). Its delay on a slow signal is tau = 1 / (2 pi fc)."""
+    discretisation of dx/dt = (u - x) / tau, the new sample held over its interval). Its delay on
+    a slow signal is tau = 1 / (2 pi fc), less half a sample interval."""
 
     def __init__(self, cutoff_hz=3.0):
         if not (cutoff_hz > 0):
