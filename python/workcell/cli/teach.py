@@ -118,7 +118,7 @@ def scripted(args, out, tolerances):
 
 
 def live(args, out, tolerances):
-    from workcell.cell.clients import CMD, CellError, ControllerClient
+    from workcell.cell.clients import CMD, CellError, ControllerClient, controller_command
     from workcell.node import Node, NodeError
     from workcell.programming import program, teach
 
@@ -175,10 +175,15 @@ def live(args, out, tolerances):
         finally:
             recorder.close()
             if commanded:
+                # Published without waiting for the answer: after Ctrl-C the node spins no more.
                 try:
-                    controller.command(CMD.MODE_HOLD)
-                except (CellError, KeyboardInterrupt):
-                    print(f"{WHO}: could not put the controller back to hold: it stays in lead-through", file=sys.stderr)
+                    hold = controller_command(CMD.MODE_HOLD)
+                    controller.prepare(hold)
+                    node.publish("CONTROLLER_COMMAND", hold)
+                    print("the controller is told to hold (lead-through ends)", flush=True)
+                except (CellError, ValueError, OSError):
+                    print(f"{WHO}: could not tell the controller to hold: it may still be in lead-through",
+                          file=sys.stderr)
         try:
             if recorder.samples < 2:
                 if recorder.samples:
