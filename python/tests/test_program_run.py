@@ -92,3 +92,17 @@ def test_segment_times_keep_the_quintic_peak_within_the_speed():
     assert h[0] == pytest.approx(1.875 * 0.1 / 0.1)
     assert h[1] == pytest.approx(1.875 * 0.05 / 0.1)
     assert h[2] == pytest.approx(1.875 * math.radians(30) / R.ANGULAR_SPEED)
+
+
+def test_a_long_path_is_run_in_parts_that_fit_one_trajectory():
+    zigzag = [at(0.1 * (k % 2), 0.01 * k, 0) for k in range(1, 40)]   # ~4 m at 0.1 m/s: 40 s
+    parts = R.chunks(T0, zigzag, 0.1)
+    assert len(parts) >= 4 and sum(len(p) for p in parts) == len(zigzag)
+    assert all(a is b for a, b in zip([T for p in parts for T in p], zigzag))  # in order, none lost
+    start = HOME
+    for part in parts:
+        path = R.blended_joint_path(ROBOT, start, part, 0.1, 0.004)
+        assert len(path.time) <= R.MAX_KNOTS and np.diff(path.time).max() <= R.MAX_SAMPLE_DT + 1e-9
+        start = path.q[-1]
+    # A short path is one part.
+    assert len(R.chunks(T0, SQUARE, 0.1)) == 1

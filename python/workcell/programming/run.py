@@ -21,7 +21,9 @@ Each step, in order:
   blend * sin(turn / 2) / 2 from the corner: 3.5 mm for 1 cm at a right angle. Why not a blended
   mode in the controller: the IK and the trajectory are outside the 1 kHz loop here, checked
   against the joint speed limits (slowed down to stay within them) before anything moves, and the
-  controller's trajectory mode already validates and tracks such a trajectory.
+  controller's trajectory mode already validates and tracks such a trajectory. A path longer than
+  one trajectory carries (600 knots, at most 25 ms apart: about 12 s) is run as several, each
+  ending at rest on a key point.
 - `gripper`: a GRIPPER_COMMAND, then until the fingers stop.
 - `wait`: that many seconds of the controller's time.
 
@@ -49,7 +51,8 @@ ANGULAR_SPEED = 0.5             # rad/s: the TCP's turn rate at most (with the l
 ACCELERATION = 0.5              # m/s^2: the speed-up at the ends of a blended path (peak pi/2 of it)
 JOINT_SPEED_FRACTION = 0.5      # of the URDF limits, as rt_controller's joint_speed_fraction
 SAMPLE_DT = 0.01                # s between the blended path's knots (more when it is long) ...
-MAX_KNOTS = 600                 # ... so that one trajectory fits the bus (~150 bytes a knot, 106 KB)
+MAX_KNOTS = 600                 # ... so that one trajectory fits the bus (~150 bytes a knot, 106 KB) ...
+MAX_SAMPLE_DT = 0.025           # ... but never coarser: a 4 mm blend at 0.1 m/s (80 ms) keeps 3 knots
 MAX_KNOT_STEP = 0.15            # rad: a larger joint step between knots is an IK branch change
 SAME_POSE = (1e-5, 1e-4)        # m, rad: a key point this close to the one before is the same
 PLANNER_STEPS = 30              # CFS horizon for a move
@@ -229,6 +232,26 @@ def blended_joint_path(robot, q_start, poses, speed, blend, *, angular_speed=ANG
     return JointPath(ts, qs, qd, qdd, targets[:, :3, 3].copy(), slowed)
 
 
+def chunks(start, poses, speed, longest=MAX_KNOTS * MAX_SAMPLE_DT * 0.8):
+    """The path's poses in parts that each take at most about `longest` s at `speed` (so that a
+    part's trajectory keeps MAX_SAMPLE_DT between knots within MAX_KNOTS); a long taught path then
+    rests at the few key points where one part ends and the next begins."""
+    parts, part, here, t = [], [], np.asarray(start), 0.0
+    for T in poses:
+        T = np.asarray(T)
+        h = max(float(np.linalg.norm(T[:3, 3] - here[:3, 3])) / speed,
+                P.rotation_angle(here[:3, :3].T @ T[:3, :3]) / ANGULAR_SPEED)
+        if part and t + h > longest:
+            parts.append(part)
+            part, t = [], 0.0
+        part.append(T)
+        t += h
+        here = T
+    if part:
+        parts.append(part)
+    return parts
+
+
 def segment_times(poses, speed, angular_speed=ANGULAR_SPEED, min_time=0.05):
     """MODE_CARTESIAN_PATH's path_time for key poses whose first is the current TCP: each segment
     as long as its quintic's peak (1.875 L / h, cartesian_path.hpp) needs to stay within `speed`
@@ -367,12 +390,15 @@ def _run_step(step, prog, controller, gripper, planner, robot, r: StepReport):
         if blend > 0:
             r.mode = "JOINT_TRAJECTORY (blended Cartesian path)"
             q_ref = np.array(controller.status.joint_reference)
-            path = blended_joint_path(robot, q_ref, poses, speed, blend)
-            r.slowed = path.slowed
             r.programmed = np.vstack([robot.frame_pose(q_ref)[:3, 3]] + [T[:3, 3] for T in poses])
-            ack = send(CMD.MODE_JOINT_TRAJECTORY, "blended path",
-                       trajectory=path.message(_joint_names(robot)))
-            controller.run_to_done(ack, sim_timeout=float(path.time[-1]) + 5.0)
+            for part in chunks(robot.frame_pose(q_ref), poses, speed):
+                # Each part from where the one before ended (its last knot, at rest there).
+                q_ref = np.array(controller.status.joint_reference)
+                path = blended_joint_path(robot, q_ref, part, speed, blend)
+                r.slowed = max(r.slowed, path.slowed)
+                ack = send(CMD.MODE_JOINT_TRAJECTORY, "blended path",
+                           trajectory=path.message(_joint_names(robot)))
+                controller.run_to_done(ack, sim_timeout=float(path.time[-1]) + 5.0)
         else:
             r.mode = "CARTESIAN_PATH"
             from workcell.cell import pose_msg
