@@ -224,3 +224,35 @@ def test_a_recording_file_that_is_not_one_is_refused(tmp_path):
     path.write_text(",".join(teach.RECORDING_COLUMNS) + "\n" + ",".join(["1"] * 13) + "\n")
     with pytest.raises(teach.TeachError, match=":2: needs 14"):
         teach.load_recording(path)
+
+
+def test_a_cell_that_fails_during_the_script_still_leaves_what_was_recorded(tmp_path, monkeypatch):
+    from workcell.cell import CellError
+    bus = Bus()
+
+    class Controller:
+        def wait_ready(self):
+            lead_along(bus, HOME, [0.2, 0.1, 0, 0, 0, 0], 200)   # the arm led, then ...
+
+        def wait_sim(self, seconds):
+            raise CellError("process 'rt_controller' exited with code -9")   # ... the controller dies
+
+    class Cell:
+        node, controller, gripper = bus.node, Controller(), None
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr(teach, "teaching_cell", lambda scene, workdir: Cell())
+    script = tmp_path / "s.yaml"
+    script.write_text("script:\n  - {force: [0, 5, 0], duration: 1}\n")
+    out = tmp_path / "taught.yaml"
+    with pytest.raises(teach.TeachError, match="exited with code -9"):
+        teach.record_script(script, out, tmp_path / "work", log=lambda text: None)
+    prog = P.load(out, robot=ROBOT)
+    assert len(prog.waypoints) >= 2
+    t, _, _, joints = teach.load_recording(teach.recording_path(out))
+    assert len(t) == 200 and np.allclose(joints[-1], HOME + [0.2, 0.1, 0, 0, 0, 0])

@@ -108,6 +108,9 @@ def scripted(args, out, tolerances):
     except OSError as error:
         print(f"{WHO}: cannot write {out}: {error.strerror or error}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(f"{WHO}: interrupted; what was recorded is in {out} (if anything was)", file=sys.stderr)
+        return 1
     print(f"samples {summary['samples']} -> key points {summary['key_points']}: {summary['reduction']:.1f}x fewer")
     if "max_deviation_m" in summary:
         print(f"reproduced path: max deviation from the recorded one {summary['max_deviation_m'] * 1e3:.2f} mm")

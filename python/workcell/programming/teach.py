@@ -484,12 +484,18 @@ def record_script(script_path, out, workdir, *, tolerances=None, speed=DEFAULT_S
             if reproduce:
                 summary.update(reproduce_in(cell, out, recorder, log))
     except CellError as e:
-        if recorder is not None and recorder.samples >= 2 and "program" not in summary:
-            summary.update(recorder.save(out))  # what was recorded is kept
         raise TeachError(f"the teaching cell: {e}") from None
     finally:
-        if recorder is not None and recorder.samples and "recording" not in summary:
-            save_recording(recorder, recording_path(out))
+        # However the run ended (a cell that failed, Ctrl-C): what was recorded is written.
+        if recorder is not None and "program" not in summary and recorder.samples:
+            try:
+                if recorder.samples >= 2:
+                    summary.update(recorder.save(out))
+                    log(f"teach: the run ended early; the {recorder.samples} samples recorded so far are in {out}")
+                else:
+                    save_recording(recorder, recording_path(out))
+            except (OSError, P.ProgramError, TeachError, ValueError) as error:
+                log(f"teach: the recording could not be written: {error}")
     return summary
 
 
