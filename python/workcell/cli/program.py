@@ -146,7 +146,6 @@ def show(prog, args, robot):
 def run(prog, args, robot):
     from workcell.cell import CellError
     from workcell.programming import program as P
-    from workcell.programming.run import run_program
 
     uses_gripper = any(isinstance(s, P.Gripper) for s in prog.steps)
     try:
