@@ -9,8 +9,10 @@
 #include <string>
 
 #include "lq_tracking_mode.hpp"
+#include "servo.hpp"
 #include "workcell/controller_status_t.hpp"
 #include "workcell/core/config.hpp"
+#include "workcell/core/dynamics.hpp"
 #include "allocation_counter.hpp"  // last: after every header that declares malloc & co.
 
 using namespace workcell;
@@ -426,4 +428,119 @@ TEST_F(LqTest, ConfigSectionIsReadStrictly) {
     EXPECT_NE(std::string(e.what()).find("controller.yaml:"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("joint_2"), std::string::npos) << e.what();
   }
+}
+
+namespace {
+
+// The LR Mate behind its flexible gears, eqs. (2.1)-(2.2), as the emulator models it (without its
+// contact engine): link side M(q) q'' + C q' + G = K_J (q_m/N - q) + D_J (q_m'/N - q') - D_l q'
+// - F_lc sgn(q'); motor side J_m q_m'' = tau_m - (coupling)/N - D_m q_m' - F_mc sgn(q_m'), the
+// signs smoothed over 1 mrad/s. Semi-implicit Euler at 0.25 ms (the wrist's gear modes are near
+// 800 rad/s without the tool). The encoders read q_m / N, as the controller's.
+class FlexibleArm {
+ public:
+  explicit FlexibleArm(const core::RobotModel& model) : model_(model), data_(model) {}
+  void rest_at(const Eigen::VectorXd& q) {
+    const int n = model_.dof();
+    q_ = q;
+    qd_ = qm_ = qdm_ = Eigen::VectorXd::Zero(n);
+    Eigen::VectorXd g(n);
+    core::gravity_torque(model_, data_, q_, g);
+    for (int i = 0; i < n; ++i) qm_[i] = model_.drive.gear_ratio[i] * (q_[i] + g[i] / model_.drive.joint_stiffness[i]);  // preloaded
+  }
+  void step(const Eigen::VectorXd& tau_m, double dt) {
+    const int n = model_.dof();
+    const core::DriveTrain& d = model_.drive;
+    Eigen::VectorXd bias(n), coupling(n), qdd(n);
+    Eigen::MatrixXd M(n, n);
+    core::rnea(model_, data_, q_, qd_, Eigen::VectorXd::Zero(n), bias);  // C q' + G
+    core::mass_matrix(model_, data_, q_, M);
+    for (int i = 0; i < n; ++i) {
+      const double N = d.gear_ratio[i];
+      coupling[i] = d.joint_stiffness[i] * (qm_[i] / N - q_[i]) + d.joint_damping[i] * (qdm_[i] / N - qd_[i]);
+      const double motor = tau_m[i] - coupling[i] / N - d.motor_viscous[i] * qdm_[i] - d.motor_coulomb[i] * std::tanh(qdm_[i] / (N * 1e-3));
+      qdm_[i] += dt * motor / d.motor_inertia[i];
+      qm_[i] += dt * qdm_[i];
+    }
+    for (int i = 0; i < n; ++i) coupling[i] -= d.link_viscous[i] * qd_[i] + d.link_coulomb[i] * std::tanh(qd_[i] / 1e-3);
+    qdd = M.ldlt().solve(coupling - bias);
+    qd_ += dt * qdd;
+    q_ += dt * qd_;
+  }
+  core::VectorJ encoder_q() const { return (qm_.array() / model_.drive.gear_ratio.array()).matrix(); }
+  core::VectorJ encoder_qd() const { return (qdm_.array() / model_.drive.gear_ratio.array()).matrix(); }
+  const Eigen::VectorXd& q() const { return q_; }
+
+ private:
+  const core::RobotModel& model_;
+  core::RobotData data_;
+  Eigen::VectorXd q_, qd_, qm_, qdm_;
+};
+
+ServoGains controller_yaml_gains() {
+  // config/controller.yaml's servo section (w = 60 rad/s on the reflected inertias).
+  ServoGains g;
+  g.kp.resize(6);
+  g.ki.resize(6);
+  g.kd.resize(6);
+  g.integral_limit.resize(6);
+  g.kp << 8640, 15840, 3600, 295, 320, 115;
+  g.ki << 17000, 32000, 7200, 600, 640, 230;
+  g.kd << 230, 422, 96, 7.9, 8.5, 3.1;
+  g.integral_limit << 40, 60, 20, 4, 4, 2;
+  return g;
+}
+
+}  // namespace
+
+// The chain the controller runs — the mode's reference, the servo's PID and model feedforward
+// (3.9), the motor torque limits — on the flexible-gear arm, imitating a human-like motion of
+// J2 and J3 (the imitation's joints) sampled at 30 Hz with velocities: the link (not the
+// encoder) follows the true motion well inside the thesis's 0.0103 / 0.0305 rad, without
+// exciting the gears.
+TEST_F(LqTest, ServoFollowsTheReferenceOnTheFlexibleDriveTrain) {
+  LqTrackingMode mode(model_, LqTrackingMode::defaults(model_));
+  Servo servo(model_, controller_yaml_gains());
+  FlexibleArm arm(model_);
+  Eigen::VectorXd q0 = ref_.q;
+  arm.rest_at(q0);
+  const double a2 = 0.3, w2 = 2 * M_PI * 0.5, a3 = 0.4, w3 = 2 * M_PI * 0.35;
+  auto truth = [&](double t, int j) { return j == 1 ? q0[1] + a2 * std::sin(w2 * t) : q0[2] + a3 * (1 - std::cos(w3 * t)); };
+  auto truth_velocity = [&](double t, int j) { return j == 1 ? a2 * w2 * std::cos(w2 * t) : a3 * w3 * std::sin(w3 * t); };
+  core::VectorJ q = ref_.q, qd = core::VectorJ::Zero(model_.dof()), tau(model_.dof());
+  double sum2[2] = {0, 0}, worst_torque = 0.0, worst_other = 0.0;
+  int samples = 0;
+  for (int k = 0; k < 8000; ++k) {
+    const double t = k * kDt;
+    if (k % 33 == 0) {
+      for (int j : {1, 2}) {
+        q[j] = truth(t, j);
+        qd[j] = truth_velocity(t, j);
+      }
+      send(q, qd);
+    }
+    step(mode);
+    ASSERT_EQ(servo.update(arm.encoder_q(), arm.encoder_qd(), ref_.q, ref_.qd, ref_.qdd, Vector6d::Zero(), kDt, tau), Status::kOk);
+    for (int i = 0; i < model_.dof(); ++i) {
+      worst_torque = std::max(worst_torque, std::abs(tau[i]) / model_.drive.motor_torque_limit[i]);
+      tau[i] = std::clamp(tau[i], -model_.drive.motor_torque_limit[i], model_.drive.motor_torque_limit[i]);
+    }
+    for (int sub = 0; sub < 4; ++sub) arm.step(tau, kDt / 4);
+    ASSERT_TRUE(arm.q().allFinite());
+    if (t >= 2.0) {
+      for (int j : {1, 2}) {
+        const double e = arm.q()[j] - truth(t + kDt, j);
+        sum2[j - 1] += e * e;
+      }
+      for (int i : {0, 3, 4, 5}) worst_other = std::max(worst_other, std::abs(arm.q()[i] - q0[i]));
+      ++samples;
+    }
+  }
+  const double rms2 = std::sqrt(sum2[0] / samples), rms3 = std::sqrt(sum2[1] / samples);
+  std::printf("flexible-gear arm, 30 Hz targets: RMS J2 %.4f rad, J3 %.4f rad; peak |tau_m| %.0f %% of the limit; "
+              "held joints within %.1e rad\n", rms2, rms3, 100 * worst_torque, worst_other);
+  EXPECT_LT(rms2, 0.0103 / 2);
+  EXPECT_LT(rms3, 0.0305 / 4);
+  EXPECT_LT(worst_torque, 0.8);  // the motion is well within what the motors give
+  EXPECT_LT(worst_other, 1e-3);  // the held joints stay (coupling torques are fed forward)
 }
