@@ -30,7 +30,8 @@ endforeach()
 set(_rt_config ${CMAKE_SOURCE_DIR}/rt_controller/config/controller.yaml)
 foreach(_entry controller_command:1:message:controller_command_t
                skill_model:2:message:skill_model_t
-               obstacle_list:3:message:obstacle_list_t)
+               obstacle_list:3:message:obstacle_list_t
+               teleop_target:4:message:teleop_target_t)
   string(REPLACE ":" ";" _entry ${_entry})
   list(GET _entry 0 _name)
   list(GET _entry 1 _number)

@@ -196,8 +196,30 @@ def frame_lists(t):
     return [lst]
 
 
+def teleop_targets(t):
+    """The stream's targets as a device sends them: joints, a reachable pose, one out of reach, the
+    deadman released."""
+    def target(kind, seq, deadman=True):
+        m = t.teleop_target_t()
+        m.seq, m.session, m.kind, m.deadman = seq, 1, kind, deadman
+        m.pose = pose(0.45, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0, lcmtypes=t)
+        return m
+
+    out = []
+    m = target(t.teleop_target_t.TARGET_JOINTS, 2)
+    m.num_joints, m.joints, m.joint_velocities = 6, [0.2, 0.1, -0.1, 0.3, -1.4, 0.5], [0.0] * 6
+    out.append(m)
+    out.append(target(t.teleop_target_t.TARGET_POSE, 4))
+    m = target(t.teleop_target_t.TARGET_POSE, 6)
+    m.pose = pose(2.0, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0, lcmtypes=t)
+    out.append(m)
+    out.append(target(t.teleop_target_t.TARGET_POSE, 8, deadman=False))
+    return out
+
+
 SAMPLES = {
     "controller_command_t": controller_commands,
+    "teleop_target_t": teleop_targets,
     "skill_model_t": skill_models,
     "obstacle_list_t": obstacle_lists,
     "dsa_command_t": dsa_commands,

@@ -5,13 +5,16 @@
 //                                                command so the accepted model is evaluated
 //   3  obstacle_list       OBSTACLES          -> Controller::set_obstacles, then a joint target
 //                                                so the collision filter uses them
+//   4  teleop_target       TELEOP_TARGET      -> Controller::submit_stream in MODE_STREAM (the
+//                                                IK of a pose, the generator, the filter)
 // The input is the packet; one that does not decode is refused as the process refuses it. One
 // Controller serves every input of a run, as one serves every packet of a process (building one
 // per input took ~0.1 s under the sanitizers): after each input a hold command and a few cycles
 // bring it back to holding still, so what an input does depends little on the ones before. (A
 // finding that needs them does not reproduce from its artifact alone; -runs of the corpus
 // in order does.) A command is given the controller's session: the session check itself is one
-// comparison, and the validation behind it is what is fuzzed.
+// comparison, and the validation behind it is what is fuzzed. So is the stream's seq, for every
+// other target: with the fuzzed one most targets would be stale after the first large seq.
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -127,8 +130,18 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   c.num_joints = 6;
   c.joint_target = {0.2, 0.1, -0.1, 0.3, -1.4, 0.5};
   cell.controller.submit(c);
+#elif WORKCELL_FUZZ_ENTRY == 4
+  teleop_target_t msg;
+  if (!decode_whole(data, size, msg)) return 0;
+  static int64_t stream_seq = 0;
+  msg.session = kSession;
+  if (msg.seq % 2 == 0) msg.seq = ++stream_seq;
+  else if (msg.seq > stream_seq) stream_seq = msg.seq;
+  cell.controller.submit(cell.command_of(controller_command_t::MODE_STREAM));
+  cell.run(1);
+  cell.controller.submit_stream(msg, 0);
 #else
-#error "WORKCELL_FUZZ_ENTRY: 1, 2 or 3"
+#error "WORKCELL_FUZZ_ENTRY: 1, 2, 3 or 4"
 #endif
   cell.run(kCycles);
   cell.controller.submit(cell.command_of(controller_command_t::MODE_HOLD));

@@ -40,7 +40,7 @@ def test_every_message_type_has_a_decoder_target_seeded_with_its_own_messages(li
 
 
 def test_every_entry_point_and_reader_has_a_target(listing):
-    expected = {"controller_command", "skill_model", "obstacle_list", "dsa_command", "point_cloud", "frame_list",
+    expected = {"controller_command", "skill_model", "obstacle_list", "teleop_target", "dsa_command", "point_cloud", "frame_list",
                 "controller_config_file", "scene_file", "payload_file", "urdf_file", "drivetrain_file",
                 "collision_file", "py_lcm_log", "py_decode", "py_skill_model_file", "py_skill_model_message",
                 "py_launch", "py_config", "py_scene", "py_scenario", "py_frame_list"}
