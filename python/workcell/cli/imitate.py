@@ -74,6 +74,11 @@ def print_table(scheme, runs, latency, noise, out=sys.stdout):
         print(f"  {'  peak torque (N m)':34s}{fmt(sel('peak_torque_nm'), 1)}", file=out)
         print(f"  {'  peak velocity (rad/s)':34s}{fmt(sel('peak_velocity_rad_s'), 2)}", file=out)
         print(f"  {'  peak acceleration (rad/s^2)':34s}{fmt(sel('peak_acceleration_rad_s2'), 1)}", file=out)
+        if "target_rms_rad" in r:
+            print(f"  {'  of which the targets (rad)':34s}{fmt(sel('target_rms_rad'))}", file=out)
+        if "target_tcp_error_p50_m" in r:
+            print(f"  {'  targets vs mapped hand (mm)':34s}p50 {1e3 * r['target_tcp_error_p50_m']:.1f}, "
+                  f"p99 {1e3 * r['target_tcp_error_p99_m']:.1f}", file=out)
         if "tcp_error_p50_m" in r:
             print(f"  {'  TCP error vs mapped hand (mm)':34s}p50 {1e3 * r['tcp_error_p50_m']:.1f}, "
                   f"p99 {1e3 * r['tcp_error_p99_m']:.1f}", file=out)

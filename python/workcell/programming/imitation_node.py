@@ -211,6 +211,18 @@ def trial_figures(run: Run, settle=SETTLE_S, lowpass_hz=3.0) -> dict:
         e = np.linalg.norm(tcp[use] - im.interpolate(tt, p_ref, t)[use], axis=1)
         out["tcp_error_p50_m"] = float(np.median(e)) if e.size else math.nan
         out["tcp_error_p99_m"] = float(np.percentile(e, 99)) if e.size else math.nan
+    # The targets themselves against the truth at their time: what the estimation leaves, before
+    # the controller's own tracking adds its part.
+    sent = [x for x in run.targets if x.t - t0 >= settle and not x.held]
+    if sent:
+        ts = np.array([x.t for x in sent])
+        if p_ref is not None:
+            e = np.linalg.norm(np.array([x.tcp for x in sent]) - im.interpolate(tt, p_ref, ts), axis=1)
+            e = e[np.isfinite(e)]
+            out["target_tcp_error_p50_m"] = float(np.median(e)) if e.size else math.nan
+            out["target_tcp_error_p99_m"] = float(np.percentile(e, 99)) if e.size else math.nan
+        d = np.array([x.joints for x in sent]) - im.interpolate(tt, ref, ts)
+        out["target_rms_rad"] = [float(x) for x in im.rms(d[np.all(np.isfinite(d), axis=1)])]
     out["series"] = {"t": t - t0, "q": q, "ref": ref_at, "qd": qd, "qdd": qdd, "tau": tau, "tcp": tcp,
                      "tcp_ref": im.interpolate(tt, p_ref, t) if p_ref is not None else None, "use": use}
     return out
