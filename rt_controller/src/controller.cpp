@@ -72,6 +72,7 @@ ControllerConfig load_controller_config(const std::string& path, const core::Rob
     c.skill_filter = non_negative(*h, "skill_filter", c.skill_filter);
     h->finish();
   }
+  if (const auto lq = root.section_if("lq_tracking")) c.lq_tracking = LqTrackingMode::from_config(*lq, model, c.stream_timeout);
   if (const auto st = root.section_if("stream")) {
     c.stream_speed_fraction = st->number_in("speed_fraction", 1e-3, 1.0, c.stream_speed_fraction);
     c.stream_acceleration_time = st->number_in("acceleration_time", 1e-3, 10.0, c.stream_acceleration_time);
@@ -134,6 +135,12 @@ std::unique_ptr<core::AnalyticIk> stream_ik(const core::RobotModel& model) {
   }
 }
 
+LqTrackingMode::Params lq_defaults(const core::RobotModel& model, double stream_timeout) {
+  LqTrackingMode::Params p = LqTrackingMode::defaults(model);
+  p.stream_timeout = stream_timeout;
+  return p;
+}
+
 HybridForceMode::Params hybrid_params(const ControllerConfig& config) {
   HybridForceMode::Params p;
   p.twist_limit = config.twist_limit;
@@ -153,6 +160,7 @@ Controller::Controller(const core::RobotModel& model, ControllerConfig config, i
       twist_mode_(model, twist_params(model, config_)),
       hybrid_mode_(model, hybrid_params(config_)),
       stream_mode_(model, stream_params(model, config_)),
+      lq_mode_(model, config_.lq_tracking ? *config_.lq_tracking : lq_defaults(model, config_.stream_timeout)),
       data_(model),
       servo_(model, config_.gains),
       sensor_frame_(model.frame_id("ft_sensor")) {
@@ -221,7 +229,7 @@ bool Controller::submit(const controller_command_t& c) {
   std::ostringstream why;
   if (c.session != session_) {
     why << "command for controller session " << c.session << "; this controller is session " << session_ << " (restarted?)";
-  } else if (c.mode < controller_command_t::MODE_HOLD || c.mode > controller_command_t::MODE_STREAM) {
+  } else if (c.mode < controller_command_t::MODE_HOLD || c.mode > controller_command_t::MODE_LQ_TRACKING) {
     why << "unknown mode " << int(c.mode);
   } else if (c.mode == controller_command_t::MODE_CARTESIAN_PATH && c.num_path_points < 1) {
     why << "a Cartesian path needs at least one key point";
@@ -430,6 +438,7 @@ Mode* Controller::mode_for(int8_t mode) noexcept {
     case controller_command_t::MODE_CARTESIAN_PATH:
     case controller_command_t::MODE_HYBRID_FORCE: return &hybrid_mode_;
     case controller_command_t::MODE_STREAM: return &stream_mode_;
+    case controller_command_t::MODE_LQ_TRACKING: return &lq_mode_;
     default: return nullptr;  // HOLD: the reference stays
   }
 }
@@ -733,7 +742,8 @@ bool Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     }
     if (ref_.done) state_ = controller_status_t::STATE_DONE;
     // This cycle's command is computed from the stream's new target: its latency ends at publication.
-    if (mode_ == controller_command_t::MODE_STREAM) stream_answer_ns_ = stream_pending_ns_;
+    if (mode_ == controller_command_t::MODE_STREAM || mode_ == controller_command_t::MODE_LQ_TRACKING)
+      stream_answer_ns_ = stream_pending_ns_;
     // Safety: the reference stays within the joint limits and the TCP within its zones; a
     // violating reference is replaced by the last safe one (a stop).
     if (safety_.clamp(ref_.q, ref_.qd)) limits_ |= controller_status_t::LIMIT_JOINT_POSITION;

@@ -17,14 +17,17 @@
 // collision filter); HybridForceMode: CARTESIAN_PATH (key points, Fig. 3.11-3.12), HYBRID_FORCE
 // (force on chosen tool axes, position on the others, the skill model's GMR correction, Fig. 5.6);
 // StreamMode: STREAM (the TELEOP_TARGET stream through the jerk-limited joint generator, collision
-// filter on, submit_stream() below).
+// filter on, submit_stream() below); LqTrackingMode: LQ_TRACKING (the same stream's joints through
+// the LQ law (3.8) and computed torque (3.9), Fig. 3.5).
 #pragma once
 
 #include <atomic>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "hybrid_force_mode.hpp"
+#include "lq_tracking_mode.hpp"
 #include "mode.hpp"
 #include "realtime_buffer.hpp"
 #include "safety.hpp"
@@ -77,6 +80,8 @@ struct ControllerConfig {
   double stream_speed_fraction = 0.25;
   double stream_acceleration_time = 0.25;  // s
   double stream_jerk_time = 0.05;          // s
+  // MODE_LQ_TRACKING (section `lq_tracking:`); none = LqTrackingMode::defaults with stream_timeout.
+  std::optional<LqTrackingMode::Params> lq_tracking;
 };
 
 // Reads the controller's YAML configuration through workcell::config: a missing, malformed or
@@ -184,6 +189,7 @@ class Controller {
   TwistMode twist_mode_;
   HybridForceMode hybrid_mode_;
   StreamMode stream_mode_;
+  LqTrackingMode lq_mode_;
 
   // Handed from the receive side to the cycle, and the cycle's reference back. The command the
   // cycle executes is commands_.current(): its trajectory or path stays until the next take.

@@ -539,6 +539,26 @@ TEST_F(StreamCell, TheCollisionFilterStaysActive) {
   EXPECT_GT(closest, 0.0);
 }
 
+// MODE_LQ_TRACKING is wired to the same stream: taken by a command, it tracks a joint target
+// (its own tests are lq_test's), and its commands count in the latency figure.
+TEST_F(StreamCell, LqTrackingFollowsTheSameStream) {
+  controller_command_t c{};
+  c.seq = ++command_seq_;
+  c.session = kSession;
+  c.mode = controller_command_t::MODE_LQ_TRACKING;
+  ASSERT_TRUE(controller_.submit(c)) << report_.rejection;
+  run(1);
+  EXPECT_EQ(report_.mode, controller_command_t::MODE_LQ_TRACKING);
+  core::VectorJ goal = q_home_;
+  goal[1] += 0.1;
+  goal[2] -= 0.1;
+  stream(joints(goal), 3000);
+  EXPECT_LT((controller_.reference() - goal).cwiseAbs().maxCoeff(), 1e-3);
+  EXPECT_EQ(controller_.stream_latency().count(), 150);
+  run(500);  // silent: stale
+  EXPECT_TRUE(report_.safety_limits & controller_status_t::LIMIT_COMMAND_TIMEOUT) << report_.safety_text;
+}
+
 #ifdef WORKCELL_TEST_COUNTS_ALLOCATIONS
 TEST_F(StreamCell, TheStreamModesCycleDoesNotAllocate) {
   enter_stream();
