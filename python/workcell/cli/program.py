@@ -131,6 +131,8 @@ def show(prog, args, robot):
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_zlabel("z (m)")
+        span = np.ptp(np.array([w.position for w in prog.waypoints]), axis=0)
+        ax.set_box_aspect(np.maximum(span, 0.1 * span.max() + 1e-3))  # metres alike on every axis
         ax.set_title(f"{prog.name}: paths (solid), joint moves (dashed)")
         save_figure(fig, png, dpi=110)
         plt.close(fig)

@@ -553,6 +553,8 @@ def plot_reproduction(result: dict, png) -> Path:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
+    span = np.ptp(recorded, axis=0)
+    ax.set_box_aspect(np.maximum(span, 0.1 * span.max() + 1e-3))  # metres alike on every axis
     ax.set_title(f"kinesthetic path (max deviation {result['max_deviation_m'] * 1e3:.1f} mm)")
     ax.legend(fontsize=8)
     ax2 = fig.add_subplot(1, 2, 2)
