@@ -539,6 +539,80 @@ TEST_F(StreamCell, TheCollisionFilterStaysActive) {
   EXPECT_GT(closest, 0.0);
 }
 
+// A random stream as a careless device sends it: small pose steps, big jumps, poses out of reach,
+// random joint targets, NaN, broken quaternions, foreign sessions, replays, released deadman,
+// silent gaps. Every refusal is counted and said; the reference keeps the generator's limits
+// throughout (no safety stop is ever needed: targets stay inside the keep-in zone).
+TEST_F(StreamCell, ARandomStreamOfGoodAndBadTargetsKeepsEveryLimitAndSaysEveryRefusal) {
+  enter_stream();
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  const Eigen::Isometry3d home = tcp(q_home_);
+  Eigen::Isometry3d T = home;
+  int expected_refusals = 0, unreachable = 0;
+  const int64_t refused_before = report_.stream_refused;
+  for (int k = 0; k < 2000; ++k) {
+    const double r = U(rng);
+    teleop_target_t t;
+    bool bad = false;
+    if (r < 0.45) {  // a jog step
+      T.translation() += 0.004 * Eigen::Vector3d(U(rng) - 0.5, U(rng) - 0.5, U(rng) - 0.5);
+      T.linear() = T.linear() * Eigen::AngleAxisd(0.02 * (U(rng) - 0.5), Eigen::Vector3d::UnitX()).toRotationMatrix();
+      t = pose(T);
+    } else if (r < 0.55) {  // a jump
+      T = home;
+      T.translation() += Eigen::Vector3d(0.2 * (U(rng) - 0.5), 0.3 * (U(rng) - 0.5), 0.2 * (U(rng) - 0.5));
+      t = pose(T);
+    } else if (r < 0.6) {  // out of reach
+      Eigen::Isometry3d far = home;
+      far.translation() += Eigen::Vector3d(0.0, 0.0, 0.8 + U(rng));
+      t = pose(far);
+      ++unreachable;
+    } else if (r < 0.65) {  // joints
+      core::VectorJ q = q_home_;
+      for (int i = 0; i < 6; ++i) q[i] += 0.3 * (U(rng) - 0.5);
+      t = joints(q);
+    } else if (r < 0.7) {
+      t = pose(T);
+      t.pose.position[k % 3] = std::nan("");
+      bad = true;
+    } else if (r < 0.74) {
+      t = pose(T);
+      t.pose.orientation[1] += 0.3;
+      bad = true;
+    } else if (r < 0.77) {
+      t = pose(T);
+      t.session = kSession + 1;
+      bad = true;
+    } else if (r < 0.8) {
+      t = pose(T);
+      t.seq = target_seq_ - 3;  // a replay
+      bad = true;
+    } else if (r < 0.9) {
+      t = pose(T, false);
+    } else {
+      t = pose(T);
+      run(150);  // the device went silent first
+    }
+    const bool taken = send(t);
+    EXPECT_EQ(taken, !bad) << k << ": " << report_.stream_rejection;
+    expected_refusals += bad;
+    run(5 + static_cast<int>(20 * U(rng)));
+    if (bad) EXPECT_NE(report_.stream_rejection.find("seq " + std::to_string(t.seq) + ":"), std::string::npos);
+  }
+  EXPECT_EQ(report_.stream_refused - refused_before, expected_refusals);
+  EXPECT_GT(unreachable, 50);
+  EXPECT_TRUE(limits_seen_ & controller_status_t::LIMIT_UNREACHABLE);
+  EXPECT_TRUE(limits_seen_ & controller_status_t::LIMIT_DEADMAN);
+  EXPECT_TRUE(limits_seen_ & controller_status_t::LIMIT_COMMAND_TIMEOUT);
+  const int32_t safety = controller_status_t::LIMIT_JOINT_POSITION | controller_status_t::LIMIT_JOINT_VELOCITY |
+                         controller_status_t::LIMIT_WORKSPACE | controller_status_t::LIMIT_DSA_ALARM;
+  EXPECT_EQ(limits_seen_ & safety, 0) << last_text_;
+  expect_within_limits();
+  EXPECT_GT(worst_speed_, 0.5);  // the limits were approached, not just respected
+  EXPECT_GT(worst_jerk_, 0.9);
+}
+
 // MODE_LQ_TRACKING is wired to the same stream: taken by a command, it tracks a joint target
 // (its own tests are lq_test's), and its commands count in the latency figure.
 TEST_F(StreamCell, LqTrackingFollowsTheSameStream) {
