@@ -4,18 +4,22 @@ emulator, one part per thesis chapter, ending with one table of figures.
     python -m workcell.demo [--only PART[,PART...]] [--quick] [--linger S] [--logs DIR] [--lcm-url URL]
 
 One place for the parts, in order, each a module of this package (`--only` takes their names):
-cell (ch. 2-3), lead_through (ch. 4), learning (ch. 5), grasping (ch. 6), planning (ch. 7). The
+cell (ch. 2-3), programming (ch. 3), lead_through (ch. 4), learning (ch. 5), grasping (ch. 6), planning (ch. 7). The
 command line is workcell.cli.demo; what each part runs and measures: docs/demo.md and the
 README's "The demo".
 """
 import time
 
-from workcell.demo import cell, grasping, lead_through, learning, planning
+from workcell.demo import cell, grasping, lead_through, learning, planning, programming
 from workcell.demo.part import Context, Part
 
 PARTS = [
     Part("cell", "ch. 2-3: model, controller modes, safety, F/T identification", cell.run,
          "lcm-logger, rt_controller, sim_bridge (empty_cell, lockstep), demo.scenario, ft_calibrate"),
+    Part("programming", "ch. 3: imitation from the skeleton (dynamic, kinematic), a taught program", programming.run,
+         "per imitation run rt_controller + sim_bridge (imitation, lockstep) and the imitation node on TELEOP_TARGET; "
+         "ft_calibrate, rt_controller + sim_bridge (empty_cell, lockstep), the scripted operator, the recorder, "
+         "run_program"),
     Part("lead_through", "ch. 4: lead-through with the collision filter (Table 4.1 scenario I)", lead_through.run,
          "ft_calibrate (unless the cell part ran), 3 x rt_controller + sim_bridge (cylinders_scenario_1, lockstep) "
          "with the filter relaxed (4.11), equality (4.9), disabled; the scripted operator"),
