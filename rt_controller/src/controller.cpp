@@ -315,6 +315,18 @@ bool Controller::submit_stream(const teleop_target_t& t, int64_t received_ns) {
     why << "unknown kind " << int(t.kind) << " (TARGET_POSE " << int(teleop_target_t::TARGET_POSE) << ", TARGET_JOINTS "
         << int(teleop_target_t::TARGET_JOINTS) << ")";
   }
+  if (why.str().empty()) {
+    // The cycle's workspace check would stop the robot short of a TCP outside the zones, from
+    // speed: such a target is refused instead, so the stream's last good one stays in force and
+    // is approached within the generator's limits. (SafetyMonitor is read-only after construction.)
+    core::forward_kinematics(model_, *ik_data_, out.q);
+    const Eigen::Vector3d at = core::frame_pose(model_, *ik_data_, model_.tool_frame).translation();
+    uint32_t bits = 0;
+    char reason[SafetyMonitor::kReasonCapacity];
+    const core::VectorJ zero = core::VectorJ::Zero(n);
+    safety_.check(out.q, zero, zero, at, bits, reason, sizeof reason);
+    if (bits & controller_status_t::LIMIT_WORKSPACE) why << "its " << reason << " (the workspace zones of controller.yaml)";
+  }
   if (!why.str().empty()) {
     refuse_stream(t.seq, why.str());
     return false;

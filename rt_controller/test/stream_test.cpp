@@ -359,6 +359,10 @@ TEST_F(StreamCell, MalformedForeignAndStaleTargetsAreRefusedNamingTheField) {
   t = joints(q_home_);
   t.kind = 9;
   cases.push_back({t, "unknown kind 9"});
+  Eigen::Isometry3d low = tcp(q_home_);
+  low.translation().z() = -0.2;  // below the keep-in zone's floor (the table), within reach
+  cases.push_back({pose(low), "its TCP (0."});
+  cases.push_back({pose(low), "outside keep-in box"});
   int64_t refused = report_.stream_refused;
   for (const Case& c : cases) {
     EXPECT_FALSE(send(c.t)) << c.says;
