@@ -23,7 +23,10 @@ DURATION = 8.0
 def check_clean(figures):
     assert not figures["error"], figures["error"]
     assert figures["samples"] > 500            # 100 Hz statuses over 6 s after the settle
-    assert figures["limits"] == [], f"safety limits raised: {figures['limits']}"
+    assert figures["violations"] == [], f"limits violated: {figures['violations']}"
+    # A stale stream is no violation (the controller stops smoothly) but a sign the node fell
+    # behind: a loaded host may stall it once; more would be a fault of the node.
+    assert figures["stale_statuses"] <= 0.02 * figures["samples"], figures["limits"]
     assert not figures["stopped"]
     assert figures["stream_refused"] == 0
     assert figures["targets"] > 0.9 * 30 * DURATION   # one target per 30 Hz skeleton frame

@@ -82,8 +82,10 @@ def print_table(scheme, runs, latency, noise, out=sys.stdout):
         if "tcp_error_p50_m" in r:
             print(f"  {'  TCP error vs mapped hand (mm)':34s}p50 {1e3 * r['tcp_error_p50_m']:.1f}, "
                   f"p99 {1e3 * r['tcp_error_p99_m']:.1f}", file=out)
-        print(f"  {'  safety limits':34s}{', '.join(r['limits']) or 'none'}"
-              f"{'; STOPPED' if r['stopped'] else ''}; held {r['held']}, clipped {r['clipped']}, "
+        print(f"  {'  limit violations':34s}{', '.join(r['violations']) or 'none'}"
+              f" (all limits seen: {', '.join(r['limits']) or 'none'}; {r['stale_statuses']} statuses stale)"
+              f"{'; STOPPED' if r['stopped'] else ''}", file=out)
+        print(f"  {'  targets':34s}held {r['held']}, clipped {r['clipped']}, "
               f"unreachable {r['unreachable']}, refused {r['stream_refused']} of {r['targets']} targets", file=out)
     c, u = runs.get("compensated"), runs.get("uncompensated")
     if c and u and c.get("samples") and u.get("samples"):

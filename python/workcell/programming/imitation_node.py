@@ -107,7 +107,8 @@ def scene_with_noise(workdir: Path, noise) -> Path:
     return out
 
 
-def run_cell(scheme, compensate, duration, workdir, *, skeleton_noise=None, seed=1, latency=0.1) -> Run:
+def run_cell(scheme, compensate, duration, workdir, *, skeleton_noise=None, seed=1, latency=0.1,
+             settings=None) -> Run:
     """One lockstep cell imitating for `duration` s of simulated time; never raises for what the
     cell did (Run.error says it)."""
     from workcell import _core
@@ -119,7 +120,7 @@ def run_cell(scheme, compensate, duration, workdir, *, skeleton_noise=None, seed
     run = Run(scheme, compensate, [], [], [])
     robot = _core.Robot()
     imitator = im.Imitator(scheme, compensate=compensate, robot=robot,
-                           settings=im.PredictorSettings(latency=latency))
+                           settings=settings or im.PredictorSettings(latency=latency))
     overrides = {"scene_file": scene_with_noise(workdir, skeleton_noise), "seed": seed}
     try:
         with LockstepCell(LAUNCH, overrides=overrides, workdir=workdir, name="imitation") as cell:
@@ -128,6 +129,9 @@ def run_cell(scheme, compensate, duration, workdir, *, skeleton_noise=None, seed
             controller.wait_ready()
             stream = TargetStream(cell.node, controller)
             node = ImitationNode(cell.node, stream, imitator)
+            # A target on the stream before the mode is entered: the mode then never starts
+            # without one (it would hold and say the stream is stale).
+            controller.wait(lambda: bool(node.targets), f"a first target from {SKELETON_CHANNEL} (is the person seen?)")
             stream.enter(CMD.MODE_LQ_TRACKING if scheme == "dynamic" else CMD.MODE_STREAM)
             controller.statuses, controller.recording = run.statuses, True
             controller.wait_sim(duration)
@@ -148,6 +152,20 @@ def _keep_truth(run, msg):
         run.truth.append(im.skeleton_from_message(msg))
     except im.SkeletonError:
         pass
+
+
+# The limits whose bit means the motion went beyond what the arm may do; the others (a stale
+# stream, the deadman, a refused command, ...) say how the controller answered the stream.
+VIOLATIONS = ("LIMIT_JOINT_POSITION", "LIMIT_JOINT_VELOCITY", "LIMIT_JOINT_TORQUE", "LIMIT_TCP_SPEED",
+              "LIMIT_WORKSPACE", "LIMIT_FORCE", "LIMIT_CLEARANCE")
+
+
+def violation_bits() -> int:
+    from workcell import lcmtypes
+    bits = 0
+    for name in VIOLATIONS:
+        bits |= getattr(lcmtypes.controller_status_t, name)
+    return bits
 
 
 def limit_names(bits) -> list:
@@ -172,9 +190,10 @@ def trial_figures(run: Run, settle=SETTLE_S, lowpass_hz=3.0) -> dict:
     qd = np.array([s.joint_velocity for s in run.statuses])
     tau = np.array([s.joint_torque for s in run.statuses])
     tcp = np.array([s.tcp_pose.position for s in run.statuses])
-    bits = 0
+    bits, stale = 0, 0
     for s in run.statuses:
         bits |= s.safety_limits
+        stale += bool(s.safety_limits & s.LIMIT_COMMAND_TIMEOUT)
     stopped = any(s.state == s.STATE_STOPPED for s in run.statuses)
     if run.scheme == "dynamic":
         tt, a = im.true_sagittal(run.truth)
@@ -203,7 +222,8 @@ def trial_figures(run: Run, settle=SETTLE_S, lowpass_hz=3.0) -> dict:
         "peak_torque_nm": [float(x) for x in np.abs(tau[use]).max(axis=0)] if use.any() else [],
         "peak_velocity_rad_s": [float(x) for x in np.abs(qd[use]).max(axis=0)] if use.any() else [],
         "peak_acceleration_rad_s2": [float(x) for x in np.abs(qdd[use]).max(axis=0)] if use.any() else [],
-        "limits": limit_names(bits), "stopped": bool(stopped),
+        "limits": limit_names(bits), "violations": limit_names(bits & violation_bits()),
+        "stale_statuses": int(stale), "stopped": bool(stopped),
         "held": run.held, "clipped": run.clipped, "unreachable": run.unreachable, "unreadable": run.unreadable,
         "stream_refused": run.stream_refused, "targets": len(run.targets), "error": run.error,
     }
