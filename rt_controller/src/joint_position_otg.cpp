@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -73,9 +74,12 @@ double JointPositionOtg::braking_velocity(double distance, double a_step, double
   const double y = distance / dt;
   const double u = a_step;
   double m = std::floor(0.5 * (std::sqrt(1.0 + 8.0 * y / u) - 1.0));
+  if (!std::isfinite(m)) return std::numeric_limits<double>::infinity();  // beyond any speed limit
   if (!(m >= 0.0)) m = 0.0;
-  while (m > 0.0 && u * m * (m + 1.0) * 0.5 > y) m -= 1.0;
-  while (u * (m + 1.0) * (m + 2.0) * 0.5 <= y) m += 1.0;
+  // The closed form is off by at most one step from rounding; bounded loops (for m beyond 2^53
+  // a step of 1 changes nothing, and such a distance is far beyond any speed limit anyway).
+  for (int k = 0; k < 4 && m > 0.0 && u * m * (m + 1.0) * 0.5 > y; ++k) m -= 1.0;
+  for (int k = 0; k < 4 && u * (m + 1.0) * (m + 2.0) * 0.5 <= y; ++k) m += 1.0;
   return (y + u * m * (m + 1.0) * 0.5) / (m + 1.0);
 }
 

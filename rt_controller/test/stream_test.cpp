@@ -74,6 +74,7 @@ TEST(JointPositionOtg, BrakingVelocityStopsWithinTheDistanceAndNoFasterOneDoes) 
     EXPECT_GT(travel(v * (1 + 1e-6) + 1e-12), d) << d;
   }
   EXPECT_EQ(JointPositionOtg::braking_velocity(0.0, u, kDt), 0.0);
+  EXPECT_GT(JointPositionOtg::braking_velocity(1e308, u, kDt), 1e100);  // no overflow, no endless loop
   EXPECT_EQ(JointPositionOtg::braking_velocity(-1.0, u, kDt), 0.0);
 }
 
