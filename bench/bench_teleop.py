@@ -13,9 +13,10 @@
             limits, another session, a stale seq). Counted from CONTROLLER_STATUS and FT_WRENCH:
             limit violations (a joint beyond its URDF position or speed limit, the TCP out of the
             controller's keep-in box), contacts (clearance < 0, or an external force at the wrist
-            above a threshold), and whether every refusal was said (stream_refused grows by
-            exactly the bad targets sent, each kind's reason in stream_rejection; unreachable,
-            deadman and stale each flagged on CONTROLLER_STATUS). Goal: 0, 0, all said.
+            above a threshold with the arm near the obstacle or the table), and whether every
+            refusal was said (stream_refused grows by exactly the bad targets sent, each kind's
+            reason in stream_rejection; unreachable, deadman and stale each flagged on
+            CONTROLLER_STATUS). Goal: 0, 0, all said.
 
 Nothing is asserted; a row that could not be measured says why. test/test_teleop.py runs the
 random stream at 300 targets.
@@ -38,7 +39,6 @@ import numpy as np
 from workcell import _core, lcmtypes, paths
 from workcell.cell import LockstepCell
 from workcell.cell.stream import TARGET, TargetStream, pose_target
-from workcell.geometry import quaternion_matrix
 
 CMD = lcmtypes.controller_command_t
 STATUS = lcmtypes.controller_status_t
@@ -49,10 +49,14 @@ KEEP_IN = (np.array([-1.0, -1.0, -0.05]), np.array([1.0, 1.0, 1.4]))
 # The stream timeout of rt_controller/config/controller.yaml (stream_timeout): a gap this long in
 # the controller's time must be flagged stale.
 STREAM_TIMEOUT = 0.1
-# An external force at the wrist above this is a contact. The reading's weight part is taken out
-# by turning the hold's reading with the sensor; what is left while moving freely is the tool's
-# inertia (its mass times the TCP's acceleration, a few N) and noise.
+# A wrist force above CONTACT_FORCE is a contact when the arm is within CONTACT_NEAR of an obstacle
+# (clearance on CONTROLLER_STATUS) or the TCP that close to the table top (z = 0). Far from
+# everything the residual is the tool's own inertia: the weight and m a are taken out (below), but
+# not the wrist's angular terms, and when the collision filter turns a fast wrist round (measured:
+# joint 5 at 4.4 rad/s) they reach 40 N at 110 mm from the obstacle. The largest residual is
+# printed either way.
 CONTACT_FORCE = 20.0    # N
+CONTACT_NEAR = 0.01     # m
 TOOL_DOWN = np.diag([1.0, -1.0, -1.0])
 # The valid targets' box: above the table, in front of the robot, around the scene's cylinder
 # (a bar across y at x 0.48, z 0.343).
@@ -113,7 +117,8 @@ def latency_run(workdir, rate, seconds) -> Latency:
         c.command(CMD.MODE_HOLD)
         return Latency(rate, stream.sent, s.stream_seq, (s.stream_latency_p50_us, s.stream_latency_p99_us,
                                                           s.stream_latency_max_us),
-                       (s.latency_p50_us, s.latency_p99_us, s.latency_max_us), (s.cycle_time_p50_us, s.cycle_time_p99_us),
+                       (s.latency_p50_us, s.latency_p99_us, s.latency_max_us),
+                       (s.cycle_time_p50_us, s.cycle_time_p99_us),
                        s.overruns, s.cycles, s.stream_refused, s.stream_rejection)
 
 
@@ -255,6 +260,12 @@ class RandomResult:
     contact_statuses: int = 0
     max_external_force: float = 0.0
     force_contacts: int = 0
+    force_samples: int = 0
+    max_near_force: float = 0.0               # N: the largest residual within CONTACT_NEAR
+    max_force_where: str = ""
+    tool_mass: float = 0.0
+    reference_beyond: float = -math.inf       # rad: how far the controller's reference went past a limit
+    worst_joint: str = ""                     # the joint closest to (or furthest beyond) its limit
     stops: int = 0
     statuses: int = 0
     sim_seconds: float = 0.0
@@ -298,7 +309,7 @@ def random_stream(workdir, targets, seed=1, rate=500.0, scene="cylinders_scenari
         c = cell.controller
         node = cell.node
         wrenches = []
-        node.subscribe("FT_WRENCH", lcmtypes.wrench_t, lambda w: wrenches.append((c.utime, np.array(w.force))))
+        node.subscribe("FT_WRENCH", lcmtypes.wrench_t, lambda w: wrenches.append((w.utime, np.array(w.force))))
         c.wait_ready(settle=0.5)
         c.wait(lambda: math.isfinite(c.status.clearance), "the scene's obstacle on CONTROLLER_STATUS (clearance)")
         stream = TargetStream(node, c)
@@ -376,7 +387,13 @@ def _judge(result, statuses, episodes, bad_log, refused0, wrenches, robot, lower
     for s in statuses:
         q, qd = np.asarray(s.joint_position), np.asarray(s.joint_velocity)
         result.joint_position_violations += int(np.any(q < lower - tol) or np.any(q > upper + tol))
-        result.worst_joint_margin = min(result.worst_joint_margin, float(np.min(np.minimum(q - lower, upper - q))))
+        margin = np.minimum(q - lower, upper - q)
+        qr = np.asarray(s.joint_reference)
+        result.reference_beyond = max(result.reference_beyond, float(np.max(np.maximum(lower - qr, qr - upper))))
+        if float(np.min(margin)) < result.worst_joint_margin:
+            result.worst_joint_margin = float(np.min(margin))
+            j = int(np.argmin(margin))
+            result.worst_joint = f"joint_{j + 1} at {q[j]:+.4f} rad (limits {lower[j]:+.4f}, {upper[j]:+.4f})"
         ratio = float(np.max(np.abs(qd) / speed))
         result.worst_speed_ratio = max(result.worst_speed_ratio, ratio)
         result.joint_velocity_violations += int(ratio > 1.0)
@@ -393,7 +410,8 @@ def _judge(result, statuses, episodes, bad_log, refused0, wrenches, robot, lower
             i += 1
         if i < len(statuses) and statuses[i].stream_refused - refused0 == n:
             result.reasons.setdefault(kind, set()).add(statuses[i].stream_rejection)
-    bits = {"unreachable": STATUS.LIMIT_UNREACHABLE, "deadman": STATUS.LIMIT_DEADMAN, "stale": STATUS.LIMIT_COMMAND_TIMEOUT}
+    bits = {"unreachable": STATUS.LIMIT_UNREACHABLE, "deadman": STATUS.LIMIT_DEADMAN,
+            "stale": STATUS.LIMIT_COMMAND_TIMEOUT}
     for kind in ("unreachable", "deadman", "stale"):
         these = [e for e in episodes if e.kind == kind]
         said = 0
@@ -401,17 +419,40 @@ def _judge(result, statuses, episodes, bad_log, refused0, wrenches, robot, lower
             lo = e.start_us + (int(STREAM_TIMEOUT * 1e6) if kind == "stale" else 0)
             said += any(s.safety_limits & bits[kind] for s in statuses if lo <= s.utime <= e.end_us + 50_000)
         result.episodes[kind] = (said, len(these))
-    # External force at the wrist: the reading less the hold's reading turned with the sensor.
+    # External force at the wrist: the reading less what the free tool makes it read, the hold's
+    # reading F0 (its weight, in the sensor frame R0) turned with the sensor, less the force that
+    # accelerates it: m a with m = |F0| / g and a the TCP's acceleration (second differences of
+    # the statuses, 10 ms apart), the tool taken as a point at the TCP.
+    if not statuses:
+        return
+    t = np.array([s.utime for s in statuses]) * 1e-6
+    p = np.array([s.tcp_pose.position for s in statuses])
+    acc = np.zeros_like(p)
+    if len(t) > 2:
+        dt = np.diff(t)
+        v = np.diff(p, axis=0) / np.maximum(dt, 1e-6)[:, None]
+        acc[1:-1] = np.diff(v, axis=0) / np.maximum(0.5 * (dt[1:] + dt[:-1]), 1e-6)[:, None]
+    mass = float(np.linalg.norm(F0)) / 9.81
+    weight = R0 @ F0                       # the weight's reading, base frame
+    rotations = [robot.frame_pose(np.asarray(s.joint_position), "ft_sensor")[:3, :3] for s in statuses]
     k = 0
     for utime, F in wrenches:
         while k + 1 < len(statuses) and statuses[k + 1].utime <= utime:
             k += 1
-        if not statuses or statuses[k].utime > utime:
+        if statuses[k].utime > utime:
             continue
-        R = robot.frame_pose(np.asarray(statuses[k].joint_position), "ft_sensor")[:3, :3]
-        external = float(np.linalg.norm(F - R.T @ R0 @ F0))
-        result.max_external_force = max(result.max_external_force, external)
-        result.force_contacts += int(external > CONTACT_FORCE)
+        R = rotations[k]
+        external = float(np.linalg.norm(F - R.T @ (weight - mass * acc[k])))
+        near = statuses[k].clearance < CONTACT_NEAR or statuses[k].tcp_pose.position[2] < CONTACT_NEAR
+        if external > result.max_external_force:
+            result.max_external_force = external
+            result.max_force_where = (f"{statuses[k].clearance * 1e3:.0f} mm from the obstacle, "
+                                      f"|qd| {np.linalg.norm(statuses[k].joint_velocity):.1f} rad/s")
+        if near:
+            result.max_near_force = max(result.max_near_force, external)
+        result.force_contacts += int(external > CONTACT_FORCE and near)
+        result.force_samples += 1
+    result.tool_mass = mass
 
 
 def random_table(r: RandomResult, out=sys.stdout):
@@ -422,18 +463,22 @@ def random_table(r: RandomResult, out=sys.stdout):
     lines = [("figure", "goal", "measured", "met")]
     lines.append(("limit violations (joint position / speed beyond URDF, TCP out of keep-in)", "0",
                   f"{r.violations} ({r.joint_position_violations} / {r.joint_velocity_violations} / "
-                  f"{r.keep_in_violations}); closest to a joint limit {r.worst_joint_margin:.3f} rad, "
+                  f"{r.keep_in_violations}); closest to a limit: {r.worst_joint} (the reference at most "
+                  f"{r.reference_beyond * 1e3:+.1f} mrad past one), "
                   f"fastest {r.worst_speed_ratio:.2f} of a speed limit", _met(r.violations == 0)))
-    lines.append(("contacts (clearance < 0 / wrist force > %g N)" % CONTACT_FORCE, "0",
-                  f"{r.contacts} ({r.contact_statuses} / {r.force_contacts}); min clearance {r.min_clearance * 1e3:.1f} mm, "
-                  f"max external force {r.max_external_force:.1f} N", _met(r.contacts == 0)))
+    lines.append((f"contacts (clearance < 0 / wrist force > {CONTACT_FORCE:g} N within {CONTACT_NEAR * 1e3:g} mm)", "0",
+                  f"{r.contacts} ({r.contact_statuses} / {r.force_contacts}); "
+                  f"min clearance {r.min_clearance * 1e3:.1f} mm; "
+                  f"wrist residual max {r.max_external_force:.1f} N ({r.max_force_where}), {r.max_near_force:.1f} N "
+                  f"near; {r.force_samples} F/T samples, tool {r.tool_mass:.2f} kg", _met(r.contacts == 0)))
     lines.append(("stream_refused growth = bad targets sent", "equal",
                   f"{r.refused_delta} = {sum(r.bad_sent.values())}", _met(r.refused_delta == sum(r.bad_sent.values()))))
     for kind in BAD_KINDS:
         if kind in r.bad_sent:
             ok, reason = said[kind]
             lines.append((f"  refused: {kind} ({r.bad_sent[kind]} sent)", "reason said", repr(reason[:90]), _met(ok)))
-    for kind, flag in (("unreachable", "LIMIT_UNREACHABLE"), ("deadman", "LIMIT_DEADMAN"), ("stale", "LIMIT_COMMAND_TIMEOUT")):
+    for kind, flag in (("unreachable", "LIMIT_UNREACHABLE"), ("deadman", "LIMIT_DEADMAN"),
+                       ("stale", "LIMIT_COMMAND_TIMEOUT")):
         s, t = r.episodes.get(kind, (0, 0))
         lines.append((f"  {kind} episodes flagged {flag}", "all", f"{s} / {t}", _met(s == t)))
     lines.append(("controller stops (STATE_STOPPED statuses)", "-", str(r.stops), "-"))

@@ -94,11 +94,12 @@ def test_a_stream_that_goes_stale_stops_smoothly_and_says_so(cell):
 def test_an_unreachable_target_is_held_at_the_nearest_reachable_pose_and_said(cell):
     T0 = enter(cell)
     far = offset(T0, dx=2.0)
-    statuses = play(cell, [(0.0, far), (2.0, far)])
-    late = statuses[-20:]
+    statuses = play(cell, [(0.0, far), (3.0, far)])
+    late = statuses[-50:]                                                    # the last 0.5 s
     assert all(s.safety_limits & STATUS.LIMIT_UNREACHABLE for s in late)
-    assert any(s.safety_text for s in late), "LIMIT_UNREACHABLE without a text"
-    assert max(np.linalg.norm(s.joint_velocity) for s in late) < 1e-2       # holding there
+    assert all("out of reach" in s.safety_text for s in late), late[-1].safety_text
+    drift = max(np.linalg.norm(tcp(s) - tcp(late[-1])) for s in late)
+    assert drift < 1e-3, f"not holding: the TCP moved {drift * 1e3:.1f} mm in the last 0.5 s"
     assert tcp(late[-1])[0] > T0[0, 3] + 0.1                                 # it went towards it
     assert all(s.state != STATUS.STATE_STOPPED for s in statuses)
     # Back in reach: it follows again and the flag goes.
@@ -150,9 +151,10 @@ def test_waypoints_recorded_by_the_trigger_replay_through_the_program(cell, tmp_
 
 
 def test_a_random_stream_of_300_targets_has_no_violation_no_contact_and_says_every_refusal(tmp_path):
-    r = bench_teleop.random_stream(tmp_path, 300, seed=3)
+    r = bench_teleop.random_stream(tmp_path, 300, seed=15)    # a seed with one episode of each kind
     text = f"{r}"
     assert r.targets == 300 and sum(r.bad_sent.values()) > 5, text
+    assert all(total > 0 for _, total in r.episodes.values()), r.episodes
     assert r.violations == 0, text
     assert r.contacts == 0, text
     assert r.refused_delta == sum(r.bad_sent.values()), text

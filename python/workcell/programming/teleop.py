@@ -33,7 +33,6 @@ from workcell import lcmtypes
 from workcell.cell.clients import pose_matrix
 from workcell.cell import command_key
 from workcell.cell.stream import CHANNEL, TARGET
-from workcell.geometry import quaternion_matrix
 
 STATUS = lcmtypes.controller_status_t
 
@@ -359,10 +358,3 @@ def run_keyboard(node, controller, stream, recorder, read_keys, show, state=None
             show(f"could not release the stream cleanly ({error}); the controller stops a stale stream")
     return state
 
-
-def quaternion_pose(position, orientation) -> np.ndarray:
-    """A 4x4 pose from a position and a (w, x, y, z) quaternion."""
-    T = np.eye(4)
-    T[:3, :3] = quaternion_matrix(*orientation)
-    T[:3, 3] = position
-    return T

@@ -1,8 +1,9 @@
-"""workcell.programming.teleop without processes: the keyboard jog as a function of keys, the
-waypoint recorder against statuses a fake controller publishes, the program the waypoints make
-(written, read back strictly, the same poses), the scripted operator's timing, and the keyboard
-loop with typed keys on a memq:// bus (what it sends, how it ends). The terminal's mode restored
-after the command ends is checked on a pseudo-terminal."""
+"""workcell.programming.teleop without processes (test/test_teleop.py runs it in a cell): the
+keyboard jog as a function of keys, the waypoint recorder against statuses a fake controller
+publishes, the program the waypoints make (written, read back strictly, the same poses), the
+scripted operator's timing, and the keyboard loop with typed keys on a memq:// bus (what it
+sends, how it ends). The terminal's mode restored after the command ends is checked on a
+pseudo-terminal."""
 import os
 import pty
 import subprocess
