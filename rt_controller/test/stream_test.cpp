@@ -618,6 +618,16 @@ TEST_F(StreamCell, ARandomStreamOfGoodAndBadTargetsKeepsEveryLimitAndSaysEveryRe
   EXPECT_GT(worst_jerk_, 0.9);
 }
 
+TEST_F(StreamCell, TheModesAfterTheLastAreUnknown) {
+  controller_command_t c{};
+  c.seq = ++command_seq_;
+  c.session = kSession;
+  c.mode = controller_command_t::MODE_LQ_TRACKING + 1;
+  EXPECT_FALSE(controller_.submit(c));
+  run(1);
+  EXPECT_EQ(report_.rejection, "unknown mode 9");
+}
+
 // MODE_LQ_TRACKING is wired to the same stream: taken by a command, it tracks a joint target
 // (its own tests are lq_test's), and its commands count in the latency figure.
 TEST_F(StreamCell, LqTrackingFollowsTheSameStream) {
