@@ -160,3 +160,51 @@ def test_a_random_stream_of_300_targets_has_no_violation_no_contact_and_says_eve
     assert r.refused_delta == sum(r.bad_sent.values()), text
     assert all(said for said, _ in r.reasons_said().values()), r.reasons
     assert all(s == t for s, t in r.episodes.values()), r.episodes
+
+
+def test_the_keyboard_command_in_a_terminal_jogs_records_and_writes_the_program(cell, tmp_path):
+    import pty
+    import select
+    import subprocess
+    from workcell.programming import program
+    out = tmp_path / "jogged.yaml"
+    T0 = cell.controller.tcp()
+    master, slave = pty.openpty()
+    env = dict(os.environ, PYTHONPATH=str(paths.ROOT / "python"))
+    proc = subprocess.Popen([sys.executable, "-m", "workcell.cli.teleop", "--keys", "--out", str(out), "--step", "10",
+                             "--lcm-url", cell.url], stdin=slave, stdout=slave, stderr=slave, env=env)
+    os.close(slave)
+    text = []
+
+    def drain():
+        while select.select([master], [], [], 0)[0]:
+            try:
+                text.append(os.read(master, 4096).decode(errors="replace"))
+            except OSError:        # the child closed the terminal
+                break
+        return "".join(text)
+
+    c = cell.controller
+    try:
+        c.wait(lambda: "space deadman" in drain() or proc.poll() is not None, "the jog's key help")
+        os.write(master, b" wwww")                     # deadman on, 4 x 10 mm along +x
+        c.wait(lambda: (drain(), c.tcp_position()[0] > T0[0, 3] + 0.0395)[1], "the arm jogged 40 mm")
+        os.write(master, b"p")
+        c.wait(lambda: "p1 recorded" in drain() or "p1: joints" in drain(), "the waypoint recorded")
+        os.write(master, b"q")
+        c.wait(lambda: (drain(), proc.poll() is not None)[1], "the jog's end")
+        drain()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(10)
+        os.close(master)
+    output = "".join(text)
+    assert proc.returncode == 0, output[-2000:]
+    assert "1 waypoints written to" in output, output[-2000:]
+    prog = program.load(out)
+    assert prog.names() == ["p1"] and [type(s).__name__ for s in prog.steps] == ["Move"]
+    assert np.linalg.norm(prog.waypoints[0].position - (T0[:3, 3] + [0.04, 0, 0])) < 1e-3
+    # The jog ended with the deadman released and the controller told to hold.
+    c.wait_sim(0.1)
+    assert c.status.mode == CMD.MODE_HOLD

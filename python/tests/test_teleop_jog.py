@@ -302,14 +302,17 @@ def test_the_script_plays_on_the_controllers_time(bus):
 # ---- the keyboard loop --------------------------------------------------------------------------
 
 class Keys:
-    """Typed keys: one string per read, then nothing; a fake monotonic clock that each read advances."""
+    """Typed keys: one string per read, then "q"; a fake monotonic clock that each read advances,
+    and the fake controller's status published on each (its 100 Hz while the operator types)."""
 
-    def __init__(self, batches):
+    def __init__(self, batches, controller):
         self.batches = list(batches)
+        self.controller = controller
         self.now = 0.0
 
     def read(self, timeout):
         self.now += max(timeout, 0.001)
+        self.controller.status()
         return self.batches.pop(0) if self.batches else "q"
 
     def clock(self):
@@ -321,13 +324,9 @@ def test_the_keyboard_loop_streams_the_jogged_target_records_and_releases_on_qui
     stream = TargetStream(node, client)
     lines = []
 
-    def on_line(line):
-        lines.append(line)
-        controller.status()
-
     recorder = teleop.WaypointRecorder(node, client)
-    keys = Keys(["", " ", "ww", "", "p", "", "", "", "", "", "xr", "", "q"])
-    final = teleop.run_keyboard(node, client, stream, recorder, keys.read, on_line,
+    keys = Keys(["", " ", "ww", "", "p", "", "", "", "", "", "xr", "", "q"], controller)
+    final = teleop.run_keyboard(node, client, stream, recorder, keys.read, lines.append,
                                 state=JogState(start_pose(), step=0.01), rate=100.0, clock=keys.clock)
     spin(node)
     assert controller.commands[0].mode == CMD.MODE_STREAM and controller.commands[-1].mode == CMD.MODE_HOLD
@@ -339,6 +338,7 @@ def test_the_keyboard_loop_streams_the_jogged_target_records_and_releases_on_qui
     assert sum(m.waypoint for m in targets) == 1
     assert len(recorder.waypoints) == 1 and "p1 recorded" in " ".join(lines)
     assert "DEADMAN ON" in lines[-1] and not final.deadman
+    assert all(a != b for a, b in zip(lines, lines[1:]))        # redrawn only on a change
 
 
 def test_the_keyboard_loop_shows_a_refused_target_and_releases_when_the_cell_fails(bus):
@@ -347,11 +347,7 @@ def test_the_keyboard_loop_shows_a_refused_target_and_releases_when_the_cell_fai
     lines = []
     controller.refuse = "teleop target 3: pose orientation is not a unit quaternion"
 
-    def on_line(line):
-        lines.append(line)
-        controller.status()
-
-    keys = Keys(["", "", ""] + ["boom"])
+    keys = Keys(["", "", ""] + ["boom"], controller)
     calls = {"n": 0}
 
     def read(timeout):
@@ -361,7 +357,7 @@ def test_the_keyboard_loop_shows_a_refused_target_and_releases_when_the_cell_fai
         return keys.read(timeout)
 
     with pytest.raises(CellError, match="ended"):
-        teleop.run_keyboard(node, client, stream, None, read, on_line, state=JogState(start_pose()),
+        teleop.run_keyboard(node, client, stream, None, read, lines.append, state=JogState(start_pose()),
                             rate=100.0, clock=keys.clock)
     spin(node)
     assert any("target refused: teleop target 3: pose orientation" in line for line in lines)

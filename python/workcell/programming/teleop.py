@@ -319,7 +319,7 @@ def run_keyboard(node, controller, stream, recorder, read_keys, show, state=None
     period = 1.0 / rate
     next_send = clock()
     refused_seen = controller.status.stream_refused if controller.status is not None else 0
-    note = ""
+    note, shown = "", None
     try:
         while not node.stop_requested:
             node.spin_once(0.0)
@@ -348,7 +348,10 @@ def run_keyboard(node, controller, stream, recorder, read_keys, show, state=None
             if recorder is not None and recorder.waypoints and note == "waypoint asked" and not recorder.pending:
                 w = recorder.waypoints[-1]
                 note = f"{w.name} recorded" + ("" if w.settled else " (the arm was still moving)")
-            show(status_line(state, s, recorder, note))
+            line = status_line(state, s, recorder, note)
+            if line != shown:              # a terminal redrawn only when something changed
+                show(line)
+                shown = line
     finally:
         state = dataclasses.replace(state, deadman=False)
         try:
