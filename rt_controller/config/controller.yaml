@@ -49,17 +49,22 @@ stream:                           # MODE_STREAM: TELEOP_TARGET through the per-j
 # streamed target; the reference integrates u* and the servo's model feedforward makes it (3.9).
 # CHOSEN: closed-loop poles of the double integrator at w_n = (q/r)^(1/4) = 30 rad/s (4.8 Hz) with
 # damping 1 (velocity weight 2 w_n^2 r): half the servo's 60 rad/s, so the servo follows the
-# reference it makes; a 0.5 Hz human motion is then tracked to (w/w_n)^2 = 1.1 % of its
-# amplitude with the velocity feedforward, and a large error closes at catch_up_speed without
-# overshoot. acceleration_limit: J1-J3 15 rad/s^2, about a third of what the J2 motor gives after
-# gravity (2.4 N m * 120 = 288 N m at the joint, ~4.4 kg m^2 reflected); a human arm needs ~5.
+# reference it makes (0.2-0.6 mrad RMS in the emulator's imitation); a 0.5 Hz human motion is then
+# tracked to (w/w_n)^2 = 1.1 % of its amplitude with the velocity feedforward, and a large error
+# closes at catch_up_speed without overshoot. Faster poles (45 rad/s) hit the motor torque limit in
+# the imitation for no gain, slower ones (20 rad/s) lag. acceleration_limit: J1-J3 40 rad/s^2 (the
+# imitation's person asks for more than 15 a fifth of the time; J2 then peaks near half its motor's
+# 2.4 N m * 120 = 288 N m at the joint); 60 hits the torque limit.
 lq_tracking:
   position_weight: [810000, 810000, 810000, 810000, 810000, 810000]   # Q_q, (rad/s^2)^2 per rad^2 with R = 1
   velocity_weight: [1800, 1800, 1800, 1800, 1800, 1800]               # Q_qd: 2 w_n^2 -> damping 1
   acceleration_weight: [1, 1, 1, 1, 1, 1]                              # R on u = qdd
-  acceleration_limit: [15, 15, 15, 30, 30, 30]                         # rad/s^2, |u*|
+  acceleration_limit: [40, 40, 40, 30, 30, 30]                         # rad/s^2, |u*|
   velocity_fraction: 0.5          # of the URDF speed limits, |qd_ref|
   catch_up_speed: 1.0             # rad/s: a large error (stream resumed, target jump) closes at this
   track_velocity: true            # desired velocity = the target's qd (false: 0, the thesis's (3.6))
-  max_extrapolation: 0.1          # s: desired q = target q + qd * min(age, this)
+  # s: desired q = target q + qd * min(age, this). 0: the imitation's predicted velocities are too
+  # noisy to extrapolate on (RMS 0.024 / 0.053 rad with 0.1, 0.021 / 0.043 without); a stream with
+  # exact velocities (a jog device) tracks better with 0.1.
+  max_extrapolation: 0.0
   limit_margin: 0.02              # rad inside the joint limits for the desired q

@@ -38,8 +38,8 @@ LqTrackingMode::Params LqTrackingMode::defaults(const core::RobotModel& model) {
   p.position_weight = constant(n, w * w * w * w);
   p.velocity_weight = constant(n, 2.0 * w * w);
   p.acceleration_weight = constant(n, 1.0);
-  p.acceleration_limit = constant(n, 15.0);
-  for (int i = 3; i < n; ++i) p.acceleration_limit[i] = 30.0;  // the wrist: light links
+  p.acceleration_limit = constant(n, 40.0);
+  for (int i = 3; i < n; ++i) p.acceleration_limit[i] = 30.0;
   return p;
 }
 

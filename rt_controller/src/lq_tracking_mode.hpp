@@ -11,11 +11,17 @@
 // The desired state x_d comes from the stream (CycleInput::stream): q_d = q + qd * age (the
 // target extrapolated by its own velocity over its age on the cycle's clock, at most
 // max_extrapolation), clamped limit_margin inside the joint limits (LIMIT_JOINT_POSITION when it
-// had to be); qd_d = the target's qd when track_velocity, else 0 as in the thesis's (3.6). With
+// had to be); qd_d = the target's qd when track_velocity, else 0 as in the thesis's (3.6).
+// Extrapolation is off by default: it is exact for a stream whose velocities are (a device's
+// jog), but the imitation's predicted velocities are noisy (0.17 / 0.34 rad/s RMS against the
+// true J2 / J3 velocity in the emulator), and extrapolating them over the 33 ms between skeleton
+// frames made the robot's RMS error 0.024 / 0.053 rad instead of 0.021 / 0.043 rad. With
 // qd_d = 0 the law brakes against the target's own motion: a ramp at v lags by (k_v / k_p) v
 // (0.067 s * v at the default poles, 67 mrad at 1 rad/s, several times the whole error
-// budget of the imitation); with the target's velocity as the desired one a ramp is tracked with
-// no steady error and a sinusoid of frequency w with an error ~(w / w_n)^2 of its amplitude.
+// budget of the imitation; 0.047 / 0.107 rad RMS in the emulator's imitation against 0.024 /
+// 0.054 with it); with the target's velocity as the desired one a ramp is tracked with no steady
+// error (with extrapolation) and a sinusoid of frequency w with an error ~(w / w_n)^2 of its
+// amplitude.
 // No target yet, a target older than stream_timeout (LIMIT_COMMAND_TIMEOUT), the deadman
 // released (LIMIT_DEADMAN) or a malformed target (LIMIT_BAD_COMMAND): x_d = (the current
 // reference, 0), so that u = -k_v qd brakes the reference smoothly to rest where it is, and
@@ -73,7 +79,7 @@ class LqTrackingMode final : public Mode {
     double catch_up_speed = 1.0;       // rad/s: how fast a large error closes (see above)
     double sample_time = 1e-3;         // s, T of (3.4): the controller's cycle
     double stream_timeout = 0.1;       // s: an older target is stale (stop and hold)
-    double max_extrapolation = 0.1;    // s: q_d = q + qd * min(age, this); 0 = no extrapolation
+    double max_extrapolation = 0.0;    // s: q_d = q + qd * min(age, this); 0 = none (see below)
     bool track_velocity = true;        // qd_d = the target's qd (false: 0, the thesis's (3.6))
     double limit_margin = 0.02;        // rad: q_d stays this far inside the joint limits
   };

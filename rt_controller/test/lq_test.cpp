@@ -75,6 +75,13 @@ Eigen::RowVector2d recursion_gain(double q, double qv, double r, double T) {
   return (B.transpose() * P * A) / (r + B.dot(P * B));
 }
 
+// The defaults with the extrapolation on: the tests' streams carry exact velocities.
+LqTrackingMode::Params clean_stream(const core::RobotModel& model) {
+  LqTrackingMode::Params p = LqTrackingMode::defaults(model);
+  p.max_extrapolation = 0.1;
+  return p;
+}
+
 }  // namespace
 
 static_assert(noexcept(std::declval<LqTrackingMode&>().update(std::declval<const CycleInput&>(), std::declval<Reference&>())));
@@ -160,7 +167,7 @@ TEST_F(LqTest, LargeStepStaysWithinTheLimitsWithoutOvershoot) {
 
 TEST_F(LqTest, RampIsTrackedWithVelocityFeedforwardAndLagsWithoutIt) {
   for (const bool track : {true, false}) {
-    LqTrackingMode::Params p = LqTrackingMode::defaults(model_);
+    LqTrackingMode::Params p = clean_stream(model_);
     p.track_velocity = track;
     LqTrackingMode mode(model_, p);
     ref_.q[1] = 0.3;
@@ -191,7 +198,7 @@ TEST_F(LqTest, RampIsTrackedWithVelocityFeedforwardAndLagsWithoutIt) {
 
 TEST_F(LqTest, SinusoidErrorIsTheClosedLoopsSecondOrderResponse) {
   for (const int every : {1, 33}) {  // a target every cycle; at 30 Hz like the skeleton
-    LqTrackingMode mode(model_, LqTrackingMode::defaults(model_));
+    LqTrackingMode mode(model_, clean_stream(model_));
     ref_.q[1] = 0.3;
     ref_.qd.setZero();
     // A human-like motion of J2: 0.3 rad at 0.5 Hz, with its velocity.
@@ -232,7 +239,7 @@ TEST_F(LqTest, SinusoidErrorIsTheClosedLoopsSecondOrderResponse) {
 }
 
 TEST_F(LqTest, StaleStreamStopsSmoothlyAndHolds) {
-  const LqTrackingMode::Params p = LqTrackingMode::defaults(model_);
+  const LqTrackingMode::Params p = clean_stream(model_);
   LqTrackingMode mode(model_, p);
   core::VectorJ q = ref_.q, qd = core::VectorJ::Zero(model_.dof());
   qd[1] = 0.5;
@@ -288,10 +295,9 @@ TEST_F(LqTest, DeadmanReleasedStopsAndHolds) {
     EXPECT_LE(ref_.qd[2], 1e-12);  // it brakes, it never turns round towards the target
   }
   EXPECT_NEAR(ref_.qd[2], 0.0, 1e-6);
-  // Braking at most 15 rad/s^2 from 0.8 rad/s: at least v^2 / 2a = 21 mrad; u = -k_v qd takes
-  // over below 15 / 60 = 0.25 rad/s and adds 0.25 / 60 = 4 mrad.
-  EXPECT_LT(ref_.q[2], 0.2 - 0.021);
-  EXPECT_GT(ref_.q[2], 0.2 - 0.05);
+  // Braking at most 40 rad/s^2 from 0.8 rad/s, at least v^2 / 2a = 8 mrad; u = -k_v qd takes
+  // over below 40 / 58.7 = 0.68 rad/s and adds 0.68 / 58.7 = 11.6 mrad: 13.9 mrad in all.
+  EXPECT_NEAR(ref_.q[2], 0.2 - 0.0139, 0.0005);
   EXPECT_STREQ(mode.limit_text(), "LQ tracking: deadman released, stopping and holding");
 }
 
@@ -499,7 +505,7 @@ ServoGains controller_yaml_gains() {
 // encoder) follows the true motion well inside the thesis's 0.0103 / 0.0305 rad, without
 // exciting the gears.
 TEST_F(LqTest, ServoFollowsTheReferenceOnTheFlexibleDriveTrain) {
-  LqTrackingMode mode(model_, LqTrackingMode::defaults(model_));
+  LqTrackingMode mode(model_, clean_stream(model_));
   Servo servo(model_, controller_yaml_gains());
   FlexibleArm arm(model_);
   Eigen::VectorXd q0 = ref_.q;
