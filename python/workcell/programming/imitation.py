@@ -354,6 +354,14 @@ class PredictorSettings:
     position_std: float = 0.002    # m, the skeleton's noise (times the mapping's scale)
     position_jerk_psd: float = 3.0 # m^2/s^5
 
+    @classmethod
+    def for_noise(cls, skeleton_noise, latency=0.1) -> "PredictorSettings":
+        """The settings for another skeleton noise (m): the measurement noises scaled with it
+        (5 rad/m: 2 mm -> 0.01 rad), floored at a tenth of the defaults (a noise-free skeleton
+        still has its 30 Hz sampling)."""
+        k = max(float(skeleton_noise) / 0.002, 0.1)
+        return cls(latency=latency, angle_std=0.01 * k, position_std=0.002 * k)
+
 
 class Imitator:
     """Skeleton frames in, robot targets out, for one scheme ("kinematic" or "dynamic").

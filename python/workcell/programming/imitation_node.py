@@ -120,7 +120,8 @@ def run_cell(scheme, compensate, duration, workdir, *, skeleton_noise=None, seed
     run = Run(scheme, compensate, [], [], [])
     robot = _core.Robot()
     imitator = im.Imitator(scheme, compensate=compensate, robot=robot,
-                           settings=settings or im.PredictorSettings(latency=latency))
+                           settings=settings or (im.PredictorSettings(latency=latency) if skeleton_noise is None
+                                                 else im.PredictorSettings.for_noise(skeleton_noise, latency)))
     overrides = {"scene_file": scene_with_noise(workdir, skeleton_noise), "seed": seed}
     try:
         with LockstepCell(LAUNCH, overrides=overrides, workdir=workdir, name="imitation") as cell:
