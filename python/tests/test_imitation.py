@@ -233,3 +233,10 @@ def test_skeleton_message_read_and_refused():
     m.num_joints = 21
     with pytest.raises(im.SkeletonError, match="num_joints 21"):
         im.skeleton_from_message(m)
+
+
+def test_predictor_settings_follow_the_noise():
+    s = im.PredictorSettings.for_noise(0.001, latency=0.2)
+    assert (s.latency, s.angle_std, s.position_std) == (0.2, pytest.approx(0.005), pytest.approx(0.001))
+    assert im.PredictorSettings.for_noise(0.002).angle_std == pytest.approx(im.PredictorSettings().angle_std)
+    assert im.PredictorSettings.for_noise(0.0).angle_std > 0   # floored: a noise-free skeleton still needs a filter
