@@ -77,6 +77,7 @@ ControllerConfig load_controller_config(const std::string& path, const core::Rob
     c.stream_speed_fraction = st->number_in("speed_fraction", 1e-3, 1.0, c.stream_speed_fraction);
     c.stream_acceleration_time = st->number_in("acceleration_time", 1e-3, 10.0, c.stream_acceleration_time);
     c.stream_jerk_time = st->number_in("jerk_time", 1e-3, 5.0, c.stream_jerk_time);
+    c.stream_limit_margin = st->number_in("limit_margin", 0.0, 0.2, c.stream_limit_margin);
     st->finish();
   }
   root.finish();
@@ -118,6 +119,8 @@ StreamMode::Params stream_params(const core::RobotModel& model, const Controller
   p.speed = config.stream_speed_fraction * model.velocity_limits();
   p.acceleration = p.speed / config.stream_acceleration_time;
   p.jerk = p.acceleration / config.stream_jerk_time;
+  p.lower = model.lower_limits().array() + config.stream_limit_margin;
+  p.upper = model.upper_limits().array() - config.stream_limit_margin;
   p.stream_timeout = config.stream_timeout;
   p.collision_filter = config.collision_filter;
   p.filter.alpha = config.filter_alpha;
@@ -260,6 +263,7 @@ bool Controller::submit(const controller_command_t& c) {
   p.mode = c.mode;
   p.alarm_reset = c.alarm_reset;
   commands_.publish();
+  stream_from_valid_ = false;  // the robot may move elsewhere: an unreachable target's search starts from the reference
   return true;
 }
 
@@ -320,12 +324,17 @@ bool Controller::submit_stream(const teleop_target_t& t, int64_t received_ns) {
     // speed: such a target is refused instead, so the stream's last good one stays in force and
     // is approached within the generator's limits. (SafetyMonitor is read-only after construction.)
     core::forward_kinematics(model_, *ik_data_, out.q);
-    const Eigen::Vector3d at = core::frame_pose(model_, *ik_data_, model_.tool_frame).translation();
+    const Eigen::Isometry3d pose_at = core::frame_pose(model_, *ik_data_, model_.tool_frame);
+    const Eigen::Vector3d at = pose_at.translation();
     uint32_t bits = 0;
     char reason[SafetyMonitor::kReasonCapacity];
     const core::VectorJ zero = core::VectorJ::Zero(n);
     safety_.check(out.q, zero, zero, at, bits, reason, sizeof reason);
     if (bits & controller_status_t::LIMIT_WORKSPACE) why << "its " << reason << " (the workspace zones of controller.yaml)";
+    if (why.str().empty()) {
+      stream_from_ = pose_at;
+      stream_from_valid_ = true;
+    }
   }
   if (!why.str().empty()) {
     refuse_stream(t.seq, why.str());
@@ -366,10 +375,12 @@ std::string Controller::solve_pose(const teleop_target_t& t, StreamTarget& out) 
   published_reference_.take();
   const core::VectorJ& seed = published_reference_.current();
   if (ik_->solve_nearest(target, seed, *ik_data_, out.q)) return "";
-  // Out of reach: the nearest reachable pose on the way from where the reference is, by
-  // bisection on s in [0, 1] of (lerp, slerp)(s) between its TCP pose and the target.
+  // Out of reach: the nearest reachable pose on the way from the last target taken (else from
+  // where the reference is), by bisection on s in [0, 1] of (lerp, slerp)(s) between that pose
+  // and the target. From the last target, not the moving reference: the reference's path between
+  // targets is not the operator's, and a target held out of reach keeps its answer.
   core::forward_kinematics(model_, *ik_data_, seed);
-  const Eigen::Isometry3d from = core::frame_pose(model_, *ik_data_, model_.tool_frame);
+  const Eigen::Isometry3d from = stream_from_valid_ ? stream_from_ : core::frame_pose(model_, *ik_data_, model_.tool_frame);
   const Eigen::Quaterniond r0(from.linear()), r1n = r1.normalized();
   auto along = [&](double s) {
     Eigen::Isometry3d T = Eigen::Isometry3d::Identity();

@@ -80,6 +80,7 @@ struct ControllerConfig {
   double stream_speed_fraction = 0.25;
   double stream_acceleration_time = 0.25;  // s
   double stream_jerk_time = 0.05;          // s
+  double stream_limit_margin = 0.01;       // rad: the generator brakes this far inside the joint limits
   // MODE_LQ_TRACKING (section `lq_tracking:`); none = LqTrackingMode::defaults with stream_timeout.
   std::optional<LqTrackingMode::Params> lq_tracking;
 };
@@ -205,6 +206,11 @@ class Controller {
   std::unique_ptr<core::AnalyticIk> ik_;
   std::unique_ptr<core::RobotData> ik_data_;
   int64_t stream_taken_seq_ = -1;
+  // The pose of the last target taken (its TCP, or the nearest reachable one's): where the search
+  // for the nearest reachable pose of an unreachable one starts, so that a target held out of reach
+  // is answered with the same pose whatever the reference does meanwhile. Invalid after a command.
+  Eigen::Isometry3d stream_from_ = Eigen::Isometry3d::Identity();
+  bool stream_from_valid_ = false;
 
   // Cycle side only.
   core::RobotData data_;

@@ -46,7 +46,21 @@ void JointPositionOtg::configure(const core::VectorJ& speed, const core::VectorJ
   for (int i = 0; i < n; ++i) window_[i] = window[i];
   const core::VectorJ zero = core::VectorJ::Zero(n);
   p_ = v_ = q_ = qd_ = qdd_ = zero;
+  lower_ = core::VectorJ::Constant(n, -std::numeric_limits<double>::infinity());
+  upper_ = core::VectorJ::Constant(n, std::numeric_limits<double>::infinity());
   reset(zero, zero);
+}
+
+void JointPositionOtg::set_position_limits(const core::VectorJ& lower, const core::VectorJ& upper) {
+  if (lower.size() != n_ || upper.size() != n_)
+    throw std::invalid_argument("joint generator: " + std::to_string(lower.size()) + " lower and " +
+                                std::to_string(upper.size()) + " upper position limits for " + std::to_string(n_) + " joints");
+  for (int i = 0; i < n_; ++i)
+    if (!(lower[i] < upper[i]))
+      throw std::invalid_argument("joint generator: joint " + std::to_string(i) + "'s position limits [" +
+                                  std::to_string(lower[i]) + ", " + std::to_string(upper[i]) + "] leave no range");
+  lower_ = lower;
+  upper_ = upper;
 }
 
 void JointPositionOtg::reset(const core::VectorJ& q, const core::VectorJ& qd) noexcept {
@@ -94,14 +108,17 @@ Status JointPositionOtg::update(const core::VectorJ& target, core::VectorJ& q, c
   for (int i = 0; i < n_; ++i) {
     // Stage 1: the braking-distance law, then the speed and (first) the acceleration limit.
     const double u = acceleration_[i] * dt_;
-    const double e = stopping_ ? 0.0 : target[i] - p_[i];
+    const double goal = stopping_ ? p_[i] : std::clamp(target[i], lower_[i], upper_[i]);
+    const double e = goal - p_[i];
     const double want = stopping_ ? 0.0 : std::copysign(braking_velocity(std::abs(e), u, dt_), e);
-    double v = std::clamp(want, -speed_[i], speed_[i]);
+    // Towards a limit no faster than braking allows (0 beyond it: back inside at once).
+    double v = std::clamp(want, -braking_velocity(p_[i] - lower_[i], u, dt_), braking_velocity(upper_[i] - p_[i], u, dt_));
+    v = std::clamp(v, -speed_[i], speed_[i]);
     v = std::clamp(v, v_[i] - u, v_[i] + u);
     const double p_before = p_[i];
     // Within one step of the target (the law's m = 0: want = e / dt) the step lands on it exactly.
     if (!stopping_ && v == want && std::abs(want) < u) {
-      p_[i] = target[i];
+      p_[i] = goal;
     } else {
       p_[i] += dt_ * v;
     }
@@ -120,7 +137,7 @@ Status JointPositionOtg::update(const core::VectorJ& target, core::VectorJ& q, c
     qdd_[i] = (velocity - qd_[i]) / dt_;
     qd_[i] = velocity;
     q_[i] = out;
-    moving = moving || settled_[i] < N || (!stopping_ && p_[i] != target[i]);
+    moving = moving || settled_[i] < N || p_[i] != goal;
   }
   q = q_;
   qd = qd_;

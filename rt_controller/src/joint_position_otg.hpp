@@ -16,6 +16,11 @@
 // The price of stage 2 is a delay of about A/J and a rest-to-rest time at most 2 A/J longer than
 // the time-optimal jerk-limited profile (which needs A/J more than stage 1 alone).
 //
+// Position limits (set_position_limits, optional) bound stage 1 as the target does: the target is
+// clamped into them, and the velocity towards a limit is at most the braking velocity of the
+// distance left, so a target moving beyond a limit or jumping behind a moving joint never takes the
+// joint past it (the average of positions within the limits stays within).
+//
 // Joints are independent (each arrives in its own time). A target that moves is followed (stage 1
 // re-plans every step; a target that jumps behind a moving joint is passed once, within the
 // limits, as braking allows). stop() brakes every joint to rest at A, smoothed by stage 2.
@@ -38,6 +43,9 @@ class JointPositionOtg {
   // Limits per joint (rad/s, rad/s², rad/s³), all finite and > 0, 1..kMaxDof joints, dt > 0.
   // Throws std::invalid_argument naming the joint and the limit. Leaves the generator at rest at 0.
   void configure(const core::VectorJ& speed, const core::VectorJ& acceleration, const core::VectorJ& jerk, double dt);
+  // Position limits per joint (rad, lower < upper); none (+-inf) after configure(). Throws
+  // std::invalid_argument for wrong sizes, NaN or lower >= upper.
+  void set_position_limits(const core::VectorJ& lower, const core::VectorJ& upper);
 
   // The generator at q moving with qd (acceleration 0): the output's next steps start there
   // without a jump. Clears a stop. Wrong sizes or non-finite entries: ignored.
@@ -72,7 +80,7 @@ class JointPositionOtg {
  private:
   int n_ = 0;
   double dt_ = 1e-3;
-  core::VectorJ speed_, acceleration_, jerk_;
+  core::VectorJ speed_, acceleration_, jerk_, lower_, upper_;
   // Stage 1, per joint.
   core::VectorJ p_, v_;
   // Stage 2: per joint a ring of its last window_[i] stage-1 positions (joint i's at

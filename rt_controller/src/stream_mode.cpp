@@ -10,6 +10,7 @@ namespace workcell::rt {
 StreamMode::StreamMode(const core::RobotModel& model, const Params& params)
     : model_(model), params_(params), filter_(std::make_unique<CollisionFilter>(model, params.filter)) {
   otg_.configure(params_.speed, params_.acceleration, params_.jerk, 1e-3);
+  if (params_.lower.size() > 0 || params_.upper.size() > 0) otg_.set_position_limits(params_.lower, params_.upper);
 }
 
 std::string StreamMode::prepare(const controller_command_t&, const core::VectorJ&, PreparedCommand&) { return ""; }

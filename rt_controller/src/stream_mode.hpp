@@ -5,7 +5,8 @@
 // IK solution nearest the published reference, or, out of reach, the one of the nearest reachable
 // pose (StreamTarget::reachable, shortfall). This mode reads the latest in CycleInput::stream and
 // moves the reference towards its joints through the per-joint speed/acceleration/jerk-limited
-// generator (joint_position_otg.hpp). Each cycle, in this order:
+// generator (joint_position_otg.hpp), which also brakes for the joint limits (a target beyond one,
+// or a jump behind a moving joint, ends at the limit without a clamp). Each cycle, in this order:
 // - no target yet: hold (the mode waits for the first one);
 // - older than stream_timeout on the cycle's clock: smooth stop and hold, LIMIT_COMMAND_TIMEOUT
 //   "stream stale";
@@ -29,6 +30,9 @@ class StreamMode final : public Mode {
  public:
   struct Params {
     core::VectorJ speed, acceleration, jerk;  // rad/s, rad/s², rad/s³ per joint
+    // rad: the generator's position limits (empty: none). Inside the controller's soft limits, so
+    // that the reference brakes for them instead of being clamped there from speed.
+    core::VectorJ lower, upper;
     double stream_timeout = 0.1;              // s
     bool collision_filter = true;
     CollisionFilter::Params filter;

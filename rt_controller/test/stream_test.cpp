@@ -166,6 +166,35 @@ TEST(JointPositionOtg, AStopIsSmoothEndsAtRestAndResumesWithoutAJump) {
   EXPECT_EQ(c.q[0], 5.0);
 }
 
+// Position limits: a target beyond one ends exactly at it, and targets jumping about near both
+// limits never take a joint past them (braked for, within the other limits).
+TEST(JointPositionOtg, ThePositionLimitsAreBrakedForNeverPassed) {
+  Checked c;
+  c.configure(vec({2.0, 3.0}), vec({8.0, 12.0}), vec({160.0, 240.0}));
+  c.otg.set_position_limits(vec({-1.0, -0.5}), vec({1.0, 0.5}));
+  for (int k = 0; k < 3000; ++k) c.step(vec({5.0, -5.0}));
+  EXPECT_EQ(c.q[0], 1.0);
+  EXPECT_EQ(c.q[1], -0.5);
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> U(-1.6, 1.6);
+  core::VectorJ target = vec({0.0, 0.0});
+  double highest = -1e9, lowest = 1e9;
+  for (int k = 0; k < 20000; ++k) {
+    if (k % 53 == 0) target = vec({U(rng), U(rng)});
+    c.step(target);
+    for (int i = 0; i < 2; ++i) {
+      const double bound = i == 0 ? 1.0 : 0.5;
+      highest = std::max(highest, c.q[i] / bound);
+      lowest = std::min(lowest, c.q[i] / bound);
+    }
+  }
+  c.expect_within_limits();
+  EXPECT_LE(highest, 1.0);
+  EXPECT_GE(lowest, -1.0);
+  EXPECT_GT(highest, 0.999);  // the limits were reached
+  EXPECT_THROW(c.otg.set_position_limits(vec({0.0, 1.0}), vec({0.0, 2.0})), std::invalid_argument);
+}
+
 TEST(JointPositionOtg, ResetContinuesTheGivenMotionAndBadInputsAreRefused) {
   Checked c;
   c.configure(vec({2.0, 2.0}), vec({8.0, 8.0}), vec({160.0, 160.0}));
@@ -456,6 +485,22 @@ TEST_F(StreamCell, AnUnreachablePoseHoldsAtTheNearestReachablePoseAndSaysSo) {
   const core::VectorJ held = controller_.reference();
   stream(pose(far), 200);
   EXPECT_LT((controller_.reference() - held).norm(), 1e-9);
+  // Far in front with the tool's orientation kept: held stretched out towards it, the orientation
+  // as asked (the search runs from the last target taken, on the line to this one), and the same
+  // answer for every repetition of the target whatever the reference did meanwhile.
+  stream(pose(from), 6000);
+  Eigen::Isometry3d ahead = from;
+  ahead.translation() += Eigen::Vector3d(2.0, 0.0, 0.0);
+  stream(pose(ahead), 8000);
+  const Eigen::Isometry3d there = tcp(controller_.reference());
+  EXPECT_TRUE(report_.safety_limits & controller_status_t::LIMIT_UNREACHABLE);
+  EXPECT_LT(Eigen::Quaterniond(there.linear()).angularDistance(Eigen::Quaterniond(ahead.linear())), 1e-6);
+  EXPECT_GT(there.translation().x() - from.translation().x(), 0.25) << "not stretched out towards the target";
+  Eigen::Isometry3d beyond = there;
+  beyond.translation().x() += 0.005;
+  EXPECT_FALSE(ik.solve_nearest(beyond, controller_.reference(), q));  // the edge of the reach
+  EXPECT_LT((there.translation() - from.translation()).cross(Eigen::Vector3d::UnitX()).norm(), 1e-6);  // on the line
+  EXPECT_EQ(report_.safety_text.find("deg"), std::string::npos) << report_.safety_text;
   // A reachable target again clears it.
   stream(pose(from), 6000);
   EXPECT_FALSE(report_.safety_limits & controller_status_t::LIMIT_UNREACHABLE);
