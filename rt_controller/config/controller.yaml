@@ -53,14 +53,15 @@ stream:                           # MODE_STREAM: TELEOP_TARGET through the per-j
 # reference it makes (0.2-0.6 mrad RMS in the emulator's imitation); a 0.5 Hz human motion is then
 # tracked to (w/w_n)^2 = 1.1 % of its amplitude with the velocity feedforward, and a large error
 # closes at catch_up_speed without overshoot. Faster poles (45 rad/s) hit the motor torque limit in
-# the imitation for no gain, slower ones (20 rad/s) lag. acceleration_limit: J1-J3 40 rad/s^2 (the
-# imitation's person asks for more than 15 a fifth of the time; J2 then peaks near half its motor's
-# 2.4 N m * 120 = 288 N m at the joint); 60 hits the torque limit.
+# the imitation for no gain, slower ones (20 rad/s) lag. acceleration_limit: the imitation's person
+# asks for more than 15 rad/s^2 a fifth of the time; J3 40 (60 hits the torque limit); J2, which
+# carries the arm against gravity, 25: the same RMS as 40 within the run-to-run spread, peak
+# 212 N m instead of 235 of its motor's 2.4 N m * 120 = 288 N m at the joint.
 lq_tracking:
   position_weight: [810000, 810000, 810000, 810000, 810000, 810000]   # Q_q, (rad/s^2)^2 per rad^2 with R = 1
   velocity_weight: [1800, 1800, 1800, 1800, 1800, 1800]               # Q_qd: 2 w_n^2 -> damping 1
   acceleration_weight: [1, 1, 1, 1, 1, 1]                              # R on u = qdd
-  acceleration_limit: [40, 40, 40, 30, 30, 30]                         # rad/s^2, |u*|
+  acceleration_limit: [40, 25, 40, 30, 30, 30]                         # rad/s^2, |u*|
   velocity_fraction: 0.5          # of the URDF speed limits, |qd_ref|
   catch_up_speed: 1.0             # rad/s: a large error (stream resumed, target jump) closes at this
   track_velocity: true            # desired velocity = the target's qd (false: 0, the thesis's (3.6))

@@ -39,6 +39,7 @@ LqTrackingMode::Params LqTrackingMode::defaults(const core::RobotModel& model) {
   p.velocity_weight = constant(n, 2.0 * w * w);
   p.acceleration_weight = constant(n, 1.0);
   p.acceleration_limit = constant(n, 40.0);
+  if (n > 1) p.acceleration_limit[1] = 25.0;  // J2 carries the arm against gravity
   for (int i = 3; i < n; ++i) p.acceleration_limit[i] = 30.0;
   return p;
 }
