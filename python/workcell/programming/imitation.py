@@ -102,14 +102,16 @@ class BodyFrame:
     def __init__(self, tau=2.0):
         self.tau = float(tau)
         self.R = None
+        self.origin = None   # the hip centre, averaged alike: p - p_c of one frame has the noise twice
         self.t = None
 
     def update(self, t, positions) -> np.ndarray:
         R = body_axes(positions)
         if self.R is None or self.tau <= 0:
-            self.R = R
+            self.R, self.origin = R, np.array(positions[HIP_CENTER], float)
         else:
             k = 1.0 - math.exp(-max(t - self.t, 0.0) / self.tau)
+            self.origin = self.origin + k * (positions[HIP_CENTER] - self.origin)
             up = self.R[:, 2] + k * (R[:, 2] - self.R[:, 2])
             left = self.R[:, 1] + k * (R[:, 1] - self.R[:, 1])
             up /= np.linalg.norm(up)
@@ -169,9 +171,9 @@ class KinematicMapping:
         return self.clip(self.unclipped(hand_rel))
 
 
-def hand_relative(R, positions) -> np.ndarray:
-    """p_h - p_c of (3.1) in the body frame R."""
-    return in_body(R, positions[HIP_CENTER], positions[HAND_LEFT])
+def hand_relative(R, positions, origin=None) -> np.ndarray:
+    """p_h - p_c of (3.1) in the body frame R (p_c: `origin` when given, else this frame's)."""
+    return in_body(R, positions[HIP_CENTER] if origin is None else origin, positions[HAND_LEFT])
 
 
 # ---- the arm mapping (3.2)-(3.3) -----------------------------------------------------------------
@@ -181,19 +183,24 @@ def wrap(a):
     return np.pi - np.mod(np.pi - np.asarray(a, float), 2 * np.pi)
 
 
-def sagittal_angles(R, positions, shoulder=None) -> np.ndarray:
+def sagittal_angles(R, positions, shoulder=None, origin=None) -> np.ndarray:
     """(q1d, q2d) of (3.2)-(3.3) with the shoulder, elbow and hand projected on the person's
     sagittal plane (forward x, up z of the body frame R): q1d the upper arm's angle from forward
     (hanging down: -pi/2), q2d the forearm's relative to it (straight arm: 0, flexed: > 0).
 
-    The forearm's direction is the elbow-to-hand and the elbow-to-wrist vectors summed (the wrist
-    lies on the forearm: two noisy points instead of one, the longer lever weighing more).
-    `shoulder`: the shoulder in the body frame when known better than this frame's (Imitator
-    averages it: it does not move on the trunk)."""
-    o = positions[HIP_CENTER]
+    The elbow, wrist and hand lie on the forearm's line: the line fitted to the three (least
+    squares, each at its distance from the elbow) gives the forearm's direction and a better
+    elbow than the elbow's own point (three noisy points instead of one), for both angles.
+    `shoulder`, `origin`: the shoulder in the body frame and the frame's origin (the hip centre)
+    when known better than this frame's (Imitator averages both: they do not move while the
+    person demonstrates)."""
+    o = positions[HIP_CENTER] if origin is None else origin
     s = in_body(R, o, positions[SHOULDER_LEFT]) if shoulder is None else np.asarray(shoulder, float)
-    e, w, h = (in_body(R, o, positions[name]) for name in (ELBOW_LEFT, WRIST_LEFT, HAND_LEFT))
-    f = (h - e) + (w - e)
+    points = np.array([in_body(R, o, positions[name]) for name in (ELBOW_LEFT, WRIST_LEFT, HAND_LEFT)])
+    along = np.linalg.norm(points - points[0], axis=1)          # 0, |w - e|, |h - e|
+    mean_along, mean_point = along.mean(), points.mean(axis=0)
+    f = (along - mean_along) @ (points - mean_point)             # the fitted line's direction
+    e = mean_point - mean_along * f / np.linalg.norm(f)          # the fitted elbow
     q1 = math.atan2(e[2] - s[2], e[0] - s[0])
     q2 = float(wrap(math.atan2(f[2], f[0]) - q1))
     return np.array([q1, q2])
@@ -269,23 +276,23 @@ class LowPass:
 
 class KalmanPredictor:
     """Constant-acceleration Kalman filter per channel (state position, velocity, acceleration;
-    white jerk of spectral density `jerk_psd`, measurement noise std `measurement_std`), on
-    irregular sample times. predict(horizon) extrapolates the estimate `horizon` s ahead: the
+    white jerk of spectral density `jerk_psd`, measurement noise std `measurement_std`: each a
+    number or one per channel), on irregular sample times. predict(horizon) extrapolates the estimate `horizon` s ahead: the
     delay compensation. A gap longer than `reset_after` s starts it afresh (the motion it knew is
     no guide)."""
 
     def __init__(self, channels, measurement_std, jerk_psd, reset_after=0.5):
         self.n = int(channels)
-        self.r = float(measurement_std) ** 2
-        self.q = float(jerk_psd)
+        self.r = np.broadcast_to(np.asarray(measurement_std, float) ** 2, (self.n,)).copy()
+        self.q = np.broadcast_to(np.asarray(jerk_psd, float), (self.n,)).copy()
         self.reset_after = float(reset_after)
-        if not (self.r > 0 and self.q > 0):
+        if not (np.all(self.r > 0) and np.all(self.q > 0)):
             raise ValueError("Kalman predictor: measurement_std and jerk_psd must be positive")
         self.reset()
 
     def reset(self):
         self.x = None            # channels x 3
-        self.P = None            # channels x 3 x 3 (the same for every channel: same model, same noise)
+        self.P = None            # channels x 3 x 3
         self.t = None
 
     @staticmethod
@@ -294,7 +301,8 @@ class KalmanPredictor:
 
     def _process(self, dt):
         d2, d3, d4, d5 = dt ** 2, dt ** 3, dt ** 4, dt ** 5
-        return self.q * np.array([[d5 / 20, d4 / 8, d3 / 6], [d4 / 8, d3 / 3, d2 / 2], [d3 / 6, d2 / 2, dt]])
+        unit = np.array([[d5 / 20, d4 / 8, d3 / 6], [d4 / 8, d3 / 3, d2 / 2], [d3 / 6, d2 / 2, dt]])
+        return self.q[:, None, None] * unit
 
     def update(self, t, z):
         """Take the measurement z (channels) taken at time t (s)."""
@@ -304,17 +312,16 @@ class KalmanPredictor:
         if self.x is None:
             self.x = np.column_stack([z, np.zeros(self.n), np.zeros(self.n)])
             # Position known to the measurement; velocity and acceleration of a person: ~2 rad/s, 20 rad/s^2.
-            self.P = np.diag([self.r, 4.0, 400.0])
+            self.P = np.array([np.diag([r, 4.0, 400.0]) for r in self.r])
             self.t = t
             return
         dt = t - self.t
         F = self._transition(dt)
         x = self.x @ F.T
         P = F @ self.P @ F.T + self._process(dt)
-        S = P[0, 0] + self.r
-        K = P[:, 0] / S
-        self.x = x + np.outer(z - x[:, 0], K)
-        self.P = P - np.outer(K, P[0, :])
+        K = P[:, :, 0] / (P[:, 0, 0] + self.r)[:, None]          # channels x 3
+        self.x = x + (z - x[:, 0])[:, None] * K
+        self.P = P - K[:, :, None] * P[:, None, 0, :]
         self.t = t
 
     @property
@@ -350,7 +357,7 @@ class PredictorSettings:
     see docs/programming.md."""
     latency: float = 0.1
     angle_std: float = 0.01        # rad: (3.2)-(3.3) angles from 2 mm noise over 0.25-0.3 m segments
-    angle_jerk_psd: float = 10.0   # rad^2/s^5
+    angle_jerk_psd: tuple = (10.0, 30.0)  # rad^2/s^5, q1d and q2d (the elbow moves the faster)
     position_std: float = 0.002    # m, the skeleton's noise (times the mapping's scale)
     position_jerk_psd: float = 3.0 # m^2/s^5
 
@@ -422,16 +429,15 @@ class Imitator:
         if self.scheme == "dynamic":
             shoulder = None
             if self.shoulder is not None:
-                shoulder = self.shoulder.update(t, in_body(R, skeleton.positions[HIP_CENTER],
-                                                           skeleton.positions[SHOULDER_LEFT]))
-            human = sagittal_angles(R, skeleton.positions, shoulder)
+                shoulder = self.shoulder.update(t, in_body(R, self.frame.origin, skeleton.positions[SHOULDER_LEFT]))
+            human = sagittal_angles(R, skeleton.positions, shoulder, self.frame.origin)
             if self.predictor.ready:   # the angles unwrapped against the estimate (no jump at +-pi)
                 human = self.predictor.x[:, 0] + wrap(human - self.predictor.x[:, 0])
             self.predictor.update(t, human)
             a, ad = self.predictor.predict(self.horizon)
             target = Target(t, self.sagittal.robot_joints(a), self.sagittal.robot_velocities(ad), human=human)
         else:
-            human = self.kinematic.unclipped(hand_relative(R, skeleton.positions))
+            human = self.kinematic.unclipped(hand_relative(R, skeleton.positions, self.frame.origin))
             self.predictor.update(t, human)
             p, pd = self.predictor.predict(self.horizon)
             p = self.lowpass.update(t, p)
