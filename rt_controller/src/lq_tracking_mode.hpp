@@ -98,7 +98,7 @@ class LqTrackingMode final : public Mode {
   void enter(const PreparedCommand& prepared, const CycleInput& in, Reference& ref) noexcept override;
   Status update(const CycleInput& in, Reference& ref) noexcept override;
   // Why this cycle's limit bits were raised ("" when none): the status channel's text.
-  const char* limit_text() const noexcept { return text_; }
+  const char* limit_text() const noexcept override { return text_; }
 
   // The gain of (3.8) per joint: u* = -(position_gain e_q + velocity_gain e_qd).
   const core::VectorJ& position_gain() const noexcept { return k_position_; }
