@@ -76,6 +76,8 @@ def test_dynamic_scheme_compensation_and_no_limits(tmp_path):
     ratio = [u["rms_rad"][j] / c["rms_rad"][j] for j in (1, 2)]
     print(f"dynamic RMS J2/J3: compensated {c['rms_rad'][1]:.4f}/{c['rms_rad'][2]:.4f} rad, uncompensated "
           f"{u['rms_rad'][1]:.4f}/{u['rms_rad'][2]:.4f} rad, ratio {ratio[0]:.1f}/{ratio[1]:.1f}")
-    assert min(ratio) > 1.5
+    # 20 s runs measure 4.5x / 2.4x (tools/workcell imitate); 8 s leave room for the seed's luck.
+    assert ratio[0] > 2.5 and ratio[1] > 1.5
+    assert c["rms_rad"][1] < 0.025 and c["rms_rad"][2] < 0.05
     # The joints the scheme does not drive stay at home.
     assert max(c["rms_rad"][j] for j in (0, 3, 4, 5)) < 0.01

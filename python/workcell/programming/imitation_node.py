@@ -108,9 +108,10 @@ def scene_with_noise(workdir: Path, noise) -> Path:
 
 
 def run_cell(scheme, compensate, duration, workdir, *, skeleton_noise=None, seed=1, latency=0.1,
-             settings=None) -> Run:
-    """One lockstep cell imitating for `duration` s of simulated time; never raises for what the
-    cell did (Run.error says it)."""
+             settings=None, controller_config=None) -> Run:
+    """One lockstep cell imitating for `duration` s of simulated time (rt_controller with
+    `controller_config`, default the shipped one); never raises for what the cell did (Run.error
+    says it)."""
     from workcell import _core
     from workcell.cell import CMD, CellError, LockstepCell
     from workcell.cell.stream import TargetStream
@@ -123,6 +124,8 @@ def run_cell(scheme, compensate, duration, workdir, *, skeleton_noise=None, seed
                            settings=settings or (im.PredictorSettings(latency=latency) if skeleton_noise is None
                                                  else im.PredictorSettings.for_noise(skeleton_noise, latency)))
     overrides = {"scene_file": scene_with_noise(workdir, skeleton_noise), "seed": seed}
+    if controller_config is not None:
+        overrides["controller_config"] = controller_config
     try:
         with LockstepCell(LAUNCH, overrides=overrides, workdir=workdir, name="imitation") as cell:
             controller = cell.controller
