@@ -240,3 +240,60 @@ def test_predictor_settings_follow_the_noise():
     assert (s.latency, s.angle_std, s.position_std) == (0.2, pytest.approx(0.005), pytest.approx(0.001))
     assert im.PredictorSettings.for_noise(0.002).angle_std == pytest.approx(im.PredictorSettings().angle_std)
     assert im.PredictorSettings.for_noise(0.0).angle_std > 0   # floored: a noise-free skeleton still needs a filter
+
+
+# ---- the node, without a bus -------------------------------------------------------------------------
+
+class FakeNode:
+    def __init__(self):
+        self.handlers = {}
+
+    def subscribe(self, channel, msg_cls, handler):
+        self.handlers[channel] = handler
+        return channel
+
+    def unsubscribe(self, sub):
+        self.handlers.pop(sub)
+
+
+class FakeStream:
+    def __init__(self):
+        self.sent = []
+
+    def send(self, message):
+        self.sent.append(message)
+        return message
+
+
+def arm_message(q1, q2, utime, seq, confidence=1.0):
+    """A skeleton_t of body_skeleton(q1, q2) with every used joint (others absent: not needed)."""
+    sk = body_skeleton(q1, q2, confidence=confidence)
+    m = message(names=list(sk.positions))
+    m.utime, m.seq = utime, seq
+    m.positions = [[float(x) for x in sk.positions[n]] for n in m.joint_names]
+    m.confidence = [sk.confidence[n] for n in m.joint_names]
+    return m
+
+
+def test_node_streams_one_joint_target_per_frame_and_skips_unreadable_ones():
+    from workcell.programming.imitation_node import ImitationNode
+    node, stream = FakeNode(), FakeStream()
+    imitation = ImitationNode(node, stream, im.Imitator("dynamic"))
+    handler = node.handlers["KINECT_SKELETON"]
+    for k in range(5):
+        handler(arm_message(-0.8 + 0.01 * k, 0.95, utime=1_000_000 + 33_333 * k, seq=k))
+    bad = message(nan=True)
+    handler(bad)                                     # a NaN joint: counted, nothing sent
+    handler(arm_message(-0.7, 0.95, utime=1_200_000, seq=6, confidence=0.0))   # held
+    assert imitation.unreadable == 1 and "not a finite" in imitation.last_error
+    assert len(stream.sent) == 6
+    last = stream.sent[-1]
+    assert last.kind == lcmtypes.teleop_target_t.TARGET_JOINTS and last.deadman
+    assert last.utime == 1_200_000                   # the frame's time: the prediction is for it
+    assert last.num_joints == 6 and list(last.joint_velocities) == [0.0] * 6   # held: at rest
+    assert list(last.joints) == list(stream.sent[-2].joints)
+    imitation.sending = False                        # the trial's end: frames no longer sent
+    handler(arm_message(-0.6, 0.95, utime=1_233_333, seq=7))
+    assert len(stream.sent) == 6
+    imitation.close()
+    assert not node.handlers
