@@ -10,7 +10,7 @@
             obstacle (sim_bridge scene cylinders_scenario_1, its obstacle on OBSTACLES): valid
             walks and big jumps, unreachable poses, deadman releases, stale gaps, and bad targets
             (NaN, a bad quaternion, a wrong joint count, an unknown kind, joints beyond their
-            limits, another session, a stale seq). Counted from CONTROLLER_STATUS and FT_WRENCH:
+            limits, a TCP outside the keep-in box, another session, a stale seq). Counted from CONTROLLER_STATUS and FT_WRENCH:
             limit violations (a joint beyond its URDF position or speed limit, the TCP out of the
             controller's keep-in box), contacts (clearance < 0, or an external force at the wrist
             above a threshold with the arm near the obstacle or the table), and whether every
@@ -61,10 +61,13 @@ TOOL_DOWN = np.diag([1.0, -1.0, -1.0])
 # The valid targets' box: above the table, in front of the robot, around the scene's cylinder
 # (a bar across y at x 0.48, z 0.343).
 VALID_BOX = (np.array([0.25, -0.35, 0.15]), np.array([0.70, 0.35, 0.70]))
-BAD_KINDS = ("nan", "quaternion", "joint count", "kind", "joint limit", "session", "stale seq")
+# Joint 2's axis at home (model/lrmate200id7l.urdf: 50 mm forward, 330 mm up): the centre of reach.
+SHOULDER = np.array([0.05, 0.0, 0.33])
+BAD_KINDS = ("nan", "quaternion", "joint count", "kind", "joint limit", "keep-in", "session", "stale seq")
 # What each bad kind's stream_rejection must mention (lower case, any of).
 REASON_WORDS = {"nan": ("finite", "nan"), "quaternion": ("quaternion",), "joint count": ("joint", "size", "count"),
-                "kind": ("kind",), "joint limit": ("outside", "limit"), "session": ("session",),
+                "kind": ("kind",), "joint limit": ("outside", "limit"), "keep-in": ("keep-in",),
+                "session": ("session",),
                 "stale seq": ("seq", "stale", "older")}
 
 
@@ -155,11 +158,12 @@ class RandomStream:
     (1.2-2 m out), of a released deadman and of silence are interleaved; a bad target comes at
     most every `bad_spacing` targets, so each is alone in its status period."""
 
-    def __init__(self, seed, start_pose, bad_spacing=12):
+    def __init__(self, seed, start_pose, bad_spacing=12, episodes=1.0):
         self.rng = np.random.default_rng(seed)
         self.T = np.array(start_pose, float)
         self.bad_spacing = bad_spacing
         self.since_bad = bad_spacing
+        self.episodes = episodes    # a factor on how often the episodes begin (a short run's many)
         self.queue = []
 
     def _orientation(self):
@@ -183,11 +187,15 @@ class RandomStream:
         return self.T
 
     def _unreachable(self):
-        azimuth = self.rng.uniform(-math.pi / 2, math.pi / 2)
-        r = self.rng.uniform(1.2, 2.0)
+        """A pose inside the keep-in box (a target outside it is refused, another bad kind) but out
+        of the arm's reach: over 1.2 m from the shoulder (the LR Mate 200iD/7L reaches 0.91 m)."""
+        while True:
+            p = self.rng.uniform(KEEP_IN[0] + 0.05, KEEP_IN[1] - 0.05)
+            if p[0] > 0.0 and p[2] > 0.3 and np.linalg.norm(p - SHOULDER) > 1.2:
+                break
         T = np.eye(4)
         T[:3, :3] = self._orientation()
-        T[:3, 3] = [r * math.cos(azimuth), r * math.sin(azimuth), self.rng.uniform(0.3, 0.8)]
+        T[:3, 3] = p
         return T
 
     def next_event(self):
@@ -201,19 +209,20 @@ class RandomStream:
         u = rng.uniform()
         # Per event (episodes last 30-100 targets): about 9 % of the targets unreachable, 7 %
         # with the deadman released, 1 % jumps, a bad one every ~20, a stale gap every ~600.
-        if u < 0.0015:
+        e = self.episodes
+        if u < 0.0015 * e:
             T = self._unreachable()
             n = int(rng.integers(40, 100))
             self.queue = [("valid", T, True, "unreachable")] * (n - 1) + [("end", "unreachable")]
             return ("begin", "unreachable", T)
-        if u < 0.003:
+        if u < 0.003 * e:
             n = int(rng.integers(30, 80))
             T = self.T
             self.queue = [("valid", T, False, "deadman")] * (n - 1) + [("end", "deadman")]
             return ("begin", "deadman", T)
-        if u < 0.0045:
+        if u < 0.0045 * e:
             return ("gap", float(rng.uniform(0.25, 0.5)))
-        if u < 0.0145:
+        if u < 0.0045 * e + 0.01:
             return ("valid", self._jump(), True, "jump")
         return ("valid", self._walk(), True, "walk")
 
@@ -234,6 +243,10 @@ def bad_target(kind, stream, good_T, controller):
         q = list(controller.joints())
         q[0] = 4.0                            # joint_1 stops at 2.967 rad
         m.kind, m.num_joints, m.joints, m.joint_velocities = TARGET.TARGET_JOINTS, 6, q, [0.0] * 6
+    elif kind == "keep-in":
+        # Below the keep-in box's floor (z -0.05), in reach (under the table). One out of reach
+        # is not refused: its nearest reachable pose, which the arm would take, is in the box.
+        m.pose.position = [0.5, 0.0, -0.2]
     elif kind == "session":
         kw["session"] = (controller.session ^ 0x5A5A5A) or 1
     elif kind == "stale seq":
@@ -297,8 +310,10 @@ class RandomResult:
                 and all(s == t for s, t in self.episodes.values()))
 
 
-def random_stream(workdir, targets, seed=1, rate=500.0, scene="cylinders_scenario_1", progress=None) -> RandomResult:
-    """The random stream of `targets` targets at `rate` Hz in a lockstep cell paced at real time."""
+def random_stream(workdir, targets, seed=1, rate=500.0, scene="cylinders_scenario_1", progress=None,
+                  episodes=1.0) -> RandomResult:
+    """The random stream of `targets` targets at `rate` Hz in a lockstep cell paced at real time;
+    `episodes` scales how often unreachable, deadman and stale episodes begin."""
     robot = _core.Robot()
     lower, upper = np.asarray(robot.model.lower_limits), np.asarray(robot.model.upper_limits)
     speed = np.asarray(robot.model.velocity_limits)
@@ -319,7 +334,7 @@ def random_stream(workdir, targets, seed=1, rate=500.0, scene="cylinders_scenari
         first_status = len(c.statuses)
         refused0 = c.status.stream_refused
         F0, R0 = (wrenches[-1][1] if wrenches else np.zeros(3)), robot.frame_pose(c.joints(), "ft_sensor")[:3, :3]
-        gen = RandomStream(seed, T0)
+        gen = RandomStream(seed, T0, episodes=episodes)
         period = 1.0 / rate
         episodes, open_ = [], {}
         # (the controller's time of a bad target, its kind, the cumulative bad count after it)

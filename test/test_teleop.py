@@ -93,14 +93,16 @@ def test_a_stream_that_goes_stale_stops_smoothly_and_says_so(cell):
 
 def test_an_unreachable_target_is_held_at_the_nearest_reachable_pose_and_said(cell):
     T0 = enter(cell)
-    far = offset(T0, dx=2.0)
+    far = T0.copy()
+    far[:3, 3] = [0.95, 0.0, 1.3]       # inside the keep-in box, 1.3 m from the shoulder: out of reach
     statuses = play(cell, [(0.0, far), (3.0, far)])
     late = statuses[-50:]                                                    # the last 0.5 s
     assert all(s.safety_limits & STATUS.LIMIT_UNREACHABLE for s in late)
     assert all("out of reach" in s.safety_text for s in late), late[-1].safety_text
     drift = max(np.linalg.norm(tcp(s) - tcp(late[-1])) for s in late)
     assert drift < 1e-3, f"not holding: the TCP moved {drift * 1e3:.1f} mm in the last 0.5 s"
-    assert tcp(late[-1])[0] > T0[0, 3] + 0.1                                 # it went towards it
+    gain = np.linalg.norm(T0[:3, 3] - far[:3, 3]) - np.linalg.norm(tcp(late[-1]) - far[:3, 3])
+    assert gain > 0.1, f"it went only {gain * 1e3:.0f} mm towards the target"
     assert all(s.state != STATUS.STATE_STOPPED for s in statuses)
     # Back in reach: it follows again and the flag goes.
     back = play(cell, [(0.0, T0), (1.5, T0)])
@@ -151,7 +153,8 @@ def test_waypoints_recorded_by_the_trigger_replay_through_the_program(cell, tmp_
 
 
 def test_a_random_stream_of_300_targets_has_no_violation_no_contact_and_says_every_refusal(tmp_path):
-    r = bench_teleop.random_stream(tmp_path, 300, seed=15)    # a seed with one episode of each kind
+    # Episodes six times as often as in the bench, so 300 targets hold one of each kind (seed 3).
+    r = bench_teleop.random_stream(tmp_path, 300, seed=3, episodes=6.0)
     text = f"{r}"
     assert r.targets == 300 and sum(r.bad_sent.values()) > 5, text
     assert all(total > 0 for _, total in r.episodes.values()), r.episodes

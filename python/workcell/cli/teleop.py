@@ -104,7 +104,7 @@ def main(argv=None):
                          + ("" if w.settled else " (recorded while the arm still moved)") + "\n")
         shown["width"] = 0
 
-    code = 0
+    code, recorder = 0, None
     with node:
         try:
             controller = ControllerClient(node, key_file=args.key_file)
@@ -122,7 +122,7 @@ def main(argv=None):
             print(f"\ntools/workcell teleop: {error}", file=sys.stderr)
             code = 1
         if args.out:
-            waypoints = recorder.waypoints if "recorder" in locals() else []
+            waypoints = recorder.waypoints if recorder is not None else []
             if not waypoints:
                 print(f"no waypoints recorded: {args.out} not written")
             else:
