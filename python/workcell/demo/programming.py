@@ -30,10 +30,12 @@ IMITATED = (1, 2)              # J2, J3: the joints (3.2)-(3.3) map the arm to
 
 
 def _limits_row(label, figures) -> Row:
-    violations = [name for name in figures.get("limits", []) if name not in ("none",)]
+    # Violations only: the controller's answers to the stream itself (a stale stream on a loaded
+    # host, the deadman) are not limits the motion broke.
+    violations = list(figures.get("violations", ["unknown"]))
     ok = not violations and not figures.get("stopped") and not figures.get("error")
     measured = ", ".join(violations) or ("stopped" if figures.get("stopped") else "none")
-    return (f"{label}: safety limits and stops", measured[:26], "none", ok)
+    return (f"{label}: limit violations, stops", measured[:26], "none", ok)
 
 
 def imitation_rows(ctx, workdir: Path) -> list[Row]:
