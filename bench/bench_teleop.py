@@ -31,6 +31,7 @@ import dataclasses
 import math
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -88,6 +89,7 @@ class Latency:
     overruns: int
     cycles: int
     refused: int
+    seconds: float = 1.0
     note: str = ""
 
 
@@ -100,19 +102,37 @@ def latency_run(workdir, rate, seconds) -> Latency:
         T0 = c.tcp()
         stream.send_pose(T0)
         stream.enter()
+        # The sender on its own thread, on absolute deadlines: the node's loop drains every packet
+        # of the bus (1 kHz DSA_STATUS, FT_WRENCH, ...) and, on a loaded host, delayed the
+        # targets of a single-threaded loop to 60-70 % of the rate. lcm publish is thread-safe;
+        # only this thread touches the stream.
         period = 1.0 / rate
-        start = time.monotonic()
-        next_t = start
-        while (now := time.monotonic()) - start < seconds:
-            if now >= next_t:
-                T = T0.copy()
-                a = 2 * math.pi * 0.5 * (now - start)
-                T[:3, 3] += [0.02 * (math.cos(a) - 1), 0.02 * math.sin(a), 0.0]
-                stream.send_pose(T)
-                next_t += period
-                if next_t < now:
-                    next_t = now + period
-            cell.node.spin_once(max(0.0, min(period, next_t - time.monotonic())))
+        done = threading.Event()
+        failure = []
+
+        def sender():
+            start = next_t = time.monotonic()
+            try:
+                while (now := time.monotonic()) - start < seconds:
+                    if now < next_t:
+                        time.sleep(next_t - now)
+                        now = time.monotonic()
+                    a = 2 * math.pi * 0.5 * (now - start)
+                    T = T0.copy()
+                    T[:3, 3] += [0.02 * (math.cos(a) - 1), 0.02 * math.sin(a), 0.0]
+                    stream.send_pose(T)
+                    next_t += period
+            except Exception as error:   # said in the table, not lost in the thread
+                failure.append(error)
+            finally:
+                done.set()
+
+        thread = threading.Thread(target=sender, daemon=True)
+        thread.start()
+        c.wait(done.is_set, "the stream's end", timeout=seconds + 30)
+        thread.join()
+        if failure:
+            raise failure[0]
         # The statuses of the last 50 ms carry the figures of every target sent.
         end = c.utime + 50_000
         c.wait(lambda: c.utime >= end, "CONTROLLER_STATUS after the stream")
@@ -122,20 +142,21 @@ def latency_run(workdir, rate, seconds) -> Latency:
                                                           s.stream_latency_max_us),
                        (s.latency_p50_us, s.latency_p99_us, s.latency_max_us),
                        (s.cycle_time_p50_us, s.cycle_time_p99_us),
-                       s.overruns, s.cycles, s.stream_refused, s.stream_rejection)
+                       s.overruns, s.cycles, s.stream_refused, seconds, s.stream_rejection)
 
 
 def latency_table(rows, out=sys.stdout):
     print("target pose -> joint command latency, rt_controller at real time against sim_bridge "
-          "(from CONTROLLER_STATUS; goal p99 <= 2 ms)\n", file=out)
-    head = ("stream", "targets sent / taken", "target -> command p50 / p99 / max (us)",
+          "(from CONTROLLER_STATUS; goal p99 <= 2 ms). A rate sent below the one asked is this "
+          "Python sender's on a loaded host, not the controller's\n", file=out)
+    head = ("stream", "targets sent / taken (rate sent)", "target -> command p50 / p99 / max (us)",
             "DSA_STATUS -> command p50 / p99 / max (us)", "compute p50 / p99 (us)", "overruns / cycles", "p99 <= 2 ms")
     lines = [head]
     for r in rows:
         if isinstance(r, str):
             lines.append((r,) + ("",) * (len(head) - 1))
             continue
-        lines.append((f"{r.rate:g} Hz", f"{r.sent} / {r.taken}",
+        lines.append((f"{r.rate:g} Hz", f"{r.sent} / {r.taken} ({r.sent / r.seconds:.0f} Hz)",
                       " / ".join(f"{v:.0f}" for v in r.stream), " / ".join(f"{v:.0f}" for v in r.cycle),
                       " / ".join(f"{v:.1f}" for v in r.compute), f"{r.overruns} / {r.cycles}",
                       "yes" if r.stream[1] <= 2000 and r.taken > 0 else "NO"))
@@ -326,7 +347,10 @@ def random_stream(workdir, targets, seed=1, rate=500.0, scene="cylinders_scenari
         wrenches = []
         node.subscribe("FT_WRENCH", lcmtypes.wrench_t, lambda w: wrenches.append((w.utime, np.array(w.force))))
         c.wait_ready(settle=0.5)
-        c.wait(lambda: math.isfinite(c.status.clearance), "the scene's obstacle on CONTROLLER_STATUS (clearance)")
+        end = c.utime + 5_000_000     # sim_bridge publishes the scene's obstacles at 10 Hz
+        c.wait(lambda: math.isfinite(c.status.clearance) or c.utime > end, "the scene's obstacle")
+        if not math.isfinite(c.status.clearance):
+            raise RuntimeError(f"scene {scene}: no obstacle reached rt_controller (clearance +inf after 5 s)")
         stream = TargetStream(node, c)
         T0 = c.tcp()
         stream.send_pose(T0)

@@ -60,6 +60,15 @@ def tcp(s):
     return np.array(s.tcp_pose.position)
 
 
+def within(cell, done, what, sim_seconds=5.0):
+    """Wait for done(), bounded in the controller's time too: in a running cell that time goes on
+    whether or not what is awaited comes, so a wait on progress alone would never end."""
+    c = cell.controller
+    end = c.utime + int(sim_seconds * 1e6)
+    c.wait(lambda: done() or c.utime > end, what)
+    assert done(), f"{what}: not within {sim_seconds:g} s of the controller's time"
+
+
 def test_the_arm_follows_the_pose_while_the_deadman_is_held_and_holds_when_released(cell):
     T0 = enter(cell)
     A, B = offset(T0, dx=0.05), offset(T0, dx=0.05, dz=0.05)
@@ -117,10 +126,10 @@ def test_a_nan_target_and_one_of_another_session_are_refused_with_their_reasons(
     nan = pose_target(T0)
     nan.pose.position = [math.nan, 0.0, 0.3]
     cell.stream.send(nan)
-    c.wait(lambda: c.status.stream_refused == refused0 + 1, "the NaN target refused")
+    within(cell, lambda: c.status.stream_refused == refused0 + 1, "the NaN target refused")
     assert "non-finite" in c.status.stream_rejection and f"seq {nan.seq}" in c.status.stream_rejection
     cell.stream.send(pose_target(offset(T0, dz=0.05)), session=c.session + 1)
-    c.wait(lambda: c.status.stream_refused == refused0 + 2, "the foreign target refused")
+    within(cell, lambda: c.status.stream_refused == refused0 + 2, "the foreign target refused")
     assert "session" in c.status.stream_rejection
     statuses = play(cell, [(0.0, T0), (0.5, T0)])     # neither moved the arm
     assert max(np.linalg.norm(tcp(s) - T0[:3, 3]) for s in statuses) < 1e-3
@@ -134,7 +143,7 @@ def test_waypoints_recorded_by_the_trigger_replay_through_the_program(cell, tmp_
     A, B, C = offset(T0, dx=0.05), offset(T0, dx=0.05, dy=0.06), offset(T0, dy=0.06, dz=-0.04)
     play(cell, [(0.0, A), (1.0, A, True, True), (1.3, B), (2.3, B, True, True), (2.6, C), (3.6, C, True, True),
                 (4.2, C)])
-    cell.controller.wait(lambda: not recorder.pending, "the last waypoint recorded")
+    within(cell, lambda: not recorder.pending, "the last waypoint recorded")
     assert [w.name for w in recorder.waypoints] == ["p1", "p2", "p3"] and all(w.settled for w in recorder.waypoints)
     for w, T in zip(recorder.waypoints, (A, B, C)):
         assert np.linalg.norm(w.tcp[:3, 3] - T[:3, 3]) < 1e-3
@@ -188,14 +197,21 @@ def test_the_keyboard_command_in_a_terminal_jogs_records_and_writes_the_program(
         return "".join(text)
 
     c = cell.controller
+
+    def until(done, what, sim_seconds=10.0):
+        """A wait bounded in the controller's time too (the cell's clock runs on regardless)."""
+        end = c.utime + int(sim_seconds * 1e6)
+        c.wait(lambda: done() or c.utime > end or proc.poll() is not None, what)
+        assert done(), f"{what}: not within {sim_seconds:g} s of the controller's time; the jog said: {drain()[-1500:]!r}"
+
     try:
-        c.wait(lambda: "space deadman" in drain() or proc.poll() is not None, "the jog's key help")
+        until(lambda: "space deadman" in drain(), "the jog's key help")
         os.write(master, b" wwww")                     # deadman on, 4 x 10 mm along +x
-        c.wait(lambda: (drain(), c.tcp_position()[0] > T0[0, 3] + 0.0395)[1], "the arm jogged 40 mm")
+        until(lambda: (drain(), c.tcp_position()[0] > T0[0, 3] + 0.0395)[1], "the arm jogged 40 mm")
         os.write(master, b"p")
-        c.wait(lambda: "p1 recorded" in drain() or "p1: joints" in drain(), "the waypoint recorded")
+        until(lambda: "p1: joints" in drain(), "the waypoint recorded")
         os.write(master, b"q")
-        c.wait(lambda: (drain(), proc.poll() is not None)[1], "the jog's end")
+        until(lambda: (drain(), proc.poll() is not None)[1], "the jog's end")
         drain()
     finally:
         if proc.poll() is None:

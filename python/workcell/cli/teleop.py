@@ -93,7 +93,8 @@ def main(argv=None):
     shown = {"width": 0}
 
     def show(line):
-        width = max(20, os.get_terminal_size(sys.stdout.fileno()).columns - 1) if sys.stdout.isatty() else 200
+        columns = os.get_terminal_size(sys.stdout.fileno()).columns if sys.stdout.isatty() else 0
+        width = columns - 1 if columns >= 40 else 200      # a terminal that says no size: do not cut
         line = line[:width]
         sys.stdout.write("\r" + line + " " * max(0, shown["width"] - len(line)))
         sys.stdout.flush()
@@ -112,9 +113,11 @@ def main(argv=None):
             recorder = teleop.WaypointRecorder(node, controller, on_record=recorded)
             print("waiting for CONTROLLER_STATUS ...", flush=True)
             controller.wait_ready(settle=0.0)
-            print(teleop.KEY_HELP)
             state = teleop.JogState(controller.tcp(), step=args.step * 1e-3, rot_step=math.radians(args.rot_step))
             with cbreak(sys.stdin):
+                # The help once keys are read one by one: what is typed after it is not echoed
+                # or held back for a line.
+                print(teleop.KEY_HELP, flush=True)
                 teleop.run_keyboard(node, controller, stream, recorder, key_reader(sys.stdin), show,
                                     state=state, rate=args.rate)
             print()
