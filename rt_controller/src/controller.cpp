@@ -189,6 +189,7 @@ Controller::Controller(const core::RobotModel& model, ControllerConfig config, i
   if (!config_.payload_file.empty()) payload_ = std::make_unique<PayloadEstimate>(load_payload(config_.payload_file));
   obstacles_.initialise([](std::vector<core::Obstacle>& list) { list.reserve(64); });
   published_reference_.initialise([&](core::VectorJ& q) { q = ref_.q; });
+  published_reference_stream_.initialise([&](core::VectorJ& q) { q = ref_.q; });
   ik_ = stream_ik(model);
   ik_data_ = std::make_unique<core::RobotData>(model);
   input_.data = &data_;
@@ -272,6 +273,14 @@ void Controller::refuse_stream(int64_t seq, const std::string& why) {
   Rejection& r = stream_rejections_.writable();
   std::snprintf(r.text, sizeof r.text, "teleop target seq %lld: %s", static_cast<long long>(seq), why.c_str());
   r.seq = seq;
+  stream_rejections_.publish();
+}
+
+void Controller::undecodable_stream(size_t bytes) {
+  undecodable_.fetch_add(1, std::memory_order_relaxed);
+  Rejection& r = stream_rejections_.writable();
+  std::snprintf(r.text, sizeof r.text, "undecodable TELEOP_TARGET (%zu bytes)", bytes);
+  r.seq = -1;
   stream_rejections_.publish();
 }
 
@@ -372,8 +381,8 @@ std::string Controller::solve_pose(const teleop_target_t& t, StreamTarget& out) 
   out.qd.setZero(n);
   out.reachable = true;
   out.shortfall = out.shortfall_angle = 0.0;
-  published_reference_.take();
-  const core::VectorJ& seed = published_reference_.current();
+  published_reference_stream_.take();
+  const core::VectorJ& seed = published_reference_stream_.current();
   if (ik_->solve_nearest(target, seed, *ik_data_, out.q)) return "";
   // Out of reach: the nearest reachable pose on the way from the last target taken (else from
   // where the reference is), by bisection on s in [0, 1] of (lerp, slerp)(s) between that pose
@@ -805,6 +814,8 @@ bool Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
   std::fill(command.motor_current.begin(), command.motor_current.end(), 0.0);
   published_reference_.writable() = ref_.q;
   published_reference_.publish();
+  published_reference_stream_.writable() = ref_.q;
+  published_reference_stream_.publish();
   compute_.add(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
   compute_cpu_.add(thread_cpu_us() - cpu0);
   return true;

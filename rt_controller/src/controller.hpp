@@ -6,6 +6,10 @@
 // - the cycle (step, set_wrench, fill_status) takes the latest prepared objects without waiting,
 //   is noexcept and allocation-free.
 // The receive side reads the reference the cycle last published (a trajectory must start there).
+// The stream's side (submit_stream, refuse_stream, undecodable_stream) may run on a third thread
+// of its own (the process gives TELEOP_TARGET one at a real-time priority below the cycle's, so
+// that a target's latency does not wait behind a large command): it has its own copy of the
+// published reference and its own rejection slot.
 //
 // step() is one chain: take what the receive side prepared -> the cycle's input (the reference's
 // kinematics, the external wrench at the TCP) -> the mode's update() -> safety -> servo.
@@ -133,6 +137,9 @@ class Controller {
   bool submit_stream(const teleop_target_t& target, int64_t received_ns);
   // A target the process refused before submit_stream() (its signature): counted and reported so.
   void refuse_stream(int64_t seq, const std::string& why);
+  // A TELEOP_TARGET packet that did not decode: counted (undecodable_packets) and said in
+  // stream_rejection, from the stream's side.
+  void undecodable_stream(size_t bytes);
 
   // Cycle side: the F/T reading arrives with the servo traffic and is kept as the latest. A
   // sample with a saturated axis (or a non-finite value) is no measurement: until the next good
@@ -199,6 +206,7 @@ class Controller {
   RealtimeBuffer<SkillModel> skills_;
   RealtimeBuffer<std::vector<core::Obstacle>> obstacles_;
   RealtimeBuffer<core::VectorJ> published_reference_;
+  RealtimeBuffer<core::VectorJ> published_reference_stream_;  // the same, for the stream's side
   RealtimeBuffer<StreamTarget> streams_;
   RealtimeBuffer<Rejection> stream_rejections_;
 
@@ -210,7 +218,7 @@ class Controller {
   // for the nearest reachable pose of an unreachable one starts, so that a target held out of reach
   // is answered with the same pose whatever the reference does meanwhile. Invalid after a command.
   Eigen::Isometry3d stream_from_ = Eigen::Isometry3d::Identity();
-  bool stream_from_valid_ = false;
+  std::atomic<bool> stream_from_valid_{false};  // cleared by submit() (another thread)
 
   // Cycle side only.
   core::RobotData data_;

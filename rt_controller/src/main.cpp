@@ -1,10 +1,11 @@
-// rt_controller: the 1 kHz controller on LCM, on two threads. The cycle's thread is driven by each
+// rt_controller: the 1 kHz controller on LCM, on three threads. The cycle's thread is driven by each
 // DSA_STATUS (as a real controller is clocked by its fieldbus): decode, step, publish the
 // DSA_COMMAND at once, and every 10th cycle the CONTROLLER_STATUS; the F/T reading, small and
 // periodic, arrives there too. The receive thread, with its own LCM instance at normal priority,
-// decodes commands, obstacle lists, skill models (up to MiBs) and the TELEOP_TARGET stream and
-// prepares them (Controller's receive side: a target pose's IK too), so that none of that work
-// sits between two cycles. Undecodable packets are
+// decodes commands, obstacle lists and skill models (up to MiBs) and prepares them (Controller's
+// receive side), so that none of that work sits between two cycles. The stream's thread, at a
+// real-time priority below the cycle's, takes TELEOP_TARGET (checks, a target pose's IK), so that
+// a target does not wait behind a large command. Undecodable packets are
 // counted, never fatal. With --command-key, CONTROLLER_COMMAND must carry the key's HMAC (checked
 // here, on the receive thread), and so must TELEOP_TARGET; every DSA_COMMAND is signed with it
 // (core/command_mac.hpp).
@@ -101,7 +102,6 @@ class ReceiveNode {
     lcm.subscribe("CONTROLLER_COMMAND", &ReceiveNode::on_command, this);
     lcm.subscribe("OBSTACLES", &ReceiveNode::on_obstacles, this);
     lcm.subscribe("SKILL_MODEL", &ReceiveNode::on_skill_model, this);
-    lcm.subscribe("TELEOP_TARGET", &ReceiveNode::on_target, this);
   }
 
   PacketDecoder packets{"rt_controller"};
@@ -116,21 +116,6 @@ class ReceiveNode {
       controller_.refuse(command_.seq, "bad signature: the command's HMAC-SHA256 does not match the cell's command key");
       status_now_ = true;
     } else if (!controller_.submit(command_)) {
-      status_now_ = true;
-    }
-  }
-  void on_target(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    // The arrival on the steady clock: LCM stamps the packet on the wall clock when its own thread
-    // receives it, so the time the packet waited for this thread counts in the stream's latency.
-    const int64_t received_ns = steady_ns() - 1000 * std::max<int64_t>(0, wall_utime() - rbuf->recv_utime);
-    if (!decode(rbuf, channel, target_, 64 << 10)) return;
-    if (mac_ && target_.mac_length == 0) {
-      controller_.refuse_stream(target_.seq, "unsigned target: this controller takes only targets signed with the cell's command key");
-      status_now_ = true;
-    } else if (mac_ && !mac_->verify(target_, mac_scratch_)) {
-      controller_.refuse_stream(target_.seq, "bad signature: the target's HMAC-SHA256 does not match the cell's command key");
-      status_now_ = true;
-    } else if (!controller_.submit_stream(target_, received_ns)) {
       status_now_ = true;
     }
   }
@@ -157,6 +142,46 @@ class ReceiveNode {
   controller_command_t command_;
   obstacle_list_t obstacles_;
   skill_model_t skill_;
+};
+
+// The stream's thread: TELEOP_TARGET alone, on its own LCM instance, at a real-time priority
+// below the cycle's (when permitted). A target's work is small and bounded (64 KiB, a MAC, at
+// most 26 IK solves) and its latency is a figure of the interface: it must not wait behind a
+// trajectory of thousands of knots being prepared, nor behind the host's other work.
+class StreamNode {
+ public:
+  StreamNode(lcm::LCM& lcm, Controller& controller, std::atomic<bool>& status_now, const core::CommandMac* mac)
+      : controller_(controller), status_now_(status_now), mac_(mac) {
+    lcm.subscribe("TELEOP_TARGET", &StreamNode::on_target, this);
+  }
+
+  PacketDecoder packets{"rt_controller"};
+
+ private:
+  void on_target(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    // The arrival on the steady clock: LCM stamps the packet on the wall clock when its own thread
+    // receives it, so the time the packet waited for this thread counts in the stream's latency.
+    const int64_t received_ns = steady_ns() - 1000 * std::max<int64_t>(0, wall_utime() - rbuf->recv_utime);
+    if (!packets.decode(rbuf, channel, target_, 64 << 10)) {
+      controller_.undecodable_stream(rbuf->data_size);
+      status_now_ = true;
+      return;
+    }
+    if (mac_ && target_.mac_length == 0) {
+      controller_.refuse_stream(target_.seq, "unsigned target: this controller takes only targets signed with the cell's command key");
+      status_now_ = true;
+    } else if (mac_ && !mac_->verify(target_, mac_scratch_)) {
+      controller_.refuse_stream(target_.seq, "bad signature: the target's HMAC-SHA256 does not match the cell's command key");
+      status_now_ = true;
+    } else if (!controller_.submit_stream(target_, received_ns)) {
+      status_now_ = true;
+    }
+  }
+
+  Controller& controller_;
+  std::atomic<bool>& status_now_;
+  const core::CommandMac* mac_;
+  std::vector<uint8_t> mac_scratch_;
   teleop_target_t target_;
 };
 
@@ -204,6 +229,33 @@ int main(int argc, char** argv) {
   std::thread receiver([&] {
     while (!g_stop) receive_lcm.handleTimeout(100);
   });
+  // The stream's thread takes SCHED_FIFO 70 itself and only then opens its LCM instance, whose
+  // own receive thread (it stamps each packet's arrival) inherits the policy.
+  std::atomic<bool> stream_ready{false}, stream_failed{false};
+  std::unique_ptr<StreamNode> stream_node;
+  std::thread streamer([&] {
+    sched_param sp{};
+    sp.sched_priority = 70;
+    if (const int error = pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp))
+      std::cerr << "rt_controller: warning: SCHED_FIFO refused for the stream's thread (" << std::strerror(error) << ")\n";
+    lcm::LCM stream_lcm(url);
+    if (!stream_lcm.good()) {
+      std::cerr << "rt_controller: cannot open LCM at " << url << " for TELEOP_TARGET\n";
+      stream_failed = true;
+      stream_ready = true;
+      return;
+    }
+    stream_node = std::make_unique<StreamNode>(stream_lcm, *controller, status_now, mac.get());
+    stream_ready = true;
+    while (!g_stop) stream_lcm.handleTimeout(100);
+  });
+  while (!stream_ready) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  if (stream_failed) {
+    g_stop = true;
+    receiver.join();
+    streamer.join();
+    return 1;
+  }
   // SCHED_FIFO before the cycle's LCM instance subscribes: LCM's own receive thread, which
   // wakes the cycle, is created then and inherits the policy (the receive side's keeps the normal one).
   sched_param p{};
@@ -216,12 +268,14 @@ int main(int argc, char** argv) {
     std::cerr << "rt_controller: cannot open LCM at " << url << "\n";
     g_stop = true;
     receiver.join();
+    streamer.join();
     return 1;
   }
   CycleNode cycle(lcm, *controller, status_every, status_now, mac.get());
   std::cerr << "rt_controller: waiting for DSA_STATUS on " << url << "\n";
   while (!g_stop) lcm.handleTimeout(100);
   receiver.join();
+  streamer.join();
   const auto& c = controller->compute_time();
   const auto& l = controller->latency();
   const auto& cpu = controller->compute_cpu_time();
@@ -234,5 +288,6 @@ int main(int argc, char** argv) {
             << st.percentile(0.5) << " p99 " << st.percentile(0.99) << " max " << st.max() << "\n";
   cycle.packets.report(std::cerr);
   receive.packets.report(std::cerr);
+  stream_node->packets.report(std::cerr);
   return 0;
 }
