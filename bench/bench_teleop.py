@@ -10,13 +10,13 @@
             obstacle (sim_bridge scene cylinders_scenario_1, its obstacle on OBSTACLES): valid
             walks and big jumps, unreachable poses, deadman releases, stale gaps, and bad targets
             (NaN, a bad quaternion, a wrong joint count, an unknown kind, joints beyond their
-            limits, a TCP outside the keep-in box, another session, a stale seq). Counted from CONTROLLER_STATUS and FT_WRENCH:
-            limit violations (a joint beyond its URDF position or speed limit, the TCP out of the
-            controller's keep-in box), contacts (clearance < 0, or an external force at the wrist
-            above a threshold with the arm near the obstacle or the table), and whether every
-            refusal was said (stream_refused grows by exactly the bad targets sent, each kind's
-            reason in stream_rejection; unreachable, deadman and stale each flagged on
-            CONTROLLER_STATUS). Goal: 0, 0, all said.
+            limits, a TCP outside the keep-in box, another session, a stale seq). Counted from
+            CONTROLLER_STATUS and FT_WRENCH: limit violations (a joint beyond its URDF position or
+            speed limit, the TCP out of the controller's keep-in box), contacts (clearance < 0, or
+            an external force at the wrist above a threshold with the arm near the obstacle or the
+            table), and whether every refusal was said (stream_refused grows by exactly the bad
+            targets sent, each kind's reason in stream_rejection; unreachable, deadman and stale
+            each flagged on CONTROLLER_STATUS). Goal: 0, 0, all said.
 
 Nothing is asserted; a row that could not be measured says why. test/test_teleop.py runs the
 random stream at 300 targets.
@@ -99,6 +99,9 @@ def latency_run(workdir, rate, seconds) -> Latency:
         c = cell.controller
         c.wait_ready(settle=0.5)
         stream = TargetStream(cell.node, c)
+        stopped = []      # the first stop's text: a host stall can trip the amplifier's watchdog
+        cell.node.subscribe("CONTROLLER_STATUS", STATUS, lambda m: stopped.append(m.safety_text)
+                            if m.state == STATUS.STATE_STOPPED and not stopped else None)
         T0 = c.tcp()
         stream.send_pose(T0)
         stream.enter()
@@ -137,12 +140,13 @@ def latency_run(workdir, rate, seconds) -> Latency:
         end = c.utime + 50_000
         c.wait(lambda: c.utime >= end, "CONTROLLER_STATUS after the stream")
         s = c.status
-        c.command(CMD.MODE_HOLD)
+        # No closing command: a controller the amplifier stopped neither takes nor refuses one
+        # (a client would wait on it for ever); closing the cell ends the stream.
         return Latency(rate, stream.sent, s.stream_seq, (s.stream_latency_p50_us, s.stream_latency_p99_us,
                                                           s.stream_latency_max_us),
                        (s.latency_p50_us, s.latency_p99_us, s.latency_max_us),
                        (s.cycle_time_p50_us, s.cycle_time_p99_us),
-                       s.overruns, s.cycles, s.stream_refused, seconds, s.stream_rejection)
+                       s.overruns, s.cycles, s.stream_refused, seconds, stopped[0] if stopped else "")
 
 
 def latency_table(rows, out=sys.stdout):
@@ -159,7 +163,10 @@ def latency_table(rows, out=sys.stdout):
         lines.append((f"{r.rate:g} Hz", f"{r.sent} / {r.taken} ({r.sent / r.seconds:.0f} Hz)",
                       " / ".join(f"{v:.0f}" for v in r.stream), " / ".join(f"{v:.0f}" for v in r.cycle),
                       " / ".join(f"{v:.1f}" for v in r.compute), f"{r.overruns} / {r.cycles}",
-                      "yes" if r.stream[1] <= 2000 and r.taken > 0 else "NO"))
+                      "yes" if r.stream[1] <= 2000 and r.taken > 0 and not r.note else "NO"))
+        if r.note:
+            stop = f"  {r.rate:g} Hz: the controller STOPPED during the run: {r.note[:150]}"
+            lines.append((stop,) + ("",) * (len(head) - 1))
     _print_table(lines, out)
 
 
@@ -301,6 +308,7 @@ class RandomResult:
     reference_beyond: float = -math.inf       # rad: how far the controller's reference went past a limit
     worst_joint: str = ""                     # the joint closest to (or furthest beyond) its limit
     stops: int = 0
+    first_stop: str = ""                      # when and why the controller first stopped
     statuses: int = 0
     sim_seconds: float = 0.0
     wall_seconds: float = 0.0
@@ -414,7 +422,6 @@ def random_stream(workdir, targets, seed=1, rate=500.0, scene="cylinders_scenari
         result.refused_delta = c.status.stream_refused - refused0
         result.sim_seconds = (c.utime - t_sim0) * 1e-6
         statuses = c.statuses[first_status:]
-        c.command(CMD.MODE_HOLD)
     result.wall_seconds = time.monotonic() - wall0
     _judge(result, statuses, episodes, bad_log, refused0, wrenches, robot, lower, upper, speed, F0, R0)
     return result
@@ -440,7 +447,10 @@ def _judge(result, statuses, episodes, bad_log, refused0, wrenches, robot, lower
         result.keep_in_violations += int(np.any(p < KEEP_IN[0] - 1e-3) or np.any(p > KEEP_IN[1] + 1e-3))
         result.min_clearance = min(result.min_clearance, s.clearance)
         result.contact_statuses += int(s.clearance < 0)
-        result.stops += int(s.state == STATUS.STATE_STOPPED)
+        if s.state == STATUS.STATE_STOPPED:
+            if not result.stops:
+                result.first_stop = f"at {(s.utime - statuses[0].utime) * 1e-6:.2f} s: {s.safety_text}"
+            result.stops += 1
     # Each bad target's reason: the status whose stream_refused first counts it (bad targets are
     # spaced further apart than a status period, so none shares its status with another).
     i = 0
@@ -520,7 +530,8 @@ def random_table(r: RandomResult, out=sys.stdout):
                        ("stale", "LIMIT_COMMAND_TIMEOUT")):
         s, t = r.episodes.get(kind, (0, 0))
         lines.append((f"  {kind} episodes flagged {flag}", "all", f"{s} / {t}", _met(s == t)))
-    lines.append(("controller stops (STATE_STOPPED statuses)", "-", str(r.stops), "-"))
+    lines.append(("controller stops (STATE_STOPPED statuses; every figure after one is of a braked arm)", "0",
+                  f"{r.stops}" + (f", the first {r.first_stop[:150]}" if r.stops else ""), _met(r.stops == 0)))
     _print_table(lines, out)
 
 

@@ -167,6 +167,7 @@ def test_a_random_stream_of_300_targets_has_no_violation_no_contact_and_says_eve
     text = f"{r}"
     assert r.targets == 300 and sum(r.bad_sent.values()) > 5, text
     assert all(total > 0 for _, total in r.episodes.values()), r.episodes
+    assert r.stops == 0, r.first_stop
     assert r.violations == 0, text
     assert r.contacts == 0, text
     assert r.refused_delta == sum(r.bad_sent.values()), text
