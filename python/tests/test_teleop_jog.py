@@ -112,6 +112,7 @@ class FakeController:
         self.tcp = start_pose()
         self.stream_seq, self.stream_refused, self.stream_rejection = -1, 0, ""
         self.command_seq = -1
+        self.state, self.safety_text = STATUS.STATE_IDLE, ""
         self.refuse = None                          # a reason: refuse targets
         lc.subscribe("CONTROLLER_COMMAND", self._on_command)
         lc.subscribe("TELEOP_TARGET", self._on_target)
@@ -126,6 +127,7 @@ class FakeController:
         from workcell.cell import pose_msg
         s.tcp_pose = pose_msg(self.tcp)
         s.stream_seq, s.stream_refused, s.stream_rejection = self.stream_seq, self.stream_refused, self.stream_rejection
+        s.state, s.safety_text = self.state, self.safety_text
         self.lc.publish("CONTROLLER_STATUS", s.encode())
 
     def _on_command(self, channel, data):
@@ -386,3 +388,22 @@ def test_the_command_needs_a_terminal_and_restores_it(tmp_path):
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_quitting_with_the_controller_stopped_releases_the_deadman_without_a_command_it_would_ignore(bus):
+    node, controller, client = bus
+    stream = TargetStream(node, client)
+    lines = []
+    keys = Keys(["", " ", "w", ""], controller)
+
+    def read(timeout):
+        if len(keys.batches) == 1:              # the amplifier trips while the operator jogs
+            controller.state, controller.safety_text = STATUS.STATE_STOPPED, "DSA alarm: watchdog"
+        return keys.read(timeout)
+
+    teleop.run_keyboard(node, client, stream, None, read, lines.append, state=JogState(start_pose()),
+                        rate=100.0, clock=keys.clock)
+    spin(node)
+    assert [c.mode for c in controller.commands] == [CMD.MODE_STREAM]     # no MODE_HOLD sent
+    assert not controller.targets[-1].deadman
+    assert "the controller is stopped (DSA alarm: watchdog)" in lines[-1]

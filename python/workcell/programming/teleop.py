@@ -356,7 +356,12 @@ def run_keyboard(node, controller, stream, recorder, read_keys, show, state=None
         state = dataclasses.replace(state, deadman=False)
         try:
             stream.send_pose(state.target, deadman=False)
-            controller.command(lcmtypes.controller_command_t.MODE_HOLD)
+            # A controller the amplifier stopped neither takes nor refuses a command (a wait on
+            # one would not end): it holds already, braked, until an alarm_reset.
+            if controller.status is None or controller.status.state != STATUS.STATE_STOPPED:
+                controller.command(lcmtypes.controller_command_t.MODE_HOLD)
+            else:
+                show(f"the controller is stopped ({controller.status.safety_text}): reset it to move again")
         except Exception as error:    # the controller gone: the stale stream stops the arm anyway
             show(f"could not release the stream cleanly ({error}); the controller stops a stale stream")
     return state
