@@ -1,7 +1,9 @@
 #include "stream_mode.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 
 #include "workcell/controller_status_t.hpp"
 
@@ -76,6 +78,14 @@ Status StreamMode::update(const CycleInput& in, Reference& ref) noexcept {
       // The filter's joint velocity (none when it has no answer) replaces the generator's, from
       // the reference as it was; the generator restarts from the result.
       if (f != Status::kLimited) filtered.setZero();
+      // The filter knows no joint limits: towards one, no faster than the generator could brake.
+      for (int i = 0; i < n; ++i) {
+        const double u = params_.acceleration[i] * in.dt;
+        const double lo = params_.lower.size() == n ? ref.q[i] - params_.lower[i] : std::numeric_limits<double>::infinity();
+        const double hi = params_.upper.size() == n ? params_.upper[i] - ref.q[i] : std::numeric_limits<double>::infinity();
+        filtered[i] = std::clamp(filtered[i], -JointPositionOtg::braking_velocity(lo, u, in.dt),
+                                 JointPositionOtg::braking_velocity(hi, u, in.dt));
+      }
       ref.limits |= controller_status_t::LIMIT_CLEARANCE;
       if (text_[0] == '\0')
         std::snprintf(text_, sizeof text_, "collision filter: %s at %.0f mm from an obstacle",
