@@ -1,8 +1,9 @@
 """bench_teleop: the teleoperation figures of issue 18 (thesis section 3.4), measured in this run
 (bench/README.md, "Teleoperation"). Two tables:
 
-  latency   rt_controller at real time against sim_bridge (launch/cell_realtime.yaml, a fresh
-            cell per rate), a TCP pose stream at each rate: the controller's own figures from
+  latency   rt_controller at real time against sim_bridge (launch/cell_lockstep.yaml with
+            sim_bridge --mode realtime, a fresh cell per rate, the amplifier's watchdog at 100
+            cycles), a TCP pose stream at each rate: the controller's own figures from
             CONTROLLER_STATUS, stream_latency_* (a target's arrival -> the first DSA_COMMAND
             computed from it) beside latency_* (DSA_STATUS -> DSA_COMMAND, every cycle) of the same
             process and run, the reference. Goal: target -> command p99 <= 2 ms.
@@ -94,10 +95,27 @@ class Latency:
 
 
 def latency_run(workdir, rate, seconds) -> Latency:
-    """One real-time cell, a 2 cm circle of the TCP streamed at `rate` Hz for `seconds` wall s."""
-    with LockstepCell("cell_realtime", overrides={"scene": "empty_cell"}, workdir=workdir, name="bench_teleop") as cell:
+    """One real-time cell, a 2 cm circle of the TCP streamed at `rate` Hz for `seconds` wall s.
+
+    The scene is empty_cell with the emulated amplifier's watchdog at 100 cycles instead of 4, as
+    test_rt_controller's real-time test has it: this VM has no real-time kernel, and a host stall
+    of a few ms (load 8-10 while the other builds run) tripped the 4-cycle watchdog in one run of
+    two, stopping the controller; the latency figures are the controller's own and unchanged."""
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    scene = workdir / "empty_cell_realtime.yaml"
+    scene.write_text(paths.scene("empty_cell").read_text() + "\nwatchdog_cycles: 100\n")
+    overrides = {"scene_file": scene, "mode": "realtime"}
+    with LockstepCell(overrides=overrides, workdir=workdir, name="bench_teleop") as cell:
         c = cell.controller
         c.wait_ready(settle=0.5)
+        for _ in range(3):
+            # A host stall as the real-time cell starts can trip the amplifier's 4-cycle watchdog
+            # before the first command: the operator's reset re-arms it.
+            if c.status.state != STATUS.STATE_STOPPED:
+                break
+            c.command(CMD.MODE_HOLD, alarm_reset=True)
+            c.wait_sim(0.3)
         stream = TargetStream(cell.node, c)
         stopped = []      # the first stop's text: a host stall can trip the amplifier's watchdog
         cell.node.subscribe("CONTROLLER_STATUS", STATUS, lambda m: stopped.append(m.safety_text)

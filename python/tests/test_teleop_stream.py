@@ -33,8 +33,9 @@ class FakeController:
         lc.subscribe("CONTROLLER_COMMAND", self._on_command)
         lc.subscribe("TELEOP_TARGET", lambda ch, data: self.targets.append((lcmtypes.decode(data, TARGET), data)))
 
-    def status(self, command_seq=-1, rejected_seq=-1, rejection=""):
+    def status(self, command_seq=-1, rejected_seq=-1, rejection="", state=STATUS.STATE_IDLE, text=""):
         s = STATUS()
+        s.state, s.safety_text = state, text
         self.utime += 1000
         s.utime, s.session, s.command_seq = self.utime, self.session, command_seq
         s.rejected_seq, s.rejection = rejected_seq, rejection
@@ -131,6 +132,13 @@ def test_entering_the_stream_mode_is_a_controller_command_and_a_refusal_says_why
     with pytest.raises(CellError, match="refused the stream mode 7: mode 7 is not built"):
         stream.enter()
     assert stream.enter(CMD.MODE_LQ_TRACKING).taken
+    # Stopped by the amplifier, the controller would neither take nor refuse it: said at once.
+    controller.status(state=STATUS.STATE_STOPPED, text="DSA alarm: watchdog")
+    node.spin_once(0.0)
+    sent = len(controller.commands)
+    with pytest.raises(CellError, match=r"stopped \(DSA alarm: watchdog\).*alarm_reset"):
+        stream.enter()
+    assert len(controller.commands) == sent
 
 
 def key_file(tmp_path, data):

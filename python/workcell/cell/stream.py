@@ -24,7 +24,7 @@ import numpy as np
 
 from workcell import lcmtypes
 from . import command_key
-from .clients import CMD, Ack, CellError, ControllerClient, pose_msg
+from .clients import CMD, STATUS, Ack, CellError, ControllerClient, pose_msg
 
 TARGET = lcmtypes.teleop_target_t
 CHANNEL = "TELEOP_TARGET"
@@ -99,6 +99,12 @@ class TargetStream:
     def enter(self, mode=CMD.MODE_STREAM) -> Ack:
         """Switch the controller to following the stream (MODE_STREAM, or MODE_LQ_TRACKING for
         joint targets); the Ack once taken, CellError with the controller's reason if refused."""
+        self.controller.wait_session()
+        s = self.controller.status
+        if s.state == STATUS.STATE_STOPPED:
+            # A stopped controller neither takes nor refuses the command: a wait would not end.
+            raise CellError(f"rt_controller is stopped ({s.safety_text or 'no reason given'}): it takes the "
+                            "stream mode after an alarm_reset (MODE_HOLD with alarm_reset)")
         ack = self.controller.command(mode)
         if not ack.taken:
             raise CellError(f"rt_controller refused the stream mode {mode}: {ack.rejection}")
