@@ -185,6 +185,31 @@ def test_uncompensated_imitator_reports_the_late_value():
     assert target.joints[1] == pytest.approx(0.3 * 29 / 30, abs=0.01)
 
 
+def test_target_between_frames_is_the_prediction_for_that_time():
+    """target_at(t): the last frame's estimate predicted to t (latency + the time since the frame),
+    not the frame's target held; none before a first frame or once the frames stopped."""
+    imitator = im.Imitator("dynamic", settings=im.PredictorSettings(latency=0.1))
+    late = im.Imitator("dynamic", compensate=False)
+    assert imitator.target_at(0.0) is None
+    for k in range(30):
+        frame = body_skeleton(-0.8 + 0.3 * k / 30, 0.95, t=k / 30)
+        at_frame = imitator.update(frame)
+        late.update(frame)
+    t = 29 / 30 + 0.02
+    between = imitator.target_at(t)
+    assert between.t == t and not between.held
+    # 0.3 rad/s: 0.12 s ahead of the frame's person, 6 mrad beyond the frame's own target
+    assert between.joints[1] == pytest.approx(0.3 * (29 / 30 + 0.12), abs=0.005)
+    assert between.joints[1] - at_frame.joints[1] == pytest.approx(0.3 * 0.02, abs=1e-3)
+    # without compensation: the frame's estimate, wherever the tick falls
+    np.testing.assert_allclose(late.target_at(t).joints, late.last.joints)
+    assert late.target_at(t).joints[1] == pytest.approx(0.3 * 29 / 30, abs=0.01)
+    assert imitator.target_at(29 / 30 + imitator.max_age + 0.01) is None    # the skeletons stopped
+    imitator.update(body_skeleton(-0.2, 1.5, t=1.0, confidence=0.0))      # held ...
+    held = imitator.target_at(1.02)                                         # ... between frames too
+    assert held.held and np.all(held.velocities == 0)
+
+
 def test_kinematic_imitator_clips_and_solves_the_ik():
     _core = pytest.importorskip("workcell._core")
     robot = _core.Robot()
@@ -273,6 +298,41 @@ def arm_message(q1, q2, utime, seq, confidence=1.0):
     m.positions = [[float(x) for x in sk.positions[n]] for n in m.joint_names]
     m.confidence = [sk.confidence[n] for n in m.joint_names]
     return m
+
+
+def test_node_streams_the_prediction_on_each_tick_between_frames():
+    from workcell.programming.imitation_node import ImitationNode
+    node, stream = FakeNode(), FakeStream()
+    imitation = ImitationNode(node, stream, im.Imitator("dynamic"), tick_channel="CONTROLLER_STATUS")
+    frame, tick = node.handlers["KINECT_SKELETON"], node.handlers["CONTROLLER_STATUS"]
+    tick(lcmtypes.controller_status_t())              # before a first frame (and utime 0): nothing
+    for k in range(30):
+        frame(arm_message(-0.8 + 0.3 * k / 30, 0.95, utime=1_000_000 + 33_333 * k, seq=k))
+    assert len(stream.sent) == 30
+    status = lcmtypes.controller_status_t()
+    status.utime = 1_000_000 + 33_333 * 29 + 20_000
+    tick(status)
+    assert len(stream.sent) == 31 and stream.sent[-1].utime == status.utime   # stamped with the tick
+    assert stream.sent[-1].joints[1] - stream.sent[-2].joints[1] == pytest.approx(0.3 * 0.02, abs=1e-3)
+    status.utime += 200_000                         # 0.2 s without a frame: the skeletons stopped
+    tick(status)
+    assert len(stream.sent) == 31
+    imitation.close()
+    assert not node.handlers
+
+
+def test_imitation_controller_config_is_the_shipped_one_with_the_stream_profile(tmp_path):
+    import yaml
+    from workcell import paths
+    from workcell.programming import imitation_node
+    shipped = yaml.safe_load(paths.CONTROLLER_CONFIG.read_text())
+    written = yaml.safe_load(imitation_node.imitation_controller_config(tmp_path).read_text())
+    for key, value in imitation_node.STREAM_PROFILE.items():
+        assert written["stream"][key] == value != shipped["stream"][key]
+    written["stream"] = {k: v for k, v in written["stream"].items() if k not in imitation_node.STREAM_PROFILE}
+    shipped["stream"] = {k: v for k, v in shipped["stream"].items() if k not in imitation_node.STREAM_PROFILE}
+    assert written == shipped
+    assert 0 < written["stream"].get("jerk_time", 0.05) and imitation_node.STREAM_PROFILE["speed_fraction"] <= 1
 
 
 def test_node_streams_one_joint_target_per_frame_and_skips_unreadable_ones():

@@ -380,7 +380,7 @@ class Imitator:
     `compensate` False: no prediction (the thesis's uncompensated case)."""
 
     def __init__(self, scheme, *, compensate=True, settings=None, kinematic=None, sagittal=None,
-                 robot=None, tool=None, lowpass_hz=3.0, min_confidence=0.5, frame_tau=2.0):
+                 robot=None, tool=None, lowpass_hz=3.0, min_confidence=0.5, frame_tau=2.0, max_age=0.1):
         if scheme not in ("kinematic", "dynamic"):
             raise ValueError(f"imitation scheme must be kinematic or dynamic, not {scheme!r}")
         self.scheme = scheme
@@ -389,6 +389,9 @@ class Imitator:
         self.kinematic = kinematic or KinematicMapping()
         self.sagittal = sagittal or SagittalMapping()
         self.min_confidence = float(min_confidence)
+        self.max_age = float(max_age)
+        self.frame_t = None   # the latest frame's time, good or not
+        self._human = None
         self.frame = BodyFrame(frame_tau)
         self.shoulder = LowPass(1.0 / (2 * math.pi * frame_tau)) if frame_tau > 0 else None
         s = self.settings
@@ -419,10 +422,14 @@ class Imitator:
         self.held += 1
         if self.last is None:
             return None
-        return dataclasses.replace(self.last, t=t, velocities=np.zeros(6), held=True)
+        self.last = dataclasses.replace(self.last, t=t, velocities=np.zeros(6), held=True)
+        return self.last
 
     def update(self, skeleton: Skeleton):
+        """Take one frame; the target for the frame's time (the prediction `latency` ahead of
+        what it shows), or the held one."""
         t = skeleton.t
+        self.frame_t = t
         if not self.good(skeleton):
             return self._hold(t)
         R = self.frame.update(t, skeleton.positions)
@@ -433,31 +440,58 @@ class Imitator:
             human = sagittal_angles(R, skeleton.positions, shoulder, self.frame.origin)
             if self.predictor.ready:   # the angles unwrapped against the estimate (no jump at +-pi)
                 human = self.predictor.x[:, 0] + wrap(human - self.predictor.x[:, 0])
-            self.predictor.update(t, human)
-            a, ad = self.predictor.predict(self.horizon)
-            target = Target(t, self.sagittal.robot_joints(a), self.sagittal.robot_velocities(ad), human=human)
         else:
             human = self.kinematic.unclipped(hand_relative(R, skeleton.positions, self.frame.origin))
-            self.predictor.update(t, human)
-            p, pd = self.predictor.predict(self.horizon)
-            p = self.lowpass.update(t, p)
-            p, clipped = self.kinematic.clip(p)
-            if clipped.any():
-                self.clipped += 1
-            T = np.eye(4)
-            T[:3, :3], T[:3, 3] = self.tool, p
-            q = self.robot.ik_nearest(T, self._q_seed)
-            if q is None:
-                self.unreachable += 1
-                return self._hold(t)
-            q = np.asarray(q, float)
-            # The joint velocity of the TCP's: J^+ v (position rows; the orientation is fixed).
-            J = np.asarray(self.robot.frame_jacobian(q), float)
-            qd = np.linalg.lstsq(J, np.concatenate([np.where(clipped, 0.0, pd), np.zeros(3)]), rcond=None)[0]
-            self._q_seed = q
-            target = Target(t, q, qd, tcp=p, clipped=clipped, human=human)
+        self.predictor.update(t, human)
+        self._human = human
+        target = self._target(t, frame=True)
+        if target is None:
+            return self._hold(t)
         self.last = target
         return target
+
+    def target_at(self, t):
+        """The target for time t (s, the frame's clock) between frames: the last frame's estimate
+        predicted to t (`latency` + the time since the frame), so that a stream faster than the
+        30 Hz skeleton follows the person's predicted motion instead of a staircase (the
+        follower of 30 Hz steps alone adds 0.002-0.01 rad RMS). The held target while held;
+        None before a first frame or when the last frame is more than `max_age` s old (the
+        skeletons stopped: the stream stops, and the controller stops smoothly)."""
+        if self.last is None or self.predictor.t is None or not (t - self.frame_t <= self.max_age):
+            return None
+        if self.last.held:
+            return dataclasses.replace(self.last, t=t)
+        target = self._target(t, frame=False)
+        if target is None:     # unreachable between frames: hold what was last sent
+            return dataclasses.replace(self.last, t=t, velocities=np.zeros(6), held=True)
+        self.last = target
+        return target
+
+    def _target(self, t, frame):
+        """The prediction for time t from the filter's last frame (without compensation: the
+        estimate at the frame itself); None if the IK cannot reach it."""
+        horizon = self.horizon + max(t - self.predictor.t, 0.0) if self.compensate else 0.0
+        if self.scheme == "dynamic":
+            a, ad = self.predictor.predict(horizon)
+            return Target(t, self.sagittal.robot_joints(a), self.sagittal.robot_velocities(ad), human=self._human)
+        p, pd = self.predictor.predict(horizon)
+        p = self.lowpass.update(t, p)
+        p, clipped = self.kinematic.clip(p)
+        if clipped.any() and frame:
+            self.clipped += 1
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = self.tool, p
+        q = self.robot.ik_nearest(T, self._q_seed)
+        if q is None:
+            if frame:
+                self.unreachable += 1
+            return None
+        q = np.asarray(q, float)
+        # The joint velocity of the TCP's: J^+ v (position rows; the orientation is fixed).
+        J = np.asarray(self.robot.frame_jacobian(q), float)
+        qd = np.linalg.lstsq(J, np.concatenate([np.where(clipped, 0.0, pd), np.zeros(3)]), rcond=None)[0]
+        self._q_seed = q
+        return Target(t, q, qd, tcp=p, clipped=clipped, human=self._human)
 
 
 # ---- the evaluation against the person's true motion ---------------------------------------------

@@ -2,7 +2,8 @@
 
 `ImitationNode`: KINECT_SKELETON in, TELEOP_TARGET out (TARGET_JOINTS with the predictor's
 velocity, through cell.stream.TargetStream: the controller's session, seq, MAC), one target per
-skeleton frame, stamped with the frame's time. A frame that cannot be read is counted and
+skeleton frame, stamped with the frame's time, and with `tick_channel` (the kinematic scheme) the
+prediction for each CONTROLLER_STATUS's time between frames. A frame that cannot be read is counted and
 skipped; one whose joints are low-confidence holds the last good target (imitation.Imitator); when
 the skeletons stop, the targets stop and the controller ends the motion in a smooth stop (its
 stream_timeout).
@@ -38,7 +39,7 @@ JOINT_NAMES = [f"J{i + 1}" for i in range(6)]
 class ImitationNode:
     """The imitation on `node`: skeletons to targets on `stream` (a cell.stream.TargetStream)."""
 
-    def __init__(self, node, stream, imitator: im.Imitator, channel=SKELETON_CHANNEL):
+    def __init__(self, node, stream, imitator: im.Imitator, channel=SKELETON_CHANNEL, tick_channel=None):
         self.node = node
         self.stream = stream
         self.imitator = imitator
@@ -47,6 +48,10 @@ class ImitationNode:
         self.targets = []          # Target per frame sent
         self.sending = True
         self.sub = node.subscribe(channel, _skeleton_type(), self._on_skeleton)
+        # Between frames, on each message of `tick_channel` (CONTROLLER_STATUS, 100 Hz: the
+        # controller's own clock), the prediction for that time (Imitator.target_at).
+        self.tick_sub = (node.subscribe(tick_channel, _status_type(), self._on_tick)
+                         if tick_channel else None)
 
     def _on_skeleton(self, msg):
         try:
@@ -57,17 +62,31 @@ class ImitationNode:
                 log.warning("imitation: %s (skipped)", error)
             self.last_error = str(error)
             return
-        target = self.imitator.update(skeleton)
+        self._send(self.imitator.update(skeleton), msg.utime)   # stamped with the frame's time: the prediction is for it
+
+    def _on_tick(self, msg):
+        utime = int(getattr(msg, "utime", -1))
+        if utime > 0:
+            self._send(self.imitator.target_at(utime * 1e-6), utime)
+
+    def _send(self, target, utime):
         if target is None or not self.sending:
             return
         from workcell.cell.stream import joint_target
         m = joint_target(target.joints, target.velocities)
-        m.utime = int(msg.utime)   # the frame's time: the prediction is for it
+        m.utime = int(utime)
         self.stream.send(m)
         self.targets.append(target)
 
     def close(self):
         self.node.unsubscribe(self.sub)
+        if self.tick_sub is not None:
+            self.node.unsubscribe(self.tick_sub)
+
+
+def _status_type():
+    from workcell import lcmtypes
+    return lcmtypes.controller_status_t
 
 
 def _skeleton_type():
@@ -107,10 +126,42 @@ def scene_with_noise(workdir: Path, noise) -> Path:
     return out
 
 
+# MODE_STREAM's profile for following a person (the kinematic scheme), CHOSEN by measurement: the
+# shipped stream section (a quarter of the URDF speeds, 0.25 s to reach them: 6.5, 5.4, 7.2 rad/s^2
+# on J1-J3) is a teleoperation jog's and saturates at the hand's turns (TCP error p50/p99 22.5 /
+# 84.7 mm over 20 s); half the URDF speeds reached in 0.08 s follows the person (see
+# docs/programming.md for the figures), still within the URDF limits (speed_fraction <= 1).
+STREAM_PROFILE = {"speed_fraction": 0.5, "acceleration_time": 0.08}
+
+
+# Whether the node streams the prediction on every CONTROLLER_STATUS between the 30 Hz frames
+# (Imitator.target_at), per scheme. Dynamic: no, measured offline against a model of the LQ law on
+# two recorded 30 s traces: the targets are further ahead of the frame between frames (0.1-0.133 s
+# instead of 0.1), and their noisier velocity, fed forward, costs more than the 30 Hz staircase
+# (robot RMS 0.0177 / 0.0441 rad instead of 0.0150 / 0.0372); in the cell (20 s, seed 1) 0.0184 /
+# 0.0437 instead of 0.0170 / 0.0370. Kinematic: yes, MODE_STREAM's generator chases the latest
+# target's position, and a 100 Hz prediction leaves it less to catch up than a 30 Hz step (TCP
+# error p50/p99 16.6 / 61.2 mm -> 13.1 / 49.0 mm, 20 s, with STREAM_PROFILE).
+TICK = {"dynamic": False, "kinematic": True}
+
+
+def imitation_controller_config(workdir: Path) -> Path:
+    """The shipped controller configuration with the stream section's STREAM_PROFILE (a copy in
+    workdir)."""
+    from workcell import paths
+    from workcell.files import write_atomically
+    doc = yaml.safe_load(paths.CONTROLLER_CONFIG.read_text())
+    doc.setdefault("stream", {}).update(STREAM_PROFILE)
+    out = Path(workdir) / "imitation_controller.yaml"
+    write_atomically(out, yaml.safe_dump(doc, sort_keys=False))
+    return out
+
+
 def run_cell(scheme, compensate, duration, workdir, *, skeleton_noise=None, seed=1, latency=0.1,
-             settings=None, controller_config=None) -> Run:
+             settings=None, controller_config=None, tick=None) -> Run:
     """One lockstep cell imitating for `duration` s of simulated time (rt_controller with
-    `controller_config`, default the shipped one); never raises for what the cell did (Run.error
+    `controller_config`, default the shipped one, for the kinematic scheme with STREAM_PROFILE);
+    never raises for what the cell did (Run.error
     says it)."""
     from workcell import _core
     from workcell.cell import CMD, CellError, LockstepCell
@@ -124,6 +175,8 @@ def run_cell(scheme, compensate, duration, workdir, *, skeleton_noise=None, seed
                            settings=settings or (im.PredictorSettings(latency=latency) if skeleton_noise is None
                                                  else im.PredictorSettings.for_noise(skeleton_noise, latency)))
     overrides = {"scene_file": scene_with_noise(workdir, skeleton_noise), "seed": seed}
+    if controller_config is None and scheme == "kinematic":
+        controller_config = imitation_controller_config(workdir)
     if controller_config is not None:
         overrides["controller_config"] = controller_config
     try:
@@ -132,7 +185,8 @@ def run_cell(scheme, compensate, duration, workdir, *, skeleton_noise=None, seed
             cell.node.subscribe(TRUTH_CHANNEL, _skeleton_type(), lambda m: _keep_truth(run, m))
             controller.wait_ready()
             stream = TargetStream(cell.node, controller)
-            node = ImitationNode(cell.node, stream, imitator)
+            node = ImitationNode(cell.node, stream, imitator,
+                                 tick_channel="CONTROLLER_STATUS" if (TICK[scheme] if tick is None else tick) else None)
             # A target on the stream before the mode is entered: the mode then never starts
             # without one (it would hold and say the stream is stale).
             controller.wait(lambda: bool(node.targets), f"a first target from {SKELETON_CHANNEL} (is the person seen?)")
