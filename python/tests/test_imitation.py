@@ -178,6 +178,19 @@ def test_dynamic_imitator_holds_the_last_good_target_on_a_dropped_joint():
     assert strict.update(body_skeleton(-0.8, 0.9, confidence=0.5)) is None   # nothing good yet: no target
 
 
+def test_dynamic_imitator_filters_the_upper_arm_and_the_forearms_absolute_angle():
+    """The channels are q1d and q1d + q2d (independent noises): a forearm held level while the
+    upper arm swings is a still channel, and J3 = q2d moves against J2 exactly."""
+    imitator = im.Imitator("dynamic", settings=im.PredictorSettings(latency=0.1))
+    for k in range(45):
+        q1 = -0.8 + 0.3 * k / 30
+        target = imitator.update(body_skeleton(q1, 0.4 - q1, t=k / 30))   # forearm at 0.4 rad absolute
+    np.testing.assert_allclose(imitator.predictor.x[:, 0], [q1, 0.4], atol=2e-3)
+    np.testing.assert_allclose(imitator.predictor.x[:, 1], [0.3, 0.0], atol=0.02)
+    assert target.velocities[2] == pytest.approx(-target.velocities[1], abs=1e-9)
+    assert target.joints[1] + target.joints[2] == pytest.approx(0.4 + 0.8 - 0.95, abs=2e-3)
+
+
 def test_uncompensated_imitator_reports_the_late_value():
     imitator = im.Imitator("dynamic", compensate=False)
     for k in range(30):
@@ -262,9 +275,10 @@ def test_skeleton_message_read_and_refused():
 
 def test_predictor_settings_follow_the_noise():
     s = im.PredictorSettings.for_noise(0.001, latency=0.2)
-    assert (s.latency, s.angle_std, s.position_std) == (0.2, pytest.approx(0.005), pytest.approx(0.001))
-    assert im.PredictorSettings.for_noise(0.002).angle_std == pytest.approx(im.PredictorSettings().angle_std)
-    assert im.PredictorSettings.for_noise(0.0).angle_std > 0   # floored: a noise-free skeleton still needs a filter
+    assert (s.latency, s.position_std) == (0.2, pytest.approx(0.001))
+    np.testing.assert_allclose(s.angle_std, 0.5 * np.asarray(im.PredictorSettings().angle_std))
+    np.testing.assert_allclose(im.PredictorSettings.for_noise(0.002).angle_std, im.PredictorSettings().angle_std)
+    assert min(im.PredictorSettings.for_noise(0.0).angle_std) > 0   # floored: a noise-free skeleton still needs a filter
 
 
 # ---- the node, without a bus -------------------------------------------------------------------------

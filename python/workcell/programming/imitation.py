@@ -18,7 +18,7 @@ jittery. Two schemes turn it into a joint target for rt_controller's stream (TEL
   docs/programming.md).
 
 The delay compensation (`KalmanPredictor`): a constant-acceleration Kalman filter per channel
-(white jerk), predicting the person's motion `latency` seconds ahead of the measurement. A
+(white jerk; the dynamic scheme's channels q1d and q1d + q2d), predicting the person's motion `latency` seconds ahead of the measurement. A
 dropped or low-confidence joint holds the last good target (`Imitator`); a stream of skeletons
 that stops makes the target stale, and the node stops sending, so the controller stops smoothly.
 
@@ -356,18 +356,25 @@ class PredictorSettings:
     Noise and jerk CHOSEN for the imitation scene (4 mm skeleton noise, demonstration speeds):
     see docs/programming.md."""
     latency: float = 0.1
-    angle_std: float = 0.01        # rad: (3.2)-(3.3) angles from 2 mm noise over 0.25-0.3 m segments
-    angle_jerk_psd: tuple = (10.0, 30.0)  # rad^2/s^5, q1d and q2d (the elbow moves the faster)
+    # The angles are filtered as the upper arm's q1d and the forearm's absolute angle q1d + q2d:
+    # their noises are independent (q2d's is q1d's with the sign turned, correlation -0.84 at 2 mm,
+    # which two independent channels on (q1d, q2d) ignore). Measured at 2 mm on two recorded 30 s
+    # traces of the imitation scene: 0.0070 and 0.0080 rad per frame; the jerk densities chosen by
+    # the LQ law's tracking on them (offline, a model of lq_tracking_mode's update at 1 kHz): J3
+    # 0.0372 / 0.0336 rad with (q1d, q2d) at 0.01 rad and (10, 30), 0.0341 / 0.0306 with these; J2
+    # the same (0.0150 / 0.0145).
+    angle_std: tuple = (0.007, 0.009)     # rad: q1d, q1d + q2d
+    angle_jerk_psd: tuple = (5.0, 60.0)   # rad^2/s^5: q1d, q1d + q2d (the forearm moves the faster)
     position_std: float = 0.002    # m, the skeleton's noise (times the mapping's scale)
     position_jerk_psd: float = 3.0 # m^2/s^5
 
     @classmethod
     def for_noise(cls, skeleton_noise, latency=0.1) -> "PredictorSettings":
         """The settings for another skeleton noise (m): the measurement noises scaled with it
-        (5 rad/m: 2 mm -> 0.01 rad), floored at a tenth of the defaults (a noise-free skeleton
+        (2 mm -> the defaults), floored at a tenth of the defaults (a noise-free skeleton
         still has its 30 Hz sampling)."""
         k = max(float(skeleton_noise) / 0.002, 0.1)
-        return cls(latency=latency, angle_std=0.01 * k, position_std=0.002 * k)
+        return cls(latency=latency, angle_std=tuple(k * np.asarray(cls.angle_std)), position_std=0.002 * k)
 
 
 class Imitator:
@@ -438,11 +445,13 @@ class Imitator:
             if self.shoulder is not None:
                 shoulder = self.shoulder.update(t, in_body(R, self.frame.origin, skeleton.positions[SHOULDER_LEFT]))
             human = sagittal_angles(R, skeleton.positions, shoulder, self.frame.origin)
-            if self.predictor.ready:   # the angles unwrapped against the estimate (no jump at +-pi)
-                human = self.predictor.x[:, 0] + wrap(human - self.predictor.x[:, 0])
+            z = np.array([human[0], human[0] + human[1]])   # q1d and the forearm's absolute angle
+            if self.predictor.ready:   # unwrapped against the estimate (no jump at +-pi)
+                z = self.predictor.x[:, 0] + wrap(z - self.predictor.x[:, 0])
+            human = np.array([z[0], z[1] - z[0]])
         else:
-            human = self.kinematic.unclipped(hand_relative(R, skeleton.positions, self.frame.origin))
-        self.predictor.update(t, human)
+            z = human = self.kinematic.unclipped(hand_relative(R, skeleton.positions, self.frame.origin))
+        self.predictor.update(t, z)
         self._human = human
         target = self._target(t, frame=True)
         if target is None:
@@ -472,7 +481,8 @@ class Imitator:
         estimate at the frame itself); None if the IK cannot reach it."""
         horizon = self.horizon + max(t - self.predictor.t, 0.0) if self.compensate else 0.0
         if self.scheme == "dynamic":
-            a, ad = self.predictor.predict(horizon)
+            b, bd = self.predictor.predict(horizon)   # (q1d, q1d + q2d) -> (q1d, q2d)
+            a, ad = np.array([b[0], b[1] - b[0]]), np.array([bd[0], bd[1] - bd[0]])
             return Target(t, self.sagittal.robot_joints(a), self.sagittal.robot_velocities(ad), human=self._human)
         p, pd = self.predictor.predict(horizon)
         p = self.lowpass.update(t, p)
