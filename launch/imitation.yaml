@@ -7,7 +7,8 @@
 # As launch/cell_lockstep.yaml, with the imitation scene and real-time pace by default: the
 # imitation node is Python and must see every 30 Hz skeleton and answer it before the controller's
 # stream_timeout (0.1 s), which an unpaced lockstep cell running many times real time would not
-# leave it. Format: docs/launch.md.
+# leave it. `imitate --scheme kinematic` passes controller_config: a copy of controller.yaml with a
+# faster stream profile for following a person (imitation_node.STREAM_PROFILE). Format: docs/launch.md.
 description: rt_controller, then sim_bridge with the imitation scene (lockstep, real-time pace)
 variables:
   scene: imitation
