@@ -218,6 +218,7 @@ void Controller::undecodable(const char* channel, size_t bytes) {
 void Controller::stop(const char* fmt, ...) noexcept {
   if (stopped_) return;
   stopped_ = true;
+  stopped_shared_.store(true, std::memory_order_relaxed);
   va_list args;
   va_start(args, fmt);
   std::vsnprintf(stop_text_, sizeof stop_text_, fmt, args);
@@ -233,6 +234,9 @@ bool Controller::submit(const controller_command_t& c) {
   std::ostringstream why;
   if (c.session != session_) {
     why << "command for controller session " << c.session << "; this controller is session " << session_ << " (restarted?)";
+  } else if (!c.alarm_reset && stopped_shared_.load(std::memory_order_relaxed)) {
+    why << "the controller is stopped (CONTROLLER_STATUS safety_text says why): only a command with alarm_reset is "
+           "taken, and it re-arms the controller";
   } else if (c.mode < controller_command_t::MODE_HOLD || c.mode > controller_command_t::MODE_LQ_TRACKING) {
     why << "unknown mode " << int(c.mode);
   } else if (c.mode == controller_command_t::MODE_CARTESIAN_PATH && c.num_path_points < 1) {
@@ -491,6 +495,7 @@ void Controller::apply(const PreparedCommand& c) noexcept {
   if (c.alarm_reset) {
     alarm_reset_request_ = true;
     stopped_ = false;
+    stopped_shared_.store(false, std::memory_order_relaxed);
     stop_text_[0] = '\0';
   }
   if (stopped_) return;

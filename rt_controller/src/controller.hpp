@@ -258,6 +258,9 @@ class Controller {
 
   // Counted on the receive side (and undecodable_ on the cycle's too), read by fill_status.
   std::atomic<int64_t> refused_{0}, undecodable_{0}, stream_refused_{0};
+  // The cycle's stopped_, for the receive side: a command other than an alarm_reset is refused
+  // while it is set (the cycle would ignore it, and the sender would wait for an answer for ever).
+  std::atomic<bool> stopped_shared_{false};
 };
 
 }  // namespace workcell::rt

@@ -30,6 +30,7 @@ class ControllerCycle : public ::testing::Test {
       : model_(core::load_default_robot_model()),
         controller_(model_, rt::load_controller_config(std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml", model_),
                     kSession) {
+    q_home_.resize(6);  // a default VectorJ has no entries: the comma initializer would write past its size
     q_home_ << 0.0, 0.0, 0.0, 0.0, -1.5707963, 0.0;
     set_joints(q_home_);
     status_.servo_state = dsa_status_t::SERVO_ON;
@@ -567,6 +568,15 @@ TEST_F(ControllerCycle, AnAmplifierRestartRebasesAndStopsUntilAnAlarmReset) {
   EXPECT_EQ(report_.cycles, 80);
   EXPECT_FALSE(command_.servo_on);
   for (double tau : command_.motor_torque) EXPECT_EQ(tau, 0.0);
+  // While stopped, any other command is refused, saying how to go on (not ignored without a word).
+  controller_command_t move = command(controller_command_t::MODE_JOINT_TARGET);
+  move.num_joints = 6;
+  move.joint_target.assign(q_home_.data(), q_home_.data() + 6);
+  EXPECT_FALSE(controller_.submit(move));
+  run(1);
+  controller_.fill_status(report_);
+  EXPECT_EQ(report_.rejected_seq, move.seq);
+  EXPECT_NE(report_.rejection.find("the controller is stopped"), std::string::npos) << report_.rejection;
   controller_command_t reset = command(controller_command_t::MODE_HOLD);
   reset.alarm_reset = true;
   ASSERT_TRUE(controller_.submit(reset));
