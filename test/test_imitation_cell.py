@@ -29,7 +29,7 @@ def check_clean(figures):
     assert figures["stale_statuses"] <= 0.02 * figures["samples"], figures["limits"]
     assert not figures["stopped"]
     assert figures["stream_refused"] == 0
-    assert figures["targets"] > 0.9 * 30 * DURATION   # one target per 30 Hz skeleton frame
+    assert figures["targets"] > 0.9 * 30 * DURATION   # at least one target per 30 Hz skeleton frame
     assert figures["unreadable"] == 0
 
 
@@ -63,6 +63,8 @@ def test_kinematic_scheme_compensation_and_no_limits(tmp_path):
     print(f"kinematic TCP error p50/p99: compensated {c['tcp_error_p50_m'] * 1e3:.1f}/{c['tcp_error_p99_m'] * 1e3:.1f} mm, "
           f"uncompensated {u['tcp_error_p50_m'] * 1e3:.1f}/{u['tcp_error_p99_m'] * 1e3:.1f} mm")
     assert c["tcp_error_p50_m"] * 1.3 < u["tcp_error_p50_m"]
+    # 20 s runs measure p50 14.5 mm (22.5 before the 100 Hz prediction and the stream profile)
+    assert c["tcp_error_p50_m"] < 0.020
     assert all(cj <= uj for cj, uj in zip(c["rms_rad"][:3], u["rms_rad"][:3]))
 
 
@@ -76,7 +78,7 @@ def test_dynamic_scheme_compensation_and_no_limits(tmp_path):
     ratio = [u["rms_rad"][j] / c["rms_rad"][j] for j in (1, 2)]
     print(f"dynamic RMS J2/J3: compensated {c['rms_rad'][1]:.4f}/{c['rms_rad'][2]:.4f} rad, uncompensated "
           f"{u['rms_rad'][1]:.4f}/{u['rms_rad'][2]:.4f} rad, ratio {ratio[0]:.1f}/{ratio[1]:.1f}")
-    # 20 s runs measure 4.5x / 2.4x (tools/workcell imitate); 8 s leave room for the seed's luck.
+    # 20 s runs measure 4.2x / 2.5x (tools/workcell imitate); 8 s leave room for the seed's luck.
     assert ratio[0] > 2.5 and ratio[1] > 1.5
     assert c["rms_rad"][1] < 0.025 and c["rms_rad"][2] < 0.05
     # The joints the scheme does not drive stay at home.
