@@ -131,7 +131,7 @@ def delayed_noisy(delay=0.1, noise=0.002, rate=30.0, seconds=20.0, seed=0):
 
 def test_prediction_compensates_the_delay_five_times_better():
     t, seen, truth = delayed_noisy()
-    kf = im.KalmanPredictor(1, measurement_std=0.005, jerk_psd=5.0)
+    kf = im.KalmanPredictor(1, measurement_std=0.005, noise_psd=5.0)
     predicted = []
     for ti, z in zip(t, seen):
         kf.update(ti, [z])
@@ -143,8 +143,29 @@ def test_prediction_compensates_the_delay_five_times_better():
     assert compensated * 5 <= uncompensated
 
 
+def test_predictor_orders_against_their_own_models():
+    """The process noise and transition of each order: a noise-free polynomial of the order's
+    degree is predicted 0.1 s ahead almost exactly by its own order, not by the order below
+    (constant jerk on a cubic, constant acceleration on a parabola)."""
+    t = np.arange(0, 2, 1 / 30)
+    for order, signal in ((3, lambda x: 0.3 * x ** 3), (2, lambda x: 0.5 * x ** 2)):
+        errors = []
+        for k in (order - 1, order):
+            kf = im.KalmanPredictor(1, measurement_std=1e-4, noise_psd=1.0, order=k)
+            for ti in t:
+                kf.update(ti, [signal(ti)])
+            errors.append(abs(kf.predict(0.1)[0][0] - signal(t[-1] + 0.1)))
+        assert errors[1] < 1e-5 < errors[0], (order, errors)
+    kf = im.KalmanPredictor(1, 0.01, 1.0, order=3)
+    kf.update(0.0, [1.0])
+    kf.update(0.1, [1.0])                         # the process noise is symmetric positive definite
+    assert np.all(np.linalg.eigvalsh(kf._process(0.05)[0]) > 0) and np.allclose(kf._process(0.05)[0], kf._process(0.05)[0].T)
+    with pytest.raises(ValueError):
+        im.KalmanPredictor(1, 0.01, 1.0, order=4)
+
+
 def test_predictor_velocity_and_reset_after_a_gap():
-    kf = im.KalmanPredictor(2, measurement_std=1e-4, jerk_psd=1.0, reset_after=0.5)
+    kf = im.KalmanPredictor(2, measurement_std=1e-4, noise_psd=1.0, reset_after=0.5)
     for k in range(60):
         kf.update(k / 30, [0.5 * k / 30, -1.0])
     q, qd = kf.predict(0.1)

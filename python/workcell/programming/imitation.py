@@ -17,8 +17,8 @@ jittery. Two schemes turn it into a joint target for rt_controller's stream (TEL
   robot, so (3.2)-(3.3) drive J2-J3 in the arm's vertical plane instead (said in
   docs/programming.md).
 
-The delay compensation (`KalmanPredictor`): a constant-acceleration Kalman filter per channel
-(white jerk; the dynamic scheme's channels q1d and q1d + q2d), predicting the person's motion `latency` seconds ahead of the measurement. A
+The delay compensation (`KalmanPredictor`): a Kalman filter per channel (kinematic: constant
+acceleration, white jerk; dynamic: constant jerk, white snap, on the channels q1d and q1d + q2d), predicting the person's motion `latency` seconds ahead of the measurement. A
 dropped or low-confidence joint holds the last good target (`Imitator`); a stream of skeletons
 that stops makes the target stale, and the node stops sending, so the controller stops smoothly.
 
@@ -275,34 +275,48 @@ class LowPass:
 
 
 class KalmanPredictor:
-    """Constant-acceleration Kalman filter per channel (state position, velocity, acceleration;
-    white jerk of spectral density `jerk_psd`, measurement noise std `measurement_std`: each a
-    number or one per channel), on irregular sample times. predict(horizon) extrapolates the estimate `horizon` s ahead: the
-    delay compensation. A gap longer than `reset_after` s starts it afresh (the motion it knew is
-    no guide)."""
+    """Kalman filter per channel on a chain of integrators of `order` (2: constant acceleration,
+    white jerk; 3: constant jerk, white snap) driven by white noise of spectral density
+    `noise_psd` on the highest derivative, measurement noise std `measurement_std` (each a number
+    or one per channel), on irregular sample times. predict(horizon) extrapolates the estimate
+    `horizon` s ahead: the delay compensation. A gap longer than `reset_after` s starts it afresh
+    (the motion it knew is no guide)."""
 
-    def __init__(self, channels, measurement_std, jerk_psd, reset_after=0.5):
+    # The prior of a fresh filter's derivatives: a person's ~2 rad/s, 20 rad/s^2, 200 rad/s^3.
+    _PRIOR = (4.0, 400.0, 4e4)
+
+    def __init__(self, channels, measurement_std, noise_psd, reset_after=0.5, order=2):
         self.n = int(channels)
+        self.order = int(order)
+        if self.order not in (1, 2, 3):
+            raise ValueError(f"Kalman predictor: order must be 1, 2 or 3, is {order}")
         self.r = np.broadcast_to(np.asarray(measurement_std, float) ** 2, (self.n,)).copy()
-        self.q = np.broadcast_to(np.asarray(jerk_psd, float), (self.n,)).copy()
+        self.q = np.broadcast_to(np.asarray(noise_psd, float), (self.n,)).copy()
         self.reset_after = float(reset_after)
         if not (np.all(self.r > 0) and np.all(self.q > 0)):
-            raise ValueError("Kalman predictor: measurement_std and jerk_psd must be positive")
+            raise ValueError("Kalman predictor: measurement_std and noise_psd must be positive")
+        m = self.order + 1
+        self._power = np.subtract.outer(np.arange(m), np.arange(m)).T          # j - i
+        # Process noise of white noise on derivative `order` over dt (the integrals of the chain):
+        # Q_ij = q dt^(2 order + 1 - i - j) / ((2 order + 1 - i - j) (order - i)! (order - j)!).
+        i, j = np.meshgrid(np.arange(m), np.arange(m), indexing="ij")
+        self._q_power = 2 * self.order + 1 - i - j
+        fact = np.array([math.factorial(self.order - k) for k in range(m)], float)
+        self._q_scale = 1.0 / (self._q_power * np.outer(fact, fact))
         self.reset()
 
     def reset(self):
-        self.x = None            # channels x 3
-        self.P = None            # channels x 3 x 3
+        self.x = None            # channels x (order + 1)
+        self.P = None            # channels x (order + 1) x (order + 1)
         self.t = None
 
-    @staticmethod
-    def _transition(dt):
-        return np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    def _transition(self, dt):
+        k = self._power
+        fact = np.array([math.factorial(max(int(v), 0)) for v in k.ravel()], float).reshape(k.shape)
+        return np.where(k >= 0, float(dt) ** np.maximum(k, 0) / fact, 0.0)
 
     def _process(self, dt):
-        d2, d3, d4, d5 = dt ** 2, dt ** 3, dt ** 4, dt ** 5
-        unit = np.array([[d5 / 20, d4 / 8, d3 / 6], [d4 / 8, d3 / 3, d2 / 2], [d3 / 6, d2 / 2, dt]])
-        return self.q[:, None, None] * unit
+        return self.q[:, None, None] * (self._q_scale * float(dt) ** self._q_power)
 
     def update(self, t, z):
         """Take the measurement z (channels) taken at time t (s)."""
@@ -310,16 +324,16 @@ class KalmanPredictor:
         if self.x is not None and (t - self.t > self.reset_after or t < self.t):
             self.reset()
         if self.x is None:
-            self.x = np.column_stack([z, np.zeros(self.n), np.zeros(self.n)])
-            # Position known to the measurement; velocity and acceleration of a person: ~2 rad/s, 20 rad/s^2.
-            self.P = np.array([np.diag([r, 4.0, 400.0]) for r in self.r])
+            self.x = np.column_stack([z] + [np.zeros(self.n)] * self.order)
+            # Position known to the measurement; the derivatives those of a person's motion.
+            self.P = np.array([np.diag((r,) + self._PRIOR[:self.order]) for r in self.r])
             self.t = t
             return
         dt = t - self.t
         F = self._transition(dt)
         x = self.x @ F.T
         P = F @ self.P @ F.T + self._process(dt)
-        K = P[:, :, 0] / (P[:, 0, 0] + self.r)[:, None]          # channels x 3
+        K = P[:, :, 0] / (P[:, 0, 0] + self.r)[:, None]          # channels x (order + 1)
         self.x = x + (z - x[:, 0])[:, None] * K
         self.P = P - K[:, :, None] * P[:, None, 0, :]
         self.t = t
@@ -362,9 +376,13 @@ class PredictorSettings:
     # traces of the imitation scene: 0.0070 and 0.0080 rad per frame; the jerk densities chosen by
     # the LQ law's tracking on them (offline, a model of lq_tracking_mode's update at 1 kHz): J3
     # 0.0372 / 0.0336 rad with (q1d, q2d) at 0.01 rad and (10, 30), 0.0341 / 0.0306 with these; J2
-    # the same (0.0150 / 0.0145).
+    # the same (0.0150 / 0.0145). A constant-jerk model (order 3, white snap) then lowers both
+    # (same traces and model): 0.0137 / 0.0314 and 0.0146 / 0.0284 rad (constant acceleration at
+    # its best jerk densities (5, 60): 0.0150 / 0.0341 and 0.0145 / 0.0306; constant velocity
+    # 0.030 / 0.054).
     angle_std: tuple = (0.007, 0.009)     # rad: q1d, q1d + q2d
-    angle_jerk_psd: tuple = (5.0, 60.0)   # rad^2/s^5: q1d, q1d + q2d (the forearm moves the faster)
+    angle_order: int = 3                  # constant jerk
+    angle_noise_psd: tuple = (15.0, 500.0)  # rad^2/s^7 (white snap): q1d, q1d + q2d (the forearm moves the faster)
     position_std: float = 0.002    # m, the skeleton's noise (times the mapping's scale)
     position_jerk_psd: float = 3.0 # m^2/s^5
 
@@ -410,7 +428,7 @@ class Imitator:
             self.predictor = KalmanPredictor(3, s.position_std * self.kinematic.scale, s.position_jerk_psd)
             self.lowpass = LowPass(lowpass_hz)
         else:
-            self.predictor = KalmanPredictor(2, s.angle_std, s.angle_jerk_psd)
+            self.predictor = KalmanPredictor(2, s.angle_std, s.angle_noise_psd, order=s.angle_order)
             self.lowpass = None
         self.last = None
         self.held = 0          # frames held so far
