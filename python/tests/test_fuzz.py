@@ -4,8 +4,9 @@ inputs from a fixed seed, must find nothing; and every message type has its deco
 The long runs toward 10^7 executions per decoder are `tools/workcell fuzz --seconds S` (their
 figures: fuzz/README.md). This one builds the fuzz build if needed (build-fuzz/, clang) and runs
 each target for RUNS inputs, which start with its seed corpus (the real messages and the shipped
-files): what is checked is the targets' properties on the seeds and a few hundred mutations of
-them, not a rate.
+files): what is checked is the targets' properties on the seeds and a hundred mutations of
+them, not a rate (a hundred: the entry-point targets run a controller or a scene per input under
+the sanitizers at -O0, 10-25 inputs a second).
 """
 import os
 import subprocess
@@ -15,7 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 WORKCELL = ROOT / "tools" / "workcell"
-RUNS = 300
+RUNS = 100
 
 
 def _workcell_fuzz(*args):
