@@ -41,7 +41,7 @@ def _limits_row(label, figures) -> Row:
 def imitation_rows(ctx, workdir: Path) -> list[Row]:
     from workcell.programming import imitation_node
 
-    duration = 10.0 if ctx.quick else 20.0
+    duration = 8.0 if ctx.quick else 20.0  # s simulated; the first 2 s (onto the person) are not measured
     rows: list[Row] = []
     runs = imitation_node.run_both("dynamic", duration, workdir)
     comp, uncomp = runs.get("compensated", {}), runs.get("uncompensated", {})
