@@ -78,8 +78,9 @@ def test_dynamic_scheme_compensation_and_no_limits(tmp_path):
     ratio = [u["rms_rad"][j] / c["rms_rad"][j] for j in (1, 2)]
     print(f"dynamic RMS J2/J3: compensated {c['rms_rad'][1]:.4f}/{c['rms_rad'][2]:.4f} rad, uncompensated "
           f"{u['rms_rad'][1]:.4f}/{u['rms_rad'][2]:.4f} rad, ratio {ratio[0]:.1f}/{ratio[1]:.1f}")
-    # 20 s runs measure 4.2x / 2.5x (tools/workcell imitate); 8 s leave room for the seed's luck.
-    assert ratio[0] > 2.5 and ratio[1] > 1.5
-    assert c["rms_rad"][1] < 0.025 and c["rms_rad"][2] < 0.05
+    # 20 s runs measure 0.0138 / 0.0310 rad and 5.0x / 2.75x (tools/workcell imitate; 8 s here:
+    # 0.0134 / 0.0263, 5.3x / 3.4x); the bounds leave room for the seed's luck.
+    assert ratio[0] > 3.5 and ratio[1] > 2.0
+    assert c["rms_rad"][1] < 0.020 and c["rms_rad"][2] < 0.040
     # The joints the scheme does not drive stay at home.
     assert max(c["rms_rad"][j] for j in (0, 3, 4, 5)) < 0.01
