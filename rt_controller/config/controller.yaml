@@ -69,6 +69,7 @@ lq_tracking:
   # noisy to extrapolate on (RMS 0.024 / 0.053 rad with 0.1, 0.021 / 0.043 without); a stream with
   # exact velocities (a jog device) tracks better with 0.1. Rechecked offline on two recorded
   # imitation traces after the estimator's changes (35e1b7c): 0.01 and 0.02 s are worse too (J2/J3
-  # 0.0145 / 0.0338 rad with 0, 0.0159 / 0.0378 with 0.01, 0.0178 / 0.0414 with 0.02).
+  # 0.0145 / 0.0338 rad with 0, 0.0159 / 0.0378 with 0.01, 0.0178 / 0.0414 with 0.02); with the
+  # constant-jerk predictor (f30b2e1) 0.0137 / 0.0314 with 0, 0.0147 / 0.0342 with 0.01, 0.017 / 0.038 with 0.033.
   max_extrapolation: 0.0
   limit_margin: 0.02              # rad inside the joint limits for the desired q
