@@ -43,7 +43,9 @@ stream:                           # MODE_STREAM: TELEOP_TARGET through the per-j
   speed_fraction: 0.25            # of the URDF joint speed limits
   acceleration_time: 0.25         # s from rest to that speed: acceleration limit = speed / this
   jerk_time: 0.05                 # s from 0 to that acceleration: jerk limit = acceleration / this
-  limit_margin: 0.01              # rad: the generator brakes for the joint limits this far inside
+  limit_margin: 0.03              # rad: the generator brakes for the joint limits this far inside: the
+                                  # servo follows a reference braking at the stream's acceleration up to
+                                  # ~15 mrad behind (10 mrad let joint 5 pass its URDF limit by 4.6 mrad)
 
 # MODE_LQ_TRACKING (thesis Fig. 3.5, (3.4)-(3.9)): per joint the double integrator x = [q, qd],
 # u = qdd, the LQ gain of the stationary Riccati solution (solved once at start), u* = -K e on the

@@ -84,7 +84,7 @@ struct ControllerConfig {
   double stream_speed_fraction = 0.25;
   double stream_acceleration_time = 0.25;  // s
   double stream_jerk_time = 0.05;          // s
-  double stream_limit_margin = 0.01;       // rad: the generator brakes this far inside the joint limits
+  double stream_limit_margin = 0.03;       // rad: the generator brakes this far inside the joint limits
   // MODE_LQ_TRACKING (section `lq_tracking:`); none = LqTrackingMode::defaults with stream_timeout.
   std::optional<LqTrackingMode::Params> lq_tracking;
 };

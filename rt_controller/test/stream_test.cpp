@@ -477,7 +477,12 @@ TEST_F(StreamCell, AnUnreachablePoseHoldsAtTheNearestReachablePoseAndSaysSo) {
   core::VectorJ q;
   Eigen::Isometry3d further = at;
   further.translation() += 0.005 * (far.translation() - at.translation()).normalized();
-  EXPECT_FALSE(ik.solve_nearest(further, controller_.reference(), q));
+  // ... or, when a joint limit is what ends the reach, stopped by the generator's margin inside it.
+  const core::VectorJ lo = model_.lower_limits().array() + config_.stream_limit_margin;
+  const core::VectorJ hi = model_.upper_limits().array() - config_.stream_limit_margin;
+  const core::VectorJ& ref = controller_.reference();
+  const double to_margin = std::min((ref - lo).minCoeff(), (hi - ref).minCoeff());
+  EXPECT_TRUE(!ik.solve_nearest(further, ref, q) || to_margin < 1e-6) << "inside the margin by " << to_margin;
   const double shortfall_mm = (far.translation() - at.translation()).norm() * 1e3;
   EXPECT_NE(report_.safety_text.find("by " + std::to_string(static_cast<int>(std::lround(shortfall_mm))) + " mm"),
             std::string::npos)
