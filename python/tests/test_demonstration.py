@@ -379,12 +379,12 @@ def test_generate_writes_three_checked_logs_and_an_index(tmp_path):
     assert again.returncode == 2 and "already holds a demonstration set" in again.stderr
 
 
-def test_a_failed_demonstration_is_retried_with_a_fresh_seed_and_reported(tmp_path, monkeypatch, capsys):
+def test_a_recording_that_lost_data_is_retried_slower_with_the_same_seed_and_reported(tmp_path, monkeypatch, capsys):
     seeds_tried = []
 
     def fake_attempt(job, seed, out, max_speed):
         seeds_tried.append((job.task, job.number, seed, max_speed))
-        if (job.number, seed) == (1, 11):     # the first try of insertion 1 loses data
+        if (job.number, seed, max_speed) == (1, 11, 2):     # the first try of insertion 1 loses data
             return generate.Attempt(seed, False, reason="motion capture has a gap of 40.0 ms", kept="failed/x",
                                     max_speed=max_speed, recording=True)
         (out / f"{generate.log_name(job)}.lcmlog").write_bytes(b"")
@@ -395,17 +395,17 @@ def test_a_failed_demonstration_is_retried_with_a_fresh_seed_and_reported(tmp_pa
     index, lost = generate.generate(tmp_path, {"insertion": 3}, 10, jobs=1, labelled=2, max_speed=2,
                                     max_attempts=3, stream=sys.stderr)
     assert lost == []
-    # insertion k first tries seed 10 + k; its retry uses 10 + 1 * 3 + k, a seed nobody else has,
-    # and, since the first try lost data, runs the emulator at half the speed.
-    assert seeds_tried == [("insertion", 0, 10, 2), ("insertion", 1, 11, 2), ("insertion", 1, 14, 1),
+    # insertion k tries seed 10 + k; the data was lost, not the demonstration: the retry runs the
+    # same seed (the set stays the one a quiet host records) with the emulator at half the speed.
+    assert seeds_tried == [("insertion", 0, 10, 2), ("insertion", 1, 11, 2), ("insertion", 1, 11, 1),
                            ("insertion", 2, 12, 2)]
     written = yaml.safe_load((tmp_path / "index.yaml").read_text())
-    assert [e["seed"] for e in written["demonstrations"]] == [10, 14, 12]
+    assert [e["seed"] for e in written["demonstrations"]] == [10, 11, 12]
     assert [e["labelled"] for e in written["demonstrations"]] == [True, True, False]
     assert written["failed_attempts"] == [{"task": "insertion", "demonstration": 1, "seed": 11, "max_speed": 2,
                                            "reason": "motion capture has a gap of 40.0 ms", "output": "failed/x"}]
     err = capsys.readouterr().err
-    assert "insertion   1 seed 11: FAILED (motion capture has a gap of 40.0 ms); retrying with seed 14 at 1x" in err
+    assert "insertion   1 seed 11: FAILED (motion capture has a gap of 40.0 ms); retrying with seed 11 at 1x" in err
 
 
 def test_a_demonstration_that_always_fails_is_reported_not_dropped(tmp_path, monkeypatch):

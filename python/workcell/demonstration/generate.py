@@ -372,22 +372,28 @@ class IndexWriter:
 
 
 def run_job(job, base_seed, out, max_speed, max_attempts, report, stopping=None):
-    """Try until one attempt is usable. After lost data the next try runs at half the speed: the
-    host is busy, and a slower emulator gives the logger more wall time per simulated second."""
+    """Try until one attempt is usable. After lost data the next try runs the same demonstration
+    (its seed) at half the speed: the demonstration was sound, the host busy, and a slower emulator
+    gives the logger more wall time per simulated second; keeping the seed keeps the set the same
+    on a busy host as on a quiet one. A demonstration that failed itself is tried with a fresh seed."""
     attempts = []
     speed = max_speed
+    fresh = 0  # how many fresh seeds this demonstration has used
     for a in range(max_attempts):
         if stopping is not None and stopping.is_set():
             break
-        attempt = run_attempt(job, seed_for(base_seed, job, a), out, speed)
+        attempt = run_attempt(job, seed_for(base_seed, job, fresh), out, speed)
         attempts.append(attempt)
         if not attempt.ok and stopping is not None and stopping.is_set():
             attempt.reason = "interrupted (Ctrl-C or SIGTERM)"
             report(job, attempt, None)
             break
-        if not attempt.ok and attempt.recording:
-            speed = max(MIN_RETRY_SPEED, speed / 2)
-        report(job, attempt, (seed_for(base_seed, job, a + 1), speed) if a + 1 < max_attempts else None)
+        if not attempt.ok:
+            if attempt.recording:
+                speed = max(MIN_RETRY_SPEED, speed / 2)
+            else:
+                fresh += 1
+        report(job, attempt, (seed_for(base_seed, job, fresh), speed) if a + 1 < max_attempts else None)
         if attempt.ok:
             break
     return attempts
