@@ -114,6 +114,21 @@ const std::array<std::string, kNumSkeletonJoints>& skeleton_joint_names() {
   return names;
 }
 
+namespace {
+
+// What the tracker's message and its truth share: the stamp, the frame, the one body, the names.
+void start_skeleton_msg(std::int64_t utime, std::int64_t seq, const std::string& frame, skeleton_t& msg) {
+  msg.utime = utime;
+  msg.seq = seq;
+  msg.frame = frame;
+  msg.body_id = 1;
+  msg.num_joints = kNumSkeletonJoints;
+  msg.joint_names.assign(skeleton_joint_names().begin(), skeleton_joint_names().end());
+  msg.positions.resize(kNumSkeletonJoints);
+}
+
+}  // namespace
+
 ScriptedHuman::ScriptedHuman(const HumanSpec& spec) : spec_(spec) {
   if (spec.motion != "wave" && spec.motion != "walk" && spec.motion != "reach" && spec.motion != "still" &&
       spec.motion != "imitate")
@@ -240,13 +255,7 @@ bool ScriptedHuman::fill_skeleton_msg(double t, std::int64_t utime, std::int64_t
   double z;
   if (!project(camera, now[idx(J::kHipCenter)], col, row, z)) return false;
 
-  msg.utime = utime;
-  msg.seq = seq;
-  msg.frame = frame;
-  msg.body_id = 1;
-  msg.num_joints = kNumSkeletonJoints;
-  msg.joint_names.assign(skeleton_joint_names().begin(), skeleton_joint_names().end());
-  msg.positions.resize(kNumSkeletonJoints);
+  start_skeleton_msg(utime, seq, frame, msg);
   msg.confidence.resize(kNumSkeletonJoints);
   const Eigen::Isometry3d world_to_frame = frame_in_world.inverse();
   const DepthImage& depth = camera.ideal_depth();
@@ -273,13 +282,7 @@ void ScriptedHuman::fill_truth_msg(double t, std::int64_t utime, std::int64_t se
                                    const Eigen::Isometry3d& frame_in_world, const std::string& frame,
                                    skeleton_t& msg) const {
   const Joints now = joints_at(t);
-  msg.utime = utime;
-  msg.seq = seq;
-  msg.frame = frame;
-  msg.body_id = 1;
-  msg.num_joints = kNumSkeletonJoints;
-  msg.joint_names.assign(skeleton_joint_names().begin(), skeleton_joint_names().end());
-  msg.positions.resize(kNumSkeletonJoints);
+  start_skeleton_msg(utime, seq, frame, msg);
   msg.confidence.assign(kNumSkeletonJoints, kJointTracked);
   const Eigen::Isometry3d world_to_frame = frame_in_world.inverse();
   for (int i = 0; i < kNumSkeletonJoints; ++i) {
