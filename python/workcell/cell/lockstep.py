@@ -9,10 +9,14 @@ a private LCM URL, with a node and the clients on it.
 
 Every process's output goes to `workdir/<name>.out` (a full pipe would block it); every wait of
 the clients checks that the processes live, and one that died is a CellError with the last lines
-it wrote. docs/python_nodes.md.
+it wrote. With `record_dir` (default $WORKCELL_RECORD_DIR) lcm-logger records the cell's whole
+traffic there first (launch/recorder.yaml), for a later look in `tools/workcell view LOG`.
+docs/python_nodes.md.
 """
 from __future__ import annotations
 
+import os
+import re
 from pathlib import Path
 
 from workcell import paths
@@ -24,16 +28,19 @@ from .clients import CellError, ControllerClient, GripperClient, OperatorClient
 
 # Object clouds and camera frames are large; the default receive buffer drops them.
 RECEIVE_BUFFER = 4 << 20
+# Where cells record their traffic when the caller does not say (unset: no recording).
+RECORD_DIR_VARIABLE = "WORKCELL_RECORD_DIR"
 
 
 class LockstepCell:
     """A launch file's processes on a private bus, a node on it, and its clients: `controller`
     (ControllerClient; with `key_file` its commands are signed), `gripper` (GripperClient),
     `operator` (OperatorClient). A context manager: the processes are stopped however the block
-    ends."""
+    ends. `record_dir`: record the bus into an lcm-logger file there (default
+    $WORKCELL_RECORD_DIR; None or "" = no recording); `log_path` is then the file."""
 
     def __init__(self, launch_file="cell_lockstep", overrides=None, workdir=".", *, lcm_url=None,
-                 keep_statuses=False, name="cell", key_file=None):
+                 keep_statuses=False, name="cell", key_file=None, record_dir=None):
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.launch_file = paths.launch_file(launch_file)
@@ -47,6 +54,8 @@ class LockstepCell:
         except LaunchFileError as error:
             raise CellError(f"the cell's launch file: {error}") from None
         self.processes = [p.name for p in spec.processes]
+        self.log_path = None
+        record_dir = record_dir if record_dir is not None else os.environ.get(RECORD_DIR_VARIABLE)
         try:
             # The node first: subscribed before the emulator's first tick.
             self.node = Node(name, with_receive_buffer(self.url, RECEIVE_BUFFER), follow_sim_clock=False,
@@ -62,7 +71,22 @@ class LockstepCell:
             raise
         self.gripper = GripperClient(self.node, self.controller.waiting)
         self.operator = OperatorClient(self.node, self.controller.waiting)
+        if record_dir:
+            self._record(Path(record_dir), name)
         self._start(spec)
+
+    def _record(self, folder, name):
+        """Start lcm-logger on the cell's bus before the cell, so the log has its first tick."""
+        try:
+            spec = load_launch(paths.launch_file("recorder"), lcm_url=self.url,
+                               overrides={"dir": str(folder), "name": re.sub(r"[^A-Za-z0-9_.-]", "_", name)})
+        except LaunchFileError as error:
+            self.close()
+            raise CellError(f"the recorder's launch file: {error}") from None
+        self._start(spec)
+        # cli.log prints the log's path as its first line.
+        first = self.output("recorder").splitlines()
+        self.log_path = Path(first[0]) if first else None
 
     def _start(self, spec):
         launch = Launch(spec, output_dir=self.workdir)
