@@ -8,12 +8,24 @@
 
   CHOSEN, NOT PUBLISHED: every <inertial> (masses split to total about 27 kg, centres of mass and
   inertias of plausible shells along each link), the <limit effort> values, and the tool
-  dimensions beyond the Mini45 data sheet (mass 0.0917 kg, 15.7 mm thick). The drive train lives in
+  dimensions beyond the Mini45 data sheet (mass 0.0917 kg, 15.7 mm thick), and every <visual>:
+  primitives drawn by the browser view (workcell.view), roughly the outline of the collision
+  capsules, which the C++ model and the planners read instead. The drive train lives in
   lrmate200id7l_drivetrain.yaml, the collision capsules in lrmate200id7l_collision.yaml.
   Every process (controller, emulator, planners, Python) reads these three files.
 -->
 <robot name="fanuc_lrmate200id7l">
   <link name="base_link">
+    <visual name="base">
+      <origin xyz="0 0 0.055" rpy="0 0 0"/>
+      <geometry><box size="0.26 0.26 0.11"/></geometry>
+      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+    </visual>
+    <visual name="base_plate">
+      <origin xyz="0 0 0.005" rpy="0 0 0"/>
+      <geometry><box size="0.3 0.3 0.01"/></geometry>
+      <material name="tool_grey"><color rgba="0.32 0.33 0.36 1"/></material>
+    </visual>
     <inertial>
       <origin xyz="-0.020 0 0.090" rpy="0 0 0"/>
       <mass value="11.2"/>
@@ -22,6 +34,16 @@
   </link>
 
   <link name="link_1">
+    <visual name="turret">
+      <origin xyz="0 0 -0.105" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.085" length="0.21"/></geometry>
+      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+    </visual>
+    <visual name="shoulder">
+      <origin xyz="0.05 0 0" rpy="1.5707963267948966 0 0"/>
+      <geometry><cylinder radius="0.072" length="0.19"/></geometry>
+      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+    </visual>
     <inertial>
       <origin xyz="0.018 0.002 -0.070" rpy="0 0 0"/>
       <mass value="4.20"/>
@@ -29,6 +51,16 @@
     </inertial>
   </link>
   <link name="link_2">
+    <visual name="upper_arm">
+      <origin xyz="0 0 0.22" rpy="0 0 0"/>
+      <geometry><box size="0.1 0.12 0.4"/></geometry>
+      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+    </visual>
+    <visual name="elbow_joint">
+      <origin xyz="0 0 0.44" rpy="1.5707963267948966 0 0"/>
+      <geometry><cylinder radius="0.066" length="0.17"/></geometry>
+      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+    </visual>
     <inertial>
       <origin xyz="0.004 -0.012 0.205" rpy="0 0 0"/>
       <mass value="5.10"/>
@@ -36,6 +68,11 @@
     </inertial>
   </link>
   <link name="link_3">
+    <visual name="elbow">
+      <origin xyz="0.045 0 0.025" rpy="0 0 0"/>
+      <geometry><box size="0.17 0.12 0.12"/></geometry>
+      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+    </visual>
     <inertial>
       <origin xyz="0.030 0.004 0.022" rpy="0 0 0"/>
       <mass value="2.90"/>
@@ -43,6 +80,11 @@
     </inertial>
   </link>
   <link name="link_4">
+    <visual name="forearm">
+      <origin xyz="0.24 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.045" length="0.32"/></geometry>
+      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+    </visual>
     <!-- A forearm tube along x; its inertia is given in a frame turned about x to exercise rpy. -->
     <inertial>
       <origin xyz="0.250 0.001 0.002" rpy="0.3 0 0"/>
@@ -51,6 +93,16 @@
     </inertial>
   </link>
   <link name="link_5">
+    <visual name="wrist">
+      <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>
+      <geometry><cylinder radius="0.047" length="0.105"/></geometry>
+      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+    </visual>
+    <visual name="wrist_neck">
+      <origin xyz="0.045 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.034" length="0.07"/></geometry>
+      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+    </visual>
     <inertial>
       <origin xyz="0.030 0 0.001" rpy="0 0 0"/>
       <mass value="0.90"/>
@@ -58,6 +110,11 @@
     </inertial>
   </link>
   <link name="link_6">
+    <visual name="flange">
+      <origin xyz="-0.005 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.032" length="0.01"/></geometry>
+      <material name="tool_grey"><color rgba="0.32 0.33 0.36 1"/></material>
+    </visual>
     <inertial>
       <origin xyz="-0.007 0 0" rpy="0 0 0"/>
       <mass value="0.12"/>
@@ -68,6 +125,11 @@
   <!-- Tool: fixed links, merged into link_6 by every consumer (and by Pinocchio). -->
   <link name="flange"/>
   <link name="ft_sensor">
+    <visual name="mini45">
+      <origin xyz="0 0 -0.00785" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0225" length="0.0157"/></geometry>
+      <material name="sensor_silver"><color rgba="0.72 0.73 0.75 1"/></material>
+    </visual>
     <!-- ATI Mini45: 0.0917 kg, 45 mm diameter, 15.7 mm thick; sensing frame on its tool face. -->
     <inertial>
       <origin xyz="-0.00785 0 0" rpy="0 0 0"/>
@@ -76,6 +138,11 @@
     </inertial>
   </link>
   <link name="gripper">
+    <visual name="lehf20">
+      <origin xyz="0.0475 0 0" rpy="0 0 0"/>
+      <geometry><box size="0.095 0.072 0.046"/></geometry>
+      <material name="tool_grey"><color rgba="0.32 0.33 0.36 1"/></material>
+    </visual>
     <!-- SMC LEHF20K2 body with adapter plate. -->
     <inertial>
       <origin xyz="0.060 0 0" rpy="0 0 0"/>
@@ -84,6 +151,11 @@
     </inertial>
   </link>
   <link name="handle">
+    <visual name="bar">
+      <origin xyz="0 0 0.05" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.012" length="0.1"/></geometry>
+      <material name="handle_black"><color rgba="0.08 0.08 0.09 1"/></material>
+    </visual>
     <!-- 3D-printed lead-through handle bar. -->
     <inertial>
       <origin xyz="0 0 0.050" rpy="0 0 0"/>

@@ -1,0 +1,759 @@
+"""workcell.view.state: the one place where the browser view turns bus messages into what it draws —
+`CellState`, what the view knows of the cell, built from messages alone and never from files a
+process under test would not read (live: the bus; playback: a log; both call `apply`).
+
+    state = CellState(_core.Robot())
+    state.apply("CONTROLLER_STATUS", msg, t)     # t: the view's clock (wall live, log time played)
+    state.joints, state.tcp, state.versions["robot"], state.refused, state.last_refusal
+
+Every message is untrusted: sizes against counts, finite values, unit quaternions and known frames
+are checked before any of it is used; a message that fails is counted in `refused[channel]`, its
+reason kept in `last_refusal`, and the previous state stays as it was. `apply` never raises for
+what a message holds. Everything is in base_link (the scene's root): items in another frame (a
+camera cloud, the emulator's world) are placed through the FRAMES tree, and wait for it, unrefused,
+until a FRAMES list has arrived.
+
+`versions[item]` grows by one whenever what `item` shows changed, so SceneView.draw re-sends only
+those. apply() and SceneView.draw() run on two threads and both hold `lock`.
+"""
+from __future__ import annotations
+
+import math
+import re
+import threading
+from collections import Counter, deque
+from pathlib import Path
+from typing import NamedTuple, Optional
+
+import numpy as np
+
+from workcell import config, paths
+from workcell.frames import FrameError, FrameTree, pose_matrix
+from workcell.pinhole import FrameError as ImageError, Intrinsics
+
+# channel -> the lcm type the view takes from it (docs/channels.md). KINECT_RGB is also accepted
+# by apply() (the frustum's intrinsics) but not listed: the depth image gives the same frustum at
+# a sixth of the bytes a subscriber has to reassemble (the images are registered).
+VIEW_CHANNELS: dict = {
+    "CONTROLLER_STATUS": "controller_status_t",
+    "GRIPPER_STATUS": "gripper_status_t",
+    "OBSTACLES": "obstacle_list_t",
+    "SIM_TRUTH": "sim_truth_t",
+    "KINECT_POINTS": "point_cloud_t",
+    "OBJECT_CLOUDS": "object_cloud_list_t",
+    "PLAN_RESULT": "plan_result_t",
+    "FT_WRENCH": "wrench_t",
+    "GRASP_CANDIDATES": "grasp_candidate_list_t",
+    "KINECT_SKELETON": "skeleton_t",
+    "KINECT_DEPTH": "depth_image_t",
+    "FRAMES": "frame_list_t",
+    "NODE_STATUS": "node_status_t",
+}
+_ACCEPTED = dict(VIEW_CHANNELS, KINECT_RGB="image_t")
+
+# What a version is kept for: one entry per thing SceneView draws.
+ITEMS = ("robot", "gripper", "status", "executed", "obstacles", "truth", "cloud", "object_clouds",
+         "plan", "control_points", "wrench", "grasps", "skeleton", "frustum", "heartbeats", "frames")
+
+BASE_FRAME = "base_link"
+WORLD_FRAME = "world"
+# The executed path keeps a point when the TCP moved this far or this long passed since the last
+# one: a robot at rest adds nothing, so the path (and what is sent to the browser) stays put.
+PATH_STEP_M = 0.0005
+PATH_STEP_S = 0.5
+# A tracked body not heard for this long has left the view.
+SKELETON_TIMEOUT_S = 1.0
+# Names from the bus cannot grow the heartbeat table without bound.
+MAX_NODES = 64
+MAX_NAME_CHARS = 200
+# Sanity bounds of the gripper (LEHF20K2 opens to 0.048 m) and of a camera image.
+MAX_GRIPPER_WIDTH_M = 0.2
+MAX_IMAGE_SIDE_PX = 20000
+
+# The tracker's bones by its joint names (sim_bridge/src/human.cpp; a Kinect v1 skeleton).
+BONES = (("hip_center", "spine"), ("spine", "shoulder_center"), ("shoulder_center", "head"),
+         ("shoulder_center", "shoulder_left"), ("shoulder_left", "elbow_left"),
+         ("elbow_left", "wrist_left"), ("wrist_left", "hand_left"),
+         ("shoulder_center", "shoulder_right"), ("shoulder_right", "elbow_right"),
+         ("elbow_right", "wrist_right"), ("wrist_right", "hand_right"),
+         ("hip_center", "hip_left"), ("hip_left", "knee_left"), ("knee_left", "ankle_left"),
+         ("ankle_left", "foot_left"), ("hip_center", "hip_right"), ("hip_right", "knee_right"),
+         ("knee_right", "ankle_right"), ("ankle_right", "foot_right"))
+
+_SCENE_NAME = re.compile(r"^[A-Za-z0-9_\-]{1,100}$")
+
+
+class Refused(ValueError):
+    """What is wrong with one message; apply() counts it and keeps the previous state."""
+
+
+# ---- what is drawn -------------------------------------------------------------------------------
+
+class ViewObstacle(NamedTuple):
+    """An obstacle as drawn: obstacle_t's shape conventions, pose in base_link."""
+    id: str
+    shape: str                  # sphere, capsule, cylinder, box, plane
+    pose: np.ndarray            # 4x4
+    radius: float
+    half_length: float
+    half_extents: tuple
+
+
+class TruthBody(NamedTuple):
+    """A body of SIM_TRUTH in base_link; `shape` a ViewObstacle of its geometry (id = name) when the
+    scene file or an obstacle of the same id gives one, else None (drawn as a marker)."""
+    name: str
+    pose: np.ndarray
+    movable: bool
+    shape: Optional[ViewObstacle]
+
+
+class CloudPoints(NamedTuple):
+    xyz: np.ndarray             # (N, 3) float32, base_link
+    colors: Optional[np.ndarray]  # (N, 3) uint8, or None when the message had none
+    seq: int
+    received: int               # points in the message before decimation
+
+
+class ObjectCloud(NamedTuple):
+    id: str
+    xyz: np.ndarray             # (N, 3) float32, base_link
+    centroid: np.ndarray        # (3,)
+
+
+class ControlPoint(NamedTuple):
+    """One robot capsule x obstacle pair within the collision filter's d0: the first three fields
+    are the contract's (point on the robot's surface closest to the obstacle, the distance, whether
+    the filter acts on it); the rest say which pair it is and where the obstacle is nearest."""
+    point: np.ndarray
+    distance: float
+    active: bool
+    obstacle_point: np.ndarray
+    capsule: str
+    obstacle: str
+
+
+class Wrench(NamedTuple):
+    force: np.ndarray           # N, base_link axes
+    torque: np.ndarray          # N m, base_link axes, about the sensor's origin
+    origin: np.ndarray          # the sensor frame's origin in base_link
+    saturated: tuple
+
+
+class Grasp(NamedTuple):
+    pose: np.ndarray            # TCP at the grasp, base_link
+    score: float
+    width: float
+    category: str
+
+
+class Skeleton(NamedTuple):
+    joints: dict                # joint name -> (3,) base_link (tracked joints only)
+    bones: tuple                # (name, name) pairs with both ends tracked
+
+
+class Frustum(NamedTuple):
+    camera: str
+    pose: np.ndarray            # the optical frame (x right, y down, z forward) in base_link
+    intrinsics: Intrinsics
+
+
+class PlanPath(NamedTuple):
+    tcp: np.ndarray             # (K, 3)
+    status: int
+    message: str
+    request_seq: int
+
+
+# ---- checks --------------------------------------------------------------------------------------
+
+def _pose(pose, what) -> np.ndarray:
+    try:
+        return pose_matrix(pose)
+    except FrameError as error:
+        raise Refused(f"{what}: {error}") from None
+
+
+def _count(msg, count_field, array_field, what=None):
+    n, items = getattr(msg, count_field), getattr(msg, array_field)
+    if n < 0 or n != len(items):
+        raise Refused(f"{what + ': ' if what else ''}{count_field} {n} but {len(items)} "
+                      f"{array_field}")
+    return n
+
+
+def _finite(value, what) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise Refused(f"{what} is not finite ({value})")
+    return value
+
+
+def _vector(values, size, what) -> np.ndarray:
+    v = np.asarray(values, dtype=float)
+    if v.shape != (size,):
+        raise Refused(f"{what}: {v.size} values, not {size}")
+    if not np.all(np.isfinite(v)):
+        raise Refused(f"{what} is not finite")
+    return v
+
+
+def _points(values, n, what, dtype=np.float32) -> np.ndarray:
+    """(n, 3) of a list of triples (lcm-gen) or an array; Refused for a short row or a NaN."""
+    if n == 0:
+        return np.zeros((0, 3), dtype=dtype)
+    try:
+        xyz = np.asarray(values, dtype=dtype)
+    except (TypeError, ValueError):
+        raise Refused(f"{what}: rows that are not 3 numbers") from None
+    if xyz.shape != (n, 3):
+        raise Refused(f"{what}: shape {xyz.shape}, not ({n}, 3)")
+    bad = ~np.all(np.isfinite(xyz), axis=1)
+    if bad.any():
+        raise Refused(f"{what}: point {int(np.argmax(bad))} is not finite "
+                      f"({int(bad.sum())} of {n})")
+    return xyz
+
+
+def _name(text, what) -> str:
+    if not isinstance(text, str) or not text:
+        raise Refused(f"{what}: an empty name")
+    if len(text) > MAX_NAME_CHARS:
+        raise Refused(f"{what}: a name of {len(text)} characters (at most {MAX_NAME_CHARS})")
+    return text
+
+
+def decimate(n: int, budget: int) -> Optional[np.ndarray]:
+    """Indices of at most `budget` of n points, evenly spread and the same for the same n (a fixed
+    stride, no random choice: a still scene keeps the same points); None when all fit."""
+    if n <= budget:
+        return None
+    return (np.arange(budget, dtype=np.int64) * n) // budget
+
+
+def transform_points(T, xyz) -> np.ndarray:
+    """float32 (N, 3) of points moved by the 4x4 T."""
+    T = np.asarray(T, dtype=np.float64)
+    return (xyz.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+
+
+def read_d0(controller_config=None) -> float:
+    """The collision filter's margin d0 from the controller's configuration (collision_filter.d0)."""
+    path = Path(controller_config) if controller_config is not None else paths.CONTROLLER_CONFIG
+    return config.load(path).section("collision_filter").positive("d0")
+
+
+# ---- the state -----------------------------------------------------------------------------------
+
+class CellState:
+    """What the view knows of the cell; see the module docstring. Attributes are None until heard."""
+
+    def __init__(self, robot, *, path_seconds=10.0, cloud_budget=80_000, controller_config=None):
+        self.robot = robot
+        self.dof = robot.model.dof
+        self.frame_names = set(robot.model.frame_names)
+        self.capsule_names = [c.name for c in robot.model.capsules]
+        self.path_seconds = float(path_seconds)
+        self.cloud_budget = int(cloud_budget)
+        self.d0 = read_d0(controller_config)
+        self.lock = threading.Lock()
+        self.versions = {item: 0 for item in ITEMS}
+        self.refused: Counter = Counter()
+        self.last_refusal: Optional[str] = None
+        self.ignored: Counter = Counter()     # channels the view does not know
+        self.now: Optional[float] = None      # the latest t given to apply()
+
+        self.status = None
+        self.joints = None
+        self.tcp = None
+        self.gripper = None
+        self.gripper_width = None
+        self.obstacles = None                 # tuple of ViewObstacle
+        self.truth = None                     # tuple of TruthBody
+        self.camera_cloud = None              # CloudPoints
+        self.object_clouds = None             # tuple of ObjectCloud
+        self.plan = None                      # PlanPath
+        self.control_points = None            # list of ControlPoint
+        self.wrench = None                    # Wrench
+        self.grasps = None                    # tuple of Grasp, best first
+        self.skeletons = {}                   # body id -> Skeleton
+        self.frustums = {}                    # camera name -> Frustum
+        self.heartbeats = {}                  # node name -> (t, node_status_t)
+        self.frames = None                    # FrameTree
+
+        self._path = deque()                  # (t, xyz) of the executed TCP
+        self._path_t = None                   # the latest status time
+        self._path_cache = (-1, np.zeros((0, 3)))
+        self._core_obstacles = []             # _core.Obstacle of self.obstacles, same order
+        self._skeleton_seen = {}              # body id -> t
+        self._framed = {}                     # item -> (frame, place(T)) waiting or re-placed on FRAMES
+        self._wrench_raw = None
+        self._scenes = {}                     # scene name -> {body name: ViewObstacle}
+        self._intrinsics = {}                 # camera -> (image frame, Intrinsics)
+        self._frames_key = None
+        self._handlers = {
+            "CONTROLLER_STATUS": self._on_status, "GRIPPER_STATUS": self._on_gripper,
+            "OBSTACLES": self._on_obstacles, "SIM_TRUTH": self._on_truth,
+            "KINECT_POINTS": self._on_cloud, "OBJECT_CLOUDS": self._on_object_clouds,
+            "PLAN_RESULT": self._on_plan, "FT_WRENCH": self._on_wrench,
+            "GRASP_CANDIDATES": self._on_grasps, "KINECT_SKELETON": self._on_skeleton,
+            "KINECT_DEPTH": self._on_image, "KINECT_RGB": self._on_image,
+            "FRAMES": self._on_frames, "NODE_STATUS": self._on_heartbeat,
+        }
+
+    # -- the one entry point ---------------------------------------------------------------------
+    def apply(self, channel: str, msg, t: float) -> None:
+        with self.lock:
+            handler = self._handlers.get(channel)
+            if handler is None:
+                self.ignored[channel] += 1
+                return
+            expected = _ACCEPTED[channel]
+            try:
+                if type(msg).__name__ != expected:
+                    raise Refused(f"a {type(msg).__name__}, not a {expected}")
+                t = float(t)
+                if not math.isfinite(t):
+                    raise Refused(f"the view's time {t} is not finite")
+                handler(channel, msg, t)
+            except Refused as error:
+                self._refuse(channel, str(error))
+            except Exception as error:  # a field of the wrong type or shape: still the message's fault
+                self._refuse(channel, f"unreadable ({type(error).__name__}: {error})")
+            else:
+                self.now = t if self.now is None else max(self.now, t)
+
+    def _refuse(self, channel, text):
+        self.refused[channel] += 1
+        self.last_refusal = f"{channel}: {text}"
+
+    def _bump(self, item):
+        self.versions[item] += 1
+
+    # -- frames ----------------------------------------------------------------------------------
+    def _in_base(self, frame) -> Optional[np.ndarray]:
+        """frame in base_link: identity for base_link (or ""), None while no FRAMES has arrived;
+        Refused when FRAMES does not place it."""
+        if frame in ("", BASE_FRAME):
+            return np.eye(4)
+        if self.frames is None:
+            return None
+        try:
+            return self.frames.lookup(BASE_FRAME, frame)
+        except FrameError as error:
+            raise Refused(str(error)) from None
+
+    def _place(self, item, frame, place):
+        """Calls place(T) with `frame` in base_link now, or once FRAMES can say where it is; the
+        latest message of an item replaces one still waiting. Kept for re-placing on a new tree."""
+        T = self._in_base(frame)
+        self._framed[item] = (frame, place)
+        if T is not None:
+            place(T)
+
+    def _on_frames(self, channel, msg, t):
+        try:
+            tree = FrameTree.from_message(msg)
+        except FrameError as error:
+            raise Refused(str(error)) from None
+        key = tuple(sorted((f.parent, f.child, tuple(f.pose.position), tuple(f.pose.orientation))
+                           for f in msg.frames))
+        if key == self._frames_key:
+            return                              # the 1 Hz repeat of the same list: nothing moves
+        self.frames, self._frames_key = tree, key
+        self._bump("frames")
+        for item, (frame, place) in list(self._framed.items()):
+            try:
+                T = self._in_base(frame)
+            except Refused as error:
+                self._refuse(channel, f"{item} stays where it was: {error}")
+                continue
+            if T is not None:
+                place(T)
+        self._update_frustums_from_frames()
+
+    # -- the controller --------------------------------------------------------------------------
+    def _on_status(self, channel, msg, t):
+        n = msg.num_joints
+        if n != self.dof:
+            raise Refused(f"num_joints {n}, the robot has {self.dof}")
+        for field in ("joint_position", "joint_velocity", "joint_reference", "joint_torque"):
+            if len(getattr(msg, field)) != n:
+                raise Refused(f"{field} has {len(getattr(msg, field))} values for num_joints {n}")
+        q = _vector(msg.joint_position, n, "joint_position")
+        tcp = _pose(msg.tcp_pose, "tcp_pose")
+        if math.isnan(float(msg.clearance)):
+            raise Refused("clearance is NaN")
+        for field in ("cycle_time_mean_us", "cycle_time_max_us", "cycle_time_p50_us",
+                      "cycle_time_p99_us", "latency_p50_us", "latency_p99_us", "latency_max_us"):
+            if math.isnan(float(getattr(msg, field))):
+                raise Refused(f"{field} is NaN")
+
+        moved = self.joints is None or not np.array_equal(q, self.joints)
+        filter_changed = self.status is None or bool(msg.filter_active) != bool(self.status.filter_active)
+        self.status, self.joints, self.tcp = msg, q, tcp
+        self._bump("status")
+        if moved:
+            self._bump("robot")
+        self._extend_path(t, tcp[:3, 3])
+        if moved or filter_changed:
+            self._update_control_points()
+        if moved and self._wrench_raw is not None:
+            self._update_wrench()
+
+    def _extend_path(self, t, xyz):
+        path, changed = self._path, False
+        if self._path_t is not None and t < self._path_t:
+            path.clear()                        # the clock went back (a new run, a seek): start over
+            changed = True
+        self._path_t = t
+        if not path or t - path[-1][0] >= PATH_STEP_S or np.linalg.norm(xyz - path[-1][1]) >= PATH_STEP_M:
+            path.append((t, xyz.copy()))
+            changed = True
+        while len(path) > 1 and path[0][0] < t - self.path_seconds:
+            path.popleft()
+            changed = True
+        if changed:
+            self._bump("executed")
+
+    @property
+    def executed_tcp(self) -> Optional[np.ndarray]:
+        """(M, 3): the TCP over the last path_seconds of CONTROLLER_STATUS (None before one)."""
+        if not self._path:
+            return None
+        version, cached = self._path_cache
+        if version != self.versions["executed"]:
+            cached = np.array([xyz for _, xyz in self._path])
+            self._path_cache = (self.versions["executed"], cached)
+        return cached
+
+    def _on_gripper(self, channel, msg, t):
+        width = _finite(msg.width, "width")
+        if not 0.0 <= width <= MAX_GRIPPER_WIDTH_M:
+            raise Refused(f"width {width} m outside 0..{MAX_GRIPPER_WIDTH_M} m")
+        self.gripper = msg
+        if width != self.gripper_width:
+            self.gripper_width = width
+            self._bump("gripper")
+
+    # -- obstacles and the collision filter's control points --------------------------------------
+    def _on_obstacles(self, channel, msg, t):
+        from workcell.planning.node import RequestError, obstacles_from_message
+        n = _count(msg, "num_obstacles", "obstacles")
+        drawn = []
+        for i, o in enumerate(msg.obstacles):
+            what = f"obstacle {i} ({o.id!r})"
+            pose = _pose(o.pose, what)          # unit quaternion: the planner only normalises
+            drawn.append(ViewObstacle(o.id or f"obstacle_{i}", _SHAPES().get(o.shape, "?"), pose,
+                                      float(o.radius), float(o.half_length),
+                                      tuple(float(x) for x in o.half_extents)))
+        try:
+            named = obstacles_from_message(msg, None)   # the planner's own reading, same refusals
+        except RequestError as error:
+            raise Refused(error.message) from None
+        assert len(named) == n
+        self.obstacles = tuple(drawn)
+        self._core_obstacles = [o.obstacle for o in named]
+        self._bump("obstacles")
+        self._update_control_points()
+
+    def _update_control_points(self):
+        if self.joints is None or self.obstacles is None:
+            return
+        active = bool(self.status is not None and self.status.filter_active)
+        points = []
+        if self._core_obstacles:
+            results = self.robot.distances(self.joints, self._core_obstacles)
+            n_obstacles = len(self._core_obstacles)
+            for k, r in enumerate(results):
+                if r.distance < self.d0:
+                    c, o = divmod(k, n_obstacles)
+                    points.append(ControlPoint(np.array(r.point_on_robot), float(r.distance), active,
+                                               np.array(r.point_on_obstacle), self.capsule_names[c],
+                                               self.obstacles[o].id))
+        if self.control_points is None or not _same_points(points, self.control_points):
+            self.control_points = points
+            self._bump("control_points")
+
+    # -- ground truth ----------------------------------------------------------------------------
+    def _on_truth(self, channel, msg, t):
+        _count(msg, "num_bodies", "bodies")
+        bodies = []
+        for i, b in enumerate(msg.bodies):
+            name = _name(b.name, f"body {i}")
+            bodies.append((name, _pose(b.pose, f"body {i} ({name})"), bool(b.movable)))
+        hole = None
+        if msg.has_peg_hole:
+            diameter = _finite(msg.hole_diameter, "hole_diameter")
+            depth = _finite(msg.hole_depth, "hole_depth")
+            if diameter <= 0 or depth <= 0:
+                raise Refused(f"a hole of diameter {diameter} m and depth {depth} m")
+            hole = (_pose(msg.hole_pose, "hole_pose"), diameter, depth)
+        shapes = self._scene_shapes(msg.scene)
+
+        def place(T):
+            out = []
+            for name, pose, movable in bodies:
+                in_base = T @ pose
+                shape = shapes.get(name) or self._obstacle_shape(name)
+                out.append(TruthBody(name, in_base, movable,
+                                     shape._replace(pose=in_base @ shape.pose) if shape else None))
+            if hole is not None:
+                pose, diameter, depth = hole
+                # the hole as a cylinder of its bore, from the entrance down to the bottom
+                centre = np.eye(4)
+                centre[2, 3] = -0.5 * depth
+                in_base = T @ pose
+                out.append(TruthBody("peg_hole", in_base, False,
+                                     ViewObstacle("peg_hole", "cylinder", in_base @ centre,
+                                                  0.5 * diameter, 0.5 * depth, (0.0, 0.0, 0.0))))
+            self.truth = tuple(out)
+            self._bump("truth")
+
+        self._place("truth", msg.frame or WORLD_FRAME, place)
+
+    def _obstacle_shape(self, name):
+        """The geometry of the planner's obstacle of the same id, in its own frame."""
+        for o in self.obstacles or ():
+            if o.id == name:
+                return o._replace(pose=np.eye(4))
+        return None
+
+    def _scene_shapes(self, scene_name):
+        """{body name: its shape (pose = the shape in the body frame, identity)} of a shipped scene,
+        {} for a name that is not one. Only the scenes folder is read: the name is from the bus."""
+        if scene_name in self._scenes:
+            return self._scenes[scene_name]
+        shapes = {}
+        if len(self._scenes) < 16 and isinstance(scene_name, str) and _SCENE_NAME.match(scene_name):
+            file = paths.SCENES / f"{scene_name}.yaml"
+            if file.is_file():
+                try:
+                    from workcell import scene as scenes
+                    for body in scenes.load(file).bodies:
+                        s = body.shape
+                        if s.kind in ("box", "sphere", "cylinder", "capsule", "plane"):
+                            shapes[body.name] = ViewObstacle(
+                                body.name, s.kind, np.eye(4), float(s.radius), float(s.half_length),
+                                tuple(float(x) for x in s.half_extents))
+                except Exception:   # an unreadable scene file: the bodies are drawn as markers
+                    shapes = {}
+        self._scenes[scene_name] = shapes
+        return shapes
+
+    # -- clouds ----------------------------------------------------------------------------------
+    def _on_cloud(self, channel, msg, t):
+        n = _count(msg, "num_points", "xyz")
+        if msg.num_colors not in (0, n) or msg.num_colors != len(msg.rgb):
+            raise Refused(f"num_colors {msg.num_colors} with {len(msg.rgb)} colours for {n} points")
+        keep = decimate(n, self.cloud_budget)
+        xyz = np.asarray(msg.xyz, dtype=np.float32) if n else np.zeros((0, 3), np.float32)
+        if xyz.shape != (n, 3):
+            raise Refused(f"xyz of shape {xyz.shape}, not ({n}, 3)")
+        if keep is not None:
+            xyz = xyz[keep]
+        bad = ~np.all(np.isfinite(xyz), axis=1)
+        if bad.any():
+            raise Refused(f"{int(bad.sum())} points are not finite")
+        colors = None
+        if msg.num_colors:
+            rgb = msg.rgb
+            raw = rgb if isinstance(rgb, (bytes, bytearray, np.ndarray)) else b"".join(rgb)
+            colors = np.frombuffer(raw, dtype=np.uint8) if not isinstance(raw, np.ndarray) else raw.astype(np.uint8)
+            if colors.size != 3 * n:
+                raise Refused(f"{colors.size} colour bytes for {n} points")
+            colors = colors.reshape(n, 3)
+            if keep is not None:
+                colors = colors[keep]
+        seq = int(msg.seq)
+
+        def place(T):
+            moved = xyz if np.array_equal(T, np.eye(4)) else transform_points(T, xyz)
+            self.camera_cloud = CloudPoints(moved, colors, seq, n)
+            self._bump("cloud")
+
+        self._place("cloud", msg.frame, place)
+
+    def _on_object_clouds(self, channel, msg, t):
+        _count(msg, "num_objects", "objects")
+        total = sum(max(0, o.num_points) for o in msg.objects)
+        objects = []
+        for i, o in enumerate(msg.objects):
+            what = f"object {i} ({o.id!r})"
+            n = _count(o, "num_points", "xyz", what)
+            if len(o.normals) != n:
+                raise Refused(f"{what}: {len(o.normals)} normals for {n} points")
+            xyz = _points(o.xyz, n, what)
+            centroid = _vector(o.centroid, 3, f"{what}: centroid")
+            share = decimate(n, max(1, (self.cloud_budget * n) // max(total, 1)))
+            objects.append((o.id or f"object_{i}", xyz if share is None else xyz[share], centroid))
+
+        def place(T):
+            self.object_clouds = tuple(
+                ObjectCloud(name, transform_points(T, xyz), T[:3, :3] @ c + T[:3, 3])
+                for name, xyz, c in objects)
+            self._bump("object_clouds")
+
+        self._place("object_clouds", msg.frame, place)
+
+    # -- the plan --------------------------------------------------------------------------------
+    def _on_plan(self, channel, msg, t):
+        traj = msg.trajectory
+        k = traj.num_knots
+        if k < 0:
+            raise Refused(f"num_knots {k}")
+        if k and traj.num_joints != self.dof:
+            raise Refused(f"trajectory num_joints {traj.num_joints}, the robot has {self.dof}")
+        if len(traj.time_from_start) != k or len(traj.positions) != k:
+            raise Refused(f"num_knots {k} with {len(traj.time_from_start)} times and "
+                          f"{len(traj.positions)} positions")
+        times = np.asarray(traj.time_from_start, dtype=float)
+        if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+            raise Refused("time_from_start is not finite and strictly increasing")
+        Q = np.zeros((k, self.dof))
+        for i, row in enumerate(traj.positions):
+            Q[i] = _vector(row, self.dof, f"positions[{i}]")
+        tcp = np.array([self.robot.frame_pose(q)[:3, 3] for q in Q]).reshape(k, 3)
+        self.plan = PlanPath(tcp, int(msg.status), str(msg.message), int(msg.request_seq))
+        self._bump("plan")
+
+    @property
+    def plan_tcp(self) -> Optional[np.ndarray]:
+        """(K, 3): the TCP along the latest PLAN_RESULT's trajectory (K = 0 without one)."""
+        return None if self.plan is None else self.plan.tcp
+
+    # -- the wrist's wrench ----------------------------------------------------------------------
+    def _on_wrench(self, channel, msg, t):
+        frame = msg.frame
+        if frame not in self.frame_names:
+            raise Refused(f"frame {frame!r} is no frame of the robot ({', '.join(sorted(self.frame_names))})")
+        force = _vector(msg.force, 3, "force")
+        torque = _vector(msg.torque, 3, "torque")
+        if len(msg.saturated) != 6:
+            raise Refused(f"{len(msg.saturated)} saturation flags, not 6")
+        self._wrench_raw = (frame, force, torque, tuple(bool(s) for s in msg.saturated))
+        if self.joints is not None:
+            self._update_wrench()
+
+    def _update_wrench(self):
+        frame, force, torque, saturated = self._wrench_raw
+        T = self.robot.frame_pose(self.joints, frame)
+        R = T[:3, :3]
+        self.wrench = Wrench(R @ force, R @ torque, T[:3, 3].copy(), saturated)
+        self._bump("wrench")
+
+    # -- grasps and the skeleton ---------------------------------------------------------------
+    def _on_grasps(self, channel, msg, t):
+        _count(msg, "num_candidates", "candidates")
+        grasps = []
+        for i, c in enumerate(msg.candidates):
+            what = f"candidate {i}"
+            grasps.append((_pose(c.pose, what), _finite(c.score, f"{what}: score"),
+                           _finite(c.width, f"{what}: width"), str(c.category)))
+
+        def place(T):
+            self.grasps = tuple(Grasp(T @ pose, score, width, category)
+                                for pose, score, width, category in grasps)
+            self._bump("grasps")
+
+        self._place("grasps", msg.frame, place)
+
+    def _on_skeleton(self, channel, msg, t):
+        n = msg.num_joints
+        if n < 0 or not (len(msg.joint_names) == len(msg.positions) == len(msg.confidence) == n):
+            raise Refused(f"num_joints {n} with {len(msg.joint_names)} names, "
+                          f"{len(msg.positions)} positions, {len(msg.confidence)} confidences")
+        names = [_name(name, f"joint {i}") for i, name in enumerate(msg.joint_names)]
+        xyz = _points(msg.positions, n, "positions", dtype=float)
+        confidence = np.asarray(msg.confidence, dtype=float)
+        if not np.all(np.isfinite(confidence)):
+            raise Refused("a confidence is not finite")
+        body = int(msg.body_id)
+        if body not in self.skeletons and len(self.skeletons) >= 16:
+            raise Refused(f"body {body}: 16 bodies tracked already")
+        self._skeleton_seen[body] = t
+        for other, seen in list(self._skeleton_seen.items()):
+            if t - seen > SKELETON_TIMEOUT_S or seen > t:
+                self._skeleton_seen.pop(other)
+                self.skeletons.pop(other, None)
+                self._framed.pop(("skeleton", other), None)
+                self._bump("skeleton")
+        tracked = {name: xyz[i] for i, name in enumerate(names) if confidence[i] > 0}
+
+        def place(T):
+            joints = {name: T[:3, :3] @ p + T[:3, 3] for name, p in tracked.items()}
+            bones = tuple((a, b) for a, b in BONES if a in joints and b in joints)
+            self.skeletons[body] = Skeleton(joints, bones)
+            self._bump("skeleton")
+
+        self._place(("skeleton", body), msg.frame, place)
+
+    @property
+    def skeleton(self) -> Optional[Skeleton]:
+        """The most recently heard body's skeleton."""
+        if not self._skeleton_seen:
+            return None
+        body = max(self._skeleton_seen, key=self._skeleton_seen.get)
+        return self.skeletons.get(body)
+
+    # -- the camera --------------------------------------------------------------------------
+    def _on_image(self, channel, msg, t):
+        """Only the header: the frustum needs the intrinsics, never the pixels."""
+        camera = channel.rsplit("_", 1)[0].lower()
+        if float(msg.fx) == 0.0 and float(msg.fy) == 0.0:
+            return                              # 0 = unknown (image_t): no frustum from this image
+        try:
+            k = Intrinsics.from_message(msg)
+        except ImageError as error:
+            raise Refused(str(error)) from None
+        if max(k.width, k.height) > MAX_IMAGE_SIDE_PX:
+            raise Refused(f"an image of {k.width}x{k.height} pixels")
+        previous = self._intrinsics.get(camera)
+        if previous is not None and previous[1].matches(k) and previous[0] == msg.frame:
+            return
+        self._intrinsics[camera] = (msg.frame, k)
+        self._update_frustums_from_frames()
+
+    def _update_frustums_from_frames(self):
+        for camera, (image_frame, k) in self._intrinsics.items():
+            frame = f"{camera}_rgb_optical"
+            if self.frames is None:
+                continue
+            if not self.frames.has(frame):
+                frame = image_frame
+            try:
+                pose = self._in_base(frame)
+            except Refused as error:
+                self._refuse(f"{camera.upper()} frustum", str(error))
+                continue
+            if pose is None:
+                continue
+            old = self.frustums.get(camera)
+            if old is None or not np.allclose(old.pose, pose) or not old.intrinsics.matches(k):
+                self.frustums[camera] = Frustum(camera, pose, k)
+                self._bump("frustum")
+
+    @property
+    def frustum(self) -> Optional[Frustum]:
+        """The Kinect's frustum (or the first camera's), None until FRAMES and an image were heard."""
+        return self.frustums.get("kinect") or next(iter(self.frustums.values()), None)
+
+    # -- heartbeats ------------------------------------------------------------------------------
+    def _on_heartbeat(self, channel, msg, t):
+        name = _name(msg.name, "name")
+        if name not in self.heartbeats and len(self.heartbeats) >= MAX_NODES:
+            raise Refused(f"node {name!r}: {MAX_NODES} nodes known already")
+        self.heartbeats[name] = (t, msg)
+        self._bump("heartbeats")
+
+
+def _SHAPES():
+    from workcell.planning.node import shape_names
+    return shape_names()
+
+
+def _same_points(a, b) -> bool:
+    if len(a) != len(b):
+        return False
+    return all(x.capsule == y.capsule and x.obstacle == y.obstacle and x.active == y.active
+               and x.distance == y.distance for x, y in zip(a, b))
