@@ -10,9 +10,13 @@ Details: docs/python_nodes.md, "Reading logs".
     ch.field("joint_position")   # (N, 6) array; dotted paths and indices: "tcp_pose.position[2]"
     ch.to_csv("out.csv", ["joint_position", "tcp_pose.position"])
 
+    with LogIndex("logs/run.lcm") as index:       # times and byte offsets only, data on demand
+        index.message("CONTROLLER_STATUS", index.latest("CONTROLLER_STATUS", 12.5))
+
 `python -m workcell.logfile LOG` prints the summary; with `--channel C --csv OUT` it writes CSV.
 """
 import argparse
+import array
 import collections
 import contextlib
 import csv
@@ -133,14 +137,7 @@ class EventReader:
                 return
             sync, eventnum, utime, channel_len, data_len = _HEADER.unpack_from(buf, pos)
             if sync != SYNC_WORD or not 0 <= channel_len <= MAX_CHANNEL_LENGTH or data_len < 0:
-                if sync != SYNC_WORD:
-                    what = "a bad sync word 0x%08X" % sync
-                elif not 0 <= channel_len <= MAX_CHANNEL_LENGTH:
-                    what = "a channel name length of %d" % channel_len
-                else:
-                    what = "a negative data length %d" % data_len
-                if self.damage is None:
-                    self.damage = (pos, "no valid event header (%s)" % what)
+                self._bad_header(pos, sync, channel_len, data_len)
                 if not resync:
                     return
                 pos = self._resync(pos)
@@ -148,9 +145,7 @@ class EventReader:
             start = pos + _HEADER.size
             end = start + channel_len + data_len
             if end > size:
-                name = (bytes(buf[start:start + channel_len]).decode("utf-8", "replace")
-                        if start + channel_len <= size else "a channel whose name is cut")
-                self._cut(pos, "event %d on %s needs %d bytes, %d left" % (eventnum, name, end - pos, size - pos))
+                self._cut_event(pos, eventnum, channel_len, end)
                 return
             channel = bytes(buf[start:start + channel_len]).decode("utf-8", "replace")
             self.channel_counts[channel] += 1
@@ -162,7 +157,27 @@ class EventReader:
                                bytes(buf[start + channel_len:end]), pos)
             pos = end
 
-    def _cut(self, offset, detail):
+    def _bad_header(self, pos, sync, channel_len, data_len):
+        """Note the first bad header as the damage (what was wrong with it)."""
+        if sync != SYNC_WORD:
+            what = "a bad sync word 0x%08X" % sync
+        elif not 0 <= channel_len <= MAX_CHANNEL_LENGTH:
+            what = "a channel name length of %d" % channel_len
+        else:
+            what = "a negative data length %d" % data_len
+        if self.damage is None:
+            self.damage = (pos, "no valid event header (%s)" % what)
+
+    def _cut_event(self, pos, eventnum, channel_len, end, complete=None):
+        """The event at `pos` needs the file up to `end`, which is past its end: a cut tail."""
+        start = pos + _HEADER.size
+        name = (bytes(self._buf[start:start + channel_len]).decode("utf-8", "replace")
+                if start + channel_len <= self.size else "a channel whose name is cut")
+        self._cut(pos, "event %d on %s needs %d bytes, %d left"
+                  % (eventnum, name, end - pos, self.size - pos), complete)
+
+    def _cut(self, offset, detail, complete=None):
+        """Note a cut tail at `offset`; `complete`: the events before it (default: those counted)."""
         self.truncated_offset = offset
         self.truncated_detail = detail
         if self.damage is None:
@@ -170,7 +185,8 @@ class EventReader:
         warnings.warn(LogTruncatedWarning(
             "%s: the last event, at byte %d of %d, is truncated (%s); read the %d complete "
             "events before it" % (self.path, offset, self.size, detail,
-                                  sum(self.channel_counts.values()))), stacklevel=3)
+                                  sum(self.channel_counts.values()) if complete is None
+                                  else complete)), stacklevel=3)
 
     def _resync(self, pos):
         """Skip to the next sync word after a bad header at `pos`; returns the new position."""
@@ -182,6 +198,289 @@ class EventReader:
             % (self.path, pos, new_pos - pos,
                "the next sync word" if found >= 0 else "the end of the file")), stacklevel=3)
         return new_pos
+
+
+# ---- the index: where each event is, its data left in the file ---------------------------------
+
+# the two lengths of an event header (its bytes 20..28), unsigned: a step can only go forward
+_LENGTHS = struct.Struct(">20xII")
+# the event header as numpy reads many at once (the fields of _HEADER)
+_HEADER_DTYPE = np.dtype([("sync", ">u4"), ("eventnum", ">i8"), ("utime", ">i8"), ("channel_len", ">i4"),
+                          ("data_len", ">i4")])
+
+
+def _gather(buf, dtype, offsets):
+    """The big-endian numbers of `dtype` at the byte `offsets` of `buf`, many at a time, in
+    native order: a view of the buffer with a one-byte stride, indexed (no data copied but the
+    numbers). Offsets must leave the number's width inside the buffer."""
+    dtype = np.dtype(dtype)
+    native = dtype.newbyteorder("=") if dtype.fields is None else np.dtype(
+        [(name, dtype.fields[name][0].newbyteorder("=")) for name in dtype.names])
+    if not len(offsets):
+        return np.empty(0, native)
+    view = np.ndarray((len(buf) - dtype.itemsize + 1,), dtype, buffer=buf, strides=(1,))
+    return view[offsets].astype(native)
+
+
+def _group_names(buf, starts, length):
+    """Group events by their channel name: `starts` are where the names (all `length` bytes)
+    begin in `buf`; yields (name bytes, positions in `starts`) per distinct name.
+
+    Each name is read as 8-byte words (the last one cut to the name's bytes); a name of up to
+    8 bytes is its own key, a longer one is hashed and each group checked word for word
+    against its first member (a hash collision falls back to sorting the words themselves).
+    The few distinct names are peeled off one at a time rather than sorted."""
+    if length == 0:
+        yield b"", np.arange(len(starts))
+        return
+    size = len(buf)
+    words = []
+    for word in range((length + 7) // 8):
+        offsets = starts + 8 * word
+        near_end = offsets + 8 > size          # an 8-byte read would pass the end of the file
+        values = _gather(buf, ">u8", np.where(near_end, 0, offsets))
+        for row in np.flatnonzero(near_end):
+            values[row] = int.from_bytes(bytes(buf[offsets[row]:offsets[row] + 8]).ljust(8, b"\0"), "big")
+        valid = min(8, length - 8 * word)
+        if valid < 8:
+            values >>= np.uint64(8 * (8 - valid))
+        words.append(values)
+    words = np.stack(words, axis=1)
+    if words.shape[1] == 1:
+        keys = words[:, 0]
+    else:
+        weights = np.random.default_rng(length).integers(1, 2 ** 63, words.shape[1], dtype=np.uint64) | np.uint64(1)
+        keys = (words * weights).sum(axis=1)
+    remaining = np.arange(len(keys))
+    for _ in range(16):   # more distinct names than this: sort the rest
+        if not remaining.size:
+            return
+        members = remaining[keys[remaining] == keys[remaining[0]]]
+        if not np.array_equal(words[members], np.broadcast_to(words[members[0]], (len(members), words.shape[1]))):
+            break   # a hash collision
+        yield _name_bytes(words[members[0]], length), members
+        remaining = remaining[keys[remaining] != keys[remaining[0]]]
+    if remaining.size:
+        distinct, first, inverse = np.unique(
+            np.ascontiguousarray(words[remaining]).view(np.dtype((np.void, 8 * words.shape[1]))).ravel(),
+            return_index=True, return_inverse=True)
+        inverse = inverse.ravel()
+        for group in range(len(distinct)):
+            yield _name_bytes(words[remaining[first[group]]], length), remaining[inverse == group]
+
+
+def _name_bytes(words, length):
+    """The name read back from its words (the last one was shifted to its valid bytes)."""
+    out = b""
+    for word, value in enumerate(words):
+        valid = min(8, length - 8 * word)
+        out += int(value).to_bytes(8, "big")[8 - valid:]
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class ChannelIndex:
+    """The events of one channel in a LogIndex: arrays in log order, one entry per event."""
+    channel: str
+    utime: np.ndarray        # int64, the logger's receive time, µs
+    times: np.ndarray        # float64, s since the first event of the log
+    offsets: np.ndarray      # int64, byte offset of the event's header in the file
+    sizes: np.ndarray        # int64, the data's length in bytes
+    data_offsets: np.ndarray  # int64, byte offset of the data (after header and channel name)
+
+    def __len__(self):
+        return len(self.utime)
+
+
+class LogIndex:
+    """Where every complete event of an lcm-logger file is, per channel, without reading the data.
+
+    One pass over the event headers (EventReader's framing and damage rules; the data bytes are
+    skipped, so the big point clouds cost nothing but their headers), then the data is read from
+    the memory-mapped file on demand: `data`, `message`, `columns`. `channels` maps a channel to
+    its ChannelIndex; `damage` is (byte offset, what was wrong) of the first bad header or cut
+    tail, or None; with `resync` False (the default) the index ends there, so nothing a sync
+    word found by chance inside a message frames is taken for an event, and `indexed_bytes` is
+    where it ended. Use as a context manager, or close().
+
+        with LogIndex("logs/run.lcm") as index:
+            i = index.latest("CONTROLLER_STATUS", 12.5)   # the last event at or before 12.5 s
+            status = index.message("CONTROLLER_STATUS", i)
+    """
+
+    def __init__(self, path, *, resync=False):
+        self._reader = EventReader(path)
+        self.path = self._reader.path
+        self.size = self._reader.size
+        try:
+            self._index(resync)
+        except BaseException:
+            self.close()
+            raise
+        self.damage = self._reader.damage
+        self.truncated_offset = self._reader.truncated_offset
+        self.skipped_bytes = self._reader.skipped_bytes
+        self.start_utime = self._reader.first_utime
+        self.end_utime = self._reader.last_utime
+        self.duration_s = ((self.end_utime - self.start_utime) * 1e-6
+                           if self.start_utime is not None else 0.0)
+
+    def _index(self, resync):
+        reader = self._reader
+        positions, headers = self._walk(resync)
+        self.events = len(positions)
+        self.indexed_bytes = reader.damage[0] if reader.damage and not resync else self.size
+        self.channels = {}
+        if not self.events:
+            return
+        buf = reader._buf
+        utimes = headers["utime"].astype(np.int64)
+        channel_lens = headers["channel_len"].astype(np.int64)
+        sizes = headers["data_len"].astype(np.int64)
+        del headers
+        reader.first_utime, reader.last_utime = int(utimes[0]), int(utimes[-1])
+        names = []   # (first event, channel name bytes, event numbers)
+        for length in np.unique(channel_lens):
+            rows = np.flatnonzero(channel_lens == length)
+            for name, members in _group_names(buf, positions[rows] + _HEADER.size, int(length)):
+                names.append((rows[members[0]], name, rows[members]))
+        for _, name, rows in sorted(names, key=lambda entry: entry[0]):
+            channel = name.decode("utf-8", "replace")
+            reader.channel_counts[channel] += len(rows)
+            self.channels[channel] = ChannelIndex(
+                channel=channel, utime=utimes[rows], times=(utimes[rows] - utimes[0]) * 1e-6,
+                offsets=positions[rows], sizes=sizes[rows],
+                data_offsets=positions[rows] + _HEADER.size + len(name))
+
+    def _walk(self, resync):
+        """The byte offsets of the complete events' headers, in file order (int64 array), and
+        the headers themselves (_HEADER_DTYPE, native order).
+
+        The loop over the headers is the cost of opening a log (2.5 million events in ten
+        minutes of the cell), so it only steps from header to header by the two lengths (read
+        unsigned: it can only move forward); the headers are then checked many at a time
+        (numpy), and the first bad one ends the walk or, with `resync`, is skipped as
+        EventReader skips it. Damage is noted in the EventReader's terms (its _bad_header,
+        _resync, _cut: the same messages and warnings)."""
+        reader = self._reader
+        buf, size, header = reader._buf, self.size, _HEADER.size
+        lengths = _LENGTHS.unpack_from
+        segments, pos = [], 0
+        while True:
+            steps = array.array("q")
+            add = steps.append
+            try:
+                while pos < size:
+                    channel_len, data_len = lengths(buf, pos)
+                    add(pos)
+                    pos += header + channel_len + data_len
+            except struct.error:   # fewer bytes than a header at pos
+                pass
+            steps = np.frombuffer(steps, np.int64) if len(steps) else np.empty(0, np.int64)
+            headers = _gather(buf, _HEADER_DTYPE, steps)
+            bad = np.flatnonzero((headers["sync"] != SYNC_WORD) | (headers["channel_len"] < 0)
+                                 | (headers["channel_len"] > MAX_CHANNEL_LENGTH) | (headers["data_len"] < 0))
+            if bad.size:
+                first = bad[0]
+                segments.append((steps[:first], headers[:first]))
+                pos = int(steps[first])
+                reader._bad_header(pos, *(int(headers[first][f]) for f in ("sync", "channel_len", "data_len")))
+                if not resync:
+                    break
+                pos = reader._resync(pos)
+                continue
+            complete = sum(len(segment) for segment, _ in segments) + len(steps)
+            if pos > size:         # the last event stepped over ends past the file: cut short
+                segments.append((steps[:-1], headers[:-1]))
+                last, cut = int(steps[-1]), headers[-1]
+                reader._cut_event(last, int(cut["eventnum"]), int(cut["channel_len"]),
+                                  last + header + int(cut["channel_len"]) + int(cut["data_len"]), complete - 1)
+            else:
+                segments.append((steps, headers))
+                if pos < size:
+                    reader._cut(pos, "%d bytes of a %d-byte event header" % (size - pos, header), complete)
+            break
+        if not segments:
+            return np.empty(0, np.int64), np.empty(0, _HEADER_DTYPE.newbyteorder("="))
+        return (np.concatenate([steps for steps, _ in segments]),
+                np.concatenate([headers for _, headers in segments]))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
+        self._reader.close()
+
+    def __len__(self):
+        return self.events
+
+    def channel(self, channel):
+        """The ChannelIndex of `channel`; LogError naming the channels present if absent."""
+        found = self.channels.get(channel)
+        if found is None:
+            listing = ", ".join(sorted(self.channels)) or "none, the log is empty"
+            raise LogError("%s: no channel %s in the log; channels present: %s"
+                           % (self.path, channel, listing))
+        return found
+
+    def latest(self, channel, t):
+        """The number of `channel`'s last event at or before `t` (s since the log's first
+        event), or None when it has none by then (or is not in the log)."""
+        found = self.channels.get(channel)
+        if found is None:
+            return None
+        i = int(np.searchsorted(found.times, t, side="right")) - 1
+        return i if i >= 0 else None
+
+    def between(self, channel, t0, t1):
+        """The numbers of `channel`'s events with t0 < time <= t1, as a range."""
+        found = self.channels.get(channel)
+        if found is None:
+            return range(0)
+        return range(int(np.searchsorted(found.times, t0, side="right")),
+                     int(np.searchsorted(found.times, t1, side="right")))
+
+    def data(self, channel, i):
+        """The data of `channel`'s event number `i` (a copy: the file may be closed later)."""
+        found = self.channel(channel)
+        start = int(found.data_offsets[i])
+        return bytes(self._reader._buf[start:start + int(found.sizes[i])])
+
+    def where(self, channel, i):
+        """'event i (byte B) on CHANNEL': how errors name an event."""
+        return "event %d (byte %d) on %s" % (i, int(self.channel(channel).offsets[i]), channel)
+
+    def message(self, channel, i, cls=None):
+        """`channel`'s event number `i` decoded (as `cls`, or by its fingerprint); LogError
+        naming the event and what was wrong when it does not decode."""
+        try:
+            return _require_lcmtypes().decode(self.data(channel, i), cls)
+        except ValueError as error:
+            raise LogError("%s: %s does not decode: %s" % (self.path, self.where(channel, i), error)) from None
+
+    def log_events(self, channel, rows=None):
+        """LogEvents (data copied) of `channel`'s events `rows` (default: all)."""
+        found = self.channel(channel)
+        rows = range(len(found)) if rows is None else rows
+        buf = self._reader._buf
+        return [LogEvent(i, int(found.utime[i]), channel,
+                         bytes(buf[int(found.data_offsets[i]):int(found.data_offsets[i] + found.sizes[i])]),
+                         int(found.offsets[i])) for i in rows]
+
+    def columns(self, channel, fields, cls=None):
+        """Fields of every event of `channel` as numpy columns (read_columns's reading, from the
+        index: {field: array}); the type is `cls` or the majority fingerprint's. LogError as there.
+        An event's number in these rows is its number in the ChannelIndex."""
+        events = self.log_events(channel)
+        fingerprint = collections.Counter(e.data[:8] for e in events).most_common(1)[0][0]
+        cls = cls or _require_lcmtypes().BY_FINGERPRINT.get(fingerprint)
+        if cls is None:
+            raise LogError("%s: %s carries %s, no workcell message type"
+                           % (self.path, channel, _type_name(fingerprint)))
+        return _columns_of(self.path, channel, events, cls, list(fields))
 
 
 # ---- message types and fields ------------------------------------------------------------------
