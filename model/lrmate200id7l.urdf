@@ -110,7 +110,7 @@
     </inertial>
   </link>
   <link name="link_6">
-    <visual name="flange">
+    <visual name="flange_disc">
       <origin xyz="-0.005 0 0" rpy="0 1.5707963267948966 0"/>
       <geometry><cylinder radius="0.032" length="0.01"/></geometry>
       <material name="tool_grey"><color rgba="0.32 0.33 0.36 1"/></material>
