@@ -148,6 +148,24 @@ def test_every_item_is_drawn_into_a_handle_holding_the_state(drawn):
     assert "cycle 109" in text and "HOLD" in text and "planner" in text and "running" in text
 
 
+def test_the_robot_frames_are_those_of_the_urdf_at_the_joints(drawn):
+    """The draw turns only the actuated joints' frames: they must equal what yourdfpy places at Q."""
+    import yourdfpy
+    import workcell
+    from workcell.geometry import quaternion_matrix
+    from workcell.view.scene import URDF_FILE
+    _, view = drawn
+    urdf = yourdfpy.URDF.load(str(workcell.MODEL_DIR) + "/" + URDF_FILE, build_scene_graph=True,
+                              load_meshes=True)
+    urdf.update_cfg(Q)
+    frames = view._urdf._joint_frames
+    for joint, frame in zip(urdf.joint_map.values(), frames):
+        T = urdf.get_transform(joint.child, joint.parent)
+        Rf = quaternion_matrix(*frame.wxyz)
+        np.testing.assert_allclose(Rf, T[:3, :3], atol=1e-6, err_msg=joint.name)
+        np.testing.assert_allclose(frame.position, T[:3, 3], atol=1e-6, err_msg=joint.name)
+
+
 def test_a_second_draw_with_nothing_changed_sends_nothing(drawn, sent):
     state, view = drawn
     draws = dict(view.draws)

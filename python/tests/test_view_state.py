@@ -413,3 +413,38 @@ def test_the_heartbeat_table_is_bounded(state):
         h.name, h.message = f"node_{i}", ""
         state.apply("NODE_STATUS", h, 0.0)
     assert len(state.heartbeats) == 64 and state.refused["NODE_STATUS"] == 6
+
+
+# ---- the numpy decoder of point clouds ---------------------------------------------------------
+
+def test_decode_point_cloud_matches_the_generated_decoder_and_refuses_what_it_refuses():
+    import struct
+
+    from workcell import lcmtypes
+    from workcell.view.state import decode_point_cloud
+    xyz = np.random.default_rng(2).uniform(-1, 1, (50, 3))
+    msg = cloud(xyz, "kinect_depth_optical", rgb=[(i, 2 * i, 255 - i) for i in range(50)])
+    msg.utime, msg.seq = 123, 7
+    data = msg.encode()
+    fast, slow = decode_point_cloud(data), lcmtypes.decode(data)
+    assert (fast.utime, fast.seq, fast.frame, fast.num_points, fast.num_colors) == \
+        (slow.utime, slow.seq, slow.frame, slow.num_points, slow.num_colors)
+    np.testing.assert_array_equal(fast.xyz, np.asarray(slow.xyz, dtype=np.float32))
+    np.testing.assert_array_equal(fast.rgb.ravel(), np.frombuffer(b"".join(slow.rgb), np.uint8))
+    count_at = 8 + 16 + 4 + len("kinect_depth_optical") + 1
+    hostile = data[:count_at] + struct.pack(">i", 1 << 28) + data[count_at + 4:]
+    for bad, reason in ((data[:-1], "truncated"), (data + b"\0", "1 bytes after the end"),
+                        (hostile, "truncated"), (obstacle_list_t().encode(), "not a point_cloud_t")):
+        with pytest.raises(ValueError, match=reason):
+            decode_point_cloud(bad)
+
+
+def test_a_numpy_decoded_cloud_is_applied_like_a_generated_one(state):
+    from workcell.view.state import decode_point_cloud
+    xyz = np.random.default_rng(3).uniform(-1, 1, (20, 3))
+    msg = cloud(xyz, rgb=[(1, 2, 3)] * 20)
+    state.apply("KINECT_POINTS", decode_point_cloud(msg.encode()), 0.0)
+    fast = state.camera_cloud
+    state.apply("KINECT_POINTS", msg, 0.1)
+    np.testing.assert_array_equal(fast.xyz, state.camera_cloud.xyz)
+    np.testing.assert_array_equal(fast.colors, state.camera_cloud.colors)

@@ -102,6 +102,14 @@ def _z_to(direction) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
+def _quaternion_product(a, b) -> np.ndarray:
+    """a b of two quaternions w x y z."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+
+
 def distance_color(distance: float, d0: float) -> np.ndarray:
     """Red at contact, yellow at d0 / 2, green at d0 (a control point's colour)."""
     s = float(np.clip(distance / d0, 0.0, 1.0))
@@ -150,7 +158,8 @@ class SceneView:
         model = yourdfpy.URDF.load(str(path), build_scene_graph=True, load_meshes=True,
                                    build_collision_scene_graph=False, load_collision_meshes=False)
         self._urdf = ViserUrdf(server, model, root_node_name="/robot")
-        self._urdf_joints = list(self._urdf.get_actuated_joint_names())
+        self._urdf.update_cfg(np.zeros(len(self._urdf.get_actuated_joint_names())))  # places every frame once
+        self._joint_frames = self._actuated_frames(model)
 
         self._capsules = self._add_capsules()
         self._fingers_frame = scene.add_frame("/fingers", show_axes=False, visible=False)
@@ -198,7 +207,9 @@ class SceneView:
 
     # -- drawing -----------------------------------------------------------------------------------
     def draw(self, state: CellState) -> None:
-        with state.lock:
+        # atomic: the browser applies one draw at once (the fingers with the arm), and viser wakes
+        # its event loop once per draw instead of once per message (most of a draw's cost)
+        with state.lock, self.server.atomic():
             for item, draw in (("robot", self._draw_robot), ("gripper", self._draw_fingers),
                                ("status", self._draw_panel), ("heartbeats", self._draw_nodes),
                                ("obstacles", self._draw_obstacles), ("truth", self._draw_truth),
@@ -244,6 +255,29 @@ class SceneView:
             handles.append((c.link, local, h))
         return handles
 
+    def _actuated_frames(self, model):
+        """(origin rotation as w x y z, unit axis, frame handle) of each revolute joint, in the
+        robot's joint order; None when ViserUrdf does not expose its joint frames.
+
+        ViserUrdf.update_cfg re-sends the pose of every joint frame, fixed ones included: two
+        websocket messages per frame, 5 ms a draw here. A revolute joint's frame only turns about
+        its axis, so one rotation message per actuated joint is all a new configuration needs.
+        The frames are ViserUrdf's own (viser 1.1.1, pinned: `_joint_frames` follows
+        `urdf.joint_map`); another version without them falls back to update_cfg."""
+        frames = getattr(self._urdf, "_joint_frames", None)
+        joints = list(model.joint_map.values())
+        if frames is None or len(frames) != len(joints):
+            return None
+        by_name = dict(zip((j.name for j in joints), zip(joints, frames)))
+        out = []
+        for name in self.robot.model.joint_names:
+            joint, frame = by_name[name]
+            if joint.type not in ("revolute", "continuous"):
+                return None
+            axis = np.asarray(joint.axis, dtype=float)
+            out.append((_wxyz(joint.origin[:3, :3]), axis / np.linalg.norm(axis), frame))
+        return out
+
     def _place_capsules(self, q):
         links = self.robot.link_poses(q)
         for link, local, h in self._capsules:
@@ -254,7 +288,12 @@ class SceneView:
         if state.joints is None:
             return
         q = np.asarray(state.joints, dtype=float)
-        self._urdf.update_cfg(q)
+        if self._joint_frames is None:
+            self._urdf.update_cfg(q)
+        else:
+            for (origin, axis, frame), angle in zip(self._joint_frames, q):
+                frame.wxyz = _quaternion_product(origin, np.concatenate(
+                    [[math.cos(0.5 * angle)], math.sin(0.5 * angle) * axis]))
         self._joints_shown = q.copy()
         self._draw_fingers(state)
 

@@ -14,12 +14,14 @@ camera cloud, the emulator's world) are placed through the FRAMES tree, and wait
 until a FRAMES list has arrived.
 
 `versions[item]` grows by one whenever what `item` shows changed, so SceneView.draw re-sends only
-those. apply() and SceneView.draw() run on two threads and both hold `lock`.
+those. apply() and SceneView.draw() run on two threads and both hold `lock` (re-entrant: a
+caller may hold it around them as well).
 """
 from __future__ import annotations
 
 import math
 import re
+import struct
 import threading
 from collections import Counter, deque
 from pathlib import Path
@@ -237,6 +239,42 @@ def transform_points(T, xyz) -> np.ndarray:
     return (xyz.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
 
 
+def decode_point_cloud(data) -> "point_cloud_t":
+    """A point_cloud_t packet decoded with numpy: `xyz` an (N, 3) float32 array and `rgb` an (N, 3)
+    uint8 array instead of lcm-gen's lists of tuples and bytes (which take ~0.1 s for 80k points, a
+    core's half at 5 Hz). The same refusals as workcell.lcmtypes.decode: ValueError for another
+    type, a count the packet cannot hold, a cut packet or bytes after its end. apply() takes both."""
+    from workcell import point_cloud_t
+    data = memoryview(bytes(data))
+    if bytes(data[:8]) != point_cloud_t._get_packed_fingerprint():
+        raise ValueError("not a point_cloud_t packet")
+    end = len(data)
+
+    def take(offset, size, what):
+        if size < 0 or offset + size > end:
+            raise ValueError("truncated point_cloud_t packet of %d bytes (in %s)" % (end, what))
+        return offset + size
+
+    msg = point_cloud_t()
+    at = take(8, 20, "the header")
+    msg.utime, msg.seq, frame_len = struct.unpack_from(">qqI", data, 8)
+    start, at = at, take(at, frame_len, "frame")
+    if frame_len < 1 or data[at - 1] != 0:
+        raise ValueError("point_cloud_t frame is not a terminated string")
+    msg.frame = bytes(data[start:at - 1]).decode("utf-8", "replace")
+    start, at = at, take(at, 4, "num_points")
+    (msg.num_points,) = struct.unpack_from(">i", data, start)
+    start, at = at, take(at, 12 * msg.num_points if msg.num_points >= 0 else -1, "xyz")
+    msg.xyz = np.frombuffer(data, dtype=">f4", count=3 * msg.num_points, offset=start).reshape(-1, 3).astype(np.float32)
+    start, at = at, take(at, 4, "num_colors")
+    (msg.num_colors,) = struct.unpack_from(">i", data, start)
+    start, at = at, take(at, 3 * msg.num_colors if msg.num_colors >= 0 else -1, "rgb")
+    msg.rgb = np.frombuffer(data, dtype=np.uint8, count=3 * msg.num_colors, offset=start).reshape(-1, 3)
+    if at != end:
+        raise ValueError("%d bytes after the end of a point_cloud_t packet" % (end - at))
+    return msg
+
+
 def read_d0(controller_config=None) -> float:
     """The collision filter's margin d0 from the controller's configuration (collision_filter.d0)."""
     path = Path(controller_config) if controller_config is not None else paths.CONTROLLER_CONFIG
@@ -256,7 +294,9 @@ class CellState:
         self.path_seconds = float(path_seconds)
         self.cloud_budget = int(cloud_budget)
         self.d0 = read_d0(controller_config)
-        self.lock = threading.Lock()
+        # Re-entrant: apply() and SceneView.draw() take it themselves, and a caller may hold it
+        # around them too (LiveView does, to read the state between two of its own steps).
+        self.lock = threading.RLock()
         self.versions = {item: 0 for item in ITEMS}
         self.refused: Counter = Counter()
         self.last_refusal: Optional[str] = None
@@ -444,7 +484,7 @@ class CellState:
         for i, o in enumerate(msg.obstacles):
             what = f"obstacle {i} ({o.id!r})"
             pose = _pose(o.pose, what)          # unit quaternion: the planner only normalises
-            drawn.append(ViewObstacle(o.id or f"obstacle_{i}", _SHAPES().get(o.shape, "?"), pose,
+            drawn.append(ViewObstacle(o.id or f"obstacle_{i}", _shape_names().get(o.shape, "?"), pose,
                                       float(o.radius), float(o.half_length),
                                       tuple(float(x) for x in o.half_extents)))
         try:
@@ -747,7 +787,7 @@ class CellState:
         self._bump("heartbeats")
 
 
-def _SHAPES():
+def _shape_names():
     from workcell.planning.node import shape_names
     return shape_names()
 
