@@ -19,7 +19,7 @@
     <visual name="base">
       <origin xyz="0 0 0.055" rpy="0 0 0"/>
       <geometry><box size="0.26 0.26 0.11"/></geometry>
-      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+      <material name="fanuc_yellow"><color rgba="0.95 0.68 0.0 1"/></material>
     </visual>
     <visual name="base_plate">
       <origin xyz="0 0 0.005" rpy="0 0 0"/>
@@ -37,12 +37,12 @@
     <visual name="turret">
       <origin xyz="0 0 -0.105" rpy="0 0 0"/>
       <geometry><cylinder radius="0.085" length="0.21"/></geometry>
-      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+      <material name="fanuc_yellow"><color rgba="0.95 0.68 0.0 1"/></material>
     </visual>
     <visual name="shoulder">
       <origin xyz="0.05 0 0" rpy="1.5707963267948966 0 0"/>
       <geometry><cylinder radius="0.072" length="0.19"/></geometry>
-      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+      <material name="fanuc_yellow"><color rgba="0.95 0.68 0.0 1"/></material>
     </visual>
     <inertial>
       <origin xyz="0.018 0.002 -0.070" rpy="0 0 0"/>
@@ -54,12 +54,12 @@
     <visual name="upper_arm">
       <origin xyz="0 0 0.22" rpy="0 0 0"/>
       <geometry><box size="0.1 0.12 0.4"/></geometry>
-      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+      <material name="fanuc_yellow"><color rgba="0.95 0.68 0.0 1"/></material>
     </visual>
     <visual name="elbow_joint">
       <origin xyz="0 0 0.44" rpy="1.5707963267948966 0 0"/>
       <geometry><cylinder radius="0.066" length="0.17"/></geometry>
-      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+      <material name="fanuc_yellow"><color rgba="0.95 0.68 0.0 1"/></material>
     </visual>
     <inertial>
       <origin xyz="0.004 -0.012 0.205" rpy="0 0 0"/>
@@ -71,7 +71,7 @@
     <visual name="elbow">
       <origin xyz="0.045 0 0.025" rpy="0 0 0"/>
       <geometry><box size="0.17 0.12 0.12"/></geometry>
-      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+      <material name="fanuc_yellow"><color rgba="0.95 0.68 0.0 1"/></material>
     </visual>
     <inertial>
       <origin xyz="0.030 0.004 0.022" rpy="0 0 0"/>
@@ -83,7 +83,7 @@
     <visual name="forearm">
       <origin xyz="0.24 0 0" rpy="0 1.5707963267948966 0"/>
       <geometry><cylinder radius="0.045" length="0.32"/></geometry>
-      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+      <material name="fanuc_yellow"><color rgba="0.95 0.68 0.0 1"/></material>
     </visual>
     <!-- A forearm tube along x; its inertia is given in a frame turned about x to exercise rpy. -->
     <inertial>
@@ -96,12 +96,12 @@
     <visual name="wrist">
       <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>
       <geometry><cylinder radius="0.047" length="0.105"/></geometry>
-      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+      <material name="fanuc_yellow"><color rgba="0.95 0.68 0.0 1"/></material>
     </visual>
     <visual name="wrist_neck">
       <origin xyz="0.045 0 0" rpy="0 1.5707963267948966 0"/>
       <geometry><cylinder radius="0.034" length="0.07"/></geometry>
-      <material name="fanuc_yellow"><color rgba="0.96 0.76 0.05 1"/></material>
+      <material name="fanuc_yellow"><color rgba="0.95 0.68 0.0 1"/></material>
     </visual>
     <inertial>
       <origin xyz="0.030 0 0.001" rpy="0 0 0"/>

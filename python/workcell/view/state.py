@@ -192,12 +192,13 @@ def _finite(value, what) -> float:
 
 
 def _vector(values, size, what) -> np.ndarray:
-    v = np.asarray(values, dtype=float)
-    if v.shape != (size,):
-        raise Refused(f"{what}: {v.size} values, not {size}")
-    if not np.all(np.isfinite(v)):
+    # plain floats first: these are short (3, 6) and checked at up to 1 kHz (FT_WRENCH)
+    v = [float(x) for x in values]
+    if len(v) != size:
+        raise Refused(f"{what}: {len(v)} values, not {size}")
+    if not all(math.isfinite(x) for x in v):
         raise Refused(f"{what} is not finite")
-    return v
+    return np.array(v)
 
 
 def _points(values, n, what, dtype=np.float32) -> np.ndarray:
@@ -328,6 +329,7 @@ class CellState:
         self._skeleton_seen = {}              # body id -> t
         self._framed = {}                     # item -> (frame, place(T)) waiting or re-placed on FRAMES
         self._wrench_raw = None
+        self._sensor_pose = None              # ((robot version, frame), 4x4) of the wrench's frame
         self._scenes = {}                     # scene name -> {body name: ViewObstacle}
         self._intrinsics = {}                 # camera -> (image frame, Intrinsics)
         self._frames_key = None
@@ -392,14 +394,14 @@ class CellState:
             place(T)
 
     def _on_frames(self, channel, msg, t):
+        key = (msg.num_frames, tuple((f.parent, f.child, tuple(f.pose.position), tuple(f.pose.orientation))
+                                     for f in msg.frames))
+        if key == self._frames_key:
+            return                              # the 1 Hz repeat of the list taken: nothing moves
         try:
             tree = FrameTree.from_message(msg)
         except FrameError as error:
             raise Refused(str(error)) from None
-        key = tuple(sorted((f.parent, f.child, tuple(f.pose.position), tuple(f.pose.orientation))
-                           for f in msg.frames))
-        if key == self._frames_key:
-            return                              # the 1 Hz repeat of the same list: nothing moves
         self.frames, self._frames_key = tree, key
         self._bump("frames")
         for item, (frame, place) in list(self._framed.items()):
@@ -677,7 +679,11 @@ class CellState:
 
     def _update_wrench(self):
         frame, force, torque, saturated = self._wrench_raw
-        T = self.robot.frame_pose(self.joints, frame)
+        # the sensor's pose changes with the joints (100 Hz), not with each wrench (1 kHz)
+        key = (self.versions["robot"], frame)
+        if self._sensor_pose is None or self._sensor_pose[0] != key:
+            self._sensor_pose = (key, self.robot.frame_pose(self.joints, frame))
+        T = self._sensor_pose[1]
         R = T[:3, :3]
         self.wrench = Wrench(R @ force, R @ torque, T[:3, 3].copy(), saturated)
         self._bump("wrench")
