@@ -232,3 +232,19 @@ def test_bus_text_in_the_panel_is_escaped(drawn, robot):
     state.apply("CONTROLLER_STATUS", m, 4.0)
     view.draw(state)
     assert r"\*\*bold\*\* \<script\>" in view.panel_text()
+
+
+def test_a_fresh_state_is_drawn_whole_and_clears_what_it_does_not_have(drawn, robot):
+    """Playback draws a new CellState per seek: its versions start again from 0, and what it has
+    not heard (yet) must not stay on screen from the previous one."""
+    _, view = drawn
+    fresh = CellState(robot)
+    q = Q - 0.2
+    fresh.apply("CONTROLLER_STATUS", status(robot, q, seq=42), 0.0)
+    view.draw(fresh)
+    np.testing.assert_allclose(view.robot_joints_shown(), q)
+    assert "cycle 42" in view.panel_text() and "no heartbeats yet" in view.panel_text()
+    assert not view._obstacle_nodes["/obstacles"] and not view._obstacle_nodes["/truth"]
+    assert not view.handle("/clouds/camera").visible and not view.handle("/paths/plan").visible
+    assert not view.handle("/wrench/arrows").visible and not view._frustums
+    assert not view._fingers_frame.visible

@@ -218,10 +218,10 @@ class SceneView:
                                ("control_points", self._draw_control_points),
                                ("wrench", self._draw_wrench), ("grasps", self._draw_grasps),
                                ("skeleton", self._draw_skeleton), ("frustum", self._draw_frustums)):
-                version = state.versions[item]
+                version = (state.uid, state.versions[item])
                 if item == "heartbeats":
                     # ages change with the clock: redrawn once a second as well
-                    version = (version, None if state.now is None else math.floor(state.now))
+                    version += (None if state.now is None else math.floor(state.now),)
                 if self._drawn.get(item) == version:
                     continue
                 layer = ITEM_LAYER.get(item)
@@ -230,11 +230,12 @@ class SceneView:
                 draw(state)
                 self._drawn[item] = version
                 self.draws[item] += 1
-            if self._groups["capsules"].visible and self._drawn.get("capsules") != state.versions["robot"]:
+            robot = (state.uid, state.versions["robot"])
+            if self._groups["capsules"].visible and self._drawn.get("capsules") != robot:
                 if state.joints is not None:
                     self._place_capsules(state.joints)
                     self.draws["capsules"] += 1
-                self._drawn["capsules"] = state.versions["robot"]
+                self._drawn["capsules"] = robot
 
     # the robot
     def _add_capsules(self):
@@ -299,6 +300,7 @@ class SceneView:
 
     def _draw_fingers(self, state):
         if state.tcp is None or state.gripper_width is None:
+            self._fingers_frame.visible = False
             return
         T = state.tcp
         self._fingers_frame.wxyz, self._fingers_frame.position = _wxyz(T[:3, :3]), T[:3, 3]
@@ -343,6 +345,8 @@ class SceneView:
 
     def _draw_nodes(self, state):
         if not state.heartbeats:
+            self._nodes_panel = "no heartbeats yet"
+            self._nodes_handle.content = self._nodes_panel
             return
         now = state.now if state.now is not None else 0.0
         rows = ["| node | age | state |", "|---|---|---|"]
@@ -579,6 +583,9 @@ class SceneView:
                     color=FRUSTUM_COLOR, thickness=0.004))
                 self._frustums[camera] = entry
             entry[1].wxyz, entry[1].position = _wxyz(f.pose[:3, :3]), f.pose[:3, 3]
+        for camera in list(self._frustums):
+            if camera not in state.frustums:
+                self._frustums.pop(camera)[1].remove()
 
 
 def _height_colors(xyz) -> np.ndarray:

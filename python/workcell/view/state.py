@@ -20,6 +20,7 @@ caller may hold it around them as well).
 from __future__ import annotations
 
 import math
+import itertools
 import re
 import struct
 import threading
@@ -83,6 +84,7 @@ BONES = (("hip_center", "spine"), ("spine", "shoulder_center"), ("shoulder_cente
          ("knee_right", "ankle_right"), ("ankle_right", "foot_right"))
 
 _SCENE_NAME = re.compile(r"^[A-Za-z0-9_\-]{1,100}$")
+_STATE_IDS = itertools.count(1)
 
 
 class Refused(ValueError):
@@ -299,6 +301,9 @@ class CellState:
         # around them too (LiveView does, to read the state between two of its own steps).
         self.lock = threading.RLock()
         self.versions = {item: 0 for item in ITEMS}
+        # versions count from 0 in every state: a view drawing several (playback builds one per
+        # seek) tells them apart by this
+        self.uid = next(_STATE_IDS)
         self.refused: Counter = Counter()
         self.last_refusal: Optional[str] = None
         self.ignored: Counter = Counter()     # channels the view does not know
