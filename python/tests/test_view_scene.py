@@ -248,3 +248,10 @@ def test_a_fresh_state_is_drawn_whole_and_clears_what_it_does_not_have(drawn, ro
     assert not view.handle("/clouds/camera").visible and not view.handle("/paths/plan").visible
     assert not view.handle("/wrench/arrows").visible and not view._frustums
     assert not view._fingers_frame.visible
+
+
+def test_control_point_colours_run_from_red_at_contact_to_green_at_d0():
+    from workcell.view.scene import distance_color
+    np.testing.assert_array_equal(distance_color(-0.01, 0.15), [255, 0, 0])     # inside: red
+    np.testing.assert_array_equal(distance_color(0.075, 0.15)[:2], [255, 200])  # d0 / 2: yellow
+    np.testing.assert_array_equal(distance_color(0.15, 0.15), [0, 200, 0])      # at d0: green

@@ -136,7 +136,7 @@ class SceneView:
         self.server = server
         self.robot = robot
         self.draws = Counter()              # item -> times drawn (what a still cell must not grow)
-        self._drawn = {}                    # item -> the version drawn
+        self._drawn = {}                    # item -> (state uid, version) drawn
         self._joints_shown = None
         self._panel = ""
         self._nodes_panel = ""
