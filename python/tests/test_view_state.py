@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import workcell.lcmtypes  # noqa: F401  (binds the message classes onto the package)
-from workcell import (controller_status_t, depth_image_t, frame_list_t, grasp_candidate_list_t,
+from workcell import (controller_status_t, depth_image_t, grasp_candidate_list_t,
                       grasp_candidate_t, gripper_status_t, node_status_t, object_cloud_list_t,
                       obstacle_list_t, obstacle_t, plan_result_t, point_cloud_t, segmented_object_t,
                       sim_truth_t, skeleton_t, truth_body_t, wrench_t)
