@@ -472,15 +472,17 @@ class LogIndex:
 
     def columns(self, channel, fields, cls=None):
         """Fields of every event of `channel` as numpy columns (read_columns's reading, from the
-        index: {field: array}); the type is `cls` or the majority fingerprint's. LogError as there.
-        An event's number in these rows is its number in the ChannelIndex."""
-        events = self.log_events(channel)
-        fingerprint = collections.Counter(e.data[:8] for e in events).most_common(1)[0][0]
-        cls = cls or _require_lcmtypes().BY_FINGERPRINT.get(fingerprint)
+        index: {field: array}, the data gathered from the mapped file many events at a time); the
+        type is `cls` or the one the channel's last event carries. LogError as there (a message
+        of another type on the channel among them). Row i is the ChannelIndex's event i."""
+        rows = _IndexedRows(self, channel)
         if cls is None:
-            raise LogError("%s: %s carries %s, no workcell message type"
-                           % (self.path, channel, _type_name(fingerprint)))
-        return _columns_of(self.path, channel, events, cls, list(fields))
+            fingerprint = rows[len(rows) - 1].data[:8]   # the type the channel carries now
+            cls = _require_lcmtypes().BY_FINGERPRINT.get(fingerprint)
+            if cls is None:
+                raise LogError("%s: %s carries %s, no workcell message type"
+                               % (self.path, channel, _type_name(fingerprint)))
+        return _columns_of(self.path, channel, rows, cls, list(fields))
 
 
 # ---- message types and fields ------------------------------------------------------------------
@@ -845,18 +847,72 @@ def _where(path, channel, event):
     return "%s: event %d (byte %d) on %s" % (path, event.eventnum, event.offset, channel)
 
 
+class _EventRows:
+    """LogEvents (their data in memory) as _columns_of reads them: the events by number, their
+    data sizes and fingerprints, and the data of many of one size as rows of a byte array."""
+
+    def __init__(self, events):
+        self.events = events
+        self.sizes = np.array([len(e.data) for e in events])
+
+    def __len__(self):
+        return len(self.events)
+
+    def __getitem__(self, i):
+        return self.events[i]
+
+    def foreign(self, fingerprint):
+        """The number of the first event of another type, or None."""
+        return next((i for i, e in enumerate(self.events) if e.data[:8] != fingerprint), None)
+
+    def rows(self, numbers, size):
+        return np.frombuffer(b"".join(self.events[i].data for i in numbers), np.uint8).reshape(len(numbers), size)
+
+
+class _IndexedRows:
+    """One channel of a LogIndex as _columns_of reads it: the data stays in the mapped file and
+    is gathered many events at a time, so a column costs numpy's copy of the rows it reads."""
+
+    def __init__(self, index, channel):
+        self.index, self.channel = index, channel
+        self.found = index.channel(channel)
+        self.sizes = self.found.sizes
+
+    def __len__(self):
+        return len(self.found)
+
+    def __getitem__(self, i):
+        found = self.found
+        return LogEvent(i, int(found.utime[i]), self.channel, self.index.data(self.channel, i), int(found.offsets[i]))
+
+    def foreign(self, fingerprint):
+        short = np.flatnonzero(self.sizes < 8)
+        if short.size:
+            return int(short[0])
+        words = _gather(self.index._reader._buf, ">u8", self.found.data_offsets)
+        wrong = np.flatnonzero(words != np.uint64(int.from_bytes(fingerprint, "big")))
+        return int(wrong[0]) if wrong.size else None
+
+    def rows(self, numbers, size):
+        buf = self.index._reader._buf
+        view = np.ndarray((len(buf) - size + 1, size), np.uint8, buffer=buf, strides=(1, 1))
+        return view[self.found.data_offsets[numbers]]
+
+
 def _columns_of(path, channel, events, cls, fields):
-    """The columns of one channel's events, all of type `cls`; LogError naming the event for a
-    message of another type, one that does not decode, or a field of different shapes."""
+    """The columns of one channel's events (_EventRows or _IndexedRows), all of type `cls`;
+    LogError naming the event for a message of another type, one that does not decode, or a
+    field of different shapes."""
     fingerprint = cls._get_packed_fingerprint()
-    for event in events:
-        if event.data[:8] != fingerprint:
-            raise LogError("%s is %s, not %s: the messages on %s are not all %s"
-                           % (_where(path, channel, event), _type_name(event.data[:8]), cls.__name__,
-                              channel, cls.__name__))
+    wrong = events.foreign(fingerprint)
+    if wrong is not None:
+        event = events[wrong]
+        raise LogError("%s is %s, not %s: the messages on %s are not all %s"
+                       % (_where(path, channel, event), _type_name(event.data[:8]), cls.__name__,
+                          channel, cls.__name__))
     types = _require_lcmtypes()
     parsed = {field: _parse_path(field) for field in fields}
-    sizes = np.array([len(e.data) for e in events])
+    sizes = events.sizes
     remaining = np.arange(len(events))
     parts = []                                       # (row indices, {field: values})
     while remaining.size:
@@ -867,7 +923,7 @@ def _columns_of(path, channel, events, cls, fields):
             raise LogError("%s does not decode as %s: %s" % (_where(path, channel, first), cls.__name__,
                                                              error)) from None
         same = remaining[sizes[remaining] == layout.size]
-        raw = np.frombuffer(b"".join(events[i].data for i in same), np.uint8).reshape(len(same), layout.size)
+        raw = events.rows(same, layout.size)
         agree = np.ones(len(same), dtype=bool)
         for offset, width in layout.anchors:
             agree &= np.all(raw[:, offset:offset + width] == raw[0, offset:offset + width], axis=1)
@@ -956,7 +1012,7 @@ def read_columns(path, wanted, types=None, allow_truncated=False):
         if cls is None:
             raise LogError("%s: %s carries %s, no workcell message type"
                            % (path, channel, _type_name(fingerprint)))
-        out[channel] = _columns_of(path, channel, events, cls, fields)
+        out[channel] = _columns_of(path, channel, _EventRows(events), cls, fields)
     return out
 
 
