@@ -177,3 +177,57 @@ def test_a_short_name_at_the_very_end_and_empty_or_foreign_files(tmp_path):
         LogIndex(foreign)
     with pytest.raises(LogError, match="no such log file"):
         LogIndex(tmp_path / "missing.lcm")
+
+
+def cloud(n, seed=0):
+    rng = np.random.default_rng(seed)
+    msg = lcmtypes.point_cloud_t()
+    msg.utime, msg.seq, msg.frame = 123, 4, "kinect_rgb_optical"
+    msg.num_points, msg.xyz = n, [tuple(p) for p in rng.uniform(-1, 1, (n, 3)).astype(np.float32).tolist()]
+    msg.num_colors, msg.rgb = n, [bytes(c) for c in rng.integers(0, 255, (n, 3), np.uint8)]
+    return msg
+
+
+def test_decode_flat_agrees_with_the_generated_decoder():
+    msg = cloud(500)
+    data = msg.encode()
+    flat = logfile.decode_flat(data, lcmtypes.point_cloud_t)
+    generated = lcmtypes.decode(data)
+    assert (flat.utime, flat.seq, flat.frame, flat.num_points, flat.num_colors) == (123, 4, "kinect_rgb_optical", 500, 500)
+    np.testing.assert_array_equal(flat.xyz, np.array(generated.xyz, np.float32))
+    assert flat.xyz.dtype == np.float32 and flat.xyz.shape == (500, 3)
+    np.testing.assert_array_equal(flat.rgb, np.frombuffer(b"".join(generated.rgb), np.uint8).reshape(500, 3))
+    depth = lcmtypes.depth_image_t()
+    depth.frame, depth.encoding, depth.width, depth.height, depth.row_stride = "kinect_depth_optical", "16UC1", 4, 2, 8
+    depth.fx, depth.size, depth.data = 525.0, 16, bytes(range(16))
+    flat = logfile.decode_flat(depth.encode(), lcmtypes.depth_image_t)
+    assert flat.data == depth.data and flat.fx == 525.0 and flat.encoding == "16UC1" and flat.width == 4
+    assert logfile.flat_type(lcmtypes.point_cloud_t) and not logfile.flat_type(lcmtypes.obstacle_list_t)
+    assert not logfile.flat_type(lcmtypes.skeleton_t)   # an array of strings
+
+
+def test_decode_flat_refuses_what_the_generated_decoder_refuses():
+    data = cloud(50).encode()
+    for bad, reason in ((data[:-4], "ends inside rgb"), (data + b"\0", "1 bytes follow the message"),
+                        (status(0).encode(), "fingerprint")):
+        with pytest.raises(ValueError, match=reason):
+            logfile.decode_flat(bad, lcmtypes.point_cloud_t)
+    hostile = bytearray(data)
+    offset = 8 + 16 + 4 + len("kinect_rgb_optical") + 1      # num_points
+    hostile[offset:offset + 4] = (2 ** 28).to_bytes(4, "big")
+    with pytest.raises(ValueError, match="ends inside xyz"):
+        logfile.decode_flat(bytes(hostile), lcmtypes.point_cloud_t)
+
+
+def test_big_flat_messages_come_from_the_index_with_arrays(tmp_path):
+    path = tmp_path / "clouds.lcm"
+    log = lcm.EventLog(str(path), "w")
+    small, big = cloud(10, 1), cloud(5000, 2)           # 150 bytes, 75 kB
+    log.write_event(START_UTIME, "KINECT_POINTS", small.encode())
+    log.write_event(START_UTIME + 1, "KINECT_POINTS", big.encode())
+    log.close()
+    with LogIndex(path) as index:
+        assert isinstance(index.message("KINECT_POINTS", 0).xyz, list)      # the generated decoder
+        shown = index.message("KINECT_POINTS", 1)
+        assert isinstance(shown.xyz, np.ndarray)
+        np.testing.assert_array_equal(shown.xyz, np.array(big.xyz, np.float32))

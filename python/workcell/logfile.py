@@ -455,9 +455,16 @@ class LogIndex:
 
     def message(self, channel, i, cls=None):
         """`channel`'s event number `i` decoded (as `cls`, or by its fingerprint); LogError
-        naming the event and what was wrong when it does not decode."""
+        naming the event and what was wrong when it does not decode. A big message of a flat
+        type (a point cloud) comes with numpy arrays (decode_flat)."""
+        types = _require_lcmtypes()
+        data = self.data(channel, i)
         try:
-            return _require_lcmtypes().decode(self.data(channel, i), cls)
+            if len(data) >= FLAT_DECODE_BYTES:
+                found = cls or types.BY_FINGERPRINT.get(data[:8])
+                if found is not None and flat_type(found):
+                    return decode_flat(data, found)
+            return types.decode(data, cls)
         except ValueError as error:
             raise LogError("%s: %s does not decode: %s" % (self.path, self.where(channel, i), error)) from None
 
@@ -808,6 +815,47 @@ def _layout_of(cls, data):
     if end != len(data):
         raise _Overrun(f"{len(data) - end} bytes follow the message")
     return layout
+
+
+def flat_type(cls):
+    """Whether decode_flat can read `cls`: fields of primitives, single strings and arrays of
+    primitives only (point_cloud_t, image_t, depth_image_t; no nested messages, no string arrays)."""
+    return all(_nested_class(typename) is None and not (typename == "string" and dims)
+               for typename, dims in zip(cls.__typenames__, cls.__dimensions__))
+
+
+def decode_flat(data, cls):
+    """Decode one encoded `cls` (a flat_type) with its arrays as numpy arrays (native order,
+    writable copies) instead of the generated code's lists of tuples: a 20,000-point cloud in
+    about a millisecond instead of a hundred. The same checks as the generated decoder: the
+    fingerprint, every count against the bytes left, no trailing bytes (ValueError). A
+    `byte x[n][3]` field is an (n, 3) uint8 array where the generated code gives n bytes objects."""
+    data = bytes(data)
+    if data[:8] != cls._get_packed_fingerprint():
+        raise ValueError("the fingerprint is not %s's" % cls.__name__)
+    try:
+        layout = _layout_of(cls, data)
+    except _Overrun as error:
+        raise ValueError("does not decode as %s: %s" % (cls.__name__, error)) from None
+    msg = cls()
+    for name, typename in zip(cls.__slots__, cls.__typenames__):
+        offset, wire, shape = layout.leaves.get(name, (None, "S0", ()))
+        if typename == "string":
+            width = np.dtype(wire).itemsize
+            value = data[offset:offset + width].decode("utf-8", "replace") if offset is not None else ""
+        elif shape:
+            count = int(np.prod(shape, dtype=np.int64))
+            value = np.frombuffer(data, wire, count, offset).reshape(shape).astype(np.dtype(wire).newbyteorder("="))
+            if typename == "byte" and len(shape) == 1:
+                value = value.tobytes()           # as the generated code gives a byte[n]
+        else:
+            value = np.frombuffer(data, wire, 1, offset)[0].item()
+        setattr(msg, name, value)
+    return msg
+
+
+# Messages at least this big are decoded by decode_flat when their type allows it (LogIndex.message).
+FLAT_DECODE_BYTES = 16 * 1024
 
 
 _INDEXED = re.compile(r"^(.*?)((?:\[\d+\])+)$")
