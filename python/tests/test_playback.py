@@ -6,7 +6,6 @@ callbacks on a viser server, and damaged logs played up to the damage with the d
 import math
 import sys
 import time
-import warnings
 
 import numpy as np
 import pytest
@@ -214,3 +213,10 @@ def test_a_log_without_view_channels_opens_empty(tmp_path, robot):
     log.close()
     with Playback(None, StandInScene(), path, robot, gui=False) as p:
         assert p.seek(0.0).joints is None and p.events == [] and p.duration == 0.0
+
+
+def test_after_close_a_late_callback_does_nothing(log_path, robot):
+    p = Playback(None, StandInScene(), log_path, robot, gui=False)
+    shown = p.seek(2.0)
+    p.close()
+    assert p.seek(4.0) is shown and p._step(2.5) is shown and p.time == 2.0

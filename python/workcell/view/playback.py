@@ -282,6 +282,8 @@ class Playback:
         """Show the cell as the log knew it at `t` (s since the log's start, clamped to the log):
         a fresh CellState from the log, drawn. Returns that state."""
         with self._lock:
+            if self._closed.is_set():   # a GUI callback after close: the log is closed
+                return self.state
             t = min(max(float(t), 0.0), self.duration)
             state = CellState(self.robot, **self.state_options)
             # SceneView redraws an item when its version differs from the one it drew: a fresh
@@ -295,6 +297,8 @@ class Playback:
     def _step(self, t):
         """Play forward to `t`: what came since the last frame applied to the state shown."""
         with self._lock:
+            if self._closed.is_set():
+                return self.state
             t = min(max(float(t), 0.0), self.duration)
             if self.state is None or not self.time < t <= self.time + self.path_seconds:
                 return self.seek(t)
