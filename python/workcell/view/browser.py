@@ -96,7 +96,9 @@ def wait_for_scene(page, text=None, *, timeout_s=DEFAULT_TIMEOUT_S):
 
     viser sends the scene and the GUI over one websocket, in order, so a GUI text set after a
     draw arrives after that draw's scene messages; the two animation frames let three.js render
-    them. Raises BrowserError naming what did not appear."""
+    them. Without `text` only the connection is known to be up: the scene may still be on its
+    way (viser's client shows no sign of the end of its first replay). Raises BrowserError
+    naming what did not appear."""
     timeout = timeout_s * 1000
     steps = [("the viser canvas", lambda: page.wait_for_selector("canvas", state="attached", timeout=timeout)),
              ("the websocket connection (the panel's 'Connected')",
