@@ -1,0 +1,264 @@
+"""The browser's drive panel end to end: a headless Chromium (workcell.view.browser) on the live
+view (workcell.view.live) of a lockstep cell, paced at real time (max_speed 1) so the view's 50 Hz
+stream is the controller's. The gizmo is dragged with Playwright's mouse at the screen position of
+its arrow (projected through the camera the browser reports), the deadman and the buttons are
+clicked, a slider is moved with the keyboard, as a person would.
+
+The test thread drives the browser; the bus thread is the view's own loop (LiveView.run), as in
+`tools/workcell view`. Waits poll what the bus thread saw, bounded in the controller's time."""
+import os
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from workcell import lcmtypes, paths
+
+SIM = str(paths.binary_path("sim_bridge"))
+CONTROLLER = str(paths.binary_path("rt_controller"))
+pytestmark = pytest.mark.skipif(not (os.path.exists(SIM) and os.path.exists(CONTROLLER)
+                                     and os.path.exists("/usr/bin/chromium")), reason="not built, or no chromium")
+
+CMD = lcmtypes.controller_command_t
+STATUS = lcmtypes.controller_status_t
+TARGET = lcmtypes.teleop_target_t
+# The camera, from the TCP: in front of the arm (+x), a little to its right and above, so the
+# tool's y (base y) and z (base -z) arrows are seen nearly side-on.
+CAMERA_OFFSET = np.array([0.45, -0.2, 0.25])
+VIEWPORT = (1000, 700)
+GRAB = 0.5         # where along an arrow the mouse takes it (fraction of the gizmo's scale): between
+                   # the rotation rings (~0.8) and the centre
+
+
+class NoScene:
+    """The live view without the cell drawn: software WebGL renders the robot at seconds a frame
+    on a loaded 2-core host, and every Playwright action waits for frames. The robot's drawing
+    is tested with the scene (test_view_scene); here the gizmo and the panel are what is seen."""
+
+    def draw(self, state):
+        pass
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Drive:
+    """The cell, the view, its panel and a page on it; what was heard on TELEOP_TARGET and
+    CONTROLLER_STATUS (appended by the bus thread)."""
+
+    def __init__(self, cell, live, panel, page, targets, statuses):
+        self.cell, self.live, self.panel, self.page = cell, live, panel, page
+        self.targets, self.statuses = targets, statuses
+        self.c = live.controller
+
+    def until(self, done, what, sim_seconds=10.0, wall_seconds=90.0):
+        """Poll done() (the bus thread's results) until true; fail after `sim_seconds` of the
+        controller's time (or `wall_seconds` of the wall's, should the cell stall)."""
+        end = self.c.utime + int(sim_seconds * 1e6)
+        deadline = time.monotonic() + wall_seconds
+        while not done():
+            self.cell.check_alive()
+            assert self.c.utime <= end and time.monotonic() < deadline, \
+                f"{what}: not within {sim_seconds:g} s of the controller's time; the panel says: {self.panel.message!r}"
+            time.sleep(0.01)
+
+    def sim_wait(self, seconds):
+        end = self.c.utime + int(seconds * 1e6)
+        self.until(lambda: self.c.utime >= end, f"{seconds:g} s of the controller's time", seconds + 5.0)
+
+    def tcp(self):
+        return self.c.tcp_position()
+
+    # -- the page --
+
+    def click_deadman(self):
+        self.page.get_by_label("Deadman", exact=True).click()
+
+    def click(self, label):
+        self.page.get_by_role("button", name=label, exact=True).click()
+
+    def deadman_on(self):
+        self.click_deadman()
+        self.until(lambda: self.panel.engaged and self.c.status.mode == CMD.MODE_STREAM, "the stream mode entered")
+
+    def frame(self):
+        """Until the browser has drawn what the server sent (two animation frames)."""
+        self.page.evaluate("() => new Promise(done => requestAnimationFrame(() => requestAnimationFrame(done)))")
+
+    def camera(self):
+        clients = list(self.live.server.get_clients().values())
+        assert clients, "no browser connected to the view"
+        return clients[0].camera
+
+    def to_screen(self, point):
+        """Page pixels (CSS) of a point in base_link (the scene's root), through the camera the
+        browser reported: OpenCV convention (x right, y down, z forward), vertical fov."""
+        from workcell.geometry import quaternion_matrix
+        cam = self.camera()
+        R, t = quaternion_matrix(*cam.wxyz), np.asarray(cam.position)
+        x, y, z = R.T @ (np.asarray(point, float) - t)
+        assert z > 0.05, "the point is behind the camera"
+        f = cam.image_height / 2.0 / np.tan(cam.fov / 2.0)
+        box = self.page.locator("canvas").first.bounding_box()
+        scale = box["width"] / cam.image_width      # device pixels -> CSS pixels
+        return (box["x"] + (cam.image_width / 2.0 + f * x / z) * scale,
+                box["y"] + (cam.image_height / 2.0 + f * y / z) * scale)
+
+    def drag_gizmo(self, axis, distance):
+        """Drag the gizmo's arrow `axis` (0, 1, 2: its own x, y, z) by `distance` m with the
+        mouse; returns where that puts the gizmo (4x4) if the drag is followed exactly."""
+        from workcell.view.drive import GIZMO_SCALE, gizmo_pose
+        self.frame()
+        T = gizmo_pose(self.panel.gizmo.wxyz, self.panel.gizmo.position)
+        a, p = T[:3, axis], T[:3, 3]
+        start = self.to_screen(p + GRAB * GIZMO_SCALE * a)
+        end = self.to_screen(p + (GRAB * GIZMO_SCALE + distance) * a)
+        self.page.mouse.move(*start)
+        self.page.mouse.down()
+        self.page.mouse.move(*end, steps=12)
+        self.page.mouse.up()
+        goal = T.copy()
+        goal[:3, 3] += distance * a
+        return goal
+
+    def gizmo_position(self):
+        return np.asarray(self.panel.gizmo.position, float)
+
+
+@pytest.fixture
+def drive(tmp_path):
+    import viser
+
+    from workcell import _core
+    from workcell.cell import LockstepCell
+    from workcell.view import browser
+    from workcell.view.drive import DrivePanel
+    from workcell.view.live import LiveView
+
+    overrides = {"scene_file": paths.scene("empty_cell"), "max_speed": 1, "lockstep_timeout_ms": 200}
+    with LockstepCell(overrides=overrides, workdir=tmp_path, name="view_drive_test") as cell:
+        server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+        live = LiveView(cell.node, server, _core.Robot(), controller_url=cell.url, scene=NoScene())
+        stop = threading.Event()
+        bus = None
+        try:
+            panel = DrivePanel(live, program_dir=tmp_path / "programs")
+            targets, statuses = [], []
+            cell.node.subscribe("TELEOP_TARGET", TARGET, targets.append)
+            cell.node.subscribe("CONTROLLER_STATUS", STATUS, statuses.append)
+            live.controller.wait_ready(settle=0.5)
+            T0 = live.controller.tcp()
+            bus = threading.Thread(target=live.run, kwargs={"until": stop.is_set}, name="view-bus")
+            bus.start()
+            url = browser.camera_url(f"http://127.0.0.1:{server.get_port()}",
+                                     (T0[:3, 3] + CAMERA_OFFSET, T0[:3, 3]))
+            with browser.open_page(url, VIEWPORT, timeout_s=60) as page:
+                browser.wait_for_scene(page, text="deadman off")
+                d = Drive(cell, live, panel, page, targets, statuses)
+
+                def camera_known():
+                    try:
+                        return d.camera().image_width > 0
+                    except AssertionError:   # no camera message from the browser yet
+                        return False
+                d.until(camera_known, "the browser's camera")
+                yield d
+        finally:
+            stop.set()
+            if bus is not None:
+                bus.join(timeout=30)
+            live.close()
+            server.stop()
+
+
+def test_a_gizmo_drag_streams_the_pose_the_arm_follows_and_the_released_deadman_holds(drive):
+    d = drive
+    T0 = d.c.tcp()
+    d.deadman_on()
+    goal = d.drag_gizmo(axis=1, distance=0.05)        # the tool's y: base +y at the start pose
+    # The browser's gizmo went where the mouse took it (the projection and the drag are right) ...
+    d.until(lambda: np.linalg.norm(d.gizmo_position() - goal[:3, 3]) < 0.01, "the gizmo at the dragged pose")
+    target = d.gizmo_position()
+    assert np.linalg.norm(target - T0[:3, 3]) > 0.04
+    # ... its pose went out on TELEOP_TARGET with the deadman held ...
+    d.until(lambda: any(np.linalg.norm(np.array(m.pose.position) - target) < 1e-4 for m in list(d.targets)),
+            "the gizmo's pose on TELEOP_TARGET")
+    streamed = [m for m in list(d.targets) if m.kind == TARGET.TARGET_POSE and m.deadman]
+    assert len(streamed) > 10
+    assert len({tuple(np.round(m.pose.position, 4)) for m in streamed}) > 2, "no intermediate poses of the drag"
+    # ... and the arm followed it there.
+    d.until(lambda: np.linalg.norm(d.tcp() - target) < 2e-3, "the TCP at the gizmo")
+    d.sim_wait(0.3)
+    assert np.linalg.norm(d.tcp() - target) < 2e-3
+    assert d.c.status.state != STATUS.STATE_STOPPED
+
+    # Releasing the deadman holds the arm where it is; a drag now moves nothing, and the gizmo
+    # goes back to the TCP.
+    d.click_deadman()
+    d.until(lambda: not d.panel.engaged, "the deadman released")
+    d.until(lambda: d.c.status.mode == CMD.MODE_HOLD, "MODE_HOLD after the release")
+    held = d.tcp()
+    sent = len(d.targets)
+    d.drag_gizmo(axis=2, distance=0.05)
+    d.sim_wait(0.5)
+    assert np.linalg.norm(d.tcp() - held) < 1e-3, "the arm moved with the deadman released"
+    assert not any(m.deadman for m in list(d.targets)[sent:]), "a target with the deadman held after the release"
+    d.until(lambda: np.linalg.norm(d.gizmo_position() - d.tcp()) < 1e-3, "the gizmo back at the TCP")
+    assert "deadman off" in d.page.inner_text("body")
+
+
+def test_three_recorded_waypoints_replay_as_a_program_through_all_three(drive):
+    from workcell import _core
+    from workcell.programming import program
+    d = drive
+    d.deadman_on()
+    recorded = d.panel.recorder.waypoints
+
+    def record(n):
+        d.click("Record waypoint")
+        d.until(lambda: len(recorded) == n and not d.panel.recorder.pending, f"waypoint {n} recorded")
+        d.page.get_by_text(f"p{n}: (").wait_for()           # listed in the panel
+
+    record(1)
+    d.drag_gizmo(axis=2, distance=0.06)                   # the tool's z: down
+    target = d.gizmo_position()
+    d.until(lambda: np.linalg.norm(d.tcp() - target) < 2e-3, "the TCP at the gizmo")
+    record(2)
+    # Joint 1 by 8 degrees with the keyboard on its slider: a joint target (TARGET_JOINTS).
+    q1 = d.c.joints()[0]
+    thumb = d.page.get_by_role("slider").first
+    thumb.focus()
+    for _ in range(16):
+        thumb.press("ArrowRight")
+    d.until(lambda: any(m.kind == TARGET.TARGET_JOINTS and m.deadman for m in list(d.targets)), "a joint target")
+    d.until(lambda: abs(d.c.joints()[0] - (q1 + np.radians(8.0))) < 0.01, "joint 1 jogged 8 degrees")
+    record(3)
+    assert all(w.settled for w in recorded)
+    p = [w.tcp[:3, 3] for w in recorded]
+    assert min(np.linalg.norm(p[0] - p[1]), np.linalg.norm(p[1] - p[2]), np.linalg.norm(p[0] - p[2])) > 0.03
+
+    first = len(d.statuses)
+    d.click("Replay program")
+    d.until(lambda: d.panel.last_report is not None, "the replay's end", sim_seconds=40.0)
+    assert d.panel.last_report.ok, d.panel.last_report.error
+    assert not d.panel.engaged and d.panel.deadman.value is False, "the deadman stayed on through the replay"
+    d.page.get_by_text("replayed teleop-").wait_for()
+    # The program file: written whole, the three waypoints as recorded.
+    files = sorted((d.panel.program_dir).glob("teleop-*.yaml"))
+    assert files == [d.panel.last_program]
+    prog = program.load(files[0], robot=_core.Robot())
+    assert prog.names() == ["p1", "p2", "p3"]
+    for w, r in zip(prog.waypoints, recorded):
+        assert np.linalg.norm(w.position - r.tcp[:3, 3]) < 1e-6
+    # The arm passed them, in order.
+    executed = np.array([s.tcp_pose.position for s in d.statuses[first:]])
+    k = 0
+    for w in prog.waypoints:
+        gaps = np.linalg.norm(executed[k:] - w.position, axis=1)
+        assert gaps.size and gaps.min() < 2e-3, f"{w.name} not passed: {gaps.min() * 1e3:.1f} mm at the closest"
+        k += int(np.argmin(gaps))
