@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import io
 import math
 import socket
 import threading
@@ -399,7 +400,10 @@ def render_log_frame(log, png, at, *, camera=None, size=(1280, 800), robot=None,
     browser.BrowserError when the browser cannot show it, RuntimeError when the page fetched
     anything from off this host."""
     from workcell.view import browser as browsers
-    playback, server = open_playback(log, robot=robot)
+    # viser prints its address box and "Server stopped" even when not verbose: a one-frame
+    # render serves nobody, so that is not said on the command line
+    with contextlib.redirect_stdout(io.StringIO()):
+        playback, server = open_playback(log, robot=robot)
     try:
         playback.seek(at)
         url = "http://127.0.0.1:%d/" % server.get_port()
@@ -412,4 +416,5 @@ def render_log_frame(log, png, at, *, camera=None, size=(1280, 800), robot=None,
         return path
     finally:
         playback.close()
-        server.stop()
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()
