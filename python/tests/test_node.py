@@ -88,6 +88,27 @@ def test_typed_messages_are_decoded_and_bad_packets_counted_not_fatal(bus):
     assert "FT_WRENCH" in stats.last_error
 
 
+def test_a_subscription_may_bring_its_own_decoder_and_its_refusals_count_the_same(bus):
+    received = []
+
+    def decode_small(data):
+        msg = lcmtypes.decode(data, lcmtypes.wrench_t)
+        if abs(msg.force[2]) > 100:
+            raise ValueError("a force over 100 N")
+        return msg
+
+    with bus.node() as node:
+        node.subscribe("FT_WRENCH", lcmtypes.wrench_t, received.append, decoder=decode_small)
+        bus.publish("FT_WRENCH", wrench(utime=1, fz=-3.5))
+        bus.publish("FT_WRENCH", wrench(utime=2, fz=-300.0))   # refused by the decoder
+        bus.publish("FT_WRENCH", b"\x00" * 3)                  # refused by the generated rules
+        bus.publish("FT_WRENCH", wrench(utime=3))
+        node.spin(timeout=0.2)
+        stats = node.stats()["FT_WRENCH"]
+    assert [msg.utime for msg in received] == [1, 3]
+    assert (stats.handled, stats.refused) == (2, 2)
+
+
 def test_a_raising_handler_is_counted_and_reported_and_the_node_goes_on(bus):
     seen = []
 

@@ -177,9 +177,10 @@ class SeqTracker:
 class Subscription:
     """One typed subscription of a node; `node.unsubscribe(sub)` ends it."""
 
-    def __init__(self, channel, msg_cls, handler, keep_latest, pass_channel):
+    def __init__(self, channel, msg_cls, handler, keep_latest, pass_channel, decoder=None):
         self.channel = channel
         self.msg_cls = msg_cls
+        self.decoder = decoder
         self.handler = handler
         self.keep_latest = keep_latest
         self.pass_channel = pass_channel
@@ -329,18 +330,20 @@ class Node:
 
     # -- subscribing and publishing ------------------------------------------------------------
 
-    def subscribe(self, channel, msg_cls, handler, keep_latest=False, pass_channel=False):
+    def subscribe(self, channel, msg_cls, handler, keep_latest=False, pass_channel=False, decoder=None):
         """Call `handler(msg)` (or `handler(channel, msg)`) with each decoded `msg_cls` message.
 
         `channel` is an LCM channel regex. Packets that are not a complete `msg_cls` are counted
         and reported, not handled. With `keep_latest`, messages that arrive together are
         coalesced and the handler sees only the newest (command streams: no backlog builds).
+        `decoder(data) -> msg` replaces the generated one (a faster decoder of a large type); it
+        must refuse what `workcell.lcmtypes.decode` refuses, with ValueError.
         """
         if msg_cls not in self._workcell_types:
             raise TypeError("subscribe(%r): %r is not a workcell message type" % (channel, msg_cls))
         if not callable(handler):
             raise TypeError("subscribe(%r): the handler is not callable" % channel)
-        sub = Subscription(channel, msg_cls, handler, keep_latest, pass_channel)
+        sub = Subscription(channel, msg_cls, handler, keep_latest, pass_channel, decoder)
         sub.lcm_subscription = self.lc.subscribe(
             channel, lambda ch, data: self._on_packet(sub, ch, data))
         self._subscriptions.append(sub)
@@ -408,7 +411,7 @@ class Node:
 
     def _on_packet(self, sub, channel, data):
         try:
-            msg = self._types.decode(data, sub.msg_cls)
+            msg = sub.decoder(data) if sub.decoder else self._types.decode(data, sub.msg_cls)
         except ValueError as error:
             self._refuse(sub, channel, "%s: %s" % (channel, error))
             return

@@ -27,7 +27,7 @@ from workcell.cell.clients import CellError, ControllerClient
 from workcell.node import Node
 
 from .scene import SceneView
-from .state import VIEW_CHANNELS, CellState
+from .state import VIEW_CHANNELS, CellState, decode_point_cloud
 
 log = logging.getLogger("workcell.view")
 
@@ -39,6 +39,9 @@ RECEIVE_BUFFER = 8 << 20
 # Channels whose every message matters to the view (the executed path, events); the others are
 # coalesced to their newest when several wait (a backlog of clouds helps no one).
 EVERY_MESSAGE = {"CONTROLLER_STATUS", "NODE_STATUS", "PLAN_RESULT", "GRASP_CANDIDATES", "FRAMES"}
+# Types with a faster decoder than lcm-gen's: its lists of tuples cost 0.1 s for an 80k-point
+# cloud, half a core at 5 Hz before the view has drawn a point.
+DECODERS = {"point_cloud_t": decode_point_cloud}
 
 
 class LiveView:
@@ -66,7 +69,7 @@ class LiveView:
         self._stop = threading.Event()
         for channel, type_name in VIEW_CHANNELS.items():
             node.subscribe(channel, getattr(lcmtypes, type_name), functools.partial(self._on_message, channel),
-                           keep_latest=channel not in EVERY_MESSAGE)
+                           keep_latest=channel not in EVERY_MESSAGE, decoder=DECODERS.get(type_name))
         self._render_thread = threading.Thread(target=self._render_loop, name="view-render", daemon=True)
         self._render_thread.start()
 
