@@ -26,6 +26,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
 
+#include <limits>
 #include <vector>
 
 #include "status.hpp"
@@ -37,7 +38,7 @@ namespace workcell::rt {
 using core::VectorJ;
 
 struct FilterReport {
-  double min_distance = 0.0;  // closest capsule-obstacle distance, m (+inf without obstacles)
+  double min_distance = std::numeric_limits<double>::infinity();  // closest capsule-obstacle distance, m (+inf without obstacles)
   int closest_capsule = -1;   // index into model.collision
   int closest_obstacle = -1;  // index into the set_obstacles() array
   int constraints = 0;        // pairs closer than d0 (rows of (4.11b) this cycle)

@@ -765,6 +765,9 @@ bool Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     ref_.done = false;
     ref_.filter.active = false;
     ref_.filter.velocity_difference = 0.0;
+    // Measured only where the filter runs (the Cartesian and stream modes, with obstacles): a
+    // cycle without it reports no distance, not the last one measured nor a contact (0).
+    ref_.filter.min_distance = std::numeric_limits<double>::infinity();
     input_.t = cycles_ * 1e-3 - mode_start_;
     if (mode_object_) {
       mode_object_->update(input_, ref_);
