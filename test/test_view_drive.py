@@ -130,8 +130,16 @@ class Drive:
         return np.asarray(self.panel.gizmo.position, float)
 
 
+@pytest.fixture(scope="module")
+def chromium():
+    """One browser for the module's pages (starting Chromium costs seconds on a loaded host)."""
+    from workcell.view import browser
+    with browser.launch() as b:
+        yield b
+
+
 @pytest.fixture
-def drive(tmp_path):
+def drive(tmp_path, chromium):
     import viser
 
     from workcell import _core
@@ -157,7 +165,7 @@ def drive(tmp_path):
             bus.start()
             url = browser.camera_url(f"http://127.0.0.1:{server.get_port()}",
                                      (T0[:3, 3] + CAMERA_OFFSET, T0[:3, 3]))
-            with browser.open_page(url, VIEWPORT, timeout_s=60) as page:
+            with browser.open_page(url, VIEWPORT, browser=chromium, timeout_s=60) as page:
                 browser.wait_for_scene(page, text="deadman off")
                 d = Drive(cell, live, panel, page, targets, statuses)
 
@@ -262,3 +270,53 @@ def test_three_recorded_waypoints_replay_as_a_program_through_all_three(drive):
         gaps = np.linalg.norm(executed[k:] - w.position, axis=1)
         assert gaps.size and gaps.min() < 2e-3, f"{w.name} not passed: {gaps.min() * 1e3:.1f} mm at the closest"
         k += int(np.argmin(gaps))
+
+
+def test_stop_during_a_replay_holds_the_arm_short_of_the_goal_and_says_so(tmp_path):
+    """No browser: the Stop button's callback called as viser would, from a timer while the
+    replay runs (the replay blocks the action queue; Stop acts through the panel's tick)."""
+    import types
+
+    import viser
+
+    from workcell import _core
+    from workcell.cell import LockstepCell
+    from workcell.programming.teleop import RecordedWaypoint
+    from workcell.view.drive import DrivePanel
+    from workcell.view.live import LiveView
+
+    overrides = {"scene_file": paths.scene("empty_cell"), "max_speed": 1, "lockstep_timeout_ms": 200}
+    with LockstepCell(overrides=overrides, workdir=tmp_path, name="view_drive_stop_test") as cell:
+        server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+        robot = _core.Robot()
+        live = LiveView(cell.node, server, robot, controller_url=cell.url, scene=NoScene())
+        try:
+            panel = DrivePanel(live, program_dir=tmp_path / "programs")
+            c = live.controller
+            c.wait_ready(settle=0.5)
+            T0, q0 = c.tcp(), c.joints()
+            T1 = T0.copy()
+            T1[1, 3] += 0.2
+            q1 = np.asarray(robot.ik_nearest(T1, q0), float)
+            panel.recorder.waypoints.extend([RecordedWaypoint("p1", q0, T0, 1, True, c.sim_time),
+                                             RecordedWaypoint("p2", q1, T1, 2, True, c.sim_time)])
+
+            def press_stop_on_the_way():
+                if np.linalg.norm(c.tcp_position() - T0[:3, 3]) > 0.05:
+                    timer.cancel()
+                    panel._on_stop_click(types.SimpleNamespace(client=object(), target=panel.stop_button))
+            timer = cell.node.every(0.02, press_stop_on_the_way)
+            panel.replay_button.value = True       # a click: the button's callback posts the replay
+            live.run(until=lambda: panel.last_report is not None)
+            report = panel.last_report
+            assert not report.ok and "stopped by Stop" in panel.message, panel.message
+            assert c.status.mode == CMD.MODE_HOLD and c.status.state != STATUS.STATE_STOPPED
+            c.wait_sim(0.3)
+            rest = c.tcp_position()
+            c.wait_sim(0.5)
+            assert np.linalg.norm(c.tcp_position() - rest) < 1e-3, "the arm did not hold after Stop"
+            assert np.linalg.norm(rest - T1[:3, 3]) > 0.05, "the replay went on to its goal"
+            assert panel.last_program.exists()
+        finally:
+            live.close()
+            server.stop()

@@ -245,6 +245,21 @@ def test_engaged_the_tick_streams_the_gizmo_says_refusals_and_the_release_holds(
     assert "deadman released" in panel.message or "hold" in panel.message
 
 
+def test_the_browser_holding_the_deadman_leaving_releases_it(cell):
+    cell.fake.status()
+    heard(cell)
+    press_deadman(cell)
+    assert cell.panel.engaged
+    cell.panel._on_disconnect(types.SimpleNamespace(client_id=2))     # another browser: nothing
+    cell.panel._tick()
+    assert cell.panel.engaged
+    cell.panel._on_disconnect(types.SimpleNamespace(client_id=1))     # the one that pressed it
+    cell.panel._tick()
+    heard(cell)
+    assert not cell.panel.engaged and cell.panel.deadman.value is False
+    assert "disconnected" in cell.panel.message and not cell.fake.targets[-1].deadman
+
+
 def test_replay_without_waypoints_is_refused_in_words(cell):
     cell.fake.status()
     heard(cell)

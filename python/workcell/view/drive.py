@@ -146,6 +146,7 @@ class _Asked:
     joints: np.ndarray | None = None    # the sliders' joints (rad), when they were moved last
     source: str = "pose"                # which of the two is the target: "pose" or "joints"
     dragging: bool = False
+    holder: int | None = None           # the viser client that turned the deadman on
     waypoint: bool = False
     stop: bool = False
 
@@ -199,6 +200,7 @@ class DrivePanel:
         self.gizmo = self.server.scene.add_transform_controls(
             GIZMO_NAME, scale=scale, depth_test=False, disable_sliders=True)
         self.gizmo.on_update(self._on_gizmo)
+        self.server.on_client_disconnect(self._on_disconnect)
         with gui.add_folder("Drive"):
             self.deadman = gui.add_checkbox(
                 "Deadman", False,
@@ -240,8 +242,17 @@ class DrivePanel:
         on = bool(self.deadman.value)
         with self._lock:
             self._asked.deadman = on
+            self._asked.holder = event.client_id if on else None
         if on:
             self.live.post(self._engage)
+
+    def _on_disconnect(self, client):
+        # A closed tab or a lost connection cannot hold the deadman: the view would go on
+        # streaming the last gizmo pose for nobody.
+        with self._lock:
+            if self._asked.deadman and client.client_id == self._asked.holder:
+                self._asked.deadman = False
+                self._say_later = "the browser holding the deadman disconnected: released, the robot holds"
 
     def _on_gizmo(self, event):
         if event.client is None:
@@ -294,13 +305,14 @@ class DrivePanel:
             self._asked.waypoint = False
             self._asked.stop = False
             said, self._say_later = self._say_later, ""
-        if said:
-            self.say(said)
         s = self.controller.status
         if asked.stop:
             self._stop()
         elif self.engaged and not asked.deadman:
-            self._release("deadman released: the robot holds")
+            self._release(said or "deadman released: the robot holds")
+            said = ""
+        if said:
+            self.say(said)
         if self.engaged and s is not None:
             self._send_target(asked)
         elif s is not None and self._release_left > 0:
@@ -493,7 +505,7 @@ class DrivePanel:
             self.say("replay: a waypoint is still being recorded (the arm settles first): press again")
             return
         if not self.recorder.waypoints:
-            self.say("replay: no waypoints recorded (record some with the deadman on)")
+            self.say("replay: no waypoints recorded (press Record waypoint first)")
             return
         if self.engaged:
             self._release("replay: the deadman released")
@@ -519,7 +531,9 @@ class DrivePanel:
         if report.ok:
             self.say(f"replayed {path.name}: {len(report.steps)} steps done")
         elif self._stop_during_replay:
-            self.say(f"replay of {path.name} stopped by Stop ({report.error})")
+            # The run's own error names the hold as "another process's" command: it was ours.
+            where = f" in step {len(report.steps)} ({report.steps[-1].text})" if report.steps else ""
+            self.say(f"replay of {path.name} stopped by Stop{where}: the robot holds")
         else:
             self.say(f"replay of {path.name} failed: {report.error}")
 
