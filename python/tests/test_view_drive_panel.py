@@ -35,14 +35,17 @@ class FakeController:
         self.commands, self.targets = [], []
         self.utime, self.state, self.text, self.mode = 0, STATUS.STATE_IDLE, "", CMD.MODE_HOLD
         self.refuse_stream = ""
+        self.taken = -1
         self.stream_refused, self.stream_rejection = 0, ""
         self.tcp = np.eye(4)
         self.tcp[:3, 3] = [0.47, 0.0, 0.56]
         lc.subscribe("CONTROLLER_COMMAND", self._on_command)
         lc.subscribe("TELEOP_TARGET", lambda ch, data: self.targets.append(lcmtypes.decode(data, TARGET)))
 
-    def status(self, command_seq=-1, rejected_seq=-1, rejection=""):
+    def status(self, command_seq=None, rejected_seq=-1, rejection=""):
+        """`command_seq`: default the latest command taken (as rt_controller reports it)."""
         s = STATUS()
+        command_seq = self.taken if command_seq is None else command_seq
         self.utime += 10_000
         s.utime, s.session, s.state, s.mode, s.safety_text = self.utime, self.session, self.state, self.mode, self.text
         s.command_seq, s.rejected_seq, s.rejection = command_seq, rejected_seq, rejection
@@ -64,8 +67,8 @@ class FakeController:
         else:
             if c.alarm_reset:
                 self.state, self.text = STATUS.STATE_IDLE, ""
-            self.mode = c.mode
-            self.status(command_seq=c.seq)
+            self.mode, self.taken = c.mode, c.seq
+            self.status()
 
 
 class FakeLive:
@@ -258,6 +261,39 @@ def test_the_browser_holding_the_deadman_leaving_releases_it(cell):
     heard(cell)
     assert not cell.panel.engaged and cell.panel.deadman.value is False
     assert "disconnected" in cell.panel.message and not cell.fake.targets[-1].deadman
+
+
+def test_the_controller_leaving_the_stream_mode_or_stopping_releases_the_deadman(cell):
+    fake, panel = cell.fake, cell.panel
+    fake.status()
+    heard(cell)
+    press_deadman(cell)
+    seq = fake.commands[-1].seq
+    fake.status()
+    heard(cell)
+    panel._tick()
+    assert panel.engaged                                  # still under its own stream command
+    fake.mode = CMD.MODE_JOINT_TARGET
+    fake.taken = seq + 40                                  # another client's command
+    fake.status()
+    heard(cell)
+    panel._tick()
+    assert not panel.engaged and "left the stream mode" in panel.message and "JOINT_TARGET" in panel.message
+    for _ in range(int(D.RELEASE_SECONDS * D.STREAM_HZ) + 1):
+        panel._tick()
+    heard(cell)
+    cell.live.run_posted()
+    assert fake.commands[-1].seq == seq                   # no hold sent over the other client's motion
+    fake.mode = CMD.MODE_HOLD
+    fake.status()
+    heard(cell)
+    press_deadman(cell)
+    assert panel.engaged
+    fake.state, fake.text = STATUS.STATE_STOPPED, "DSA alarm: following error"
+    fake.status()
+    heard(cell)
+    panel._tick()
+    assert not panel.engaged and "following error" in panel.message and "Servo reset" in panel.message
 
 
 def test_replay_without_waypoints_is_refused_in_words(cell):

@@ -185,6 +185,7 @@ class DrivePanel:
         self._release_left = 0         # ticks of deadman-false targets still to send
         self._refused_seen = None
         self._stop_during_replay = False
+        self._stream_command = None    # the seq of the MODE_STREAM command the stream runs under
         self._in_tick = False
         self._say_later = ""           # a word from viser's threads, said by the next tick
         self._ticks = 0
@@ -311,6 +312,13 @@ class DrivePanel:
         elif self.engaged and not asked.deadman:
             self._release(said or "deadman released: the robot holds")
             said = ""
+        elif self.engaged and s is not None and (s.state == STATUS.STATE_STOPPED or s.command_seq != self._stream_command):
+            # The stream has no taker any more: stopped (an alarm), another client's command, a
+            # restarted controller. Streaming on would move the arm the moment someone re-enters.
+            self._release(f"the controller stopped ({s.safety_text or 'no reason given'}): deadman released; "
+                          "press Servo reset to go on" if s.state == STATUS.STATE_STOPPED else
+                          f"the controller left the stream mode (now command {s.command_seq}, "
+                          f"mode {MODE_NAMES.get(s.mode, s.mode)}: another client?): deadman released")
         if said:
             self.say(said)
         if self.engaged and s is not None:
@@ -404,7 +412,7 @@ class DrivePanel:
             T0 = self.controller.tcp()
             try:
                 self.stream.send_pose(T0)
-                self.stream.enter()
+                self._stream_command = self.stream.enter().seq
             except CellError as error:
                 why = str(error)
         if why is not None:
