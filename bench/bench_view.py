@@ -13,16 +13,25 @@ in this run. One function per row; `--only ROW,...` picks rows:
   reference lcm.EventLog (LCM's C reader) over the same log, in the same run: a pass that reads
             every event, beside the index that reads the headers only.
 
-The live rows (status -> browser update, server CPU) are the integrator's: add a function per
-row and its name to ROWS. Nothing is asserted; a row that could not be measured says why.
+  latency   live: `tools/workcell view --no-drive` in its own process on a private bus, a headless
+            chromium on its page, and the issue's load published for --live-seconds (default 20):
+            CONTROLLER_STATUS at 30 Hz (the robot moving) and an 80,000-point KINECT_POINTS cloud
+            at 5 Hz. The latency of a status is the wall time from its publish to the first time
+            its "cycle N" line shows in the page's DOM (a MutationObserver in the page; one clock,
+            one machine). Median and p95. Goal: p50 <= 50 ms.
+  cpu       the same run: the view process's user + system CPU time over the window, as a share of
+            one core. Goal: <= 25 %.
 
-    tools/workcell bench view [--only open,seek,reference] [--seconds S] [--cloud-points N] [--seeks N]
-                              [--seed N] [--keep LOG] [--cold]
+Nothing is asserted; a row that could not be measured says why.
+
+    tools/workcell bench view [--only latency,cpu,open,seek,reference] [--seconds S] [--cloud-points N]
+                              [--seeks N] [--live-seconds S] [--seed N] [--keep LOG] [--cold]
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import math
 import os
 import statistics
@@ -210,6 +219,7 @@ class _Context:
         self.args, self.workdir = args, workdir
         self._log = Path(args.keep) if args.keep else None
         self.playback = None
+        self.live = None
         self.open_seconds = None
 
     def log(self):
@@ -235,7 +245,8 @@ class _Context:
             log = self.log()
             started = time.perf_counter()
             robot = _core.Robot()
-            self.server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+            with contextlib.redirect_stdout(io.StringIO()):   # viser's address box: nobody connects
+                self.server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
             scene = SceneView(self.server, robot)
             self.setup_seconds = time.perf_counter() - started
             if self.args.cold:
@@ -248,7 +259,8 @@ class _Context:
     def close(self):
         if self.playback is not None:
             self.playback.close()
-            self.server.stop()
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.server.stop()
 
 
 def _drop_cached(path):
@@ -300,7 +312,142 @@ def row_reference(context):
             "%d events" % events)
 
 
-ROWS = {"open": row_open, "seek": row_seek, "reference": row_reference}
+# ---- the live rows: the view on a bus under the issue's load ------------------------------------
+
+# The load of the live rows: the robot at 30 Hz and an 80,000-point Kinect cloud at 5 Hz.
+LIVE_STATUS_HZ = 30.0
+LIVE_CLOUD_HZ = 5.0
+LIVE_CLOUD_POINTS = 80_000
+LATENCY_GOAL_S = 0.050
+CPU_GOAL = 0.25
+# Runs in the page: the wall time (ms) at which each "cycle N" of the side panel first shows.
+CYCLE_OBSERVER = r"""
+() => {
+  window.__cycles = {};
+  const scan = () => {
+    const now = Date.now();
+    const re = /cycle (\d+)/g;
+    let m;
+    while ((m = re.exec(document.body.innerText)) !== null) {
+      if (!(m[1] in window.__cycles)) window.__cycles[m[1]] = now;
+    }
+  };
+  new MutationObserver(scan).observe(document.body, {subtree: true, childList: true, characterData: true});
+  scan();
+}
+"""
+
+
+def _live_cloud(points, rng, seq):
+    msg = lcmtypes.point_cloud_t()
+    msg.utime, msg.seq, msg.frame = int(time.time() * 1e6), seq, "base_link"
+    xyz = rng.uniform([0.2, -0.6, 0.0], [1.0, 0.6, 0.6], (points, 3)).astype(np.float32)
+    msg.num_points, msg.xyz = points, xyz.tolist()
+    msg.num_colors, msg.rgb = points, [bytes(c) for c in rng.integers(0, 255, (points, 3), np.uint8)]
+    return msg.encode()
+
+
+def _cpu_seconds(pid):
+    """User + system CPU time of a process so far, s (/proc/PID/stat fields 14 and 15)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _wait_for_line(process, needle, timeout_s):
+    """The first line of `process`'s output containing `needle`; RuntimeError with what it said."""
+    import selectors
+    selector = selectors.DefaultSelector()
+    selector.register(process.stdout, selectors.EVENT_READ)
+    said, end = [], time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if process.poll() is not None:
+            break
+        if selector.select(timeout=0.2):
+            line = process.stdout.readline()
+            said.append(line.strip())
+            if needle in line:
+                return line
+    raise RuntimeError("the view did not start: " + " / ".join(said[-5:]))
+
+
+def _live_run(context):
+    """One run of `tools/workcell view` (its own process, as a user starts it) on a private bus,
+    a headless chromium on its page, and the load published for `--live-seconds`: the publish
+    time of each status, the time its cycle first showed in the page, the view's CPU time."""
+    if getattr(context, "live", None) is not None:
+        return context.live
+    import subprocess
+
+    from workcell.bus import private_url
+    from workcell.view import browser
+    from workcell.view.playback import free_port
+
+    seconds = context.args.live_seconds
+    robot = _core.Robot()
+    url, port = private_url(), free_port()
+    rng = np.random.default_rng(context.args.seed)
+    clouds = [_live_cloud(LIVE_CLOUD_POINTS, rng, i) for i in range(4)]
+    view = subprocess.Popen([sys.executable, "-m", "workcell.cli.view", "--lcm-url", url, "--port", str(port),
+                             "--no-drive"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        _wait_for_line(view, "open http://", 60.0)
+        bus = lcm.LCM(url)
+        published = {}
+        with browser.open_page(f"http://127.0.0.1:{port}") as page:
+            browser.wait_for_scene(page)
+            page.evaluate(CYCLE_OBSERVER)
+            cpu_start, wall_start = _cpu_seconds(view.pid), time.monotonic()
+            next_status = next_cloud = wall_start
+            seq = 0
+            while time.monotonic() - wall_start < seconds:
+                now = time.monotonic()
+                if now >= next_status:
+                    seq += 1
+                    t = now - wall_start
+                    msg = _status(robot, t, seq, 0, 0, 0, "")
+                    published[seq] = time.time()
+                    bus.publish("CONTROLLER_STATUS", msg.encode())
+                    next_status += 1.0 / LIVE_STATUS_HZ
+                if now >= next_cloud:
+                    bus.publish("KINECT_POINTS", clouds[int(now * LIVE_CLOUD_HZ) % len(clouds)])
+                    next_cloud += 1.0 / LIVE_CLOUD_HZ
+                time.sleep(max(0.0, min(next_status, next_cloud) - time.monotonic()))
+            cpu = (_cpu_seconds(view.pid) - cpu_start) / (time.monotonic() - wall_start)
+            page.wait_for_timeout(500)   # the last statuses' draws
+            shown = page.evaluate("() => window.__cycles")
+    finally:
+        view.terminate()
+        try:
+            view.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            view.kill()
+    latencies = np.array([shown[str(s)] * 1e-3 - t for s, t in published.items() if str(s) in shown])
+    context.live = {"latencies": latencies, "published": len(published), "cpu": cpu, "seconds": seconds}
+    return context.live
+
+
+def row_latency(context):
+    run = _live_run(context)
+    lat = run["latencies"]
+    if not len(lat):
+        raise RuntimeError("no status of %d showed in the page" % run["published"])
+    p50, p95 = float(np.median(lat)), float(np.percentile(lat, 95))
+    return ("live: CONTROLLER_STATUS -> shown in the browser (robot 30 Hz, 80k-point cloud 5 Hz)",
+            "p50 %.0f ms, p95 %.0f ms" % (p50 * 1e3, p95 * 1e3), "p50 <= %.0f ms" % (LATENCY_GOAL_S * 1e3),
+            "yes" if p50 <= LATENCY_GOAL_S else "NO",
+            "%d of %d statuses shown (the 30 Hz render shows the newest), %.0f s" % (
+                len(lat), run["published"], run["seconds"]))
+
+
+def row_cpu(context):
+    run = _live_run(context)
+    return ("live: the view's CPU under that load (server and bus, one process)",
+            "%.0f %% of one core" % (100 * run["cpu"]), "<= %.0f %%" % (100 * CPU_GOAL),
+            "yes" if run["cpu"] <= CPU_GOAL else "NO", "user + system time over %.0f s, browser connected" % run["seconds"])
+
+
+ROWS = {"latency": row_latency, "cpu": row_cpu, "open": row_open, "seek": row_seek, "reference": row_reference}
 
 
 def _print_table(lines, out=sys.stdout):
@@ -318,6 +465,8 @@ def main(argv=None):
     parser.add_argument("--seconds", type=float, default=600.0, help="the synthetic log's length (default 600)")
     parser.add_argument("--cloud-points", type=int, default=20_000, help="points per KINECT_POINTS (default 20000)")
     parser.add_argument("--seeks", type=int, default=20, help="random seeks (default 20)")
+    parser.add_argument("--live-seconds", type=float, default=20.0,
+                        help="latency, cpu: seconds of load on the live view (default 20)")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--cold", action="store_true", help="open: ask the kernel to drop the log's cached pages "
                                                             "first (default: as a log just recorded is, cached)")
@@ -342,8 +491,9 @@ def main(argv=None):
             context.close()
     _print_table(lines)
     print("\nload average at the end (1, 5, 15 min): %.1f %.1f %.1f on %d cores" % (os.getloadavg() + (os.cpu_count(),)))
-    print("\ncommand: tools/workcell bench view --only %s --seconds %g --cloud-points %d --seeks %d --seed %d%s"
-          % (",".join(only), args.seconds, args.cloud_points, args.seeks, args.seed, " --cold" if args.cold else ""))
+    print("\ncommand: tools/workcell bench view --only %s --seconds %g --cloud-points %d --seeks %d --live-seconds %g "
+          "--seed %d%s" % (",".join(only), args.seconds, args.cloud_points, args.seeks, args.live_seconds, args.seed,
+                           " --cold" if args.cold else ""))
     return 0
 
 
