@@ -18,6 +18,12 @@ timer, not on the browser's events, so that a target goes out at a steady rate w
 mouse moves — and when the view dies or stalls, the stream stops and the controller's stream
 timeout (0.1 s) brings the arm to rest.
 
+The joint sliders stream TARGET_JOINTS in the same MODE_STREAM, not MODE_JOINT_TARGET commands:
+the stream keeps the deadman and the stale-stream stop for them too, switching between gizmo and
+sliders needs no mode change, and the controller's jerk-limited generator takes each new slider
+value from wherever the joints are; a MODE_JOINT_TARGET per slider step would be a command to wait
+for at every step, and a rest-to-rest move that no deadman or timeout ends.
+
 Stop is handled by the tick too, not by the action queue: a replay blocks that queue while it
 runs, and the tick still fires inside the replay's waits (they spin the node).
 """
