@@ -118,10 +118,17 @@ class Drive:
         a, p = T[:3, axis], T[:3, 3]
         start = self.to_screen(p + GRAB * GIZMO_SCALE * a)
         end = self.to_screen(p + (GRAB * GIZMO_SCALE + distance) * a)
+        camera = np.array(self.camera().position)
+        reported = self.panel.gizmo.update_timestamp
         self.page.mouse.move(*start)
         self.page.mouse.down()
         self.page.mouse.move(*end, steps=12)
         self.page.mouse.up()
+        # The browser reported a drag of the gizmo (the mouse took the arrow, not the camera:
+        # the camera did not orbit).
+        self.until(lambda: self.panel.gizmo.update_timestamp > reported, "the browser's report of the gizmo drag")
+        self.frame()
+        assert np.linalg.norm(np.array(self.camera().position) - camera) < 1e-6, "the drag moved the camera"
         goal = T.copy()
         goal[:3, 3] += distance * a
         return goal
