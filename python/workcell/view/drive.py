@@ -194,6 +194,8 @@ class DrivePanel:
         self._stream_command = None    # the seq of the MODE_STREAM command the stream runs under
         self._in_tick = False
         self._say_later = ""           # a word from viser's threads, said by the next tick
+        self._action_error_seen = ""
+        self._tick_error = ""
         self._ticks = 0
         self._shown = {}
         self._build_gui(gizmo_scale)
@@ -303,6 +305,12 @@ class DrivePanel:
         self._in_tick = True
         try:
             self._step()
+        except Exception as error:     # a bug: said in one line (the log has the traceback), the tick goes on
+            text = f"the drive panel failed: {type(error).__name__}: {error}"
+            if text != self._tick_error:    # once per kind, not 50 times a second
+                self._tick_error = text
+                log.exception("the drive panel's tick failed")
+                self.say(text)
         finally:
             self._in_tick = False
 
@@ -569,6 +577,11 @@ class DrivePanel:
 
     def _show_status(self, s):
         self._set_markdown(self.status_md, status_text(s, engaged=self.engaged, replaying=self.replaying))
+        # An action that failed in the view's queue (LiveView keeps its error): said here too.
+        error = getattr(self.live, "last_action_error", "")
+        if error and error != self._action_error_seen:
+            self._action_error_seen = error
+            self.say(f"an action failed: {error}")
         self._show_waypoints()
 
     def _show_waypoints(self):
