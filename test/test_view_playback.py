@@ -78,6 +78,7 @@ def test_requests_off_host_sees_a_foreign_url(served, chromium):
     pb, server = served
     with browser.open_page(url_of(server), SIZE, browser=chromium) as page:
         browser.wait_for_scene(page)
+        page.route("http://192.0.2.1/**", lambda route: route.abort())   # seen, never sent
         page.evaluate("() => { const i = new Image(); i.src = 'http://192.0.2.1/x.png'; }")
         assert wait_until(lambda: browser.requests_off_host(page) == ["http://192.0.2.1/x.png"], 10.0)
 
