@@ -80,7 +80,11 @@ def test_requests_off_host_sees_a_foreign_url(served, chromium):
         browser.wait_for_scene(page)
         page.route("http://192.0.2.1/**", lambda route: route.abort())   # seen, never sent
         page.evaluate("() => { const i = new Image(); i.src = 'http://192.0.2.1/x.png'; }")
-        assert wait_until(lambda: browser.requests_off_host(page) == ["http://192.0.2.1/x.png"], 10.0)
+        for _ in range(100):          # Playwright delivers the page's events while it is called
+            if browser.requests_off_host(page):
+                break
+            page.wait_for_timeout(100)
+        assert browser.requests_off_host(page) == ["http://192.0.2.1/x.png"]
 
 
 def test_the_slider_in_the_browser_shows_the_logged_joints_at_t(served, chromium, log_path):
