@@ -318,22 +318,31 @@ def row_reference(context):
 LIVE_STATUS_HZ = 30.0
 LIVE_CLOUD_HZ = 5.0
 LIVE_CLOUD_POINTS = 80_000
+LIVE_VIEWPORT = (1280, 800)
+LIVE_WARMUP_S = 5.0
 LATENCY_GOAL_S = 0.050
 CPU_GOAL = 0.25
 # Runs in the page: the wall time (ms) at which each "cycle N" of the side panel first shows.
 CYCLE_OBSERVER = r"""
 () => {
   window.__cycles = {};
-  const scan = () => {
-    const now = Date.now();
+  const note = (text, now) => {
     const re = /cycle (\d+)/g;
     let m;
-    while ((m = re.exec(document.body.innerText)) !== null) {
+    while ((m = re.exec(text || "")) !== null) {
       if (!(m[1] in window.__cycles)) window.__cycles[m[1]] = now;
     }
   };
-  new MutationObserver(scan).observe(document.body, {subtree: true, childList: true, characterData: true});
-  scan();
+  // Only the nodes that changed are read: document.body.innerText would lay the page out on
+  // every mutation and slow the page it measures.
+  new MutationObserver(records => {
+    const now = Date.now();
+    for (const r of records) {
+      if (r.type === "characterData") note(r.target.textContent, now);
+      for (const n of r.addedNodes) note(n.textContent, now);
+    }
+  }).observe(document.body, {subtree: true, childList: true, characterData: true});
+  note(document.body.textContent, Date.now());
 }
 """
 
@@ -371,6 +380,49 @@ def _wait_for_line(process, needle, timeout_s):
     raise RuntimeError("the view did not start: " + " / ".join(said[-5:]))
 
 
+class _WireClient:
+    """A second client of the view's websocket, in a thread of the bench: the time each "cycle N"
+    first arrives on the wire, before any browser has parsed or drawn it. viser 1.1.1 frames each
+    websocket message as two little-endian u64 (the payload's size, then its msgpack part's) and
+    the zstd-compressed payload, whose panel texts are plain strings."""
+
+    def __init__(self, port):
+        import threading
+        self.port, self.seen, self.error = port, {}, None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        import re
+
+        import viser
+        import websockets.sync.client
+        import zstandard
+        pattern = re.compile(rb"cycle (\d+)")
+        try:
+            with websockets.sync.client.connect("ws://127.0.0.1:%d" % self.port, max_size=None,
+                                                subprotocols=["viser-v%s" % viser.__version__]) as socket:
+                inflate = zstandard.ZstdDecompressor()
+                while not self._stop.is_set():
+                    try:
+                        data = socket.recv(timeout=0.2)
+                    except TimeoutError:
+                        continue
+                    now = time.time()
+                    if isinstance(data, str):
+                        data = data.encode()
+                    payload = inflate.decompress(data[16:], max_output_size=int.from_bytes(data[:8], "little"))
+                    for match in pattern.finditer(payload):
+                        self.seen.setdefault(int(match.group(1)), now)
+        except Exception as error:   # the row says it
+            self.error = "%s: %s" % (type(error).__name__, error)
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+
 def _live_run(context):
     """One run of `tools/workcell view` (its own process, as a user starts it) on a private bus,
     a headless chromium on its page, and the load published for `--live-seconds`: the publish
@@ -394,19 +446,28 @@ def _live_run(context):
         _wait_for_line(view, "open http://", 60.0)
         bus = lcm.LCM(url)
         published = {}
-        with browser.open_page(f"http://127.0.0.1:{port}") as page:
+        wire = _WireClient(port)
+        with browser.open_page(f"http://127.0.0.1:{port}", viewport=LIVE_VIEWPORT) as page:
             browser.wait_for_scene(page)
             page.evaluate(CYCLE_OBSERVER)
-            cpu_start, wall_start = _cpu_seconds(view.pid), time.monotonic()
-            next_status = next_cloud = wall_start
+            # The load runs LIVE_WARMUP_S before the window: a software-WebGL page spends its first
+            # seconds compiling shaders and building the robot's geometry, which a running view
+            # has long done.
+            begin = time.monotonic()
+            wall_start = begin + LIVE_WARMUP_S
+            cpu_start = None
+            next_status = next_cloud = begin
             seq = 0
             while time.monotonic() - wall_start < seconds:
                 now = time.monotonic()
+                if cpu_start is None and now >= wall_start:
+                    cpu_start, wall_start = _cpu_seconds(view.pid), now
                 if now >= next_status:
                     seq += 1
-                    t = now - wall_start
+                    t = now - begin
                     msg = _status(robot, t, seq, 0, 0, 0, "")
-                    published[seq] = time.time()
+                    if cpu_start is not None:
+                        published[seq] = time.time()
                     bus.publish("CONTROLLER_STATUS", msg.encode())
                     next_status += 1.0 / LIVE_STATUS_HZ
                 if now >= next_cloud:
@@ -416,6 +477,7 @@ def _live_run(context):
             cpu = (_cpu_seconds(view.pid) - cpu_start) / (time.monotonic() - wall_start)
             page.wait_for_timeout(500)   # the last statuses' draws
             shown = page.evaluate("() => window.__cycles")
+        wire.close()
     finally:
         view.terminate()
         try:
@@ -423,21 +485,31 @@ def _live_run(context):
         except subprocess.TimeoutExpired:
             view.kill()
     latencies = np.array([shown[str(s)] * 1e-3 - t for s, t in published.items() if str(s) in shown])
-    context.live = {"latencies": latencies, "published": len(published), "cpu": cpu, "seconds": seconds}
+    on_wire = np.array([wire.seen[s] - t for s, t in published.items() if s in wire.seen])
+    context.live = {"latencies": latencies, "wire": on_wire, "wire_error": wire.error, "published": len(published),
+                    "cpu": cpu, "seconds": seconds}
     return context.live
 
 
-def row_latency(context):
-    run = _live_run(context)
-    lat = run["latencies"]
+def _latency_row(figure, lat, run, what):
     if not len(lat):
-        raise RuntimeError("no status of %d showed in the page" % run["published"])
+        raise RuntimeError("no status of %d %s" % (run["published"], what))
     p50, p95 = float(np.median(lat)), float(np.percentile(lat, 95))
-    return ("live: CONTROLLER_STATUS -> shown in the browser (robot 30 Hz, 80k-point cloud 5 Hz)",
-            "p50 %.0f ms, p95 %.0f ms" % (p50 * 1e3, p95 * 1e3), "p50 <= %.0f ms" % (LATENCY_GOAL_S * 1e3),
+    return (figure, "p50 %.0f ms, p95 %.0f ms" % (p50 * 1e3, p95 * 1e3), "p50 <= %.0f ms" % (LATENCY_GOAL_S * 1e3),
             "yes" if p50 <= LATENCY_GOAL_S else "NO",
-            "%d of %d statuses shown (the 30 Hz render shows the newest), %.0f s" % (
-                len(lat), run["published"], run["seconds"]))
+            "%d of %d statuses %s, %.0f s" % (len(lat), run["published"], what, run["seconds"]))
+
+
+def row_latency(context):
+    """Two figures of one run: what the view sends (on the wire, every browser's input) and what a
+    headless chromium shows with software WebGL (its frame rate caps how many statuses it shows)."""
+    run = _live_run(context)
+    if run["wire_error"]:
+        raise RuntimeError("the wire client: %s" % run["wire_error"])
+    return [_latency_row("live: CONTROLLER_STATUS -> the view's update on the websocket (30 Hz robot, 80k cloud 5 Hz)",
+                         run["wire"], run, "sent (the 30 Hz render sends the newest)"),
+            _latency_row("live: CONTROLLER_STATUS -> shown in headless chromium (software WebGL, %dx%d)" % LIVE_VIEWPORT,
+                         run["latencies"], run, "shown (one per frame the page draws)")]
 
 
 def row_cpu(context):
@@ -484,7 +556,8 @@ def main(argv=None):
             for name in only:
                 print("%s ..." % name, file=sys.stderr, flush=True)
                 try:
-                    lines.append(ROWS[name](context))
+                    row = ROWS[name](context)
+                    lines.extend(row if isinstance(row, list) else [row])
                 except Exception as error:   # the table says what broke
                     lines.append((name, "could not be measured", "", "", "%s: %s" % (type(error).__name__, str(error)[:200])))
         finally:
