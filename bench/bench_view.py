@@ -16,9 +16,12 @@ in this run. One function per row; `--only ROW,...` picks rows:
   latency   live: `tools/workcell view --no-drive` in its own process on a private bus, a headless
             chromium on its page, and the issue's load published for --live-seconds (default 20):
             CONTROLLER_STATUS at 30 Hz (the robot moving) and an 80,000-point KINECT_POINTS cloud
-            at 5 Hz. The latency of a status is the wall time from its publish to the first time
-            its "cycle N" line shows in the page's DOM (a MutationObserver in the page; one clock,
-            one machine). Median and p95. Goal: p50 <= 50 ms.
+            at 5 Hz, after 5 s of warm-up. Two latencies of each status, from its publish (one
+            clock, one machine): to the first websocket message of the view carrying its "cycle N"
+            line (a raw second client: what every browser receives), and to the first time that
+            line shows in the page's DOM (a MutationObserver in the page; headless chromium with
+            software WebGL draws a few frames a second here, and shows one status per frame).
+            Median and p95. Goal: p50 <= 50 ms.
   cpu       the same run: the view process's user + system CPU time over the window, as a share of
             one core. Goal: <= 25 %.
 
