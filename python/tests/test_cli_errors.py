@@ -65,6 +65,8 @@ COMMANDS = [
     ("demonstrate", ["--out", "{f}/set"], bad_file, ("binary", "empty")),
     ("log", ["--dir", "{f}/logs"], bad_file, ("binary", "empty")),
     ("learn", ["insertion", "--demos", "{tmp}", "--out", "{f}/model.yaml"], bad_file, ("binary",)),
+    ("view", ["{f}", "--screenshot", "{tmp}/frame.png"], bad_file, FILE_KINDS),
+    ("view", ["{f}", "--port", "0"], bad_file, FILE_KINDS),
     # Not a tools/workcell command, but the log reader's own command line.
     ("workcell.logfile", ["{f}"], bad_file, FILE_KINDS),
     ("workcell.logfile", ["{f}", "--channel", "X", "--csv", "{tmp}/out.csv"], bad_file, FILE_KINDS),

@@ -93,6 +93,9 @@ def main(argv=None):
         what = "a folder, not an lcm-logger file" if os.path.isdir(args.log) else "no such file"
         print(f"tools/workcell view: {args.log}: {what}", file=sys.stderr)
         return 1
+    if args.log and os.path.getsize(args.log) == 0:
+        print(f"tools/workcell view: {args.log}: the log is empty (no events to play)", file=sys.stderr)
+        return 1
     robot = built_robot("tools/workcell view")
     if robot is None:
         return 1
