@@ -157,3 +157,23 @@ def test_confusion_figure_refuses_a_matrix_of_the_wrong_size(tmp_path):
     assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(ValueError, match="shape"):
         confusion_figure(np.eye(2), ["a", "b", "c"], tmp_path / "bad.png")
+
+
+def test_the_trials_grasps_are_said_as_grasp_candidates_the_chosen_first():
+    from types import SimpleNamespace
+
+    from workcell import lcmtypes
+    from workcell.grasping.templates import tcp_pose
+    down = np.diag([1.0, -1.0, -1.0])
+    moved = [objects.Grasp(f"g{i}", np.array([0.5, 0.02 * i, 0.05]), down) for i in range(3)]
+    plan = execute.GraspPlan(SimpleNamespace(category="wrench"), moved, [0.4, -1.0, 0.7], choice=object(), index=0,
+                             opening=0.03, openings=[0.03, 0.02, 0.04])
+    msg = execute.candidate_list(plan, utime=5, cloud_seq=9)
+    again = lcmtypes.decode(msg.encode(), lcmtypes.grasp_candidate_list_t)   # a valid packet
+    assert (again.num_candidates, again.cloud_seq, again.frame) == (3, 9, "base_link")
+    scores = [c.score for c in again.candidates]
+    assert scores == [1.0, 0.7, 0.0], "the chosen grasp first, then by quality; a bad one at 0"
+    assert [c.width for c in again.candidates] == [0.03, 0.04, 0.02]
+    first = again.candidates[0]
+    assert np.allclose(first.pose.position, tcp_pose(moved[0])[:3, 3])
+    assert first.category == "wrench" and first.quality == pytest.approx(0.4)

@@ -448,3 +448,18 @@ def test_a_numpy_decoded_cloud_is_applied_like_a_generated_one(state):
     state.apply("KINECT_POINTS", msg, 0.1)
     np.testing.assert_array_equal(fast.xyz, state.camera_cloud.xyz)
     np.testing.assert_array_equal(fast.colors, state.camera_cloud.colors)
+
+
+def test_the_camera_shown_is_a_setting_and_a_log_names_its_own(robot):
+    from workcell.view.playback import log_camera
+    from workcell.view.state import view_channels
+    state = CellState(robot, camera="STEREO")
+    assert "STEREO_POINTS" in state.channels and "KINECT_POINTS" not in state.channels
+    assert view_channels("STEREO")["STEREO_DEPTH"] == "depth_image_t"
+    state.apply("KINECT_POINTS", cloud([(0.5, 0.0, 0.1)]), 0.0)
+    assert state.camera_cloud is None and state.ignored["KINECT_POINTS"] == 1
+    state.apply("STEREO_POINTS", cloud([(0.5, 0.0, 0.1), (0.6, 0.0, 0.1)]), 0.0)
+    assert len(state.camera_cloud.xyz) == 2
+    assert log_camera({"KINECT_POINTS", "STEREO_POINTS"}) == "KINECT"
+    assert log_camera({"STEREO_POINTS", "CONTROLLER_STATUS"}) == "STEREO"
+    assert log_camera({"CONTROLLER_STATUS", "_POINTS"}) == "KINECT"

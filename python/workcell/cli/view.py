@@ -57,6 +57,9 @@ def build_parser():
                         help="address to serve on (default 127.0.0.1, this machine only; anything wider lets "
                              "whoever reaches it command the robot)")
     parser.add_argument("--no-drive", action="store_true", help="live: show only, no gizmo, buttons or sliders")
+    parser.add_argument("--camera", metavar="NAME", default=None,
+                        help="the camera whose cloud, skeleton and frustum are shown: the prefix of its channels "
+                             "(default KINECT live; in a log, KINECT if logged, else the first camera logged)")
     parser.add_argument("--key-file", metavar="FILE", help="the cell's command key (rt_controller --command-key)")
     parser.add_argument("--lcm-url", metavar="URL", help="the cell's LCM URL (default $LCM_DEFAULT_URL)")
     parser.add_argument("--program-dir", metavar="DIR", default=None,
@@ -128,7 +131,8 @@ def _playback(args, robot):
     from workcell.view.scene import SceneView
     server = _server(args.host, args.port)
     try:
-        playback = Playback(server, SceneView(server, robot), args.log, robot)
+        options = {"camera": args.camera} if args.camera else None
+        playback = Playback(server, SceneView(server, robot), args.log, robot, state_options=options)
     except LogError as error:
         server.stop()
         print(f"tools/workcell view: {error}", file=sys.stderr)
@@ -152,6 +156,7 @@ def _live(args, robot):
     from workcell.cell.clients import CellError
     from workcell.node import Node, NodeError
     from workcell.view.live import RECEIVE_BUFFER, LiveView
+    from workcell.view.state import DEFAULT_CAMERA_NAME
 
     url = args.lcm_url or default_url()
     try:
@@ -165,7 +170,8 @@ def _live(args, robot):
     code = 0
     with node:
         try:
-            with LiveView(node, server, robot, key_file=args.key_file, controller_url=url) as live:
+            with LiveView(node, server, robot, key_file=args.key_file, controller_url=url,
+                          camera=args.camera or DEFAULT_CAMERA_NAME) as live:
                 if not args.no_drive:
                     from workcell.view.drive import DrivePanel
                     program_dir = Path(args.program_dir) if args.program_dir else paths.ROOT / "logs" / "programs"

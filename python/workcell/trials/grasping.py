@@ -254,6 +254,7 @@ class GraspPlan:
     choice: object = None           # orientation.OrientationChoice
     index: int = None               # which of `moved` was chosen
     opening: float = None           # m, the fingers' opening on its approach
+    openings: list = field(default_factory=list)   # m, each transferred grasp's approach opening
 
     @property
     def category(self):
@@ -275,7 +276,34 @@ def plan_grasp(cloud, library, robot, mode="fast"):
     openings = [approach_opening(g, r) for g, r in zip(moved, ratings)]
     choice, index = choose_grasp(moved, qualities, cloud, robot=robot, seed=HOME_JOINTS, table_height=0.0,
                                  approach_from=APPROACH_DISTANCE + PRE_GRASP_EXTRA, openings=openings)
-    return GraspPlan(result, moved, qualities, choice, index, None if index is None else openings[index])
+    return GraspPlan(result, moved, qualities, choice, index, None if index is None else openings[index], openings)
+
+
+def candidate_list(plan: GraspPlan, utime=0, cloud_seq=-1) -> "lcmtypes.grasp_candidate_list_t":
+    """The transferred grasps of `plan` as GRASP_CANDIDATES says them (docs/channels.md): the TCP
+    pose at each grasp in base_link, its approach opening, the category and the isotropy index
+    (6.20) as quality (0 for a grasp rated bad). The score is the quality, with the grasp chosen
+    (rated good and reachable without collision) first at 1: reachability is known of it alone."""
+    out = lcmtypes.grasp_candidate_list_t()
+    out.utime, out.cloud_seq, out.frame = int(utime), int(cloud_seq), "base_link"
+    order = sorted(range(len(plan.moved)), key=lambda i: (i != plan.index, -plan.qualities[i]))
+    for i in order:
+        c = lcmtypes.grasp_candidate_t()
+        c.utime, c.pose, c.category = int(utime), pose_msg(tcp_pose(plan.moved[i])), plan.category
+        c.quality = float(min(1.0, max(0.0, plan.qualities[i])))
+        c.score = 1.0 if i == plan.index else c.quality
+        c.width = float(plan.openings[i]) if i < len(plan.openings) else objects.GRIPPER_MAX_WIDTH
+        out.candidates.append(c)
+    out.num_candidates = len(out.candidates)
+    return out
+
+
+def publish_candidates(cell, plan: GraspPlan):
+    """Say the trial's grasps on the cell's bus, as the grasping process of the channel table
+    does, so the view and a log of the trial show them."""
+    clouds = cell.object_clouds
+    msg = candidate_list(plan, cell.controller.utime, clouds.cloud_seq if clouds is not None else -1)
+    cell.cell.node.publish("GRASP_CANDIDATES", msg)
 
 
 def grasp_trial(placed: objects.PlacedObject, library, background: Path, workdir: Path, robot=None, seed=1,
@@ -356,6 +384,7 @@ def _run(cell: GraspCell, placed, library, robot, mode, out: GraspResult, figure
     cell.grip(objects.GRIPPER_MAX_WIDTH, action=GRIPPER.ACTION_HOME)
 
     plan = plan_grasp(cloud, library, robot, mode)
+    publish_candidates(cell, plan)
     out.predicted = plan.category
     out.cpd_ms = float(np.mean(list(plan.classification.cpd_ms.values())))
     if figure is not None:

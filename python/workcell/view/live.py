@@ -27,7 +27,7 @@ from workcell.cell.clients import CellError, ControllerClient
 from workcell.node import Node
 
 from .scene import SceneView
-from .state import VIEW_CHANNELS, CellState, decode_point_cloud
+from .state import DEFAULT_CAMERA_NAME, CellState, decode_point_cloud
 
 log = logging.getLogger("workcell.view")
 
@@ -47,17 +47,18 @@ DECODERS = {"point_cloud_t": decode_point_cloud}
 class LiveView:
     """The view on the bus `node`, drawing into the viser `server`.
 
+    `camera`: the camera whose cloud, skeleton and frustum are shown (its channels' prefix).
     `.node`, `.server`, `.state` (CellState), `.scene` (SceneView), `.controller`
     (ControllerClient: the drive panel's commands go through it, signed with `key_file`'s key).
     `post(fn)` runs fn on the bus thread; `run()` is the bus thread's loop until the node stops;
     `close()` ends the render thread. A context manager."""
 
     def __init__(self, node: Node, server, robot, *, key_file=None, render_hz=RENDER_HZ,
-                 controller_url=None, scene=None, state=None):
+                 controller_url=None, scene=None, state=None, camera=DEFAULT_CAMERA_NAME):
         self.node = node
         self.server = server
         self.robot = robot
-        self.state = state if state is not None else CellState(robot)
+        self.state = state if state is not None else CellState(robot, camera=camera)
         self.scene = scene if scene is not None else SceneView(server, robot)
         self.controller = ControllerClient(node, key_file=key_file, controller_url=controller_url)
         self.render_period = 1.0 / float(render_hz)
@@ -67,7 +68,7 @@ class LiveView:
         self.last_action_error = ""
         self._actions = queue.Queue()
         self._stop = threading.Event()
-        for channel, type_name in VIEW_CHANNELS.items():
+        for channel, type_name in self.state.channels.items():
             node.subscribe(channel, getattr(lcmtypes, type_name), functools.partial(self._on_message, channel),
                            keep_latest=channel not in EVERY_MESSAGE, decoder=DECODERS.get(type_name))
         self._render_thread = threading.Thread(target=self._render_loop, name="view-render", daemon=True)

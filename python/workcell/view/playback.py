@@ -31,7 +31,7 @@ from typing import Optional
 import numpy as np
 
 from workcell.logfile import LogError, LogIndex
-from workcell.view.state import CellState, VIEW_CHANNELS
+from workcell.view.state import DEFAULT_CAMERA_NAME, CellState, view_channels
 
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
 # Playing redraws at this rate of the wall clock (a seek-sized step costs far less than its period).
@@ -39,7 +39,7 @@ PLAY_HZ = 20.0
 # Windows before T whose every message a state needs: one heartbeat per node (1 Hz each, so a
 # stopped node's last word is within a few seconds) and each tracked body (state.py forgets a
 # body not heard for 1 s).
-WINDOWS_S = {"NODE_STATUS": 3.0, "KINECT_SKELETON": 1.0}
+WINDOWS_S = {"NODE_STATUS": 3.0, "_SKELETON": 1.0}   # a suffix: every camera's skeleton
 # The executed path from at most this many statuses (every k-th of the window, and the last):
 # the path keeps a point per 0.5 mm anyway, and 100 Hz over 10 s would be 1000 decodes a seek.
 PATH_STATUSES = 250
@@ -158,6 +158,15 @@ def log_moments(index: LogIndex):
     return moments, notes
 
 
+def log_camera(channels) -> str:
+    """The camera whose channels a log's playback shows: the Kinect when it was logged, else the
+    first (by name) whose <NAME>_POINTS is in the log (the grasping scenes' STEREO)."""
+    if f"{DEFAULT_CAMERA_NAME}_POINTS" in channels:
+        return DEFAULT_CAMERA_NAME
+    named = sorted(c[:-len("_POINTS")] for c in channels if c.endswith("_POINTS") and len(c) > len("_POINTS"))
+    return named[0] if named else DEFAULT_CAMERA_NAME
+
+
 class Playback:
     """A log behind the view's time slider; see the module docstring.
 
@@ -174,7 +183,8 @@ class Playback:
         self.duration = self.index.duration_s
         self.damage = self.index.damage
         self.events, self.notes = log_moments(self.index)
-        self.channels = [c for c in VIEW_CHANNELS if c in self.index.channels]
+        self.state_options.setdefault("camera", log_camera(self.index.channels))
+        self.channels = [c for c in view_channels(self.state_options["camera"]) if c in self.index.channels]
         self.path_seconds = float(self.state_options.get("path_seconds", 10.0))
         self.undecodable: Counter = Counter()
         self.last_undecodable: Optional[str] = None
@@ -254,8 +264,10 @@ class Playback:
                 step = math.ceil((rows.stop - rows.start) / PATH_STATUSES)
                 return list(range(rows.stop - 1, rows.start - 1, -step))[::-1]
             return list(rows)
-        if channel in WINDOWS_S:
-            start = t1 - WINDOWS_S[channel] if t0 is None else max(t0, t1 - WINDOWS_S[channel])
+        window = WINDOWS_S.get(channel) or next((w for key, w in WINDOWS_S.items()
+                                                 if key.startswith("_") and channel.endswith(key)), None)
+        if window is not None:
+            start = t1 - window if t0 is None else max(t0, t1 - window)
             return list(self.index.between(channel, start, t1))
         i = self.index.latest(channel, t1)
         if i is None or (t0 is not None and self.index.channel(channel).times[i] <= t0):

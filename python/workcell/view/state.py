@@ -34,25 +34,33 @@ from workcell import config, paths
 from workcell.frames import FrameError, FrameTree, pose_matrix
 from workcell.pinhole import FrameError as ImageError, Intrinsics
 
-# channel -> the lcm type the view takes from it (docs/channels.md). KINECT_RGB is also accepted
-# by apply() (the frustum's intrinsics) but not listed: the depth image gives the same frustum at
-# a sixth of the bytes a subscriber has to reassemble (the images are registered).
-VIEW_CHANNELS: dict = {
-    "CONTROLLER_STATUS": "controller_status_t",
-    "GRIPPER_STATUS": "gripper_status_t",
-    "OBSTACLES": "obstacle_list_t",
-    "SIM_TRUTH": "sim_truth_t",
-    "KINECT_POINTS": "point_cloud_t",
-    "OBJECT_CLOUDS": "object_cloud_list_t",
-    "PLAN_RESULT": "plan_result_t",
-    "FT_WRENCH": "wrench_t",
-    "GRASP_CANDIDATES": "grasp_candidate_list_t",
-    "KINECT_SKELETON": "skeleton_t",
-    "KINECT_DEPTH": "depth_image_t",
-    "FRAMES": "frame_list_t",
-    "NODE_STATUS": "node_status_t",
-}
-_ACCEPTED = dict(VIEW_CHANNELS, KINECT_RGB="image_t")
+# The camera whose channels the view shows by default: every camera of a scene publishes
+# <NAME>_POINTS, <NAME>_DEPTH, <NAME>_RGB and, tracking a body, <NAME>_SKELETON (docs/channels.md).
+DEFAULT_CAMERA_NAME = "KINECT"
+
+
+def view_channels(camera: str = DEFAULT_CAMERA_NAME) -> dict:
+    """channel -> the lcm type the view takes from it, for the camera named `camera`. <NAME>_RGB is
+    also accepted by apply() (the frustum's intrinsics) but not listed: the depth image gives the
+    same frustum at a sixth of the bytes a subscriber has to reassemble (the images are registered)."""
+    return {
+        "CONTROLLER_STATUS": "controller_status_t",
+        "GRIPPER_STATUS": "gripper_status_t",
+        "OBSTACLES": "obstacle_list_t",
+        "SIM_TRUTH": "sim_truth_t",
+        f"{camera}_POINTS": "point_cloud_t",
+        "OBJECT_CLOUDS": "object_cloud_list_t",
+        "PLAN_RESULT": "plan_result_t",
+        "FT_WRENCH": "wrench_t",
+        "GRASP_CANDIDATES": "grasp_candidate_list_t",
+        f"{camera}_SKELETON": "skeleton_t",
+        f"{camera}_DEPTH": "depth_image_t",
+        "FRAMES": "frame_list_t",
+        "NODE_STATUS": "node_status_t",
+    }
+
+
+VIEW_CHANNELS: dict = view_channels()
 
 # What a version is kept for: one entry per thing SceneView draws.
 ITEMS = ("robot", "gripper", "status", "executed", "obstacles", "truth", "cloud", "object_clouds",
@@ -289,8 +297,12 @@ def read_d0(controller_config=None) -> float:
 class CellState:
     """What the view knows of the cell; see the module docstring. Attributes are None until heard."""
 
-    def __init__(self, robot, *, path_seconds=10.0, cloud_budget=80_000, controller_config=None):
+    def __init__(self, robot, *, path_seconds=10.0, cloud_budget=80_000, controller_config=None,
+                 camera=DEFAULT_CAMERA_NAME):
         self.robot = robot
+        self.camera = str(camera)
+        self.channels = view_channels(self.camera)
+        self._accepted = dict(self.channels, **{f"{self.camera}_RGB": "image_t"})
         self.dof = robot.model.dof
         self.frame_names = set(robot.model.frame_names)
         self.capsule_names = [c.name for c in robot.model.capsules]
@@ -338,13 +350,14 @@ class CellState:
         self._scenes = {}                     # scene name -> {body name: ViewObstacle}
         self._intrinsics = {}                 # camera -> (image frame, Intrinsics)
         self._frames_key = None
+        camera = self.camera
         self._handlers = {
             "CONTROLLER_STATUS": self._on_status, "GRIPPER_STATUS": self._on_gripper,
             "OBSTACLES": self._on_obstacles, "SIM_TRUTH": self._on_truth,
-            "KINECT_POINTS": self._on_cloud, "OBJECT_CLOUDS": self._on_object_clouds,
+            f"{camera}_POINTS": self._on_cloud, "OBJECT_CLOUDS": self._on_object_clouds,
             "PLAN_RESULT": self._on_plan, "FT_WRENCH": self._on_wrench,
-            "GRASP_CANDIDATES": self._on_grasps, "KINECT_SKELETON": self._on_skeleton,
-            "KINECT_DEPTH": self._on_image, "KINECT_RGB": self._on_image,
+            "GRASP_CANDIDATES": self._on_grasps, f"{camera}_SKELETON": self._on_skeleton,
+            f"{camera}_DEPTH": self._on_image, f"{camera}_RGB": self._on_image,
             "FRAMES": self._on_frames, "NODE_STATUS": self._on_heartbeat,
         }
 
@@ -355,7 +368,7 @@ class CellState:
             if handler is None:
                 self.ignored[channel] += 1
                 return
-            expected = _ACCEPTED[channel]
+            expected = self._accepted[channel]
             try:
                 if type(msg).__name__ != expected:
                     raise Refused(f"a {type(msg).__name__}, not a {expected}")
@@ -787,7 +800,7 @@ class CellState:
     @property
     def frustum(self) -> Optional[Frustum]:
         """The Kinect's frustum (or the first camera's), None until FRAMES and an image were heard."""
-        return self.frustums.get("kinect") or next(iter(self.frustums.values()), None)
+        return self.frustums.get(self.camera.lower()) or next(iter(self.frustums.values()), None)
 
     # -- heartbeats ------------------------------------------------------------------------------
     def _on_heartbeat(self, channel, msg, t):
