@@ -10,9 +10,11 @@
 
 #include "workcell/kernels/cpd.hpp"
 #include "workcell/kernels/dtw.hpp"
+#include "workcell/kernels/event_log.hpp"
 #include "workcell/kernels/gmr.hpp"
 #include "workcell/kernels/riccati.hpp"
 
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -340,4 +342,28 @@ NaN, asymmetry or definiteness; numpy.linalg.LinAlgError when there is no stabil
 The infinite-horizon LQ gain of (3.8), u = -K x with K = (R + B'PB)^-1 B'PA, the P of
 solve_discrete_are, the doubling steps taken and the relative residual of (3.7). Same arguments
 and errors as solve_discrete_are.)");
+  m.def(
+      "event_log_steps",
+      [](const py::buffer& file, std::int64_t start) {
+        const py::buffer_info info = file.request();
+        if (info.ndim != 1 || info.itemsize != 1) throw std::invalid_argument("file: a buffer of bytes");
+        if (start < 0) throw std::invalid_argument("start: must be >= 0");
+        auto offsets = std::make_unique<std::vector<std::int64_t>>();
+        std::int64_t end;
+        {
+          py::gil_scoped_release release;  // the walk reads the mapped file only
+          end = event_log_steps(static_cast<const std::uint8_t*>(info.ptr), static_cast<std::int64_t>(info.size),
+                                start, *offsets);
+        }
+        auto* raw = offsets.release();
+        py::capsule owner(raw, [](void* p) { delete static_cast<std::vector<std::int64_t>*>(p); });
+        return py::make_tuple(py::array_t<std::int64_t>(static_cast<py::ssize_t>(raw->size()), raw->data(), owner), end);
+      },
+      py::arg("file"), py::arg("start") = 0,
+      R"(event_log_steps(file, start=0) -> (offsets, end)
+
+The byte offsets (int64 array) of the event headers of an lcm-logger file (a bytes-like object,
+e.g. an mmap) reached from `start` by stepping over each event by its two lengths, while a whole
+28-byte header is left; `end` is where the walk stopped (> len(file): the last event is cut
+short). The headers' validity is the caller's to check (workcell.logfile.LogIndex).)");
 }

@@ -231,3 +231,23 @@ def test_big_flat_messages_come_from_the_index_with_arrays(tmp_path):
         shown = index.message("KINECT_POINTS", 1)
         assert isinstance(shown.xyz, np.ndarray)
         np.testing.assert_array_equal(shown.xyz, np.array(big.xyz, np.float32))
+
+
+def test_the_c_header_walk_and_the_python_one_agree_on_whole_cut_and_garbage_logs(tmp_path):
+    _kernels = pytest.importorskip("workcell._kernels")
+    path = tmp_path / "run.lcm"
+    write_log(path, n=40)
+    whole = path.read_bytes()
+    rng = np.random.default_rng(5)
+    cases = [whole, whole[:-7], whole[:len(whole) // 2], whole + b"\x00" * 13, b"", whole[:20],
+             bytes(rng.integers(0, 256, 4000, dtype=np.uint8)), b"\xff" * 64]
+    for data in cases:
+        for start in (0, 3):
+            if start > len(data):
+                continue
+            expected, expected_end = logfile._header_steps_python(data, len(data), start)
+            steps, end = _kernels.event_log_steps(data, start)
+            np.testing.assert_array_equal(steps, expected)
+            assert end == expected_end
+    with pytest.raises(ValueError, match="start"):
+        _kernels.event_log_steps(whole, -1)

@@ -209,6 +209,37 @@ _HEADER_DTYPE = np.dtype([("sync", ">u4"), ("eventnum", ">i8"), ("utime", ">i8")
                           ("data_len", ">i4")])
 
 
+def _header_steps_python(buf, size, pos):
+    """The header walk of LogIndex in Python: the offsets (int64 array) of the headers reached
+    from `pos` by the two lengths of each (unsigned), while a whole header is left, and where it
+    stopped. workcell._kernels.event_log_steps is the same walk in C++ (a few ms, not 1-1.5 s,
+    for ten minutes of the cell); this one serves where the build is not there and as its test's
+    reference."""
+    lengths, header = _LENGTHS.unpack_from, _HEADER.size
+    steps = array.array("q")
+    add = steps.append
+    try:
+        while pos < size:
+            channel_len, data_len = lengths(buf, pos)
+            add(pos)
+            pos += header + channel_len + data_len
+    except struct.error:   # fewer bytes than a header at pos
+        pass
+    return (np.frombuffer(steps, np.int64) if len(steps) else np.empty(0, np.int64)), pos
+
+
+def _header_steps(buf, size, pos):
+    """_header_steps_python's walk, in C++ when the build is there."""
+    try:
+        from workcell import _kernels
+    except ImportError:
+        return _header_steps_python(buf, size, pos)
+    if not size:
+        return np.empty(0, np.int64), pos
+    steps, end = _kernels.event_log_steps(buf, pos)
+    return steps, int(end)
+
+
 def _gather(buf, dtype, offsets):
     """The big-endian numbers of `dtype` at the byte `offsets` of `buf`, many at a time, in
     native order: a view of the buffer with a one-byte stride, indexed (no data copied but the
@@ -364,19 +395,9 @@ class LogIndex:
         _resync, _cut: the same messages and warnings)."""
         reader = self._reader
         buf, size, header = reader._buf, self.size, _HEADER.size
-        lengths = _LENGTHS.unpack_from
         segments, pos = [], 0
         while True:
-            steps = array.array("q")
-            add = steps.append
-            try:
-                while pos < size:
-                    channel_len, data_len = lengths(buf, pos)
-                    add(pos)
-                    pos += header + channel_len + data_len
-            except struct.error:   # fewer bytes than a header at pos
-                pass
-            steps = np.frombuffer(steps, np.int64) if len(steps) else np.empty(0, np.int64)
+            steps, pos = _header_steps(buf, size, pos)
             headers = _gather(buf, _HEADER_DTYPE, steps)
             bad = np.flatnonzero((headers["sync"] != SYNC_WORD) | (headers["channel_len"] < 0)
                                  | (headers["channel_len"] > MAX_CHANNEL_LENGTH) | (headers["data_len"] < 0))
