@@ -2,7 +2,8 @@
 view (workcell.view.live) of a lockstep cell, paced at real time (max_speed 1) so the view's 50 Hz
 stream is the controller's. The gizmo is dragged with Playwright's mouse at the screen position of
 its arrow (projected through the camera the browser reports), the deadman and the buttons are
-clicked, a slider is moved with the keyboard, as a person would.
+clicked, a slider is moved with the keyboard, as a person would (workcell.view.operator, the
+scripted operator the demo uses too; the robot is not drawn: operator.NoScene).
 
 The test thread drives the browser; the bus thread is the view's own loop (LiveView.run), as in
 `tools/workcell view`. Waits poll what the bus thread saw, bounded in the controller's time."""
@@ -28,17 +29,6 @@ TARGET = lcmtypes.teleop_target_t
 # tool's y (base y) and z (base -z) arrows are seen nearly side-on.
 CAMERA_OFFSET = np.array([0.45, -0.2, 0.25])
 VIEWPORT = (1000, 700)
-GRAB = 0.5         # where along an arrow the mouse takes it (fraction of the gizmo's scale): between
-                   # the rotation rings (~0.8) and the centre
-
-
-class NoScene:
-    """The live view without the cell drawn: software WebGL renders the robot at seconds a frame
-    on a loaded 2-core host, and every Playwright action waits for frames. The robot's drawing
-    is tested with the scene (test_view_scene); here the gizmo and the panel are what is seen."""
-
-    def draw(self, state):
-        pass
 
 
 def free_port():
@@ -48,13 +38,16 @@ def free_port():
 
 
 class Drive:
-    """The cell, the view, its panel and a page on it; what was heard on TELEOP_TARGET and
+    """The cell, the view, its panel, a page on it and the scripted operator at that page
+    (workcell.view.operator: the mouse and the clicks); what was heard on TELEOP_TARGET and
     CONTROLLER_STATUS (appended by the bus thread)."""
 
     def __init__(self, cell, live, panel, page, targets, statuses):
+        from workcell.view.operator import Operator
         self.cell, self.live, self.panel, self.page = cell, live, panel, page
         self.targets, self.statuses = targets, statuses
         self.c = live.controller
+        self.operator = Operator(page, live.server, panel, wait=self.until)
 
     def until(self, done, what, sim_seconds=10.0, wall_seconds=90.0):
         """Poll done() (the bus thread's results) until true; fail after `sim_seconds` of the
@@ -74,67 +67,23 @@ class Drive:
     def tcp(self):
         return self.c.tcp_position()
 
-    # -- the page --
+    # -- the page, through the operator --
 
     def click_deadman(self):
-        self.page.get_by_label("Deadman", exact=True).click()
+        self.operator.click_checkbox("Deadman")
 
     def click(self, label):
-        self.page.get_by_role("button", name=label, exact=True).click()
+        self.operator.click_button(label)
 
     def deadman_on(self):
         self.click_deadman()
         self.until(lambda: self.panel.engaged and self.c.status.mode == CMD.MODE_STREAM, "the stream mode entered")
 
-    def frame(self):
-        """Until the browser has drawn what the server sent (two animation frames)."""
-        self.page.evaluate("() => new Promise(done => requestAnimationFrame(() => requestAnimationFrame(done)))")
-
-    def camera(self):
-        clients = list(self.live.server.get_clients().values())
-        assert clients, "no browser connected to the view"
-        return clients[0].camera
-
-    def to_screen(self, point):
-        """Page pixels (CSS) of a point in base_link (the scene's root), through the camera the
-        browser reported: OpenCV convention (x right, y down, z forward), vertical fov."""
-        from workcell.geometry import quaternion_matrix
-        cam = self.camera()
-        R, t = quaternion_matrix(*cam.wxyz), np.asarray(cam.position)
-        x, y, z = R.T @ (np.asarray(point, float) - t)
-        assert z > 0.05, "the point is behind the camera"
-        f = cam.image_height / 2.0 / np.tan(cam.fov / 2.0)
-        box = self.page.locator("canvas").first.bounding_box()
-        scale = box["width"] / cam.image_width      # device pixels -> CSS pixels
-        return (box["x"] + (cam.image_width / 2.0 + f * x / z) * scale,
-                box["y"] + (cam.image_height / 2.0 + f * y / z) * scale)
-
     def drag_gizmo(self, axis, distance):
-        """Drag the gizmo's arrow `axis` (0, 1, 2: its own x, y, z) by `distance` m with the
-        mouse; returns where that puts the gizmo (4x4) if the drag is followed exactly."""
-        from workcell.view.drive import GIZMO_SCALE, gizmo_pose
-        self.frame()
-        T = gizmo_pose(self.panel.gizmo.wxyz, self.panel.gizmo.position)
-        a, p = T[:3, axis], T[:3, 3]
-        start = self.to_screen(p + GRAB * GIZMO_SCALE * a)
-        end = self.to_screen(p + (GRAB * GIZMO_SCALE + distance) * a)
-        camera = np.array(self.camera().position)
-        reported = self.panel.gizmo.update_timestamp
-        self.page.mouse.move(*start)
-        self.page.mouse.down()
-        self.page.mouse.move(*end, steps=12)
-        self.page.mouse.up()
-        # The browser reported a drag of the gizmo (the mouse took the arrow, not the camera:
-        # the camera did not orbit).
-        self.until(lambda: self.panel.gizmo.update_timestamp > reported, "the browser's report of the gizmo drag")
-        self.frame()
-        assert np.linalg.norm(np.array(self.camera().position) - camera) < 1e-6, "the drag moved the camera"
-        goal = T.copy()
-        goal[:3, 3] += distance * a
-        return goal
+        return self.operator.drag_gizmo(axis, distance)
 
     def gizmo_position(self):
-        return np.asarray(self.panel.gizmo.position, float)
+        return self.operator.gizmo_position()
 
 
 @pytest.fixture(scope="module")
@@ -154,6 +103,7 @@ def drive(tmp_path, chromium):
     from workcell.view import browser
     from workcell.view.drive import DrivePanel
     from workcell.view.live import LiveView
+    from workcell.view.operator import NoScene
 
     overrides = {"scene_file": paths.scene("empty_cell"), "max_speed": 1, "lockstep_timeout_ms": 200}
     with LockstepCell(overrides=overrides, workdir=tmp_path, name="view_drive_test") as cell:
@@ -175,13 +125,7 @@ def drive(tmp_path, chromium):
             with browser.open_page(url, VIEWPORT, browser=chromium, timeout_s=60) as page:
                 browser.wait_for_scene(page, text="deadman off")
                 d = Drive(cell, live, panel, page, targets, statuses)
-
-                def camera_known():
-                    try:
-                        return d.camera().image_width > 0
-                    except AssertionError:   # no camera message from the browser yet
-                        return False
-                d.until(camera_known, "the browser's camera")
+                d.operator.wait_for_camera()
                 yield d
         finally:
             stop.set()
@@ -291,6 +235,7 @@ def test_stop_during_a_replay_holds_the_arm_short_of_the_goal_and_says_so(tmp_pa
     from workcell.programming.teleop import RecordedWaypoint
     from workcell.view.drive import DrivePanel
     from workcell.view.live import LiveView
+    from workcell.view.operator import NoScene
 
     overrides = {"scene_file": paths.scene("empty_cell"), "max_speed": 1, "lockstep_timeout_ms": 200}
     with LockstepCell(overrides=overrides, workdir=tmp_path, name="view_drive_stop_test") as cell:

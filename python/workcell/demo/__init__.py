@@ -4,13 +4,13 @@ emulator, one part per thesis chapter, ending with one table of figures.
     python -m workcell.demo [--only PART[,PART...]] [--quick] [--linger S] [--logs DIR] [--lcm-url URL]
 
 One place for the parts, in order, each a module of this package (`--only` takes their names):
-cell (ch. 2-3), programming (ch. 3), lead_through (ch. 4), learning (ch. 5), grasping (ch. 6), planning (ch. 7). The
+cell (ch. 2-3), programming (ch. 3), view (ch. 3.4), lead_through (ch. 4), learning (ch. 5), grasping (ch. 6), planning (ch. 7). The
 command line is workcell.cli.demo; what each part runs and measures: docs/demo.md and the
 README's "The demo".
 """
 import time
 
-from workcell.demo import cell, grasping, lead_through, learning, planning, programming
+from workcell.demo import cell, grasping, lead_through, learning, planning, programming, view
 from workcell.demo.part import Context, Part
 
 PARTS = [
@@ -20,6 +20,9 @@ PARTS = [
          "per imitation run rt_controller + sim_bridge (imitation, lockstep) and the imitation node on TELEOP_TARGET; "
          "ft_calibrate, rt_controller + sim_bridge (empty_cell, lockstep), the scripted operator, the recorder, "
          "run_program"),
+    Part("view", "ch. 3.4: the cell seen and driven in a browser (Fig. 3.15)", view.run,
+         "rt_controller + sim_bridge (empty_cell, lockstep) recorded by lcm-logger, the live view and drive panel, "
+         "headless chromium dragging the gizmo; the log's playback and one frame rendered headless"),
     Part("lead_through", "ch. 4: lead-through with the collision filter (Table 4.1 scenario I)", lead_through.run,
          "ft_calibrate (unless the cell part ran), 3 x rt_controller + sim_bridge (cylinders_scenario_1, lockstep) "
          "with the filter relaxed (4.11), equality (4.9), disabled; the scripted operator"),
