@@ -317,7 +317,9 @@ def test_encoder_freeze_mid_move_trips_the_amplifier_by_the_end_of_the_freeze(tm
     level. Its alarm (ALARM_OVERSPEED, or ALARM_FOLLOWING_ERROR earlier where the amplifier has a
     following-error limit below the error the freeze builds up) latches no later than the status
     of the first cycle after the freeze, the brakes close and the controller stops."""
-    cell = FaultCell(tmp_path, "encoder:\n  - {kind: freeze, at: 1.2, duration: 0.05, axis: 1}\n")
+    # Paced at real time: the move must be under way 150 ms of simulated time after the command is
+    # sent, which an unpaced lockstep can outrun while a loaded host delays this process.
+    cell = FaultCell(tmp_path, "encoder:\n  - {kind: freeze, at: 1.2, duration: 0.05, axis: 1}\n", max_speed=1)
     cells(cell)
     cell.run_until(1.0)
     q0 = np.array(cell.statuses[-1].joint_position)

@@ -59,6 +59,9 @@ def test_rt_controller_follows_a_raw_target_stream_refuses_a_bad_one_and_holds_o
         q0 = np.array(cell.controller.status.joint_position)
         goal = q0 + np.array([0.3, 0.15, -0.1, 0.2, 0.2, -0.3])
         stream.hold(goal, 3.0)
+        # The last target's arrival may trail the status of the wait that followed it on a loaded
+        # host (the controller's receive thread, the bus): wait for it to be taken, bounded.
+        cell.controller.wait(lambda: cell.controller.status.stream_seq == stream.seq, "the last target taken", 10.0)
         s = cell.controller.status
         assert s.mode == CMD.MODE_STREAM
         assert np.abs(np.array(s.joint_reference) - goal).max() < 1e-9, s.safety_text
