@@ -10,6 +10,7 @@ through the same channels and checks as every other client.
 - drive.py: DrivePanel, the gizmo, deadman, waypoint, replay, stop, reset and jog controls
 - playback.py: Playback, a log behind the time slider (seek, play, speed, jump to an event)
 - browser.py: the one headless Chromium through Playwright (screenshots, the browser tests)
+- operator.py: the scripted browser operator (the mouse and clicks of the demo and the browser tests)
 
 viser serves its own bundled client, nothing is fetched at run time, and the server binds
 127.0.0.1 unless the user asks otherwise: LCM has no authentication and the view can command the
