@@ -3,7 +3,7 @@
 
     tools/workcell view [--port P] [--host H] [--no-drive] [--key-file FILE] [--lcm-url URL]
     tools/workcell view LOG [--port P] [--host H]
-    tools/workcell view LOG --screenshot FILE [--at T] [--size WxH]
+    tools/workcell view LOG --screenshot FILE [--at T] [--size WxH] [--look-from X,Y,Z] [--look-at X,Y,Z]
 
 Live, the view is a node like any other: it draws what the bus says and, unless --no-drive, sends
 the operator's gizmo, buttons and sliders through the same channels and checks as every client.
@@ -17,6 +17,7 @@ chromium for a screenshot), 2 a usage error.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -35,6 +36,16 @@ def _size(text):
     if not (64 <= width <= 8192 and 64 <= height <= 8192):
         raise argparse.ArgumentTypeError(f"a size between 64x64 and 8192x8192 pixels, not {text!r}")
     return width, height
+
+
+def _point(text):
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected a point X,Y,Z in metres like 1.7,-1.5,1.25, not {text!r}")
+    return tuple(values)
 
 
 def _port(text):
@@ -69,6 +80,10 @@ def build_parser():
                         help="with --screenshot: the time in the log, s from its start (default 0)")
     parser.add_argument("--size", type=_size, default=(1280, 800), metavar="WxH",
                         help="with --screenshot: the image size in pixels (default 1280x800)")
+    parser.add_argument("--look-from", type=_point, metavar="X,Y,Z",
+                        help="with --screenshot: the viewpoint in base_link, m (default front right, above the table)")
+    parser.add_argument("--look-at", type=_point, metavar="X,Y,Z",
+                        help="with --screenshot: the point looked at, base_link, m (default the robot's reach)")
     return parser
 
 
@@ -115,7 +130,11 @@ def _screenshot(args, robot):
     from workcell.view.browser import BrowserError
     from workcell.view.playback import render_log_frame
     try:
-        render_log_frame(args.log, args.screenshot, args.at, size=args.size)
+        camera = None
+        if args.look_from or args.look_at:
+            from workcell.view.playback import DEFAULT_CAMERA
+            camera = (args.look_from or DEFAULT_CAMERA[0], args.look_at or DEFAULT_CAMERA[1])
+        render_log_frame(args.log, args.screenshot, args.at, size=args.size, camera=camera)
     except (LogError, BrowserError, OSError, ValueError) as error:
         print(f"tools/workcell view: {error}", file=sys.stderr)
         return 1
