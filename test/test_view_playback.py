@@ -1,10 +1,12 @@
 """Log playback in a real headless browser (Debian's Chromium through workcell.view.browser): the page
 loads and fetches nothing off 127.0.0.1; the slider set in the browser shows the logged joints at
-that time (the scene's robot and the slider's own number); frames rendered at two times where the
-arm moved differ where the arm is and hardly elsewhere; a log cut short plays up to the cut and
+that time (the scene's robot and the slider's own number); the robot's render differs from the
+empty scene's where the robot is; frames rendered at two times where the arm moved differ where
+the arm is and hardly elsewhere; a log cut short plays up to the cut and
 the page says at which byte. The logs are written here (bench/bench_view.py's synthetic cell log,
 6 s), no cell runs.
 """
+import io
 import os
 import sys
 import time
@@ -146,6 +148,31 @@ def test_frames_at_two_times_differ_where_the_arm_is(log_path, chromium, tmp_pat
     moved_outside = changed[scene & ~inside].mean()
     assert moved_inside > 0.02, "the arm's region hardly changed: %.4f" % moved_inside
     assert moved_outside < moved_inside / 10, "outside the arm: %.4f, inside %.4f" % (moved_outside, moved_inside)
+
+
+def test_the_robot_shows_where_an_empty_scene_is_empty(served, chromium, robot):
+    from PIL import Image
+    pb, server = served
+    pb.seek(2.0)
+    camera = playback.DEFAULT_CAMERA
+    frames = []
+    with browser.open_page(browser.camera_url(url_of(server), camera), SIZE, browser=chromium) as page:
+        for shown in (True, False):
+            pb.scene.show_robot(shown)
+            marker = server.gui.add_markdown("robot %s" % ("shown" if shown else "hidden"))
+            browser.wait_for_scene(page, "robot %s" % ("shown" if shown else "hidden"))
+            frames.append(np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(int))
+            marker.remove()
+    differs = np.abs(frames[0] - frames[1]).sum(axis=2) > 30
+    x0, y0, x1, y1 = arm_box(robot, (2.0,), camera)
+    inside = np.zeros_like(differs)
+    inside[max(y0, 0):y1, max(x0, 0):min(x1, PANEL_LEFT)] = True
+    scene = np.zeros_like(differs)
+    scene[:, :PANEL_LEFT] = True
+    at_robot, elsewhere = differs[inside].mean(), differs[scene & ~inside].mean()
+    assert at_robot > 0.05, "the robot's region looks like the empty scene's: %.4f" % at_robot
+    # Elsewhere only its shadow on the table may differ.
+    assert elsewhere < at_robot / 10, "away from the robot: %.4f, at it %.4f" % (elsewhere, at_robot)
 
 
 def test_a_cut_log_plays_up_to_the_cut_and_the_page_says_where(log_path, tmp_path, chromium):

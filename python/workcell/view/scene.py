@@ -154,7 +154,7 @@ class SceneView:
                         for label, (node, on) in LAYERS.items()}
 
         path = Path(urdf) if urdf is not None else Path(workcell.MODEL_DIR) / URDF_FILE
-        scene.add_frame("/robot", show_axes=False)
+        self._robot_frame = scene.add_frame("/robot", show_axes=False)
         model = yourdfpy.URDF.load(str(path), build_scene_graph=True, load_meshes=True,
                                    build_collision_scene_graph=False, load_collision_meshes=False)
         self._urdf = ViserUrdf(server, model, root_node_name="/robot")
@@ -183,6 +183,10 @@ class SceneView:
                     self._toggles[label] = box
 
     # -- what tests and the other view parts read ------------------------------------------------
+    def show_robot(self, visible: bool) -> None:
+        """Show or hide the whole robot (a render without it is what the browser tests compare)."""
+        self._robot_frame.visible = bool(visible)
+
     def robot_joints_shown(self) -> Optional[np.ndarray]:
         """The joints the robot was last drawn at (None before the first status)."""
         return None if self._joints_shown is None else self._joints_shown.copy()
