@@ -373,14 +373,18 @@ def random_stream(workdir, targets, seed=1, rate=500.0, scene="cylinders_scenari
         wrenches = []
         node.subscribe("FT_WRENCH", lcmtypes.wrench_t, lambda w: wrenches.append((w.utime, np.array(w.force))))
         c.wait_ready(settle=0.5)
-        end = c.utime + 5_000_000     # sim_bridge publishes the scene's obstacles at 10 Hz
-        c.wait(lambda: math.isfinite(c.status.clearance) or c.utime > end, "the scene's obstacle")
-        if not math.isfinite(c.status.clearance):
-            raise RuntimeError(f"scene {scene}: no obstacle reached rt_controller (clearance +inf after 5 s)")
         stream = TargetStream(node, c)
         T0 = c.tcp()
         stream.send_pose(T0)
         stream.enter()
+        # The filter measures the clearance only where it runs (MODE_STREAM among them): holding
+        # the start, the obstacles sim_bridge publishes at 10 Hz must have reached it.
+        end = c.utime + 5_000_000
+        while not math.isfinite(c.status.clearance) and c.utime <= end:
+            stream.send_pose(T0)
+            c.wait_sim(0.01)
+        if not math.isfinite(c.status.clearance):
+            raise RuntimeError(f"scene {scene}: no obstacle reached rt_controller (clearance +inf after 5 s)")
         first_status = len(c.statuses)
         refused0 = c.status.stream_refused
         F0, R0 = (wrenches[-1][1] if wrenches else np.zeros(3)), robot.frame_pose(c.joints(), "ft_sensor")[:3, :3]

@@ -24,10 +24,11 @@ def test_demo_runs_and_meets_every_figure(tmp_path):
                          capture_output=True, text=True, env=ENV, timeout=900)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "all steps met their figures" in out.stdout
-    # It leaves the cell's log, the scenario's results and the plots in its run folder.
+    # It leaves the cell's log, the scenario's results, the plots and the view part's frame in its
+    # run folder.
     (run,) = tmp_path.iterdir()
     assert len(list(run.glob("*.lcmlog"))) == 1
-    assert {p.name for p in run.glob("*.png")} == {"joints.png", "ft.png"}
+    assert {p.name for p in run.glob("*.png")} == {"joints.png", "ft.png", "view_drive.png"}
     assert (run / "results.json").exists()
 
 
