@@ -34,6 +34,7 @@ import datetime
 import logging
 import math
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +69,7 @@ PANEL_EVERY = 5
 GIZMO_NAME = "/drive/gizmo"
 GIZMO_SCALE = 0.15            # m: the arrows' length, about the hand's size at the flange
 JOG_STEP_DEG = 0.5            # the sliders' step (the arrow keys move by it)
+SLIDER_GRACE_S = 0.5          # a slider the operator moved is not placed back at the arm this long
 MAX_LISTED = 12               # waypoints listed by name in the panel (all are kept)
 
 MODE_NAMES = {getattr(CMD, n): n[len("MODE_"):] for n in dir(CMD) if n.startswith("MODE_")}
@@ -233,6 +235,9 @@ class DrivePanel:
             self.waypoints_md = gui.add_markdown(waypoint_text([]))
         with gui.add_folder("Joint jog"):
             self.sliders = []
+            # Per slider: the value this side last put there, and since when (monotonic s) the
+            # slider has shown another (the operator's hand, its callback not yet run).
+            self._placed, self._touched_since = {}, {}
             for i, name in enumerate(model.joint_names):
                 # Inside the URDF limits to the slider's 0.1 degree (the controller refuses a joint
                 # target beyond them).
@@ -388,9 +393,19 @@ class DrivePanel:
             self._place_gizmo(tcp)
         if not (self.engaged and asked.source == "joints"):
             q = np.degrees(self.controller.joints())
-            for slider, value in zip(self.sliders, q):
+            now = time.monotonic()
+            for i, (slider, value) in enumerate(zip(self.sliders, q)):
+                # A slider the operator has just moved is left alone for a moment: viser sets its
+                # value before it calls the callback that makes the sliders the target, and a
+                # placement in between would throw the operator's step away.
+                if i in self._placed and slider.value != self._placed[i]:
+                    since = self._touched_since.setdefault(i, now)
+                    if now - since < SLIDER_GRACE_S:
+                        continue
+                self._touched_since.pop(i, None)
                 if abs(slider.value - value) > math.degrees(FOLLOW_JOINT):
                     slider.value = float(value)
+                self._placed[i] = slider.value
 
     def _gizmo_pose(self):
         try:
