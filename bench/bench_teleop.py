@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tables import print_table
+
 from workcell import _core, lcmtypes, paths
 from workcell.cell import LockstepCell
 from workcell.cell.stream import TARGET, TargetStream, pose_target
@@ -185,7 +187,7 @@ def latency_table(rows, out=sys.stdout):
         if r.note:
             stop = f"  {r.rate:g} Hz: the controller STOPPED during the run: {r.note[:150]}"
             lines.append((stop,) + ("",) * (len(head) - 1))
-    _print_table(lines, out)
+    print_table(lines, out)
 
 
 # ---- (b) the random pose stream -------------------------------------------------------------------
@@ -554,20 +556,13 @@ def random_table(r: RandomResult, out=sys.stdout):
         lines.append((f"  {kind} episodes flagged {flag}", "all", f"{s} / {t}", _met(s == t)))
     lines.append(("controller stops (STATE_STOPPED statuses; every figure after one is of a braked arm)", "0",
                   f"{r.stops}" + (f", the first {r.first_stop[:150]}" if r.stops else ""), _met(r.stops == 0)))
-    _print_table(lines, out)
+    print_table(lines, out)
 
 
 def _met(ok):
     return "yes" if ok else "NO"
 
 
-def _print_table(lines, out):
-    widths = [max(len(str(line[i])) for line in lines) for i in range(len(lines[0]))]
-    fmt = "| " + " | ".join("{:<%d}" % w for w in widths) + " |"
-    print(fmt.format(*lines[0]), file=out)
-    print("|" + "|".join("-" * (w + 2) for w in widths) + "|", file=out)
-    for line in lines[1:]:
-        print(fmt.format(*line), file=out)
 
 
 def main(argv=None):

@@ -47,6 +47,8 @@ from pathlib import Path
 import lcm
 import numpy as np
 
+from tables import print_table
+
 from workcell import _core, lcmtypes
 
 OPEN_GOAL_S = 3.0
@@ -525,13 +527,6 @@ def row_cpu(context):
 ROWS = {"latency": row_latency, "cpu": row_cpu, "open": row_open, "seek": row_seek, "reference": row_reference}
 
 
-def _print_table(lines, out=sys.stdout):
-    widths = [max(len(str(line[i])) for line in lines) for i in range(len(lines[0]))]
-    fmt = "| " + " | ".join("{:<%d}" % w for w in widths) + " |"
-    print(fmt.format(*lines[0]), file=out)
-    print("|" + "|".join("-" * (w + 2) for w in widths) + "|", file=out)
-    for line in lines[1:]:
-        print(fmt.format(*line), file=out)
 
 
 def main(argv=None):
@@ -565,7 +560,7 @@ def main(argv=None):
                     lines.append((name, "could not be measured", "", "", "%s: %s" % (type(error).__name__, str(error)[:200])))
         finally:
             context.close()
-    _print_table(lines)
+    print_table(lines)
     print("\nload average at the end (1, 5, 15 min): %.1f %.1f %.1f on %d cores" % (os.getloadavg() + (os.cpu_count(),)))
     print("\ncommand: tools/workcell bench view --only %s --seconds %g --cloud-points %d --seeks %d --live-seconds %g "
           "--seed %d%s" % (",".join(only), args.seconds, args.cloud_points, args.seeks, args.live_seconds, args.seed,

@@ -2,7 +2,6 @@
 reach the state and the drawn scene, a malformed packet is refused without stopping the view,
 posted actions run on the bus thread in order and a failing one is kept, not raised, and the
 render thread draws on its own."""
-import socket
 import threading
 import time
 
@@ -17,14 +16,10 @@ from test_view_state import status  # noqa: E402
 from workcell.cell.clients import CellError  # noqa: E402
 from workcell.node import Node  # noqa: E402
 from workcell.view.live import LiveView  # noqa: E402
+from workcell.view.playback import free_port  # noqa: E402
 
 Q = np.array([0.2, 0.3, -0.2, 0.1, -0.6, 0.3])
 
-
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture

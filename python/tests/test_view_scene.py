@@ -1,7 +1,6 @@
 """workcell.view.scene: SceneView on a real viser server (a free port on 127.0.0.1, no browser) —
 a state with every item is drawn into handles that exist and hold what the state says, layers hide
 and catch up when shown, and a draw with nothing changed sends nothing."""
-import socket
 
 import numpy as np
 import pytest
@@ -16,15 +15,11 @@ from workcell import (depth_image_t, grasp_candidate_list_t, grasp_candidate_t, 
                       skeleton_t, truth_body_t, wrench_t)
 from workcell.frames import pose_message  # noqa: E402
 from workcell.view.scene import LAYERS, SceneView  # noqa: E402
+from workcell.view.playback import free_port  # noqa: E402
 from workcell.view.state import CellState  # noqa: E402
 
 Q = np.array([0.3, 0.4, -0.3, 0.2, -0.9, 0.4])
 
-
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture

@@ -144,10 +144,8 @@ def drive_rows(ctx, workdir: Path, chromium):
                 until(lambda: np.linalg.norm(op.gizmo_position() - goal[:3, 3]) < 0.01, "the gizmo at the dragged pose")
                 target = op.gizmo_position()
                 dragged = np.linalg.norm(target - T0[:3, 3])
-                try:
+                with contextlib.suppress(TimeoutError):     # the row says how far it stayed
                     until(lambda: np.linalg.norm(c.tcp_position() - target) < REACH_GOAL_M, "the TCP at the gizmo")
-                except TimeoutError:
-                    pass                         # the row says how far it stayed
                 sim_wait(0.3)
                 gap = np.linalg.norm(c.tcp_position() - target)
                 rows.append((f"drive: mouse drag {DRAG_M * 1e2:.0f} cm (robot not drawn), TCP to gizmo",
