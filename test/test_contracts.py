@@ -17,12 +17,21 @@ from workcell import lcmtypes
 ENV = dict(os.environ, WORKCELL_BUILD_DIR=workcell.BUILD_DIR)
 
 
+def failure_first(stdout, stderr):
+    """The demo's output for an assertion message, the lines that say what failed first: a CI
+    report keeps the message's start and cuts its middle, where the table is."""
+    lines = (stdout + stderr).splitlines()
+    failed = [l for l in lines if l.rstrip().endswith("  NO") or l.startswith("FAILED")]
+    errors = [l for l in stderr.splitlines() if l.startswith(("Traceback", "  File", "    ")) or "Error" in l][-30:]
+    return "\n".join(["what failed:"] + failed + ["the errors on stderr:"] + errors + ["the whole output:"] + lines)
+
+
 def test_demo_runs_and_meets_every_figure(tmp_path):
     """The quick demo, every part of it, end to end on a private bus."""
     url = private_url()
     out = subprocess.run([sys.executable, "-m", "workcell.demo", "--quick", "--lcm-url", url, "--logs", str(tmp_path)],
                          capture_output=True, text=True, env=ENV, timeout=900)
-    assert out.returncode == 0, out.stdout + out.stderr
+    assert out.returncode == 0, failure_first(out.stdout, out.stderr)
     assert "all steps met their figures" in out.stdout
     # It leaves the cell's log, the scenario's results, the plots and the view part's frame in its
     # run folder.

@@ -9,6 +9,7 @@ command line is workcell.cli.demo; what each part runs and measures: docs/demo.m
 README's "The demo".
 """
 import time
+import traceback
 
 from workcell.demo import cell, grasping, lead_through, learning, planning, programming, view
 from workcell.demo.part import Context, Part
@@ -61,6 +62,7 @@ def run(parts, ctx):
         try:
             rows = part.run(ctx)
         except Exception as e:  # a part's bug must not hide the other parts' figures
+            traceback.print_exc()  # the row has room for the message's start only
             rows = [(f"{part.name}: ran to the end", f"{type(e).__name__}: {e}"[:60], "no error", False)]
         done.append((part, rows or [(f"{part.name}: measured something", "no rows", "rows", False)],
                      time.monotonic() - start))
