@@ -47,6 +47,8 @@ set(WORKCELL_LCM_TYPES
   truth_body_t
   sim_truth_t
   teleop_target_t
+  log_type_t
+  log_types_t
 )
 
 set(_lcm_files "")

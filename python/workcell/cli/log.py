@@ -1,6 +1,9 @@
-"""`tools/workcell log`: record LCM traffic with lcm-logger into logs/ (workcell.lcm_tools; docs/tools.md).
+"""`tools/workcell log`: record LCM traffic into logs/ (workcell.lcm_tools; docs/tools.md), and
+turn a log into the formats other tools read or back (cli/log_export.py, cli/log_import.py).
 
     python -m workcell.cli.log [NAME] [--channels REGEX] [--lcm-url URL] [--dir DIR]
+    python -m workcell.cli.log export LOG (--mcap OUT.mcap | --npz OUT.npz | --csv DIR | --lerobot DIR)
+    python -m workcell.cli.log import IN.mcap --out LOG
 """
 import argparse
 import datetime
@@ -56,6 +59,14 @@ def record(args):
 
 
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # The verbs are not log names: a log name is a free word, so they are taken first.
+    if argv and argv[0] == "export":
+        from workcell.cli import log_export
+        return log_export.main(argv[1:])
+    if argv and argv[0] == "import":
+        from workcell.cli import log_import
+        return log_import.main(argv[1:])
     return run_command("log", record, build_parser().parse_args(argv))
 
 
