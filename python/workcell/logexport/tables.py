@@ -35,6 +35,7 @@ import csv
 import dataclasses
 import os
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -232,6 +233,14 @@ def _channel_table(index, channel, cls):
 def read_tables(log):
     """Every channel of `log` as a ChannelTable (module docstring); LogError when the file is not
     a log. A damaged log gives the tables of the events before the damage, and says where."""
+    with warnings.catch_warnings():
+        # The damage is in the summary; the index's warnings would say it again, less clearly.
+        warnings.simplefilter("ignore", logfile.LogTruncatedWarning)
+        warnings.simplefilter("ignore", logfile.LogCorruptWarning)
+        return _read_tables(log)
+
+
+def _read_tables(log):
     with logfile.LogIndex(log) as index:
         lookup, notes = _type_lookup(log)
         tables, skipped = {}, {}
