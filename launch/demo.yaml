@@ -3,7 +3,7 @@
 #
 #   tools/workcell launch launch/demo.yaml --set run_dir=/tmp/demo [--set linger=60]
 #
-# lcm-logger records every channel into run_dir; rt_controller waits for DSA_STATUS; sim_bridge
+# workcell_logger records every channel into run_dir; rt_controller waits for DSA_STATUS; sim_bridge
 # runs the empty cell in lockstep (deterministic) paced at real time; the scripted scenario (workcell.demo.scenario)
 # drives the cell and writes its figures to run_dir/results.json. When the scenario ends, the
 # launch stops the others and exits with the scenario's code. Format: docs/launch.md.
@@ -23,7 +23,7 @@ processes:
     ready: {output: "waiting for DSA_STATUS"}
   - name: sim_bridge
     command: ${WORKCELL_BUILD_DIR}/sim_bridge/sim_bridge
-    # Lockstep (deterministic) but paced at real time: lcm-logger keeps every tick on two cores,
+    # Lockstep (deterministic) but paced at real time: the logger keeps every tick on two cores,
     # and lcm-spy shows the cell at its real speed.
     args: [--scene, "${WORKCELL_ROOT}/sim_bridge/scenes/empty_cell.yaml", --mode, lockstep, --max-speed, "1",
            --lcm-url, "${LCM_URL}"]

@@ -5,7 +5,7 @@
 #   tools/workcell launch launch/demonstration.yaml --set task=insertion --set seed=3 --set run_dir=/tmp/demo
 #   tools/workcell launch launch/demonstration.yaml --set task=grinding --set scene=demonstration_grinding --set seed=3
 #
-# lcm-logger records the device's channels, the phase labels and the clock into run_dir; the
+# workcell_logger records the device's channels, the phase labels and the clock into run_dir; the
 # scripted demonstrator waits for SIM_CLOCK; sim_bridge runs the demonstration scene free-running
 # (no robot, so no lockstep) at most max_speed times real time, so that the logger and the
 # demonstrator keep up. When the demonstrator has played its script it exits, and the launch stops

@@ -1,13 +1,13 @@
-"""workcell.lcm_tools: lcm-spy and lcm-logger set up for the workcell types, and replay.
+"""workcell.lcm_tools: lcm-spy set up for the workcell types, the logger's frame, and replay.
 
-The tools are the ones the lcm wheel ships (site-packages/bin and share/java); this module finds
+LCM's tools are the ones the lcm wheel ships (site-packages/bin and share/java); this module finds
 them, puts the project's types jar (<build>/lcmtypes/workcell_lcmtypes.jar) on lcm-spy's class
-path so that every channel decodes, names log files, forwards Ctrl-C so the logger closes its file
-cleanly, and says plainly what is missing. Replay reads the log with workcell.logfile (not
-lcm-logplayer, which crashes on a corrupt length and stops quietly at a bad sync word): what
-comes before damage is played, then the damage is named with its byte offset and the command
-fails. The commands `tools/workcell spy|log|replay` are workcell.cli.spy, .log and .replay;
-docs/tools.md.
+path so that every channel decodes, names log files, forwards Ctrl-C so the logger (the project's
+workcell_logger, cli/log.py) closes its file cleanly, and says plainly what is missing. Replay
+reads the log with workcell.logfile (not lcm-logplayer, which crashes on a corrupt length and
+stops quietly at a bad sync word): what comes before damage is played, then the damage is named
+with its byte offset and the command fails. The commands `tools/workcell spy|log|replay` are
+workcell.cli.spy, .log and .replay; docs/tools.md.
 """
 import contextlib
 import importlib
@@ -29,7 +29,7 @@ from workcell.bus import DEFAULT_LCM_URL, default_url, message_types, parse_lcm_
 from workcell.logfile import SYNC_BYTES  # every lcm-logger event starts with it
 
 TYPES_JAR = Path("lcmtypes") / "workcell_lcmtypes.jar"
-LOGGER_RECEIVE_BUFFER = 4 * 1024 * 1024  # bytes asked for lcm-logger's socket
+LOGGER_RECEIVE_BUFFER = 4 * 1024 * 1024  # bytes asked for the logger's socket
 # Besides lcm.jar, lcm-spy's charts need these (the wheel's lcm-spy script lists the same).
 SPY_SUPPORT_JARS = ("jchart2d-*.jar", "xmlgraphics-commons-*.jar", "jide-oss-*.jar")
 SPY_MAIN_CLASS = "lcm.spy.Spy"
@@ -190,7 +190,7 @@ def checked_regex(text):
 
 
 def new_log_path(folder, name, now):
-    """logs/<name>-YYYYmmdd-HHMMSS.lcmlog, with -2, -3 ... if that exists (lcm-logger will not overwrite)."""
+    """logs/<name>-YYYYmmdd-HHMMSS.lcmlog, with -2, -3 ... if that exists (the logger never overwrites)."""
     stem = f"{name}-{now:%Y%m%d-%H%M%S}"
     path = folder / f"{stem}.lcmlog"
     counter = 2
@@ -200,12 +200,13 @@ def new_log_path(folder, name, now):
     return path
 
 
-def run_forwarding_signals(command, quiet=False):
+def run_forwarding_signals(command, quiet=False, pass_fds=()):
     """Run a child to its end, handing SIGINT/SIGTERM on to it so that it closes its file.
 
     A Ctrl-C in a terminal reaches the child directly (same process group) and once more through
-    here; LCM's tools take a second SIGINT like the first. `quiet` drops the child's stdout (its
-    errors go to stderr). Returns (exit code, interrupted).
+    here; LCM's tools and workcell_logger take a second SIGINT like the first. `quiet` drops the
+    child's stdout (its errors go to stderr); `pass_fds`: descriptors the child inherits (the
+    logger's registry). Returns (exit code, interrupted).
     """
     interrupted, children = [], []
 
@@ -218,7 +219,7 @@ def run_forwarding_signals(command, quiet=False):
     # The handlers go in before the child starts, so no signal falls between the two.
     previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        child = subprocess.Popen(command, stdout=subprocess.DEVNULL if quiet else None)
+        child = subprocess.Popen(command, stdout=subprocess.DEVNULL if quiet else None, pass_fds=tuple(pass_fds))
         children.append(child)
         if interrupted:
             child.send_signal(signal.SIGINT)

@@ -9,7 +9,7 @@ a private LCM URL, with a node and the clients on it.
 
 Every process's output goes to `workdir/<name>.out` (a full pipe would block it); every wait of
 the clients checks that the processes live, and one that died is a CellError with the last lines
-it wrote. With `record_dir` (default $WORKCELL_RECORD_DIR) lcm-logger records the cell's whole
+it wrote. With `record_dir` (default $WORKCELL_RECORD_DIR) the logger records the cell's whole
 traffic there first (launch/recorder.yaml), for a later look in `tools/workcell view LOG`.
 docs/python_nodes.md.
 """
@@ -36,7 +36,7 @@ class LockstepCell:
     """A launch file's processes on a private bus, a node on it, and its clients: `controller`
     (ControllerClient; with `key_file` its commands are signed), `gripper` (GripperClient),
     `operator` (OperatorClient). A context manager: the processes are stopped however the block
-    ends. `record_dir`: record the bus into an lcm-logger file there (default
+    ends. `record_dir`: record the bus into an LCM log there (default
     $WORKCELL_RECORD_DIR; None or "" = no recording); `log_path` is then the file."""
 
     def __init__(self, launch_file="cell_lockstep", overrides=None, workdir=".", *, lcm_url=None,
@@ -76,7 +76,7 @@ class LockstepCell:
         self._start(spec)
 
     def _record(self, folder, name):
-        """Start lcm-logger on the cell's bus before the cell, so the log has its first tick."""
+        """Start the logger on the cell's bus before the cell, so the log has its first tick."""
         try:
             spec = load_launch(paths.launch_file("recorder"), lcm_url=self.url,
                                overrides={"dir": str(folder), "name": re.sub(r"[^A-Za-z0-9_.-]", "_", name)})

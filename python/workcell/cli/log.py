@@ -1,26 +1,33 @@
-"""`tools/workcell log`: record LCM traffic into logs/ (workcell.lcm_tools; docs/tools.md), and
-turn a log into the formats other tools read or back (cli/log_export.py, cli/log_import.py).
+"""`tools/workcell log`: record LCM traffic into logs/ with the project's logger, workcell_logger
+(logger/; every log carries its message types, workcell.logtypes; docs/tools.md), and turn a log
+into the formats other tools read or back (cli/log_export.py, cli/log_import.py).
 
     python -m workcell.cli.log [NAME] [--channels REGEX] [--lcm-url URL] [--dir DIR]
     python -m workcell.cli.log export LOG (--mcap OUT.mcap | --npz OUT.npz | --csv DIR | --lerobot DIR)
     python -m workcell.cli.log import IN.mcap --out LOG
 """
 import argparse
+import contextlib
 import datetime
+import os
 import sys
+import tempfile
 from pathlib import Path
 
-from workcell import bus
+from workcell import bus, logtypes, paths
 from workcell.paths import ROOT
-from workcell.lcm_tools import (CHANNELS_HELP, LOG_NAME, LOGGER_RECEIVE_BUFFER, URL_HELP, ToolError, checked_regex,
-                                checked_url, lcm_executable, new_log_path, run_command,
-                                run_forwarding_signals)
+from workcell.lcm_tools import (BUILD_HINT, CHANNELS_HELP, LOG_NAME, LOGGER_RECEIVE_BUFFER, URL_HELP, ToolError,
+                                checked_regex, checked_url, new_log_path, run_command, run_forwarding_signals)
+
+LOGGER = ("logger", "workcell_logger")  # its folder of the build and its executable
 
 
 def build_parser():
     parser = argparse.ArgumentParser(prog="workcell log",
-                                     description="Record LCM traffic with lcm-logger into "
-                                     "logs/<NAME>-YYYYmmdd-HHMMSS.lcmlog (the path is printed first). Ctrl-C stops.")
+                                     description="Record LCM traffic with workcell_logger into "
+                                     "logs/<NAME>-YYYYmmdd-HHMMSS.lcmlog (the path is printed first); the log "
+                                     "carries its message types (a types event on "
+                                     f"{logtypes.TYPES_CHANNEL}). Ctrl-C stops.")
     parser.add_argument("name", nargs="?", default="workcell", metavar="NAME",
                         help="first part of the file name (default: workcell)")
     parser.add_argument("--channels", metavar="REGEX", help=CHANNELS_HELP)
@@ -29,12 +36,45 @@ def build_parser():
     return parser
 
 
+def logger_binary():
+    """The built workcell_logger; ToolError saying how to build it otherwise."""
+    try:
+        return paths.binary(*LOGGER)
+    except paths.NotBuiltError:
+        raise ToolError(f"the logger {paths.binary_path(*LOGGER)} is not built: {BUILD_HINT}") from None
+
+
+@contextlib.contextmanager
+def registry_file(types=None):
+    """The logger's --types file (workcell.logtypes.write_registry of `types`, default the
+    build's) as an open descriptor with no name left on disk: yields (fd, path to hand the child,
+    /dev/fd/N). The file is written in a private temporary folder that is removed before the
+    logger starts, so it outlives the run in no case (not even a kill -9 of this process)."""
+    with tempfile.TemporaryDirectory(prefix="workcell-log-") as folder:
+        registry = logtypes.write_registry(Path(folder) / "types.wctypes", types)
+        fd = os.open(registry, os.O_RDONLY)
+    try:
+        yield fd, f"/dev/fd/{fd}"
+    finally:
+        os.close(fd)
+
+
+def logger_command(binary, url, channels, registry, path):
+    """The workcell_logger command line: every channel (or `channels`, a regex) of `url` into the
+    new file `path`, types from `registry`."""
+    command = [str(binary), "--lcm-url", url, "--types", str(registry)]
+    if channels:
+        command += ["--channel", channels]
+    return command + [str(path)]
+
+
 def record(args):
     url = checked_url(args.lcm_url)
     channels = checked_regex(args.channels)
     if not LOG_NAME.fullmatch(args.name):
         raise ToolError(f"log name {args.name!r}: use letters, digits, '_', '-' and '.' "
                         "(it becomes part of the file name)")
+    binary = logger_binary()
     folder = Path(args.dir) if args.dir else ROOT / "logs"
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -44,15 +84,13 @@ def record(args):
     # A logger must keep up with bursts (lockstep runs, camera frames) while it waits for the
     # disk or the CPU: ask for a big socket buffer unless the URL sets one.
     url = bus.with_receive_buffer(url, LOGGER_RECEIVE_BUFFER)
-    command = [lcm_executable("lcm-logger"), "--quiet", "--lcm-url", url]
-    if channels:
-        command += ["--channel", channels]
-    command.append(str(path))
-    print(path, flush=True)
-    print(f"logging {channels or 'every channel'} on {url}; Ctrl-C stops", file=sys.stderr, flush=True)
-    code, interrupted = run_forwarding_signals(command)
+    with registry_file() as (fd, registry):
+        command = logger_command(binary, url, channels, registry, path)
+        print(path, flush=True)
+        print(f"logging {channels or 'every channel'} on {url}; Ctrl-C stops", file=sys.stderr, flush=True)
+        code, interrupted = run_forwarding_signals(command, pass_fds=(fd,))
     if code != 0 and not (interrupted and path.exists()):
-        raise ToolError(f"lcm-logger stopped with exit code {code} (its message is above)")
+        raise ToolError(f"workcell_logger stopped with exit code {code} (its message is above)")
     size = path.stat().st_size if path.exists() else 0
     print(f"wrote {path} ({size} bytes)", file=sys.stderr)
     return 0
