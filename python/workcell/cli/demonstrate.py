@@ -1,12 +1,18 @@
 """`tools/workcell demonstrate`: generate the RLTT demonstration set (workcell.demonstration.generate;
-docs/demonstration.md).
+docs/demonstration.md), and export a set as a LeRobot dataset (workcell.logexport.lerobot).
 
     python -m workcell.cli.demonstrate --out DIR [--insertion 60] [--grinding 20]
         [--seed S] [--jobs 1] [--labelled 20] [--max-speed 4] [--attempts 3] [--overwrite]
+        [--export-lerobot DATASET]
+    python -m workcell.cli.demonstrate --export-lerobot DATASET SET_OR_LOG [SET_OR_LOG ...]
 
-Exit codes: 0 every demonstration recorded and checked; 1 some demonstration has no usable
-recording after its attempts (DIR/index.yaml lists them); 2 a bad argument or output folder;
-130 interrupted (the index lists what was made).
+With --out the set is generated (and then, with --export-lerobot, exported); with SET_OR_LOGs
+(set folders with index.yaml, demonstration logs) nothing is generated, they are exported.
+
+Exit codes: 0 every demonstration recorded and checked (and exported); 1 some demonstration has
+no usable recording after its attempts (DIR/index.yaml lists them), or a log could not be exported
+(the summary names it; the dataset holds the others) or nothing could be; 2 a bad argument or
+output folder; 130 interrupted (the index lists what was made).
 """
 import argparse
 import math
@@ -37,7 +43,13 @@ def build_parser():
                     "scripted demonstrator and sim_bridge (launch/demonstration.yaml) on a private "
                     "LCM URL; each log is checked and listed in DIR/index.yaml. A failed "
                     "demonstration is retried with another seed and reported.")
-    parser.add_argument("--out", required=True, metavar="DIR", help="folder for the logs and index.yaml")
+    parser.add_argument("sources", nargs="*", metavar="SET_OR_LOG",
+                        help="with --export-lerobot and no --out: demonstration set folders (index.yaml) "
+                             "or logs to export, nothing generated")
+    parser.add_argument("--out", metavar="DIR", help="folder for the logs and index.yaml")
+    parser.add_argument("--export-lerobot", metavar="DATASET",
+                        help="write the set (the one generated into --out, or SET_OR_LOGs) as a LeRobot "
+                             "v3.0 dataset into this new folder (docs/tools.md)")
     parser.add_argument("--insertion", type=count_argument, default=60, metavar="N",
                         help="peg-hole insertion demonstrations (default 60)")
     parser.add_argument("--grinding", type=count_argument, default=20, metavar="N",
@@ -88,8 +100,28 @@ def _interrupt(signum, _frame):
     raise KeyboardInterrupt
 
 
+def export_lerobot(sources, dataset):
+    """Export `sources` as a LeRobot dataset; the exit code (0, or 1 with the reason printed)."""
+    from workcell.lcm_tools import ToolError
+    from workcell.logexport.lerobot import export_lerobot as export
+    try:
+        summary = export(sources, dataset)
+    except ToolError as error:
+        print(f"demonstrate: error: {error}", file=sys.stderr)
+        return 1
+    print(summary)
+    return 1 if "\n  left out: " in summary else 0
+
+
 def main(argv=None):
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.sources:
+        if args.out or not args.export_lerobot:
+            parser.error("SET_OR_LOGs are exported: give --export-lerobot DATASET, and no --out")
+        return export_lerobot(args.sources, args.export_lerobot)
+    if not args.out:
+        parser.error("give --out DIR (to generate a set) or --export-lerobot DATASET SET_OR_LOG ...")
     try:
         out = check_arguments(args)
         out.mkdir(parents=True, exist_ok=True)
@@ -121,8 +153,10 @@ def main(argv=None):
         print("generate: error: no usable recording for " + ", ".join(
             f"{job.task} {job.number}" for job in lost) + f" after {args.attempts} attempts "
             f"(see failed_attempts in {index.path})", file=sys.stderr)
+        if args.export_lerobot:
+            export_lerobot([out], args.export_lerobot)
         return 1
-    return 0
+    return export_lerobot([out], args.export_lerobot) if args.export_lerobot else 0
 
 
 

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workcell import logfile
+from workcell import logfile, logtypes
 from workcell.files import atomic_path
 from workcell.lcm_tools import ToolError
 from workcell.logtypes import PRIMITIVES, TYPES_CHANNEL
@@ -83,28 +83,24 @@ class LogTables:
 
 # ---- the types ---------------------------------------------------------------------------------
 
-def _type_lookup(path):
-    """(fingerprint -> generated class or None, notes): the log's own types through
-    logfile.LogDecoder where the build has it, else this build's types."""
-    decoder_cls = getattr(logfile, "LogDecoder", None)
-    if decoder_cls is not None:
-        try:
-            decoder = decoder_cls(path)
-            return decoder.cls, list(getattr(decoder, "notes", []))
-        except logfile.LogError as error:
-            fallback = [f"the log's types could not be read ({error}); decoded with this build's types"]
-        else:
-            fallback = []
-    else:
-        fallback = ["decoded with this build's types"]
+def _type_lookup(index):
+    """(fingerprint -> generated class or None, notes()): the log's own types (LogIndex.decoder,
+    workcell.logfile.LogDecoder) where the build has them, else this build's types."""
+    decoder = getattr(index, "decoder", None)
+    if decoder is not None:
+        return decoder.cls, lambda: list(decoder.notes)
     registry = logfile._require_lcmtypes()
-    return registry.BY_FINGERPRINT.get, fallback
+    return registry.BY_FINGERPRINT.get, lambda: ["decoded with this build's types"]
 
 
 def _nested(typename):
-    """The generated class of a nested message type ("workcell.pose_t"), None for a primitive."""
+    """The generated class of a nested message type as a class names it ("workcell.pose_t", or
+    a log's own), None for a primitive."""
     if typename in PRIMITIVES:
         return None
+    nested_class = getattr(logtypes, "nested_class", None)
+    if nested_class is not None:
+        return nested_class(typename)
     return logfile._require_lcmtypes().TYPES.get(typename.split(".")[-1])
 
 
@@ -237,12 +233,14 @@ def read_tables(log):
         # The damage is in the summary; the index's warnings would say it again, less clearly.
         warnings.simplefilter("ignore", logfile.LogTruncatedWarning)
         warnings.simplefilter("ignore", logfile.LogCorruptWarning)
+        if hasattr(logfile, "LogTypesWarning"):      # how the log decoded: in the summary too
+            warnings.simplefilter("ignore", logfile.LogTypesWarning)
         return _read_tables(log)
 
 
 def _read_tables(log):
     with logfile.LogIndex(log) as index:
-        lookup, notes = _type_lookup(log)
+        lookup, decoding_notes = _type_lookup(index)
         tables, skipped = {}, {}
         for channel in index.channels:
             if channel == TYPES_CHANNEL:
@@ -264,7 +262,7 @@ def _read_tables(log):
             offset, what = index.damage
             damage = (f"the log is damaged at byte {offset} of {index.size} ({what}): exported the "
                       f"{index.events} complete events before it")
-        return LogTables(os.fspath(log), int(index.start_utime or 0), tables, skipped, notes, damage)
+        return LogTables(os.fspath(log), int(index.start_utime or 0), tables, skipped, decoding_notes(), damage)
 
 
 def _read(log):
