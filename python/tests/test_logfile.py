@@ -150,8 +150,8 @@ def test_missing_channel_and_wrong_or_unknown_types_are_clear_errors(log_path, t
         logfile.read_channel(log_path, "CONTROLLER_STATUS", lcmtypes.wrench_t)
     foreign = write_log(tmp_path / "foreign.lcm", n=1,
                         extra=[(START_UTIME, "OTHER", b"\x12\x34\x56\x78\x9a\xbc\xde\xf0rest")])
-    with pytest.raises(LogError, match="OTHER carries no workcell message type: unknown type "
-                                       r"\(fingerprint 123456789abcdef0\)"):
+    with pytest.raises(LogError, match=r"event 0 \(byte \d+\) on OTHER carries fingerprint 123456789abcdef0, "
+                                       "a type described neither by the log's types nor by this build's"):
         logfile.read_channel(foreign, "OTHER")
 
 
@@ -318,11 +318,14 @@ def test_cli_summary_csv_and_errors(log_path, tmp_path):
     assert "truncated" in truncated.stderr and "39 events" in truncated.stdout
 
 
-def test_no_warnings_on_a_clean_log(log_path):
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        logfile.read_channel(log_path, "CONTROLLER_STATUS")
-        logfile.summarize(log_path)
+def test_a_clean_log_without_types_warns_only_that_it_carries_none(log_path):
+    for read in (lambda: logfile.read_channel(log_path, "CONTROLLER_STATUS"), lambda: logfile.summarize(log_path)):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = read()
+        assert [type(w.message) for w in caught] == [logfile.LogTypesWarning]
+        assert result.notes == [str(caught[0].message)]
+        assert "the log carries no types" in result.notes[0] and str(log_path) in result.notes[0]
 
 
 def test_printed_warnings_reach_the_stream_even_when_the_block_fails(log_path, tmp_path):

@@ -13,6 +13,12 @@ Details: docs/python_nodes.md, "Reading logs".
     with LogIndex("logs/run.lcm") as index:       # times and byte offsets only, data on demand
         index.message("CONTROLLER_STATUS", index.latest("CONTROLLER_STATUS", 12.5))
 
+Each message is decoded with the definition the log carries of its type (its types events,
+workcell.logtypes; `LogDecoder`), not with this build's: an old log still decodes after a field
+was added. A log without types events is decoded with this build's types, and says so once
+(LogTypesWarning); a fingerprint described neither by the log nor by the build is an error
+naming the channel, the fingerprint and the event.
+
 `python -m workcell.logfile LOG` prints the summary; with `--channel C --csv OUT` it writes CSV.
 """
 import argparse
@@ -31,8 +37,10 @@ import warnings
 
 import numpy as np
 
+from workcell import logtypes
 from workcell.bus import message_types
 from workcell.files import atomic_path
+from workcell.logtypes import TYPES_CHANNEL
 
 SYNC_WORD = 0xEDA1DA01
 SYNC_BYTES = struct.pack(">I", SYNC_WORD)
@@ -57,6 +65,11 @@ class LogTruncatedWarning(UserWarning):
 
 class LogCorruptWarning(UserWarning):
     """Bytes between events were not a valid event and were skipped."""
+
+
+class LogTypesWarning(UserWarning):
+    """A note on how a log's messages were decoded when not by the log's own types (it carries
+    none, a types event does not parse, a type's definition was refused); said once per reading."""
 
 
 def _require_lcmtypes():
@@ -340,6 +353,7 @@ class LogIndex:
     """
 
     def __init__(self, path, *, resync=False):
+        self._decoder = None
         self._reader = EventReader(path)
         self.path = self._reader.path
         self.size = self._reader.size
@@ -478,14 +492,14 @@ class LogIndex:
         """`channel`'s event number `i` decoded (as `cls`, or by its fingerprint); LogError
         naming the event and what was wrong when it does not decode. A big message of a flat
         type (a point cloud) comes with numpy arrays (decode_flat)."""
-        types = _require_lcmtypes()
         data = self.data(channel, i)
+        found = cls or self.decoder.cls(data[:8])
+        if found is None:
+            raise LogError(self.decoder.unknown(data[:8], channel, self.where(channel, i)))
         try:
-            if len(data) >= FLAT_DECODE_BYTES:
-                found = cls or types.BY_FINGERPRINT.get(data[:8])
-                if found is not None and flat_type(found):
-                    return decode_flat(data, found)
-            return types.decode(data, cls)
+            if len(data) >= FLAT_DECODE_BYTES and flat_type(found):
+                return decode_flat(data, found)
+            return logtypes.decode_message(data, found)
         except ValueError as error:
             raise LogError("%s: %s does not decode: %s" % (self.path, self.where(channel, i), error)) from None
 
@@ -506,25 +520,192 @@ class LogIndex:
         rows = _IndexedRows(self, channel)
         if cls is None:
             fingerprint = rows[len(rows) - 1].data[:8]   # the type the channel carries now
-            cls = _require_lcmtypes().BY_FINGERPRINT.get(fingerprint)
+            cls = self.decoder.cls(fingerprint)
             if cls is None:
-                raise LogError("%s: %s carries %s, no workcell message type"
-                               % (self.path, channel, _type_name(fingerprint)))
-        return _columns_of(self.path, channel, rows, cls, list(fields))
+                raise LogError(self.decoder.unknown(fingerprint, channel, self.where(channel, len(rows) - 1)))
+        return _columns_of(self.path, channel, rows, cls, list(fields), self.decoder)
+
+    @property
+    def decoder(self):
+        """The LogDecoder of this log, from the types events the index holds (no second pass)."""
+        if self._decoder is None:
+            decoder = LogDecoder(self.path, _scan=False)
+            found = self.channels.get(TYPES_CHANNEL)
+            for i in range(len(found) if found is not None else 0):
+                decoder.feed(self.data(TYPES_CHANNEL, i), int(found.offsets[i]))
+            self._decoder = decoder
+        return self._decoder
+
+
+# ---- decoding by the log's own types -----------------------------------------------------------
+
+class LogDecoder:
+    """How the messages of one log decode: by the types its types events describe, else by this
+    build's.
+
+        decoder = LogDecoder("logs/run.lcm")
+        decoder.cls(fingerprint)    # the generated class, or None: neither the log nor the build
+        decoder.type(fingerprint)   # the LogType (name, fingerprint, .lcm text), the log's first
+        decoder.from_log            # True when the log carries types
+        decoder.notes               # what was not decoded by the log's own types, and why
+
+    The classes of the log's types are generated from their text on first use, per fingerprint
+    (workcell.logtypes.classes_for, cached on disk). A types event that does not parse is noted
+    with its byte offset (its neighbours still count) and named again by `unknown()` for a
+    fingerprint it may have described. Each note is also a LogTypesWarning, once."""
+
+    def __init__(self, path, *, _scan=True):
+        self.path = os.fspath(path)
+        self.from_log = False
+        self.notes = []
+        self.problems = []      # (byte offset, reason) of the types events that do not parse
+        self._types = {}        # fingerprint -> LogType, the log's
+        self._origin = {}       # fingerprint -> byte offset of the event that described it
+        self._classes = {}      # fingerprint -> class or None, as decided
+        self._refused = {}      # fingerprint -> why the log's definition was not used
+        self._build = None
+        self._said_build = False
+        if _scan:
+            with warnings.catch_warnings():
+                # the readers of the messages report the damage; here only the types events count
+                warnings.simplefilter("ignore", LogTruncatedWarning)
+                warnings.simplefilter("ignore", LogCorruptWarning)
+                with LogIndex(path, resync=True) as index:
+                    found = index.channels.get(TYPES_CHANNEL)
+                    for i in range(len(found) if found is not None else 0):
+                        self.feed(index.data(TYPES_CHANNEL, i), int(found.offsets[i]))
+
+    @property
+    def types(self):
+        """{fingerprint: LogType} the log's types events describe."""
+        return dict(self._types)
+
+    def feed(self, data, offset):
+        """Take in one types event (its data, and the byte offset of its header in the file)."""
+        self.from_log = True
+        try:
+            described = logtypes.decode_types_event(data)
+        except logtypes.TypesEventError as error:
+            self.problems.append((offset, str(error)))
+            self._note("%s: the types event at byte %d does not parse (%s); the types of the other "
+                       "types events still count" % (self.path, offset, error))
+            return
+        for t in described:
+            if t.fingerprint not in self._types:
+                self._types[t.fingerprint] = t
+                self._origin[t.fingerprint] = offset
+
+    def _note(self, text):
+        self.notes.append(text)
+        warnings.warn(LogTypesWarning(text), stacklevel=4)
+
+    def _registry(self):
+        if self._build is None:
+            try:
+                self._build = _require_lcmtypes()
+            except LogError:
+                self._build = False
+        return self._build or None
+
+    def _by_build(self, fingerprint):
+        registry = self._registry()
+        return registry.BY_FINGERPRINT.get(fingerprint) if registry is not None else None
+
+    def cls(self, fingerprint):
+        """The class to decode messages starting with `fingerprint` with: generated from the
+        log's definition, else this build's (noted), else None."""
+        fingerprint = bytes(fingerprint)
+        try:
+            return self._classes[fingerprint]
+        except KeyError:
+            pass
+        found = None
+        if fingerprint in self._types:
+            errors = {}
+            found = logtypes.classes_for(self._types, [fingerprint], errors).get(fingerprint)
+            if found is None:
+                self._refused[fingerprint] = errors[fingerprint]
+        if found is None:
+            found = self._by_build(fingerprint)
+            if found is not None:
+                self._said_of_build(fingerprint)
+        self._classes[fingerprint] = found
+        return found
+
+    def _said_of_build(self, fingerprint):
+        name = "workcell." + self._by_build(fingerprint).__name__
+        if fingerprint in self._refused:
+            self._note("%s: the log's definition of %s is refused (%s); decoded with this build's, "
+                       "which has its fingerprint" % (self.path, name, self._refused[fingerprint]))
+        elif not self.from_log:
+            if not self._said_build:
+                self._said_build = True
+                self._note("%s: the log carries no types (no %s event); decoded with this build's types"
+                           % (self.path, TYPES_CHANNEL))
+        elif fingerprint != logtypes.TYPES_FINGERPRINT:
+            self._note("%s: the log's types do not describe %s (fingerprint %s); decoded with this "
+                       "build's definition" % (self.path, name, fingerprint.hex()))
+
+    def type(self, fingerprint):
+        """The LogType of `fingerprint`: the log's own, else the build's, else None."""
+        fingerprint = bytes(fingerprint)
+        found = self._types.get(fingerprint)
+        if found is None and self._registry() is not None:
+            found = logtypes.build_types().get(fingerprint)
+        return found
+
+    def name(self, fingerprint):
+        """'wrench_t', or 'unknown type (fingerprint …)': how summaries and errors name a type."""
+        found = self.type(fingerprint)
+        return found.short_name if found else "unknown type (fingerprint %s)" % bytes(fingerprint).hex()
+
+    def unknown(self, fingerprint, channel, where):
+        """The error text for a message (at `where`, e.g. 'event 3 (byte 120)') on `channel` whose
+        `fingerprint` has no class: why, with the types events that did not parse."""
+        fingerprint = bytes(fingerprint)
+        if fingerprint in self._refused:
+            text = "%s: %s on %s is %s, whose definition in the types event at byte %d is refused: %s" % (
+                self.path, where, channel, self._types[fingerprint].name, self._origin[fingerprint],
+                self._refused[fingerprint])
+        else:
+            text = ("%s: %s on %s carries fingerprint %s, a type described neither by the log's types "
+                    "nor by this build's" % (self.path, where, channel, fingerprint.hex()))
+            if not self.from_log:
+                text += " (the log carries no types)"
+            if self._registry() is None:
+                text += " (this build's types are not built: tools/workcell build)"
+        for offset, reason in self.problems:
+            text += "; the types event at byte %d does not parse: %s" % (offset, reason)
+        return text
+
+
+def log_types(path):
+    """{fingerprint: LogType} of every type the log's types events describe (empty when it has
+    none). A types event that does not parse: LogError naming its byte offset and the reason."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LogTypesWarning)
+        decoder = LogDecoder(path)
+    if decoder.problems:
+        offset, reason = decoder.problems[0]
+        raise LogError("%s: the types event at byte %d does not parse: %s" % (decoder.path, offset, reason))
+    return decoder.types
 
 
 # ---- message types and fields ------------------------------------------------------------------
 
-def _type_name(fingerprint):
+def _type_name(fingerprint, decoder=None):
+    if decoder is not None:
+        return decoder.name(fingerprint)
     cls = _require_lcmtypes().BY_FINGERPRINT.get(fingerprint)
     return cls.__name__ if cls else "unknown type (fingerprint %s)" % fingerprint.hex()
 
 
 def _nested_class(typename):
-    """The class of a nested workcell type ('workcell.pose_t'), or None for a primitive."""
+    """The class of a nested type as a generated class names it ('workcell.pose_t' of the build,
+    '_wclog_….workcell.pose_t' of a log's own types), or None for a primitive."""
     if typename in _PRIMITIVE_TYPES:
         return None
-    return _require_lcmtypes().TYPES.get(typename.split(".")[-1])
+    return logtypes.nested_class(typename)
 
 
 _SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
@@ -621,7 +802,9 @@ class LogChannel:
     `utime`: the logger's receive time of each message (µs); `times`: the same in seconds since
     the first event of the log (every channel of one log on one time axis). `refused` counts
     events that did not decode (their reasons in `refusals`), `truncated` says the log ends
-    inside an event (`truncated_offset` is where).
+    inside an event (`truncated_offset` is where). `msg_cls` is the class the messages were
+    decoded with (generated from the log's own definition when it carries one); `notes` says
+    how the log's types were used when not plainly (LogDecoder.notes).
     """
     path: str
     channel: str
@@ -633,6 +816,7 @@ class LogChannel:
     refused: int = 0
     refusals: list = dataclasses.field(default_factory=list)
     truncated_offset: int = None
+    notes: list = dataclasses.field(default_factory=list)
 
     @property
     def truncated(self):
@@ -711,19 +895,29 @@ def _cell(value):
     return value
 
 
-def _choose_type(path, channel, fingerprints, msg_cls):
-    types = _require_lcmtypes()
-    seen = ", ".join("%s x%d" % (_type_name(fp), n) for fp, n in fingerprints.most_common())
+def _choose_type(path, channel, fingerprints, msg_cls, decoder, first_event):
+    """The class of a channel's messages: `msg_cls`, else the class of its most frequent
+    fingerprint that decodes (the log's definition, else the build's); LogError naming the channel,
+    the fingerprint and its first event (`first_event(fingerprint)`: 'event i (byte b)') if none."""
+    seen = ", ".join("%s x%d" % (_type_name(fp, decoder), n) for fp, n in fingerprints.most_common())
     if msg_cls is not None:
         if msg_cls._get_packed_fingerprint() not in fingerprints:
             raise LogError("%s: channel %s carries %s, not %s"
                            % (path, channel, seen, msg_cls.__name__))
         return msg_cls
     for fingerprint, _ in fingerprints.most_common():
-        if fingerprint in types.BY_FINGERPRINT:
-            return types.BY_FINGERPRINT[fingerprint]
-    raise LogError("%s: channel %s carries no workcell message type: %s (was it logged by "
-                   "another project or an older build of the types?)" % (path, channel, seen))
+        found = decoder.cls(fingerprint)
+        if found is not None:
+            return found
+    fingerprint = fingerprints.most_common(1)[0][0]
+    raise LogError(decoder.unknown(fingerprint, channel, first_event(fingerprint)))
+
+
+def _types_too(wanted):
+    """A channel filter for EventReader.events that also passes the types events."""
+    if wanted is None:
+        return None
+    return lambda channel: channel == TYPES_CHANNEL or wanted(channel)
 
 
 def read_channel(path, channel, msg_cls=None):
@@ -734,10 +928,15 @@ def read_channel(path, channel, msg_cls=None):
     LogError when the file is not a log, the channel is absent (naming those present) or its
     messages are of an unknown or other type (naming the fingerprint).
     """
-    types = _require_lcmtypes()
+    decoder = LogDecoder(path, _scan=False)
+    events, offsets = [], []
     with EventReader(path) as reader:
-        events = [(event.utime, event.data)
-                  for event in reader.events(lambda name: name == channel)]
+        for event in reader.events(lambda name: name == channel or name == TYPES_CHANNEL):
+            if event.channel == TYPES_CHANNEL:
+                decoder.feed(event.data, event.offset)
+            if event.channel == channel:
+                events.append((event.utime, event.data))
+                offsets.append(event.offset)
         present = reader.channel_counts
         start = reader.first_utime
         truncated_offset = reader.truncated_offset
@@ -746,14 +945,21 @@ def read_channel(path, channel, msg_cls=None):
         raise LogError("%s: no channel %s in the log; channels present: %s"
                        % (path, channel, listing))
     fingerprints = collections.Counter(data[:8] for _, data in events)
-    cls = _choose_type(path, channel, fingerprints, msg_cls)
+
+    def first_event(fingerprint):
+        number = next(i for i, (_, data) in enumerate(events) if data[:8] == fingerprint)
+        return "event %d (byte %d)" % (number, offsets[number])
+
+    cls = _choose_type(path, channel, fingerprints, msg_cls, decoder, first_event)
     messages, stamps, refusals, refused = [], [], [], 0
     for number, (utime, data) in enumerate(events):
         try:
-            messages.append(types.decode(data, cls))
+            messages.append(logtypes.decode_message(data, cls))
         except ValueError as error:
             refused += 1
             if len(refusals) < MAX_REASONS:
+                if data[:8] != cls._get_packed_fingerprint():
+                    error = "a %s packet, not %s" % (decoder.name(data[:8]), cls.__name__)
                 refusals.append("event %d of %s: %s" % (number, channel, error))
             continue
         stamps.append(utime)
@@ -764,7 +970,8 @@ def read_channel(path, channel, msg_cls=None):
     utime = np.array(stamps, dtype=np.int64)
     return LogChannel(path=os.fspath(path), channel=channel, msg_cls=cls, messages=messages,
                       utime=utime, times=(utime - start) * 1e-6, log_start_utime=start,
-                      refused=refused, refusals=refusals, truncated_offset=truncated_offset)
+                      refused=refused, refusals=refusals, truncated_offset=truncated_offset,
+                      notes=list(decoder.notes))
 
 
 # ---- many messages as columns ------------------------------------------------------------------
@@ -968,7 +1175,7 @@ class _IndexedRows:
         return view[self.found.data_offsets[numbers]]
 
 
-def _columns_of(path, channel, events, cls, fields):
+def _columns_of(path, channel, events, cls, fields, decoder=None):
     """The columns of one channel's events (_EventRows or _IndexedRows), all of type `cls`;
     LogError naming the event for a message of another type, one that does not decode, or a
     field of different shapes."""
@@ -977,9 +1184,8 @@ def _columns_of(path, channel, events, cls, fields):
     if wrong is not None:
         event = events[wrong]
         raise LogError("%s is %s, not %s: the messages on %s are not all %s"
-                       % (_where(path, channel, event), _type_name(event.data[:8]), cls.__name__,
+                       % (_where(path, channel, event), _type_name(event.data[:8], decoder), cls.__name__,
                           channel, cls.__name__))
-    types = _require_lcmtypes()
     parsed = {field: _parse_path(field) for field in fields}
     sizes = events.sizes
     remaining = np.arange(len(events))
@@ -1010,7 +1216,7 @@ def _columns_of(path, channel, events, cls, fields):
         for row in (0, len(rows) - 1):
             event = events[rows[row]]
             try:
-                message = types.decode(event.data, cls)
+                message = logtypes.decode_message(event.data, cls)
             except ValueError as error:
                 raise LogError("%s does not decode as %s: %s" % (_where(path, channel, event), cls.__name__,
                                                                  error)) from None
@@ -1037,34 +1243,48 @@ def _columns_of(path, channel, events, cls, fields):
     return out
 
 
-def read_columns(path, wanted, types=None, allow_truncated=False):
+def read_columns(path, wanted, fields=None, *, types=None, allow_truncated=False):
     """Fields of channels of a log as numpy columns, one row per message, in one pass.
 
-    `wanted`: {channel: [field, ...]} with the field names of read_channel ("utime",
-    "body_pose.position", "force[2]"; a string field gives an array of str). Returns
-    {channel: {field: array}}. A channel's type is `types[channel]` if given (a message of
-    another type on it is an error), else the one its messages' fingerprint names. The messages
-    are laid out by their generated types and sliced many at a time, so the columns cost about
-    what the pass over the file does (a demonstration's 17,500 events: 0.2 s, decoded one by one
-    0.75 s); each layout's first and last message is decoded by the generated code and must agree.
+        read_columns(log, "FT_WRENCH", ["utime", "force[2]"])       -> {field: array}
+        read_columns(log, {"FT_WRENCH": ["force"], "MOCAP": [...]})  -> {channel: {field: array}}
+
+    Field names are read_channel's ("utime", "body_pose.position", "force[2]"; a string field
+    gives an array of str). A channel's type is `types[channel]` if given (a message of another
+    type on it is an error), else the one its messages' fingerprint names, decoded by the log's
+    own definition (LogDecoder). The messages are laid out by their generated types and sliced
+    many at a time, so the columns cost about what the pass over the file does (a
+    demonstration's 17,500 events: 0.2 s, decoded one by one 0.75 s); each layout's first and
+    last message is decoded by the generated code and must agree.
 
     Raises LogError naming the file, the channel and the event for: a channel without messages
-    (naming those present), a message of another type or one that does not decode, a field the
-    type does not have, a field whose shape changes; and for a log cut short or with bytes
-    skipped between events, unless `allow_truncated` (then those are warnings, as in
-    read_channel, and the complete events are read).
+    (naming those present), a type neither the log nor the build describes, a message of another
+    type or one that does not decode, a field the type does not have, a field whose shape
+    changes; and for a log cut short or with bytes skipped between events, unless
+    `allow_truncated` (then those are warnings, as in read_channel, and the complete events are
+    read).
     """
-    registry = _require_lcmtypes()
+    if isinstance(wanted, str):
+        if fields is None or isinstance(fields, str):
+            raise TypeError("read_columns(log, channel, fields): fields is a list of field names")
+        return read_columns(path, {wanted: list(fields)}, types=types, allow_truncated=allow_truncated)[wanted]
+    if fields is not None:
+        raise TypeError("read_columns(log, {channel: fields}) takes no separate fields")
     types = types or {}
     wanted = {channel: list(fields) for channel, fields in wanted.items()}
     found = {channel: [] for channel in wanted}
+    decoder = LogDecoder(path, _scan=False)
     with warnings.catch_warnings():
         if not allow_truncated:
             warnings.simplefilter("error", LogTruncatedWarning)
             warnings.simplefilter("error", LogCorruptWarning)
         try:
             with EventReader(path) as reader:
-                for event in reader.events(lambda name: name in found):
+                for event in reader.events(lambda name: name in found or name == TYPES_CHANNEL):
+                    if event.channel == TYPES_CHANNEL:
+                        decoder.feed(event.data, event.offset)
+                        if TYPES_CHANNEL not in found:
+                            continue
                     found[event.channel].append(event)
                 present = dict(reader.channel_counts)
         except (LogTruncatedWarning, LogCorruptWarning) as warning:
@@ -1076,12 +1296,13 @@ def read_columns(path, wanted, types=None, allow_truncated=False):
         if not events:
             listing = ", ".join(sorted(present)) if present else "none, the log is empty"
             raise LogError("%s: 0 message(s) on %s; channels present: %s" % (path, channel, listing))
-        fingerprint = collections.Counter(e.data[:8] for e in events).most_common(1)[0][0]
-        cls = types.get(channel) or registry.BY_FINGERPRINT.get(fingerprint)
+        counts = collections.Counter(e.data[:8] for e in events)
+        fingerprint = counts.most_common(1)[0][0]
+        cls = types.get(channel) or decoder.cls(fingerprint)
         if cls is None:
-            raise LogError("%s: %s carries %s, no workcell message type"
-                           % (path, channel, _type_name(fingerprint)))
-        out[channel] = _columns_of(path, channel, _EventRows(events), cls, fields)
+            first = next(e for e in events if e.data[:8] == fingerprint)
+            raise LogError(decoder.unknown(fingerprint, channel, "event %d (byte %d)" % (first.eventnum, first.offset)))
+        out[channel] = _columns_of(path, channel, _EventRows(events), cls, fields, decoder)
     return out
 
 
@@ -1110,16 +1331,21 @@ class LogSummary:
     channels: dict  # name -> ChannelSummary, in order of first appearance
     truncated_offset: int = None
     skipped_bytes: int = 0
+    from_log: bool = False  # the types are the log's own (it carries types events)
+    notes: list = dataclasses.field(default_factory=list)
 
 
 def summarize(path):
-    """Count the events of each channel with their type (majority fingerprint) and times."""
-    _require_lcmtypes()
+    """Count the events of each channel with their type (majority fingerprint, named by the
+    log's types, else the build's) and times."""
     counts, sizes, first, last = {}, {}, {}, {}
     fingerprints = collections.defaultdict(collections.Counter)
+    decoder = LogDecoder(path, _scan=False)
     with EventReader(path) as reader:
         for event in reader.events():
             name = event.channel
+            if name == TYPES_CHANNEL:
+                decoder.feed(event.data, event.offset)
             counts[name] = counts.get(name, 0) + 1
             sizes[name] = sizes.get(name, 0) + len(event.data)
             first.setdefault(name, event.utime)
@@ -1133,8 +1359,12 @@ def summarize(path):
     for name in counts:
         summary.channels[name] = ChannelSummary(
             channel=name, count=counts[name],
-            type_name=_type_name(fingerprints[name].most_common(1)[0][0]), bytes=sizes[name],
+            type_name=decoder.name(fingerprints[name].most_common(1)[0][0]), bytes=sizes[name],
             first_s=(first[name] - start) * 1e-6, last_s=(last[name] - start) * 1e-6)
+    if not decoder.from_log and summary.channels:
+        _require_lcmtypes()            # the names come from the build: say so when it is absent
+        decoder.cls(next(iter(fingerprints.values())).most_common(1)[0][0])  # the note, once
+    summary.from_log, summary.notes = decoder.from_log, list(decoder.notes)
     return summary
 
 
@@ -1149,6 +1379,8 @@ class ReplayResult:
     refused: collections.Counter  # channel -> events that did not decode
     truncated_offset: int = None
     damage: tuple = None  # EventReader.damage: (byte offset, what was wrong) or None
+    refusals: list = dataclasses.field(default_factory=list)  # the first few reasons
+    notes: list = dataclasses.field(default_factory=list)     # LogDecoder.notes
 
 
 def paced(events, speed, clock=time.monotonic, sleep=time.sleep):
@@ -1171,8 +1403,10 @@ def replay_to_python(path, handlers, channels_regex=None, speed=None, default_ha
                      with_log_time=False):
     """Call `handlers[channel](msg)` for each event of the log, in log order, offline.
 
-    Each event is decoded by its fingerprint; undecodable ones are counted in `refused` and
-    skipped. `channels_regex` (a full-match regex) restricts the channels; `default_handler`,
+    Each event is decoded by its fingerprint, with the definition the log's types events give of
+    it (they come before the messages they describe), else this build's; undecodable ones are
+    counted in `refused` (the first reasons in `refusals`) and skipped. The types events
+    themselves reach only a handler named for TYPES_CHANNEL, never `default_handler`. `channels_regex` (a full-match regex) restricts the channels; `default_handler`,
     if given, is called as `default_handler(channel, msg)` for channels without a handler.
     With `with_log_time`, every handler gets the event's log timestamp too, `handler(msg,
     log_utime)` and `default_handler(channel, msg, log_utime)`: when lcm-logger received the
@@ -1181,23 +1415,46 @@ def replay_to_python(path, handlers, channels_regex=None, speed=None, default_ha
     `speed` None replays as fast as possible, 1.0 at the logged pace, 2.0 twice as fast.
     Exceptions from the handlers propagate (offline, a handler bug should stop the replay).
     """
-    types = _require_lcmtypes()
     if speed is not None and not speed > 0:
         raise ValueError("speed must be a positive factor or None, not %r" % (speed,))
     pattern = re.compile(channels_regex) if channels_regex else None
 
     def wanted(channel):
+        if channel == TYPES_CHANNEL:
+            return True
         if pattern is not None and not pattern.fullmatch(channel):
             return False
         return channel in handlers or default_handler is not None
 
     result = ReplayResult(collections.Counter(), collections.Counter())
+    decoder = LogDecoder(path, _scan=False)
+    classes = {}                       # fingerprint -> class or None: one lookup per type, not per message
+
+    def refuse(event, reason):
+        result.refused[event.channel] += 1
+        if len(result.refusals) < MAX_REASONS:
+            result.refusals.append(reason)
+
     with EventReader(path) as reader:
         for event in paced(reader.events(wanted), speed):
+            if event.channel == TYPES_CHANNEL:
+                decoder.feed(event.data, event.offset)
+                classes.clear()        # a type described now decodes by its description from here
+                if TYPES_CHANNEL not in handlers or (pattern is not None and not pattern.fullmatch(event.channel)):
+                    continue
+            fingerprint = event.data[:8]
             try:
-                msg = types.decode(event.data)
-            except ValueError:
-                result.refused[event.channel] += 1
+                cls = classes[fingerprint]
+            except KeyError:
+                cls = classes[fingerprint] = decoder.cls(fingerprint)
+            if cls is None:
+                refuse(event, decoder.unknown(fingerprint, event.channel,
+                                              "event %d (byte %d)" % (event.eventnum, event.offset)))
+                continue
+            try:
+                msg = logtypes.decode_message(event.data, cls)
+            except ValueError as error:
+                refuse(event, "%s: %s" % (_where(path, event.channel, event), error))
                 continue
             arguments = (msg, event.utime) if with_log_time else (msg,)
             handler = handlers.get(event.channel)
@@ -1208,6 +1465,7 @@ def replay_to_python(path, handlers, channels_regex=None, speed=None, default_ha
             result.handled[event.channel] += 1
         result.truncated_offset = reader.truncated_offset
         result.damage = reader.damage
+    result.notes = list(decoder.notes)
     return result
 
 
@@ -1229,7 +1487,9 @@ def printed_warnings(stream=None):
 
 
 def _print_summary(summary):
-    print("%s: %d events over %.3f s" % (summary.path, summary.events, summary.duration_s))
+    print("%s: %d events over %.3f s, decoded by %s" % (summary.path, summary.events, summary.duration_s,
+                                                       "the log's own types" if summary.from_log
+                                                       else "this build's types"))
     rows = [("channel", "type", "count", "rate [Hz]", "first [s]", "last [s]", "bytes")]
     for ch in summary.channels.values():
         rows.append((ch.channel, ch.type_name, str(ch.count), "%.1f" % ch.rate_hz,
