@@ -38,6 +38,7 @@ import json
 import os
 import secrets
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -228,13 +229,17 @@ def export_lerobot(logs, folder):
     folder = Path(folder)
     if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
         raise ToolError(f"{folder} exists and is not an empty folder: give a new one for the dataset")
-    sources, skipped = _sources(logs, pipeline)
-    episodes, devices = [], {}
-    for entry, scene in sources:
-        try:
-            episodes.append((entry, _episode(entry, scene, devices, pipeline)))
-        except pipeline.LearnError as error:
-            skipped.append(str(error))
+    with warnings.catch_warnings(record=True) as caught:
+        # How the logs decoded (their own types, or the build's): once in the summary, not per log.
+        warnings.simplefilter("always", getattr(logfile, "LogTypesWarning", UserWarning))
+        sources, skipped = _sources(logs, pipeline)
+        episodes, devices = [], {}
+        for entry, scene in sources:
+            try:
+                episodes.append((entry, _episode(entry, scene, devices, pipeline)))
+            except pipeline.LearnError as error:
+                skipped.append(str(error))
+    decoding = _decoding_notes(caught)
     if not episodes:
         raise ToolError("no demonstration could be exported" + (": " + "; ".join(skipped) if skipped else ""))
     # Tasks: each task's phases in their order, insertion first.
@@ -266,8 +271,20 @@ def export_lerobot(logs, folder):
              + ", ".join(tasks),
              "  observation.state: TCP position, quaternion w x y z, contact wrench at the TCP (tool axes); "
              "action: the TCP twist (tool axes); phase: DEMO_PHASE"]
+    lines += [f"  note: {note}" for note in decoding]
     lines += [f"  left out: {why}" for why in skipped]
     return "\n".join(lines)
+
+
+def _decoding_notes(caught):
+    """The decoding warnings of many logs as a few lines: each text once, its log named or counted."""
+    by_text = {}
+    for warning in caught:
+        text = str(warning.message)
+        path, _, rest = text.partition(": ")
+        by_text.setdefault(rest or text, []).append(path)
+    return [(f"{paths_[0]}: {text}" if len(set(paths_)) == 1 else f"{len(set(paths_))} logs: {text}")
+            for text, paths_ in by_text.items()]
 
 
 def _write(pa, pq, root, episodes, tasks, task_index, fps, features):
