@@ -146,3 +146,22 @@ def test_the_command_line(log, tmp_path, capsys):
     assert "HDD_WRENCH (wrench_t): 12 row(s)" in out and "skipped SOMEONE_ELSE" in out
     assert log_export.main([str(log), "--csv", str(tmp_path / "tables")]) == 0
     assert (tmp_path / "tables" / "HDD_MOCAP.csv").exists()
+
+
+def test_a_log_that_carries_its_types(tmp_path):
+    from workcell import logtypes
+    by_name = {t.name: t for t in logtypes.build_types().values()}
+    path = tmp_path / "typed.lcm"
+    log = lcm.EventLog(str(path), "w", overwrite=True)
+    log.write_event(START, logtypes.TYPES_CHANNEL,
+                    logtypes.encode_types_event(logtypes.closure(by_name, "workcell.wrench_t")))
+    for i in range(5):
+        log.write_event(START + 1000 * (i + 1), "HDD_WRENCH", wrench(i).encode())
+    log.close()
+    summary = tables.export_npz(path, tmp_path / "typed.npz")
+    data = np.load(tmp_path / "typed.npz")
+    np.testing.assert_array_equal(data["HDD_WRENCH/force"], [wrench(i).force for i in range(5)])
+    np.testing.assert_allclose(data["HDD_WRENCH/log_time_s"], (np.arange(5) + 1) * 1e-3)
+    assert not any(key.startswith(logtypes.TYPES_CHANNEL) for key in data)
+    assert f"skipped {logtypes.TYPES_CHANNEL}: the log's types" in summary
+    assert "carries no types" not in summary
