@@ -213,3 +213,27 @@ def test_log_export_lerobot_with_several_logs(demo_set, tmp_path, capsys):
     assert "2 episode(s) (2 insertion)" in capsys.readouterr().out
     info, data, _, _, _ = read_dataset(tmp_path / "ds")
     assert info["total_frames"] == data.num_rows == 402
+
+
+def test_each_episode_is_a_row_group(demo_set, tmp_path):
+    lerobot.export_lerobot([demo_set], tmp_path / "ds")
+    meta = pq.ParquetFile(tmp_path / "ds" / "data" / "chunk-000" / "file-000.parquet").metadata
+    assert [meta.row_group(i).num_rows for i in range(meta.num_row_groups)] == [201, 201, 201, 151]
+
+
+def test_a_big_set_spans_data_files(demo_set, tmp_path, monkeypatch):
+    monkeypatch.setattr(lerobot, "DATA_FILE_MB", 0.03)      # ~300 frames a file: episodes are not split
+    lerobot.export_lerobot([demo_set], tmp_path / "ds")
+    info, _, episodes, _, _ = read_dataset(tmp_path / "ds")
+    files = sorted(p.name for p in (tmp_path / "ds" / "data" / "chunk-000").iterdir())
+    assert len(files) > 1 and files[0] == "file-000.parquet"
+    total = 0
+    for row in episodes.to_pylist():
+        path = tmp_path / "ds" / info["data_path"].format(chunk_index=row["data/chunk_index"],
+                                                          file_index=row["data/file_index"])
+        table = pq.read_table(path)
+        mine = table.filter(pa.compute.equal(table["episode_index"], row["episode_index"]))
+        assert mine.num_rows == row["length"]
+        assert mine["index"].to_pylist() == list(range(row["dataset_from_index"], row["dataset_to_index"]))
+        total += mine.num_rows
+    assert total == info["total_frames"]

@@ -292,47 +292,51 @@ def _write(pa, pq, root, episodes, tasks, task_index, fps, features):
     (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     total = 0
     rows_per_file = max(1, int(DATA_FILE_MB * 1024 * 1024 // (4 * (len(STATE_NAMES) + len(ACTION_NAMES) + 1) + 8 * 5)))
-    file_index, rows_in_file, pending = 0, 0, []
+    file_index, rows_in_file, writer = 0, 0, None
     episode_rows, all_columns = [], {name: [] for name in features}
 
-    def flush():
-        nonlocal pending
-        if not pending:
-            return
-        chunk, number = divmod(file_index, CHUNKS_SIZE)
-        path = root / DATA_PATH.format(chunk_index=chunk, file_index=number)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(pa.concat_tables(pending), path, compression="snappy")
-        pending = []
+    def data_file(table):
+        """The writer of the current data file (opened on its first episode)."""
+        nonlocal writer
+        if writer is None:
+            chunk, number = divmod(file_index, CHUNKS_SIZE)
+            path = root / DATA_PATH.format(chunk_index=chunk, file_index=number)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            writer = pq.ParquetWriter(path, table.schema, compression="snappy")
+        return writer
 
-    for k, (entry, frames) in enumerate(episodes):
-        n = len(frames["state"])
-        if rows_in_file and rows_in_file + n > rows_per_file:   # episodes are not split across files
-            flush()
-            file_index, rows_in_file = file_index + 1, 0
-        task_of = np.array([task_index[(entry.task, int(p), name)]
-                            for p, name in zip(frames["phase"], frames["phase_name"])], dtype=np.int64)
-        frames.update(timestamp=(np.arange(n) / fps).astype(np.float32), frame_index=np.arange(n, dtype=np.int64),
-                      episode_index=np.full(n, k, dtype=np.int64), index=total + np.arange(n, dtype=np.int64),
-                      task_index=task_of)
-        columns = _frame_columns(frames)
-        pending.append(_table(pa, columns, features))
-        for name, values in columns.items():
-            all_columns[name].append(values)
-        chunk, number = divmod(file_index, CHUNKS_SIZE)
-        row = {"episode_index": k, "tasks": [tasks[i] for i in dict.fromkeys(task_of.tolist())], "length": n,
-               "data/chunk_index": chunk, "data/file_index": number,
-               "dataset_from_index": total, "dataset_to_index": total + n,
-               "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
-               "log": entry.path.name, "demonstration_task": entry.task, "demonstration": entry.number,
-               "labelled": bool(entry.labelled)}
-        for name, values in columns.items():
-            for stat, value in _stats(values).items():
-                row[f"stats/{name}/{stat}"] = value
-        episode_rows.append(row)
-        total += n
-        rows_in_file += n
-    flush()
+    try:
+        for k, (entry, frames) in enumerate(episodes):
+            n = len(frames["state"])
+            if rows_in_file and rows_in_file + n > rows_per_file:   # episodes are not split across files
+                writer.close()
+                writer, file_index, rows_in_file = None, file_index + 1, 0
+            task_of = np.array([task_index[(entry.task, int(p), name)]
+                                for p, name in zip(frames["phase"], frames["phase_name"])], dtype=np.int64)
+            frames.update(timestamp=(np.arange(n) / fps).astype(np.float32), frame_index=np.arange(n, dtype=np.int64),
+                          episode_index=np.full(n, k, dtype=np.int64), index=total + np.arange(n, dtype=np.int64),
+                          task_index=task_of)
+            columns = _frame_columns(frames)
+            table = _table(pa, columns, features)
+            data_file(table).write_table(table, row_group_size=n)   # a row group per episode: random access
+            for name, values in columns.items():
+                all_columns[name].append(values)
+            chunk, number = divmod(file_index, CHUNKS_SIZE)
+            row = {"episode_index": k, "tasks": [tasks[i] for i in dict.fromkeys(task_of.tolist())], "length": n,
+                   "data/chunk_index": chunk, "data/file_index": number,
+                   "dataset_from_index": total, "dataset_to_index": total + n,
+                   "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
+                   "log": entry.path.name, "demonstration_task": entry.task, "demonstration": entry.number,
+                   "labelled": bool(entry.labelled)}
+            for name, values in columns.items():
+                for stat, value in _stats(values).items():
+                    row[f"stats/{name}/{stat}"] = value
+            episode_rows.append(row)
+            total += n
+            rows_in_file += n
+    finally:
+        if writer is not None:
+            writer.close()
     pq.write_table(pa.Table.from_pylist(episode_rows), root / EPISODES_PATH.format(chunk_index=0, file_index=0),
                    compression="snappy")
     pq.write_table(_tasks_table(pa, tasks), root / "meta" / "tasks.parquet")
