@@ -65,13 +65,21 @@ class ViewLayer:
     def add(self, name, data, log_time, raw_channel_id, raw):
         handler = self.handlers.get(raw_channel_id, False)
         if handler is False:
-            handler = self.handlers[raw_channel_id] = self._handler(name, raw_channel_id, raw, data)
+            try:
+                handler = self._handler(name, raw_channel_id, raw, data)
+            except Exception as error:   # a type the mapping cannot take: raw layer only, said so
+                reason = f"{type(error).__name__}: {error}"[:200]
+                handler = lambda data, log_time: self._refuse(name, reason)  # noqa: E731
+            self.handlers[raw_channel_id] = handler
         if handler is not None:
             try:
                 handler(data, log_time)
             except Exception as error:   # untrusted bytes: a copy that cannot be made is skipped
-                self.refused[name] += 1
-                self.reasons.setdefault(name, f"{type(error).__name__}: {error}"[:200])
+                self._refuse(name, f"{type(error).__name__}: {error}"[:200])
+
+    def _refuse(self, name, reason):
+        self.refused[name] += 1
+        self.reasons.setdefault(name, reason)
 
     def _due(self, channel_id, log_time, kind):
         last = self.last.get(channel_id)
@@ -107,8 +115,8 @@ class ViewLayer:
         fingerprint = bytes(data[:8])
         cls = self.types.cls(fingerprint)
         if cls is None:
-            self.reasons.setdefault(name, f"no generated class for {t.name}")
-            return lambda data, log_time: self.refused.update([name])
+            reason = f"no generated class for {t.name}"
+            return lambda data, log_time: self._refuse(name, reason)
         topic = self.prefix + name
         parts = []
         short = t.name

@@ -88,7 +88,7 @@ class _Types:
         self.build_classes = lcmtypes.BY_FINGERPRINT
         self.build_by_name = {f"{logtypes.PACKAGE}.{name}": cls for name, cls in lcmtypes.TYPES.items()}
         self.log = {}                  # from the types events of the pass
-        self.notes = []
+        self._notes = []
         self.decoder = None
         try:
             from workcell.logfile import LogDecoder
@@ -97,16 +97,20 @@ class _Types:
         if LogDecoder is not None:
             try:
                 self.decoder = LogDecoder(path)
-                self.notes += list(getattr(self.decoder, "notes", ()))
             except LogError as error:
-                self.notes.append(f"the log's types: {error}; decoded with this build's types where they fit")
+                self._notes.append(f"the log's types: {error}; decoded with this build's types where they fit")
 
     def saw_types_event(self, data, offset):
         try:
             for t in logtypes.decode_types_event(data):
                 self.log.setdefault(t.fingerprint, t)
         except logtypes.TypesEventError as error:
-            self.notes.append(f"the types event at byte {offset} does not parse: {error}")
+            if self.decoder is None:   # the decoder has noted it
+                self._notes.append(f"the types event at byte {offset} does not parse: {error}")
+
+    @property
+    def notes(self):
+        return list(getattr(self.decoder, "notes", ())) + self._notes
 
     def type(self, fingerprint):
         if self.decoder is not None:
@@ -116,9 +120,8 @@ class _Types:
         return self.log.get(fingerprint) or self.build.get(fingerprint)
 
     def from_log(self, fingerprint):
-        return fingerprint in self.log or bool(
-            self.decoder is not None and getattr(self.decoder, "from_log", False)
-            and self.decoder.type(fingerprint) is not None and fingerprint not in self.build)
+        """Whether the log's own types events describe `fingerprint`."""
+        return fingerprint in self.log or (self.decoder is not None and fingerprint in self.decoder.types)
 
     def cls(self, fingerprint):
         if self.decoder is not None:
@@ -129,6 +132,16 @@ class _Types:
         return self.build_classes.get(fingerprint)
 
     def cls_by_name(self, name):
+        """The class a generated class's __typenames__ entry names (a log's own, e.g.
+        '_wclog_<digest>.workcell.pose_t', or the build's), or None."""
+        nested_class = getattr(logtypes, "nested_class", None)
+        if nested_class is not None:
+            try:
+                found = nested_class(name)
+            except Exception:          # a name no module answers to: looked up below
+                found = None
+            if found is not None:
+                return found
         for fingerprint, t in list(self.log.items()) + list(self.build.items()):
             if t.name == name:
                 cls = self.cls(fingerprint)
