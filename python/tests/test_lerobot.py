@@ -136,10 +136,13 @@ def test_a_set_becomes_a_lerobot_dataset(demo_set, tmp_path):
                                                                                 (603, 754)]
     assert rows[0]["tasks"] == ["insertion: approach", "insertion: align", "insertion: insert", "insertion: complete"]
     assert rows[3]["tasks"] == ["grinding: approach", "grinding: glide", "grinding: press", "grinding: lift"]
-    assert tasks.to_pylist() == [{"task_index": k, "task": t} for k, t in enumerate(
-        ["insertion: approach", "insertion: align", "insertion: insert", "insertion: complete",
-         "grinding: approach", "grinding: glide", "grinding: press", "grinding: lift"])]
-    assert json.loads(pq.read_schema(out / "meta" / "tasks.parquet").metadata[b"pandas"])["index_columns"] == ["task"]
+    names = ["insertion: approach", "insertion: align", "insertion: insert", "insertion: complete",
+             "grinding: approach", "grinding: glide", "grinding: press", "grinding: lift"]
+    assert tasks.select(["task_index", "task"]).to_pylist() == [{"task_index": k, "task": t} for k, t in enumerate(names)]
+    # The task as the index pandas (LeRobot) reads, in the column rerun reads.
+    assert tasks.column("__index_level_0__").to_pylist() == names
+    pandas_meta = json.loads(pq.read_schema(out / "meta" / "tasks.parquet").metadata[b"pandas"])
+    assert pandas_meta["index_columns"] == ["__index_level_0__"]
     # Frames: indices, timestamps at 1/fps, the phase and its task.
     frames = data.to_pydict()
     assert frames["index"] == list(range(data.num_rows))

@@ -25,7 +25,7 @@ every demonstration: the learner itself reads those of the others only to score 
 Layout (LeRobot's v3.0, written with pyarrow):
     meta/info.json                              codebase_version, fps, features, totals, path templates
     meta/stats.json                             min, max, mean, std, count, quantiles per feature
-    meta/tasks.parquet                          task (the index) -> task_index
+    meta/tasks.parquet                          task (the index, as pandas writes it) -> task_index
     meta/episodes/chunk-000/file-000.parquet    an episode per row: length, tasks, its frame range
     data/chunk-000/file-000.parquet             the frames (a new file past DATA_FILE_MB)
 
@@ -189,14 +189,21 @@ def _table(pa, columns, features):
 
 
 def _tasks_table(pa, tasks):
-    """meta/tasks.parquet as LeRobot reads it (pandas.read_parquet: the task text is the index)."""
+    """meta/tasks.parquet as its readers read it: LeRobot through pandas (the task text is the
+    index, pandas' own metadata says so), rerun by the column pandas names an unnamed index
+    (__index_level_0__); the text also as a plain `task` column for everyone else."""
     table = pa.table({"task_index": pa.array(range(len(tasks)), type=pa.int64()),
-                      "task": pa.array(tasks, type=pa.string())})
-    pandas_meta = {"index_columns": ["task"], "column_indexes": [],
-                   "columns": [{"name": "task_index", "field_name": "task_index", "pandas_type": "int64",
-                                "numpy_type": "int64", "metadata": None},
-                               {"name": "task", "field_name": "task", "pandas_type": "unicode",
-                                "numpy_type": "object", "metadata": None}],
+                      "task": pa.array(tasks, type=pa.string()),
+                      "__index_level_0__": pa.array(tasks, type=pa.string())})
+    column = {"metadata": None}
+    pandas_meta = {"index_columns": ["__index_level_0__"],
+                   "column_indexes": [{"name": None, "field_name": None, "pandas_type": "unicode",
+                                       "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
+                   "columns": [dict(column, name="task_index", field_name="task_index", pandas_type="int64",
+                                    numpy_type="int64"),
+                               dict(column, name="task", field_name="task", pandas_type="unicode", numpy_type="object"),
+                               dict(column, name=None, field_name="__index_level_0__", pandas_type="unicode",
+                                    numpy_type="object")],
                    "creator": {"library": "pyarrow", "version": pa.__version__}, "pandas_version": "2.2.0"}
     return table.replace_schema_metadata({b"pandas": json.dumps(pandas_meta).encode()})
 
