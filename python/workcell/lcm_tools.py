@@ -292,11 +292,13 @@ def _stop_on_sigterm():
         signal.signal(signal.SIGTERM, previous)
 
 
-def replay_to_lcm(path, url, channels, speed, loop, announce=""):
+def replay_to_lcm(path, url, channels, speed, loop, announce="", with_types=False):
     """Publish the log's events onto `url`, byte for byte, at the logged pace / `speed`;
-    `announce` goes to stderr once a signal stops the replay cleanly."""
+    `announce` goes to stderr once a signal stops the replay cleanly. The log's types events
+    (TYPES_CHANNEL) describe the file, not the cell: they are published only `with_types`."""
     import lcm
     from workcell import logfile
+    from workcell.logtypes import TYPES_CHANNEL
     try:
         bus = lcm.LCM(url)
     except RuntimeError as error:
@@ -311,7 +313,10 @@ def replay_to_lcm(path, url, channels, speed, loop, announce=""):
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", logfile.LogTruncatedWarning)  # reported below, once
                     with logfile.EventReader(path) as reader:
-                        wanted = pattern.fullmatch if pattern is not None else None
+                        def wanted(channel):
+                            if channel == TYPES_CHANNEL and not with_types:
+                                return False
+                            return pattern is None or pattern.fullmatch(channel) is not None
                         for event in logfile.paced(reader.events(wanted, resync=False), speed):
                             bus.publish(event.channel, event.data)
                             played += 1
@@ -338,6 +343,7 @@ def replay_to_python(path, spec, channels, speed, loop):
             # A cut tail or skipped bytes end the command with one line, below.
             warnings.simplefilter("ignore", logfile.LogTruncatedWarning)
             warnings.simplefilter("ignore", logfile.LogCorruptWarning)
+            warnings.simplefilter("ignore", logfile.LogTypesWarning)   # result.notes, below
             try:
                 result = logfile.replay_to_python(path, {}, channels_regex=channels, speed=speed,
                                                   default_handler=handler, with_log_time=True)
@@ -350,7 +356,10 @@ def replay_to_python(path, spec, channels, speed, loop):
                 raise ToolError(f"the handler {spec} raised (traceback above); the replay stopped")
         handled = sum(result.handled.values())
         refused = sum(result.refused.values())
-        print(f"{handled} messages to {spec}" + (f", {refused} did not decode and were skipped" if refused else ""),
+        for note in result.notes:
+            print(f"note: {note}", file=sys.stderr)
+        print(f"{handled} messages to {spec}" + (f", {refused} did not decode and were skipped (first: "
+                                                 f"{result.refusals[0]})" if refused else ""),
               file=sys.stderr)
         if result.damage is not None:
             offset, what = result.damage
