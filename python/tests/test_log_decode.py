@@ -495,3 +495,67 @@ def test_two_processes_fill_the_cache_at_once(tmp_path, cache):
     assert [child.returncode for child in children] == [0, 0], outputs
     assert [out.strip() for out, _ in outputs] == [str(len(logtypes.build_types()))] * 2
     assert sorted(p.name for p in cache.iterdir() if p.name.startswith(".")) == []
+
+
+# ---- the tools that decode: replay, --to-python, plot -----------------------------------------------
+
+class FakeBus:
+    """lcm.LCM as replay_to_lcm uses it: what was published, in order."""
+    published = []
+
+    def __init__(self, url):
+        FakeBus.published = []
+
+    def publish(self, channel, data):
+        FakeBus.published.append((channel, bytes(data)))
+
+
+def test_replay_onto_lcm_leaves_the_types_events_out_unless_asked(tmp_path, monkeypatch):
+    from workcell import lcm_tools
+    path = tmp_path / "run.lcm"
+    write_typed_log(path, cell_events())
+    monkeypatch.setattr(lcm, "LCM", FakeBus)
+    assert lcm_tools.replay_to_lcm(path, "udpm://239.255.76.67:7667?ttl=0", None, None, False) == 0
+    assert [c for c, _ in FakeBus.published] == [c for _, c, _, _ in cell_events()]
+    assert [d for _, d in FakeBus.published] == [d for _, _, d, _ in cell_events()]          # byte for byte
+    lcm_tools.replay_to_lcm(path, "udpm://239.255.76.67:7667?ttl=0", None, None, False, with_types=True)
+    assert [c for c, _ in FakeBus.published].count(TYPES_CHANNEL) == 2 and len(FakeBus.published) == 2 * N + 2
+    from workcell.cli import replay
+    assert "--with-types" in replay.build_parser().format_help()
+
+
+def test_to_python_and_plot_decode_a_type_the_build_does_not_know(tmp_path, monkeypatch, changed_class, capsys):
+    from workcell import lcm_tools
+    from workcell.cli import plot as plot_cli
+    path = tmp_path / "new.lcm"
+    changed = LogType("workcell.wrench_t", changed_class._get_packed_fingerprint(), changed_wrench_source())
+    write_typed_log(path, cell_events(lambda i: wrench(i, changed_class)),
+                    by_name={**build_by_name(), "workcell.wrench_t": changed})
+    (tmp_path / "temperature_probe.py").write_text(textwrap.dedent("""
+        seen = []
+        def on_message(channel, msg, log_utime):
+            if channel == "FT_WRENCH":
+                seen.append(msg.temperature)
+    """))
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert lcm_tools.replay_to_python(path, "temperature_probe:on_message", None, None, False) == 0
+    assert sys.modules["temperature_probe"].seen == [20.0 + 0.5 * i for i in range(N)]
+    assert "%d messages to temperature_probe:on_message" % (2 * N) in capsys.readouterr().err
+    png = tmp_path / "temperature.png"
+    assert plot_cli.main([str(path), "FT_WRENCH", "temperature", "force[2]", "--output", str(png)]) == 0
+    assert png.stat().st_size > 0
+    sys.modules.pop("temperature_probe", None)
+
+
+def test_the_summary_command_says_which_types_decode_the_log(tmp_path):
+    typed, plain = tmp_path / "typed.lcm", tmp_path / "plain.lcm"
+    write_typed_log(typed, cell_events())
+    write_typed_log(plain, cell_events(), describe=False)
+    for path, expected, note in ((typed, "decoded by the log's own types", None),
+                                 (plain, "decoded by this build's types", "carries no types")):
+        done = subprocess.run([sys.executable, "-m", "workcell.logfile", str(path)], capture_output=True, text=True,
+                              env=dict(os.environ))
+        assert done.returncode == 0, done.stderr
+        assert expected in done.stdout.splitlines()[0]
+        assert (note in done.stderr) if note else "warning" not in done.stderr

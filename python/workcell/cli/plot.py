@@ -3,7 +3,9 @@
     python -m workcell.cli.plot logs/run.lcm CONTROLLER_STATUS joint_position joint_torque[0]
 
 The figure goes to `--output`, by default `logs/<log name>_<channel>.png` at the top of the
-checkout; the path is printed. Exit code 1 for a log, channel or field that is not there.
+checkout; the path is printed. Exit code 1 for a log, channel or field that is not there. The
+channel is decoded by the log's own types (workcell.logfile.read_channel): an old log plots after
+its type changed; a log without types is plotted with this build's, and a warning line says so.
 """
 import argparse
 import os

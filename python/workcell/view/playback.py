@@ -14,7 +14,9 @@ the executed path's seconds, NODE_STATUS for every node's heartbeat, KINECT_SKEL
 tracked body), and draws it. Playing steps forward by applying what came since the last frame.
 No bus: a log played here never reaches LCM. A damaged log (cut short, bytes that are no event)
 plays up to the damage, and the panel says at which byte and what was wrong; an event whose
-bytes do not decode is counted and named in the panel too.
+bytes do not decode is counted and named in the panel too. Messages decode by the types the log
+carries (LogIndex.decoder), so an old log plays after a type changed; the panel shows the decoder's
+notes (a log without types, decoded with this build's).
 """
 from __future__ import annotations
 
@@ -239,6 +241,7 @@ class Playback:
         if self.undecodable:
             lines.append("%d event(s) did not decode: %s" % (sum(self.undecodable.values()), self.last_undecodable))
         lines.extend(self.notes)
+        lines.extend(self.index.decoder.notes)   # how the log's types were used, when not plainly
         return "\n\n".join(lines)
 
     def _show(self, t):
