@@ -15,6 +15,7 @@ Describer::Decision Describer::on_message(const std::string& channel, const uint
     return decision;
   }
   decision.record = true;
+  if (channel == kLcmSelfTestChannel) return decision;
   auto found = size >= 8 ? entries_.find(fingerprint_of(data)) : entries_.end();
   if (found == entries_.end()) {
     ++unknown_messages_;

@@ -5,7 +5,9 @@
 // fingerprint (from the registry, as it is) goes on kTypesChannel, at that message's receive time;
 // then the message. A fingerprint the registry does not know (a stranger's type, garbage, a packet
 // shorter than 8 bytes) is recorded as it is and counted. A message that arrives ON kTypesChannel
-// is not recorded: nobody on the bus may forge a log's types.
+// is not recorded: nobody on the bus may forge a log's types. LCM's own start-up packets on
+// kLcmSelfTestChannel (every udpm instance sends one) are recorded, as lcm-logger does, and are
+// neither described nor reported: they are no message type.
 #pragma once
 
 #include <cstddef>
@@ -21,6 +23,7 @@
 namespace workcell::logger {
 
 inline constexpr char kTypesChannel[] = "WORKCELL_LOG_TYPES";
+inline constexpr char kLcmSelfTestChannel[] = "LCM_SELF_TEST";
 
 class Describer {
  public:

@@ -59,6 +59,17 @@ TEST(Describer, UnknownFingerprintsAreRecordedCountedAndNamed) {
   EXPECT_EQ(d.types_events(), 0u);
 }
 
+TEST(Describer, LcmsSelfTestIsRecordedButNeitherDescribedNorUnknown) {
+  Describer d = make();
+  const std::string self_test = "lcm self test";
+  const auto* bytes = reinterpret_cast<const uint8_t*>(self_test.data());
+  auto s = d.on_message(kLcmSelfTestChannel, bytes, self_test.size());
+  EXPECT_TRUE(s.record);
+  EXPECT_EQ(s.types_event, nullptr);
+  EXPECT_EQ(d.unknown_messages(), 0u);
+  EXPECT_EQ(d.unknown_report(), "");
+}
+
 TEST(Describer, TheReportStaysOneBoundedLine) {
   Describer d = make();
   const std::vector<uint8_t> stranger{9, 9, 9, 9, 9, 9, 9, 9};
