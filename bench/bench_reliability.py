@@ -8,7 +8,7 @@
                    utime) during the flood against before, the refusals each process reports
   foreign stream   a second session's 1 N·m on motor 1 for 0.5 s while the cell holds
   overspeed        cycles from crossing the joint speed limit to the amplifier's alarm
-  kill -9          rt_controller, sim_bridge, the planner node, lcm-logger and the tools' file
+  kill -9          rt_controller, sim_bridge, the planner node, the logger (workcell_logger) and the tools' file
                    writers killed at seeded random moments
   loss             5 % loss over 10^6 lockstep cycles, a trip at exactly N lost
   oversize         a controller command larger than the bus carries, refused at the sender
@@ -276,7 +276,7 @@ def joint_motion(cell, seed):
 # ---- the flood ----------------------------------------------------------------------------------
 
 class Recorder:
-    """The bus recorded by `tools/workcell log` (lcm-logger, C: a Python observer dropped a tenth
+    """The bus recorded by `tools/workcell log` (workcell_logger, C++: a Python observer dropped a tenth
     of the 1 kHz channels on this host before any flood), read back with workcell.logfile. The
     logger's receive time only splits the run into phases; rates come from the senders' fields."""
 
@@ -472,7 +472,7 @@ def flood_text(r: FloodResult) -> str:
         parts.append(f"sim_bridge late ticks {r.late_ticks[1]} (before {r.late_ticks[0]})")
     worst = r.worst
     if worst:
-        parts.append(f"an observer's (lcm-logger's) view: lowest rate {worst.ratio * 100:.1f} % of before ({worst.channel}, of "
+        parts.append(f"an observer's (the logger's) view: lowest rate {worst.ratio * 100:.1f} % of before ({worst.channel}, of "
                      f"{sum(x.count_before >= MIN_MESSAGES for x in r.rates)} channels)")
     parts.append(f"{r.sent['sent']} bad packets sent ({r.sent['sent'] / r.sent['seconds']:.0f}/s), refusals reported: " + ", ".join(
         f"{name} {sum(per.values())}" for name, per in r.refusals.items())
@@ -617,7 +617,7 @@ def kill_planner(cell, rng, seq):
         cell.node.unsubscribe(sub)
 
 
-# ---- kill -9: lcm-logger ------------------------------------------------------------------------
+# ---- kill -9: the logger (workcell_logger) ------------------------------------------------------
 
 @dataclasses.dataclass
 class LoggerKill:
@@ -627,7 +627,7 @@ class LoggerKill:
     seq_gaps: int            # DSA_STATUS seq missing inside the log (lost, not cut): must be 0
     undecodable: int         # whole events that do not decode as their channel's type
     unwritten: int           # DSA_STATUS cycles after the last one in the file, up to the kill:
-                             # what sat in lcm-logger's write buffer (stdio) and died with it
+                             # what sat in the logger's write queue and died with it
 
 
 def _children(pid):
@@ -639,7 +639,9 @@ def _children(pid):
 
 def kill_logger(cell, rng, folder):
     """`tools/workcell log` (python -m workcell.cli.log) on the cell's bus; at a random moment
-    lcm-logger itself gets kill -9; the file is read back with workcell.logfile."""
+    the logger itself (workcell_logger) gets kill -9; the file is read back with workcell.logfile,
+    its types events too."""
+    from workcell import logtypes
     from workcell.logfile import EventReader
     import warnings
     folder = Path(folder)
@@ -654,7 +656,7 @@ def kill_logger(cell, rng, folder):
         cell.run_for(rng.uniform(0.05, 1.0))
         logger = next(iter(_children(tool.pid)), None)
         if logger is None:
-            raise CellError("no lcm-logger under workcell log")
+            raise CellError("no workcell_logger under workcell log")
         at_kill = cell.dsa[-1].seq
         os.kill(logger, signal.SIGKILL)
         tool.communicate(timeout=30)
@@ -671,6 +673,9 @@ def kill_logger(cell, rng, folder):
             for event in reader.events():
                 events += 1
                 try:
+                    if event.channel == logtypes.TYPES_CHANNEL:
+                        logtypes.decode_types_event(event.data)
+                        continue
                     msg = lcmtypes.decode(event.data, channels[event.channel])
                 except ValueError:
                     undecodable += 1
@@ -1260,11 +1265,11 @@ def _kill_rows(workdir, kills, seed, size_args):
         cell.controller.wait_ready()
         runs = [kill_logger(cell, rng, workdir / "logs") for _ in range(kills)]
     bad = sum(r.skipped_bytes > 0 or r.seq_gaps > 0 or r.undecodable > 0 for r in runs)
-    rows.append(Row("kill -9 lcm-logger (tools/workcell log)", "whole events readable, cut reported",
+    rows.append(Row("kill -9 workcell_logger (tools/workcell log)", "whole events readable, cut reported",
                     f"{kills - bad}/{kills} logs read back whole ({sum(r.truncated for r in runs)} with a reported cut "
                     f"last event; {sum(r.seq_gaps for r in runs)} seq gaps, {sum(r.skipped_bytes for r in runs)} bytes "
                     f"skipped, {sum(r.undecodable for r in runs)} undecodable events; up to {max(r.unwritten for r in runs)} "
-                    f"cycles still in lcm-logger's write buffer at the kill)", bad == 0, cmd))
+                    f"cycles still in the logger's write queue at the kill)", bad == 0, cmd))
     with SplitCell(overrides=cell_overrides(lockstep_timeout_ms=100), workdir=workdir / "kill-ft-calibrate") as cell:
         cell.controller.wait_ready()
         runs = [kill_ft_calibrate(cell, workdir / "payload", rng, i) for i in range(kills)]
