@@ -108,8 +108,14 @@ def _nested(typename):
 class _Field:
     name: str        # "tcp_pose.position", "positions", "obstacles.radius"
     typename: str    # its primitive type
-    variable: bool   # its shape depends on a count in the message
+    variable: bool   # its shape depends on a count in the message (its own or an enclosing array's)
     mapped: bool     # inside an array of messages (or an array of strings): read message by message
+    own_count: bool  # its own array's length is a count in the message
+
+    @property
+    def payload(self):
+        """A variable-length byte array: a binary blob (an encoded image, a MAC), not a column."""
+        return self.typename == "byte" and self.own_count
 
 
 def _plan(cls, prefix="", in_array=False, variable=False):
@@ -117,13 +123,13 @@ def _plan(cls, prefix="", in_array=False, variable=False):
     out = []
     for name, typename, dims in zip(cls.__slots__, cls.__typenames__, cls.__dimensions__):
         dims = tuple(dims or ())
-        var = variable or any(isinstance(d, str) for d in dims)
+        own = any(isinstance(d, str) for d in dims)
         nested = _nested(typename)
         if nested is not None:
-            out += _plan(nested, f"{prefix}{name}.", in_array or bool(dims), var)
+            out += _plan(nested, f"{prefix}{name}.", in_array or bool(dims), variable or own)
         else:
-            out.append(_Field(prefix + name, typename, var,
-                              in_array or (typename == "string" and bool(dims))))
+            out.append(_Field(prefix + name, typename, variable or own,
+                              in_array or (typename == "string" and bool(dims)), own))
     return out
 
 
@@ -194,20 +200,28 @@ def _channel_table(index, channel, cls):
     notes = []
     plan = _plan(cls)
     big = len(found) and float(np.median(found.sizes)) >= BIG_MESSAGE_BYTES
-    if big:
-        payload = [f.name for f in plan if f.variable or f.typename == "byte"]
-        if payload:
-            notes.append(f"payload not exported (messages of {int(np.median(found.sizes)):,} bytes): "
-                         + ", ".join(payload))
-        plan = [f for f in plan if not (f.variable or f.typename == "byte")]
+    # Binary blobs always, and on a big channel (clouds, images) every array whose length is a
+    # count in the message: the payload, not columns.
+    payload = [f for f in plan if f.payload or (big and (f.own_count or f.typename == "byte"))]
+    if payload:
+        size = f" (messages of {int(np.median(found.sizes)):,} bytes)" if big else ""
+        notes.append(f"payload not exported{size}: " + ", ".join(f.name for f in payload))
+        plan = [f for f in plan if f not in payload]
     sliced = [f for f in plan if not f.mapped]
     mapped = [f for f in plan if f.mapped]
     rows = np.arange(len(found))
     try:
+        if big and logfile.flat_type(cls):
+            # A cloud or an image: its layout changes with every message, and the column reader
+            # checks each layout with the generated decoder (tens of ms a cloud); decode_flat
+            # (LogIndex.message) reads one in a fraction of a millisecond.
+            raise logfile.LogError("a big flat message type: decoded by decode_flat")
         columns = index.columns(channel, [f.name for f in sliced], cls) if sliced else {}
     except logfile.LogError as error:
         # Lengths that change, or messages that do not decode: the generated decoder, one by one.
-        notes.append("read message by message (%s)" % str(error).split(": ", 1)[-1])
+        if not big:
+            reason = str(error).split(": ", 1)[-1]
+            notes.append("read message by message (%s)" % (reason if len(reason) <= 120 else reason[:117] + "..."))
         rows, columns = _by_message(index, channel, cls, plan, notes)
         mapped = []
     if mapped:
