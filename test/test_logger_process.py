@@ -78,6 +78,7 @@ def recorded(tmp_path_factory):
     try:
         path = Path(tool.stdout.readline().strip())
         assert tool.stderr.readline().startswith("logging every channel on "), "cli.log's ready line"
+        assert path.exists()  # "logging" comes once the logger has subscribed and created the file
         publisher = lcm.LCM(url)
         i = 0
 

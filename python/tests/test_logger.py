@@ -5,6 +5,7 @@ a bad argument) — on LCM's in-process memq:// transport, no network."""
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -62,6 +63,19 @@ def test_a_missing_logger_says_run_build_and_writes_no_log(tmp_path, monkeypatch
     err = capsys.readouterr().err
     assert "not built: run tools/workcell build" in err
     assert not list(tmp_path.glob("logs/*.lcmlog"))
+
+
+def test_wait_for_file_ends_with_the_file_or_with_the_child(tmp_path):
+    target = tmp_path / "made.lcmlog"
+    maker = subprocess.Popen([sys.executable, "-c", f"import time; time.sleep(0.2); open({str(target)!r}, 'w'); "
+                              "time.sleep(60)"])
+    try:
+        assert cli_log.wait_for_file(target, maker) and target.exists()
+    finally:
+        maker.kill()
+        maker.wait()
+    quitter = subprocess.Popen([sys.executable, "-c", "pass"])
+    assert not cli_log.wait_for_file(tmp_path / "never.lcmlog", quitter)
 
 
 def run_logger(*args, pass_fds=(), timeout=30):

@@ -200,13 +200,14 @@ def new_log_path(folder, name, now):
     return path
 
 
-def run_forwarding_signals(command, quiet=False, pass_fds=()):
+def run_forwarding_signals(command, quiet=False, pass_fds=(), started=None):
     """Run a child to its end, handing SIGINT/SIGTERM on to it so that it closes its file.
 
     A Ctrl-C in a terminal reaches the child directly (same process group) and once more through
     here; LCM's tools and workcell_logger take a second SIGINT like the first. `quiet` drops the
     child's stdout (its errors go to stderr); `pass_fds`: descriptors the child inherits (the
-    logger's registry). Returns (exit code, interrupted).
+    logger's registry); `started(child)` runs once the child does, signals already forwarded
+    (the logger's readiness). Returns (exit code, interrupted).
     """
     interrupted, children = [], []
 
@@ -223,6 +224,8 @@ def run_forwarding_signals(command, quiet=False, pass_fds=()):
         children.append(child)
         if interrupted:
             child.send_signal(signal.SIGINT)
+        if started is not None:
+            started(child)
         while True:
             try:
                 return child.wait(), bool(interrupted)

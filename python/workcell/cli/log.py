@@ -12,6 +12,7 @@ import datetime
 import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from workcell import bus, logtypes, paths
@@ -68,6 +69,15 @@ def logger_command(binary, url, channels, registry, path):
     return command + [str(path)]
 
 
+def wait_for_file(path, child, poll_s=0.005):
+    """True once `path` exists, False if `child` ends first."""
+    while not path.exists():
+        if child.poll() is not None:
+            return False
+        time.sleep(poll_s)
+    return True
+
+
 def record(args):
     url = checked_url(args.lcm_url)
     channels = checked_regex(args.channels)
@@ -84,11 +94,16 @@ def record(args):
     # A logger must keep up with bursts (lockstep runs, camera frames) while it waits for the
     # disk or the CPU: ask for a big socket buffer unless the URL sets one.
     url = bus.with_receive_buffer(url, LOGGER_RECEIVE_BUFFER)
+    def announce(logger):
+        # "logging" is what launch files wait for: say it once the logger has subscribed (it
+        # creates the file right after), so that what starts next is recorded from its first message.
+        if wait_for_file(path, logger):
+            print(f"logging {channels or 'every channel'} on {url}; Ctrl-C stops", file=sys.stderr, flush=True)
+
     with registry_file() as (fd, registry):
         command = logger_command(binary, url, channels, registry, path)
         print(path, flush=True)
-        print(f"logging {channels or 'every channel'} on {url}; Ctrl-C stops", file=sys.stderr, flush=True)
-        code, interrupted = run_forwarding_signals(command, pass_fds=(fd,))
+        code, interrupted = run_forwarding_signals(command, pass_fds=(fd,), started=announce)
     if code != 0 and not (interrupted and path.exists()):
         raise ToolError(f"workcell_logger stopped with exit code {code} (its message is above)")
     size = path.stat().st_size if path.exists() else 0
