@@ -16,15 +16,17 @@ expanded as "tcp_pose.position", arrays kept whole in the npz and one column per
 The columns come from workcell.logfile (LogIndex.columns: the messages sliced many at a time by their
 generated layout). What that reader cannot give as one column is read message by message with the
 generated decoder:
-- a variable-length array whose length changes between messages (markers of mocap_t, a command's
-  mac) and the fields of arrays of messages ("obstacles.radius"): padded to the channel's longest
-  with NaN (numbers, then float64) or "" (text); the message's own count field (num_markers,
+- a variable-length array whose length changes between messages (the markers of mocap_t) and
+  the fields of arrays of messages ("obstacles.radius"): padded to the channel's longest with NaN
+  (numbers, then float64) or "" (text); the message's own count field (num_markers,
   num_obstacles) says how many are real. Named in the summary;
+- the channels of big flat messages (16 kB and more: clouds, depth images), by decode_flat;
 - strings are text: str arrays in the npz, text cells in the CSV.
 Not exported, named in the summary: channels of a type neither the log describes nor this build
 knows (by fingerprint), the types event channel (workcell.logtypes: the .lcm texts, not a table),
-and the payloads of big binary channels (messages of 16 kB and more: point clouds, images, depth
-images — their byte arrays and variable-length arrays; their scalar fields are exported).
+binary payloads (variable-length byte arrays: an encoded image's data, a command's mac), and on
+channels of big messages (clouds, images, depth images) every variable-length array (xyz, rgb,
+data); their other fields are exported.
 A damaged log (a cut tail, a bad header) is exported up to the damage, which the summary names.
 Untrusted bytes: a message that does not decode is left out of its channel's table and counted.
 """
@@ -209,19 +211,21 @@ def _channel_table(index, channel, cls):
         plan = [f for f in plan if f not in payload]
     sliced = [f for f in plan if not f.mapped]
     mapped = [f for f in plan if f.mapped]
-    rows = np.arange(len(found))
-    try:
-        if big and logfile.flat_type(cls):
-            # A cloud or an image: its layout changes with every message, and the column reader
-            # checks each layout with the generated decoder (tens of ms a cloud); decode_flat
-            # (LogIndex.message) reads one in a fraction of a millisecond.
-            raise logfile.LogError("a big flat message type: decoded by decode_flat")
-        columns = index.columns(channel, [f.name for f in sliced], cls) if sliced else {}
-    except logfile.LogError as error:
-        # Lengths that change, or messages that do not decode: the generated decoder, one by one.
-        if not big:
+    rows, one_by_one = np.arange(len(found)), False
+    if big and logfile.flat_type(cls):
+        # A cloud or an image: its layout changes with every message, and the column reader
+        # checks each layout with the generated decoder (tens of ms a cloud); decode_flat
+        # (LogIndex.message) reads one in a fraction of a millisecond.
+        one_by_one = True
+    else:
+        try:
+            columns = index.columns(channel, [f.name for f in sliced], cls) if sliced else {}
+        except logfile.LogError as error:
+            # Lengths that change, or messages that do not decode: the generated decoder, one by one.
             reason = str(error).split(": ", 1)[-1]
             notes.append("read message by message (%s)" % (reason if len(reason) <= 120 else reason[:117] + "..."))
+            one_by_one = True
+    if one_by_one:
         rows, columns = _by_message(index, channel, cls, plan, notes)
         mapped = []
     if mapped:
