@@ -165,3 +165,25 @@ def test_a_log_that_carries_its_types(tmp_path):
     assert not any(key.startswith(logtypes.TYPES_CHANNEL) for key in data)
     assert f"skipped {logtypes.TYPES_CHANNEL}: the log's types" in summary
     assert "carries no types" not in summary
+
+
+def test_a_message_that_does_not_decode_is_left_out_and_counted(tmp_path):
+    broken = wrench(3).encode()[:-9]           # the right fingerprint, the body cut short
+    image = lcmtypes.image_t()
+    image.frame, image.encoding, image.width, image.height = "stereo", "png", 2, 1
+    image.size, image.data = 5, b"\x89PNG!"
+    path = tmp_path / "bad.lcm"
+    log = lcm.EventLog(str(path), "w", overwrite=True)
+    for i in range(6):
+        log.write_event(START + 1000 * i, "HDD_WRENCH", broken if i == 3 else wrench(i).encode())
+    log.write_event(START + 9000, "STEREO_RGB", image.encode())
+    log.close()
+    summary = tables.export_npz(path, tmp_path / "bad.npz")
+    data = np.load(tmp_path / "bad.npz")
+    kept = [0, 1, 2, 4, 5]
+    np.testing.assert_array_equal(data["HDD_WRENCH/force"], [wrench(i).force for i in kept])
+    np.testing.assert_array_equal(data["HDD_WRENCH/log_utime"], START + 1000 * np.array(kept))
+    assert "1 message(s) did not decode and were left out" in summary and "event 3" in summary
+    # An encoded image's bytes are a payload, not columns; its other fields are.
+    assert "STEREO_RGB/data" not in data and data["STEREO_RGB/encoding"].tolist() == ["png"]
+    assert "payload not exported: data" in summary
