@@ -240,3 +240,8 @@ def test_a_big_set_spans_data_files(demo_set, tmp_path, monkeypatch):
         assert mine["index"].to_pylist() == list(range(row["dataset_from_index"], row["dataset_to_index"]))
         total += mine.num_rows
     assert total == info["total_frames"]
+
+
+def test_a_log_given_twice_is_one_episode(demo_set, tmp_path):
+    summary = lerobot.export_lerobot([demo_set, demo_set / "insertion-001.lcmlog"], tmp_path / "ds")
+    assert "4 episode(s)" in summary and "insertion-001.lcmlog: given twice, exported once" in summary

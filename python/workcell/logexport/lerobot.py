@@ -93,7 +93,7 @@ def _log_entry(path, pipeline):
     try:
         phases = logfile.read_columns(path, {"DEMO_PHASE": ["task", "demonstration"]})["DEMO_PHASE"]
     except logfile.LogError as error:
-        raise pipeline.LearnError(f"{error}: not a demonstration log") from None
+        raise pipeline.LearnError(str(error)) from None
     code = int(phases["task"][0])
     if code not in TASK_CODES:
         raise pipeline.LearnError(f"{path}: DEMO_PHASE names task {code}, neither insertion (0) nor grinding (1)")
@@ -123,12 +123,9 @@ def _episode(entry, scene, devices, pipeline):
     if scene not in devices:
         devices[scene] = pipeline.device_from_scene(scene)
     demo = pipeline.read_demonstration(entry, devices[scene])
-    rotation = demo.tcp_rotation
-    quaternion = _quaternions(rotation)
-    state = np.hstack([demo.tcp_position, quaternion, demo.wrench_tool]).astype(np.float32)
+    state = np.hstack([demo.tcp_position, _quaternions(demo.tcp_rotation), demo.wrench_tool]).astype(np.float32)
     phase, names = _phases(entry, demo)
-    return {"state": state, "action": demo.twist_tool.astype(np.float32), "phase": phase, "phase_name": names,
-            "demo": demo}
+    return {"state": state, "action": demo.twist_tool.astype(np.float32), "phase": phase, "phase_name": names}
 
 
 def _quaternions(R):
@@ -209,8 +206,8 @@ def _tasks_table(pa, tasks):
 
 
 def _sources(logs, pipeline):
-    """[(DemoEntry, scene)] of the inputs: set folders (their index.yaml) and single logs, in
-    order; ([], skipped) where an input cannot be read as either."""
+    """([(DemoEntry, scene)], [why left out]) of the inputs: set folders (their index.yaml) and
+    single logs, in order, each log once."""
     found, skipped = [], []
     for source in logs:
         source = Path(source)
@@ -223,7 +220,15 @@ def _sources(logs, pipeline):
                 skipped.append(f"{source}: no such file or folder")
         except pipeline.LearnError as error:
             skipped.append(str(error))
-    return found, skipped
+    once, seen = [], set()
+    for entry, scene in found:
+        where = entry.path.resolve()
+        if where in seen:
+            skipped.append(f"{entry.path}: given twice, exported once")
+            continue
+        seen.add(where)
+        once.append((entry, scene))
+    return once, skipped
 
 
 def export_lerobot(logs, folder):
