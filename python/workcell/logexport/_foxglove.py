@@ -87,14 +87,15 @@ def _matrix_wxyz(R):
 
 
 def _x_to(direction):
-    """(w, x, y, z) turning +x onto the unit vector `direction` (an arrow points along its +x)."""
-    d = np.asarray(direction, dtype=float)
-    dot = d[0]
-    if dot < -1.0 + 1e-9:
+    """(w, x, y, z) turning +x onto the unit vector `direction` (an arrow points along its +x):
+    the half-way quaternion (1 + x.d, x cross d), normalised; plain floats (numpy's cross costs
+    more than the rest of an arrow)."""
+    dx, dy, dz = (float(v) for v in direction)
+    if dx < -1.0 + 1e-9:
         return (0.0, 0.0, 0.0, 1.0)        # half a turn about z
-    axis = np.cross([1.0, 0.0, 0.0], d)
-    q = np.array([1.0 + dot, *axis])
-    return tuple(q / np.linalg.norm(q))
+    w, y, z = 1.0 + dx, -dz, dy
+    norm = math.sqrt(w * w + y * y + z * z)
+    return (w / norm, 0.0, y / norm, z / norm)
 
 
 def _finite(values, what):
@@ -125,12 +126,11 @@ def _cloud_fields():
 
 
 def _packed_cloud(xyz, rgb, frame, stamp):
-    points = np.empty(len(xyz), _CLOUD_DTYPE)
-    points["x"], points["y"], points["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-    if rgb is None:
-        rgb = _height_colors(xyz)
-    points["red"], points["green"], points["blue"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
-    points["alpha"] = 255
+    # one row of 16 bytes per point: x y z little-endian float32, then red green blue alpha
+    points = np.empty((len(xyz), _CLOUD_DTYPE.itemsize), np.uint8)
+    points[:, :12] = np.ascontiguousarray(xyz, dtype="<f4").view(np.uint8).reshape(-1, 12)
+    points[:, 12:15] = _height_colors(xyz) if rgb is None else rgb
+    points[:, 15] = 255
     return PointCloud(timestamp=stamp, frame_id=frame or BASE_FRAME, pose=_pose(), point_stride=_CLOUD_DTYPE.itemsize,
                       fields=_cloud_fields(), data=points.tobytes())
 
@@ -277,13 +277,13 @@ def plan_path(msg, robot, stamp, entity_id="plan"):
 
 
 def _arrow(vector, scale, rgba):
-    v = np.asarray(_finite(vector, "vector"))
-    norm = float(np.linalg.norm(v))
+    v = _finite(vector, "vector")
+    norm = math.sqrt(sum(x * x for x in v))
     length = scale * norm
     if length < 1e-6:
         return None
     head = min(0.02, 0.5 * length)
-    return ArrowPrimitive(pose=_pose((0.0, 0.0, 0.0), _x_to(v / norm)), shaft_length=length - head,
+    return ArrowPrimitive(pose=_pose((0.0, 0.0, 0.0), _x_to([x / norm for x in v])), shaft_length=length - head,
                           shaft_diameter=0.008, head_length=head, head_diameter=0.02, color=_color(rgba))
 
 

@@ -32,7 +32,8 @@ class ViewLayer:
     def __init__(self, writer, types, prefix, rates, big_types=None, no_view_types=None, max_json_bytes=None):
         from workcell.logexport.mcap import BIG_TYPES, MAX_JSON_BYTES, NO_VIEW_TYPES
         self.writer, self.types, self.prefix = writer, types, prefix
-        self.periods = {kind: (1e9 / hz if hz and hz > 0 else 0.0) for kind, hz in rates.items()}
+        # ns between two messages of one topic; None: the kind is left out (a rate of 0)
+        self.periods = {kind: (1e9 / hz if hz and hz > 0 else None) for kind, hz in rates.items()}
         self.big = big_types or BIG_TYPES
         self.skip = no_view_types or NO_VIEW_TYPES
         self.max_json = max_json_bytes or MAX_JSON_BYTES
@@ -82,8 +83,13 @@ class ViewLayer:
         self.reasons.setdefault(name, reason)
 
     def _due(self, channel_id, log_time, kind):
+        """Whether a message of the viewable channel at `log_time` is kept: the first, then one
+        at least 0.95 periods after the last kept (so 1 kHz -> 100 Hz keeps every 10th)."""
+        period = self.periods[kind]
+        if period is None:
+            return False
         last = self.last.get(channel_id)
-        if last is not None and 0 <= log_time - last < 0.95 * self.periods[kind]:
+        if last is not None and 0 <= log_time - last < 0.95 * period:
             return False
         self.last[channel_id] = log_time
         return True

@@ -35,6 +35,7 @@ export of an LCM log is refused naming what it lacks.
 from __future__ import annotations
 
 import array
+import contextlib
 import json
 import math
 import mmap
@@ -58,6 +59,7 @@ LOG_METADATA = "workcell.lcm_log"
 FORMAT = "1"
 PROFILE = "workcell-lcm"
 CHUNK_SIZE = 4 << 20               # bytes of messages per zstd chunk (indexed: a viewer seeks by chunk)
+ZSTD_LEVEL = 1                     # the chunks' zstd level (_Zstd says why not the library's 3)
 # Highest rate of a viewable topic, by kind [Hz]: JSON copies, big things (clouds, images),
 # FrameTransforms and the wrench arrows.
 VIEW_RATES_HZ = {"json": 100.0, "big": 10.0, "frames": 50.0, "arrows": 50.0, "scene": 100.0}
@@ -168,6 +170,38 @@ def _leading_utime(source):
 
 # ---- export ------------------------------------------------------------------------------------
 
+class _Zstd:
+    """What mcap.writer calls `zstandard` while an export writes: the same module, but compress()
+    at ZSTD_LEVEL. The Writer compresses each chunk with `zstandard.compress(data)` at the
+    library's default level 3, which alone takes half the time of an export's pass; level 1
+    compresses a Kinect cloud about twice as fast for a file 1.3x the size (bench log-export)."""
+
+    def __init__(self, module, level):
+        self._module, self._compressor = module, module.ZstdCompressor(level=level)
+
+    def compress(self, data):
+        return self._compressor.compress(data)
+
+    def __getattr__(self, name):
+        return getattr(self._module, name)
+
+
+@contextlib.contextmanager
+def _zstd_level(level):
+    """mcap.writer's chunks compressed at `level` inside the block (nothing changes when the
+    pinned mcap no longer looks its compressor up as mcap.writer.zstandard)."""
+    import mcap.writer as module
+    original = getattr(module, "zstandard", None)
+    if original is None or level is None:
+        yield
+        return
+    module.zstandard = _Zstd(original, level)
+    try:
+        yield
+    finally:
+        module.zstandard = original
+
+
 def _writer(stream):
     from mcap.writer import CompressionType, Writer
     return Writer(stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
@@ -223,7 +257,7 @@ def export_mcap(log, out, viewable=True, *, view_rates=None):
     types = _Types(log)
     rates = dict(VIEW_RATES_HZ, **(view_rates or {}))
     caught = []
-    with reader, atomic_path(out) as tmp, open(tmp, "wb") as stream, \
+    with reader, atomic_path(out) as tmp, open(tmp, "wb") as stream, _zstd_level(ZSTD_LEVEL), \
             warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", LogTruncatedWarning)
         warnings.simplefilter("always", LogCorruptWarning)
