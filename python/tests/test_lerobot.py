@@ -138,7 +138,8 @@ def test_a_set_becomes_a_lerobot_dataset(demo_set, tmp_path):
     assert rows[3]["tasks"] == ["grinding: approach", "grinding: glide", "grinding: press", "grinding: lift"]
     names = ["insertion: approach", "insertion: align", "insertion: insert", "insertion: complete",
              "grinding: approach", "grinding: glide", "grinding: press", "grinding: lift"]
-    assert tasks.select(["task_index", "task"]).to_pylist() == [{"task_index": k, "task": t} for k, t in enumerate(names)]
+    assert tasks.select(["task_index", "task"]).to_pylist() == [{"task_index": k, "task": t}
+                                                                 for k, t in enumerate(names)]
     # The task as the index pandas (LeRobot) reads, in the column rerun reads.
     assert tasks.column("__index_level_0__").to_pylist() == names
     pandas_meta = json.loads(pq.read_schema(out / "meta" / "tasks.parquet").metadata[b"pandas"])
