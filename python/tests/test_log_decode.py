@@ -559,3 +559,27 @@ def test_the_summary_command_says_which_types_decode_the_log(tmp_path):
         assert done.returncode == 0, done.stderr
         assert expected in done.stdout.splitlines()[0]
         assert (note in done.stderr) if note else "warning" not in done.stderr
+
+
+def test_spy_s_log_view_has_a_jar_of_the_log_s_own_types(tmp_path, changed_class, capsys):
+    import zipfile
+    from workcell.cli import spy
+    path = tmp_path / "new.lcm"
+    changed = LogType("workcell.wrench_t", changed_class._get_packed_fingerprint(), changed_wrench_source())
+    write_typed_log(path, cell_events(lambda i: wrench(i, changed_class)),
+                    by_name={**build_by_name(), "workcell.wrench_t": changed})
+    assert spy.main(["--log", str(path), "--check"]) == 0
+    out = capsys.readouterr().out
+    assert "lcm-spy loads all 3 types of %s" % path in out and "wrench_t" in out
+    jar, types, notes = spy.log_jar(path)
+    assert not notes and len(types) == 3 and jar.parent.parent == Path(os.environ[logtypes.CACHE_ENV])
+    with zipfile.ZipFile(jar) as archive:
+        assert b"temperature" in archive.read("workcell/wrench_t.class")     # the log's wrench_t, not the build's
+        assert "workcell/log_types_t.class" in archive.namelist()             # the types channel decodes too
+    assert spy.log_jar(path)[0] == jar                                        # cached
+    plain = tmp_path / "plain.lcm"
+    write_typed_log(plain, cell_events(), describe=False)
+    assert spy.main(["--log", str(plain), "--print-classpath"]) == 0
+    captured = capsys.readouterr()
+    assert "carries no types: lcm-spy decodes it with this build's jar" in captured.err
+    assert "lcm.logging.LogPlayer" in captured.out and "workcell_lcmtypes.jar" in captured.out

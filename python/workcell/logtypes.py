@@ -30,6 +30,7 @@ raises TypesEventError naming what is wrong.
     classes_for(types)       {fingerprint: class}: lcm-gen's Python classes of a log's own types,
                              generated from their text into a cache keyed by fingerprint
     decode_message(b, cls)   one message decoded as `cls`, strictly (ValueError)
+    jar_for(types)           a jar of lcm-gen's Java classes of a log's types (lcm-spy), cached
 
 The classes of a log's types live beside the build's: each type is generated under a private
 package of its own, `_wclog_<digest>.workcell.pose_t` (lcm-gen --package-prefix; the package is
@@ -683,3 +684,87 @@ def decode_message(data, cls):
     if buf.tell() != len(data):
         raise ValueError("%d bytes after the end of a %s packet" % (len(data) - buf.tell(), cls.__name__))
     return msg
+
+
+# ---- a jar of a log's own types, for lcm-spy ------------------------------------------------------
+
+JAVA_TIMEOUT_S = 300
+# The types event's own types: frozen, always in the jar, so lcm-spy shows WORKCELL_LOG_TYPES too.
+FROZEN_TYPES = ("log_type_t", "log_types_t")
+
+
+def _java_tool(name):
+    found = shutil.which(name)
+    if not found:
+        raise TypesEventError(f"{name} not found: a jar of a log's types needs a Java compiler "
+                              "(sudo apt-get install default-jdk)")
+    return found
+
+
+def jar_for(types, errors=None):
+    """The path of a jar of lcm-gen's Java classes of `types` ({fingerprint: LogType}, a log's), for
+    lcm-spy and lcm-logplayer-gui: cached by the definitions (cache_dir()/java/<digest>.jar, written
+    atomically, its hash checked before use). Only types whose Python classes classes_for() makes
+    and checks are in it (their text is the one the jar is made from); one definition per name,
+    the first. The others are left out and named in `errors` ({fingerprint: why}) if given;
+    TypesEventError when lcm-gen, javac or jar fail."""
+    errors = {} if errors is None else errors
+    classes_for(types, errors=errors)
+    chosen = {}
+    for fingerprint, t in types.items():
+        if fingerprint in errors:
+            continue
+        if t.name in chosen:
+            errors[fingerprint] = f"a second definition of {t.name} (the jar holds the first, {chosen[t.name][0].hex()})"
+            continue
+        chosen[t.name] = (fingerprint, parse_struct(t.source))
+    for short in FROZEN_TYPES:
+        chosen.setdefault(f"{PACKAGE}.{short}", (None, parse_struct((LCMTYPES_DIR / f"{short}.lcm").read_text())))
+    listing = sorted((name, fp.hex() if fp else "", parsed.text()) for name, (fp, parsed) in chosen.items())
+    digest = hashlib.sha256(json.dumps([CACHE_FORMAT, "java", _lcm_version()] + listing).encode()).hexdigest()[:20]
+    folder = cache_dir() / "java"
+    jar = folder / f"{digest}.jar"
+    check = folder / f"{digest}.jar.sha256"
+    try:
+        if check.read_text().strip() == hashlib.sha256(jar.read_bytes()).hexdigest():
+            return jar
+    except OSError:
+        pass
+    folder.mkdir(parents=True, exist_ok=True)
+    from workcell.lcm_tools import ToolError, lcm_executable, lcm_java_dir
+    try:
+        lcm_gen, lcm_jar = lcm_executable("lcm-gen"), lcm_java_dir() / "lcm.jar"
+    except ToolError as error:
+        raise TypesEventError(f"cannot make a jar of a log's types: {error}") from None
+    javac, jar_tool = _java_tool("javac"), _java_tool("jar")
+    work = Path(tempfile.mkdtemp(dir=folder, prefix=f".{digest}.", suffix=".tmp"))
+    try:
+        sources = []
+        for i, (name, (_, parsed)) in enumerate(sorted(chosen.items())):
+            source = work / "lcm" / f"{parsed.name}-{i}.lcm"
+            source.parent.mkdir(exist_ok=True)
+            source.write_text(parsed.text())
+            sources.append(str(source))
+
+        def run(command, what):
+            try:
+                done = subprocess.run(command, capture_output=True, text=True, timeout=JAVA_TIMEOUT_S)
+            except (OSError, subprocess.TimeoutExpired) as error:
+                raise TypesEventError(f"{what} did not run: {error}") from None
+            if done.returncode != 0:
+                raise TypesEventError(f"{what} failed on the log's types: "
+                                      + " ".join((done.stderr or done.stdout).split())[:400])
+
+        run([lcm_gen, "--java", "--jpath", str(work / "java"), *sources], "lcm-gen --java")
+        java_files = [str(p) for p in sorted((work / "java").rglob("*.java"))]
+        run([javac, "-nowarn", "-encoding", "UTF-8", "-cp", str(lcm_jar), "-d", str(work / "classes"), *java_files],
+            "javac")
+        run([jar_tool, "cf", str(work / "types.jar"), "-C", str(work / "classes"), "."], "jar")
+        os.replace(work / "types.jar", jar)
+        write_text = hashlib.sha256(jar.read_bytes()).hexdigest()
+        tmp = work / "sha256"
+        tmp.write_text(write_text + "\n")
+        os.replace(tmp, check)
+        return jar
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
