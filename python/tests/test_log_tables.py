@@ -187,3 +187,45 @@ def test_a_message_that_does_not_decode_is_left_out_and_counted(tmp_path):
     # An encoded image's bytes are a payload, not columns; its other fields are.
     assert "STEREO_RGB/data" not in data and data["STEREO_RGB/encoding"].tolist() == ["png"]
     assert "payload not exported: data" in summary
+
+
+def test_a_type_this_build_lacks_exports_by_the_logs_own_definition(tmp_path, monkeypatch):
+    """A later build's wrench_t (a field more) described in the log: exported field for field,
+    the new field among them, though this build has no such type."""
+    import importlib
+    import subprocess
+    import sys
+    from workcell import logtypes
+    from workcell.lcm_tools import lcm_executable
+    monkeypatch.setenv(logtypes.CACHE_ENV, str(tmp_path / "cache"))
+    logtypes.forget_loaded()
+    source = (logtypes.LCMTYPES_DIR / "wrench_t.lcm").read_text().rstrip()[:-1] + "  double temperature;\n}\n"
+    folder = tmp_path / "later"
+    folder.mkdir()
+    (folder / "wrench_t.lcm").write_text(source.replace("package workcell;", "package workcell_later;"))
+    subprocess.run([lcm_executable("lcm-gen"), "--python", "--ppath", str(folder), str(folder / "wrench_t.lcm")],
+                   check=True, capture_output=True)
+    monkeypatch.syspath_prepend(str(folder))
+    later = importlib.import_module("workcell_later.wrench_t").wrench_t
+    try:
+        fingerprint = later._get_packed_fingerprint()
+        assert fingerprint not in lcmtypes.BY_FINGERPRINT
+        path = tmp_path / "later.lcm"
+        log = lcm.EventLog(str(path), "w", overwrite=True)
+        log.write_event(START, logtypes.TYPES_CHANNEL,
+                        logtypes.encode_types_event([logtypes.LogType("workcell.wrench_t", fingerprint, source)]))
+        for i in range(4):
+            w = later()
+            w.utime, w.frame, w.force, w.temperature = 1000 * i, "ft", [float(i), 0.0, 1.0], 20.0 + i
+            log.write_event(START + 1000 * (i + 1), "FT_WRENCH", w.encode())
+        log.close()
+        summary = tables.export_csv(path, tmp_path / "csv")
+        with open(tmp_path / "csv" / "FT_WRENCH.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+        assert [float(r["temperature"]) for r in rows] == [20.0, 21.0, 22.0, 23.0]
+        assert [float(r["force[0]"]) for r in rows] == [0.0, 1.0, 2.0, 3.0]
+        assert "FT_WRENCH (wrench_t): 4 row(s)" in summary
+    finally:
+        sys.modules.pop("workcell_later.wrench_t", None)
+        sys.modules.pop("workcell_later", None)
+        logtypes.forget_loaded()

@@ -243,7 +243,7 @@ def export_lerobot(logs, folder):
         raise ToolError(f"{folder} exists and is not an empty folder: give a new one for the dataset")
     with warnings.catch_warnings(record=True) as caught:
         # How the logs decoded (their own types, or the build's): once in the summary, not per log.
-        warnings.simplefilter("always", getattr(logfile, "LogTypesWarning", UserWarning))
+        warnings.simplefilter("always", logfile.LogTypesWarning)
         sources, skipped = _sources(logs, pipeline)
         episodes, devices = [], {}
         for entry, scene in sources:

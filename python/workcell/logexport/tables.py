@@ -85,25 +85,10 @@ class LogTables:
 
 # ---- the types ---------------------------------------------------------------------------------
 
-def _type_lookup(index):
-    """(fingerprint -> generated class or None, notes()): the log's own types (LogIndex.decoder,
-    workcell.logfile.LogDecoder) where the build has them, else this build's types."""
-    decoder = getattr(index, "decoder", None)
-    if decoder is not None:
-        return decoder.cls, lambda: list(decoder.notes)
-    registry = logfile._require_lcmtypes()
-    return registry.BY_FINGERPRINT.get, lambda: ["decoded with this build's types"]
-
-
 def _nested(typename):
     """The generated class of a nested message type as a class names it ("workcell.pose_t", or
     a log's own), None for a primitive."""
-    if typename in PRIMITIVES:
-        return None
-    nested_class = getattr(logtypes, "nested_class", None)
-    if nested_class is not None:
-        return nested_class(typename)
-    return logfile._require_lcmtypes().TYPES.get(typename.split(".")[-1])
+    return None if typename in PRIMITIVES else logtypes.nested_class(typename)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -251,14 +236,13 @@ def read_tables(log):
         # The damage is in the summary; the index's warnings would say it again, less clearly.
         warnings.simplefilter("ignore", logfile.LogTruncatedWarning)
         warnings.simplefilter("ignore", logfile.LogCorruptWarning)
-        if hasattr(logfile, "LogTypesWarning"):      # how the log decoded: in the summary too
-            warnings.simplefilter("ignore", logfile.LogTypesWarning)
+        warnings.simplefilter("ignore", logfile.LogTypesWarning)   # how it decoded: in the summary too
         return _read_tables(log)
 
 
 def _read_tables(log):
     with logfile.LogIndex(log) as index:
-        lookup, decoding_notes = _type_lookup(index)
+        decoder = index.decoder      # the log's own types, else the build's (LogDecoder)
         tables, skipped = {}, {}
         for channel in index.channels:
             if channel == TYPES_CHANNEL:
@@ -266,7 +250,7 @@ def _read_tables(log):
                 continue
             found = index.channels[channel]
             first, last = index.data(channel, 0)[:8], index.data(channel, len(found) - 1)[:8]
-            cls = lookup(last) or lookup(first)
+            cls = decoder.cls(last) or decoder.cls(first)
             if cls is None:
                 skipped[channel] = (f"a type neither the log describes nor this build knows "
                                     f"(fingerprint {last.hex()})")
@@ -280,7 +264,7 @@ def _read_tables(log):
             offset, what = index.damage
             damage = (f"the log is damaged at byte {offset} of {index.size} ({what}): exported the "
                       f"{index.events} complete events before it")
-        return LogTables(os.fspath(log), int(index.start_utime or 0), tables, skipped, decoding_notes(), damage)
+        return LogTables(os.fspath(log), int(index.start_utime or 0), tables, skipped, list(decoder.notes), damage)
 
 
 def _read(log):
