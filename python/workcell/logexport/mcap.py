@@ -37,7 +37,6 @@ from __future__ import annotations
 import array
 import contextlib
 import json
-import math
 import mmap
 import os
 import re
@@ -50,7 +49,13 @@ from pathlib import Path
 from workcell import logtypes
 from workcell.files import atomic_path
 from workcell.lcm_tools import ToolError
-from workcell.logfile import (EventReader, LogError, LogCorruptWarning, LogTruncatedWarning, SYNC_WORD)
+from workcell.logfile import EventReader, LogCorruptWarning, LogError, LogTruncatedWarning, SYNC_WORD
+
+try:
+    from workcell.logfile import LogTypesWarning
+except ImportError:                # a logfile before the decoder of issue 20
+    class LogTypesWarning(UserWarning):
+        pass
 
 RAW_ENCODING = "lcm"               # message and schema encoding of the raw layer
 VIEW_PREFIX = "/view/"
@@ -254,13 +259,13 @@ def export_mcap(log, out, viewable=True, *, view_rates=None):
         reader = EventReader(log)
     except LogError as error:
         raise McapError(str(error)) from None
-    types = _Types(log)
     rates = dict(VIEW_RATES_HZ, **(view_rates or {}))
-    caught = []
     with reader, atomic_path(out) as tmp, open(tmp, "wb") as stream, _zstd_level(ZSTD_LEVEL), \
-            warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", LogTruncatedWarning)
-        warnings.simplefilter("always", LogCorruptWarning)
+            warnings.catch_warnings():
+        # the damage and the decoder's notes go into the summary, once, rather than as warnings
+        for category in (LogTruncatedWarning, LogCorruptWarning, LogTypesWarning):
+            warnings.simplefilter("ignore", category)
+        types = _Types(log)
         writer = _writer(stream)
         writer.start(profile=PROFILE, library="workcell.logexport.mcap (mcap-python)")
         writer.add_metadata(EXPORT_METADATA, {
@@ -379,98 +384,88 @@ def import_mcap(mcap, out):
         raise McapError(f"no such MCAP file: {mcap}")
     if out.exists():
         raise McapError(f"{out} exists; give a new name (an import never overwrites a log)")
-    from mcap.exceptions import McapError as ReaderError
-    from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+    from mcap.records import Channel, Chunk, Footer, Message, Metadata
     from mcap.stream_reader import StreamReader, breakup_chunk
 
     size = mcap.stat().st_size
     channels, raw_channels, names = {}, {}, {}
-    log_meta = export_meta = None
+    log_meta = None
     offsets = array.array("q")
     problem = None            # (byte offset, what was wrong)
-    end_of_data = 0
     events = written = crc = 0
     seen_footer = False
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    with open(mcap, "rb") as f, open(tmp, "wb") as sink:
-        write = sink.write
-
-        def take(record):
-            nonlocal events, written, crc, log_meta, export_meta
-            if isinstance(record, Channel):
-                channels[record.id] = record
-                if record.message_encoding == RAW_ENCODING:
-                    raw_channels[record.id] = record
-                    hexname = record.metadata.get("lcm_channel_hex")
-                    try:
-                        names[record.id] = bytes.fromhex(hexname) if hexname else record.topic.encode("utf-8")
-                    except ValueError:
-                        raise McapError(f"channel {record.id} ({record.topic}): lcm_channel_hex is not hex")
-            elif isinstance(record, Message):
-                name = names.get(record.channel_id)
-                if name is None:
-                    if record.channel_id not in channels:
-                        raise McapError(f"a message on channel {record.channel_id}, which no Channel record "
-                                        f"defined before it")
-                    return
-                head = _HEADER.pack(SYNC_WORD, record.sequence, record.log_time // 1000, len(name), len(record.data))
-                offsets.append(written)
-                for part in (head, name, record.data):
-                    write(part)
-                    crc = zlib.crc32(part, crc)
-                written += len(head) + len(name) + len(record.data)
-                events += 1
-            elif isinstance(record, Metadata):
-                if record.name == LOG_METADATA:
-                    log_meta = dict(record.metadata)
-                elif record.name == EXPORT_METADATA:
-                    export_meta = dict(record.metadata)
-
-        reader = StreamReader(f, emit_chunks=True, record_size_limit=size)
-        records = reader.records
-        position = 8
-        try:
-            while True:
-                try:
-                    record = next(records)
-                except StopIteration:
-                    break
-                if isinstance(record, Chunk):
-                    for inner in breakup_chunk(record, validate_crc=True):
-                        take(inner)
-                elif isinstance(record, Footer):
-                    seen_footer = True
-                else:
-                    take(record)
-                    if type(record).__name__ == "DataEnd":
-                        end_of_data = f.tell()
-                position = f.tell()
-        except McapError:
-            sink.close()
-            os.unlink(tmp)
-            raise
-        except (ReaderError, ValueError, struct.error, EOFError, OSError, MemoryError, Exception) as error:
-            problem = (position, _reader_problem(error, position, size))
-        if problem is None and not seen_footer:
-            problem = (position, "no footer")
-        if not raw_channels:
-            sink.close()
-            os.unlink(tmp)
-            what = ", ".join(sorted({c.message_encoding or "none" for c in channels.values()})) or "no channels at all"
-            detail = f" ({problem[1]})" if problem else ""
-            raise McapError(f"{mcap} holds no lcm-encoded channels (its message encodings: {what}){detail}: "
-                            f"it is not an export of an LCM log (tools/workcell log export --mcap)")
-        sink.flush()
-        patched = _patch(sink, offsets, log_meta)
-    if patched:
-        crc = _file_crc(tmp)
     try:
-        os.link(tmp, out)      # fails rather than replace a log that appeared meanwhile
-    except FileExistsError:
-        raise McapError(f"{out} exists; give a new name (an import never overwrites a log)") from None
+        with open(mcap, "rb") as f, open(tmp, "wb") as sink:
+            write = sink.write
+
+            def take(record):
+                nonlocal events, written, crc, log_meta
+                if isinstance(record, Channel):
+                    channels[record.id] = record
+                    if record.message_encoding == RAW_ENCODING:
+                        raw_channels[record.id] = record
+                        hexname = record.metadata.get("lcm_channel_hex")
+                        try:
+                            names[record.id] = bytes.fromhex(hexname) if hexname else record.topic.encode("utf-8")
+                        except ValueError:
+                            raise McapError(f"channel {record.id} ({record.topic}): lcm_channel_hex is not hex") from None
+                elif isinstance(record, Message):
+                    name = names.get(record.channel_id)
+                    if name is None:
+                        if record.channel_id not in channels:
+                            raise McapError(f"a message on channel {record.channel_id}, which no Channel record "
+                                            f"defined before it")
+                        return            # the viewable layer
+                    head = _HEADER.pack(SYNC_WORD, record.sequence, record.log_time // 1000, len(name),
+                                        len(record.data))
+                    offsets.append(written)
+                    for part in (head, name, record.data):
+                        write(part)
+                        crc = zlib.crc32(part, crc)
+                    written += len(head) + len(name) + len(record.data)
+                    events += 1
+                elif isinstance(record, Metadata) and record.name == LOG_METADATA:
+                    log_meta = dict(record.metadata)
+
+            # read in file order (the log's order), chunk by chunk: no summary section needed
+            records = StreamReader(f, emit_chunks=True, record_size_limit=size).records
+            position = 8
+            try:
+                for record in records:
+                    if isinstance(record, Chunk):
+                        for inner in breakup_chunk(record, validate_crc=True):
+                            take(inner)
+                    elif isinstance(record, Footer):
+                        seen_footer = True
+                    else:
+                        take(record)
+                    position = f.tell()
+            except McapError:
+                raise
+            except Exception as error:   # the reader's own errors, zstd's, struct's: a cut or damage
+                problem = (position, _reader_problem(error, position, size))
+            if problem is None and not seen_footer:
+                problem = (position, "no footer")
+            if not raw_channels:
+                if problem is not None and position <= 8:
+                    raise McapError(f"{mcap} is not an MCAP file ({problem[1]})")
+                what = ", ".join(sorted({c.message_encoding or "none" for c in channels.values()})) or "none"
+                detail = f"; {problem[1]} at byte {problem[0]}" if problem else ""
+                raise McapError(f"{mcap} holds no lcm-encoded channels (its message encodings: {what}{detail}): "
+                                f"it is not an export of an LCM log (tools/workcell log export --mcap)")
+            sink.flush()
+            patched = _patch(sink, offsets, log_meta)
+        if patched:
+            crc = _file_crc(tmp)
+        try:
+            os.link(tmp, out)      # fails rather than replace a log that appeared meanwhile
+        except FileExistsError:
+            raise McapError(f"{out} exists; give a new name (an import never overwrites a log)") from None
     finally:
-        os.unlink(tmp)
-    return _import_summary(mcap, out, events, written, crc, log_meta, problem, end_of_data, size)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+    return _import_summary(mcap, out, events, written, crc, log_meta, problem, size)
 
 
 def _reader_problem(error, position, size):
@@ -513,7 +508,7 @@ def _file_crc(path):
     return crc
 
 
-def _import_summary(mcap, out, events, written, crc, log_meta, problem, end_of_data, size):
+def _import_summary(mcap, out, events, written, crc, log_meta, problem, size):
     lines = [f"{out}: {events} events, {written} bytes, from the raw layer of {mcap}"]
     if log_meta is not None:
         expected = int(log_meta.get("events", -1)), int(log_meta.get("bytes", -1)), log_meta.get("crc32")
