@@ -49,13 +49,8 @@ from pathlib import Path
 from workcell import logtypes
 from workcell.files import atomic_path
 from workcell.lcm_tools import ToolError
-from workcell.logfile import EventReader, LogCorruptWarning, LogError, LogTruncatedWarning, SYNC_WORD
-
-try:
-    from workcell.logfile import LogTypesWarning
-except ImportError:                # a logfile before the decoder of issue 20
-    class LogTypesWarning(UserWarning):
-        pass
+from workcell.logfile import (EventReader, LogCorruptWarning, LogDecoder, LogError, LogTruncatedWarning,
+                              LogTypesWarning, SYNC_WORD)
 
 RAW_ENCODING = "lcm"               # message and schema encoding of the raw layer
 VIEW_PREFIX = "/view/"
@@ -75,6 +70,7 @@ NO_VIEW_TYPES = frozenset({"workcell.log_types_t"})   # the types events: nothin
 
 _HEADER = struct.Struct(">Iqqii")
 _U32, _U64 = 1 << 32, 1 << 64
+_COMMENT = re.compile(r"//[^\n]*|/\*.*?\*/", re.S)
 _FIRST_MEMBER = re.compile(r"\bstruct\s+\w+\s*\{\s*(?:const\s[^;]*;\s*)*([\w.]+)\s+(\w+)\s*;")
 
 
@@ -86,79 +82,39 @@ class McapError(ToolError):
 # ---- types: the log's own, else the build's ---------------------------------------------------
 
 class _Types:
-    """Fingerprint -> LogType and generated class: workcell.logfile.LogDecoder when it is there
-    (the contract of issue 20), else the types events met during the pass and the build's types."""
+    """Fingerprint -> LogType and generated class, by workcell.logfile.LogDecoder: the log's own
+    types (its types events), else the build's; the decoder's notes say where it fell back."""
 
     def __init__(self, path):
-        from workcell import lcmtypes
+        self.decoder = LogDecoder(path)
+        self.log = self.decoder.types          # the types events are read once, up front
         self.build = logtypes.build_types()
-        self.build_classes = lcmtypes.BY_FINGERPRINT
-        self.build_by_name = {f"{logtypes.PACKAGE}.{name}": cls for name, cls in lcmtypes.TYPES.items()}
-        self.log = {}                  # from the types events of the pass
-        self._notes = []
-        self.decoder = None
-        try:
-            from workcell.logfile import LogDecoder
-        except ImportError:
-            LogDecoder = None
-        if LogDecoder is not None:
-            try:
-                self.decoder = LogDecoder(path)
-            except LogError as error:
-                self._notes.append(f"the log's types: {error}; decoded with this build's types where they fit")
-
-    def saw_types_event(self, data, offset):
-        try:
-            for t in logtypes.decode_types_event(data):
-                self.log.setdefault(t.fingerprint, t)
-        except logtypes.TypesEventError as error:
-            if self.decoder is None:   # the decoder has noted it
-                self._notes.append(f"the types event at byte {offset} does not parse: {error}")
 
     @property
     def notes(self):
-        return list(getattr(self.decoder, "notes", ())) + self._notes
+        return list(self.decoder.notes)
 
     def type(self, fingerprint):
-        if self.decoder is not None:
-            t = self.decoder.type(fingerprint)
-            if t is not None:
-                return t
-        return self.log.get(fingerprint) or self.build.get(fingerprint)
+        return self.decoder.type(fingerprint)
 
     def from_log(self, fingerprint):
         """Whether the log's own types events describe `fingerprint`."""
-        return fingerprint in self.log or (self.decoder is not None and fingerprint in self.decoder.types)
+        return fingerprint in self.log
 
     def cls(self, fingerprint):
-        if self.decoder is not None:
-            return self.decoder.cls(fingerprint)
-        t = self.log.get(fingerprint)
-        if t is not None and fingerprint not in self.build_classes:
-            return None                # a type of the log this build does not have: raw layer only
-        return self.build_classes.get(fingerprint)
+        return self.decoder.cls(fingerprint)
 
-    def cls_by_name(self, name):
+    @staticmethod
+    def cls_by_name(name):
         """The class a generated class's __typenames__ entry names (a log's own, e.g.
         '_wclog_<digest>.workcell.pose_t', or the build's), or None."""
-        nested_class = getattr(logtypes, "nested_class", None)
-        if nested_class is not None:
-            try:
-                found = nested_class(name)
-            except Exception:          # a name no module answers to: looked up below
-                found = None
-            if found is not None:
-                return found
-        for fingerprint, t in list(self.log.items()) + list(self.build.items()):
-            if t.name == name:
-                cls = self.cls(fingerprint)
-                if cls is not None:
-                    return cls
-        return self.build_by_name.get(name)
+        return logtypes.nested_class(name)
 
     def schema_text(self, t):
-        """The .lcm text of `t` and of the types it nests (after it), from the same source."""
-        by_name = {x.name: x for x in list(self.build.values()) + list(self.log.values())}
+        """The .lcm text of `t`, then those of the types it nests, from where `t` came from (the
+        log, else the build)."""
+        first, second = (self.build, self.log) if t.fingerprint in self.log else (self.log, self.build)
+        by_name = {x.name: x for x in list(first.values()) + list(second.values())}
         by_name[t.name] = t
         try:
             parts = [t] + [x for x in logtypes.closure(by_name, t.name) if x.name != t.name]
@@ -169,7 +125,7 @@ class _Types:
 
 def _leading_utime(source):
     """Whether an .lcm struct's first member is `int64_t utime`."""
-    m = _FIRST_MEMBER.search(logtypes._COMMENT.sub("", source))
+    m = _FIRST_MEMBER.search(_COMMENT.sub("", source))
     return bool(m and m.group(1) == "int64_t" and m.group(2) == "utime")
 
 
@@ -319,15 +275,12 @@ def _export_events(reader, writer, raw, types, view, log):
     sequence_exceptions, log_time_exceptions = {}, {}
     crc = index = total = 0
     header = _HEADER
-    types_channel = logtypes.TYPES_CHANNEL
     with open(log, "rb") as f:
         buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if reader.size else b""
         view_buf = memoryview(buf)
         try:
             for ev in reader.events(resync=False):
                 data, name = ev.data, ev.channel
-                if name == types_channel and data[:8] == logtypes.TYPES_FINGERPRINT:
-                    types.saw_types_event(data, ev.offset)
                 key = (name, data[:8])
                 found = by_name.get(key)
                 if found is None:
