@@ -524,8 +524,12 @@ def _generate(root, closure, digest, prefix):
     """Generate `closure` into a fresh folder beside the cache's `root` and rename it into place
     (so that a reader never sees half of it and two processes may fill the cache at once)."""
     parent = root.parent
-    parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(dir=parent, prefix=f".{root.name}.", suffix=".tmp"))
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(dir=parent, prefix=f".{root.name}.", suffix=".tmp"))
+    except OSError as error:
+        raise TypesEventError(f"cannot write the cache of generated log types {parent}: {error.strerror} "
+                              f"(set {CACHE_ENV} to a writable folder)") from None
     try:
         sources = []
         for t, parsed in closure:
@@ -730,7 +734,11 @@ def jar_for(types, errors=None):
             return jar
     except OSError:
         pass
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise TypesEventError(f"cannot write the cache of generated log types {folder}: {error.strerror} "
+                              f"(set {CACHE_ENV} to a writable folder)") from None
     from workcell.lcm_tools import ToolError, lcm_executable, lcm_java_dir
     try:
         lcm_gen, lcm_jar = lcm_executable("lcm-gen"), lcm_java_dir() / "lcm.jar"
