@@ -295,3 +295,11 @@ def test_a_type_the_log_describes_differently_keeps_the_logs_text(tmp_path):
     assert "int32_t extra;" in summary.schemas[c.schema_id].data.decode()
     export.import_mcap(tmp_path / "own.mcap", tmp_path / "back.lcm")
     assert (tmp_path / "back.lcm").read_bytes() == path.read_bytes()
+
+
+def test_every_type_of_the_build_maps_to_json_that_fits_its_schema():
+    for name, cls in lcmtypes.TYPES.items():
+        plan_ = JsonPlan(cls, logtypes.nested_class)
+        schema = plan_.schema(title="workcell." + name)
+        body = json.loads(plan_.encode(cls.decode(cls().encode())))
+        assert not check(body, schema), name
