@@ -194,3 +194,37 @@ def test_missing_channel_unknown_field_and_changing_shape(tmp_path):
         logfile.read_columns(mocap, {"HDD_MOCAP": ["positions"]})
     # What does not depend on the marker count stays one column, in log order.
     assert logfile.read_columns(mocap, {"HDD_MOCAP": ["num_markers"]})["HDD_MOCAP"]["num_markers"].tolist() == [4, 4, 5]
+
+
+def test_an_empty_array_of_arrays_reads_as_a_column(tmp_path):
+    """controller_command_t.trajectory.positions with no points: (0, 0) in the column, [] in the
+    generated decoder; both are empty, and that is no disagreement."""
+    commands = []
+    for i in range(3):
+        msg = lcmtypes.controller_command_t()
+        msg.seq = i
+        commands.append((1000 + i, "CONTROLLER_COMMAND", msg.encode()))
+    path = write_log(tmp_path / "log.lcm", commands)
+    columns = logfile.read_columns(path, "CONTROLLER_COMMAND", ["seq", "trajectory.positions"])
+    assert columns["seq"].tolist() == [0, 1, 2] and columns["trajectory.positions"].size == 0
+    with logfile.LogIndex(path) as index:
+        assert index.columns("CONTROLLER_COMMAND", ["trajectory.positions"])["trajectory.positions"].size == 0
+
+
+def test_big_flat_messages_are_checked_by_decode_flat_not_the_generated_code(tmp_path, monkeypatch):
+    """A cloud channel has a layout per message (the point count varies): each is checked, by
+    decode_flat, which reads the same bytes a thousand times faster."""
+    clouds = []
+    for i, n in enumerate((3000, 3100, 2900)):
+        msg = lcmtypes.point_cloud_t()
+        msg.num_points = msg.num_colors = n
+        msg.xyz = [(float(i), float(j), 0.5) for j in range(n)]
+        msg.rgb = [b"\x01\x02\x03"] * n
+        clouds.append((1000 + i, "CLOUD", msg.encode()))
+    path = write_log(tmp_path / "clouds.lcm", clouds)
+    generated = []
+    real = logfile.logtypes.decode_message
+    monkeypatch.setattr(logfile.logtypes, "decode_message", lambda data, cls: generated.append(cls) or real(data, cls))
+    columns = logfile.read_columns(path, "CLOUD", ["num_points"])
+    assert columns["num_points"].tolist() == [3000, 3100, 2900]
+    assert generated == []

@@ -1213,15 +1213,21 @@ def _columns_of(path, channel, events, cls, fields, decoder=None):
                                   ", ".join(sorted(layout.leaves)))) from None
         # The layout is this module's reading of the generated type: the group's first and last
         # messages, decoded by the generated code, must give the same values, or the reading is wrong.
-        for row in (0, len(rows) - 1):
+        # A big message of a flat type (a cloud: a layout per message) is checked by decode_flat,
+        # which reads it a thousand times faster than the generated code and checks as much.
+        flat = flat_type(cls)
+        for row in sorted({0, len(rows) - 1}):
             event = events[rows[row]]
             try:
-                message = logtypes.decode_message(event.data, cls)
+                message = (decode_flat(event.data, cls) if flat and len(event.data) >= FLAT_DECODE_BYTES
+                           else logtypes.decode_message(event.data, cls))
             except ValueError as error:
                 raise LogError("%s does not decode as %s: %s" % (_where(path, channel, event), cls.__name__,
                                                                  error)) from None
             for field, values in columns.items():
                 expected = _as_array(_value(message, parsed[field], field))
+                if values[row].size == 0 and expected.size == 0:
+                    continue           # an empty array of arrays: (0, 0) here, [] from the generated code
                 if not np.array_equal(values[row], expected.astype(values.dtype)):
                     raise LogError("%s: %s read as %r, the generated %s decodes %r: the column reader does "
                                    "not know this type's layout" % (_where(path, channel, event), field,
