@@ -303,3 +303,20 @@ def test_every_type_of_the_build_maps_to_json_that_fits_its_schema():
         schema = plan_.schema(title="workcell." + name)
         body = json.loads(plan_.encode(cls.decode(cls().encode())))
         assert not check(body, schema), name
+
+
+def test_images_become_foxglove_images(tmp_path):
+    rgb = lcmtypes.image_t()
+    rgb.frame, rgb.width, rgb.height, rgb.encoding, rgb.row_stride = "kinect_rgb_optical", 4, 2, "rgb8", 12
+    rgb.data = bytes(range(24))
+    rgb.size = 24
+    jpeg = lcmtypes.image_t()
+    jpeg.frame, jpeg.width, jpeg.height, jpeg.encoding, jpeg.data = "kinect_rgb_optical", 4, 2, "jpeg", b"\xff\xd8..."
+    jpeg.size = len(jpeg.data)
+    path = write_log(tmp_path / "images.lcm", [event(0, START, "KINECT_RGB", rgb.encode()),
+                                               event(1, START + 200_000, "KINECT_RGB", jpeg.encode())])
+    export.export_mcap(path, tmp_path / "images.mcap")
+    summary, messages = summary_of(tmp_path / "images.mcap")
+    names = sorted(summary.schemas[c.schema_id].name for c in summary.channels.values() if c.topic == "/view/KINECT_RGB")
+    assert names == ["foxglove.CompressedImage", "foxglove.RawImage"]
+    assert sum(1 for s, c, m in messages if c.topic == "/view/KINECT_RGB") == 2

@@ -83,7 +83,7 @@ class ViewLayer:
         self.reasons.setdefault(name, reason)
 
     def _due(self, channel_id, log_time, kind):
-        """Whether a message of the viewable channel at `log_time` is kept: the first, then one
+        """Whether a message of the viewable channel (or topic) at `log_time` is kept: the first, then one
         at least 0.95 periods after the last kept (so 1 kHz -> 100 Hz keeps every 10th)."""
         period = self.periods[kind]
         if period is None:
@@ -185,22 +185,20 @@ class ViewLayer:
         return part
 
     def _image_part(self, topic, cls):
-        channels = {}
+        channels = {}                    # RawImage or CompressedImage -> channel (an encoding may change)
 
         def part(data, log_time, msg):
-            key = "raw"
-            if "raw" in channels and not self._due(channels["raw"], log_time, "big"):
+            if not self._due(topic, log_time, "big"):
                 return msg
             msg = self._decode(cls, data, msg)
             image = fx.raw_image(msg, fx.timestamp(log_time))
             if image is None:
                 raise ValueError(f"image encoding {msg.encoding!r} ({msg.width}x{msg.height}, {len(msg.data)} "
                                  f"bytes) is not one Foxglove reads")
-            cid = channels.get(key)
-            if cid is None:
-                cid = channels[key] = self._foxglove_channel(topic, type(image))
-                self._due(cid, log_time, "big")
-            self._emit(cid, topic, log_time, image.encode())
+            kind = type(image)
+            if kind not in channels:
+                channels[kind] = self._foxglove_channel(topic, kind)
+            self._emit(channels[kind], topic, log_time, image.encode())
             return msg
         return part
 
