@@ -643,8 +643,10 @@ class LogDecoder:
                 self._note("%s: the log carries no types (no %s event); decoded with this build's types"
                            % (self.path, TYPES_CHANNEL))
         elif fingerprint != logtypes.TYPES_FINGERPRINT:
-            self._note("%s: the log's types do not describe %s (fingerprint %s); decoded with this "
-                       "build's definition" % (self.path, name, fingerprint.hex()))
+            damaged = "".join(" (the types event at byte %d, which does not parse, may have)" % offset
+                              for offset, _ in self.problems[:1])
+            self._note("%s: the log's types do not describe %s (fingerprint %s)%s; decoded with this "
+                       "build's definition" % (self.path, name, fingerprint.hex(), damaged))
 
     def type(self, fingerprint):
         """The LogType of `fingerprint`: the log's own, else the build's, else None."""
