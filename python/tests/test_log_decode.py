@@ -195,12 +195,13 @@ def test_an_old_log_decodes_field_for_field_after_the_type_changed(tmp_path, reb
 
     columns = logfile.read_columns(path, "FT_WRENCH", ["force", "frame", "saturated[0]"])
     np.testing.assert_array_equal(columns["force"], [wrench(i).force for i in range(N)])
-    assert columns["frame"].tolist() == ["ft_sensor"] * N and columns["saturated[0]"].tolist() == [i == 3 for i in range(N)]
+    assert columns["frame"].tolist() == ["ft_sensor"] * N
+    assert columns["saturated[0]"].tolist() == [i == 3 for i in range(N)]
     with logfile.LogIndex(path) as index:
         assert index.decoder.from_log
         assert fields_of(index.message("FT_WRENCH", 5)) == fields_of(wrench(5))
-        np.testing.assert_array_equal(index.columns("CONTROLLER_STATUS", ["tcp_pose.position[0]"])["tcp_pose.position[0]"],
-                                      [0.4 + 0.001 * i for i in range(N)])
+        x = index.columns("CONTROLLER_STATUS", ["tcp_pose.position[0]"])["tcp_pose.position[0]"]
+        np.testing.assert_array_equal(x, [0.4 + 0.001 * i for i in range(N)])
     seen = []
     logfile.replay_to_python(path, {}, default_handler=lambda channel, msg: seen.append((channel, fields_of(msg))))
     assert seen == [(c, fields_of(status(i) if c == "CONTROLLER_STATUS" else wrench(i)))
@@ -282,12 +283,7 @@ def _event_bytes(utime, channel, data):
 # ---- types events that do not parse -------------------------------------------------------------
 
 def changed_types():
-    """A by-name registry whose wrench_t is the changed one, with its true fingerprint, and the class."""
-    [t] = [t for t in _changed_event_types() if t.name == "workcell.wrench_t"]
-    return t
-
-
-def _changed_event_types():
+    """The LogType of the changed wrench_t with its true fingerprint (lcm-gen's, in a probe package)."""
     source = changed_wrench_source()
     parsed = logtypes.parse_struct(source)
     folder = Path(os.environ[logtypes.CACHE_ENV]).parent / "probe"
@@ -304,7 +300,7 @@ def _changed_event_types():
         sys.path.remove(str(folder))
         sys.modules.pop("probe_pkg.wrench_t", None)
         sys.modules.pop("probe_pkg", None)
-    return [LogType("workcell.wrench_t", fingerprint, source)]
+    return LogType("workcell.wrench_t", fingerprint, source)
 
 
 def good_event():
@@ -411,7 +407,9 @@ def _true_fingerprint(source):
     (folder / "p.lcm").write_text(logtypes.parse_struct(source).text().replace("package workcell;", "package fp_probe;"))
     subprocess.run([lcm_executable("lcm-gen"), "--python", "--ppath", str(folder), str(folder / "p.lcm")],
                    check=True, capture_output=True)
-    done = subprocess.run([sys.executable, "-c", "import importlib; m = importlib.import_module('fp_probe.probe_t'); print(m.probe_t._get_packed_fingerprint().hex())"],
+    probe = "import importlib; m = importlib.import_module('fp_probe.probe_t'); " \
+            "print(m.probe_t._get_packed_fingerprint().hex())"
+    done = subprocess.run([sys.executable, "-c", probe],
                           cwd=folder, check=True, capture_output=True, text=True)
     return bytes.fromhex(done.stdout.strip())
 

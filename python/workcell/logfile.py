@@ -915,13 +915,6 @@ def _choose_type(path, channel, fingerprints, msg_cls, decoder, first_event):
     raise LogError(decoder.unknown(fingerprint, channel, first_event(fingerprint)))
 
 
-def _types_too(wanted):
-    """A channel filter for EventReader.events that also passes the types events."""
-    if wanted is None:
-        return None
-    return lambda channel: channel == TYPES_CHANNEL or wanted(channel)
-
-
 def read_channel(path, channel, msg_cls=None):
     """Read every message of `channel` from an lcm-logger file into a LogChannel.
 
@@ -1414,8 +1407,9 @@ def replay_to_python(path, handlers, channels_regex=None, speed=None, default_ha
     Each event is decoded by its fingerprint, with the definition the log's types events give of
     it (they come before the messages they describe), else this build's; undecodable ones are
     counted in `refused` (the first reasons in `refusals`) and skipped. The types events
-    themselves reach only a handler named for TYPES_CHANNEL, never `default_handler`. `channels_regex` (a full-match regex) restricts the channels; `default_handler`,
-    if given, is called as `default_handler(channel, msg)` for channels without a handler.
+    themselves reach only a handler named for TYPES_CHANNEL, never `default_handler`.
+    `channels_regex` (a full-match regex) restricts the channels; `default_handler`, if given, is
+    called as `default_handler(channel, msg)` for channels without a handler.
     With `with_log_time`, every handler gets the event's log timestamp too, `handler(msg,
     log_utime)` and `default_handler(channel, msg, log_utime)`: when lcm-logger received the
     message (µs, the logger's clock), which is not the message's own `msg.utime` (the sender's,

@@ -719,7 +719,8 @@ def jar_for(types, errors=None):
         if fingerprint in errors:
             continue
         if t.name in chosen:
-            errors[fingerprint] = f"a second definition of {t.name} (the jar holds the first, {chosen[t.name][0].hex()})"
+            errors[fingerprint] = (f"a second definition of {t.name} (the jar holds the first, "
+                                   f"{chosen[t.name][0].hex()})")
             continue
         chosen[t.name] = (fingerprint, parse_struct(t.source))
     for short in FROZEN_TYPES:
