@@ -3,6 +3,7 @@ the log starts with a types event for the first type and its nested types, a typ
 gets its own event right before its first message, a stranger's fingerprint is recorded and named
 at exit, a message forged on WORKCELL_LOG_TYPES is not recorded; the file reads whole with
 lcm.EventLog, and lcm-logplayer replays every event of it onto another bus."""
+import os
 import select
 import signal
 import subprocess
@@ -73,8 +74,9 @@ def recorded(tmp_path_factory):
     now), then one more obstacle list. Returns (path, the logger's stderr)."""
     folder = tmp_path_factory.mktemp("logs")
     url = bus.private_url()
+    # Its own process group: a failed test kills cli.log and the logger under it together.
     tool = subprocess.Popen([sys.executable, "-m", "workcell.cli.log", "typed", "--dir", str(folder), "--lcm-url", url],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         path = Path(tool.stdout.readline().strip())
         assert tool.stderr.readline().startswith("logging every channel on "), "cli.log's ready line"
@@ -98,7 +100,7 @@ def recorded(tmp_path_factory):
         _, err = tool.communicate(timeout=30)
     finally:
         if tool.poll() is None:
-            tool.kill()
+            os.killpg(tool.pid, signal.SIGKILL)
             tool.wait()
     assert tool.returncode == 0, err
     # Every message after the probes is in the log, in order (the forged one excepted).

@@ -1,6 +1,7 @@
 // workcell_logger: records LCM traffic into a log that carries its message types (docs/tools.md).
 //
-//   workcell_logger --types REGISTRY [--lcm-url URL] [--channel REGEX] [--max-unwritten-mb N] OUT.lcmlog
+//   workcell_logger --types REGISTRY [--lcm-url URL] [--channel REGEX] [--max-unwritten-mb N]
+//                   [--stop-with-parent] OUT.lcmlog
 //
 // The LCM thread (this one) only copies each message into a bounded queue; the writer thread
 // runs the Describer (a types event before a fingerprint's first message), writes with LCM's
@@ -9,6 +10,8 @@
 // A refused argument, registry or output path: one line, exit 2. LCM or the disk failing: exit 1.
 #include <lcm/lcm.h>
 #include <signal.h>
+#include <sys/prctl.h>
+#include <unistd.h>
 
 #include <atomic>
 #include <chrono>
@@ -47,6 +50,7 @@ struct Options {
   std::string types;
   std::string out;
   int max_unwritten_mb = 100;
+  bool stop_with_parent = false;
 };
 
 int refuse(const std::string& what) {
@@ -64,8 +68,11 @@ std::optional<int> parse(int argc, char** argv, Options& o) {
   args.text("--types", &o.types, "the types registry (workcell.logtypes.write_registry); required");
   args.integer("--max-unwritten-mb", &o.max_unwritten_mb, 1, 65536,
                "messages waiting for the disk beyond this many MB are dropped and counted (default 100)");
-  // The one positional argument, OUT; every option takes a value, so it is the word that is no
-  // option's value.
+  args.flag("--stop-with-parent", &o.stop_with_parent,
+            "stop (as on SIGTERM: the file is closed) when the process that started this one ends, e.g. a killed "
+            "tools/workcell log");
+  // The one positional argument, OUT; every option but the flags takes a value, so it is the word
+  // that is no option's value.
   std::vector<char*> options{argv[0]};
   std::vector<std::string> positional;
   for (int i = 1; i < argc; ++i) {
@@ -74,7 +81,9 @@ std::optional<int> parse(int argc, char** argv, Options& o) {
       args.usage(std::cout);
       return 0;
     }
-    if (a.size() > 1 && a[0] == '-') {
+    if (a == "--stop-with-parent") {
+      options.push_back(argv[i]);
+    } else if (a.size() > 1 && a[0] == '-') {
       options.push_back(argv[i]);
       if (i + 1 < argc) options.push_back(argv[++i]);
     } else {
@@ -139,6 +148,7 @@ void write_loop(EventQueue& queue, LogWriter& writer, std::atomic<bool>& failed)
 }  // namespace
 
 int main(int argc, char** argv) {
+  const pid_t parent = getppid();
   Options opt;
   if (auto code = parse(argc, argv, opt)) return *code;
 
@@ -182,6 +192,8 @@ int main(int argc, char** argv) {
   sigemptyset(&action.sa_mask);
   sigaction(SIGINT, &action, nullptr);
   sigaction(SIGTERM, &action, nullptr);
+  // The parent may have ended before prctl took effect: then getppid() already changed.
+  if (opt.stop_with_parent && (prctl(PR_SET_PDEATHSIG, SIGTERM) != 0 || getppid() != parent)) g_stop = true;
 
   std::atomic<bool> failed{false};
   std::thread writer_thread(write_loop, std::ref(queue), std::ref(*writer), std::ref(failed));

@@ -51,7 +51,7 @@ def test_registry_file_of_chosen_types():
 
 def test_logger_command_puts_the_log_last_and_the_channel_only_when_given():
     assert cli_log.logger_command("/b/workcell_logger", "udpm://x", None, "/dev/fd/5", Path("/l/a.lcmlog")) == [
-        "/b/workcell_logger", "--lcm-url", "udpm://x", "--types", "/dev/fd/5", "/l/a.lcmlog"]
+        "/b/workcell_logger", "--lcm-url", "udpm://x", "--types", "/dev/fd/5", "--stop-with-parent", "/l/a.lcmlog"]
     assert cli_log.logger_command("L", "u", "A|B", "R", "P")[-3:] == ["--channel", "A|B", "P"]
 
 
@@ -103,6 +103,33 @@ def test_the_logger_takes_the_registry_as_cli_log_hands_it(tmp_path):
     n = len(logtypes.build_types())
     assert f"0 events, 0 bytes, 0 of {n} types described, 0 unknown, 0 dropped" in err
     assert out.stat().st_size == 0
+
+
+@needs_logger
+def test_with_stop_with_parent_a_killed_parent_still_closes_the_log(tmp_path):
+    """cli.log passes --stop-with-parent: a kill -9 of it leaves no logger behind, and the logger
+    ends as on SIGTERM (file closed, summary printed)."""
+    registry = logtypes.write_registry(tmp_path / "types")
+    out = tmp_path / "a.lcmlog"
+    command = [str(LOGGER), "--lcm-url", "memq://", "--types", str(registry), "--stop-with-parent", str(out)]
+    parent = subprocess.Popen([sys.executable, "-c", f"import subprocess, time; print(subprocess.Popen({command!r}).pid, "
+                               "flush=True); time.sleep(600)"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    logger_pid = int(parent.stdout.readline())
+    try:
+        while not out.exists():
+            assert parent.poll() is None, parent.stderr.read()
+            time.sleep(0.01)
+        parent.kill()
+        # The logger shares the parent's pipes: they reach their end once the logger has exited.
+        _, err = parent.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.kill(logger_pid, signal.SIGKILL)
+        pytest.fail("the logger outlived its killed parent")
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        parent.wait()
+    assert f"workcell_logger: {out}: 0 events, 0 bytes" in err, err
 
 
 def cut_registries():

@@ -62,8 +62,9 @@ def registry_file(types=None):
 
 def logger_command(binary, url, channels, registry, path):
     """The workcell_logger command line: every channel (or `channels`, a regex) of `url` into the
-    new file `path`, types from `registry`."""
-    command = [str(binary), "--lcm-url", url, "--types", str(registry)]
+    new file `path`, types from `registry`; the logger stops if this process dies."""
+    # --stop-with-parent: a kill -9 of this process still closes the log and ends the logger.
+    command = [str(binary), "--lcm-url", url, "--types", str(registry), "--stop-with-parent"]
     if channels:
         command += ["--channel", channels]
     return command + [str(path)]
