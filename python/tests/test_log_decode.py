@@ -544,6 +544,12 @@ def test_to_python_and_plot_decode_a_type_the_build_does_not_know(tmp_path, monk
     assert plot_cli.main([str(path), "FT_WRENCH", "temperature", "force[2]", "--output", str(png)]) == 0
     assert png.stat().st_size > 0
     sys.modules.pop("temperature_probe", None)
+    capsys.readouterr()
+    assert logfile.main([str(path), "--channel", "FT_WRENCH", "--type", "wrench_t"]) == 0   # the log's wrench_t
+    assert "temperature" in capsys.readouterr().out
+    with pytest.raises(LogError, match="carries wrench_t x%d, not wrench_t \\(fingerprint %s\\): another version"
+                                       % (N, lcmtypes.wrench_t._get_packed_fingerprint().hex())):
+        logfile.read_channel(path, "FT_WRENCH", lcmtypes.wrench_t)
 
 
 def test_the_summary_command_says_which_types_decode_the_log(tmp_path):

@@ -903,9 +903,12 @@ def _choose_type(path, channel, fingerprints, msg_cls, decoder, first_event):
     the fingerprint and its first event (`first_event(fingerprint)`: 'event i (byte b)') if none."""
     seen = ", ".join("%s x%d" % (_type_name(fp, decoder), n) for fp, n in fingerprints.most_common())
     if msg_cls is not None:
-        if msg_cls._get_packed_fingerprint() not in fingerprints:
-            raise LogError("%s: channel %s carries %s, not %s"
-                           % (path, channel, seen, msg_cls.__name__))
+        wanted = msg_cls._get_packed_fingerprint()
+        if wanted not in fingerprints:
+            other = any(decoder.name(fp) == msg_cls.__name__ for fp in fingerprints)
+            raise LogError("%s: channel %s carries %s, not %s%s"
+                           % (path, channel, seen, msg_cls.__name__,
+                              " (fingerprint %s): another version of the type" % wanted.hex() if other else ""))
         return msg_cls
     for fingerprint, _ in fingerprints.most_common():
         found = decoder.cls(fingerprint)
@@ -1520,8 +1523,8 @@ def main(argv=None):
     parser.add_argument("--channel", help="one channel: its type and fields, or with --csv its "
                                           "messages")
     parser.add_argument("--type", dest="type_name", metavar="NAME",
-                        help="read the channel as this workcell type (default: from the "
-                             "fingerprint)")
+                        help="read the channel as this type, the log's own definition of it if it "
+                             "has one, else this build's (default: from the fingerprint)")
     parser.add_argument("--csv", metavar="OUT", help="write the channel's messages to this CSV "
                                                      "file (needs --channel)")
     parser.add_argument("--fields", metavar="F1,F2",
@@ -1539,6 +1542,23 @@ def main(argv=None):
     return status
 
 
+def _named_type(path, name):
+    """The class of the type `name` ('wrench_t' or 'workcell.wrench_t'): the log's own definition
+    of it if the log has one, else the build's; LogError listing the names known."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LogTypesWarning)
+        decoder = LogDecoder(path)
+    for fingerprint, t in decoder.types.items():
+        if name in (t.name, t.short_name) and decoder.cls(fingerprint) is not None:
+            return decoder.cls(fingerprint)
+    types = _require_lcmtypes().TYPES
+    found = types.get(name.rsplit(".", 1)[-1]) if name.startswith("workcell.") or "." not in name else None
+    if found is None:
+        known = sorted({t.short_name for t in decoder.types.values()} | set(types))
+        raise LogError("no type %r in the log or this build; types: %s" % (name, ", ".join(known)))
+    return found
+
+
 def _run(args):
     if os.path.isfile(args.log) and os.path.getsize(args.log) == 0:  # as tools/workcell replay says
         raise LogError("%s is empty: the logger recorded no message" % args.log)
@@ -1547,10 +1567,7 @@ def _run(args):
         return 0
     msg_cls = None
     if args.type_name:
-        types = _require_lcmtypes().TYPES
-        msg_cls = types.get(args.type_name)
-        if msg_cls is None:
-            raise LogError("no workcell type %r; types: %s" % (args.type_name, ", ".join(sorted(types))))
+        msg_cls = _named_type(args.log, args.type_name)
     channel = read_channel(args.log, args.channel, msg_cls)
     if not args.csv:
         _print_channel(channel)
