@@ -14,8 +14,11 @@ Describer::Decision Describer::on_message(const std::string& channel, const uint
     ++forged_messages_;
     return decision;
   }
+  if (channel == kLcmSelfTestChannel) {
+    ++self_tests_;
+    return decision;
+  }
   decision.record = true;
-  if (channel == kLcmSelfTestChannel) return decision;
   auto found = size >= 8 ? entries_.find(fingerprint_of(data)) : entries_.end();
   if (found == entries_.end()) {
     ++unknown_messages_;

@@ -6,8 +6,9 @@
 // then the message. A fingerprint the registry does not know (a stranger's type, garbage, a packet
 // shorter than 8 bytes) is recorded as it is and counted. A message that arrives ON kTypesChannel
 // is not recorded: nobody on the bus may forge a log's types. LCM's own start-up packets on
-// kLcmSelfTestChannel (every udpm instance sends one) are recorded, as lcm-logger does, and are
-// neither described nor reported: they are no message type.
+// kLcmSelfTestChannel (every udpm instance sends one to check its socket) are not recorded
+// either: they are no traffic of the cell and no message type, and a log must start with its
+// types event. They are counted.
 #pragma once
 
 #include <cstddef>
@@ -42,6 +43,7 @@ class Describer {
   uint64_t types_events() const { return types_events_; }         // types events handed out
   uint64_t unknown_messages() const { return unknown_messages_; }  // recorded without a description
   uint64_t forged_messages() const { return forged_messages_; }    // refused on kTypesChannel
+  uint64_t self_tests() const { return self_tests_; }              // LCM's self-test packets left out
 
   // One line naming the unknown messages' channels and fingerprints ("" when there were none).
   std::string unknown_report() const;
@@ -57,7 +59,7 @@ class Describer {
   // (channel, fingerprint text) -> messages; text is the hex fingerprint or "a packet of N bytes"
   std::map<std::pair<std::string, std::string>, uint64_t> unknown_;
   uint64_t unknown_unlisted_ = 0;  // messages of pairs beyond kMaxUnknownListed
-  uint64_t types_events_ = 0, unknown_messages_ = 0, forged_messages_ = 0;
+  uint64_t types_events_ = 0, unknown_messages_ = 0, forged_messages_ = 0, self_tests_ = 0;
 };
 
 }  // namespace workcell::logger

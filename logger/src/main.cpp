@@ -214,7 +214,8 @@ int main(int argc, char** argv) {
   if (lcm_failed) std::cerr << "workcell_logger: LCM stopped receiving on " << opt.lcm_url << "; stopped\n";
   std::cerr << "workcell_logger: " << opt.out << ": " << writer->events() << " events, " << writer->bytes() << " bytes, "
             << describer.types_events() << " of " << registry_types << " types described, "
-            << describer.unknown_messages() << " unknown, " << queue.dropped() << " dropped\n";
+            << describer.unknown_messages() << " unknown, " << queue.dropped() << " dropped, "
+            << describer.self_tests() << " LCM self-test packets left out\n";
   if (auto line = describer.unknown_report(); !line.empty()) std::cerr << "workcell_logger: " << line << "\n";
   if (auto line = describer.forged_report(); !line.empty()) std::cerr << "workcell_logger: " << line << "\n";
   if (queue.dropped() > 0)

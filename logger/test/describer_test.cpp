@@ -59,12 +59,13 @@ TEST(Describer, UnknownFingerprintsAreRecordedCountedAndNamed) {
   EXPECT_EQ(d.types_events(), 0u);
 }
 
-TEST(Describer, LcmsSelfTestIsRecordedButNeitherDescribedNorUnknown) {
+TEST(Describer, LcmsSelfTestIsLeftOutAndCounted) {
   Describer d = make();
   const std::string self_test = "lcm self test";
   const auto* bytes = reinterpret_cast<const uint8_t*>(self_test.data());
   auto s = d.on_message(kLcmSelfTestChannel, bytes, self_test.size());
-  EXPECT_TRUE(s.record);
+  EXPECT_FALSE(s.record);
+  EXPECT_EQ(d.self_tests(), 1u);
   EXPECT_EQ(s.types_event, nullptr);
   EXPECT_EQ(d.unknown_messages(), 0u);
   EXPECT_EQ(d.unknown_report(), "");

@@ -84,9 +84,10 @@ class LockstepCell:
             self.close()
             raise CellError(f"the recorder's launch file: {error}") from None
         self._start(spec)
-        # cli.log prints the log's path as its first line.
-        first = self.output("recorder").splitlines()
-        self.log_path = Path(first[0]) if first else None
+        # cli.log prints the log's path as its first line on stdout; the launcher merges stdout
+        # and stderr from two threads, so its "logging ..." line may come first: take the path.
+        paths_out = [line for line in self.output("recorder").splitlines() if line.endswith(".lcmlog")]
+        self.log_path = Path(paths_out[0]) if paths_out else None
 
     def _start(self, spec):
         launch = Launch(spec, output_dir=self.workdir)
