@@ -12,7 +12,7 @@ variables:
   run_dir: ${WORKCELL_ROOT}/logs/demo   # where the log, results and payload file go
   linger: "0"                           # seconds to hold the cell at the end (for lcm-spy)
 processes:
-  - name: lcm-logger
+  - name: logger
     command: ${PYTHON}
     args: [-m, workcell.cli.log, demo, --dir, "${run_dir}", --lcm-url, "${LCM_URL}"]
     ready: {output: "logging"}

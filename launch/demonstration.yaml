@@ -22,7 +22,7 @@ variables:
   max_speed: "2"                      # times real time, at most
   duration: "120"                     # simulated seconds after which sim_bridge stops regardless
 processes:
-  - name: lcm-logger
+  - name: logger
     command: ${PYTHON}
     args: [-m, workcell.cli.log, "${log_name}", --dir, "${run_dir}",
            --channels, "HDD_.*|DEMO_PHASE|SIM_CLOCK", --lcm-url, "${LCM_URL}"]

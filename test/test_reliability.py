@@ -10,7 +10,7 @@
 - kill -9 of sim_bridge: the controller lives on, stops on the new amplifier's boot id until an
   explicit reset, and holds without a jump;
 - kill -9 of a Python node (the planner): the cell holds, a restarted planner answers;
-- kill -9 of lcm-logger under `tools/workcell log`: every whole event reads back, a cut last event
+- kill -9 of the logger (workcell_logger) under `tools/workcell log`: every whole event reads back, a cut last event
   is reported as truncation, no seq gap inside;
 - the tools' file writers (skill model, demonstration index, grasp templates, and ft_calibrate's
   payload file in C++) killed at a random byte of the write or a random moment leave the old file

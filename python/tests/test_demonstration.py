@@ -1,6 +1,6 @@
 """Tests of the scripted RLTT demonstrations (workcell.demonstration): the scripts on their own
 (deterministic per seed, varied across seeds, phases in order), one real insertion through
-sim_bridge recorded by lcm-logger and read back with workcell.logfile, the log checks, the
+sim_bridge recorded by the logger and read back with workcell.logfile, the log checks, the
 generator (a small set end to end, retries, its index) and clear errors for bad arguments."""
 import math
 import random
@@ -234,7 +234,7 @@ INSERTION_SEED = 7
 
 @pytest.fixture(scope="module")
 def insertion_log(tmp_path_factory):
-    """lcm-logger, the demonstrator and sim_bridge (free-running, at real-time pace so that a busy
+    """The logger, the demonstrator and sim_bridge (free-running, at real-time pace so that a busy
     host does not starve the logger) on a private URL."""
     if not SIM_BRIDGE.exists():
         pytest.skip("sim_bridge is not built")

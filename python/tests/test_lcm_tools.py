@@ -1,5 +1,5 @@
 """workcell.lcm_tools: lcm-spy's class path and the types it loads, logging and replay through the
-real lcm-logger and lcm-logplayer on private URLs, offline replay into Python, and sim_bridge on a
+the logger (tools/workcell log) and lcm-logplayer on private URLs, offline replay into Python, and sim_bridge on a
 non-default URL with ttl=1 (docs/many_machines.md)."""
 import importlib
 import json
@@ -203,7 +203,7 @@ def known_message(i):
 
 
 def logged_count(path, channels):
-    """Complete events on `channels` in a log lcm-logger is still writing (its last one may be cut)."""
+    """Complete events on `channels` in a log the logger is still writing (its last one may be cut)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", logfile.LogTruncatedWarning)
         with logfile.EventReader(path) as reader:

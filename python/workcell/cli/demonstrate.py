@@ -39,7 +39,7 @@ def count_argument(text):
 def build_parser():
     parser = argparse.ArgumentParser(
         prog="tools/workcell demonstrate",
-        description="Generate the RLTT demonstration set: per demonstration, lcm-logger, the "
+        description="Generate the RLTT demonstration set: per demonstration, the logger, the "
                     "scripted demonstrator and sim_bridge (launch/demonstration.yaml) on a private "
                     "LCM URL; each log is checked and listed in DIR/index.yaml. A failed "
                     "demonstration is retried with another seed and reported.")

@@ -4,37 +4,41 @@ emulator, one part per thesis chapter, ending with one table of figures.
     python -m workcell.demo [--only PART[,PART...]] [--quick] [--linger S] [--logs DIR] [--lcm-url URL]
 
 One place for the parts, in order, each a module of this package (`--only` takes their names):
-cell (ch. 2-3), programming (ch. 3), view (ch. 3.4), lead_through (ch. 4), learning (ch. 5), grasping (ch. 6), planning (ch. 7). The
+cell (ch. 2-3), programming (ch. 3), view (ch. 3.4), lead_through (ch. 4), learning (ch. 5), grasping (ch. 6), planning (ch. 7), logs (the
+record of the run). The
 command line is workcell.cli.demo; what each part runs and measures: docs/demo.md and the
 README's "The demo".
 """
 import time
 import traceback
 
-from workcell.demo import cell, grasping, lead_through, learning, planning, programming, view
+from workcell.demo import cell, grasping, lead_through, learning, logs, planning, programming, view
 from workcell.demo.part import Context, Part
 
 PARTS = [
     Part("cell", "ch. 2-3: model, controller modes, safety, F/T identification", cell.run,
-         "lcm-logger, rt_controller, sim_bridge (empty_cell, lockstep), demo.scenario, ft_calibrate"),
+         "the logger (workcell_logger), rt_controller, sim_bridge (empty_cell, lockstep), demo.scenario, ft_calibrate"),
     Part("programming", "ch. 3: imitation from the skeleton (dynamic, kinematic), a taught program", programming.run,
          "per imitation run rt_controller + sim_bridge (imitation, lockstep) and the imitation node on TELEOP_TARGET; "
          "ft_calibrate, rt_controller + sim_bridge (empty_cell, lockstep), the scripted operator, the recorder, "
          "run_program"),
     Part("view", "ch. 3.4: the cell seen and driven in a browser (Fig. 3.15)", view.run,
-         "rt_controller + sim_bridge (empty_cell, lockstep) recorded by lcm-logger, the live view and drive panel, "
+         "rt_controller + sim_bridge (empty_cell, lockstep) recorded by workcell_logger, the live view and drive panel, "
          "headless chromium dragging the gizmo; the log's playback and one frame rendered headless"),
     Part("lead_through", "ch. 4: lead-through with the collision filter (Table 4.1 scenario I)", lead_through.run,
          "ft_calibrate (unless the cell part ran), 3 x rt_controller + sim_bridge (cylinders_scenario_1, lockstep) "
          "with the filter relaxed (4.11), equality (4.9), disabled; the scripted operator"),
     Part("learning", "ch. 5: demonstrations, the skill learned (RLTT), insertions reproduced", learning.run,
-         "demonstrate (lcm-logger, demonstrator, sim_bridge demonstration); learn (DTW, SVM, GMR); ft_calibrate; "
+         "demonstrate (the logger, demonstrator, sim_bridge demonstration); learn (DTW, SVM, GMR); ft_calibrate; "
          "per trial rt_controller + sim_bridge (peg_hole, lockstep)"),
     Part("grasping", "ch. 6: templates taught; objects perceived, classified, grasped and lifted", grasping.run,
          "per template view and per object sim_bridge (grasping table, lockstep), rt_controller and perception_pcl "
          "on a private LCM URL; CPD classification, transfer and orientation search in the demo"),
     Part("planning", "ch. 7: the closed planning loop (Fig. 7.8 scenario, Kinect obstacles)", planning.run,
          "rt_controller, sim_bridge (kinect_obstacles, lockstep), perception, planner, executor"),
+    Part("logs", "the record: logs that carry their types; MCAP (Foxglove), numpy, LeRobot", logs.run,
+         "the cell part's log (else a lockstep cell recorded by workcell_logger); log export to MCAP, import, npz; "
+         "the learning part's demonstrations as a LeRobot dataset"),
 ]
 PART_NAMES = [p.name for p in PARTS]
 

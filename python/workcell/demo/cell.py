@@ -5,7 +5,7 @@
 2. plans a straight-line tool move above a table by analytic IK (nearest branch at each sample),
    checks joint position and speed limits, the motor torques of eqs. (2.3)-(2.4) against the
    amplifier limits, and the clearance between the robot's capsules and obstacles;
-3. launches the cell from launch/demo.yaml — lcm-logger, rt_controller, sim_bridge (lockstep) and
+3. launches the cell from launch/demo.yaml — the logger, rt_controller, sim_bridge (lockstep) and
    the scripted scenario `workcell.demo.scenario` — which holds the arm, drives it to the path and
    along it as a timed joint trajectory, reads the F/T sensor, homes the gripper, sends a NaN
    command that must be refused, and identifies the tool's payload with ft_calibrate (into
@@ -126,7 +126,7 @@ def check_log(run_dir):
 
     logs = sorted(run_dir.glob("*.lcmlog"))
     if not logs:
-        return [("log: written by lcm-logger", "no log", "a log", False)], None, []
+        return [("log: written by the logger", "no log", "a log", False)], None, []
     log = logs[-1]
     summary = logfile.summarize(log)
     counts = {name: c.count for name, c in summary.channels.items()}

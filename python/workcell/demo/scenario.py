@@ -1,7 +1,7 @@
 """The demo's scripted scenario: a node that drives the running cell and measures what it does.
 
 `tools/workcell demo` starts it from launch/demo.yaml after sim_bridge and rt_controller, with
-lcm-logger recording everything. Run alone against any running cell (lockstep or real time):
+the logger recording everything. Run alone against any running cell (lockstep or real time):
 
     .venv/bin/python -m workcell.demo.scenario --results results.json [--lcm-url URL]
 

@@ -2,7 +2,7 @@
 workcell.cli.demonstrate): `generate(out, counts, ...)`.
 
 Each demonstration is one run of launch/demonstration.yaml (workcell.launch) on a private LCM URL:
-lcm-logger, the scripted demonstrator (workcell.demonstration.demonstrator) and sim_bridge
+the logger (tools/workcell log), the scripted demonstrator (workcell.demonstration.demonstrator) and sim_bridge
 free-running the demonstration scene. When the demonstrator has played its script the launch
 stops the others; the log is then checked (it is complete, the phases are the script's, motion
 capture has no big gaps, the task was really done: the peg at the bottom of the hole, the pad
