@@ -271,7 +271,7 @@ def _export_events(reader, writer, raw, types, view, log):
     """The pass over the log: every event into the raw layer (and the viewable one)."""
     add = writer.add_message
     channel_of = raw.channel
-    by_name = {}                  # (channel str, fingerprint) -> (channel id, utime flag) of UTF-8 names
+    by_name = {}                  # (channel str, fingerprint) -> (channel id, utime flag, header + name bytes)
     sequence_exceptions, log_time_exceptions = {}, {}
     crc = index = total = 0
     header = _HEADER
@@ -287,10 +287,10 @@ def _export_events(reader, writer, raw, types, view, log):
                     start = ev.offset + header.size
                     channel_len = header.unpack_from(buf, ev.offset)[3]
                     raw_name = bytes(buf[start:start + channel_len])
-                    found = channel_of(name, raw_name, data)
+                    found = channel_of(name, raw_name, data) + (header.size + channel_len,)
                     if raw_name == name.encode("utf-8"):
                         by_name[key] = found
-                channel_id, has_utime = found
+                channel_id, has_utime, head_size = found
                 log_time = ev.utime * 1000
                 if not 0 <= log_time < _U64:
                     log_time_exceptions[index] = ev.utime
@@ -305,7 +305,7 @@ def _export_events(reader, writer, raw, types, view, log):
                     if 0 <= utime < _U64:
                         publish = utime
                 add(channel_id, log_time, data, publish, sequence)
-                event_end = ev.offset + _event_size(buf, ev.offset)
+                event_end = ev.offset + head_size + len(data)
                 crc = zlib.crc32(view_buf[ev.offset:event_end], crc)
                 total += event_end - ev.offset
                 if view is not None:
@@ -317,11 +317,6 @@ def _export_events(reader, writer, raw, types, view, log):
                 buf.close()
     return {"events": index, "bytes": total, "crc": crc, "sequence_exceptions": sequence_exceptions,
             "log_time_exceptions": log_time_exceptions}
-
-
-def _event_size(buf, offset):
-    _, _, _, channel_len, data_len = _HEADER.unpack_from(buf, offset)
-    return _HEADER.size + channel_len + data_len
 
 
 # ---- import ------------------------------------------------------------------------------------
