@@ -55,14 +55,32 @@ def test_export_shows_schemas_and_counts_and_imports_byte_for_byte(tmp_path):
 
 
 def test_a_cut_mcap_file_fails_naming_the_byte_and_keeps_the_events_before(tmp_path):
-    log = sample.write_log(tmp_path / "cell.lcm")
+    # three big clouds: more than one 4 MiB chunk, so that a cut leaves whole ones before it
+    events = sample.sample_events()
+    events += [sample.event(100 + k, sample.START + 200_000 + k, "KINECT_POINTS", sample.big_cloud()) for k in range(2)]
+    log = sample.write_log(tmp_path / "cell.lcm", events)
     run("export", log, "--mcap", tmp_path / "cell.mcap", "--no-viewable")
     whole = (tmp_path / "cell.mcap").read_bytes()
-    (tmp_path / "cut.mcap").write_bytes(whole[:len(whole) - 200])        # the summary section and footer gone
+    with open(tmp_path / "cell.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    big = summary.chunk_indexes[-1]
+    assert len(summary.chunk_indexes) > 1
+    cut = big.chunk_start_offset + big.chunk_length // 2               # in the middle of the last chunk
+    (tmp_path / "cut.mcap").write_bytes(whole[:cut])
     done = run("import", tmp_path / "cut.mcap", "--out", tmp_path / "back.lcm", check=False)
     assert done.returncode == 1
-    assert "cut or damaged at byte" in done.stderr and "wrote the" in done.stderr
-    assert (tmp_path / "back.lcm").read_bytes() == log.read_bytes()     # every message was before the cut
+    assert f"cut or damaged at byte {big.chunk_start_offset}" in done.stderr and "wrote the" in done.stderr
+    back = (tmp_path / "back.lcm").read_bytes()
+    assert log.read_bytes().startswith(back) and len(back) < len(log.read_bytes())
+
+    # only the summary section cut: every event is there, checked against the export's record
+    footer = len(whole) - 8 - 29                 # the footer record: opcode, length, summary_start, ...
+    summary_start = int.from_bytes(whole[footer + 9:footer + 17], "little")
+    assert 0 < summary_start < footer
+    (tmp_path / "no-summary.mcap").write_bytes(whole[:summary_start])
+    done = run("import", tmp_path / "no-summary.mcap", "--out", tmp_path / "whole.lcm")
+    assert "byte-identical" in done.stdout and "every event was read" in done.stdout
+    assert (tmp_path / "whole.lcm").read_bytes() == log.read_bytes()
 
 
 def test_bench_prints_its_table_on_a_tiny_log(tmp_path):

@@ -92,23 +92,30 @@ def types_event():
     return logtypes.encode_types_event(described)
 
 
+def sample_events():
+    """The events of the sample log: a types event, statuses and wrenches, a gap in the event
+    numbers, an unknown type, an empty message, a channel name that is not UTF-8, a big cloud, a
+    plan, obstacles, an event number beyond 2^32 and a negative one with a negative time."""
+    events = [event(0, START, logtypes.TYPES_CHANNEL, types_event())]
+    n = 1
+    for i in range(4):
+        events.append(event(n, START + 20_000 * i, "CONTROLLER_STATUS", status(i)))   # 50 Hz: all viewed
+        events.append(event(n + 1, START + 20_000 * i + 100, "FT_WRENCH", wrench(i)))
+        n += 2
+    n += 3                                                            # a gap in the event numbers
+    events.append(event(n, START + 100_000, "SOMEONE_ELSE", ALIEN))      # an unknown fingerprint
+    events.append(event(n + 1, START + 100_100, "EMPTY", b""))           # a zero-length message
+    events.append(event(n + 2, START + 100_200, b"CAF\xc9", status(7)))  # a channel name not UTF-8
+    events.append(event(n + 3, START + 120_000, "KINECT_POINTS", big_cloud()))
+    events.append(event(n + 4, START + 140_000, "PLAN_RESULT", plan()))
+    events.append(event(n + 5, START + 140_100, "OBSTACLES", obstacles()))
+    events.append(event(1 << 40, START + 160_000, "CONTROLLER_STATUS", status(5)))  # beyond MCAP's uint32
+    events.append(event(-3, -5, "CONTROLLER_STATUS", status(6)))     # negative number and time
+    return events
+
+
 def write_log(path, events=None):
-    if events is None:
-        events = [event(0, START, logtypes.TYPES_CHANNEL, types_event())]
-        n = 1
-        for i in range(4):
-            events.append(event(n, START + 20_000 * i, "CONTROLLER_STATUS", status(i)))   # 50 Hz: all viewed
-            events.append(event(n + 1, START + 20_000 * i + 100, "FT_WRENCH", wrench(i)))
-            n += 2
-        n += 3                                                            # a gap in the event numbers
-        events.append(event(n, START + 100_000, "SOMEONE_ELSE", ALIEN))      # an unknown fingerprint
-        events.append(event(n + 1, START + 100_100, "EMPTY", b""))           # a zero-length message
-        events.append(event(n + 2, START + 100_200, b"CAF\xc9", status(7)))  # a channel name not UTF-8
-        events.append(event(n + 3, START + 120_000, "KINECT_POINTS", big_cloud()))
-        events.append(event(n + 4, START + 140_000, "PLAN_RESULT", plan()))
-        events.append(event(n + 5, START + 140_100, "OBSTACLES", obstacles()))
-        events.append(event(1 << 40, START + 160_000, "CONTROLLER_STATUS", status(5)))  # beyond MCAP's uint32
-        events.append(event(-3, -5, "CONTROLLER_STATUS", status(6)))     # negative number and time
+    events = sample_events() if events is None else events
     path.write_bytes(b"".join(events))
     return path
 

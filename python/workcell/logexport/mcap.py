@@ -398,6 +398,9 @@ def import_mcap(mcap, out):
             if not raw_channels:
                 if problem is not None and position <= 8:
                     raise McapError(f"{mcap} is not an MCAP file ({problem[1]})")
+                if problem is not None and not channels:
+                    raise McapError(f"{mcap} is cut or damaged at byte {problem[0]} of {size}: {problem[1]}; "
+                                    f"no channel was read before it, nothing to import")
                 what = ", ".join(sorted({c.message_encoding or "none" for c in channels.values()})) or "none"
                 detail = f"; {problem[1]} at byte {problem[0]}" if problem else ""
                 raise McapError(f"{mcap} holds no lcm-encoded channels (its message encodings: {what}{detail}): "
@@ -422,6 +425,9 @@ def _reader_problem(error, position, size):
         return f"the file ends inside the record after byte {position} ({size} bytes in all)"
     if name == "InvalidMagic":
         return "no MCAP magic at the start (not an MCAP file)" if position <= 8 else f"no MCAP magic at byte {position}"
+    if name == "RecordLengthLimitExceeded":
+        return (f"the record at byte {position} claims more bytes than the file has after it "
+                f"({size} bytes in all): the file is cut")
     if name == "CRCValidationError":
         return f"a chunk after byte {position} fails its CRC ({error})"
     return f"the record after byte {position} cannot be read ({name}: {error})"
@@ -457,22 +463,30 @@ def _file_crc(path):
 
 
 def _import_summary(mcap, out, events, written, crc, log_meta, problem, size):
+    """The import's summary; McapError (the log written all the same) when the file was cut
+    before the export's closing record, or when what was read differs from what was exported."""
     lines = [f"{out}: {events} events, {written} bytes, from the raw layer of {mcap}"]
+    same = None
     if log_meta is not None:
-        expected = int(log_meta.get("events", -1)), int(log_meta.get("bytes", -1)), log_meta.get("crc32")
+        try:
+            expected = int(log_meta.get("events", "")), int(log_meta.get("bytes", "")), log_meta.get("crc32")
+        except ValueError:
+            expected = None
         same = (events, written, "%08x" % crc) == expected
         lines.append("  byte-identical to the exported log (%d events, CRC-32 %08x)" % (events, crc) if same else
-                     "  NOT identical to the exported log: %d events, %d bytes, CRC-32 %08x here; the export "
-                     "had %s" % (events, written, crc, expected))
+                     "  NOT identical to the exported log: %d events, %d bytes, CRC-32 %08x here; its %s record "
+                     "says %s" % (events, written, crc, LOG_METADATA, expected or "nothing readable"))
         if log_meta.get("damage"):
             lines.append("  the exported log was damaged (%s): these are the events before the damage"
                          % log_meta["damage"])
-        if not same and problem is None:
-            raise McapError("\n".join(lines))
     if problem is not None:
-        raise McapError("%s is cut or damaged at byte %d of %d: %s%s; wrote the %d events read before it "
-                        "(%d bytes of log) to %s"
-                        % (mcap, problem[0], size, problem[1],
-                           "" if log_meta is not None else " (no summary section, no workcell.lcm_log record:"
-                           " the log's end is not known)", events, written, out))
+        where = "%s is cut or damaged at byte %d of %d: %s" % (mcap, problem[0], size, problem[1])
+        if same:                 # only the summary section (the index) is missing: nothing lost
+            lines.append(f"  note: {where}, after the whole data section: every event was read")
+            return "\n".join(lines)
+        raise McapError("%s%s; wrote the %d events read before it (%d bytes of log) to %s"
+                        % (where, "" if log_meta is not None else " (no summary section, no workcell.lcm_log "
+                           "record: the log's end is not known)", events, written, out))
+    if same is False:
+        raise McapError("\n".join(lines))
     return "\n".join(lines)
