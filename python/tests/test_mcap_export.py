@@ -105,10 +105,11 @@ def sample_events():
     n += 3                                                            # a gap in the event numbers
     events.append(event(n, START + 100_000, "SOMEONE_ELSE", ALIEN))      # an unknown fingerprint
     events.append(event(n + 1, START + 100_100, "EMPTY", b""))           # a zero-length message
-    events.append(event(n + 2, START + 100_200, b"CAF\xc9", status(7)))  # a channel name not UTF-8
-    events.append(event(n + 3, START + 120_000, "KINECT_POINTS", big_cloud()))
-    events.append(event(n + 4, START + 140_000, "PLAN_RESULT", plan()))
-    events.append(event(n + 5, START + 140_100, "OBSTACLES", obstacles()))
+    events.append(event(n + 2, START + 100_200, "CAF\ufffd", status(7)))  # U+FFFD in a name, then
+    events.append(event(n + 3, START + 100_300, b"CAF\xc9", status(7)))   # a name not UTF-8 that reads so
+    events.append(event(n + 4, START + 120_000, "KINECT_POINTS", big_cloud()))
+    events.append(event(n + 5, START + 140_000, "PLAN_RESULT", plan()))
+    events.append(event(n + 6, START + 140_100, "OBSTACLES", obstacles()))
     events.append(event(1 << 40, START + 160_000, "CONTROLLER_STATUS", status(5)))  # beyond MCAP's uint32
     events.append(event(-3, -5, "CONTROLLER_STATUS", status(6)))     # negative number and time
     return events

@@ -173,7 +173,6 @@ class _Raw:
 
     def __init__(self, writer, types):
         self.writer, self.types = writer, types
-        self.channels = {}       # (name key, fingerprint) -> (channel id, publish from utime)
         self.by_channel = {}     # (raw name, fingerprint or None) -> (channel id, utime flag)
         self.schemas = {}        # fingerprint -> schema id
         self.topics = {}         # channel id -> (topic, LogType or None)
@@ -271,7 +270,7 @@ def _export_events(reader, writer, raw, types, view, log):
     """The pass over the log: every event into the raw layer (and the viewable one)."""
     add = writer.add_message
     channel_of = raw.channel
-    by_name = {}                  # (channel str, fingerprint) -> (channel id, utime flag, header + name bytes)
+    by_name = {}                  # (channel, fingerprint) -> (channel id, utime flag, header + name bytes)
     sequence_exceptions, log_time_exceptions = {}, {}
     crc = index = total = 0
     header = _HEADER
@@ -288,7 +287,8 @@ def _export_events(reader, writer, raw, types, view, log):
                     channel_len = header.unpack_from(buf, ev.offset)[3]
                     raw_name = bytes(buf[start:start + channel_len])
                     found = channel_of(name, raw_name, data) + (header.size + channel_len,)
-                    if raw_name == name.encode("utf-8"):
+                    # a name that was not UTF-8 reads with U+FFFD; it is looked up by its bytes
+                    if "\ufffd" not in name:
                         by_name[key] = found
                 channel_id, has_utime, head_size = found
                 log_time = ev.utime * 1000
