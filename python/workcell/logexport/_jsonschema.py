@@ -5,7 +5,9 @@ type embedded in a log gets the same treatment as one of this build.
 The mapping (Foxglove's JSON support refuses a list inside a list):
 
     int8..int64          integer
-    float, double        number, or null where the value is NaN or infinite (JSON has neither)
+    float, double        number; null where the value is NaN or infinite (JSON has neither). The
+                         schema says "number" alone, since Foxglove's reader of JSON schemas takes
+                         one type per field; its description names the null, and check() takes it
     boolean              boolean
     string               string
     byte arrays          one base64 string of all their bytes (row-major), contentEncoding base64
@@ -28,6 +30,7 @@ _INTEGERS = frozenset({"int8_t", "int16_t", "int32_t", "int64_t"})
 _FLOATS = frozenset({"float", "double"})
 _PRIMITIVES = _INTEGERS | _FLOATS | {"boolean", "string", "byte"}
 MAX_DEPTH = 16   # nested struct depth a plan follows (lcm has no recursion; a crafted type might)
+NON_FINITE = "null: NaN or infinite"
 
 
 class JsonPlanError(ValueError):
@@ -103,7 +106,7 @@ def _primitive_schema(typename):
     if typename in _INTEGERS or typename == "byte":
         return {"type": "integer"}
     if typename in _FLOATS:
-        return {"type": ["number", "null"]}
+        return {"type": "number", "description": NON_FINITE}
     return {"type": "boolean" if typename == "boolean" else "string"}
 
 
@@ -139,12 +142,15 @@ def _finite(obj):
 
 def check(instance, schema, path="$"):
     """[str]: where `instance` breaks `schema` (the subset JsonPlan.schema writes: type, properties,
-    required, items, contentEncoding base64), and every list inside a list; empty when it fits.
+    required, items, contentEncoding base64; null for a number described NON_FINITE), and every
+    list inside a list; empty when it fits.
     For tests and for a reader that wants to check an export without a JSON schema library."""
     problems = []
     types = schema.get("type")
     types = types if isinstance(types, list) else [types]
     kind = _kind(instance)
+    if kind == "null" and "number" in types and schema.get("description") == NON_FINITE:
+        return []
     if kind not in types and not (kind == "integer" and "number" in types):
         return [f"{path}: {kind}, the schema says {'/'.join(types)}"]
     if kind == "object":
