@@ -378,7 +378,7 @@ def import_mcap(mcap, out):
 
             # read in file order (the log's order), chunk by chunk: no summary section needed
             records = StreamReader(f, emit_chunks=True, record_size_limit=size).records
-            position = 8
+            position = 0          # where the last whole record ended
             try:
                 for record in records:
                     if isinstance(record, Chunk):
@@ -420,17 +420,20 @@ def import_mcap(mcap, out):
 
 
 def _reader_problem(error, position, size):
+    """What the mcap reader's `error` after byte `position` means, in words."""
     name = type(error).__name__
+    if position == 0 and size < 8:
+        return f"it has {size} bytes, fewer than the MCAP magic's 8"
     if name == "EndOfFile" or isinstance(error, EOFError):
-        return f"the file ends inside the record after byte {position} ({size} bytes in all)"
+        return f"the file ends inside the record after byte {max(position, 8)} ({size} bytes in all)"
     if name == "InvalidMagic":
-        return "no MCAP magic at the start (not an MCAP file)" if position <= 8 else f"no MCAP magic at byte {position}"
+        return "it does not start with the MCAP magic" if position <= 8 else f"no MCAP magic at byte {position}"
     if name == "RecordLengthLimitExceeded":
-        return (f"the record at byte {position} claims more bytes than the file has after it "
+        return (f"the record at byte {max(position, 8)} claims more bytes than the file has after it "
                 f"({size} bytes in all): the file is cut")
     if name == "CRCValidationError":
-        return f"a chunk after byte {position} fails its CRC ({error})"
-    return f"the record after byte {position} cannot be read ({name}: {error})"
+        return f"a chunk after byte {max(position, 8)} fails its CRC ({error})"
+    return f"the record after byte {max(position, 8)} cannot be read ({name}: {error})"
 
 
 def _patch(sink, offsets, log_meta):
