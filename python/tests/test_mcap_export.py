@@ -328,3 +328,33 @@ def test_images_become_foxglove_images(tmp_path):
     names = sorted(summary.schemas[c.schema_id].name for c in summary.channels.values() if c.topic == "/view/KINECT_RGB")
     assert names == ["foxglove.CompressedImage", "foxglove.RawImage"]
     assert sum(1 for s, c, m in messages if c.topic == "/view/KINECT_RGB") == 2
+
+
+def test_object_clouds_frames_and_a_corrupt_message(tmp_path):
+    objects = lcmtypes.object_cloud_list_t()
+    objects.frame = "base_link"
+    for k in range(2):
+        o = lcmtypes.segmented_object_t()
+        o.id, o.num_points = f"part_{k}", 3
+        o.xyz = o.normals = [[0.1 * k, 0.2, 0.3]] * 3
+        objects.objects.append(o)
+    objects.num_objects = 2
+    frames = lcmtypes.frame_list_t()
+    camera = lcmtypes.frame_transform_t()
+    camera.parent, camera.child = "base_link", "kinect_rgb_optical"
+    camera.pose.position, camera.pose.orientation = [0.5, 0.0, 1.5], [0.0, 1.0, 0.0, 0.0]
+    frames.frames, frames.num_frames = [camera], 1
+    cut_status = status(0)[:-7]                                   # the right fingerprint, cut short
+    path = write_log(tmp_path / "more.lcm", [event(0, START, "OBJECT_CLOUDS", objects.encode()),
+                                             event(1, START + 10, "FRAMES", frames.encode()),
+                                             event(2, START + 20, "CONTROLLER_STATUS", cut_status)])
+    text = export.export_mcap(path, tmp_path / "more.mcap")
+    assert "CONTROLLER_STATUS: 1 messages got no viewable copy" in text
+    summary, messages = summary_of(tmp_path / "more.mcap")
+    view = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values() if c.message_encoding != "lcm"}
+    assert view["/view/OBJECT_CLOUDS"] == "foxglove.PointCloud"
+    assert view["/view/FRAMES/frames"] == "foxglove.FrameTransforms"
+    (cloud,) = [m for s, c, m in messages if c.topic == "/view/OBJECT_CLOUDS"]
+    assert len(cloud.data) >= 16 * 6
+    export.import_mcap(tmp_path / "more.mcap", tmp_path / "back.lcm")
+    assert (tmp_path / "back.lcm").read_bytes() == path.read_bytes()     # the cut message kept as logged
