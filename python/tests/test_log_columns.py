@@ -178,6 +178,18 @@ def test_another_type_on_the_channel(tmp_path):
         logfile.read_columns(clocks, {"HDD_WRENCH": ["utime"]}, types={"HDD_WRENCH": lcmtypes.wrench_t})
 
 
+def test_a_type_given_by_name_is_checked_not_forced(tmp_path):
+    """types={channel: "wrench_t"}: the messages must be of a type of that name (decoded by the
+    log's own definition, which need not be this build's); another type is an error naming both."""
+    path = wrench_log(tmp_path / "w.lcm", n=3)
+    by_name = logfile.read_columns(path, "HDD_WRENCH", ["force"], types={"HDD_WRENCH": "workcell.wrench_t"})
+    forced = logfile.read_columns(path, "HDD_WRENCH", ["force"], types={"HDD_WRENCH": lcmtypes.wrench_t})
+    np.testing.assert_array_equal(by_name["force"], forced["force"])
+    clocks = write_log(tmp_path / "c.lcm", [(1, "HDD_WRENCH", lcmtypes.sim_clock_t().encode())] * 2)
+    with pytest.raises(LogError, match=r"event 0 \(byte 0\) on HDD_WRENCH is sim_clock_t, not wrench_t: the messages on HDD_WRENCH are not all wrench_t"):
+        logfile.read_columns(clocks, "HDD_WRENCH", ["utime"], types={"HDD_WRENCH": "wrench_t"})
+
+
 def test_missing_channel_unknown_field_and_changing_shape(tmp_path):
     path = wrench_log(tmp_path / "w.lcm")
     with pytest.raises(LogError, match="0 message\\(s\\) on HDD_MOCAP; channels present: HDD_WRENCH"):

@@ -1254,8 +1254,10 @@ def read_columns(path, wanted, fields=None, *, types=None, allow_truncated=False
         read_columns(log, {"FT_WRENCH": ["force"], "MOCAP": [...]})  -> {channel: {field: array}}
 
     Field names are read_channel's ("utime", "body_pose.position", "force[2]"; a string field
-    gives an array of str). A channel's type is `types[channel]` if given (a message of another
-    type on it is an error), else the one its messages' fingerprint names, decoded by the log's
+    gives an array of str). A channel's type is `types[channel]` if given — a class (forced: a
+    message of another type on it is an error) or a type's name ("mocap_t": the messages must be
+    of a type of that name, decoded by the log's own definition) — else the one its messages'
+    fingerprint names, decoded by the log's
     own definition (LogDecoder). The messages are laid out by their generated types and sliced
     many at a time, so the columns cost about what the pass over the file does (a
     demonstration's 17,500 events: 0.2 s, decoded one by one 0.75 s); each layout's first and
@@ -1302,10 +1304,17 @@ def read_columns(path, wanted, fields=None, *, types=None, allow_truncated=False
             raise LogError("%s: 0 message(s) on %s; channels present: %s" % (path, channel, listing))
         counts = collections.Counter(e.data[:8] for e in events)
         fingerprint = counts.most_common(1)[0][0]
-        cls = types.get(channel) or decoder.cls(fingerprint)
+        wanted_type = types.get(channel)
+        # A type given by name is checked, not forced: the log's own definition of it decodes.
+        cls = wanted_type if wanted_type is not None and not isinstance(wanted_type, str) else decoder.cls(fingerprint)
         if cls is None:
             first = next(e for e in events if e.data[:8] == fingerprint)
             raise LogError(decoder.unknown(fingerprint, channel, "event %d (byte %d)" % (first.eventnum, first.offset)))
+        if isinstance(wanted_type, str) and cls.__name__ != wanted_type.rsplit(".", 1)[-1]:
+            first = next(e for e in events if e.data[:8] == fingerprint)
+            short = wanted_type.rsplit(".", 1)[-1]
+            raise LogError("%s: event %d (byte %d) on %s is %s, not %s: the messages on %s are not all %s"
+                           % (path, first.eventnum, first.offset, channel, cls.__name__, short, channel, short))
         out[channel] = _columns_of(path, channel, _EventRows(events), cls, fields, decoder)
     return out
 

@@ -218,9 +218,10 @@ class Demonstration:
 
 def _columns(path: Path, wanted: dict) -> dict:
     """Fields of the demonstration channels as numpy columns (workcell.logfile.read_columns, by the
-    generated types); a truncated, corrupt or foreign log and missing channels as LearnError."""
-    from workcell import lcmtypes, logfile
-    types = {"HDD_MOCAP": lcmtypes.mocap_t, "HDD_WRENCH": lcmtypes.wrench_t, "DEMO_PHASE": lcmtypes.phase_label_t}
+    types the log carries, checked by name: a demonstration recorded before a type changed still
+    reads); a truncated, corrupt or foreign log and missing channels as LearnError."""
+    from workcell import logfile
+    types = {"HDD_MOCAP": "mocap_t", "HDD_WRENCH": "wrench_t", "DEMO_PHASE": "phase_label_t"}
     try:
         columns = logfile.read_columns(path, wanted, types={c: types[c] for c in wanted})
     except logfile.LogError as e:
