@@ -20,6 +20,7 @@ import collections
 import json
 
 from workcell.logexport import _foxglove as fx
+from workcell.logtypes import decode_message
 from workcell.logexport._jsonschema import JsonPlan
 
 # type -> (kind of its main copy, the derived topic and its kind)
@@ -150,7 +151,9 @@ class ViewLayer:
 
     # -- the copies -------------------------------------------------------------------------------
     def _decode(self, cls, data, msg):
-        return msg if msg is not None else cls.decode(data)
+        """`msg` if an earlier copy decoded it, else the message, strictly: a cut packet or bytes
+        after its end raise (lcm-gen's own decode may return a shorter string instead)."""
+        return msg if msg is not None else decode_message(data, cls)
 
     def _json_part(self, topic, cls, type_name, fingerprint):
         plan = JsonPlan(cls, self.types.cls_by_name)
