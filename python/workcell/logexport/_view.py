@@ -52,9 +52,11 @@ class ViewLayer:
 
     # -- what the export prints -------------------------------------------------------------------
     def summary(self):
-        return "%d topics under %s, %d messages (%s)" % (
-            len(self.counts), self.prefix, sum(self.counts.values()),
-            ", ".join(sorted({name for _, name in self.topics})) or "none")
+        names = {topic: name for topic, name in self.topics}
+        json_topics = sum(1 for topic in self.counts if not names.get(topic, "").startswith("foxglove."))
+        foxglove = sorted({names[t].split(".", 1)[1] for t in self.counts if names.get(t, "").startswith("foxglove.")})
+        return "%d topics under %s (%d JSON; Foxglove's %s), %d messages" % (
+            len(self.counts), self.prefix, json_topics, ", ".join(foxglove) or "none", sum(self.counts.values()))
 
     def notes(self):
         out = [f"{channel}: {n} messages got no viewable copy ({self.reasons[channel]})"

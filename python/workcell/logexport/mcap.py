@@ -259,7 +259,8 @@ def export_mcap(log, out, viewable=True, *, view_rates=None):
 
 
 def _types_source(types, raw):
-    sources = {"log" if types.from_log(fp) else "build" for fp in raw.schemas}
+    # the types events' own type is the build's by design (its layout is frozen): not counted
+    sources = {"log" if types.from_log(fp) else "build" for fp in raw.schemas if fp != logtypes.TYPES_FINGERPRINT}
     unknown = sum(1 for _, t in raw.topics.values() if t is None)
     text = {"log": "the log's own types", "build": "this build's types"}
     out = " and ".join(text[s] for s in sorted(sources)) or "no known types"
