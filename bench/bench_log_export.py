@@ -232,7 +232,8 @@ def main(argv=None):
         folder.mkdir(parents=True, exist_ok=True)
         log = folder / ("cell-%gs.lcm" % args.seconds)
         if not log.exists():
-            print("writing a %g s synthetic log (%d-point clouds) into %s ..." % (args.seconds, args.cloud_points, folder),
+            print("writing a %g s synthetic log (%d-point clouds) into %s ..."
+                  % (args.seconds, args.cloud_points, folder),
                   file=sys.stderr, flush=True)
             started = time.perf_counter()
             events = write_log(log, args.seconds, args.cloud_points, args.seed)
@@ -283,7 +284,8 @@ def main(argv=None):
         back.unlink()
         both.unlink()
     print_table(lines)
-    print("\nload average at the end (1, 5, 15 min): %.1f %.1f %.1f on %d cores" % (os.getloadavg() + (os.cpu_count(),)))
+    print("\nload average at the end (1, 5, 15 min): %.1f %.1f %.1f on %d cores"
+          % (os.getloadavg() + (os.cpu_count(),)))
     print("\ncommand: tools/workcell bench log-export --seconds %g --cloud-points %d --seed %d"
           % (args.seconds, args.cloud_points, args.seed))
     return 0

@@ -208,7 +208,8 @@ def test_the_viewable_layer_uses_foxglove_schemas_and_valid_json(log, tmp_path):
     assert checked >= 10
     plans = [json.loads(m.data) for s, c, m in messages if c.topic == "/view/PLAN_RESULT"]
     assert plans[0]["trajectory"]["positions"][:6] == [0.0, -0.5, 0.3, 0.0, -1.2, 0.0]   # flat, row-major
-    statuses = {b["seq"]: b for b in (json.loads(m.data) for s, c, m in messages if c.topic == "/view/CONTROLLER_STATUS")}
+    statuses = {b["seq"]: b for b in (json.loads(m.data) for s, c, m in messages
+                                      if c.topic == "/view/CONTROLLER_STATUS")}
     assert statuses[1]["clearance"] is None and statuses[0]["clearance"] == 0.25         # infinity: null
     (cloud,) = [m for s, c, m in messages if c.topic == "/view/KINECT_POINTS"]
     assert len(cloud.data) >= 16 * CLOUD_POINTS                                         # x y z rgba per point
@@ -294,7 +295,8 @@ def test_a_type_the_log_describes_differently_keeps_the_logs_text(tmp_path):
     changed = logtypes.LogType(own.name, b"\x01" * 8, own.source.replace("boolean saturated[6];",
                                                                          "boolean saturated[6];\n  int32_t extra;"))
     data = b"\x01" * 8 + wrench(0)[8:] + b"\0\0\0\0"
-    path = write_log(tmp_path / "own.lcm", [event(0, START, logtypes.TYPES_CHANNEL, logtypes.encode_types_event([changed])),
+    types = logtypes.encode_types_event([changed])
+    path = write_log(tmp_path / "own.lcm", [event(0, START, logtypes.TYPES_CHANNEL, types),
                                              event(1, START + 10, "FT_WRENCH", data)])
     export.export_mcap(path, tmp_path / "own.mcap")
     summary, _ = summary_of(tmp_path / "own.mcap")
@@ -325,7 +327,8 @@ def test_images_become_foxglove_images(tmp_path):
                                                event(1, START + 200_000, "KINECT_RGB", jpeg.encode())])
     export.export_mcap(path, tmp_path / "images.mcap")
     summary, messages = summary_of(tmp_path / "images.mcap")
-    names = sorted(summary.schemas[c.schema_id].name for c in summary.channels.values() if c.topic == "/view/KINECT_RGB")
+    names = sorted(summary.schemas[c.schema_id].name for c in summary.channels.values()
+                   if c.topic == "/view/KINECT_RGB")
     assert names == ["foxglove.CompressedImage", "foxglove.RawImage"]
     assert sum(1 for s, c, m in messages if c.topic == "/view/KINECT_RGB") == 2
 
@@ -351,7 +354,8 @@ def test_object_clouds_frames_and_a_corrupt_message(tmp_path):
     text = export.export_mcap(path, tmp_path / "more.mcap")
     assert "CONTROLLER_STATUS: 1 messages got no viewable copy" in text
     summary, messages = summary_of(tmp_path / "more.mcap")
-    view = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values() if c.message_encoding != "lcm"}
+    view = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()
+            if c.message_encoding != "lcm"}
     assert view["/view/OBJECT_CLOUDS"] == "foxglove.PointCloud"
     assert view["/view/FRAMES/frames"] == "foxglove.FrameTransforms"
     (cloud,) = [m for s, c, m in messages if c.topic == "/view/OBJECT_CLOUDS"]

@@ -205,7 +205,8 @@ def _shape_primitives(o, what, rgba):
     color = _color(rgba)
     out = {"spheres": [], "cylinders": [], "cubes": []}
     if o.shape == o.SHAPE_SPHERE:
-        out["spheres"].append(SpherePrimitive(pose=_pose(position, q), size=Vector3(x=2 * r, y=2 * r, z=2 * r), color=color))
+        out["spheres"].append(SpherePrimitive(pose=_pose(position, q), size=Vector3(x=2 * r, y=2 * r, z=2 * r),
+                                              color=color))
     elif o.shape in (o.SHAPE_CAPSULE, o.SHAPE_CYLINDER):
         out["cylinders"].append(CylinderPrimitive(pose=_pose(position, q), size=Vector3(x=2 * r, y=2 * r, z=2 * h),
                                                   bottom_scale=1.0, top_scale=1.0, color=color))

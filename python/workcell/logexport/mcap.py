@@ -358,7 +358,8 @@ def import_mcap(mcap, out):
                         try:
                             names[record.id] = bytes.fromhex(hexname) if hexname else record.topic.encode("utf-8")
                         except ValueError:
-                            raise McapError(f"channel {record.id} ({record.topic}): lcm_channel_hex is not hex") from None
+                            raise McapError(f"channel {record.id} ({record.topic}): lcm_channel_hex is not "
+                                            f"hex") from None
                 elif isinstance(record, Message):
                     name = names.get(record.channel_id)
                     if name is None:
