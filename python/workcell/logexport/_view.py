@@ -23,13 +23,16 @@ from workcell.logexport import _foxglove as fx
 from workcell.logtypes import decode_message
 from workcell.logexport._jsonschema import JsonPlan
 
-# type -> (kind of its main copy, the derived topic and its kind)
+# type -> (the suffix of its derived topic, the kind whose rate that topic keeps; VIEW_RATES_HZ)
 _DERIVED = {"workcell.obstacle_list_t": ("scene", "scene"), "workcell.plan_result_t": ("scene", "scene"),
             "workcell.wrench_t": ("scene", "arrows"), "workcell.controller_status_t": ("frames", "frames"),
             "workcell.frame_list_t": ("frames", "frames")}
 
 
 class ViewLayer:
+    """The viewable copies of one export: `add` each raw message as it is written; `summary` and
+    `notes` for the export's printout. Channels and schemas are registered on first use."""
+
     def __init__(self, writer, types, prefix, rates, big_types=None, no_view_types=None, max_json_bytes=None):
         from workcell.logexport.mcap import BIG_TYPES, MAX_JSON_BYTES, NO_VIEW_TYPES
         self.writer, self.types, self.prefix = writer, types, prefix
@@ -38,11 +41,10 @@ class ViewLayer:
         self.big = big_types or BIG_TYPES
         self.skip = no_view_types or NO_VIEW_TYPES
         self.max_json = max_json_bytes or MAX_JSON_BYTES
-        self.plans = {}                 # fingerprint -> (JsonPlan, schema id) or None
         self.handlers = {}              # raw channel id -> handler or None
         self.topics = {}                # (topic, schema name) -> channel id
-        self.foxglove_schemas = {}      # schema name -> id
-        self.last = {}                  # viewable channel id -> log time of its last message
+        self.foxglove_schemas = {}      # (schema name, data) -> schema id
+        self.last = {}                  # viewable channel id (or topic) -> log time of its last message
         self.counts = collections.Counter()   # viewable topic -> messages
         self.refused = collections.Counter()  # raw channel -> messages without a copy
         self.reasons = {}
@@ -128,19 +130,19 @@ class ViewLayer:
             return lambda data, log_time: self._refuse(name, reason)
         topic = self.prefix + name
         parts = []
-        short = t.name
-        if short == "workcell.point_cloud_t":
+        type_name = t.name
+        if type_name == "workcell.point_cloud_t":
             parts.append(self._cloud_part(topic))
-        elif short == "workcell.object_cloud_list_t":
+        elif type_name == "workcell.object_cloud_list_t":
             parts.append(self._decoded_part(topic, cls, "big", fx.PointCloud, fx.object_clouds))
-        elif short in ("workcell.image_t", "workcell.depth_image_t"):
+        elif type_name in ("workcell.image_t", "workcell.depth_image_t"):
             parts.append(self._image_part(topic, cls))
-        elif short not in self.big:
-            parts.append(self._json_part(topic, cls, t.name, fingerprint))
-        derived = _DERIVED.get(short)
+        elif type_name not in self.big:
+            parts.append(self._json_part(topic, cls, type_name))
+        derived = _DERIVED.get(type_name)
         if derived:
             suffix, kind = derived
-            parts.append(self._derived_part(f"{topic}/{suffix}", cls, short, kind))
+            parts.append(self._derived_part(f"{topic}/{suffix}", cls, type_name, kind))
         parts = [p for p in parts if p is not None]
         if not parts:
             return None
@@ -157,7 +159,7 @@ class ViewLayer:
         after its end raise (lcm-gen's own decode may return a shorter string instead)."""
         return msg if msg is not None else decode_message(data, cls)
 
-    def _json_part(self, topic, cls, type_name, fingerprint):
+    def _json_part(self, topic, cls, type_name):
         plan = JsonPlan(cls, self.types.cls_by_name)
         schema = json.dumps(plan.schema(title=type_name)).encode("utf-8")
         cid = self._channel(topic, type_name, "json", "jsonschema", schema)
