@@ -165,7 +165,10 @@ class ViewLayer:
         cid = self._channel(topic, type_name, "json", "jsonschema", schema)
 
         def part(data, log_time, msg):
-            if len(data) > self.max_json or not self._due(cid, log_time, "json"):
+            if not self._due(cid, log_time, "json"):
+                return msg
+            if len(data) > self.max_json:     # a JSON copy of it would be unreadable in a panel
+                self._refuse(topic[len(self.prefix):], f"messages over {self.max_json} bytes get no JSON copy")
                 return msg
             msg = self._decode(cls, data, msg)
             self._emit(cid, topic, log_time, plan.encode(msg))
