@@ -282,6 +282,13 @@ def test_garbage_and_foreign_files_are_refused(tmp_path):
     assert not (tmp_path / "b.lcm").exists()
 
 
+def test_export_never_writes_over_its_log(log, tmp_path):
+    before = log.read_bytes()
+    with pytest.raises(export.McapError, match="the log itself"):
+        export.export_mcap(log, log)
+    assert log.read_bytes() == before
+
+
 def test_import_never_overwrites(log, tmp_path):
     export.export_mcap(log, tmp_path / "cell.mcap", viewable=False)
     existing = tmp_path / "there.lcm"

@@ -209,6 +209,8 @@ def export_mcap(log, out, viewable=True, *, view_rates=None):
     damaged log is exported up to its damage (named in the summary); McapError for a log that
     cannot be read at all."""
     log, out = Path(log), Path(out)
+    if out.exists() and log.exists() and os.path.samefile(log, out):
+        raise McapError(f"{out} is the log itself; give the MCAP file another name")
     started = time.perf_counter()
     try:
         reader = EventReader(log)
