@@ -260,7 +260,8 @@ def main(argv=None):
         print("copy (mcap Writer) ...", file=sys.stderr, flush=True)
         copy = folder / "copy.mcap"
         _, seconds, cpu = reference_copy(log, copy)
-        row("reference: mcap Writer copies the bytes", seconds, cpu, copy, detail="zstd level 3 (its default), 4 MiB chunks, no schemas")
+        row("reference: mcap Writer copies the bytes", seconds, cpu, copy,
+            detail="zstd level 3 (its default), 4 MiB chunks, no schemas")
         copy.unlink()
         print("raw ...", file=sys.stderr, flush=True)
         raw = folder / "raw.mcap"
