@@ -291,7 +291,10 @@ def test_encoder_jump_trips_the_amplifier_and_stops_the_controller(tmp_path, cel
     so it latches ALARM_OVERSPEED in the status of that very cycle and brakes; the controller sees
     the alarm and stops (STATE_STOPPED, LIMIT_DSA_ALARM). The arm moves less than 1 mm."""
     jump = 1 << 18
-    cell = FaultCell(tmp_path, f"encoder:\n  - {{kind: jump, at: 2.0, axis: 2, counts: {jump}}}\n")
+    # No command is lost here, so the lockstep tick may wait long for the controller: a host that
+    # stalls it past 200 ms for five ticks would trip the watchdog before the jump.
+    cell = FaultCell(tmp_path, f"encoder:\n  - {{kind: jump, at: 2.0, axis: 2, counts: {jump}}}\n",
+                     lockstep_timeout_ms=2000)
     cells(cell)
     cell.run_until(1.9)
     before = cell.tcp()
