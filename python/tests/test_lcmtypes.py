@@ -32,7 +32,10 @@ except ImportError as error:  # not built: say so instead of failing in every te
 TYPE_NAMES = sorted(p.stem for p in LCM_DIR.glob("*.lcm"))
 # Carried inside other messages only; every other type has a channel (docs/channels.md).
 NESTED_HELPERS = {"pose_t", "joint_trajectory_t", "obstacle_t", "grasp_candidate_t", "segmented_object_t",
-                  "frame_transform_t", "truth_body_t"}
+                  "frame_transform_t", "truth_body_t", "log_type_t"}
+# A log's own records, not messages of the cell: the types event's time is its event's time in the
+# file, and its layout is frozen (workcell.logtypes), so it has no utime or seq of its own.
+LOG_RECORDS = {"log_types_t", "log_type_t"}
 
 
 # ---- a sample of any type, built from the type's own description -------------------------------
@@ -136,6 +139,8 @@ def test_plain_package_import_gives_usable_classes():
 
 @pytest.mark.parametrize("name", ALL_TYPES)
 def test_utime_and_seq_fields(name):
+    if name in LOG_RECORDS:
+        pytest.skip(f"{name} is a log's record, without a time or sequence of its own")
     cls = lcmtypes.TYPES[name]
     fields = dict(zip(cls.__slots__, cls.__typenames__))
     assert fields.get("utime") == "int64_t"
