@@ -108,8 +108,9 @@ def jar_type_names(jar):
     return names
 
 
-def spy_classpath():
-    """lcm-spy's class path: lcm.jar, the jars its charts need, then the workcell types."""
+def spy_classpath(types=None):
+    """lcm-spy's class path: lcm.jar, the jars its charts need, then the workcell types (`types`,
+    a jar; default the build's)."""
     java_dir = lcm_java_dir()
     jars = [java_dir / "lcm.jar"]
     for pattern in SPY_SUPPORT_JARS:
@@ -117,7 +118,7 @@ def spy_classpath():
         if not found:
             raise ToolError(f"lcm-spy needs {pattern} beside {java_dir / 'lcm.jar'}, and it is missing: {SETUP_HINT}")
         jars.append(found[-1])
-    jars.append(types_jar())
+    jars.append(types_jar() if types is None else types)
     return os.pathsep.join(str(jar) for jar in jars)
 
 

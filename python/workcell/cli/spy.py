@@ -16,10 +16,9 @@ import subprocess
 import sys
 import warnings
 
-from workcell.lcm_tools import (SETUP_HINT, SPY_SUPPORT_JARS, URL_HELP, ToolError, checked_log_file, checked_url,
-                                discover_spy_types, expected_type_names, has_display, java_executable,
-                                lcm_java_dir, run_command, run_forwarding_signals, spy_classpath, spy_command,
-                                types_jar)
+from workcell.lcm_tools import (URL_HELP, ToolError, checked_log_file, checked_url, discover_spy_types,
+                                expected_type_names, has_display, java_executable, run_command,
+                                run_forwarding_signals, spy_classpath, spy_command, types_jar)
 
 LOG_PLAYER_CLASS = "lcm.logging.LogPlayer"
 
@@ -104,19 +103,6 @@ def log_jar(path):
     return jar, {fp: t for fp, t in decoder.types.items() if fp not in left_out}, notes
 
 
-def log_classpath(jar):
-    """lcm-spy's class path with `jar` in place of the build's types jar."""
-    java_dir = lcm_java_dir()
-    jars = [java_dir / "lcm.jar"]
-    for pattern in SPY_SUPPORT_JARS:
-        found = sorted(java_dir.glob(pattern))
-        if not found:
-            raise ToolError(f"lcm-spy needs {pattern} beside {java_dir / 'lcm.jar'}, and it is missing: {SETUP_HINT}")
-        jars.append(found[-1])
-    jars.append(jar)
-    return os.pathsep.join(str(j) for j in jars)
-
-
 def player_command(java, classpath, url, log):
     """The java command line of lcm-logplayer-gui playing `log` onto `url`."""
     command = spy_command(java, classpath, url)
@@ -131,7 +117,7 @@ def spy_log(args):
     jar, types, notes = log_jar(path)
     for note in notes:
         print(f"note: {note}", file=sys.stderr)
-    classpath = log_classpath(jar)
+    classpath = spy_classpath(jar)
     if args.print_classpath:
         print(classpath)
         print(shlex.join(player_command("java", classpath, url, path)))
