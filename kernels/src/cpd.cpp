@@ -552,6 +552,172 @@ void gaussian_kernel_matrix(const PointSet& a, const PointSet& b, double beta, d
   });
 }
 
+namespace {
+
+// Solves S h = r in place for S symmetric positive definite (n x n, row-major, its lower triangle
+// overwritten by the Cholesky factor) and `cols` right-hand sides r (n x cols, row-major). False
+// when a pivot is not positive (S not positive definite to working precision).
+bool cholesky_solve(std::vector<double>& S, int n, std::vector<double>& r, int cols) {
+  for (int j = 0; j < n; ++j) {
+    double* Sj = S.data() + static_cast<std::size_t>(j) * n;
+    double d = Sj[j];
+    for (int k = 0; k < j; ++k) d -= Sj[k] * Sj[k];
+    if (!(d > 0.0)) return false;
+    const double l = std::sqrt(d);
+    Sj[j] = l;
+    for (int i = j + 1; i < n; ++i) {
+      double* Si = S.data() + static_cast<std::size_t>(i) * n;
+      double v = Si[j];
+      for (int k = 0; k < j; ++k) v -= Si[k] * Sj[k];
+      Si[j] = v / l;
+    }
+  }
+  for (int c = 0; c < cols; ++c) {
+    for (int i = 0; i < n; ++i) {  // L z = r
+      const double* Si = S.data() + static_cast<std::size_t>(i) * n;
+      double v = r[static_cast<std::size_t>(i) * cols + c];
+      for (int k = 0; k < i; ++k) v -= Si[k] * r[static_cast<std::size_t>(k) * cols + c];
+      r[static_cast<std::size_t>(i) * cols + c] = v / Si[i];
+    }
+    for (int i = n - 1; i >= 0; --i) {  // L^T h = z
+      double v = r[static_cast<std::size_t>(i) * cols + c];
+      for (int k = i + 1; k < n; ++k) v -= S[static_cast<std::size_t>(k) * n + i] * r[static_cast<std::size_t>(k) * cols + c];
+      r[static_cast<std::size_t>(i) * cols + c] = v / S[static_cast<std::size_t>(i) * n + i];
+    }
+  }
+  return true;
+}
+
+}  // namespace
+
+void cpd_low_rank_em(const PointSet& target, const PointSet& centres, const double* vectors, const double* values,
+                     int rank, double sigma2, double w, const CpdLowRankEmOptions& options, CpdWorkspace& workspace,
+                     CpdLowRankEmResult& out) {
+  check_points(target, "target");
+  check_points(centres, "centres");
+  if (rank < 1) fail("rank: " + std::to_string(rank) + ", must be >= 1");
+  if (vectors == nullptr || values == nullptr) fail("vectors, values: null");
+  for (int k = 0; k < rank; ++k) {
+    if (!(std::isfinite(values[k]) && values[k] > 0.0)) fail("values: entry " + std::to_string(k) + " is not finite and > 0");
+  }
+  const int M = centres.count, D = centres.dims, K = rank;
+  for (long k = 0; k < static_cast<long>(M) * K; ++k) {
+    if (!std::isfinite(vectors[k])) fail("vectors: non-finite entry at row " + std::to_string(k / K));
+  }
+  if (!(std::isfinite(options.lam) && options.lam > 0.0)) fail("lam: " + std::to_string(options.lam) + ", must be finite and > 0");
+  if (!(options.tolerance >= 0.0)) fail("tolerance: " + std::to_string(options.tolerance) + ", must be >= 0");
+  if (options.max_iterations < 0) fail("max_iterations: " + std::to_string(options.max_iterations) + ", must be >= 0");
+  if (!(std::isfinite(sigma2) && sigma2 > 0.0)) fail("sigma2: " + std::to_string(sigma2) + ", must be finite and > 0");
+
+  const std::size_t MD = static_cast<std::size_t>(M) * D;
+  const double* y0 = centres.data;
+  out.moved.assign(y0, y0 + MD);
+  out.weights.assign(MD, 0.0);
+  out.sigma2_history.assign(1, sigma2);
+  out.iterations = 0;
+  out.converged = false;
+  out.pairs_evaluated = 0;
+  CpdPosteriorSums e;
+  std::vector<double> B(MD), Qh(MD), S(static_cast<std::size_t>(K) * K), h(static_cast<std::size_t>(K) * D);
+  double change = std::numeric_limits<double>::infinity();
+  while (out.iterations < options.max_iterations && change > options.tolerance) {
+    cpd_e_step(target, {out.moved.data(), M, D}, sigma2, w, options.e_step, workspace, e);
+    out.pairs_evaluated += e.pairs_evaluated;
+    if (!(e.np > 0.0)) break;  // every pair pruned: nothing to move towards
+    // B = P X - d(P1) Y; S = Q^T d(P1) Q + lam sigma^2 diag(values)^-1; h = Q^T B.
+    std::fill(S.begin(), S.end(), 0.0);
+    std::fill(h.begin(), h.end(), 0.0);
+    for (int m = 0; m < M; ++m) {
+      const double* q = vectors + static_cast<std::size_t>(m) * K;
+      const double p = e.p1[m];
+      double* b = B.data() + static_cast<std::size_t>(m) * D;
+      for (int k = 0; k < D; ++k) b[k] = e.px[static_cast<std::size_t>(m) * D + k] - p * y0[static_cast<std::size_t>(m) * D + k];
+      for (int i = 0; i < K; ++i) {
+        const double pq = p * q[i];
+        double* Si = S.data() + static_cast<std::size_t>(i) * K;
+        for (int j = 0; j <= i; ++j) Si[j] += pq * q[j];
+        for (int k = 0; k < D; ++k) h[static_cast<std::size_t>(i) * D + k] += q[i] * b[k];
+      }
+    }
+    const double lam_sigma2 = options.lam * sigma2;
+    for (int i = 0; i < K; ++i) S[static_cast<std::size_t>(i) * K + i] += lam_sigma2 / values[i];
+    if (!cholesky_solve(S, K, h, D)) fail("the low-rank M-step's matrix is not positive definite (values too small?)");
+    // T(Y) = Y + Q h; the displacement G W is Q h (Q^T W = diag(values)^-1 h).
+    for (int m = 0; m < M; ++m) {
+      const double* q = vectors + static_cast<std::size_t>(m) * K;
+      for (int k = 0; k < D; ++k) {
+        double v = 0.0;
+        for (int i = 0; i < K; ++i) v += q[i] * h[static_cast<std::size_t>(i) * D + k];
+        Qh[static_cast<std::size_t>(m) * D + k] = v;
+      }
+    }
+    double cross = 0.0, spread = 0.0;
+    for (int m = 0; m < M; ++m) {
+      double mm = 0.0;
+      for (int k = 0; k < D; ++k) {
+        const std::size_t i = static_cast<std::size_t>(m) * D + k;
+        const double v = y0[i] + Qh[i];
+        out.moved[i] = v;
+        cross += v * e.px[i];
+        mm += v * v;
+      }
+      spread += e.p1[m] * mm;
+    }
+    // W = (B - d(P1) Q h) / (lam sigma^2), kept for the last iteration's field.
+    for (int m = 0; m < M; ++m) {
+      for (int k = 0; k < D; ++k) {
+        const std::size_t i = static_cast<std::size_t>(m) * D + k;
+        out.weights[i] = (B[i] - e.p1[m] * Qh[i]) / lam_sigma2;
+      }
+    }
+    const double previous = sigma2;
+    sigma2 = (e.x_pt1_x - 2.0 * cross + spread) / (e.np * D);  // the paper's eq. 23
+    if (!(sigma2 > 0.0)) sigma2 = options.tolerance / 10;       // pycpd's guard
+    change = std::abs(sigma2 - previous);
+    ++out.iterations;
+    out.sigma2_history.push_back(sigma2);
+    if (!(sigma2 > 0.0)) break;  // tolerance 0: the guard gives no usable variance
+  }
+  out.converged = change <= options.tolerance;
+}
+
+std::vector<int> farthest_points(const PointSet& points, int count) {
+  check_points(points, "points");
+  const int n = points.count, D = points.dims;
+  count = std::max(0, std::min(count, n));
+  std::vector<int> chosen;
+  if (count == 0) return chosen;
+  chosen.reserve(count);
+  std::vector<double> mean(D, 0.0), nearest(n);
+  for (int i = 0; i < n; ++i) {
+    for (int k = 0; k < D; ++k) mean[k] += points.data[static_cast<std::size_t>(i) * D + k];
+  }
+  for (double& v : mean) v /= n;
+  auto distance2 = [&](int i, const double* p) {
+    double s = 0.0;
+    for (int k = 0; k < D; ++k) {
+      const double d = points.data[static_cast<std::size_t>(i) * D + k] - p[k];
+      s += d * d;
+    }
+    return s;
+  };
+  int first = 0;
+  double best = std::numeric_limits<double>::infinity();
+  for (int i = 0; i < n; ++i) {
+    const double d = distance2(i, mean.data());
+    if (d < best) best = d, first = i;
+  }
+  chosen.push_back(first);
+  for (int i = 0; i < n; ++i) nearest[i] = distance2(i, points.data + static_cast<std::size_t>(first) * D);
+  while (static_cast<int>(chosen.size()) < count) {
+    const int next = static_cast<int>(std::max_element(nearest.begin(), nearest.end()) - nearest.begin());
+    chosen.push_back(next);
+    const double* p = points.data + static_cast<std::size_t>(next) * D;
+    for (int i = 0; i < n; ++i) nearest[i] = std::min(nearest[i], distance2(i, p));
+  }
+  return chosen;
+}
+
 void exp_of_negated(const double* x, int count, double* out) { vector_kernels().exp_neg(x, 1.0, count, out); }
 
 }  // namespace workcell::kernels

@@ -223,6 +223,67 @@ DareSolution lq_solve(const py::object& a, const py::object& b, const py::object
   return solve_lq(A, B, Q, R);
 }
 
+CpdEStepOptions e_step_options(std::optional<double> cutoff, int threads, const std::string& precision) {
+  CpdEStepOptions options;
+  if (cutoff) options.cutoff = *cutoff;
+  options.threads = threads;
+  if (precision != "double" && precision != "single") {
+    throw py::value_error("precision: '" + precision + "', expected 'double' or 'single'");
+  }
+  options.single_precision = precision == "single";
+  return options;
+}
+
+py::tuple low_rank_em(const py::object& target, const py::object& centres, const py::object& vectors,
+                      const py::object& values, double lam, double sigma2, double w, double tolerance, int max_iterations,
+                      std::optional<double> cutoff, int threads, const std::string& precision) {
+  const Array ta = as_points(target, "target"), ca = as_points(centres, "centres");
+  const Array qa = as_points(vectors, "vectors");
+  const Array va = Array::ensure(values);
+  if (!va || va.ndim() != 1) throw py::value_error("values: expected a 1-D array of numbers");
+  const PointSet t = as_point_set(ta), c = as_point_set(ca);
+  if (t.dims != c.dims) {
+    throw py::value_error("target and centres have different dimensions (" + std::to_string(t.dims) + " and " +
+                          std::to_string(c.dims) + ")");
+  }
+  if (qa.shape(0) != c.count || qa.shape(1) != va.shape(0)) {
+    throw py::value_error("vectors: expected shape (" + std::to_string(c.count) + ", " + std::to_string(va.shape(0)) +
+                          ") (len(centres), len(values)), got (" + std::to_string(qa.shape(0)) + ", " +
+                          std::to_string(qa.shape(1)) + ")");
+  }
+  CpdLowRankEmOptions options;
+  options.lam = lam;
+  options.tolerance = tolerance;
+  options.max_iterations = max_iterations;
+  options.e_step = e_step_options(cutoff, threads, precision);
+  thread_local CpdWorkspace workspace;
+  CpdLowRankEmResult r;
+  {
+    py::gil_scoped_release unlocked;
+    cpd_low_rank_em(t, c, qa.data(), va.data(), static_cast<int>(va.shape(0)), sigma2, w, options, workspace, r);
+  }
+  const py::ssize_t M = c.count, D = c.dims;
+  py::array_t<double> moved({M, D}), weights({M, D}), history(static_cast<py::ssize_t>(r.sigma2_history.size()));
+  std::copy(r.moved.begin(), r.moved.end(), moved.mutable_data());
+  std::copy(r.weights.begin(), r.weights.end(), weights.mutable_data());
+  std::copy(r.sigma2_history.begin(), r.sigma2_history.end(), history.mutable_data());
+  return py::make_tuple(moved, weights, history, r.iterations, r.converged, r.pairs_evaluated);
+}
+
+py::array_t<std::int64_t> spread_points(const py::object& points, int count) {
+  const Array a = as_points(points, "points");
+  const PointSet p = as_point_set(a);
+  if (count < 0) throw py::value_error("count: " + std::to_string(count) + ", must be >= 0");
+  std::vector<int> chosen;
+  {
+    py::gil_scoped_release unlocked;
+    chosen = farthest_points(p, count);
+  }
+  py::array_t<std::int64_t> out(static_cast<py::ssize_t>(chosen.size()));
+  std::copy(chosen.begin(), chosen.end(), out.mutable_data());
+  return out;
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_kernels, m) {
@@ -280,6 +341,26 @@ vector width, relative errors about 1e-6, cutoff at most 87), the sums in double
 
 K_ij = exp(-|a_i - b_j|^2 / (2 beta^2)): CPD's Gram matrix G (a = b, (6.12)) or the kernel rows
 G(z, Y) of the displacement field (6.11) at points z.)");
+
+  m.def("cpd_low_rank_em", &low_rank_em, py::arg("target"), py::arg("centres"), py::arg("vectors"), py::arg("values"),
+        py::arg("lam"), py::arg("sigma2"), py::arg("w") = 0.0, py::kw_only(), py::arg("tolerance") = 1e-3,
+        py::arg("max_iterations") = 100, py::arg("cutoff") = py::none(), py::arg("threads") = 1,
+        py::arg("precision") = "double",
+        R"(cpd_low_rank_em(target, centres, vectors, values, lam, sigma2, w=0.0, *, tolerance=1e-3,
+    max_iterations=100, cutoff=None, threads=1, precision="double")
+    -> (moved, W, sigma2_history, iterations, converged, pairs_evaluated)
+
+Non-rigid CPD's whole EM loop with the low-rank kernel G ~ Q diag(values) Q^T in one call:
+target (N, D) the fixed points, centres (M, D) the source Y, vectors Q (M, K), values (K,) > 0.
+Each iteration: cpd_e_step (cutoff, threads, precision as there), the Woodbury M-step
+(lam sigma2 diag(values)^-1 + Q^T d(P1) Q) h = Q^T (P X - d(P1) Y), T(Y) = Y + Q h, the variance
+update (Myronenko & Song eq. 23); stops when sigma2 changes by at most tolerance or after
+max_iterations. moved: T(Y); W: the weights of T(z) = z + G(z, Y) W.)");
+  m.def("farthest_points", &spread_points, py::arg("points"), py::arg("count"),
+        R"(farthest_points(points, count) -> (min(count, n),) int64 indices
+
+Points spread over the set: the one nearest the centroid, then each the farthest from those
+chosen before (the first on ties).)");
 
   py::class_<GmrModel>(m, "GmrModel", R"(GmrModel(weights, means, covariances, input_dim)
 

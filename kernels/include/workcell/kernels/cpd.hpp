@@ -93,6 +93,41 @@ CpdPosteriorSums cpd_e_step(const PointSet& target, const PointSet& moving, doub
 // and beta > 0.
 void gaussian_kernel_matrix(const PointSet& a, const PointSet& b, double beta, double* out, int threads = 1);
 
+// The non-rigid EM loop of CPD with a low-rank kernel G ~ Q diag(values) Q^T (the fast mode), in
+// one call: per iteration the E-step above, the M-step by the Woodbury identity (the paper's
+// section 7.2), (lam sigma^2 diag(values)^-1 + Q^T d(P1) Q) h = Q^T (P X - d(P1) Y), T(Y) = Y + Q h,
+// and the variance update (the paper's eq. 23); it stops when sigma^2 changes by at most
+// `tolerance` or after `max_iterations` (pycpd's test). Step for step the Python loop it replaces
+// (workcell.grasping.cpd.NonRigidCpd with low_rank set).
+struct CpdLowRankEmOptions {
+  double lam = 50.0;
+  double tolerance = 1e-3;
+  int max_iterations = 100;
+  CpdEStepOptions e_step;
+};
+
+struct CpdLowRankEmResult {
+  std::vector<double> moved;           // M x D: T(Y)
+  std::vector<double> weights;         // M x D: W of T(z) = z + G(z, Y) W, from the last M-step
+  std::vector<double> sigma2_history;  // the initial sigma^2, then one per iteration
+  int iterations = 0;
+  bool converged = false;              // the last change of sigma^2 was within the tolerance
+  std::int64_t pairs_evaluated = 0;    // over all E-steps
+};
+
+// target (N x D) the fixed points, centres (M x D) the source Y, vectors M x rank row-major (Q),
+// values (rank, > 0). Throws std::invalid_argument, naming the argument, for what cpd_e_step
+// refuses, a rank < 1, a non-finite or non-positive value, lam <= 0, tolerance < 0 or
+// max_iterations < 0.
+void cpd_low_rank_em(const PointSet& target, const PointSet& centres, const double* vectors, const double* values,
+                     int rank, double sigma2, double w, const CpdLowRankEmOptions& options, CpdWorkspace& workspace,
+                     CpdLowRankEmResult& out);
+
+// Indices of `count` points spread over the set (at most its size): the point nearest the centroid
+// first, then each the farthest from those chosen before (the first on ties); deterministic.
+// The landmarks of the low-rank kernel's Nystroem approximation. Same errors as cpd_e_step.
+std::vector<int> farthest_points(const PointSet& points, int count);
+
 // out[t] = exp(-x[t]) for x[t] >= 0 (or +inf), vectorised, the exponential the sums use: within
 // 2 ulp of std::exp down to 1e-307, and 0.0 beyond kExactCutoff (where std::exp gives a value
 // below 2.2e-308 or a denormal). Exposed for the tests.
