@@ -9,7 +9,14 @@ CFS's knots (Table 7.2), the operational time before and after (Table 7.3), and 
 thread. The columns and the method: docs/planning.md, "Benchmark"; measured figures:
 bench/README.md, "bench plan".
 
+With `--random N --seed S` it runs the random suite instead (issue 21): N scenarios of
+workcell.planning.random_scenarios, every segment planned by CFS through planner.plan_segment (the
+dense check and the OMPL fallback included) and, on every K-th scenario, by scipy SLSQP and OMPL;
+one table of time percentiles, iterations, success, failure reasons, cost ratio to SQP and the
+dense check's clearance against d_min, and the failing scenarios written as scenario files.
+
 Run: WORKCELL_BUILD_DIR=<build dir> .venv/bin/python bench/bench_planning.py [--repeats N] [--figure PNG]
+     WORKCELL_BUILD_DIR=<build dir> .venv/bin/python bench/bench_planning.py --random N --seed S
      (tools/workcell bench plan)
 """
 import os
@@ -19,6 +26,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import re  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -37,6 +45,7 @@ try:
     from workcell.planning.temporal import CfsTemporalOptimizer, TemporalProblem
     from workcell.planning.check import check_path
     from workcell.planning.ompl_baseline import OmplError, ompl_module
+    from workcell.planning import random_scenarios
 except ImportError as exc:
     sys.exit(f"bench_planning: cannot import the planner from {workcell.BUILD_DIR}/python/workcell ({exc}); "
              f"build first (tools/workcell build) or set WORKCELL_BUILD_DIR")
@@ -288,6 +297,187 @@ def write_figure(path, scenario, robot, runs, temporal, cfs_plans):
 
 
 # ---------------------------------------------------------------------------------------------
+# The random suite (--random N --seed S)
+# ---------------------------------------------------------------------------------------------
+
+RANDOM_SOLVERS = ("cfs", "sqp", "ompl")
+CLEARANCE_GOAL_M = -1e-3        # issue 21: the dense check's minimum >= d_min - 1 mm on every segment
+
+
+def failure_reason(row):
+    """A failure's class for counting: the status and the message with its numbers replaced by #
+    (a success whose clearance misses the goal: that, with the clearance)."""
+    if row["status"] == "success":
+        return f"clearance {row['clearance_m'] * 1e3:+.1f} mm below d_min at {row['closest_pair']}"
+    message = re.sub(r"-?\d+(\.\d+)?(e-?\d+)?", "#", row["message"]).strip()
+    if row["status"] == "in_collision" and not message:
+        message = f"dense check: contact ({row['closest_pair']})"
+    return f"{row['status']}: {message[:110]}" if message else row["status"]
+
+
+def segment_row(generated, scenario_plan, blocked):
+    """One planned segment as a JSON row."""
+    p, scenario = scenario_plan, generated.scenario
+    return {"seed": generated.seed, "index": generated.index, "scenario": generated.name, "segment": p.segment,
+            "solver": p.solver, "blocked": bool(blocked), "status": p.status, "computation_s": p.computation_s,
+            "iterations": p.trajectory.iterations, "cost": p.trajectory.cost, "converged": p.trajectory.converged,
+            "min_distance_m": p.check.min_distance_m, "clearance_m": p.check.min_distance_m - scenario.d_min,
+            "knot_min_distance_m": p.trajectory.min_distance_m, "closest_pair": p.check.worst_pair,
+            "reference": p.trajectory.reference, "message": p.trajectory.message}
+
+
+def random_runs(generated, robot, sqp_every, ompl_every):
+    """Rows of every segment: CFS on every scenario, SQP / OMPL on every K-th (0: none); the solvers
+    of a scenario one after the other, each with a fresh Planner (as tools/workcell plan)."""
+    rows = []
+    for k, g in enumerate(generated):
+        if k % 10 == 0:
+            print(f"  scenario {k + 1}/{len(generated)}", file=sys.stderr, flush=True)
+        solvers = ["cfs"] + [s for s, every in (("sqp", sqp_every), ("ompl", ompl_every)) if every and k % every == 0]
+        for solver in solvers:
+            planner = plan.Planner(solver, g.scenario.settings)
+            for i in range(g.scenario.num_segments):
+                p = plan.plan_segment(planner, g.scenario, robot, i, temporal=False)
+                rows.append(segment_row(g, p, g.blocked[i]))
+    return rows
+
+
+def percentile(values, q):
+    return float(np.percentile(values, q)) if values else float("nan")
+
+
+def random_summary(rows, solvers):
+    """Per solver: times, iterations, success, reasons, cost ratio and clearance (the table's row)."""
+    sqp = {(r["index"], r["segment"]): r for r in rows if r["solver"] == "sqp"}
+    summary = {}
+    for s in solvers:
+        mine = [r for r in rows if r["solver"] == s]
+        if not mine:
+            continue
+        times = [r["computation_s"] for r in mine]
+        iterations = [r["iterations"] for r in mine]
+        ok = [r for r in mine if r["status"] == "success"]
+        blocked = [r for r in mine if r["blocked"]]
+        where_sqp = [r for r in mine if sqp.get((r["index"], r["segment"]), {}).get("status") == "success"]
+        ratios = [r["cost"] / sqp[(r["index"], r["segment"])]["cost"] for r in where_sqp
+                  if r["status"] == "success" and sqp[(r["index"], r["segment"])]["cost"] > 0]
+        planned = [r for r in mine if r["converged"]]            # a trajectory the solver claims
+        clearance = [r["clearance_m"] for r in planned]
+        reasons = {}
+        for r in mine:
+            if r["status"] != "success":
+                reasons[failure_reason(r)] = reasons.get(failure_reason(r), 0) + 1
+        summary[s] = {
+            "segments": len(mine), "time_p50_s": percentile(times, 50), "time_p95_s": percentile(times, 95),
+            "time_max_s": max(times), "iterations_p50": percentile(iterations, 50), "iterations_max": max(iterations),
+            "success": len(ok), "success_rate": len(ok) / len(mine),
+            "blocked": len(blocked), "blocked_success": sum(r["status"] == "success" for r in blocked),
+            "where_sqp_succeeds": len(where_sqp), "success_where_sqp_succeeds":
+                sum(r["status"] == "success" for r in where_sqp),
+            "cost_ratio_median": median(ratios), "cost_ratio_max": max(ratios) if ratios else float("nan"),
+            "clearance_min_m": min(clearance) if clearance else float("nan"),
+            "clearance_below_goal": sum(c < CLEARANCE_GOAL_M for c in clearance), "converged": len(planned),
+            "ompl_reference": sum(r["reference"] == "ompl" for r in mine), "failure_reasons": reasons,
+        }
+    return summary
+
+
+def pct(part, whole):
+    return f"{part}/{whole} {100 * part / whole:.1f} %" if whole else "-"
+
+
+def subset(every):
+    return f"1 in {every} scenarios (0, {every}, {2 * every}, ...)" if every else "none"
+
+
+def random_table(summary, rows, generated, args):
+    segments = [b for g in generated for b in g.blocked]
+    blocked = sum(segments)
+    print(f"\nRandom suite: {len(generated)} scenarios of seed {args.seed} (workcell.planning.random_scenarios), "
+          f"{len(segments)} segments, {pct(blocked, len(segments))} blocked on the straight joint-space line; "
+          f"SQP on {subset(args.sqp_subset)}, OMPL on {subset(args.ompl_subset)}; trajectory layer only")
+    print(f"{'solver':>9} | {'segs':>4} | {'ms p50':>6} {'p95':>6} {'max':>7} | {'it p50':>6} {'max':>4} | "
+          f"{'success':>16} | {'where SQP succeeds':>18} | {'blocked success':>16} | {'cost/SQP med':>12} {'max':>7} | "
+          f"{'clear-dmin mm min':>17} {'< -1mm':>6} | {'ompl ref':>8}")
+    for s, m in summary.items():
+        print(f"{LABELS[s]:>9} | {m['segments']:>4} | {ms(m['time_p50_s']):>6} {ms(m['time_p95_s']):>6} "
+              f"{ms(m['time_max_s']):>7} | {m['iterations_p50']:>6.0f} {m['iterations_max']:>4} | "
+              f"{pct(m['success'], m['segments']):>16} | "
+              f"{pct(m['success_where_sqp_succeeds'], m['where_sqp_succeeds']):>18} | "
+              f"{pct(m['blocked_success'], m['blocked']):>16} | {m['cost_ratio_median']:>12.5f} "
+              f"{m['cost_ratio_max']:>7.4f} | {m['clearance_min_m'] * 1e3:>17.1f} "
+              f"{m['clearance_below_goal']:>6} | {m['ompl_reference']:>8}")
+    print("  ms: trajectory layer per segment (plan_segment: set-up, solver, CFS's OMPL fallback when it runs); "
+          "it: iterations (OMPL: tree states); success: status success (converged, collision-free by the dense "
+          "check, within limits); cost/SQP: J (7.1a) over SQP's J where both succeed; clear-dmin: the dense "
+          "check's minimum distance minus d_min over the converged results (goal >= -1 mm); ompl ref: segments "
+          "CFS planned with its OMPL fallback reference")
+    cfs = summary.get("cfs")
+    if cfs:
+        print(f"  goals (issue 21): CFS success where SQP succeeds {pct(cfs['success_where_sqp_succeeds'], cfs['where_sqp_succeeds'])} "
+              f"(>= 99 %), p95 {ms(cfs['time_p95_s'])} ms (<= 10 ms), clearance below d_min - 1 mm on "
+              f"{cfs['clearance_below_goal']} of {cfs['converged']} (0)")
+    for s, m in summary.items():
+        if m["failure_reasons"]:
+            print(f"  {LABELS[s]} failures:")
+            for reason, count in sorted(m["failure_reasons"].items(), key=lambda item: -item[1]):
+                print(f"    {count:>4} x {reason}")
+
+
+def failing(rows):
+    """Rows that failed, and CFS's whose dense clearance misses the goal though it converged (the
+    goal is CFS's: SQP constrains the knots only, as CFS did in the thesis)."""
+    return [r for r in rows if r["status"] != "success"
+            or (r["solver"] == "cfs" and r["converged"] and r["clearance_m"] < CLEARANCE_GOAL_M)]
+
+
+def write_failing(rows, generated, directory):
+    """Each scenario with a failing row as a scenario file; prints the list with replay commands."""
+    bad = failing(rows)
+    if not bad:
+        print("\nno failing segment")
+        return []
+    directory.mkdir(parents=True, exist_ok=True)
+    by_index = {g.index: g for g in generated}
+    written = {}
+    print(f"\nfailing segments ({len(bad)}; scenario files in {directory}; replay: tools/workcell plan --scenario FILE "
+          "--solver SOLVER --segments K --no-temporal):")
+    for r in sorted(bad, key=lambda r: (r["index"], r["segment"], r["solver"])):
+        if r["index"] not in written:
+            path = directory / f"{r['scenario']}.yaml"
+            path.write_text(random_scenarios.to_yaml(by_index[r["index"]].data))
+            written[r["index"]] = path
+        print(f"  seed {r['seed']} index {r['index']:>3} segment {r['segment']} {r['solver']:>4} "
+              f"{'blocked' if r['blocked'] else 'free   '} {r['status']:>13} {ms(r['computation_s']):>7} ms "
+              f"it {r['iterations']:>3} clearance {r['clearance_m'] * 1e3:+6.1f} mm  {failure_reason(r)}")
+    return [str(p) for p in written.values()]
+
+
+def random_main(args, robot):
+    started = time.perf_counter()
+    print(f"random suite: generating {args.random} scenarios of seed {args.seed}; BLAS threads "
+          f"{os.environ.get('OPENBLAS_NUM_THREADS')}; load average {os.getloadavg()[0]:.2f}", flush=True)
+    try:
+        generated = random_scenarios.random_scenarios(args.random, args.seed, robot)
+    except random_scenarios.GeneratorError as error:
+        print(f"bench_planning: {error}", file=sys.stderr)
+        return 2
+    print(f"  generated in {time.perf_counter() - started:.1f} s", flush=True)
+    rows = random_runs(generated, robot, args.sqp_subset, args.ompl_subset)
+    summary = random_summary(rows, RANDOM_SOLVERS)
+    random_table(summary, rows, generated, args)
+    directory = args.failing_dir or Path(workcell.BUILD_DIR) / "bench" / f"random_failing_s{args.seed}"
+    files = write_failing(rows, generated, directory)
+    print(f"load average at the end {os.getloadavg()[0]:.2f}; {time.perf_counter() - started:.0f} s in all")
+    if args.json:
+        args.json.write_text(json.dumps({"random": args.random, "seed": args.seed, "sqp_subset": args.sqp_subset,
+                                         "ompl_subset": args.ompl_subset, "summary": summary, "rows": rows,
+                                         "failing_files": files}, indent=1))
+        print(f"rows: {args.json}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
 
 def parse_args(argv):
     parser = argparse.ArgumentParser(
@@ -304,15 +494,37 @@ def parse_args(argv):
     parser.add_argument("--cost-tolerance", type=float, default=1e-3, metavar="R",
                         help="relative gap under which CFS's cost counts as equal to the better SQP cost "
                              "(default 1e-3)")
+    random = parser.add_argument_group("random suite (instead of the scenario's tables)")
+    random.add_argument("--random", type=int, default=None, metavar="N",
+                        help="plan N random scenarios (workcell.planning.random_scenarios) instead")
+    random.add_argument("--seed", type=int, default=1, metavar="S", help="their seed (>= 0; default 1)")
+    random.add_argument("--sqp-subset", type=int, default=10, metavar="K",
+                        help="scipy SLSQP on every K-th scenario (0: none; default 10)")
+    random.add_argument("--ompl-subset", type=int, default=10, metavar="K",
+                        help="OMPL on every K-th scenario (0: none; default 10)")
+    random.add_argument("--failing-dir", type=Path, default=None, metavar="DIR",
+                        help="where the failing scenarios go as files (default: <build>/bench/random_failing_s<S>)")
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
+    if args.random is not None and args.random < 1:
+        parser.error(f"--random must be >= 1, got {args.random}")
+    for name in ("seed", "sqp_subset", "ompl_subset"):
+        if getattr(args, name) < 0:
+            parser.error(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     return args
 
 
 def main(argv=None):
     args = parse_args(sys.argv[1:] if argv is None else argv)
     robot = _core.Robot()
+    if args.random is not None:
+        try:
+            ompl_module()
+        except OmplError as error:
+            print(f"bench_planning: {error}", file=sys.stderr)
+            return 2
+        return random_main(args, robot)
     scenario = scenario_or_none(args.scenario, robot, "bench_planning")
     if scenario is None:
         return 2
