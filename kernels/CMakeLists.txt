@@ -1,13 +1,16 @@
 # workcell_kernels: the numeric kernels of the learning and the grasping code — dynamic time
 # warping, coherent point drift's E-step sums, Gaussian mixture regression (the skill model
 # rt_controller evaluates at 1 kHz) and the discrete Riccati solver of rt_controller's LQ
-# tracking mode — and the header walk of an lcm-logger file (the log index of playback). Apart from workcell_core (the robot model): nothing here knows about robots, and
-# the core's users do not link it. Python reaches it through workcell._kernels.
+# tracking mode — the banded QP solver of trajectory optimisation (CFS and the temporal layer)
+# and the header walk of an lcm-logger file (the log index of playback). Apart from workcell_core
+# (the robot model): nothing here knows about robots, and the core's users do not link it. Python
+# reaches it through workcell._kernels.
 add_library(workcell_kernels SHARED
   src/dtw.cpp
   src/cpd.cpp
   src/gmr.cpp
   src/riccati.cpp
+  src/banded_qp.cpp
   src/event_log.cpp
 )
 target_include_directories(workcell_kernels PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
@@ -36,5 +39,6 @@ workcell_kernels_test(dtw_test)
 workcell_kernels_test(cpd_test)
 workcell_kernels_test(gmr_test)
 workcell_kernels_test(riccati_test)
+workcell_kernels_test(banded_qp_test)
 workcell_kernels_test(event_log_test)
 target_link_libraries(gmr_test PRIVATE workcell_lcmtypes_cpp)  # the skill_model_t form
