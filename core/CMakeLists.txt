@@ -39,6 +39,7 @@ add_library(workcell_core SHARED
   src/dynamics.cpp
   src/inverse_kinematics.cpp
   src/collision.cpp
+  src/batch_collision.cpp
 )
 target_include_directories(workcell_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(workcell_core PUBLIC Eigen3::Eigen yaml-cpp PRIVATE workcell_tinyxml2)

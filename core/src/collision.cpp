@@ -25,9 +25,11 @@
 #include <limits>
 #include <sstream>
 
+#include "collision_internal.hpp"
 #include "workcell/core/kinematics.hpp"
 
 namespace workcell::core {
+using detail::CoreContact;
 namespace {
 
 using Eigen::Matrix3d;
@@ -42,16 +44,6 @@ constexpr double kCoincident = 1e-12;
 // between the two lines then changes by far less than a nanometre along their overlap.
 constexpr double kParallel = 1e-28;
 
-// Closest pair between the robot's axis segment and an obstacle's core.
-struct CoreContact {
-  Vector3d axis_point;  // c: on the robot capsule's axis segment, base frame
-  Vector3d core_point;  // o: on the obstacle core, base frame
-  double separation;    // signed distance from the core to c (negative: c inside a box / below a plane)
-  Vector3d normal;      // n: unit, from the obstacle towards the robot
-  // d(separation)/dc, the direction the axis point must move to increase the distance. Equal to
-  // `normal` except on a ridge inside a box, where two faces are equally deep (see box_core).
-  Vector3d gradient_direction;
-};
 
 // A unit vector perpendicular to v, chosen deterministically: the part of the base +z axis
 // perpendicular to v (pushing "up" is the natural way out of a degenerate contact in a cell whose
@@ -403,20 +395,9 @@ CoreContact box_core(const Vector3d& p, const Vector3d& d, const Vector3d& cente
   return c;
 }
 
-// The closest pair between capsule `capsule`'s axis and the obstacle core, at the current link
-// poses in data.
-CoreContact core_contact(const RobotModel& model, const RobotData& data, int capsule,
-                         const Obstacle& obstacle, double* obstacle_radius) {
-  if (capsule < 0 || capsule >= static_cast<int>(model.collision.size())) {
-    throw ModelError("capsule_distance: capsule index " + std::to_string(capsule) + " out of range (model has " +
-                     std::to_string(model.collision.size()) + " capsules)");
-  }
-  const Capsule& cap = model.collision[capsule];
-  const Matrix3d& R = data.link_rotation[cap.link];
-  const Vector3d& t = data.link_position[cap.link];
-  const Vector3d a = R * cap.a + t;
-  const Vector3d d = R * cap.b + t - a;  // computed the same way for a and b: exactly 0 for a sphere
+}  // namespace
 
+CoreContact detail::axis_contact(const Vector3d& a, const Vector3d& d, const Obstacle& obstacle, double* obstacle_radius) {
   const Vector3d center = obstacle.pose.translation();
   const Matrix3d rotation = obstacle.pose.linear();
   switch (obstacle.type) {
@@ -437,6 +418,24 @@ CoreContact core_contact(const RobotModel& model, const RobotData& data, int cap
   }
   throw ModelError("capsule_distance: obstacle type " + std::to_string(static_cast<int>(obstacle.type)) +
                    " is not sphere, capsule, box or plane");
+}
+
+namespace {
+
+// The closest pair between capsule `capsule`'s axis and the obstacle core, at the current link
+// poses in data.
+CoreContact core_contact(const RobotModel& model, const RobotData& data, int capsule,
+                         const Obstacle& obstacle, double* obstacle_radius) {
+  if (capsule < 0 || capsule >= static_cast<int>(model.collision.size())) {
+    throw ModelError("capsule_distance: capsule index " + std::to_string(capsule) + " out of range (model has " +
+                     std::to_string(model.collision.size()) + " capsules)");
+  }
+  const Capsule& cap = model.collision[capsule];
+  const Matrix3d& R = data.link_rotation[cap.link];
+  const Vector3d& t = data.link_position[cap.link];
+  const Vector3d a = R * cap.a + t;
+  const Vector3d d = R * cap.b + t - a;  // computed the same way for a and b: exactly 0 for a sphere
+  return detail::axis_contact(a, d, obstacle, obstacle_radius);
 }
 
 DistanceResult to_result(const RobotModel& model, int capsule, const CoreContact& c, double obstacle_radius) {

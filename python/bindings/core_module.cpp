@@ -4,6 +4,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include "workcell/core/batch_collision.hpp"
 #include "workcell/core/collision.hpp"
 #include "workcell/core/dynamics.hpp"
 #include "workcell/core/inverse_kinematics.hpp"
@@ -50,7 +51,8 @@ class Robot {
  public:
   // The model lives on the heap so that data_ and ik_, which refer to it, survive moves of Robot.
   explicit Robot(RobotModel model)
-      : owned_(std::make_shared<const RobotModel>(std::move(model))), model_(*owned_), data_(model_), ik_(model_) {}
+      : owned_(std::make_shared<const RobotModel>(std::move(model))), model_(*owned_), data_(model_), batch_(model_),
+        ik_(model_) {}
 
   const RobotModel& model() const { return model_; }
 
@@ -189,43 +191,36 @@ class Robot {
 
   // The planner's queries in one call: the signed distance of each (capsule, obstacle) pair of
   // `pairs` (P x 2 indices) at each row of Q (m x dof) -> D (m x P); with gradients also
-  // G (m x P x dof), G[t, k] = d D[t, k] / dq. One FK per row, no Python loop over rows or pairs.
+  // G (m x P x dof), G[t, k] = d D[t, k] / dq. The core's batch kernel: blocks of configurations
+  // evaluated together (SIMD across configurations), no Python loop over rows or pairs.
   py::object pair_distances(const ConfigurationsArg& Q, const std::vector<Obstacle>& obstacles, const PairsArg& pairs,
                             bool gradients) {
-    const int dof = model_.dof();
-    if (Q.cols() != dof) throw ModelError("configurations: expected " + std::to_string(dof) + " columns, got " + std::to_string(Q.cols()));
-    for (const Obstacle& o : obstacles) check_obstacle(o);
-    const int n_capsules = static_cast<int>(model_.collision.size());
-    for (int k = 0; k < pairs.rows(); ++k) {
-      if (pairs(k, 0) < 0 || pairs(k, 0) >= n_capsules || pairs(k, 1) < 0 || pairs(k, 1) >= static_cast<int>(obstacles.size())) {
-        throw ModelError("pairs: row " + std::to_string(k) + " is not a (capsule, obstacle) index pair");
-      }
-    }
-    const py::ssize_t m = Q.rows(), P = pairs.rows();
+    const py::ssize_t m = Q.rows(), P = pairs.rows(), dof = model_.dof();
     py::array_t<double> D({m, P});
     py::array_t<double> G(gradients ? std::vector<py::ssize_t>{m, P, dof} : std::vector<py::ssize_t>{0});
-    double* d = D.mutable_data();
-    double* g = G.mutable_data();
-    for (py::ssize_t t = 0; t < m; ++t) {
-      fk(Q.row(t).transpose());
-      for (py::ssize_t k = 0; k < P; ++k) {
-        const Obstacle& o = obstacles[pairs(k, 1)];
-        if (gradients) {
-          *d++ = capsule_distance_gradient(model_, data_, pairs(k, 0), o, Eigen::Map<Eigen::VectorXd>(g, dof)).distance;
-          g += dof;
-        } else {
-          *d++ = capsule_distance(model_, data_, pairs(k, 0), o).distance;
-        }
-      }
-    }
+    batch_pair_distances(model_, batch_, Q, obstacles, pairs, D.mutable_data(), gradients ? G.mutable_data() : nullptr);
     if (gradients) return py::make_tuple(D, G);
     return std::move(D);
   }
+
+  // The sampled minima of the path through `knots` ((K + 1) x dof), per step and pair: see
+  // step_minima in batch_collision.hpp. -> (D (K x P), S (K x P), G (K x P x dof)).
+  py::tuple step_minima_of(const ConfigurationsArg& knots, const std::vector<Obstacle>& obstacles, const PairsArg& pairs,
+                           double resolution_m) {
+    const py::ssize_t K = std::max<py::ssize_t>(knots.rows() - 1, 0), P = pairs.rows(), dof = model_.dof();
+    py::array_t<double> D({K, P}), S({K, P}), G({K, P, dof});
+    step_minima(model_, batch_, knots, obstacles, pairs, resolution_m, D.mutable_data(), S.mutable_data(),
+                G.mutable_data());
+    return py::make_tuple(D, S, G);
+  }
+
+  Vector lever_arms_of() const { return lever_arms(model_); }
 
  private:
   std::shared_ptr<const RobotModel> owned_;
   const RobotModel& model_;
   RobotData data_;
+  BatchData batch_;  // the batch kernels' workspace
   AnalyticIk ik_;
   std::vector<IkSolution> ik_solutions_;  // ik_all's scratch, its capacity kept between calls
 };
@@ -329,5 +324,14 @@ PYBIND11_MODULE(_core, m) {
       .def("pair_distances", &Robot::pair_distances, py::arg("configurations"), py::arg("obstacles"), py::arg("pairs"),
            py::arg("gradients") = false,
            "Signed distances of the (capsule, obstacle) index pairs (P x 2) at each configuration (m x dof): D (m x P); "
-           "with gradients=True the tuple (D, G), G (m x P x dof) the gradients d D / dq.");
+           "with gradients=True the tuple (D, G), G (m x P x dof) the gradients d D / dq.")
+      .def("step_minima", &Robot::step_minima_of, py::arg("knots"), py::arg("obstacles"), py::arg("pairs"),
+           py::arg("resolution_m"),
+           "Per step k (knots[k] -> knots[k+1]) of the path through knots ((K+1) x dof), sampled at s = i / c_k, "
+           "i = 0..c_k, c_k = max(1, ceil(lever_arms . |knots[k+1] - knots[k]| / resolution_m)), and per pair (P x 2): "
+           "(D, S, G), D (K x P) the smallest signed distance, S (K x P) its s (the first sample attaining it), "
+           "G (K x P x dof) d distance / dq at that sample.")
+      .def("lever_arms", &Robot::lever_arms_of,
+           "Per joint, a bound (m) on the distance from its axis to any point of the capsules it moves: between two "
+           "configurations no point moves farther than lever_arms . |b - a|.");
 }

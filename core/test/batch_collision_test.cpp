@@ -1,0 +1,368 @@
+// The batch kernels (batch_collision.hpp) against the scalar path: distances and gradients of
+// random configurations for every obstacle type equal FK + capsule_distance(_gradient) to 1e-12,
+// also in the degenerate lanes the kernel hands to the scalar routine; gradients against finite
+// differences; step_minima against a brute-force scan of check_path's samples; the lever arms
+// bound the motion of the capsules; bad input gives an error naming what is wrong.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "error_of.hpp"
+#include "test_helpers.hpp"
+#include "workcell/core/batch_collision.hpp"
+#include "workcell/core/collision.hpp"
+#include "workcell/core/kinematics.hpp"
+
+using namespace workcell::core;
+using workcell::core::testing::random_configuration;
+using workcell::core::testing::robot;
+using workcell::testing::error_of;
+using Eigen::Matrix3d;
+using Eigen::Vector3d;
+
+namespace {
+
+using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using Pairs = Eigen::Matrix<int, Eigen::Dynamic, 2, Eigen::RowMajor>;
+
+Obstacle sphere(const Vector3d& c, double r) {
+  Obstacle o;
+  o.type = ShapeType::kSphere;
+  o.pose.translation() = c;
+  o.radius = r;
+  return o;
+}
+
+Obstacle capsule(const Vector3d& c, const Vector3d& axis, double half_length, double r) {
+  Obstacle o;
+  o.type = ShapeType::kCapsule;
+  o.pose.linear() = Eigen::Quaterniond::FromTwoVectors(Vector3d::UnitZ(), axis).toRotationMatrix();
+  o.pose.translation() = c;
+  o.half_length = half_length;
+  o.radius = r;
+  return o;
+}
+
+Obstacle box(const Vector3d& c, const Matrix3d& R, const Vector3d& h) {
+  Obstacle o;
+  o.type = ShapeType::kBox;
+  o.pose.linear() = R;
+  o.pose.translation() = c;
+  o.half_extents = h;
+  return o;
+}
+
+Obstacle plane(const Vector3d& origin, const Vector3d& up) {
+  Obstacle o;
+  o.type = ShapeType::kPlane;
+  o.pose.linear() = Eigen::Quaterniond::FromTwoVectors(Vector3d::UnitZ(), up).toRotationMatrix();
+  o.pose.translation() = origin;
+  return o;
+}
+
+// Every type, placed in the robot's reach so that some configurations penetrate each obstacle.
+std::vector<Obstacle> cell() {
+  const Matrix3d tilted = Eigen::AngleAxisd(0.4, Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  return {sphere({0.4, 0.1, 0.3}, 0.08),
+          capsule({0.3, -0.3, 0.2}, Vector3d(0.2, 0.1, 1.0).normalized(), 0.25, 0.05),
+          capsule({0.2, 0.35, 0.5}, Vector3d::UnitX(), 0.0, 0.06),  // a capsule of length 0: a sphere
+          box({0.45, 0.0, 0.1}, tilted, {0.1, 0.15, 0.08}),
+          box({0.0, -0.4, 0.4}, Matrix3d::Identity(), {0.3, 0.05, 0.3}),
+          plane({0.0, 0.0, -0.05}, Vector3d::UnitZ()),
+          plane({0.0, 0.55, 0.0}, Vector3d(0.1, -1.0, 0.2).normalized())};
+}
+
+Pairs all_pairs(const RobotModel& model, int n_obstacles) {
+  Pairs pairs(static_cast<int>(model.collision.size()) * n_obstacles, 2);
+  int k = 0;
+  for (int c = 0; c < static_cast<int>(model.collision.size()); ++c) {
+    for (int o = 0; o < n_obstacles; ++o) pairs.row(k++) << c, o;
+  }
+  return pairs;
+}
+
+RowMatrix random_configurations(const RobotModel& model, int m, unsigned seed) {
+  std::mt19937 rng(seed);
+  RowMatrix Q(m, model.dof());
+  for (int t = 0; t < m; ++t) Q.row(t) = random_configuration(model, rng).transpose();
+  return Q;
+}
+
+// The scalar path: one FK per row, capsule_distance_gradient per pair.
+void scalar_distances(const RobotModel& model, const RowMatrix& Q, const std::vector<Obstacle>& obstacles,
+                      const Pairs& pairs, std::vector<double>& D, std::vector<double>& G) {
+  RobotData data(model);
+  const int P = static_cast<int>(pairs.rows()), dof = model.dof();
+  D.assign(Q.rows() * P, 0.0);
+  G.assign(Q.rows() * P * dof, 0.0);
+  for (int t = 0; t < Q.rows(); ++t) {
+    forward_kinematics(model, data, Q.row(t).transpose());
+    for (int k = 0; k < P; ++k) {
+      Eigen::Map<Eigen::VectorXd> g(&G[(t * P + k) * dof], dof);
+      D[t * P + k] = capsule_distance_gradient(model, data, pairs(k, 0), obstacles[pairs(k, 1)], g).distance;
+      EXPECT_EQ(capsule_distance(model, data, pairs(k, 0), obstacles[pairs(k, 1)]).distance, D[t * P + k]);
+    }
+  }
+}
+
+void expect_equal_to_scalar(const RobotModel& model, const RowMatrix& Q, const std::vector<Obstacle>& obstacles,
+                            const Pairs& pairs) {
+  BatchData data(model);
+  const int P = static_cast<int>(pairs.rows()), dof = model.dof();
+  std::vector<double> D(Q.rows() * P, std::nan("")), G(Q.rows() * P * dof, std::nan("")), D2(Q.rows() * P);
+  batch_pair_distances(model, data, Q, obstacles, pairs, D.data(), G.data());
+  batch_pair_distances(model, data, Q, obstacles, pairs, D2.data(), nullptr);
+  std::vector<double> D_ref, G_ref;
+  scalar_distances(model, Q, obstacles, pairs, D_ref, G_ref);
+  for (int t = 0; t < Q.rows(); ++t) {
+    for (int k = 0; k < P; ++k) {
+      const int i = t * P + k;
+      ASSERT_NEAR(D[i], D_ref[i], 1e-12) << "row " << t << " pair " << k << " (obstacle " << pairs(k, 1) << ")";
+      ASSERT_EQ(D2[i], D[i]) << "row " << t << " pair " << k << ": without gradients";
+      for (int j = 0; j < dof; ++j) {
+        ASSERT_NEAR(G[i * dof + j], G_ref[i * dof + j], 1e-12) << "row " << t << " pair " << k << " joint " << j;
+      }
+    }
+  }
+}
+
+}  // namespace
+
+TEST(BatchDistances, EqualTheScalarPathForEveryObstacleType) {
+  const RobotModel& model = robot();
+  const std::vector<Obstacle> obstacles = cell();
+  const Pairs pairs = all_pairs(model, static_cast<int>(obstacles.size()));
+  // 403 rows: full blocks and a short last one.
+  const RowMatrix Q = random_configurations(model, 403, 1);
+  expect_equal_to_scalar(model, Q, obstacles, pairs);
+  // Some of them do collide, with every obstacle: the penetrating branches are covered too.
+  BatchData data(model);
+  std::vector<double> D(Q.rows() * pairs.rows());
+  batch_pair_distances(model, data, Q, obstacles, pairs, D.data(), nullptr);
+  for (int o = 0; o < static_cast<int>(obstacles.size()); ++o) {
+    double lowest = std::numeric_limits<double>::infinity();
+    for (int t = 0; t < Q.rows(); ++t) {
+      for (int k = 0; k < pairs.rows(); ++k) {
+        if (pairs(k, 1) == o) lowest = std::min(lowest, D[t * pairs.rows() + k]);
+      }
+    }
+    EXPECT_LT(lowest, 0.0) << "obstacle " << o << " is never penetrated";
+  }
+}
+
+TEST(BatchDistances, FewerRowsThanABlockAndPairsInAnyOrder) {
+  const RobotModel& model = robot();
+  const std::vector<Obstacle> obstacles = cell();
+  Pairs pairs(4, 2);
+  pairs << 5, 3, 0, 6, 5, 3, 2, 1;  // repeated and unordered pairs
+  for (const int m : {0, 1, 2, 3, 5}) expect_equal_to_scalar(model, random_configurations(model, m, 7), obstacles, pairs);
+}
+
+TEST(BatchDistances, DegenerateContactsGetTheScalarFallbacks) {
+  // Capsules on the base (link 0): their link-frame segments are base-frame segments, placed onto
+  // the degenerate cases of each primitive.
+  RobotModel model = robot();
+  model.collision = {
+      Capsule{"through_centre", 0, {0.0, 0.0, 0.0}, {0.0, 0.0, 0.4}, 0.05},     // axis through the sphere centre
+      Capsule{"sphere_at_centre", 0, {0.5, 0.5, 0.5}, {0.5, 0.5, 0.5}, 0.05},   // robot sphere on it
+      Capsule{"parallel", 0, {1.0, 0.0, 0.0}, {1.0, 0.0, 0.5}, 0.02},           // parallel to the capsule obstacle
+      Capsule{"crossing", 0, {0.7, -0.2, 0.25}, {0.7, 0.2, 0.25}, 0.02},        // crosses its axis
+      Capsule{"on_the_floor", 0, {0.0, 0.0, 0.0}, {0.3, 0.2, 0.0}, 0.02},       // parallel to the plane
+      Capsule{"in_the_box", 0, {2.0, -0.05, 0.0}, {2.0, 0.05, 0.0}, 0.02},      // inside the box
+      Capsule{"box_ridge", 0, {2.0, -0.5, -0.5}, {2.0, 0.5, 0.5}, 0.02},        // across the box's ridge
+  };
+  const std::vector<Obstacle> obstacles = {
+      sphere({0.0, 0.0, 0.2}, 0.1), sphere({0.5, 0.5, 0.5}, 0.1), capsule({0.7, 0.0, 0.25}, Vector3d::UnitZ(), 0.2, 0.05),
+      plane({0.0, 0.0, 0.0}, Vector3d::UnitZ()), box({2.0, 0.0, 0.0}, Matrix3d::Identity(), {0.2, 0.2, 0.2})};
+  const Pairs pairs = all_pairs(model, static_cast<int>(obstacles.size()));
+  expect_equal_to_scalar(model, random_configurations(model, 9, 3), obstacles, pairs);
+}
+
+TEST(BatchDistances, GradientsMatchFiniteDifferences) {
+  const RobotModel& model = robot();
+  const std::vector<Obstacle> obstacles = cell();
+  const Pairs pairs = all_pairs(model, static_cast<int>(obstacles.size()));
+  const int P = static_cast<int>(pairs.rows()), dof = model.dof();
+  const RowMatrix Q = random_configurations(model, 40, 11);
+  BatchData data(model);
+  std::vector<double> D(Q.rows() * P), G(Q.rows() * P * dof), Dp(Q.rows() * P), Dm(Q.rows() * P);
+  batch_pair_distances(model, data, Q, obstacles, pairs, D.data(), G.data());
+  const double h = 1e-6;
+  int checked = 0;
+  for (int j = 0; j < dof; ++j) {
+    RowMatrix Qp = Q, Qm = Q;
+    Qp.col(j).array() += h;
+    Qm.col(j).array() -= h;
+    batch_pair_distances(model, data, Qp, obstacles, pairs, Dp.data(), nullptr);
+    batch_pair_distances(model, data, Qm, obstacles, pairs, Dm.data(), nullptr);
+    for (int i = 0; i < Q.rows() * P; ++i) {
+      const double fd = (Dp[i] - Dm[i]) / (2 * h);
+      // A closest pair that switches between two candidates within +-h has a kink: skip those,
+      // recognisable by one-sided differences that disagree.
+      const double forward = (Dp[i] - D[i]) / h, backward = (D[i] - Dm[i]) / h;
+      if (std::abs(forward - backward) > 1e-4) continue;
+      EXPECT_NEAR(G[i * dof + j], fd, 1e-6) << "entry " << i << " joint " << j;
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 0.95 * Q.rows() * P * dof);
+}
+
+TEST(BatchDistances, BadInputIsNamed) {
+  const RobotModel& model = robot();
+  BatchData data(model);
+  const std::vector<Obstacle> obstacles = cell();
+  Pairs pairs(1, 2);
+  pairs << 0, 0;
+  double out[64];
+  RowMatrix Q = random_configurations(model, 2, 5);
+  EXPECT_NE(error_of<ModelError>([&] {
+              batch_pair_distances(model, data, RowMatrix::Zero(2, 5), obstacles, pairs, out, nullptr);
+            }).find("configurations: expected 6 columns, got 5"),
+            std::string::npos);
+  Q(1, 3) = std::nan("");
+  EXPECT_NE(error_of<ModelError>([&] { batch_pair_distances(model, data, Q, obstacles, pairs, out, nullptr); })
+                .find("configurations: row 1 is not finite"),
+            std::string::npos);
+  Q(1, 3) = 0.0;
+  pairs << 0, 7;
+  EXPECT_NE(error_of<ModelError>([&] { batch_pair_distances(model, data, Q, obstacles, pairs, out, nullptr); })
+                .find("pairs: row 0 (0, 7) is not a (capsule, obstacle) index pair"),
+            std::string::npos);
+  pairs << 0, 0;
+  std::vector<Obstacle> bad = obstacles;
+  bad[0].radius = -1.0;
+  EXPECT_NE(error_of<ModelError>([&] { batch_pair_distances(model, data, Q, bad, pairs, out, nullptr); })
+                .find("sphere radius must be finite and positive"),
+            std::string::npos);
+}
+
+TEST(LeverArms, BoundTheMotionOfEveryCapsuleEnd) {
+  const RobotModel& model = robot();
+  const Eigen::VectorXd arms = lever_arms(model);
+  ASSERT_EQ(arms.size(), model.dof());
+  EXPECT_TRUE((arms.array() > 0.0).all());
+  std::mt19937 rng(2);
+  RobotData da(model), db(model);
+  double tightest = 0.0;  // the largest ratio travel / bound seen: the bound is not loose
+  for (int trial = 0; trial < 300; ++trial) {
+    const Eigen::VectorXd a = random_configuration(model, rng);
+    Eigen::VectorXd b = a;
+    const int j = trial % model.dof();
+    b[j] += std::uniform_real_distribution<double>(-0.05, 0.05)(rng);  // one joint: the bound is per joint
+    forward_kinematics(model, da, a);
+    forward_kinematics(model, db, b);
+    for (const Capsule& c : model.collision) {
+      for (const Vector3d& p : {c.a, c.b}) {
+        const double travel = ((db.link_rotation[c.link] * p + db.link_position[c.link]) -
+                               (da.link_rotation[c.link] * p + da.link_position[c.link])).norm();
+        const double bound = arms.dot((b - a).cwiseAbs()) - c.radius * std::abs(b[j] - a[j]);
+        EXPECT_LE(travel, bound + 1e-12);
+        if (bound > 0) tightest = std::max(tightest, travel / bound);
+      }
+    }
+  }
+  EXPECT_GT(tightest, 0.5);
+}
+
+namespace {
+
+// check_path's samples of one step, scanned pair by pair with the scalar path.
+struct ScanResult {
+  std::vector<double> d, s, g;
+};
+ScanResult brute_force_scan(const RobotModel& model, const RowMatrix& knots, const std::vector<Obstacle>& obstacles,
+                            const Pairs& pairs, double resolution) {
+  const Eigen::VectorXd arms = lever_arms(model);
+  const int P = static_cast<int>(pairs.rows()), dof = model.dof();
+  RobotData data(model);
+  ScanResult r;
+  for (int k = 0; k + 1 < knots.rows(); ++k) {
+    const Eigen::VectorXd a = knots.row(k).transpose(), b = knots.row(k + 1).transpose();
+    const int count = std::max(1, static_cast<int>(std::ceil(arms.dot((b - a).cwiseAbs()) / resolution)));
+    std::vector<double> best(P, std::numeric_limits<double>::infinity()), where(P, 0.0), grad(P * dof, 0.0);
+    for (int i = 0; i <= count; ++i) {
+      const double s = static_cast<double>(i) / count;
+      const Eigen::VectorXd q = a + s * (b - a);
+      forward_kinematics(model, data, q);
+      for (int p = 0; p < P; ++p) {
+        Eigen::VectorXd g(dof);
+        const double d = capsule_distance_gradient(model, data, pairs(p, 0), obstacles[pairs(p, 1)], g).distance;
+        if (d < best[p]) {
+          best[p] = d;
+          where[p] = s;
+          for (int j = 0; j < dof; ++j) grad[p * dof + j] = g[j];
+        }
+      }
+    }
+    r.d.insert(r.d.end(), best.begin(), best.end());
+    r.s.insert(r.s.end(), where.begin(), where.end());
+    r.g.insert(r.g.end(), grad.begin(), grad.end());
+  }
+  return r;
+}
+
+}  // namespace
+
+TEST(StepMinima, EqualABruteForceScanOfTheSamples) {
+  const RobotModel& model = robot();
+  const std::vector<Obstacle> obstacles = cell();
+  const Pairs pairs = all_pairs(model, static_cast<int>(obstacles.size()));
+  const int P = static_cast<int>(pairs.rows()), dof = model.dof();
+  std::mt19937 rng(4);
+  RowMatrix knots(7, dof);
+  knots.row(0) = random_configuration(model, rng).transpose();
+  for (int k = 1; k < knots.rows(); ++k) {
+    // Steps of every size, one of them zero (one sample pair: c = 1).
+    const double size = k == 3 ? 0.0 : 0.05 * k;
+    Eigen::VectorXd step = Eigen::VectorXd::Random(dof) * size;
+    knots.row(k) = knots.row(k - 1) + step.transpose();
+  }
+  const double resolution = 0.01;
+  BatchData data(model);
+  const int K = static_cast<int>(knots.rows()) - 1;
+  std::vector<double> D(K * P), S(K * P), G(K * P * dof);
+  step_minima(model, data, knots, obstacles, pairs, resolution, D.data(), S.data(), G.data());
+  const ScanResult ref = brute_force_scan(model, knots, obstacles, pairs, resolution);
+  int at_an_end = 0, inside = 0;
+  for (int i = 0; i < K * P; ++i) {
+    ASSERT_NEAR(D[i], ref.d[i], 1e-12) << "step " << i / P << " pair " << i % P;
+    ASSERT_EQ(S[i], ref.s[i]) << "step " << i / P << " pair " << i % P;
+    for (int j = 0; j < dof; ++j) ASSERT_NEAR(G[i * dof + j], ref.g[i * dof + j], 1e-12);
+    (S[i] == 0.0 || S[i] == 1.0 ? at_an_end : inside) += 1;
+  }
+  EXPECT_GT(at_an_end, 0);  // both kinds of minima occur: the scan includes both ends
+  EXPECT_GT(inside, 0);
+}
+
+TEST(StepMinima, OneKnotHasNoStepsAndBadInputIsNamed) {
+  const RobotModel& model = robot();
+  BatchData data(model);
+  const std::vector<Obstacle> obstacles = cell();
+  Pairs pairs(1, 2);
+  pairs << 1, 2;
+  double D[8], S[8], G[64];
+  RowMatrix knots = RowMatrix::Zero(1, 6);
+  EXPECT_EQ(error_of<ModelError>([&] { step_minima(model, data, knots, obstacles, pairs, 0.01, D, S, G); }),
+            "(no exception)");
+  knots = RowMatrix::Zero(2, 6);
+  knots(1, 0) = 0.3;
+  auto message = [&](const RowMatrix& k, double resolution) {
+    return error_of<ModelError>([&] { step_minima(model, data, k, obstacles, pairs, resolution, D, S, G); });
+  };
+  EXPECT_NE(message(RowMatrix::Zero(0, 6), 0.01).find("knots: need at least one row"), std::string::npos);
+  EXPECT_NE(message(RowMatrix::Zero(3, 4), 0.01).find("knots: expected 6 columns, got 4"), std::string::npos);
+  for (const double bad : {0.0, -0.01, std::nan(""), std::numeric_limits<double>::infinity()}) {
+    EXPECT_NE(message(knots, bad).find("resolution_m: must be finite and > 0"), std::string::npos) << bad;
+  }
+  EXPECT_NE(message(knots, 1e-12).find("more than 10^7"), std::string::npos);
+  RowMatrix nan_knots = knots;
+  nan_knots(1, 2) = std::nan("");
+  EXPECT_NE(message(nan_knots, 0.01).find("knots: row 1 is not finite"), std::string::npos);
+  pairs << 6, 0;
+  EXPECT_NE(message(knots, 0.01).find("pairs: row 0 (6, 0)"), std::string::npos);
+}
