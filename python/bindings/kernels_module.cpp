@@ -8,6 +8,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include "workcell/kernels/banded_qp.hpp"
 #include "workcell/kernels/cpd.hpp"
 #include "workcell/kernels/dtw.hpp"
 #include "workcell/kernels/event_log.hpp"
@@ -284,6 +285,92 @@ py::array_t<std::int64_t> spread_points(const py::object& points, int count) {
   return out;
 }
 
+// ---- BandedQp: scipy.sparse CSC matrices (read by their shape, indptr, indices and data, the
+// layout OSQP takes) and vectors of their sizes; wrong types, formats or sizes raise naming the
+// argument before the solver sees them.
+
+using IndexArray = py::array_t<std::int32_t, py::array::c_style | py::array::forcecast>;
+
+// A CSC matrix's arrays, converted (int32 indices, float64 data) and kept alive for its view.
+struct CscArrays {
+  IndexArray indptr, indices;
+  Array data;
+  CscView view;
+};
+
+CscArrays csc_of(const py::object& M, const char* name) {
+  for (const char* field : {"shape", "indptr", "indices", "data"}) {
+    if (!py::hasattr(M, field)) {
+      throw py::type_error(std::string(name) + ": expected a scipy.sparse CSC matrix, got " + std::string(py::str(py::type::of(M))));
+    }
+  }
+  if (py::hasattr(M, "format") && py::str(M.attr("format")).cast<std::string>() != "csc") {
+    throw py::value_error(std::string(name) + ": expected CSC format, got '" + py::str(M.attr("format")).cast<std::string>() +
+                          "' (convert with .tocsc())");
+  }
+  const auto shape = M.attr("shape").cast<std::pair<py::ssize_t, py::ssize_t>>();
+  CscArrays c{IndexArray::ensure(M.attr("indptr")), IndexArray::ensure(M.attr("indices")), Array::ensure(M.attr("data")), {}};
+  if (!c.indptr || !c.indices || !c.data || c.indptr.ndim() != 1 || c.indices.ndim() != 1 || c.data.ndim() != 1) {
+    throw py::value_error(std::string(name) + ": indptr, indices and data must be 1-D arrays of numbers");
+  }
+  if (c.indptr.shape(0) != shape.second + 1) {
+    throw py::value_error(std::string(name) + ": indptr has " + std::to_string(c.indptr.shape(0)) + " entries for " +
+                          std::to_string(shape.second) + " columns");
+  }
+  const py::ssize_t nnz = shape.second >= 0 ? c.indptr.data()[shape.second] : 0;
+  if (c.indices.shape(0) < nnz || c.data.shape(0) < nnz) {
+    throw py::value_error(std::string(name) + ": indices/data shorter than indptr[-1] = " + std::to_string(nnz));
+  }
+  c.view = {static_cast<int>(shape.first), static_cast<int>(shape.second), c.indptr.data(), c.indices.data(), c.data.data()};
+  return c;
+}
+
+// A float64 vector of exactly `size` entries (a converted copy when it is not one already).
+Array vector_of(const py::object& v, py::ssize_t size, const char* name) {
+  Array a = Array::ensure(v);
+  if (!a) throw py::type_error(std::string(name) + ": expected an array of numbers, got " + std::string(py::str(py::type::of(v))));
+  if (a.ndim() != 1 || a.shape(0) != size) {
+    std::string got = "(";
+    for (py::ssize_t d = 0; d < a.ndim(); ++d) got += (d ? ", " : "") + std::to_string(a.shape(d));
+    throw py::value_error(std::string(name) + ": expected shape (" + std::to_string(size) + ",), got " + got + (a.ndim() == 1 ? ",)" : ")"));
+  }
+  return a;
+}
+
+py::array_t<double> copy_of(const Eigen::VectorXd& v) {
+  py::array_t<double> out(v.size());
+  std::copy(v.data(), v.data() + v.size(), out.mutable_data());
+  return out;
+}
+
+void qp_setup(BandedQp& qp, const py::object& P, const py::object& q, const py::object& A, const py::object& l,
+              const py::object& u, int max_iterations, double feasibility_tolerance, double dependence_tolerance,
+              bool warm_start) {
+  const CscArrays Pc = csc_of(P, "P"), Ac = csc_of(A, "A");
+  const Array qa = vector_of(q, Pc.view.cols, "q"), la = vector_of(l, Ac.view.rows, "l"), ua = vector_of(u, Ac.view.rows, "u");
+  QpSettings settings;
+  settings.max_iterations = max_iterations;
+  settings.feasibility_tolerance = feasibility_tolerance;
+  settings.dependence_tolerance = dependence_tolerance;
+  settings.warm_start = warm_start;
+  py::gil_scoped_release unlocked;
+  qp.setup(Pc.view, qa.data(), Ac.view, la.data(), ua.data(), settings);
+}
+
+void qp_update(BandedQp& qp, const py::object& q, const py::object& l, const py::object& u, const py::object& Px,
+               const py::object& Ax) {
+  if (qp.num_variables() == 0) throw py::value_error("update: setup() first");
+  std::optional<Array> qa, la, ua, pa, aa;
+  if (!q.is_none()) qa = vector_of(q, qp.num_variables(), "q");
+  if (!l.is_none()) la = vector_of(l, qp.num_rows(), "l");
+  if (!u.is_none()) ua = vector_of(u, qp.num_rows(), "u");
+  if (!Px.is_none()) pa = vector_of(Px, qp.P_nnz(), "Px");
+  if (!Ax.is_none()) aa = vector_of(Ax, qp.A_nnz(), "Ax");
+  auto data = [](const std::optional<Array>& a) { return a ? a->data() : nullptr; };
+  py::gil_scoped_release unlocked;
+  qp.update(data(qa), data(la), data(ua), data(pa), data(aa));
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_kernels, m) {
@@ -423,6 +510,47 @@ NaN, asymmetry or definiteness; numpy.linalg.LinAlgError when there is no stabil
 The infinite-horizon LQ gain of (3.8), u = -K x with K = (R + B'PB)^-1 B'PA, the P of
 solve_discrete_are, the doubling steps taken and the relative residual of (3.7). Same arguments
 and errors as solve_discrete_are.)");
+  py::class_<BandedQp>(m, "BandedQp", R"(BandedQp()
+
+Convex QP min 1/2 x'Px + q'x subject to l <= Ax <= u (OSQP's form) by the Goldfarb–Idnani dual
+active-set method with a banded Cholesky of P (kernels/include/workcell/kernels/banded_qp.hpp):
+exact at the solution (an active set, not a tolerance), for positive definite P of small
+half-bandwidth (found from P's pattern). workcell.planning.qp wraps it in Contract 1's form.)")
+      .def(py::init<>())
+      .def("setup", &qp_setup, py::arg("P"), py::arg("q"), py::arg("A"), py::arg("l"), py::arg("u"), py::kw_only(),
+           py::arg("max_iterations") = 0, py::arg("feasibility_tolerance") = 1e-9, py::arg("dependence_tolerance") = 1e-10,
+           py::arg("warm_start") = true,
+           R"(setup(P, q, A, l, u, *, max_iterations=0, feasibility_tolerance=1e-9, dependence_tolerance=1e-10, warm_start=True)
+
+P: scipy CSC (n x n), its upper triangle only, positive definite; A: scipy CSC (m x n); q (n,),
+l, u (m,) with -inf / +inf for no bound and l <= u (l == u: an equality row). max_iterations 0:
+10 (n + m) + 100 add/drop steps. ValueError naming the argument for wrong shapes, formats, NaN,
+l > u or entries below P's diagonal. A P that is not positive definite: solve() says so.)")
+      .def("update", &qp_update, py::kw_only(), py::arg("q") = py::none(), py::arg("l") = py::none(), py::arg("u") = py::none(),
+           py::arg("Px") = py::none(), py::arg("Ax") = py::none(),
+           R"(update(*, q=None, l=None, u=None, Px=None, Ax=None)
+
+New vectors, or new values of P and A in the CSC data order of the matrices given at setup (same
+patterns); None: unchanged. A new Px refactors P. Allocates nothing in the solver.)")
+      .def(
+          "solve",
+          [](BandedQp& qp) {
+            QpStatus status;
+            {
+              py::gil_scoped_release unlocked;
+              status = qp.solve();
+            }
+            return std::string(to_string(status));
+          },
+          R"(solve() -> status: "solved", "primal infeasible", "max iterations", "not positive definite" or "not set up".)")
+      .def_property_readonly("x", [](const BandedQp& qp) { return copy_of(qp.x()); }, "(n,) the last solve's x")
+      .def_property_readonly("y", [](const BandedQp& qp) { return copy_of(qp.y()); },
+                             "(m,) its duals, OSQP's sign: Px + q + A'y = 0, y < 0 at a lower bound, > 0 at an upper")
+      .def_property_readonly("status", [](const BandedQp& qp) { return std::string(to_string(qp.status())); })
+      .def_property_readonly("iterations", &BandedQp::iterations, "add/drop steps of the last solve")
+      .def_property_readonly("active_count", &BandedQp::active_count, "rows in the final working set")
+      .def_property_readonly("half_bandwidth", &BandedQp::half_bandwidth)
+      .def_property_readonly("objective", &BandedQp::objective, "1/2 x'Px + q'x at x");
   m.def(
       "event_log_steps",
       [](const py::buffer& file, std::int64_t start) {

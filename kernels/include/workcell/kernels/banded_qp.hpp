@@ -86,6 +86,8 @@ class BandedQp {
   int num_variables() const { return n_; }
   int num_rows() const { return m_; }
   int half_bandwidth() const { return b_; }
+  int P_nnz() const { return static_cast<int>(p_slot_.size()); }       // entries of setup's P, A
+  int A_nnz() const { return static_cast<int>(csc_to_csr_.size()); }
   QpStatus status() const { return status_; }
   // After solve(): the primal x (n), the duals y (m) with OSQP's sign (Px + q + A'y = 0; y_i < 0 at an
   // active lower bound, > 0 at an active upper bound, 0 for an inactive row), the add/drop steps
