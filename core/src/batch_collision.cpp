@@ -382,7 +382,7 @@ int step_samples(const Eigen::VectorXd& arms, const double* a, const double* b, 
 
 void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsRef& knots,
                  const std::vector<Obstacle>& obstacles, const PairsRef& pairs, double resolution_m, double* D,
-                 double* S, double* G) {
+                 double* S, double* G, const bool* steps) {
   check_rows(model, knots, "knots");
   if (knots.rows() < 1) throw ModelError("knots: need at least one row (K + 1 knots for K steps), got none");
   if (!(std::isfinite(resolution_m) && resolution_m > 0.0)) {
@@ -398,6 +398,12 @@ void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsR
   Joints q;
   VectorJ sample(dof);
   for (Eigen::Index k = 0; k < K; ++k) {
+    if (steps != nullptr && !steps[k]) {
+      std::fill(D + k * P, D + (k + 1) * P, std::numeric_limits<double>::infinity());
+      std::fill(S + k * P, S + (k + 1) * P, -1.0);
+      std::fill(G + k * P * dof, G + (k + 1) * P * dof, 0.0);
+      continue;
+    }
     const double* a = knots.data() + k * knots.outerStride();
     const double* b = knots.data() + (k + 1) * knots.outerStride();
     const int count = step_samples(arms, a, b, dof, resolution_m);
@@ -444,6 +450,46 @@ void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsR
                                   Eigen::Map<Eigen::VectorXd>(G + (k * P + p2) * dof, dof));
       }
     }
+  }
+}
+
+void pair_distances_at(const RobotModel& model, BatchData& data, const ConfigurationsRef& knots,
+                       const std::vector<Obstacle>& obstacles, const PairsRef& pairs, const std::int64_t* steps,
+                       const double* s, const std::int64_t* pair_index, int M, double* D, double* G) {
+  check_rows(model, knots, "knots");
+  check_pairs(model, obstacles, pairs);
+  const int dof = model.dof();
+  const std::int64_t K = knots.rows() - 1, P = pairs.rows();
+  for (int i = 0; i < M; ++i) {
+    if (steps[i] < 0 || steps[i] >= K) {
+      throw ModelError("steps: entry " + std::to_string(i) + " is " + std::to_string(steps[i]) + ", not a step in [0, " +
+                       std::to_string(K) + ")");
+    }
+    if (!(s[i] >= 0.0 && s[i] <= 1.0)) {
+      throw ModelError("s: entry " + std::to_string(i) + " is " + std::to_string(s[i]) + ", not in [0, 1]");
+    }
+    if (pair_index[i] < 0 || pair_index[i] >= P) {
+      throw ModelError("pair_index: entry " + std::to_string(i) + " is " + std::to_string(pair_index[i]) +
+                       ", not a row of pairs [0, " + std::to_string(P) + ")");
+    }
+  }
+  // Visit the entries in (step, s) order so that equal points are neighbours: one FK each.
+  std::vector<int> order(M);
+  for (int i = 0; i < M; ++i) order[i] = i;
+  std::sort(order.begin(), order.end(), [&](int x, int y) { return steps[x] != steps[y] ? steps[x] < steps[y] : s[x] < s[y]; });
+  VectorJ q(dof);
+  for (int n = 0; n < M; ++n) {
+    const int i = order[n];
+    if (n == 0 || steps[i] != steps[order[n - 1]] || s[i] != s[order[n - 1]]) {
+      const double* a = knots.data() + steps[i] * knots.outerStride();
+      const double* b = a + knots.outerStride();
+      for (int j = 0; j < dof; ++j) q[j] = a[j] + s[i] * (b[j] - a[j]);
+      forward_kinematics(model, data.scalar, q);
+    }
+    const std::int64_t p = pair_index[i];
+    D[i] = capsule_distance_gradient(model, data.scalar, pairs(p, 0), obstacles[pairs(p, 1)],
+                                     Eigen::Map<Eigen::VectorXd>(G + static_cast<std::ptrdiff_t>(i) * dof, dof))
+               .distance;
   }
 }
 

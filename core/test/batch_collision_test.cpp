@@ -366,3 +366,54 @@ TEST(StepMinima, OneKnotHasNoStepsAndBadInputIsNamed) {
   pairs << 6, 0;
   EXPECT_NE(message(knots, 0.01).find("pairs: row 0 (6, 0)"), std::string::npos);
 }
+
+TEST(StepMinima, TheMaskSkipsStepsAndPairDistancesAtRevisitsTheMinima) {
+  const RobotModel& model = robot();
+  const std::vector<Obstacle> obstacles = cell();
+  const Pairs pairs = all_pairs(model, static_cast<int>(obstacles.size()));
+  const int P = static_cast<int>(pairs.rows()), dof = model.dof();
+  std::mt19937 rng(8);
+  RowMatrix knots(4, dof);
+  for (int k = 0; k < 4; ++k) knots.row(k) = random_configuration(model, rng).transpose() * 0.3;
+  BatchData data(model);
+  std::vector<double> D(3 * P), S(3 * P), G(3 * P * dof), Dm(3 * P), Sm(3 * P), Gm(3 * P * dof, 7.0);
+  step_minima(model, data, knots, obstacles, pairs, 0.01, D.data(), S.data(), G.data());
+  const bool mask[3] = {false, true, false};
+  step_minima(model, data, knots, obstacles, pairs, 0.01, Dm.data(), Sm.data(), Gm.data(), mask);
+  for (int i = 0; i < 3 * P; ++i) {
+    if (i / P == 1) {
+      EXPECT_EQ(Dm[i], D[i]);
+      EXPECT_EQ(Sm[i], S[i]);
+    } else {
+      EXPECT_EQ(Dm[i], std::numeric_limits<double>::infinity());
+      EXPECT_EQ(Sm[i], -1.0);
+      for (int j = 0; j < dof; ++j) EXPECT_EQ(Gm[i * dof + j], 0.0);
+    }
+  }
+  // Every step's minimum of every pair, revisited at its s (in reverse order: grouping by point
+  // must not depend on the order of the entries).
+  const int M = 3 * P;
+  std::vector<std::int64_t> steps(M), index(M);
+  std::vector<double> s(M), Da(M), Ga(M * dof);
+  for (int n = 0; n < M; ++n) {
+    const int i = M - 1 - n;
+    steps[n] = i / P;
+    index[n] = i % P;
+    s[n] = S[i];
+  }
+  pair_distances_at(model, data, knots, obstacles, pairs, steps.data(), s.data(), index.data(), M, Da.data(), Ga.data());
+  for (int n = 0; n < M; ++n) {
+    const int i = M - 1 - n;
+    EXPECT_NEAR(Da[n], D[i], 1e-12);
+    for (int j = 0; j < dof; ++j) EXPECT_NEAR(Ga[n * dof + j], G[i * dof + j], 1e-12);
+  }
+  auto message = [&](std::int64_t step, double at, std::int64_t pair) {
+    return error_of<ModelError>([&] {
+      pair_distances_at(model, data, knots, obstacles, pairs, &step, &at, &pair, 1, Da.data(), Ga.data());
+    });
+  };
+  EXPECT_NE(message(3, 0.5, 0).find("steps: entry 0 is 3, not a step in [0, 3)"), std::string::npos);
+  EXPECT_NE(message(0, 1.5, 0).find("s: entry 0 is 1.5"), std::string::npos);
+  EXPECT_NE(message(0, std::nan(""), 0).find("s: entry 0"), std::string::npos);
+  EXPECT_NE(message(0, 0.5, P).find("pair_index: entry 0"), std::string::npos);
+}

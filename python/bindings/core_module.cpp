@@ -205,13 +205,37 @@ class Robot {
 
   // The sampled minima of the path through `knots` ((K + 1) x dof), per step and pair: see
   // step_minima in batch_collision.hpp. -> (D (K x P), S (K x P), G (K x P x dof)).
+  // With `steps` ((K,) bools) only the flagged steps are sampled.
   py::tuple step_minima_of(const ConfigurationsArg& knots, const std::vector<Obstacle>& obstacles, const PairsArg& pairs,
-                           double resolution_m) {
+                           double resolution_m, const py::object& steps) {
     const py::ssize_t K = std::max<py::ssize_t>(knots.rows() - 1, 0), P = pairs.rows(), dof = model_.dof();
+    py::array_t<bool, py::array::c_style | py::array::forcecast> mask;
+    if (!steps.is_none()) {
+      mask = py::array_t<bool, py::array::c_style | py::array::forcecast>::ensure(steps);
+      if (!mask || mask.ndim() != 1 || mask.shape(0) != K) {
+        throw ModelError("steps: expected a (" + std::to_string(K) + ",) bool mask, one flag per step");
+      }
+    }
     py::array_t<double> D({K, P}), S({K, P}), G({K, P, dof});
     step_minima(model_, batch_, knots, obstacles, pairs, resolution_m, D.mutable_data(), S.mutable_data(),
-                G.mutable_data());
+                G.mutable_data(), steps.is_none() ? nullptr : mask.data());
     return py::make_tuple(D, S, G);
+  }
+
+  // Distances and gradients at given points of the steps: see pair_distances_at in
+  // batch_collision.hpp. -> (D (M,), G (M x dof)).
+  py::tuple pair_distances_at_of(const ConfigurationsArg& knots, const std::vector<Obstacle>& obstacles,
+                                 const PairsArg& pairs, const Eigen::Ref<const Eigen::Matrix<std::int64_t, Eigen::Dynamic, 1>>& steps,
+                                 const VectorArg& s, const Eigen::Ref<const Eigen::Matrix<std::int64_t, Eigen::Dynamic, 1>>& pair_index) {
+    const py::ssize_t M = steps.size(), dof = model_.dof();
+    if (s.size() != M || pair_index.size() != M) {
+      throw ModelError("steps, s, pair_index: expected the same length, got " + std::to_string(M) + ", " +
+                       std::to_string(s.size()) + ", " + std::to_string(pair_index.size()));
+    }
+    py::array_t<double> D(M), G({M, dof});
+    pair_distances_at(model_, batch_, knots, obstacles, pairs, steps.data(), s.data(), pair_index.data(),
+                      static_cast<int>(M), D.mutable_data(), G.mutable_data());
+    return py::make_tuple(D, G);
   }
 
   Vector lever_arms_of() const { return lever_arms(model_); }
@@ -326,11 +350,16 @@ PYBIND11_MODULE(_core, m) {
            "Signed distances of the (capsule, obstacle) index pairs (P x 2) at each configuration (m x dof): D (m x P); "
            "with gradients=True the tuple (D, G), G (m x P x dof) the gradients d D / dq.")
       .def("step_minima", &Robot::step_minima_of, py::arg("knots"), py::arg("obstacles"), py::arg("pairs"),
-           py::arg("resolution_m"),
+           py::arg("resolution_m"), py::arg("steps") = py::none(),
            "Per step k (knots[k] -> knots[k+1]) of the path through knots ((K+1) x dof), sampled at s = i / c_k, "
            "i = 0..c_k, c_k = max(1, ceil(lever_arms . |knots[k+1] - knots[k]| / resolution_m)), and per pair (P x 2): "
            "(D, S, G), D (K x P) the smallest signed distance, S (K x P) its s (the first sample attaining it), "
-           "G (K x P x dof) d distance / dq at that sample.")
+           "G (K x P x dof) d distance / dq at that sample. steps: optional (K,) bool mask; the steps not marked "
+           "get D = +inf, S = -1, G = 0.")
+      .def("pair_distances_at", &Robot::pair_distances_at_of, py::arg("knots"), py::arg("obstacles"), py::arg("pairs"),
+           py::arg("steps"), py::arg("s"), py::arg("pair_index"),
+           "(D (M,), G (M x dof)): D[i] the signed distance of pair pairs[pair_index[i]] at s[i] of step steps[i] "
+           "(knots[k] + s (knots[k+1] - knots[k]), the configuration step_minima samples), G[i] its gradient.")
       .def("lever_arms", &Robot::lever_arms_of,
            "Per joint, a bound (m) on the distance from its axis to any point of the capsules it moves: between two "
            "configurations no point moves farther than lever_arms . |b - a|.");

@@ -14,6 +14,7 @@
 #pragma once
 
 #include <array>
+#include <cstdint>
 #include <vector>
 
 #include "workcell/core/collision.hpp"
@@ -79,10 +80,20 @@ int step_samples(const Eigen::VectorXd& arms, const double* a, const double* b, 
 // rows, K steps) the samples q = a + s (b - a), s = i / c_k, i = 0..c_k (both ends), and per pair
 // p the smallest signed distance D[k, p], its s S[k, p] (the first sample attaining it) and the
 // gradient d distance / dq at that sample configuration G[k, p, :]. D and S are K x P, G is
-// K x P x dof, all row-major. Throws ModelError naming a wrong shape, a non-finite knot,
+// K x P x dof, all row-major. With `steps` not null (K flags) only the flagged steps are sampled;
+// the others get D = +inf, S = -1, G = 0. Throws ModelError naming a wrong shape, a non-finite knot,
 // resolution_m not finite and > 0, or bad pairs/obstacles.
 void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsRef& knots,
                  const std::vector<Obstacle>& obstacles, const PairsRef& pairs, double resolution_m, double* D,
-                 double* S, double* G);
+                 double* S, double* G, const bool* steps = nullptr);
+
+// Distances at given points of the steps: for i < M, D[i] the signed distance of pair
+// pairs[pair_index[i]] at the configuration a + s[i] (b - a) of step steps[i] (a, b its knots: the
+// very configuration step_minima samples at that s), G[i * dof ...] its gradient. Entries sharing
+// (step, s) share one FK. Throws ModelError naming a step outside [0, K), an s outside [0, 1] or
+// not finite, a pair_index outside [0, P), or bad knots/pairs/obstacles.
+void pair_distances_at(const RobotModel& model, BatchData& data, const ConfigurationsRef& knots,
+                       const std::vector<Obstacle>& obstacles, const PairsRef& pairs, const std::int64_t* steps,
+                       const double* s, const std::int64_t* pair_index, int M, double* D, double* G);
 
 }  // namespace workcell::core
