@@ -14,10 +14,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import osqp
+import scipy.sparse as sp
 
-from .cfs import FixedPattern, SOLVED
 from .problem import SolverSettings
+from .qp import make_qp_solver
 
 MIN_RATE = 1e-3     # 1/s: the slowest step rate the QP may choose (tau <= 1000 s)
 
@@ -67,12 +67,16 @@ class TemporalProblem:
         """d a / d tau as a dense ((N+1) dof) x N matrix (for the SQP baselines)."""
         a, before, after = self.acceleration_jacobian(tau)
         J = np.zeros((self.steps + 1, self.dof, self.steps))
-        for k in range(self.steps + 1):
-            if k >= 1:
-                J[k, :, k - 1] = before[k]
-            if k < self.steps:
-                J[k, :, k] = after[k]
+        steps = np.arange(self.steps)
+        J[steps + 1, :, steps] = before[1:]
+        J[steps, :, steps] = after[:-1]
         return a, J.reshape((self.steps + 1) * self.dof, self.steps)
+
+    @staticmethod
+    def jacobian_transpose_times(before, after, v):
+        """J' v for the banded J of acceleration_jacobian ((N+1) x dof each) and v (N+1) x dof:
+        column i of J holds knot i's after[i] and knot i+1's before[i+1]."""
+        return np.einsum("ij,ij->i", after[:-1], v[:-1]) + np.einsum("ij,ij->i", before[1:], v[1:])
 
     def cost(self, tau):
         """J_T of (7.8a)."""
@@ -80,8 +84,8 @@ class TemporalProblem:
         return float(self.weights.w3 * np.sum(tau) + self.weights.w4 * np.sum(a * a * self.weights.R))
 
     def cost_gradient(self, tau):
-        a, J = self.jacobian_dense(tau)
-        return self.weights.w3 + 2.0 * self.weights.w4 * J.T @ (a * self.weights.R).ravel()
+        a, before, after = self.acceleration_jacobian(tau)
+        return self.weights.w3 + 2.0 * self.weights.w4 * self.jacobian_transpose_times(before, after, a * self.weights.R)
 
     def acceleration_violation(self, tau):
         """max over knots and joints of |a| / a_max - 1 (<= 0 when the bounds hold)."""
@@ -128,84 +132,99 @@ def timed_trajectory(problem, tau, solver, converged, iterations, computation_s,
 
 
 class CfsTemporalOptimizer:
-    """CFS for TemporalProblem in the step rates s = 1/tau; OSQP set up once per problem shape
-    (steps, dof) and only updated between iterations and problems."""
+    """CFS for TemporalProblem in the step rates s = 1/tau. The QP (banded: P tridiagonal, every
+    row touching one or two neighbouring steps) goes to workcell.planning.qp's solver `qp_solver`
+    ("banded" by default, "osqp" the reference), set up once per problem shape (steps, dof) and
+    only updated between iterations and problems."""
 
-    def __init__(self, settings: SolverSettings | None = None):
+    def __init__(self, settings: SolverSettings | None = None, qp_solver="banded"):
         self.settings = settings or SolverSettings()
-        self._osqp = None
+        self.qp_solver = qp_solver
+        make_qp_solver(qp_solver)                   # an unknown name fails here, not at the first solve
+        self._solver = None
         self._shape = None
 
     def _structure(self, steps, dof):
-        """P: upper triangle of a tridiagonal N x N. A: [identity (bounds on s); the rows
-        L - a_max c_lin <= 0; the rows L + a_max c_lin >= 0], each acceleration row touching the
-        step before (column k-1) and after (column k) its knot."""
-        N = steps
-        self._P_pattern = FixedPattern(np.r_[np.arange(N), np.arange(N - 1)],
-                                       np.r_[np.arange(N), np.arange(1, N)], (N, N))
-        k, j = np.meshgrid(np.arange(N + 1), np.arange(dof), indexing="ij")
-        row = k * dof + j
-        has_before, has_after = k >= 1, k < N
-        self._J_rows = np.r_[row[has_before], row[has_after]]      # entries of a Jacobian of a
-        self._J_cols = np.r_[(k - 1)[has_before], k[has_after]]
-        M = (N + 1) * dof
-        self._A_pattern = FixedPattern(np.r_[np.arange(N), N + self._J_rows, N + M + self._J_rows],
-                                       np.r_[np.arange(N), self._J_cols, self._J_cols], (N + 2 * M, N))
-        self._shape, self._osqp = (steps, dof), None
+        """The CSC patterns. P: the upper triangle of a tridiagonal N x N, column i holding
+        (i-1, i) and (i, i). A ((N + 2M) x N, M = (N+1) dof): [identity (bounds on s); the rows
+        L - a_max c_lin <= 0 (knot k, joint j: row N + k dof + j); the rows L + a_max c_lin >= 0
+        (row N + M + k dof + j)], column i (step i) touching its knots i and i+1, so each column
+        holds, in row order, [1, plus rows of knot i, of knot i+1, minus rows of knot i, of knot i+1]."""
+        N, n = steps, dof
+        M = (N + 1) * n
+        cols = np.arange(N)
+        self._P_indptr = np.r_[0, np.arange(1, 2 * N, 2)].astype(np.int32)
+        self._P_indices = np.r_[0, np.c_[cols[:-1], cols[1:]].ravel()].astype(np.int32)
+        joints = np.arange(n)
+        knot_rows = N + cols[:, None] * n + joints                      # plus rows of knot i, N x dof
+        self._A_indices = np.hstack([cols[:, None], knot_rows, knot_rows + n, knot_rows + M, knot_rows + M + n]
+                                    ).ravel().astype(np.int32)
+        self._A_indptr = (np.arange(N + 1) * (1 + 4 * n)).astype(np.int32)
+        self._A_shape = (N + 2 * M, N)
+        self._shape, self._solver = (steps, dof), None
 
-    @staticmethod
-    def _velocity_change(problem):
-        """v_{k+1} - v_k = Lmat s + L0: Lmat ((N+1) dof x N, banded, constant) and L0 (the end
-        velocities)."""
-        N, n = problem.steps, problem.dof
-        L = np.zeros((N + 1, n, N))
-        for k in range(N + 1):
-            if k >= 1:
-                L[k, :, k - 1] = -problem.deltas[k - 1]
-            if k < N:
-                L[k, :, k] = problem.deltas[k]
-        L0 = np.zeros((N + 1, n))
-        L0[0], L0[N] = -problem.v_start, problem.v_end
-        return L.reshape((N + 1) * n, N), L0.ravel()
+    def qp(self, problem, rate):
+        """The QP of one CFS iteration at the rates `rate` (N,), as (P upper-triangular CSC, q, A
+        CSC, l, u): the cost (7.8a) to second order in s, the acceleration rows linearised in s
+        with the half-spans' tangent (the convex feasible set). For tests and benches; solve()
+        uses the same values through update()."""
+        if (problem.steps, problem.dof) != self._shape:
+            self._structure(problem.steps, problem.dof)
+        Px, q, Ax, lower, upper = self._qp(problem, np.asarray(rate, dtype=float))
+        N = problem.steps
+        P = sp.csc_matrix((Px, self._P_indices, self._P_indptr), shape=(N, N))
+        A = sp.csc_matrix((Ax, self._A_indices, self._A_indptr), shape=self._A_shape)
+        return P, q, A, lower, upper
 
-    def _qp(self, problem, rate, L, L0):
-        """P, q, A values and bounds of the QP at the rates `rate`."""
+    def _qp(self, problem, rate):
+        """P, q, A values (in the CSC data order of _structure) and bounds of the QP at `rate`.
+
+        With J = d a / d s (banded: knot k's rows depend on s_{k-1} and s_k) and a(s) ~ a0 + J (s - s0),
+        the cost w3 sum 1/s + w4 |a|^2_R has the Hessian 2 w4 J'RJ + diag(2 w3 / s^3) and the
+        gradient term -3 w3 / s^2 + 2 w4 J'R (a0 - J s0). The acceleration bound |v_{k+1} - v_k| <=
+        a_max c_k (c_k the half-span around knot k, convex in s) becomes linear with c_k's tangent:
+        c_lin = c0 + grad s, where grad s0 = -c_k(s0), so c0 = 2 c_k(s0)."""
         w, N, n = problem.weights, problem.steps, problem.dof
         tau = 1.0 / rate
-        a, J_tau = problem.jacobian_dense(tau)
-        J = J_tau * (-tau**2)                               # d a / d s = d a / d tau * d tau / d s
-        R = np.tile(w.R, N + 1)
-        r0 = a.ravel() - J @ rate
-        P_dense = 2.0 * w.w4 * J.T @ (J * R[:, None]) + np.diag(2.0 * w.w3 / rate**3)
-        q = -3.0 * w.w3 / rate**2 + 2.0 * w.w4 * J.T @ (R * r0)
-        # c_k(s) >= c_k(s0) + grad (s - s0): the tangent of the half-spans, per knot.
+        a, before, after = problem.acceleration_jacobian(tau)
+        # d a / d s = d a / d tau * (-tau^2), per column: Jb[i] (knot i+1, column i), Ja[i] (knot i, column i).
+        Jb = before[1:] * (-tau**2)[:, None]
+        Ja = after[:-1] * (-tau**2)[:, None]
+        R = w.R
+        Js = np.zeros_like(a)                                       # J s0, (N+1) x dof
+        Js[1:] += Jb * rate[:, None]
+        Js[:-1] += Ja * rate[:, None]
+        r0 = (a - Js) * R
+        diag = 2.0 * w.w4 * (np.sum(Ja * Ja * R, axis=1) + np.sum(Jb * Jb * R, axis=1)) + 2.0 * w.w3 / rate**3
+        off = 2.0 * w.w4 * np.sum(Jb[:-1] * Ja[1:] * R, axis=1)    # (i, i+1): knot i+1 touches both
+        Px = np.empty(2 * N - 1)
+        Px[0::2], Px[1::2] = diag, off
+        q = -3.0 * w.w3 / rate**2 + 2.0 * w.w4 * (np.einsum("ij,ij->i", Ja, r0[:-1]) + np.einsum("ij,ij->i", Jb, r0[1:]))
+        # Rows: v_{k+1} - v_k = L s + L0 (column i: +delta_i at knot i, -delta_i at knot i+1), and
+        # a_max grad: -a_max / (2 s_i^2) at both knots of step i.
+        G = (-0.5 / rate**2)[:, None] * problem.limits.acceleration
+        deltas = problem.deltas
+        Ax = np.hstack([np.ones((N, 1)), deltas - G, -deltas - G, deltas + G, -deltas + G]).ravel()
         tau_ext = np.r_[0.0, tau, 0.0]
         span = 0.5 * (tau_ext[:-1] + tau_ext[1:])                  # c_k at s0
-        grad = np.zeros((N + 1, N))
-        ks = np.arange(N)
-        grad[ks + 1, ks] = -0.5 / rate**2                            # knot after step i
-        grad[ks, ks] = -0.5 / rate**2                                # knot before step i
-        c0 = span - grad @ rate                                      # c_lin = c0 + grad s
-        a_max = np.tile(problem.limits.acceleration, N + 1)
-        G = np.repeat(grad, n, axis=0) * a_max[:, None]              # a_max * grad, per row
-        c_term = a_max * np.repeat(c0, n)
-        plus, minus = L - G, L + G
-        A_values = np.r_[np.ones(N), plus[self._J_rows, self._J_cols], minus[self._J_rows, self._J_cols]]
-        inf = np.full(len(a_max), math.inf)
+        c_term = (2.0 * span[:, None] * problem.limits.acceleration).ravel()
+        L0 = np.zeros((N + 1, n))
+        L0[0], L0[N] = -problem.v_start, problem.v_end
+        L0 = L0.ravel()
+        inf = np.full(len(c_term), math.inf)
         lower = np.r_[np.full(N, MIN_RATE), -inf, -c_term - L0]
         upper = np.r_[1.0 / problem.tau_lower, c_term - L0, inf]
-        P_values = P_dense[self._P_pattern.rows, self._P_pattern.cols]
-        return self._P_pattern.values(P_values), q, self._A_pattern.values(A_values), lower, upper
+        return Px, q, Ax, lower, upper
 
-    def _solve_qp(self, Px, q, Ax, lower, upper):
-        if self._osqp is None:
-            self._osqp = osqp.OSQP()
-            self._osqp.setup(P=self._P_pattern.matrix(Px), q=q, A=self._A_pattern.matrix(Ax), l=lower, u=upper,
-                             verbose=False, warm_starting=True, polishing=False,
-                             eps_abs=1e-8, eps_rel=1e-8, max_iter=20000)
+    def _solve_qp(self, problem, Px, q, Ax, lower, upper):
+        if self._solver is None:
+            N = problem.steps
+            self._solver = make_qp_solver(self.qp_solver, eps=1e-8)
+            self._solver.setup(sp.csc_matrix((Px, self._P_indices, self._P_indptr), shape=(N, N)), q,
+                               sp.csc_matrix((Ax, self._A_indices, self._A_indptr), shape=self._A_shape), lower, upper)
         else:
-            self._osqp.update(Px=Px, q=q, Ax=Ax, l=lower, u=upper)
-        return self._osqp.solve(raise_error=False)
+            self._solver.update(Px=Px, q=q, Ax=Ax, l=lower, u=upper)
+        return self._solver.solve()
 
     def solve(self, problem, tau0=None) -> TimedTrajectory:
         s = self.settings
@@ -215,12 +234,11 @@ class CfsTemporalOptimizer:
         tau = np.full(problem.steps, 0.1) if tau0 is None else np.array(tau0, dtype=float)
         tau = tau * problem.feasible_scale(tau)               # start inside the feasible set
         rate, cost = 1.0 / tau, problem.cost(tau)
-        L, L0 = self._velocity_change(problem)
         history, converged, message = [], False, ""
         for iteration in range(1, s.temporal_max_iterations + 1):
-            result = self._solve_qp(*self._qp(problem, rate, L, L0))
-            if result.info.status_val not in SOLVED:
-                message = f"QP {result.info.status} at iteration {iteration}"
+            result = self._solve_qp(problem, *self._qp(problem, rate))
+            if not result.solved:
+                message = f"QP {result.status} at iteration {iteration}"
                 break
             target = np.clip(result.x, MIN_RATE, 1.0 / problem.tau_lower)
             step, new_rate, new_cost = 1.0, target, problem.cost(1.0 / target)
