@@ -310,7 +310,9 @@ def failure_reason(row):
     if row["status"] == "success":
         return f"clearance {row['clearance_m'] * 1e3:+.1f} mm below d_min at {row['closest_pair']}"
     message = re.sub(r"-?\d+(\.\d+)?(e-?\d+)?", "#", row["message"]).strip()
-    if row["status"] == "in_collision" and not message:
+    if row["status"] == "in_collision" and not row["within_limits"]:
+        message = f"knots outside the joint limits{'; ' + message if message else ''}"
+    elif row["status"] == "in_collision" and not message:
         message = f"dense check: contact ({row['closest_pair']})"
     return f"{row['status']}: {message[:110]}" if message else row["status"]
 
@@ -323,6 +325,7 @@ def segment_row(generated, scenario_plan, blocked):
             "iterations": p.trajectory.iterations, "cost": p.trajectory.cost, "converged": p.trajectory.converged,
             "min_distance_m": p.check.min_distance_m, "clearance_m": p.check.min_distance_m - scenario.d_min,
             "knot_min_distance_m": p.trajectory.min_distance_m, "closest_pair": p.check.worst_pair,
+            "collision_free": p.check.collision_free, "within_limits": p.check.within_limits,
             "reference": p.trajectory.reference, "message": p.trajectory.message}
 
 
@@ -386,6 +389,10 @@ def pct(part, whole):
     return f"{part}/{whole} {100 * part / whole:.1f} %" if whole else "-"
 
 
+def number(value, digits):
+    return f"{value:.{digits}f}" if value == value else "-"
+
+
 def subset(every):
     return f"1 in {every} scenarios (0, {every}, {2 * every}, ...)" if every else "none"
 
@@ -404,8 +411,8 @@ def random_table(summary, rows, generated, args):
               f"{ms(m['time_max_s']):>7} | {m['iterations_p50']:>6.0f} {m['iterations_max']:>4} | "
               f"{pct(m['success'], m['segments']):>16} | "
               f"{pct(m['success_where_sqp_succeeds'], m['where_sqp_succeeds']):>18} | "
-              f"{pct(m['blocked_success'], m['blocked']):>16} | {m['cost_ratio_median']:>12.5f} "
-              f"{m['cost_ratio_max']:>7.4f} | {m['clearance_min_m'] * 1e3:>17.1f} "
+              f"{pct(m['blocked_success'], m['blocked']):>16} | {number(m['cost_ratio_median'], 5):>12} "
+              f"{number(m['cost_ratio_max'], 4):>7} | {number(m['clearance_min_m'] * 1e3, 1):>17} "
               f"{m['clearance_below_goal']:>6} | {m['ompl_reference']:>8}")
     print("  ms: trajectory layer per segment (plan_segment: set-up, solver, CFS's OMPL fallback when it runs); "
           "it: iterations (OMPL: tree states); success: status success (converged, collision-free by the dense "
@@ -417,6 +424,20 @@ def random_table(summary, rows, generated, args):
         print(f"  goals (issue 21): CFS success where SQP succeeds {pct(cfs['success_where_sqp_succeeds'], cfs['where_sqp_succeeds'])} "
               f"(>= 99 %), p95 {ms(cfs['time_p95_s'])} ms (<= 10 ms), clearance below d_min - 1 mm on "
               f"{cfs['clearance_below_goal']} of {cfs['converged']} (0)")
+    triggers = {}
+    for r in rows:                   # why CFS from the straight reference failed, when it fell back
+        found = re.search(r"CFS from the straight reference failed \((.*?)\); planned again", r["message"])
+        if r["solver"] == "cfs" and found:
+            why = re.sub(r"\(.*", "(...)", re.sub(r"-?\d+(\.\d+)?", "#", found.group(1)))
+            triggers[why] = triggers.get(why, 0) + 1
+    if triggers:
+        print(f"  CFS fell back to an OMPL reference on {sum(triggers.values())} segments; why the first attempt failed:")
+        for why, count in sorted(triggers.items(), key=lambda item: -item[1]):
+            print(f"    {count:>4} x {why}")
+    slowest = sorted((r for r in rows if r["solver"] == "cfs"), key=lambda r: -r["computation_s"])[:10]
+    print("  slowest CFS segments: " + ", ".join(
+        f"{r['index']}/{r['segment']} {ms(r['computation_s'])} ms ({r['iterations']} it, {r['reference']})" for r in slowest)
+        + "  (index/segment)")
     for s, m in summary.items():
         if m["failure_reasons"]:
             print(f"  {LABELS[s]} failures:")
