@@ -2,10 +2,14 @@
 
 The planner only sees its knots and linearised distances; this check samples the joint-space
 straight lines between the knots densely and evaluates the exact signed distances of the robot's
-capsules to the obstacles (the core's `robot.distances`) at every sample. Its sampling density is
-its own: between two samples no point of the robot moves more than `resolution_m`, bounded by the
-lever arms of the joints (`lever_arms`), so the true minimum along the path is at least the
-sampled minimum minus resolution_m / 2 (distance is 1-Lipschitz in the robot's displacement).
+capsules to the obstacles at every sample. Its sampling density is its own: between two samples no
+point of the robot moves more than `resolution_m`, bounded by the lever arms of the joints
+(`robot.lever_arms()`), so the true minimum along the path is at least the sampled minimum minus
+resolution_m / 2 (distance is 1-Lipschitz in the robot's displacement).
+
+The sampling and the per-step minima are the core's `robot.step_minima` (the batch collision
+kernel, core/include/workcell/core/batch_collision.hpp), the same samples and minima CFS's
+between-knot rows use: one definition of "the path's sampled clearance" for both.
 """
 from __future__ import annotations
 
@@ -33,46 +37,37 @@ class CheckResult:
 
 def lever_arms(robot):
     """Per joint j, a bound on the distance from joint j's axis to any point of the robot's
-    capsules beyond it, whatever the configuration: the chain of link-origin distances (fixed in a
-    serial chain) plus the capsule's farthest end and radius."""
-    model = robot.model
-    origins = [T[:3, 3] for T in robot.link_poses(np.zeros(model.dof))]  # origin of link i, i = 0..dof
-    links = [float(np.linalg.norm(origins[i + 1] - origins[i])) for i in range(model.dof)]
-    arms = np.zeros(model.dof)
-    for j in range(1, model.dof + 1):          # joint j moves link j and everything after it
-        for capsule in model.capsules:
-            if capsule.link < j:
-                continue
-            chain = sum(links[j:capsule.link])
-            extent = max(np.linalg.norm(capsule.a), np.linalg.norm(capsule.b)) + capsule.radius
-            arms[j - 1] = max(arms[j - 1], chain + extent)
-    return arms
+    capsules beyond it, whatever the configuration (the core's `robot.lever_arms()`; kept here for
+    the callers that import it from the check)."""
+    return robot.lever_arms()
 
 
 def check_path(robot, obstacles, knots, limits=None, resolution_m=DEFAULT_RESOLUTION_M):
     """Check the piecewise-linear joint path through `knots` ((K+1) x dof) against `obstacles`
     (NamedObstacle, their ignore_capsules respected); `limits` (Limits) adds the joint limits."""
-    knots = np.asarray(knots, dtype=float)
+    knots = np.ascontiguousarray(knots, dtype=float)
     pairs = PairSet(robot, obstacles)
-    arms = lever_arms(robot)
     within = True
     if limits is not None:
         within = bool(np.all(knots >= limits.lower - 1e-9) and np.all(knots <= limits.upper + 1e-9))
     if not len(pairs):
         return CheckResult(math.inf, math.inf, True, within, 0, 0, "", resolution_m)
-    best, best_step, best_pair, samples = math.inf, 0, 0, 0
-    for k in range(len(knots) - 1):
-        a, b = knots[k], knots[k + 1]
-        sweep = float(arms @ np.abs(b - a))      # bound on any point's travel over this step
-        count = max(1, math.ceil(sweep / resolution_m))
-        # Samples at s = 0 .. 1 (the end knot is the next step's start; the last step includes it),
-        # all of one step in one core call.
-        last = count + 1 if k == len(knots) - 2 else count
-        D = pairs.distances_many(a + np.outer(np.arange(last) / count, b - a))
-        samples += last
-        i, j = np.unravel_index(int(np.argmin(D)), D.shape)
-        if D[i, j] < best:
-            best, best_step, best_pair = float(D[i, j]), k, int(j)
+    if len(knots) < 2:
+        name = f"{pairs.capsule_name(0)}/{pairs.obstacle_name(0)}"
+        return CheckResult(math.inf, math.inf, True, within, 0, 0, name, resolution_m)
+    # Per step and pair the smallest sampled distance and its s (samples s = i / c_k, both ends).
+    D, S, _ = robot.step_minima(knots, pairs.obstacles, pairs.index_pairs, resolution_m)
+    K = len(D)
+    counts = np.maximum(1, np.ceil(np.abs(np.diff(knots, axis=0)) @ robot.lever_arms() / resolution_m))
+    samples = int(counts.sum()) + 1      # the steps share their end knots
+    # A step's end knot is the next step's start: report a minimum there for the later step (its s = 0
+    # sample is the knot itself), as a scan of the samples in path order finds it first there.
+    D = np.where((S == 1.0) & (np.arange(K) < K - 1)[:, None], math.inf, D)
+    row_min = D.min(axis=1)
+    best_step = int(np.argmin(row_min))                  # the first step attaining the minimum
+    best = float(row_min[best_step])
+    tied = np.flatnonzero(D[best_step] == best)
+    best_pair = int(tied[np.argmin(S[best_step, tied])])  # its earliest sample, then the first pair
     name = f"{pairs.capsule_name(best_pair)}/{pairs.obstacle_name(best_pair)}"
     certified = best - resolution_m / 2
     return CheckResult(best, certified, certified > 0, within, samples, best_step, name, resolution_m)
