@@ -330,13 +330,15 @@ def segment_row(generated, scenario_plan, blocked):
 
 
 def random_runs(generated, robot, sqp_every, ompl_every):
-    """Rows of every segment: CFS on every scenario, SQP / OMPL on every K-th (0: none); the solvers
+    """Rows of every segment: CFS on every scenario, SQP / OMPL on those whose index is a multiple of
+    K (0: none); the solvers
     of a scenario one after the other, each with a fresh Planner (as tools/workcell plan)."""
     rows = []
     for k, g in enumerate(generated):
         if k % 10 == 0:
             print(f"  scenario {k + 1}/{len(generated)}", file=sys.stderr, flush=True)
-        solvers = ["cfs"] + [s for s, every in (("sqp", sqp_every), ("ompl", ompl_every)) if every and k % every == 0]
+        solvers = ["cfs"] + [s for s, every in (("sqp", sqp_every), ("ompl", ompl_every))
+                             if every and g.index % every == 0]
         for solver in solvers:
             planner = plan.Planner(solver, g.scenario.settings)
             for i in range(g.scenario.num_segments):
@@ -400,7 +402,8 @@ def subset(every):
 def random_table(summary, rows, generated, args):
     segments = [b for g in generated for b in g.blocked]
     blocked = sum(segments)
-    print(f"\nRandom suite: {len(generated)} scenarios of seed {args.seed} (workcell.planning.random_scenarios), "
+    which = f"the scenarios {', '.join(map(str, args.only))}" if args.only else f"{len(generated)} scenarios"
+    print(f"\nRandom suite: {which} of seed {args.seed} (workcell.planning.random_scenarios), "
           f"{len(segments)} segments, {pct(blocked, len(segments))} blocked on the straight joint-space line; "
           f"SQP on {subset(args.sqp_subset)}, OMPL on {subset(args.ompl_subset)}; trajectory layer only")
     print(f"{'solver':>9} | {'segs':>4} | {'ms p50':>6} {'p95':>6} {'max':>7} | {'it p50':>6} {'max':>4} | "
@@ -476,10 +479,13 @@ def write_failing(rows, generated, directory):
 
 def random_main(args, robot):
     started = time.perf_counter()
-    print(f"random suite: generating {args.random} scenarios of seed {args.seed}; BLAS threads "
+    print(f"random suite: generating {len(args.only) if args.only else args.random} scenarios of seed {args.seed}; BLAS threads "
           f"{os.environ.get('OPENBLAS_NUM_THREADS')}; load average {os.getloadavg()[0]:.2f}", flush=True)
     try:
-        generated = random_scenarios.random_scenarios(args.random, args.seed, robot)
+        if args.only:
+            generated = [random_scenarios.random_scenario(args.seed, i, robot) for i in args.only]
+        else:
+            generated = random_scenarios.random_scenarios(args.random, args.seed, robot)
     except random_scenarios.GeneratorError as error:
         print(f"bench_planning: {error}", file=sys.stderr)
         return 2
@@ -499,6 +505,17 @@ def random_main(args, robot):
 
 
 # ---------------------------------------------------------------------------------------------
+
+def index_list(text):
+    """Scenario indices, comma-separated: "31,154" -> [31, 154] (argparse type)."""
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be scenario indices separated by commas, got {text!r}") from None
+    if not values or min(values) < 0:
+        raise argparse.ArgumentTypeError(f"must be non-negative scenario indices, got {text!r}")
+    return values
+
 
 def parse_args(argv):
     parser = argparse.ArgumentParser(
@@ -523,11 +540,15 @@ def parse_args(argv):
                         help="scipy SLSQP on every K-th scenario (0: none; default 10)")
     random.add_argument("--ompl-subset", type=int, default=10, metavar="K",
                         help="OMPL on every K-th scenario (0: none; default 10)")
+    random.add_argument("--only", type=index_list, default=None, metavar="LIST",
+                        help="only these scenario indices of the seed, e.g. 31,154 (to replay failures)")
     random.add_argument("--failing-dir", type=Path, default=None, metavar="DIR",
                         help="where the failing scenarios go as files (default: <build>/bench/random_failing_s<S>)")
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
+    if args.only and args.random is None:
+        args.random = len(args.only)
     if args.random is not None and args.random < 1:
         parser.error(f"--random must be >= 1, got {args.random}")
     for name in ("seed", "sqp_subset", "ompl_subset"):
