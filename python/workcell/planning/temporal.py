@@ -44,23 +44,39 @@ class TemporalProblem:
         span = 0.5 * (tau_ext[:-1] + tau_ext[1:])
         return v, v_ext, span
 
+    def _change_and_span(self, tau):
+        """v_{k+1} - v_k ((N+1) x dof, the end velocities outside) and the half-spans (N+1,):
+        velocity_terms without the stacking, the temporal layer's inner loop."""
+        N = self.steps
+        v = self.deltas / tau[:, None]
+        dv = np.empty((N + 1, self.dof))
+        dv[0] = v[0] - self.v_start
+        np.subtract(v[1:], v[:-1], out=dv[1:N])
+        dv[N] = self.v_end - v[N - 1]
+        span = np.empty(N + 1)
+        span[0], span[N] = 0.5 * tau[0], 0.5 * tau[N - 1]
+        np.add(tau[:-1], tau[1:], out=span[1:N])
+        span[1:N] *= 0.5
+        return dv, span
+
     def accelerations(self, tau):
         """a_k of (7.7), (N+1) x dof."""
-        _, v_ext, span = self.velocity_terms(tau)
-        return np.diff(v_ext, axis=0) / span[:, None]
+        dv, span = self._change_and_span(tau)
+        return dv / span[:, None]
 
     def acceleration_jacobian(self, tau):
         """(a, d a_k / d tau_k, d a_k / d tau_{k+1}): the Jacobian is banded, knot k depends on the
         steps before (column k-1) and after it (column k). Each (N+1) x dof; zero where there is
         no such step."""
-        v, v_ext, span = self.velocity_terms(tau)
-        a = np.diff(v_ext, axis=0) / span[:, None]
+        dv, span = self._change_and_span(tau)
+        a = dv / span[:, None]
         before = np.zeros_like(a)
         after = np.zeros_like(a)
-        # d v_i / d tau_i = -v_i / tau_i; d span / d tau = 1/2 for both neighbouring steps.
-        dv = -v / tau[:, None]
-        before[1:] = (-dv) / span[1:, None] - 0.5 * a[1:] / span[1:, None]
-        after[:-1] = dv / span[:-1, None] - 0.5 * a[:-1] / span[:-1, None]
+        # d v_i / d tau_i = -v_i / tau_i = -delta_i / tau_i^2; d span / d tau = 1/2 for both
+        # neighbouring steps.
+        dv_dtau = self.deltas / (tau**2)[:, None]
+        before[1:] = (dv_dtau - 0.5 * a[1:]) / span[1:, None]
+        after[:-1] = (-dv_dtau - 0.5 * a[:-1]) / span[:-1, None]
         return a, before, after
 
     def jacobian_dense(self, tau):
@@ -81,7 +97,7 @@ class TemporalProblem:
     def cost(self, tau):
         """J_T of (7.8a)."""
         a = self.accelerations(tau)
-        return float(self.weights.w3 * np.sum(tau) + self.weights.w4 * np.sum(a * a * self.weights.R))
+        return float(self.weights.w3 * tau.sum() + self.weights.w4 * ((a * a) @ self.weights.R).sum())
 
     def cost_gradient(self, tau):
         a, before, after = self.acceleration_jacobian(tau)
@@ -161,6 +177,10 @@ class CfsTemporalOptimizer:
                                     ).ravel().astype(np.int32)
         self._A_indptr = (np.arange(N + 1) * (1 + 4 * n)).astype(np.int32)
         self._A_shape = (N + 2 * M, N)
+        self._ones = np.ones((N, 1))
+        # The bounds' constant parts: s >= MIN_RATE, plus rows without a lower, minus rows without an upper bound.
+        self._lower = np.r_[np.full(N, MIN_RATE), np.full(2 * M, -math.inf)]
+        self._upper = np.full(N + 2 * M, math.inf)
         self._shape, self._solver = (steps, dof), None
 
     def qp(self, problem, rate):
@@ -184,37 +204,45 @@ class CfsTemporalOptimizer:
         gradient term -3 w3 / s^2 + 2 w4 J'R (a0 - J s0). The acceleration bound |v_{k+1} - v_k| <=
         a_max c_k (c_k the half-span around knot k, convex in s) becomes linear with c_k's tangent:
         c_lin = c0 + grad s, where grad s0 = -c_k(s0), so c0 = 2 c_k(s0)."""
-        w, N, n = problem.weights, problem.steps, problem.dof
+        w, N = problem.weights, problem.steps
         tau = 1.0 / rate
-        a, before, after = problem.acceleration_jacobian(tau)
-        # d a / d s = d a / d tau * (-tau^2), per column: Jb[i] (knot i+1, column i), Ja[i] (knot i, column i).
-        Jb = before[1:] * (-tau**2)[:, None]
-        Ja = after[:-1] * (-tau**2)[:, None]
+        dv, span = problem._change_and_span(tau)
+        a = dv / span[:, None]
+        # d a / d s = d a / d tau * (-tau^2): column i holds Ja[i] (knot i) and Jb[i] (knot i+1);
+        # with delta_i = v_i tau_i, Ja[i] = (delta_i + a_i tau_i^2 / 2) / c_i and
+        # Jb[i] = (-delta_i + a_{i+1} tau_i^2 / 2) / c_{i+1}.
+        deltas, half_tau2 = problem.deltas, (0.5 * tau * tau)[:, None]
+        Ja = (deltas + a[:-1] * half_tau2) / span[:-1, None]
+        Jb = (a[1:] * half_tau2 - deltas) / span[1:, None]
         R = w.R
-        Js = np.zeros_like(a)                                       # J s0, (N+1) x dof
-        Js[1:] += Jb * rate[:, None]
-        Js[:-1] += Ja * rate[:, None]
-        r0 = (a - Js) * R
-        diag = 2.0 * w.w4 * (np.sum(Ja * Ja * R, axis=1) + np.sum(Jb * Jb * R, axis=1)) + 2.0 * w.w3 / rate**3
-        off = 2.0 * w.w4 * np.sum(Jb[:-1] * Ja[1:] * R, axis=1)    # (i, i+1): knot i+1 touches both
+        # r0 = R (a0 - J s0); J s0 at knot k = Ja[k] s_k + Jb[k-1] s_{k-1}.
+        r0 = a.copy()
+        r0[:-1] -= Ja * rate[:, None]
+        r0[1:] -= Jb * rate[:, None]
+        r0 *= R
+        JaR, JbR = Ja * R, Jb * R
         Px = np.empty(2 * N - 1)
-        Px[0::2], Px[1::2] = diag, off
-        q = -3.0 * w.w3 / rate**2 + 2.0 * w.w4 * (np.einsum("ij,ij->i", Ja, r0[:-1]) + np.einsum("ij,ij->i", Jb, r0[1:]))
+        Px[0::2] = 2.0 * w.w4 * ((JaR * Ja).sum(axis=1) + (JbR * Jb).sum(axis=1)) + 2.0 * w.w3 / rate**3
+        Px[1::2] = 2.0 * w.w4 * (JbR[:-1] * Ja[1:]).sum(axis=1)       # (i, i+1): knot i+1 touches both
+        q = 2.0 * w.w4 * ((Ja * r0[:-1]).sum(axis=1) + (Jb * r0[1:]).sum(axis=1)) - 3.0 * w.w3 / rate**2
         # Rows: v_{k+1} - v_k = L s + L0 (column i: +delta_i at knot i, -delta_i at knot i+1), and
         # a_max grad: -a_max / (2 s_i^2) at both knots of step i.
         G = (-0.5 / rate**2)[:, None] * problem.limits.acceleration
-        deltas = problem.deltas
-        Ax = np.hstack([np.ones((N, 1)), deltas - G, -deltas - G, deltas + G, -deltas + G]).ravel()
-        tau_ext = np.r_[0.0, tau, 0.0]
-        span = 0.5 * (tau_ext[:-1] + tau_ext[1:])                  # c_k at s0
+        Ax = np.hstack([self._ones, deltas - G, -deltas - G, deltas + G, -deltas + G]).ravel()
         c_term = (2.0 * span[:, None] * problem.limits.acceleration).ravel()
-        L0 = np.zeros((N + 1, n))
-        L0[0], L0[N] = -problem.v_start, problem.v_end
-        L0 = L0.ravel()
-        inf = np.full(len(c_term), math.inf)
-        lower = np.r_[np.full(N, MIN_RATE), -inf, -c_term - L0]
-        upper = np.r_[1.0 / problem.tau_lower, c_term - L0, inf]
-        return Px, q, Ax, lower, upper
+        lower, upper, M = self._lower, self._upper, len(c_term)
+        L0 = self._end_velocities(problem)
+        upper[:N] = 1.0 / problem.tau_lower
+        np.subtract(c_term, L0, out=upper[N:N + M])
+        np.subtract(-c_term, L0, out=lower[N + M:])
+        return Px, q, Ax, lower.copy(), upper.copy()
+
+    @staticmethod
+    def _end_velocities(problem):
+        """L0: v_{k+1} - v_k = L s + L0, the end velocities' part ((N+1) dof,)."""
+        L0 = np.zeros((problem.steps + 1, problem.dof))
+        L0[0], L0[-1] = -problem.v_start, problem.v_end
+        return L0.ravel()
 
     def _solve_qp(self, problem, Px, q, Ax, lower, upper):
         if self._solver is None:
