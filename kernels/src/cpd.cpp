@@ -235,6 +235,32 @@ WORKCELL_ALWAYS_INLINE void accumulate_body(const Real* __restrict e, Acc inv_de
   }
 }
 
+// The low-rank M-step's products from Q^T (K x M, row-major, so that each is a dot product over
+// contiguous memory): S_ij = sum_m p_m q_mi q_mj for j <= i (S's lower triangle, K x K) and
+// H = Q^T B for B^T (D x M). pq: room for M values.
+WORKCELL_ALWAYS_INLINE double dot_body(const double* __restrict a, const double* __restrict b, int n) {
+  double acc[8] = {};
+  int m = 0;
+  for (; m + 8 <= n; m += 8) {
+    for (int j = 0; j < 8; ++j) acc[j] += a[m + j] * b[m + j];
+  }
+  double s = 0.0;
+  for (int j = 0; j < 8; ++j) s += acc[j];
+  for (; m < n; ++m) s += a[m] * b[m];
+  return s;
+}
+
+WORKCELL_ALWAYS_INLINE void low_rank_gram_body(const double* __restrict Qt, const double* __restrict p,
+                                               const double* __restrict Bt, int M, int K, int D,
+                                               double* __restrict S, double* __restrict H, double* __restrict pq) {
+  for (int i = 0; i < K; ++i) {
+    const double* qi = Qt + static_cast<std::size_t>(i) * M;
+    for (int m = 0; m < M; ++m) pq[m] = p[m] * qi[m];
+    for (int j = 0; j <= i; ++j) S[static_cast<std::size_t>(i) * K + j] = dot_body(pq, Qt + static_cast<std::size_t>(j) * M, M);
+    for (int k = 0; k < D; ++k) H[static_cast<std::size_t>(i) * D + k] = dot_body(qi, Bt + static_cast<std::size_t>(k) * M, M);
+  }
+}
+
 // The loops for one precision of the exponentials (the sums are double either way).
 template <class Real>
 struct PrecisionKernels {
@@ -248,6 +274,8 @@ struct VectorKernels {
   PrecisionKernels<double> f64;
   PrecisionKernels<float> f32;
   void (*exp_neg)(const double* x, double scale, int count, double* out);
+  void (*low_rank_gram)(const double* Qt, const double* p, const double* Bt, int M, int K, int D, double* S, double* H,
+                        double* pq);
 };
 
 #define WORKCELL_CPD_PRECISION(suffix, attributes, Real)                                                    \
@@ -272,9 +300,13 @@ struct VectorKernels {
                                    double* __restrict out) {                                                \
     for (int t = 0; t < count; ++t) out[t] = exp_neg(x[t] * scale);                                         \
   }                                                                                                         \
+  attributes void low_rank_gram_##suffix(const double* Qt, const double* p, const double* Bt, int M, int K,  \
+                                         int D, double* S, double* H, double* pq) {                         \
+    low_rank_gram_body(Qt, p, Bt, M, K, D, S, H, pq);                                                       \
+  }                                                                                                         \
   constexpr VectorKernels kernels_##suffix{{gaussians_##suffix##_f64, accumulate_##suffix##_f64},           \
                                            {gaussians_##suffix##_f32, accumulate_##suffix##_f32},           \
-                                           exp_neg_##suffix};
+                                           exp_neg_##suffix, low_rank_gram_##suffix};
 
 WORKCELL_CPD_KERNELS(baseline, )
 #ifdef WORKCELL_CPD_DISPATCH
@@ -401,6 +433,12 @@ struct CpdEStepEngine {
 
     CpdWorkspace::Buffers& ws = *workspace.buffers_;
     build_blocks(moving, ws.order, ws.blocks);
+    Block all;  // the box of every block
+    for (int k = 0; k < box_dims; ++k) {
+      all.lo[k] = std::numeric_limits<double>::infinity();
+      all.hi[k] = -all.lo[k];
+      for (const Block& b : ws.blocks) all.lo[k] = std::min(all.lo[k], b.lo[k]), all.hi[k] = std::max(all.hi[k], b.hi[k]);
+    }
     const bool single = options.single_precision;
     ws.moving_by_dim.resize(static_cast<std::size_t>(D) * M);
     if (single) ws.moving_by_dim32.resize(static_cast<std::size_t>(D) * M);
@@ -447,7 +485,7 @@ struct CpdEStepEngine {
       };
       for (int n = begin; n < end; ++n) {
         const double* x = target.data + static_cast<std::size_t>(n) * D;
-        runs_near(ws.blocks, x, box_dims, max_distance2, s.runs);
+        runs_near(ws.blocks, all, x, box_dims, max_distance2, s.runs);
         double den_raw = 0.0;
         if (single) {
           for (int k = 0; k < D; ++k) s.x32[k] = static_cast<float>(x[k]);
@@ -502,9 +540,20 @@ struct CpdEStepEngine {
   }
 
   // The blocks within reach of x, merged into runs of consecutive sorted positions.
-  static void runs_near(const std::vector<Block>& blocks, const double* x, int box_dims, double max_distance2,
-                        std::vector<std::pair<int, int>>& runs) {
+  // All of them when even the far corner of their bounding box `all` is within reach (the first
+  // E-steps, sigma large): no test per block.
+  static void runs_near(const std::vector<Block>& blocks, const Block& all, const double* x, int box_dims,
+                        double max_distance2, std::vector<std::pair<int, int>>& runs) {
     runs.clear();
+    double far2 = 0.0;
+    for (int k = 0; k < box_dims; ++k) {
+      const double f = std::max(std::abs(x[k] - all.lo[k]), std::abs(all.hi[k] - x[k]));
+      far2 += f * f;
+    }
+    if (far2 <= max_distance2 && box_dims == 3) {
+      runs.emplace_back(0, blocks.back().end);
+      return;
+    }
     for (const Block& b : blocks) {
       if (box_distance2(b, x, box_dims) > max_distance2) continue;
       if (!runs.empty() && runs.back().second == b.begin) {
@@ -618,27 +667,22 @@ void cpd_low_rank_em(const PointSet& target, const PointSet& centres, const doub
   out.converged = false;
   out.pairs_evaluated = 0;
   CpdPosteriorSums e;
-  std::vector<double> B(MD), Qh(MD), S(static_cast<std::size_t>(K) * K), h(static_cast<std::size_t>(K) * D);
+  std::vector<double> B(MD), Bt(MD), Qh(MD), S(static_cast<std::size_t>(K) * K), h(static_cast<std::size_t>(K) * D);
+  std::vector<double> Qt(static_cast<std::size_t>(K) * M), pq(M);
+  for (int m = 0; m < M; ++m) {
+    for (int i = 0; i < K; ++i) Qt[static_cast<std::size_t>(i) * M + m] = vectors[static_cast<std::size_t>(m) * K + i];
+  }
   double change = std::numeric_limits<double>::infinity();
   while (out.iterations < options.max_iterations && change > options.tolerance) {
     cpd_e_step(target, {out.moved.data(), M, D}, sigma2, w, options.e_step, workspace, e);
     out.pairs_evaluated += e.pairs_evaluated;
     if (!(e.np > 0.0)) break;  // every pair pruned: nothing to move towards
     // B = P X - d(P1) Y; S = Q^T d(P1) Q + lam sigma^2 diag(values)^-1; h = Q^T B.
-    std::fill(S.begin(), S.end(), 0.0);
-    std::fill(h.begin(), h.end(), 0.0);
-    for (int m = 0; m < M; ++m) {
-      const double* q = vectors + static_cast<std::size_t>(m) * K;
-      const double p = e.p1[m];
-      double* b = B.data() + static_cast<std::size_t>(m) * D;
-      for (int k = 0; k < D; ++k) b[k] = e.px[static_cast<std::size_t>(m) * D + k] - p * y0[static_cast<std::size_t>(m) * D + k];
-      for (int i = 0; i < K; ++i) {
-        const double pq = p * q[i];
-        double* Si = S.data() + static_cast<std::size_t>(i) * K;
-        for (int j = 0; j <= i; ++j) Si[j] += pq * q[j];
-        for (int k = 0; k < D; ++k) h[static_cast<std::size_t>(i) * D + k] += q[i] * b[k];
-      }
+    for (std::size_t i = 0; i < MD; ++i) {
+      B[i] = e.px[i] - e.p1[i / D] * y0[i];
+      Bt[(i % D) * M + i / D] = B[i];
     }
+    vector_kernels().low_rank_gram(Qt.data(), e.p1.data(), Bt.data(), M, K, D, S.data(), h.data(), pq.data());
     const double lam_sigma2 = options.lam * sigma2;
     for (int i = 0; i < K; ++i) S[static_cast<std::size_t>(i) * K + i] += lam_sigma2 / values[i];
     if (!cholesky_solve(S, K, h, D)) fail("the low-rank M-step's matrix is not positive definite (values too small?)");
