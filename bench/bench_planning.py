@@ -52,7 +52,8 @@ except ImportError as exc:
 
 DEFAULT_SCENARIO = paths.ROOT / "python" / "workcell" / "planning" / "scenarios" / "fig7_8.yaml"
 SOLVERS = plan.SOLVERS
-LABELS = {"cfs": "CFS", "sqp": "SQP scipy", "sqp-nlopt": "SQP NLopt", "ompl": "OMPL"}
+LABELS = {"cfs": "CFS", "sqp": "SQP scipy", "sqp-nlopt": "SQP NLopt", "ompl": "OMPL",
+          "cfs-blocked": "CFS blocked", "cfs-free": "CFS free"}
 THESIS_71 = {1: (0.0033, 0.0043), 2: (0.0033, 0.0031), 3: (0.8938, 46.8098), 4: (0.8397, 48.8767), 5: (0.0031, 0.0032)}
 THESIS_72 = {1: 0.0279, 2: 0.0272, 3: 0.0272, 4: 0.0485, 5: 0.0252}
 
@@ -355,8 +356,12 @@ def random_summary(rows, solvers):
     """Per solver: times, iterations, success, reasons, cost ratio and clearance (the table's row)."""
     sqp = {(r["index"], r["segment"]): r for r in rows if r["solver"] == "sqp"}
     summary = {}
-    for s in solvers:
-        mine = [r for r in rows if r["solver"] == s]
+    groups = [(s, s, lambda r: True) for s in solvers]
+    if "cfs" in solvers:     # CFS's row again over the blocked and the free segments, right after it
+        at = solvers.index("cfs") + 1
+        groups[at:at] = [("cfs-blocked", "cfs", lambda r: r["blocked"]), ("cfs-free", "cfs", lambda r: not r["blocked"])]
+    for s, solver, keep in groups:
+        mine = [r for r in rows if r["solver"] == solver and keep(r)]
         if not mine:
             continue
         times = [r["computation_s"] for r in mine]
@@ -406,11 +411,11 @@ def random_table(summary, rows, generated, args):
     print(f"\nRandom suite: {which} of seed {args.seed} (workcell.planning.random_scenarios), "
           f"{len(segments)} segments, {pct(blocked, len(segments))} blocked on the straight joint-space line; "
           f"SQP on {subset(args.sqp_subset)}, OMPL on {subset(args.ompl_subset)}; trajectory layer only")
-    print(f"{'solver':>9} | {'segs':>4} | {'ms p50':>6} {'p95':>6} {'max':>7} | {'it p50':>6} {'max':>4} | "
+    print(f"{'solver':>11} | {'segs':>4} | {'ms p50':>6} {'p95':>6} {'max':>7} | {'it p50':>6} {'max':>4} | "
           f"{'success':>16} | {'where SQP succeeds':>18} | {'blocked success':>16} | {'cost/SQP med':>12} {'max':>7} | "
           f"{'clear-dmin mm min':>17} {'< -1mm':>6} | {'ompl ref':>8}")
     for s, m in summary.items():
-        print(f"{LABELS[s]:>9} | {m['segments']:>4} | {ms(m['time_p50_s']):>6} {ms(m['time_p95_s']):>6} "
+        print(f"{LABELS[s]:>11} | {m['segments']:>4} | {ms(m['time_p50_s']):>6} {ms(m['time_p95_s']):>6} "
               f"{ms(m['time_max_s']):>7} | {m['iterations_p50']:>6.0f} {m['iterations_max']:>4} | "
               f"{pct(m['success'], m['segments']):>16} | "
               f"{pct(m['success_where_sqp_succeeds'], m['where_sqp_succeeds']):>18} | "
@@ -421,7 +426,8 @@ def random_table(summary, rows, generated, args):
           "it: iterations (OMPL: tree states); success: status success (converged, collision-free by the dense "
           "check, within limits); cost/SQP: J (7.1a) over SQP's J where both succeed; clear-dmin: the dense "
           "check's minimum distance minus d_min over the converged results (goal >= -1 mm); ompl ref: segments "
-          "CFS planned with its OMPL fallback reference")
+          "CFS planned with its OMPL fallback reference; 'blocked' and 'free': CFS's row over the segments whose straight "
+          "line is blocked or free")
     cfs = summary.get("cfs")
     if cfs:
         print(f"  goals (issue 21): CFS success where SQP succeeds {pct(cfs['success_where_sqp_succeeds'], cfs['where_sqp_succeeds'])} "
@@ -442,7 +448,7 @@ def random_table(summary, rows, generated, args):
         f"{r['index']}/{r['segment']} {ms(r['computation_s'])} ms ({r['iterations']} it, {r['reference']})" for r in slowest)
         + "  (index/segment)")
     for s, m in summary.items():
-        if m["failure_reasons"]:
+        if m["failure_reasons"] and s in RANDOM_SOLVERS:
             print(f"  {LABELS[s]} failures:")
             for reason, count in sorted(m["failure_reasons"].items(), key=lambda item: -item[1]):
                 print(f"    {count:>4} x {reason}")
