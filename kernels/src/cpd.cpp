@@ -641,7 +641,7 @@ bool cholesky_solve(std::vector<double>& S, int n, std::vector<double>& r, int c
 
 void cpd_low_rank_em(const PointSet& target, const PointSet& centres, const double* vectors, const double* values,
                      int rank, double sigma2, double w, const CpdLowRankEmOptions& options, CpdWorkspace& workspace,
-                     CpdLowRankEmResult& out) {
+                     CpdLowRankEmResult& out, const double* start) {
   check_points(target, "target");
   check_points(centres, "centres");
   if (rank < 1) fail("rank: " + std::to_string(rank) + ", must be >= 1");
@@ -660,7 +660,12 @@ void cpd_low_rank_em(const PointSet& target, const PointSet& centres, const doub
 
   const std::size_t MD = static_cast<std::size_t>(M) * D;
   const double* y0 = centres.data;
-  out.moved.assign(y0, y0 + MD);
+  if (start != nullptr) {
+    for (std::size_t i = 0; i < MD; ++i) {
+      if (!std::isfinite(start[i])) fail("start: non-finite coordinate at point " + std::to_string(i / D));
+    }
+  }
+  out.moved.assign(start != nullptr ? start : y0, (start != nullptr ? start : y0) + MD);
   out.weights.assign(MD, 0.0);
   out.sigma2_history.assign(1, sigma2);
   out.iterations = 0;

@@ -237,8 +237,13 @@ CpdEStepOptions e_step_options(std::optional<double> cutoff, int threads, const 
 
 py::tuple low_rank_em(const py::object& target, const py::object& centres, const py::object& vectors,
                       const py::object& values, double lam, double sigma2, double w, double tolerance, int max_iterations,
-                      std::optional<double> cutoff, int threads, const std::string& precision) {
+                      std::optional<double> cutoff, int threads, const std::string& precision, const py::object& start) {
   const Array ta = as_points(target, "target"), ca = as_points(centres, "centres");
+  Array sa;
+  if (!start.is_none()) {
+    sa = as_points(start, "start");
+    if (sa.shape(0) != ca.shape(0) || sa.shape(1) != ca.shape(1)) throw py::value_error("start: expected the shape of centres");
+  }
   const Array qa = as_points(vectors, "vectors");
   const Array va = Array::ensure(values);
   if (!va || va.ndim() != 1) throw py::value_error("values: expected a 1-D array of numbers");
@@ -261,7 +266,8 @@ py::tuple low_rank_em(const py::object& target, const py::object& centres, const
   CpdLowRankEmResult r;
   {
     py::gil_scoped_release unlocked;
-    cpd_low_rank_em(t, c, qa.data(), va.data(), static_cast<int>(va.shape(0)), sigma2, w, options, workspace, r);
+    cpd_low_rank_em(t, c, qa.data(), va.data(), static_cast<int>(va.shape(0)), sigma2, w, options, workspace, r,
+                    start.is_none() ? nullptr : sa.data());
   }
   const py::ssize_t M = c.count, D = c.dims;
   py::array_t<double> moved({M, D}), weights({M, D}), history(static_cast<py::ssize_t>(r.sigma2_history.size()));
@@ -432,9 +438,9 @@ G(z, Y) of the displacement field (6.11) at points z.)");
   m.def("cpd_low_rank_em", &low_rank_em, py::arg("target"), py::arg("centres"), py::arg("vectors"), py::arg("values"),
         py::arg("lam"), py::arg("sigma2"), py::arg("w") = 0.0, py::kw_only(), py::arg("tolerance") = 1e-3,
         py::arg("max_iterations") = 100, py::arg("cutoff") = py::none(), py::arg("threads") = 1,
-        py::arg("precision") = "double",
+        py::arg("precision") = "double", py::arg("start") = py::none(),
         R"(cpd_low_rank_em(target, centres, vectors, values, lam, sigma2, w=0.0, *, tolerance=1e-3,
-    max_iterations=100, cutoff=None, threads=1, precision="double")
+    max_iterations=100, cutoff=None, threads=1, precision="double", start=None)
     -> (moved, W, sigma2_history, iterations, converged, pairs_evaluated)
 
 Non-rigid CPD's whole EM loop with the low-rank kernel G ~ Q diag(values) Q^T in one call:
@@ -442,7 +448,8 @@ target (N, D) the fixed points, centres (M, D) the source Y, vectors Q (M, K), v
 Each iteration: cpd_e_step (cutoff, threads, precision as there), the Woodbury M-step
 (lam sigma2 diag(values)^-1 + Q^T d(P1) Q) h = Q^T (P X - d(P1) Y), T(Y) = Y + Q h, the variance
 update (Myronenko & Song eq. 23); stops when sigma2 changes by at most tolerance or after
-max_iterations. moved: T(Y); W: the weights of T(z) = z + G(z, Y) W.)");
+max_iterations. start: T(Y) to begin from (M, D), None: Y. moved: T(Y); W: the weights of
+T(z) = z + G(z, Y) W.)");
   m.def("farthest_points", &spread_points, py::arg("points"), py::arg("count"),
         R"(farthest_points(points, count) -> (min(count, n),) int64 indices
 

@@ -118,10 +118,11 @@ struct CpdLowRankEmResult {
 // target (N x D) the fixed points, centres (M x D) the source Y, vectors M x rank row-major (Q),
 // values (rank, > 0). Throws std::invalid_argument, naming the argument, for what cpd_e_step
 // refuses, a rank < 1, a non-finite or non-positive value, lam <= 0, tolerance < 0 or
-// max_iterations < 0.
+// max_iterations < 0. start: T(Y) to begin from (M x D, e.g. a field fitted on samples of the
+// clouds), or null for Y itself; the M-step's displacement is from Y either way.
 void cpd_low_rank_em(const PointSet& target, const PointSet& centres, const double* vectors, const double* values,
                      int rank, double sigma2, double w, const CpdLowRankEmOptions& options, CpdWorkspace& workspace,
-                     CpdLowRankEmResult& out);
+                     CpdLowRankEmResult& out, const double* start = nullptr);
 
 // Indices of `count` points spread over the set (at most its size): the point nearest the centroid
 // first, then each the farthest from those chosen before (the first on ties); deterministic.
