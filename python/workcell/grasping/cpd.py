@@ -357,21 +357,35 @@ class NonRigidCpd:
     precision : "double", or "single" for the E-step's distances and exponentials (posterior
         errors about 1e-6, cutoff at most 87)
     sigma2 : the initial variance; None: pycpd's (mean squared distance over all pairs)
-    mode : "exact" (the defaults above) or "fast": low_rank="auto", cutoff=30, precision="single"
-        unless given otherwise
+    downsample, downsample_above : None, or a sample size: when either cloud has more than
+        downsample_above points (default: downsample), the EM first runs on seeded random samples of
+        `downsample` points of each, and the field fitted on them, z + G(z, sampled source) W,
+        carries every source point (the Gaussian-process interpolation of BCPD++); with a low-rank
+        kernel the EM then goes on from there on the full clouds until it converges (one or two
+        iterations; docs/grasping.md, section 3)
+    mode : "exact" (the defaults above) or "fast": low_rank="auto", cutoff=30, precision="single",
+        downsample=1500 above 5000 points, unless given otherwise
     """
 
-    FAST = dict(low_rank="auto", cutoff=30.0, precision="single")
+    FAST = dict(low_rank="auto", cutoff=30.0, precision="single", downsample=1500, downsample_above=5000)
 
     def __init__(self, beta=2.0, lam=50.0, w=0.0, max_iterations=100, tolerance=1e-3, normalize=True,
                  prealign=None, yaw_starts=1, candidates=1, low_rank=None, low_rank_rtol=1e-8, cutoff=None,
-                 threads=1, precision=None, sigma2=None, mode="exact"):
+                 threads=1, precision=None, sigma2=None, downsample=None, downsample_above=None, mode="exact"):
         if mode not in ("exact", "fast"):
             raise CpdError(f"mode: {mode!r}, expected 'exact' or 'fast'")
         fast = mode == "fast"
         low_rank = self.FAST["low_rank"] if fast and low_rank is None else low_rank
         cutoff = self.FAST["cutoff"] if fast and cutoff is None else cutoff
         precision = (self.FAST["precision"] if fast else "double") if precision is None else precision
+        if fast and downsample is None:
+            downsample = self.FAST["downsample"]
+            downsample_above = self.FAST["downsample_above"] if downsample_above is None else downsample_above
+        for name, value in (("downsample", downsample), ("downsample_above", downsample_above)):
+            if not (value is None or (isinstance(value, (int, np.integer)) and value >= MIN_POINTS)):
+                raise CpdError(f"{name}: {value!r}, expected None or an integer >= {MIN_POINTS}")
+        self.downsample = None if downsample is None else int(downsample)
+        self.downsample_above = self.downsample if downsample_above is None else int(downsample_above)
         self.mode = mode
         self.beta = _checked_parameter(beta, "beta")
         self.lam = _checked_parameter(lam, "lam")
@@ -406,6 +420,11 @@ class NonRigidCpd:
         self._from_target_units = to_target_units.inverse()
         x = np.ascontiguousarray(to_target_units.apply(target))  # the fixed data, in CPD's units
         y = self._to_source_units.apply(source)
+        self.sampled_ = self.downsample is not None and max(len(x), len(y)) > self.downsample_above
+        full_x, full_y = x, y
+        if self.sampled_:
+            x, y = x[sample(len(x), self.downsample)], y[sample(len(y), self.downsample)]
+            x = np.ascontiguousarray(x)
         best = None
         for start in self._starts(y, x):
             trial = self._register(y, x, start)
@@ -413,7 +432,9 @@ class NonRigidCpd:
                 best = trial
         self._trial = best
         self.source_ = source
-        self.transformed_source = self._from_target_units.apply(best.moved)
+        if self.sampled_ and self.low_rank is not None:
+            self._trial = self._refine(best, full_y, full_x)
+        self.transformed_source = self._from_target_units.apply(self._trial.moved)
         return self
 
     # --- the steps of fit
@@ -490,6 +511,33 @@ class NonRigidCpd:
         return _Trial(pre, prealignment, y0, kernel, W, moved, sigma2, history, iterations, change <= em.tolerance,
                       objective, em.pairs_evaluated)
 
+    def _refine(self, trial, y, x):
+        """The registration of samples carried on to the full clouds (y the source, x the target, in
+        CPD's units): the sampled field at every source point starts the EM on all points with the
+        samples' last sigma^2, which takes it to the resolution of the full clouds in an iteration or
+        two (the samples' spacing is coarser, so their variance stops higher)."""
+        em = self._em
+        y0 = np.ascontiguousarray(trial.pre.apply(y))
+        start = y0 + self._field(trial, y0)
+        rank = None if self.low_rank == "auto" else int(self.low_rank)
+        kernel = low_rank_kernel(y0, self.beta, rank=rank, rtol=self.low_rank_rtol, threads=em.threads)
+        moved, W, history, iterations, converged, pairs = _kernels.cpd_low_rank_em(
+            x, y0, kernel.vectors, kernel.values, self.lam, trial.sigma2, self.w, tolerance=em.tolerance,
+            max_iterations=max(1, em.max_iterations - trial.iterations), cutoff=em.cutoff, threads=em.threads,
+            precision=em.precision, start=start)
+        return _Trial(trial.pre, trial.prealignment, y0, kernel, W, moved, history[-1],
+                      trial.sigma2_history + list(history[1:]), trial.iterations + iterations, converged,
+                      trial.objective, trial.pairs + pairs)
+
+    def _field(self, trial, u):
+        """G(u, centres) W in slices of rows, so that the kernel rows stay small for large sets."""
+        rows = max(1, 4_000_000 // len(trial.centres))
+        out = np.empty_like(u)
+        for i in range(0, len(u), rows):
+            out[i:i + rows] = _kernels.gaussian_kernel(u[i:i + rows], trial.centres, self.beta,
+                                                       threads=self._em.threads) @ trial.W
+        return out
+
     # --- the result
 
     def _fitted(self):
@@ -516,9 +564,7 @@ class NonRigidCpd:
         trial = self._fitted()
         z = _checked_points(points)
         u = self._in_kernel_frame(z)
-        if len(u):
-            u = u + _kernels.gaussian_kernel(u, trial.centres, self.beta) @ trial.W
-        return self._from_target_units.apply(u)
+        return self._from_target_units.apply(u + self._field(trial, u) if len(u) else u)
 
     def jacobian(self, points):
         """dT/dz at points z (k, 3) as (k, 3, 3), rows the output coordinates.
@@ -534,6 +580,14 @@ class NonRigidCpd:
         field = np.eye(3) - (a[:, :, None] * u[:, None, :] - b) / self.beta ** 2
         inner = trial.pre.matrix @ self._to_source_units.matrix
         return self._from_target_units.matrix @ field @ inner
+
+
+def sample(count, size, seed=0):
+    """`size` of range(count) in increasing order, drawn without replacement by a generator seeded
+    with `seed` (the same clouds give the same sample); all of them when size >= count."""
+    if size >= count:
+        return np.arange(count)
+    return np.sort(np.random.default_rng(seed).choice(count, size, replace=False))
 
 
 def _checked_points(points):

@@ -1,0 +1,168 @@
+"""CPD's fast mode (workcell.grasping.cpd, docs/grasping.md section 3) against the exact mode: the
+EM loop in C++ (cpd_low_rank_em) step for step against the Python loop, the registration error
+D(T(X), Y) of (6.18) within 1e-3 relative of the exact mode's on synthetic and on the grasping
+code's object clouds, the downsampled path for large clouds against exact registration of the full
+clouds, the farthest-point landmarks, and the errors for bad input. No timings (bench/bench_cpd.py)."""
+import numpy as np
+import pytest
+
+from workcell import _kernels
+from workcell.grasping import objects
+from workcell.grasping.classify import dissimilarity, register_template
+from workcell.grasping.cpd import (CpdError, EStep, NonRigidCpd, _FarthestPoints, _m_step, initial_sigma2,
+                                   low_rank_kernel, normalization)
+from workcell.grasping.templates import default_library
+
+SETTINGS = dict(beta=2.0, lam=50.0, w=0.0, tolerance=1e-3, max_iterations=100, normalize=False)
+
+
+def smooth_shape(rng, n, bend=0.0):
+    """Points on a bent, bulging tube (bench_cpd's shapes)."""
+    t, z = rng.uniform(0, 2 * np.pi, n), rng.uniform(-1, 1, n)
+    r = 1 + 0.3 * z
+    return np.c_[r * np.cos(t) + bend * z * z, r * np.sin(t), 2 * z]
+
+
+def bench_clouds(n, seed=20240611):
+    """bench_cpd.py's clouds: a tube and a bent, disturbed copy with 30 points more, unit RMS radius."""
+    rng = np.random.default_rng([seed, n])
+    source = smooth_shape(rng, n)
+    target = 1.1 * smooth_shape(rng, n + 30, bend=0.4) + 0.05 * np.sin(smooth_shape(rng, n + 30))
+    return normalization(source).apply(source), normalization(target).apply(target)
+
+
+def relative_error_gap(fast, exact, target):
+    d_exact = dissimilarity(exact.transformed_source, target)
+    return abs(dissimilarity(fast.transformed_source, target) - d_exact) / d_exact
+
+
+def test_low_rank_em_in_cpp_is_the_python_loop_step_for_step():
+    source, target = bench_clouds(300)
+    kernel = low_rank_kernel(source, 2.0)
+    sigma2 = initial_sigma2(target, source)
+    moved_c, W_c, history_c, iterations_c, converged, _ = _kernels.cpd_low_rank_em(
+        target, source, kernel.vectors, kernel.values, 50.0, sigma2, 0.1, tolerance=1e-3)
+    # The loop as NonRigidCpd wrote it in Python (E-step in double, the Woodbury M-step).
+    moved, history, s2 = source, [sigma2], sigma2
+    for _ in range(100):
+        e = EStep.of(target, moved, s2, 0.1, None, 1)
+        step = _m_step(None, kernel, e.p1, e.px - e.p1[:, None] * source, 50.0 * s2)
+        moved = source + step.displacement
+        previous = s2
+        s2 = (e.x_pt1_x - 2 * np.sum(moved * e.px) + e.p1 @ np.sum(moved * moved, axis=1)) / (e.np * 3)
+        history.append(s2)
+        if abs(s2 - previous) <= 1e-3:
+            break
+    assert converged and iterations_c == len(history) - 1
+    np.testing.assert_allclose(history_c, history, rtol=1e-9)
+    assert np.abs(moved_c - moved).max() < 1e-9
+    assert np.abs(W_c - step.W).max() < 1e-9 * max(1.0, np.abs(step.W).max())
+
+
+def test_low_rank_em_starts_from_a_given_moved_set():
+    source, target = bench_clouds(200)
+    kernel = low_rank_kernel(source, 2.0)
+    one = _kernels.cpd_low_rank_em(target, source, kernel.vectors, kernel.values, 50.0, 0.5, max_iterations=1)
+    again = _kernels.cpd_low_rank_em(target, source, kernel.vectors, kernel.values, 50.0, 0.5, max_iterations=1,
+                                     start=source)
+    np.testing.assert_array_equal(one[0], again[0])
+    moved = _kernels.cpd_low_rank_em(target, source, kernel.vectors, kernel.values, 50.0, 0.5, max_iterations=1,
+                                     start=source + 0.2)[0]
+    assert np.abs(moved - one[0]).max() > 1e-3  # the posteriors came from the shifted start
+
+
+@pytest.mark.parametrize("n", [300, 1000])
+def test_fast_mode_registers_the_bench_clouds_as_the_exact_mode(n):
+    source, target = bench_clouds(n)
+    exact = NonRigidCpd(**SETTINGS).fit(source, target)
+    for threads in (1, 0):
+        fast = NonRigidCpd(**SETTINGS, mode="fast", threads=threads).fit(source, target)
+        assert not fast.sampled_ and fast.iterations == exact.iterations
+        assert relative_error_gap(fast, exact, target) <= 1e-3
+        assert np.abs(fast.transformed_source - exact.transformed_source).max() < 1e-4
+        assert fast.pairs_evaluated < exact.pairs_evaluated  # the cutoff pruned
+
+
+@pytest.fixture(scope="module")
+def library():
+    return default_library()
+
+
+@pytest.mark.parametrize("category", ["cup", "wrench", "humanoid"])
+def test_fast_mode_registers_object_clouds_as_the_exact_mode(library, category):
+    """The classification's registration (normalised, yaw pre-alignment from 8 headings) of a
+    template onto a held-out object."""
+    placed = [p for p in objects.placed_test_set(count=20, seed=8, indices=(3,)) if p.category == category][0]
+    template = library[category]
+    exact, d_exact, _ = register_template(template, placed.cloud, mode="exact")
+    fast, d_fast, _ = register_template(template, placed.cloud, mode="fast")
+    assert abs(d_fast - d_exact) <= 1e-3 * d_exact
+    probe = placed.cloud[::40]
+    assert np.abs(fast.transform(probe) - exact.transform(probe)).max() < 1e-4  # metres
+
+
+def test_downsampled_fast_mode_is_close_to_exact_registration_of_the_full_clouds():
+    """The BCPD++-style path (samples, their field at every point, the EM finished on the full
+    clouds) on 1600 points sampled to 400, against the exact mode on all 1600."""
+    source, target = bench_clouds(1600)
+    exact = NonRigidCpd(**SETTINGS).fit(source, target)
+    fast = NonRigidCpd(**SETTINGS, mode="fast", downsample=400, downsample_above=1000).fit(source, target)
+    assert fast.sampled_ and fast.transformed_source.shape == source.shape
+    assert len(fast.centres_) == len(source)  # the refinement's kernel is on every source point
+    assert relative_error_gap(fast, exact, target) <= 0.01
+    # Without the refinement (exact EM on the samples, no low rank) the error is larger.
+    sampled_only = NonRigidCpd(**SETTINGS, downsample=400, downsample_above=1000).fit(source, target)
+    assert len(sampled_only.centres_) == 400
+    assert relative_error_gap(sampled_only, exact, target) > relative_error_gap(fast, exact, target)
+
+
+def test_fast_mode_samples_only_large_clouds():
+    source, target = bench_clouds(300)
+    assert not NonRigidCpd(**SETTINGS, mode="fast").fit(source, target).sampled_
+    reg = NonRigidCpd(**SETTINGS, mode="fast", downsample=100, downsample_above=200).fit(source, target)
+    assert reg.sampled_
+
+
+def test_farthest_points_in_cpp_choose_as_the_python_reference():
+    rng = np.random.default_rng(5)
+    points = smooth_shape(rng, 500, bend=0.3)
+    np.testing.assert_array_equal(_kernels.farthest_points(points, 60), _FarthestPoints(points).first(60))
+    assert len(_kernels.farthest_points(points, 900)) == 500
+
+
+def test_low_rank_kernel_with_64_landmarks_reproduces_g():
+    for n in (600, 1000):
+        source, _ = bench_clouds(n)
+        G = _kernels.gaussian_kernel(source, source, 2.0)
+        k = low_rank_kernel(source, 2.0)
+        assert np.abs(G - (k.vectors * k.values) @ k.vectors.T).max() < 1e-6 * G.max()
+
+
+def test_bad_input_is_named():
+    source, target = bench_clouds(50)
+    kernel = low_rank_kernel(source, 2.0)
+    Q, v = kernel.vectors, kernel.values
+    with pytest.raises(CpdError, match="downsample"):
+        NonRigidCpd(downsample=2)
+    with pytest.raises(CpdError, match="downsample_above"):
+        NonRigidCpd(downsample=10, downsample_above=1.5)
+    with pytest.raises(CpdError, match="source"):
+        NonRigidCpd(mode="fast").fit(np.zeros((5, 3)), target)
+    with pytest.raises(ValueError, match="values"):
+        _kernels.cpd_low_rank_em(target, source, Q, -v, 50.0, 1.0)
+    with pytest.raises(ValueError, match="vectors"):
+        _kernels.cpd_low_rank_em(target, source, Q[:-1], v, 50.0, 1.0)
+    with pytest.raises(ValueError, match="lam"):
+        _kernels.cpd_low_rank_em(target, source, Q, v, 0.0, 1.0)
+    with pytest.raises(ValueError, match="sigma2"):
+        _kernels.cpd_low_rank_em(target, source, Q, v, 50.0, np.nan)
+    with pytest.raises(ValueError, match="start"):
+        _kernels.cpd_low_rank_em(target, source, Q, v, 50.0, 1.0, start=source[:-1])
+    bad = Q.copy()
+    bad[3, 0] = np.nan
+    with pytest.raises(ValueError, match="vectors"):
+        _kernels.cpd_low_rank_em(target, source, bad, v, 50.0, 1.0)
+    with pytest.raises(ValueError, match="target"):
+        _kernels.cpd_low_rank_em(np.zeros((0, 3)), source, Q, v, 50.0, 1.0)
+    with pytest.raises(ValueError, match="count"):
+        _kernels.farthest_points(source, -1)
