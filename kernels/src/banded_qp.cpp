@@ -107,11 +107,12 @@ void BandedQp::setup(const CscView& P, const double* q, const CscView& A, const 
   q_vec_.resize(n);
   lower_.resize(m);
   upper_.resize(m);
+  lower_limit_.resize(m);
+  upper_limit_.resize(m);
   equality_.assign(m, 0);
   // Workspace: the working set has at most n linearly independent rows.
   x_.setZero(n);
   y_.setZero(m);
-  ax_.setZero(m);
   w_.setZero(n), d_.setZero(n), d2_.setZero(n), r_.setZero(n), z_.setZero(n), np_.setZero(n);
   u_.setZero(n + 1);
   Q_.setZero(n, n);
@@ -158,6 +159,9 @@ void BandedQp::set_bounds(const double* l, const double* u) {
     const double lo = l[i] <= -kInfinite ? -kInf : l[i], hi = u[i] >= kInfinite ? kInf : u[i];
     lower_[i] = lo, upper_[i] = hi;
     equality_[i] = lo == hi;
+    const double tol = settings_.feasibility_tolerance;
+    lower_limit_[i] = lo - tol * std::max(1.0, std::abs(lo));  // -inf stays -inf
+    upper_limit_[i] = hi + tol * std::max(1.0, std::abs(hi));
   }
 }
 
@@ -301,29 +305,31 @@ QpStatus BandedQp::solve() {
     // norm), a row of the last solve's working set first.
     int p = -1;
     signed char side = 0;
-    for (int i = 0; i < m_; ++i) ax_[i] = row_dot(i, x_);
-    while (equality_cursor < m_ && !(equality_[equality_cursor] && !in_work_[equality_cursor] && !skipped_[equality_cursor])) {
-      ++equality_cursor;
+    if (equality_cursor < m_) {
+      while (equality_cursor < m_ && !(equality_[equality_cursor] && !in_work_[equality_cursor] && !skipped_[equality_cursor])) {
+        ++equality_cursor;
+      }
     }
     if (equality_cursor < m_) {
       p = equality_cursor;
-      side = ax_[p] <= lower_[p] ? 1 : -1;
+      side = row_dot(p, x_) <= lower_[p] ? 1 : -1;
     } else {
+      // One pass over the rows: a'x against the limits; the score only for the (few) violated rows.
       double best = 0.0, best_warm = 0.0;
       int warm = -1;
       signed char warm_side = 0;
       for (int i = 0; i < m_; ++i) {
-        if (in_work_[i] || skipped_[i]) continue;
-        const double below = lower_[i] - ax_[i], above = ax_[i] - upper_[i];
-        signed char s = 0;
-        double miss = 0.0;
-        if (below > tol * std::max(1.0, std::abs(lower_[i]))) {
-          s = 1, miss = below;
-        } else if (above > tol * std::max(1.0, std::abs(upper_[i]))) {
-          s = -1, miss = above;
+        const double ax = row_dot(i, x_);
+        signed char s;
+        double miss;
+        if (ax < lower_limit_[i]) {
+          s = 1, miss = lower_[i] - ax;
+        } else if (ax > upper_limit_[i]) {
+          s = -1, miss = ax - upper_[i];
         } else {
           continue;
         }
+        if (in_work_[i] || skipped_[i]) continue;  // rounding at a working row's bound
         if (row_norm_[i] == 0.0) {  // 0 outside [l, u]: no x can help
           finish_duals();
           return status_ = QpStatus::kPrimalInfeasible;

@@ -119,6 +119,7 @@ class BandedQp {
   Band band_, L_;
   std::vector<int> p_slot_;                 // CSC position of P -> linear index into band_
   Eigen::VectorXd q_vec_, lower_, upper_;
+  Eigen::VectorXd lower_limit_, upper_limit_;  // a row is violated below / above these (the tolerance applied)
   // A by rows (CSR) and the CSC -> CSR position map of its values.
   std::vector<int> row_ptr_, col_, csc_to_csr_;
   std::vector<double> val_;
@@ -126,7 +127,7 @@ class BandedQp {
   Eigen::VectorXd row_norm_;
   std::vector<char> equality_;
   // The solve's state and workspace.
-  Eigen::VectorXd x_, y_, ax_, w_, d_, d2_, r_, z_, u_, np_;
+  Eigen::VectorXd x_, y_, w_, d_, d2_, r_, z_, u_, np_;
   Eigen::MatrixXd Q_, R_;                   // n x n capacity, the first q_ columns in use
   std::vector<int> work_row_;               // working set: row index ...
   std::vector<signed char> work_side_;      // ... and side (+1 lower: a'x >= l, -1 upper: a'x <= u)
