@@ -5,14 +5,15 @@
 // which the compiler turns into SIMD instructions (SSE2 in the baseline clone, AVX2 in the other).
 // The formulas are those of kinematics.cpp and collision.cpp, in the same order of operations, so
 // the lanes agree with the scalar path to rounding. Lane-wise code covers the common cases
-// branch-free (selects instead of branches): spheres, capsules and planes. Boxes (a case analysis
-// over faces and pieces, see box_core) and the rare degenerate contacts (coincident closest points,
-// parallel axes) are handed lane by lane to the scalar path's axis_contact, so every lane gets the
+// branch-free (selects instead of branches): spheres, capsules, planes and boxes the axis misses.
+// Axes that touch or enter a box (box_core's depth and face analysis) and the rare degenerate
+// contacts (coincident closest points, parallel axes) are handed lane by lane to the scalar path's axis_contact, so every lane gets the
 // scalar path's answer, ties and fallbacks included.
 #include "workcell/core/batch_collision.hpp"
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <string>
 
@@ -32,20 +33,62 @@ using Joints = BatchData::Lanes<kMaxDof>;  // the block's configurations, [joint
 // routine, which has the geometric fallbacks.
 constexpr double kCoincident = 1e-12;
 constexpr double kParallel = 1e-28;
+// An axis closer than this to a box may touch or enter it: box_core's regime 1 decides.
+constexpr double kBoxContact = 1e-9;
 
-#define WORKCELL_LANES for (int l = 0; l < W; ++l)
+// One value per lane: GCC's vector extension, so that every operation is a SIMD instruction by
+// construction (two SSE2 halves in the baseline clone, one AVX2 register in the other) and a
+// condition is a lane mask, `m ? a : b` a blend. Only ever used inside always-inline helpers of the
+// cloned kernels, never passed between functions compiled for different targets.
+#pragma GCC diagnostic ignored "-Wpsabi"  // (that ABI note is about such passing)
+using V = double __attribute__((vector_size(8 * W)));
+using Mask = decltype(V{} < V{});
+
 #define WORKCELL_INLINE [[gnu::always_inline]] inline
 
-WORKCELL_INLINE double dot3(const L3& u, int l, const Eigen::Vector3d& v) {
-  return u[0][l] * v.x() + u[1][l] * v.y() + u[2][l] * v.z();
+WORKCELL_INLINE V load(const std::array<double, W>& a) {
+  V v;
+  std::memcpy(&v, a.data(), sizeof v);
+  return v;
+}
+WORKCELL_INLINE void store(std::array<double, W>& a, V v) { std::memcpy(a.data(), &v, sizeof v); }
+WORKCELL_INLINE V splat(double x) { return V{} + x; }
+// std::min, std::max and std::clamp, lane-wise, with their argument order.
+WORKCELL_INLINE V vmin(V a, V b) { return b < a ? b : a; }
+WORKCELL_INLINE V vmax(V a, V b) { return a < b ? b : a; }
+WORKCELL_INLINE V clamp01(V v) { return v < 0.0 ? splat(0.0) : (1.0 < v ? splat(1.0) : v); }
+WORKCELL_INLINE V vclamp(V v, V lo, V hi) { return v < lo ? lo : (hi < v ? hi : v); }
+WORKCELL_INLINE V vabs(V v) { return v < 0.0 ? -v : v; }
+WORKCELL_INLINE V vsqrt(V v) {
+  for (int l = 0; l < W; ++l) v[l] = std::sqrt(v[l]);  // sqrtsd per lane; the rest stays vector
+  return v;
 }
 
+struct V3 {
+  V x, y, z;
+};
+WORKCELL_INLINE V3 load(const L3& a) { return {load(a[0]), load(a[1]), load(a[2])}; }
+WORKCELL_INLINE void store(L3& a, const V3& v) {
+  store(a[0], v.x);
+  store(a[1], v.y);
+  store(a[2], v.z);
+}
+WORKCELL_INLINE V3 splat(const Eigen::Vector3d& v) { return {splat(v.x()), splat(v.y()), splat(v.z())}; }
+WORKCELL_INLINE V3 operator+(const V3& a, const V3& b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+WORKCELL_INLINE V3 operator-(const V3& a, const V3& b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+WORKCELL_INLINE V3 operator*(V s, const V3& a) { return {s * a.x, s * a.y, s * a.z}; }
+WORKCELL_INLINE V dot(const V3& a, const V3& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+WORKCELL_INLINE V3 cross(const V3& a, const V3& b) {
+  return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+WORKCELL_INLINE V3 select(Mask m, const V3& a, const V3& b) { return {m ? a.x : b.x, m ? a.y : b.y, m ? a.z : b.z}; }
+
 // Parameter in [0, 1] of the point of segment p + s d closest to x (collision.cpp's
-// closest_parameter), one lane; dd = |d|^2.
-WORKCELL_INLINE double closest_parameter(double px, double py, double pz, double dx, double dy, double dz, double dd,
-                                         double xx, double xy, double xz) {
-  const double s = ((xx - px) * dx + (xy - py) * dy + (xz - pz) * dz) / (dd > 0.0 ? dd : 1.0);
-  return dd > 0.0 ? std::clamp(s, 0.0, 1.0) : 0.0;
+// closest_parameter); dd = |d|^2, 0 for a degenerate segment.
+WORKCELL_INLINE V closest_parameter(const V3& p, const V3& d, V dd, const V3& x) {
+  const Mask positive = dd > 0.0;
+  const V s = dot(x - p, d) / (positive ? dd : splat(1.0));
+  return positive ? clamp01(s) : splat(0.0);
 }
 
 // Forward kinematics of the block (kinematics.cpp's forward_kinematics, lane-wise) and the
@@ -53,199 +96,253 @@ WORKCELL_INLINE double closest_parameter(double px, double py, double pz, double
 __attribute__((target_clones("avx2", "default"))) void block_kinematics(const RobotModel& model, BatchData& data,
                                                                         const Joints& q) {
   const int n = model.dof();
-  for (int k = 0; k < 9; ++k) WORKCELL_LANES data.link_rotation[0][k][l] = (k % 4 == 0) ? 1.0 : 0.0;
-  for (int k = 0; k < 3; ++k) WORKCELL_LANES data.link_position[0][k][l] = 0.0;
+  for (int k = 0; k < 9; ++k) store(data.link_rotation[0][k], splat((k % 4 == 0) ? 1.0 : 0.0));
+  for (int k = 0; k < 3; ++k) store(data.link_position[0][k], splat(0.0));
   for (int i = 0; i < n; ++i) {
     const Joint& joint = model.joints[i];
     const double ax = joint.axis.x(), ay = joint.axis.y(), az = joint.axis.z();
     const Eigen::Matrix3d& O = joint.origin_rotation;
-    const L9& Rp = data.link_rotation[i];
-    L9 A, Pr;
-    WORKCELL_LANES {  // Rodrigues, as axis_rotation()
-      const double c = std::cos(q[i][l]), s = std::sin(q[i][l]), t = 1.0 - c;
-      A[0][l] = t * ax * ax + c;
-      A[1][l] = t * ax * ay - s * az;
-      A[2][l] = t * ax * az + s * ay;
-      A[3][l] = t * ax * ay + s * az;
-      A[4][l] = t * ay * ay + c;
-      A[5][l] = t * ay * az - s * ax;
-      A[6][l] = t * ax * az - s * ay;
-      A[7][l] = t * ay * az + s * ax;
-      A[8][l] = t * az * az + c;
+    std::array<double, W> cosine, sine;
+    for (int l = 0; l < W; ++l) {
+      cosine[l] = std::cos(q[i][l]);
+      sine[l] = std::sin(q[i][l]);
     }
+    const V c = load(cosine), s = load(sine), t = 1.0 - c;
+    // Rodrigues, as axis_rotation(); row-major.
+    const V A[9] = {t * ax * ax + c, t * ax * ay - s * az, t * ax * az + s * ay,
+                    t * ax * ay + s * az, t * ay * ay + c, t * ay * az - s * ax,
+                    t * ax * az - s * ay, t * ay * az + s * ax, t * az * az + c};
+    V Rp[9], Pr[9], R[9];
+    for (int k = 0; k < 9; ++k) Rp[k] = load(data.link_rotation[i][k]);
     for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) {
-        WORKCELL_LANES Pr[3 * r + c][l] = O(r, 0) * A[c][l] + O(r, 1) * A[3 + c][l] + O(r, 2) * A[6 + c][l];
+      for (int col = 0; col < 3; ++col) {
+        Pr[3 * r + col] = O(r, 0) * A[col] + O(r, 1) * A[3 + col] + O(r, 2) * A[6 + col];
       }
     }
-    L9& R = data.link_rotation[i + 1];
     for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) {
-        WORKCELL_LANES R[3 * r + c][l] = Rp[3 * r][l] * Pr[c][l] + Rp[3 * r + 1][l] * Pr[3 + c][l] +
-                                         Rp[3 * r + 2][l] * Pr[6 + c][l];
+      for (int col = 0; col < 3; ++col) {
+        R[3 * r + col] = Rp[3 * r] * Pr[col] + Rp[3 * r + 1] * Pr[3 + col] + Rp[3 * r + 2] * Pr[6 + col];
+        store(data.link_rotation[i + 1][3 * r + col], R[3 * r + col]);
       }
     }
     const Eigen::Vector3d& ot = joint.origin_translation;
     for (int r = 0; r < 3; ++r) {
-      WORKCELL_LANES {
-        data.link_position[i + 1][r][l] = data.link_position[i][r][l] +
-                                          (Rp[3 * r][l] * ot.x() + Rp[3 * r + 1][l] * ot.y() + Rp[3 * r + 2][l] * ot.z());
-        data.joint_axis_world[i][r][l] = R[3 * r][l] * ax + R[3 * r + 1][l] * ay + R[3 * r + 2][l] * az;
-        data.joint_origin_world[i][r][l] = data.link_position[i + 1][r][l];
-      }
+      const V position = load(data.link_position[i][r]) + (Rp[3 * r] * ot.x() + Rp[3 * r + 1] * ot.y() + Rp[3 * r + 2] * ot.z());
+      store(data.link_position[i + 1][r], position);
+      store(data.joint_origin_world[i][r], position);
+      store(data.joint_axis_world[i][r], R[3 * r] * ax + R[3 * r + 1] * ay + R[3 * r + 2] * az);
     }
   }
-  for (std::size_t c = 0; c < model.collision.size(); ++c) {
-    const Capsule& cap = model.collision[c];
+  for (std::size_t k = 0; k < model.collision.size(); ++k) {
+    const Capsule& cap = model.collision[k];
     const L9& R = data.link_rotation[cap.link];
     const L3& t = data.link_position[cap.link];
     for (int r = 0; r < 3; ++r) {
-      WORKCELL_LANES {
-        // As core_contact: a = R a + t, d = (R b + t) - a, exactly 0 for a sphere.
-        const double a = (R[3 * r][l] * cap.a.x() + R[3 * r + 1][l] * cap.a.y() + R[3 * r + 2][l] * cap.a.z()) + t[r][l];
-        const double b = (R[3 * r][l] * cap.b.x() + R[3 * r + 1][l] * cap.b.y() + R[3 * r + 2][l] * cap.b.z()) + t[r][l];
-        data.capsule_a[c][r][l] = a;
-        data.capsule_d[c][r][l] = b - a;
-      }
+      const V R0 = load(R[3 * r]), R1 = load(R[3 * r + 1]), R2 = load(R[3 * r + 2]), tr = load(t[r]);
+      // As core_contact: a = R a + t, d = (R b + t) - a, exactly 0 for a sphere.
+      const V a = (R0 * cap.a.x() + R1 * cap.a.y() + R2 * cap.a.z()) + tr;
+      const V b = (R0 * cap.b.x() + R1 * cap.b.y() + R2 * cap.b.z()) + tr;
+      store(data.capsule_a[k][r], a);
+      store(data.capsule_d[k][r], b - a);
     }
   }
 }
 
-// Robot axis p + s d against the point x (point_core). Marks the lanes whose closest points
-// coincide (the normal then comes from the scalar routine's geometry).
-WORKCELL_INLINE void point_lanes(const L3& p, const L3& d, const Eigen::Vector3d& x, L1& sep, L3& c, L3& n,
-                                 std::array<int, W>& rare) {
-  WORKCELL_LANES {
-    const double dd = d[0][l] * d[0][l] + d[1][l] * d[1][l] + d[2][l] * d[2][l];
-    const double s =
-        closest_parameter(p[0][l], p[1][l], p[2][l], d[0][l], d[1][l], d[2][l], dd, x.x(), x.y(), x.z());
-    const double cx = p[0][l] + s * d[0][l], cy = p[1][l] + s * d[1][l], cz = p[2][l] + s * d[2][l];
-    const double ex = cx - x.x(), ey = cy - x.y(), ez = cz - x.z();
-    const double e = std::sqrt(ex * ex + ey * ey + ez * ez);
-    const double inv = 1.0 / (e > kCoincident ? e : 1.0);
-    sep[0][l] = e;
-    c[0][l] = cx, c[1][l] = cy, c[2][l] = cz;
-    n[0][l] = ex * inv, n[1][l] = ey * inv, n[2][l] = ez * inv;
-    rare[l] = !(e > kCoincident);
-  }
+// What a lane-wise primitive returns: the separation, the axis point c, the gradient direction n,
+// and the lanes it leaves to the scalar routine.
+struct LaneContact {
+  V separation;
+  V3 axis_point, direction;
+  Mask rare;
+};
+
+// Robot axis p + s d against the point x (point_core). Rare: coincident closest points (the
+// normal then comes from the scalar routine's geometry).
+WORKCELL_INLINE LaneContact point_lanes(const V3& p, const V3& d, const V3& x) {
+  const V3 c = p + closest_parameter(p, d, dot(d, d), x) * d;
+  const V3 diff = c - x;
+  const V e = vsqrt(dot(diff, diff));
+  const Mask ok = e > kCoincident;
+  return {e, c, (1.0 / (ok ? e : splat(1.0))) * diff, ~ok};
 }
 
 // Robot axis p + s d1 against the obstacle axis q + t d2 (segment_core with the candidates of
-// segment_segment_parameters, all evaluated and the smallest taken in the same order). Marks the
-// lanes with parallel axes or coincident closest points.
-WORKCELL_INLINE void segment_lanes(const L3& p, const L3& d1, const Eigen::Vector3d& q, const Eigen::Vector3d& d2,
-                                   L1& sep, L3& c, L3& n, std::array<int, W>& rare) {
-  const double e = d2.squaredNorm();
-  const double qx = q.x(), qy = q.y(), qz = q.z();
-  const double ux = d2.x(), uy = d2.y(), uz = d2.z();
-  WORKCELL_LANES {
-    const double px = p[0][l], py = p[1][l], pz = p[2][l];
-    const double vx = d1[0][l], vy = d1[1][l], vz = d1[2][l];
-    const double a = vx * vx + vy * vy + vz * vz;
-    auto F = [&](double s, double t) {
-      const double fx = (px + s * vx) - (qx + t * ux), fy = (py + s * vy) - (qy + t * uy),
-                   fz = (pz + s * vz) - (qz + t * uz);
-      return fx * fx + fy * fy + fz * fz;
-    };
-    // n = d1 x d2, r = p - q
-    const double nx = vy * uz - vz * uy, ny = vz * ux - vx * uz, nz = vx * uy - vy * ux;
-    const double n2 = nx * nx + ny * ny + nz * nz;
-    const bool generic = a > 0.0 && e > 0.0;
-    const bool parallel = n2 <= kParallel * a * e;
-    // Edge candidates s = 0, s = 1, t = 0, t = 1, in collision.cpp's order.
-    double s = 0.0, t = closest_parameter(qx, qy, qz, ux, uy, uz, e, px, py, pz);
-    double best = F(s, t);
-    auto consider = [&](double s1, double t1, bool candidate = true) {
-      const double f = F(s1, t1);
-      const bool better = candidate && f < best;
-      best = better ? f : best;
-      s = better ? s1 : s;
-      t = better ? t1 : t;
-    };
-    consider(1.0, closest_parameter(qx, qy, qz, ux, uy, uz, e, px + vx, py + vy, pz + vz));
-    consider(closest_parameter(px, py, pz, vx, vy, vz, a, qx, qy, qz), 0.0);
-    consider(closest_parameter(px, py, pz, vx, vy, vz, a, qx + ux, qy + uy, qz + uz), 1.0);
-    {  // the stationary point, projected back and forth (see segment_segment_parameters)
-      const double rx = px - qx, ry = py - qy, rz = pz - qz;
-      const double wx = uy * rz - uz * ry, wy = uz * rx - ux * rz, wz = ux * ry - uy * rx;  // d2 x r
-      double si = std::clamp((nx * wx + ny * wy + nz * wz) / (n2 > 0.0 ? n2 : 1.0), 0.0, 1.0);
-      double ti = closest_parameter(qx, qy, qz, ux, uy, uz, e, px + si * vx, py + si * vy, pz + si * vz);
-      si = closest_parameter(px, py, pz, vx, vy, vz, a, qx + ti * ux, qy + ti * uy, qz + ti * uz);
-      ti = closest_parameter(qx, qy, qz, ux, uy, uz, e, px + si * vx, py + si * vy, pz + si * vz);
-      consider(si, ti, !parallel);  // (for parallel axes the lane goes to the scalar routine)
-    }
-    // Degenerate segments are points (point-segment distance, as the scalar routine).
-    const bool a0 = !(a > 0.0), e0 = !(e > 0.0);
-    const double s_point = closest_parameter(px, py, pz, vx, vy, vz, a, qx, qy, qz);
-    const double t_point = closest_parameter(qx, qy, qz, ux, uy, uz, e, px, py, pz);
-    s = a0 ? 0.0 : (e0 ? s_point : s);
-    t = a0 ? (e0 ? 0.0 : t_point) : (e0 ? 0.0 : t);
-    const double cx = px + s * vx, cy = py + s * vy, cz = pz + s * vz;
-    const double fx = cx - (qx + t * ux), fy = cy - (qy + t * uy), fz = cz - (qz + t * uz);
-    const double g = std::sqrt(fx * fx + fy * fy + fz * fz);
-    const double inv = 1.0 / (g > kCoincident ? g : 1.0);
-    sep[0][l] = g;
-    c[0][l] = cx, c[1][l] = cy, c[2][l] = cz;
-    n[0][l] = fx * inv, n[1][l] = fy * inv, n[2][l] = fz * inv;
-    rare[l] = !(g > kCoincident) || (generic && parallel);
+// segment_segment_parameters, all evaluated and the smallest taken in the same order). Rare:
+// parallel axes, coincident closest points.
+WORKCELL_INLINE LaneContact segment_lanes(const V3& p, const V3& d1, const V3& q, const V3& d2) {
+  const V a = dot(d1, d1), e = dot(d2, d2);
+  const V3 r = p - q, n = cross(d1, d2);
+  const V n2 = dot(n, n);
+  const Mask parallel = n2 <= kParallel * a * e;
+  auto F = [&](V s, V t) {
+    const V3 f = (p + s * d1) - (q + t * d2);
+    return dot(f, f);
+  };
+  // Edge candidates s = 0, s = 1, t = 0, t = 1, then the stationary point, in collision.cpp's order.
+  V s = splat(0.0), t = closest_parameter(q, d2, e, p);
+  V best = F(s, t);
+  auto consider = [&](V s1, V t1, Mask candidate) {
+    const V f = F(s1, t1);
+    const Mask better = candidate & (f < best);
+    best = better ? f : best;
+    s = better ? s1 : s;
+    t = better ? t1 : t;
+  };
+  const Mask all = splat(0.0) == 0.0;
+  consider(splat(1.0), closest_parameter(q, d2, e, p + d1), all);
+  consider(closest_parameter(p, d1, a, q), splat(0.0), all);
+  consider(closest_parameter(p, d1, a, q + d2), splat(1.0), all);
+  {  // the stationary point, projected back and forth (see segment_segment_parameters)
+    V si = clamp01(dot(n, cross(d2, r)) / (n2 > 0.0 ? n2 : splat(1.0)));
+    V ti = closest_parameter(q, d2, e, p + si * d1);
+    si = closest_parameter(p, d1, a, q + ti * d2);
+    ti = closest_parameter(q, d2, e, p + si * d1);
+    consider(si, ti, ~parallel);  // (parallel axes go to the scalar routine)
   }
+  // Degenerate segments are points: point-segment distance, as the scalar routine.
+  const Mask a0 = ~(a > 0.0), e0 = ~(e > 0.0);
+  const V s_point = closest_parameter(p, d1, a, q), t_point = closest_parameter(q, d2, e, p);
+  s = a0 ? splat(0.0) : (e0 ? s_point : s);
+  t = a0 ? (e0 ? splat(0.0) : t_point) : (e0 ? splat(0.0) : t);
+  const V3 c = p + s * d1;
+  const V3 diff = c - (q + t * d2);
+  const V g = vsqrt(dot(diff, diff));
+  const Mask ok = g > kCoincident;
+  return {g, c, (1.0 / (ok ? g : splat(1.0))) * diff, ~ok | (parallel & ~a0 & ~e0)};
 }
 
 // Robot axis p + s d against the plane through `origin` with unit normal `up` (plane_core).
-WORKCELL_INLINE void plane_lanes(const L3& p, const L3& d, const Eigen::Vector3d& origin, const Eigen::Vector3d& up,
-                                 L1& sep, L3& c, L3& n) {
-  WORKCELL_LANES {
-    const double h0 = up.x() * (p[0][l] - origin.x()) + up.y() * (p[1][l] - origin.y()) + up.z() * (p[2][l] - origin.z());
-    const double h1 = h0 + dot3(d, l, up);
-    const double t = std::abs(h1 - h0) <= 1e-15 ? 0.5 : (h1 < h0 ? 1.0 : 0.0);
-    const double cx = p[0][l] + t * d[0][l], cy = p[1][l] + t * d[1][l], cz = p[2][l] + t * d[2][l];
-    sep[0][l] = up.x() * (cx - origin.x()) + up.y() * (cy - origin.y()) + up.z() * (cz - origin.z());
-    c[0][l] = cx, c[1][l] = cy, c[2][l] = cz;
-    n[0][l] = up.x(), n[1][l] = up.y(), n[2][l] = up.z();
+WORKCELL_INLINE LaneContact plane_lanes(const V3& p, const V3& d, const V3& origin, const V3& up) {
+  const V h0 = dot(up, p - origin);
+  const V h1 = h0 + dot(up, d);
+  const V t = vabs(h1 - h0) <= 1e-15 ? splat(0.5) : (h1 < h0 ? splat(1.0) : splat(0.0));
+  const V3 c = p + t * d;
+  return {dot(up, c - origin), c, up, splat(0.0) != 0.0};
+}
+
+// Robot axis p + s d against an oriented box (centre, rotation R, half extents h) that it misses
+// (box_core's regime 2): the squared distance outside the box D(t) is minimised piece by piece
+// between the parameters where a coordinate crosses a face plane. The pieces' ends are sorted by a
+// sorting network (the order of the scalar insertion sort; unused ends are 1 and give empty
+// pieces, skipped as there). Rare: an axis within kBoxContact of the box, which may touch or enter
+// it (regime 1, the depth and face analysis, decides).
+WORKCELL_INLINE LaneContact box_lanes(const V3& p, const V3& d, const Eigen::Vector3d& center, const Eigen::Matrix3d& R,
+                                      const Eigen::Vector3d& half) {
+  constexpr int kNetwork[19][2] = {{0, 2}, {1, 3}, {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}, {0, 1}, {2, 3},
+                                   {4, 5}, {6, 7}, {2, 4}, {3, 5}, {1, 4}, {3, 6}, {1, 2}, {3, 4}, {5, 6}};
+  const V3 pc = p - splat(center);
+  V u[3], v[3], h[3];  // the segment in the box frame: R^T (p - center), R^T d
+  for (int i = 0; i < 3; ++i) {
+    u[i] = R(0, i) * pc.x + R(1, i) * pc.y + R(2, i) * pc.z;
+    v[i] = R(0, i) * d.x + R(1, i) * d.y + R(2, i) * d.z;
+    h[i] = splat(half[i]);
   }
+  V knots[8];
+  knots[0] = splat(0.0);
+  knots[1] = splat(1.0);
+  for (int i = 0; i < 3; ++i) {
+    const Mask moving = v[i] != 0.0;
+    const V vi = moving ? v[i] : splat(1.0);
+    const V t_plus = (h[i] - u[i]) / vi, t_minus = (-h[i] - u[i]) / vi;
+    knots[2 + 2 * i] = (moving & (t_plus > 0.0) & (t_plus < 1.0)) ? t_plus : splat(1.0);
+    knots[3 + 2 * i] = (moving & (t_minus > 0.0) & (t_minus < 1.0)) ? t_minus : splat(1.0);
+  }
+  for (const auto& [i, j] : kNetwork) {
+    const V lo = vmin(knots[i], knots[j]), hi = vmax(knots[i], knots[j]);
+    knots[i] = lo;
+    knots[j] = hi;
+  }
+  auto squared_outside = [&](V t) {
+    V f = splat(0.0);
+    for (int i = 0; i < 3; ++i) {
+      const V e = vmax(vabs(u[i] + t * v[i]) - h[i], splat(0.0));
+      f += e * e;
+    }
+    return f;
+  };
+  V t_best = splat(0.0), d_best = squared_outside(t_best);
+  for (int m = 0; m < 7; ++m) {
+    const V t0 = knots[m], t1 = knots[m + 1];
+    const V mid = 0.5 * (t0 + t1);
+    V num = splat(0.0), den = splat(0.0);  // D'(t) = 2 (den t + num) on this piece
+    for (int i = 0; i < 3; ++i) {
+      // Which side of its two faces coordinate i is on, throughout this piece.
+      const V x_mid = u[i] + mid * v[i];
+      const Mask above = x_mid > h[i], below = x_mid < -h[i];
+      const V side = above ? splat(1.0) : (below ? splat(-1.0) : splat(0.0));
+      const Mask outside = above | below;
+      num += outside ? (side * u[i] - h[i]) * side * v[i] : splat(0.0);
+      den += outside ? v[i] * v[i] : splat(0.0);
+    }
+    const Mask curved = den > 0.0;
+    const V t = curved ? vclamp(-num / (curved ? den : splat(1.0)), t0, t1) : t0;
+    const V f = squared_outside(t);
+    const Mask better = (t1 > t0) & (f < d_best);
+    d_best = better ? f : d_best;
+    t_best = better ? t : t_best;
+  }
+  V x[3], diff[3];
+  for (int i = 0; i < 3; ++i) {
+    x[i] = u[i] + t_best * v[i];
+    diff[i] = x[i] - vmin(vmax(x[i], -h[i]), h[i]);  // x minus the box's closest point
+  }
+  const V g = vsqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2]);
+  const Mask ok = g > kBoxContact;
+  const V inv = 1.0 / (ok ? g : splat(1.0));
+  V c[3], n[3];
+  for (int r = 0; r < 3; ++r) {
+    c[r] = center[r] + (R(r, 0) * x[0] + R(r, 1) * x[1] + R(r, 2) * x[2]);
+    n[r] = (R(r, 0) * diff[0] + R(r, 1) * diff[1] + R(r, 2) * diff[2]) * inv;
+  }
+  return {g, {c[0], c[1], c[2]}, {n[0], n[1], n[2]}, ~ok};
 }
 
 // One pair over the block's lanes: the distance, the axis point and the gradient direction.
 __attribute__((target_clones("avx2", "default"))) void block_pair(const RobotModel& model, BatchData& data,
                                                                   int capsule, const Obstacle& obstacle, int pair) {
-  const L3& p = data.capsule_a[capsule];
-  const L3& d = data.capsule_d[capsule];
-  L1& sep = data.distance[pair];
-  L3& c = data.axis_point[pair];
-  L3& n = data.gradient_direction[pair];
-  std::array<int, W> rare{};
-  double obstacle_radius = 0.0;
+  const L3& pa = data.capsule_a[capsule];
+  const L3& pd = data.capsule_d[capsule];
+  const V3 p = load(pa), d = load(pd);
   const Eigen::Vector3d center = obstacle.pose.translation();
+  double obstacle_radius = 0.0;
+  LaneContact contact;
   switch (obstacle.type) {
     case ShapeType::kSphere:
       obstacle_radius = obstacle.radius;
-      point_lanes(p, d, center, sep, c, n, rare);
+      contact = point_lanes(p, d, splat(center));
       break;
     case ShapeType::kCapsule: {
       obstacle_radius = obstacle.radius;
       const Eigen::Vector3d half = obstacle.half_length * obstacle.pose.linear().col(2);
-      segment_lanes(p, d, center - half, 2.0 * half, sep, c, n, rare);
+      contact = segment_lanes(p, d, splat(Eigen::Vector3d(center - half)), splat(Eigen::Vector3d(2.0 * half)));
       break;
     }
-    case ShapeType::kPlane:
-      plane_lanes(p, d, center, obstacle.pose.linear().col(2), sep, c, n);
-      break;
     case ShapeType::kBox:
-      rare.fill(1);
+      contact = box_lanes(p, d, center, obstacle.pose.linear(), obstacle.half_extents);
+      break;
+    case ShapeType::kPlane:
+    default:  // (check_obstacle admits no other type)
+      contact = plane_lanes(p, d, splat(center), splat(Eigen::Vector3d(obstacle.pose.linear().col(2))));
       break;
   }
+  L1& sep = data.distance[pair];
+  L3& c = data.axis_point[pair];
+  L3& n = data.gradient_direction[pair];
+  store(sep[0], contact.separation);
+  store(c, contact.axis_point);
+  store(n, contact.direction);
   for (int l = 0; l < W; ++l) {
-    if (!rare[l]) continue;
-    const Eigen::Vector3d a(p[0][l], p[1][l], p[2][l]), dl(d[0][l], d[1][l], d[2][l]);
-    const detail::CoreContact contact = detail::axis_contact(a, dl, obstacle, &obstacle_radius);
-    sep[0][l] = contact.separation;
+    if (!contact.rare[l]) continue;
+    const Eigen::Vector3d a(pa[0][l], pa[1][l], pa[2][l]), dl(pd[0][l], pd[1][l], pd[2][l]);
+    const detail::CoreContact scalar = detail::axis_contact(a, dl, obstacle, &obstacle_radius);
+    sep[0][l] = scalar.separation;
     for (int r = 0; r < 3; ++r) {
-      c[r][l] = contact.axis_point[r];
-      n[r][l] = contact.gradient_direction[r];
+      c[r][l] = scalar.axis_point[r];
+      n[r][l] = scalar.gradient_direction[r];
     }
   }
   const double radii = model.collision[capsule].radius + obstacle_radius;
-  WORKCELL_LANES sep[0][l] = sep[0][l] - radii;  // as to_result: separation - r - r_obstacle
+  store(sep[0], load(sep[0]) - radii);  // as to_result: separation - r - r_obstacle
 }
 
 // d distance / dq of one pair for every lane: n^T J_linear(c) (capsule_distance_gradient), into
@@ -254,18 +351,12 @@ __attribute__((target_clones("avx2", "default"))) void block_gradient(const Robo
                                                                       int capsule, int pair, double* out,
                                                                       std::ptrdiff_t stride, int lanes) {
   const int link = model.collision[capsule].link;
-  const L3& c = data.axis_point[pair];
-  const L3& g = data.gradient_direction[pair];
+  const V3 c = load(data.axis_point[pair]);
+  const V3 g = load(data.gradient_direction[pair]);
   std::array<double, W> column;
   for (int j = 0; j < model.dof(); ++j) {
     if (j < link) {  // joint j moves link j+1 and everything after it
-      const L3& z = data.joint_axis_world[j];
-      const L3& o = data.joint_origin_world[j];
-      WORKCELL_LANES {
-        const double vx = c[0][l] - o[0][l], vy = c[1][l] - o[1][l], vz = c[2][l] - o[2][l];
-        const double jx = z[1][l] * vz - z[2][l] * vy, jy = z[2][l] * vx - z[0][l] * vz, jz = z[0][l] * vy - z[1][l] * vx;
-        column[l] = jx * g[0][l] + jy * g[1][l] + jz * g[2][l];
-      }
+      store(column, dot(cross(load(data.joint_axis_world[j]), c - load(data.joint_origin_world[j])), g));
     } else {
       column.fill(0.0);
     }

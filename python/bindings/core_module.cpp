@@ -203,6 +203,34 @@ class Robot {
     return std::move(D);
   }
 
+  // The same through the scalar path (one FK and capsule_distance(_gradient) per row and pair):
+  // the reference the batch kernel is tested and benchmarked against.
+  py::object pair_distances_scalar(const ConfigurationsArg& Q, const std::vector<Obstacle>& obstacles,
+                                   const PairsArg& pairs, bool gradients) {
+    const int dof = model_.dof();
+    check_pairs(model_, obstacles, pairs);
+    if (Q.cols() != dof) throw ModelError("configurations: expected " + std::to_string(dof) + " columns, got " + std::to_string(Q.cols()));
+    const py::ssize_t m = Q.rows(), P = pairs.rows();
+    py::array_t<double> D({m, P});
+    py::array_t<double> G(gradients ? std::vector<py::ssize_t>{m, P, dof} : std::vector<py::ssize_t>{0});
+    double* d = D.mutable_data();
+    double* g = G.mutable_data();
+    for (py::ssize_t t = 0; t < m; ++t) {
+      fk(Q.row(t).transpose());
+      for (py::ssize_t k = 0; k < P; ++k) {
+        const Obstacle& o = obstacles[pairs(k, 1)];
+        if (gradients) {
+          *d++ = capsule_distance_gradient(model_, data_, pairs(k, 0), o, Eigen::Map<Eigen::VectorXd>(g, dof)).distance;
+          g += dof;
+        } else {
+          *d++ = capsule_distance(model_, data_, pairs(k, 0), o).distance;
+        }
+      }
+    }
+    if (gradients) return py::make_tuple(D, G);
+    return std::move(D);
+  }
+
   // The sampled minima of the path through `knots` ((K + 1) x dof), per step and pair: see
   // step_minima in batch_collision.hpp. -> (D (K x P), S (K x P), G (K x P x dof)).
   // With `steps` ((K,) bools) only the flagged steps are sampled.
@@ -349,6 +377,10 @@ PYBIND11_MODULE(_core, m) {
            py::arg("gradients") = false,
            "Signed distances of the (capsule, obstacle) index pairs (P x 2) at each configuration (m x dof): D (m x P); "
            "with gradients=True the tuple (D, G), G (m x P x dof) the gradients d D / dq.")
+      .def("pair_distances_scalar", &Robot::pair_distances_scalar, py::arg("configurations"), py::arg("obstacles"),
+           py::arg("pairs"), py::arg("gradients") = false,
+           "pair_distances through the scalar path (one FK and one distance call per configuration and pair): the "
+           "reference of the batch kernel's tests and bench.")
       .def("step_minima", &Robot::step_minima_of, py::arg("knots"), py::arg("obstacles"), py::arg("pairs"),
            py::arg("resolution_m"), py::arg("steps") = py::none(),
            "Per step k (knots[k] -> knots[k+1]) of the path through knots ((K+1) x dof), sampled at s = i / c_k, "

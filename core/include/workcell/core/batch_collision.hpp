@@ -6,8 +6,9 @@
 //
 // Every number equals the scalar path's (collision.hpp: forward_kinematics + capsule_distance /
 // capsule_distance_gradient) up to rounding (tested to 1e-12): the same formulas, evaluated lane
-// by lane; the cases the lane-wise code does not cover (boxes, and degenerate contacts such as an
-// axis through a sphere's centre) go, lane by lane, to the scalar path's own routine.
+// by lane; the cases the lane-wise code does not cover (an axis touching or inside a box, and
+// degenerate contacts such as an axis through a sphere's centre) go, lane by lane, to the scalar
+// path's own routine.
 //
 // Model/data split as in the rest of the core: the model is read-only, BatchData is the
 // workspace. No call allocates once BatchData has seen the largest number of pairs.
