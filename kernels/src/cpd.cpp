@@ -139,35 +139,37 @@ WORKCELL_ALWAYS_INLINE double exp_neg(double x) {
   return v0 >= kLowest ? e : 0.0;
 }
 
-// The same in single precision (the E-step's `single` option): |r| <= ln 2 / 2, Taylor to r^6
-// (truncation 1.2e-7, a float's rounding), 2^k with k >= -126, results below e^-87 flushed to 0.
-WORKCELL_ALWAYS_INLINE float exp_neg(float x) {
-  constexpr float kRound = 12582912.0f;  // 1.5 * 2^23
-  constexpr float kLog2e = 1.44269504f;
-  constexpr float kLn2Hi = 0.693145751953125f;
-  constexpr float kLn2Lo = 1.42860677e-06f;
-  constexpr float kLowest = -kSingleCutoff;
-  const float v0 = -x;
-  const float v = v0 > kLowest ? v0 : kLowest;
-  const float k = (v * kLog2e + kRound) - kRound;
-  const float r = (v - k * kLn2Hi) - k * kLn2Lo;
-  float p = 1.0f / 720;
-  p = p * r + 1.0f / 120;
-  p = p * r + 1.0f / 24;
-  p = p * r + 1.0f / 6;
-  p = p * r + 0.5f;
-  p = p * r + 1.0f;
-  p = p * r + 1.0f;
-  std::uint32_t kb, rb;
-  const float shifted = k + 127.0f + kRound;
+// 2^-x for x >= 0 in single precision (the E-step's `single` option, which scales the squared
+// distances by log2(e) / (2 sigma^2) so that this is its exponential): k = round(-x), f = -x - k in
+// [-1/2, 1/2], 2^f by a degree-5 minimax polynomial (relative error 3.3e-6, measured over
+// [-80, 0] at steps of 1e-3), 2^k added to its exponent bits. Arguments beyond 126 give
+// 2^-126 ~ 1.2e-38 (the smallest normal float) instead of less; the cutoff of kSingleCutoff skips
+// those blocks anyway. Fewer operations than a natural exponential: no Cody-Waite split of ln 2.
+WORKCELL_ALWAYS_INLINE float exp2_neg(float x) {
+  constexpr float kRound = 12582912.0f;  // 1.5 * 2^23: adding it rounds to an integer in the low bits
+  constexpr std::uint32_t kRoundBits = 0x4B400000u;
+  const float t0 = -x;
+  const float t = t0 > -126.0f ? t0 : -126.0f;
+  const float shifted = t + kRound;
+  const float f = t - (shifted - kRound);
+  float p = 1.3333558e-3f;
+  p = p * f + 9.6181291e-3f;
+  p = p * f + 5.5504109e-2f;
+  p = p * f + 2.4022651e-1f;
+  p = p * f + 6.9314718e-1f;
+  p = p * f + 1.0f;
+  std::uint32_t kb, pb;
   std::memcpy(&kb, &shifted, sizeof kb);
-  std::memcpy(&rb, &kRound, sizeof rb);
-  const std::uint32_t exponent = (kb - rb) << 23;
-  float scale;
-  std::memcpy(&scale, &exponent, sizeof scale);
-  const float e = p * scale;
-  return v0 >= kLowest ? e : 0.0f;
+  std::memcpy(&pb, &p, sizeof pb);
+  pb += (kb - kRoundBits) << 23;
+  float e;
+  std::memcpy(&e, &pb, sizeof e);
+  return e;
 }
+
+// The exponential of the sums' loops: exp(-x) in double, 2^-x in single precision (see exp2_neg).
+WORKCELL_ALWAYS_INLINE double sum_exp(double x) { return exp_neg(x); }
+WORKCELL_ALWAYS_INLINE float sum_exp(float x) { return exp2_neg(x); }
 
 // Sum of e[begin, end) in double, with 16 partial sums so that the loop vectorises.
 template <class Real>
@@ -194,7 +196,7 @@ WORKCELL_ALWAYS_INLINE double gaussians_body(const Real* __restrict y, std::size
     const Real x0 = x[0], x1 = x[1], x2 = x[2];
     for (int m = begin; m < end; ++m) {
       const Real d0 = y0[m] - x0, d1 = y1[m] - x1, d2 = y2[m] - x2;
-      e[m] = exp_neg((d0 * d0 + d1 * d1 + d2 * d2) * scale);
+      e[m] = sum_exp((d0 * d0 + d1 * d1 + d2 * d2) * scale);
     }
   } else {
     for (int m = begin; m < end; ++m) e[m] = (y[m] - x[0]) * (y[m] - x[0]);
@@ -203,7 +205,7 @@ WORKCELL_ALWAYS_INLINE double gaussians_body(const Real* __restrict y, std::size
       const Real xk = x[k];
       for (int m = begin; m < end; ++m) e[m] += (yk[m] - xk) * (yk[m] - xk);
     }
-    for (int m = begin; m < end; ++m) e[m] = exp_neg(e[m] * scale);
+    for (int m = begin; m < end; ++m) e[m] = sum_exp(e[m] * scale);
   }
   return sum_body(e, begin, end);
 }
@@ -452,6 +454,7 @@ struct CpdEStepEngine {
     if (static_cast<int>(ws.threads.size()) < threads) ws.threads.resize(threads);
 
     const double inv_two_sigma2 = 1.0 / (2.0 * sigma2);
+    const float log2e_scale = static_cast<float>(1.4426950408889634074 * inv_two_sigma2);  // exp2_neg's units
     // c of (6.8) as the paper and pycpd have it: (2 pi sigma^2)^(D/2) w / (1 - w) M / N.
     const double c = std::pow(2.0 * kPi * sigma2, 0.5 * D) * w / (1.0 - w) * M / N;
     const double cutoff = single ? std::min(options.cutoff, kSingleCutoff) : options.cutoff;
@@ -490,8 +493,8 @@ struct CpdEStepEngine {
         if (single) {
           for (int k = 0; k < D; ++k) s.x32[k] = static_cast<float>(x[k]);
           for (const auto& [a, b] : s.runs) {
-            den_raw += vk.f32.gaussians(ws.moving_by_dim32.data(), M, D, s.x32.data(), a, b,
-                                        static_cast<float>(inv_two_sigma2), s.e32.data());
+            den_raw += vk.f32.gaussians(ws.moving_by_dim32.data(), M, D, s.x32.data(), a, b, log2e_scale,
+                                        s.e32.data());
           }
         } else {
           for (const auto& [a, b] : s.runs) {
