@@ -440,6 +440,22 @@ void batch_pair_distances(const RobotModel& model, BatchData& data, const Config
   }
 }
 
+void batch_block_distances(const RobotModel& model, BatchData& data, const double* const* q, int n,
+                           const std::vector<Obstacle>& obstacles, const PairsRef& pairs, double* D) {
+  const int P = static_cast<int>(pairs.rows());
+  if (n <= 0 || P == 0) return;
+  reserve_pairs(data, P);
+  Joints lanes;
+  for (int l = 0; l < W; ++l) {  // a short block repeats its last configuration
+    const double* row = q[std::min(l, n - 1)];
+    for (int j = 0; j < model.dof(); ++j) lanes[j][l] = row[j];
+  }
+  block_distances(model, data, lanes, obstacles, pairs);
+  for (int l = 0; l < std::min(n, W); ++l) {
+    for (int k = 0; k < P; ++k) D[l * P + k] = data.distance[k][0][l];
+  }
+}
+
 Eigen::VectorXd lever_arms(const RobotModel& model) {
   const int dof = model.dof();
   RobotData data(model);

@@ -15,6 +15,7 @@
 #include <ompl/util/RandomNumbers.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -22,6 +23,7 @@
 #include <mutex>
 #include <sstream>
 
+#include "workcell/core/batch_collision.hpp"
 #include "workcell/core/kinematics.hpp"
 
 namespace workcell::planning_ompl {
@@ -39,7 +41,14 @@ struct Clearance {
 
 class ClearanceEvaluator {
  public:
-  explicit ClearanceEvaluator(const Query& query) : query_(query), data_(*query.model) {}
+  explicit ClearanceEvaluator(const Query& query)
+      : query_(query),
+        data_(*query.model),
+        batch_(*query.model),
+        pairs_(static_cast<int>(query.pairs.size()), 2),
+        distances_(static_cast<std::size_t>(kBatchLanes) * query.pairs.size()) {
+    for (int k = 0; k < pairs_.rows(); ++k) pairs_.row(k) << query.pairs[k].first, query.pairs[k].second;
+  }
 
   // Smallest distance over the pairs; with `stop_below`, returns as soon as one pair is below it.
   Clearance clearance(const double* q, double stop_below = -std::numeric_limits<double>::infinity()) {
@@ -69,11 +78,31 @@ class ClearanceEvaluator {
     return within_bounds(q) && clearance(q, query_.d_min).distance >= query_.d_min;
   }
 
+  // valid() of the configurations q[0..n-1] (n <= kBatchLanes) in order, up to the first invalid
+  // one, whose index is returned (n: all valid); counted as valid() one by one would be. The
+  // clearances come from the batch kernel, all n configurations in one block.
+  int first_invalid(const double* const* q, int n) {
+    batch_block_distances(*query_.model, batch_, q, n, query_.obstacles, pairs_, distances_.data());
+    const std::size_t P = query_.pairs.size();
+    for (int l = 0; l < n; ++l) {
+      ++checks_;
+      if (!within_bounds(q[l])) return l;
+      const double* d = distances_.data() + l * P;
+      for (std::size_t k = 0; k < P; ++k) {
+        if (!(d[k] >= query_.d_min)) return l;
+      }
+    }
+    return n;
+  }
+
   long checks() const { return checks_; }
 
  private:
   const Query& query_;
-  RobotData data_;  // the FK workspace; RRTConnect and the simplifier run on one thread
+  RobotData data_;  // the FK workspaces; RRTConnect and the simplifier run on one thread
+  BatchData batch_;
+  Eigen::Matrix<int, Eigen::Dynamic, 2, Eigen::RowMajor> pairs_;  // query_.pairs for the batch kernel
+  std::vector<double> distances_;                                  // one block's, kBatchLanes x pairs
   long checks_ = 0;
 };
 
@@ -91,11 +120,12 @@ class ClearanceValidityChecker : public ob::StateValidityChecker {
 };
 
 // Checks the straight line s1 -> s2 at samples no farther apart than resolution_m of robot travel
-// (the first state is valid by OMPL's contract; the last one is checked).
+// (the first state is valid by OMPL's contract; the last one is checked), kBatchLanes samples per
+// call of the batch collision kernel.
 class SweptMotionValidator : public ob::MotionValidator {
  public:
   SweptMotionValidator(const ob::SpaceInformationPtr& si, const Query& query, ClearanceEvaluator& evaluator)
-      : ob::MotionValidator(si), query_(query), evaluator_(evaluator), scratch_(query.model->dof()) {}
+      : ob::MotionValidator(si), query_(query), evaluator_(evaluator), scratch_(kBatchLanes * query.model->dof()) {}
 
   bool checkMotion(const ob::State* s1, const ob::State* s2) const override {
     std::pair<ob::State*, double> last_valid{nullptr, 0.0};
@@ -109,10 +139,19 @@ class SweptMotionValidator : public ob::MotionValidator {
     double sweep = 0.0;
     for (int j = 0; j < dof; ++j) sweep += query_.lever_arms[j] * std::abs(b[j] - a[j]);
     const int count = std::max(1, static_cast<int>(std::ceil(sweep / query_.resolution_m)));
-    for (int i = 1; i <= count; ++i) {
-      const double t = static_cast<double>(i) / count;
-      for (int j = 0; j < dof; ++j) scratch_[j] = a[j] + t * (b[j] - a[j]);
-      if (!evaluator_.valid(scratch_.data())) {
+    // The samples i = 1..count in blocks of the batch kernel; the first invalid one ends the check.
+    std::array<const double*, kBatchLanes> block;
+    for (int first = 1; first <= count; first += kBatchLanes) {
+      const int n = std::min(kBatchLanes, count - first + 1);
+      for (int l = 0; l < n; ++l) {
+        const double t = static_cast<double>(first + l) / count;
+        double* q = scratch_.data() + l * dof;
+        for (int j = 0; j < dof; ++j) q[j] = a[j] + t * (b[j] - a[j]);
+        block[l] = q;
+      }
+      const int bad = evaluator_.first_invalid(block.data(), n);
+      if (bad < n) {
+        const int i = first + bad;
         last_valid.second = static_cast<double>(i - 1) / count;
         if (last_valid.first != nullptr) si_->getStateSpace()->interpolate(s1, s2, last_valid.second, last_valid.first);
         ++invalid_;

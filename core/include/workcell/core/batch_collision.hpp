@@ -66,6 +66,12 @@ void check_pairs(const RobotModel& model, const std::vector<Obstacle>& obstacles
 void batch_pair_distances(const RobotModel& model, BatchData& data, const ConfigurationsRef& Q,
                           const std::vector<Obstacle>& obstacles, const PairsRef& pairs, double* D, double* G);
 
+// The kernel itself for one block, without the checks, for callers that validated the obstacles
+// and pairs once (a planner's query): configurations q[0..n-1] (n <= kBatchLanes, dof finite
+// entries each) -> D (n x P, row-major). Real-time safe once data has seen P pairs.
+void batch_block_distances(const RobotModel& model, BatchData& data, const double* const* q, int n,
+                           const std::vector<Obstacle>& obstacles, const PairsRef& pairs, double* D);
+
 // Per joint j, a bound on the distance from joint j's axis to any point of the robot's capsules
 // beyond it, whatever the configuration: the chain of link-origin distances (fixed in a serial
 // chain) plus the capsule's farthest end and radius. Between two configurations a and b no point
