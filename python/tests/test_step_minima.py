@@ -86,6 +86,24 @@ def test_pair_distances_equal_the_scalar_path(robot, pairs, rng):
     assert (D < 0).any() and (D > 0).any()
 
 
+def test_pair_distances_equal_the_scalar_reference_for_every_obstacle_type(robot, rng):
+    tilted = np.eye(4)
+    tilted[:3, :3] = [[0.36, -0.48, 0.8], [0.8, 0.6, 0.0], [-0.48, 0.64, 0.6]]
+    tilted[:3, 3] = [0.45, 0.0, 0.1]
+    wall = np.eye(4)
+    wall[:3, 3] = [0.0, 0.0, -0.05]
+    obstacles = [_core.Obstacle.sphere([0.4, 0.1, 0.3], 0.08), _core.Obstacle.capsule(tilted, 0.25, 0.05),
+                 _core.Obstacle.box(tilted, [0.1, 0.15, 0.08]), _core.Obstacle.plane(wall)]
+    index = np.array([(c, o) for c in range(len(robot.model.capsules)) for o in range(4)], dtype=np.int32)
+    Q = rng.uniform(-2.5, 2.5, (1001, robot.model.dof))
+    D, G = robot.pair_distances(Q, obstacles, index, True)
+    D_ref, G_ref = robot.pair_distances_scalar(Q, obstacles, index, True)
+    np.testing.assert_allclose(D, D_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(G, G_ref, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(robot.pair_distances_scalar(Q, obstacles, index), D_ref)
+    assert all((D[:, index[:, 1] == o] < 0).any() for o in range(4))   # every obstacle penetrated somewhere
+
+
 def test_step_minima_are_the_minima_of_check_paths_samples(robot, scenario, pairs):
     knots = scenario.segment(robot, 2).reference          # the blocked path 3
     D, S, G = robot.step_minima(knots, pairs.obstacles, pairs.index_pairs, 0.005)
