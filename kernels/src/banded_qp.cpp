@@ -86,6 +86,7 @@ void BandedQp::setup(const CscView& P, const double* q, const CscView& A, const 
   }
   band_.resize(n, b + 1);
   L_.resize(n, b + 1);
+  inverse_diagonal_.resize(n);
   // A by rows: count, prefix sums, fill (keeping the CSC -> CSR map for update(Ax)).
   row_ptr_.assign(m + 1, 0);
   for (int k = 0; k < A.nnz(); ++k) ++row_ptr_[A.indices[k] + 1];
@@ -104,6 +105,9 @@ void BandedQp::setup(const CscView& P, const double* q, const CscView& A, const 
     }
   }
   row_norm_.resize(m);
+  row_norm1_.resize(m);
+  room_.resize(m);
+  stamp_.resize(m);
   q_vec_.resize(n);
   lower_.resize(m);
   upper_.resize(m);
@@ -169,9 +173,10 @@ void BandedQp::set_A_values(const double* Ax) {
   check_vector(Ax, static_cast<int>(csc_to_csr_.size()), "Ax");
   for (std::size_t k = 0; k < csc_to_csr_.size(); ++k) val_[csc_to_csr_[k]] = Ax[k];
   for (int i = 0; i < m_; ++i) {
-    double s = 0.0;
-    for (int k = row_ptr_[i]; k < row_ptr_[i + 1]; ++k) s += val_[k] * val_[k];
+    double s = 0.0, s1 = 0.0;
+    for (int k = row_ptr_[i]; k < row_ptr_[i + 1]; ++k) s += val_[k] * val_[k], s1 += std::abs(val_[k]);
     row_norm_[i] = std::sqrt(s);
+    row_norm1_[i] = s1;
   }
 }
 
@@ -196,6 +201,7 @@ void BandedQp::factor() {
     if (!(pjj > 0.0) || !(dj > 1e-14 * pjj)) return;
     const double ljj = std::sqrt(dj);
     L_(j, b) = ljj;
+    inverse_diagonal_[j] = 1.0 / ljj;
     for (int i = j + 1; i <= std::min(n - 1, j + b); ++i) {
       double* Li = L_.data() + static_cast<std::ptrdiff_t>(i) * (b + 1) + b - i;
       double s = band_(i, b + j - i);
@@ -209,20 +215,24 @@ void BandedQp::factor() {
 void BandedQp::forward(Eigen::VectorXd& v, int first) const {
   const int b = b_;
   for (int i = first; i < n_; ++i) {
-    const double* Li = L_.data() + static_cast<std::ptrdiff_t>(i) * (b + 1) + b - i;
-    double s = v[i];
-    for (int k = std::max(first, i - b); k < i; ++k) s -= Li[k] * v[k];
-    v[i] = s / Li[i];
+    const double* Li = L_.data() + static_cast<std::ptrdiff_t>(i) * (b + 1) + b - i;  // Li[k] = L(i, k)
+    const int k0 = std::max(first, i - b);
+    // Row i's band is contiguous: a vectorised dot product (Eigen's packets) for the sum.
+    const double s = v[i] - Eigen::Map<const Eigen::VectorXd>(Li + k0, i - k0).dot(v.segment(k0, i - k0));
+    v[i] = s * inverse_diagonal_[i];
   }
 }
 
+// Column-oriented (L' has row i of L as its column i): once v[i] is final it leaves its multiples
+// in the entries before it, an axpy over row i's contiguous band without a chain of dependent sums.
 void BandedQp::backward(Eigen::VectorXd& v) const {
   const int b = b_;
   for (int i = n_ - 1; i >= 0; --i) {
-    double s = v[i];
-    const int k1 = std::min(n_ - 1, i + b);
-    for (int k = i + 1; k <= k1; ++k) s -= L_(k, b + i - k) * v[k];
-    v[i] = s / L_(i, b);
+    const double vi = v[i] * inverse_diagonal_[i];
+    v[i] = vi;
+    const int k0 = std::max(0, i - b);
+    const double* Li = L_.data() + static_cast<std::ptrdiff_t>(i) * (b + 1) + b - i;
+    v.segment(k0, i - k0) -= vi * Eigen::Map<const Eigen::VectorXd>(Li + k0, i - k0);
   }
 }
 
@@ -296,6 +306,9 @@ QpStatus BandedQp::solve() {
   x_ = -q_vec_;
   forward(x_, 0);
   backward(x_);
+  room_.setConstant(-1.0);  // every row evaluated at the first scan
+  stamp_.setZero();
+  moved_ = 0.0;
   q_ = 0;
   std::fill(in_work_.begin(), in_work_.end(), 0);
   std::fill(skipped_.begin(), skipped_.end(), 0);
@@ -315,11 +328,16 @@ QpStatus BandedQp::solve() {
       side = row_dot(p, x_) <= lower_[p] ? 1 : -1;
     } else {
       // One pass over the rows: a'x against the limits; the score only for the (few) violated rows.
+      // A row whose room at its last evaluation exceeds |a|_1 times the distance x has moved
+      // since (in the max norm) cannot be violated: it is skipped without its dot product.
       double best = 0.0, best_warm = 0.0;
       int warm = -1;
       signed char warm_side = 0;
       for (int i = 0; i < m_; ++i) {
+        if (room_[i] > row_norm1_[i] * (moved_ - stamp_[i])) continue;
         const double ax = row_dot(i, x_);
+        room_[i] = std::min(ax - lower_limit_[i], upper_limit_[i] - ax) * (1.0 - 1e-12);
+        stamp_[i] = moved_;
         signed char s;
         double miss;
         if (ax < lower_limit_[i]) {
@@ -400,6 +418,7 @@ QpStatus BandedQp::solve() {
       d2_ = z_;
       backward(d2_);
       x_.noalias() += t * d2_;
+      moved_ += t * d2_.lpNorm<Eigen::Infinity>() * (1.0 + 1e-12);
       u_.head(q_) -= t * r_.head(q_);
       u_[q_] += t;
       if (t2 <= t1) {  // full step: p is active

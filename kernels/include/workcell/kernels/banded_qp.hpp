@@ -117,6 +117,7 @@ class BandedQp {
   // P in band form: band_(i, b + j - i) = P(i, j), row-major, for i - b <= j <= i; L the same for the factor.
   using Band = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   Band band_, L_;
+  Eigen::VectorXd inverse_diagonal_;       // 1 / L(i, i)
   std::vector<int> p_slot_;                 // CSC position of P -> linear index into band_
   Eigen::VectorXd q_vec_, lower_, upper_;
   Eigen::VectorXd lower_limit_, upper_limit_;  // a row is violated below / above these (the tolerance applied)
@@ -124,10 +125,12 @@ class BandedQp {
   std::vector<int> row_ptr_, col_, csc_to_csr_;
   std::vector<double> val_;
   std::vector<int> first_col_;              // smallest column of each row (n for an empty row)
-  Eigen::VectorXd row_norm_;
+  Eigen::VectorXd row_norm_, row_norm1_;    // |a_i|_2 (the violation's scale), |a_i|_1 (its change's bound)
   std::vector<char> equality_;
   // The solve's state and workspace.
   Eigen::VectorXd x_, y_, w_, d_, d2_, r_, z_, u_, np_;
+  Eigen::VectorXd room_, stamp_;            // per row: room to its limits when last evaluated, moved_ then
+  double moved_ = 0.0;                      // sum of |x steps|_inf in this solve
   Eigen::MatrixXd Q_, R_;                   // n x n capacity, the first q_ columns in use
   std::vector<int> work_row_;               // working set: row index ...
   std::vector<signed char> work_side_;      // ... and side (+1 lower: a'x >= l, -1 upper: a'x <= u)
