@@ -1,7 +1,9 @@
 // CPD's E-step sums and Gaussian kernel matrix against plain dense references (std::exp, the full
-// M x N posterior), the vectorised exponential against std::exp, pruning, and the errors.
+// M x N posterior), the vectorised exponential against std::exp, pruning, the low-rank EM loop
+// against a dense EM, the farthest-point landmarks, and the errors.
 #include "workcell/kernels/cpd.hpp"
 
+#include <Eigen/Dense>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -235,4 +237,146 @@ TEST(GaussianKernelMatrix, MatchesReference) {
       }
     }
   }
+}
+
+namespace {
+
+// The non-rigid EM with the full G, dense: the reference E-step above and
+// (d(P1) G + lam sigma^2 I) W = P X - d(P1) Y solved by LU, T(Y) = Y + G W, the paper's eq. 23.
+std::vector<double> dense_em(const Cloud& x, const Cloud& y, const Eigen::MatrixXd& G, double lam, double sigma2,
+                             double w, double tolerance, int& iterations) {
+  const int M = y.count, D = y.dims;
+  Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> Y(y.values.data(), M, D);
+  Eigen::MatrixXd moved = Y;
+  Cloud current = y;
+  double change = INFINITY;
+  iterations = 0;
+  while (iterations < 100 && change > tolerance) {
+    for (int m = 0; m < M; ++m) {
+      for (int k = 0; k < D; ++k) current.values[m * D + k] = moved(m, k);
+    }
+    const CpdPosteriorSums e = dense_reference(x, current, sigma2, w);
+    Eigen::Map<const Eigen::VectorXd> p1(e.p1.data(), M);
+    Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> PX(e.px.data(), M, D);
+    Eigen::MatrixXd A = p1.asDiagonal() * G;
+    A.diagonal().array() += lam * sigma2;
+    const Eigen::MatrixXd W = A.partialPivLu().solve(PX - p1.asDiagonal() * Y);
+    moved = Y + G * W;
+    const double previous = sigma2;
+    sigma2 = (e.x_pt1_x - 2.0 * (moved.array() * PX.array()).sum() + p1.dot(moved.rowwise().squaredNorm())) / (e.np * D);
+    change = std::abs(sigma2 - previous);
+    ++iterations;
+  }
+  std::vector<double> out(static_cast<std::size_t>(M) * D);
+  for (int m = 0; m < M; ++m) {
+    for (int k = 0; k < D; ++k) out[m * D + k] = moved(m, k);
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST(CpdLowRankEm, WithEveryEigenpairIsTheDenseEm) {
+  std::mt19937 rng(23);
+  const Cloud x = random_cloud(rng, 120, 3), y = random_cloud(rng, 100, 3, 0.8, 0.2);
+  const int M = y.count;
+  std::vector<double> g(static_cast<std::size_t>(M) * M);
+  gaussian_kernel_matrix(y.points(), y.points(), 1.5, g.data());
+  const Eigen::MatrixXd G = Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(g.data(), M, M);
+  // G = Q diag(values) Q^T with the eigenpairs that are numerically positive (the rest is noise).
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(G);
+  std::vector<int> keep;
+  for (int i = 0; i < M; ++i) {
+    if (eig.eigenvalues()(i) > 1e-10 * eig.eigenvalues().maxCoeff()) keep.push_back(i);
+  }
+  const int K = static_cast<int>(keep.size());
+  std::vector<double> Q(static_cast<std::size_t>(M) * K), values(K);
+  for (int j = 0; j < K; ++j) {
+    values[j] = eig.eigenvalues()(keep[j]);
+    for (int m = 0; m < M; ++m) Q[static_cast<std::size_t>(m) * K + j] = eig.eigenvectors()(m, keep[j]);
+  }
+  CpdLowRankEmOptions options;
+  options.lam = 2.0;
+  options.tolerance = 1e-4;
+  options.e_step.threads = 2;
+  CpdWorkspace workspace;
+  CpdLowRankEmResult got;
+  cpd_low_rank_em(x.points(), y.points(), Q.data(), values.data(), K, 1.0, 0.1, options, workspace, got);
+  int iterations = 0;
+  const std::vector<double> want = dense_em(x, y, G, options.lam, 1.0, 0.1, options.tolerance, iterations);
+  EXPECT_EQ(got.iterations, iterations);
+  EXPECT_TRUE(got.converged);
+  EXPECT_EQ(got.sigma2_history.size(), static_cast<std::size_t>(iterations) + 1);
+  expect_close(got.moved, want, 1e-7, "moved");
+  // The field's weights reproduce T(Y) = Y + G W.
+  for (int m = 0; m < M; ++m) {
+    for (int k = 0; k < 3; ++k) {
+      double v = y.values[m * 3 + k];
+      for (int j = 0; j < M; ++j) v += G(m, j) * got.weights[j * 3 + k];
+      EXPECT_NEAR(v, got.moved[m * 3 + k], 1e-7) << m;
+    }
+  }
+}
+
+TEST(CpdLowRankEm, BadArgumentsAreNamed) {
+  std::mt19937 rng(29);
+  const Cloud x = random_cloud(rng, 20, 3), y = random_cloud(rng, 10, 3);
+  std::vector<double> Q(10 * 2, 0.3), values = {1.0, 0.5};
+  CpdWorkspace workspace;
+  CpdLowRankEmResult out;
+  auto message = [&](CpdLowRankEmOptions options, const std::vector<double>& q, const std::vector<double>& v, int rank,
+                     double sigma2, const double* start = nullptr) {
+    try {
+      cpd_low_rank_em(x.points(), y.points(), q.data(), v.data(), rank, sigma2, 0.0, options, workspace, out, start);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no exception");
+  };
+  const CpdLowRankEmOptions ok;
+  EXPECT_EQ(message(ok, Q, values, 2, 1.0), "no exception");
+  EXPECT_NE(message(ok, Q, values, 0, 1.0).find("rank"), std::string::npos);
+  EXPECT_NE(message(ok, Q, {1.0, 0.0}, 2, 1.0).find("values: entry 1"), std::string::npos);
+  std::vector<double> bad = Q;
+  bad[7] = NAN;
+  EXPECT_NE(message(ok, bad, values, 2, 1.0).find("vectors: non-finite entry at row 3"), std::string::npos);
+  EXPECT_NE(message(ok, Q, values, 2, -1.0).find("sigma2"), std::string::npos);
+  CpdLowRankEmOptions o = ok;
+  o.lam = 0.0;
+  EXPECT_NE(message(o, Q, values, 2, 1.0).find("lam"), std::string::npos);
+  o = ok;
+  o.max_iterations = -1;
+  EXPECT_NE(message(o, Q, values, 2, 1.0).find("max_iterations"), std::string::npos);
+  std::vector<double> start = y.values;
+  start[5] = INFINITY;
+  EXPECT_NE(message(ok, Q, values, 2, 1.0, start.data()).find("start: non-finite coordinate at point 1"), std::string::npos);
+  o = ok;
+  o.max_iterations = 0;  // no iteration: T(Y) is the start
+  start[5] = 0.25;
+  EXPECT_EQ(message(o, Q, values, 2, 1.0, start.data()), "no exception");
+  EXPECT_EQ(out.moved, start);
+  EXPECT_EQ(out.iterations, 0);
+}
+
+TEST(FarthestPoints, EachIsTheFarthestFromThoseBefore) {
+  std::mt19937 rng(31);
+  const Cloud c = random_cloud(rng, 300, 3);
+  const std::vector<int> chosen = farthest_points(c.points(), 40);
+  ASSERT_EQ(chosen.size(), 40u);
+  auto d2 = [&](int i, int j) {
+    double s = 0.0;
+    for (int k = 0; k < 3; ++k) s += (c.values[i * 3 + k] - c.values[j * 3 + k]) * (c.values[i * 3 + k] - c.values[j * 3 + k]);
+    return s;
+  };
+  for (std::size_t t = 1; t < chosen.size(); ++t) {
+    auto nearest = [&](int i) {
+      double best = INFINITY;
+      for (std::size_t u = 0; u < t; ++u) best = std::min(best, d2(i, chosen[u]));
+      return best;
+    };
+    const double mine = nearest(chosen[t]);
+    for (int i = 0; i < c.count; ++i) ASSERT_LE(nearest(i), mine) << "step " << t << ", point " << i;
+  }
+  EXPECT_EQ(farthest_points(c.points(), 1000).size(), 300u);
+  EXPECT_EQ(farthest_points(c.points(), 40), chosen);  // deterministic
 }
