@@ -7,7 +7,8 @@ then the QP linearised at each solution), the temporal QPs (7.9) of every path, 
 of CFS's shape, and the temporal layer per path with either solver. Each QP sequence goes to one
 solver set up once and then updated, as CFS and the temporal layer use it; both solvers time the
 same sequence back to back in each repeat. Columns: median µs per solve (update + solve; setup
-excluded), the ratio, the largest |x_banded - x_osqp| (OSQP stops at eps = 1e-6 for CFS, 1e-8
+excluded) of the banded solver, of the banded solver without its warm start ("cold") and of
+OSQP (warm-started, as CFS sets it up), the ratio, the largest |x_banded - x_osqp| (OSQP stops at eps = 1e-6 for CFS, 1e-8
 for the temporal layer; the banded solver is exact to rounding).
 
 The capture helpers (cfs_qps, temporal_qps, random_banded_qp) are the tests' too
@@ -140,10 +141,11 @@ def random_banded_qp(rng, n=108, b=12, rows=800, width=6, equality_share=0.0):
 # ---------------------------------------------------------------------------------------------
 
 def run_sequence(name, qps, eps):
-    """Set a `name` solver up with qps[0], then update it to each QP in turn and solve: (per-solve
-    seconds, solutions). A QP of another pattern than the first gets a new setup (untimed)."""
-    from workcell.planning.qp import make_qp_solver
-    solver = make_qp_solver(name, eps=eps)
+    """Set a `name` solver ("banded", "banded cold": without the warm start, "osqp") up with qps[0],
+    then update it to each QP in turn and solve: (per-solve seconds, solutions). A QP of another
+    pattern than the first gets a new setup (untimed)."""
+    from workcell.planning.qp import BandedQpSolver, make_qp_solver
+    solver = BandedQpSolver(eps, warm_start=False) if name == "banded cold" else make_qp_solver(name, eps=eps)
     times, xs = [], []
     P0, _, A0, _, _ = qps[0]
     for i, (P, q, A, l, u) in enumerate(qps):
@@ -152,8 +154,9 @@ def run_sequence(name, qps, eps):
         if not same:
             solver.setup(P, q, A, l, u)
         started = time.perf_counter()
-        if same:
-            solver.update(q=q, l=l, u=u, Px=P.data, Ax=A.data)
+        if same:   # what changed (CFS: l and A; the temporal layer: all), as its users update
+            previous = qps[i - 1]
+            solver.update(q=q, l=l, u=u, Px=None if P is previous[0] else P.data, Ax=A.data)
         result = solver.solve()
         times.append(time.perf_counter() - started)
         if not result.solved:
@@ -163,19 +166,16 @@ def run_sequence(name, qps, eps):
 
 
 def compare(label, qps, eps, repeats):
-    per = {"banded": [], "osqp": []}
+    per = {"banded": [], "banded cold": [], "osqp": []}
+    solutions = {}
     for _ in range(repeats):
         for name in per:
-            times, xs = run_sequence(name, qps, eps)
+            times, solutions[name] = run_sequence(name, qps, eps)
             per[name].extend(times)
-            if name == "banded":
-                xb = xs
-            else:
-                xo = xs
-    diff = max(float(np.max(np.abs(a - b))) for a, b in zip(xb, xo))
-    b, o = statistics.median(per["banded"]) * 1e6, statistics.median(per["osqp"]) * 1e6
+    diff = max(float(np.max(np.abs(a - b))) for a, b in zip(solutions["banded"], solutions["osqp"]))
+    b, c, o = (statistics.median(per[name]) * 1e6 for name in per)
     n, m = qps[0][2].shape[1], qps[0][2].shape[0]
-    return [label, f"{n} x {m}", len(qps), f"{b:.1f}", f"{o:.1f}", f"{o / b:.1f}x", f"{diff:.1e}"]
+    return [label, f"{n} x {m}", len(qps), f"{b:.1f}", f"{c:.1f}", f"{o:.1f}", f"{o / b:.1f}x", f"{diff:.1e}"]
 
 
 def temporal_layer(scenario, plans, repeats):
@@ -226,7 +226,7 @@ def main(argv=None):
           flush=True)
     robot = _core.Robot()
     scenario = load_scenario(SCENARIO, robot)
-    lines = [["QPs", "n x m", "QPs/seq", "banded µs", "osqp µs", "osqp/banded", "max |x diff|"]]
+    lines = [["QPs", "n x m", "QPs/seq", "banded µs", "banded cold µs", "osqp µs", "osqp/banded", "max |x diff|"]]
     for i in (3, 4):
         qps = cfs_qps(scenario.segment(robot, i - 1), scenario.settings)
         lines.append(compare(f"CFS fig7_8 path {i}", qps, 1e-6, args.repeats))

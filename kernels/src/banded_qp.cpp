@@ -124,7 +124,8 @@ void BandedQp::setup(const CscView& P, const double* q, const CscView& A, const 
   work_row_.assign(n + 1, -1);
   work_side_.assign(n + 1, 0);
   in_work_.assign(m, 0);
-  was_active_.assign(m, 0);
+  previous_.assign(n + 1, 0);
+  previous_count_ = 0;
   skipped_.assign(m, 0);
   q_ = 0;
   iterations_ = 0;
@@ -290,7 +291,8 @@ void BandedQp::drop(int k) {
 void BandedQp::finish_duals() {
   y_.setZero();
   for (int j = 0; j < q_; ++j) y_[work_row_[j]] = -work_side_[j] * u_[j];  // lower (+1): y = -u; upper: y = +u
-  for (int i = 0; i < m_; ++i) was_active_[i] = in_work_[i] != 0;
+  std::copy(work_row_.begin(), work_row_.begin() + q_, previous_.begin());
+  previous_count_ = q_;
 }
 
 QpStatus BandedQp::solve() {
@@ -312,7 +314,8 @@ QpStatus BandedQp::solve() {
   q_ = 0;
   std::fill(in_work_.begin(), in_work_.end(), 0);
   std::fill(skipped_.begin(), skipped_.end(), 0);
-  int equality_cursor = 0;
+  int equality_cursor = 0, warm_cursor = 0;
+  const int warm_count = settings_.warm_start ? static_cast<int>(previous_count_) : 0;
   for (;;) {
     // -- Choose the row to add: the next equality row, else the most violated row (relative to its
     // norm), a row of the last solve's working set first.
@@ -326,13 +329,24 @@ QpStatus BandedQp::solve() {
     if (equality_cursor < m_) {
       p = equality_cursor;
       side = row_dot(p, x_) <= lower_[p] ? 1 : -1;
-    } else {
+    }
+    // Warm start: the previous solve's working rows, in their order, each if violated now, with
+    // no scan of the other rows in between.
+    while (p < 0 && warm_cursor < warm_count) {
+      const int i = previous_[warm_cursor++];
+      if (in_work_[i] || skipped_[i]) continue;
+      const double ax = row_dot(i, x_);
+      if (ax < lower_limit_[i]) {
+        p = i, side = 1;
+      } else if (ax > upper_limit_[i]) {
+        p = i, side = -1;
+      }
+    }
+    if (p < 0) {
       // One pass over the rows: a'x against the limits; the score only for the (few) violated rows.
       // A row whose room at its last evaluation exceeds |a|_1 times the distance x has moved
       // since (in the max norm) cannot be violated: it is skipped without its dot product.
-      double best = 0.0, best_warm = 0.0;
-      int warm = -1;
-      signed char warm_side = 0;
+      double best = 0.0;
       for (int i = 0; i < m_; ++i) {
         if (room_[i] > row_norm1_[i] * (moved_ - stamp_[i])) continue;
         const double ax = row_dot(i, x_);
@@ -354,9 +368,7 @@ QpStatus BandedQp::solve() {
         }
         const double score = miss / row_norm_[i];
         if (score > best) best = score, p = i, side = s;
-        if (settings_.warm_start && was_active_[i] && score > best_warm) best_warm = score, warm = i, warm_side = s;
       }
-      if (warm >= 0) p = warm, side = warm_side;
     }
     if (p < 0) {
       finish_duals();

@@ -52,17 +52,20 @@ def make_qp_solver(name="banded", eps=1e-6):
 
 
 class BandedQpSolver:
-    """Contract 1 over workcell._kernels.BandedQp (setup may allocate; update and solve do not)."""
+    """Contract 1 over workcell._kernels.BandedQp (setup may allocate; update and solve do not).
+    warm_start=False: every solve starts without preferring the previous active rows (for the
+    bench's measure of what the warm start is worth)."""
 
     name = "banded"
 
-    def __init__(self, eps=1e-6):
+    def __init__(self, eps=1e-6, warm_start=True):
         from workcell import _kernels
         self.eps = eps
+        self.warm_start = warm_start
         self._qp = _kernels.BandedQp()
 
     def setup(self, P, q, A, l, u):
-        self._qp.setup(P, q, A, l, u)
+        self._qp.setup(P, q, A, l, u, warm_start=self.warm_start)
 
     def update(self, q=None, l=None, u=None, Px=None, Ax=None):
         self._qp.update(q=q, l=l, u=u, Px=Px, Ax=Ax)

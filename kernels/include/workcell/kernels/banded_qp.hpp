@@ -14,9 +14,10 @@
 //   primal step z = L^-T (I - QQ') w,   dual step r = R^-1 Q' w,
 // O(n b + n |W|) per iteration. Two-sided rows enter as the side that is violated; equality rows
 // (l == u) enter first and never leave; a row dependent on W (z = 0) makes a dual-only step that
-// drops a row, or proves infeasibility when no inequality row can leave. Warm start: the rows
-// active at the previous solve are preferred when they are violated again (any violated row is
-// a valid choice, so the answer is the same; it saves the drops of a poor order).
+// drops a row, or proves infeasibility when no inequality row can leave. Warm start: the rows of
+// the previous solve's working set are tried first, in their order, each added when it is violated
+// again, without a scan of all rows in between (any violated row is a valid choice, so the answer
+// is the same; it saves the scans, and the drops of a poor order).
 //
 // Accuracy: an active-set method ends at a vertex of the KKT system, so the result satisfies the
 // KKT conditions to rounding (~1e-12 relative), not to a tolerance as OSQP's ADMM does.
@@ -62,7 +63,7 @@ struct QpSettings {
   double feasibility_tolerance = 1e-9;
   // A new row is dependent on the working set when |(I - QQ') L^-1 n+| <= this * |L^-1 n+|.
   double dependence_tolerance = 1e-10;
-  // Prefer the previous solve's active rows (see above).
+  // Try the previous solve's working rows first (see above).
   bool warm_start = true;
 };
 
@@ -135,7 +136,8 @@ class BandedQp {
   std::vector<int> work_row_;               // working set: row index ...
   std::vector<signed char> work_side_;      // ... and side (+1 lower: a'x >= l, -1 upper: a'x <= u)
   std::vector<signed char> in_work_;        // per row: its side in W, 0 if not in W
-  std::vector<char> was_active_;            // per row: in W at the end of the last solve (warm start)
+  std::vector<int> previous_;               // the last solve's working rows (warm start) ...
+  int previous_count_ = 0;                  // ... and their number
   std::vector<char> skipped_;               // redundant equality rows of this solve
   int q_ = 0;
   int iterations_ = 0;
