@@ -6,10 +6,11 @@ QPs (7.4) of fig7_8's blocked paths 3 and 4 (the sequence CFS meets: the first i
 then the QP linearised at each solution), the temporal QPs (7.9) of every path, random banded QPs
 of CFS's shape, and the temporal layer per path with either solver. Each QP sequence goes to one
 solver set up once and then updated, as CFS and the temporal layer use it; both solvers time the
-same sequence back to back in each repeat. Columns: median µs per solve (update + solve; setup
-excluded) of the banded solver, of the banded solver without its warm start ("cold") and of
-OSQP (warm-started, as CFS sets it up), the ratio, the largest |x_banded - x_osqp| (OSQP stops at eps = 1e-6 for CFS, 1e-8
-for the temporal layer; the banded solver is exact to rounding).
+same sequence back to back in each repeat. Columns: the median number of rows active at the
+banded solver's solutions; median µs per solve (update + solve; setup excluded) of the banded
+solver, of the banded solver without its warm start ("cold") and of OSQP (warm-started, as CFS
+sets it up); the ratio; the largest |x_banded - x_osqp| (OSQP stops at eps = 1e-6 for CFS,
+1e-8 for the temporal layer; the banded solver is exact to rounding).
 
 The capture helpers (cfs_qps, temporal_qps, random_banded_qp) are the tests' too
 (python/tests/test_banded_qp.py), so the bench and the tests hold the solvers to the same QPs.
@@ -143,10 +144,10 @@ def random_banded_qp(rng, n=108, b=12, rows=800, width=6, equality_share=0.0):
 def run_sequence(name, qps, eps):
     """Set a `name` solver ("banded", "banded cold": without the warm start, "osqp") up with qps[0],
     then update it to each QP in turn and solve: (per-solve seconds, solutions). A QP of another
-    pattern than the first gets a new setup (untimed)."""
+    pattern than the first gets a new setup (untimed); also the solutions' duals."""
     from workcell.planning.qp import BandedQpSolver, make_qp_solver
     solver = BandedQpSolver(eps, warm_start=False) if name == "banded cold" else make_qp_solver(name, eps=eps)
-    times, xs = [], []
+    times, xs, ys = [], [], []
     P0, _, A0, _, _ = qps[0]
     for i, (P, q, A, l, u) in enumerate(qps):
         same = i > 0 and all(np.array_equal(a, b) for a, b in ((P.indptr, P0.indptr), (P.indices, P0.indices),
@@ -162,7 +163,8 @@ def run_sequence(name, qps, eps):
         if not result.solved:
             raise RuntimeError(f"{name}: QP {i} of the sequence: {result.status}")
         xs.append(result.x)
-    return times, xs
+        ys.append(result.y)
+    return times, xs, ys
 
 
 def compare(label, qps, eps, repeats):
@@ -170,12 +172,15 @@ def compare(label, qps, eps, repeats):
     solutions = {}
     for _ in range(repeats):
         for name in per:
-            times, solutions[name] = run_sequence(name, qps, eps)
+            times, solutions[name], duals = run_sequence(name, qps, eps)
+            if name == "banded":
+                solutions["banded duals"] = duals
             per[name].extend(times)
     diff = max(float(np.max(np.abs(a - b))) for a, b in zip(solutions["banded"], solutions["osqp"]))
     b, c, o = (statistics.median(per[name]) * 1e6 for name in per)
     n, m = qps[0][2].shape[1], qps[0][2].shape[0]
-    return [label, f"{n} x {m}", len(qps), f"{b:.1f}", f"{c:.1f}", f"{o:.1f}", f"{o / b:.1f}x", f"{diff:.1e}"]
+    active = statistics.median(np.count_nonzero(y) for y in solutions["banded duals"])
+    return [label, f"{n} x {m}", len(qps), f"{active:g}", f"{b:.1f}", f"{c:.1f}", f"{o:.1f}", f"{o / b:.1f}x", f"{diff:.1e}"]
 
 
 def temporal_layer(scenario, plans, repeats):
@@ -226,7 +231,7 @@ def main(argv=None):
           flush=True)
     robot = _core.Robot()
     scenario = load_scenario(SCENARIO, robot)
-    lines = [["QPs", "n x m", "QPs/seq", "banded µs", "banded cold µs", "osqp µs", "osqp/banded", "max |x diff|"]]
+    lines = [["QPs", "n x m", "QPs/seq", "active rows", "banded µs", "banded cold µs", "osqp µs", "osqp/banded", "max |x diff|"]]
     for i in (3, 4):
         qps = cfs_qps(scenario.segment(robot, i - 1), scenario.settings)
         lines.append(compare(f"CFS fig7_8 path {i}", qps, 1e-6, args.repeats))
