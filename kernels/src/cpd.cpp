@@ -237,6 +237,52 @@ WORKCELL_ALWAYS_INLINE void accumulate_body(const Real* __restrict e, Acc inv_de
   }
 }
 
+// The dense single-precision, 3-D accumulation of a tile of `rows` data points at once (every
+// centroid within the cutoff of each): p1[m] += sum_t e_t[m] w_t0 and px[k][m] += sum_t e_t[m]
+// w_t(k+1) over [0, M), e_t the tile's row t (row stride M), w_t = (1, x_t) / den_t. The rows'
+// sums stay in float registers (kFlushEvery terms at most, each below 1) and go into the double
+// sums once per tile: one load and four fused multiply-adds a pair instead of the per-point pass's
+// loads and stores of four accumulators.
+WORKCELL_ALWAYS_INLINE void tile_accumulate_body(const float* __restrict E, int M, int rows, const float* __restrict wt,
+                                                 double* __restrict p1, double* __restrict px) {
+  constexpr int V = 16;
+  double *q0 = px, *q1 = px + M, *q2 = px + 2 * static_cast<std::size_t>(M);
+  int m = 0;
+  for (; m + V <= M; m += V) {
+    float a0[V] = {}, a1[V] = {}, a2[V] = {}, a3[V] = {};
+    for (int t = 0; t < rows; ++t) {
+      const float* e = E + static_cast<std::size_t>(t) * M + m;
+      const float w0 = wt[4 * t], w1 = wt[4 * t + 1], w2 = wt[4 * t + 2], w3 = wt[4 * t + 3];
+      for (int j = 0; j < V; ++j) {
+        a0[j] += e[j] * w0;
+        a1[j] += e[j] * w1;
+        a2[j] += e[j] * w2;
+        a3[j] += e[j] * w3;
+      }
+    }
+    for (int j = 0; j < V; ++j) {
+      p1[m + j] += a0[j];
+      q0[m + j] += a1[j];
+      q1[m + j] += a2[j];
+      q2[m + j] += a3[j];
+    }
+  }
+  for (; m < M; ++m) {
+    float a0 = 0, a1 = 0, a2 = 0, a3 = 0;
+    for (int t = 0; t < rows; ++t) {
+      const float e = E[static_cast<std::size_t>(t) * M + m];
+      a0 += e * wt[4 * t];
+      a1 += e * wt[4 * t + 1];
+      a2 += e * wt[4 * t + 2];
+      a3 += e * wt[4 * t + 3];
+    }
+    p1[m] += a0;
+    q0[m] += a1;
+    q1[m] += a2;
+    q2[m] += a3;
+  }
+}
+
 // The low-rank M-step's products from Q^T (K x M, row-major, so that each is a dot product over
 // contiguous memory): S_ij = sum_m p_m q_mi q_mj for j <= i (S's lower triangle, K x K) and
 // H = Q^T B for B^T (D x M). pq: room for M values.
@@ -276,6 +322,7 @@ struct VectorKernels {
   PrecisionKernels<double> f64;
   PrecisionKernels<float> f32;
   void (*exp_neg)(const double* x, double scale, int count, double* out);
+  void (*tile_accumulate)(const float* E, int M, int rows, const float* wt, double* p1, double* px);
   void (*low_rank_gram)(const double* Qt, const double* p, const double* Bt, int M, int K, int D, double* S, double* H,
                         double* pq);
 };
@@ -302,13 +349,18 @@ struct VectorKernels {
                                    double* __restrict out) {                                                \
     for (int t = 0; t < count; ++t) out[t] = exp_neg(x[t] * scale);                                         \
   }                                                                                                         \
+  attributes void tile_accumulate_##suffix(const float* E, int M, int rows, const float* wt, double* p1,      \
+                                           double* px) {                                                    \
+    tile_accumulate_body(E, M, rows, wt, p1, px);                                                           \
+  }                                                                                                         \
   attributes void low_rank_gram_##suffix(const double* Qt, const double* p, const double* Bt, int M, int K,  \
                                          int D, double* S, double* H, double* pq) {                         \
     low_rank_gram_body(Qt, p, Bt, M, K, D, S, H, pq);                                                       \
   }                                                                                                         \
   constexpr VectorKernels kernels_##suffix{{gaussians_##suffix##_f64, accumulate_##suffix##_f64},           \
                                            {gaussians_##suffix##_f32, accumulate_##suffix##_f32},           \
-                                           exp_neg_##suffix, low_rank_gram_##suffix};
+                                           exp_neg_##suffix, tile_accumulate_##suffix,                      \
+                                           low_rank_gram_##suffix};
 
 WORKCELL_CPD_KERNELS(baseline, )
 #ifdef WORKCELL_CPD_DISPATCH
@@ -401,6 +453,7 @@ struct ThreadSums {
   std::vector<float> e32, x32;    // single precision: the exponentials (M) and the data point (D)
   std::vector<float> p1_32, px_32;  // single precision: the unflushed sums (M, D x M)
   std::vector<std::pair<int, int>> runs;
+  std::vector<float> tile_e, tile_w;  // the dense path: kFlushEvery x M exponentials, 4 weights a row
   double x_pt1_x = 0.0, sum_log_den = 0.0;
   std::int64_t pairs = 0;
 };
@@ -462,6 +515,10 @@ struct CpdEStepEngine {
     out.pt1.assign(N, 0.0);
 
     const VectorKernels& vk = vector_kernels();
+    if (single && D == 3) {
+      tiled_single(target, M, log2e_scale, c, all, max_distance2, threads, ws, vk, out);
+      return;
+    }
     parallel_chunks(N, threads, [&](int t, int begin, int end) {
       ThreadSums& s = ws.threads[t];
       s.p1.assign(M, 0.0);
@@ -522,7 +579,90 @@ struct CpdEStepEngine {
       }
     });
 
-    // The threads' sums, in thread order, back in the moving points' own order.
+    gather(M, D, threads, ws, out);
+  }
+
+  // The blocks within reach of x, merged into runs of consecutive sorted positions.
+  // The single-precision E-step of 3-D points, kFlushEvery data points (a tile) at a time. A tile
+  // whose every point reaches every centroid (the first E-steps, sigma large) fills its rows with
+  // their exponentials and tile_accumulate adds them into P 1 and P X at once; the points of
+  // another tile go one by one over the blocks within their reach, into float sums flushed into
+  // the double ones after the tile.
+  static void tiled_single(const PointSet& target, int M, float log2e_scale, double c, const Block& all,
+                           double max_distance2, int threads, CpdWorkspace::Buffers& ws, const VectorKernels& vk,
+                           CpdPosteriorSums& out) {
+    constexpr int D = 3;
+    const int N = target.count;
+    parallel_chunks(N, threads, [&](int t, int begin, int end) {
+      ThreadSums& s = ws.threads[t];
+      s.p1.assign(M, 0.0);
+      s.px.assign(static_cast<std::size_t>(D) * M, 0.0);
+      s.x_pt1_x = s.sum_log_den = 0.0;
+      s.pairs = 0;
+      s.tile_e.resize(static_cast<std::size_t>(kFlushEvery) * M);
+      s.tile_w.resize(4 * kFlushEvery);
+      s.p1_32.assign(M, 0.0f);
+      s.px_32.assign(static_cast<std::size_t>(D) * M, 0.0f);
+      auto finish_point = [&](int n, const double* x, double den_raw) {
+        const double den = (den_raw == 0.0 ? std::numeric_limits<double>::epsilon() : den_raw) + c;
+        const double pt1 = den_raw / den;
+        out.pt1[n] = pt1;
+        s.x_pt1_x += pt1 * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]);
+        s.sum_log_den += std::log(den);
+        return 1.0 / den;
+      };
+      for (int first = begin; first < end; first += kFlushEvery) {
+        const int rows = std::min(kFlushEvery, end - first);
+        bool dense = true;
+        for (int r = 0; r < rows && dense; ++r) {
+          dense = reaches_all(all, target.data + static_cast<std::size_t>(first + r) * D, max_distance2);
+        }
+        if (dense) {
+          for (int r = 0; r < rows; ++r) {
+            const int n = first + r;
+            const double* x = target.data + static_cast<std::size_t>(n) * D;
+            const float x32[3] = {static_cast<float>(x[0]), static_cast<float>(x[1]), static_cast<float>(x[2])};
+            const double den_raw = vk.f32.gaussians(ws.moving_by_dim32.data(), M, D, x32, 0, M, log2e_scale,
+                                                    s.tile_e.data() + static_cast<std::size_t>(r) * M);
+            const double inv_den = finish_point(n, x, den_raw);
+            float* wt = s.tile_w.data() + 4 * r;
+            wt[0] = static_cast<float>(inv_den);
+            for (int k = 0; k < D; ++k) wt[1 + k] = static_cast<float>(inv_den * x[k]);
+          }
+          vk.tile_accumulate(s.tile_e.data(), M, rows, s.tile_w.data(), s.p1.data(), s.px.data());
+          s.pairs += static_cast<std::int64_t>(rows) * M;
+          continue;
+        }
+        for (int r = 0; r < rows; ++r) {
+          const int n = first + r;
+          const double* x = target.data + static_cast<std::size_t>(n) * D;
+          const float x32[3] = {static_cast<float>(x[0]), static_cast<float>(x[1]), static_cast<float>(x[2])};
+          runs_near(ws.blocks, all, x, D, max_distance2, s.runs);
+          double den_raw = 0.0;
+          for (const auto& [a, b] : s.runs) {
+            den_raw += vk.f32.gaussians(ws.moving_by_dim32.data(), M, D, x32, a, b, log2e_scale, s.tile_e.data());
+          }
+          const float inv_den = static_cast<float>(finish_point(n, x, den_raw));
+          for (const auto& [a, b] : s.runs) {
+            vk.f32.accumulate(s.tile_e.data(), inv_den, a, b, x32, D, M, s.p1_32.data(), s.px_32.data());
+            s.pairs += b - a;
+          }
+        }
+        for (int i = 0; i < M; ++i) {
+          s.p1[i] += s.p1_32[i];
+          s.p1_32[i] = 0.0f;
+        }
+        for (std::size_t i = 0; i < s.px.size(); ++i) {
+          s.px[i] += s.px_32[i];
+          s.px_32[i] = 0.0f;
+        }
+      }
+    });
+    gather(M, D, threads, ws, out);
+  }
+
+  // The threads' sums, in thread order, back in the moving points' own order; N_P.
+  static void gather(int M, int D, int threads, CpdWorkspace::Buffers& ws, CpdPosteriorSums& out) {
     out.p1.assign(M, 0.0);
     out.px.assign(static_cast<std::size_t>(M) * D, 0.0);
     out.x_pt1_x = out.sum_log_den = 0.0;
@@ -539,21 +679,25 @@ struct CpdEStepEngine {
       out.pairs_evaluated += s.pairs;
     }
     out.np = 0.0;
-    for (int n = 0; n < N; ++n) out.np += out.pt1[n];
+    for (double v : out.pt1) out.np += v;
   }
 
-  // The blocks within reach of x, merged into runs of consecutive sorted positions.
+  // True when even the far corner of the box `all` (3-D) is within reach of x.
+  static bool reaches_all(const Block& all, const double* x, double max_distance2) {
+    double far2 = 0.0;
+    for (int k = 0; k < 3; ++k) {
+      const double f = std::max(std::abs(x[k] - all.lo[k]), std::abs(all.hi[k] - x[k]));
+      far2 += f * f;
+    }
+    return far2 <= max_distance2;
+  }
+
   // All of them when even the far corner of their bounding box `all` is within reach (the first
   // E-steps, sigma large): no test per block.
   static void runs_near(const std::vector<Block>& blocks, const Block& all, const double* x, int box_dims,
                         double max_distance2, std::vector<std::pair<int, int>>& runs) {
     runs.clear();
-    double far2 = 0.0;
-    for (int k = 0; k < box_dims; ++k) {
-      const double f = std::max(std::abs(x[k] - all.lo[k]), std::abs(all.hi[k] - x[k]));
-      far2 += f * f;
-    }
-    if (far2 <= max_distance2 && box_dims == 3) {
+    if (box_dims == 3 && reaches_all(all, x, max_distance2)) {
       runs.emplace_back(0, blocks.back().end);
       return;
     }
