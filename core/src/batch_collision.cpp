@@ -14,6 +14,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 #include <limits>
 #include <string>
 
@@ -60,8 +63,23 @@ WORKCELL_INLINE V clamp01(V v) { return v < 0.0 ? splat(0.0) : (1.0 < v ? splat(
 WORKCELL_INLINE V vclamp(V v, V lo, V hi) { return v < lo ? lo : (hi < v ? hi : v); }
 WORKCELL_INLINE V vabs(V v) { return v < 0.0 ? -v : v; }
 WORKCELL_INLINE V vsqrt(V v) {
-  for (int l = 0; l < W; ++l) v[l] = std::sqrt(v[l]);  // sqrtsd per lane; the rest stays vector
+#if defined(__SSE2__)
+  // sqrtpd on each half (SSE2 is the x86-64 baseline): a loop of std::sqrt would keep its errno
+  // branch per lane. The arguments are sums of squares, never negative.
+  for (int h = 0; h < W; h += 2) {
+    __m128d x = _mm_loadu_pd(reinterpret_cast<const double*>(&v) + h);
+    _mm_storeu_pd(reinterpret_cast<double*>(&v) + h, _mm_sqrt_pd(x));
+  }
+#else
+  for (int l = 0; l < W; ++l) v[l] = std::sqrt(v[l]);
+#endif
   return v;
+}
+
+WORKCELL_INLINE bool all_lanes(Mask m) {
+  bool all = true;
+  for (int l = 0; l < W; ++l) all = all && m[l] != 0;
+  return all;
 }
 
 struct V3 {
@@ -167,8 +185,8 @@ WORKCELL_INLINE LaneContact point_lanes(const V3& p, const V3& d, const V3& x) {
 }
 
 // Robot axis p + s d1 against the obstacle axis q + t d2 (segment_core with the candidates of
-// segment_segment_parameters, all evaluated and the smallest taken in the same order). Rare:
-// parallel axes, coincident closest points.
+// segment_segment_parameters, all evaluated and the smallest taken in the same order, and its
+// parallel case). Rare: coincident closest points.
 WORKCELL_INLINE LaneContact segment_lanes(const V3& p, const V3& d1, const V3& q, const V3& d2) {
   const V a = dot(d1, d1), e = dot(d2, d2);
   const V3 r = p - q, n = cross(d1, d2);
@@ -197,7 +215,18 @@ WORKCELL_INLINE LaneContact segment_lanes(const V3& p, const V3& d1, const V3& q
     V ti = closest_parameter(q, d2, e, p + si * d1);
     si = closest_parameter(p, d1, a, q + ti * d2);
     ti = closest_parameter(q, d2, e, p + si * d1);
-    consider(si, ti, ~parallel);  // (parallel axes go to the scalar routine)
+    consider(si, ti, ~parallel);
+  }
+  // Parallel axes that overlap (projected onto the first): the middle of the overlap, as the
+  // scalar routine; without overlap the edge candidates above hold.
+  {
+    const V a_safe = a > 0.0 ? a : splat(1.0);
+    const V s0 = dot(q - p, d1) / a_safe, s1 = dot((q + d2) - p, d1) / a_safe;
+    const V lo = vmax(splat(0.0), vmin(s0, s1)), hi = vmin(splat(1.0), vmax(s0, s1));
+    const V sm = 0.5 * (lo + hi);
+    const Mask overlap = parallel & (lo <= hi);
+    t = overlap ? closest_parameter(q, d2, e, p + sm * d1) : t;
+    s = overlap ? sm : s;
   }
   // Degenerate segments are points: point-segment distance, as the scalar routine.
   const Mask a0 = ~(a > 0.0), e0 = ~(e > 0.0);
@@ -208,7 +237,7 @@ WORKCELL_INLINE LaneContact segment_lanes(const V3& p, const V3& d1, const V3& q
   const V3 diff = c - (q + t * d2);
   const V g = vsqrt(dot(diff, diff));
   const Mask ok = g > kCoincident;
-  return {g, c, (1.0 / (ok ? g : splat(1.0))) * diff, ~ok | (parallel & ~a0 & ~e0)};
+  return {g, c, (1.0 / (ok ? g : splat(1.0))) * diff, ~ok};
 }
 
 // Robot axis p + s d against the plane through `origin` with unit normal `up` (plane_core).
@@ -263,6 +292,7 @@ WORKCELL_INLINE LaneContact box_lanes(const V3& p, const V3& d, const Eigen::Vec
   V t_best = splat(0.0), d_best = squared_outside(t_best);
   for (int m = 0; m < 7; ++m) {
     const V t0 = knots[m], t1 = knots[m + 1];
+    if (all_lanes(t0 >= 1.0)) break;  // sorted: only the empty pieces [1, 1] are left
     const V mid = 0.5 * (t0 + t1);
     V num = splat(0.0), den = splat(0.0);  // D'(t) = 2 (den t + num) on this piece
     for (int i = 0; i < 3; ++i) {

@@ -170,6 +170,7 @@ TEST(BatchDistances, DegenerateContactsGetTheScalarFallbacks) {
       Capsule{"through_centre", 0, {0.0, 0.0, 0.0}, {0.0, 0.0, 0.4}, 0.05},     // axis through the sphere centre
       Capsule{"sphere_at_centre", 0, {0.5, 0.5, 0.5}, {0.5, 0.5, 0.5}, 0.05},   // robot sphere on it
       Capsule{"parallel", 0, {1.0, 0.0, 0.0}, {1.0, 0.0, 0.5}, 0.02},           // parallel to the capsule obstacle
+      Capsule{"parallel_apart", 0, {0.7, 0.3, 0.6}, {0.7, 0.3, 0.9}, 0.02},   // parallel, no overlap
       Capsule{"crossing", 0, {0.7, -0.2, 0.25}, {0.7, 0.2, 0.25}, 0.02},        // crosses its axis
       Capsule{"on_the_floor", 0, {0.0, 0.0, 0.0}, {0.3, 0.2, 0.0}, 0.02},       // parallel to the plane
       Capsule{"in_the_box", 0, {2.0, -0.05, 0.0}, {2.0, 0.05, 0.0}, 0.02},      // inside the box
