@@ -407,8 +407,6 @@ void reserve_pairs(BatchData& data, int n_pairs) {
     data.distance.resize(n_pairs);
     data.axis_point.resize(n_pairs);
     data.gradient_direction.resize(n_pairs);
-    data.best_distance.resize(n_pairs);
-    data.best_sample.resize(n_pairs);
   }
 }
 
@@ -532,8 +530,10 @@ void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsR
   if (P == 0 || K == 0) return;
   reserve_pairs(data, P);
   const Eigen::VectorXd arms = lever_arms(model);
-  Joints q;
-  VectorJ sample(dof);
+  const std::size_t KP = static_cast<std::size_t>(K) * P;
+  data.step_count.assign(K, -1);  // -1: a step the mask leaves out
+  data.best_sample.assign(KP, 0);
+  data.best_contact.resize(KP);
   for (Eigen::Index k = 0; k < K; ++k) {
     if (steps != nullptr && !steps[k]) {
       std::fill(D + k * P, D + (k + 1) * P, std::numeric_limits<double>::infinity());
@@ -542,49 +542,103 @@ void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsR
       continue;
     }
     const double* a = knots.data() + k * knots.outerStride();
-    const double* b = knots.data() + (k + 1) * knots.outerStride();
-    const int count = step_samples(arms, a, b, dof, resolution_m);
-    // The samples a + (i / count) (b - a), i = 0..count, as check_path forms them.
-    auto fill = [&](int i, double* out) {
-      const double s = static_cast<double>(i) / count;
-      for (int j = 0; j < dof; ++j) out[j] = a[j] + s * (b[j] - a[j]);
-    };
-    std::fill(data.best_distance.begin(), data.best_distance.begin() + P, std::numeric_limits<double>::infinity());
-    std::fill(data.best_sample.begin(), data.best_sample.begin() + P, 0);
-    for (int first = 0; first <= count; first += W) {
-      const int lanes = std::min(W, count + 1 - first);
-      for (int l = 0; l < W; ++l) {
-        fill(first + std::min(l, lanes - 1), sample.data());
-        for (int j = 0; j < dof; ++j) q[j][l] = sample[j];
-      }
-      block_distances(model, data, q, obstacles, pairs);
-      for (int p = 0; p < P; ++p) {
-        for (int l = 0; l < lanes; ++l) {  // strict <: the first sample attaining the minimum
-          const double v = data.distance[p][0][l];
-          if (v < data.best_distance[p]) {
-            data.best_distance[p] = v;
-            data.best_sample[p] = first + l;
+    data.step_count[k] = step_samples(arms, a, a + knots.outerStride(), dof, resolution_m);
+    std::fill(D + k * P, D + (k + 1) * P, std::numeric_limits<double>::infinity());
+  }
+  // The sample a + (i / count) (b - a) of step k, as check_path forms them, into lane l of q.
+  Joints q;
+  auto put = [&](Eigen::Index k, int i, int l) {
+    const double* a = knots.data() + k * knots.outerStride();
+    const double* b = a + knots.outerStride();
+    const double s = static_cast<double>(i) / data.step_count[k];
+    for (int j = 0; j < dof; ++j) q[j][l] = a[j] + s * (b[j] - a[j]);
+  };
+  auto pad = [&](int n) {  // a short block repeats its last configuration
+    for (int l = n; l < W; ++l) {
+      for (int j = 0; j < dof; ++j) q[j][l] = q[j][n - 1];
+    }
+  };
+
+  // 1. The samples of all flagged steps, streamed through full blocks (a block may hold the end
+  //    of one step and the start of the next), each lane's distances folded into its step's
+  //    minima; strict <, lanes in path order: the first sample attaining the minimum.
+  std::array<Eigen::Index, W> lane_step;
+  std::array<int, W> lane_sample;
+  int n = 0;
+  auto scan = [&]() {
+    pad(n);
+    block_distances(model, data, q, obstacles, pairs);
+    for (int p = 0; p < P; ++p) {
+      for (int l = 0; l < n; ++l) {
+        const double v = data.distance[p][0][l];
+        const std::size_t at = static_cast<std::size_t>(lane_step[l]) * P + p;
+        if (v < D[at]) {
+          D[at] = v;
+          data.best_sample[at] = lane_sample[l];
+          auto& contact = data.best_contact[at];  // what the gradient needs: axis point, direction
+          for (int r = 0; r < 3; ++r) {
+            contact[r] = data.axis_point[p][r][l];
+            contact[3 + r] = data.gradient_direction[p][r][l];
           }
         }
       }
     }
-    for (int p = 0; p < P; ++p) {
-      D[k * P + p] = data.best_distance[p];
-      S[k * P + p] = static_cast<double>(data.best_sample[p]) / count;
+    n = 0;
+  };
+  for (Eigen::Index k = 0; k < K; ++k) {
+    for (int i = 0; i <= data.step_count[k]; ++i) {  // (none for a step left out: count -1)
+      put(k, i, n);
+      lane_step[n] = k;
+      lane_sample[n] = i;
+      if (++n == W) scan();
     }
-    // Gradients at the minimising samples: the pairs whose minimum falls on the same sample share
-    // one FK (few distinct samples per step: the obstacles near the robot there).
-    for (int p = 0; p < P; ++p) data.best_sample[p] = -1 - data.best_sample[p];  // negative: not yet done
+  }
+  if (n > 0) scan();
+
+  // 2. The gradients n^T J_linear(c) at the minimising samples, from the contact kept in the scan
+  //    and the joint frames of that sample: the distinct samples of each step (the pairs whose
+  //    minimum falls on the same sample share them; few per step) get their FK in blocks.
+  data.distinct.clear();
+  data.best_distinct.assign(KP, 0);
+  for (Eigen::Index k = 0; k < K; ++k) {
+    if (data.step_count[k] < 0) continue;
+    const int start = static_cast<int>(data.distinct.size());
     for (int p = 0; p < P; ++p) {
-      if (data.best_sample[p] >= 0) continue;
-      const int encoded = data.best_sample[p];
-      fill(-1 - encoded, sample.data());
-      forward_kinematics(model, data.scalar, sample);
-      for (int p2 = p; p2 < P; ++p2) {
-        if (data.best_sample[p2] != encoded) continue;
-        data.best_sample[p2] = -1 - encoded;
-        capsule_distance_gradient(model, data.scalar, pairs(p2, 0), obstacles[pairs(p2, 1)],
-                                  Eigen::Map<Eigen::VectorXd>(G + (k * P + p2) * dof, dof));
+      const std::size_t at = static_cast<std::size_t>(k) * P + p;
+      const int i = data.best_sample[at];
+      S[at] = static_cast<double>(i) / data.step_count[k];
+      int id = start;
+      while (id < static_cast<int>(data.distinct.size()) && data.distinct[id].second != i) ++id;
+      if (id == static_cast<int>(data.distinct.size())) data.distinct.emplace_back(k, i);
+      data.best_distinct[at] = id;
+    }
+  }
+  const int n_distinct = static_cast<int>(data.distinct.size());
+  for (int first = 0; first < n_distinct; first += W) {
+    n = std::min(W, n_distinct - first);
+    for (int l = 0; l < n; ++l) put(data.distinct[first + l].first, data.distinct[first + l].second, l);
+    pad(n);
+    block_kinematics(model, data, q);
+    for (Eigen::Index k = data.distinct[first].first; k <= data.distinct[first + n - 1].first; ++k) {
+      if (data.step_count[k] < 0) continue;
+      for (int p = 0; p < P; ++p) {
+        const std::size_t at = static_cast<std::size_t>(k) * P + p;
+        const int l = data.best_distinct[at] - first;
+        if (l < 0 || l >= n) continue;
+        const auto& contact = data.best_contact[at];
+        const int link = model.collision[pairs(p, 0)].link;
+        double* g = G + at * dof;
+        for (int j = 0; j < dof; ++j) {
+          if (j >= link) {  // joint j moves link j+1 and everything after it
+            g[j] = 0.0;
+            continue;
+          }
+          const auto& z = data.joint_axis_world[j];
+          const auto& o = data.joint_origin_world[j];
+          const double vx = contact[0] - o[0][l], vy = contact[1] - o[1][l], vz = contact[2] - o[2][l];
+          g[j] = (z[1][l] * vz - z[2][l] * vy) * contact[3] + (z[2][l] * vx - z[0][l] * vz) * contact[4] +
+                 (z[0][l] * vy - z[1][l] * vx) * contact[5];
+        }
       }
     }
   }

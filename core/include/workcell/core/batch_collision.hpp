@@ -16,6 +16,7 @@
 
 #include <array>
 #include <cstdint>
+#include <utility>
 #include <vector>
 
 #include "workcell/core/collision.hpp"
@@ -49,9 +50,12 @@ struct BatchData {
   // Per pair of the current call: distance, axis point and gradient direction of each lane.
   std::vector<Lanes<1>> distance;
   std::vector<Lanes<3>> axis_point, gradient_direction;
-  // step_minima's scratch: the running minima (value, sample index) per pair.
-  std::vector<double> best_distance;
-  std::vector<int> best_sample;
+  // step_minima's scratch, per step k and pair p at k * P + p: the minimum's sample index, its
+  // contact (axis point, gradient direction) and its entry in `distinct`, the distinct
+  // (step, sample) pairs of the minima; per step its sample count (-1: left out by the mask).
+  std::vector<int> step_count, best_sample, best_distinct;
+  std::vector<std::array<double, 6>> best_contact;
+  std::vector<std::pair<Eigen::Index, int>> distinct;
   RobotData scalar;  // for the gradients at single configurations
 };
 
