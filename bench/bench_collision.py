@@ -7,7 +7,7 @@ One place for timing the collision queries of the planner (Contract 2 of issue 2
   what pair_distances was before) on the same configurations: 18, 100 and 1000 random
   configurations x the 17 checked pairs of fig7_8, with and without gradients;
 - `robot.step_minima` on the fig7_8 reference paths against the Python loop check_path had before
-  (one pair_distances call per step, minimum taken in numpy), and check_path itself;
+  (one call of the scalar path per step, minimum taken in numpy), and check_path itself now;
 - coal (the successor of HPP-FCL, from the pinocchio wheel in .venv) when importable, on the same
   configurations and pairs: its distance calls through its Python binding, one call per pair, so
   its row includes Python's per-call overhead (coal has no batch call); the agreement column
@@ -51,7 +51,7 @@ SEED = 20261224
 SCENARIO = Path(planning.__file__).parent / "scenarios" / "fig7_8.yaml"
 
 
-def median_per_call(candidates, rounds, target_s=0.02):
+def median_per_call(candidates, rounds, target_s=0.005):
     """{name: median seconds per call}: each candidate called in rounds of about target_s, the
     candidates alternating round by round."""
     counts = {}
@@ -71,15 +71,16 @@ def median_per_call(candidates, rounds, target_s=0.02):
 
 
 def former_check_loop(robot, pairs, knots, resolution_m=0.005):
-    """check_path's sampling before step_minima: per step one pair_distances call on its samples,
-    the minimum taken in numpy (the reference of the step_minima row)."""
+    """check_path's sampling before step_minima, as it was: per step one call of the scalar path on
+    its samples (pair_distances before the batch kernel), the minimum taken in numpy."""
     arms = robot.lever_arms()
     best = math.inf
     for k in range(len(knots) - 1):
         a, b = knots[k], knots[k + 1]
         count = max(1, math.ceil(float(arms @ np.abs(b - a)) / resolution_m))
         last = count + 1 if k == len(knots) - 2 else count
-        D = pairs.distances_many(a + np.outer(np.arange(last) / count, b - a))
+        D = robot.pair_distances_scalar(a + np.outer(np.arange(last) / count, b - a), pairs.obstacles,
+                                        pairs.index_pairs)
         best = min(best, float(D.min()))
     return best
 
@@ -135,7 +136,7 @@ class CoalCell:
 def main(argv=None):
     parser = argparse.ArgumentParser(description="The core's batch collision kernel beside the scalar path.")
     parser.add_argument("--sizes", type=int, nargs="+", default=[18, 100, 1000], help="configurations per call")
-    parser.add_argument("--rounds", type=int, default=15, help="timed rounds per row, median taken (default 15)")
+    parser.add_argument("--rounds", type=int, default=41, help="timed rounds (~5 ms) per row, median taken (default 41)")
     args = parser.parse_args(argv)
 
     robot = _core.Robot()
@@ -174,8 +175,8 @@ def main(argv=None):
     print_table(lines)
 
     # step_minima on the fig7_8 references (the blocked paths 3 and 4 and a free one).
-    lines = [("path (fig7_8)", "steps", "samples", "step_minima us", "former loop us", "check_path us",
-              "loop / step_minima", "min distance m")]
+    lines = [("path (fig7_8)", "steps", "samples", "step_minima us", "former check loop us", "check_path us",
+              "former loop / step_minima", "min distance m")]
     for i in (0, 2, 3):
         knots = scenario.segment(robot, i).reference
         check = check_path(robot, scenario.obstacles, knots)
