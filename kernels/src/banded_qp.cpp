@@ -12,6 +12,8 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kInfinite = 1e20;  // |bound| >= this: no bound (OSQP's infinity is 1e30)
+// A dependent row missed by at most this (relative) is redundant (see solve()).
+constexpr double kRedundancyTolerance = 1e-8;
 
 std::string at(int i) { return "[" + std::to_string(i) + "]"; }
 
@@ -303,7 +305,6 @@ QpStatus BandedQp::solve() {
     return status_ = QpStatus::kNotPositiveDefinite;
   }
   const int cap = settings_.max_iterations > 0 ? settings_.max_iterations : 10 * (n_ + m_) + 100;
-  const double tol = settings_.feasibility_tolerance;
   // The unconstrained minimum -P^-1 q: the dual feasible start of Goldfarb–Idnani.
   x_ = -q_vec_;
   forward(x_, 0);
@@ -411,8 +412,12 @@ QpStatus BandedQp::solve() {
       const double slack = side * (row_dot(p, x_) - bound);  // <= 0
       const bool dependent = !(z_norm > settings_.dependence_tolerance * w_norm);
       if (dependent && k < 0) {
-        if (equality_[p] && std::abs(slack) <= tol * std::max(1.0, std::abs(bound))) {
-          skipped_[p] = 1;  // a consistent, redundant equality row
+        // A row dependent on the working set and missed only by what rounding leaves (the
+        // working rows' errors, amplified by their conditioning) is redundant, not a certificate
+        // of infeasibility: e.g. more consistent equality rows than variables.
+        const double scale = std::max({1.0, std::abs(bound), row_norm1_[p] * x_.lpNorm<Eigen::Infinity>()});
+        if (std::abs(slack) <= kRedundancyTolerance * scale) {
+          skipped_[p] = 1;
           break;
         }
         finish_duals();

@@ -241,6 +241,39 @@ TEST(BandedQp, DependentRowsAreHandled) {
   expect_kkt(v, qp.x(), qp.y());
 }
 
+TEST(BandedQp, MoreConsistentEqualitiesThanVariables) {
+  // 9 random equality rows through one point of R^6 (3 of them dependent on the others), plus
+  // inequality rows: solved, the equalities held; one equality moved off the point: infeasible.
+  std::mt19937 rng(17);
+  std::normal_distribution<double> g;
+  for (int trial = 0; trial < 20; ++trial) {
+    const int n = 6, m = 15;
+    Problem p;
+    p.P = 2.0 * Eigen::MatrixXd::Identity(n, n);
+    p.q = Eigen::VectorXd::NullaryExpr(n, [&] { return g(rng); });
+    p.A = Eigen::MatrixXd::NullaryExpr(m, n, [&] { return g(rng); });
+    const Eigen::VectorXd point = Eigen::VectorXd::NullaryExpr(n, [&] { return g(rng); });
+    const Eigen::VectorXd at = p.A * point;
+    p.l = at.array() - 1.0;
+    p.u = at.array() + 1.0;
+    p.l.head(9) = p.u.head(9) = at.head(9);
+    BandedQp qp;
+    ASSERT_EQ(solve(p, qp), QpStatus::kSolved) << "trial " << trial;
+    expect_kkt(p, qp.x(), qp.y(), 1e-7);
+    EXPECT_LE((qp.x() - point).lpNorm<Eigen::Infinity>(), 1e-8);  // 6 independent equalities fix x
+    p.l[8] = p.u[8] = at[8] + 0.1;
+    EXPECT_EQ(solve(p, qp), QpStatus::kPrimalInfeasible) << "trial " << trial;
+  }
+  // Banded rows, 40 % of them equalities (about 16 for 13 variables): the dependent ones miss
+  // their bound by rounding amplified by the working set's conditioning, not by 1e-10.
+  for (int trial = 0; trial < 100; ++trial) {
+    Problem r = random_banded(13, 5, 41, 5, rng, 0.4);
+    BandedQp qp;
+    ASSERT_EQ(solve(r, qp), QpStatus::kSolved) << "trial " << trial;
+    expect_kkt(r, qp.x(), qp.y(), 1e-7);
+  }
+}
+
 TEST(BandedQp, InfeasibleQpsAreReported) {
   // x1 + x2 >= 2 with x1 <= 0.5 and x2 <= 0.5.
   Eigen::MatrixXd A(3, 2);

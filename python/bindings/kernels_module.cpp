@@ -525,9 +525,9 @@ exact at the solution (an active set, not a tolerance), for positive definite P 
 half-bandwidth (found from P's pattern). workcell.planning.qp wraps it in Contract 1's form.)")
       .def(py::init<>())
       .def("setup", &qp_setup, py::arg("P"), py::arg("q"), py::arg("A"), py::arg("l"), py::arg("u"), py::kw_only(),
-           py::arg("max_iterations") = 0, py::arg("feasibility_tolerance") = 1e-9, py::arg("dependence_tolerance") = 1e-10,
+           py::arg("max_iterations") = 0, py::arg("feasibility_tolerance") = 1e-10, py::arg("dependence_tolerance") = 1e-10,
            py::arg("warm_start") = true,
-           R"(setup(P, q, A, l, u, *, max_iterations=0, feasibility_tolerance=1e-9, dependence_tolerance=1e-10, warm_start=True)
+           R"(setup(P, q, A, l, u, *, max_iterations=0, feasibility_tolerance=1e-10, dependence_tolerance=1e-10, warm_start=True)
 
 P: scipy CSC (n x n), its upper triangle only, positive definite; A: scipy CSC (m x n); q (n,),
 l, u (m,) with -inf / +inf for no bound and l <= u (l == u: an equality row). max_iterations 0:

@@ -60,7 +60,7 @@ struct QpSettings {
   // only guards against cycling in rounding).
   int max_iterations = 0;
   // A row counts as violated when it misses its bound by more than this times max(1, |bound|).
-  double feasibility_tolerance = 1e-9;
+  double feasibility_tolerance = 1e-10;  // below the 1e-9 rad the dense check allows at a joint limit
   // A new row is dependent on the working set when |(I - QQ') L^-1 n+| <= this * |L^-1 n+|.
   double dependence_tolerance = 1e-10;
   // Try the previous solve's working rows first (see above).
