@@ -14,10 +14,11 @@
 //   primal step z = L^-T (I - QQ') w,   dual step r = R^-1 Q' w,
 // O(n b + n |W|) per iteration. Two-sided rows enter as the side that is violated; equality rows
 // (l == u) enter first and never leave; a row dependent on W (z = 0) makes a dual-only step that
-// drops a row, or proves infeasibility when no inequality row can leave. Warm start: the rows of
-// the previous solve's working set are tried first, in their order, each added when it is violated
-// again, without a scan of all rows in between (any violated row is a valid choice, so the answer
-// is the same; it saves the scans, and the drops of a poor order).
+// drops a row, or, when no inequality row can leave, is redundant if it is met to rounding and
+// else proves the QP infeasible. Warm start: the rows of the previous solve's working set are
+// tried first, in their order, each added when it is violated again, without a scan of all rows
+// in between (any violated row is a valid choice, so the answer is the same; it saves the scans,
+// and the drops of a poor order).
 //
 // Accuracy: an active-set method ends at a vertex of the KKT system, so the result satisfies the
 // KKT conditions to rounding (~1e-12 relative), not to a tolerance as OSQP's ADMM does.
