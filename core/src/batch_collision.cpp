@@ -423,7 +423,7 @@ void check_rows(const RobotModel& model, const ConfigurationsRef& Q, const char*
 }  // namespace
 
 BatchData::BatchData(const RobotModel& model)
-    : capsule_a(model.collision.size()), capsule_d(model.collision.size()), scalar(model) {}
+    : capsule_a(model.collision.size()), capsule_d(model.collision.size()), scalar(model), arms(lever_arms(model)) {}
 
 void check_pairs(const RobotModel& model, const std::vector<Obstacle>& obstacles, const PairsRef& pairs) {
   for (const Obstacle& o : obstacles) check_obstacle(o);
@@ -529,7 +529,7 @@ void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsR
   const Eigen::Index K = knots.rows() - 1;
   if (P == 0 || K == 0) return;
   reserve_pairs(data, P);
-  const Eigen::VectorXd arms = lever_arms(model);
+  const Eigen::VectorXd& arms = data.arms;
   const std::size_t KP = static_cast<std::size_t>(K) * P;
   data.step_count.assign(K, -1);  // -1: a step the mask leaves out
   data.best_sample.assign(KP, 0);

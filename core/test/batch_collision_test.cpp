@@ -3,6 +3,8 @@
 // also in the degenerate lanes the kernel hands to the scalar routine; gradients against finite
 // differences; step_minima against a brute-force scan of check_path's samples; the lever arms
 // bound the motion of the capsules; bad input gives an error naming what is wrong.
+#include <cstdlib>  // first: defines __GLIBC__ for the allocation counter below
+
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -18,6 +20,9 @@
 #include "workcell/core/kinematics.hpp"
 
 using namespace workcell::core;
+
+#include "allocation_counter.hpp"
+
 using workcell::core::testing::random_configuration;
 using workcell::core::testing::robot;
 using workcell::testing::error_of;
@@ -417,4 +422,36 @@ TEST(StepMinima, TheMaskSkipsStepsAndPairDistancesAtRevisitsTheMinima) {
   EXPECT_NE(message(0, 1.5, 0).find("s: entry 0 is 1.5"), std::string::npos);
   EXPECT_NE(message(0, std::nan(""), 0).find("s: entry 0"), std::string::npos);
   EXPECT_NE(message(0, 0.5, P).find("pair_index: entry 0"), std::string::npos);
+}
+
+TEST(BatchRealTime, NoHeapAllocationOnceTheWorkspaceHasGrown) {
+#ifndef WORKCELL_TEST_COUNTS_ALLOCATIONS
+  GTEST_SKIP() << "allocation counting needs glibc and no sanitizer";
+#else
+  const RobotModel& model = robot();
+  const std::vector<Obstacle> obstacles = cell();
+  const Pairs pairs = all_pairs(model, static_cast<int>(obstacles.size()));
+  const int P = static_cast<int>(pairs.rows()), dof = model.dof();
+  const RowMatrix Q = random_configurations(model, 10, 9);
+  BatchData data(model);
+  std::vector<double> D(10 * P), G(10 * P * dof), S(9 * P);
+  const double* rows[3] = {&Q(0, 0), &Q(1, 0), &Q(2, 0)};
+  auto calls = [&] {
+    batch_pair_distances(model, data, Q, obstacles, pairs, D.data(), G.data());
+    batch_block_distances(model, data, rows, 3, obstacles, pairs, D.data());
+    step_minima(model, data, Q, obstacles, pairs, 0.01, D.data(), S.data(), G.data());
+  };
+  calls();  // the workspace grows to these sizes once
+  g_allocations = 0;
+  g_counting = true;
+  void* probe = std::malloc(16);  // the counter sees an allocation when there is one
+  g_counting = false;
+  std::free(probe);
+  ASSERT_EQ(g_allocations.load(), 1);
+  g_allocations = 0;
+  g_counting = true;
+  calls();
+  g_counting = false;
+  EXPECT_EQ(g_allocations.load(), 0);
+#endif
 }

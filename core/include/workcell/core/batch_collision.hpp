@@ -11,7 +11,8 @@
 // path's own routine.
 //
 // Model/data split as in the rest of the core: the model is read-only, BatchData is the
-// workspace. No call allocates once BatchData has seen the largest number of pairs.
+// workspace. No call allocates once BatchData has seen the largest number of pairs (and, for
+// step_minima, of steps x pairs and minimising samples) of the calls made with it.
 #pragma once
 
 #include <array>
@@ -35,7 +36,7 @@ using ConfigurationsRef = Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic,
 
 // Workspace of the batch kernels for one model; construct once, outside any real-time loop.
 struct BatchData {
-  explicit BatchData(const RobotModel& model);
+  explicit BatchData(const RobotModel& model);  // model: the one every call with this data gets
 
   template <int N>
   using Lanes = std::array<std::array<double, kBatchLanes>, N>;  // [component][lane]
@@ -56,7 +57,8 @@ struct BatchData {
   std::vector<int> step_count, best_sample, best_distinct;
   std::vector<std::array<double, 6>> best_contact;
   std::vector<std::pair<Eigen::Index, int>> distinct;
-  RobotData scalar;  // for the gradients at single configurations
+  RobotData scalar;                // pair_distances_at's FK workspace
+  Eigen::VectorXd arms;            // lever_arms(model), for step_minima
 };
 
 // Throws ModelError naming the first pair (row) whose capsule or obstacle index is out of range,
