@@ -109,6 +109,56 @@ WORKCELL_INLINE V closest_parameter(const V3& p, const V3& d, V dd, const V3& x)
   return positive ? clamp01(s) : splat(0.0);
 }
 
+// sin and cos of every lane (the joint angles of the block). Cody-Waite reduction by pi/2 with
+// pi/2 split in three parts (the first two of 33 significant bits, so that k times them is exact
+// for |k| < 2^20), Taylor polynomials on [-pi/4, pi/4] (the first omitted terms, r^19/19! and
+// r^20/20!, are below 1e-19), the quadrant by selects: within about an ulp of libm's sin and cos,
+// whose per-lane calls were a fifth of the kernel's time. Lanes beyond 1e5 rad (never a joint
+// angle, but not excluded) take libm's.
+WORKCELL_INLINE void sincos_lanes(V x, V& sine, V& cosine) {
+  if (!all_lanes(vabs(x) <= 1e5)) {
+    for (int l = 0; l < W; ++l) {
+      sine[l] = std::sin(x[l]);
+      cosine[l] = std::cos(x[l]);
+    }
+    return;
+  }
+  constexpr double kTwoOverPi = 0.6366197723675814;
+  constexpr double kPiOver2[3] = {1.5707963267341256, 6.077100506303966e-11, 2.0222662487959506e-21};
+  constexpr double kRound = 0x1.8p52;  // adding and subtracting it rounds to the nearest integer
+  const V k = (x * kTwoOverPi + kRound) - kRound;
+  const V r = ((x - k * kPiOver2[0]) - k * kPiOver2[1]) - k * kPiOver2[2];
+  const V r2 = r * r;
+  // sin r = r - r^3/3! + ... + r^17/17!, cos r = 1 - r^2/2! + ... - r^18/18! (n! exact in double
+  // up to 18!, so each coefficient is the correctly rounded 1/n!).
+  V ps = splat(1.0 / 355687428096000.0);
+  ps = ps * r2 - 1.0 / 1307674368000.0;
+  ps = ps * r2 + 1.0 / 6227020800.0;
+  ps = ps * r2 - 1.0 / 39916800.0;
+  ps = ps * r2 + 1.0 / 362880.0;
+  ps = ps * r2 - 1.0 / 5040.0;
+  ps = ps * r2 + 1.0 / 120.0;
+  ps = ps * r2 - 1.0 / 6.0;
+  const V sin_r = r + (r * r2) * ps;
+  V pc = splat(-1.0 / 6402373705728000.0);
+  pc = pc * r2 + 1.0 / 20922789888000.0;
+  pc = pc * r2 - 1.0 / 87178291200.0;
+  pc = pc * r2 + 1.0 / 479001600.0;
+  pc = pc * r2 - 1.0 / 3628800.0;
+  pc = pc * r2 + 1.0 / 40320.0;
+  pc = pc * r2 - 1.0 / 720.0;
+  pc = pc * r2 + 1.0 / 24.0;
+  pc = pc * r2 - 0.5;
+  const V cos_r = 1.0 + r2 * pc;
+  // x = k pi/2 + r: quadrant k mod 4 swaps and negates.
+  const Mask quadrant = __builtin_convertvector(k, Mask) & 3;
+  const Mask swap = (quadrant & 1) != 0, negate_sin = (quadrant & 2) != 0, negate_cos = ((quadrant + 1) & 2) != 0;
+  sine = swap ? cos_r : sin_r;
+  cosine = swap ? sin_r : cos_r;
+  sine = negate_sin ? -sine : sine;
+  cosine = negate_cos ? -cosine : cosine;
+}
+
 // Forward kinematics of the block (kinematics.cpp's forward_kinematics, lane-wise) and the
 // capsules' axis segments.
 __attribute__((target_clones("avx2", "default"))) void block_kinematics(const RobotModel& model, BatchData& data,
@@ -120,12 +170,9 @@ __attribute__((target_clones("avx2", "default"))) void block_kinematics(const Ro
     const Joint& joint = model.joints[i];
     const double ax = joint.axis.x(), ay = joint.axis.y(), az = joint.axis.z();
     const Eigen::Matrix3d& O = joint.origin_rotation;
-    std::array<double, W> cosine, sine;
-    for (int l = 0; l < W; ++l) {
-      cosine[l] = std::cos(q[i][l]);
-      sine[l] = std::sin(q[i][l]);
-    }
-    const V c = load(cosine), s = load(sine), t = 1.0 - c;
+    V c, s;
+    sincos_lanes(load(q[i]), s, c);
+    const V t = 1.0 - c;
     // Rodrigues, as axis_rotation(); row-major.
     const V A[9] = {t * ax * ax + c, t * ax * ay - s * az, t * ax * az + s * ay,
                     t * ax * ay + s * az, t * ay * ay + c, t * ay * az - s * ax,

@@ -159,6 +159,21 @@ TEST(BatchDistances, EqualTheScalarPathForEveryObstacleType) {
   }
 }
 
+TEST(BatchDistances, AnyJointAngleAsTheScalarPath) {
+  // The kernel's own sin and cos over many turns, and libm's beyond 1e5 rad.
+  const RobotModel& model = robot();
+  const std::vector<Obstacle> obstacles = cell();
+  const Pairs pairs = all_pairs(model, static_cast<int>(obstacles.size()));
+  RowMatrix Q = random_configurations(model, 64, 13);
+  std::mt19937 rng(14);
+  for (int t = 0; t < 48; ++t) {
+    for (int j = 0; j < model.dof(); ++j) Q(t, j) += std::uniform_real_distribution<double>(-60.0, 60.0)(rng);
+  }
+  for (int j = 0; j < model.dof(); ++j) Q(48 + j, j) = j % 2 ? 3e6 : -2e5;                        // libm's lanes
+  for (int t = 56; t < 64; ++t) Q(t, t % model.dof()) = (t - 58) * M_PI / 4;  // octant boundaries
+  expect_equal_to_scalar(model, Q, obstacles, pairs);
+}
+
 TEST(BatchDistances, FewerRowsThanABlockAndPairsInAnyOrder) {
   const RobotModel& model = robot();
   const std::vector<Obstacle> obstacles = cell();
