@@ -1,14 +1,15 @@
 // Collision distances of many configurations at once; see batch_collision.hpp.
 //
 // A block of kBatchLanes configurations is evaluated in structure-of-arrays form: every quantity
-// is an array over the lanes ([component][lane]), and each formula is one loop over the lanes,
-// which the compiler turns into SIMD instructions (SSE2 in the baseline clone, AVX2 in the other).
-// The formulas are those of kinematics.cpp and collision.cpp, in the same order of operations, so
-// the lanes agree with the scalar path to rounding. Lane-wise code covers the common cases
-// branch-free (selects instead of branches): spheres, capsules, planes and boxes the axis misses.
-// Axes that touch or enter a box (box_core's depth and face analysis) and the rare degenerate
-// contacts (coincident closest points, parallel axes) are handed lane by lane to the scalar path's axis_contact, so every lane gets the
-// scalar path's answer, ties and fallbacks included.
+// is an array over the lanes ([component][lane]) and every formula one operation on GCC vector
+// types, i.e. SIMD instructions by construction (AVX2 in one clone of the kernels, SSE2 halves in
+// the baseline one). The formulas are those of kinematics.cpp and collision.cpp in the same order
+// of operations (sin and cos excepted: the kernel's own, within an ulp of libm's), so the lanes
+// agree with the scalar path to rounding. Lane-wise code covers the common cases branch-free
+// (selects instead of branches): spheres, capsules (parallel ones included), planes, and boxes the
+// axis misses. Axes that touch or enter a box (box_core's depth and face analysis) and the rare
+// degenerate contacts (coincident closest points) are handed lane by lane to the scalar path's
+// axis_contact, so those lanes get the scalar path's answer, ties and fallbacks included.
 #include "workcell/core/batch_collision.hpp"
 
 #include <algorithm>
@@ -32,8 +33,8 @@ using L3 = BatchData::Lanes<3>;
 using L9 = BatchData::Lanes<9>;
 using Joints = BatchData::Lanes<kMaxDof>;  // the block's configurations, [joint][lane]
 
-// The thresholds of collision.cpp (kCoincident, kParallel): a lane beyond them goes to the scalar
-// routine, which has the geometric fallbacks.
+// The thresholds of collision.cpp: closest points nearer than kCoincident go to the scalar routine
+// (its geometric fallback normals); axes within kParallel are parallel, as there.
 constexpr double kCoincident = 1e-12;
 constexpr double kParallel = 1e-28;
 // An axis closer than this to a box may touch or enter it: box_core's regime 1 decides.
