@@ -56,15 +56,19 @@ def test_cfs_converges_on_the_shipped_scenario_and_every_segment_is_collision_fr
         assert cfs_plans[i].trajectory.iterations > 1      # the blocked paths needed CFS iterations
 
 
-def test_cfs_iterates_stay_feasible_after_the_first(scenario, robot):
+@pytest.mark.parametrize("qp_solver", ["banded", "osqp"])
+def test_cfs_iterates_stay_feasible_after_the_first(scenario, robot, qp_solver):
+    # The thesis's knots-only problem: after the first iterate every knot keeps d_min (its
+    # between-knot counterpart: test_cfs_clearance.py).
     d_min = scenario.d_min
+    settings = dataclasses.replace(scenario.settings, between_knots=False, qp_solver=qp_solver)
     for i in BLOCKED:
         problem = scenario.segment(robot, i)
         assert problem.min_distance(problem.initial_guess()) < 0      # the reference collides
-        result = CfsTrajectoryPlanner(scenario.settings).solve(problem)
+        result = CfsTrajectoryPlanner(settings).solve(problem)
         assert result.converged and len(result.history) >= 2
         for k, it in enumerate(result.history):
-            # The QP keeps its linearised constraints to within OSQP's tolerance (~10 um).
+            # The QP keeps its linearised constraints (OSQP to its tolerance, ~10 um).
             assert it.linearised_residual_m >= -1e-4, f"iteration {k + 1} broke its linearised constraints"
             if k >= 1:
                 assert it.min_distance_m >= d_min - 1e-3, f"iteration {k + 1}: exact distance {it.min_distance_m}"

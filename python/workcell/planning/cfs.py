@@ -1,19 +1,30 @@
-"""Trajectory planning by the convex feasible set algorithm: thesis (7.1)-(7.6), Algorithm 2.
+"""Trajectory planning by the convex feasible set algorithm: thesis (7.1)-(7.6), Algorithm 2,
+with the distance constraint kept between the knots too.
 
 Each iteration k takes the current trajectory z^(k), linearises every distance constraint (7.1d)
 there (the convex feasible set (7.5): d(x^k_t) + grad d(x^k_t) (x_t - x^k_t) >= d_min), keeps the
-exact linear constraints of (7.1b), and solves the QP (7.4) min J(z) over that set with OSQP. The
-cost Hessian and the bound, velocity and acceleration rows never change; the distance rows keep
-one fixed sparsity pattern (one block of dof entries per knot and robot-obstacle pair), so the
-OSQP problem is set up once and each iteration only updates the values of A and the bounds, warm
-started from the previous solution. Pairs farther than d_min + activation_distance from each
-other get a row with no lower bound (and zero gradient), which keeps the pattern. The exact
-distances and gradients at an iterate come from one core call over all knots and pairs.
+exact linear constraints of (7.1b), and solves the QP (7.4) min J(z) over that set.
 
-The iteration stops (converged) when the exact distances at the knots are within
-violation_tolerance of d_min and either the relative cost change or the largest joint step is
-below its tolerance, or no distance row binds at all (then the iterate is the optimum of the
-problem without (7.1d) and satisfies (7.1d), so it is optimal).
+The thesis constrains the knots only, so the robot may cut a corner of an obstacle between two
+knots. Here every step (knot t -> t+1, a line in joint space) is also sampled exactly where the
+independent dense check samples it (check.py, `robot.step_minima`), and for every pair whose
+smallest distance on the step lies strictly between the knots, at s in (0, 1), that sample gets a
+row of its own: the sample moves with the knots as x_s = (1-s) x_t + s x_{t+1}, so (7.5) becomes
+d(x^k_s) + grad d(x^k_s) ((1-s)(x_t - x^k_t) + s (x_{t+1} - x^k_{t+1})) >= d_min, a row on two
+neighbouring knots that keeps the QP banded. Feasibility is then judged on every sample, so a
+converged result meets d_min - violation_tolerance on the dense check's samples
+(`SolverSettings.between_knots`; off, the thesis's knots-only problem).
+
+The QP's structure never changes: the cost Hessian and the bound, velocity and acceleration rows
+are constant, and the distance rows keep one fixed sparsity pattern (one block per knot, or per
+step, and robot-obstacle pair), so the QP (qp.py: the banded solver, or OSQP as the reference) is
+set up once per shape and each iteration only updates the values of A and the bounds. Pairs
+farther than d_min + activation_distance get a row with no lower bound and zero gradient.
+
+The iteration stops (converged) when the exact distances are within violation_tolerance of
+d_min and either the relative cost change or the largest joint step is below its tolerance, or no
+distance row binds at all (then the iterate is the optimum of the problem without (7.1d) and
+satisfies (7.1d), so it is optimal).
 """
 from __future__ import annotations
 
@@ -22,17 +33,18 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import osqp
 import scipy.sparse as sp
 
+from .check import DEFAULT_RESOLUTION_M
 from .problem import SolverSettings
+from .qp import make_qp_solver
 
-SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+STEP_SAMPLES = 2    # rows per step and pair: its smallest sample now, and the one smallest before
 
 
 class FixedPattern:
     """A sparse matrix whose sparsity pattern is fixed and whose values change: entries are given
-    in our own order (rows[i], cols[i]) and mapped once onto OSQP's CSC data order, so that an
+    in our own order (rows[i], cols[i]) and mapped once onto the CSC data order, so that an
     update is one gather, `values(v)`, and never rebuilds the matrix."""
 
     def __init__(self, rows, cols, shape):
@@ -45,7 +57,7 @@ class FixedPattern:
         self.indices, self.indptr = markers.indices.copy(), markers.indptr.copy()
 
     def values(self, v):
-        """Our-order values -> CSC data order (for OSQP's update(Ax=...) / (Px=...))."""
+        """Our-order values -> CSC data order (for the QP's update(Ax=...) / (Px=...))."""
         return np.asarray(v)[self.order]
 
     def matrix(self, data):
@@ -57,7 +69,7 @@ class FixedPattern:
 class Iteration:
     """What one CFS iteration produced (for reports and the feasibility test)."""
     cost: float
-    min_distance_m: float          # exact, over the knots of the new iterate
+    min_distance_m: float          # exact, over the knots (and between them) of the new iterate
     linearised_residual_m: float   # min over the active rows of (linearised distance - d_min)
     step_rad: float                # largest joint change from the previous iterate
     active_rows: int               # distance rows with a lower bound
@@ -79,92 +91,187 @@ class TrajectoryResult:
     reference: str = "straight"    # x^r: "straight" (the joint-space line) or "ompl" (the fallback's path)
 
 
-class CfsTrajectoryPlanner:
-    """CFS for TrajectoryProblem. Keeps its OSQP problem between segments of the same shape
-    (horizon, dof, pairs, weights, dt, limits): a new segment then only updates vectors."""
+@dataclass
+class _Distances:
+    """The exact distances at an iterate: at the interior knots (D, G: knots x pairs [x dof]) and,
+    with between_knots, the smallest on each step (Ds, S, Gs: steps x pairs [x dof]; S the sample's
+    s, -1 where the step was not sampled)."""
+    D: np.ndarray
+    G: np.ndarray
+    Ds: np.ndarray | None = None
+    S: np.ndarray | None = None
+    Gs: np.ndarray | None = None
 
-    def __init__(self, settings: SolverSettings | None = None):
+    def minimum(self):
+        low = float(self.D.min()) if self.D.size else math.inf
+        if self.Ds is not None and self.Ds.size:
+            low = min(low, float(self.Ds.min()))
+        return low
+
+
+class CfsTrajectoryPlanner:
+    """CFS for TrajectoryProblem. Keeps its QP between segments of the same shape (horizon, dof,
+    pairs, weights, dt, limits): a new segment then only updates vectors. `resolution_m` is the
+    dense check's (check.check_path), whose samples the between-knot rows use."""
+
+    def __init__(self, settings: SolverSettings | None = None, resolution_m=DEFAULT_RESOLUTION_M):
         self.settings = settings or SolverSettings()
-        self._osqp = None
+        self.resolution_m = float(resolution_m)
+        self._qp = None
         self._key = None
         self._shape = None
 
     # -- the QP structure -----------------------------------------------------------------
     def _structure(self, problem):
-        """Rows: [bounds (identity); velocity and acceleration; distances]. Distance row (t, k)
-        touches the dof columns of knot t, its entries in (t, k, joint) order."""
-        n, m, P = problem.dof, problem.num_knots, len(problem.pairs)
+        """Rows: [bounds (identity); velocity and acceleration; knot distances; step distances].
+        Knot row (t, k) touches the dof columns of interior knot t, its entries in (t, k, joint)
+        order. Step row (i, k) touches the interior knots among i and i+1 (steps 0 and N-1 start or
+        end at a fixed waypoint): (i, k, left joints, right joints) order."""
+        n, m, P, N = problem.dof, problem.num_knots, len(problem.pairs), problem.steps
         nv = problem.num_vars
         lin = problem.A_linear.tocoo()
         base = nv + problem.A_linear.shape[0]
         t, k, j = np.meshgrid(np.arange(m), np.arange(P), np.arange(n), indexing="ij")
-        rows = np.concatenate([np.arange(nv), nv + lin.row, (base + t * P + k).ravel()])
-        cols = np.concatenate([np.arange(nv), lin.col, (t * n + j).ravel()])
-        self._pattern = FixedPattern(rows, cols, (base + m * P, nv))
+        rows = [np.arange(nv), nv + lin.row, (base + t * P + k).ravel()]
+        cols = [np.arange(nv), lin.col, (t * n + j).ravel()]
+        total = base + m * P
+        if self.settings.between_knots:
+            step_rows, step_cols = [], []
+            for i in range(N):
+                knots = [c for c in (i - 1, i) if 0 <= c < m]        # interior indices of knots i, i+1
+                for kk in range(P * STEP_SAMPLES):
+                    for c in knots:
+                        step_rows.append(np.full(n, total + i * P * STEP_SAMPLES + kk))
+                        step_cols.append(c * n + np.arange(n))
+            rows.append(np.concatenate(step_rows))
+            cols.append(np.concatenate(step_cols))
+            total += N * P * STEP_SAMPLES
+        self._pattern = FixedPattern(np.concatenate(rows), np.concatenate(cols), (total, nv))
         self._fixed_values = np.concatenate([np.ones(nv), lin.data])
         self._num_fixed_rows = base
 
-    def _values(self, gradients):
-        return self._pattern.values(np.concatenate([self._fixed_values, gradients.ravel()]))
+    def _values(self, G, Gs_left, Gs_right):
+        parts = [self._fixed_values, G.ravel()]
+        if Gs_left is not None:
+            parts.append(self._step_entries(Gs_left, Gs_right))
+        return self._pattern.values(np.concatenate(parts))
+
+    @staticmethod
+    def _step_entries(left, right):
+        """Step rows' entries in pattern order: step 0 has only its right knot, step N-1 only its
+        left one, the others both (left then right)."""
+        inner = np.concatenate([left[1:-1], right[1:-1]], axis=2)        # (N-2) x P x 2 dof
+        return np.concatenate([right[0].ravel(), inner.ravel(), left[-1].ravel()])
 
     def _setup(self, problem, Ax, lower, upper):
         key = (problem.steps, problem.dof, len(problem.pairs), problem.dt, problem.P.nnz,
                problem.P.data.tobytes(), problem.A_linear.data.tobytes())
-        if self._osqp is not None and key == self._key:
-            self._osqp.update(q=problem.q, l=lower, u=upper, Ax=Ax)
+        if self._qp is not None and key == self._key:
+            self._qp.update(q=problem.q, l=lower, u=upper, Ax=Ax)
             return
-        self._osqp = osqp.OSQP()
-        self._osqp.setup(P=sp.triu(problem.P, format="csc"), q=problem.q, A=self._pattern.matrix(Ax),
-                         l=lower, u=upper, verbose=False, warm_starting=True, polishing=False,
-                         eps_abs=1e-6, eps_rel=1e-6, max_iter=20000)
+        self._qp = make_qp_solver(self.settings.qp_solver, eps=1e-6)
+        self._qp.setup(sp.triu(problem.P, format="csc"), problem.q, self._pattern.matrix(Ax), lower, upper)
         self._key = key
 
-    # -- one linearisation (7.5) ----------------------------------------------------------
-    def _linearise(self, problem, z, D, G):
-        """Gradients and lower bounds of the distance rows at z, from the exact distances D and
-        gradients G at z (one core call for all knots and pairs); far pairs get a zero row and
-        no bound."""
+    # -- exact distances and one linearisation (7.5) ---------------------------------------
+    def _distances(self, problem, z, ends, previous=None):
+        """The exact distances at z: the knots' from one core call; with between_knots, per step
+        and pair the smallest sample's (slot 0) and the sample that was smallest at the previous
+        iterate (slot 1: without it the smallest sample hops between two neighbours from one
+        iteration to the next, each row undoing the other). Only the steps that may come within
+        the activation distance are sampled: a point of the robot moves at most `sweep` along a
+        step, so no sample is closer than (D_t + D_{t+1} - sweep) / 2."""
+        D, G = problem.distance_jacobian(z)
+        if not self.settings.between_knots:
+            return _Distances(D, G)
+        K, P, n = problem.steps, len(problem.pairs), problem.dof
+        Ds, S, Gs = np.full((K, P, STEP_SAMPLES), math.inf), np.full((K, P, STEP_SAMPLES), -1.0), \
+            np.zeros((K, P, STEP_SAMPLES, n))
+        knots = problem.knots(z)
+        around = np.vstack([ends[0], D, ends[1]])
+        sweep = np.abs(np.diff(knots, axis=0)) @ self._arms
+        bound = 0.5 * (around[:-1] + around[1:] - sweep[:, None])
+        steps = np.any(bound < problem.d_min + self.settings.activation_distance, axis=1)
+        if steps.any():
+            Ds[:, :, 0], S[:, :, 0], Gs[:, :, 0] = problem.pairs.step_minima(knots, self.resolution_m, steps)
+        if previous is not None:
+            s_prev = previous[:, :, 0]
+            again = (s_prev > 0.0) & (s_prev < 1.0) & (np.abs(s_prev - S[:, :, 0]) > 1e-12) & steps[:, None]
+            i, k = np.nonzero(again)
+            if i.size:
+                Ds[i, k, 1], Gs[i, k, 1] = problem.pairs.distances_at(knots, i, s_prev[i, k], k)
+                S[i, k, 1] = s_prev[i, k]
+        return _Distances(D, G, Ds.reshape(K, P * STEP_SAMPLES), S.reshape(K, P * STEP_SAMPLES),
+                          Gs.reshape(K, P * STEP_SAMPLES, n))
+
+    def _linearise(self, problem, z, dist):
+        """Gradients and lower bounds of the distance rows at z; far pairs (and step minima at a
+        knot, which the knot rows cover) get a zero row and no bound."""
+        d_min, reach = problem.d_min, problem.d_min + self.settings.activation_distance
         X = np.reshape(z, (problem.num_knots, problem.dof))
-        active = D < problem.d_min + self.settings.activation_distance
-        G = np.where(active[:, :, None], G, 0.0)
-        lower = np.where(active, problem.d_min - D + np.einsum("tkj,tj->tk", G, X), -math.inf)
-        return G, lower
+        active = dist.D < reach
+        G = np.where(active[:, :, None], dist.G, 0.0)
+        lower = np.where(active, d_min - dist.D + np.einsum("tkj,tj->tk", G, X), -math.inf)
+        if dist.Ds is None:
+            return G, None, None, lower.ravel()
+        S = dist.S
+        on_step = (dist.Ds < reach) & (S > 0.0) & (S < 1.0)
+        Gs = np.where(on_step[:, :, None], dist.Gs, 0.0)
+        s = np.where(on_step, S, 0.0)[:, :, None]
+        left, right = (1.0 - s) * Gs, s * Gs              # d row / d x_t, d row / d x_{t+1}
+        knots = problem.knots(z)
+        # g . x_s at the iterate, less the fixed waypoints' part, which stays on the bound's side.
+        at_iterate = np.einsum("ikj,ij->ik", left, knots[:-1]) + np.einsum("ikj,ij->ik", right, knots[1:])
+        fixed = np.zeros_like(at_iterate)
+        fixed[0] = left[0] @ problem.x_start
+        fixed[-1] += right[-1] @ problem.x_goal
+        step_lower = np.where(on_step, d_min - dist.Ds + at_iterate - fixed, -math.inf)
+        return G, left, right, np.concatenate([lower.ravel(), step_lower.ravel()])
 
     def solve(self, problem) -> TrajectoryResult:
         s = self.settings
         started = time.perf_counter()
-        shape = (problem.steps, problem.dof, len(problem.pairs))
+        shape = (problem.steps, problem.dof, len(problem.pairs), s.between_knots)
         if shape != self._shape:
             self._structure(problem)
-            self._shape, self._osqp = shape, None
+            self._shape, self._qp = shape, None
+        if s.between_knots:
+            self._arms = problem.robot.lever_arms()
+        # The waypoints' distances (fixed knots) bound the first and last steps' samples.
+        ends = problem.pairs.distances_many(np.vstack([problem.x_start, problem.x_goal]))
         z = problem.initial_guess()
-        D, G_exact = problem.distance_jacobian(z)
+        dist = self._distances(problem, z, ends)
         cost = problem.cost(z)
         fixed_lower = np.concatenate([problem.lower_bounds, problem.linear_lower])
         fixed_upper = np.concatenate([problem.upper_bounds, problem.linear_upper])
-        upper = np.concatenate([fixed_upper, np.full(D.size, math.inf)])
+        rows = self._pattern.shape[0] - self._num_fixed_rows
+        upper = np.concatenate([fixed_upper, np.full(rows, math.inf)])
         history, message, converged = [], "", False
         for iteration in range(1, s.max_iterations + 1):
             if s.time_limit_s and time.perf_counter() - started > s.time_limit_s:
                 message = f"time limit {s.time_limit_s} s reached"
                 break
-            G, dist_lower = self._linearise(problem, z, D, G_exact)
-            lower = np.concatenate([fixed_lower, dist_lower.ravel()])
+            G, left, right, dist_lower = self._linearise(problem, z, dist)
+            lower = np.concatenate([fixed_lower, dist_lower])
+            Ax = self._values(G, left, right)
             if iteration == 1:
-                self._setup(problem, self._values(G), lower, upper)
+                self._setup(problem, Ax, lower, upper)
             else:
-                self._osqp.update(l=lower, Ax=self._values(G))
-            result = self._osqp.solve(raise_error=False)
-            if result.info.status_val not in SOLVED:
-                message = f"QP {result.info.status} at iteration {iteration}"
+                self._qp.update(l=lower, Ax=Ax)
+            result = self._qp.solve()
+            if not result.solved:
+                message = f"QP {result.status} at iteration {iteration}"
                 return self._result(problem, z, False, len(history), history, message, started)
-            z_new = result.x
-            D, G_exact = problem.distance_jacobian(z_new)     # for the test below and the next linearisation
+            # Into the position bounds: a QP solved to a tolerance (OSQP's eps) may leave a knot a
+            # few microradians outside, which the dense check would call a limit violation.
+            z_new = np.clip(result.x, problem.lower_bounds, problem.upper_bounds)
+            previous = None if dist.S is None else dist.S.reshape(problem.steps, len(problem.pairs), STEP_SAMPLES)
+            dist = self._distances(problem, z_new, ends, previous)   # for the test below and the next linearisation
             new_cost = problem.cost(z_new)
-            active = np.isfinite(dist_lower.ravel())
-            residual = self._linearised_residual(problem, z_new, G, dist_lower)
+            active = np.isfinite(dist_lower)
+            residual = self._linearised_residual(problem, z_new, G, left, right, dist_lower)
             step = float(np.max(np.abs(z_new - z))) if z.size else 0.0
-            min_d = float(D.min()) if D.size else math.inf
+            min_d = dist.minimum()
             history.append(Iteration(new_cost, min_d, residual, step, int(active.sum())))
             duals = result.y[self._num_fixed_rows:]
             binding = bool(np.any(np.abs(duals[active]) > 1e-7)) if active.any() else False
@@ -179,14 +286,21 @@ class CfsTrajectoryPlanner:
             message = f"not converged in {s.max_iterations} iterations"
         return self._result(problem, z, converged, len(history), history, message, started)
 
-    @staticmethod
-    def _linearised_residual(problem, z_new, G, dist_lower):
-        """min over active rows of grad . x_new - lower (>= 0 when the QP kept the row)."""
+    def _linearised_residual(self, problem, z_new, G, left, right, dist_lower):
+        """min over active rows of (row . x_new - lower) (>= 0 when the QP kept the row)."""
         active = np.isfinite(dist_lower)
         if not active.any():
             return math.inf
         X = np.reshape(z_new, (problem.num_knots, problem.dof))
-        values = np.einsum("tkj,tj->tk", G, X)
+        values = [np.einsum("tkj,tj->tk", G, X).ravel()]
+        if left is not None:
+            knots = problem.knots(z_new)
+            on_knots = np.einsum("ikj,ij->ik", left, knots[:-1]) + np.einsum("ikj,ij->ik", right, knots[1:])
+            fixed = np.zeros_like(on_knots)
+            fixed[0] = left[0] @ problem.x_start
+            fixed[-1] += right[-1] @ problem.x_goal
+            values.append((on_knots - fixed).ravel())
+        values = np.concatenate(values)
         return float(np.min((values - dist_lower)[active]))
 
     @staticmethod

@@ -144,7 +144,7 @@ class CfsWithFallback:
     def __init__(self, settings: SolverSettings | None = None, resolution_m=DEFAULT_RESOLUTION_M):
         self.settings = settings or SolverSettings()
         self.resolution_m = resolution_m
-        self.cfs = CfsTrajectoryPlanner(self.settings)
+        self.cfs = CfsTrajectoryPlanner(self.settings, resolution_m)
 
     def solve(self, problem) -> TrajectoryResult:
         started = time.perf_counter()

@@ -49,15 +49,16 @@ class SegmentPlan:
 
 
 class Planner:
-    """One solver's two layers, kept between segments (CFS reuses its OSQP set-up). The OMPL
-    baseline's path is timed by the CFS temporal layer."""
+    """One solver's two layers, kept between segments (CFS reuses its QP set-up). The OMPL
+    baseline's path is timed by the CFS temporal layer; both CFS layers use the settings' QP
+    solver (qp_solver: "banded", or "osqp" the reference)."""
 
     def __init__(self, solver, settings, resolution_m=DEFAULT_RESOLUTION_M):
         if solver not in SOLVERS:
             raise ValueError(f"solver {solver!r}: unknown (known: {', '.join(SOLVERS)})")
         self.solver, self.settings = solver, settings
         self._cfs = CfsWithFallback(settings, resolution_m)
-        self._temporal = CfsTemporalOptimizer(settings)
+        self._temporal = CfsTemporalOptimizer(settings, qp_solver=settings.qp_solver)
         self.resolution_m = resolution_m
 
     def trajectory(self, problem):
@@ -89,7 +90,8 @@ def plan_segment(planner, scenario, robot, index, temporal=True, resolution_m=DE
     computation = time.perf_counter() - started
     check = check_path(robot, scenario.obstacles, result.knots, scenario.limits, resolution_m)
     if planner.solver == "cfs" and result.converged and not check.collision_free:
-        # CFS constrains the knots only; contact between them is the fallback's trigger too.
+        # CFS keeps d_min on the dense check's samples (between_knots), so this is rare: with
+        # between_knots off (the thesis's knots-only problem), or a check finer than CFS's.
         why = (f"the dense check finds contact between knots ({check.worst_pair}, "
                f"{check.min_distance_m * 1e3:.1f} mm at step {check.worst_step + 1})")
         fallback_started = time.perf_counter()

@@ -155,9 +155,12 @@ class SolverSettings:
     ompl_time_limit_s: float = 1.0      # RRTConnect's budget (baseline, and the CFS fallback)
     ompl_seed: int = 1                  # OMPL's random seed (> 0): the same seed, the same path
     ompl_range_rad: float = 0.25        # RRTConnect's longest tree edge (0: OMPL's default, ~3.5 rad here)
+    between_knots: bool = True          # keep d_min between the knots too (the dense check's samples; cfs.py)
+    qp_solver: str = "banded"           # CFS's QP solver: "banded" (qp.py) or "osqp" (the reference)
 
 
 SETTINGS_KEYS = tuple(SolverSettings.__dataclass_fields__)
+QP_SOLVERS = ("banded", "osqp")
 
 
 @dataclass(frozen=True)
@@ -302,7 +305,11 @@ def _settings(section):
     values = {}
     for key in SETTINGS_KEYS:
         default = SolverSettings.__dataclass_fields__[key].default
-        if isinstance(default, int):
+        if isinstance(default, bool):
+            values[key] = section.boolean(key, default)
+        elif isinstance(default, str):
+            values[key] = section.choice(key, QP_SOLVERS, default)
+        elif isinstance(default, int):
             values[key] = section.integer(key, default, low=1)
         else:
             values[key] = section.number(key, default, low=0.0)
@@ -368,6 +375,24 @@ class PairSet:
         """(D, G) at each row of Q: D m x pairs, G m x pairs x dof (d D / dq)."""
         Q = np.ascontiguousarray(Q, dtype=float)
         return self.robot.pair_distances(Q, self.obstacles, self.index_pairs, True)
+
+    def step_minima(self, knots, resolution_m, steps=None):
+        """Per step of the joint path through `knots` ((K+1) x dof) and pair: the smallest signed
+        distance on the dense check's samples of the step, its s in [0, 1] and the gradient there:
+        (D K x pairs, S K x pairs, G K x pairs x dof). `steps` (K bools) samples only those steps;
+        the others return D = inf, S = -1, G = 0."""
+        knots = np.ascontiguousarray(knots, dtype=float)
+        if steps is not None:
+            steps = np.ascontiguousarray(steps, dtype=bool)
+        return self.robot.step_minima(knots, self.obstacles, self.index_pairs, resolution_m, steps)
+
+    def distances_at(self, knots, steps, s, pairs):
+        """(D, G) of pair pairs[i] at the point s[i] of step steps[i] of the path through `knots`,
+        (1 - s) knots[steps[i]] + s knots[steps[i] + 1]: D (M,), G (M x dof)."""
+        return self.robot.pair_distances_at(np.ascontiguousarray(knots, dtype=float), self.obstacles, self.index_pairs,
+                                            np.ascontiguousarray(steps, dtype=np.int64),
+                                            np.ascontiguousarray(s, dtype=float),
+                                            np.ascontiguousarray(pairs, dtype=np.int64))
 
     def gradient(self, q, k):
         """(distance, d distance / dq) of pair k at q."""
