@@ -428,7 +428,7 @@ sum_n log(den_n) and the number of (m, n) exponentials computed.
 cutoff: skip centroid blocks whose every exponent is below -cutoff; None: CPD_EXACT_CUTOFF (708),
 where every skipped term is exactly 0.0 as the kernel computes it, so the sums are the dense ones.
 threads: 0 = all cores. precision "single": distances and exponentials in float (twice the
-vector width, relative errors about 1e-6, cutoff at most 87), the sums in double.)");
+vector width, relative errors of a few 1e-6, cutoff at most 87), the sums in double.)");
   m.def("gaussian_kernel", &kernel_matrix, py::arg("a"), py::arg("b"), py::arg("beta"), py::kw_only(), py::arg("threads") = 1,
         R"(gaussian_kernel(a, b, beta, *, threads=1) -> (len(a), len(b)) array
 

@@ -1,9 +1,10 @@
 """workcell.grasping.cpd: coherent point drift registration, thesis (6.3)-(6.13).
 
 One place for the map T between two clouds that grasp transfer goes through: NonRigidCpd (the
-E-step in C++, workcell._kernels), RigidCpd and AffineCpd as its pre-alignment, the low-rank kernel.
-The API says `source` and `target` (pycpd has them the other way round); normalisation,
-pre-alignment, the fast mode and convergence: docs/grasping.md, section 3.
+E-step in C++, workcell._kernels; in the fast mode the whole EM loop), RigidCpd and AffineCpd as
+its pre-alignment, the low-rank kernel, the sampled path of large clouds. The API says `source` and
+`target` (pycpd has them the other way round); normalisation, pre-alignment, the fast mode, large
+clouds and convergence: docs/grasping.md, section 3.
 
     reg = NonRigidCpd(beta=2.0, lam=50.0, w=0.0).fit(source, target)
     reg.transformed_source        # T(source), (6.13)
@@ -355,7 +356,7 @@ class NonRigidCpd:
     cutoff : E-step pruning (None: exact), see workcell._kernels.cpd_e_step
     threads : E-step threads (0: all cores)
     precision : "double", or "single" for the E-step's distances and exponentials (posterior
-        errors about 1e-6, cutoff at most 87)
+        errors of a few 1e-6, cutoff at most 87)
     sigma2 : the initial variance; None: pycpd's (mean squared distance over all pairs)
     downsample, downsample_above : None, or a sample size: when either cloud has more than
         downsample_above points (default: downsample), the EM first runs on seeded random samples of

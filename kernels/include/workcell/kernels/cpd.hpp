@@ -1,5 +1,6 @@
 // Coherent point drift, thesis 6.3 eqs. (6.4)-(6.13) and Myronenko & Song, "Point set
-// registration: coherent point drift" (thesis ref. [75]): the E-step's Gaussian kernel sums.
+// registration: coherent point drift" (thesis ref. [75]): the E-step's Gaussian kernel sums, and the
+// fast mode's whole EM loop with a low-rank kernel (cpd_low_rank_em).
 //
 // Names. Two point sets of the same dimension D take part:
 //   target  the fixed data points x_1 .. x_N         (the paper's and pycpd's X; the thesis's Y)
@@ -49,7 +50,8 @@ struct CpdEStepOptions {
   // the thread count beyond rounding (each thread's partial sums are added in a fixed order).
   int threads = 1;
   // Distances and exponentials in single precision (twice the vector width), the sums in double:
-  // relative errors about 1e-6 in the posterior, and the cutoff at most kSingleCutoff. For the fast,
+  // relative errors of a few 1e-6 in the posterior (the exponential is 2^-x by a degree-5
+  // polynomial, 3.3e-6), and the cutoff at most kSingleCutoff. For the fast,
   // approximate mode; the default is double throughout.
   bool single_precision = false;
 };
