@@ -51,7 +51,7 @@ SEED = 20261224
 SCENARIO = Path(planning.__file__).parent / "scenarios" / "fig7_8.yaml"
 
 
-def median_per_call(candidates, rounds, target_s=0.005):
+def median_per_call(candidates, rounds, target_s=0.002):
     """{name: median seconds per call}: each candidate called in rounds of about target_s, the
     candidates alternating round by round."""
     counts = {}
@@ -136,7 +136,7 @@ class CoalCell:
 def main(argv=None):
     parser = argparse.ArgumentParser(description="The core's batch collision kernel beside the scalar path.")
     parser.add_argument("--sizes", type=int, nargs="+", default=[18, 100, 1000], help="configurations per call")
-    parser.add_argument("--rounds", type=int, default=41, help="timed rounds (~5 ms) per row, median taken (default 41)")
+    parser.add_argument("--rounds", type=int, default=101, help="timed rounds (~2 ms) per row, median taken (default 101)")
     args = parser.parse_args(argv)
 
     robot = _core.Robot()
