@@ -270,8 +270,9 @@ class _FarthestPoints:
 
 
 def farthest_points(points, count):
-    """Indices of `count` points spread over the cloud (_FarthestPoints)."""
-    return _FarthestPoints(points).first(count)
+    """Indices of `count` points spread over the cloud: _FarthestPoints's choice, computed in C++
+    (workcell._kernels.farthest_points; the tests hold the two to the same indices)."""
+    return _kernels.farthest_points(points, count)
 
 
 @dataclass
