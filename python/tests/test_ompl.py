@@ -150,11 +150,21 @@ def _walled_segment(scenario, robot):
                              scenario.weights, scenario.limits, scenario.d_min), obstacles
 
 
+def test_cfs_steps_out_of_an_infeasible_linearisation_by_its_elastic_qp(scenario, robot):
+    problem, obstacles = _walled_segment(scenario, robot)
+    result = CfsTrajectoryPlanner(scenario.settings).solve(problem)
+    assert result.history[0].elastic                    # the first QP was infeasible
+    assert result.converged and not result.history[-1].elastic
+    check = check_path(robot, obstacles, result.knots, scenario.limits)
+    assert check.collision_free and check.min_distance_m >= scenario.d_min - 1e-3
+
+
 def test_cfs_falls_back_on_an_ompl_reference_when_the_straight_one_fails(scenario, robot):
     problem, obstacles = _walled_segment(scenario, robot)
-    plain = CfsTrajectoryPlanner(scenario.settings).solve(problem)
+    settings = dataclasses.replace(scenario.settings, max_iterations=2)
+    plain = CfsTrajectoryPlanner(settings).solve(problem)
     assert not plain.converged
-    result = CfsWithFallback(scenario.settings).solve(problem)
+    result = CfsWithFallback(settings).solve(problem)
     assert result.converged and result.reference == "ompl"
     assert "CFS from the straight reference failed" in result.message and "OMPL path" in result.message
     check = check_path(robot, obstacles, result.knots, scenario.limits)

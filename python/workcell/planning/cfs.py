@@ -21,6 +21,11 @@ step, and robot-obstacle pair), so the QP (qp.py: the banded solver, or OSQP as 
 set up once per shape and each iteration only updates the values of A and the bounds. Pairs
 farther than d_min + activation_distance get a row with no lower bound and zero gradient.
 
+When an iterate's linearised rows contradict each other or the limits (a reference deep in an
+obstacle, typically), the QP is infeasible; the iteration then takes the step of the elastic QP
+(the bounded distance rows softened by penalised slacks, the step within a trust region) and
+linearises again, rather than giving up (`_solve_elastic`).
+
 The iteration stops (converged) when the exact distances are within violation_tolerance of
 d_min and either the relative cost change or the largest joint step is below its tolerance, or no
 distance row binds at all (then the iterate is the optimum of the problem without (7.1d) and
@@ -40,6 +45,9 @@ from .problem import SolverSettings
 from .qp import make_qp_solver
 
 STEP_SAMPLES = 2    # rows per step and pair: its smallest sample now, and the one smallest before
+ELASTIC_PRICE = 1e4        # per m^2 of a slack in the elastic QP (the rows' multipliers are ~1, so
+                           # a row the QP could meet is missed by ~0.1 mm at most)
+ELASTIC_TRUST_RAD = 0.2    # the elastic step's reach per joint
 
 
 class FixedPattern:
@@ -73,6 +81,7 @@ class Iteration:
     linearised_residual_m: float   # min over the active rows of (linearised distance - d_min)
     step_rad: float                # largest joint change from the previous iterate
     active_rows: int               # distance rows with a lower bound
+    elastic: bool = False          # the linearised rows were infeasible: the elastic QP's step
 
 
 @dataclass
@@ -150,11 +159,12 @@ class CfsTrajectoryPlanner:
         self._fixed_values = np.concatenate([np.ones(nv), lin.data])
         self._num_fixed_rows = base
 
-    def _values(self, G, Gs_left, Gs_right):
+    def _entries(self, G, Gs_left, Gs_right):
+        """The constraint matrix's entries in our (pattern) order."""
         parts = [self._fixed_values, G.ravel()]
         if Gs_left is not None:
             parts.append(self._step_entries(Gs_left, Gs_right))
-        return self._pattern.values(np.concatenate(parts))
+        return np.concatenate(parts)
 
     @staticmethod
     def _step_entries(left, right):
@@ -172,6 +182,34 @@ class CfsTrajectoryPlanner:
         self._qp = make_qp_solver(self.settings.qp_solver, eps=1e-6)
         self._qp.setup(sp.triu(problem.P, format="csc"), problem.q, self._pattern.matrix(Ax), lower, upper)
         self._key = key
+
+    def _solve_elastic(self, problem, z, Ax, lower, upper):
+        """The QP with each distance row that has a bound softened by a free slack t at the price
+        ELASTIC_PRICE t^2: a row that cannot be met is missed by as little as the others allow,
+        and a row that can costs nothing (t = 0; a negative t would only tighten it). For an
+        iterate whose linearised rows contradict each other or the limits (typically the first,
+        on a reference deep in an obstacle): CFS then steps to the least-violating point and
+        linearises again. The step stays within ELASTIC_TRUST_RAD of z per joint (on the
+        position-bound rows): a linearisation says little a radian away, and unbounded elastic
+        steps were seen to jump from one side of an obstacle to the other and back. Rare, so
+        it is set up anew each time, with only the bounded rows."""
+        nv, base = problem.num_vars, self._num_fixed_rows
+        bounded = base + np.flatnonzero(np.isfinite(lower[base:]))
+        keep = np.concatenate([np.arange(base), bounded])
+        T = len(bounded)
+        slack = sp.csc_matrix((np.ones(T), (base + np.arange(T), np.arange(T))), shape=(len(keep), T))
+        A = sp.hstack([self._pattern.matrix(Ax)[keep], slack], format="csc")
+        P = sp.block_diag([sp.triu(problem.P), sp.identity(T) * (2.0 * ELASTIC_PRICE)], format="csc")
+        l, u = lower[keep].copy(), upper[keep].copy()
+        l[:nv] = np.maximum(l[:nv], z - ELASTIC_TRUST_RAD)
+        u[:nv] = np.minimum(u[:nv], z + ELASTIC_TRUST_RAD)
+        solver = make_qp_solver(self.settings.qp_solver, eps=1e-6)
+        solver.setup(P, np.concatenate([problem.q, np.zeros(T)]), A, l, u)
+        result = solver.solve()
+        y = np.zeros(len(lower))
+        y[keep] = result.y
+        result.x, result.y = result.x[:nv], y
+        return result
 
     # -- exact distances and one linearisation (7.5) ---------------------------------------
     def _distances(self, problem, z, ends, previous=None):
@@ -253,12 +291,15 @@ class CfsTrajectoryPlanner:
                 break
             G, left, right, dist_lower = self._linearise(problem, z, dist)
             lower = np.concatenate([fixed_lower, dist_lower])
-            Ax = self._values(G, left, right)
+            Ax = self._pattern.values(self._entries(G, left, right))
             if iteration == 1:
                 self._setup(problem, Ax, lower, upper)
             else:
                 self._qp.update(l=lower, Ax=Ax)
             result = self._qp.solve()
+            elastic = not result.solved and result.status == "primal infeasible"
+            if elastic:
+                result = self._solve_elastic(problem, z, Ax, lower, upper)
             if not result.solved:
                 message = f"QP {result.status} at iteration {iteration}"
                 return self._result(problem, z, False, len(history), history, message, started)
@@ -272,12 +313,12 @@ class CfsTrajectoryPlanner:
             residual = self._linearised_residual(problem, z_new, G, left, right, dist_lower)
             step = float(np.max(np.abs(z_new - z))) if z.size else 0.0
             min_d = dist.minimum()
-            history.append(Iteration(new_cost, min_d, residual, step, int(active.sum())))
+            history.append(Iteration(new_cost, min_d, residual, step, int(active.sum()), elastic))
             duals = result.y[self._num_fixed_rows:]
             binding = bool(np.any(np.abs(duals[active]) > 1e-7)) if active.any() else False
             feasible = min_d >= problem.d_min - s.violation_tolerance
-            settled = (abs(new_cost - cost) <= s.cost_tolerance * max(abs(new_cost), 1e-12)
-                       or step <= s.step_tolerance or not binding)
+            settled = not elastic and (abs(new_cost - cost) <= s.cost_tolerance * max(abs(new_cost), 1e-12)
+                                       or step <= s.step_tolerance or not binding)
             z, cost = z_new, new_cost
             if feasible and settled:
                 converged = True
