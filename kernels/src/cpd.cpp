@@ -11,6 +11,8 @@
 // processed as contiguous runs.
 #include "workcell/kernels/cpd.hpp"
 
+#include <Eigen/Dense>
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -875,6 +877,86 @@ void cpd_low_rank_em(const PointSet& target, const PointSet& centres, const doub
     if (!(sigma2 > 0.0)) break;  // tolerance 0: the guard gives no usable variance
   }
   out.converged = change <= options.tolerance;
+}
+
+void cpd_rigid_em(const PointSet& target, const PointSet& source, double sigma2, double w,
+                  const CpdRigidEmOptions& options, CpdWorkspace& workspace, CpdRigidEmResult& out) {
+  check_points(target, "target");
+  check_points(source, "source");
+  if (target.dims != 3 || source.dims != 3) fail("rigid CPD: the points must be 3-D");
+  if (!(std::isfinite(sigma2) && sigma2 > 0.0)) fail("sigma2: " + std::to_string(sigma2) + ", must be finite and > 0");
+  if (!(options.tolerance >= 0.0)) fail("tolerance: " + std::to_string(options.tolerance) + ", must be >= 0");
+  if (options.max_iterations < 0) fail("max_iterations: " + std::to_string(options.max_iterations) + ", must be >= 0");
+  using Mat3 = Eigen::Matrix3d;
+  using Vec3 = Eigen::Vector3d;
+  const int M = source.count, N = target.count;
+  const double* y0 = source.data;
+  Mat3 R = Mat3::Identity();
+  double s = 1.0;
+  Vec3 t = Vec3::Zero();
+  out.moved.assign(y0, y0 + static_cast<std::size_t>(M) * 3);
+  out.iterations = 0;
+  out.pairs_evaluated = 0;
+  CpdPosteriorSums e;
+  auto objective_of = [&](double variance) { return -e.sum_log_den + 0.5 * N * 3 * std::log(variance); };
+  double change = std::numeric_limits<double>::infinity(), previous = change;
+  while (out.iterations < options.max_iterations && change > options.tolerance) {
+    cpd_e_step(target, {out.moved.data(), M, 3}, sigma2, w, options.e_step, workspace, e);
+    out.pairs_evaluated += e.pairs_evaluated;
+    if (e.np <= 0.0) break;
+    Vec3 mu_x = Vec3::Zero(), mu_y = Vec3::Zero();
+    for (int m = 0; m < M; ++m) {
+      for (int k = 0; k < 3; ++k) {
+        mu_x[k] += e.px[static_cast<std::size_t>(m) * 3 + k];
+        mu_y[k] += e.p1[m] * y0[static_cast<std::size_t>(m) * 3 + k];
+      }
+    }
+    mu_x /= e.np;
+    mu_y /= e.np;
+    // A = X^T P^T Y_hat with X centred: PX^T Y_hat - mu_x (P1^T Y_hat); y_py = sum P1 |y_hat|^2.
+    Mat3 A = Mat3::Zero();
+    Vec3 p1_yhat = Vec3::Zero();
+    double y_py = 0.0;
+    for (int m = 0; m < M; ++m) {
+      const Vec3 yh = Vec3(y0[3 * m], y0[3 * m + 1], y0[3 * m + 2]) - mu_y;
+      const Vec3 px(e.px[3 * m], e.px[3 * m + 1], e.px[3 * m + 2]);
+      A += px * yh.transpose();
+      p1_yhat += e.p1[m] * yh;
+      y_py += e.p1[m] * yh.squaredNorm();
+    }
+    A -= mu_x * p1_yhat.transpose();
+    if (options.yaw_only) {  // max tr(A^T Rz(theta)): theta = atan2(A10 - A01, A00 + A11)
+      const double theta = std::atan2(A(1, 0) - A(0, 1), A(0, 0) + A(1, 1));
+      R << std::cos(theta), -std::sin(theta), 0.0, std::sin(theta), std::cos(theta), 0.0, 0.0, 0.0, 1.0;
+    } else {
+      Eigen::JacobiSVD<Mat3> svd(A, Eigen::ComputeFullU | Eigen::ComputeFullV);
+      const double d = (svd.matrixU() * svd.matrixV().transpose()).determinant();
+      Vec3 C(1.0, 1.0, d > 0.0 ? 1.0 : (d < 0.0 ? -1.0 : 1.0));
+      R = svd.matrixU() * C.asDiagonal() * svd.matrixV().transpose();
+    }
+    const double trace_ar = (A.transpose() * R).trace();
+    s = options.scale ? trace_ar / y_py : 1.0;
+    t = mu_x - s * R * mu_y;
+    for (int m = 0; m < M; ++m) {
+      const Vec3 v = s * R * Vec3(y0[3 * m], y0[3 * m + 1], y0[3 * m + 2]) + t;
+      for (int k = 0; k < 3; ++k) out.moved[static_cast<std::size_t>(m) * 3 + k] = v[k];
+    }
+    const double x_px = e.x_pt1_x - e.np * mu_x.squaredNorm();  // sum Pt1 |x - mu_x|^2
+    sigma2 = std::max((x_px - 2.0 * s * trace_ar + s * s * y_py) / (e.np * 3), 1e-12);
+    const double objective = objective_of(sigma2);
+    change = std::abs(objective - previous) / std::max(std::abs(objective), 1.0);
+    previous = objective;
+    ++out.iterations;
+  }
+  cpd_e_step(target, {out.moved.data(), M, 3}, sigma2, w, options.e_step, workspace, e);
+  out.pairs_evaluated += e.pairs_evaluated;
+  out.objective = objective_of(sigma2);
+  out.sigma2 = sigma2;
+  out.scale = s;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) out.rotation[3 * i + j] = R(i, j);
+    out.translation[i] = t[i];
+  }
 }
 
 std::vector<int> farthest_points(const PointSet& points, int count) {

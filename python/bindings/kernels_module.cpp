@@ -277,6 +277,31 @@ py::tuple low_rank_em(const py::object& target, const py::object& centres, const
   return py::make_tuple(moved, weights, history, r.iterations, r.converged, r.pairs_evaluated);
 }
 
+py::tuple rigid_em(const py::object& target, const py::object& source, double sigma2, double w, bool yaw_only,
+                   bool scale, double tolerance, int max_iterations, std::optional<double> cutoff, int threads,
+                   const std::string& precision) {
+  const Array ta = as_points(target, "target"), sa = as_points(source, "source");
+  const PointSet t = as_point_set(ta), s = as_point_set(sa);
+  CpdRigidEmOptions options;
+  options.yaw_only = yaw_only;
+  options.scale = scale;
+  options.tolerance = tolerance;
+  options.max_iterations = max_iterations;
+  options.e_step = e_step_options(cutoff, threads, precision);
+  thread_local CpdWorkspace workspace;
+  CpdRigidEmResult r;
+  {
+    py::gil_scoped_release unlocked;
+    cpd_rigid_em(t, s, sigma2, w, options, workspace, r);
+  }
+  py::array_t<double> rotation({py::ssize_t{3}, py::ssize_t{3}}), translation(3),
+      moved({static_cast<py::ssize_t>(s.count), py::ssize_t{3}});
+  std::copy(r.rotation, r.rotation + 9, rotation.mutable_data());
+  std::copy(r.translation, r.translation + 3, translation.mutable_data());
+  std::copy(r.moved.begin(), r.moved.end(), moved.mutable_data());
+  return py::make_tuple(rotation, r.scale, translation, moved, r.sigma2, r.objective, r.iterations, r.pairs_evaluated);
+}
+
 py::array_t<std::int64_t> spread_points(const py::object& points, int count) {
   const Array a = as_points(points, "points");
   const PointSet p = as_point_set(a);
@@ -450,6 +475,18 @@ Each iteration: cpd_e_step (cutoff, threads, precision as there), the Woodbury M
 update (Myronenko & Song eq. 23); stops when sigma2 changes by at most tolerance or after
 max_iterations. start: T(Y) to begin from (M, D), None: Y. moved: T(Y); W: the weights of
 T(z) = z + G(z, Y) W.)");
+  m.def("cpd_rigid_em", &rigid_em, py::arg("target"), py::arg("source"), py::arg("sigma2"), py::arg("w") = 0.0,
+        py::kw_only(), py::arg("yaw_only") = false, py::arg("scale") = true, py::arg("tolerance") = 1e-5,
+        py::arg("max_iterations") = 100, py::arg("cutoff") = py::none(), py::arg("threads") = 1,
+        py::arg("precision") = "double",
+        R"(cpd_rigid_em(target, source, sigma2, w=0.0, *, yaw_only=False, scale=True, tolerance=1e-5,
+    max_iterations=100, cutoff=None, threads=1, precision="double")
+    -> (R, s, t, moved, sigma2, objective, iterations, pairs_evaluated)
+
+Rigid CPD of 3-D points (Myronenko & Song Fig. 2) in one call: T(y) = s R y + t of source onto
+target, R about z only with yaw_only, s = 1 unless scale; stops when the negative log-likelihood
+changes by at most tolerance relative, or after max_iterations. objective: the negative
+log-likelihood of the result (one more E-step). E-step options as cpd_e_step.)");
   m.def("farthest_points", &spread_points, py::arg("points"), py::arg("count"),
         R"(farthest_points(points, count) -> (min(count, n),) int64 indices
 

@@ -126,6 +126,34 @@ void cpd_low_rank_em(const PointSet& target, const PointSet& centres, const doub
                      int rank, double sigma2, double w, const CpdLowRankEmOptions& options, CpdWorkspace& workspace,
                      CpdLowRankEmResult& out, const double* start = nullptr);
 
+// Rigid CPD (the paper's Fig. 2) of 3-D points in one call, the pre-alignment's EM loop:
+// T(y) = s R y + t, R a rotation (yaw_only: about z, in closed form; else by the SVD of A with
+// det R = +1), s the scale (1 unless `scale`). Stops when the negative log-likelihood changes by at
+// most `tolerance` relative (to max(|objective|, 1)) or after max_iterations; objective: the
+// negative log-likelihood at the end (one more E-step). Step for step RigidCpd.fit of
+// workcell.grasping.cpd. Same errors as cpd_e_step, and for dims != 3.
+struct CpdRigidEmOptions {
+  bool yaw_only = false;
+  bool scale = true;
+  double tolerance = 1e-5;
+  int max_iterations = 100;
+  CpdEStepOptions e_step;
+};
+
+struct CpdRigidEmResult {
+  double rotation[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};  // R, row-major
+  double scale = 1.0;
+  double translation[3] = {0, 0, 0};
+  std::vector<double> moved;  // M x 3: s R y + t
+  double sigma2 = 0.0;
+  double objective = 0.0;
+  int iterations = 0;
+  std::int64_t pairs_evaluated = 0;
+};
+
+void cpd_rigid_em(const PointSet& target, const PointSet& source, double sigma2, double w,
+                  const CpdRigidEmOptions& options, CpdWorkspace& workspace, CpdRigidEmResult& out);
+
 // Indices of `count` points spread over the set (at most its size): the point nearest the centroid
 // first, then each the farthest from those chosen before (the first on ties); deterministic.
 // The landmarks of the low-rank kernel's Nystroem approximation. Same errors as cpd_e_step.
