@@ -54,29 +54,23 @@ def test_a_step_row_is_the_first_order_model_of_its_sample(scenario, robot, rng)
     z = knots_only.knots[1:-1].ravel()
     ends = problem.pairs.distances_many(np.vstack([problem.x_start, problem.x_goal]))
     dist = planner._distances(problem, z, ends)
-    G, left, right, lower = planner._linearise(problem, z, dist)
-    P = len(problem.pairs) * STEP_SAMPLES
-    step_lower = lower[problem.num_knots * len(problem.pairs):].reshape(problem.steps, P)
+    A, lower = planner._linearise(problem, z, dist)
+    base, knot_rows = planner._num_fixed_rows, problem.num_knots * len(problem.pairs)
+    step_lower = lower[knot_rows:].reshape(problem.steps, len(problem.pairs) * STEP_SAMPLES)
     rows = np.argwhere(np.isfinite(step_lower))
     assert len(rows) >= 5
     delta = 1e-3 * rng.standard_normal(problem.num_vars)
     moved = problem.knots(z + delta)
+    change = (A @ (z + delta) - A @ z)[base + knot_rows:].reshape(step_lower.shape)
     errors = []
-    for i, k in rows[:40]:
-        s = dist.S[i, k]
-        pair = k // STEP_SAMPLES
-        d_moved, _ = problem.pairs.distances_at(moved, [i], [s], [pair])
-        predicted = dist.Ds[i, k] + left[i, k] @ (moved[i] - problem.knots(z)[i]) \
-            + right[i, k] @ (moved[i + 1] - problem.knots(z)[i + 1])
-        errors.append(abs(d_moved[0] - predicted))
-        # The row's bound is d_min less what the row's model says the sample has to spare.
-        row_at_z = left[i, k] @ problem.knots(z)[i] + right[i, k] @ problem.knots(z)[i + 1]
-        if i == 0:
-            row_at_z -= left[i, k] @ problem.x_start
-        if i == problem.steps - 1:
-            row_at_z -= right[i, k] @ problem.x_goal
-        assert row_at_z - step_lower[i, k] == pytest.approx(dist.Ds[i, k] - scenario.d_min, abs=1e-12)
+    for i, k in rows:
+        d_moved, _ = problem.pairs.distances_at(moved, [i], [dist.S[i, k]], [k // STEP_SAMPLES])
+        errors.append(abs(d_moved[0] - (dist.Ds[i, k] + change[i, k])))
     assert max(errors) < 1e-4
+    # The bound is d_min less what the row's model says the sample has to spare at z.
+    at_z = (A @ z)[base + knot_rows:].reshape(step_lower.shape)
+    spare = at_z - step_lower
+    np.testing.assert_allclose(spare[tuple(rows.T)], dist.Ds[tuple(rows.T)] - scenario.d_min, atol=1e-12)
 
 
 @pytest.mark.parametrize("between_knots", [True, False])

@@ -159,13 +159,6 @@ class CfsTrajectoryPlanner:
         self._fixed_values = np.concatenate([np.ones(nv), lin.data])
         self._num_fixed_rows = base
 
-    def _entries(self, G, Gs_left, Gs_right):
-        """The constraint matrix's entries in our (pattern) order."""
-        parts = [self._fixed_values, G.ravel()]
-        if Gs_left is not None:
-            parts.append(self._step_entries(Gs_left, Gs_right))
-        return np.concatenate(parts)
-
     @staticmethod
     def _step_entries(left, right):
         """Step rows' entries in pattern order: step 0 has only its right knot, step N-1 only its
@@ -243,28 +236,26 @@ class CfsTrajectoryPlanner:
                           Gs.reshape(K, P * STEP_SAMPLES, n))
 
     def _linearise(self, problem, z, dist):
-        """Gradients and lower bounds of the distance rows at z; far pairs (and step minima at a
+        """The distance rows at z: (A, lower) with A the whole constraint matrix (CSC, the
+        pattern's) and `lower` the distance rows' bounds. A row is the gradient of its distance
+        at its sample, which moves with the knots: row . z = g . x_s(z) less the fixed waypoints'
+        part, so (7.5) reads row . z >= d_min - D + row . z^k. Far pairs (and step minima at a
         knot, which the knot rows cover) get a zero row and no bound."""
-        d_min, reach = problem.d_min, problem.d_min + self.settings.activation_distance
-        X = np.reshape(z, (problem.num_knots, problem.dof))
+        reach = problem.d_min + self.settings.activation_distance
         active = dist.D < reach
         G = np.where(active[:, :, None], dist.G, 0.0)
-        lower = np.where(active, d_min - dist.D + np.einsum("tkj,tj->tk", G, X), -math.inf)
-        if dist.Ds is None:
-            return G, None, None, lower.ravel()
-        S = dist.S
-        on_step = (dist.Ds < reach) & (S > 0.0) & (S < 1.0)
-        Gs = np.where(on_step[:, :, None], dist.Gs, 0.0)
-        s = np.where(on_step, S, 0.0)[:, :, None]
-        left, right = (1.0 - s) * Gs, s * Gs              # d row / d x_t, d row / d x_{t+1}
-        knots = problem.knots(z)
-        # g . x_s at the iterate, less the fixed waypoints' part, which stays on the bound's side.
-        at_iterate = np.einsum("ikj,ij->ik", left, knots[:-1]) + np.einsum("ikj,ij->ik", right, knots[1:])
-        fixed = np.zeros_like(at_iterate)
-        fixed[0] = left[0] @ problem.x_start
-        fixed[-1] += right[-1] @ problem.x_goal
-        step_lower = np.where(on_step, d_min - dist.Ds + at_iterate - fixed, -math.inf)
-        return G, left, right, np.concatenate([lower.ravel(), step_lower.ravel()])
+        parts, distances, bounded = [self._fixed_values, G.ravel()], [dist.D.ravel()], [active.ravel()]
+        if dist.Ds is not None:
+            on_step = (dist.Ds < reach) & (dist.S > 0.0) & (dist.S < 1.0)
+            s = np.where(on_step, dist.S, 0.0)[:, :, None]
+            Gs = np.where(on_step[:, :, None], dist.Gs, 0.0)
+            parts.append(self._step_entries((1.0 - s) * Gs, s * Gs))   # d row / d x_t, d row / d x_{t+1}
+            distances.append(dist.Ds.ravel())
+            bounded.append(on_step.ravel())
+        A = self._pattern.matrix(self._pattern.values(np.concatenate(parts)))
+        at_z = (A @ z)[self._num_fixed_rows:]
+        lower = np.where(np.concatenate(bounded), problem.d_min - np.concatenate(distances) + at_z, -math.inf)
+        return A, lower
 
     def solve(self, problem) -> TrajectoryResult:
         s = self.settings
@@ -289,9 +280,9 @@ class CfsTrajectoryPlanner:
             if s.time_limit_s and time.perf_counter() - started > s.time_limit_s:
                 message = f"time limit {s.time_limit_s} s reached"
                 break
-            G, left, right, dist_lower = self._linearise(problem, z, dist)
+            A, dist_lower = self._linearise(problem, z, dist)
             lower = np.concatenate([fixed_lower, dist_lower])
-            Ax = self._pattern.values(self._entries(G, left, right))
+            Ax = A.data
             if iteration == 1:
                 self._setup(problem, Ax, lower, upper)
             else:
@@ -310,7 +301,8 @@ class CfsTrajectoryPlanner:
             dist = self._distances(problem, z_new, ends, previous)   # for the test below and the next linearisation
             new_cost = problem.cost(z_new)
             active = np.isfinite(dist_lower)
-            residual = self._linearised_residual(problem, z_new, G, left, right, dist_lower)
+            residual = (float(np.min((A @ z_new)[self._num_fixed_rows:][active] - dist_lower[active]))
+                        if active.any() else math.inf)     # >= 0 when the QP kept its rows
             step = float(np.max(np.abs(z_new - z))) if z.size else 0.0
             min_d = dist.minimum()
             history.append(Iteration(new_cost, min_d, residual, step, int(active.sum()), elastic))
@@ -326,23 +318,6 @@ class CfsTrajectoryPlanner:
         else:
             message = f"not converged in {s.max_iterations} iterations"
         return self._result(problem, z, converged, len(history), history, message, started)
-
-    def _linearised_residual(self, problem, z_new, G, left, right, dist_lower):
-        """min over active rows of (row . x_new - lower) (>= 0 when the QP kept the row)."""
-        active = np.isfinite(dist_lower)
-        if not active.any():
-            return math.inf
-        X = np.reshape(z_new, (problem.num_knots, problem.dof))
-        values = [np.einsum("tkj,tj->tk", G, X).ravel()]
-        if left is not None:
-            knots = problem.knots(z_new)
-            on_knots = np.einsum("ikj,ij->ik", left, knots[:-1]) + np.einsum("ikj,ij->ik", right, knots[1:])
-            fixed = np.zeros_like(on_knots)
-            fixed[0] = left[0] @ problem.x_start
-            fixed[-1] += right[-1] @ problem.x_goal
-            values.append((on_knots - fixed).ravel())
-        values = np.concatenate(values)
-        return float(np.min((values - dist_lower)[active]))
 
     @staticmethod
     def _result(problem, z, converged, iterations, history, message, started):
