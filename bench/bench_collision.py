@@ -7,7 +7,9 @@ One place for timing the collision queries of the planner (Contract 2 of issue 2
   what pair_distances was before) on the same configurations: 18, 100 and 1000 random
   configurations x the 17 checked pairs of fig7_8, with and without gradients;
 - `robot.step_minima` on the fig7_8 reference paths against the Python loop check_path had before
-  (one call of the scalar path per step, minimum taken in numpy), and check_path itself now;
+  (one call of the scalar path per step, minimum taken in numpy), check_path itself now, and
+  step_minima with `above` = 0.1 m (a CFS-like threshold: the (step, pair) entries whose distance
+  provably stays above it are not sampled);
 - coal (the successor of HPP-FCL, from the pinocchio wheel in .venv) when importable, on the same
   configurations and pairs: its distance calls through its Python binding, one call per pair, so
   its row includes Python's per-call overhead (coal has no batch call); the agreement column
@@ -48,6 +50,7 @@ except ImportError as exc:
     coal, COAL_MISSING = None, str(exc)
 
 SEED = 20261224
+ABOVE_M = 0.1   # step_minima's `above` in its row: the (step, pair) entries provably farther are not sampled
 SCENARIO = Path(planning.__file__).parent / "scenarios" / "fig7_8.yaml"
 
 
@@ -176,7 +179,7 @@ def main(argv=None):
 
     # step_minima on the fig7_8 references (the blocked paths 3 and 4 and a free one).
     lines = [("path (fig7_8)", "steps", "samples", "step_minima us", "former check loop us", "check_path us",
-              "former loop / step_minima", "min distance m")]
+              "former loop / step_minima", f"step_minima above={ABOVE_M} us", "(step, pair) sampled", "min distance m")]
     for i in (0, 2, 3):
         knots = scenario.segment(robot, i).reference
         check = check_path(robot, scenario.obstacles, knots)
@@ -184,12 +187,14 @@ def main(argv=None):
             "minima": lambda: robot.step_minima(knots, obstacles, index, 0.005),
             "loop": lambda: former_check_loop(robot, pairs, knots),
             "check": lambda: check_path(robot, scenario.obstacles, knots),
+            "above": lambda: robot.step_minima(knots, obstacles, index, 0.005, above=ABOVE_M),
         }, args.rounds)
+        sampled = robot.step_minima(knots, obstacles, index, 0.005, above=ABOVE_M)[1] != -1
         D = robot.step_minima(knots, obstacles, index, 0.005)[0]
         assert abs(D.min() - former_check_loop(robot, pairs, knots)) < 1e-12
         lines.append((f"segment {i + 1}", len(knots) - 1, check.samples, f"{t['minima'] * 1e6:.0f}",
                       f"{t['loop'] * 1e6:.0f}", f"{t['check'] * 1e6:.0f}", f"{t['loop'] / t['minima']:.1f}x",
-                      f"{D.min():.4f}"))
+                      f"{t['above'] * 1e6:.0f}", f"{sampled.sum()} of {sampled.size}", f"{D.min():.4f}"))
     print()
     print_table(lines)
 

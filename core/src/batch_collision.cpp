@@ -565,12 +565,13 @@ int step_samples(const Eigen::VectorXd& arms, const double* a, const double* b, 
 
 void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsRef& knots,
                  const std::vector<Obstacle>& obstacles, const PairsRef& pairs, double resolution_m, double* D,
-                 double* S, double* G, const bool* steps) {
+                 double* S, double* G, const bool* steps, double above) {
   check_rows(model, knots, "knots");
   if (knots.rows() < 1) throw ModelError("knots: need at least one row (K + 1 knots for K steps), got none");
   if (!(std::isfinite(resolution_m) && resolution_m > 0.0)) {
     throw ModelError("resolution_m: must be finite and > 0, got " + std::to_string(resolution_m));
   }
+  if (std::isnan(above)) throw ModelError("above: must not be NaN (+inf: no pruning)");
   check_pairs(model, obstacles, pairs);
   const int dof = model.dof();
   const int P = static_cast<int>(pairs.rows());
@@ -578,6 +579,7 @@ void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsR
   if (P == 0 || K == 0) return;
   reserve_pairs(data, P);
   const Eigen::VectorXd& arms = data.arms;
+  const bool pruning = above < std::numeric_limits<double>::infinity();
   const std::size_t KP = static_cast<std::size_t>(K) * P;
   data.step_count.assign(K, -1);  // -1: a step the mask leaves out
   data.best_sample.assign(KP, 0);
@@ -592,6 +594,49 @@ void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsR
     const double* a = knots.data() + k * knots.outerStride();
     data.step_count[k] = step_samples(arms, a, a + knots.outerStride(), dof, resolution_m);
     std::fill(D + k * P, D + (k + 1) * P, std::numeric_limits<double>::infinity());
+  }
+  // With `above`: the pairs of a step whose distance provably stays above it are not sampled.
+  // Distance is 1-Lipschitz in the robot's displacement and no point moves farther than
+  // sweep = lever_arms . |b - a| over the step, so d(s) >= max(d(0) - s sweep, d(1) - (1 - s) sweep)
+  // and the minimum over the step is at least (d(0) + d(1) - sweep) / 2 (or min(d(0), d(1)) when
+  // they differ by more than sweep): the knots' distances bound every step's.
+  data.active.assign(KP, 1);
+  if (pruning) {
+    data.knot_distance.resize(static_cast<std::size_t>(K + 1) * P);
+    Joints qk;
+    for (Eigen::Index first = 0; first <= K; first += W) {
+      const int lanes = static_cast<int>(std::min<Eigen::Index>(W, K + 1 - first));
+      for (int l = 0; l < W; ++l) {
+        const double* row = knots.data() + (first + std::min(l, lanes - 1)) * knots.outerStride();
+        for (int j = 0; j < dof; ++j) qk[j][l] = row[j];
+      }
+      block_distances(model, data, qk, obstacles, pairs);
+      for (int l = 0; l < lanes; ++l) {
+        for (int p = 0; p < P; ++p) data.knot_distance[(first + l) * P + p] = data.distance[p][0][l];
+      }
+    }
+    for (Eigen::Index k = 0; k < K; ++k) {
+      if (data.step_count[k] < 0) continue;
+      const double* a = knots.data() + k * knots.outerStride();
+      const double* b = a + knots.outerStride();
+      double sweep = 0.0;
+      for (int j = 0; j < dof; ++j) sweep += arms[j] * std::abs(b[j] - a[j]);
+      int sampled = 0;
+      for (int p = 0; p < P; ++p) {
+        const double d0 = data.knot_distance[k * P + p], d1 = data.knot_distance[(k + 1) * P + p];
+        const double bound = std::abs(d0 - d1) <= sweep ? 0.5 * (d0 + d1 - sweep) : std::min(d0, d1);
+        const std::size_t at = static_cast<std::size_t>(k) * P + p;
+        if (bound > above) {
+          data.active[at] = 0;
+          D[at] = bound;
+          S[at] = -1.0;
+          std::fill(G + at * dof, G + (at + 1) * dof, 0.0);
+        } else {
+          ++sampled;
+        }
+      }
+      if (sampled == 0) data.step_count[k] = -2;  // nothing to sample (-2: D, S, G already set)
+    }
   }
   // The sample a + (i / count) (b - a) of step k, as check_path forms them, into lane l of q.
   Joints q;
@@ -615,12 +660,16 @@ void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsR
   int n = 0;
   auto scan = [&]() {
     pad(n);
-    block_distances(model, data, q, obstacles, pairs);
+    block_kinematics(model, data, q);
     for (int p = 0; p < P; ++p) {
+      bool needed = !pruning;  // by any of the block's steps
+      for (int l = 0; l < n && !needed; ++l) needed = data.active[static_cast<std::size_t>(lane_step[l]) * P + p];
+      if (!needed) continue;
+      block_pair(model, data, pairs(p, 0), obstacles[pairs(p, 1)], p);
       for (int l = 0; l < n; ++l) {
         const double v = data.distance[p][0][l];
         const std::size_t at = static_cast<std::size_t>(lane_step[l]) * P + p;
-        if (v < D[at]) {
+        if (data.active[at] && v < D[at]) {
           D[at] = v;
           data.best_sample[at] = lane_sample[l];
           auto& contact = data.best_contact[at];  // what the gradient needs: axis point, direction
@@ -634,7 +683,7 @@ void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsR
     n = 0;
   };
   for (Eigen::Index k = 0; k < K; ++k) {
-    for (int i = 0; i <= data.step_count[k]; ++i) {  // (none for a step left out: count -1)
+    for (int i = 0; i <= data.step_count[k]; ++i) {  // (none for a step left out: count < 0)
       put(k, i, n);
       lane_step[n] = k;
       lane_sample[n] = i;
@@ -653,6 +702,7 @@ void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsR
     const int start = static_cast<int>(data.distinct.size());
     for (int p = 0; p < P; ++p) {
       const std::size_t at = static_cast<std::size_t>(k) * P + p;
+      if (!data.active[at]) continue;
       const int i = data.best_sample[at];
       S[at] = static_cast<double>(i) / data.step_count[k];
       int id = start;
@@ -672,7 +722,7 @@ void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsR
       for (int p = 0; p < P; ++p) {
         const std::size_t at = static_cast<std::size_t>(k) * P + p;
         const int l = data.best_distinct[at] - first;
-        if (l < 0 || l >= n) continue;
+        if (!data.active[at] || l < 0 || l >= n) continue;
         const auto& contact = data.best_contact[at];
         const int link = model.collision[pairs(p, 0)].link;
         double* g = G + at * dof;

@@ -470,3 +470,54 @@ TEST(BatchRealTime, NoHeapAllocationOnceTheWorkspaceHasGrown) {
   EXPECT_EQ(g_allocations.load(), 0);
 #endif
 }
+
+TEST(StepMinima, AboveSkipsOnlyWhatProvablyStaysAbove) {
+  const RobotModel& model = robot();
+  const std::vector<Obstacle> obstacles = cell();
+  const Pairs pairs = all_pairs(model, static_cast<int>(obstacles.size()));
+  const int P = static_cast<int>(pairs.rows()), dof = model.dof();
+  std::mt19937 rng(21);
+  RowMatrix knots(9, dof);
+  knots.row(0) = random_configuration(model, rng).transpose();
+  for (int k = 1; k < knots.rows(); ++k) {
+    knots.row(k) = knots.row(k - 1) + (Eigen::VectorXd::Random(dof) * 0.15).transpose();
+  }
+  const int K = static_cast<int>(knots.rows()) - 1;
+  BatchData data(model);
+  std::vector<double> D(K * P), S(K * P), G(K * P * dof), Da(K * P), Sa(K * P), Ga(K * P * dof);
+  step_minima(model, data, knots, obstacles, pairs, 0.005, D.data(), S.data(), G.data());
+  for (const double above : {0.05, 0.2}) {
+    const bool mask[8] = {true, true, false, true, true, true, true, true};
+    step_minima(model, data, knots, obstacles, pairs, 0.005, Da.data(), Sa.data(), Ga.data(), mask, above);
+    int skipped = 0, sampled = 0;
+    for (int i = 0; i < K * P; ++i) {
+      if (i / P == 2) {  // the mask still applies
+        EXPECT_EQ(Da[i], std::numeric_limits<double>::infinity());
+        continue;
+      }
+      if (Sa[i] == -1.0) {
+        ++skipped;
+        EXPECT_GT(Da[i], above);       // a bound above the threshold
+        EXPECT_LE(Da[i], D[i] + 1e-15) << "entry " << i;  // and a lower bound of the minimum
+        for (int j = 0; j < dof; ++j) EXPECT_EQ(Ga[i * dof + j], 0.0);
+      } else {
+        ++sampled;
+        EXPECT_EQ(Da[i], D[i]);
+        EXPECT_EQ(Sa[i], S[i]);
+        for (int j = 0; j < dof; ++j) EXPECT_EQ(Ga[i * dof + j], G[i * dof + j]);
+      }
+      if (D[i] <= above) {
+        EXPECT_NE(Sa[i], -1.0) << "entry " << i << ": a minimum below `above` was skipped";
+      }
+    }
+    EXPECT_GT(skipped, 0) << above;
+    EXPECT_GT(sampled, 0) << above;
+  }
+  Pairs one(1, 2);
+  one << 0, 0;
+  double d[8], s[8], g[48];
+  EXPECT_NE(error_of<ModelError>([&] {
+              step_minima(model, data, knots, obstacles, one, 0.005, d, s, g, nullptr, std::nan(""));
+            }).find("above: must not be NaN"),
+            std::string::npos);
+}

@@ -4,6 +4,8 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <limits>
+
 #include "workcell/core/batch_collision.hpp"
 #include "workcell/core/collision.hpp"
 #include "workcell/core/dynamics.hpp"
@@ -235,7 +237,7 @@ class Robot {
   // step_minima in batch_collision.hpp. -> (D (K x P), S (K x P), G (K x P x dof)).
   // With `steps` ((K,) bools) only the flagged steps are sampled.
   py::tuple step_minima_of(const ConfigurationsArg& knots, const std::vector<Obstacle>& obstacles, const PairsArg& pairs,
-                           double resolution_m, const py::object& steps) {
+                           double resolution_m, const py::object& steps, const py::object& above) {
     const py::ssize_t K = std::max<py::ssize_t>(knots.rows() - 1, 0), P = pairs.rows(), dof = model_.dof();
     py::array_t<bool, py::array::c_style | py::array::forcecast> mask;
     if (!steps.is_none()) {
@@ -246,7 +248,8 @@ class Robot {
     }
     py::array_t<double> D({K, P}), S({K, P}), G({K, P, dof});
     step_minima(model_, batch_, knots, obstacles, pairs, resolution_m, D.mutable_data(), S.mutable_data(),
-                G.mutable_data(), steps.is_none() ? nullptr : mask.data());
+                G.mutable_data(), steps.is_none() ? nullptr : mask.data(),
+                above.is_none() ? std::numeric_limits<double>::infinity() : above.cast<double>());
     return py::make_tuple(D, S, G);
   }
 
@@ -382,12 +385,13 @@ PYBIND11_MODULE(_core, m) {
            "pair_distances through the scalar path (one FK and one distance call per configuration and pair): the "
            "reference of the batch kernel's tests and bench.")
       .def("step_minima", &Robot::step_minima_of, py::arg("knots"), py::arg("obstacles"), py::arg("pairs"),
-           py::arg("resolution_m"), py::arg("steps") = py::none(),
+           py::arg("resolution_m"), py::arg("steps") = py::none(), py::arg("above") = py::none(),
            "Per step k (knots[k] -> knots[k+1]) of the path through knots ((K+1) x dof), sampled at s = i / c_k, "
            "i = 0..c_k, c_k = max(1, ceil(lever_arms . |knots[k+1] - knots[k]| / resolution_m)), and per pair (P x 2): "
            "(D, S, G), D (K x P) the smallest signed distance, S (K x P) its s (the first sample attaining it), "
            "G (K x P x dof) d distance / dq at that sample. steps: optional (K,) bool mask; the steps not marked "
-           "get D = +inf, S = -1, G = 0.")
+           "get D = +inf, S = -1, G = 0. above: optional distance (m); a (step, pair) provably above it over the whole "
+           "step (knot distances and lever-arm travel) is not sampled and gets D = that lower bound, S = -1, G = 0.")
       .def("pair_distances_at", &Robot::pair_distances_at_of, py::arg("knots"), py::arg("obstacles"), py::arg("pairs"),
            py::arg("steps"), py::arg("s"), py::arg("pair_index"),
            "(D (M,), G (M x dof)): D[i] the signed distance of pair pairs[pair_index[i]] at s[i] of step steps[i] "

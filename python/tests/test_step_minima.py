@@ -138,6 +138,18 @@ def test_the_steps_mask_samples_only_the_marked_steps(robot, scenario, pairs):
     assert np.all(Dm[~mask] == np.inf) and np.all(Sm[~mask] == -1) and np.all(Gm[~mask] == 0)
 
 
+def test_above_leaves_out_only_what_provably_stays_above(robot, scenario, pairs):
+    knots = scenario.segment(robot, 2).reference
+    D, S, G = robot.step_minima(knots, pairs.obstacles, pairs.index_pairs, 0.005)
+    Da, Sa, Ga = robot.step_minima(knots, pairs.obstacles, pairs.index_pairs, 0.005, above=0.1)
+    skipped = Sa == -1
+    assert 0 < skipped.sum() < skipped.size
+    np.testing.assert_array_equal(Da[~skipped], D[~skipped])
+    np.testing.assert_array_equal(Ga[~skipped], G[~skipped])
+    assert np.all(Da[skipped] > 0.1) and np.all(Da[skipped] <= D[skipped] + 1e-15) and np.all(Ga[skipped] == 0)
+    assert not np.any(skipped & (D <= 0.1))
+
+
 def test_check_path_is_the_former_loops_result(robot, scenario, rng):
     paths = [scenario.segment(robot, i).reference for i in range(scenario.num_segments)]
     paths += [rng.uniform(-1.5, 1.5, (n, robot.model.dof)) for n in (2, 3, 9)]
@@ -173,6 +185,7 @@ def test_bad_input_names_the_argument(robot, scenario, pairs):
         (lambda: robot.step_minima(knots, obstacles, np.array([[0, 9]], dtype=np.int32), 0.005),
          "pairs: row 0 (0, 9) is not a (capsule, obstacle) index pair"),
         (lambda: robot.step_minima(knots, obstacles, index, 0.005, np.ones(3, dtype=bool)), "steps: expected a"),
+        (lambda: robot.step_minima(knots, obstacles, index, 0.005, above=math.nan), "above: must not be NaN"),
         (lambda: robot.pair_distances(knots[:, :5], obstacles, index), "configurations: expected 6 columns"),
         (lambda: robot.pair_distances_at(knots, obstacles, index, [len(knots) - 1], [0.5], [0]),
          "steps: entry 0 is"),

@@ -17,6 +17,7 @@
 
 #include <array>
 #include <cstdint>
+#include <limits>
 #include <utility>
 #include <vector>
 
@@ -55,6 +56,8 @@ struct BatchData {
   // contact (axis point, gradient direction) and its entry in `distinct`, the distinct
   // (step, sample) pairs of the minima; per step its sample count (-1: left out by the mask).
   std::vector<int> step_count, best_sample, best_distinct;
+  std::vector<char> active;           // 0: a (step, pair) `above` leaves out
+  std::vector<double> knot_distance;  // (K + 1) x P: the knots' distances, for `above`
   std::vector<std::array<double, 6>> best_contact;
   std::vector<std::pair<Eigen::Index, int>> distinct;
   RobotData scalar;                // pair_distances_at's FK workspace
@@ -94,11 +97,15 @@ int step_samples(const Eigen::VectorXd& arms, const double* a, const double* b, 
 // p the smallest signed distance D[k, p], its s S[k, p] (the first sample attaining it) and the
 // gradient d distance / dq at that sample configuration G[k, p, :]. D and S are K x P, G is
 // K x P x dof, all row-major. With `steps` not null (K flags) only the flagged steps are sampled;
-// the others get D = +inf, S = -1, G = 0. Throws ModelError naming a wrong shape, a non-finite knot,
-// resolution_m not finite and > 0, or bad pairs/obstacles.
+// the others get D = +inf, S = -1, G = 0. With `above` finite, a (step, pair) whose distance
+// provably stays above it over the whole step (by the knots' distances and the lever-arm bound
+// on the travel) is not sampled: it gets D = that lower bound (> above), S = -1, G = 0; every other
+// entry is exactly as without `above`. Throws ModelError naming a wrong shape, a non-finite knot,
+// resolution_m not finite and > 0, a NaN above, or bad pairs/obstacles.
 void step_minima(const RobotModel& model, BatchData& data, const ConfigurationsRef& knots,
                  const std::vector<Obstacle>& obstacles, const PairsRef& pairs, double resolution_m, double* D,
-                 double* S, double* G, const bool* steps = nullptr);
+                 double* S, double* G, const bool* steps = nullptr,
+                 double above = std::numeric_limits<double>::infinity());
 
 // Distances at given points of the steps: for i < M, D[i] the signed distance of pair
 // pairs[pair_index[i]] at the configuration a + s[i] (b - a) of step steps[i] (a, b its knots: the
