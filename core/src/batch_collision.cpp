@@ -763,7 +763,8 @@ void pair_distances_at(const RobotModel& model, BatchData& data, const Configura
     }
   }
   // Visit the entries in (step, s) order so that equal points are neighbours: one FK each.
-  std::vector<int> order(M);
+  std::vector<int>& order = data.order;
+  order.resize(M);
   for (int i = 0; i < M; ++i) order[i] = i;
   std::sort(order.begin(), order.end(), [&](int x, int y) { return steps[x] != steps[y] ? steps[x] < steps[y] : s[x] < s[y]; });
   VectorJ q(dof);

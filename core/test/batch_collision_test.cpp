@@ -455,6 +455,10 @@ TEST(BatchRealTime, NoHeapAllocationOnceTheWorkspaceHasGrown) {
     batch_pair_distances(model, data, Q, obstacles, pairs, D.data(), G.data());
     batch_block_distances(model, data, rows, 3, obstacles, pairs, D.data());
     step_minima(model, data, Q, obstacles, pairs, 0.01, D.data(), S.data(), G.data());
+    step_minima(model, data, Q, obstacles, pairs, 0.01, D.data(), S.data(), G.data(), nullptr, 0.1);
+    const std::int64_t steps[3] = {0, 4, 4}, index[3] = {1, 0, 5};
+    const double at[3] = {0.5, 0.0, 0.25};
+    pair_distances_at(model, data, Q, obstacles, pairs, steps, at, index, 3, D.data(), G.data());
   };
   calls();  // the workspace grows to these sizes once
   g_allocations = 0;

@@ -60,6 +60,7 @@ struct BatchData {
   std::vector<double> knot_distance;  // (K + 1) x P: the knots' distances, for `above`
   std::vector<std::array<double, 6>> best_contact;
   std::vector<std::pair<Eigen::Index, int>> distinct;
+  std::vector<int> order;  // pair_distances_at's visiting order
   RobotData scalar;                // pair_distances_at's FK workspace
   Eigen::VectorXd arms;            // lever_arms(model), for step_minima
 };
