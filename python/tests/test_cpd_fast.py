@@ -166,3 +166,62 @@ def test_bad_input_is_named():
         _kernels.cpd_low_rank_em(np.zeros((0, 3)), source, Q, v, 50.0, 1.0)
     with pytest.raises(ValueError, match="count"):
         _kernels.farthest_points(source, -1)
+
+
+def reference_rigid_fit(source, target, yaw, scale, tolerance, w=0.0, max_iterations=100):
+    """RigidCpd.fit's EM loop as it was written in Python before it moved into C++ (the paper's
+    Fig. 2; R about z in closed form for yaw)."""
+    from workcell.grasping.cpd import negative_log_likelihood, rotation_about_z
+    y0, moved = source, source
+    sigma2 = initial_sigma2(target, moved)
+    R, s, t = np.eye(3), 1.0, np.zeros(3)
+    change, previous, iterations = np.inf, np.inf, 0
+    while iterations < max_iterations and change > tolerance:
+        e = EStep.of(target, moved, sigma2, w, None, 1)
+        mu_x, mu_y = e.px.sum(axis=0) / e.np, e.p1 @ y0 / e.np
+        y_hat = y0 - mu_y
+        A = e.px.T @ y_hat - np.outer(mu_x, e.p1 @ y_hat)
+        if yaw:
+            R = rotation_about_z(np.arctan2(A[1, 0] - A[0, 1], A[0, 0] + A[1, 1]))
+        else:
+            U, _, Vt = np.linalg.svd(A)
+            C = np.ones(3)
+            C[-1] = np.sign(np.linalg.det(U @ Vt)) or 1.0
+            R = (U * C) @ Vt
+        y_py = e.p1 @ np.sum(y_hat * y_hat, axis=1)
+        trace_ar = np.trace(A.T @ R)
+        s = trace_ar / y_py if scale else 1.0
+        t = mu_x - s * R @ mu_y
+        moved = s * y0 @ R.T + t
+        sigma2 = max((e.x_pt1_x - e.np * mu_x @ mu_x - 2 * s * trace_ar + s * s * y_py) / (e.np * 3), 1e-12)
+        objective = negative_log_likelihood(e, sigma2, len(target))
+        change = abs(objective - previous) / max(abs(objective), 1.0)
+        previous, iterations = objective, iterations + 1
+    final = negative_log_likelihood(EStep.of(target, moved, sigma2, w, None, 1), sigma2, len(target))
+    return s * R, t, moved, sigma2, final, iterations
+
+
+@pytest.mark.parametrize("yaw, scale, w", [(True, True, 0.0), (False, True, 0.1), (False, False, 0.0)])
+def test_rigid_em_in_cpp_is_the_python_loop_step_for_step(yaw, scale, w):
+    from workcell.grasping.cpd import RigidCpd, rotation_about_z
+    rng = np.random.default_rng(11)
+    source = smooth_shape(rng, 250, bend=0.4)
+    target = 1.2 * source[rng.permutation(250)[:230]] @ rotation_about_z(0.5).T + [0.2, -0.1, 0.3]
+    target = target + 0.01 * rng.standard_normal(target.shape)
+    sR, t, moved, sigma2, objective, iterations = reference_rigid_fit(source, target, yaw, scale, 1e-5, w)
+    reg = RigidCpd(w=w, tolerance=1e-5, scale=scale, rotation="yaw" if yaw else "any").fit(source, target)
+    assert reg.iterations == iterations
+    np.testing.assert_allclose(reg.transformation.matrix, sR, atol=1e-9)
+    np.testing.assert_allclose(reg.transformation.translation, t, atol=1e-9)
+    assert np.abs(reg.transformed_source - moved).max() < 1e-9
+    assert reg.sigma2 == pytest.approx(sigma2, rel=1e-8) and reg.objective == pytest.approx(objective, rel=1e-10)
+
+
+def test_rigid_em_errors_are_named():
+    source, target = bench_clouds(40)
+    with pytest.raises(ValueError, match="3-D"):
+        _kernels.cpd_rigid_em(target[:, :2], source[:, :2], 1.0)
+    with pytest.raises(ValueError, match="sigma2"):
+        _kernels.cpd_rigid_em(target, source, -1.0)
+    with pytest.raises(ValueError, match="max_iterations"):
+        _kernels.cpd_rigid_em(target, source, 1.0, max_iterations=-2)

@@ -161,43 +161,19 @@ class RigidCpd(_Em):
         self.rotation = rotation
 
     def fit(self, source, target, initial=None):
+        """The EM loop is one C++ call (workcell._kernels.cpd_rigid_em): per iteration the E-step,
+        mu_x = PX^T 1 / N_P, mu_y = Y^T P1 / N_P, A = X^T P^T Y_hat (X centred), R from A (above),
+        s = tr(A^T R) / sum P1 |y_hat|^2, t = mu_x - s R mu_y and the paper's sigma^2 update; it
+        stops when the negative log-likelihood changes by at most `tolerance` relative."""
         source, target = checked_cloud(source, "source"), checked_cloud(target, "target")
         start = Similarity.identity() if initial is None else initial
-        y0 = start.apply(source)
-        R, s, t = np.eye(3), 1.0, np.zeros(3)
-        moved = y0
-        self.sigma2 = initial_sigma2(target, moved)
-        objective_change = np.inf
-        previous = np.inf
-        self.iterations = 0
-        while self.iterations < self.max_iterations and objective_change > self.tolerance:
-            e = self._e_step(target, moved)
-            if e.np <= 0.0:
-                break
-            mu_x = e.px.sum(axis=0) / e.np
-            mu_y = e.p1 @ y0 / e.np
-            y_hat = y0 - mu_y
-            A = e.px.T @ y_hat - np.outer(mu_x, e.p1 @ y_hat)  # X^T P^T Y_hat with X centred
-            if self.rotation == "yaw":
-                R = rotation_about_z(np.arctan2(A[1, 0] - A[0, 1], A[0, 0] + A[1, 1]))
-            else:
-                U, _, Vt = np.linalg.svd(A)
-                C = np.ones(3)
-                C[-1] = np.sign(np.linalg.det(U @ Vt)) or 1.0
-                R = (U * C) @ Vt
-            y_py = e.p1 @ np.sum(y_hat * y_hat, axis=1)
-            trace_ar = np.trace(A.T @ R)
-            s = trace_ar / y_py if self.scale else 1.0
-            t = mu_x - s * R @ mu_y
-            moved = s * y0 @ R.T + t
-            x_px = e.x_pt1_x - e.np * mu_x @ mu_x  # sum Pt1 |x - mu_x|^2
-            self.sigma2 = max((x_px - 2 * s * trace_ar + s * s * y_py) / (e.np * 3), 1e-12)
-            objective = negative_log_likelihood(e, self.sigma2, len(target))
-            objective_change = abs(objective - previous) / max(abs(objective), 1.0)
-            previous = objective
-            self.iterations += 1
+        y0 = np.ascontiguousarray(start.apply(source))
+        R, s, t, moved, self.sigma2, self.objective, self.iterations, pairs = _kernels.cpd_rigid_em(
+            target, y0, initial_sigma2(target, y0), self.w, yaw_only=self.rotation == "yaw", scale=self.scale,
+            tolerance=self.tolerance, max_iterations=self.max_iterations, cutoff=self.cutoff, threads=self.threads,
+            precision=self.precision)
+        self.pairs_evaluated += pairs
         self.transformation = start.then(Similarity(s * R, t))
-        self.objective = negative_log_likelihood(self._e_step(target, moved), self.sigma2, len(target))
         self.transformed_source = moved
         return self
 
