@@ -21,9 +21,13 @@ figure is the median over rounds of the time per call. BLAS on one thread.
 Run: WORKCELL_BUILD_DIR=<build dir> OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/bench_collision.py
      [--rounds N] [--sizes 18 100 1000]
 """
+import os
+
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")   # before numpy: every candidate on one core, as CFS runs
+
 import argparse
 import math
-import os
 import platform
 import statistics
 import sys

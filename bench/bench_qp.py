@@ -17,9 +17,13 @@ The capture helpers (cfs_qps, temporal_qps, random_banded_qp) are the tests' too
 
 Run: WORKCELL_BUILD_DIR=<build dir> OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/bench_qp.py [--repeats N]
 """
+import os
+
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")   # before numpy: every candidate on one core, as CFS runs
+
 import argparse
 import math
-import os
 import statistics
 import sys
 import time
