@@ -45,6 +45,9 @@ from .problem import SolverSettings
 from .qp import make_qp_solver
 
 STEP_SAMPLES = 2    # rows per step and pair: its smallest sample now, and the one smallest before
+STEP_ACTIVATION_M = 0.05   # steps are sampled (and get rows) only where a pair may come this near
+                           # d_min: an iterate moves centimetres, and a step left out is provably
+                           # farther, so feasibility judged on the sampled steps holds for all
 ELASTIC_PRICE = 1e4        # per m^2 of a slack in the elastic QP (the rows' multipliers are ~1, so
                            # a row the QP could meet is missed by ~0.1 mm at most)
 ELASTIC_TRUST_RAD = 0.2    # the elastic step's reach per joint
@@ -145,16 +148,16 @@ class CfsTrajectoryPlanner:
         cols = [np.arange(nv), lin.col, (t * n + j).ravel()]
         total = base + m * P
         if self.settings.between_knots:
-            step_rows, step_cols = [], []
-            for i in range(N):
-                knots = [c for c in (i - 1, i) if 0 <= c < m]        # interior indices of knots i, i+1
-                for kk in range(P * STEP_SAMPLES):
-                    for c in knots:
-                        step_rows.append(np.full(n, total + i * P * STEP_SAMPLES + kk))
-                        step_cols.append(c * n + np.arange(n))
-            rows.append(np.concatenate(step_rows))
-            cols.append(np.concatenate(step_cols))
-            total += N * P * STEP_SAMPLES
+            R = P * STEP_SAMPLES                      # rows per step
+            joints = np.arange(n)
+            # Step 0: its right knot only (interior knot 0); step N-1: its left only (knot m-1).
+            first = (total + np.repeat(np.arange(R), n), np.tile(joints, R))
+            last = (total + (N - 1) * R + np.repeat(np.arange(R), n), np.tile((m - 1) * n + joints, R))
+            i, r, side, j = np.meshgrid(np.arange(1, N - 1), np.arange(R), np.arange(2), joints, indexing="ij")
+            inner = (total + i * R + r, (i - 1 + side) * n + j)
+            rows += [first[0], inner[0].ravel(), last[0]]
+            cols += [first[1], inner[1].ravel(), last[1]]
+            total += N * R
         self._pattern = FixedPattern(np.concatenate(rows), np.concatenate(cols), (total, nv))
         self._fixed_values = np.concatenate([np.ones(nv), lin.data])
         self._num_fixed_rows = base
@@ -222,9 +225,11 @@ class CfsTrajectoryPlanner:
         around = np.vstack([ends[0], D, ends[1]])
         sweep = np.abs(np.diff(knots, axis=0)) @ self._arms
         bound = 0.5 * (around[:-1] + around[1:] - sweep[:, None])
-        steps = np.any(bound < problem.d_min + self.settings.activation_distance, axis=1)
-        if steps.any():
-            Ds[:, :, 0], S[:, :, 0], Gs[:, :, 0] = problem.pairs.step_minima(knots, self.resolution_m, steps)
+        near = bound < problem.d_min + min(self.settings.activation_distance, STEP_ACTIVATION_M)
+        steps, pairs = np.any(near, axis=1), np.flatnonzero(np.any(near, axis=0))
+        if pairs.size:       # only the pairs that come near on some step: far ones cost samples for nothing
+            Ds[:, pairs, 0], S[:, pairs, 0], Gs[:, pairs, 0] = problem.pairs.step_minima(
+                knots, self.resolution_m, steps, pairs)
         if previous is not None:
             s_prev = previous[:, :, 0]
             again = (s_prev > 0.0) & (s_prev < 1.0) & (np.abs(s_prev - S[:, :, 0]) > 1e-12) & steps[:, None]
@@ -246,7 +251,8 @@ class CfsTrajectoryPlanner:
         G = np.where(active[:, :, None], dist.G, 0.0)
         parts, distances, bounded = [self._fixed_values, G.ravel()], [dist.D.ravel()], [active.ravel()]
         if dist.Ds is not None:
-            on_step = (dist.Ds < reach) & (dist.S > 0.0) & (dist.S < 1.0)
+            on_step = (dist.Ds < problem.d_min + min(self.settings.activation_distance, STEP_ACTIVATION_M)) \
+            & (dist.S > 0.0) & (dist.S < 1.0)
             s = np.where(on_step, dist.S, 0.0)[:, :, None]
             Gs = np.where(on_step[:, :, None], dist.Gs, 0.0)
             parts.append(self._step_entries((1.0 - s) * Gs, s * Gs))   # d row / d x_t, d row / d x_{t+1}
