@@ -161,6 +161,7 @@ class CfsTrajectoryPlanner:
         self._pattern = FixedPattern(np.concatenate(rows), np.concatenate(cols), (total, nv))
         self._fixed_values = np.concatenate([np.ones(nv), lin.data])
         self._num_fixed_rows = base
+        self._matrix = self._pattern.matrix(np.zeros(len(self._pattern.rows)))
 
     @staticmethod
     def _step_entries(left, right):
@@ -258,7 +259,8 @@ class CfsTrajectoryPlanner:
             parts.append(self._step_entries((1.0 - s) * Gs, s * Gs))   # d row / d x_t, d row / d x_{t+1}
             distances.append(dist.Ds.ravel())
             bounded.append(on_step.ravel())
-        A = self._pattern.matrix(self._pattern.values(np.concatenate(parts)))
+        A = self._matrix
+        A.data[:] = self._pattern.values(np.concatenate(parts))    # the values change, the pattern never
         at_z = (A @ z)[self._num_fixed_rows:]
         lower = np.where(np.concatenate(bounded), problem.d_min - np.concatenate(distances) + at_z, -math.inf)
         return A, lower
