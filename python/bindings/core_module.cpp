@@ -269,7 +269,7 @@ class Robot {
     return py::make_tuple(D, G);
   }
 
-  Vector lever_arms_of() const { return lever_arms(model_); }
+  Vector lever_arms_of() const { return batch_.arms; }  // lever_arms(model), computed once
 
  private:
   std::shared_ptr<const RobotModel> owned_;
