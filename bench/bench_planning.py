@@ -3,8 +3,9 @@
 
 One place for timing the planner against its baselines: on a scenario (default fig7_8, paths 3
 and 4 blocked) CFS, scipy's SLSQP, NLopt's LD_SLSQP and OMPL plan every path on the same
-TrajectoryProblem objects, each with its own stopping rule (Table 7.1), the temporal layers time
-CFS's knots (Table 7.2), the operational time before and after (Table 7.3), and a PNG like Fig.
+TrajectoryProblem objects, each with its own stopping rule (Table 7.1; CFS twice: on the thesis's
+problem, d_min at the knots as the baselines solve it, and on the default one, d_min between the
+knots too, "CFS+gap"), the temporal layers time CFS+gap's knots (Table 7.2), the operational time before and after (Table 7.3), and a PNG like Fig.
 7.9. Each repeat runs every solver one after the other, so all see the same load; BLAS on one
 thread. The columns and the method: docs/planning.md, "Benchmark"; measured figures:
 bench/README.md, "bench plan".
@@ -25,6 +26,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import re  # noqa: E402
 import statistics  # noqa: E402
@@ -51,8 +53,11 @@ except ImportError as exc:
              f"build first (tools/workcell build) or set WORKCELL_BUILD_DIR")
 
 DEFAULT_SCENARIO = paths.ROOT / "python" / "workcell" / "planning" / "scenarios" / "fig7_8.yaml"
-SOLVERS = plan.SOLVERS
-LABELS = {"cfs": "CFS", "sqp": "SQP scipy", "sqp-nlopt": "SQP NLopt", "ompl": "OMPL",
+# Table 7.1's two CFS columns: "cfs" the thesis's problem (d_min at the knots only, as the SQP baselines
+# solve it: its cost and time are compared with theirs) and "cfs-gap" the default one, d_min kept between
+# the knots too (SolverSettings.between_knots).
+TABLE_SOLVERS = ("cfs", "cfs-gap", "sqp", "sqp-nlopt", "ompl")
+LABELS = {"cfs": "CFS", "cfs-gap": "CFS+gap", "sqp": "SQP scipy", "sqp-nlopt": "SQP NLopt", "ompl": "OMPL",
           "cfs-blocked": "CFS blocked", "cfs-free": "CFS free"}
 THESIS_71 = {1: (0.0033, 0.0043), 2: (0.0033, 0.0031), 3: (0.8938, 46.8098), 4: (0.8397, 48.8767), 5: (0.0031, 0.0032)}
 THESIS_72 = {1: 0.0279, 2: 0.0272, 3: 0.0272, 4: 0.0485, 5: 0.0252}
@@ -70,18 +75,30 @@ def ms(seconds):
 # Measuring
 # ---------------------------------------------------------------------------------------------
 
+def knots_only(scenario):
+    """The scenario with CFS constraining d_min at the knots only (the thesis's problem, the SQP baselines')."""
+    return dataclasses.replace(scenario, settings=dataclasses.replace(scenario.settings, between_knots=False))
+
+
 def trajectory_runs(scenario, robot, repeats, solvers):
-    """{solver: [[SegmentPlan per path] per repeat]}, trajectory layer only, solvers interleaved."""
+    """{solver: [[SegmentPlan per path] per repeat]}, trajectory layer only, solvers interleaved;
+    "cfs" plans the knots-only problem, "cfs-gap" the scenario's own (between the knots too)."""
     runs = {s: [] for s in solvers}
     for r in range(repeats):
         for solver in solvers:
             print(f"  repeat {r + 1}/{repeats}: {LABELS[solver]}", file=sys.stderr, flush=True)
-            runs[solver].append(plan.plan_scenario(scenario, robot, solver, temporal=False))
+            if solver == "cfs":
+                runs[solver].append(plan.plan_scenario(knots_only(scenario), robot, "cfs", temporal=False))
+            elif solver == "cfs-gap":
+                runs[solver].append(plan.plan_scenario(scenario, robot, "cfs", temporal=False))
+            else:
+                runs[solver].append(plan.plan_scenario(scenario, robot, solver, temporal=False))
     return runs
 
 
 def cold_runs(scenario, robot, repeats, segments):
-    """CFS on each blocked path alone: a fresh planner and empty matrix caches each time."""
+    """CFS (the scenario's own problem, between the knots too) on each blocked path alone: a fresh
+    planner and empty matrix caches each time."""
     times = {i: [] for i in segments}
     for _ in range(repeats):
         for i in segments:
@@ -117,8 +134,11 @@ def table_7_1(runs, cold, tolerance):
     paths = [p.segment for p in runs[solvers[0]][0]]
     rows = []
     print("\nTable 7.1  trajectory planning (median ms over the repeats; it = iterations; cost J (7.1a); "
-          "min mm by the dense check)")
-    header = f"{'path':>5}" + "".join(f" | {LABELS[s]:>28}" for s in solvers) + " | SQP/CFS | CFS cost vs SQP"
+          "min mm by the dense check). CFS: d_min at the knots (the thesis's and the SQP baselines' problem); "
+          "CFS+gap: d_min between the knots too (the default)")
+    print("  goal (issue 21): blocked paths <= 2 ms, >= 200x scipy SLSQP, cost <= SQP's + 0.1 %; CFS+gap >= d_min - 1 mm")
+    header = (f"{'path':>5}" + "".join(f" | {LABELS[s]:>28}" for s in solvers) + " | SQP/CFS | CFS cost vs SQP"
+              + (" | CFS+gap cost vs CFS" if "cfs-gap" in solvers and "cfs" in solvers else ""))
     print(header)
     print(f"{'':>5}" + "".join(f" | {'ms':>7} {'it':>4} {'cost':>8} {'mm':>5} " for _ in solvers) + " |")
     for k, path in enumerate(paths):
@@ -144,6 +164,10 @@ def table_7_1(runs, cold, tolerance):
             row["ratio"], row["faster_sqp"] = ratio, faster
             row["cost_relation"] = relation
             line += f" | {ratio:>6.0f}x | {relation} ({(c - best_cost) / best_cost * 100:+.4f} %)"
+        if "cfs" in row and "cfs-gap" in row:
+            gap = (row["cfs-gap"]["cost"] - row["cfs"]["cost"]) / row["cfs"]["cost"]
+            row["gap_cost_vs_cfs"] = gap
+            line += f" | {gap * 100:+.3f} %"
         rows.append(row)
         print(line)
     for s in solvers:
@@ -157,20 +181,20 @@ def table_7_1(runs, cold, tolerance):
     print("  NLopt's iterations are objective evaluations; OMPL's are RRTConnect tree states; OMPL's cost is "
           "J (7.1a) of its path, which it does not minimise")
     for path, times in cold.items():
-        print(f"  cold: CFS on path {path} alone (fresh planner, empty caches): {ms(median(times))} ms")
+        print(f"  cold: CFS+gap on path {path} alone (fresh planner, empty caches): {ms(median(times))} ms")
     print("  thesis (Table 7.1, CFS / SQP s): "
           + ", ".join(f"path {p} {c:.4f} / {s:.4f}" for p, (c, s) in THESIS_71.items()))
     return rows
 
 
 def table_7_2(temporal, cfs_plans, rows_71):
-    print("\nTable 7.2  FRMP: CFS path planning (Table 7.1) and temporal optimisation of its knots "
+    print("\nTable 7.2  FRMP: CFS+gap path planning (Table 7.1) and temporal optimisation of its knots "
           "(median ms, iterations, operational time)")
-    print(f"{'path':>5} | {'CFS path ms':>11} | {'CFS temporal':>20} | {'SQP scipy':>20} | {'SQP NLopt':>20} | SQP/CFS")
+    print(f"{'path':>5} | {'CFS+gap ms':>11} | {'CFS temporal':>20} | {'SQP scipy':>20} | {'SQP NLopt':>20} | SQP/CFS")
     rows = []
     for p, row_71 in zip(cfs_plans, rows_71):
         row = {"path": p.segment}
-        line = f"{p.segment:>5} | {ms(row_71['cfs']['computation_s']):>11} |"
+        line = f"{p.segment:>5} | {ms(row_71['cfs-gap']['computation_s']):>11} |"
         for s in ("cfs", "sqp", "sqp-nlopt"):
             results = temporal[s][p.segment]
             t = median([r.computation_s for r in results])
@@ -190,10 +214,10 @@ def table_7_2(temporal, cfs_plans, rows_71):
 def table_7_3(rows_71, rows_72, scenario, cfs_plans):
     before = sum(p.fixed_step_time_s for p in cfs_plans)
     after = sum(r["cfs"]["operational_time_s"] for r in rows_72)
-    cfs = sum(r["cfs"]["computation_s"] for r in rows_71)
+    cfs = sum(r["cfs-gap"]["computation_s"] for r in rows_71)
     frmp = cfs + sum(r["cfs"]["computation_s"] for r in rows_72)
-    print("\nTable 7.3  CFS (fixed step) against FRMP (CFS + temporal optimisation)")
-    print(f"{'':>18} | {'CFS':>8} | {'FRMP':>8}")
+    print("\nTable 7.3  CFS+gap (fixed step) against FRMP (CFS+gap + temporal optimisation)")
+    print(f"{'':>18} | {'CFS+gap':>8} | {'FRMP':>8}")
     print(f"{'operational s':>18} | {before:>8.2f} | {after:>8.2f}   ({(after - before) / before * 100:+.1f} %)")
     print(f"{'computation s':>18} | {cfs:>8.4f} | {frmp:>8.4f}")
     print("  thesis: operational 15.00 -> 6.63 s, computation 1.74 -> 1.90 s")
@@ -269,7 +293,8 @@ def write_figure(path, scenario, robot, runs, temporal, cfs_plans):
                  f"({t_frmp:.2f} s, solid; grey lines: waypoints)")
     ax.legend(ncol=6, fontsize=7, loc="upper right")
     # (b), (c) the TCP path of each solver among the obstacles.
-    styles = {"straight": ("k:", "straight joint-space reference"), "cfs": ("-", "CFS"), "sqp": ("-.", "SQP scipy"),
+    styles = {"straight": ("k:", "straight joint-space reference"), "cfs": ("-", "CFS (knots only)"),
+              "cfs-gap": ("-", "CFS+gap"), "sqp": ("-.", "SQP scipy"),
               "sqp-nlopt": (":", "SQP NLopt"), "ompl": ("--", "OMPL")}
     paths = {"straight": [scenario.segment(robot, i).reference for i in range(scenario.num_segments)]}
     for s, solver_runs in runs.items():
@@ -576,7 +601,7 @@ def main(argv=None):
     scenario = scenario_or_none(args.scenario, robot, "bench_planning")
     if scenario is None:
         return 2
-    solvers = [s for s in SOLVERS if not (args.no_nlopt and s == "sqp-nlopt")]
+    solvers = [s for s in TABLE_SOLVERS if not (args.no_nlopt and s == "sqp-nlopt")]
     try:
         ompl_module()
     except OmplError as error:
@@ -590,7 +615,7 @@ def main(argv=None):
                if not check_path(robot, scenario.obstacles, scenario.segment(robot, i).reference).collision_free]
     cold = cold_runs(scenario, robot, args.repeats, blocked)
     rows_71 = table_7_1(runs, cold, args.cost_tolerance)
-    cfs_plans = runs["cfs"][-1]
+    cfs_plans = runs["cfs-gap"][-1]        # Tables 7.2 and 7.3 and the figure's (a): the default CFS
     temporal = temporal_runs(scenario, cfs_plans, args.repeats)
     rows_72 = table_7_2(temporal, cfs_plans, rows_71)
     totals = table_7_3(rows_71, rows_72, scenario, cfs_plans)
