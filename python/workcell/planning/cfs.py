@@ -226,11 +226,12 @@ class CfsTrajectoryPlanner:
         around = np.vstack([ends[0], D, ends[1]])
         sweep = np.abs(np.diff(knots, axis=0)) @ self._arms
         bound = 0.5 * (around[:-1] + around[1:] - sweep[:, None])
-        near = bound < problem.d_min + min(self.settings.activation_distance, STEP_ACTIVATION_M)
+        reach = problem.d_min + min(self.settings.activation_distance, STEP_ACTIVATION_M)
+        near = bound < reach
         steps, pairs = np.any(near, axis=1), np.flatnonzero(np.any(near, axis=0))
         if pairs.size:       # only the pairs that come near on some step: far ones cost samples for nothing
             Ds[:, pairs, 0], S[:, pairs, 0], Gs[:, pairs, 0] = problem.pairs.step_minima(
-                knots, self.resolution_m, steps, pairs)
+                knots, self.resolution_m, steps, pairs, above=reach)
         if previous is not None:
             s_prev = previous[:, :, 0]
             again = (s_prev > 0.0) & (s_prev < 1.0) & (np.abs(s_prev - S[:, :, 0]) > 1e-12) & steps[:, None]

@@ -376,17 +376,18 @@ class PairSet:
         Q = np.ascontiguousarray(Q, dtype=float)
         return self.robot.pair_distances(Q, self.obstacles, self.index_pairs, True)
 
-    def step_minima(self, knots, resolution_m, steps=None, pairs=None):
+    def step_minima(self, knots, resolution_m, steps=None, pairs=None, above=None):
         """Per step of the joint path through `knots` ((K+1) x dof) and pair: the smallest signed
         distance on the dense check's samples of the step, its s in [0, 1] and the gradient there:
         (D K x pairs, S K x pairs, G K x pairs x dof). `steps` (K bools) samples only those steps;
         the others return D = inf, S = -1, G = 0. `pairs` (indices into this set) evaluates only
-        those pairs, in that order."""
+        those pairs, in that order. With `above` (m), a step and pair provably farther than that
+        all along the step is not sampled: D is that lower bound, S = -1, G = 0."""
         knots = np.ascontiguousarray(knots, dtype=float)
         if steps is not None:
             steps = np.ascontiguousarray(steps, dtype=bool)
         index_pairs = self.index_pairs if pairs is None else np.ascontiguousarray(self.index_pairs[pairs])
-        return self.robot.step_minima(knots, self.obstacles, index_pairs, resolution_m, steps)
+        return self.robot.step_minima(knots, self.obstacles, index_pairs, resolution_m, steps, above)
 
     def distances_at(self, knots, steps, s, pairs):
         """(D, G) of pair pairs[i] at the point s[i] of step steps[i] of the path through `knots`,
