@@ -27,7 +27,10 @@ namespace workcell::kernels {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-constexpr int kLeafSize = 32;
+// Leaves of up to 128 centroids: fewer boxes to test per data point and longer runs for the loops;
+// at 1000 and 10,000 points this was faster than 32 or 64 (E-step 0.56 against 0.68 ms at
+// sigma^2 = 0.003, 1000 points; 27 against 49 ms at 10,000) although it keeps more pairs.
+constexpr int kLeafSize = 128;
 constexpr int kMinTargetsPerThread = 64;  // fewer and a thread costs more than it saves
 
 [[noreturn]] void fail(const std::string& what) { throw std::invalid_argument(what); }

@@ -163,7 +163,8 @@ TEST(CpdEStep, SmallerCutoffBoundsTheErrorAndSkipsMore) {
   CpdEStepOptions options;
   options.cutoff = 30.0;
   const CpdPosteriorSums pruned = cpd_e_step(x.points(), y.points(), sigma2, 0.1, options);
-  EXPECT_LT(pruned.pairs_evaluated, exact.pairs_evaluated / 4);
+  // A third of the pairs at most (about 0.3 with leaves of 128 centroids, 0.2 with 32: coarser boxes).
+  EXPECT_LT(pruned.pairs_evaluated, exact.pairs_evaluated / 3);
   expect_matches_reference(pruned, exact, 1e-9);
 }
 
