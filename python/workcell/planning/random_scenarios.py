@@ -19,8 +19,8 @@ weights and limits; the table plane, ignoring the turret):
   kept only when the start and every waypoint stay at least d_min + clearance_margin from it
   (the core's distances through PairSet);
 - with `require_path` (the default), every segment must have a collision-free joint path (OMPL's
-  RRTConnect finds one within a time limit), else the scenario is drawn again: a scenario is
-  feasible, not merely valid at its waypoints.
+  RRTConnect finds one within path_time_limit_s), else the scenario is drawn again: a scenario is
+  feasible, not merely valid at its waypoints. The description says which draw it is.
 Each scenario is a normal `Scenario`, made by `parse_scenario` from the dict a file would give.
 """
 from __future__ import annotations
@@ -57,7 +57,10 @@ class GeneratorSettings:
     tcp_step: tuple = (0.15, 0.60)           # m between consecutive waypoints' TCPs
     tilt: float = 0.3                        # rad of roll and pitch away from tool-down
     require_path: bool = True                # every segment solvable by OMPL (see the module docstring)
-    path_time_limit_s: float = 0.5
+    # OMPL's only stop is its clock, so a draw whose path takes longer than this is refused on a slow
+    # machine and kept on a fast one: the limit is far above the searches seen (<= 0.25 s unloaded,
+    # 0.5 s was exceeded under load 2-3 and changed 2 of 200 scenarios), so the seed decides, not the load.
+    path_time_limit_s: float = 5.0
     attempts: int = 20                       # draws of a whole scenario before giving up
 
 
