@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "error_of.hpp"
+#include "obstacles.hpp"
 #include "test_helpers.hpp"
 #include "workcell/core/batch_collision.hpp"
 #include "workcell/core/collision.hpp"
@@ -29,45 +30,15 @@ using workcell::testing::error_of;
 using Eigen::Matrix3d;
 using Eigen::Vector3d;
 
+using workcell::core::testing::box;
+using workcell::core::testing::capsule;
+using workcell::core::testing::plane;
+using workcell::core::testing::sphere;
+
 namespace {
 
 using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 using Pairs = Eigen::Matrix<int, Eigen::Dynamic, 2, Eigen::RowMajor>;
-
-Obstacle sphere(const Vector3d& c, double r) {
-  Obstacle o;
-  o.type = ShapeType::kSphere;
-  o.pose.translation() = c;
-  o.radius = r;
-  return o;
-}
-
-Obstacle capsule(const Vector3d& c, const Vector3d& axis, double half_length, double r) {
-  Obstacle o;
-  o.type = ShapeType::kCapsule;
-  o.pose.linear() = Eigen::Quaterniond::FromTwoVectors(Vector3d::UnitZ(), axis).toRotationMatrix();
-  o.pose.translation() = c;
-  o.half_length = half_length;
-  o.radius = r;
-  return o;
-}
-
-Obstacle box(const Vector3d& c, const Matrix3d& R, const Vector3d& h) {
-  Obstacle o;
-  o.type = ShapeType::kBox;
-  o.pose.linear() = R;
-  o.pose.translation() = c;
-  o.half_extents = h;
-  return o;
-}
-
-Obstacle plane(const Vector3d& origin, const Vector3d& up) {
-  Obstacle o;
-  o.type = ShapeType::kPlane;
-  o.pose.linear() = Eigen::Quaterniond::FromTwoVectors(Vector3d::UnitZ(), up).toRotationMatrix();
-  o.pose.translation() = origin;
-  return o;
-}
 
 // Every type, placed in the robot's reach so that some configurations penetrate each obstacle.
 std::vector<Obstacle> cell() {

@@ -16,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include "obstacles.hpp"
 #include "workcell/core/collision.hpp"
 #include "workcell/core/kinematics.hpp"
 
@@ -26,6 +27,11 @@ using Eigen::Vector3d;
 
 #include "allocation_counter.hpp"
 
+using workcell::core::testing::box;
+using workcell::core::testing::capsule;
+using workcell::core::testing::plane;
+using workcell::core::testing::sphere;
+
 namespace {
 
 // ---------------------------------------------------------------------------------------------
@@ -34,42 +40,6 @@ namespace {
 const RobotModel& robot() {
   static const RobotModel model = load_default_robot_model();
   return model;
-}
-
-Obstacle sphere(const Vector3d& center, double radius) {
-  Obstacle o;
-  o.type = ShapeType::kSphere;
-  o.pose.translation() = center;
-  o.radius = radius;
-  return o;
-}
-
-// Capsule obstacle whose axis points along `axis` (the pose's z axis).
-Obstacle capsule(const Vector3d& center, const Vector3d& axis, double half_length, double radius) {
-  Obstacle o;
-  o.type = ShapeType::kCapsule;
-  o.pose.linear() = Eigen::Quaterniond::FromTwoVectors(Vector3d::UnitZ(), axis).toRotationMatrix();
-  o.pose.translation() = center;
-  o.half_length = half_length;
-  o.radius = radius;
-  return o;
-}
-
-Obstacle box(const Vector3d& center, const Matrix3d& rotation, const Vector3d& half_extents) {
-  Obstacle o;
-  o.type = ShapeType::kBox;
-  o.pose.linear() = rotation;
-  o.pose.translation() = center;
-  o.half_extents = half_extents;
-  return o;
-}
-
-Obstacle plane(const Vector3d& origin, const Vector3d& up) {
-  Obstacle o;
-  o.type = ShapeType::kPlane;
-  o.pose.linear() = Eigen::Quaterniond::FromTwoVectors(Vector3d::UnitZ(), up).toRotationMatrix();
-  o.pose.translation() = origin;
-  return o;
 }
 
 Matrix3d random_rotation(std::mt19937& rng) {

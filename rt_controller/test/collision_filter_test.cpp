@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "collision_filter.hpp"
+#include "obstacles.hpp"
 #include "workcell/core/collision.hpp"
 #include "workcell/core/kinematics.hpp"
 
@@ -31,6 +32,9 @@ using Twist = Eigen::Matrix<double, 6, 1>;
 
 #include "allocation_counter.hpp"  // core/test: counts heap allocations
 
+using core::testing::capsule;
+using core::testing::sphere;
+
 namespace {
 
 const core::RobotModel& robot() {
@@ -43,24 +47,6 @@ Eigen::VectorXd home() {
   Eigen::VectorXd q(6);
   q << 0.0, 0.0, 0.0, 0.0, -1.5707963, 0.0;
   return q;
-}
-
-Obstacle sphere(const Vector3d& c, double r) {
-  Obstacle o;
-  o.type = ShapeType::kSphere;
-  o.pose.translation() = c;
-  o.radius = r;
-  return o;
-}
-
-Obstacle capsule(const Vector3d& c, const Vector3d& axis, double half_length, double r) {
-  Obstacle o;
-  o.type = ShapeType::kCapsule;
-  o.pose.linear() = Eigen::Quaterniond::FromTwoVectors(Vector3d::UnitZ(), axis).toRotationMatrix();
-  o.pose.translation() = c;
-  o.half_length = half_length;
-  o.radius = r;
-  return o;
 }
 
 Twist twist(double vx, double vy, double vz, double wx = 0, double wy = 0, double wz = 0) {
