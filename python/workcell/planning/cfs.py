@@ -51,6 +51,12 @@ STEP_ACTIVATION_M = 0.05   # steps are sampled (and get rows) only where a pair 
 ELASTIC_PRICE = 1e4        # per m^2 of a slack in the elastic QP (the rows' multipliers are ~1, so
                            # a row the QP could meet is missed by ~0.1 mm at most)
 ELASTIC_TRUST_RAD = 0.2    # the elastic step's reach per joint
+TRUST_INITIAL_RAD = 1.0    # the trust region's first reach per joint (a blocked reference's first
+                           # feasible step can be a few tenths of a radian; the ratio test cuts more)
+TRUST_MIN_RAD = 1e-3       # below this the region stops shrinking: the step is accepted as it is
+RATIO_REJECT = 0.1         # actual / predicted merit decrease below this: the step is refused
+RATIO_GROW = 0.75          # above this, with the step on the region's edge: the region doubles
+PENALTY_MIN = 10.0         # the merit's price per m of summed violation, at least (J is O(1))
 
 
 class FixedPattern:
@@ -85,6 +91,9 @@ class Iteration:
     step_rad: float                # largest joint change from the previous iterate
     active_rows: int               # distance rows with a lower bound
     elastic: bool = False          # the linearised rows were infeasible: the elastic QP's step
+    rejected: bool = False         # the trust-region test refused this step (the iterate stayed)
+    trust_rad: float = math.inf    # the trust region's reach per joint this step was solved in
+    ratio: float = math.nan        # actual / predicted decrease of the merit
 
 
 @dataclass
@@ -180,7 +189,7 @@ class CfsTrajectoryPlanner:
         self._qp.setup(sp.triu(problem.P, format="csc"), problem.q, self._pattern.matrix(Ax), lower, upper)
         self._key = key
 
-    def _solve_elastic(self, problem, z, Ax, lower, upper):
+    def _solve_elastic(self, problem, z, Ax, lower, upper, trust=ELASTIC_TRUST_RAD):
         """The QP with each distance row that has a bound softened by a free slack t at the price
         ELASTIC_PRICE t^2: a row that cannot be met is missed by as little as the others allow,
         and a row that can costs nothing (t = 0; a negative t would only tighten it). For an
@@ -198,8 +207,9 @@ class CfsTrajectoryPlanner:
         A = sp.hstack([self._pattern.matrix(Ax)[keep], slack], format="csc")
         P = sp.block_diag([sp.triu(problem.P), sp.identity(T) * (2.0 * ELASTIC_PRICE)], format="csc")
         l, u = lower[keep].copy(), upper[keep].copy()
-        l[:nv] = np.maximum(l[:nv], z - ELASTIC_TRUST_RAD)
-        u[:nv] = np.minimum(u[:nv], z + ELASTIC_TRUST_RAD)
+        reach = min(trust, ELASTIC_TRUST_RAD)
+        l[:nv] = np.maximum(l[:nv], z - reach)
+        u[:nv] = np.minimum(u[:nv], z + reach)
         solver = make_qp_solver(self.settings.qp_solver, eps=1e-6)
         solver.setup(P, np.concatenate([problem.q, np.zeros(T)]), A, l, u)
         result = solver.solve()
@@ -266,7 +276,34 @@ class CfsTrajectoryPlanner:
         lower = np.where(np.concatenate(bounded), problem.d_min - np.concatenate(distances) + at_z, -math.inf)
         return A, lower
 
+    def _violation(self, problem, dist):
+        """V of the merit: the summed shortfall below d_min of the exact distances at the interior
+        knots and of each step's smallest sample between its knots (m)."""
+        v = float(np.sum(np.maximum(problem.d_min - dist.D, 0.0)))
+        if dist.Ds is not None:
+            K, P = problem.steps, len(problem.pairs)
+            Ds, S = dist.Ds.reshape(K, P, STEP_SAMPLES)[:, :, 0], dist.S.reshape(K, P, STEP_SAMPLES)[:, :, 0]
+            v += float(np.sum(np.where((S > 0.0) & (S < 1.0), np.maximum(problem.d_min - Ds, 0.0), 0.0)))
+        return v
+
+    def _merit_rows(self, problem):
+        """The distance rows that V's model sums: the knot rows and each step's slot-0 row (its
+        smallest sample), as _violation sums the exact distances."""
+        knots = np.ones(problem.num_knots * len(problem.pairs), dtype=bool)
+        if not self.settings.between_knots:
+            return knots
+        slots = np.tile(np.arange(STEP_SAMPLES) == 0, problem.steps * len(problem.pairs))
+        return np.concatenate([knots, slots])
+
     def solve(self, problem) -> TrajectoryResult:
+        """Algorithm 2 with a trust region: each QP's step is kept within `trust` rad per joint of
+        the iterate (the position-bound rows narrowed), and a step is taken only when the merit
+        J + mu V (V: _violation) falls by at least RATIO_REJECT of what the linearised rows
+        predict; otherwise the iterate stays, the region halves around the refused step and the
+        same linearisation is solved again (one more iteration). A good step on the region's
+        edge doubles it. This damps the flip-flop of sequential linearisation (the step reversing
+        from one iteration to the next, each linearisation undoing the other's move), which is
+        what kept most of the random suite's slow segments from converging."""
         s = self.settings
         started = time.perf_counter()
         shape = (problem.steps, problem.dof, len(problem.pairs), s.between_knots)
@@ -279,27 +316,38 @@ class CfsTrajectoryPlanner:
         ends = problem.pairs.distances_many(np.vstack([problem.x_start, problem.x_goal]))
         z = problem.initial_guess()
         dist = self._distances(problem, z, ends)
-        cost = problem.cost(z)
+        cost, violation = problem.cost(z), self._violation(problem, dist)
+        nv, base = problem.num_vars, self._num_fixed_rows
         fixed_lower = np.concatenate([problem.lower_bounds, problem.linear_lower])
         fixed_upper = np.concatenate([problem.upper_bounds, problem.linear_upper])
-        rows = self._pattern.shape[0] - self._num_fixed_rows
+        rows = self._pattern.shape[0] - base
         upper = np.concatenate([fixed_upper, np.full(rows, math.inf)])
+        merit_rows = self._merit_rows(problem)
+        trust, penalty = TRUST_INITIAL_RAD, PENALTY_MIN
         history, message, converged = [], "", False
+        linearised = False          # A and dist_lower hold the linearisation at z
         for iteration in range(1, s.max_iterations + 1):
             if s.time_limit_s and time.perf_counter() - started > s.time_limit_s:
                 message = f"time limit {s.time_limit_s} s reached"
                 break
-            A, dist_lower = self._linearise(problem, z, dist)
+            if not linearised:
+                A, dist_lower = self._linearise(problem, z, dist)
+                Ax, infeasible = A.data, False
+                linearised = True
             lower = np.concatenate([fixed_lower, dist_lower])
-            Ax = A.data
-            if iteration == 1:
-                self._setup(problem, Ax, lower, upper)
-            else:
-                self._qp.update(l=lower, Ax=Ax)
-            result = self._qp.solve()
-            elastic = not result.solved and result.status == "primal infeasible"
+            lower[:nv] = np.maximum(problem.lower_bounds, z - trust)
+            upper[:nv] = np.minimum(problem.upper_bounds, z + trust)
+            result = None
+            if not infeasible:      # a narrower region cannot make an infeasible linearisation feasible
+                if self._qp is None or iteration == 1:
+                    self._setup(problem, Ax, lower, upper)
+                else:
+                    self._qp.update(l=lower, u=upper, Ax=Ax)
+                result = self._qp.solve()
+                infeasible = not result.solved and result.status == "primal infeasible"
+            elastic = infeasible
             if elastic:
-                result = self._solve_elastic(problem, z, Ax, lower, upper)
+                result = self._solve_elastic(problem, z, Ax, lower, upper, trust)
             if not result.solved:
                 message = f"QP {result.status} at iteration {iteration}"
                 return self._result(problem, z, False, len(history), history, message, started)
@@ -307,20 +355,36 @@ class CfsTrajectoryPlanner:
             # few microradians outside, which the dense check would call a limit violation.
             z_new = np.clip(result.x, problem.lower_bounds, problem.upper_bounds)
             previous = None if dist.S is None else dist.S.reshape(problem.steps, len(problem.pairs), STEP_SAMPLES)
-            dist = self._distances(problem, z_new, ends, previous)   # for the test below and the next linearisation
-            new_cost = problem.cost(z_new)
+            dist_new = self._distances(problem, z_new, ends, previous)   # for the tests below and the next linearisation
+            new_cost, new_violation = problem.cost(z_new), self._violation(problem, dist_new)
             active = np.isfinite(dist_lower)
-            residual = (float(np.min((A @ z_new)[self._num_fixed_rows:][active] - dist_lower[active]))
-                        if active.any() else math.inf)     # >= 0 when the QP kept its rows
+            model = (A @ z_new)[base:] - dist_lower          # linearised distance - d_min per row
+            residual = float(np.min(model[active])) if active.any() else math.inf   # >= 0 when the QP kept its rows
+            duals = result.y[base:]
+            if active.any() and not elastic:     # the elastic QP's duals price its slacks, not J
+                penalty = max(PENALTY_MIN, 2.0 * float(np.max(np.abs(duals[active]))))
+            # Merit J + mu V: exact at z_new (actual) and with V from the linearised rows (predicted).
+            predicted_violation = float(np.sum(np.maximum(-model[active & merit_rows], 0.0)))
+            merit = cost + penalty * violation
+            predicted = merit - (new_cost + penalty * predicted_violation)
+            actual = merit - (new_cost + penalty * new_violation)
+            ratio = actual / predicted if predicted > 1e-12 * max(1.0, abs(merit)) else 1.0
             step = float(np.max(np.abs(z_new - z))) if z.size else 0.0
-            min_d = dist.minimum()
-            history.append(Iteration(new_cost, min_d, residual, step, int(active.sum()), elastic))
-            duals = result.y[self._num_fixed_rows:]
+            min_d = dist_new.minimum()
+            rejected = ratio < RATIO_REJECT and trust > TRUST_MIN_RAD
+            history.append(Iteration(new_cost, min_d, residual, step, int(active.sum()), elastic, rejected, trust, ratio))
+            if rejected:            # keep z and its linearisation; solve again in a smaller region
+                trust = max(TRUST_MIN_RAD, 0.5 * min(trust, step))
+                continue
+            if ratio < 0.25:
+                trust = max(TRUST_MIN_RAD, 0.5 * min(trust, step))
+            elif ratio > RATIO_GROW and step >= 0.99 * trust:
+                trust = min(TRUST_INITIAL_RAD, 2.0 * trust)
             binding = bool(np.any(np.abs(duals[active]) > 1e-7)) if active.any() else False
             feasible = min_d >= problem.d_min - s.violation_tolerance
             settled = not elastic and (abs(new_cost - cost) <= s.cost_tolerance * max(abs(new_cost), 1e-12)
                                        or step <= s.step_tolerance or not binding)
-            z, cost = z_new, new_cost
+            z, cost, violation, dist, linearised = z_new, new_cost, new_violation, dist_new, False
             if feasible and settled:
                 converged = True
                 break
