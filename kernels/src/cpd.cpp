@@ -459,6 +459,9 @@ struct ThreadSums {
   std::vector<float> p1_32, px_32;  // single precision: the unflushed sums (M, D x M)
   std::vector<std::pair<int, int>> runs;
   std::vector<float> tile_e, tile_w;  // the dense path: kFlushEvery x M exponentials, 4 weights a row
+  std::vector<int> cand;              // the grid path: a data cell's candidate centroids (sorted positions)
+  std::vector<float> cand32;          // their coordinates, D x |cand|
+  std::vector<double> cand_p1, cand_px;  // their sums for the cell (|cand|, D x |cand|)
   double x_pt1_x = 0.0, sum_log_den = 0.0;
   std::int64_t pairs = 0;
 };
@@ -471,6 +474,11 @@ struct CpdWorkspace::Buffers {
   std::vector<double> moving_by_dim;  // D x M, sorted order
   std::vector<float> moving_by_dim32;  // the same in single precision, for that option
   std::vector<ThreadSums> threads;
+  // The grid path (late E-steps): cells of the centroids and of the data points (counting sorts),
+  // the non-empty data cells and where each thread's share of them begins.
+  std::vector<int> moving_cell_start, moving_in_cell, target_cell_start, target_in_cell, target_cells;
+  std::vector<int> cell_of;
+  std::vector<int> thread_cells;
 };
 
 CpdWorkspace::CpdWorkspace() : buffers_(new Buffers) {}
@@ -598,6 +606,7 @@ struct CpdEStepEngine {
                            CpdPosteriorSums& out) {
     constexpr int D = 3;
     const int N = target.count;
+    if (grid_single(target, M, log2e_scale, c, all, max_distance2, threads, ws, vk, out)) return;
     parallel_chunks(N, threads, [&](int t, int begin, int end) {
       ThreadSums& s = ws.threads[t];
       s.p1.assign(M, 0.0);
@@ -664,6 +673,170 @@ struct CpdEStepEngine {
       }
     });
     gather(M, D, threads, ws, out);
+  }
+
+
+  // The late E-steps (sigma small against the clouds): the cutoff leaves each data point a few
+  // neighbourhoods of centroids, and the block tree's boxes of 128 keep several times the pairs
+  // within reach. Here both sets go into a uniform grid of cells of side the cutoff
+  // distance r = sqrt(max_distance2); the data points of one cell share their candidates, the
+  // centroids of the cells whose box comes within r of the cell's box, copied into one contiguous
+  // run so that the dense kernels (gaussians, tile_accumulate) process them at full vector width.
+  // The sums are those of tiled_single up to rounding: every centroid within r of a data point is
+  // a candidate of its cell, and candidates beyond r add exponentials below e^-cutoff exactly as
+  // the blocks' would. Returns false (nothing done) when the candidates would be more than
+  // kGridShare of all M N pairs: then the dense tiles are faster.
+  static bool grid_single(const PointSet& target, int M, float log2e_scale, double c, const Block& all,
+                          double max_distance2, int threads, CpdWorkspace::Buffers& ws, const VectorKernels& vk,
+                          CpdPosteriorSums& out) {
+    constexpr int D = 3;
+    constexpr double kGridShare = 0.5;
+    constexpr double kCellOfReach = 1.0;  // cell side / r: 0.5 and 1.5 were slower at 1000 points
+    const int N = target.count;
+    double lo[3], hi[3];
+    for (int k = 0; k < D; ++k) lo[k] = all.lo[k], hi[k] = all.hi[k];
+    for (int n = 0; n < N; ++n) {
+      for (int k = 0; k < D; ++k) {
+        const double v = target.data[static_cast<std::size_t>(n) * D + k];
+        lo[k] = std::min(lo[k], v), hi[k] = std::max(hi[k], v);
+      }
+    }
+    const double r = std::sqrt(max_distance2);
+    double extent = 0.0;
+    for (int k = 0; k < D; ++k) extent = std::max(extent, hi[k] - lo[k]);
+    if (!(r < 0.5 * extent)) return false;  // most pairs within reach
+    // Cells of side r / 2, coarser while there would be more cells than a few per point.
+    double h = kCellOfReach * r;
+    long dims_of[3], cells = 0;
+    const long cap = 16L * (static_cast<long>(M) + N) + 64;  // two int arrays of this size, scanned once
+    for (;;) {
+      cells = 1;
+      for (int k = 0; k < D; ++k) {
+        dims_of[k] = static_cast<long>((hi[k] - lo[k]) / h) + 1;
+        cells *= dims_of[k];
+      }
+      if (cells <= cap) break;
+      h *= 1.25;
+    }
+    const int nx = static_cast<int>(dims_of[0]), ny = static_cast<int>(dims_of[1]), nz = static_cast<int>(dims_of[2]);
+    const int reach = static_cast<int>(std::ceil(r / h));
+    const double inv_h = 1.0 / h;
+    auto axis_cell = [&](double v, int k, int n_k) {
+      return std::min(n_k - 1, std::max(0, static_cast<int>((v - lo[k]) * inv_h)));
+    };
+    auto cell_key = [&](double x, double y, double z) {
+      return (axis_cell(x, 0, nx) * ny + axis_cell(y, 1, ny)) * nz + axis_cell(z, 2, nz);
+    };
+    // Counting sorts: centroids (sorted positions i of moving_by_dim) and data points by cell.
+    auto bin = [&](int count, auto key_of, std::vector<int>& start, std::vector<int>& items) {
+      start.assign(static_cast<std::size_t>(cells) + 1, 0);
+      ws.cell_of.resize(count);
+      for (int i = 0; i < count; ++i) ++start[(ws.cell_of[i] = key_of(i)) + 1];
+      for (long k = 0; k < cells; ++k) start[k + 1] += start[k];
+      items.resize(count);
+      std::vector<int>& next = ws.thread_cells;  // scratch
+      next.assign(start.begin(), start.end() - 1);
+      for (int i = 0; i < count; ++i) items[next[ws.cell_of[i]]++] = i;
+    };
+    const double* mb = ws.moving_by_dim.data();
+    bin(M, [&](int i) { return cell_key(mb[i], mb[M + i], mb[2 * static_cast<std::size_t>(M) + i]); },
+        ws.moving_cell_start, ws.moving_in_cell);
+    const double* xd = target.data;
+    bin(N, [&](int n) { return cell_key(xd[3 * n], xd[3 * n + 1], xd[3 * n + 2]); }, ws.target_cell_start,
+        ws.target_in_cell);
+    // The non-empty data cells, their candidates' count, and the decision.
+    ws.target_cells.clear();
+    const std::vector<int>& ms = ws.moving_cell_start;
+    auto for_each_neighbour = [&](int key, auto visit) {
+      const int ix = key / (ny * nz), iy = (key / nz) % ny, iz = key % nz;
+      for (int a = std::max(0, ix - reach); a <= std::min(nx - 1, ix + reach); ++a) {
+        const double ga = std::max(0, std::abs(a - ix) - 1) * h;
+        for (int b = std::max(0, iy - reach); b <= std::min(ny - 1, iy + reach); ++b) {
+          const double gb = std::max(0, std::abs(b - iy) - 1) * h;
+          if (ga * ga + gb * gb > max_distance2) continue;
+          for (int z = std::max(0, iz - reach); z <= std::min(nz - 1, iz + reach); ++z) {
+            const double gz = std::max(0, std::abs(z - iz) - 1) * h;
+            if (ga * ga + gb * gb + gz * gz > max_distance2) continue;
+            const int k = (a * ny + b) * nz + z;
+            if (ms[k + 1] > ms[k]) visit(ms[k], ms[k + 1]);
+          }
+        }
+      }
+    };
+    double pairs = 0.0;
+    const std::vector<int>& ts = ws.target_cell_start;
+    for (long k = 0; k < cells; ++k) {
+      const int in_cell = ts[k + 1] - ts[k];
+      if (in_cell == 0) continue;
+      ws.target_cells.push_back(static_cast<int>(k));
+      long candidates = 0;
+      for_each_neighbour(static_cast<int>(k), [&](int a, int b) { candidates += b - a; });
+      pairs += static_cast<double>(candidates) * in_cell;
+    }
+    if (pairs > kGridShare * static_cast<double>(M) * N) return false;
+    // Threads take consecutive data cells, about N / threads data points each.
+    const int cell_count = static_cast<int>(ws.target_cells.size());
+    ws.thread_cells.assign(threads + 1, cell_count);
+    ws.thread_cells[0] = 0;
+    for (int t = 1, j = 0; t < threads; ++t) {
+      const long wanted = static_cast<long>(N) * t / threads;
+      while (j < cell_count && ts[ws.target_cells[j]] < wanted) ++j;
+      ws.thread_cells[t] = j;
+    }
+    parallel_chunks(threads, threads, [&](int t, int, int) {
+      ThreadSums& s = ws.threads[t];
+      s.p1.assign(M, 0.0);
+      s.px.assign(static_cast<std::size_t>(D) * M, 0.0);
+      s.x_pt1_x = s.sum_log_den = 0.0;
+      s.pairs = 0;
+      s.tile_w.resize(4 * kFlushEvery);
+      for (int j = ws.thread_cells[t]; j < ws.thread_cells[t + 1]; ++j) {
+        const int key = ws.target_cells[j];
+        s.cand.clear();
+        for_each_neighbour(key, [&](int a, int b) {
+          s.cand.insert(s.cand.end(), ws.moving_in_cell.begin() + a, ws.moving_in_cell.begin() + b);
+        });
+        const int C = static_cast<int>(s.cand.size());
+        s.cand32.resize(static_cast<std::size_t>(D) * C);
+        for (int q = 0; q < C; ++q) {
+          for (int k = 0; k < D; ++k) {
+            s.cand32[static_cast<std::size_t>(k) * C + q] = ws.moving_by_dim32[static_cast<std::size_t>(k) * M + s.cand[q]];
+          }
+        }
+        s.cand_p1.assign(C, 0.0);
+        s.cand_px.assign(static_cast<std::size_t>(D) * C, 0.0);
+        s.tile_e.resize(static_cast<std::size_t>(kFlushEvery) * std::max(C, 1));
+        for (int first = ts[key]; first < ts[key + 1]; first += kFlushEvery) {
+          const int rows = std::min(kFlushEvery, ts[key + 1] - first);
+          for (int row = 0; row < rows; ++row) {
+            const int n = ws.target_in_cell[first + row];
+            const double* x = target.data + static_cast<std::size_t>(n) * D;
+            const float x32[3] = {static_cast<float>(x[0]), static_cast<float>(x[1]), static_cast<float>(x[2])};
+            const double den_raw =
+                C > 0 ? vk.f32.gaussians(s.cand32.data(), C, D, x32, 0, C, log2e_scale,
+                                         s.tile_e.data() + static_cast<std::size_t>(row) * C)
+                      : 0.0;
+            const double den = (den_raw == 0.0 ? std::numeric_limits<double>::epsilon() : den_raw) + c;
+            const double pt1 = den_raw / den;
+            out.pt1[n] = pt1;
+            s.x_pt1_x += pt1 * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]);
+            s.sum_log_den += std::log(den);
+            float* wt = s.tile_w.data() + 4 * row;
+            wt[0] = static_cast<float>(1.0 / den);
+            for (int k = 0; k < D; ++k) wt[1 + k] = static_cast<float>(x[k] / den);
+          }
+          if (C > 0) vk.tile_accumulate(s.tile_e.data(), C, rows, s.tile_w.data(), s.cand_p1.data(), s.cand_px.data());
+          s.pairs += static_cast<std::int64_t>(rows) * C;
+        }
+        for (int q = 0; q < C; ++q) {
+          const int i = s.cand[q];
+          s.p1[i] += s.cand_p1[q];
+          for (int k = 0; k < D; ++k) s.px[static_cast<std::size_t>(k) * M + i] += s.cand_px[static_cast<std::size_t>(k) * C + q];
+        }
+      }
+    });
+    gather(M, D, threads, ws, out);
+    return true;
   }
 
   // The threads' sums, in thread order, back in the moving points' own order; N_P.

@@ -184,6 +184,46 @@ TEST(CpdEStep, SinglePrecisionIsCloseToDouble) {
   }
 }
 
+// The late E-steps of the single-precision path (sigma small against the clouds) go through a grid
+// of cells of the cutoff distance: the sums are the dense ones to the cutoff's and the single
+// precision's error, with the pairs near what the cutoff keeps (the grid's candidates only).
+TEST(CpdEStep, SinglePrecisionGridKeepsTheSumsWithFewPairs) {
+  std::mt19937 rng(23);
+  // Points near a unit sphere (a surface, as the grasping clouds) with a few outliers far out.
+  auto shell = [&](int count) {
+    Cloud c = random_cloud(rng, count, 3);
+    for (int i = 0; i < count; ++i) {
+      double* p = c.values.data() + 3 * i;
+      const double norm = std::sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
+      const double radius = i % 97 == 0 ? 3.0 : 1.0;
+      for (int k = 0; k < 3; ++k) p[k] *= radius / norm;
+    }
+    return c;
+  };
+  const Cloud x = shell(1200), y = shell(1100);
+  CpdEStepOptions options;
+  options.single_precision = true;
+  options.cutoff = 30.0;
+  for (int threads : {1, 2}) {
+    options.threads = threads;
+    for (double sigma2 : {0.004, 0.0005}) {
+      SCOPED_TRACE("sigma2 " + std::to_string(sigma2) + ", threads " + std::to_string(threads));
+      const CpdPosteriorSums want = dense_reference(x, y, sigma2, 0.1);
+      const CpdPosteriorSums got = cpd_e_step(x.points(), y.points(), sigma2, 0.1, options);
+      expect_close(got.p1, want.p1, 2e-5, "p1");
+      expect_close(got.pt1, want.pt1, 2e-5, "pt1");
+      expect_close(got.px, want.px, 2e-5, "px");
+      EXPECT_NEAR(got.np, want.np, 2e-5 * want.np);
+      EXPECT_NEAR(got.x_pt1_x, want.x_pt1_x, 2e-5 * want.x_pt1_x);
+      EXPECT_NEAR(got.sum_log_den, want.sum_log_den, 2e-5 * (1.0 + std::abs(want.sum_log_den)));
+      // Within the cutoff distance r a data point sees the centroids on a disc of radius r of the
+      // sphere (area pi r^2 of 4 pi: r^2 / 4 of them); the grid's candidates stay within 4 times that.
+      const double r2 = 30.0 * 2.0 * sigma2;
+      EXPECT_LT(static_cast<double>(got.pairs_evaluated), 4.0 * (r2 / 4.0) * 1200.0 * 1100.0);
+    }
+  }
+}
+
 TEST(CpdEStep, EmptyColumnCountsAsEpsilonAsInPycpd) {
   // One data point far from every centroid: its column underflows; with w = 0 it gets no mass.
   std::vector<double> x = {0.0, 0.0, 0.0, 100.0, 0.0, 0.0};
