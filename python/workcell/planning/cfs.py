@@ -56,6 +56,11 @@ TRUST_INITIAL_RAD = 1.0    # the trust region's first reach per joint (a blocked
 TRUST_MIN_RAD = 1e-3       # below this the region stops shrinking: the step is accepted as it is
 RATIO_REJECT = 0.1         # actual / predicted merit decrease below this: the step is refused
 RATIO_GROW = 0.75          # above this, with the step on the region's edge: the region doubles
+SLOW_CHANGE = 1e-3         # two feasible steps in a row each changing J by less than this (relative):
+                           # settled (sequential linearisation creeps along a curved constraint at a
+                           # linear rate; its last per-mille costs a dozen iterations)
+ELASTIC_LIMIT = 6          # consecutive elastic iterations before CFS gives up (to the OMPL fallback):
+                           # the elastic phase either leaves within a few or wanders in the obstacle
 PENALTY_MIN = 10.0         # the merit's price per m of summed violation, at least (J is O(1))
 
 
@@ -326,6 +331,8 @@ class CfsTrajectoryPlanner:
         trust, penalty = TRUST_INITIAL_RAD, PENALTY_MIN
         history, message, converged = [], "", False
         linearised = False          # A and dist_lower hold the linearisation at z
+        elastic_run = 0             # consecutive iterations on the elastic QP
+        slow = False                # the last step was feasible and changed J by < SLOW_CHANGE
         for iteration in range(1, s.max_iterations + 1):
             if s.time_limit_s and time.perf_counter() - started > s.time_limit_s:
                 message = f"time limit {s.time_limit_s} s reached"
@@ -346,6 +353,11 @@ class CfsTrajectoryPlanner:
                 result = self._qp.solve()
                 infeasible = not result.solved and result.status == "primal infeasible"
             elastic = infeasible
+            elastic_run = elastic_run + 1 if elastic else 0
+            if elastic_run > ELASTIC_LIMIT:
+                message = (f"the linearised rows stayed infeasible for {ELASTIC_LIMIT} iterations "
+                           f"(elastic steps; {violation * 1e3:.1f} mm summed below d_min)")
+                break
             if elastic:
                 result = self._solve_elastic(problem, z, Ax, lower, upper, trust)
             if not result.solved:
@@ -382,8 +394,10 @@ class CfsTrajectoryPlanner:
                 trust = min(TRUST_INITIAL_RAD, 2.0 * trust)
             binding = bool(np.any(np.abs(duals[active]) > 1e-7)) if active.any() else False
             feasible = min_d >= problem.d_min - s.violation_tolerance
-            settled = not elastic and (abs(new_cost - cost) <= s.cost_tolerance * max(abs(new_cost), 1e-12)
-                                       or step <= s.step_tolerance or not binding)
+            change = abs(new_cost - cost) / max(abs(new_cost), 1e-12)
+            settled = not elastic and (change <= s.cost_tolerance or step <= s.step_tolerance or not binding
+                                       or (change <= SLOW_CHANGE and slow))
+            slow = not elastic and feasible and change <= SLOW_CHANGE
             z, cost, violation, dist, linearised = z_new, new_cost, new_violation, dist_new, False
             if feasible and settled:
                 converged = True
