@@ -962,6 +962,96 @@ bool cholesky_solve(std::vector<double>& S, int n, std::vector<double>& r, int c
   return true;
 }
 
+// The coarse phase's clusters of the target (see CpdLowRankEmOptions): means, member counts, the
+// members' sum of |x|^2, and the mean squared distance of a member to its mean.
+struct TargetClusters {
+  std::vector<double> centre, weight, xx;
+  double radius2 = 0.0;
+};
+
+TargetClusters cluster_target(const PointSet& target, int count) {
+  const int N = target.count;
+  const double* x = target.data;
+  auto d2 = [&](int i, const double* p) {
+    const double a = x[3 * i] - p[0], b = x[3 * i + 1] - p[1], c = x[3 * i + 2] - p[2];
+    return a * a + b * b + c * c;
+  };
+  // Farthest-point seeds (the first the point farthest from point 0), each point labelled with its
+  // nearest seed on the way.
+  std::vector<double> nearest(N);
+  std::vector<int> label(N, 0);
+  int seed = 0;
+  for (int i = 0; i < N; ++i) nearest[i] = d2(i, x);
+  seed = static_cast<int>(std::max_element(nearest.begin(), nearest.end()) - nearest.begin());
+  for (int i = 0; i < N; ++i) nearest[i] = d2(i, x + 3 * seed);
+  for (int k = 1; k < count; ++k) {
+    seed = static_cast<int>(std::max_element(nearest.begin(), nearest.end()) - nearest.begin());
+    const double* p = x + 3 * static_cast<std::size_t>(seed);
+    for (int i = 0; i < N; ++i) {
+      const double d = d2(i, p);
+      if (d < nearest[i]) nearest[i] = d, label[i] = k;
+    }
+  }
+  TargetClusters c;
+  c.centre.assign(3 * static_cast<std::size_t>(count), 0.0);
+  c.weight.assign(count, 0.0);
+  c.xx.assign(count, 0.0);
+  for (int i = 0; i < N; ++i) {
+    const int k = label[i];
+    c.weight[k] += 1.0;
+    for (int j = 0; j < 3; ++j) c.centre[3 * k + j] += x[3 * i + j], c.xx[k] += x[3 * i + j] * x[3 * i + j];
+  }
+  for (int k = 0; k < count; ++k) {
+    for (int j = 0; j < 3 && c.weight[k] > 0.0; ++j) c.centre[3 * k + j] /= c.weight[k];
+  }
+  for (int i = 0; i < N; ++i) c.radius2 += d2(i, c.centre.data() + 3 * static_cast<std::size_t>(label[i]));
+  c.radius2 /= N;
+  return c;
+}
+
+// The E-step's sums with the clusters as weighted data points (all pairs, single precision as the
+// dense tiles): P 1, P X, N_P = sum_c w_c pt1_c, sum_c pt1_c xx_c, sum_c w_c log den_c; pt1 is left
+// empty (the EM does not use it). c_outlier: the (6.8) constant of the full target.
+void coarse_e_step(const TargetClusters& cl, const double* moved, int M, double sigma2, double c_outlier,
+                   std::vector<float>& moved32, std::vector<float>& tile, CpdPosteriorSums& e) {
+  constexpr int D = 3, kRows = 32;
+  const int K = static_cast<int>(cl.weight.size());
+  moved32.resize(static_cast<std::size_t>(D) * M);
+  for (int m = 0; m < M; ++m) {
+    for (int k = 0; k < D; ++k) moved32[static_cast<std::size_t>(k) * M + m] = static_cast<float>(moved[3 * m + k]);
+  }
+  tile.resize(static_cast<std::size_t>(kRows) * M);
+  std::vector<double> px(static_cast<std::size_t>(D) * M, 0.0);
+  e.p1.assign(M, 0.0);
+  e.pt1.clear();
+  e.np = e.x_pt1_x = e.sum_log_den = 0.0;
+  const float scale = static_cast<float>(1.4426950408889634074 / (2.0 * sigma2));
+  const VectorKernels& vk = vector_kernels();
+  float wt[4 * kRows];
+  for (int first = 0; first < K; first += kRows) {
+    const int rows = std::min(kRows, K - first);
+    for (int r = 0; r < rows; ++r) {
+      const int k = first + r;
+      const double* x = cl.centre.data() + 3 * static_cast<std::size_t>(k);
+      const float x32[3] = {static_cast<float>(x[0]), static_cast<float>(x[1]), static_cast<float>(x[2])};
+      const double den_raw = vk.f32.gaussians(moved32.data(), M, D, x32, 0, M, scale, tile.data() + static_cast<std::size_t>(r) * M);
+      const double den = (den_raw == 0.0 ? std::numeric_limits<double>::epsilon() : den_raw) + c_outlier;
+      const double pt1 = den_raw / den, wk = cl.weight[k] / den;
+      e.np += cl.weight[k] * pt1;
+      e.x_pt1_x += pt1 * cl.xx[k];
+      e.sum_log_den += cl.weight[k] * std::log(den);
+      wt[4 * r] = static_cast<float>(wk);
+      for (int j = 0; j < D; ++j) wt[4 * r + 1 + j] = static_cast<float>(wk * x[j]);
+    }
+    vk.tile_accumulate(tile.data(), M, rows, wt, e.p1.data(), px.data());
+  }
+  e.px.resize(static_cast<std::size_t>(M) * D);
+  for (int m = 0; m < M; ++m) {
+    for (int k = 0; k < D; ++k) e.px[3 * static_cast<std::size_t>(m) + k] = px[static_cast<std::size_t>(k) * M + m];
+  }
+  e.pairs_evaluated = static_cast<std::int64_t>(K) * M;
+}
+
 }  // namespace
 
 void cpd_low_rank_em(const PointSet& target, const PointSet& centres, const double* vectors, const double* values,
@@ -1002,9 +1092,30 @@ void cpd_low_rank_em(const PointSet& target, const PointSet& centres, const doub
   for (int m = 0; m < M; ++m) {
     for (int i = 0; i < K; ++i) Qt[static_cast<std::size_t>(i) * M + m] = vectors[static_cast<std::size_t>(m) * K + i];
   }
+  if (options.coarse_clusters < 0) fail("coarse_clusters: " + std::to_string(options.coarse_clusters) + ", must be >= 0");
+  if (!(options.coarse_ratio > 0.0)) fail("coarse_ratio: " + std::to_string(options.coarse_ratio) + ", must be > 0");
+  out.coarse_iterations = 0;
+  // The coarse phase: only where the clusters are several data points each.
+  const bool coarse = options.coarse_clusters > 0 && D == 3 && options.e_step.single_precision &&
+                      target.count >= 2 * options.coarse_clusters;
+  TargetClusters clusters;
+  double coarse_until = std::numeric_limits<double>::infinity();
+  std::vector<float> moved32, tile;
+  if (coarse) {
+    clusters = cluster_target(target, options.coarse_clusters);
+    coarse_until = options.coarse_ratio * clusters.radius2;
+  }
+  const double outlier_share = w / (1.0 - w) * M / target.count;  // c of (6.8) over (2 pi sigma^2)^(D/2)
   double change = std::numeric_limits<double>::infinity();
   while (out.iterations < options.max_iterations && change > options.tolerance) {
-    cpd_e_step(target, {out.moved.data(), M, D}, sigma2, w, options.e_step, workspace, e);
+    const bool on_clusters = coarse && sigma2 > coarse_until;
+    if (on_clusters) {
+      coarse_e_step(clusters, out.moved.data(), M, sigma2, std::pow(2.0 * kPi * sigma2, 0.5 * D) * outlier_share,
+                    moved32, tile, e);
+      ++out.coarse_iterations;
+    } else {
+      cpd_e_step(target, {out.moved.data(), M, D}, sigma2, w, options.e_step, workspace, e);
+    }
     out.pairs_evaluated += e.pairs_evaluated;
     if (!(e.np > 0.0)) break;  // every pair pruned: nothing to move towards
     // B = P X - d(P1) Y; S = Q^T d(P1) Q + lam sigma^2 diag(values)^-1; h = Q^T B.
@@ -1048,6 +1159,7 @@ void cpd_low_rank_em(const PointSet& target, const PointSet& centres, const doub
     sigma2 = (e.x_pt1_x - 2.0 * cross + spread) / (e.np * D);  // the paper's eq. 23
     if (!(sigma2 > 0.0)) sigma2 = options.tolerance / 10;       // pycpd's guard
     change = std::abs(sigma2 - previous);
+    if (on_clusters) change = std::max(change, std::nextafter(options.tolerance, INFINITY));  // test on all points
     ++out.iterations;
     out.sigma2_history.push_back(sigma2);
     if (!(sigma2 > 0.0)) break;  // tolerance 0: the guard gives no usable variance

@@ -359,6 +359,55 @@ TEST(CpdLowRankEm, WithEveryEigenpairIsTheDenseEm) {
   }
 }
 
+// The coarse phase: the first iterations on clusters of the target, the rest (and the convergence
+// test) on every point; the registration stays close to the EM on every point, with fewer pairs.
+TEST(CpdLowRankEm, CoarsePhaseStaysCloseToTheFullEm) {
+  std::mt19937 rng(31);
+  const Cloud x = random_cloud(rng, 900, 3), y = random_cloud(rng, 300, 3, 0.8, 0.2);
+  const int M = y.count;
+  std::vector<double> g(static_cast<std::size_t>(M) * M);
+  gaussian_kernel_matrix(y.points(), y.points(), 2.0, g.data());
+  const Eigen::MatrixXd G = Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(g.data(), M, M);
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(G);
+  std::vector<double> Q, values;
+  for (int i = 0; i < M; ++i) {
+    if (eig.eigenvalues()(i) <= 1e-8 * eig.eigenvalues().maxCoeff()) continue;
+    values.push_back(eig.eigenvalues()(i));
+  }
+  const int K = static_cast<int>(values.size());
+  Q.resize(static_cast<std::size_t>(M) * K);
+  for (int j = 0, col = 0; col < M; ++col) {
+    if (eig.eigenvalues()(col) <= 1e-8 * eig.eigenvalues().maxCoeff()) continue;
+    for (int m = 0; m < M; ++m) Q[static_cast<std::size_t>(m) * K + j] = eig.eigenvectors()(m, col);
+    ++j;
+  }
+  CpdLowRankEmOptions options;
+  options.e_step.single_precision = true;
+  options.e_step.cutoff = 30.0;
+  CpdWorkspace workspace;
+  CpdLowRankEmResult full, coarse, never;
+  cpd_low_rank_em(x.points(), y.points(), Q.data(), values.data(), K, 2.0, 0.0, options, workspace, full);
+  options.coarse_clusters = 225;
+  options.coarse_ratio = 10.0;  // a volume, not a surface: clusters of 4 are wide
+  cpd_low_rank_em(x.points(), y.points(), Q.data(), values.data(), K, 2.0, 0.0, options, workspace, coarse);
+  EXPECT_GT(coarse.coarse_iterations, 0);
+  EXPECT_LT(coarse.coarse_iterations, coarse.iterations);  // it ends on every point
+  EXPECT_TRUE(coarse.converged);
+  EXPECT_LT(coarse.pairs_evaluated, full.pairs_evaluated);
+  double worst = 0.0;
+  for (std::size_t i = 0; i < full.moved.size(); ++i) worst = std::max(worst, std::abs(coarse.moved[i] - full.moved[i]));
+  EXPECT_LT(worst, 1e-2);  // the clouds' spread is 1
+  EXPECT_NEAR(coarse.sigma2_history.back(), full.sigma2_history.back(), 1e-2 * full.sigma2_history.back());
+  // A ratio no sigma^2 reaches: no coarse iteration, the full EM itself.
+  options.coarse_ratio = 1e12;
+  cpd_low_rank_em(x.points(), y.points(), Q.data(), values.data(), K, 2.0, 0.0, options, workspace, never);
+  EXPECT_EQ(never.coarse_iterations, 0);
+  EXPECT_EQ(never.moved, full.moved);
+  options.coarse_clusters = -1;
+  EXPECT_THROW(cpd_low_rank_em(x.points(), y.points(), Q.data(), values.data(), K, 2.0, 0.0, options, workspace, never),
+               std::invalid_argument);
+}
+
 TEST(CpdLowRankEm, BadArgumentsAreNamed) {
   std::mt19937 rng(29);
   const Cloud x = random_cloud(rng, 20, 3), y = random_cloud(rng, 10, 3);

@@ -237,7 +237,8 @@ CpdEStepOptions e_step_options(std::optional<double> cutoff, int threads, const 
 
 py::tuple low_rank_em(const py::object& target, const py::object& centres, const py::object& vectors,
                       const py::object& values, double lam, double sigma2, double w, double tolerance, int max_iterations,
-                      std::optional<double> cutoff, int threads, const std::string& precision, const py::object& start) {
+                      std::optional<double> cutoff, int threads, const std::string& precision, const py::object& start,
+                      int coarse_clusters, double coarse_ratio) {
   const Array ta = as_points(target, "target"), ca = as_points(centres, "centres");
   Array sa;
   if (!start.is_none()) {
@@ -262,6 +263,8 @@ py::tuple low_rank_em(const py::object& target, const py::object& centres, const
   options.tolerance = tolerance;
   options.max_iterations = max_iterations;
   options.e_step = e_step_options(cutoff, threads, precision);
+  options.coarse_clusters = coarse_clusters;
+  options.coarse_ratio = coarse_ratio;
   thread_local CpdWorkspace workspace;
   CpdLowRankEmResult r;
   {
@@ -463,9 +466,11 @@ G(z, Y) of the displacement field (6.11) at points z.)");
   m.def("cpd_low_rank_em", &low_rank_em, py::arg("target"), py::arg("centres"), py::arg("vectors"), py::arg("values"),
         py::arg("lam"), py::arg("sigma2"), py::arg("w") = 0.0, py::kw_only(), py::arg("tolerance") = 1e-3,
         py::arg("max_iterations") = 100, py::arg("cutoff") = py::none(), py::arg("threads") = 1,
-        py::arg("precision") = "double", py::arg("start") = py::none(),
+        py::arg("precision") = "double", py::arg("start") = py::none(), py::arg("coarse_clusters") = 0,
+        py::arg("coarse_ratio") = 100.0,
         R"(cpd_low_rank_em(target, centres, vectors, values, lam, sigma2, w=0.0, *, tolerance=1e-3,
-    max_iterations=100, cutoff=None, threads=1, precision="double", start=None)
+    max_iterations=100, cutoff=None, threads=1, precision="double", start=None, coarse_clusters=0,
+    coarse_ratio=100.0)
     -> (moved, W, sigma2_history, iterations, converged, pairs_evaluated)
 
 Non-rigid CPD's whole EM loop with the low-rank kernel G ~ Q diag(values) Q^T in one call:
@@ -474,7 +479,9 @@ Each iteration: cpd_e_step (cutoff, threads, precision as there), the Woodbury M
 (lam sigma2 diag(values)^-1 + Q^T d(P1) Q) h = Q^T (P X - d(P1) Y), T(Y) = Y + Q h, the variance
 update (Myronenko & Song eq. 23); stops when sigma2 changes by at most tolerance or after
 max_iterations. start: T(Y) to begin from (M, D), None: Y. moved: T(Y); W: the weights of
-T(z) = z + G(z, Y) W.)");
+T(z) = z + G(z, Y) W. coarse_clusters > 0 (3-D, precision "single"): while sigma2 > coarse_ratio
+times the clusters' mean squared radius, the E-step runs on that many clusters of the target
+(their means weighted by their counts); the convergence test only on all points.)");
   m.def("cpd_rigid_em", &rigid_em, py::arg("target"), py::arg("source"), py::arg("sigma2"), py::arg("w") = 0.0,
         py::kw_only(), py::arg("yaw_only") = false, py::arg("scale") = true, py::arg("tolerance") = 1e-5,
         py::arg("max_iterations") = 100, py::arg("cutoff") = py::none(), py::arg("threads") = 1,

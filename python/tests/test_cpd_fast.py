@@ -225,3 +225,18 @@ def test_rigid_em_errors_are_named():
         _kernels.cpd_rigid_em(target, source, -1.0)
     with pytest.raises(ValueError, match="max_iterations"):
         _kernels.cpd_rigid_em(target, source, 1.0, max_iterations=-2)
+
+
+def test_coarse_phase_is_an_option_that_keeps_the_registration():
+    """coarse (off in the fast mode): the first iterations on clusters of the target, then every
+    point; D within 1e-3 of the exact mode's with fewer pairs; a share outside (0, 0.5] is refused."""
+    source, target = bench_clouds(1000)
+    exact = NonRigidCpd(**SETTINGS).fit(source, target)
+    fast = NonRigidCpd(**SETTINGS, mode="fast").fit(source, target)
+    coarse = NonRigidCpd(**SETTINGS, mode="fast", coarse=0.25).fit(source, target)
+    assert relative_error_gap(coarse, exact, target) <= 1e-3
+    assert coarse.pairs_evaluated < 0.95 * fast.pairs_evaluated
+    assert NonRigidCpd(mode="fast", coarse=0).coarse is None
+    for bad in (0.7, -0.1, "x"):
+        with pytest.raises(CpdError, match="coarse"):
+            NonRigidCpd(mode="fast", coarse=bad)

@@ -341,21 +341,35 @@ class NonRigidCpd:
         carries every source point (the Gaussian-process interpolation of BCPD++); with a low-rank
         kernel the EM then goes on from there on the full clouds until it converges (one or two
         iterations; docs/grasping.md, section 3)
+    coarse : None (0: the same), or a share in (0, 0.5] (with low_rank and precision="single"): the
+        first EM iterations, while sigma^2 is over COARSE_RATIO times the clusters' mean squared
+        radius, run their E-step on that share of the target points as clusters (their means
+        weighted by their counts; workcell._kernels.cpd_low_rank_em's coarse phase), the rest on
+        every point. Off in the fast mode: measured, it saved at most 10 % at 1000 points and moved
+        D by up to 4e-3 (300 points, share 0.5) where the fast mode keeps 1e-7
     mode : "exact" (the defaults above) or "fast": low_rank="auto", cutoff=30, precision="single",
         downsample=1500 above 5000 points, unless given otherwise
     """
 
     FAST = dict(low_rank="auto", cutoff=30.0, precision="single", downsample=1500, downsample_above=5000)
+    # The coarse phase's length: its error is second order in the clusters' radius over sigma
+    # (share 0.25 at 1000 points: D within 5e-5 of the exact mode's at 40, 3e-4 at 20, 6e-4 at 10).
+    COARSE_RATIO = 40.0
 
     def __init__(self, beta=2.0, lam=50.0, w=0.0, max_iterations=100, tolerance=1e-3, normalize=True,
                  prealign=None, yaw_starts=1, candidates=1, low_rank=None, low_rank_rtol=1e-8, cutoff=None,
-                 threads=1, precision=None, sigma2=None, downsample=None, downsample_above=None, mode="exact"):
+                 threads=1, precision=None, sigma2=None, downsample=None, downsample_above=None, mode="exact",
+                 coarse=None):
         if mode not in ("exact", "fast"):
             raise CpdError(f"mode: {mode!r}, expected 'exact' or 'fast'")
         fast = mode == "fast"
         low_rank = self.FAST["low_rank"] if fast and low_rank is None else low_rank
         cutoff = self.FAST["cutoff"] if fast and cutoff is None else cutoff
         precision = (self.FAST["precision"] if fast else "double") if precision is None else precision
+        coarse = None if coarse == 0 else coarse
+        if not (coarse is None or (isinstance(coarse, (int, float)) and 0.0 < coarse <= 0.5)):
+            raise CpdError(f"coarse: {coarse!r}, expected None or a share in (0, 0.5]")
+        self.coarse = None if coarse is None else float(coarse)
         if fast and downsample is None:
             downsample = self.FAST["downsample"]
             downsample_above = self.FAST["downsample_above"] if downsample_above is None else downsample_above
@@ -460,7 +474,8 @@ class NonRigidCpd:
         if kernel is not None:  # the whole EM loop in C++, the steps of the loop below
             moved, W, history, iterations, converged, pairs = _kernels.cpd_low_rank_em(
                 x, y0, kernel.vectors, kernel.values, self.lam, sigma2, self.w, tolerance=em.tolerance,
-                max_iterations=em.max_iterations, cutoff=em.cutoff, threads=em.threads, precision=em.precision)
+                max_iterations=em.max_iterations, cutoff=em.cutoff, threads=em.threads, precision=em.precision,
+                coarse_clusters=0 if self.coarse is None else int(self.coarse * len(x)), coarse_ratio=self.COARSE_RATIO)
             em.sigma2, em.pairs_evaluated = history[-1], pairs
             objective = (negative_log_likelihood(em._e_step(x, moved), em.sigma2, len(x)) if self.candidates > 1
                          else np.nan)

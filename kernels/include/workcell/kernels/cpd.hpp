@@ -101,11 +101,21 @@ void gaussian_kernel_matrix(const PointSet& a, const PointSet& b, double beta, d
 // and the variance update (the paper's eq. 23); it stops when sigma^2 changes by at most
 // `tolerance` or after `max_iterations` (pycpd's test). Step for step the Python loop it replaces
 // (workcell.grasping.cpd.NonRigidCpd with low_rank set).
+//
+// Coarse phase (3-D, single precision only; off with coarse_clusters = 0): while sigma^2 is large
+// against the target's local spacing, the Gaussians are smooth over a neighbourhood of data points,
+// and the E-step runs on coarse_clusters clusters of them instead (farthest-point seeds, each data
+// point in its nearest seed's cluster): a cluster is its mean with the weight of its members, and
+// their sum of |x|^2 exactly. Its error is second order in the clusters' radius over sigma, so the
+// phase lasts while sigma^2 > coarse_ratio * (the mean squared distance of a data point to its
+// cluster's mean); the later iterations, and the convergence test, use every data point.
 struct CpdLowRankEmOptions {
   double lam = 50.0;
   double tolerance = 1e-3;
   int max_iterations = 100;
   CpdEStepOptions e_step;
+  int coarse_clusters = 0;
+  double coarse_ratio = 100.0;
 };
 
 struct CpdLowRankEmResult {
@@ -115,6 +125,7 @@ struct CpdLowRankEmResult {
   int iterations = 0;
   bool converged = false;              // the last change of sigma^2 was within the tolerance
   std::int64_t pairs_evaluated = 0;    // over all E-steps
+  int coarse_iterations = 0;           // of them, on the clusters (the coarse phase)
 };
 
 // target (N x D) the fixed points, centres (M x D) the source Y, vectors M x rank row-major (Q),
