@@ -282,13 +282,16 @@ class CfsTrajectoryPlanner:
         return A, lower
 
     def _violation(self, problem, dist):
-        """V of the merit: the summed shortfall below d_min of the exact distances at the interior
-        knots and of each step's smallest sample between its knots (m)."""
-        v = float(np.sum(np.maximum(problem.d_min - dist.D, 0.0)))
+        """V of the merit: the summed shortfall below d_min - violation_tolerance of the exact
+        distances at the interior knots and of each step's smallest sample between its knots (m).
+        A shortfall within the tolerance is free, as in the convergence test: otherwise the last
+        steps, a few microns below d_min for a cost gain as small, are refused for nothing."""
+        floor = problem.d_min - self.settings.violation_tolerance
+        v = float(np.sum(np.maximum(floor - dist.D, 0.0)))
         if dist.Ds is not None:
             K, P = problem.steps, len(problem.pairs)
             Ds, S = dist.Ds.reshape(K, P, STEP_SAMPLES)[:, :, 0], dist.S.reshape(K, P, STEP_SAMPLES)[:, :, 0]
-            v += float(np.sum(np.where((S > 0.0) & (S < 1.0), np.maximum(problem.d_min - Ds, 0.0), 0.0)))
+            v += float(np.sum(np.where((S > 0.0) & (S < 1.0), np.maximum(floor - Ds, 0.0), 0.0)))
         return v
 
     def _merit_rows(self, problem):
@@ -376,7 +379,7 @@ class CfsTrajectoryPlanner:
             if active.any() and not elastic:     # the elastic QP's duals price its slacks, not J
                 penalty = max(PENALTY_MIN, 2.0 * float(np.max(np.abs(duals[active]))))
             # Merit J + mu V: exact at z_new (actual) and with V from the linearised rows (predicted).
-            predicted_violation = float(np.sum(np.maximum(-model[active & merit_rows], 0.0)))
+            predicted_violation = float(np.sum(np.maximum(-s.violation_tolerance - model[active & merit_rows], 0.0)))
             merit = cost + penalty * violation
             predicted = merit - (new_cost + penalty * predicted_violation)
             actual = merit - (new_cost + penalty * new_violation)
