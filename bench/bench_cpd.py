@@ -95,7 +95,7 @@ def rows_for(n, include_pycpd, include_exact=True):
 
 def _ours(source, target, **extra):
     if extra.get("downsample", 0) is None:  # the fast mode without its sampling
-        extra = {**extra, "mode": "exact", "cutoff": 30.0, "precision": "single"}
+        extra = {**extra, "mode": "exact", "cutoff": NonRigidCpd.FAST["cutoff"], "precision": "single"}
     reg = NonRigidCpd(**SETTINGS, **extra).fit(source, target)
     return reg.transformed_source, reg.iterations
 

@@ -347,11 +347,12 @@ class NonRigidCpd:
         weighted by their counts; workcell._kernels.cpd_low_rank_em's coarse phase), the rest on
         every point. Off in the fast mode: measured, it saved at most 10 % at 1000 points and moved
         D by up to 4e-3 (300 points, share 0.5) where the fast mode keeps 1e-7
-    mode : "exact" (the defaults above) or "fast": low_rank="auto", cutoff=30, precision="single",
-        downsample=1500 above 5000 points, unless given otherwise
+    mode : "exact" (the defaults above) or "fast": low_rank="auto", cutoff=15 (terms below
+        e^-15 ~ 3e-7 of the kernel's peak left out), precision="single", downsample=1500 above 5000
+        points, unless given otherwise
     """
 
-    FAST = dict(low_rank="auto", cutoff=30.0, precision="single", downsample=1500, downsample_above=5000)
+    FAST = dict(low_rank="auto", cutoff=15.0, precision="single", downsample=1500, downsample_above=5000)
     # The coarse phase's length: its error is second order in the clusters' radius over sigma
     # (share 0.25 at 1000 points: D within 5e-5 of the exact mode's at 40, 3e-4 at 20, 6e-4 at 10).
     COARSE_RATIO = 40.0
