@@ -191,7 +191,8 @@ class CfsTrajectoryPlanner:
             self._qp.update(q=problem.q, l=lower, u=upper, Ax=Ax)
             return
         self._qp = make_qp_solver(self.settings.qp_solver, eps=1e-6)
-        self._qp.setup(sp.triu(problem.P, format="csc"), problem.q, self._pattern.matrix(Ax), lower, upper)
+        self._upper_P = sp.triu(problem.P, format="csc")       # the elastic QP's too
+        self._qp.setup(self._upper_P, problem.q, self._pattern.matrix(Ax), lower, upper)
         self._key = key
 
     def _solve_elastic(self, problem, z, Ax, lower, upper, trust=ELASTIC_TRUST_RAD):
@@ -202,24 +203,30 @@ class CfsTrajectoryPlanner:
         on a reference deep in an obstacle): CFS then steps to the least-violating point and
         linearises again. The step stays within ELASTIC_TRUST_RAD of z per joint (on the
         position-bound rows): a linearisation says little a radian away, and unbounded elastic
-        steps were seen to jump from one side of an obstacle to the other and back. Rare, so
-        it is set up anew each time, with only the bounded rows."""
+        steps were seen to jump from one side of an obstacle to the other and back. Set up anew
+        each time (the slacks follow the bounded rows), its arrays concatenated from the main
+        QP's CSC arrays: the matrix as it is (the unbounded rows stay, inert) with one slack
+        column per bounded row, and P (its upper triangle, kept per shape) with the slacks'
+        diagonal after it."""
         nv, base = problem.num_vars, self._num_fixed_rows
         bounded = base + np.flatnonzero(np.isfinite(lower[base:]))
-        keep = np.concatenate([np.arange(base), bounded])
         T = len(bounded)
-        slack = sp.csc_matrix((np.ones(T), (base + np.arange(T), np.arange(T))), shape=(len(keep), T))
-        A = sp.hstack([self._pattern.matrix(Ax)[keep], slack], format="csc")
-        P = sp.block_diag([sp.triu(problem.P), sp.identity(T) * (2.0 * ELASTIC_PRICE)], format="csc")
-        l, u = lower[keep].copy(), upper[keep].copy()
+        A0 = self._pattern.matrix(Ax)
+        A = sp.csc_matrix((np.concatenate([A0.data, np.ones(T)]), np.concatenate([A0.indices, bounded]),
+                           np.concatenate([A0.indptr, A0.indptr[-1] + 1 + np.arange(T)])),
+                          shape=(A0.shape[0], nv + T))
+        Pu = self._upper_P          # _setup's, of this problem's P (the main QP is always tried first)
+        P = sp.csc_matrix((np.concatenate([Pu.data, np.full(T, 2.0 * ELASTIC_PRICE)]),
+                           np.concatenate([Pu.indices, nv + np.arange(T)]),
+                           np.concatenate([Pu.indptr, Pu.indptr[-1] + 1 + np.arange(T)])), shape=(nv + T, nv + T))
+        l, u = lower.copy(), upper.copy()
         reach = min(trust, ELASTIC_TRUST_RAD)
         l[:nv] = np.maximum(l[:nv], z - reach)
         u[:nv] = np.minimum(u[:nv], z + reach)
         solver = make_qp_solver(self.settings.qp_solver, eps=1e-6)
         solver.setup(P, np.concatenate([problem.q, np.zeros(T)]), A, l, u)
         result = solver.solve()
-        y = np.zeros(len(lower))
-        y[keep] = result.y
+        y = result.y
         result.x, result.y = result.x[:nv], y
         return result
 
