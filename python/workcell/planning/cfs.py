@@ -24,10 +24,18 @@ farther than d_min + activation_distance get a row with no lower bound and zero 
 When an iterate's linearised rows contradict each other or the limits (a reference deep in an
 obstacle, typically), the QP is infeasible; the iteration then takes the step of the elastic QP
 (the bounded distance rows softened by penalised slacks, the step within a trust region) and
-linearises again, rather than giving up (`_solve_elastic`).
+linearises again, rather than giving up (`_solve_elastic`); after ELASTIC_LIMIT such iterations in
+a row it gives up to the caller's OMPL fallback.
+
+Every step is solved within a trust region (the position-bound rows narrowed to `trust` rad per
+joint around the iterate) and taken only when the merit J + mu V (V the summed shortfall of the
+exact distances below d_min - violation_tolerance) falls by at least RATIO_REJECT of what the
+linearised rows predict; otherwise the iterate stays and the region halves (as in SCP/TrajOpt).
+Plain sequential linearisation flip-flops on some segments, each step reversing the last.
 
 The iteration stops (converged) when the exact distances are within violation_tolerance of
-d_min and either the relative cost change or the largest joint step is below its tolerance, or no
+d_min and either the relative cost change is below cost_tolerance, two feasible steps in a row
+changed it by less than SLOW_CHANGE, the largest joint step is below step_tolerance, or no
 distance row binds at all (then the iterate is the optimum of the problem without (7.1d) and
 satisfies (7.1d), so it is optimal).
 """
@@ -316,7 +324,8 @@ class CfsTrajectoryPlanner:
         J + mu V (V: _violation) falls by at least RATIO_REJECT of what the linearised rows
         predict; otherwise the iterate stays, the region halves around the refused step and the
         same linearisation is solved again (one more iteration). A good step on the region's
-        edge doubles it. This damps the flip-flop of sequential linearisation (the step reversing
+        edge doubles it. mu is twice the largest multiplier of the last QP that was not elastic (an
+        exact penalty), at least PENALTY_MIN. This damps the flip-flop of sequential linearisation (the step reversing
         from one iteration to the next, each linearisation undoing the other's move), which is
         what kept most of the random suite's slow segments from converging."""
         s = self.settings
