@@ -8,7 +8,9 @@
 // The centroids are sorted into a tree of blocks (median splits on the widest axis, at most
 // kLeafSize points a leaf) so that a block lies in a small box; for each x_n the blocks whose box
 // is beyond the cutoff distance are skipped, and the others, adjacent in the sorted order, are
-// processed as contiguous runs.
+// processed as contiguous runs. The single-precision 3-D path (the fast mode) processes 32 data
+// points at a time, all pairs while sigma is large, and through a uniform grid of cells of the
+// cutoff distance once most pairs are beyond it (grid_single).
 #include "workcell/kernels/cpd.hpp"
 
 #include <Eigen/Dense>
@@ -682,9 +684,9 @@ struct CpdEStepEngine {
   // distance r = sqrt(max_distance2); the data points of one cell share their candidates, the
   // centroids of the cells whose box comes within r of the cell's box, copied into one contiguous
   // run so that the dense kernels (gaussians, tile_accumulate) process them at full vector width.
-  // The sums are those of tiled_single up to rounding: every centroid within r of a data point is
-  // a candidate of its cell, and candidates beyond r add exponentials below e^-cutoff exactly as
-  // the blocks' would. Returns false (nothing done) when the candidates would be more than
+  // Every centroid within r of a data point is a candidate of its cell, so the sums differ from
+  // tiled_single's only by terms below e^-cutoff (candidates beyond r, which either may keep) and
+  // rounding. Returns false (nothing done) when the candidates would be more than
   // kGridShare of all M N pairs: then the dense tiles are faster.
   static bool grid_single(const PointSet& target, int M, float log2e_scale, double c, const Block& all,
                           double max_distance2, int threads, CpdWorkspace::Buffers& ws, const VectorKernels& vk,

@@ -21,7 +21,9 @@
 // block whose box is so far from x_n that every exponent is below -cutoff is skipped. With the
 // default cutoff (kExactCutoff) every skipped e_mn is exactly 0.0 as the kernel computes it, so the
 // sums equal the dense ones; a smaller cutoff (e.g. 30: terms below e^-30 ~ 1e-13) trades a bounded
-// error for speed once sigma is small against the clouds' size.
+// error for speed once sigma is small against the clouds' size. In single precision (3-D) the late
+// E-steps, where the cutoff distance is under half the clouds' extent, sort both sets into a grid of
+// cells of that distance instead and give the data points of a cell one contiguous run of candidates.
 #pragma once
 
 #include <cstdint>
