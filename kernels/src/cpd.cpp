@@ -466,6 +466,18 @@ struct ThreadSums {
   std::vector<double> cand_p1, cand_px;  // their sums for the cell (|cand|, D x |cand|)
   double x_pt1_x = 0.0, sum_log_den = 0.0;
   std::int64_t pairs = 0;
+
+  // The float accumulators into the double sums, and cleared for the next kFlushEvery points.
+  void flush_single() {
+    for (std::size_t i = 0; i < p1.size(); ++i) {
+      p1[i] += p1_32[i];
+      p1_32[i] = 0.0f;
+    }
+    for (std::size_t i = 0; i < px.size(); ++i) {
+      px[i] += px_32[i];
+      px_32[i] = 0.0f;
+    }
+  }
 };
 
 }  // namespace
@@ -548,16 +560,6 @@ struct CpdEStepEngine {
       } else {
         s.e.resize(M);
       }
-      auto flush = [&] {
-        for (int i = 0; i < M; ++i) {
-          s.p1[i] += s.p1_32[i];
-          s.p1_32[i] = 0.0f;
-        }
-        for (std::size_t i = 0; i < s.px.size(); ++i) {
-          s.px[i] += s.px_32[i];
-          s.px_32[i] = 0.0f;
-        }
-      };
       for (int n = begin; n < end; ++n) {
         const double* x = target.data + static_cast<std::size_t>(n) * D;
         runs_near(ws.blocks, all, x, box_dims, max_distance2, s.runs);
@@ -584,7 +586,7 @@ struct CpdEStepEngine {
           }
           s.pairs += b - a;
         }
-        if (single && ((n - begin) % kFlushEvery == kFlushEvery - 1 || n + 1 == end)) flush();
+        if (single && ((n - begin) % kFlushEvery == kFlushEvery - 1 || n + 1 == end)) s.flush_single();
         const double pt1 = den_raw * inv_den;
         out.pt1[n] = pt1;
         double xx = 0.0;
@@ -664,14 +666,7 @@ struct CpdEStepEngine {
             s.pairs += b - a;
           }
         }
-        for (int i = 0; i < M; ++i) {
-          s.p1[i] += s.p1_32[i];
-          s.p1_32[i] = 0.0f;
-        }
-        for (std::size_t i = 0; i < s.px.size(); ++i) {
-          s.px[i] += s.px_32[i];
-          s.px_32[i] = 0.0f;
-        }
+        s.flush_single();
       }
     });
     gather(M, D, threads, ws, out);

@@ -105,9 +105,8 @@ PointSet as_point_set(const Array& a) {
   return {a.data(), static_cast<int>(a.shape(0)), static_cast<int>(a.shape(1))};
 }
 
-py::tuple e_step(const py::object& target, const py::object& moving, double sigma2, double w, std::optional<double> cutoff,
-                 int threads, const std::string& precision) {
-  const Array ta = as_points(target, "target"), ma = as_points(moving, "moving");
+// The E-step's options from the bindings' arguments; an unknown precision is a ValueError.
+CpdEStepOptions e_step_options(std::optional<double> cutoff, int threads, const std::string& precision) {
   CpdEStepOptions options;
   if (cutoff) options.cutoff = *cutoff;
   options.threads = threads;
@@ -115,6 +114,13 @@ py::tuple e_step(const py::object& target, const py::object& moving, double sigm
     throw py::value_error("precision: '" + precision + "', expected 'double' or 'single'");
   }
   options.single_precision = precision == "single";
+  return options;
+}
+
+py::tuple e_step(const py::object& target, const py::object& moving, double sigma2, double w, std::optional<double> cutoff,
+                 int threads, const std::string& precision) {
+  const Array ta = as_points(target, "target"), ma = as_points(moving, "moving");
+  const CpdEStepOptions options = e_step_options(cutoff, threads, precision);
   const PointSet t = as_point_set(ta), m = as_point_set(ma);
   thread_local CpdWorkspace workspace;
   thread_local CpdPosteriorSums sums;
@@ -222,17 +228,6 @@ DareSolution lq_solve(const py::object& a, const py::object& b, const py::object
   const Eigen::MatrixXd A = as_matrix(a, "a"), B = as_matrix(b, "b"), Q = as_matrix(q, "q"), R = as_matrix(r, "r");
   py::gil_scoped_release unlocked;
   return solve_lq(A, B, Q, R);
-}
-
-CpdEStepOptions e_step_options(std::optional<double> cutoff, int threads, const std::string& precision) {
-  CpdEStepOptions options;
-  if (cutoff) options.cutoff = *cutoff;
-  options.threads = threads;
-  if (precision != "double" && precision != "single") {
-    throw py::value_error("precision: '" + precision + "', expected 'double' or 'single'");
-  }
-  options.single_precision = precision == "single";
-  return options;
 }
 
 py::tuple low_rank_em(const py::object& target, const py::object& centres, const py::object& vectors,
