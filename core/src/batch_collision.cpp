@@ -49,6 +49,14 @@ using V = double __attribute__((vector_size(8 * W)));
 using Mask = decltype(V{} < V{});
 
 #define WORKCELL_INLINE [[gnu::always_inline]] inline
+// The block kernels are built twice, for AVX2 and for the x86-64 baseline, and chosen at load time.
+// Clang checks the vector calling convention of every call before it inlines, and refuses the
+// AVX2 clone's calls to the shared lane helpers; with clang (the fuzz build) the baseline only.
+#if defined(__clang__)
+#define WORKCELL_LANE_CLONES
+#else
+#define WORKCELL_LANE_CLONES __attribute__((target_clones("avx2", "default")))
+#endif
 
 WORKCELL_INLINE V load(const std::array<double, W>& a) {
   V v;
@@ -100,7 +108,6 @@ WORKCELL_INLINE V dot(const V3& a, const V3& b) { return a.x * b.x + a.y * b.y +
 WORKCELL_INLINE V3 cross(const V3& a, const V3& b) {
   return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
-WORKCELL_INLINE V3 select(Mask m, const V3& a, const V3& b) { return {m ? a.x : b.x, m ? a.y : b.y, m ? a.z : b.z}; }
 
 // Parameter in [0, 1] of the point of segment p + s d closest to x (collision.cpp's
 // closest_parameter); dd = |d|^2, 0 for a degenerate segment.
@@ -162,7 +169,7 @@ WORKCELL_INLINE void sincos_lanes(V x, V& sine, V& cosine) {
 
 // Forward kinematics of the block (kinematics.cpp's forward_kinematics, lane-wise) and the
 // capsules' axis segments.
-__attribute__((target_clones("avx2", "default"))) void block_kinematics(const RobotModel& model, BatchData& data,
+WORKCELL_LANE_CLONES void block_kinematics(const RobotModel& model, BatchData& data,
                                                                         const Joints& q) {
   const int n = model.dof();
   for (int k = 0; k < 9; ++k) store(data.link_rotation[0][k], splat((k % 4 == 0) ? 1.0 : 0.0));
@@ -376,7 +383,7 @@ WORKCELL_INLINE LaneContact box_lanes(const V3& p, const V3& d, const Eigen::Vec
 }
 
 // One pair over the block's lanes: the distance, the axis point and the gradient direction.
-__attribute__((target_clones("avx2", "default"))) void block_pair(const RobotModel& model, BatchData& data,
+WORKCELL_LANE_CLONES void block_pair(const RobotModel& model, BatchData& data,
                                                                   int capsule, const Obstacle& obstacle, int pair) {
   const L3& pa = data.capsule_a[capsule];
   const L3& pd = data.capsule_d[capsule];
@@ -425,7 +432,7 @@ __attribute__((target_clones("avx2", "default"))) void block_pair(const RobotMod
 
 // d distance / dq of one pair for every lane: n^T J_linear(c) (capsule_distance_gradient), into
 // out[lane * stride + j].
-__attribute__((target_clones("avx2", "default"))) void block_gradient(const RobotModel& model, const BatchData& data,
+WORKCELL_LANE_CLONES void block_gradient(const RobotModel& model, const BatchData& data,
                                                                       int capsule, int pair, double* out,
                                                                       std::ptrdiff_t stride, int lanes) {
   const int link = model.collision[capsule].link;
