@@ -105,11 +105,14 @@ def test_fig7_8_closed_loop_then_an_error_result_stops_the_run(cell, robot, tmp_
         assert passed["capsule"] == "tool" and passed["min_m"] < 0.06, passed
 
     # The planner used the perceived obstacles, not the file's: on the blocked paths its distance
-    # constraint binds at d_min (3 cm) to the perceived, inflated obstacles, which is 2 cm
-    # (perception's inflation) more from the obstacles of the scenario file.
+    # constraint binds at d_min (3 cm) to the perceived, inflated obstacles (the planner's own dense
+    # check says so, on the obstacles it planned with: the test's copy of the perceived list may be
+    # a later estimate, the arm occluding part of a box), which is 2 cm (perception's inflation)
+    # more from the obstacles of the scenario file.
     for number in BLOCKED:
         s = segments[number - 1]
-        assert abs(s["knot_clearance_perceived_m"] - 0.03) < 0.002, s
+        assert abs(s["planner_min_distance_m"] - 0.03) < 0.002, s
+        assert s["knot_clearance_perceived_m"] > 0.03 - 0.006, s
         excess = file_obstacle_clearance(robot, s["trajectory"]["positions"]) - s["knot_clearance_perceived_m"]
         assert 0.012 < excess < 0.025, excess
     assert report["total"]["success"] and report["total"]["reached"] == 5
