@@ -127,12 +127,17 @@ def test_a_burst_of_lost_commands_trips_the_watchdog_at_exactly_the_configured_c
     # stalls the controller that long inside a burst adds a cycle to it (one fresh-machine run
     # tripped on the burst of w). Lost commands end the wait at once, so a long timeout costs nothing.
     cell = FaultCell(tmp_path, f"bus:\n  DSA_COMMAND:\n    bursts: [{{at: 1.0, count: {w - 1}}}, {{at: 1.5, count: {w}}}, "
-                               f"{{at: 2.0, count: {w + 1}}}]\n", lockstep_timeout_ms=5000)
+                               f"{{at: 2.0, count: {w + 1}}}]\n", lockstep_timeout_ms=5000, max_speed=1)
     cells(cell)
     cell.run_until(1.9)
-    early = [(d.seq, d.alarm_text) for d in cell.dsa if d.alarm & DSA.ALARM_WATCHDOG][:1]
+    # At real-time pace (max_speed=1): unpaced, a loaded host let this node fall behind the 1 kHz
+    # statuses and drop hundreds, and run_until overshot the third burst. The emulator still runs
+    # on while this process looks, so the first two bursts are judged on the statuses before the
+    # third one, at 2.0 s.
+    before = [d for d in cell.dsa if d.utime < 1_950_000]
+    early = [(d.seq, d.alarm_text) for d in before if d.alarm & DSA.ALARM_WATCHDOG][:1]
     assert not early, f"a burst of up to watchdog_cycles tripped: {early}"
-    assert cell.dsa[-1].servo_state == DSA.SERVO_ON
+    assert before[-1].servo_state == DSA.SERVO_ON
     cell.run_until(2.3)
     tripped = [d for d in cell.dsa if d.alarm & DSA.ALARM_WATCHDOG]
     assert tripped, "a burst of watchdog_cycles + 1 did not trip"
