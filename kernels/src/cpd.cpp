@@ -467,6 +467,14 @@ struct ThreadSums {
   double x_pt1_x = 0.0, sum_log_den = 0.0;
   std::int64_t pairs = 0;
 
+  // Empty sums for M centroids in D dimensions, at the start of a thread's share of an E-step.
+  void start(int M, int D) {
+    p1.assign(M, 0.0);
+    px.assign(static_cast<std::size_t>(D) * M, 0.0);
+    x_pt1_x = sum_log_den = 0.0;
+    pairs = 0;
+  }
+
   // The float accumulators into the double sums, and cleared for the next kFlushEvery points.
   void flush_single() {
     for (std::size_t i = 0; i < p1.size(); ++i) {
@@ -548,10 +556,7 @@ struct CpdEStepEngine {
     }
     parallel_chunks(N, threads, [&](int t, int begin, int end) {
       ThreadSums& s = ws.threads[t];
-      s.p1.assign(M, 0.0);
-      s.px.assign(static_cast<std::size_t>(D) * M, 0.0);
-      s.x_pt1_x = s.sum_log_den = 0.0;
-      s.pairs = 0;
+      s.start(M, D);
       if (single) {
         s.e32.resize(M);
         s.x32.resize(D);
@@ -613,10 +618,7 @@ struct CpdEStepEngine {
     if (grid_single(target, M, log2e_scale, c, all, max_distance2, threads, ws, vk, out)) return;
     parallel_chunks(N, threads, [&](int t, int begin, int end) {
       ThreadSums& s = ws.threads[t];
-      s.p1.assign(M, 0.0);
-      s.px.assign(static_cast<std::size_t>(D) * M, 0.0);
-      s.x_pt1_x = s.sum_log_den = 0.0;
-      s.pairs = 0;
+      s.start(M, D);
       s.tile_e.resize(static_cast<std::size_t>(kFlushEvery) * M);
       s.tile_w.resize(4 * kFlushEvery);
       s.p1_32.assign(M, 0.0f);
@@ -782,10 +784,7 @@ struct CpdEStepEngine {
     }
     parallel_chunks(threads, threads, [&](int t, int, int) {
       ThreadSums& s = ws.threads[t];
-      s.p1.assign(M, 0.0);
-      s.px.assign(static_cast<std::size_t>(D) * M, 0.0);
-      s.x_pt1_x = s.sum_log_den = 0.0;
-      s.pairs = 0;
+      s.start(M, D);
       s.tile_w.resize(4 * kFlushEvery);
       for (int j = ws.thread_cells[t]; j < ws.thread_cells[t + 1]; ++j) {
         const int key = ws.target_cells[j];
