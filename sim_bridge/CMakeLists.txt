@@ -3,8 +3,9 @@
 find_package(Bullet REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 
-# Scene files: plain data, no physics; read through workcell_core's strict reader (config.hpp).
-add_library(sim_scene STATIC src/scene.cpp)
+# Scene files: plain data, no physics, and the exact geometry of their cylinders against hole
+# blocks and boxes (cylinder_contact.hpp); read through workcell_core's strict reader (config.hpp).
+add_library(sim_scene STATIC src/scene.cpp src/tessellate.cpp src/cylinder_contact.cpp)
 target_include_directories(sim_scene PUBLIC src)
 target_link_libraries(sim_scene PUBLIC Eigen3::Eigen PRIVATE workcell_core yaml-cpp)
 target_compile_definitions(sim_scene PRIVATE WORKCELL_DEFAULT_MODEL_DIR="${WORKCELL_MODEL_DIR}")
@@ -26,7 +27,8 @@ sim_bridge_test(scene_test sim_scene)
 sim_bridge_test(camera_test sim_camera)
 
 # The devices and the physics: servo amplifier, drive train, Bullet world.
-add_library(sim_devices STATIC src/dsa.cpp src/drive_train.cpp src/physics.cpp src/scaled_contact.cpp)
+add_library(sim_devices STATIC src/dsa.cpp src/drive_train.cpp src/physics.cpp src/scaled_contact.cpp
+            src/cylinder_algorithm.cpp)
 target_include_directories(sim_devices PUBLIC src ${BULLET_INCLUDE_DIRS})
 target_link_libraries(sim_devices PUBLIC sim_scene workcell_core workcell_lcmtypes_cpp ${BULLET_LIBRARIES})
 target_compile_options(sim_devices PRIVATE -O3)

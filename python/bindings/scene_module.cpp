@@ -8,6 +8,7 @@
 
 #include <string>
 
+#include "cylinder_contact.hpp"
 #include "scene.hpp"
 
 namespace py = pybind11;
@@ -25,6 +26,7 @@ const char* kind_name(ShapeKind kind) {
     case ShapeKind::kCapsule: return "capsule";
     case ShapeKind::kPlane: return "plane";
     case ShapeKind::kMesh: return "mesh";
+    case ShapeKind::kHole: return "hole";
   }
   return "unknown";
 }
@@ -35,6 +37,9 @@ py::dict shape(const Shape& s) {
   d["half_extents"] = Eigen::Vector3d(s.half_extents);
   d["radius"] = s.radius;
   d["half_length"] = s.half_length;
+  d["depth"] = s.depth;
+  d["outer_radius"] = s.outer_radius;
+  d["height"] = s.height;
   d["mesh_file"] = s.mesh_file;
   d["mesh_vertices"] = s.mesh.vertices.size();
   return d;
@@ -142,4 +147,29 @@ PYBIND11_MODULE(_scene, m) {
         return scene_data(scene);
       },
       py::arg("path"), "Reads and checks a scene file as sim_bridge does; plain data, SceneError on a bad file.");
+  m.def(
+      "cylinder_hole_contacts",
+      [](double radius, double half_length, const Eigen::Matrix4d& cylinder_pose, double bore_radius, double depth,
+         double outer_radius, double height, double reach) {
+        Eigen::Isometry3d pose;
+        pose.matrix() = cylinder_pose;
+        std::vector<CylinderContact> contacts;
+        cylinder_contacts(Cylinder(radius, half_length), pose, HoleBlock(bore_radius, depth, outer_radius, height), reach,
+                          contacts);
+        py::list out;
+        for (const CylinderContact& c : contacts) {
+          py::dict d;
+          d["distance"] = c.distance;
+          d["point"] = c.on_cylinder;
+          d["normal"] = c.normal;
+          d["feature"] = c.feature;
+          out.append(d);
+        }
+        return out;
+      },
+      py::arg("radius"), py::arg("half_length"), py::arg("cylinder_pose"), py::arg("bore_radius"), py::arg("depth"),
+      py::arg("outer_radius"), py::arg("height"), py::arg("reach"),
+      "The emulator's exact contacts of a cylinder (pose 4x4 in the hole block's frame, axis z) with a hole block "
+      "(sim_bridge/src/cylinder_contact.hpp): dicts of distance (m, negative = overlap), point on the cylinder, "
+      "normal pushing the cylinder, feature (0, 1 rims; 2 entrance edge; 3 outer edge).");
 }

@@ -13,6 +13,7 @@
 #pragma once
 
 #include "scene.hpp"
+#include "tessellate.hpp"
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
@@ -34,17 +35,6 @@ namespace workcell::sim {
 
 // ---------------------------------------------------------------------------------------------
 // Geometry
-
-// Half size of the finite quad that stands for an (infinite) plane shape, metres.
-constexpr double kPlaneHalfSize = 20.0;
-constexpr int kDefaultSegments = 24;
-
-// Triangles of a shape in its object frame, counter-clockwise seen from outside.
-// Sphere: `segments` around, segments/2 from pole to pole; cylinder: `segments` around with
-// capped ends at +-half_length along z; capsule: cylinder plus two hemispheres; plane: the local
-// x-y plane as a square of half size kPlaneHalfSize facing +z; box: 12 triangles; mesh: as is.
-// segments is clamped to at least 4.
-TriangleMesh tessellate(const Shape& shape, int segments = kDefaultSegments);
 
 // The pose of an optical frame (z forward, x right, y down) at `eye` looking at `target`, with
 // image "up" (-y) as close to `up` as possible. Throws std::invalid_argument if eye == target or

@@ -181,6 +181,9 @@ bool Emulator::known_obstacles(int64_t seq, obstacle_list_t& out) const {
       }
       half_extents = (0.5f * (hi - lo)).cast<double>();
       pose = pose * Eigen::Translation3d((0.5f * (hi + lo)).cast<double>());
+    } else if (o.shape.kind == ShapeKind::kHole) {  // and a hole block as its bounding box
+      half_extents = Eigen::Vector3d(o.shape.outer_radius, o.shape.outer_radius, 0.5 * o.shape.height);
+      pose = pose * Eigen::Translation3d(0.0, 0.0, -0.5 * o.shape.height);
     }
     for (int i = 0; i < 3; ++i) m.pose.position[i] = pose.translation()[i];
     const Eigen::Quaterniond q(pose.linear());
@@ -198,7 +201,8 @@ bool Emulator::known_obstacles(int64_t seq, obstacle_list_t& out) const {
       case ShapeKind::kCylinder: m.shape = obstacle_t::SHAPE_CYLINDER; break;
       case ShapeKind::kPlane: m.shape = obstacle_t::SHAPE_PLANE; break;
       case ShapeKind::kBox:
-      case ShapeKind::kMesh: m.shape = obstacle_t::SHAPE_BOX; break;
+      case ShapeKind::kMesh:
+      case ShapeKind::kHole: m.shape = obstacle_t::SHAPE_BOX; break;
     }
     out.obstacles.push_back(m);
   }

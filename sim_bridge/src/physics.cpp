@@ -22,6 +22,7 @@
 #include <map>
 #include <stdexcept>
 
+#include "cylinder_algorithm.hpp"
 #include "scaled_contact.hpp"
 #include "workcell/core/dynamics.hpp"
 #include "workcell/core/inertia.hpp"
@@ -159,6 +160,9 @@ btCollisionShape* make_shape(const Shape& s, double margin, std::vector<std::uni
     case ShapeKind::kPlane:
       shape = new btStaticPlaneShape(btVector3(0, 0, 1), 0);
       break;
+    case ShapeKind::kHole:
+      shape = new HoleShape(s);
+      break;
     case ShapeKind::kMesh: {
       if (movable) {
         shape = movable_mesh_shape(s.mesh, Eigen::Vector3d::Zero(), margin, owned);
@@ -252,7 +256,8 @@ struct CellPhysics::Impl {
   const core::RobotModel& model;
   int n = 0;  // arm joints
 
-  ScaledConvexAlgorithm::CreateFunc scaled_contacts;  // before the dispatcher that points to it
+  ScaledConvexAlgorithm::CreateFunc scaled_contacts;  // before the dispatcher that points to them
+  CylinderContactAlgorithm::CreateFunc cylinder_contacts;
   std::unique_ptr<btDefaultCollisionConfiguration> config;
   std::unique_ptr<btCollisionDispatcher> dispatcher;
   std::unique_ptr<btDbvtBroadphase> broadphase;
@@ -366,6 +371,7 @@ struct CellPhysics::Impl {
     ci.m_friction = 0.5;
     auto body = std::make_unique<btRigidBody>(ci);
     body->setActivationState(DISABLE_DEACTIVATION);
+    stiffen(body.get());
     world->addRigidBody(body.get());
     hdd = body.get();
     hdd_target = spec.initial_pose;
@@ -412,6 +418,12 @@ struct CellPhysics::Impl {
     // (scaled_contact.hpp says why).
     dispatcher->registerCollisionCreateFunc(MULTI_SPHERE_SHAPE_PROXYTYPE, CONVEX_HULL_SHAPE_PROXYTYPE, &scaled_contacts);
     dispatcher->registerCollisionCreateFunc(CONVEX_HULL_SHAPE_PROXYTYPE, MULTI_SPHERE_SHAPE_PROXYTYPE, &scaled_contacts);
+    // Cylinders (the peg, a pad, the sensor's puck) against hole blocks and boxes: exact contacts
+    // (cylinder_contact.hpp says why).
+    for (const int other : {int(CUSTOM_CONCAVE_SHAPE_TYPE), int(BOX_SHAPE_PROXYTYPE)}) {
+      dispatcher->registerCollisionCreateFunc(CYLINDER_SHAPE_PROXYTYPE, other, &cylinder_contacts);
+      dispatcher->registerCollisionCreateFunc(other, CYLINDER_SHAPE_PROXYTYPE, &cylinder_contacts);
+    }
     broadphase = std::make_unique<btDbvtBroadphase>();
     solver = std::make_unique<btMultiBodyConstraintSolver>();
     world = std::make_unique<btMultiBodyDynamicsWorld>(dispatcher.get(), broadphase.get(), solver.get(), config.get());
@@ -460,6 +472,13 @@ struct CellPhysics::Impl {
     return eig(bodies_by_name.at(name)->getWorldTransform()) * com_in_object_by_name.at(name).inverse();
   }
 
+  // The tool side's contacts as a stiff spring and damper (scene.hpp, PhysicsSpec).
+  void stiffen(btCollisionObject* object) const {
+    const PhysicsSpec& p = scene.physics;
+    if (p.contact_stiffness > 0.0 && p.contact_damping > 0.0)
+      object->setContactStiffnessAndDamping(btScalar(p.contact_stiffness), btScalar(p.contact_damping));
+  }
+
   void add_collider(int link, const std::vector<std::pair<Eigen::Isometry3d, Shape>>& parts, double friction) {
     if (parts.empty()) return;
     auto* compound = new btCompoundShape();
@@ -481,6 +500,7 @@ struct CellPhysics::Impl {
       col->setCollisionFlags(col->getCollisionFlags() | btCollisionObject::CF_CUSTOM_MATERIAL_CALLBACK |
                              btCollisionObject::CF_HAS_FRICTION_ANCHOR);
     }
+    if (link >= n) stiffen(col.get());
     col->setWorldTransform(arm->getBaseWorldTransform());
     // Robot links do not collide with each other (the controller keeps them apart), only with the world.
     world->addCollisionObject(col.get(), btBroadphaseProxy::CharacterFilter, btBroadphaseProxy::AllFilter & ~btBroadphaseProxy::CharacterFilter);

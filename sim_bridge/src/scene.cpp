@@ -196,6 +196,7 @@ Eigen::Matrix3d solid_inertia(const Shape& s, double m) {
       return solid_inertia(box, m);
     }
     case ShapeKind::kPlane:
+    case ShapeKind::kHole:  // static only (read_object)
       break;
   }
   return d.asDiagonal();
@@ -340,15 +341,16 @@ Eigen::Isometry3d read_pose(const Section& parent, const std::string& key, bool 
 }
 
 Shape read_shape(const Section& parent, const std::string& key, const char* no_plane_reason = nullptr) {
-  static const std::set<std::string> kKinds = {"box", "sphere", "cylinder", "capsule", "plane", "mesh"};
+  static const std::set<std::string> kKinds = {"box", "sphere", "cylinder", "capsule", "plane", "mesh", "hole"};
   const Section f = parent.section(key);
   const std::vector<std::string> kinds = f.keys();
   if (kinds.size() != 1) {
-    f.fail("must name exactly one kind (box, sphere, cylinder, capsule, plane or mesh), got " + std::to_string(kinds.size()));
+    f.fail("must name exactly one kind (box, sphere, cylinder, capsule, plane, mesh or hole), got " + std::to_string(kinds.size()));
   }
   const std::string kind = kinds.front();
-  if (!kKinds.count(kind)) f.fail("unknown shape '" + kind + "' (expected box, sphere, cylinder, capsule, plane or mesh)");
+  if (!kKinds.count(kind)) f.fail("unknown shape '" + kind + "' (expected box, sphere, cylinder, capsule, plane, mesh or hole)");
   Shape s;
+  if (kind == "hole" && no_plane_reason) f.fail(std::string("cannot be a hole: ") + no_plane_reason);
   if (kind == "plane") {
     if (no_plane_reason) f.fail(std::string("cannot be a plane: ") + no_plane_reason);
     s.kind = ShapeKind::kPlane;
@@ -383,6 +385,14 @@ Shape read_shape(const Section& parent, const std::string& key, const char* no_p
     s.kind = ShapeKind::kBox;
     if (v.has("half_extents") == v.has("size")) v.fail("give exactly one of half_extents and size");
     s.half_extents = v.has("half_extents") ? positive3(v, "half_extents") : Eigen::Vector3d(0.5 * positive3(v, "size"));
+  } else if (kind == "hole") {
+    s.kind = ShapeKind::kHole;
+    s.radius = 0.5 * positive(v, "diameter");
+    s.depth = positive(v, "depth");
+    s.outer_radius = 0.5 * positive(v, "outer_diameter");
+    s.height = positive(v, "height");
+    if (s.outer_radius <= s.radius) v.fail("outer_diameter", "must exceed the diameter");
+    if (s.height <= s.depth) v.fail("height", "must exceed the depth (the bore has a bottom)");
   } else if (kind == "sphere") {
     s.kind = ShapeKind::kSphere;
     s.radius = positive(v, "radius");
@@ -511,6 +521,8 @@ void read_physics(const Section& f, PhysicsSpec& p) {
   if (f.has("collision_margin")) p.collision_margin = nonnegative(f, "collision_margin");
   if (f.has("contact_erp")) p.contact_erp = in_range(f, "contact_erp", 0.0, 1.0);
   if (f.has("contact_cfm")) p.contact_cfm = nonnegative(f, "contact_cfm");
+  if (f.has("contact_stiffness")) p.contact_stiffness = nonnegative(f, "contact_stiffness");
+  if (f.has("contact_damping")) p.contact_damping = nonnegative(f, "contact_damping");
   if (f.has("solver_iterations")) p.solver_iterations = integer_in(f, "solver_iterations", 1, 10000);
   if (f.has("gravity")) p.gravity = vec3(f, "gravity");
   f.finish();
@@ -530,6 +542,7 @@ SceneObject read_object(const Section& f) {
   if (f.has("pose")) o.pose = read_pose(f, "pose");
   o.movable = f.boolean("movable", false);
   if (o.movable && o.shape.kind == ShapeKind::kPlane) f.fail("movable", "a plane is infinite and cannot be movable");
+  if (o.movable && o.shape.kind == ShapeKind::kHole) f.fail("movable", "a hole block is fixed to the table and cannot be movable");
   if (o.movable) {
     o.mass = positive(f, "mass");
   } else if (f.has("mass")) {

@@ -18,7 +18,10 @@ class SceneError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-enum class ShapeKind { kBox, kSphere, kCylinder, kCapsule, kPlane, kMesh };
+// kHole: a static block with a cylindrical bore (the peg-hole task's hole): its frame at the
+// entrance centre, z out of the hole; the block fills outer_radius about z from -height to 0, less
+// the bore of `radius` from -depth up. Contacts with it are exact (hole_contact.hpp).
+enum class ShapeKind { kBox, kSphere, kCylinder, kCapsule, kPlane, kMesh, kHole };
 
 struct TriangleMesh {
   std::vector<Eigen::Vector3f> vertices;       // in the object frame, metres
@@ -31,8 +34,9 @@ struct TriangleMesh {
 struct Shape {
   ShapeKind kind = ShapeKind::kBox;
   Eigen::Vector3d half_extents = Eigen::Vector3d::Zero();  // box
-  double radius = 0.0;                                      // sphere, cylinder, capsule
+  double radius = 0.0;                                      // sphere, cylinder, capsule; hole: the bore's
   double half_length = 0.0;                                 // cylinder, capsule: along the object's z
+  double depth = 0.0, outer_radius = 0.0, height = 0.0;     // hole: bore depth, block radius and height
   std::string mesh_file;                                    // mesh: OBJ path, resolved against the scene file
   TriangleMesh mesh;                                        // mesh: loaded triangles
 };
@@ -136,6 +140,12 @@ struct PhysicsSpec {
   double collision_margin = 0.0005;   // m; Bullet's default 0.04 is far too coarse for mm clearances
   double contact_erp = 0.2;           // error reduction of contacts
   double contact_cfm = 0.0;
+  // The contacts of what the F/T sensor carries (tool, payload, fingers) and of the demonstration
+  // device: a stiff spring and damper per contact point (Bullet's implicit contact stiffness,
+  // N/m and N s/m), where ERP and CFM leave a rigid contact to bounce and the sensor to read the
+  // impacts. 0 for either: rigid, as the other contacts.
+  double contact_stiffness = 5e6;
+  double contact_damping = 3000.0;
   int solver_iterations = 10;         // contact-rich scenes (peg-hole) raise it
   Eigen::Vector3d gravity{0.0, 0.0, -9.81};
 };
