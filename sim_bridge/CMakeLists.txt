@@ -36,6 +36,7 @@ target_compile_options(sim_devices PRIVATE -O3)
 sim_bridge_test(dsa_test sim_devices)
 sim_bridge_test(scaled_contact_test sim_devices)
 sim_bridge_test(physics_test sim_devices)
+sim_bridge_test(contact_test sim_devices)
 
 add_library(sim_emulator STATIC src/emulator.cpp src/ft_sensor.cpp src/gripper.cpp src/camera_rig.cpp src/faults.cpp)
 target_link_libraries(sim_emulator PUBLIC sim_devices sim_camera)

@@ -929,6 +929,23 @@ void CellPhysics::bodies(std::vector<BodyView>& out) const {
   }
 }
 
+double CellPhysics::deepest_tool_penetration() const {
+  const Impl& m = *impl_;
+  btDispatcher* dispatcher = m.world->getDispatcher();
+  double deepest = 0.0;
+  for (int i = 0; i < dispatcher->getNumManifolds(); ++i) {
+    const btPersistentManifold* mf = dispatcher->getManifoldByIndexInternal(i);
+    bool tool = false;
+    for (const btCollisionObject* body : {mf->getBody0(), mf->getBody1()}) {
+      const auto* link = btMultiBodyLinkCollider::upcast(body);
+      tool = tool || (link && link->m_multiBody == m.arm.get() && link->m_link >= m.tool_link) || (m.hdd && body == m.hdd);
+    }
+    if (!tool) continue;
+    for (int c = 0; c < mf->getNumContacts(); ++c) deepest = std::max(deepest, -double(mf->getContactPoint(c).getDistance()));
+  }
+  return deepest;
+}
+
 int CellPhysics::robot_contacts() const {
   int count = 0;
   btDispatcher* dispatcher = impl_->world->getDispatcher();

@@ -82,6 +82,9 @@ class CellPhysics {
 
   // Contact points between the robot (arm, tool, fingers) and the scene in the last step.
   int robot_contacts() const;
+  // How deep the tool side (tool, payload, fingers) overlaps the scene at its deepest contact
+  // point of the last step, m (0 when nothing overlaps).
+  double deepest_tool_penetration() const;
 
   // Total mechanical energy of the arm (kinetic + potential), J; for the energy test.
   double arm_energy() const;

@@ -73,13 +73,13 @@ Bounds bounds(const SceneObject& o) {
     case ShapeKind::kPlane:
       half.setConstant(1e9);
       break;
+    case ShapeKind::kHole: {  // its frame at the top face's centre, the block below it
+      const Eigen::Vector3d centre = o.pose * Eigen::Vector3d(0, 0, -0.5 * s.height);
+      const Eigen::Vector3d h = R.cwiseAbs() * Eigen::Vector3d(s.outer_radius, s.outer_radius, 0.5 * s.height);
+      return Bounds{centre - h, centre + h};
+    }
   }
   return {c - half, c + half};
-}
-
-bool inside_box(const SceneObject& box, const Eigen::Vector3d& p) {
-  const Eigen::Vector3d q = box.pose.inverse() * p;
-  return (q.cwiseAbs() - box.shape.half_extents).maxCoeff() < 0.0;
 }
 
 // Pinhole projection into a camera: pixel (u, v) and depth along the optical axis.
@@ -101,7 +101,7 @@ void expect_in_view(const CameraSpec& c, const Eigen::Vector3d& world, const std
 // Shipped scenes
 
 const std::vector<std::string> kShipped = {"empty_cell",     "cylinders_scenario_1", "cylinders_scenario_2",
-                                           "cylinders_scenario_3", "peg_hole",      "grinding_plate",
+                                           "cylinders_scenario_3", "peg_hole",      "peg_hole_loose", "grinding_plate",
                                            "kinect_obstacles", "grasping_table",  "demonstration",
                                            "kinect_human"};
 
@@ -201,17 +201,31 @@ TEST(ShippedScenes, CylinderScenariosMatchThesisTable41) {
   EXPECT_DOUBLE_EQ(bar.shape.half_length, 0.5);
 }
 
-// The walls of the ring-of-boxes hole, and the hole's radius derived from them.
-std::vector<const SceneObject*> hole_walls(const Scene& s) {
-  std::vector<const SceneObject*> walls;
-  for (const auto& o : s.objects) {
-    if (o.name.rfind("hole_wall_", 0) == 0) walls.push_back(&o);
-  }
-  return walls;
-}
 const Eigen::Vector2d kHoleAxis(0.45, 0.0);
 
-TEST(ShippedScenes, PegHoleHasTheThesisPegAndAClosedHoleWithTheStatedClearance) {
+// The hole block of a peg-hole scene: where it is, against the task's hole on SIM_TRUTH.
+void expect_hole_block(const Scene& s, double clearance) {
+  ASSERT_TRUE(s.peg_hole.present);
+  const Shape& peg = *s.payload.shape;
+  const SceneObject* block = nullptr;
+  for (const auto& o : s.objects)
+    if (o.shape.kind == ShapeKind::kHole) block = &o;
+  ASSERT_NE(block, nullptr) << s.name;
+  EXPECT_FALSE(block->movable);
+  EXPECT_GE(block->friction, 0.4) << "aluminium";
+  EXPECT_LE(block->friction, 0.6) << "aluminium";
+  EXPECT_TRUE(block->pose.isApprox(s.peg_hole.pose, 1e-12)) << "the block's frame is the task's entrance";
+  EXPECT_TRUE(block->pose.translation().head<2>().isApprox(kHoleAxis, 1e-12));
+  EXPECT_NEAR(2 * block->shape.radius, s.peg_hole.diameter, 1e-12);
+  EXPECT_NEAR(block->shape.depth, s.peg_hole.depth, 1e-12);
+  EXPECT_NEAR(2 * (block->shape.radius - peg.radius), clearance, 1e-9) << "the clearance stated in the scene";
+  // Depth: the entrance at 40 mm, the bottom at 5 mm, the block standing on the table.
+  EXPECT_NEAR(block->pose.translation().z(), 0.040, 1e-12);
+  EXPECT_NEAR(bounds(*block).lo.z(), 0.0, 1e-12);
+  EXPECT_NEAR(block->pose.translation().z() - block->shape.depth, 0.005, 1e-12);
+}
+
+TEST(ShippedScenes, PegHoleHasTheThesisPegInTheThesisFit) {
   const Scene s = load_scene(shipped("peg_hole"));
   ASSERT_TRUE(s.payload.shape.has_value());
   const Shape& peg = *s.payload.shape;
@@ -230,44 +244,11 @@ TEST(ShippedScenes, PegHoleHasTheThesisPegAndAClosedHoleWithTheStatedClearance) 
   // The tip (tcp +z end) reaches out of the gripper; the gripped end stays near the fingertips.
   EXPECT_GT(s.payload.shape_pose.translation().z() + peg.half_length, 0.05);
 
-  const auto walls = hole_walls(s);
-  ASSERT_EQ(walls.size(), 36u);
-  double r_hole = -1;
-  for (const auto* w : walls) {
-    ASSERT_EQ(w->shape.kind, ShapeKind::kBox);
-    EXPECT_FALSE(w->movable);
-    EXPECT_GE(w->friction, 0.4) << "aluminium";
-    EXPECT_LE(w->friction, 0.6) << "aluminium";
-    // Inner face distance: the box's x axis points away from the hole axis.
-    const Eigen::Vector2d c = w->pose.translation().head<2>() - kHoleAxis;
-    const Eigen::Vector2d x = w->pose.linear().col(0).head<2>();
-    EXPECT_NEAR(x.dot(c.normalized()), 1.0, 1e-9) << w->name;
-    const double inner = c.norm() - w->shape.half_extents.x();
-    if (r_hole < 0) r_hole = inner;
-    EXPECT_NEAR(inner, r_hole, 1e-7) << w->name;
-  }
-  EXPECT_NEAR(2 * (r_hole - peg.radius), 0.0005, 1e-6) << "the clearance stated in peg_hole.yaml";
-  // Probe the hole at mid depth in every direction: free up to the inscribed circle, wall just
-  // beyond the 36-gon's corners, so the peg can neither catch on a box nor slip through a gap.
-  const double z = 0.0225;
-  for (int k = 0; k < 720; ++k) {
-    const double a = 2 * kPi * k / 720;
-    const Eigen::Vector3d dir(std::cos(a), std::sin(a), 0);
-    const Eigen::Vector3d centre(kHoleAxis.x(), kHoleAxis.y(), z);
-    const Eigen::Vector3d free_point = centre + (r_hole - 1e-6) * dir;
-    const Eigen::Vector3d wall_point = centre + (r_hole / std::cos(kPi / 36) + 2e-5) * dir;
-    bool blocked_free = false, blocked_wall = false;
-    for (const auto* w : walls) {
-      blocked_free |= inside_box(*w, free_point);
-      blocked_wall |= inside_box(*w, wall_point);
-    }
-    EXPECT_FALSE(blocked_free) << "direction " << k;
-    EXPECT_TRUE(blocked_wall) << "gap at direction " << k;
-  }
-  // Depth: the entrance at 40 mm, the bottom (the base plate's top) at 5 mm.
-  EXPECT_NEAR(bounds(*walls[0]).hi.z(), 0.040, 1e-9);
-  EXPECT_NEAR(bounds(object(s, "hole_base")).hi.z(), bounds(*walls[0]).lo.z(), 1e-9);
-  EXPECT_LT(s.physics.collision_margin, 2 * (r_hole - peg.radius)) << "the margin must be finer than the play";
+  // H7/h7: the hole at 25.400 +0.003 / -0 mm, 0 to 0.033 mm of play.
+  expect_hole_block(s, 0.000030);
+  const Scene loose = load_scene(shipped("peg_hole_loose"));
+  EXPECT_NEAR(loose.payload.shape->radius, peg.radius, 1e-12) << "the same peg";
+  expect_hole_block(loose, 0.000515);
 }
 
 TEST(ShippedScenes, GrindingPlateHasAPlateAndAPadTool) {
@@ -401,12 +382,12 @@ TEST(ShippedScenes, DemonstrationHasTheDeviceWithThePegOverTheSameHoleAndNoRobot
   EXPECT_NEAR(s.hdd.tool_pose.translation().z(), 0.150 + robot_side.payload.shape_pose.translation().z(), 1e-12);
   EXPECT_TRUE(s.hdd.tool_pose.linear().isApprox(robot_side.payload.shape_pose.linear()));
   // The same block in the same place.
-  const auto walls = hole_walls(s), robot_walls = hole_walls(robot_side);
-  ASSERT_EQ(walls.size(), robot_walls.size());
-  for (size_t i = 0; i < walls.size(); ++i) {
-    EXPECT_TRUE(walls[i]->pose.isApprox(robot_walls[i]->pose, 1e-12)) << walls[i]->name;
-    EXPECT_TRUE(walls[i]->shape.half_extents.isApprox(robot_walls[i]->shape.half_extents)) << walls[i]->name;
-  }
+  const SceneObject& block = object(s, "hole_block");
+  const SceneObject& robot_block = object(robot_side, "hole_block");
+  EXPECT_TRUE(block.pose.isApprox(robot_block.pose, 1e-12));
+  for (const auto& [a, b] : {std::pair{block.shape.radius, robot_block.shape.radius}, {block.shape.depth, robot_block.shape.depth},
+                             {block.shape.outer_radius, robot_block.shape.outer_radius}, {block.shape.height, robot_block.shape.height}})
+    EXPECT_DOUBLE_EQ(a, b);
   // The peg starts upright over the hole, its tip above the entrance.
   const Eigen::Isometry3d tool = s.hdd.initial_pose * s.hdd.tool_pose;
   const Eigen::Vector3d tip = tool * Eigen::Vector3d(0, 0, s.hdd.tool_shape->half_length);
@@ -622,6 +603,24 @@ TEST_F(SceneFile, RangesAreChecked) {
   expect_error(scene({"amplifier: {overspeed_margin: 0.9}"}), 3, "amplifier.overspeed_margin", "must be in [1, 3]");
   expect_error(scene({"amplifier: {following_error: 0}"}), 3, "amplifier.following_error", "must be in");
   expect_error(scene({"amplifier: {overcurrent_cycles: 0}"}), 3, "amplifier.overcurrent_cycles", "integer in [1, 1000000]");
+}
+
+TEST_F(SceneFile, AHoleBlockIsStaticAndHasABottomAndAWall) {
+  const auto hole = [&](const std::string& fields, const std::string& extra = "") {
+    return scene({"objects:", "  - name: h", "    shape: {hole: {" + fields + "}}" + extra});
+  };
+  const Scene ok = load_scene(hole("diameter: 0.0254, depth: 0.035, outer_diameter: 0.066, height: 0.040"));
+  ASSERT_EQ(ok.objects[0].shape.kind, ShapeKind::kHole);
+  EXPECT_DOUBLE_EQ(ok.objects[0].shape.radius, 0.0127);
+  EXPECT_DOUBLE_EQ(ok.objects[0].shape.outer_radius, 0.033);
+  expect_error(hole("diameter: 0.0254, depth: 0.035, outer_diameter: 0.02, height: 0.040"), 5,
+               "objects[0].shape.hole.outer_diameter", "must exceed the diameter");
+  expect_error(hole("diameter: 0.0254, depth: 0.045, outer_diameter: 0.066, height: 0.040"), 5,
+               "objects[0].shape.hole.height", "must exceed the depth");
+  expect_error(hole("diameter: 0.0254, depth: 0.035, outer_diameter: 0.066"), 5, "objects[0].shape.hole.height", "missing");
+  expect_error(scene({"objects:", "  - name: h", "    shape: {hole: {diameter: 0.0254, depth: 0.035, outer_diameter: 0.066, height: 0.040}}",
+                      "    movable: true", "    mass: 1"}),
+               6, "objects[0].movable", "cannot be movable");
 }
 
 TEST_F(SceneFile, InitialJointsNeedSixValues) {
