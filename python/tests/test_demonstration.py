@@ -133,8 +133,10 @@ def test_the_scripts_geometry_is_the_scene_files():
     demo = yaml.safe_load((SCENES / "demonstration.yaml").read_text())
     g = scripts.INSERTION
     # Read through workcell.scene, the same numbers the scripts were written with.
-    assert (g.hole_axis, g.entrance_z, g.bottom_z, g.hole_radius, g.peg_radius, g.tip_offset) == (
-        (0.45, 0.0), 0.040, 0.005, 0.0129425, 0.0126925, 0.215)
+    # The thesis's H7/h7 fit: a Ø25.400 mm hole, a Ø25.370 mm peg.
+    assert (g.hole_axis, g.entrance_z, g.hole_radius, g.peg_radius, g.tip_offset) == (
+        (0.45, 0.0), 0.040, 0.0127, 0.012685, 0.215)
+    assert g.bottom_z == pytest.approx(0.005, abs=1e-12)
     assert (g.rest_position, g.mass, g.com_offset) == ((0.45, 0.0, 0.305), 0.8, 0.04)
     with pytest.raises(scripts.ScriptError, match="not an insertion demonstration"):
         scripts.InsertionSetup.from_scene("grinding_plate")
@@ -143,15 +145,14 @@ def test_the_scripts_geometry_is_the_scene_files():
     assert demo["hdd"]["tool_pose"]["position"][2] + peg["half_length"] == pytest.approx(g.tip_offset)
     assert demo["hdd"]["initial_pose"]["position"] == list(g.rest_position)
     assert (demo["hdd"]["mass"], demo["hdd"]["com"][2]) == (g.mass, g.com_offset)
-    walls = [o for o in demo["objects"] if o["name"].startswith("hole_wall")]
-    assert len(walls) == 36
-    for wall in walls:
-        x, y, z = wall["pose"]["position"]
-        half = wall["shape"]["box"]["half_extents"]
-        assert math.hypot(x - g.hole_axis[0], y - g.hole_axis[1]) - half[0] == pytest.approx(g.hole_radius, abs=1e-6)
-        assert z + half[2] == pytest.approx(g.entrance_z)
-    base = next(o for o in demo["objects"] if o["name"] == "hole_base")
-    assert base["pose"]["position"][2] + base["shape"]["box"]["size"][2] / 2 == pytest.approx(g.bottom_z)
+    # One hole block, its frame at the entrance centre: the bore is the task's hole.
+    blocks = [o for o in demo["objects"] if "hole" in o["shape"]]
+    assert len(blocks) == 1 and not any(o["name"].startswith(("hole_wall", "hole_base")) for o in demo["objects"])
+    x, y, z = blocks[0]["pose"]["position"]
+    bore = blocks[0]["shape"]["hole"]
+    assert (x, y) == g.hole_axis and z == pytest.approx(g.entrance_z, abs=1e-12)
+    assert bore["diameter"] / 2 == g.hole_radius and z - bore["depth"] == pytest.approx(g.bottom_z, abs=1e-12)
+    assert bore["depth"] == demo["peg_hole"]["depth"] and bore["diameter"] == demo["peg_hole"]["diameter"]
 
     grind_text = (SCENES / "demonstration_grinding.yaml").read_text()
     grind = yaml.safe_load(grind_text)

@@ -14,17 +14,59 @@ def test_a_shipped_scene_reads_as_the_emulator_reads_it():
     assert s.name == "peg_hole" and s.has_robot and Path(s.file) == paths.scene("peg_hole")
     assert np.allclose(s.robot.initial_joints, [0.0, 0.4012, -0.6807, 0.0, -0.4889, 0.0])
     assert s.robot.tool_frame == "tcp" and np.allclose(s.robot.base_pose, np.eye(4))
-    walls = [b for b in s.bodies if b.name.startswith("hole_wall_")]
-    assert len(walls) == 36 and all(b.shape.kind == "box" and not b.movable for b in walls)
-    # The task: the hole's entrance at (0.45, 0, 0.040), 35 mm deep, 0.25 mm of play per side.
+    # The task: the hole's entrance at (0.45, 0, 0.040), 35 mm deep, the thesis's H7/h7 fit: a
+    # Ø25.400 mm hole, a Ø25.370 mm peg, 0.030 mm of diametral play.
     hole, peg = s.peg_hole, s.peg
     assert np.allclose(hole.axis_xy, [0.45, 0.0]) and hole.entrance_z == pytest.approx(0.040)
-    assert hole.bottom_z == pytest.approx(0.005) and hole.radius - peg.radius == pytest.approx(0.00025)
+    assert hole.bottom_z == pytest.approx(0.005) and hole.diameter - peg.diameter == pytest.approx(0.000030, abs=1e-12)
     assert peg.length == pytest.approx(0.08) and np.allclose(peg.tip_in_tool, [0, 0, 0.065])
-    # The walls are tangent to the hole's circle (their inner faces 10 mm in from their centres).
-    for b in walls:
-        assert np.linalg.norm(b.pose[:2, 3] - hole.axis_xy) - b.shape.half_extents[0] == pytest.approx(
-            hole.radius, abs=1e-6)
+    # One static hole block realises it: its frame at the entrance centre, its bore the hole.
+    block = s.hole_block()
+    assert block.name == "hole_block" and not block.movable and block.shape.kind == "hole"
+    assert np.allclose(block.pose, hole.pose) and block.shape.diameter == pytest.approx(hole.diameter, abs=1e-12)
+    assert (block.shape.depth, block.shape.outer_radius, block.shape.height) == pytest.approx((0.035, 0.033, 0.040))
+    assert not [b for b in s.bodies if b.name.startswith(("hole_wall", "hole_base"))]
+    # Every other kind carries zeros for the hole's fields.
+    table = s.body("table").shape
+    assert table.kind == "box" and (table.depth, table.outer_radius, table.height) == (0.0, 0.0, 0.0)
+    # The loose cell: the same block and peg, a Ø25.885 mm hole (0.515 mm of play).
+    loose = scene.load("peg_hole_loose")
+    assert loose.hole_block().shape.diameter - loose.peg.diameter == pytest.approx(0.000515, abs=1e-12)
+    assert loose.peg_hole.diameter == pytest.approx(loose.hole_block().shape.diameter, abs=1e-12)
+    with pytest.raises(scene.SceneError, match="no object.* with a hole shape"):
+        scene.load("grinding_plate").hole_block()
+
+
+def test_the_emulators_contacts_of_a_peg_in_its_hole():
+    """workcell.scene.cylinder_hole_contacts against hand-computed cases in peg_hole's block
+    (bore radius 12.700 mm, 35 mm deep) with its Ø25.370 mm peg (radius 12.685 mm)."""
+    block = scene.load("peg_hole").hole_block().shape
+    r, half = 0.012685, 0.040
+
+    def contacts(x=0.0, lower_end=-0.030, reach=0.0):
+        """The peg upright, `x` off the axis, its lower end at z = `lower_end` (its upper end out
+        of the hole): the contacts, the deepest first."""
+        T = np.eye(4)
+        T[:3, 3] = [x, 0.0, lower_end + half]
+        return sorted(scene.cylinder_hole_contacts(r, half, T, block, reach), key=lambda c: c["distance"])
+
+    # Coaxial, 5 mm short of the bottom: 15 um from the wall all round, nothing touches.
+    assert contacts() == []
+    # Offset sideways by 0.020 mm: 0.005 mm into the wall at its lower rim and at the entrance
+    # edge, the normal pushing it back (-x).
+    deep = contacts(x=0.000020)
+    assert {c["feature"] for c in deep if c["distance"] < 0} == {1, 2}
+    for c in deep[:2]:
+        assert c["distance"] == pytest.approx(-0.000005, abs=1e-9) and c["normal"][0] == pytest.approx(-1.0, abs=1e-6)
+    # Offset 0.010 mm: 5 um clear of the wall; a contact only within reach.
+    assert contacts(x=0.000010) == []
+    assert contacts(x=0.000010, reach=0.00001)[0]["distance"] == pytest.approx(0.000005, abs=1e-9)
+    # Pressed 0.002 mm into the bottom: its lower rim, the normal up.
+    c = contacts(lower_end=-0.035002)[0]
+    assert c["feature"] == 1 and c["distance"] == pytest.approx(-0.000002, abs=1e-9)
+    assert c["normal"][2] == pytest.approx(1.0, abs=1e-6)
+    with pytest.raises(ValueError, match="not a hole"):
+        scene.cylinder_hole_contacts(r, half, np.eye(4), scene.load("peg_hole").body("table").shape)
 
 
 def test_camera_poses_in_base_link_follow_the_robot_base(tmp_path):
@@ -52,7 +94,8 @@ def test_a_variant_moves_the_hole_and_keeps_its_paths(tmp_path):
     s, base = scene.load(out), scene.load("peg_hole")
     assert s.name == "moved_hole" and np.allclose(s.robot.initial_joints, [0.0, 0.4, -0.68, 0.0, -0.49, 0.0])
     assert np.allclose(s.peg_hole.axis_xy, [0.47, -0.01])
-    assert np.allclose(s.body("hole_wall_07").pose, T @ base.body("hole_wall_07").pose, atol=1e-9)
+    assert np.allclose(s.body("hole_block").pose, T @ base.body("hole_block").pose, atol=1e-9)
+    assert s.body("hole_block").shape.diameter == base.body("hole_block").shape.diameter
     assert np.allclose(s.body("table").pose, base.body("table").pose)
     # The mesh of grasping_table's cup still resolves from another folder.
     g = scene.Variant("grasping_table").keep_cameras(["STEREO"], rate_hz=5)

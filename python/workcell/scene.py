@@ -42,11 +42,22 @@ class SceneError(ValueError):
 
 @dataclass(frozen=True)
 class Shape:
-    kind: str                   # box, sphere, cylinder, capsule, plane, mesh
+    kind: str                   # box, sphere, cylinder, capsule, plane, mesh, hole
     half_extents: np.ndarray    # box (m)
-    radius: float               # sphere, cylinder, capsule (m)
+    radius: float               # sphere, cylinder, capsule; hole: the bore's (m)
     half_length: float          # cylinder, capsule: along the shape's z (m)
     mesh_file: str              # mesh: the resolved OBJ path ("" otherwise)
+    # hole: a block with a bore (the peg-hole task's), its frame at the entrance centre, z out of
+    # the hole; the block fills outer_radius about z from -height to 0, less the bore of `radius`
+    # from -depth up (sim_bridge's ShapeKind::kHole). 0 for the other kinds.
+    depth: float = 0.0          # hole: the bore's depth (m)
+    outer_radius: float = 0.0   # hole: the block's radius (m)
+    height: float = 0.0         # hole: the block's height (m)
+
+    @property
+    def diameter(self) -> float:
+        """hole: the bore's diameter; sphere, cylinder, capsule: the shape's."""
+        return 2.0 * self.radius
 
 
 @dataclass(frozen=True)
@@ -139,6 +150,16 @@ class Scene:
     def camera(self, name: str) -> Camera:
         return self._named(self.cameras, name, "camera")
 
+    def hole_block(self) -> Body:
+        """The object whose shape is a hole (the peg-hole task's block); SceneError when the scene
+        has none or more than one."""
+        blocks = [b for b in self.bodies if b.shape.kind == "hole"]
+        if len(blocks) != 1:
+            raise SceneError(f"{self.file}: {len(blocks) or 'no'} object{'s' if len(blocks) != 1 else ''} with a "
+                             "hole shape (a peg-hole task has one hole block)"
+                             + (f": {', '.join(b.name for b in blocks)}" if blocks else ""))
+        return blocks[0]
+
     def _named(self, items, name, what):
         for item in items:
             if item.name == name:
@@ -162,7 +183,8 @@ class Scene:
 
 def _shape(d) -> Shape:
     return Shape(d["kind"], np.asarray(d["half_extents"], dtype=float), float(d["radius"]),
-                 float(d["half_length"]), d["mesh_file"])
+                 float(d["half_length"]), d["mesh_file"], float(d.get("depth", 0.0)),
+                 float(d.get("outer_radius", 0.0)), float(d.get("height", 0.0)))
 
 
 def load(path: PathLike) -> Scene:
@@ -206,6 +228,22 @@ def load(path: PathLike) -> Scene:
                                                    hole["diameter"], hole["depth"]),
         peg=peg if d["has_robot"] else None,
         payload_mass=payload["mass"], ft_sensor_frame=d["ft_sensor"]["frame"], raw=d)
+
+
+def cylinder_hole_contacts(radius: float, half_length: float, pose_in_block, hole: Shape,
+                           reach: float = 0.0) -> list:
+    """The emulator's own exact contacts (sim_bridge/src/cylinder_contact.hpp) of a cylinder of
+    `radius` and `half_length` about its frame's z, placed at `pose_in_block` (4x4, in the hole
+    block's frame), with the hole block `hole` (a Shape of kind "hole"): a list of dicts of
+    distance (m, negative = overlap), point (on the cylinder), normal (pushing the cylinder),
+    feature (0, 1 the cylinder's +z and -z rims; 2 the entrance edge; 3 the block's outer top
+    edge), for every contact nearer than `reach` (m)."""
+    if _scene is None:
+        raise paths.NotBuiltError(f"workcell._scene is not built ({_IMPORT_ERROR}): run tools/workcell build")
+    if hole.kind != "hole":
+        raise ValueError(f"the shape is a {hole.kind}, not a hole")
+    return _scene.cylinder_hole_contacts(float(radius), float(half_length), np.asarray(pose_in_block, dtype=float),
+                                         hole.radius, hole.depth, hole.outer_radius, hole.height, float(reach))
 
 
 # ---- writing variants ----------------------------------------------------------------------------

@@ -42,10 +42,10 @@ class InsertionSetup:
     """The HDD with the peg over the peg-hole block. The geometry is the scene's (from_scene: the
     person sees the world it acts in); the hand's numbers are chosen."""
     hole_axis: tuple                 # m, x y of the hole's axis
-    entrance_z: float                # m, the hole's entrance (top of the ring of wall boxes)
-    bottom_z: float                  # m, top of the base plate
-    hole_radius: float               # m, the hole (0.25 mm play per side)
-    peg_radius: float                # m, the Ø25.385 mm peg
+    entrance_z: float                # m, the hole's entrance (the hole block's top face)
+    bottom_z: float                  # m, the bore's bottom
+    hole_radius: float               # m, the hole (Ø25.400 mm: 0.015 mm play per side)
+    peg_radius: float                # m, the Ø25.370 mm peg
     tip_offset: float                # m, the peg's tip along device z
     rest_position: tuple             # the device's initial position: upright, tip 50 mm up
     mass: float                      # kg, the whole device (its weight is in HDD_WRENCH)
@@ -56,18 +56,23 @@ class InsertionSetup:
 
     @classmethod
     def from_scene(cls, name="demonstration"):
-        """The hole (peg_hole, the base plate "hole_base") and the device (hdd: its peg, initial
-        pose, mass) of a demonstration scene, read by sim_bridge's own loader. The scene has no
-        robot, so its world is the scripts' frame."""
+        """The hole (peg_hole, and the bottom of the hole block's bore) and the device (hdd: its
+        peg, initial pose, mass) of a demonstration scene, read by sim_bridge's own loader. The
+        scene has no robot, so its world is the scripts' frame."""
         s = scene.load(name)
         hdd = s.raw.get("hdd") or {}
         if s.peg_hole is None or not hdd.get("present") or hdd["tool_shape"]["kind"] != "cylinder":
             raise ScriptError(f"{s.file}: not an insertion demonstration (no peg_hole, or no HDD with a peg)")
-        base = s.body("hole_base")
+        try:
+            block = s.hole_block()
+        except scene.SceneError as e:
+            raise ScriptError(str(e)) from None
+        # The bore's bottom: `depth` below the block's frame (its entrance centre), along its axis.
+        bottom = block.pose[:3, 3] - block.shape.depth * block.pose[:3, 2]
         peg = hdd["tool_shape"]
         return cls(hole_axis=tuple(float(v) for v in s.peg_hole.axis_xy),
                    entrance_z=float(s.peg_hole.entrance_z),
-                   bottom_z=float(base.pose[2, 3] + base.shape.half_extents[2]),
+                   bottom_z=float(bottom[2]),
                    hole_radius=float(s.peg_hole.radius), peg_radius=float(peg["radius"]),
                    tip_offset=float(hdd["tool_pose"][2, 3] + peg["half_length"]),
                    rest_position=tuple(float(v) for v in hdd["initial_pose"][:3, 3]),
