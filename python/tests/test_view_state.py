@@ -184,6 +184,24 @@ def test_truth_in_world_lands_in_base_link_with_the_obstacle_shape_of_its_id(sta
     assert body.shape.shape == "box" and body.shape.half_extents == (0.05, 0.04, 0.1)
 
 
+def test_truth_of_a_shipped_scene_draws_its_hole_block(state):
+    # peg_hole's hole block (Ø66 mm, 40 mm high, its frame at the entrance on top) as a cylinder
+    # under its frame, and the task's hole as a cylinder of its bore.
+    m = sim_truth_t()
+    m.scene, m.frame = "peg_hole", "world"
+    b = truth_body_t()
+    b.name, b.movable, b.pose = "hole_block", False, pose_message(pose((0.45, 0.0, 0.04)))
+    m.bodies, m.num_bodies = [b], 1
+    m.has_peg_hole, m.hole_pose, m.hole_diameter, m.hole_depth = True, pose_message(pose((0.45, 0.0, 0.04))), 0.0254, 0.035
+    state.apply("FRAMES", frames(), 0.0)
+    state.apply("SIM_TRUTH", m, 0.0)
+    block, hole = state.truth
+    assert block.name == "hole_block" and block.shape.shape == "cylinder"
+    assert (block.shape.radius, block.shape.half_length) == pytest.approx((0.033, 0.020))
+    np.testing.assert_allclose(block.shape.pose[:3, 3], block.pose[:3, 3] - [0.0, 0.0, 0.02], atol=1e-12)
+    assert hole.name == "peg_hole" and hole.shape.radius == pytest.approx(0.0127)
+
+
 def test_wrench_is_turned_into_base_link_at_the_sensor(state, robot):
     q = np.array([0.4, 0.3, -0.2, 0.5, -0.6, 0.7])
     state.apply("CONTROLLER_STATUS", status(robot, q), 0.0)

@@ -596,6 +596,13 @@ class CellState:
                             shapes[body.name] = ViewObstacle(
                                 body.name, s.kind, np.eye(4), float(s.radius), float(s.half_length),
                                 tuple(float(x) for x in s.half_extents))
+                        elif s.kind == "hole":
+                            # the hole block as its outer cylinder, from z = -height up to the
+                            # entrance (its frame); the bore is the peg_hole entry's cylinder
+                            centre = np.eye(4)
+                            centre[2, 3] = -0.5 * float(s.height)
+                            shapes[body.name] = ViewObstacle(body.name, "cylinder", centre, float(s.outer_radius),
+                                                             0.5 * float(s.height), (0.0, 0.0, 0.0))
                 except Exception:   # an unreadable scene file: the bodies are drawn as markers
                     shapes = {}
         self._scenes[scene_name] = shapes
