@@ -328,8 +328,8 @@ def test_sim_truth_carries_the_bodies_and_the_peg_hole():
     assert (last.hole_diameter, last.hole_depth) == (truth.peg_hole.diameter, truth.peg_hole.depth)
     assert last.peg_diameter == truth.peg.diameter and last.peg_length == truth.peg.length
     assert np.allclose(last.peg_tip_in_tool, [0.0, 0.0, 0.065])
-    # The peg fits: 0.25 mm of play per side (docs/scenes.md).
-    assert abs((last.hole_diameter - last.peg_diameter) / 2 - 0.00025) < 1e-9
+    # The peg fits: the thesis's H7/h7 fit, 0.030 mm of diametral play (0.015 mm a side).
+    assert abs((last.hole_diameter - last.peg_diameter) - 0.000030) < 1e-12
 
 
 @pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
