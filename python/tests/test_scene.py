@@ -33,8 +33,18 @@ def test_a_shipped_scene_reads_as_the_emulator_reads_it():
     loose = scene.load("peg_hole_loose")
     assert loose.hole_block().shape.diameter - loose.peg.diameter == pytest.approx(0.000515, abs=1e-12)
     assert loose.peg_hole.diameter == pytest.approx(loose.hole_block().shape.diameter, abs=1e-12)
-    with pytest.raises(scene.SceneError, match="no object.* with a hole shape"):
+    with pytest.raises(scene.SceneError, match="no object with a hole shape"):
         scene.load("grinding_plate").hole_block()
+
+
+def test_a_second_hole_block_is_named(tmp_path):
+    v = scene.Variant("peg_hole")
+    v.add_object("spare_block", {"hole": {"diameter": 0.0254, "depth": 0.035, "outer_diameter": 0.066, "height": 0.04}},
+                 {"position": [0.3, 0.3, 0.04]})
+    s = scene.load(v.write(tmp_path / "two.yaml"))
+    assert s.body("spare_block").shape.kind == "hole"
+    with pytest.raises(scene.SceneError, match=r"2 objects with a hole shape \(hole_block, spare_block\)"):
+        s.hole_block()
 
 
 def test_the_emulators_contacts_of_a_peg_in_its_hole():

@@ -154,10 +154,11 @@ class Scene:
         """The object whose shape is a hole (the peg-hole task's block); SceneError when the scene
         has none or more than one."""
         blocks = [b for b in self.bodies if b.shape.kind == "hole"]
-        if len(blocks) != 1:
-            raise SceneError(f"{self.file}: {len(blocks) or 'no'} object{'s' if len(blocks) != 1 else ''} with a "
-                             "hole shape (a peg-hole task has one hole block)"
-                             + (f": {', '.join(b.name for b in blocks)}" if blocks else ""))
+        if not blocks:
+            raise SceneError(f"{self.file}: no object with a hole shape (a peg-hole task has one hole block)")
+        if len(blocks) > 1:
+            raise SceneError(f"{self.file}: {len(blocks)} objects with a hole shape ({', '.join(b.name for b in blocks)}); "
+                             "a peg-hole task has one hole block")
         return blocks[0]
 
     def _named(self, items, name, what):
