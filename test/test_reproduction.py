@@ -6,7 +6,9 @@ demonstration set generated here (5 insertions, 3 labelled, and 1 grinding), mod
   round-trip case, built with the controller) and gives the outputs of the Python GmrSkill for
   1,000 queries within 1e-9;
 - insertion trials in lockstep (sim_bridge peg_hole + rt_controller + the model), with the JSON
-  report and failures explained, against the push alone from the same starts;
+  report (the clearance, the tolerances, the deepest penetration into the hole block) and failures
+  explained, against the push alone from the same starts; one trial in peg_hole_loose, its payload
+  identified in that scene;
 - one grinding run along the diagonal with the force reference from the pose -> force model;
 - bad arguments and models of the wrong kind refused before anything starts.
 Each process pair has its own LCM port."""
@@ -129,6 +131,19 @@ def test_insertion_trials_report_success_and_explain_failures(insertions):
         assert f"failed trial {failure['trial']}: {failure['reason']}" in done.stdout
     assert done.stderr.count("[  ") >= TRIALS and "at the bottom" in done.stderr  # one line per trial
     assert (out / "insertion-trials.png").exists() and (out / "payload" / "payload.yaml").exists()
+    # The thesis's judgement: peg_hole's H7/h7 fit, the default tolerances, the deepest the peg
+    # went into the hole block over all trials (from the emulator's own contacts).
+    assert report["scene"].endswith("peg_hole.yaml") and report["clearance_mm"] == pytest.approx(0.030, abs=1e-9)
+    assert (report["axis_tolerance_mm"], report["penetration_limit_mm"], report["depth_tolerance_mm"]) == (0.1, 0.05, 0.5)
+    assert report["pose_source"] in ("truth", "encoders", "encoders+truth")
+    assert report["penetration_judged"] == (report["pose_source"] == "truth")
+    assert report["max_wall_penetration_mm"] >= max((f["penetration_mm"] for f in report["failures"]), default=0.0)
+    for failure in report["failures"]:
+        if report["penetration_judged"] and failure["penetration_mm"] > report["penetration_limit_mm"]:
+            assert failure["reason"].startswith("wall penetration: "), failure
+    header = (out / f"trial-{report['failures'][0]['trial']:03d}" / "trace.csv").read_text().splitlines()[0] \
+        if report["failures"] else None
+    assert header is None or header.endswith("tilt_deg,penetration_mm")
 
 
 def test_the_skill_inserts_at_least_as_often_as_the_push_alone_from_the_same_starts(insertions):
@@ -141,6 +156,20 @@ def test_the_skill_inserts_at_least_as_often_as_the_push_alone_from_the_same_sta
     # from five demonstrations tell no finer (the demo's twelve trials hold the 96 % of Tab. 5.2).
     assert with_skill["successes"] >= TRIALS // 3, with_skill["failures"]
     assert with_skill["successes"] >= alone["successes"] - 3, (with_skill["failures"], alone["failures"])
+
+
+def test_the_loose_scene_runs_with_its_own_payload(models, tmp_path):
+    """--scene peg_hole_loose: the payload identified in that scene (its table, no hole block), one
+    trial, the report's clearance the loose hole's."""
+    out = tmp_path / "loose"
+    done = _run("workcell.cli.reproduce", "insertion", "--model", str(models[0]), "--trials", "1", "--json",
+                "--seed", "5", *STARTS, "--scene", "peg_hole_loose", "--out", str(out))
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = _last_json(done.stdout)
+    assert report["trials"] == 1 and report["scene"].endswith("peg_hole_loose.yaml")
+    assert report["clearance_mm"] == pytest.approx(0.515, abs=1e-9)
+    assert (out / "payload" / "payload.yaml").exists()
+    assert "name: peg_hole_loose_calibration" in (out / "payload" / "calibration_scene.yaml").read_text()
 
 
 def test_the_grinding_geometry_is_the_scenes():
@@ -176,6 +205,10 @@ def test_bad_arguments_and_wrong_models_are_refused_before_starting(models, tmp_
         (["insertion", "--model", str(models[0]), "--push", "nan"], "--push nan"),
         (["insertion", "--model", str(models[0]), "--trials", "0"], "--trials 0"),
         (["insertion", "--model", str(models[0]), "--payload", str(tmp_path / "none.yaml")], "no such file"),
+        (["insertion", "--model", str(models[0]), "--scene", "grinding_plate"], "not a peg-hole task"),
+        (["insertion", "--model", str(models[0]), "--axis-tolerance-mm", "0"], "--axis-tolerance-mm 0"),
+        (["insertion", "--model", str(models[0]), "--max-penetration-mm", "-0.1"], "--max-penetration-mm -0.1"),
+        (["grinding", "--model", str(models[1]), "--scene", "peg_hole"], "--scene is for the insertion"),
     ]
     for args, expected in cases:
         done = _run("workcell.cli.reproduce", *args, "--out", str(tmp_path / "out"), timeout=60)

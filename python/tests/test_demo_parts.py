@@ -103,12 +103,15 @@ def test_sizes_and_the_emulator_payload_line():
 
 
 def test_failed_trials_are_summarised_by_kind():
-    sank = ("time limit: the peg went 28.9 mm in and sank into the wall (the emulator's wall contacts yield); the "
-            "correction tilted it from 0.3 deg; the skill model's correction moved the reference 23.2 mm sideways "
-            "(tip 6.1 mm above the bottom, 48.3 mm off the axis, tilted 16.6 deg)")
-    face = "time limit: the peg never entered the hole: it rests on the entrance face (tip 35.2 mm above the bottom)"
-    assert learning.failure_kind(sank) == "sank into the wall" and learning.sideways_mm(sank) == pytest.approx(23.2)
+    # Reasons as workcell.trials.insertion words them (state: tip above the bottom m, off the axis m, tilt).
+    from workcell.trials import insertion
+    jammed = insertion.explain_failure((0.0061, 0.000012, math.radians(3.6)), math.radians(0.3), 0.0232)
+    face = insertion.explain_failure((0.0352, 0.00044, math.radians(0.1)), 0.0)
+    wall = insertion.explain_penetration(0.000081, "the bore's wall", 1.2, 0.00005, (0.023, 0.00009, 0.003))
+    off = insertion.explain_failure((0.00001, 0.00012, 0.0002), 0.0)
+    assert learning.failure_kind(jammed) == "jammed" and learning.sideways_mm(jammed) == pytest.approx(23.2)
     assert learning.failure_kind(face) == "on the face" and learning.sideways_mm(face) is None
+    assert learning.failure_kind(wall) == "into the wall" and learning.failure_kind(off) == "off the axis"
     assert learning.failure_kind("safety stop: workspace") == "safety stop"
     assert learning.failure_kind("cell: sim_bridge exited") == "cell error"
     assert learning.failure_kind("something new") == "other"

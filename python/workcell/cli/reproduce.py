@@ -3,7 +3,7 @@ Fig. 5.13).
 
     python -m workcell.cli.reproduce insertion --model MODEL [--trials 50] [--seed S] [--json]
         [--max-offset-mm 0.2] [--max-tilt-deg 1] [--push 5] [--time-limit 12] [--no-skill]
-        [--out DIR] [--payload FILE]
+        [--out DIR] [--payload FILE] [--scene FILE] [--axis-tolerance-mm 0.1] [--max-penetration-mm 0.05]
     python -m workcell.cli.reproduce grinding --model MODEL [--trials 1] [--seed S] [--json] [--out DIR]
 
 One place for the command line of the reproduction trials (workcell.trials.insertion and
@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workcell import paths
 from workcell.learning.skill_model import SkillModel, SkillModelError
 from workcell.trials import TrialError, grinding, insertion
 from workcell.trials.payload import Payload, identify_payload
@@ -51,7 +52,9 @@ def run_insertion(args, model: SkillModel | None, payload: Payload, out: Path):
     for k in range(args.trials):
         start = insertion.InsertionStart.draw(rng, args.max_offset_mm, args.max_tilt_deg)
         r = insertion.insertion_trial(k, message, start, payload, out, push_force=args.push,
-                                      time_limit=args.time_limit, seed=args.seed + k)
+                                      time_limit=args.time_limit, seed=args.seed + k, scene_name=args.scene,
+                                      axis_tolerance=1e-3 * args.axis_tolerance_mm,
+                                      max_penetration=1e-3 * args.max_penetration_mm)
         results.append(r)
         mark = "ok" if r.success else "FAILED"
         print(f"[{k + 1:3d}/{args.trials}] {start.describe()}: {mark}, {r.reason} "
@@ -62,19 +65,34 @@ def run_insertion(args, model: SkillModel | None, payload: Payload, out: Path):
 def insertion_summary(args, results, wall: float, model_path) -> dict:
     successes = sum(r.success for r in results)
     done = [r.time_s for r in results if r.success]
+    task = insertion.peg_task(args.scene)
+    # The clearance the emulator ran (SIM_TRUTH), else the scene's.
+    seen = [r.clearance_mm for r in results if math.isfinite(r.clearance_mm)]
+    clearance = seen[0] if seen else 1e3 * task.clearance
+    sources = sorted({r.pose_source for r in results if r.pose_source})
     return {
         "task": "insertion", "model": str(model_path) if model_path else None, "skill": model_path is not None,
+        "scene": task.scene_file,
         "trials": len(results), "successes": successes, "failures_count": len(results) - successes,
         "success_rate": successes / len(results) if results else 0.0,
         "time_to_bottom_s": {"mean": float(np.mean(done)), "max": float(np.max(done))} if done else None,
         "start": {"max_offset_mm": args.max_offset_mm, "max_tilt_deg": args.max_tilt_deg, "height_mm": 2.0,
                   "push_force_n": args.push, "time_limit_s": args.time_limit, "seed": args.seed},
-        "failures": [{"trial": r.index, "reason": r.reason, "start": r.start.describe()} for r in results if not r.success],
+        "clearance_mm": round(clearance, 6),
+        "depth_tolerance_mm": 1e3 * insertion.SUCCESS_DEPTH, "axis_tolerance_mm": args.axis_tolerance_mm,
+        "penetration_limit_mm": args.max_penetration_mm, "settled_s": insertion.SETTLED_S,
+        "max_wall_penetration_mm": round(max((r.penetration_mm for r in results), default=0.0), 6),
+        # Where the peg's pose came from: "truth" (the emulator's, SIM_TRUTH) or "encoders" (the
+        # status's joints less the gears' sag); the penetration limit applies on the truth only.
+        "pose_source": "+".join(sources) or None,
+        "penetration_judged": bool(results) and all(r.penetration_judged for r in results),
+        "failures": [{"trial": r.index, "reason": r.reason, "start": r.start.describe(),
+                      "penetration_mm": round(r.penetration_mm, 6)} for r in results if not r.success],
         "wall_time_s": round(wall, 1),
     }
 
 
-def plot_insertion(results, path: Path):
+def plot_insertion(results, path: Path, scene_name=insertion.SCENE):
     """Each trial's tip depth over time (green done, red failed), and the starts by offset and tilt."""
     plt = _pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
@@ -84,7 +102,7 @@ def plot_insertion(results, path: Path):
         b.plot(1e3 * r.start.offset, math.degrees(r.start.tilt), "o" if r.success else "x",
                color="tab:green" if r.success else "tab:red")
     a.axhline(0.0, color="k", lw=0.5)
-    a.axhline(1e3 * insertion.peg_task().depth, color="k", lw=0.5, ls="--")
+    a.axhline(1e3 * insertion.peg_task(scene_name).depth, color="k", lw=0.5, ls="--")
     a.set_xlabel("time since the hybrid command (s)")
     a.set_ylabel("tip above the bottom (mm)")
     a.set_title("insertion trials (dashed: the entrance)")
@@ -187,6 +205,13 @@ def build_parser():
     parser.add_argument("--time-limit", type=float, default=12.0, metavar="S",
                         help="insertion: simulated seconds per trial (default 12)")
     parser.add_argument("--no-skill", action="store_true", help="insertion: no model, the push alone (a baseline)")
+    parser.add_argument("--scene", default=None, metavar="FILE",
+                        help="insertion: the peg-hole scene, a file or a shipped scene's name (default "
+                             f"{paths.scene(insertion.SCENE).name}; peg_hole_loose for the 0.515 mm hole)")
+    parser.add_argument("--axis-tolerance-mm", type=float, default=1e3 * insertion.AXIS_TOLERANCE,
+                        help="insertion: success needs the tip this close to the hole's axis (default 0.1)")
+    parser.add_argument("--max-penetration-mm", type=float, default=1e3 * insertion.MAX_PENETRATION,
+                        help="insertion: a trial whose peg goes deeper into the hole block fails (default 0.05)")
     return parser
 
 
@@ -200,17 +225,32 @@ def check_arguments(args):
         problems.append(f"--seed {args.seed}: give 0-{2 ** 31 - 1}")
     for name, value, low, high in (("--max-offset-mm", args.max_offset_mm, 0.0, 10.0),
                                    ("--max-tilt-deg", args.max_tilt_deg, 0.0, 30.0),
-                                   ("--push", args.push, 0.1, 50.0), ("--time-limit", args.time_limit, 0.5, 120.0)):
+                                   ("--push", args.push, 0.1, 50.0), ("--time-limit", args.time_limit, 0.5, 120.0),
+                                   ("--axis-tolerance-mm", args.axis_tolerance_mm, 0.001, 10.0),
+                                   ("--max-penetration-mm", args.max_penetration_mm, 0.0, 10.0)):
         if not (math.isfinite(value) and low <= value <= high):
             problems.append(f"{name} {value:g}: give {low:g}-{high:g}")
     if args.payload is not None and not args.payload.is_file():
         problems.append(f"--payload {args.payload}: no such file")
+    if args.task == "insertion":
+        if args.scene is None:
+            args.scene = insertion.SCENE
+        try:
+            insertion.peg_task(args.scene)
+        except TrialError as e:
+            problems.append(f"--scene {args.scene}: {e}")
+    elif args.scene is not None:
+        problems.append("--scene is for the insertion (the grinding runs on grinding_plate.yaml)")
     return problems
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    problems = check_arguments(args)
+    try:
+        problems = check_arguments(args)
+    except paths.NotBuiltError as e:
+        print(f"reproduce: error: {e}", file=sys.stderr)
+        return 1
     if problems:
         for p in problems:
             print(f"reproduce: error: {p}", file=sys.stderr)
@@ -225,16 +265,22 @@ def main(argv=None) -> int:
     began = time.monotonic()
     try:
         out.mkdir(parents=True, exist_ok=True)
-        scene = insertion.SCENE if args.task == "insertion" else grinding.SCENE
+        scene = args.scene if args.task == "insertion" else grinding.SCENE
         payload = Payload.load(args.payload or identify_payload(scene, out / "payload"))
         if args.task == "insertion":
             used = None if args.no_skill else model
             results = run_insertion(args, used, payload, out)
             summary = insertion_summary(args, results, time.monotonic() - began, None if args.no_skill else args.model)
-            plot_insertion(results, out / "insertion-trials.png")
+            plot_insertion(results, out / "insertion-trials.png", args.scene)
             print(f"insertion: {summary['successes']} of {summary['trials']} trials at the bottom, success rate "
                   f"{100 * summary['success_rate']:.1f} % ({'with the skill model' if used else 'the push alone, no skill model'}); "
-                  f"{summary['failures_count']} failed; {summary['wall_time_s']:.0f} s; plots in {out}")
+                  f"{summary['failures_count']} failed; clearance {summary['clearance_mm']:.3f} mm, the deepest "
+                  f"into the block {summary['max_wall_penetration_mm']:.4f} mm; {summary['wall_time_s']:.0f} s; "
+                  f"plots in {out}")
+            if not summary["penetration_judged"]:
+                print("insertion: warning: the emulator published no true pose of the tool (SIM_TRUTH): the peg's pose is "
+                      "the encoders' less the gears' sag, good to some 0.03 mm at rest, and the penetration limit was "
+                      "not applied (the figures above are estimates)", file=sys.stderr)
         else:
             runs, failures = run_grinding(args, model, payload, out)
             summary = grinding_summary(args, runs, failures, time.monotonic() - began, args.model)
@@ -243,7 +289,7 @@ def main(argv=None) -> int:
                 print(f"grinding: RMS force error {summary['rms_force_error_n']:.2f} N over a peak of "
                       f"{summary['peak_force_n']:.1f} N: {100 * summary['rms_force_error_ratio']:.1f} % "
                       f"({len(runs)} run(s)); {summary['wall_time_s']:.0f} s; plot {out / 'grinding-force.png'}")
-    except (TrialError, OSError) as e:
+    except (TrialError, OSError, paths.NotBuiltError) as e:
         print(f"reproduce: error: {e}", file=sys.stderr)
         return 1
     for f in summary["failures"]:

@@ -67,8 +67,9 @@ def emulator_payload_mass(sim_output: str) -> float | None:
 
 def failure_kind(reason: str) -> str:
     """The short kind of a failed trial's reason (workcell.trials.insertion.explain_failure)."""
-    for words, kind in (("entrance face", "on the face"), ("sank into the wall", "sank into the wall"),
-                        ("jammed", "jammed"), ("safety stop", "safety stop"), ("cell:", "cell error")):
+    for words, kind in (("wall penetration", "into the wall"), ("entrance face", "on the face"),
+                        ("reached the bottom", "off the axis"), ("jammed", "jammed"),
+                        ("safety stop", "safety stop"), ("cell:", "cell error")):
         if words in reason:
             return kind
     return "other"

@@ -8,10 +8,20 @@ The robot starts where its own approach would leave the peg — over the hole, t
 the entrance — with an offset of the tip from the hole's axis, a tilt, their directions and a yaw
 drawn at random (a scene variant with the robot's initial joints by IK). The force axis is the
 tool's z (pushing `push_force` into the work); on the other five axes the model's corrective twist
-moves the held pose every cycle. A trial succeeds when the peg's tip rests at the bottom of the
-hole (SUCCESS_DEPTH, SUCCESS_AXIS, for SETTLED_S) within the time limit, without a safety stop;
-every failure says what happened. Without a model the same trial is the baseline of the
-force-controlled push alone. The hole and the peg are the scene's (workcell.scene). docs/learning.md.
+moves the held pose every cycle. A trial succeeds as the thesis's would: the peg's tip rests at the
+bottom of the hole (within SUCCESS_DEPTH of it, within `axis_tolerance` of the axis, for SETTLED_S)
+within the time limit, without a safety stop, and the peg never went into the hole block deeper
+than `max_penetration` (its pose at every sample against the block through the emulator's own
+exact contacts, workcell.scene.cylinder_hole_contacts); every failure says what happened. Without
+a model the same trial is the baseline of the force-controlled push alone. The hole, its block and
+the peg are the scene's (workcell.scene; peg_hole.yaml by default, any scene with a peg_hole entry,
+one hole block and a peg). docs/learning.md, section 6.
+
+The peg's pose: the robot's true TCP when the emulator publishes one on SIM_TRUTH (has_robot,
+tcp_pose), else the status's joints less the gears' sag under the arm's weight (link_side_tcp:
+the status's pose is the motors', 0.4 mm from the link side's at the start). That estimate is
+good to some 0.03 mm at rest but reads phantom penetrations of 0.1 mm while the peg chatters on a
+face, so the penetration limit applies on the true pose only (InsertionRun.penetration_judged).
 """
 from __future__ import annotations
 
@@ -23,9 +33,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
-from workcell import paths, scene
-from workcell.cell import CMD, STATUS, CellError, LockstepCell
+from workcell import lcmtypes, paths, scene
+from workcell.cell import CMD, STATUS, CellError, LockstepCell, pose_matrix
 from workcell.files import atomic_path
 
 from . import TrialError, cell_overrides
@@ -33,40 +44,86 @@ from .payload import Payload, controller_config
 
 SCENE = "peg_hole"
 PEG_HOLE_JOINTS = [0.0, 0.4012, -0.6807, 0.0, -0.4889, 0.0]
-SUCCESS_DEPTH = 0.0015      # m: the tip within this of the bottom ...
-# ... and of the axis. The hole leaves 0.25 mm, but the emulator's wall contacts yield: a peg
-# pushed down tilted by the clearance's 0.8 deg sinks up to ~1.5 mm into a wall and still reaches
-# the bottom (a tip at the bottom's depth is in the hole: the ring around it is 35 mm tall).
-SUCCESS_AXIS = 0.002
+# The tip within this of the bottom. The bottom is rigid to micrometres (the tool's contacts are
+# springs of 5e6 N/m: 1 um at the 5 N push), so a peg that reached it reads 0-0.02 mm above it
+# (its tip's centre lies r sin(tilt) above its lowest rim point: 13 um at the 0.06 deg a 0.030 mm
+# fit allows 30 mm deep); 0.5 mm leaves room for the pose's error and nothing else (a peg that
+# stopped 0.5 mm short is not at the bottom).
+SUCCESS_DEPTH = 0.0005
+AXIS_TOLERANCE = 0.0001     # m: the tip this close to the hole's axis (--axis-tolerance-mm) ...
+MAX_PENETRATION = 0.00005   # m: ... and the peg never deeper in the block (--max-penetration-mm)
 SETTLED_S = 0.2             # s: for this long
 # The robot's TCP upright over the work (tool z down, x along -x of base_link: peg_hole's start).
 UPRIGHT = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class PegTask:
-    """The task's geometry in base_link, from the scene: the hole's axis, entrance and bottom, and
-    the peg (its radius, its tip along the TCP's z)."""
+    """The task's geometry in base_link, from the scene: the hole's axis, entrance and bottom, the
+    peg (its radius, its tip along the TCP's z, the cylinder in the TCP frame), the hole block the
+    peg must not go into (its frame in base_link and its shape), and the arm's gear stiffness (the
+    drive-train file's, for the deflection under load)."""
     hole_axis: np.ndarray
     entrance_z: float
     bottom_z: float
     hole_radius: float
     peg_radius: float
     tip_offset: float
+    scene_file: str = ""
+    peg_half_length: float = 0.0
+    peg_in_tool: np.ndarray | None = None      # 4x4: the peg's centre frame (axis z) in the TCP frame
+    block_in_base: np.ndarray | None = None    # 4x4: the hole block's frame (entrance centre, z up)
+    block: scene.Shape | None = None           # its shape, kind "hole"
+    world_to_base: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
+    joint_stiffness: np.ndarray | None = None  # N m/rad per joint
 
     @property
     def depth(self) -> float:
         return self.entrance_z - self.bottom_z
 
+    @property
+    def clearance(self) -> float:
+        """The diametral clearance (m): the hole's diameter minus the peg's."""
+        return 2.0 * (self.hole_radius - self.peg_radius)
+
 
 @functools.lru_cache(maxsize=None)
-def peg_task(scene_name: str = SCENE) -> PegTask:
-    """The peg-hole task of a scene (workcell.scene reads it through sim_bridge's own loader)."""
-    s = scene.load(scene_name)
+def _peg_task(file: str) -> PegTask:
+    s = scene.load(file)
     if s.peg_hole is None or s.peg is None:
-        raise TrialError(f"{paths.scene(scene_name)}: not a peg-hole task (no peg_hole, or the payload is no peg)")
+        raise TrialError(f"{file}: not a peg-hole task (no peg_hole, or the payload is no peg)")
+    block = s.hole_block()
     hole = scene.PegHole(s.in_base(s.peg_hole.pose), s.peg_hole.diameter, s.peg_hole.depth)
-    return PegTask(hole.axis_xy, hole.entrance_z, hole.bottom_z, hole.radius, s.peg.radius, float(s.peg.tip_in_tool[2]))
+    block_in_base = s.in_base(block.pose)
+    # The task's hole is the block's bore: the same axis, entrance and size (what is judged is
+    # what the peg meets).
+    if (abs(block.shape.radius - hole.radius) > 1e-7 or abs(block.shape.depth - hole.depth) > 1e-7
+            or np.linalg.norm(block_in_base[:3, 3] - hole.pose[:3, 3]) > 1e-7
+            or block_in_base[:3, 2] @ hole.pose[:3, 2] < 1.0 - 1e-9):
+        raise TrialError(f"{file}: the peg_hole entry (diameter {1e3 * hole.diameter:.3f} mm, depth "
+                         f"{1e3 * hole.depth:.1f} mm) is not the bore of the hole block {block.name!r} "
+                         f"(diameter {1e3 * block.shape.diameter:.3f} mm, depth {1e3 * block.shape.depth:.1f} mm) "
+                         "at its entrance")
+    try:
+        drive = yaml.safe_load(Path(s.robot.drivetrain).read_text(encoding="utf-8"))
+        stiffness = np.asarray(drive["joint_stiffness"], dtype=float)
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as e:
+        raise TrialError(f"{s.robot.drivetrain}: no joint_stiffness to read ({e})") from None
+    if stiffness.shape != (6,) or not np.all(stiffness > 0):
+        raise TrialError(f"{s.robot.drivetrain}: joint_stiffness must be 6 positive numbers")
+    return PegTask(hole.axis_xy, hole.entrance_z, hole.bottom_z, hole.radius, s.peg.radius,
+                   float(s.peg.tip_in_tool[2]), scene_file=str(s.file), peg_half_length=0.5 * s.peg.length,
+                   peg_in_tool=s.peg.pose_in_tool, block_in_base=block_in_base, block=block.shape,
+                   world_to_base=np.linalg.inv(s.robot.base_pose), joint_stiffness=stiffness)
+
+
+def peg_task(scene_name=SCENE) -> PegTask:
+    """The peg-hole task of a scene, a shipped scene's name or a file (workcell.scene reads it
+    through sim_bridge's own loader); TrialError when it is no peg-hole task with one hole block."""
+    try:
+        return _peg_task(str(paths.scene(str(scene_name)).resolve()))
+    except scene.SceneError as e:
+        raise TrialError(str(e)) from None
 
 
 def rotation_about(axis, angle) -> np.ndarray:
@@ -126,7 +183,11 @@ class InsertionRun:
     depth_mm: float               # the tip above the bottom at the end
     axis_mm: float                # the tip off the hole's axis at the end
     tilt_deg: float               # the peg's tilt at the end
-    trace: np.ndarray | None = None   # (n, 4): t s, tip above the bottom mm, off the axis mm, tilt deg
+    trace: np.ndarray | None = None   # (n, 5): t s, tip above the bottom mm, off the axis mm, tilt deg, penetration mm
+    penetration_mm: float = 0.0   # the deepest the peg went into the hole block over the trial
+    clearance_mm: float = math.nan  # the hole's diameter minus the peg's, from SIM_TRUTH (nan: none came)
+    pose_source: str = ""         # where the peg's pose came from: "truth" (SIM_TRUTH) or "encoders"
+    penetration_judged: bool = False  # the penetration limit applied (only on the true pose)
 
 
 def peg_state(T_tcp, task: PegTask | None = None) -> tuple[float, float, float]:
@@ -136,6 +197,73 @@ def peg_state(T_tcp, task: PegTask | None = None) -> tuple[float, float, float]:
     tip = T_tcp[:3, 3] + task.tip_offset * R[:, 2]
     tilt = math.acos(max(-1.0, min(1.0, -R[2, 2])))
     return tip[2] - task.bottom_z, float(np.hypot(*(tip[:2] - task.hole_axis))), tilt
+
+
+def peg_in_block(T_tcp, task: PegTask | None = None) -> np.ndarray:
+    """The peg's centre frame (axis z) in the hole block's frame, for a TCP pose (4x4, base_link)."""
+    task = task or peg_task()
+    return np.linalg.inv(task.block_in_base) @ np.asarray(T_tcp, dtype=float) @ task.peg_in_tool
+
+
+def block_penetration(T_tcp, task: PegTask | None = None) -> tuple[float, str]:
+    """How deep the peg at the TCP pose `T_tcp` (4x4, base_link) is inside the hole block (m, 0
+    when it is not) and where: the most negative distance among the emulator's exact contacts of
+    the peg with the block (workcell.scene.cylinder_hole_contacts), as a positive number."""
+    task = task or peg_task()
+    contacts = scene.cylinder_hole_contacts(task.peg_radius, task.peg_half_length, peg_in_block(T_tcp, task),
+                                            task.block, reach=0.0)
+    if not contacts:
+        return 0.0, ""
+    deepest = min(contacts, key=lambda c: c["distance"])
+    if deepest["distance"] >= 0.0:
+        return 0.0, ""
+    return -float(deepest["distance"]), _where(deepest, task)
+
+
+def _where(contact, task: PegTask) -> str:
+    """Which part of the block a contact of the peg is on (the block's frame: entrance at z = 0)."""
+    feature, normal, z = contact["feature"], np.asarray(contact["normal"]), float(contact["point"][2])
+    if feature == 2:
+        return "the entrance edge"
+    if feature == 3:
+        return "the block's outer edge"
+    if abs(normal[2]) < 0.5:
+        return "the bore's wall" if math.hypot(*contact["point"][:2]) < task.block.outer_radius - 1e-4 \
+            else "the block's side"
+    if z < -0.5 * task.block.depth:
+        return "the bottom"
+    return "the entrance face"
+
+
+def link_side_tcp(joints, task: PegTask | None = None) -> np.ndarray:
+    """The TCP (4x4, base_link) of the link-side joints the encoders' joints (motor / gear ratio)
+    imply at rest: less the gears' deflection under the arm's weight (g(q) / stiffness, eq. 2.2 at
+    rest; 0.40 mm at the peg's tip at peg_hole's start). Within some 0.02-0.03 mm: neither the push
+    nor the links' Coulomb friction (up to 2 N m at J2) is in it. (The commanded torque instead of
+    g(q) is worse: while the peg chatters on a face the motors' accelerations dominate it, and the
+    estimate wanders by a millimetre.)"""
+    task = task or peg_task()
+    robot = _robot()
+    q = np.asarray(joints, dtype=float)
+    return np.asarray(robot.frame_pose(q - np.asarray(robot.gravity_torque(q)) / task.joint_stiffness, "tcp"))
+
+
+class _TrueTool:
+    """SIM_TRUTH on the cell's bus: the task's clearance, and the robot's true TCP when the
+    emulator publishes it (a sim_truth_t with has_robot and tcp_pose), in base_link."""
+
+    def __init__(self, node, task: PegTask):
+        self.task, self.clearance, self.tcp, self.utime = task, math.nan, None, -1
+        node.subscribe("SIM_TRUTH", lcmtypes.sim_truth_t, self._on_truth)
+
+    def _on_truth(self, msg):
+        if msg.has_peg_hole and msg.peg_diameter > 0:
+            self.clearance = msg.hole_diameter - msg.peg_diameter
+        if getattr(msg, "has_robot", False) and hasattr(msg, "tcp_pose"):
+            frame = getattr(msg, "frame", "world") or "world"
+            if frame != "world":
+                return
+            self.tcp, self.utime = self.task.world_to_base @ pose_matrix(msg.tcp_pose), msg.utime
 
 
 def joints_for(T: np.ndarray, seed_joints) -> np.ndarray:
@@ -148,24 +276,40 @@ def joints_for(T: np.ndarray, seed_joints) -> np.ndarray:
 
 def insertion_trial(index: int, model_message, start: InsertionStart, payload: Payload, workdir: Path, *,
                     push_force: float = 5.0, time_limit: float = 12.0, seed: int = 1, overrides: dict | None = None,
-                    keep: bool = False) -> InsertionRun:
-    """One reproduction of the insertion (module docstring); never raises for what the trial did.
-    model_message: the skill_model_t to publish, or None for the push alone."""
+                    keep: bool = False, scene_name=SCENE, axis_tolerance: float = AXIS_TOLERANCE,
+                    max_penetration: float = MAX_PENETRATION) -> InsertionRun:
+    """One reproduction of the insertion (module docstring) in the scene `scene_name` (a shipped
+    scene's name or a file); never raises for what the trial did. model_message: the skill_model_t
+    to publish, or None for the push alone. axis_tolerance, max_penetration: m."""
     began = time.monotonic()
     trial_dir = Path(workdir) / f"trial-{index:03d}"
     trial_dir.mkdir(parents=True, exist_ok=True)
     trace = []
+    deepest = [0.0, "", 0.0]      # m, where, when (s since the hybrid command)
+    truth = None
 
     def result(success, reason, t=0.0, state=(math.nan, math.nan, math.nan)):
+        judged = truth is not None and truth.tcp is not None
         return InsertionRun(index, start, success, reason, t, time.monotonic() - began, 1e3 * state[0],
-                               1e3 * state[1], math.degrees(state[2]), np.array(trace) if trace else None)
+                            1e3 * state[1], math.degrees(state[2]), np.array(trace) if trace else None,
+                            1e3 * deepest[0], 1e3 * truth.clearance if truth is not None else math.nan,
+                            "truth" if judged else "encoders", judged)
     try:
-        task = peg_task()
+        task = peg_task(scene_name)
         joints = joints_for(start.tcp(task), PEG_HOLE_JOINTS)
-        scene_file = scene.Variant(SCENE).set_initial_joints(joints).write(trial_dir / "scene.yaml")
+        scene_file = scene.Variant(task.scene_file).set_initial_joints(joints).write(trial_dir / "scene.yaml")
         config = controller_config(payload.path, trial_dir / "controller.yaml", overrides)
         with LockstepCell(overrides=cell_overrides(scene_file, config, seed), workdir=trial_dir) as cell:
+            truth = _TrueTool(cell.node, task)
             controller = cell.controller
+
+            def tcp_now():
+                """The peg's pose: the emulator's truth when it publishes it, else the encoders' joints
+                corrected for the gears' deflection under the arm's weight."""
+                if truth.tcp is not None:
+                    return truth.tcp
+                return link_side_tcp(controller.status.joint_position, task)
+
             controller.wait_ready()
             controller.wait_sim(0.3)
             if model_message is not None:
@@ -176,18 +320,28 @@ def insertion_trial(index: int, model_message, start: InsertionStart, payload: P
                 raise CellError(f"rt_controller refused the command: {ack.rejection}")
             t0 = controller.sim_time
             settled_since = None
-            state = peg_state(controller.tcp(), task)
+            state = peg_state(tcp_now(), task)
             robot = _robot()
             start_reference = robot.frame_pose(controller.joint_reference(), "tcp")
             while controller.sim_time - t0 < time_limit:
                 controller.wait_sim(0.01)
                 s, now = controller.status, controller.sim_time
-                state = peg_state(controller.tcp(), task)
-                trace.append((now - t0, 1e3 * state[0], 1e3 * state[1], math.degrees(state[2])))
+                T = tcp_now()
+                state = peg_state(T, task)
+                depth, where = block_penetration(T, task)
+                if depth > deepest[0]:
+                    deepest[:] = [depth, where, now - t0]
+                trace.append((now - t0, 1e3 * state[0], 1e3 * state[1], math.degrees(state[2]), 1e3 * depth))
                 if s.state == STATUS.STATE_STOPPED or s.safety_limits & STATUS.LIMIT_WORKSPACE:
                     outcome = result(False, f"safety stop: {s.safety_text or 'controller stopped'}", now - t0, state)
                     break
-                inside = state[0] < SUCCESS_DEPTH and state[1] < SUCCESS_AXIS
+                # Judged on the true pose only: the encoders' estimate, good to some 0.03 mm at rest,
+                # reads phantom penetrations of 0.1 mm while the peg chatters on a face.
+                if depth > max_penetration and truth.tcp is not None:
+                    outcome = result(False, explain_penetration(depth, where, now - t0, max_penetration, state, task),
+                                     now - t0, state)
+                    break
+                inside = state[0] < SUCCESS_DEPTH and state[1] < axis_tolerance
                 settled_since = (settled_since if settled_since is not None else now) if inside else None
                 if settled_since is not None and now - settled_since >= SETTLED_S:
                     outcome = result(True, "at the bottom", now - t0, state)
@@ -196,7 +350,8 @@ def insertion_trial(index: int, model_message, start: InsertionStart, payload: P
                 moved = robot.frame_pose(controller.joint_reference(), "tcp")
                 shift = moved[:3, 3] - start_reference[:3, 3]
                 sideways = float(np.linalg.norm(shift - (shift @ moved[:3, 2]) * moved[:3, 2]))
-                outcome = result(False, explain_failure(state, start.tilt, sideways, task), time_limit, state)
+                outcome = result(False, explain_failure(state, start.tilt, sideways, task, axis_tolerance),
+                                 time_limit, state)
     except (CellError, TrialError, scene.SceneError) as e:
         outcome = result(False, f"cell: {e}")
     if outcome.success and not keep:
@@ -204,7 +359,7 @@ def insertion_trial(index: int, model_message, start: InsertionStart, payload: P
     elif outcome.trace is not None:
         with atomic_path(trial_dir / "trace.csv") as tmp:
             np.savetxt(tmp, outcome.trace, delimiter=",", fmt="%.6g",
-                       header="t_s,tip_above_bottom_mm,tip_off_axis_mm,tilt_deg")
+                       header="t_s,tip_above_bottom_mm,tip_off_axis_mm,tilt_deg,penetration_mm")
     return outcome
 
 
@@ -213,22 +368,35 @@ def _robot():
     return _core.Robot()
 
 
-def explain_failure(state, start_tilt: float, sideways: float = 0.0, task: PegTask | None = None) -> str:
+def _where_the_tip_is(state) -> str:
+    depth, axis, tilt = state
+    return (f"tip {1e3 * depth:.2f} mm above the bottom, {1e3 * axis:.3f} mm off the axis, "
+            f"tilted {math.degrees(tilt):.2f} deg")
+
+
+def explain_penetration(depth: float, where: str, t: float, limit: float, state, task: PegTask | None = None) -> str:
+    """Why a trial whose peg went into the hole block failed."""
+    task = task or peg_task()
+    into = task.depth - state[0]
+    return (f"wall penetration: the peg went {1e3 * depth:.3f} mm into {where or 'the block'} at {t:.2f} s, "
+            f"{1e3 * into:.1f} mm deep in the hole (limit {1e3 * limit:.3f} mm; {_where_the_tip_is(state)})")
+
+
+def explain_failure(state, start_tilt: float, sideways: float = 0.0, task: PegTask | None = None,
+                    axis_tolerance: float = AXIS_TOLERANCE) -> str:
     """Why a trial that ran out of time failed, from where the peg ended and how far the reference
     moved across the tool axis (only the skill model's correction moves it so)."""
     task = task or peg_task()
     depth, axis, tilt = state
     into = task.depth - depth
-    where = (f"tip {1e3 * depth:.1f} mm above the bottom, {1e3 * axis:.1f} mm off the axis, "
-             f"tilted {math.degrees(tilt):.1f} deg")
     if into < 0.0005:
         what = "the peg never entered the hole: it rests on the entrance face"
-    elif axis > task.hole_radius - task.peg_radius + 0.0005:
-        what = f"the peg went {1e3 * into:.1f} mm in and sank into the wall (the emulator's wall contacts yield)"
+    elif depth < SUCCESS_DEPTH:
+        what = f"the peg reached the bottom {1e3 * axis:.3f} mm off the axis (tolerance {1e3 * axis_tolerance:.3f} mm)"
     else:
         what = f"the peg jammed {1e3 * into:.1f} mm deep"
     if tilt > start_tilt + math.radians(3.0):
         what += f"; the correction tilted it from {math.degrees(start_tilt):.1f} deg"
     if sideways > 0.001:
         what += f"; the skill model's correction moved the reference {1e3 * sideways:.1f} mm sideways"
-    return f"time limit: {what} ({where})"
+    return f"time limit: {what} ({_where_the_tip_is(state)})"
