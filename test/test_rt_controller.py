@@ -475,11 +475,12 @@ def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, t
         cell.send(c)
         cell.run_for(6.0)
         weight = 0.57 * 9.81  # the tool hanging on the sensor, along the sensor's z (down here)
-        # The rigid tool-table contact of the emulator chatters: the contact comes and goes from
-        # one 0.5 ms step to the next, so single F/T samples spike (tens of N) around the mean.
-        # The loop regulates the mean: judge it over the last 3 s.
-        fz = np.mean([w.force[2] for w in wrenches[-3000:]])
-        assert abs((weight - fz) - 10.0) < 1.0, f"contact force {weight - fz:.2f} N, commanded 10 N"
+        # Judged on single samples over the last 3 s: the tool stays on the table (the emulator's
+        # contacts are stiff, damped springs, docs/sim_bridge.md) and the loop holds the force.
+        contact = weight - np.array([w.force[2] for w in wrenches[-3000:]])
+        assert abs(contact.mean() - 10.0) < 1.0, f"contact force {contact.mean():.2f} N, commanded 10 N"
+        assert contact.max() < 3 * 10.0, f"a single sample of {contact.max():.1f} N"
+        assert contact.min() > 0.0, f"the tool left the table ({contact.min():.1f} N)"
         p1, _ = _tcp(cell.statuses[-1])
         assert np.linalg.norm(p1[:2] - p0[:2]) < 2e-3  # x, y held in position
     finally:

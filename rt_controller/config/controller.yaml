@@ -32,7 +32,7 @@ collision_filter:                 # chapter 4
   d0: 0.15                        # m
 
 hybrid:                           # MODE_HYBRID_FORCE and MODE_CARTESIAN_PATH
-  force_gain: 0.002               # m/(N s), rad/(N m s): admittance on the force-controlled tool axes
+  force_gain: 0.001               # m/(N s), rad/(N m s): admittance on the force-controlled tool axes
   pose_gain: 20.0                 # 1/s: pull of the reference back onto its path
   # s, low-pass on the wrench the skill model reads. The models are learned from wrenches averaged
   # over 10 ms bins; unfiltered, the correction closes a fast loop through the payload's inertia

@@ -416,8 +416,12 @@ struct CellPhysics::Impl {
     dispatcher = std::make_unique<btCollisionDispatcher>(config.get());
     // The finger pads (rounded boxes) against the objects' convex parts: GJK at 100x scale
     // (scaled_contact.hpp says why).
-    dispatcher->registerCollisionCreateFunc(MULTI_SPHERE_SHAPE_PROXYTYPE, CONVEX_HULL_SHAPE_PROXYTYPE, &scaled_contacts);
-    dispatcher->registerCollisionCreateFunc(CONVEX_HULL_SHAPE_PROXYTYPE, MULTI_SPHERE_SHAPE_PROXYTYPE, &scaled_contacts);
+    // and against boxes (a table: at world scale a pad pressed on it lost and regained its contact,
+    // and now and then met it 0.27 mm deep).
+    for (const int other : {int(CONVEX_HULL_SHAPE_PROXYTYPE), int(BOX_SHAPE_PROXYTYPE)}) {
+      dispatcher->registerCollisionCreateFunc(MULTI_SPHERE_SHAPE_PROXYTYPE, other, &scaled_contacts);
+      dispatcher->registerCollisionCreateFunc(other, MULTI_SPHERE_SHAPE_PROXYTYPE, &scaled_contacts);
+    }
     // Cylinders (the peg, a pad, the sensor's puck) against hole blocks and boxes: exact contacts
     // (cylinder_contact.hpp says why).
     for (const int other : {int(CUSTOM_CONCAVE_SHAPE_TYPE), int(BOX_SHAPE_PROXYTYPE)}) {

@@ -145,7 +145,7 @@ struct PhysicsSpec {
   // N/m and N s/m), where ERP and CFM leave a rigid contact to bounce and the sensor to read the
   // impacts. 0 for either: rigid, as the other contacts.
   double contact_stiffness = 5e6;
-  double contact_damping = 3000.0;
+  double contact_damping = 30000.0;
   int solver_iterations = 10;         // contact-rich scenes (peg-hole) raise it
   Eigen::Vector3d gravity{0.0, 0.0, -9.81};
 };

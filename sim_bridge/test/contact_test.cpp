@@ -235,3 +235,24 @@ TEST(StiffContact, FingertipsPressedOnTheTableWith50N) {
   EXPECT_LT(sunk, 5e-5) << "the table gave way by " << sunk * 1e3 << " mm";
   EXPECT_GT(sunk, 1e-6);
 }
+
+// The fingers close on a 20 mm post with the gripper's largest force, 28 N: the pads meet it as
+// they meet a part (rounded boxes at 100x scale, scaled_contact.hpp) and press it as stiffly.
+TEST(StiffContact, FingersGrippingAPostWith28N) {
+  Scene scene = load_scene(scene_file("empty_cell.yaml"));
+  const Eigen::Isometry3d tcp = tool_down(Eigen::Vector3d(0.45, 0.0, 0.10), scene);
+  SceneObject post;
+  post.name = "post";
+  post.shape.kind = ShapeKind::kBox;
+  post.shape.half_extents = Eigen::Vector3d(0.01, 0.01, 0.05);
+  post.pose.translation() = Eigen::Vector3d(0.45, 0.0, 0.10 - 0.012);  // between the pads' centres
+  scene.objects.push_back(post);
+  CellPhysics physics(scene, model());
+  physics.command_fingers(0.0, 0.05, 28.0);
+  Press press(physics, tcp);
+  const double sunk = press_for(physics, press, 1.5);
+  std::printf("deepest tool contact at the 28 N grip: %.4f mm\n", sunk * 1e3);
+  EXPECT_NEAR(physics.finger_width(), 0.020, 1e-4) << "the pads stop at the post";
+  EXPECT_LT(sunk, 5e-5) << "the post gave way by " << sunk * 1e3 << " mm";
+  EXPECT_GT(sunk, 1e-7);
+}
