@@ -118,10 +118,17 @@ std::string scene_file(const char* name) { return std::string(WORKCELL_SCENE_DIR
 // (world), on the core's gravity torques: the force a controller would press with.
 class Press {
  public:
+  // About a robot's servo at the tcp: the arm's joint friction then moves it by micrometres.
+  static constexpr double kLinear = 1e5, kAngular = 300.0;  // N/m, N m/rad
+  static constexpr double kIntegralTime = 0.05;             // s
   Press(CellPhysics& physics, const Eigen::Isometry3d& target) : physics_(physics), data_(model()), target_(target) {
     jacobian_ = Eigen::MatrixXd::Zero(6, model().dof());
   }
   void push(const Eigen::Vector3d& force, const Eigen::Vector3d& at) { force_ = force, at_ = at; }
+  // Along world z only the push and damping act (as on a force-controlled axis), no spring.
+  void free_along_z() { free_z_ = true; }
+  // Integral action, as a servo has: the joints' friction leaves no offset.
+  void with_integral_action() { integral_action_ = true; }
   void step(double dt) {
     Eigen::VectorXd q, qd;
     physics_.joint_state(q, qd);
@@ -131,8 +138,17 @@ class Press {
     const Eigen::Matrix<double, 6, 1> v = jacobian_ * qd;
     const Eigen::AngleAxisd turn(target_.linear() * T.linear().transpose());
     Eigen::Matrix<double, 6, 1> w;
-    w.head<3>() = 3000.0 * (target_.translation() - T.translation()) - 100.0 * v.head<3>() + force_;
-    w.tail<3>() = 30.0 * turn.angle() * turn.axis() - 1.0 * v.tail<3>() + (at_ - T.translation()).cross(force_);
+    Eigen::Vector3d error = target_.translation() - T.translation();
+    if (free_z_) error.z() = 0.0;
+    const Eigen::Vector3d turn_error = turn.angle() * turn.axis();
+    if (integral_action_) {
+      integral_ += dt * error;
+      turn_integral_ += dt * turn_error;
+    }
+    Eigen::Vector3d damping = Eigen::Vector3d::Constant(600.0);
+    if (free_z_) damping.z() = 1500.0;  // a slow descent, a few mm/s: the hold lags across by micrometres
+    w.head<3>() = kLinear * (error + integral_ / kIntegralTime) - damping.cwiseProduct(v.head<3>()) + force_;
+    w.tail<3>() = kAngular * (turn_error + turn_integral_ / kIntegralTime) - 3.0 * v.tail<3>() + (at_ - T.translation()).cross(force_);
     Eigen::VectorXd g(model().dof());
     core::gravity_torque(model(), data_, q, g);
     physics_.set_joint_torque(g + jacobian_.transpose() * w - 0.2 * qd);
@@ -145,6 +161,8 @@ class Press {
   Eigen::MatrixXd jacobian_;
   Eigen::Isometry3d target_;
   Eigen::Vector3d force_ = Eigen::Vector3d::Zero(), at_ = Eigen::Vector3d::Zero();
+  bool free_z_ = false, integral_action_ = false;
+  Eigen::Vector3d integral_ = Eigen::Vector3d::Zero(), turn_integral_ = Eigen::Vector3d::Zero();
 };
 
 // The tool pointing down with its tcp at `position`, the joints from the core's IK.
@@ -244,7 +262,7 @@ TEST(StiffContact, FingersGrippingAPostWith28N) {
   SceneObject post;
   post.name = "post";
   post.shape.kind = ShapeKind::kBox;
-  post.shape.half_extents = Eigen::Vector3d(0.01, 0.01, 0.05);
+  post.shape.half_extents = Eigen::Vector3d(0.01, 0.01, 0.008);  // clear of the gripper body above the pads
   post.pose.translation() = Eigen::Vector3d(0.45, 0.0, 0.10 - 0.012);  // between the pads' centres
   scene.objects.push_back(post);
   CellPhysics physics(scene, model());
@@ -255,4 +273,52 @@ TEST(StiffContact, FingersGrippingAPostWith28N) {
   EXPECT_NEAR(physics.finger_width(), 0.020, 1e-4) << "the pads stop at the post";
   EXPECT_LT(sunk, 5e-5) << "the post gave way by " << sunk * 1e3 << " mm";
   EXPECT_GT(sunk, 1e-7);
+}
+
+// At the thesis's fit a peg pushed down with 10 N, held across and in attitude as a servo holds
+// it, goes in only when it is aligned: coaxial it slides in; tilted by 1 degree (17 times the 0.06
+// degrees the play allows at 30 mm) it jams within a few millimetres of the entrance; 0.5 mm off
+// the axis it rests on the entrance face.
+TEST(StiffContact, ThePegEntersTheH7h7HoleOnlyWhenAligned) {
+  const auto tip_depth_after_push = [&](double offset, double tilt) {
+    PegInHole cell(-0.0005);  // tip 0.5 mm above the entrance
+    Eigen::Isometry3d target = cell.tcp;
+    target.translation().x() += offset;
+    // Tilted about the tip, so the tip starts on the axis.
+    const Eigen::Vector3d tip = cell.tcp * Eigen::Vector3d(0, 0, 0.065);
+    const Eigen::AngleAxisd turn(tilt, Eigen::Vector3d::UnitY());
+    target.linear() = turn * target.linear();
+    target.translation() = turn * (target.translation() - tip) + tip;
+    core::VectorJ q;
+    const Eigen::Map<const Eigen::VectorXd> seed(cell.scene.robot.initial_joints.data(), 6);
+    if (!core::AnalyticIk(model()).solve_nearest(target, seed, q)) throw std::runtime_error("out of reach");
+    cell.scene.robot.initial_joints.assign(q.data(), q.data() + 6);
+    CellPhysics physics(cell.scene, model());
+    // The hold keeps the peg's place across and its attitude; down, the push of 10 N alone.
+    Press press(physics, target);
+    press.free_along_z();
+    press.with_integral_action();
+    core::RobotData data(model());
+    double depth = 0.0;
+    for (int k = 0; k < int(6.0 / kDt); ++k) {
+      if (k == int(0.5 / kDt)) press.push(Eigen::Vector3d(0, 0, -10.0), tip);  // once the hold has settled
+      press.step(kDt);
+      Eigen::VectorXd qk, qdk;
+      physics.joint_state(qk, qdk);
+      core::forward_kinematics(model(), data, qk);
+      const Eigen::Vector3d now = core::frame_pose(model(), data, model().tool_frame) * Eigen::Vector3d(0, 0, 0.065);
+      depth = cell.scene.peg_hole.pose.translation().z() - now.z();
+      if (getenv("DBG") && k % 200 == 0) {
+        const Eigen::Isometry3d T = core::frame_pose(model(), data, model().tool_frame);
+        std::printf("t %.2f tip %.2f %.2f um depth %.3f mm tilt %.4f deg pen %.4f mm\n", k * kDt, (now.x() - 0.45) * 1e6, now.y() * 1e6,
+                    depth * 1e3, std::acos(std::min(1.0, -T.linear()(2, 2))) * 180 / M_PI, physics.deepest_tool_penetration() * 1e3);
+      }
+    }
+    return depth;
+  };
+  EXPECT_GT(tip_depth_after_push(0.0, 0.0), 0.012) << "aligned: it slides in";
+  const double tilted = tip_depth_after_push(0.0, M_PI / 180.0);
+  EXPECT_GT(tilted, 0.0005) << "tilted: the tip enters";
+  EXPECT_LT(tilted, 0.003) << "and jams";
+  EXPECT_NEAR(tip_depth_after_push(0.0005, 0.0), 0.0, 5e-5) << "off the axis: on the entrance face";
 }
