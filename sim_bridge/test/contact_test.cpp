@@ -263,7 +263,7 @@ TEST(StiffContact, FingersGrippingAPostWith28N) {
   post.name = "post";
   post.shape.kind = ShapeKind::kBox;
   post.shape.half_extents = Eigen::Vector3d(0.01, 0.01, 0.008);  // clear of the gripper body above the pads
-  post.pose.translation() = Eigen::Vector3d(0.45, 0.0, 0.10 - 0.012);  // between the pads' centres
+  post.pose.translation() = Eigen::Vector3d(0.45, 0.0, 0.10 + 0.012);  // between the pads (tool z points down)
   scene.objects.push_back(post);
   CellPhysics physics(scene, model());
   physics.command_fingers(0.0, 0.05, 28.0);
