@@ -129,7 +129,7 @@ def test_insertion_trials_report_success_and_explain_failures(insertions):
     for failure in report["failures"]:
         assert failure["reason"] and (out / f"trial-{failure['trial']:03d}" / "trace.csv").exists()
         assert f"failed trial {failure['trial']}: {failure['reason']}" in done.stdout
-    assert done.stderr.count("[  ") >= TRIALS and "at the bottom" in done.stderr  # one line per trial
+    assert done.stderr.count("[  ") >= TRIALS  # one line per trial
     assert (out / "insertion-trials.png").exists() and (out / "payload" / "payload.yaml").exists()
     # The thesis's judgement: peg_hole's H7/h7 fit, the default tolerances, the deepest the peg
     # went into the hole block over all trials (from the emulator's own contacts).
@@ -144,6 +144,7 @@ def test_insertion_trials_report_success_and_explain_failures(insertions):
     header = (out / f"trial-{report['failures'][0]['trial']:03d}" / "trace.csv").read_text().splitlines()[0] \
         if report["failures"] else None
     assert header is None or header.endswith("tilt_deg,penetration_mm")
+    assert "at the bottom" in done.stderr, report["failures"]   # at least one trial inserted
 
 
 def test_the_skill_inserts_at_least_as_often_as_the_push_alone_from_the_same_starts(insertions):
