@@ -349,6 +349,9 @@ MAX_AIM_TILT = math.radians(2.0)    # rad, the peg's axis off the vertical
 # by eye, nor at rest at the end).
 INSERTION_REACTS_IN = (INSERTION_PHASES.index("align"), INSERTION_PHASES.index("insert"))
 
+# How deep the tip is when the hand has turned the peg upright, before it goes in by feel.
+UPRIGHT_DEPTH = 0.0003  # m
+
 def insertion_script(seed, setup=INSERTION):
     seed = _check_seed(seed)
     rng = np.random.default_rng([seed, 0])
@@ -392,6 +395,10 @@ def insertion_script(seed, setup=INSERTION):
         # slides the corner over the edge into the hole, then straightens the peg into it.
         "sliding": np.concatenate((axis - (g.hole_radius - 0.0006) * u + [0, 0, g.entrance_z + 0.0003],
                                    [slide_tilt, yaw, by_eye])),
+        # Upright while the tip is barely in: at the H7/h7 fit a peg 1 mm deep can lean by
+        # about 2 degrees (0.03 mm of play over the depth), so the hand straightens it first.
+        "upright": np.concatenate((corner_for_tip(on_axis + [0, 0, g.entrance_z - UPRIGHT_DEPTH], 0.0),
+                                   [0.0, yaw, by_eye])),
         "aligned": np.concatenate((corner_for_tip(on_axis + [0, 0, g.entrance_z - align_depth], 0.0),
                                    [0.0, yaw, by_feel])),
         "pushed": np.concatenate((corner_for_tip(on_axis + [0, 0, g.bottom_z - insert_push / k], 0.0),
@@ -401,12 +408,12 @@ def insertion_script(seed, setup=INSERTION):
     }
     # Nominal durations at speed 1: Fig. 5.8's approach 2 s, rotation 1.5 s, insertion 1.7 s.
     plan = [("rest", "rest", 0.3, 0), ("rest", "via", 0.8, 0), ("via", "hover", 0.5, 0),
-            ("hover", "touch", 0.5, 0), ("touch", "sliding", 0.8, 1), ("sliding", "aligned", 0.7, 1),
-            ("aligned", "pushed", 1.7, 2),
+            ("hover", "touch", 0.5, 0), ("touch", "sliding", 0.8, 1), ("sliding", "upright", 0.5, 1),
+            ("upright", "aligned", 0.3, 1), ("aligned", "pushed", 1.7, 2),
             ("pushed", "resting", 0.4, 3), ("resting", "resting", 0.8, 3)]
     durations = _durations(rng, [p[2] for p in plan], speed)
     segments = [Segment(states[a], states[b], d, phase) for (a, b, _, phase), d in zip(plan, durations)]
-    segments, hesitant = _add_hesitations(rng, segments, candidates=[1, 2, 3, 6], max_count=2)
+    segments, hesitant = _add_hesitations(rng, segments, candidates=[1, 2, 3, 7], max_count=2)
     tremor = Tremor(rng, position_amplitude=rng.uniform(0.05e-3, 0.12e-3),
                     angle_amplitude=math.radians(0.03), drift_amplitude=rng.uniform(0.05e-3, 0.15e-3))
     # Drawn after everything else, so that a seed's other choices are what they were before the
