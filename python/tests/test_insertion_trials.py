@@ -92,7 +92,7 @@ def test_the_true_tool_pose_comes_from_sim_truth_when_the_emulator_publishes_it(
     # A message with the robot's true TCP (the fields sim_bridge is asked to add).
     T = tcp_for_tip(0.000005)
     fake = types.SimpleNamespace(frame="world", has_peg_hole=True, hole_diameter=0.0254, peg_diameter=0.02537,
-                                 has_robot=True, tcp_pose=pose_msg(T), utime=1000)
+                                 has_robot=True, tool_pose=pose_msg(T), utime=1000)
     node.handler(fake)
     np.testing.assert_allclose(truth.tcp, T, atol=1e-12)     # peg_hole's base_link is the world
     assert truth.utime == 1000

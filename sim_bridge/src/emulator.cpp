@@ -138,11 +138,15 @@ void Emulator::tick() {
       physics_->set_joint_torque(tau_link_);
       drive_.step(dt, dsa_.applied_torque(), braked_, q_, qd_);
       physics_->step(dt);
+      deepest_penetration_ = std::max(deepest_penetration_, physics_->deepest_tool_penetration());
     }
     gripper_.update(kCycleMicros * 1e-6, *physics_);
   } else {
     const int substeps = std::max(1, scene_.physics.substeps);
-    for (int s = 0; s < substeps; ++s) physics_->step(kCycleMicros * 1e-6 / substeps);
+    for (int s = 0; s < substeps; ++s) {
+      physics_->step(kCycleMicros * 1e-6 / substeps);
+      deepest_penetration_ = std::max(deepest_penetration_, physics_->deepest_tool_penetration());
+    }
   }
   ++cycle_;
   utime_ += kCycleMicros;
@@ -247,7 +251,7 @@ void Emulator::frames(int64_t seq, frame_list_t& out) const {
   out.num_frames = static_cast<int32_t>(out.frames.size());
 }
 
-void Emulator::truth(int64_t seq, sim_truth_t& out) const {
+void Emulator::truth(int64_t seq, sim_truth_t& out) {
   out.utime = utime_;
   out.seq = seq;
   out.scene = scene_.name;
@@ -276,6 +280,17 @@ void Emulator::truth(int64_t seq, sim_truth_t& out) const {
     const Eigen::Vector3d tip = scene_.payload.shape_pose * Eigen::Vector3d(0.0, 0.0, peg->half_length);
     for (int i = 0; i < 3; ++i) out.peg_tip_in_tool[i] = tip[i];
   }
+  out.has_robot = scene_.has_robot;
+  Eigen::Isometry3d tool = Eigen::Isometry3d::Identity();
+  if (scene_.has_robot) {
+    Eigen::VectorXd q, qd;
+    physics_->joint_state(q, qd);
+    core::forward_kinematics(model_, *data_, q);
+    tool = scene_.robot.base_pose * core::frame_pose(model_, *data_, model_.tool_frame);
+  }
+  pose_to_message(tool, 0, out.tool_pose);
+  out.deepest_tool_penetration = deepest_penetration_;
+  deepest_penetration_ = 0.0;
 }
 
 }  // namespace workcell::sim

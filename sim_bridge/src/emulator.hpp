@@ -62,9 +62,11 @@ class Emulator {
   // The cell's static frames, as a hardware cell's calibration would give them: world -> base_link,
   // world -> each camera's optical frames, and with a robot flange -> F/T sensor and tool frames.
   void frames(int64_t seq, frame_list_t& out) const;
-  // The ground truth for evaluation: every object's current pose in the world and the scene's
-  // peg-hole task with the payload's peg. Never an input of a process under test.
-  void truth(int64_t seq, sim_truth_t& out) const;
+  // The ground truth for evaluation: every object's current pose in the world, the scene's
+  // peg-hole task with the payload's peg, the robot's true tool pose and the deepest its tool
+  // overlapped the scene since the previous call (which starts that count again). Never an input
+  // of a process under test.
+  void truth(int64_t seq, sim_truth_t& out);
 
   const Scene& scene() const { return scene_; }
   const core::RobotModel& model() const { return model_; }
@@ -99,6 +101,7 @@ class Emulator {
   std::vector<bool> braked_;
   SensorFaults faults_;
   Eigen::VectorXd encoder_reading_;  // the encoders as the faults make them read
+  double deepest_penetration_ = 0.0;  // m, since the last truth()
 };
 
 }  // namespace workcell::sim

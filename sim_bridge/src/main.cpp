@@ -434,7 +434,7 @@ int main(int argc, char** argv) {
       frames_wall = wall_now;
       frames_cycle = e.cycle();
     }
-    if (e.cycle() % 100 == 0) {
+    if (e.cycle() % 10 == 0) {  // 100 Hz: a trial judges a contact's depth on it
       e.truth(truth_seq++, truth_msg);
       outbox.publish("SIM_TRUTH", truth_msg);
     }

@@ -18,7 +18,7 @@ the peg are the scene's (workcell.scene; peg_hole.yaml by default, any scene wit
 one hole block and a peg). docs/learning.md, section 6.
 
 The peg's pose: the robot's true TCP when the emulator publishes one on SIM_TRUTH (has_robot,
-tcp_pose), else the status's joints less the gears' sag under the arm's weight (link_side_tcp:
+tool_pose), else the status's joints less the gears' sag under the arm's weight (link_side_tcp:
 the status's pose is the motors', 0.4 mm from the link side's at the start). That estimate is
 good to some 0.03 mm at rest but reads phantom penetrations of 0.1 mm while the peg chatters on a
 face, so the penetration limit applies on the true pose only (InsertionRun.penetration_judged).
@@ -250,7 +250,7 @@ def link_side_tcp(joints, task: PegTask | None = None) -> np.ndarray:
 
 class _TrueTool:
     """SIM_TRUTH on the cell's bus: the task's clearance, and the robot's true TCP when the
-    emulator publishes it (a sim_truth_t with has_robot and tcp_pose), in base_link."""
+    emulator publishes it (a sim_truth_t with has_robot and tool_pose), in base_link."""
 
     def __init__(self, node, task: PegTask):
         self.task, self.clearance, self.tcp, self.utime = task, math.nan, None, -1
@@ -259,11 +259,11 @@ class _TrueTool:
     def _on_truth(self, msg):
         if msg.has_peg_hole and msg.peg_diameter > 0:
             self.clearance = msg.hole_diameter - msg.peg_diameter
-        if getattr(msg, "has_robot", False) and hasattr(msg, "tcp_pose"):
+        if getattr(msg, "has_robot", False) and hasattr(msg, "tool_pose"):
             frame = getattr(msg, "frame", "world") or "world"
             if frame != "world":
                 return
-            self.tcp, self.utime = self.task.world_to_base @ pose_matrix(msg.tcp_pose), msg.utime
+            self.tcp, self.utime = self.task.world_to_base @ pose_matrix(msg.tool_pose), msg.utime
 
 
 def joints_for(T: np.ndarray, seed_joints) -> np.ndarray:
