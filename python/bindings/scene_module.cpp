@@ -40,6 +40,7 @@ py::dict shape(const Shape& s) {
   d["depth"] = s.depth;
   d["outer_radius"] = s.outer_radius;
   d["height"] = s.height;
+  d["chamfer"] = s.chamfer;
   d["mesh_file"] = s.mesh_file;
   d["mesh_vertices"] = s.mesh.vertices.size();
   return d;
@@ -150,11 +151,11 @@ PYBIND11_MODULE(_scene, m) {
   m.def(
       "cylinder_hole_contacts",
       [](double radius, double half_length, const Eigen::Matrix4d& cylinder_pose, double bore_radius, double depth,
-         double outer_radius, double height, double reach) {
+         double outer_radius, double height, double reach, double chamfer) {
         Eigen::Isometry3d pose;
         pose.matrix() = cylinder_pose;
         std::vector<CylinderContact> contacts;
-        cylinder_contacts(Cylinder(radius, half_length), pose, HoleBlock(bore_radius, depth, outer_radius, height), reach,
+        cylinder_contacts(Cylinder(radius, half_length), pose, HoleBlock(bore_radius, depth, outer_radius, height, chamfer), reach,
                           contacts);
         py::list out;
         for (const CylinderContact& c : contacts) {
@@ -168,8 +169,8 @@ PYBIND11_MODULE(_scene, m) {
         return out;
       },
       py::arg("radius"), py::arg("half_length"), py::arg("cylinder_pose"), py::arg("bore_radius"), py::arg("depth"),
-      py::arg("outer_radius"), py::arg("height"), py::arg("reach"),
+      py::arg("outer_radius"), py::arg("height"), py::arg("reach"), py::arg("chamfer") = 0.0,
       "The emulator's exact contacts of a cylinder (pose 4x4 in the hole block's frame, axis z) with a hole block "
       "(sim_bridge/src/cylinder_contact.hpp): dicts of distance (m, negative = overlap), point on the cylinder, "
-      "normal pushing the cylinder, feature (0, 1 rims; 2 entrance edge; 3 outer edge).");
+      "normal pushing the cylinder, feature (0, 1 rims; 2 the bore's entrance edge; 3 the chamfer's top edge; 4 the outer edge).");
 }

@@ -69,11 +69,11 @@ def test_penetration_against_hand_computed_cases():
     assert depth == pytest.approx(0.000003, abs=1e-9) and where == "the bottom"
     # Tilted: upright in the hole the peg may lean by atan(0.030 / 35) while its tip sits on the
     # axis at the bottom; leaning 0.1 deg, its upper part (from the tip at the bottom up to the
-    # entrance, 35 mm) swings sideways by 35 mm x tan(0.1 deg) = 0.061 mm at the entrance: the
-    # entrance edge cuts it by 0.061 - 0.015 = 0.046 mm less the ellipse's share (r (1 - cos)).
+    # bore's top edge under the 1 mm chamfer, 34 mm) swings sideways by 34 mm x tan(0.1 deg) =
+    # 0.059 mm there: that edge cuts it by 0.059 - 0.015 = 0.044 mm less the ellipse's share.
     lean = insertion.rotation_about([0.0, 1.0, 0.0], math.radians(0.1)) @ insertion.UPRIGHT
     depth, where = insertion.block_penetration(tcp_for_tip(tip_above_bottom=0.0001, R=lean), task)
-    expected = (0.035 - 0.0001) * math.tan(math.radians(0.1)) - 0.000015
+    expected = (0.035 - 0.0001 - task.block.chamfer) * math.tan(math.radians(0.1)) - 0.000015
     assert depth == pytest.approx(expected, abs=1e-6) and where == "the entrance edge"
     # In the loose hole the same 0.020 mm off the axis touches nothing.
     loose = insertion.peg_task("peg_hole_loose")

@@ -49,10 +49,12 @@ class Shape:
     mesh_file: str              # mesh: the resolved OBJ path ("" otherwise)
     # hole: a block with a bore (the peg-hole task's), its frame at the entrance centre, z out of
     # the hole; the block fills outer_radius about z from -height to 0, less the bore of `radius`
-    # from -depth up (sim_bridge's ShapeKind::kHole). 0 for the other kinds.
+    # from -depth up and a 45-degree chamfer round the entrance (sim_bridge's ShapeKind::kHole).
+    # 0 for the other kinds.
     depth: float = 0.0          # hole: the bore's depth (m)
     outer_radius: float = 0.0   # hole: the block's radius (m)
     height: float = 0.0         # hole: the block's height (m)
+    chamfer: float = 0.0        # hole: the entrance's chamfer (m; 0 a sharp edge)
 
     @property
     def diameter(self) -> float:
@@ -185,7 +187,7 @@ class Scene:
 def _shape(d) -> Shape:
     return Shape(d["kind"], np.asarray(d["half_extents"], dtype=float), float(d["radius"]),
                  float(d["half_length"]), d["mesh_file"], float(d.get("depth", 0.0)),
-                 float(d.get("outer_radius", 0.0)), float(d.get("height", 0.0)))
+                 float(d.get("outer_radius", 0.0)), float(d.get("height", 0.0)), float(d.get("chamfer", 0.0)))
 
 
 def load(path: PathLike) -> Scene:
@@ -237,14 +239,15 @@ def cylinder_hole_contacts(radius: float, half_length: float, pose_in_block, hol
     `radius` and `half_length` about its frame's z, placed at `pose_in_block` (4x4, in the hole
     block's frame), with the hole block `hole` (a Shape of kind "hole"): a list of dicts of
     distance (m, negative = overlap), point (on the cylinder), normal (pushing the cylinder),
-    feature (0, 1 the cylinder's +z and -z rims; 2 the entrance edge; 3 the block's outer top
-    edge), for every contact nearer than `reach` (m)."""
+    feature (0, 1 the cylinder's +z and -z rims; 2 the bore's entrance edge; 3 the chamfer's top
+    edge; 4 the block's outer top edge), for every contact nearer than `reach` (m)."""
     if _scene is None:
         raise paths.NotBuiltError(f"workcell._scene is not built ({_IMPORT_ERROR}): run tools/workcell build")
     if hole.kind != "hole":
         raise ValueError(f"the shape is a {hole.kind}, not a hole")
     return _scene.cylinder_hole_contacts(float(radius), float(half_length), np.asarray(pose_in_block, dtype=float),
-                                         hole.radius, hole.depth, hole.outer_radius, hole.height, float(reach))
+                                         hole.radius, hole.depth, hole.outer_radius, hole.height, float(reach),
+                                         hole.chamfer)
 
 
 # ---- writing variants ----------------------------------------------------------------------------

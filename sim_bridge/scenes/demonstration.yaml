@@ -53,7 +53,7 @@ objects:
     color: [0.55, 0.50, 0.45]
   # The hole block of peg_hole.yaml.
   - name: hole_block
-    shape: {hole: {diameter: 0.025400, depth: 0.035, outer_diameter: 0.066, height: 0.040}}
+    shape: {hole: {diameter: 0.025400, depth: 0.035, outer_diameter: 0.066, height: 0.040, chamfer: 0.001}}
     pose: {position: [0.45, 0.0, 0.040]}
     friction: 0.5
     color: [0.78, 0.79, 0.81]

@@ -46,8 +46,13 @@ objects:
     color: [0.55, 0.50, 0.45]
   # The hole block: aluminium (T6101), 66 mm across and 40 mm high on the table, the hole 35 mm
   # deep from its top face at z = 0.040; the object frame is the entrance centre, z up.
+  # CHOSEN: a 1 mm x 45 deg chamfer round the entrance (C1, a machined hole's usual edge break;
+  # Table 5.1 gives the diameters only). It takes what the robot's placing leaves: a start up to
+  # 0.2 mm off plus the gears' sag under the arm's weight, 0.4 mm at the tip, which the motor
+  # encoders do not see. Without it (chamfer: 0) a peg pushed from a start off the axis by more
+  # than the 15 micrometres of play rests on the entrance face.
   - name: hole_block
-    shape: {hole: {diameter: 0.025400, depth: 0.035, outer_diameter: 0.066, height: 0.040}}
+    shape: {hole: {diameter: 0.025400, depth: 0.035, outer_diameter: 0.066, height: 0.040, chamfer: 0.001}}
     pose: {position: [0.45, 0.0, 0.040]}
     friction: 0.5
     color: [0.78, 0.79, 0.81]

@@ -44,7 +44,7 @@ objects:
   # The hole block: aluminium (T6101), 66 mm across and 40 mm high on the table, the hole 35 mm
   # deep from its top face at z = 0.040; the object frame is the entrance centre, z up.
   - name: hole_block
-    shape: {hole: {diameter: 0.025885, depth: 0.035, outer_diameter: 0.066, height: 0.040}}
+    shape: {hole: {diameter: 0.025885, depth: 0.035, outer_diameter: 0.066, height: 0.040, chamfer: 0.001}}
     pose: {position: [0.45, 0.0, 0.040]}
     friction: 0.5
     color: [0.78, 0.79, 0.81]

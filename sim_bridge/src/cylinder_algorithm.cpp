@@ -28,7 +28,7 @@ constexpr int kSurfaceSegments = 48;
 }  // namespace
 
 HoleShape::HoleShape(const Shape& shape)
-    : block_(shape.radius, shape.depth, shape.outer_radius, shape.height) {
+    : block_(shape.radius, shape.depth, shape.outer_radius, shape.height, shape.chamfer) {
   m_shapeType = CUSTOM_CONCAVE_SHAPE_TYPE;
   const TriangleMesh mesh = tessellate(shape, kSurfaceSegments);
   for (const auto& t : mesh.triangles) {

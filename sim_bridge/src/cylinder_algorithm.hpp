@@ -65,7 +65,7 @@ class CylinderContactAlgorithm : public btActivatingCollisionAlgorithm {
   };
 
  private:
-  static constexpr int kFeatures = 4;  // two rims, two edges (a box's corners count as one)
+  static constexpr int kFeatures = 5;  // two rims, three edges (CylinderContact::feature)
   std::array<btPersistentManifold*, kFeatures> manifolds_{};
   std::vector<CylinderContact> contacts_;
   struct Previous {

@@ -103,23 +103,28 @@ void edge_contact(const Cylinder& cylinder, const Eigen::Isometry3d& pose, const
 double HoleBlock::distance(const Eigen::Vector3d& p, Eigen::Vector3d& normal) const {
   const double rho = std::hypot(p.x(), p.y());
   const Eigen::Vector2d q(rho, p.z());
-  const double r = bore_radius, R = outer_radius, D = depth, H = height;
-  // The section's boundary without its edge on the axis, and each segment's outward normal.
-  static constexpr int kSegments = 5;
+  const double r = bore_radius, R = outer_radius, D = depth, H = height, c = chamfer;
+  // The section's boundary without its edge on the axis (the chamfer's segment has zero length
+  // for a sharp edge), and each segment's outward normal.
+  static constexpr int kSegments = 6;
   const std::array<Eigen::Vector2d, kSegments + 1> corner = {
-      Eigen::Vector2d(0.0, -H), Eigen::Vector2d(R, -H), Eigen::Vector2d(R, 0.0), Eigen::Vector2d(r, 0.0),
-      Eigen::Vector2d(r, -D), Eigen::Vector2d(0.0, -D)};
-  const std::array<Eigen::Vector2d, kSegments> outward = {Eigen::Vector2d(0, -1), Eigen::Vector2d(1, 0), Eigen::Vector2d(0, 1),
+      Eigen::Vector2d(0.0, -H), Eigen::Vector2d(R, -H), Eigen::Vector2d(R, 0.0), Eigen::Vector2d(r + c, 0.0),
+      Eigen::Vector2d(r, -c),   Eigen::Vector2d(r, -D), Eigen::Vector2d(0.0, -D)};
+  const double diagonal = std::sqrt(0.5);
+  const std::array<Eigen::Vector2d, kSegments> outward = {Eigen::Vector2d(0, -1), Eigen::Vector2d(1, 0),
+                                                          Eigen::Vector2d(0, 1),  Eigen::Vector2d(-diagonal, diagonal),
                                                           Eigen::Vector2d(-1, 0), Eigen::Vector2d(0, 1)};
   double best = std::numeric_limits<double>::infinity();
   Eigen::Vector2d nearest = q;
   int segment = 0;
   for (int k = 0; k < kSegments; ++k) {
-    const Eigen::Vector2d c = nearest_on_segment(corner[k], corner[k + 1], q);
-    const double d2 = (q - c).squaredNorm();
-    if (d2 < best) best = d2, nearest = c, segment = k;
+    if ((corner[k + 1] - corner[k]).squaredNorm() == 0.0) continue;
+    const Eigen::Vector2d n = nearest_on_segment(corner[k], corner[k + 1], q);
+    const double d2 = (q - n).squaredNorm();
+    if (d2 < best) best = d2, nearest = n, segment = k;
   }
-  const bool inside = rho <= R && q.y() >= -H && q.y() <= 0.0 && !(rho < r && q.y() > -D);
+  const bool in_chamfer = rho >= r && q.y() > -c && rho - r < q.y() + c;
+  const bool inside = rho <= R && q.y() >= -H && q.y() <= 0.0 && !(rho < r && q.y() > -D) && !in_chamfer;
   const double d = std::sqrt(best);
   Eigen::Vector2d n2 = d > 1e-15 ? Eigen::Vector2d((inside ? nearest - q : q - nearest) / d) : outward[segment];
   const Eigen::Vector2d radial = rho > 1e-15 ? Eigen::Vector2d(p.x() / rho, p.y() / rho) : Eigen::Vector2d(1.0, 0.0);
@@ -166,12 +171,17 @@ double Cylinder::distance(const Eigen::Vector3d& p, Eigen::Vector3d& normal) con
 void cylinder_contacts(const Cylinder& cylinder, const Eigen::Isometry3d& pose, const HoleBlock& block, double reach,
                        std::vector<CylinderContact>& out) {
   rim_contacts(cylinder, pose, block, reach, out);
-  // The block's two convex circular edges: the hole's entrance and the block's top outer edge.
+  // The block's convex circular edges: the hole's entrance (the bore's top, or with a chamfer
+  // the chamfer's two edges) and the block's top outer edge.
   const Eigen::Isometry3d inverse = pose.inverse();
-  const std::array<double, 2> edge_radius = {block.bore_radius, block.outer_radius};
-  for (int e = 0; e < 2; ++e) {
-    const double r = edge_radius[e];
-    const auto point = [&](double phi) { return Eigen::Vector3d(r * std::cos(phi), r * std::sin(phi), 0.0); };
+  const double c = block.chamfer;
+  const std::array<Eigen::Vector2d, 3> edges = {Eigen::Vector2d(block.bore_radius, -c),
+                                                Eigen::Vector2d(block.bore_radius + c, 0.0),
+                                                Eigen::Vector2d(block.outer_radius, 0.0)};
+  for (int e = 0; e < 3; ++e) {
+    if (e == 1 && c <= 0.0) continue;  // a sharp entrance is one edge
+    const double r = edges[e].x(), z = edges[e].y();
+    const auto point = [&](double phi) { return Eigen::Vector3d(r * std::cos(phi), r * std::sin(phi), z); };
     Eigen::Vector3d n;
     circle_minima([&](double phi) { return cylinder.distance(inverse * point(phi), n); }, reach,
                   [&](double phi) { edge_contact(cylinder, pose, inverse, point(phi), 2 + e, out); });

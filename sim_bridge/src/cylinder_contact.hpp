@@ -26,12 +26,13 @@ struct SignedDistance {
 };
 
 // ShapeKind::kHole (scene.hpp): a solid of revolution about z whose section in the (rho, z)
-// half-plane is the L of the block's wall and bottom; its frame at the entrance centre, z out.
+// half-plane is the L of the block's wall and bottom, the entrance's corner cut by a 45-degree
+// chamfer `chamfer` wide (0: a sharp edge); its frame at the entrance centre, z out.
 struct HoleBlock final : SignedDistance {
-  double bore_radius = 0.0, depth = 0.0, outer_radius = 0.0, height = 0.0;
+  double bore_radius = 0.0, depth = 0.0, outer_radius = 0.0, height = 0.0, chamfer = 0.0;
   HoleBlock() = default;
-  HoleBlock(double bore_radius, double depth, double outer_radius, double height)
-      : bore_radius(bore_radius), depth(depth), outer_radius(outer_radius), height(height) {}
+  HoleBlock(double bore_radius, double depth, double outer_radius, double height, double chamfer = 0.0)
+      : bore_radius(bore_radius), depth(depth), outer_radius(outer_radius), height(height), chamfer(chamfer) {}
   double distance(const Eigen::Vector3d& p, Eigen::Vector3d& normal) const override;
 };
 
@@ -55,6 +56,8 @@ struct CylinderContact {
   Eigen::Vector3d normal;       // unit; the other shape pushes the cylinder along it
   double distance;              // along the normal, negative when they overlap
   int feature;                  // 0, 1: the cylinder's rims (+z, -z end); 2+: the other shape's edges
+                                // (a hole block: 2 the bore's entrance, 3 the chamfer's top, 4 the
+                                // block's outer top edge; a box: 2, its corners)
 };
 
 // Contacts of `cylinder` placed at `cylinder_pose` (in the other shape's frame) with the hole

@@ -393,6 +393,8 @@ Shape read_shape(const Section& parent, const std::string& key, const char* no_p
     s.height = positive(v, "height");
     if (s.outer_radius <= s.radius) v.fail("outer_diameter", "must exceed the diameter");
     if (s.height <= s.depth) v.fail("height", "must exceed the depth (the bore has a bottom)");
+    if (v.has("chamfer")) s.chamfer = nonnegative(v, "chamfer");
+    if (s.chamfer >= std::min(s.depth, s.outer_radius - s.radius)) v.fail("chamfer", "must be smaller than the depth and the wall");
   } else if (kind == "sphere") {
     s.kind = ShapeKind::kSphere;
     s.radius = positive(v, "radius");

@@ -20,7 +20,8 @@ class SceneError : public std::runtime_error {
 
 // kHole: a static block with a cylindrical bore (the peg-hole task's hole): its frame at the
 // entrance centre, z out of the hole; the block fills outer_radius about z from -height to 0, less
-// the bore of `radius` from -depth up. Contacts with it are exact (hole_contact.hpp).
+// the bore of `radius` from -depth up and a 45-degree chamfer `chamfer` wide round the entrance.
+// Contacts of cylinders with it are exact (cylinder_contact.hpp).
 enum class ShapeKind { kBox, kSphere, kCylinder, kCapsule, kPlane, kMesh, kHole };
 
 struct TriangleMesh {
@@ -37,6 +38,7 @@ struct Shape {
   double radius = 0.0;                                      // sphere, cylinder, capsule; hole: the bore's
   double half_length = 0.0;                                 // cylinder, capsule: along the object's z
   double depth = 0.0, outer_radius = 0.0, height = 0.0;     // hole: bore depth, block radius and height
+  double chamfer = 0.0;                                     // hole: the entrance's chamfer, m (0: sharp)
   std::string mesh_file;                                    // mesh: OBJ path, resolved against the scene file
   TriangleMesh mesh;                                        // mesh: loaded triangles
 };

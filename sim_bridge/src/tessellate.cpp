@@ -116,8 +116,9 @@ TriangleMesh tessellate(const Shape& shape, int segments) {
     case ShapeKind::kMesh:
       return shape.mesh;
     case ShapeKind::kHole: {  // the block's section, from the bore's bottom out and down (scene.hpp)
-      const double r = shape.radius, d = shape.depth, R = shape.outer_radius, H = shape.height;
-      return lathe({{0.0, -d}, {r, -d}, {r, 0.0}, {R, 0.0}, {R, -H}, {0.0, -H}}, segments);
+      const double r = shape.radius, d = shape.depth, R = shape.outer_radius, H = shape.height, c = shape.chamfer;
+      if (c <= 0.0) return lathe({{0.0, -d}, {r, -d}, {r, 0.0}, {R, 0.0}, {R, -H}, {0.0, -H}}, segments);
+      return lathe({{0.0, -d}, {r, -d}, {r, -c}, {r + c, 0.0}, {R, 0.0}, {R, -H}, {0.0, -H}}, segments);
     }
   }
   throw std::invalid_argument("tessellate: unknown shape kind");

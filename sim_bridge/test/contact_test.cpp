@@ -52,6 +52,14 @@ TEST(CylinderContact, HoleBlockDistancesAreExact) {
   EXPECT_NEAR(kBlock.distance(Eigen::Vector3d(0.020, 0, 0.002), n), 0.002, 1e-15) << "above the top face";
   const double corner = kBlock.distance(Eigen::Vector3d(kBoreRadius - 0.003, 0, 0.004), n);
   EXPECT_NEAR(corner, 0.005, 1e-15) << "the entrance edge: a 3-4-5 triangle";
+  // With a 1 mm chamfer: the cut is outside, the chamfer's face 45 degrees up and in.
+  const HoleBlock chamfered(kBoreRadius, kDepth, 0.033, 0.040, 0.001);
+  EXPECT_NEAR(chamfered.distance(Eigen::Vector3d(kBoreRadius + 0.0005, 0, -0.0005), n), 0.0, 1e-15) << "on the chamfer";
+  EXPECT_NEAR(chamfered.distance(Eigen::Vector3d(kBoreRadius + 0.0007, 0, -0.0007), n), -0.0002 * std::sqrt(2.0), 1e-12);
+  EXPECT_LT((n - Eigen::Vector3d(-1, 0, 1).normalized()).norm(), 1e-12);
+  EXPECT_NEAR(chamfered.distance(Eigen::Vector3d(kBoreRadius + 0.0003, 0, -0.0003), n), 0.0002 * std::sqrt(2.0), 1e-12)
+      << "in the cut: outside";
+  EXPECT_NEAR(chamfered.distance(Eigen::Vector3d(kBoreRadius + 0.002, 0, -0.0001), n), -0.0001, 1e-15) << "under the top face";
 }
 
 // A peg 20 mm into the bore, its axis parallel and 0.020 mm off the hole's: it overlaps the wall
@@ -277,8 +285,8 @@ TEST(StiffContact, FingersGrippingAPostWith28N) {
 
 // At the thesis's fit a peg pushed down with 10 N, held across and in attitude as a servo holds
 // it, goes in only when it is aligned: coaxial it slides in; tilted by 1 degree (17 times the 0.06
-// degrees the play allows at 30 mm) it jams within a few millimetres of the entrance; 0.5 mm off
-// the axis it rests on the entrance face.
+// degrees the play allows at 30 mm) it jams within a few millimetres of the entrance; 1.5 mm off
+// the axis, beyond the entrance's 1 mm chamfer, it rests on the entrance face.
 TEST(StiffContact, ThePegEntersTheH7h7HoleOnlyWhenAligned) {
   const auto tip_depth_after_push = [&](double offset, double tilt) {
     PegInHole cell(-0.0005);  // tip 0.5 mm above the entrance
@@ -320,5 +328,5 @@ TEST(StiffContact, ThePegEntersTheH7h7HoleOnlyWhenAligned) {
   const double tilted = tip_depth_after_push(0.0, M_PI / 180.0);
   EXPECT_GT(tilted, 0.0005) << "tilted: the tip enters";
   EXPECT_LT(tilted, 0.003) << "and jams";
-  EXPECT_NEAR(tip_depth_after_push(0.0005, 0.0), 0.0, 5e-5) << "off the axis: on the entrance face";
+  EXPECT_NEAR(tip_depth_after_push(0.0015, 0.0), 0.0, 5e-5) << "off the axis: on the entrance face";
 }

@@ -223,15 +223,17 @@ def block_penetration(T_tcp, task: PegTask | None = None) -> tuple[float, str]:
 def _where(contact, task: PegTask) -> str:
     """Which part of the block a contact of the peg is on (the block's frame: entrance at z = 0)."""
     feature, normal, z = contact["feature"], np.asarray(contact["normal"]), float(contact["point"][2])
-    if feature == 2:
+    if feature in (2, 3):
         return "the entrance edge"
-    if feature == 3:
+    if feature == 4:
         return "the block's outer edge"
     if abs(normal[2]) < 0.5:
         return "the bore's wall" if math.hypot(*contact["point"][:2]) < task.block.outer_radius - 1e-4 \
             else "the block's side"
     if z < -0.5 * task.block.depth:
         return "the bottom"
+    if abs(normal[2]) < 0.9:
+        return "the chamfer"
     return "the entrance face"
 
 
