@@ -136,8 +136,10 @@ def run_grinding(args, model: SkillModel, payload: Payload, out: Path):
             failures.append({"trial": k, "reason": f"safety stop: {run.safety}"})
         lost = 1.0 - run.raw_samples / max(run.expected_samples, 1)
         print(f"[{k + 1:3d}/{args.trials}] RMS force error {run.rms_error:.2f} N over a peak of {run.peak:.1f} N: "
-              f"{100 * run.rms_error_ratio:.1f} % ({run.raw_samples} F/T readings, {100 * lost:.1f} % lost; "
-              f"{time.monotonic() - began:.1f} s)", file=sys.stderr, flush=True)
+              f"{100 * run.rms_error_ratio:.1f} % on single readings ({100 * run.averaged_rms_error / run.peak:.1f} % "
+              f"averaged over {grinding.FORCE_WINDOW_S} s; the largest reading {run.peak_sample:.1f} N; "
+              f"{run.raw_samples} F/T readings, {100 * lost:.1f} % lost; {time.monotonic() - began:.1f} s)",
+              file=sys.stderr, flush=True)
         runs.append(run)
     return runs, failures
 
@@ -149,6 +151,9 @@ def grinding_summary(args, runs, failures, wall: float, model_path) -> dict:
         "rms_force_error_ratio": float(np.mean(ratios)) if ratios else None,
         "rms_force_error_ratio_max": float(np.max(ratios)) if ratios else None,
         "rms_force_error_n": float(np.mean([r.rms_error for r in runs])) if runs else None,
+        # the same on the force averaged over force_window_s (how runs were judged before)
+        "averaged_rms_force_error_ratio": float(np.mean([r.averaged_rms_error / r.peak for r in runs])) if runs else None,
+        "max_sample_force_n": float(np.max([r.peak_sample for r in runs])) if runs else None,
         "peak_force_n": float(np.mean([r.peak for r in runs])) if runs else None,
         "path": {"speed_m_s": grinding.GRINDING_SPEED, "force_window_s": grinding.FORCE_WINDOW_S,
                  "force_gain": grinding.GRINDING_FORCE_GAIN, "seed": args.seed},
@@ -173,7 +178,8 @@ def plot_grinding(model: SkillModel, run: grinding.GrindingRun, path: Path):
     a.set_title("(a) force reference over the plate (GMR)")
     a.legend(loc="lower right", fontsize=8)
     b.plot(1e3 * run.along, run.reference, "--", color="tab:orange", label="reference (skill model)")
-    b.plot(1e3 * run.along, run.measured, color="tab:blue", lw=1,
+    b.plot(1e3 * run.along, run.measured, color="tab:blue", lw=0.5, label="robot (F/T, single readings)")
+    b.plot(1e3 * run.along, run.averaged, color="tab:green", lw=1,
            label=f"robot (F/T, {1e3 * grinding.FORCE_WINDOW_S:.0f} ms mean)")
     b.set_xlabel("along the diagonal (mm)")
     b.set_ylabel("pressing force (N)")

@@ -21,14 +21,13 @@ from .payload import Payload, controller_config
 SCENE = "grinding_plate"
 # The pad stays this far in from the plate's edges (m), as the demonstrator's does.
 EDGE_MARGIN = 0.005
-# The measured force is averaged over this (s): the emulator's rigid pad-plate contact is
-# impulsive — the pad touches in single-step impacts of hundreds of newtons some 50-100 ms apart
-# (docs/rt_controller.md: single F/T samples spike by tens of newtons), and the loop regulates
-# the mean. 0.2 s is 4 mm of the path at GRINDING_SPEED, against press regions of 60 mm.
+# The run is judged on single F/T samples, as a sensor on a real stiff part reads them; the force
+# averaged over this (s) is reported beside (0.2 s is 4 mm of the path at GRINDING_SPEED, against
+# press regions of 60 mm), the figure of the emulator whose rigid pad-plate contact was impulsive.
 FORCE_WINDOW_S = 0.2
 GRINDING_SPEED = 0.02        # m/s along the diagonal
-# The hybrid admittance for grinding (m/(N s)): at the shipped 0.002 the rigid pad bounces on the
-# plate (contact, impact, lift-off, ~10 Hz), at 0.0005 it stays down.
+# The hybrid admittance for grinding (m/(N s)): half the shipped 0.001, as the grinding runs were
+# measured with (at 0.002, before the emulator's contacts were damped, the pad bounced on the plate).
 GRINDING_FORCE_GAIN = 0.0005
 
 
@@ -70,7 +69,8 @@ class GrindingRun:
     along: np.ndarray        # (n,) m along the diagonal
     xy: np.ndarray           # (n, 2) the TCP
     reference: np.ndarray    # (n,) the model's force at xy
-    measured: np.ndarray     # (n,) the pressing force, averaged over FORCE_WINDOW_S
+    measured: np.ndarray     # (n,) the pressing force, one F/T reading each
+    averaged: np.ndarray     # (n,) the same averaged over FORCE_WINDOW_S
     raw_samples: int         # F/T readings used
     expected_samples: int    # F/T readings the emulator published meanwhile
     safety: str              # "" or what stopped the robot
@@ -78,6 +78,15 @@ class GrindingRun:
     @property
     def rms_error(self) -> float:
         return float(np.sqrt(np.mean((self.measured - self.reference) ** 2)))
+
+    @property
+    def averaged_rms_error(self) -> float:
+        return float(np.sqrt(np.mean((self.averaged - self.reference) ** 2)))
+
+    @property
+    def peak_sample(self) -> float:
+        """The largest single reading, N."""
+        return float(np.max(self.measured))
 
     @property
     def peak(self) -> float:
@@ -162,4 +171,4 @@ def _grinding_result(model, payload, statuses, wrenches, t0, settle, start_xy, e
     along = (xy[keep] - start_xy) @ direction
     reference = model.predict(xy[keep])[:, 0]
     expected = int((w_utime[-1] - w_utime[0]) / 1000) + 1
-    return GrindingRun(along, xy[keep], reference, smoothed[keep], len(wrenches), expected, safety)
+    return GrindingRun(along, xy[keep], reference, force[keep], smoothed[keep], len(wrenches), expected, safety)
