@@ -135,11 +135,10 @@ def test_insertion_trials_report_success_and_explain_failures(insertions):
     # went into the hole block over all trials (from the emulator's own contacts).
     assert report["scene"].endswith("peg_hole.yaml") and report["clearance_mm"] == pytest.approx(0.030, abs=1e-9)
     assert (report["axis_tolerance_mm"], report["penetration_limit_mm"], report["depth_tolerance_mm"]) == (0.1, 0.05, 0.5)
-    assert report["pose_source"] in ("truth", "encoders", "encoders+truth")
-    assert report["penetration_judged"] == (report["pose_source"] == "truth")
     assert report["max_wall_penetration_mm"] >= max((f["penetration_mm"] for f in report["failures"]), default=0.0)
     for failure in report["failures"]:
-        if report["penetration_judged"] and failure["penetration_mm"] > report["penetration_limit_mm"]:
+        assert "SIM_TRUTH" not in failure["reason"], failure   # the true tool pose came at every sample
+        if failure["penetration_mm"] > report["penetration_limit_mm"]:
             assert failure["reason"].startswith("wall penetration: "), failure
     header = (out / f"trial-{report['failures'][0]['trial']:03d}" / "trace.csv").read_text().splitlines()[0] \
         if report["failures"] else None

@@ -1,7 +1,7 @@
 """workcell.trials.insertion and workcell.cli.reproduce without a cell: the task's geometry from the
 scene (the H7/h7 hole and the loose one), the peg's penetration into the hole block through the
-emulator's own contacts against hand-computed cases, the true pose from SIM_TRUTH, the link side
-from the encoders, the failure reasons, the JSON summary's keys and the insertion options
+emulator's own contacts against hand-computed cases, the true pose from SIM_TRUTH (waited for, and
+a clear error without it), the failure reasons, the JSON summary's keys and the insertion options
 (docs/learning.md, section 6). The trials themselves run in test/test_reproduction.py."""
 import argparse
 import math
@@ -37,7 +37,6 @@ def test_the_task_is_the_scenes_hole_block_and_peg():
     assert tight.block.kind == "hole" and tight.block.radius == pytest.approx(tight.hole_radius)
     np.testing.assert_allclose(tight.block_in_base[:3, 3], [0.45, 0.0, 0.040], atol=1e-12)
     assert tight.peg_half_length == pytest.approx(0.040) and tight.tip_offset == pytest.approx(0.065)
-    assert tight.joint_stiffness.shape == (6,) and tight.joint_stiffness[1] == pytest.approx(6.0e4)
     # A scene file's path names the same task as the shipped scene's name.
     assert insertion.peg_task(scene.load("peg_hole").file) is tight
     with pytest.raises(TrialError, match="not a peg-hole task"):
@@ -80,38 +79,75 @@ def test_penetration_against_hand_computed_cases():
     assert insertion.block_penetration(tcp_for_tip(0.000020, task=loose), loose)[0] == 0.0
 
 
-def test_the_true_tool_pose_comes_from_sim_truth_when_the_emulator_publishes_it():
-    task = insertion.peg_task()
-    node = types.SimpleNamespace(subscribe=lambda channel, kind, handler: setattr(node, "handler", handler))
-    truth = insertion._TrueTool(node, task)
+def _truth_message(T=None, utime=1000, has_robot=True, frame="world"):
+    """A sim_truth_t as sim_bridge publishes it in peg_hole (the H7/h7 hole), the robot's TCP at T."""
     m = lcmtypes.sim_truth_t()
-    m.frame, m.has_peg_hole, m.hole_diameter, m.peg_diameter = "world", True, 0.0254, 0.02537
-    node.handler(m)
-    assert truth.clearance == pytest.approx(0.00003, abs=1e-12)
-    assert truth.tcp is None        # this build's sim_truth_t carries no tool pose: the encoders' estimate
-    # A message with the robot's true TCP (the fields sim_bridge is asked to add).
+    m.utime, m.frame, m.has_peg_hole, m.hole_diameter, m.peg_diameter = utime, frame, True, 0.0254, 0.02537
+    m.has_robot = has_robot
+    if T is not None:
+        m.tool_pose = pose_msg(T)
+    return m
+
+
+def _truth_on_a_bus():
+    node = types.SimpleNamespace(subscribe=lambda channel, kind, handler: setattr(node, "handler", handler))
+    return insertion._TrueTool(node, insertion.peg_task()), node
+
+
+class _Controller:
+    """The controller client's time and wait as a lockstep cell advances them: 10 ms of simulated
+    time per spin, SIM_TRUTH messages delivered at the times given."""
+
+    def __init__(self, node, utime=500_000, deliveries=()):
+        self.node, self.utime, self.deliveries, self.waits = node, utime, dict(deliveries), []
+
+    def wait(self, done, what, timeout=30.0):
+        self.waits.append(what)
+        for _ in range(10_000):
+            if done():
+                return
+            self.utime += 10_000
+            if self.utime in self.deliveries:
+                self.node.handler(self.deliveries.pop(self.utime))
+        raise AssertionError("the wait did not end")
+
+
+def test_the_true_tool_pose_comes_from_sim_truth():
+    truth, node = _truth_on_a_bus()
     T = tcp_for_tip(0.000005)
-    fake = types.SimpleNamespace(frame="world", has_peg_hole=True, hole_diameter=0.0254, peg_diameter=0.02537,
-                                 has_robot=True, tool_pose=pose_msg(T), utime=1000)
-    node.handler(fake)
+    node.handler(_truth_message(T, utime=1000))
+    assert truth.clearance == pytest.approx(0.00003, abs=1e-12)
     np.testing.assert_allclose(truth.tcp, T, atol=1e-12)     # peg_hole's base_link is the world
     assert truth.utime == 1000
-    # Another frame than the world's is not taken for it.
-    node.handler(types.SimpleNamespace(**{**vars(fake), "frame": "base_link", "utime": 2000}))
+    # A scene without a robot, or another frame than the world's, is not taken for it.
+    node.handler(_truth_message(tcp_for_tip(0.0001), utime=2000, has_robot=False))
+    node.handler(_truth_message(tcp_for_tip(0.0001), utime=3000, frame="base_link"))
     assert truth.utime == 1000
+    np.testing.assert_allclose(truth.tcp, T, atol=1e-12)
+    # Fresh at the controller's time: taken without waiting.
+    controller = _Controller(node, utime=1000 + 100_000)
+    np.testing.assert_allclose(truth.tcp_at(controller), T, atol=1e-12)
+    assert controller.waits == []
 
 
-def test_the_link_side_tcp_takes_the_gears_sag_under_the_arms_weight_away():
-    from workcell import _core
-    task = insertion.peg_task()
-    q = np.array(insertion.PEG_HOLE_JOINTS)
-    raw = np.asarray(_core.Robot().frame_pose(q, "tcp"))
-    sagged = insertion.link_side_tcp(q, task)
-    tip = lambda T: T[:3, 3] + task.tip_offset * T[:3, 2]   # noqa: E731
-    shift = tip(sagged) - tip(raw)
-    # The weight's torques on J2 and J3 over their gears' stiffness: the tip 0.40 mm towards the
-    # base and 0.27 mm down (the status's pose is the motors': it does not see this).
-    assert 0.0003 < np.linalg.norm(shift) < 0.0006 and shift[2] < 0
+def test_a_stale_or_missing_true_pose_is_waited_for_then_named():
+    truth, node = _truth_on_a_bus()
+    # None yet: waited for until it comes (here 0.2 s of simulated time later).
+    T = tcp_for_tip(0.000010)
+    controller = _Controller(node, utime=500_000, deliveries={700_000: _truth_message(T, utime=700_000)})
+    np.testing.assert_allclose(truth.tcp_at(controller), T, atol=1e-12)
+    assert controller.utime == 700_000 and "SIM_TRUTH" in controller.waits[0]
+    # Older than 0.1 s and nothing newer comes: TrialError after TRUTH_WAIT_S of simulated time.
+    controller = _Controller(node, utime=700_000 + 100_000 + 10_000)
+    with pytest.raises(TrialError, match=r"no SIM_TRUTH with the robot's tool pose \(has_robot\) within 0.5 s "
+                                         r"of simulated time \(the latest is 0.6[0-9]* s old\)"):
+        truth.tcp_at(controller)
+    assert controller.utime == 810_000 + round(1e6 * insertion.TRUTH_WAIT_S)
+    # Only messages without the robot: none came.
+    truth, node = _truth_on_a_bus()
+    node.handler(_truth_message(utime=500_000, has_robot=False))
+    with pytest.raises(TrialError, match=r"SIM_TRUTH .*\(none came\)"):
+        truth.tcp_at(_Controller(node, utime=500_000))
 
 
 def test_failure_reasons_name_what_happened():
@@ -131,11 +167,10 @@ def _args(*argv):
     return args
 
 
-def _run(index, success, penetration, reason="at the bottom", clearance=0.030, source="truth"):
+def _run(index, success, penetration, reason="at the bottom", clearance=0.030):
     start = insertion.InsertionStart(0.0001, 0.0, 0.0, 0.0, 0.0, 0.002)
     return insertion.InsertionRun(index, start, success, reason, 3.0, 1.0, 0.01, 0.005, 0.01,
-                                  penetration_mm=penetration, clearance_mm=clearance, pose_source=source,
-                                  penetration_judged=source == "truth")
+                                  penetration_mm=penetration, clearance_mm=clearance)
 
 
 def test_the_json_summary_has_the_clearance_tolerances_and_the_deepest_penetration():
@@ -145,14 +180,13 @@ def test_the_json_summary_has_the_clearance_tolerances_and_the_deepest_penetrati
     assert summary["clearance_mm"] == 0.030               # what SIM_TRUTH said
     assert summary["axis_tolerance_mm"] == 0.2 and summary["penetration_limit_mm"] == 0.02
     assert summary["max_wall_penetration_mm"] == 0.031 and summary["depth_tolerance_mm"] == 0.5
-    assert summary["pose_source"] == "truth" and summary["penetration_judged"] is True
+    assert "pose_source" not in summary and "penetration_judged" not in summary
     assert summary["scene"].endswith("peg_hole_loose.yaml") and summary["successes"] == 2
     assert summary["failures"] == [{"trial": 1, "reason": "wall penetration: ...", "start": results[1].start.describe(),
                                     "penetration_mm": 0.031}]
-    # Without SIM_TRUTH's figures: the scene's clearance, and the encoders' pose named.
-    summary = reproduce.insertion_summary(args, [_run(0, True, 0.0, clearance=math.nan, source="encoders")], 1.0, None)
-    assert summary["clearance_mm"] == pytest.approx(0.515) and summary["pose_source"] == "encoders"
-    assert summary["penetration_judged"] is False
+    # A trial that ended before SIM_TRUTH said the clearance (a cell that did not start): the scene's.
+    summary = reproduce.insertion_summary(args, [_run(0, False, 0.0, "cell: ...", clearance=math.nan)], 1.0, None)
+    assert summary["clearance_mm"] == pytest.approx(0.515)
     # The defaults.
     summary = reproduce.insertion_summary(_args(), [], 0.0, None)
     assert (summary["axis_tolerance_mm"], summary["penetration_limit_mm"]) == (0.1, 0.05)

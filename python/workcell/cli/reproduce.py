@@ -69,7 +69,6 @@ def insertion_summary(args, results, wall: float, model_path) -> dict:
     # The clearance the emulator ran (SIM_TRUTH), else the scene's.
     seen = [r.clearance_mm for r in results if math.isfinite(r.clearance_mm)]
     clearance = seen[0] if seen else 1e3 * task.clearance
-    sources = sorted({r.pose_source for r in results if r.pose_source})
     return {
         "task": "insertion", "model": str(model_path) if model_path else None, "skill": model_path is not None,
         "scene": task.scene_file,
@@ -82,10 +81,6 @@ def insertion_summary(args, results, wall: float, model_path) -> dict:
         "depth_tolerance_mm": 1e3 * insertion.SUCCESS_DEPTH, "axis_tolerance_mm": args.axis_tolerance_mm,
         "penetration_limit_mm": args.max_penetration_mm, "settled_s": insertion.SETTLED_S,
         "max_wall_penetration_mm": round(max((r.penetration_mm for r in results), default=0.0), 6),
-        # Where the peg's pose came from: "truth" (the emulator's, SIM_TRUTH) or "encoders" (the
-        # status's joints less the gears' sag); the penetration limit applies on the truth only.
-        "pose_source": "+".join(sources) or None,
-        "penetration_judged": bool(results) and all(r.penetration_judged for r in results),
         "failures": [{"trial": r.index, "reason": r.reason, "start": r.start.describe(),
                       "penetration_mm": round(r.penetration_mm, 6)} for r in results if not r.success],
         "wall_time_s": round(wall, 1),
@@ -283,10 +278,6 @@ def main(argv=None) -> int:
                   f"{summary['failures_count']} failed; clearance {summary['clearance_mm']:.3f} mm, the deepest "
                   f"into the block {summary['max_wall_penetration_mm']:.4f} mm; {summary['wall_time_s']:.0f} s; "
                   f"plots in {out}")
-            if not summary["penetration_judged"]:
-                print("insertion: warning: the emulator published no true pose of the tool (SIM_TRUTH): the peg's pose is "
-                      "the encoders' less the gears' sag, good to some 0.03 mm at rest, and the penetration limit was "
-                      "not applied (the figures above are estimates)", file=sys.stderr)
         else:
             runs, failures = run_grinding(args, model, payload, out)
             summary = grinding_summary(args, runs, failures, time.monotonic() - began, args.model)

@@ -17,11 +17,10 @@ a model the same trial is the baseline of the force-controlled push alone. The h
 the peg are the scene's (workcell.scene; peg_hole.yaml by default, any scene with a peg_hole entry,
 one hole block and a peg). docs/learning.md, section 6.
 
-The peg's pose: the robot's true TCP when the emulator publishes one on SIM_TRUTH (has_robot,
-tool_pose), else the status's joints less the gears' sag under the arm's weight (link_side_tcp:
-the status's pose is the motors', 0.4 mm from the link side's at the start). That estimate is
-good to some 0.03 mm at rest but reads phantom penetrations of 0.1 mm while the peg chatters on a
-face, so the penetration limit applies on the true pose only (InsertionRun.penetration_judged).
+The peg's pose at every sample is the robot's true TCP that sim_bridge publishes on SIM_TRUTH at
+100 Hz (tool_pose: from the links' angles, the gears' sag included, which the status's motor-side
+joints do not see). The trials run in the emulator only (a real cell has no SIM_TRUTH): a trial
+that gets no such pose within TRUTH_WAIT_S of simulated time ends failed, naming SIM_TRUTH.
 """
 from __future__ import annotations
 
@@ -33,7 +32,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from workcell import lcmtypes, paths, scene
 from workcell.cell import CMD, STATUS, CellError, LockstepCell, pose_matrix
@@ -53,6 +51,8 @@ SUCCESS_DEPTH = 0.0005
 AXIS_TOLERANCE = 0.0001     # m: the tip this close to the hole's axis (--axis-tolerance-mm) ...
 MAX_PENETRATION = 0.00005   # m: ... and the peg never deeper in the block (--max-penetration-mm)
 SETTLED_S = 0.2             # s: for this long
+TRUTH_MAX_AGE_S = 0.1       # s (simulated): a SIM_TRUTH older than this is waited on (it comes at 100 Hz) ...
+TRUTH_WAIT_S = 0.5          # s (simulated): ... for this long, then TrialError
 # The robot's TCP upright over the work (tool z down, x along -x of base_link: peg_hole's start).
 UPRIGHT = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
 
@@ -61,8 +61,8 @@ UPRIGHT = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
 class PegTask:
     """The task's geometry in base_link, from the scene: the hole's axis, entrance and bottom, the
     peg (its radius, its tip along the TCP's z, the cylinder in the TCP frame), the hole block the
-    peg must not go into (its frame in base_link and its shape), and the arm's gear stiffness (the
-    drive-train file's, for the deflection under load)."""
+    peg must not go into (its frame in base_link and its shape), and the world's frame in base_link
+    (SIM_TRUTH's poses are the world's)."""
     hole_axis: np.ndarray
     entrance_z: float
     bottom_z: float
@@ -75,7 +75,6 @@ class PegTask:
     block_in_base: np.ndarray | None = None    # 4x4: the hole block's frame (entrance centre, z up)
     block: scene.Shape | None = None           # its shape, kind "hole"
     world_to_base: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
-    joint_stiffness: np.ndarray | None = None  # N m/rad per joint
 
     @property
     def depth(self) -> float:
@@ -104,17 +103,10 @@ def _peg_task(file: str) -> PegTask:
                          f"{1e3 * hole.depth:.1f} mm) is not the bore of the hole block {block.name!r} "
                          f"(diameter {1e3 * block.shape.diameter:.3f} mm, depth {1e3 * block.shape.depth:.1f} mm) "
                          "at its entrance")
-    try:
-        drive = yaml.safe_load(Path(s.robot.drivetrain).read_text(encoding="utf-8"))
-        stiffness = np.asarray(drive["joint_stiffness"], dtype=float)
-    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as e:
-        raise TrialError(f"{s.robot.drivetrain}: no joint_stiffness to read ({e})") from None
-    if stiffness.shape != (6,) or not np.all(stiffness > 0):
-        raise TrialError(f"{s.robot.drivetrain}: joint_stiffness must be 6 positive numbers")
     return PegTask(hole.axis_xy, hole.entrance_z, hole.bottom_z, hole.radius, s.peg.radius,
                    float(s.peg.tip_in_tool[2]), scene_file=str(s.file), peg_half_length=0.5 * s.peg.length,
                    peg_in_tool=s.peg.pose_in_tool, block_in_base=block_in_base, block=block.shape,
-                   world_to_base=np.linalg.inv(s.robot.base_pose), joint_stiffness=stiffness)
+                   world_to_base=np.linalg.inv(s.robot.base_pose))
 
 
 def peg_task(scene_name=SCENE) -> PegTask:
@@ -186,8 +178,6 @@ class InsertionRun:
     trace: np.ndarray | None = None   # (n, 5): t s, tip above the bottom mm, off the axis mm, tilt deg, penetration mm
     penetration_mm: float = 0.0   # the deepest the peg went into the hole block over the trial
     clearance_mm: float = math.nan  # the hole's diameter minus the peg's, from SIM_TRUTH (nan: none came)
-    pose_source: str = ""         # where the peg's pose came from: "truth" (SIM_TRUTH) or "encoders"
-    penetration_judged: bool = False  # the penetration limit applied (only on the true pose)
 
 
 def peg_state(T_tcp, task: PegTask | None = None) -> tuple[float, float, float]:
@@ -237,22 +227,9 @@ def _where(contact, task: PegTask) -> str:
     return "the entrance face"
 
 
-def link_side_tcp(joints, task: PegTask | None = None) -> np.ndarray:
-    """The TCP (4x4, base_link) of the link-side joints the encoders' joints (motor / gear ratio)
-    imply at rest: less the gears' deflection under the arm's weight (g(q) / stiffness, eq. 2.2 at
-    rest; 0.40 mm at the peg's tip at peg_hole's start). Within some 0.02-0.03 mm: neither the push
-    nor the links' Coulomb friction (up to 2 N m at J2) is in it. (The commanded torque instead of
-    g(q) is worse: while the peg chatters on a face the motors' accelerations dominate it, and the
-    estimate wanders by a millimetre.)"""
-    task = task or peg_task()
-    robot = _robot()
-    q = np.asarray(joints, dtype=float)
-    return np.asarray(robot.frame_pose(q - np.asarray(robot.gravity_torque(q)) / task.joint_stiffness, "tcp"))
-
-
 class _TrueTool:
-    """SIM_TRUTH on the cell's bus: the task's clearance, and the robot's true TCP when the
-    emulator publishes it (a sim_truth_t with has_robot and tool_pose), in base_link."""
+    """SIM_TRUTH on the cell's bus: the task's clearance and the robot's true TCP (tool_pose, in
+    base_link) with its time (utime, us of simulated time; -1 before the first)."""
 
     def __init__(self, node, task: PegTask):
         self.task, self.clearance, self.tcp, self.utime = task, math.nan, None, -1
@@ -261,11 +238,27 @@ class _TrueTool:
     def _on_truth(self, msg):
         if msg.has_peg_hole and msg.peg_diameter > 0:
             self.clearance = msg.hole_diameter - msg.peg_diameter
-        if getattr(msg, "has_robot", False) and hasattr(msg, "tool_pose"):
-            frame = getattr(msg, "frame", "world") or "world"
-            if frame != "world":
-                return
+        if msg.has_robot and msg.frame == "world":
             self.tcp, self.utime = self.task.world_to_base @ pose_matrix(msg.tool_pose), msg.utime
+
+    def tcp_at(self, controller, max_age: float = TRUTH_MAX_AGE_S, wait: float = TRUTH_WAIT_S) -> np.ndarray:
+        """The true TCP (4x4, base_link) at the controller's (simulated) time: the latest SIM_TRUTH's,
+        waited for as long as none came or it is more than `max_age` s older than the controller's
+        latest status, up to `wait` s of simulated time; TrialError naming SIM_TRUTH when none comes."""
+        def fresh():
+            return self.tcp is not None and controller.utime - self.utime <= round(max_age * 1e6)
+
+        if not fresh():
+            end = controller.utime + round(wait * 1e6)
+            controller.wait(lambda: fresh() or controller.utime >= end,
+                            "the robot's true tool pose on SIM_TRUTH (is sim_bridge running?)")
+            if not fresh():
+                latest = ("none came" if self.tcp is None else
+                          f"the latest is {1e-6 * (controller.utime - self.utime):.3f} s old")
+                raise TrialError(f"no SIM_TRUTH with the robot's tool pose (has_robot) within {wait:g} s of "
+                                 f"simulated time ({latest}): the insertion trials judge the peg on the "
+                                 "emulator's true pose")
+        return self.tcp
 
 
 def joints_for(T: np.ndarray, seed_joints) -> np.ndarray:
@@ -291,11 +284,9 @@ def insertion_trial(index: int, model_message, start: InsertionStart, payload: P
     truth = None
 
     def result(success, reason, t=0.0, state=(math.nan, math.nan, math.nan)):
-        judged = truth is not None and truth.tcp is not None
         return InsertionRun(index, start, success, reason, t, time.monotonic() - began, 1e3 * state[0],
                             1e3 * state[1], math.degrees(state[2]), np.array(trace) if trace else None,
-                            1e3 * deepest[0], 1e3 * truth.clearance if truth is not None else math.nan,
-                            "truth" if judged else "encoders", judged)
+                            1e3 * deepest[0], 1e3 * truth.clearance if truth is not None else math.nan)
     try:
         task = peg_task(scene_name)
         joints = joints_for(start.tcp(task), PEG_HOLE_JOINTS)
@@ -306,11 +297,8 @@ def insertion_trial(index: int, model_message, start: InsertionStart, payload: P
             controller = cell.controller
 
             def tcp_now():
-                """The peg's pose: the emulator's truth when it publishes it, else the encoders' joints
-                corrected for the gears' deflection under the arm's weight."""
-                if truth.tcp is not None:
-                    return truth.tcp
-                return link_side_tcp(controller.status.joint_position, task)
+                """The peg's pose: the robot's true TCP from SIM_TRUTH (waited for when stale)."""
+                return truth.tcp_at(controller)
 
             controller.wait_ready()
             controller.wait_sim(0.3)
@@ -327,8 +315,8 @@ def insertion_trial(index: int, model_message, start: InsertionStart, payload: P
             start_reference = robot.frame_pose(controller.joint_reference(), "tcp")
             while controller.sim_time - t0 < time_limit:
                 controller.wait_sim(0.01)
-                s, now = controller.status, controller.sim_time
                 T = tcp_now()
+                s, now = controller.status, controller.sim_time
                 state = peg_state(T, task)
                 depth, where = block_penetration(T, task)
                 if depth > deepest[0]:
@@ -337,9 +325,7 @@ def insertion_trial(index: int, model_message, start: InsertionStart, payload: P
                 if s.state == STATUS.STATE_STOPPED or s.safety_limits & STATUS.LIMIT_WORKSPACE:
                     outcome = result(False, f"safety stop: {s.safety_text or 'controller stopped'}", now - t0, state)
                     break
-                # Judged on the true pose only: the encoders' estimate, good to some 0.03 mm at rest,
-                # reads phantom penetrations of 0.1 mm while the peg chatters on a face.
-                if depth > max_penetration and truth.tcp is not None:
+                if depth > max_penetration:
                     outcome = result(False, explain_penetration(depth, where, now - t0, max_penetration, state, task),
                                      now - t0, state)
                     break
