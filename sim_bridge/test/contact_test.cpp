@@ -198,6 +198,14 @@ double press_for(CellPhysics& physics, Press& press, double seconds) {
   return deepest;
 }
 
+// What a press did to `what`: it gave way by at most 0.05 mm, and it was pressed (a contact that
+// never formed would pass the first test).
+void expect_stiff(double sunk, const std::string& what, double pressed = 1e-6) {
+  std::printf("%s: deepest overlap %.4f mm\n", what.c_str(), sunk * 1e3);
+  EXPECT_LT(sunk, 5e-5) << what << " gave way by " << sunk * 1e3 << " mm";
+  EXPECT_GT(sunk, pressed) << what << " was not pressed";
+}
+
 // peg_hole.yaml with the peg's tip `depth` below the entrance on the hole's axis.
 struct PegInHole {
   Scene scene = load_scene(scene_file("peg_hole.yaml"));
@@ -216,10 +224,7 @@ TEST(StiffContact, PegPressedIntoTheWallWith50NSinksAtMostFiveHundredthsOfAMilli
   Press press(physics, cell.tcp);
   const Eigen::Vector3d tip = cell.tcp.translation() - Eigen::Vector3d(0, 0, 0.065);
   press.push(Eigen::Vector3d(50.0, 0.0, 0.0), tip);
-  const double sunk = press_for(physics, press, 1.0);
-  std::printf("deepest tool contact at the 50 N press: %.4f mm\n", sunk * 1e3);
-  EXPECT_LT(sunk, 5e-5) << "the wall gave way by " << sunk * 1e3 << " mm";
-  EXPECT_GT(sunk, 1e-6) << "and the peg does press it";
+  expect_stiff(press_for(physics, press, 1.0), "the wall");
 }
 
 TEST(StiffContact, PegPressedOnTheBottomWith50N) {
@@ -227,10 +232,7 @@ TEST(StiffContact, PegPressedOnTheBottomWith50N) {
   CellPhysics physics(cell.scene, model());
   Press press(physics, cell.tcp);
   press.push(Eigen::Vector3d(0.0, 0.0, -50.0), cell.tcp.translation());
-  const double sunk = press_for(physics, press, 1.0);
-  std::printf("deepest tool contact at the 50 N press: %.4f mm\n", sunk * 1e3);
-  EXPECT_LT(sunk, 5e-5) << "the bottom gave way by " << sunk * 1e3 << " mm";
-  EXPECT_GT(sunk, 1e-6);
+  expect_stiff(press_for(physics, press, 1.0), "the bottom");
 }
 
 TEST(StiffContact, GrindingPadPressedOnThePlateWith50N) {
@@ -240,10 +242,7 @@ TEST(StiffContact, GrindingPadPressedOnThePlateWith50N) {
   CellPhysics physics(scene, model());
   Press press(physics, tcp);
   press.push(Eigen::Vector3d(0.0, 0.0, -50.0), tcp.translation());
-  const double sunk = press_for(physics, press, 1.0);
-  std::printf("deepest tool contact at the 50 N press: %.4f mm\n", sunk * 1e3);
-  EXPECT_LT(sunk, 5e-5) << "the plate gave way by " << sunk * 1e3 << " mm";
-  EXPECT_GT(sunk, 1e-6);
+  expect_stiff(press_for(physics, press, 1.0), "the plate");
 }
 
 TEST(StiffContact, FingertipsPressedOnTheTableWith50N) {
@@ -256,10 +255,7 @@ TEST(StiffContact, FingertipsPressedOnTheTableWith50N) {
   Press press(physics, tcp);
   for (int k = 0; k < 400; ++k) press.step(kDt);  // closed before pressing
   press.push(Eigen::Vector3d(0.0, 0.0, -50.0), tcp.translation());
-  const double sunk = press_for(physics, press, 1.0);
-  std::printf("deepest tool contact at the 50 N press: %.4f mm\n", sunk * 1e3);
-  EXPECT_LT(sunk, 5e-5) << "the table gave way by " << sunk * 1e3 << " mm";
-  EXPECT_GT(sunk, 1e-6);
+  expect_stiff(press_for(physics, press, 1.0), "the table");
 }
 
 // The fingers close on a 20 mm post with the gripper's largest force, 28 N: the pads meet it as
@@ -276,11 +272,8 @@ TEST(StiffContact, FingersGrippingAPostWith28N) {
   CellPhysics physics(scene, model());
   physics.command_fingers(0.0, 0.05, 28.0);
   Press press(physics, tcp);
-  const double sunk = press_for(physics, press, 1.5);
-  std::printf("deepest tool contact at the 28 N grip: %.4f mm\n", sunk * 1e3);
+  expect_stiff(press_for(physics, press, 1.5), "the post", 1e-7);
   EXPECT_NEAR(physics.finger_width(), 0.020, 1e-4) << "the pads stop at the post";
-  EXPECT_LT(sunk, 5e-5) << "the post gave way by " << sunk * 1e3 << " mm";
-  EXPECT_GT(sunk, 1e-7);
 }
 
 // At the thesis's fit a peg pushed down with 10 N, held across and in attitude as a servo holds
@@ -306,23 +299,16 @@ TEST(StiffContact, ThePegEntersTheH7h7HoleOnlyWhenAligned) {
     Press press(physics, target);
     press.free_along_z();
     press.with_integral_action();
-    core::RobotData data(model());
-    double depth = 0.0;
     for (int k = 0; k < int(6.0 / kDt); ++k) {
       if (k == int(0.5 / kDt)) press.push(Eigen::Vector3d(0, 0, -10.0), tip);  // once the hold has settled
       press.step(kDt);
-      Eigen::VectorXd qk, qdk;
-      physics.joint_state(qk, qdk);
-      core::forward_kinematics(model(), data, qk);
-      const Eigen::Vector3d now = core::frame_pose(model(), data, model().tool_frame) * Eigen::Vector3d(0, 0, 0.065);
-      depth = cell.scene.peg_hole.pose.translation().z() - now.z();
-      if (getenv("DBG") && k % 200 == 0) {
-        const Eigen::Isometry3d T = core::frame_pose(model(), data, model().tool_frame);
-        std::printf("t %.2f tip %.2f %.2f um depth %.3f mm tilt %.4f deg pen %.4f mm\n", k * kDt, (now.x() - 0.45) * 1e6, now.y() * 1e6,
-                    depth * 1e3, std::acos(std::min(1.0, -T.linear()(2, 2))) * 180 / M_PI, physics.deepest_tool_penetration() * 1e3);
-      }
     }
-    return depth;
+    Eigen::VectorXd qk, qdk;
+    physics.joint_state(qk, qdk);
+    core::RobotData data(model());
+    core::forward_kinematics(model(), data, qk);
+    const Eigen::Vector3d now = core::frame_pose(model(), data, model().tool_frame) * Eigen::Vector3d(0, 0, 0.065);
+    return cell.scene.peg_hole.pose.translation().z() - now.z();
   };
   EXPECT_GT(tip_depth_after_push(0.0, 0.0), 0.012) << "aligned: it slides in";
   const double tilted = tip_depth_after_push(0.0, M_PI / 180.0);
