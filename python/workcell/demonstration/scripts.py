@@ -339,12 +339,14 @@ def _add_hesitations(rng, segments, candidates, max_count):
 # `aim` (0..1) is how much of the hand's aiming error is in: none while the eye guides the peg
 # onto the entrance, all of it once the peg is in the hole and the hand goes by feel.
 
-# A person straightening a 25 mm peg in a hole with 0.25 mm of play aims off by a fraction of a
-# millimetre and a degree or two; the hand feels the contact this makes and gives way to it
-# (demonstration.reaction). CHOSEN to cover the robot's reproduction starts (tools/workcell
-# reproduce: up to 0.2 mm and 1 deg by default, 0.6 mm and 2 deg for the harder comparison).
+# A person straightening a 25 mm peg in its hole aims off by a fraction of a millimetre and a
+# degree or so; the hand feels the contact this makes and gives way to it (demonstration.reaction).
+# CHOSEN to cover the robot's default reproduction starts (tools/workcell reproduce: up to 0.2 mm
+# and 1 deg). At the H7/h7 fit an aim beyond about 1.3 deg off jams the peg where the reaction
+# does not free it: of the first set's failed attempts, aiming up to 2 deg, 37 of 38 aimed
+# 1.3-2.0 deg off, and none of the 56 that went in more than 1.47 deg.
 MAX_AIM_OFFSET = 0.0006             # m, the tip off the hole's axis
-MAX_AIM_TILT = math.radians(2.0)    # rad, the peg's axis off the vertical
+MAX_AIM_TILT = math.radians(1.2)    # rad, the peg's axis off the vertical
 # The hand reacts to what it feels while it aligns and inserts the peg (not while it approaches
 # by eye, nor at rest at the end).
 INSERTION_REACTS_IN = (INSERTION_PHASES.index("align"), INSERTION_PHASES.index("insert"))
