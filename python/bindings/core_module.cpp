@@ -316,6 +316,7 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("velocity_limits", [](const RobotModel& r) { return Vector(r.velocity_limits()); })
       .def_property_readonly("gravity", [](const RobotModel& r) { return Eigen::Vector3d(r.gravity); })
       .def_property_readonly("gear_ratio", [](const RobotModel& r) { return Vector(r.drive.gear_ratio); })
+      .def_property_readonly("joint_stiffness", [](const RobotModel& r) { return Vector(r.drive.joint_stiffness); })
       .def_property_readonly("motor_torque_limit", [](const RobotModel& r) { return Vector(r.drive.motor_torque_limit); })
       .def_property_readonly("encoder_counts_per_rev", [](const RobotModel& r) { return r.drive.encoder_counts_per_rev; })
       .def_property_readonly("capsules", [](const RobotModel& r) { return r.collision; })

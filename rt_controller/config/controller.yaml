@@ -32,7 +32,8 @@ collision_filter:                 # chapter 4
   d0: 0.15                        # m
 
 hybrid:                           # MODE_HYBRID_FORCE and MODE_CARTESIAN_PATH
-  force_gain: 0.001               # m/(N s), rad/(N m s): admittance on the force-controlled tool axes
+  force_gain: 0.001               # m/(N s): admittance on the force-controlled tool axes x, y, z
+  torque_gain: 0.1                # rad/(N m s): the same on the moment axes (a peg's attitude: 0.1 N m turns it 0.6 deg/s)
   pose_gain: 20.0                 # 1/s: pull of the reference back onto its path
   # s, low-pass on the wrench the skill model reads. The models are learned from wrenches averaged
   # over 10 ms bins; unfiltered, the correction closes a fast loop through the payload's inertia

@@ -68,6 +68,7 @@ ControllerConfig load_controller_config(const std::string& path, const core::Rob
   c.payload_file = root.text("payload_file", "");
   if (const auto h = root.section_if("hybrid")) {
     c.force_gain = non_negative(*h, "force_gain", c.force_gain);
+    c.torque_gain = non_negative(*h, "torque_gain", c.force_gain);
     c.pose_gain = non_negative(*h, "pose_gain", c.pose_gain);
     c.skill_filter = non_negative(*h, "skill_filter", c.skill_filter);
     h->finish();
@@ -149,6 +150,7 @@ HybridForceMode::Params hybrid_params(const ControllerConfig& config) {
   p.twist_limit = config.twist_limit;
   p.pose_gain = config.pose_gain;
   p.force_gain = config.force_gain;
+  p.torque_gain = config.torque_gain;
   p.skill_filter = config.skill_filter;
   return p;
 }

@@ -71,7 +71,8 @@ struct ControllerConfig {
   Eigen::Vector3d keep_in_min{-1.0, -1.0, -0.05}, keep_in_max{1.0, 1.0, 1.4};  // TCP zone, m
   std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> keep_out;            // TCP boxes (min, max)
   std::string payload_file;               // F/T identification result; empty = no compensation
-  double force_gain = 0.002;              // m/(N·s) and rad/(N·m·s): hybrid force admittance per axis
+  double force_gain = 0.001;              // m/(N·s): hybrid force admittance on the force axes x, y, z
+  double torque_gain = 0.001;             // rad/(N·m·s): the same on the moment axes (default: force_gain)
   double pose_gain = 20.0;                // 1/s: how fast a Cartesian reference pulls back to its path
   // s: time constant of the first-order low-pass on the wrench the skill model reads (0 = none).
   // The models are learned from wrenches averaged over ~10 ms bins, and an unfiltered 1 kHz

@@ -115,7 +115,8 @@ Status HybridForceMode::update(const CycleInput& in, Reference& ref) noexcept {
       const double applied = -external_tool[i];
       if (force_axes_[i]) corrective[i] = 0.0;
       // Without a measurement a force axis holds still: pushing on blind would press ever harder.
-      const double force_twist = in.wrench ? params_.force_gain * (force_reference[i] - applied) : 0.0;
+      const double gain = i < 3 ? params_.force_gain : params_.torque_gain;
+      const double force_twist = in.wrench ? gain * (force_reference[i] - applied) : 0.0;
       twist_tool[i] = force_axes_[i] ? force_twist : twist_tool[i] + corrective[i];
     }
     if (!path_) {  // the skill model's correction moves the held pose itself (Fig. 5.6)

@@ -1,6 +1,7 @@
 // MODE_CARTESIAN_PATH and MODE_HYBRID_FORCE: a Cartesian reference along a key-point path (Fig.
 // 3.11-3.12) or holding the entry pose, pulled back onto it at pose_gain; in HYBRID_FORCE,
-// force control on the chosen tool axes (an admittance: force_gain times the force error) and
+// force control on the chosen tool axes (an admittance: force_gain, or torque_gain on a moment
+// axis, times the force error) and
 // position control on the others, with the skill model's correction (Fig. 5.6).
 //
 // prepare(): key points must be finite poses within reach (IK from q_ref); untimed ones are timed
@@ -24,7 +25,8 @@ class HybridForceMode final : public Mode {
   struct Params {
     Vector6d twist_limit;       // m/s, rad/s: the reference twist's bound, and untimed paths' speed
     double pose_gain = 20.0;    // 1/s
-    double force_gain = 0.002;  // m/(N·s), rad/(N·m·s)
+    double force_gain = 0.001;   // m/(N·s), on the force axes
+    double torque_gain = 0.001;  // rad/(N·m·s), on the moment axes
     double skill_filter = 0.0;  // s, low-pass time constant of the wrench the skill model reads
   };
   HybridForceMode(const core::RobotModel& model, const Params& params);

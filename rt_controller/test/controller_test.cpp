@@ -236,7 +236,7 @@ TEST_F(ControllerCycle, StreamedTwistLeadThroughAndHybridForceDoNotAllocate) {
 TEST_F(ControllerCycle, PoseToForceModelSetsTheToolZForceReferenceFromTheTcpPosition) {
   run(50);
   const double applied = 5.6;  // the wrench below reads -5.6 N on tool z: the tool pushes 5.6 N
-  const double gain = 0.002;   // rt_controller/config/controller.yaml hybrid.force_gain
+  const double gain = 0.001;   // rt_controller/config/controller.yaml hybrid.force_gain
   controller_command_t c = command(controller_command_t::MODE_HYBRID_FORCE);
   c.force_axes[2] = true;
   c.force_reference[2] = applied;  // alone: no motion along z
@@ -267,6 +267,29 @@ TEST_F(ControllerCycle, PoseToForceModelSetsTheToolZForceReferenceFromTheTcpPosi
   const Eigen::Vector3d p3 = tcp_of_reference();
   run_with_wrench(200);
   EXPECT_GT((tcp_of_reference() - p3).dot(z), 0.5 * 0.2 * gain * 10.0);  // still the 15.6 N model
+}
+
+// A moment axis under force control turns the tool at hybrid.torque_gain times the moment error
+// (its own gain: the force axes' 0.001 m/(N s) would turn a peg by 0.06 degrees a second per
+// N m). The wrench below puts no moment at the TCP; asking 0.3 N m about tool x turns the tool
+// about tool x at 0.1 x 0.3 rad/s, and nothing else.
+TEST_F(ControllerCycle, HybridForceTurnsAMomentAxisAtTheTorqueGain) {
+  run(50);
+  const double torque_gain = 0.1;  // rt_controller/config/controller.yaml hybrid.torque_gain
+  controller_command_t c = command(controller_command_t::MODE_HYBRID_FORCE);
+  c.force_axes[3] = true;
+  c.force_reference[3] = 0.3;
+  ASSERT_TRUE(controller_.submit(c)) << report_.rejection;
+  run_with_wrench(10);
+  const Eigen::Isometry3d before = reference_pose();
+  run_with_wrench(500);
+  const Eigen::Isometry3d after = reference_pose();
+  const Eigen::AngleAxisd turn(before.linear().transpose() * after.linear());  // in tool axes
+  const Eigen::Vector3d rotation = turn.angle() * turn.axis();
+  const double expected = 0.5 * torque_gain * 0.3;
+  EXPECT_NEAR(rotation.x(), expected, 0.05 * expected);
+  EXPECT_LT(std::hypot(rotation.y(), rotation.z()), 0.02 * expected);
+  EXPECT_LT((after.translation() - before.translation()).norm(), 1e-4) << "the position axes hold";
 }
 
 // The wrench -> twist skill corrects only where its demonstrations were. One Gaussian over the

@@ -7,8 +7,12 @@ hybrid position/force loop (Fig. 5.6) on peg_hole.yaml, in the emulator.
 The robot starts where its own approach would leave the peg — over the hole, the tip 2 mm above
 the entrance — with an offset of the tip from the hole's axis, a tilt, their directions and a yaw
 drawn at random (a scene variant with the robot's initial joints by IK). The force axis is the
-tool's z (pushing `push_force` into the work); on the other five axes the model's corrective twist
-moves the held pose every cycle. A trial succeeds as the thesis's would: the peg's tip rests at the
+tool's z (pushing `push_force` into the work); with a compliant attitude (the default) the moments
+about tool x and y are force-controlled too, at zero (rt_controller's hybrid.torque_gain): at the
+H7/h7 fit a peg held at a fixed attitude jams as deep as the play over its tilt (0.03 mm over
+0.3 deg: 6 mm) and nothing turns it, since the moments a stiff hold builds lie outside what the
+demonstrator's soft hand ever felt. On the remaining axes the model's corrective twist moves the
+held pose every cycle. A trial succeeds as the thesis's would: the peg's tip rests at the
 bottom of the hole (within SUCCESS_DEPTH of it, within `axis_tolerance` of the axis, for SETTLED_S)
 within the time limit, without a safety stop, and the peg never went into the hole block deeper
 than `max_penetration` (its pose at every sample against the block through the emulator's own
@@ -262,17 +266,22 @@ class _TrueTool:
 
 
 def joints_for(T: np.ndarray, seed_joints) -> np.ndarray:
-    from workcell import _core
-    q = _core.Robot().ik_nearest(T, np.asarray(seed_joints, float))
+    """The initial joints that leave the peg at T once the arm has settled: the IK solution, wound
+    on by the gears' deflection under the arm's weight (g(q) / K_J, eq. 2.2 at rest), which would
+    otherwise sag the tip by 0.4 mm and tilt the peg by 0.06 degrees, as much as the H7/h7 fit lets
+    a peg lean at full depth."""
+    robot = _robot()
+    q = robot.ik_nearest(T, np.asarray(seed_joints, float))
     if q is None:
         raise TrialError("the trial's start pose is out of the robot's reach")
-    return np.asarray(q)
+    q = np.asarray(q)
+    return q + np.asarray(robot.gravity_torque(q)) / np.asarray(robot.model.joint_stiffness)
 
 
 def insertion_trial(index: int, model_message, start: InsertionStart, payload: Payload, workdir: Path, *,
                     push_force: float = 5.0, time_limit: float = 12.0, seed: int = 1, overrides: dict | None = None,
                     keep: bool = False, scene_name=SCENE, axis_tolerance: float = AXIS_TOLERANCE,
-                    max_penetration: float = MAX_PENETRATION) -> InsertionRun:
+                    max_penetration: float = MAX_PENETRATION, compliant_attitude: bool = True) -> InsertionRun:
     """One reproduction of the insertion (module docstring) in the scene `scene_name` (a shipped
     scene's name or a file); never raises for what the trial did. model_message: the skill_model_t
     to publish, or None for the push alone. axis_tolerance, max_penetration: m."""
@@ -304,7 +313,8 @@ def insertion_trial(index: int, model_message, start: InsertionStart, payload: P
             controller.wait_sim(0.3)
             if model_message is not None:
                 controller.publish_skill_model(model_message)
-            ack = controller.command(CMD.MODE_HYBRID_FORCE, force_axes=[False, False, True, False, False, False],
+            ack = controller.command(CMD.MODE_HYBRID_FORCE,
+                                     force_axes=[False, False, True, compliant_attitude, compliant_attitude, False],
                                      force_reference=[0.0, 0.0, push_force, 0.0, 0.0, 0.0])
             if not ack.taken:
                 raise CellError(f"rt_controller refused the command: {ack.rejection}")
