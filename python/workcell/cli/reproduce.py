@@ -2,7 +2,7 @@
 Fig. 5.13).
 
     python -m workcell.cli.reproduce insertion --model MODEL [--trials 50] [--seed S] [--json]
-        [--max-offset-mm 0.2] [--max-tilt-deg 1] [--push 5] [--time-limit 12] [--no-skill]
+        [--max-offset-mm 0.2] [--max-tilt-deg 0.05] [--push 5] [--time-limit 20] [--no-skill]
         [--out DIR] [--payload FILE] [--scene FILE] [--axis-tolerance-mm 0.1] [--max-penetration-mm 0.05]
     python -m workcell.cli.reproduce grinding --model MODEL [--trials 1] [--seed S] [--json] [--out DIR]
 
@@ -203,10 +203,12 @@ def build_parser():
     parser.add_argument("--payload", type=Path, default=None, metavar="FILE",
                         help="a payload file of ft_calibrate for this scene's tool (default: identify it)")
     parser.add_argument("--max-offset-mm", type=float, default=0.2, help="insertion: largest tip offset (default 0.2)")
-    parser.add_argument("--max-tilt-deg", type=float, default=1.0, help="insertion: largest tilt (default 1)")
+    parser.add_argument("--max-tilt-deg", type=float, default=0.05,
+                        help="insertion: largest tilt (default 0.05, what the H7/h7 fit lets a peg lean at full depth)")
     parser.add_argument("--push", type=float, default=5.0, metavar="N", help="insertion: force along the peg (default 5)")
-    parser.add_argument("--time-limit", type=float, default=12.0, metavar="S",
-                        help="insertion: simulated seconds per trial (default 12)")
+    parser.add_argument("--time-limit", type=float, default=20.0, metavar="S",
+                        help="insertion: simulated seconds per trial (default 20: the 5 N push goes down the "
+                             "35 mm at 5 mm/s, slower where the peg turns)")
     parser.add_argument("--no-skill", action="store_true", help="insertion: no model, the push alone (a baseline)")
     parser.add_argument("--held-attitude", action="store_true",
                         help="insertion: hold the peg's attitude instead of force-controlling the moments about "

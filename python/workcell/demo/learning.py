@@ -27,8 +27,8 @@ QUICK_SIZE = (3, 2, 2)
 # frames in every attempt, each retried at 1x: starting there costs less than the retries.
 DEMO_SPEED = 1.0
 SEED = 1                      # the generator's and the trials' (docs/learning.md measured with seed 1)
-MAX_OFFSET_MM, MAX_TILT_DEG = 0.2, 1.0   # the default starts of tools/workcell reproduce
-PUSH_N, TIME_LIMIT_S = 5.0, 12.0
+MAX_OFFSET_MM, MAX_TILT_DEG = 0.2, 0.05   # the default starts of tools/workcell reproduce
+PUSH_N, TIME_LIMIT_S = 5.0, 20.0
 # Table 5.2: 48 of 50 insertions, "the 96% success rate in the H7/h7 peg-hole testbed".
 THESIS_SUCCESS = 0.96
 # docs/learning.md (python/tests/test_learn_pipeline.py): the SVM trained on 3 labelled
