@@ -55,7 +55,7 @@ def run_insertion(args, model: SkillModel | None, payload: Payload, out: Path):
                                       time_limit=args.time_limit, seed=args.seed + k, scene_name=args.scene,
                                       axis_tolerance=1e-3 * args.axis_tolerance_mm,
                                       max_penetration=1e-3 * args.max_penetration_mm,
-                                      compliant_attitude=not args.held_attitude)
+                                      compliance=args.compliance)
         results.append(r)
         mark = "ok" if r.success else "FAILED"
         print(f"[{k + 1:3d}/{args.trials}] {start.describe()}: {mark}, {r.reason} "
@@ -78,7 +78,7 @@ def insertion_summary(args, results, wall: float, model_path) -> dict:
         "time_to_bottom_s": {"mean": float(np.mean(done)), "max": float(np.max(done))} if done else None,
         "start": {"max_offset_mm": args.max_offset_mm, "max_tilt_deg": args.max_tilt_deg, "height_mm": 2.0,
                   "push_force_n": args.push, "time_limit_s": args.time_limit, "seed": args.seed,
-                  "attitude": "held" if args.held_attitude else "compliant"},
+                  "compliance": args.compliance},
         "clearance_mm": round(clearance, 6),
         "depth_tolerance_mm": 1e3 * insertion.SUCCESS_DEPTH, "axis_tolerance_mm": args.axis_tolerance_mm,
         "penetration_limit_mm": args.max_penetration_mm, "settled_s": insertion.SETTLED_S,
@@ -210,9 +210,10 @@ def build_parser():
                         help="insertion: simulated seconds per trial (default 20: the 5 N push goes down the "
                              "35 mm at 5 mm/s, slower where the peg turns)")
     parser.add_argument("--no-skill", action="store_true", help="insertion: no model, the push alone (a baseline)")
-    parser.add_argument("--held-attitude", action="store_true",
-                        help="insertion: hold the peg's attitude instead of force-controlling the moments about "
-                             "tool x and y at zero (the protocol before the H7/h7 fit)")
+    parser.add_argument("--compliance", choices=tuple(insertion.COMPLIANCE), default="full",
+                        help="insertion: the tool axes force-controlled at zero besides the push: full (x, y "
+                             "forces and moments; default), attitude (the moments), none (the protocol of the "
+                             "0.5 mm hole)")
     parser.add_argument("--scene", default=None, metavar="FILE",
                         help="insertion: the peg-hole scene, a file or a shipped scene's name (default "
                              f"{paths.scene(insertion.SCENE).name}; peg_hole_loose for the 0.515 mm hole)")

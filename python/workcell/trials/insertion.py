@@ -7,12 +7,15 @@ hybrid position/force loop (Fig. 5.6) on peg_hole.yaml, in the emulator.
 The robot starts where its own approach would leave the peg — over the hole, the tip 2 mm above
 the entrance — with an offset of the tip from the hole's axis, a tilt, their directions and a yaw
 drawn at random (a scene variant with the robot's initial joints by IK). The force axis is the
-tool's z (pushing `push_force` into the work); with a compliant attitude (the default) the moments
-about tool x and y are force-controlled too, at zero (rt_controller's hybrid.torque_gain): at the
-H7/h7 fit a peg held at a fixed attitude jams as deep as the play over its tilt (0.03 mm over
-0.3 deg: 6 mm) and nothing turns it, since the moments a stiff hold builds lie outside what the
-demonstrator's soft hand ever felt. On the remaining axes the model's corrective twist moves the
-held pose every cycle. A trial succeeds as the thesis's would: the peg's tip rests at the
+tool's z (pushing `push_force` into the work). COMPLIANCE says which other axes are
+force-controlled at zero, as a soft wrist would leave them: "full" (the default) the forces along
+and the moments about tool x and y, "attitude" the moments only, "none" nothing (the protocol of
+the 0.5 mm hole). At the H7/h7 fit a peg held at a fixed attitude jams as deep as the play over its
+tilt (0.03 mm over 0.3 deg: 6 mm) and nothing turns it, since the moments a stiff hold builds lie
+outside what the demonstrator's soft hand ever felt; with its attitude free but its TCP held, a
+peg started 0.2 mm off the axis pivots about the TCP into a tilt of that offset over 65 mm and
+jams near the bottom. On the remaining axes the model's corrective twist moves the held pose
+every cycle. A trial succeeds as the thesis's would: the peg's tip rests at the
 bottom of the hole (within SUCCESS_DEPTH of it, within `axis_tolerance` of the axis, for SETTLED_S)
 within the time limit, without a safety stop, and the peg never went into the hole block deeper
 than `max_penetration` (its pose at every sample against the block through the emulator's own
@@ -120,6 +123,10 @@ def peg_task(scene_name=SCENE) -> PegTask:
         return _peg_task(str(paths.scene(str(scene_name)).resolve()))
     except scene.SceneError as e:
         raise TrialError(str(e)) from None
+
+
+# Which tool axes besides z are force-controlled at zero: (x and y forces, x and y moments).
+COMPLIANCE = {"full": (True, True), "attitude": (False, True), "none": (False, False)}
 
 
 def rotation_about(axis, angle) -> np.ndarray:
@@ -281,7 +288,7 @@ def joints_for(T: np.ndarray, seed_joints) -> np.ndarray:
 def insertion_trial(index: int, model_message, start: InsertionStart, payload: Payload, workdir: Path, *,
                     push_force: float = 5.0, time_limit: float = 12.0, seed: int = 1, overrides: dict | None = None,
                     keep: bool = False, scene_name=SCENE, axis_tolerance: float = AXIS_TOLERANCE,
-                    max_penetration: float = MAX_PENETRATION, compliant_attitude: bool = True) -> InsertionRun:
+                    max_penetration: float = MAX_PENETRATION, compliance: str = "full") -> InsertionRun:
     """One reproduction of the insertion (module docstring) in the scene `scene_name` (a shipped
     scene's name or a file); never raises for what the trial did. model_message: the skill_model_t
     to publish, or None for the push alone. axis_tolerance, max_penetration: m."""
@@ -313,8 +320,8 @@ def insertion_trial(index: int, model_message, start: InsertionStart, payload: P
             controller.wait_sim(0.3)
             if model_message is not None:
                 controller.publish_skill_model(model_message)
-            ack = controller.command(CMD.MODE_HYBRID_FORCE,
-                                     force_axes=[False, False, True, compliant_attitude, compliant_attitude, False],
+            across, turn = COMPLIANCE[compliance]
+            ack = controller.command(CMD.MODE_HYBRID_FORCE, force_axes=[across, across, True, turn, turn, False],
                                      force_reference=[0.0, 0.0, push_force, 0.0, 0.0, 0.0])
             if not ack.taken:
                 raise CellError(f"rt_controller refused the command: {ack.rejection}")
