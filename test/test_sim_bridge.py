@@ -317,7 +317,9 @@ def test_sim_truth_carries_the_bodies_and_the_peg_hole():
     rc, err = finish(proc)
     assert rc == 0, err
     msgs = got["SIM_TRUTH"]
-    assert [m.utime for m in msgs] == [0, 100000, 200000, 300000] and [m.seq for m in msgs] == [0, 1, 2, 3]
+    # Every 10 ms of simulated time (100 Hz), from the first tick.
+    assert len(msgs) >= 30 and [m.utime for m in msgs] == [10000 * k for k in range(len(msgs))]
+    assert [m.seq for m in msgs] == list(range(len(msgs)))
     last = msgs[-1]
     assert last.scene == "peg_hole" and last.frame == "world"
     assert [b.name for b in last.bodies] == [b.name for b in truth.bodies]
@@ -330,6 +332,12 @@ def test_sim_truth_carries_the_bodies_and_the_peg_hole():
     assert np.allclose(last.peg_tip_in_tool, [0.0, 0.0, 0.065])
     # The peg fits: the thesis's H7/h7 fit, 0.030 mm of diametral play (0.015 mm a side).
     assert abs((last.hole_diameter - last.peg_diameter) - 0.000030) < 1e-12
+    # The robot's true tool pose: the scene's start, the tcp pointing down at (0.45, 0, 0.135), as
+    # far as the arm sagged on its gears meanwhile (under a millimetre); the peg touches nothing.
+    T = frames.pose_matrix(last.tool_pose)
+    assert last.has_robot and np.linalg.norm(T[:3, 3] - [0.45, 0.0, 0.135]) < 1e-3, T[:3, 3]
+    assert T[2, 2] < -0.999
+    assert last.deepest_tool_penetration == 0.0
 
 
 @pytest.mark.skipif(not os.path.exists(BINARY), reason="sim_bridge not built")
