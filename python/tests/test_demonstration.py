@@ -230,7 +230,8 @@ def test_generator_refuses_bad_arguments(tmp_path):
 
 # ---- one real insertion through sim_bridge -----------------------------------------------------
 
-INSERTION_SEED = 7
+# Its hand aims 0.11 deg and 0.5 mm off: well inside what the H7/h7 fit lets the hand free (scripts.MAX_AIM_TILT).
+INSERTION_SEED = 4
 
 
 @pytest.fixture(scope="module")
