@@ -2,7 +2,7 @@
 docs/demonstration.md), and export a set as a LeRobot dataset (workcell.logexport.lerobot).
 
     python -m workcell.cli.demonstrate --out DIR [--insertion 60] [--grinding 20]
-        [--seed S] [--jobs 1] [--labelled 20] [--max-speed 4] [--attempts 3] [--overwrite]
+        [--seed S] [--jobs 1] [--labelled 20] [--max-speed 1] [--attempts 3] [--overwrite]
         [--export-lerobot DATASET]
     python -m workcell.cli.demonstrate --export-lerobot DATASET SET_OR_LOG [SET_OR_LOG ...]
 
@@ -60,9 +60,9 @@ def build_parser():
                         help="demonstrations recorded at the same time (default 1)")
     parser.add_argument("--labelled", type=count_argument, default=20, metavar="N",
                         help="the first N insertion demonstrations are the labelled training set (default 20)")
-    parser.add_argument("--max-speed", type=float, default=2.0, metavar="X",
-                        help="sim_bridge runs at most X times real time (default 2), so the logger "
-                             "and the demonstrator keep up")
+    parser.add_argument("--max-speed", type=float, default=1.0, metavar="X",
+                        help="sim_bridge runs at most X times real time (default 1: the hand reacts "
+                             "at a person's pace, and the logger keeps up)")
     parser.add_argument("--attempts", type=int, default=3, metavar="A",
                         help="tries per demonstration, each with a new seed (default 3)")
     parser.add_argument("--overwrite", action="store_true",
