@@ -478,6 +478,8 @@ def test_hybrid_force_presses_the_table_with_the_commanded_force(payload_file, t
         # Judged on single samples over the last 3 s: the tool stays on the table (the emulator's
         # contacts are stiff, damped springs, docs/sim_bridge.md) and the loop holds the force.
         contact = weight - np.array([w.force[2] for w in wrenches[-3000:]])
+        print(f"hybrid force at 10 N on the table: mean {contact.mean():.2f} N, single samples "
+              f"{contact.min():.2f}-{contact.max():.2f} N (peak / reference {contact.max() / 10.0:.2f})")
         assert abs(contact.mean() - 10.0) < 1.0, f"contact force {contact.mean():.2f} N, commanded 10 N"
         assert contact.max() < 3 * 10.0, f"a single sample of {contact.max():.1f} N"
         assert contact.min() > 0.0, f"the tool left the table ({contact.min():.1f} N)"
