@@ -76,7 +76,7 @@ def failure_kind(reason: str) -> str:
 
 
 def sideways_mm(reason: str) -> float | None:
-    """How far the skill model's correction moved the reference sideways (mm), if the reason says."""
+    """How far the reference moved sideways (mm), if the reason says."""
     marker = "correction moved the reference "
     if marker not in reason:
         return None
@@ -176,7 +176,7 @@ def reproduce(model, workdir: Path, trials: int, notes: list[str]) -> list[Row]:
         moved = [m for m in (sideways_mm(r.reason) for r in failed) if m is not None]
         notes.append(f"learning: {len(failed)} of {trials} insertions failed: "
                      + ", ".join(f"{n} {kind}" for kind, n in kinds.items())
-                     + (f"; the skill moved the reference up to {max(moved):.0f} mm" if moved else "")
+                     + (f"; the reference moved up to {max(moved):.1f} mm sideways" if moved else "")
                      + f" (each trial's output in {workdir / 'trials'})")
     return rows
 

@@ -390,7 +390,8 @@ def explain_penetration(depth: float, where: str, t: float, limit: float, state,
 def explain_failure(state, start_tilt: float, sideways: float = 0.0, task: PegTask | None = None,
                     axis_tolerance: float = AXIS_TOLERANCE) -> str:
     """Why a trial that ran out of time failed, from where the peg ended and how far the reference
-    moved across the tool axis (only the skill model's correction moves it so)."""
+    moved across the tool axis (the force-controlled axes' admittance and the skill model's
+    correction move it; the hold alone does not)."""
     task = task or peg_task()
     depth, axis, tilt = state
     into = task.depth - depth
@@ -403,5 +404,5 @@ def explain_failure(state, start_tilt: float, sideways: float = 0.0, task: PegTa
     if tilt > start_tilt + math.radians(3.0):
         what += f"; the correction tilted it from {math.degrees(start_tilt):.1f} deg"
     if sideways > 0.001:
-        what += f"; the skill model's correction moved the reference {1e3 * sideways:.1f} mm sideways"
+        what += f"; the compliance and correction moved the reference {1e3 * sideways:.1f} mm sideways"
     return f"time limit: {what} ({_where_the_tip_is(state)})"
