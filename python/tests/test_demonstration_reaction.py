@@ -146,9 +146,10 @@ def test_the_aiming_error_covers_the_reproduction_starts_and_only_once_in_the_ho
     offsets = [s.info["aim_offset_mm"] for s in made]
     tilts = [s.info["aim_tilt_deg"] for s in made]
     assert max(offsets) <= 1e3 * scripts.MAX_AIM_OFFSET and max(offsets) > 0.5
-    assert max(tilts) <= math.degrees(scripts.MAX_AIM_TILT) and max(tilts) > 1.8
-    # The reproduction's harder starts (0.6 mm, 2 deg) lie within what the hands aimed off by.
-    assert scripts.MAX_AIM_OFFSET >= 0.0006 and scripts.MAX_AIM_TILT >= math.radians(2.0) - 1e-12
+    assert max(tilts) <= math.degrees(scripts.MAX_AIM_TILT) and max(tilts) > 0.9 * math.degrees(scripts.MAX_AIM_TILT)
+    # The reproduction's 1-degree starts lie within what the hands aimed off by (at the H7/h7 fit an
+    # aim beyond about 1.3 degrees jams where the hand's reaction does not free it).
+    assert scripts.MAX_AIM_OFFSET >= 0.0006 and math.radians(1.0) <= scripts.MAX_AIM_TILT <= math.radians(1.3)
     # At rest at the end the peg's axis is off the vertical by the aiming error (and the tremor).
     for s in made[:10]:
         end = s.sample(s.duration)
