@@ -27,11 +27,11 @@ URL = "udpm://239.255.76.67:7667?ttl=0"
 class FakeController:
     """Answers CONTROLLER_COMMAND on a memq bus: takes a command of its session, refuses others."""
 
-    def __init__(self, lc, session):
-        self.lc, self.session = lc, session
+    def __init__(self, lc, session, prefix=""):
+        self.lc, self.session, self.prefix = lc, session, prefix
         self.commands = []
         self.utime = 0
-        lc.subscribe("CONTROLLER_COMMAND", self._on_command)
+        lc.subscribe(prefix + "CONTROLLER_COMMAND", self._on_command)
 
     def status(self, command_seq=-1, rejected_seq=-1, rejection=""):
         s = STATUS()
@@ -40,7 +40,7 @@ class FakeController:
         s.rejected_seq, s.rejection = rejected_seq, rejection
         s.tcp_pose = lcmtypes.pose_t()
         s.tcp_pose.orientation = [1.0, 0.0, 0.0, 0.0]
-        self.lc.publish("CONTROLLER_STATUS", s.encode())
+        self.lc.publish(self.prefix + "CONTROLLER_STATUS", s.encode())
 
     def _on_command(self, channel, data):
         c = lcmtypes.decode(data, CMD)
@@ -243,3 +243,68 @@ def test_the_limit_is_the_controllers_buffer_not_the_nodes(monkeypatch):
         client.send(trajectory_command(5000))
     assert roomy.message_limit.size == 2000000
     assert roomy.send(trajectory_command(5000)).taken
+
+
+# -- two arms on one bus: each client speaks on its robot's channels only -----------------------
+
+def test_clients_of_two_prefixed_robots_keep_to_their_own_channels_and_sessions():
+    from workcell.cell import GripperClient, OperatorClient
+    from workcell.cell.clients import Waiting
+    from workcell.cell.stream import TargetStream
+    from workcell.channels import RobotChannels
+
+    lc = lcm.LCM("memq://")
+    node = Node("two_arms", lcm_instance=lc, handle_signals=False, follow_sim_clock=False)
+    try:
+        left, right = FakeController(lc, session=101, prefix="LEFT_"), FakeController(lc, session=202, prefix="RIGHT_")
+        plain = []
+        lc.subscribe("CONTROLLER_COMMAND", lambda channel, data: plain.append(data))
+        left_client = ControllerClient(node, prefix="LEFT_")
+        right_client = ControllerClient(node, prefix=RobotChannels("RIGHT_"))
+        left.status()
+        right.status()
+        assert left_client.command(CMD.MODE_HOLD).taken
+        assert right_client.command(CMD.MODE_HOLD).taken and right_client.command(CMD.MODE_HOLD).taken
+        assert left_client.session == 101 and right_client.session == 202
+        assert [c.session for c, _ in left.commands] == [101]
+        assert [c.session for c, _ in right.commands] == [202, 202]
+        assert plain == []                         # nothing on the single-arm cell's channel
+
+        # the stream goes to the TELEOP_TARGET of its controller's robot
+        targets = {}
+        for channel in ("TELEOP_TARGET", "LEFT_TELEOP_TARGET", "RIGHT_TELEOP_TARGET"):
+            lc.subscribe(channel, lambda channel, data: targets.setdefault(channel, []).append(data))
+        TargetStream(node, right_client).send_joints([0.0] * 6)
+        node.spin_once(0.0)
+        assert list(targets) == ["RIGHT_TELEOP_TARGET"]
+        assert lcmtypes.decode(targets["RIGHT_TELEOP_TARGET"][0], lcmtypes.teleop_target_t).session == 202
+
+        # the gripper: commands out on its robot's channel, its status in from there only
+        commands = {}
+        for channel in ("GRIPPER_COMMAND", "LEFT_GRIPPER_COMMAND"):
+            lc.subscribe(channel, lambda channel, data: commands.setdefault(channel, []).append(data))
+
+        def answer(channel, data):
+            status = lcmtypes.gripper_status_t()
+            status.command_seq = lcmtypes.decode(data, lcmtypes.gripper_command_t).seq
+            status.alarm_text = ""
+            lc.publish("LEFT_GRIPPER_STATUS", status.encode())
+
+        lc.subscribe("LEFT_GRIPPER_COMMAND", answer)
+        gripper = GripperClient(node, Waiting(node), prefix="LEFT_")
+        plain_gripper = GripperClient(node, Waiting(node))
+        assert gripper.send(0.02, 15.0, 0.01) == 1
+        assert list(commands) == ["LEFT_GRIPPER_COMMAND"] and plain_gripper.status is None
+        assert OperatorClient(node, Waiting(node), prefix="LEFT_").channels.operator_wrench == "LEFT_OPERATOR_WRENCH"
+    finally:
+        node.shutdown()
+
+
+@pytest.mark.parametrize("prefix", ["left", "LEFT", "left_", "LEFT__", "_", 7, None])
+def test_a_malformed_prefix_is_a_cell_error_naming_the_rule(prefix):
+    node = Node("bad_prefix", lcm_instance=lcm.LCM("memq://"), handle_signals=False, follow_sim_clock=False)
+    try:
+        with pytest.raises(CellError, match="upper-case letters and digits"):
+            ControllerClient(node, prefix=prefix)
+    finally:
+        node.shutdown()

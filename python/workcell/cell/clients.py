@@ -11,6 +11,11 @@ Command authority (docs/safety.md): every controller command carries the control
 learnt from CONTROLLER_STATUS (the controller refuses a command for another session), and with a
 key file an HMAC (command_key); a command larger than the bus reliably carries is refused here,
 before it is sent, since the bus would lose it without a word.
+
+Robots: in a cell of several arms every channel of one robot's devices and controller carries its
+prefix (`LEFT_CONTROLLER_STATUS`; workcell.channels). Each robot client takes `prefix` ("" for a
+single-arm cell's plain names, "LEFT_", or a RobotChannels) and speaks on that robot's channels only;
+the planner's channels are the cell's and take none.
 """
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ import time
 import numpy as np
 
 from workcell import lcmtypes
+from workcell.channels import RobotChannels
 from workcell.bus import MessageTooLarge, check_message_size, message_size_limit
 from workcell.geometry import matrix_quaternion, quaternion_matrix
 
@@ -29,9 +35,20 @@ from . import command_key
 CMD = lcmtypes.controller_command_t
 STATUS = lcmtypes.controller_status_t
 GRIPPER = lcmtypes.gripper_command_t
-COMMAND_CHANNEL = "CONTROLLER_COMMAND"
+COMMAND_CHANNEL = "CONTROLLER_COMMAND"    # a single-arm cell's; a prefixed robot's is channels.controller_command
 
 log = logging.getLogger("workcell.cell")
+
+
+def robot_channels(prefix) -> RobotChannels:
+    """`prefix` as a RobotChannels: a RobotChannels as it is, else a channel prefix ("", "LEFT_");
+    CellError naming the rule for anything else (a robot's name is not a prefix: "left" -> "LEFT_")."""
+    if isinstance(prefix, RobotChannels):
+        return prefix
+    try:
+        return RobotChannels(prefix)
+    except ValueError as error:
+        raise CellError(f"robot channels: {error}") from None
 
 
 class CellError(RuntimeError):
@@ -131,10 +148,13 @@ class ControllerClient:
     `session` is the controller's, from its latest status (None before the first); every command
     sent carries it, and with `key_file` an HMAC under the key in that file (command_key).
     `controller_url`: the URL rt_controller listens on, when it is not the node's (a node that
-    asks for a larger receive buffer, for clouds): a command must fit the controller's buffer."""
+    asks for a larger receive buffer, for clouds): a command must fit the controller's buffer.
+    `prefix`: the robot whose controller this is ("" alone in the cell, "LEFT_", or a RobotChannels);
+    `channels` its channel names."""
 
-    def __init__(self, node, keep_statuses=False, alive=None, key_file=None, controller_url=None):
+    def __init__(self, node, keep_statuses=False, alive=None, key_file=None, controller_url=None, prefix=""):
         self.node = node
+        self.channels = robot_channels(prefix)
         try:
             self.message_limit = (message_size_limit(controller_url) if controller_url is not None
                                   else node.message_limit)
@@ -151,15 +171,16 @@ class ControllerClient:
         except command_key.KeyFileError as error:
             raise CellError(str(error)) from None
         self.waiting = Waiting(node, alive, lambda: self.utime)
-        node.subscribe("CONTROLLER_STATUS", STATUS, self._on_status)
+        node.subscribe(self.channels.controller_status, STATUS, self._on_status)
 
     def _on_status(self, msg):
         if self.session is not None and msg.session != self.session and msg.session not in self._sessions_seen:
             # A new run of the controller: commands from now on are for it; one already sent
             # for the old session is refused by it (or was lost with the old run). Said once per
             # session: two controllers on one bus would otherwise log at their status rate.
-            log.warning("rt_controller's session changed from %d to %d (the controller restarted?): "
-                        "commands from now on are for session %d", self.session, msg.session, msg.session)
+            log.warning("%s: rt_controller's session changed from %d to %d (the controller restarted?): "
+                        "commands from now on are for session %d", self.channels.controller_status,
+                        self.session, msg.session, msg.session)
         if len(self._sessions_seen) < 64:
             self._sessions_seen.add(msg.session)
         self.session = msg.session
@@ -184,12 +205,14 @@ class ControllerClient:
     def wait_sim(self, seconds):
         """Until `seconds` more of the controller's time have passed (lockstep: simulated time)."""
         end = self.utime + int(round(seconds * 1e6))
-        self.wait(lambda: self.utime >= end, f"{seconds:g} s more of CONTROLLER_STATUS (is rt_controller running?)")
+        self.wait(lambda: self.utime >= end,
+                  f"{seconds:g} s more of {self.channels.controller_status} (is rt_controller running?)")
 
     def wait_ready(self, settle=0.3):
         """Until the controller reports on a servoed arm: its first statuses, `settle` s in."""
         self.wait(lambda: self.status is not None and self.sim_time >= settle,
-                  "no CONTROLLER_STATUS (is rt_controller running, and the emulator or robot?)", 60.0)
+                  f"no {self.channels.controller_status} (is rt_controller running, and the emulator or robot?)",
+                  60.0)
 
     # -- commands --
 
@@ -202,7 +225,8 @@ class ControllerClient:
         no session would be refused)."""
         if self.session is None:
             self.wait(lambda: self.session is not None,
-                      "no CONTROLLER_STATUS to learn the controller's session from (is rt_controller running?)")
+                      f"no {self.channels.controller_status} to learn the controller's session from "
+                      "(is rt_controller running?)")
         return self.session
 
     def prepare(self, command, session=None):
@@ -221,7 +245,7 @@ class ControllerClient:
             if self.key is not None:
                 command_key.sign(command, self.key)
             data = command.encode()
-            check_message_size(COMMAND_CHANNEL, len(data), self.message_limit,
+            check_message_size(self.channels.controller_command, len(data), self.message_limit,
                                fewer="fewer trajectory knots or path points")
         except Exception as error:  # lcm-gen raises struct.error, TypeError, ... on bad fields
             seq = command.seq
@@ -239,7 +263,7 @@ class ControllerClient:
         it is too large for the bus, or the controller restarted (a new session) before answering.
         `session` overrides the controller's (a test of the refusal)."""
         self.prepare(command, session)
-        self.node.publish(COMMAND_CHANNEL, command)
+        self.node.publish(self.channels.controller_command, command)
         seq, sent_for = command.seq, self.session
         self.wait(lambda: self.status is not None and (seq in (self.status.command_seq, self.status.rejected_seq)
                                                        or self.session != sent_for),
@@ -285,7 +309,7 @@ class ControllerClient:
         self.node.publish("SKILL_MODEL", message)
         end = self.utime + int(round(settle * 1e6))
         self.wait(lambda: self.status is not None and (self.status.rejected_seq == message.seq or self.utime >= end),
-                  "CONTROLLER_STATUS after the skill model")
+                  f"{self.channels.controller_status} after the skill model")
         if self.status.rejected_seq == message.seq and "skill model" in self.status.rejection:
             raise CellError(f"rt_controller refused the skill model: {self.status.rejection}")
 
@@ -306,28 +330,30 @@ class ControllerClient:
 
 
 class GripperClient:
-    """The gripper: GRIPPER_COMMAND out, GRIPPER_STATUS in; `waiting` from the controller's client
-    (its time) when there is one."""
+    """The gripper: GRIPPER_COMMAND out, GRIPPER_STATUS in (with `prefix`, that robot's: see
+    ControllerClient); `waiting` from the controller's client (its time) when there is one."""
 
-    def __init__(self, node, waiting=None):
+    def __init__(self, node, waiting=None, prefix=""):
         self.node = node
+        self.channels = robot_channels(prefix)
         self.status = None
         self._seq = 0
         self.waiting = waiting or Waiting(node, progress=lambda: self.status.utime if self.status else 0)
-        node.subscribe("GRIPPER_STATUS", lcmtypes.gripper_status_t, self._on_status)
+        node.subscribe(self.channels.gripper_status, lcmtypes.gripper_status_t, self._on_status)
 
     def _on_status(self, msg):
         self.status = msg
 
     def send(self, width, force, speed, action=GRIPPER.ACTION_EXECUTE):
-        """One GRIPPER_COMMAND; returns once the gripper has taken it (its command_seq)."""
+        """One gripper command; returns once the gripper has taken it (its command_seq)."""
         c = GRIPPER()
         self._seq += 1
         c.utime, c.seq, c.mode, c.action = self.node.clock.utime(), self._seq, 0, action
         c.width, c.speed, c.force = float(width), float(speed), float(force)
-        self.node.publish("GRIPPER_COMMAND", c)
+        self.node.publish(self.channels.gripper_command, c)
         self.waiting.wait(lambda: self.status is not None and self.status.command_seq >= c.seq,
-                          f"gripper command {c.seq}: not taken (is the gripper there?)")
+                          f"gripper command {c.seq} on {self.channels.gripper_command}: not taken "
+                          "(is the gripper there?)")
         return c.seq
 
     def home(self):
@@ -382,10 +408,12 @@ class PlannerClient:
 
 class OperatorClient:
     """The emulated operator at the lead-through handle: OPERATOR_WRENCH out, the F/T sensor (which
-    the handle hangs from) in, to see when a push has taken effect."""
+    the handle hangs from) in, to see when a push has taken effect; with `prefix`, that robot's
+    (see ControllerClient)."""
 
-    def __init__(self, node, waiting):
+    def __init__(self, node, waiting, prefix=""):
         self.node = node
+        self.channels = robot_channels(prefix)
         self.waiting = waiting
         self.applied = np.zeros(3)   # the force in effect now (N, handle frame)
 
@@ -394,14 +422,15 @@ class OperatorClient:
         moves by half the change), so that what follows is timed on simulated time from the tick the
         push began, whatever the packet's wall-clock delay."""
         readings = []
-        sub = self.node.subscribe("FT_WRENCH", lcmtypes.wrench_t, lambda w: readings.append(np.array(w.force)))
+        sub = self.node.subscribe(self.channels.ft_wrench, lcmtypes.wrench_t,
+                                  lambda w: readings.append(np.array(w.force)))
         try:
-            self.waiting.wait(lambda: bool(readings), "FT_WRENCH (is the emulator running?)")
+            self.waiting.wait(lambda: bool(readings), f"{self.channels.ft_wrench} (is the emulator running?)")
             before = readings[-1]
             w = lcmtypes.external_wrench_t()
             w.utime = self.node.clock.utime()
             w.frame, w.force, w.torque = "handle", [float(f) for f in force], [0.0, 0.0, 0.0]
-            self.node.publish("OPERATOR_WRENCH", w)
+            self.node.publish(self.channels.operator_wrench, w)
             step = 0.5 * np.linalg.norm(np.asarray(force, float) - self.applied)
             self.waiting.wait(lambda: np.linalg.norm(readings[-1] - before) >= step,
                               "the emulator did not apply the operator wrench")

@@ -11,6 +11,10 @@ Every process's output goes to `workdir/<name>.out` (a full pipe would block it)
 the clients checks that the processes live, and one that died is a CellError with the last lines
 it wrote. With `record_dir` (default $WORKCELL_RECORD_DIR) the logger records the cell's whole
 traffic there first (launch/recorder.yaml), for a later look in `tools/workcell view LOG`.
+
+A launch file's variables (`overrides`, as `--set NAME=VALUE`) go through unchanged, a robot's
+`--prefix` among them for a file that takes one; `prefix` puts the clients on that robot's
+channels, and `robot(prefix)` gives the clients of another arm of the same cell on the same node.
 docs/python_nodes.md.
 """
 from __future__ import annotations
@@ -18,13 +22,14 @@ from __future__ import annotations
 import os
 import re
 from pathlib import Path
+from typing import NamedTuple
 
 from workcell import paths
 from workcell.bus import private_url, with_receive_buffer
 from workcell.launch import Launch, LaunchError, LaunchFileError, load_launch
 from workcell.node import Node, NodeError
 
-from .clients import CellError, ControllerClient, GripperClient, OperatorClient
+from .clients import CellError, ControllerClient, GripperClient, OperatorClient, robot_channels
 
 # Object clouds and camera frames are large; the default receive buffer drops them.
 RECEIVE_BUFFER = 4 << 20
@@ -32,15 +37,24 @@ RECEIVE_BUFFER = 4 << 20
 RECORD_DIR_VARIABLE = "WORKCELL_RECORD_DIR"
 
 
+class RobotClients(NamedTuple):
+    """One robot's clients in a cell: its controller, gripper and operator, on its channels."""
+    controller: ControllerClient
+    gripper: GripperClient
+    operator: OperatorClient
+
+
 class LockstepCell:
     """A launch file's processes on a private bus, a node on it, and its clients: `controller`
     (ControllerClient; with `key_file` its commands are signed), `gripper` (GripperClient),
     `operator` (OperatorClient). A context manager: the processes are stopped however the block
     ends. `record_dir`: record the bus into an LCM log there (default
-    $WORKCELL_RECORD_DIR; None or "" = no recording); `log_path` is then the file."""
+    $WORKCELL_RECORD_DIR; None or "" = no recording); `log_path` is then the file. `prefix`: the
+    robot the three clients speak for ("" = the plain channel names, a single-arm cell's)."""
 
     def __init__(self, launch_file="cell_lockstep", overrides=None, workdir=".", *, lcm_url=None,
-                 keep_statuses=False, name="cell", key_file=None, record_dir=None):
+                 keep_statuses=False, name="cell", key_file=None, record_dir=None, prefix=""):
+        channels = robot_channels(prefix)      # a bad prefix is refused before anything starts
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.launch_file = paths.launch_file(launch_file)
@@ -48,6 +62,8 @@ class LockstepCell:
         self.url = lcm_url or private_url()
         self._launches = []
         self._expected_exits = set()
+        self._robots = {}
+        self._keep_statuses, self._key_file = keep_statuses, key_file
         self.node = None
         try:
             spec = load_launch(self.launch_file, lcm_url=self.url, overrides=self.overrides)
@@ -64,16 +80,27 @@ class LockstepCell:
             raise CellError(str(error)) from None
         # The controller listens on the cell's URL, without the node's larger buffer.
         try:
-            self.controller = ControllerClient(self.node, keep_statuses=keep_statuses, alive=self.check_alive,
-                                               key_file=key_file, controller_url=self.url)
+            self.controller, self.gripper, self.operator = self.robot(channels)
         except CellError:
             self.node.shutdown()
             raise
-        self.gripper = GripperClient(self.node, self.controller.waiting)
-        self.operator = OperatorClient(self.node, self.controller.waiting)
         if record_dir:
             self._record(Path(record_dir), name)
         self._start(spec)
+
+    def robot(self, prefix) -> RobotClients:
+        """The clients of the robot with channel prefix `prefix` ("LEFT_" or a RobotChannels), on
+        the cell's node, made once (they subscribe before the emulator's first tick when asked for
+        before it): its controller (signed with the cell's key), gripper and operator."""
+        channels = robot_channels(prefix)
+        found = self._robots.get(channels.prefix)
+        if found is None:
+            controller = ControllerClient(self.node, keep_statuses=self._keep_statuses, alive=self.check_alive,
+                                          key_file=self._key_file, controller_url=self.url, prefix=channels)
+            found = self._robots[channels.prefix] = RobotClients(
+                controller, GripperClient(self.node, controller.waiting, prefix=channels),
+                OperatorClient(self.node, controller.waiting, prefix=channels))
+        return found
 
     def _record(self, folder, name):
         """Start the logger on the cell's bus before the cell, so the log has its first tick."""

@@ -14,6 +14,10 @@ why on CONTROLLER_STATUS (stream_refused, stream_rejection).
     stream.send_pose(T)                     # 4x4 TCP pose in base_link, deadman held
     stream.send_joints(q, qd)               # a joint target (and its velocity)
 
+In a cell of several arms the stream goes on the TELEOP_TARGET of the robot whose ControllerClient
+it is built on (`LEFT_TELEOP_TARGET` for `ControllerClient(node, prefix="LEFT_")`), so a target is
+never for another arm than the session it carries.
+
 The controller holds when the deadman is released and stops smoothly when the stream goes stale
 (no target for its stream_timeout, 0.1 s), so a device sends its current target at a steady rate
 (tens of Hz or more) even when it does not change.
@@ -27,7 +31,7 @@ from . import command_key
 from .clients import CMD, STATUS, Ack, CellError, ControllerClient, pose_msg
 
 TARGET = lcmtypes.teleop_target_t
-CHANNEL = "TELEOP_TARGET"
+CHANNEL = "TELEOP_TARGET"      # a single-arm cell's; a prefixed robot's is its controller's channels.teleop_target
 NUM_JOINTS = 6
 
 
@@ -77,12 +81,13 @@ class TargetStream:
     """Targets on TELEOP_TARGET for the controller `controller` (a ControllerClient) speaks for.
 
     `key_file`: the cell's command key; default the controller client's own (one cell, one key).
+    `channel`: default the TELEOP_TARGET of the controller's robot (its prefix).
     `sent`: how many targets went out; `last`: the latest one (as sent)."""
 
-    def __init__(self, node, controller: ControllerClient, key_file=None, channel=CHANNEL):
+    def __init__(self, node, controller: ControllerClient, key_file=None, channel=None):
         self.node = node
         self.controller = controller
-        self.channel = channel
+        self.channel = channel if channel is not None else controller.channels.teleop_target
         if key_file is not None:
             try:
                 self.key = command_key.read_key_file(key_file)
