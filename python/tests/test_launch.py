@@ -415,3 +415,43 @@ def test_binaries_are_found_in_their_process_folder(tmp_path, monkeypatch):
     tool.write_text("#!/bin/sh\n")
     tool.chmod(0o755)
     assert paths.binary("rt_controller", "ft_calibrate") == str(tool)
+
+
+# -- a robot's prefix through variables (two arms on one bus; workcell.channels) -------------------
+
+TWO_ARMS = """\
+variables:
+  left: LEFT_
+  right: RIGHT_
+processes:
+  - name: left_bridge
+    command: /bin/true
+    args: [--prefix, "${left}", --lcm-url, "${LCM_URL}"]
+    ready: {channel: "${left}DSA_STATUS"}
+  - name: right_bridge
+    command: /bin/true
+    args: [--prefix, "${right}"]
+    ready: {channel: "${right}DSA_STATUS"}
+"""
+
+
+def test_each_process_gets_its_robots_prefix_and_waits_on_its_prefixed_channel(tmp_path):
+    path = tmp_path / "two_arms.yaml"
+    path.write_text(TWO_ARMS)
+    left, right = load_launch(path).processes
+    assert left.argv[1:3] == ("--prefix", "LEFT_") and right.argv[1:] == ("--prefix", "RIGHT_")
+    assert (left.ready.value, right.ready.value) == ("LEFT_DSA_STATUS", "RIGHT_DSA_STATUS")
+    # a single-arm cell: the empty prefix leaves today's plain channel names, and an empty argument
+    single = load_launch(path, overrides={"left": "", "right": "ARM2_"}).processes
+    assert single[0].argv[1:3] == ("--prefix", "") and single[0].ready.value == "DSA_STATUS"
+    assert single[1].ready.value == "ARM2_DSA_STATUS"
+
+
+def test_a_prefix_that_makes_no_channel_name_is_refused_naming_the_process(tmp_path):
+    path = tmp_path / "two_arms.yaml"
+    path.write_text(TWO_ARMS)
+    with pytest.raises(LaunchFileError) as error:
+        load_launch(path, overrides={"right": "RIGHT ARM_"})
+    text = str(error.value)
+    assert "process 'right_bridge', key 'ready.channel'" in text
+    assert "'RIGHT ARM_DSA_STATUS' is not a channel name" in text
