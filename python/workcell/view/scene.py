@@ -5,7 +5,10 @@ and the side panel (controller mode and state, rejections, safety limits, timing
     scene = SceneView(server, robot)      # adds the robot, the layer toggles and the panel
     scene.draw(state)                     # re-sends only the items whose version changed
 
-The scene's root is base_link. `draw` holds `state.lock` and touches only items whose
+The scene's root is base_link — or, with robots under channel prefixes (a cell of two arms), the
+world, each robot drawn at its base pose (CellState.robots; its URDF under `/robot_<name>`, its
+fingers, executed path, control points, wrench and capsules under names ending `_<name>`), the
+panel a block per robot. `draw` holds `state.lock` and touches only items whose
 `state.versions[item]` moved since it last drew them, and reuses handles (a new pose, new points)
 wherever viser lets it, so a 30 Hz render loop costs nothing while the cell is still and an 80k
 cloud costs one float32 buffer when it changes. A hidden layer is not drawn at all; it catches up
@@ -25,7 +28,7 @@ from typing import Optional
 import numpy as np
 
 import workcell
-from workcell.view.state import CellState
+from workcell.view.state import CellState, transform_points
 
 URDF_FILE = "lrmate200id7l.urdf"
 
@@ -129,15 +132,12 @@ class SceneView:
     """A CellState drawn into a viser server (see the module docstring)."""
 
     def __init__(self, server, robot, *, state_toggles=True, urdf=None):
-        from viser.extras import ViserUrdf
-        import yourdfpy
         from workcell import controller_command_t, controller_status_t, node_status_t
 
         self.server = server
         self.robot = robot
         self.draws = Counter()              # item -> times drawn (what a still cell must not grow)
         self._drawn = {}                    # item -> (state uid, version) drawn
-        self._joints_shown = None
         self._panel = ""
         self._nodes_panel = ""
         self._mode_names = _names(controller_command_t, "MODE_")
@@ -153,18 +153,13 @@ class SceneView:
         self._groups = {label: scene.add_frame(node, show_axes=False, visible=on)
                         for label, (node, on) in LAYERS.items()}
 
-        path = Path(urdf) if urdf is not None else Path(workcell.MODEL_DIR) / URDF_FILE
-        self._robot_frame = scene.add_frame("/robot", show_axes=False)
-        model = yourdfpy.URDF.load(str(path), build_scene_graph=True, load_meshes=True,
-                                   build_collision_scene_graph=False, load_collision_meshes=False)
-        self._urdf = ViserUrdf(server, model, root_node_name="/robot")
-        self._urdf.update_cfg(np.zeros(len(self._urdf.get_actuated_joint_names())))  # places every frame once
-        self._joint_frames = self._actuated_frames(model)
-
-        self._capsules = self._add_capsules()
-        self._fingers_frame = scene.add_frame("/fingers", show_axes=False, visible=False)
-        self._fingers = [scene.add_box(f"/fingers/{side}", color=FINGER_COLOR, dimensions=FINGER_SIZE)
-                         for side in ("left", "right")]
+        self._urdf_path = Path(urdf) if urdf is not None else Path(workcell.MODEL_DIR) / URDF_FILE
+        self._robots_visible = True
+        self._robot_nodes = {}              # channel prefix -> _RobotNodes
+        # The unprefixed robot, as the view always had it (a single arm, shown from the start).
+        first = self._add_robot("")
+        self._robot_frame, self._urdf, self._joint_frames = first.frame, first.urdf, first.joint_frames
+        self._capsules, self._fingers_frame, self._fingers = first.capsules, first.fingers_frame, first.fingers
 
         self._obstacle_nodes = {}           # group -> {id: (key, handle)}
         self._nodes = {}                    # single handles by name
@@ -184,12 +179,26 @@ class SceneView:
 
     # -- what tests and the other view parts read ------------------------------------------------
     def show_robot(self, visible: bool) -> None:
-        """Show or hide the whole robot (a render without it is what the browser tests compare)."""
-        self._robot_frame.visible = bool(visible)
+        """Show or hide the whole robot, every robot of the cell (a render without it is what the
+        browser tests compare)."""
+        self._robots_visible = bool(visible)
+        for nodes in self._robot_nodes.values():
+            nodes.frame.visible = bool(visible) and nodes.shown
 
-    def robot_joints_shown(self) -> Optional[np.ndarray]:
-        """The joints the robot was last drawn at (None before the first status)."""
-        return None if self._joints_shown is None else self._joints_shown.copy()
+    def robot_joints_shown(self, prefix: str = "") -> Optional[np.ndarray]:
+        """The joints the robot (of channel prefix `prefix`) was last drawn at (None before its
+        first status)."""
+        nodes = self._robot_nodes.get(prefix)
+        return None if nodes is None or nodes.joints_shown is None else nodes.joints_shown.copy()
+
+    def robot_base_shown(self, prefix: str = "") -> Optional[np.ndarray]:
+        """The pose (4x4, in the scene's root) the robot of `prefix` is drawn at; None for none."""
+        nodes = self._robot_nodes.get(prefix)
+        return None if nodes is None else nodes.base.copy()
+
+    def robot_nodes(self, prefix: str = ""):
+        """The scene nodes of the robot of `prefix` (tests), None before it was drawn."""
+        return self._robot_nodes.get(prefix)
 
     def panel_text(self) -> str:
         """The side panel's markdown as last sent (status, then heartbeats)."""
@@ -214,18 +223,19 @@ class SceneView:
         # atomic: the browser applies one draw at once (the fingers with the arm), and viser wakes
         # its event loop once per draw instead of once per message (most of a draw's cost)
         with state.lock, self.server.atomic():
-            for item, draw in (("robot", self._draw_robot), ("gripper", self._draw_fingers),
-                               ("status", self._draw_panel), ("heartbeats", self._draw_nodes),
+            self._draw_robots(state)
+            for item, draw in (("status", self._draw_panel), ("heartbeats", self._draw_nodes),
                                ("obstacles", self._draw_obstacles), ("truth", self._draw_truth),
                                ("cloud", self._draw_cloud), ("object_clouds", self._draw_object_clouds),
-                               ("plan", self._draw_plan), ("executed", self._draw_executed),
-                               ("control_points", self._draw_control_points),
-                               ("wrench", self._draw_wrench), ("grasps", self._draw_grasps),
+                               ("plan", self._draw_plan), ("grasps", self._draw_grasps),
                                ("skeleton", self._draw_skeleton), ("frustum", self._draw_frustums)):
                 version = (state.uid, state.versions[item])
                 if item == "heartbeats":
                     # ages change with the clock: redrawn once a second as well
                     version += (None if state.now is None else math.floor(state.now),)
+                if item == "status":
+                    # the panel has a block per robot: one whose robots came or went is redrawn
+                    version += (tuple(r.prefix for r in state.shown_robots()),)
                 if self._drawn.get(item) == version:
                     continue
                 layer = ITEM_LAYER.get(item)
@@ -234,15 +244,79 @@ class SceneView:
                 draw(state)
                 self._drawn[item] = version
                 self.draws[item] += 1
-            robot = (state.uid, state.versions["robot"])
-            if self._groups["capsules"].visible and self._drawn.get("capsules") != robot:
-                if state.joints is not None:
-                    self._place_capsules(state.joints)
-                    self.draws["capsules"] += 1
-                self._drawn["capsules"] = robot
 
-    # the robot
-    def _add_capsules(self):
+    # the robots
+    def _add_robot(self, prefix):
+        """The scene nodes of the robot of channel prefix `prefix`: "" is today's single robot
+        (/robot, /fingers, /paths/executed, ...), "LEFT_" the same names ending in _left."""
+        from viser.extras import ViserUrdf
+        import yourdfpy
+        scene = self.server.scene
+        nodes = _RobotNodes(prefix)
+        sfx = nodes.suffix
+        nodes.frame = scene.add_frame(f"/robot{sfx}", show_axes=False)
+        model = yourdfpy.URDF.load(str(self._urdf_path), build_scene_graph=True, load_meshes=True,
+                                   build_collision_scene_graph=False, load_collision_meshes=False)
+        nodes.urdf = ViserUrdf(self.server, model, root_node_name=f"/robot{sfx}")
+        nodes.urdf.update_cfg(np.zeros(len(nodes.urdf.get_actuated_joint_names())))  # places every frame once
+        nodes.joint_frames = self._actuated_frames(model, nodes.urdf)
+        nodes.capsules = self._add_capsules(sfx)
+        nodes.fingers_frame = scene.add_frame(f"/fingers{sfx}", show_axes=False, visible=False)
+        nodes.fingers = [scene.add_box(f"/fingers{sfx}/{side}", color=FINGER_COLOR, dimensions=FINGER_SIZE)
+                         for side in ("left", "right")]
+        self._robot_nodes[prefix] = nodes
+        return nodes
+
+    def _draw_robots(self, state):
+        """Each robot's items (arm, fingers, executed path, control points, wrench, capsules) where
+        its own versions or its base moved; a robot the state does not show is hidden."""
+        shown = {r.prefix: r for r in state.shown_robots()}
+        for prefix in shown:
+            if prefix not in self._robot_nodes:
+                self._add_robot(prefix)
+        for prefix, nodes in self._robot_nodes.items():
+            r = shown.get(prefix)
+            if (r is not None) != nodes.shown:
+                nodes.shown = r is not None
+                nodes.frame.visible = nodes.shown and self._robots_visible
+                if not nodes.shown:
+                    nodes.fingers_frame.visible = False
+                    for name in (nodes.executed, nodes.points, nodes.lines, nodes.arrows):
+                        self._hide(name)
+                    for _, _, h in nodes.capsules:
+                        h.visible = False
+                    nodes.drawn.clear()
+                else:
+                    for _, _, h in nodes.capsules:
+                        h.visible = True
+            if r is None:
+                continue
+            base = r.versions["base"]
+            if nodes.drawn.get("base") != (state.uid, base):
+                if not np.array_equal(r.base, nodes.base):
+                    nodes.base = r.base.copy()
+                    nodes.frame.wxyz, nodes.frame.position = _wxyz(r.base[:3, :3]), r.base[:3, 3]
+                nodes.drawn["base"] = (state.uid, base)
+            for item, draw in (("robot", self._draw_robot), ("gripper", self._draw_fingers),
+                               ("executed", self._draw_executed), ("control_points", self._draw_control_points),
+                               ("wrench", self._draw_wrench)):
+                version = (state.uid, r.versions[item], base)
+                if nodes.drawn.get(item) == version:
+                    continue
+                layer = ITEM_LAYER.get(item)
+                if layer is not None and not self._groups[layer].visible:
+                    continue
+                draw(r, nodes, state)
+                nodes.drawn[item] = version
+                self.draws[item] += 1
+            robot = (state.uid, r.versions["robot"], base)
+            if self._groups["capsules"].visible and nodes.drawn.get("capsules") != robot:
+                if r.joints is not None:
+                    self._place_capsules(r.joints, nodes)
+                    self.draws["capsules"] += 1
+                nodes.drawn["capsules"] = robot
+
+    def _add_capsules(self, suffix=""):
         import trimesh
         handles = []
         for c in self.robot.model.capsules:
@@ -255,12 +329,13 @@ class SceneView:
                 mesh = trimesh.creation.capsule(height=length, radius=c.radius, count=[16, 16])
             else:
                 mesh = trimesh.creation.icosphere(subdivisions=2, radius=c.radius)
-            h = self.server.scene.add_mesh_simple(f"/capsules/{_safe(c.name)}", mesh.vertices, mesh.faces,
+            name = f"/capsules/{suffix[1:]}_{_safe(c.name)}" if suffix else f"/capsules/{_safe(c.name)}"
+            h = self.server.scene.add_mesh_simple(name, mesh.vertices, mesh.faces,
                                                   color=CAPSULE_COLOR, opacity=CAPSULE_OPACITY)
             handles.append((c.link, local, h))
         return handles
 
-    def _actuated_frames(self, model):
+    def _actuated_frames(self, model, urdf):
         """(origin rotation as w x y z, unit axis, frame handle) of each revolute joint, in the
         robot's joint order; None when ViserUrdf does not expose its joint frames.
 
@@ -269,7 +344,7 @@ class SceneView:
         its axis, so one rotation message per actuated joint is all a new configuration needs.
         The frames are ViserUrdf's own (viser 1.1.1, pinned: `_joint_frames` follows
         `urdf.joint_map`); another version without them falls back to update_cfg."""
-        frames = getattr(self._urdf, "_joint_frames", None)
+        frames = getattr(urdf, "_joint_frames", None)
         joints = list(model.joint_map.values())
         if frames is None or len(frames) != len(joints):
             return None
@@ -283,43 +358,64 @@ class SceneView:
             out.append((_wxyz(joint.origin[:3, :3]), axis / np.linalg.norm(axis), frame))
         return out
 
-    def _place_capsules(self, q):
+    def _place_capsules(self, q, nodes):
         links = self.robot.link_poses(q)
-        for link, local, h in self._capsules:
-            T = links[link] @ local
+        for link, local, h in nodes.capsules:
+            T = nodes.base @ links[link] @ local
             h.wxyz, h.position = _wxyz(T[:3, :3]), T[:3, 3]
 
-    def _draw_robot(self, state):
-        if state.joints is None:
+    def _draw_robot(self, r, nodes, state):
+        if r.joints is None:
             return
-        q = np.asarray(state.joints, dtype=float)
-        if self._joint_frames is None:
-            self._urdf.update_cfg(q)
+        q = np.asarray(r.joints, dtype=float)
+        if nodes.joint_frames is None:
+            nodes.urdf.update_cfg(q)
         else:
-            for (origin, axis, frame), angle in zip(self._joint_frames, q):
+            for (origin, axis, frame), angle in zip(nodes.joint_frames, q):
                 frame.wxyz = _quaternion_product(origin, np.concatenate(
                     [[math.cos(0.5 * angle)], math.sin(0.5 * angle) * axis]))
-        self._joints_shown = q.copy()
-        self._draw_fingers(state)
+        nodes.joints_shown = q.copy()
+        self._draw_fingers(r, nodes, state)
 
-    def _draw_fingers(self, state):
-        if state.tcp is None or state.gripper_width is None:
-            self._fingers_frame.visible = False
+    def _draw_fingers(self, r, nodes, state):
+        if r.tcp is None or r.gripper_width is None:
+            nodes.fingers_frame.visible = False
             return
-        T = state.tcp
-        self._fingers_frame.wxyz, self._fingers_frame.position = _wxyz(T[:3, :3]), T[:3, 3]
+        T = nodes.base @ r.tcp
+        nodes.fingers_frame.wxyz, nodes.fingers_frame.position = _wxyz(T[:3, :3]), T[:3, 3]
         # the fingers close along the TCP's y; the TCP sits between the fingertips (z = 0)
-        offset = 0.5 * state.gripper_width + 0.5 * FINGER_SIZE[1]
-        for sign, h in zip((1.0, -1.0), self._fingers):
+        offset = 0.5 * r.gripper_width + 0.5 * FINGER_SIZE[1]
+        for sign, h in zip((1.0, -1.0), nodes.fingers):
             h.position = (0.0, sign * offset, -0.5 * FINGER_SIZE[2] + 0.005)
-        self._fingers_frame.visible = True
+        nodes.fingers_frame.visible = True
 
     # the panel
     def _draw_panel(self, state):
-        s = state.status
+        robots = state.shown_robots()
+        lines = []
+        if any(r.prefix for r in robots):
+            # a cell of several arms: a block per robot, named, its channels' prefix in what is missing
+            for r in robots:
+                lines.append(f"**{_escape(r.label)}**")
+                lines.extend(self._robot_lines(r, f"{r.prefix}CONTROLLER_STATUS"))
+        else:
+            r = state.robot_view("")
+            lines.extend(self._robot_lines(r, "CONTROLLER_STATUS") if r is not None else ["no CONTROLLER_STATUS yet"])
+        if state.plan is not None:
+            lines.append(f"plan {state.plan.request_seq}: status {state.plan.status}"
+                         + (f" — {_escape(state.plan.message)}" if state.plan.message else ""))
+        refused = sum(state.refused.values())
+        if refused:
+            lines.append(f"view refused {refused}: {_escape(state.last_refusal)}")
+        self._panel = "\n\n".join(lines)
+        self._panel_handle.content = self._panel
+
+    def _robot_lines(self, r, channel):
+        """The panel's lines on one robot: its controller's status, then its gripper."""
+        s = r.status
         lines = []
         if s is None:
-            lines.append("no CONTROLLER_STATUS yet")
+            lines.append(f"no {channel} yet")
         else:
             lines.append(f"cycle {s.seq}")     # a paragraph of its own: the latency bench finds it
             lines.append(f"**{self._mode_names.get(s.mode, s.mode)}** · "
@@ -336,16 +432,9 @@ class SceneView:
             lines.append(f"loop {s.cycle_time_mean_us:.0f}/{s.cycle_time_max_us:.0f} µs mean/max, "
                          f"p99 {s.cycle_time_p99_us:.0f} µs; latency p50 {s.latency_p50_us:.0f}, "
                          f"p99 {s.latency_p99_us:.0f} µs; overruns {s.overruns}")
-        if state.gripper_width is not None:
-            lines.append(f"gripper {1000 * state.gripper_width:.1f} mm")
-        if state.plan is not None:
-            lines.append(f"plan {state.plan.request_seq}: status {state.plan.status}"
-                         + (f" — {_escape(state.plan.message)}" if state.plan.message else ""))
-        refused = sum(state.refused.values())
-        if refused:
-            lines.append(f"view refused {refused}: {_escape(state.last_refusal)}")
-        self._panel = "\n\n".join(lines)
-        self._panel_handle.content = self._panel
+        if r.gripper_width is not None:
+            lines.append(f"gripper {1000 * r.gripper_width:.1f} mm")
+        return lines
 
     def _draw_nodes(self, state):
         if not state.heartbeats:
@@ -484,17 +573,17 @@ class SceneView:
     def _draw_plan(self, state):
         self._draw_line("/paths/plan", state.plan_tcp, PLAN_COLOR)
 
-    def _draw_executed(self, state):
-        self._draw_line("/paths/executed", state.executed_tcp, EXECUTED_COLOR)
+    def _draw_executed(self, r, nodes, state):
+        self._draw_line(nodes.executed, nodes.moved(r.executed_tcp), EXECUTED_COLOR)
 
     # the collision filter
-    def _draw_control_points(self, state):
-        points = state.control_points or []
-        name, lines = "/control_points/points", "/control_points/lines"
+    def _draw_control_points(self, r, nodes, state):
+        points = r.control_points or []
+        name, lines = nodes.points, nodes.lines
         if not points:
             self._hide(name)
             return self._hide(lines)
-        positions = np.array([p.point for p in points], dtype=np.float32)
+        positions = nodes.moved(np.array([p.point for p in points], dtype=np.float32))
         colors = np.array([distance_color(p.distance, state.d0) for p in points], dtype=np.uint8)
         scales = np.array([CONTROL_POINT_RADIUS[bool(p.active)] for p in points], dtype=np.float32)
         wxyzs = np.tile(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (len(points), 1))
@@ -513,20 +602,23 @@ class SceneView:
             h.batched_positions, h.batched_scales, h.batched_colors = positions, scales, colors
             h.visible = True
         segments = np.array([[p.point, p.obstacle_point] for p in points], dtype=np.float32)
+        segments = nodes.moved(segments.reshape(-1, 3)).reshape(-1, 2, 3)
         line_colors = np.array([[ACTIVE_LINE_COLOR if p.active else INACTIVE_LINE_COLOR] * 2 for p in points],
                                dtype=np.uint8)
         self._single(lines, lambda: self.server.scene.add_line_segments(
             lines, segments, line_colors, thickness=0.002), points=segments, colors=line_colors)
 
     # the wrench
-    def _draw_wrench(self, state):
-        w = state.wrench
+    def _draw_wrench(self, r, nodes, state):
+        w = r.wrench
+        name = nodes.arrows
         if w is None:
-            return self._hide("/wrench/arrows")
+            return self._hide(name)
         o = w.origin
         arrows = np.array([[o, o + FORCE_SCALE * w.force], [o, o + TORQUE_SCALE * w.torque]], dtype=np.float32)
-        self._single("/wrench/arrows", lambda: self.server.scene.add_arrows(
-            "/wrench/arrows", arrows, np.array([FORCE_COLOR, TORQUE_COLOR], dtype=np.uint8),
+        arrows = nodes.moved(arrows.reshape(-1, 3)).reshape(-1, 2, 3)
+        self._single(name, lambda: self.server.scene.add_arrows(
+            name, arrows, np.array([FORCE_COLOR, TORQUE_COLOR], dtype=np.uint8),
             shaft_radius=0.004, head_radius=0.01, head_length=0.02), points=arrows)
 
     # grasps
@@ -590,6 +682,31 @@ class SceneView:
         for camera in list(self._frustums):
             if camera not in state.frustums:
                 self._frustums.pop(camera)[1].remove()
+
+
+class _RobotNodes:
+    """The scene nodes of one robot (SceneView._add_robot) and what was drawn of it."""
+
+    def __init__(self, prefix):
+        self.prefix = prefix
+        name = prefix[:-1].lower()
+        self.suffix = f"_{name}" if name else ""
+        self.executed = f"/paths/executed{self.suffix}"
+        self.points = f"/control_points/points{self.suffix}"
+        self.lines = f"/control_points/lines{self.suffix}"
+        self.arrows = f"/wrench/arrows{self.suffix}"
+        self.base = np.eye(4)               # the pose it is drawn at, in the scene's root
+        self.shown = True
+        self.joints_shown = None
+        self.drawn = {}                     # item -> (state uid, version, base version) drawn
+        self.frame = self.urdf = self.joint_frames = self.fingers_frame = None
+        self.capsules, self.fingers = [], []
+
+    def moved(self, xyz):
+        """Points of the robot's base frame in the scene's root (unchanged at identity)."""
+        if xyz is None or np.array_equal(self.base, np.eye(4)):
+            return xyz
+        return transform_points(self.base, np.asarray(xyz, dtype=np.float32))
 
 
 def _height_colors(xyz) -> np.ndarray:

@@ -13,8 +13,17 @@ what a message holds. Everything is in base_link (the scene's root): items in an
 camera cloud, the emulator's world) are placed through the FRAMES tree, and wait for it, unrefused,
 until a FRAMES list has arrived.
 
-`versions[item]` grows by one whenever what `item` shows changed, so SceneView.draw re-sends only
-those. apply() and SceneView.draw() run on two threads and both hold `lock` (re-entrant: a
+Robots: every robot on the bus is a `RobotView` in `robots` (channel prefix -> RobotView), fed by
+its CONTROLLER_STATUS, GRIPPER_STATUS and FT_WRENCH under its prefix (`LEFT_CONTROLLER_STATUS`,
+workcell.channels.split_channel) and kept in its own base frame; `RobotView.base` places that
+frame in the scene's root. A single-arm cell has the one robot "" and the root is its base_link,
+as it always was (`state.joints`, `state.status`, ... are that robot's). With prefixed robots (seen
+on the bus, or named: `CellState(robot, robots=["left", "right"])`) the root is `world`, each
+robot at world -> <name>_base_link from FRAMES (identity while FRAMES does not place it). A
+channel with a malformed prefix is no robot's and is ignored like any unknown channel.
+
+`versions[item]` grows by one whenever what `item` shows changed (for a robot's items, in any
+robot; `RobotView.versions` says which), so SceneView.draw re-sends only those. apply() and SceneView.draw() run on two threads and both hold `lock` (re-entrant: a
 caller may hold it around them as well).
 """
 from __future__ import annotations
@@ -31,6 +40,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from workcell import config, paths
+from workcell.channels import RobotChannels, prefix_of, robot_of, split_channel
 from workcell.frames import FrameError, FrameTree, pose_matrix
 from workcell.pinhole import FrameError as ImageError, Intrinsics
 
@@ -62,12 +72,40 @@ def view_channels(camera: str = DEFAULT_CAMERA_NAME) -> dict:
 
 VIEW_CHANNELS: dict = view_channels()
 
+# The channels of one robot the view takes, by their unprefixed names: a prefixed robot's are these
+# with its prefix (view_channels lists the single-arm cell's, unprefixed).
+ROBOT_VIEW_CHANNELS = ("CONTROLLER_STATUS", "GRIPPER_STATUS", "FT_WRENCH")
+
+
+def robot_view_channels(prefix: str) -> dict:
+    """channel -> lcm type of the robot with channel prefix `prefix` ("LEFT_CONTROLLER_STATUS", ...)."""
+    plain = view_channels()
+    return {prefix + name: plain[name] for name in ROBOT_VIEW_CHANNELS}
+
+
+def robot_names(names) -> tuple:
+    """The robots a view shows by name ("left", "right"; "" for a single-arm cell's unprefixed one),
+    in the order given, each once; ValueError naming a malformed one."""
+    out = []
+    for name in names:
+        prefix_of(name)                      # ValueError: "a robot's name is lower-case letters ..."
+        if name not in out:
+            out.append(name)
+    if not out:
+        raise ValueError("no robot named: give at least one (e.g. left,right)")
+    return tuple(out)
+
 # What a version is kept for: one entry per thing SceneView draws.
 ITEMS = ("robot", "gripper", "status", "executed", "obstacles", "truth", "cloud", "object_clouds",
-         "plan", "control_points", "wrench", "grasps", "skeleton", "frustum", "heartbeats", "frames")
+         "plan", "control_points", "wrench", "grasps", "skeleton", "frustum", "heartbeats", "frames",
+         "robots")
+# The items of one robot (RobotView.versions); "base" moves when FRAMES places it elsewhere.
+ROBOT_ITEMS = ("robot", "gripper", "status", "executed", "control_points", "wrench", "base")
 
 BASE_FRAME = "base_link"
 WORLD_FRAME = "world"
+# Robots on one bus the view keeps apart (names from the bus cannot grow the scene without bound).
+MAX_ROBOTS = 8
 # The executed path keeps a point when the TCP moved this far or this long passed since the last
 # one: a robot at rest adds nothing, so the path (and what is sent to the browser) stays put.
 PATH_STEP_M = 0.0005
@@ -294,15 +332,71 @@ def read_d0(controller_config=None) -> float:
 
 # ---- the state -----------------------------------------------------------------------------------
 
+class RobotView:
+    """One robot of the view: what its CONTROLLER_STATUS, GRIPPER_STATUS and FT_WRENCH (under its
+    prefix) said, in its own base frame, and `base`, that frame in the scene's root (identity
+    until FRAMES places it). Attributes are None until heard; `versions[item]` as CellState's."""
+
+    def __init__(self, prefix: str):
+        self.channels = RobotChannels(prefix)
+        self.prefix = prefix
+        self.name = self.channels.robot           # "" for a single-arm cell's robot
+        self.versions = {item: 0 for item in ROBOT_ITEMS}
+        self.base = np.eye(4)
+        self.heard = False                        # any message of its channels taken
+        self.status = None
+        self.joints = None
+        self.tcp = None                           # 4x4 in its base frame
+        self.gripper = None
+        self.gripper_width = None
+        self.wrench = None                        # Wrench in its base frame
+        self.control_points = None                # list of ControlPoint, in its base frame
+        self._path = deque()                      # (t, xyz) of the executed TCP, base frame
+        self._path_t = None
+        self._path_cache = (-1, np.zeros((0, 3)))
+        self._wrench_raw = None
+        self._sensor_pose = None                  # ((robot version, frame), 4x4) of the wrench's frame
+        self._obstacles = None                    # (obstacles version, base version, [_core.Obstacle]) in its base
+
+    @property
+    def label(self) -> str:
+        """How the panel and the drive selector name it: its name, "robot" for the unprefixed one."""
+        return self.name or "robot"
+
+    @property
+    def executed_tcp(self) -> Optional[np.ndarray]:
+        """(M, 3): the TCP over the view's path_seconds of its status (None before one), base frame."""
+        if not self._path:
+            return None
+        version, cached = self._path_cache
+        if version != self.versions["executed"]:
+            cached = np.array([xyz for _, xyz in self._path])
+            self._path_cache = (self.versions["executed"], cached)
+        return cached
+
+
+def _robot_property(name, doc):
+    return property(lambda self: getattr(self.robots[""], name) if "" in self.robots else None, doc=doc)
+
+
 class CellState:
-    """What the view knows of the cell; see the module docstring. Attributes are None until heard."""
+    """What the view knows of the cell; see the module docstring. Attributes are None until heard.
+
+    `robots`: None (default) shows every robot heard on the bus, the unprefixed one from the start
+    as ever; a list of names ("left", "right", "" for the unprefixed one) shows those and ignores
+    every other robot's channels. ValueError for a malformed name."""
 
     def __init__(self, robot, *, path_seconds=10.0, cloud_budget=80_000, controller_config=None,
-                 camera=DEFAULT_CAMERA_NAME):
+                 camera=DEFAULT_CAMERA_NAME, robots=None):
         self.robot = robot
         self.camera = str(camera)
-        self.channels = view_channels(self.camera)
-        self._accepted = dict(self.channels, **{f"{self.camera}_RGB": "image_t"})
+        self.robot_names = None if robots is None else robot_names(robots)
+        named = self.robot_names if self.robot_names is not None else ("",)
+        self.channels = {channel: t for channel, t in view_channels(self.camera).items()
+                         if channel not in ROBOT_VIEW_CHANNELS}
+        for name in named:
+            self.channels.update(robot_view_channels(prefix_of(name)))
+        self._accepted = dict(view_channels(self.camera), **{f"{self.camera}_RGB": "image_t"})
         self.dof = robot.model.dof
         self.frame_names = set(robot.model.frame_names)
         self.capsule_names = [c.name for c in robot.model.capsules]
@@ -321,61 +415,96 @@ class CellState:
         self.ignored: Counter = Counter()     # channels the view does not know
         self.now: Optional[float] = None      # the latest t given to apply()
 
-        self.status = None
-        self.joints = None
-        self.tcp = None
-        self.gripper = None
-        self.gripper_width = None
-        self.obstacles = None                 # tuple of ViewObstacle
+        # The scene's root: a single arm's base_link, or the world of a cell of several arms.
+        self.root = WORLD_FRAME if any(named) else BASE_FRAME
+        self.robots = {}                      # channel prefix -> RobotView, in the order heard (named: given)
+        for name in named:
+            self.robots[prefix_of(name)] = RobotView(prefix_of(name))
+        self.obstacles = None                 # tuple of ViewObstacle, in the root
         self.truth = None                     # tuple of TruthBody
         self.camera_cloud = None              # CloudPoints
         self.object_clouds = None             # tuple of ObjectCloud
         self.plan = None                      # PlanPath
-        self.control_points = None            # list of ControlPoint
-        self.wrench = None                    # Wrench
         self.grasps = None                    # tuple of Grasp, best first
         self.skeletons = {}                   # body id -> Skeleton
         self.frustums = {}                    # camera name -> Frustum
         self.heartbeats = {}                  # node name -> (t, node_status_t)
         self.frames = None                    # FrameTree
 
-        self._path = deque()                  # (t, xyz) of the executed TCP
-        self._path_t = None                   # the latest status time
-        self._path_cache = (-1, np.zeros((0, 3)))
-        self._core_obstacles = []             # _core.Obstacle of self.obstacles, same order
+        self._core_obstacles = []             # _core.Obstacle of self.obstacles, same order, in their frame
+        self._obstacles_placed = True         # self.obstacles at identity in the root (their frame is it)
         self._skeleton_seen = {}              # body id -> t
         self._framed = {}                     # item -> (frame, place(T)) waiting or re-placed on FRAMES
-        self._wrench_raw = None
-        self._sensor_pose = None              # ((robot version, frame), 4x4) of the wrench's frame
         self._scenes = {}                     # scene name -> {body name: ViewObstacle}
         self._intrinsics = {}                 # camera -> (image frame, Intrinsics)
         self._frames_key = None
         camera = self.camera
         self._handlers = {
-            "CONTROLLER_STATUS": self._on_status, "GRIPPER_STATUS": self._on_gripper,
             "OBSTACLES": self._on_obstacles, "SIM_TRUTH": self._on_truth,
             f"{camera}_POINTS": self._on_cloud, "OBJECT_CLOUDS": self._on_object_clouds,
-            "PLAN_RESULT": self._on_plan, "FT_WRENCH": self._on_wrench,
+            "PLAN_RESULT": self._on_plan,
             "GRASP_CANDIDATES": self._on_grasps, f"{camera}_SKELETON": self._on_skeleton,
             f"{camera}_DEPTH": self._on_image, f"{camera}_RGB": self._on_image,
             "FRAMES": self._on_frames, "NODE_STATUS": self._on_heartbeat,
         }
+        self._robot_handlers = {"CONTROLLER_STATUS": self._on_status, "GRIPPER_STATUS": self._on_gripper,
+                                "FT_WRENCH": self._on_wrench}
+
+    # The single-arm cell's robot (prefix ""), as the view always had it; None without one.
+    status = _robot_property("status", "the unprefixed robot's latest CONTROLLER_STATUS")
+    joints = _robot_property("joints", "its joints (rad)")
+    tcp = _robot_property("tcp", "its TCP (4x4, base_link)")
+    gripper = _robot_property("gripper", "its latest GRIPPER_STATUS")
+    gripper_width = _robot_property("gripper_width", "its gripper's opening (m)")
+    wrench = _robot_property("wrench", "its wrist wrench in base_link")
+    control_points = _robot_property("control_points", "its collision filter's control points")
+    executed_tcp = _robot_property("executed_tcp", "(M, 3): its TCP over the last path_seconds")
+
+    def robot_view(self, prefix: str = "") -> Optional[RobotView]:
+        """The RobotView of the robot with channel prefix `prefix`, None when the view has none."""
+        return self.robots.get(prefix)
+
+    def shown_robots(self) -> list:
+        """The robots the scene shows: every one, but the unprefixed robot of a view discovering
+        robots only while it is the only one or has been heard (a two-arm cell has no plain
+        CONTROLLER_STATUS, and an arm at zero joints in the middle would be no arm of the cell)."""
+        others = any(prefix for prefix in self.robots)
+        return [r for r in self.robots.values()
+                if r.prefix or self.robot_names is not None or r.heard or not others]
 
     # -- the one entry point ---------------------------------------------------------------------
     def apply(self, channel: str, msg, t: float) -> None:
         with self.lock:
-            handler = self._handlers.get(channel)
+            handler, robot = self._handlers.get(channel), None
+            name = channel
+            if handler is None:
+                prefix, name = split_channel(channel)
+                handler = self._robot_handlers.get(name)
+                if handler is not None:
+                    try:
+                        robot = self._robot_for(prefix)
+                    except Refused as error:
+                        self._refuse(channel, str(error))
+                        return
+                    if robot is None:
+                        handler = None
             if handler is None:
                 self.ignored[channel] += 1
                 return
-            expected = self._accepted[channel]
+            expected = self._accepted[name]
             try:
                 if type(msg).__name__ != expected:
                     raise Refused(f"a {type(msg).__name__}, not a {expected}")
                 t = float(t)
                 if not math.isfinite(t):
                     raise Refused(f"the view's time {t} is not finite")
-                handler(channel, msg, t)
+                if robot is None:
+                    handler(channel, msg, t)
+                else:
+                    handler(robot, msg, t)
+                    if not robot.heard:
+                        robot.heard = True
+                        self._bump("robots")
             except Refused as error:
                 self._refuse(channel, str(error))
             except Exception as error:  # a field of the wrong type or shape: still the message's fault
@@ -387,29 +516,84 @@ class CellState:
         self.refused[channel] += 1
         self.last_refusal = f"{channel}: {text}"
 
-    def _bump(self, item):
+    def _bump(self, item, robot=None):
         self.versions[item] += 1
+        if robot is not None:
+            robot.versions[item] += 1
+
+    def _robot_for(self, prefix) -> Optional[RobotView]:
+        """The robot of `prefix`, made when first heard (robots discovered), None when the view
+        shows named robots and this is none of them; Refused beyond MAX_ROBOTS."""
+        found = self.robots.get(prefix)
+        if found is not None or self.robot_names is not None:
+            return found
+        if len(self.robots) >= MAX_ROBOTS:
+            raise Refused(f"robot {robot_of(prefix)!r}: {MAX_ROBOTS} robots known already")
+        found = self.robots[prefix] = RobotView(prefix)
+        self._bump("robots")
+        if prefix and self.root != WORLD_FRAME:
+            self._set_root(WORLD_FRAME)
+        else:
+            self._place_robot(found)
+        return found
 
     # -- frames ----------------------------------------------------------------------------------
     def _in_base(self, frame) -> Optional[np.ndarray]:
-        """frame in base_link: identity for base_link (or ""), None while no FRAMES has arrived;
-        Refused when FRAMES does not place it."""
-        if frame in ("", BASE_FRAME):
+        """frame in the scene's root (base_link of a single arm): identity for the root (or ""),
+        None while no FRAMES has arrived; Refused when FRAMES does not place it."""
+        if frame in ("", self.root):
             return np.eye(4)
         if self.frames is None:
             return None
         try:
-            return self.frames.lookup(BASE_FRAME, frame)
+            return self.frames.lookup(self.root, frame)
         except FrameError as error:
             raise Refused(str(error)) from None
 
     def _place(self, item, frame, place):
-        """Calls place(T) with `frame` in base_link now, or once FRAMES can say where it is; the
+        """Calls place(T) with `frame` in the root now, or once FRAMES can say where it is; the
         latest message of an item replaces one still waiting. Kept for re-placing on a new tree."""
         T = self._in_base(frame)
         self._framed[item] = (frame, place)
         if T is not None:
             place(T)
+
+    def _replace_all(self, channel):
+        for item, (frame, place) in list(self._framed.items()):
+            try:
+                T = self._in_base(frame)
+            except Refused as error:
+                self._refuse(channel, f"{item} stays where it was: {error}")
+                continue
+            if T is not None:
+                place(T)
+
+    def _set_root(self, root):
+        """A robot with a prefix joined: the scene's root becomes the world; what is placed is
+        placed again (items in frame "" stay at the root)."""
+        self.root = root
+        self._bump("frames")
+        self._replace_all("FRAMES")
+        for r in self.robots.values():
+            self._place_robot(r)
+        self._update_frustums_from_frames()
+
+    def _place_robot(self, r):
+        """`r.base`: its base frame in the root from FRAMES; identity while FRAMES does not have it
+        (a cell without FRAMES shows its robot at the root, as a single arm always was)."""
+        frame = r.channels.base_frame
+        T = np.eye(4)
+        if frame != self.root and self.frames is not None and self.frames.has(frame) and self.frames.has(self.root):
+            try:
+                T = self.frames.lookup(self.root, frame)
+            except FrameError as error:
+                self._refuse("FRAMES", f"robot {r.label} stays where it was: {error}")
+                return
+        if not np.array_equal(T, r.base):
+            r.base = T
+            self._bump("base", r)
+            r._obstacles = None
+            self._update_control_points(r)
 
     def _on_frames(self, channel, msg, t):
         key = (msg.num_frames, tuple((f.parent, f.child, tuple(f.pose.position), tuple(f.pose.orientation))
@@ -422,18 +606,13 @@ class CellState:
             raise Refused(str(error)) from None
         self.frames, self._frames_key = tree, key
         self._bump("frames")
-        for item, (frame, place) in list(self._framed.items()):
-            try:
-                T = self._in_base(frame)
-            except Refused as error:
-                self._refuse(channel, f"{item} stays where it was: {error}")
-                continue
-            if T is not None:
-                place(T)
+        self._replace_all(channel)
+        for r in self.robots.values():
+            self._place_robot(r)
         self._update_frustums_from_frames()
 
     # -- the controller --------------------------------------------------------------------------
-    def _on_status(self, channel, msg, t):
+    def _on_status(self, r, msg, t):
         n = msg.num_joints
         if n != self.dof:
             raise Refused(f"num_joints {n}, the robot has {self.dof}")
@@ -449,24 +628,24 @@ class CellState:
             if math.isnan(float(getattr(msg, field))):
                 raise Refused(f"{field} is NaN")
 
-        moved = self.joints is None or not np.array_equal(q, self.joints)
-        filter_changed = self.status is None or bool(msg.filter_active) != bool(self.status.filter_active)
-        self.status, self.joints, self.tcp = msg, q, tcp
-        self._bump("status")
+        moved = r.joints is None or not np.array_equal(q, r.joints)
+        filter_changed = r.status is None or bool(msg.filter_active) != bool(r.status.filter_active)
+        r.status, r.joints, r.tcp = msg, q, tcp
+        self._bump("status", r)
         if moved:
-            self._bump("robot")
-        self._extend_path(t, tcp[:3, 3])
+            self._bump("robot", r)
+        self._extend_path(r, t, tcp[:3, 3])
         if moved or filter_changed:
-            self._update_control_points()
-        if moved and self._wrench_raw is not None:
-            self._update_wrench()
+            self._update_control_points(r)
+        if moved and r._wrench_raw is not None:
+            self._update_wrench(r)
 
-    def _extend_path(self, t, xyz):
-        path, changed = self._path, False
-        if self._path_t is not None and t < self._path_t:
+    def _extend_path(self, r, t, xyz):
+        path, changed = r._path, False
+        if r._path_t is not None and t < r._path_t:
             path.clear()                        # the clock went back (a new run, a seek): start over
             changed = True
-        self._path_t = t
+        r._path_t = t
         if not path or t - path[-1][0] >= PATH_STEP_S or np.linalg.norm(xyz - path[-1][1]) >= PATH_STEP_M:
             path.append((t, xyz.copy()))
             changed = True
@@ -474,27 +653,16 @@ class CellState:
             path.popleft()
             changed = True
         if changed:
-            self._bump("executed")
+            self._bump("executed", r)
 
-    @property
-    def executed_tcp(self) -> Optional[np.ndarray]:
-        """(M, 3): the TCP over the last path_seconds of CONTROLLER_STATUS (None before one)."""
-        if not self._path:
-            return None
-        version, cached = self._path_cache
-        if version != self.versions["executed"]:
-            cached = np.array([xyz for _, xyz in self._path])
-            self._path_cache = (self.versions["executed"], cached)
-        return cached
-
-    def _on_gripper(self, channel, msg, t):
+    def _on_gripper(self, r, msg, t):
         width = _finite(msg.width, "width")
         if not 0.0 <= width <= MAX_GRIPPER_WIDTH_M:
             raise Refused(f"width {width} m outside 0..{MAX_GRIPPER_WIDTH_M} m")
-        self.gripper = msg
-        if width != self.gripper_width:
-            self.gripper_width = width
-            self._bump("gripper")
+        r.gripper = msg
+        if width != r.gripper_width:
+            r.gripper_width = width
+            self._bump("gripper", r)
 
     # -- obstacles and the collision filter's control points --------------------------------------
     def _on_obstacles(self, channel, msg, t):
@@ -507,33 +675,63 @@ class CellState:
             drawn.append(ViewObstacle(o.id or f"obstacle_{i}", _shape_names().get(o.shape, "?"), pose,
                                       float(o.radius), float(o.half_length),
                                       tuple(float(x) for x in o.half_extents)))
+        # A single arm's obstacles are in its base_link, as the planner reads them (its refusal of
+        # another frame included). With several arms they are in the world, or in a frame FRAMES
+        # places there: the planner's checks of the shapes, on the list as if in the root.
+        frame = msg.frame
+        elsewhere = self.root == WORLD_FRAME and frame not in ("", self.root)
+        checked = msg if self.root != WORLD_FRAME or frame in ("", BASE_FRAME) else _AsIfInRoot(msg)
         try:
-            named = obstacles_from_message(msg, None)   # the planner's own reading, same refusals
+            named = obstacles_from_message(checked, None)   # the planner's own reading, same refusals
         except RequestError as error:
             raise Refused(error.message) from None
         assert len(named) == n
-        self.obstacles = tuple(drawn)
-        self._core_obstacles = [o.obstacle for o in named]
-        self._bump("obstacles")
-        self._update_control_points()
+        core = [o.obstacle for o in named]
 
-    def _update_control_points(self):
-        if self.joints is None or self.obstacles is None:
+        def place(T):
+            self.obstacles = tuple(o._replace(pose=T @ o.pose) for o in drawn)
+            self._core_obstacles = core
+            self._obstacles_placed = bool(np.array_equal(T, np.eye(4)))
+            self._bump("obstacles")
+            for r in self.robots.values():
+                r._obstacles = None
+                self._update_control_points(r)
+
+        if elsewhere:
+            self._place("obstacles", frame, place)
+        else:
+            self._framed.pop("obstacles", None)
+            place(np.eye(4))
+
+    def _robot_obstacles(self, r):
+        """The obstacles as _core.Obstacles in `r`'s base frame: the planner's own where that is
+        their frame (a single arm), else made from the drawn ones moved into it."""
+        if self._obstacles_placed and np.array_equal(r.base, np.eye(4)):
+            return self._core_obstacles
+        key = (self.versions["obstacles"], r.versions["base"])
+        if r._obstacles is None or r._obstacles[:2] != key:
+            inverse = np.linalg.inv(r.base)
+            r._obstacles = key + ([_core_obstacle(o, inverse @ o.pose) for o in self.obstacles],)
+        return r._obstacles[2]
+
+    def _update_control_points(self, r):
+        if r.joints is None or self.obstacles is None:
             return
-        active = bool(self.status is not None and self.status.filter_active)
+        active = bool(r.status is not None and r.status.filter_active)
         points = []
-        if self._core_obstacles:
-            results = self.robot.distances(self.joints, self._core_obstacles)
-            n_obstacles = len(self._core_obstacles)
-            for k, r in enumerate(results):
-                if r.distance < self.d0:
+        core = self._robot_obstacles(r)
+        if core:
+            results = self.robot.distances(r.joints, core)
+            n_obstacles = len(core)
+            for k, result in enumerate(results):
+                if result.distance < self.d0:
                     c, o = divmod(k, n_obstacles)
-                    points.append(ControlPoint(np.array(r.point_on_robot), float(r.distance), active,
-                                               np.array(r.point_on_obstacle), self.capsule_names[c],
+                    points.append(ControlPoint(np.array(result.point_on_robot), float(result.distance), active,
+                                               np.array(result.point_on_obstacle), self.capsule_names[c],
                                                self.obstacles[o].id))
-        if self.control_points is None or not _same_points(points, self.control_points):
-            self.control_points = points
-            self._bump("control_points")
+        if r.control_points is None or not _same_points(points, r.control_points):
+            r.control_points = points
+            self._bump("control_points", r)
 
     # -- ground truth ----------------------------------------------------------------------------
     def _on_truth(self, channel, msg, t):
@@ -690,29 +888,31 @@ class CellState:
         return None if self.plan is None else self.plan.tcp
 
     # -- the wrist's wrench ----------------------------------------------------------------------
-    def _on_wrench(self, channel, msg, t):
+    def _on_wrench(self, r, msg, t):
         frame = msg.frame
+        # a prefixed robot's sensor frame may carry its name (left_ft_sensor): the model's frame
+        if r.prefix and isinstance(frame, str) and frame.startswith(r.name + "_"):
+            frame = frame[len(r.name) + 1:]
         if frame not in self.frame_names:
-            raise Refused(f"frame {frame!r} is no frame of the robot ({', '.join(sorted(self.frame_names))})")
+            raise Refused(f"frame {msg.frame!r} is no frame of the robot ({', '.join(sorted(self.frame_names))})")
         force = _vector(msg.force, 3, "force")
         torque = _vector(msg.torque, 3, "torque")
         if len(msg.saturated) != 6:
             raise Refused(f"{len(msg.saturated)} saturation flags, not 6")
-        self._wrench_raw = (frame, force, torque, tuple(bool(s) for s in msg.saturated))
-        if self.joints is not None:
-            self._update_wrench()
+        r._wrench_raw = (frame, force, torque, tuple(bool(s) for s in msg.saturated))
+        if r.joints is not None:
+            self._update_wrench(r)
 
-    def _update_wrench(self):
-        frame, force, torque, saturated = self._wrench_raw
+    def _update_wrench(self, r):
+        frame, force, torque, saturated = r._wrench_raw
         # the sensor's pose changes with the joints (100 Hz), not with each wrench (1 kHz)
-        key = (self.versions["robot"], frame)
-        if self._sensor_pose is None or self._sensor_pose[0] != key:
-            self._sensor_pose = (key, self.robot.frame_pose(self.joints, frame))
-        T = self._sensor_pose[1]
+        key = (r.versions["robot"], frame)
+        if r._sensor_pose is None or r._sensor_pose[0] != key:
+            r._sensor_pose = (key, self.robot.frame_pose(r.joints, frame))
+        T = r._sensor_pose[1]
         R = T[:3, :3]
-        self.wrench = Wrench(R @ force, R @ torque, T[:3, 3].copy(), saturated)
-        self._bump("wrench")
-
+        r.wrench = Wrench(R @ force, R @ torque, T[:3, 3].copy(), saturated)
+        self._bump("wrench", r)
     # -- grasps and the skeleton ---------------------------------------------------------------
     def _on_grasps(self, channel, msg, t):
         _count(msg, "num_candidates", "candidates")
@@ -816,6 +1016,27 @@ class CellState:
             raise Refused(f"node {name!r}: {MAX_NODES} nodes known already")
         self.heartbeats[name] = (t, msg)
         self._bump("heartbeats")
+
+
+class _AsIfInRoot:
+    """An obstacle list read as if in the planner's frame: what obstacles_from_message checks of
+    it (shapes, sizes, poses) without its refusal of the list's frame, which the view places."""
+
+    def __init__(self, msg):
+        self.seq, self.obstacles, self.frame = msg.seq, msg.obstacles, ""
+
+
+def _core_obstacle(o, T):
+    """The _core.Obstacle of the drawn obstacle `o` at the pose T: the planner's reading of each
+    shape (a cylinder as its enclosing capsule)."""
+    from workcell import _core
+    if o.shape == "sphere":
+        return _core.Obstacle.sphere(T[:3, 3], o.radius)
+    if o.shape in ("capsule", "cylinder"):
+        return _core.Obstacle.capsule(T, o.half_length, o.radius)
+    if o.shape == "box":
+        return _core.Obstacle.box(T, np.array(o.half_extents, dtype=float))
+    return _core.Obstacle.plane(T)
 
 
 def _shape_names():
