@@ -19,6 +19,7 @@
 
 #include <array>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <stdexcept>
 
@@ -254,7 +255,6 @@ bool pad_patch_contact(btManifoldPoint& cp, const btCollisionObjectWrapper* a, i
 struct CellPhysics::Impl {
   const Scene& scene;
   const core::RobotModel& model;
-  int n = 0;  // arm joints
 
   ScaledConvexAlgorithm::CreateFunc scaled_contacts;  // before the dispatcher that points to them
   CylinderContactAlgorithm::CreateFunc cylinder_contacts;
@@ -268,81 +268,383 @@ struct CellPhysics::Impl {
   std::vector<std::unique_ptr<btCollisionObject>> objects;  // rigid bodies and link colliders
   std::vector<std::unique_ptr<btMotionState>> motion_states;
   std::vector<std::unique_ptr<btMultiBodyConstraint>> constraints;
-  std::unique_ptr<btMultiBody> arm;
-  std::vector<btMultiBodyJointMotor*> joint_friction;
-  std::vector<btMultiBodyJointMotor*> finger_servo;
   std::map<std::string, btRigidBody*> bodies_by_name;
   std::map<std::string, Eigen::Isometry3d> com_in_object_by_name;
-
-  // Link frames: Bullet's link index -> the core's link frame in Bullet's COM frame.
-  std::vector<Eigen::Isometry3d> com_to_link;  // per Bullet link (0..n-1 arm, n tool, n+1.. fingers)
-  Eigen::Isometry3d base_com_to_link = Eigen::Isometry3d::Identity();
-  Eigen::Isometry3d tool_com_to_sensor = Eigen::Isometry3d::Identity();  // sensor frame in tool COM frame
-  int tool_link = -1;
-  bool has_gripper = false;
-  double finger_force_limit = kFingerHoldingForce;
-  double finger_target = 0.0, finger_speed_cmd = 0.0;
-  // Per finger: steps it has been held short of its target (pushing on something), and the force
-  // it pushes with while it is (0: the velocity servo moves it).
-  std::array<int, kFingerCount> finger_blocked_steps{};
-  std::array<double, kFingerCount> finger_push{};
-  std::array<double, kFingerCount> finger_push_from{};  // where the finger was when it began to push
-
-  // The wrist sensor's reading, averaged over the steps between reads.
-  WrenchAverage sensor;
-  double payload_mass = 0.0;
-  Eigen::Vector3d payload_com = Eigen::Vector3d::Zero();
-
-  // Operator wrench (world), applied every step.
-  Wrench operator_wrench;
-  Eigen::Vector3d operator_point = Eigen::Vector3d::Zero();
-
-  Eigen::VectorXd tau;
   double last_dt = 0.001;
 
-  // The tool body (everything beyond the sensor) in link n's frame, for its Newton-Euler balance.
-  core::Inertia tool_in_link;
-  std::unique_ptr<core::RobotData> data;
-  Eigen::MatrixXd jacobian;
+  // One robot in the world: its multibody (arm, the tool beyond the F/T sensor, the fingers) and
+  // what its drives, sensor and operator put on it. Its links collide with the scene and the other
+  // robots, never with each other (the controller keeps an arm off itself).
+  struct Arm {
+    Arm(Impl& c, const RobotScene& s, int i) : cell(c), spec(s), model(c.model), index(i) {}
+    Impl& cell;
+    const RobotScene spec;
+    const core::RobotModel& model;
+    const int index;  // in the scene's robots, and the bit of its links' collision group
+    int n = 0;  // arm joints
 
-  // Linear and angular velocity of the tool's centre of mass (world), from the core's kinematics.
-  void tool_velocity(Eigen::Vector3d& v, Eigen::Vector3d& w) {
-    Eigen::VectorXd q(n), qd(n);
-    for (int i = 0; i < n; ++i) {
-      q[i] = arm->getJointPos(i);
-      qd[i] = arm->getJointVel(i);
+    std::unique_ptr<btMultiBody> arm;
+    std::vector<btMultiBodyJointMotor*> joint_friction;
+    std::vector<btMultiBodyJointMotor*> finger_servo;
+
+    // Link frames: Bullet's link index -> the core's link frame in Bullet's COM frame.
+    std::vector<Eigen::Isometry3d> com_to_link;  // per Bullet link (0..n-1 arm, n tool, n+1.. fingers)
+    Eigen::Isometry3d base_com_to_link = Eigen::Isometry3d::Identity();
+    Eigen::Isometry3d tool_com_to_sensor = Eigen::Isometry3d::Identity();  // sensor frame in tool COM frame
+    int tool_link = -1;
+    bool has_gripper = false;
+    double finger_force_limit = kFingerHoldingForce;
+    double finger_target = 0.0, finger_speed_cmd = 0.0;
+    // Per finger: steps it has been held short of its target (pushing on something), and the force
+    // it pushes with while it is (0: the velocity servo moves it).
+    std::array<int, kFingerCount> finger_blocked_steps{};
+    std::array<double, kFingerCount> finger_push{};
+    std::array<double, kFingerCount> finger_push_from{};  // where the finger was when it began to push
+
+    // The wrist sensor's reading, averaged over the steps between reads.
+    WrenchAverage sensor;
+    double payload_mass = 0.0;
+    Eigen::Vector3d payload_com = Eigen::Vector3d::Zero();
+
+    // Operator wrench (world), applied every step.
+    Wrench operator_wrench;
+    Eigen::Vector3d operator_point = Eigen::Vector3d::Zero();
+
+    Eigen::VectorXd tau;
+    Eigen::Vector3d v0 = Eigen::Vector3d::Zero(), w0 = Eigen::Vector3d::Zero();  // the tool's velocity before a step
+
+    // The tool body (everything beyond the sensor) in link n's frame, for its Newton-Euler balance.
+    core::Inertia tool_in_link;
+    std::unique_ptr<core::RobotData> data;
+    Eigen::MatrixXd jacobian;
+
+    // Render views: shapes fixed to Bullet links (index -1 = base).
+    struct ShapeOnLink {
+      int link;                       // Bullet link, -1 base
+      Eigen::Isometry3d in_com;       // shape pose in the link's COM frame
+      Shape shape;
+      Eigen::Vector3f color;
+    };
+    std::vector<ShapeOnLink> robot_shapes;
+
+    Eigen::Isometry3d link_world(int link) const {  // COM frame of a Bullet link (or base)
+      return eig(link < 0 ? arm->getBaseWorldTransform() : arm->getLink(link).m_cachedWorldTransform);
     }
-    core::forward_kinematics(model, *data, q);
-    const Eigen::Vector3d com = data->link_rotation[n] * tool_in_link.com + data->link_position[n];
-    core::point_jacobian(model, *data, n, com, jacobian);
-    const Eigen::Matrix<double, 6, 1> twist = jacobian * qd;
-    v = twist.head<3>();
-    w = twist.tail<3>();
-  }
+    // This arm's links form one collision group: they meet everything but each other.
+    int collision_group() const { return btBroadphaseProxy::CharacterFilter << index; }
+    bool owns(const btCollisionObject* body, int from_link) const {
+      const auto* link = btMultiBodyLinkCollider::upcast(body);
+      return link && link->m_multiBody == arm.get() && link->m_link >= from_link;
+    }
 
-  // Adds the contact forces of the last step on the links beyond the sensor (tool and fingers),
-  // and their moment about `o`.
-  void add_tool_contacts(double dt, const Eigen::Vector3d& o, Eigen::Vector3d& force, Eigen::Vector3d& torque) const {
-    btDispatcher* dispatcher = world->getDispatcher();
-    for (int i = 0; i < dispatcher->getNumManifolds(); ++i) {
-      const btPersistentManifold* mf = dispatcher->getManifoldByIndexInternal(i);
-      for (int side = 0; side < 2; ++side) {
-        const auto* link = btMultiBodyLinkCollider::upcast(side == 0 ? mf->getBody0() : mf->getBody1());
-        if (!link || link->m_multiBody != arm.get() || link->m_link < tool_link) continue;
-        // The normal points from body 1 to body 0: body 0 is pushed along it, body 1 against it.
-        const double sign = side == 0 ? 1.0 : -1.0;
-        for (int c = 0; c < mf->getNumContacts(); ++c) {
-          const btManifoldPoint& pt = mf->getContactPoint(c);
-          const Eigen::Vector3d impulse = eig(pt.m_normalWorldOnB) * pt.m_appliedImpulse +
-                                          eig(pt.m_lateralFrictionDir1) * pt.m_appliedImpulseLateral1 +
-                                          eig(pt.m_lateralFrictionDir2) * pt.m_appliedImpulseLateral2;
-          const Eigen::Vector3d f = sign * impulse / dt;
-          const Eigen::Vector3d p = eig(side == 0 ? pt.getPositionWorldOnA() : pt.getPositionWorldOnB());
-          force += f;
-          torque += (p - o).cross(f);
+    // Linear and angular velocity of the tool's centre of mass (world), from the core's kinematics.
+    void tool_velocity(Eigen::Vector3d& v, Eigen::Vector3d& w) {
+      Eigen::VectorXd q(n), qd(n);
+      for (int i = 0; i < n; ++i) {
+        q[i] = arm->getJointPos(i);
+        qd[i] = arm->getJointVel(i);
+      }
+      core::forward_kinematics(model, *data, q);
+      const Eigen::Vector3d com = data->link_rotation[n] * tool_in_link.com + data->link_position[n];
+      core::point_jacobian(model, *data, n, com, jacobian);
+      const Eigen::Matrix<double, 6, 1> twist = jacobian * qd;
+      v = twist.head<3>();
+      w = twist.tail<3>();
+    }
+
+    // Adds the contact forces of the last step on the links beyond the sensor (tool and fingers),
+    // and their moment about `o`.
+    void add_tool_contacts(double dt, const Eigen::Vector3d& o, Eigen::Vector3d& force, Eigen::Vector3d& torque) const {
+      btDispatcher* dispatcher = cell.world->getDispatcher();
+      for (int i = 0; i < dispatcher->getNumManifolds(); ++i) {
+        const btPersistentManifold* mf = dispatcher->getManifoldByIndexInternal(i);
+        for (int side = 0; side < 2; ++side) {
+          const auto* link = btMultiBodyLinkCollider::upcast(side == 0 ? mf->getBody0() : mf->getBody1());
+          if (!link || link->m_multiBody != arm.get() || link->m_link < tool_link) continue;
+          // The normal points from body 1 to body 0: body 0 is pushed along it, body 1 against it.
+          const double sign = side == 0 ? 1.0 : -1.0;
+          for (int c = 0; c < mf->getNumContacts(); ++c) {
+            const btManifoldPoint& pt = mf->getContactPoint(c);
+            const Eigen::Vector3d impulse = eig(pt.m_normalWorldOnB) * pt.m_appliedImpulse +
+                                            eig(pt.m_lateralFrictionDir1) * pt.m_appliedImpulseLateral1 +
+                                            eig(pt.m_lateralFrictionDir2) * pt.m_appliedImpulseLateral2;
+            const Eigen::Vector3d f = sign * impulse / dt;
+            const Eigen::Vector3d p = eig(side == 0 ? pt.getPositionWorldOnA() : pt.getPositionWorldOnB());
+            force += f;
+            torque += (p - o).cross(f);
+          }
         }
       }
     }
+
+    void add_collider(int link, const std::vector<std::pair<Eigen::Isometry3d, Shape>>& parts, double friction) {
+      if (parts.empty()) return;
+      auto* compound = new btCompoundShape();
+      cell.shapes.emplace_back(compound);
+      for (const auto& [pose, s] : parts) {
+        const bool pad = link > n && s.kind == ShapeKind::kBox;
+        compound->addChildShape(bt(pose), pad ? rounded_box(s.half_extents, kPadEdgeRadius, cell.scene.physics.collision_margin, cell.shapes)
+                                              : make_shape(s, cell.scene.physics.collision_margin, cell.shapes, cell.meshes, true));
+      }
+      auto col = std::make_unique<btMultiBodyLinkCollider>(arm.get(), link);
+      col->setCollisionShape(compound);
+      col->setFriction(btScalar(friction));
+      if (link > n) {  // a finger pad: its contacts get the patch's torque limits (pad_patch_contact)
+        col->setSpinningFriction(btScalar(spec.gripper.pad_spinning_friction));
+        col->setRollingFriction(btScalar(spec.gripper.pad_rolling_friction));
+        // Friction anchors: a sticking contact keeps its points on both bodies and the solver pulls
+        // them back together, where velocity-level friction alone lets a held part creep down the
+        // pads at about 5 mm/s under its weight (physics_test).
+        col->setCollisionFlags(col->getCollisionFlags() | btCollisionObject::CF_CUSTOM_MATERIAL_CALLBACK |
+                               btCollisionObject::CF_HAS_FRICTION_ANCHOR);
+      }
+      if (link >= n) cell.stiffen(col.get());
+      col->setWorldTransform(arm->getBaseWorldTransform());
+      // An arm's links do not collide with each other (the controller keeps them apart), only with
+      // the world and the other arms.
+      cell.world->addCollisionObject(col.get(), collision_group(), btBroadphaseProxy::AllFilter & ~collision_group());
+      if (link < 0) arm->setBaseCollider(col.get()); else arm->getLink(link).m_collider = col.get();
+      cell.objects.push_back(std::move(col));
+    }
+
+    static Shape capsule_between(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double r, Eigen::Isometry3d& pose) {
+      Shape s;
+      const Eigen::Vector3d d = b - a;
+      pose = Eigen::Isometry3d::Identity();
+      pose.translation() = 0.5 * (a + b);
+      if (d.norm() < 1e-9) {
+        s.kind = ShapeKind::kSphere;
+        s.radius = r;
+        return s;
+      }
+      pose.linear() = Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), d.normalized()).toRotationMatrix();
+      s.kind = ShapeKind::kCapsule;
+      s.radius = r;
+      s.half_length = 0.5 * d.norm();
+      return s;
+    }
+
+    void build() {
+      n = model.dof();
+      const std::vector<std::string> distal_names = default_sensor_distal_links();
+      auto is_distal = [&](const std::string& name) {
+        return std::find(distal_names.begin(), distal_names.end(), name) != distal_names.end();
+      };
+      // Split link n's merged inertia at the sensor: proximal stays on the link, distal joins the tool.
+      std::vector<core::Inertia> proximal, distal;
+      for (const core::Frame& f : model.frames) {
+        if (f.link != n) continue;
+        (is_distal(f.name) ? distal : proximal).push_back(f.inertia);
+      }
+      const int sensor_frame = model.frame_id(spec.ft_sensor.frame);
+      const int tcp_frame = model.frame_id(spec.robot.tool_frame);
+      const Eigen::Isometry3d link_to_sensor = model.frames[sensor_frame].placement;
+      const Eigen::Isometry3d link_to_tcp = model.frames[tcp_frame].placement;
+      if (spec.payload.mass > 0.0) {
+        core::Inertia p;
+        p.mass = spec.payload.mass;
+        p.com = link_to_tcp * spec.payload.com;
+        p.rotational = link_to_tcp.linear() * spec.payload.inertia * link_to_tcp.linear().transpose();
+        distal.push_back(p);
+      }
+      has_gripper = spec.gripper.present;
+      const double finger_mass = 0.02;
+      const int num_links = n + 1 + (has_gripper ? kFingerCount : 0);
+      tool_link = n;
+
+      std::vector<Principal> body(num_links);
+      for (int i = 0; i < n - 1; ++i) body[i] = principal(model.links[i + 1]);
+      body[n - 1] = principal(sum_inertias(proximal));
+      core::Inertia tool_inertia = sum_inertias(distal);
+      if (has_gripper) {  // the URDF's gripper mass includes its fingers, which get their own links
+        const double scale = std::max(tool_inertia.mass - kFingerCount * finger_mass, 1e-3) / std::max(tool_inertia.mass, 1e-9);
+        tool_inertia.mass *= scale;
+        tool_inertia.rotational *= scale;
+      }
+      body[n] = principal(tool_inertia);
+      if (body[n].mass <= 0.0) {  // a bare flange: a token tool so the sensor joint exists
+        body[n].mass = 1e-3;
+        body[n].diagonal = Eigen::Vector3d::Constant(1e-7);
+      }
+      tool_in_link = tool_inertia;
+      data = std::make_unique<core::RobotData>(model);
+      jacobian = Eigen::MatrixXd::Zero(6, n);
+      // What the sensor carries: the tool body and the fingers (placed symmetrically about the tcp's
+      // y axis, so their centre stays on it whatever the opening).
+      payload_mass = tool_inertia.mass + (has_gripper ? kFingerCount * finger_mass : 0.0);
+      Eigen::Vector3d moment = tool_inertia.mass * tool_inertia.com;
+      if (has_gripper) moment += kFingerCount * finger_mass * (link_to_tcp * Eigen::Vector3d(0, 0, -0.012));
+      payload_com = link_to_sensor.inverse() * Eigen::Vector3d(moment / payload_mass);
+
+      const Principal base = principal(model.links[0]);
+      arm = std::make_unique<btMultiBody>(num_links, btScalar(std::max(base.mass, 1.0)), bt(Eigen::Vector3d(base.diagonal.cwiseMax(1e-3))),
+                                          true, false);
+      base_com_to_link = base.com_frame.inverse();
+      arm->setBaseWorldTransform(bt(Eigen::Isometry3d(spec.robot.base_pose * base.com_frame)));
+      arm->setLinearDamping(0);
+      arm->setAngularDamping(0);
+      arm->setUseGyroTerm(true);
+      arm->setMaxCoordinateVelocity(btScalar(1000));
+      arm->setMaxAppliedImpulse(btScalar(1e6));
+      arm->setHasSelfCollision(false);
+
+      com_to_link.assign(num_links, Eigen::Isometry3d::Identity());
+      Eigen::Isometry3d parent_com = base.com_frame;  // parent's COM frame in the parent's link frame
+      for (int i = 0; i < n; ++i) {
+        const core::Joint& j = model.joints[i];
+        const Principal& p = body[i];
+        const Eigen::Matrix3d R0 = j.origin_rotation;  // child link frame in parent link frame at q = 0
+        // rotParentToThis maps parent-COM coordinates to this-COM coordinates at q = 0.
+        const Eigen::Matrix3d rot = p.com_frame.linear().transpose() * R0.transpose() * parent_com.linear();
+        const Eigen::Vector3d axis = p.com_frame.linear().transpose() * j.axis;
+        const Eigen::Vector3d parent_to_pivot = parent_com.linear().transpose() * (j.origin_translation - parent_com.translation());
+        const Eigen::Vector3d pivot_to_com = p.com_frame.linear().transpose() * p.com_frame.translation();
+        arm->setupRevolute(i, btScalar(p.mass), bt(p.diagonal), i - 1, bt_quaternion(rot), bt(axis), bt(parent_to_pivot),
+                           bt(pivot_to_com), true);
+        com_to_link[i] = p.com_frame.inverse();
+        parent_com = p.com_frame;
+      }
+      // The tool hangs from the last link through the sensor: a fixed joint whose reaction is the
+      // F/T measurement. Its pivot is the sensor frame.
+      {
+        const Principal& p = body[n];
+        const Eigen::Isometry3d sensor_to_com = link_to_sensor.inverse() * p.com_frame;  // tool COM in sensor frame
+        const Eigen::Matrix3d rot = sensor_to_com.linear().transpose() * link_to_sensor.linear().transpose() * parent_com.linear();
+        const Eigen::Vector3d parent_to_pivot = parent_com.linear().transpose() * (link_to_sensor.translation() - parent_com.translation());
+        const Eigen::Vector3d pivot_to_com = sensor_to_com.linear().transpose() * sensor_to_com.translation();
+        arm->setupFixed(n, btScalar(p.mass), bt(p.diagonal), n - 1, bt_quaternion(rot), bt(parent_to_pivot), bt(pivot_to_com), true);
+        com_to_link[n] = p.com_frame.inverse();  // tool "link frame" = link n's frame
+        tool_com_to_sensor = p.com_frame.inverse() * link_to_sensor;
+      }
+      // Fingers: prismatic along the tcp's y axis, one each side, at the tcp; q = half the opening.
+      if (has_gripper) {
+        const Principal& tool = body[n];
+        const Eigen::Isometry3d tool_com_to_tcp = tool.com_frame.inverse() * link_to_tcp;
+        for (int f = 0; f < kFingerCount; ++f) {
+          const double side = f == 0 ? 1.0 : -1.0;
+          const Eigen::Vector3d axis_tcp(0, side, 0);
+          const Eigen::Vector3d half(0.004, 0.005, 0.012);  // finger pad: 8 x 10 x 24 mm
+          const Eigen::Vector3d diag(finger_mass / 3 * (half.y() * half.y() + half.z() * half.z()),
+                                     finger_mass / 3 * (half.x() * half.x() + half.z() * half.z()),
+                                     finger_mass / 3 * (half.x() * half.x() + half.y() * half.y()));
+          // Finger COM frame = tcp axes, offset outward by its half thickness so q = 0 means closed.
+          const Eigen::Matrix3d rot = tool_com_to_tcp.linear().transpose();
+          const Eigen::Vector3d pivot = tool_com_to_tcp * Eigen::Vector3d(0, side * 0.0, -0.012);
+          const Eigen::Vector3d pivot_to_com(0, side * half.y(), 0);
+          arm->setupPrismatic(n + 1 + f, btScalar(finger_mass), bt(diag), n, bt_quaternion(rot), bt(axis_tcp), bt(pivot),
+                              bt(pivot_to_com), true);
+          com_to_link[n + 1 + f] = Eigen::Isometry3d::Identity();
+        }
+      }
+      arm->finalizeMultiDof();
+      cell.world->addMultiBody(arm.get());
+
+      // Collision shapes: the model's capsules for the arm. The last link's capsule is the
+      // conservative envelope of the whole tool that planners keep clear; contact physics needs the
+      // real outline instead: the sensor puck, the gripper body short of the finger pads, the pads.
+      std::map<int, std::vector<std::pair<Eigen::Isometry3d, Shape>>> parts;
+      for (const core::Capsule& c : model.collision) {
+        if (c.link == n) continue;
+        const int bl = c.link == 0 ? -1 : c.link - 1;  // Bullet link index
+        const Eigen::Isometry3d link_in_com = bl < 0 ? base.com_frame.inverse() : com_to_link[bl];
+        Eigen::Isometry3d pose;
+        Shape s = capsule_between(c.a, c.b, c.radius, pose);
+        parts[bl].push_back({link_in_com * pose, s});
+      }
+      {
+        Shape puck;  // the Mini45: 45 mm diameter, 15.7 mm thick, between flange and tool
+        puck.kind = ShapeKind::kCylinder;
+        puck.radius = 0.0225;
+        puck.half_length = 0.5 * link_to_sensor.translation().norm();
+        Eigen::Isometry3d puck_pose = link_to_sensor;
+        puck_pose.translation() *= 0.5;
+        parts[n].push_back({com_to_link[n] * puck_pose, puck});
+        if (has_gripper) {
+          const double start = link_to_sensor.translation().norm(), end = link_to_tcp.translation().norm() - 0.026;
+          Shape body;
+          body.kind = ShapeKind::kBox;
+          body.half_extents = Eigen::Vector3d(0.02, 0.03, 0.5 * (end - start));  // in the sensor frame: z out
+          const Eigen::Isometry3d body_pose = link_to_sensor * Eigen::Translation3d(0, 0, 0.5 * (end - start));
+          parts[n].push_back({com_to_link[n] * body_pose, body});
+        }
+      }
+      if (spec.payload.shape) {
+        parts[n].push_back({com_to_link[n] * link_to_tcp * spec.payload.shape_pose, *spec.payload.shape});
+      }
+      if (has_gripper) {
+        Shape pad;
+        pad.kind = ShapeKind::kBox;
+        pad.half_extents = Eigen::Vector3d(0.004, 0.005, 0.012);
+        for (int f = 0; f < kFingerCount; ++f) parts[n + 1 + f].push_back({Eigen::Isometry3d::Identity(), pad});
+      }
+      for (auto& [link, list] : parts) {
+        add_collider(link, list, link > n ? spec.gripper.finger_friction : 0.5);
+        for (const auto& [pose, s] : list) robot_shapes.push_back({link, pose, s, link >= n ? kToolColor : kRobotColor});
+      }
+
+      // Link-side Coulomb friction F_lc: a velocity motor with target 0 whose impulse is bounded by
+      // F_lc dt — Bullet resolves stiction implicitly this way. Hardware stops a little beyond the limits.
+      for (int i = 0; i < n; ++i) {
+        auto* m = new btMultiBodyJointMotor(arm.get(), i, 0, 0);
+        joint_friction.push_back(m);
+        cell.constraints.emplace_back(m);
+        cell.world->addMultiBodyConstraint(m);
+        const double stop = 2.0 * M_PI / 180.0;
+        auto* lim = new btMultiBodyJointLimitConstraint(arm.get(), i, btScalar(model.joints[i].lower - stop),
+                                                        btScalar(model.joints[i].upper + stop));
+        cell.constraints.emplace_back(lim);
+        cell.world->addMultiBodyConstraint(lim);
+      }
+      if (has_gripper) {
+        for (int f = 0; f < kFingerCount; ++f) {
+          const int link = n + 1 + f;
+          auto* servo = new btMultiBodyJointMotor(arm.get(), link, 0, 0);
+          finger_servo.push_back(servo);
+          cell.constraints.emplace_back(servo);
+          cell.world->addMultiBodyConstraint(servo);
+          auto* lim = new btMultiBodyJointLimitConstraint(arm.get(), link, 0, btScalar(spec.gripper.max_width / 2));
+          cell.constraints.emplace_back(lim);
+          cell.world->addMultiBodyConstraint(lim);
+        }
+        // The LEHF's fingers are geared together (rack and pinion): they open and close
+        // symmetrically, so the pair cannot slide sideways as one along the grasp axis under a held
+        // part's weight, as two free fingers each pushing with the same force did.
+        const btMatrix3x3 unused = btMatrix3x3::getIdentity();
+        auto* gear = new btMultiBodyGearConstraint(arm.get(), n + 1, arm.get(), n + 2, btVector3(0, 0, 0), btVector3(0, 0, 0),
+                                                   unused, unused);
+        gear->setGearRatio(-1);  // q1' - q2' = 0
+        gear->setErp(0.2);       // and q1 - q2 is pulled back to 0
+        gear->setMaxAppliedImpulse(btScalar(1.0));
+        cell.constraints.emplace_back(gear);
+        cell.world->addMultiBodyConstraint(gear);
+      }
+      if (has_gripper) {  // fingers start open, where the last shutdown left them
+        for (int f = 0; f < kFingerCount; ++f) arm->setJointPos(n + 1 + f, btScalar(spec.gripper.max_width / 2));
+        finger_target = spec.gripper.max_width / 2;
+      }
+      tau = Eigen::VectorXd::Zero(n);
+      refresh_kinematics();
+    }
+
+    void refresh_kinematics() {
+      btAlignedObjectArray<btQuaternion> scratch_q;
+      btAlignedObjectArray<btVector3> scratch_m;
+      arm->forwardKinematics(scratch_q, scratch_m);
+      arm->updateCollisionObjectWorldTransforms(scratch_q, scratch_m);
+    }
+
+    // Before a world step: the gears' torques, the joints' friction, the operator and the fingers.
+    void apply_drives(double dt);
+    // After it: the F/T sensor's reading of the step (eq. 3.14 without bias and noise).
+    void measure(double dt);
+  };
+
+  std::vector<std::unique_ptr<Arm>> arms;
+
+  Arm& arm_at(int i) const {
+    if (i < 0 || i >= static_cast<int>(arms.size()))
+      throw std::out_of_range("no robot " + std::to_string(i) + " in a scene of " + std::to_string(arms.size()));
+    return *arms[i];
   }
 
   // Demonstration device.
@@ -396,20 +698,7 @@ struct CellPhysics::Impl {
     hdd->applyTorque(bt(hand_world.torque));
   }
 
-  // Render views: shapes fixed to Bullet links (index -1 = base) or to rigid bodies.
-  struct ShapeOnLink {
-    int link;                       // Bullet link, -1 base
-    Eigen::Isometry3d in_com;       // shape pose in the link's COM frame
-    Shape shape;
-    Eigen::Vector3f color;
-  };
-  std::vector<ShapeOnLink> robot_shapes;
-
   Impl(const Scene& s, const core::RobotModel& m) : scene(s), model(m) {}
-
-  Eigen::Isometry3d link_world(int link) const {  // COM frame of a Bullet link (or base)
-    return eig(link < 0 ? arm->getBaseWorldTransform() : arm->getLink(link).m_cachedWorldTransform);
-  }
 
   void build_world() {
     config = std::make_unique<btDefaultCollisionConfiguration>();
@@ -483,327 +772,155 @@ struct CellPhysics::Impl {
       object->setContactStiffnessAndDamping(btScalar(p.contact_stiffness), btScalar(p.contact_damping));
   }
 
-  void add_collider(int link, const std::vector<std::pair<Eigen::Isometry3d, Shape>>& parts, double friction) {
-    if (parts.empty()) return;
-    auto* compound = new btCompoundShape();
-    shapes.emplace_back(compound);
-    for (const auto& [pose, s] : parts) {
-      const bool pad = link > n && s.kind == ShapeKind::kBox;
-      compound->addChildShape(bt(pose), pad ? rounded_box(s.half_extents, kPadEdgeRadius, scene.physics.collision_margin, shapes)
-                                            : make_shape(s, scene.physics.collision_margin, shapes, meshes, true));
-    }
-    auto col = std::make_unique<btMultiBodyLinkCollider>(arm.get(), link);
-    col->setCollisionShape(compound);
-    col->setFriction(btScalar(friction));
-    if (link > n) {  // a finger pad: its contacts get the patch's torque limits (pad_patch_contact)
-      col->setSpinningFriction(btScalar(scene.gripper.pad_spinning_friction));
-      col->setRollingFriction(btScalar(scene.gripper.pad_rolling_friction));
-      // Friction anchors: a sticking contact keeps its points on both bodies and the solver pulls
-      // them back together, where velocity-level friction alone lets a held part creep down the
-      // pads at about 5 mm/s under its weight (physics_test).
-      col->setCollisionFlags(col->getCollisionFlags() | btCollisionObject::CF_CUSTOM_MATERIAL_CALLBACK |
-                             btCollisionObject::CF_HAS_FRICTION_ANCHOR);
-    }
-    if (link >= n) stiffen(col.get());
-    col->setWorldTransform(arm->getBaseWorldTransform());
-    // Robot links do not collide with each other (the controller keeps them apart), only with the world.
-    world->addCollisionObject(col.get(), btBroadphaseProxy::CharacterFilter, btBroadphaseProxy::AllFilter & ~btBroadphaseProxy::CharacterFilter);
-    if (link < 0) arm->setBaseCollider(col.get()); else arm->getLink(link).m_collider = col.get();
-    objects.push_back(std::move(col));
-  }
-
-  static Shape capsule_between(const Eigen::Vector3d& a, const Eigen::Vector3d& b, double r, Eigen::Isometry3d& pose) {
-    Shape s;
-    const Eigen::Vector3d d = b - a;
-    pose = Eigen::Isometry3d::Identity();
-    pose.translation() = 0.5 * (a + b);
-    if (d.norm() < 1e-9) {
-      s.kind = ShapeKind::kSphere;
-      s.radius = r;
-      return s;
-    }
-    pose.linear() = Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), d.normalized()).toRotationMatrix();
-    s.kind = ShapeKind::kCapsule;
-    s.radius = r;
-    s.half_length = 0.5 * d.norm();
-    return s;
-  }
-
-  void build_arm() {
-    n = model.dof();
-    const std::vector<std::string> distal_names = default_sensor_distal_links();
-    auto is_distal = [&](const std::string& name) {
-      return std::find(distal_names.begin(), distal_names.end(), name) != distal_names.end();
-    };
-    // Split link n's merged inertia at the sensor: proximal stays on the link, distal joins the tool.
-    std::vector<core::Inertia> proximal, distal;
-    for (const core::Frame& f : model.frames) {
-      if (f.link != n) continue;
-      (is_distal(f.name) ? distal : proximal).push_back(f.inertia);
-    }
-    const int sensor_frame = model.frame_id(scene.ft_sensor.frame);
-    const int tcp_frame = model.frame_id(scene.robot.tool_frame);
-    const Eigen::Isometry3d link_to_sensor = model.frames[sensor_frame].placement;
-    const Eigen::Isometry3d link_to_tcp = model.frames[tcp_frame].placement;
-    if (scene.payload.mass > 0.0) {
-      core::Inertia p;
-      p.mass = scene.payload.mass;
-      p.com = link_to_tcp * scene.payload.com;
-      p.rotational = link_to_tcp.linear() * scene.payload.inertia * link_to_tcp.linear().transpose();
-      distal.push_back(p);
-    }
-    has_gripper = scene.gripper.present;
-    const double finger_mass = 0.02;
-    const int num_links = n + 1 + (has_gripper ? kFingerCount : 0);
-    tool_link = n;
-
-    std::vector<Principal> body(num_links);
-    for (int i = 0; i < n - 1; ++i) body[i] = principal(model.links[i + 1]);
-    body[n - 1] = principal(sum_inertias(proximal));
-    core::Inertia tool_inertia = sum_inertias(distal);
-    if (has_gripper) {  // the URDF's gripper mass includes its fingers, which get their own links
-      const double scale = std::max(tool_inertia.mass - kFingerCount * finger_mass, 1e-3) / std::max(tool_inertia.mass, 1e-9);
-      tool_inertia.mass *= scale;
-      tool_inertia.rotational *= scale;
-    }
-    body[n] = principal(tool_inertia);
-    if (body[n].mass <= 0.0) {  // a bare flange: a token tool so the sensor joint exists
-      body[n].mass = 1e-3;
-      body[n].diagonal = Eigen::Vector3d::Constant(1e-7);
-    }
-    tool_in_link = tool_inertia;
-    data = std::make_unique<core::RobotData>(model);
-    jacobian = Eigen::MatrixXd::Zero(6, n);
-    // What the sensor carries: the tool body and the fingers (placed symmetrically about the tcp's
-    // y axis, so their centre stays on it whatever the opening).
-    payload_mass = tool_inertia.mass + (has_gripper ? kFingerCount * finger_mass : 0.0);
-    Eigen::Vector3d moment = tool_inertia.mass * tool_inertia.com;
-    if (has_gripper) moment += kFingerCount * finger_mass * (link_to_tcp * Eigen::Vector3d(0, 0, -0.012));
-    payload_com = link_to_sensor.inverse() * Eigen::Vector3d(moment / payload_mass);
-
-    const Principal base = principal(model.links[0]);
-    arm = std::make_unique<btMultiBody>(num_links, btScalar(std::max(base.mass, 1.0)), bt(Eigen::Vector3d(base.diagonal.cwiseMax(1e-3))),
-                                        true, false);
-    base_com_to_link = base.com_frame.inverse();
-    arm->setBaseWorldTransform(bt(Eigen::Isometry3d(scene.robot.base_pose * base.com_frame)));
-    arm->setLinearDamping(0);
-    arm->setAngularDamping(0);
-    arm->setUseGyroTerm(true);
-    arm->setMaxCoordinateVelocity(btScalar(1000));
-    arm->setMaxAppliedImpulse(btScalar(1e6));
-    arm->setHasSelfCollision(false);
-
-    com_to_link.assign(num_links, Eigen::Isometry3d::Identity());
-    Eigen::Isometry3d parent_com = base.com_frame;  // parent's COM frame in the parent's link frame
-    for (int i = 0; i < n; ++i) {
-      const core::Joint& j = model.joints[i];
-      const Principal& p = body[i];
-      const Eigen::Matrix3d R0 = j.origin_rotation;  // child link frame in parent link frame at q = 0
-      // rotParentToThis maps parent-COM coordinates to this-COM coordinates at q = 0.
-      const Eigen::Matrix3d rot = p.com_frame.linear().transpose() * R0.transpose() * parent_com.linear();
-      const Eigen::Vector3d axis = p.com_frame.linear().transpose() * j.axis;
-      const Eigen::Vector3d parent_to_pivot = parent_com.linear().transpose() * (j.origin_translation - parent_com.translation());
-      const Eigen::Vector3d pivot_to_com = p.com_frame.linear().transpose() * p.com_frame.translation();
-      arm->setupRevolute(i, btScalar(p.mass), bt(p.diagonal), i - 1, bt_quaternion(rot), bt(axis), bt(parent_to_pivot),
-                         bt(pivot_to_com), true);
-      com_to_link[i] = p.com_frame.inverse();
-      parent_com = p.com_frame;
-    }
-    // The tool hangs from the last link through the sensor: a fixed joint whose reaction is the
-    // F/T measurement. Its pivot is the sensor frame.
-    {
-      const Principal& p = body[n];
-      const Eigen::Isometry3d sensor_to_com = link_to_sensor.inverse() * p.com_frame;  // tool COM in sensor frame
-      const Eigen::Matrix3d rot = sensor_to_com.linear().transpose() * link_to_sensor.linear().transpose() * parent_com.linear();
-      const Eigen::Vector3d parent_to_pivot = parent_com.linear().transpose() * (link_to_sensor.translation() - parent_com.translation());
-      const Eigen::Vector3d pivot_to_com = sensor_to_com.linear().transpose() * sensor_to_com.translation();
-      arm->setupFixed(n, btScalar(p.mass), bt(p.diagonal), n - 1, bt_quaternion(rot), bt(parent_to_pivot), bt(pivot_to_com), true);
-      com_to_link[n] = p.com_frame.inverse();  // tool "link frame" = link n's frame
-      tool_com_to_sensor = p.com_frame.inverse() * link_to_sensor;
-    }
-    // Fingers: prismatic along the tcp's y axis, one each side, at the tcp; q = half the opening.
-    if (has_gripper) {
-      const Principal& tool = body[n];
-      const Eigen::Isometry3d tool_com_to_tcp = tool.com_frame.inverse() * link_to_tcp;
-      for (int f = 0; f < kFingerCount; ++f) {
-        const double side = f == 0 ? 1.0 : -1.0;
-        const Eigen::Vector3d axis_tcp(0, side, 0);
-        const Eigen::Vector3d half(0.004, 0.005, 0.012);  // finger pad: 8 x 10 x 24 mm
-        const Eigen::Vector3d diag(finger_mass / 3 * (half.y() * half.y() + half.z() * half.z()),
-                                   finger_mass / 3 * (half.x() * half.x() + half.z() * half.z()),
-                                   finger_mass / 3 * (half.x() * half.x() + half.y() * half.y()));
-        // Finger COM frame = tcp axes, offset outward by its half thickness so q = 0 means closed.
-        const Eigen::Matrix3d rot = tool_com_to_tcp.linear().transpose();
-        const Eigen::Vector3d pivot = tool_com_to_tcp * Eigen::Vector3d(0, side * 0.0, -0.012);
-        const Eigen::Vector3d pivot_to_com(0, side * half.y(), 0);
-        arm->setupPrismatic(n + 1 + f, btScalar(finger_mass), bt(diag), n, bt_quaternion(rot), bt(axis_tcp), bt(pivot),
-                            bt(pivot_to_com), true);
-        com_to_link[n + 1 + f] = Eigen::Isometry3d::Identity();
-      }
-    }
-    arm->finalizeMultiDof();
-    world->addMultiBody(arm.get());
-
-    // Collision shapes: the model's capsules for the arm. The last link's capsule is the
-    // conservative envelope of the whole tool that planners keep clear; contact physics needs the
-    // real outline instead: the sensor puck, the gripper body short of the finger pads, the pads.
-    std::map<int, std::vector<std::pair<Eigen::Isometry3d, Shape>>> parts;
-    for (const core::Capsule& c : model.collision) {
-      if (c.link == n) continue;
-      const int bl = c.link == 0 ? -1 : c.link - 1;  // Bullet link index
-      const Eigen::Isometry3d link_in_com = bl < 0 ? base.com_frame.inverse() : com_to_link[bl];
-      Eigen::Isometry3d pose;
-      Shape s = capsule_between(c.a, c.b, c.radius, pose);
-      parts[bl].push_back({link_in_com * pose, s});
-    }
-    {
-      Shape puck;  // the Mini45: 45 mm diameter, 15.7 mm thick, between flange and tool
-      puck.kind = ShapeKind::kCylinder;
-      puck.radius = 0.0225;
-      puck.half_length = 0.5 * link_to_sensor.translation().norm();
-      Eigen::Isometry3d puck_pose = link_to_sensor;
-      puck_pose.translation() *= 0.5;
-      parts[n].push_back({com_to_link[n] * puck_pose, puck});
-      if (has_gripper) {
-        const double start = link_to_sensor.translation().norm(), end = link_to_tcp.translation().norm() - 0.026;
-        Shape body;
-        body.kind = ShapeKind::kBox;
-        body.half_extents = Eigen::Vector3d(0.02, 0.03, 0.5 * (end - start));  // in the sensor frame: z out
-        const Eigen::Isometry3d body_pose = link_to_sensor * Eigen::Translation3d(0, 0, 0.5 * (end - start));
-        parts[n].push_back({com_to_link[n] * body_pose, body});
-      }
-    }
-    if (scene.payload.shape) {
-      parts[n].push_back({com_to_link[n] * link_to_tcp * scene.payload.shape_pose, *scene.payload.shape});
-    }
-    if (has_gripper) {
-      Shape pad;
-      pad.kind = ShapeKind::kBox;
-      pad.half_extents = Eigen::Vector3d(0.004, 0.005, 0.012);
-      for (int f = 0; f < kFingerCount; ++f) parts[n + 1 + f].push_back({Eigen::Isometry3d::Identity(), pad});
-    }
-    for (auto& [link, list] : parts) {
-      add_collider(link, list, link > n ? scene.gripper.finger_friction : 0.5);
-      for (const auto& [pose, s] : list) robot_shapes.push_back({link, pose, s, link >= n ? kToolColor : kRobotColor});
-    }
-
-    // Link-side Coulomb friction F_lc: a velocity motor with target 0 whose impulse is bounded by
-    // F_lc dt — Bullet resolves stiction implicitly this way. Hardware stops a little beyond the limits.
-    for (int i = 0; i < n; ++i) {
-      auto* m = new btMultiBodyJointMotor(arm.get(), i, 0, 0);
-      joint_friction.push_back(m);
-      constraints.emplace_back(m);
-      world->addMultiBodyConstraint(m);
-      const double stop = 2.0 * M_PI / 180.0;
-      auto* lim = new btMultiBodyJointLimitConstraint(arm.get(), i, btScalar(model.joints[i].lower - stop),
-                                                      btScalar(model.joints[i].upper + stop));
-      constraints.emplace_back(lim);
-      world->addMultiBodyConstraint(lim);
-    }
-    if (has_gripper) {
-      for (int f = 0; f < kFingerCount; ++f) {
-        const int link = n + 1 + f;
-        auto* servo = new btMultiBodyJointMotor(arm.get(), link, 0, 0);
-        finger_servo.push_back(servo);
-        constraints.emplace_back(servo);
-        world->addMultiBodyConstraint(servo);
-        auto* lim = new btMultiBodyJointLimitConstraint(arm.get(), link, 0, btScalar(scene.gripper.max_width / 2));
-        constraints.emplace_back(lim);
-        world->addMultiBodyConstraint(lim);
-      }
-      // The LEHF's fingers are geared together (rack and pinion): they open and close
-      // symmetrically, so the pair cannot slide sideways as one along the grasp axis under a held
-      // part's weight, as two free fingers each pushing with the same force did.
-      const btMatrix3x3 unused = btMatrix3x3::getIdentity();
-      auto* gear = new btMultiBodyGearConstraint(arm.get(), n + 1, arm.get(), n + 2, btVector3(0, 0, 0), btVector3(0, 0, 0),
-                                                 unused, unused);
-      gear->setGearRatio(-1);  // q1' - q2' = 0
-      gear->setErp(0.2);       // and q1 - q2 is pulled back to 0
-      gear->setMaxAppliedImpulse(btScalar(1.0));
-      constraints.emplace_back(gear);
-      world->addMultiBodyConstraint(gear);
-    }
-    if (has_gripper) {  // fingers start open, where the last shutdown left them
-      for (int f = 0; f < kFingerCount; ++f) arm->setJointPos(n + 1 + f, btScalar(scene.gripper.max_width / 2));
-      finger_target = scene.gripper.max_width / 2;
-    }
-    tau = Eigen::VectorXd::Zero(n);
-    refresh_kinematics();
-  }
-
-  void refresh_kinematics() {
-    btAlignedObjectArray<btQuaternion> scratch_q;
-    btAlignedObjectArray<btVector3> scratch_m;
-    arm->forwardKinematics(scratch_q, scratch_m);
-    arm->updateCollisionObjectWorldTransforms(scratch_q, scratch_m);
-  }
 };
+void CellPhysics::Impl::Arm::apply_drives(double dt) {
+  arm->clearForcesAndTorques();
+  for (int i = 0; i < n; ++i) {
+    arm->addJointTorque(i, btScalar(tau[i]));
+    joint_friction[i]->setMaxAppliedImpulse(btScalar(model.drive.link_coulomb[i] * dt));
+  }
+  if (operator_wrench.force.squaredNorm() > 0 || operator_wrench.torque.squaredNorm() > 0) {
+    const Eigen::Vector3d com = eig(arm->getLink(tool_link).m_cachedWorldTransform.getOrigin());
+    arm->addLinkForce(tool_link, bt(operator_wrench.force));
+    arm->addLinkTorque(tool_link, bt(Eigen::Vector3d(operator_wrench.torque + (operator_point - com).cross(operator_wrench.force))));
+  }
+  if (has_gripper) {
+    // The LECP6 moves at the commanded speed until it meets the target or an object, then pushes
+    // with the commanded force. Near the target it slows to land without overshoot. A blocked
+    // velocity servo would push with whatever its solver iterations add up to (about
+    // iterations x m v / dt: 4 N for 20 N commanded), so a finger held short of its target
+    // pushes with an explicit joint force instead, until it has moved on towards the target
+    // (the object gave way or is gone): the contact's jitter must not switch the push off.
+    for (int f = 0; f < kFingerCount; ++f) {
+      const int joint = n + 1 + f;
+      const double q = arm->getJointPos(joint), qd = arm->getJointVel(joint);
+      const double error = finger_target - q;
+      const double v = std::clamp(error / (4 * dt), -finger_speed_cmd, finger_speed_cmd);
+      const double towards = std::copysign(1.0, error);
+      bool pushing = finger_push[f] > 0.0;
+      if (pushing && ((q - finger_push_from[f]) * towards > kPushDistance || std::abs(error) <= kPushDistance)) {
+        pushing = false;  // moved on: free again
+        finger_blocked_steps[f] = 0;
+      }
+      if (!pushing) {
+        const bool held_short = std::abs(error) > kPushDistance && qd * towards < 0.2 * std::abs(v);
+        finger_blocked_steps[f] = held_short ? finger_blocked_steps[f] + 1 : 0;
+        pushing = finger_blocked_steps[f] * dt >= kPushDelay;
+        if (pushing) finger_push_from[f] = q;
+      }
+      finger_push[f] = pushing ? finger_force_limit : 0.0;
+      if (pushing) arm->addJointTorque(joint, btScalar(towards * finger_force_limit));
+      finger_servo[f]->setVelocityTarget(btScalar(v));
+      finger_servo[f]->setMaxAppliedImpulse(btScalar(pushing ? 0.0 : finger_force_limit * dt));
+    }
+  }
+  tool_velocity(v0, w0);
+}
+
+void CellPhysics::Impl::Arm::measure(double dt) {
+  // Eq. (3.14) without bias and noise: the wrench the tool exerts on the sensor, from the
+  // Newton-Euler balance of everything beyond it (tool body and fingers). External forces act on
+  // it — gravity, the contacts, the operator — minus what accelerates it. Contacts are read from
+  // the contact points themselves: Bullet's per-link constraint forces also hold the finger
+  // drives' internal forces, recorded at each link's centre of mass, which would add a false
+  // moment; its joint feedback double counts when constraints are active.
+  Eigen::Vector3d v1, w1;
+  tool_velocity(v1, w1);
+  const Eigen::Vector3d a = (v1 - v0) / dt, alpha = (w1 - w0) / dt;
+  const Eigen::Matrix3d R = data->link_rotation[n];
+  const Eigen::Vector3d com = R * tool_in_link.com + data->link_position[n];
+  const Eigen::Matrix3d I = R * tool_in_link.rotational * R.transpose();
+  const Eigen::Isometry3d sensor_pose = link_world(tool_link) * tool_com_to_sensor;
+  const Eigen::Vector3d o = sensor_pose.translation();
+  const Eigen::Vector3d g = cell.scene.physics.gravity;
+  Eigen::Vector3d force = tool_in_link.mass * (g - a);
+  Eigen::Vector3d torque = (com - o).cross(force) - (I * alpha + w1.cross(I * w1));
+  for (int link = tool_link + 1; link < arm->getNumLinks(); ++link) {  // fingers
+    const btMultibodyLink& l = arm->getLink(link);
+    const Eigen::Vector3d fw = l.m_mass * (g - a);
+    force += fw;
+    torque += (eig(l.m_cachedWorldTransform.getOrigin()) - o).cross(fw);
+  }
+  add_tool_contacts(dt, o, force, torque);
+  force += operator_wrench.force;
+  torque += operator_wrench.torque + (operator_point - o).cross(operator_wrench.force);
+  sensor.add(sensor_pose.linear().transpose() * force, sensor_pose.linear().transpose() * torque);
+}
 
 CellPhysics::CellPhysics(const Scene& scene, const core::RobotModel& model) : impl_(std::make_unique<Impl>(scene, model)) {
   impl_->build_world();
   impl_->add_objects();
   if (scene.hdd.present) impl_->add_hdd();
-  if (scene.has_robot) {
-    impl_->build_arm();
+  const std::vector<RobotScene> robots = robots_of(scene);
+  for (std::size_t i = 0; i < robots.size(); ++i) {
+    impl_->arms.push_back(std::make_unique<Impl::Arm>(*impl_, robots[i], static_cast<int>(i)));
+    impl_->arms.back()->build();
     Eigen::VectorXd q = Eigen::VectorXd::Zero(model.dof());
-    for (int i = 0; i < model.dof() && i < static_cast<int>(scene.robot.initial_joints.size()); ++i) q[i] = scene.robot.initial_joints[i];
-    set_joint_state(q, Eigen::VectorXd::Zero(model.dof()));
+    const std::vector<double>& start = robots[i].robot.initial_joints;
+    for (int j = 0; j < model.dof() && j < static_cast<int>(start.size()); ++j) q[j] = start[j];
+    set_joint_state(q, Eigen::VectorXd::Zero(model.dof()), static_cast<int>(i));
   }
 }
 
 CellPhysics::~CellPhysics() {
   auto& w = *impl_->world;
   for (auto& c : impl_->constraints) w.removeMultiBodyConstraint(c.get());
-  if (impl_->arm) w.removeMultiBody(impl_->arm.get());
+  for (auto& a : impl_->arms) w.removeMultiBody(a->arm.get());
   for (auto& o : impl_->objects) {
     if (auto* rb = btRigidBody::upcast(o.get())) w.removeRigidBody(rb); else w.removeCollisionObject(o.get());
   }
 }
 
-int CellPhysics::dof() const { return impl_->n; }
-bool CellPhysics::has_robot() const { return impl_->arm != nullptr; }
+int CellPhysics::dof() const { return impl_->model.dof(); }
+bool CellPhysics::has_robot() const { return !impl_->arms.empty(); }
+int CellPhysics::robots() const { return static_cast<int>(impl_->arms.size()); }
 
-void CellPhysics::joint_state(Eigen::VectorXd& q, Eigen::VectorXd& qd) const {
-  const int n = impl_->n;
-  q.resize(n);
-  qd.resize(n);
-  for (int i = 0; i < n; ++i) {
-    q[i] = impl_->arm->getJointPos(i);
-    qd[i] = impl_->arm->getJointVel(i);
+void CellPhysics::joint_state(Eigen::VectorXd& q, Eigen::VectorXd& qd, int robot) const {
+  const Impl::Arm& a = impl_->arm_at(robot);
+  q.resize(a.n);
+  qd.resize(a.n);
+  for (int i = 0; i < a.n; ++i) {
+    q[i] = a.arm->getJointPos(i);
+    qd[i] = a.arm->getJointVel(i);
   }
 }
 
-void CellPhysics::set_joint_state(const Eigen::VectorXd& q, const Eigen::VectorXd& qd) {
-  for (int i = 0; i < impl_->n; ++i) {
-    impl_->arm->setJointPos(i, btScalar(q[i]));
-    impl_->arm->setJointVel(i, btScalar(qd[i]));
+void CellPhysics::set_joint_state(const Eigen::VectorXd& q, const Eigen::VectorXd& qd, int robot) {
+  Impl::Arm& a = impl_->arm_at(robot);
+  for (int i = 0; i < a.n; ++i) {
+    a.arm->setJointPos(i, btScalar(q[i]));
+    a.arm->setJointVel(i, btScalar(qd[i]));
   }
-  impl_->refresh_kinematics();
+  a.refresh_kinematics();
 }
 
-void CellPhysics::set_joint_torque(const Eigen::VectorXd& tau) { impl_->tau = tau; }
+void CellPhysics::set_joint_torque(const Eigen::VectorXd& tau, int robot) { impl_->arm_at(robot).tau = tau; }
 
-void CellPhysics::set_operator_wrench(const Wrench& w, const Eigen::Vector3d& point) {
-  impl_->operator_wrench = w;
-  impl_->operator_point = point;
+void CellPhysics::set_operator_wrench(const Wrench& w, const Eigen::Vector3d& point, int robot) {
+  Impl::Arm& a = impl_->arm_at(robot);
+  a.operator_wrench = w;
+  a.operator_point = point;
 }
 
-void CellPhysics::command_fingers(double width, double speed, double force) {
-  impl_->finger_target = std::clamp(width, 0.0, impl_->scene.gripper.max_width) / 2.0;
-  impl_->finger_speed_cmd = std::abs(speed) / 2.0;
-  impl_->finger_force_limit = std::max(force, 0.0);
+void CellPhysics::command_fingers(double width, double speed, double force, int robot) {
+  Impl::Arm& a = impl_->arm_at(robot);
+  a.finger_target = std::clamp(width, 0.0, a.spec.gripper.max_width) / 2.0;
+  a.finger_speed_cmd = std::abs(speed) / 2.0;
+  a.finger_force_limit = std::max(force, 0.0);
 }
 
-double CellPhysics::finger_width() const {
-  if (!impl_->has_gripper) return 0.0;
-  return impl_->arm->getJointPos(impl_->n + 1) + impl_->arm->getJointPos(impl_->n + 2);
+double CellPhysics::finger_width(int robot) const {
+  const Impl::Arm& a = impl_->arm_at(robot);
+  if (!a.has_gripper) return 0.0;
+  return a.arm->getJointPos(a.n + 1) + a.arm->getJointPos(a.n + 2);
 }
 
-double CellPhysics::finger_force() const {
-  if (!impl_->has_gripper || impl_->last_dt <= 0) return 0.0;
+double CellPhysics::finger_force(int robot) const {
+  const Impl::Arm& a = impl_->arm_at(robot);
+  if (!a.has_gripper || impl_->last_dt <= 0) return 0.0;
   double f = 0.0;
   for (int i = 0; i < kFingerCount; ++i) {
-    f += impl_->finger_push[i] > 0 ? impl_->finger_push[i] : std::abs(impl_->finger_servo[i]->getAppliedImpulse(0)) / impl_->last_dt;
+    f += a.finger_push[i] > 0 ? a.finger_push[i] : std::abs(a.finger_servo[i]->getAppliedImpulse(0)) / impl_->last_dt;
   }
   return f / kFingerCount;
 }
@@ -811,50 +928,7 @@ double CellPhysics::finger_force() const {
 void CellPhysics::step(double dt) {
   Impl& m = *impl_;
   m.last_dt = dt;
-  if (m.arm) {
-    m.arm->clearForcesAndTorques();
-    for (int i = 0; i < m.n; ++i) {
-      m.arm->addJointTorque(i, btScalar(m.tau[i]));
-      m.joint_friction[i]->setMaxAppliedImpulse(btScalar(m.model.drive.link_coulomb[i] * dt));
-    }
-    if (m.operator_wrench.force.squaredNorm() > 0 || m.operator_wrench.torque.squaredNorm() > 0) {
-      const Eigen::Vector3d com = eig(m.arm->getLink(m.tool_link).m_cachedWorldTransform.getOrigin());
-      m.arm->addLinkForce(m.tool_link, bt(m.operator_wrench.force));
-      m.arm->addLinkTorque(m.tool_link, bt(Eigen::Vector3d(m.operator_wrench.torque + (m.operator_point - com).cross(m.operator_wrench.force))));
-    }
-    if (m.has_gripper) {
-      // The LECP6 moves at the commanded speed until it meets the target or an object, then pushes
-      // with the commanded force. Near the target it slows to land without overshoot. A blocked
-      // velocity servo would push with whatever its solver iterations add up to (about
-      // iterations x m v / dt: 4 N for 20 N commanded), so a finger held short of its target
-      // pushes with an explicit joint force instead, until it has moved on towards the target
-      // (the object gave way or is gone): the contact's jitter must not switch the push off.
-      for (int f = 0; f < kFingerCount; ++f) {
-        const int joint = m.n + 1 + f;
-        const double q = m.arm->getJointPos(joint), qd = m.arm->getJointVel(joint);
-        const double error = m.finger_target - q;
-        const double v = std::clamp(error / (4 * dt), -m.finger_speed_cmd, m.finger_speed_cmd);
-        const double towards = std::copysign(1.0, error);
-        bool pushing = m.finger_push[f] > 0.0;
-        if (pushing && ((q - m.finger_push_from[f]) * towards > kPushDistance || std::abs(error) <= kPushDistance)) {
-          pushing = false;  // moved on: free again
-          m.finger_blocked_steps[f] = 0;
-        }
-        if (!pushing) {
-          const bool held_short = std::abs(error) > kPushDistance && qd * towards < 0.2 * std::abs(v);
-          m.finger_blocked_steps[f] = held_short ? m.finger_blocked_steps[f] + 1 : 0;
-          pushing = m.finger_blocked_steps[f] * dt >= kPushDelay;
-          if (pushing) m.finger_push_from[f] = q;
-        }
-        m.finger_push[f] = pushing ? m.finger_force_limit : 0.0;
-        if (pushing) m.arm->addJointTorque(joint, btScalar(towards * m.finger_force_limit));
-        m.finger_servo[f]->setVelocityTarget(btScalar(v));
-        m.finger_servo[f]->setMaxAppliedImpulse(btScalar(pushing ? 0.0 : m.finger_force_limit * dt));
-      }
-    }
-  }
-  Eigen::Vector3d v0, w0;
-  if (m.arm) m.tool_velocity(v0, w0);
+  for (auto& a : m.arms) a->apply_drives(dt);
   Wrench hand;
   if (m.hdd) m.apply_hand(hand);
   m.world->stepSimulation(btScalar(dt), 0, btScalar(dt));
@@ -864,38 +938,10 @@ void CellPhysics::step(double dt) {
     const Eigen::Matrix3d R = m.hdd_device_pose().linear();
     m.hdd_sensor.add(-(R.transpose() * hand.force), -(R.transpose() * hand.torque));
   }
-  if (m.arm) {
-    // Eq. (3.14) without bias and noise: the wrench the tool exerts on the sensor, from the
-    // Newton-Euler balance of everything beyond it (tool body and fingers). External forces act on
-    // it — gravity, the contacts, the operator — minus what accelerates it. Contacts are read from
-    // the contact points themselves: Bullet's per-link constraint forces also hold the finger
-    // drives' internal forces, recorded at each link's centre of mass, which would add a false
-    // moment; its joint feedback double counts when constraints are active.
-    Eigen::Vector3d v1, w1;
-    m.tool_velocity(v1, w1);
-    const Eigen::Vector3d a = (v1 - v0) / dt, alpha = (w1 - w0) / dt;
-    const Eigen::Matrix3d R = m.data->link_rotation[m.n];
-    const Eigen::Vector3d com = R * m.tool_in_link.com + m.data->link_position[m.n];
-    const Eigen::Matrix3d I = R * m.tool_in_link.rotational * R.transpose();
-    const Eigen::Isometry3d sensor = m.link_world(m.tool_link) * m.tool_com_to_sensor;
-    const Eigen::Vector3d o = sensor.translation();
-    const Eigen::Vector3d g = m.scene.physics.gravity;
-    Eigen::Vector3d force = m.tool_in_link.mass * (g - a);
-    Eigen::Vector3d torque = (com - o).cross(force) - (I * alpha + w1.cross(I * w1));
-    for (int link = m.tool_link + 1; link < m.arm->getNumLinks(); ++link) {  // fingers
-      const btMultibodyLink& l = m.arm->getLink(link);
-      const Eigen::Vector3d fw = l.m_mass * (g - a);
-      force += fw;
-      torque += (eig(l.m_cachedWorldTransform.getOrigin()) - o).cross(fw);
-    }
-    m.add_tool_contacts(dt, o, force, torque);
-    force += m.operator_wrench.force;
-    torque += m.operator_wrench.torque + (m.operator_point - o).cross(m.operator_wrench.force);
-    m.sensor.add(sensor.linear().transpose() * force, sensor.linear().transpose() * torque);
-  }
+  for (auto& a : m.arms) a->measure(dt);
 }
 
-Wrench CellPhysics::take_sensor_wrench() { return impl_->sensor.take(); }
+Wrench CellPhysics::take_sensor_wrench(int robot) { return impl_->arm_at(robot).sensor.take(); }
 
 bool CellPhysics::has_hdd() const { return impl_->hdd != nullptr; }
 
@@ -909,8 +955,8 @@ Eigen::Isometry3d CellPhysics::hdd_pose() const { return impl_->hdd_device_pose(
 
 Wrench CellPhysics::take_hdd_wrench() { return impl_->hdd_sensor.take(); }
 
-double CellPhysics::sensor_payload_mass() const { return impl_->payload_mass; }
-Eigen::Vector3d CellPhysics::sensor_payload_com() const { return impl_->payload_com; }
+double CellPhysics::sensor_payload_mass(int robot) const { return impl_->arm_at(robot).payload_mass; }
+Eigen::Vector3d CellPhysics::sensor_payload_com(int robot) const { return impl_->arm_at(robot).payload_com; }
 
 Eigen::Isometry3d CellPhysics::object_pose(const std::string& name) const {
   auto it = impl_->bodies_by_name.find(name);
@@ -918,12 +964,16 @@ Eigen::Isometry3d CellPhysics::object_pose(const std::string& name) const {
   return impl_->object_world(name);
 }
 
-Eigen::Isometry3d CellPhysics::sensor_pose() const { return impl_->link_world(impl_->tool_link) * impl_->tool_com_to_sensor; }
+Eigen::Isometry3d CellPhysics::sensor_pose(int robot) const {
+  const Impl::Arm& a = impl_->arm_at(robot);
+  return a.link_world(a.tool_link) * a.tool_com_to_sensor;
+}
 
 void CellPhysics::bodies(std::vector<BodyView>& out) const {
   out.clear();
   const Impl& m = *impl_;
-  for (const auto& s : m.robot_shapes) out.push_back({m.link_world(s.link) * s.in_com, &s.shape, s.color});
+  for (const auto& a : m.arms)
+    for (const auto& s : a->robot_shapes) out.push_back({a->link_world(s.link) * s.in_com, &s.shape, s.color});
   if (m.hdd && m.scene.hdd.tool_shape) {
     out.push_back({m.hdd_device_pose() * m.scene.hdd.tool_pose, &*m.scene.hdd.tool_shape, kToolColor});
   }
@@ -933,16 +983,20 @@ void CellPhysics::bodies(std::vector<BodyView>& out) const {
   }
 }
 
-double CellPhysics::deepest_tool_penetration() const {
+double CellPhysics::deepest_tool_penetration(int robot) const {
   const Impl& m = *impl_;
+  const Impl::Arm* only = robot >= 0 ? &m.arm_at(robot) : nullptr;
   btDispatcher* dispatcher = m.world->getDispatcher();
   double deepest = 0.0;
   for (int i = 0; i < dispatcher->getNumManifolds(); ++i) {
     const btPersistentManifold* mf = dispatcher->getManifoldByIndexInternal(i);
     bool tool = false;
     for (const btCollisionObject* body : {mf->getBody0(), mf->getBody1()}) {
-      const auto* link = btMultiBodyLinkCollider::upcast(body);
-      tool = tool || (link && link->m_multiBody == m.arm.get() && link->m_link >= m.tool_link) || (m.hdd && body == m.hdd);
+      for (const auto& a : m.arms) {
+        if (only && a.get() != only) continue;
+        tool = tool || a->owns(body, a->tool_link);
+      }
+      tool = tool || (!only && m.hdd && body == m.hdd);
     }
     if (!tool) continue;
     for (int c = 0; c < mf->getNumContacts(); ++c) deepest = std::max(deepest, -double(mf->getContactPoint(c).getDistance()));
@@ -962,19 +1016,34 @@ int CellPhysics::robot_contacts() const {
   return count;
 }
 
-double CellPhysics::arm_energy() const {
-  const Impl& m = *impl_;
+double CellPhysics::arm_contact_depth(int a, int b) const {
+  const Impl::Arm& first = impl_->arm_at(a);
+  const Impl::Arm& second = impl_->arm_at(b);
+  btDispatcher* dispatcher = impl_->world->getDispatcher();
+  double deepest = 0.0;
+  for (int i = 0; i < dispatcher->getNumManifolds(); ++i) {
+    const btPersistentManifold* mf = dispatcher->getManifoldByIndexInternal(i);
+    const bool pair = (first.owns(mf->getBody0(), -1) && second.owns(mf->getBody1(), -1)) ||
+                      (second.owns(mf->getBody0(), -1) && first.owns(mf->getBody1(), -1));
+    if (!pair) continue;
+    for (int c = 0; c < mf->getNumContacts(); ++c) deepest = std::max(deepest, -double(mf->getContactPoint(c).getDistance()));
+  }
+  return deepest;
+}
+
+double CellPhysics::arm_energy(int robot) const {
+  const Impl::Arm& a = impl_->arm_at(robot);
   double potential = 0.0;
-  for (int i = 0; i < m.arm->getNumLinks(); ++i) {
-    const btMultibodyLink& link = m.arm->getLink(i);
-    potential -= link.m_mass * m.scene.physics.gravity.dot(eig(link.m_cachedWorldTransform.getOrigin()));
+  for (int i = 0; i < a.arm->getNumLinks(); ++i) {
+    const btMultibodyLink& link = a.arm->getLink(i);
+    potential -= link.m_mass * impl_->scene.physics.gravity.dot(eig(link.m_cachedWorldTransform.getOrigin()));
   }
   // Kinetic energy from the core's mass matrix (the two models are the same arm; see physics_test).
   Eigen::VectorXd q, qd;
-  joint_state(q, qd);
-  core::RobotData data(m.model);
-  Eigen::MatrixXd M(m.n, m.n);
-  core::mass_matrix(m.model, data, q, M);
+  joint_state(q, qd, robot);
+  core::RobotData data(a.model);
+  Eigen::MatrixXd M(a.n, a.n);
+  core::mass_matrix(a.model, data, q, M);
   return 0.5 * qd.dot(M * qd) + potential;
 }
 

@@ -744,6 +744,42 @@ void refuse_duplicate_names(const std::vector<Section>& entries, const std::vect
   }
 }
 
+// `robots:` — a cell of several robots. Each entry takes a name and the keys a single-robot scene
+// has at its top (robot, ft_sensor, gripper, payload), which then may not stand beside the list.
+void read_robots(const Section& root, Scene& scene) {
+  for (const char* key : {"robot", "ft_sensor", "gripper", "payload"}) {
+    if (root.has(key)) root.fail(key, "goes into each entry of 'robots' in a scene that has that list");
+  }
+  const std::vector<Section> entries = root.sections("robots");
+  if (entries.size() < 2) root.fail("robots", "lists two or more robots (a scene of one robot gives it as 'robot')");
+  for (const Section& e : entries) {
+    Scene one;  // the entry read as the top of a single-robot scene
+    RobotScene r;
+    r.name = nonempty_text(e, "name");
+    const bool valid = std::islower(static_cast<unsigned char>(r.name[0])) &&
+                       std::all_of(r.name.begin(), r.name.end(), [](char c) { return std::islower(static_cast<unsigned char>(c)) || std::isdigit(static_cast<unsigned char>(c)); });
+    if (!valid) e.fail("name", "must be lower-case letters and digits, starting with a letter (it names the robot's channels: left -> LEFT_DSA_STATUS), got '" + r.name + "'");
+    if (!e.has("robot")) e.fail("robot", "is missing: each robot needs at least its base_pose");
+    read_robot(e, one);
+    if (!one.has_robot) e.fail("robot", "cannot be none in a list of robots");
+    if (e.has("ft_sensor")) read_ft_sensor(e.section("ft_sensor"), one.ft_sensor);
+    if (e.has("gripper")) read_gripper(e, one.gripper);
+    if (e.has("payload")) read_payload(e.section("payload"), one.payload);
+    e.finish();
+    r.robot = one.robot;
+    r.ft_sensor = one.ft_sensor;
+    r.gripper = one.gripper;
+    r.payload = one.payload;
+    scene.robots.push_back(std::move(r));
+  }
+  refuse_duplicate_names(entries, scene.robots, "robots");
+  const RobotScene& first = scene.robots.front();
+  scene.robot = first.robot;
+  scene.ft_sensor = first.ft_sensor;
+  scene.gripper = first.gripper;
+  scene.payload = first.payload;
+}
+
 }  // namespace
 
 Scene load_scene(const std::string& path) {
@@ -758,16 +794,22 @@ Scene load_scene(const std::string& path) {
     scene.name = root.has("name") ? nonempty_text(root, "name") : fs::path(path).stem().string();
     scene.description = root.text("description", "");
 
-    read_robot(root, scene);
+    if (root.has("robots")) {
+      read_robots(root, scene);
+    } else {
+      read_robot(root, scene);
+    }
     if (!scene.has_robot) {
       scene.gripper.present = false;
       for (const char* key : {"gripper", "payload"}) {
         if (root.has(key)) root.fail(key, "needs a robot to be mounted on (robot: none)");
       }
     }
-    if (root.has("ft_sensor")) read_ft_sensor(root.section("ft_sensor"), scene.ft_sensor);
-    if (root.has("gripper")) read_gripper(root, scene.gripper);
-    if (root.has("payload")) read_payload(root.section("payload"), scene.payload);
+    if (scene.robots.empty()) {
+      if (root.has("ft_sensor")) read_ft_sensor(root.section("ft_sensor"), scene.ft_sensor);
+      if (root.has("gripper")) read_gripper(root, scene.gripper);
+      if (root.has("payload")) read_payload(root.section("payload"), scene.payload);
+    }
     if (root.has("physics")) read_physics(root.section("physics"), scene.physics);
     if (root.has("objects")) {
       const std::vector<Section> entries = root.sections("objects");
@@ -795,6 +837,12 @@ Scene load_scene(const std::string& path) {
   } catch (const config::ConfigError& e) {
     throw SceneError(e.what());
   }
+}
+
+std::vector<RobotScene> robots_of(const Scene& scene) {
+  if (!scene.robots.empty()) return scene.robots;
+  if (!scene.has_robot) return {};
+  return {RobotScene{"", scene.robot, scene.ft_sensor, scene.gripper, scene.payload}};
 }
 
 }  // namespace workcell::sim

@@ -177,14 +177,29 @@ struct AmplifierSpec {
   int overcurrent_cycles = 500;    // consecutive commands beyond the torque limit before the trip
 };
 
-struct Scene {
-  std::string file;  // where it was read from
-  std::string name, description;
-  bool has_robot = true;  // false: camera-only or demonstrator-only scene (free-running)
+// One robot of the cell with what is mounted on it.
+struct RobotScene {
+  // "" for the one robot of a single-robot scene; else its name ("left"), whose upper case is the
+  // prefix of its channels (LEFT_DSA_STATUS) and whose lower case that of its frames (left_base_link).
+  std::string name;
   RobotSpec robot;
   ForceSensorSpec ft_sensor;
   GripperSpec gripper;
   PayloadSpec payload;
+};
+
+struct Scene {
+  std::string file;  // where it was read from
+  std::string name, description;
+  bool has_robot = true;  // false: camera-only or demonstrator-only scene (free-running)
+  // A single-robot scene's robot and its devices (a scene with `robots:` keeps its first here too).
+  RobotSpec robot;
+  ForceSensorSpec ft_sensor;
+  GripperSpec gripper;
+  PayloadSpec payload;
+  // A scene with several robots (`robots:`): every one of them, in the file's order. Empty for a
+  // single-robot scene; read the robots through robots_of(), which covers both.
+  std::vector<RobotScene> robots;
   PhysicsSpec physics;
   std::vector<SceneObject> objects;
   std::vector<CameraSpec> cameras;
@@ -198,5 +213,9 @@ struct Scene {
 
 // Reads and checks a scene file; throws SceneError naming file, line and field.
 Scene load_scene(const std::string& path);
+
+// The robots of a scene: its `robots:` list, or the one robot of a single-robot scene (named ""),
+// or none (robot: none).
+std::vector<RobotScene> robots_of(const Scene& scene);
 
 }  // namespace workcell::sim
