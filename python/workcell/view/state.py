@@ -517,7 +517,8 @@ class CellState:
         self.last_refusal = f"{channel}: {text}"
 
     def _bump(self, item, robot=None):
-        self.versions[item] += 1
+        # a robot's base is no item of the cell's: it counts as a change of the robots
+        self.versions[item if item in self.versions else "robots"] += 1
         if robot is not None:
             robot.versions[item] += 1
 
