@@ -239,3 +239,100 @@ def test_the_live_view_shows_the_robots_it_hears_on_the_bus(server, robot):
     finally:
         live.close()
         node.shutdown()
+
+
+# ---- the drive panel: one chosen robot ---------------------------------------------------------
+
+def test_the_drive_panel_drives_the_chosen_robot_on_its_channels_at_its_base(server, robot, tmp_path):
+    import types
+    from test_view_drive_panel import client_event
+    from workcell.frames import pose_message
+    from workcell import lcmtypes
+    from workcell.cell import ControllerClient
+    from workcell.geometry import quaternion_matrix
+    from workcell.node import Node
+    from workcell.view import drive as D
+
+    STATUS = lcmtypes.controller_status_t
+
+    class PrefixedFake:
+        """Answers its robot's commands as rt_controller does (taken, for its session) and keeps its
+        targets; `status()` publishes its robot's status with the arm at `tcp`."""
+
+        def __init__(self, lc, prefix, session):
+            self.lc, self.prefix, self.session = lc, prefix, session
+            self.commands, self.targets, self.taken, self.utime, self.mode = [], [], -1, 0, 0
+            self.tcp = pose((0.45, 0.05, 0.5), rot_z(0.2))
+            lc.subscribe(prefix + "CONTROLLER_COMMAND", self._on_command)
+            lc.subscribe(prefix + "TELEOP_TARGET",
+                         lambda channel, data: self.targets.append(lcmtypes.decode(data, lcmtypes.teleop_target_t)))
+
+        def status(self):
+            m = status(robot, seq=self.utime // 10_000)
+            self.utime += 10_000
+            m.utime, m.session, m.command_seq, m.rejected_seq, m.mode = self.utime, self.session, self.taken, -1, self.mode
+            m.state, m.stream_refused = STATUS.STATE_IDLE, 0
+            m.tcp_pose = pose_message(self.tcp)
+            self.lc.publish(self.prefix + "CONTROLLER_STATUS", m.encode())
+
+        def _on_command(self, channel, data):
+            c = lcmtypes.decode(data, lcmtypes.controller_command_t)
+            self.commands.append(c)
+            self.taken, self.mode = c.seq, c.mode
+            self.status()
+
+    lc = lcm.LCM("memq://")
+    node = Node("drive_two_arms", lcm_instance=lc, handle_signals=False, follow_sim_clock=False)
+    left, right = PrefixedFake(lc, "LEFT_", 0x1E), PrefixedFake(lc, "RIGHT_", 0x21)
+    plain = []
+    lc.subscribe("TELEOP_TARGET", lambda channel, data: plain.append(data))
+    state = CellState(robot, robots=["left", "right"])
+    state.apply("FRAMES", two_arm_frames(), 0.0)
+    controllers = {"LEFT_": ControllerClient(node, prefix="LEFT_"), "RIGHT_": ControllerClient(node, prefix="RIGHT_")}
+    posted = []
+    live = types.SimpleNamespace(node=node, server=server, robot=robot, state=state, controller=controllers["LEFT_"],
+                                 controller_for=controllers.__getitem__, post=posted.append)
+    panel = D.DrivePanel(live, program_dir=tmp_path)
+
+    def spin():
+        for _ in range(3):
+            node.spin_once(0.0)
+        while posted:
+            posted.pop(0)()
+
+    try:
+        left.status()
+        right.status()
+        spin()
+        panel._tick()
+        assert panel.robot_menu is not None and list(panel.robot_menu.options) == ["left", "right"]
+        assert panel.robot_menu.value == "left" and panel.prefix == "LEFT_"
+        # the operator picks the right arm: its controller, its stream, the gizmo at its TCP in the world
+        panel.robot_menu.value = "right"
+        panel._on_robot_menu(client_event(panel.robot_menu))
+        panel._tick()
+        assert panel.prefix == "RIGHT_" and panel.stream.channel == "RIGHT_TELEOP_TARGET"
+        T = (RIGHT_BASE @ right.tcp)
+        np.testing.assert_allclose(panel.gizmo.position, T[:3, 3], atol=1e-6)
+        np.testing.assert_allclose(quaternion_matrix(*panel.gizmo.wxyz), T[:3, :3], atol=1e-6)
+        # the deadman: MODE_STREAM on the right arm's controller, targets in its own base frame
+        panel.deadman.value = True
+        panel._on_deadman(client_event(panel.deadman))
+        spin()
+        assert panel.engaged, panel.message
+        assert [c.mode for c in right.commands] == [lcmtypes.controller_command_t.MODE_STREAM] and not left.commands
+        right.status()
+        spin()
+        panel._tick()
+        spin()
+        assert right.targets and not left.targets and not plain
+        np.testing.assert_allclose(right.targets[-1].pose.position, right.tcp[:3, 3], atol=1e-6)
+        # engaged, another robot is not taken
+        panel.robot_menu.value = "left"
+        panel._on_robot_menu(client_event(panel.robot_menu))
+        panel._tick()
+        assert panel.prefix == "RIGHT_" and panel.robot_menu.value == "right"
+        assert "release the deadman" in panel.message
+    finally:
+        panel.close()
+        node.shutdown()

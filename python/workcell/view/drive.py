@@ -26,6 +26,14 @@ for at every step, and a rest-to-rest move that no deadman or timeout ends.
 
 Stop is handled by the tick too, not by the action queue: a replay blocks that queue while it
 runs, and the tick still fires inside the replay's waits (they spin the node).
+
+Several arms (a view of LEFT_/RIGHT_ robots, workcell.view.live): the panel drives one robot at a
+time, through that robot's ControllerClient and on its TELEOP_TARGET. A **Robot** menu appears at
+the top of the folder once the view knows more than one robot (or the one it drives has a prefix);
+the default is the single one, else the unprefixed one, else the first heard. The choice changes
+only while the deadman is off and nothing replays. The gizmo is in the scene's root (the world of
+a two-arm cell), so it is placed at base @ TCP and its pose is taken back into the robot's base
+before it is streamed.
 """
 from __future__ import annotations
 
@@ -103,10 +111,10 @@ def moved(A, B, position=FOLLOW_POSITION, angle=FOLLOW_ANGLE) -> bool:
     return math.acos(max(-1.0, min(1.0, c))) > angle
 
 
-def status_text(s, *, engaged, replaying=False) -> str:
+def status_text(s, *, engaged, replaying=False, channel="CONTROLLER_STATUS") -> str:
     """The panel's line on the controller: mode, state, the deadman, what limits it now."""
     if s is None:
-        return "**no CONTROLLER_STATUS yet** (is rt_controller running on this bus?)"
+        return f"**no {channel} yet** (is rt_controller running on this bus?)"
     mode = MODE_NAMES.get(s.mode, str(s.mode))
     state = STATE_NAMES.get(s.state, str(s.state))
     parts = [f"mode **{mode}**, {state.lower()}",
@@ -153,6 +161,7 @@ class _Asked:
     pose: np.ndarray | None = None      # the gizmo's pose (deadman on, the latest drag)
     joints: np.ndarray | None = None    # the sliders' joints (rad), when they were moved last
     source: str = "pose"                # which of the two is the target: "pose" or "joints"
+    robot: str | None = None            # the channel prefix of the robot picked in the menu
     dragging: bool = False
     holder: int | None = None           # the viser client that turned the deadman on
     waypoint: bool = False
@@ -174,6 +183,14 @@ class DrivePanel:
         self.node = live.node
         self.controller = live.controller
         self.server = live.server
+        self._key_file = key_file
+        # A LiveView of several robots has these; a view of one robot (and the tests' stand-in) not.
+        self._controller_for = getattr(live, "controller_for", None)
+        self._state = getattr(live, "state", None)
+        self.prefix = self.controller.channels.prefix     # the robot driven
+        self._base = np.eye(4)         # its base frame in the scene's root (the gizmo's frame)
+        self.robot_menu = None         # the Robot menu, once there is a choice
+        self._menu = {}                # its labels -> channel prefixes
         self.robot = getattr(live, "robot", None)
         if self.robot is None:
             from workcell import _core
@@ -212,7 +229,8 @@ class DrivePanel:
             GIZMO_NAME, scale=scale, depth_test=False, disable_sliders=True)
         self.gizmo.on_update(self._on_gizmo)
         self.server.on_client_disconnect(self._on_disconnect)
-        with gui.add_folder("Drive"):
+        self._folder = gui.add_folder("Drive")
+        with self._folder:
             self.deadman = gui.add_checkbox(
                 "Deadman", False,
                 hint="On: the gizmo and the sliders move the robot (the target is streamed 50 times a second); "
@@ -279,7 +297,7 @@ class DrivePanel:
             if not self._asked.deadman:
                 return
             try:
-                self._asked.pose = gizmo_pose(event.target.wxyz, event.target.position)
+                self._asked.pose = self._in_robot_base(gizmo_pose(event.target.wxyz, event.target.position))
                 self._asked.source = "pose"
             except ValueError as error:
                 self._say_later = f"gizmo ignored: {error}"
@@ -296,6 +314,12 @@ class DrivePanel:
     def _on_record_click(self, event):
         with self._lock:
             self._asked.waypoint = True
+
+    def _on_robot_menu(self, event):
+        if event.client is None:      # our own placement of the value (the bus thread)
+            return
+        with self._lock:
+            self._asked.robot = self._menu.get(self.robot_menu.value)
 
     def _on_stop_click(self, event):
         with self._lock:
@@ -320,6 +344,7 @@ class DrivePanel:
             self._in_tick = False
 
     def _step(self):
+        self._choose_robot()
         with self._lock:
             asked = dataclasses.replace(self._asked)
             self._asked.waypoint = False
@@ -352,6 +377,11 @@ class DrivePanel:
             # The deadman off: the trigger alone, at the arm's TCP (the controller takes a target
             # in any mode; with the deadman off it moves nothing), so the arm's pose is recorded.
             self._send(lambda: self.stream.send_pose(self.controller.tcp(), deadman=False, waypoint=True))
+        if asked.waypoint and self.prefix:
+            # workcell.programming.teleop.WaypointRecorder hears the unprefixed TELEOP_TARGET and
+            # CONTROLLER_STATUS only: the trigger went to the controller, no waypoint is kept here
+            self.say(f"Record waypoint: the view records waypoints of the unprefixed robot only, not of "
+                     f"{self.controller.channels.robot}")
         if s is not None:
             self._follow(asked)
             self._watch_refusals(s)
@@ -409,13 +439,101 @@ class DrivePanel:
 
     def _gizmo_pose(self):
         try:
-            return gizmo_pose(self.gizmo.wxyz, self.gizmo.position)
+            return self._in_robot_base(gizmo_pose(self.gizmo.wxyz, self.gizmo.position))
         except ValueError:
             return np.full((4, 4), np.inf)
 
+    def _in_robot_base(self, T):
+        """A pose of the scene's root (the gizmo's) in the driven robot's base frame."""
+        base = self._base
+        return T if np.array_equal(base, np.eye(4)) else np.linalg.inv(base) @ T
+
     def _place_gizmo(self, T):
+        """The gizmo at the driven robot's pose T (its base frame), drawn in the scene's root."""
+        if not np.array_equal(self._base, np.eye(4)):
+            T = self._base @ T
         self.gizmo.position = tuple(float(x) for x in T[:3, 3])
         self.gizmo.wxyz = tuple(float(x) for x in matrix_quaternion(T[:3, :3]))
+
+    # -- which robot is driven (the bus thread) -----------------------------------------------
+
+    def _choose_robot(self):
+        """The Robot menu kept to the robots the view shows, the driven robot's base kept to the
+        state's, and the operator's choice taken when the deadman is off and nothing replays."""
+        state = self._state
+        if state is None or self._controller_for is None:
+            return
+        with state.lock:
+            robots = [(r.label, r.prefix) for r in state.shown_robots()]
+            here = state.robot_view(self.prefix)
+            base = here.base.copy() if here is not None else np.eye(4)
+        if len(robots) > 1 or any(prefix for _, prefix in robots):
+            self._update_menu(robots)
+        with self._lock:
+            chosen = self._asked.robot
+        prefixes = [prefix for _, prefix in robots]
+        if chosen is None and self.prefix not in prefixes and prefixes:
+            # the default: the single robot, else the unprefixed one, else the first heard
+            chosen = "" if "" in prefixes else prefixes[0]
+        if chosen is not None and chosen != self.prefix and chosen in prefixes:
+            if self.engaged or self.replaying or self._release_left > 0:
+                with self._lock:
+                    self._asked.robot = None
+                self._show_choice()
+                self.say("release the deadman (and stop a replay) before driving another robot")
+            else:
+                self._drive(chosen)
+                return
+        if not np.array_equal(base, self._base):
+            with self._lock:
+                self._base = base
+            if not self.engaged and self.controller.status is not None:
+                self._place_gizmo(self.controller.tcp())
+
+    def _drive(self, prefix):
+        """Drive the robot of `prefix` from now on: its controller, a stream on its TELEOP_TARGET."""
+        self.recorder.close()
+        self.controller = self._controller_for(prefix)
+        self.prefix = prefix
+        self.stream = TargetStream(self.node, self.controller, key_file=self._key_file)
+        self.recorder = WaypointRecorder(self.node, self.controller, key=self.stream.key, on_record=self._on_record)
+        self._refused_seen, self._target, self._stream_command = None, None, None
+        with self._state.lock:
+            here = self._state.robot_view(prefix)
+            base = here.base.copy() if here is not None else np.eye(4)
+        with self._lock:
+            self._asked.robot = None
+            self._base = base
+        self._show_choice()
+        if self.controller.status is not None:
+            self._place_gizmo(self.controller.tcp())
+        self.say(f"driving {self.controller.channels.robot or 'the robot'} "
+                 f"({self.controller.channels.controller_command})")
+
+    def _update_menu(self, robots):
+        labels = dict(robots)
+        if labels == self._menu:
+            return
+        self._menu = labels
+        options = list(labels)
+        current = self._label() if self._label() in labels else options[0]
+        if self.robot_menu is None:
+            with self._folder:
+                self.robot_menu = self.server.gui.add_dropdown(
+                    "Robot", options, initial_value=current, order=self.deadman.order - 1.0,
+                    hint="the robot the gizmo, the sliders and the buttons drive (the deadman off to change)")
+            self.robot_menu.on_update(self._on_robot_menu)
+        else:
+            self.robot_menu.options = options
+            self._show_choice()
+
+    def _label(self):
+        return self.controller.channels.robot or "robot"
+
+    def _show_choice(self):
+        if self.robot_menu is not None and self.robot_menu.value != self._label():
+            if self._label() in self.robot_menu.options:
+                self.robot_menu.value = self._label()
 
     def _watch_refusals(self, s):
         if self._refused_seen is None:
@@ -434,7 +552,7 @@ class DrivePanel:
         s = self.controller.status
         why = None
         if s is None:
-            why = "no CONTROLLER_STATUS yet: is rt_controller running on this bus?"
+            why = f"no {self.controller.channels.controller_status} yet: is rt_controller running on this bus?"
         elif self.replaying:
             why = "a program is replaying: press Stop first"
         if why is None:
@@ -509,7 +627,7 @@ class DrivePanel:
     def _command(self, mode, what, **fields) -> bool:
         s = self.controller.status
         if s is None:
-            self.say(f"{what}: no CONTROLLER_STATUS yet (is rt_controller running?)")
+            self.say(f"{what}: no {self.controller.channels.controller_status} yet (is rt_controller running?)")
             return False
         if s.state == STATUS.STATE_STOPPED and not fields.get("alarm_reset"):
             # A stopped controller refuses every command but an alarm reset; it holds already.
@@ -591,7 +709,8 @@ class DrivePanel:
         self._set_markdown(self.message_md, text)
 
     def _show_status(self, s):
-        self._set_markdown(self.status_md, status_text(s, engaged=self.engaged, replaying=self.replaying))
+        self._set_markdown(self.status_md, status_text(s, engaged=self.engaged, replaying=self.replaying,
+                                                       channel=self.controller.channels.controller_status))
         # An action that failed in the view's queue (LiveView keeps its error): said here too.
         error = getattr(self.live, "last_action_error", "")
         if error and error != self._action_error_seen:
