@@ -336,3 +336,52 @@ def test_the_drive_panel_drives_the_chosen_robot_on_its_channels_at_its_base(ser
     finally:
         panel.close()
         node.shutdown()
+
+
+# ---- playback of a two-arm log -------------------------------------------------------------------
+
+def write_two_arm_log(path, robot):
+    """1 s of two arms: FRAMES once, each robot's status at 100 Hz (the right arm turning its first
+    joint), the left arm going to MODE_STREAM at 0.5 s and a waypoint on RIGHT_TELEOP_TARGET."""
+    from workcell import lcmtypes
+    log = lcm.EventLog(str(path), "w", overwrite=True)
+    t0 = 1_700_000_000_000_000
+    log.write_event(t0, "FRAMES", two_arm_frames().encode())
+    for k in range(100):
+        t = t0 + 10_000 * (k + 1)
+        left = status(robot, Q_LEFT, seq=k)
+        left.mode = lcmtypes.controller_command_t.MODE_STREAM if k >= 50 else 0
+        log.write_event(t, "LEFT_CONTROLLER_STATUS", left.encode())
+        log.write_event(t + 1, "RIGHT_CONTROLLER_STATUS", status(robot, Q_RIGHT + [0.005 * k, 0, 0, 0, 0, 0], seq=k).encode())
+    target = lcmtypes.teleop_target_t()
+    target.waypoint, target.mac = True, b""
+    target.pose = lcmtypes.pose_t()
+    target.pose.orientation = [1.0, 0.0, 0.0, 0.0]
+    log.write_event(t0 + 700_000, "RIGHT_TELEOP_TARGET", target.encode())
+    log.close()
+
+
+@pytest.mark.filterwarnings("ignore:.*the log carries no types")
+def test_a_two_arm_log_plays_both_robots_at_their_bases_with_events_naming_them(tmp_path, robot):
+    from workcell.view.playback import Playback
+
+    class Drawn:
+        def draw(self, state):
+            self.state = state
+
+    path = tmp_path / "two_arms.lcmlog"
+    write_two_arm_log(path, robot)
+    with Playback(None, Drawn(), path, robot, gui=False) as playback:
+        state = playback.seek(0.6)
+        assert not state.refused, state.last_refusal
+        left, right = state.robot_view("LEFT_"), state.robot_view("RIGHT_")
+        np.testing.assert_allclose(left.joints, Q_LEFT)
+        # the statuses at or before 0.6 s after the log's start: the left one of k = 59 at 0.6 s,
+        # the right one 1 µs after each left one, so k = 58
+        assert (left.status.seq, right.status.seq) == (59, 58)
+        np.testing.assert_allclose(right.joints[0], Q_RIGHT[0] + 0.005 * 58)
+        np.testing.assert_allclose(right.base, RIGHT_BASE, atol=1e-12)
+        assert len(right.executed_tcp) > 1                 # its own path over the window
+        labels = [m.text for m in playback.events]
+        assert "left: controller STREAM, IDLE" in labels and "right: waypoint 1 recorded" in labels
+        assert any(m.channel == "LEFT_CONTROLLER_STATUS" for m in playback.events)

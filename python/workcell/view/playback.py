@@ -16,7 +16,8 @@ No bus: a log played here never reaches LCM. A damaged log (cut short, bytes tha
 plays up to the damage, and the panel says at which byte and what was wrong; an event whose
 bytes do not decode is counted and named in the panel too. Messages decode by the types the log
 carries (LogIndex.decoder), so an old log plays after a type changed; the panel shows the decoder's
-notes (a log without types, decoded with this build's).
+notes (a log without types, decoded with this build's). A log of several arms plays every robot
+whose channels it holds (`LEFT_CONTROLLER_STATUS`, ...), and its events name the robot.
 """
 from __future__ import annotations
 
@@ -32,8 +33,9 @@ from typing import Optional
 
 import numpy as np
 
+from workcell.channels import robot_of, split_channel
 from workcell.logfile import LogError, LogIndex
-from workcell.view.state import DEFAULT_CAMERA_NAME, CellState, view_channels
+from workcell.view.state import DEFAULT_CAMERA_NAME, ROBOT_VIEW_CHANNELS, CellState, view_channels
 
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x")
 # Playing redraws at this rate of the wall clock (a seek-sized step costs far less than its period).
@@ -87,23 +89,26 @@ def log_moments(index: LogIndex):
             notes.append("no jump-to events from %s: %s" % (channel, error))
             return None
 
-    cols = columns("CONTROLLER_STATUS", ["mode", "state", "safety_limits"])
-    if cols is not None:
-        times = index.channel("CONTROLLER_STATUS").times
+    for channel in _robot_channels(index.channels, "CONTROLLER_STATUS"):
+        cols = columns(channel, ["mode", "state", "safety_limits"])
+        if cols is None:
+            continue
+        who = _robot_words(channel)
+        times = index.channel(channel).times
         modes, states, limits = cols["mode"], cols["state"], cols["safety_limits"].astype(np.int64)
         mode_names, state_names = _names(command_t, "MODE_"), _names(status_t, "STATE_")
         limit_names = {v: k for k, v in _names(status_t, "LIMIT_").items() if v}
         changed = np.flatnonzero(np.r_[True, (modes[1:] != modes[:-1]) | (states[1:] != states[:-1])])
         for i in changed:
-            moments.append(LogMoment(float(times[i]), "CONTROLLER_STATUS", "controller %s, %s" % (
-                mode_names.get(int(modes[i]), modes[i]), state_names.get(int(states[i]), states[i]))))
+            moments.append(LogMoment(float(times[i]), channel, "%scontroller %s, %s" % (
+                who, mode_names.get(int(modes[i]), modes[i]), state_names.get(int(states[i]), states[i]))))
         rising = limits & ~np.r_[0, limits[:-1]]
         last_said = {}
         for i in np.flatnonzero(rising):
             for name, bit in limit_names.items():
                 if rising[i] & bit and times[i] - last_said.get(bit, -math.inf) >= LIMIT_REPEAT_S:
                     last_said[bit] = times[i]
-                    moments.append(LogMoment(float(times[i]), "CONTROLLER_STATUS", "safety limit %s" % name))
+                    moments.append(LogMoment(float(times[i]), channel, "%ssafety limit %s" % (who, name)))
 
     def bursts(channel):
         found = index.channels.get(channel)
@@ -139,11 +144,13 @@ def log_moments(index: LogIndex):
             if i == 0 or key[i] != key[i - 1]:
                 moments.append(LogMoment(float(times[i]), "DEMO_PHASE", "demonstration %d, phase %d %s" % (
                     key[i][0], key[i][1], cols["phase_name"][i])))
-    cols = columns("TELEOP_TARGET", ["waypoint"])
-    if cols is not None:
-        times = index.channel("TELEOP_TARGET").times
+    for channel in _robot_channels(index.channels, "TELEOP_TARGET"):
+        cols = columns(channel, ["waypoint"])
+        if cols is None:
+            continue
+        times = index.channel(channel).times
         for n, i in enumerate(np.flatnonzero(cols["waypoint"])):
-            moments.append(LogMoment(float(times[i]), "TELEOP_TARGET", "waypoint %d recorded" % (n + 1)))
+            moments.append(LogMoment(float(times[i]), channel, "%swaypoint %d recorded" % (_robot_words(channel), n + 1)))
     cols = columns("NODE_STATUS", ["name", "state"])
     if cols is not None:
         times = index.channel("NODE_STATUS").times
@@ -158,6 +165,19 @@ def log_moments(index: LogIndex):
         notes.append("the jump-to list shows the first %d of %d events" % (MAX_EVENTS, len(moments)))
         moments = moments[:MAX_EVENTS]
     return moments, notes
+
+
+def _robot_channels(channels, name):
+    """The channels of a log that are `name` of some robot: the plain one first, then the prefixed
+    ones by name (LEFT_CONTROLLER_STATUS, RIGHT_CONTROLLER_STATUS)."""
+    found = [c for c in channels if split_channel(c)[1] == name]
+    return sorted(found, key=lambda c: (c != name, c))
+
+
+def _robot_words(channel) -> str:
+    """"left: " for a channel of the robot left, "" for a single arm's plain one."""
+    prefix = split_channel(channel)[0]
+    return "%s: " % robot_of(prefix) if prefix else ""
 
 
 def log_camera(channels) -> str:
@@ -186,7 +206,11 @@ class Playback:
         self.damage = self.index.damage
         self.events, self.notes = log_moments(self.index)
         self.state_options.setdefault("camera", log_camera(self.index.channels))
+        # a robot's channels under its prefix too: CellState keeps apart the robots it is given
+        robot_channels = [c for c in self.index.channels
+                          if split_channel(c)[0] and split_channel(c)[1] in ROBOT_VIEW_CHANNELS]
         self.channels = [c for c in view_channels(self.state_options["camera"]) if c in self.index.channels]
+        self.channels += sorted(robot_channels)
         self.path_seconds = float(self.state_options.get("path_seconds", 10.0))
         self.undecodable: Counter = Counter()
         self.last_undecodable: Optional[str] = None
@@ -260,7 +284,7 @@ class Playback:
     def _rows(self, channel, t0, t1):
         """The events of `channel` a state at t1 needs, given one already built at t0 (None: a
         fresh state): the latest in (t0, t1], or all of a window channel's."""
-        if channel == "CONTROLLER_STATUS":
+        if split_channel(channel)[1] == "CONTROLLER_STATUS":     # any robot's: its executed path
             start = t1 - self.path_seconds if t0 is None else max(t0, t1 - self.path_seconds)
             rows = self.index.between(channel, start, t1)
             if t0 is None and rows.stop - rows.start > PATH_STATUSES:
