@@ -254,20 +254,20 @@ class CfsTrajectoryPlanner:
             np.zeros((K, P, STEP_SAMPLES, n))
         knots = problem.knots(z)
         around = np.vstack([ends[0], D, ends[1]])
-        sweep = np.abs(np.diff(knots, axis=0)) @ self._arms
-        bound = 0.5 * (around[:-1] + around[1:] - sweep[:, None])
+        # Per step and pair; against a moving arm the sweep adds how far that arm moves meanwhile.
+        bound = 0.5 * (around[:-1] + around[1:] - problem.step_sweeps(knots))
         reach = problem.d_min + min(self.settings.activation_distance, STEP_ACTIVATION_M)
         near = bound < reach
         steps, pairs = np.any(near, axis=1), np.flatnonzero(np.any(near, axis=0))
         if pairs.size:       # only the pairs that come near on some step: far ones cost samples for nothing
-            Ds[:, pairs, 0], S[:, pairs, 0], Gs[:, pairs, 0] = problem.pairs.step_minima(
+            Ds[:, pairs, 0], S[:, pairs, 0], Gs[:, pairs, 0] = problem.step_minima(
                 knots, self.resolution_m, steps, pairs, above=reach)
         if previous is not None:
             s_prev = previous[:, :, 0]
             again = (s_prev > 0.0) & (s_prev < 1.0) & (np.abs(s_prev - S[:, :, 0]) > 1e-12) & steps[:, None]
             i, k = np.nonzero(again)
             if i.size:
-                Ds[i, k, 1], Gs[i, k, 1] = problem.pairs.distances_at(knots, i, s_prev[i, k], k)
+                Ds[i, k, 1], Gs[i, k, 1] = problem.distances_at(knots, i, s_prev[i, k], k)
                 S[i, k, 1] = s_prev[i, k]
         return _Distances(D, G, Ds.reshape(K, P * STEP_SAMPLES), S.reshape(K, P * STEP_SAMPLES),
                           Gs.reshape(K, P * STEP_SAMPLES, n))
@@ -334,10 +334,8 @@ class CfsTrajectoryPlanner:
         if shape != self._shape:
             self._structure(problem)
             self._shape, self._qp = shape, None
-        if s.between_knots:
-            self._arms = problem.robot.lever_arms()
         # The waypoints' distances (fixed knots) bound the first and last steps' samples.
-        ends = problem.pairs.distances_many(np.vstack([problem.x_start, problem.x_goal]))
+        ends = problem.end_distances()
         z = problem.initial_guess()
         dist = self._distances(problem, z, ends)
         cost, violation = problem.cost(z), self._violation(problem, dist)

@@ -42,23 +42,40 @@ def lever_arms(robot):
     return robot.lever_arms()
 
 
-def check_path(robot, obstacles, knots, limits=None, resolution_m=DEFAULT_RESOLUTION_M):
+def check_path(robot, obstacles, knots, limits=None, resolution_m=DEFAULT_RESOLUTION_M, moving=(), times=None):
     """Check the piecewise-linear joint path through `knots` ((K+1) x dof) against `obstacles`
-    (NamedObstacle, their ignore_capsules respected); `limits` (Limits) adds the joint limits."""
+    (NamedObstacle, their ignore_capsules respected); `limits` (Limits) adds the joint limits.
+
+    With `moving` (moving.MovingArm) the path is timed, knot k at times[k], and the other arms'
+    capsules are checked at each sample's time, the samples spaced by both arms' travel
+    (PairSet.step_minima); the robot then holds its last knot while any of them still moves, and
+    that hold is checked as one more step (knots[-1] -> knots[-1] until the last arm's end)."""
     knots = np.ascontiguousarray(knots, dtype=float)
-    pairs = PairSet(robot, obstacles)
+    pairs = PairSet(robot, obstacles, moving)
     within = True
     if limits is not None:
         within = bool(np.all(knots >= limits.lower - 1e-9) and np.all(knots <= limits.upper + 1e-9))
     if not len(pairs):
         return CheckResult(math.inf, math.inf, True, within, 0, 0, "", resolution_m)
+    if moving:
+        if times is None or len(times) != len(knots):
+            raise ValueError("check_path: a path checked against moving arms needs one time per knot")
+        times = np.asarray(times, dtype=float)
+        end = max(arm.end_time for arm in moving)
+        if len(knots) == 1 or end > times[-1]:          # the hold at the end, while an arm still moves
+            knots = np.vstack([knots, knots[-1:]])
+            times = np.r_[times, max(end, times[-1] + 1e-6)]
     if len(knots) < 2:
         name = f"{pairs.capsule_name(0)}/{pairs.obstacle_name(0)}"
         return CheckResult(math.inf, math.inf, True, within, 0, 0, name, resolution_m)
     # Per step and pair the smallest sampled distance and its s (samples s = i / c_k, both ends).
-    D, S, _ = robot.step_minima(knots, pairs.obstacles, pairs.index_pairs, resolution_m)
+    D, S, _ = pairs.step_minima(knots, resolution_m, times=times)
     K = len(D)
     counts = np.maximum(1, np.ceil(np.abs(np.diff(knots, axis=0)) @ robot.lever_arms() / resolution_m))
+    if moving:
+        from .moving import sample_counts
+        own = np.abs(np.diff(knots, axis=0)) @ robot.lever_arms()
+        counts = np.maximum(counts, sample_counts(own, pairs.moving_sweeps(knots, times).max(axis=1), resolution_m))
     samples = int(counts.sum()) + 1      # the steps share their end knots
     # A step's end knot is the next step's start: report a minimum there for the later step (its s = 0
     # sample is the knot itself), as a scan of the samples in path order finds it first there.

@@ -83,12 +83,26 @@ class Planner:
 
 
 def plan_segment(planner, scenario, robot, index, temporal=True, resolution_m=DEFAULT_RESOLUTION_M):
-    """Plan segment `index` (0-based) of the scenario and check it."""
+    """Plan segment `index` (0-based) of the scenario and check it. Against moving arms
+    (scenario.moving) the segment keeps its fixed step: retiming it (the temporal layer) would
+    move its knots in time against the other arm's, so `temporal` must be False then; the check
+    is timed, and the last segment's hold at the goal is checked while an arm still moves."""
+    if temporal and scenario.moving:
+        raise ValueError("plan_segment: a segment planned against moving arms keeps its fixed step (temporal=False)")
     started = time.perf_counter()
     problem = scenario.segment(robot, index)
     result = planner.trajectory(problem)
     computation = time.perf_counter() - started
-    check = check_path(robot, scenario.obstacles, result.knots, scenario.limits, resolution_m)
+
+    def check_of(knots):
+        if not scenario.moving:
+            return check_path(robot, scenario.obstacles, knots, scenario.limits, resolution_m)
+        # Only the last segment holds its goal for good; an earlier one's end is the next one's start.
+        last = index == scenario.num_segments - 1
+        arms = scenario.moving if last else tuple(_until(arm, problem.knot_times[-1]) for arm in scenario.moving)
+        return check_path(robot, scenario.obstacles, knots, scenario.limits, resolution_m, arms, problem.knot_times)
+
+    check = check_of(result.knots)
     if planner.solver == "cfs" and result.converged and not check.collision_free:
         # CFS keeps d_min on the dense check's samples (between_knots), so this is rare: with
         # between_knots off (the thesis's knots-only problem), or a check finer than CFS's.
@@ -97,12 +111,25 @@ def plan_segment(planner, scenario, robot, index, temporal=True, resolution_m=DE
         fallback_started = time.perf_counter()
         result = planner.fallback(problem, result, why)
         computation += time.perf_counter() - fallback_started
-        check = check_path(robot, scenario.obstacles, result.knots, scenario.limits, resolution_m)
+        check = check_of(result.knots)
     timed = None
     if temporal:
         temporal_problem = TemporalProblem(result.knots, scenario.limits, scenario.weights, scenario.settings.min_step_s)
         timed = planner.temporal(temporal_problem, np.full(problem.steps, scenario.dt))
     return SegmentPlan(index + 1, planner.solver, result, check, timed, computation, problem.steps * scenario.dt)
+
+
+def _until(arm, end):
+    """The moving arm `arm` cut at time `end` (its knots after it dropped, its position at `end`
+    the last): the check of a segment that is not the last one does not hold its end knot."""
+    from .moving import MovingArm
+
+    if arm.end_time <= end:
+        return arm
+    keep = arm.times < end
+    times = np.r_[arm.times[keep], end]
+    knots = np.vstack([arm.knots[keep], arm.configurations([end])])
+    return MovingArm(arm.robot, arm.base, times, knots, arm.name)
 
 
 def iter_plans(scenario, robot, solver="cfs", temporal=True, segments=None, resolution_m=DEFAULT_RESOLUTION_M):

@@ -177,15 +177,19 @@ class Scenario:
     limits: Limits
     settings: SolverSettings = field(default_factory=SolverSettings)
     description: str = ""
+    moving: tuple = ()            # moving.MovingArm: other arms, on the clock of start_time
+    start_time: float = 0.0       # s: when the first segment starts on the moving arms' clock
 
     @property
     def num_segments(self):
         return len(self.waypoints) - 1
 
     def segment(self, robot, i):
-        """The TrajectoryProblem of segment i (0-based)."""
+        """The TrajectoryProblem of segment i (0-based). With moving arms, segment i starts when
+        the earlier ones end at the fixed step (they are not retimed: planner.plan_segment)."""
         return TrajectoryProblem(robot, self.waypoints[i], self.waypoints[i + 1], self.segment_steps[i], self.dt,
-                                 self.obstacles, self.weights, self.limits, self.d_min)
+                                 self.obstacles, self.weights, self.limits, self.d_min, moving=self.moving,
+                                 start_time=self.start_time + self.dt * sum(self.segment_steps[:i]))
 
 
 def load_scenario(path, robot=None):
@@ -341,9 +345,16 @@ def _check_waypoints(scenario, robot, top, lines):
 class PairSet:
     """The (capsule, obstacle) pairs that are checked, in the core's capsule-major order with the
     ignored pairs left out. Distances and gradients come from the C++ core, many configurations
-    per call (`robot.pair_distances`): one FK per configuration and no Python loop over pairs."""
+    per call (`robot.pair_distances`): one FK per configuration and no Python loop over pairs.
 
-    def __init__(self, robot, obstacles):
+    With `moving` (moving.MovingArm: another arm's capsules over time) the set also holds a pair
+    per robot capsule and capsule of each moving arm, after the static pairs (indices
+    `num_static` on). Their distances depend on time as well: every call then takes `times`, the
+    time of each configuration (or of each knot of a path), and evaluates the moving arms'
+    capsules at those times (through `robot.pair_distances_at`, one call for all configurations,
+    the obstacles differing per time). Gradients are always wrt the planned robot's q only."""
+
+    def __init__(self, robot, obstacles, moving=()):
         self.robot = robot
         self.named = tuple(obstacles)
         self.obstacles = [o.obstacle for o in self.named]
@@ -352,53 +363,211 @@ class PairSet:
         self.pairs = [(c, o) for c, name in enumerate(self.capsules) for o in range(n_obs)
                       if name not in self.named[o].ignore_capsules]
         self.index_pairs = np.array(self.pairs, dtype=np.int32).reshape(-1, 2)   # P x 2 (capsule, obstacle)
+        self.num_static = len(self.pairs)
+        self.moving = tuple(moving)
+        # Moving pairs (capsule, arm, arm's capsule); `_block` places arm m's capsule j in the
+        # concatenation of every arm's capsules at one time.
+        offsets = np.cumsum([0] + [len(a) for a in self.moving])
+        self._block_size = int(offsets[-1])
+        self.moving_pairs = [(c, m, j) for c in range(len(self.capsules)) for m, arm in enumerate(self.moving)
+                             for j in range(len(arm))]
+        mp = np.array(self.moving_pairs, dtype=np.int64).reshape(-1, 3)
+        self._moving_capsule = mp[:, 0]
+        self._moving_arm = mp[:, 1]
+        self._block = offsets[mp[:, 1]] + mp[:, 2] if len(mp) else np.zeros(0, dtype=np.int64)
 
     def __len__(self):
-        return len(self.pairs)
+        return self.num_static + len(self.moving_pairs)
 
     def capsule_name(self, k):
+        if k >= self.num_static:
+            return self.capsules[self.moving_pairs[k - self.num_static][0]]
         return self.capsules[self.pairs[k][0]]
 
     def obstacle_name(self, k):
+        if k >= self.num_static:
+            _, m, j = self.moving_pairs[k - self.num_static]
+            return f"{self.moving[m].name}:{self.moving[m].capsule_names[j]}"
         return self.named[self.pairs[k][1]].name
 
-    def distances(self, q):
-        """Signed distance of every checked pair at configuration q (m)."""
-        return self.distances_many(np.reshape(q, (1, -1)))[0]
+    def _times(self, times, count, what):
+        if not self.moving:
+            return None
+        if times is None:
+            raise ValueError(f"{what}: the pair set has moving obstacles, so every configuration needs its time")
+        times = np.asarray(times, dtype=float).reshape(-1)
+        if len(times) != count:
+            raise ValueError(f"{what}: {len(times)} times for {count} configurations")
+        return times
 
-    def distances_many(self, Q):
-        """Signed distances at each row of Q (m x dof): m x pairs (m)."""
+    # -- the moving pairs -------------------------------------------------------------------
+    def _moving_at(self, knots, steps, s, t, pairs):
+        """(D (M,), G (M x dof)) of moving pair pairs[i] (an index into moving_pairs) at the point
+        s[i] of step steps[i] of the path through `knots`, the moving arms at time t[i]: one core
+        call, the obstacle list holding every arm's capsules at each distinct time."""
+        if not len(steps):
+            return np.zeros(0), np.zeros((0, self.robot.model.dof))
+        unique, which = np.unique(t, return_inverse=True)
+        per_arm = [arm.obstacles_many(unique) for arm in self.moving]
+        obstacles = [o for u in range(len(unique)) for arm in per_arm for o in arm[u]]
+        table = np.column_stack([self._moving_capsule[pairs],
+                                 which * self._block_size + self._block[pairs]]).astype(np.int32)
+        return self.robot.pair_distances_at(np.ascontiguousarray(knots, dtype=float), obstacles, table,
+                                            np.ascontiguousarray(steps, dtype=np.int64),
+                                            np.ascontiguousarray(s, dtype=float),
+                                            np.arange(len(steps), dtype=np.int64))
+
+    def _moving_many(self, Q, times):
+        """Moving pairs at each row of Q at its time: D (m x Pm), G (m x Pm x dof)."""
+        m, Pm = len(Q), len(self.moving_pairs)
+        knots = np.vstack([Q, Q[-1:]]) if m else Q
+        rows, pairs = np.repeat(np.arange(m), Pm), np.tile(np.arange(Pm), m)
+        D, G = self._moving_at(knots, rows, np.zeros(len(rows)), times[rows], pairs)
+        return D.reshape(m, Pm), G.reshape(m, Pm, -1)
+
+    def moving_sweeps(self, knots, times):
+        """Per step of the path through `knots` at `times` and moving arm: how far the arm's points
+        may move during the step (its speed bound times the step's duration), K x arms."""
+        t0, t1 = times[:-1], times[1:]
+        return np.column_stack([a.speed_bound(t0, t1) * (t1 - t0) for a in self.moving]) if self.moving \
+            else np.zeros((len(t0), 0))
+
+    def sweeps(self, knots, times=None):
+        """Per step of the path through `knots` and pair: a bound on how much the pair's distance
+        can change along the step, K x pairs (m): the robot's travel lever_arms . |dq| for every
+        pair, plus the moving arm's own travel for its pairs."""
+        knots = np.asarray(knots, dtype=float)
+        own = np.abs(np.diff(knots, axis=0)) @ self.robot.lever_arms()
+        out = np.repeat(own[:, None], len(self), axis=1)
+        if self.moving_pairs:
+            times = self._times(times, len(knots), "sweeps")
+            out[:, self.num_static:] += self.moving_sweeps(knots, times)[:, self._moving_arm]
+        return out
+
+    def _moving_step_minima(self, knots, times, resolution_m, steps, pairs, above):
+        """step_minima for moving pairs (indices into moving_pairs): each step sampled at
+        s = i / c_k, c_k from moving.sample_counts (both arms' travel), at the times
+        t_k + s (t_{k+1} - t_k); with `above`, a (step, pair) whose bound (D_k + D_{k+1} -
+        sweep) / 2 exceeds it is not sampled, as in the core's step_minima."""
+        from .moving import sample_counts
+
+        K, n = len(knots) - 1, self.robot.model.dof
+        Pm = len(pairs)
+        D, S, G = np.full((K, Pm), math.inf), np.full((K, Pm), -1.0), np.zeros((K, Pm, n))
+        if K < 1 or Pm == 0:
+            return D, S, G
+        mask = np.ones(K, dtype=bool) if steps is None else np.asarray(steps, dtype=bool)
+        own = np.abs(np.diff(knots, axis=0)) @ self.robot.lever_arms()
+        other = self.moving_sweeps(knots, times)                       # K x arms
+        sweep = own[:, None] + other[:, self._moving_arm[pairs]]       # K x Pm
+        active = np.repeat(mask[:, None], Pm, axis=1)
+        if above is not None and math.isfinite(above):
+            knot_steps = np.r_[np.arange(K), K - 1]
+            rows = np.repeat(knot_steps, Pm)
+            at = np.r_[np.zeros(K), 1.0]
+            dk, _ = self._moving_at(knots, rows, np.repeat(at, Pm), np.repeat(times, Pm), np.tile(pairs, K + 1))
+            dk = dk.reshape(K + 1, Pm)
+            bound = 0.5 * (dk[:-1] + dk[1:] - sweep)
+            far = active & (bound > above)
+            D[far] = bound[far]
+            active &= ~far
+        counts = sample_counts(own, np.max(other, axis=1) if other.size else 0.0, resolution_m)
+        k_idx, p_idx = np.nonzero(active)
+        if not len(k_idx):
+            return D, S, G
+        c = counts[k_idx]
+        total = int(np.sum(c + 1))
+        entry = np.repeat(np.arange(len(k_idx)), c + 1)                 # which (step, pair) each sample is
+        first = np.cumsum(np.r_[0, c + 1])[:-1]
+        i = np.arange(total) - first[entry]
+        s = i / c[entry]
+        k = k_idx[entry]
+        t = times[k] + s * (times[k + 1] - times[k])
+        d, g = self._moving_at(knots, k, s, t, pairs[p_idx[entry]])
+        # The smallest sample of each (step, pair), the first (smallest s) among equal ones.
+        order = np.lexsort((s, d, entry))
+        starts = np.r_[0, np.flatnonzero(np.diff(entry[order])) + 1]
+        best = order[starts]
+        D[k_idx, p_idx], S[k_idx, p_idx], G[k_idx, p_idx] = d[best], s[best], g[best]
+        return D, S, G
+
+    # -- distances ----------------------------------------------------------------------------
+    def distances(self, q, time=None):
+        """Signed distance of every checked pair at configuration q (m), at `time` with moving arms."""
+        return self.distances_many(np.reshape(q, (1, -1)), None if time is None else [time])[0]
+
+    def distances_many(self, Q, times=None):
+        """Signed distances at each row of Q (m x dof), row i at times[i]: m x pairs (m)."""
         Q = np.ascontiguousarray(Q, dtype=float)
-        return self.robot.pair_distances(Q, self.obstacles, self.index_pairs)
+        D = self.robot.pair_distances(Q, self.obstacles, self.index_pairs)
+        if not self.moving_pairs:
+            return D
+        Dm, _ = self._moving_many(Q, self._times(times, len(Q), "distances_many"))
+        return np.hstack([D, Dm])
 
-    def gradients_many(self, Q):
+    def gradients_many(self, Q, times=None):
         """(D, G) at each row of Q: D m x pairs, G m x pairs x dof (d D / dq)."""
         Q = np.ascontiguousarray(Q, dtype=float)
-        return self.robot.pair_distances(Q, self.obstacles, self.index_pairs, True)
+        D, G = self.robot.pair_distances(Q, self.obstacles, self.index_pairs, True)
+        if not self.moving_pairs:
+            return D, G
+        Dm, Gm = self._moving_many(Q, self._times(times, len(Q), "gradients_many"))
+        return np.hstack([D, Dm]), np.concatenate([G, Gm], axis=1)
 
-    def step_minima(self, knots, resolution_m, steps=None, pairs=None, above=None):
+    def step_minima(self, knots, resolution_m, steps=None, pairs=None, above=None, times=None):
         """Per step of the joint path through `knots` ((K+1) x dof) and pair: the smallest signed
         distance on the dense check's samples of the step, its s in [0, 1] and the gradient there:
         (D K x pairs, S K x pairs, G K x pairs x dof). `steps` (K bools) samples only those steps;
         the others return D = inf, S = -1, G = 0. `pairs` (indices into this set) evaluates only
         those pairs, in that order. With `above` (m), a step and pair provably farther than that
-        all along the step is not sampled: D is that lower bound, S = -1, G = 0."""
+        all along the step is not sampled: D is that lower bound, S = -1, G = 0. With moving arms,
+        `times` ((K+1,) s) are the knots' times; their pairs are sampled by both arms' travel
+        (moving.sample_counts), the static ones by the core's step_minima as without them."""
         knots = np.ascontiguousarray(knots, dtype=float)
         if steps is not None:
             steps = np.ascontiguousarray(steps, dtype=bool)
-        index_pairs = self.index_pairs if pairs is None else np.ascontiguousarray(self.index_pairs[pairs])
-        return self.robot.step_minima(knots, self.obstacles, index_pairs, resolution_m, steps, above)
+        if not self.moving_pairs:
+            index_pairs = self.index_pairs if pairs is None else np.ascontiguousarray(self.index_pairs[pairs])
+            return self.robot.step_minima(knots, self.obstacles, index_pairs, resolution_m, steps, above)
+        selected = np.arange(len(self)) if pairs is None else np.asarray(pairs, dtype=np.int64)
+        times = self._times(times, len(knots), "step_minima")
+        K, n = max(len(knots) - 1, 0), self.robot.model.dof
+        D, S, G = np.full((K, len(selected)), math.inf), np.full((K, len(selected)), -1.0), \
+            np.zeros((K, len(selected), n))
+        is_static = selected < self.num_static
+        if is_static.any():
+            D[:, is_static], S[:, is_static], G[:, is_static] = self.robot.step_minima(
+                knots, self.obstacles, np.ascontiguousarray(self.index_pairs[selected[is_static]]), resolution_m,
+                steps, above)
+        if (~is_static).any():
+            D[:, ~is_static], S[:, ~is_static], G[:, ~is_static] = self._moving_step_minima(
+                knots, times, resolution_m, steps, selected[~is_static] - self.num_static, above)
+        return D, S, G
 
-    def distances_at(self, knots, steps, s, pairs):
+    def distances_at(self, knots, steps, s, pairs, times=None):
         """(D, G) of pair pairs[i] at the point s[i] of step steps[i] of the path through `knots`,
-        (1 - s) knots[steps[i]] + s knots[steps[i] + 1]: D (M,), G (M x dof)."""
-        return self.robot.pair_distances_at(np.ascontiguousarray(knots, dtype=float), self.obstacles, self.index_pairs,
-                                            np.ascontiguousarray(steps, dtype=np.int64),
-                                            np.ascontiguousarray(s, dtype=float),
-                                            np.ascontiguousarray(pairs, dtype=np.int64))
+        (1 - s) knots[steps[i]] + s knots[steps[i] + 1]: D (M,), G (M x dof); with moving arms at
+        the time t_k + s (t_{k+1} - t_k) of the knots' `times`."""
+        knots = np.ascontiguousarray(knots, dtype=float)
+        steps = np.ascontiguousarray(steps, dtype=np.int64)
+        s = np.ascontiguousarray(s, dtype=float)
+        pairs = np.ascontiguousarray(pairs, dtype=np.int64)
+        if not self.moving_pairs:
+            return self.robot.pair_distances_at(knots, self.obstacles, self.index_pairs, steps, s, pairs)
+        times = self._times(times, len(knots), "distances_at")
+        D, G = np.zeros(len(steps)), np.zeros((len(steps), self.robot.model.dof))
+        static = pairs < self.num_static
+        if static.any():
+            D[static], G[static] = self.robot.pair_distances_at(knots, self.obstacles, self.index_pairs, steps[static],
+                                                                s[static], pairs[static])
+        if (~static).any():
+            k, u = steps[~static], s[~static]
+            D[~static], G[~static] = self._moving_at(knots, k, u, times[k] + u * (times[k + 1] - times[k]),
+                                                     pairs[~static] - self.num_static)
+        return D, G
 
     def gradient(self, q, k):
-        """(distance, d distance / dq) of pair k at q."""
+        """(distance, d distance / dq) of static pair k at q."""
         c, o = self.pairs[k]
         result, grad = self.robot.distance_gradient(q, c, self.obstacles[o])
         return result.distance, grad
@@ -460,9 +629,15 @@ class TrajectoryProblem:
     the waypoints (or, `with_reference`, the OMPL fallback's collision-free path). (7.1b): joint
     position, velocity and acceleration bounds, linear in z.
     (7.1d): d(x_t) >= d_min for every checked capsule-obstacle pair at every interior knot.
+
+    With `moving` (moving.MovingArm) the other arms' capsules are obstacles too, knot t meeting
+    them at its time start_time + t dt (`knot_times`): (7.1d) at knot t is then
+    d(x_t, t) >= d_min, its gradient wrt x_t only (the other arm's motion is given). The distance
+    methods below pass the times on, so that CFS and the baselines need not know.
     """
 
-    def __init__(self, robot, x_start, x_goal, steps, dt, obstacles, weights, limits, d_min, reference=None):
+    def __init__(self, robot, x_start, x_goal, steps, dt, obstacles, weights, limits, d_min, reference=None,
+                 moving=(), start_time=0.0):
         self.robot = robot
         self.x_start = np.asarray(x_start, dtype=float)
         self.x_goal = np.asarray(x_goal, dtype=float)
@@ -472,7 +647,9 @@ class TrajectoryProblem:
         self.weights = weights
         self.limits = limits
         self.d_min = float(d_min)
-        self.pairs = PairSet(robot, obstacles)
+        self.pairs = PairSet(robot, obstacles, moving)
+        self.start_time = float(start_time)
+        self.knot_times = self.start_time + self.dt * np.arange(self.steps + 1)
         s = np.linspace(0.0, 1.0, self.steps + 1)[:, None]
         self.reference = (1 - s) * self.x_start + s * self.x_goal   # x^r, (N+1) x dof
         if reference is not None:                                   # another x^r (the OMPL fallback's)
@@ -500,7 +677,7 @@ class TrajectoryProblem:
         """The same segment with the reference x^r replaced by `reference` ((N+1) x dof knots from
         x_start to x_goal): CFS then starts there and the cost measures the deviation from it."""
         return TrajectoryProblem(self.robot, self.x_start, self.x_goal, self.steps, self.dt, self.pairs.named,
-                                 self.weights, self.limits, self.d_min, reference)
+                                 self.weights, self.limits, self.d_min, reference, self.pairs.moving, self.start_time)
 
     # -- knots <-> variables ----------------------------------------------------------------
     def knots(self, z):
@@ -530,12 +707,29 @@ class TrajectoryProblem:
     # -- distance constraints (7.1d) --------------------------------------------------------
     def distances(self, z):
         """Exact signed distances at the interior knots: num_knots x num_pairs (m)."""
-        return self.pairs.distances_many(np.reshape(z, (self.num_knots, self.dof)))
+        return self.pairs.distances_many(np.reshape(z, (self.num_knots, self.dof)), self.knot_times[1:-1])
 
     def distance_jacobian(self, z):
         """Distances and their gradients at every interior knot and pair: (D, G) with D
         num_knots x num_pairs and G num_knots x num_pairs x dof (d D[t, k] / d x_t)."""
-        return self.pairs.gradients_many(np.reshape(z, (self.num_knots, self.dof)))
+        return self.pairs.gradients_many(np.reshape(z, (self.num_knots, self.dof)), self.knot_times[1:-1])
+
+    def end_distances(self):
+        """The distances at the fixed end knots x_0 and x_N (at their times): 2 x num_pairs."""
+        return self.pairs.distances_many(np.vstack([self.x_start, self.x_goal]), self.knot_times[[0, -1]])
+
+    # -- between the knots: the path through all N+1 knots, step t at knot_times[t]..[t+1] ----
+    def step_minima(self, knots, resolution_m, steps=None, pairs=None, above=None):
+        """PairSet.step_minima of the path through `knots` at this problem's knot times."""
+        return self.pairs.step_minima(knots, resolution_m, steps, pairs, above, self.knot_times)
+
+    def distances_at(self, knots, steps, s, pairs):
+        """PairSet.distances_at of the path through `knots` at this problem's knot times."""
+        return self.pairs.distances_at(knots, steps, s, pairs, self.knot_times)
+
+    def step_sweeps(self, knots):
+        """PairSet.sweeps: per step and pair, how much its distance may change along the step."""
+        return self.pairs.sweeps(knots, self.knot_times)
 
     def min_distance(self, z):
         d = self.distances(z)
