@@ -28,7 +28,7 @@ rt_controller_test(force_test rt_force)
 rt_controller_test(reference_test rt_reference)
 
 add_library(rt_control STATIC src/servo.cpp src/mode.cpp src/trajectory_mode.cpp src/twist_mode.cpp src/hybrid_force_mode.cpp
-            src/stream_mode.cpp src/lq_tracking_mode.cpp src/controller.cpp)
+            src/stream_mode.cpp src/lq_tracking_mode.cpp src/other_arm.cpp src/controller.cpp)
 target_include_directories(rt_control PUBLIC src)
 target_link_libraries(rt_control PUBLIC rt_collision_filter rt_force rt_reference workcell_lcmtypes_cpp PRIVATE yaml-cpp)
 target_compile_options(rt_control PRIVATE -O3)

@@ -1,5 +1,7 @@
 #include "controller.hpp"
 
+#include "workcell/frame_tree.hpp"
+
 #include <chrono>
 #include <ctime>
 #include <algorithm>
@@ -438,14 +440,29 @@ void Controller::set_wrench(const wrench_t& w) {
 }
 
 void Controller::set_obstacles(const obstacle_list_t& list) {
-  std::vector<core::Obstacle>& obstacles = obstacles_.writable();
-  obstacles.clear();
+  Eigen::Isometry3d placement = Eigen::Isometry3d::Identity();  // the list's frame in this base
+  if (list.frame == "world") {
+    if (!world_placed_) {
+      // Kept until FRAMES says where this base stands, then placed (set_frames).
+      world_obstacles_ = list;
+      world_obstacles_pending_ = true;
+      return reject(-1, "OBSTACLES in frame 'world' before FRAMES placed " + base_frame_ + ": held until it does");
+    }
+    placement = world_in_base_;
+  } else if (!list.frame.empty() && list.frame != "base_link" && list.frame != base_frame_) {
+    return reject(-1, "OBSTACLES in frame '" + list.frame.substr(0, 64) + "': this controller takes its own base frame (" + base_frame_ +
+                          ") or 'world'; the previous obstacles stay");
+  }
+  world_obstacles_pending_ = false;
+  std::vector<core::Obstacle> obstacles;
+  obstacles.reserve(list.obstacles.size());
   for (const obstacle_t& o : list.obstacles) {
     core::Obstacle ob;
     const Eigen::Quaterniond q(o.pose.orientation[0], o.pose.orientation[1], o.pose.orientation[2], o.pose.orientation[3]);
     if (!(q.norm() > 0.5)) continue;
     ob.pose.linear() = q.normalized().toRotationMatrix();
     ob.pose.translation() << o.pose.position[0], o.pose.position[1], o.pose.position[2];
+    ob.pose = placement * ob.pose;
     ob.radius = o.radius;
     ob.half_length = o.half_length;
     ob.half_extents << o.half_extents[0], o.half_extents[1], o.half_extents[2];
@@ -464,7 +481,54 @@ void Controller::set_obstacles(const obstacle_list_t& list) {
     }
     obstacles.push_back(ob);
   }
+  static_obstacles_ = std::move(obstacles);
+  publish_obstacles();
+}
+
+void Controller::set_frames(const frame_list_t& frames) {
+  std::string why;
+  const auto tree = FrameTree::from_message(frames, &why);
+  Eigen::Isometry3d world;
+  if (tree && tree->has(base_frame_) && tree->lookup(base_frame_, "world", world, &why)) {
+    world_in_base_ = world;
+    world_placed_ = true;
+  }
+  if (other_arm_) {
+    const bool was_placed = other_arm_->placed();
+    if (!other_arm_->set_frames(frames, why) && !was_placed) reject(-1, "FRAMES do not place the other arm: " + why);
+  }
+  if (world_obstacles_pending_ && world_placed_) set_obstacles(world_obstacles_);
+}
+
+void Controller::set_other_arm_status(const controller_status_t& status) {
+  if (!other_arm_) return;
+  std::string why;
+  if (!other_arm_->update(status, cycle_utime_.load(std::memory_order_relaxed), why)) return reject(-1, why);
+  other_arm_utime_.store(other_arm_->status_utime(), std::memory_order_relaxed);
+  publish_obstacles();
+}
+
+void Controller::publish_obstacles() {
+  std::vector<core::Obstacle>& obstacles = obstacles_.writable();
+  obstacles.clear();
+  // The other arm first: the filter keeps a bounded number of obstacles and must never drop it.
+  if (other_arm_) obstacles.insert(obstacles.end(), other_arm_->capsules().begin(), other_arm_->capsules().end());
+  obstacles.insert(obstacles.end(), static_obstacles_.begin(), static_obstacles_.end());
   obstacles_.publish();
+}
+
+void Controller::other_arm_check() noexcept {
+  if (!other_arm_) return;
+  const int64_t seen = other_arm_utime_.load(std::memory_order_relaxed);
+  constexpr int64_t kUnseenMicros = 100000;  // ten of its status periods
+  if (seen != 0 && utime_ - seen <= kUnseenMicros) return;
+  limits_ |= controller_status_t::LIMIT_CLEARANCE;
+  if (limit_text_[0] != '\0') return;
+  if (seen == 0)
+    std::snprintf(limit_text_, sizeof limit_text_, "the other arm is not seen yet (%s)", other_arm_->status_channel().c_str());
+  else
+    std::snprintf(limit_text_, sizeof limit_text_, "the other arm unseen for %.0f ms (%s): the filter keeps it where it was",
+                  (utime_ - seen) * 1e-3, other_arm_->status_channel().c_str());
 }
 
 Mode* Controller::mode_for(int8_t mode) noexcept {
@@ -737,6 +801,8 @@ bool Controller::step(const dsa_status_t& status, dsa_command_t& command) noexce
     stop("DSA alarm: %s", status.alarm_text.c_str());  // an amplifier alarm stops the servo until an explicit reset
   }
   authority_checks(status);
+  cycle_utime_.store(utime_, std::memory_order_relaxed);
+  other_arm_check();
   if (obstacles_.take()) ++obstacles_version_;
   skills_.take();
   take_stream();

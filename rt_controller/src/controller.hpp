@@ -33,6 +33,7 @@
 #include "hybrid_force_mode.hpp"
 #include "lq_tracking_mode.hpp"
 #include "mode.hpp"
+#include "other_arm.hpp"
 #include "realtime_buffer.hpp"
 #include "safety.hpp"
 #include "servo.hpp"
@@ -44,6 +45,7 @@
 #include "workcell/controller_status_t.hpp"
 #include "workcell/dsa_command_t.hpp"
 #include "workcell/dsa_status_t.hpp"
+#include "workcell/frame_list_t.hpp"
 #include "workcell/obstacle_list_t.hpp"
 #include "workcell/skill_model_t.hpp"
 #include "workcell/teleop_target_t.hpp"
@@ -119,7 +121,22 @@ class Controller {
   // A command the process refused before submit() (its signature): counted and reported as
   // submit()'s refusals are.
   void refuse(int64_t seq, const std::string& why);
+  // The obstacles the collision filter keeps the arm from: in this robot's base frame
+  // ("base_link" or the name base_frame() gives it), or in "world" once FRAMES placed the base. A
+  // list in another frame, or in "world" before FRAMES, is refused with its reason (rejection,
+  // rejected_seq -1) and the previous one stays.
   void set_obstacles(const obstacle_list_t& obstacles);
+  // Setup, before the threads start: this robot's base frame on FRAMES ("base_link" in a
+  // single-arm cell, "left_base_link" for the left arm of two), and the other arm of a two-arm
+  // cell whose capsules join the obstacles (other_arm.hpp).
+  void set_base_frame(std::string frame) { base_frame_ = std::move(frame); }
+  const std::string& base_frame() const { return base_frame_; }
+  void watch_other_arm(std::unique_ptr<OtherArm> other) { other_arm_ = std::move(other); }
+  // Receive side: FRAMES (where the bases stand), and the other arm's CONTROLLER_STATUS. A status
+  // that cannot be used (malformed, stale, before FRAMES) is refused with its reason as above;
+  // an arm whose statuses stop coming is flagged by the cycle (LIMIT_CLEARANCE) after 0.1 s.
+  void set_frames(const frame_list_t& frames);
+  void set_other_arm_status(const controller_status_t& status);
   // A skill model for MODE_HYBRID_FORCE, one of two kinds (chosen by its dimensions and names):
   // wrench -> corrective TCP twist in the tool frame (6 -> 6), added on the position axes; or
   // pose -> force, inputs ("x", "y") the TCP's position in base_link and output ("fz"), which
@@ -188,6 +205,9 @@ class Controller {
   void cycle_input() noexcept;
   void take_stream() noexcept;
   std::string solve_pose(const teleop_target_t& target, StreamTarget& out);
+  void publish_obstacles();
+  // The cycle's check of the other arm's statuses: flags LIMIT_CLEARANCE when they stopped.
+  void other_arm_check() noexcept;
 
   const core::RobotModel& model_;
   const ControllerConfig config_;
@@ -220,6 +240,14 @@ class Controller {
   // is answered with the same pose whatever the reference does meanwhile. Invalid after a command.
   Eigen::Isometry3d stream_from_ = Eigen::Isometry3d::Identity();
   std::atomic<bool> stream_from_valid_{false};  // cleared by submit() (another thread)
+  // The obstacle set's parts: the last OBSTACLES list in this base frame, and the other arm.
+  std::vector<core::Obstacle> static_obstacles_;
+  std::unique_ptr<OtherArm> other_arm_;
+  std::string base_frame_ = "base_link";
+  bool world_placed_ = false;
+  Eigen::Isometry3d world_in_base_ = Eigen::Isometry3d::Identity();
+  obstacle_list_t world_obstacles_;  // a "world" list that came before FRAMES, placed when they come
+  bool world_obstacles_pending_ = false;
 
   // Cycle side only.
   core::RobotData data_;
@@ -262,6 +290,9 @@ class Controller {
   // The cycle's stopped_, for the receive side: a command other than an alarm_reset is refused
   // while it is set (the cycle would ignore it, and the sender would wait for an answer for ever).
   std::atomic<bool> stopped_shared_{false};
+  // Between the cycle and the receive side for the other arm: the cycle's clock (a status's age is
+  // measured on it) and the utime of the other arm's status the capsules are from (0: none).
+  std::atomic<int64_t> cycle_utime_{0}, other_arm_utime_{0};
 };
 
 }  // namespace workcell::rt

@@ -28,6 +28,7 @@
 #include "workcell/core/command_mac.hpp"
 #include "workcell/lcm_url.hpp"
 #include "workcell/packet_decoder.hpp"
+#include "workcell/robot_channels.hpp"
 #include "workcell/core/model.hpp"
 
 using namespace workcell;
@@ -48,11 +49,12 @@ int64_t steady_ns() {
 // The cycle's thread: DSA_STATUS and FT_WRENCH.
 class CycleNode {
  public:
-  CycleNode(lcm::LCM& lcm, Controller& controller, int status_every, std::atomic<bool>& status_now, const core::CommandMac* mac)
-      : lcm_(lcm), controller_(controller), status_every_(status_every), status_now_(status_now), mac_(mac) {
+  CycleNode(lcm::LCM& lcm, const RobotChannels& channels, Controller& controller, int status_every, std::atomic<bool>& status_now,
+            const core::CommandMac* mac)
+      : lcm_(lcm), channels_(channels), controller_(controller), status_every_(status_every), status_now_(status_now), mac_(mac) {
     mac_scratch_.reserve(4096);  // a DSA_COMMAND is ~250 bytes: signing never allocates after the first
-    lcm.subscribe("DSA_STATUS", &CycleNode::on_status, this);
-    lcm.subscribe("FT_WRENCH", &CycleNode::on_wrench, this);
+    lcm.subscribe(channels_.dsa_status, &CycleNode::on_status, this);
+    lcm.subscribe(channels_.ft_wrench, &CycleNode::on_wrench, this);
   }
 
   PacketDecoder packets{"rt_controller"};
@@ -63,7 +65,7 @@ class CycleNode {
     // A duplicated or replayed status has no answer: the amplifier's tick it repeats was answered.
     if (!controller_.step(status_, command_)) return;
     if (mac_) mac_->sign(command_, mac_scratch_);
-    lcm_.publish("DSA_COMMAND", &command_);
+    lcm_.publish(channels_.dsa_command, &command_);
     controller_.command_published(steady_ns());
     // From the packet's arrival (LCM's receive thread stamps it on its wall clock), so that a
     // status waiting behind other work on this thread counts.
@@ -71,7 +73,7 @@ class CycleNode {
     // A refused command's reason goes out with the next cycle rather than waiting for the 10th.
     if (++cycle_ % status_every_ == 0 || status_now_.exchange(false, std::memory_order_relaxed)) {
       controller_.fill_status(controller_status_);
-      lcm_.publish("CONTROLLER_STATUS", &controller_status_);
+      lcm_.publish(channels_.controller_status, &controller_status_);
     }
   }
   void on_wrench(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
@@ -82,6 +84,7 @@ class CycleNode {
   }
 
   lcm::LCM& lcm_;
+  const RobotChannels& channels_;
   Controller& controller_;
   int status_every_;
   std::atomic<bool>& status_now_;
@@ -94,14 +97,18 @@ class CycleNode {
   controller_status_t controller_status_;
 };
 
-// The receive thread: CONTROLLER_COMMAND, OBSTACLES, SKILL_MODEL, decoded and prepared off the cycle.
+// The receive thread: CONTROLLER_COMMAND, OBSTACLES, SKILL_MODEL, FRAMES and the other arm's
+// CONTROLLER_STATUS, decoded and prepared off the cycle.
 class ReceiveNode {
  public:
-  ReceiveNode(lcm::LCM& lcm, Controller& controller, std::atomic<bool>& status_now, const core::CommandMac* mac)
+  ReceiveNode(lcm::LCM& lcm, const RobotChannels& channels, const std::string& other_status, Controller& controller,
+              std::atomic<bool>& status_now, const core::CommandMac* mac)
       : controller_(controller), status_now_(status_now), mac_(mac) {
-    lcm.subscribe("CONTROLLER_COMMAND", &ReceiveNode::on_command, this);
+    lcm.subscribe(channels.controller_command, &ReceiveNode::on_command, this);
     lcm.subscribe("OBSTACLES", &ReceiveNode::on_obstacles, this);
     lcm.subscribe("SKILL_MODEL", &ReceiveNode::on_skill_model, this);
+    lcm.subscribe("FRAMES", &ReceiveNode::on_frames, this);
+    if (!other_status.empty()) lcm.subscribe(other_status, &ReceiveNode::on_other_arm, this);
   }
 
   PacketDecoder packets{"rt_controller"};
@@ -125,6 +132,12 @@ class ReceiveNode {
   void on_skill_model(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
     if (decode(rbuf, channel, skill_, 1 << 20) && !controller_.set_skill_model(skill_)) status_now_ = true;
   }
+  void on_frames(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    if (decode(rbuf, channel, frames_, 1 << 20)) controller_.set_frames(frames_);
+  }
+  void on_other_arm(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+    if (decode(rbuf, channel, other_status_, 64 << 10)) controller_.set_other_arm_status(other_status_);
+  }
   // An undecodable packet is said on CONTROLLER_STATUS (at once) as well as counted on stderr: a
   // sender whose command never decodes learns it there.
   template <class Msg>
@@ -142,6 +155,8 @@ class ReceiveNode {
   controller_command_t command_;
   obstacle_list_t obstacles_;
   skill_model_t skill_;
+  frame_list_t frames_;
+  controller_status_t other_status_;
 };
 
 // The stream's thread: TELEOP_TARGET alone, on its own LCM instance, at a real-time priority
@@ -150,9 +165,10 @@ class ReceiveNode {
 // trajectory of thousands of knots being prepared, nor behind the host's other work.
 class StreamNode {
  public:
-  StreamNode(lcm::LCM& lcm, Controller& controller, std::atomic<bool>& status_now, const core::CommandMac* mac)
+  StreamNode(lcm::LCM& lcm, const RobotChannels& channels, Controller& controller, std::atomic<bool>& status_now,
+             const core::CommandMac* mac)
       : controller_(controller), status_now_(status_now), mac_(mac) {
-    lcm.subscribe("TELEOP_TARGET", &StreamNode::on_target, this);
+    lcm.subscribe(channels.teleop_target, &StreamNode::on_target, this);
   }
 
   PacketDecoder packets{"rt_controller"};
@@ -191,7 +207,7 @@ int main(int argc, char** argv) {
   std::string config_path = std::string(WORKCELL_RT_CONFIG_DIR) + "/controller.yaml";
   std::string url = default_lcm_url();
   int status_every = 10;
-  std::string key_path;
+  std::string key_path, prefix, other_prefix;
   Arguments args("rt_controller",
                  "The 1 kHz controller: answers each DSA_STATUS with a DSA_COMMAND; takes CONTROLLER_COMMAND,\n"
                  "TELEOP_TARGET, FT_WRENCH, OBSTACLES and SKILL_MODEL; publishes CONTROLLER_STATUS every N cycles.");
@@ -201,7 +217,25 @@ int main(int argc, char** argv) {
   args.text("--command-key", &key_path,
             "the cell's command key (32+ bytes, mode 0600/0400, this user's): CONTROLLER_COMMAND must carry its\n"
             "HMAC-SHA256 and every DSA_COMMAND is signed with it (default none: docs/safety.md)");
+  args.text("--prefix", &prefix,
+            "this robot's channel prefix in a cell of several (LEFT_: LEFT_DSA_STATUS, LEFT_CONTROLLER_COMMAND, ...; its base\n"
+            "frame left_base_link); default none, the plain names");
+  args.text("--other-arm", &other_prefix,
+            "the prefix of the arm sharing the workspace (RIGHT_): its RIGHT_CONTROLLER_STATUS, placed by FRAMES, joins\n"
+            "the collision filter's obstacles; default none");
   if (auto code = args.parse(argc, argv)) return *code;
+  std::unique_ptr<RobotChannels> channels, other;
+  try {
+    channels = std::make_unique<RobotChannels>(prefix);
+    if (!other_prefix.empty()) other = std::make_unique<RobotChannels>(other_prefix);
+  } catch (const std::invalid_argument& e) {
+    std::cerr << "rt_controller: " << e.what() << "\n";
+    return 2;
+  }
+  if (other && other->prefix == channels->prefix) {
+    std::cerr << "rt_controller: --other-arm names this arm itself (" << prefix << ")\n";
+    return 2;
+  }
   std::unique_ptr<core::RobotModel> model;
   std::unique_ptr<Controller> controller;
   std::unique_ptr<core::CommandMac> mac;
@@ -209,6 +243,11 @@ int main(int argc, char** argv) {
     if (!key_path.empty()) mac = std::make_unique<core::CommandMac>(core::read_command_key(key_path));
     model = std::make_unique<core::RobotModel>(core::load_default_robot_model());
     controller = std::make_unique<Controller>(*model, load_controller_config(config_path, *model));
+    controller->set_base_frame(channels->frame("base_link"));
+    if (other) {
+      controller->watch_other_arm(std::make_unique<OtherArm>(*model, channels->frame("base_link"), other->frame("base_link"),
+                                                             other->controller_status));
+    }
   } catch (const std::exception& e) {
     std::cerr << "rt_controller: " << e.what() << "\n";
     return 1;
@@ -224,7 +263,7 @@ int main(int argc, char** argv) {
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
   std::atomic<bool> status_now{false};
-  ReceiveNode receive(receive_lcm, *controller, status_now, mac.get());
+  ReceiveNode receive(receive_lcm, *channels, other ? other->controller_status : std::string(), *controller, status_now, mac.get());
   // Started before this thread takes SCHED_FIFO, so that it keeps the normal policy.
   std::thread receiver([&] {
     while (!g_stop) receive_lcm.handleTimeout(100);
@@ -245,7 +284,7 @@ int main(int argc, char** argv) {
       stream_ready = true;
       return;
     }
-    stream_node = std::make_unique<StreamNode>(stream_lcm, *controller, status_now, mac.get());
+    stream_node = std::make_unique<StreamNode>(stream_lcm, *channels, *controller, status_now, mac.get());
     stream_ready = true;
     while (!g_stop) stream_lcm.handleTimeout(100);
   });
@@ -271,8 +310,8 @@ int main(int argc, char** argv) {
     streamer.join();
     return 1;
   }
-  CycleNode cycle(lcm, *controller, status_every, status_now, mac.get());
-  std::cerr << "rt_controller: waiting for DSA_STATUS on " << url << "\n";
+  CycleNode cycle(lcm, *channels, *controller, status_every, status_now, mac.get());
+  std::cerr << "rt_controller: waiting for " << channels->dsa_status << " on " << url << "\n";
   while (!g_stop) lcm.handleTimeout(100);
   receiver.join();
   streamer.join();

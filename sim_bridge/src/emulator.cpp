@@ -27,34 +27,46 @@ DsaConfig dsa_config(const Scene& scene, const core::RobotModel& model) {
 
 }  // namespace
 
+Emulator::Robot::Robot(const RobotScene& s, const Scene& scene, const core::RobotModel& model, uint32_t seed)
+    : spec(s),
+      drive(model.drive),
+      dsa(dsa_config(scene, model)),
+      ft(s.ft_sensor, seed),
+      gripper(s.gripper),
+      data(std::make_unique<core::RobotData>(model)) {
+  const int n = model.dof();
+  tau_link = Eigen::VectorXd::Zero(n);
+  braked.assign(n, true);
+}
+
 Emulator::Emulator(Scene scene, core::RobotModel model, uint32_t seed, int64_t start_utime)
     : scene_(std::move(scene)),
       model_(std::move(model)),
       physics_(std::make_unique<CellPhysics>(scene_, model_)),
-      drive_(model_.drive),
-      dsa_(dsa_config(scene_, model_)),
-      ft_(scene_.ft_sensor, seed),
       hdd_ft_([this] {
         ForceSensorSpec spec = scene_.ft_sensor;
         spec.frame = "hdd";
         return spec;
       }(), seed + 1),
       mocap_rng_(seed + 2),
-      gripper_(scene_.gripper),
-      data_(std::make_unique<core::RobotData>(model_)),
       utime_(start_utime) {
-  const int n = model_.dof();
-  tau_link_ = Eigen::VectorXd::Zero(n);
-  braked_.assign(n, true);
-  if (scene_.has_robot) {
-    physics_->joint_state(q_, qd_);
-    drive_.reset(q_);
-  } else {
-    q_ = qd_ = Eigen::VectorXd::Zero(n);
+  const std::vector<RobotScene> specs = robots_of(scene_);
+  // Each robot's sensor noise has its own stream: the first keeps the seed a one-robot cell had.
+  for (std::size_t r = 0; r < specs.size(); ++r) {
+    robots_.push_back(std::make_unique<Robot>(specs[r], scene_, model_, seed + (r == 0 ? 0u : 10u * static_cast<uint32_t>(r) + 3u)));
+    Robot& robot = *robots_.back();
+    physics_->joint_state(robot.q, robot.qd, static_cast<int>(r));
+    robot.drive.reset(robot.q);
+    robot.dsa.fill_status(utime_, cycle_, robot.drive.motor_position(), robot.status);
+    robot.ft.measure(Wrench{}, utime_, cycle_, robot.wrench);
   }
-  dsa_.fill_status(utime_, cycle_, drive_.motor_position(), status_);
-  ft_.measure(Wrench{}, utime_, cycle_, wrench_);
   hdd_ft_.measure(Wrench{}, utime_, cycle_, hdd_wrench_);
+}
+
+const Emulator::Robot& Emulator::at(int robot) const {
+  if (robot < 0 || robot >= static_cast<int>(robots_.size()))
+    throw std::out_of_range("no robot " + std::to_string(robot) + " in scene '" + scene_.name + "' of " + std::to_string(robots_.size()));
+  return *robots_[robot];
 }
 
 void Emulator::set_hdd_command(const hdd_command_t& c) {
@@ -107,68 +119,79 @@ void Emulator::hdd_mocap(int64_t seq, mocap_t& out) {
   out.body_pose.orientation[3] = q.z();
 }
 
-void Emulator::set_operator_wrench(const external_wrench_t& w) {
-  operator_frame_ = model_.frame_id(w.frame);  // throws for an unknown frame: the caller reports it
-  operator_ = w;
-  operator_until_ = w.duration > 0 ? utime_ + static_cast<int64_t>(w.duration * 1e6) : 0;
+void Emulator::set_operator_wrench(const external_wrench_t& w, int robot) {
+  Robot& r = at(robot);
+  r.operator_frame = model_.frame_id(w.frame);  // throws for an unknown frame: the caller reports it
+  r.operator_wrench = w;
+  r.operator_until = w.duration > 0 ? utime_ + static_cast<int64_t>(w.duration * 1e6) : 0;
 }
 
 void Emulator::tick() {
   const int n = model_.dof();
-  dsa_.update(cycle_);
-  for (int i = 0; i < n; ++i) braked_[i] = dsa_.brake_engaged(i);
-
-  if (scene_.has_robot) {
-    if (operator_ && operator_until_ != 0 && utime_ >= operator_until_) operator_.reset();
-    const int substeps = std::max(1, scene_.physics.substeps);
-    const double dt = kCycleMicros * 1e-6 / substeps;
-    for (int s = 0; s < substeps; ++s) {
-      physics_->joint_state(q_, qd_);
-      if (operator_) {
-        core::forward_kinematics(model_, *data_, q_);
-        const Eigen::Vector3d point = core::frame_pose(model_, *data_, operator_frame_).translation();
-        Wrench w;
-        w.force = Eigen::Vector3d(operator_->force[0], operator_->force[1], operator_->force[2]);
-        w.torque = Eigen::Vector3d(operator_->torque[0], operator_->torque[1], operator_->torque[2]);
-        physics_->set_operator_wrench(w, point);
-      } else {
-        physics_->set_operator_wrench(Wrench{}, Eigen::Vector3d::Zero());
-      }
-      drive_.link_torque(q_, qd_, tau_link_);
-      physics_->set_joint_torque(tau_link_);
-      drive_.step(dt, dsa_.applied_torque(), braked_, q_, qd_);
-      physics_->step(dt);
-      deepest_penetration_ = std::max(deepest_penetration_, physics_->deepest_tool_penetration());
-    }
-    gripper_.update(kCycleMicros * 1e-6, *physics_);
-  } else {
-    const int substeps = std::max(1, scene_.physics.substeps);
-    for (int s = 0; s < substeps; ++s) {
-      physics_->step(kCycleMicros * 1e-6 / substeps);
-      deepest_penetration_ = std::max(deepest_penetration_, physics_->deepest_tool_penetration());
-    }
+  const int count = robots();
+  for (auto& r : robots_) {
+    r->dsa.update(cycle_);
+    for (int i = 0; i < n; ++i) r->braked[i] = r->dsa.brake_engaged(i);
+    if (r->operator_wrench && r->operator_until != 0 && utime_ >= r->operator_until) r->operator_wrench.reset();
   }
+  const int substeps = std::max(1, scene_.physics.substeps);
+  const double dt = kCycleMicros * 1e-6 / substeps;
+  for (int s = 0; s < substeps; ++s) {
+    for (int k = 0; k < count; ++k) {
+      Robot& r = *robots_[k];
+      physics_->joint_state(r.q, r.qd, k);
+      if (r.operator_wrench) {
+        core::forward_kinematics(model_, *r.data, r.q);
+        const Eigen::Vector3d point =
+            r.spec.robot.base_pose * core::frame_pose(model_, *r.data, r.operator_frame).translation();
+        Wrench w;
+        w.force = Eigen::Vector3d(r.operator_wrench->force[0], r.operator_wrench->force[1], r.operator_wrench->force[2]);
+        w.torque = Eigen::Vector3d(r.operator_wrench->torque[0], r.operator_wrench->torque[1], r.operator_wrench->torque[2]);
+        // The operator pushes in the robot's base frame (the wrench's frame names a point of the
+        // arm, not its axes): the world sees it turned by the base's rotation.
+        const Eigen::Matrix3d R = r.spec.robot.base_pose.linear();
+        w.force = R * w.force;
+        w.torque = R * w.torque;
+        physics_->set_operator_wrench(w, point, k);
+      } else {
+        physics_->set_operator_wrench(Wrench{}, Eigen::Vector3d::Zero(), k);
+      }
+      r.drive.link_torque(r.q, r.qd, r.tau_link);
+      physics_->set_joint_torque(r.tau_link, k);
+      r.drive.step(dt, r.dsa.applied_torque(), r.braked, r.q, r.qd);
+    }
+    physics_->step(dt);
+    for (int k = 0; k < count; ++k)
+      robots_[k]->deepest_penetration = std::max(robots_[k]->deepest_penetration, physics_->deepest_tool_penetration(k));
+    if (physics_->has_hdd()) deepest_hdd_penetration_ = std::max(deepest_hdd_penetration_, physics_->deepest_tool_penetration());
+    for (int a = 0; a < count; ++a)
+      for (int b = a + 1; b < count; ++b) deepest_arm_contact_ = std::max(deepest_arm_contact_, physics_->arm_contact_depth(a, b));
+  }
+  for (int k = 0; k < count; ++k) robots_[k]->gripper.update(kCycleMicros * 1e-6, *physics_, k);
   ++cycle_;
   utime_ += kCycleMicros;
-  // Injected sensor faults (faults.hpp) act on what the encoders and the F/T sensor report, never
-  // on the physics: a glitch is a wrong reading of a right arm.
-  const Eigen::VectorXd* encoders = &drive_.motor_position();
-  FtDisturbance ft_fault;
-  if (!faults_.empty()) {
-    faults_.encoders(cycle_, drive_.motor_position(), model_.drive.encoder_counts_per_rev, encoder_reading_);
-    encoders = &encoder_reading_;
-    ft_fault = faults_.ft(cycle_);
-    faults_.count_ft(ft_fault);
+  for (int k = 0; k < count; ++k) {
+    Robot& r = *robots_[k];
+    // Injected sensor faults (faults.hpp) act on what the first robot's encoders and F/T sensor
+    // report, never on the physics: a glitch is a wrong reading of a right arm.
+    const Eigen::VectorXd* encoders = &r.drive.motor_position();
+    FtDisturbance ft_fault;
+    if (k == 0 && !faults_.empty()) {
+      faults_.encoders(cycle_, r.drive.motor_position(), model_.drive.encoder_counts_per_rev, encoder_reading_);
+      encoders = &encoder_reading_;
+      ft_fault = faults_.ft(cycle_);
+      faults_.count_ft(ft_fault);
+    }
+    r.dsa.fill_status(utime_, cycle_, *encoders, r.status);
+    r.ft.measure(physics_->take_sensor_wrench(k), utime_, cycle_, r.wrench, &ft_fault);
   }
-  dsa_.fill_status(utime_, cycle_, *encoders, status_);
-  ft_.measure(scene_.has_robot ? physics_->take_sensor_wrench() : Wrench{}, utime_, cycle_, wrench_, &ft_fault);
   if (physics_->has_hdd()) hdd_ft_.measure(physics_->take_hdd_wrench(), utime_, cycle_, hdd_wrench_);
 }
 
 bool Emulator::known_obstacles(int64_t seq, obstacle_list_t& out) const {
   out.utime = utime_;
   out.seq = seq;
-  out.frame = "base_link";
+  out.frame = robots() > 1 ? "world" : "base_link";
   out.obstacles.clear();
   for (const SceneObject& o : scene_.objects) {
     if (!o.obstacle) continue;
@@ -227,24 +250,30 @@ void Emulator::frames(int64_t seq, frame_list_t& out) const {
     pose_to_message(pose, 0, f.pose);
     out.frames.push_back(std::move(f));
   };
-  add("world", "base_link", scene_.robot.base_pose);
+  // A named robot's frames carry its name: the same rule as its channels (robot_channels.hpp).
+  const auto named = [](const RobotScene& r, const std::string& frame) { return r.name.empty() ? frame : r.name + "_" + frame; };
+  if (robots_.empty()) add("world", "base_link", scene_.robot.base_pose);
+  for (const auto& r : robots_) add("world", named(r->spec, "base_link"), r->spec.robot.base_pose);
   for (const CameraSpec& c : scene_.cameras) {  // registered: colour and depth share the pinhole
     add("world", rgb_frame_name(c), c.pose);
     add("world", depth_frame_name(c), c.pose);
   }
-  if (scene_.has_robot) {
-    // The tool's fixed frames on the flange, from the model the arm is built from.
-    const auto placement = [&](const std::string& name) -> const core::Frame* {
-      for (const core::Frame& f : model_.frames)
-        if (f.name == name) return &f;
-      return nullptr;
-    };
-    const core::Frame* flange = placement("flange");
-    if (flange) {
-      for (const std::string& name : {scene_.ft_sensor.frame, std::string("tcp"), scene_.robot.tool_frame}) {
-        const core::Frame* f = placement(name);
-        const bool listed = std::any_of(out.frames.begin(), out.frames.end(), [&](const frame_transform_t& e) { return e.child == name; });
-        if (f && f->link == flange->link && name != "flange" && !listed) add("flange", name, flange->placement.inverse() * f->placement);
+  // Each robot's tool frames fixed on its flange, from the model the arm is built from.
+  const auto placement = [&](const std::string& name) -> const core::Frame* {
+    for (const core::Frame& f : model_.frames)
+      if (f.name == name) return &f;
+    return nullptr;
+  };
+  const core::Frame* flange = placement("flange");
+  for (const auto& r : robots_) {
+    if (!flange) break;
+    std::vector<std::string> added;
+    for (const std::string& name : {r->spec.ft_sensor.frame, std::string("tcp"), r->spec.robot.tool_frame}) {
+      const core::Frame* f = placement(name);
+      const bool listed = std::find(added.begin(), added.end(), name) != added.end();
+      if (f && f->link == flange->link && name != "flange" && !listed) {
+        add(named(r->spec, "flange"), named(r->spec, name), flange->placement.inverse() * f->placement);
+        added.push_back(name);
       }
     }
   }
@@ -274,23 +303,40 @@ void Emulator::truth(int64_t seq, sim_truth_t& out) {
   out.peg_diameter = out.peg_length = 0.0;
   for (double& x : out.peg_tip_in_tool) x = 0.0;
   const auto& peg = scene_.payload.shape;
-  if (hole.present && scene_.has_robot && peg && peg->kind == ShapeKind::kCylinder) {
+  if (hole.present && has_robot() && peg && peg->kind == ShapeKind::kCylinder) {
     out.peg_diameter = 2.0 * peg->radius;
     out.peg_length = 2.0 * peg->half_length;
     const Eigen::Vector3d tip = scene_.payload.shape_pose * Eigen::Vector3d(0.0, 0.0, peg->half_length);
     for (int i = 0; i < 3; ++i) out.peg_tip_in_tool[i] = tip[i];
   }
-  out.has_robot = scene_.has_robot;
-  Eigen::Isometry3d tool = Eigen::Isometry3d::Identity();
-  if (scene_.has_robot) {
+  out.has_robot = has_robot();
+  out.num_robots = robots();
+  out.robot_names.resize(robots_.size());
+  out.robot_joint_positions.assign(robots_.size(), std::vector<double>(6, 0.0));
+  out.robot_tool_poses.resize(robots_.size());
+  for (int k = 0; k < robots(); ++k) {
+    Robot& r = *robots_[k];
     Eigen::VectorXd q, qd;
-    physics_->joint_state(q, qd);
-    core::forward_kinematics(model_, *data_, q);
-    tool = scene_.robot.base_pose * core::frame_pose(model_, *data_, model_.tool_frame);
+    physics_->joint_state(q, qd, k);
+    core::forward_kinematics(model_, *r.data, q);
+    const Eigen::Isometry3d tool = r.spec.robot.base_pose * core::frame_pose(model_, *r.data, model_.tool_frame);
+    out.robot_names[k] = r.spec.name;
+    for (int i = 0; i < 6 && i < q.size(); ++i) out.robot_joint_positions[k][i] = q[i];
+    pose_to_message(tool, 0, out.robot_tool_poses[k]);
   }
-  pose_to_message(tool, 0, out.tool_pose);
-  out.deepest_tool_penetration = deepest_penetration_;
-  deepest_penetration_ = 0.0;
+  if (has_robot()) {
+    out.tool_pose = out.robot_tool_poses[0];
+    out.deepest_tool_penetration = robots_[0]->deepest_penetration;
+  } else {
+    pose_to_message(Eigen::Isometry3d::Identity(), 0, out.tool_pose);
+    out.deepest_tool_penetration = deepest_hdd_penetration_;
+  }
+  // The first robot's count also covers the demonstration device, as it did in a one-robot cell.
+  if (has_robot()) out.deepest_tool_penetration = std::max(out.deepest_tool_penetration, deepest_hdd_penetration_);
+  out.deepest_arm_contact = deepest_arm_contact_;
+  for (auto& r : robots_) r->deepest_penetration = 0.0;
+  deepest_hdd_penetration_ = 0.0;
+  deepest_arm_contact_ = 0.0;
 }
 
 }  // namespace workcell::sim

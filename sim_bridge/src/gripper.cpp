@@ -71,16 +71,16 @@ void Gripper::command(const gripper_command_t& c) {
   stall_width_ = -1.0;  // no window yet
 }
 
-void Gripper::update(double dt, CellPhysics& physics) {
-  const double width = physics.finger_width();
+void Gripper::update(double dt, CellPhysics& physics, int robot) {
+  const double width = physics.finger_width(robot);
   if (!running_) {
-    physics.command_fingers(width, spec_.max_speed, grasped_ ? active_.force : kHomingForce);  // hold
+    physics.command_fingers(width, spec_.max_speed, grasped_ ? active_.force : kHomingForce, robot);  // hold
     moving_ = false;
     return;
   }
   // Closing with a force is a pushing step; opening, or force 0, is a positioning step.
   if (!pushing_ && mode_ >= 0 && active_.force > 0 && active_.width < width - kInPosition) pushing_ = true;
-  physics.command_fingers(active_.width, active_.speed, pushing_ ? active_.force : kHomingForce);
+  physics.command_fingers(active_.width, active_.speed, pushing_ ? active_.force : kHomingForce, robot);
   if (std::abs(width - stall_width_) > kStallBand) {
     stall_width_ = width;
     stalled_for_ = 0.0;
@@ -103,13 +103,13 @@ void Gripper::update(double dt, CellPhysics& physics) {
   }
 }
 
-void Gripper::fill_status(int64_t utime, int64_t seq, const CellPhysics& physics, gripper_status_t& s) const {
+void Gripper::fill_status(int64_t utime, int64_t seq, const CellPhysics& physics, gripper_status_t& s, int robot) const {
   s.utime = utime;
   s.seq = seq;
   s.command_seq = command_seq_;
   s.mode = static_cast<int8_t>(mode_);
-  s.width = physics.finger_width();
-  s.force = pushing_ ? physics.finger_force() : 0.0;
+  s.width = physics.finger_width(robot);
+  s.force = pushing_ ? physics.finger_force(robot) : 0.0;
   s.homed = homed_;
   s.moving = moving_;
   s.grasped = grasped_;

@@ -20,10 +20,10 @@ class Gripper {
   // A command from GRIPPER_COMMAND; an invalid one latches ALARM_BAD_COMMAND and is not executed.
   void command(const gripper_command_t& c);
 
-  // One control period: drives the finger servos of `physics` and watches them.
-  void update(double dt, CellPhysics& physics);
+  // One control period: drives the finger servos of robot `robot` of `physics` and watches them.
+  void update(double dt, CellPhysics& physics, int robot = 0);
 
-  void fill_status(int64_t utime, int64_t seq, const CellPhysics& physics, gripper_status_t& s) const;
+  void fill_status(int64_t utime, int64_t seq, const CellPhysics& physics, gripper_status_t& s, int robot = 0) const;
 
   bool grasped() const { return grasped_; }
   bool moving() const { return moving_; }

@@ -1,9 +1,12 @@
 // sim_bridge: the emulated hardware of the cell on LCM. One tick per 1 ms servo cycle; each tick
-// publishes DSA_STATUS, FT_WRENCH and SIM_CLOCK, and at their rates GRIPPER_STATUS, the scene's
-// known OBSTACLES, the cameras, the static FRAMES (1 Hz) and the evaluation's SIM_TRUTH (10 Hz). Time is kept in one of three ways (--mode):
+// publishes every robot's DSA_STATUS and FT_WRENCH and the SIM_CLOCK, and at their rates each
+// robot's GRIPPER_STATUS, the scene's known OBSTACLES, the cameras, the static FRAMES (1 Hz) and the
+// evaluation's SIM_TRUTH (100 Hz). A robot's channels carry its prefix (robot_channels.hpp): the
+// scene's robot names in a cell of several, --prefix for a scene of one. Time is kept in one of
+// three ways (--mode):
 //   realtime  paced to the wall clock (absolute deadlines, late ticks counted, no catch-up)
-//   lockstep  each tick waits for the DSA_COMMAND answering the previous status (as an EtherCAT
-//             master and its drives stay in step); deterministic, faster than real time
+//   lockstep  each tick waits for the DSA_COMMANDs answering the previous statuses, one per robot
+//             (as an EtherCAT master and its drives stay in step); deterministic, faster than real time
 //   freerun   no controller: ticks as fast as possible on simulated time
 // --faults FILE injects a lossy bus and sensor faults (faults.hpp, docs/faults.md).
 #include <lcm/lcm-cpp.hpp>
@@ -33,6 +36,7 @@
 #include "workcell/core/command_mac.hpp"
 #include "workcell/lcm_url.hpp"
 #include "workcell/packet_decoder.hpp"
+#include "workcell/robot_channels.hpp"
 #include "workcell/sim_clock_t.hpp"
 
 using namespace workcell;
@@ -54,6 +58,7 @@ struct Options {
   double start_utime = 0;  // us; a double holds every integer utime of this millennium exactly
   std::string faults;      // fault file, "" = none
   std::string command_key; // key file: DSA_COMMAND must carry its HMAC (core/command_mac.hpp); "" = none
+  std::string prefix;      // a one-robot scene's channel prefix ("" = the plain names)
 };
 
 // nullopt to go on, else the exit code (0 after --help, 2 for a refused argument).
@@ -78,7 +83,16 @@ std::optional<int> parse(int argc, char** argv, Options& o) {
   args.text("--command-key", &o.command_key,
             "the cell's command key (as rt_controller --command-key): a DSA_COMMAND without its valid HMAC-SHA256 is "
             "refused (DSA_STATUS.refused_commands); default none (docs/safety.md)");
+  args.text("--prefix", &o.prefix,
+            "a scene of one robot: the prefix of its channels (LEFT_ -> LEFT_DSA_STATUS; default none). A scene of "
+            "several robots names each (robots: name), and their channels take those names");
   if (auto code = args.parse(argc, argv)) return code;
+  try {
+    RobotChannels::check(o.prefix);
+  } catch (const std::invalid_argument& e) {
+    std::cerr << "sim_bridge: --prefix: " << e.what() << "\n";
+    return 2;
+  }
   if (o.scene.empty()) {
     std::cerr << "sim_bridge: --scene FILE is required\n";
     args.usage(std::cerr);
@@ -100,20 +114,28 @@ std::optional<int> parse(int argc, char** argv, Options& o) {
 // goes on at once instead of waiting out the lockstep timeout for a command that cannot come.
 class Inbox {
  public:
-  static constexpr const char* kChannels[] = {"DSA_COMMAND", "GRIPPER_COMMAND", "OPERATOR_WRENCH", "HDD_COMMAND"};
+  // The channels of one robot's commands; HDD_COMMAND is the cell's.
+  static constexpr const char* kRobotInputs[] = {"DSA_COMMAND", "GRIPPER_COMMAND", "OPERATOR_WRENCH"};
 
-  Inbox(lcm::LCM& lcm, Emulator& emulator, const FaultPlan& plan, uint32_t seed) : emulator_(emulator) {
-    const Handler handlers[] = {&Inbox::on_dsa, &Inbox::on_gripper, &Inbox::on_wrench, &Inbox::on_hdd};
-    for (int k = 0; k < 4; ++k) {
-      Input& in = inputs_[k];
-      in.handler = handlers[k];
-      if (const BusFault* f = plan.channel(kChannels[k])) in.link = std::make_unique<LossyLink>(*f, seed);
-      lcm.subscribe(kChannels[k], &Inbox::on_packet, this);
+  Inbox(lcm::LCM& lcm, Emulator& emulator, const std::vector<RobotChannels>& robots, const FaultPlan& plan, uint32_t seed)
+      : last_command_answer(robots.size(), -1), emulator_(emulator) {
+    const Handler handlers[] = {&Inbox::on_dsa, &Inbox::on_gripper, &Inbox::on_wrench};
+    for (std::size_t r = 0; r < robots.size(); ++r) {
+      const std::string names[] = {robots[r].dsa_command, robots[r].gripper_command, robots[r].operator_wrench};
+      for (int k = 0; k < 3; ++k) add(names[k], handlers[k], static_cast<int>(r), k == 0, plan, seed);
     }
+    add("HDD_COMMAND", &Inbox::on_hdd, -1, false, plan, seed);
+    for (const Input& in : inputs_) lcm.subscribe(in.channel, &Inbox::on_packet, this);
   }
 
-  int64_t last_command_answer = -1;  // status_seq of the latest DSA command (or of one the bus fault took)
+  // Per robot: status_seq of its latest DSA command (or of one the bus fault took).
+  std::vector<int64_t> last_command_answer;
   const core::CommandMac* mac = nullptr;  // with a command key: only signed DSA commands are applied
+  std::vector<std::string> channels() const {
+    std::vector<std::string> out;
+    for (const Input& in : inputs_) out.push_back(in.channel);
+    return out;
+  }
   void report(std::ostream& out) const {
     packets_.report(out);
     for (const Input& in : inputs_)
@@ -127,33 +149,45 @@ class Inbox {
   }
 
  private:
-  using Handler = void (Inbox::*)(const lcm::ReceiveBuffer*, const std::string&);
+  using Handler = void (Inbox::*)(const lcm::ReceiveBuffer*, const std::string&, int robot);
   struct Input {
+    std::string channel;
     Handler handler = nullptr;
+    int robot = -1;       // whose command, -1 for the cell's
+    bool dsa = false;     // a DSA command: it answers a status
     std::unique_ptr<LossyLink> link;
   };
+
+  void add(const std::string& channel, Handler handler, int robot, bool dsa, const FaultPlan& plan, uint32_t seed) {
+    Input in;
+    in.channel = channel;
+    in.handler = handler;
+    in.robot = robot;
+    in.dsa = dsa;
+    if (const BusFault* f = plan.channel(channel)) in.link = std::make_unique<LossyLink>(*f, seed);
+    inputs_.push_back(std::move(in));
+  }
 
   void deliver(Input& in, const uint8_t* data, int size) {
     lcm::ReceiveBuffer rbuf{};
     rbuf.data = const_cast<uint8_t*>(data);
     rbuf.data_size = static_cast<uint32_t>(size);
-    (this->*in.handler)(&rbuf, kChannels[&in - inputs_]);
+    (this->*in.handler)(&rbuf, in.channel, in.robot);
   }
 
   void on_packet(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
-    int k = 0;
-    while (k < 4 && channel != kChannels[k]) ++k;
-    if (k == 4) return;
-    Input& in = inputs_[k];
+    const auto it = std::find_if(inputs_.begin(), inputs_.end(), [&](const Input& in) { return in.channel == channel; });
+    if (it == inputs_.end()) return;
+    Input& in = *it;
     if (!in.link) {
-      (this->*in.handler)(rbuf, channel);
+      (this->*in.handler)(rbuf, channel, in.robot);
       return;
     }
     int64_t answers = -1;  // the status a DSA command of the master answers, if it decodes
-    if (k == 0) {
+    if (in.dsa) {
       try {
         if (rbuf->data_size <= 4096 && peek_.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) == static_cast<int>(rbuf->data_size) &&
-            answers_status(peek_.session)) {
+            answers_status(peek_.session, in.robot)) {
           answers = peek_.status_seq;
         }
       } catch (const std::exception&) {
@@ -161,7 +195,7 @@ class Inbox {
     }
     in.link->pass(static_cast<const uint8_t*>(rbuf->data), static_cast<int>(rbuf->data_size), emulator_.cycle(), answers,
                   [&](const uint8_t* d, int n, int64_t) { deliver(in, d, n); });
-    if (answers >= 0) last_command_answer = answers;
+    if (answers >= 0) last_command_answer[in.robot] = answers;
   }
 
   template <class Msg>
@@ -169,42 +203,42 @@ class Inbox {
     return packets_.decode(rbuf, channel, msg, max_size);
   }
 
-  void on_dsa(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+  void on_dsa(const lcm::ReceiveBuffer* rbuf, const std::string& channel, int robot) {
     dsa_command_t c;
-    if (!decode(rbuf, channel, c, 4096)) return emulator_.refuse_dsa_command();
-    if (mac && (c.mac_length == 0 || !mac->verify(c, mac_scratch_))) return emulator_.refuse_dsa_command();  // unsigned or forged
+    if (!decode(rbuf, channel, c, 4096)) return emulator_.refuse_dsa_command(robot);
+    if (mac && (c.mac_length == 0 || !mac->verify(c, mac_scratch_))) return emulator_.refuse_dsa_command(robot);  // unsigned or forged
     // The amplifier itself validates sizes and values (alarms).
-    const bool answers = answers_status(c.session);
-    if (emulator_.set_dsa_command(c) || answers) last_command_answer = c.status_seq;
+    const bool answers = answers_status(c.session, robot);
+    if (emulator_.set_dsa_command(c, robot) || answers) last_command_answer[robot] = c.status_seq;
   }
-  // Whether a command of `session` ends a lockstep tick's wait. While the servo is on, only the
-  // armed session's: a stranger must not pace the arm's motion. While it applies no torque (off,
-  // or stopped by an alarm) any session's does: a restarted controller that is not re-armed yet
-  // then keeps the simulated clock going at its own pace instead of one tick per lockstep timeout,
-  // and pacing a braked arm moves nothing.
-  bool answers_status(int64_t session) const {
-    const ServoAmplifier& amplifier = emulator_.amplifier();
+  // Whether a command of `session` ends a lockstep tick's wait for `robot`. While the servo is on,
+  // only the armed session's: a stranger must not pace the arm's motion. While it applies no
+  // torque (off, or stopped by an alarm) any session's does: a restarted controller that is not
+  // re-armed yet then keeps the simulated clock going at its own pace instead of one tick per
+  // lockstep timeout, and pacing a braked arm moves nothing.
+  bool answers_status(int64_t session, int robot) const {
+    const ServoAmplifier& amplifier = emulator_.amplifier(robot);
     return amplifier.servo_state() != dsa_status_t::SERVO_ON || amplifier.armed_session() == 0 ||
            session == amplifier.armed_session();
   }
-  void on_gripper(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+  void on_gripper(const lcm::ReceiveBuffer* rbuf, const std::string& channel, int robot) {
     gripper_command_t c;
-    if (decode(rbuf, channel, c, 256)) emulator_.set_gripper_command(c);
+    if (decode(rbuf, channel, c, 256)) emulator_.set_gripper_command(c, robot);
   }
-  void on_wrench(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+  void on_wrench(const lcm::ReceiveBuffer* rbuf, const std::string& channel, int robot) {
     external_wrench_t w;
     if (!decode(rbuf, channel, w, 1024)) return;
     bool finite = std::isfinite(w.duration);
     for (int i = 0; i < 3; ++i) finite = finite && std::isfinite(w.force[i]) && std::isfinite(w.torque[i]);
     try {
       if (!finite) throw std::invalid_argument("non-finite value");
-      emulator_.set_operator_wrench(w);
+      emulator_.set_operator_wrench(w, robot);
     } catch (const std::exception& e) {
       packets_.reject(channel, std::string("an operator wrench (") + e.what() + ")");
     }
   }
 
-  void on_hdd(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
+  void on_hdd(const lcm::ReceiveBuffer* rbuf, const std::string& channel, int) {
     hdd_command_t c;
     if (!decode(rbuf, channel, c, 256)) return;
     try {
@@ -216,19 +250,22 @@ class Inbox {
 
   Emulator& emulator_;
   PacketDecoder packets_{"sim_bridge"};
-  Input inputs_[4];
+  std::vector<Input> inputs_;  // sized in the constructor: deliver() keeps references into it
   dsa_command_t peek_;  // reused: its arrays keep their capacity
   std::vector<uint8_t> mac_scratch_;
 };
 
 // The publishing side: a message on a channel with a bus fault is encoded and crosses its
 // LossyLink; other channels go straight to LCM. Keeps, for lockstep, whether this tick put a new
-// DSA_STATUS on the bus (one the controller can answer).
+// DSA_STATUS of each robot on the bus (one its controller can answer).
 class Outbox {
  public:
-  Outbox(lcm::LCM& lcm, const FaultPlan& plan, uint32_t seed) : lcm_(lcm) {
+  Outbox(lcm::LCM& lcm, const std::vector<RobotChannels>& robots, const std::vector<std::string>& inputs, const FaultPlan& plan,
+         uint32_t seed)
+      : lcm_(lcm), newest_status_(robots.size(), -1), fresh_status_(robots.size(), false) {
+    for (const RobotChannels& r : robots) status_channels_.push_back(r.dsa_status);
     for (const BusFault& f : plan.bus) {
-      if (std::find(std::begin(Inbox::kChannels), std::end(Inbox::kChannels), f.channel) == std::end(Inbox::kChannels)) {
+      if (std::find(inputs.begin(), inputs.end(), f.channel) == inputs.end()) {
         links_.emplace(f.channel, std::make_unique<LossyLink>(f, seed));
       }
     }
@@ -237,7 +274,7 @@ class Outbox {
   // A new tick: the delayed messages due by `cycle` go out first.
   void begin(int64_t cycle) {
     cycle_ = cycle;
-    fresh_status_ = false;
+    std::fill(fresh_status_.begin(), fresh_status_.end(), false);
     for (auto& [channel, link] : links_) {
       const std::string& name = channel;
       link->release(cycle, [&](const uint8_t* d, int n, int64_t tag) { send(name, d, n, tag); });
@@ -249,7 +286,7 @@ class Outbox {
     const auto it = links_.find(channel);
     if (it == links_.end()) {
       lcm_.publish(channel, &msg);
-      if (channel == "DSA_STATUS") sent_status(tag);
+      sent(channel, tag);
       return;
     }
     const int size = msg.getEncodedSize();
@@ -258,8 +295,8 @@ class Outbox {
     it->second->pass(buffer_.data(), size, cycle_, tag, [&](const uint8_t* d, int n, int64_t t) { send(channel, d, n, t); });
   }
 
-  // The seq of the DSA_STATUS newer than every one before that went out in this tick, or -1.
-  int64_t fresh_status() const { return fresh_status_ ? newest_status_ : -1; }
+  // The seq of robot `r`'s DSA_STATUS newer than every one before that went out in this tick, or -1.
+  int64_t fresh_status(int r) const { return fresh_status_[r] ? newest_status_[r] : -1; }
 
   void report(std::ostream& out) const {
     for (const auto& [channel, link] : links_) link->report(out, "published");
@@ -268,28 +305,33 @@ class Outbox {
  private:
   void send(const std::string& channel, const uint8_t* data, int size, int64_t tag) {
     lcm_.publish(channel, data, static_cast<unsigned>(size));
-    if (channel == "DSA_STATUS") sent_status(tag);
+    sent(channel, tag);
   }
-  void sent_status(int64_t seq) {
-    if (seq > newest_status_) {
-      newest_status_ = seq;
-      fresh_status_ = true;
+  void sent(const std::string& channel, int64_t seq) {
+    for (std::size_t r = 0; r < status_channels_.size(); ++r) {
+      if (channel != status_channels_[r] || seq <= newest_status_[r]) continue;
+      newest_status_[r] = seq;
+      fresh_status_[r] = true;
     }
   }
 
   lcm::LCM& lcm_;
   std::map<std::string, std::unique_ptr<LossyLink>> links_;
   std::vector<uint8_t> buffer_;
-  int64_t cycle_ = 0, newest_status_ = -1;
-  bool fresh_status_ = false;
+  std::vector<std::string> status_channels_;  // per robot
+  int64_t cycle_ = 0;
+  std::vector<int64_t> newest_status_;
+  std::vector<bool> fresh_status_;
 };
 
 // The channels a fault file may name in this scene: what sim_bridge receives and publishes.
-FaultTargets fault_targets(const Emulator& e) {
+FaultTargets fault_targets(const Emulator& e, const std::vector<RobotChannels>& robots) {
   FaultTargets t;
   t.num_axes = e.model().dof();
-  t.channels.assign(std::begin(Inbox::kChannels), std::end(Inbox::kChannels));
-  if (e.has_robot()) t.channels.insert(t.channels.end(), {"DSA_STATUS", "FT_WRENCH", "GRIPPER_STATUS"});
+  t.channels.push_back("HDD_COMMAND");
+  for (const RobotChannels& r : robots) {
+    t.channels.insert(t.channels.end(), {r.dsa_command, r.gripper_command, r.operator_wrench, r.dsa_status, r.ft_wrench, r.gripper_status});
+  }
   if (e.has_hdd()) t.channels.insert(t.channels.end(), {"HDD_WRENCH", "HDD_MOCAP"});
   t.channels.insert(t.channels.end(), {"FRAMES", "SIM_TRUTH", "OBSTACLES", "SIM_CLOCK"});
   for (const CameraSpec& c : e.scene().cameras) {
@@ -330,6 +372,7 @@ int main(int argc, char** argv) {
   Options opt;
   if (auto code = parse(argc, argv, opt)) return *code;
   std::unique_ptr<Emulator> emulator;
+  std::vector<RobotChannels> robots;  // each robot's channel names, in the scene's order
   FaultPlan plan;
   std::unique_ptr<core::CommandMac> mac;
   try {
@@ -342,7 +385,19 @@ int main(int argc, char** argv) {
     if (!scene.has_robot && opt.mode == "lockstep") opt.mode = "freerun";  // nothing to be in step with
     emulator = std::make_unique<Emulator>(std::move(scene), std::move(model), static_cast<uint32_t>(opt.seed),
                                           static_cast<int64_t>(opt.start_utime));
-    if (!opt.faults.empty()) plan = load_fault_plan(opt.faults, fault_targets(*emulator));
+    if (!opt.prefix.empty() && emulator->robots() != 1)
+      throw std::invalid_argument("--prefix names the channels of a scene's one robot; scene '" + emulator->scene().name +
+                                  "' has " + std::to_string(emulator->robots()) + " (a scene of several names each robot)");
+    for (int r = 0; r < emulator->robots(); ++r) {
+      const std::string& name = emulator->robot_name(r);
+      std::string prefix = opt.prefix;
+      if (!name.empty()) {
+        prefix = name + "_";
+        for (char& c : prefix) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+      }
+      robots.emplace_back(prefix);
+    }
+    if (!opt.faults.empty()) plan = load_fault_plan(opt.faults, fault_targets(*emulator, robots));
   } catch (const std::exception& e) {
     std::cerr << "sim_bridge: " << e.what() << "\n";
     return 1;
@@ -355,9 +410,9 @@ int main(int argc, char** argv) {
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
   const uint32_t fault_seed = plan.seed.value_or(static_cast<uint32_t>(opt.seed));
-  Inbox inbox(lcm, *emulator, plan, fault_seed);
+  Inbox inbox(lcm, *emulator, robots, plan, fault_seed);
   inbox.mac = mac.get();
-  Outbox outbox(lcm, plan, fault_seed);
+  Outbox outbox(lcm, robots, inbox.channels(), plan, fault_seed);
   emulator->set_sensor_faults(SensorFaults(plan));
 
   const int8_t mode = opt.mode == "realtime" ? sim_clock_t::MODE_REALTIME
@@ -406,14 +461,15 @@ int main(int argc, char** argv) {
   auto publish = [&]() {
     Emulator& e = *emulator;
     outbox.begin(e.cycle());
-    if (e.has_robot()) {
-      outbox.publish("DSA_STATUS", e.dsa_status(), e.dsa_status().seq);
-      outbox.publish("FT_WRENCH", e.wrench());
+    for (int r = 0; r < e.robots(); ++r) {
+      outbox.publish(robots[r].dsa_status, e.dsa_status(r), e.dsa_status(r).seq);
+      outbox.publish(robots[r].ft_wrench, e.wrench(r));
       if (e.cycle() % 10 == 0) {
-        e.gripper_status(gripper_seq++, gripper);
-        outbox.publish("GRIPPER_STATUS", gripper);
+        e.gripper_status(gripper_seq, gripper, r);
+        outbox.publish(robots[r].gripper_status, gripper);
       }
     }
+    if (e.cycle() % 10 == 0) ++gripper_seq;
     if (e.has_hdd()) {
       outbox.publish("HDD_WRENCH", e.hdd_wrench());
       // Capture frames at the capture rate, on the ticks nearest to its period.
@@ -477,10 +533,14 @@ int main(int argc, char** argv) {
   while (!g_stop && (end_cycle < 0 || emulator->cycle() < end_cycle)) {
     if (mode == sim_clock_t::MODE_LOCKSTEP) {
       const auto wait_until = std::chrono::steady_clock::now() + std::chrono::milliseconds(opt.lockstep_timeout_ms);
-      // The answer awaited is to the DSA_STATUS this tick put on the bus; when a bus fault kept it
-      // off (lost, delayed, held back), none can come and the tick goes on at once.
-      const int64_t awaited = outbox.fresh_status();
-      while (!g_stop && inbox.last_command_answer < awaited) {
+      // The answers awaited are to the DSA_STATUS of each robot this tick put on the bus; when a bus
+      // fault kept one off (lost, delayed, held back), none can come for it and it is not awaited.
+      const auto answered = [&] {
+        for (int r = 0; r < emulator->robots(); ++r)
+          if (inbox.last_command_answer[r] < outbox.fresh_status(r)) return false;
+        return true;
+      };
+      while (!g_stop && !answered()) {
         const auto left = std::chrono::duration_cast<std::chrono::microseconds>(wait_until - std::chrono::steady_clock::now()).count();
         if (left <= 0) {
           ++clock.missed_commands;
