@@ -108,15 +108,13 @@ class MovingArm:
 
     def segments(self, t):
         """The capsules' end points at the times `t` in the planned arm's frame: (M, capsules, 2, 3),
-        and the radii (capsules,)."""
-        out = np.empty((len(np.atleast_1d(t)), len(self), 2, 3))
-        for i, q in enumerate(self.configurations(t)):
-            poses = np.array(self.robot.link_poses(q))[self._links]           # capsules x 4 x 4
-            world = self.base[None] @ poses
-            R, p = world[:, :3, :3], world[:, :3, 3]
-            out[i, :, 0] = (R @ self._a[:, :, None])[:, :, 0] + p
-            out[i, :, 1] = (R @ self._b[:, :, None])[:, :, 0] + p
-        return out, self._radius
+        and the radii (capsules,). One forward kinematics per time (the core's link poses), the
+        rest for all times at once."""
+        poses = np.array([self.robot.link_poses(q) for q in self.configurations(t)])[:, self._links]  # M x C x 4 x 4
+        world = self.base @ poses
+        R, p = world[..., :3, :3], world[..., :3, 3]
+        ends = np.stack([np.einsum("mcij,cj->mci", R, self._a), np.einsum("mcij,cj->mci", R, self._b)], axis=2)
+        return ends + p[:, :, None, :], self._radius
 
     def obstacles_at(self, t):
         """The arm's capsules at time t (float) as core obstacles, capsule order; cached per time."""

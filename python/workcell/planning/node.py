@@ -1,13 +1,18 @@
 """workcell.planning.node: the planner process (thesis chapter 7, the fast robot motion planner).
 
-    python -m workcell.planning.node [--lcm-url URL] [--defaults SCENARIO.yaml]
+    python -m workcell.planning.node [--lcm-url URL] [--defaults SCENARIO.yaml] [--robots left,right]
 
 Answers every PLAN_REQUEST on PLAN_RESULT (`request_seq` naming it) with a timed joint trajectory
 planned against the latest OBSTACLES and the table top by planning.planner (CFS, the OMPL
 fallback, temporal optimisation, the dense check), or an error result that says why there is
 none; it never attaches a colliding trajectory and keeps serving after every error. The
-transport-free part is `MotionPlanner.answer(request, obstacles)`. Statuses, defaults and the
-request's fields: docs/planning.md ("The planner process").
+transport-free part is `MotionPlanner.answer(request, obstacles, moving)`. Statuses, defaults and
+the request's fields: docs/planning.md ("The planner process").
+
+With `--robots left,right` it serves a cell of several arms (docs/planning.md, "Two arms"): a
+request names its arm (`robot`), and is planned against the other arms too: each one's latest
+trajectory this planner gave it (aligned by its start utime) while that still runs, else the arm
+standing where its latest `<PREFIX>CONTROLLER_STATUS` says; the arms' bases come from FRAMES.
 """
 import os
 
@@ -35,6 +40,7 @@ RESULT_CHANNEL = "PLAN_RESULT"
 OBSTACLES_CHANNEL = "OBSTACLES"
 DEFAULTS_FILE = Path(__file__).resolve().parent / "scenarios" / "fig7_8.yaml"
 MAX_QUEUED_REQUESTS = 32
+FRAMES_CHANNEL = "FRAMES"
 MOVING_START_RAD_S = 1e-3      # a start faster than this in any joint is not "at rest"
 SAME_CONFIGURATION_RAD = 1e-9  # consecutive configurations closer than this are one
 DT_MARGIN = 2.0                # fixed step: this many times the rest-to-rest time the limits need
@@ -85,14 +91,16 @@ def shape_names():
             for name in dir(obstacle_t) if name.startswith("SHAPE_")}
 
 
-def obstacles_from_message(msg, BAD_REQUEST):
+def obstacles_from_message(msg, BAD_REQUEST, frame_pose=None):
     """obstacle_list_t -> tuple of NamedObstacle; RequestError(BAD_REQUEST) naming the obstacle
-    for an unknown shape, a bad size or pose, or a frame other than base_link."""
+    for an unknown shape, a bad size or pose, or a frame other than base_link. With `frame_pose`
+    (4x4: the list's frame in the planned arm's base_link, a cell of several arms) the list may
+    be in any frame and its poses are turned into the arm's base_link."""
     from workcell import _core
     from workcell.planning.problem import NamedObstacle
 
     where = f"OBSTACLES seq {msg.seq}"
-    if msg.frame not in ("", "base_link"):
+    if frame_pose is None and msg.frame not in ("", "base_link"):
         raise RequestError(BAD_REQUEST, f"{where}: frame {msg.frame!r}: the planner needs obstacles in base_link")
     named = []
     for i, o in enumerate(msg.obstacles):
@@ -103,6 +111,8 @@ def obstacles_from_message(msg, BAD_REQUEST):
             raise RequestError(BAD_REQUEST, f"{what}: unknown shape {o.shape} (known: {known})")
         try:
             T = _pose_matrix(o.pose, what)
+            if frame_pose is not None:
+                T = frame_pose @ T
             if shape == "sphere":
                 obstacle = _core.Obstacle.sphere(T[:3, 3], o.radius)
             elif shape in ("capsule", "cylinder"):          # a cylinder as its enclosing capsule
@@ -218,19 +228,34 @@ class MotionPlanner:
                                      "(no IK solution within the joint limits)")
         return np.asarray(q)
 
-    def _check_clearance(self, path, obstacles, d_min):
+    def _check_clearance(self, path, obstacles, d_min, moving=()):
+        """Every configuration of the path d_min from the obstacles; the start also from the
+        moving arms where they are at the start (time 0); the rest meets them at times the plan
+        gives, which its timed check judges."""
         from workcell.planning.problem import PairSet
 
         pairs = PairSet(self.robot, obstacles)
-        for what, q in path:
+        for i, (what, q) in enumerate(path):
+            if i == 0 and moving:
+                moving_pairs = PairSet(self.robot, obstacles, moving)
+                d = moving_pairs.distances(q, 0.0)
+                if d.size and d.min() < d_min:
+                    k = int(np.argmin(d))
+                    self._fail("IN_COLLISION", f"{what}: capsule '{moving_pairs.capsule_name(k)}' is {d[k]:.4f} m "
+                                               f"from '{moving_pairs.obstacle_name(k)}' at the start "
+                                               f"(d_min {d_min} m)")
+                continue
             d = pairs.distances(q)
             if d.size and d.min() < d_min:
                 k = int(np.argmin(d))
                 self._fail("IN_COLLISION", f"{what}: capsule '{pairs.capsule_name(k)}' is {d[k]:.4f} m from "
                                            f"obstacle '{pairs.obstacle_name(k)}' (d_min {d_min} m)")
 
-    def _scenario(self, req, path, obstacles):
-        """The request as a Scenario (the problem objects of the offline planner)."""
+    def _scenario(self, req, path, obstacles, moving=()):
+        """The request as a Scenario (the problem objects of the offline planner). Against moving
+        arms (their clock's 0 the trajectory's start) the fixed step is long enough for the whole
+        trajectory to last while they move, unless `duration` fixes it: the arm then never waits
+        at its goal for an arm still moving (the check judges such a hold)."""
         from workcell.planning.problem import Scenario
 
         D = self.defaults
@@ -255,11 +280,13 @@ class MotionPlanner:
                                          f"acceleration limits need at least {req.duration / shortest:.3f} s")
         else:
             dt = max(D.dt, max(DT_MARGIN * t / n for n, t in zip(steps, needed)))
+            if moving:
+                dt = max(dt, max(arm.end_time for arm in moving) / total)
         settings = dataclasses.replace(D.settings, max_iterations=req.max_iterations or D.settings.max_iterations,
                                        time_limit_s=req.time_limit or D.settings.time_limit_s)
         return Scenario(name=f"request {req.seq}", source=f"PLAN_REQUEST seq {req.seq}", waypoints=waypoints,
                         segment_steps=steps, dt=dt, d_min=req.d_min or D.d_min, obstacles=tuple(obstacles),
-                        weights=D.weights, limits=D.limits, settings=settings)
+                        weights=D.weights, limits=D.limits, settings=settings, moving=tuple(moving))
 
     def _rest_to_rest_time(self, waypoints):
         """Per segment, the shortest rest-to-rest time along the straight line: each joint needs
@@ -278,20 +305,24 @@ class MotionPlanner:
             self._planners[settings] = Planner("cfs", settings, self.resolution_m)
         return self._planners[settings]
 
-    def answer(self, req, obstacles):
-        """The plan_result_t for `req` planned against `obstacles` (NamedObstacle), utime and seq
-        left for the sender. Never raises for a bad request: the result says what was wrong."""
+    def answer(self, req, obstacles, moving=()):
+        """The plan_result_t for `req` planned against `obstacles` (NamedObstacle) and `moving`
+        (moving.MovingArm: other arms' trajectories, time 0 this trajectory's start), utime and
+        seq left for the sender. Never raises for a bad request: the result says what was wrong.
+        Against moving arms the trajectory keeps its fixed step (retimed, its knots would move
+        against theirs)."""
         started = time.perf_counter()
         result = self.result_cls()
         result.request_seq = req.seq
+        result.robot = req.robot if isinstance(req.robot, str) else ""
         result.trajectory = self.empty_trajectory()
         try:
             if req.planner not in ("", "cfs"):
                 self._fail("BAD_REQUEST", f"planner {req.planner!r}: unknown (known: cfs, or \"\" for the default)")
             path = self.configurations(req)
-            scenario = self._scenario(req, path, obstacles)
-            self._check_clearance(path, scenario.obstacles, scenario.d_min)
-            plans = self._plan(scenario, temporal=req.duration == 0)
+            scenario = self._scenario(req, path, obstacles, moving)
+            self._check_clearance(path, scenario.obstacles, scenario.d_min, scenario.moving)
+            plans = self._plan(scenario, temporal=req.duration == 0 and not moving)
             self._fill(result, plans, scenario, started)
         except RequestError as error:
             result.status, result.message = error.status, error.message
@@ -386,22 +417,44 @@ class MotionPlanner:
 
 class PlannerNode:
     """The LCM side: requests are queued by the handler and planned in the loop (a plan takes
-    milliseconds to seconds; the handler must return at once), one result per request."""
+    milliseconds to seconds; the handler must return at once), one result per request.
 
-    def __init__(self, node, planner, with_table=True, max_obstacle_age_s=1.0, allow_no_obstacles=False):
-        from workcell import obstacle_list_t, plan_request_t, plan_result_t
+    With `robots` (names, a cell of several arms) it also keeps, per arm, the latest
+    CONTROLLER_STATUS on its prefixed channel and the latest trajectory it planned for it (with
+    the utime of its knot 0), and the latest FRAMES; `serve_pending` turns them into the other
+    arms' obstacles of each request (`arm_context`). Without `robots` it serves one arm as
+    before: a request must not name one."""
+
+    def __init__(self, node, planner, with_table=True, max_obstacle_age_s=1.0, allow_no_obstacles=False,
+                 robots=(), max_status_age_s=1.0, max_frames_age_s=3.0, start_lead_s=0.5):
+        from workcell import controller_status_t, frame_list_t, obstacle_list_t, plan_request_t, plan_result_t
+        from workcell.channels import RobotChannels, prefix_of
 
         self.node, self.planner = node, planner
         self.with_table, self.max_obstacle_age_s = with_table, max_obstacle_age_s
         self.allow_no_obstacles = allow_no_obstacles
         self.BAD_REQUEST = plan_result_t.STATUS_BAD_REQUEST
         self.INFEASIBLE = plan_result_t.STATUS_INFEASIBLE
+        self.IN_COLLISION = plan_result_t.STATUS_IN_COLLISION
         self.queue = deque()
         self.obstacles = None          # (received node time s, seq, NamedObstacles or None, error or None)
         self.result_seq = 0
         self.answered = 0
+        self.robots = tuple(robots)
+        self.channels = {name: RobotChannels(prefix_of(name)) for name in self.robots}
+        self.max_status_age_s, self.max_frames_age_s = max_status_age_s, max_frames_age_s
+        self.start_lead_s = start_lead_s
+        self.statuses = {}             # robot -> (received node time s, controller_status_t)
+        self.plans = {}                # robot -> (utime of knot 0, times s, knots) of its latest trajectory
+        self.frames = None             # (received node time s, seq, FrameTree or None, error text or None)
+        self._obstacle_msg = None      # a cell of several arms: the list as received (turned per arm)
         node.subscribe(REQUEST_CHANNEL, plan_request_t, self._on_request)
         node.subscribe(OBSTACLES_CHANNEL, obstacle_list_t, self._on_obstacles, keep_latest=True)
+        if self.robots:
+            node.subscribe(FRAMES_CHANNEL, frame_list_t, self._on_frames, keep_latest=True)
+            for name, channels in self.channels.items():
+                node.subscribe(channels.controller_status, controller_status_t,
+                               functools.partial(self._on_status, name), keep_latest=True)
 
     def _on_request(self, msg):
         if len(self.queue) >= MAX_QUEUED_REQUESTS:
@@ -410,19 +463,36 @@ class PlannerNode:
         self.queue.append(msg)
 
     def _on_obstacles(self, msg):
+        if self.robots:                # turned into each arm's base_link at planning time
+            self._obstacle_msg = msg
+            self.obstacles = (self.node.clock.now(), msg.seq, (), None)
+            return
         try:
             self.obstacles = (self.node.clock.now(), msg.seq, obstacles_from_message(msg, self.BAD_REQUEST), None)
         except RequestError as error:
             self.obstacles = (self.node.clock.now(), msg.seq, None, error)
 
+    def _on_status(self, robot, msg):
+        self.statuses[robot] = (self.node.clock.now(), msg)
+
+    def _on_frames(self, msg):
+        from workcell.frames import FrameError, FrameTree
+
+        try:
+            self.frames = (self.node.clock.now(), msg.seq, FrameTree.from_message(msg), None)
+        except FrameError as error:
+            self.frames = (self.node.clock.now(), msg.seq, None, str(error))
+
     def _error(self, req, status, message):
         result = self.planner.result_cls()
         result.request_seq, result.status, result.message = req.seq, status, message
+        result.robot = req.robot if isinstance(req.robot, str) else ""
         result.trajectory = self.planner.empty_trajectory()
         return result
 
-    def current_obstacles(self):
-        """The obstacles to plan against now, or RequestError saying why there are none."""
+    def current_obstacles(self, robot=""):
+        """The obstacles to plan against now (for arm `robot` in a cell of several, in its
+        base_link), or RequestError saying why there are none."""
         fixed = (table_obstacle(),) if self.with_table else ()
         if self.obstacles is None:
             if self.allow_no_obstacles:
@@ -436,19 +506,111 @@ class PlannerNode:
         if age > self.max_obstacle_age_s:
             raise RequestError(self.INFEASIBLE, f"the latest obstacle list (seq {seq}) is {age:.2f} s old "
                                                 f"(--max-obstacle-age {self.max_obstacle_age_s} s)")
+        if self.robots:
+            msg = self._obstacle_msg
+            if msg.frame in ("", "base_link"):
+                raise RequestError(self.BAD_REQUEST, f"OBSTACLES seq {seq}: frame {msg.frame!r} names no arm's "
+                                                     "base in a cell of several arms (give world or "
+                                                     "<robot>_base_link)")
+            named = obstacles_from_message(msg, self.BAD_REQUEST, self._lookup(robot, msg.frame, "OBSTACLES"))
         return fixed + named
+
+    # -- a cell of several arms ------------------------------------------------------------
+    def _frame_tree(self):
+        if self.frames is None:
+            raise RequestError(self.INFEASIBLE, f"no frames: nothing heard on {FRAMES_CHANNEL} yet (the arms' "
+                                                "bases in the world are needed to plan one against another)")
+        received, seq, tree, error = self.frames
+        if error is not None:
+            raise RequestError(self.INFEASIBLE, f"the latest {FRAMES_CHANNEL} list (seq {seq}) is unusable: {error}")
+        age = self.node.clock.now() - received
+        if age > self.max_frames_age_s:
+            raise RequestError(self.INFEASIBLE, f"the latest {FRAMES_CHANNEL} list (seq {seq}) is {age:.2f} s old "
+                                                f"(--max-frames-age {self.max_frames_age_s} s)")
+        return tree
+
+    def _lookup(self, robot, frame, what):
+        """`frame` in arm `robot`'s base_link, from FRAMES (4x4)."""
+        from workcell.frames import FrameError
+
+        try:
+            return self._frame_tree().lookup(self.channels[robot].base_frame, frame)
+        except FrameError as error:
+            raise RequestError(self.INFEASIBLE, f"{what}: {error}") from None
+
+    def _standing_position(self, robot):
+        """Where arm `robot` stands by its latest status; RequestError naming the channel when
+        there is none, it is old, or it is malformed."""
+        channel = self.channels[robot].controller_status
+        if robot not in self.statuses:
+            raise RequestError(self.INFEASIBLE, f"{robot} has no plan running and no position: nothing heard on "
+                                                f"{channel} yet")
+        received, msg = self.statuses[robot]
+        age = self.node.clock.now() - received
+        if age > self.max_status_age_s:
+            raise RequestError(self.INFEASIBLE, f"{robot} has no plan running and its latest status on {channel} "
+                                                f"(seq {msg.seq}) is {age:.2f} s old (--max-status-age "
+                                                f"{self.max_status_age_s} s)")
+        dof = self.planner.robot.model.dof
+        q = np.array(msg.joint_position, dtype=float)
+        if msg.num_joints != dof or q.shape != (dof,):
+            raise RequestError(self.INFEASIBLE, f"{channel} seq {msg.seq}: {msg.num_joints} joints, the arm has {dof}")
+        if not np.all(np.isfinite(q)):
+            raise RequestError(self.INFEASIBLE, f"{channel} seq {msg.seq}: joint_position is not finite")
+        return q
+
+    def arm_context(self, req, start_utime):
+        """(static obstacles, moving arms) of the other arms for a request for arm req.robot whose
+        trajectory starts at start_utime: each other arm moving along its latest trajectory when
+        that still runs then (its times shifted onto the new trajectory's clock), else standing at
+        its status's position; RequestError naming what is missing."""
+        from workcell.planning.moving import MovingArm, standing_obstacles
+
+        robot = req.robot
+        if not isinstance(robot, str) or robot not in self.robots:
+            known = ", ".join(self.robots)
+            raise RequestError(self.BAD_REQUEST, f"robot {robot!r}: unknown (this planner serves {known}; "
+                                                 "name the arm to plan for)")
+        static, moving = [], []
+        for other in self.robots:
+            if other == robot:
+                continue
+            base = self._lookup(robot, self.channels[other].base_frame, f"{other}'s base")
+            plan = self.plans.get(other)
+            if plan is not None:
+                utime, times, knots = plan
+                shift = (start_utime - utime) * 1e-6
+                if times[-1] - shift > 0:           # it still moves when this trajectory starts
+                    moving.append(MovingArm(self.planner.robot, base, times - shift, knots, other))
+                    continue
+            static.extend(standing_obstacles(self.planner.robot, base, self._standing_position(other), other))
+        return tuple(static), tuple(moving)
 
     def serve_pending(self):
         """Answer every queued request, oldest first."""
         while self.queue and not self.node.stop_requested:
             req = self.queue.popleft()
+            start_utime = 0
             try:
-                result = self.planner.answer(req, self.current_obstacles())
+                if not self.robots:
+                    if req.robot != "":
+                        raise RequestError(self.BAD_REQUEST, f"robot {req.robot!r}: this planner serves one arm "
+                                                             "(started without --robots): leave robot empty")
+                    result = self.planner.answer(req, self.current_obstacles())
+                else:
+                    start_utime = self.node.clock.utime() + int(round(self.start_lead_s * 1e6))
+                    static, moving = self.arm_context(req, start_utime)
+                    result = self.planner.answer(req, self.current_obstacles(req.robot) + static, moving)
+                    result.trajectory.utime = start_utime if result.trajectory.num_knots else 0
             except RequestError as error:
                 result = self._error(req, error.status, error.message)
             except Exception as error:      # a bug must not stop the service: answer, log, go on
                 log.exception("request %d: the planner failed", req.seq)
                 result = self._error(req, self.INFEASIBLE, f"planner failed: {type(error).__name__}: {error}")
+            if self.robots and result.trajectory.num_knots:
+                traj = result.trajectory
+                self.plans[req.robot] = (start_utime, np.array(traj.time_from_start, dtype=float),
+                                         np.array(traj.positions, dtype=float))
             self._publish(result)
 
     def _publish(self, result):
@@ -457,7 +619,8 @@ class PlannerNode:
         self.result_seq += 1
         self.answered += 1
         self.node.publish(RESULT_CHANNEL, result)
-        log.info("request %d: status %d, %d knots, %.1f ms%s", result.request_seq, result.status,
+        log.info("request %d%s: status %d, %d knots, %.1f ms%s", result.request_seq,
+                 f" ({result.robot})" if result.robot else "", result.status,
                  result.trajectory.num_knots, result.planning_time * 1e3,
                  f": {result.message}" if result.message else "")
 
@@ -469,6 +632,21 @@ class PlannerNode:
                 break
             self.node.spin_once(0.05)
             self.serve_pending()
+
+
+def robot_names(text):
+    """--robots: comma-separated arm names ("left,right"), each a valid name, none twice."""
+    from workcell.channels import prefix_of
+
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    for name in names:
+        try:
+            prefix_of(name)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+    if len(names) < 2 or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"expected two or more different arm names, like left,right; got {text!r}")
+    return names
 
 
 def build_parser():
@@ -489,6 +667,17 @@ def build_parser():
                         help="dense collision check: largest robot motion between samples (default 0.005 m)")
     parser.add_argument("--duration", type=positive_number, default=None, metavar="S",
                         help="stop after S s of node clock (default: run until SIGINT/SIGTERM)")
+    cell = parser.add_argument_group("a cell of several arms")
+    cell.add_argument("--robots", type=robot_names, default=(), metavar="NAMES",
+                      help="serve these arms (comma-separated, e.g. left,right): a request names its arm and is "
+                           "planned against the others' latest trajectories or positions (<PREFIX>CONTROLLER_STATUS) "
+                           "with the bases from FRAMES")
+    cell.add_argument("--max-status-age", type=positive_number, default=1.0, metavar="S",
+                      help="an arm's status older than S s is no position to plan against (default 1)")
+    cell.add_argument("--max-frames-age", type=positive_number, default=3.0, metavar="S",
+                      help="refuse to plan against a FRAMES list received longer ago than S s (default 3)")
+    cell.add_argument("--start-lead", type=positive_number, default=0.5, metavar="S",
+                      help="a trajectory starts S s after its request is taken up (its utime; default 0.5)")
     return parser
 
 
@@ -512,9 +701,11 @@ def main(argv=None):
         return 2
     with node:
         planner = MotionPlanner(robot, defaults, args.resolution or DEFAULT_RESOLUTION_M)
-        server = PlannerNode(node, planner, not args.no_table, args.max_obstacle_age, args.allow_no_obstacles)
+        server = PlannerNode(node, planner, not args.no_table, args.max_obstacle_age, args.allow_no_obstacles,
+                             args.robots, args.max_status_age, args.max_frames_age, args.start_lead)
+        arms = f", arms {', '.join(args.robots)}" if args.robots else ""
         print(f"planner: listening on {REQUEST_CHANNEL} and {OBSTACLES_CHANNEL}, answering on {RESULT_CHANNEL} "
-              f"(defaults from {args.defaults.name}, pid {os.getpid()})", flush=True)
+              f"(defaults from {args.defaults.name}{arms}, pid {os.getpid()})", flush=True)
         server.run(args.duration)
         print(f"planner: answered {server.answered} requests", flush=True)
     return 0
