@@ -16,8 +16,13 @@ dense check and the OMPL fallback included) and, on every K-th scenario, by scip
 one table of time percentiles, iterations, success, failure reasons, cost ratio to SQP and the
 dense check's clearance against d_min, and the failing scenarios written as scenario files.
 
+With `--dual [N]` it plans two arms sharing the table instead: N seeded crossing scenarios, the
+coupled plan (workcell.planning.dual.plan_pair) by CFS and by scipy's SLSQP in the same run, the
+arm-arm distance on a 1 ms grid (bench/bench_dual_planning.py).
+
 Run: WORKCELL_BUILD_DIR=<build dir> .venv/bin/python bench/bench_planning.py [--repeats N] [--figure PNG]
      WORKCELL_BUILD_DIR=<build dir> .venv/bin/python bench/bench_planning.py --random N --seed S
+     WORKCELL_BUILD_DIR=<build dir> .venv/bin/python bench/bench_planning.py --dual [N] [--seed S] [--repeats R]
      (tools/workcell bench plan)
 """
 import os
@@ -575,7 +580,14 @@ def parse_args(argv):
                         help="only these scenario indices of the seed, e.g. 31,154 (to replay failures)")
     random.add_argument("--failing-dir", type=Path, default=None, metavar="DIR",
                         help="where the failing scenarios go as files (default: <build>/bench/random_failing_s<S>)")
+    two = parser.add_argument_group("two arms (instead of the scenario's tables)")
+    two.add_argument("--dual", type=int, nargs="?", const=5, default=None, metavar="N",
+                     help="coupled plans of N seeded two-arm crossing scenarios (default 5; seeds from --seed), CFS "
+                          "(median of --repeats) beside scipy SLSQP")
+    two.add_argument("--no-sqp", action="store_true", help="with --dual: CFS only")
     args = parser.parse_args(argv)
+    if args.dual is not None and args.dual < 1:
+        parser.error(f"--dual must be >= 1, got {args.dual}")
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
     if args.only and args.random is None:
@@ -591,6 +603,10 @@ def parse_args(argv):
 def main(argv=None):
     args = parse_args(sys.argv[1:] if argv is None else argv)
     robot = _core.Robot()
+    if args.dual is not None:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from bench_dual_planning import dual_main
+        return dual_main(args.dual, args.seed, args.repeats, not args.no_sqp, args.scenario)
     if args.random is not None:
         try:
             ompl_module()
