@@ -69,7 +69,11 @@ def check_path(robot, obstacles, knots, limits=None, resolution_m=DEFAULT_RESOLU
         name = f"{pairs.capsule_name(0)}/{pairs.obstacle_name(0)}"
         return CheckResult(math.inf, math.inf, True, within, 0, 0, name, resolution_m)
     # Per step and pair the smallest sampled distance and its s (samples s = i / c_k, both ends).
-    D, S, _ = pairs.step_minima(knots, resolution_m, times=times)
+    # Against moving arms (sampled in Python-built batches, far more samples) a (step, pair) whose
+    # lower bound exceeds the smallest knot distance cannot hold the minimum and is left out: the
+    # minimum, its step and pair stay exactly those of the full scan.
+    above = float(pairs.distances_many(knots, times).min()) if moving else None
+    D, S, _ = pairs.step_minima(knots, resolution_m, above=above, times=times)
     K = len(D)
     counts = np.maximum(1, np.ceil(np.abs(np.diff(knots, axis=0)) @ robot.lever_arms() / resolution_m))
     if moving:

@@ -445,7 +445,7 @@ class PlannerNode:
         self.max_status_age_s, self.max_frames_age_s = max_status_age_s, max_frames_age_s
         self.start_lead_s = start_lead_s
         self.statuses = {}             # robot -> (received node time s, controller_status_t)
-        self.plans = {}                # robot -> (utime of knot 0, times s, knots) of its latest trajectory
+        self.plans = {}                # robot -> (utime of knot 0, times s, knots, clock epoch) of its latest trajectory
         self.frames = None             # (received node time s, seq, FrameTree or None, error text or None)
         self._obstacle_msg = None      # a cell of several arms: the list as received (turned per arm)
         node.subscribe(REQUEST_CHANNEL, plan_request_t, self._on_request)
@@ -577,8 +577,8 @@ class PlannerNode:
                 continue
             base = self._lookup(robot, self.channels[other].base_frame, f"{other}'s base")
             plan = self.plans.get(other)
-            if plan is not None:
-                utime, times, knots = plan
+            if plan is not None and plan[3] == self.node.clock.epoch:     # a new clock (emulator) voids it
+                utime, times, knots, _ = plan
                 shift = (start_utime - utime) * 1e-6
                 if times[-1] - shift > 0:           # it still moves when this trajectory starts
                     moving.append(MovingArm(self.planner.robot, base, times - shift, knots, other))
@@ -610,7 +610,7 @@ class PlannerNode:
             if self.robots and result.trajectory.num_knots:
                 traj = result.trajectory
                 self.plans[req.robot] = (start_utime, np.array(traj.time_from_start, dtype=float),
-                                         np.array(traj.positions, dtype=float))
+                                         np.array(traj.positions, dtype=float), self.node.clock.epoch)
             self._publish(result)
 
     def _publish(self, result):
