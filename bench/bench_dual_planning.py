@@ -81,7 +81,7 @@ def dual_main(count=5, seed=0, repeats=3, with_sqp=True, scenario_path=DEFAULT_S
           "arm-arm mm on a 1 ms grid over the whole motion")
     print("  seed | alone mm | CFS ms    it     mm    at    closest pair           | SLSQP ms   it     mm | "
           "SLSQP/CFS")
-    cfs_all, sqp_all, cfs_mm, sqp_mm, failures = [], [], [], [], []
+    cfs_all, sqp_all, cfs_mm, sqp_mm, sqp_ok, failures = [], [], [], [], [], []
     for s in range(seed, seed + count):
         left, right = (with_table(t) for t in dual.crossing_tasks(robot, s, scenario.d_min, STEPS, scenario.dt))
         times = []
@@ -100,13 +100,15 @@ def dual_main(count=5, seed=0, repeats=3, with_sqp=True, scenario_path=DEFAULT_S
         if sqp is not None:
             sqp_all.append(sqp_time)
             sqp_mm.append(sqp.clearance.min_distance_m)
+            sqp_ok.append(sqp.converged)
     d = scenario.d_min
     print(f"  CFS: median {statistics.median(cfs_all) * 1e3:.1f} ms per coupled plan (max {max(cfs_all) * 1e3:.1f}), "
-          f"arm-arm min {min(cfs_mm) * 1e3:.1f} mm (d_min {d * 1e3:.0f} mm: "
+          f"arm-arm min {min(cfs_mm) * 1e3:.2f} mm (d_min {d * 1e3:.0f} mm: "
           f"{'kept' if min(cfs_mm) >= d - 1e-3 else 'NOT kept'} within 1 mm in {sum(m >= d - 1e-3 for m in cfs_mm)}"
           f"/{len(cfs_mm)})")
     if sqp_all:
-        print(f"  SLSQP: median {statistics.median(sqp_all) * 1e3:.0f} ms, arm-arm min {min(sqp_mm) * 1e3:.1f} mm "
+        print(f"  SLSQP: median {statistics.median(sqp_all) * 1e3:.0f} ms, converged {sum(sqp_ok)}/{len(sqp_ok)}, "
+              f"arm-arm min {min(sqp_mm) * 1e3:.1f} mm "
               f"({sum(m >= d - 1e-3 for m in sqp_mm)}/{len(sqp_mm)} within 1 mm of d_min; it constrains the knots "
               f"only); SLSQP/CFS {statistics.median(sqp_all) / statistics.median(cfs_all):.0f}x (medians)")
     print("  alone mm: the right arm's straight motion against the left's plan (as if planned without it); "

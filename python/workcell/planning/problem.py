@@ -364,6 +364,7 @@ class PairSet:
                       if name not in self.named[o].ignore_capsules]
         self.index_pairs = np.array(self.pairs, dtype=np.int32).reshape(-1, 2)   # P x 2 (capsule, obstacle)
         self.num_static = len(self.pairs)
+        self._arms = robot.lever_arms()
         self.moving = tuple(moving)
         # Moving pairs (capsule, arm, arm's capsule); `_block` places arm m's capsule j in the
         # concatenation of every arm's capsules at one time.
@@ -435,13 +436,15 @@ class PairSet:
     def sweeps(self, knots, times=None):
         """Per step of the path through `knots` and pair: a bound on how much the pair's distance
         can change along the step, K x pairs (m): the robot's travel lever_arms . |dq| for every
-        pair, plus the moving arm's own travel for its pairs."""
+        pair, plus the moving arm's own travel for its pairs (K x 1 without moving arms: the same
+        for every pair)."""
         knots = np.asarray(knots, dtype=float)
-        own = np.abs(np.diff(knots, axis=0)) @ self.robot.lever_arms()
+        own = np.abs(np.diff(knots, axis=0)) @ self._arms
+        if not self.moving_pairs:
+            return own[:, None]
         out = np.repeat(own[:, None], len(self), axis=1)
-        if self.moving_pairs:
-            times = self._times(times, len(knots), "sweeps")
-            out[:, self.num_static:] += self.moving_sweeps(knots, times)[:, self._moving_arm]
+        times = self._times(times, len(knots), "sweeps")
+        out[:, self.num_static:] += self.moving_sweeps(knots, times)[:, self._moving_arm]
         return out
 
     def _moving_step_minima(self, knots, times, resolution_m, steps, pairs, above):
@@ -457,7 +460,7 @@ class PairSet:
         if K < 1 or Pm == 0:
             return D, S, G
         mask = np.ones(K, dtype=bool) if steps is None else np.asarray(steps, dtype=bool)
-        own = np.abs(np.diff(knots, axis=0)) @ self.robot.lever_arms()
+        own = np.abs(np.diff(knots, axis=0)) @ self._arms
         other = self.moving_sweeps(knots, times)                       # K x arms
         sweep = own[:, None] + other[:, self._moving_arm[pairs]]       # K x Pm
         active = np.repeat(mask[:, None], Pm, axis=1)
