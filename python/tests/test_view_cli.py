@@ -21,6 +21,9 @@ def test_a_host_beyond_this_machine_is_warned_about_and_loopback_is_not(capsys):
     (["--size", "wide"], "WIDTHxHEIGHT"),
     (["log.lcm", "--look-from", "1,nan,2"], "X,Y,Z"),
     (["log.lcm", "--at", "-1"], ">= 0"),
+    (["--robots", "Left,right"], "lower-case letters and digits"),
+    (["--robots", "LEFT_"], "lower-case letters and digits"),
+    (["--robots", ","], "robots by name"),
 ])
 def test_bad_options_are_refused_in_one_line(argv, what, capsys):
     with pytest.raises(SystemExit) as exit_:
@@ -28,3 +31,8 @@ def test_bad_options_are_refused_in_one_line(argv, what, capsys):
     assert exit_.value.code == 2
     err = capsys.readouterr().err
     assert what in err and "Traceback" not in err
+
+
+def test_robots_are_named_by_their_lower_case_names_once_each():
+    assert view.build_parser().parse_args(["--robots", "left,right,left"]).robots == ("left", "right")
+    assert view.build_parser().parse_args([]).robots is None

@@ -48,6 +48,17 @@ def _point(text):
     return tuple(values)
 
 
+def _robots(text):
+    from workcell.view.state import robot_names
+    names = [name.strip() for name in text.split(",")]
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"robots by name, comma-separated like left,right, not {text!r}")
+    try:
+        return robot_names(names)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"robots by name, comma-separated like left,right: {error}") from None
+
+
 def _port(text):
     try:
         port = int(text)
@@ -71,6 +82,9 @@ def build_parser():
     parser.add_argument("--camera", metavar="NAME", default=None,
                         help="the camera whose cloud, skeleton and frustum are shown: the prefix of its channels "
                              "(default KINECT live; in a log, KINECT if logged, else the first camera logged)")
+    parser.add_argument("--robots", type=_robots, metavar="NAME,...", default=None,
+                        help="show these robots of a cell of several arms (their channels' prefixes: left is "
+                             "LEFT_CONTROLLER_STATUS, ...) and no other; default: every robot on the bus or in the log")
     parser.add_argument("--key-file", metavar="FILE", help="the cell's command key (rt_controller --command-key)")
     parser.add_argument("--lcm-url", metavar="URL", help="the cell's LCM URL (default $LCM_DEFAULT_URL)")
     parser.add_argument("--program-dir", metavar="DIR", default=None,
@@ -134,7 +148,7 @@ def _screenshot(args, robot):
         if args.look_from or args.look_at:
             from workcell.view.playback import DEFAULT_CAMERA
             camera = (args.look_from or DEFAULT_CAMERA[0], args.look_at or DEFAULT_CAMERA[1])
-        render_log_frame(args.log, args.screenshot, args.at, size=args.size, camera=camera)
+        render_log_frame(args.log, args.screenshot, args.at, size=args.size, camera=camera, robots=args.robots)
     except (LogError, BrowserError, OSError, ValueError) as error:
         print(f"tools/workcell view: {error}", file=sys.stderr)
         return 1
@@ -150,7 +164,9 @@ def _playback(args, robot):
     from workcell.view.scene import SceneView
     server = _server(args.host, args.port)
     try:
-        options = {"camera": args.camera} if args.camera else None
+        options = {"camera": args.camera} if args.camera else {}
+        if args.robots:
+            options["robots"] = args.robots
         playback = Playback(server, SceneView(server, robot), args.log, robot, state_options=options)
     except LogError as error:
         server.stop()
@@ -190,7 +206,7 @@ def _live(args, robot):
     with node:
         try:
             with LiveView(node, server, robot, key_file=args.key_file, controller_url=url,
-                          camera=args.camera or DEFAULT_CAMERA_NAME) as live:
+                          camera=args.camera or DEFAULT_CAMERA_NAME, robots=args.robots) as live:
                 if not args.no_drive:
                     from workcell.view.drive import DrivePanel
                     program_dir = Path(args.program_dir) if args.program_dir else paths.ROOT / "logs" / "programs"

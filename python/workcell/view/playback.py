@@ -431,18 +431,20 @@ def open_playback(log_path, *, host="127.0.0.1", port=None, robot=None, state_op
     return playback, server
 
 
-def render_log_frame(log, png, at, *, camera=None, size=(1280, 800), robot=None, timeout_s=None, browser=None):
+def render_log_frame(log, png, at, *, camera=None, size=(1280, 800), robot=None, timeout_s=None, browser=None,
+                     robots=None):
     """Render the view of `log` at `at` s into `png` (written atomically) in headless Chromium
     and stop; returns the PNG's path. `camera`: (position, look_at) in base_link (default: front
     right of the robot, above the table). `browser`: a launched one to reuse (browser.launch()),
     else one is started for the frame. Raises LogError for a log that cannot be read,
     browser.BrowserError when the browser cannot show it, RuntimeError when the page fetched
-    anything from off this host."""
+    anything from off this host. `robots`: the robots shown by name (CellState; default every one
+    the log holds)."""
     from workcell.view import browser as browsers
     # viser prints its address box and "Server stopped" even when not verbose: a one-frame
     # render serves nobody, so that is not said on the command line
     with contextlib.redirect_stdout(io.StringIO()):
-        playback, server = open_playback(log, robot=robot)
+        playback, server = open_playback(log, robot=robot, state_options={"robots": robots} if robots else None)
     try:
         playback.seek(at)
         url = "http://127.0.0.1:%d/" % server.get_port()
