@@ -340,3 +340,32 @@ def test_printed_warnings_reach_the_stream_even_when_the_block_fails(log_path, t
     lines = stream.getvalue().splitlines()
     assert lines and all(line.startswith("warning: ") for line in lines)
     assert "truncated" in lines[0]
+
+
+@pytest.mark.filterwarnings("ignore:.*the log carries no types")
+def test_the_summary_of_a_two_arm_log_labels_and_groups_channels_by_robot(tmp_path, capsys):
+    from workcell.logfile import _print_summary
+    status = controller_status(1).encode()
+    path = write_log(tmp_path / "two.lcm", n=2, extra=[
+        (START_UTIME + 30_000, "RIGHT_CONTROLLER_STATUS", status),
+        (START_UTIME + 31_000, "LEFT_CONTROLLER_STATUS", status),
+        (START_UTIME + 32_000, "RIGHT_FT_WRENCH", wrench(1).encode()),
+        (START_UTIME + 33_000, "left_CONTROLLER_STATUS", status)])    # a malformed prefix: no robot's
+    summary = logfile.summarize(path)
+    assert summary.channels["LEFT_CONTROLLER_STATUS"].robot == "left"
+    assert summary.channels["RIGHT_FT_WRENCH"].robot == "right"
+    assert summary.channels["CONTROLLER_STATUS"].robot == "" == summary.channels["left_CONTROLLER_STATUS"].robot
+    _print_summary(summary)
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1].split()[:2] == ["robot", "channel"]
+    rows = [line.split()[:2] for line in lines[2:]]
+    assert rows == [["-", "CONTROLLER_STATUS"], ["-", "FT_WRENCH"], ["-", "left_CONTROLLER_STATUS"],
+                    ["left", "LEFT_CONTROLLER_STATUS"], ["right", "RIGHT_CONTROLLER_STATUS"],
+                    ["right", "RIGHT_FT_WRENCH"]]
+
+
+@pytest.mark.filterwarnings("ignore:.*the log carries no types")
+def test_the_summary_of_a_single_arm_log_has_no_robot_column(log_path, capsys):
+    from workcell.logfile import _print_summary
+    _print_summary(logfile.summarize(log_path))
+    assert capsys.readouterr().out.splitlines()[1].split()[0] == "channel"

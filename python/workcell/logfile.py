@@ -1335,6 +1335,13 @@ class ChannelSummary:
         span = self.last_s - self.first_s
         return (self.count - 1) / span if self.count > 1 and span > 0 else 0.0
 
+    @property
+    def robot(self):
+        """The robot whose channel this is in a cell of several arms ("left" for
+        LEFT_CONTROLLER_STATUS, workcell.channels), "" for a shared channel or a single arm's."""
+        from workcell.channels import robot_of, split_channel
+        return robot_of(split_channel(self.channel)[0])
+
 
 @dataclasses.dataclass
 class LogSummary:
@@ -1505,12 +1512,20 @@ def _print_summary(summary):
                                                        "the log's own types" if summary.from_log
                                                        else "this build's types"))
     rows = [("channel", "type", "count", "rate [Hz]", "first [s]", "last [s]", "bytes")]
-    for ch in summary.channels.values():
-        rows.append((ch.channel, ch.type_name, str(ch.count), "%.1f" % ch.rate_hz,
-                     "%.3f" % ch.first_s, "%.3f" % ch.last_s, str(ch.bytes)))
+    channels = list(summary.channels.values())
+    robots = any(ch.robot for ch in channels)
+    if robots:
+        # a cell of several arms: a robot column, the shared channels first, then robot by robot
+        rows = [("robot",) + rows[0]]
+        channels.sort(key=lambda ch: ch.robot)      # stable: each group in order of appearance
+    for ch in channels:
+        row = (ch.channel, ch.type_name, str(ch.count), "%.1f" % ch.rate_hz,
+               "%.3f" % ch.first_s, "%.3f" % ch.last_s, str(ch.bytes))
+        rows.append(((ch.robot or "-",) + row) if robots else row)
+    texts = 3 if robots else 2                         # left-aligned columns
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     for row in rows:
-        print("  ".join(cell.ljust(width) if i < 2 else cell.rjust(width)
+        print("  ".join(cell.ljust(width) if i < texts else cell.rjust(width)
                         for i, (cell, width) in enumerate(zip(row, widths))).rstrip())
 
 
