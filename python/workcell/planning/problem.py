@@ -634,9 +634,10 @@ class TrajectoryProblem:
     (7.1d): d(x_t) >= d_min for every checked capsule-obstacle pair at every interior knot.
 
     With `moving` (moving.MovingArm) the other arms' capsules are obstacles too, knot t meeting
-    them at its time start_time + t dt (`knot_times`): (7.1d) at knot t is then
-    d(x_t, t) >= d_min, its gradient wrt x_t only (the other arm's motion is given). The distance
-    methods below pass the times on, so that CFS and the baselines need not know.
+    them at its time start_time + t dt (`knot_times`): the thesis's (7.1d) d(x_t, O_t) >= d_min
+    with O_t, the obstacles at time t, holding the other arms where they are then; the gradient is
+    wrt x_t only (the other arm's motion is given). The distance methods below pass the times on,
+    so that CFS and the baselines need not know.
     """
 
     def __init__(self, robot, x_start, x_goal, steps, dt, obstacles, weights, limits, d_min, reference=None,
