@@ -149,6 +149,22 @@ def test_each_arm_is_planned_against_the_other(cell, robot, tasks):
     assert dual.arm_clearance(robot, left, t1, q1, right, t2 + offset, straight).min_distance_m < 0
 
 
+def test_segments_through_a_waypoint_meet_the_moving_arm_at_their_own_times(cell, robot, tasks):
+    left, right = tasks
+    cell.frames()
+    cell.status("right", right.start)
+    first = cell.ask("left", left.start, left.goal, duration=3.0, horizon_steps=19)
+    assert first.status == R.STATUS_SUCCESS, first.message
+    via = 0.5 * (right.start + right.goal) + np.array([0.0, -0.3, 0.0, 0.0, 0.0, 0.0])
+    second = cell.ask("right", right.start, right.goal, waypoints=[list(via)], num_waypoints=1)
+    assert second.status == R.STATUS_SUCCESS, second.message
+    t1, q1 = timed(first)
+    t2, q2 = timed(second)
+    assert np.min(np.max(np.abs(q2 - via), axis=1)) < 1e-9          # it stops at the waypoint
+    offset = (second.trajectory.utime - first.trajectory.utime) * 1e-6
+    assert dual.arm_clearance(robot, left, t1, q1, right, t2 + offset, q2).min_distance_m >= 0.03 - 1e-3
+
+
 def test_without_a_plan_the_other_arm_is_where_its_status_says(cell, robot, tasks):
     left, right = tasks
     cell.frames()
