@@ -369,3 +369,77 @@ def test_object_clouds_frames_and_a_corrupt_message(tmp_path):
     assert len(cloud.data) >= 16 * 6
     export.import_mcap(tmp_path / "more.mcap", tmp_path / "back.lcm")
     assert (tmp_path / "back.lcm").read_bytes() == path.read_bytes()     # the cut message kept as logged
+
+
+def _protobuf_fields(data):
+    """(field number, value) of one protobuf message: varints as ints, length-delimited as bytes
+    (a reader of the wire format enough to read frame names; the project has no protobuf)."""
+    out, at = [], 0
+
+    def varint():
+        nonlocal at
+        value = shift = 0
+        while True:
+            byte = data[at]
+            at += 1
+            value |= (byte & 0x7F) << shift
+            shift += 7
+            if not byte & 0x80:
+                return value
+
+    while at < len(data):
+        key = varint()
+        field, wire = key >> 3, key & 7
+        if wire == 0:
+            out.append((field, varint()))
+        elif wire == 1:
+            out.append((field, data[at:at + 8]))
+            at += 8
+        elif wire == 2:
+            n = varint()
+            out.append((field, data[at:at + n]))
+            at += n
+        elif wire == 5:
+            out.append((field, data[at:at + 4]))
+            at += 4
+        else:
+            raise ValueError(f"wire type {wire}")
+    return out
+
+
+def _frame_edges(data):
+    """(parent, child) of each FrameTransform of a foxglove.FrameTransforms message."""
+    edges = []
+    for field, value in _protobuf_fields(data):
+        if field == 1:
+            names = dict((f, v) for f, v in _protobuf_fields(value) if f in (2, 3))
+            edges.append((names[2].decode(), names[3].decode()))
+    return edges
+
+
+def test_a_prefixed_robots_frames_wrench_and_capsules_carry_its_name(tmp_path):
+    events = [event(0, START, logtypes.TYPES_CHANNEL, types_event())]
+    for i in range(2):
+        events.append(event(1 + 3 * i, START + 20_000 * i, "CONTROLLER_STATUS", status(i)))
+        events.append(event(2 + 3 * i, START + 20_000 * i + 10, "LEFT_CONTROLLER_STATUS", status(i)))
+        events.append(event(3 + 3 * i, START + 20_000 * i + 20, "LEFT_FT_WRENCH", wrench(i)))
+    path = write_log(tmp_path / "two.lcm", events)
+    export.export_mcap(path, tmp_path / "two.mcap")
+    summary, messages = summary_of(tmp_path / "two.mcap")
+    topics = {c.topic for c in summary.channels.values()}
+    assert {"/view/LEFT_CONTROLLER_STATUS/frames", "/view/LEFT_FT_WRENCH/scene", "/view/robot_left/capsules",
+            "/view/robot/capsules", "/view/CONTROLLER_STATUS/frames"} <= topics
+
+    def first(topic):
+        return next(m.data for s, c, m in messages if c.topic == topic)
+
+    left = _frame_edges(first("/view/LEFT_CONTROLLER_STATUS/frames"))
+    plain = _frame_edges(first("/view/CONTROLLER_STATUS/frames"))
+    assert ("left_base_link", "left_tcp") in left and all(p == "left_base_link" for p, _ in left)
+    assert ("base_link", "tcp") in plain and all(not c.startswith("left_") for _, c in plain)
+    assert len(left) == len(plain)
+    assert b"left_ft_sensor" in first("/view/LEFT_FT_WRENCH/scene")
+    left_capsules, capsules = first("/view/robot_left/capsules"), first("/view/robot/capsules")
+    assert b"left_link_1" in left_capsules and b"left_" not in capsules
+    export.import_mcap(tmp_path / "two.mcap", tmp_path / "back.lcm")
+    assert (tmp_path / "back.lcm").read_bytes() == path.read_bytes()

@@ -288,15 +288,25 @@ def _arrow(vector, scale, rgba):
                           shaft_diameter=0.008, head_length=head, head_diameter=0.02, color=_color(rgba))
 
 
-def wrench_arrows(msg, stamp, entity_id="wrench"):
+def robot_frame(frame_prefix, name):
+    """The name of a robot's frame in the export: `name` itself for a single arm (frame_prefix ""),
+    "left_ft_sensor" for frame_prefix "left_" (workcell.channels: a prefixed robot's frames carry its
+    name; a name that already does is kept)."""
+    if not frame_prefix or name.startswith(frame_prefix):
+        return name
+    return frame_prefix + name
+
+
+def wrench_arrows(msg, stamp, entity_id="wrench", frame_prefix=""):
     """SceneUpdate of a wrench_t: the force (red, 1 cm per N) and torque (purple, 20 cm per N m)
-    as arrows in the sensor's frame (locked to it, so they ride with the robot's frames)."""
+    as arrows in the sensor's frame (locked to it, so they ride with the robot's frames; with
+    `frame_prefix`, that robot's sensor frame)."""
     if len(msg.force) != 3 or len(msg.torque) != 3:
         raise ValueError(f"{len(msg.force)} force and {len(msg.torque)} torque values (3 each)")
     arrows = [a for a in (_arrow(msg.force, FORCE_SCALE, FORCE_RGBA), _arrow(msg.torque, TORQUE_SCALE, TORQUE_RGBA))
               if a is not None]
-    entity = SceneEntity(timestamp=stamp, frame_id=msg.frame or BASE_FRAME, id=entity_id, frame_locked=True,
-                         arrows=arrows)
+    entity = SceneEntity(timestamp=stamp, frame_id=robot_frame(frame_prefix, msg.frame or BASE_FRAME), id=entity_id,
+                         frame_locked=True, arrows=arrows)
     return SceneUpdate(entities=[entity])
 
 
@@ -307,14 +317,17 @@ def _transform(parent, child, T, stamp):
                           rotation=Quaternion(w=q[0], x=q[1], y=q[2], z=q[3]))
 
 
-def robot_frames(q, robot, stamp, frames=None):
+def robot_frames(q, robot, stamp, frames=None, frame_prefix=""):
     """FrameTransforms of the robot at joints `q`: each of its frames (links, flange, tcp,
-    ft_sensor, ...) in base_link, from the core's forward kinematics."""
+    ft_sensor, ...) in base_link, from the core's forward kinematics; with `frame_prefix` ("left_")
+    the robot's own names (left_tcp in left_base_link)."""
     q = np.asarray(q, dtype=float)
     if q.shape != (robot.model.dof,) or not np.all(np.isfinite(q)):
         raise ValueError(f"joint_position {q.tolist()} ({robot.model.dof} finite values expected)")
     names = frames if frames is not None else [n for n in robot.model.frame_names if n != BASE_FRAME]
-    return FrameTransforms(transforms=[_transform(BASE_FRAME, n, robot.frame_pose(q, n), stamp) for n in names])
+    base = robot_frame(frame_prefix, BASE_FRAME)
+    return FrameTransforms(transforms=[_transform(base, robot_frame(frame_prefix, n), robot.frame_pose(q, n), stamp)
+                                       for n in names])
 
 
 def frame_list(msg, stamp):
@@ -328,10 +341,10 @@ def frame_list(msg, stamp):
     return FrameTransforms(transforms=out)
 
 
-def capsules(robot, stamp):
+def capsules(robot, stamp, frame_prefix=""):
     """SceneUpdate of the robot model's collision capsules (the ones the controller's collision
-    filter uses): one entity per capsule in its link's frame, frame-locked, so one message at the
-    start follows the robot for the whole log."""
+    filter uses): one entity per capsule in its link's frame (that robot's with `frame_prefix`),
+    frame-locked, so one message at the start follows the robot for the whole log."""
     entities = []
     color = _color(CAPSULE_RGBA)
     names = robot.model.link_names
@@ -349,7 +362,8 @@ def capsules(robot, stamp):
             cylinders.append(CylinderPrimitive(pose=_pose(0.5 * (a + b), q / np.linalg.norm(q)),
                                                size=Vector3(x=2 * r, y=2 * r, z=length), bottom_scale=1.0,
                                                top_scale=1.0, color=color))
-        entities.append(SceneEntity(timestamp=stamp, frame_id=names[c.link], id=f"capsule/{c.name}",
+        entities.append(SceneEntity(timestamp=stamp, frame_id=robot_frame(frame_prefix, names[c.link]),
+                                    id=f"capsule/{c.name}",
                                     frame_locked=True, spheres=spheres, cylinders=cylinders))
     return SceneUpdate(entities=entities)
 

@@ -10,6 +10,10 @@ for Foxglove/Lichtblick (topics under the prefix, decimated per topic; workcell.
                                                               frame_list_t
     foxglove.SceneUpdate          /view/robot/capsules        the collision capsules, once
 
+A robot's channels under a prefix (a cell of two arms: LEFT_CONTROLLER_STATUS, LEFT_FT_WRENCH;
+workcell.channels) give that robot's frames (left_tcp in left_base_link, which FRAMES places in the
+world), its wrench arrows at left_ft_sensor, and its capsules once on /view/robot_left/capsules.
+
 A message that does not decode or convert gets no copy; it is counted per channel (notes()).
 Times: every viewable message is stamped with the event's log time, one clock for all of them
 (the messages' own utime may be simulated time), so the 3D panel finds the frames it needs.
@@ -18,6 +22,8 @@ from __future__ import annotations
 
 import collections
 import json
+
+from workcell.channels import robot_of, split_channel
 
 from workcell.logexport import _foxglove as fx
 from workcell.logtypes import decode_message
@@ -50,7 +56,7 @@ class ViewLayer:
         self.reasons = {}
         self.robot = None
         self.robot_problem = None
-        self.capsules_sent = False
+        self.capsules_sent = set()     # the robots (channel prefixes) whose capsules went out
 
     # -- what the export prints -------------------------------------------------------------------
     def summary(self):
@@ -142,7 +148,7 @@ class ViewLayer:
         derived = _DERIVED.get(type_name)
         if derived:
             suffix, kind = derived
-            parts.append(self._derived_part(f"{topic}/{suffix}", cls, type_name, kind))
+            parts.append(self._derived_part(f"{topic}/{suffix}", cls, type_name, kind, name))
         parts = [p for p in parts if p is not None]
         if not parts:
             return None
@@ -221,11 +227,15 @@ class ViewLayer:
                 self.robot_problem = f"workcell._core is not there ({error})"
         return self.robot
 
-    def _derived_part(self, topic, cls, type_name, kind):
+    def _derived_part(self, topic, cls, type_name, kind, channel=""):
         if type_name in ("workcell.controller_status_t", "workcell.plan_result_t") and self._robot() is None:
             return None
         out_cls = fx.FrameTransforms if kind == "frames" else fx.SceneUpdate
         cid = self._foxglove_channel(topic, out_cls)
+        # a robot's channel under its prefix: its frames carry the robot's name (left_tcp)
+        prefix, _ = split_channel(channel) if isinstance(channel, str) else ("", channel)
+        robot = robot_of(prefix)
+        frame_prefix = robot + "_" if robot else ""
 
         def convert(msg, stamp):
             if type_name == "workcell.obstacle_list_t":
@@ -233,10 +243,10 @@ class ViewLayer:
             if type_name == "workcell.plan_result_t":
                 return fx.plan_path(msg, self.robot, stamp)
             if type_name == "workcell.wrench_t":
-                return fx.wrench_arrows(msg, stamp)
+                return fx.wrench_arrows(msg, stamp, frame_prefix=frame_prefix)
             if type_name == "workcell.frame_list_t":
                 return fx.frame_list(msg, stamp)
-            return fx.robot_frames(msg.joint_position, self.robot, stamp)
+            return fx.robot_frames(msg.joint_position, self.robot, stamp, frame_prefix=frame_prefix)
 
         def part(data, log_time, msg):
             if not self._due(cid, log_time, kind):
@@ -244,10 +254,10 @@ class ViewLayer:
             msg = self._decode(cls, data, msg)
             stamp = fx.timestamp(log_time)
             self._emit(cid, topic, log_time, convert(msg, stamp).encode())
-            if type_name == "workcell.controller_status_t" and not self.capsules_sent:
-                self.capsules_sent = True
-                capsules = self.prefix + "robot/capsules"
+            if type_name == "workcell.controller_status_t" and prefix not in self.capsules_sent:
+                self.capsules_sent.add(prefix)
+                capsules = self.prefix + ("robot_%s/capsules" % robot if robot else "robot/capsules")
                 self._emit(self._foxglove_channel(capsules, fx.SceneUpdate), capsules, log_time,
-                           fx.capsules(self.robot, stamp).encode())
+                           fx.capsules(self.robot, stamp, frame_prefix=frame_prefix).encode())
             return msg
         return part
