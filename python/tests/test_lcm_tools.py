@@ -572,3 +572,10 @@ def test_cpp_help_names_lcm_default_url(program):
     done = subprocess.run([str(path), "--help"], capture_output=True, text=True, timeout=30)
     assert done.returncode == 0
     assert f"$LCM_DEFAULT_URL if set, else {bus.DEFAULT_LCM_URL}" in done.stdout
+
+
+def test_counts_by_robot_label_a_two_arm_log_and_leave_a_single_arms_alone():
+    from workcell.lcm_tools import robot_counts
+    assert robot_counts({"CONTROLLER_STATUS": 5, "FT_WRENCH": 7, "SIM_CLOCK": 1}) == ""
+    assert robot_counts({"RIGHT_CONTROLLER_STATUS": 4, "LEFT_FT_WRENCH": 3, "LEFT_CONTROLLER_STATUS": 2,
+                         "SIM_CLOCK": 9, "left_DSA_STATUS": 1}) == " (left 5, right 4, shared 10)"

@@ -362,8 +362,8 @@ def replay_to_python(path, spec, channels, speed, loop):
         refused = sum(result.refused.values())
         for note in result.notes:
             print(f"note: {note}", file=sys.stderr)
-        print(f"{handled} messages to {spec}" + (f", {refused} did not decode and were skipped (first: "
-                                                 f"{result.refusals[0]})" if refused else ""),
+        print(f"{handled} messages to {spec}" + robot_counts(result.handled)
+              + (f", {refused} did not decode and were skipped (first: {result.refusals[0]})" if refused else ""),
               file=sys.stderr)
         if result.damage is not None:
             offset, what = result.damage
@@ -371,6 +371,22 @@ def replay_to_python(path, spec, channels, speed, loop):
                             + ("" if result.truncated_offset == offset else "; skipped to the next sync word"))
         if not loop:
             return 0
+
+
+def robot_counts(per_channel) -> str:
+    """" (left 400, right 400, shared 200)": counts by robot of {channel: count} when some channel
+    is a prefixed robot's (workcell.channels.split_channel); "" for a single arm's log."""
+    from workcell.channels import robot_of, split_channel
+    by_robot = {}
+    for channel, n in per_channel.items():
+        robot = robot_of(split_channel(channel)[0])
+        by_robot[robot] = by_robot.get(robot, 0) + n
+    if not any(by_robot):
+        return ""
+    parts = [f"{robot} {by_robot[robot]}" for robot in sorted(r for r in by_robot if r)]
+    if "" in by_robot:
+        parts.append(f"shared {by_robot['']}")
+    return " (" + ", ".join(parts) + ")"
 
 
 # ----------------------------------------------------------------------------- the commands' frame
