@@ -205,7 +205,7 @@ def test_a_single_arm_scene_is_drawn_under_its_plain_names(server, robot):
 
 # ---- live, on a memq bus -------------------------------------------------------------------------
 
-def test_the_live_view_shows_the_robots_it_hears_on_the_bus(server, robot):
+def test_the_live_view_shows_the_robots_it_hears_on_the_bus(server, robot, tmp_path):
     from workcell.node import Node
     from workcell.view.live import LiveView
     lc = lcm.LCM("memq://")
@@ -232,6 +232,16 @@ def test_the_live_view_shows_the_robots_it_hears_on_the_bus(server, robot):
         np.testing.assert_allclose(live.scene.robot_base_shown("RIGHT_"), RIGHT_BASE, atol=1e-12)
         assert "**left**" in live.scene.panel_text() and "**right**" in live.scene.panel_text()
         assert set(live.controllers) >= {"LEFT_", "RIGHT_"}
+        # the drive panel of a view that heard no plain robot drives the first robot heard
+        from workcell.view.drive import DrivePanel
+        panel = DrivePanel(live, program_dir=tmp_path)
+        try:
+            panel._tick()
+            assert panel.prefix == "LEFT_" and panel.controller is live.controllers["LEFT_"]
+            assert list(panel.robot_menu.options) == ["left", "right"] and panel.robot_menu.value == "left"
+            assert panel.stream.channel == "LEFT_TELEOP_TARGET"
+        finally:
+            panel.close()
         # a malformed prefix on the bus is no robot
         lc.publish("left_CONTROLLER_STATUS", status(robot).encode())
         live.spin_once(0.0)

@@ -122,7 +122,8 @@ class LiveView:
             self.post(lambda: self._add_robot(prefix))
 
     def _add_robot(self, prefix):
-        self.controllers.pop(prefix, None)
+        if self.controllers.get(prefix, False) is None:   # the placeholder, not a client made since
+            del self.controllers[prefix]
         channels = {c: t for c, t in robot_view_channels(prefix).items() if not c.endswith("CONTROLLER_STATUS")}
         self._subscribe(channels)
         self.controller_for(prefix)
