@@ -410,9 +410,14 @@ class PairSet:
             return np.zeros(0), np.zeros((0, self.robot.model.dof))
         unique, which = np.unique(t, return_inverse=True)
         per_arm = [arm.obstacles_many(unique) for arm in self.moving]
-        obstacles = [o for u in range(len(unique)) for arm in per_arm for o in arm[u]]
-        table = np.column_stack([self._moving_capsule[pairs],
-                                 which * self._block_size + self._block[pairs]]).astype(np.int32)
+        # Only the (time, capsule) obstacles some entry needs go to the core (CFS asks for the few
+        # pairs that come near): fewer to convert and check per call.
+        used, slot = np.unique(which * self._block_size + self._block[pairs], return_inverse=True)
+        flat = [[o for arm in per_arm for o in arm[u]] for u in range(len(unique))] if len(self.moving) > 1 \
+            else per_arm[0]
+        B = self._block_size
+        obstacles = [flat[k // B][k % B] for k in used.tolist()]
+        table = np.column_stack([self._moving_capsule[pairs], slot]).astype(np.int32)
         return self.robot.pair_distances_at(np.ascontiguousarray(knots, dtype=float), obstacles, table,
                                             np.ascontiguousarray(steps, dtype=np.int64),
                                             np.ascontiguousarray(s, dtype=float),
