@@ -186,18 +186,15 @@ def crossing(robot, scenario):
 
 def test_the_second_arm_planned_without_the_first_would_collide(robot, scenario, crossing):
     left, right, plan = crossing
-    # The right arm planned alone (its table only) goes straight, as if the left one were not there.
-    alone = dual.plan_pair(robot, right, dual.ArmTask("nobody", np.eye(4) @ _far_away(), right.start, right.start),
-                           19, scenario.dt, scenario.d_min, scenario.weights, scenario.limits, scenario.settings,
-                           temporal=False).first
-    meeting = dual.arm_clearance(robot, left, plan.first.times, plan.first.knots, right, alone.times, alone.knots)
+    # The right arm planned alone (its table only), on the coupled plan's horizon and clock.
+    steps = len(plan.second.times) - 1
+    alone = CfsTrajectoryPlanner(scenario.settings).solve(
+        TrajectoryProblem(robot, right.start, right.goal, steps, scenario.dt, right.obstacles, scenario.weights,
+                          scenario.limits, scenario.d_min))
+    assert alone.converged
+    meeting = dual.arm_clearance(robot, left, plan.first.times, plan.first.knots, right, plan.second.times,
+                                 alone.knots)
     assert meeting.min_distance_m < 0, meeting        # contact
-
-
-def _far_away():
-    T = np.eye(4)
-    T[0, 3] = 50.0
-    return T
 
 
 def test_the_coupled_plan_keeps_d_min_everywhere(robot, scenario, crossing):
