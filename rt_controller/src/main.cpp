@@ -64,7 +64,8 @@ class CycleNode {
     if (!packets.decode(rbuf, channel, status_, 4096)) return controller_.undecodable_on_cycle();
     // A duplicated or replayed status has no answer: the amplifier's tick it repeats was answered.
     if (!controller_.step(status_, command_)) return;
-    if (mac_) mac_->sign(command_, mac_scratch_);
+    // The generated message types leave their numbers uninitialised: an unsigned command says so.
+    if (mac_) mac_->sign(command_, mac_scratch_); else command_.mac_length = 0;
     lcm_.publish(channels_.dsa_command, &command_);
     controller_.command_published(steady_ns());
     // From the packet's arrival (LCM's receive thread stamps it on its wall clock), so that a
@@ -91,10 +92,10 @@ class CycleNode {
   const core::CommandMac* mac_;
   std::vector<uint8_t> mac_scratch_;
   int64_t cycle_ = 0;
-  dsa_status_t status_;
-  dsa_command_t command_;
-  wrench_t wrench_;
-  controller_status_t controller_status_;
+  dsa_status_t status_{};
+  dsa_command_t command_{};
+  wrench_t wrench_{};
+  controller_status_t controller_status_{};
 };
 
 // The receive thread: CONTROLLER_COMMAND, OBSTACLES, SKILL_MODEL, FRAMES and the other arm's
@@ -152,11 +153,11 @@ class ReceiveNode {
   std::atomic<bool>& status_now_;
   const core::CommandMac* mac_;
   std::vector<uint8_t> mac_scratch_;
-  controller_command_t command_;
-  obstacle_list_t obstacles_;
-  skill_model_t skill_;
-  frame_list_t frames_;
-  controller_status_t other_status_;
+  controller_command_t command_{};
+  obstacle_list_t obstacles_{};
+  skill_model_t skill_{};
+  frame_list_t frames_{};
+  controller_status_t other_status_{};
 };
 
 // The stream's thread: TELEOP_TARGET alone, on its own LCM instance, at a real-time priority
@@ -198,7 +199,7 @@ class StreamNode {
   std::atomic<bool>& status_now_;
   const core::CommandMac* mac_;
   std::vector<uint8_t> mac_scratch_;
-  teleop_target_t target_;
+  teleop_target_t target_{};
 };
 
 }  // namespace

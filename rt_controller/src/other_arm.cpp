@@ -53,6 +53,12 @@ bool OtherArm::update(const controller_status_t& s, int64_t now_utime, std::stri
     why = status_channel_ + " not newer than the last one taken (utime " + std::to_string(s.utime) + ")";
     return false;
   }
+  // One cell, one clock: a status stamped ahead of this controller's is no measurement of the
+  // other arm, and taken it would make every true one after it look old.
+  if (s.utime > now_utime + kFutureMicros) {
+    why = status_channel_ + " stamped " + std::to_string(s.utime - now_utime) + " us ahead of this controller's clock";
+    return false;
+  }
   // Both controllers are clocked by the same emulator or fieldbus clock: the difference is the
   // status's age on arrival (never negative: a status from "the future" is not younger than now).
   const double age = std::max<double>(0.0, static_cast<double>(now_utime - s.utime)) * 1e-6;

@@ -27,6 +27,9 @@ class OtherArm {
   // The other arm's statuses come every 10 ms; the capsules must hold until the next one and a
   // late one: they are grown by the motion possible over this much beyond the status's age.
   static constexpr double kLookAhead = 0.02;  // s
+  // A status stamped further ahead of this controller's clock is refused (the two share the cell's
+  // clock; a few cycles of skew between their threads are normal).
+  static constexpr int64_t kFutureMicros = 50000;
 
   // own_base, other_base: the two robots' base frames on FRAMES (left_base_link, right_base_link);
   // status_channel: the other arm's status channel, for the texts.
@@ -37,7 +40,8 @@ class OtherArm {
   bool set_frames(const frame_list_t& frames, std::string& why);
   // A status of the other arm, `now_utime` this controller's latest cycle time (the cell's clock).
   // False and `why` for one that is malformed (joint count, non-finite joints), not newer than
-  // the last, or that arrives before FRAMES placed the arm; the capsules then stay as they were.
+  // the last, stamped ahead of `now_utime`, or that arrives before FRAMES placed the arm; the
+  // capsules then stay as they were.
   bool update(const controller_status_t& status, int64_t now_utime, std::string& why);
 
   bool placed() const { return placed_; }

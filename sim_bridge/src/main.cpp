@@ -435,21 +435,21 @@ int main(int argc, char** argv) {
   }
 
   CameraRig cameras(emulator->scene(), emulator->physics(), static_cast<uint32_t>(opt.seed) + 100);
-  image_t rgb_msg;
-  depth_image_t depth_msg;
-  point_cloud_t cloud_msg;
-  skeleton_t skeleton_msg;
+  image_t rgb_msg{};
+  depth_image_t depth_msg{};
+  point_cloud_t cloud_msg{};
+  skeleton_t skeleton_msg{};
   std::vector<int64_t> frames(cameras.size(), 0), camera_bytes(cameras.size(), 0), dropped_frames(cameras.size(), 0);
 
   const int64_t end_cycle = opt.duration > 0 ? static_cast<int64_t>(opt.duration * 1e6 / Emulator::kCycleMicros) : -1;
   sim_clock_t clock{};
   clock.mode = mode;
-  gripper_status_t gripper;
-  obstacle_list_t obstacles;
+  gripper_status_t gripper{};
+  obstacle_list_t obstacles{};
   int64_t gripper_seq = 0, obstacle_seq = 0, mocap_seq = 0, last_mocap_frame = -1;
-  mocap_t mocap;
-  frame_list_t frames_msg;
-  sim_truth_t truth_msg;
+  mocap_t mocap{};
+  frame_list_t frames_msg{};
+  sim_truth_t truth_msg{};
   int64_t frames_seq = 0, truth_seq = 0;
   auto frames_wall = std::chrono::steady_clock::now();  // FRAMES goes out at tick 0 regardless (seq 0)
   int64_t frames_cycle = 0;
