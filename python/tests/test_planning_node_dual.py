@@ -316,7 +316,12 @@ def test_a_single_arm_planner_refuses_a_named_arm_and_plans_as_before(robot):
 
 
 def test_robot_names_on_the_command_line():
+    from workcell.planning.node import build_parser
+
     assert robot_names("left,right") == ["left", "right"]
+    args = build_parser().parse_args(["--robots", "left,right", "--max-status-age", "0.5"])
+    assert args.robots == ["left", "right"] and args.max_status_age == 0.5
+    assert build_parser().parse_args([]).robots == ()         # one arm, as before
     for bad in ("left", "left,left", "Left,right", "left,ri-ght"):
         with pytest.raises(Exception):
             robot_names(bad)
