@@ -254,3 +254,16 @@ def test_plan_pair_refuses_ends_that_meet(robot, scenario, crossing):
 def _tcp_at(robot, base_self, base_other, q_other):
     """The other arm's TCP pose at q_other, in this arm's base frame."""
     return dual.relative_pose(base_self, base_other) @ robot.frame_pose(q_other)
+
+
+def test_a_retimed_first_arm_is_what_the_second_plans_against(robot, scenario, crossing):
+    """With the temporal layer on the first arm (its obstacles are static), the second arm plans
+    against the retimed trajectory and covers it; the pair keeps d_min on the 1 ms grid."""
+    left, right, _ = crossing
+    plan = dual.plan_pair(robot, left, right, 19, scenario.dt, scenario.d_min, scenario.weights, scenario.limits,
+                          scenario.settings, temporal=True)
+    assert plan.first.plan.timed is not None and np.ptp(np.diff(plan.first.times)) > 1e-6
+    np.testing.assert_allclose(plan.first.times, plan.first.plan.timed.times)
+    assert plan.second.plan.timed is None
+    assert plan.converged and plan.collision_free, plan.messages
+    assert plan.clearance.min_distance_m >= scenario.d_min - 1e-3
