@@ -190,6 +190,14 @@ def test_the_scene_draws_a_robot_per_prefix_at_its_base_with_its_own_panel_block
     np.testing.assert_allclose(view.robot_base_shown("RIGHT_"), moved, atol=1e-12)
     np.testing.assert_allclose(view.robot_nodes("RIGHT_").fingers_frame.position,
                                (moved @ robot.frame_pose(Q_RIGHT))[:3, 3], atol=1e-6)
+    # the robots hidden (what the browser tests compare against), also one that joins afterwards
+    view.show_robot(False)
+    s.apply("ARM3_CONTROLLER_STATUS", status(robot, seq=1), 1.1)
+    view.draw(s)
+    assert not any(view.robot_nodes(p).frame.visible for p in ("", "LEFT_", "RIGHT_", "ARM3_"))
+    view.show_robot(True)
+    assert all(view.robot_nodes(p).frame.visible for p in ("LEFT_", "RIGHT_", "ARM3_"))
+    assert not view.robot_nodes("").frame.visible
 
 
 def test_a_single_arm_scene_is_drawn_under_its_plain_names(server, robot):

@@ -273,7 +273,7 @@ class SceneView:
         shown = {r.prefix: r for r in state.shown_robots()}
         for prefix in shown:
             if prefix not in self._robot_nodes:
-                self._add_robot(prefix)
+                self._add_robot(prefix).frame.visible = self._robots_visible
         for prefix, nodes in self._robot_nodes.items():
             r = shown.get(prefix)
             if (r is not None) != nodes.shown:
