@@ -137,6 +137,30 @@ def test_a_single_arm_keeps_its_base_link_root_and_plain_names(robot):
     np.testing.assert_allclose(s.joints, Q_LEFT)
 
 
+def plan_for(robot_name, q0, seq):
+    from workcell import plan_result_t
+    p = plan_result_t()
+    p.request_seq, p.robot, p.message = seq, robot_name, ""
+    t = p.trajectory
+    t.num_joints, t.num_knots = 6, 3
+    t.joint_names = [f"joint_{i + 1}" for i in range(6)]
+    t.time_from_start = [0.0, 0.5, 1.0]
+    t.positions = np.linspace(q0, q0 + 0.2, 3).tolist()
+    t.velocities = t.accelerations = np.zeros((3, 6)).tolist()
+    return p
+
+
+def test_each_arms_latest_plan_is_kept_and_a_malformed_arm_name_refused(robot):
+    s = two_arms(robot)
+    s.apply("PLAN_RESULT", plan_for("left", Q_LEFT, 1), 0.1)
+    s.apply("PLAN_RESULT", plan_for("right", Q_RIGHT, 2), 0.2)
+    assert set(s.plans) == {"LEFT_", "RIGHT_"} and s.plan.robot == "RIGHT_"
+    np.testing.assert_allclose(s.plans["LEFT_"].tcp[0], robot.frame_pose(Q_LEFT)[:3, 3], atol=1e-9)
+    s.apply("PLAN_RESULT", plan_for("Left Arm", Q_LEFT, 3), 0.3)
+    assert s.refused["PLAN_RESULT"] == 1 and "lower-case letters" in s.last_refusal
+    assert s.plan.request_seq == 2
+
+
 # ---- the scene -----------------------------------------------------------------------------------
 
 viser = pytest.importorskip("viser")
@@ -178,6 +202,13 @@ def test_the_scene_draws_a_robot_per_prefix_at_its_base_with_its_own_panel_block
     assert "**left**" in text and "**right**" in text and "cycle 11" in text and "cycle 22" in text
     assert text.index("cycle 11") < text.index("**right**") < text.index("cycle 22")
     assert "gripper 10.0 mm" in text and "gripper 40.0 mm" in text
+    # a plan of the right arm, drawn at its base in the world; the panel names its arm
+    s.apply("PLAN_RESULT", plan_for("right", Q_RIGHT, 7), 0.5)
+    s.apply("LEFT_CONTROLLER_STATUS", status(robot, Q_LEFT, seq=12), 0.5)   # the panel follows the statuses
+    view.draw(s)
+    line = view.handle("/paths/plan_right")
+    np.testing.assert_allclose(line.points[0, 0], (RIGHT_BASE @ robot.frame_pose(Q_RIGHT))[:3, 3], atol=1e-5)
+    assert view.handle("/paths/plan") is None and "plan 7 (right): status 0" in view.panel_text()
     # a still cell sends nothing more
     draws = dict(view.draws)
     view.draw(s)

@@ -162,6 +162,7 @@ class SceneView:
         self._capsules, self._fingers_frame, self._fingers = first.capsules, first.fingers_frame, first.fingers
 
         self._obstacle_nodes = {}           # group -> {id: (key, handle)}
+        self._plan_lines = set()            # the plan lines ever drawn (one per arm)
         self._nodes = {}                    # single handles by name
         self._object_clouds = {}            # id -> handle
         self._frustums = {}                 # camera -> (key, handle)
@@ -236,6 +237,9 @@ class SceneView:
                 if item == "status":
                     # the panel has a block per robot: one whose robots came or went is redrawn
                     version += (tuple(r.prefix for r in state.shown_robots()),)
+                if item == "plan":
+                    # each plan is drawn at its arm's base: redrawn when that moves
+                    version += (tuple((p, _base_version(state, p)) for p in state.plans),)
                 if self._drawn.get(item) == version:
                     continue
                 layer = ITEM_LAYER.get(item)
@@ -402,7 +406,8 @@ class SceneView:
             r = state.robot_view("")
             lines.extend(self._robot_lines(r, "CONTROLLER_STATUS") if r is not None else ["no CONTROLLER_STATUS yet"])
         if state.plan is not None:
-            lines.append(f"plan {state.plan.request_seq}: status {state.plan.status}"
+            arm = f" ({state.plan.robot[:-1].lower()})" if state.plan.robot else ""
+            lines.append(f"plan {state.plan.request_seq}{arm}: status {state.plan.status}"
                          + (f" — {_escape(state.plan.message)}" if state.plan.message else ""))
         refused = sum(state.refused.values())
         if refused:
@@ -571,7 +576,21 @@ class SceneView:
             name, segments, color, thickness=PATH_THICKNESS), points=segments)
 
     def _draw_plan(self, state):
-        self._draw_line("/paths/plan", state.plan_tcp, PLAN_COLOR)
+        """The latest plan of each arm, at its base (an arm the view has not heard: at the root)."""
+        drawn = set()
+        for prefix, plan in state.plans.items():
+            name = "/paths/plan" + _RobotNodes(prefix).suffix
+            robot = state.robot_view(prefix)
+            tcp = plan.tcp
+            if robot is not None and not np.array_equal(robot.base, np.eye(4)):
+                tcp = transform_points(robot.base, tcp.astype(np.float32))
+            self._draw_line(name, tcp, PLAN_COLOR)
+            drawn.add(name)
+        for name in self._plan_lines - drawn:
+            self._hide(name)
+        self._plan_lines |= drawn
+        if "/paths/plan" not in drawn:
+            self._hide("/paths/plan")
 
     def _draw_executed(self, r, nodes, state):
         self._draw_line(nodes.executed, nodes.moved(r.executed_tcp), EXECUTED_COLOR)
@@ -682,6 +701,11 @@ class SceneView:
         for camera in list(self._frustums):
             if camera not in state.frustums:
                 self._frustums.pop(camera)[1].remove()
+
+
+def _base_version(state, prefix):
+    robot = state.robot_view(prefix)
+    return None if robot is None else robot.versions["base"]
 
 
 class _RobotNodes:

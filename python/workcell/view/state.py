@@ -209,10 +209,11 @@ class Frustum(NamedTuple):
 
 
 class PlanPath(NamedTuple):
-    tcp: np.ndarray             # (K, 3)
+    tcp: np.ndarray             # (K, 3), in the base frame of its robot
     status: int
     message: str
     request_seq: int
+    robot: str = ""             # the channel prefix of the arm it is for ("" for a single arm)
 
 
 # ---- checks --------------------------------------------------------------------------------------
@@ -424,7 +425,8 @@ class CellState:
         self.truth = None                     # tuple of TruthBody
         self.camera_cloud = None              # CloudPoints
         self.object_clouds = None             # tuple of ObjectCloud
-        self.plan = None                      # PlanPath
+        self.plan = None                      # PlanPath, the latest
+        self.plans = {}                       # channel prefix of its arm -> its latest PlanPath
         self.grasps = None                    # tuple of Grasp, best first
         self.skeletons = {}                   # body id -> Skeleton
         self.frustums = {}                    # camera name -> Frustum
@@ -879,13 +881,23 @@ class CellState:
         Q = np.zeros((k, self.dof))
         for i, row in enumerate(traj.positions):
             Q[i] = _vector(row, self.dof, f"positions[{i}]")
+        # the arm the plan is for (plan_result_t.robot; a log of older types has no such field)
+        name = getattr(msg, "robot", "")
+        try:
+            prefix = prefix_of(name)
+        except ValueError as error:
+            raise Refused(f"robot: {error}") from None
+        if prefix not in self.plans and len(self.plans) >= MAX_ROBOTS:
+            raise Refused(f"robot {name!r}: plans of {MAX_ROBOTS} robots known already")
         tcp = np.array([self.robot.frame_pose(q)[:3, 3] for q in Q]).reshape(k, 3)
-        self.plan = PlanPath(tcp, int(msg.status), str(msg.message), int(msg.request_seq))
+        self.plan = PlanPath(tcp, int(msg.status), str(msg.message), int(msg.request_seq), prefix)
+        self.plans[prefix] = self.plan
         self._bump("plan")
 
     @property
     def plan_tcp(self) -> Optional[np.ndarray]:
-        """(K, 3): the TCP along the latest PLAN_RESULT's trajectory (K = 0 without one)."""
+        """(K, 3): the TCP along the latest PLAN_RESULT's trajectory (K = 0 without one), in its
+        arm's base frame (base_link of a single arm)."""
         return None if self.plan is None else self.plan.tcp
 
     # -- the wrist's wrench ----------------------------------------------------------------------
