@@ -463,6 +463,8 @@ class DrivePanel:
         state = self._state
         if state is None or self._controller_for is None:
             return
+        if self.prefix == "" and state.robot_names is None and len(state.robots) == 1 and "" in state.robots:
+            return       # a single arm (the common case, 50 times a second): nothing to choose or place
         with state.lock:
             robots = [(r.label, r.prefix) for r in state.shown_robots()]
             here = state.robot_view(self.prefix)
