@@ -54,14 +54,27 @@ py::dict scene_data(const Scene& scene) {
   d["name"] = scene.name;
   d["description"] = scene.description;
   d["has_robot"] = scene.has_robot;
-  py::dict robot;
-  robot["urdf"] = scene.robot.urdf;
-  robot["drivetrain"] = scene.robot.drivetrain;
-  robot["collision"] = scene.robot.collision;
-  robot["tool_frame"] = scene.robot.tool_frame;
-  robot["base_pose"] = matrix(scene.robot.base_pose);
-  robot["initial_joints"] = scene.robot.initial_joints;
-  d["robot"] = robot;
+  const auto robot_data = [](const RobotSpec& spec) {
+    py::dict robot;
+    robot["urdf"] = spec.urdf;
+    robot["drivetrain"] = spec.drivetrain;
+    robot["collision"] = spec.collision;
+    robot["tool_frame"] = spec.tool_frame;
+    robot["base_pose"] = matrix(spec.base_pose);
+    robot["initial_joints"] = spec.initial_joints;
+    return robot;
+  };
+  d["robot"] = robot_data(scene.robot);
+  // Every robot of the cell, named (one named "" in a single-robot scene).
+  py::list robots;
+  for (const RobotScene& r : robots_of(scene)) {
+    py::dict entry = robot_data(r.robot);
+    entry["name"] = r.name;
+    entry["gripper"] = r.gripper.present;
+    entry["payload_mass"] = r.payload.mass;
+    robots.append(entry);
+  }
+  d["robots"] = robots;
   py::dict ft;
   ft["frame"] = scene.ft_sensor.frame;
   d["ft_sensor"] = ft;

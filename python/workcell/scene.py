@@ -91,6 +91,9 @@ class Robot:
     urdf: str
     drivetrain: str
     collision: str
+    # "" for the robot of a single-robot scene; else its name in a cell of several (`robots:`),
+    # whose upper case prefixes its channels and lower case its frames (workcell.channels).
+    name: str = ""
 
 
 @dataclass(frozen=True)
@@ -137,7 +140,7 @@ class Scene:
     name: str
     description: str
     has_robot: bool
-    robot: Robot
+    robot: Robot                # the first (or only) robot
     bodies: tuple
     cameras: tuple
     peg_hole: Optional[PegHole]
@@ -145,6 +148,15 @@ class Scene:
     payload_mass: float
     ft_sensor_frame: str
     raw: dict                   # everything the binding returned (hdd, payload, gripper, ...)
+    robots: tuple = ()          # every robot of the cell, in the file's order (one for a single-robot scene)
+
+    def robot_named(self, name: str) -> Robot:
+        """The robot called `name` ("" in a single-robot scene); SceneError naming the others."""
+        for r in self.robots:
+            if r.name == name:
+                return r
+        raise SceneError(f"{self.file}: no robot named {name!r} (the scene has "
+                         f"{', '.join(repr(r.name) for r in self.robots) or 'none'})")
 
     def body(self, name: str) -> Body:
         return self._named(self.bodies, name, "object")
@@ -208,6 +220,11 @@ def load(path: PathLike) -> Scene:
         config.read_text(file, SceneError)
         raise SceneError(f"{file}: a text field is not UTF-8") from None
     robot = d["robot"]
+
+    def robot_of(r, name=""):
+        return Robot(np.asarray(r["base_pose"], dtype=float), np.asarray(r["initial_joints"], dtype=float),
+                     r["tool_frame"], r["urdf"], r["drivetrain"], r["collision"], name)
+
     payload = d["payload"]
     peg = None
     if payload["shape"] is not None and payload["shape"]["kind"] == "cylinder":
@@ -218,9 +235,8 @@ def load(path: PathLike) -> Scene:
     hole = d["peg_hole"]
     return Scene(
         file=d["file"], name=d["name"], description=d["description"], has_robot=d["has_robot"],
-        robot=Robot(np.asarray(robot["base_pose"], dtype=float),
-                    np.asarray(robot["initial_joints"], dtype=float), robot["tool_frame"],
-                    robot["urdf"], robot["drivetrain"], robot["collision"]),
+        robot=robot_of(robot, d["robots"][0]["name"] if d["robots"] else ""),
+        robots=tuple(robot_of(r, r["name"]) for r in d["robots"]),
         bodies=tuple(Body(o["name"], _shape(o["shape"]), np.asarray(o["pose"], dtype=float),
                           o["movable"], o["mass"], o["friction"], np.asarray(o["color"]),
                           o["obstacle"]) for o in d["objects"]),

@@ -341,6 +341,9 @@ def build_parser():
     parser.add_argument("--camera", default=DEFAULT_CAMERA,
                         help="camera name and channel prefix (default %s); its pose is frame "
                              "<camera>_depth_optical on FRAMES" % DEFAULT_CAMERA)
+    parser.add_argument("--frame", default="base_link",
+                        help="the frame the obstacles are published in (default base_link; world in a cell of "
+                             "several robots, whose controllers place it by FRAMES)")
     parser.add_argument("--output-channel", default=OUTPUT_CHANNEL,
                         help="channel of the obstacle lists (default %s)" % OUTPUT_CHANNEL)
     defaults = DetectorConfig()
@@ -385,18 +388,18 @@ def main(argv=None):
         print("error: %s" % error, file=sys.stderr)
         return 2
     with node:
-        pose = frames.wait_for_frame(node, "base_link", frames.depth_optical_frame(args.camera),
+        pose = frames.wait_for_frame(node, args.frame, frames.depth_optical_frame(args.camera),
                                      timeout_s=args.duration,
                                      say=lambda text: print("perception: " + text, flush=True))
         if pose is None:
             print("perception: stopped before FRAMES placed camera %s" % args.camera, flush=True)
             return 1
-        pipeline = ObstaclePipeline(pose, config, hold_s=args.hold)
+        pipeline = ObstaclePipeline(pose, config, frame=args.frame, hold_s=args.hold)
         perception = PerceptionNode(node, pipeline, args.camera, args.output_channel,
                                     args.print_detections)
-        print("perception: camera %s at (%.3f, %.3f, %.3f) in base_link from FRAMES; listening on "
+        print("perception: camera %s at (%.3f, %.3f, %.3f) in %s from FRAMES; listening on "
               "%s + %s, publishing %s (pid %d)"
-              % (args.camera, *pose[:3, 3],
+              % (args.camera, *pose[:3, 3], args.frame,
                  perception.rgb_channel, perception.depth_channel, args.output_channel,
                  os.getpid()), flush=True)
         perception.run(args.duration)
