@@ -423,8 +423,15 @@ def test_a_prefixed_robots_frames_wrench_and_capsules_carry_its_name(tmp_path):
         events.append(event(1 + 3 * i, START + 20_000 * i, "CONTROLLER_STATUS", status(i)))
         events.append(event(2 + 3 * i, START + 20_000 * i + 10, "LEFT_CONTROLLER_STATUS", status(i)))
         events.append(event(3 + 3 * i, START + 20_000 * i + 20, "LEFT_FT_WRENCH", wrench(i)))
+    right_plan = lcmtypes.plan_result_t.decode(plan())
+    right_plan.robot = "right"
+    malformed = lcmtypes.plan_result_t.decode(plan())
+    malformed.robot = "Right Arm"
+    events.append(event(7, START + 50_000, "PLAN_RESULT", right_plan.encode()))
+    events.append(event(8, START + 70_000, "PLAN_RESULT", malformed.encode()))
     path = write_log(tmp_path / "two.lcm", events)
-    export.export_mcap(path, tmp_path / "two.mcap")
+    text = export.export_mcap(path, tmp_path / "two.mcap")
+    assert "PLAN_RESULT: 1 messages got no viewable copy" in text and "lower-case letters" in text
     summary, messages = summary_of(tmp_path / "two.mcap")
     topics = {c.topic for c in summary.channels.values()}
     assert {"/view/LEFT_CONTROLLER_STATUS/frames", "/view/LEFT_FT_WRENCH/scene", "/view/robot_left/capsules",
@@ -439,6 +446,7 @@ def test_a_prefixed_robots_frames_wrench_and_capsules_carry_its_name(tmp_path):
     assert ("base_link", "tcp") in plain and all(not c.startswith("left_") for _, c in plain)
     assert len(left) == len(plain)
     assert b"left_ft_sensor" in first("/view/LEFT_FT_WRENCH/scene")
+    assert b"right_base_link" in first("/view/PLAN_RESULT/scene")          # the plan's arm, by name
     left_capsules, capsules = first("/view/robot_left/capsules"), first("/view/robot/capsules")
     assert b"left_link_1" in left_capsules and b"left_" not in capsules
     export.import_mcap(tmp_path / "two.mcap", tmp_path / "back.lcm")

@@ -264,7 +264,12 @@ def tcp_path(positions, num_joints, robot):
 
 def plan_path(msg, robot, stamp, entity_id="plan"):
     """SceneUpdate of a plan_result_t: the TCP's path through its trajectory's knots (the core's
-    forward kinematics), a line strip in base_link."""
+    forward kinematics), a line strip in base_link — of the arm the plan names (`robot`, a field
+    logs of older types lack: left_base_link for "left"); ValueError for a malformed name."""
+    from workcell.channels import prefix_of
+    name = getattr(msg, "robot", "")
+    prefix_of(name)                      # ValueError for a name that is no robot's
+    frame = robot_frame(name + "_" if name else "", BASE_FRAME)
     traj = msg.trajectory
     if len(traj.positions) != traj.num_knots:
         raise ValueError(f"trajectory: num_knots {traj.num_knots}, {len(traj.positions)} rows of positions")
@@ -273,7 +278,7 @@ def plan_path(msg, robot, stamp, entity_id="plan"):
     line = LinePrimitive(type=LinePrimitiveLineType.LineStrip, pose=_pose(), thickness=PATH_THICKNESS,
                          scale_invariant=False, points=[Point3(x=p[0], y=p[1], z=p[2]) for p in points],
                          color=_color(PLAN_RGBA))
-    entity = SceneEntity(timestamp=stamp, frame_id=BASE_FRAME, id=entity_id, lines=[line] if len(points) > 1 else [])
+    entity = SceneEntity(timestamp=stamp, frame_id=frame, id=entity_id, lines=[line] if len(points) > 1 else [])
     return SceneUpdate(entities=[entity])
 
 
