@@ -407,6 +407,7 @@ def write_two_arm_log(path, robot):
     target.pose = lcmtypes.pose_t()
     target.pose.orientation = [1.0, 0.0, 0.0, 0.0]
     log.write_event(t0 + 700_000, "RIGHT_TELEOP_TARGET", target.encode())
+    log.write_event(t0 + 800_000, "PLAN_RESULT", plan_for("left", Q_LEFT, 4).encode())
     log.close()
 
 
@@ -433,4 +434,5 @@ def test_a_two_arm_log_plays_both_robots_at_their_bases_with_events_naming_them(
         assert len(right.executed_tcp) > 1                 # its own path over the window
         labels = [m.text for m in playback.events]
         assert "left: controller STREAM, IDLE" in labels and "right: waypoint 1 recorded" in labels
+        assert "left: plan SUCCESS (request 4)" in labels
         assert any(m.channel == "LEFT_CONTROLLER_STATUS" for m in playback.events)

@@ -128,9 +128,11 @@ def log_moments(index: LogIndex):
         for i in range(len(index.channel("PLAN_RESULT"))):   # one per request: each is a moment
             msg = decoded("PLAN_RESULT", i)
             if msg is not None:
+                arm = getattr(msg, "robot", "")          # the arm it is for; older logs have none
                 moments.append(LogMoment(float(index.channel("PLAN_RESULT").times[i]), "PLAN_RESULT",
-                                         "plan %s (request %d)" % (plan_status.get(msg.status, msg.status),
-                                                                   msg.request_seq)))
+                                         "%splan %s (request %d)" % (
+                                             "%s: " % _escape_name(arm) if arm else "",
+                                             plan_status.get(msg.status, msg.status), msg.request_seq)))
     for i in bursts("GRASP_CANDIDATES"):
         msg = decoded("GRASP_CANDIDATES", i)
         if msg is not None:
@@ -172,6 +174,11 @@ def _robot_channels(channels, name):
     ones by name (LEFT_CONTROLLER_STATUS, RIGHT_CONTROLLER_STATUS)."""
     found = [c for c in channels if split_channel(c)[1] == name]
     return sorted(found, key=lambda c: (c != name, c))
+
+
+def _escape_name(text) -> str:
+    """A name from the log as one short plain word of the events list (it is untrusted)."""
+    return "".join(c if c.isalnum() or c in "_-" else "?" for c in str(text)[:40])
 
 
 def _robot_words(channel) -> str:
