@@ -36,4 +36,4 @@ processes:
     command: ${PYTHON}
     args: [-m, workcell.planning.node, --robots, "left,right", --allow-no-obstacles, --lcm-url, "${LCM_URL}"]
     ready: {output: "planner: listening"}
-    ready_timeout: 30
+    ready_timeout: 60          # its imports (scipy, the core) take a while on a loaded host

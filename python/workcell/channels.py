@@ -19,13 +19,13 @@ ROBOT_CHANNELS = (
     "CONTROLLER_COMMAND", "CONTROLLER_STATUS", "TELEOP_TARGET", "OPERATOR_WRENCH",
 )
 
-_PREFIX = re.compile(r"^([A-Z][A-Z0-9]*_)?$")
-_NAME = re.compile(r"^[a-z][a-z0-9]*$")
+_PREFIX = re.compile(r"([A-Z][A-Z0-9]*_)?")   # whole strings only (fullmatch: "$" lets a newline through)
+_NAME = re.compile(r"[a-z][a-z0-9]*")
 
 
 def check_prefix(prefix):
     """`prefix` if it is "" or upper-case letters and digits ending in one "_" ("LEFT_"); else ValueError."""
-    if not isinstance(prefix, str) or not _PREFIX.match(prefix):
+    if not isinstance(prefix, str) or not _PREFIX.fullmatch(prefix):
         raise ValueError("a channel prefix is empty or upper-case letters and digits with one '_' at the "
                          "end, like LEFT_; got %r" % (prefix,))
     return prefix
@@ -35,7 +35,7 @@ def prefix_of(robot):
     """The channel prefix of the robot named `robot` ("left" -> "LEFT_"; "" -> "")."""
     if robot == "":
         return ""
-    if not isinstance(robot, str) or not _NAME.match(robot):
+    if not isinstance(robot, str) or not _NAME.fullmatch(robot):
         raise ValueError("a robot's name is lower-case letters and digits, like left; got %r" % (robot,))
     return robot.upper() + "_"
 
@@ -91,6 +91,6 @@ def split_channel(channel):
             return "", name
         if channel.endswith("_" + name):
             prefix = channel[: -len(name)]
-            if _PREFIX.match(prefix):
+            if _PREFIX.fullmatch(prefix):
                 return prefix, name
     return "", channel

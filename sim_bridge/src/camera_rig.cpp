@@ -39,7 +39,11 @@ void CameraRig::capture(int camera, int64_t utime) {
 }
 
 void CameraRig::fill_points(int camera, int64_t utime, point_cloud_t& msg) {
-  cameras_[camera]->fill_points(utime, 2, scene_.robot.base_pose, "base_link", msg);
+  // A cell of several robots has no one base_link: its clouds are in the world (FRAMES places it).
+  if (scene_.robots.size() > 1)
+    cameras_[camera]->fill_points(utime, 2, Eigen::Isometry3d::Identity(), "world", msg);
+  else
+    cameras_[camera]->fill_points(utime, 2, scene_.robot.base_pose, "base_link", msg);
   msg.seq = frame_[camera] - 1;
 }
 

@@ -43,7 +43,7 @@ class CameraRig {
     cameras_[camera]->fill_depth(utime, msg);
     msg.seq = frame_[camera] - 1;
   }
-  // Every 2nd pixel, in base_link.
+  // Every 2nd pixel, in base_link (in the world in a scene of several robots).
   void fill_points(int camera, int64_t utime, point_cloud_t& msg);
   // False when the camera sees no tracked body.
   bool fill_skeleton(int camera, int64_t utime, skeleton_t& msg);

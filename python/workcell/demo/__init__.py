@@ -4,7 +4,7 @@ emulator, one part per thesis chapter, ending with one table of figures.
     python -m workcell.demo [--only PART[,PART...]] [--quick] [--linger S] [--logs DIR] [--lcm-url URL]
 
 One place for the parts, in order, each a module of this package (`--only` takes their names):
-cell (ch. 2-3), programming (ch. 3), view (ch. 3.4), lead_through (ch. 4), learning (ch. 5), grasping (ch. 6), planning (ch. 7), logs (the
+cell (ch. 2-3), programming (ch. 3), view (ch. 3.4), lead_through (ch. 4), learning (ch. 5), grasping (ch. 6), planning (ch. 7), dual (ch. 2.2: two arms), logs (the
 record of the run). The
 command line is workcell.cli.demo; what each part runs and measures: docs/demo.md and the
 README's "The demo".
@@ -12,7 +12,7 @@ README's "The demo".
 import time
 import traceback
 
-from workcell.demo import cell, grasping, lead_through, learning, logs, planning, programming, view
+from workcell.demo import cell, dual, grasping, lead_through, learning, logs, planning, programming, view
 from workcell.demo.part import Context, Part
 
 PARTS = [
@@ -36,6 +36,9 @@ PARTS = [
          "on a private LCM URL; CPD classification, transfer and orientation search in the demo"),
     Part("planning", "ch. 7: the closed planning loop (Fig. 7.8 scenario, Kinect obstacles)", planning.run,
          "rt_controller, sim_bridge (kinect_obstacles, lockstep), perception, planner, executor"),
+    Part("dual", "ch. 2.2: the two-arm cell, a baton handed over", dual.run,
+         "2 x rt_controller (LEFT_, RIGHT_) + sim_bridge (dual_arm, lockstep) and the planner for both arms "
+         "(launch/dual_handover.yaml); the Kinect detector; the handover program"),
     Part("logs", "the record: logs that carry their types; MCAP (Foxglove), numpy, LeRobot", logs.run,
          "the cell part's log (else a lockstep cell recorded by workcell_logger); log export to MCAP, import, npz; "
          "the learning part's demonstrations as a LeRobot dataset"),

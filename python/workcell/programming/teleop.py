@@ -145,8 +145,10 @@ class WaypointRecorder:
         self.ignored = 0            # triggers not counted (another session, bad MAC, stale)
         self._last_seq = None
         self._pending = None        # (seq, controller utime at the trigger, session)
-        self._subs = [node.subscribe(CHANNEL, TARGET, self._on_target),
-                      node.subscribe("CONTROLLER_STATUS", STATUS, self._on_status)]
+        # The robot's own channels (a prefixed arm's in a cell of several): its controller's.
+        channels = controller.channels
+        self._subs = [node.subscribe(channels.teleop_target, TARGET, self._on_target),
+                      node.subscribe(channels.controller_status, STATUS, self._on_status)]
         self.node = node
 
     def close(self):

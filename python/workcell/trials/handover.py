@@ -112,6 +112,15 @@ def cartesian_line(T, speed_scale=0.2):
     return controller_command(CMD.MODE_CARTESIAN_PATH, speed_scale=speed_scale, path=[pose_msg(T)], path_time=[0.0])
 
 
+def wait_for(controller, done, what, sim_s=20.0):
+    """Until done(); HandoverFailure naming `what` after `sim_s` of the cell's time (on the wall
+    clock the cell's time always advances, so the clients' no-progress timeout never comes)."""
+    deadline = controller.utime + int(sim_s * 1e6)
+    controller.wait(lambda: done() or controller.utime > deadline, what)
+    if not done():
+        raise HandoverFailure(f"{what}: not within {sim_s:.0f} s")
+
+
 class HandoverCell:
     """launch/dual_handover.yaml on a private bus: both arms' clients, the planner, SIM_TRUTH,
     FRAMES and the Kinect's images."""
@@ -126,8 +135,12 @@ class HandoverCell:
         self.planner_states = {}
         node.subscribe("SIM_TRUTH", lcmtypes.sim_truth_t, self.truth.append)
         node.subscribe("FRAMES", lcmtypes.frame_list_t, lambda m: setattr(self, "frames", m))
-        node.subscribe("KINECT_RGB", lcmtypes.image_t, lambda m: self.images.__setitem__("rgb", m))
-        node.subscribe("KINECT_DEPTH", lcmtypes.depth_image_t, lambda m: self.images.__setitem__("depth", m))
+        # The images only while the baton is looked for (stop_looking): decoding 10 Hz of them is
+        # work this process does not need to do for the rest of the run.
+        self._image_subs = [
+            node.subscribe("KINECT_RGB", lcmtypes.image_t, lambda m: self.images.__setitem__("rgb", m), keep_latest=True),
+            node.subscribe("KINECT_DEPTH", lcmtypes.depth_image_t, lambda m: self.images.__setitem__("depth", m),
+                           keep_latest=True)]
         node.subscribe("PLAN_RESULT", lcmtypes.plan_result_t, lambda m: self.results.__setitem__(m.request_seq, m))
         node.subscribe("NODE_STATUS", lcmtypes.node_status_t, lambda m: self.planner_states.__setitem__(m.name, m.state))
         self._seq = 0
@@ -135,6 +148,12 @@ class HandoverCell:
 
     def close(self):
         self.cell.close()
+
+    def stop_looking(self):
+        for sub in self._image_subs:
+            self.cell.node.unsubscribe(sub)
+        self._image_subs = []
+        self.images.clear()
 
     @property
     def utime(self):
@@ -150,10 +169,22 @@ class HandoverCell:
     def wait_ready(self):
         self.left.controller.wait_ready()
         self.right.controller.wait_ready()
-        self.left.controller.wait(lambda: self.frames is not None, "FRAMES from sim_bridge")
-        self.left.controller.wait(lambda: self.planner_states.get("planner") == lcmtypes.node_status_t.STATE_RUNNING,
-                                  "the planner's heartbeat (is workcell.planning.node running?)", 60.0)
-        for channels in (LEFT, RIGHT):  # the LECP6 executes no step before its origin return
+        wait_for(self.left.controller, lambda: self.frames is not None, "FRAMES from sim_bridge")
+        wait_for(self.left.controller, lambda: self.planner_states.get("planner") == lcmtypes.node_status_t.STATE_RUNNING,
+                 "the planner's heartbeat (is workcell.planning.node running?)", 60.0)
+        for channels in (LEFT, RIGHT):
+            # On the wall clock a host's stall at start can trip an amplifier's watchdog before the
+            # first commands flow: the operator's reset re-arms it, as on the real cell.
+            controller = self.clients(channels).controller
+            if controller.status.state == lcmtypes.controller_status_t.STATE_STOPPED:
+                why = controller.status.safety_text
+                ack = controller.command(CMD.MODE_HOLD, alarm_reset=True)
+                if not ack.taken:
+                    raise HandoverFailure(f"{channels.robot}: stopped ({why}) and the reset was refused ({ack.rejection})")
+                wait_for(controller, lambda: controller.status.state != lcmtypes.controller_status_t.STATE_STOPPED,
+                         f"{channels.robot}: the reset of a stopped controller ({why})", 5.0)
+                controller.wait_sim(0.2)
+            # The LECP6 executes no step before its origin return.
             self.grip(channels, OPEN_WIDTH, 0.0, GRIPPER.ACTION_HOME)
 
     # ---- the arms' moves -----------------------------------------------------------------------
@@ -183,7 +214,7 @@ class HandoverCell:
         r.num_waypoints, r.waypoints, r.planner = 0, [], "cfs"
         r.horizon_steps, r.duration, r.d_min, r.time_limit, r.max_iterations = PLAN_STEPS, 0.0, D_MIN, 0.0, PLAN_ITERATIONS
         self.cell.node.publish("PLAN_REQUEST", r)
-        controller.wait(lambda: r.seq in self.results, f"{what}: no PLAN_RESULT for request {r.seq}", 60.0)
+        wait_for(controller, lambda: r.seq in self.results, f"{what}: no PLAN_RESULT for request {r.seq}", 60.0)
         result = self.results.pop(r.seq)
         if result.status != result.STATUS_SUCCESS or result.trajectory.num_knots == 0:
             raise HandoverFailure(f"{what}: the planner answered status {result.status}: {result.message}")
@@ -195,24 +226,25 @@ class HandoverCell:
         controller = self.clients(channels).controller
         start = int(result.trajectory.utime)
         if start > controller.utime:
-            controller.wait(lambda: controller.utime >= start - 1000, f"{what}: the planned start time")
+            wait_for(controller, lambda: controller.utime >= start - 1000, f"{what}: the planned start time", 5.0)
         ack = controller.command(CMD.MODE_JOINT_TRAJECTORY, trajectory=result.trajectory)
         if not ack.taken:
-            raise HandoverFailure(f"{what}: rt_controller refused the trajectory ({ack.rejection})")
+            raise HandoverFailure(f"{what}: rt_controller refused the trajectory ({ack.rejection}; "
+                                  f"{controller.status.safety_text})")
         return ack
 
     def finish(self, channels, ack, what, sim_timeout=30.0):
         try:
             self.clients(channels).controller.run_to_done(ack, sim_timeout)
         except MotionError as e:
-            raise HandoverFailure(f"{what}: {e}") from None
+            raise HandoverFailure(f"{what}: {e} ({e.status.safety_text})") from None
 
     def move_line(self, channels, T_world, what, speed=0.2):
         T = np.linalg.inv(self.base(channels)) @ T_world
         controller = self.clients(channels).controller
         ack = controller.send(cartesian_line(T, speed))
         if not ack.taken:
-            raise HandoverFailure(f"{what}: rt_controller refused the line ({ack.rejection})")
+            raise HandoverFailure(f"{what}: rt_controller refused the line ({ack.rejection}; {controller.status.safety_text})")
         self.finish(channels, ack, what)
 
     def grip(self, channels, width, force, action=GRIPPER.ACTION_EXECUTE):
@@ -249,8 +281,8 @@ def perceive_baton(cell: HandoverCell):
     controller = cell.left.controller
     for _ in range(10):
         cell.images.clear()
-        controller.wait(lambda: "rgb" in cell.images and "depth" in cell.images
-                        and cell.images["rgb"].utime == cell.images["depth"].utime, "a Kinect RGB-D pair")
+        wait_for(controller, lambda: "rgb" in cell.images and "depth" in cell.images
+                 and cell.images["rgb"].utime == cell.images["depth"].utime, "a Kinect RGB-D pair", 5.0)
         _, result, _ = pipeline.process(cell.images["rgb"], cell.images["depth"])
         boxes = [d for d in result.detections if d.shape == "box"]
         if boxes:
@@ -278,6 +310,14 @@ def run_handover(workdir: Path, robot=None, overrides=None) -> HandoverResult:
     workdir.mkdir(parents=True, exist_ok=True)
     out = HandoverResult()
     started = time.monotonic()
+    overrides = dict(overrides or {})
+    if overrides.get("mode") == "realtime" and "scene_file" not in overrides:
+        # This VM has no real-time kernel: a host stall of tens of milliseconds would trip the
+        # 4-cycle watchdog (docs/safety.md). The copy gives each amplifier 100 cycles, as the
+        # controller's own real-time test does, so that a stall holds the last command.
+        scene = workdir / "dual_arm_realtime.yaml"
+        write_atomically(scene, paths.scene("dual_arm").read_text() + "\nwatchdog_cycles: 100\n")
+        overrides["scene_file"] = str(scene)
     try:
         cell = HandoverCell(workdir, robot, overrides)
     except Exception as error:  # noqa: BLE001 - a cell that cannot start is the trial's error
@@ -316,6 +356,7 @@ def _run(cell: HandoverCell, robot, out: HandoverResult):
     cell.wait_ready()
     _step(cell, out, "both arms ready, the planner running")
     centre, size, yaw = perceive_baton(cell)
+    cell.stop_looking()
     out.perceived = {"centre": centre.tolist(), "size": size.tolist(), "yaw_deg": math.degrees(yaw)}
     top = centre[2] + 0.5 * size[2]
     _step(cell, out, f"baton seen at {np.round(centre, 3).tolist()} (size {np.round(size * 1e3, 0).tolist()} mm)")

@@ -377,11 +377,6 @@ class DrivePanel:
             # The deadman off: the trigger alone, at the arm's TCP (the controller takes a target
             # in any mode; with the deadman off it moves nothing), so the arm's pose is recorded.
             self._send(lambda: self.stream.send_pose(self.controller.tcp(), deadman=False, waypoint=True))
-        if asked.waypoint and self.prefix:
-            # workcell.programming.teleop.WaypointRecorder hears the unprefixed TELEOP_TARGET and
-            # CONTROLLER_STATUS only: the trigger went to the controller, no waypoint is kept here
-            self.say(f"Record waypoint: the view records waypoints of the unprefixed robot only, not of "
-                     f"{self.controller.channels.robot}")
         if s is not None:
             self._follow(asked)
             self._watch_refusals(s)
