@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workcell import lcmtypes, paths
+from workcell import lcmtypes
 from workcell.cell import CMD, GRIPPER, LockstepCell, MotionError, controller_command, pose_matrix, pose_msg
 from workcell.channels import RobotChannels
 from workcell.files import write_atomically
@@ -315,9 +315,10 @@ def run_handover(workdir: Path, robot=None, overrides=None) -> HandoverResult:
         # This VM has no real-time kernel: a host stall of tens of milliseconds would trip the
         # 4-cycle watchdog (docs/safety.md). The copy gives each amplifier 100 cycles, as the
         # controller's own real-time test does, so that a stall holds the last command.
-        scene = workdir / "dual_arm_realtime.yaml"
-        write_atomically(scene, paths.scene("dual_arm").read_text() + "\nwatchdog_cycles: 100\n")
-        overrides["scene_file"] = str(scene)
+        from workcell.scene import Variant
+        variant = Variant("dual_arm")
+        variant.data["watchdog_cycles"] = 100
+        overrides["scene_file"] = str(variant.write(workdir / "dual_arm_realtime.yaml"))
     try:
         cell = HandoverCell(workdir, robot, overrides)
     except Exception as error:  # noqa: BLE001 - a cell that cannot start is the trial's error
