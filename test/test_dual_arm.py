@@ -10,9 +10,7 @@ import pytest
 from workcell import _core, lcmtypes, paths
 from workcell.cell import LockstepCell
 from workcell.cell.stream import TargetStream
-from workcell.planning.dual import relative_pose
-from workcell.planning.moving import standing_obstacles
-from workcell.planning.problem import PairSet
+from workcell.trials.handover import arm_distance as distance_between
 
 SIM = str(paths.binary_path("sim_bridge"))
 CONTROLLER = str(paths.binary_path("rt_controller"))
@@ -64,8 +62,7 @@ def cell(tmp_path_factory):
 
 def arm_distance(robot, q_left, q_right):
     """The smallest distance between the two arms' capsules (the core's geometry), m."""
-    pairs = PairSet(robot, standing_obstacles(robot, relative_pose(LEFT_BASE, RIGHT_BASE), q_right, "right"))
-    return float(np.min(pairs.distances(np.asarray(q_left))))
+    return distance_between(robot, LEFT_BASE, q_left, RIGHT_BASE, q_right)
 
 
 def test_each_arm_has_its_own_channels_session_frames_and_truth(cell):
