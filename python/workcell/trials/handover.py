@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from workcell import lcmtypes
-from workcell.cell import CMD, GRIPPER, LockstepCell, MotionError, controller_command, pose_matrix, pose_msg
+from workcell.cell import CMD, GRIPPER, CellError, LockstepCell, MotionError, controller_command, pose_matrix, pose_msg
 from workcell.channels import RobotChannels
 from workcell.files import write_atomically
 
@@ -269,6 +269,7 @@ class HandoverCell:
 def perceive_baton(cell: HandoverCell):
     """The baton from one Kinect RGB-D pair through the detector (an upright box in the world):
     (centre, size, yaw)."""
+    from workcell.perception.camera import FrameError
     from workcell.perception.node import ObstaclePipeline
     from workcell.perception.obstacles import DetectorConfig, PINK
     camera = None
@@ -283,7 +284,10 @@ def perceive_baton(cell: HandoverCell):
         cell.images.clear()
         wait_for(controller, lambda: "rgb" in cell.images and "depth" in cell.images
                  and cell.images["rgb"].utime == cell.images["depth"].utime, "a Kinect RGB-D pair", 5.0)
-        _, result, _ = pipeline.process(cell.images["rgb"], cell.images["depth"])
+        try:
+            _, result, _ = pipeline.process(cell.images["rgb"], cell.images["depth"])
+        except FrameError as error:
+            raise HandoverFailure(f"the Kinect pair could not be used: {error}") from None
         boxes = [d for d in result.detections if d.shape == "box"]
         if boxes:
             d = max(boxes, key=lambda d: d.size[2])
@@ -330,11 +334,14 @@ def run_handover(workdir: Path, robot=None, overrides=None) -> HandoverResult:
         out.reason = str(failure)
     except MotionError as error:
         out.reason = f"a motion did not finish: {error}"
+    except CellError as error:     # a process died or stopped answering: the trial could not run
+        out.reason = f"the cell failed: {error}"
+        raise TrialError(out.reason) from None
     finally:
         _measure(cell, robot, out)
         out.wall_s = time.monotonic() - started
         cell.close()
-    write_atomically(workdir / "result.json", json.dumps(out.record(), indent=1, default=float) + "\n")
+        write_atomically(workdir / "result.json", json.dumps(out.record(), indent=1, default=float) + "\n")
     return out
 
 
