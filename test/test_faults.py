@@ -273,7 +273,9 @@ def test_ft_saturation_reaches_the_controller_with_its_flags(tmp_path, cells, co
     cell.run_until(3.0)
     cell.close()
     during = [w for w in cell.extra["FT_WRENCH"] if 2_000_000 <= w.utime < 2_200_000]  # cycles 2000 .. 2199
-    assert len(during) > 150
+    # This test's own node may drop some of the 1 kHz samples on a loaded host (101 of 200 seen in
+    # one CI run); what matters is that every one it sees in the window is saturated.
+    assert len(during) >= 20
     assert all(abs(w.force[2]) == 290.0 and list(w.saturated) == [False, False, True, False, False, False] for w in during)
     assert not any(any(w.saturated) for w in cell.extra["FT_WRENCH"] if w.utime >= 2_200_000)
     path = _path(cell, 2.0, 3.0)
