@@ -117,13 +117,12 @@ class LiveView:
             new = prefix in self.state.robots and prefix not in self.controllers
         if new:
             # the state took it as a robot's: its other channels and its controller, once; posted,
-            # since a subscription is not made from inside a handler of the same loop
+            # since a subscription is not made from inside a handler of the same loop (None marks
+            # the robot as being added; controller_for makes its client)
             self.controllers[prefix] = None
             self.post(lambda: self._add_robot(prefix))
 
     def _add_robot(self, prefix):
-        if self.controllers.get(prefix, False) is None:   # the placeholder, not a client made since
-            del self.controllers[prefix]
         channels = {c: t for c, t in robot_view_channels(prefix).items() if not c.endswith("CONTROLLER_STATUS")}
         self._subscribe(channels)
         self.controller_for(prefix)
